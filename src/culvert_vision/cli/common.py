@@ -1,0 +1,54 @@
+"""Helpers shared by the CLI modules: JSON output and turning known errors into clean exits."""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import Any
+
+import numpy as np
+import typer
+from rich.console import Console
+
+
+def to_jsonable(obj: Any) -> Any:
+    """numpy arrays and scalars to lists and numbers, recursively; NaN becomes None."""
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, float | np.floating):
+        f = float(obj)
+        return None if not np.isfinite(f) else f
+    return obj
+
+
+def print_json(obj: Any) -> None:
+    sys.stdout.write(json.dumps(to_jsonable(obj), indent=2) + "\n")
+
+
+def console() -> Console:
+    return Console(stderr=False, highlight=False)
+
+
+@contextmanager
+def user_errors(*types: type[BaseException]) -> Iterator[None]:
+    """Print known errors as one red message and exit 2, instead of a traceback."""
+    from culvert_vision.config.loader import ConfigError
+
+    try:
+        yield
+    except (ConfigError, ValueError, FileNotFoundError, *types) as exc:
+        Console(stderr=True).print(f"[bold red]error:[/] {exc}", highlight=False, markup=True)
+        raise typer.Exit(2) from None
+
+
+Command = Callable[..., Any]

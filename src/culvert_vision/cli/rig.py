@@ -1,0 +1,115 @@
+"""``culvert-vision rig show`` and ``culvert-vision fit-culvert``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import typer
+
+from culvert_vision.cli.common import console, print_json, user_errors
+
+RigOption = typer.Option(None, "--rig", help="Rig YAML (default: the shipped Spot rig).")
+
+
+def load_points(path: Path) -> np.ndarray:
+    """Read N x 3 CCF points from a .npy or .csv (comma or whitespace, optional header)."""
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such file")
+    if path.suffix.lower() == ".npy":
+        pts = np.load(path, allow_pickle=False)
+    elif path.suffix.lower() in (".csv", ".txt"):
+        text = path.read_text().strip().splitlines()
+        delim = "," if text and "," in text[0] else None
+        skip = 0
+        if text:
+            try:
+                [float(v) for v in text[0].replace(",", " ").split()]
+            except ValueError:
+                skip = 1  # a header line
+        pts = np.loadtxt(path, delimiter=delim, skiprows=skip, ndmin=2)
+    else:
+        raise ValueError(f"{path}: unknown points format '{path.suffix}'; use .npy or .csv")
+    pts = np.asarray(pts, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"{path}: points must be N x 3 (x, y, z in the CCF), got shape {pts.shape}")
+    return pts
+
+
+def rig_as_dict(rig_path: Path | None) -> dict[str, object]:
+    from culvert_vision.config.rig import load_rig
+
+    rig = load_rig(rig_path)
+    cams = {}
+    for name, cam in (("camera1", rig.camera1), ("camera2", rig.camera2)):
+        cams[name] = {k: getattr(cam, k) for k in ("width", "height", "fx", "fy", "cx", "cy")}
+    return {
+        "name": rig.name,
+        **cams,
+        "T_S_C1": rig.T_S_C1(0.0).tolist(),
+        "T_S_G0": rig.T_S_G(0.0).tolist(),
+        "T_G_C2": rig.T_G_C2.tolist(),
+        "pan_limits_deg": np.rad2deg(rig.pan_limits_rad).round(9).tolist(),
+        "tilt_limits_deg": np.rad2deg(rig.tilt_limits_rad).round(9).tolist(),
+        "depth_range_m": list(rig.depth_range_m),
+        "body_keepout_G": {"min_m": list(rig.body_keepout_G.lo), "max_m": list(rig.body_keepout_G.hi)},
+    }
+
+
+def register(app: typer.Typer) -> None:
+    rig_app = typer.Typer(help="The robot's cameras, gimbal and frames.", no_args_is_help=True)
+    app.add_typer(rig_app, name="rig")
+
+    @rig_app.command("show")
+    def show(
+        rig: Path | None = RigOption,
+        as_json: bool = typer.Option(False, "--json", help="Machine-readable output."),
+    ) -> None:
+        """Print the rig: intrinsics, T_S_C1, T_S_G0, T_G_C2 and the gimbal limits."""
+        with user_errors():
+            d = rig_as_dict(rig)
+        if as_json:
+            print_json(d)
+            return
+        c = console()
+        c.print(f"[bold]rig[/] {d['name']}")
+        for name in ("camera1", "camera2"):
+            c.print(f"  {name}: {d[name]}")
+        for name in ("T_S_C1", "T_S_G0", "T_G_C2"):
+            c.print(f"  {name}:")
+            for row in d[name]:  # type: ignore[attr-defined]
+                c.print("    " + "  ".join(f"{v:8.3f}" for v in row))
+        c.print(f"  pan limits {d['pan_limits_deg']} deg, tilt limits {d['tilt_limits_deg']} deg")
+
+    @app.command("fit-culvert")
+    def fit_culvert_cmd(
+        points: Path = typer.Argument(..., help=".npy or .csv of N x 3 CCF points."),
+        tol: float = typer.Option(0.02, "--tol", help="Inlier tolerance in metres."),
+        seed: int = typer.Option(0, "--seed"),
+        as_json: bool = typer.Option(False, "--json"),
+    ) -> None:
+        """Fit the culvert's circular section (RANSAC in the y-z plane) to a point cloud."""
+        from culvert_vision.geometry.culvert import CulvertFitError, fit_culvert
+
+        with user_errors(CulvertFitError):
+            pts = load_points(points)
+            fit = fit_culvert(pts, inlier_tol_m=tol, rng=seed)
+        out = {
+            "radius_m": fit.circle.radius_m,
+            "diameter_m": 2 * fit.circle.radius_m,
+            "center_y_m": fit.circle.center_y_m,
+            "center_z_m": fit.circle.center_z_m,
+            "inliers": fit.n_inliers,
+            "points": int(len(pts)),
+            "rms_m": fit.rms_m,
+            "arc_deg": fit.arc_deg,
+        }
+        if as_json:
+            print_json(out)
+        else:
+            console().print(
+                f"radius {out['radius_m']:.4f} m (diameter {out['diameter_m']:.3f} m), centre "
+                f"(y, z) = ({out['center_y_m']:.4f}, {out['center_z_m']:.4f}) m, "
+                f"{out['inliers']} of {out['points']} points inliers, rms {fit.rms_m * 1000:.1f} mm, "
+                f"arc {fit.arc_deg:.0f} deg"
+            )

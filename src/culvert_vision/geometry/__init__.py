@@ -1,0 +1,63 @@
+"""Frames, rig, pinhole cameras and the culvert cylinder. Pure numpy, no I/O.
+
+Conventions (DESIGN.md, paper III-B): the culvert frame S has +x along the culvert, +z up and
++y left; ``T_A_B`` maps coordinates of frame B into frame A; points are arrays of shape (N, 3).
+"""
+
+from culvert_vision.geometry.camera import PinholeCamera
+from culvert_vision.geometry.checks import check_points, check_transform
+from culvert_vision.geometry.culvert import (
+    CulvertCircle,
+    CulvertFit,
+    CulvertFitError,
+    clip_to_wall,
+    clock_position,
+    clock_to_angle,
+    fit_culvert,
+    format_clock,
+    inward_normal,
+    radial_offset,
+    unroll,
+    wall_angle,
+    wall_point,
+)
+from culvert_vision.geometry.rig import Box3, Rig
+from culvert_vision.geometry.transforms import (
+    R_OPTICAL_FROM_BODY,
+    Ry,
+    Rz,
+    apply_transform,
+    invert_transform,
+    make_transform,
+    rotation_transform,
+    translation,
+)
+
+__all__ = [
+    "R_OPTICAL_FROM_BODY",
+    "Box3",
+    "CulvertCircle",
+    "CulvertFit",
+    "CulvertFitError",
+    "PinholeCamera",
+    "Rig",
+    "Ry",
+    "Rz",
+    "apply_transform",
+    "check_points",
+    "check_transform",
+    "clip_to_wall",
+    "clock_position",
+    "clock_to_angle",
+    "format_clock",
+    "fit_culvert",
+    "invert_transform",
+    "inward_normal",
+    "make_transform",
+    "radial_offset",
+    "rotation_transform",
+    "translation",
+    "unroll",
+    "wall_angle",
+    "wall_point",
+]

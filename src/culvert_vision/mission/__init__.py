@@ -1,0 +1,1 @@
+"""The mission: hardware interfaces, the behaviour controller and the crash-safe journal."""

@@ -1,0 +1,161 @@
+"""Hardware interfaces of the inspection robot (LeRobot style: abstract devices with swappable
+simulated, ROS 2 and recorded backends).
+
+Every device has the same life cycle: construct it with its config, ``connect()`` it to the
+hardware or simulator, use it, ``disconnect()``. Calls that move things block until the motion
+is done *on the device's clock* (a simulator advances its simulated clock instead of sleeping)
+and return what was actually done. A device that cannot do what it is asked raises
+:class:`HardwareFault`; the controller then stops, makes everything safe and persists.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+from culvert_vision.geometry.camera import PinholeCamera
+from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
+
+
+class HardwareFault(RuntimeError):
+    """A device failed (e-stop, lost comms, motor fault, camera timeout). ``device`` names it."""
+
+    def __init__(self, device: str, message: str) -> None:
+        super().__init__(f"{device}: {message}")
+        self.device = device
+
+
+class Clock(Protocol):
+    """Mission time. Real robots use wall time; the simulator advances a simulated clock."""
+
+    def now(self) -> float:
+        """Seconds since the clock's epoch."""
+        ...
+
+    def sleep(self, seconds: float) -> None:
+        """Let ``seconds`` pass (a simulated clock just advances)."""
+        ...
+
+
+@runtime_checkable
+class Device(Protocol):
+    def connect(self) -> None: ...
+
+    def disconnect(self) -> None: ...
+
+    @property
+    def is_connected(self) -> bool: ...
+
+
+@dataclass(frozen=True)
+class MoveResult:
+    """Outcome of an axial move: where odometry says the robot is, and how long it took."""
+
+    x_m: float
+    duration_s: float
+
+
+class AxialBase(Device, Protocol):
+    """The legged base, constrained to move along the culvert axis (+x_S)."""
+
+    def move_to(self, x_m: float) -> MoveResult:
+        """Walk to axial position ``x_m`` (CCF) and stop; blocks until there."""
+        ...
+
+    def pose_x(self) -> float:
+        """Current axial position from odometry, republished into the CCF."""
+        ...
+
+    def stop(self) -> None:
+        """Stop at once (safe state)."""
+        ...
+
+
+@dataclass(frozen=True)
+class PanTiltCommand:
+    """What a pan-tilt was asked for and what it actually commanded after its clamp (rad)."""
+
+    requested_pan_rad: float
+    requested_tilt_rad: float
+    pan_rad: float
+    tilt_rad: float
+    duration_s: float
+
+    @property
+    def clamped(self) -> bool:
+        return (self.pan_rad, self.tilt_rad) != (self.requested_pan_rad, self.requested_tilt_rad)
+
+
+class PanTilt(Device, Protocol):
+    @property
+    def limits_rad(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """((pan_min, pan_max), (tilt_min, tilt_max))."""
+        ...
+
+    def command(self, pan_rad: float, tilt_rad: float) -> PanTiltCommand:
+        """Move to (pan, tilt), clamped into the limits; blocks until there."""
+        ...
+
+    def read(self) -> tuple[float, float]:
+        """Measured (pan, tilt) in rad."""
+        ...
+
+
+class Camera1(Device, Protocol):
+    @property
+    def camera(self) -> PinholeCamera: ...
+
+    def capture(self) -> Camera1Frame:
+        """RGB + registered depth at the robot's current pose."""
+        ...
+
+
+class Camera2(Device, Protocol):
+    @property
+    def camera(self) -> PinholeCamera: ...
+
+    def capture(self) -> Camera2Frame:
+        """A high-resolution close-up at the gimbal's current pose."""
+        ...
+
+
+class Lights(Device, Protocol):
+    def set_flood(self, on: bool) -> None: ...
+
+    def set_inspection(self, on: bool, level: float = 1.0) -> None:
+        """The dimmable light beside camera-2; ``level`` in [0, 1]."""
+        ...
+
+    def all_off(self) -> None: ...
+
+
+@dataclass
+class Robot:
+    """The devices a mission needs, bundled, with the clock they share."""
+
+    base: AxialBase
+    pan_tilt: PanTilt
+    camera1: Camera1
+    camera2: Camera2
+    lights: Lights
+    clock: Clock
+
+    def devices(self) -> list[Device]:
+        return [self.base, self.pan_tilt, self.camera1, self.camera2, self.lights]
+
+    def connect(self) -> None:
+        for d in self.devices():
+            d.connect()
+
+    def disconnect(self) -> None:
+        for d in self.devices():
+            if d.is_connected:
+                d.disconnect()
+
+    def safe_state(self) -> None:
+        """Stop the base and switch the lights off; never raises (best effort on a fault)."""
+        for fn in (self.base.stop, self.lights.all_off):
+            try:
+                fn()
+            except Exception:  # noqa: BLE001 - a safe state must not fail on a dead device
+                pass

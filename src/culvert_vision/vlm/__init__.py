@@ -1,0 +1,1 @@
+"""The language in the loop: prompts, schemas, backends and the parsing and repair of answers."""
