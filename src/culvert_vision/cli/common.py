@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 
 def to_jsonable(obj: Any) -> Any:
@@ -44,10 +45,12 @@ def user_errors(*types: type[BaseException]) -> Iterator[None]:
     """Print known errors as one red message and exit 2, instead of a traceback."""
     from culvert_vision.config.loader import ConfigError
 
+    known: tuple[type[BaseException], ...] = (ConfigError, ValueError, FileNotFoundError, *types)
     try:
         yield
-    except (ConfigError, ValueError, FileNotFoundError, *types) as exc:
-        Console(stderr=True).print(f"[bold red]error:[/] {exc}", highlight=False, markup=True)
+    except known as exc:
+        # The message is data (it may hold "[...]"), so escape it from rich's markup.
+        Console(stderr=True).print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False)
         raise typer.Exit(2) from None
 
 

@@ -32,7 +32,9 @@ def load_points(path: Path) -> np.ndarray:
         raise ValueError(f"{path}: unknown points format '{path.suffix}'; use .npy or .csv")
     pts = np.asarray(pts, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3:
-        raise ValueError(f"{path}: points must be N x 3 (x, y, z in the CCF), got shape {pts.shape}")
+        raise ValueError(
+            f"{path}: points must be N x 3 (x, y, z in the CCF), got shape {pts.shape}"
+        )
     return pts
 
 
@@ -52,7 +54,10 @@ def rig_as_dict(rig_path: Path | None) -> dict[str, object]:
         "pan_limits_deg": np.rad2deg(rig.pan_limits_rad).round(9).tolist(),
         "tilt_limits_deg": np.rad2deg(rig.tilt_limits_rad).round(9).tolist(),
         "depth_range_m": list(rig.depth_range_m),
-        "body_keepout_G": {"min_m": list(rig.body_keepout_G.lo), "max_m": list(rig.body_keepout_G.hi)},
+        "body_keepout_G": {
+            "min_m": list(rig.body_keepout_G.lo),
+            "max_m": list(rig.body_keepout_G.hi),
+        },
     }
 
 
@@ -100,7 +105,7 @@ def register(app: typer.Typer) -> None:
             "center_y_m": fit.circle.center_y_m,
             "center_z_m": fit.circle.center_z_m,
             "inliers": fit.n_inliers,
-            "points": int(len(pts)),
+            "points": len(pts),
             "rms_m": fit.rms_m,
             "arc_deg": fit.arc_deg,
         }
@@ -110,6 +115,6 @@ def register(app: typer.Typer) -> None:
             console().print(
                 f"radius {out['radius_m']:.4f} m (diameter {out['diameter_m']:.3f} m), centre "
                 f"(y, z) = ({out['center_y_m']:.4f}, {out['center_z_m']:.4f}) m, "
-                f"{out['inliers']} of {out['points']} points inliers, rms {fit.rms_m * 1000:.1f} mm, "
-                f"arc {fit.arc_deg:.0f} deg"
+                f"{out['inliers']} of {out['points']} points inliers, "
+                f"rms {fit.rms_m * 1000:.1f} mm, arc {fit.arc_deg:.0f} deg"
             )

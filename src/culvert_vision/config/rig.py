@@ -64,7 +64,9 @@ class KeepoutConfig(_Strict):
     @model_validator(mode="after")
     def _ordered(self) -> KeepoutConfig:
         if not all(a < b for a, b in zip(self.min_m, self.max_m, strict=True)):
-            raise ValueError(f"min_m must be below max_m on every axis: {self.min_m} vs {self.max_m}")
+            raise ValueError(
+                f"min_m must be below max_m on every axis: {self.min_m} vs {self.max_m}"
+            )
         return self
 
 
@@ -86,7 +88,10 @@ class RigConfig(_Strict):
             t_G_C1=self.camera1.position_m,
             pitch1_rad=float(np.deg2rad(self.camera1.pitch_deg)),
             t_G_C2=self.camera2.position_m,
-            pan_limits_rad=(float(np.deg2rad(g.pan_limits_deg[0])), float(np.deg2rad(g.pan_limits_deg[1]))),
+            pan_limits_rad=(
+                float(np.deg2rad(g.pan_limits_deg[0])),
+                float(np.deg2rad(g.pan_limits_deg[1])),
+            ),
             tilt_limits_rad=(
                 float(np.deg2rad(g.tilt_limits_deg[0])),
                 float(np.deg2rad(g.tilt_limits_deg[1])),

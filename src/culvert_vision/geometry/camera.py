@@ -56,7 +56,9 @@ class PinholeCamera:
         z = p[..., 2]
         with np.errstate(divide="ignore", invalid="ignore"):
             inv = np.where(z > 0, 1.0 / z, np.nan)
-        uv = np.stack([self.fx * p[..., 0] * inv + self.cx, self.fy * p[..., 1] * inv + self.cy], -1)
+        uv = np.stack(
+            [self.fx * p[..., 0] * inv + self.cx, self.fy * p[..., 1] * inv + self.cy], -1
+        )
         return uv, z
 
     def rays(self, uv: ArrayLike) -> NDArray[np.float64]:

@@ -53,9 +53,9 @@ class CulvertFitError(ValueError):
     """No culvert wall could be found in the points; the message says why and what to try."""
 
 
-def _circles_through(a: NDArray[np.float64], b: NDArray[np.float64], c: NDArray[np.float64]) -> tuple[
-    NDArray[np.float64], NDArray[np.float64]
-]:
+def _circles_through(
+    a: NDArray[np.float64], b: NDArray[np.float64], c: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Circumcircles of 2D triangles (K, 2) x 3 -> centres (K, 2), radii (K,) (NaN if collinear)."""
     ax, ay = a[:, 0], a[:, 1]
     bx, by = b[:, 0], b[:, 1]
@@ -90,6 +90,7 @@ def fit_culvert(
     min_arc_deg: float = 40.0,
     iterations: int = 400,
     max_scoring_points: int = 3000,
+    max_refine_points: int = 20000,
     rng: np.random.Generator | int = 0,
 ) -> CulvertFit:
     """Fit the culvert's circular section to CCF points (N, 3) projected on the y-z plane.
@@ -133,12 +134,15 @@ def fit_culvert(
         return np.hypot(pts[:, 0] - q[0], pts[:, 1] - q[1]) - q[2]
 
     q = np.array([centre[0], centre[1], radius])
+    # Refine on a subsample: a full frame holds ~1e6 points and the circle has 3 parameters.
+    yz_r = yz if n <= max_refine_points else yz[gen.choice(n, max_refine_points, replace=False)]
     for _ in range(3):  # refine, then re-select inliers with the better circle
-        r_all = np.abs(residuals(q, yz))
-        inl = r_all <= inlier_tol_m
-        if np.count_nonzero(inl) < 3:
+        inl_r = np.abs(residuals(q, yz_r)) <= inlier_tol_m
+        if np.count_nonzero(inl_r) < 3:
             break
-        sol = least_squares(residuals, q, args=(yz[inl],), loss="soft_l1", f_scale=inlier_tol_m / 2)
+        sol = least_squares(
+            residuals, q, args=(yz_r[inl_r],), loss="soft_l1", f_scale=inlier_tol_m / 2
+        )
         q = sol.x
     r_all = np.abs(residuals(q, yz))
     inl = r_all <= inlier_tol_m
@@ -221,7 +225,9 @@ def clock_to_angle(clock_h: ArrayLike) -> NDArray[np.float64]:
 
 def wall_point(x_m: ArrayLike, angle_rad: ArrayLike, circle: CulvertCircle) -> NDArray[np.float64]:
     """CCF points (..., 3) on the wall at axial x and wall angle (see :func:`wall_angle`)."""
-    x_, a = np.broadcast_arrays(np.asarray(x_m, dtype=np.float64), np.asarray(angle_rad, dtype=np.float64))
+    x_, a = np.broadcast_arrays(
+        np.asarray(x_m, dtype=np.float64), np.asarray(angle_rad, dtype=np.float64)
+    )
     y = circle.center_y_m - circle.radius_m * np.sin(a)
     z = circle.center_z_m + circle.radius_m * np.cos(a)
     return np.stack([x_, y, z], -1)

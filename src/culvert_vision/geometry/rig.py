@@ -81,7 +81,9 @@ class Rig:
         T_Gb_Gh = make_transform(R_G, np.zeros((*pan_.shape, 3)))
         return self.T_S_G(x_) @ T_Gb_Gh @ self.T_G_C2
 
-    def camera2_centre_S(self, pan: ArrayLike, tilt: ArrayLike, x: ArrayLike) -> NDArray[np.float64]:
+    def camera2_centre_S(
+        self, pan: ArrayLike, tilt: ArrayLike, x: ArrayLike
+    ) -> NDArray[np.float64]:
         """Optical centre of camera-2 in the CCF, (..., 3). Cheaper than the full transform."""
         pan_, tilt_, x_ = np.broadcast_arrays(
             np.asarray(pan, dtype=np.float64),

@@ -10,6 +10,7 @@ and return what was actually done. A device that cannot do what it is asked rais
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -155,7 +156,5 @@ class Robot:
     def safe_state(self) -> None:
         """Stop the base and switch the lights off; never raises (best effort on a fault)."""
         for fn in (self.base.stop, self.lights.all_off):
-            try:
+            with contextlib.suppress(Exception):
                 fn()
-            except Exception:  # noqa: BLE001 - a safe state must not fail on a dead device
-                pass

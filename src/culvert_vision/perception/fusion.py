@@ -53,7 +53,9 @@ def box_to_pixels(box: ArrayLike, width: int, height: int, *, min_side_px: int =
     """
     b = np.asarray(box, dtype=np.float64).reshape(-1)
     if b.shape != (4,):
-        raise DegenerateBoxError(f"box must have 4 numbers [x_min, y_min, x_max, y_max], got {b.shape[0]}")
+        raise DegenerateBoxError(
+            f"box must have 4 numbers [x_min, y_min, x_max, y_max], got {b.shape[0]}"
+        )
     if not np.all(np.isfinite(b)):
         raise DegenerateBoxError(f"box holds NaN or inf: {b.tolist()}")
     warnings: list[str] = []
@@ -96,10 +98,17 @@ class DepthStats:
         return self.n_valid > 0
 
 
-def valid_depth_mask(depth: NDArray[np.floating], depth_range_m: tuple[float, float]) -> NDArray[np.bool_]:
+def valid_depth_mask(
+    depth: NDArray[np.floating], depth_range_m: tuple[float, float]
+) -> NDArray[np.bool_]:
     """Valid depth: finite, > 0 and inside the sensor's range."""
     with np.errstate(invalid="ignore"):
-        return np.isfinite(depth) & (depth > 0) & (depth >= depth_range_m[0]) & (depth <= depth_range_m[1])
+        return (
+            np.isfinite(depth)
+            & (depth > 0)
+            & (depth >= depth_range_m[0])
+            & (depth <= depth_range_m[1])
+        )
 
 
 def depth_stats(

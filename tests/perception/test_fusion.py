@@ -1,0 +1,105 @@
+"""Depth fusion of ROI boxes (paper III-A)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from culvert_vision.config.rig import load_rig
+from culvert_vision.geometry import CulvertCircle, apply_transform, invert_transform, radial_offset
+from culvert_vision.perception.fusion import (
+    DegenerateBoxError,
+    box_to_pixels,
+    depth_stats,
+    fuse_box,
+    ray_cylinder_depth,
+)
+
+RIG = load_rig()
+CAM = RIG.camera1
+CIRCLE = CulvertCircle(0.6, 0.0, -0.1)
+
+
+def culvert_depth(x_m: float = 0.0) -> np.ndarray:
+    """Exact z-depth of camera-1 looking down a clean culvert (H, W) float32."""
+    uv = CAM.pixel_grid().reshape(-1, 2)
+    z = ray_cylinder_depth(uv, CAM, RIG.T_S_C1(x_m), CIRCLE)
+    return z.reshape(CAM.height, CAM.width).astype(np.float32)
+
+
+def test_pixel_box_repairs_swapped_and_clamps_past_edge() -> None:
+    b = box_to_pixels([0.6, 0.5, 0.2, 0.1], 1280, 720)
+    assert b.as_list() == [256, 72, 768, 360]
+    assert "swapped x corners" in b.warnings and "swapped y corners" in b.warnings
+    c = box_to_pixels([-0.2, 0.9, 0.1, 1.3], 1280, 720)
+    assert c.as_list() == [0, 648, 128, 720] and "clamped to the image" in c.warnings
+
+
+@pytest.mark.parametrize(
+    "box, reason",
+    [
+        ([0.2, 0.2, 0.2, 0.5], "px"),
+        ([1.1, 0.2, 1.5, 0.5], "outside"),
+        ([np.nan, 0.1, 0.2, 0.3], "NaN"),
+        ([0.1, 0.2, 0.3], "4 numbers"),
+    ],
+)
+def test_degenerate_boxes_raise_with_a_reason(box: list[float], reason: str) -> None:
+    with pytest.raises(DegenerateBoxError, match=reason):
+        box_to_pixels(box, 1280, 720)
+
+
+@given(st.lists(st.floats(-0.5, 1.5), min_size=4, max_size=4))
+def test_pixel_box_always_lies_inside_the_image(b: list[float]) -> None:
+    try:
+        pb = box_to_pixels(b, 640, 360)
+    except DegenerateBoxError:
+        return
+    assert 0 <= pb.u0 < pb.u1 <= 640 and 0 <= pb.v0 < pb.v1 <= 360
+
+
+def test_depth_stats_ignore_nan_zero_and_out_of_range() -> None:
+    d = np.full((100, 100), 2.0, dtype=np.float32)
+    d[:10] = np.nan
+    d[10:20] = 0.0
+    d[20:30] = 50.0  # beyond the sensor's 20 m
+    d[30:40] = 3.0
+    s = depth_stats(d, box_to_pixels([0, 0, 1, 1], 100, 100), (0.3, 20.0))
+    assert s.n_valid == 7000 and s.fraction_valid == pytest.approx(0.7)
+    assert s.median_m == 2.0 and s.min_m == 2.0 and s.max_m == 3.0
+
+
+def test_all_nan_box_gives_nan_stats_and_a_warning() -> None:
+    depth = np.full((CAM.height, CAM.width), np.nan, dtype=np.float32)
+    fused = fuse_box([0.4, 0.4, 0.6, 0.6], depth, CAM, RIG.T_S_C1(0.0))
+    assert not fused.depth.ok and np.isnan(fused.depth.median_m)
+    assert fused.points_S.shape == (0, 3) and fused.outline_S is None
+    assert "no valid depth inside the box" in fused.warnings
+    # With a culvert fit the box can still be placed on the wall.
+    placed = fuse_box([0.4, 0.1, 0.6, 0.3], depth, CAM, RIG.T_S_C1(0.0), circle=CIRCLE)
+    assert placed.outline_S is not None
+    np.testing.assert_allclose(radial_offset(placed.outline_S, CIRCLE), 0.0, atol=1e-9)
+
+
+def test_fused_points_lie_on_the_wall_and_reproject_into_the_box() -> None:
+    depth = culvert_depth(3.0)
+    T = RIG.T_S_C1(3.0)
+    box = [0.70, 0.25, 0.85, 0.45]  # on the right wall, ahead
+    fused = fuse_box(box, depth, CAM, T, circle=CIRCLE)
+    assert fused.depth.ok and fused.depth.fraction_valid > 0.99
+    assert len(fused.points_S) > 100
+    np.testing.assert_allclose(radial_offset(fused.points_S, CIRCLE), 0.0, atol=1e-4)
+    assert np.all(fused.points_S[:, 1] < 0)  # right wall is -y
+    uv, _ = CAM.project(apply_transform(invert_transform(T), fused.points_S))
+    pb = fused.pixel_box
+    assert np.all(
+        (uv[:, 0] >= pb.u0) & (uv[:, 0] <= pb.u1) & (uv[:, 1] >= pb.v0) & (uv[:, 1] <= pb.v1)
+    )
+    assert fused.outline_S is not None and fused.outline_S.shape == (9, 3)
+
+
+def test_depth_map_of_wrong_size_is_rejected_with_both_sizes() -> None:
+    with pytest.raises(ValueError, match="640 x 360"):
+        fuse_box([0.1, 0.1, 0.5, 0.5], np.ones((360, 640), np.float32), CAM, RIG.T_S_C1(0.0))
