@@ -9,11 +9,24 @@ from typing import Any, Literal, Protocol
 from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
 
 AssessmentLabel = Literal["Confirmed", "Partially Confirmed", "Not Confirmed"]
-ASSESSMENT_LABELS: tuple[AssessmentLabel, ...] = ("Confirmed", "Partially Confirmed", "Not Confirmed")
+ASSESSMENT_LABELS: tuple[AssessmentLabel, ...] = (
+    "Confirmed",
+    "Partially Confirmed",
+    "Not Confirmed",
+)
 
 FailureKind = Literal[
-    "timeout", "connection", "rate_limit", "server", "refusal", "truncated", "unparseable",
-    "schema", "auth", "empty", "other",
+    "timeout",
+    "connection",
+    "rate_limit",
+    "server",
+    "refusal",
+    "truncated",
+    "unparseable",
+    "schema",
+    "auth",
+    "empty",
+    "other",
 ]
 
 
@@ -97,5 +110,8 @@ class Assessor(Protocol):
     name: str
 
     def assess(
-        self, hypothesis: RoiProposal, closeups: list[Camera2Frame], frame: Camera1Frame | None = None
+        self,
+        hypothesis: RoiProposal,
+        closeups: list[Camera2Frame],
+        frame: Camera1Frame | None = None,
     ) -> AssessmentResult: ...
