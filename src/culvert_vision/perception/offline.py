@@ -1,0 +1,839 @@
+"""The offline proposer: "what looks off" with no model and no network (paper, Limitations).
+
+Two kinds of cue, each scored against the frame's *own* robust background statistics, so
+nothing is tuned to one culvert or one defect taxonomy:
+
+- appearance: colour (CIELAB chroma), brightness, texture (local spread) and edge density,
+  after undoing the light's falloff with depth (a fitted power law, where depth is given) or
+  with a large-scale illumination field (where it is not);
+- geometry (depth only): residuals of the surface against the fitted culvert wall
+  (:func:`~culvert_vision.geometry.fit_culvert`, :func:`~culvert_vision.geometry.radial_offset`):
+  material missing behind the wall (spalling, section loss, open joints) or protruding into the
+  culvert (debris, deformation, joint offsets). A cue a VLM does not have.
+
+Anomalous pixels become connected components, components become boxes, and each box gets a
+rationale written from what was measured (colour, size in metres and clock position when
+depth places it on the wall, frame-relative words when not) and a follow-up probability from
+its score (they sum to 1 over the frame). Pure numpy/SciPy; no I/O.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field
+from scipy import ndimage
+
+from culvert_vision.geometry.camera import PinholeCamera
+from culvert_vision.geometry.culvert import (
+    CulvertCircle,
+    CulvertFitError,
+    fit_culvert,
+    format_clock,
+    radial_offset,
+    wall_angle,
+)
+from culvert_vision.geometry.transforms import apply_transform
+from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
+from culvert_vision.vlm.types import AssessmentLabel, AssessmentResult, ProposalResult, RoiProposal
+
+OFFLINE_MODEL = "offline-anomaly-v1"
+
+
+class OfflineConfig(BaseModel):
+    """Settings of the offline proposer. Defaults are scale-free (fractions of the frame,
+    robust z-scores), so they carry over between cameras and culverts."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    work_width: int = Field(default=320, ge=32)  # analysis resolution (px); keeps it fast
+    z_threshold: float = Field(default=4.0, gt=0)  # robust z above which a pixel is anomalous
+    min_area_fraction: float = Field(default=0.002, gt=0, lt=1)  # smallest component kept
+    max_rois: int = Field(default=5, ge=1)
+    merge_gap_fraction: float = Field(default=0.015, ge=0)  # boxes closer than this merge
+    max_merged_area_fraction: float = Field(default=0.2, gt=0, le=1)  # unless they grow past
+    pad_fraction: float = Field(default=0.01, ge=0)  # margin added around each box
+    dark_floor: float = Field(default=0.015, ge=0)  # linear luminance below: under-exposed
+    saturated: float = Field(default=0.97, gt=0, le=1)  # all channels above: glare
+    # Geometry: residual against the fitted wall above max(base, k * z^2, n * rms) counts.
+    wall_residual_base_m: float = Field(default=0.03, gt=0)
+    wall_residual_k_per_m: float = Field(default=0.003, ge=0)  # stereo error grows with z^2
+    wall_residual_rms_factor: float = Field(default=4.0, gt=0)
+    geometry_max_depth_m: float = Field(default=8.0, gt=0)
+    depth_range_m: tuple[float, float] = (0.3, 20.0)
+    fit_points: int = Field(default=4000, ge=100)
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class Anomaly:
+    """One anomalous region: box in [0, 1] (x first), its score and what was measured."""
+
+    box: tuple[float, float, float, float]
+    score: float
+    cues: dict[str, float]  # cue name -> summed excess z over the region
+    rationale: str
+    measurements: dict[str, Any] = field(default_factory=dict)
+
+
+# -- colour -----------------------------------------------------------------------------------
+_M_RGB_XYZ = np.array(
+    [
+        [0.4124564, 0.3575761, 0.1804375],
+        [0.2126729, 0.7151522, 0.0721750],
+        [0.0193339, 0.1191920, 0.9503041],
+    ]
+)
+_WHITE_D65 = np.array([0.95047, 1.0, 1.08883])
+
+
+def srgb_to_linear(rgb01: NDArray[np.floating]) -> NDArray[np.float64]:
+    """sRGB in [0, 1] (..., 3) -> linear RGB (..., 3)."""
+    c = np.asarray(rgb01, dtype=np.float64)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def linear_to_lab(lin: NDArray[np.floating]) -> NDArray[np.float64]:
+    """Linear RGB (..., 3) -> CIELAB (..., 3) under D65."""
+    xyz = np.asarray(lin, dtype=np.float64) @ _M_RGB_XYZ.T / _WHITE_D65
+    f = np.where(xyz > 0.008856, np.cbrt(np.maximum(xyz, 0.0)), 7.787 * xyz + 16.0 / 116.0)
+    L = 116.0 * f[..., 1] - 16.0
+    a = 500.0 * (f[..., 0] - f[..., 1])
+    b = 200.0 * (f[..., 1] - f[..., 2])
+    return np.stack([L, a, b], -1)
+
+
+def colour_name(dL: float, a: float, b: float) -> str:
+    """Plain words for a colour difference from the background (CIELAB a*, b* of the region,
+    dL its lightness minus the background's)."""
+    chroma = float(np.hypot(a, b))
+    if chroma < 8.0:
+        if dL > 8:
+            return "pale, whitish"
+        if dL < -8:
+            return "dark"
+        return "grey"
+    hue = float(np.degrees(np.arctan2(b, a))) % 360.0
+    if hue < 25 or hue >= 330:
+        name = "reddish"
+    elif hue < 70:
+        name = "orange-brown"
+    elif hue < 105:
+        name = "yellowish"
+    elif hue < 200:
+        name = "greenish"
+    elif hue < 290:
+        name = "bluish"
+    else:
+        name = "purplish"
+    if dL < -15:
+        name = "dark " + name
+    return name
+
+
+# -- robust statistics ------------------------------------------------------------------------
+def robust_z(v: NDArray[np.float64], mask: NDArray[np.bool_]) -> NDArray[np.float64]:
+    """(v - median) / (1.4826 MAD) with the statistics taken over ``mask`` only."""
+    vals = v[mask]
+    if vals.size < 16:
+        return np.zeros_like(v)
+    med = float(np.median(vals))
+    mad = float(np.median(np.abs(vals - med)))
+    # Floor the scale with a fraction of the standard deviation: a cue that is zero over most
+    # of the frame (edge density on a smooth wall) has MAD = 0 and would flag every blip.
+    scale = max(1.4826 * mad, 0.5 * float(np.std(vals)), 1e-6 + 1e-3 * max(abs(med), 1.0))
+    return (v - med) / scale
+
+
+def _normalized_blur(
+    v: NDArray[np.float64], mask: NDArray[np.bool_], sigma: float
+) -> NDArray[np.float64]:
+    """Gaussian blur of ``v`` that ignores pixels outside ``mask`` (normalised convolution)."""
+    w = mask.astype(np.float64)
+    num = ndimage.gaussian_filter(np.where(mask, v, 0.0), sigma, mode="nearest")
+    den = ndimage.gaussian_filter(w, sigma, mode="nearest")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = num / den
+    fill = float(np.median(v[mask])) if np.any(mask) else 1.0
+    return np.where(den > 1e-3, out, fill)
+
+
+def _resize_rgb(rgb: NDArray[np.uint8], w: int, h: int) -> NDArray[np.uint8]:
+    from PIL import Image
+
+    if rgb.shape[1] == w and rgb.shape[0] == h:
+        return rgb
+    return np.asarray(Image.fromarray(rgb).resize((w, h), Image.Resampling.BOX))
+
+
+def _resize_depth(depth: NDArray[np.floating], w: int, h: int) -> NDArray[np.float64]:
+    """Nearest-neighbour sampling of a depth map to (h, w): depth must not be blended."""
+    H, W = depth.shape
+    vs = np.minimum(((np.arange(h) + 0.5) * H / h).astype(int), H - 1)
+    us = np.minimum(((np.arange(w) + 0.5) * W / w).astype(int), W - 1)
+    return np.asarray(depth, dtype=np.float64)[np.ix_(vs, us)]
+
+
+# -- the analysis -----------------------------------------------------------------------------
+@dataclass
+class _Analysis:
+    """Per-pixel maps at the working resolution (h, w)."""
+
+    lab: NDArray[np.float64]  # (h, w, 3), light-corrected
+    assess: NDArray[np.bool_]  # (h, w): pixels that can be judged (exposed, not glare)
+    cues: dict[str, NDArray[np.float64]]  # cue -> excess z (>= 0) map
+    points_S: NDArray[np.float64] | None = None  # (h, w, 3), NaN where no depth
+    depth: NDArray[np.float64] | None = None  # (h, w)
+    circle: CulvertCircle | None = None
+    offset_m: NDArray[np.float64] | None = None  # (h, w) radial offset from the wall
+    meta: dict[str, Any] = field(default_factory=dict)
+
+
+def _appearance(
+    rgb_w: NDArray[np.uint8],
+    depth_w: NDArray[np.float64] | None,
+    cfg: OfflineConfig,
+    meta: dict[str, Any],
+) -> tuple[NDArray[np.float64], NDArray[np.bool_], dict[str, NDArray[np.float64]]]:
+    lin = srgb_to_linear(rgb_w / 255.0)
+    Y = lin @ _M_RGB_XYZ[1]
+    assess = (cfg.dark_floor < Y) & ~np.all(lin > srgb_to_linear(np.array(cfg.saturated)), axis=-1)
+    h, w = Y.shape
+    gain: NDArray[np.float64]
+    if depth_w is not None:
+        lo, hi = cfg.depth_range_m
+        ok = assess & np.isfinite(depth_w) & (depth_w >= lo) & (depth_w <= hi)
+        if np.count_nonzero(ok) > 64:
+            # Light falloff: Y ~ d^-k (inverse square for a point source, flatter for a flood
+            # lit wall seen obliquely). Fit k robustly, then undo it.
+            ld, ly = np.log(depth_w[ok]), np.log(Y[ok])
+            k = 2.0
+            for _ in range(3):
+                res = ly + k * ld
+                c = np.median(res)
+                keep = np.abs(res - c) < 3 * 1.4826 * np.median(np.abs(res - c)) + 1e-9
+                A = np.stack([ld[keep], np.ones(int(keep.sum()))], -1)
+                sol = np.linalg.lstsq(A, ly[keep], rcond=None)[0]
+                k = float(np.clip(-sol[0], 0.0, 3.0))
+            d_ref = float(np.median(depth_w[ok]))
+            g = np.where(ok, (np.where(ok, depth_w, d_ref) / d_ref) ** k, np.nan)
+            gain = np.where(np.isfinite(g), g, float(np.nanmedian(g)))
+            meta["falloff_exponent"] = round(k, 3)
+            # Pixels with no depth may be the dark far end of the culvert: only judge them if
+            # they are exposed like the rest.
+        else:
+            gain = np.ones_like(Y)
+            meta["falloff_exponent"] = None
+    else:
+        # No depth: divide out a smooth illumination field (light cone, vignetting).
+        field_ = _normalized_blur(Y, assess, sigma=max(w, h) / 6.0)
+        gain = (
+            float(np.median(Y[assess])) / np.maximum(field_, 1e-4)
+            if np.any(assess)
+            else np.ones_like(Y)
+        )
+        gain = np.clip(gain, 0.25, 8.0)
+    lin_c = np.clip(lin * gain[..., None], 0.0, 4.0)
+    lab = linear_to_lab(lin_c)
+    if np.count_nonzero(assess) < 64:
+        zero = np.zeros_like(Y)
+        return (
+            lab,
+            assess,
+            {k: zero for k in ("colour", "bright", "dark", "texture", "edges", "lines")},
+        )
+    L = lab[..., 0]
+    zL = robust_z(L, assess)
+    za = robust_z(lab[..., 1], assess)
+    zb = robust_z(lab[..., 2], assess)
+    z_col = np.hypot(za, zb)
+    # Texture: local spread of lightness; edges: density of strong gradients.
+    Lf = np.where(assess, L, float(np.median(L[assess])))
+    m1 = ndimage.uniform_filter(Lf, 5)
+    m2 = ndimage.uniform_filter(Lf * Lf, 5)
+    tex = np.sqrt(np.maximum(m2 - m1 * m1, 0.0))
+    gx, gy = ndimage.sobel(Lf, 1), ndimage.sobel(Lf, 0)
+    grad = np.hypot(gx, gy)
+    g_med = float(np.median(grad[assess]))
+    g_mad = float(np.median(np.abs(grad[assess] - g_med)))
+    strong = grad > g_med + 4.0 * 1.4826 * g_mad
+    edge_density = ndimage.uniform_filter(strong.astype(np.float64), 7)
+    # Thin dark lines (cracks, open joints): black-hat, the closing minus the image.
+    blackhat = ndimage.grey_closing(Lf, size=(7, 7)) - Lf
+    z_line = robust_z(blackhat, assess)
+    z_tex = robust_z(tex, assess)
+    z_edge = robust_z(edge_density, assess)
+
+    def excess(z: NDArray[np.float64]) -> NDArray[np.float64]:
+        zs = ndimage.uniform_filter(z, 3)  # a lone noisy pixel is no anomaly
+        return np.where(assess, np.clip(zs - cfg.z_threshold, 0.0, 20.0), 0.0)
+
+    cues = {
+        "colour": excess(z_col),
+        "bright": excess(zL),
+        "dark": excess(-zL),
+        "texture": excess(z_tex),
+        "edges": excess(z_edge),
+        "lines": excess(z_line),
+    }
+    return lab, assess, cues
+
+
+def _geometry(
+    depth_w: NDArray[np.float64],
+    camera_w: PinholeCamera,
+    T_S_C1: NDArray[np.float64],
+    circle: CulvertCircle | None,
+    cfg: OfflineConfig,
+    meta: dict[str, Any],
+) -> tuple[
+    NDArray[np.float64],
+    CulvertCircle | None,
+    NDArray[np.float64] | None,
+    dict[str, NDArray[np.float64]],
+]:
+    h, w = depth_w.shape
+    lo, hi = cfg.depth_range_m
+    ok = np.isfinite(depth_w) & (depth_w >= lo) & (depth_w <= hi)
+    uv = camera_w.pixel_grid(1).reshape(-1, 2)
+    d = np.where(ok, depth_w, np.nan).reshape(-1)
+    pts_S = np.full((h * w, 3), np.nan)
+    okf = ok.reshape(-1)
+    if np.any(okf):
+        pts_S[okf] = apply_transform(T_S_C1, camera_w.backproject(uv[okf], d[okf]))
+    pts_S = pts_S.reshape(h, w, 3)
+    empty: dict[str, NDArray[np.float64]] = {}
+    if circle is None:
+        near = ok & (depth_w <= cfg.geometry_max_depth_m)
+        cand = pts_S[near]
+        if len(cand) >= 50:
+            rng = np.random.default_rng(cfg.seed)
+            if len(cand) > cfg.fit_points:
+                cand = cand[rng.choice(len(cand), cfg.fit_points, replace=False)]
+            try:
+                fit = fit_culvert(cand, rng=rng)
+                circle = fit.circle
+                meta["culvert_fit"] = {
+                    "radius_m": round(fit.radius_m, 4),
+                    "rms_m": round(fit.rms_m, 4),
+                    "arc_deg": round(fit.arc_deg, 1),
+                    "inliers": fit.n_inliers,
+                }
+                rms = fit.rms_m
+            except CulvertFitError as exc:
+                meta["culvert_fit"] = {"error": str(exc)}
+                return pts_S, None, None, empty
+        else:
+            meta["culvert_fit"] = {
+                "error": f"only {len(cand)} depth points within {cfg.geometry_max_depth_m} m"
+            }
+            return pts_S, None, None, empty
+    else:
+        rms = 0.0
+        meta["culvert_fit"] = {"given": True, "radius_m": circle.radius_m}
+    offset = np.full((h, w), np.nan)
+    good = ok & (depth_w <= cfg.geometry_max_depth_m)
+    if np.any(good):
+        offset[good] = radial_offset(pts_S[good], circle)
+    tol = np.maximum(
+        np.maximum(cfg.wall_residual_base_m, cfg.wall_residual_k_per_m * depth_w**2),
+        cfg.wall_residual_rms_factor * rms,
+    )
+    with np.errstate(invalid="ignore"):
+        behind = np.where(good, np.clip((offset - tol) / tol, 0.0, 20.0), 0.0)
+        inside = np.where(good, np.clip((-offset - tol) / tol, 0.0, 20.0), 0.0)
+    # Each excess is in units of the tolerance, comparable to the appearance z excesses.
+    behind = ndimage.uniform_filter(np.nan_to_num(behind) * 4.0, 3)
+    inside = ndimage.uniform_filter(np.nan_to_num(inside) * 4.0, 3)
+    return pts_S, circle, offset, {"behind_wall": behind, "protrudes": inside}
+
+
+def analyse(
+    rgb: NDArray[np.uint8],
+    depth: NDArray[np.floating] | None = None,
+    camera: PinholeCamera | None = None,
+    T_S_C1: NDArray[np.float64] | None = None,
+    *,
+    circle: CulvertCircle | None = None,
+    config: OfflineConfig | None = None,
+) -> tuple[list[Anomaly], dict[str, Any]]:
+    """Find what looks off in one frame.
+
+    ``rgb`` (H, W, 3) uint8; ``depth`` (H', W') float metres registered to it (any size with
+    the same aspect; NaN where unknown) or None; ``camera`` the intrinsics of ``rgb`` (needed,
+    with ``T_S_C1`` (4, 4), for the geometric cue and metric sizes). Returns the anomalies,
+    best first, and a dict of what was measured about the frame (fit, falloff, timings).
+    """
+    cfg = config or OfflineConfig()
+    img = np.asarray(rgb)
+    if img.ndim != 3 or img.shape[2] < 3 or img.dtype != np.uint8:
+        raise ValueError(f"rgb must be a uint8 array (H, W, 3), got {img.dtype} {img.shape}")
+    img = img[..., :3]
+    H, W = img.shape[:2]
+    meta: dict[str, Any] = {"image_size": [W, H]}
+    w = min(cfg.work_width, W)
+    h = max(8, round(H * w / W))
+    rgb_w = _resize_rgb(np.ascontiguousarray(img), w, h)
+    depth_w = None
+    if depth is not None:
+        dep = np.asarray(depth)
+        if dep.ndim != 2:
+            raise ValueError(f"depth must be (H, W), got {dep.shape}")
+        if abs(dep.shape[1] / dep.shape[0] - W / H) > 0.02:
+            meta["warnings"] = [
+                f"depth {dep.shape[1]}x{dep.shape[0]} does not match the image's "
+                f"aspect {W}x{H}: depth ignored"
+            ]
+        else:
+            depth_w = _resize_depth(dep, w, h)
+    lab, assess, cues = _appearance(rgb_w, depth_w, cfg, meta)
+    pts_S = None
+    offset = None
+    if depth_w is not None and camera is not None and T_S_C1 is not None:
+        cam_w = camera.scaled(w, h)
+        pts_S, circle, offset, gcues = _geometry(
+            depth_w, cam_w, np.asarray(T_S_C1, float), circle, cfg, meta
+        )
+        cues.update(gcues)
+    an = _Analysis(
+        lab=lab,
+        assess=assess,
+        cues=cues,
+        points_S=pts_S,
+        depth=depth_w,
+        circle=circle,
+        offset_m=offset,
+        meta=meta,
+    )
+    anomalies = _components(an, cfg)
+    meta["circle"] = (
+        None
+        if circle is None
+        else {
+            "radius_m": circle.radius_m,
+            "center_y_m": circle.center_y_m,
+            "center_z_m": circle.center_z_m,
+        }
+    )
+    return anomalies, meta
+
+
+def _box_iou_or_near(a: NDArray[np.float64], b: NDArray[np.float64], gap: float) -> bool:
+    return bool(
+        a[0] - gap <= b[2] and b[0] - gap <= a[2] and a[1] - gap <= b[3] and b[1] - gap <= a[3]
+    )
+
+
+def _components(an: _Analysis, cfg: OfflineConfig) -> list[Anomaly]:
+    names = list(an.cues)
+    stack = np.stack([an.cues[n] for n in names], 0)  # (C, h, w)
+    total = stack.max(axis=0)
+    h, w = total.shape
+    mask = total > 0
+    mask = ndimage.binary_closing(mask, structure=np.ones((3, 3)), iterations=2)
+    mask = ndimage.binary_opening(mask, structure=np.ones((2, 2)))
+    labels, n = ndimage.label(mask)
+    if n == 0:
+        return []
+    min_px = max(4, int(cfg.min_area_fraction * h * w))
+    objs = ndimage.find_objects(labels)
+    # Regions: [x0, y0, x1, y1] in working pixels, the component pixels, per-cue sums.
+    regions: list[dict[str, Any]] = []
+    idx = np.arange(1, n + 1)
+    areas = ndimage.sum_labels(np.ones_like(total), labels, idx)
+    cue_sums = np.stack([ndimage.sum_labels(stack[c], labels, idx) for c in range(len(names))], -1)
+    for i, sl in enumerate(objs):
+        if sl is None or areas[i] < min_px:
+            continue
+        regions.append(
+            {
+                "box": np.array(
+                    [sl[1].start, sl[0].start, sl[1].stop, sl[0].stop], dtype=np.float64
+                ),
+                "labels": [i + 1],
+                "cues": cue_sums[i].copy(),
+                "area": float(areas[i]),
+            }
+        )
+    # Merge regions that touch or nearly touch (a crack broken into pieces is one crack).
+    gap = cfg.merge_gap_fraction * max(w, h)
+    merged = True
+    while merged and len(regions) > 1:
+        merged = False
+        for i in range(len(regions)):
+            for j in range(i + 1, len(regions)):
+                a, b = regions[i], regions[j]
+                union = np.concatenate(
+                    [np.minimum(a["box"][:2], b["box"][:2]), np.maximum(a["box"][2:], b["box"][2:])]
+                )
+                u_area = (union[2] - union[0]) * (union[3] - union[1]) / (w * h)
+                if (
+                    _box_iou_or_near(a["box"], b["box"], gap)
+                    and u_area <= cfg.max_merged_area_fraction
+                ):
+                    a["box"] = union
+                    a["labels"] += b["labels"]
+                    a["cues"] = a["cues"] + b["cues"]
+                    a["area"] += b["area"]
+                    del regions[j]
+                    merged = True
+                    break
+            if merged:
+                break
+    # Score: summed excess z over the region per 1000 pixels of the frame (size and strength).
+    for r in regions:
+        r["score"] = float(r["cues"].sum() / (h * w) * 1000.0)
+    regions.sort(key=lambda r: -r["score"])
+    regions = regions[: cfg.max_rois]
+    out = []
+    for r in regions:
+        comp = np.isin(labels, r["labels"])
+        pad_x, pad_y = cfg.pad_fraction * w, cfg.pad_fraction * h
+        x0, y0, x1, y1 = r["box"]
+        box = (
+            float(np.clip((x0 - pad_x) / w, 0, 1)),
+            float(np.clip((y0 - pad_y) / h, 0, 1)),
+            float(np.clip((x1 + pad_x) / w, 0, 1)),
+            float(np.clip((y1 + pad_y) / h, 0, 1)),
+        )
+        cues = {names[c]: float(r["cues"][c]) for c in range(len(names)) if r["cues"][c] > 0}
+        meas = _measure(an, comp, box, cues)
+        out.append(
+            Anomaly(
+                box=box,
+                score=r["score"],
+                cues=cues,
+                rationale=_rationale(meas, cues),
+                measurements=meas,
+            )
+        )
+    return out
+
+
+def _where_in_frame(box: tuple[float, float, float, float]) -> str:
+    cx, cy = (box[0] + box[2]) / 2, (box[1] + box[3]) / 2
+    row = "upper" if cy < 1 / 3 else ("lower" if cy > 2 / 3 else "middle")
+    col = "left" if cx < 1 / 3 else ("right" if cx > 2 / 3 else "centre")
+    if row == "middle" and col == "centre":
+        return "in the centre of the frame"
+    if row == "middle":
+        return f"on the {col} of the frame"
+    if col == "centre":
+        return f"in the {row} centre of the frame"
+    return f"in the {row} {col} of the frame"
+
+
+def _measure(
+    an: _Analysis,
+    comp: NDArray[np.bool_],
+    box: tuple[float, float, float, float],
+    cues: dict[str, float],
+) -> dict[str, Any]:
+    meas: dict[str, Any] = {
+        "box_frac": [round(box[2] - box[0], 3), round(box[3] - box[1], 3)],
+        "where": _where_in_frame(box),
+    }
+    lab = an.lab
+    bg = an.assess & ~comp
+    sel = comp & an.assess
+    if np.count_nonzero(sel) and np.count_nonzero(bg):
+        L_bg = float(np.median(lab[..., 0][bg]))
+        meas["colour"] = colour_name(
+            float(np.median(lab[..., 0][sel])) - L_bg,
+            float(np.median(lab[..., 1][sel]) - np.median(lab[..., 1][bg])),
+            float(np.median(lab[..., 2][sel]) - np.median(lab[..., 2][bg])),
+        )
+        meas["dL"] = round(float(np.median(lab[..., 0][sel])) - L_bg, 1)
+    if an.points_S is not None:
+        pts = an.points_S[comp]
+        pts = pts[np.all(np.isfinite(pts), axis=1)]
+        if len(pts) >= 5:
+            x = pts[:, 0]
+            along = float(np.percentile(x, 95) - np.percentile(x, 5))
+            meas["x_m"] = round(float(np.median(x)), 2)
+            if an.circle is not None:
+                ang = wall_angle(pts, an.circle)
+                # Circular spread around the median direction (wrap at the crown).
+                ref = float(np.angle(np.mean(np.exp(1j * ang))))
+                rel = np.angle(np.exp(1j * (ang - ref)))
+                around = float(
+                    (np.percentile(rel, 95) - np.percentile(rel, 5)) * an.circle.radius_m
+                )
+                clock = (ref % (2 * np.pi)) / (2 * np.pi) * 12.0
+                meas["clock"] = round(12.0 if clock < 1e-6 else clock, 2)
+                meas["clock_label"] = format_clock(meas["clock"])
+                if an.offset_m is not None:
+                    off = an.offset_m[comp]
+                    off = off[np.isfinite(off)]
+                    if off.size:
+                        key = (
+                            "behind_wall"
+                            if cues.get("behind_wall", 0) >= cues.get("protrudes", 0)
+                            else "protrudes"
+                        )
+                        meas["wall_offset_m"] = round(
+                            float(
+                                np.percentile(off, 90)
+                                if key == "behind_wall"
+                                else np.percentile(off, 10)
+                            ),
+                            3,
+                        )
+            else:
+                yz = pts[:, 1:3]
+                around = float(
+                    np.linalg.norm(np.percentile(yz, 95, axis=0) - np.percentile(yz, 5, axis=0))
+                )
+            meas["size_m"] = [round(max(along, 0.01), 2), round(max(around, 0.01), 2)]
+    return meas
+
+
+_CUE_WORDS = {
+    "texture": "rough, broken texture",
+    "edges": "dense sharp edges",
+    "lines": "thin dark lines (possible cracking)",
+    "bright": "bright patch",
+    "dark": "dark patch",
+}
+
+
+def _rationale(meas: dict[str, Any], cues: dict[str, float]) -> str:
+    app = {k: v for k, v in cues.items() if k in _CUE_WORDS or k == "colour"}
+    geo = {k: v for k, v in cues.items() if k in ("behind_wall", "protrudes")}
+    parts: list[str] = []
+    if geo and (not app or sum(geo.values()) >= 0.5 * sum(app.values())):
+        off = meas.get("wall_offset_m")
+        cm = f"{abs(off) * 100:.0f} cm " if off is not None else ""
+        if geo.get("behind_wall", 0) >= geo.get("protrudes", 0):
+            parts.append(
+                f"surface {cm}behind the fitted wall (material missing: spalling, "
+                "section loss or an open joint?)"
+            )
+        else:
+            parts.append(
+                f"surface {cm}proud of the fitted wall (debris, deformation or an offset joint?)"
+            )
+    if app:
+        top = max(app, key=lambda k: app[k])
+        colour = meas.get("colour")
+        if top == "colour" and colour:
+            word = "deposit" if colour.startswith("pale") else "staining"
+            parts.append(f"{colour} {word}")
+        elif top in ("bright", "dark") and colour:
+            parts.append(f"{colour} patch" if colour not in ("grey",) else _CUE_WORDS[top])
+        else:
+            desc = _CUE_WORDS.get(top, top)
+            if colour and colour not in ("grey",):
+                desc = f"{desc}, {colour}"
+            parts.append(desc)
+    what = "; ".join(parts) if parts else "region that differs from its surroundings"
+    what = what[0].upper() + what[1:]
+    if "size_m" in meas:
+        a, b = meas["size_m"]
+        where = (
+            f"{a:.2f} m along x {b:.2f} m around"
+            if "clock" in meas
+            else f"about {a:.2f} m x {b:.2f} m"
+        )
+        if "clock_label" in meas:
+            where += f" at {meas['clock_label']}"
+        if "x_m" in meas:
+            where += f", x = {meas['x_m']:.1f} m"
+        return f"{what}, {where}."
+    fw, fh = meas["box_frac"]
+    return f"{what} {meas['where']}, {fw:.0%} x {fh:.0%} of the frame."
+
+
+def _confidence(score: float) -> float:
+    return float(np.clip(1.0 - np.exp(-score / 20.0), 0.05, 0.95))
+
+
+class OfflineProposer:
+    """Proposer with no model: :func:`analyse` of each camera-1 frame (depth used when given).
+
+    The default with no VLM and the fallback when the VLM fails. ``circle``, when known (e.g.
+    from the mission's own culvert fit), replaces the per-frame fit.
+    """
+
+    name = "offline"
+
+    def __init__(
+        self,
+        config: OfflineConfig | None = None,
+        *,
+        circle: CulvertCircle | None = None,
+        **overrides: Any,
+    ) -> None:
+        base = config or OfflineConfig()
+        self.config = base.model_copy(update=overrides) if overrides else base
+        if overrides:
+            self.config = OfflineConfig.model_validate(self.config.model_dump())
+        self.circle = circle
+
+    def propose(self, frame: Camera1Frame) -> ProposalResult:
+        t0 = time.perf_counter()
+        try:
+            cam = frame.camera
+            H, W = frame.rgb.shape[:2]
+            if (cam.width, cam.height) != (W, H):
+                cam = cam.scaled(W, H)
+            anomalies, meta = analyse(
+                frame.rgb, frame.depth, cam, frame.T_S_C1, circle=self.circle, config=self.config
+            )
+        except Exception as exc:  # never raise from propose: the mission must go on
+            from culvert_vision.vlm.types import VlmFailure
+
+            return ProposalResult(
+                backend=self.name,
+                model=OFFLINE_MODEL,
+                prompt=None,
+                box_format="normalized",
+                failure=VlmFailure(
+                    "other", f"offline analysis failed: {type(exc).__name__}: {exc}"
+                ),
+                latency_s=time.perf_counter() - t0,
+            )
+        total = sum(a.score for a in anomalies)
+        rois = tuple(
+            RoiProposal(
+                box=a.box,
+                rationale=a.rationale,
+                follow_up_probability=a.score / total if total > 0 else 1.0 / len(anomalies),
+                confidence=_confidence(a.score),
+                label=None,
+                warnings=(),
+                extra={
+                    "cues": {k: round(v, 2) for k, v in a.cues.items()},
+                    "score": round(a.score, 3),
+                    "measurements": a.measurements,
+                },
+            )
+            for a in anomalies
+        )
+        if not rois:
+            meta["note"] = f"nothing in the frame stands out above z = {self.config.z_threshold}"
+        return ProposalResult(
+            backend=self.name,
+            model=OFFLINE_MODEL,
+            prompt=None,
+            box_format="normalized",
+            rois=rois,
+            raw=None,
+            latency_s=time.perf_counter() - t0,
+            meta=meta,
+        )
+
+
+class OfflineAssessor:
+    """Assessment with no model: does the close-up show the anomaly the hypothesis claims?
+
+    Each close-up is analysed like a camera-1 frame; what matters is how much of its centre
+    (where the planner framed the ROI) is anomalous, against the close-up's own background and,
+    when the proposal frame is given, against that frame's background colour. A crude check,
+    honest about being one: its description says it was made without a model.
+    """
+
+    name = "offline"
+
+    def __init__(
+        self,
+        config: OfflineConfig | None = None,
+        *,
+        confirm_fraction: float = 0.08,
+        partial_fraction: float = 0.02,
+    ) -> None:
+        self.config = config or OfflineConfig()
+        self.confirm_fraction = confirm_fraction
+        self.partial_fraction = partial_fraction
+
+    def assess(
+        self,
+        hypothesis: RoiProposal,
+        closeups: list[Camera2Frame],
+        frame: Camera1Frame | None = None,
+    ) -> AssessmentResult:
+        t0 = time.perf_counter()
+        if not closeups:
+            from culvert_vision.vlm.types import VlmFailure
+
+            return AssessmentResult(
+                self.name,
+                OFFLINE_MODEL,
+                None,
+                None,
+                "",
+                failure=VlmFailure("empty", "no close-ups to assess"),
+                latency_s=time.perf_counter() - t0,
+            )
+        best_frac, best_text = 0.0, ""
+        ref_lab = _frame_background_lab(frame, self.config) if frame is not None else None
+        for c in closeups:
+            anomalies, _ = analyse(c.rgb, None, None, None, config=self.config)
+            frac = 0.0
+            text = ""
+            for a in anomalies:
+                ix0, iy0 = max(a.box[0], 0.2), max(a.box[1], 0.2)
+                ix1, iy1 = min(a.box[2], 0.8), min(a.box[3], 0.8)
+                inter = max(ix1 - ix0, 0) * max(iy1 - iy0, 0) / 0.36
+                if inter > frac:
+                    frac, text = inter, a.rationale
+            if ref_lab is not None:
+                # A close-up filled by the defect has no background of its own: compare its
+                # centre's colour with the proposal frame's background instead.
+                dev = _colour_deviation(c.rgb, ref_lab)
+                if dev > 12.0 and frac < self.confirm_fraction:
+                    frac = max(frac, self.confirm_fraction)
+                    text = f"close-up centre differs in colour from the wall by dE {dev:.0f}"
+            if frac > best_frac:
+                best_frac, best_text = frac, text
+        label: AssessmentLabel
+        if best_frac >= self.confirm_fraction:
+            label = "Confirmed"
+        elif best_frac >= self.partial_fraction:
+            label = "Partially Confirmed"
+        else:
+            label = "Not Confirmed"
+        desc = (
+            f"Offline check (no model): {best_text}"
+            if best_text
+            else "Offline check (no model): nothing stands out in the close-up centre"
+        )
+        return AssessmentResult(
+            backend=self.name,
+            model=OFFLINE_MODEL,
+            prompt=None,
+            label=label,
+            description=desc,
+            latency_s=time.perf_counter() - t0,
+            meta={
+                "anomalous_centre_fraction": round(best_frac, 4),
+                "hypothesis": hypothesis.rationale,
+            },
+        )
+
+
+def _frame_background_lab(frame: Camera1Frame, cfg: OfflineConfig) -> NDArray[np.float64] | None:
+    img = frame.rgb
+    w = min(cfg.work_width, img.shape[1])
+    h = max(8, round(img.shape[0] * w / img.shape[1]))
+    lab = linear_to_lab(
+        srgb_to_linear(_resize_rgb(np.ascontiguousarray(img[..., :3]), w, h) / 255.0)
+    )
+    ok = lab[..., 0] > 5
+    if np.count_nonzero(ok) < 16:
+        return None
+    return np.median(lab[ok], axis=0)
+
+
+def _colour_deviation(rgb: NDArray[np.uint8], ref_lab: NDArray[np.float64]) -> float:
+    img = np.ascontiguousarray(rgb[..., :3])
+    H, W = img.shape[:2]
+    centre = img[int(0.3 * H) : int(0.7 * H) + 1, int(0.3 * W) : int(0.7 * W) + 1]
+    small = _resize_rgb(centre, min(64, centre.shape[1]), min(64, centre.shape[0]))
+    lab = linear_to_lab(srgb_to_linear(small / 255.0)).reshape(-1, 3)
+    # Chroma only: camera-2's light makes lightness incomparable with camera-1's.
+    return float(np.hypot(*(np.median(lab[:, 1:], axis=0) - ref_lab[1:])))

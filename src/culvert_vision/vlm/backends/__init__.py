@@ -1,0 +1,141 @@
+"""Backends behind one interface: ``make_proposer(backend, **options)`` and
+``make_assessor(backend, **options)``.
+
+========================  =====================================================================
+``openai``                OpenAI Responses API (GPT-5 by default), strict JSON schema; key from
+                          ``OPENAI_API_KEY`` only.
+``openai-compatible``     Chat Completions of any OpenAI-compatible server (vLLM, Ollama,
+                          llama.cpp server, LM Studio) at ``base_url``; a VLM on the robot.
+``offline``               No model, no network: :mod:`culvert_vision.perception.offline`.
+``sim-oracle``            Simulator truth through an error model (a test double, never a default).
+``replay``                Answers recorded in an earlier mission's journal (``run_dir``).
+========================  =====================================================================
+
+Heavy or optional parts (the ``openai`` package, the simulator, the mission journal) are
+imported only when their backend is made.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from culvert_vision.vlm.types import Assessor, Proposer
+
+BACKENDS: tuple[str, ...] = ("openai", "openai-compatible", "offline", "sim-oracle", "replay")
+DEFAULT_BACKEND = "offline"
+
+_ORACLE_ERROR_KEYS = ("miss_rate", "false_alarm_rate", "jitter", "confidence_noise", "latency_s")
+
+
+class BackendError(ValueError):
+    """A backend name or its options are wrong; the message lists what is allowed."""
+
+
+def _lazy(module: str) -> Any:
+    """Import a rim module only when its backend is made, with a message if it is missing."""
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        raise BackendError(f"this backend needs {module}, which cannot be imported: {exc}") from exc
+
+
+def _check_backend(backend: str) -> str:
+    b = backend.strip().lower().replace("_", "-")
+    if b not in BACKENDS:
+        import difflib
+
+        hint = difflib.get_close_matches(b, BACKENDS, n=1)
+        more = f" (did you mean '{hint[0]}'?)" if hint else ""
+        raise BackendError(
+            f"unknown VLM backend '{backend}'{more}; choose one of {', '.join(BACKENDS)}"
+        )
+    return b
+
+
+def _pop_unknown(options: dict[str, Any], allowed: set[str], backend: str) -> None:
+    unknown = sorted(set(options) - allowed)
+    if unknown:
+        raise BackendError(
+            f"backend '{backend}' does not take option(s) {', '.join(unknown)}; "
+            f"it takes: {', '.join(sorted(allowed)) or 'none'}"
+        )
+
+
+def _oracle_parts(options: dict[str, Any]) -> tuple[Any, Any, int]:
+    _pop_unknown(options, {"scene", "seed", "error_model", *_ORACLE_ERROR_KEYS}, "sim-oracle")
+    oracle = _lazy("culvert_vision.sim.oracle")  # the simulator is a rim adapter
+
+    scene = options.get("scene")
+    if scene is None:
+        raise BackendError(
+            "backend 'sim-oracle' needs scene= (a Scene or a scene name like 'culvert-110')"
+        )
+    if isinstance(scene, str):
+        scene = _lazy("culvert_vision.sim").load_scene(scene)
+    em = options.get("error_model")
+    if em is None:
+        em = oracle.OracleErrorModel(**{k: options[k] for k in _ORACLE_ERROR_KEYS if k in options})
+    return scene, em, int(options.get("seed", 0))
+
+
+def make_proposer(backend: str = DEFAULT_BACKEND, **options: Any) -> Proposer:
+    """A proposer for ``backend`` (see the module docstring); ``options`` go to its config.
+
+    openai / openai-compatible: ``model``, ``prompt``, ``box_format``, ``timeout_s``,
+    ``max_retries``, ``deadline_s``, ``max_output_tokens``, ... (see
+    :class:`culvert_vision.vlm.backends.openai_api.VlmConfig`), ``base_url`` for the latter.
+    offline: :class:`culvert_vision.perception.offline.OfflineConfig` fields and ``circle``.
+    sim-oracle: ``scene``, ``seed``, ``miss_rate``, ``false_alarm_rate``, ``jitter``,
+    ``confidence_noise``, ``latency_s`` (or ``error_model``). replay: ``run_dir``.
+    """
+    b = _check_backend(backend)
+    if b == "offline":
+        from culvert_vision.perception.offline import OfflineProposer
+
+        return OfflineProposer(**options)
+    if b in ("openai", "openai-compatible"):
+        from culvert_vision.vlm.backends.openai_api import make_openai_proposer
+
+        return make_openai_proposer(b, **options)
+    if b == "sim-oracle":
+        oracle = _lazy("culvert_vision.sim.oracle")
+        scene, em, seed = _oracle_parts(dict(options))
+        proposer: Proposer = oracle.SimOracleProposer(scene, em, seed)
+        return proposer
+    _pop_unknown(options, {"run_dir"}, "replay")
+    if "run_dir" not in options:
+        raise BackendError("backend 'replay' needs run_dir= (the folder of an earlier mission)")
+    replay = _lazy("culvert_vision.mission.replay")
+
+    replayer: Proposer = replay.ReplayProposer(options["run_dir"])
+    return replayer
+
+
+def make_assessor(backend: str = DEFAULT_BACKEND, **options: Any) -> Assessor:
+    """An assessor for ``backend``; options as for :func:`make_proposer` (offline takes
+    ``config``, ``confirm_fraction``, ``partial_fraction``)."""
+    b = _check_backend(backend)
+    if b == "offline":
+        from culvert_vision.perception.offline import OfflineAssessor
+
+        return OfflineAssessor(**options)
+    if b in ("openai", "openai-compatible"):
+        from culvert_vision.vlm.backends.openai_api import make_openai_assessor
+
+        return make_openai_assessor(b, **options)
+    if b == "sim-oracle":
+        oracle = _lazy("culvert_vision.sim.oracle")
+        scene, em, seed = _oracle_parts(dict(options))
+        assessor: Assessor = oracle.SimOracleAssessor(scene, em, seed)
+        return assessor
+    _pop_unknown(options, {"run_dir"}, "replay")
+    if "run_dir" not in options:
+        raise BackendError("backend 'replay' needs run_dir= (the folder of an earlier mission)")
+    replay = _lazy("culvert_vision.mission.replay")
+
+    replayer: Assessor = replay.ReplayAssessor(options["run_dir"])
+    return replayer
+
+
+__all__ = ["BACKENDS", "DEFAULT_BACKEND", "BackendError", "make_assessor", "make_proposer"]

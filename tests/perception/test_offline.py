@@ -1,0 +1,196 @@
+"""Offline proposer: synthetic frames with known anomalies, and every real defect photo."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from culvert_vision.geometry import PinholeCamera, Rig
+from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
+from culvert_vision.perception.offline import OfflineAssessor, OfflineProposer, analyse, colour_name
+from culvert_vision.vlm.backends import make_assessor, make_proposer
+from culvert_vision.vlm.types import RoiProposal
+
+REAL = (
+    Path(__file__).resolve().parents[2]
+    / ".."
+    / "shared"
+    / "data"
+    / "real-defects"
+    / "crspee-train7"
+)
+REAL = Path("/work/shared/data/real-defects/crspee-train7") if not REAL.exists() else REAL
+
+
+def _wall(h: int = 180, w: int = 320, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    base = np.array([120.0, 118.0, 112.0])
+    img = base + rng.normal(0, 4, (h, w, 3))
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def _frame(rgb: np.ndarray, depth: np.ndarray | None = None) -> Camera1Frame:
+    h, w = rgb.shape[:2]
+    cam = PinholeCamera(w, h, 0.4125 * w, 0.4125 * w, w / 2, h / 2)
+    return Camera1Frame(rgb=rgb, depth=depth, camera=cam, T_S_C1=np.eye(4), x_m=0.0, stamp_s=0.0)
+
+
+def _iou(a: tuple[float, ...], b: tuple[float, ...]) -> float:
+    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = ix * iy
+    return inter / ((a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter)
+
+
+def test_finds_a_rust_stain_and_names_its_colour() -> None:
+    img = _wall()
+    img[40:80, 200:260] = (150, 85, 40)  # orange-brown
+    res = OfflineProposer().propose(_frame(img))
+    assert res.ok and res.rois
+    top = res.rois[0]
+    assert _iou(top.box, (200 / 320, 40 / 180, 260 / 320, 80 / 180)) > 0.5
+    assert "orange-brown" in top.rationale.lower()
+    assert "right" in top.rationale  # frame-relative wording without depth
+    assert sum(r.follow_up_probability for r in res.rois) == pytest.approx(1.0)
+    assert all(0 <= v <= 1 for r in res.rois for v in r.box)
+
+
+def test_plain_wall_proposes_nothing_and_says_so() -> None:
+    res = OfflineProposer().propose(_frame(_wall(seed=3)))
+    assert res.ok
+    assert res.rois == ()
+    assert "nothing" in res.meta["note"]
+
+
+def test_thin_dark_crack_is_found() -> None:
+    img = _wall(seed=1)
+    for i in range(120):
+        img[30 + i, 100 + i // 2 : 102 + i // 2] = (40, 40, 40)
+    res = OfflineProposer().propose(_frame(img))
+    assert res.rois
+    box = res.rois[0].box
+    assert box[0] < 110 / 320 < 160 / 320 < box[2] and box[1] < 40 / 180
+
+
+def _culvert_depth(cam: PinholeCamera, radius: float, T_S_C: np.ndarray) -> np.ndarray:
+    from culvert_vision.geometry import CulvertCircle
+    from culvert_vision.perception.fusion import ray_cylinder_depth
+
+    uv = cam.pixel_grid(1).reshape(-1, 2)
+    z = ray_cylinder_depth(uv, cam, T_S_C, CulvertCircle(radius, 0.0, 0.0))
+    return z.reshape(cam.height, cam.width).astype(np.float32)
+
+
+def test_depth_gives_metric_size_clock_and_finds_a_hole_in_the_wall() -> None:
+    rig = Rig(
+        camera1=PinholeCamera(320, 180, 132, 132, 160, 90),
+        camera2=PinholeCamera(320, 180, 132, 132, 160, 90),
+    )
+    cam = rig.camera1
+    T = rig.T_S_C1(0.0)
+    depth = _culvert_depth(cam, 0.6, T)
+    img = _wall()
+    # Light falloff with depth: a point light at the camera.
+    img = np.clip(
+        img * np.clip((1.0 / np.maximum(depth, 0.3)) ** 1.5, 0, 2)[..., None] * 1.5, 0, 255
+    )
+    img = img.astype(np.uint8)
+    # A spall on the right wall: depth pushed 8 cm behind the wall, no colour change.
+    patch = (slice(70, 110), slice(250, 290))
+    depth2 = depth.copy()
+    ray_scale = depth2[patch] * (0.68 / 0.6)
+    depth2[patch] = ray_scale
+    res = OfflineProposer().propose(
+        Camera1Frame(rgb=img, depth=depth2, camera=cam, T_S_C1=T, x_m=0.0, stamp_s=0.0)
+    )
+    assert res.ok and res.rois, res.meta
+    assert res.meta["culvert_fit"]["radius_m"] == pytest.approx(0.6, abs=0.02)
+    top = res.rois[0]
+    assert "behind the fitted wall" in top.rationale
+    assert "o'clock" in top.rationale or ":30" in top.rationale
+    clock = top.extra["measurements"]["clock"]
+    assert 2.0 <= clock <= 4.0  # right wall
+    assert "size_m" in top.extra["measurements"]
+    # Without the hole, and with the falloff undone, the plain wall raises nothing strong.
+    plain = OfflineProposer().propose(
+        Camera1Frame(rgb=img, depth=depth, camera=cam, T_S_C1=T, x_m=0.0, stamp_s=0.0)
+    )
+    assert all("behind the fitted wall" not in r.rationale for r in plain.rois)
+
+
+def test_colour_names() -> None:
+    assert colour_name(0, 15, 30) == "orange-brown"
+    assert colour_name(20, 1, 1).startswith("pale")
+    assert colour_name(-20, 0, 2) == "dark"
+    assert colour_name(0, -20, 10) == "greenish"
+
+
+def test_bad_input_is_a_clear_error_for_analyse_and_a_failure_for_propose() -> None:
+    with pytest.raises(ValueError, match="uint8"):
+        analyse(np.zeros((10, 10, 3), dtype=np.float32))
+    f = _frame(_wall())
+    bad = Camera1Frame(
+        rgb=f.rgb[..., 0], depth=None, camera=f.camera, T_S_C1=np.eye(4), x_m=0, stamp_s=0
+    )  # type: ignore[arg-type]
+    res = OfflineProposer().propose(bad)
+    assert res.failure is not None and res.failure.kind == "other"
+
+
+def test_factory_gives_offline_and_rejects_unknown() -> None:
+    from culvert_vision.vlm.backends import BackendError
+
+    p = make_proposer("offline", z_threshold=5.0)
+    assert isinstance(p, OfflineProposer) and p.config.z_threshold == 5.0
+    assert isinstance(make_assessor("offline"), OfflineAssessor)
+    with pytest.raises(BackendError, match="did you mean 'offline'"):
+        make_proposer("ofline")
+    with pytest.raises(BackendError, match="run_dir"):
+        make_proposer("replay")
+
+
+def test_offline_assessor_confirms_a_stain_and_rejects_a_plain_wall() -> None:
+    cam = PinholeCamera(320, 180, 300, 300, 160, 90)
+    stain = _wall(seed=4)
+    stain[50:130, 110:210] = (150, 85, 40)
+    hyp = RoiProposal(
+        box=(0.4, 0.4, 0.6, 0.6), rationale="orange-brown staining", follow_up_probability=1
+    )
+
+    def c2(rgb: np.ndarray) -> Camera2Frame:
+        return Camera2Frame(
+            rgb=rgb, camera=cam, pan_rad=0, tilt_rad=0, x_m=0, T_S_C2=np.eye(4), stamp_s=0
+        )
+
+    a = OfflineAssessor()
+    yes = a.assess(hyp, [c2(stain)])
+    no = a.assess(hyp, [c2(_wall(seed=5))])
+    assert yes.label == "Confirmed" and "no model" in yes.description
+    assert no.label == "Not Confirmed"
+    assert a.assess(hyp, []).failure is not None
+
+
+@pytest.mark.skipif(not REAL.exists(), reason="real defect photos not present")
+def test_runs_on_every_real_photo() -> None:
+    from PIL import Image
+
+    files = sorted(REAL.glob("*.jpg"))
+    assert len(files) >= 60
+    proposer = OfflineProposer(work_width=160)  # fast; the analysis is scale-free
+    n_with = 0
+    for f in files:
+        with Image.open(f) as im:
+            im.draft("RGB", (400, 400))  # JPEG DCT scaling: decode small, fast
+            rgb = np.asarray(im.convert("RGB"))
+        res = proposer.propose(_frame(rgb))
+        assert res.ok, (f.name, res.failure)
+        for r in res.rois:
+            x0, y0, x1, y1 = r.box
+            assert 0 <= x0 < x1 <= 1 and 0 <= y0 < y1 <= 1, f.name
+            assert r.rationale.endswith(".")
+        if res.rois:
+            n_with += 1
+            assert sum(r.follow_up_probability for r in res.rois) == pytest.approx(1.0)
+    # Every photo shows a crack or a spall; nearly all should raise something.
+    assert n_with >= 0.9 * len(files)
