@@ -1,0 +1,408 @@
+"""Evaluation of a run against ground truth (simulator runs: ``truth.json`` in the run folder).
+
+Pure metric functions on wall patches, labels and poses come first; :func:`evaluate_run` is the
+thin rim that reads the run folder.
+
+Matching rule (issue 7): a proposal matches a defect when their wall patches overlap by
+IoU >= 0.1 in unrolled (x, wall angle) coordinates, or the proposal's centre lies inside the
+defect. Angles wrap at the crown: a patch is [start, end] with end >= start (end may exceed
+2 pi) and overlaps are taken over the shifts -2 pi, 0, +2 pi. IoU is invariant to scaling an
+axis, so (x, angle) and (x, arc length) give the same value.
+
+- recall: fraction of real defects matched by at least one proposal;
+- precision: fraction of proposals that match at least one real defect;
+- per kind: recall over the defects of a (truth) kind, precision over the proposals of a
+  (derived, see kinds.py) kind;
+- localisation error: distance on the unrolled wall (m) from a matched proposal's centre to its
+  defect's centre, arc length at the culvert radius across;
+- assessment accuracy: Confirmed / Partially Confirmed on proposals that match a defect,
+  Not Confirmed on false alarms; unassessed proposals are counted, not scored;
+- close-up quality: for each close-up pose, the fraction of the ROI's wall patch (and of the
+  matched true defect) inside camera-2's frame, the range to the patch centre, the obliquity
+  (angle between the viewing ray and the wall normal) and the ground sampling distance.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from culvert_vision.geometry.culvert import (
+    CulvertCircle,
+    clock_to_angle,
+    inward_normal,
+    wall_point,
+)
+from culvert_vision.geometry.rig import Rig
+from culvert_vision.geometry.transforms import apply_transform, invert_transform
+from culvert_vision.report.findings import Finding, FindingsFile, load_findings
+from culvert_vision.report.kinds import kind_of_text
+
+TWO_PI = 2.0 * math.pi
+IOU_MIN = 0.1
+POSITIVE_LABELS = ("Confirmed", "Partially Confirmed")
+
+
+@dataclass(frozen=True)
+class WallPatch:
+    """A patch of the wall in unrolled coordinates: x in m, wall angle in rad from the crown
+    (clockwise looking along +x); ``a_end >= a_start``, the end may exceed 2 pi."""
+
+    x_min: float
+    x_max: float
+    a_start: float
+    a_end: float
+
+    def __post_init__(self) -> None:
+        if not (self.x_max >= self.x_min and self.a_end >= self.a_start):
+            raise ValueError(f"degenerate wall patch {self}: need x_max >= x_min, a_end >= a_start")
+
+    @classmethod
+    def normalised(cls, x_min: float, x_max: float, a_start: float, a_end: float) -> WallPatch:
+        """Start wrapped into [0, 2 pi), width kept (capped at a full turn)."""
+        width = min(max(a_end - a_start, 0.0), TWO_PI)
+        a0 = a_start % TWO_PI
+        return cls(float(x_min), float(x_max), a0, a0 + width)
+
+    @property
+    def area(self) -> float:
+        return (self.x_max - self.x_min) * (self.a_end - self.a_start)
+
+    @property
+    def centre(self) -> tuple[float, float]:
+        return 0.5 * (self.x_min + self.x_max), (0.5 * (self.a_start + self.a_end)) % TWO_PI
+
+    def contains(self, x: float, a: float) -> bool:
+        if not (self.x_min <= x <= self.x_max):
+            return False
+        d = (a - self.a_start) % TWO_PI
+        return d <= self.a_end - self.a_start + 1e-12
+
+
+def angular_overlap(a0: float, a1: float, b0: float, b1: float) -> float:
+    """Length (rad) of the overlap of two arcs [a0, a1], [b0, b1] on the circle (wrap-aware)."""
+    a0, b0 = a0 % TWO_PI, b0 % TWO_PI
+    wa, wb = min(a1 - a0 if a1 >= a0 else 0.0, TWO_PI), min(b1 - b0 if b1 >= b0 else 0.0, TWO_PI)
+    total = 0.0
+    for k in (-1, 0, 1):
+        lo = max(a0, b0 + k * TWO_PI)
+        hi = min(a0 + wa, b0 + wb + k * TWO_PI)
+        total += max(0.0, hi - lo)
+    return min(total, wa, wb)
+
+
+def patch_iou(p: WallPatch, q: WallPatch) -> float:
+    """Intersection over union of two wall patches in unrolled coordinates (wrap-aware)."""
+    dx = max(0.0, min(p.x_max, q.x_max) - max(p.x_min, q.x_min))
+    inter = dx * angular_overlap(p.a_start, p.a_end, q.a_start, q.a_end)
+    union = p.area + q.area - inter
+    return inter / union if union > 0 else 0.0
+
+
+def match_matrix(
+    proposals: Sequence[WallPatch],
+    centres: Sequence[tuple[float, float]],
+    defects: Sequence[WallPatch],
+    iou_min: float = IOU_MIN,
+) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+    """(P, D) match flags and IoUs: IoU >= ``iou_min`` or proposal centre (x, angle) inside."""
+    P, D = len(proposals), len(defects)
+    iou = np.zeros((P, D))
+    match = np.zeros((P, D), dtype=bool)
+    for i, (p, (cx, ca)) in enumerate(zip(proposals, centres, strict=True)):
+        for j, d in enumerate(defects):
+            iou[i, j] = patch_iou(p, d)
+            match[i, j] = iou[i, j] >= iou_min or d.contains(cx, ca)
+    return match, iou
+
+
+def wall_distance_m(
+    x0: float, a0: float, x1: float, a1: float, radius_m: float
+) -> tuple[float, float, float]:
+    """(distance, |dx|, arc) between two wall points, arc = radius * wrapped angle difference."""
+    da = abs((a1 - a0 + math.pi) % TWO_PI - math.pi)
+    dx = abs(x1 - x0)
+    arc = radius_m * da
+    return math.hypot(dx, arc), dx, arc
+
+
+def _rate(num: int, den: int) -> float | None:
+    return num / den if den else None
+
+
+def detection_metrics(
+    match: NDArray[np.bool_], proposal_kinds: Sequence[str], defect_kinds: Sequence[str]
+) -> dict[str, Any]:
+    """Recall, precision and their per-kind breakdown from a (P, D) match matrix."""
+    P, D = match.shape
+    detected: NDArray[np.bool_] = np.asarray(match.any(axis=0)) if P else np.zeros(D, dtype=bool)
+    true_pos: NDArray[np.bool_] = np.asarray(match.any(axis=1)) if D else np.zeros(P, dtype=bool)
+    per_kind: dict[str, dict[str, Any]] = {}
+    for k in sorted(set(proposal_kinds) | set(defect_kinds)):
+        dsel = np.array([dk == k for dk in defect_kinds], dtype=bool)
+        psel = np.array([pk == k for pk in proposal_kinds], dtype=bool)
+        nd, np_ = int(dsel.sum()), int(psel.sum())
+        nde = int(detected[dsel].sum()) if nd else 0
+        ntp = int(true_pos[psel].sum()) if np_ else 0
+        per_kind[k] = {
+            "defects": nd,
+            "detected": nde,
+            "recall": _rate(nde, nd),
+            "proposals": np_,
+            "true_positives": ntp,
+            "precision": _rate(ntp, np_),
+        }
+    # Kind agreement on matched pairs: does the text name the kind of the defect it found?
+    pairs = [(i, j) for i in range(P) for j in range(D) if match[i, j]]
+    agree = sum(proposal_kinds[i] == defect_kinds[j] for i, j in pairs)
+    return {
+        "defects": D,
+        "proposals": P,
+        "detected": int(detected.sum()),
+        "true_positives": int(true_pos.sum()),
+        "false_alarms": int(P - true_pos.sum()),
+        "missed": int(D - detected.sum()),
+        "duplicates": int(max(0, int(true_pos.sum()) - int(detected.sum()))),
+        "recall": _rate(int(detected.sum()), D),
+        "precision": _rate(int(true_pos.sum()), P),
+        "kind_agreement": _rate(agree, len(pairs)),
+        "per_kind": per_kind,
+    }
+
+
+def assessment_accuracy(labels: Sequence[str | None], is_real: Sequence[bool]) -> dict[str, Any]:
+    """Accuracy of assessment labels: positive (Confirmed/Partially) on real defects,
+    Not Confirmed on false alarms. ``None`` labels (not assessed) are counted apart."""
+    ok_real = n_real = ok_fa = n_fa = unassessed = 0
+    for lab, real in zip(labels, is_real, strict=True):
+        if lab is None:
+            unassessed += 1
+            continue
+        if real:
+            n_real += 1
+            ok_real += lab in POSITIVE_LABELS
+        else:
+            n_fa += 1
+            ok_fa += lab == "Not Confirmed"
+    return {
+        "accuracy": _rate(ok_real + ok_fa, n_real + n_fa),
+        "on_defects": _rate(ok_real, n_real),
+        "on_false_alarms": _rate(ok_fa, n_fa),
+        "assessed": n_real + n_fa,
+        "unassessed": unassessed,
+    }
+
+
+def patch_samples(patch: WallPatch, n: int = 9) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Grid samples (n*n,) of x and angle over a patch."""
+    xs = np.linspace(patch.x_min, patch.x_max, n)
+    a_s = np.linspace(patch.a_start, patch.a_end, n)
+    X, A = np.meshgrid(xs, a_s, indexing="ij")
+    return X.ravel(), np.mod(A.ravel(), TWO_PI)
+
+
+def view_quality(
+    patch: WallPatch, circle: CulvertCircle, rig: Rig, pan_rad: float, tilt_rad: float, x_m: float
+) -> dict[str, float]:
+    """How camera-2 at (pan, tilt, x) sees a wall patch: fraction of the patch in frame (in
+    front of the camera and inside the image), range (m) and obliquity (deg) at the patch
+    centre, ground sampling distance (mm per pixel) at the centre."""
+    xs, a_s = patch_samples(patch)
+    p_S = wall_point(xs, a_s, circle)
+    T_S_C2 = rig.T_S_C2(pan_rad, tilt_rad, x_m)
+    p_C = apply_transform(invert_transform(T_S_C2), p_S)
+    uv, z = rig.camera2.project(p_C)
+    inside = (z > 0) & rig.camera2.in_image(np.nan_to_num(uv, nan=-1e9))
+    xc, ac = patch.centre
+    c_S = wall_point(xc, ac, circle)
+    eye_S = rig.camera2_centre_S(pan_rad, tilt_rad, x_m)
+    ray = c_S - eye_S
+    rng_m = float(np.linalg.norm(ray))
+    n_S = inward_normal(c_S[None, :], circle)[0]
+    cos_ob = float(np.clip(-ray @ n_S / max(rng_m, 1e-12), -1.0, 1.0))
+    return {
+        "in_frame": float(np.mean(inside)),
+        "range_m": rng_m,
+        "obliquity_deg": math.degrees(math.acos(cos_ob)),
+        "gsd_mm_px": 1000.0 * rng_m / rig.camera2.fx,
+    }
+
+
+def _stats(values: Sequence[float]) -> dict[str, float | int | None]:
+    v = np.asarray([x for x in values if x is not None and math.isfinite(x)], dtype=np.float64)
+    if v.size == 0:
+        return {"n": 0, "mean": None, "median": None, "max": None}
+    return {
+        "n": int(v.size),
+        "mean": float(v.mean()),
+        "median": float(np.median(v)),
+        "max": float(v.max()),
+    }
+
+
+def finding_patch(f: Finding, radius_m: float) -> WallPatch:
+    """The finding's wall patch: its extent, else its size around its centre, else a point."""
+    if f.extent is not None:
+        e = f.extent
+        return WallPatch.normalised(e.x_min_m, e.x_max_m, e.angle_start_rad, e.angle_end_rad)
+    a = float(clock_to_angle(f.clock))
+    along, around = f.size_m if f.size_m else (0.0, 0.0)
+    half_a = 0.5 * around / radius_m
+    return WallPatch.normalised(f.x_m - along / 2, f.x_m + along / 2, a - half_a, a + half_a)
+
+
+def truth_patches(truth: dict[str, Any]) -> tuple[list[WallPatch], list[str], list[str]]:
+    """Defect patches, normalised kinds and ids of a ``truth.json`` document."""
+    patches: list[WallPatch] = []
+    kinds: list[str] = []
+    ids: list[str] = []
+    for d in truth.get("defects", []):
+        patches.append(
+            WallPatch.normalised(
+                d["x_min_m"], d["x_max_m"], d["angle_start_rad"], d["angle_end_rad"]
+            )
+        )
+        raw = str(d.get("kind", ""))
+        k = kind_of_text(raw)
+        kinds.append(k if k != "other" else (raw or "other"))
+        ids.append(str(d.get("id", len(ids))))
+    return patches, kinds, ids
+
+
+def truth_circle(truth: dict[str, Any]) -> CulvertCircle:
+    c = truth["culvert"]
+    return CulvertCircle(
+        float(c["radius_m"]), float(c.get("center_y_m", 0.0)), float(c.get("center_z_m", 0.0))
+    )
+
+
+def evaluate(
+    findings: FindingsFile, truth: dict[str, Any], rig: Rig | None = None
+) -> dict[str, Any]:
+    """All ground-truth metrics of a run (see the module docstring). ``rig`` enables the
+    close-up quality block (camera-2 model and mounting)."""
+    circle = truth_circle(truth)
+    R = circle.radius_m
+    fl = findings.findings
+    props = [finding_patch(f, R) for f in fl]
+    centres = [(f.x_m, float(clock_to_angle(f.clock))) for f in fl]
+    dpatches, dkinds, dids = truth_patches(truth)
+    match, iou = match_matrix(props, centres, dpatches)
+    pkinds = [f.kind for f in fl]
+    out = detection_metrics(match, pkinds, dkinds)
+
+    loc, loc_x, loc_arc, pairs = [], [], [], []
+    for i, f in enumerate(fl):
+        js = np.flatnonzero(match[i])
+        if js.size == 0:
+            continue
+        j = int(js[np.argmax(iou[i, js])])
+        dx, da = dpatches[j].centre
+        dist, ex, earc = wall_distance_m(centres[i][0], centres[i][1], dx, da, R)
+        loc.append(dist)
+        loc_x.append(ex)
+        loc_arc.append(earc)
+        pairs.append({"finding": f.id, "defect": dids[j], "iou": float(iou[i, j]), "error_m": dist})
+    out["localisation_error_m"] = {**_stats(loc), "x": _stats(loc_x), "arc": _stats(loc_arc)}
+    out["matches"] = pairs
+    out["missed_defects"] = [dids[j] for j in range(len(dids)) if not match[:, j].any()]
+    out["false_alarm_ids"] = [fl[i].id for i in range(len(fl)) if not match[i].any()]
+    is_real = [bool(match[i].any()) for i in range(len(fl))]
+    out["assessment"] = assessment_accuracy([f.label for f in fl], is_real)
+
+    if rig is not None:
+        roi_q: list[dict[str, float]] = []
+        defect_frac: list[float] = []
+        for i, f in enumerate(fl):
+            poses = [
+                (c.pan_deg, c.tilt_deg, c.x_m)
+                for c in f.closeups
+                if c.pan_deg is not None and c.tilt_deg is not None and c.x_m is not None
+            ]
+            if not poses:
+                continue
+            qs = [
+                view_quality(props[i], circle, rig, math.radians(p), math.radians(t), x)
+                for p, t, x in poses
+            ]
+            roi_q.append(max(qs, key=lambda q: q["in_frame"]))
+            js = np.flatnonzero(match[i])
+            if js.size:
+                j = int(js[np.argmax(iou[i, js])])
+                defect_frac.append(
+                    max(
+                        view_quality(dpatches[j], circle, rig, math.radians(p), math.radians(t), x)[
+                            "in_frame"
+                        ]
+                        for p, t, x in poses
+                    )
+                )
+        out["closeup_quality"] = {
+            "closeups": sum(len(f.closeups) for f in fl),
+            "rois_with_pose": len(roi_q),
+            "roi_in_frame": _stats([q["in_frame"] for q in roi_q]),
+            "defect_in_frame": _stats(defect_frac),
+            "range_m": _stats([q["range_m"] for q in roi_q]),
+            "obliquity_deg": _stats([q["obliquity_deg"] for q in roi_q]),
+            "gsd_mm_px": _stats([q["gsd_mm_px"] for q in roi_q]),
+            "planner_terms": _planner_terms(fl),
+        }
+    return out
+
+
+def _planner_terms(fl: Sequence[Finding]) -> dict[str, dict[str, float | int | None]]:
+    """Mean of each viewpoint cost term the planner reported (names are the planner's)."""
+    acc: dict[str, list[float]] = {}
+    for f in fl:
+        if f.viewpoint is None:
+            continue
+        for k, v in f.viewpoint.terms.items():
+            if v is not None:
+                acc.setdefault(k, []).append(float(v))
+    return {k: _stats(v) for k, v in sorted(acc.items())}
+
+
+class EvaluationError(ValueError):
+    """The run cannot be evaluated (no ground truth, unreadable files); says what is missing."""
+
+
+def load_truth(run_dir: str | Path) -> dict[str, Any]:
+    p = Path(run_dir) / "truth.json"
+    if not p.is_file():
+        raise EvaluationError(
+            f"{p} not found: evaluation against ground truth needs a simulator run "
+            "(`culvert-vision inspect --sim SCENE`); for a real culvert use review sheets "
+            "(`culvert-vision review-sheet`)"
+        )
+    try:
+        truth = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise EvaluationError(f"{p}: not readable as JSON ({exc})") from None
+    if not isinstance(truth, dict) or "culvert" not in truth or "defects" not in truth:
+        raise EvaluationError(f"{p}: expected an object with 'culvert' and 'defects' keys")
+    return truth
+
+
+def evaluate_run(run_dir: str | Path) -> dict[str, Any]:
+    """Evaluate a run folder against its ``truth.json``: recall, precision, per_kind,
+    localisation error, assessment accuracy, close-up quality."""
+    from culvert_vision.report.runfolder import rig_of_run
+
+    run = Path(run_dir)
+    findings = load_findings(run)
+    truth = load_truth(run)
+    rig, rig_note = rig_of_run(run)
+    out = evaluate(findings, truth, rig)
+    out["run"] = str(run)
+    out["scene"] = truth.get("scene")
+    out["mission_id"] = findings.mission_id
+    if rig_note:
+        out.setdefault("notes", []).append(rig_note)
+    return out

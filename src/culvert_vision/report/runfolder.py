@@ -1,0 +1,166 @@
+"""Reading a run folder (``runs/<mission-id>/``) for the report: mission.json, journal.jsonl,
+truth.json and findings.json. Tolerant where a run may be incomplete (an interrupted mission,
+a journal whose last line was cut by a power loss), strict where the data would be wrong."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from culvert_vision.geometry.rig import Rig
+from culvert_vision.report.findings import FindingsFile, load_findings
+
+
+@dataclass
+class RunFolder:
+    """The files of one run, decoded. ``notes`` lists what was missing or odd (for the
+    report's footer), never silently dropped."""
+
+    path: Path
+    findings: FindingsFile
+    mission: dict[str, Any] | None = None
+    truth: dict[str, Any] | None = None
+    journal: list[dict[str, Any]] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def mission_id(self) -> str:
+        return self.findings.mission_id or (self.mission or {}).get("mission_id") or self.path.name
+
+    @property
+    def scene(self) -> str | None:
+        return (
+            self.findings.scene
+            or (self.mission or {}).get("scene")
+            or (self.truth or {}).get("scene")
+        )
+
+    def started(self) -> datetime | None:
+        """Start time of the mission: mission.json, else the journal's first wall time."""
+        m = self.mission or {}
+        for key in ("started", "started_at", "start_time", "created", "t_wall"):
+            t = parse_time(m.get(key))
+            if t is not None:
+                return t
+        for e in self.journal:
+            t = parse_time(e.get("t_wall"))
+            if t is not None:
+                return t
+        return None
+
+    def resolve(self, rel: str) -> Path | None:
+        """A path from findings.json inside the run folder, or None if it leaves the folder."""
+        p = (self.path / rel).resolve()
+        try:
+            p.relative_to(self.path.resolve())
+        except ValueError:
+            return None
+        return p
+
+
+def parse_time(v: Any) -> datetime | None:
+    """ISO 8601 text or POSIX seconds to an aware datetime (UTC when no zone is given)."""
+    if v is None or isinstance(v, bool):
+        return None
+    if isinstance(v, int | float):
+        try:
+            return datetime.fromtimestamp(float(v), tz=UTC)
+        except (OverflowError, OSError, ValueError):
+            return None
+    if isinstance(v, str):
+        try:
+            t = datetime.fromisoformat(v.replace("Z", "+00:00"))
+        except ValueError:
+            return None
+        return t if t.tzinfo else t.replace(tzinfo=UTC)
+    return None
+
+
+def read_journal(path: Path) -> tuple[list[dict[str, Any]], list[str]]:
+    """Events of a journal.jsonl and notes on lines that could not be read (a torn last line
+    after a crash is expected; a bad line in the middle is reported)."""
+    events: list[dict[str, Any]] = []
+    notes: list[str] = []
+    if not path.is_file():
+        return events, [f"{path.name} not found"]
+    lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
+    for n, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            e = json.loads(line)
+        except json.JSONDecodeError:
+            where = "last line (torn write?)" if n == len(lines) else f"line {n}"
+            notes.append(f"{path.name}: {where} is not JSON; skipped")
+            continue
+        if isinstance(e, dict):
+            events.append(e)
+    return events, notes
+
+
+def _read_json(path: Path, notes: list[str]) -> dict[str, Any] | None:
+    if not path.is_file():
+        return None
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        notes.append(f"{path.name}: not readable ({exc}); ignored")
+        return None
+    if not isinstance(data, dict):
+        notes.append(f"{path.name}: not a JSON object; ignored")
+        return None
+    return data
+
+
+def read_run(run_dir: str | Path) -> RunFolder:
+    """Read a run folder; raises FindingsError when findings.json is missing or invalid."""
+    run = Path(run_dir)
+    if not run.is_dir():
+        raise FileNotFoundError(
+            f"{run}: not a folder; pass a run folder such as runs/<mission-id>/"
+        )
+    findings = load_findings(run)
+    notes: list[str] = []
+    mission = _read_json(run / "mission.json", notes)
+    if mission is None and not (run / "mission.json").is_file():
+        notes.append("mission.json not found")
+    truth = _read_json(run / "truth.json", notes)
+    journal, jnotes = read_journal(run / "journal.jsonl")
+    return RunFolder(run, findings, mission, truth, journal, notes + jnotes)
+
+
+def sha256_of(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def rig_of_run(run_dir: str | Path) -> tuple[Rig, str | None]:
+    """The rig a run used: mission.json's ``rig`` (a rig config mapping or a file path), else
+    the shipped default rig, with a note saying so."""
+    from culvert_vision.config.loader import ConfigError, validate
+    from culvert_vision.config.rig import RigConfig, load_rig
+
+    m = _read_json(Path(run_dir) / "mission.json", [])
+    spec = (m or {}).get("rig")
+    try:
+        if isinstance(spec, dict):
+            body = spec.get("config", spec) if isinstance(spec.get("config"), dict) else spec
+            return validate(body, RigConfig, "mission.json:rig").to_rig(), None
+        if isinstance(spec, str) and Path(spec).is_file():
+            return load_rig(spec), None
+    except (ConfigError, ValueError, TypeError) as exc:
+        return (
+            load_rig(),
+            f"mission.json rig not usable ({str(exc).splitlines()[0]}); default rig assumed",
+        )
+    return (
+        load_rig(),
+        None if spec is None else "mission.json rig not recognised; default rig assumed",
+    )

@@ -1,0 +1,144 @@
+"""The unrolled map of the culvert wall as inline SVG: x along the culvert across the page,
+clock position down the page, cut along the invert (6 o'clock at the top and bottom edges) so
+the crown, where scaling and seepage show, sits mid-map and patches across the crown are whole.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from html import escape
+
+from culvert_vision.report.images import label_hex
+
+TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class MapItem:
+    """One thing on the map: a wall patch (x, angle from the crown, end may exceed 2 pi)."""
+
+    x_min: float
+    x_max: float
+    a_start: float
+    a_end: float
+    number: str = ""
+    href: str | None = None
+    title: str = ""
+    label: str | None = None
+    truth: bool = False
+
+
+def _u(angle: float) -> float:
+    """Map coordinate down the page, 0 at the top edge (invert), pi at the crown."""
+    return (angle - math.pi) % TWO_PI
+
+
+def wall_map_svg(
+    items: Sequence[MapItem],
+    length_m: float,
+    *,
+    waypoints_x: Sequence[float] = (),
+) -> str:
+    """SVG text of the unrolled wall. Every text is escaped; hrefs must be '#anchor' links."""
+    L = max(float(length_m), 1.0)
+    px_m = min(max(1000.0 / L, 18.0), 120.0)
+    left, top, right, bottom = 56.0, 18.0, 16.0, 40.0
+    W, H = L * px_m, 260.0
+    vw, vh = left + W + right, top + H + bottom
+
+    def X(x: float) -> float:
+        return left + x * px_m
+
+    def Y(u: float) -> float:
+        return top + u / TWO_PI * H
+
+    out: list[str] = [
+        f'<svg class="wallmap" xmlns="http://www.w3.org/2000/svg" viewBox="0 0 {vw:.0f} {vh:.0f}" '
+        f'width="{vw:.0f}" height="{vh:.0f}" role="img" '
+        'aria-label="Unrolled map of the culvert wall">',
+        f'<rect x="{left}" y="{top}" width="{W:.1f}" height="{H:.1f}" class="wall"/>',
+    ]
+    # Bands: invert (water) near the edges, crown in the middle; hour lines every 3 h.
+    band = H / 12.0
+    out.append(f'<rect x="{left}" y="{top}" width="{W:.1f}" height="{band:.1f}" class="invert"/>')
+    out.append(
+        f'<rect x="{left}" y="{top + H - band:.1f}" width="{W:.1f}" height="{band:.1f}" '
+        'class="invert"/>'
+    )
+    for k, (hour, side) in enumerate(
+        ((6, "invert"), (9, "left"), (12, "crown"), (3, "right"), (6, "invert"))
+    ):
+        y = Y(k * math.pi / 2)
+        out.append(
+            f'<line x1="{left}" y1="{y:.1f}" x2="{left + W:.1f}" y2="{y:.1f}" class="hour"/>'
+        )
+        out.append(
+            f'<text x="{left - 6}" y="{y + 4:.1f}" class="axis" text-anchor="end">{hour}:00</text>'
+        )
+        if 0 < k < 4:
+            out.append(f'<text x="{left + 4}" y="{y - 3:.1f}" class="side">{side}</text>')
+    # x ticks
+    step = next(s for s in (1, 2, 5, 10, 20, 50, 100) if L / s <= 14)
+    x = 0.0
+    while x <= L + 1e-9:
+        out.append(
+            f'<line x1="{X(x):.1f}" y1="{top + H:.1f}" x2="{X(x):.1f}" '
+            f'y2="{top + H + 5:.1f}" class="tick"/>'
+        )
+        out.append(
+            f'<text x="{X(x):.1f}" y="{top + H + 18:.1f}" class="axis" '
+            f'text-anchor="middle">{x:g}</text>'
+        )
+        x += step
+    out.append(
+        f'<text x="{left + W / 2:.1f}" y="{vh - 4:.1f}" class="axis" text-anchor="middle">'
+        "distance from the portal, x (m)</text>"
+    )
+    for wx in waypoints_x:
+        if 0 <= wx <= L:
+            out.append(
+                f'<line x1="{X(wx):.1f}" y1="{top}" x2="{X(wx):.1f}" '
+                f'y2="{top + H:.1f}" class="wp"/>'
+            )
+
+    def rects(it: MapItem) -> list[tuple[float, float, float, float]]:
+        width = min(max(it.a_end - it.a_start, 0.0), TWO_PI)
+        u0 = _u(it.a_start)
+        spans = [(u0, min(u0 + width, TWO_PI))]
+        if u0 + width > TWO_PI:  # split where the map is cut (the invert)
+            spans.append((0.0, u0 + width - TWO_PI))
+        x0, x1 = X(it.x_min), X(it.x_max)
+        if x1 - x0 < 5:  # keep small patches visible
+            c = 0.5 * (x0 + x1)
+            x0, x1 = c - 2.5, c + 2.5
+        return [(x0, Y(a), x1 - x0, max(Y(b) - Y(a), 3.0)) for a, b in spans]
+
+    for it in [i for i in items if i.truth]:
+        for rx, ry, rw, rh in rects(it):
+            out.append(
+                f'<rect x="{rx:.1f}" y="{ry:.1f}" width="{rw:.1f}" height="{rh:.1f}" class="truth">'
+                f"<title>{escape(it.title)}</title></rect>"
+            )
+    for it in [i for i in items if not i.truth]:
+        col = label_hex(it.label)
+        parts = [
+            f'<rect x="{rx:.1f}" y="{ry:.1f}" width="{rw:.1f}" height="{rh:.1f}" class="roi" '
+            f'fill="{col}" stroke="{col}"/>'
+            for rx, ry, rw, rh in rects(it)
+        ]
+        cx = 0.5 * (X(it.x_min) + X(it.x_max))
+        cu = _u(0.5 * (it.a_start + it.a_end))
+        parts.append(f'<circle cx="{cx:.1f}" cy="{Y(cu):.1f}" r="9" class="pin" fill="{col}"/>')
+        parts.append(
+            f'<text x="{cx:.1f}" y="{Y(cu) + 3.5:.1f}" class="pintext" text-anchor="middle">'
+            f"{escape(it.number)}</text>"
+        )
+        body = f"<title>{escape(it.title)}</title>" + "".join(parts)
+        if it.href:
+            out.append(f'<a href="{escape(it.href)}" class="maplink">{body}</a>')
+        else:
+            out.append(f"<g>{body}</g>")
+    out.append("</svg>")
+    return "\n".join(out)
