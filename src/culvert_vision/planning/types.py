@@ -1,0 +1,130 @@
+"""Typed inputs and outputs of the viewpoint planner (the planner contract of the brief)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from culvert_vision.geometry.checks import check_points
+
+#: First words of every ``ViewpointResult.reason``: what a caller can branch on.
+REASON_CODES: tuple[str, ...] = (
+    "out of reach",
+    "occluded by the robot body",
+    "too close",
+    "too far",
+    "too oblique",
+    "too large",
+    "no points",
+)
+
+
+@dataclass(frozen=True)
+class RoiTarget:
+    """A region of interest to re-image: its points in the CCF, shape (M, 3), M >= 1.
+
+    The points need not lie exactly on the wall: the planner clips them onto the culvert
+    circle and takes the inward normal at their centroid.
+    """
+
+    id: str
+    points_S: NDArray[np.float64]
+
+    def __init__(self, id: str, points_S: ArrayLike) -> None:
+        object.__setattr__(self, "id", str(id))
+        object.__setattr__(self, "points_S", check_points(points_S, f"ROI {id!r} points_S"))
+
+
+@dataclass(frozen=True)
+class ViewpointResult:
+    """The camera-2 pose chosen for one ROI.
+
+    For an infeasible ROI (``feasible`` False, ``reason`` says why, starting with one of
+    :data:`REASON_CODES`) the pose and terms are the best attempt, for diagnosis only: never
+    command them. ``cost`` is J1 at the pose (the quality objective); ``terms`` holds each
+    dimensionless term, unweighted, plus diagnostics (``range_m``, ``obliquity_deg``,
+    ``min_margin_px``).
+    """
+
+    id: str
+    feasible: bool
+    reason: str | None
+    pan_rad: float
+    tilt_rad: float
+    x_m: float
+    cost: float
+    terms: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def pan_deg(self) -> float:
+        return float(np.rad2deg(self.pan_rad))
+
+    @property
+    def tilt_deg(self) -> float:
+        return float(np.rad2deg(self.tilt_rad))
+
+    def to_json(self) -> dict[str, Any]:
+        def num(v: float) -> float | None:
+            return float(v) if np.isfinite(v) else None
+
+        return {
+            "id": self.id,
+            "feasible": bool(self.feasible),
+            "reason": self.reason,
+            "pan_deg": num(self.pan_deg),
+            "tilt_deg": num(self.tilt_deg),
+            "x_m": num(self.x_m),
+            "cost": num(self.cost),
+            "terms": {k: num(v) for k, v in self.terms.items()},
+        }
+
+
+@dataclass(frozen=True)
+class Stop:
+    """One stop of the visit schedule: a pose and the ROIs it images."""
+
+    x_m: float
+    pan_rad: float
+    tilt_rad: float
+    roi_ids: tuple[str, ...]
+
+    @property
+    def pan_deg(self) -> float:
+        return float(np.rad2deg(self.pan_rad))
+
+    @property
+    def tilt_deg(self) -> float:
+        return float(np.rad2deg(self.tilt_rad))
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "x_m": float(self.x_m),
+            "pan_deg": self.pan_deg,
+            "tilt_deg": self.tilt_deg,
+            "roi_ids": list(self.roi_ids),
+        }
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """Viewpoints per ROI (input order), the visit schedule (ascending x) and the settings."""
+
+    rois: list[ViewpointResult]
+    schedule: list[Stop]
+    settings: dict[str, Any]
+
+    def by_id(self, roi_id: str) -> ViewpointResult:
+        for r in self.rois:
+            if r.id == roi_id:
+                return r
+        raise KeyError(f"no ROI {roi_id!r} in this plan; ids: {[r.id for r in self.rois]}")
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "rois": [r.to_json() for r in self.rois],
+            "settings": self.settings,
+            "schedule": [s.to_json() for s in self.schedule],
+        }
