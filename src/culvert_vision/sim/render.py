@@ -1,0 +1,763 @@
+"""Renderer of the simulated culvert: vectorised numpy ray casting against the cylinder.
+
+One render casts a ray per pixel (closed form against the circular wall and the water plane),
+mirrors water hits back to the wall, and shades all wall points in one batch:
+
+* geometry: the wall is displaced radially by corrugations, joints and the depth profiles of
+  defects (a second ray-cylinder pass at the displaced radius, first order), normals perturbed
+  by the displacement's gradient (bump mapping);
+* textures in wall coordinates (x, s = angle x radius) per material and defect, pre-filtered by
+  each pixel's footprint so distant corrugations do not alias;
+* light: the 50 W flood on the robot and the inspection light beside camera-2 (inverse-square
+  falloff, Lambert, beam profiles), daylight near the portals and nearly none elsewhere;
+* camera: auto exposure, vignetting, shot + read noise, sRGB; a z-depth map with stereo-like
+  noise growing as z^2 and holes on water, dark surfaces and beyond range; a per-pixel defect id
+  mask (0 = none, i + 1 = ``scene.defects[i]``).
+
+All arrays are float32 and flat over pixels; no Python loop runs over pixels (loops run over the
+few defects in view).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from culvert_vision.geometry.camera import PinholeCamera
+from culvert_vision.seeding import rng_for
+from culvert_vision.sim.scene import INVERT_KINDS, TWO_PI, Defect, Scene
+from culvert_vision.sim.textures import make_wall_textures
+
+F32 = np.float32
+FArr = NDArray[np.float32]
+
+#: Surface codes of :attr:`RenderResult.surface`.
+SURF_NONE, SURF_WALL, SURF_WATER, SURF_INVERT_DEFECT = 0, 1, 2, 3
+
+_MATERIAL_IDS = {"corrugated_metal": 0, "concrete": 1, "stone_masonry": 2}
+#: Linear-RGB albedo of each material (dull galvanised steel, weathered concrete, sandstone).
+_MATERIAL_ALBEDO = np.array(
+    [[0.30, 0.28, 0.25], [0.40, 0.38, 0.35], [0.36, 0.30, 0.23]], dtype=np.float32
+)
+_MATERIAL_SPEC = np.array([0.06, 0.01, 0.01], dtype=np.float32)
+
+
+@dataclass(frozen=True)
+class LightState:
+    """Which lights are on: the flood (on/off) and the inspection light (level 0-1)."""
+
+    flood: bool = True
+    inspection: float = 0.0
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    """Sensor and optics of a simulated camera beyond its intrinsics."""
+
+    read_noise: float = 0.004  # std of the read noise, fraction of full scale
+    shot_noise: float = 0.01  # variance of the shot noise per unit signal (full scale = 1)
+    vignetting: float = 1.0  # exponent weight of the cos^4 falloff (0 = none)
+    target_level: float = 0.6  # auto exposure puts the 99th percentile here
+    max_gain: float = 3.0  # auto exposure cannot brighten beyond this (a dark scene stays dark)
+    min_gain: float = 0.002
+
+
+@dataclass(frozen=True)
+class DepthModel:
+    """Stereo depth errors of camera-1: sigma_z = k z^2, holes below ``min_level``."""
+
+    k_per_m: float = 0.0025
+    min_level: float = 0.025  # darker pixels (exposed, linear) get no depth
+    range_m: tuple[float, float] = (0.3, 20.0)
+    block_px: int = 4  # the noise is correlated over blocks of this size (matching windows)
+
+
+@dataclass
+class RenderResult:
+    """Images of one render, all (H, W): ``rgb`` uint8 (H, W, 3); ``depth`` float32 with noise
+    and NaN holes (None unless asked); ``depth_true`` float32 noiseless z-depth of the first
+    surface (NaN where the ray leaves the culvert); ``mask`` int16 defect ids; ``surface``
+    uint8 codes (0 none/outside, 1 wall, 2 water, 3 defect on the water)."""
+
+    rgb: NDArray[np.uint8]
+    depth: FArr | None
+    depth_true: FArr
+    mask: NDArray[np.int16]
+    surface: NDArray[np.uint8]
+    exposure: float
+    meta: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class _Pixels:
+    rays_C: FArr  # (N, 3), z = 1
+    ray_len: FArr  # (N,) |ray|
+    vignette: FArr  # (N,)
+    lut_f: float
+
+
+def _hash2(a: FArr, b: FArr) -> FArr:
+    """Cheap deterministic hash of two integer-valued arrays to [0, 1)."""
+    h = np.sin(a * F32(12.9898) + b * F32(78.233)) * F32(43758.5453)
+    return (h - np.floor(h)).astype(np.float32, copy=False)
+
+
+def _smooth(e0: Any, e1: Any, x: FArr) -> FArr:
+    t = np.clip((x - F32(e0)) / F32(e1 - e0), 0, 1)
+    return t * t * (F32(3) - F32(2) * t)
+
+
+class SceneRenderer:
+    """Renders a :class:`Scene` from any camera pose. Build once per scene (the textures take a
+    fraction of a second) and call :meth:`render` per frame."""
+
+    def __init__(self, scene: Scene, seed: int = 0) -> None:
+        self.scene = scene
+        self.seed = int(seed)
+        circ = TWO_PI * scene.radius_m
+        # Textures depend on the scene's seed only, never on the render order.
+        self.macro, self.micro = make_wall_textures(
+            rng_for(seed, "sim", "textures", scene.name), circ
+        )
+        self._pixels: dict[PinholeCamera, _Pixels] = {}
+        self._bounds = np.array([s.x_start_m for s in scene.sections[1:]], dtype=np.float32)
+        self._sections = scene.sections
+        self._gamma_lut = np.round(
+            255.0
+            * np.where(
+                (lin := np.linspace(0.0, 1.0, 4096)) <= 0.0031308,
+                12.92 * lin,
+                1.055 * np.power(lin, 1 / 2.4) - 0.055,
+            )
+        ).astype(np.uint8)
+
+    # -- per-camera caches ---------------------------------------------------------------------
+    def _pixels_for(self, cam: PinholeCamera) -> _Pixels:
+        px = self._pixels.get(cam)
+        if px is None:
+            uv = cam.pixel_grid().reshape(-1, 2)
+            rays = cam.rays(uv).astype(np.float32)
+            r2 = rays[:, 0] ** 2 + rays[:, 1] ** 2
+            vig = (1.0 / (1.0 + r2) ** 2).astype(np.float32)
+            px = _Pixels(rays, np.sqrt(1.0 + r2).astype(np.float32), vig, float(cam.fx))
+            if len(self._pixels) > 8:
+                self._pixels.clear()
+            self._pixels[cam] = px
+        return px
+
+    # -- geometry ------------------------------------------------------------------------------
+    def _hit_cylinder(self, o: FArr, d: FArr, radius: Any) -> FArr:
+        """Ray parameter t (M,) where rays o + t d (M, 3) leave the cylinder of ``radius``."""
+        c = self.scene.circle_S
+        oy = o[:, 1] - F32(c.center_y_m)
+        oz = o[:, 2] - F32(c.center_z_m)
+        dy, dz = d[:, 1], d[:, 2]
+        a = dy * dy + dz * dz
+        b = oy * dy + oz * dz
+        cc = oy * oy + oz * oz - np.asarray(radius, dtype=np.float32) ** 2
+        disc = b * b - a * cc
+        with np.errstate(invalid="ignore", divide="ignore"):
+            t = (-b + np.sqrt(np.maximum(disc, 0))) / a
+        return np.where(a > 1e-12, t, np.inf).astype(np.float32, copy=False)
+
+    def _wall_coords(self, p: FArr) -> tuple[FArr, FArr]:
+        c = self.scene.circle_S
+        ang = np.arctan2(-(p[:, 1] - F32(c.center_y_m)), p[:, 2] - F32(c.center_z_m))
+        return p[:, 0], np.mod(ang, F32(TWO_PI)).astype(np.float32, copy=False)
+
+    # -- the render ----------------------------------------------------------------------------
+    def render(
+        self,
+        camera: PinholeCamera,
+        T_S_C: NDArray[np.float64],
+        *,
+        lights: LightState = LightState(),
+        flood_S: NDArray[np.float64] | None = None,
+        inspection_S: NDArray[np.float64] | None = None,
+        inspection_dir_S: NDArray[np.float64] | None = None,
+        noise_key: tuple[Any, ...] | None = None,
+        with_depth: bool = False,
+        camera_model: CameraModel = CameraModel(),
+        depth_model: DepthModel = DepthModel(),
+    ) -> RenderResult:
+        """Render the camera at pose ``T_S_C`` (4, 4).
+
+        ``flood_S`` (3,) is the flood light's position; ``inspection_S`` / ``inspection_dir_S``
+        (3,) the inspection light's position and beam axis (camera-2's). ``noise_key`` makes the
+        sensor noise a function of the key alone (None: no sensor or depth noise).
+        """
+        sc = self.scene
+        L = F32(sc.length_m)
+        px = self._pixels_for(camera)
+        N = px.rays_C.shape[0]
+        R = T_S_C[:3, :3].astype(np.float32)
+        o = T_S_C[:3, 3].astype(np.float32)
+        d = px.rays_C @ R.T  # (N, 3), t along d is the camera z-depth
+        o_b = np.broadcast_to(o, (N, 3))
+        t_wall = self._hit_cylinder(o_b, d, F32(sc.radius_m))
+
+        depth_true = np.full(N, np.nan, dtype=np.float32)
+        surface = np.zeros(N, dtype=np.uint8)
+        mask = np.zeros(N, dtype=np.int16)
+        radiance = np.zeros((N, 3), dtype=np.float32)
+
+        zw = F32(sc.water_z_m)
+        if sc.config.water.depth_m > 0:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t_water = np.where(d[:, 2] < 0, (zw - o[2]) / d[:, 2], np.inf).astype(np.float32)
+            water = t_water < t_wall
+        else:
+            t_water = np.full(N, np.inf, dtype=np.float32)
+            water = np.zeros(N, dtype=bool)
+
+        # Direct wall hits.
+        iw = np.flatnonzero(~water)
+        tw = t_wall[iw]
+        pw = o + tw[:, None] * d[iw]
+        inside = (pw[:, 0] >= 0) & (pw[:, 0] <= L)
+        out_idx = iw[~inside]
+        iw, tw, pw = iw[inside], tw[inside], pw[inside]
+
+        # Water hits: the surface point, its rippled normal, the mirrored ray to the wall.
+        ir = np.flatnonzero(water)
+        trw = t_water[ir]
+        pr = o + trw[:, None] * d[ir]
+        w_in = (pr[:, 0] >= 0) & (pr[:, 0] <= L)
+        out_idx = np.concatenate([out_idx, ir[~w_in]])
+        ir, trw, pr = ir[w_in], trw[w_in], pr[w_in]
+        fp_w = (trw * px.ray_len[ir] / F32(px.lut_f)).astype(np.float32)
+        tex_w = self.macro.sample(pr[:, 0] * F32(3.0), pr[:, 1] * F32(3.0), fp_w)
+        rip = F32(sc.config.water.ripple)
+        nwx = (tex_w[:, 1] - F32(0.5)) * rip * F32(4.0)
+        nwy = (tex_w[:, 4] - F32(0.5)) * rip * F32(4.0)
+        dr = d[ir].copy()
+        dn = dr / np.linalg.norm(dr, axis=1, keepdims=True)
+        # n = (nwx, nwy, 1) normalised; reflect: r = d - 2 (d.n) n
+        nw = np.stack([nwx, nwy, np.ones_like(nwx)], -1)
+        nw /= np.linalg.norm(nw, axis=1, keepdims=True)
+        dot = np.sum(dn * nw, axis=1, keepdims=True)
+        rr = dn - 2 * dot * nw
+        rr[:, 2] = np.abs(rr[:, 2])
+        cos_w = np.clip(-dot[:, 0], 0, 1)
+        fresnel = F32(0.02) + F32(0.98) * (1 - cos_w) ** 5
+        t_ref = self._hit_cylinder(pr, rr, F32(sc.radius_m))
+        p_ref = pr + t_ref[:, None] * rr
+        ref_in = (p_ref[:, 0] >= 0) & (p_ref[:, 0] <= L)
+
+        # Shade every wall point (direct and mirrored) in one batch.
+        n_dir = iw.shape[0]
+        ref_sel = np.flatnonzero(ref_in)
+        P = np.concatenate([pw, p_ref[ref_sel]])
+        V = np.concatenate([d[iw] / px.ray_len[iw, None], rr[ref_sel]])
+        t_len = np.concatenate(
+            [tw * px.ray_len[iw], trw[ref_sel] * px.ray_len[ir[ref_sel]] + t_ref[ref_sel]]
+        )
+        light = self._lights(lights, flood_S, inspection_S, inspection_dir_S)
+        shade = self._shade_wall(P, V, (t_len / F32(px.lut_f)).astype(np.float32), light, n_dir)
+        rad_w, ids_w, P_disp = shade
+        radiance[iw] = rad_w[:n_dir]
+        mask[iw] = ids_w[:n_dir]
+        surface[iw] = SURF_WALL
+        # z-depth of the displaced wall point: its distance along the camera's optical axis.
+        zaxis = R[:, 2]
+        depth_true[iw] = (P_disp[:n_dir] - o) @ zaxis
+
+        # Water: murky diffuse + Fresnel-weighted reflection of the wall (or of daylight).
+        refl = np.zeros((ir.shape[0], 3), dtype=np.float32)
+        refl[ref_sel] = rad_w[n_dir:]
+        refl[~ref_in] = self._outside_radiance(p_ref[~ref_in, 0])
+        e_water = self._irradiance(pr, np.array([0, 0, 1], dtype=np.float32), light)
+        alb_w = np.asarray(sc.config.water.albedo, dtype=np.float32)
+        rad_water = e_water[:, None] * (alb_w / F32(math.pi)) + fresnel[:, None] * F32(0.9) * refl
+        surface[ir] = SURF_WATER
+        # Defects floating on (or standing out of) the water: ice, debris.
+        inv = [(i, df) for i, df in enumerate(sc.defects) if df.kind in INVERT_KINDS]
+        if inv and ir.size:
+            xw, aw = self._wall_coords(pr)
+            for i, df in inv:
+                sel = np.flatnonzero(df.contains(xw, aw))
+                if sel.size == 0:
+                    continue
+                region, alb, spec = self._invert_defect(df, pr[sel], xw[sel], aw[sel], fp_w[sel])
+                sub = sel[region]
+                if sub.size == 0:
+                    continue
+                e = self._irradiance(pr[sub], np.array([0, 0, 1], dtype=np.float32), light)
+                rad_water[sub] = (
+                    e[:, None] * alb[region] / F32(math.pi) + spec[region, None] * refl[sub]
+                )
+                mask[ir[sub]] = i + 1
+                surface[ir[sub]] = SURF_INVERT_DEFECT
+                depth_true[ir[sub]] = trw[sub] - F32(0.01)
+        radiance[ir] = rad_water
+        radiance[out_idx] = self._outside_radiance(np.full(out_idx.shape[0], 1.0, np.float32) * L)
+
+        rgb, exposure, level = self._expose(radiance, px, camera_model, noise_key, N)
+        H, W = camera.height, camera.width
+        out_depth = None
+        if with_depth:
+            out_depth = self._stereo_depth(
+                depth_true, surface, level, camera, depth_model, noise_key
+            )
+        return RenderResult(
+            rgb=rgb.reshape(H, W, 3),
+            depth=None if out_depth is None else out_depth.reshape(H, W),
+            depth_true=depth_true.reshape(H, W),
+            mask=mask.reshape(H, W),
+            surface=surface.reshape(H, W),
+            exposure=exposure,
+        )
+
+    # -- light ---------------------------------------------------------------------------------
+    def _lights(
+        self,
+        lights: LightState,
+        flood_S: NDArray[np.float64] | None,
+        insp_S: NDArray[np.float64] | None,
+        insp_dir: NDArray[np.float64] | None,
+    ) -> list[tuple[FArr, FArr, float, float]]:
+        """(position, beam axis, intensity, beam exponent) of each light that is on."""
+        cfg = self.scene.config.lighting
+        out = []
+        if lights.flood and flood_S is not None and cfg.flood_w > 0:
+            out.append(
+                (np.asarray(flood_S, np.float32), np.array([1, 0, 0], np.float32), cfg.flood_w, 1.0)
+            )
+        if (
+            lights.inspection > 0
+            and insp_S is not None
+            and insp_dir is not None
+            and cfg.inspection_w > 0
+        ):
+            ax = np.asarray(insp_dir, np.float32)
+            ax = ax / np.linalg.norm(ax)
+            # A narrow beam (half power at ~25 deg) that puts more light on the target.
+            out.append(
+                (
+                    np.asarray(insp_S, np.float32),
+                    ax,
+                    3.0 * cfg.inspection_w * lights.inspection,
+                    7.0,
+                )
+            )
+        return out
+
+    def _ambient(self, x: FArr) -> FArr:
+        cfg = self.scene.config.lighting
+        L = F32(self.scene.length_m)
+        lam = F32(cfg.ambient_decay_m)
+        xc = np.clip(x, 0, L)
+        return (
+            F32(cfg.ambient_floor)
+            + F32(cfg.portal_ambient) * (np.exp(-xc / lam) + np.exp((xc - L) / lam))
+        ).astype(np.float32)
+
+    def _irradiance(self, P: FArr, n: FArr, light: list[tuple[FArr, FArr, float, float]]) -> FArr:
+        """Irradiance (M,) at points P (M, 3) with normals n (M, 3) or (3,)."""
+        E = self._ambient(P[:, 0])
+        for pos, axis, inten, k in light:
+            v = pos - P
+            d2 = np.einsum("ij,ij->i", v, v) + F32(1e-4)
+            inv = F32(1.0) / np.sqrt(d2)
+            cos_n = (v @ n if n.ndim == 1 else np.einsum("ij,ij->i", v, n)) * inv
+            cos_b = -(v @ axis) * inv
+            beam = np.maximum(cos_b, 0) ** F32(k) + F32(0.03)  # a little spill behind the lamp
+            E = E + F32(inten) * beam * np.maximum(cos_n, 0) / d2
+        return E
+
+    def _outside_radiance(self, x: FArr) -> FArr:
+        """Daylight seen through a portal: bright, slightly green-grey."""
+        amb = self.scene.config.lighting.portal_ambient
+        col = np.array([0.55, 0.6, 0.5], dtype=np.float32) * F32(4.0 * amb)
+        return np.broadcast_to(col, (x.shape[0], 3)).astype(np.float32)
+
+    # -- wall shading --------------------------------------------------------------------------
+    def _shade_wall(
+        self,
+        P: FArr,
+        V: FArr,
+        fp_scale: FArr,
+        light: list[tuple[FArr, FArr, float, float]],
+        n_direct: int,
+    ) -> tuple[FArr, NDArray[np.int16], FArr]:
+        """Radiance (M, 3), defect id (M,) and displaced position (M, 3) of wall points P hit by
+        unit view rays V (M, 3); ``fp_scale`` (M,) is ray length / focal length (m per px at
+        normal incidence)."""
+        sc = self.scene
+        c = sc.circle_S
+        Rw = F32(sc.radius_m)
+        M = P.shape[0]
+        x, ang = self._wall_coords(P)
+        sin_a, cos_a = np.sin(ang), np.cos(ang)
+        # Inward normal (0, sin, -cos) and the unit tangent of increasing angle (0, -cos, -sin).
+        cos_inc = np.abs(V[:, 1] * sin_a - V[:, 2] * cos_a) + F32(0.02)
+        fp = fp_scale / cos_inc  # footprint along the wall, metres per pixel (the long axis)
+        s = ang * Rw
+        mat = np.searchsorted(self._bounds, x, side="right").astype(np.int8)
+        albedo = _MATERIAL_ALBEDO[mat]
+        spec = _MATERIAL_SPEC[mat]
+        for k, sec in enumerate(self._sections):
+            if sec.config.tint is not None:
+                albedo[mat == k] = np.asarray(sec.config.tint, np.float32)
+        hx = np.zeros(M, np.float32)  # d(displacement)/dx
+        hs = np.zeros(M, np.float32)  # d(displacement)/ds
+        h = np.zeros(M, np.float32)  # outward displacement, metres
+
+        mac = self.macro.sample(x, s, fp)
+        mic = self.micro.sample(x, s, fp)
+        blot = mac[:, 0]
+        grain = mic[:, 0]
+        albedo *= (F32(0.7) + F32(0.6) * blot)[:, None]
+        albedo *= (F32(0.85) + F32(0.3) * grain)[:, None]
+        rough = np.full(M, 0.3, np.float32)  # bump strength
+
+        for k, sec in enumerate(self._sections):
+            sel = np.flatnonzero(mat == k)
+            if sel.size == 0:
+                continue
+            cfg = sec.config
+            xs = x[sel]
+            if sec.material == "corrugated_metal":
+                cg = cfg.corrugation
+                phase = xs * F32(TWO_PI / cg.pitch_m)
+                if cg.form == "helical":
+                    phase = phase - ang[sel]
+                amp = F32(cg.depth_m / 2)
+                filt = np.exp(F32(-0.5) * (fp[sel] * F32(TWO_PI / cg.pitch_m)) ** 2)
+                sp, cp = np.sin(phase), np.cos(phase)
+                h[sel] += amp * sp
+                hx[sel] += F32(0.6) * amp * F32(TWO_PI / cg.pitch_m) * cp * filt
+                # Dirt and rust bloom collect in the valleys (outward = valley seen from inside).
+                albedo[sel] *= (F32(1.0) - F32(0.18) * sp * filt)[:, None]
+                rough[sel] = 0.15
+            elif sec.material == "stone_masonry":
+                bl, ch = cfg.block_m
+                course = np.floor(s[sel] / F32(ch))
+                xo = xs + (course % 2) * F32(bl / 2)
+                col = np.floor(xo / F32(bl))
+                dxm = xo - col * F32(bl)
+                dsm = s[sel] - course * F32(ch)
+                dist = np.minimum(np.minimum(dxm, F32(bl) - dxm), np.minimum(dsm, F32(ch) - dsm))
+                mw = F32(0.012)
+                mortar = np.clip((mw + fp[sel] * F32(0.5) - dist) / np.maximum(fp[sel], mw), 0, 1)
+                var = F32(0.75) + F32(0.5) * _hash2(course, col)
+                albedo[sel] *= (var * (1 - mortar) + F32(1.15) * mortar)[:, None]
+                h[sel] += F32(0.01) * mortar
+                rough[sel] = 0.6
+            else:
+                rough[sel] = 0.45
+            if cfg.joint_spacing_m:
+                sp_j = F32(cfg.joint_spacing_m)
+                r = np.mod(xs - F32(sec.x_start_m), sp_j)
+                dist = np.minimum(r, sp_j - r)
+                wj = F32(0.012 if sec.material == "concrete" else 0.05)
+                a = np.clip(
+                    (wj * F32(0.5) + fp[sel] * F32(0.5) - dist) / np.maximum(fp[sel], wj), 0, 1
+                )
+                dark = F32(0.55 if sec.material == "concrete" else 0.8)
+                albedo[sel] *= (F32(1.0) - (F32(1.0) - dark) * a)[:, None]
+                h[sel] += F32(0.008) * a
+        # Junction seams between sections: an open, dark gap.
+        gap = F32(max(sc.config.junction_gap_m, 1e-3))
+        for xj in sc.junctions_x_m:
+            dist = np.abs(x - F32(xj))
+            a = np.clip((gap * F32(0.5) + fp * F32(0.5) - dist) / np.maximum(fp, gap), 0, 1)
+            albedo *= (F32(1.0) - F32(0.85) * a)[:, None]
+
+        # Defects in view, in scene order (later ones draw over earlier ones).
+        ids = np.zeros(M, np.int16)
+        xmin, xmax = float(x.min()) if M else 0.0, float(x.max()) if M else 0.0
+        for i, df in enumerate(sc.defects):
+            if df.kind in INVERT_KINDS or df.x_max_m < xmin or df.x_min_m > xmax:
+                continue
+            sel = np.flatnonzero(df.contains(x, ang))
+            if sel.size == 0:
+                continue
+            region = self._wall_defect(
+                df, sel, x, ang, s, fp, mac, mic, albedo, spec, h, hx, hs, rough
+            )
+            idx = sel[region]
+            ids[idx] = i + 1
+
+        # Bump from the fine grain.
+        hx += rough * F32(0.004) * mic[:, 1] * _smooth(0.0005, 0.004, -fp + F32(0.0045))
+        hs += rough * F32(0.004) * mic[:, 2] * _smooth(0.0005, 0.004, -fp + F32(0.0045))
+        # Perturbed normal n = n_in + hx e_x + hs e_theta.
+        n = np.empty((M, 3), np.float32)
+        n[:, 0] = hx
+        n[:, 1] = sin_a - hs * cos_a
+        n[:, 2] = -cos_a - hs * sin_a
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+
+        # Displaced position (first order): move along the view ray to the displaced radius.
+        P_disp = P
+        big = np.flatnonzero(np.abs(h) > 2e-4)
+        if big.size:
+            P_disp = P.copy()
+            # Re-intersect from the ray's origin side: step back along V, intersect R + h.
+            back = F32(0.5)
+            o2 = P[big] - back * V[big]
+            t2 = self._hit_cylinder(o2, V[big], Rw + h[big])
+            P_disp[big] = o2 + t2[:, None] * V[big]
+            # Keep the truth mask consistent with the displaced geometry: a pixel belongs to a
+            # defect only if its displaced point still lies inside the defect's extent.
+            tagged = big[ids[big] > 0]
+            if tagged.size:
+                xd, ad = self._wall_coords(P_disp[tagged])
+                for i in np.unique(ids[tagged]):
+                    m = ids[tagged] == i
+                    ok = sc.defects[int(i) - 1].contains(xd[m], ad[m])
+                    ids[tagged[m][~ok]] = 0
+        del c
+
+        E = self._irradiance(P_disp, n, light)
+        rad = albedo * (E / F32(math.pi))[:, None]
+        if light:
+            # Glossy highlights (wet surfaces, ice, galvanised steel): Blinn-Phong per light.
+            gl = np.flatnonzero(spec > 0.005)
+            if gl.size:
+                for pos, _axis, inten, _k in light:
+                    lv = pos - P_disp[gl]
+                    d2 = np.einsum("ij,ij->i", lv, lv) + F32(1e-4)
+                    lv /= np.sqrt(d2)[:, None]
+                    hv = lv - V[gl]
+                    hv /= np.linalg.norm(hv, axis=1, keepdims=True) + F32(1e-6)
+                    nh = np.maximum(np.einsum("ij,ij->i", n[gl], hv), 0)
+                    rad[gl] += (spec[gl] * F32(inten) * nh ** F32(40) / d2)[:, None]
+        return rad.astype(np.float32, copy=False), ids, P_disp
+
+    def _wall_defect(
+        self,
+        df: Defect,
+        sel: NDArray[np.intp],
+        x: FArr,
+        ang: FArr,
+        s: FArr,
+        fp: FArr,
+        mac: FArr,
+        mic: FArr,
+        albedo: FArr,
+        spec: FArr,
+        h: FArr,
+        hx: FArr,
+        hs: FArr,
+        rough: FArr,
+    ) -> NDArray[np.bool_]:
+        """Paint one wall defect onto the points ``sel`` inside its extent (in place). Returns the
+        region (len(sel),) that belongs to the defect (its truth mask)."""
+        Rw = self.scene.radius_m
+        half_x = F32(max(0.5 * (df.x_max_m - df.x_min_m), 1e-3))
+        half_s = F32(max(0.5 * df.angle_span_rad * Rw, 1e-3))
+        u = (x[sel] - F32(df.x_center_m)) / half_x
+        rel = np.mod(ang[sel] - F32(df.angle_start_rad), F32(TWO_PI))
+        v = (rel * F32(Rw) - half_s) / half_s  # -1 at angle_start, +1 at angle_end
+        edge = mac[sel, 1] - F32(0.5)
+        grain = mic[sel, 0]
+        fps = fp[sel]
+        sev = F32(0.6 + 0.1 * df.severity)
+        kind = df.kind
+        A = albedo[sel]
+
+        def blob(power: float = 2.0, irregular: float = 0.8) -> FArr:
+            r = np.abs(u) ** F32(power) + np.abs(v) ** F32(power)
+            return (F32(1.0) - r + F32(irregular) * edge).astype(np.float32)
+
+        if kind in ("joint_offset", "joint_separation"):
+            # A band across the extent, ragged along its length.
+            shape = F32(1.0) - np.abs(v) ** 8 + F32(0.15) * edge
+            region = shape > 0
+            depth = F32(df.profile_depth_m)
+            if kind == "joint_offset":
+                gapw = F32(0.3)
+                gap = _smooth(-gapw - 0.05, -gapw + 0.05, -np.abs(u)) * region
+                step = (u > 0) * region
+                h[sel] += -depth * step + depth * F32(1.5) * gap  # older side proud, open gap
+                # Rust bloom on the metal side, mineral crust on the older side, black gap.
+                rust = np.clip(F32(0.6) + edge * 2, 0, 1) * (u < 0) * region * sev
+                crust = np.clip(F32(0.4) + (grain - F32(0.5)) * 2, 0, 1) * (u > 0.35) * region
+                A = (
+                    A * (1 - rust[:, None])
+                    + np.array([0.30, 0.12, 0.04], np.float32) * rust[:, None]
+                )
+                A = A * (1 - crust[:, None] * 0.5) + np.array([0.6, 0.58, 0.52], np.float32) * (
+                    crust[:, None] * 0.5
+                )
+                A = A * (1 - F32(0.95) * gap[:, None])
+                hx[sel] += np.where(np.abs(u) < 0.45, F32(0.0), F32(0.0))
+                rough[sel] = np.where(region, F32(0.9), rough[sel])
+            else:
+                gap = _smooth(-0.7, -0.5, -np.abs(u)) * region
+                h[sel] += depth * gap
+                A = A * (1 - F32(0.97) * gap[:, None])
+                rough[sel] = np.where(region, F32(0.8), rough[sel])
+        elif kind == "deformation":
+            r2 = u * u + v * v
+            prof = np.clip(F32(1.0) - r2, 0, 1) ** 2
+            depth = F32(df.profile_depth_m)
+            h[sel] += depth * prof
+            dprof = -F32(4.0) * np.clip(F32(1.0) - r2, 0, 1)
+            hx[sel] += depth * dprof * u / half_x
+            hs[sel] += depth * dprof * v / half_s
+            region = prof > 0.12
+            crease = np.clip(F32(1.0) - np.abs(prof - F32(0.3)) * 8, 0, 1) * F32(0.3)
+            A = (
+                A * (1 - crease[:, None])
+                + np.array([0.25, 0.12, 0.05], np.float32) * crease[:, None]
+            )
+        elif kind == "cracking":
+            shape = blob(2.0, 0.9)
+            region = shape > 0
+            cf = self.macro.sample(x[sel] * F32(1.3), s[sel] * F32(1.3), fps)
+            dist = np.abs(cf[:, 2] - F32(0.5)) / (cf[:, 3] * F32(1.3) + F32(1e-3))
+            width = F32(0.0006 + 0.0004 * df.severity)
+            line = np.clip((width + fps * F32(0.5) - dist) / np.maximum(fps, width), 0, 1)
+            line = line * _smooth(0.0, 0.25, shape)
+            A = A * (1 - F32(0.9) * line[:, None])
+            h[sel] += F32(0.003) * line
+            rough[sel] = np.where(region, F32(0.7), rough[sel])
+        else:
+            shape = blob(2.0, 0.9)
+            region = shape > 0
+            a = _smooth(0.0, 0.35, shape)
+            if kind == "rust_staining":
+                st = self.macro.sample(x[sel] * F32(5.0), s[sel] * F32(0.4), fps)[:, 4]
+                amt = (
+                    a
+                    * np.clip(F32(0.35) + F32(1.3) * (st - F32(0.5)) + F32(0.3) * grain, 0, 1)
+                    * sev
+                )
+                col = (
+                    np.array([0.36, 0.13, 0.035], np.float32)
+                    * (F32(0.7) + F32(0.6) * grain)[:, None]
+                )
+                A = A * (1 - amt[:, None]) + col * amt[:, None]
+            elif kind == "corrosion_section_loss":
+                amt = a * sev
+                col = np.array([0.16, 0.07, 0.03], np.float32) * (F32(0.5) + grain)[:, None]
+                A = A * (1 - amt[:, None]) + col * amt[:, None]
+                hole = (shape > 0.45) & (grain > 0.62)
+                A[hole] *= F32(0.05)
+                depth = F32(df.profile_depth_m)
+                h[sel] += depth * a * (F32(0.6) + F32(0.8) * grain)
+                rough[sel] = np.where(region, F32(1.5), rough[sel])
+            elif kind == "spalling":
+                a2 = _smooth(0.0, 0.08, shape)  # a sharp broken edge
+                depth = F32(df.profile_depth_m)
+                h[sel] += depth * a2 * (F32(0.7) + F32(0.6) * grain)
+                col = (
+                    np.array([0.52, 0.49, 0.44], np.float32)
+                    * (F32(0.6) + F32(0.8) * grain)[:, None]
+                )
+                A = A * (1 - a2[:, None]) + col * a2[:, None]
+                rim = np.clip(F32(1.0) - np.abs(shape - F32(0.04)) * 25, 0, 1) * F32(0.6)
+                A = A * (1 - rim[:, None])
+                rough[sel] = np.where(region, F32(2.0), rough[sel])
+            elif kind == "seepage_wet_staining":
+                st = self.macro.sample(x[sel] * F32(4.0), s[sel] * F32(0.5), fps)[:, 4]
+                amt = a * np.clip(F32(0.5) + F32(1.2) * (st - F32(0.5)), 0, 1) * sev
+                A = A * (1 - F32(0.65) * amt[:, None])
+                A[:, 2] *= 1 - F32(0.1) * amt
+                spec[sel] = np.maximum(spec[sel], F32(0.35) * amt)
+            elif kind == "efflorescence":
+                amt = a * np.clip(F32(0.3) + F32(1.4) * (grain - F32(0.4)) + edge, 0, 1) * sev
+                col = np.array([0.82, 0.82, 0.78], np.float32)
+                A = A * (1 - amt[:, None]) + col * amt[:, None]
+                h[sel] -= F32(0.002) * amt
+                rough[sel] = np.where(region, F32(0.8), rough[sel])
+        albedo[sel] = A
+        return np.asarray(region, dtype=bool)
+
+    def _invert_defect(
+        self, df: Defect, p: FArr, x: FArr, ang: FArr, fp: FArr
+    ) -> tuple[NDArray[np.bool_], FArr, FArr]:
+        """Region, albedo (M, 3) and specular weight (M,) of ice or debris on the water."""
+        Rw = self.scene.radius_m
+        half_x = F32(max(0.5 * (df.x_max_m - df.x_min_m), 1e-3))
+        half_s = F32(max(0.5 * df.angle_span_rad * Rw, 1e-3))
+        u = (x - F32(df.x_center_m)) / half_x
+        rel = np.mod(ang - F32(df.angle_start_rad), F32(TWO_PI))
+        v = (rel * F32(Rw) - half_s) / half_s
+        mac = self.macro.sample(x, p[:, 1] * F32(3.0), fp)
+        mic = self.micro.sample(x, p[:, 1], fp)
+        shape = F32(1.0) - u * u - v * v + F32(0.9) * (mac[:, 1] - F32(0.5))
+        if df.kind == "ice_invert":
+            region = shape > 0
+            alb = (
+                np.array([0.62, 0.68, 0.74], np.float32)
+                * (F32(0.8) + F32(0.4) * mic[:, 0])[:, None]
+            )
+            spec = np.full(x.shape[0], 0.35, np.float32)
+        else:
+            clutter = shape + F32(1.2) * (mac[:, 0] - F32(0.5))
+            region = clutter > 0.05
+            tone = F32(0.35) + F32(1.3) * mic[:, 0]
+            alb = np.array([0.20, 0.15, 0.09], np.float32) * tone[:, None]
+            twig = np.abs(mac[:, 2] - F32(0.5)) < F32(0.03)
+            alb[twig] = np.array([0.10, 0.07, 0.04], np.float32)
+            spec = np.full(x.shape[0], 0.03, np.float32)
+        return region, alb, spec
+
+    # -- camera --------------------------------------------------------------------------------
+    def _expose(
+        self,
+        radiance: FArr,
+        px: _Pixels,
+        cm: CameraModel,
+        noise_key: tuple[Any, ...] | None,
+        N: int,
+    ) -> tuple[NDArray[np.uint8], float, FArr]:
+        vig = px.vignette if cm.vignetting == 1.0 else px.vignette ** F32(cm.vignetting)
+        img = radiance * vig[:, None]
+        luma = img[:: max(1, N // 20000)].mean(axis=1)
+        p99 = float(np.percentile(luma, 99.0)) if luma.size else 0.0
+        gain = cm.target_level / max(p99, 1e-9)
+        gain = float(np.clip(gain, cm.min_gain, cm.max_gain))
+        img *= F32(gain)
+        level = img.mean(axis=1)
+        if noise_key is not None:
+            g = rng_for(self.seed, *noise_key)
+            sigma = np.sqrt(np.maximum(level, 0) * F32(cm.shot_noise) + F32(cm.read_noise**2))
+            noise = g.standard_normal(N, dtype=np.float32) * sigma
+            img += noise[:, None]
+            # A little chroma noise, cheaper at a quarter of the pixels.
+            img[::4] += (
+                g.standard_normal((img[::4].shape[0], 3), dtype=np.float32)
+                * sigma[::4, None]
+                * F32(0.5)
+            )
+        q = np.clip(img * F32(4095.0), 0, 4095).astype(np.int16)
+        return self._gamma_lut[q], gain, level
+
+    def _stereo_depth(
+        self,
+        depth_true: FArr,
+        surface: NDArray[np.uint8],
+        level: FArr,
+        camera: PinholeCamera,
+        dm: DepthModel,
+        noise_key: tuple[Any, ...] | None,
+    ) -> FArr:
+        z = depth_true.copy()
+        if noise_key is not None:
+            g = rng_for(self.seed, *noise_key, "depth")
+            b = max(1, dm.block_px)
+            H, W = camera.height, camera.width
+            hb, wb = -(-H // b), -(-W // b)
+            coarse = g.standard_normal((hb, wb), dtype=np.float32)
+            fine = g.standard_normal(H * W, dtype=np.float32)
+            blk = np.repeat(np.repeat(coarse, b, axis=0)[:H], b, axis=1)[:, :W].reshape(-1)
+            n = F32(0.85) * blk + F32(0.5) * fine
+            z = z + F32(dm.k_per_m) * z * z * n
+        bad = (
+            (surface == SURF_WATER)
+            | (surface == SURF_NONE)
+            | (level < F32(dm.min_level))
+            | ~(z >= F32(dm.range_m[0]))
+            | (z > F32(dm.range_m[1]))
+        )
+        z[bad] = np.nan
+        return z

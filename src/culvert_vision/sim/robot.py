@@ -1,0 +1,410 @@
+"""The simulated robot: the hardware interfaces of :mod:`culvert_vision.mission.hardware`
+backed by a :class:`~culvert_vision.sim.render.SceneRenderer`, on a simulated clock.
+
+* :class:`SimClock` only advances: by the durations of moves, slews, captures and whatever the
+  mission sleeps (settle pauses, modelled VLM latency).
+* :class:`SimBase` walks along x at the rig's speed. Odometry drifts: the true position is
+  ``x_odo + drift(x_odo)``, with ``drift`` a seeded random walk along the culvert (a function of
+  position, so a resumed mission sees exactly what an uninterrupted one saw). Frames report the
+  odometry pose, as on a robot; they are rendered from the true pose.
+* :class:`SimPanTilt` clamps into the rig's limits (a pure clamp; the command reports what was
+  actually commanded) and slews at the rig's rate. The settle pause with the inspection light
+  on is the controller's ``clock.sleep(rig.settle_s)``, not part of the slew.
+* :class:`SimLights`: the flood and the dimmable inspection light; cameras render with what is
+  on (all off: a nearly black frame, as in the culvert).
+* Captures are deterministic for a seed and a pose: their noise is drawn from
+  ``rng_for(seed, "camera1", round(x, 4))`` (camera-2 adds pan and tilt).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from culvert_vision.geometry.camera import PinholeCamera
+from culvert_vision.geometry.rig import Rig
+from culvert_vision.mission.hardware import HardwareFault, MoveResult, PanTiltCommand, Robot
+from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
+from culvert_vision.seeding import rng_for
+from culvert_vision.sim.render import (
+    DepthModel,
+    LightState,
+    RenderResult,
+    SceneRenderer,
+)
+from culvert_vision.sim.scene import Scene
+
+#: Flood light position relative to the gimbal centre (body axes): front of the robot, below.
+FLOOD_G = np.array([0.25, 0.0, -0.12])
+
+
+class SimClock:
+    """Simulated mission time; ``sleep`` advances it at once."""
+
+    def __init__(self, start_s: float = 0.0) -> None:
+        self._t = float(start_s)
+
+    def now(self) -> float:
+        return self._t
+
+    def sleep(self, seconds: float) -> None:
+        if seconds < 0:
+            raise ValueError(f"cannot sleep a negative time ({seconds} s)")
+        self._t += float(seconds)
+
+    advance = sleep
+
+
+@dataclass(frozen=True)
+class SimOptions:
+    """Knobs of the simulated robot (``make_sim_robot(..., **options)``)."""
+
+    start_x_m: float = 0.0
+    odometry_drift_per_m: float = 0.004  # std of the odometry random walk per metre travelled
+    stop_error_m: float = 0.005  # std of where the base stops around its target (odometry)
+    gait_overhead_s: float = 1.0  # start/stop of the legged gait per move
+    mech_settle_s: float = 0.2  # after a slew, before the gimbal reads still
+    camera1_capture_s: float = 0.1
+    camera2_capture_s: float = 0.3
+    sensor_noise: bool = True
+    depth_noise: bool = True
+    depth_k_per_m: float = 0.0025
+    x_limits_m: tuple[float, float] | None = None  # default: (-1, length + 1)
+    #: Inject faults for tests: device name ('base', 'pan_tilt', 'camera1', 'camera2',
+    #: 'lights') -> raise HardwareFault on that call number (1 = first call).
+    fault_on_call: Mapping[str, int] | None = None
+
+
+class _Faults:
+    def __init__(self, spec: Mapping[str, int] | None) -> None:
+        self.spec = dict(spec or {})
+        self.calls: dict[str, int] = {}
+
+    def check(self, device: str) -> None:
+        n = self.calls.get(device, 0) + 1
+        self.calls[device] = n
+        if self.spec.get(device) == n:
+            raise HardwareFault(device, f"simulated fault on call {n}")
+
+
+class _DeviceBase:
+    name = "device"
+
+    def __init__(self) -> None:
+        self._connected = False
+
+    def connect(self) -> None:
+        self._connected = True
+
+    def disconnect(self) -> None:
+        self._connected = False
+
+    @property
+    def is_connected(self) -> bool:
+        return self._connected
+
+    def _require(self) -> None:
+        if not self._connected:
+            raise HardwareFault(self.name, "not connected: call connect() first")
+
+
+class SimBase(_DeviceBase):
+    name = "base"
+
+    def __init__(
+        self, scene: Scene, rig: Rig, clock: SimClock, seed: int, opts: SimOptions, faults: _Faults
+    ) -> None:
+        super().__init__()
+        self.scene, self.rig, self.clock, self.seed, self.opts, self.faults = (
+            scene,
+            rig,
+            clock,
+            seed,
+            opts,
+            faults,
+        )
+        self._x_odo = float(opts.start_x_m)
+        n = int(np.ceil(scene.length_m)) + 4
+        steps = (
+            rng_for(seed, "sim", "odometry-drift").standard_normal(n) * opts.odometry_drift_per_m
+        )
+        self._drift_x = np.arange(n, dtype=np.float64) - 1.0
+        walk = np.cumsum(steps)
+        self._drift = walk - walk[1]  # zero drift at x = 0
+        lim = opts.x_limits_m or (-1.0, scene.length_m + 1.0)
+        self.x_limits_m = (float(lim[0]), float(lim[1]))
+
+    def drift(self, x_odo: float) -> float:
+        """True minus odometry position at odometry position ``x_odo`` (m)."""
+        return float(np.interp(x_odo, self._drift_x, self._drift))
+
+    @property
+    def true_x(self) -> float:
+        return self._x_odo + self.drift(self._x_odo)
+
+    def move_to(self, x_m: float) -> MoveResult:
+        self._require()
+        self.faults.check(self.name)
+        if not np.isfinite(x_m):
+            raise HardwareFault(self.name, f"target x must be finite, got {x_m}")
+        lo, hi = self.x_limits_m
+        if not lo <= x_m <= hi:
+            raise HardwareFault(
+                self.name, f"target x = {x_m:.3f} m is outside the culvert ({lo} to {hi} m)"
+            )
+        err = (
+            float(rng_for(self.seed, "base-stop", round(float(x_m), 4)).standard_normal())
+            * self.opts.stop_error_m
+        )
+        dist = abs(x_m - self._x_odo)
+        duration = (
+            0.0 if dist < 1e-9 else dist / self.rig.base_speed_m_s + self.opts.gait_overhead_s
+        )
+        self.clock.sleep(duration)
+        self._x_odo = float(x_m + err) if dist >= 1e-9 else self._x_odo
+        return MoveResult(x_m=self._x_odo, duration_s=duration)
+
+    def pose_x(self) -> float:
+        return self._x_odo
+
+    def stop(self) -> None:
+        """Moves complete atomically in simulation, so there is nothing in flight to stop."""
+
+
+class SimPanTilt(_DeviceBase):
+    name = "pan_tilt"
+
+    def __init__(self, rig: Rig, clock: SimClock, opts: SimOptions, faults: _Faults) -> None:
+        super().__init__()
+        self.rig, self.clock, self.opts, self.faults = rig, clock, opts, faults
+        self._pan = 0.0
+        self._tilt = 0.0
+
+    @property
+    def limits_rad(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        return (tuple(self.rig.pan_limits_rad), tuple(self.rig.tilt_limits_rad))  # type: ignore[return-value]
+
+    def command(self, pan_rad: float, tilt_rad: float) -> PanTiltCommand:
+        self._require()
+        self.faults.check(self.name)
+        if not (np.isfinite(pan_rad) and np.isfinite(tilt_rad)):
+            raise HardwareFault(
+                self.name, f"pan and tilt must be finite, got ({pan_rad}, {tilt_rad})"
+            )
+        pan, tilt = self.rig.clamp_pan_tilt(pan_rad, tilt_rad)
+        swing = max(abs(pan - self._pan), abs(tilt - self._tilt))
+        duration = swing / self.rig.slew_rad_s + (self.opts.mech_settle_s if swing > 0 else 0.0)
+        self.clock.sleep(duration)
+        self._pan, self._tilt = pan, tilt
+        return PanTiltCommand(float(pan_rad), float(tilt_rad), pan, tilt, duration)
+
+    def read(self) -> tuple[float, float]:
+        return (self._pan, self._tilt)
+
+
+class SimLights(_DeviceBase):
+    name = "lights"
+
+    def __init__(self, faults: _Faults) -> None:
+        super().__init__()
+        self.faults = faults
+        self.flood = False
+        self.inspection = 0.0
+
+    def set_flood(self, on: bool) -> None:
+        self._require()
+        self.faults.check(self.name)
+        self.flood = bool(on)
+
+    def set_inspection(self, on: bool, level: float = 1.0) -> None:
+        self._require()
+        self.faults.check(self.name)
+        if not 0.0 <= level <= 1.0:
+            raise ValueError(f"inspection light level must be in [0, 1], got {level}")
+        self.inspection = float(level) if on else 0.0
+
+    def all_off(self) -> None:
+        self.flood = False
+        self.inspection = 0.0
+
+    @property
+    def state(self) -> LightState:
+        return LightState(self.flood, self.inspection)
+
+
+def _truth(res: RenderResult, scene: Scene, extra: dict[str, Any]) -> dict[str, Any]:
+    counts = np.bincount(res.mask.ravel(), minlength=len(scene.defects) + 1)
+    return {
+        "defect_mask": res.mask,
+        "defect_ids": [d.id for d in scene.defects],
+        "pixel_counts": {
+            scene.defects[i - 1].id: int(c) for i, c in enumerate(counts) if i > 0 and c > 0
+        },
+        "surface": res.surface,  # 0 none, 1 wall, 2 water, 3 defect on the water
+        "scene": scene.name,
+        **extra,
+    }
+
+
+class SimCamera1(_DeviceBase):
+    name = "camera1"
+
+    def __init__(
+        self,
+        renderer: SceneRenderer,
+        rig: Rig,
+        base: SimBase,
+        lights: SimLights,
+        clock: SimClock,
+        seed: int,
+        opts: SimOptions,
+        faults: _Faults,
+    ) -> None:
+        super().__init__()
+        self.renderer, self.rig, self.base, self.lights, self.clock = (
+            renderer,
+            rig,
+            base,
+            lights,
+            clock,
+        )
+        self.seed, self.opts, self.faults = seed, opts, faults
+        self.depth_model = DepthModel(k_per_m=opts.depth_k_per_m, range_m=rig.depth_range_m)
+
+    @property
+    def camera(self) -> PinholeCamera:
+        return self.rig.camera1
+
+    def render_at(self, x_odo: float) -> tuple[RenderResult, float]:
+        """Render what camera-1 sees with odometry at ``x_odo`` (and the lights as they are)."""
+        x_true = x_odo + self.base.drift(x_odo)
+        key = ("camera1", round(float(x_odo), 4)) if self.opts.sensor_noise else None
+        res = self.renderer.render(
+            self.rig.camera1,
+            self.rig.T_S_C1(x_true),
+            lights=self.lights.state,
+            flood_S=FLOOD_G + np.array([x_true, 0.0, 0.0]),
+            noise_key=key,
+            with_depth=True,
+            depth_model=self.depth_model if self.opts.depth_noise else _noiseless(self.depth_model),
+        )
+        return res, x_true
+
+    def capture(self) -> Camera1Frame:
+        self._require()
+        self.faults.check(self.name)
+        x_odo = self.base.pose_x()
+        res, x_true = self.render_at(x_odo)
+        self.clock.sleep(self.opts.camera1_capture_s)
+        return Camera1Frame(
+            rgb=res.rgb,
+            depth=res.depth,
+            camera=self.rig.camera1,
+            T_S_C1=self.rig.T_S_C1(x_odo),
+            x_m=x_odo,
+            stamp_s=self.clock.now(),
+            truth=_truth(
+                res, self.renderer.scene, {"x_true_m": x_true, "lights": vars(self.lights.state)}
+            ),
+        )
+
+
+def _noiseless(dm: DepthModel) -> DepthModel:
+    return DepthModel(k_per_m=0.0, min_level=dm.min_level, range_m=dm.range_m, block_px=dm.block_px)
+
+
+class SimCamera2(_DeviceBase):
+    name = "camera2"
+
+    def __init__(
+        self,
+        renderer: SceneRenderer,
+        rig: Rig,
+        base: SimBase,
+        pan_tilt: SimPanTilt,
+        lights: SimLights,
+        clock: SimClock,
+        seed: int,
+        opts: SimOptions,
+        faults: _Faults,
+    ) -> None:
+        super().__init__()
+        self.renderer, self.rig, self.base, self.pan_tilt = renderer, rig, base, pan_tilt
+        self.lights, self.clock, self.seed, self.opts, self.faults = (
+            lights,
+            clock,
+            seed,
+            opts,
+            faults,
+        )
+
+    @property
+    def camera(self) -> PinholeCamera:
+        return self.rig.camera2
+
+    def render_at(self, pan: float, tilt: float, x_odo: float) -> tuple[RenderResult, float]:
+        x_true = x_odo + self.base.drift(x_odo)
+        T = self.rig.T_S_C2(pan, tilt, x_true)
+        key = (
+            ("camera2", round(float(x_odo), 4), round(float(pan), 5), round(float(tilt), 5))
+            if self.opts.sensor_noise
+            else None
+        )
+        res = self.renderer.render(
+            self.rig.camera2,
+            T,
+            lights=self.lights.state,
+            flood_S=FLOOD_G + np.array([x_true, 0.0, 0.0]),
+            inspection_S=T[:3, 3],
+            inspection_dir_S=T[:3, 2],
+            noise_key=key,
+        )
+        return res, x_true
+
+    def capture(self) -> Camera2Frame:
+        self._require()
+        self.faults.check(self.name)
+        pan, tilt = self.pan_tilt.read()
+        x_odo = self.base.pose_x()
+        res, x_true = self.render_at(pan, tilt, x_odo)
+        self.clock.sleep(self.opts.camera2_capture_s)
+        return Camera2Frame(
+            rgb=res.rgb,
+            camera=self.rig.camera2,
+            pan_rad=pan,
+            tilt_rad=tilt,
+            x_m=x_odo,
+            T_S_C2=self.rig.T_S_C2(pan, tilt, x_odo),
+            stamp_s=self.clock.now(),
+            truth=_truth(
+                res, self.renderer.scene, {"x_true_m": x_true, "lights": vars(self.lights.state)}
+            ),
+        )
+
+
+def make_sim_robot(scene: Scene, rig: Rig, seed: int = 0, **options: Any) -> Robot:
+    """A simulated robot in ``scene`` with the cameras and limits of ``rig``.
+
+    Options are the fields of :class:`SimOptions` (e.g. ``start_x_m``, ``sensor_noise``,
+    ``odometry_drift_per_m``, ``fault_on_call={"camera2": 2}``). The robot's clock is a
+    :class:`SimClock`; its devices need ``robot.connect()`` before use.
+    """
+    try:
+        opts = SimOptions(**options)
+    except TypeError as exc:
+        allowed = ", ".join(SimOptions.__dataclass_fields__)
+        raise ValueError(f"make_sim_robot: {exc}; allowed options: {allowed}") from None
+    clock = SimClock()
+    faults = _Faults(opts.fault_on_call)
+    renderer = SceneRenderer(scene, seed)
+    base = SimBase(scene, rig, clock, seed, opts, faults)
+    pan_tilt = SimPanTilt(rig, clock, opts, faults)
+    lights = SimLights(faults)
+    cam1 = SimCamera1(renderer, rig, base, lights, clock, seed, opts, faults)
+    cam2 = SimCamera2(renderer, rig, base, pan_tilt, lights, clock, seed, opts, faults)
+    return Robot(
+        base=base, pan_tilt=pan_tilt, camera1=cam1, camera2=cam2, lights=lights, clock=clock
+    )
