@@ -1,0 +1,734 @@
+"""The behaviour controller: a finite-state machine with pure transitions.
+
+``step(state, event) -> (state, actions)`` is a pure function of frozen records: no I/O, no
+clock, no randomness. The rim (:mod:`culvert_vision.mission.runner`) performs the actions on a
+:class:`~culvert_vision.mission.hardware.Robot`, a proposer and an assessor, and feeds what
+happened back as events. Because the state is a fold of the events, the journal of events is
+enough to rebuild it: that is how a mission resumes (:func:`replay_events`).
+
+The loop (paper III): at each waypoint capture camera-1, propose ROIs, fuse depth and fit the
+culvert, merge ROIs already known from earlier waypoints (overlap in unrolled wall
+coordinates), plan viewpoints, visit the stops in ascending x, then assess every ROI from its
+close-ups and write the findings.
+
+The robot's agenda is a deterministic function of the plans, never of when an answer arrived,
+so a resumed or differently timed mission decides exactly the same (:func:`robot_agenda`).
+With pipelining, the next waypoint's camera-1 frame is captured as the robot passes
+``x_{k+1} - lookahead_m`` while working through waypoint k's stops, and its proposal runs
+while the robot does the rest of them; assessments run as soon as an ROI's close-ups exist.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from culvert_vision.mission.records import (
+    AssessmentRecord,
+    CaptureRecord,
+    Extent,
+    FitRecord,
+    FrameRecord,
+    PlanRecord,
+    ProposalRecord,
+    RoiRecord,
+    StopRecord,
+    ViewpointRecord,
+)
+
+Phase = Literal["ready", "running", "finishing", "done", "interrupted"]
+TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    """What the controller needs to decide. Lengths in metres, angles in radians."""
+
+    length_m: float
+    waypoint_spacing_m: float = 5.0
+    pipeline: bool = True
+    lookahead_m: float = 0.0
+    merge_min_iou: float = 0.2  # unrolled-patch IoU at which a later sighting is the same ROI
+    nominal_radius_m: float = 0.6
+    nominal_center_y_m: float = 0.0
+    nominal_center_z_m: float = 0.0
+    vlm_max_in_flight: int = 4
+    vlm_max_consecutive_failures: int = 3
+    assess: bool = True
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not (self.length_m > 0 and math.isfinite(self.length_m)):
+            raise ValueError(f"length_m must be a positive number of metres, got {self.length_m}")
+        if not self.waypoint_spacing_m > 0:
+            raise ValueError(f"waypoint_spacing_m must be > 0, got {self.waypoint_spacing_m}")
+        if not 0 <= self.lookahead_m < self.waypoint_spacing_m:
+            raise ValueError(
+                f"lookahead_m must be in [0, waypoint spacing {self.waypoint_spacing_m}), got "
+                f"{self.lookahead_m}: a frame taken a whole spacing early is the previous frame"
+            )
+        if self.vlm_max_in_flight < 1:
+            raise ValueError(f"vlm_max_in_flight must be >= 1, got {self.vlm_max_in_flight}")
+
+    @property
+    def waypoints_m(self) -> tuple[float, ...]:
+        """Waypoint x positions: 0, N, 2N, ... up to (not past) the culvert length."""
+        n = math.floor(self.length_m / self.waypoint_spacing_m + 1e-9)
+        xs = [round(k * self.waypoint_spacing_m, 9) for k in range(n + 1)]
+        return tuple(x for x in xs if x < self.length_m - 1e-9) or (0.0,)
+
+    def capture_x(self, k: int) -> float:
+        """Where waypoint k's camera-1 frame is captured."""
+        x = self.waypoints_m[k]
+        if self.pipeline and k > 0:
+            return max(self.waypoints_m[k - 1], x - self.lookahead_m)
+        return x
+
+    @property
+    def effective_max_in_flight(self) -> int:
+        # Without pipelining the paper's loop makes one VLM call at a time.
+        return self.vlm_max_in_flight if self.pipeline else 1
+
+
+# -- events (inputs) -----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Start:
+    pass
+
+
+@dataclass(frozen=True)
+class Resumed:
+    """A new process took over from the journal; whatever was in flight is done again."""
+
+    note: str = ""
+
+
+@dataclass(frozen=True)
+class FrameCaptured:
+    frame: FrameRecord
+
+
+@dataclass(frozen=True)
+class ProposalReady:
+    proposal: ProposalRecord
+
+
+@dataclass(frozen=True)
+class Analysed:
+    waypoint: int
+    fit: FitRecord
+    rois: tuple[RoiRecord, ...]
+
+
+@dataclass(frozen=True)
+class Planned:
+    plan: PlanRecord
+
+
+@dataclass(frozen=True)
+class StopVisited:
+    capture: CaptureRecord
+
+
+@dataclass(frozen=True)
+class AssessmentReady:
+    assessment: AssessmentRecord
+
+
+@dataclass(frozen=True)
+class HardwareFaulted:
+    device: str
+    message: str
+    action: str
+
+
+@dataclass(frozen=True)
+class FindingsWritten:
+    status: str
+    path: str
+
+
+Event = (
+    Start
+    | Resumed
+    | FrameCaptured
+    | ProposalReady
+    | Analysed
+    | Planned
+    | StopVisited
+    | AssessmentReady
+    | HardwareFaulted
+    | FindingsWritten
+)
+EVENT_TYPES: dict[str, type] = {
+    t.__name__: t
+    for t in (
+        Start,
+        Resumed,
+        FrameCaptured,
+        ProposalReady,
+        Analysed,
+        Planned,
+        StopVisited,
+        AssessmentReady,
+        HardwareFaulted,
+        FindingsWritten,
+    )
+}
+
+
+# -- actions (outputs) ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CaptureFrame:
+    """Robot: walk to ``x_m``, flood light on, capture camera-1, flood light off."""
+
+    key: str
+    waypoint: int
+    x_m: float
+
+
+@dataclass(frozen=True)
+class VisitStop:
+    """Robot: walk to the stop, point the gimbal, inspection light on, settle, capture camera-2,
+    light off. One restartable unit: a fault inside it repeats the whole visit on resume."""
+
+    key: str
+    stop: StopRecord
+
+
+@dataclass(frozen=True)
+class RequestProposal:
+    """VLM (background): propose ROIs for waypoint k's frame with the primary or fallback."""
+
+    key: str
+    waypoint: int
+    role: str
+
+
+@dataclass(frozen=True)
+class Analyse:
+    """Compute: fit the culvert in waypoint k's depth (``fallback`` when the fit fails) and
+    fuse the accepted proposal's boxes."""
+
+    key: str
+    waypoint: int
+    fallback: FitRecord
+
+
+@dataclass(frozen=True)
+class PlanViewpoints:
+    """Compute: plan camera-2 viewpoints for the ROIs (new ones only, merged ones excluded)."""
+
+    key: str
+    waypoint: int
+    x_m: float
+    fit: FitRecord
+    rois: tuple[RoiRecord, ...]
+
+
+@dataclass(frozen=True)
+class RequestAssessment:
+    """VLM (background): assess an ROI from the close-ups of ``stop_ids``."""
+
+    key: str
+    roi_id: str
+    role: str
+    stop_ids: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class SafeState:
+    key: str
+    reason: str
+
+
+@dataclass(frozen=True)
+class WriteFindings:
+    key: str
+    status: str
+
+
+Action = (
+    CaptureFrame
+    | VisitStop
+    | RequestProposal
+    | Analyse
+    | PlanViewpoints
+    | RequestAssessment
+    | SafeState
+    | WriteFindings
+)
+ROBOT_ACTIONS = (CaptureFrame, VisitStop)
+VLM_ACTIONS = (RequestProposal, RequestAssessment)
+
+
+# -- state ---------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MissionState:
+    """Everything the controller knows. Dicts are never mutated: transitions copy them."""
+
+    config: MissionConfig
+    phase: Phase = "ready"
+    frames: dict[int, FrameRecord] = field(default_factory=dict)
+    proposal_attempts: dict[int, tuple[ProposalRecord, ...]] = field(default_factory=dict)
+    proposals: dict[int, ProposalRecord] = field(default_factory=dict)  # accepted
+    fits: dict[int, FitRecord] = field(default_factory=dict)
+    rois: dict[str, RoiRecord] = field(default_factory=dict)
+    merged_into: dict[str, str] = field(default_factory=dict)  # later roi id -> primary id
+    plans: dict[int, PlanRecord] = field(default_factory=dict)
+    captures: dict[str, CaptureRecord] = field(default_factory=dict)  # by stop id
+    assessment_attempts: dict[str, tuple[AssessmentRecord, ...]] = field(default_factory=dict)
+    assessments: dict[str, AssessmentRecord] = field(default_factory=dict)  # final, by roi id
+    in_flight: tuple[str, ...] = ()  # keys of actions emitted and not yet answered
+    vlm_failures_in_row: int = 0
+    vlm_disabled: bool = False
+    fault: HardwareFaulted | None = None
+    findings_status: str | None = None
+    warnings: tuple[str, ...] = ()
+
+    @property
+    def n_waypoints(self) -> int:
+        return len(self.config.waypoints_m)
+
+    def primary_rois(self) -> list[RoiRecord]:
+        """ROIs that are findings of their own (not merged into an earlier one), in id order."""
+        return [r for r in self.rois.values() if r.id not in self.merged_into]
+
+    def viewpoint(self, roi_id: str) -> ViewpointRecord | None:
+        return _viewpoint_in(self.plans, self.rois[roi_id])
+
+    def stops_for(self, roi_id: str) -> list[StopRecord]:
+        plan = self.plans.get(self.rois[roi_id].waypoint)
+        if plan is None:
+            return []
+        return [s for s in plan.stops if roi_id in s.roi_ids]
+
+
+def _viewpoint_in(plans: dict[int, PlanRecord], r: RoiRecord) -> ViewpointRecord | None:
+    plan = plans.get(r.waypoint)
+    if plan is None:
+        return None
+    return next((v for v in plan.viewpoints if v.roi_id == r.id), None)
+
+
+def initial_state(config: MissionConfig) -> MissionState:
+    return MissionState(config=config)
+
+
+def stop_key(stop_id: str) -> str:
+    return f"visit:{stop_id}"
+
+
+def frame_key(k: int) -> str:
+    return f"frame:W{k:02d}"
+
+
+def proposal_key(k: int, role: str) -> str:
+    return f"propose:W{k:02d}:{role}"
+
+
+def assessment_key(roi_id: str, role: str) -> str:
+    return f"assess:{roi_id}:{role}"
+
+
+def roi_id(waypoint: int, index: int) -> str:
+    return f"W{waypoint:02d}-R{index + 1}"
+
+
+# -- geometry of merging (pure) ------------------------------------------------------------------
+
+
+def _arc_overlap(a0: float, a1: float, b0: float, b1: float) -> float:
+    """Overlap (rad) of two arcs on the circle, each [start, end] with end >= start."""
+    best = 0.0
+    for shift in (-TWO_PI, 0.0, TWO_PI):
+        lo, hi = max(a0, b0 + shift), min(a1, b1 + shift)
+        best = max(best, hi - lo)
+    return max(best, 0.0)
+
+
+def patch_overlap(a: Extent, b: Extent) -> tuple[float, float]:
+    """Overlap of two wall patches in unrolled (x, angle) coordinates: (intersection over
+    union, intersection over the smaller patch), each in [0, 1]."""
+    dx = min(a.x_max_m, b.x_max_m) - max(a.x_min_m, b.x_min_m)
+    if dx <= 0:
+        return 0.0, 0.0
+    da = _arc_overlap(a.angle_start_rad, a.angle_end_rad, b.angle_start_rad, b.angle_end_rad)
+    if da <= 0:
+        return 0.0, 0.0
+    area_a = max(a.x_max_m - a.x_min_m, 1e-6) * max(a.angle_end_rad - a.angle_start_rad, 1e-6)
+    area_b = max(b.x_max_m - b.x_min_m, 1e-6) * max(b.angle_end_rad - b.angle_start_rad, 1e-6)
+    inter = dx * da
+    return float(min(1.0, inter / (area_a + area_b - inter))), float(
+        min(1.0, inter / min(area_a, area_b))
+    )
+
+
+def same_patch(a: Extent, b: Extent, min_iou: float) -> float:
+    """How strongly two sightings are the same wall patch (0 = not): their IoU when it reaches
+    ``min_iou``, or a contained patch (>= 60 % inside) at most 5 x smaller; a patch inflated by
+    a far, grazing view must not swallow every patch near it."""
+    iou, inside = patch_overlap(a, b)
+    if iou >= min_iou:
+        return iou
+    area_a = (a.x_max_m - a.x_min_m) * (a.angle_end_rad - a.angle_start_rad)
+    area_b = (b.x_max_m - b.x_min_m) * (b.angle_end_rad - b.angle_start_rad)
+    ratio = max(area_a, area_b) / max(min(area_a, area_b), 1e-9)
+    if inside >= 0.6 and ratio <= 5.0:
+        return 0.5 * inside
+    return 0.0
+
+
+def find_merge(new: RoiRecord, known: Iterable[RoiRecord], min_iou: float) -> str | None:
+    """The id of the earlier ROI that ``new`` sees again (strongest match), or None."""
+    if new.extent is None:
+        return None
+    best_id, best = None, 0.0
+    for r in known:
+        if r.extent is None or r.waypoint >= new.waypoint:
+            continue
+        score = same_patch(new.extent, r.extent, min_iou)
+        if score > best:
+            best_id, best = r.id, score
+    return best_id
+
+
+# -- the agenda ----------------------------------------------------------------------------------
+
+AgendaItem = tuple[str, Any]  # ("frame", k) | ("stop", StopRecord) | ("wait", k)
+
+
+def robot_agenda(state: MissionState) -> list[AgendaItem]:
+    """The robot's work in order, as far as it is known: frames and stops, ending with
+    ("wait", k) where waypoint k's plan is still missing. A pure function of the config and
+    the plans, so answers arriving earlier or later never change the order."""
+    cfg = state.config
+    n = state.n_waypoints
+    items: list[AgendaItem] = []
+    for k in range(n):
+        if k == 0 or not cfg.pipeline:
+            items.append(("frame", k))
+        plan = state.plans.get(k)
+        if plan is None:
+            items.append(("wait", k))
+            return items
+        stops = sorted(plan.stops, key=lambda s: (s.x_m, s.id))
+        if cfg.pipeline and k + 1 < n:
+            c = cfg.capture_x(k + 1)
+            items += [("stop", s) for s in stops if s.x_m < c]
+            items.append(("frame", k + 1))
+            items += [("stop", s) for s in stops if s.x_m >= c]
+        else:
+            items += [("stop", s) for s in stops]
+    return items
+
+
+def _item_done(state: MissionState, item: AgendaItem) -> bool:
+    kind, val = item
+    if kind == "frame":
+        return val in state.frames
+    if kind == "stop":
+        return val.id in state.captures
+    return False
+
+
+def next_robot_item(state: MissionState) -> AgendaItem | None:
+    """The first agenda item not done yet (None when the robot's work is complete)."""
+    for item in robot_agenda(state):
+        if not _item_done(state, item):
+            return item
+    return None
+
+
+# -- transitions ---------------------------------------------------------------------------------
+
+
+def _replace(state: MissionState, **changes: Any) -> MissionState:
+    return dataclasses.replace(state, **changes)
+
+
+def _without(keys: tuple[str, ...], key: str) -> tuple[str, ...]:
+    return tuple(k for k in keys if k != key)
+
+
+def _roi_ready_for_assessment(state: MissionState, rid: str) -> tuple[str, ...] | None:
+    """Stop ids whose close-ups an ROI is assessed with, once all are captured; None while
+    some are still to come or when it has none (not placed, merged, infeasible)."""
+    if rid in state.merged_into:
+        return None
+    stops = state.stops_for(rid)
+    if not stops or any(s.id not in state.captures for s in stops):
+        return None
+    return tuple(s.id for s in stops)
+
+
+def _schedule(state: MissionState) -> tuple[MissionState, list[Action]]:
+    """Decide what to start now, given what is done and what is in flight."""
+    if state.phase != "running":
+        return state, []
+    cfg = state.config
+    actions: list[Action] = []
+    in_flight = list(state.in_flight)
+    n = state.n_waypoints
+
+    # Robot: one action at a time, strictly in agenda order.
+    robot_busy = any(k.startswith(("frame:", "visit:")) for k in in_flight)
+    item = next_robot_item(state)
+    if not robot_busy and item is not None:
+        kind, val = item
+        if kind == "frame":
+            key = frame_key(val)
+            actions.append(CaptureFrame(key, val, cfg.capture_x(val)))
+            in_flight.append(key)
+        elif kind == "stop":
+            key = stop_key(val.id)
+            actions.append(VisitStop(key, val))
+            in_flight.append(key)
+
+    # Compute: analyse and plan waypoints strictly in order (merging depends on the order).
+    computing = any(k.startswith(("analyse:", "plan:")) for k in in_flight)
+    if not computing:
+        for k in range(n):
+            if k in state.plans:
+                continue
+            if k in state.proposals and k not in state.fits:
+                key = f"analyse:W{k:02d}"
+                actions.append(Analyse(key, k, _fallback_fit(state, k)))
+                in_flight.append(key)
+            break
+
+    # VLM: proposals first (the robot waits on them), then assessments; bounded concurrency.
+    def vlm_count() -> int:
+        return sum(1 for k in in_flight if k.startswith(("propose:", "assess:")))
+
+    for k in sorted(state.frames):
+        if k in state.proposals or any(f.startswith(f"propose:W{k:02d}:") for f in in_flight):
+            continue
+        if vlm_count() >= cfg.effective_max_in_flight:
+            break
+        attempts = state.proposal_attempts.get(k, ())
+        role = (
+            "fallback"
+            if (state.vlm_disabled or any(a.role == "primary" for a in attempts))
+            else "primary"
+        )
+        key = proposal_key(k, role)
+        actions.append(RequestProposal(key, k, role))
+        in_flight.append(key)
+
+    robot_done = item is None
+    if cfg.assess and (cfg.pipeline or robot_done):
+        for rid in sorted(state.rois):
+            if rid in state.assessments or any(f.startswith(f"assess:{rid}:") for f in in_flight):
+                continue
+            stop_ids = _roi_ready_for_assessment(state, rid)
+            if stop_ids is None:
+                continue
+            if vlm_count() >= cfg.effective_max_in_flight:
+                break
+            role = "fallback" if state.assessment_attempts.get(rid) else "primary"
+            key = assessment_key(rid, role)
+            actions.append(RequestAssessment(key, rid, role, stop_ids))
+            in_flight.append(key)
+
+    state = _replace(state, in_flight=tuple(in_flight))
+    if robot_done and not in_flight and _all_assessed(state):
+        key = "findings:completed"
+        state = _replace(state, phase="finishing", in_flight=(key,))
+        actions.append(WriteFindings(key, "completed"))
+    return state, actions
+
+
+def _all_assessed(state: MissionState) -> bool:
+    if not state.config.assess:
+        return True
+    return all(
+        rid in state.assessments or _roi_ready_for_assessment(state, rid) is None
+        for rid in state.rois
+    )
+
+
+def _fallback_fit(state: MissionState, k: int) -> FitRecord:
+    """The last good fit before waypoint k, else the configured nominal section."""
+    for j in range(k - 1, -1, -1):
+        f = state.fits.get(j)
+        if f is not None and f.source == "fit":
+            return FitRecord(k, f.radius_m, f.center_y_m, f.center_z_m, "previous")
+    c = state.config
+    return FitRecord(k, c.nominal_radius_m, c.nominal_center_y_m, c.nominal_center_z_m, "nominal")
+
+
+def _apply(state: MissionState, event: Event) -> tuple[MissionState, list[Action]]:
+    """Fold one event into the state; may return actions that must follow it directly."""
+    if isinstance(event, Start):
+        if state.phase != "ready":
+            raise ValueError(f"Start in phase {state.phase!r}: a mission starts once")
+        return _replace(state, phase="running"), []
+    if isinstance(event, Resumed):
+        if state.phase in ("done",):
+            return state, []
+        # Whatever was in flight died with the old process: schedule it again.
+        return _replace(state, phase="running", in_flight=(), fault=None, findings_status=None), []
+    if isinstance(event, HardwareFaulted):
+        if state.phase in ("done", "interrupted"):
+            return state, []
+        w = f"hardware fault on {event.device} during {event.action}: {event.message}"
+        key = "findings:interrupted"
+        state = _replace(
+            state, phase="interrupted", fault=event, in_flight=(key,), warnings=(*state.warnings, w)
+        )
+        return state, [SafeState("safe", w), WriteFindings(key, "interrupted")]
+    if isinstance(event, FindingsWritten):
+        phase: Phase = "done" if event.status == "completed" else "interrupted"
+        return _replace(state, phase=phase, findings_status=event.status, in_flight=()), []
+
+    if state.phase not in ("running", "finishing"):
+        # Late answers after a fault are recorded in the journal but change nothing.
+        return state, []
+
+    if isinstance(event, FrameCaptured):
+        f = event.frame
+        return _replace(
+            state,
+            frames={**state.frames, f.waypoint: f},
+            in_flight=_without(state.in_flight, frame_key(f.waypoint)),
+        ), []
+
+    if isinstance(event, ProposalReady):
+        p = event.proposal
+        k = p.waypoint
+        in_flight = _without(state.in_flight, proposal_key(k, p.role))
+        attempts = {**state.proposal_attempts, k: (*state.proposal_attempts.get(k, ()), p)}
+        warnings = list(state.warnings)
+        fails, disabled = state.vlm_failures_in_row, state.vlm_disabled
+        accepted = dict(state.proposals)
+        if p.role == "primary":
+            fails = 0 if p.ok else fails + 1
+            if fails >= state.config.vlm_max_consecutive_failures and not disabled:
+                disabled = True
+                warnings.append(
+                    f"VLM failed {fails} times in a row: "
+                    f"using the offline proposer from W{k:02d} on"
+                )
+        if p.ok:
+            accepted[k] = p
+        else:
+            warnings.append(
+                f"W{k:02d}: {p.role} proposer {p.backend} failed "
+                f"({p.failure_kind}): {p.failure_message}"
+            )
+            if p.role == "fallback":  # nothing left to ask: the waypoint has no ROIs
+                accepted[k] = dataclasses.replace(p, rois=())
+        return _replace(
+            state,
+            proposal_attempts=attempts,
+            proposals=accepted,
+            in_flight=in_flight,
+            vlm_failures_in_row=fails,
+            vlm_disabled=disabled,
+            warnings=tuple(warnings),
+        ), []
+
+    if isinstance(event, Analysed):
+        k = event.waypoint
+        in_flight = _without(state.in_flight, f"analyse:W{k:02d}")
+        rois = dict(state.rois)
+        merged = dict(state.merged_into)
+        new: list[RoiRecord] = []
+        for r in event.rois:
+            rois[r.id] = r
+            primaries = [rois[i] for i in rois if i not in merged and rois[i].waypoint < k]
+            target = find_merge(r, primaries, state.config.merge_min_iou)
+            if target is None:
+                if r.placed:
+                    new.append(r)
+                continue
+            vp = _viewpoint_in(state.plans, rois[target])
+            if vp is not None and vp.feasible:
+                merged[r.id] = target  # already imaged (or about to be): not visited twice
+            elif r.placed:
+                # The earlier sighting could not be imaged (e.g. too far, too large): this
+                # nearer one takes over and the earlier becomes part of it.
+                for later, prim in list(merged.items()):
+                    if prim == target:
+                        merged[later] = r.id
+                merged[target] = r.id
+                new.append(r)
+        state = _replace(
+            state,
+            fits={**state.fits, k: event.fit},
+            rois=rois,
+            merged_into=merged,
+            in_flight=in_flight,
+        )
+        if not new:
+            return _replace(state, plans={**state.plans, k: PlanRecord(k, (), ())}), []
+        key = f"plan:W{k:02d}"
+        action = PlanViewpoints(key, k, state.config.waypoints_m[k], event.fit, tuple(new))
+        return _replace(state, in_flight=(*state.in_flight, key)), [action]
+
+    if isinstance(event, Planned):
+        k = event.plan.waypoint
+        return _replace(
+            state,
+            plans={**state.plans, k: event.plan},
+            in_flight=_without(state.in_flight, f"plan:W{k:02d}"),
+        ), []
+
+    if isinstance(event, StopVisited):
+        c = event.capture
+        return _replace(
+            state,
+            captures={**state.captures, c.stop_id: c},
+            in_flight=_without(state.in_flight, stop_key(c.stop_id)),
+        ), []
+
+    if isinstance(event, AssessmentReady):
+        a = event.assessment
+        a_attempts = {
+            **state.assessment_attempts,
+            a.roi_id: (*state.assessment_attempts.get(a.roi_id, ()), a),
+        }
+        final = dict(state.assessments)
+        a_warnings = state.warnings
+        if a.ok or a.role == "fallback":
+            final[a.roi_id] = a
+        if not a.ok:
+            a_warnings = (
+                *a_warnings,
+                f"{a.roi_id}: {a.role} assessor {a.backend} failed "
+                f"({a.failure_kind}): {a.failure_message}",
+            )
+        return _replace(
+            state,
+            assessment_attempts=a_attempts,
+            assessments=final,
+            in_flight=_without(state.in_flight, assessment_key(a.roi_id, a.role)),
+            warnings=a_warnings,
+        ), []
+
+    raise TypeError(f"unknown event {type(event).__name__}")
+
+
+def step(state: MissionState, event: Event) -> tuple[MissionState, list[Action]]:
+    """The transition: fold ``event`` into ``state`` and decide what to start next."""
+    state, direct = _apply(state, event)
+    state, scheduled = _schedule(state)
+    return state, direct + scheduled
+
+
+def replay_events(config: MissionConfig, events: Sequence[Event]) -> MissionState:
+    """Rebuild the state from journaled events (the actions they caused are not repeated)."""
+    state = initial_state(config)
+    for ev in events:
+        state, _ = step(state, ev)
+    return state

@@ -1,0 +1,843 @@
+"""The thin rim around the controller: performs its actions on a robot, a proposer and an
+assessor, journals every event before the controller sees it, and ticks without blocking on
+the VLM (requests run in worker threads and are polled each tick).
+
+Life cycle (py_trees style): construct (configure) -> :meth:`MissionRunner.setup` (connect,
+journal the start or the resume) -> :meth:`tick` until it returns False (or :meth:`run`) ->
+:meth:`shutdown` (safe state, disconnect, close).
+
+Simulated time: the robot's clock is the mission clock. A VLM answer is due at the moment it
+was asked plus its ``latency_s``; the robot works on meanwhile, and the clock is advanced
+only by the part of the latency that robot work did not hide. With ``sim_time`` the runner
+waits for each worker's answer (cheap for simulated backends) so that when an answer is
+delivered depends on simulated time alone: a mission is reproducible to the second.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import platform
+import sys
+import time
+import traceback
+from collections import deque
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from culvert_vision.geometry.rig import Rig
+from culvert_vision.mission import analysis
+from culvert_vision.mission.controller import (
+    Action,
+    Analyse,
+    Analysed,
+    AssessmentReady,
+    CaptureFrame,
+    Event,
+    FindingsWritten,
+    FrameCaptured,
+    HardwareFaulted,
+    MissionConfig,
+    MissionState,
+    Planned,
+    PlanViewpoints,
+    ProposalReady,
+    RequestAssessment,
+    RequestProposal,
+    Resumed,
+    SafeState,
+    Start,
+    StopVisited,
+    VisitStop,
+    WriteFindings,
+    initial_state,
+    replay_events,
+    step,
+)
+from culvert_vision.mission.findings import build_findings
+from culvert_vision.mission.hardware import HardwareFault, Robot
+from culvert_vision.mission.journal import (
+    Journal,
+    JournalContents,
+    atomic_write_json,
+    depth_png_bytes,
+    png_bytes,
+    read_depth_png,
+    read_journal,
+    read_png,
+    read_truth,
+    truth_bytes,
+    write_new,
+)
+from culvert_vision.mission.records import (
+    AssessmentRecord,
+    CaptureRecord,
+    FrameRecord,
+    Hypothesis,
+    PlanRecord,
+    ProposalRecord,
+    ViewpointRecord,
+    decode,
+    encode,
+)
+from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
+from culvert_vision.vlm.types import (
+    AssessmentResult,
+    Assessor,
+    ProposalResult,
+    Proposer,
+    RoiProposal,
+    VlmFailure,
+)
+
+MISSION_SCHEMA = "culvert-vision/mission/1"
+_POSE_TOL_M = 0.02  # a stop within 2 cm of its target is there (legged bases stop with cm errors)
+
+
+@dataclass(frozen=True)
+class RunnerOptions:
+    sim_time: bool = True  # the robot's clock is simulated (see module docstring)
+    merge_stops: bool = True  # use the planner's merged stops (several ROIs per close-up)
+    png_compress_level: int = 1
+    save_depth: bool = True
+
+
+@dataclass
+class _Pending:
+    action: RequestProposal | RequestAssessment
+    future: Future[Any]
+    t_request: float
+
+
+def _matrix(T: Any) -> tuple[tuple[float, ...], ...]:
+    return tuple(tuple(float(v) for v in row) for row in np.asarray(T, dtype=np.float64))
+
+
+def proposal_record(k: int, role: str, res: ProposalResult) -> ProposalRecord:
+    return ProposalRecord(
+        waypoint=k,
+        role=role,
+        backend=res.backend,
+        model=res.model,
+        prompt=res.prompt,
+        box_format=res.box_format,
+        rois=tuple(
+            Hypothesis(
+                tuple(float(v) for v in r.box),  # type: ignore[arg-type]
+                r.rationale,
+                float(r.follow_up_probability),
+                None if r.confidence is None else float(r.confidence),
+                r.label,
+                tuple(r.warnings),
+            )
+            for r in res.rois
+        ),
+        failure_kind=None if res.failure is None else res.failure.kind,
+        failure_message=None if res.failure is None else res.failure.message,
+        raw=res.raw,
+        latency_s=float(res.latency_s),
+    )
+
+
+def assessment_record(rid: str, role: str, res: AssessmentResult) -> AssessmentRecord:
+    return AssessmentRecord(
+        roi_id=rid,
+        role=role,
+        backend=res.backend,
+        model=res.model,
+        prompt=res.prompt,
+        label=res.label,
+        description=res.description,
+        failure_kind=None if res.failure is None else res.failure.kind,
+        failure_message=None if res.failure is None else res.failure.message,
+        raw=res.raw,
+        latency_s=float(res.latency_s),
+    )
+
+
+def hypothesis_proposal(h: Hypothesis, rid: str) -> RoiProposal:
+    return RoiProposal(
+        box=h.box,
+        rationale=h.rationale,
+        follow_up_probability=h.follow_up_probability,
+        confidence=h.confidence,
+        label=h.label,
+        warnings=h.warnings,
+        extra={"roi_id": rid},
+    )
+
+
+def versions() -> dict[str, str]:
+    from culvert_vision import __version__
+
+    return {
+        "culvert_vision": __version__,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+    }
+
+
+class MissionRunner:
+    """Runs one mission (new or resumed) into ``run_dir``."""
+
+    def __init__(
+        self,
+        *,
+        run_dir: Path,
+        robot: Robot,
+        rig: Rig,
+        config: MissionConfig,
+        proposer: Proposer,
+        assessor: Assessor,
+        fallback_proposer: Proposer,
+        fallback_assessor: Assessor | None = None,
+        plan_fn: analysis.PlanFn | None = None,
+        options: RunnerOptions | None = None,
+        mission_id: str | None = None,
+        scene: str | None = None,
+        on_progress: Callable[[MissionRunner], None] | None = None,
+    ) -> None:
+        self.run_dir = Path(run_dir)
+        self.robot = robot
+        self.rig = rig
+        self.config = config
+        self.proposer = proposer
+        self.assessor = assessor
+        self.fallback_proposer = fallback_proposer
+        self.fallback_assessor = fallback_assessor
+        self.plan_fn = plan_fn or default_plan_fn()
+        self.options = options or RunnerOptions()
+        self.mission_id = mission_id or self.run_dir.name
+        self.scene = scene
+        self.on_progress = on_progress
+        self.state: MissionState = initial_state(config)
+        self.journal: Journal | None = None
+        self._queue: deque[Action] = deque()
+        self._pending: dict[str, _Pending] = {}
+        self._pool: ThreadPoolExecutor | None = None
+        self._frames: dict[int, Camera1Frame] = {}
+        self._closeups: dict[str, Camera2Frame] = {}
+        self._t_offset = 0.0
+        self._wall_start = time.time()
+        self._wall_before = 0.0
+        self.compute_wall_s = 0.0
+        self.vlm_busy_s = 0.0
+        self.warnings: list[str] = []
+        self._finished = False
+
+    # -- time ------------------------------------------------------------------------------------
+    def now(self) -> float:
+        """Mission (simulated or wall) time in seconds since the mission started."""
+        return self._t_offset + self.robot.clock.now()
+
+    @property
+    def wall_time_s(self) -> float:
+        return self._wall_before + (time.time() - self._wall_start)
+
+    # -- life cycle ------------------------------------------------------------------------------
+    def setup(
+        self, meta: dict[str, Any] | None = None, *, truth: dict[str, Any] | None = None
+    ) -> None:
+        """Create the run folder (fails if it holds a mission), connect, journal the start."""
+        if (self.run_dir / "journal.jsonl").exists():
+            raise FileExistsError(
+                f"{self.run_dir} already holds a mission; "
+                f"use --resume {self.run_dir} to continue it"
+            )
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        (self.run_dir / "frames").mkdir(exist_ok=True)
+        (self.run_dir / "closeups").mkdir(exist_ok=True)
+        mission = {
+            "schema": MISSION_SCHEMA,
+            "mission_id": self.mission_id,
+            "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "scene": self.scene,
+            "seed": self.config.seed,
+            "config": encode(self.config),
+            "runner": encode(self.options),
+            "rig": _rig_dict(self.rig),
+            "versions": versions(),
+            "vlm": self._vlm_meta(),
+            **(meta or {}),
+        }
+        atomic_write_json(self.run_dir / "mission.json", mission)
+        if truth is not None:
+            atomic_write_json(self.run_dir / "truth.json", truth)
+        self.journal = Journal(self.run_dir / "journal.jsonl")
+        self.robot.connect()
+        self._t_offset = -self.robot.clock.now()
+        self.journal.append(
+            "mission_start",
+            self.now(),
+            mission_id=self.mission_id,
+            config=encode(self.config),
+            vlm=self._vlm_meta(),
+            waypoints_m=list(self.config.waypoints_m),
+        )
+        self._pool = ThreadPoolExecutor(
+            max_workers=self.config.vlm_max_in_flight, thread_name_prefix="vlm"
+        )
+        self._feed(Start(), "start")
+
+    def setup_resume(self, contents: JournalContents) -> None:
+        """Continue from a journal: fold its events, put the robot back, go on."""
+        self.state = replay_events(self.config, contents.events())
+        self.journal = Journal(self.run_dir / "journal.jsonl", start_seq=contents.last_seq)
+        self._wall_before = _session_wall_s(contents.entries)
+        self.robot.connect()
+        # Put the robot back where the journal last saw it (a real robot is already there);
+        # that walk is not mission time.
+        x_last = _last_x(self.state)
+        if abs(self.robot.base.pose_x() - x_last) > _POSE_TOL_M:
+            self.robot.base.move_to(x_last)
+        self._t_offset = contents.last_t_sim - self.robot.clock.now()
+        for w in contents.warnings:
+            self.warnings.append(w)
+        self.journal.append(
+            "resume",
+            self.now(),
+            warnings=contents.warnings,
+            phase_before=self.state.phase,
+            x_m=x_last,
+            frames=len(self.state.frames),
+            captures=len(self.state.captures),
+        )
+        self._pool = ThreadPoolExecutor(
+            max_workers=self.config.vlm_max_in_flight, thread_name_prefix="vlm"
+        )
+        if self.state.phase == "ready":
+            self._feed(Start(), "start")
+        else:
+            self._feed(Resumed("resumed from the journal"), "resumed")
+
+    def shutdown(self) -> None:
+        self.robot.safe_state()
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = None
+        with contextlib.suppress(Exception):  # shutting down must finish
+            self.robot.disconnect()
+        if self.journal is not None:
+            self.journal.close()
+
+    @property
+    def finished(self) -> bool:
+        return self._finished
+
+    def run(self) -> MissionState:
+        """Tick until the mission is done or interrupted; Ctrl-C interrupts it safely."""
+        try:
+            while self.tick():
+                pass
+        except KeyboardInterrupt:
+            self._feed(
+                HardwareFaulted("operator", "interrupted by the operator (Ctrl-C)", "run"), "fault"
+            )
+            while self._queue:
+                self._perform(self._queue.popleft())
+        finally:
+            self.shutdown()
+        return self.state
+
+    def tick(self) -> bool:
+        """Do one thing without blocking on the VLM; False once the mission is over."""
+        if self._finished:
+            return False
+        if self._deliver_due():
+            pass
+        elif self._queue:
+            self._perform(self._queue.popleft())
+        elif self._pending:
+            self._wait_for_answer()
+        elif self.state.phase in ("done", "interrupted") and self.state.findings_status is not None:
+            self._finished = True
+        else:
+            raise RuntimeError(
+                f"mission stalled in phase {self.state.phase} with nothing in flight: "
+                f"in_flight={self.state.in_flight}; this is a bug, the journal is intact: --resume"
+            )
+        if self.state.phase in ("done", "interrupted") and self.state.findings_status is not None:
+            self._finished = True
+            if self.journal is not None:
+                self.journal.append(
+                    "mission_end",
+                    self.now(),
+                    status=self.state.findings_status,
+                    wall_time_s=self.wall_time_s,
+                )
+        if self.on_progress is not None:
+            self.on_progress(self)
+        return not self._finished
+
+    # -- plumbing --------------------------------------------------------------------------------
+    def _feed(self, event: Event, type_: str, **extra: Any) -> None:
+        """Journal the event (write-ahead), then let the controller decide."""
+        assert self.journal is not None
+        self.journal.append_event(type_, self.now(), event, **extra)
+        self.state, actions = step(self.state, event)
+        for a in actions:
+            if isinstance(a, RequestProposal | RequestAssessment):
+                self._submit(a)
+            elif isinstance(a, SafeState):
+                self._perform(a)
+            else:
+                self._queue.append(a)
+        if self.state.phase == "interrupted":
+            # Nothing more is started: drop queued robot and compute work (it is redone on resume).
+            self._queue = deque(a for a in self._queue if isinstance(a, WriteFindings))
+            for p in self._pending.values():
+                p.future.cancel()
+            self._pending.clear()
+
+    def _submit(self, a: RequestProposal | RequestAssessment) -> None:
+        assert self._pool is not None and self.journal is not None
+        if isinstance(a, RequestProposal):
+            frame = self._frame(a.waypoint)
+            proposer = self.proposer if a.role == "primary" else self.fallback_proposer
+            fut: Future[Any] = self._pool.submit(_call_proposer, proposer, frame)
+            self.journal.append(
+                "vlm_request",
+                self.now(),
+                key=a.key,
+                waypoint=a.waypoint,
+                role=a.role,
+                backend=getattr(proposer, "name", type(proposer).__name__),
+            )
+        else:
+            rid = a.roi_id
+            r = self.state.rois[rid]
+            closeups = [self._closeup(s) for s in a.stop_ids]
+            frame = self._frame(r.waypoint)
+            assessor = self.assessor if a.role == "primary" else self.fallback_assessor
+            fut = self._pool.submit(
+                _call_assessor, assessor, hypothesis_proposal(r.hypothesis, rid), closeups, frame
+            )
+            self.journal.append(
+                "vlm_request",
+                self.now(),
+                key=a.key,
+                roi_id=rid,
+                role=a.role,
+                backend=getattr(assessor, "name", type(assessor).__name__),
+            )
+        self._pending[a.key] = _Pending(a, fut, self.now())
+
+    def _due_times(self) -> list[tuple[float, str]]:
+        out = []
+        for key, p in self._pending.items():
+            if not self.options.sim_time and not p.future.done():
+                continue
+            res = p.future.result()
+            t = p.t_request + float(res.latency_s) if self.options.sim_time else self.now()
+            out.append((t, key))
+        return sorted(out)
+
+    def _deliver_due(self) -> bool:
+        due = self._due_times()
+        if not due or due[0][0] > self.now() + 1e-9:
+            return False
+        self._deliver(due[0][1])
+        return True
+
+    def _wait_for_answer(self) -> None:
+        """Idle robot: let time pass until the earliest answer is due."""
+        if not self.options.sim_time:
+            wait([p.future for p in self._pending.values()], return_when=FIRST_COMPLETED)
+        due = self._due_times()
+        if not due:
+            return
+        t, key = due[0]
+        if t > self.now():
+            self.robot.clock.sleep(t - self.now())
+        self._deliver(key)
+
+    def _deliver(self, key: str) -> None:
+        p = self._pending.pop(key)
+        res = p.future.result()
+        self.vlm_busy_s += float(res.latency_s)
+        a = p.action
+        if isinstance(a, RequestProposal):
+            rec = proposal_record(a.waypoint, a.role, res)
+            self._feed(ProposalReady(rec), "proposal", n_rois=len(rec.rois), ok=rec.ok)
+        else:
+            arec = assessment_record(a.roi_id, a.role, res)
+            self._feed(AssessmentReady(arec), "assessment", label=arec.label, ok=arec.ok)
+
+    def _perform(self, a: Action) -> None:
+        try:
+            if isinstance(a, CaptureFrame):
+                self._feed(self._capture_frame(a), "observation")
+            elif isinstance(a, VisitStop):
+                self._feed(self._visit(a), "capture")
+            elif isinstance(a, Analyse):
+                t0 = time.perf_counter()
+                ev = self._analyse(a)
+                dt = time.perf_counter() - t0
+                self.compute_wall_s += dt
+                self._feed(ev, "fusion", compute_wall_s=dt)
+            elif isinstance(a, PlanViewpoints):
+                t0 = time.perf_counter()
+                ev2 = self._plan(a)
+                dt = time.perf_counter() - t0
+                self.compute_wall_s += dt
+                self._feed(ev2, "plan", compute_wall_s=dt)
+            elif isinstance(a, SafeState):
+                self.robot.safe_state()
+                assert self.journal is not None
+                self.journal.append("safe_state", self.now(), reason=a.reason)
+            elif isinstance(a, WriteFindings):
+                self._feed(self._write_findings(a.status), "findings")
+            else:
+                raise TypeError(f"unknown action {type(a).__name__}")
+        except HardwareFault as exc:
+            self._feed(
+                HardwareFaulted(exc.device, str(exc), a.key),
+                "fault",
+                traceback=traceback.format_exc(limit=3),
+            )
+
+    # -- actions ---------------------------------------------------------------------------------
+    def _move(self, x_m: float) -> None:
+        if abs(self.robot.base.pose_x() - x_m) > _POSE_TOL_M:
+            self.robot.base.move_to(x_m)
+
+    def _capture_frame(self, a: CaptureFrame) -> FrameCaptured:
+        r = self.robot
+        self._move(a.x_m)
+        r.lights.set_flood(True)
+        try:
+            frame = r.camera1.capture()
+        finally:
+            r.lights.set_flood(False)
+        name = f"W{a.waypoint:02d}"
+        rel = f"frames/{name}.png"
+        sha = write_new(
+            self.run_dir / rel, png_bytes(frame.rgb, compress_level=self.options.png_compress_level)
+        )
+        dpath = dsha = tpath = None
+        if frame.depth is not None and self.options.save_depth:
+            dpath = f"frames/{name}.depth.png"
+            dsha = write_new(self.run_dir / dpath, depth_png_bytes(frame.depth))
+        if frame.truth is not None:
+            tpath = f"frames/{name}.truth.npz"
+            write_new(self.run_dir / tpath, truth_bytes(frame.truth))
+        self._frames[a.waypoint] = frame
+        rec = FrameRecord(
+            a.waypoint,
+            float(frame.x_m),
+            rel,
+            sha,
+            dpath,
+            dsha,
+            tpath,
+            float(frame.stamp_s),
+            int(frame.camera.width),
+            int(frame.camera.height),
+            _matrix(frame.T_S_C1),
+        )
+        return FrameCaptured(rec)
+
+    def _visit(self, a: VisitStop) -> StopVisited:
+        r, s = self.robot, a.stop
+        self._move(s.x_m)
+        cmd = r.pan_tilt.command(s.pan_rad, s.tilt_rad)
+        r.lights.set_inspection(True)
+        try:
+            r.clock.sleep(self.rig.settle_s)
+            f = r.camera2.capture()
+        finally:
+            r.lights.set_inspection(False)
+        warnings: list[str] = []
+        if cmd.clamped:
+            warnings.append(
+                f"gimbal clamped ({math.degrees(cmd.requested_pan_rad):.1f}, "
+                f"{math.degrees(cmd.requested_tilt_rad):.1f}) deg to "
+                f"({math.degrees(cmd.pan_rad):.1f}, {math.degrees(cmd.tilt_rad):.1f}) deg"
+            )
+        rel = f"closeups/{s.id}.png"
+        sha = write_new(
+            self.run_dir / rel, png_bytes(f.rgb, compress_level=self.options.png_compress_level)
+        )
+        tpath = None
+        if f.truth is not None:
+            tpath = f"closeups/{s.id}.truth.npz"
+            write_new(self.run_dir / tpath, truth_bytes(f.truth))
+        self._closeups[s.id] = f
+        rec = CaptureRecord(
+            s.id,
+            s.roi_ids,
+            rel,
+            sha,
+            tpath,
+            float(f.pan_rad),
+            float(f.tilt_rad),
+            float(f.x_m),
+            float(f.stamp_s),
+            int(f.camera.width),
+            int(f.camera.height),
+            float(s.pan_rad),
+            float(s.tilt_rad),
+            _matrix(f.T_S_C2),
+            tuple(warnings),
+        )
+        return StopVisited(rec)
+
+    def _analyse(self, a: Analyse) -> Analysed:
+        frame = self._frame(a.waypoint)
+        fit = analysis.fit_section(frame, self.rig, a.waypoint, a.fallback, self.config.seed)
+        if fit.warning:
+            self.warnings.append(f"W{a.waypoint:02d}: {fit.warning}")
+        prop = self.state.proposals[a.waypoint]
+        rois = analysis.place_rois(a.waypoint, prop.rois, frame, fit, self.rig)
+        return Analysed(a.waypoint, fit, rois)
+
+    def _plan(self, a: PlanViewpoints) -> Planned:
+        try:
+            plan = analysis.plan_record(
+                a.waypoint,
+                a.rois,
+                a.fit,
+                a.x_m,
+                self.rig,
+                self.plan_fn,
+                merge_stops=self.options.merge_stops,
+            )
+        except (ValueError, ArithmeticError, RuntimeError) as exc:
+            # A planner that cannot plan is an infeasible viewpoint for every ROI, with the why.
+            vps = tuple(
+                ViewpointRecord(r.id, False, f"planner error: {exc}", 0.0, 0.0, a.x_m, math.inf, {})
+                for r in a.rois
+            )
+            plan = PlanRecord(a.waypoint, vps, ())
+        return Planned(plan)
+
+    def _write_findings(self, status: str) -> FindingsWritten:
+        extra = {
+            "compute_wall_s": self.compute_wall_s,
+            "pipeline": self.config.pipeline,
+            "lookahead_m": self.config.lookahead_m,
+        }
+        doc = build_findings(
+            self.state,
+            mission_id=self.mission_id,
+            scene=self.scene,
+            status=status,
+            sim_time_s=self.now(),
+            wall_time_s=self.wall_time_s,
+            extra_summary=extra,
+        )
+        path = self.run_dir / "findings.json"
+        if path.exists():  # an interrupted attempt's findings: keep them, under their own name
+            n = 1
+            while (self.run_dir / f"findings.interrupted-{n}.json").exists():
+                n += 1
+            os.replace(path, self.run_dir / f"findings.interrupted-{n}.json")
+        atomic_write_json(path, doc)
+        return FindingsWritten(status, "findings.json")
+
+    # -- frames in memory or on disk -------------------------------------------------------------
+    def _frame(self, k: int) -> Camera1Frame:
+        if k in self._frames:
+            return self._frames[k]
+        rec = self.state.frames[k]
+        cam = self.robot.camera1.camera
+        if (cam.width, cam.height) != (rec.width, rec.height):
+            cam = cam.scaled(rec.width, rec.height)
+        depth = read_depth_png(self.run_dir / rec.depth_path) if rec.depth_path else None
+        truth = read_truth(self.run_dir / rec.truth_path) if rec.truth_path else None
+        f = Camera1Frame(
+            read_png(self.run_dir / rec.path),
+            depth,
+            cam,
+            np.asarray(rec.T_S_C1),
+            rec.x_m,
+            rec.stamp_s,
+            truth,
+        )
+        self._frames[k] = f
+        return f
+
+    def _closeup(self, stop_id: str) -> Camera2Frame:
+        if stop_id in self._closeups:
+            return self._closeups[stop_id]
+        c = self.state.captures[stop_id]
+        cam = self.robot.camera2.camera
+        if (cam.width, cam.height) != (c.width, c.height):
+            cam = cam.scaled(c.width, c.height)
+        truth = read_truth(self.run_dir / c.truth_path) if c.truth_path else None
+        f = Camera2Frame(
+            read_png(self.run_dir / c.path),
+            cam,
+            c.pan_rad,
+            c.tilt_rad,
+            c.x_m,
+            np.asarray(c.T_S_C2),
+            c.stamp_s,
+            truth,
+        )
+        self._closeups[stop_id] = f
+        return f
+
+    def _vlm_meta(self) -> dict[str, Any]:
+        def desc(obj: Any) -> dict[str, Any] | None:
+            if obj is None:
+                return None
+            return {
+                "name": getattr(obj, "name", type(obj).__name__),
+                "model": _str_or_none(getattr(obj, "model", None)),
+                "prompt": _str_or_none(
+                    getattr(obj, "prompt", None) or getattr(obj, "prompt_name", None)
+                ),
+            }
+
+        return {
+            "proposer": desc(self.proposer),
+            "assessor": desc(self.assessor),
+            "fallback_proposer": desc(self.fallback_proposer),
+            "fallback_assessor": desc(self.fallback_assessor),
+        }
+
+
+def _str_or_none(v: Any) -> str | None:
+    if v is None:
+        return None
+    if isinstance(v, str | int | float):
+        return str(v)
+    return str(getattr(v, "name", None) or getattr(v, "version", None) or type(v).__name__)
+
+
+def _call_proposer(proposer: Proposer, frame: Camera1Frame) -> ProposalResult:
+    try:
+        return proposer.propose(frame)
+    except Exception as exc:
+        return ProposalResult(
+            backend=getattr(proposer, "name", type(proposer).__name__),
+            model=None,
+            prompt=None,
+            box_format=None,
+            failure=VlmFailure("other", f"{type(exc).__name__}: {exc}"),
+        )
+
+
+def _call_assessor(
+    assessor: Assessor | None, hyp: RoiProposal, closeups: list[Camera2Frame], frame: Camera1Frame
+) -> AssessmentResult:
+    if assessor is None:
+        return AssessmentResult(
+            "none", None, None, None, "", failure=VlmFailure("other", "no fallback assessor")
+        )
+    try:
+        return assessor.assess(hyp, closeups, frame)
+    except Exception as exc:
+        return AssessmentResult(
+            getattr(assessor, "name", type(assessor).__name__),
+            None,
+            None,
+            None,
+            "",
+            failure=VlmFailure("other", f"{type(exc).__name__}: {exc}"),
+        )
+
+
+def _last_x(state: MissionState) -> float:
+    xs = [(f.stamp_s, f.x_m) for f in state.frames.values()] + [
+        (c.stamp_s, c.x_m) for c in state.captures.values()
+    ]
+    return max(xs)[1] if xs else 0.0
+
+
+def _session_wall_s(entries: list[dict[str, Any]]) -> float:
+    total, first, last = 0.0, None, None
+    for e in entries:
+        t = e.get("t_wall")
+        if not isinstance(t, int | float):
+            continue
+        if e.get("type") in ("mission_start", "resume"):
+            if first is not None and last is not None:
+                total += last - first
+            first = t
+        last = t
+    if first is not None and last is not None:
+        total += last - first
+    return total
+
+
+def _rig_dict(rig: Rig) -> dict[str, Any]:
+    def cam(c: Any) -> dict[str, Any]:
+        return {k: getattr(c, k) for k in ("width", "height", "fx", "fy", "cx", "cy")}
+
+    return {
+        "name": rig.name,
+        "camera1": cam(rig.camera1),
+        "camera2": cam(rig.camera2),
+        "pan_limits_deg": [math.degrees(v) for v in rig.pan_limits_rad],
+        "tilt_limits_deg": [math.degrees(v) for v in rig.tilt_limits_rad],
+        "settle_s": rig.settle_s,
+        "base_speed_m_s": rig.base_speed_m_s,
+        "slew_deg_s": math.degrees(rig.slew_rad_s),
+    }
+
+
+def default_plan_fn() -> analysis.PlanFn:
+    """The real planner (``culvert_vision.planning.plan_viewpoints``) with its shipped config."""
+
+    def plan(rois: Any, circle: Any, robot_x_m: float, rig: Rig) -> Any:
+        try:
+            from culvert_vision.planning import plan_viewpoints
+        except ImportError as exc:
+            raise RuntimeError(
+                "culvert_vision.planning.plan_viewpoints is not available; install the planner or "
+                "pass plan_fn (mission.testing.simple_plan for tests)"
+            ) from exc
+        return plan_viewpoints(rois, circle, robot_x_m, rig)
+
+    return plan
+
+
+def load_mission_json(run_dir: Path) -> dict[str, Any]:
+    path = Path(run_dir) / "mission.json"
+    if not path.exists():
+        raise FileNotFoundError(
+            f"{path}: no mission.json; RUN_DIR must be a run folder of culvert-vision inspect"
+        )
+    data: dict[str, Any] = json.loads(path.read_text())
+    if data.get("schema") != MISSION_SCHEMA:
+        raise ValueError(f"{path}: schema {data.get('schema')!r} is not {MISSION_SCHEMA!r}")
+    return data
+
+
+def config_from_mission(data: dict[str, Any]) -> MissionConfig:
+    cfg: MissionConfig = decode(MissionConfig, data["config"])
+    return cfg
+
+
+def options_from_mission(data: dict[str, Any]) -> RunnerOptions:
+    if not data.get("runner"):
+        return RunnerOptions()
+    opts: RunnerOptions = decode(RunnerOptions, data["runner"])
+    return opts
+
+
+def open_for_resume(run_dir: Path) -> JournalContents:
+    contents = read_journal(Path(run_dir) / "journal.jsonl")
+    for w in contents.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    return contents
+
+
+__all__ = [
+    "MissionRunner",
+    "RunnerOptions",
+    "config_from_mission",
+    "default_plan_fn",
+    "load_mission_json",
+    "open_for_resume",
+    "options_from_mission",
+]
