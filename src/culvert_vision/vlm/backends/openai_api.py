@@ -1,0 +1,650 @@
+"""VLM backends over the OpenAI API and the servers that speak it.
+
+- ``openai``: the Responses API (the paper's GPT-5), image as a base64 data URL, strict JSON
+  schema through ``text.format``; the key from ``OPENAI_API_KEY`` only.
+- ``openai-compatible``: Chat Completions with ``response_format`` json_schema at ``base_url``
+  (vLLM, Ollama, llama.cpp server, LM Studio). A server that rejects the schema (HTTP 400) is
+  asked again with the schema described in the prompt instead, and remembered.
+
+Retries with backoff on 408/409/429/5xx and connection errors are the ``openai`` client's own
+(``max_retries``, ``timeout`` per attempt); ``deadline_s`` bounds a whole call, retries and the
+one re-ask of a truncated answer included. Proposers and assessors never raise for a bad
+answer or a failed call: they return a typed :class:`~culvert_vision.vlm.types.VlmFailure`.
+The API key is scrubbed from everything kept (raw answers, failure messages, meta).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import re
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
+from culvert_vision.vlm.images import data_url, prepare_image, resize_rgb
+from culvert_vision.vlm.parsing import BOX_FORMATS, parse_assessment, parse_proposals
+from culvert_vision.vlm.prompts import (
+    DEFAULT_ASSESSMENT_PROMPT,
+    DEFAULT_PROPOSAL_PROMPT,
+    Prompt,
+    load_prompt,
+)
+from culvert_vision.vlm.schemas import answer_schema
+from culvert_vision.vlm.types import (
+    AssessmentResult,
+    FailureKind,
+    ProposalResult,
+    RoiProposal,
+    VlmFailure,
+)
+
+log = logging.getLogger(__name__)
+
+OPENAI_KEY_ENV = "OPENAI_API_KEY"
+COMPATIBLE_KEY_ENV = "OPENAI_COMPATIBLE_API_KEY"
+DEFAULT_OPENAI_MODEL = "gpt-5"
+
+
+class VlmConfig(BaseModel):
+    """Settings of an OpenAI-API backend (config beside the backend, LeRobot style)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    model: str | None = None  # openai: gpt-5; openai-compatible: required
+    base_url: str | None = None  # openai-compatible: e.g. http://robot:8000/v1
+    prompt: str | None = None  # name or path; default proposal-v1 / assessment-v1
+    box_format: str = "auto"
+    structured: bool | None = None  # send the strict schema; None: as the prompt file says
+    timeout_s: float = Field(default=120.0, gt=0)  # per HTTP attempt
+    max_retries: int = Field(default=2, ge=0)  # the openai client's retries with backoff
+    deadline_s: float = Field(default=300.0, gt=0)  # a whole call, all attempts together
+    max_output_tokens: int = Field(default=16000, ge=16)  # gpt-5 spends some on reasoning
+    truncation_retry_factor: float = Field(default=2.0, ge=1.0)
+    image_max_side: int = Field(default=2048, ge=64)
+    image_detail: Literal["auto", "low", "high"] = "high"
+    qwen_resize: bool | None = None  # None: when the box format or the model is Qwen2.5-VL
+    reasoning_effort: str | None = None  # Responses API: minimal | low | medium | high
+    temperature: float | None = None
+    api_key_env: str | None = None  # openai-compatible only; openai reads OPENAI_API_KEY
+    closeup_max_side: int = Field(default=1536, ge=64)  # assessment images
+
+
+# -- secrets ------------------------------------------------------------------------------------
+_KEYLIKE = re.compile(r"\b(sk-[A-Za-z0-9_\-]{6,}|Bearer\s+[A-Za-z0-9_\-.=]{6,})")
+
+
+def scrub(value: Any, secrets: Sequence[str | None] = ()) -> Any:
+    """``value`` with every secret, and anything shaped like an API key, replaced by
+    '[redacted]'; strings inside dicts and lists are scrubbed too."""
+    if isinstance(value, str):
+        out = value
+        for s in secrets:
+            if s and len(s) >= 4:
+                out = out.replace(s, "[redacted]")
+        return _KEYLIKE.sub("[redacted]", out)
+    if isinstance(value, dict):
+        return {k: scrub(v, secrets) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return type(value)(scrub(v, secrets) for v in value)
+    return value
+
+
+# -- one request ----------------------------------------------------------------------------------
+@dataclass
+class _Answer:
+    text: str | None = None
+    finish_reason: str | None = None  # 'stop' | 'length' | ...
+    refusal: str | None = None
+    usage: dict[str, Any] = field(default_factory=dict)
+    model: str | None = None
+
+
+class _CallFailed(Exception):
+    def __init__(self, kind: FailureKind, message: str) -> None:
+        super().__init__(message)
+        self.kind = kind
+        self.message = message
+
+
+def _map_error(exc: BaseException) -> _CallFailed:
+    """An exception of the openai client -> a failure kind and a message naming the fix."""
+    import openai
+
+    if isinstance(exc, openai.APITimeoutError):
+        return _CallFailed("timeout", "the request timed out (raise timeout_s / deadline_s?)")
+    if isinstance(exc, openai.APIConnectionError):
+        return _CallFailed(
+            "connection", f"cannot reach the server: {exc} (check base_url and the link)"
+        )
+    if isinstance(exc, openai.AuthenticationError | openai.PermissionDeniedError):
+        return _CallFailed(
+            "auth", f"the server refused the credentials ({exc.status_code}): check the API key"
+        )
+    if isinstance(exc, openai.RateLimitError):
+        return _CallFailed("rate_limit", f"rate limited after retries: {exc.message}")
+    if isinstance(exc, openai.APIStatusError):
+        kind: FailureKind = "server" if exc.status_code >= 500 else "other"
+        return _CallFailed(kind, f"HTTP {exc.status_code}: {exc.message}")
+    return _CallFailed("other", f"{type(exc).__name__}: {exc}")
+
+
+def _run_with_deadline(fn: Any, deadline_s: float) -> Any:
+    """Run ``fn()`` in a worker thread; give up (timeout) after ``deadline_s``. The abandoned
+    request ends by itself at its own HTTP timeout."""
+    box: dict[str, Any] = {}
+
+    def work() -> None:
+        try:
+            box["value"] = fn()
+        except BaseException as exc:  # handed back to the caller's thread
+            box["error"] = exc
+
+    t = threading.Thread(target=work, daemon=True, name="vlm-request")
+    t.start()
+    t.join(max(deadline_s, 0.0))
+    if t.is_alive():
+        raise _CallFailed("timeout", f"no answer within the call deadline of {deadline_s:.1f} s")
+    if "error" in box:
+        raise box["error"]
+    return box["value"]
+
+
+class _Transport:
+    """Sends one prompt (system, user text, images) and returns the answer."""
+
+    def __init__(self, client: Any, cfg: VlmConfig, model: str) -> None:
+        self.client = client
+        self.cfg = cfg
+        self.model = model
+        self.schema_rejected = False
+
+    def send(
+        self,
+        system: str,
+        user: str,
+        images: list[str],
+        schema: tuple[str, dict[str, Any]] | None,
+        max_tokens: int,
+        timeout_s: float,
+    ) -> _Answer:
+        raise NotImplementedError
+
+
+class ResponsesTransport(_Transport):
+    """The OpenAI Responses API."""
+
+    def send(
+        self,
+        system: str,
+        user: str,
+        images: list[str],
+        schema: tuple[str, dict[str, Any]] | None,
+        max_tokens: int,
+        timeout_s: float,
+    ) -> _Answer:
+        content: list[dict[str, Any]] = [{"type": "input_text", "text": user}]
+        content += [
+            {"type": "input_image", "image_url": u, "detail": self.cfg.image_detail} for u in images
+        ]
+        kwargs: dict[str, Any] = {
+            "model": self.model,
+            "instructions": system,
+            "input": [{"role": "user", "content": content}],
+            "max_output_tokens": max_tokens,
+        }
+        if schema is not None:
+            kwargs["text"] = {
+                "format": {
+                    "type": "json_schema",
+                    "name": schema[0],
+                    "schema": schema[1],
+                    "strict": True,
+                }
+            }
+        if self.cfg.reasoning_effort:
+            kwargs["reasoning"] = {"effort": self.cfg.reasoning_effort}
+        if self.cfg.temperature is not None:
+            kwargs["temperature"] = self.cfg.temperature
+        resp = self.client.with_options(timeout=timeout_s).responses.create(**kwargs)
+        texts: list[str] = []
+        refusal = None
+        for item in getattr(resp, "output", None) or []:
+            if getattr(item, "type", None) != "message":
+                continue
+            for part in getattr(item, "content", None) or []:
+                ptype = getattr(part, "type", None)
+                if ptype == "output_text":
+                    texts.append(getattr(part, "text", "") or "")
+                elif ptype == "refusal":
+                    refusal = getattr(part, "refusal", None) or "refused"
+        status = getattr(resp, "status", None)
+        details = getattr(resp, "incomplete_details", None)
+        reason = getattr(details, "reason", None) if details is not None else None
+        finish = (
+            "length"
+            if status == "incomplete" and reason == "max_output_tokens"
+            else ("content_filter" if reason == "content_filter" else "stop")
+        )
+        usage = getattr(resp, "usage", None)
+        return _Answer(
+            text="".join(texts) if texts else None,
+            finish_reason=finish,
+            refusal=refusal,
+            usage=usage.model_dump() if usage is not None and hasattr(usage, "model_dump") else {},
+            model=getattr(resp, "model", None),
+        )
+
+
+class ChatTransport(_Transport):
+    """Chat Completions, as OpenAI-compatible servers implement it."""
+
+    def send(
+        self,
+        system: str,
+        user: str,
+        images: list[str],
+        schema: tuple[str, dict[str, Any]] | None,
+        max_tokens: int,
+        timeout_s: float,
+    ) -> _Answer:
+        import openai
+
+        content: list[dict[str, Any]] = [{"type": "text", "text": user}]
+        content += [{"type": "image_url", "image_url": {"url": u}} for u in images]
+        messages: list[dict[str, Any]] = [
+            {"role": "system", "content": system},
+            {"role": "user", "content": content},
+        ]
+        kwargs: dict[str, Any] = {
+            "model": self.model,
+            "messages": messages,
+            "max_tokens": max_tokens,
+        }
+        if self.cfg.temperature is not None:
+            kwargs["temperature"] = self.cfg.temperature
+        client = self.client.with_options(timeout=timeout_s)
+        if schema is not None and not self.schema_rejected:
+            try:
+                resp = client.chat.completions.create(
+                    **kwargs,
+                    response_format={
+                        "type": "json_schema",
+                        "json_schema": {"name": schema[0], "schema": schema[1], "strict": True},
+                    },
+                )
+                return self._answer(resp)
+            except openai.BadRequestError as exc:
+                # The server does not do structured outputs: describe the schema in the prompt.
+                log.info(
+                    "server rejected response_format json_schema (%s); falling back to "
+                    "JSON in the text",
+                    exc.status_code,
+                )
+                self.schema_rejected = True
+        if schema is not None:
+            messages[1]["content"][0]["text"] = (
+                user
+                + "\n\nAnswer with JSON only that follows this JSON schema:\n"
+                + json.dumps(schema[1])
+            )
+        return self._answer(client.chat.completions.create(**kwargs))
+
+    @staticmethod
+    def _answer(resp: Any) -> _Answer:
+        choices = getattr(resp, "choices", None) or []
+        if not choices:
+            return _Answer(text=None, finish_reason=None)
+        ch = choices[0]
+        msg = getattr(ch, "message", None)
+        usage = getattr(resp, "usage", None)
+        return _Answer(
+            text=getattr(msg, "content", None),
+            finish_reason=getattr(ch, "finish_reason", None),
+            refusal=getattr(msg, "refusal", None),
+            usage=usage.model_dump() if usage is not None and hasattr(usage, "model_dump") else {},
+            model=getattr(resp, "model", None),
+        )
+
+
+# -- the backends -------------------------------------------------------------------------------
+class _OpenAIBase:
+    """What proposer and assessor share: client, key, prompt, deadline, scrubbing."""
+
+    kind: Literal["proposal", "assessment"] = "proposal"
+
+    def __init__(self, backend: str, config: VlmConfig) -> None:
+        self.name = backend
+        self.config = config
+        if config.box_format not in BOX_FORMATS:
+            raise ValueError(
+                f"unknown box format '{config.box_format}'; choose one of {', '.join(BOX_FORMATS)}"
+            )
+        default_prompt = (
+            DEFAULT_PROPOSAL_PROMPT if self.kind == "proposal" else DEFAULT_ASSESSMENT_PROMPT
+        )
+        self.prompt: Prompt = load_prompt(config.prompt or default_prompt, kind=self.kind)
+        if backend == "openai":
+            if config.api_key_env not in (None, OPENAI_KEY_ENV):
+                raise ValueError("the openai backend reads its key from OPENAI_API_KEY only")
+            self.model = config.model or DEFAULT_OPENAI_MODEL
+            self._key_env = OPENAI_KEY_ENV
+        else:
+            if not config.base_url:
+                raise ValueError(
+                    "the openai-compatible backend needs base_url (e.g. http://localhost:8000/v1)"
+                )
+            if not config.model:
+                raise ValueError(
+                    "the openai-compatible backend needs model (the name the server serves)"
+                )
+            self.model = config.model
+            self._key_env = config.api_key_env or COMPATIBLE_KEY_ENV
+        self._transport: _Transport | None = None
+        self._key: str | None = None
+
+    @property
+    def structured(self) -> bool:
+        return (
+            self.prompt.spec.structured
+            if self.config.structured is None
+            else self.config.structured
+        )
+
+    def _get_transport(self) -> _Transport:
+        """The client, made on first use (so a missing key is a failure of the call, typed)."""
+        key = os.environ.get(self._key_env)
+        if self.name == "openai" and not key:
+            raise _CallFailed(
+                "auth", f"{OPENAI_KEY_ENV} is not set: export it, or use --vlm offline"
+            )
+        key = key or "not-needed"  # local servers mostly take any key
+        if self._transport is None or key != self._key:
+            try:
+                import openai
+            except ImportError as exc:
+                raise _CallFailed(
+                    "other", "the openai package is missing: pip install 'culvert-vision[vlm]'"
+                ) from exc
+            client = openai.OpenAI(
+                api_key=key,
+                base_url=self.config.base_url,
+                timeout=self.config.timeout_s,
+                max_retries=self.config.max_retries,
+            )
+            cls = ResponsesTransport if self.name == "openai" else ChatTransport
+            self._transport = cls(client, self.config, self.model)
+            self._key = key
+        return self._transport
+
+    def _secrets(self) -> list[str | None]:
+        return [self._key, os.environ.get(self._key_env), os.environ.get(OPENAI_KEY_ENV)]
+
+    def _ask(
+        self, system: str, user: str, images: list[str], t0: float, max_tokens: int
+    ) -> _Answer:
+        transport = self._get_transport()
+        schema = answer_schema(self.prompt.spec.answer) if self.structured else None
+        remaining = self.config.deadline_s - (time.perf_counter() - t0)
+        if remaining <= 0:
+            raise _CallFailed("timeout", f"call deadline of {self.config.deadline_s} s spent")
+        per_try = min(self.config.timeout_s, remaining)
+        try:
+            answer: _Answer = _run_with_deadline(
+                lambda: transport.send(system, user, images, schema, max_tokens, per_try), remaining
+            )
+        except _CallFailed:
+            raise
+        except Exception as exc:
+            raise _map_error(exc) from None
+        return answer
+
+
+class OpenAIProposer(_OpenAIBase):
+    """ROI proposals from a VLM over the OpenAI API (``openai`` or ``openai-compatible``)."""
+
+    kind: Literal["proposal", "assessment"] = "proposal"
+
+    def _qwen_resize(self) -> bool:
+        if self.config.qwen_resize is not None:
+            return self.config.qwen_resize
+        from culvert_vision.vlm.parsing import model_hint
+
+        return self.config.box_format == "qwen2.5" or (
+            self.config.box_format == "auto" and model_hint(self.model) == "qwen2.5"
+        )
+
+    def propose(self, frame: Camera1Frame) -> ProposalResult:
+        t0 = time.perf_counter()
+        meta: dict[str, Any] = {"prompt_sha256": self.prompt.sha256, "structured": self.structured}
+        raw: str | None = None
+        try:
+            img, img_meta = prepare_image(
+                frame.rgb, qwen_resize=self._qwen_resize(), max_side=self.config.image_max_side
+            )
+            meta.update(img_meta)
+            w, h = (int(v) for v in img_meta["sent_size"])
+            system, user = self.prompt.render(width=w, height=h)
+            url = data_url(img)
+            answer = self._ask(system, user, [url], t0, self.config.max_output_tokens)
+            raw = answer.text
+            meta["finish_reason"] = answer.finish_reason
+            meta["usage"] = answer.usage
+            if answer.refusal:
+                return self._result(
+                    t0,
+                    (),
+                    None,
+                    VlmFailure("refusal", f"the model refused: {answer.refusal}"),
+                    answer.refusal,
+                    meta,
+                )
+            parsed = self._parse(answer, (w, h))
+            if parsed.truncated:
+                # Keep what parsed whole; ask once more with room to finish.
+                meta["truncated_first_answer"] = {"rois": len(parsed.rois), "raw": raw}
+                tokens = int(self.config.max_output_tokens * self.config.truncation_retry_factor)
+                try:
+                    again = self._ask(system, user, [url], t0, tokens)
+                    p2 = self._parse(again, (w, h))
+                    meta["truncation_retry"] = {
+                        "max_output_tokens": tokens,
+                        "finish_reason": again.finish_reason,
+                    }
+                    if p2.failure is None and (
+                        not p2.truncated or len(p2.rois) >= len(parsed.rois)
+                    ):
+                        parsed, raw = p2, again.text
+                        meta["finish_reason"] = again.finish_reason
+                except _CallFailed as exc:
+                    meta["truncation_retry"] = {"failure": exc.kind, "message": exc.message}
+            meta.update(parsed.meta)
+            return self._result(t0, parsed.rois, parsed.box_format, parsed.failure, raw, meta)
+        except _CallFailed as exc:
+            return self._result(t0, (), None, VlmFailure(exc.kind, exc.message), raw, meta)
+        except Exception as exc:  # never raise from propose
+            return self._result(
+                t0, (), None, VlmFailure("other", f"{type(exc).__name__}: {exc}"), raw, meta
+            )
+
+    def _parse(self, answer: _Answer, size: tuple[int, int]) -> Any:
+        return parse_proposals(
+            answer.text,
+            box_format=self.config.box_format,
+            image_size=size,
+            model=self.model,
+            expected_scale=self.prompt.spec.box_scale,
+            expect_confidence=self.prompt.spec.answer == "proposal-v1",
+            finish_reason=answer.finish_reason,
+        )
+
+    def _result(
+        self,
+        t0: float,
+        rois: tuple[RoiProposal, ...],
+        box_format: str | None,
+        failure: VlmFailure | None,
+        raw: str | None,
+        meta: dict[str, Any],
+    ) -> ProposalResult:
+        secrets = self._secrets()
+        if failure is not None:
+            failure = VlmFailure(failure.kind, scrub(failure.message, secrets))
+            log.warning("%s proposal failed (%s): %s", self.name, failure.kind, failure.message)
+        return ProposalResult(
+            backend=self.name,
+            model=self.model,
+            prompt=self.prompt.name,
+            box_format=box_format,
+            rois=tuple(
+                RoiProposal(
+                    r.box,
+                    scrub(r.rationale, secrets),
+                    r.follow_up_probability,
+                    r.confidence,
+                    r.label,
+                    r.warnings,
+                    r.extra,
+                )
+                for r in rois
+            ),
+            failure=failure,
+            raw=scrub(raw, secrets),
+            latency_s=time.perf_counter() - t0,
+            meta=scrub(meta, secrets),
+        )
+
+
+class OpenAIAssessor(_OpenAIBase):
+    """Assessment of a hypothesis from its close-ups by a VLM over the OpenAI API."""
+
+    kind: Literal["proposal", "assessment"] = "assessment"
+
+    def assess(
+        self,
+        hypothesis: RoiProposal,
+        closeups: list[Camera2Frame],
+        frame: Camera1Frame | None = None,
+    ) -> AssessmentResult:
+        t0 = time.perf_counter()
+        meta: dict[str, Any] = {"prompt_sha256": self.prompt.sha256, "structured": self.structured}
+        raw: str | None = None
+        try:
+            if not closeups:
+                raise _CallFailed("empty", "no close-ups to assess")
+            urls = []
+            for c in closeups:
+                img, _ = prepare_image(c.rgb, max_side=self.config.closeup_max_side)
+                urls.append(data_url(img))
+            context = ""
+            if frame is not None:
+                crop = _crop(frame.rgb, hypothesis.box)
+                if crop is not None:
+                    urls.append(data_url(crop))
+                    context = ", followed by the region as cropped from the wide image"
+            box = "[" + ", ".join(f"{v:.3f}" for v in hypothesis.box) + "]"
+            system, user = self.prompt.render(
+                rationale=hypothesis.rationale, box=box, n_closeups=len(closeups), context=context
+            )
+            answer = self._ask(system, user, urls, t0, self.config.max_output_tokens)
+            raw = answer.text
+            meta["finish_reason"] = answer.finish_reason
+            if answer.refusal:
+                raise _CallFailed("refusal", f"the model refused: {answer.refusal}")
+            parsed = parse_assessment(answer.text, finish_reason=answer.finish_reason)
+            if parsed.failure is not None and parsed.failure.kind == "truncated":
+                tokens = int(self.config.max_output_tokens * self.config.truncation_retry_factor)
+                again = self._ask(system, user, urls, t0, tokens)
+                raw = again.text
+                parsed = parse_assessment(again.text, finish_reason=again.finish_reason)
+                meta["truncation_retry"] = {"max_output_tokens": tokens}
+            if parsed.warnings:
+                meta["warnings"] = list(parsed.warnings)
+            if parsed.rationale:
+                meta["rationale"] = parsed.rationale
+            return self._result(t0, parsed.label, parsed.description, parsed.failure, raw, meta)
+        except _CallFailed as exc:
+            return self._result(t0, None, "", VlmFailure(exc.kind, exc.message), raw, meta)
+        except Exception as exc:
+            return self._result(
+                t0, None, "", VlmFailure("other", f"{type(exc).__name__}: {exc}"), raw, meta
+            )
+
+    def _result(
+        self,
+        t0: float,
+        label: Any,
+        description: str,
+        failure: VlmFailure | None,
+        raw: str | None,
+        meta: dict[str, Any],
+    ) -> AssessmentResult:
+        secrets = self._secrets()
+        if failure is not None:
+            failure = VlmFailure(failure.kind, scrub(failure.message, secrets))
+            log.warning("%s assessment failed (%s): %s", self.name, failure.kind, failure.message)
+        return AssessmentResult(
+            backend=self.name,
+            model=self.model,
+            prompt=self.prompt.name,
+            label=label,
+            description=scrub(description, secrets),
+            failure=failure,
+            raw=scrub(raw, secrets),
+            latency_s=time.perf_counter() - t0,
+            meta=scrub(meta, secrets),
+        )
+
+
+def _crop(
+    rgb: np.ndarray, box: tuple[float, float, float, float], max_side: int = 768
+) -> np.ndarray | None:
+    H, W = rgb.shape[:2]
+    u0, v0 = int(max(box[0], 0) * W), int(max(box[1], 0) * H)
+    u1, v1 = int(np.ceil(min(box[2], 1) * W)), int(np.ceil(min(box[3], 1) * H))
+    if u1 - u0 < 4 or v1 - v0 < 4:
+        return None
+    crop = np.ascontiguousarray(rgb[v0:v1, u0:u1, :3])
+    s = min(1.0, max_side / max(crop.shape[:2]))
+    if s < 1.0:
+        crop = resize_rgb(crop, max(1, round(crop.shape[1] * s)), max(1, round(crop.shape[0] * s)))
+    return crop
+
+
+def _config(backend: str, options: dict[str, Any]) -> VlmConfig:
+    try:
+        return VlmConfig(**options)
+    except ValidationError as exc:
+        from culvert_vision.config.loader import format_validation_error
+
+        raise ValueError(
+            format_validation_error(exc, VlmConfig, f"--vlm {backend} options")
+        ) from None
+
+
+def make_openai_proposer(backend: str, **options: Any) -> OpenAIProposer:
+    """``openai`` or ``openai-compatible`` proposer; ``options`` are :class:`VlmConfig` fields."""
+    return OpenAIProposer(backend, _config(backend, options))
+
+
+def make_openai_assessor(backend: str, **options: Any) -> OpenAIAssessor:
+    return OpenAIAssessor(backend, _config(backend, options))
+
+
+__all__ = [
+    "ChatTransport",
+    "OpenAIAssessor",
+    "OpenAIProposer",
+    "ResponsesTransport",
+    "VlmConfig",
+    "make_openai_assessor",
+    "make_openai_proposer",
+    "scrub",
+]

@@ -1,0 +1,111 @@
+"""Versioned prompt files (YAML beside this module): the prompt's name is recorded with every
+answer, so a result can always be traced to the exact words that produced it.
+
+Shipped: ``proposal-paper`` (the paper's contract: JSON array, boxes 0-100), ``proposal-v1``
+(ours: strict schema, boxes 0-1, a separate confidence) and ``assessment-v1``. A path to a YAML
+file of the same shape works wherever a name does.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from string import Template
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict
+
+from culvert_vision.config.loader import ConfigError, load_model, validate
+
+PromptKind = Literal["proposal", "assessment"]
+DEFAULT_PROPOSAL_PROMPT = "proposal-v1"
+DEFAULT_ASSESSMENT_PROMPT = "assessment-v1"
+
+
+class PromptFile(BaseModel):
+    """What a prompt file holds."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    name: str
+    kind: PromptKind
+    answer: Literal["paper-proposal", "proposal-v1", "assessment-v1"]  # which answer schema
+    structured: bool = True  # send the strict JSON schema to servers that accept one
+    box_scale: Literal["normalized", "percent"] = "normalized"  # what the prompt asks for
+    system: str
+    user: str
+
+
+@dataclass(frozen=True)
+class Prompt:
+    """A loaded prompt; ``sha256`` identifies its exact text."""
+
+    spec: PromptFile
+    source: str
+    sha256: str
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    @property
+    def kind(self) -> PromptKind:
+        return self.spec.kind
+
+    def render(self, **values: Any) -> tuple[str, str]:
+        """(system, user) text with ``$name`` placeholders filled (missing ones left as is)."""
+        vals = {k: str(v) for k, v in values.items()}
+        return (
+            Template(self.spec.system).safe_substitute(vals).strip(),
+            Template(self.spec.user).safe_substitute(vals).strip(),
+        )
+
+
+def _packaged() -> Any:
+    return resources.files("culvert_vision.vlm.prompts")
+
+
+def list_prompts() -> list[str]:
+    """Names of the shipped prompts."""
+    return sorted(
+        p.name[: -len(".yaml")] for p in _packaged().iterdir() if p.name.endswith(".yaml")
+    )
+
+
+def load_prompt(name_or_path: str | Path, kind: PromptKind | None = None) -> Prompt:
+    """A shipped prompt by name, or a prompt file by path. Raises :class:`ConfigError` naming
+    the shipped prompts when the name is unknown, or when ``kind`` does not match."""
+    p = Path(name_or_path)
+    if p.suffix in (".yaml", ".yml") and p.exists():
+        spec = load_model(p, PromptFile)
+        text = p.read_text(encoding="utf-8")
+        source = str(p)
+    else:
+        res = _packaged() / f"{name_or_path}.yaml"
+        if not res.is_file():
+            raise ConfigError(
+                f"unknown prompt '{name_or_path}'; shipped prompts: {', '.join(list_prompts())} "
+                "(or give the path of a .yaml prompt file)"
+            )
+        import yaml
+
+        text = res.read_text(encoding="utf-8")
+        spec = validate(yaml.safe_load(text), PromptFile, f"prompt {name_or_path}")
+        source = f"culvert_vision/vlm/prompts/{name_or_path}.yaml"
+    if kind is not None and spec.kind != kind:
+        raise ConfigError(
+            f"prompt '{spec.name}' is a {spec.kind} prompt; a {kind} prompt is needed here"
+        )
+    return Prompt(spec=spec, source=source, sha256=hashlib.sha256(text.encode()).hexdigest())
+
+
+__all__ = [
+    "DEFAULT_ASSESSMENT_PROMPT",
+    "DEFAULT_PROPOSAL_PROMPT",
+    "Prompt",
+    "PromptFile",
+    "list_prompts",
+    "load_prompt",
+]
