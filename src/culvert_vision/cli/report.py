@@ -204,7 +204,7 @@ def register(app: typer.Typer) -> None:
         with user_errors(FindingsError):
             ff = load_findings(run_dir)
             path = write_findings_csv(
-                sorted(ff.findings, key=lambda f: (f.x_m, f.id)),
+                sorted(ff.findings, key=lambda f: f.sort_key),
                 out or Path(run_dir) / "findings.csv",
             )
         console().print(f"findings table: {path}")

@@ -50,6 +50,12 @@ IOU_MIN = 0.1
 POSITIVE_LABELS = ("Confirmed", "Partially Confirmed")
 
 
+def _wrap(a: float) -> float:
+    """Angle into [0, 2 pi); ``-1e-300 % 2 pi`` is 2 pi in floating point, hence the guard."""
+    w = a % TWO_PI
+    return 0.0 if w >= TWO_PI else w
+
+
 @dataclass(frozen=True)
 class WallPatch:
     """A patch of the wall in unrolled coordinates: x in m, wall angle in rad from the crown
@@ -68,7 +74,7 @@ class WallPatch:
     def normalised(cls, x_min: float, x_max: float, a_start: float, a_end: float) -> WallPatch:
         """Start wrapped into [0, 2 pi), width kept (capped at a full turn)."""
         width = min(max(a_end - a_start, 0.0), TWO_PI)
-        a0 = a_start % TWO_PI
+        a0 = _wrap(a_start)
         return cls(float(x_min), float(x_max), a0, a0 + width)
 
     @property
@@ -82,14 +88,15 @@ class WallPatch:
     def contains(self, x: float, a: float) -> bool:
         if not (self.x_min <= x <= self.x_max):
             return False
-        d = (a - self.a_start) % TWO_PI
+        d = _wrap(a - self.a_start)
         return d <= self.a_end - self.a_start + 1e-12
 
 
 def angular_overlap(a0: float, a1: float, b0: float, b1: float) -> float:
     """Length (rad) of the overlap of two arcs [a0, a1], [b0, b1] on the circle (wrap-aware)."""
-    a0, b0 = a0 % TWO_PI, b0 % TWO_PI
-    wa, wb = min(a1 - a0 if a1 >= a0 else 0.0, TWO_PI), min(b1 - b0 if b1 >= b0 else 0.0, TWO_PI)
+    wa = min(max(a1 - a0, 0.0), TWO_PI)  # widths before the starts are wrapped
+    wb = min(max(b1 - b0, 0.0), TWO_PI)
+    a0, b0 = _wrap(a0), _wrap(b0)
     total = 0.0
     for k in (-1, 0, 1):
         lo = max(a0, b0 + k * TWO_PI)
@@ -247,11 +254,14 @@ def _stats(values: Sequence[float]) -> dict[str, float | int | None]:
     }
 
 
-def finding_patch(f: Finding, radius_m: float) -> WallPatch:
-    """The finding's wall patch: its extent, else its size around its centre, else a point."""
+def finding_patch(f: Finding, radius_m: float) -> WallPatch | None:
+    """The finding's wall patch: its extent, else its size around its centre, else a point;
+    None when it was not placed on the wall."""
     if f.extent is not None:
         e = f.extent
         return WallPatch.normalised(e.x_min_m, e.x_max_m, e.angle_start_rad, e.angle_end_rad)
+    if f.x_m is None or f.clock is None:
+        return None
     a = float(clock_to_angle(f.clock))
     along, around = f.size_m if f.size_m else (0.0, 0.0)
     half_a = 0.5 * around / radius_m
@@ -291,12 +301,20 @@ def evaluate(
     circle = truth_circle(truth)
     R = circle.radius_m
     fl = findings.findings
-    props = [finding_patch(f, R) for f in fl]
-    centres = [(f.x_m, float(clock_to_angle(f.clock))) for f in fl]
+    maybe = [finding_patch(f, R) for f in fl]
+    placed = [i for i, p in enumerate(maybe) if p is not None]
+    props = [p if p is not None else WallPatch(0.0, 0.0, 0.0, 0.0) for p in maybe]
+    centres = [_centre(f, p) for f, p in zip(fl, props, strict=True)]
     dpatches, dkinds, dids = truth_patches(truth)
-    match, iou = match_matrix(props, centres, dpatches)
+    # Unplaced proposals match nothing: a defect the pipeline could not locate is not found.
+    match = np.zeros((len(fl), len(dpatches)), dtype=bool)
+    iou = np.zeros((len(fl), len(dpatches)))
+    if placed:
+        m, u = match_matrix([props[i] for i in placed], [centres[i] for i in placed], dpatches)
+        match[placed], iou[placed] = m, u
     pkinds = [f.kind for f in fl]
     out = detection_metrics(match, pkinds, dkinds)
+    out["unplaced"] = len(fl) - len(placed)
 
     loc, loc_x, loc_arc, pairs = [], [], [], []
     for i, f in enumerate(fl):
@@ -321,6 +339,8 @@ def evaluate(
         roi_q: list[dict[str, float]] = []
         defect_frac: list[float] = []
         for i, f in enumerate(fl):
+            if maybe[i] is None:
+                continue
             poses = [
                 (c.pan_deg, c.tilt_deg, c.x_m)
                 for c in f.closeups
@@ -355,6 +375,12 @@ def evaluate(
             "planner_terms": _planner_terms(fl),
         }
     return out
+
+
+def _centre(f: Finding, p: WallPatch) -> tuple[float, float]:
+    if f.x_m is not None and f.clock is not None:
+        return f.x_m, float(clock_to_angle(f.clock))
+    return p.centre
 
 
 def _planner_terms(fl: Sequence[Finding]) -> dict[str, dict[str, float | int | None]]:

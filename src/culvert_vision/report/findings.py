@@ -104,8 +104,9 @@ class Finding(_Open):
     """One region of interest: proposal, location on the wall, close-ups, assessment."""
 
     id: str = Field(min_length=1)
-    x_m: float
-    clock: float = Field(description="clock position in hours, (0, 12], 12 at the crown")
+    # None when the ROI could not be placed on the wall (no depth, no culvert fit).
+    x_m: float | None = Field(description="distance from the portal along the axis, m")
+    clock: float | None = Field(description="clock position in hours, (0, 12], 12 at the crown")
     clock_label: str | None = None
     label: Label | None = None
     description: str | None = None
@@ -136,7 +137,9 @@ class Finding(_Open):
 
     @field_validator("clock")
     @classmethod
-    def _clock(cls, v: float) -> float:
+    def _clock(cls, v: float | None) -> float | None:
+        if v is None:
+            return v
         if not (math.isfinite(v) and 0.0 <= v <= 12.0 + 1e-9):
             raise ValueError(f"clock {v} must be hours in (0, 12] (12 at the crown)")
         return v
@@ -149,6 +152,22 @@ class Finding(_Open):
             texts.append(self.description)
         texts.append(self.rationale)
         return kind_of(texts)
+
+    @property
+    def placed(self) -> bool:
+        """Whether the finding has a position on the wall."""
+        return self.x_m is not None and self.clock is not None
+
+    @property
+    def sort_key(self) -> tuple[float, str]:
+        """Order along the culvert; unplaced findings last."""
+        return (self.x_m if self.x_m is not None else math.inf, self.id)
+
+    @property
+    def clock_text(self) -> str:
+        if self.clock is None:
+            return "clock unknown"
+        return self.clock_label or f"{self.clock:.1f} h"
 
     @property
     def anchor(self) -> str:

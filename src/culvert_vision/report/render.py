@@ -170,14 +170,22 @@ def _angle_of_clock(clock_h: float) -> float:
     return (clock_h / 12.0 * TWO_PI) % TWO_PI
 
 
-def _patch(f: Finding, radius_m: float | None) -> tuple[float, float, float, float]:
+def _patch(f: Finding, radius_m: float | None) -> tuple[float, float, float, float] | None:
     if f.extent is not None:
         e = f.extent
         return e.x_min_m, e.x_max_m, e.angle_start_rad, e.angle_end_rad
+    if f.x_m is None or f.clock is None:
+        return None
     a = _angle_of_clock(f.clock)
     along, around = f.size_m if f.size_m else (0.1, 0.1)
     half = 0.5 * around / (radius_m or 0.6)
     return f.x_m - along / 2, f.x_m + along / 2, a - half, a + half
+
+
+def _where(f: Finding) -> str:
+    if not f.placed:
+        return "not placed on the wall"
+    return f"x = {f.x_m:.2f} m · {f.clock_text}"
 
 
 def _img_tag(url: str, alt: str) -> str:
@@ -337,7 +345,7 @@ def _provenance(f: Finding) -> str:
 def render_report(run: RunFolder, evaluation: dict[str, Any] | None = None) -> str:
     """The report as HTML text (see the module docstring)."""
     ff = run.findings
-    fl = sorted(ff.findings, key=lambda f: (f.x_m, f.clock, f.id))
+    fl = sorted(ff.findings, key=lambda f: f.sort_key)
     numbers = {f.id: i + 1 for i, f in enumerate(fl)}
     s = ff.summary
     truth = run.truth or {}
@@ -348,8 +356,9 @@ def render_report(run: RunFolder, evaluation: dict[str, Any] | None = None) -> s
     length = s.length_covered_m
     L = max(
         [length or 0.0, float((truth.get("culvert") or {}).get("length_m") or 0.0)]
-        + [(f.extent.x_max_m if f.extent else f.x_m) for f in fl]
+        + [f.extent.x_max_m if f.extent else f.x_m or 0.0 for f in fl]
     )
+    patches = {f.id: _patch(f, R) for f in fl}
     labels = Counter(f.label for f in fl)
     status = s.status or "unknown"
 
@@ -403,15 +412,14 @@ def render_report(run: RunFolder, evaluation: dict[str, Any] | None = None) -> s
     # -- map
     items = [
         MapItem(
-            *_patch(f, R),
+            *patch,
             number=str(numbers[f.id]),
             href="#" + f.anchor,
-            title=f"{numbers[f.id]}. {f.id}: {f.kind}, {f.label or 'not assessed'}, "
-            f"x = {f.x_m:.2f} m, "
-            f"{f.clock_label or ''}",
+            title=f"{numbers[f.id]}. {f.id}: {f.kind}, {f.label or 'not assessed'}, {_where(f)}",
             label=f.label,
         )
         for f in fl
+        if (patch := patches[f.id]) is not None
     ]
     for d in truth.get("defects", []) or []:
         try:
@@ -462,7 +470,7 @@ def render_report(run: RunFolder, evaluation: dict[str, Any] | None = None) -> s
             out.append(
                 f'<tr><td class="n">{numbers[f.id]}</td>'
                 f'<td><a href="#{esc(f.anchor)}">{esc(f.id)}</a></td>'
-                f'<td class="n">{f.x_m:.2f}</td><td>{esc(f.clock_label or f"{f.clock:.1f} h")}</td>'
+                f'<td class="n">{_fmt(f.x_m)}</td><td>{esc(f.clock_text)}</td>'
                 f"<td>{esc(size)}</td><td>{esc(f.kind)}</td><td>{_badge(f.label)}</td>"
                 f'<td class="text">{esc(f.description or "")}</td></tr>'
             )
@@ -485,8 +493,8 @@ def render_report(run: RunFolder, evaluation: dict[str, Any] | None = None) -> s
         out.append(f'<section class="finding" id="{esc(f.anchor)}">')
         out.append(
             f"<header><h3>{n}. {esc(f.id)}</h3>{_badge(f.label)}"
-            f'<span class="chip">{esc(f.kind)}</span><span class="loc">x = {f.x_m:.2f} m · '
-            f"{esc(f.clock_label or f'{f.clock:.1f} h')} · {esc(size)}</span>"
+            f'<span class="chip">{esc(f.kind)}</span>'
+            f'<span class="loc">{esc(_where(f))} · {esc(size)}</span>'
             '<a class="toplink" href="#map">back to map</a></header>'
         )
         out.append('<div class="fgrid"><figure>' + frame_html)
@@ -515,7 +523,8 @@ def render_report(run: RunFolder, evaluation: dict[str, Any] | None = None) -> s
             ("follow-up probability", _fmt(f.follow_up_probability, 2)),
             (
                 "wall position",
-                f"x = {f.x_m:.2f} m, {f.clock_label or ''} ({f.clock:.2f} h)"
+                _where(f)
+                + (f" ({f.clock:.2f} h)" if f.clock is not None else "")
                 + (
                     f"; spans x {f.extent.x_min_m:.2f}–{f.extent.x_max_m:.2f} m" if f.extent else ""
                 ),
@@ -594,7 +603,7 @@ def write_report(run_dir: str | Path, *, pdf: bool = False) -> Path:
     html_path = run.path / "report.html"
     _atomic_write(html_path, render_report(run, evaluation))
     write_findings_csv(
-        sorted(run.findings.findings, key=lambda f: (f.x_m, f.id)), run.path / "findings.csv"
+        sorted(run.findings.findings, key=lambda f: f.sort_key), run.path / "findings.csv"
     )
     if pdf:
         write_pdf(html_path)

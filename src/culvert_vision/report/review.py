@@ -72,7 +72,7 @@ def sheet_rows(ff: FindingsFile, reviewer: str = "", group: str = "") -> list[di
     the descriptions of the assessed findings."""
     mission = ff.mission_id or ""
     scenes: dict[str, list[Finding]] = defaultdict(list)
-    for f in sorted(ff.findings, key=lambda f: (f.x_m, f.id)):
+    for f in sorted(ff.findings, key=lambda f: f.sort_key):
         scenes[scene_of(f)].append(f)
     rows: list[dict[str, str]] = []
 
@@ -84,8 +84,8 @@ def sheet_rows(ff: FindingsFile, reviewer: str = "", group: str = "") -> list[di
             "scene": scene,
             "item": item,
             "roi_id": f.id if f else "",
-            "x_m": f"{f.x_m:.2f}" if f else "",
-            "clock": (f.clock_label or f"{f.clock:.1f}") if f else "",
+            "x_m": f"{f.x_m:.2f}" if f and f.x_m is not None else "",
+            "clock": f.clock_text if f and f.clock is not None else "",
             "text": text,
             "answer": "",
         }

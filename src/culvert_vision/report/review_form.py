@@ -74,7 +74,7 @@ def render_review_form(run: RunFolder) -> str:
     numbers: dict[str, int] = {}
     frames: dict[str, str | None] = {}
     by_scene: dict[str, list[Finding]] = defaultdict(list)
-    for f in sorted(ff.findings, key=lambda f: (f.x_m, f.id)):
+    for f in sorted(ff.findings, key=lambda f: f.sort_key):
         s = scene_of(f)
         by_scene[s].append(f)
         numbers[f.id] = len(by_scene[s])

@@ -69,6 +69,11 @@ KIND_TEXT: dict[str, tuple[str, str]] = {
         "Deformation: local dent in the wall with buckled corrugations.",
     ),
 }
+#: A rationale that would run script if a report put it into HTML unescaped.
+HOSTILE_RATIONALE = (
+    "<script>document.title='pwned'</script>"
+    "<img src=x onerror=\"document.body.setAttribute('data-pwned','1')\"> rust & \"quotes\""
+)
 FALSE_ALARM_TEXT = (
     "Irregular texture that might be surface damage under the flood light.",
     "Lighting artefact and a wet sheen on a sound wall; no defect.",
