@@ -8,6 +8,7 @@ find_package(action_msgs REQUIRED)
 rosidl_generate_interfaces(${PROJECT_NAME}
   "action/InspectWaypoint.action"
   "action/VisitViewpoint.action"
+  "action/MoveAxial.action"
   DEPENDENCIES action_msgs
 )
 

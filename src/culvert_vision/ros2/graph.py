@@ -1,0 +1,151 @@
+"""A private ROS 2 graph for this process: an rclpy context, its nodes and an executor thread.
+
+Nothing here touches rclpy's global default context, so a test, a CLI command and a library
+user each get their own graph and shut it down cleanly.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import threading
+import time
+from collections.abc import Callable
+from types import TracebackType
+from typing import Any, TypeVar
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
+
+T = TypeVar("T")
+
+
+def set_localhost_discovery() -> None:
+    """Keep DDS discovery on this machine (Jazzy+: ROS_AUTOMATIC_DISCOVERY_RANGE; older:
+    ROS_LOCALHOST_ONLY). Must run before the context is initialised."""
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+
+
+class RosGraph:
+    """An rclpy context with a multi-threaded executor spinning in a daemon thread.
+
+    ``domain_id`` None takes ``ROS_DOMAIN_ID`` (or 0). Use as a context manager, or call
+    :meth:`start` and :meth:`close`.
+    """
+
+    def __init__(
+        self, domain_id: int | None = None, *, localhost_only: bool = True, num_threads: int = 6
+    ) -> None:
+        if domain_id is not None and not 0 <= domain_id <= 232:
+            raise ValueError(f"ROS domain id must be in [0, 232], got {domain_id}")
+        self.domain_id = domain_id
+        self.localhost_only = localhost_only
+        self.num_threads = num_threads
+        self.context: Context | None = None
+        self.executor: MultiThreadedExecutor | None = None
+        self._thread: threading.Thread | None = None
+        self._nodes: list[Node] = []
+
+    def start(self) -> RosGraph:
+        if self.context is not None:
+            return self
+        if self.localhost_only:
+            set_localhost_discovery()
+        ctx = Context()
+        kwargs: dict[str, Any] = {"context": ctx}
+        if self.domain_id is not None:
+            kwargs["domain_id"] = self.domain_id
+        rclpy.init(**kwargs)
+        self.context = ctx
+        self.executor = MultiThreadedExecutor(num_threads=self.num_threads, context=ctx)
+        self._thread = threading.Thread(target=self._spin, name="ros2-executor", daemon=True)
+        self._thread.start()
+        return self
+
+    def _spin(self) -> None:
+        assert self.executor is not None
+        try:
+            self.executor.spin()
+        except Exception:  # a shutdown race must not print a traceback
+            if self.context is not None and self.context.ok():
+                raise
+
+    def create_node(self, name: str, **kwargs: Any) -> Node:
+        """A node in this graph, spun by its executor."""
+        self.start()
+        node = Node(name, context=self.context, **kwargs)
+        self.add_node(node)
+        return node
+
+    def add_node(self, node: Node) -> None:
+        assert self.executor is not None, "start() the graph first"
+        self._nodes.append(node)
+        self.executor.add_node(node)
+
+    def close(self) -> None:
+        """Stop the executor, destroy the nodes, shut the context down. Idempotent."""
+        if self.context is None:
+            return
+        ctx, self.context = self.context, None
+        if self.executor is not None:
+            self.executor.shutdown(timeout_sec=2.0)
+        for node in reversed(self._nodes):
+            with contextlib.suppress(Exception):  # best effort at shutdown
+                node.destroy_node()
+        self._nodes.clear()
+        if ctx.ok():
+            rclpy.shutdown(context=ctx)
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+
+    def __enter__(self) -> RosGraph:
+        return self.start()
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+class Waiter:
+    """Latest values guarded by one condition: callbacks ``update``, callers ``wait_for``."""
+
+    def __init__(self) -> None:
+        self.cond = threading.Condition()
+
+    def notify(self) -> None:
+        with self.cond:
+            self.cond.notify_all()
+
+    def wait_for(self, predicate: Callable[[], T | None], timeout_s: float, what: str) -> T:
+        """Block until ``predicate()`` returns something other than None/False; raise
+        TimeoutError naming ``what`` after ``timeout_s`` wall seconds."""
+        deadline = time.monotonic() + timeout_s
+        with self.cond:
+            while True:
+                v = predicate()
+                if v is not None and v is not False:
+                    return v
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError(f"timed out after {timeout_s:.1f} s waiting for {what}")
+                self.cond.wait(min(left, 0.05))
+
+
+def wait_future(future: Any, timeout_s: float, what: str) -> Any:
+    """The result of an rclpy future that the executor thread completes."""
+    done = threading.Event()
+    future.add_done_callback(lambda _f: done.set())
+    if not done.wait(timeout_s):
+        future.cancel()
+        raise TimeoutError(f"timed out after {timeout_s:.1f} s waiting for {what}")
+    exc = future.exception()
+    if exc is not None:
+        raise exc
+    return future.result()

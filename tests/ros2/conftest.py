@@ -1,0 +1,49 @@
+"""ROS 2 tests: a real graph over Fast DDS on loopback, on a private domain id per run."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+
+import pytest
+
+try:
+    import rclpy  # noqa: F401
+
+    HAVE_RCLPY = True
+    WHY = ""
+except Exception as exc:  # ImportError, or a wheel's missing shared library
+    HAVE_RCLPY = False
+    WHY = f"rclpy is not importable ({exc}); install the extra: pip install -e '.[ros2]'"
+
+# One domain per test run (100..199), so parallel runs on one machine do not see each other.
+DOMAIN_ID = 100 + os.getpid() % 100
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        if "tests/ros2/" in str(item.fspath).replace(os.sep, "/"):
+            item.add_marker(pytest.mark.ros2)
+            if not HAVE_RCLPY:
+                item.add_marker(pytest.mark.skip(reason=WHY))
+
+
+@pytest.fixture(scope="session")
+def interfaces() -> None:
+    """Build culvert-vision's action interfaces once per environment (about 20 s the first
+    time, nothing after)."""
+    from culvert_vision.ros2 import build_interfaces
+
+    build_interfaces.ensure()
+
+
+@pytest.fixture
+def graph(interfaces: None) -> Iterator[object]:
+    from culvert_vision.ros2.graph import RosGraph
+
+    g = RosGraph(DOMAIN_ID)
+    g.start()
+    try:
+        yield g
+    finally:
+        g.close()
