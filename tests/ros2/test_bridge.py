@@ -8,10 +8,9 @@ from typing import Any
 
 import numpy as np
 import pytest
+from ros2_fake_robot import fake_robot, small_rig
 
 from culvert_vision.mission.hardware import HardwareFault
-
-from ros2_fake_robot import fake_robot, small_rig
 
 
 def test_image_and_action_round_trip(graph: Any) -> None:
