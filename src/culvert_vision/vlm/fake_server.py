@@ -99,7 +99,10 @@ class FakeOpenAIServer:
         self._httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
         self._httpd.daemon_threads = True
         self._thread = threading.Thread(
-            target=self._httpd.serve_forever, daemon=True, name="fake-openai"
+            target=self._httpd.serve_forever,
+            kwargs={"poll_interval": 0.02},  # so that stop() returns at once
+            daemon=True,
+            name="fake-openai",
         )
         self._thread.start()
         return self.base_url

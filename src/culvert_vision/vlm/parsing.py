@@ -349,6 +349,9 @@ def decide_format(
     # Generic keys: the prompt's scale if the values fit it, else the values decide.
     if expected == "percent" and 1.001 < vmax <= 110.0:
         return "percent", "values fit the 0-100 scale the prompt asked for"
+    flat = [abs(v) for c in coords for v in c]
+    if 1.001 < vmax <= 2.0 and sum(v <= 1.0 for v in flat) >= 0.75 * len(flat):
+        return "normalized", "values within 0-1 but for a few past the edge"
     if vmax <= 1.001:
         why = "values within 0-1"
         if expected == "percent":
