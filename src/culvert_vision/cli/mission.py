@@ -1,32 +1,269 @@
-"""CLI commands of the mission area: ``inspect`` and ``demo`` (filled in by the mission issue)."""
+"""``culvert-vision inspect`` (a mission, new, resumed or replayed) and ``culvert-vision demo``."""
 
 from __future__ import annotations
 
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
 import typer
 
-from culvert_vision.cli.common import console
+from culvert_vision.cli.common import console, user_errors
+
+if TYPE_CHECKING:
+    from culvert_vision.mission.runner import MissionRunner
+
+
+def _fmt_time(s: float) -> str:
+    m, sec = divmod(max(s, 0.0), 60)
+    h, m = divmod(m, 60)
+    return f"{int(h)}:{int(m):02d}:{sec:04.1f}" if h else f"{int(m)}:{sec:04.1f}"
+
+
+class _Progress:
+    """A rich live line: waypoint k of n, ROIs, close-ups, simulated and wall time."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+        self._live: Any = None
+        self._last = 0.0
+
+    def __enter__(self) -> _Progress:
+        if self.enabled:
+            from rich.live import Live
+
+            self._live = Live(
+                "starting...", console=console(), refresh_per_second=8, transient=True
+            )
+            self._live.__enter__()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._live is not None:
+            self._live.__exit__(None, None, None)
+
+    def __call__(self, runner: MissionRunner) -> None:
+        if self._live is None:
+            return
+        now = time.monotonic()
+        if now - self._last < 0.1 and not runner.finished:
+            return
+        self._last = now
+        self._live.update(_status_line(runner))
+
+
+def _status_line(runner: MissionRunner) -> str:
+    st = runner.state
+    n = st.n_waypoints
+    k = len(st.frames)
+    stops = sum(len(p.stops) for p in st.plans.values())
+    busy = ", ".join(sorted(st.in_flight)) or "-"
+    return (
+        f"[bold]waypoint {k} of {n}[/]  "
+        f"ROIs {len(st.primary_rois())} (+{len(st.merged_into)} merged)  "
+        f"close-ups {len(st.captures)}/{stops}  assessed {len(st.assessments)}  "
+        f"sim {_fmt_time(runner.now())}  wall {runner.wall_time_s:.1f} s  [dim]{busy}[/]"
+    )
+
+
+def _summary(runner: MissionRunner) -> None:
+    import json
+
+    from rich.table import Table
+
+    c = console()
+    path = runner.run_dir / "findings.json"
+    doc = json.loads(path.read_text()) if path.exists() else None
+    if doc is not None:
+        t = Table(title=f"findings ({len(doc['findings'])})", show_lines=False)
+        for col in ("id", "x (m)", "clock", "label", "close-ups", "rationale / why not"):
+            t.add_column(col)
+        for f in doc["findings"]:
+            why = f["rationale"]
+            if not f["closeups"]:
+                why = next(
+                    (
+                        w
+                        for w in f["warnings"]
+                        if w.startswith(("viewpoint infeasible", "not placed"))
+                    ),
+                    f["warnings"][-1] if f["warnings"] else why,
+                )
+            t.add_row(
+                f["id"] + (f" (+{len(f['merged_from'])})" if f["merged_from"] else ""),
+                "-" if f["x_m"] is None else f"{f['x_m']:.2f}",
+                f["clock_label"] or "-",
+                f["label"] or "-",
+                str(len(f["closeups"])),
+                why[:70],
+            )
+        c.print(t)
+        s = doc["summary"]
+        c.print(
+            f"[bold]{s['status']}[/]: {s['waypoints']} of {s['waypoints_planned']} waypoints, "
+            f"{s['length_covered_m']:.1f} m covered, {s['closeups']} close-ups, "
+            f"{s['assessed']} assessed, {s['merged']} re-sightings merged"
+        )
+        c.print(
+            f"simulated field time {_fmt_time(s['sim_time_s'])} ({s['sim_time_s'] / 60:.1f} min), "
+            f"wall time {s['wall_time_s']:.1f} s"
+            + ("" if s.get("pipeline", True) else " [dim](no pipelining)[/]")
+        )
+        for w in s.get("warnings", [])[:8]:
+            c.print(f"[yellow]warning:[/] {w}")
+        if s["status"] != "completed":
+            c.print(f"continue it with: culvert-vision inspect --resume {runner.run_dir}")
+    c.print(f"run folder: [bold]{runner.run_dir}[/]")
+
+
+def _parse_faults(specs: list[str]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for s in specs:
+        dev, _, n = s.partition(":")
+        if not dev or not n.isdigit():
+            raise ValueError(f"--sim-fault takes DEVICE:CALL (e.g. camera2:3), got {s!r}")
+        out[dev] = int(n)
+    return out
+
+
+def run_mission(runner: MissionRunner, *, progress: bool = True) -> MissionRunner:
+    with _Progress(progress) as p:
+        runner.on_progress = p
+        runner.run()
+    return runner
 
 
 def register(app: typer.Typer) -> None:
     """Add this area's commands to the app."""
 
+    @app.command("inspect")
+    def inspect(
+        sim: str | None = typer.Option(
+            "smoke", "--sim", help="Simulated scene (smoke, culvert-110, or a YAML)."
+        ),
+        vlm: str = typer.Option(
+            "offline",
+            "--vlm",
+            help="Backend: offline, sim-oracle, openai, openai-compatible, replay.",
+        ),
+        model: str | None = typer.Option(None, "--model", help="VLM model name."),
+        base_url: str | None = typer.Option(
+            None, "--base-url", help="Server of an OpenAI-compatible VLM."
+        ),
+        prompt: str | None = typer.Option(
+            None, "--prompt", help="Prompt name (versioned prompt file)."
+        ),
+        box_format: str | None = typer.Option(
+            None, "--box-format", help="Box format the model answers in."
+        ),
+        miss_rate: float = typer.Option(
+            0.0, "--oracle-miss-rate", help="sim-oracle: chance to miss a visible defect."
+        ),
+        false_alarm_rate: float = typer.Option(
+            0.0, "--oracle-false-alarm-rate", help="sim-oracle: false alarms per frame."
+        ),
+        jitter: float = typer.Option(
+            0.0, "--oracle-jitter", help="sim-oracle: box jitter (fraction of the box)."
+        ),
+        latency: float | None = typer.Option(
+            None, "--oracle-latency", help="sim-oracle: modelled latency per call (s)."
+        ),
+        spacing: float = typer.Option(5.0, "--waypoint-spacing", help="Metres between waypoints."),
+        length: float | None = typer.Option(
+            None, "--length", help="Metres to inspect (default: the scene's length)."
+        ),
+        seed: int = typer.Option(0, "--seed"),
+        out: Path = typer.Option(Path("runs"), "--out", help="Folder for run folders."),
+        rig: Path | None = typer.Option(
+            None, "--rig", help="Rig YAML (default: the shipped Spot rig)."
+        ),
+        no_pipeline: bool = typer.Option(
+            False, "--no-pipeline", help="The paper's loop: wait for each answer."
+        ),
+        lookahead: float = typer.Option(
+            0.0,
+            "--lookahead",
+            help="Capture the next frame this many metres before its waypoint (pipelined).",
+        ),
+        no_merge_stops: bool = typer.Option(
+            False, "--no-merge-stops", help="One close-up per ROI, even where one frames several."
+        ),
+        camera_scale: float = typer.Option(
+            1.0, "--camera-scale", help="Scale both cameras' resolution (fast tests)."
+        ),
+        sim_fault: list[str] = typer.Option(
+            [], "--sim-fault", help="Inject a hardware fault: DEVICE:CALL (tests)."
+        ),
+        resume: Path | None = typer.Option(
+            None, "--resume", help="Continue the interrupted mission in RUN_DIR."
+        ),
+        replay: Path | None = typer.Option(
+            None, "--replay", help="Re-run RUN_DIR's decisions from its recorded answers."
+        ),
+        quiet: bool = typer.Option(False, "--quiet", help="No live progress line."),
+    ) -> None:
+        """Run an inspection mission: see, decide, move, re-image, report (paper III)."""
+        from culvert_vision.mission import launch
+        from culvert_vision.vlm.backends import BackendError
+
+        with user_errors(BackendError, FileExistsError):
+            if resume is not None and replay is not None:
+                raise ValueError("use either --resume or --replay, not both")
+            if resume is not None:
+                runner = launch.resume(resume)
+                console().print(
+                    f"resuming {resume}: {len(runner.state.frames)} frames, "
+                    f"{len(runner.state.captures)} close-ups already done"
+                )
+            elif replay is not None:
+                runner = launch.replay(replay, out)
+                console().print(f"replaying the recorded answers of {replay}")
+            else:
+                opts = launch.LaunchOptions(
+                    sim=sim,
+                    vlm=vlm,
+                    model=model,
+                    base_url=base_url,
+                    prompt=prompt,
+                    box_format=box_format,
+                    oracle_miss_rate=miss_rate,
+                    oracle_false_alarm_rate=false_alarm_rate,
+                    oracle_jitter=jitter,
+                    oracle_latency_s=latency,
+                    waypoint_spacing_m=spacing,
+                    length_m=length,
+                    seed=seed,
+                    rig=None if rig is None else str(rig),
+                    pipeline=not no_pipeline,
+                    lookahead_m=lookahead,
+                    merge_stops=not no_merge_stops,
+                    camera_scale=camera_scale,
+                    sim_faults=_parse_faults(sim_fault),
+                )
+                runner = launch.start(opts, out)
+        run_mission(runner, progress=not quiet)
+        _summary(runner)
+        if runner.state.phase != "done":
+            raise typer.Exit(3)
+
     @app.command("demo")
-    def demo(out: str = typer.Option("runs", "--out", help="Folder for run folders.")) -> None:
-        """Run what exists of the pipeline on synthetic data and say what it did."""
-        import numpy as np
+    def demo(
+        out: Path = typer.Option(Path("runs"), "--out", help="Folder for run folders."),
+        quiet: bool = typer.Option(False, "--quiet", help="No live progress line."),
+    ) -> None:
+        """A full simulated mission in the 66 m culvert-110 with the default (offline)
+        proposer, then its report."""
+        from culvert_vision.mission import launch
 
-        from culvert_vision.config.rig import load_rig
-        from culvert_vision.geometry.culvert import fit_culvert, wall_point
-        from culvert_vision.geometry.culvert import CulvertCircle
-
-        del out
+        with user_errors():
+            runner = launch.start(launch.LaunchOptions(sim="culvert-110"), out)
+        run_mission(runner, progress=not quiet)
+        _summary(runner)
         c = console()
-        rig = load_rig()
-        truth = CulvertCircle(0.6, 0.0, -0.15)
-        rng = np.random.default_rng(0)
-        pts = wall_point(rng.uniform(0, 10, 2000), rng.uniform(0, 2 * np.pi, 2000), truth)
-        fit = fit_culvert(pts + rng.normal(0, 0.005, pts.shape), rng=0)
-        c.print(f"rig {rig.name}: camera-1 {rig.camera1.width}x{rig.camera1.height}, "
-                f"camera-2 {rig.camera2.width}x{rig.camera2.height}")
-        c.print(f"fitted a synthetic 1.2 m culvert: diameter {2 * fit.radius_m:.3f} m, "
-                f"{fit.n_inliers} inliers. The simulated mission is not built yet (issue 6).")
+        try:
+            from culvert_vision.report import write_report  # type: ignore[attr-defined]
+        except ImportError:
+            c.print("the report is pending (culvert_vision.report.write_report is not there yet)")
+            return
+        path = write_report(runner.run_dir)
+        c.print(f"report: [bold]{path}[/]")

@@ -349,6 +349,8 @@ def roi_id(waypoint: int, index: int) -> str:
 
 def _arc_overlap(a0: float, a1: float, b0: float, b1: float) -> float:
     """Overlap (rad) of two arcs on the circle, each [start, end] with end >= start."""
+    a1, b1 = a1 - (a0 - a0 % TWO_PI), b1 - (b0 - b0 % TWO_PI)
+    a0, b0 = a0 % TWO_PI, b0 % TWO_PI
     best = 0.0
     for shift in (-TWO_PI, 0.0, TWO_PI):
         lo, hi = max(a0, b0 + shift), min(a1, b1 + shift)

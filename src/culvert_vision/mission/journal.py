@@ -112,10 +112,16 @@ def read_depth_png(path: Path) -> NDArray[np.float32]:
 
 
 def truth_bytes(truth: dict[str, Any]) -> bytes:
-    """Simulator ground truth (arrays and lists) as a compressed .npz."""
+    """Simulator ground truth as a compressed .npz: numeric arrays as arrays, everything else
+    (ids, counts, names) as one JSON document, so it loads without pickle."""
     arrays: dict[str, Any] = {}
+    other: dict[str, Any] = {}
     for k, v in truth.items():
-        arrays[k] = np.asarray(v)
+        if isinstance(v, np.ndarray) and v.dtype != object:
+            arrays[k] = v
+        else:
+            other[k] = v
+    arrays["__json__"] = np.frombuffer(json.dumps(encode(other)).encode(), dtype=np.uint8)
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
     return buf.getvalue()
@@ -123,9 +129,9 @@ def truth_bytes(truth: dict[str, Any]) -> bytes:
 
 def read_truth(path: Path) -> dict[str, Any]:
     with np.load(path, allow_pickle=False) as z:
-        out: dict[str, Any] = {k: z[k] for k in z.files}
-    if "defect_ids" in out:
-        out["defect_ids"] = [str(s) for s in np.asarray(out["defect_ids"]).tolist()]
+        out: dict[str, Any] = {k: z[k] for k in z.files if k != "__json__"}
+        if "__json__" in z.files:
+            out.update(json.loads(bytes(z["__json__"]).decode()))
     return out
 
 
