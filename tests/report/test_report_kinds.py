@@ -44,3 +44,9 @@ def test_kind_of_falls_back_to_later_texts() -> None:
 def test_every_kind_has_keywords_except_other() -> None:
     assert set(KIND_KEYWORDS) == set(KINDS) - {"other"}
     assert all(KIND_KEYWORDS[k] for k in KIND_KEYWORDS)
+
+
+def test_every_simulated_defect_kind_has_a_report_kind() -> None:
+    scene = pytest.importorskip("culvert_vision.sim.scene")
+    for k in scene.DEFECT_KINDS:
+        assert kind_of_text(k) != "other", k

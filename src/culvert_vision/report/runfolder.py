@@ -6,11 +6,13 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from culvert_vision.geometry.camera import PinholeCamera
 from culvert_vision.geometry.rig import Rig
 from culvert_vision.report.findings import FindingsFile, load_findings
 
@@ -141,26 +143,59 @@ def sha256_of(path: Path) -> str:
     return h.hexdigest()
 
 
+def _camera(spec: Any, base: PinholeCamera) -> PinholeCamera:
+    if not isinstance(spec, dict):
+        return base
+    keys = ("width", "height", "fx", "fy", "cx", "cy")
+    if not all(isinstance(spec.get(k), int | float) for k in keys):
+        return base
+    return PinholeCamera(
+        int(spec["width"]),
+        int(spec["height"]),
+        float(spec["fx"]),
+        float(spec["fy"]),
+        float(spec["cx"]),
+        float(spec["cy"]),
+    )
+
+
+def _limits_rad(spec: Any, base: tuple[float, float]) -> tuple[float, float]:
+    if isinstance(spec, list | tuple) and len(spec) == 2:
+        return (math.radians(float(spec[0])), math.radians(float(spec[1])))
+    return base
+
+
 def rig_of_run(run_dir: str | Path) -> tuple[Rig, str | None]:
-    """The rig a run used: mission.json's ``rig`` (a rig config mapping or a file path), else
-    the shipped default rig, with a note saying so."""
+    """The rig a run used, from mission.json's ``rig``: a rig config mapping (the YAML's
+    layout), the mission's summary (camera intrinsics and gimbal limits in degrees; mounts
+    from the default rig), or a rig file path; else the shipped default rig, with a note."""
     from culvert_vision.config.loader import ConfigError, validate
     from culvert_vision.config.rig import RigConfig, load_rig
 
     m = _read_json(Path(run_dir) / "mission.json", [])
     spec = (m or {}).get("rig")
+    default = load_rig()
+    if spec is None:
+        return default, None
     try:
-        if isinstance(spec, dict):
-            body = spec.get("config", spec) if isinstance(spec.get("config"), dict) else spec
-            return validate(body, RigConfig, "mission.json:rig").to_rig(), None
         if isinstance(spec, str) and Path(spec).is_file():
             return load_rig(spec), None
+        if isinstance(spec, dict) and "gimbal" in spec:
+            return validate(spec, RigConfig, "mission.json:rig").to_rig(), None
+        if isinstance(spec, dict):
+            rig = replace(
+                default,
+                camera1=_camera(spec.get("camera1"), default.camera1),
+                camera2=_camera(spec.get("camera2"), default.camera2),
+                pan_limits_rad=_limits_rad(spec.get("pan_limits_deg"), default.pan_limits_rad),
+                tilt_limits_rad=_limits_rad(spec.get("tilt_limits_deg"), default.tilt_limits_rad),
+            )
+            if isinstance(spec.get("name"), str):
+                rig = replace(rig, name=spec["name"])
+            return rig, None
     except (ConfigError, ValueError, TypeError) as exc:
         return (
-            load_rig(),
+            default,
             f"mission.json rig not usable ({str(exc).splitlines()[0]}); default rig assumed",
         )
-    return (
-        load_rig(),
-        None if spec is None else "mission.json rig not recognised; default rig assumed",
-    )
+    return default, "mission.json rig not recognised; default rig assumed"

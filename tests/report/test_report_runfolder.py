@@ -1,0 +1,53 @@
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+from culvert_vision.report.runfolder import parse_time, read_journal, read_run, rig_of_run
+from culvert_vision.report.testing import write_synthetic_run
+
+
+def test_rig_from_the_missions_summary(tmp_path: Path) -> None:
+    run = write_synthetic_run(tmp_path / "r", n_defects=1, length_m=5.0)
+    m = json.loads((run / "mission.json").read_text())
+    m["rig"] = {
+        "name": "test-rig",
+        "camera2": {
+            "width": 1224,
+            "height": 1024,
+            "fx": 1160.0,
+            "fy": 1160.0,
+            "cx": 612.0,
+            "cy": 512.0,
+        },
+        "pan_limits_deg": [-45.0, 45.0],
+        "tilt_limits_deg": [-20.0, 20.0],
+    }
+    (run / "mission.json").write_text(json.dumps(m))
+    rig, note = rig_of_run(run)
+    assert note is None and rig.name == "test-rig"
+    assert rig.camera2.width == 1224 and rig.camera2.fx == 1160.0
+    assert rig.pan_limits_rad[1] == math.radians(45.0)
+    m["rig"] = 42
+    (run / "mission.json").write_text(json.dumps(m))
+    assert "default rig" in (rig_of_run(run)[1] or "")
+
+
+def test_torn_last_journal_line_is_noted_not_fatal(tmp_path: Path) -> None:
+    run = write_synthetic_run(tmp_path / "r", n_defects=1, length_m=5.0)
+    n = len((run / "journal.jsonl").read_text().splitlines())
+    with (run / "journal.jsonl").open("a") as fh:
+        fh.write('{"seq": 99, "type": "fra')
+    events, notes = read_journal(run / "journal.jsonl")
+    assert len(events) == n
+    assert notes == ["journal.jsonl: last line (torn write?) is not JSON; skipped"]
+    rf = read_run(run)
+    assert rf.started() is not None and rf.notes
+
+
+def test_parse_time_accepts_iso_and_posix() -> None:
+    a = parse_time("2026-03-14T09:30:00Z")
+    b = parse_time(a.timestamp() if a else None)
+    assert a is not None and a == b
+    assert parse_time("yesterday") is None and parse_time(None) is None
