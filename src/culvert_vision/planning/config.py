@@ -23,7 +23,7 @@ class Weights(_Strict):
     """Weights of the dimensionless cost terms (paper III-C, J1 and J2)."""
 
     coverage: float = Field(default=100.0, ge=0)
-    centering: float = Field(default=1.0, ge=0)
+    centering: float = Field(default=4.0, ge=0)
     size: float = Field(default=1.0, ge=0)
     obliquity: float = Field(default=1.0, ge=0)
     range: float = Field(default=4.0, ge=0)
@@ -63,7 +63,7 @@ class Quality(_Strict):
     max_range_m: float = Field(default=1.6, gt=0)
     max_obliquity_deg: float = Field(default=75.0, gt=0, le=90)
     merge_range_tolerance: float = Field(default=0.35, ge=0)
-    merge_max_obliquity_deg: float = Field(default=55.0, gt=0, le=90)
+    merge_obliquity_slack_deg: float = Field(default=10.0, ge=0, le=90)
 
 
 class Stage2(_Strict):

@@ -267,19 +267,21 @@ def weighted(terms: F64, cm: CostModel) -> F64:
 
 
 def segments_hit_box(c_B: F64, p_B: F64, lo: F64, hi: F64) -> NDArray[np.bool_]:
-    """Whether segments from c_B (..., 3) to p_B (..., 3) pass through the box [lo, hi]
+    """Whether segments from c_B (..., 3) to p_B (..., 3) touch the closed box [lo, hi]
     (slab test, vectorised). Shapes broadcast; returns (...)."""
     d = p_B - c_B
+    flat = d == 0.0
     with np.errstate(divide="ignore", invalid="ignore"):
-        inv = 1.0 / d
+        inv = 1.0 / np.where(flat, 1.0, d)
         t1 = (lo - c_B) * inv
         t2 = (hi - c_B) * inv
-    # fmin/fmax ignore the NaN of 0 * inf (a segment lying in a slab's plane).
-    tnear = np.fmax(np.fmax(np.fmin(t1[..., 0], t2[..., 0]), np.fmin(t1[..., 1], t2[..., 1])),
-                    np.fmin(t1[..., 2], t2[..., 2]))
-    tfar = np.fmin(np.fmin(np.fmax(t1[..., 0], t2[..., 0]), np.fmax(t1[..., 1], t2[..., 1])),
-                   np.fmax(t1[..., 2], t2[..., 2]))
-    return (tfar >= np.maximum(tnear, 0.0)) & (tnear <= 1.0)
+    # A segment parallel to a slab is inside it for every t or for none.
+    inside = (c_B >= lo) & (c_B <= hi)
+    enter = np.where(flat, np.where(inside, -np.inf, np.inf), np.minimum(t1, t2))
+    leave = np.where(flat, np.where(inside, np.inf, -np.inf), np.maximum(t1, t2))
+    tnear = enter.max(axis=-1)
+    tfar = leave.min(axis=-1)
+    return np.asarray((tfar >= np.maximum(tnear, 0.0)) & (tnear <= 1.0))
 
 
 def occluded(

@@ -310,18 +310,22 @@ def _best_on_segments(
 
 
 def _qualified_grid(
-    ev: GridEval, r: int, batch: RoiBatch, rig: Rig, cm: CostModel, cfg: PlannerConfig
+    ev: GridEval,
+    r: int,
+    batch: RoiBatch,
+    rig: Rig,
+    cm: CostModel,
+    cfg: PlannerConfig,
+    window: tuple[float, float],
 ) -> tuple[NDArray[np.bool_] | None, str | None]:
     """The grid poses of ROI r that meet every quality bound, or None and the reason."""
     qb = cfg.quality
     win = np.broadcast_to(ev.in_window[r][None, :], ev.j1[r].shape)
-    span = f"[{ev.x[r][ev.in_window[r]].min():.2f}, {ev.x[r][ev.in_window[r]].max():.2f}] m" if (
-        ev.in_window[r].any()
-    ) else ""
+    span = f"x in [{window[0]:.2f}, {window[1]:.2f}] m"
     if not win.any():
         return None, (
-            "out of reach: the ROI lies outside the travel window (no pose in reach of it "
-            "within the allowed axial travel)"
+            f"out of reach: no pose within the travel window {span} is within "
+            f"{qb.max_range_m:.2f} m of the ROI"
         )
     assert ev.edge is not None
     frames = win & (ev.edge[r] >= cm.margin_px - 0.5)
@@ -508,7 +512,7 @@ def _plan_one(
     # The cost's optimum misses a quality bound: look for grid poses that meet them all
     # (the grid again for this ROI alone, now with every pose's margin).
     ev1 = evaluate_grid(one, grid, window, cm, want_edge=True)
-    mask, reason = _qualified_grid(ev1, 0, one, rig, cm, cfg)
+    mask, reason = _qualified_grid(ev1, 0, one, rig, cm, cfg, window)
     if mask is not None:
         seed2 = _seed_from_grid(ev1, 0, one, rig, cm, mask)
         if seed2 is not None and meets(seed2):

@@ -4,7 +4,7 @@ pose images together merged into one stop.
 A pose serves an ROI when every point of the ROI lies inside the image with the margin, no ray
 to it crosses the body keep-out, its range is within ``quality.merge_range_tolerance`` of the
 standoff (and inside the range bounds) and the view is at most
-``quality.merge_max_obliquity_deg`` off the ROI's normal. Going along x, an ROI joins the
+``quality.merge_obliquity_slack_deg`` more oblique than the ROI's own viewpoint. Going along x, an ROI joins the
 current stop when the stop's pose serves it, when its own pose serves every ROI of the stop,
 or when a viewpoint planned for the union of their points serves them all.
 """
@@ -32,8 +32,10 @@ def serves(
     rig: Rig,
     cm: CostModel,
     cfg: PlannerConfig,
+    own_obliquity_deg: float = 0.0,
 ) -> bool:
-    """Whether camera-2 at ``pose`` (pan, tilt, x) images ``roi`` within the merge bounds."""
+    """Whether camera-2 at ``pose`` (pan, tilt, x) images ``roi`` within the merge bounds;
+    ``own_obliquity_deg`` is the view angle of the ROI's own viewpoint."""
     from culvert_vision.planning.optimizer import _quality
 
     pts, centre, normal = roi_geometry(roi.points_S, circle)
@@ -45,7 +47,8 @@ def serves(
         and not q.occluded[0]
         and qb.min_range_m <= rng <= qb.max_range_m
         and abs(rng - cfg.standoff_m) <= qb.merge_range_tolerance * cfg.standoff_m
-        and q.obliquity_deg[0] <= qb.merge_max_obliquity_deg
+        and q.obliquity_deg[0] <= qb.max_obliquity_deg
+        and q.obliquity_deg[0] <= own_obliquity_deg + qb.merge_obliquity_slack_deg
     )
 
 
@@ -68,18 +71,21 @@ def build_schedule(
     def pose_of(res: ViewpointResult) -> F64:
         return np.array([res.pan_rad, res.tilt_rad, res.x_m])
 
+    own = {res.id: res.terms.get("obliquity_deg", 0.0) for _, res in feas}
+
+    def ok(pose: F64, roi: RoiTarget) -> bool:
+        return serves(pose, roi, circle, rig, cm, cfg, own[roi.id])
+
     groups: list[tuple[F64, list[RoiTarget]]] = []
     for roi, res in feas:
         if cfg.merge and groups:
             pose, members = groups[-1]
-            if serves(pose, roi, circle, rig, cm, cfg):
+            if ok(pose, roi):
                 members.append(roi)
                 continue
-            own = pose_of(res)
-            if serves(own, roi, circle, rig, cm, cfg) and all(
-                serves(own, m, circle, rig, cm, cfg) for m in members
-            ):
-                groups[-1] = (own, [*members, roi])
+            mine = pose_of(res)
+            if all(ok(mine, m) for m in members):  # (its own pose serves it by construction)
+                groups[-1] = (mine, [*members, roi])
                 continue
             union_pts = np.concatenate([m.points_S for m in (*members, roi)])
             c_all = roi_geometry(union_pts, circle)[0]
@@ -88,7 +94,7 @@ def build_schedule(
                 u = plan_batch([RoiTarget("union", union_pts)], circle, robot_x_m, rig, cfg)[0]
                 if u.feasible:
                     up = pose_of(u)
-                    if all(serves(up, m, circle, rig, cm, cfg) for m in (*members, roi)):
+                    if all(ok(up, m) for m in (*members, roi)):
                         groups[-1] = (up, [*members, roi])
                         continue
         groups.append((pose_of(res), [roi]))

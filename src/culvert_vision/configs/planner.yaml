@@ -1,0 +1,82 @@
+# Viewpoint planner (paper III-C): weights of the dimensionless cost terms, the standoff, the
+# stage-1 grid, the travel window and the quality bounds. Metres and degrees.
+#
+# Chosen for the paper's culvert (1.2 m diameter, gimbal ~0.1 m above the axis) and the
+# default rig (camera-2: 2448 x 2048 px, f = 2320 px, a 56 x 48 deg field of view; pan
+# +-60 deg, tilt +-22.5 deg).
+
+# Standoff d*, camera centre to ROI centre. In a 1.2 m pipe the side walls are ~0.6 m from the
+# gimbal and, at the 60 deg pan limit, the nearest frontal-ish view of a side wall is from
+# ~0.64 m: a larger d* (0.7-0.8 m) could only be reached by looking more obliquely, which the
+# obliquity term fights. 0.65 m is reachable for the walls from ~1:30 to ~4:30 and ~7:30 to
+# ~10:30 o'clock; the crown and the invert need the tilt limit and end up at 0.75-1.1 m (the
+# cost then trades range against centering). At 0.65 m one pixel is 0.28 mm on the wall and
+# the image spans 0.69 x 0.57 m.
+standoff_m: 0.65
+
+# Target share of the image (W x H) the ROI's projected bounding box should fill. A typical
+# proposal (0.15-0.3 m across) at 0.65 m fills 6-25 %; 15 % keeps the size term from pulling
+# the range away from d* (range is what keeps camera-2 in focus) while still favouring a
+# close view of a small ROI.
+target_area_fraction: 0.15
+
+# Margin alpha: every ROI point should stay alpha * min(W, H) (here 102 px) inside the image.
+margin_fraction: 0.05
+
+# Softplus sharpness beta of the coverage term, per image fraction: the penalty rises over
+# ~1/beta of the image (20 px) around the margin line.
+softplus_sharpness: 100.0
+
+# Points more than this far off the optical axis (or behind the camera) cost as if far
+# outside the image.
+lens_cone_deg: 70.0
+
+# ROIs with more points are subsampled (extremes first) for the optimisation; the quality
+# checks and the reported figures use every point.
+max_points: 24
+
+# Merge ROIs that one pose images within the merge bounds into one stop of the schedule.
+merge: true
+
+weights:
+  coverage: 100.0     # effectively hard: a point 1 % of the image past the margin costs ~1
+  centering: 4.0      # squared offset of the ROI centroid from the principal point, image fractions
+  size: 1.0           # squared error of the area fraction
+  obliquity: 1.0      # (1 - cos(view angle))^2: 0.02 at 30 deg (the side walls), 0.38 at 67.5 deg
+  range: 4.0          # ((range - d*) / d*)^2: 10 % off d* costs 0.04
+  move: 0.002         # stage 2: pan / tilt away from the grid seed, per tolerance squared
+  translation: 0.002  # stage 2: x away from the grid seed, per tolerance squared
+
+# Stage-2 tolerances Delta of the move and translation terms (and the variable scaling).
+tolerances:
+  pan_deg: 5.0
+  tilt_deg: 5.0
+  x_m: 0.1
+
+# Stage-1 grid: pan and tilt over the gimbal limits, x relative to each ROI's centre from
+# -quality.max_range_m to +x_ahead_m (camera-2 cannot look back past ~88 deg, so poses far
+# past the ROI never see it).
+grid:
+  pan_step_deg: 2.5
+  tilt_step_deg: 2.5
+  x_step_m: 0.05
+  x_ahead_m: 0.15
+
+# The axial window the planner may choose from: the paper minimises reverse motion.
+travel:
+  reverse_tolerance_m: 0.2
+  max_advance_m: 10.0
+
+# Bounds a pose must meet to image an ROI. The crown and the invert can only be seen 67.5 deg
+# off their normal with a +-22.5 deg tilt, hence 75 deg.
+quality:
+  min_range_m: 0.25              # closer than this camera-2's 8 mm lens does not focus
+  max_range_m: 1.6               # farther, a pixel is over 0.7 mm on the wall
+  max_obliquity_deg: 75.0
+  merge_range_tolerance: 0.35      # a merged stop keeps every ROI's range within 35 % of d*
+  merge_obliquity_slack_deg: 10.0  # ... and its view at most 10 deg more oblique than its own
+
+stage2:
+  max_iter: 50
+  fd_step_rad: 1.0e-4
+  fd_step_m: 1.0e-4
