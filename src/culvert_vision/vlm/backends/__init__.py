@@ -25,8 +25,6 @@ from culvert_vision.vlm.types import Assessor, Proposer
 BACKENDS: tuple[str, ...] = ("openai", "openai-compatible", "offline", "sim-oracle", "replay")
 DEFAULT_BACKEND = "offline"
 
-_ORACLE_ERROR_KEYS = ("miss_rate", "false_alarm_rate", "jitter", "confidence_noise", "latency_s")
-
 
 class BackendError(ValueError):
     """A backend name or its options are wrong; the message lists what is allowed."""
@@ -63,9 +61,11 @@ def _pop_unknown(options: dict[str, Any], allowed: set[str], backend: str) -> No
 
 
 def _oracle_parts(options: dict[str, Any]) -> tuple[Any, Any, int]:
-    _pop_unknown(options, {"scene", "seed", "error_model", *_ORACLE_ERROR_KEYS}, "sim-oracle")
-    oracle = _lazy("culvert_vision.sim.oracle")  # the simulator is a rim adapter
+    import dataclasses
 
+    oracle = _lazy("culvert_vision.sim.oracle")  # the simulator is a rim adapter
+    error_keys = {f.name for f in dataclasses.fields(oracle.OracleErrorModel)}
+    _pop_unknown(options, {"scene", "seed", "error_model", *error_keys}, "sim-oracle")
     scene = options.get("scene")
     if scene is None:
         raise BackendError(
@@ -75,7 +75,9 @@ def _oracle_parts(options: dict[str, Any]) -> tuple[Any, Any, int]:
         scene = _lazy("culvert_vision.sim").load_scene(scene)
     em = options.get("error_model")
     if em is None:
-        em = oracle.OracleErrorModel(**{k: options[k] for k in _ORACLE_ERROR_KEYS if k in options})
+        em = oracle.OracleErrorModel(**{k: options[k] for k in error_keys if k in options})
+    elif set(options) & error_keys:
+        raise BackendError("give either error_model= or its fields (miss_rate=, ...), not both")
     return scene, em, int(options.get("seed", 0))
 
 
@@ -87,7 +89,8 @@ def make_proposer(backend: str = DEFAULT_BACKEND, **options: Any) -> Proposer:
     :class:`culvert_vision.vlm.backends.openai_api.VlmConfig`), ``base_url`` for the latter.
     offline: :class:`culvert_vision.perception.offline.OfflineConfig` fields and ``circle``.
     sim-oracle: ``scene``, ``seed``, ``miss_rate``, ``false_alarm_rate``, ``jitter``,
-    ``confidence_noise``, ``latency_s`` (or ``error_model``). replay: ``run_dir``.
+    ``confidence_noise``, ``latency_s``, ... (the fields of ``OracleErrorModel``, or
+    ``error_model=``). replay: ``run_dir``.
     """
     b = _check_backend(backend)
     if b == "offline":
