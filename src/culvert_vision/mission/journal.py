@@ -101,14 +101,19 @@ def read_png(path: Path) -> NDArray[np.uint8]:
         return np.asarray(im.convert("RGB"), dtype=np.uint8)
 
 
-def read_depth_png(path: Path) -> NDArray[np.float32]:
+def decode_depth_png(data: bytes) -> NDArray[np.float32]:
+    """Inverse of :func:`depth_png_bytes`: metres (H, W), NaN where there was no depth."""
     from PIL import Image
 
-    with Image.open(path) as im:
+    with Image.open(io.BytesIO(data)) as im:
         mm = np.asarray(im, dtype=np.float64)
     d = mm / 1000.0
     d[mm == 0] = np.nan
     return d.astype(np.float32)
+
+
+def read_depth_png(path: Path) -> NDArray[np.float32]:
+    return decode_depth_png(path.read_bytes())
 
 
 def truth_bytes(truth: dict[str, Any]) -> bytes:

@@ -16,6 +16,7 @@ delivered depends on simulated time alone: a mission is reproducible to the seco
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import math
 import os
@@ -67,6 +68,7 @@ from culvert_vision.mission.journal import (
     Journal,
     JournalContents,
     atomic_write_json,
+    decode_depth_png,
     depth_png_bytes,
     png_bytes,
     read_depth_png,
@@ -524,7 +526,11 @@ class MissionRunner:
         dpath = dsha = tpath = None
         if frame.depth is not None and self.options.save_depth:
             dpath = f"frames/{name}.depth.png"
-            dsha = write_new(self.run_dir / dpath, depth_png_bytes(frame.depth))
+            data = depth_png_bytes(frame.depth)
+            dsha = write_new(self.run_dir / dpath, data)
+            # Decide on the depth as stored (1 mm steps), so that a resumed mission, which
+            # reads it back from disk, decides exactly as this one.
+            frame = dataclasses.replace(frame, depth=decode_depth_png(data))
         if frame.truth is not None:
             tpath = f"frames/{name}.truth.npz"
             write_new(self.run_dir / tpath, truth_bytes(frame.truth))

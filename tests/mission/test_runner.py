@@ -1,0 +1,250 @@
+"""The runner against the scripted robot: the loop, pipelining, faults, resume, journal, replay."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from culvert_vision.config.rig import load_rig
+from culvert_vision.geometry.culvert import CulvertCircle
+from culvert_vision.mission import testing as T  # noqa: N812
+from culvert_vision.mission.controller import MissionConfig
+from culvert_vision.mission.journal import read_journal, sha256_file
+from culvert_vision.mission.records import Extent
+from culvert_vision.mission.replay import ReplayAssessor, ReplayProposer
+from culvert_vision.mission.runner import MissionRunner
+
+CIRCLE = CulvertCircle(0.6, 0.0, 0.0)
+# Wall patches along a 15 m culvert (x range, arc from the crown): right wall, left wall,
+# invert, one near the crown that is seen from two waypoints.
+PATCHES = [
+    Extent(2.6, 3.0, 1.3, 1.7),
+    Extent(4.0, 4.3, 4.4, 4.9),
+    Extent(7.2, 7.6, 1.2, 1.6),
+    Extent(11.5, 11.9, 2.9, 3.3),
+    Extent(12.8, 13.2, 4.5, 4.9),
+]
+
+
+@pytest.fixture(scope="module")
+def rig():  # type: ignore[no-untyped-def]
+    return load_rig()
+
+
+def make_runner(
+    run_dir: Path,
+    rig,
+    *,
+    proposer=None,
+    assessor=None,
+    faults=None,
+    pipeline=True,
+    robot=None,
+    latency=45.0,
+    length=15.0,
+    lookahead=0.0,
+):  # type: ignore[no-untyped-def]
+    robot = robot or T.scripted_robot(rig, CIRCLE, faults=faults, camera1_size=(320, 180))
+    return MissionRunner(
+        run_dir=run_dir,
+        robot=robot,
+        rig=rig,
+        config=MissionConfig(length_m=length, pipeline=pipeline, lookahead_m=lookahead),
+        proposer=proposer or T.PatchProposer(PATCHES, CIRCLE, latency_s=latency),
+        assessor=assessor or T.ScriptedAssessor(latency_s=latency),
+        fallback_proposer=T.PatchProposer(
+            PATCHES[:1], CIRCLE, latency_s=0.5, name="offline-double"
+        ),
+        fallback_assessor=T.ScriptedAssessor(
+            label="Partially Confirmed", latency_s=0.5, name="offline-double"
+        ),
+        plan_fn=T.simple_plan,
+    )
+
+
+def run(runner: MissionRunner) -> dict:  # type: ignore[type-arg]
+    runner.setup()
+    runner.run()
+    return json.loads((runner.run_dir / "findings.json").read_text())
+
+
+def comparable(doc: dict) -> list[dict]:  # type: ignore[type-arg]
+    return doc["findings"]
+
+
+def test_mission_visits_every_reachable_roi_in_ascending_x(tmp_path: Path, rig) -> None:  # type: ignore[no-untyped-def]
+    runner = make_runner(tmp_path / "run", rig)
+    doc = run(runner)
+    assert doc["schema"] == "culvert-vision/findings/1" and doc["summary"]["status"] == "completed"
+    robot = runner.robot
+    found = {f["id"]: f for f in doc["findings"]}
+    reachable = [f for f in found.values() if f["viewpoint"] and f["viewpoint"]["feasible"]]
+    assert len(reachable) >= 4
+    for f in reachable:
+        assert len(f["closeups"]) == 1 and f["label"] == "Confirmed"
+        c = f["closeups"][0]
+        assert sha256_file(runner.run_dir / c["path"]) == c["sha256"]
+    # Close-ups within each waypoint in ascending x; lights never left on.
+    caps = [
+        json.loads(line) for line in (runner.run_dir / "journal.jsonl").read_text().splitlines()
+    ]
+    caps = [e["event"]["capture"] for e in caps if e["type"] == "capture"]
+    by_wp: dict[str, list[float]] = {}
+    for c in caps:
+        by_wp.setdefault(c["stop_id"][:3], []).append(c["x_m"])
+    assert all(xs == sorted(xs) for xs in by_wp.values())
+    assert (
+        robot.lights.log[-1][1] is False and not robot.lights.inspection and not robot.lights.flood
+    )
+    assert len(robot.camera2.captures) == len(caps) == len({c["stop_id"] for c in caps})
+    # A patch seen from two waypoints is one finding, visited once.
+    assert doc["summary"]["merged"] >= 1
+    merged = [f for f in doc["findings"] if f["merged_from"]]
+    assert merged and all(len(f["closeups"]) <= 1 for f in merged)
+
+
+def test_journal_has_every_event_and_the_files_it_names(tmp_path: Path, rig) -> None:  # type: ignore[no-untyped-def]
+    runner = make_runner(tmp_path / "run", rig)
+    run(runner)
+    j = read_journal(runner.run_dir / "journal.jsonl")
+    types = [e["type"] for e in j.entries]
+    for t in (
+        "mission_start",
+        "observation",
+        "vlm_request",
+        "proposal",
+        "fusion",
+        "plan",
+        "capture",
+        "assessment",
+        "findings",
+        "mission_end",
+    ):
+        assert t in types, t
+    assert [e["seq"] for e in j.entries] == list(range(1, len(j.entries) + 1))
+    start = j.entries[0]
+    assert start["config"]["waypoint_spacing_m"] == 5.0
+    assert start["vlm"]["proposer"]["name"] == "scripted"
+    for e in j.of_type("observation"):
+        fr = e["event"]["frame"]
+        assert sha256_file(runner.run_dir / fr["path"]) == fr["sha256"]
+    prop = j.of_type("proposal")[0]["event"]["proposal"]
+    assert prop["raw"] and prop["prompt"] == "scripted-v1"
+    assert not list(runner.run_dir.rglob(".*.tmp-*"))  # no temporary files left behind
+
+
+def test_pipelining_hides_vlm_latency(tmp_path: Path, rig) -> None:  # type: ignore[no-untyped-def]
+    times = {}
+    for pipeline in (False, True):
+        r = make_runner(
+            tmp_path / f"run-{pipeline}", rig, pipeline=pipeline, lookahead=2.0 if pipeline else 0.0
+        )
+        doc = run(r)
+        times[pipeline] = doc["summary"]["sim_time_s"]
+        assert doc["summary"]["status"] == "completed"
+    # The paper's loop pays each of the ~3 proposals and ~5 assessments (45 s) in full.
+    assert times[False] > times[True] + 4 * 45.0
+
+
+def test_vlm_failing_every_call_still_completes_on_the_fallback(tmp_path: Path, rig) -> None:  # type: ignore[no-untyped-def]
+    failing = T.FailingProposer()
+    runner = make_runner(tmp_path / "run", rig, proposer=failing)
+    doc = run(runner)
+    assert doc["summary"]["status"] == "completed"
+    assert failing.calls == 3  # after 3 failures in a row the VLM is no longer asked
+    assert any("offline proposer" in w for w in doc["summary"]["warnings"])
+    assert doc["findings"] and all(
+        f["provenance"]["proposal"]["backend"] == "offline-double" for f in doc["findings"]
+    )
+    assert all(any("offline fallback" in w for w in f["warnings"]) for f in doc["findings"])
+
+
+def test_assessor_failure_falls_back(tmp_path: Path, rig) -> None:  # type: ignore[no-untyped-def]
+    runner = make_runner(tmp_path / "run", rig, assessor=T.ScriptedAssessor(fail_ids=["W00-R1"]))
+    doc = run(runner)
+    f = next(f for f in doc["findings"] if f["id"] == "W00-R1")
+    assert (
+        f["label"] == "Partially Confirmed"
+        and f["provenance"]["assessment"]["backend"] == "offline-double"
+    )
+
+
+@pytest.mark.parametrize(
+    "op,n", [("camera2.capture", 2), ("base.move_to", 4), ("camera1.capture", 2)]
+)
+def test_hardware_fault_interrupts_safely_and_resume_finishes_identically(
+    tmp_path: Path, rig, op: str, n: int
+) -> None:  # type: ignore[no-untyped-def]
+    ref = run(make_runner(tmp_path / "ref", rig))
+    runner = make_runner(tmp_path / "run", rig, faults=T.FaultPlan({op: n}))
+    doc = run(runner)
+    assert doc["summary"]["status"] == "interrupted"
+    assert not runner.robot.lights.flood and not runner.robot.lights.inspection
+    j = read_journal(runner.run_dir / "journal.jsonl")
+    assert j.of_type("fault") and j.of_type("safe_state")
+    # A fresh process (fresh robot at x = 0) continues from the journal.
+    r2 = make_runner(tmp_path / "run", rig)
+    r2.setup_resume(read_journal(runner.run_dir / "journal.jsonl"))
+    r2.run()
+    done = json.loads((runner.run_dir / "findings.json").read_text())
+    assert done["summary"]["status"] == "completed"
+    assert comparable(done) == comparable(ref)
+    assert (runner.run_dir / "findings.interrupted-1.json").exists()
+    caps = [
+        e["event"]["capture"]["stop_id"]
+        for e in read_journal(runner.run_dir / "journal.jsonl").of_type("capture")
+    ]
+    assert len(caps) == len(set(caps))
+
+
+def test_torn_journal_line_is_dropped_with_a_warning_on_resume(tmp_path: Path, rig) -> None:  # type: ignore[no-untyped-def]
+    ref = run(make_runner(tmp_path / "ref", rig))
+    runner = make_runner(tmp_path / "run", rig, faults=T.FaultPlan({"camera2.capture": 3}))
+    run(runner)
+    path = runner.run_dir / "journal.jsonl"
+    with open(path, "ab") as fh:
+        fh.write(b'{"seq": 999, "type": "capture", "event": {"cap')  # a kill mid-write
+    j = read_journal(path)
+    assert len(j.warnings) == 1 and "partial" in j.warnings[0]
+    r2 = make_runner(tmp_path / "run", rig)
+    r2.setup_resume(j)
+    r2.run()
+    j2 = read_journal(path)
+    assert j2.of_type("resume")[0]["warnings"] == j.warnings
+    assert comparable(json.loads((runner.run_dir / "findings.json").read_text())) == comparable(ref)
+
+
+def test_replay_reproduces_the_decisions_from_recorded_answers(tmp_path: Path, rig) -> None:  # type: ignore[no-untyped-def]
+    src = make_runner(tmp_path / "src", rig, assessor=T.ScriptedAssessor(fail_ids=["W00-R1"]))
+    ref = run(src)
+    replay = make_runner(
+        tmp_path / "replay",
+        rig,
+        proposer=ReplayProposer(src.run_dir),
+        assessor=ReplayAssessor(src.run_dir),
+    )
+    doc = run(replay)
+
+    def decisions(d: dict) -> list:  # type: ignore[type-arg]
+        return [
+            (
+                f["id"],
+                f["box"],
+                f["label"],
+                f["merged_from"],
+                f["viewpoint"],
+                [c["x_m"] for c in f["closeups"]],
+            )
+            for f in d["findings"]
+        ]
+
+    assert decisions(doc) == decisions(ref)
+    assert doc["summary"]["sim_time_s"] == pytest.approx(ref["summary"]["sim_time_s"])
+
+
+def test_a_run_folder_is_never_reused(tmp_path: Path, rig) -> None:  # type: ignore[no-untyped-def]
+    run(make_runner(tmp_path / "run", rig))
+    with pytest.raises(FileExistsError, match="--resume"):
+        make_runner(tmp_path / "run", rig).setup()

@@ -1,0 +1,151 @@
+"""Missions in the simulated culvert (``smoke`` scene, small cameras): the real renderer,
+sim-oracle, offline proposer and planner, and SIGKILL at random points with a resume."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("culvert_vision.sim.robot")
+
+from culvert_vision.mission import launch
+from culvert_vision.mission.journal import read_journal, sha256_file
+
+SCALE = 0.25
+
+
+def oracle_opts(**kw: object) -> launch.LaunchOptions:
+    return launch.LaunchOptions(sim="smoke", vlm="sim-oracle", camera_scale=SCALE, **kw)  # type: ignore[arg-type]
+
+
+def finish(runner) -> dict:  # type: ignore[no-untyped-def,type-arg]
+    runner.run()
+    return json.loads((runner.run_dir / "findings.json").read_text())
+
+
+def test_smoke_with_the_oracle_visits_every_reachable_roi_in_ascending_x(tmp_path: Path) -> None:
+    runner = launch.start(oracle_opts(), tmp_path)
+    doc = finish(runner)
+    assert doc["summary"]["status"] == "completed" and doc["scene"] == "smoke"
+    assert (runner.run_dir / "truth.json").exists() and (runner.run_dir / "mission.json").exists()
+    reachable = [f for f in doc["findings"] if f["viewpoint"] and f["viewpoint"]["feasible"]]
+    assert reachable, "the oracle sees the smoke scene's defects; some must be reachable"
+    for f in reachable:
+        assert f["closeups"] and f["label"] in ("Confirmed", "Partially Confirmed", "Not Confirmed")
+        for c in f["closeups"]:
+            assert sha256_file(runner.run_dir / c["path"]) == c["sha256"]
+    for f in doc["findings"]:
+        if not f["closeups"]:
+            assert f["warnings"], "an ROI without a close-up says why"
+    caps = [
+        e["event"]["capture"]
+        for e in read_journal(runner.run_dir / "journal.jsonl").of_type("capture")
+    ]
+    for wp in {c["stop_id"][:3] for c in caps}:
+        xs = [c["x_m"] for c in caps if c["stop_id"].startswith(wp)]
+        assert xs == sorted(xs)
+    truth_ids = {
+        d["id"] for d in json.loads((runner.run_dir / "truth.json").read_text())["defects"]
+    }
+    assert len(truth_ids) == 4
+
+
+def test_a_vlm_that_fails_every_call_completes_on_the_offline_proposer(
+    tmp_path: Path, monkeypatch
+) -> None:  # type: ignore[no-untyped-def]
+    from culvert_vision.mission import testing as T  # noqa: N812
+
+    runner, _ = launch.build_runner(
+        launch.LaunchOptions(sim="smoke", camera_scale=SCALE), tmp_path / "run"
+    )
+    runner.proposer = T.FailingProposer()
+    runner.setup()
+    doc = finish(runner)
+    assert doc["summary"]["status"] == "completed"
+    j = read_journal(runner.run_dir / "journal.jsonl")
+    roles = [e["event"]["proposal"]["role"] for e in j.of_type("proposal")]
+    assert roles.count("fallback") == 2 and roles.count("primary") == 2
+    assert all(f["provenance"]["proposal"]["backend"] != "failing" for f in doc["findings"])
+
+
+def _cli(out: Path, *args: str) -> subprocess.Popen:  # type: ignore[type-arg]
+    cmd = [sys.executable, "-m", "culvert_vision.cli.main", "inspect", *args, "--quiet"]
+    env = {**os.environ, "PYTHONHASHSEED": "0"}
+    return subprocess.Popen(
+        cmd, cwd=out, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env
+    )
+
+
+def _lines(path: Path) -> int:
+    try:
+        return path.read_bytes().count(b"\n")
+    except FileNotFoundError:
+        return 0
+
+
+def _decisions(doc: dict) -> list:  # type: ignore[type-arg]
+    return [
+        (
+            f["id"],
+            f["label"],
+            f["box"],
+            f["merged_from"],
+            f["viewpoint"],
+            [(c["path"], c["sha256"]) for c in f["closeups"]],
+        )
+        for f in doc["findings"]
+    ]
+
+
+@pytest.mark.slow
+def test_sigkill_at_random_points_resumes_to_the_same_findings(tmp_path: Path) -> None:
+    args = ["--sim", "smoke", "--vlm", "sim-oracle", "--camera-scale", str(SCALE), "--out", "runs"]
+    ref_p = _cli(tmp_path, *args)
+    assert ref_p.wait(timeout=120) == 0, ref_p.stderr.read() if ref_p.stderr else ""
+    (ref_dir,) = (tmp_path / "runs").iterdir()
+    ref = json.loads((ref_dir / "findings.json").read_text())
+    n_ref = _lines(ref_dir / "journal.jsonl")
+    ref_caps = sorted(
+        e["event"]["capture"]["stop_id"]
+        for e in read_journal(ref_dir / "journal.jsonl").of_type("capture")
+    )
+
+    rng = np.random.default_rng(6)
+    for trial, kill_at in enumerate(
+        sorted(rng.choice(np.arange(3, n_ref - 2), size=2, replace=False))
+    ):
+        out = tmp_path / f"kill{trial}"
+        out.mkdir()
+        p = _cli(out, *args)
+        deadline = time.monotonic() + 120
+        run_dir = None
+        while p.poll() is None and time.monotonic() < deadline:
+            dirs = list((out / "runs").glob("*")) if (out / "runs").exists() else []
+            if dirs and _lines(dirs[0] / "journal.jsonl") >= kill_at:
+                run_dir = dirs[0]
+                break
+            time.sleep(0.005)
+        assert p.poll() is None, f"mission ended before line {kill_at} of {n_ref}"
+        p.send_signal(signal.SIGKILL)
+        p.wait()
+        assert run_dir is not None and not (run_dir / "findings.json").exists()
+        r = _cli(out, "--resume", str(run_dir))
+        assert r.wait(timeout=120) == 0, r.stderr.read() if r.stderr else ""
+        doc = json.loads((run_dir / "findings.json").read_text())
+        assert doc["summary"]["status"] == "completed"
+        assert _decisions(doc) == _decisions(ref), f"kill at journal line {kill_at}"
+        caps = sorted(
+            e["event"]["capture"]["stop_id"]
+            for e in read_journal(run_dir / "journal.jsonl").of_type("capture")
+        )
+        assert caps == ref_caps, "no close-up lost or duplicated"
+        for png in (run_dir / "closeups").glob("*.png"):
+            assert png.stem in ref_caps
