@@ -206,3 +206,21 @@ def test_evaluate_cli_json(perfect_run: Path) -> None:
     assert ev["recall"] == 1.0
     text = CliRunner().invoke(build_app(), ["evaluate", str(perfect_run)])
     assert text.exit_code == 0 and "recall 100.0 %" in text.output
+
+
+def test_closeup_truth_quality_reads_the_simulators_pixel_counts(perfect_run: Path) -> None:
+    from culvert_vision.report.evaluation import closeup_truth_quality
+
+    matches = [
+        {"finding": "a", "defect": "D1"},
+        {"finding": "b", "defect": "D2"},
+        {"finding": "c", "defect": "D3"},
+    ]
+    seen = {"a": [({"D1": 25}, 100), ({"D1": 50}, 100)], "b": [({"D9": 10}, 100)]}
+    q = closeup_truth_quality(matches, seen)
+    assert q["findings_with_truth"] == 2
+    assert q["defect_shown"] == 0.5  # b's close-up shows another defect, not its own
+    assert q["defect_image_fraction"]["max"] == 0.5
+    ev = evaluate_run(perfect_run)
+    t = ev["closeup_quality"]["truth"]
+    assert t["findings_with_truth"] == 6 and t["defect_shown"] == 1.0

@@ -19,7 +19,9 @@ axis, so (x, angle) and (x, arc length) give the same value.
   Not Confirmed on false alarms; unassessed proposals are counted, not scored;
 - close-up quality: for each close-up pose, the fraction of the ROI's wall patch (and of the
   matched true defect) inside camera-2's frame, the range to the patch centre, the obliquity
-  (angle between the viewing ray and the wall normal) and the ground sampling distance.
+  (angle between the viewing ray and the wall normal) and the ground sampling distance; where
+  the simulator left close-up truth (``closeups/*.truth.npz``), whether the close-ups of a
+  matched finding show its defect and how much of the image it fills.
 """
 
 from __future__ import annotations
@@ -416,6 +418,59 @@ def load_truth(run_dir: str | Path) -> dict[str, Any]:
     return truth
 
 
+def closeup_truth_quality(
+    matches: Sequence[dict[str, Any]], seen: dict[str, list[tuple[dict[str, int], int]]]
+) -> dict[str, Any]:
+    """Close-up quality from the simulator's close-up truth: for each matched finding, whether
+    its close-ups show its defect at all and what fraction of the image the defect fills.
+
+    ``seen`` maps a finding id to (pixel counts by defect id, image pixels) per close-up."""
+    shown: list[float] = []
+    fill: list[float] = []
+    for m in matches:
+        views = seen.get(m["finding"])
+        if not views:
+            continue
+        fracs = [counts.get(m["defect"], 0) / max(n_px, 1) for counts, n_px in views]
+        shown.append(float(max(fracs) > 0))
+        fill.append(max(fracs))
+    return {
+        "findings_with_truth": len(shown),
+        "defect_shown": _stats(shown)["mean"],
+        "defect_image_fraction": _stats(fill),
+    }
+
+
+def _read_closeup_truth(
+    run: Path, findings: FindingsFile
+) -> dict[str, list[tuple[dict[str, int], int]]]:
+    """Per finding: the simulator's per-defect pixel counts of each close-up (sim runs write
+    ``closeups/<stop>.truth.npz`` beside the image), and the image's pixel count."""
+    from PIL import Image
+
+    out: dict[str, list[tuple[dict[str, int], int]]] = {}
+    for f in findings.findings:
+        for c in f.closeups:
+            tp = run / (
+                c.path[: -len(".png")] + ".truth.npz" if c.path.endswith(".png") else c.path
+            )
+            img = run / c.path
+            if not (tp.is_file() and img.is_file()):
+                continue
+            try:
+                with np.load(tp, allow_pickle=False) as z:
+                    meta = (
+                        json.loads(bytes(z["__json__"]).decode()) if "__json__" in z.files else {}
+                    )
+                with Image.open(img) as im:
+                    n_px = im.size[0] * im.size[1]
+            except (OSError, ValueError, KeyError):
+                continue
+            counts = {str(k): int(v) for k, v in (meta.get("pixel_counts") or {}).items()}
+            out.setdefault(f.id, []).append((counts, n_px))
+    return out
+
+
 def evaluate_run(run_dir: str | Path) -> dict[str, Any]:
     """Evaluate a run folder against its ``truth.json``: recall, precision, per_kind,
     localisation error, assessment accuracy, close-up quality."""
@@ -426,6 +481,9 @@ def evaluate_run(run_dir: str | Path) -> dict[str, Any]:
     truth = load_truth(run)
     rig, rig_note = rig_of_run(run)
     out = evaluate(findings, truth, rig)
+    seen = _read_closeup_truth(run, findings)
+    if seen and "closeup_quality" in out:
+        out["closeup_quality"]["truth"] = closeup_truth_quality(out["matches"], seen)
     out["run"] = str(run)
     out["scene"] = truth.get("scene")
     out["mission_id"] = findings.mission_id

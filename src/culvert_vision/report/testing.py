@@ -434,6 +434,15 @@ def write_synthetic_run(
                         "x_m": f["viewpoint"]["x_m"],
                     }
                 )
+                # Close-up truth as the simulator leaves it: per-defect pixel counts.
+                counts = {f["_truth"]: int(0.18 * cw * ch)} if f["_truth"] else {}
+                meta = json.dumps(
+                    {"defect_ids": [d["id"] for d in truth["defects"]], "pixel_counts": counts}
+                )
+                np.savez_compressed(
+                    run / crel.replace(".png", ".truth.npz"),
+                    __json__=np.frombuffer(meta.encode(), dtype=np.uint8),
+                )
                 log("closeup", roi_id=f["id"], path=crel, sha256=csha)
             t_sim += 30.0
             log("assessment", roi_id=f["id"], label=f["label"], latency_s=30.0)
