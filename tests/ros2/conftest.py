@@ -29,6 +29,11 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 
 
 @pytest.fixture(scope="session")
+def domain_id() -> int:
+    return DOMAIN_ID
+
+
+@pytest.fixture(scope="session")
 def interfaces() -> None:
     """Build culvert-vision's action interfaces once per environment (about 20 s the first
     time, nothing after)."""

@@ -1,10 +1,129 @@
-"""CLI commands of the ros2 area (filled in by its issue)."""
+"""CLI commands of the ros2 area: ``culvert-vision ros2 sim-mission`` and ``build-interfaces``."""
 
 from __future__ import annotations
 
+import json
+import os
+from pathlib import Path
+
 import typer
+
+from culvert_vision.cli.common import console, user_errors
+
+_EXTRA = "the ROS 2 extra is not installed: pip install -e '.[ros2]' (or make venv)"
+
+
+def _need_rclpy() -> None:
+    try:
+        import rclpy  # noqa: F401
+    except Exception as exc:
+        raise ValueError(f"{_EXTRA} ({exc})") from None
 
 
 def register(app: typer.Typer) -> None:
     """Add this area's commands to the app."""
-    del app
+    ros2 = typer.Typer(
+        name="ros2",
+        help="The stack as ROS 2 nodes and actions (extra [ros2]).",
+        no_args_is_help=True,
+    )
+    app.add_typer(ros2, name="ros2")
+
+    @ros2.command("build-interfaces")
+    def build_interfaces_cmd(
+        force: bool = typer.Option(False, "--force", help="Rebuild even if current."),
+    ) -> None:
+        """Build culvert-vision's ROS 2 action interfaces into this environment (once; about
+        20 s; done on first use otherwise)."""
+        from culvert_vision.ros2 import build_interfaces
+
+        with user_errors(build_interfaces.InterfaceBuildError):
+            _need_rclpy()
+            prefix = build_interfaces.ensure(
+                force=force, log=lambda s: console().print(f"[dim]{s}[/]")
+            )
+        console().print(f"culvert_vision_interfaces installed in {prefix}")
+
+    @ros2.command("sim-mission")
+    def sim_mission(
+        scene: str = typer.Option(
+            "smoke", "--scene", help="Simulated scene (smoke, culvert-110, or a YAML)."
+        ),
+        vlm: str = typer.Option(
+            "offline", "--vlm", help="Proposer/assessor backend (offline, sim-oracle, ...)."
+        ),
+        seed: int = typer.Option(0, "--seed"),
+        out: Path = typer.Option(Path("runs"), "--out", help="Folder for run folders."),
+        spacing: float = typer.Option(5.0, "--waypoint-spacing", help="Metres between waypoints."),
+        camera_scale: float = typer.Option(
+            1.0, "--camera-scale", help="Scale both cameras' resolution."
+        ),
+        rig: Path | None = typer.Option(
+            None, "--rig", help="Rig YAML (default: the shipped Spot rig)."
+        ),
+        domain_id: int | None = typer.Option(
+            None,
+            "--domain-id",
+            help="ROS_DOMAIN_ID of the private graph (default: $ROS_DOMAIN_ID or 0).",
+        ),
+        resume: Path | None = typer.Option(
+            None, "--resume", help="Continue the interrupted mission in RUN_DIR."
+        ),
+        report: bool = typer.Option(
+            True, "--report/--no-report", help="Write report.html at the end."
+        ),
+    ) -> None:
+        """Run a simulated mission over a real ROS 2 graph: the simulator bridge and the
+        inspection node in one process, one InspectWaypoint action goal per waypoint."""
+        from culvert_vision.ros2 import build_interfaces
+
+        with user_errors(build_interfaces.InterfaceBuildError, FileExistsError):
+            _need_rclpy()
+            from culvert_vision.mission.launch import LaunchOptions
+            from culvert_vision.ros2.sim_mission import run_sim_mission
+
+            opts = LaunchOptions(
+                sim=scene,
+                vlm=vlm,
+                seed=seed,
+                waypoint_spacing_m=spacing,
+                camera_scale=camera_scale,
+                rig=None if rig is None else str(rig),
+            )
+            c = console()
+            dom = domain_id if domain_id is not None else int(os.environ.get("ROS_DOMAIN_ID", "0"))
+            c.print(f"ROS 2 graph on domain {dom} (Fast DDS, localhost discovery)")
+
+            def fb(k: int, step: str, progress: float, detail: str) -> None:
+                c.print(f"[dim]inspect_waypoint {k}: {step} {100 * progress:.0f}%  {detail}[/]")
+
+            res = run_sim_mission(opts, out, domain_id=dom, resume=resume, on_feedback=fb)
+        for o in res.outcomes:
+            c.print(
+                f"waypoint {o.waypoint}: {o.status}  ROIs {o.rois}, "
+                f"close-ups {o.visited}  {o.message}"
+            )
+        fpath = res.run_dir / "findings.json"
+        if fpath.is_file():
+            doc = json.loads(fpath.read_text())
+            s = doc["summary"]
+            c.print(
+                f"[bold]{s['status']}[/]: {len(doc['findings'])} findings, "
+                f"simulated field time {s['sim_time_s'] / 60:.1f} min, "
+                f"wall {s['wall_time_s']:.1f} s"
+            )
+        if res.bridge_faults:
+            c.print(f"[yellow]robot faults:[/] {'; '.join(res.bridge_faults)}")
+        if report and fpath.is_file():
+            try:
+                from culvert_vision.report import write_report  # type: ignore[attr-defined]
+            except ImportError:
+                c.print(
+                    "the report is pending (culvert_vision.report.write_report is not there yet)"
+                )
+            else:
+                c.print(f"report: [bold]{write_report(res.run_dir)}[/]")
+        c.print(f"run folder: [bold]{res.run_dir}[/]")
+        if res.status != "completed":
+            c.print(f"continue it with: culvert-vision ros2 sim-mission --resume {res.run_dir}")
+            raise typer.Exit(3)

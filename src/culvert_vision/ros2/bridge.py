@@ -252,7 +252,12 @@ class SimBridge:
             self.pub_rgb1.publish(image_msg(f.rgb, "rgb8", stamp, fid))
             resp.success = True
             resp.message = json.dumps(
-                {"stamp_ns": time_key(stamp), "depth": f.depth is not None, "truth": has_truth}
+                {
+                    "stamp_ns": time_key(stamp),
+                    "stamp_s": f.stamp_s,
+                    "depth": f.depth is not None,
+                    "truth": has_truth,
+                }
             )
         except (HardwareFault, ValueError) as exc:
             resp.success, resp.message = False, self._fault(exc)
@@ -275,6 +280,7 @@ class SimBridge:
             resp.message = json.dumps(
                 {
                     "stamp_ns": time_key(stamp),
+                    "stamp_s": f.stamp_s,
                     "depth": False,
                     "truth": has_truth,
                     "pan_rad": f.pan_rad,

@@ -415,7 +415,7 @@ class RosCamera1(_RosCamera):
         return self.link.rig.camera1
 
     def capture(self) -> Camera1Frame:
-        key, got, _meta = self._capture_set()
+        key, got, meta = self._capture_set()
         x = self.link.pose_x()
         if x is None:
             raise HardwareFault(self.name, "no odometry for the frame's pose")
@@ -426,7 +426,7 @@ class RosCamera1(_RosCamera):
             camera=camera_from_info(got["info1"]),
             T_S_C1=self.link.rig.T_S_C1(x),
             x_m=x,
-            stamp_s=key * 1e-9,
+            stamp_s=_stamp_s(meta, key),
             truth=got.get("truth1"),
         )
 
@@ -441,7 +441,7 @@ class RosCamera2(_RosCamera):
         return self.link.rig.camera2
 
     def capture(self) -> Camera2Frame:
-        key, got, _meta = self._capture_set()
+        key, got, meta = self._capture_set()
         x = self.link.pose_x()
         m = self.link.joints
         if x is None or m is None:
@@ -455,7 +455,7 @@ class RosCamera2(_RosCamera):
             tilt_rad=tilt,
             x_m=x,
             T_S_C2=self.link.rig.T_S_C2(pan, tilt, x),
-            stamp_s=key * 1e-9,
+            stamp_s=_stamp_s(meta, key),
             truth=got.get("truth2"),
         )
 
@@ -504,6 +504,13 @@ class RosLights(_RosDevice):
             if cl.service_is_ready():
                 with contextlib.suppress(Exception):  # best effort on a dead link
                     wait_future(cl.call_async(SetBool.Request(data=False)), 2.0, "lights off")
+
+
+def _stamp_s(meta: dict[str, Any], key_ns: int) -> float:
+    """The capture's time: the exact float a driver reports (the bridge does), else the
+    header stamp."""
+    v = meta.get("stamp_s")
+    return float(v) if isinstance(v, int | float) and round(v * 1e9) == key_ns else key_ns * 1e-9
 
 
 def make_ros_robot(node: Node, rig: Rig, config: RosRobotConfig | None = None) -> Robot:

@@ -1,0 +1,184 @@
+"""``culvert-vision ros2 sim-mission``: the simulator bridge and the inspection node in one
+process (one multi-threaded executor, three nodes), and a mission executive that sends one
+``InspectWaypoint`` goal per waypoint over the graph.
+
+The runner is built exactly as ``inspect --sim`` builds it (:func:`mission.launch.build_runner`);
+its simulated robot then moves behind the bridge, and the runner gets the ROS robot instead.
+So the run folder and the findings are those of ``inspect --sim`` on the same options; only the
+robot calls went through DDS.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from rclpy.action import ActionClient
+from rclpy.parameter import Parameter
+
+from culvert_vision.ros2 import build_interfaces
+from culvert_vision.ros2.bridge import BRIDGE_NODE, SimBridge
+from culvert_vision.ros2.devices import RosRobotConfig, make_ros_robot
+from culvert_vision.ros2.graph import RosGraph, wait_future
+from culvert_vision.ros2.inspection import INSPECTION_NODE, InspectionNode, InspectionParams
+from culvert_vision.ros2.names import RosNames
+
+EXECUTIVE_NODE = "culvert_mission_executive"
+
+
+@dataclass
+class WaypointOutcome:
+    waypoint: int
+    status: str  # "succeeded", "aborted", "canceled"
+    message: str
+    rois: int
+    visited: int
+    findings: list[dict[str, Any]]
+
+
+@dataclass
+class SimMissionResult:
+    run_dir: Path
+    outcomes: list[WaypointOutcome]
+    feedback: list[tuple[int, str, float, str]]  # (waypoint, step, progress, detail)
+    bridge_faults: list[str]
+
+    @property
+    def status(self) -> str:
+        if any(o.status != "succeeded" for o in self.outcomes):
+            return "interrupted"
+        return "completed"
+
+
+def params_of(opts: Any) -> InspectionParams:
+    """The inspection node's parameters for launch options (what the node declares)."""
+    return InspectionParams(
+        rig=opts.rig or "",
+        proposer=opts.vlm,
+        model=opts.model or "",
+        base_url=opts.base_url or "",
+        scene=opts.sim or "",
+        seed=opts.seed,
+        waypoint_spacing_m=opts.waypoint_spacing_m,
+        length_m=opts.length_m or 0.0,
+        camera_scale=opts.camera_scale,
+    )
+
+
+def run_sim_mission(
+    opts: Any,
+    out: Path,
+    *,
+    domain_id: int | None = None,
+    resume: Path | None = None,
+    run_dir: Path | None = None,
+    cancel: Callable[[int, str, float], bool] | None = None,
+    on_feedback: Callable[[int, str, float, str], None] | None = None,
+    timeout_s: float = 600.0,
+) -> SimMissionResult:
+    """Run (or resume) a simulated mission over a private ROS 2 graph.
+
+    ``opts`` are :class:`culvert_vision.mission.launch.LaunchOptions` (ignored on resume: the run
+    folder's own are used). ``cancel(waypoint, step, progress)`` is asked on every feedback;
+    True cancels that goal (the mission is then interrupted and resumable).
+    """
+    from culvert_vision.mission import launch
+    from culvert_vision.mission.records import encode
+    from culvert_vision.mission.runner import open_for_resume
+
+    build_interfaces.ensure()
+    contents = None
+    if resume is not None:
+        run_dir = Path(resume)
+        opts = dataclasses.replace(launch.launch_of(run_dir), sim_faults={})
+        contents = open_for_resume(run_dir)
+    else:
+        run_dir = run_dir or launch.new_run_dir(Path(out), opts)
+    runner, truth = launch.build_runner(opts, run_dir)
+    sim_robot = runner.robot
+    names = RosNames()
+    feedback: list[tuple[int, str, float, str]] = []
+    outcomes: list[WaypointOutcome] = []
+    with RosGraph(domain_id) as graph:
+        bridge = SimBridge(graph.create_node(BRIDGE_NODE), sim_robot, names=names)
+        params = params_of(opts)
+        node = graph.create_node(
+            INSPECTION_NODE,
+            parameter_overrides=[*params.overrides(), Parameter("use_sim_time", value=True)],
+        )
+        params.declare(node)
+        runner.robot = make_ros_robot(
+            node, runner.rig, RosRobotConfig(names=names, sim_time=True, expect_truth=True)
+        )
+        bridge.start()
+        try:
+            if contents is None:
+                runner.setup(
+                    {"launch": encode(opts), "ros2": {"transport": "rmw_fastrtps_cpp"}},
+                    truth=truth,
+                )
+            else:
+                runner.setup_resume(contents)
+            inspection = InspectionNode(node, runner, names=names)
+            exe = graph.create_node(EXECUTIVE_NODE)
+            client: Any = ActionClient(exe, inspection.Inspect, names.inspect_waypoint)
+            if not client.wait_for_server(timeout_sec=30.0):
+                raise RuntimeError("the inspection node's inspect_waypoint action did not appear")
+            for k in range(runner.state.n_waypoints):
+                o = _send_waypoint(
+                    client, inspection.Inspect, k, feedback, cancel, on_feedback, timeout_s
+                )
+                outcomes.append(o)
+                if o.status != "succeeded" or runner.finished:
+                    break
+        finally:
+            runner.shutdown()  # safe state over the graph, disconnect, close the journal
+            bridge.close()
+    return SimMissionResult(run_dir, outcomes, feedback, list(bridge.faults))
+
+
+def _send_waypoint(
+    client: ActionClient,
+    action: Any,
+    k: int,
+    feedback: list[tuple[int, str, float, str]],
+    cancel: Callable[[int, str, float], bool] | None,
+    on_feedback: Callable[[int, str, float, str], None] | None,
+    timeout_s: float,
+) -> WaypointOutcome:
+    handle: dict[str, Any] = {}
+    cancel_sent = threading.Event()
+
+    def on_fb(msg: Any) -> None:
+        f = msg.feedback
+        item = (k, f.step, float(f.progress), f.detail)
+        feedback.append(item)
+        if on_feedback is not None:
+            on_feedback(*item)
+        if cancel is not None and not cancel_sent.is_set() and cancel(k, f.step, float(f.progress)):
+            cancel_sent.set()
+            handle["gh"].cancel_goal_async()
+
+    fut = client.send_goal_async(action.Goal(waypoint=k), feedback_callback=on_fb)
+    gh = wait_future(fut, 30.0, f"the inspect_waypoint {k} goal to be accepted")
+    handle["gh"] = gh
+    if not gh.accepted:
+        return WaypointOutcome(k, "rejected", "goal rejected", 0, 0, [])
+    wrapped = wait_future(gh.get_result_async(), timeout_s, f"waypoint {k}")
+    r = wrapped.result
+    from action_msgs.msg import GoalStatus
+
+    status = {
+        GoalStatus.STATUS_SUCCEEDED: "succeeded",
+        GoalStatus.STATUS_CANCELED: "canceled",
+        GoalStatus.STATUS_ABORTED: "aborted",
+    }.get(wrapped.status, str(wrapped.status))
+    import json
+
+    return WaypointOutcome(
+        k, status, r.message, r.rois, r.visited, json.loads(r.findings_json or "[]")
+    )

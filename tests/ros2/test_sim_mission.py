@@ -1,0 +1,96 @@
+"""The smoke mission over a real ROS 2 graph: the same findings as ``inspect --sim``, and a
+goal canceled mid-mission leaves a journal that resumes to them."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+SCALE = 0.25  # both cameras at a quarter of their resolution: the same mission, lighter topics
+
+
+def _opts() -> Any:
+    from culvert_vision.mission.launch import LaunchOptions
+
+    return LaunchOptions(sim="smoke", vlm="sim-oracle", seed=3, camera_scale=SCALE)
+
+
+def _findings(run_dir: Path) -> dict[str, Any]:
+    doc: dict[str, Any] = json.loads((run_dir / "findings.json").read_text())
+    return doc
+
+
+def _types(run_dir: Path) -> list[str]:
+    return [json.loads(line)["type"] for line in (run_dir / "journal.jsonl").open()]
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The in-process mission, as ``culvert-vision inspect --sim smoke`` runs it."""
+    from culvert_vision.mission import launch
+
+    run_dir = tmp_path_factory.mktemp("inproc") / "run"
+    runner = launch.start(_opts(), run_dir.parent, run_dir=run_dir)
+    runner.run()
+    assert _findings(run_dir)["summary"]["status"] == "completed"
+    return run_dir
+
+
+def test_smoke_mission_over_ros2_gives_the_same_findings(
+    interfaces: None, domain_id: int, reference: Path, tmp_path: Path
+) -> None:
+    from culvert_vision.ros2.sim_mission import run_sim_mission
+
+    res = run_sim_mission(_opts(), tmp_path, domain_id=domain_id, run_dir=tmp_path / "ros")
+    assert res.status == "completed" and not res.bridge_faults
+    assert [o.status for o in res.outcomes] == ["succeeded"] * len(res.outcomes)
+    assert len(res.outcomes) == 2  # one InspectWaypoint goal per smoke waypoint
+    steps = {(k, step) for k, step, _p, _d in res.feedback}
+    assert {(0, "visit"), (1, "done")} <= steps
+
+    ros, ref = _findings(res.run_dir), _findings(reference)
+    assert ros["findings"], "the smoke mission found nothing"
+    # bit-identical findings: same frames, close-ups (sha256), boxes, positions, labels
+    assert ros["findings"] == ref["findings"]
+    assert ros["summary"]["status"] == "completed"
+    assert ros["summary"]["sim_time_s"] == pytest.approx(ref["summary"]["sim_time_s"], abs=1e-6)
+    assert _types(res.run_dir) == _types(reference)
+    # the last goal's result carries the findings too
+    assert {f["id"] for f in res.outcomes[-1].findings} == {
+        f["id"] for f in ros["findings"] if f["waypoint"] == 1
+    }
+
+
+def test_cancel_mid_mission_leaves_a_resumable_journal(
+    interfaces: None, domain_id: int, reference: Path, tmp_path: Path
+) -> None:
+    from culvert_vision.ros2.sim_mission import run_sim_mission
+
+    run_dir = tmp_path / "ros"
+    res = run_sim_mission(
+        _opts(),
+        tmp_path,
+        domain_id=domain_id,
+        run_dir=run_dir,
+        cancel=lambda k, step, progress: k == 1,  # the first feedback of waypoint 1
+    )
+    assert [o.status for o in res.outcomes] == ["succeeded", "canceled"]
+    assert "--resume" in res.outcomes[1].message
+    assert _findings(run_dir)["summary"]["status"] == "interrupted"
+    journal = [json.loads(line) for line in (run_dir / "journal.jsonl").open()]
+    assert any(e["type"] == "fault" for e in journal)
+    n_before = len(journal)
+
+    resumed = run_sim_mission(None, tmp_path, domain_id=domain_id, resume=run_dir)
+    assert resumed.status == "completed"
+    journal = [json.loads(line) for line in (run_dir / "journal.jsonl").open()]
+    assert len(journal) > n_before and journal[n_before]["type"] == "resume"
+    # nothing captured twice, and the same findings as the uninterrupted mission
+    caps = [e["event"]["capture"]["stop_id"] for e in journal if e["type"] == "capture"]
+    assert len(caps) == len(set(caps))
+    doc = _findings(run_dir)
+    assert doc["summary"]["status"] == "completed"
+    assert doc["findings"] == _findings(reference)["findings"]
