@@ -37,7 +37,11 @@ def test_report_has_summary_map_and_every_finding(noisy_run: Path, noisy_html: s
         assert f'href="#{f.anchor}"' in noisy_html  # linked from the map and the index
     # Close-ups: two per finding, each embedded once, plus one frame per finding.
     assert noisy_html.count("data:image/jpeg;base64,") == 3 * len(ff.findings)
-    assert "Length covered" in noisy_html and "Mission time (sim)" in noisy_html
+    assert (
+        "Length covered" in noisy_html
+        and "Mission time" in noisy_html
+        and "simulated; " in noisy_html
+    )
     truth = json.loads((noisy_run / "truth.json").read_text())
     assert noisy_html.count('class="truth"') >= len(truth["defects"])
 

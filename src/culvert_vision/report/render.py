@@ -14,6 +14,7 @@ import subprocess
 import tempfile
 import warnings
 from collections import Counter
+from collections.abc import Iterator
 from datetime import UTC, datetime
 from html import escape
 from pathlib import Path
@@ -70,11 +71,12 @@ header.top h1{margin:0 0 4px;font-size:24px;font-weight:600;letter-spacing:.2px}
 header.top .sub{opacity:.85;font-size:14px}
 main{max-width:1180px;margin:0 auto;padding:18px 20px 40px}
 h2{font-size:18px;margin:28px 0 10px;padding-bottom:6px;border-bottom:2px solid var(--line)}
-.cards{display:grid;grid-template-columns:repeat(auto-fit,minmax(150px,1fr));gap:10px}
+.cards{display:grid;grid-template-columns:repeat(auto-fit,minmax(128px,1fr));gap:10px}
 .card{background:var(--card);border:1px solid var(--line);border-radius:8px;padding:10px 14px}
 .card .k{font-size:12px;color:var(--muted);text-transform:uppercase;letter-spacing:.4px}
 .card .v{font-size:20px;font-weight:600;margin-top:2px}
 .card .v small{font-size:13px;font-weight:400;color:var(--muted)}
+.card .v .s{display:block;font-size:12px;font-weight:400;line-height:1.3;color:var(--muted)}
 .two{display:grid;grid-template-columns:repeat(auto-fit,minmax(280px,1fr));gap:14px;
 margin-top:12px}
 .panel{background:var(--card);border:1px solid var(--line);border-radius:8px;padding:12px 16px}
@@ -85,6 +87,7 @@ th,td{text-align:left;padding:5px 8px;border-bottom:1px solid var(--line);vertic
 th{font-weight:600;color:var(--muted);font-size:12px;text-transform:uppercase;
 letter-spacing:.3px}
 td.n,th.n{text-align:right;font-variant-numeric:tabular-nums}
+td.nw{white-space:nowrap}
 .bar{display:inline-block;height:9px;border-radius:2px;background:var(--accent);
 vertical-align:middle}
 .badge{display:inline-block;padding:1px 9px;border-radius:11px;font-size:12px;font-weight:600;
@@ -97,7 +100,7 @@ font-size:12px;
 color:var(--muted);background:#fff}
 .mapwrap{background:var(--card);border:1px solid var(--line);border-radius:8px;padding:10px;
 overflow-x:auto}
-svg.wallmap{display:block;max-width:none;font-family:inherit}
+svg.wallmap{display:block;width:100%;height:auto;font-family:inherit}
 svg .wall{fill:#eef1f5;stroke:#9aa5b4}
 svg .invert{fill:#dde8f3}
 svg .hour{stroke:#c4ccd7;stroke-dasharray:3 4}
@@ -106,6 +109,7 @@ svg .tick{stroke:#7d8a9c}
 svg .axis{font-size:11px;fill:#5b6676}
 svg .side{font-size:10px;fill:#8a95a5;text-transform:uppercase;letter-spacing:.5px}
 svg .roi{fill-opacity:.35;stroke-width:1.5}
+svg .roi.big{fill-opacity:.1;stroke-dasharray:6 3}
 svg .truth{fill:none;stroke:#222;stroke-width:1.2;stroke-dasharray:4 3}
 svg .pin{stroke:#fff;stroke-width:1.5}
 svg .pintext{font-size:10px;font-weight:700;fill:#fff}
@@ -143,7 +147,7 @@ footer{color:var(--muted);font-size:12px;margin-top:30px;border-top:1px solid va
 padding-top:8px}
 @media print{body{background:#fff}header.top{-webkit-print-color-adjust:exact;
 print-color-adjust:exact}
-.mapwrap{overflow:visible}svg.wallmap{max-width:100%;height:auto}.toplink{display:none}
+.mapwrap{overflow:visible}svg.wallmap{min-width:0!important}.toplink{display:none}
 section.finding{border-color:#bbb}}
 """
 CSS = (
@@ -244,14 +248,22 @@ class _Images:
         return data_url(img, quality=80)
 
 
+def _frame_records(obj: Any, depth: int = 0) -> Iterator[dict[str, Any]]:
+    """Dicts in a journal event that describe a camera-1 frame (path under frames/, x_m)."""
+    if depth > 4:
+        return
+    if isinstance(obj, dict):
+        path, x = obj.get("path"), obj.get("x_m")
+        if isinstance(path, str) and path.startswith("frames/") and isinstance(x, int | float):
+            yield obj
+        for v in obj.values():
+            yield from _frame_records(v, depth + 1)
+
+
 def _waypoints_x(run: RunFolder) -> list[float]:
-    xs: set[float] = set()
-    for e in run.journal:
-        t = str(e.get("type", ""))
-        x = e.get("x_m")
-        if ("frame" in t or "waypoint" in t) and isinstance(x, int | float) and math.isfinite(x):
-            xs.add(round(float(x), 3))
-    return sorted(xs)
+    """Where camera-1 frames were taken, from the journal (wherever the event nests them)."""
+    xs = {round(float(r["x_m"]), 3) for e in run.journal for r in _frame_records(e)}
+    return sorted(x for x in xs if math.isfinite(x))
 
 
 def _kind_table(findings: list[Finding]) -> str:
@@ -309,6 +321,16 @@ def _eval_panel(ev: dict[str, Any]) -> str:
         ),
         ("assessment accuracy", pct(acc.get("accuracy"))),
     ]
+    q = ev.get("closeup_quality") or {}
+    if q.get("rois_with_pose"):
+        rows.append(
+            (
+                "close-ups",
+                f"ROI in frame {pct((q.get('roi_in_frame') or {}).get('mean'))} (mean), "
+                f"range {_fmt((q.get('range_m') or {}).get('median'), 2, ' m')}, "
+                f"obliquity {_fmt((q.get('obliquity_deg') or {}).get('median'), 0, '°')} (medians)",
+            )
+        )
     missed = ev.get("missed_defects") or []
     body = "".join(f"<dt>{esc(k)}</dt><dd>{esc(v)}</dd>" for k, v in rows)
     if missed:
@@ -318,6 +340,16 @@ def _eval_panel(ev: dict[str, Any]) -> str:
         f'<dl>{body}</dl><p class="loc">Dashed outlines on the map are the scene\'s true defects. '
         "Full figures: <code>culvert-vision evaluate RUN_DIR --json</code>.</p></div>"
     )
+
+
+def _diameter_m(run: RunFolder) -> float | None:
+    """Culvert diameter: the simulator's truth, else the mission's nominal radius."""
+    for src in ((run.truth or {}).get("culvert"), (run.mission or {}).get("config")):
+        if isinstance(src, dict):
+            r = src.get("radius_m", src.get("nominal_radius_m"))
+            if isinstance(r, int | float) and r > 0:
+                return 2.0 * float(r)
+    return None
 
 
 def _provenance(f: Finding) -> str:
@@ -378,7 +410,9 @@ def render_report(run: RunFolder, evaluation: dict[str, Any] | None = None) -> s
         "</header><main>",
         '<h2 id="summary">Summary</h2><div class="cards">',
     ]
+    diameter = _diameter_m(run)
     cards = [
+        ("Culvert", f"Ø {diameter:.2f} <small>m</small>" if diameter else esc(culvert)),
         ("Length covered", f"{_fmt(length, 1)} <small>m</small>" if length is not None else "–"),
         ("Waypoints", esc(s.n_waypoints if s.n_waypoints is not None else "–")),
         ("Findings", str(len(fl))),
@@ -388,8 +422,13 @@ def render_report(run: RunFolder, evaluation: dict[str, Any] | None = None) -> s
             f"<small>+ {labels.get('Partially Confirmed', 0)} partially</small>",
         ),
         ("Not confirmed", str(labels.get("Not Confirmed", 0))),
-        ("Mission time (sim)", esc(_duration(s.sim_time_s))),
-        ("Mission time (wall)", esc(_duration(s.wall_time_s))),
+        (
+            "Mission time",
+            f'{esc(_duration(s.sim_time_s))} <span class="s">simulated; '
+            f"{esc(_duration(s.wall_time_s))} wall clock</span>"
+            if run.scene and s.sim_time_s is not None
+            else esc(_duration(s.wall_time_s)),
+        ),
     ]
     out += [
         f'<div class="card"><div class="k">{esc(k)}</div><div class="v">{v}</div></div>'
@@ -469,9 +508,10 @@ def render_report(run: RunFolder, evaluation: dict[str, Any] | None = None) -> s
             size = f"{f.size_m[0]:.2f} × {f.size_m[1]:.2f}" if f.size_m else "–"
             out.append(
                 f'<tr><td class="n">{numbers[f.id]}</td>'
-                f'<td><a href="#{esc(f.anchor)}">{esc(f.id)}</a></td>'
-                f'<td class="n">{_fmt(f.x_m)}</td><td>{esc(f.clock_text)}</td>'
-                f"<td>{esc(size)}</td><td>{esc(f.kind)}</td><td>{_badge(f.label)}</td>"
+                f'<td class="nw"><a href="#{esc(f.anchor)}">{esc(f.id)}</a></td>'
+                f'<td class="n">{_fmt(f.x_m)}</td><td class="nw">{esc(f.clock_text)}</td>'
+                f'<td class="nw">{esc(size)}</td><td>'
+                f"{esc(f.kind)}</td><td>{_badge(f.label)}</td>"
                 f'<td class="text">{esc(f.description or "")}</td></tr>'
             )
         out.append("</table></div>")

@@ -44,6 +44,7 @@ def wall_map_svg(
     """SVG text of the unrolled wall. Every text is escaped; hrefs must be '#anchor' links."""
     L = max(float(length_m), 1.0)
     px_m = min(max(1000.0 / L, 18.0), 120.0)
+    min_px_m = 12.0  # below this the map scrolls sideways instead of shrinking further
     left, top, right, bottom = 56.0, 18.0, 16.0, 40.0
     W, H = L * px_m, 260.0
     vw, vh = left + W + right, top + H + bottom
@@ -56,7 +57,7 @@ def wall_map_svg(
 
     out: list[str] = [
         f'<svg class="wallmap" xmlns="http://www.w3.org/2000/svg" viewBox="0 0 {vw:.0f} {vh:.0f}" '
-        f'width="{vw:.0f}" height="{vh:.0f}" role="img" '
+        f'style="min-width:{left + right + L * min_px_m:.0f}px" role="img" '
         'aria-label="Unrolled map of the culvert wall">',
         f'<rect x="{left}" y="{top}" width="{W:.1f}" height="{H:.1f}" class="wall"/>',
     ]
@@ -121,24 +122,42 @@ def wall_map_svg(
                 f'<rect x="{rx:.1f}" y="{ry:.1f}" width="{rw:.1f}" height="{rh:.1f}" class="truth">'
                 f"<title>{escape(it.title)}</title></rect>"
             )
-    for it in [i for i in items if not i.truth]:
-        col = label_hex(it.label)
-        parts = [
-            f'<rect x="{rx:.1f}" y="{ry:.1f}" width="{rw:.1f}" height="{rh:.1f}" class="roi" '
-            f'fill="{col}" stroke="{col}"/>'
-            for rx, ry, rw, rh in rects(it)
-        ]
-        cx = 0.5 * (X(it.x_min) + X(it.x_max))
-        cu = _u(0.5 * (it.a_start + it.a_end))
-        parts.append(f'<circle cx="{cx:.1f}" cy="{Y(cu):.1f}" r="9" class="pin" fill="{col}"/>')
-        parts.append(
-            f'<text x="{cx:.1f}" y="{Y(cu) + 3.5:.1f}" class="pintext" text-anchor="middle">'
-            f"{escape(it.number)}</text>"
-        )
-        body = f"<title>{escape(it.title)}</title>" + "".join(parts)
+    rois = [i for i in items if not i.truth]
+
+    def link(it: MapItem, body: str) -> str:
+        body = f"<title>{escape(it.title)}</title>" + body
         if it.href:
-            out.append(f'<a href="{escape(it.href)}" class="maplink">{body}</a>')
-        else:
-            out.append(f"<g>{body}</g>")
+            return f'<a href="{escape(it.href)}" class="maplink">{body}</a>'
+        return f"<g>{body}</g>"
+
+    # Patches largest first so small ones stay on top; then every pin above every patch.
+    def area(it: MapItem) -> float:
+        return (it.x_max - it.x_min) * (it.a_end - it.a_start)
+
+    for it in sorted(rois, key=area, reverse=True):
+        col = label_hex(it.label)
+        big = " big" if (it.x_max - it.x_min) * px_m > 0.25 * W else ""
+        out.append(
+            link(
+                it,
+                "".join(
+                    f'<rect x="{rx:.1f}" y="{ry:.1f}" width="{rw:.1f}" height="{rh:.1f}" '
+                    f'class="roi{big}" fill="{col}" stroke="{col}"/>'
+                    for rx, ry, rw, rh in rects(it)
+                ),
+            )
+        )
+    for it in rois:
+        col = label_hex(it.label)
+        cx = 0.5 * (X(it.x_min) + X(it.x_max))
+        cy = Y(_u(0.5 * (it.a_start + it.a_end)))
+        out.append(
+            link(
+                it,
+                f'<circle cx="{cx:.1f}" cy="{cy:.1f}" r="9" class="pin" fill="{col}"/>'
+                f'<text x="{cx:.1f}" y="{cy + 3.5:.1f}" class="pintext" text-anchor="middle">'
+                f"{escape(it.number)}</text>",
+            )
+        )
     out.append("</svg>")
     return "\n".join(out)
