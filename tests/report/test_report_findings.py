@@ -93,3 +93,23 @@ def test_csv_export_has_a_row_per_finding_and_defuses_formulas(
     assert rows[0]["rationale"].startswith("'=")
     assert rows[1]["kind"] == ff.findings[1].kind
     assert float(rows[1]["x_m"]) == pytest.approx(ff.findings[1].x_m, abs=1e-3)
+
+
+def test_findings_cli(perfect_run: Path, tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from culvert_vision.cli.main import build_app
+
+    app = build_app()
+    res = CliRunner().invoke(app, ["findings", "validate", str(perfect_run)])
+    assert res.exit_code == 0 and "ok: 6 finding(s)" in res.output
+    res = CliRunner().invoke(app, ["findings", "schema"])
+    assert res.exit_code == 0 and json.loads(res.output)["$id"] == "culvert-vision/findings/1"
+    out = tmp_path / "f.csv"
+    res = CliRunner().invoke(app, ["findings", "csv", str(perfect_run), "--out", str(out)])
+    assert res.exit_code == 0 and len(out.read_text(encoding="utf-8-sig").splitlines()) == 7
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "findings.json").write_text('{"findings": [{"id": "x"}]}')
+    res = CliRunner().invoke(app, ["findings", "validate", str(bad)])
+    assert res.exit_code == 2 and "findings.0.x_m" in res.output

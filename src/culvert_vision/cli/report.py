@@ -51,8 +51,10 @@ def register(app: typer.Typer) -> None:
         run_dir: Path = typer.Argument(..., help="simulator run folder with truth.json"),
         as_json: bool = typer.Option(False, "--json", help="print every figure as JSON"),
     ) -> None:
-        """Score a simulator run against its ground truth: recall, precision, per kind,
-        localisation error, assessment accuracy, close-up quality."""
+        """Score a simulator run against its ground truth (truth.json).
+
+        Recall, precision, per kind, localisation error, assessment accuracy, close-up quality.
+        """
         from culvert_vision.report.evaluation import EvaluationError, evaluate_run
         from culvert_vision.report.findings import FindingsError
 
@@ -113,8 +115,11 @@ def register(app: typer.Typer) -> None:
         reviewer: str = typer.Option("", "--reviewer", help="pre-fill the reviewer column"),
         group: str = typer.Option("", "--group", help="pre-fill the group column (e.g. NAE, SME)"),
     ) -> None:
-        """Write a blank review sheet for reviewers: per ROI agreement with the reasoning, per
-        scene missed defects, per description a 1-3 score."""
+        """Write a blank review sheet (CSV, optionally an HTML form) for reviewers.
+
+        Per ROI: agreement with the reasoning; per scene: were significant defects missed; per
+        description: a 1-3 score. Score the filled-in sheets with review-score.
+        """
         from culvert_vision.report.findings import FindingsError
         from culvert_vision.report.review import write_review_sheet
         from culvert_vision.report.review_form import write_review_form
