@@ -58,10 +58,10 @@ class LightState:
 class CameraModel:
     """Sensor and optics of a simulated camera beyond its intrinsics."""
 
-    read_noise: float = 0.004  # std of the read noise, fraction of full scale
+    read_noise: float = 0.0025  # std of the read noise, fraction of full scale
     shot_noise: float = 0.01  # variance of the shot noise per unit signal (full scale = 1)
     vignetting: float = 1.0  # exponent weight of the cos^4 falloff (0 = none)
-    target_level: float = 0.6  # auto exposure puts the 99th percentile here
+    target_level: float = 0.5  # auto exposure puts the 99th percentile here
     max_gain: float = 3.0  # auto exposure cannot brighten beyond this (a dark scene stays dark)
     min_gain: float = 0.002
 
@@ -115,8 +115,9 @@ class SceneRenderer:
     """Renders a :class:`Scene` from any camera pose. Build once per scene (the textures take a
     fraction of a second) and call :meth:`render` per frame."""
 
-    def __init__(self, scene: Scene, seed: int = 0) -> None:
+    def __init__(self, scene: Scene, seed: int = 0, chunk_px: int = 1 << 15) -> None:
         self.scene = scene
+        self.chunk_px = int(chunk_px)
         self.seed = int(seed)
         circ = TWO_PI * scene.radius_m
         # Textures depend on the scene's seed only, never on the render order.
@@ -190,21 +191,68 @@ class SceneRenderer:
         (3,) the inspection light's position and beam axis (camera-2's). ``noise_key`` makes the
         sensor noise a function of the key alone (None: no sensor or depth noise).
         """
-        sc = self.scene
-        L = F32(sc.length_m)
         px = self._pixels_for(camera)
         N = px.rays_C.shape[0]
         R = T_S_C[:3, :3].astype(np.float32)
         o = T_S_C[:3, 3].astype(np.float32)
-        d = px.rays_C @ R.T  # (N, 3), t along d is the camera z-depth
-        o_b = np.broadcast_to(o, (N, 3))
-        t_wall = self._hit_cylinder(o_b, d, F32(sc.radius_m))
-
+        light = self._lights(lights, flood_S, inspection_S, inspection_dir_S)
         depth_true = np.full(N, np.nan, dtype=np.float32)
         surface = np.zeros(N, dtype=np.uint8)
         mask = np.zeros(N, dtype=np.int16)
         radiance = np.zeros((N, 3), dtype=np.float32)
+        # Chunks of pixels keep the working arrays in cache (several times faster than whole
+        # frames); every chunk runs the same vectorised pipeline.
+        for a in range(0, N, self.chunk_px):
+            sl = slice(a, min(N, a + self.chunk_px))
+            self._render_chunk(
+                px.rays_C[sl] @ R.T,
+                px.ray_len[sl],
+                F32(px.lut_f),
+                o,
+                R[:, 2],
+                light,
+                radiance[sl],
+                depth_true[sl],
+                mask[sl],
+                surface[sl],
+            )
 
+        rgb, exposure, level = self._expose(radiance, px, camera_model, noise_key, N)
+        H, W = camera.height, camera.width
+        out_depth = None
+        if with_depth:
+            out_depth = self._stereo_depth(
+                depth_true, surface, level, camera, depth_model, noise_key
+            )
+        return RenderResult(
+            rgb=rgb.reshape(H, W, 3),
+            depth=None if out_depth is None else out_depth.reshape(H, W),
+            depth_true=depth_true.reshape(H, W),
+            mask=mask.reshape(H, W),
+            surface=surface.reshape(H, W),
+            exposure=exposure,
+        )
+
+    def _render_chunk(
+        self,
+        d: FArr,
+        ray_len: FArr,
+        focal: np.float32,
+        o: FArr,
+        zaxis: FArr,
+        light: list[tuple[FArr, FArr, float, float]],
+        radiance: FArr,
+        depth_true: FArr,
+        mask: NDArray[np.int16],
+        surface: NDArray[np.uint8],
+    ) -> None:
+        """Trace and shade the rays ``d`` (n, 3) (camera z = 1) from ``o``; fill the output
+        views in place."""
+        sc = self.scene
+        L = F32(sc.length_m)
+        N = d.shape[0]
+        o_b = np.broadcast_to(o, (N, 3))
+        t_wall = self._hit_cylinder(o_b, d, F32(sc.radius_m))
         zw = F32(sc.water_z_m)
         if sc.config.water.depth_m > 0:
             with np.errstate(divide="ignore", invalid="ignore"):
@@ -229,11 +277,11 @@ class SceneRenderer:
         w_in = (pr[:, 0] >= 0) & (pr[:, 0] <= L)
         out_idx = np.concatenate([out_idx, ir[~w_in]])
         ir, trw, pr = ir[w_in], trw[w_in], pr[w_in]
-        fp_w = (trw * px.ray_len[ir] / F32(px.lut_f)).astype(np.float32)
-        tex_w = self.macro.sample(pr[:, 0] * F32(3.0), pr[:, 1] * F32(3.0), fp_w)
+        fp_w = (trw * ray_len[ir] / focal).astype(np.float32)
+        r1, r2 = self.macro.sample(pr[:, 0] * F32(3.0), pr[:, 1] * F32(3.0), fp_w, (1, 4))
         rip = F32(sc.config.water.ripple)
-        nwx = (tex_w[:, 1] - F32(0.5)) * rip * F32(4.0)
-        nwy = (tex_w[:, 4] - F32(0.5)) * rip * F32(4.0)
+        nwx = (r1 - F32(0.5)) * rip * F32(4.0)
+        nwy = (r2 - F32(0.5)) * rip * F32(4.0)
         dr = d[ir].copy()
         dn = dr / np.linalg.norm(dr, axis=1, keepdims=True)
         # n = (nwx, nwy, 1) normalised; reflect: r = d - 2 (d.n) n
@@ -252,18 +300,16 @@ class SceneRenderer:
         n_dir = iw.shape[0]
         ref_sel = np.flatnonzero(ref_in)
         P = np.concatenate([pw, p_ref[ref_sel]])
-        V = np.concatenate([d[iw] / px.ray_len[iw, None], rr[ref_sel]])
+        V = np.concatenate([d[iw] / ray_len[iw, None], rr[ref_sel]])
         t_len = np.concatenate(
-            [tw * px.ray_len[iw], trw[ref_sel] * px.ray_len[ir[ref_sel]] + t_ref[ref_sel]]
+            [tw * ray_len[iw], trw[ref_sel] * ray_len[ir[ref_sel]] + t_ref[ref_sel]]
         )
-        light = self._lights(lights, flood_S, inspection_S, inspection_dir_S)
-        shade = self._shade_wall(P, V, (t_len / F32(px.lut_f)).astype(np.float32), light, n_dir)
+        shade = self._shade_wall(P, V, (t_len / focal).astype(np.float32), light, n_dir)
         rad_w, ids_w, P_disp = shade
         radiance[iw] = rad_w[:n_dir]
         mask[iw] = ids_w[:n_dir]
         surface[iw] = SURF_WALL
         # z-depth of the displaced wall point: its distance along the camera's optical axis.
-        zaxis = R[:, 2]
         depth_true[iw] = (P_disp[:n_dir] - o) @ zaxis
 
         # Water: murky diffuse + Fresnel-weighted reflection of the wall (or of daylight).
@@ -272,7 +318,11 @@ class SceneRenderer:
         refl[~ref_in] = self._outside_radiance(p_ref[~ref_in, 0])
         e_water = self._irradiance(pr, np.array([0, 0, 1], dtype=np.float32), light)
         alb_w = np.asarray(sc.config.water.albedo, dtype=np.float32)
-        rad_water = e_water[:, None] * (alb_w / F32(math.pi)) + fresnel[:, None] * F32(0.9) * refl
+        rad_water = (
+            e_water[:, None] * (alb_w / F32(math.pi))
+            + (F32(0.3) + F32(0.65) * fresnel)[:, None] * refl
+        )
+        rad_water += self._glints(pr, dn, nw, light)[:, None]
         surface[ir] = SURF_WATER
         # Defects floating on (or standing out of) the water: ice, debris.
         inv = [(i, df) for i, df in enumerate(sc.defects) if df.kind in INVERT_KINDS]
@@ -295,22 +345,6 @@ class SceneRenderer:
                 depth_true[ir[sub]] = trw[sub] - F32(0.01)
         radiance[ir] = rad_water
         radiance[out_idx] = self._outside_radiance(np.full(out_idx.shape[0], 1.0, np.float32) * L)
-
-        rgb, exposure, level = self._expose(radiance, px, camera_model, noise_key, N)
-        H, W = camera.height, camera.width
-        out_depth = None
-        if with_depth:
-            out_depth = self._stereo_depth(
-                depth_true, surface, level, camera, depth_model, noise_key
-            )
-        return RenderResult(
-            rgb=rgb.reshape(H, W, 3),
-            depth=None if out_depth is None else out_depth.reshape(H, W),
-            depth_true=depth_true.reshape(H, W),
-            mask=mask.reshape(H, W),
-            surface=surface.reshape(H, W),
-            exposure=exposure,
-        )
 
     # -- light ---------------------------------------------------------------------------------
     def _lights(
@@ -347,14 +381,18 @@ class SceneRenderer:
         return out
 
     def _ambient(self, x: FArr) -> FArr:
+        """Daylight from the portals, decaying inwards, over a near-zero floor."""
         cfg = self.scene.config.lighting
         L = F32(self.scene.length_m)
         lam = F32(cfg.ambient_decay_m)
-        xc = np.clip(x, 0, L)
-        return (
-            F32(cfg.ambient_floor)
-            + F32(cfg.portal_ambient) * (np.exp(-xc / lam) + np.exp((xc - L) / lam))
-        ).astype(np.float32)
+        E = np.full(x.shape[0], cfg.ambient_floor, np.float32)
+        if cfg.portal_ambient > 0:
+            # Beyond ~9 decay lengths the daylight is below 1e-4 of the portal's: skip it.
+            near = np.flatnonzero((x < F32(9.0) * lam) | (x > L - F32(9.0) * lam))
+            if near.size:
+                xc = np.clip(x[near], 0, L)
+                E[near] += F32(cfg.portal_ambient) * (np.exp(-xc / lam) + np.exp((xc - L) / lam))
+        return E
 
     def _irradiance(self, P: FArr, n: FArr, light: list[tuple[FArr, FArr, float, float]]) -> FArr:
         """Irradiance (M,) at points P (M, 3) with normals n (M, 3) or (3,)."""
@@ -365,9 +403,27 @@ class SceneRenderer:
             inv = F32(1.0) / np.sqrt(d2)
             cos_n = (v @ n if n.ndim == 1 else np.einsum("ij,ij->i", v, n)) * inv
             cos_b = -(v @ axis) * inv
-            beam = np.maximum(cos_b, 0) ** F32(k) + F32(0.03)  # a little spill behind the lamp
+            beam = np.maximum(cos_b, 0)
+            if k != 1.0:
+                beam **= F32(k)
+            beam += F32(0.03)  # a little spill behind the lamp
             E = E + F32(inten) * beam * np.maximum(cos_n, 0) / d2
         return E
+
+    def _glints(
+        self, P: FArr, view: FArr, n: FArr, light: list[tuple[FArr, FArr, float, float]]
+    ) -> FArr:
+        """Specular glints (M,) of the lights on the rippled water (Blinn-Phong)."""
+        out = np.zeros(P.shape[0], np.float32)
+        for pos, _axis, inten, _k in light:
+            lv = pos - P
+            d2 = np.einsum("ij,ij->i", lv, lv) + F32(1e-4)
+            lv /= np.sqrt(d2)[:, None]
+            hv = lv - view
+            hv /= np.linalg.norm(hv, axis=1, keepdims=True) + F32(1e-6)
+            nh = np.maximum(np.einsum("ij,ij->i", n, hv), 0)
+            out += F32(0.6 * inten) * nh ** F32(120) / d2
+        return out
 
     def _outside_radiance(self, x: FArr) -> FArr:
         """Daylight seen through a portal: bright, slightly green-grey."""
@@ -391,48 +447,72 @@ class SceneRenderer:
         c = sc.circle_S
         Rw = F32(sc.radius_m)
         M = P.shape[0]
-        x, ang = self._wall_coords(P)
-        sin_a, cos_a = np.sin(ang), np.cos(ang)
-        # Inward normal (0, sin, -cos) and the unit tangent of increasing angle (0, -cos, -sin).
-        cos_inc = np.abs(V[:, 1] * sin_a - V[:, 2] * cos_a) + F32(0.02)
+        # Inward normal n_in = (0, sin a, -cos a); tangent of increasing angle (0, -cos a, -sin a).
+        sin_a = (P[:, 1] - F32(c.center_y_m)) * F32(-1.0 / sc.radius_m)
+        cos_a = (P[:, 2] - F32(c.center_z_m)) * F32(1.0 / sc.radius_m)
+        x = P[:, 0]
+        ang = np.arctan2(sin_a, cos_a)
+        ang[ang < 0] += F32(TWO_PI)
+        cos_inc = np.abs(V[:, 1] * sin_a - V[:, 2] * cos_a)
+        cos_inc += F32(0.02)
         fp = fp_scale / cos_inc  # footprint along the wall, metres per pixel (the long axis)
         s = ang * Rw
-        mat = np.searchsorted(self._bounds, x, side="right").astype(np.int8)
-        albedo = _MATERIAL_ALBEDO[mat]
-        spec = _MATERIAL_SPEC[mat]
-        for k, sec in enumerate(self._sections):
-            if sec.config.tint is not None:
-                albedo[mat == k] = np.asarray(sec.config.tint, np.float32)
+        if self._bounds.size:
+            mat = np.searchsorted(self._bounds, x, side="right").astype(np.int8)
+        else:
+            mat = np.zeros(M, np.int8)
         hx = np.zeros(M, np.float32)  # d(displacement)/dx
         hs = np.zeros(M, np.float32)  # d(displacement)/ds
         h = np.zeros(M, np.float32)  # outward displacement, metres
 
-        mac = self.macro.sample(x, s, fp)
-        mic = self.micro.sample(x, s, fp)
-        blot = mac[:, 0]
-        grain = mic[:, 0]
-        albedo *= (F32(0.7) + F32(0.6) * blot)[:, None]
-        albedo *= (F32(0.85) + F32(0.3) * grain)[:, None]
+        blot, edge = self.macro.sample(x, s, fp, (0, 1))
+        # The fine grain only matters where a pixel resolves it (close-ups, the near wall).
+        grain = np.full(M, 0.5, np.float32)
+        gx = np.zeros(M, np.float32)
+        gs = np.zeros(M, np.float32)
+        close = np.flatnonzero(fp < F32(0.003))
+        if close.size == M:
+            grain, gx, gs = self.micro.sample(x, s, fp)
+        elif close.size:
+            grain[close], gx[close], gs[close] = self.micro.sample(x[close], s[close], fp[close])
+        # Scalar shade factor first (cheap), coloured albedo once after it.
+        f = blot * F32(0.9)
+        f += F32(0.55)
+        f *= grain * F32(0.3) + F32(0.85)
         rough = np.full(M, 0.3, np.float32)  # bump strength
 
+        sections: list[Any] = []
         for k, sec in enumerate(self._sections):
-            sel = np.flatnonzero(mat == k)
-            if sel.size == 0:
+            sel: Any = np.flatnonzero(mat == k) if len(self._sections) > 1 else None
+            if sel is not None and sel.size == M:
+                sel = None
+            if sel is None:
+                sel = slice(None)  # the whole chunk: views, no gathers
+            elif sel.size == 0:
+                sections.append(sel)
                 continue
+            sections.append(sel)
             cfg = sec.config
             xs = x[sel]
+            fps = fp[sel]
             if sec.material == "corrugated_metal":
                 cg = cfg.corrugation
-                phase = xs * F32(TWO_PI / cg.pitch_m)
-                if cg.form == "helical":
-                    phase = phase - ang[sel]
-                amp = F32(cg.depth_m / 2)
-                filt = np.exp(F32(-0.5) * (fp[sel] * F32(TWO_PI / cg.pitch_m)) ** 2)
-                sp, cp = np.sin(phase), np.cos(phase)
-                h[sel] += amp * sp
-                hx[sel] += F32(0.6) * amp * F32(TWO_PI / cg.pitch_m) * cp * filt
-                # Dirt and rust bloom collect in the valleys (outward = valley seen from inside).
-                albedo[sel] *= (F32(1.0) - F32(0.18) * sp * filt)[:, None]
+                kk = F32(TWO_PI / cg.pitch_m)
+                # Corrugations finer than ~a third of a pixel average out: skip them there.
+                res = np.flatnonzero(fps < F32(3.0) / kk)
+                if res.size:
+                    idx = res if isinstance(sel, slice) else sel[res]
+                    fr = fps[res]
+                    phase = xs[res] * kk
+                    if cg.form == "helical":
+                        phase -= ang[idx]
+                    amp = F32(cg.depth_m / 2)
+                    filt = np.exp(F32(-0.5) * (fr * kk) ** 2)
+                    sp = np.sin(phase)
+                    h[idx] += amp * sp
+                    hx[idx] += (F32(0.6) * amp * kk) * np.cos(phase) * filt
+                    # Dirt collects in the valleys (outward bulges seen from inside).
+                    f[idx] *= F32(1.0) - F32(0.18) * sp * filt
                 rough[sel] = 0.15
             elif sec.material == "stone_masonry":
                 bl, ch = cfg.block_m
@@ -443,9 +523,9 @@ class SceneRenderer:
                 dsm = s[sel] - course * F32(ch)
                 dist = np.minimum(np.minimum(dxm, F32(bl) - dxm), np.minimum(dsm, F32(ch) - dsm))
                 mw = F32(0.012)
-                mortar = np.clip((mw + fp[sel] * F32(0.5) - dist) / np.maximum(fp[sel], mw), 0, 1)
+                mortar = np.clip((mw + fps * F32(0.5) - dist) / np.maximum(fps, mw), 0, 1)
                 var = F32(0.75) + F32(0.5) * _hash2(course, col)
-                albedo[sel] *= (var * (1 - mortar) + F32(1.15) * mortar)[:, None]
+                f[sel] *= var * (1 - mortar) + F32(1.15) * mortar
                 h[sel] += F32(0.01) * mortar
                 rough[sel] = 0.6
             else:
@@ -455,54 +535,91 @@ class SceneRenderer:
                 r = np.mod(xs - F32(sec.x_start_m), sp_j)
                 dist = np.minimum(r, sp_j - r)
                 wj = F32(0.012 if sec.material == "concrete" else 0.05)
-                a = np.clip(
-                    (wj * F32(0.5) + fp[sel] * F32(0.5) - dist) / np.maximum(fp[sel], wj), 0, 1
-                )
-                dark = F32(0.55 if sec.material == "concrete" else 0.8)
-                albedo[sel] *= (F32(1.0) - (F32(1.0) - dark) * a)[:, None]
-                h[sel] += F32(0.008) * a
+                near = np.flatnonzero(dist < wj + fps)
+                if near.size:
+                    nidx = near if isinstance(sel, slice) else sel[near]
+                    fn = fps[near]
+                    a = np.clip(
+                        (wj * F32(0.5) + fn * F32(0.5) - dist[near]) / np.maximum(fn, wj), 0, 1
+                    )
+                    dark = F32(0.55 if sec.material == "concrete" else 0.8)
+                    f[nidx] *= F32(1.0) - (F32(1.0) - dark) * a
+                    h[nidx] += F32(0.008) * a
         # Junction seams between sections: an open, dark gap.
         gap = F32(max(sc.config.junction_gap_m, 1e-3))
         for xj in sc.junctions_x_m:
             dist = np.abs(x - F32(xj))
-            a = np.clip((gap * F32(0.5) + fp * F32(0.5) - dist) / np.maximum(fp, gap), 0, 1)
-            albedo *= (F32(1.0) - F32(0.85) * a)[:, None]
+            near = np.flatnonzero(dist < gap + fp)
+            if near.size:
+                fn = fp[near]
+                a = np.clip(
+                    (gap * F32(0.5) + fn * F32(0.5) - dist[near]) / np.maximum(fn, gap), 0, 1
+                )
+                f[near] *= F32(1.0) - F32(0.85) * a
+        spec = np.zeros(M, np.float32)
+        if sc.config.water.depth_m > 0:
+            # The wall is wet, dark and glossy just above the water line (and silted below).
+            wet = np.flatnonzero(P[:, 2] < F32(sc.water_z_m + 0.06))
+            if wet.size:
+                hgt = (P[wet, 2] - F32(sc.water_z_m)) * F32(1.0 / 0.06)
+                w = F32(1.0) - _smooth(0.3, 1.0, hgt + F32(0.25) * (edge[wet] - F32(0.5)))
+                f[wet] *= F32(1.0) - F32(0.55) * w
+                spec[wet] = F32(0.25) * w
+        rows = [
+            np.asarray(sec.config.tint, np.float32)
+            if sec.config.tint is not None
+            else _MATERIAL_ALBEDO[_MATERIAL_IDS[sec.material]]
+            for sec in self._sections
+        ]
+        whole = [k for k, sl in enumerate(sections) if isinstance(sl, slice)]
+        if whole:  # one section covers the chunk
+            albedo = f[:, None] * rows[whole[0]]
+        else:
+            albedo = np.stack(rows)[mat]
+            albedo *= f[:, None]
 
         # Defects in view, in scene order (later ones draw over earlier ones).
         ids = np.zeros(M, np.int16)
-        xmin, xmax = float(x.min()) if M else 0.0, float(x.max()) if M else 0.0
+        xmin, xmax = (float(x.min()), float(x.max())) if M else (0.0, 0.0)
         for i, df in enumerate(sc.defects):
             if df.kind in INVERT_KINDS or df.x_max_m < xmin or df.x_min_m > xmax:
                 continue
-            sel = np.flatnonzero(df.contains(x, ang))
+            sel = np.flatnonzero((x >= F32(df.x_min_m)) & (x <= F32(df.x_max_m)))
+            if sel.size == 0:
+                continue
+            sel = sel[df.contains(x[sel], ang[sel])]
             if sel.size == 0:
                 continue
             region = self._wall_defect(
-                df, sel, x, ang, s, fp, mac, mic, albedo, spec, h, hx, hs, rough
+                df, sel, x, ang, s, fp, edge, grain, albedo, spec, h, hx, hs, rough
             )
-            idx = sel[region]
-            ids[idx] = i + 1
+            ids[sel[region]] = i + 1
 
-        # Bump from the fine grain.
-        hx += rough * F32(0.004) * mic[:, 1] * _smooth(0.0005, 0.004, -fp + F32(0.0045))
-        hs += rough * F32(0.004) * mic[:, 2] * _smooth(0.0005, 0.004, -fp + F32(0.0045))
+        # Bump from the fine grain, faded out where a pixel covers many grains.
+        close = np.flatnonzero(fp < F32(0.004))
+        if close.size:  # (fine grain: see above)
+            wgt = rough[close] * F32(0.004) * _smooth(0.0005, 0.004, F32(0.0045) - fp[close])
+            hx[close] += wgt * gx[close]
+            hs[close] += wgt * gs[close]
         # Perturbed normal n = n_in + hx e_x + hs e_theta.
         n = np.empty((M, 3), np.float32)
         n[:, 0] = hx
         n[:, 1] = sin_a - hs * cos_a
         n[:, 2] = -cos_a - hs * sin_a
-        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        inv_len = F32(1.0) / np.sqrt(hx * hx + F32(1.0) + hs * hs)
+        n *= inv_len[:, None]
 
-        # Displaced position (first order): move along the view ray to the displaced radius.
+        # Displaced position, first order: slide along the view ray by h / cos(incidence).
         P_disp = P
         big = np.flatnonzero(np.abs(h) > 2e-4)
         if big.size:
-            P_disp = P.copy()
-            # Re-intersect from the ray's origin side: step back along V, intersect R + h.
-            back = F32(0.5)
-            o2 = P[big] - back * V[big]
-            t2 = self._hit_cylinder(o2, V[big], Rw + h[big])
-            P_disp[big] = o2 + t2[:, None] * V[big]
+            if big.size > M // 4:  # dense ops beat gathers when most points move
+                step = h / np.maximum(cos_inc, F32(0.05))
+                P_disp = P + V * step[:, None]
+            else:
+                P_disp = P.copy()
+                step = h[big] / np.maximum(cos_inc[big], F32(0.05))
+                P_disp[big] += V[big] * step[:, None]
             # Keep the truth mask consistent with the displaced geometry: a pixel belongs to a
             # defect only if its displaced point still lies inside the defect's extent.
             tagged = big[ids[big] > 0]
@@ -512,13 +629,13 @@ class SceneRenderer:
                     m = ids[tagged] == i
                     ok = sc.defects[int(i) - 1].contains(xd[m], ad[m])
                     ids[tagged[m][~ok]] = 0
-        del c
 
         E = self._irradiance(P_disp, n, light)
-        rad = albedo * (E / F32(math.pi))[:, None]
+        E *= F32(1.0 / math.pi)
+        rad = albedo * E[:, None]
         if light:
-            # Glossy highlights (wet surfaces, ice, galvanised steel): Blinn-Phong per light.
-            gl = np.flatnonzero(spec > 0.005)
+            # Glossy highlights (wet surfaces): Blinn-Phong per light.
+            gl = np.flatnonzero(spec > 0.02)
             if gl.size:
                 for pos, _axis, inten, _k in light:
                     lv = pos - P_disp[gl]
@@ -528,7 +645,7 @@ class SceneRenderer:
                     hv /= np.linalg.norm(hv, axis=1, keepdims=True) + F32(1e-6)
                     nh = np.maximum(np.einsum("ij,ij->i", n[gl], hv), 0)
                     rad[gl] += (spec[gl] * F32(inten) * nh ** F32(40) / d2)[:, None]
-        return rad.astype(np.float32, copy=False), ids, P_disp
+        return rad, ids, P_disp
 
     def _wall_defect(
         self,
@@ -538,8 +655,8 @@ class SceneRenderer:
         ang: FArr,
         s: FArr,
         fp: FArr,
-        mac: FArr,
-        mic: FArr,
+        edge_all: FArr,
+        grain_all: FArr,
         albedo: FArr,
         spec: FArr,
         h: FArr,
@@ -555,8 +672,8 @@ class SceneRenderer:
         u = (x[sel] - F32(df.x_center_m)) / half_x
         rel = np.mod(ang[sel] - F32(df.angle_start_rad), F32(TWO_PI))
         v = (rel * F32(Rw) - half_s) / half_s  # -1 at angle_start, +1 at angle_end
-        edge = mac[sel, 1] - F32(0.5)
-        grain = mic[sel, 0]
+        edge = edge_all[sel] - F32(0.5)
+        grain = grain_all[sel]
         fps = fp[sel]
         sev = F32(0.6 + 0.1 * df.severity)
         kind = df.kind
@@ -611,11 +728,17 @@ class SceneRenderer:
         elif kind == "cracking":
             shape = blob(2.0, 0.9)
             region = shape > 0
-            cf = self.macro.sample(x[sel] * F32(1.3), s[sel] * F32(1.3), fps)
-            dist = np.abs(cf[:, 2] - F32(0.5)) / (cf[:, 3] * F32(1.3) + F32(1e-3))
-            width = F32(0.0006 + 0.0004 * df.severity)
+            cfield, cgrad, gate = self.macro.sample(
+                x[sel] * F32(1.3), s[sel] * F32(1.3), fps, (2, 3, 1)
+            )
+            # Jagged: the crack follows the level set of the field perturbed by fine grain.
+            dist = np.abs(cfield - F32(0.5) + F32(0.04) * (grain - F32(0.5))) / (
+                cgrad * F32(1.3) + F32(1e-3)
+            )
+            width = F32(0.0005 + 0.0004 * df.severity) * (F32(0.4) + F32(1.2) * gate)
             line = np.clip((width + fps * F32(0.5) - dist) / np.maximum(fps, width), 0, 1)
-            line = line * _smooth(0.0, 0.25, shape)
+            # Open some loops into separate cracks, concentrated towards the centre.
+            line = line * _smooth(0.35, 0.5, gate + F32(0.2) * shape) * _smooth(0.0, 0.25, shape)
             A = A * (1 - F32(0.9) * line[:, None])
             h[sel] += F32(0.003) * line
             rough[sel] = np.where(region, F32(0.7), rough[sel])
@@ -624,7 +747,7 @@ class SceneRenderer:
             region = shape > 0
             a = _smooth(0.0, 0.35, shape)
             if kind == "rust_staining":
-                st = self.macro.sample(x[sel] * F32(5.0), s[sel] * F32(0.4), fps)[:, 4]
+                (st,) = self.macro.sample(x[sel] * F32(5.0), s[sel] * F32(0.4), fps, (4,))
                 amt = (
                     a
                     * np.clip(F32(0.35) + F32(1.3) * (st - F32(0.5)) + F32(0.3) * grain, 0, 1)
@@ -657,7 +780,7 @@ class SceneRenderer:
                 A = A * (1 - rim[:, None])
                 rough[sel] = np.where(region, F32(2.0), rough[sel])
             elif kind == "seepage_wet_staining":
-                st = self.macro.sample(x[sel] * F32(4.0), s[sel] * F32(0.5), fps)[:, 4]
+                (st,) = self.macro.sample(x[sel] * F32(4.0), s[sel] * F32(0.5), fps, (4,))
                 amt = a * np.clip(F32(0.5) + F32(1.2) * (st - F32(0.5)), 0, 1) * sev
                 A = A * (1 - F32(0.65) * amt[:, None])
                 A[:, 2] *= 1 - F32(0.1) * amt
@@ -681,22 +804,21 @@ class SceneRenderer:
         u = (x - F32(df.x_center_m)) / half_x
         rel = np.mod(ang - F32(df.angle_start_rad), F32(TWO_PI))
         v = (rel * F32(Rw) - half_s) / half_s
-        mac = self.macro.sample(x, p[:, 1] * F32(3.0), fp)
-        mic = self.micro.sample(x, p[:, 1], fp)
-        shape = F32(1.0) - u * u - v * v + F32(0.9) * (mac[:, 1] - F32(0.5))
+        m_blot, m_edge, m_crack = self.macro.sample(x, p[:, 1] * F32(3.0), fp, (0, 1, 2))
+        (m_grain,) = self.micro.sample(x, p[:, 1], fp, (0,))
+        shape = F32(1.0) - u * u - v * v + F32(0.9) * (m_edge - F32(0.5))
         if df.kind == "ice_invert":
             region = shape > 0
             alb = (
-                np.array([0.62, 0.68, 0.74], np.float32)
-                * (F32(0.8) + F32(0.4) * mic[:, 0])[:, None]
+                np.array([0.62, 0.68, 0.74], np.float32) * (F32(0.8) + F32(0.4) * m_grain)[:, None]
             )
             spec = np.full(x.shape[0], 0.35, np.float32)
         else:
-            clutter = shape + F32(1.2) * (mac[:, 0] - F32(0.5))
+            clutter = shape + F32(1.2) * (m_blot - F32(0.5))
             region = clutter > 0.05
-            tone = F32(0.35) + F32(1.3) * mic[:, 0]
+            tone = F32(0.35) + F32(1.3) * m_grain
             alb = np.array([0.20, 0.15, 0.09], np.float32) * tone[:, None]
-            twig = np.abs(mac[:, 2] - F32(0.5)) < F32(0.03)
+            twig = np.abs(m_crack - F32(0.5)) < F32(0.03)
             alb[twig] = np.array([0.10, 0.07, 0.04], np.float32)
             spec = np.full(x.shape[0], 0.03, np.float32)
         return region, alb, spec
@@ -710,27 +832,35 @@ class SceneRenderer:
         noise_key: tuple[Any, ...] | None,
         N: int,
     ) -> tuple[NDArray[np.uint8], float, FArr]:
+        """Auto exposure, vignetting, shot + read noise, sRGB: uint8 (N, 3), the gain and the
+        exposed linear level (N,) (what the stereo matcher sees)."""
         vig = px.vignette if cm.vignetting == 1.0 else px.vignette ** F32(cm.vignetting)
-        img = radiance * vig[:, None]
-        luma = img[:: max(1, N // 20000)].mean(axis=1)
+        step = max(1, N // 20000)
+        luma = radiance[::step].mean(axis=1) * vig[::step]
         p99 = float(np.percentile(luma, 99.0)) if luma.size else 0.0
-        gain = cm.target_level / max(p99, 1e-9)
-        gain = float(np.clip(gain, cm.min_gain, cm.max_gain))
-        img *= F32(gain)
-        level = img.mean(axis=1)
-        if noise_key is not None:
-            g = rng_for(self.seed, *noise_key)
-            sigma = np.sqrt(np.maximum(level, 0) * F32(cm.shot_noise) + F32(cm.read_noise**2))
-            noise = g.standard_normal(N, dtype=np.float32) * sigma
-            img += noise[:, None]
-            # A little chroma noise, cheaper at a quarter of the pixels.
-            img[::4] += (
-                g.standard_normal((img[::4].shape[0], 3), dtype=np.float32)
-                * sigma[::4, None]
-                * F32(0.5)
-            )
-        q = np.clip(img * F32(4095.0), 0, 4095).astype(np.int16)
-        return self._gamma_lut[q], gain, level
+        gain = float(np.clip(cm.target_level / max(p99, 1e-9), cm.min_gain, cm.max_gain))
+        g = rng_for(self.seed, *noise_key) if noise_key is not None else None
+        rgb = np.empty((N, 3), np.uint8)
+        level = np.empty(N, np.float32)
+        lut = self._gamma_lut
+        for a in range(0, N, self.chunk_px):
+            sl = slice(a, min(N, a + self.chunk_px))
+            img = radiance[sl] * (vig[sl] * F32(gain))[:, None]
+            lv = (img[:, 0] + img[:, 1] + img[:, 2]) * F32(1.0 / 3.0)
+            level[sl] = lv
+            if g is not None:
+                sigma = np.sqrt(np.maximum(lv, 0) * F32(cm.shot_noise) + F32(cm.read_noise**2))
+                nl = g.standard_normal(lv.shape[0], dtype=np.float32)
+                nl *= sigma
+                img += nl[:, None]
+                # Chroma noise, weaker (demosaicing smooths it).
+                nc = g.standard_normal(img.shape, dtype=np.float32)
+                nc *= (sigma * F32(0.4))[:, None]
+                img += nc
+            img *= F32(4095.0)
+            np.clip(img, 0, 4095, out=img)
+            rgb[sl] = lut[img.astype(np.int16)]
+        return rgb, gain, level
 
     def _stereo_depth(
         self,

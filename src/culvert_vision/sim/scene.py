@@ -122,7 +122,7 @@ class SectionConfig(_Strict):
 class WaterConfig(_Strict):
     depth_m: float = Field(default=0.203, ge=0)  # 8 in
     ripple: float = Field(default=0.03, ge=0, le=0.3)  # slope amplitude of the surface
-    albedo: tuple[float, float, float] = (0.05, 0.045, 0.03)  # murky water's diffuse colour
+    albedo: tuple[float, float, float] = (0.025, 0.022, 0.015)  # murky water's diffuse colour
 
 
 class LightingConfig(_Strict):

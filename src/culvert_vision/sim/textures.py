@@ -44,11 +44,12 @@ def _gradient(
 
 @dataclass(frozen=True)
 class MipTexture:
-    """A (n, n, C) tile and its mip levels, flattened: ``data`` (sum n_l^2, C) float32."""
+    """A (n, n, C) tile and its mip levels, flattened per channel with a one-texel wrapped
+    border (so bilinear neighbours need no modulo): ``data`` (C, total) float32."""
 
     data: NDArray[np.float32]
-    sizes: NDArray[np.int64]  # (levels,)
-    offsets: NDArray[np.int64]  # (levels,)
+    sizes: NDArray[np.int32]  # (levels,) texels per side
+    offsets: NDArray[np.int32]  # (levels,) start of each level in the flat arrays
     period_x_m: float
     period_s_m: float
 
@@ -58,7 +59,7 @@ class MipTexture:
 
     @property
     def channels(self) -> int:
-        return int(self.data.shape[1])
+        return int(self.data.shape[0])
 
     @classmethod
     def build(cls, tile: NDArray[np.float64], period_x_m: float, period_s_m: float) -> MipTexture:
@@ -70,39 +71,93 @@ class MipTexture:
         while levels[-1].shape[0] > 4:
             t = levels[-1]
             levels.append(0.25 * (t[0::2, 0::2] + t[1::2, 0::2] + t[0::2, 1::2] + t[1::2, 1::2]))
-        sizes = np.array([lv.shape[0] for lv in levels], dtype=np.int64)
-        offsets = np.concatenate([[0], np.cumsum(sizes**2)[:-1]]).astype(np.int64)
-        data = np.concatenate([lv.reshape(-1, tile.shape[2]) for lv in levels], axis=0)
-        return cls(np.ascontiguousarray(data), sizes, offsets, float(period_x_m), float(period_s_m))
+        sizes = np.array([lv.shape[0] for lv in levels], dtype=np.int32)
+        padded = [np.pad(lv, ((0, 1), (0, 1), (0, 0)), mode="wrap") for lv in levels]
+        offsets = np.concatenate([[0], np.cumsum((sizes + 1) ** 2)[:-1]]).astype(np.int32)
+        data = np.concatenate([p.reshape(-1, tile.shape[2]) for p in padded], axis=0)
+        return cls(
+            np.ascontiguousarray(data.T), sizes, offsets, float(period_x_m), float(period_s_m)
+        )
 
     def sample(
-        self, x_m: NDArray[np.float32], s_m: NDArray[np.float32], footprint_m: NDArray[np.float32]
-    ) -> NDArray[np.float32]:
-        """Bilinear sample at the mip level matching the pixel footprint: (M, C) for (M,)."""
+        self,
+        x_m: NDArray[np.float32],
+        s_m: NDArray[np.float32],
+        footprint_m: NDArray[np.float32],
+        channels: tuple[int, ...] | None = None,
+    ) -> list[NDArray[np.float32]]:
+        """Samples at the mip level matching the pixel footprint (M,) each: one array per
+        channel asked for (default: all). Bilinear where texels are magnified (level 0), nearest
+        where they are minified (the level is pre-filtered)."""
+        chans = tuple(channels) if channels is not None else tuple(range(self.channels))
         n0 = float(self.sizes[0])
-        texel0 = self.period_x_m / n0
         with np.errstate(divide="ignore", invalid="ignore"):
-            lev = np.log2(np.maximum(footprint_m, F32(1e-6)) * F32(1.0 / texel0))
-        lev = np.clip(lev, 0, self.levels - 1).astype(np.int32)
-        size = self.sizes[lev].astype(np.float32)
-        u = (x_m * F32(1.0 / self.period_x_m)) % F32(1.0) * size - F32(0.5)
-        v = (s_m * F32(1.0 / self.period_s_m)) % F32(1.0) * size - F32(0.5)
-        u0 = np.floor(u)
-        v0 = np.floor(v)
-        fu = (u - u0)[:, None]
-        fv = (v - v0)[:, None]
-        isz = size.astype(np.int64)
-        iu0 = u0.astype(np.int64) % isz
-        iv0 = v0.astype(np.int64) % isz
-        iu1 = (iu0 + 1) % isz
-        iv1 = (iv0 + 1) % isz
-        base = self.offsets[lev]
-        r0 = base + iv0 * isz
-        r1 = base + iv1 * isz
-        d = self.data
-        top = d[r0 + iu0] * (1 - fu) + d[r0 + iu1] * fu
-        bot = d[r1 + iu0] * (1 - fu) + d[r1 + iu1] * fu
-        out: NDArray[np.float32] = (top * (1 - fv) + bot * fv).astype(np.float32, copy=False)
+            lev_f = np.log2(np.maximum(footprint_m * F32(n0 / self.period_x_m), F32(1.0)))
+        lev = np.minimum(lev_f, F32(self.levels - 1)).astype(np.int32)
+        mag = lev == 0
+        n_mag = int(np.count_nonzero(mag))
+        M = x_m.shape[0]
+        if n_mag == M:
+            return self._bilinear(x_m, s_m, chans)
+        if n_mag == 0:
+            return self._nearest(x_m, s_m, lev, chans)
+        out = [np.empty(M, np.float32) for _ in chans]
+        im = np.flatnonzero(mag)
+        inn = np.flatnonzero(~mag)
+        for o, v in zip(out, self._bilinear(x_m[im], s_m[im], chans), strict=True):
+            o[im] = v
+        for o, v in zip(out, self._nearest(x_m[inn], s_m[inn], lev[inn], chans), strict=True):
+            o[inn] = v
+        return out
+
+    def _uv(
+        self, x_m: NDArray[np.float32], s_m: NDArray[np.float32]
+    ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        u = x_m * F32(1.0 / self.period_x_m)
+        u -= np.floor(u)
+        v = s_m * F32(1.0 / self.period_s_m)
+        v -= np.floor(v)
+        return u, v
+
+    def _nearest(
+        self,
+        x_m: NDArray[np.float32],
+        s_m: NDArray[np.float32],
+        lev: NDArray[np.int32],
+        chans: tuple[int, ...],
+    ) -> list[NDArray[np.float32]]:
+        u, v = self._uv(x_m, s_m)
+        size_i = self.sizes[lev]
+        size = size_i.astype(np.float32)
+        iu = (u * size).astype(np.int32)
+        iv = (v * size).astype(np.int32)
+        idx = self.offsets[lev] + iv * (size_i + 1) + iu
+        return [self.data[c][idx] for c in chans]
+
+    def _bilinear(
+        self, x_m: NDArray[np.float32], s_m: NDArray[np.float32], chans: tuple[int, ...]
+    ) -> list[NDArray[np.float32]]:
+        u, v = self._uv(x_m, s_m)
+        n0 = int(self.sizes[0])
+        u *= F32(n0)
+        v *= F32(n0)
+        iu = u.astype(np.int32)
+        iv = v.astype(np.int32)
+        fu = u - iu
+        fv = v - iv
+        i00 = iv * (n0 + 1) + iu  # level 0 starts at offset 0
+        i10 = i00 + (n0 + 1)
+        out = []
+        for c in chans:
+            ch = self.data[c]
+            a = ch[i00]
+            top = a + (ch[i00 + 1] - a) * fu
+            a = ch[i10]
+            bot = a + (ch[i10 + 1] - a) * fu
+            bot -= top
+            bot *= fv
+            bot += top
+            out.append(bot)
         return out
 
 
