@@ -104,3 +104,11 @@ def test_report_cli_errors_cleanly(tmp_path: Path) -> None:
     res = CliRunner().invoke(build_app(), ["report", str(tmp_path)])
     assert res.exit_code == 2
     assert "findings.json here" in " ".join(res.output.split())
+
+
+def test_real_robot_run_has_no_ground_truth_parts(tmp_path: Path) -> None:
+    run = write_synthetic_run(tmp_path / "r", seed=8, n_defects=2, length_m=10.0, with_truth=False)
+    html = write_report(run).read_text()
+    assert "Against ground truth" not in html
+    assert 'class="truth"' not in html and "true defect" not in html
+    assert html.count('<section class="finding"') == 2

@@ -136,7 +136,7 @@ def wall_map_svg(
 
     for it in sorted(rois, key=area, reverse=True):
         col = label_hex(it.label)
-        big = " big" if (it.x_max - it.x_min) * px_m > 0.25 * W else ""
+        big = " big" if it.x_max - it.x_min > 3.0 else ""  # metres: no ROI is that long
         out.append(
             link(
                 it,
