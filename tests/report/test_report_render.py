@@ -44,6 +44,10 @@ def test_report_has_summary_map_and_every_finding(noisy_run: Path, noisy_html: s
     )
     truth = json.loads((noisy_run / "truth.json").read_text())
     assert noisy_html.count('class="truth"') >= len(truth["defects"])
+    # Each section says what the finding is in the simulator's truth.
+    n_fa = noisy_html.count("false alarm: no true defect here")
+    n_hit = len(re.findall(r"defect D\d\d \(\w+\), IoU", noisy_html))
+    assert n_fa >= 1 and n_hit >= 1 and n_fa + n_hit == len(ff.findings)
 
 
 def test_vlm_text_is_escaped(noisy_html: str) -> None:

@@ -352,6 +352,19 @@ def _diameter_m(run: RunFolder) -> float | None:
     return None
 
 
+def _truth_note(f: Finding, ev: dict[str, Any], truth: dict[str, Any]) -> str:
+    """What the finding is against the simulator's truth: its defect, or a false alarm."""
+    kinds = {str(d.get("id")): str(d.get("kind", "")) for d in truth.get("defects", []) or []}
+    for m in ev.get("matches", []):
+        if m.get("finding") == f.id:
+            d = str(m.get("defect"))
+            return (
+                f"defect {d} ({kinds.get(d, '?')}), IoU {m['iou']:.2f}, "
+                f"centre off by {m['error_m']:.2f} m"
+            )
+    return "not placed, so not matched" if not f.placed else "false alarm: no true defect here"
+
+
 def _provenance(f: Finding) -> str:
     pv = f.provenance
     if pv is None:
@@ -573,6 +586,8 @@ def render_report(run: RunFolder, evaluation: dict[str, Any] | None = None) -> s
         ]
         if f.merged_from:
             rows.append(("merged from", ", ".join(f.merged_from)))
+        if evaluation is not None:
+            rows.append(("ground truth (sim)", _truth_note(f, evaluation, truth)))
         dl = "".join(f"<dt>{esc(k)}</dt><dd>{esc(v)}</dd>" for k, v in rows)
         dl += f"<dt>provenance</dt><dd>{_provenance(f)}</dd>"
         out.append(f"<dl>{dl}</dl></div></div>")
