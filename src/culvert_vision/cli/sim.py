@@ -74,7 +74,7 @@ def register(app: typer.Typer) -> None:
         """List the shipped scenes."""
         from culvert_vision.sim.scene import list_scenes, load_scene
 
-        rows = []
+        rows: list[dict[str, Any]] = []
         for name in list_scenes():
             sc = load_scene(name)
             rows.append(

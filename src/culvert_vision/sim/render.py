@@ -775,9 +775,9 @@ class SceneRenderer:
                     np.array([0.52, 0.49, 0.44], np.float32)
                     * (F32(0.6) + F32(0.8) * grain)[:, None]
                 )
-                A = A * (1 - a2[:, None]) + col * a2[:, None]
-                rim = np.clip(F32(1.0) - np.abs(shape - F32(0.04)) * 25, 0, 1) * F32(0.6)
-                A = A * (1 - rim[:, None])
+                A = (A * (1 - a2[:, None]) + col * a2[:, None]).astype(np.float32)
+                rim = np.clip(F32(1.0) - np.abs(shape - F32(0.04)) * F32(25), 0, 1) * F32(0.6)
+                A = (A * (F32(1.0) - rim[:, None])).astype(np.float32)
                 rough[sel] = np.where(region, F32(2.0), rough[sel])
             elif kind == "seepage_wet_staining":
                 (st,) = self.macro.sample(x[sel] * F32(4.0), s[sel] * F32(0.5), fps, (4,))
