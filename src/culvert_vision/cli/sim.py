@@ -50,7 +50,7 @@ def _write_frame(out: Path, frame: Any, scene: Any, extra: dict[str, Any]) -> di
             "x_m": frame.x_m,
             "x_true_m": frame.truth.get("x_true_m"),
             "stamp_s": frame.stamp_s,
-            "camera": {k: getattr(cam, k) for k in ("width", "height", "fx", "fy", "cx", "cy")},
+            "intrinsics": {k: getattr(cam, k) for k in ("width", "height", "fx", "fy", "cx", "cy")},
             "T_S_C": T,
             "mask_ids": {str(i + 1): d.id for i, d in enumerate(scene.defects)},
             "pixel_counts": frame.truth.get("pixel_counts", {}),
