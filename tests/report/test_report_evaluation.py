@@ -40,7 +40,7 @@ patches = st.builds(
     st.floats(0.05, 1.0),
     st.floats(0.0, TWO_PI - 1e-6),
     st.floats(0.0, TWO_PI - 1e-6),
-).filter(lambda p: p.a_end > p.a_start)
+).filter(lambda p: p.a_end - p.a_start > 1e-6)  # zero-area patches have no IoU
 
 
 def _shift(p: WallPatch, da: float, dx: float = 0.0) -> WallPatch:
