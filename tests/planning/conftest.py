@@ -23,5 +23,3 @@ def circle() -> CulvertCircle:
 @pytest.fixture(scope="session")
 def cfg() -> PlannerConfig:
     return PlannerConfig()
-
-

@@ -62,7 +62,9 @@ wall_case = st.fixed_dictionaries(
 )
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(wall_case)
 def test_viewpoints_frame_centre_and_reach_the_standoff(rig, cfg, case) -> None:
     circle = CulvertCircle(case["radius"], case["cy"], case["cz"])
@@ -83,7 +85,9 @@ def test_viewpoints_frame_centre_and_reach_the_standoff(rig, cfg, case) -> None:
         and x >= travel_window(0.0, cfg)[0]
     ):
         assert abs(res.terms["range_m"] - cfg.standoff_m) <= 0.1 * cfg.standoff_m
-        uv, _ = project_all(rig, res.pan_rad, res.tilt_rad, res.x_m, clip_to_wall(roi.points_S, circle))
+        uv, _ = project_all(
+            rig, res.pan_rad, res.tilt_rad, res.x_m, clip_to_wall(roi.points_S, circle)
+        )
         off = uv.mean(axis=0) - [cm.cx, cm.cy]
         assert abs(off[0]) <= 0.05 * cm.width and abs(off[1]) <= 0.05 * cm.height, off
 
@@ -136,8 +140,9 @@ def test_no_ray_of_a_feasible_view_crosses_the_keepout(rig, cfg, circle) -> None
         if not res.feasible:
             continue
         c = fwd.camera2_centre_S(res.pan_rad, res.tilt_rad, res.x_m)
-        lo = np.asarray(fwd.body_keepout_G.lo) + [res.x_m, 0, 0]
-        hi = np.asarray(fwd.body_keepout_G.hi) + [res.x_m, 0, 0]
+        shift = np.array([res.x_m, 0.0, 0.0])
+        lo = np.asarray(fwd.body_keepout_G.lo) + shift
+        hi = np.asarray(fwd.body_keepout_G.hi) + shift
         pts = clip_to_wall(roi.points_S, circle)
         t = np.linspace(0, 1, 200)[:, None, None]
         samples = c + t * (pts[None] - c)
@@ -171,7 +176,9 @@ def test_reasons_for_other_infeasible_rois(rig, cfg, circle) -> None:
 
 def test_never_raises_on_odd_geometry(rig, cfg, circle) -> None:
     rng = np.random.default_rng(7)
-    rois = [RoiTarget(f"r{i}", rng.normal(0, 1, (rng.integers(1, 6), 3)) * [3, 1, 1]) for i in range(6)]
+    rois = [
+        RoiTarget(f"r{i}", rng.normal(0, 1, (rng.integers(1, 6), 3)) * [3, 1, 1]) for i in range(6)
+    ]
     rois.append(RoiTarget("axis", [[1.0, 0.0, -0.1]]))  # on the culvert axis: pushed to the crown
     plan = plan_viewpoints(rois, circle, 0.0, rig, cfg)
     assert len(plan.rois) == len(rois)
@@ -194,15 +201,24 @@ def test_stage2_never_returns_a_worse_cost_than_its_seed(rig, cfg, circle) -> No
     window = travel_window(0.0, cfg)
     bounds = [rig.pan_limits_rad, rig.tilt_limits_rad, window]
     grid = Grid.build(rig, cfg)
-    rois = [patch(circle, rng.uniform(1, 3), rng.uniform(0, 2 * np.pi), rng.uniform(0.05, 0.3),
-                  rng.uniform(0.05, 0.3), roi_id=str(i)) for i in range(20)]
+    rois = [
+        patch(
+            circle,
+            rng.uniform(1, 3),
+            rng.uniform(0, 2 * np.pi),
+            rng.uniform(0.05, 0.3),
+            rng.uniform(0.05, 0.3),
+            roi_id=str(i),
+        )
+        for i in range(20)
+    ]
     batch = make_batch([r.points_S for r in rois], circle, 24)
     ev = evaluate_grid(batch, grid, window, cm)
     gains = []
     for r in range(batch.n):
         seed = _seed_from_grid(ev, r, batch, rig, cm, None)
         assert seed is not None
-        pose, j2, j2_seed = refine(batch.take([r]), seed, bounds, rig, cm, cfg)
+        _, j2, j2_seed = refine(batch.take([r]), seed, bounds, rig, cm, cfg)
         assert j2 <= j2_seed + 1e-15
         gains.append(j2_seed - j2)
     # And it does refine: the grid seed is improved for most ROIs.

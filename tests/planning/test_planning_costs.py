@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from planning_helpers import patch
 
 from culvert_vision.geometry import CulvertCircle, Rig
 from culvert_vision.planning import PlannerConfig
@@ -20,15 +21,15 @@ from culvert_vision.planning.costs import (
 from culvert_vision.planning.optimizer import Grid, evaluate_grid
 from culvert_vision.planning.reference import _loop_j1
 
-from planning_helpers import patch
-
 
 def _terms(rig: Rig, cfg: PlannerConfig, circle: CulvertCircle, roi, pose) -> dict[str, float]:
     cm = CostModel.build(rig, cfg)
     b = make_batch([roi.points_S], circle, cfg.max_points)
     pan, tilt, x = (np.array([[v]]) for v in pose)
     terms, _ = pose_terms(pan, tilt, x, b, cm)
-    return dict(zip(("coverage", "centering", "size", "obliquity", "range"), terms[:, 0, 0]))
+    return dict(
+        zip(("coverage", "centering", "size", "obliquity", "range"), terms[:, 0, 0], strict=True)
+    )
 
 
 def test_rotation_and_centre_match_the_rig(rig: Rig, cfg: PlannerConfig) -> None:
@@ -72,8 +73,11 @@ def test_grid_evaluator_agrees_with_the_general_one(rig, cfg, circle) -> None:
     rois = [patch(circle, 1.5, a, 0.2, 0.15, roi_id=str(a)) for a in (0.3, 1.6, 2.9, 4.4)]
     b = make_batch([r.points_S for r in rois], circle, 24)
     cm = CostModel.build(rig, cfg)
-    grid = Grid(np.deg2rad(np.linspace(-60, 60, 7)), np.deg2rad(np.linspace(-22.5, 22.5, 5)),
-                np.linspace(-1.0, 0.1, 6))
+    grid = Grid(
+        np.deg2rad(np.linspace(-60, 60, 7)),
+        np.deg2rad(np.linspace(-22.5, 22.5, 5)),
+        np.linspace(-1.0, 0.1, 6),
+    )
     ev = evaluate_grid(b, grid, (-10.0, 10.0), cm, want_edge=True, dtype=np.float64)
     x = ev.x[:, None, :].repeat(len(ev.pan), 1).reshape(4, -1)
     pan = np.repeat(ev.pan[:, None], 6, 1).reshape(-1)[None].repeat(4, 0)
@@ -103,7 +107,9 @@ def test_vectorised_cost_matches_the_per_pose_reference(rig, cfg, circle) -> Non
         if not np.isfinite(edge[0, 0]) or edge[0, 0] < -2000:
             continue
         ref = _loop_j1(*pose, pts, c, n, rig, cfg)
-        assert np.isclose(float(np.dot(cm.w, terms[:, 0, 0])), ref, rtol=1e-9, atol=1e-12)
+        assert np.isclose(
+            float(np.dot(cm.w, terms[:, 0, 0])), ref, rtol=1e-9, atol=1e-12
+        )
         checked += 1
     assert checked > 20
 

@@ -236,9 +236,7 @@ def rotation_S_C2(pan: F64, tilt: F64) -> F64:
     return np.stack([x_c, y_c, z_c], -1)
 
 
-def pose_terms(
-    pan: F64, tilt: F64, x: F64, batch: RoiBatch, cm: CostModel
-) -> tuple[F64, F64]:
+def pose_terms(pan: F64, tilt: F64, x: F64, batch: RoiBatch, cm: CostModel) -> tuple[F64, F64]:
     """J1 terms and margins for general poses: pan, tilt, x of shape (R, K) (one row per ROI
     of ``batch``). Returns terms (5, R, K) in :data:`J1_TERMS` order and the smallest margin
     (R, K) in px."""

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -50,7 +51,7 @@ OCCLUSION_PENALTY = 1e3
 #: Grid poses whose occlusion is checked before falling back to checking them all.
 TOP_K = 64
 #: Elements per stage-1 chunk (ROIs x orientations x offsets x points), bounding memory.
-CHUNK_ELEMENTS = 1_500_000
+CHUNK_ELEMENTS = 40_000
 
 
 @dataclass(frozen=True)
@@ -125,8 +126,8 @@ def evaluate_grid(
     edge = np.empty((nR, nO, nX)) if want_edge else None
     chunk = max(1, CHUNK_ELEMENTS // max(1, nR * nX * nM))
     # Layout (M, R, k, Nx): points first, so the reductions over them are long vector ops.
-    w_pts = batch.weights.T[:, :, None, None].astype(dtype)
-    d = grid.deltas.astype(dtype)
+    w_pts: NDArray[Any] = batch.weights.T[:, :, None, None].astype(dtype)
+    d: NDArray[Any] = grid.deltas.astype(dtype)
     w = [float(v) for v in cm.w]
     for k0 in range(0, nO, chunk):
         Rk = Rot[k0 : k0 + chunk]  # (k, 3, 3)
@@ -254,9 +255,7 @@ class _Quality:
     terms: F64  # (5, K)
 
 
-def _quality(
-    poses: F64, pts: F64, centre: F64, normal: F64, rig: Rig, cm: CostModel
-) -> _Quality:
+def _quality(poses: F64, pts: F64, centre: F64, normal: F64, rig: Rig, cm: CostModel) -> _Quality:
     """Quality of poses (K, 3) (or one pose (3,)) for all of an ROI's clipped points (M, 3)."""
     q = np.atleast_2d(np.asarray(poses, dtype=np.float64))
     b = RoiBatch(pts[None], np.full((1, len(pts)), 1.0 / len(pts)), centre[None], normal[None])
@@ -293,8 +292,15 @@ def _failures(q: _Quality, cm: CostModel, cfg: PlannerConfig) -> list[str | None
 
 
 def _best_on_segments(
-    start: F64, ends: list[F64], pts: F64, centre: F64, normal: F64, rig: Rig, cm: CostModel,
-    cfg: PlannerConfig, n: int = 33,
+    start: F64,
+    ends: list[F64],
+    pts: F64,
+    centre: F64,
+    normal: F64,
+    rig: Rig,
+    cm: CostModel,
+    cfg: PlannerConfig,
+    n: int = 33,
 ) -> F64:
     """The lowest-J1 pose meeting every quality bound on the segments from ``start`` (which
     meets them) towards each of ``ends``: where the soft coverage's optimum sits just past the
@@ -405,8 +411,13 @@ def _seed_from_grid(
     for attempt in (cand, np.flatnonzero(finite)):
         io, ix = np.divmod(attempt, nX)
         occ = occluded(
-            ev.pan[io][None], ev.tilt[io][None], ev.x[r][ix][None],
-            batch.points[r : r + 1], batch.centre[r : r + 1], rig, cm,
+            ev.pan[io][None],
+            ev.tilt[io][None],
+            ev.x[r][ix][None],
+            batch.points[r : r + 1],
+            batch.centre[r : r + 1],
+            rig,
+            cm,
         )[0]
         free = np.flatnonzero(~occ)
         if len(free):
@@ -454,9 +465,14 @@ def _result(
     )
 
 
+#: Keys of ``ViewpointResult.terms``: the J1 terms, then diagnostics.
+TERM_KEYS: tuple[str, ...] = (*J1_TERMS, "range_m", "obliquity_deg", "min_margin_px")
+
+
 def _infeasible(roi_id: str, reason: str) -> ViewpointResult:
+    """No pose to report at all: NaN pose, cost and terms (null in JSON), same keys."""
     nan = float("nan")
-    return ViewpointResult(roi_id, False, reason, nan, nan, nan, nan, {})
+    return ViewpointResult(roi_id, False, reason, nan, nan, nan, nan, dict.fromkeys(TERM_KEYS, nan))
 
 
 def plan_batch(
@@ -465,22 +481,30 @@ def plan_batch(
     robot_x_m: float,
     rig: Rig,
     cfg: PlannerConfig,
+    *,
+    search_bounds: bool = True,
 ) -> list[ViewpointResult]:
-    """Viewpoints for ROIs (input order); never raises for an infeasible ROI."""
+    """Viewpoints for ROIs (input order); never raises for an infeasible ROI.
+
+    With ``search_bounds`` False an ROI whose cost optimum misses a quality bound is reported
+    infeasible without searching the grid for poses that meet the bounds (the schedule's
+    quick test of whether a union of ROIs fits one pose)."""
     cm = CostModel.build(rig, cfg)
     window = travel_window(robot_x_m, cfg)
     out: list[ViewpointResult | None] = [None] * len(rois)
     live = [i for i, r in enumerate(rois) if len(r.points_S) > 0]
-    for i, r in enumerate(rois):
-        if len(r.points_S) == 0:
-            out[i] = _infeasible(r.id, "no points: the ROI has no 3D points to plan for")
+    for i, roi in enumerate(rois):
+        if len(roi.points_S) == 0:
+            out[i] = _infeasible(roi.id, "no points: the ROI has no 3D points to plan for")
     if live:
         batch = make_batch([rois[i].points_S for i in live], circle, cfg.max_points)
         grid = Grid.build(rig, cfg)
         ev = evaluate_grid(batch, grid, window, cm)
         bounds = [rig.pan_limits_rad, rig.tilt_limits_rad, window]
         for r, i in enumerate(live):
-            out[i] = _plan_one(rois[i], r, batch, ev, grid, window, bounds, circle, rig, cm, cfg)
+            out[i] = _plan_one(
+                rois[i], r, batch, ev, grid, window, bounds, circle, rig, cm, cfg, search_bounds
+            )
     return [o for o in out if o is not None]
 
 
@@ -496,6 +520,7 @@ def _plan_one(
     rig: Rig,
     cm: CostModel,
     cfg: PlannerConfig,
+    search_bounds: bool = True,
 ) -> ViewpointResult:
     pts, centre, normal = roi_geometry(roi.points_S, circle)
     one = batch.take([r])
@@ -509,6 +534,11 @@ def _plan_one(
         pose, _, _ = refine(one, seed, bounds, rig, cm, cfg)
         if meets(pose):
             return _result(roi.id, pose, pts, centre, normal, None, rig, cm)
+        if not search_bounds:
+            fail = _failures(_quality(pose, pts, centre, normal, rig, cm), cm, cfg)[0]
+            return _result(
+                roi.id, pose, pts, centre, normal, f"{fail}: at the cost optimum", rig, cm
+            )
     # The cost's optimum misses a quality bound: look for grid poses that meet them all
     # (the grid again for this ROI alone, now with every pose's margin).
     ev1 = evaluate_grid(one, grid, window, cm, want_edge=True)

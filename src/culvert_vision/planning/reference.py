@@ -3,7 +3,8 @@
 - :func:`brute_force`: the best J1 a dense search finds: a grid ``refine`` times finer on every
   axis than the planner's, then multi-start L-BFGS-B (J1 only) from its best distinct poses.
   Exhaustive but pruned exactly: obliquity and range need no per-point work and every term is
-  >= 0, so a pose whose obliquity + range alone exceed a known J1 cannot win and is skipped.
+  >= 0, so a pose whose obliquity + range alone exceed a known J1 cannot win and is skipped;
+  the coverage of three extreme points (over M) is added to that bound before the full cost.
 - :func:`loop_grid_search`: the paper's method written the straightforward way, one pose at a
   time in Python (a transform, a projection and the five terms per pose), then SciPy's
   L-BFGS-B with finite differences. What the vectorised planner is measured against.
@@ -18,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import minimize
 
-from culvert_vision.geometry.culvert import CulvertCircle
+from culvert_vision.geometry.culvert import CulvertCircle, wall_point
 from culvert_vision.geometry.rig import Rig
 from culvert_vision.geometry.transforms import apply_transform, invert_transform
 from culvert_vision.planning.config import PlannerConfig
@@ -42,6 +43,23 @@ from culvert_vision.planning.optimizer import (
 from culvert_vision.planning.types import RoiTarget
 
 F64 = NDArray[np.float64]
+
+
+def random_wall_rois(
+    circle: CulvertCircle, n: int, seed: int, x_range_m: tuple[float, float] = (0.8, 3.0)
+) -> list[RoiTarget]:
+    """Seeded ROIs for tests and benchmarks: 4-12 points scattered in a 5-40 cm patch of the
+    wall, anywhere around it, ``x_range_m`` ahead of x = 0."""
+    rng = np.random.default_rng(seed)
+    rois = []
+    for i in range(n):
+        x0, a0 = rng.uniform(*x_range_m), rng.uniform(0, 2 * np.pi)
+        along, around = rng.uniform(0.05, 0.4), rng.uniform(0.05, 0.4) / circle.radius_m
+        k = int(rng.integers(4, 13))
+        xs = x0 + rng.uniform(-along / 2, along / 2, k)
+        a = a0 + rng.uniform(-around / 2, around / 2, k)
+        rois.append(RoiTarget(f"r{i:03d}", wall_point(xs, a, circle)))
+    return rois
 
 
 @dataclass(frozen=True)
@@ -95,25 +113,56 @@ def brute_force(
     lb[:, ~win] = np.inf
     if upper_bound is None:
         coarse = evaluate_grid(batch, Grid.build(rig, cfg), window, cm, dtype=np.float64)
-        upper_bound = _best_unoccluded(coarse.j1[0], coarse.pan, coarse.tilt, coarse.x[0],
-                                       batch, rig, cm)[1]
+        upper_bound = _best_unoccluded(
+            coarse.j1[0], coarse.pan, coarse.tilt, coarse.x[0], batch, rig, cm
+        )[1]
     keep = lb <= (upper_bound if np.isfinite(upper_bound) else np.inf)
     io, ix = np.nonzero(keep & np.isfinite(lb))
     if len(io) == 0:
-        return Reference(np.full(3, np.nan), float("nan"), 0)
+        # Nothing on the dense grid can beat the bound (or no pose at all).
+        return Reference(
+            np.full(3, np.nan), float(upper_bound) if np.isfinite(upper_bound) else float("nan"), 0
+        )
     if len(io) > max_poses:
         raise ValueError(f"{len(io)} poses survive the bound; raise max_poses ({max_poses})")
+    # Second bound, still exact: coverage is a mean of non-negative per-point penalties, so
+    # the penalties of three extreme points, each over M, bound it from below.
+    ub = upper_bound if np.isfinite(upper_bound) else np.inf
+    m_real = int(np.count_nonzero(batch.weights[0] > 0))
+    pts = batch.points[0, :m_real]
+    far = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
+    i0, i1 = np.unravel_index(int(np.argmax(far)), far.shape)
+    i2 = int(np.argmax(np.linalg.norm(pts - 0.5 * (pts[i0] + pts[i1]), axis=1)))
+    sub = RoiBatch(
+        pts[np.array([i0, i1, i2], dtype=np.intp)][None],
+        np.full((1, 3), 1.0 / m_real),
+        batch.centre,
+        batch.normal,
+    )
+    step = 50000
+    lb2 = np.empty(len(io))
+    for s in range(0, len(io), step):
+        sl = slice(s, s + step)
+        terms, _ = pose_terms(pan[io[sl]][None], tilt[io[sl]][None], xs[ix[sl]][None], sub, cm)
+        lb2[sl] = lb[io[sl], ix[sl]] + cm.w[0] * terms[0, 0]
+    keep2 = lb2 <= ub
+    io, ix = io[keep2], ix[keep2]
+    if len(io) == 0:
+        # Nothing on the dense grid can beat the bound (or no pose at all).
+        return Reference(
+            np.full(3, np.nan), float(upper_bound) if np.isfinite(upper_bound) else float("nan"), 0
+        )
     j = np.empty(len(io))
-    step = 20000
     for s in range(0, len(io), step):
         sl = slice(s, s + step)
         terms, _ = pose_terms(pan[io[sl]][None], tilt[io[sl]][None], xs[ix[sl]][None], batch, cm)
-        j[s : s + step] = weighted(terms, cm)[0]
+        j[sl] = weighted(terms, cm)[0]
     # Multi-start from the best unoccluded, mutually distinct dense-grid poses.
     order = np.argsort(j)
     seeds: list[F64] = []
-    sep = np.array([np.deg2rad(cfg.grid.pan_step_deg), np.deg2rad(cfg.grid.tilt_step_deg),
-                    cfg.grid.x_step_m])
+    sep = np.array(
+        [np.deg2rad(cfg.grid.pan_step_deg), np.deg2rad(cfg.grid.tilt_step_deg), cfg.grid.x_step_m]
+    )
     for k in order[: 50 * starts]:
         q = np.array([pan[io[k]], tilt[io[k]], xs[ix[k]]])
         if not np.isfinite(j1_at(q, batch, rig, cm)):
@@ -161,15 +210,28 @@ def _lbfgs_j1(
             poses[1 + 2 * i, i] += h[i]
             poses[2 + 2 * i, i] -= h[i]
         terms, _ = pose_terms(poses[None, :, 0], poses[None, :, 1], poses[None, :, 2], batch, cm)
-        occ = occluded(poses[None, :, 0], poses[None, :, 1], poses[None, :, 2], batch.points,
-                       batch.centre, rig, cm)[0]
+        occ = occluded(
+            poses[None, :, 0],
+            poses[None, :, 1],
+            poses[None, :, 2],
+            batch.points,
+            batch.centre,
+            rig,
+            cm,
+        )[0]
         jj = weighted(terms, cm)[0] + OCCLUSION_PENALTY * occ
         g = np.array([(jj[1 + 2 * i] - jj[2 + 2 * i]) / (2 * h[i]) for i in range(3)])
         return float(jj[0]), g * scale
 
     sb = [(lo / s, hi / s) for (lo, hi), s in zip(bounds, scale, strict=True)]
-    res = minimize(fun, q0 / scale, jac=True, method="L-BFGS-B", bounds=sb,
-                   options={"maxiter": 200, "ftol": 1e-14, "gtol": 1e-10})
+    res = minimize(
+        fun,
+        q0 / scale,
+        jac=True,
+        method="L-BFGS-B",
+        bounds=sb,
+        options={"maxiter": 200, "ftol": 1e-14, "gtol": 1e-10},
+    )
     q = np.asarray(res.x) * scale
     jq = j1_at(q, batch, rig, cm)
     j0 = j1_at(q0, batch, rig, cm)
@@ -180,7 +242,13 @@ def _lbfgs_j1(
 
 
 def _loop_j1(
-    pan: float, tilt: float, x: float, pts: F64, centre: F64, normal: F64, rig: Rig,
+    pan: float,
+    tilt: float,
+    x: float,
+    pts: F64,
+    centre: F64,
+    normal: F64,
+    rig: Rig,
     cfg: PlannerConfig,
 ) -> float:
     """J1 at one pose, the way a per-pose implementation computes it."""
@@ -210,8 +278,9 @@ def _loop_j1(
     obl = (1.0 + float(z_cam @ normal)) ** 2
     d = float(np.linalg.norm(centre - T_S_C2[:3, 3]))
     rng = ((d - cfg.standoff_m) / cfg.standoff_m) ** 2
-    return float(w.coverage * cov + w.centering * ctr + w.size * size + w.obliquity * obl
-                 + w.range * rng)
+    return float(
+        w.coverage * cov + w.centering * ctr + w.size * size + w.obliquity * obl + w.range * rng
+    )
 
 
 @dataclass(frozen=True)

@@ -4,9 +4,10 @@ pose images together merged into one stop.
 A pose serves an ROI when every point of the ROI lies inside the image with the margin, no ray
 to it crosses the body keep-out, its range is within ``quality.merge_range_tolerance`` of the
 standoff (and inside the range bounds) and the view is at most
-``quality.merge_obliquity_slack_deg`` more oblique than the ROI's own viewpoint. Going along x, an ROI joins the
-current stop when the stop's pose serves it, when its own pose serves every ROI of the stop,
-or when a viewpoint planned for the union of their points serves them all.
+``quality.merge_obliquity_slack_deg`` more oblique than the ROI's own viewpoint. Going along
+x, an ROI joins the current stop when the stop's pose serves it, when its own pose serves
+every ROI of the stop, or when a viewpoint planned for the union of their points serves them
+all.
 """
 
 from __future__ import annotations
@@ -66,7 +67,14 @@ def build_schedule(
     cm = CostModel.build(rig, cfg)
     feas = [(roi, res) for roi, res in zip(rois, results, strict=True) if res.feasible]
     feas.sort(key=lambda t: (t[1].x_m, t[1].id))
-    fov_m = (cm.scale_px - 2 * cm.margin_px) / max(cm.fx, cm.fy) * cfg.quality.max_range_m
+    # A union wider than the image's footprint at the farthest range a merged stop allows
+    # cannot fit one pose: not worth planning.
+    qb = cfg.quality
+    fov_m = (
+        (cm.scale_px - 2 * cm.margin_px)
+        / max(cm.fx, cm.fy)
+        * min(qb.max_range_m, cfg.standoff_m * (1 + qb.merge_range_tolerance))
+    )
 
     def pose_of(res: ViewpointResult) -> F64:
         return np.array([res.pan_rad, res.tilt_rad, res.x_m])
@@ -91,7 +99,14 @@ def build_schedule(
             c_all = roi_geometry(union_pts, circle)[0]
             extent = float(np.max(np.linalg.norm(c_all[:, None] - c_all[None], axis=-1)))
             if extent <= fov_m:
-                u = plan_batch([RoiTarget("union", union_pts)], circle, robot_x_m, rig, cfg)[0]
+                u = plan_batch(
+                    [RoiTarget("union", union_pts)],
+                    circle,
+                    robot_x_m,
+                    rig,
+                    cfg,
+                    search_bounds=False,
+                )[0]
                 if u.feasible:
                     up = pose_of(u)
                     if all(ok(up, m) for m in (*members, roi)):
