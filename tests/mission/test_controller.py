@@ -355,7 +355,7 @@ def test_culvert_fit_fallback_is_the_last_good_fit_then_nominal() -> None:
 
 
 def test_pipelined_agenda_captures_the_next_frame_on_the_way() -> None:
-    cfg = C.MissionConfig(length_m=12.0, pipeline=True, lookahead_m=1.0)
+    cfg = C.MissionConfig(length_m=12.0, pipeline=True, lookahead_m=1.0, next_frame="on-the-way")
     rois = (roi(0, 0, 2.0, 1.0), roi(0, 1, 4.5, 2.0), roi(0, 2, 6.0, 3.0))
     s, _ = drive(
         C.initial_state(cfg),
@@ -384,7 +384,9 @@ def test_pipelined_agenda_captures_the_next_frame_on_the_way() -> None:
 
 
 def test_pipelined_requests_overlap_and_respect_the_in_flight_bound() -> None:
-    cfg = C.MissionConfig(length_m=12.0, pipeline=True, vlm_max_in_flight=1)
+    cfg = C.MissionConfig(
+        length_m=12.0, pipeline=True, vlm_max_in_flight=1, next_frame="on-the-way"
+    )
     rois = (roi(0, 0, 5.5, 1.0),)
     s, acts = drive(
         C.initial_state(cfg),
@@ -459,3 +461,30 @@ def test_patch_overlap_across_the_crown() -> None:
     b = Extent(0.0, 1.0, 0.0, 0.2)
     iou, inside = C.patch_overlap(a, b)
     assert inside == pytest.approx(1.0) and iou == pytest.approx(0.5)
+
+
+def test_peek_captures_the_next_frame_at_its_waypoint_before_the_stops() -> None:
+    cfg = C.MissionConfig(length_m=12.0, pipeline=True, next_frame="peek")
+    s, acts = drive(C.initial_state(cfg), [C.Start(), C.FrameCaptured(frame(0, 0.0))])
+    # The robot walks on to the next waypoint while the first proposal is still out.
+    assert kinds(acts) == ["CaptureFrame", "CaptureFrame", "RequestProposal"] and acts[1].x_m == 5.0
+    rois = (roi(0, 0, 2.0, 1.0), roi(0, 1, 5.5, 2.0))
+    s, acts = drive(
+        s,
+        [
+            C.FrameCaptured(frame(1, 5.0)),
+            C.ProposalReady(proposal(0, 2)),
+            C.Analysed(0, fit(0), rois),
+            C.Planned(plan_for(0, rois, [1.5, 5.2])),
+        ],
+    )
+    order = [(k, v if k == "frame" else getattr(v, "x_m", v)) for k, v in C.robot_agenda(s)]
+    assert order == [
+        ("frame", 0),
+        ("frame", 1),
+        ("stop", 1.5),
+        ("stop", 5.2),
+        ("frame", 2),
+        ("wait", 1),
+    ]
+    assert kinds(acts)[-1] == "VisitStop" and acts[-1].stop.x_m == 1.5

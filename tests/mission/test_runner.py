@@ -248,3 +248,22 @@ def test_a_run_folder_is_never_reused(tmp_path: Path, rig) -> None:  # type: ign
     run(make_runner(tmp_path / "run", rig))
     with pytest.raises(FileExistsError, match="--resume"):
         make_runner(tmp_path / "run", rig).setup()
+
+
+def test_two_interruptions_in_a_row_still_resume_to_the_same_findings(tmp_path: Path, rig) -> None:  # type: ignore[no-untyped-def]
+    ref = run(make_runner(tmp_path / "ref", rig))
+    first = make_runner(tmp_path / "run", rig, faults=T.FaultPlan({"camera2.capture": 2}))
+    run(first)
+    second = make_runner(tmp_path / "run", rig, faults=T.FaultPlan({"base.move_to": 3}))
+    second.setup_resume(read_journal(first.run_dir / "journal.jsonl"))
+    second.run()
+    assert (
+        json.loads((first.run_dir / "findings.json").read_text())["summary"]["status"]
+        == "interrupted"
+    )
+    third = make_runner(tmp_path / "run", rig)
+    third.setup_resume(read_journal(first.run_dir / "journal.jsonl"))
+    third.run()
+    done = json.loads((first.run_dir / "findings.json").read_text())
+    assert done["summary"]["status"] == "completed" and comparable(done) == comparable(ref)
+    assert len(read_journal(first.run_dir / "journal.jsonl").of_type("resume")) == 2

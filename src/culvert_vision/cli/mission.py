@@ -180,6 +180,12 @@ def register(app: typer.Typer) -> None:
         no_pipeline: bool = typer.Option(
             False, "--no-pipeline", help="The paper's loop: wait for each answer."
         ),
+        next_frame: str = typer.Option(
+            "peek",
+            "--next-frame",
+            help="Pipelined: 'peek' walks ahead to the next waypoint for its frame and back; "
+            "'on-the-way' takes it in passing, --lookahead m early.",
+        ),
         lookahead: float = typer.Option(
             0.0,
             "--lookahead",
@@ -236,6 +242,7 @@ def register(app: typer.Typer) -> None:
                     rig=None if rig is None else str(rig),
                     pipeline=not no_pipeline,
                     lookahead_m=lookahead,
+                    next_frame=next_frame,
                     merge_stops=not no_merge_stops,
                     camera_scale=camera_scale,
                     sim_faults=_parse_faults(sim_fault),
@@ -260,9 +267,12 @@ def register(app: typer.Typer) -> None:
         run_mission(runner, progress=not quiet)
         _summary(runner)
         c = console()
-        try:
-            from culvert_vision.report import write_report  # type: ignore[attr-defined]
-        except ImportError:
+        import importlib
+
+        write_report = getattr(
+            importlib.import_module("culvert_vision.report"), "write_report", None
+        )
+        if write_report is None:
             c.print("the report is pending (culvert_vision.report.write_report is not there yet)")
             return
         path = write_report(runner.run_dir)

@@ -51,6 +51,10 @@ class MissionConfig:
     waypoint_spacing_m: float = 5.0
     pipeline: bool = True
     lookahead_m: float = 0.0
+    #: Next-frame policy when pipelining: "on-the-way" captures waypoint k+1's frame as the
+    #: robot passes x_{k+1} - lookahead_m among waypoint k's stops; "peek" walks ahead to
+    #: x_{k+1} first, captures there (the paper's viewpoint) and walks back for k's stops.
+    next_frame: str = "peek"
     merge_min_iou: float = 0.2  # unrolled-patch IoU at which a later sighting is the same ROI
     nominal_radius_m: float = 0.6
     nominal_center_y_m: float = 0.0
@@ -70,6 +74,8 @@ class MissionConfig:
                 f"lookahead_m must be in [0, waypoint spacing {self.waypoint_spacing_m}), got "
                 f"{self.lookahead_m}: a frame taken a whole spacing early is the previous frame"
             )
+        if self.next_frame not in ("on-the-way", "peek"):
+            raise ValueError(f"next_frame must be 'on-the-way' or 'peek', got {self.next_frame!r}")
         if self.vlm_max_in_flight < 1:
             raise ValueError(f"vlm_max_in_flight must be >= 1, got {self.vlm_max_in_flight}")
 
@@ -83,7 +89,7 @@ class MissionConfig:
     def capture_x(self, k: int) -> float:
         """Where waypoint k's camera-1 frame is captured."""
         x = self.waypoints_m[k]
-        if self.pipeline and k > 0:
+        if self.pipeline and k > 0 and self.next_frame == "on-the-way":
             return max(self.waypoints_m[k - 1], x - self.lookahead_m)
         return x
 
@@ -416,15 +422,19 @@ def robot_agenda(state: MissionState) -> list[AgendaItem]:
     cfg = state.config
     n = state.n_waypoints
     items: list[AgendaItem] = []
+    peek = cfg.pipeline and cfg.next_frame == "peek"
     for k in range(n):
         if k == 0 or not cfg.pipeline:
             items.append(("frame", k))
+        if peek and k + 1 < n:
+            # The next frame does not depend on this waypoint's answer: take it first.
+            items.append(("frame", k + 1))
         plan = state.plans.get(k)
         if plan is None:
             items.append(("wait", k))
             return items
         stops = sorted(plan.stops, key=lambda s: (s.x_m, s.id))
-        if cfg.pipeline and k + 1 < n:
+        if cfg.pipeline and k + 1 < n and not peek:
             c = cfg.capture_x(k + 1)
             items += [("stop", s) for s in stops if s.x_m < c]
             items.append(("frame", k + 1))
@@ -675,7 +685,10 @@ def _apply(state: MissionState, event: Event) -> tuple[MissionState, list[Action
         if not new:
             return _replace(state, plans={**state.plans, k: PlanRecord(k, (), ())}), []
         key = f"plan:W{k:02d}"
-        action = PlanViewpoints(key, k, state.config.waypoints_m[k], event.fit, tuple(new))
+        # Plan from where the frame was taken (odometry): the planner's travel window starts
+        # there, and with an early (on-the-way) frame that is before the waypoint.
+        x_plan = state.frames[k].x_m if k in state.frames else state.config.waypoints_m[k]
+        action = PlanViewpoints(key, k, x_plan, event.fit, tuple(new))
         return _replace(state, in_flight=(*state.in_flight, key)), [action]
 
     if isinstance(event, Planned):

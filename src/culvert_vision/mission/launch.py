@@ -47,6 +47,7 @@ class LaunchOptions:
     rig: str | None = None
     pipeline: bool = True
     lookahead_m: float = 0.0
+    next_frame: str = "peek"
     merge_stops: bool = True
     camera_scale: float = 1.0
     sim_faults: dict[str, int] = dataclasses.field(default_factory=dict)
@@ -102,6 +103,7 @@ def mission_config(opts: LaunchOptions, length_m: float) -> MissionConfig:
         waypoint_spacing_m=opts.waypoint_spacing_m,
         pipeline=opts.pipeline,
         lookahead_m=opts.lookahead_m,
+        next_frame=opts.next_frame,
         nominal_radius_m=0.5 * opts.nominal_diameter_m,
         vlm_max_in_flight=opts.vlm_max_in_flight,
         seed=opts.seed,

@@ -296,7 +296,7 @@ class MissionRunner:
         self.robot.connect()
         # Put the robot back where the journal last saw it (a real robot is already there);
         # that walk is not mission time.
-        x_last = _last_x(self.state)
+        x_last = _last_x(contents)
         if abs(self.robot.base.pose_x() - x_last) > _POSE_TOL_M:
             self.robot.base.move_to(x_last)
         self._t_offset = contents.last_t_sim - self.robot.clock.now()
@@ -752,11 +752,16 @@ def _call_assessor(
         )
 
 
-def _last_x(state: MissionState) -> float:
-    xs = [(f.stamp_s, f.x_m) for f in state.frames.values()] + [
-        (c.stamp_s, c.x_m) for c in state.captures.values()
-    ]
-    return max(xs)[1] if xs else 0.0
+def _last_x(contents: JournalContents) -> float:
+    """Where the journal last saw the robot (journal order: clocks restart with a process)."""
+    for e in reversed(contents.entries):
+        ev = e.get("event") or {}
+        rec = ev.get("frame") if e.get("type") == "observation" else ev.get("capture")
+        if e.get("type") in ("observation", "capture") and isinstance(rec, dict):
+            return float(rec["x_m"])
+        if e.get("type") == "resume" and isinstance(e.get("x_m"), int | float):
+            return float(e["x_m"])
+    return 0.0
 
 
 def _session_wall_s(entries: list[dict[str, Any]]) -> float:
