@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 from scipy import ndimage
 
 from culvert_vision.geometry.camera import PinholeCamera
@@ -38,10 +38,12 @@ from culvert_vision.geometry.culvert import (
     wall_angle,
 )
 from culvert_vision.geometry.transforms import apply_transform
+from culvert_vision.perception.fusion import ray_cylinder_depth
 from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
 from culvert_vision.vlm.types import AssessmentLabel, AssessmentResult, ProposalResult, RoiProposal
 
 OFFLINE_MODEL = "offline-anomaly-v1"
+APPEARANCE_CUES = ("colour", "bright", "dark", "texture", "lines", "edges")
 
 
 class OfflineConfig(BaseModel):
@@ -51,22 +53,45 @@ class OfflineConfig(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     work_width: int = Field(default=320, ge=32)  # analysis resolution (px); keeps it fast
-    z_threshold: float = Field(default=4.0, gt=0)  # robust z above which a pixel is anomalous
-    min_area_fraction: float = Field(default=0.002, gt=0, lt=1)  # smallest component kept
+    z_threshold: float = Field(default=3.0, gt=0)  # robust z above which a pixel is anomalous
+    min_area_fraction: float = Field(default=0.0006, gt=0, lt=1)  # smallest component kept
     max_rois: int = Field(default=5, ge=1)
     merge_gap_fraction: float = Field(default=0.015, ge=0)  # boxes closer than this merge
     max_merged_area_fraction: float = Field(default=0.2, gt=0, le=1)  # unless they grow past
     pad_fraction: float = Field(default=0.01, ge=0)  # margin added around each box
-    dark_floor: float = Field(default=0.015, ge=0)  # linear luminance below: under-exposed
+    # Under-exposed: linear luminance below dark_floor, or (without depth, where the dark far
+    # end of a culvert cannot be told from a dark stain) below dark_relative x the median.
+    dark_floor: float = Field(default=0.003, ge=0)
+    dark_relative: float = Field(default=0.05, ge=0, lt=1)
     saturated: float = Field(default=0.97, gt=0, le=1)  # all channels above: glare
     # Geometry: residual against the fitted wall above max(base, k * z^2, n * rms) counts.
     wall_residual_base_m: float = Field(default=0.03, gt=0)
     wall_residual_k_per_m: float = Field(default=0.003, ge=0)  # stereo error grows with z^2
     wall_residual_rms_factor: float = Field(default=4.0, gt=0)
     geometry_max_depth_m: float = Field(default=8.0, gt=0)
+    # Appearance statistics per band of equal depth (0: one set for the frame); beyond
+    # appearance_max_depth_m the wall is not judged (the next waypoint sees it closer).
+    depth_bins: int = Field(default=6, ge=0)
+    patch_px: int = Field(default=5, ge=1)  # colour/lightness judged over patches this wide
+    # Appearance cues in use, of: colour, bright, dark, texture, lines (thin dark lines, black-
+    # hat), edges (density of strong edges: off by default, it fires on corrugations, joints
+    # and water lines as much as on defects; see benchmarks/offline_proposer.py).
+    appearance_cues: tuple[str, ...] = ("colour", "bright", "dark", "texture", "lines")
+    smooth_px: float = Field(default=1.5, ge=0)  # Gaussian on the anomaly map before thresholding
+    score_floor: float = Field(default=0.5, ge=0)  # smoothed excess z a region must reach
+    appearance_max_depth_m: float | None = Field(default=10.0, gt=0)
     depth_range_m: tuple[float, float] = (0.3, 20.0)
-    fit_points: int = Field(default=4000, ge=100)
+    fit_points: int = Field(default=2000, ge=100)  # depth points given to the wall fit
+    fit_iterations: int = Field(default=200, ge=10)
     seed: int = 0
+
+    @field_validator("appearance_cues")
+    @classmethod
+    def _known_cues(cls, v: tuple[str, ...]) -> tuple[str, ...]:
+        bad = sorted(set(v) - set(APPEARANCE_CUES))
+        if bad:
+            raise ValueError(f"unknown cue(s) {bad}; known: {', '.join(APPEARANCE_CUES)}")
+        return v
 
 
 @dataclass(frozen=True)
@@ -141,12 +166,129 @@ def robust_z(v: NDArray[np.float64], mask: NDArray[np.bool_]) -> NDArray[np.floa
     vals = v[mask]
     if vals.size < 16:
         return np.zeros_like(v)
+    # The scale is floored with a fraction of the standard deviation: a cue that is zero over
+    # most of the frame (edge density on a smooth wall) has MAD = 0 and would flag every blip.
+    med, scale = _robust_stats(vals)
+    return (v - med) / scale
+
+
+def _robust_stats(vals: NDArray[np.float64]) -> tuple[float, float]:
     med = float(np.median(vals))
     mad = float(np.median(np.abs(vals - med)))
-    # Floor the scale with a fraction of the standard deviation: a cue that is zero over most
-    # of the frame (edge density on a smooth wall) has MAD = 0 and would flag every blip.
-    scale = max(1.4826 * mad, 0.5 * float(np.std(vals)), 1e-6 + 1e-3 * max(abs(med), 1.0))
-    return (v - med) / scale
+    return med, max(1.4826 * mad, 0.5 * float(np.std(vals)), 1e-6 + 1e-3 * max(abs(med), 1.0))
+
+
+class GroupIndex:
+    """Pixel indices of each group (e.g. bands of equal depth), built once per frame so that
+    every cue's per-group statistics cost one gather each."""
+
+    def __init__(
+        self, groups: NDArray[np.int_] | None, mask: NDArray[np.bool_], min_pixels: int = 200
+    ):
+        self.parts: list[tuple[NDArray[np.intp], NDArray[np.intp]]] = []
+        if groups is None:
+            return
+        flat = groups.ravel()
+        m = mask.ravel()
+        order = np.argsort(flat, kind="stable")
+        sorted_g = flat[order]
+        starts = np.flatnonzero(np.r_[True, sorted_g[1:] != sorted_g[:-1]])
+        ends = np.r_[starts[1:], len(order)]
+        for a, b in zip(starts, ends, strict=True):
+            if sorted_g[a] < 0:
+                continue
+            idx = order[a:b]
+            sel = idx[m[idx]]
+            if len(sel) >= min_pixels:
+                self.parts.append((idx, sel))
+
+    def __len__(self) -> int:
+        return len(self.parts)
+
+
+def grouped_robust_z(
+    v: NDArray[np.float64], mask: NDArray[np.bool_], groups: GroupIndex | None
+) -> NDArray[np.float64]:
+    """:func:`robust_z` with statistics per group (so texture and light that change with
+    range are compared like with like). Pixels outside every big enough group use the
+    statistics of the whole ``mask``."""
+    out = robust_z(v, mask)
+    if not groups:
+        return out
+    flat_v = v.ravel()
+    flat_o = out.ravel()
+    for idx, sel in groups.parts:
+        med, scale = _robust_stats(flat_v[sel])
+        flat_o[idx] = (flat_v[idx] - med) / scale
+    return flat_o.reshape(v.shape)
+
+
+def depth_groups(
+    depth_w: NDArray[np.float64] | None, n_bins: int, depth_range_m: tuple[float, float]
+) -> NDArray[np.int_] | None:
+    """Bands of equal pixel count in log depth (0..n_bins-1); n_bins for pixels without depth."""
+    if depth_w is None or n_bins < 2:
+        return None
+    lo, hi = depth_range_m
+    ok = np.isfinite(depth_w) & (depth_w >= lo) & (depth_w <= hi)
+    if np.count_nonzero(ok) < 200 * n_bins:
+        return None
+    ld = np.log(np.where(ok, depth_w, 1.0))
+    edges = np.quantile(ld[ok], np.linspace(0, 1, n_bins + 1)[1:-1])
+    g = np.searchsorted(edges, ld).astype(np.int_)
+    return np.where(ok, g, n_bins)
+
+
+def wall_groups(
+    depth_w: NDArray[np.float64],
+    camera_w: PinholeCamera,
+    T_S_C1: NDArray[np.float64],
+    circle: CulvertCircle,
+    cfg: OfflineConfig,
+) -> NDArray[np.int_] | None:
+    """Groups for appearance statistics in a culvert: bands of equal range crossed with four
+    sectors of the wall (crown, right, invert, left) and with whether stereo ranged the pixel,
+    so the wet invert is not judged against the dry crown, nor the far wall against the near.
+    Range where the depth has holes (water, dark surfaces) comes from the fitted wall."""
+    h, w = depth_w.shape
+    uv = camera_w.pixel_grid(1).reshape(-1, 2)
+    z_wall = ray_cylinder_depth(uv, camera_w, T_S_C1, circle)
+    ok_wall = np.isfinite(z_wall)
+    ang = np.full(h * w, np.nan)
+    if np.any(ok_wall):
+        p_S = apply_transform(T_S_C1, camera_w.backproject(uv[ok_wall], z_wall[ok_wall]))
+        ang[ok_wall] = wall_angle(p_S, circle)
+    lo, hi = cfg.depth_range_m
+    d = depth_w.reshape(-1)
+    with np.errstate(invalid="ignore"):
+        ok_d = np.isfinite(d) & (d >= lo) & (d <= hi)
+    rng_ = np.where(ok_d, d, z_wall)
+    ok = np.isfinite(rng_) & (rng_ > 0) & np.isfinite(ang)
+    n_bins = max(cfg.depth_bins, 1)
+    if np.count_nonzero(ok) < 200 * n_bins:
+        return None
+    lr = np.log(np.where(ok, rng_, 1.0))
+    edges = np.quantile(lr[ok], np.linspace(0, 1, n_bins + 1)[1:-1]) if n_bins > 1 else np.array([])
+    band = np.searchsorted(edges, lr)
+    sector = np.floor(np.mod(np.where(ok, ang, 0.0) + np.pi / 4, 2 * np.pi) / (np.pi / 2)).astype(
+        int
+    )
+    # Surfaces the stereo cannot range (standing water, very dark or specular patches) are
+    # compared among themselves, not with the wall above them.
+    g = np.where(ok, (band * 4 + np.clip(sector, 0, 3)) * 2 + ok_d.astype(int), -1)
+    return g.reshape(h, w).astype(np.int_)
+
+
+def _normalized_box(
+    v: NDArray[np.float64], mask: NDArray[np.bool_], size: int
+) -> NDArray[np.float64]:
+    """Mean of ``v`` over the ``mask`` pixels of each size x size neighbourhood."""
+    if size <= 1:
+        return v
+    num = ndimage.uniform_filter(np.where(mask, v, 0.0), size)
+    den = ndimage.uniform_filter(mask.astype(np.float64), size)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(den > 1e-6, num / den, v)
 
 
 def _normalized_blur(
@@ -196,12 +338,16 @@ class _Analysis:
 def _appearance(
     rgb_w: NDArray[np.uint8],
     depth_w: NDArray[np.float64] | None,
+    groups: NDArray[np.int_] | None,
     cfg: OfflineConfig,
     meta: dict[str, Any],
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_], dict[str, NDArray[np.float64]]]:
     lin = srgb_to_linear(rgb_w / 255.0)
     Y = lin @ _M_RGB_XYZ[1]
-    assess = (cfg.dark_floor < Y) & ~np.all(lin > srgb_to_linear(np.array(cfg.saturated)), axis=-1)
+    floor = cfg.dark_floor
+    if depth_w is None:
+        floor = max(floor, cfg.dark_relative * float(np.median(Y)))
+    assess = (floor < Y) & ~np.all(lin > srgb_to_linear(np.array(cfg.saturated)), axis=-1)
     h, w = Y.shape
     gain: NDArray[np.float64]
     if depth_w is not None:
@@ -246,40 +392,65 @@ def _appearance(
             assess,
             {k: zero for k in ("colour", "bright", "dark", "texture", "edges", "lines")},
         )
+    if depth_w is not None and cfg.appearance_max_depth_m is not None:
+        # Beyond this range the next waypoint sees the wall closer and better.
+        with np.errstate(invalid="ignore"):
+            assess = assess & ~(depth_w > cfg.appearance_max_depth_m)
+    gidx = GroupIndex(groups, assess) if groups is not None else None
+    # Colour and lightness of patches, not of pixels: a 5 x 5 mean over the assessable pixels
+    # lifts a faint stain out of the sensor noise (and the fine corrugation stripes).
+    k = cfg.patch_px
+    lab_p = np.stack([_normalized_box(lab[..., c], assess, k) for c in range(3)], -1)
     L = lab[..., 0]
-    zL = robust_z(L, assess)
-    za = robust_z(lab[..., 1], assess)
-    zb = robust_z(lab[..., 2], assess)
+    zL = grouped_robust_z(lab_p[..., 0], assess, gidx)
+    za = grouped_robust_z(lab_p[..., 1], assess, gidx)
+    zb = grouped_robust_z(lab_p[..., 2], assess, gidx)
     z_col = np.hypot(za, zb)
-    # Texture: local spread of lightness; edges: density of strong gradients.
+    # Texture: local spread of lightness; edges: density of strong gradients; thin dark lines.
+    # Each looks at a neighbourhood, so it is judged only where all of it can be: the edge of
+    # the assessable area (far end, glare, range cut) is no edge of the wall.
     Lf = np.where(assess, L, float(np.median(L[assess])))
+    win = np.ones((7, 7), dtype=bool)
+    inner = ndimage.binary_erosion(assess, structure=win, border_value=1)
+    if depth_w is not None:
+        # Nor is the line where ranged wall meets what stereo cannot range (a water line).
+        lo, hi = cfg.depth_range_m
+        with np.errstate(invalid="ignore"):
+            ranged = np.isfinite(depth_w) & (depth_w >= lo) & (depth_w <= hi)
+        inner &= ndimage.binary_erosion(
+            ranged, structure=win, border_value=1
+        ) | ndimage.binary_erosion(~ranged, structure=win, border_value=1)
     m1 = ndimage.uniform_filter(Lf, 5)
     m2 = ndimage.uniform_filter(Lf * Lf, 5)
     tex = np.sqrt(np.maximum(m2 - m1 * m1, 0.0))
     gx, gy = ndimage.sobel(Lf, 1), ndimage.sobel(Lf, 0)
     grad = np.hypot(gx, gy)
-    g_med = float(np.median(grad[assess]))
-    g_mad = float(np.median(np.abs(grad[assess] - g_med)))
+    g_med = float(np.median(grad[inner])) if np.any(inner) else 0.0
+    g_mad = float(np.median(np.abs(grad[inner] - g_med))) if np.any(inner) else 1.0
     strong = grad > g_med + 4.0 * 1.4826 * g_mad
     edge_density = ndimage.uniform_filter(strong.astype(np.float64), 7)
     # Thin dark lines (cracks, open joints): black-hat, the closing minus the image.
     blackhat = ndimage.grey_closing(Lf, size=(7, 7)) - Lf
-    z_line = robust_z(blackhat, assess)
-    z_tex = robust_z(tex, assess)
-    z_edge = robust_z(edge_density, assess)
+    gidx_in = GroupIndex(groups, inner) if groups is not None else None
+    z_line = grouped_robust_z(blackhat, inner, gidx_in)
+    z_tex = grouped_robust_z(tex, inner, gidx_in)
+    z_edge = grouped_robust_z(edge_density, inner, gidx_in)
 
-    def excess(z: NDArray[np.float64]) -> NDArray[np.float64]:
-        zs = ndimage.uniform_filter(z, 3)  # a lone noisy pixel is no anomaly
-        return np.where(assess, np.clip(zs - cfg.z_threshold, 0.0, 20.0), 0.0)
+    def excess(
+        z: NDArray[np.float64], where: NDArray[np.bool_], smooth: bool
+    ) -> NDArray[np.float64]:
+        zs = ndimage.uniform_filter(z, 3) if smooth else z  # a lone noisy pixel is no anomaly
+        return np.where(where, np.clip(zs - cfg.z_threshold, 0.0, 20.0), 0.0)
 
-    cues = {
-        "colour": excess(z_col),
-        "bright": excess(zL),
-        "dark": excess(-zL),
-        "texture": excess(z_tex),
-        "edges": excess(z_edge),
-        "lines": excess(z_line),
+    maps = {
+        "colour": (z_col, assess, False),
+        "bright": (zL, assess, False),
+        "dark": (-zL, assess, False),
+        "texture": (z_tex, inner, True),
+        "lines": (z_line, inner, True),
+        "edges": (z_edge, inner, True),
     }
+    cues = {k: excess(*maps[k]) for k in cfg.appearance_cues}
     return lab, assess, cues
 
 
@@ -315,7 +486,9 @@ def _geometry(
             if len(cand) > cfg.fit_points:
                 cand = cand[rng.choice(len(cand), cfg.fit_points, replace=False)]
             try:
-                fit = fit_culvert(cand, rng=rng)
+                fit = fit_culvert(
+                    cand, rng=rng, iterations=cfg.fit_iterations, max_scoring_points=len(cand)
+                )
                 circle = fit.circle
                 meta["culvert_fit"] = {
                     "radius_m": round(fit.radius_m, 4),
@@ -390,15 +563,19 @@ def analyse(
             ]
         else:
             depth_w = _resize_depth(dep, w, h)
-    lab, assess, cues = _appearance(rgb_w, depth_w, cfg, meta)
     pts_S = None
     offset = None
+    gcues: dict[str, NDArray[np.float64]] = {}
+    groups = depth_groups(depth_w, cfg.depth_bins, cfg.depth_range_m)
     if depth_w is not None and camera is not None and T_S_C1 is not None:
         cam_w = camera.scaled(w, h)
-        pts_S, circle, offset, gcues = _geometry(
-            depth_w, cam_w, np.asarray(T_S_C1, float), circle, cfg, meta
-        )
-        cues.update(gcues)
+        T = np.asarray(T_S_C1, float)
+        pts_S, circle, offset, gcues = _geometry(depth_w, cam_w, T, circle, cfg, meta)
+        if circle is not None:
+            groups = wall_groups(depth_w, cam_w, T, circle, cfg)
+    meta["appearance_groups"] = 0 if groups is None else len(np.unique(groups[groups >= 0]))
+    lab, assess, cues = _appearance(rgb_w, depth_w, groups, cfg, meta)
+    cues.update(gcues)
     an = _Analysis(
         lab=lab,
         assess=assess,
@@ -433,9 +610,10 @@ def _components(an: _Analysis, cfg: OfflineConfig) -> list[Anomaly]:
     stack = np.stack([an.cues[n] for n in names], 0)  # (C, h, w)
     total = stack.max(axis=0)
     h, w = total.shape
-    mask = total > 0
-    mask = ndimage.binary_closing(mask, structure=np.ones((3, 3)), iterations=2)
-    mask = ndimage.binary_opening(mask, structure=np.ones((2, 2)))
+    # Smooth before thresholding: scattered specks (noise, aliasing of fine texture) fall
+    # below the floor, coherent regions stay, and a crack broken into dashes stays one.
+    smooth = ndimage.gaussian_filter(total, cfg.smooth_px)
+    mask = ndimage.binary_fill_holes(smooth > cfg.score_floor)
     labels, n = ndimage.label(mask)
     if n == 0:
         return []
@@ -669,9 +847,9 @@ class OfflineProposer:
         **overrides: Any,
     ) -> None:
         base = config or OfflineConfig()
-        self.config = base.model_copy(update=overrides) if overrides else base
-        if overrides:
-            self.config = OfflineConfig.model_validate(self.config.model_dump())
+        self.config = (
+            OfflineConfig.model_validate({**base.model_dump(), **overrides}) if overrides else base
+        )
         self.circle = circle
 
     def propose(self, frame: Camera1Frame) -> ProposalResult:
