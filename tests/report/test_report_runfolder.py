@@ -51,3 +51,20 @@ def test_parse_time_accepts_iso_and_posix() -> None:
     b = parse_time(a.timestamp() if a else None)
     assert a is not None and a == b
     assert parse_time("yesterday") is None and parse_time(None) is None
+
+
+def test_vlm_times_from_the_journal(tmp_path: Path) -> None:
+    from culvert_vision.report.render import write_report
+    from culvert_vision.report.runfolder import vlm_times
+
+    run = write_synthetic_run(tmp_path / "r", seed=2, n_defects=2, length_m=10.0)
+    rf = read_run(run)
+    times = vlm_times(rf.journal)
+    f = rf.findings.findings[0]
+    p = times[f"propose:W{f.waypoint:02d}"]
+    assert p["answered_s"] - p["requested_s"] == 45.0 and p["latency_s"] == 45.0
+    a = times[f"assess:{f.id}"]
+    assert a["answered_s"] - a["requested_s"] == 30.0
+    html = write_report(run).read_text()
+    assert "took 45.0 s" in html and "took 30.0 s" in html
+    assert html.count('class="wp"') == 2  # the two waypoints' frames on the map

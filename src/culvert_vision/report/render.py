@@ -33,7 +33,7 @@ from culvert_vision.report.images import (
     load_rgb,
 )
 from culvert_vision.report.kinds import KINDS
-from culvert_vision.report.runfolder import RunFolder, read_run, sha256_of
+from culvert_vision.report.runfolder import RunFolder, read_run, sha256_of, vlm_times
 from culvert_vision.report.wallmap import MapItem, wall_map_svg
 
 TWO_PI = 2.0 * math.pi
@@ -365,21 +365,29 @@ def _truth_note(f: Finding, ev: dict[str, Any], truth: dict[str, Any]) -> str:
     return "not placed, so not matched" if not f.placed else "false alarm: no true defect here"
 
 
-def _provenance(f: Finding) -> str:
+def _provenance(f: Finding, times: dict[str, dict[str, float]]) -> str:
     pv = f.provenance
     if pv is None:
         return "–"
+    keys = {
+        "proposal": f"propose:W{f.waypoint:02d}" if f.waypoint is not None else "",
+        "assessment": f"assess:{f.id}",
+    }
     parts = []
     for name, c in (("proposal", pv.proposal), ("assessment", pv.assessment)):
         if c is None:
             continue
+        t = times.get(keys[name], {})
+        latency = c.latency_s if c.latency_s is not None else t.get("latency_s")
+        when = t.get("answered_s")
         bits = " · ".join(
             esc(v)
             for v in (
                 c.backend,
                 c.model,
                 c.prompt and f"prompt {c.prompt}",
-                c.latency_s and f"{c.latency_s:.1f} s",
+                latency is not None and f"took {latency:.1f} s",
+                when is not None and f"answered at t = {_duration(when)}",
             )
             if v
         )
@@ -531,6 +539,7 @@ def render_report(run: RunFolder, evaluation: dict[str, Any] | None = None) -> s
 
     # -- one section per finding
     images = _Images(run)
+    times = vlm_times(run.journal)
     by_frame: dict[str | None, list[tuple[int, Finding]]] = {}
     for f in fl:
         by_frame.setdefault(f.frame, []).append((numbers[f.id], f))
@@ -589,7 +598,7 @@ def render_report(run: RunFolder, evaluation: dict[str, Any] | None = None) -> s
         if evaluation is not None:
             rows.append(("ground truth (sim)", _truth_note(f, evaluation, truth)))
         dl = "".join(f"<dt>{esc(k)}</dt><dd>{esc(v)}</dd>" for k, v in rows)
-        dl += f"<dt>provenance</dt><dd>{_provenance(f)}</dd>"
+        dl += f"<dt>provenance</dt><dd>{_provenance(f, times)}</dd>"
         out.append(f"<dl>{dl}</dl></div></div>")
         shots = []
         for i, c in enumerate(f.closeups, 1):

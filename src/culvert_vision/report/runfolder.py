@@ -199,3 +199,40 @@ def rig_of_run(run_dir: str | Path) -> tuple[Rig, str | None]:
             f"mission.json rig not usable ({str(exc).splitlines()[0]}); default rig assumed",
         )
     return default, "mission.json rig not recognised; default rig assumed"
+
+
+def vlm_times(journal: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
+    """When each VLM call of the mission was asked and answered (mission clock, seconds), from
+    the journal: keys ``propose:W03`` and ``assess:W03-R2``. Best effort: events of another
+    layout are ignored, so a report never fails on them."""
+    out: dict[str, dict[str, float]] = {}
+
+    def slot(key: str) -> dict[str, float]:
+        return out.setdefault(key, {})
+
+    for e in journal:
+        t = e.get("t_sim_s")
+        if not isinstance(t, int | float):
+            continue
+        typ = e.get("type")
+        if typ == "vlm_request" and isinstance(e.get("key"), str):
+            parts = e["key"].split(":")
+            if len(parts) >= 2 and parts[0] in ("propose", "assess"):
+                slot(f"{parts[0]}:{parts[1]}").setdefault("requested_s", float(t))
+            continue
+        ev = e.get("event")
+        body: dict[str, Any] = ev if isinstance(ev, dict) else {}
+        rec = body.get(typ) if typ in ("proposal", "assessment") else None
+        if not isinstance(rec, dict):
+            continue
+        if typ == "proposal" and isinstance(rec.get("waypoint"), int):
+            key = f"propose:W{rec['waypoint']:02d}"
+        elif typ == "assessment" and isinstance(rec.get("roi_id"), str):
+            key = f"assess:{rec['roi_id']}"
+        else:
+            continue
+        s = slot(key)
+        s["answered_s"] = float(t)
+        if isinstance(rec.get("latency_s"), int | float):
+            s["latency_s"] = float(rec["latency_s"])
+    return out

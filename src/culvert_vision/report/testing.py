@@ -388,7 +388,8 @@ def write_synthetic_run(
         )
 
     mission_id = f"synthetic-{seed:04d}"
-    log("mission_started", mission_id=mission_id, scene=truth["scene"] if with_truth else None)
+    # Event layout as the mission's journal writes it (type, then the record under "event").
+    log("mission_start", mission_id=mission_id, scene=truth["scene"] if with_truth else None)
     n_wp = math.ceil(length_m / 5.0)
     fw, fh = frame_size
     cw, ch = closeup_size
@@ -401,9 +402,24 @@ def write_synthetic_run(
             _blotch(img, f["box"], kind, rng)
         rel = f"frames/W{wp:02d}.png"
         sha = _write_bytes(run / rel, _png_bytes(img))
-        log("frame", waypoint=wp, x_m=wp * 5.0, path=rel, sha256=sha)
+        log(
+            "observation",
+            event={"frame": {"waypoint": wp, "x_m": wp * 5.0, "path": rel, "sha256": sha}},
+        )
+        log("vlm_request", key=f"propose:W{wp:02d}:primary", waypoint=wp, backend="synthetic")
         t_sim += 45.0
-        log("proposals", waypoint=wp, roi_ids=[f["id"] for f in mine], latency_s=45.0)
+        rois = [{"box": f["box"], "rationale": f["rationale"]} for f in mine]
+        log(
+            "proposal",
+            event={
+                "proposal": {
+                    "waypoint": wp,
+                    "backend": "synthetic",
+                    "rois": rois,
+                    "latency_s": 45.0,
+                }
+            },
+        )
         for f in mine:
             kind = next((d["kind"] for d in truth["defects"] if d["id"] == f["_truth"]), None)
             x_view = max(f["x_m"] - 0.8, 0.0)
@@ -443,10 +459,17 @@ def write_synthetic_run(
                     run / crel.replace(".png", ".truth.npz"),
                     __json__=np.frombuffer(meta.encode(), dtype=np.uint8),
                 )
-                log("closeup", roi_id=f["id"], path=crel, sha256=csha)
+                log(
+                    "capture",
+                    event={"capture": {"roi_ids": [f["id"]], "path": crel, "sha256": csha}},
+                )
+            log("vlm_request", key=f"assess:{f['id']}:primary", roi_id=f["id"], backend="synthetic")
             t_sim += 30.0
-            log("assessment", roi_id=f["id"], label=f["label"], latency_s=30.0)
-    log("mission_finished", status=status)
+            log(
+                "assessment",
+                event={"assessment": {"roi_id": f["id"], "label": f["label"], "latency_s": 30.0}},
+            )
+    log("mission_end", status=status)
 
     for f in findings:
         f.pop("_truth")
