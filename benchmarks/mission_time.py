@@ -53,6 +53,9 @@ CONFIGS: dict[str, dict[str, object]] = {
     },
     # pipelined, walk ahead to x_{k+1} for its frame, back for k's stops (the default)
     "peek": {"pipeline": True, "merge_stops": True, "next_frame": "peek"},
+    # pipelined, frames of 2 (3) waypoints, then one ascending pass over their stops
+    "sweep2": {"pipeline": True, "merge_stops": True, "next_frame": "sweep", "sweep_waypoints": 2},
+    "sweep3": {"pipeline": True, "merge_stops": True, "next_frame": "sweep", "sweep_waypoints": 3},
     "peek-nomerge": {"pipeline": True, "merge_stops": False, "next_frame": "peek"},
 }
 
@@ -87,6 +90,7 @@ def run_one(
         "pipeline": bool(over["pipeline"]),
         "merge_stops": bool(over["merge_stops"]),
         "next_frame": over.get("next_frame"),
+        "sweep_waypoints": over.get("sweep_waypoints"),
         "lookahead_m": float(over.get("lookahead_m", 0.0)),  # type: ignore[arg-type]
         "field_time_s": round(field_s, 1),
         "mission_time_s": round(float(s["sim_time_s"]), 1),

@@ -488,3 +488,41 @@ def test_peek_captures_the_next_frame_at_its_waypoint_before_the_stops() -> None
         ("wait", 1),
     ]
     assert kinds(acts)[-1] == "VisitStop" and acts[-1].stop.x_m == 1.5
+
+
+def test_sweep_takes_a_block_of_frames_then_one_ascending_pass() -> None:
+    cfg = C.MissionConfig(length_m=20.0, pipeline=True, next_frame="sweep", sweep_waypoints=2)
+    s, acts = drive(
+        C.initial_state(cfg),
+        [C.Start(), C.FrameCaptured(frame(0, 0.0)), C.FrameCaptured(frame(1, 5.0))],
+    )
+    r0 = (roi(0, 0, 2.0, 1.0), roi(0, 1, 6.0, 2.0))
+    r1 = (roi(1, 0, 5.8, 3.0),)
+    s, _ = drive(
+        s,
+        [
+            C.ProposalReady(proposal(0, 2)),
+            C.Analysed(0, fit(0), r0),
+            C.Planned(plan_for(0, r0, [1.5, 5.6])),
+        ],
+    )
+    order = [(k, v if k == "frame" else getattr(v, "x_m", v)) for k, v in C.robot_agenda(s)]
+    # W00's stop below the next frame goes at once; the one past it waits for W01's plan.
+    assert order == [("frame", 0), ("frame", 1), ("stop", 1.5), ("wait", 1)]
+    s, _ = drive(
+        s,
+        [
+            C.ProposalReady(proposal(1, 1)),
+            C.Analysed(1, fit(1), r1),
+            C.Planned(plan_for(1, r1, [5.3])),
+        ],
+    )
+    order = [(k, v if k == "frame" else getattr(v, "x_m", v)) for k, v in C.robot_agenda(s)]
+    assert order[:6] == [
+        ("frame", 0),
+        ("frame", 1),
+        ("stop", 1.5),
+        ("stop", 5.3),
+        ("stop", 5.6),
+        ("frame", 2),
+    ]

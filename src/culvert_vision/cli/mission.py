@@ -184,7 +184,11 @@ def register(app: typer.Typer) -> None:
             "peek",
             "--next-frame",
             help="Pipelined: 'peek' walks ahead to the next waypoint for its frame and back; "
+            "'sweep' takes several frames, then one pass; "
             "'on-the-way' takes it in passing, --lookahead m early.",
+        ),
+        sweep: int = typer.Option(
+            2, "--sweep-waypoints", help="With --next-frame sweep: waypoints per pass."
         ),
         lookahead: float = typer.Option(
             0.0,
@@ -243,6 +247,7 @@ def register(app: typer.Typer) -> None:
                     pipeline=not no_pipeline,
                     lookahead_m=lookahead,
                     next_frame=next_frame,
+                    sweep_waypoints=sweep,
                     merge_stops=not no_merge_stops,
                     camera_scale=camera_scale,
                     sim_faults=_parse_faults(sim_fault),

@@ -13,9 +13,29 @@ close-ups and write the findings.
 
 The robot's agenda is a deterministic function of the plans, never of when an answer arrived,
 so a resumed or differently timed mission decides exactly the same (:func:`robot_agenda`).
-With pipelining, the next waypoint's camera-1 frame is captured as the robot passes
-``x_{k+1} - lookahead_m`` while working through waypoint k's stops, and its proposal runs
-while the robot does the rest of them; assessments run as soon as an ROI's close-ups exist.
+
+Pipelining (beyond the paper): the VLM call (45-60 s) dominates the paper's loop, and the
+robot cannot visit a waypoint's stops before its answer. Where the next frame is taken
+decides what can overlap it:
+
+* the frame of waypoint k is always taken AT x_k by default. Camera-1 does see 5-10 m ahead,
+  but from 5 m further back the next segment's wall is seen at 5-10 m range and 4-7 deg of
+  grazing incidence: about 0.1-0.2 m a pixel along the axis (10x worse than at 1-5 m), and the
+  stereo depth error grows with the square of the range. A crack or a joint offset that the
+  VLM finds at 2 m is a few pixels at 8 m, so proposals from there are worse proposals.
+* ``next_frame="peek"`` (default): after frame k the robot walks on to x_{k+1}, takes frame
+  k+1 there, and walks back for k's stops; the answer for k+1 runs during the walk back and
+  the stops (about 60 s of robot work, which hides a 55 s call). Costs ~2 x spacing of
+  walking per waypoint; the frames are exactly the paper's.
+* ``next_frame="sweep"``: the frames of ``sweep_waypoints`` waypoints, then one ascending
+  pass over all their stops: less walking back than peek for the same hidden latency.
+* ``next_frame="on-the-way"``: frame k+1 is taken in passing at x_{k+1} - ``lookahead_m``
+  among k's stops (no extra walking, but with lookahead_m > 0 a worse frame; with 0 it hides
+  little, since k's stops lie before x_{k+1}).
+
+Assessments run as soon as an ROI's close-ups exist, up to ``vlm_max_in_flight`` calls at a
+time. ``pipeline=False`` is the paper's loop: frame, wait, stops, next waypoint, and one VLM
+call at a time with the assessments after the last waypoint.
 """
 
 from __future__ import annotations
@@ -55,6 +75,9 @@ class MissionConfig:
     #: robot passes x_{k+1} - lookahead_m among waypoint k's stops; "peek" walks ahead to
     #: x_{k+1} first, captures there (the paper's viewpoint) and walks back for k's stops.
     next_frame: str = "peek"
+    #: "sweep": take the frames of this many waypoints, then walk back and visit all their
+    #: stops in one ascending pass.
+    sweep_waypoints: int = 2
     merge_min_iou: float = 0.2  # unrolled-patch IoU at which a later sighting is the same ROI
     nominal_radius_m: float = 0.6
     nominal_center_y_m: float = 0.0
@@ -74,8 +97,12 @@ class MissionConfig:
                 f"lookahead_m must be in [0, waypoint spacing {self.waypoint_spacing_m}), got "
                 f"{self.lookahead_m}: a frame taken a whole spacing early is the previous frame"
             )
-        if self.next_frame not in ("on-the-way", "peek"):
-            raise ValueError(f"next_frame must be 'on-the-way' or 'peek', got {self.next_frame!r}")
+        if self.next_frame not in ("on-the-way", "peek", "sweep"):
+            raise ValueError(
+                f"next_frame must be 'on-the-way', 'peek' or 'sweep', got {self.next_frame!r}"
+            )
+        if self.sweep_waypoints < 1:
+            raise ValueError(f"sweep_waypoints must be >= 1, got {self.sweep_waypoints}")
         if self.vlm_max_in_flight < 1:
             raise ValueError(f"vlm_max_in_flight must be >= 1, got {self.vlm_max_in_flight}")
 
@@ -422,6 +449,8 @@ def robot_agenda(state: MissionState) -> list[AgendaItem]:
     cfg = state.config
     n = state.n_waypoints
     items: list[AgendaItem] = []
+    if cfg.pipeline and cfg.next_frame == "sweep":
+        return _sweep_agenda(state)
     peek = cfg.pipeline and cfg.next_frame == "peek"
     for k in range(n):
         if k == 0 or not cfg.pipeline:
@@ -441,6 +470,31 @@ def robot_agenda(state: MissionState) -> list[AgendaItem]:
             items += [("stop", s) for s in stops if s.x_m >= c]
         else:
             items += [("stop", s) for s in stops]
+    return items
+
+
+def _sweep_agenda(state: MissionState) -> list[AgendaItem]:
+    """Blocks of ``sweep_waypoints`` waypoints: all their frames, then their stops in one
+    ascending pass; a waypoint's stops below the next frame's x go before its plan is needed."""
+    cfg = state.config
+    n, m = state.n_waypoints, cfg.sweep_waypoints
+    items: list[AgendaItem] = []
+    for b in range(0, n, m):
+        block = list(range(b, min(b + m, n)))
+        items += [("frame", k) for k in block]
+        pending: list[StopRecord] = []
+        for j, k in enumerate(block):
+            plan = state.plans.get(k)
+            if plan is None:
+                items.append(("wait", k))
+                return items
+            pending += plan.stops
+            # Stops of the next waypoint lie past its frame (less the planner's reverse
+            # tolerance): what is below that can go now.
+            nxt = cfg.waypoints_m[block[j + 1]] - 0.5 if j + 1 < len(block) else math.inf
+            now = sorted((s for s in pending if s.x_m < nxt), key=lambda s: (s.x_m, s.id))
+            items += [("stop", s) for s in now]
+            pending = [s for s in pending if s.x_m >= nxt]
     return items
 
 

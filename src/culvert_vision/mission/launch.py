@@ -48,6 +48,7 @@ class LaunchOptions:
     pipeline: bool = True
     lookahead_m: float = 0.0
     next_frame: str = "peek"
+    sweep_waypoints: int = 2
     merge_stops: bool = True
     camera_scale: float = 1.0
     sim_faults: dict[str, int] = dataclasses.field(default_factory=dict)
@@ -104,6 +105,7 @@ def mission_config(opts: LaunchOptions, length_m: float) -> MissionConfig:
         pipeline=opts.pipeline,
         lookahead_m=opts.lookahead_m,
         next_frame=opts.next_frame,
+        sweep_waypoints=opts.sweep_waypoints,
         nominal_radius_m=0.5 * opts.nominal_diameter_m,
         vlm_max_in_flight=opts.vlm_max_in_flight,
         seed=opts.seed,
