@@ -492,7 +492,7 @@ def test_peek_captures_the_next_frame_at_its_waypoint_before_the_stops() -> None
 
 def test_sweep_takes_a_block_of_frames_then_one_ascending_pass() -> None:
     cfg = C.MissionConfig(length_m=20.0, pipeline=True, next_frame="sweep", sweep_waypoints=2)
-    s, acts = drive(
+    s, _ = drive(
         C.initial_state(cfg),
         [C.Start(), C.FrameCaptured(frame(0, 0.0)), C.FrameCaptured(frame(1, 5.0))],
     )
