@@ -51,17 +51,21 @@ def main() -> None:
     rois = random_wall_rois(circle, args.rois, seed=args.seed)
     plan_viewpoints(rois[:2], circle, 0.0, rig, cfg)  # warm-up (imports, caches)
 
-    single, results = [], []
+    # Wall time and this process's CPU time: on a shared machine the CPU time is the better
+    # estimate of what one free core takes.
+    single, single_cpu, results = [], [], []
     for roi in rois:
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         res = plan_viewpoints([roi], circle, 0.0, rig, cfg).rois[0]
         single.append(time.perf_counter() - t)
+        single_cpu.append(time.process_time() - c)
         results.append(res)
-    batches = []
+    batches, batches_cpu = [], []
     for i in range(0, len(rois) - 3, 4):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         plan_viewpoints(rois[i : i + 4], circle, 0.0, rig, cfg)
         batches.append(time.perf_counter() - t)
+        batches_cpu.append(time.process_time() - c)
 
     gaps, bf_times = [], []
     for roi, res in zip(rois, results, strict=True):
@@ -76,9 +80,12 @@ def main() -> None:
             flush=True,
         )
 
-    loop_single, loop_gaps, extrapolated = [], [], False
+    loop_single, loop_cpu, loop_gaps, extrapolated = [], [], [], False
     for roi, res in zip(rois[: args.loop_rois], results, strict=False):
+        c = time.process_time()
         lt = loop_grid_search(roi, circle, 0.0, rig, cfg, max_poses=args.loop_max_poses)
+        scale = lt.grid_poses / max(1, lt.poses_evaluated)
+        loop_cpu.append((time.process_time() - c) * scale)
         loop_single.append(lt.grid_seconds_extrapolated + lt.refine_seconds)
         extrapolated = extrapolated or lt.extrapolated
         if not lt.extrapolated and res.feasible:
@@ -94,13 +101,20 @@ def main() -> None:
     gaps_a = np.asarray(gaps)
     out = {
         "benchmark": "viewpoint",
-        "machine": {"cpu": platform.processor() or platform.machine(), "threads": 1},
+        "machine": {
+            "cpu": platform.processor() or platform.machine(),
+            "threads": 1,
+            "load_average_1min": os.getloadavg()[0],
+            "cores": os.cpu_count(),
+        },
         "grid": {"pan": g.shape[0], "tilt": g.shape[1], "x": g.shape[2], "poses": g.size},
         "rois": len(rois),
         "feasible": int(sum(r.feasible for r in results)),
         "planner": {
             "single_roi_ms_median": 1e3 * float(np.median(single)),
             "batch4_ms_median": 1e3 * float(np.median(batches)),
+            "single_roi_cpu_ms_median": 1e3 * float(np.median(single_cpu)),
+            "batch4_cpu_ms_median": 1e3 * float(np.median(batches_cpu)),
             "gap_median": float(np.median(gaps_a)),
             "gap_p95": float(np.quantile(gaps_a, 0.95)),
             "gap_max": float(gaps_a.max()),
@@ -109,6 +123,7 @@ def main() -> None:
         "loop": {
             "rois": len(loop_single),
             "single_roi_ms_median": 1e3 * float(np.median(loop_single)),
+            "single_roi_cpu_ms_median": 1e3 * float(np.median(loop_cpu)),
             "batch4_ms": 1e3 * float(loop_batch),
             "batch4_note": "the per-pose loop plans ROIs one after another: batch of 4 = sum "
             "over the first 4 ROIs" + ("" if len(loop_single) >= 4 else " (scaled from fewer)"),
@@ -121,6 +136,7 @@ def main() -> None:
             ),
         },
         "speedup_single": float(np.median(loop_single) / np.median(single)),
+        "speedup_single_cpu": float(np.median(loop_cpu) / np.median(single_cpu)),
         "brute_force_s_median": float(np.median(bf_times)),
         "targets": {"single_roi_ms": 50, "batch4_ms": 150, "gap": 0.005},
     }

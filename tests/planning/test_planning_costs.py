@@ -107,9 +107,7 @@ def test_vectorised_cost_matches_the_per_pose_reference(rig, cfg, circle) -> Non
         if not np.isfinite(edge[0, 0]) or edge[0, 0] < -2000:
             continue
         ref = _loop_j1(*pose, pts, c, n, rig, cfg)
-        assert np.isclose(
-            float(np.dot(cm.w, terms[:, 0, 0])), ref, rtol=1e-9, atol=1e-12
-        )
+        assert np.isclose(float(np.dot(cm.w, terms[:, 0, 0])), ref, rtol=1e-9, atol=1e-12)
         checked += 1
     assert checked > 20
 

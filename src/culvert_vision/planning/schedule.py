@@ -6,8 +6,8 @@ to it crosses the body keep-out, its range is within ``quality.merge_range_toler
 standoff (and inside the range bounds) and the view is at most
 ``quality.merge_obliquity_slack_deg`` more oblique than the ROI's own viewpoint. Going along
 x, an ROI joins the current stop when the stop's pose serves it, when its own pose serves
-every ROI of the stop, or when a viewpoint planned for the union of their points serves them
-all.
+every ROI of the stop, or when the stop's or its pose, refined (stage 2) for the union of
+their points, serves them all.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from culvert_vision.geometry.culvert import CulvertCircle
 from culvert_vision.geometry.rig import Rig
 from culvert_vision.planning.config import PlannerConfig
-from culvert_vision.planning.costs import CostModel, roi_geometry
+from culvert_vision.planning.costs import CostModel, make_batch, roi_geometry
 from culvert_vision.planning.types import RoiTarget, Stop, ViewpointResult
 
 F64 = NDArray[np.float64]
@@ -62,9 +62,10 @@ def build_schedule(
     cfg: PlannerConfig,
 ) -> list[Stop]:
     """Stops in visiting order (ascending x) covering every feasible ROI once."""
-    from culvert_vision.planning.optimizer import plan_batch
+    from culvert_vision.planning.optimizer import refine, travel_window
 
     cm = CostModel.build(rig, cfg)
+    bounds = [rig.pan_limits_rad, rig.tilt_limits_rad, travel_window(robot_x_m, cfg)]
     feas = [(roi, res) for roi, res in zip(rois, results, strict=True) if res.feasible]
     feas.sort(key=lambda t: (t[1].x_m, t[1].id))
     # A union wider than the image's footprint at the farthest range a merged stop allows
@@ -99,19 +100,18 @@ def build_schedule(
             c_all = roi_geometry(union_pts, circle)[0]
             extent = float(np.max(np.linalg.norm(c_all[:, None] - c_all[None], axis=-1)))
             if extent <= fov_m:
-                u = plan_batch(
-                    [RoiTarget("union", union_pts)],
-                    circle,
-                    robot_x_m,
-                    rig,
-                    cfg,
-                    search_bounds=False,
-                )[0]
-                if u.feasible:
-                    up = pose_of(u)
+                # Stage 2 on the union's points from the stop's pose and from the ROI's own:
+                # the union's optimum lies between them, no grid search needed.
+                ub = make_batch([union_pts], circle, cfg.max_points)
+                merged = None
+                for start in (pose, mine):
+                    up, _, _ = refine(ub, start, bounds, rig, cm, cfg)
                     if all(ok(up, m) for m in (*members, roi)):
-                        groups[-1] = (up, [*members, roi])
-                        continue
+                        merged = up
+                        break
+                if merged is not None:
+                    groups[-1] = (merged, [*members, roi])
+                    continue
         groups.append((pose_of(res), [roi]))
     stops = [
         Stop(float(p[2]), float(p[0]), float(p[1]), tuple(m.id for m in members))

@@ -22,7 +22,15 @@ REASON_CODES: tuple[str, ...] = (
 )
 
 
-@dataclass(frozen=True)
+def _num(v: float, digits: int | None = None) -> float | None:
+    """A finite float for JSON (rounded to ``digits`` decimals when given), else None."""
+    f = float(v)
+    if not np.isfinite(f):
+        return None
+    return round(f, digits) if digits is not None else f
+
+
+@dataclass(frozen=True, eq=False)
 class RoiTarget:
     """A region of interest to re-image: its points in the CCF, shape (M, 3), M >= 1.
 
@@ -67,18 +75,16 @@ class ViewpointResult:
         return float(np.rad2deg(self.tilt_rad))
 
     def to_json(self) -> dict[str, Any]:
-        def num(v: float) -> float | None:
-            return float(v) if np.isfinite(v) else None
-
+        """JSON-able dict, degrees for angles; NaN (no pose at all) becomes null."""
         return {
             "id": self.id,
             "feasible": bool(self.feasible),
             "reason": self.reason,
-            "pan_deg": num(self.pan_deg),
-            "tilt_deg": num(self.tilt_deg),
-            "x_m": num(self.x_m),
-            "cost": num(self.cost),
-            "terms": {k: num(v) for k, v in self.terms.items()},
+            "pan_deg": _num(self.pan_deg, 6),
+            "tilt_deg": _num(self.tilt_deg, 6),
+            "x_m": _num(self.x_m, 6),
+            "cost": _num(self.cost),
+            "terms": {k: _num(v) for k, v in self.terms.items()},
         }
 
 
@@ -101,9 +107,9 @@ class Stop:
 
     def to_json(self) -> dict[str, Any]:
         return {
-            "x_m": float(self.x_m),
-            "pan_deg": self.pan_deg,
-            "tilt_deg": self.tilt_deg,
+            "x_m": _num(self.x_m, 6),
+            "pan_deg": _num(self.pan_deg, 6),
+            "tilt_deg": _num(self.tilt_deg, 6),
             "roi_ids": list(self.roi_ids),
         }
 
