@@ -194,3 +194,37 @@ def test_runs_on_every_real_photo() -> None:
             assert sum(r.follow_up_probability for r in res.rois) == pytest.approx(1.0)
     # Every photo shows a crack or a spall; nearly all should raise something.
     assert n_with >= 0.9 * len(files)
+
+
+def test_config_rejects_unknown_cues_and_keys() -> None:
+    from pydantic import ValidationError
+
+    from culvert_vision.perception.offline import OfflineConfig
+
+    with pytest.raises(ValidationError, match="unknown cue"):
+        OfflineConfig(appearance_cues=("colour", "sparkle"))
+    with pytest.raises(ValidationError, match="extra"):
+        OfflineProposer(z_treshold=3.0)
+    assert OfflineProposer(appearance_cues=("colour",)).config.appearance_cues == ("colour",)
+
+
+def test_water_and_range_bands_group_the_statistics() -> None:
+    """With depth and a wall fit, appearance is judged per band of range x wall sector x
+    ranged/unranged: pixels with no depth (water) form their own groups."""
+    from culvert_vision.perception.offline import OfflineConfig, wall_groups
+
+    rig = Rig(
+        camera1=PinholeCamera(320, 180, 132, 132, 160, 90),
+        camera2=PinholeCamera(320, 180, 132, 132, 160, 90),
+    )
+    cam, T = rig.camera1, rig.T_S_C1(0.0)
+    depth = _culvert_depth(cam, 0.6, T)
+    depth[150:, :] = np.nan  # the invert under water: no stereo
+    from culvert_vision.geometry import CulvertCircle
+
+    g = wall_groups(depth.astype(np.float64), cam, T, CulvertCircle(0.6, 0.0, 0.0), OfflineConfig())
+    assert g is not None and g.shape == depth.shape
+    ranged = set(np.unique(g[:140][np.isfinite(depth[:140])]))
+    unranged = set(np.unique(g[150:]))
+    assert ranged and unranged and not (ranged & unranged)
+    assert all(v % 2 == 0 for v in unranged)  # the ranged bit is off

@@ -55,7 +55,7 @@ class OfflineConfig(BaseModel):
     work_width: int = Field(default=320, ge=32)  # analysis resolution (px); keeps it fast
     z_threshold: float = Field(default=3.0, gt=0)  # robust z above which a pixel is anomalous
     min_area_fraction: float = Field(default=0.0006, gt=0, lt=1)  # smallest component kept
-    max_rois: int = Field(default=5, ge=1)
+    max_rois: int = Field(default=3, ge=1)  # the paper saw 3-4 ROIs per waypoint
     merge_gap_fraction: float = Field(default=0.015, ge=0)  # boxes closer than this merge
     max_merged_area_fraction: float = Field(default=0.2, gt=0, le=1)  # unless they grow past
     pad_fraction: float = Field(default=0.01, ge=0)  # margin added around each box
@@ -65,8 +65,10 @@ class OfflineConfig(BaseModel):
     dark_relative: float = Field(default=0.05, ge=0, lt=1)
     saturated: float = Field(default=0.97, gt=0, le=1)  # all channels above: glare
     # Geometry: residual against the fitted wall above max(base, k * z^2, n * rms) counts.
-    wall_residual_base_m: float = Field(default=0.03, gt=0)
-    wall_residual_k_per_m: float = Field(default=0.003, ge=0)  # stereo error grows with z^2
+    wall_residual_base_m: float = Field(default=0.02, gt=0)
+    wall_residual_k_per_m: float = Field(
+        default=0.008, ge=0
+    )  # 3 sigma of stereo per z^2, per pixel
     wall_residual_rms_factor: float = Field(default=4.0, gt=0)
     geometry_max_depth_m: float = Field(default=8.0, gt=0)
     # Appearance statistics per band of equal depth (0: one set for the frame); beyond
@@ -512,16 +514,23 @@ def _geometry(
     good = ok & (depth_w <= cfg.geometry_max_depth_m)
     if np.any(good):
         offset[good] = radial_offset(pts_S[good], circle)
+    # Residuals of patches, not pixels: stereo noise (growing as z^2) averages down over a
+    # patch while a step, a hole or a bulge does not.
+    k = cfg.patch_px
+    off_p = _normalized_box(np.nan_to_num(offset), good, k) if k > 1 else np.nan_to_num(offset)
+    n_eff = float(k * k)
     tol = np.maximum(
-        np.maximum(cfg.wall_residual_base_m, cfg.wall_residual_k_per_m * depth_w**2),
+        np.maximum(
+            cfg.wall_residual_base_m, cfg.wall_residual_k_per_m * depth_w**2 / np.sqrt(n_eff)
+        ),
         cfg.wall_residual_rms_factor * rms,
     )
     with np.errstate(invalid="ignore"):
-        behind = np.where(good, np.clip((offset - tol) / tol, 0.0, 20.0), 0.0)
-        inside = np.where(good, np.clip((-offset - tol) / tol, 0.0, 20.0), 0.0)
+        behind = np.where(good, np.clip((off_p - tol) / tol, 0.0, 20.0), 0.0)
+        inside = np.where(good, np.clip((-off_p - tol) / tol, 0.0, 20.0), 0.0)
     # Each excess is in units of the tolerance, comparable to the appearance z excesses.
-    behind = ndimage.uniform_filter(np.nan_to_num(behind) * 4.0, 3)
-    inside = ndimage.uniform_filter(np.nan_to_num(inside) * 4.0, 3)
+    behind = np.nan_to_num(behind) * 4.0
+    inside = np.nan_to_num(inside) * 4.0
     return pts_S, circle, offset, {"behind_wall": behind, "protrudes": inside}
 
 
