@@ -267,3 +267,46 @@ def test_two_interruptions_in_a_row_still_resume_to_the_same_findings(tmp_path: 
     done = json.loads((first.run_dir / "findings.json").read_text())
     assert done["summary"]["status"] == "completed" and comparable(done) == comparable(ref)
     assert len(read_journal(first.run_dir / "journal.jsonl").of_type("resume")) == 2
+
+
+class _SlowProposer(T.PatchProposer):
+    """Really takes wall time, as a network call does."""
+
+    def propose(self, frame):  # type: ignore[no-untyped-def]
+        import time as _t
+
+        _t.sleep(0.02)
+        return super().propose(frame)
+
+
+def test_wall_clock_mode_polls_worker_threads_without_blocking(tmp_path: Path, rig) -> None:  # type: ignore[no-untyped-def]
+    from culvert_vision.mission.runner import RunnerOptions
+
+    runner = make_runner(
+        tmp_path / "run", rig, proposer=_SlowProposer(PATCHES, CIRCLE, latency_s=0.02)
+    )
+    runner.options = RunnerOptions(sim_time=False)
+    doc = run(runner)
+    assert doc["summary"]["status"] == "completed"
+    assert doc["summary"]["closeups"] >= 4
+
+
+def test_culvert_fit_failure_falls_back_with_a_recorded_warning(tmp_path: Path, rig) -> None:  # type: ignore[no-untyped-def]
+    robot = T.scripted_robot(rig, CIRCLE, camera1_size=(320, 180))
+    cam1 = robot.camera1
+    real_capture = cam1.capture
+
+    def no_depth():  # type: ignore[no-untyped-def]
+        import dataclasses
+
+        return dataclasses.replace(real_capture(), depth=None)  # a stereo camera that lost depth
+
+    cam1.capture = no_depth  # type: ignore[method-assign]
+    runner = make_runner(tmp_path / "run", rig, robot=robot)
+    doc = run(runner)
+    assert doc["summary"]["status"] == "completed"
+    assert any("culvert fit failed" in w and "nominal" in w for w in doc["summary"]["warnings"])
+    fits = [
+        e["event"]["fit"] for e in read_journal(runner.run_dir / "journal.jsonl").of_type("fusion")
+    ]
+    assert all(f["source"] == "nominal" for f in fits)

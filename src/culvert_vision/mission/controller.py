@@ -729,12 +729,14 @@ def _apply(state: MissionState, event: Event) -> tuple[MissionState, list[Action
                         merged[later] = r.id
                 merged[target] = r.id
                 new.append(r)
+        fit_warnings = () if event.fit.warning is None else (f"W{k:02d}: {event.fit.warning}",)
         state = _replace(
             state,
             fits={**state.fits, k: event.fit},
             rois=rois,
             merged_into=merged,
             in_flight=in_flight,
+            warnings=(*state.warnings, *fit_warnings),
         )
         if not new:
             return _replace(state, plans={**state.plans, k: PlanRecord(k, (), ())}), []

@@ -695,12 +695,13 @@ class MissionRunner:
         def desc(obj: Any) -> dict[str, Any] | None:
             if obj is None:
                 return None
+            prompt = getattr(obj, "prompt", None)
             return {
                 "name": getattr(obj, "name", type(obj).__name__),
                 "model": _str_or_none(getattr(obj, "model", None)),
-                "prompt": _str_or_none(
-                    getattr(obj, "prompt", None) or getattr(obj, "prompt_name", None)
-                ),
+                "prompt": _str_or_none(prompt),
+                # the exact prompt text's hash, when the backend loaded a versioned prompt file
+                "prompt_sha256": _str_or_none(getattr(prompt, "sha256", None)),
             }
 
         return {
