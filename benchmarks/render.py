@@ -21,14 +21,17 @@ from culvert_vision.sim.robot import FLOOD_G
 from culvert_vision.sim.scene import load_scene
 
 
-def median_time(fn: Callable[[], object], repeats: int) -> float:
+def median_time(fn: Callable[[], object], repeats: int) -> tuple[float, float]:
+    """Median wall time and median CPU time of this process (s): on a shared machine the CPU
+    time is what one core would take."""
     fn()  # warm up (texture pyramids and ray caches)
-    times = []
+    wall, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return float(np.median(wall)), float(np.median(cpu))
 
 
 def main() -> None:
@@ -62,11 +65,24 @@ def main() -> None:
             noise_key=("bench", 2),
         )
 
-    t1 = median_time(camera1, 7)
-    t2 = median_time(camera2, 3)
-    print(f"camera-1 1280x720 RGB + depth: {t1 * 1000:.0f} ms (median of 7)")
-    print(f"camera-2 2448x2048 RGB:        {t2 * 1000:.0f} ms (median of 3)")
-    print(json.dumps({"camera1_s": round(t1, 4), "camera2_s": round(t2, 4)}))
+    t1, c1 = median_time(camera1, 7)
+    t2, c2 = median_time(camera2, 3)
+    print(
+        f"camera-1 1280x720 RGB+depth: {t1 * 1000:.0f} ms wall, {c1 * 1000:.0f} ms CPU (median, 7)"
+    )
+    print(
+        f"camera-2 2448x2048 RGB:       {t2 * 1000:.0f} ms wall, {c2 * 1000:.0f} ms CPU (median, 3)"
+    )
+    print(
+        json.dumps(
+            {
+                "camera1_s": round(t1, 4),
+                "camera2_s": round(t2, 4),
+                "camera1_cpu_s": round(c1, 4),
+                "camera2_cpu_s": round(c2, 4),
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

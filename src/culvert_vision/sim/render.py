@@ -94,10 +94,10 @@ class RenderResult:
 
 @dataclass(frozen=True)
 class _Pixels:
-    rays_C: FArr  # (N, 3), z = 1
+    rays: FArr  # (2, N): x and y of the pixel rays with z = 1
     ray_len: FArr  # (N,) |ray|
     vignette: FArr  # (N,)
-    lut_f: float
+    focal: float
 
 
 def _hash2(a: FArr, b: FArr) -> FArr:
@@ -113,7 +113,12 @@ def _smooth(e0: Any, e1: Any, x: FArr) -> FArr:
 
 class SceneRenderer:
     """Renders a :class:`Scene` from any camera pose. Build once per scene (the textures take a
-    fraction of a second) and call :meth:`render` per frame."""
+    fraction of a second) and call :meth:`render` per frame.
+
+    Internals are channel-first (structure of arrays): points, directions and colours are
+    (3, M) float32 so every operation runs on contiguous rows, in chunks of ``chunk_px``
+    pixels that stay in cache.
+    """
 
     def __init__(self, scene: Scene, seed: int = 0, chunk_px: int = 1 << 15) -> None:
         self.scene = scene
@@ -127,48 +132,69 @@ class SceneRenderer:
         self._pixels: dict[PinholeCamera, _Pixels] = {}
         self._bounds = np.array([s.x_start_m for s in scene.sections[1:]], dtype=np.float32)
         self._sections = scene.sections
-        self._gamma_lut = np.round(
-            255.0
-            * np.where(
-                (lin := np.linspace(0.0, 1.0, 4096)) <= 0.0031308,
-                12.92 * lin,
-                1.055 * np.power(lin, 1 / 2.4) - 0.055,
+        self._rows = [
+            np.asarray(sec.config.tint, np.float32)
+            if sec.config.tint is not None
+            else _MATERIAL_ALBEDO[_MATERIAL_IDS[sec.material]]
+            for sec in scene.sections
+        ]
+        lcfg = scene.config.lighting
+        xs = np.arange(0.0, scene.length_m + 0.05, 0.05)
+        self._ambient_lut = (
+            lcfg.ambient_floor
+            + lcfg.portal_ambient
+            * (
+                np.exp(-xs / lcfg.ambient_decay_m)
+                + np.exp((xs - scene.length_m) / lcfg.ambient_decay_m)
             )
-        ).astype(np.uint8)
+        ).astype(np.float32)
+        lin = np.linspace(0.0, 1.0, 4096)
+        srgb = np.where(lin <= 0.0031308, 12.92 * lin, 1.055 * np.power(lin, 1 / 2.4) - 0.055)
+        self._gamma_lut = np.round(255.0 * srgb).astype(np.uint8)
 
     # -- per-camera caches ---------------------------------------------------------------------
     def _pixels_for(self, cam: PinholeCamera) -> _Pixels:
         px = self._pixels.get(cam)
         if px is None:
-            uv = cam.pixel_grid().reshape(-1, 2)
-            rays = cam.rays(uv).astype(np.float32)
-            r2 = rays[:, 0] ** 2 + rays[:, 1] ** 2
-            vig = (1.0 / (1.0 + r2) ** 2).astype(np.float32)
-            px = _Pixels(rays, np.sqrt(1.0 + r2).astype(np.float32), vig, float(cam.fx))
+            # Pixel-centre rays with z = 1, in float32 (no float64 grid).
+            xs = ((np.arange(cam.width, dtype=np.float32) + F32(0.5)) - F32(cam.cx)) / F32(cam.fx)
+            ys = ((np.arange(cam.height, dtype=np.float32) + F32(0.5)) - F32(cam.cy)) / F32(cam.fy)
+            grid = np.empty((2, cam.height, cam.width), np.float32)
+            grid[0] = xs[None, :]
+            grid[1] = ys[:, None]
+            rays = grid.reshape(2, -1)
+            r2 = rays[0] * rays[0] + rays[1] * rays[1]
+            r2 += F32(1.0)
+            vig = F32(1.0) / (r2 * r2)  # cos^4 of the off-axis angle
+            px = _Pixels(rays, np.sqrt(r2), vig, float(cam.fx))
             if len(self._pixels) > 8:
                 self._pixels.clear()
             self._pixels[cam] = px
         return px
 
     # -- geometry ------------------------------------------------------------------------------
-    def _hit_cylinder(self, o: FArr, d: FArr, radius: Any) -> FArr:
-        """Ray parameter t (M,) where rays o + t d (M, 3) leave the cylinder of ``radius``."""
+    def _hit_cylinder(self, oy: Any, oz: Any, dy: FArr, dz: FArr, radius: Any) -> FArr:
+        """Ray parameter t (M,) where rays o + t d leave the cylinder of ``radius`` (scalar or
+        (M,)); ``oy``, ``oz`` scalars or (M,), ``dy``, ``dz`` (M,)."""
         c = self.scene.circle_S
-        oy = o[:, 1] - F32(c.center_y_m)
-        oz = o[:, 2] - F32(c.center_z_m)
-        dy, dz = d[:, 1], d[:, 2]
+        oy_ = oy - F32(c.center_y_m)
+        oz_ = oz - F32(c.center_z_m)
         a = dy * dy + dz * dz
-        b = oy * dy + oz * dz
-        cc = oy * oy + oz * oz - np.asarray(radius, dtype=np.float32) ** 2
+        a = np.maximum(a, F32(1e-12))  # a ray along the axis never meets the wall: t huge
+        b = oy_ * dy + oz_ * dz
+        cc = oy_ * oy_ + oz_ * oz_ - np.square(radius, dtype=np.float32)
         disc = b * b - a * cc
-        with np.errstate(invalid="ignore", divide="ignore"):
-            t = (-b + np.sqrt(np.maximum(disc, 0))) / a
-        return np.where(a > 1e-12, t, np.inf).astype(np.float32, copy=False)
+        np.maximum(disc, 0, out=disc)
+        t = np.sqrt(disc)
+        t -= b
+        t /= a
+        return t
 
-    def _wall_coords(self, p: FArr) -> tuple[FArr, FArr]:
+    def _wall_angle(self, y: FArr, z: FArr) -> FArr:
         c = self.scene.circle_S
-        ang = np.arctan2(-(p[:, 1] - F32(c.center_y_m)), p[:, 2] - F32(c.center_z_m))
-        return p[:, 0], np.mod(ang, F32(TWO_PI)).astype(np.float32, copy=False)
+        ang = np.arctan2(F32(c.center_y_m) - y, z - F32(c.center_z_m))
+        ang[ang < 0] += F32(TWO_PI)
+        return ang
 
     # -- the render ----------------------------------------------------------------------------
     def render(
@@ -191,31 +217,29 @@ class SceneRenderer:
         (3,) the inspection light's position and beam axis (camera-2's). ``noise_key`` makes the
         sensor noise a function of the key alone (None: no sensor or depth noise).
         """
+        T = np.asarray(T_S_C, dtype=np.float64)
+        if T.shape != (4, 4):
+            raise ValueError(f"T_S_C must have shape (4, 4), got {T.shape}")
         px = self._pixels_for(camera)
-        N = px.rays_C.shape[0]
-        R = T_S_C[:3, :3].astype(np.float32)
-        o = T_S_C[:3, 3].astype(np.float32)
+        N = px.rays.shape[1]
+        R = T[:3, :3].astype(np.float32)
+        o = T[:3, 3].astype(np.float32)
         light = self._lights(lights, flood_S, inspection_S, inspection_dir_S)
         depth_true = np.full(N, np.nan, dtype=np.float32)
         surface = np.zeros(N, dtype=np.uint8)
         mask = np.zeros(N, dtype=np.int16)
-        radiance = np.zeros((N, 3), dtype=np.float32)
-        # Chunks of pixels keep the working arrays in cache (several times faster than whole
-        # frames); every chunk runs the same vectorised pipeline.
+        radiance = np.zeros((3, N), dtype=np.float32)
         for a in range(0, N, self.chunk_px):
             sl = slice(a, min(N, a + self.chunk_px))
+            rx, ry = px.rays[0, sl], px.rays[1, sl]
+            # World ray directions (3, n) with camera z = 1: t along them is the z-depth.
+            d = np.empty((3, rx.shape[0]), np.float32)
+            for i in range(3):
+                d[i] = R[i, 0] * rx + R[i, 1] * ry + R[i, 2]
             self._render_chunk(
-                px.rays_C[sl] @ R.T,
-                px.ray_len[sl],
-                F32(px.lut_f),
-                o,
-                R[:, 2],
-                light,
-                radiance[sl],
-                depth_true[sl],
-                mask[sl],
-                surface[sl],
-            )
+                d, px.ray_len[sl], F32(px.focal), o, R[:, 2], light,
+                radiance[:, sl], depth_true[sl], mask[sl], surface[sl],
+            )  # fmt: skip
 
         rgb, exposure, level = self._expose(radiance, px, camera_model, noise_key, N)
         H, W = camera.height, camera.width
@@ -246,105 +270,120 @@ class SceneRenderer:
         mask: NDArray[np.int16],
         surface: NDArray[np.uint8],
     ) -> None:
-        """Trace and shade the rays ``d`` (n, 3) (camera z = 1) from ``o``; fill the output
-        views in place."""
+        """Trace and shade the rays ``d`` (3, n) from ``o`` (3,); fill the output views."""
         sc = self.scene
         L = F32(sc.length_m)
-        N = d.shape[0]
-        o_b = np.broadcast_to(o, (N, 3))
-        t_wall = self._hit_cylinder(o_b, d, F32(sc.radius_m))
-        zw = F32(sc.water_z_m)
+        t_wall = self._hit_cylinder(o[1], o[2], d[1], d[2], F32(sc.radius_m))
         if sc.config.water.depth_m > 0:
-            with np.errstate(divide="ignore", invalid="ignore"):
-                t_water = np.where(d[:, 2] < 0, (zw - o[2]) / d[:, 2], np.inf).astype(np.float32)
+            down = d[2] < 0
+            t_water = np.full(d.shape[1], np.inf, np.float32)
+            t_water[down] = (F32(sc.water_z_m) - o[2]) / d[2, down]
             water = t_water < t_wall
         else:
-            t_water = np.full(N, np.inf, dtype=np.float32)
-            water = np.zeros(N, dtype=bool)
+            t_water = np.full(d.shape[1], np.inf, np.float32)
+            water = np.zeros(d.shape[1], dtype=bool)
 
         # Direct wall hits.
         iw = np.flatnonzero(~water)
         tw = t_wall[iw]
-        pw = o + tw[:, None] * d[iw]
-        inside = (pw[:, 0] >= 0) & (pw[:, 0] <= L)
+        dw = d[:, iw]
+        pw = dw * tw
+        pw += o[:, None]
+        inside = (pw[0] >= 0) & (pw[0] <= L)
         out_idx = iw[~inside]
-        iw, tw, pw = iw[inside], tw[inside], pw[inside]
+        if not inside.all():
+            iw, tw, pw, dw = iw[inside], tw[inside], pw[:, inside], dw[:, inside]
 
         # Water hits: the surface point, its rippled normal, the mirrored ray to the wall.
         ir = np.flatnonzero(water)
         trw = t_water[ir]
-        pr = o + trw[:, None] * d[ir]
-        w_in = (pr[:, 0] >= 0) & (pr[:, 0] <= L)
-        out_idx = np.concatenate([out_idx, ir[~w_in]])
-        ir, trw, pr = ir[w_in], trw[w_in], pr[w_in]
-        fp_w = (trw * ray_len[ir] / focal).astype(np.float32)
-        r1, r2 = self.macro.sample(pr[:, 0] * F32(3.0), pr[:, 1] * F32(3.0), fp_w, (1, 4))
-        rip = F32(sc.config.water.ripple)
-        nwx = (r1 - F32(0.5)) * rip * F32(4.0)
-        nwy = (r2 - F32(0.5)) * rip * F32(4.0)
-        dr = d[ir].copy()
-        dn = dr / np.linalg.norm(dr, axis=1, keepdims=True)
-        # n = (nwx, nwy, 1) normalised; reflect: r = d - 2 (d.n) n
-        nw = np.stack([nwx, nwy, np.ones_like(nwx)], -1)
-        nw /= np.linalg.norm(nw, axis=1, keepdims=True)
-        dot = np.sum(dn * nw, axis=1, keepdims=True)
-        rr = dn - 2 * dot * nw
-        rr[:, 2] = np.abs(rr[:, 2])
-        cos_w = np.clip(-dot[:, 0], 0, 1)
-        fresnel = F32(0.02) + F32(0.98) * (1 - cos_w) ** 5
-        t_ref = self._hit_cylinder(pr, rr, F32(sc.radius_m))
-        p_ref = pr + t_ref[:, None] * rr
-        ref_in = (p_ref[:, 0] >= 0) & (p_ref[:, 0] <= L)
+        dr = d[:, ir]
+        pr = dr * trw
+        pr += o[:, None]
+        w_in = (pr[0] >= 0) & (pr[0] <= L)
+        if not w_in.all():
+            out_idx = np.concatenate([out_idx, ir[~w_in]])
+            ir, trw, pr, dr = ir[w_in], trw[w_in], pr[:, w_in], dr[:, w_in]
+        lw = ray_len[ir]
+        fp_w = trw * lw / focal
+        r1, r2 = self.macro.sample(pr[0] * F32(3.0), pr[1] * F32(3.0), fp_w, (1, 4))
+        rip = F32(sc.config.water.ripple * 4.0)
+        nw = np.empty_like(pr)
+        nw[0] = (r1 - F32(0.5)) * rip
+        nw[1] = (r2 - F32(0.5)) * rip
+        nw[2] = 1.0
+        nw /= np.sqrt(nw[0] * nw[0] + nw[1] * nw[1] + F32(1.0))
+        dn = dr / lw
+        dot = dn[0] * nw[0] + dn[1] * nw[1] + dn[2] * nw[2]
+        rr = dn - (F32(2.0) * dot) * nw
+        np.abs(rr[2], out=rr[2])
+        cos_w = np.clip(-dot, 0, 1)
+        fresnel = F32(1.0) - cos_w
+        fresnel *= fresnel * fresnel * fresnel * fresnel
+        fresnel *= F32(0.65)
+        fresnel += F32(0.3 + 0.65 * 0.02)
+        t_ref = self._hit_cylinder(pr[1], pr[2], rr[1], rr[2], F32(sc.radius_m))
+        p_ref = rr * t_ref
+        p_ref += pr
+        ref_in = (p_ref[0] >= 0) & (p_ref[0] <= L)
+        ref_sel = np.flatnonzero(ref_in)
 
         # Shade every wall point (direct and mirrored) in one batch.
         n_dir = iw.shape[0]
-        ref_sel = np.flatnonzero(ref_in)
-        P = np.concatenate([pw, p_ref[ref_sel]])
-        V = np.concatenate([d[iw] / ray_len[iw, None], rr[ref_sel]])
-        t_len = np.concatenate(
-            [tw * ray_len[iw], trw[ref_sel] * ray_len[ir[ref_sel]] + t_ref[ref_sel]]
-        )
-        shade = self._shade_wall(P, V, (t_len / focal).astype(np.float32), light, n_dir)
-        rad_w, ids_w, P_disp = shade
-        radiance[iw] = rad_w[:n_dir]
+        P = np.concatenate([pw, p_ref[:, ref_sel]], axis=1)
+        V = np.concatenate([dw / ray_len[iw], rr[:, ref_sel]], axis=1)
+        t_len = np.concatenate([tw * ray_len[iw], trw[ref_sel] * lw[ref_sel] + t_ref[ref_sel]])
+        t_len /= focal
+        rad_w, ids_w, P_disp = self._shade_wall(P, V, t_len, light, n_dir)
+        radiance[:, iw] = rad_w[:, :n_dir]
         mask[iw] = ids_w[:n_dir]
         surface[iw] = SURF_WALL
         # z-depth of the displaced wall point: its distance along the camera's optical axis.
-        depth_true[iw] = (P_disp[:n_dir] - o) @ zaxis
+        depth_true[iw] = (
+            (P_disp[0, :n_dir] - o[0]) * zaxis[0]
+            + (P_disp[1, :n_dir] - o[1]) * zaxis[1]
+            + (P_disp[2, :n_dir] - o[2]) * zaxis[2]
+        )
 
         # Water: murky diffuse + Fresnel-weighted reflection of the wall (or of daylight).
-        refl = np.zeros((ir.shape[0], 3), dtype=np.float32)
-        refl[ref_sel] = rad_w[n_dir:]
-        refl[~ref_in] = self._outside_radiance(p_ref[~ref_in, 0])
-        e_water = self._irradiance(pr, np.array([0, 0, 1], dtype=np.float32), light)
+        refl = np.empty((3, ir.shape[0]), dtype=np.float32)
+        refl[:, ref_sel] = rad_w[:, n_dir:]
+        if ref_sel.size < ir.shape[0]:
+            refl[:, ~ref_in] = self._outside_radiance()[:, None]
+        up = np.array([0, 0, 1], dtype=np.float32)
+        e_water = self._irradiance(pr, up, light)
+        e_water *= F32(1.0 / math.pi)
         alb_w = np.asarray(sc.config.water.albedo, dtype=np.float32)
-        rad_water = (
-            e_water[:, None] * (alb_w / F32(math.pi))
-            + (F32(0.3) + F32(0.65) * fresnel)[:, None] * refl
-        )
-        rad_water += self._glints(pr, dn, nw, light)[:, None]
+        rad_water = refl * fresnel
+        rad_water += alb_w[:, None] * e_water
+        rad_water += self._glints(pr, dn, nw, light)
         surface[ir] = SURF_WATER
         # Defects floating on (or standing out of) the water: ice, debris.
         inv = [(i, df) for i, df in enumerate(sc.defects) if df.kind in INVERT_KINDS]
         if inv and ir.size:
-            xw, aw = self._wall_coords(pr)
+            xw = pr[0]
+            aw: FArr | None = None
             for i, df in inv:
-                sel = np.flatnonzero(df.contains(xw, aw))
+                sel = np.flatnonzero((xw >= F32(df.x_min_m)) & (xw <= F32(df.x_max_m)))
                 if sel.size == 0:
                     continue
-                region, alb, spec = self._invert_defect(df, pr[sel], xw[sel], aw[sel], fp_w[sel])
+                if aw is None:
+                    aw = self._wall_angle(pr[1], pr[2])
+                sel = sel[df.contains(xw[sel], aw[sel])]
+                if sel.size == 0:
+                    continue
+                region, alb, spec = self._invert_defect(df, pr[:, sel], aw[sel], fp_w[sel])
                 sub = sel[region]
                 if sub.size == 0:
                     continue
-                e = self._irradiance(pr[sub], np.array([0, 0, 1], dtype=np.float32), light)
-                rad_water[sub] = (
-                    e[:, None] * alb[region] / F32(math.pi) + spec[region, None] * refl[sub]
-                )
+                e = self._irradiance(pr[:, sub], up, light) * F32(1.0 / math.pi)
+                rad_water[:, sub] = alb[:, region] * e + spec[region] * refl[:, sub]
                 mask[ir[sub]] = i + 1
                 surface[ir[sub]] = SURF_INVERT_DEFECT
                 depth_true[ir[sub]] = trw[sub] - F32(0.01)
-        radiance[ir] = rad_water
-        radiance[out_idx] = self._outside_radiance(np.full(out_idx.shape[0], 1.0, np.float32) * L)
+        radiance[:, ir] = rad_water
+        if out_idx.size:
+            radiance[:, out_idx] = self._outside_radiance()[:, None]
 
     # -- light ---------------------------------------------------------------------------------
     def _lights(
@@ -358,9 +397,8 @@ class SceneRenderer:
         cfg = self.scene.config.lighting
         out = []
         if lights.flood and flood_S is not None and cfg.flood_w > 0:
-            out.append(
-                (np.asarray(flood_S, np.float32), np.array([1, 0, 0], np.float32), cfg.flood_w, 1.0)
-            )
+            pos = np.asarray(flood_S, np.float32)
+            out.append((pos, np.array([1, 0, 0], np.float32), float(cfg.flood_w), 1.0))
         if (
             lights.inspection > 0
             and insp_S is not None
@@ -370,66 +408,62 @@ class SceneRenderer:
             ax = np.asarray(insp_dir, np.float32)
             ax = ax / np.linalg.norm(ax)
             # A narrow beam (half power at ~25 deg) that puts more light on the target.
-            out.append(
-                (
-                    np.asarray(insp_S, np.float32),
-                    ax,
-                    3.0 * cfg.inspection_w * lights.inspection,
-                    7.0,
-                )
-            )
+            inten = 3.0 * cfg.inspection_w * lights.inspection
+            out.append((np.asarray(insp_S, np.float32), ax, float(inten), 7.0))
         return out
 
     def _ambient(self, x: FArr) -> FArr:
-        """Daylight from the portals, decaying inwards, over a near-zero floor."""
-        cfg = self.scene.config.lighting
-        L = F32(self.scene.length_m)
-        lam = F32(cfg.ambient_decay_m)
-        E = np.full(x.shape[0], cfg.ambient_floor, np.float32)
-        if cfg.portal_ambient > 0:
-            # Beyond ~9 decay lengths the daylight is below 1e-4 of the portal's: skip it.
-            near = np.flatnonzero((x < F32(9.0) * lam) | (x > L - F32(9.0) * lam))
-            if near.size:
-                xc = np.clip(x[near], 0, L)
-                E[near] += F32(cfg.portal_ambient) * (np.exp(-xc / lam) + np.exp((xc - L) / lam))
-        return E
+        """Daylight from the portals, decaying inwards, over a near-zero floor (a 5 cm table:
+        the profile is smooth)."""
+        idx = np.clip(x * F32(20.0), 0, self._ambient_lut.shape[0] - 1).astype(np.int32)
+        return self._ambient_lut[idx]
 
     def _irradiance(self, P: FArr, n: FArr, light: list[tuple[FArr, FArr, float, float]]) -> FArr:
-        """Irradiance (M,) at points P (M, 3) with normals n (M, 3) or (3,)."""
-        E = self._ambient(P[:, 0])
+        """Irradiance (M,) at points P (3, M) with normals n (3, M) or (3,)."""
+        E = self._ambient(P[0])
         for pos, axis, inten, k in light:
-            v = pos - P
-            d2 = np.einsum("ij,ij->i", v, v) + F32(1e-4)
+            vx = pos[0] - P[0]
+            vy = pos[1] - P[1]
+            vz = pos[2] - P[2]
+            d2 = vx * vx + vy * vy + vz * vz + F32(1e-4)
             inv = F32(1.0) / np.sqrt(d2)
-            cos_n = (v @ n if n.ndim == 1 else np.einsum("ij,ij->i", v, n)) * inv
-            cos_b = -(v @ axis) * inv
-            beam = np.maximum(cos_b, 0)
+            if n.ndim == 1:
+                cos_n = vx * n[0] + vy * n[1] + vz * n[2]
+            else:
+                cos_n = vx * n[0] + vy * n[1] + vz * n[2]
+            cos_n *= inv
+            np.maximum(cos_n, 0, out=cos_n)
+            beam = -(vx * axis[0] + vy * axis[1] + vz * axis[2]) * inv
+            np.maximum(beam, 0, out=beam)
             if k != 1.0:
                 beam **= F32(k)
             beam += F32(0.03)  # a little spill behind the lamp
-            E = E + F32(inten) * beam * np.maximum(cos_n, 0) / d2
+            beam *= cos_n
+            beam *= F32(inten) / d2
+            E += beam
         return E
 
     def _glints(
         self, P: FArr, view: FArr, n: FArr, light: list[tuple[FArr, FArr, float, float]]
     ) -> FArr:
         """Specular glints (M,) of the lights on the rippled water (Blinn-Phong)."""
-        out = np.zeros(P.shape[0], np.float32)
+        out = np.zeros(P.shape[1], np.float32)
         for pos, _axis, inten, _k in light:
-            lv = pos - P
-            d2 = np.einsum("ij,ij->i", lv, lv) + F32(1e-4)
-            lv /= np.sqrt(d2)[:, None]
+            lv = pos[:, None] - P
+            d2 = lv[0] * lv[0] + lv[1] * lv[1] + lv[2] * lv[2] + F32(1e-4)
+            lv /= np.sqrt(d2)
             hv = lv - view
-            hv /= np.linalg.norm(hv, axis=1, keepdims=True) + F32(1e-6)
-            nh = np.maximum(np.einsum("ij,ij->i", n, hv), 0)
-            out += F32(0.6 * inten) * nh ** F32(120) / d2
+            hn = np.sqrt(hv[0] * hv[0] + hv[1] * hv[1] + hv[2] * hv[2]) + F32(1e-6)
+            nh = (n[0] * hv[0] + n[1] * hv[1] + n[2] * hv[2]) / hn
+            np.maximum(nh, 0, out=nh)
+            nh **= F32(120)
+            out += F32(0.6 * inten) * nh / d2
         return out
 
-    def _outside_radiance(self, x: FArr) -> FArr:
-        """Daylight seen through a portal: bright, slightly green-grey."""
+    def _outside_radiance(self) -> FArr:
+        """Daylight seen through a portal: bright, slightly green-grey (3,)."""
         amb = self.scene.config.lighting.portal_ambient
-        col = np.array([0.55, 0.6, 0.5], dtype=np.float32) * F32(4.0 * amb)
-        return np.broadcast_to(col, (x.shape[0], 3)).astype(np.float32)
+        return np.array([0.55, 0.6, 0.5], dtype=np.float32) * F32(4.0 * amb)
 
     # -- wall shading --------------------------------------------------------------------------
     def _shade_wall(
@@ -440,20 +474,20 @@ class SceneRenderer:
         light: list[tuple[FArr, FArr, float, float]],
         n_direct: int,
     ) -> tuple[FArr, NDArray[np.int16], FArr]:
-        """Radiance (M, 3), defect id (M,) and displaced position (M, 3) of wall points P hit by
-        unit view rays V (M, 3); ``fp_scale`` (M,) is ray length / focal length (m per px at
-        normal incidence)."""
+        """Radiance (3, M), defect id (M,) and displaced position (3, M) of wall points P
+        (3, M) hit by unit view rays V (3, M); ``fp_scale`` (M,) is ray length / focal length
+        (m per px at normal incidence)."""
         sc = self.scene
         c = sc.circle_S
         Rw = F32(sc.radius_m)
-        M = P.shape[0]
+        M = P.shape[1]
         # Inward normal n_in = (0, sin a, -cos a); tangent of increasing angle (0, -cos a, -sin a).
-        sin_a = (P[:, 1] - F32(c.center_y_m)) * F32(-1.0 / sc.radius_m)
-        cos_a = (P[:, 2] - F32(c.center_z_m)) * F32(1.0 / sc.radius_m)
-        x = P[:, 0]
+        sin_a = (P[1] - F32(c.center_y_m)) * F32(-1.0 / sc.radius_m)
+        cos_a = (P[2] - F32(c.center_z_m)) * F32(1.0 / sc.radius_m)
+        x = P[0]
         ang = np.arctan2(sin_a, cos_a)
         ang[ang < 0] += F32(TWO_PI)
-        cos_inc = np.abs(V[:, 1] * sin_a - V[:, 2] * cos_a)
+        cos_inc = np.abs(V[1] * sin_a - V[2] * cos_a)
         cos_inc += F32(0.02)
         fp = fp_scale / cos_inc  # footprint along the wall, metres per pixel (the long axis)
         s = ang * Rw
@@ -558,25 +592,23 @@ class SceneRenderer:
                 f[near] *= F32(1.0) - F32(0.85) * a
         spec = np.zeros(M, np.float32)
         if sc.config.water.depth_m > 0:
-            # The wall is wet, dark and glossy just above the water line (and silted below).
-            wet = np.flatnonzero(P[:, 2] < F32(sc.water_z_m + 0.06))
+            # The wall is wet, dark and glossy just above the water line.
+            wet = np.flatnonzero(P[2] < F32(sc.water_z_m + 0.06))
             if wet.size:
-                hgt = (P[wet, 2] - F32(sc.water_z_m)) * F32(1.0 / 0.06)
+                hgt = (P[2, wet] - F32(sc.water_z_m)) * F32(1.0 / 0.06)
                 w = F32(1.0) - _smooth(0.3, 1.0, hgt + F32(0.25) * (edge[wet] - F32(0.5)))
                 f[wet] *= F32(1.0) - F32(0.55) * w
                 spec[wet] = F32(0.25) * w
-        rows = [
-            np.asarray(sec.config.tint, np.float32)
-            if sec.config.tint is not None
-            else _MATERIAL_ALBEDO[_MATERIAL_IDS[sec.material]]
-            for sec in self._sections
-        ]
         whole = [k for k, sl in enumerate(sections) if isinstance(sl, slice)]
+        albedo = np.empty((3, M), np.float32)
         if whole:  # one section covers the chunk
-            albedo = f[:, None] * rows[whole[0]]
+            row = self._rows[whole[0]]
+            for i in range(3):
+                np.multiply(f, row[i], out=albedo[i])
         else:
-            albedo = np.stack(rows)[mat]
-            albedo *= f[:, None]
+            tab = np.stack(self._rows)  # (sections, 3)
+            for i in range(3):
+                np.multiply(f, tab[mat, i], out=albedo[i])
 
         # Defects in view, in scene order (later ones draw over earlier ones).
         ids = np.zeros(M, np.int16)
@@ -584,30 +616,29 @@ class SceneRenderer:
         for i, df in enumerate(sc.defects):
             if df.kind in INVERT_KINDS or df.x_max_m < xmin or df.x_min_m > xmax:
                 continue
-            sel = np.flatnonzero((x >= F32(df.x_min_m)) & (x <= F32(df.x_max_m)))
-            if sel.size == 0:
+            dsel = np.flatnonzero((x >= F32(df.x_min_m)) & (x <= F32(df.x_max_m)))
+            if dsel.size == 0:
                 continue
-            sel = sel[df.contains(x[sel], ang[sel])]
-            if sel.size == 0:
+            dsel = dsel[df.contains(x[dsel], ang[dsel])]
+            if dsel.size == 0:
                 continue
             region = self._wall_defect(
-                df, sel, x, ang, s, fp, edge, grain, albedo, spec, h, hx, hs, rough
+                df, dsel, x, ang, s, fp, edge, grain, albedo, spec, h, hx, hs, rough
             )
-            ids[sel[region]] = i + 1
+            ids[dsel[region]] = i + 1
 
         # Bump from the fine grain, faded out where a pixel covers many grains.
         close = np.flatnonzero(fp < F32(0.004))
-        if close.size:  # (fine grain: see above)
+        if close.size:
             wgt = rough[close] * F32(0.004) * _smooth(0.0005, 0.004, F32(0.0045) - fp[close])
             hx[close] += wgt * gx[close]
             hs[close] += wgt * gs[close]
         # Perturbed normal n = n_in + hx e_x + hs e_theta.
-        n = np.empty((M, 3), np.float32)
-        n[:, 0] = hx
-        n[:, 1] = sin_a - hs * cos_a
-        n[:, 2] = -cos_a - hs * sin_a
         inv_len = F32(1.0) / np.sqrt(hx * hx + F32(1.0) + hs * hs)
-        n *= inv_len[:, None]
+        n = np.empty((3, M), np.float32)
+        np.multiply(hx, inv_len, out=n[0])
+        n[1] = (sin_a - hs * cos_a) * inv_len
+        n[2] = (-cos_a - hs * sin_a) * inv_len
 
         # Displaced position, first order: slide along the view ray by h / cos(incidence).
         P_disp = P
@@ -615,16 +646,18 @@ class SceneRenderer:
         if big.size:
             if big.size > M // 4:  # dense ops beat gathers when most points move
                 step = h / np.maximum(cos_inc, F32(0.05))
-                P_disp = P + V * step[:, None]
+                P_disp = V * step
+                P_disp += P
             else:
                 P_disp = P.copy()
                 step = h[big] / np.maximum(cos_inc[big], F32(0.05))
-                P_disp[big] += V[big] * step[:, None]
+                P_disp[:, big] += V[:, big] * step
             # Keep the truth mask consistent with the displaced geometry: a pixel belongs to a
             # defect only if its displaced point still lies inside the defect's extent.
             tagged = big[ids[big] > 0]
             if tagged.size:
-                xd, ad = self._wall_coords(P_disp[tagged])
+                xd = P_disp[0, tagged]
+                ad = self._wall_angle(P_disp[1, tagged], P_disp[2, tagged])
                 for i in np.unique(ids[tagged]):
                     m = ids[tagged] == i
                     ok = sc.defects[int(i) - 1].contains(xd[m], ad[m])
@@ -632,19 +665,22 @@ class SceneRenderer:
 
         E = self._irradiance(P_disp, n, light)
         E *= F32(1.0 / math.pi)
-        rad = albedo * E[:, None]
+        albedo *= E
+        rad = albedo
         if light:
             # Glossy highlights (wet surfaces): Blinn-Phong per light.
             gl = np.flatnonzero(spec > 0.02)
             if gl.size:
+                Pg, Vg, ng = P_disp[:, gl], V[:, gl], n[:, gl]
                 for pos, _axis, inten, _k in light:
-                    lv = pos - P_disp[gl]
-                    d2 = np.einsum("ij,ij->i", lv, lv) + F32(1e-4)
-                    lv /= np.sqrt(d2)[:, None]
-                    hv = lv - V[gl]
-                    hv /= np.linalg.norm(hv, axis=1, keepdims=True) + F32(1e-6)
-                    nh = np.maximum(np.einsum("ij,ij->i", n[gl], hv), 0)
-                    rad[gl] += (spec[gl] * F32(inten) * nh ** F32(40) / d2)[:, None]
+                    lv = pos[:, None] - Pg
+                    d2 = lv[0] * lv[0] + lv[1] * lv[1] + lv[2] * lv[2] + F32(1e-4)
+                    lv /= np.sqrt(d2)
+                    hv = lv - Vg
+                    hn = np.sqrt(hv[0] * hv[0] + hv[1] * hv[1] + hv[2] * hv[2]) + F32(1e-6)
+                    nh = (ng[0] * hv[0] + ng[1] * hv[1] + ng[2] * hv[2]) / hn
+                    np.maximum(nh, 0, out=nh)
+                    rad[:, gl] += spec[gl] * F32(inten) * nh ** F32(40) / d2
         return rad, ids, P_disp
 
     def _wall_defect(
@@ -664,8 +700,8 @@ class SceneRenderer:
         hs: FArr,
         rough: FArr,
     ) -> NDArray[np.bool_]:
-        """Paint one wall defect onto the points ``sel`` inside its extent (in place). Returns the
-        region (len(sel),) that belongs to the defect (its truth mask)."""
+        """Paint one wall defect onto the points ``sel`` inside its extent (in place; albedo is
+        (3, M)). Returns the region (len(sel),) that belongs to the defect (its truth mask)."""
         Rw = self.scene.radius_m
         half_x = F32(max(0.5 * (df.x_max_m - df.x_min_m), 1e-3))
         half_s = F32(max(0.5 * df.angle_span_rad * Rw, 1e-3))
@@ -677,7 +713,14 @@ class SceneRenderer:
         fps = fp[sel]
         sev = F32(0.6 + 0.1 * df.severity)
         kind = df.kind
-        A = albedo[sel]
+        A = albedo[:, sel]
+
+        def mix(A: FArr, col: Any, amt: FArr) -> FArr:
+            """Blend towards colour ``col`` ((3,) or (3, m)) by ``amt`` (m,)."""
+            colv = np.asarray(col, np.float32)
+            if colv.ndim == 1:
+                colv = colv[:, None]
+            return (A + (colv - A) * amt).astype(np.float32, copy=False)
 
         def blob(power: float = 2.0, irregular: float = 0.8) -> FArr:
             r = np.abs(u) ** F32(power) + np.abs(v) ** F32(power)
@@ -696,21 +739,15 @@ class SceneRenderer:
                 # Rust bloom on the metal side, mineral crust on the older side, black gap.
                 rust = np.clip(F32(0.6) + edge * 2, 0, 1) * (u < 0) * region * sev
                 crust = np.clip(F32(0.4) + (grain - F32(0.5)) * 2, 0, 1) * (u > 0.35) * region
-                A = (
-                    A * (1 - rust[:, None])
-                    + np.array([0.30, 0.12, 0.04], np.float32) * rust[:, None]
-                )
-                A = A * (1 - crust[:, None] * 0.5) + np.array([0.6, 0.58, 0.52], np.float32) * (
-                    crust[:, None] * 0.5
-                )
-                A = A * (1 - F32(0.95) * gap[:, None])
-                hx[sel] += np.where(np.abs(u) < 0.45, F32(0.0), F32(0.0))
-                rough[sel] = np.where(region, F32(0.9), rough[sel])
+                A = mix(A, [0.30, 0.12, 0.04], rust)
+                A = mix(A, [0.6, 0.58, 0.52], crust * F32(0.5))
+                A *= F32(1.0) - F32(0.95) * gap
+                rough[sel[region]] = 0.9
             else:
                 gap = _smooth(-0.7, -0.5, -np.abs(u)) * region
                 h[sel] += depth * gap
-                A = A * (1 - F32(0.97) * gap[:, None])
-                rough[sel] = np.where(region, F32(0.8), rough[sel])
+                A *= F32(1.0) - F32(0.97) * gap
+                rough[sel[region]] = 0.8
         elif kind == "deformation":
             r2 = u * u + v * v
             prof = np.clip(F32(1.0) - r2, 0, 1) ** 2
@@ -720,11 +757,8 @@ class SceneRenderer:
             hx[sel] += depth * dprof * u / half_x
             hs[sel] += depth * dprof * v / half_s
             region = prof > 0.12
-            crease = np.clip(F32(1.0) - np.abs(prof - F32(0.3)) * 8, 0, 1) * F32(0.3)
-            A = (
-                A * (1 - crease[:, None])
-                + np.array([0.25, 0.12, 0.05], np.float32) * crease[:, None]
-            )
+            crease = np.clip(F32(1.0) - np.abs(prof - F32(0.3)) * F32(8), 0, 1) * F32(0.3)
+            A = mix(A, [0.25, 0.12, 0.05], crease)
         elif kind == "cracking":
             shape = blob(2.0, 0.9)
             region = shape > 0
@@ -739,9 +773,9 @@ class SceneRenderer:
             line = np.clip((width + fps * F32(0.5) - dist) / np.maximum(fps, width), 0, 1)
             # Open some loops into separate cracks, concentrated towards the centre.
             line = line * _smooth(0.35, 0.5, gate + F32(0.2) * shape) * _smooth(0.0, 0.25, shape)
-            A = A * (1 - F32(0.9) * line[:, None])
+            A *= F32(1.0) - F32(0.9) * line
             h[sel] += F32(0.003) * line
-            rough[sel] = np.where(region, F32(0.7), rough[sel])
+            rough[sel[region]] = 0.7
         else:
             shape = blob(2.0, 0.9)
             region = shape > 0
@@ -753,75 +787,74 @@ class SceneRenderer:
                     * np.clip(F32(0.35) + F32(1.3) * (st - F32(0.5)) + F32(0.3) * grain, 0, 1)
                     * sev
                 )
-                col = (
-                    np.array([0.36, 0.13, 0.035], np.float32)
-                    * (F32(0.7) + F32(0.6) * grain)[:, None]
+                col = np.array([0.36, 0.13, 0.035], np.float32)[:, None] * (
+                    F32(0.7) + F32(0.6) * grain
                 )
-                A = A * (1 - amt[:, None]) + col * amt[:, None]
+                A = mix(A, col, amt)
             elif kind == "corrosion_section_loss":
-                amt = a * sev
-                col = np.array([0.16, 0.07, 0.03], np.float32) * (F32(0.5) + grain)[:, None]
-                A = A * (1 - amt[:, None]) + col * amt[:, None]
+                col = np.array([0.16, 0.07, 0.03], np.float32)[:, None] * (F32(0.5) + grain)
+                A = mix(A, col, a * sev)
                 hole = (shape > 0.45) & (grain > 0.62)
-                A[hole] *= F32(0.05)
+                A[:, hole] *= F32(0.05)
                 depth = F32(df.profile_depth_m)
                 h[sel] += depth * a * (F32(0.6) + F32(0.8) * grain)
-                rough[sel] = np.where(region, F32(1.5), rough[sel])
+                rough[sel[region]] = 1.5
             elif kind == "spalling":
                 a2 = _smooth(0.0, 0.08, shape)  # a sharp broken edge
                 depth = F32(df.profile_depth_m)
                 h[sel] += depth * a2 * (F32(0.7) + F32(0.6) * grain)
-                col = (
-                    np.array([0.52, 0.49, 0.44], np.float32)
-                    * (F32(0.6) + F32(0.8) * grain)[:, None]
+                col = np.array([0.52, 0.49, 0.44], np.float32)[:, None] * (
+                    F32(0.6) + F32(0.8) * grain
                 )
-                A = (A * (1 - a2[:, None]) + col * a2[:, None]).astype(np.float32)
+                A = mix(A, col, a2)
                 rim = np.clip(F32(1.0) - np.abs(shape - F32(0.04)) * F32(25), 0, 1) * F32(0.6)
-                A = (A * (F32(1.0) - rim[:, None])).astype(np.float32)
-                rough[sel] = np.where(region, F32(2.0), rough[sel])
+                A *= F32(1.0) - rim
+                rough[sel[region]] = 2.0
             elif kind == "seepage_wet_staining":
                 (st,) = self.macro.sample(x[sel] * F32(4.0), s[sel] * F32(0.5), fps, (4,))
                 amt = a * np.clip(F32(0.5) + F32(1.2) * (st - F32(0.5)), 0, 1) * sev
-                A = A * (1 - F32(0.65) * amt[:, None])
-                A[:, 2] *= 1 - F32(0.1) * amt
+                A *= F32(1.0) - F32(0.65) * amt
+                A[2] *= F32(1.0) - F32(0.1) * amt
                 spec[sel] = np.maximum(spec[sel], F32(0.35) * amt)
             elif kind == "efflorescence":
                 amt = a * np.clip(F32(0.3) + F32(1.4) * (grain - F32(0.4)) + edge, 0, 1) * sev
-                col = np.array([0.82, 0.82, 0.78], np.float32)
-                A = A * (1 - amt[:, None]) + col * amt[:, None]
+                A = mix(A, [0.82, 0.82, 0.78], amt)
                 h[sel] -= F32(0.002) * amt
-                rough[sel] = np.where(region, F32(0.8), rough[sel])
-        albedo[sel] = A
+                rough[sel[region]] = 0.8
+        albedo[:, sel] = A
         return np.asarray(region, dtype=bool)
 
     def _invert_defect(
-        self, df: Defect, p: FArr, x: FArr, ang: FArr, fp: FArr
+        self, df: Defect, p: FArr, ang: FArr, fp: FArr
     ) -> tuple[NDArray[np.bool_], FArr, FArr]:
-        """Region, albedo (M, 3) and specular weight (M,) of ice or debris on the water."""
+        """Region (m,), albedo (3, m) and specular weight (m,) of ice or debris on the water at
+        points p (3, m)."""
         Rw = self.scene.radius_m
+        x = p[0]
         half_x = F32(max(0.5 * (df.x_max_m - df.x_min_m), 1e-3))
         half_s = F32(max(0.5 * df.angle_span_rad * Rw, 1e-3))
         u = (x - F32(df.x_center_m)) / half_x
         rel = np.mod(ang - F32(df.angle_start_rad), F32(TWO_PI))
         v = (rel * F32(Rw) - half_s) / half_s
-        m_blot, m_edge, m_crack = self.macro.sample(x, p[:, 1] * F32(3.0), fp, (0, 1, 2))
-        (m_grain,) = self.micro.sample(x, p[:, 1], fp, (0,))
+        m_blot, m_edge, m_crack = self.macro.sample(x, p[1] * F32(3.0), fp, (0, 1, 2))
+        (m_grain,) = self.micro.sample(x, p[1], fp, (0,))
         shape = F32(1.0) - u * u - v * v + F32(0.9) * (m_edge - F32(0.5))
+        m = x.shape[0]
         if df.kind == "ice_invert":
             region = shape > 0
-            alb = (
-                np.array([0.62, 0.68, 0.74], np.float32) * (F32(0.8) + F32(0.4) * m_grain)[:, None]
+            alb = np.array([0.62, 0.68, 0.74], np.float32)[:, None] * (
+                F32(0.8) + F32(0.4) * m_grain
             )
-            spec = np.full(x.shape[0], 0.35, np.float32)
+            spec = np.full(m, 0.35, np.float32)
         else:
             clutter = shape + F32(1.2) * (m_blot - F32(0.5))
             region = clutter > 0.05
             tone = F32(0.35) + F32(1.3) * m_grain
-            alb = np.array([0.20, 0.15, 0.09], np.float32) * tone[:, None]
+            alb = np.array([0.20, 0.15, 0.09], np.float32)[:, None] * tone
             twig = np.abs(m_crack - F32(0.5)) < F32(0.03)
-            alb[twig] = np.array([0.10, 0.07, 0.04], np.float32)
-            spec = np.full(x.shape[0], 0.03, np.float32)
-        return region, alb, spec
+            alb[:, twig] = np.array([0.10, 0.07, 0.04], np.float32)[:, None]
+            spec = np.full(m, 0.03, np.float32)
+        return region, alb.astype(np.float32, copy=False), spec
 
     # -- camera --------------------------------------------------------------------------------
     def _expose(
@@ -833,33 +866,40 @@ class SceneRenderer:
         N: int,
     ) -> tuple[NDArray[np.uint8], float, FArr]:
         """Auto exposure, vignetting, shot + read noise, sRGB: uint8 (N, 3), the gain and the
-        exposed linear level (N,) (what the stereo matcher sees)."""
+        exposed linear level (N,) (what the stereo matcher sees). ``radiance`` is (3, N)."""
         vig = px.vignette if cm.vignetting == 1.0 else px.vignette ** F32(cm.vignetting)
         step = max(1, N // 20000)
-        luma = radiance[::step].mean(axis=1) * vig[::step]
+        luma = radiance[:, ::step].mean(axis=0) * vig[::step]
         p99 = float(np.percentile(luma, 99.0)) if luma.size else 0.0
         gain = float(np.clip(cm.target_level / max(p99, 1e-9), cm.min_gain, cm.max_gain))
         g = rng_for(self.seed, *noise_key) if noise_key is not None else None
         rgb = np.empty((N, 3), np.uint8)
         level = np.empty(N, np.float32)
         lut = self._gamma_lut
+        q = np.empty((3, min(N, self.chunk_px)), np.int16)
         for a in range(0, N, self.chunk_px):
             sl = slice(a, min(N, a + self.chunk_px))
-            img = radiance[sl] * (vig[sl] * F32(gain))[:, None]
-            lv = (img[:, 0] + img[:, 1] + img[:, 2]) * F32(1.0 / 3.0)
+            n = sl.stop - sl.start
+            img = radiance[:, sl] * (vig[sl] * F32(gain))
+            lv = img[0] + img[1]
+            lv += img[2]
+            lv *= F32(1.0 / 3.0)
             level[sl] = lv
             if g is not None:
                 sigma = np.sqrt(np.maximum(lv, 0) * F32(cm.shot_noise) + F32(cm.read_noise**2))
-                nl = g.standard_normal(lv.shape[0], dtype=np.float32)
+                nl = g.standard_normal(n, dtype=np.float32)
                 nl *= sigma
-                img += nl[:, None]
-                # Chroma noise, weaker (demosaicing smooths it).
-                nc = g.standard_normal(img.shape, dtype=np.float32)
-                nc *= (sigma * F32(0.4))[:, None]
-                img += nc
+                img += nl
+                # Weaker chroma noise (demosaicing smooths it): shifted copies of the same draw.
+                img[0] += F32(0.4) * np.roll(nl, 7)
+                img[2] += F32(0.4) * np.roll(nl, -13)
             img *= F32(4095.0)
             np.clip(img, 0, 4095, out=img)
-            rgb[sl] = lut[img.astype(np.int16)]
+            qq = q[:, :n]
+            np.copyto(qq, img, casting="unsafe")
+            out = rgb[sl]
+            for i in range(3):
+                out[:, i] = lut[qq[i]]
         return rgb, gain, level
 
     def _stereo_depth(
@@ -872,7 +912,7 @@ class SceneRenderer:
         noise_key: tuple[Any, ...] | None,
     ) -> FArr:
         z = depth_true.copy()
-        if noise_key is not None:
+        if noise_key is not None and dm.k_per_m > 0:
             g = rng_for(self.seed, *noise_key, "depth")
             b = max(1, dm.block_px)
             H, W = camera.height, camera.width
@@ -882,12 +922,13 @@ class SceneRenderer:
             blk = np.repeat(np.repeat(coarse, b, axis=0)[:H], b, axis=1)[:, :W].reshape(-1)
             n = F32(0.85) * blk + F32(0.5) * fine
             z = z + F32(dm.k_per_m) * z * z * n
-        bad = (
-            (surface == SURF_WATER)
-            | (surface == SURF_NONE)
-            | (level < F32(dm.min_level))
-            | ~(z >= F32(dm.range_m[0]))
-            | (z > F32(dm.range_m[1]))
-        )
+        with np.errstate(invalid="ignore"):
+            bad = (
+                (surface == SURF_WATER)
+                | (surface == SURF_NONE)
+                | (level < F32(dm.min_level))
+                | ~(z >= F32(dm.range_m[0]))
+                | (z > F32(dm.range_m[1]))
+            )
         z[bad] = np.nan
         return z
