@@ -762,17 +762,17 @@ class SceneRenderer:
         elif kind == "cracking":
             shape = blob(2.0, 0.9)
             region = shape > 0
-            cfield, cgrad, gate = self.macro.sample(
-                x[sel] * F32(1.3), s[sel] * F32(1.3), fps, (2, 3, 1)
-            )
-            # Jagged: the crack follows the level set of the field perturbed by fine grain.
-            dist = np.abs(cfield - F32(0.5) + F32(0.04) * (grain - F32(0.5))) / (
-                cgrad * F32(1.3) + F32(1e-3)
-            )
-            width = F32(0.0005 + 0.0004 * df.severity) * (F32(0.4) + F32(1.2) * gate)
+            # Long, wandering cracks: the field sampled stretched along the culvert.
+            sx, ss = F32(0.6), F32(1.6)
+            cf, gate, cgx, cgs = self.macro.sample(x[sel] * sx, s[sel] * ss, fps, (2, 3, 5, 6))
+            gnorm = np.sqrt((cgx * sx) ** 2 + (cgs * ss) ** 2) + F32(1e-3)
+            dist = (cf - F32(0.5) + F32(0.006) * (grain - F32(0.5))) / gnorm
+            np.abs(dist, out=dist)
+            width = F32(0.0004 + 0.0003 * df.severity) * (F32(0.6) + F32(0.8) * gate)
             line = np.clip((width + fps * F32(0.5) - dist) / np.maximum(fps, width), 0, 1)
-            # Open some loops into separate cracks, concentrated towards the centre.
-            line = line * _smooth(0.35, 0.5, gate + F32(0.2) * shape) * _smooth(0.0, 0.25, shape)
+            # Only some boundaries have opened, more of them towards the centre of the patch.
+            line *= _smooth(0.3, 0.4, gate + F32(0.35) * shape)
+            line *= _smooth(0.0, 0.2, shape)
             A *= F32(1.0) - F32(0.9) * line
             h[sel] += F32(0.003) * line
             rough[sel[region]] = 0.7

@@ -167,8 +167,9 @@ def make_wall_textures(
     """The two textures the renderer uses.
 
     macro (period ~2 m): channels 0 blotches (albedo variation), 1 edge noise (irregular defect
-    outlines), 2 crack field (cracks run along its 0.5 level set), 3 |grad| of the crack field
-    per metre, 4 streak noise (stretched along the wall angle by the sampler's caller).
+    outlines), 2 crack field (cracks along its 0.5 level set), 3 gate noise (which stretches of
+    crack are open), 4 streak noise (stretched by the caller), 5 and 6 the crack field's
+    gradient d/dx, d/ds per metre.
     micro (period ~0.25 m): channels 0 grain, 1 d(grain)/dx and 2 d(grain)/ds per metre.
     """
     k = max(1, round(circumference_m / 2.0))
@@ -176,11 +177,15 @@ def make_wall_textures(
     per_x = 2.0
     blot = _spectral_noise(g, n, (n / 16, n / 1.5), slope=1.5)
     edge = _spectral_noise(g, n, (n / 48, n / 6), slope=1.0)
-    crack = _spectral_noise(g, n, (n / 40, n / 14), slope=0.5)
-    gx, gs = _gradient(crack, per_x / n)
-    gmag = np.hypot(gx, gs)
+    # Cracks run along the 0.5 level set of a smooth field (signed, so it stays sharp under
+    # bilinear magnification); the caller samples it stretched, for long, wandering cracks.
+    crack = _spectral_noise(g, n, (n / 40, n / 10), slope=0.3)
+    cgx, cgs = _gradient(crack, per_x / n)
+    gate = _spectral_noise(g, n, (n / 12, n / 3), slope=1.0)  # which stretches have opened
     streak = _spectral_noise(g, n, (n / 64, n / 8), slope=0.8)
-    macro = MipTexture.build(np.stack([blot, edge, crack, gmag, streak], -1), per_x, per_s)
+    macro = MipTexture.build(
+        np.stack([blot, edge, crack, gate, streak, cgx, cgs], -1), per_x, per_s
+    )
 
     km = max(1, round(circumference_m / 0.25))
     grain = _spectral_noise(g, n, (2.0, n / 4), slope=0.6)
