@@ -28,6 +28,7 @@ from scipy.optimize import minimize
 
 from culvert_vision.geometry.culvert import CulvertCircle
 from culvert_vision.geometry.rig import Rig
+from culvert_vision.planning._threads import single_blas_thread
 from culvert_vision.planning.config import PlannerConfig
 from culvert_vision.planning.costs import (
     J1_TERMS,
@@ -225,14 +226,15 @@ def refine(
     # Keep the finite-difference poses inside the bounds (they need not be, but the limits
     # are the limits).
     z0 = np.clip(seed / scale, [b[0] for b in sb], [b[1] for b in sb])
-    res = minimize(
-        prob.fun,
-        z0,
-        jac=True,
-        method="L-BFGS-B",
-        bounds=sb,
-        options={"maxiter": cfg.stage2.max_iter, "ftol": 1e-12, "gtol": 1e-9},
-    )
+    with single_blas_thread():
+        res = minimize(
+            prob.fun,
+            z0,
+            jac=True,
+            method="L-BFGS-B",
+            bounds=sb,
+            options={"maxiter": cfg.stage2.max_iter, "ftol": 1e-12, "gtol": 1e-9},
+        )
     q = np.asarray(res.x) * scale
     j = prob.j2(q)
     if not np.isfinite(j) or j > j_seed:
@@ -481,14 +483,8 @@ def plan_batch(
     robot_x_m: float,
     rig: Rig,
     cfg: PlannerConfig,
-    *,
-    search_bounds: bool = True,
 ) -> list[ViewpointResult]:
-    """Viewpoints for ROIs (input order); never raises for an infeasible ROI.
-
-    With ``search_bounds`` False an ROI whose cost optimum misses a quality bound is reported
-    infeasible without searching the grid for poses that meet the bounds (the schedule's
-    quick test of whether a union of ROIs fits one pose)."""
+    """Viewpoints for ROIs (input order); never raises for an infeasible ROI."""
     cm = CostModel.build(rig, cfg)
     window = travel_window(robot_x_m, cfg)
     out: list[ViewpointResult | None] = [None] * len(rois)
@@ -502,9 +498,7 @@ def plan_batch(
         ev = evaluate_grid(batch, grid, window, cm)
         bounds = [rig.pan_limits_rad, rig.tilt_limits_rad, window]
         for r, i in enumerate(live):
-            out[i] = _plan_one(
-                rois[i], r, batch, ev, grid, window, bounds, circle, rig, cm, cfg, search_bounds
-            )
+            out[i] = _plan_one(rois[i], r, batch, ev, grid, window, bounds, circle, rig, cm, cfg)
     return [o for o in out if o is not None]
 
 
@@ -520,7 +514,6 @@ def _plan_one(
     rig: Rig,
     cm: CostModel,
     cfg: PlannerConfig,
-    search_bounds: bool = True,
 ) -> ViewpointResult:
     pts, centre, normal = roi_geometry(roi.points_S, circle)
     one = batch.take([r])
@@ -534,11 +527,6 @@ def _plan_one(
         pose, _, _ = refine(one, seed, bounds, rig, cm, cfg)
         if meets(pose):
             return _result(roi.id, pose, pts, centre, normal, None, rig, cm)
-        if not search_bounds:
-            fail = _failures(_quality(pose, pts, centre, normal, rig, cm), cm, cfg)[0]
-            return _result(
-                roi.id, pose, pts, centre, normal, f"{fail}: at the cost optimum", rig, cm
-            )
     # The cost's optimum misses a quality bound: look for grid poses that meet them all
     # (the grid again for this ROI alone, now with every pose's margin).
     ev1 = evaluate_grid(one, grid, window, cm, want_edge=True)
@@ -579,8 +567,9 @@ def plan_viewpoints(
     if len(set(ids)) != len(ids):
         dup = sorted({i for i in ids if ids.count(i) > 1})
         raise ValueError(f"ROI ids must be unique; repeated: {dup}")
-    results = plan_batch(rois, circle, robot_x_m, rig, cfg)
-    schedule: list[Stop] = build_schedule(rois, results, circle, robot_x_m, rig, cfg)
+    with single_blas_thread():
+        results = plan_batch(rois, circle, robot_x_m, rig, cfg)
+        schedule: list[Stop] = build_schedule(rois, results, circle, robot_x_m, rig, cfg)
     settings = cfg.settings()
     grid = Grid.build(rig, cfg)
     settings.update(

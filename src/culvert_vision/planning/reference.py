@@ -22,6 +22,7 @@ from scipy.optimize import minimize
 from culvert_vision.geometry.culvert import CulvertCircle, wall_point
 from culvert_vision.geometry.rig import Rig
 from culvert_vision.geometry.transforms import apply_transform, invert_transform
+from culvert_vision.planning._threads import single_blas_thread
 from culvert_vision.planning.config import PlannerConfig
 from culvert_vision.planning.costs import (
     CostModel,
@@ -92,6 +93,23 @@ def brute_force(
     max_poses: int = 5_000_000,
 ) -> Reference:
     """The best J1 over a ``refine``-times finer grid plus multi-start L-BFGS-B (see module)."""
+    with single_blas_thread():
+        return _brute_force(
+            roi, circle, robot_x_m, rig, config, refine, starts, upper_bound, max_poses
+        )
+
+
+def _brute_force(
+    roi: RoiTarget,
+    circle: CulvertCircle,
+    robot_x_m: float,
+    rig: Rig,
+    config: PlannerConfig | None,
+    refine: int,
+    starts: int,
+    upper_bound: float | None,
+    max_poses: int,
+) -> Reference:
     cfg = config or PlannerConfig()
     cm = CostModel.build(rig, cfg)
     window = travel_window(robot_x_m, cfg)
