@@ -415,7 +415,7 @@ class SceneRenderer:
     def _ambient(self, x: FArr) -> FArr:
         """Daylight from the portals, decaying inwards, over a near-zero floor (a 5 cm table:
         the profile is smooth)."""
-        idx = np.clip(x * F32(20.0), 0, self._ambient_lut.shape[0] - 1).astype(np.int32)
+        idx = np.clip(x * F32(20.0), 0, self._ambient_lut.shape[0] - 1).astype(np.intp)
         return self._ambient_lut[idx]
 
     def _irradiance(self, P: FArr, n: FArr, light: list[tuple[FArr, FArr, float, float]]) -> FArr:
@@ -492,9 +492,9 @@ class SceneRenderer:
         fp = fp_scale / cos_inc  # footprint along the wall, metres per pixel (the long axis)
         s = ang * Rw
         if self._bounds.size:
-            mat = np.searchsorted(self._bounds, x, side="right").astype(np.int8)
+            mat = np.searchsorted(self._bounds, x, side="right")  # intp: used as a gather index
         else:
-            mat = np.zeros(M, np.int8)
+            mat = np.zeros(M, np.intp)
         hx = np.zeros(M, np.float32)  # d(displacement)/dx
         hs = np.zeros(M, np.float32)  # d(displacement)/ds
         h = np.zeros(M, np.float32)  # outward displacement, metres
@@ -876,7 +876,7 @@ class SceneRenderer:
         rgb = np.empty((N, 3), np.uint8)
         level = np.empty(N, np.float32)
         lut = self._gamma_lut
-        q = np.empty((3, min(N, self.chunk_px)), np.int16)
+        q = np.empty((3, min(N, self.chunk_px)), np.intp)  # intp: fast gathers
         for a in range(0, N, self.chunk_px):
             sl = slice(a, min(N, a + self.chunk_px))
             n = sl.stop - sl.start

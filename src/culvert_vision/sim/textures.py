@@ -48,10 +48,13 @@ class MipTexture:
     border (so bilinear neighbours need no modulo): ``data`` (C, total) float32."""
 
     data: NDArray[np.float32]
-    sizes: NDArray[np.int32]  # (levels,) texels per side
-    offsets: NDArray[np.int32]  # (levels,) start of each level in the flat arrays
+    sizes: NDArray[np.intp]  # (levels,) texels per side
+    offsets: NDArray[np.intp]  # (levels,) start of each level in the flat arrays
     period_x_m: float
     period_s_m: float
+    #: Level 0 as (C, n * n) complex128: each element packs a texel's four bilinear corners
+    #: (v00, v01, v10, v11) as float32, so one gather fetches all four.
+    quads: NDArray[np.complex128]
 
     @property
     def levels(self) -> int:
@@ -71,12 +74,20 @@ class MipTexture:
         while levels[-1].shape[0] > 4:
             t = levels[-1]
             levels.append(0.25 * (t[0::2, 0::2] + t[1::2, 0::2] + t[0::2, 1::2] + t[1::2, 1::2]))
-        sizes = np.array([lv.shape[0] for lv in levels], dtype=np.int32)
+        sizes = np.array([lv.shape[0] for lv in levels], dtype=np.intp)
         padded = [np.pad(lv, ((0, 1), (0, 1), (0, 0)), mode="wrap") for lv in levels]
-        offsets = np.concatenate([[0], np.cumsum((sizes + 1) ** 2)[:-1]]).astype(np.int32)
+        offsets = np.concatenate([[0], np.cumsum((sizes + 1) ** 2)[:-1]]).astype(np.intp)
         data = np.concatenate([p.reshape(-1, tile.shape[2]) for p in padded], axis=0)
+        p0 = padded[0]
+        corners = np.stack([p0[:-1, :-1], p0[:-1, 1:], p0[1:, :-1], p0[1:, 1:]], axis=-1)
+        quads = np.ascontiguousarray(np.moveaxis(corners, 2, 0).reshape(tile.shape[2], n * n, 4))
         return cls(
-            np.ascontiguousarray(data.T), sizes, offsets, float(period_x_m), float(period_s_m)
+            np.ascontiguousarray(data.T),
+            sizes,
+            offsets,
+            float(period_x_m),
+            float(period_s_m),
+            quads.view(np.complex128).reshape(tile.shape[2], n * n),
         )
 
     def sample(
@@ -93,7 +104,7 @@ class MipTexture:
         n0 = float(self.sizes[0])
         with np.errstate(divide="ignore", invalid="ignore"):
             lev_f = np.log2(np.maximum(footprint_m * F32(n0 / self.period_x_m), F32(1.0)))
-        lev = np.minimum(lev_f, F32(self.levels - 1)).astype(np.int32)
+        lev = np.minimum(lev_f, F32(self.levels - 1)).astype(np.intp)
         mag = lev == 0
         n_mag = int(np.count_nonzero(mag))
         M = x_m.shape[0]
@@ -129,8 +140,8 @@ class MipTexture:
         u, v = self._uv(x_m, s_m)
         size_i = self.sizes[lev]
         size = size_i.astype(np.float32)
-        iu = (u * size).astype(np.int32)
-        iv = (v * size).astype(np.int32)
+        iu = (u * size).astype(np.intp)  # intp: numpy gathers with int32 indices are ~3x slower
+        iv = (v * size).astype(np.intp)
         idx = self.offsets[lev] + iv * (size_i + 1) + iu
         return [self.data[c][idx] for c in chans]
 
@@ -141,19 +152,20 @@ class MipTexture:
         n0 = int(self.sizes[0])
         u *= F32(n0)
         v *= F32(n0)
-        iu = u.astype(np.int32)
-        iv = v.astype(np.int32)
+        iu = u.astype(np.intp)
+        iv = v.astype(np.intp)
         fu = u - iu
         fv = v - iv
-        i00 = iv * (n0 + 1) + iu  # level 0 starts at offset 0
-        i10 = i00 + (n0 + 1)
+        np.minimum(iu, n0 - 1, out=iu)  # u == 1.0 after float rounding
+        np.minimum(iv, n0 - 1, out=iv)
+        i00 = iv * n0 + iu
         out = []
         for c in chans:
-            ch = self.data[c]
-            a = ch[i00]
-            top = a + (ch[i00 + 1] - a) * fu
-            a = ch[i10]
-            bot = a + (ch[i10 + 1] - a) * fu
+            q = self.quads[c][i00].view(np.float32).reshape(-1, 4)
+            a = q[:, 0]
+            top = a + (q[:, 1] - a) * fu
+            a = q[:, 2]
+            bot = a + (q[:, 3] - a) * fu
             bot -= top
             bot *= fv
             bot += top
