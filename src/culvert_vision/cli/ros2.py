@@ -72,6 +72,9 @@ def register(app: typer.Typer) -> None:
         report: bool = typer.Option(
             True, "--report/--no-report", help="Write report.html at the end."
         ),
+        external_bridge: bool = typer.Option(
+            False, "--external-bridge", help="The robot is another process's 'ros2 bridge'."
+        ),
     ) -> None:
         """Run a simulated mission over a real ROS 2 graph: the simulator bridge and the
         inspection node in one process, one InspectWaypoint action goal per waypoint."""
@@ -97,7 +100,14 @@ def register(app: typer.Typer) -> None:
             def fb(k: int, step: str, progress: float, detail: str) -> None:
                 c.print(f"[dim]inspect_waypoint {k}: {step} {100 * progress:.0f}%  {detail}[/]")
 
-            res = run_sim_mission(opts, out, domain_id=dom, resume=resume, on_feedback=fb)
+            res = run_sim_mission(
+                opts,
+                out,
+                domain_id=dom,
+                resume=resume,
+                on_feedback=fb,
+                external_bridge=external_bridge,
+            )
         for o in res.outcomes:
             c.print(
                 f"waypoint {o.waypoint}: {o.status}  ROIs {o.rois}, "
@@ -116,7 +126,7 @@ def register(app: typer.Typer) -> None:
             c.print(f"[yellow]robot faults:[/] {'; '.join(res.bridge_faults)}")
         if report and fpath.is_file():
             try:
-                from culvert_vision.report import write_report  # type: ignore[attr-defined]
+                from culvert_vision.report import write_report
             except ImportError:
                 c.print(
                     "the report is pending (culvert_vision.report.write_report is not there yet)"
@@ -127,3 +137,44 @@ def register(app: typer.Typer) -> None:
         if res.status != "completed":
             c.print(f"continue it with: culvert-vision ros2 sim-mission --resume {res.run_dir}")
             raise typer.Exit(3)
+
+    @ros2.command("bridge")
+    def bridge(
+        scene: str = typer.Option("smoke", "--scene", help="Simulated scene."),
+        seed: int = typer.Option(0, "--seed"),
+        camera_scale: float = typer.Option(
+            1.0, "--camera-scale", help="Scale both cameras' resolution."
+        ),
+        rig: Path | None = typer.Option(
+            None, "--rig", help="Rig YAML (default: the shipped Spot rig)."
+        ),
+        domain_id: int | None = typer.Option(
+            None, "--domain-id", help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID or 0)."
+        ),
+    ) -> None:
+        """Serve a simulated robot on the ROS 2 graph until interrupted: cameras, depth,
+        odometry, /clock out; MoveAxial, gimbal trajectories, lights in."""
+        import signal
+        import threading
+
+        from culvert_vision.ros2 import build_interfaces
+
+        with user_errors(build_interfaces.InterfaceBuildError):
+            _need_rclpy()
+            from culvert_vision.mission.launch import LaunchOptions
+            from culvert_vision.ros2.sim_mission import serve_sim_bridge
+
+            opts = LaunchOptions(
+                sim=scene,
+                seed=seed,
+                camera_scale=camera_scale,
+                rig=None if rig is None else str(rig),
+            )
+            stop = threading.Event()
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(sig, lambda *_a: stop.set())
+            dom = domain_id if domain_id is not None else int(os.environ.get("ROS_DOMAIN_ID", "0"))
+            console().print(
+                f"simulator bridge for {scene} (seed {seed}) on ROS domain {dom}; Ctrl-C stops it"
+            )
+            serve_sim_bridge(opts, domain_id=dom, stop=stop)

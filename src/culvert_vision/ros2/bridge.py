@@ -150,10 +150,12 @@ class SimBridge:
         return stamp
 
     def _tick_clock(self) -> None:
+        # State is republished as a robot driver does (not only latched): a subscriber that
+        # matched late, or missed the latched sample, still gets it within one period.
         if self._lock.acquire(blocking=False):
             try:
                 if self.robot.base.is_connected:
-                    self.pub_clock.publish(Clock(clock=self._stamp()))
+                    self._publish_state()
             finally:
                 self._lock.release()
 

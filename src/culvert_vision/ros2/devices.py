@@ -68,6 +68,7 @@ class RosRobotConfig:
     odom_yaw_rad: float = 0.0  # the culvert axis's direction in the odom frame
     expect_truth: bool = False  # attach simulator ground truth to frames (sim only)
     light_param_node: str | None = "culvert_sim_bridge"  # holds inspection_light_level
+    match_settle_s: float = 0.5  # wall pause after discovering a server (see RosLink.ready)
 
 
 class RosLink:
@@ -78,6 +79,7 @@ class RosLink:
         self.cfg = config or RosRobotConfig()
         n = self.cfg.names
         self.w = Waiter()
+        self._ready: set[int] = set()
         self.group = ReentrantCallbackGroup()
         g = self.group
         self.clock_ns: int | None = None
@@ -88,6 +90,11 @@ class RosLink:
             for k in ("rgb1", "depth1", "info1", "truth1", "img2", "info2", "truth2")
         }
         q1, q2 = latched(1), latched(2)
+        # publishers before subscriptions: a latched message may arrive at once
+        self.pub_ccf_odom = node.create_publisher(Odometry, n.culvert_odom, q1)
+        self.pub_traj = node.create_publisher(JointTrajectory, n.gimbal_trajectory, reliable())
+        self.pub_sleep = node.create_publisher(Float64, n.sim_sleep, reliable())
+        self.subs: dict[str, Any] = {}
         node.create_subscription(Clock, n.clock, self._on_clock, q1, callback_group=g)
         node.create_subscription(Odometry, n.odom, self._on_odom, q1, callback_group=g)
         node.create_subscription(JointState, n.joint_states, self._on_joints, q1, callback_group=g)
@@ -98,17 +105,14 @@ class RosLink:
             ("img2", Image, n.camera2_image),
             ("info2", CameraInfo, n.camera2_info),
         ):
-            node.create_subscription(typ, topic, self._keeper(key), q2, callback_group=g)
+            self.subs[key] = node.create_subscription(
+                typ, topic, self._keeper(key), q2, callback_group=g
+            )
         if self.cfg.expect_truth:
-            node.create_subscription(
-                String, n.camera1_truth, self._truth("truth1"), q2, callback_group=g
-            )
-            node.create_subscription(
-                String, n.camera2_truth, self._truth("truth2"), q2, callback_group=g
-            )
-        self.pub_ccf_odom = node.create_publisher(Odometry, n.culvert_odom, q1)
-        self.pub_traj = node.create_publisher(JointTrajectory, n.gimbal_trajectory, reliable())
-        self.pub_sleep = node.create_publisher(Float64, n.sim_sleep, reliable())
+            for key, topic in (("truth1", n.camera1_truth), ("truth2", n.camera2_truth)):
+                self.subs[key] = node.create_subscription(
+                    String, topic, self._truth(key), q2, callback_group=g
+                )
         self.cli_trigger1: Any = node.create_client(Trigger, n.camera1_trigger, callback_group=g)
         self.cli_trigger2: Any = node.create_client(Trigger, n.camera2_trigger, callback_group=g)
         self.cli_flood: Any = node.create_client(SetBool, n.flood_light, callback_group=g)
@@ -171,9 +175,46 @@ class RosLink:
         except TimeoutError as exc:
             raise HardwareFault(device, str(exc)) from None
 
+    def ready(self, client: Any, device: str, what: str) -> None:
+        """Wait until a service (or action server) is discovered, then once per client let
+        the DDS endpoints finish matching: rmw_fastrtps drops a response whose reader the
+        server has not matched within 100 ms, which happens under load right after discovery."""
+        if id(client) in self._ready:
+            return
+        wait = getattr(client, "wait_for_service", None) or client.wait_for_server
+        if not wait(timeout_sec=self.cfg.timeout_s):
+            name = getattr(client, "srv_name", None) or getattr(client, "_action_name", "?")
+            raise HardwareFault(device, f"{name} is not available ({what})")
+        time.sleep(self.cfg.match_settle_s)
+        self._ready.add(id(client))
+
+    def matched(self, entities: list[Any], device: str, what: str) -> None:
+        """Until every publisher has a matched subscriber and every subscription a matched
+        publisher: a command published before the robot's subscription matched is lost."""
+
+        def ok() -> bool:
+            for e in entities:
+                count = getattr(e, "get_subscription_count", None) or e.get_publisher_count
+                if count() < 1:
+                    return False
+            return True
+
+        self.wait(ok, device, what)
+
+    def ready_all(self) -> None:
+        """Discover every server of the robot, then settle once (see :meth:`ready`)."""
+        clients = [self.move_client, self.cli_trigger1, self.cli_trigger2, self.cli_flood]
+        clients += [self.cli_inspection, self.cli_stop]
+        for cl in clients:
+            wait = getattr(cl, "wait_for_service", None) or cl.wait_for_server
+            if not wait(timeout_sec=self.cfg.timeout_s):
+                name = getattr(cl, "srv_name", None) or getattr(cl, "_action_name", "?")
+                raise HardwareFault("robot", f"{name} is not available")
+        time.sleep(self.cfg.match_settle_s)
+        self._ready.update(id(cl) for cl in clients)
+
     def call(self, client: Any, request: Any, device: str, what: str) -> Any:
-        if not client.wait_for_service(timeout_sec=self.cfg.timeout_s):
-            raise HardwareFault(device, f"service {client.srv_name} is not available ({what})")
+        self.ready(client, device, what)
         try:
             return wait_future(client.call_async(request), self.cfg.timeout_s, what)
         except TimeoutError as exc:
@@ -228,6 +269,9 @@ class RosClock:
     def connect(self) -> None:
         if self.simulated:
             self.link.wait(lambda: self.link.clock_ns is not None, "clock", "the first /clock")
+            self.link.matched(
+                [self.link.pub_sleep], "clock", "the simulator's sim/sleep subscriber"
+            )
 
     def now(self) -> float:
         if not self.simulated:
@@ -257,9 +301,7 @@ class RosAxialBase(_RosDevice):
     name = "base"
 
     def connect(self) -> None:
-        cl = self.link.move_client
-        if not cl.wait_for_server(timeout_sec=self.link.cfg.timeout_s):
-            raise HardwareFault(self.name, f"no MoveAxial action server on {cl._action_name}")
+        self.link.ready(self.link.move_client, self.name, "the MoveAxial action server")
         self.link.wait(lambda: self.link.odom is not None, self.name, "the first odometry")
         self._connected = True
 
@@ -313,6 +355,7 @@ class RosPanTilt(_RosDevice):
 
     def connect(self) -> None:
         self.link.wait(lambda: self.link.joints is not None, self.name, "the first joint_states")
+        self.link.matched([self.link.pub_traj], self.name, "the gimbal's trajectory subscriber")
         self._connected = True
 
     def _joint_values(self) -> tuple[float, float] | None:
@@ -367,9 +410,10 @@ class _RosCamera(_RosDevice):
     info_key = ""
 
     def connect(self) -> None:
-        cl = getattr(self.link, self.trigger_attr)
-        if not cl.wait_for_service(timeout_sec=self.link.cfg.timeout_s):
-            raise HardwareFault(self.name, f"no trigger service {cl.srv_name}")
+        lk = self.link
+        lk.ready(getattr(lk, self.trigger_attr), self.name, "the trigger service")
+        subs = [lk.subs[k] for k in self.keys if not k.startswith("depth")]
+        lk.matched(subs, self.name, "the camera's image publishers")
         self._connected = True
 
     def _capture_set(self) -> tuple[int, dict[str, Any], dict[str, Any]]:
@@ -469,8 +513,7 @@ class RosLights(_RosDevice):
 
     def connect(self) -> None:
         for cl in (self.link.cli_flood, self.link.cli_inspection):
-            if not cl.wait_for_service(timeout_sec=self.link.cfg.timeout_s):
-                raise HardwareFault(self.name, f"no light service {cl.srv_name}")
+            self.link.ready(cl, self.name, "the light service")
         self._connected = True
 
     def _set(self, client: Any, on: bool, what: str) -> None:
@@ -534,6 +577,7 @@ class _RosRobot(Robot):
     link: RosLink | None = None
 
     def connect(self) -> None:
-        assert isinstance(self.clock, RosClock)
+        assert isinstance(self.clock, RosClock) and self.link is not None
         self.clock.connect()
+        self.link.ready_all()
         super().connect()

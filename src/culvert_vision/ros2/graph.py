@@ -7,6 +7,7 @@ user each get their own graph and shut it down cleanly.
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 import threading
 import time
@@ -16,10 +17,11 @@ from typing import Any, TypeVar
 
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 
 T = TypeVar("T")
+_log = logging.getLogger(__name__)
 
 
 def set_localhost_discovery() -> None:
@@ -66,12 +68,19 @@ class RosGraph:
         return self
 
     def _spin(self) -> None:
-        assert self.executor is not None
-        try:
-            self.executor.spin()
-        except Exception:  # a shutdown race must not print a traceback
-            if self.context is not None and self.context.ok():
-                raise
+        # A callback that raises must not stop the graph (every device would then time out):
+        # log it and keep spinning until the context shuts down.
+        ex = self.executor
+        assert ex is not None
+        while self.context is not None and self.context.ok():
+            try:
+                ex.spin_once(timeout_sec=0.1)
+            except ExternalShutdownException:
+                break
+            except Exception:
+                if self.context is None or not self.context.ok():
+                    break
+                _log.exception("a ROS 2 callback raised; the graph keeps running")
 
     def create_node(self, name: str, **kwargs: Any) -> Node:
         """A node in this graph, spun by its executor."""

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -79,12 +80,15 @@ def run_sim_mission(
     cancel: Callable[[int, str, float], bool] | None = None,
     on_feedback: Callable[[int, str, float, str], None] | None = None,
     timeout_s: float = 600.0,
+    external_bridge: bool = False,
 ) -> SimMissionResult:
     """Run (or resume) a simulated mission over a private ROS 2 graph.
 
     ``opts`` are :class:`culvert_vision.mission.launch.LaunchOptions` (ignored on resume: the run
     folder's own are used). ``cancel(waypoint, step, progress)`` is asked on every feedback;
-    True cancels that goal (the mission is then interrupted and resumable).
+    True cancels that goal (the mission is then interrupted and resumable). With
+    ``external_bridge`` the robot is another process's (``culvert-vision ros2 bridge``) and
+    only the inspection node and the executive run here.
     """
     from culvert_vision.mission import launch
     from culvert_vision.mission.records import encode
@@ -104,7 +108,11 @@ def run_sim_mission(
     feedback: list[tuple[int, str, float, str]] = []
     outcomes: list[WaypointOutcome] = []
     with RosGraph(domain_id) as graph:
-        bridge = SimBridge(graph.create_node(BRIDGE_NODE), sim_robot, names=names)
+        bridge = (
+            None
+            if external_bridge
+            else SimBridge(graph.create_node(BRIDGE_NODE), sim_robot, names=names)
+        )
         params = params_of(opts)
         node = graph.create_node(
             INSPECTION_NODE,
@@ -114,7 +122,8 @@ def run_sim_mission(
         runner.robot = make_ros_robot(
             node, runner.rig, RosRobotConfig(names=names, sim_time=True, expect_truth=True)
         )
-        bridge.start()
+        if bridge is not None:
+            bridge.start()
         try:
             if contents is None:
                 runner.setup(
@@ -128,6 +137,7 @@ def run_sim_mission(
             client: Any = ActionClient(exe, inspection.Inspect, names.inspect_waypoint)
             if not client.wait_for_server(timeout_sec=30.0):
                 raise RuntimeError("the inspection node's inspect_waypoint action did not appear")
+            time.sleep(0.5)  # let the endpoints match (see devices.RosLink.ready)
             for k in range(runner.state.n_waypoints):
                 o = _send_waypoint(
                     client, inspection.Inspect, k, feedback, cancel, on_feedback, timeout_s
@@ -137,8 +147,36 @@ def run_sim_mission(
                     break
         finally:
             runner.shutdown()  # safe state over the graph, disconnect, close the journal
+            if bridge is not None:
+                bridge.close()
+    faults = list(bridge.faults) if bridge is not None else []
+    return SimMissionResult(run_dir, outcomes, feedback, faults)
+
+
+def serve_sim_bridge(
+    opts: Any, *, domain_id: int | None = None, stop: threading.Event | None = None
+) -> None:
+    """Serve the simulated robot of ``opts`` (scene, rig, camera scale, seed) on the graph
+    until ``stop`` is set (or forever): ``culvert-vision ros2 bridge``."""
+    from culvert_vision.config.rig import load_rig
+    from culvert_vision.mission.launch import scaled_rig
+    from culvert_vision.sim.robot import make_sim_robot
+    from culvert_vision.sim.scene import load_scene
+
+    if not opts.sim:
+        raise ValueError("the bridge serves a simulated robot: give a scene (--scene smoke)")
+    rig = scaled_rig(load_rig(opts.rig), opts.camera_scale)
+    sim_opts: dict[str, Any] = {}
+    if opts.sim_faults:
+        sim_opts["fault_on_call"] = dict(opts.sim_faults)
+    robot = make_sim_robot(load_scene(opts.sim), rig, seed=opts.seed, **sim_opts)
+    stop = stop or threading.Event()
+    with RosGraph(domain_id) as graph:
+        bridge = SimBridge(graph.create_node(BRIDGE_NODE), robot).start()
+        try:
+            stop.wait()
+        finally:
             bridge.close()
-    return SimMissionResult(run_dir, outcomes, feedback, list(bridge.faults))
 
 
 def _send_waypoint(
@@ -151,7 +189,8 @@ def _send_waypoint(
     timeout_s: float,
 ) -> WaypointOutcome:
     handle: dict[str, Any] = {}
-    cancel_sent = threading.Event()
+    want_cancel = threading.Event()
+    lock = threading.Lock()
 
     def on_fb(msg: Any) -> None:
         f = msg.feedback
@@ -159,13 +198,18 @@ def _send_waypoint(
         feedback.append(item)
         if on_feedback is not None:
             on_feedback(*item)
-        if cancel is not None and not cancel_sent.is_set() and cancel(k, f.step, float(f.progress)):
-            cancel_sent.set()
-            handle["gh"].cancel_goal_async()
+        if cancel is not None and not want_cancel.is_set() and cancel(k, f.step, float(f.progress)):
+            want_cancel.set()
+            with lock:  # feedback may come before the goal handle does
+                if "gh" in handle:
+                    handle["gh"].cancel_goal_async()
 
     fut = client.send_goal_async(action.Goal(waypoint=k), feedback_callback=on_fb)
     gh = wait_future(fut, 30.0, f"the inspect_waypoint {k} goal to be accepted")
-    handle["gh"] = gh
+    with lock:
+        handle["gh"] = gh
+        if want_cancel.is_set() and gh.accepted:
+            gh.cancel_goal_async()
     if not gh.accepted:
         return WaypointOutcome(k, "rejected", "goal rejected", 0, 0, [])
     wrapped = wait_future(gh.get_result_async(), timeout_s, f"waypoint {k}")
