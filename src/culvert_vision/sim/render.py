@@ -559,7 +559,7 @@ class SceneRenderer:
                 mw = F32(0.012)
                 mortar = np.clip((mw + fps * F32(0.5) - dist) / np.maximum(fps, mw), 0, 1)
                 var = F32(0.75) + F32(0.5) * _hash2(course, col)
-                f[sel] *= var * (1 - mortar) + F32(1.15) * mortar
+                f[sel] *= var * (1 - mortar) + F32(0.45) * mortar  # recessed, shadowed joints
                 h[sel] += F32(0.01) * mortar
                 rough[sel] = 0.6
             else:
@@ -842,18 +842,22 @@ class SceneRenderer:
         m = x.shape[0]
         if df.kind == "ice_invert":
             region = shape > 0
-            alb = np.array([0.62, 0.68, 0.74], np.float32)[:, None] * (
-                F32(0.8) + F32(0.4) * m_grain
-            )
-            spec = np.full(m, 0.35, np.float32)
+            # Grey-white, translucent, cracked plates: darker towards the thin edges.
+            tone = (F32(0.55) + F32(0.5) * m_blot) * (F32(0.85) + F32(0.3) * m_grain)
+            tone *= _smooth(0.0, 0.3, shape) * F32(0.6) + F32(0.4)
+            crack = np.abs(m_crack - F32(0.5)) < F32(0.012)
+            tone[crack] *= F32(0.45)
+            alb = np.array([0.42, 0.46, 0.50], np.float32)[:, None] * tone
+            spec = np.full(m, 0.3, np.float32)
         else:
             clutter = shape + F32(1.2) * (m_blot - F32(0.5))
             region = clutter > 0.05
-            tone = F32(0.35) + F32(1.3) * m_grain
-            alb = np.array([0.20, 0.15, 0.09], np.float32)[:, None] * tone
-            twig = np.abs(m_crack - F32(0.5)) < F32(0.03)
-            alb[:, twig] = np.array([0.10, 0.07, 0.04], np.float32)[:, None]
-            spec = np.full(m, 0.03, np.float32)
+            # Silt, leaves and twigs: dark, mottled brown-grey.
+            tone = (F32(0.3) + F32(1.2) * m_grain) * (F32(0.6) + F32(0.8) * m_blot)
+            alb = np.array([0.11, 0.09, 0.065], np.float32)[:, None] * tone
+            twig = np.abs(m_crack - F32(0.5)) < F32(0.02)
+            alb[:, twig] = np.array([0.05, 0.035, 0.02], np.float32)[:, None]
+            spec = np.full(m, 0.05, np.float32)
         return region, alb.astype(np.float32, copy=False), spec
 
     # -- camera --------------------------------------------------------------------------------
