@@ -6,12 +6,13 @@
 # +-60 deg, tilt +-22.5 deg).
 
 # Standoff d*, camera centre to ROI centre. In a 1.2 m pipe the side walls are ~0.6 m from the
-# gimbal and, at the 60 deg pan limit, the nearest frontal-ish view of a side wall is from
-# ~0.64 m: a larger d* (0.7-0.8 m) could only be reached by looking more obliquely, which the
-# obliquity term fights. 0.65 m is reachable for the walls from ~1:30 to ~4:30 and ~7:30 to
-# ~10:30 o'clock; the crown and the invert need the tilt limit and end up at 0.75-1.1 m (the
-# cost then trades range against centering). At 0.65 m one pixel is 0.28 mm on the wall and
-# the image spans 0.69 x 0.57 m.
+# gimbal and, at the 60 deg pan limit, the nearest view of a side wall is from ~0.64 m: a larger
+# d* (0.7-0.8 m) could only be had by looking more obliquely, which the obliquity term fights.
+# With 0.65 m (gimbal 0.1 m above the axis) the planner reaches d* within 10 % for the walls
+# from 2 to 4 and 8 to 10 o'clock (ranges 0.63-0.72 m, 31-35 deg off the normal); the crown,
+# the invert and their shoulders need the +-22.5 deg tilt limit and end up off-centre at
+# 0.73-1.06 m, 56-68 deg off the normal. At 0.65 m a pixel is 0.28 mm on the wall and the
+# image spans 0.69 x 0.57 m.
 standoff_m: 0.65
 
 # Target share of the image (W x H) the ROI's projected bounding box should fill. A typical
