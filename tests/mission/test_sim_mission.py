@@ -107,17 +107,19 @@ def _decisions(doc: dict) -> list:  # type: ignore[type-arg]
 
 @pytest.mark.slow
 def test_sigkill_at_random_points_resumes_to_the_same_findings(tmp_path: Path) -> None:
-    args = ["--sim", "smoke", "--vlm", "sim-oracle", "--camera-scale", str(SCALE), "--out", "runs"]
-    ref_p = _cli(tmp_path, *args)
-    assert ref_p.wait(timeout=120) == 0, ref_p.stderr.read() if ref_p.stderr else ""
-    (ref_dir,) = (tmp_path / "runs").iterdir()
-    ref = json.loads((ref_dir / "findings.json").read_text())
+    scale = 0.2
+    ref_runner = launch.start(
+        launch.LaunchOptions(sim="smoke", vlm="sim-oracle", camera_scale=scale), tmp_path / "ref"
+    )
+    ref = finish(ref_runner)
+    ref_dir = ref_runner.run_dir
     n_ref = _lines(ref_dir / "journal.jsonl")
     ref_caps = sorted(
         e["event"]["capture"]["stop_id"]
         for e in read_journal(ref_dir / "journal.jsonl").of_type("capture")
     )
 
+    args = ["--sim", "smoke", "--vlm", "sim-oracle", "--camera-scale", str(scale), "--out", "runs"]
     rng = np.random.default_rng(6)
     for trial, kill_at in enumerate(
         sorted(rng.choice(np.arange(3, n_ref - 2), size=2, replace=False))
@@ -133,13 +135,13 @@ def test_sigkill_at_random_points_resumes_to_the_same_findings(tmp_path: Path) -
                 run_dir = dirs[0]
                 break
             time.sleep(0.005)
-        assert p.poll() is None, f"mission ended before line {kill_at} of {n_ref}"
+        assert p.poll() is None, (
+            f"mission ended before line {kill_at} of {n_ref}: {p.stderr.read() if p.stderr else ''}"
+        )
         p.send_signal(signal.SIGKILL)
         p.wait()
         assert run_dir is not None and not (run_dir / "findings.json").exists()
-        r = _cli(out, "--resume", str(run_dir))
-        assert r.wait(timeout=120) == 0, r.stderr.read() if r.stderr else ""
-        doc = json.loads((run_dir / "findings.json").read_text())
+        doc = finish(launch.resume(run_dir))  # a new runner from the files alone
         assert doc["summary"]["status"] == "completed"
         assert _decisions(doc) == _decisions(ref), f"kill at journal line {kill_at}"
         caps = sorted(
