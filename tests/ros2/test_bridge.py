@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from typing import Any
@@ -136,3 +137,45 @@ def test_a_robot_fault_reaches_the_caller_as_a_hardware_fault(bridged: Any) -> N
     assert any("e-stop" in f for f in bridge.faults)
     ros.safe_state()  # stop + lights off over the graph, never raises
     assert ("stop",) in sim.base.log
+
+
+def test_visit_viewpoint_action_takes_an_operators_closeup(
+    bridged: Any, graph: Any, tmp_path: Any
+) -> None:
+    """VisitViewpoint over the graph: move, aim (clamped), light, settle, capture, saved."""
+    from types import SimpleNamespace
+
+    from rclpy.action import ActionClient
+
+    from culvert_vision.ros2.graph import wait_future
+    from culvert_vision.ros2.inspection import InspectionNode
+
+    rig, sim, ros, _bridge = bridged
+    runner = SimpleNamespace(robot=ros, rig=rig, run_dir=tmp_path)
+    node = InspectionNode(graph.create_node("inspection_visit"), runner)
+    client = ActionClient(graph.create_node("operator"), node.Visit, node.n.visit_viewpoint)
+    assert client.wait_for_server(timeout_sec=10)
+    time.sleep(0.5)
+    steps: list[str] = []
+    goal = node.Visit.Goal(roi_id="W00-R1", x_m=2.0, pan_rad=0.3, tilt_rad=-1.0)  # tilt too far
+    gh = wait_future(
+        client.send_goal_async(goal, feedback_callback=lambda f: steps.append(f.feedback.step)),
+        10,
+        "accept",
+    )
+    assert gh.accepted
+    res = wait_future(gh.get_result_async(), 20, "result").result
+    assert res.success, res.message
+    assert res.clamped and res.tilt_rad == rig.tilt_limits_rad[0] and res.pan_rad == 0.3
+    assert res.x_m == sim.base.pose_x()
+    assert (tmp_path / res.closeup_path).is_file()
+    meta = json.loads((tmp_path / res.closeup_path).with_suffix(".json").read_text())
+    assert meta["roi_id"] == "W00-R1" and meta["x_m"] == res.x_m
+    assert [e for e in sim.lights.log if e[0] == "inspection"] == [
+        ("inspection", True, 1.0),
+        ("inspection", False, 1.0),
+    ]
+    deadline = time.monotonic() + 2
+    while len(steps) < 5 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert steps == ["move", "aim", "light", "settle", "capture"]

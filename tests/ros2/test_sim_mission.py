@@ -4,6 +4,7 @@ goal canceled mid-mission leaves a journal that resumes to them."""
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 from typing import Any
 
@@ -42,9 +43,28 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_smoke_mission_over_ros2_gives_the_same_findings(
     interfaces: None, domain_id: int, reference: Path, tmp_path: Path
 ) -> None:
+    from nav_msgs.msg import Odometry
+    from std_msgs.msg import String
+    from visualization_msgs.msg import MarkerArray
+
+    from culvert_vision.ros2.graph import RosGraph
+    from culvert_vision.ros2.names import RosNames
+    from culvert_vision.ros2.qos import latched, reliable
     from culvert_vision.ros2.sim_mission import run_sim_mission
 
-    res = run_sim_mission(_opts(), tmp_path, domain_id=domain_id, run_dir=tmp_path / "ros")
+    # An outside observer on the same domain (its own context), as RViz or Foxglove would be.
+    n = RosNames()
+    seen: dict[str, list[Any]] = {"markers": [], "findings": [], "odom": [], "events": []}
+    with RosGraph(domain_id) as watch:
+        w = watch.create_node("observer")
+        w.create_subscription(MarkerArray, n.markers, seen["markers"].append, latched(1))
+        w.create_subscription(String, n.findings, seen["findings"].append, latched(1))
+        w.create_subscription(Odometry, n.culvert_odom, seen["odom"].append, latched(1))
+        w.create_subscription(String, n.events, seen["events"].append, reliable(100))
+        res = run_sim_mission(_opts(), tmp_path, domain_id=domain_id, run_dir=tmp_path / "ros")
+        deadline = time.monotonic() + 5
+        while not (seen["findings"] and seen["markers"]) and time.monotonic() < deadline:
+            time.sleep(0.05)
     assert res.status == "completed" and not res.bridge_faults
     assert [o.status for o in res.outcomes] == ["succeeded"] * len(res.outcomes)
     assert len(res.outcomes) == 2  # one InspectWaypoint goal per smoke waypoint
@@ -58,6 +78,15 @@ def test_smoke_mission_over_ros2_gives_the_same_findings(
     assert ros["summary"]["status"] == "completed"
     assert ros["summary"]["sim_time_s"] == pytest.approx(ref["summary"]["sim_time_s"], abs=1e-6)
     assert _types(res.run_dir) == _types(reference)
+    # what an observer saw on the graph
+    assert json.loads(seen["findings"][-1].data)["findings"] == ros["findings"]
+    last = seen["markers"][-1].markers
+    assert {m.ns for m in last} >= {"rois", "roi_ids", "viewpoints"}
+    assert all(m.header.frame_id == n.ccf_frame for m in last if m.ns)
+    labelled = {m.text for m in last if m.ns == "roi_ids"}
+    assert any(f["id"] in t for f in ros["findings"] if f["label"] for t in labelled)
+    assert seen["odom"] and seen["odom"][-1].header.frame_id == n.ccf_frame
+    assert any(json.loads(e.data)["step"] == "progress" for e in seen["events"])
     # the last goal's result carries the findings too
     assert {f["id"] for f in res.outcomes[-1].findings} == {
         f["id"] for f in ros["findings"] if f["waypoint"] == 1
