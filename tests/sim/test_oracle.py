@@ -35,17 +35,19 @@ def test_perfect_oracle_proposes_every_visible_defect(smoke: Scene, frame: Camer
     for r in res.rois:
         d = smoke.defect(r.extra["defect_id"])
         assert r.rationale.startswith(d.phrase)
-        # The box is the mask's bounding box (no jitter): every defect pixel lies inside it.
         H, W = mask.shape
         idx = smoke.defects.index(d) + 1
         ys, xs = np.nonzero(mask == idx)
         x0, y0, x1, y1 = r.box
-        assert (
-            xs.min() >= x0 * W - 1
-            and xs.max() <= x1 * W
-            and ys.min() >= y0 * H - 1
-            and ys.max() <= y1 * H
-        )
+        inside = (xs >= x0 * W - 1) & (xs <= x1 * W) & (ys >= y0 * H - 1) & (ys <= y1 * H)
+        if d.angle_span_rad > np.pi:
+            # A ring around the barrel is boxed where it shows best: a sector, mostly defect.
+            assert 0.03 < inside.mean() < 0.5
+            sub = mask[int(y0 * H) : int(y1 * H), int(x0 * W) : int(x1 * W)]
+            assert np.mean(sub == idx) > 0.1
+        else:
+            # The box is the mask's bounding box (no jitter): every defect pixel lies inside it.
+            assert inside.all()
 
 
 def test_errors_are_reproducible_and_change_the_answer(smoke: Scene, frame: Camera1Frame) -> None:

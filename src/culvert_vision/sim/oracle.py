@@ -102,6 +102,26 @@ def _box_of(
     return out
 
 
+def _ring_sector_box(
+    mask_ids: NDArray[np.int16], idx: int, W: int, H: int, sectors: int = 12
+) -> tuple[float, float, float, float]:
+    """Box of the densest sector of a ring-shaped mask (a joint seen down the barrel), as a
+    person would box the part of the ring that shows the defect best, not the whole ring."""
+    ys, xs = np.nonzero(mask_ids == idx)
+    cy, cx = ys.mean(), xs.mean()
+    ang = np.arctan2(ys - cy, xs - cx)
+    k = np.floor((ang + np.pi) / (2 * np.pi) * sectors).astype(int) % sectors
+    best = int(np.argmax(np.bincount(k, minlength=sectors)))
+    sel = k == best
+    yy, xx = ys[sel], xs[sel]
+    return (
+        float(xx.min() / W),
+        float(yy.min() / H),
+        float((xx.max() + 1) / W),
+        float((yy.max() + 1) / H),
+    )
+
+
 def _jitter_box(
     box: tuple[float, float, float, float], jitter: float, g: np.random.Generator
 ) -> tuple[float, float, float, float]:
@@ -169,6 +189,8 @@ class SimOracleProposer:
             g = rng_for(self.seed, "oracle", "propose", xkey, d.id)
             if g.random() < em.miss_rate:
                 continue
+            if d.angle_span_rad > np.pi:  # a ring around the barrel: box its clearest part
+                box = _ring_sector_box(mask, idx, W, H)
             jb = _jitter_box(box, em.jitter, g)
             conf = 0.55 + 0.06 * d.severity + 0.1 * min(1.0, area / 0.01)
             conf = float(np.clip(conf + g.standard_normal() * em.confidence_noise, 0.05, 0.99))

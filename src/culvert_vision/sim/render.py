@@ -71,7 +71,7 @@ class DepthModel:
     """Stereo depth errors of camera-1: sigma_z = k z^2, holes below ``min_level``."""
 
     k_per_m: float = 0.0025
-    min_level: float = 0.025  # darker pixels (exposed, linear) get no depth
+    min_level: float = 0.012  # darker pixels (exposed, linear) get no depth
     range_m: tuple[float, float] = (0.3, 20.0)
     block_px: int = 4  # the noise is correlated over blocks of this size (matching windows)
 
