@@ -123,3 +123,31 @@ def test_cancel_mid_mission_leaves_a_resumable_journal(
     doc = _findings(run_dir)
     assert doc["summary"]["status"] == "completed"
     assert doc["findings"] == _findings(reference)["findings"]
+
+
+def test_robot_mode_drives_a_robot_that_is_already_on_the_graph(
+    interfaces: None, domain_id: int, tmp_path: Path
+) -> None:
+    """No scene on the inspection side: the robot (here the smoke simulator behind its bridge,
+    in another ROS context) is found on the graph, as a robot driver would be."""
+    import dataclasses
+
+    from culvert_vision.config.rig import load_rig
+    from culvert_vision.mission.launch import scaled_rig
+    from culvert_vision.ros2.bridge import BRIDGE_NODE, SimBridge
+    from culvert_vision.ros2.graph import RosGraph
+    from culvert_vision.ros2.sim_mission import run_sim_mission
+    from culvert_vision.sim.robot import make_sim_robot
+    from culvert_vision.sim.scene import load_scene
+
+    robot = make_sim_robot(load_scene("smoke"), scaled_rig(load_rig(), SCALE), seed=3)
+    opts = dataclasses.replace(_opts(), sim=None, vlm="offline", length_m=10.0)
+    with RosGraph(domain_id) as robot_side:
+        bridge = SimBridge(robot_side.create_node(BRIDGE_NODE), robot).start()
+        res = run_sim_mission(opts, tmp_path, domain_id=domain_id, external_bridge=True)
+        bridge.close()
+    assert res.status == "completed", [o.message for o in res.outcomes]
+    doc = _findings(res.run_dir)
+    assert doc["scene"] is None and doc["summary"]["status"] == "completed"
+    assert doc["summary"]["waypoints"] == 2
+    assert not (res.run_dir / "truth.json").exists()  # a robot has no ground truth

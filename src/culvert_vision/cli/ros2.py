@@ -178,3 +178,62 @@ def register(app: typer.Typer) -> None:
                 f"simulator bridge for {scene} (seed {seed}) on ROS domain {dom}; Ctrl-C stops it"
             )
             serve_sim_bridge(opts, domain_id=dom, stop=stop)
+
+    @ros2.command("inspect")
+    def inspect_robot(
+        length: float = typer.Option(..., "--length", help="Metres of culvert to inspect."),
+        vlm: str = typer.Option("offline", "--vlm", help="Proposer/assessor backend."),
+        model: str | None = typer.Option(None, "--model", help="VLM model name."),
+        base_url: str | None = typer.Option(None, "--base-url", help="OpenAI-compatible server."),
+        seed: int = typer.Option(0, "--seed"),
+        spacing: float = typer.Option(5.0, "--waypoint-spacing", help="Metres between waypoints."),
+        rig: Path | None = typer.Option(
+            None, "--rig", help="Rig YAML (default: the shipped Spot rig)."
+        ),
+        out: Path = typer.Option(Path("runs"), "--out", help="Folder for run folders."),
+        wall_time: bool = typer.Option(
+            False, "--wall-time", help="A real robot: wall clock instead of /clock."
+        ),
+        domain_id: int | None = typer.Option(None, "--domain-id", help="ROS_DOMAIN_ID."),
+        resume: Path | None = typer.Option(
+            None, "--resume", help="Continue the mission in RUN_DIR."
+        ),
+    ) -> None:
+        """Inspect with a robot that is already on the ROS 2 graph (a robot driver speaking
+        culvert-vision's topics and actions, or 'culvert-vision ros2 bridge')."""
+        from culvert_vision.ros2 import build_interfaces
+
+        with user_errors(build_interfaces.InterfaceBuildError, FileExistsError):
+            _need_rclpy()
+            from culvert_vision.mission.launch import LaunchOptions
+            from culvert_vision.ros2.sim_mission import run_sim_mission
+
+            opts = LaunchOptions(
+                sim=None,
+                vlm=vlm,
+                model=model,
+                base_url=base_url,
+                seed=seed,
+                waypoint_spacing_m=spacing,
+                length_m=length,
+                rig=None if rig is None else str(rig),
+            )
+            dom = domain_id if domain_id is not None else int(os.environ.get("ROS_DOMAIN_ID", "0"))
+            c = console()
+            res = run_sim_mission(
+                opts,
+                out,
+                domain_id=dom,
+                resume=resume,
+                external_bridge=True,
+                sim_time=not wall_time,
+                on_feedback=lambda k, step, p, d: c.print(
+                    f"[dim]inspect_waypoint {k}: {step} {100 * p:.0f}%  {d}[/]"
+                ),
+            )
+        for o in res.outcomes:
+            c.print(f"waypoint {o.waypoint}: {o.status}  ROIs {o.rois}, close-ups {o.visited}")
+        c.print(f"run folder: [bold]{res.run_dir}[/]")
+        if res.status != "completed":
+            c.print(f"continue it with: culvert-vision ros2 inspect --resume {res.run_dir} ...")
+            raise typer.Exit(3)

@@ -81,14 +81,17 @@ def run_sim_mission(
     on_feedback: Callable[[int, str, float, str], None] | None = None,
     timeout_s: float = 600.0,
     external_bridge: bool = False,
+    sim_time: bool = True,
 ) -> SimMissionResult:
     """Run (or resume) a simulated mission over a private ROS 2 graph.
 
     ``opts`` are :class:`culvert_vision.mission.launch.LaunchOptions` (ignored on resume: the run
     folder's own are used). ``cancel(waypoint, step, progress)`` is asked on every feedback;
     True cancels that goal (the mission is then interrupted and resumable). With
-    ``external_bridge`` the robot is another process's (``culvert-vision ros2 bridge``) and
-    only the inspection node and the executive run here.
+    ``external_bridge`` the robot is another process's (``culvert-vision ros2 bridge``, or a
+    real robot's driver) and only the inspection node and the executive run here; without a
+    scene (``opts.sim`` None) the robot must be external, and ``sim_time`` False takes the wall
+    clock (a real robot).
     """
     from culvert_vision.mission import launch
     from culvert_vision.mission.records import encode
@@ -102,26 +105,33 @@ def run_sim_mission(
         contents = open_for_resume(run_dir)
     else:
         run_dir = run_dir or launch.new_run_dir(Path(out), opts)
-    runner, truth = launch.build_runner(opts, run_dir)
-    sim_robot = runner.robot
+    if opts.sim:
+        runner, truth = launch.build_runner(opts, run_dir)
+        sim_robot = runner.robot
+    else:
+        if not external_bridge:
+            raise ValueError(
+                "without a scene the robot is on the graph already: add --external-bridge "
+                "(a robot driver or 'culvert-vision ros2 bridge' serves it)"
+            )
+        runner, truth, sim_robot = build_robot_runner(opts, run_dir, sim_time=sim_time), None, None
     names = RosNames()
     feedback: list[tuple[int, str, float, str]] = []
     outcomes: list[WaypointOutcome] = []
     with RosGraph(domain_id) as graph:
         bridge = (
             None
-            if external_bridge
+            if external_bridge or sim_robot is None
             else SimBridge(graph.create_node(BRIDGE_NODE), sim_robot, names=names)
         )
         params = params_of(opts)
         node = graph.create_node(
             INSPECTION_NODE,
-            parameter_overrides=[*params.overrides(), Parameter("use_sim_time", value=True)],
+            parameter_overrides=[*params.overrides(), Parameter("use_sim_time", value=sim_time)],
         )
         params.declare(node)
-        runner.robot = make_ros_robot(
-            node, runner.rig, RosRobotConfig(names=names, sim_time=True, expect_truth=True)
-        )
+        cfg = RosRobotConfig(names=names, sim_time=sim_time, expect_truth=bool(opts.sim))
+        runner.robot = make_ros_robot(node, runner.rig, cfg)
         if bridge is not None:
             bridge.start()
         try:
@@ -151,6 +161,33 @@ def run_sim_mission(
                 bridge.close()
     faults = list(bridge.faults) if bridge is not None else []
     return SimMissionResult(run_dir, outcomes, feedback, faults)
+
+
+def build_robot_runner(opts: Any, run_dir: Path, *, sim_time: bool) -> Any:
+    """A mission runner for a robot on the graph (no scene): the mission of ``opts`` over
+    ``length_m``, its robot set by the caller. Mirrors ``mission.launch.build_runner``."""
+    from culvert_vision.config.rig import load_rig
+    from culvert_vision.mission import launch
+    from culvert_vision.mission.runner import MissionRunner, RunnerOptions
+    from culvert_vision.vlm.backends import make_assessor, make_proposer
+
+    if not opts.length_m:
+        raise ValueError("a robot mission needs the length to inspect: --length METRES")
+    rig = launch.scaled_rig(load_rig(opts.rig), opts.camera_scale)
+    vlm_options: dict[str, Any] = getattr(launch, "_vlm_options", lambda _o, _s: {})(opts, None)
+    return MissionRunner(
+        run_dir=run_dir,
+        robot=None,  # type: ignore[arg-type]  # the ROS robot is set once the node exists
+        rig=rig,
+        config=launch.mission_config(opts, float(opts.length_m)),
+        proposer=make_proposer(opts.vlm, **vlm_options),
+        assessor=make_assessor(opts.vlm, **vlm_options),
+        fallback_proposer=make_proposer("offline"),
+        fallback_assessor=make_assessor("offline"),
+        options=RunnerOptions(sim_time=sim_time, merge_stops=opts.merge_stops),
+        mission_id=run_dir.name,
+        scene=None,
+    )
 
 
 def serve_sim_bridge(
