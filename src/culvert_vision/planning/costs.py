@@ -3,9 +3,9 @@
 Every term is a plain number of order one for a usable view, so the weights in
 ``configs/planner.yaml`` read directly:
 
-- coverage: mean over the ROI points of softplus_beta((m - u) / S) + ... over the image sides,
-  with S = min(W, H) and the margin m = alpha * S; ~0 inside the margin and growing linearly
-  (in image fractions) outside. Points outside the lens's valid cone (including
+- coverage: mean over the ROI points of softplus_beta((m - u) / S) + ... over the image sides
+  (per axis the nearer side; the other's term is ~1e-40), with S = min(W, H) and the margin
+  m = alpha * S; ~0 inside the margin and growing linearly (in image fractions) outside. Points outside the lens's valid cone (including
   behind the camera) are projected onto the cone's rim, several image widths outside the
   image, plus a slope in how far past the rim they are: they cost as far outside the image.
 - centering: ((u_mean - cx) / W)^2 + ((v_mean - cy) / H)^2.
@@ -15,6 +15,9 @@ Every term is a plain number of order one for a usable view, so the weights in
 - range: ((|c_roi - C| - d*) / d*)^2.
 - move, translation (stage 2): ((pan - pan0) / dpan)^2 + ((tilt - tilt0) / dtilt)^2 and
   ((x - x0) / dx)^2.
+
+Self-occlusion is a constraint, not a term: a pose is excluded when a ray from camera-2's
+centre to an ROI point or to the ROI centre passes through the body keep-out box.
 
 Shapes: R ROIs padded to M points each (``RoiBatch``); poses broadcast against R.
 """
@@ -35,7 +38,8 @@ F64 = NDArray[np.float64]
 
 #: Terms of J1, in this order in the arrays the evaluators return.
 J1_TERMS: tuple[str, ...] = ("coverage", "centering", "size", "obliquity", "range")
-#: Cost per point and per unit of ``(rho cot(cone) - z) / |p|`` past the lens cone's rim.
+#: Cost per point and per unit of ``(rho cot(cone) - z) / (rho + |z|)`` past the lens cone's
+#: rim (rho = sqrt(x^2 + y^2) in the camera frame).
 FAR_SLOPE = 10.0
 
 

@@ -4,10 +4,12 @@ Stage 1 evaluates J1 on a grid over (pan, tilt, x) for all ROIs at once. The gri
 coordinate is relative to each ROI's centre (x = x_roi + delta), so one set of rotations and
 offsets serves the whole batch and the camera-frame points separate into
 ``R^T (p - x_roi e_x) - delta R^T e_x - t_C``: a rotation per grid orientation and a
-broadcast subtraction per offset. Poses outside the travel window are masked. The best grid
-pose whose rays to the ROI miss the robot's body seeds stage 2, L-BFGS-B on J2 (J1 plus the
-move and translation terms against the seed) with a gradient from one vectorised evaluation
-of the seven central-difference poses.
+broadcast subtraction per offset. The per-point work runs in float32, points first (long
+vector reductions), in chunks of orientations small enough to stay in cache (40k elements:
+~160 kB per array, whatever the number of ROIs). Poses outside the travel window are masked.
+The best grid pose whose rays to the ROI miss the robot's body seeds stage 2, L-BFGS-B on J2
+(J1 plus the move and translation terms against the seed) with a gradient from one
+vectorised evaluation of the seven central-difference poses.
 
 A pose counts as imaging an ROI when every point lies inside the image with the margin, no
 ray to the ROI crosses the body keep-out, the range lies within the quality bounds and the
