@@ -5,9 +5,10 @@ Every term is a plain number of order one for a usable view, so the weights in
 
 - coverage: mean over the ROI points of softplus_beta((m - u) / S) + ... over the image sides
   (per axis the nearer side; the other's term is ~1e-40), with S = min(W, H) and the margin
-  m = alpha * S; ~0 inside the margin and growing linearly (in image fractions) outside. Points outside the lens's valid cone (including
-  behind the camera) are projected onto the cone's rim, several image widths outside the
-  image, plus a slope in how far past the rim they are: they cost as far outside the image.
+  m = alpha * S; ~0 inside the margin and growing linearly (in image fractions) outside.
+  Points outside the lens's valid cone (including behind the camera) are projected onto the
+  cone's rim, several image widths outside the image, plus a slope in how far past the rim
+  they are: they cost as far outside the image.
 - centering: ((u_mean - cx) / W)^2 + ((v_mean - cy) / H)^2.
 - size: (A / (W H) - f_target)^2 with A the area of the projected points' bounding box.
 - obliquity: (1 + z_cam . n)^2 with n the ROI's inward normal: 0 when the camera looks
