@@ -52,7 +52,7 @@ def test_a_box_on_the_water_is_placed_where_the_camera_sees_it_not_on_the_submer
     hyp = Hypothesis(_box_of(f, pts), "debris", 1.0)
     r = analysis.place_roi(0, 0, hyp, f, CIRCLE, rig)
     assert r.placed and r.extent is not None
-    assert 2.9 < r.extent.x_min_m and r.extent.x_max_m < 3.5, r.extent
+    assert r.extent.x_min_m > 2.9 and r.extent.x_max_m < 3.5, r.extent
     assert abs(r.clock_h - 6.0) < 0.75
 
 
