@@ -151,3 +151,34 @@ def test_robot_mode_drives_a_robot_that_is_already_on_the_graph(
     assert doc["scene"] is None and doc["summary"]["status"] == "completed"
     assert doc["summary"]["waypoints"] == 2
     assert not (res.run_dir / "truth.json").exists()  # a robot has no ground truth
+
+
+@pytest.mark.slow
+def test_bridge_in_another_process_gives_the_same_findings(
+    interfaces: None, domain_id: int, reference: Path, tmp_path: Path
+) -> None:
+    """Two processes, as on a robot: 'culvert-vision ros2 bridge' serves the simulator, the
+    inspection node and executive run here."""
+    import signal
+    import subprocess
+    import sys
+
+    from culvert_vision.ros2.sim_mission import run_sim_mission
+
+    cmd = [sys.executable, "-m", "culvert_vision.cli.main", "ros2", "bridge", "--scene", "smoke"]
+    cmd += ["--seed", "3", "--camera-scale", str(SCALE), "--domain-id", str(domain_id)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        res = run_sim_mission(
+            _opts(), tmp_path, domain_id=domain_id, run_dir=tmp_path / "ros", external_bridge=True
+        )
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            log, _ = proc.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            log, _ = proc.communicate()
+    assert res.status == "completed", log
+    assert _findings(res.run_dir)["findings"] == _findings(reference)["findings"]
+    assert proc.returncode == 0, log
