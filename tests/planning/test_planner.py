@@ -244,3 +244,21 @@ def test_travel_window_is_respected(rig, cfg, circle) -> None:
     assert res.x_m >= lo - 1e-9
     if res.feasible:
         check_result(rig, cfg, circle, roi, res, 1.5)
+
+
+def test_dense_rois_are_subsampled_but_checked_in_full(rig, cfg, circle) -> None:
+    # A fused outline can hold hundreds of points: the optimiser uses max_points of them
+    # (extremes first), the quality check and the figures use all.
+    roi = patch(circle, 2.0, 2.0, 0.3, 0.25, n=23)
+    assert len(roi.points_S) > cfg.max_points
+    res = plan_viewpoints([roi], circle, 0.0, rig, cfg).rois[0]
+    assert res.feasible
+    check_result(rig, cfg, circle, roi, res, 0.0)
+    from culvert_vision.planning.costs import subsample
+
+    sub = subsample(clip_to_wall(roi.points_S, circle), cfg.max_points)
+    assert len(sub) == cfg.max_points
+    # The subsample spans the ROI: its bounding box is the ROI's.
+    full = clip_to_wall(roi.points_S, circle)
+    np.testing.assert_allclose(sub[:, 0].min(), full[:, 0].min())
+    np.testing.assert_allclose(sub[:, 0].max(), full[:, 0].max())
