@@ -98,6 +98,10 @@ class _Pixels:
     ray_len: FArr  # (N,) |ray|
     vignette: FArr  # (N,)
     focal: float
+    #: Scratch buffers reused by every render of this camera (fresh 60 MB arrays per frame
+    #: cost page faults): radiance (3, N) and exposed level (N,).
+    radiance: FArr
+    level: FArr
 
 
 def _hash2(a: FArr, b: FArr) -> FArr:
@@ -117,7 +121,8 @@ class SceneRenderer:
 
     Internals are channel-first (structure of arrays): points, directions and colours are
     (3, M) float32 so every operation runs on contiguous rows, in chunks of ``chunk_px``
-    pixels that stay in cache.
+    pixels that stay in cache. Scratch buffers are reused between renders, so one renderer
+    must not render from two threads at once (the returned arrays are always fresh).
     """
 
     def __init__(self, scene: Scene, seed: int = 0, chunk_px: int = 1 << 15) -> None:
@@ -166,7 +171,15 @@ class SceneRenderer:
             r2 = rays[0] * rays[0] + rays[1] * rays[1]
             r2 += F32(1.0)
             vig = F32(1.0) / (r2 * r2)  # cos^4 of the off-axis angle
-            px = _Pixels(rays, np.sqrt(r2), vig, float(cam.fx))
+            n = rays.shape[1]
+            px = _Pixels(
+                rays,
+                np.sqrt(r2),
+                vig,
+                float(cam.fx),
+                np.empty((3, n), np.float32),
+                np.empty(n, np.float32),
+            )
             if len(self._pixels) > 8:
                 self._pixels.clear()
             self._pixels[cam] = px
@@ -228,7 +241,7 @@ class SceneRenderer:
         depth_true = np.full(N, np.nan, dtype=np.float32)
         surface = np.zeros(N, dtype=np.uint8)
         mask = np.zeros(N, dtype=np.int16)
-        radiance = np.zeros((3, N), dtype=np.float32)
+        radiance = px.radiance  # every pixel is written below
         for a in range(0, N, self.chunk_px):
             sl = slice(a, min(N, a + self.chunk_px))
             rx, ry = px.rays[0, sl], px.rays[1, sl]
@@ -455,9 +468,9 @@ class SceneRenderer:
             hv = lv - view
             hn = np.sqrt(hv[0] * hv[0] + hv[1] * hv[1] + hv[2] * hv[2]) + F32(1e-6)
             nh = (n[0] * hv[0] + n[1] * hv[1] + n[2] * hv[2]) / hn
-            np.maximum(nh, 0, out=nh)
-            nh **= F32(120)
-            out += F32(0.6 * inten) * nh / d2
+            hot = np.flatnonzero(nh > F32(0.95))  # 0.95^120 < 0.3 %: the rest stays dark
+            if hot.size:
+                out[hot] += F32(0.6 * inten) * nh[hot] ** F32(120) / d2[hot]
         return out
 
     def _outside_radiance(self) -> FArr:
@@ -878,7 +891,7 @@ class SceneRenderer:
         gain = float(np.clip(cm.target_level / max(p99, 1e-9), cm.min_gain, cm.max_gain))
         g = rng_for(self.seed, *noise_key) if noise_key is not None else None
         rgb = np.empty((N, 3), np.uint8)
-        level = np.empty(N, np.float32)
+        level = px.level
         lut = self._gamma_lut
         q = np.empty((3, min(N, self.chunk_px)), np.intp)  # intp: fast gathers
         for a in range(0, N, self.chunk_px):
