@@ -75,9 +75,10 @@ def _summary(runner: MissionRunner) -> None:
     path = runner.run_dir / "findings.json"
     doc = json.loads(path.read_text()) if path.exists() else None
     if doc is not None:
-        t = Table(title=f"findings ({len(doc['findings'])})", show_lines=False)
-        for col in ("id", "x (m)", "clock", "label", "close-ups", "rationale / why not"):
-            t.add_column(col)
+        t = Table(title=f"findings ({len(doc['findings'])})", show_lines=False, expand=True)
+        for col in ("id", "x (m)", "clock", "label", "close-ups"):
+            t.add_column(col, no_wrap=True, min_width=len(col))
+        t.add_column("rationale / why not", overflow="ellipsis", no_wrap=True, ratio=1)
         for f in doc["findings"]:
             why = f["rationale"]
             if not f["closeups"]:
