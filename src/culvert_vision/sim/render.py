@@ -59,7 +59,7 @@ class CameraModel:
     """Sensor and optics of a simulated camera beyond its intrinsics."""
 
     read_noise: float = 0.0025  # std of the read noise, fraction of full scale
-    shot_noise: float = 0.01  # variance of the shot noise per unit signal (full scale = 1)
+    shot_noise: float = 0.005  # variance of the shot noise per unit signal (full scale = 1)
     vignetting: float = 1.0  # exponent weight of the cos^4 falloff (0 = none)
     target_level: float = 0.5  # auto exposure puts the 99th percentile here
     max_gain: float = 3.0  # auto exposure cannot brighten beyond this (a dark scene stays dark)
@@ -825,8 +825,9 @@ class SceneRenderer:
                 rough[sel[region]] = 2.0
             elif kind == "seepage_wet_staining":
                 (st,) = self.macro.sample(x[sel] * F32(4.0), s[sel] * F32(0.5), fps, (4,))
-                amt = a * np.clip(F32(0.5) + F32(1.2) * (st - F32(0.5)), 0, 1) * sev
-                A *= F32(1.0) - F32(0.65) * amt
+                # Dark wet streaks running down the wall from the top of the patch.
+                amt = a * np.clip(F32(0.6) + F32(1.5) * (st - F32(0.5)), 0, 1) * sev
+                A *= F32(1.0) - F32(0.8) * amt
                 A[2] *= F32(1.0) - F32(0.1) * amt
                 spec[sel] = np.maximum(spec[sel], F32(0.35) * amt)
             elif kind == "efflorescence":
