@@ -38,11 +38,9 @@ def test_report_and_evaluation_of_a_simulated_mission(mission_run: Path) -> None
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    reason="known, outside report/: the perfect oracle's ROIs are mislocated by fusion (a ray "
-    "through the standing water hits the submerged invert ~2 m further on; a full-ring joint box "
-    "fuses to a 15 m extent), so recall on the smoke scene is 0.5, not 1.0",
-    strict=False,
-)
 def test_perfect_oracle_mission_recovers_the_scene(mission_run: Path) -> None:
-    assert evaluate_run(mission_run)["recall"] == 1.0
+    # Zero error in the sim-oracle: every defect of the smoke scene is found, nothing else.
+    ev = evaluate_run(mission_run)
+    assert ev["recall"] == 1.0
+    assert ev["precision"] == 1.0
+    assert ev["assessment"]["on_defects"] == 1.0

@@ -22,7 +22,7 @@ def noisy_html(noisy_run: Path) -> str:
 
 def test_report_is_self_contained(noisy_html: str) -> None:
     # Nothing to fetch: every src is a data URL, no stylesheet or script link, no http(s) URL.
-    srcs = re.findall(r'\ssrc="([^"]*)"', noisy_html)
+    srcs = re.findall(r'\s(?:src|href)="([^"#][^"]*)"', noisy_html)
     assert srcs and all(s.startswith("data:image/jpeg;base64,") for s in srcs)
     assert "<link" not in noisy_html
     assert "<script" not in noisy_html
@@ -35,8 +35,11 @@ def test_report_has_summary_map_and_every_finding(noisy_run: Path, noisy_html: s
     for f in ff.findings:
         assert f'id="{f.anchor}"' in noisy_html  # its section
         assert f'href="#{f.anchor}"' in noisy_html  # linked from the map and the index
-    # Close-ups: two per finding, each embedded once, plus one frame per finding.
-    assert noisy_html.count("data:image/jpeg;base64,") == 3 * len(ff.findings)
+    # Close-ups: two per finding; each camera-1 frame embedded once, its boxes drawn over it
+    # per finding (SVG), so a frame with several findings does not weigh several times.
+    frames = {f.frame for f in ff.findings}
+    assert noisy_html.count("data:image/jpeg;base64,") == 2 * len(ff.findings) + len(frames)
+    assert noisy_html.count('<use href="#frame-') == len(ff.findings)
     assert (
         "Length covered" in noisy_html
         and "Mission time" in noisy_html

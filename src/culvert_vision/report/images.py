@@ -10,8 +10,11 @@ from pathlib import Path
 
 from PIL import Image, ImageDraw, ImageFont, ImageOps
 
-FRAME_MAX_PX = 1000
+FRAME_MAX_PX = 960
+FRAME_JPEG_QUALITY = 75
 CLOSEUP_MAX_PX = 1200
+# Noisy low-light images: higher JPEG qualities nearly double the size for little gain.
+CLOSEUP_JPEG_QUALITY = 72
 
 #: Box colours by assessment label (RGB), shared with the wall map.
 LABEL_RGB: dict[str | None, tuple[int, int, int]] = {

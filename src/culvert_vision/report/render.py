@@ -23,12 +23,12 @@ from typing import Any
 from culvert_vision import __version__
 from culvert_vision.report.findings import LABELS, Finding, write_findings_csv
 from culvert_vision.report.images import (
+    CLOSEUP_JPEG_QUALITY,
     CLOSEUP_MAX_PX,
+    FRAME_JPEG_QUALITY,
     FRAME_MAX_PX,
-    LABEL_RGB,
     data_url,
     downscale,
-    draw_boxes,
     label_hex,
     load_rgb,
 )
@@ -128,7 +128,8 @@ section.finding h3{margin:0;font-size:18px}
 .fgrid{display:grid;grid-template-columns:minmax(0,3fr) minmax(0,2fr);gap:16px}
 @media (max-width:820px){.fgrid{grid-template-columns:1fr}}
 figure{margin:0}
-figure img{width:100%;height:auto;border-radius:6px;border:1px solid var(--line);display:block}
+figure img,svg.frame{width:100%;height:auto;border-radius:6px;border:1px solid var(--line);
+display:block;background:#111}
 figcaption{font-size:12px;color:var(--muted);margin-top:3px}
 .closeups{display:grid;grid-template-columns:repeat(auto-fill,minmax(min(100%,420px),1fr));
 gap:10px;margin-top:12px}
@@ -201,6 +202,7 @@ class _Images:
 
     def __init__(self, run: RunFolder) -> None:
         self.run = run
+        self.frames: dict[str, tuple[str, int, int, str]] = {}
 
     def path(self, rel: str | None, problems: list[str]) -> Path | None:
         if not rel:
@@ -217,22 +219,86 @@ class _Images:
     def frame(
         self, f: Finding, neighbours: list[tuple[int, Finding]], number: int, problems: list[str]
     ) -> str:
-        p = self.path(f.frame, problems)
-        if p is None:
+        """The camera-1 frame with the finding's box (and, thin, its neighbours' boxes) as an
+        SVG overlay on one shared copy of the frame: a frame with five ROIs is embedded once,
+        not five times."""
+        ref = self.frame_ref(f.frame, problems)
+        if ref is None:
             what = ": " + esc(f.frame) if f.frame else ""
             return f'<div class="missing">camera-1 frame not available{what}</div>'
+        sid, w, h = ref
+        boxes = [(g.box, str(n), g.label, g.id == f.id) for n, g in neighbours]
+        if not any(b[3] for b in boxes):
+            boxes.append((f.box, str(number), f.label, True))
+        lw = max(w, h) / 320
+        fs = max(h / 26, 11.0)
+        parts = [
+            f'<svg class="frame" viewBox="0 0 {w} {h}" role="img" '
+            f'aria-label="camera-1 frame of {esc(f.id)} with its box">',
+            f'<use href="#{sid}"/>',
+        ]
+        for box, tag, label, strong in sorted(boxes, key=lambda b: b[3]):
+            x0, y0, x1, y1 = box[0] * w, box[1] * h, box[2] * w, box[3] * h
+            col = label_hex(label) if strong else "#ebebeb"
+            width = 2 * lw if strong else lw
+            if strong:  # a dark halo keeps the box visible on bright and dark walls alike
+                parts.append(
+                    f'<rect x="{x0:.1f}" y="{y0:.1f}" width="{x1 - x0:.1f}" height="{y1 - y0:.1f}" '
+                    f'fill="none" stroke="#000" stroke-opacity=".7" '
+                    f'stroke-width="{3 * width:.1f}"/>'
+                )
+            parts.append(
+                f'<rect x="{x0:.1f}" y="{y0:.1f}" width="{x1 - x0:.1f}" height="{y1 - y0:.1f}" '
+                f'fill="none" stroke="{col}" stroke-width="{width:.1f}"/>'
+            )
+            th = fs * 1.25
+            ty = y0 - th - width if y0 - th - width > 0 else y1 + width
+            tw = fs * (0.65 * len(tag) + 0.6)
+            tx = min(max(x0, 0.0), w - tw)
+            parts.append(
+                f'<rect x="{tx:.1f}" y="{ty:.1f}" width="{tw:.1f}" height="{th:.1f}" '
+                f'fill="{label_hex(label) if strong else "#3c3c3c"}"/>'
+                f'<text x="{tx + tw / 2:.1f}" y="{ty + fs:.1f}" font-size="{fs:.1f}" '
+                f'text-anchor="middle" fill="#fff" font-weight="700">{esc(tag)}</text>'
+            )
+        parts.append("</svg>")
+        return "".join(parts)
+
+    def frame_ref(self, rel: str | None, problems: list[str]) -> tuple[str, int, int] | None:
+        """Id and size of the shared, embedded copy of a frame (loaded on first use)."""
+        if rel in self.frames:
+            sid, w, h, _ = self.frames[rel]
+            return sid, w, h
+        p = self.path(rel, problems)
+        if p is None or rel is None:
+            return None
         try:
             img = downscale(load_rgb(p), FRAME_MAX_PX)
         except OSError as exc:
-            problems.append(f"frame {f.frame} could not be read ({exc})")
-            return f'<div class="missing">camera-1 frame unreadable: {esc(f.frame)}</div>'
-        boxes = [
-            (g.box, str(n), LABEL_RGB.get(g.label, LABEL_RGB[None]), g.id == f.id)
-            for n, g in neighbours
-        ]
-        if not any(b[3] for b in boxes):
-            boxes.append((f.box, str(number), LABEL_RGB.get(f.label, LABEL_RGB[None]), True))
-        return _img_tag(data_url(draw_boxes(img, boxes), quality=82), f"camera-1 frame of {f.id}")
+            problems.append(f"frame {rel} could not be read ({exc})")
+            return None
+        sid = f"frame-{len(self.frames) + 1}"
+        self.frames[rel] = (
+            sid,
+            img.size[0],
+            img.size[1],
+            data_url(img, quality=FRAME_JPEG_QUALITY),
+        )
+        return sid, img.size[0], img.size[1]
+
+    def defs(self) -> str:
+        """One hidden SVG holding every frame once, for the findings' overlays to <use>."""
+        if not self.frames:
+            return ""
+        images = "".join(
+            f'<image id="{sid}" href="{url}" width="{w}" height="{h}"/>'
+            for sid, w, h, url in self.frames.values()
+        )
+        # Zero-size, not display:none: some engines do not paint <use> of hidden content.
+        return (
+            '<svg width="0" height="0" style="position:absolute" aria-hidden="true">'
+            f"<defs>{images}</defs></svg>"
+        )
 
     def closeup(self, rel: str, sha: str | None, problems: list[str]) -> str | None:
         p = self.path(rel, problems)
@@ -245,7 +311,7 @@ class _Images:
         except OSError as exc:
             problems.append(f"close-up {rel} could not be read ({exc})")
             return None
-        return data_url(img, quality=80)
+        return data_url(img, quality=CLOSEUP_JPEG_QUALITY)
 
 
 def _frame_records(obj: Any, depth: int = 0) -> Iterator[dict[str, Any]]:
@@ -640,7 +706,9 @@ def render_report(run: RunFolder, evaluation: dict[str, Any] | None = None) -> s
     )
     if notes:
         out.append("<br>Notes: " + "; ".join(esc(n) for n in notes))
-    out.append("</footer></main></body></html>")
+    out.append("</footer></main>")
+    out.append(images.defs())
+    out.append("</body></html>")
     return "\n".join(out)
 
 
