@@ -291,6 +291,10 @@ class MissionRunner:
     def setup_resume(self, contents: JournalContents) -> None:
         """Continue from a journal: fold its events, put the robot back, go on."""
         self.state = replay_events(self.config, contents.events())
+        if self.state.phase == "done":
+            raise ValueError(
+                f"{self.run_dir}: this mission is complete (see findings.json); nothing to resume"
+            )
         self.journal = Journal(self.run_dir / "journal.jsonl", start_seq=contents.last_seq)
         self._wall_before = _session_wall_s(contents.entries)
         self.robot.connect()
