@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from culvert_vision.geometry.rig import Rig
 from culvert_vision.geometry.transforms import apply_transform
@@ -195,3 +197,27 @@ def test_images_look_like_a_dark_culvert_lit_from_the_robot(
     assert np.mean(res.rgb == 255) < 0.02
     dark = r.render(small_rig.camera1, small_rig.T_S_C1(30.0), lights=LightState(False, 0.0))
     assert dark.rgb.mean() < 3  # no light but the robot's, deep inside
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    pan=st.floats(-1.0, 1.0),
+    tilt=st.floats(-0.39, 0.39),
+    x=st.floats(6.3, 9.5),
+)
+def test_wall_depth_is_the_cylinder_from_any_closeup_pose(
+    pan: float, tilt: float, x: float, renderers: dict[str, SceneRenderer], small_rig: Rig
+) -> None:
+    """Camera-2 anywhere in the concrete barrel: plain wall pixels lie on the cylinder."""
+    r = renderers["smoke"]
+    cam = small_rig.camera2.scaled(48, 40)
+    T = small_rig.T_S_C2(pan, tilt, x)
+    res = r.render(cam, T, lights=LightState(True, 1.0), flood_S=FLOOD_G + np.array([x, 0.0, 0.0]))
+    uv = cam.pixel_grid().reshape(-1, 2)
+    z_cyl = ray_cylinder_depth(uv, cam, T, r.scene.circle_S).reshape(res.depth_true.shape)
+    wall = (res.surface == SURF_WALL) & (res.mask == 0)
+    assume(wall.sum() >= 20)  # (looking out of the exit portal shows no wall)
+    err = np.abs(res.depth_true[wall] - z_cyl[wall])
+    assert np.median(err) < 2e-3  # joints (8 mm grooves) are the only displacement here
+    # And nothing but wall, water and the far portal can be hit from inside.
+    assert set(np.unique(res.surface)) <= {0, 1, 2, 3}

@@ -93,3 +93,18 @@ def test_lights_off_gives_a_dark_frame(smoke: Scene, small_rig: Rig) -> None:
     robot.lights.set_flood(True)
     lit = robot.camera1.capture()
     assert dark.rgb.mean() < 0.25 * lit.rgb.mean()
+
+
+def test_odometry_drift_is_a_function_of_position(smoke: Scene, small_rig: Rig) -> None:
+    a = make_sim_robot(smoke, small_rig, seed=2, odometry_drift_per_m=0.02)
+    b = make_sim_robot(smoke, small_rig, seed=2, odometry_drift_per_m=0.02)
+    a.connect()
+    b.connect()
+    a.base.move_to(8.0)
+    a.base.move_to(4.0)
+    b.base.move_to(4.0)
+    assert a.base.pose_x() == b.base.pose_x()  # odometry: where it thinks it is
+    assert a.base.true_x == b.base.true_x != a.base.pose_x()  # the world: drifted, same
+    f = b.camera1.capture()
+    assert f.x_m == b.base.pose_x() and f.truth["x_true_m"] == pytest.approx(b.base.true_x)
+    np.testing.assert_allclose(f.T_S_C1, small_rig.T_S_C1(f.x_m))
