@@ -644,11 +644,15 @@ class MissionRunner:
             extra_summary=extra,
         )
         path = self.run_dir / "findings.json"
-        if path.exists():  # an interrupted attempt's findings: keep them, under their own name
+        if path.exists():  # an earlier attempt's findings: keep them, under their own name
+            try:
+                old = str(json.loads(path.read_text())["summary"]["status"])
+            except (ValueError, KeyError, TypeError):
+                old = "previous"
             n = 1
-            while (self.run_dir / f"findings.interrupted-{n}.json").exists():
+            while (self.run_dir / f"findings.{old}-{n}.json").exists():
                 n += 1
-            os.replace(path, self.run_dir / f"findings.interrupted-{n}.json")
+            os.replace(path, self.run_dir / f"findings.{old}-{n}.json")
         atomic_write_json(path, doc)
         return FindingsWritten(status, "findings.json")
 
