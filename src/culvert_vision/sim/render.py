@@ -777,7 +777,9 @@ class SceneRenderer:
             region = shape > 0
             # Long, wandering cracks: the field sampled stretched along the culvert.
             sx, ss = F32(0.6), F32(1.6)
-            cf, gate, cgx, cgs = self.macro.sample(x[sel] * sx, s[sel] * ss, fps, (2, 3, 5, 6))
+            cf, gate, cgx, cgs = self.macro.sample(
+                x[sel] * sx, s[sel] * ss, fps, (2, 3, 5, 6), bilinear_below=1.0
+            )
             gnorm = np.sqrt((cgx * sx) ** 2 + (cgs * ss) ** 2) + F32(1e-3)
             dist = (cf - F32(0.5) + F32(0.006) * (grain - F32(0.5))) / gnorm
             np.abs(dist, out=dist)

@@ -96,16 +96,20 @@ class MipTexture:
         s_m: NDArray[np.float32],
         footprint_m: NDArray[np.float32],
         channels: tuple[int, ...] | None = None,
+        bilinear_below: float = 0.35,
     ) -> list[NDArray[np.float32]]:
         """Samples at the mip level matching the pixel footprint (M,) each: one array per
-        channel asked for (default: all). Bilinear where texels are magnified (level 0), nearest
-        where they are minified (the level is pre-filtered)."""
+        channel asked for (default: all). Bilinear where texels are magnified (a texel spans
+        about three pixels or more: footprint below ``bilinear_below`` texels; fields whose level
+        sets are drawn, like cracks, want 1.0), nearest elsewhere (the level is pre-filtered)."""
         chans = tuple(channels) if channels is not None else tuple(range(self.channels))
         n0 = float(self.sizes[0])
+        rel = footprint_m * F32(n0 / self.period_x_m)  # pixel footprint in level-0 texels
         with np.errstate(divide="ignore", invalid="ignore"):
-            lev_f = np.log2(np.maximum(footprint_m * F32(n0 / self.period_x_m), F32(1.0)))
+            lev_f = np.log2(np.maximum(rel, F32(1.0)))
         lev = np.minimum(lev_f, F32(self.levels - 1)).astype(np.intp)
-        mag = lev == 0
+        # Bilinear only where a texel spans several pixels (where blocks would show).
+        mag = rel < F32(bilinear_below)
         n_mag = int(np.count_nonzero(mag))
         M = x_m.shape[0]
         if n_mag == M:
