@@ -14,8 +14,14 @@ ground-truth defect masks (``frame.truth``, which the proposer never reads):
 - precision: ROIs that hit any defect / all ROIs. The proposer names no defect kinds, so
   precision is class-agnostic; per kind it is the share of ROIs whose best hit is that kind.
 
+With ``--assess`` it also scores the offline assessor: camera-2 (at a quarter of its
+resolution, for speed) is aimed at the centre of every defect (``sim.aim.view_defect``) and at
+``--decoys`` random wall points (spread along the culvert) whose close-up shows no defect in
+its middle half and on under 1 % of the frame; a defect view should come out
+Confirmed or Partially Confirmed, a decoy Not Confirmed.
+
 Figures, not a threshold. Prints a table and, last, one JSON line.
-Run: .venv/bin/python benchmarks/offline_proposer.py [--step 5] [--scene culvert-110]
+Run: .venv/bin/python benchmarks/offline_proposer.py [--step 5] [--scene culvert-110] [--assess]
 """
 
 from __future__ import annotations
@@ -71,6 +77,8 @@ def main() -> None:
     ap.add_argument("--step", type=float, default=5.0, help="metres between frames")
     ap.add_argument("--min-px", type=int, default=200, help="pixels for a defect to be visible")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--assess", action="store_true", help="also score the offline assessor")
+    ap.add_argument("--decoys", type=int, default=10)
     args = ap.parse_args()
 
     from culvert_vision.config.rig import load_rig
@@ -192,7 +200,94 @@ def main() -> None:
         f"{summary['precision_top_roi']:.2f})  ({n_rois} ROIs over {len(xs)} frames; "
         f"propose median {summary['propose_s_median']:.3f} s)"
     )
+    if args.assess:
+        summary["assessor"] = assess_benchmark(scene, rig, args.decoys, args.seed)
     print(json.dumps(summary))
+
+
+def assess_benchmark(scene: Any, rig0: Any, n_decoys: int, seed: int) -> dict[str, Any]:
+    """Offline assessor on close-ups of every defect and of defect-free decoy views."""
+    import dataclasses
+
+    from culvert_vision.geometry import wall_point
+    from culvert_vision.perception.offline import OfflineAssessor
+    from culvert_vision.seeding import rng_for
+    from culvert_vision.sim import make_sim_robot
+    from culvert_vision.sim.aim import pan_tilt_towards, view_defect
+    from culvert_vision.vlm.types import RoiProposal
+
+    c2 = rig0.camera2
+    rig = dataclasses.replace(rig0, camera2=c2.scaled(c2.width // 4, c2.height // 4))
+    robot = make_sim_robot(scene, rig, seed=seed)
+    robot.connect()
+    assessor = OfflineAssessor()
+
+    def shoot(pan: float, tilt: float, x: float) -> tuple[Any, Any]:
+        robot.base.move_to(x)
+        robot.lights.set_inspection(False)
+        robot.lights.set_flood(True)
+        f1 = robot.camera1.capture()
+        robot.pan_tilt.command(pan, tilt)
+        robot.lights.set_flood(False)
+        robot.lights.set_inspection(True)
+        c = robot.camera2.capture()
+        robot.lights.all_off()
+        return f1, c
+
+    hyp = RoiProposal(
+        box=(0.4, 0.4, 0.6, 0.6), rationale="region to confirm", follow_up_probability=1.0
+    )
+    rows = []
+    print("\noffline assessor")
+    for d in scene.defects:
+        try:
+            pan, tilt, x = view_defect(rig, scene, d)
+        except ValueError:
+            continue
+        f1, c = shoot(pan, tilt, x)
+        res = assessor.assess(hyp, [c], f1)
+        rows.append({"truth": d.kind, "label": res.label})
+        print(f"  {d.id} {d.kind:24s} -> {res.label}  ({res.description})")
+    rng = rng_for(seed, "assessor-decoys")
+    # Decoys spread along the whole culvert (every section), at random places on the wall.
+    for k in range(n_decoys):
+        for _ in range(30):
+            x = float((k + rng.uniform(0.1, 0.9)) * (scene.length_m - 3.0) / max(n_decoys, 1) + 2.0)
+            p = wall_point(x, float(rng.uniform(-2.0, 2.0)) % (2 * np.pi), scene.circle_S)
+            pan, tilt = pan_tilt_towards(rig, p, x - 1.5)
+            (p0, p1), (t0, t1) = rig.pan_limits_rad, rig.tilt_limits_rad
+            if not (p0 < pan < p1 and t0 < tilt < t1):
+                continue
+            f1, c = shoot(pan, tilt, x - 1.5)
+            if c.truth is not None:
+                # A decoy: nothing in the centre that is assessed, next to nothing elsewhere
+                # (a grazing view down the culvert always catches a far defect or two).
+                m = c.truth["defect_mask"] > 0
+                H, W = m.shape
+                if (
+                    m[int(0.25 * H) : int(0.75 * H), int(0.25 * W) : int(0.75 * W)].any()
+                    or m.mean() > 0.01
+                ):
+                    continue
+            res = assessor.assess(hyp, [c], f1)
+            rows.append({"truth": None, "label": res.label})
+            print(f"  decoy x = {x:5.1f} m {'':15s} -> {res.label}  ({res.description})")
+            break
+    pos = [r for r in rows if r["truth"] is not None]
+    neg = [r for r in rows if r["truth"] is None]
+    out = {
+        "defect_views": len(pos),
+        "confirmed": sum(r["label"] == "Confirmed" for r in pos),
+        "partially_confirmed": sum(r["label"] == "Partially Confirmed" for r in pos),
+        "decoys": len(neg),
+        "decoys_not_confirmed": sum(r["label"] == "Not Confirmed" for r in neg),
+    }
+    print(
+        f"  defects confirmed {out['confirmed']} + partially {out['partially_confirmed']} "
+        f"of {out['defect_views']}; decoys not confirmed {out['decoys_not_confirmed']} "
+        f"of {out['decoys']}"
+    )
+    return out
 
 
 if __name__ == "__main__":

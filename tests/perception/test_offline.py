@@ -228,3 +228,42 @@ def test_water_and_range_bands_group_the_statistics() -> None:
     unranged = set(np.unique(g[150:]))
     assert ranged and unranged and not (ranged & unranged)
     assert all(v % 2 == 0 for v in unranged)  # the ranged bit is off
+
+
+def test_offline_assessor_uses_the_proposal_frame_when_the_stain_fills_the_closeup() -> None:
+    cam = PinholeCamera(320, 180, 300, 300, 160, 90)
+    rust = np.clip(
+        np.array([150.0, 85.0, 40.0]) + np.random.default_rng(7).normal(0, 3, (180, 320, 3)), 0, 255
+    )
+    c2 = Camera2Frame(
+        rgb=rust.astype(np.uint8),
+        camera=cam,
+        pan_rad=0,
+        tilt_rad=0,
+        x_m=0,
+        T_S_C2=np.eye(4),
+        stamp_s=0,
+    )
+    hyp = RoiProposal(box=(0.4, 0.4, 0.6, 0.6), rationale="staining", follow_up_probability=1)
+    a = OfflineAssessor()
+    alone = a.assess(hyp, [c2])
+    assert alone.label == "Not Confirmed"  # no surround to compare with
+    with_frame = a.assess(hyp, [c2], frame=_frame(_wall()))
+    assert with_frame.label == "Confirmed" and "orange-brown" in with_frame.description
+    assert with_frame.meta["measurements"]["colour_de"] > 10
+
+
+def test_offline_assessor_sees_cracks_in_the_centre() -> None:
+    cam = PinholeCamera(320, 180, 300, 300, 160, 90)
+    img = _wall(seed=8)
+    for k in range(5):
+        for i in range(60):
+            img[60 + i, 120 + 15 * k + i // 4] = (45, 45, 45)
+    c2 = Camera2Frame(
+        rgb=img, camera=cam, pan_rad=0, tilt_rad=0, x_m=0, T_S_C2=np.eye(4), stamp_s=0
+    )
+    res = OfflineAssessor().assess(
+        RoiProposal(box=(0, 0, 1, 1), rationale="cracks", follow_up_probability=1), [c2]
+    )
+    assert res.label in ("Confirmed", "Partially Confirmed"), res.meta
+    assert res.meta["measurements"]["evidence_structure"] >= 1.0

@@ -916,26 +916,74 @@ class OfflineProposer:
 
 
 class OfflineAssessor:
-    """Assessment with no model: does the close-up show the anomaly the hypothesis claims?
+    """Assessment with no model: does the close-up show something where the planner framed
+    the ROI (its centre)?
 
-    Each close-up is analysed like a camera-1 frame; what matters is how much of its centre
-    (where the planner framed the ROI) is anomalous, against the close-up's own background and,
-    when the proposal frame is given, against that frame's background colour. A crude check,
-    honest about being one: its description says it was made without a model.
+    Three contrasts are measured on each close-up, between its centre (the middle 40 %) and
+    its surround (the outer 15 %), and, for colour, between the centre and the proposal
+    frame's wall where that frame is given (a close-up filled by a stain has no surround):
+    colour (CIELAB chroma difference, robust to the light's strength), lightness, and
+    structure (the density of thin dark lines, black-hat, centre over surround). The
+    evidence is the largest contrast in units of its threshold: >= ``confirm`` is
+    Confirmed, >= ``partial`` Partially Confirmed, else Not Confirmed. A crude check, honest
+    about being one: its description says it was made without a model and what it measured.
     """
 
     name = "offline"
 
     def __init__(
         self,
-        config: OfflineConfig | None = None,
         *,
-        confirm_fraction: float = 0.08,
-        partial_fraction: float = 0.02,
+        colour_de: float = 5.0,
+        lightness_dl: float = 12.0,
+        lines_ratio: float = 1.5,
+        confirm: float = 1.5,
+        partial: float = 1.0,
+        work_width: int = 256,
     ) -> None:
-        self.config = config or OfflineConfig()
-        self.confirm_fraction = confirm_fraction
-        self.partial_fraction = partial_fraction
+        self.colour_de = colour_de
+        self.lightness_dl = lightness_dl
+        self.lines_ratio = lines_ratio
+        self.confirm = confirm
+        self.partial = partial
+        self.work_width = work_width
+
+    def measure(
+        self, closeup_rgb: NDArray[np.uint8], frame_rgb: NDArray[np.uint8] | None = None
+    ) -> dict[str, float]:
+        """The contrasts of one close-up (see the class docstring), each also as evidence."""
+        lab = _lab_small(closeup_rgb, self.work_width)
+        H, W = lab.shape[:2]
+        ry = np.abs((np.arange(H)[:, None] + 0.5) / H - 0.5)
+        rx = np.abs((np.arange(W)[None, :] + 0.5) / W - 0.5)
+        centre = (ry < 0.2) & (rx < 0.2)
+        ring = (ry > 0.35) | (rx > 0.35)
+        c_lab = np.median(lab[centre], axis=0)
+        r_lab = np.median(lab[ring], axis=0)
+        d_ab = c_lab[1:] - r_lab[1:]
+        if frame_rgb is not None:
+            f_lab = _lab_small(frame_rgb, 320)
+            ok = f_lab[..., 0] > 5  # exposed wall, not the dark far end
+            if np.count_nonzero(ok) >= 16:
+                d_frame = c_lab[1:] - np.median(f_lab[ok][:, 1:], axis=0)
+                if np.hypot(*d_frame) > np.hypot(*d_ab):
+                    d_ab = d_frame
+        L = lab[..., 0]
+        bh = ndimage.grey_closing(L, size=(7, 7)) - L
+        lines_c = float(np.mean(bh[centre] > 8.0))
+        lines_r = float(np.mean(bh[ring] > 8.0))
+        ratio = lines_c / max(lines_r, 0.02) if lines_c >= 0.03 else 0.0
+        out = {
+            "colour_de": round(float(np.hypot(*d_ab)), 2),
+            "lightness_dl": round(float(c_lab[0] - r_lab[0]), 2),
+            "lines_ratio": round(ratio, 3),
+            "chroma_a": round(float(d_ab[0]), 2),
+            "chroma_b": round(float(d_ab[1]), 2),
+        }
+        out["evidence_colour"] = round(out["colour_de"] / self.colour_de, 3)
+        out["evidence_lightness"] = round(abs(out["lightness_dl"]) / self.lightness_dl, 3)
+        out["evidence_structure"] = round(out["lines_ratio"] / self.lines_ratio, 3)
+        return out
 
     def assess(
         self,
@@ -956,71 +1004,74 @@ class OfflineAssessor:
                 failure=VlmFailure("empty", "no close-ups to assess"),
                 latency_s=time.perf_counter() - t0,
             )
-        best_frac, best_text = 0.0, ""
-        ref_lab = _frame_background_lab(frame, self.config) if frame is not None else None
-        for c in closeups:
-            anomalies, _ = analyse(c.rgb, None, None, None, config=self.config)
-            frac = 0.0
-            text = ""
-            for a in anomalies:
-                ix0, iy0 = max(a.box[0], 0.2), max(a.box[1], 0.2)
-                ix1, iy1 = min(a.box[2], 0.8), min(a.box[3], 0.8)
-                inter = max(ix1 - ix0, 0) * max(iy1 - iy0, 0) / 0.36
-                if inter > frac:
-                    frac, text = inter, a.rationale
-            if ref_lab is not None:
-                # A close-up filled by the defect has no background of its own: compare its
-                # centre's colour with the proposal frame's background instead.
-                dev = _colour_deviation(c.rgb, ref_lab)
-                if dev > 12.0 and frac < self.confirm_fraction:
-                    frac = max(frac, self.confirm_fraction)
-                    text = f"close-up centre differs in colour from the wall by dE {dev:.0f}"
-            if frac > best_frac:
-                best_frac, best_text = frac, text
+        try:
+            best: dict[str, float] | None = None
+            best_e = -1.0
+            for c in closeups:
+                m = self.measure(c.rgb, frame.rgb if frame is not None else None)
+                e = max(m["evidence_colour"], m["evidence_lightness"], m["evidence_structure"])
+                if e > best_e:
+                    best, best_e = m, e
+        except Exception as exc:  # never raise from assess
+            from culvert_vision.vlm.types import VlmFailure
+
+            return AssessmentResult(
+                self.name,
+                OFFLINE_MODEL,
+                None,
+                None,
+                "",
+                failure=VlmFailure(
+                    "other", f"offline assessment failed: {type(exc).__name__}: {exc}"
+                ),
+                latency_s=time.perf_counter() - t0,
+            )
+        assert best is not None
         label: AssessmentLabel
-        if best_frac >= self.confirm_fraction:
+        if best_e >= self.confirm:
             label = "Confirmed"
-        elif best_frac >= self.partial_fraction:
+        elif best_e >= self.partial:
             label = "Partially Confirmed"
         else:
             label = "Not Confirmed"
-        desc = (
-            f"Offline check (no model): {best_text}"
-            if best_text
-            else "Offline check (no model): nothing stands out in the close-up centre"
-        )
         return AssessmentResult(
             backend=self.name,
             model=OFFLINE_MODEL,
             prompt=None,
             label=label,
-            description=desc,
+            description=_assessment_text(best, best_e, label),
             latency_s=time.perf_counter() - t0,
             meta={
-                "anomalous_centre_fraction": round(best_frac, 4),
+                "measurements": best,
+                "evidence": round(best_e, 3),
                 "hypothesis": hypothesis.rationale,
             },
         )
 
 
-def _frame_background_lab(frame: Camera1Frame, cfg: OfflineConfig) -> NDArray[np.float64] | None:
-    img = frame.rgb
-    w = min(cfg.work_width, img.shape[1])
+def _lab_small(rgb: NDArray[np.uint8], width: int) -> NDArray[np.float64]:
+    img = np.ascontiguousarray(np.asarray(rgb)[..., :3])
+    w = min(width, img.shape[1])
     h = max(8, round(img.shape[0] * w / img.shape[1]))
-    lab = linear_to_lab(
-        srgb_to_linear(_resize_rgb(np.ascontiguousarray(img[..., :3]), w, h) / 255.0)
-    )
-    ok = lab[..., 0] > 5
-    if np.count_nonzero(ok) < 16:
-        return None
-    return np.median(lab[ok], axis=0)
+    return linear_to_lab(srgb_to_linear(_resize_rgb(img, w, h) / 255.0))
 
 
-def _colour_deviation(rgb: NDArray[np.uint8], ref_lab: NDArray[np.float64]) -> float:
-    img = np.ascontiguousarray(rgb[..., :3])
-    H, W = img.shape[:2]
-    centre = img[int(0.3 * H) : int(0.7 * H) + 1, int(0.3 * W) : int(0.7 * W) + 1]
-    small = _resize_rgb(centre, min(64, centre.shape[1]), min(64, centre.shape[0]))
-    lab = linear_to_lab(srgb_to_linear(small / 255.0)).reshape(-1, 3)
-    # Chroma only: camera-2's light makes lightness incomparable with camera-1's.
-    return float(np.hypot(*(np.median(lab[:, 1:], axis=0) - ref_lab[1:])))
+def _assessment_text(m: dict[str, float], evidence: float, label: str) -> str:
+    parts = []
+    if m["evidence_colour"] >= 1.0:
+        name = (
+            colour_name(0.0, m["chroma_a"], m["chroma_b"])
+            if m["colour_de"] >= 8
+            else "a different colour"
+        )
+        parts.append(f"its centre is {name} against the wall (dE {m['colour_de']:.0f})")
+    if m["evidence_lightness"] >= 1.0:
+        word = "lighter" if m["lightness_dl"] > 0 else "darker"
+        parts.append(f"its centre is {word} than its surround (dL {m['lightness_dl']:+.0f})")
+    if m["evidence_structure"] >= 1.0:
+        parts.append(f"thin dark lines are {m['lines_ratio']:.1f}x as dense in its centre")
+    if not parts:
+        return (
+            "Offline check (no model): the close-up's centre looks like its surround and the wall."
+        )
+    return f"Offline check (no model), {label.lower()}: " + "; ".join(parts) + "."

@@ -116,8 +116,8 @@ def make_proposer(backend: str = DEFAULT_BACKEND, **options: Any) -> Proposer:
 
 
 def make_assessor(backend: str = DEFAULT_BACKEND, **options: Any) -> Assessor:
-    """An assessor for ``backend``; options as for :func:`make_proposer` (offline takes
-    ``config``, ``confirm_fraction``, ``partial_fraction``)."""
+    """An assessor for ``backend``; options as for :func:`make_proposer` (offline takes the
+    thresholds of :class:`culvert_vision.perception.offline.OfflineAssessor`)."""
     b = _check_backend(backend)
     if b == "offline":
         from culvert_vision.perception.offline import OfflineAssessor
