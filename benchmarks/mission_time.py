@@ -56,6 +56,7 @@ CONFIGS: dict[str, dict[str, object]] = {
     # pipelined, frames of 2 (3) waypoints, then one ascending pass over their stops
     "sweep2": {"pipeline": True, "merge_stops": True, "next_frame": "sweep", "sweep_waypoints": 2},
     "sweep3": {"pipeline": True, "merge_stops": True, "next_frame": "sweep", "sweep_waypoints": 3},
+    "auto": {"pipeline": True, "merge_stops": True, "next_frame": "auto"},
     "peek-nomerge": {"pipeline": True, "merge_stops": False, "next_frame": "peek"},
 }
 

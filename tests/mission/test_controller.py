@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -526,3 +527,33 @@ def test_sweep_takes_a_block_of_frames_then_one_ascending_pass() -> None:
         ("stop", 5.6),
         ("frame", 2),
     ]
+
+
+def test_auto_peeks_only_when_answers_are_slow() -> None:
+    def agenda_after_w0(latency: float) -> list[tuple[str, object]]:
+        cfg = C.MissionConfig(
+            length_m=12.0, pipeline=True, next_frame="auto", peek_min_latency_s=30.0
+        )
+        rois = (roi(0, 0, 2.0, 1.0),)
+        slow = dataclasses.replace(proposal(0, 1), latency_s=latency)
+        s, _ = drive(
+            C.initial_state(cfg),
+            [
+                C.Start(),
+                C.FrameCaptured(frame(0, 0.0)),
+                C.ProposalReady(slow),
+                C.Analysed(0, fit(0), rois),
+                C.Planned(plan_for(0, rois, [1.5])),
+            ],
+        )
+        return [(k, v if k == "frame" else getattr(v, "x_m", v)) for k, v in C.robot_agenda(s)][:6]
+
+    # W01 decides from W00's answer: slow -> walk ahead for frame 2 first; fast -> on the way.
+    assert agenda_after_w0(50.0)[:5] == [
+        ("frame", 0),
+        ("frame", 1),
+        ("stop", 1.5),
+        ("frame", 2),
+        ("wait", 1),
+    ]
+    assert agenda_after_w0(1.0)[:5] == [("frame", 0), ("frame", 1), ("stop", 1.5), ("wait", 1)]

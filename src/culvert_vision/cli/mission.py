@@ -182,9 +182,10 @@ def register(app: typer.Typer) -> None:
             False, "--no-pipeline", help="The paper's loop: wait for each answer."
         ),
         next_frame: str = typer.Option(
-            "peek",
+            "auto",
             "--next-frame",
             help="Pipelined: 'peek' walks ahead to the next waypoint for its frame and back; "
+            "'auto' peeks when answers are slow; "
             "'sweep' takes several frames, then one pass; "
             "'on-the-way' takes it in passing, --lookahead m early.",
         ),

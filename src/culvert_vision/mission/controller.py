@@ -23,7 +23,10 @@ decides what can overlap it:
   grazing incidence: about 0.1-0.2 m a pixel along the axis (10x worse than at 1-5 m), and the
   stereo depth error grows with the square of the range. A crack or a joint offset that the
   VLM finds at 2 m is a few pixels at 8 m, so proposals from there are worse proposals.
-* ``next_frame="peek"`` (default): after frame k the robot walks on to x_{k+1}, takes frame
+* ``next_frame="auto"`` (default): "peek" at waypoint k when the latest answer took
+  ``peek_min_latency_s`` or more, else "on-the-way" (a fast, offline proposer does not pay for
+  walking back).
+* ``next_frame="peek"``: after frame k the robot walks on to x_{k+1}, takes frame
   k+1 there, and walks back for k's stops; the answer for k+1 runs during the walk back and
   the stops (about 60 s of robot work, which hides a 55 s call). Costs ~2 x spacing of
   walking per waypoint; the frames are exactly the paper's.
@@ -74,7 +77,12 @@ class MissionConfig:
     #: Next-frame policy when pipelining: "on-the-way" captures waypoint k+1's frame as the
     #: robot passes x_{k+1} - lookahead_m among waypoint k's stops; "peek" walks ahead to
     #: x_{k+1} first, captures there (the paper's viewpoint) and walks back for k's stops.
-    next_frame: str = "peek"
+    next_frame: str = "auto"
+    #: "auto": peek at waypoint k when the last answer took at least this long (walking ahead
+    #: and back costs about 2 x spacing / speed: a fast proposer is better served on the way).
+    peek_min_latency_s: float = 30.0
+    #: The latency "auto" assumes before the first answer (the paper's VLM: 45-60 s).
+    expected_latency_s: float = 45.0
     #: "sweep": take the frames of this many waypoints, then walk back and visit all their
     #: stops in one ascending pass.
     sweep_waypoints: int = 2
@@ -97,9 +105,10 @@ class MissionConfig:
                 f"lookahead_m must be in [0, waypoint spacing {self.waypoint_spacing_m}), got "
                 f"{self.lookahead_m}: a frame taken a whole spacing early is the previous frame"
             )
-        if self.next_frame not in ("on-the-way", "peek", "sweep"):
+        if self.next_frame not in ("auto", "on-the-way", "peek", "sweep"):
             raise ValueError(
-                f"next_frame must be 'on-the-way', 'peek' or 'sweep', got {self.next_frame!r}"
+                "next_frame must be 'auto', 'on-the-way', 'peek' or 'sweep', "
+                f"got {self.next_frame!r}"
             )
         if self.sweep_waypoints < 1:
             raise ValueError(f"sweep_waypoints must be >= 1, got {self.sweep_waypoints}")
@@ -116,7 +125,7 @@ class MissionConfig:
     def capture_x(self, k: int) -> float:
         """Where waypoint k's camera-1 frame is captured."""
         x = self.waypoints_m[k]
-        if self.pipeline and k > 0 and self.next_frame == "on-the-way":
+        if self.pipeline and k > 0 and self.next_frame in ("on-the-way", "auto"):
             return max(self.waypoints_m[k - 1], x - self.lookahead_m)
         return x
 
@@ -451,10 +460,10 @@ def robot_agenda(state: MissionState) -> list[AgendaItem]:
     items: list[AgendaItem] = []
     if cfg.pipeline and cfg.next_frame == "sweep":
         return _sweep_agenda(state)
-    peek = cfg.pipeline and cfg.next_frame == "peek"
     for k in range(n):
         if k == 0 or not cfg.pipeline:
             items.append(("frame", k))
+        peek = cfg.pipeline and _peeks(state, k)
         if peek and k + 1 < n:
             # The next frame does not depend on this waypoint's answer: take it first.
             items.append(("frame", k + 1))
@@ -471,6 +480,19 @@ def robot_agenda(state: MissionState) -> list[AgendaItem]:
         else:
             items += [("stop", s) for s in stops]
     return items
+
+
+def _peeks(state: MissionState, k: int) -> bool:
+    """Whether waypoint k walks ahead for the next frame: always with "peek"; with "auto" when
+    the latest answer before k (journaled, so a resume decides the same) was slow enough."""
+    cfg = state.config
+    if cfg.next_frame == "peek":
+        return True
+    if cfg.next_frame != "auto":
+        return False
+    earlier = [j for j in state.proposals if j < k]
+    latency = state.proposals[max(earlier)].latency_s if earlier else cfg.expected_latency_s
+    return latency >= cfg.peek_min_latency_s
 
 
 def _sweep_agenda(state: MissionState) -> list[AgendaItem]:

@@ -47,7 +47,7 @@ class LaunchOptions:
     rig: str | None = None
     pipeline: bool = True
     lookahead_m: float = 0.0
-    next_frame: str = "peek"
+    next_frame: str = "auto"
     sweep_waypoints: int = 2
     merge_stops: bool = True
     camera_scale: float = 1.0
@@ -98,8 +98,20 @@ def _vlm_options(opts: LaunchOptions, scene: Any) -> dict[str, Any]:
     return {}
 
 
-def mission_config(opts: LaunchOptions, length_m: float) -> MissionConfig:
+def _expected_latency_s(opts: LaunchOptions) -> float:
+    """What a first answer is expected to take, for the "auto" next-frame policy."""
+    if opts.vlm == "sim-oracle":
+        return 45.0 if opts.oracle_latency_s is None else opts.oracle_latency_s
+    if opts.vlm in ("offline", "replay"):
+        return 0.0 if opts.vlm == "offline" else 45.0
+    return 45.0
+
+
+def mission_config(opts: LaunchOptions, length_m: float, rig: Rig | None = None) -> MissionConfig:
+    speed = 0.3 if rig is None else rig.base_speed_m_s
     return MissionConfig(
+        peek_min_latency_s=2.0 * opts.waypoint_spacing_m / speed,
+        expected_latency_s=_expected_latency_s(opts),
         length_m=length_m,
         waypoint_spacing_m=opts.waypoint_spacing_m,
         pipeline=opts.pipeline,
@@ -147,7 +159,7 @@ def build_runner(
         run_dir=run_dir,
         robot=robot,
         rig=rig,
-        config=mission_config(opts, length),
+        config=mission_config(opts, length, rig),
         proposer=proposer,
         assessor=assessor,
         fallback_proposer=make_proposer("offline"),
