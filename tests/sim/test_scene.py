@@ -87,3 +87,15 @@ def test_generator_is_seeded_valid_and_round_trips(tmp_path: Path) -> None:
     again = load_scene(p)
     assert isinstance(again.config, SceneConfig)
     assert scene_truth(again)["defects"] == scene_truth(a)["defects"]
+
+
+def test_generated_wall_defects_stay_above_the_water() -> None:
+    for seed in range(6):
+        sc = generate_scene(seed)
+        r, depth = sc.radius_m, sc.config.water.depth_m
+        half = np.arccos(1 - depth / r)  # half-angle of the wetted arc around the invert
+        for d in sc.defects:
+            if d.kind in ("debris_invert", "ice_invert"):
+                continue
+            angs = np.linspace(d.angle_start_rad, d.angle_end_rad, 50) % (2 * np.pi)
+            assert np.all(np.abs(angs - np.pi) > half), (seed, d.id)

@@ -491,7 +491,7 @@ def generate_scene_config(
             kind = str(g.choice(_WALL_KINDS_BY_MATERIAL[mat]))
             # Keep wall defects above the water line.
             lo_h = (water_half / TWO_PI * 12) + 6.0 + 0.3  # hours clockwise past the water
-            c0 = float(g.uniform(lo_h, lo_h + 12 - 2 * (lo_h - 6.0) - 1.5)) % 12
+            c0 = float(g.uniform(lo_h, lo_h + 12 - 2 * (lo_h - 6.0) - 2.0)) % 12
             c1 = (c0 + float(g.uniform(0.6, 2.0))) % 12
             ln = float(g.uniform(0.2, 1.0))
         defects.append(
