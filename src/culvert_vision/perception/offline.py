@@ -822,7 +822,7 @@ def _rationale(meas: dict[str, Any], cues: dict[str, float]) -> str:
     if "size_m" in meas:
         a, b = meas["size_m"]
         where = (
-            f"{a:.2f} m along x {b:.2f} m around"
+            f"{a:.2f} m x {b:.2f} m (along x around)"
             if "clock" in meas
             else f"about {a:.2f} m x {b:.2f} m"
         )
