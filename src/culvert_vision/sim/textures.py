@@ -105,9 +105,6 @@ class MipTexture:
         chans = tuple(channels) if channels is not None else tuple(range(self.channels))
         n0 = float(self.sizes[0])
         rel = footprint_m * F32(n0 / self.period_x_m)  # pixel footprint in level-0 texels
-        with np.errstate(divide="ignore", invalid="ignore"):
-            lev_f = np.log2(np.maximum(rel, F32(1.0)))
-        lev = np.minimum(lev_f, F32(self.levels - 1)).astype(np.intp)
         # Bilinear only where a texel spans several pixels (where blocks would show).
         mag = rel < F32(bilinear_below)
         n_mag = int(np.count_nonzero(mag))
@@ -115,15 +112,23 @@ class MipTexture:
         if n_mag == M:
             return self._bilinear(x_m, s_m, chans)
         if n_mag == 0:
-            return self._nearest(x_m, s_m, lev, chans)
+            return self._nearest(x_m, s_m, self._level(rel), chans)
         out = [np.empty(M, np.float32) for _ in chans]
         im = np.flatnonzero(mag)
         inn = np.flatnonzero(~mag)
         for o, v in zip(out, self._bilinear(x_m[im], s_m[im], chans), strict=True):
             o[im] = v
-        for o, v in zip(out, self._nearest(x_m[inn], s_m[inn], lev[inn], chans), strict=True):
+        for o, v in zip(
+            out, self._nearest(x_m[inn], s_m[inn], self._level(rel[inn]), chans), strict=True
+        ):
             o[inn] = v
         return out
+
+    def _level(self, rel: NDArray[np.float32]) -> NDArray[np.intp]:
+        """Mip level for footprints ``rel`` in level-0 texels (level l averages 2^l texels)."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lev_f = np.log2(np.maximum(rel, F32(1.0)))
+        return np.minimum(lev_f, F32(self.levels - 1)).astype(np.intp)
 
     def _uv(
         self, x_m: NDArray[np.float32], s_m: NDArray[np.float32]
@@ -138,7 +143,7 @@ class MipTexture:
         self,
         x_m: NDArray[np.float32],
         s_m: NDArray[np.float32],
-        lev: NDArray[np.int32],
+        lev: NDArray[np.intp],
         chans: tuple[int, ...],
     ) -> list[NDArray[np.float32]]:
         u, v = self._uv(x_m, s_m)
