@@ -189,6 +189,15 @@ def test_truncated_answer_is_retried_once_with_more_tokens(
     assert tokens == [256, 512]
 
 
+def test_truncated_before_any_roi_then_whole(server: FakeOpenAIServer) -> None:
+    full = _native("normalized", (320, 180))
+    server.push(Reply(text=full[:25], finish="length"), Reply(text=full))
+    res = make_proposer("openai", base_url=server.base_url, **FAST).propose(_frame())
+    _check_valid(res)
+    assert res.ok and len(res.rois) == 2 and res.meta["truncated_first_answer"]["rois"] == 0
+    assert res.rois[0].extra["native_box"] == BOXES[0]
+
+
 def test_truncated_twice_keeps_what_parsed_whole(server: FakeOpenAIServer) -> None:
     full = _native("normalized", (320, 180))
     cut = Reply(text=full[: full.index("0.55") + 20], finish="length")
@@ -285,6 +294,10 @@ def test_garbage_answers(server: FakeOpenAIServer, backend: str) -> None:
     res = make_proposer(backend, base_url=server.base_url, model="m", **FAST).propose(_frame())
     _check_valid(res)
     assert res.failure is not None and res.failure.kind == "unparseable"
+    server.push(Reply(text="Regions: {oops, and more"))  # unbalanced but not cut off
+    res = make_proposer(backend, base_url=server.base_url, model="m", **FAST).propose(_frame())
+    assert res.failure is not None and res.failure.kind == "unparseable"
+    assert "truncation_retry" not in res.meta  # no pointless second call
     server.push(Reply(raw_body=b"<html>502 bad gateway</html>"))
     res2 = make_proposer(backend, base_url=server.base_url, model="m", **FAST).propose(_frame())
     _check_valid(res2)

@@ -618,6 +618,7 @@ def parse_proposals(
                 "label": str(label) if label is not None else None,
                 "warnings": warns,
                 "index": idx,
+                "native": c,
             }
         )
     if dropped:
@@ -702,7 +703,8 @@ def parse_proposals(
             confidence=c["conf"],
             label=c["label"],
             warnings=tuple(dict.fromkeys(c["warnings"])),
-            extra={"merged_reasons": c["merged_reasons"]} if "merged_reasons" in c else {},
+            extra={"native_box": c["native"], "box_format": fmt}
+            | ({"merged_reasons": c["merged_reasons"]} if "merged_reasons" in c else {}),
         )
         for c in merged
     )

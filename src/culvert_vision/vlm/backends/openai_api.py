@@ -447,7 +447,10 @@ class OpenAIProposer(_OpenAIBase):
                     meta,
                 )
             parsed = self._parse(answer, (w, h))
-            if parsed.truncated:
+            cut = answer.finish_reason == "length" or (
+                parsed.truncated and (parsed.failure is None or parsed.failure.kind == "truncated")
+            )
+            if cut:
                 # Keep what parsed whole; ask once more with room to finish.
                 meta["truncated_first_answer"] = {"rois": len(parsed.rois), "raw": raw}
                 tokens = int(self.config.max_output_tokens * self.config.truncation_retry_factor)
