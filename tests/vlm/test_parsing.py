@@ -252,3 +252,56 @@ def test_assessment_labels_tolerant() -> None:
     assert parse_assessment("I can't help with that.").failure.kind == "refusal"  # type: ignore[union-attr]
     assert normalise_label("CONFIRMED.") == "Confirmed"
     assert normalise_label(3) is None
+
+
+_json = st.recursive(
+    st.none() | st.booleans() | st.floats(allow_nan=True) | st.integers() | st.text(max_size=8),
+    lambda kids: (
+        st.lists(kids, max_size=5)
+        | st.dictionaries(
+            st.sampled_from(
+                [
+                    "bbox",
+                    "box_2d",
+                    "bbox_2d",
+                    "reason",
+                    "probability",
+                    "confidence",
+                    "rois",
+                    "objects",
+                    "x_min",
+                    "label",
+                ]
+            ),
+            kids,
+            max_size=5,
+        )
+    ),
+    max_leaves=20,
+)
+
+
+@settings(max_examples=150, deadline=None)
+@given(value=_json, fmt=st.sampled_from(["auto", "normalized", "percent", "gemini", "qwen2.5"]))
+def test_any_json_gives_rois_or_a_typed_failure(value: object, fmt: str) -> None:
+    res = parse_proposals(json.dumps(value), box_format=fmt, image_size=SIZE)
+    if res.failure is None:
+        for r in res.rois:
+            x0, y0, x1, y1 = r.box
+            assert 0 <= x0 < x1 <= 1 and 0 <= y0 < y1 <= 1
+            assert 0 <= r.follow_up_probability <= 1
+        if res.rois:
+            assert sum(r.follow_up_probability for r in res.rois) == pytest.approx(1.0)
+        else:
+            assert res.meta.get("note")
+    else:
+        assert res.rois == () and res.failure.message
+
+
+@settings(max_examples=150, deadline=None)
+@given(text=st.text(max_size=200))
+def test_any_text_gives_rois_or_a_typed_failure(text: str) -> None:
+    res = parse_proposals(text)
+    assert (res.failure is None) or res.rois == ()
+    a = parse_assessment(text)
+    assert (a.failure is None) == (a.label is not None)
