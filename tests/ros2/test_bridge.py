@@ -138,6 +138,15 @@ def test_a_robot_fault_reaches_the_caller_as_a_hardware_fault(bridged: Any) -> N
     ros.safe_state()  # stop + lights off over the graph, never raises
     assert ("stop",) in sim.base.log
 
+    def broken() -> None:
+        raise RuntimeError("renderer bug")
+
+    sim.camera1.capture = broken  # a bug in the robot adapter, not an e-stop
+    t0 = time.monotonic()
+    with pytest.raises(HardwareFault, match="robot adapter error: RuntimeError: renderer bug"):
+        ros.camera1.capture()
+    assert time.monotonic() - t0 < 5  # answered, not timed out
+
 
 def test_visit_viewpoint_action_takes_an_operators_closeup(
     bridged: Any, graph: Any, tmp_path: Any

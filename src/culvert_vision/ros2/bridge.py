@@ -160,7 +160,13 @@ class SimBridge:
                 self._lock.release()
 
     def _fault(self, exc: BaseException) -> str:
-        msg = str(exc)
+        # A robot's own errors (HardwareFault, bad input) are reported as they are; anything
+        # else is a bug in the robot adapter, named as such so it is not mistaken for an e-stop.
+        msg = (
+            str(exc)
+            if isinstance(exc, HardwareFault | ValueError)
+            else (f"robot adapter error: {type(exc).__name__}: {exc}")
+        )
         self.faults.append(msg)
         self.node.get_logger().error(msg)
         return msg
@@ -176,7 +182,7 @@ class SimBridge:
             result.success, result.x_m, result.duration_s = True, r.x_m, r.duration_s
             result.message = ""
             goal_handle.succeed()
-        except (HardwareFault, ValueError) as exc:
+        except Exception as exc:  # any robot error answers the caller; it never hangs it
             result.success, result.message = False, self._fault(exc)
             result.x_m, result.duration_s = float(self.robot.base.pose_x()), 0.0
             goal_handle.abort()
@@ -188,7 +194,7 @@ class SimBridge:
             with self._lock:
                 self.robot.pan_tilt.command(pan, tilt)
                 self._publish_state()
-        except (HardwareFault, ValueError) as exc:
+        except Exception as exc:  # any robot error answers the caller; it never hangs it
             self._fault(exc)
 
     def _on_sleep(self, msg: Float64) -> None:
@@ -211,7 +217,7 @@ class SimBridge:
             with self._lock:
                 fn()
             resp.success, resp.message = True, ""
-        except (HardwareFault, ValueError) as exc:
+        except Exception as exc:  # any robot error answers the caller; it never hangs it
             resp.success, resp.message = False, self._fault(exc)
         return resp
 
@@ -221,7 +227,7 @@ class SimBridge:
                 self.robot.base.stop()
                 self._publish_state()
             resp.success, resp.message = True, ""
-        except HardwareFault as exc:
+        except Exception as exc:  # any robot error answers the caller; it never hangs it
             resp.success, resp.message = False, self._fault(exc)
         return resp
 
@@ -261,7 +267,7 @@ class SimBridge:
                     "truth": has_truth,
                 }
             )
-        except (HardwareFault, ValueError) as exc:
+        except Exception as exc:  # any robot error answers the caller; it never hangs it
             resp.success, resp.message = False, self._fault(exc)
         return resp
 
@@ -290,6 +296,6 @@ class SimBridge:
                     "x_m": f.x_m,
                 }
             )
-        except (HardwareFault, ValueError) as exc:
+        except Exception as exc:  # any robot error answers the caller; it never hangs it
             resp.success, resp.message = False, self._fault(exc)
         return resp
