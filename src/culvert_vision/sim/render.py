@@ -576,6 +576,9 @@ class SceneRenderer:
                 h[sel] += F32(0.01) * mortar
                 rough[sel] = 0.6
             else:
+                # Concrete: leaching streaks running down the wall from the crown.
+                (st,) = self.macro.sample(xs * F32(4.0), s[sel] * F32(0.35), fps, (4,))
+                f[sel] *= F32(0.75) + F32(0.5) * st
                 rough[sel] = 0.45
             if cfg.joint_spacing_m:
                 sp_j = F32(cfg.joint_spacing_m)
