@@ -517,7 +517,7 @@ class SceneRenderer:
         grain = np.full(M, 0.5, np.float32)
         gx = np.zeros(M, np.float32)
         gs = np.zeros(M, np.float32)
-        close = np.flatnonzero(fp < F32(0.003))
+        close = np.flatnonzero(fp < F32(0.0025))
         if close.size == M:
             grain, gx, gs = self.micro.sample(x, s, fp)
         elif close.size:
@@ -941,8 +941,11 @@ class SceneRenderer:
             H, W = camera.height, camera.width
             hb, wb = -(-H // b), -(-W // b)
             coarse = g.standard_normal((hb, wb), dtype=np.float32)
-            fine = g.standard_normal(H * W, dtype=np.float32)
             blk = np.repeat(np.repeat(coarse, b, axis=0)[:H], b, axis=1)[:, :W].reshape(-1)
+            # Finer speckle over 2 x 2 pixels (a quarter of the draws of per-pixel noise).
+            h2, w2 = -(-H // 2), -(-W // 2)
+            fine2 = g.standard_normal((h2, w2), dtype=np.float32)
+            fine = np.repeat(np.repeat(fine2, 2, axis=0)[:H], 2, axis=1)[:, :W].reshape(-1)
             n = F32(0.85) * blk + F32(0.5) * fine
             z = z + F32(dm.k_per_m) * z * z * n
         with np.errstate(invalid="ignore"):
