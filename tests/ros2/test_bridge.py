@@ -188,3 +188,25 @@ def test_visit_viewpoint_action_takes_an_operators_closeup(
     while len(steps) < 5 and time.monotonic() < deadline:
         time.sleep(0.01)
     assert steps == ["move", "aim", "light", "settle", "capture"]
+
+
+def test_inspection_parameters_configure_the_mission(graph: Any) -> None:
+    """rig, proposer, planner, ... are ROS parameters; what the node holds wins."""
+    import dataclasses
+
+    from rclpy.parameter import Parameter
+
+    from culvert_vision.mission.launch import LaunchOptions
+    from culvert_vision.ros2.inspection import InspectionParams
+    from culvert_vision.ros2.sim_mission import options_of, params_of
+
+    base = LaunchOptions(sim="smoke", vlm="offline", seed=1)
+    given = dataclasses.replace(params_of(base, "my-planner.yaml"), proposer="sim-oracle", seed=9)
+    node = graph.create_node("inspection_params", parameter_overrides=given.overrides())
+    got = InspectionParams().declare(node)
+    assert got == given
+    assert node.get_parameter("planner").value == "my-planner.yaml"
+    opts = options_of(got, base)
+    assert (opts.vlm, opts.seed, opts.sim, opts.length_m) == ("sim-oracle", 9, "smoke", None)
+    node.set_parameters([Parameter("camera_scale", value=0.5)])
+    assert options_of(InspectionParams().declare(node), base).camera_scale == 0.5

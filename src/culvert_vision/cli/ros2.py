@@ -75,6 +75,9 @@ def register(app: typer.Typer) -> None:
         external_bridge: bool = typer.Option(
             False, "--external-bridge", help="The robot is another process's 'ros2 bridge'."
         ),
+        planner: Path | None = typer.Option(
+            None, "--planner", help="Planner YAML (default: shipped)."
+        ),
     ) -> None:
         """Run a simulated mission over a real ROS 2 graph: the simulator bridge and the
         inspection node in one process, one InspectWaypoint action goal per waypoint."""
@@ -107,6 +110,7 @@ def register(app: typer.Typer) -> None:
                 resume=resume,
                 on_feedback=fb,
                 external_bridge=external_bridge,
+                planner=None if planner is None else str(planner),
             )
         for o in res.outcomes:
             c.print(
@@ -198,6 +202,9 @@ def register(app: typer.Typer) -> None:
         resume: Path | None = typer.Option(
             None, "--resume", help="Continue the mission in RUN_DIR."
         ),
+        planner: Path | None = typer.Option(
+            None, "--planner", help="Planner YAML (default: shipped)."
+        ),
     ) -> None:
         """Inspect with a robot that is already on the ROS 2 graph (a robot driver speaking
         culvert-vision's topics and actions, or 'culvert-vision ros2 bridge')."""
@@ -227,6 +234,7 @@ def register(app: typer.Typer) -> None:
                 resume=resume,
                 external_bridge=True,
                 sim_time=not wall_time,
+                planner=None if planner is None else str(planner),
                 on_feedback=lambda k, step, p, d: c.print(
                     f"[dim]inspect_waypoint {k}: {step} {100 * p:.0f}%  {d}[/]"
                 ),

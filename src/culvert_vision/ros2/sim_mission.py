@@ -25,7 +25,12 @@ from culvert_vision.ros2 import build_interfaces
 from culvert_vision.ros2.bridge import BRIDGE_NODE, SimBridge
 from culvert_vision.ros2.devices import RosRobotConfig, make_ros_robot
 from culvert_vision.ros2.graph import RosGraph, wait_future
-from culvert_vision.ros2.inspection import INSPECTION_NODE, InspectionNode, InspectionParams
+from culvert_vision.ros2.inspection import (
+    INSPECTION_NODE,
+    InspectionNode,
+    InspectionParams,
+    planner_plan_fn,
+)
 from culvert_vision.ros2.names import RosNames
 
 EXECUTIVE_NODE = "culvert_mission_executive"
@@ -55,18 +60,35 @@ class SimMissionResult:
         return "completed"
 
 
-def params_of(opts: Any) -> InspectionParams:
+def params_of(opts: Any, planner: str | None = None) -> InspectionParams:
     """The inspection node's parameters for launch options (what the node declares)."""
     return InspectionParams(
         rig=opts.rig or "",
         proposer=opts.vlm,
         model=opts.model or "",
         base_url=opts.base_url or "",
+        planner=planner or "",
         scene=opts.sim or "",
         seed=opts.seed,
         waypoint_spacing_m=opts.waypoint_spacing_m,
         length_m=opts.length_m or 0.0,
         camera_scale=opts.camera_scale,
+    )
+
+
+def options_of(params: InspectionParams, base: Any) -> Any:
+    """Launch options from the node's parameters (they win), the rest from ``base``."""
+    return dataclasses.replace(
+        base,
+        rig=params.rig or None,
+        vlm=params.proposer,
+        model=params.model or None,
+        base_url=params.base_url or None,
+        sim=params.scene or None,
+        seed=int(params.seed),
+        waypoint_spacing_m=float(params.waypoint_spacing_m),
+        length_m=float(params.length_m) or None,
+        camera_scale=float(params.camera_scale),
     )
 
 
@@ -82,6 +104,7 @@ def run_sim_mission(
     timeout_s: float = 600.0,
     external_bridge: bool = False,
     sim_time: bool = True,
+    planner: str | None = None,
 ) -> SimMissionResult:
     """Run (or resume) a simulated mission over a private ROS 2 graph.
 
@@ -95,51 +118,56 @@ def run_sim_mission(
     """
     from culvert_vision.mission import launch
     from culvert_vision.mission.records import encode
-    from culvert_vision.mission.runner import open_for_resume
+    from culvert_vision.mission.runner import load_mission_json, open_for_resume
 
     build_interfaces.ensure()
     contents = None
     if resume is not None:
         run_dir = Path(resume)
         opts = dataclasses.replace(launch.launch_of(run_dir), sim_faults={})
+        planner = (load_mission_json(run_dir).get("ros2") or {}).get("planner") or None
         contents = open_for_resume(run_dir)
     else:
         run_dir = run_dir or launch.new_run_dir(Path(out), opts)
-    if opts.sim:
-        runner, truth = launch.build_runner(opts, run_dir)
-        sim_robot = runner.robot
-    else:
-        if not external_bridge:
-            raise ValueError(
-                "without a scene the robot is on the graph already: add --external-bridge "
-                "(a robot driver or 'culvert-vision ros2 bridge' serves it)"
-            )
-        runner, truth, sim_robot = build_robot_runner(opts, run_dir, sim_time=sim_time), None, None
     names = RosNames()
     feedback: list[tuple[int, str, float, str]] = []
     outcomes: list[WaypointOutcome] = []
     with RosGraph(domain_id) as graph:
+        # The inspection node's parameters configure the mission (rig, proposer, planner, ...).
+        node = graph.create_node(
+            INSPECTION_NODE,
+            parameter_overrides=[
+                *params_of(opts, planner).overrides(),
+                Parameter("use_sim_time", value=sim_time),
+            ],
+        )
+        params = InspectionParams().declare(node)
+        opts = options_of(params, opts)
+        plan_fn = planner_plan_fn(params.planner)
+        if opts.sim:
+            runner, truth = launch.build_runner(opts, run_dir, plan_fn=plan_fn)
+            sim_robot = runner.robot
+        else:
+            if not external_bridge:
+                raise ValueError(
+                    "without a scene the robot is on the graph already: add --external-bridge "
+                    "(a robot driver or 'culvert-vision ros2 bridge' serves it)"
+                )
+            runner = build_robot_runner(opts, run_dir, sim_time=sim_time, plan_fn=plan_fn)
+            truth, sim_robot = None, None
         bridge = (
             None
             if external_bridge or sim_robot is None
             else SimBridge(graph.create_node(BRIDGE_NODE), sim_robot, names=names)
         )
-        params = params_of(opts)
-        node = graph.create_node(
-            INSPECTION_NODE,
-            parameter_overrides=[*params.overrides(), Parameter("use_sim_time", value=sim_time)],
-        )
-        params.declare(node)
         cfg = RosRobotConfig(names=names, sim_time=sim_time, expect_truth=bool(opts.sim))
         runner.robot = make_ros_robot(node, runner.rig, cfg)
         if bridge is not None:
             bridge.start()
         try:
             if contents is None:
-                runner.setup(
-                    {"launch": encode(opts), "ros2": {"transport": "rmw_fastrtps_cpp"}},
-                    truth=truth,
-                )
+                ros2_meta = {"transport": "rmw_fastrtps_cpp", "planner": params.planner or None}
+                runner.setup({"launch": encode(opts), "ros2": ros2_meta}, truth=truth)
             else:
                 runner.setup_resume(contents)
             inspection = InspectionNode(node, runner, names=names)
@@ -163,7 +191,7 @@ def run_sim_mission(
     return SimMissionResult(run_dir, outcomes, feedback, faults)
 
 
-def build_robot_runner(opts: Any, run_dir: Path, *, sim_time: bool) -> Any:
+def build_robot_runner(opts: Any, run_dir: Path, *, sim_time: bool, plan_fn: Any = None) -> Any:
     """A mission runner for a robot on the graph (no scene): the mission of ``opts`` over
     ``length_m``, its robot set by the caller. Mirrors ``mission.launch.build_runner``."""
     from culvert_vision.config.rig import load_rig
@@ -184,6 +212,7 @@ def build_robot_runner(opts: Any, run_dir: Path, *, sim_time: bool) -> Any:
         assessor=make_assessor(opts.vlm, **vlm_options),
         fallback_proposer=make_proposer("offline"),
         fallback_assessor=make_assessor("offline"),
+        plan_fn=plan_fn,
         options=RunnerOptions(sim_time=sim_time, merge_stops=opts.merge_stops),
         mission_id=run_dir.name,
         scene=None,
