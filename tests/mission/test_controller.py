@@ -557,3 +557,38 @@ def test_auto_peeks_only_when_answers_are_slow() -> None:
         ("wait", 1),
     ]
     assert agenda_after_w0(1.0)[:5] == [("frame", 0), ("frame", 1), ("stop", 1.5), ("wait", 1)]
+
+
+def test_a_plan_lost_to_a_fault_is_made_again_on_resume() -> None:
+    cfg = C.MissionConfig(length_m=4.0)
+    rois = (roi(0, 0, 3.0, 1.0),)
+    s, acts = drive(
+        C.initial_state(cfg),
+        [
+            C.Start(),
+            C.FrameCaptured(frame(0, 0.0)),
+            C.ProposalReady(proposal(0, 1)),
+            C.Analysed(0, fit(0), rois),
+        ],
+    )
+    assert kinds(acts)[-1] == "PlanViewpoints"
+    s, _ = drive(
+        s,
+        [
+            C.HardwareFaulted("lights", "relay", "plan:W00"),
+            C.FindingsWritten("interrupted", "findings.json"),
+        ],
+    )
+    s, acts = C.step(s, C.Resumed())
+    plans = [a for a in acts if isinstance(a, C.PlanViewpoints)]
+    assert len(plans) == 1 and [r.id for r in plans[0].rois] == ["W00-R1"]
+
+
+def test_answers_in_flight_at_a_fault_are_folded_in() -> None:
+    cfg = C.MissionConfig(length_m=9.0)
+    s, _ = drive(
+        C.initial_state(cfg),
+        [C.Start(), C.FrameCaptured(frame(0, 0.0)), C.HardwareFaulted("base", "e-stop", "x")],
+    )
+    s, acts = C.step(s, C.ProposalReady(proposal(0, 1)))
+    assert acts == [] and 0 in s.proposals and s.phase == "interrupted"

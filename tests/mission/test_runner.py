@@ -310,3 +310,28 @@ def test_culvert_fit_failure_falls_back_with_a_recorded_warning(tmp_path: Path, 
         e["event"]["fit"] for e in read_journal(runner.run_dir / "journal.jsonl").of_type("fusion")
     ]
     assert all(f["source"] == "nominal" for f in fits)
+
+
+def test_answers_in_flight_at_a_fault_are_kept_and_not_asked_again(tmp_path: Path, rig) -> None:  # type: ignore[no-untyped-def]
+    prop = T.PatchProposer(PATCHES, CIRCLE, latency_s=45.0)
+    # Pipelined: W01's frame is taken before W00's stops; the first close-up fails while
+    # W01's proposal is still out.
+    runner = make_runner(
+        tmp_path / "run", rig, proposer=prop, faults=T.FaultPlan({"camera2.capture": 1})
+    )
+    doc = run(runner)
+    assert doc["summary"]["status"] == "interrupted"
+    j = read_journal(runner.run_dir / "journal.jsonl")
+    seq_fault = j.of_type("fault")[0]["seq"]
+    late = [e for e in j.of_type("proposal") if e["seq"] > seq_fault]
+    assert late, "the proposal in flight at the fault was journaled"
+    asked = prop.calls
+    prop2 = T.PatchProposer(PATCHES, CIRCLE, latency_s=45.0)
+    r2 = make_runner(tmp_path / "run", rig, proposer=prop2)
+    r2.setup_resume(read_journal(runner.run_dir / "journal.jsonl"))
+    r2.run()
+    assert (
+        json.loads((runner.run_dir / "findings.json").read_text())["summary"]["status"]
+        == "completed"
+    )
+    assert asked + prop2.calls == 3  # one call per waypoint in all

@@ -592,6 +592,10 @@ def _schedule(state: MissionState) -> tuple[MissionState, list[Action]]:
                 key = f"analyse:W{k:02d}"
                 actions.append(Analyse(key, k, _fallback_fit(state, k)))
                 in_flight.append(key)
+            elif k in state.fits:  # analysed, the plan lost to a fault or a kill: plan again
+                plan_action = _plan_action(state, k)
+                actions.append(plan_action)
+                in_flight.append(plan_action.key)
             break
 
     # VLM: proposals first (the robot waits on them), then assessments; bounded concurrency.
@@ -645,6 +649,21 @@ def _all_assessed(state: MissionState) -> bool:
     )
 
 
+def _plan_action(state: MissionState, k: int) -> PlanViewpoints:
+    """Plan waypoint k's new ROIs: placed, and not merged into an earlier sighting."""
+    new = tuple(
+        r
+        for r in state.rois.values()
+        if r.waypoint == k and r.placed and r.id not in state.merged_into
+    )
+    # Plan from where the frame was taken (odometry): the planner's travel window starts
+    # there, and with an early (on-the-way) frame that is before the waypoint.
+    x_plan = state.frames[k].x_m if k in state.frames else state.config.waypoints_m[k]
+    return PlanViewpoints(
+        f"plan:W{k:02d}", k, x_plan, state.fits[k], tuple(sorted(new, key=lambda r: r.index))
+    )
+
+
 def _fallback_fit(state: MissionState, k: int) -> FitRecord:
     """The last good fit before waypoint k, else the configured nominal section."""
     for j in range(k - 1, -1, -1):
@@ -679,8 +698,13 @@ def _apply(state: MissionState, event: Event) -> tuple[MissionState, list[Action
         phase: Phase = "done" if event.status == "completed" else "interrupted"
         return _replace(state, phase=phase, findings_status=event.status, in_flight=()), []
 
-    if state.phase not in ("running", "finishing"):
-        # Late answers after a fault are recorded in the journal but change nothing.
+    answers = (ProposalReady, AssessmentReady)
+    if state.phase not in ("running", "finishing") and not (
+        state.phase == "interrupted" and isinstance(event, answers)
+    ):
+        # Robot events after a fault change nothing. VLM answers that were in flight are
+        # kept (the runner drains them before it writes the interrupted findings), so a
+        # resumed mission does not ask again.
         return state, []
 
     if isinstance(event, FrameCaptured):
@@ -762,12 +786,8 @@ def _apply(state: MissionState, event: Event) -> tuple[MissionState, list[Action
         )
         if not new:
             return _replace(state, plans={**state.plans, k: PlanRecord(k, (), ())}), []
-        key = f"plan:W{k:02d}"
-        # Plan from where the frame was taken (odometry): the planner's travel window starts
-        # there, and with an early (on-the-way) frame that is before the waypoint.
-        x_plan = state.frames[k].x_m if k in state.frames else state.config.waypoints_m[k]
-        action = PlanViewpoints(key, k, x_plan, event.fit, tuple(new))
-        return _replace(state, in_flight=(*state.in_flight, key)), [action]
+        action = _plan_action(state, k)
+        return _replace(state, in_flight=(*state.in_flight, action.key)), [action]
 
     if isinstance(event, Planned):
         k = event.plan.waypoint

@@ -109,6 +109,7 @@ class RunnerOptions:
     merge_stops: bool = True  # use the planner's merged stops (several ROIs per close-up)
     png_compress_level: int = 1
     save_depth: bool = True
+    drain_timeout_s: float = 90.0  # wait this long for answers in flight after a fault
 
 
 @dataclass
@@ -343,6 +344,7 @@ class MissionRunner:
             while self.tick():
                 pass
         except KeyboardInterrupt:
+            self.options = dataclasses.replace(self.options, drain_timeout_s=0.0)
             self._feed(
                 HardwareFaulted("operator", "interrupted by the operator (Ctrl-C)", "run"), "fault"
             )
@@ -396,11 +398,9 @@ class MissionRunner:
             else:
                 self._queue.append(a)
         if self.state.phase == "interrupted":
-            # Nothing more is started: drop queued robot and compute work (it is redone on resume).
+            # Nothing more is started: drop queued robot and compute work (it is redone on
+            # resume); answers in flight are drained before the findings are written.
             self._queue = deque(a for a in self._queue if isinstance(a, WriteFindings))
-            for p in self._pending.values():
-                p.future.cancel()
-            self._pending.clear()
 
     def _submit(self, a: RequestProposal | RequestAssessment) -> None:
         assert self._pool is not None and self.journal is not None
@@ -464,6 +464,23 @@ class MissionRunner:
             self.robot.clock.sleep(t - self.now())
         self._deliver(key)
 
+    def _drain(self) -> None:
+        """Journal the VLM answers still in flight (paid for; a resume need not ask again),
+        waiting at most ``drain_timeout_s`` of wall time; the rest is asked again on resume."""
+        deadline = time.monotonic() + self.options.drain_timeout_s
+        while self._pending:
+            left = deadline - time.monotonic()
+            futures = [p.future for p in self._pending.values()]
+            if left <= 0 or not self.options.drain_timeout_s:
+                break
+            wait(futures, timeout=left, return_when=FIRST_COMPLETED)
+            done = sorted((p.t_request, k) for k, p in self._pending.items() if p.future.done())
+            for _, key in done:
+                self._deliver(key)
+        for p in self._pending.values():
+            p.future.cancel()
+        self._pending.clear()
+
     def _deliver(self, key: str) -> None:
         p = self._pending.pop(key)
         res = p.future.result()
@@ -499,6 +516,8 @@ class MissionRunner:
                 assert self.journal is not None
                 self.journal.append("safe_state", self.now(), reason=a.reason)
             elif isinstance(a, WriteFindings):
+                if a.status == "interrupted":
+                    self._drain()
                 self._feed(self._write_findings(a.status), "findings")
             else:
                 raise TypeError(f"unknown action {type(a).__name__}")
