@@ -335,3 +335,40 @@ def test_answers_in_flight_at_a_fault_are_kept_and_not_asked_again(tmp_path: Pat
         == "completed"
     )
     assert asked + prop2.calls == 3  # one call per waypoint in all
+
+
+@pytest.mark.parametrize("pipeline", [True, False])
+def test_a_crash_after_any_journal_line_resumes_to_the_same_findings(
+    tmp_path: Path, rig, pipeline: bool
+) -> None:  # type: ignore[no-untyped-def]
+    """Every crash point, emulated: keep the first n lines of the journal (and a torn piece of
+    the next one), as a kill leaves it, with every file written so far; resume; compare."""
+    import shutil
+
+    ref_runner = make_runner(tmp_path / "ref", rig, pipeline=pipeline)
+    ref = run(ref_runner)
+    lines = (ref_runner.run_dir / "journal.jsonl").read_bytes().splitlines(keepends=True)
+    for n in range(2, len(lines) - 1, 2):
+        d = tmp_path / f"crash{n}"
+        shutil.copytree(ref_runner.run_dir, d)
+        (d / "findings.json").unlink()
+        (d / "journal.jsonl").write_bytes(b"".join(lines[:n]) + lines[n][: len(lines[n]) // 2])
+        r = make_runner(d, rig, pipeline=pipeline)
+        r.setup_resume(read_journal(d / "journal.jsonl"))
+        r.run()
+        doc = json.loads((d / "findings.json").read_text())
+        assert doc["summary"]["status"] == "completed", n
+        got = [
+            (f["id"], f["label"], f["merged_from"], [c["sha256"] for c in f["closeups"]])
+            for f in doc["findings"]
+        ]
+        want = [
+            (f["id"], f["label"], f["merged_from"], [c["sha256"] for c in f["closeups"]])
+            for f in ref["findings"]
+        ]
+        assert got == want, f"crash after journal line {n}"
+        caps = [
+            e["event"]["capture"]["stop_id"]
+            for e in read_journal(d / "journal.jsonl").of_type("capture")
+        ]
+        assert len(caps) == len(set(caps)), f"duplicated close-up after a crash at line {n}"
