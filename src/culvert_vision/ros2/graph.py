@@ -17,7 +17,11 @@ from typing import Any, TypeVar
 
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import (
+    ExternalShutdownException,
+    MultiThreadedExecutor,
+    ShutdownException,
+)
 from rclpy.node import Node
 
 T = TypeVar("T")
@@ -50,6 +54,7 @@ class RosGraph:
         self.executor: MultiThreadedExecutor | None = None
         self._thread: threading.Thread | None = None
         self._nodes: list[Node] = []
+        self._stopping = False
 
     def start(self) -> RosGraph:
         if self.context is not None:
@@ -72,13 +77,13 @@ class RosGraph:
         # log it and keep spinning until the context shuts down.
         ex = self.executor
         assert ex is not None
-        while self.context is not None and self.context.ok():
+        while not self._stopping:
             try:
                 ex.spin_once(timeout_sec=0.1)
-            except ExternalShutdownException:
+            except (ExternalShutdownException, ShutdownException):
                 break
             except Exception:
-                if self.context is None or not self.context.ok():
+                if self._stopping or self.context is None or not self.context.ok():
                     break
                 _log.exception("a ROS 2 callback raised; the graph keeps running")
 
@@ -98,6 +103,9 @@ class RosGraph:
         """Stop the executor, destroy the nodes, shut the context down. Idempotent."""
         if self.context is None:
             return
+        self._stopping = True
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)  # the spin loop ends within one 0.1 s wait
         ctx, self.context = self.context, None
         if self.executor is not None:
             self.executor.shutdown(timeout_sec=2.0)
@@ -107,8 +115,6 @@ class RosGraph:
         self._nodes.clear()
         if ctx.ok():
             rclpy.shutdown(context=ctx)
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
 
     def __enter__(self) -> RosGraph:
         return self.start()
