@@ -12,6 +12,14 @@ fractions of the image). Times are simulated seconds on the mission clock.
 
     python benchmarks/mission_time.py [--latency 55] [--scale 0.25] [--configs paper,...]
 
+``field_time_s`` is when the robot's last capture is done (it can walk out);
+``mission_time_s`` is when findings.json is written (the paper's loop assesses every ROI
+after the last waypoint, one call at a time; pipelined, assessments run during the mission).
+Configurations: ``paper`` (wait for each answer, one close-up per ROI), ``paper+merge``
+(the planner's merged stops), ``on-the-way[+Lm]`` (next frame taken in passing, L m early),
+``peek`` (walk ahead for the next frame, back for the stops), ``auto`` (peek when answers are
+slow: the default), ``sweep3`` (frames of 3 waypoints, then one pass).
+
 Prints a table and, as its last line, the figures as JSON.
 """
 
