@@ -113,6 +113,9 @@ def test_devices_over_the_bridge_match_the_robot(bridged: Any) -> None:
     assert (c2.pan_rad, c2.tilt_rad, c2.x_m) == (cmd.pan_rad, cmd.tilt_rad, sim.base.pose_x())
     np.testing.assert_array_equal(c2.T_S_C2, rig.T_S_C2(c2.pan_rad, c2.tilt_rad, c2.x_m))
 
+    back = ros.base.move_to(-1e-4)  # stops long, exactly at x = 0: a falsy pose is a pose
+    assert back.x_m == 0.0 == ros.base.pose_x()
+
     t0 = sim.clock.now()
     ros.clock.sleep(5.0)
     assert sim.clock.now() == t0 + 5.0

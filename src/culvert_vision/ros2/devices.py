@@ -69,6 +69,9 @@ class RosRobotConfig:
     expect_truth: bool = False  # attach simulator ground truth to frames (sim only)
     light_param_node: str | None = "culvert_sim_bridge"  # holds inspection_light_level
     match_settle_s: float = 0.5  # wall pause after discovering a server (see RosLink.ready)
+    # odometry that confirms a finished move: within this of the move's result (a simulator
+    # reports exactly; a real base's odometry keeps moving by its noise)
+    odom_match_tolerance_m: float = 1e-6
 
 
 class RosLink:
@@ -321,12 +324,14 @@ class RosAxialBase(_RosDevice):
         if not r.success:
             raise HardwareFault(self.name, r.message or f"move to x = {x_m:.3f} m failed")
         # pose_x() must say where the move ended once move_to has returned
+        tol = lk.cfg.odom_match_tolerance_m
+
+        def arrived() -> Odometry | None:
+            x = lk.pose_x()
+            return lk.odom if x is not None and abs(x - r.x_m) <= tol else None
+
         odom = lk.wait(
-            lambda: (
-                lk.odom
-                if lk.odom is not None and abs((lk.pose_x() or math.inf) - r.x_m) < 1e-9
-                else None
-            ),
+            arrived,
             self.name,
             f"odometry at x = {r.x_m:.3f} m",
         )

@@ -160,7 +160,12 @@ def run_sim_mission(
             if external_bridge or sim_robot is None
             else SimBridge(graph.create_node(BRIDGE_NODE), sim_robot, names=names)
         )
-        cfg = RosRobotConfig(names=names, sim_time=sim_time, expect_truth=bool(opts.sim))
+        cfg = RosRobotConfig(
+            names=names,
+            sim_time=sim_time,
+            expect_truth=bool(opts.sim),
+            odom_match_tolerance_m=1e-6 if sim_time else 0.05,
+        )
         runner.robot = make_ros_robot(node, runner.rig, cfg)
         if bridge is not None:
             bridge.start()
