@@ -9,6 +9,10 @@ from pathlib import Path
 import typer
 
 from culvert_vision.cli.common import console, user_errors
+from culvert_vision.mission.hardware import HardwareFault
+
+# A robot that stops answering ends the command with a message (the journal is intact).
+_LINK_ERRORS: tuple[type[BaseException], ...] = (TimeoutError, HardwareFault)
 
 _EXTRA = "the ROS 2 extra is not installed: pip install -e '.[ros2]' (or make venv)"
 
@@ -83,7 +87,7 @@ def register(app: typer.Typer) -> None:
         inspection node in one process, one InspectWaypoint action goal per waypoint."""
         from culvert_vision.ros2 import build_interfaces
 
-        with user_errors(build_interfaces.InterfaceBuildError, FileExistsError):
+        with user_errors(build_interfaces.InterfaceBuildError, FileExistsError, *_LINK_ERRORS):
             _need_rclpy()
             from culvert_vision.mission.launch import LaunchOptions
             from culvert_vision.ros2.sim_mission import run_sim_mission
@@ -210,7 +214,7 @@ def register(app: typer.Typer) -> None:
         culvert-vision's topics and actions, or 'culvert-vision ros2 bridge')."""
         from culvert_vision.ros2 import build_interfaces
 
-        with user_errors(build_interfaces.InterfaceBuildError, FileExistsError):
+        with user_errors(build_interfaces.InterfaceBuildError, FileExistsError, *_LINK_ERRORS):
             _need_rclpy()
             from culvert_vision.mission.launch import LaunchOptions
             from culvert_vision.ros2.sim_mission import run_sim_mission
