@@ -165,6 +165,9 @@ def run_sim_mission(
             sim_time=sim_time,
             expect_truth=bool(opts.sim),
             odom_match_tolerance_m=1e-6 if sim_time else 0.05,
+            # a simulator reports the commanded angles exactly: equality proves the command
+            # was executed (not merely that the gimbal was already close)
+            pan_tilt_tolerance_rad=0.0 if sim_time else 1e-3,
         )
         runner.robot = make_ros_robot(node, runner.rig, cfg)
         if bridge is not None:
