@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -111,3 +112,21 @@ def test_camera_info_and_truth_round_trip() -> None:
     np.testing.assert_array_equal(back["defect_mask"], mask)
     assert back["defect_mask"].dtype == np.int16
     assert back["defect_ids"] == ["D01"] and back["lights"] == {"flood": True, "level": 0.5}
+
+
+def test_interface_build_is_current_and_keyed_by_the_sources(tmp_path: Any) -> None:
+    """The installed interfaces carry the digest of the files they were built from; a change
+    to any interface file changes it (and so triggers a rebuild)."""
+    import shutil
+
+    from culvert_vision.ros2 import build_interfaces as bi
+
+    bi.ensure()
+    assert bi.is_current()
+    copy = tmp_path / "pkg"
+    shutil.copytree(bi.source_dir(), copy)
+    assert bi.source_digest(copy) == bi.source_digest()
+    (copy / "action" / "MoveAxial.action").write_text("float64 x_m\n---\n---\n")
+    assert bi.source_digest(copy) != bi.source_digest()
+    actions = bi.load_actions()
+    assert {"InspectWaypoint", "VisitViewpoint", "MoveAxial"} <= set(dir(actions))

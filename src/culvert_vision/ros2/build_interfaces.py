@@ -78,6 +78,13 @@ def _locked(path: Path) -> Iterator[None]:
 
 
 def _check_tools(prefix: Path) -> None:
+    src = source_dir()
+    need = ["package.xml", "CMakeLists.txt", "action/InspectWaypoint.action"]
+    if not all((src / n).is_file() for n in need):
+        raise InterfaceBuildError(
+            f"the interface sources are missing from {src}: install culvert-vision from a "
+            "clone (pip install -e '.[ros2]'), or a wheel that ships ros2/interfaces/"
+        )
     missing = [t for t in ("cmake", "make", "cc", "c++") if shutil.which(t) is None]
     if missing:
         raise InterfaceBuildError(
