@@ -97,9 +97,39 @@ def test_fused_points_lie_on_the_wall_and_reproject_into_the_box() -> None:
     assert np.all(
         (uv[:, 0] >= pb.u0) & (uv[:, 0] <= pb.u1) & (uv[:, 1] >= pb.v0) & (uv[:, 1] <= pb.v1)
     )
-    assert fused.outline_S is not None and fused.outline_S.shape == (9, 3)
+    assert fused.outline_S is not None and fused.outline_S.shape == (12, 3)
 
 
 def test_depth_map_of_wrong_size_is_rejected_with_both_sizes() -> None:
     with pytest.raises(ValueError, match="640 x 360"):
         fuse_box([0.1, 0.1, 0.5, 0.5], np.ones((360, 640), np.float32), CAM, RIG.T_S_C1(0.0))
+
+
+def test_a_box_on_the_standing_water_is_placed_where_the_water_is() -> None:
+    # Depth of a culvert with water 0.2 m above the invert: rays that hit the water plane
+    # first report the water's depth. The wall ray alone would place the box metres further.
+    water_z = CIRCLE.center_z_m - CIRCLE.radius_m + 0.2
+    T = RIG.T_S_C1(0.0)
+    uv = CAM.pixel_grid().reshape(-1, 2)
+    z_wall = ray_cylinder_depth(uv, CAM, T, CIRCLE)
+    d_S = CAM.rays(uv) @ T[:3, :3].T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z_water = (water_z - T[2, 3]) / d_S[:, 2]
+    z = np.where((z_water > 0) & (z_water < z_wall), z_water, z_wall)
+    depth = z.reshape(CAM.height, CAM.width).astype(np.float32)
+    box = [0.45, 0.80, 0.55, 0.90]  # low in the image: the water surface ahead
+    fused = fuse_box(box, depth, CAM, T, circle=CIRCLE)
+    assert fused.outline_S is not None
+    centre_uv = np.array([[0.5 * CAM.width, 0.85 * CAM.height]])
+    x_water = apply_transform(
+        T,
+        CAM.backproject(
+            centre_uv,
+            z_water.reshape(CAM.height, CAM.width)[int(0.85 * CAM.height), CAM.width // 2],
+        ),
+    )[0, 0]
+    x_wall_ray = apply_transform(
+        T, CAM.backproject(centre_uv, [ray_cylinder_depth(centre_uv, CAM, T, CIRCLE)[0]])
+    )[0, 0]
+    assert x_wall_ray - x_water > 0.3  # the trap is real
+    assert abs(np.median(fused.outline_S[:, 0]) - x_water) < 0.15

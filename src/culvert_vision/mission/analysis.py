@@ -16,7 +16,6 @@ from numpy.typing import NDArray
 from culvert_vision.geometry.culvert import (
     CulvertCircle,
     CulvertFitError,
-    clip_to_wall,
     clock_position,
     fit_culvert,
     unroll,
@@ -36,9 +35,7 @@ from culvert_vision.mission.records import (
 )
 from culvert_vision.perception.fusion import (
     DegenerateBoxError,
-    PixelBox,
     fuse_box,
-    ray_cylinder_depth,
     valid_depth_mask,
 )
 from culvert_vision.perception.observation import Camera1Frame
@@ -124,65 +121,6 @@ def patch_extent(outline_S: NDArray[np.float64], circle: CulvertCircle) -> Exten
     return Extent(float(xa[:, 0].min()), float(xa[:, 0].max()), a0, a1)
 
 
-def wall_outline(
-    pbox: PixelBox,
-    depth: NDArray[np.floating],
-    frame: Camera1Frame,
-    circle: CulvertCircle,
-    depth_range_m: tuple[float, float],
-    *,
-    n_side: int = 4,
-) -> tuple[NDArray[np.float64] | None, list[str]]:
-    """The ROI's wall points (M, 3): samples along the box's boundary, placed by the measured
-    depth where there is one (robust median in a small window) and by the ray's hit on the
-    fitted wall where not, then moved radially onto the wall.
-
-    Why not the wall ray alone: a pixel that sees the standing water (or debris) in front of
-    the invert would be placed where its ray meets the submerged wall, metres further on.
-    Why the boundary and not the centre: a box around a full-ring joint holds the culvert's
-    far interior, whose wall lies 10+ m on; the ring itself is at the box's edges.
-    """
-    cam, T = frame.camera, np.asarray(frame.T_S_C1, dtype=np.float64)
-    us = np.linspace(pbox.u0 + 0.5, pbox.u1 - 0.5, n_side)
-    vs = np.linspace(pbox.v0 + 0.5, pbox.v1 - 0.5, n_side)
-    uv = np.concatenate(
-        [
-            np.stack([us, np.full(n_side, vs[0])], -1),
-            np.stack([us, np.full(n_side, vs[-1])], -1),
-            np.stack([np.full(n_side - 2, us[0]), vs[1:-1]], -1),
-            np.stack([np.full(n_side - 2, us[-1]), vs[1:-1]], -1),
-        ]
-    )
-    r = max(1, round(0.01 * cam.width))
-    d = np.asarray(depth, dtype=np.float64)
-    measured = np.full(len(uv), np.nan)
-    for i, (u, v) in enumerate(uv):
-        iu, iv = int(u), int(v)
-        win = d[
-            max(pbox.v0, iv - r) : min(pbox.v1, iv + r + 1),
-            max(pbox.u0, iu - r) : min(pbox.u1, iu + r + 1),
-        ]
-        ok = valid_depth_mask(win, depth_range_m)
-        if np.any(ok):
-            measured[i] = float(np.median(win[ok]))
-    z_wall = ray_cylinder_depth(uv, cam, T, circle)
-    # Depth well behind the fitted wall is a hole or a bad match: trust the wall there.
-    with np.errstate(invalid="ignore"):
-        behind = np.isfinite(z_wall) & (measured > 1.15 * z_wall + 0.05)
-    z = np.where(np.isfinite(measured) & ~behind, measured, z_wall)
-    ok = np.isfinite(z) & (z > 0)
-    warnings: list[str] = []
-    if not np.any(ok):
-        return None, warnings
-    if np.count_nonzero(ok) < len(uv):
-        warnings.append(
-            f"{len(uv) - int(np.count_nonzero(ok))} of {len(uv)} outline points have "
-            "neither depth nor a wall hit"
-        )
-    p_S = apply_transform(T, cam.backproject(uv[ok], z[ok]))
-    return clip_to_wall(p_S, circle), warnings
-
-
 def place_roi(
     waypoint: int, index: int, hyp: Hypothesis, frame: Camera1Frame, circle: CulvertCircle, rig: Rig
 ) -> RoiRecord:
@@ -205,10 +143,9 @@ def place_roi(
         return RoiRecord(
             rid, waypoint, index, hyp, (), None, None, None, None, None, (f"not placed: {exc}",)
         )
-    warnings = [w for w in fused.warnings if "outline ray" not in w]
+    warnings = list(fused.warnings)
     med = float(fused.depth.median_m) if fused.depth.ok else None
-    outline_S, more = wall_outline(fused.pixel_box, depth, frame, circle, rig.depth_range_m)
-    warnings += more
+    outline_S = fused.outline_S
     if outline_S is None or len(outline_S) == 0:
         warnings.append("not placed: neither depth nor the culvert fit puts the box on the wall")
         return RoiRecord(

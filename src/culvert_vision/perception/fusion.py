@@ -155,12 +155,40 @@ def box_points_C(
     return camera.backproject(uv, z[m])
 
 
-def box_outline_uv(box: PixelBox, n_side: int = 3) -> NDArray[np.float64]:
-    """A grid of n_side x n_side pixel positions spanning the box (corners, edges, centre)."""
-    us = np.linspace(box.u0, box.u1, n_side)
-    vs = np.linspace(box.v0, box.v1, n_side)
-    uu, vv = np.meshgrid(us, vs)
-    return np.stack([uu.ravel(), vv.ravel()], -1)
+def box_outline_uv(box: PixelBox, n_side: int = 4) -> NDArray[np.float64]:
+    """Pixel positions (4 n_side - 4, 2) spaced along the box's boundary, corners included."""
+    us = np.linspace(box.u0 + 0.5, box.u1 - 0.5, n_side)
+    vs = np.linspace(box.v0 + 0.5, box.v1 - 0.5, n_side)
+    return np.concatenate(
+        [
+            np.stack([us, np.full(n_side, vs[0])], -1),
+            np.stack([us, np.full(n_side, vs[-1])], -1),
+            np.stack([np.full(n_side - 2, us[0]), vs[1:-1]], -1),
+            np.stack([np.full(n_side - 2, us[-1]), vs[1:-1]], -1),
+        ]
+    )
+
+
+def windowed_depth(
+    depth: NDArray[np.floating],
+    uv: NDArray[np.float64],
+    box: PixelBox,
+    radius_px: int,
+    depth_range_m: tuple[float, float],
+) -> NDArray[np.float64]:
+    """Median valid depth (N,) in a (2r+1)^2 window around each pixel, inside the box; NaN
+    where the window holds no valid depth."""
+    out = np.full(len(uv), np.nan)
+    for i, (u, v) in enumerate(uv):
+        iu, iv = int(u), int(v)
+        win = depth[
+            max(box.v0, iv - radius_px) : min(box.v1, iv + radius_px + 1),
+            max(box.u0, iu - radius_px) : min(box.u1, iu + radius_px + 1),
+        ]
+        ok = valid_depth_mask(win, depth_range_m)
+        if np.any(ok):
+            out[i] = float(np.median(win[ok]))
+    return out
 
 
 def ray_cylinder_depth(
@@ -188,9 +216,9 @@ class FusedRoi:
     """An ROI box enriched with depth (paper III-A).
 
     ``points_C1``/``points_S`` are the valid depth points inside the box (N, 3);
-    ``outline_S`` (M, 3) is a grid over the box (corners, edge midpoints, centre) placed on the
-    wall: the ROI points the viewpoint planner frames. ``outline_S`` is None when neither the
-    depth nor a culvert fit can place the box.
+    ``outline_S`` (M, 3) samples the box's boundary placed in the CCF (on the wall when a
+    culvert fit is given): the ROI points the viewpoint planner frames. It is None when
+    neither the depth nor a culvert fit can place the box.
     """
 
     pixel_box: PixelBox
@@ -210,33 +238,48 @@ def fuse_box(
     circle: CulvertCircle | None = None,
     depth_range_m: tuple[float, float] = (0.3, 20.0),
     max_points: int = 2000,
-    n_side: int = 3,
+    n_side: int = 4,
 ) -> FusedRoi:
-    """Fuse one normalised box with a registered depth map (H, W) of camera-1.
+    """Fuse one normalised box with a registered z-depth map (H, W) of camera-1.
 
-    The outline points get their depth from the culvert wall when ``circle`` is given (exact
-    for a wall patch, immune to holes in the depth), else from the box's median depth. Raises
-    :class:`DegenerateBoxError` for unusable boxes.
+    The outline samples the box's boundary. Each sample is placed by the measured depth
+    (robust median in a small window) where there is one, else by its ray's hit on the
+    fitted wall (``circle``), else by the box's median depth; with a fit the points are then
+    moved radially onto the wall. Why depth first: a pixel that sees the standing water (or
+    debris on it) would be placed where its ray meets the submerged wall, metres further on.
+    Why the boundary: a box around a full-ring joint holds the culvert's far interior, whose
+    wall lies 10+ m on, while the ring itself is at the box's edges. Depth well behind the
+    fitted wall is a hole or a bad stereo match, so the wall is trusted there.
+    Raises :class:`DegenerateBoxError` for unusable boxes.
     """
     T = check_transform(T_S_C1, "T_S_C1", batch=False)
     pbox = box_to_pixels(box, camera.width, camera.height)
-    stats = depth_stats(depth, pbox, depth_range_m)
-    pts_C = box_points_C(depth, pbox, camera, depth_range_m, max_points=max_points)
+    d = check_image(depth, "depth", channels=1).astype(np.float64, copy=False)
+    stats = depth_stats(d, pbox, depth_range_m)
+    pts_C = box_points_C(d, pbox, camera, depth_range_m, max_points=max_points)
     pts_S = apply_transform(T, pts_C) if len(pts_C) else np.zeros((0, 3))
     warnings = list(pbox.warnings)
-    uv = box_outline_uv(pbox, n_side)
-    outline_S: NDArray[np.float64] | None = None
-    if circle is not None:
-        z = ray_cylinder_depth(uv, camera, T, circle)
-        ok = np.isfinite(z)
-        if np.any(ok):
-            outline_S = clip_to_wall(apply_transform(T, camera.backproject(uv[ok], z[ok])), circle)
-        if not np.all(ok):
-            warnings.append(f"{int(np.count_nonzero(~ok))} outline ray(s) miss the fitted wall")
-    if outline_S is None and stats.ok:
-        outline_S = apply_transform(T, camera.backproject(uv, np.full(len(uv), stats.median_m)))
-        if circle is not None:
-            outline_S = clip_to_wall(outline_S, circle)
     if not stats.ok:
         warnings.append("no valid depth inside the box")
+
+    uv = box_outline_uv(pbox, n_side)
+    z = windowed_depth(d, uv, pbox, max(1, round(0.01 * camera.width)), depth_range_m)
+    if circle is not None:
+        z_wall = ray_cylinder_depth(uv, camera, T, circle)
+        with np.errstate(invalid="ignore"):
+            behind = np.isfinite(z_wall) & (z > 1.15 * z_wall + 0.05)
+        z = np.where(np.isfinite(z) & ~behind, z, z_wall)
+    elif stats.ok:
+        z = np.where(np.isfinite(z), z, stats.median_m)
+    ok = np.isfinite(z) & (z > 0)
+    outline_S: NDArray[np.float64] | None = None
+    if np.any(ok):
+        outline_S = apply_transform(T, camera.backproject(uv[ok], z[ok]))
+        if circle is not None:
+            outline_S = clip_to_wall(outline_S, circle)
+        if not np.all(ok):
+            warnings.append(
+                f"{len(uv) - int(np.count_nonzero(ok))} of {len(uv)} outline points have "
+                "neither depth nor a wall hit"
+            )
     return FusedRoi(pbox, stats, pts_C, pts_S, outline_S, tuple(warnings))
