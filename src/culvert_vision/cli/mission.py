@@ -213,6 +213,9 @@ def register(app: typer.Typer) -> None:
             None, "--replay", help="Re-run RUN_DIR's decisions from its recorded answers."
         ),
         quiet: bool = typer.Option(False, "--quiet", help="No live progress line."),
+        no_report: bool = typer.Option(
+            False, "--no-report", help="Do not write report.html at the end."
+        ),
     ) -> None:
         """Run an inspection mission: see, decide, move, re-image, report (paper III)."""
         from culvert_vision.mission import launch
@@ -259,6 +262,8 @@ def register(app: typer.Typer) -> None:
         _summary(runner)
         if runner.state.phase != "done":
             raise typer.Exit(3)
+        if not no_report:
+            _write_report(runner)
 
     @app.command("demo")
     def demo(
@@ -273,14 +278,11 @@ def register(app: typer.Typer) -> None:
             runner = launch.start(launch.LaunchOptions(sim="culvert-110"), out)
         run_mission(runner, progress=not quiet)
         _summary(runner)
-        c = console()
-        import importlib
+        _write_report(runner)
 
-        write_report = getattr(
-            importlib.import_module("culvert_vision.report"), "write_report", None
-        )
-        if write_report is None:
-            c.print("the report is pending (culvert_vision.report.write_report is not there yet)")
-            return
-        path = write_report(runner.run_dir)
-        c.print(f"report: [bold]{path}[/]")
+
+def _write_report(runner: MissionRunner) -> None:
+    from culvert_vision.report import write_report
+
+    path = write_report(runner.run_dir)
+    console().print(f"report: [bold]{path}[/]")
