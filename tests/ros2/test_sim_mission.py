@@ -182,3 +182,37 @@ def test_bridge_in_another_process_gives_the_same_findings(
     assert res.status == "completed", log
     assert _findings(res.run_dir)["findings"] == _findings(reference)["findings"]
     assert proc.returncode == 0, log
+
+
+def test_a_serving_node_takes_goals_from_another_context(
+    interfaces: None, domain_id: int, reference: Path, tmp_path: Path
+) -> None:
+    """--serve: no executive in the node's process; an operator's client sends the goals."""
+    import threading
+
+    from culvert_vision.ros2.sim_mission import run_sim_mission, send_goal
+
+    stop = threading.Event()
+    box: dict[str, Any] = {}
+
+    def serve() -> None:
+        try:
+            box["res"] = run_sim_mission(
+                _opts(), tmp_path, domain_id=domain_id, run_dir=tmp_path / "ros", serve=stop
+            )
+        except BaseException as exc:  # surfaced below
+            box["exc"] = exc
+
+    th = threading.Thread(target=serve, daemon=True)
+    th.start()
+    try:
+        first = send_goal(0, domain_id=domain_id, timeout_s=120)
+        rest = send_goal(-1, domain_id=domain_id, timeout_s=120)
+    finally:
+        th.join(timeout=60)
+        stop.set()
+    assert "exc" not in box, box.get("exc")
+    assert (first.status, rest.status) == ("succeeded", "succeeded")
+    assert first.visited >= 1 and rest.rois >= first.rois
+    assert box["res"].status == "completed"  # the node returned once the mission was done
+    assert _findings(box["res"].run_dir)["findings"] == _findings(reference)["findings"]

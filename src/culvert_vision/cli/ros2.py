@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import os
+import signal
+import threading
 from pathlib import Path
 
 import typer
@@ -22,6 +24,14 @@ def _need_rclpy() -> None:
         import rclpy  # noqa: F401
     except Exception as exc:
         raise ValueError(f"{_EXTRA} ({exc})") from None
+
+
+def _serve_event() -> threading.Event:
+    """Set by Ctrl-C or SIGTERM: a serving node then shuts down safely."""
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_a: stop.set())
+    return stop
 
 
 def register(app: typer.Typer) -> None:
@@ -82,6 +92,9 @@ def register(app: typer.Typer) -> None:
         planner: Path | None = typer.Option(
             None, "--planner", help="Planner YAML (default: shipped)."
         ),
+        serve: bool = typer.Option(
+            False, "--serve", help="No executive: serve goals from 'culvert-vision ros2 goal'."
+        ),
     ) -> None:
         """Run a simulated mission over a real ROS 2 graph: the simulator bridge and the
         inspection node in one process, one InspectWaypoint action goal per waypoint."""
@@ -115,6 +128,7 @@ def register(app: typer.Typer) -> None:
                 on_feedback=fb,
                 external_bridge=external_bridge,
                 planner=None if planner is None else str(planner),
+                serve=_serve_event() if serve else None,
             )
         for o in res.outcomes:
             c.print(
@@ -209,6 +223,9 @@ def register(app: typer.Typer) -> None:
         planner: Path | None = typer.Option(
             None, "--planner", help="Planner YAML (default: shipped)."
         ),
+        serve: bool = typer.Option(
+            False, "--serve", help="No executive: serve goals from 'culvert-vision ros2 goal'."
+        ),
     ) -> None:
         """Inspect with a robot that is already on the ROS 2 graph (a robot driver speaking
         culvert-vision's topics and actions, or 'culvert-vision ros2 bridge')."""
@@ -239,6 +256,7 @@ def register(app: typer.Typer) -> None:
                 external_bridge=True,
                 sim_time=not wall_time,
                 planner=None if planner is None else str(planner),
+                serve=_serve_event() if serve else None,
                 on_feedback=lambda k, step, p, d: c.print(
                     f"[dim]inspect_waypoint {k}: {step} {100 * p:.0f}%  {d}[/]"
                 ),
@@ -248,4 +266,37 @@ def register(app: typer.Typer) -> None:
         c.print(f"run folder: [bold]{res.run_dir}[/]")
         if res.status != "completed":
             c.print(f"continue it with: culvert-vision ros2 inspect --resume {res.run_dir} ...")
+            raise typer.Exit(3)
+
+    @ros2.command("goal")
+    def goal(
+        waypoint: int = typer.Option(
+            -1, "--waypoint", "-w", help="Waypoint to inspect through (default -1: to the end)."
+        ),
+        domain_id: int | None = typer.Option(None, "--domain-id", help="ROS_DOMAIN_ID."),
+        cancel_after: float | None = typer.Option(
+            None, "--cancel-after", help="Cancel the goal after this many seconds."
+        ),
+    ) -> None:
+        """Send one InspectWaypoint goal to a serving inspection node, print its feedback and
+        result (the graph has no 'ros2 action' tool when ROS comes from PyPI)."""
+        from culvert_vision.ros2 import build_interfaces
+
+        with user_errors(build_interfaces.InterfaceBuildError, *_LINK_ERRORS):
+            _need_rclpy()
+            from culvert_vision.ros2.sim_mission import send_goal
+
+            dom = domain_id if domain_id is not None else int(os.environ.get("ROS_DOMAIN_ID", "0"))
+            c = console()
+            o = send_goal(
+                waypoint,
+                domain_id=dom,
+                cancel_after_s=cancel_after,
+                on_feedback=lambda k, step, p, d: c.print(f"[dim]{step} {100 * p:.0f}%  {d}[/]"),
+            )
+        c.print(
+            f"waypoint {o.waypoint}: {o.status}  ROIs {o.rois}, close-ups {o.visited}  {o.message}"
+        )
+        print(json.dumps(o.findings, indent=2))
+        if o.status != "succeeded":
             raise typer.Exit(3)

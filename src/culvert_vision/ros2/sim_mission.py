@@ -55,9 +55,13 @@ class SimMissionResult:
 
     @property
     def status(self) -> str:
-        if any(o.status != "succeeded" for o in self.outcomes):
+        """ "completed" once the mission wrote complete findings, else "interrupted"."""
+        import json
+
+        p = self.run_dir / "findings.json"
+        if any(o.status != "succeeded" for o in self.outcomes) or not p.is_file():
             return "interrupted"
-        return "completed"
+        return str(json.loads(p.read_text())["summary"]["status"])
 
 
 def params_of(opts: Any, planner: str | None = None) -> InspectionParams:
@@ -105,6 +109,7 @@ def run_sim_mission(
     external_bridge: bool = False,
     sim_time: bool = True,
     planner: str | None = None,
+    serve: threading.Event | None = None,
 ) -> SimMissionResult:
     """Run (or resume) a simulated mission over a private ROS 2 graph.
 
@@ -114,7 +119,8 @@ def run_sim_mission(
     ``external_bridge`` the robot is another process's (``culvert-vision ros2 bridge``, or a
     real robot's driver) and only the inspection node and the executive run here; without a
     scene (``opts.sim`` None) the robot must be external, and ``sim_time`` False takes the wall
-    clock (a real robot).
+    clock (a real robot). With ``serve`` there is no executive: the inspection node serves
+    goals from other processes until the mission is finished or ``serve`` is set.
     """
     from culvert_vision.mission import launch
     from culvert_vision.mission.records import encode
@@ -179,6 +185,11 @@ def run_sim_mission(
             else:
                 runner.setup_resume(contents)
             inspection = InspectionNode(node, runner, names=names)
+            if serve is not None:
+                # No executive here: goals come from elsewhere ('culvert-vision ros2 goal').
+                while not runner.finished and not serve.wait(0.2):
+                    pass
+                return SimMissionResult(run_dir, [], feedback, _faults(bridge))
             exe = graph.create_node(EXECUTIVE_NODE)
             client: Any = ActionClient(exe, inspection.Inspect, names.inspect_waypoint)
             if not client.wait_for_server(timeout_sec=30.0):
@@ -195,8 +206,44 @@ def run_sim_mission(
             runner.shutdown()  # safe state over the graph, disconnect, close the journal
             if bridge is not None:
                 bridge.close()
-    faults = list(bridge.faults) if bridge is not None else []
-    return SimMissionResult(run_dir, outcomes, feedback, faults)
+    return SimMissionResult(run_dir, outcomes, feedback, _faults(bridge))
+
+
+def _faults(bridge: SimBridge | None) -> list[str]:
+    return list(bridge.faults) if bridge is not None else []
+
+
+def send_goal(
+    waypoint: int,
+    *,
+    domain_id: int | None = None,
+    cancel_after_s: float | None = None,
+    on_feedback: Callable[[int, str, float, str], None] | None = None,
+    timeout_s: float = 3600.0,
+) -> WaypointOutcome:
+    """Send one ``InspectWaypoint`` goal to an inspection node on the graph and wait for its
+    result (``culvert-vision ros2 goal``); ``cancel_after_s`` cancels it after that many wall
+    seconds (the mission is then interrupted, resumable)."""
+    actions = build_interfaces.load_actions()
+    names = RosNames()
+    t0 = time.monotonic()
+    with RosGraph(domain_id) as graph:
+        client: Any = ActionClient(
+            graph.create_node("culvert_operator"), actions.InspectWaypoint, names.inspect_waypoint
+        )
+        if not client.wait_for_server(timeout_sec=30.0):
+            raise TimeoutError("no inspection node serves inspection/inspect_waypoint")
+        time.sleep(0.5)  # let the endpoints match (see devices.RosLink.ready)
+        cancel = None
+        if cancel_after_s is not None:
+            limit = cancel_after_s
+
+            def cancel(_k: int, _step: str, _p: float) -> bool:
+                return time.monotonic() - t0 >= limit
+
+        return _send_waypoint(
+            client, actions.InspectWaypoint, waypoint, [], cancel, on_feedback, timeout_s
+        )
 
 
 def build_robot_runner(opts: Any, run_dir: Path, *, sim_time: bool, plan_fn: Any = None) -> Any:
