@@ -300,6 +300,29 @@ def serve_sim_bridge(
             bridge.close()
 
 
+def _send_until_answered(
+    client: Any, goal: Any, on_fb: Callable[[Any], None], timeout_s: float, what: str
+) -> Any:
+    """Send a goal, again every few seconds until a server answers: a server just (re)started
+    may not have matched us yet, or the graph may still list a dead one (Fast DDS keeps stale
+    endpoints for seconds), and then the goal reached no one. Every attempt stays valid: the
+    first answer wins."""
+    deadline = time.monotonic() + timeout_s
+    futures: list[Any] = []
+    while True:
+        futures.append(client.send_goal_async(goal, feedback_callback=on_fb))
+        retry_at = min(deadline, time.monotonic() + 5.0)
+        while time.monotonic() < retry_at:
+            for f in futures:
+                if f.done():
+                    return f.result()
+            time.sleep(0.02)
+        if time.monotonic() >= deadline:
+            raise TimeoutError(
+                f"no inspection node accepted or refused {what} in {timeout_s:.0f} s"
+            )
+
+
 def _send_waypoint(
     client: ActionClient,
     action: Any,
@@ -325,8 +348,7 @@ def _send_waypoint(
                 if "gh" in handle:
                     handle["gh"].cancel_goal_async()
 
-    fut = client.send_goal_async(action.Goal(waypoint=k), feedback_callback=on_fb)
-    gh = wait_future(fut, 30.0, f"the inspect_waypoint {k} goal to be accepted")
+    gh = _send_until_answered(client, action.Goal(waypoint=k), on_fb, 30.0, f"goal {k}")
     with lock:
         handle["gh"] = gh
         if want_cancel.is_set() and gh.accepted:
