@@ -213,3 +213,84 @@ def register(app: typer.Typer) -> None:
                 out or Path(run_dir) / "findings.csv",
             )
         console().print(f"findings table: {path}")
+
+    @app.command("history")
+    def history_cmd(
+        run_dirs: list[Path] = typer.Argument(
+            ..., help="two or more run folders of one culvert (sorted by mission start time)"
+        ),
+        as_json: bool = typer.Option(False, "--json", help="print tracks, offsets, counts as JSON"),
+        out: Path | None = typer.Option(None, "--out", help="write a self-contained HTML page"),
+        as_given: bool = typer.Option(
+            False, "--as-given", help="keep the order given instead of sorting by start time"
+        ),
+        max_offset: float = typer.Option(
+            2.0, "--max-offset", help="largest odometry offset between runs searched (m)"
+        ),
+        growth: float = typer.Option(
+            2.0, "--growth", help="area factor above which a defect is 'grown' (below 1/x: shrunk)"
+        ),
+        coverage: float = typer.Option(
+            0.5, "--coverage", help="share of a patch a later image must cover to call it resolved"
+        ),
+        any_culvert: bool = typer.Option(
+            False, "--any-culvert", help="compare runs even if they name different scenes"
+        ),
+    ) -> None:
+        """Track defects across repeat inspections of one culvert.
+
+        Matches findings by wall-patch overlap after removing each run's odometry offset, and
+        says per run whether a defect is new, persisting, grown, shrunk, resolved (imaged, not
+        found) or not revisited; label changes are listed.
+        """
+        from culvert_vision.report.findings import FindingsError
+        from culvert_vision.report.history import HistoryConfig
+        from culvert_vision.report.history_html import write_history_html
+        from culvert_vision.report.history_io import history_of_runs
+
+        with user_errors(FindingsError):
+            cfg = HistoryConfig(max_offset_m=max_offset, growth_ratio=growth, coverage_min=coverage)
+            h = history_of_runs(run_dirs, cfg, reorder=not as_given, any_culvert=any_culvert)
+            if out is not None:
+                write_history_html(h, out)
+        d = h.to_json()
+        if as_json:
+            print_json(d)
+            return
+        from rich.markup import escape
+        from rich.table import Table
+
+        c = console()
+        for r in d["runs"]:
+            o = r["offset"]
+            c.print(
+                f"run {r['index'] + 1}: {escape(r['mission_id'])} · {r['findings']} finding(s) · "
+                f"x offset {o['offset_m']:+.3f} m ({escape(o['method'])})"
+            )
+        t = Table(
+            "track", "x (m)", "clock", "kind", *[f"run {k + 1}" for k in range(len(d["runs"]))]
+        )
+        for tr in d["tracks"]:
+            cells = {e["run"]: e["status"].replace("_", " ") for e in tr["entries"]}
+            t.add_row(
+                tr["id"],
+                _num(tr["x_ref_m"]),
+                escape(str(tr["clock_label"] or "")),
+                escape(str(tr["kind"] or "")),
+                *[cells.get(k, "") for k in range(len(d["runs"]))],
+            )
+        c.print(t)
+        last = d["counts"]["latest"]
+        c.print(
+            ", ".join(f"{n} {s.replace('_', ' ')}" for s, n in last.items() if n) or "no tracks"
+        )
+        for tr in d["tracks"]:
+            for ch in tr["label_changes"]:
+                c.print(
+                    f"{tr['id']}: label {escape(str(ch['from']))} -> {escape(str(ch['to']))} "
+                    f"in run {ch['run'] + 1}"
+                )
+        for n in d["notes"]:
+            c.print(f"[yellow]{escape(n)}[/]")
+        if out is not None:
+            c.print(f"history page: {out}")

@@ -1,0 +1,320 @@
+"""Repeat inspections: tracking defects across runs (report/history*.py, `culvert-vision history`).
+
+Scenario runs are copies of one synthetic run with edited findings: odometry shifted by 0.4 m
+with centimetre jitter, one defect grown, one gone where the later run imaged it, one beyond
+the later run's reach, one new, one label changed."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from collections.abc import Callable
+from datetime import datetime, timedelta
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from culvert_vision.cli.main import build_app
+from culvert_vision.geometry.culvert import CulvertCircle
+from culvert_vision.report.evaluation import WallPatch
+from culvert_vision.report.findings import Finding
+from culvert_vision.report.history import (
+    HistoryConfig,
+    HistoryError,
+    RunRecord,
+    estimate_offset,
+    track_history,
+)
+from culvert_vision.report.history_html import render_history
+from culvert_vision.report.history_io import history_of_runs
+from culvert_vision.report.testing import HOSTILE_RATIONALE, write_synthetic_run
+
+OFFSET_M = 0.4
+# Indices (in x order) of the synthetic run's six findings (seed 3: x = 1.4, 7.4, 12.0, 19.3,
+# 21.7, 29.1 m).
+GROWN, LABEL_CHANGED, RESOLVED, NOT_REVISITED = 1, 2, 3, (4, 5)
+
+
+def _copy_run(
+    src: Path, dst: Path, edit: Callable[[dict[str, Any], list[dict[str, Any]]], None], days: int
+) -> Path:
+    """A copy of a run folder whose findings and journal ``edit`` changes in place, started
+    ``days`` later."""
+    shutil.copytree(src, dst)
+    doc = json.loads((dst / "findings.json").read_text())
+    events = [json.loads(line) for line in (dst / "journal.jsonl").read_text().splitlines()]
+    edit(doc, events)
+    doc["mission_id"] = dst.name
+    (dst / "findings.json").write_text(json.dumps(doc))
+    (dst / "journal.jsonl").write_text("".join(json.dumps(e) + "\n" for e in events))
+    m = json.loads((dst / "mission.json").read_text())
+    m["mission_id"] = dst.name
+    m["started"] = (datetime.fromisoformat(m["started"]) + timedelta(days=days)).isoformat()
+    (dst / "mission.json").write_text(json.dumps(m))
+    return dst
+
+
+def _shift_finding(f: dict[str, Any], dx: float) -> None:
+    f["x_m"] += dx
+    f["center_S"][0] += dx
+    f["extent"]["x_min_m"] += dx
+    f["extent"]["x_max_m"] += dx
+    f["viewpoint"]["x_m"] += dx
+    for c in f["closeups"]:
+        c["x_m"] += dx
+
+
+def _grow(f: dict[str, Any], k_along: float, k_around: float) -> None:
+    e = f["extent"]
+    xc, h = 0.5 * (e["x_min_m"] + e["x_max_m"]), 0.5 * (e["x_max_m"] - e["x_min_m"]) * k_along
+    ac = 0.5 * (e["angle_start_rad"] + e["angle_end_rad"])
+    ha = 0.5 * (e["angle_end_rad"] - e["angle_start_rad"]) * k_around
+    e.update(x_min_m=xc - h, x_max_m=xc + h, angle_start_rad=ac - ha, angle_end_rad=ac + ha)
+    f["size_m"] = [f["size_m"][0] * k_along, f["size_m"][1] * k_around]
+
+
+@pytest.fixture(scope="module")
+def scenario(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    root = tmp_path_factory.mktemp("history")
+    a0 = write_synthetic_run(root / "src", seed=3, n_defects=6)
+    originals = json.loads((a0 / "findings.json").read_text())["findings"]
+    ids = [f["id"] for f in sorted(originals, key=lambda f: f["x_m"])]
+
+    def edit_a(doc: dict[str, Any], events: list[dict[str, Any]]) -> None:
+        by_id = {f["id"]: f for f in doc["findings"]}
+        by_id[ids[LABEL_CHANGED]]["label"] = "Not Confirmed"
+
+    def edit_b(doc: dict[str, Any], events: list[dict[str, Any]]) -> None:
+        rng = np.random.default_rng(7)
+        keep = []
+        for f in sorted(doc["findings"], key=lambda f: f["x_m"]):
+            i = ids.index(f["id"])
+            if i == RESOLVED or i in NOT_REVISITED:
+                continue
+            _shift_finding(f, OFFSET_M + float(rng.normal(0.0, 0.01)))
+            if i == GROWN:
+                _grow(f, 1.6, 1.4)
+            if i == LABEL_CHANGED:
+                f["label"] = "Confirmed"
+                f["description"] = HOSTILE_RATIONALE
+            keep.append(f)
+        new = json.loads(json.dumps(keep[0]))
+        new["id"] = "W03-R9"
+        new["closeups"] = []
+        _shift_finding(new, 16.5 + OFFSET_M - new["x_m"])
+        new["clock"], new["clock_label"] = 3.0, "3 o'clock"
+        new["extent"]["angle_start_rad"] = math.pi / 2 - 0.2
+        new["extent"]["angle_end_rad"] = math.pi / 2 + 0.2
+        keep.append(new)
+        doc["findings"] = keep
+        # The later run stopped after waypoint 3 (x = 15.4 m): 21.7 m and on were not imaged.
+        events[:] = [
+            e
+            for e in events
+            if not (e["type"] == "observation" and e["event"]["frame"]["x_m"] > 16)
+        ]
+        for e in events:
+            if e["type"] == "observation":
+                e["event"]["frame"]["x_m"] += OFFSET_M
+
+    a = _copy_run(a0, root / "run-a", edit_a, days=0)
+    b = _copy_run(a0, root / "run-b", edit_b, days=30)
+    return {"a": a, "b": b, "ids": ids}
+
+
+@pytest.fixture(scope="module")
+def history(scenario: dict[str, Any]) -> dict[str, Any]:
+    # Given out of order on purpose: the runs are sorted by their start times.
+    return history_of_runs([scenario["b"], scenario["a"]]).to_json()
+
+
+def _track_of(h: dict[str, Any], finding_id: str) -> dict[str, Any]:
+    return next(t for t in h["tracks"] if t["entries"][0]["finding_id"] == finding_id)
+
+
+def test_runs_ordered_by_start_and_offset_recovered(history: dict[str, Any]) -> None:
+    assert history["order"] == "by mission start time"
+    assert [r["mission_id"] for r in history["runs"]] == ["run-a", "run-b"]
+    off = history["runs"][1]["offset"]
+    assert abs(off["offset_m"] - OFFSET_M) < 0.05
+    assert off["pairs"] >= 2
+    assert history["offsets_m"][0] == 0.0
+
+
+def test_statuses(history: dict[str, Any], scenario: dict[str, Any]) -> None:
+    ids = scenario["ids"]
+    status = {i: _track_of(history, ids[i])["entries"][1]["status"] for i in range(6)}
+    assert status[GROWN] == "grown"
+    assert _track_of(history, ids[GROWN])["entries"][1]["area_ratio"] == pytest.approx(
+        1.6 * 1.4, rel=1e-6
+    )
+    assert status[RESOLVED] == "resolved"
+    res = _track_of(history, ids[RESOLVED])["entries"][1]
+    assert res["coverage"] >= 0.5 and res["covered_by"] == "frames/W03.png"
+    for i in NOT_REVISITED:
+        assert status[i] == "not_revisited"
+    # Shifted by 0.4 m, these match only because the offset was removed.
+    assert status[0] == "persisting" and status[LABEL_CHANGED] == "persisting"
+    new = [t for t in history["tracks"] if t["first_run"] == 1]
+    assert [t["status"] for t in new] == ["new"]
+    assert new[0]["entries"][0]["finding_id"] == "W03-R9"
+    assert abs(new[0]["x_ref_m"] - 16.5) < 0.05
+    assert history["counts"]["latest"] == {
+        "baseline": 0,
+        "new": 1,
+        "persisting": 2,
+        "grown": 1,
+        "shrunk": 0,
+        "reappeared": 0,
+        "resolved": 1,
+        "not_revisited": 2,
+    }
+    assert history["flagged"]["new"] == [new[0]["id"]]
+
+
+def test_label_change_reported(history: dict[str, Any], scenario: dict[str, Any]) -> None:
+    t = _track_of(history, scenario["ids"][LABEL_CHANGED])
+    assert t["label_changes"] == [{"run": 1, "from": "Not Confirmed", "to": "Confirmed"}]
+    assert t["entries"][1]["label_change"] == {"from": "Not Confirmed", "to": "Confirmed"}
+    assert history["flagged"]["label_changed"] == [t["id"]]
+
+
+def test_without_offset_removal_matching_breaks(scenario: dict[str, Any]) -> None:
+    """The 0.4 m offset matters: taken as recorded, the small defects no longer match."""
+    h = history_of_runs([scenario["a"], scenario["b"]], HistoryConfig(estimate_offsets=False))
+    assert h.offsets[1].offset_m == 0.0
+    assert h.to_json()["counts"]["latest"]["new"] > 1
+
+
+def _patch_finding(fid: str, x0: float, x1: float, a0: float, a1: float, **kw: Any) -> Finding:
+    return Finding.model_validate(
+        {
+            "id": fid,
+            "x_m": 0.5 * (x0 + x1),
+            "clock": None,
+            "box": [0.1, 0.1, 0.2, 0.2],
+            "extent": {"x_min_m": x0, "x_max_m": x1, "angle_start_rad": a0, "angle_end_rad": a1},
+            **kw,
+        }
+    )
+
+
+def test_offset_estimate_robust_to_outliers_and_new_defects() -> None:
+    rng = np.random.default_rng(5)
+    ref = []
+    for k in range(10):
+        x = 3.0 * k + float(rng.uniform(0, 1))
+        a = float(rng.uniform(0, 2 * math.pi))
+        ref.append(WallPatch.normalised(x, x + float(rng.uniform(0.1, 0.5)), a, a + 0.4))
+    run = [
+        WallPatch.normalised(
+            p.x_min + 0.4 + float(rng.normal(0, 0.01)),
+            p.x_max + 0.4 + float(rng.normal(0, 0.01)),
+            p.a_start,
+            p.a_end,
+        )
+        for p in ref[:8]
+    ]
+    run += [WallPatch.normalised(1.5, 1.8, 0.0, 0.5), WallPatch.normalised(9.9, 10.3, 3.0, 3.4)]
+    est = estimate_offset(ref, run)
+    assert abs(est.offset_m - 0.4) < 0.05
+    assert est.pairs >= 8
+
+
+def test_offset_not_estimated_from_one_pair() -> None:
+    ref = [WallPatch.normalised(2.0, 2.3, 1.0, 1.4)]
+    est = estimate_offset(ref, [WallPatch.normalised(2.4, 2.7, 1.0, 1.4)])
+    assert est.offset_m == 0.0 and est.method.startswith("none")
+
+
+def test_track_across_the_crown_and_reappearing() -> None:
+    """A patch across the crown matches its wrapped description; a track missed in run 2
+    without images is not revisited, and reappears in run 3; shrinking is reported."""
+    c = CulvertCircle(0.6, 0.0, 0.0)
+    other = [
+        _patch_finding("B", 5.0, 5.3, 2.0, 2.4),
+        _patch_finding("C", 9.0, 9.3, 3.0, 3.4),
+    ]
+    r1 = RunRecord("r1", [_patch_finding("A", 1.0, 1.4, 6.0, 6.6), *other], c)
+    r2 = RunRecord("r2", list(other), c)
+    r3 = RunRecord("r3", [_patch_finding("A3", 1.0, 1.4, 0.0, 0.2), *other], c)
+    h = track_history([r1, r2, r3], reorder=False).to_json()
+    a = h["tracks"][0]
+    assert [e["status"] for e in a["entries"]] == ["baseline", "not_revisited", "shrunk"]
+    assert a["entries"][2]["finding_id"] == "A3"
+    assert h["counts"]["tracks"] == 3
+    r3b = RunRecord("r3", [_patch_finding("A3", 1.0, 1.4, 6.1, 6.55), *other], c)
+    h2 = track_history([r1, r2, r3b], reorder=False).to_json()
+    assert [e["status"] for e in h2["tracks"][0]["entries"]][-1] == "reappeared"
+
+
+def test_needs_two_runs_and_one_culvert(tmp_path: Path) -> None:
+    with pytest.raises(HistoryError, match="two or more"):
+        track_history([RunRecord("r1", [], CulvertCircle(0.6, 0.0, 0.0))])
+    a = write_synthetic_run(tmp_path / "a", seed=1, n_defects=2, length_m=10.0)
+    b = write_synthetic_run(tmp_path / "b", seed=2, n_defects=2, length_m=10.0)
+    doc = json.loads((b / "findings.json").read_text())
+    doc["scene"] = "culvert-110"
+    (b / "findings.json").write_text(json.dumps(doc))
+    with pytest.raises(HistoryError, match="different culverts"):
+        history_of_runs([a, b])
+    assert history_of_runs([a, b], any_culvert=True).runs[1].scene == "culvert-110"
+
+
+def test_html_escapes_vlm_text(scenario: dict[str, Any]) -> None:
+    html = render_history(history_of_runs([scenario["a"], scenario["b"]]))
+    assert "<script>" not in html and 'onerror="' not in html
+    assert "&lt;script&gt;" in html
+    assert 'class="wallmap"' in html and "st-grown" in html and "st-resolved" in html
+    assert "http://" not in html.replace('xmlns="http://www.w3.org/2000/svg"', "")
+
+
+def test_cli_json_and_html(scenario: dict[str, Any], tmp_path: Path) -> None:
+    out = tmp_path / "history.html"
+    r = CliRunner().invoke(
+        build_app(),
+        ["history", str(scenario["b"]), str(scenario["a"]), "--json", "--out", str(out)],
+    )
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    assert d["schema"] == "culvert-vision/history/1"
+    for key in ("runs", "tracks", "offsets_m", "counts", "flagged", "settings", "order"):
+        assert key in d
+    assert abs(d["offsets_m"][1] - OFFSET_M) < 0.05
+    assert {"id", "status", "entries", "label_changes", "x_ref_m"} <= set(d["tracks"][0])
+    assert "&lt;script&gt;" in out.read_text()
+    text = CliRunner().invoke(build_app(), ["history", str(scenario["a"]), str(scenario["b"])])
+    assert text.exit_code == 0 and "grown" in text.stdout and "resolved" in text.stdout
+    bad = CliRunner().invoke(build_app(), ["history", str(scenario["a"])])
+    assert bad.exit_code == 2 and "two or more" in bad.output
+
+
+@pytest.mark.slow
+def test_two_simulated_missions_track_every_defect(tmp_path: Path) -> None:
+    """Two smoke missions (seeds 1 and 2): every finding of the first persists in the second."""
+    app = build_app()
+    runs = []
+    for seed in (1, 2):
+        out = tmp_path / f"s{seed}"
+        r = CliRunner().invoke(
+            app,
+            [
+                "inspect", "--sim", "smoke", "--vlm", "sim-oracle", "--camera-scale", "0.25",
+                "--quiet", "--no-report", "--seed", str(seed), "--out", str(out),
+            ],
+        )  # fmt: skip
+        assert r.exit_code == 0, r.output
+        runs += sorted(p for p in out.iterdir() if p.is_dir())
+    r = CliRunner().invoke(app, ["history", *map(str, runs), "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    first = json.loads((runs[0] / "findings.json").read_text())["findings"]
+    baseline = [t for t in d["tracks"] if t["first_run"] == 0]
+    assert len(baseline) == len(first) > 0
+    assert all(t["entries"][1]["status"] == "persisting" for t in baseline)
+    assert d["counts"]["latest"]["new"] == 0
+    assert abs(d["offsets_m"][1]) < 0.1
