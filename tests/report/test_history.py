@@ -176,6 +176,21 @@ def test_statuses(history: dict[str, Any], scenario: dict[str, Any]) -> None:
     assert history["flagged"]["new"] == [new[0]["id"]]
 
 
+def test_frame_without_an_answer_does_not_resolve(scenario: dict[str, Any], tmp_path: Path) -> None:
+    """A frame whose proposal failed looked at nothing: the defect it covered is 'not
+    revisited', not 'resolved'."""
+
+    def fail_w03(doc: dict[str, Any], events: list[dict[str, Any]]) -> None:
+        for e in events:
+            if e["type"] == "proposal" and e["event"]["proposal"]["waypoint"] == 3:
+                e["event"]["proposal"].update(rois=[], failure_kind="timeout")
+
+    c = _copy_run(scenario["b"], tmp_path / "run-c", fail_w03, days=1)
+    h = history_of_runs([scenario["a"], c]).to_json()
+    e = _track_of(h, scenario["ids"][RESOLVED])["entries"][1]
+    assert e["status"] == "not_revisited" and e["coverage"] < 0.5
+
+
 def test_label_change_reported(history: dict[str, Any], scenario: dict[str, Any]) -> None:
     t = _track_of(history, scenario["ids"][LABEL_CHANGED])
     assert t["label_changes"] == [{"run": 1, "from": "Not Confirmed", "to": "Confirmed"}]

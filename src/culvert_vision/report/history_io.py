@@ -103,15 +103,34 @@ def run_circle(run: RunFolder) -> tuple[CulvertCircle, str]:
     return CulvertCircle(DEFAULT_RADIUS_M, 0.0, 0.0), f"default {DEFAULT_RADIUS_M} m radius"
 
 
+def proposed_waypoints(journal: Sequence[dict[str, Any]]) -> set[Any] | None:
+    """Waypoints whose camera-1 frame a proposer answered on without failure (any role: the
+    offline fallback counts); None when the journal records no proposals at all."""
+    seen = False
+    ok: set[Any] = set()
+    for e in journal:
+        if e.get("type") != "proposal":
+            continue
+        for r in _records(e, "proposal"):
+            seen = True
+            if not r.get("failure_kind") and "waypoint" in r:
+                ok.add(r["waypoint"])
+    return ok if seen else None
+
+
 def run_views(run: RunFolder, rig: Rig) -> list[View]:
-    """Every image of a run with its camera pose: camera-1 frames and camera-2 close-ups from
-    the journal (recorded transforms where present, else the rig at the recorded pan/tilt/x),
-    and close-ups listed in findings.json that the journal did not describe."""
+    """Every image of a run with its camera pose: camera-1 frames a proposer answered on and
+    camera-2 close-ups from the journal (recorded transforms where present, else the rig at the
+    recorded pan/tilt/x), and close-ups listed in findings.json the journal did not describe."""
     views: dict[str, View] = {}
+    answered = proposed_waypoints(run.journal)
     for e in run.journal:
         for r in _records(e, "frame"):
             path, x = r.get("path"), _num(r.get("x_m"))
             if not isinstance(path, str) or path in views:
+                continue
+            # A frame no proposer answered on (interrupted run, failed call) looked at nothing.
+            if answered is not None and r.get("waypoint") not in answered:
                 continue
             T = _transform(r.get("T_S_C1"))
             if T is None and x is not None:
