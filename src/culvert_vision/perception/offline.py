@@ -40,6 +40,13 @@ from culvert_vision.geometry.culvert import (
 from culvert_vision.geometry.transforms import apply_transform
 from culvert_vision.perception.fusion import ray_cylinder_depth
 from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
+from culvert_vision.perception.offline_wall import (
+    WallModel,
+    estimate_water_z,
+    model_groups,
+    repeated_structure,
+    wall_model,
+)
 from culvert_vision.vlm.types import AssessmentLabel, AssessmentResult, ProposalResult, RoiProposal
 
 OFFLINE_MODEL = "offline-anomaly-v1"
@@ -56,6 +63,10 @@ class OfflineConfig(BaseModel):
     z_threshold: float = Field(default=3.0, gt=0)  # robust z above which a pixel is anomalous
     min_area_fraction: float = Field(default=0.0006, gt=0, lt=1)  # smallest component kept
     max_rois: int = Field(default=3, ge=1)  # the paper saw 3-4 ROIs per waypoint
+    # A region's score (range-weighted summed excess z per 1000 frame pixels) below which it
+    # is not proposed: in the simulated benchmark scenes no region scoring under 2 covered a
+    # defect (see benchmarks/offline_proposer.py), and such weak regions only fill slots.
+    min_score: float = Field(default=2.0, ge=0)
     merge_gap_fraction: float = Field(default=0.015, ge=0)  # boxes closer than this merge
     max_merged_area_fraction: float = Field(default=0.2, gt=0, le=1)  # unless they grow past
     pad_fraction: float = Field(default=0.01, ge=0)  # margin added around each box
@@ -81,7 +92,21 @@ class OfflineConfig(BaseModel):
     appearance_cues: tuple[str, ...] = ("colour", "bright", "dark", "texture", "lines")
     smooth_px: float = Field(default=1.5, ge=0)  # Gaussian on the anomaly map before thresholding
     score_floor: float = Field(default=0.5, ge=0)  # smoothed excess z a region must reach
-    appearance_max_depth_m: float | None = Field(default=10.0, gt=0)
+    appearance_max_depth_m: float | None = Field(default=14.0, gt=0)
+    # Beyond close_range_m a region's score falls as (close_range_m / range)^2: the next
+    # waypoint sees it closer (lowered, not dropped, so a lone far anomaly is still reported).
+    close_range_m: float | None = Field(default=7.0, gt=0)
+    # The wet band along the water line (either side of it, metres): its own statistics, and
+    # no texture or line cue there (the edge of the water is no crack).
+    waterline_band_m: float = Field(default=0.10, ge=0)
+    # Subtract structure that repeats around or along the culvert (corrugations, ring joints,
+    # masonry courses, seams) from the texture, line and edge cues.
+    suppress_repeats: bool = True
+    line_window_px: int = Field(default=7, ge=1)  # thin-line density window (working px)
+    min_signal_L: float = Field(default=6.0, ge=0)  # raw CIELAB L below which colour is noise
+    straight_suppression: float = Field(default=1.0, ge=0, le=1)  # of coherent straight lines
+    outside_light_factor: float = Field(default=3.0, gt=1)  # unranged and this much brighter
+    fine_lines: bool = True  # thin dark lines looked for at twice work_width (hairline cracks)
     depth_range_m: tuple[float, float] = (0.3, 20.0)
     fit_points: int = Field(default=2000, ge=100)  # depth points given to the wall fit
     fit_iterations: int = Field(default=200, ge=10)
@@ -209,19 +234,32 @@ class GroupIndex:
 
 
 def grouped_robust_z(
-    v: NDArray[np.float64], mask: NDArray[np.bool_], groups: GroupIndex | None
+    v: NDArray[np.float64],
+    mask: NDArray[np.bool_],
+    groups: GroupIndex | None,
+    se: NDArray[np.float64] | None = None,
 ) -> NDArray[np.float64]:
     """:func:`robust_z` with statistics per group (so texture and light that change with
     range are compared like with like). Pixels outside every big enough group use the
-    statistics of the whole ``mask``."""
-    out = robust_z(v, mask)
-    if not groups:
-        return out
+    statistics of the whole ``mask``. ``se`` (same shape as ``v``), when given, is each
+    value's own standard error (sensor noise of a patch mean), added in quadrature to the
+    group's scale: a dark, noisy patch needs a larger difference to count."""
+    vals = v[mask]
+    if vals.size < 16:
+        return np.zeros_like(v)
+    med0, scale0 = _robust_stats(vals)
     flat_v = v.ravel()
-    flat_o = out.ravel()
-    for idx, sel in groups.parts:
+    flat_se = None if se is None else se.ravel()
+    flat_o = np.empty(flat_v.shape)
+
+    def put(idx: NDArray[np.intp] | slice, med: float, scale: float) -> None:
+        den = scale if flat_se is None else np.hypot(scale, flat_se[idx])
+        flat_o[idx] = (flat_v[idx] - med) / den
+
+    put(slice(None), med0, scale0)
+    for idx, sel in groups.parts if groups else ():
         med, scale = _robust_stats(flat_v[sel])
-        flat_o[idx] = (flat_v[idx] - med) / scale
+        put(idx, med, scale)
     return flat_o.reshape(v.shape)
 
 
@@ -334,6 +372,7 @@ class _Analysis:
     depth: NDArray[np.float64] | None = None  # (h, w)
     circle: CulvertCircle | None = None
     offset_m: NDArray[np.float64] | None = None  # (h, w) radial offset from the wall
+    weight: NDArray[np.float64] | None = None  # (h, w) score weight (range), None = 1
     meta: dict[str, Any] = field(default_factory=dict)
 
 
@@ -343,6 +382,9 @@ def _appearance(
     groups: NDArray[np.int_] | None,
     cfg: OfflineConfig,
     meta: dict[str, Any],
+    model: WallModel | None = None,
+    range_m: NDArray[np.float64] | None = None,
+    rgb_fine: NDArray[np.uint8] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_], dict[str, NDArray[np.float64]]]:
     lin = srgb_to_linear(rgb_w / 255.0)
     Y = lin @ _M_RGB_XYZ[1]
@@ -369,6 +411,11 @@ def _appearance(
                 k = float(np.clip(-sol[0], 0.0, 3.0))
             d_ref = float(np.median(depth_w[ok]))
             g = np.where(ok, (np.where(ok, depth_w, d_ref) / d_ref) ** k, np.nan)
+            if range_m is not None:
+                # Where stereo has holes the modelled surface gives the range (capped, so the
+                # noise of the dark far end is not blown up without bound).
+                r = np.clip(range_m, lo, cfg.appearance_max_depth_m or hi)
+                g = np.where(np.isfinite(g), g, (r / d_ref) ** k)
             gain = np.where(np.isfinite(g), g, float(np.nanmedian(g)))
             meta["falloff_exponent"] = round(k, 3)
             # Pixels with no depth may be the dark far end of the culvert: only judge them if
@@ -387,6 +434,20 @@ def _appearance(
         gain = np.clip(gain, 0.25, 8.0)
     lin_c = np.clip(lin * gain[..., None], 0.0, 4.0)
     lab = linear_to_lab(lin_c)
+    if depth_w is not None and range_m is not None:
+        # Unranged pixels far brighter than the lamps could make them at their modelled
+        # range are not our wall: daylight through a portal, its reflection in the water.
+        lo, hi = cfg.depth_range_m
+        with np.errstate(invalid="ignore"):
+            ranged_ = np.isfinite(depth_w) & (depth_w >= lo) & (depth_w <= hi)
+        Yc = Y * gain
+        ref_ok = assess & ranged_
+        if np.count_nonzero(ref_ok) > 64:
+            ref = float(np.median(Yc[ref_ok]))
+            outside = ~ranged_ & (Yc > cfg.outside_light_factor * ref)
+            outside = ndimage.binary_dilation(outside, iterations=2) & ~ranged_
+            meta["outside_light_fraction"] = round(float(outside.mean()), 4)
+            assess = assess & ~outside
     if np.count_nonzero(assess) < 64:
         zero = np.zeros_like(Y)
         return (
@@ -398,15 +459,27 @@ def _appearance(
         # Beyond this range the next waypoint sees the wall closer and better.
         with np.errstate(invalid="ignore"):
             assess = assess & ~(depth_w > cfg.appearance_max_depth_m)
+            if range_m is not None:
+                assess &= ~(range_m > cfg.appearance_max_depth_m) & np.isfinite(range_m)
     gidx = GroupIndex(groups, assess) if groups is not None else None
     # Colour and lightness of patches, not of pixels: a 5 x 5 mean over the assessable pixels
     # lifts a faint stain out of the sensor noise (and the fine corrugation stripes).
     k = cfg.patch_px
     lab_p = np.stack([_normalized_box(lab[..., c], assess, k) for c in range(3)], -1)
+    # Standard error of each patch mean from the patch's own spread: the far, dark wall is
+    # all sensor noise once the light's falloff is undone, and must not pass for a stain.
+    n_eff = float(k * k)
+    se = [
+        np.sqrt(
+            np.maximum(_normalized_box(lab[..., c] ** 2, assess, k) - lab_p[..., c] ** 2, 0.0)
+            / n_eff
+        )
+        for c in range(3)
+    ]
     L = lab[..., 0]
-    zL = grouped_robust_z(lab_p[..., 0], assess, gidx)
-    za = grouped_robust_z(lab_p[..., 1], assess, gidx)
-    zb = grouped_robust_z(lab_p[..., 2], assess, gidx)
+    zL = grouped_robust_z(lab_p[..., 0], assess, gidx, se[0])
+    za = grouped_robust_z(lab_p[..., 1], assess, gidx, se[1])
+    zb = grouped_robust_z(lab_p[..., 2], assess, gidx, se[2])
     z_col = np.hypot(za, zb)
     # Texture: local spread of lightness; edges: density of strong gradients; thin dark lines.
     # Each looks at a neighbourhood, so it is judged only where all of it can be: the edge of
@@ -422,6 +495,9 @@ def _appearance(
         inner &= ndimage.binary_erosion(
             ranged, structure=win, border_value=1
         ) | ndimage.binary_erosion(~ranged, structure=win, border_value=1)
+    if model is not None and model.water_z_m is not None and cfg.waterline_band_m > 0:
+        band = np.abs(np.nan_to_num(model.waterline_m, nan=np.inf)) < cfg.waterline_band_m
+        inner &= ~ndimage.binary_dilation(band, iterations=2)
     m1 = ndimage.uniform_filter(Lf, 5)
     m2 = ndimage.uniform_filter(Lf * Lf, 5)
     tex = np.sqrt(np.maximum(m2 - m1 * m1, 0.0))
@@ -432,11 +508,43 @@ def _appearance(
     strong = grad > g_med + 4.0 * 1.4826 * g_mad
     edge_density = ndimage.uniform_filter(strong.astype(np.float64), 7)
     # Thin dark lines (cracks, open joints): black-hat, the closing minus the image.
-    blackhat = ndimage.grey_closing(Lf, size=(7, 7)) - Lf
+    if rgb_fine is not None and rgb_fine.shape[:2] == (2 * h, 2 * w):
+        # Hairline cracks are a pixel wide at full resolution and vanish when averaged down:
+        # find thin dark lines at twice the working resolution, then pool their strength.
+        Y2 = srgb_to_linear(rgb_fine / 255.0) @ _M_RGB_XYZ[1]
+        Y2 = Y2 * np.repeat(np.repeat(gain, 2, 0), 2, 1)
+        f2 = np.where(Y2 > 0.008856, np.cbrt(np.clip(Y2, 0.0, 4.0)), 7.787 * Y2 + 16.0 / 116.0)
+        L2 = 116.0 * f2 - 16.0
+        L2 = np.where(np.repeat(np.repeat(assess, 2, 0), 2, 1), L2, float(np.median(L[assess])))
+        bh2 = ndimage.grey_closing(L2, size=(7, 7)) - L2
+        blackhat = bh2.reshape(h, 2, w, 2).mean(axis=(1, 3))
+    else:
+        blackhat = ndimage.grey_closing(Lf, size=(7, 7)) - Lf
+    if cfg.straight_suppression > 0:
+        # Straight, long structure (block joints, seams, the water line, corrugation ridges)
+        # has gradients of one orientation over a neighbourhood; cracks meander and spalls
+        # break up. Weigh the structure cues by how little orientation coherence there is.
+        sig = 2.0
+        jxx = ndimage.gaussian_filter(gx * gx, sig)
+        jyy = ndimage.gaussian_filter(gy * gy, sig)
+        jxy = ndimage.gaussian_filter(gx * gy, sig)
+        coh = np.sqrt((jxx - jyy) ** 2 + 4 * jxy**2) / (jxx + jyy + 1e-9)
+        keep = 1.0 - cfg.straight_suppression * np.clip(coh, 0.0, 1.0)
+        tex = tex * keep
+        blackhat = blackhat * keep
+        edge_density = edge_density * keep
     gidx_in = GroupIndex(groups, inner) if groups is not None else None
+    # Judged as a density over a neighbourhood: a network of fine cracks darkens many pixels
+    # a little (in the noise one by one), which a local mean lifts out of the noise.
+    if cfg.line_window_px > 1:
+        blackhat = _normalized_box(blackhat, inner, cfg.line_window_px)
     z_line = grouped_robust_z(blackhat, inner, gidx_in)
     z_tex = grouped_robust_z(tex, inner, gidx_in)
     z_edge = grouped_robust_z(edge_density, inner, gidx_in)
+    if model is not None and cfg.suppress_repeats:
+        z_line = z_line - repeated_structure(z_line, model, inner)
+        z_tex = z_tex - repeated_structure(z_tex, model, inner)
+        z_edge = z_edge - repeated_structure(z_edge, model, inner)
 
     def excess(
         z: NDArray[np.float64], where: NDArray[np.bool_], smooth: bool
@@ -444,9 +552,19 @@ def _appearance(
         zs = ndimage.uniform_filter(z, 3) if smooth else z  # a lone noisy pixel is no anomaly
         return np.where(where, np.clip(zs - cfg.z_threshold, 0.0, 20.0), 0.0)
 
+    # Colour and lightness of a pixel a few counts above black are quantisation and noise
+    # (the dark far end); trust them in proportion to the raw signal.
+    L_raw = 116.0 * np.cbrt(np.clip(Y, 0.008856, None)) - 16.0
+    trust = np.clip((L_raw - cfg.min_signal_L) / cfg.min_signal_L, 0.0, 1.0)
+    z_col = z_col * trust
+    zL = zL * trust
+    bright_ok = assess
+    if model is not None and depth_w is not None:
+        # Glints of the lamps on rippled water are bright by nature; colour still counts.
+        bright_ok = assess & ~((model.surface == 2) & ~np.isfinite(depth_w))
     maps = {
         "colour": (z_col, assess, False),
-        "bright": (zL, assess, False),
+        "bright": (zL, bright_ok, False),
         "dark": (-zL, assess, False),
         "texture": (z_tex, inner, True),
         "lines": (z_line, inner, True),
@@ -560,6 +678,11 @@ def analyse(
     w = min(cfg.work_width, W)
     h = max(8, round(H * w / W))
     rgb_w = _resize_rgb(np.ascontiguousarray(img), w, h)
+    rgb_fine = (
+        _resize_rgb(np.ascontiguousarray(img), 2 * w, 2 * h)
+        if cfg.fine_lines and 2 * w <= W and 2 * h <= H
+        else None
+    )
     depth_w = None
     if depth is not None:
         dep = np.asarray(depth)
@@ -574,6 +697,8 @@ def analyse(
             depth_w = _resize_depth(dep, w, h)
     pts_S = None
     offset = None
+    model: WallModel | None = None
+    range_m: NDArray[np.float64] | None = None
     gcues: dict[str, NDArray[np.float64]] = {}
     groups = depth_groups(depth_w, cfg.depth_bins, cfg.depth_range_m)
     if depth_w is not None and camera is not None and T_S_C1 is not None:
@@ -581,10 +706,27 @@ def analyse(
         T = np.asarray(T_S_C1, float)
         pts_S, circle, offset, gcues = _geometry(depth_w, cam_w, T, circle, cfg, meta)
         if circle is not None:
-            groups = wall_groups(depth_w, cam_w, T, circle, cfg)
+            model, range_m = _model(depth_w, pts_S, cam_w, T, circle, cfg, meta)
+            groups = model_groups(
+                model,
+                range_m,
+                _ranged(depth_w, cfg),
+                cfg.depth_bins,
+                cfg.waterline_band_m,
+            )
+            if groups is None:
+                groups = wall_groups(depth_w, cam_w, T, circle, cfg)
     meta["appearance_groups"] = 0 if groups is None else len(np.unique(groups[groups >= 0]))
-    lab, assess, cues = _appearance(rgb_w, depth_w, groups, cfg, meta)
+    lab, assess, cues = _appearance(rgb_w, depth_w, groups, cfg, meta, model, range_m, rgb_fine)
     cues.update(gcues)
+    weight = None
+    if cfg.close_range_m is not None:
+        r = range_m if range_m is not None else depth_w
+        if r is not None:
+            with np.errstate(invalid="ignore", divide="ignore"):
+                weight = np.where(
+                    np.isfinite(r) & (r > cfg.close_range_m), (cfg.close_range_m / r) ** 2, 1.0
+                )
     an = _Analysis(
         lab=lab,
         assess=assess,
@@ -593,6 +735,7 @@ def analyse(
         depth=depth_w,
         circle=circle,
         offset_m=offset,
+        weight=weight,
         meta=meta,
     )
     anomalies = _components(an, cfg)
@@ -606,6 +749,32 @@ def analyse(
         }
     )
     return anomalies, meta
+
+
+def _ranged(depth_w: NDArray[np.float64], cfg: OfflineConfig) -> NDArray[np.bool_]:
+    lo, hi = cfg.depth_range_m
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(depth_w) & (depth_w >= lo) & (depth_w <= hi)
+
+
+def _model(
+    depth_w: NDArray[np.float64],
+    pts_S: NDArray[np.float64],
+    cam_w: PinholeCamera,
+    T: NDArray[np.float64],
+    circle: CulvertCircle,
+    cfg: OfflineConfig,
+    meta: dict[str, Any],
+) -> tuple[WallModel, NDArray[np.float64]]:
+    """The modelled culvert (wall, water) and each pixel's range: measured where stereo
+    ranged it, modelled where it did not."""
+    ranged = _ranged(depth_w, cfg)
+    near = ranged & (depth_w <= cfg.geometry_max_depth_m)
+    water_z = estimate_water_z(pts_S[near], circle)
+    model = wall_model(cam_w, T, circle, water_z)
+    meta["water_z_m"] = None if water_z is None else round(water_z, 3)
+    range_m = np.where(ranged, depth_w, model.range_m)
+    return model, range_m
 
 
 def _box_iou_or_near(a: NDArray[np.float64], b: NDArray[np.float64], gap: float) -> bool:
@@ -632,7 +801,8 @@ def _components(an: _Analysis, cfg: OfflineConfig) -> list[Anomaly]:
     regions: list[dict[str, Any]] = []
     idx = np.arange(1, n + 1)
     areas = ndimage.sum_labels(np.ones_like(total), labels, idx)
-    cue_sums = np.stack([ndimage.sum_labels(stack[c], labels, idx) for c in range(len(names))], -1)
+    wstack = stack if an.weight is None else stack * an.weight[None]
+    cue_sums = np.stack([ndimage.sum_labels(wstack[c], labels, idx) for c in range(len(names))], -1)
     for i, sl in enumerate(objs):
         if sl is None or areas[i] < min_px:
             continue
@@ -675,7 +845,7 @@ def _components(an: _Analysis, cfg: OfflineConfig) -> list[Anomaly]:
     for r in regions:
         r["score"] = float(r["cues"].sum() / (h * w) * 1000.0)
     regions.sort(key=lambda r: -r["score"])
-    regions = regions[: cfg.max_rois]
+    regions = [r for r in regions if r["score"] >= cfg.min_score][: cfg.max_rois]
     out = []
     for r in regions:
         comp = np.isin(labels, r["labels"])
@@ -835,8 +1005,16 @@ def _rationale(meas: dict[str, Any], cues: dict[str, float]) -> str:
     return f"{what} {meas['where']}, {fw:.0%} x {fh:.0%} of the frame."
 
 
+# Logistic calibration of the score: P(the region covers a defect) = sigmoid(a + b log10 s),
+# fitted on the ROIs of the simulated benchmark scenes (culvert-110 and two generated ones;
+# TP rates 0.05 / 0.15 / 0.3 / 0.75 at scores 2 / 5 / 18 / 55).
+_CONF_A, _CONF_B = -3.7, 2.6
+
+
 def _confidence(score: float) -> float:
-    return float(np.clip(1.0 - np.exp(-score / 20.0), 0.05, 0.95))
+    """Calibrated confidence that a region of this score shows a defect (see above)."""
+    t = _CONF_A + _CONF_B * float(np.log10(max(score, 1e-6)))
+    return float(np.clip(1.0 / (1.0 + np.exp(-t)), 0.02, 0.98))
 
 
 class OfflineProposer:
