@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from culvert_vision.cli.main import build_app
@@ -199,10 +201,14 @@ def test_label_change_reported(history: dict[str, Any], scenario: dict[str, Any]
 
 
 def test_without_offset_removal_matching_breaks(scenario: dict[str, Any]) -> None:
-    """The 0.4 m offset matters: taken as recorded, the small defects no longer match."""
+    """The 0.4 m offset matters: taken as recorded, the small defects no longer match, and
+    the history says the runs look misaligned."""
     h = history_of_runs([scenario["a"], scenario["b"]], HistoryConfig(estimate_offsets=False))
     assert h.offsets[1].offset_m == 0.0
-    assert h.to_json()["counts"]["latest"]["new"] > 1
+    d = h.to_json()
+    assert d["counts"]["latest"]["new"] > 1
+    assert any("misaligned" in n for n in d["notes"])
+    assert not any("misaligned" in n for n in history_of_runs([scenario["a"], scenario["b"]]).notes)
 
 
 def _patch_finding(fid: str, x0: float, x1: float, a0: float, a1: float, **kw: Any) -> Finding:
@@ -238,6 +244,37 @@ def test_offset_estimate_robust_to_outliers_and_new_defects() -> None:
     est = estimate_offset(ref, run)
     assert abs(est.offset_m - 0.4) < 0.05
     assert est.pairs >= 8
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    n=st.integers(3, 12),
+    offset=st.floats(-1.5, 1.5),
+    seed=st.integers(0, 2**16),
+)
+def test_offset_recovered_property(n: int, offset: float, seed: int) -> None:
+    """Any constant offset within the search window comes back within 5 cm, with 1 cm jitter,
+    a missed defect and a new one, patches anywhere around the wall (across the crown too)."""
+    rng = np.random.default_rng(seed)
+    ref = []
+    for k in range(n):
+        x = 2.5 * k + float(rng.uniform(0, 0.5))
+        a = float(rng.uniform(0, 2 * math.pi))
+        ref.append(
+            WallPatch.normalised(x, x + float(rng.uniform(0.1, 0.5)), a, a + rng.uniform(0.2, 1))
+        )
+    run = [
+        WallPatch.normalised(
+            p.x_min + offset + float(rng.normal(0, 0.01)),
+            p.x_max + offset + float(rng.normal(0, 0.01)),
+            p.a_start,
+            p.a_end,
+        )
+        for p in ref[1:]
+    ]
+    run.append(WallPatch.normalised(2.5 * n + 1.0, 2.5 * n + 1.3, 1.0, 1.5))
+    est = estimate_offset(ref, run)
+    assert abs(est.offset_m - offset) < 0.05
 
 
 def test_offset_not_estimated_from_one_pair() -> None:

@@ -236,6 +236,9 @@ def register(app: typer.Typer) -> None:
         any_culvert: bool = typer.Option(
             False, "--any-culvert", help="compare runs even if they name different scenes"
         ),
+        no_offset: bool = typer.Option(
+            False, "--no-offset", help="take each run's x as recorded (no offset estimated)"
+        ),
     ) -> None:
         """Track defects across repeat inspections of one culvert.
 
@@ -249,7 +252,12 @@ def register(app: typer.Typer) -> None:
         from culvert_vision.report.history_io import history_of_runs
 
         with user_errors(FindingsError):
-            cfg = HistoryConfig(max_offset_m=max_offset, growth_ratio=growth, coverage_min=coverage)
+            cfg = HistoryConfig(
+                max_offset_m=max_offset,
+                growth_ratio=growth,
+                coverage_min=coverage,
+                estimate_offsets=not no_offset,
+            )
             h = history_of_runs(run_dirs, cfg, reorder=not as_given, any_culvert=any_culvert)
             if out is not None:
                 write_history_html(h, out)

@@ -88,6 +88,7 @@ class HistoryConfig:
 
     max_offset_m: float = 2.0
     offset_step_m: float = 0.05
+    offset_candidates: int = 8
     confident_iou: float = 0.3
     min_offset_pairs: int = 2
     iou_min: float = IOU_MIN
@@ -183,12 +184,25 @@ def _match_both_ways(
     cb: Sequence[tuple[float, float]],
     iou_min: float,
 ) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
-    """(A, B) match flags and IoUs: the report's rule with either centre inside the other."""
+    """(A, B) match flags and IoUs: the report's rule (match_matrix) with either centre inside
+    the other. Only pairs whose x ranges touch are tested: both a positive IoU and a centre
+    inside need that, so the result is the full rule's, in O(pairs that touch)."""
+    out_m = np.zeros((len(a), len(b)), dtype=bool)
+    out_iou = np.zeros((len(a), len(b)))
     if not a or not b:
-        return np.zeros((len(a), len(b)), dtype=bool), np.zeros((len(a), len(b)))
-    m_ab, iou = match_matrix(a, ca, b, iou_min)
-    m_ba, _ = match_matrix(b, cb, a, iou_min)
-    return m_ab | m_ba.T, iou
+        return out_m, out_iou
+    lo_a = np.array([p.x_min for p in a])
+    hi_a = np.array([p.x_max for p in a])
+    lo_b = np.array([p.x_min for p in b])
+    hi_b = np.array([p.x_max for p in b])
+    eps = 1e-9
+    touch = (lo_a[:, None] <= hi_b[None, :] + eps) & (lo_b[None, :] <= hi_a[:, None] + eps)
+    for i, j in zip(*np.nonzero(touch), strict=True):
+        m_ab, iou = match_matrix([a[i]], [ca[i]], [b[j]], iou_min)
+        m_ba, _ = match_matrix([b[j]], [cb[j]], [a[i]], iou_min)
+        out_m[i, j] = bool(m_ab[0, 0] or m_ba[0, 0])
+        out_iou[i, j] = float(iou[0, 0])
+    return out_m, out_iou
 
 
 def assign(
@@ -252,15 +266,23 @@ def estimate_offset(
     fc = _centres(ref)
     if not ref or not run:
         return OffsetEstimate(0.0, 0, None, 0.0, "none: no findings to compare; 0 assumed")
-    cand = {0.0}
-    for p, (px, _) in zip(ref, fc, strict=True):
-        for q, (qx, _) in zip(run, rc, strict=True):
-            dx = qx - px
-            if (
-                abs(dx) <= cfg.max_offset_m
-                and angular_overlap(p.a_start, p.a_end, q.a_start, q.a_end) > 0.0
-            ):
-                cand.add(round(dx / cfg.offset_step_m) * cfg.offset_step_m)
+    # Candidate shifts: x differences of patches that overlap around the wall, on a grid;
+    # only the best supported few (by pairs within two grid steps) are scored in full.
+    dxs_all = [
+        qx - px
+        for p, (px, _) in zip(ref, fc, strict=True)
+        for q, (qx, _) in zip(run, rc, strict=True)
+        if abs(qx - px) <= cfg.max_offset_m
+        and (
+            angular_overlap(p.a_start, p.a_end, q.a_start, q.a_end) > 0.0
+            or p.a_end == p.a_start
+            or q.a_end == q.a_start
+        )
+    ]
+    step = cfg.offset_step_m
+    grid = {round(dx / step) * step for dx in dxs_all}
+    support = {c: sum(abs(dx - c) <= 2 * step for dx in dxs_all) for c in grid}
+    cand = {0.0, *sorted(grid, key=lambda c: (-support[c], abs(c)))[: cfg.offset_candidates]}
 
     def pairs_at(c: float) -> tuple[list[tuple[int, int]], NDArray[np.float64]]:
         moved = [shift_patch(q, -c) for q in run]
@@ -555,7 +577,7 @@ def track_history(
         else:
             off = estimate_offset([t.patch for t in tracks], patches, cfg, centres)
             if off.method.startswith("none"):
-                notes.append(f"run {k} ({run.name}): offset not estimated ({off.method})")
+                notes.append(f"run {k + 1} ({run.name}): offset not estimated ({off.method})")
         offsets.append(off)
         o = off.offset_m
         moved = [shift_patch(p, -o) for p in patches]
@@ -590,6 +612,13 @@ def track_history(
                 )
         used = {j for _, j in pairs} | {j for _, j in extras}
         fresh = sorted((j for j in range(len(placed)) if j not in used), key=lambda j: centres[j])
+        gone = sum(t.entries[-1].status == "resolved" for t in tracks)
+        if k > 0 and min(gone, len(fresh)) >= 2 and len(pairs) < min(gone, len(fresh)):
+            notes.append(
+                f"run {k + 1} ({run.name}): {gone} resolved and {len(fresh)} new against "
+                f"{len(pairs)} matched: are the runs misaligned by more than "
+                f"{cfg.max_offset_m:g} m (raise --max-offset) or of different culverts?"
+            )
         for j in fresh:
             f, p = placed[j]
             t = Track(f"T{len(tracks) + 1:02d}", moved[j], k)
