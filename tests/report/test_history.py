@@ -323,6 +323,25 @@ def test_html_escapes_vlm_text(scenario: dict[str, Any]) -> None:
     assert "&lt;script&gt;" in html
     assert 'class="wallmap"' in html and "st-grown" in html and "st-resolved" in html
     assert "http://" not in html.replace('xmlns="http://www.w3.org/2000/svg"', "")
+    # Each sighting with a close-up shows it, embedded: 6 in run 1, 3 in run 2 (the new one
+    # has none).
+    assert html.count('<img class="thumb" src="data:image/jpeg;base64,') == 9
+    plain = render_history(history_of_runs([scenario["a"], scenario["b"]]), images=False)
+    assert 'class="thumb"' not in plain and len(plain) < len(html) / 3
+
+
+def test_html_refuses_closeup_paths_leaving_the_run(
+    scenario: dict[str, Any], tmp_path: Path
+) -> None:
+    def escape_path(doc: dict[str, Any], events: list[dict[str, Any]]) -> None:
+        doc["findings"][0]["closeups"][0]["path"] = (
+            "../run-a/" + doc["findings"][0]["closeups"][0]["path"]
+        )
+
+    c = _copy_run(scenario["b"], tmp_path / "run-c", escape_path, days=1)
+    html = render_history(history_of_runs([scenario["a"], c]))
+    assert "leaves the run" in html
+    assert html.count('<img class="thumb"') == 8
 
 
 def test_cli_json_and_html(scenario: dict[str, Any], tmp_path: Path) -> None:

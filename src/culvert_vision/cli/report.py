@@ -239,6 +239,9 @@ def register(app: typer.Typer) -> None:
         no_offset: bool = typer.Option(
             False, "--no-offset", help="take each run's x as recorded (no offset estimated)"
         ),
+        no_images: bool = typer.Option(
+            False, "--no-images", help="HTML without close-up thumbnails (smaller file)"
+        ),
     ) -> None:
         """Track defects across repeat inspections of one culvert.
 
@@ -260,7 +263,7 @@ def register(app: typer.Typer) -> None:
             )
             h = history_of_runs(run_dirs, cfg, reorder=not as_given, any_culvert=any_culvert)
             if out is not None:
-                write_history_html(h, out)
+                write_history_html(h, out, images=not no_images)
         d = h.to_json()
         if as_json:
             print_json(d)

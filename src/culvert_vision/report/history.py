@@ -45,6 +45,7 @@ from culvert_vision.geometry.culvert import CulvertCircle, wall_point
 from culvert_vision.geometry.transforms import apply_transform, invert_transform
 from culvert_vision.report.evaluation import (
     IOU_MIN,
+    POSITIVE_LABELS,
     WallPatch,
     _centre,
     angular_overlap,
@@ -426,6 +427,7 @@ class Track:
                 "angle_end_rad": self.patch.a_end,
             },
             "area_growth_since_first": growth,
+            "ever_confirmed": any(e.label in POSITIVE_LABELS for e in self.entries),
             "label_changes": self.label_changes,
             "entries": [e.to_json() for e in self.entries],
         }
