@@ -303,7 +303,7 @@ def serve_sim_bridge(
 def _send_until_answered(
     client: Any, goal: Any, on_fb: Callable[[Any], None], timeout_s: float, what: str
 ) -> Any:
-    """Send a goal, again every few seconds until a server answers: a server just (re)started
+    """Send a goal, again every 2 s until a server answers: a server just (re)started
     may not have matched us yet, or the graph may still list a dead one (Fast DDS keeps stale
     endpoints for seconds), and then the goal reached no one. Every attempt stays valid: the
     first answer wins."""
@@ -311,7 +311,7 @@ def _send_until_answered(
     futures: list[Any] = []
     while True:
         futures.append(client.send_goal_async(goal, feedback_callback=on_fb))
-        retry_at = min(deadline, time.monotonic() + 5.0)
+        retry_at = min(deadline, time.monotonic() + 2.0)
         while time.monotonic() < retry_at:
             for f in futures:
                 if f.done():
