@@ -304,6 +304,22 @@ def test_track_across_the_crown_and_reappearing() -> None:
     assert [e["status"] for e in h2["tracks"][0]["entries"]][-1] == "reappeared"
 
 
+def test_crack_that_lengthens_is_grown_and_unplaced_findings_are_listed() -> None:
+    """A crack 2.5 times longer but a little narrower (area x 1.75, under the factor 2) has
+    grown; a finding without a place on the wall is listed, not tracked."""
+    c = CulvertCircle(0.6, 0.0, 0.0)
+    r1 = RunRecord("r1", [_patch_finding("K", 3.0, 3.2, 1.0, 1.5)], c)
+    lost = Finding.model_validate({"id": "U1", "x_m": None, "clock": None, "box": [0, 0, 1, 1]})
+    r2 = RunRecord("r2", [_patch_finding("K2", 2.9, 3.4, 1.05, 1.4), lost], c)
+    h = track_history([r1, r2], reorder=False).to_json()
+    (t,) = h["tracks"]
+    e = t["entries"][1]
+    assert e["status"] == "grown"
+    assert e["area_ratio"] == pytest.approx(1.75) and e["extent_ratio"][0] == pytest.approx(2.5)
+    assert h["runs"][1]["unplaced_findings"] == ["U1"]
+    assert t["area_growth_since_first"] == pytest.approx(1.75)
+
+
 def test_needs_two_runs_and_one_culvert(tmp_path: Path) -> None:
     with pytest.raises(HistoryError, match="two or more"):
         track_history([RunRecord("r1", [], CulvertCircle(0.6, 0.0, 0.0))])

@@ -17,8 +17,8 @@ in time order, each a list of findings, the culvert circle and the images the ru
    finding on an already tracked patch (a re-sighting the mission did not merge) is attached to
    that track, not counted as new.
 3. **Status per run.** ``baseline`` (first run), ``new``, ``persisting``, ``grown`` / ``shrunk``
-   (area on the wall up / down by more than ``growth_ratio`` and ``min_area_change_m2`` against
-   the last run that saw it), ``reappeared`` (seen again after a run that did not see it),
+   (area on the wall, or its extent along or around, up / down by more than ``growth_ratio``
+   against the last run that saw it, and not by a trifle), ``reappeared`` (seen again after a run that did not see it),
    ``resolved`` (not found although an image of this run covered at least ``coverage_min`` of
    its patch: a close-up, or a camera-1 frame within ``frame_max_range_m``), ``not_revisited``
    (not found, and no image of this run covered it). Label changes (e.g. Not Confirmed ->
@@ -30,6 +30,7 @@ own x.
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -51,6 +52,7 @@ from culvert_vision.report.evaluation import (
     angular_overlap,
     finding_patch,
     match_matrix,
+    patch_iou,
     patch_samples,
 )
 from culvert_vision.report.findings import Finding
@@ -295,9 +297,9 @@ def estimate_offset(
     for c in sorted(cand, key=abs):  # ties go to the smaller shift
         pairs, iou = pairs_at(c)
         scored.append((len(pairs), float(sum(iou[i, j] for i, j in pairs)), -abs(c), c))
-    n0 = next(s[0] for s in scored if s[3] == 0.0)
+    # Most one-to-one matches first, then the larger summed IoU, then the smaller shift.
     best = max(scored)
-    coarse = best[3] if best[0] > n0 else 0.0
+    coarse = best[3]
     if best[0] < cfg.min_offset_pairs:
         return OffsetEstimate(
             0.0,
@@ -343,6 +345,7 @@ class TrackEntry:
     area_m2: float | None = None
     size_m: tuple[float, float] | None = None
     area_ratio: float | None = None
+    extent_ratio: tuple[float | None, float | None] | None = None
     iou_with_previous: float | None = None
     label_change: tuple[str | None, str | None] | None = None
     coverage: float | None = None
@@ -364,6 +367,7 @@ class TrackEntry:
             "area_m2": self.area_m2,
             "size_m": list(self.size_m) if self.size_m else None,
             "area_ratio": self.area_ratio,
+            "extent_ratio": list(self.extent_ratio) if self.extent_ratio else None,
             "iou_with_previous": self.iou_with_previous,
             "label_change": (
                 {"from": self.label_change[0], "to": self.label_change[1]}
@@ -521,20 +525,42 @@ def _seen_entry(
     )
 
 
-def _progress(
-    e: TrackEntry, prev: TrackEntry, prev_patch: WallPatch, p_ref: WallPatch, cfg: HistoryConfig
-) -> None:
-    """Status of a seen entry against the last entry that saw the track."""
-    from culvert_vision.report.evaluation import patch_iou
+def _ratio(new: float, old: float) -> float | None:
+    return new / old if old > 0 else None
 
+
+def _progress(
+    e: TrackEntry,
+    prev: TrackEntry,
+    prev_patch: WallPatch,
+    p_ref: WallPatch,
+    radius_m: float,
+    cfg: HistoryConfig,
+) -> None:
+    """Status of a seen entry against the last entry that saw the track: grown when its area
+    or its extent along or around grew by more than ``growth_ratio`` (and the area by more
+    than ``min_area_change_m2``, or the extent by its square root), shrunk the other way."""
     e.iou_with_previous = patch_iou(prev_patch, p_ref)
     a0, a1 = prev.area_m2 or 0.0, e.area_m2 or 0.0
-    e.area_ratio = a1 / a0 if a0 > 0 else None
-    grew = a1 > a0 * cfg.growth_ratio and a1 - a0 > cfg.min_area_change_m2
-    shrank = a1 * cfg.growth_ratio < a0 and a0 - a1 > cfg.min_area_change_m2
-    was_seen = e.run - 1 == prev.run
+    e.area_ratio = _ratio(a1, a0)
+    g, dmin = cfg.growth_ratio, cfg.min_area_change_m2
+    dlen = math.sqrt(dmin)
+    along = (prev_patch.x_max - prev_patch.x_min, p_ref.x_max - p_ref.x_min)
+    around = (
+        (prev_patch.a_end - prev_patch.a_start) * radius_m,
+        (p_ref.a_end - p_ref.a_start) * radius_m,
+    )
+    e.extent_ratio = (_ratio(along[1], along[0]), _ratio(around[1], around[0]))
+    grew = (a1 > a0 * g and a1 - a0 > dmin) or any(
+        b > a * g and b - a > dlen for a, b in (along, around)
+    )
+    shrank = (a1 * g < a0 and a0 - a1 > dmin) or any(
+        b * g < a and a - b > dlen for a, b in (along, around)
+    )
+    if grew and shrank:  # longer but thinner (or the reverse): call it by the area
+        grew, shrank = a1 > a0, a1 < a0
     e.status = "grown" if grew else "shrunk" if shrank else "persisting"
-    if not was_seen and e.status == "persisting":
+    if e.run - 1 != prev.run and e.status == "persisting":
         e.status = "reappeared"
     if prev.label != e.label:
         e.label_change = (prev.label, e.label)
@@ -596,7 +622,7 @@ def track_history(
                 f, p = placed[j]
                 e = _seen_entry(k, f, p, R, o, "persisting")
                 if prev is not None:
-                    _progress(e, prev, t.patch, moved[j], cfg)
+                    _progress(e, prev, t.patch, moved[j], R, cfg)
                 e.also = [placed[jj][0].id for ii, jj in extras if ii == i]
                 t.entries.append(e)
                 t.patch = moved[j]
