@@ -277,6 +277,29 @@ def test_offset_recovered_property(n: int, offset: float, seed: int) -> None:
     assert abs(est.offset_m - offset) < 0.05
 
 
+def test_odometry_scale_error_is_noted() -> None:
+    """A 1 % odometry scale error (0.6 m over 60 m) is measured and said; 1 cm noise alone
+    gives no note."""
+    c = CulvertCircle(0.6, 0.0, 0.0)
+    xs = np.linspace(2.0, 62.0, 13)
+    ref = [_patch_finding(f"A{k}", x, x + 0.5, 1.0, 1.6) for k, x in enumerate(xs)]
+
+    def later(scale: float) -> RunRecord:
+        rng = np.random.default_rng(2)
+        fl = []
+        for k, x in enumerate(xs):
+            x1 = 0.3 + scale * x + float(rng.normal(0, 0.01))
+            fl.append(_patch_finding(f"B{k}", x1, x1 + 0.5, 1.0, 1.6))
+        return RunRecord("r2", fl, c)
+
+    h = track_history([RunRecord("r1", ref, c), later(1.01)], reorder=False)
+    assert h.offsets[1].trend_m_per_m == pytest.approx(0.01, abs=0.002)
+    assert any("scale error" in n for n in h.notes)
+    h0 = track_history([RunRecord("r1", ref, c), later(1.0)], reorder=False)
+    assert abs(h0.offsets[1].offset_m - 0.3) < 0.01
+    assert not any("scale error" in n for n in h0.notes)
+
+
 def test_offset_not_estimated_from_one_pair() -> None:
     ref = [WallPatch.normalised(2.0, 2.3, 1.0, 1.4)]
     est = estimate_offset(ref, [WallPatch.normalised(2.4, 2.7, 1.0, 1.4)])

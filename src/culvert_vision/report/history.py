@@ -10,19 +10,22 @@ in time order, each a list of findings, the culvert circle and the images the ru
    wall patches that overlap around the wall, within ``max_offset_m``) picks the shift that
    matches the most tracks one-to-one, then the offset is refined to the median of the centre
    x differences of the confident pairs (IoU >= ``confident_iou``), re-matched until it
-   settles. Fewer than ``min_offset_pairs`` agreeing pairs: offset 0, said in a note.
+   settles. Fewer than ``min_offset_pairs`` agreeing pairs: offset 0, said in a note. A
+   robust slope of the differences along x (an odometry scale error) is measured and noted
+   when it moves the offset by more than ``max_drift_m`` over the culvert.
 2. **Matching.** The report's rule (:func:`~culvert_vision.report.evaluation.match_matrix`:
    IoU >= 0.1 on the unrolled wall, wrap-aware at the crown, or a centre inside), applied both
    ways, after removing the offset. One finding per track by maximum IoU (Hungarian); a second
    finding on an already tracked patch (a re-sighting the mission did not merge) is attached to
    that track, not counted as new.
-3. **Status per run.** ``baseline`` (first run), ``new``, ``persisting``, ``grown`` / ``shrunk``
-   (area on the wall, or its extent along or around, up / down by more than ``growth_ratio``
-   against the last run that saw it, and not by a trifle), ``reappeared`` (seen again after a run that did not see it),
-   ``resolved`` (not found although an image of this run covered at least ``coverage_min`` of
-   its patch: a close-up, or a camera-1 frame within ``frame_max_range_m``), ``not_revisited``
-   (not found, and no image of this run covered it). Label changes (e.g. Not Confirmed ->
-   Confirmed) are listed per track.
+3. **Status per run.** ``baseline`` (first run), ``new``, ``persisting``, ``grown`` /
+   ``shrunk`` (area on the wall, or its extent along or around, up / down by more than
+   ``growth_ratio`` against the last run that saw it, and not by a trifle), ``reappeared``
+   (seen again after a run that did not see it), ``resolved`` (not found although an image of
+   this run covered at least ``coverage_min`` of its patch: a close-up, or a camera-1 frame a
+   proposer answered on, within ``frame_max_range_m``), ``not_revisited`` (not found, and no
+   image of this run covered it). Label changes (e.g. Not Confirmed -> Confirmed) are listed
+   per track.
 
 Positions of tracks are in the first run's x (``x_ref_m``); per-run entries also keep the run's
 own x.
@@ -92,6 +95,7 @@ class HistoryConfig:
     max_offset_m: float = 2.0
     offset_step_m: float = 0.05
     offset_candidates: int = 8
+    max_drift_m: float = 0.1
     confident_iou: float = 0.3
     min_offset_pairs: int = 2
     iou_min: float = IOU_MIN
@@ -241,6 +245,17 @@ class OffsetEstimate:
     spread_m: float | None
     coarse_m: float
     method: str
+    #: Robust (Theil-Sen) slope of the pairs' x differences along x, m per m: an odometry
+    #: scale error shows here; None under 4 confident pairs or 5 m of span.
+    trend_m_per_m: float | None = None
+    span_m: float | None = None
+
+    @property
+    def drift_m(self) -> float | None:
+        """How much the offset changes over the span of the pairs (trend x span)."""
+        if self.trend_m_per_m is None or self.span_m is None:
+            return None
+        return self.trend_m_per_m * self.span_m
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -249,6 +264,8 @@ class OffsetEstimate:
             "spread_m": self.spread_m,
             "coarse_m": self.coarse_m,
             "method": self.method,
+            "trend_m_per_m": self.trend_m_per_m,
+            "drift_m": self.drift_m,
         }
 
 
@@ -310,6 +327,7 @@ def estimate_offset(
         )
     offset, n_conf, spread = coarse, 0, None
     method = "coarse vote only (no confident pairs)"
+    trend = span = None
     for _ in range(3):  # refine: re-match at the refined offset until it settles
         pairs, iou = pairs_at(offset)
         conf = [(i, j) for i, j in pairs if iou[i, j] >= cfg.confident_iou]
@@ -320,10 +338,15 @@ def estimate_offset(
         n_conf = len(conf)
         spread = float(np.median(np.abs(np.asarray(dxs) - new)))
         method = "median of x differences of confident pairs"
+        xs = [fc[i][0] for i, _ in conf]
+        if len(conf) >= 4 and max(xs) - min(xs) >= 5.0:
+            from scipy.stats import theilslopes
+
+            trend, span = float(theilslopes(dxs, xs)[0]), float(max(xs) - min(xs))
         if abs(new - offset) < 1e-6:
             break
         offset = new
-    return OffsetEstimate(float(offset), n_conf or best[0], spread, coarse, method)
+    return OffsetEstimate(float(offset), n_conf or best[0], spread, coarse, method, trend, span)
 
 
 # -- tracking ------------------------------------------------------------------------------
@@ -606,6 +629,13 @@ def track_history(
             off = estimate_offset([t.patch for t in tracks], patches, cfg, centres)
             if off.method.startswith("none"):
                 notes.append(f"run {k + 1} ({run.name}): offset not estimated ({off.method})")
+            drift = off.drift_m
+            if drift is not None and abs(drift) > cfg.max_drift_m:
+                notes.append(
+                    f"run {k + 1} ({run.name}): the offset changes by {drift:+.2f} m over "
+                    f"{off.span_m:.0f} m of culvert (odometry scale error?); matching uses the "
+                    "median, so defects far from the middle may not match"
+                )
         offsets.append(off)
         o = off.offset_m
         moved = [shift_patch(p, -o) for p in patches]
