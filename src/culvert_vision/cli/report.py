@@ -228,7 +228,9 @@ def register(app: typer.Typer) -> None:
             2.0, "--max-offset", help="largest odometry offset between runs searched (m)"
         ),
         growth: float = typer.Option(
-            2.0, "--growth", help="area factor above which a defect is 'grown' (below 1/x: shrunk)"
+            2.0,
+            "--growth",
+            help="area or extent factor above which a defect is 'grown' (below 1/x: shrunk)",
         ),
         coverage: float = typer.Option(
             0.5, "--coverage", help="share of a patch a later image must cover to call it resolved"
@@ -245,9 +247,9 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Track defects across repeat inspections of one culvert.
 
-        Matches findings by wall-patch overlap after removing each run's odometry offset, and
-        says per run whether a defect is new, persisting, grown, shrunk, resolved (imaged, not
-        found) or not revisited; label changes are listed.
+        Findings are matched by wall-patch overlap once each run's odometry offset is removed.
+        Per run: new, persisting, grown, shrunk, resolved (imaged, not found), not revisited.
+        Label changes are listed.
         """
         from culvert_vision.report.findings import FindingsError
         from culvert_vision.report.history import HistoryConfig
