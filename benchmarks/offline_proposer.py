@@ -20,8 +20,14 @@ resolution, for speed) is aimed at the centre of every defect (``sim.aim.view_de
 its middle half and on under 1 % of the frame; a defect view should come out
 Confirmed or Partially Confirmed, a decoy Not Confirmed.
 
+``--generated SEED`` runs on a random scene instead (``sim.generate_scene(SEED, length_m=40,
+n_defects=10)``): the check that settings chosen on culvert-110 carry over. ``--calibration``
+also prints the share of ROIs that hit a defect per score band (what the confidences are
+calibrated against).
+
 Figures, not a threshold. Prints a table and, last, one JSON line.
-Run: .venv/bin/python benchmarks/offline_proposer.py [--step 5] [--scene culvert-110] [--assess]
+Run: .venv/bin/python benchmarks/offline_proposer.py [--step 5] [--scene culvert-110]
+     [--generated 7] [--assess] [--calibration]
 """
 
 from __future__ import annotations
@@ -79,13 +85,19 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--assess", action="store_true", help="also score the offline assessor")
     ap.add_argument("--decoys", type=int, default=10)
+    ap.add_argument("--generated", type=int, default=None, help="seed of a random scene")
+    ap.add_argument("--calibration", action="store_true", help="hit rate per score band")
     args = ap.parse_args()
 
     from culvert_vision.config.rig import load_rig
     from culvert_vision.perception.offline import OfflineProposer
-    from culvert_vision.sim import load_scene, make_sim_robot
+    from culvert_vision.sim import generate_scene, load_scene, make_sim_robot
 
-    scene = load_scene(args.scene)
+    if args.generated is not None:
+        scene = generate_scene(args.generated, length_m=40.0, n_defects=10)
+        args.scene = f"generated:{args.generated}"
+    else:
+        scene = load_scene(args.scene)
     rig = load_rig()
     robot = make_sim_robot(scene, rig, seed=args.seed)
     robot.connect()
@@ -108,6 +120,7 @@ def main() -> None:
     box_areas: list[float] = []
     latencies = []
     render_s = []
+    scored: list[tuple[float, bool]] = []  # (score, hit) of every ROI
     for x in xs:
         robot.base.move_to(float(x))
         t0 = time.perf_counter()
@@ -136,6 +149,7 @@ def main() -> None:
             cue_all[top] += 1
             cue_tp[top] += b is not None
             box_areas.append((r.box[2] - r.box[0]) * (r.box[3] - r.box[1]))
+            scored.append((float(r.extra.get("score", 0.0)), b is not None))
             if b is not None:
                 n_tp += 1
                 roi_kind[kind_of[b]] += 1
@@ -200,6 +214,19 @@ def main() -> None:
         f"{summary['precision_top_roi']:.2f})  ({n_rois} ROIs over {len(xs)} frames; "
         f"propose median {summary['propose_s_median']:.3f} s)"
     )
+    if scored:
+        conf = [
+            (lo, hi, [h for s_, h in scored if lo <= s_ < hi])
+            for lo, hi in ((0, 5), (5, 10), (10, 30), (30, float("inf")))
+        ]
+        summary["hit_rate_by_score"] = {
+            f"{lo:g}-{hi:g}": (sum(h) / len(h) if h else None, len(h)) for lo, hi, h in conf
+        }
+        if args.calibration:
+            print(
+                "hit rate by ROI score: "
+                + ", ".join(f"[{lo:g}, {hi:g}) {sum(h)}/{len(h)}" for lo, hi, h in conf)
+            )
     if args.assess:
         summary["assessor"] = assess_benchmark(scene, rig, args.decoys, args.seed)
     print(json.dumps(summary))

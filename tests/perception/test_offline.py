@@ -267,3 +267,114 @@ def test_offline_assessor_sees_cracks_in_the_centre() -> None:
     )
     assert res.label in ("Confirmed", "Partially Confirmed"), res.meta
     assert res.meta["measurements"]["evidence_structure"] >= 1.0
+
+
+# -- the culvert model behind the proposer (water, range, repeated structure) -------------
+def _rig() -> Rig:
+    return Rig(
+        camera1=PinholeCamera(320, 180, 132, 132, 160, 90),
+        camera2=PinholeCamera(320, 180, 132, 132, 160, 90),
+    )
+
+
+def test_water_level_from_where_the_ranged_wall_stops() -> None:
+    from culvert_vision.geometry import CulvertCircle, wall_point
+    from culvert_vision.perception.offline_wall import estimate_water_z
+
+    c = CulvertCircle(0.6, 0.0, 0.0)
+    rng = np.random.default_rng(2)
+    ang = rng.uniform(0, 2 * np.pi, 4000)
+    x = rng.uniform(0.5, 6.0, 4000)
+    pts = np.stack([wall_point(xi, ai, c) for xi, ai in zip(x, ang, strict=True)])
+    assert estimate_water_z(pts, c) is None  # the whole ring ranged: a dry invert
+    water_z = -0.4
+    wet = pts[pts[:, 2] > water_z]  # stereo cannot range the water, nor the wall under it
+    assert estimate_water_z(wet, c) == pytest.approx(water_z, abs=0.01)
+
+
+def test_wall_model_tells_water_from_wall_and_measures_the_water_line() -> None:
+    from culvert_vision.geometry import CulvertCircle
+    from culvert_vision.perception.offline_wall import WALL, WATER, wall_model
+
+    rig = _rig()
+    cam, T = rig.camera1, rig.T_S_C1(0.0)
+    c = CulvertCircle(0.6, 0.0, 0.0)
+    m = wall_model(cam, T, c, -0.4)
+    assert m.surface.shape == (180, 320)
+    assert np.all(m.surface[:20] == WALL)  # the crown
+    assert np.count_nonzero(m.surface[-20:] == WATER) > 0.5 * 20 * 320  # the invert: water
+    assert m.surface[-1, 160] == WATER
+    on_wall = m.surface == WALL
+    assert np.all(m.waterline_m[on_wall] >= -1e-9)
+    assert np.all(m.waterline_m[m.surface == WATER] <= 1e-9)
+    # Water mirrors the wall beyond it: what it shows is farther than the water itself.
+    wet = m.surface == WATER
+    assert np.all(m.mirror_range_m[wet] >= m.range_m[wet])
+    dry = wall_model(cam, T, c, None)
+    assert not np.any(dry.surface == WATER) and np.all(np.isnan(dry.waterline_m))
+
+
+def test_repeated_structure_explains_a_ring_joint_but_not_a_local_patch() -> None:
+    from culvert_vision.geometry import CulvertCircle
+    from culvert_vision.perception.offline_wall import repeated_structure, wall_model
+
+    rig = _rig()
+    cam, T = rig.camera1, rig.T_S_C1(0.0)
+    m = wall_model(cam, T, CulvertCircle(0.6, 0.0, 0.0), None)
+    z = np.zeros(m.range_m.shape)
+    ring = (m.x_m > 2.0) & (m.x_m < 2.06)
+    patch = (m.x_m > 1.0) & (m.x_m < 1.3) & (m.angle_rad > 1.2) & (m.angle_rad < 1.6)
+    z[ring] = 5.0
+    z[patch] = 5.0
+    rep = repeated_structure(z, m, np.ones(z.shape, bool))
+    assert np.median(rep[ring]) == pytest.approx(5.0)
+    assert np.median(rep[patch]) == pytest.approx(0.0)
+    assert np.all(rep >= 0)
+
+
+def test_confidence_is_calibrated_monotone_and_bounded() -> None:
+    from culvert_vision.perception.offline import _confidence
+
+    vals = [_confidence(s) for s in (0.5, 2, 5, 18, 55, 1e4)]
+    assert vals == sorted(vals) and 0 < vals[0] < 0.1 and vals[-1] < 1
+    assert _confidence(55) > 0.5 > _confidence(5)
+
+
+@pytest.mark.slow
+def test_simulated_culvert_plain_stretch_is_quiet_and_defects_are_found() -> None:
+    """On the simulated Culvert 110: a stretch with no defect in view raises nothing (the wet
+    band at the water line, the dark far end and the ring joints are not anomalies), and the
+    ice and rust seen from x = 5 m are both proposed."""
+    from culvert_vision.config.rig import load_rig
+    from culvert_vision.sim import load_scene, make_sim_robot
+
+    scene = load_scene("culvert-110")
+    robot = make_sim_robot(scene, load_rig(), seed=0)
+    robot.connect()
+    robot.lights.set_flood(True)
+    proposer = OfflineProposer()
+    robot.base.move_to(30.0)
+    quiet = proposer.propose(robot.camera1.capture())
+    assert quiet.ok and quiet.rois == (), [r.rationale for r in quiet.rois]
+    robot.base.move_to(5.0)
+    frame = robot.camera1.capture()
+    res = proposer.propose(frame)
+    assert res.ok and res.rois
+    assert frame.truth is not None
+    mask, ids = frame.truth["defect_mask"], list(frame.truth["defect_ids"])
+    H, W = mask.shape
+    hit = set()
+    for r in res.rois:
+        x0, y0, x1, y1 = (
+            int(r.box[0] * W),
+            int(r.box[1] * H),
+            int(r.box[2] * W),
+            int(r.box[3] * H),
+        )
+        sub = mask[y0:y1, x0:x1]
+        vals, counts = np.unique(sub[sub > 0], return_counts=True)
+        hit |= {ids[v - 1] for v, n in zip(vals, counts, strict=True) if n >= 0.05 * sub.size}
+    kinds = {d.id: d.kind for d in scene.defects}
+    assert {"ice_invert", "rust_staining"} <= {kinds[d] for d in hit}
+    assert res.meta["water_z_m"] is not None
+    assert all(0.0 < r.confidence < 1.0 for r in res.rois if r.confidence is not None)

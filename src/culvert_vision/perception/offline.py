@@ -104,7 +104,9 @@ class OfflineConfig(BaseModel):
     suppress_repeats: bool = True
     line_window_px: int = Field(default=7, ge=1)  # thin-line density window (working px)
     min_signal_L: float = Field(default=6.0, ge=0)  # raw CIELAB L below which colour is noise
-    straight_suppression: float = Field(default=1.0, ge=0, le=1)  # of coherent straight lines
+    # Weight taken off coherent straight structure (joints) in the texture and line cues,
+    # in a culvert modelled from depth.
+    straight_suppression: float = Field(default=1.0, ge=0, le=1)
     outside_light_factor: float = Field(default=3.0, gt=1)  # unranged and this much brighter
     fine_lines: bool = True  # thin dark lines looked for at twice work_width (hairline cracks)
     depth_range_m: tuple[float, float] = (0.3, 20.0)
@@ -401,6 +403,8 @@ def _appearance(
             # Light falloff: Y ~ d^-k (inverse square for a point source, flatter for a flood
             # lit wall seen obliquely). Fit k robustly, then undo it.
             ld, ly = np.log(depth_w[ok]), np.log(Y[ok])
+            step = max(1, len(ld) // 5000)  # a fixed stride: deterministic and fast
+            ld, ly = ld[::step], ly[::step]
             k = 2.0
             for _ in range(3):
                 res = ly + k * ld
@@ -445,7 +449,17 @@ def _appearance(
         if np.count_nonzero(ref_ok) > 64:
             ref = float(np.median(Yc[ref_ok]))
             outside = ~ranged_ & (Yc > cfg.outside_light_factor * ref)
+            # Rippled water breaks the reflection into glints: judge the neighbourhood.
+            outside |= ndimage.uniform_filter(outside.astype(np.float64), 9) > 0.15
             outside = ndimage.binary_dilation(outside, iterations=2) & ~ranged_
+            if model is not None and cfg.close_range_m is not None:
+                # Water shows what it mirrors: the far end, a portal's daylight. Judge it
+                # only where what it mirrors is near.
+                with np.errstate(invalid="ignore"):
+                    far = range_m > cfg.close_range_m
+                    if model.mirror_range_m is not None:
+                        far |= np.nan_to_num(model.mirror_range_m, nan=0.0) > cfg.close_range_m
+                    outside |= (model.surface == 2) & ~ranged_ & far
             meta["outside_light_fraction"] = round(float(outside.mean()), 4)
             assess = assess & ~outside
     if np.count_nonzero(assess) < 64:
@@ -520,10 +534,12 @@ def _appearance(
         blackhat = bh2.reshape(h, 2, w, 2).mean(axis=(1, 3))
     else:
         blackhat = ndimage.grey_closing(Lf, size=(7, 7)) - Lf
-    if cfg.straight_suppression > 0:
+    if cfg.straight_suppression > 0 and model is not None:
         # Straight, long structure (block joints, seams, the water line, corrugation ridges)
         # has gradients of one orientation over a neighbourhood; cracks meander and spalls
         # break up. Weigh the structure cues by how little orientation coherence there is.
+        # Only in a modelled culvert (depth and a wall fit): a photo of anything else has
+        # no joints to expect, and its cracks may well run straight.
         sig = 2.0
         jxx = ndimage.gaussian_filter(gx * gx, sig)
         jyy = ndimage.gaussian_filter(gy * gy, sig)
@@ -544,7 +560,8 @@ def _appearance(
     if model is not None and cfg.suppress_repeats:
         z_line = z_line - repeated_structure(z_line, model, inner)
         z_tex = z_tex - repeated_structure(z_tex, model, inner)
-        z_edge = z_edge - repeated_structure(z_edge, model, inner)
+        if "edges" in cfg.appearance_cues:
+            z_edge = z_edge - repeated_structure(z_edge, model, inner)
 
     def excess(
         z: NDArray[np.float64], where: NDArray[np.bool_], smooth: bool
@@ -558,6 +575,8 @@ def _appearance(
     trust = np.clip((L_raw - cfg.min_signal_L) / cfg.min_signal_L, 0.0, 1.0)
     z_col = z_col * trust
     zL = zL * trust
+    trust_n = ndimage.uniform_filter(trust, 5)  # structure cues look at a neighbourhood
+    z_tex, z_line, z_edge = z_tex * trust_n, z_line * trust_n, z_edge * trust_n
     bright_ok = assess
     if model is not None and depth_w is not None:
         # Glints of the lamps on rippled water are bright by nature; colour still counts.
@@ -845,7 +864,8 @@ def _components(an: _Analysis, cfg: OfflineConfig) -> list[Anomaly]:
     for r in regions:
         r["score"] = float(r["cues"].sum() / (h * w) * 1000.0)
     regions.sort(key=lambda r: -r["score"])
-    regions = [r for r in regions if r["score"] >= cfg.min_score][: cfg.max_rois]
+    regions = [r for r in regions if r["score"] >= cfg.min_score]
+    regions = _one_per_ring(regions, labels, names, an)[: cfg.max_rois]
     out = []
     for r in regions:
         comp = np.isin(labels, r["labels"])
@@ -869,6 +889,42 @@ def _components(an: _Analysis, cfg: OfflineConfig) -> list[Anomaly]:
             )
         )
     return out
+
+
+def _one_per_ring(
+    regions: list[dict[str, Any]],
+    labels: NDArray[np.int_],
+    names: list[str],
+    an: _Analysis,
+    ring_dx_m: float = 0.2,
+) -> list[dict[str, Any]]:
+    """Keep one region per ring of geometric anomaly: a joint offset or an open joint runs
+    round the culvert and shows as several pieces (left wall, right wall, crown), each of
+    which would take a slot. Regions are best first; a mostly geometric region whose median
+    x lies within ``ring_dx_m`` of a kept geometric region's is dropped."""
+    if an.points_S is None or len(regions) < 2:
+        return regions
+    geo = [names.index(n) for n in ("behind_wall", "protrudes") if n in names]
+    if not geo:
+        return regions
+    kept: list[dict[str, Any]] = []
+    ring_x: list[float] = []
+    for r in regions:
+        share = float(r["cues"][geo].sum()) / max(float(r["cues"].sum()), 1e-9)
+        if share < 0.5:
+            kept.append(r)
+            continue
+        x = an.points_S[..., 0][np.isin(labels, r["labels"])]
+        x = x[np.isfinite(x)]
+        if x.size == 0:
+            kept.append(r)
+            continue
+        xm = float(np.median(x))
+        if any(abs(xm - q) < ring_dx_m for q in ring_x):
+            continue
+        ring_x.append(xm)
+        kept.append(r)
+    return kept
 
 
 def _where_in_frame(box: tuple[float, float, float, float]) -> str:

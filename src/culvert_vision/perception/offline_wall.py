@@ -37,6 +37,8 @@ class WallModel:
     waterline_m: NDArray[np.float64]  # signed distance from the water line: + up the wall,
     # - across the water; NaN without water
     water_z_m: float | None  # z_S of the water plane, None when the invert is dry
+    mirror_range_m: NDArray[np.float64] | None = None  # on water: the ray's path to the wall
+    # it mirrors (NaN elsewhere): what a water pixel shows lies this far away
 
 
 def estimate_water_z(
@@ -95,6 +97,18 @@ def wall_model(
         t = np.where(on_water, t_water, t)
         surface[on_water] = WATER
     p = o + t[:, None] * d_S
+    mirror = np.full(h * w, np.nan)
+    wet = surface == WATER
+    if np.any(wet):
+        # The water mirrors the wall: follow the reflected ray (z flipped) to the wall.
+        pw, dw = p[wet], d_S[wet] * np.array([1.0, 1.0, -1.0])
+        qy, qz = pw[:, 1] - circle.center_y_m, pw[:, 2] - circle.center_z_m
+        a2 = dw[:, 1] ** 2 + dw[:, 2] ** 2
+        b2 = 2 * (qy * dw[:, 1] + qz * dw[:, 2])
+        c2 = qy**2 + qz**2 - circle.radius_m**2
+        with np.errstate(invalid="ignore", divide="ignore"):
+            t2 = (-b2 + np.sqrt(np.maximum(b2**2 - 4 * a2 * c2, 0.0))) / (2 * a2)
+        mirror[wet] = t[wet] + np.where(a2 > 1e-12, t2, np.inf)
     ang = np.full(h * w, np.nan)
     on_wall = surface == WALL
     if np.any(on_wall):
@@ -102,7 +116,6 @@ def wall_model(
     if water_z_m is not None:
         waterline[on_wall] = p[on_wall, 2] - water_z_m
         half = np.sqrt(max(circle.radius_m**2 - (water_z_m - circle.center_z_m) ** 2, 0.0))
-        wet = surface == WATER
         waterline[wet] = -(half - np.abs(p[wet, 1] - circle.center_y_m))
     return WallModel(
         surface=surface.reshape(h, w),
@@ -111,6 +124,7 @@ def wall_model(
         angle_rad=ang.reshape(h, w),
         waterline_m=waterline.reshape(h, w),
         water_z_m=water_z_m,
+        mirror_range_m=mirror.reshape(h, w),
     )
 
 
