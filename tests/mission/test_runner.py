@@ -372,3 +372,37 @@ def test_a_crash_after_any_journal_line_resumes_to_the_same_findings(
             for e in read_journal(d / "journal.jsonl").of_type("capture")
         ]
         assert len(caps) == len(set(caps)), f"duplicated close-up after a crash at line {n}"
+
+
+@pytest.mark.parametrize("pipeline", [True, False])
+def test_an_interrupt_between_any_two_ticks_resumes_to_the_same_findings(
+    tmp_path: Path, rig, pipeline: bool
+) -> None:  # type: ignore[no-untyped-def]
+    """An operator's interrupt (Ctrl-C, a ROS 2 cancel) may land between a fusion and its
+    plan, or between any other two steps: the resumed mission must still finish the same."""
+    ref_runner = make_runner(tmp_path / "ref", rig, pipeline=pipeline)
+    ref_runner.setup()
+    n_ticks = 0
+    while ref_runner.tick():
+        n_ticks += 1
+    ref_runner.shutdown()
+    want = json.loads((ref_runner.run_dir / "findings.json").read_text())["findings"]
+    for n in range(1, n_ticks, 3):
+        r = make_runner(tmp_path / f"int{n}", rig, pipeline=pipeline)
+        r.setup()
+        for _ in range(n):
+            r.tick()
+        r.interrupt(f"test interrupt after tick {n}")
+        while r.tick():
+            pass
+        r.shutdown()
+        resumed = make_runner(r.run_dir, rig, pipeline=pipeline)
+        resumed.setup_resume(read_journal(r.run_dir / "journal.jsonl"))
+        resumed.run()
+        doc = json.loads((r.run_dir / "findings.json").read_text())
+        assert doc["summary"]["status"] == "completed", n
+        assert [
+            (f["id"], f["label"], [c["sha256"] for c in f["closeups"]]) for f in doc["findings"]
+        ] == [(f["id"], f["label"], [c["sha256"] for c in f["closeups"]]) for f in want], (
+            f"interrupt after tick {n}"
+        )

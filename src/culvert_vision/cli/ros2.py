@@ -38,7 +38,7 @@ def register(app: typer.Typer) -> None:
     """Add this area's commands to the app."""
     ros2 = typer.Typer(
         name="ros2",
-        help="The stack as ROS 2 nodes and actions (extra [ros2]).",
+        help="The stack as ROS 2 nodes and actions (the ros2 extra).",
         no_args_is_help=True,
     )
     app.add_typer(ros2, name="ros2")

@@ -69,7 +69,7 @@ def scaled_rig(rig: Rig, scale: float) -> Rig:
     return dataclasses.replace(rig, camera1=sc(rig.camera1), camera2=sc(rig.camera2))
 
 
-def _vlm_options(opts: LaunchOptions, scene: Any) -> dict[str, Any]:
+def vlm_options(opts: LaunchOptions, scene: Any) -> dict[str, Any]:
     b = opts.vlm
     if b in ("openai", "openai-compatible"):
         o: dict[str, Any] = {}
@@ -152,7 +152,7 @@ def build_runner(
         sim_opts["fault_on_call"] = dict(opts.sim_faults)
     robot = sim_robot.make_sim_robot(scene, rig, seed=opts.seed, **sim_opts)
     length = opts.length_m if opts.length_m is not None else float(scene.length_m)
-    vopts = _vlm_options(opts, scene)
+    vopts = vlm_options(opts, scene)
     proposer = make_proposer(opts.vlm, **vopts)
     assessor = make_assessor(opts.vlm, **vopts)
     runner = MissionRunner(

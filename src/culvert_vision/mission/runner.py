@@ -338,6 +338,12 @@ class MissionRunner:
     def finished(self) -> bool:
         return self._finished
 
+    @property
+    def at_robot_boundary(self) -> bool:
+        """Whether the next queued step is robot work (or nothing is queued): where an
+        external cancel is best honoured, after the computation already started is done."""
+        return not self._queue or isinstance(self._queue[0], CaptureFrame | VisitStop)
+
     def run(self) -> MissionState:
         """Tick until the mission is done or interrupted; Ctrl-C interrupts it safely."""
         try:
@@ -345,14 +351,20 @@ class MissionRunner:
                 pass
         except KeyboardInterrupt:
             self.options = dataclasses.replace(self.options, drain_timeout_s=0.0)
-            self._feed(
-                HardwareFaulted("operator", "interrupted by the operator (Ctrl-C)", "run"), "fault"
-            )
-            while self._queue:
-                self._perform(self._queue.popleft())
+            self.interrupt("interrupted by the operator (Ctrl-C)")
         finally:
             self.shutdown()
         return self.state
+
+    def interrupt(self, reason: str, device: str = "operator") -> None:
+        """Stop the mission safely now, as a fault does: journal the reason, safe state,
+        findings marked interrupted. The run folder then continues with ``--resume``.
+        Safe to call between any two ticks (a ROS 2 cancel, Ctrl-C, a supervisor)."""
+        if self._finished or self.state.phase in ("done", "interrupted"):
+            return
+        self._feed(HardwareFaulted(device, reason, "run"), "fault")
+        while self._queue:
+            self._perform(self._queue.popleft())
 
     def tick(self) -> bool:
         """Do one thing without blocking on the VLM; False once the mission is over."""

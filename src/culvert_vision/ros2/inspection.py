@@ -94,27 +94,10 @@ def waypoint_done(state: Any, k: int) -> bool:
     )
 
 
-def at_robot_boundary(runner: Any) -> bool:
-    """Whether the runner's next queued step is robot work (or nothing): a cancel takes
-    effect there, never between a fusion and the plan that must follow it (an interrupt in
-    that gap leaves a journal whose resume stalls in the current mission controller)."""
-    from culvert_vision.mission.controller import CaptureFrame, VisitStop
-
-    queue = getattr(runner, "_queue", None)
-    return not queue or isinstance(queue[0], CaptureFrame | VisitStop)
-
-
 def interrupt(runner: Any, reason: str) -> None:
     """Interrupt a running mission as Ctrl-C does: fault event, safe state, findings marked
     interrupted, journal closed. The run folder then resumes with ``--resume``."""
-    if hasattr(runner, "interrupt"):
-        runner.interrupt(reason)
-    else:  # the runner's own Ctrl-C path (MissionRunner.run)
-        from culvert_vision.mission.controller import HardwareFaulted
-
-        runner._feed(HardwareFaulted("operator", reason, "run"), "fault")
-        while runner._queue:
-            runner._perform(runner._queue.popleft())
+    runner.interrupt(reason)
     for _ in range(1000):  # deliver what is still due, write findings, journal the end
         if not runner.tick():
             break
@@ -188,7 +171,7 @@ class InspectionNode:
         to_end = k in (-1, n - 1)
         last_fb: tuple[str, float] | None = None
         while not r.finished:
-            if gh.is_cancel_requested and at_robot_boundary(r):
+            if gh.is_cancel_requested and r.at_robot_boundary:
                 interrupt(r, f"goal inspect_waypoint {k} canceled over ROS 2")
                 self._publish(force=True)
                 self._fill(res, k)

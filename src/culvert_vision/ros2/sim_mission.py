@@ -257,7 +257,7 @@ def build_robot_runner(opts: Any, run_dir: Path, *, sim_time: bool, plan_fn: Any
     if not opts.length_m:
         raise ValueError("a robot mission needs the length to inspect: --length METRES")
     rig = launch.scaled_rig(load_rig(opts.rig), opts.camera_scale)
-    vlm_options: dict[str, Any] = getattr(launch, "_vlm_options", lambda _o, _s: {})(opts, None)
+    vlm_options: dict[str, Any] = launch.vlm_options(opts, None)
     return MissionRunner(
         run_dir=run_dir,
         robot=None,  # type: ignore[arg-type]  # the ROS robot is set once the node exists
