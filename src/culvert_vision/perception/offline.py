@@ -11,10 +11,30 @@ nothing is tuned to one culvert or one defect taxonomy:
   material missing behind the wall (spalling, section loss, open joints) or protruding into the
   culvert (debris, deformation, joint offsets). A cue a VLM does not have.
 
+In a culvert (depth, a pose and a wall fit) the scene is modelled first
+(:mod:`culvert_vision.perception.offline_wall`): the water plane from where the ranged wall
+stops, and for every pixel the surface it shows (wall or water), its range (measured, or
+modelled where stereo has holes), its place on the wall and its distance from the water line.
+That model is what keeps the usual false alarms out:
+
+- statistics per (range band x wall sector x ranged or not), with the water and the wet band
+  along the water line as groups of their own, and no texture or line cue on that band;
+- colour and lightness judged with each patch's own sensor noise (the dark far end is noise
+  once the falloff is undone) and trusted in proportion to the raw signal;
+- daylight through a portal and water that mirrors the far end are not judged at all;
+- structure that repeats around the culvert (ring joints, corrugations, masonry courses) or
+  along it (seams) is subtracted from the texture and line cues, and straight coherent lines
+  (block joints) count less than meandering ones (cracks);
+- a region's score falls as (close_range_m / range)^2 beyond close_range_m (the next waypoint
+  sees it closer), weak regions (score < min_score) are not proposed, and a geometric ring
+  (a joint offset seen on both walls) is proposed once.
+
 Anomalous pixels become connected components, components become boxes, and each box gets a
 rationale written from what was measured (colour, size in metres and clock position when
-depth places it on the wall, frame-relative words when not) and a follow-up probability from
-its score (they sum to 1 over the frame). Pure numpy/SciPy; no I/O.
+depth places it on the wall, frame-relative words when not), a follow-up probability from its
+score (they sum to 1 over the frame) and a confidence: the score's hit rate on the simulated
+benchmark scenes (a logistic fit, see ``benchmarks/offline_proposer.py --calibration``).
+Pure numpy/SciPy; no I/O; deterministic.
 """
 
 from __future__ import annotations
@@ -1037,7 +1057,11 @@ def _rationale(meas: dict[str, Any], cues: dict[str, float]) -> str:
             word = "deposit" if colour.startswith("pale") else "staining"
             parts.append(f"{colour} {word}")
         elif top in ("bright", "dark") and colour:
-            parts.append(f"{colour} patch" if colour not in ("grey",) else _CUE_WORDS[top])
+            # The colour's own lightness word must not contradict the cue ("dark" for bright).
+            clash = colour.startswith("dark") if top == "bright" else colour.startswith("pale")
+            parts.append(
+                f"{colour} patch" if colour not in ("grey",) and not clash else _CUE_WORDS[top]
+            )
         else:
             desc = _CUE_WORDS.get(top, top)
             if colour and colour not in ("grey",):
