@@ -4,6 +4,7 @@ scripted OpenAI-compatible server on 127.0.0.1 (culvert_vision.vlm.fake_server).
 from __future__ import annotations
 
 import json
+import time
 from collections.abc import Iterator
 
 import numpy as np
@@ -245,6 +246,10 @@ def test_call_deadline_bounds_the_retries(server: FakeOpenAIServer) -> None:
         and "deadline" in res.failure.message
     )
     assert res.latency_s < 0.9
+    # The abandoned attempt ends at its own HTTP timeout: no retry behind the caller's back
+    # (the openai client's backoff would have sent a second request by now).
+    time.sleep(1.2)
+    assert len(server.requests) == 1
 
 
 @pytest.mark.parametrize("status", [429, 500, 503, 408])

@@ -6,18 +6,24 @@
   (vLLM, Ollama, llama.cpp server, LM Studio). A server that rejects the schema (HTTP 400) is
   asked again with the schema described in the prompt instead, and remembered.
 
-Retries with backoff on 408/409/429/5xx and connection errors are the ``openai`` client's own
-(``max_retries``, ``timeout`` per attempt); ``deadline_s`` bounds a whole call, retries and the
-one re-ask of a truncated answer included. Proposers and assessors never raise for a bad
+Retries with backoff on 408/409/429/5xx and connection errors follow the ``openai`` client's
+rules (``Retry-After`` honoured, else 0.5 s doubling to 8 s with jitter) but run here, one
+attempt per worker thread (``max_retries``, ``timeout`` per attempt), so that ``deadline_s``
+bounds a whole call, retries and the one re-ask of a truncated answer included, and a request
+abandoned at the deadline ends at its own HTTP timeout instead of retrying on in the
+background. Proposers and assessors never raise for a bad
 answer or a failed call: they return a typed :class:`~culvert_vision.vlm.types.VlmFailure`.
 The API key is scrubbed from everything kept (raw answers, failure messages, meta).
 """
 
 from __future__ import annotations
 
+import email.utils
+import functools
 import json
 import logging
 import os
+import random
 import re
 import threading
 import time
@@ -64,7 +70,7 @@ class VlmConfig(BaseModel):
     box_format: str = "auto"
     structured: bool | None = None  # send the strict schema; None: as the prompt file says
     timeout_s: float = Field(default=120.0, gt=0)  # per HTTP attempt
-    max_retries: int = Field(default=2, ge=0)  # the openai client's retries with backoff
+    max_retries: int = Field(default=2, ge=0)  # retries with backoff after a retryable failure
     deadline_s: float = Field(default=300.0, gt=0)  # a whole call, all attempts together
     max_output_tokens: int = Field(default=16000, ge=16)  # gpt-5 spends some on reasoning
     truncation_retry_factor: float = Field(default=2.0, ge=1.0)
@@ -134,6 +140,51 @@ def _map_error(exc: BaseException) -> _CallFailed:
         kind: FailureKind = "server" if exc.status_code >= 500 else "other"
         return _CallFailed(kind, f"HTTP {exc.status_code}: {exc.message}")
     return _CallFailed("other", f"{type(exc).__name__}: {exc}")
+
+
+#: Statuses worth another try (and any 5xx), as the openai client decides.
+_RETRY_STATUS = frozenset({408, 409, 429})
+
+
+def _retry_after_s(headers: Any) -> float | None:
+    """The server's ``retry-after-ms`` / ``retry-after`` (seconds or an HTTP date), if any."""
+    try:
+        ms = headers.get("retry-after-ms")
+        if ms is not None:
+            return float(ms) / 1000.0
+        value = headers.get("retry-after")
+        if value is None:
+            return None
+        try:
+            return float(value)
+        except ValueError:
+            when = email.utils.parsedate_to_datetime(value)
+            return when.timestamp() - time.time()
+    except (TypeError, ValueError):
+        return None
+
+
+def _retry_wait_s(exc: BaseException, attempt: int, jitter: random.Random) -> float | None:
+    """Seconds to wait before retry ``attempt + 1`` after ``exc``, or None when ``exc`` is not
+    worth a retry: the rules of the openai client (connection errors and timeouts, 408, 409,
+    429, 5xx, or what ``x-should-retry`` says; a ``Retry-After`` up to 60 s, else 0.5 s
+    doubling to 8 s less up to 25 % jitter). ``jitter`` is the backend's own generator: the
+    global ``random`` state is not touched."""
+    import openai
+
+    if isinstance(exc, openai.APIStatusError):
+        headers = exc.response.headers
+        should = headers.get("x-should-retry")
+        if should == "false":
+            return None
+        if should != "true" and exc.status_code not in _RETRY_STATUS and exc.status_code < 500:
+            return None
+        hinted = _retry_after_s(headers)
+        if hinted is not None and 0 < hinted <= 60:
+            return hinted
+    elif not isinstance(exc, openai.APIConnectionError):  # APITimeoutError is one too
+        return None
+    return min(0.5 * 2.0**attempt, 8.0) * (1 - 0.25 * jitter.random())
 
 
 def _run_with_deadline(fn: Any, deadline_s: float) -> Any:
@@ -349,6 +400,7 @@ class _OpenAIBase:
             self._key_env = config.api_key_env or COMPATIBLE_KEY_ENV
         self._transport: _Transport | None = None
         self._key: str | None = None
+        self._jitter = random.Random()  # retry backoff jitter, apart from the global state
 
     @property
     def structured(self) -> bool:
@@ -377,7 +429,7 @@ class _OpenAIBase:
                 api_key=key,
                 base_url=self.config.base_url,
                 timeout=self.config.timeout_s,
-                max_retries=self.config.max_retries,
+                max_retries=0,  # retried in _ask, inside the call deadline
             )
             cls = ResponsesTransport if self.name == "openai" else ChatTransport
             self._transport = cls(client, self.config, self.model)
@@ -392,19 +444,34 @@ class _OpenAIBase:
     ) -> _Answer:
         transport = self._get_transport()
         schema = answer_schema(self.prompt.spec.answer) if self.structured else None
-        remaining = self.config.deadline_s - (time.perf_counter() - t0)
-        if remaining <= 0:
-            raise _CallFailed("timeout", f"call deadline of {self.config.deadline_s} s spent")
-        per_try = min(self.config.timeout_s, remaining)
-        try:
-            answer: _Answer = _run_with_deadline(
-                lambda: transport.send(system, user, images, schema, max_tokens, per_try), remaining
+        deadline_s = self.config.deadline_s
+        for attempt in range(self.config.max_retries + 1):
+            remaining = deadline_s - (time.perf_counter() - t0)
+            if remaining <= 0:
+                raise _CallFailed("timeout", f"call deadline of {deadline_s} s spent")
+            per_try = min(self.config.timeout_s, remaining)
+            send = functools.partial(
+                transport.send, system, user, images, schema, max_tokens, per_try
             )
-        except _CallFailed:
-            raise
-        except Exception as exc:
-            raise _map_error(exc) from None
-        return answer
+            try:
+                answer: _Answer = _run_with_deadline(send, remaining)
+                return answer
+            except _CallFailed:
+                raise
+            except Exception as exc:
+                last = attempt == self.config.max_retries
+                wait = None if last else _retry_wait_s(exc, attempt, self._jitter)
+                if wait is None:
+                    raise _map_error(exc) from None
+                if wait >= deadline_s - (time.perf_counter() - t0):
+                    raise _CallFailed(
+                        "timeout",
+                        f"call deadline of {deadline_s} s spent before retry {attempt + 1} "
+                        f"({_map_error(exc).message})",
+                    ) from None
+                log.info("%s: retry %d in %.2f s after %s", self.name, attempt + 1, wait, exc)
+                time.sleep(wait)
+        raise AssertionError("unreachable: the last attempt returns or raises")
 
 
 class OpenAIProposer(_OpenAIBase):
