@@ -15,6 +15,7 @@ from culvert_vision.perception.fusion import (
     depth_stats,
     fuse_box,
     ray_cylinder_depth,
+    ray_plane_depth,
 )
 
 RIG = load_rig()
@@ -133,3 +134,20 @@ def test_a_box_on_the_standing_water_is_placed_where_the_water_is() -> None:
     )[0, 0]
     assert x_wall_ray - x_water > 0.3  # the trap is real
     assert abs(np.median(fused.outline_S[:, 0]) - x_water) < 0.15
+
+
+def test_a_box_on_unranged_water_is_placed_on_the_water_plane() -> None:
+    # Stereo has no depth on the water nor on dark debris: with the water level known, the box
+    # lands where its rays meet the water, not on the submerged wall beyond.
+    water_z = CIRCLE.center_z_m - CIRCLE.radius_m + 0.2
+    T = RIG.T_S_C1(0.0)
+    depth = np.full((CAM.height, CAM.width), np.nan, dtype=np.float32)
+    box = [0.45, 0.80, 0.55, 0.90]
+    on_wall = fuse_box(box, depth, CAM, T, circle=CIRCLE)
+    on_water = fuse_box(box, depth, CAM, T, circle=CIRCLE, water_z_m=water_z)
+    assert on_wall.outline_S is not None and on_water.outline_S is not None
+    centre_uv = np.array([[0.5 * CAM.width, 0.85 * CAM.height]])
+    z = ray_plane_depth(centre_uv, CAM, T, water_z)
+    x_water = apply_transform(T, CAM.backproject(centre_uv, z))[0, 0]
+    assert abs(np.median(on_water.outline_S[:, 0]) - x_water) < 0.15
+    assert np.median(on_wall.outline_S[:, 0]) - x_water > 0.3

@@ -279,7 +279,7 @@ def _rig() -> Rig:
 
 def test_water_level_from_where_the_ranged_wall_stops() -> None:
     from culvert_vision.geometry import CulvertCircle, wall_point
-    from culvert_vision.perception.offline_wall import estimate_water_z
+    from culvert_vision.geometry.culvert import estimate_water_z
 
     c = CulvertCircle(0.6, 0.0, 0.0)
     rng = np.random.default_rng(2)

@@ -13,16 +13,18 @@ from culvert_vision.report.findings import load_findings
 from culvert_vision.report.render import write_report
 
 
-@pytest.fixture(scope="module")
-def mission_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    pytest.importorskip("culvert_vision.mission.runner")
-    out = tmp_path_factory.mktemp("mission")
-    args = ["inspect", "--sim", "smoke", "--vlm", "sim-oracle", "--out", str(out), "--quiet"]
-    res = CliRunner().invoke(build_app(), [*args, "--camera-scale", "0.25"])
-    if res.exit_code != 0:
-        pytest.skip(f"the simulated mission did not run here: {res.output[-300:]}")
+def oracle_mission(out: Path, scene: str) -> Path:
+    """A perfect-oracle mission on ``scene`` at a quarter of the cameras' resolution."""
+    args = ["inspect", "--sim", scene, "--vlm", "sim-oracle", "--out", str(out), "--quiet"]
+    res = CliRunner().invoke(build_app(), [*args, "--camera-scale", "0.25", "--no-report"])
+    assert res.exit_code == 0, res.output[-600:]
     (run,) = [p for p in out.iterdir() if p.is_dir()]
     return run
+
+
+@pytest.fixture(scope="module")
+def mission_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return oracle_mission(tmp_path_factory.mktemp("mission"), "smoke")
 
 
 @pytest.mark.slow
@@ -44,3 +46,16 @@ def test_perfect_oracle_mission_recovers_the_scene(mission_run: Path) -> None:
     assert ev["recall"] == 1.0
     assert ev["precision"] == 1.0
     assert ev["assessment"]["on_defects"] == 1.0
+
+
+@pytest.mark.slow
+def test_perfect_oracle_mission_recovers_all_of_culvert_110(tmp_path: Path) -> None:
+    # The paper's culvert: both wall materials, the junction, and debris and ice on the
+    # standing water (placed by the water plane, not by the ray's hit on the submerged wall).
+    ev = evaluate_run(oracle_mission(tmp_path, "culvert-110"))
+    assert ev["defects"] == 13
+    assert ev["recall"] == 1.0 and ev["precision"] == 1.0, (
+        ev["missed_defects"],
+        ev["false_alarm_ids"],
+    )
+    assert ev["localisation_error_m"]["median"] < 0.5

@@ -249,3 +249,28 @@ def unroll(points_S: ArrayLike, circle: CulvertCircle) -> NDArray[np.float64]:
     """Unrolled wall coordinates (N, 2): (x in m, wall angle in rad from the crown)."""
     p = check_points(points_S, "points_S")
     return np.stack([p[:, 0], wall_angle(p, circle)], -1)
+
+
+def estimate_water_z(
+    points_S: ArrayLike, circle: CulvertCircle, *, inlier_m: float = 0.05
+) -> float | None:
+    """z_S of the standing water's surface from ranged points (N, 3), or None when the invert
+    looks dry.
+
+    Stereo sees no depth on water, so the ranged wall ends where the water starts: the level
+    is a low percentile of the wall inliers' height. A level within 3 cm of the invert is no
+    water at all; an unranged lower half is taken as out of view, not as water to the axis."""
+    p = np.asarray(points_S, dtype=np.float64).reshape(-1, 3)
+    p = p[np.all(np.isfinite(p), axis=1)]
+    if len(p) < 50:
+        return None
+    off = radial_offset(p, circle)
+    wall = p[np.abs(off) < inlier_m]
+    low = wall[wall[:, 2] < circle.center_z_m]
+    bottom = circle.center_z_m - circle.radius_m
+    if len(low) < 20:
+        return None
+    z = float(np.percentile(low[:, 2], 1.0))
+    if z - bottom < 0.03:
+        return None
+    return min(z, circle.center_z_m - 0.05 * circle.radius_m)

@@ -17,6 +17,7 @@ from culvert_vision.geometry.culvert import (
     CulvertCircle,
     CulvertFitError,
     clock_position,
+    estimate_water_z,
     fit_culvert,
     unroll,
     wall_point,
@@ -93,6 +94,7 @@ def fit_section(
             f"(diameter {2 * fallback.radius_m:.2f} m)",
         )
     c = fit.circle
+    ahead = (pts[:, 0] >= x0 + slice_m[0]) & (pts[:, 0] <= x0 + slice_m[1])
     return FitRecord(
         waypoint,
         c.radius_m,
@@ -102,6 +104,7 @@ def fit_section(
         fit.rms_m,
         fit.arc_deg,
         fit.n_inliers,
+        water_z_m=estimate_water_z(pts[ahead], c),
     )
 
 
@@ -122,7 +125,13 @@ def patch_extent(outline_S: NDArray[np.float64], circle: CulvertCircle) -> Exten
 
 
 def place_roi(
-    waypoint: int, index: int, hyp: Hypothesis, frame: Camera1Frame, circle: CulvertCircle, rig: Rig
+    waypoint: int,
+    index: int,
+    hyp: Hypothesis,
+    frame: Camera1Frame,
+    circle: CulvertCircle,
+    rig: Rig,
+    water_z_m: float | None = None,
 ) -> RoiRecord:
     """Fuse one hypothesis with the frame's depth and place it on the wall."""
     rid = roi_id(waypoint, index)
@@ -137,6 +146,7 @@ def place_roi(
             frame.camera,
             frame.T_S_C1,
             circle=circle,
+            water_z_m=water_z_m,
             depth_range_m=rig.depth_range_m,
         )
     except DegenerateBoxError as exc:
@@ -178,7 +188,9 @@ def place_rois(
     waypoint: int, hyps: Sequence[Hypothesis], frame: Camera1Frame, fit: FitRecord, rig: Rig
 ) -> tuple[RoiRecord, ...]:
     circle = circle_of(fit)
-    return tuple(place_roi(waypoint, i, h, frame, circle, rig) for i, h in enumerate(hyps))
+    return tuple(
+        place_roi(waypoint, i, h, frame, circle, rig, fit.water_z_m) for i, h in enumerate(hyps)
+    )
 
 
 def _roi_target(rid: str, points_S: NDArray[np.float64]) -> Any:

@@ -81,6 +81,7 @@ class FitRecord:
     arc_deg: float | None = None
     n_inliers: int | None = None
     warning: str | None = None
+    water_z_m: float | None = None  # the standing water's surface (z_S), None when dry
 
 
 @dataclass(frozen=True)

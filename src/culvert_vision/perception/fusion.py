@@ -211,6 +211,19 @@ def ray_cylinder_depth(
     return np.asarray(t, dtype=np.float64)  # rays have z_C = 1, so t is the z-depth
 
 
+def ray_plane_depth(
+    uv: ArrayLike, camera: PinholeCamera, T_S_C: ArrayLike, z_S: float
+) -> NDArray[np.float64]:
+    """z-depth (N,) at which the rays through pixels uv (N, 2) meet the horizontal plane
+    z = ``z_S`` of the CCF (the water surface); NaN where a ray never reaches it."""
+    T = check_transform(T_S_C, "T_S_C", batch=False)
+    rays_C = camera.rays(np.asarray(uv, dtype=np.float64).reshape(-1, 2))  # z = 1
+    dz = rays_C @ T[2, :3]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = (z_S - T[2, 3]) / dz
+    return np.asarray(np.where(np.isfinite(t) & (t > 0), t, np.nan), dtype=np.float64)
+
+
 @dataclass(frozen=True)
 class FusedRoi:
     """An ROI box enriched with depth (paper III-A).
@@ -236,6 +249,7 @@ def fuse_box(
     T_S_C1: ArrayLike,
     *,
     circle: CulvertCircle | None = None,
+    water_z_m: float | None = None,
     depth_range_m: tuple[float, float] = (0.3, 20.0),
     max_points: int = 2000,
     n_side: int = 4,
@@ -244,9 +258,11 @@ def fuse_box(
 
     The outline samples the box's boundary. Each sample is placed by the measured depth
     (robust median in a small window) where there is one, else by its ray's hit on the
-    fitted wall (``circle``), else by the box's median depth; with a fit the points are then
-    moved radially onto the wall. Why depth first: a pixel that sees the standing water (or
-    debris on it) would be placed where its ray meets the submerged wall, metres further on.
+    fitted wall (``circle``), on the standing water's surface (``water_z_m``, the plane
+    z_S = water_z_m) or at the box's median depth, whichever is nearest; with a fit the points
+    are then moved radially onto the wall (x kept). Why depth first: a pixel that sees the
+    standing water (or debris on it) would be placed where its ray meets the submerged wall,
+    metres further on.
     Why the boundary: a box around a full-ring joint holds the culvert's far interior, whose
     wall lies 10+ m on, while the ring itself is at the box's edges. Depth well behind the
     fitted wall is a hole or a bad stereo match, so the wall is trusted there.
@@ -268,7 +284,13 @@ def fuse_box(
         z_wall = ray_cylinder_depth(uv, camera, T, circle)
         with np.errstate(invalid="ignore"):
             behind = np.isfinite(z_wall) & (z > 1.15 * z_wall + 0.05)
-        z = np.where(np.isfinite(z) & ~behind, z, z_wall)
+        # Where a sample has no depth of its own (stereo holes on the water around debris or
+        # ice), the box's median depth is the better guess when it is nearer than the wall ray:
+        # the ray would run on under the water to the submerged wall.
+        fallback = np.fmin(z_wall, stats.median_m) if stats.ok else z_wall
+        if water_z_m is not None:
+            fallback = np.fmin(fallback, ray_plane_depth(uv, camera, T, water_z_m))
+        z = np.where(np.isfinite(z) & ~behind, z, fallback)
     elif stats.ok:
         z = np.where(np.isfinite(z), z, stats.median_m)
     ok = np.isfinite(z) & (z > 0)

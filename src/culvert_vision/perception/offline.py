@@ -52,6 +52,7 @@ from culvert_vision.geometry.camera import PinholeCamera
 from culvert_vision.geometry.culvert import (
     CulvertCircle,
     CulvertFitError,
+    estimate_water_z,
     fit_culvert,
     format_clock,
     radial_offset,
@@ -62,7 +63,6 @@ from culvert_vision.perception.fusion import ray_cylinder_depth
 from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
 from culvert_vision.perception.offline_wall import (
     WallModel,
-    estimate_water_z,
     model_groups,
     repeated_structure,
     wall_model,

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from culvert_vision.geometry.camera import PinholeCamera
-from culvert_vision.geometry.culvert import CulvertCircle, radial_offset, wall_angle
+from culvert_vision.geometry.culvert import CulvertCircle, wall_angle
 
 WALL, WATER = 1, 2
 
@@ -39,31 +39,6 @@ class WallModel:
     water_z_m: float | None  # z_S of the water plane, None when the invert is dry
     mirror_range_m: NDArray[np.float64] | None = None  # on water: the ray's path to the wall
     # it mirrors (NaN elsewhere): what a water pixel shows lies this far away
-
-
-def estimate_water_z(
-    points_S: NDArray[np.float64], circle: CulvertCircle, *, inlier_m: float = 0.05
-) -> float | None:
-    """z_S of the water surface from ranged points (N, 3), or None when the invert is dry.
-
-    The ranged wall ends where the water starts, so the water level is a low percentile of
-    the wall inliers' height; a level within 3 cm of the invert is no water at all."""
-    p = np.asarray(points_S, dtype=np.float64).reshape(-1, 3)
-    p = p[np.all(np.isfinite(p), axis=1)]
-    if len(p) < 50:
-        return None
-    off = radial_offset(p, circle)
-    wall = p[np.abs(off) < inlier_m]
-    low = wall[wall[:, 2] < circle.center_z_m]
-    bottom = circle.center_z_m - circle.radius_m
-    if len(low) < 20:
-        # The whole lower half is unranged: water up to (at least) the axis is implausible for
-        # a working culvert; more likely the lower half is out of view or too dark.
-        return None
-    z = float(np.percentile(low[:, 2], 1.0))
-    if z - bottom < 0.03:
-        return None
-    return min(z, circle.center_z_m - 0.05 * circle.radius_m)
 
 
 def wall_model(
