@@ -81,6 +81,36 @@ def _oracle_parts(options: dict[str, Any]) -> tuple[Any, Any, int]:
     return scene, em, int(options.get("seed", 0))
 
 
+#: What each role is made from, per backend: (offline class, openai factory, oracle class,
+#: replay class); one table, so that a backend added for one role is added for both.
+_MAKERS: dict[str, tuple[str, str, str, str]] = {
+    "proposer": ("OfflineProposer", "make_openai_proposer", "SimOracleProposer", "ReplayProposer"),
+    "assessor": ("OfflineAssessor", "make_openai_assessor", "SimOracleAssessor", "ReplayAssessor"),
+}
+
+
+def _make(role: str, backend: str, options: dict[str, Any]) -> Any:
+    offline_cls, openai_factory, oracle_cls, replay_cls = _MAKERS[role]
+    b = _check_backend(backend)
+    if b == "offline":
+        from culvert_vision.perception import offline
+
+        return getattr(offline, offline_cls)(**options)
+    if b in ("openai", "openai-compatible"):
+        from culvert_vision.vlm.backends import openai_api
+
+        return getattr(openai_api, openai_factory)(b, **options)
+    if b == "sim-oracle":
+        oracle = _lazy("culvert_vision.sim.oracle")
+        scene, em, seed = _oracle_parts(dict(options))
+        return getattr(oracle, oracle_cls)(scene, em, seed)
+    _pop_unknown(options, {"run_dir"}, "replay")
+    if "run_dir" not in options:
+        raise BackendError("backend 'replay' needs run_dir= (the folder of an earlier mission)")
+    replay = _lazy("culvert_vision.mission.replay")
+    return getattr(replay, replay_cls)(options["run_dir"])
+
+
 def make_proposer(backend: str = DEFAULT_BACKEND, **options: Any) -> Proposer:
     """A proposer for ``backend`` (see the module docstring); ``options`` go to its config.
 
@@ -92,53 +122,15 @@ def make_proposer(backend: str = DEFAULT_BACKEND, **options: Any) -> Proposer:
     ``confidence_noise``, ``latency_s``, ... (the fields of ``OracleErrorModel``, or
     ``error_model=``). replay: ``run_dir``.
     """
-    b = _check_backend(backend)
-    if b == "offline":
-        from culvert_vision.perception.offline import OfflineProposer
-
-        return OfflineProposer(**options)
-    if b in ("openai", "openai-compatible"):
-        from culvert_vision.vlm.backends.openai_api import make_openai_proposer
-
-        return make_openai_proposer(b, **options)
-    if b == "sim-oracle":
-        oracle = _lazy("culvert_vision.sim.oracle")
-        scene, em, seed = _oracle_parts(dict(options))
-        proposer: Proposer = oracle.SimOracleProposer(scene, em, seed)
-        return proposer
-    _pop_unknown(options, {"run_dir"}, "replay")
-    if "run_dir" not in options:
-        raise BackendError("backend 'replay' needs run_dir= (the folder of an earlier mission)")
-    replay = _lazy("culvert_vision.mission.replay")
-
-    replayer: Proposer = replay.ReplayProposer(options["run_dir"])
-    return replayer
+    proposer: Proposer = _make("proposer", backend, options)
+    return proposer
 
 
 def make_assessor(backend: str = DEFAULT_BACKEND, **options: Any) -> Assessor:
     """An assessor for ``backend``; options as for :func:`make_proposer` (offline takes the
     thresholds of :class:`culvert_vision.perception.offline.OfflineAssessor`)."""
-    b = _check_backend(backend)
-    if b == "offline":
-        from culvert_vision.perception.offline import OfflineAssessor
-
-        return OfflineAssessor(**options)
-    if b in ("openai", "openai-compatible"):
-        from culvert_vision.vlm.backends.openai_api import make_openai_assessor
-
-        return make_openai_assessor(b, **options)
-    if b == "sim-oracle":
-        oracle = _lazy("culvert_vision.sim.oracle")
-        scene, em, seed = _oracle_parts(dict(options))
-        assessor: Assessor = oracle.SimOracleAssessor(scene, em, seed)
-        return assessor
-    _pop_unknown(options, {"run_dir"}, "replay")
-    if "run_dir" not in options:
-        raise BackendError("backend 'replay' needs run_dir= (the folder of an earlier mission)")
-    replay = _lazy("culvert_vision.mission.replay")
-
-    replayer: Assessor = replay.ReplayAssessor(options["run_dir"])
-    return replayer
+    assessor: Assessor = _make("assessor", backend, options)
+    return assessor
 
 
 __all__ = ["BACKENDS", "DEFAULT_BACKEND", "BackendError", "make_assessor", "make_proposer"]

@@ -187,6 +187,13 @@ def _retry_wait_s(exc: BaseException, attempt: int, jitter: random.Random) -> fl
     return min(0.5 * 2.0**attempt, 8.0) * (1 - 0.25 * jitter.random())
 
 
+def _failure_of(exc: Exception) -> VlmFailure:
+    """The typed failure of an exception that ended a call (unscrubbed: ``_result`` scrubs)."""
+    if isinstance(exc, _CallFailed):
+        return VlmFailure(exc.kind, exc.message)
+    return VlmFailure("other", f"{type(exc).__name__}: {exc}")
+
+
 def _run_with_deadline(fn: Any, deadline_s: float) -> Any:
     """Run ``fn()`` in a worker thread; give up (timeout) after ``deadline_s``. The abandoned
     request ends by itself at its own HTTP timeout."""
@@ -439,6 +446,16 @@ class _OpenAIBase:
     def _secrets(self) -> list[str | None]:
         return [self._key, os.environ.get(self._key_env), os.environ.get(OPENAI_KEY_ENV)]
 
+    def _logged_failure(
+        self, failure: VlmFailure | None, secrets: Sequence[str | None]
+    ) -> VlmFailure | None:
+        """``failure`` with the secrets scrubbed from its message, logged as a warning."""
+        if failure is None:
+            return None
+        failure = VlmFailure(failure.kind, scrub(failure.message, secrets))
+        log.warning("%s %s failed (%s): %s", self.name, self.kind, failure.kind, failure.message)
+        return failure
+
     def _ask(
         self, system: str, user: str, images: list[str], t0: float, max_tokens: int
     ) -> _Answer:
@@ -537,12 +554,8 @@ class OpenAIProposer(_OpenAIBase):
                     meta["truncation_retry"] = {"failure": exc.kind, "message": exc.message}
             meta.update(parsed.meta)
             return self._result(t0, parsed.rois, parsed.box_format, parsed.failure, raw, meta)
-        except _CallFailed as exc:
-            return self._result(t0, (), None, VlmFailure(exc.kind, exc.message), raw, meta)
         except Exception as exc:  # never raise from propose
-            return self._result(
-                t0, (), None, VlmFailure("other", f"{type(exc).__name__}: {exc}"), raw, meta
-            )
+            return self._result(t0, (), None, _failure_of(exc), raw, meta)
 
     def _parse(self, answer: _Answer, size: tuple[int, int]) -> Any:
         return parse_proposals(
@@ -565,9 +578,7 @@ class OpenAIProposer(_OpenAIBase):
         meta: dict[str, Any],
     ) -> ProposalResult:
         secrets = self._secrets()
-        if failure is not None:
-            failure = VlmFailure(failure.kind, scrub(failure.message, secrets))
-            log.warning("%s proposal failed (%s): %s", self.name, failure.kind, failure.message)
+        failure = self._logged_failure(failure, secrets)
         return ProposalResult(
             backend=self.name,
             model=self.model,
@@ -640,12 +651,8 @@ class OpenAIAssessor(_OpenAIBase):
             if parsed.rationale:
                 meta["rationale"] = parsed.rationale
             return self._result(t0, parsed.label, parsed.description, parsed.failure, raw, meta)
-        except _CallFailed as exc:
-            return self._result(t0, None, "", VlmFailure(exc.kind, exc.message), raw, meta)
-        except Exception as exc:
-            return self._result(
-                t0, None, "", VlmFailure("other", f"{type(exc).__name__}: {exc}"), raw, meta
-            )
+        except Exception as exc:  # never raise from assess
+            return self._result(t0, None, "", _failure_of(exc), raw, meta)
 
     def _result(
         self,
@@ -657,9 +664,7 @@ class OpenAIAssessor(_OpenAIBase):
         meta: dict[str, Any],
     ) -> AssessmentResult:
         secrets = self._secrets()
-        if failure is not None:
-            failure = VlmFailure(failure.kind, scrub(failure.message, secrets))
-            log.warning("%s assessment failed (%s): %s", self.name, failure.kind, failure.message)
+        failure = self._logged_failure(failure, secrets)
         return AssessmentResult(
             backend=self.name,
             model=self.model,
