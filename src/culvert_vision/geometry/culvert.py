@@ -7,7 +7,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import least_squares
 
 from culvert_vision.geometry.checks import check_points
 
@@ -100,6 +99,8 @@ def fit_culvert(
     no circle within ``radius_range_m``) and to a partial arc. ``x_range_m`` keeps a slice
     along the culvert. Raises :class:`CulvertFitError` when no circle explains enough points.
     """
+    from scipy.optimize import least_squares  # imported here: SciPy costs ~0.5 s to import
+
     p = check_points(points_S, "points_S", finite=False)
     p = p[np.all(np.isfinite(p), axis=1)]
     if x_range_m is not None:
