@@ -1,5 +1,6 @@
-"""A tiny Robot for the bridge tests: a fake clock, exact moves, and cameras that paint their
-pose into the image, so a frame that crossed the graph can be checked value by value."""
+"""A tiny Robot for the bridge tests: the library's fake clock and scripted pan-tilt, a base
+that stops a little long, and cameras that paint their pose into the image, so a frame that
+crossed the graph can be checked value by value."""
 
 from __future__ import annotations
 
@@ -7,7 +8,8 @@ import numpy as np
 
 from culvert_vision.config.rig import load_rig
 from culvert_vision.geometry.rig import Rig
-from culvert_vision.mission.hardware import HardwareFault, MoveResult, PanTiltCommand, Robot
+from culvert_vision.mission.hardware import FlagDevice, HardwareFault, MoveResult, Robot
+from culvert_vision.mission.testing import FakeClock, FaultPlan, ScriptedBase, ScriptedPanTilt
 from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
 
 
@@ -20,74 +22,31 @@ def small_rig() -> Rig:
     )
 
 
-class Clock:
+class Dev(FlagDevice):
     def __init__(self) -> None:
-        self.t = 0.0
-
-    def now(self) -> float:
-        return self.t
-
-    def sleep(self, s: float) -> None:
-        self.t += s
-
-
-class Dev:
-    def __init__(self) -> None:
-        self.connected = False
+        super().__init__()
         self.log: list[tuple[object, ...]] = []
 
-    def connect(self) -> None:
-        self.connected = True
 
-    def disconnect(self) -> None:
-        self.connected = False
+class Base(ScriptedBase):
+    """The library's scripted base, but it stops a little long, as a real base does, logs
+    its calls and e-stops past ``fail_beyond_m``."""
 
-    @property
-    def is_connected(self) -> bool:
-        return self.connected
-
-
-class Base(Dev):
-    def __init__(self, clock: Clock, rig: Rig) -> None:
-        super().__init__()
-        self.clock, self.rig, self.x = clock, rig, 0.0
+    def __init__(self, clock: FakeClock, rig: Rig) -> None:
+        super().__init__(clock, rig.base_speed_m_s, FaultPlan())
         self.fail_beyond_m = 1e9
+        self.log: list[tuple[object, ...]] = []
 
     def move_to(self, x_m: float) -> MoveResult:
         if x_m > self.fail_beyond_m:
             raise HardwareFault("base", f"e-stop: x = {x_m} is past the end")
-        dt = abs(x_m - self.x) / self.rig.base_speed_m_s
-        self.clock.sleep(dt)
-        self.x = x_m + 1e-4  # stops a little long, as a real base does
+        done = super().move_to(x_m)
+        self.x = x_m + 1e-4
         self.log.append(("move", x_m))
-        return MoveResult(self.x, dt)
-
-    def pose_x(self) -> float:
-        return self.x
+        return MoveResult(self.x, done.duration_s)
 
     def stop(self) -> None:
         self.log.append(("stop",))
-
-
-class PanTilt(Dev):
-    def __init__(self, clock: Clock, rig: Rig) -> None:
-        super().__init__()
-        self.clock, self.rig = clock, rig
-        self.pan = self.tilt = 0.0
-
-    @property
-    def limits_rad(self) -> tuple[tuple[float, float], tuple[float, float]]:
-        return (self.rig.pan_limits_rad, self.rig.tilt_limits_rad)
-
-    def command(self, pan_rad: float, tilt_rad: float) -> PanTiltCommand:
-        p, t = self.rig.clamp_pan_tilt(pan_rad, tilt_rad)
-        dt = max(abs(p - self.pan), abs(t - self.tilt)) / self.rig.slew_rad_s
-        self.clock.sleep(dt)
-        self.pan, self.tilt = p, t
-        return PanTiltCommand(pan_rad, tilt_rad, p, t, dt)
-
-    def read(self) -> tuple[float, float]:
-        return (self.pan, self.tilt)
 
 
 class Lights(Dev):
@@ -102,7 +61,7 @@ class Lights(Dev):
 
 
 class Camera1(Dev):
-    def __init__(self, clock: Clock, rig: Rig, base: Base) -> None:
+    def __init__(self, clock: FakeClock, rig: Rig, base: Base) -> None:
         super().__init__()
         self.clock, self.rig, self.base = clock, rig, base
 
@@ -130,7 +89,7 @@ class Camera1(Dev):
 
 
 class Camera2(Dev):
-    def __init__(self, clock: Clock, rig: Rig, base: Base, pt: PanTilt) -> None:
+    def __init__(self, clock: FakeClock, rig: Rig, base: Base, pt: ScriptedPanTilt) -> None:
         super().__init__()
         self.clock, self.rig, self.base, self.pt = clock, rig, base, pt
 
@@ -157,9 +116,9 @@ class Camera2(Dev):
 
 
 def fake_robot(rig: Rig) -> Robot:
-    clock = Clock()
+    clock = FakeClock()
     base = Base(clock, rig)
-    pt = PanTilt(clock, rig)
+    pt = ScriptedPanTilt(clock, rig, FaultPlan())
     return Robot(
         base, pt, Camera1(clock, rig, base), Camera2(clock, rig, base, pt), Lights(), clock
     )

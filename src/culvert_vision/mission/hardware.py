@@ -38,6 +38,21 @@ class Clock(Protocol):
         ...
 
 
+class SimulatedClock:
+    """A clock that never waits: ``sleep`` advances it at once (simulators, test doubles)."""
+
+    def __init__(self, start_s: float = 0.0) -> None:
+        self._t = float(start_s)
+
+    def now(self) -> float:
+        return self._t
+
+    def sleep(self, seconds: float) -> None:
+        if seconds < 0:
+            raise ValueError(f"cannot sleep a negative time ({seconds} s)")
+        self._t += float(seconds)
+
+
 @runtime_checkable
 class Device(Protocol):
     def connect(self) -> None: ...
@@ -46,6 +61,24 @@ class Device(Protocol):
 
     @property
     def is_connected(self) -> bool: ...
+
+
+class FlagDevice:
+    """The life cycle of a device with no link to open (simulated, scripted or fake): connect
+    and disconnect only set a flag, for subclasses to check."""
+
+    def __init__(self) -> None:
+        self._connected = False
+
+    def connect(self) -> None:
+        self._connected = True
+
+    def disconnect(self) -> None:
+        self._connected = False
+
+    @property
+    def is_connected(self) -> bool:
+        return self._connected
 
 
 @dataclass(frozen=True)

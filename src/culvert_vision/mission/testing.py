@@ -20,7 +20,14 @@ from culvert_vision.geometry.camera import PinholeCamera
 from culvert_vision.geometry.culvert import CulvertCircle, wall_point
 from culvert_vision.geometry.rig import Rig
 from culvert_vision.geometry.transforms import apply_transform, invert_transform
-from culvert_vision.mission.hardware import HardwareFault, MoveResult, PanTiltCommand, Robot
+from culvert_vision.mission.hardware import (
+    FlagDevice,
+    HardwareFault,
+    MoveResult,
+    PanTiltCommand,
+    Robot,
+    SimulatedClock,
+)
 from culvert_vision.mission.records import Extent
 from culvert_vision.perception.fusion import ray_cylinder_depth
 from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
@@ -29,21 +36,21 @@ from culvert_vision.vlm.types import AssessmentResult, ProposalResult, RoiPropos
 # -- clock and fault injection -------------------------------------------------------------------
 
 
-class FakeClock:
-    """A simulated clock: ``sleep`` advances it at once."""
+class FakeClock(SimulatedClock):
+    """A simulated clock: ``sleep`` advances it at once; ``t`` is the time, settable."""
 
     simulated = True
 
     def __init__(self, t0: float = 0.0) -> None:
-        self.t = float(t0)
+        super().__init__(t0)
 
-    def now(self) -> float:
-        return self.t
+    @property
+    def t(self) -> float:
+        return self._t
 
-    def sleep(self, seconds: float) -> None:
-        if seconds < 0:
-            raise ValueError(f"cannot sleep a negative time ({seconds} s)")
-        self.t += float(seconds)
+    @t.setter
+    def t(self, value: float) -> None:
+        self._t = float(value)
 
 
 @dataclass
@@ -62,20 +69,10 @@ class FaultPlan:
             raise HardwareFault(device, f"injected fault on call {n} of {op}")
 
 
-class _Dev:
+class _Dev(FlagDevice):
     def __init__(self, faults: FaultPlan) -> None:
-        self._connected = False
+        super().__init__()
         self._faults = faults
-
-    def connect(self) -> None:
-        self._connected = True
-
-    def disconnect(self) -> None:
-        self._connected = False
-
-    @property
-    def is_connected(self) -> bool:
-        return self._connected
 
     def _check(self, op: str) -> None:
         if not self._connected:

@@ -26,7 +26,14 @@ import numpy as np
 
 from culvert_vision.geometry.camera import PinholeCamera
 from culvert_vision.geometry.rig import Rig
-from culvert_vision.mission.hardware import HardwareFault, MoveResult, PanTiltCommand, Robot
+from culvert_vision.mission.hardware import (
+    FlagDevice,
+    HardwareFault,
+    MoveResult,
+    PanTiltCommand,
+    Robot,
+    SimulatedClock,
+)
 from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
 from culvert_vision.seeding import rng_for
 from culvert_vision.sim.render import (
@@ -41,21 +48,10 @@ from culvert_vision.sim.scene import Scene
 FLOOD_G = np.array([0.25, 0.0, -0.12])
 
 
-class SimClock:
+class SimClock(SimulatedClock):
     """Simulated mission time; ``sleep`` advances it at once."""
 
-    def __init__(self, start_s: float = 0.0) -> None:
-        self._t = float(start_s)
-
-    def now(self) -> float:
-        return self._t
-
-    def sleep(self, seconds: float) -> None:
-        if seconds < 0:
-            raise ValueError(f"cannot sleep a negative time ({seconds} s)")
-        self._t += float(seconds)
-
-    advance = sleep
+    advance = SimulatedClock.sleep
 
 
 @dataclass(frozen=True)
@@ -90,21 +86,8 @@ class _Faults:
             raise HardwareFault(device, f"simulated fault on call {n}")
 
 
-class _DeviceBase:
+class _DeviceBase(FlagDevice):
     name = "device"
-
-    def __init__(self) -> None:
-        self._connected = False
-
-    def connect(self) -> None:
-        self._connected = True
-
-    def disconnect(self) -> None:
-        self._connected = False
-
-    @property
-    def is_connected(self) -> bool:
-        return self._connected
 
     def _require(self) -> None:
         if not self._connected:
