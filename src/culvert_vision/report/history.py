@@ -38,7 +38,7 @@ from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from datetime import datetime
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import numpy as np
 from numpy.typing import NDArray
@@ -71,16 +71,7 @@ Status = Literal[
     "resolved",
     "not_revisited",
 ]
-STATUSES: tuple[str, ...] = (
-    "baseline",
-    "new",
-    "persisting",
-    "grown",
-    "shrunk",
-    "reappeared",
-    "resolved",
-    "not_revisited",
-)
+STATUSES: tuple[str, ...] = get_args(Status)
 SEEN_STATUSES = frozenset({"baseline", "new", "persisting", "grown", "shrunk", "reappeared"})
 
 

@@ -29,7 +29,7 @@ import json
 import math
 import re
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 from culvert_vision.vlm.types import (
     ASSESSMENT_LABELS,
@@ -39,19 +39,6 @@ from culvert_vision.vlm.types import (
     VlmFailure,
 )
 
-BOX_FORMATS: tuple[str, ...] = (
-    "auto",
-    "normalized",
-    "percent",
-    "permille",
-    "pixels",
-    "qwen2.5",
-    "qwen3",
-    "gemini",
-    "moondream",
-    "paligemma",
-    "florence2",
-)
 BoxFormat = Literal[
     "auto",
     "normalized",
@@ -65,6 +52,7 @@ BoxFormat = Literal[
     "paligemma",
     "florence2",
 ]
+BOX_FORMATS: tuple[str, ...] = get_args(BoxFormat)
 
 # Coordinate scale and axis order of each concrete format.
 _SCALE: dict[str, str] = {
