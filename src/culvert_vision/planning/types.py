@@ -46,8 +46,23 @@ class RoiTarget:
         object.__setattr__(self, "points_S", check_points(points_S, f"ROI {id!r} points_S"))
 
 
+class _PanTiltDeg:
+    """``pan_deg`` and ``tilt_deg`` of a pose held in radians (for reports and JSON)."""
+
+    pan_rad: float
+    tilt_rad: float
+
+    @property
+    def pan_deg(self) -> float:
+        return float(np.rad2deg(self.pan_rad))
+
+    @property
+    def tilt_deg(self) -> float:
+        return float(np.rad2deg(self.tilt_rad))
+
+
 @dataclass(frozen=True)
-class ViewpointResult:
+class ViewpointResult(_PanTiltDeg):
     """The camera-2 pose chosen for one ROI.
 
     For an infeasible ROI (``feasible`` False, ``reason`` says why, starting with one of
@@ -66,14 +81,6 @@ class ViewpointResult:
     cost: float
     terms: dict[str, float] = field(default_factory=dict)
 
-    @property
-    def pan_deg(self) -> float:
-        return float(np.rad2deg(self.pan_rad))
-
-    @property
-    def tilt_deg(self) -> float:
-        return float(np.rad2deg(self.tilt_rad))
-
     def to_json(self) -> dict[str, Any]:
         """JSON-able dict, degrees for angles; NaN (no pose at all) becomes null."""
         return {
@@ -89,21 +96,13 @@ class ViewpointResult:
 
 
 @dataclass(frozen=True)
-class Stop:
+class Stop(_PanTiltDeg):
     """One stop of the visit schedule: a pose and the ROIs it images."""
 
     x_m: float
     pan_rad: float
     tilt_rad: float
     roi_ids: tuple[str, ...]
-
-    @property
-    def pan_deg(self) -> float:
-        return float(np.rad2deg(self.pan_rad))
-
-    @property
-    def tilt_deg(self) -> float:
-        return float(np.rad2deg(self.tilt_rad))
 
     def to_json(self) -> dict[str, Any]:
         return {

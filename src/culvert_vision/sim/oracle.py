@@ -143,9 +143,8 @@ def _jitter_box(
     return (round(x0, 4), round(y0, 4), round(x1, 4), round(y1, 4))
 
 
-class SimOracleProposer:
-    """Proposes every visible defect of a camera-1 frame's truth mask, through the error
-    model. Reads only ``frame.truth``, the scene and the error model."""
+class _Oracle:
+    """What the proposer and the assessor share: the scene, the error model and the seed."""
 
     name = NAME
 
@@ -155,6 +154,11 @@ class SimOracleProposer:
         self.scene = scene
         self.error_model = error_model or OracleErrorModel()
         self.seed = int(seed)
+
+
+class SimOracleProposer(_Oracle):
+    """Proposes every visible defect of a camera-1 frame's truth mask, through the error
+    model. Reads only ``frame.truth``, the scene and the error model."""
 
     def propose(self, frame: Camera1Frame) -> ProposalResult:
         em = self.error_model
@@ -288,19 +292,10 @@ class SimOracleProposer:
         return out
 
 
-class SimOracleAssessor:
+class SimOracleAssessor(_Oracle):
     """Confirms a hypothesis when its defect shows well in a close-up's truth mask, partially
     when only part of it shows, and rejects false alarms; labels flip with the error model's
     ``assess_flip_rate``."""
-
-    name = NAME
-
-    def __init__(
-        self, scene: Scene, error_model: OracleErrorModel | None = None, seed: int = 0
-    ) -> None:
-        self.scene = scene
-        self.error_model = error_model or OracleErrorModel()
-        self.seed = int(seed)
 
     def _hypothesis_defect(self, hyp: RoiProposal, frame: Camera1Frame | None) -> Defect | None:
         did = hyp.extra.get("defect_id") if hyp.extra else None
