@@ -34,6 +34,11 @@ def _serve_event() -> threading.Event:
     return stop
 
 
+def _domain_id(domain_id: int | None) -> int:
+    """The ROS domain of ``--domain-id``, else ``$ROS_DOMAIN_ID``, else 0."""
+    return domain_id if domain_id is not None else int(os.environ.get("ROS_DOMAIN_ID", "0"))
+
+
 def register(app: typer.Typer) -> None:
     """Add this area's commands to the app."""
     ros2 = typer.Typer(
@@ -114,7 +119,7 @@ def register(app: typer.Typer) -> None:
                 rig=None if rig is None else str(rig),
             )
             c = console()
-            dom = domain_id if domain_id is not None else int(os.environ.get("ROS_DOMAIN_ID", "0"))
+            dom = _domain_id(domain_id)
             c.print(f"ROS 2 graph on domain {dom} (Fast DDS, localhost discovery)")
 
             def fb(k: int, step: str, progress: float, detail: str) -> None:
@@ -176,9 +181,6 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Serve a simulated robot on the ROS 2 graph until interrupted: cameras, depth,
         odometry, /clock out; MoveAxial, gimbal trajectories, lights in."""
-        import signal
-        import threading
-
         from culvert_vision.ros2 import build_interfaces
 
         with user_errors(build_interfaces.InterfaceBuildError):
@@ -192,10 +194,8 @@ def register(app: typer.Typer) -> None:
                 camera_scale=camera_scale,
                 rig=None if rig is None else str(rig),
             )
-            stop = threading.Event()
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                signal.signal(sig, lambda *_a: stop.set())
-            dom = domain_id if domain_id is not None else int(os.environ.get("ROS_DOMAIN_ID", "0"))
+            stop = _serve_event()
+            dom = _domain_id(domain_id)
             console().print(
                 f"simulator bridge for {scene} (seed {seed}) on ROS domain {dom}; Ctrl-C stops it"
             )
@@ -246,7 +246,7 @@ def register(app: typer.Typer) -> None:
                 length_m=length,
                 rig=None if rig is None else str(rig),
             )
-            dom = domain_id if domain_id is not None else int(os.environ.get("ROS_DOMAIN_ID", "0"))
+            dom = _domain_id(domain_id)
             c = console()
             res = run_sim_mission(
                 opts,
@@ -286,7 +286,7 @@ def register(app: typer.Typer) -> None:
             _need_rclpy()
             from culvert_vision.ros2.sim_mission import send_goal
 
-            dom = domain_id if domain_id is not None else int(os.environ.get("ROS_DOMAIN_ID", "0"))
+            dom = _domain_id(domain_id)
             c = console()
             o = send_goal(
                 waypoint,
