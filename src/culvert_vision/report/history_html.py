@@ -10,7 +10,7 @@ from pathlib import Path
 from culvert_vision import __version__
 from culvert_vision.report.history import STATUSES, History, Track, TrackEntry
 from culvert_vision.report.images import data_url, downscale, load_rgb
-from culvert_vision.report.render import CSS, _badge, _fmt, esc
+from culvert_vision.report.render import CSS, _badge, _fmt, esc, html_head
 from culvert_vision.report.wallmap import MapItem, wall_map_svg
 
 #: Colour of each status on the map and in the table.
@@ -96,13 +96,7 @@ def render_history(h: History, *, images: bool = True) -> str:
     span = f"{dates[0]} to {dates[-1]}" if dates else "dates unknown"
     last = d["counts"]["latest"]
     out: list[str] = [
-        "<!DOCTYPE html>",
-        '<html lang="en"><head><meta charset="utf-8">',
-        '<meta name="viewport" content="width=device-width, initial-scale=1">',
-        '<meta http-equiv="Content-Security-Policy" content="default-src \'none\'; '
-        "img-src data:; style-src 'unsafe-inline'\">",
-        f"<title>Culvert inspection history · {esc(scene)}</title>",
-        f"<style>{CSS}{_EXTRA_CSS}{_map_css(h.tracks)}</style></head><body>",
+        *html_head(f"Culvert inspection history · {scene}", CSS + _EXTRA_CSS + _map_css(h.tracks)),
         '<header class="top" id="top">',
         f"<h1>Inspection history: {esc(scene)}</h1>",
         f'<div class="sub">{len(runs)} runs · {esc(span)} · ordered {esc(d["order"])}</div>',

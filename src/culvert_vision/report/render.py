@@ -39,6 +39,21 @@ from culvert_vision.report.wallmap import MapItem, wall_map_svg
 TWO_PI = 2.0 * math.pi
 
 
+def html_head(title: str, css: str) -> list[str]:
+    """The lines of a self-contained page up to ``<body>``: ``title`` (escaped here) and
+    ``css`` inline, and a policy that allows no script and no network."""
+    return [
+        "<!DOCTYPE html>",
+        '<html lang="en"><head><meta charset="utf-8">',
+        '<meta name="viewport" content="width=device-width, initial-scale=1">',
+        # No script, no network: the file must show the same offline, years later.
+        '<meta http-equiv="Content-Security-Policy" content="default-src \'none\'; '
+        "img-src data:; style-src 'unsafe-inline'\">",
+        f"<title>{esc(title)}</title>",
+        f"<style>{css}</style></head><body>",
+    ]
+
+
 def esc(v: Any) -> str:
     """Escaped text of any value ('' for None)."""
     return "" if v is None else escape(str(v), quote=True)
@@ -482,14 +497,7 @@ def render_report(run: RunFolder, evaluation: dict[str, Any] | None = None) -> s
     status = s.status or "unknown"
 
     out: list[str] = [
-        "<!DOCTYPE html>",
-        '<html lang="en"><head><meta charset="utf-8">',
-        '<meta name="viewport" content="width=device-width, initial-scale=1">',
-        # No script, no network: the file must show the same offline, years later.
-        '<meta http-equiv="Content-Security-Policy" content="default-src \'none\'; '
-        "img-src data:; style-src 'unsafe-inline'\">",
-        f"<title>Culvert inspection report · {esc(culvert)} · {esc(run.mission_id)}</title>",
-        f"<style>{CSS}</style></head><body>",
+        *html_head(f"Culvert inspection report · {culvert} · {run.mission_id}", CSS),
         '<header class="top" id="top">',
         f"<h1>Culvert inspection report: {esc(culvert)}</h1>",
         f'<div class="sub">Mission {esc(run.mission_id)} · {esc(date)} · '
