@@ -89,6 +89,20 @@ def plan_for(
     return PlanRecord(k, tuple(vps), tuple(stops))
 
 
+def first_waypoint(
+    rois: tuple[RoiRecord, ...], xs: list[float], infeasible: tuple[str, ...] = ()
+) -> list[C.Event]:
+    """Start, capture waypoint 0 at x = 0, propose one ROI per entry of ``rois``, analyse and
+    plan a stop at each of ``xs`` (``infeasible`` ids get none)."""
+    return [
+        C.Start(),
+        C.FrameCaptured(frame(0, 0.0)),
+        C.ProposalReady(proposal(0, len(rois))),
+        C.Analysed(0, fit(0), rois),
+        C.Planned(plan_for(0, rois, xs, infeasible)),
+    ]
+
+
 def capture(stop: StopRecord) -> CaptureRecord:
     return CaptureRecord(
         stop.id,
@@ -225,16 +239,7 @@ def test_repeated_vlm_failures_switch_to_offline_first() -> None:
 def test_infeasible_viewpoint_is_skipped_with_its_reason() -> None:
     cfg = C.MissionConfig(length_m=4.0)
     rois = (roi(0, 0, 3.0, 1.0), roi(0, 1, 1.5, 4.0))
-    s, acts = drive(
-        C.initial_state(cfg),
-        [
-            C.Start(),
-            C.FrameCaptured(frame(0, 0.0)),
-            C.ProposalReady(proposal(0, 2)),
-            C.Analysed(0, fit(0), rois),
-            C.Planned(plan_for(0, rois, [2.5, 1.0], ("W00-R2",))),
-        ],
-    )
+    s, acts = drive(C.initial_state(cfg), first_waypoint(rois, [2.5, 1.0], ("W00-R2",)))
     visits = [a for a in acts if isinstance(a, C.VisitStop)]
     assert [v.stop.roi_ids for v in visits] == [("W00-R1",)]
     assert s.viewpoint("W00-R2").reason == "out of reach: pan limit"
@@ -247,16 +252,7 @@ def test_infeasible_viewpoint_is_skipped_with_its_reason() -> None:
 def test_hardware_fault_stops_safely_and_marks_interrupted_then_resumes() -> None:
     cfg = C.MissionConfig(length_m=4.0)
     rois = (roi(0, 0, 3.0, 1.0),)
-    s, acts = drive(
-        C.initial_state(cfg),
-        [
-            C.Start(),
-            C.FrameCaptured(frame(0, 0.0)),
-            C.ProposalReady(proposal(0, 1)),
-            C.Analysed(0, fit(0), rois),
-            C.Planned(plan_for(0, rois, [2.5])),
-        ],
-    )
+    s, acts = drive(C.initial_state(cfg), first_waypoint(rois, [2.5]))
     visit = next(a for a in acts if isinstance(a, C.VisitStop))
     s, acts = C.step(s, C.HardwareFaulted("camera2", "timeout", visit.key))
     assert kinds(acts) == ["SafeState", "WriteFindings"] and acts[1].status == "interrupted"
@@ -272,16 +268,7 @@ def test_hardware_fault_stops_safely_and_marks_interrupted_then_resumes() -> Non
 def test_a_roi_seen_again_is_merged_not_visited_twice() -> None:
     cfg = C.MissionConfig(length_m=9.0, pipeline=False)
     r0 = (roi(0, 0, 6.0, 1.0),)
-    s, _ = drive(
-        C.initial_state(cfg),
-        [
-            C.Start(),
-            C.FrameCaptured(frame(0, 0.0)),
-            C.ProposalReady(proposal(0, 1)),
-            C.Analysed(0, fit(0), r0),
-            C.Planned(plan_for(0, r0, [5.5])),
-        ],
-    )
+    s, _ = drive(C.initial_state(cfg), first_waypoint(r0, [5.5]))
     s, _ = drive(
         s,
         [
@@ -300,16 +287,7 @@ def test_a_roi_seen_again_is_merged_not_visited_twice() -> None:
 def test_an_unreachable_earlier_sighting_is_taken_over_by_the_nearer_one() -> None:
     cfg = C.MissionConfig(length_m=9.0, pipeline=False)
     r0 = (roi(0, 0, 6.0, 1.0),)
-    s, _ = drive(
-        C.initial_state(cfg),
-        [
-            C.Start(),
-            C.FrameCaptured(frame(0, 0.0)),
-            C.ProposalReady(proposal(0, 1)),
-            C.Analysed(0, fit(0), r0),
-            C.Planned(plan_for(0, r0, [5.5], ("W00-R1",))),
-        ],
-    )
+    s, _ = drive(C.initial_state(cfg), first_waypoint(r0, [5.5], ("W00-R1",)))
     s, _ = drive(s, [C.FrameCaptured(frame(1, 5.0)), C.ProposalReady(proposal(1, 1))])
     s, acts = C.step(s, C.Analysed(1, fit(1), (roi(1, 0, 6.05, 1.05),)))
     assert s.merged_into == {"W00-R1": "W01-R1"}
@@ -319,16 +297,7 @@ def test_an_unreachable_earlier_sighting_is_taken_over_by_the_nearer_one() -> No
 def test_assessment_failure_uses_the_fallback_then_records_no_label() -> None:
     cfg = C.MissionConfig(length_m=4.0)
     rois = (roi(0, 0, 3.0, 1.0),)
-    s, acts = drive(
-        C.initial_state(cfg),
-        [
-            C.Start(),
-            C.FrameCaptured(frame(0, 0.0)),
-            C.ProposalReady(proposal(0, 1)),
-            C.Analysed(0, fit(0), rois),
-            C.Planned(plan_for(0, rois, [2.5])),
-        ],
-    )
+    s, acts = drive(C.initial_state(cfg), first_waypoint(rois, [2.5]))
     s, acts = C.step(s, C.StopVisited(capture(s.plans[0].stops[0])))
     s, acts = C.step(s, C.AssessmentReady(assessment("W00-R1", fail=True)))
     assert kinds(acts) == ["RequestAssessment"] and acts[0].role == "fallback"
@@ -358,16 +327,7 @@ def test_culvert_fit_fallback_is_the_last_good_fit_then_nominal() -> None:
 def test_pipelined_agenda_captures_the_next_frame_on_the_way() -> None:
     cfg = C.MissionConfig(length_m=12.0, pipeline=True, lookahead_m=1.0, next_frame="on-the-way")
     rois = (roi(0, 0, 2.0, 1.0), roi(0, 1, 4.5, 2.0), roi(0, 2, 6.0, 3.0))
-    s, _ = drive(
-        C.initial_state(cfg),
-        [
-            C.Start(),
-            C.FrameCaptured(frame(0, 0.0)),
-            C.ProposalReady(proposal(0, 3)),
-            C.Analysed(0, fit(0), rois),
-            C.Planned(plan_for(0, rois, [1.5, 4.2, 5.5])),
-        ],
-    )
+    s, _ = drive(C.initial_state(cfg), first_waypoint(rois, [1.5, 4.2, 5.5]))
     agenda = C.robot_agenda(s)
     order = [(k, v if k == "frame" else v.x_m if k == "stop" else ("wait", v)) for k, v in agenda]
     assert order == [
@@ -389,16 +349,7 @@ def test_pipelined_requests_overlap_and_respect_the_in_flight_bound() -> None:
         length_m=12.0, pipeline=True, vlm_max_in_flight=1, next_frame="on-the-way"
     )
     rois = (roi(0, 0, 5.5, 1.0),)
-    s, acts = drive(
-        C.initial_state(cfg),
-        [
-            C.Start(),
-            C.FrameCaptured(frame(0, 0.0)),
-            C.ProposalReady(proposal(0, 1)),
-            C.Analysed(0, fit(0), rois),
-            C.Planned(plan_for(0, rois, [5.2])),
-        ],
-    )
+    s, acts = drive(C.initial_state(cfg), first_waypoint(rois, [5.2]))
     assert kinds(acts)[-1] == "CaptureFrame"  # the next frame comes before the stop past 5 m
     s, acts = C.step(s, C.FrameCaptured(frame(1, 5.0)))
     assert kinds(acts) == ["VisitStop", "RequestProposal"]  # robot and VLM work at once
@@ -409,13 +360,7 @@ def test_pipelined_requests_overlap_and_respect_the_in_flight_bound() -> None:
 def test_resume_by_folding_the_journaled_events_gives_the_same_state() -> None:
     cfg = C.MissionConfig(length_m=4.0)
     rois = (roi(0, 0, 3.0, 1.0),)
-    events: list[C.Event] = [
-        C.Start(),
-        C.FrameCaptured(frame(0, 0.0)),
-        C.ProposalReady(proposal(0, 1)),
-        C.Analysed(0, fit(0), rois),
-        C.Planned(plan_for(0, rois, [2.5])),
-    ]
+    events = first_waypoint(rois, [2.5])
     s, _ = drive(C.initial_state(cfg), events)
     decoded = [decode(type(e), encode(e)) for e in events]
     assert decoded == events
