@@ -115,6 +115,18 @@ def _smooth(e0: Any, e1: Any, x: FArr) -> FArr:
     return t * t * (F32(3) - F32(2) * t)
 
 
+def _half_vector_cos(pos: FArr, P: FArr, view: FArr, n: FArr) -> tuple[FArr, FArr]:
+    """Blinn-Phong terms of a light at ``pos`` (3,) for points ``P`` (3,M) seen along unit
+    ``view`` (3,M) with unit normals ``n`` (3,M): the cosine between the normal and the half
+    vector, and the squared distance to the light (+1e-4, so never 0), both (M,)."""
+    lv = pos[:, None] - P
+    d2 = lv[0] * lv[0] + lv[1] * lv[1] + lv[2] * lv[2] + F32(1e-4)
+    lv /= np.sqrt(d2)
+    hv = lv - view
+    hn = np.sqrt(hv[0] * hv[0] + hv[1] * hv[1] + hv[2] * hv[2]) + F32(1e-6)
+    return (n[0] * hv[0] + n[1] * hv[1] + n[2] * hv[2]) / hn, d2
+
+
 class SceneRenderer:
     """Renders a :class:`Scene` from any camera pose. Build once per scene (the textures take a
     fraction of a second) and call :meth:`render` per frame.
@@ -462,12 +474,7 @@ class SceneRenderer:
         """Specular glints (M,) of the lights on the rippled water (Blinn-Phong)."""
         out = np.zeros(P.shape[1], np.float32)
         for pos, _axis, inten, _k in light:
-            lv = pos[:, None] - P
-            d2 = lv[0] * lv[0] + lv[1] * lv[1] + lv[2] * lv[2] + F32(1e-4)
-            lv /= np.sqrt(d2)
-            hv = lv - view
-            hn = np.sqrt(hv[0] * hv[0] + hv[1] * hv[1] + hv[2] * hv[2]) + F32(1e-6)
-            nh = (n[0] * hv[0] + n[1] * hv[1] + n[2] * hv[2]) / hn
+            nh, d2 = _half_vector_cos(pos, P, view, n)
             hot = np.flatnonzero(nh > F32(0.95))  # 0.95^120 < 0.3 %: the rest stays dark
             if hot.size:
                 out[hot] += F32(0.6 * inten) * nh[hot] ** F32(120) / d2[hot]
@@ -689,12 +696,7 @@ class SceneRenderer:
             if gl.size:
                 Pg, Vg, ng = P_disp[:, gl], V[:, gl], n[:, gl]
                 for pos, _axis, inten, _k in light:
-                    lv = pos[:, None] - Pg
-                    d2 = lv[0] * lv[0] + lv[1] * lv[1] + lv[2] * lv[2] + F32(1e-4)
-                    lv /= np.sqrt(d2)
-                    hv = lv - Vg
-                    hn = np.sqrt(hv[0] * hv[0] + hv[1] * hv[1] + hv[2] * hv[2]) + F32(1e-6)
-                    nh = (ng[0] * hv[0] + ng[1] * hv[1] + ng[2] * hv[2]) / hn
+                    nh, d2 = _half_vector_cos(pos, Pg, Vg, ng)
                     np.maximum(nh, 0, out=nh)
                     rad[:, gl] += spec[gl] * F32(inten) * nh ** F32(40) / d2
         return rad, ids, P_disp
