@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from culvert_vision.geometry.camera import PinholeCamera
 from culvert_vision.geometry.culvert import (
     CulvertCircle,
     clock_to_angle,
@@ -217,18 +218,32 @@ def patch_samples(patch: WallPatch, n: int = 9) -> tuple[NDArray[np.float64], ND
     return X.ravel(), np.mod(A.ravel(), TWO_PI)
 
 
+def patch_in_view(
+    patch: WallPatch,
+    circle: CulvertCircle,
+    camera: PinholeCamera,
+    T_S_C: NDArray[np.float64],
+    max_range_m: float = math.inf,
+    n: int = 9,
+) -> float:
+    """Fraction of a wall patch's sample points (n*n grid) in front of a camera at ``T_S_C``
+    (4,4), inside its image and within ``max_range_m``."""
+    xs, a_s = patch_samples(patch, n)
+    p_S = wall_point(xs, a_s, circle)
+    p_C = apply_transform(invert_transform(T_S_C), p_S)
+    uv, z = camera.project(p_C)
+    rng = np.linalg.norm(p_C, axis=-1)
+    ok = (z > 0) & camera.in_image(np.nan_to_num(uv, nan=-1e9)) & (rng <= max_range_m)
+    return float(np.mean(ok))
+
+
 def view_quality(
     patch: WallPatch, circle: CulvertCircle, rig: Rig, pan_rad: float, tilt_rad: float, x_m: float
 ) -> dict[str, float]:
     """How camera-2 at (pan, tilt, x) sees a wall patch: fraction of the patch in frame (in
     front of the camera and inside the image), range (m) and obliquity (deg) at the patch
     centre, ground sampling distance (mm per pixel) at the centre."""
-    xs, a_s = patch_samples(patch)
-    p_S = wall_point(xs, a_s, circle)
-    T_S_C2 = rig.T_S_C2(pan_rad, tilt_rad, x_m)
-    p_C = apply_transform(invert_transform(T_S_C2), p_S)
-    uv, z = rig.camera2.project(p_C)
-    inside = (z > 0) & rig.camera2.in_image(np.nan_to_num(uv, nan=-1e9))
+    in_frame = patch_in_view(patch, circle, rig.camera2, rig.T_S_C2(pan_rad, tilt_rad, x_m))
     xc, ac = patch.centre
     c_S = wall_point(xc, ac, circle)
     eye_S = rig.camera2_centre_S(pan_rad, tilt_rad, x_m)
@@ -237,7 +252,7 @@ def view_quality(
     n_S = inward_normal(c_S[None, :], circle)[0]
     cos_ob = float(np.clip(-ray @ n_S / max(rng_m, 1e-12), -1.0, 1.0))
     return {
-        "in_frame": float(np.mean(inside)),
+        "in_frame": in_frame,
         "range_m": rng_m,
         "obliquity_deg": math.degrees(math.acos(cos_ob)),
         "gsd_mm_px": 1000.0 * rng_m / rig.camera2.fx,

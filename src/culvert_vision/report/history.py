@@ -45,8 +45,7 @@ from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
 from culvert_vision.geometry.camera import PinholeCamera
-from culvert_vision.geometry.culvert import CulvertCircle, wall_point
-from culvert_vision.geometry.transforms import apply_transform, invert_transform
+from culvert_vision.geometry.culvert import CulvertCircle
 from culvert_vision.report.evaluation import (
     IOU_MIN,
     POSITIVE_LABELS,
@@ -55,8 +54,8 @@ from culvert_vision.report.evaluation import (
     angular_overlap,
     finding_patch,
     match_matrix,
+    patch_in_view,
     patch_iou,
-    patch_samples,
 )
 from culvert_vision.report.findings import Finding
 
@@ -153,13 +152,7 @@ def view_coverage(
     """Fraction of a wall patch's sample points (n*n grid) in front of the view's camera, inside
     its image and within ``max_range_m``. The culvert's inside is convex from the axis, so no
     wall point hides another."""
-    xs, a_s = patch_samples(patch, n)
-    p_S = wall_point(xs, a_s, circle)
-    p_C = apply_transform(invert_transform(view.T_S_C), p_S)
-    uv, z = view.camera.project(p_C)
-    rng = np.linalg.norm(p_C, axis=-1)
-    ok = (z > 0) & view.camera.in_image(np.nan_to_num(uv, nan=-1e9)) & (rng <= max_range_m)
-    return float(np.mean(ok))
+    return patch_in_view(patch, circle, view.camera, view.T_S_C, max_range_m, n)
 
 
 def best_coverage(
