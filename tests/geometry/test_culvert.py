@@ -17,6 +17,7 @@ from culvert_vision.geometry import (
     format_clock,
     inward_normal,
     radial_offset,
+    ray_exit_param,
     unroll,
     wall_angle,
     wall_point,
@@ -148,3 +149,25 @@ def test_clock_positions_follow_pipe_convention() -> None:
     np.testing.assert_allclose(clock_position(pts, c), [12, 3, 6, 9])
     assert format_clock(2.1) == "2 o'clock" and format_clock(2.4) == "2:30"
     assert format_clock(11.9) == "12 o'clock"
+
+
+@settings(max_examples=60)
+@given(
+    st.floats(-np.pi, np.pi),
+    st.floats(-1.2, 1.2),
+    st.floats(0.1, 3.0),
+    st.floats(0.0, 0.5),
+)
+def test_rays_from_inside_leave_through_the_wall(
+    az: float, el: float, r: float, frac: float
+) -> None:
+    circle = CulvertCircle(r, 0.1, -0.2)
+    origin = np.array([1.0, circle.center_y_m + frac * r * 0.5, circle.center_z_m - frac * r * 0.5])
+    d = np.array([[np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)]])
+    t = ray_exit_param(origin, d, circle)
+    if np.hypot(d[0, 1], d[0, 2]) < 1e-5:
+        assert np.isnan(t[0])  # along the axis: never meets the wall
+        return
+    hit = origin + t[0] * d[0]
+    assert t[0] > 0
+    assert radial_offset(hit[None], circle)[0] == pytest.approx(0.0, abs=1e-9)

@@ -174,6 +174,24 @@ def fit_culvert(
     return CulvertFit(circle=circle, inliers=full, rms_m=rms, arc_deg=arc)
 
 
+def ray_exit_param(o_S: ArrayLike, d_S: ArrayLike, circle: CulvertCircle) -> NDArray[np.float64]:
+    """Ray parameter t (N,) where rays o + t d leave the culvert from inside, in closed form.
+
+    ``o_S`` is one origin (3,) or one per ray (N, 3), ``d_S`` the directions (N, 3), any
+    length. NaN where a ray runs parallel to the axis or meets no wall ahead of its origin."""
+    d = np.asarray(d_S, dtype=np.float64).reshape(-1, 3)
+    o = np.asarray(o_S, dtype=np.float64)
+    oy, oz = o[..., 1] - circle.center_y_m, o[..., 2] - circle.center_z_m
+    a = d[:, 1] ** 2 + d[:, 2] ** 2
+    b = 2 * (oy * d[:, 1] + oz * d[:, 2])
+    c = oy**2 + oz**2 - circle.radius_m**2
+    disc = b**2 - 4 * a * c
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = (-b + np.sqrt(np.maximum(disc, 0.0))) / (2 * a)
+    ok = (a > 1e-12) & (disc >= -1e-12) & (t > 0)
+    return np.asarray(np.where(ok, t, np.nan), dtype=np.float64)
+
+
 def radial_offset(points_S: ArrayLike, circle: CulvertCircle) -> NDArray[np.float64]:
     """Signed radial distance (N,) of points from the wall: > 0 outside (behind) the wall,
     < 0 inside the culvert (e.g. debris, spalled material hanging in)."""

@@ -10,7 +10,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from culvert_vision.geometry.camera import PinholeCamera
 from culvert_vision.geometry.checks import check_image, check_transform
-from culvert_vision.geometry.culvert import CulvertCircle, clip_to_wall
+from culvert_vision.geometry.culvert import CulvertCircle, clip_to_wall, ray_exit_param
 from culvert_vision.geometry.transforms import apply_transform
 
 
@@ -198,16 +198,7 @@ def ray_cylinder_depth(
     inside (NaN where a ray runs parallel to the axis or the camera is outside the wall)."""
     T = check_transform(T_S_C, "T_S_C", batch=False)
     rays_C = camera.rays(np.asarray(uv, dtype=np.float64).reshape(-1, 2))  # z = 1
-    d_S = rays_C @ T[:3, :3].T
-    o = T[:3, 3]
-    oy, oz = o[1] - circle.center_y_m, o[2] - circle.center_z_m
-    a = d_S[:, 1] ** 2 + d_S[:, 2] ** 2
-    b = 2 * (oy * d_S[:, 1] + oz * d_S[:, 2])
-    c = oy**2 + oz**2 - circle.radius_m**2
-    disc = b**2 - 4 * a * c
-    with np.errstate(invalid="ignore", divide="ignore"):
-        t = (-b + np.sqrt(disc)) / (2 * a)
-    t = np.where((a > 1e-12) & (disc >= 0) & (t > 0), t, np.nan)
+    t = ray_exit_param(T[:3, 3], rays_C @ T[:3, :3].T, circle)
     return np.asarray(t, dtype=np.float64)  # rays have z_C = 1, so t is the z-depth
 
 

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from culvert_vision.geometry.camera import PinholeCamera
-from culvert_vision.geometry.culvert import CulvertCircle, wall_angle
+from culvert_vision.geometry.culvert import CulvertCircle, ray_exit_param, wall_angle
 
 WALL, WATER = 1, 2
 
@@ -54,14 +54,7 @@ def wall_model(
     T = np.asarray(T_S_C, dtype=np.float64)
     d_S = rays_C @ T[:3, :3].T
     o = T[:3, 3]
-    oy, oz = o[1] - circle.center_y_m, o[2] - circle.center_z_m
-    a = d_S[:, 1] ** 2 + d_S[:, 2] ** 2
-    b = 2 * (oy * d_S[:, 1] + oz * d_S[:, 2])
-    c = oy**2 + oz**2 - circle.radius_m**2
-    disc = b**2 - 4 * a * c
-    with np.errstate(invalid="ignore", divide="ignore"):
-        t_wall = (-b + np.sqrt(disc)) / (2 * a)
-    t_wall = np.where((a > 1e-12) & (disc >= 0) & (t_wall > 0), t_wall, np.nan)
+    t_wall = ray_exit_param(o, d_S, circle)
     t = t_wall.copy()
     surface = np.where(np.isfinite(t_wall), WALL, 0).astype(np.int8)
     waterline = np.full(h * w, np.nan)
@@ -76,14 +69,8 @@ def wall_model(
     wet = surface == WATER
     if np.any(wet):
         # The water mirrors the wall: follow the reflected ray (z flipped) to the wall.
-        pw, dw = p[wet], d_S[wet] * np.array([1.0, 1.0, -1.0])
-        qy, qz = pw[:, 1] - circle.center_y_m, pw[:, 2] - circle.center_z_m
-        a2 = dw[:, 1] ** 2 + dw[:, 2] ** 2
-        b2 = 2 * (qy * dw[:, 1] + qz * dw[:, 2])
-        c2 = qy**2 + qz**2 - circle.radius_m**2
-        with np.errstate(invalid="ignore", divide="ignore"):
-            t2 = (-b2 + np.sqrt(np.maximum(b2**2 - 4 * a2 * c2, 0.0))) / (2 * a2)
-        mirror[wet] = t[wet] + np.where(a2 > 1e-12, t2, np.inf)
+        t2 = ray_exit_param(p[wet], d_S[wet] * np.array([1.0, 1.0, -1.0]), circle)
+        mirror[wet] = t[wet] + np.where(np.isfinite(t2), t2, np.inf)
     ang = np.full(h * w, np.nan)
     on_wall = surface == WALL
     if np.any(on_wall):
