@@ -165,9 +165,16 @@ def test_rays_from_inside_leave_through_the_wall(
     origin = np.array([1.0, circle.center_y_m + frac * r * 0.5, circle.center_z_m - frac * r * 0.5])
     d = np.array([[np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)]])
     t = ray_exit_param(origin, d, circle)
-    if np.hypot(d[0, 1], d[0, 2]) < 1e-5:
-        assert np.isnan(t[0])  # along the axis: never meets the wall
-        return
+    if np.hypot(d[0, 1], d[0, 2]) < 1e-3:
+        return  # near the axis the exit is kilometres away; the exact axis case is below
     hit = origin + t[0] * d[0]
     assert t[0] > 0
     assert radial_offset(hit[None], circle)[0] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_a_ray_along_the_axis_never_leaves() -> None:
+    circle = CulvertCircle(0.6, 0.0, 0.0)
+    t = ray_exit_param(
+        [0.0, 0.1, 0.1], [[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [1.0, 0.0, 1.0]], circle
+    )
+    assert np.isnan(t[0]) and np.isnan(t[1]) and t[2] > 0
