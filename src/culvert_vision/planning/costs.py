@@ -274,7 +274,8 @@ def segments_hit_box(c_B: F64, p_B: F64, lo: F64, hi: F64) -> NDArray[np.bool_]:
     (slab test, vectorised). Shapes broadcast; returns (...)."""
     d = p_B - c_B
     flat = d == 0.0
-    with np.errstate(divide="ignore", invalid="ignore"):
+    # A subnormal component overflows to inf, which the slab test reads correctly.
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         inv = 1.0 / np.where(flat, 1.0, d)
         t1 = (lo - c_B) * inv
         t2 = (hi - c_B) * inv
