@@ -152,14 +152,9 @@ def register(app: typer.Typer) -> None:
         if res.bridge_faults:
             c.print(f"[yellow]robot faults:[/] {'; '.join(res.bridge_faults)}")
         if report and fpath.is_file():
-            try:
-                from culvert_vision.report import write_report
-            except ImportError:
-                c.print(
-                    "the report is pending (culvert_vision.report.write_report is not there yet)"
-                )
-            else:
-                c.print(f"report: [bold]{write_report(res.run_dir)}[/]")
+            from culvert_vision.report import write_report
+
+            c.print(f"report: [bold]{write_report(res.run_dir)}[/]")
         c.print(f"run folder: [bold]{res.run_dir}[/]")
         if res.status != "completed":
             c.print(f"continue it with: culvert-vision ros2 sim-mission --resume {res.run_dir}")
