@@ -77,6 +77,16 @@ def _locked(path: Path) -> Iterator[None]:
             fcntl.flock(f, fcntl.LOCK_UN)
 
 
+def _tool_path() -> str:
+    """PATH with this environment's own bin first: the ``cmake`` wheel of the extra lives there
+    even when the venv is not activated (``.venv/bin/python -m pytest``)."""
+    return os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")])
+
+
+def _which(tool: str) -> str | None:
+    return shutil.which(tool, path=_tool_path())
+
+
 def _check_tools(prefix: Path) -> None:
     src = source_dir()
     need = ["package.xml", "CMakeLists.txt", "action/InspectWaypoint.action"]
@@ -85,7 +95,7 @@ def _check_tools(prefix: Path) -> None:
             f"the interface sources are missing from {src}: install culvert-vision from a "
             "clone (pip install -e '.[ros2]'), or a wheel that ships ros2/interfaces/"
         )
-    missing = [t for t in ("cmake", "make", "cc", "c++") if shutil.which(t) is None]
+    missing = [t for t in ("cmake", "make", "cc", "c++") if _which(t) is None]
     if missing:
         raise InterfaceBuildError(
             f"building the ROS 2 interfaces needs {', '.join(missing)} on PATH "
@@ -111,6 +121,7 @@ def build(prefix: Path | None = None, *, log: Callable[[str], None] | None = Non
     _check_tools(prefix)
     work = Path(tempfile.mkdtemp(prefix="culvert-vision-ros2-build-"))
     env = dict(os.environ)
+    env["PATH"] = _tool_path()
     for var in ("AMENT_PREFIX_PATH", "CMAKE_PREFIX_PATH"):
         env[var] = os.pathsep.join(p for p in (str(prefix), env.get(var, "")) if p)
     env.setdefault("CMAKE_BUILD_PARALLEL_LEVEL", str(os.cpu_count() or 2))
