@@ -28,7 +28,7 @@ import re
 import threading
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -584,18 +584,7 @@ class OpenAIProposer(_OpenAIBase):
             model=self.model,
             prompt=self.prompt.name,
             box_format=box_format,
-            rois=tuple(
-                RoiProposal(
-                    r.box,
-                    scrub(r.rationale, secrets),
-                    r.follow_up_probability,
-                    r.confidence,
-                    r.label,
-                    r.warnings,
-                    r.extra,
-                )
-                for r in rois
-            ),
+            rois=tuple(replace(r, rationale=scrub(r.rationale, secrets)) for r in rois),
             failure=failure,
             raw=scrub(raw, secrets),
             latency_s=time.perf_counter() - t0,
