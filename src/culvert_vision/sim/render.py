@@ -104,6 +104,37 @@ class _Pixels:
     level: FArr
 
 
+@dataclass
+class _WallPoints:
+    """Wall points being shaded (all (M,) float32 unless noted), filled stage by stage:
+    positions ``P`` and unit view rays ``V`` (3, M), wall coordinates (``x``, angle ``ang``,
+    arc ``s``), the footprint ``fp`` (m per px along the wall), the section index ``mat``, the
+    outward displacement ``h`` and its gradient (``hx``, ``hs``), bump strength ``rough``,
+    specular weight ``spec``, and the textures sampled at the points."""
+
+    P: FArr
+    V: FArr
+    x: FArr
+    ang: FArr
+    s: FArr
+    sin_a: FArr
+    cos_a: FArr
+    cos_inc: FArr
+    fp: FArr
+    mat: NDArray[np.intp]
+    h: FArr
+    hx: FArr
+    hs: FArr
+    rough: FArr
+    spec: FArr
+    blot: FArr = field(default_factory=lambda: np.empty(0, np.float32))
+    edge: FArr = field(default_factory=lambda: np.empty(0, np.float32))
+    grain: FArr = field(default_factory=lambda: np.empty(0, np.float32))
+    gx: FArr = field(default_factory=lambda: np.empty(0, np.float32))
+    gs: FArr = field(default_factory=lambda: np.empty(0, np.float32))
+    f: FArr = field(default_factory=lambda: np.empty(0, np.float32))
+
+
 def _hash2(a: FArr, b: FArr) -> FArr:
     """Cheap deterministic hash of two integer-valued arrays to [0, 1)."""
     h = np.sin(a * F32(12.9898) + b * F32(78.233)) * F32(43758.5453)
@@ -496,48 +527,84 @@ class SceneRenderer:
     ) -> tuple[FArr, NDArray[np.int16], FArr]:
         """Radiance (3, M), defect id (M,) and displaced position (3, M) of wall points P
         (3, M) hit by unit view rays V (3, M); ``fp_scale`` (M,) is ray length / focal length
-        (m per px at normal incidence)."""
+        (m per px at normal incidence). Stages: where each point lies and how much wall a
+        pixel covers, the base texture, the section's material, seams and the wet line, the
+        albedo, the defects, the bumped normal and the displaced position, the light."""
+        w = self._wall_points(P, V, fp_scale)
+        self._wall_texture(w)
+        sections = self._wall_materials(w)
+        self._wall_seams_and_water(w)
+        albedo = self._wall_albedo(w, sections)
+        ids = self._wall_defects(w, albedo)
+        n = self._wall_normals(w)
+        P_disp = self._wall_displace(w, ids)
+        rad = self._wall_radiance(w, P_disp, n, albedo, light)
+        return rad, ids, P_disp
+
+    def _wall_points(self, P: FArr, V: FArr, fp_scale: FArr) -> _WallPoints:
+        """Wall coordinates of the points, their footprints and the section each lies in."""
         sc = self.scene
         c = sc.circle_S
-        Rw = F32(sc.radius_m)
         M = P.shape[1]
         # Inward normal n_in = (0, sin a, -cos a); tangent of increasing angle (0, -cos a, -sin a).
         sin_a = (P[1] - F32(c.center_y_m)) * F32(-1.0 / sc.radius_m)
         cos_a = (P[2] - F32(c.center_z_m)) * F32(1.0 / sc.radius_m)
-        x = P[0]
         ang = np.arctan2(sin_a, cos_a)
         ang[ang < 0] += F32(TWO_PI)
         cos_inc = np.abs(V[1] * sin_a - V[2] * cos_a)
         cos_inc += F32(0.02)
         fp = fp_scale / cos_inc  # footprint along the wall, metres per pixel (the long axis)
-        s = ang * Rw
         if self._bounds.size:
-            mat = np.searchsorted(self._bounds, x, side="right")  # intp: used as a gather index
+            mat = np.searchsorted(self._bounds, P[0], side="right")  # intp: a gather index
         else:
             mat = np.zeros(M, np.intp)
-        hx = np.zeros(M, np.float32)  # d(displacement)/dx
-        hs = np.zeros(M, np.float32)  # d(displacement)/ds
-        h = np.zeros(M, np.float32)  # outward displacement, metres
+        return _WallPoints(
+            P=P,
+            V=V,
+            x=P[0],
+            ang=ang,
+            s=ang * F32(sc.radius_m),
+            sin_a=sin_a,
+            cos_a=cos_a,
+            cos_inc=cos_inc,
+            fp=fp,
+            mat=mat,
+            h=np.zeros(M, np.float32),
+            hx=np.zeros(M, np.float32),
+            hs=np.zeros(M, np.float32),
+            rough=np.full(M, 0.3, np.float32),
+            spec=np.zeros(M, np.float32),
+        )
 
-        blot, edge = self.macro.sample(x, s, fp, (0, 1))
-        # The fine grain only matters where a pixel resolves it (close-ups, the near wall).
-        grain = np.full(M, 0.5, np.float32)
-        gx = np.zeros(M, np.float32)
-        gs = np.zeros(M, np.float32)
-        close = np.flatnonzero(fp < F32(0.0025))
+    def _wall_texture(self, w: _WallPoints) -> None:
+        """Blotches, the fine grain (only where a pixel resolves it: close-ups, the near wall)
+        and the scalar shade factor they give."""
+        M = w.x.shape[0]
+        w.blot, w.edge = self.macro.sample(w.x, w.s, w.fp, (0, 1))
+        w.grain = np.full(M, 0.5, np.float32)
+        w.gx = np.zeros(M, np.float32)
+        w.gs = np.zeros(M, np.float32)
+        close = np.flatnonzero(w.fp < F32(0.0025))
         if close.size == M:
-            grain, gx, gs = self.micro.sample(x, s, fp)
+            w.grain, w.gx, w.gs = self.micro.sample(w.x, w.s, w.fp)
         elif close.size:
-            grain[close], gx[close], gs[close] = self.micro.sample(x[close], s[close], fp[close])
+            w.grain[close], w.gx[close], w.gs[close] = self.micro.sample(
+                w.x[close], w.s[close], w.fp[close]
+            )
         # Scalar shade factor first (cheap), coloured albedo once after it.
-        f = blot * F32(0.9)
+        f = w.blot * F32(0.9)
         f += F32(0.55)
-        f *= grain * F32(0.3) + F32(0.85)
-        rough = np.full(M, 0.3, np.float32)  # bump strength
+        f *= w.grain * F32(0.3) + F32(0.85)
+        w.f = f
 
+    def _wall_materials(self, w: _WallPoints) -> list[Any]:
+        """Corrugations, masonry courses, concrete streaks and joints, per section. Returns
+        each section's selection (a slice when one section covers every point)."""
+        M = w.x.shape[0]
+        x, ang, s, fp, f, h, hx = w.x, w.ang, w.s, w.fp, w.f, w.h, w.hx
         sections: list[Any] = []
         for k, sec in enumerate(self._sections):
-            sel: Any = np.flatnonzero(mat == k) if len(self._sections) > 1 else None
+            sel: Any = np.flatnonzero(w.mat == k) if len(self._sections) > 1 else None
             if sel is not None and sel.size == M:
                 sel = None
             if sel is None:
@@ -567,7 +634,7 @@ class SceneRenderer:
                     hx[idx] += (F32(0.6) * amp * kk) * np.cos(phase) * filt
                     # Dirt collects in the valleys (outward bulges seen from inside).
                     f[idx] *= F32(1.0) - F32(0.18) * sp * filt
-                rough[sel] = 0.15
+                w.rough[sel] = 0.15
             elif sec.material == "stone_masonry":
                 bl, ch = cfg.block_m
                 course = np.floor(s[sel] / F32(ch))
@@ -581,12 +648,12 @@ class SceneRenderer:
                 var = F32(0.75) + F32(0.5) * _hash2(course, col)
                 f[sel] *= var * (1 - mortar) + F32(0.45) * mortar  # recessed, shadowed joints
                 h[sel] += F32(0.01) * mortar
-                rough[sel] = 0.6
+                w.rough[sel] = 0.6
             else:
                 # Concrete: leaching streaks running down the wall from the crown.
                 (st,) = self.macro.sample(xs * F32(4.0), s[sel] * F32(0.35), fps, (4,))
                 f[sel] *= F32(0.75) + F32(0.5) * st
-                rough[sel] = 0.45
+                w.rough[sel] = 0.45
             if cfg.joint_spacing_m:
                 sp_j = F32(cfg.joint_spacing_m)
                 r = np.mod(xs - F32(sec.x_start_m), sp_j)
@@ -602,7 +669,13 @@ class SceneRenderer:
                     dark = F32(0.55 if sec.material == "concrete" else 0.8)
                     f[nidx] *= F32(1.0) - (F32(1.0) - dark) * a
                     h[nidx] += F32(0.008) * a
-        # Junction seams between sections: an open, dark gap.
+        return sections
+
+    def _wall_seams_and_water(self, w: _WallPoints) -> None:
+        """Junction seams between sections (open, dark gaps) and the wet band just above the
+        standing water (dark and glossy)."""
+        sc = self.scene
+        x, fp, f = w.x, w.fp, w.f
         gap = F32(max(sc.config.junction_gap_m, 1e-3))
         for xj in sc.junctions_x_m:
             dist = np.abs(x - F32(xj))
@@ -613,27 +686,35 @@ class SceneRenderer:
                     (gap * F32(0.5) + fn * F32(0.5) - dist[near]) / np.maximum(fn, gap), 0, 1
                 )
                 f[near] *= F32(1.0) - F32(0.85) * a
-        spec = np.zeros(M, np.float32)
         if sc.config.water.depth_m > 0:
-            # The wall is wet, dark and glossy just above the water line.
-            wet = np.flatnonzero(P[2] < F32(sc.water_z_m + 0.06))
+            wet = np.flatnonzero(w.P[2] < F32(sc.water_z_m + 0.06))
             if wet.size:
-                hgt = (P[2, wet] - F32(sc.water_z_m)) * F32(1.0 / 0.06)
-                w = F32(1.0) - _smooth(0.3, 1.0, hgt + F32(0.25) * (edge[wet] - F32(0.5)))
-                f[wet] *= F32(1.0) - F32(0.55) * w
-                spec[wet] = F32(0.25) * w
+                hgt = (w.P[2, wet] - F32(sc.water_z_m)) * F32(1.0 / 0.06)
+                wt = F32(1.0) - _smooth(0.3, 1.0, hgt + F32(0.25) * (w.edge[wet] - F32(0.5)))
+                f[wet] *= F32(1.0) - F32(0.55) * wt
+                w.spec[wet] = F32(0.25) * wt
+
+    def _wall_albedo(self, w: _WallPoints, sections: list[Any]) -> FArr:
+        """Linear-RGB albedo (3, M): the shade factor times each section's colour."""
+        M = w.x.shape[0]
         whole = [k for k, sl in enumerate(sections) if isinstance(sl, slice)]
         albedo = np.empty((3, M), np.float32)
         if whole:  # one section covers the chunk
             row = self._rows[whole[0]]
             for i in range(3):
-                np.multiply(f, row[i], out=albedo[i])
+                np.multiply(w.f, row[i], out=albedo[i])
         else:
             tab = np.stack(self._rows)  # (sections, 3)
             for i in range(3):
-                np.multiply(f, tab[mat, i], out=albedo[i])
+                np.multiply(w.f, tab[w.mat, i], out=albedo[i])
+        return albedo
 
-        # Defects in view, in scene order (later ones draw over earlier ones).
+    def _wall_defects(self, w: _WallPoints, albedo: FArr) -> NDArray[np.int16]:
+        """Paint the wall defects in view, in scene order (later ones draw over earlier ones);
+        the defect id of every point (0 = none, i + 1 = ``scene.defects[i]``)."""
+        sc = self.scene
+        x, ang = w.x, w.ang
+        M = x.shape[0]
         ids = np.zeros(M, np.int16)
         xmin, xmax = (float(x.min()), float(x.max())) if M else (0.0, 0.0)
         for i, df in enumerate(sc.defects):
@@ -646,34 +727,44 @@ class SceneRenderer:
             if dsel.size == 0:
                 continue
             region = self._wall_defect(
-                df, dsel, x, ang, s, fp, edge, grain, albedo, spec, h, hx, hs, rough
-            )
+                df, dsel, x, ang, w.s, w.fp, w.edge, w.grain, albedo, w.spec, w.h, w.hx, w.hs,
+                w.rough,
+            )  # fmt: skip
             ids[dsel[region]] = i + 1
+        return ids
 
-        # Bump from the fine grain, faded out where a pixel covers many grains.
-        close = np.flatnonzero(fp < F32(0.004))
+    def _wall_normals(self, w: _WallPoints) -> FArr:
+        """Unit normals (3, M): the inward normal perturbed by the displacement's gradient and
+        the fine grain's bump (faded out where a pixel covers many grains)."""
+        hx, hs = w.hx, w.hs
+        close = np.flatnonzero(w.fp < F32(0.004))
         if close.size:
-            wgt = rough[close] * F32(0.004) * _smooth(0.0005, 0.004, F32(0.0045) - fp[close])
-            hx[close] += wgt * gx[close]
-            hs[close] += wgt * gs[close]
+            wgt = w.rough[close] * F32(0.004) * _smooth(0.0005, 0.004, F32(0.0045) - w.fp[close])
+            hx[close] += wgt * w.gx[close]
+            hs[close] += wgt * w.gs[close]
         # Perturbed normal n = n_in + hx e_x + hs e_theta.
         inv_len = F32(1.0) / np.sqrt(hx * hx + F32(1.0) + hs * hs)
-        n = np.empty((3, M), np.float32)
+        n = np.empty((3, hx.shape[0]), np.float32)
         np.multiply(hx, inv_len, out=n[0])
-        n[1] = (sin_a - hs * cos_a) * inv_len
-        n[2] = (-cos_a - hs * sin_a) * inv_len
+        n[1] = (w.sin_a - hs * w.cos_a) * inv_len
+        n[2] = (-w.cos_a - hs * w.sin_a) * inv_len
+        return n
 
-        # Displaced position, first order: slide along the view ray by h / cos(incidence).
+    def _wall_displace(self, w: _WallPoints, ids: NDArray[np.int16]) -> FArr:
+        """Displaced positions (3, M), first order: each point slides along its view ray by
+        h / cos(incidence). Untags points whose displaced position leaves their defect."""
+        P, V, h = w.P, w.V, w.h
+        M = P.shape[1]
         P_disp = P
         big = np.flatnonzero(np.abs(h) > 2e-4)
         if big.size:
             if big.size > M // 4:  # dense ops beat gathers when most points move
-                step = h / np.maximum(cos_inc, F32(0.05))
+                step = h / np.maximum(w.cos_inc, F32(0.05))
                 P_disp = V * step
                 P_disp += P
             else:
                 P_disp = P.copy()
-                step = h[big] / np.maximum(cos_inc[big], F32(0.05))
+                step = h[big] / np.maximum(w.cos_inc[big], F32(0.05))
                 P_disp[:, big] += V[:, big] * step
             # Keep the truth mask consistent with the displaced geometry: a pixel belongs to a
             # defect only if its displaced point still lies inside the defect's extent.
@@ -683,23 +774,34 @@ class SceneRenderer:
                 ad = self._wall_angle(P_disp[1, tagged], P_disp[2, tagged])
                 for i in np.unique(ids[tagged]):
                     m = ids[tagged] == i
-                    ok = sc.defects[int(i) - 1].contains(xd[m], ad[m])
+                    ok = self.scene.defects[int(i) - 1].contains(xd[m], ad[m])
                     ids[tagged[m][~ok]] = 0
+        return P_disp
 
+    def _wall_radiance(
+        self,
+        w: _WallPoints,
+        P_disp: FArr,
+        n: FArr,
+        albedo: FArr,
+        light: list[tuple[FArr, FArr, float, float]],
+    ) -> FArr:
+        """Outgoing radiance (3, M): Lambert under every light, glossy highlights (Blinn-Phong)
+        where the surface is wet."""
         E = self._irradiance(P_disp, n, light)
         E *= F32(1.0 / math.pi)
         albedo *= E
         rad = albedo
         if light:
-            # Glossy highlights (wet surfaces): Blinn-Phong per light.
+            spec = w.spec
             gl = np.flatnonzero(spec > 0.02)
             if gl.size:
-                Pg, Vg, ng = P_disp[:, gl], V[:, gl], n[:, gl]
+                Pg, Vg, ng = P_disp[:, gl], w.V[:, gl], n[:, gl]
                 for pos, _axis, inten, _k in light:
                     nh, d2 = _half_vector_cos(pos, Pg, Vg, ng)
                     np.maximum(nh, 0, out=nh)
                     rad[:, gl] += spec[gl] * F32(inten) * nh ** F32(40) / d2
-        return rad, ids, P_disp
+        return rad
 
     def _wall_defect(
         self,
