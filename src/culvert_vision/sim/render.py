@@ -135,6 +135,27 @@ class _WallPoints:
     f: FArr = field(default_factory=lambda: np.empty(0, np.float32))
 
 
+def crack_coverage(dist: FArr, width_m: Any, fp: FArr) -> FArr:
+    """Fraction (M,) of a pixel of footprint ``fp`` (M,) covered by a crack of full width
+    ``width_m`` whose centreline lies ``dist`` (M,, >= 0) from the pixel's centre: the exact
+    box-filter overlap, so a crack of width w darkens w / fp of a pixel it crosses."""
+    half = F32(0.5) * fp
+    w2 = F32(0.5) * width_m
+    ov = np.minimum(dist + half, w2) - np.maximum(dist - half, -w2)
+    return np.clip(ov / fp, 0, 1).astype(np.float32, copy=False)
+
+
+def _crack_width_m(df: Defect) -> float:
+    return (df.width_mm if df.width_mm is not None else 0.8 * df.severity) / 1000.0
+
+
+def _gap_width_m(df: Defect) -> float:
+    if df.width_mm is not None:
+        return df.width_mm / 1000.0
+    frac = {"joint_offset": 0.3}.get(df.kind, 0.6)
+    return frac * (df.x_max_m - df.x_min_m)
+
+
 def _hash2(a: FArr, b: FArr) -> FArr:
     """Cheap deterministic hash of two integer-valued arrays to [0, 1)."""
     h = np.sin(a * F32(12.9898) + b * F32(78.233)) * F32(43758.5453)
@@ -851,9 +872,13 @@ class SceneRenderer:
             shape = F32(1.0) - np.abs(v) ** 8 + F32(0.15) * edge
             region = shape > 0
             depth = F32(df.profile_depth_m)
+            # The open gap: full width ``width_mm`` at half darkness, soft edges either side.
+            gw = F32(_gap_width_m(df) / 2)
+            ramp = F32(min(0.1 * float(half_x), 0.25 * float(gw) * 2))
+            adx = np.abs(x[sel] - F32(df.x_center_m))
             if kind == "joint_offset":
-                gapw = F32(0.3)
-                gap = _smooth(-gapw - 0.05, -gapw + 0.05, -np.abs(u)) * region
+                ramp = F32(min(0.05 * float(half_x), 0.25 * float(gw) * 2))
+                gap = _smooth(-gw - ramp, -gw + ramp, -adx) * region
                 step = (u > 0) * region
                 h[sel] += -depth * step + depth * F32(1.5) * gap  # older side proud, open gap
                 # Rust bloom on the metal side, mineral crust on the older side, black gap.
@@ -864,7 +889,7 @@ class SceneRenderer:
                 A *= F32(1.0) - F32(0.95) * gap
                 rough[sel[region]] = 0.9
             else:
-                gap = _smooth(-0.7, -0.5, -np.abs(u)) * region
+                gap = _smooth(-gw - ramp, -gw + ramp, -adx) * region
                 h[sel] += depth * gap
                 A *= F32(1.0) - F32(0.97) * gap
                 rough[sel[region]] = 0.8
@@ -890,8 +915,7 @@ class SceneRenderer:
             gnorm = np.sqrt((cgx * sx) ** 2 + (cgs * ss) ** 2) + F32(1e-3)
             dist = (cf - F32(0.5) + F32(0.006) * (grain - F32(0.5))) / gnorm
             np.abs(dist, out=dist)
-            width = F32(0.0004 + 0.0003 * df.severity) * (F32(0.6) + F32(0.8) * gate)
-            line = np.clip((width + fps * F32(0.5) - dist) / np.maximum(fps, width), 0, 1)
+            line = crack_coverage(dist, F32(_crack_width_m(df)), fps)
             # Only some boundaries have opened, more of them towards the centre of the patch.
             line *= _smooth(0.3, 0.4, gate + F32(0.35) * shape)
             line *= _smooth(0.0, 0.2, shape)

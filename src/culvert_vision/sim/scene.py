@@ -70,6 +70,23 @@ ProfileShape = Literal["dome", "flat", "rough", "step", "groove"]
 
 #: Depth profile a kind gets when the file gives none (positive depth: material lost, the
 #: surface recedes away from the axis; negative: it protrudes into the culvert).
+#: Kinds drawn with a physical width (crack width, joint gap) and those of joints.
+WIDTH_KINDS: frozenset[str] = frozenset({"cracking", "joint_separation", "joint_offset"})
+JOINT_KINDS: frozenset[str] = frozenset({"joint_separation", "joint_offset"})
+#: Full width of a joint's open gap as a fraction of the joint's axial extent (the look the
+#: scenes were drawn with before widths were physical).
+JOINT_GAP_FRACTION: dict[str, float] = {"joint_separation": 0.6, "joint_offset": 0.3}
+
+
+def default_width_mm(kind: str, severity: int, x_extent_m: float) -> float | None:
+    """Crack width (0.8 mm per severity step) or joint gap (a fixed share of the extent)."""
+    if kind == "cracking":
+        return round(0.8 * severity, 3)
+    if kind in JOINT_GAP_FRACTION:
+        return round(JOINT_GAP_FRACTION[kind] * x_extent_m * 1000.0, 3)
+    return None
+
+
 DEFAULT_PROFILES: dict[str, tuple[str, float]] = {
     "corrosion_section_loss": ("rough", 0.004),
     "spalling": ("rough", 0.025),
@@ -138,6 +155,23 @@ class DepthProfileConfig(_Strict):
     depth_m: float = Field(ge=-0.5, le=0.5)  # + recess (material lost), - protrusion
 
 
+#: Observations a scene may state about a defect (the truth of what decides its condition state
+#: beyond its dimensions; the v2 assessment prompt asks a VLM for the same ones).
+Observation = Literal[
+    "rebar_visible",
+    "rebar_section_loss",
+    "active_water",
+    "section_loss",
+    "perforation",
+    "heavy_build_up",
+    "rust_in_deposit",
+    "displaced_stone",
+    "missing_stone",
+    "soil_visible",
+    "structural_review",
+]
+
+
 class DefectConfig(_Strict):
     id: str = Field(min_length=1)
     kind: DefectKind
@@ -145,6 +179,16 @@ class DefectConfig(_Strict):
     clock: tuple[float, float]  # hours, clockwise looking along +x from clock[0] to clock[1]
     severity: int = Field(default=3, ge=1, le=5)  # PACP-style grade, 5 = most severe
     depth_profile: DepthProfileConfig | None = None
+    #: Crack width or joint gap (mm) as drawn on the wall; the default follows the severity
+    #: (cracks) or the extent (joints), see :func:`default_width_mm`.
+    width_mm: float | None = Field(default=None, gt=0, le=500)
+    #: Depth of material lost (spalls, section loss) or of the step/deflection (mm); sets the
+    #: depth profile when the file gives none.
+    depth_mm: float | None = Field(default=None, gt=0, le=500)
+    #: The defect's AASHTO condition state (1 good .. 4 severe) when the scene states it; else
+    #: the truth derives it from the dimensions and observations by the shipped thresholds.
+    condition_state: int | None = Field(default=None, ge=1, le=4)
+    observations: list[Observation] = []
     note: str = ""
 
     @model_validator(mode="after")
@@ -156,7 +200,29 @@ class DefectConfig(_Strict):
                 raise ValueError(f"clock hours must be in [0, 12], got {list(self.clock)}")
         if math.isclose(self.clock[0] % 12, self.clock[1] % 12):
             raise ValueError(f"clock range {list(self.clock)} is empty; give [start, end] hours")
+        if self.width_mm is not None and self.kind not in WIDTH_KINDS:
+            raise ValueError(
+                f"width_mm applies to {', '.join(sorted(WIDTH_KINDS))}, not to {self.kind}; "
+                "remove it or use depth_mm"
+            )
+        if self.width_mm is not None and self.kind in JOINT_KINDS:
+            if self.width_mm / 1000 > self.x_m[1] - self.x_m[0]:
+                raise ValueError(
+                    f"width_mm {self.width_mm} is wider than the joint's extent x_m "
+                    f"{list(self.x_m)}; widen x_m or narrow the gap"
+                )
         return self
+
+
+class SiteConfig(_Strict):
+    """Where the culvert is on the earth: the entrance portal (x = 0) in WGS 84 and the
+    barrel's azimuth (degrees clockwise from true north, along +x). Used by GeoJSON exports."""
+
+    portal_lat_deg: float = Field(ge=-90, le=90)
+    portal_lon_deg: float = Field(ge=-180, le=180)
+    azimuth_deg: float = Field(ge=0, lt=360)
+    structure_id: str = ""
+    note: str = ""
 
 
 class SceneConfig(_Strict):
@@ -171,6 +237,7 @@ class SceneConfig(_Strict):
     junction_gap_m: float = Field(default=0.02, ge=0, le=0.5)  # seam between sections
     water: WaterConfig = WaterConfig()
     lighting: LightingConfig = LightingConfig()
+    site: SiteConfig | None = None
     defects: list[DefectConfig] = []
 
     @model_validator(mode="after")
@@ -218,6 +285,12 @@ class Defect:
     profile_shape: str | None = None
     profile_depth_m: float = 0.0
     note: str = ""
+    width_mm: float | None = None  # crack width / joint gap as drawn
+    depth_mm: float | None = None  # material lost, step or deflection
+    condition_state: int | None = None  # as stated by the scene (None: derived in the truth)
+    observations: tuple[str, ...] = ()
+    material: str | None = None  # of the section the defect lies in
+    radius_m: float = 0.6  # of the culvert (for the arc length of the extent)
 
     @property
     def x_center_m(self) -> float:
@@ -270,6 +343,11 @@ class Defect:
             "clock_start": self.clock_start,
             "clock_end": self.clock_end,
             "severity": self.severity,
+            "material": self.material,
+            "width_mm": self.width_mm,
+            "depth_mm": self.depth_mm,
+            "observations": list(self.observations),
+            "condition_state_stated": self.condition_state,
         }
 
 
@@ -351,6 +429,18 @@ def scene_from_config(cfg: SceneConfig, source: str | None = None) -> Scene:
         shape, depth = (
             (prof.shape, prof.depth_m) if prof else DEFAULT_PROFILES.get(d.kind, (None, 0.0))
         )
+        if prof is None and d.depth_mm is not None and shape is not None:
+            depth = math.copysign(d.depth_mm / 1000.0, depth or 1.0)
+        width = (
+            d.width_mm
+            if d.width_mm is not None
+            else default_width_mm(d.kind, d.severity, d.x_m[1] - d.x_m[0])
+        )
+        depth_mm = d.depth_mm if d.depth_mm is not None else (abs(depth) * 1000.0 or None)
+        material = next(
+            (s.material for s in sections if s.x_start_m <= 0.5 * (d.x_m[0] + d.x_m[1]) < s.x_end_m),
+            sections[-1].material,
+        )
         defects.append(
             Defect(
                 id=d.id,
@@ -363,6 +453,12 @@ def scene_from_config(cfg: SceneConfig, source: str | None = None) -> Scene:
                 profile_shape=shape,
                 profile_depth_m=float(depth),
                 note=d.note,
+                width_mm=None if width is None else float(width),
+                depth_mm=None if depth_mm is None else float(depth_mm),
+                condition_state=d.condition_state,
+                observations=tuple(d.observations),
+                material=material,
+                radius_m=r,
             )
         )
     return Scene(cfg.name, cfg, circle, sections, tuple(defects), source)
@@ -418,8 +514,35 @@ def scene_truth(scene: Scene) -> dict[str, Any]:
         },
         "water_z_m": scene.water_z_m,
         "junctions_x_m": list(scene.junctions_x_m),
-        "defects": [d.truth() for d in scene.defects],
+        "sections": [
+            {"x_m": [s.x_start_m, s.x_end_m], "material": s.material} for s in scene.sections
+        ],
+        "site": None if scene.config.site is None else scene.config.site.model_dump(),
+        "defects": [_with_state(d) for d in scene.defects],
     }
+
+
+def _with_state(d: Defect) -> dict[str, Any]:
+    """A defect's truth with its condition state: as the scene states it, else what the
+    shipped thresholds give its true dimensions (and which of the two it is)."""
+    from culvert_vision.condition.coding import truth_state
+    from culvert_vision.condition.config import load_condition_config
+
+    t = d.truth()
+    if d.condition_state is not None:
+        t["condition_state"], t["condition_state_source"] = d.condition_state, "scene"
+        return t
+    cs, rule = truth_state(
+        load_condition_config(),
+        kind=d.kind,
+        material=d.material,
+        width_mm=d.width_mm,
+        depth_mm=d.depth_mm,
+        across_mm=1000.0 * max(d.x_max_m - d.x_min_m, d.angle_span_rad * d.radius_m),
+        observations=d.observations,
+    )
+    t["condition_state"], t["condition_state_source"] = cs, f"thresholds: {rule}"
+    return t
 
 
 def describe_defect(d: Defect) -> str:

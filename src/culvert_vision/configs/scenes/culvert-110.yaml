@@ -30,6 +30,13 @@ junction_gap_m: 0.03
 water:
   depth_m: 0.203
   ripple: 0.03
+# Approximate: Gasport, NY, where the canal crosses; the barrel runs about south to north.
+site:
+  portal_lat_deg: 43.1958
+  portal_lon_deg: -78.5768
+  azimuth_deg: 0.0
+  structure_id: culvert-110
+  note: approximate location for the demo's GeoJSON, not surveyed
 lighting:
   portal_ambient: 0.6
   ambient_decay_m: 2.5
@@ -72,6 +79,7 @@ defects:
     x_m: [10.3, 10.9]
     clock: [3.4, 4.3]
     severity: 4
+    observations: [section_loss, perforation]
     note: perforation at the water line
   - id: D07
     kind: efflorescence

@@ -1,0 +1,338 @@
+"""Measurement of a defect from one calibrated close-up: the wall position of every pixel (a
+:class:`WallMap`), the defect's outline (``segment``), and from them what an inspector measures
+with a crack gauge and a tape: crack width (mm) and length, region area and extents along and
+around the barrel, orientation, and where the close-up's resolution ends.
+
+Every figure carries its uncertainty. A crack narrower than ``crack_min_width_px`` pixels is
+reported as below resolution (``width_below_mm``: the width is less than that many pixels
+at the crack's scale), with ``closer_view`` set, never with a made-up width. Pure numpy."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from culvert_vision.condition.config import MeasurementSpec
+from culvert_vision.condition.segment import find_ridges, region_feature, segment_region
+from culvert_vision.condition.wallmap import WallMap, light_falloff, wall_at, wall_map
+from culvert_vision.geometry.camera import PinholeCamera
+from culvert_vision.geometry.culvert import CulvertCircle
+
+F64 = NDArray[np.float64]
+
+#: How each kind's outline is found: "crack" (dark ridges) or a region feature.
+OUTLINE_OF_KIND: dict[str, str] = {
+    "cracking": "crack",
+    "rust_staining": "redness",
+    "corrosion_section_loss": "redness",
+    "efflorescence": "bright",
+    "spalling": "rough",
+    "split_stone": "rough",
+    "exposed_rebar": "rough",
+    "abrasion": "rough",
+    "seepage_wet_staining": "wet",
+    "debris_invert": "dark",
+}
+#: Gaps a region's outline bridges (mm): wet stains run in streaks with dry wall between.
+CLOSE_MM: dict[str, float] = {"wet": 40.0}
+#: Least difference between a region's two classes (feature units) for it to stand out.
+MIN_SEPARATION: dict[str, float] = {"redness": 0.12, "bright": 0.18, "dark": 0.18, "wet": 0.08, "rough": 0.0}
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """What one close-up measures of a defect (lengths in mm, area in m^2, extents on the wall).
+
+    ``width_mm`` is None when the crack is below resolution; then ``width_below_mm`` bounds it.
+    ``truncated`` says the outline runs off the close-up (sizes are then lower bounds)."""
+
+    outline: str  # "crack", a region feature, or "none"
+    gsd_mm: float  # median ground sampling distance over the outline, mm per px
+    found: bool
+    width_mm: float | None = None
+    width_unc_mm: float | None = None
+    width_below_mm: float | None = None
+    length_mm: float | None = None
+    length_unc_mm: float | None = None
+    spacing_mm: float | None = None
+    area_m2: float | None = None
+    area_unc_m2: float | None = None
+    along_mm: float | None = None  # extent along the barrel
+    around_mm: float | None = None  # extent around it (arc at the culvert radius)
+    size_unc_mm: float | None = None
+    across_mm: float | None = None  # the larger of along and around (a spall's "diameter")
+    orientation: str | None = None  # longitudinal, circumferential, diagonal, multiple
+    orientation_deg: float | None = None  # dominant direction, 0 along the barrel
+    x_min_m: float | None = None
+    x_max_m: float | None = None
+    angle_start_rad: float | None = None
+    angle_end_rad: float | None = None
+    truncated: bool = False
+    closer_view: bool = False
+    closeup: str | None = None
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+    def to_json(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["notes"] = list(self.notes)
+        return {k: (_round(v) if isinstance(v, float) else v) for k, v in d.items()}
+
+    @property
+    def width_text(self) -> str:
+        if self.width_mm is not None:
+            return f"{self.width_mm:.2g} ± {self.width_unc_mm or 0:.1g} mm"
+        if self.width_below_mm is not None:
+            return f"below resolution: < {self.width_below_mm:.2g} mm"
+        return ""
+
+
+def _round(v: float) -> float | None:
+    return None if not math.isfinite(v) else float(f"{v:.6g}")
+
+
+def orientation_class(angles_deg: F64, weights: F64) -> tuple[str, float]:
+    """Dominant crack orientation from per-pixel directions on the wall (deg from the barrel
+    axis, folded to 0-90) weighted by length: longitudinal (< 30 deg), circumferential
+    (> 60 deg), diagonal between; ``multiple`` when no class holds 60 % of the length. Returns
+    (class, length-weighted median direction)."""
+    a = np.asarray(angles_deg, dtype=np.float64)
+    w = np.asarray(weights, dtype=np.float64)
+    if a.size == 0 or w.sum() <= 0:
+        return "multiple", float("nan")
+    shares = {
+        "longitudinal": w[a < 30].sum(),
+        "diagonal": w[(a >= 30) & (a <= 60)].sum(),
+        "circumferential": w[a > 60].sum(),
+    }
+    total = w.sum()
+    best = max(shares, key=lambda k: shares[k])
+    order = np.argsort(a)
+    cw = np.cumsum(w[order])
+    med = float(a[order][np.searchsorted(cw, 0.5 * cw[-1])])
+    return (best if shares[best] >= 0.6 * total else "multiple"), med
+
+
+def _extents(wm: WallMap, m: NDArray[np.bool_]) -> dict[str, float]:
+    xs = wm.x_m[m]
+    ang = wm.angle_rad[m]
+    lo_x, hi_x = np.percentile(xs, [0.5, 99.5])
+    lo_a, hi_a = np.percentile(ang, [0.5, 99.5])
+    return {
+        "x_min_m": float(lo_x),
+        "x_max_m": float(hi_x),
+        "angle_start_rad": float(lo_a),
+        "angle_end_rad": float(hi_a),
+        "along_mm": float(hi_x - lo_x) * 1000,
+        "around_mm": float(hi_a - lo_a) * wm.radius_m * 1000,
+    }
+
+
+@dataclass(frozen=True)
+class View:
+    """A calibrated close-up: the camera model, its pose ``T_S_C`` (4, 4) and the fitted
+    culvert the pixels' rays end on."""
+
+    camera: PinholeCamera
+    T_S_C: F64
+    circle: CulvertCircle
+
+
+def _gsd_at_centre(view: View, window: tuple[int, int, int, int]) -> float:
+    u0, v0, u1, v1 = window
+    _, _, area, _, valid = wall_at(
+        view.camera, view.T_S_C, view.circle, np.array([[0.5 * (u0 + u1), 0.5 * (v0 + v1)]])
+    )
+    return float(np.sqrt(area[0])) * 1000 if valid[0] else float("nan")
+
+
+def measure_crack(
+    lin: F64, view: View, window: tuple[int, int, int, int], spec: MeasurementSpec
+) -> Measurement:
+    """Cracks in the linear-light window ``lin`` (H, W, 3) of a close-up."""
+    L = lin.mean(axis=2)
+    gsd0 = _gsd_at_centre(view, window)
+    if not math.isfinite(gsd0):
+        return Measurement("crack", gsd0, False, notes=("the close-up's centre misses the wall",))
+    rd = find_ridges(L, min_length_px=max(8.0, spec.min_crack_length_mm / gsd0))
+    if rd.rc.shape[0] == 0:
+        return Measurement("crack", gsd0, False, notes=("no crack-like ridge found",))
+    u0, v0 = window[0], window[1]
+    uv = np.stack([rd.rc[:, 1] + u0 + 0.5, rd.rc[:, 0] + v0 + 0.5], -1)
+    x, ang, _area, J, ok = wall_at(view.camera, view.T_S_C, view.circle, uv)
+    if not ok.any():
+        return Measurement("crack", gsd0, False, notes=("ridges lie off the wall",))
+    normal, deficit, J, x, ang = rd.normal[ok], rd.deficit_px[ok], J[ok], x[ok], ang[ok]
+    rc = rd.rc[ok]
+    # Tangent along the crack (image), its wall length per pixel step and its wall direction.
+    tr, tc = -normal[:, 1], normal[:, 0]
+    step_px = 1.0 / np.maximum(np.abs(tr), np.abs(tc))  # centreline pixels per unit length
+    wx = J[:, 0, 0] * tc + J[:, 0, 1] * tr
+    ws = J[:, 1, 0] * tc + J[:, 1, 1] * tr
+    seg_m = np.hypot(wx, ws) * step_px
+    length_mm = float(seg_m.sum()) * 1000
+    dir_deg = np.degrees(np.arctan2(np.abs(ws), np.abs(wx)))
+    orient, odeg = orientation_class(dir_deg, seg_m)
+    # Width across the crack: the integrated deficit over the crack's contrast, in px, then mm
+    # at the scale across the crack at that pixel.
+    nx = J[:, 0, 0] * normal[:, 1] + J[:, 0, 1] * normal[:, 0]
+    ns = J[:, 1, 0] * normal[:, 1] + J[:, 1, 1] * normal[:, 0]
+    across_mm_px = np.hypot(nx, ns) * 1000
+    width_px = np.maximum(deficit, 0) / spec.crack_contrast
+    # A representative maximum: the 80th percentile along the crack (crossings and closing
+    # ends excluded by the percentile).
+    w80_px = float(np.percentile(width_px, 80))
+    scale = float(np.median(across_mm_px))
+    c = float(np.median(ang))
+    ang = c + np.mod(ang - c + math.pi, 2 * math.pi) - math.pi
+    lo_x, hi_x = np.percentile(x, [0.5, 99.5])
+    lo_a, hi_a = np.percentile(ang, [0.5, 99.5])
+    ext = {
+        "x_min_m": float(lo_x),
+        "x_max_m": float(hi_x),
+        "angle_start_rad": float(lo_a),
+        "angle_end_rad": float(hi_a),
+        "along_mm": float(hi_x - lo_x) * 1000,
+        "around_mm": float(hi_a - lo_a) * view.circle.radius_m * 1000,
+    }
+    # Mean spacing of the cracks: the area of the cracked zone over the crack length.
+    zone = max(ext["along_mm"], 10 * scale) * max(ext["around_mm"], 10 * scale) / 1e6
+    spacing = zone / max(length_mm / 1000, 1e-9) * 1000
+    notes: list[str] = []
+    m = np.zeros(L.shape, bool)
+    m[rc[:, 0], rc[:, 1]] = True
+    truncated = _touches_edge(m, 3)
+    if truncated:
+        notes.append("cracks run off the close-up: length and extents are lower bounds")
+    base: dict[str, Any] = {
+        "outline": "crack",
+        "gsd_mm": scale,
+        "found": True,
+        "length_mm": length_mm,
+        "length_unc_mm": 0.1 * length_mm + 2 * scale,
+        "spacing_mm": spacing,
+        "orientation": orient,
+        "orientation_deg": odeg,
+        "truncated": truncated,
+        "size_unc_mm": spec.size_rel_uncertainty * max(ext["along_mm"], ext["around_mm"])
+        + 2 * scale,
+        "across_mm": max(ext["along_mm"], ext["around_mm"]),
+        **ext,
+    }
+    if w80_px < spec.crack_min_width_px:
+        bound = spec.crack_min_width_px * scale
+        notes.append(
+            f"crack width below resolution ({w80_px:.2g} px < {spec.crack_min_width_px:g} px "
+            f"at {scale:.2g} mm/px): < {bound:.2g} mm; a closer view would resolve it"
+        )
+        return Measurement(**base, width_below_mm=bound, closer_view=True, notes=tuple(notes))
+    width = w80_px * scale
+    unc = spec.width_rel_uncertainty * width + 0.5 * scale
+    return Measurement(**base, width_mm=width, width_unc_mm=unc, notes=tuple(notes))
+
+
+def _touches_edge(m: NDArray[np.bool_], px: int) -> bool:
+    return bool(m[:px].any() or m[-px:].any() or m[:, :px].any() or m[:, -px:].any())
+
+
+def measure_region(
+    lin: F64,
+    view: View,
+    window: tuple[int, int, int, int],
+    feature: str,
+    spec: MeasurementSpec,
+    seed_rc: tuple[int, int] | None = None,
+) -> Measurement:
+    """A stain, deposit or spall in the window ``lin`` (H, W, 3) as a region of ``feature``;
+    ``seed_rc`` (row, col in the window) picks the component (default: the largest)."""
+    gsd0 = _gsd_at_centre(view, window)
+    if not math.isfinite(gsd0):
+        return Measurement(feature, gsd0, False, notes=("the close-up's centre misses the wall",))
+    # Regions are measured at about 1.5 mm per pixel: their outlines need no finer sampling.
+    q = max(1, int(1.5 / max(gsd0, 1e-6)))
+    if q > 1:
+        lin = _block_mean(lin, q)
+        seed_rc = None if seed_rc is None else (seed_rc[0] // q, seed_rc[1] // q)
+    u0, v0 = window[0], window[1]
+    wm = wall_map(
+        view.camera,
+        view.T_S_C,
+        view.circle,
+        (u0, v0, u0 + lin.shape[1] * q, v0 + lin.shape[0] * q),
+        stride=q,
+    )
+    gsd_all = gsd0 * q
+    px5 = 5.0 / max(gsd_all, 1e-6)
+    falloff = None
+    if feature in ("bright", "dark"):
+        falloff = None  # light_falloff(...) is for lamps beside the camera only
+    f = region_feature(lin, feature, px5, falloff)
+    f = np.where(wm.valid, f, np.nanmin(f))
+    m = segment_region(
+        f, MIN_SEPARATION.get(feature, 0.1), px5, seed_rc, CLOSE_MM.get(feature, 10.0)
+    ) & wm.valid
+    if m.sum() < 16:
+        return Measurement(feature, gsd_all, False, notes=(f"no region stands out by {feature}",))
+    ext = _extents(wm, m)
+    area = float(wm.area_m2[m].sum())
+    gsd = float(np.median(wm.gsd_m[m])) * 1000
+    truncated = _touches_edge(m, 2)
+    notes = ("the region runs off the close-up: sizes are lower bounds",) if truncated else ()
+    rel = spec.size_rel_uncertainty
+    perim_px = float(np.count_nonzero(m ^ _erode(m)))
+    return Measurement(
+        feature,
+        gsd,
+        True,
+        area_m2=area,
+        area_unc_m2=rel * area + perim_px * (gsd / 1000) ** 2 * 2,
+        size_unc_mm=rel * max(ext["along_mm"], ext["around_mm"]) + 2 * gsd,
+        across_mm=max(ext["along_mm"], ext["around_mm"]),
+        truncated=truncated,
+        notes=notes,
+        **ext,
+    )
+
+
+def _block_mean(a: F64, q: int) -> F64:
+    """Mean over q x q blocks of the leading two axes (trailing rows/columns dropped)."""
+    H, W = a.shape[0] // q * q, a.shape[1] // q * q
+    b = a[:H, :W].reshape(H // q, q, W // q, q, *a.shape[2:])
+    return np.asarray(b.mean(axis=(1, 3)), dtype=np.float64)
+
+
+def _erode(m: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    from scipy import ndimage as ndi
+
+    return np.asarray(ndi.binary_erosion(m))
+
+
+def measure_window(
+    rgb_window: NDArray[np.uint8],
+    view: View,
+    window: tuple[int, int, int, int],
+    kind: str,
+    spec: MeasurementSpec,
+    seed_rc: tuple[int, int] | None = None,
+) -> Measurement:
+    """Measure a defect of ``kind`` in the sRGB pixels (H, W, 3) of ``window`` (u0, v0, u1,
+    v1) of a close-up seen through ``view``."""
+    from culvert_vision.condition.segment import linear_rgb
+
+    u0, v0, u1, v1 = window
+    if rgb_window.shape[:2] != (v1 - v0, u1 - u0):
+        raise ValueError(
+            f"rgb window of shape {rgb_window.shape[:2]} does not match window {list(window)}"
+        )
+    outline = OUTLINE_OF_KIND.get(kind)
+    if outline is None:
+        return Measurement(
+            "none", _gsd_at_centre(view, window), False, notes=(f"{kind}: not measured from a close-up",)
+        )
+    lin = linear_rgb(rgb_window)
+    if outline == "crack":
+        return measure_crack(lin, view, window, spec)
+    return measure_region(lin, view, window, outline, spec, seed_rc)

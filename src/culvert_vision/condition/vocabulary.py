@@ -1,0 +1,114 @@
+"""The closed defect vocabulary and how a finding's kind is decided.
+
+A v2 assessment names its kind from :data:`KINDS` and the observations (:data:`OBSERVATIONS`)
+that decide a state. Older runs and free text fall back to the keyword map of
+``report/kinds.py`` (a small set such as "crack", "joint"), refined here by a few words of
+the text ("ice", "offset") into a vocabulary kind."""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterable
+
+#: The closed vocabulary (the simulator's defect kinds and the rest an inspector codes).
+KINDS: tuple[str, ...] = (
+    "rust_staining",
+    "corrosion_section_loss",
+    "spalling",
+    "exposed_rebar",
+    "cracking",
+    "seepage_wet_staining",
+    "efflorescence",
+    "joint_separation",
+    "joint_offset",
+    "deformation",
+    "mortar_breakdown",
+    "split_stone",
+    "displaced_stone",
+    "abrasion",
+    "settlement",
+    "scour",
+    "impact_damage",
+    "debris_invert",
+    "ice_invert",
+)
+
+#: What a v2 answer (and a scene's truth) may observe about a defect.
+OBSERVATIONS: tuple[str, ...] = (
+    "rebar_visible",
+    "rebar_section_loss",
+    "active_water",
+    "section_loss",
+    "perforation",
+    "heavy_build_up",
+    "rust_in_deposit",
+    "displaced_stone",
+    "missing_stone",
+    "soil_visible",
+    "structural_review",
+)
+
+#: Keyword kinds of ``report/kinds.py`` to vocabulary kinds (before refinement by the text).
+_FROM_KEYWORD: dict[str, str] = {
+    "rust": "rust_staining",
+    "corrosion": "corrosion_section_loss",
+    "crack": "cracking",
+    "spall": "spalling",
+    "seepage": "seepage_wet_staining",
+    "efflorescence": "efflorescence",
+    "joint": "joint_separation",
+    "debris": "debris_invert",
+    "deformation": "deformation",
+}
+
+#: Words that refine a keyword kind: (keyword kind, pattern) -> vocabulary kind.
+_REFINE: tuple[tuple[str, str, str], ...] = (
+    ("joint", r"offset|misalign|step|displac", "joint_offset"),
+    ("debris", r"\bice\b|frozen", "ice_invert"),
+    ("spall", r"exposed (rebar|reinforc)|rebar (is )?visible", "exposed_rebar"),
+    ("crack", r"mortar", "mortar_breakdown"),
+)
+
+#: Observations read from free text where no v2 answer gives them (conservative phrases).
+_TEXT_OBSERVATIONS: tuple[tuple[str, str], ...] = (
+    ("rebar_visible", r"exposed (rebar|reinforc)|rebar (is )?visible"),
+    ("active_water", r"active (water|flow|leak)|dripping|running water|flowing"),
+    ("perforation", r"perforat|\bholed?\b|through[- ]hole"),
+    ("section_loss", r"section loss"),
+    ("soil_visible", r"soil (is )?visible|infiltrat\w* (of )?soil"),
+    ("heavy_build_up", r"heavy (build[- ]?up|deposit|encrust)"),
+)
+
+
+def normalise_kind(text: str | None) -> str | None:
+    """A vocabulary kind from a v2 answer's ``kind`` (tolerant of case, spaces and hyphens);
+    None when it names none."""
+    if not text:
+        return None
+    k = re.sub(r"[\s\-/]+", "_", text.strip().lower())
+    return k if k in KINDS else None
+
+
+def kind_from_text(keyword_kind: str, texts: Iterable[str | None]) -> str | None:
+    """The vocabulary kind of a keyword kind (``report/kinds.py``), refined by the texts;
+    None for "other"."""
+    base = _FROM_KEYWORD.get(keyword_kind)
+    if base is None:
+        return None
+    low = " ".join(t for t in texts if t).lower()
+    for kw, pat, kind in _REFINE:
+        if kw == keyword_kind and re.search(pat, low):
+            return kind
+    return base
+
+
+def observations_from_text(texts: Iterable[str | None]) -> list[str]:
+    """Observations stated in free text (the fallback for runs without v2 answers)."""
+    low = " ".join(t for t in texts if t).lower()
+    return [obs for obs, pat in _TEXT_OBSERVATIONS if re.search(pat, low)]
+
+
+def clean_observations(values: Iterable[object]) -> list[str]:
+    """The known observations among ``values``, in vocabulary order, without repeats."""
+    got = {re.sub(r"[\s\-]+", "_", str(v).strip().lower()) for v in values}
+    return [o for o in OBSERVATIONS if o in got]
