@@ -25,15 +25,24 @@ def register(app: typer.Typer) -> None:
     def report_cmd(
         run_dir: Path = typer.Argument(..., help="run folder (runs/<mission-id>/)"),
         pdf: bool = typer.Option(False, "--pdf", help="also print report.pdf (needs chromium)"),
+        condition_config: str | None = typer.Option(
+            None, "--condition-config", help="condition codes/thresholds: a shipped name or YAML"
+        ),
+        culvert: Path | None = typer.Option(
+            None, "--culvert", help="culvert description (scene-style YAML: sections, site)"
+        ),
     ) -> None:
-        """Write the run's self-contained report.html (and findings.csv, optionally a PDF)."""
+        """Write the run's self-contained report.html (and findings.csv, optionally a PDF),
+        with condition states, codes and the suggested rating (condition.json,
+        condition_elements.csv, findings.geojson)."""
+        from culvert_vision.config.loader import ConfigError
         import warnings
 
         from culvert_vision.report.findings import FindingsError
         from culvert_vision.report.render import write_pdf, write_report
 
-        with user_errors(FindingsError):
-            path = write_report(run_dir)
+        with user_errors(FindingsError, ConfigError):
+            path = write_report(run_dir, condition_config=condition_config, culvert=culvert)
         c = console()
         c.print(f"report: {path}")
         c.print(f"findings table: {path.with_name('findings.csv')}")
@@ -104,6 +113,11 @@ def register(app: typer.Typer) -> None:
         c.print(t)
         if ev["missed_defects"]:
             c.print(f"missed: {', '.join(ev['missed_defects'])}")
+        from culvert_vision.condition.evaluate import evaluation_text
+
+        cond = ev.get("condition") or {}
+        for line in evaluation_text(cond) if "defects" in cond else [str(cond.get("error", ""))]:
+            c.print(line, markup=False, highlight=False, soft_wrap=True)
 
     @app.command("review-sheet")
     def review_sheet_cmd(

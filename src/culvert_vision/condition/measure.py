@@ -74,11 +74,13 @@ class Measurement:
     truncated: bool = False
     closer_view: bool = False
     closeup: str | None = None
+    window: tuple[int, int, int, int] | None = None  # (u0, v0, u1, v1) of the close-up measured
     notes: tuple[str, ...] = field(default_factory=tuple)
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
         d["notes"] = list(self.notes)
+        d["window"] = None if self.window is None else list(self.window)
         return {k: (_round(v) if isinstance(v, float) else v) for k, v in d.items()}
 
     @property
@@ -159,7 +161,20 @@ def measure_crack(
         return Measurement("crack", gsd0, False, notes=("the close-up's centre misses the wall",))
     rd = find_ridges(L, min_length_px=max(8.0, spec.min_crack_length_mm / gsd0))
     if rd.rc.shape[0] == 0:
-        return Measurement("crack", gsd0, False, notes=("no crack-like ridge found",))
+        # Confirmed as a crack, yet no ridge resolves: it is finer than what this close-up
+        # shows (or lies outside it). Say so, with the bound, and ask for a closer view.
+        bound = spec.crack_min_width_px * gsd0
+        return Measurement(
+            "crack",
+            gsd0,
+            True,
+            width_below_mm=bound,
+            closer_view=True,
+            notes=(
+                f"no crack resolved at {gsd0:.2g} mm/px: finer than about {bound:.2g} mm "
+                "(below resolution) or outside this close-up; a closer view would tell",
+            ),
+        )
     u0, v0 = window[0], window[1]
     uv = np.stack([rd.rc[:, 1] + u0 + 0.5, rd.rc[:, 0] + v0 + 0.5], -1)
     x, ang, _area, J, ok = wall_at(view.camera, view.T_S_C, view.circle, uv)

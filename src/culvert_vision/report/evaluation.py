@@ -486,9 +486,10 @@ def _read_closeup_truth(
     return out
 
 
-def evaluate_run(run_dir: str | Path) -> dict[str, Any]:
+def evaluate_run(run_dir: str | Path, condition: Any = None) -> dict[str, Any]:
     """Evaluate a run folder against its ``truth.json``: recall, precision, per_kind,
-    localisation error, assessment accuracy, close-up quality."""
+    localisation error, assessment accuracy, close-up quality, and the condition coding
+    (``condition``: a ``ConditionReport`` already computed, else computed here)."""
     from culvert_vision.report.runfolder import rig_of_run
 
     run = Path(run_dir)
@@ -504,4 +505,7 @@ def evaluate_run(run_dir: str | Path) -> dict[str, Any]:
     out["mission_id"] = findings.mission_id
     if rig_note:
         out.setdefault("notes", []).append(rig_note)
+    from culvert_vision.condition.evaluate import evaluate_condition_run
+
+    out["condition"] = evaluate_condition_run(run, out["matches"], truth, condition)
     return out

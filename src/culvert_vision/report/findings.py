@@ -11,7 +11,7 @@ from __future__ import annotations
 import csv
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, Literal
 
@@ -365,14 +365,22 @@ def _is_number(s: str) -> bool:
     return True
 
 
-def write_findings_csv(findings: Sequence[Finding], path: str | Path) -> Path:
-    """Write findings as CSV (UTF-8 with BOM so spreadsheets detect the encoding)."""
+def write_findings_csv(
+    findings: Sequence[Finding],
+    path: str | Path,
+    extra: Callable[[Finding], dict[str, str]] | None = None,
+    extra_columns: Sequence[str] = (),
+) -> Path:
+    """Write findings as CSV (UTF-8 with BOM so spreadsheets detect the encoding), one row
+    per finding; ``extra`` adds ``extra_columns`` to each row (the condition coding's PACP
+    observation columns)."""
     p = Path(path)
     tmp = p.with_name(p.name + ".tmp")
     with tmp.open("w", newline="", encoding="utf-8-sig") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(CSV_COLUMNS))
+        w = csv.DictWriter(fh, fieldnames=[*CSV_COLUMNS, *extra_columns])
         w.writeheader()
         for f in findings:
-            w.writerow({k: _csv_safe(v) for k, v in finding_row(f).items()})
+            row = finding_row(f) | (extra(f) if extra else {})
+            w.writerow({k: _csv_safe(v) for k, v in row.items()})
     tmp.replace(p)
     return p

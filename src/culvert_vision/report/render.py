@@ -476,8 +476,12 @@ def _provenance(f: Finding, times: dict[str, dict[str, float]]) -> str:
     return "<br>".join(parts) or "–"
 
 
-def render_report(run: RunFolder, evaluation: dict[str, Any] | None = None) -> str:
-    """The report as HTML text (see the module docstring)."""
+def render_report(
+    run: RunFolder, evaluation: dict[str, Any] | None = None, condition: Any = None
+) -> str:
+    """The report as HTML text (see the module docstring); ``condition`` (a
+    ``culvert_vision.condition.ConditionReport``) adds the condition summary and codes."""
+    from culvert_vision.condition import report_html as cond_html
     ff = run.findings
     fl = sorted(ff.findings, key=lambda f: f.sort_key)
     numbers = {f.id: i + 1 for i, f in enumerate(fl)}
@@ -542,6 +546,9 @@ def render_report(run: RunFolder, evaluation: dict[str, Any] | None = None) -> s
     if evaluation is not None:
         out.append(_eval_panel(evaluation))
     out.append("</div>")
+    coded = condition.by_finding() if condition is not None else {}
+    if condition is not None:
+        out.append(cond_html.summary_html(condition))
 
     # -- map
     items = [
@@ -674,6 +681,7 @@ def render_report(run: RunFolder, evaluation: dict[str, Any] | None = None) -> s
         dl = "".join(f"<dt>{esc(k)}</dt><dd>{esc(v)}</dd>" for k, v in rows)
         dl += f"<dt>provenance</dt><dd>{_provenance(f, times)}</dd>"
         out.append(f"<dl>{dl}</dl></div></div>")
+        out.append(cond_html.finding_html(run.path, coded.get(f.id)))
         shots = []
         for i, c in enumerate(f.closeups, 1):
             url = images.closeup(c.path, c.sha256, problems)
@@ -726,25 +734,37 @@ def _atomic_write(path: Path, text: str) -> None:
     tmp.replace(path)
 
 
-def write_report(run_dir: str | Path, *, pdf: bool = False) -> Path:
-    """Write ``report.html`` and ``findings.csv`` into the run folder from its files; with
-    ``pdf``, also ``report.pdf`` when a PDF engine (headless Chromium) is installed, else a
-    warning says it was skipped. Returns the HTML path. Derived files are replaced atomically
-    (a reader never sees half a report); the mission's own records are never touched."""
+def write_report(
+    run_dir: str | Path,
+    *,
+    pdf: bool = False,
+    condition_config: str | Path | None = None,
+    culvert: str | Path | None = None,
+) -> Path:
+    """Write ``report.html`` and ``findings.csv`` into the run folder from its files, and the
+    condition coding's files (``condition.json``, ``condition_elements.csv``,
+    ``findings.geojson`` where the culvert has a site); with ``pdf``, also ``report.pdf``
+    when a PDF engine (headless Chromium) is installed, else a warning says it was skipped.
+    Returns the HTML path. Derived files are replaced atomically (a reader never sees half a
+    report); the mission's own records are never touched."""
+    from culvert_vision.condition.export import code_run_for_report
+
     run = read_run(run_dir)
+    condition, csv_extra = code_run_for_report(run, condition_config, culvert)
     evaluation = None
     if run.truth is not None:
         from culvert_vision.report.evaluation import evaluate_run
 
         try:
-            evaluation = evaluate_run(run.path)
+            evaluation = evaluate_run(run.path, condition)
         except (ValueError, KeyError, TypeError) as exc:
             run.notes.append(f"evaluation against truth.json failed: {exc}")
     html_path = run.path / "report.html"
-    _atomic_write(html_path, render_report(run, evaluation))
+    _atomic_write(html_path, render_report(run, evaluation, condition))
     write_findings_csv(
-        sorted(run.findings.findings, key=lambda f: f.sort_key), run.path / "findings.csv"
-    )
+        sorted(run.findings.findings, key=lambda f: f.sort_key), run.path / "findings.csv",
+        *csv_extra,
+    )  # fmt: skip
     if pdf:
         write_pdf(html_path)
     return html_path

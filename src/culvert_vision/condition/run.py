@@ -1,0 +1,306 @@
+"""The rim: condition coding of a whole run folder. Reads findings, close-ups, the rig, the
+culvert fits of the journal and the culvert's description (sections, site), measures each
+confirmed finding on its best close-up, codes it and summarises the culvert.
+
+Works on run folders of any age: findings without v2 fields take their kind from the keyword
+map of ``report/kinds.py``; a run without fits in its journal measures on the culvert of its
+description (noted)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from culvert_vision.condition.coding import CodedFinding, CulvertSummary, code_finding, summarise
+from culvert_vision.condition.config import (
+    DEFAULT_CONDITION_CONFIG,
+    ConditionConfig,
+    MeasurementSpec,
+    load_condition_config,
+)
+from culvert_vision.condition.measure import OUTLINE_OF_KIND, Measurement, View, measure_window
+from culvert_vision.condition.vocabulary import (
+    clean_observations,
+    kind_from_text,
+    normalise_kind,
+    observations_from_text,
+)
+from culvert_vision.condition.wallmap import project_patch_window
+from culvert_vision.geometry.camera import PinholeCamera
+from culvert_vision.geometry.culvert import CulvertCircle
+from culvert_vision.geometry.rig import Rig
+
+#: Cracks are measured on at most this many pixels a side around the patch's centre.
+MAX_CRACK_WINDOW_PX = 1600
+
+
+@dataclass(frozen=True)
+class CulvertDescription:
+    """What the owner knows of the culvert: its length, diameter, the barrel's sections
+    (x0, x1, material) and where the portal is (``site``: portal_lat_deg, portal_lon_deg,
+    azimuth_deg)."""
+
+    length_m: float
+    diameter_m: float
+    sections: tuple[tuple[float, float, str], ...]
+    site: dict[str, Any] | None = None
+    source: str = ""
+
+    def material_at(self, x_m: float | None) -> str | None:
+        if x_m is None or not self.sections:
+            return None
+        for x0, x1, mat in self.sections:
+            if x0 <= x_m < x1:
+                return mat
+        return self.sections[-1][2] if x_m >= self.sections[-1][1] else self.sections[0][2]
+
+
+def describe_culvert(path_or_scene: str | Path) -> CulvertDescription:
+    """A culvert description from a scene-style YAML (``culvert``, ``sections``, ``site``;
+    ``defects`` are ignored) or a shipped scene's name."""
+    from culvert_vision.sim.scene import load_scene
+
+    sc = load_scene(path_or_scene)
+    return CulvertDescription(
+        sc.length_m,
+        sc.config.culvert.diameter_m,
+        tuple((s.x_start_m, s.x_end_m, s.material) for s in sc.sections),
+        None if sc.config.site is None else sc.config.site.model_dump(),
+        str(sc.source or path_or_scene),
+    )
+
+
+def _description_of_run(run: Any) -> tuple[CulvertDescription | None, str | None]:
+    truth = run.truth or {}
+    if truth.get("sections"):
+        c = truth.get("culvert", {})
+        secs = tuple(
+            (float(s["x_m"][0]), float(s["x_m"][1]), str(s["material"])) for s in truth["sections"]
+        )
+        return (
+            CulvertDescription(
+                float(c.get("length_m", secs[-1][1])),
+                2 * float(c.get("radius_m", 0.6)),
+                secs,
+                truth.get("site"),
+                "truth.json",
+            ),
+            None,
+        )
+    if run.scene:
+        try:
+            return describe_culvert(run.scene), None
+        except (ValueError, OSError) as exc:
+            return None, f"culvert description of scene {run.scene!r} not found ({exc})"
+    return None, "no culvert description (sections, site): pass --culvert FILE"
+
+
+def _fits(journal: list[dict[str, Any]]) -> dict[int, CulvertCircle]:
+    out: dict[int, CulvertCircle] = {}
+    for e in journal:
+        ev = e.get("event")
+        fit = ev.get("fit") if isinstance(ev, dict) else None
+        if not isinstance(fit, dict):
+            continue
+        try:
+            out[int(fit["waypoint"])] = CulvertCircle(
+                float(fit["radius_m"]), float(fit["center_y_m"]), float(fit["center_z_m"])
+            )
+        except (KeyError, TypeError, ValueError):
+            continue
+    return out
+
+
+def _camera_of(c: Any, rig: Rig, size: tuple[int, int]) -> PinholeCamera:
+    spec = (c.model_extra or {}).get("camera")
+    if isinstance(spec, dict):
+        return PinholeCamera(
+            int(spec["width"]),
+            int(spec["height"]),
+            float(spec["fx"]),
+            float(spec["fy"]),
+            float(spec["cx"]),
+            float(spec["cy"]),
+        )
+    cam = rig.camera2
+    if (cam.width, cam.height) != size:
+        cam = cam.scaled(*size)
+    return cam
+
+
+def finding_kind(f: Any) -> tuple[str | None, str, list[str]]:
+    """(vocabulary kind, where it came from, observations) of a finding: the v2 answer's
+    ``condition`` block where present, else the keyword map over its texts."""
+    extra = f.model_extra or {}
+    v2 = extra.get("condition_observations")
+    texts = [f.description if f.label != "Not Confirmed" else None, f.rationale]
+    if isinstance(v2, dict):
+        k = normalise_kind(v2.get("kind"))
+        obs = clean_observations(v2.get("observations") or [])
+        if k is not None:
+            return k, "v2", obs
+    return kind_from_text(f.kind, texts), "text", observations_from_text(texts)
+
+
+@dataclass
+class ConditionReport:
+    """The condition coding of a run: coded findings, the culvert summary, and notes."""
+
+    config: ConditionConfig
+    coded: list[CodedFinding]
+    summary: CulvertSummary
+    culvert: CulvertDescription | None
+    notes: list[str] = field(default_factory=list)
+
+    def by_finding(self) -> dict[str, CodedFinding]:
+        return {c.finding_id: c for c in self.coded}
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "schema": "culvert-vision/condition/1",
+            "config": self.config.name,
+            "sources": self.config.sources,
+            "verify_note": self.config.verify_note,
+            "suggestion_note": "ratings and states are suggestions for the inspector",
+            "culvert": None
+            if self.culvert is None
+            else {
+                "length_m": self.culvert.length_m,
+                "diameter_m": self.culvert.diameter_m,
+                "sections": [list(s) for s in self.culvert.sections],
+                "site": self.culvert.site,
+                "source": self.culvert.source,
+            },
+            "findings": [c.to_json() for c in self.coded],
+            "summary": self.summary.to_json(),
+            "notes": self.notes,
+        }
+
+
+def _measure(
+    run: Any, f: Any, kind: str | None, rig: Rig, fits: dict[int, CulvertCircle],
+    fallback: CulvertCircle | None, spec: MeasurementSpec, notes: list[str],
+) -> Measurement | None:  # fmt: skip
+    """The finding measured on the close-up that frames most of its patch (None: no kind
+    that a close-up measures, no pose, no image, no culvert)."""
+    from PIL import Image
+
+    if kind is None or kind not in OUTLINE_OF_KIND or f.extent is None:
+        return None
+    circle = fits.get(f.waypoint) if f.waypoint is not None else None
+    circle = circle or (next(iter(fits.values())) if fits else fallback)
+    if circle is None:
+        notes.append(f"{f.id}: no culvert fit to measure on")
+        return None
+    e = f.extent
+    best: tuple[int, Any, Any, tuple[int, int, int, int]] | None = None
+    for c in f.closeups:
+        if c.pan_deg is None or c.tilt_deg is None or c.x_m is None:
+            continue
+        p = run.resolve(c.path)
+        if p is None or not p.is_file():
+            continue
+        with Image.open(p) as im:
+            size = im.size
+        cam = _camera_of(c, rig, size)
+        T = rig.T_S_C2(math.radians(c.pan_deg), math.radians(c.tilt_deg), c.x_m)
+        win = project_patch_window(
+            cam, T, circle, (e.x_min_m, e.x_max_m), (e.angle_start_rad, e.angle_end_rad), 0.3
+        )
+        if win is None:
+            continue
+        area = (win[2] - win[0]) * (win[3] - win[1])
+        if best is None or area > best[0]:
+            best = (area, c, View(cam, T, circle), win)
+    if best is None:
+        return None
+    _, c, view, win = best
+    if OUTLINE_OF_KIND[kind] == "crack":
+        win = _cap(win, MAX_CRACK_WINDOW_PX)
+    p = run.resolve(c.path)
+    assert p is not None
+    with Image.open(p) as im:
+        rgb = np.asarray(im.convert("RGB"))
+    u0, v0, u1, v1 = win
+    return _tag(measure_window(rgb[v0:v1, u0:u1], view, win, kind, spec), c.path, win)
+
+
+def _tag(m: Measurement, path: str, win: tuple[int, int, int, int]) -> Measurement:
+    from dataclasses import replace
+
+    return replace(m, closeup=path, window=win)
+
+
+def _cap(win: tuple[int, int, int, int], n: int) -> tuple[int, int, int, int]:
+    u0, v0, u1, v1 = win
+    cu, cv = (u0 + u1) // 2, (v0 + v1) // 2
+    h = n // 2
+    return (max(u0, cu - h), max(v0, cv - h), min(u1, cu + h), min(v1, cv + h))
+
+
+def assess_run(
+    run_dir: str | Path,
+    *,
+    config: str | Path | ConditionConfig = DEFAULT_CONDITION_CONFIG,
+    culvert: str | Path | CulvertDescription | None = None,
+    measure: bool = True,
+) -> ConditionReport:
+    """Code every finding of a run folder and summarise the culvert (see the module doc)."""
+    from culvert_vision.report.runfolder import read_run, rig_of_run
+
+    cfg = config if isinstance(config, ConditionConfig) else load_condition_config(config)
+    run = read_run(run_dir)
+    rig, rig_note = rig_of_run(run_dir)
+    notes = [rig_note] if rig_note else []
+    if isinstance(culvert, CulvertDescription):
+        desc: CulvertDescription | None = culvert
+    elif culvert is not None:
+        desc = describe_culvert(culvert)
+    else:
+        desc, why = _description_of_run(run)
+        if why:
+            notes.append(why)
+    fits = _fits(run.journal)
+    fallback = None
+    if not fits and run.truth and "culvert" in run.truth:
+        c = run.truth["culvert"]
+        fallback = CulvertCircle(
+            float(c["radius_m"]), float(c.get("center_y_m", 0.0)), float(c.get("center_z_m", 0.0))
+        )
+        notes.append("no culvert fit in the journal: close-ups measured on the scene's culvert")
+    coded: list[CodedFinding] = []
+    for f in sorted(run.findings.findings, key=lambda f: f.sort_key):
+        kind, source, obs = finding_kind(f)
+        positive = f.label in ("Confirmed", "Partially Confirmed")
+        m = _measure(run, f, kind, rig, fits, fallback, cfg.measurement, notes) if (measure and positive) else None
+        e = f.extent
+        coded.append(
+            code_finding(
+                cfg,
+                finding_id=f.id,
+                label=f.label,
+                kind=kind,
+                kind_source=source if kind else "none",
+                material=desc.material_at(f.x_m) if desc else None,
+                measurement=m,
+                observations=obs,
+                x_m=f.x_m,
+                x_range_m=None if e is None else (e.x_min_m, e.x_max_m),
+                clock_range=None
+                if e is None
+                else (_clock(e.angle_start_rad), _clock(e.angle_end_rad)),
+            )
+        )
+    covered = run.findings.summary.length_covered_m
+    inspected = (0.0, float(covered)) if covered else None
+    sections = desc.sections if desc else ()
+    return ConditionReport(cfg, coded, summarise(cfg, coded, sections, inspected), desc, notes)
+
+
+def _clock(angle_rad: float) -> float:
+    h = (angle_rad % (2 * math.pi)) / (2 * math.pi) * 12.0
+    return 12.0 if h <= 1e-9 else h
