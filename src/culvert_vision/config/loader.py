@@ -10,12 +10,18 @@ from typing import Any, TypeVar
 import yaml
 from pydantic import BaseModel, ValidationError
 
+from culvert_vision.errors import ConfigError
+
 M = TypeVar("M", bound=BaseModel)
 
-
-class ConfigError(ValueError):
-    """A configuration file is missing, unreadable or invalid. The message names the file,
-    the key (dotted path) and what is allowed."""
+__all__ = [
+    "ConfigError",
+    "format_validation_error",
+    "load_model",
+    "packaged_config_path",
+    "read_yaml",
+    "validate",
+]
 
 
 def _allowed_keys(model: type[BaseModel], loc: tuple[Any, ...]) -> list[str]:

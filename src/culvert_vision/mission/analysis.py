@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from culvert_vision.core.observation import Camera1Frame
 from culvert_vision.geometry.culvert import (
     CulvertCircle,
     CulvertFitError,
@@ -39,7 +40,6 @@ from culvert_vision.perception.fusion import (
     fuse_box,
     valid_depth_mask,
 )
-from culvert_vision.perception.observation import Camera1Frame
 from culvert_vision.seeding import rng_for
 
 TWO_PI = 2.0 * math.pi

@@ -11,11 +11,12 @@ and return what was actually done. A device that cannot do what it is asked rais
 from __future__ import annotations
 
 import contextlib
+import time
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
+from culvert_vision.core.observation import Camera1Frame, Camera2Frame
 from culvert_vision.geometry.camera import PinholeCamera
-from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
 
 
 class HardwareFault(RuntimeError):
@@ -51,6 +52,18 @@ class SimulatedClock:
         if seconds < 0:
             raise ValueError(f"cannot sleep a negative time ({seconds} s)")
         self._t += float(seconds)
+
+
+class WallClock:
+    """Wall time (a real robot): ``now`` from ``time.monotonic``, ``sleep`` really sleeps."""
+
+    def now(self) -> float:
+        return time.monotonic()
+
+    def sleep(self, seconds: float) -> None:
+        if seconds < 0:
+            raise ValueError(f"cannot sleep a negative time ({seconds} s)")
+        time.sleep(seconds)
 
 
 @runtime_checkable

@@ -15,16 +15,16 @@ import itertools
 from pathlib import Path
 from typing import Any
 
-from culvert_vision.mission.journal import read_journal
-from culvert_vision.mission.records import AssessmentRecord, FrameRecord, ProposalRecord, decode
-from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
-from culvert_vision.vlm.types import (
+from culvert_vision.core.observation import Camera1Frame, Camera2Frame
+from culvert_vision.core.ports import (
     ASSESSMENT_LABELS,
     AssessmentResult,
     ProposalResult,
     RoiProposal,
     VlmFailure,
 )
+from culvert_vision.mission.journal import read_journal
+from culvert_vision.mission.records import AssessmentRecord, FrameRecord, ProposalRecord, decode
 
 
 def _event_payload(entry: dict[str, Any], key: str) -> Any:

@@ -33,6 +33,15 @@ from typing import Any
 
 import numpy as np
 
+from culvert_vision.core.observation import Camera1Frame, Camera2Frame
+from culvert_vision.core.ports import (
+    AssessmentResult,
+    Assessor,
+    ProposalResult,
+    Proposer,
+    RoiProposal,
+    VlmFailure,
+)
 from culvert_vision.geometry.rig import Rig
 from culvert_vision.mission import analysis
 from culvert_vision.mission.controller import (
@@ -88,15 +97,6 @@ from culvert_vision.mission.records import (
     ViewpointRecord,
     decode,
     encode,
-)
-from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
-from culvert_vision.vlm.types import (
-    AssessmentResult,
-    Assessor,
-    ProposalResult,
-    Proposer,
-    RoiProposal,
-    VlmFailure,
 )
 
 MISSION_SCHEMA = "culvert-vision/mission/1"

@@ -16,6 +16,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from culvert_vision.core.observation import Camera1Frame, Camera2Frame
+from culvert_vision.core.ports import AssessmentResult, ProposalResult, RoiProposal, VlmFailure
 from culvert_vision.geometry.camera import PinholeCamera
 from culvert_vision.geometry.culvert import CulvertCircle, wall_point
 from culvert_vision.geometry.rig import Rig
@@ -30,8 +32,6 @@ from culvert_vision.mission.hardware import (
 )
 from culvert_vision.mission.records import Extent
 from culvert_vision.perception.fusion import ray_cylinder_depth
-from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
-from culvert_vision.vlm.types import AssessmentResult, ProposalResult, RoiProposal, VlmFailure
 
 # -- clock and fault injection -------------------------------------------------------------------
 

@@ -48,6 +48,8 @@ from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from scipy import ndimage
 
+from culvert_vision.core.observation import Camera1Frame, Camera2Frame
+from culvert_vision.core.ports import AssessmentLabel, AssessmentResult, ProposalResult, RoiProposal
 from culvert_vision.geometry.camera import PinholeCamera
 from culvert_vision.geometry.culvert import (
     CulvertCircle,
@@ -60,14 +62,12 @@ from culvert_vision.geometry.culvert import (
 )
 from culvert_vision.geometry.transforms import apply_transform
 from culvert_vision.perception.fusion import ray_cylinder_depth
-from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
 from culvert_vision.perception.offline_wall import (
     WallModel,
     model_groups,
     repeated_structure,
     wall_model,
 )
-from culvert_vision.vlm.types import AssessmentLabel, AssessmentResult, ProposalResult, RoiProposal
 
 OFFLINE_MODEL = "offline-anomaly-v1"
 APPEARANCE_CUES = ("colour", "bright", "dark", "texture", "lines", "edges")
@@ -1130,7 +1130,7 @@ class OfflineProposer:
                 frame.rgb, frame.depth, cam, frame.T_S_C1, circle=self.circle, config=self.config
             )
         except Exception as exc:  # never raise from propose: the mission must go on
-            from culvert_vision.vlm.types import VlmFailure
+            from culvert_vision.core.ports import VlmFailure
 
             return ProposalResult(
                 backend=self.name,
@@ -1251,7 +1251,7 @@ class OfflineAssessor:
     ) -> AssessmentResult:
         t0 = time.perf_counter()
         if not closeups:
-            from culvert_vision.vlm.types import VlmFailure
+            from culvert_vision.core.ports import VlmFailure
 
             return AssessmentResult(
                 self.name,
@@ -1271,7 +1271,7 @@ class OfflineAssessor:
                 if e > best_e:
                     best, best_e = m, e
         except Exception as exc:  # never raise from assess
-            from culvert_vision.vlm.types import VlmFailure
+            from culvert_vision.core.ports import VlmFailure
 
             return AssessmentResult(
                 self.name,

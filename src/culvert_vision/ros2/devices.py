@@ -33,10 +33,10 @@ from std_msgs.msg import Float64, String
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
+from culvert_vision.core.observation import Camera1Frame, Camera2Frame
 from culvert_vision.geometry.camera import PinholeCamera
 from culvert_vision.geometry.rig import Rig
 from culvert_vision.mission.hardware import HardwareFault, MoveResult, PanTiltCommand, Robot
-from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
 from culvert_vision.ros2 import build_interfaces
 from culvert_vision.ros2.convert import (
     camera_from_info,

@@ -27,12 +27,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from culvert_vision.geometry.culvert import format_clock, wall_point
-from culvert_vision.geometry.transforms import apply_transform, invert_transform
-from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
-from culvert_vision.seeding import rng_for
-from culvert_vision.sim.scene import DEFECT_KINDS, INVERT_KINDS, KIND_PHRASES, Defect, Scene
-from culvert_vision.vlm.types import (
+from culvert_vision.core.observation import Camera1Frame, Camera2Frame
+from culvert_vision.core.ports import (
     ASSESSMENT_LABELS,
     AssessmentLabel,
     AssessmentResult,
@@ -40,6 +36,10 @@ from culvert_vision.vlm.types import (
     RoiProposal,
     VlmFailure,
 )
+from culvert_vision.geometry.culvert import format_clock, wall_point
+from culvert_vision.geometry.transforms import apply_transform, invert_transform
+from culvert_vision.seeding import rng_for
+from culvert_vision.sim.scene import DEFECT_KINDS, INVERT_KINDS, KIND_PHRASES, Defect, Scene
 
 NAME = "sim-oracle"
 MODEL = "sim-oracle/1"

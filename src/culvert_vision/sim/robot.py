@@ -12,6 +12,10 @@ backed by a :class:`~culvert_vision.sim.render.SceneRenderer`, on a simulated cl
   on is the controller's ``clock.sleep(rig.settle_s)``, not part of the slew.
 * :class:`SimLights`: the flood and the dimmable inspection light; cameras render with what is
   on (all off: a nearly black frame, as in the culvert).
+* The cameras render from whatever base and pan-tilt they are given: with a
+  :class:`SimBase` from its true (drifted) pose, with any other base (a real robot's, a
+  stand-in's) from that base's odometry; with lights other than :class:`SimLights` the scene is
+  lit as with every light on.
 * Captures are deterministic for a seed and a pose: their noise is drawn from
   ``rng_for(seed, "camera1", round(x, 4))`` (camera-2 adds pan and tilt).
 """
@@ -24,17 +28,21 @@ from typing import Any
 
 import numpy as np
 
+from culvert_vision.core.observation import Camera1Frame, Camera2Frame
 from culvert_vision.geometry.camera import PinholeCamera
 from culvert_vision.geometry.rig import Rig
 from culvert_vision.mission.hardware import (
+    AxialBase,
+    Clock,
     FlagDevice,
     HardwareFault,
+    Lights,
     MoveResult,
+    PanTilt,
     PanTiltCommand,
     Robot,
     SimulatedClock,
 )
-from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
 from culvert_vision.seeding import rng_for
 from culvert_vision.sim.render import (
     DepthModel,
@@ -98,7 +106,7 @@ class SimBase(_DeviceBase):
     name = "base"
 
     def __init__(
-        self, scene: Scene, rig: Rig, clock: SimClock, seed: int, opts: SimOptions, faults: _Faults
+        self, scene: Scene, rig: Rig, clock: Clock, seed: int, opts: SimOptions, faults: _Faults
     ) -> None:
         super().__init__()
         self.scene, self.rig, self.clock, self.seed, self.opts, self.faults = (
@@ -160,7 +168,7 @@ class SimBase(_DeviceBase):
 class SimPanTilt(_DeviceBase):
     name = "pan_tilt"
 
-    def __init__(self, rig: Rig, clock: SimClock, opts: SimOptions, faults: _Faults) -> None:
+    def __init__(self, rig: Rig, clock: Clock, opts: SimOptions, faults: _Faults) -> None:
         super().__init__()
         self.rig, self.clock, self.opts, self.faults = rig, clock, opts, faults
         self._pan = 0.0
@@ -218,6 +226,18 @@ class SimLights(_DeviceBase):
         return LightState(self.flood, self.inspection)
 
 
+def true_x(base: AxialBase, x_odo: float) -> float:
+    """Where the robot truly is with odometry at ``x_odo``: the simulated base knows its drift;
+    any other base's odometry is taken as the truth (there is no other)."""
+    return x_odo + base.drift(x_odo) if isinstance(base, SimBase) else float(x_odo)
+
+
+def light_state(lights: Lights) -> LightState:
+    """What lights a simulated camera renders with: the simulated lights' state, or every light
+    on for lights the simulator cannot see (a real robot's)."""
+    return lights.state if isinstance(lights, SimLights) else LightState(True, 1.0)
+
+
 def _truth(res: RenderResult, scene: Scene, extra: dict[str, Any]) -> dict[str, Any]:
     counts = np.bincount(res.mask.ravel(), minlength=len(scene.defects) + 1)
     return {
@@ -239,9 +259,9 @@ class SimCamera1(_DeviceBase):
         self,
         renderer: SceneRenderer,
         rig: Rig,
-        base: SimBase,
-        lights: SimLights,
-        clock: SimClock,
+        base: AxialBase,
+        lights: Lights,
+        clock: Clock,
         seed: int,
         opts: SimOptions,
         faults: _Faults,
@@ -263,12 +283,12 @@ class SimCamera1(_DeviceBase):
 
     def render_at(self, x_odo: float) -> tuple[RenderResult, float]:
         """Render what camera-1 sees with odometry at ``x_odo`` (and the lights as they are)."""
-        x_true = x_odo + self.base.drift(x_odo)
+        x_true = true_x(self.base, x_odo)
         key = ("camera1", round(float(x_odo), 4)) if self.opts.sensor_noise else None
         res = self.renderer.render(
             self.rig.camera1,
             self.rig.T_S_C1(x_true),
-            lights=self.lights.state,
+            lights=light_state(self.lights),
             flood_S=FLOOD_G + np.array([x_true, 0.0, 0.0]),
             noise_key=key,
             with_depth=True,
@@ -290,7 +310,9 @@ class SimCamera1(_DeviceBase):
             x_m=x_odo,
             stamp_s=self.clock.now(),
             truth=_truth(
-                res, self.renderer.scene, {"x_true_m": x_true, "lights": vars(self.lights.state)}
+                res,
+                self.renderer.scene,
+                {"x_true_m": x_true, "lights": vars(light_state(self.lights))},
             ),
         )
 
@@ -306,10 +328,10 @@ class SimCamera2(_DeviceBase):
         self,
         renderer: SceneRenderer,
         rig: Rig,
-        base: SimBase,
-        pan_tilt: SimPanTilt,
-        lights: SimLights,
-        clock: SimClock,
+        base: AxialBase,
+        pan_tilt: PanTilt,
+        lights: Lights,
+        clock: Clock,
         seed: int,
         opts: SimOptions,
         faults: _Faults,
@@ -329,7 +351,7 @@ class SimCamera2(_DeviceBase):
         return self.rig.camera2
 
     def render_at(self, pan: float, tilt: float, x_odo: float) -> tuple[RenderResult, float]:
-        x_true = x_odo + self.base.drift(x_odo)
+        x_true = true_x(self.base, x_odo)
         T = self.rig.T_S_C2(pan, tilt, x_true)
         key = (
             ("camera2", round(float(x_odo), 4), round(float(pan), 5), round(float(tilt), 5))
@@ -339,7 +361,7 @@ class SimCamera2(_DeviceBase):
         res = self.renderer.render(
             self.rig.camera2,
             T,
-            lights=self.lights.state,
+            lights=light_state(self.lights),
             flood_S=FLOOD_G + np.array([x_true, 0.0, 0.0]),
             inspection_S=T[:3, 3],
             inspection_dir_S=T[:3, 2],
@@ -363,9 +385,59 @@ class SimCamera2(_DeviceBase):
             T_S_C2=self.rig.T_S_C2(pan, tilt, x_odo),
             stamp_s=self.clock.now(),
             truth=_truth(
-                res, self.renderer.scene, {"x_true_m": x_true, "lights": vars(self.lights.state)}
+                res,
+                self.renderer.scene,
+                {"x_true_m": x_true, "lights": vars(light_state(self.lights))},
             ),
         )
+
+
+def sim_options(**options: Any) -> SimOptions:
+    """:class:`SimOptions` from keyword options; an unknown one is an error listing them."""
+    try:
+        return SimOptions(**options)
+    except TypeError as exc:
+        allowed = ", ".join(SimOptions.__dataclass_fields__)
+        raise ValueError(f"simulated robot: {exc}; allowed options: {allowed}") from None
+
+
+@dataclass
+class SimWorld:
+    """What the simulated devices of one robot share: the scene's renderer, the clock, the
+    seed, the options and the fault injector. Each device is made from it by role."""
+
+    scene: Scene
+    rig: Rig
+    clock: Clock
+    seed: int
+    opts: SimOptions
+    renderer: SceneRenderer
+    faults: _Faults
+
+    @classmethod
+    def create(
+        cls, scene: Scene, rig: Rig, seed: int, opts: SimOptions, clock: Clock | None = None
+    ) -> SimWorld:
+        clock = SimClock() if clock is None else clock
+        renderer = SceneRenderer(scene, seed)
+        return cls(scene, rig, clock, seed, opts, renderer, _Faults(opts.fault_on_call))
+
+    def base(self) -> SimBase:
+        return SimBase(self.scene, self.rig, self.clock, self.seed, self.opts, self.faults)
+
+    def pan_tilt(self) -> SimPanTilt:
+        return SimPanTilt(self.rig, self.clock, self.opts, self.faults)
+
+    def lights(self) -> SimLights:
+        return SimLights(self.faults)
+
+    def camera1(self, base: AxialBase, lights: Lights) -> SimCamera1:
+        args = (self.renderer, self.rig, base, lights, self.clock, self.seed, self.opts)
+        return SimCamera1(*args, self.faults)
+
+    def camera2(self, base: AxialBase, pan_tilt: PanTilt, lights: Lights) -> SimCamera2:
+        args = (self.renderer, self.rig, base, pan_tilt, lights, self.clock, self.seed)
+        return SimCamera2(*args, self.opts, self.faults)
 
 
 def make_sim_robot(scene: Scene, rig: Rig, seed: int = 0, **options: Any) -> Robot:
@@ -373,21 +445,16 @@ def make_sim_robot(scene: Scene, rig: Rig, seed: int = 0, **options: Any) -> Rob
 
     Options are the fields of :class:`SimOptions` (e.g. ``start_x_m``, ``sensor_noise``,
     ``odometry_drift_per_m``, ``fault_on_call={"camera2": 2}``). The robot's clock is a
-    :class:`SimClock`; its devices need ``robot.connect()`` before use.
+    :class:`SimClock`; its devices need ``robot.connect()`` before use. (A mission builds
+    its robot per device role from a robot profile instead: :mod:`culvert_vision.app`.)
     """
-    try:
-        opts = SimOptions(**options)
-    except TypeError as exc:
-        allowed = ", ".join(SimOptions.__dataclass_fields__)
-        raise ValueError(f"make_sim_robot: {exc}; allowed options: {allowed}") from None
-    clock = SimClock()
-    faults = _Faults(opts.fault_on_call)
-    renderer = SceneRenderer(scene, seed)
-    base = SimBase(scene, rig, clock, seed, opts, faults)
-    pan_tilt = SimPanTilt(rig, clock, opts, faults)
-    lights = SimLights(faults)
-    cam1 = SimCamera1(renderer, rig, base, lights, clock, seed, opts, faults)
-    cam2 = SimCamera2(renderer, rig, base, pan_tilt, lights, clock, seed, opts, faults)
+    world = SimWorld.create(scene, rig, seed, sim_options(**options))
+    base, pan_tilt, lights = world.base(), world.pan_tilt(), world.lights()
     return Robot(
-        base=base, pan_tilt=pan_tilt, camera1=cam1, camera2=cam2, lights=lights, clock=clock
+        base=base,
+        pan_tilt=pan_tilt,
+        camera1=world.camera1(base, lights),
+        camera2=world.camera2(base, pan_tilt, lights),
+        lights=lights,
+        clock=world.clock,
     )

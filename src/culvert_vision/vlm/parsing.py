@@ -31,7 +31,7 @@ import re
 from dataclasses import dataclass, field
 from typing import Any, Literal, get_args
 
-from culvert_vision.vlm.types import (
+from culvert_vision.core.ports import (
     ASSESSMENT_LABELS,
     AssessmentLabel,
     FailureKind,

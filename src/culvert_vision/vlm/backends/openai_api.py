@@ -34,7 +34,15 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
+from culvert_vision.core.observation import Camera1Frame, Camera2Frame
+from culvert_vision.core.ports import (
+    AssessmentResult,
+    FailureKind,
+    ProposalResult,
+    RoiProposal,
+    VlmFailure,
+)
+from culvert_vision.errors import BackendError
 from culvert_vision.vlm.images import data_url, prepare_image, resize_rgb
 from culvert_vision.vlm.parsing import BOX_FORMATS, parse_assessment, parse_proposals
 from culvert_vision.vlm.prompts import (
@@ -44,13 +52,6 @@ from culvert_vision.vlm.prompts import (
     load_prompt,
 )
 from culvert_vision.vlm.schemas import answer_schema
-from culvert_vision.vlm.types import (
-    AssessmentResult,
-    FailureKind,
-    ProposalResult,
-    RoiProposal,
-    VlmFailure,
-)
 
 log = logging.getLogger(__name__)
 
@@ -382,7 +383,7 @@ class _OpenAIBase:
         self.name = backend
         self.config = config
         if config.box_format not in BOX_FORMATS:
-            raise ValueError(
+            raise BackendError(
                 f"unknown box format '{config.box_format}'; choose one of {', '.join(BOX_FORMATS)}"
             )
         default_prompt = (
@@ -391,16 +392,16 @@ class _OpenAIBase:
         self.prompt: Prompt = load_prompt(config.prompt or default_prompt, kind=self.kind)
         if backend == "openai":
             if config.api_key_env not in (None, OPENAI_KEY_ENV):
-                raise ValueError("the openai backend reads its key from OPENAI_API_KEY only")
+                raise BackendError("the openai backend reads its key from OPENAI_API_KEY only")
             self.model = config.model or DEFAULT_OPENAI_MODEL
             self._key_env = OPENAI_KEY_ENV
         else:
             if not config.base_url:
-                raise ValueError(
+                raise BackendError(
                     "the openai-compatible backend needs base_url (e.g. http://localhost:8000/v1)"
                 )
             if not config.model:
-                raise ValueError(
+                raise BackendError(
                     "the openai-compatible backend needs model (the name the server serves)"
                 )
             self.model = config.model
@@ -688,7 +689,7 @@ def _config(backend: str, options: dict[str, Any]) -> VlmConfig:
     except ValidationError as exc:
         from culvert_vision.config.loader import format_validation_error
 
-        raise ValueError(
+        raise BackendError(
             format_validation_error(exc, VlmConfig, f"--vlm {backend} options")
         ) from None
 
