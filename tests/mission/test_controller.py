@@ -22,9 +22,8 @@ from culvert_vision.mission.records import (
     RoiRecord,
     StopRecord,
     ViewpointRecord,
-    decode,
-    encode,
 )
+from culvert_vision.runfolder import decode, encode
 
 EYE = tuple(tuple(float(i == j) for j in range(4)) for i in range(4))
 

@@ -11,10 +11,10 @@ from culvert_vision.config.rig import load_rig
 from culvert_vision.geometry.culvert import CulvertCircle
 from culvert_vision.mission import testing as T  # noqa: N812
 from culvert_vision.mission.controller import MissionConfig
-from culvert_vision.mission.journal import read_journal, sha256_file
 from culvert_vision.mission.records import Extent
 from culvert_vision.mission.replay import ReplayAssessor, ReplayProposer
 from culvert_vision.mission.runner import MissionRunner
+from culvert_vision.runfolder import read_journal, sha256_file
 
 CIRCLE = CulvertCircle(0.6, 0.0, 0.0)
 # Wall patches along a 15 m culvert (x range, arc from the crown): right wall, left wall,

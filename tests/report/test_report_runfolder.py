@@ -4,8 +4,8 @@ import json
 import math
 from pathlib import Path
 
-from culvert_vision.report.runfolder import parse_time, read_journal, read_run, rig_of_run
 from culvert_vision.report.testing import write_synthetic_run
+from culvert_vision.runfolder import parse_time, read_journal, read_run, rig_of_run
 
 
 def test_rig_from_the_missions_summary(tmp_path: Path) -> None:
@@ -26,7 +26,10 @@ def test_rig_from_the_missions_summary(tmp_path: Path) -> None:
     }
     (run / "mission.json").write_text(json.dumps(m))
     rig, note = rig_of_run(run)
-    assert note is None and rig.name == "test-rig"
+    # An older run's summary: its intrinsics and limits are used; that the mounts were not
+    # recorded is said, never hidden.
+    assert rig.name == "test-rig"
+    assert note is not None and "mounts" in note
     assert rig.camera2.width == 1224 and rig.camera2.fx == 1160.0
     assert rig.pan_limits_rad[1] == math.radians(45.0)
     m["rig"] = 42
@@ -39,11 +42,13 @@ def test_torn_last_journal_line_is_noted_not_fatal(tmp_path: Path) -> None:
     n = len((run / "journal.jsonl").read_text().splitlines())
     with (run / "journal.jsonl").open("a") as fh:
         fh.write('{"seq": 99, "type": "fra')
-    events, notes = read_journal(run / "journal.jsonl")
-    assert len(events) == n
-    assert notes == ["journal.jsonl: last line (torn write?) is not JSON; skipped"]
+    contents = read_journal(run / "journal.jsonl")
+    assert len(contents.entries) == n
+    assert contents.warnings == [
+        "journal.jsonl: dropped a partial or garbled line at the end (24 bytes; a kill mid-write)"
+    ]
     rf = read_run(run)
-    assert rf.started() is not None and rf.notes
+    assert rf.started() is not None and contents.warnings[0] in rf.notes
 
 
 def test_parse_time_accepts_iso_and_posix() -> None:
@@ -55,7 +60,7 @@ def test_parse_time_accepts_iso_and_posix() -> None:
 
 def test_vlm_times_from_the_journal(tmp_path: Path) -> None:
     from culvert_vision.report.render import write_report
-    from culvert_vision.report.runfolder import vlm_times
+    from culvert_vision.runfolder import vlm_times
 
     run = write_synthetic_run(tmp_path / "r", seed=2, n_defects=2, length_m=10.0)
     rf = read_run(run)

@@ -123,7 +123,7 @@ def register(app: typer.Typer) -> None:
         from culvert_vision.report.findings import FindingsError
         from culvert_vision.report.review import write_review_sheet
         from culvert_vision.report.review_form import write_review_form
-        from culvert_vision.report.runfolder import read_run
+        from culvert_vision.runfolder import read_run
 
         with user_errors(FindingsError):
             run = read_run(run_dir)

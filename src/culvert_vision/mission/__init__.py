@@ -1,4 +1,6 @@
-"""The mission: hardware interfaces, the behaviour controller and the crash-safe journal.
+"""The mission: hardware interfaces, the behaviour controller and its rim. The run folder it
+writes (journal, atomic files, ``mission.json``, ``findings.json``) is
+:mod:`culvert_vision.runfolder`.
 
 - :mod:`~culvert_vision.mission.hardware`: device protocols (base, pan-tilt, cameras, lights,
   clock) that the simulator, ROS 2 and a Spot adapter implement.
@@ -6,7 +8,6 @@
   ``step(state, event) -> (state, actions)``; :mod:`~culvert_vision.mission.records` its data.
 - :mod:`~culvert_vision.mission.analysis`: culvert fit, ROI placement and planning (pure).
 - :mod:`~culvert_vision.mission.runner`: the rim that performs the actions and journals them.
-- :mod:`~culvert_vision.mission.journal`: ``journal.jsonl`` and atomic files of a run folder.
 - :mod:`~culvert_vision.mission.launch`: build, resume and replay missions (the CLI's wiring).
 - :mod:`~culvert_vision.mission.replay`: recorded answers as a proposer and an assessor.
 - :mod:`~culvert_vision.mission.testing`: scripted robot, proposers, assessors and planner.

@@ -1,4 +1,5 @@
-"""``findings.json`` from the controller's state (pure; the runner writes it once)."""
+"""``findings.json`` from the controller's state (pure; the runner writes it through
+:func:`culvert_vision.runfolder.write_findings`, which validates it first)."""
 
 from __future__ import annotations
 
@@ -7,8 +8,7 @@ from typing import Any
 
 from culvert_vision.geometry.culvert import format_clock
 from culvert_vision.mission.controller import MissionState
-
-SCHEMA = "culvert-vision/findings/1"
+from culvert_vision.runfolder.layout import FINDINGS_SCHEMA
 
 
 def _num(v: float | None) -> float | None:
@@ -139,7 +139,7 @@ def build_findings(
     if extra_summary:
         summary.update(extra_summary)
     return {
-        "schema": SCHEMA,
+        "schema": FINDINGS_SCHEMA,
         "mission_id": mission_id,
         "scene": scene,
         "findings": findings,

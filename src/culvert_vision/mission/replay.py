@@ -23,8 +23,8 @@ from culvert_vision.core.ports import (
     RoiProposal,
     VlmFailure,
 )
-from culvert_vision.mission.journal import read_journal
-from culvert_vision.mission.records import AssessmentRecord, FrameRecord, ProposalRecord, decode
+from culvert_vision.mission.records import AssessmentRecord, FrameRecord, ProposalRecord
+from culvert_vision.runfolder import RunLayout, decode, read_journal
 
 
 def _event_payload(entry: dict[str, Any], key: str) -> Any:
@@ -39,7 +39,7 @@ class ReplayProposer:
 
     def __init__(self, run_dir: str | Path, *, max_dx_m: float | None = None) -> None:
         self.run_dir = Path(run_dir)
-        contents = read_journal(self.run_dir / "journal.jsonl")
+        contents = read_journal(RunLayout(self.run_dir).journal)
         self.warnings = list(contents.warnings)
         self._frames_x: dict[int, float] = {}
         for e in contents.of_type("observation"):
@@ -107,7 +107,7 @@ class ReplayAssessor:
 
     def __init__(self, run_dir: str | Path) -> None:
         self.run_dir = Path(run_dir)
-        contents = read_journal(self.run_dir / "journal.jsonl")
+        contents = read_journal(RunLayout(self.run_dir).journal)
         self.warnings = list(contents.warnings)
         self._by_id: dict[str, AssessmentRecord] = {}
         for e in contents.of_type("assessment"):

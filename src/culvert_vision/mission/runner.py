@@ -17,9 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import json
 import math
-import os
 import platform
 import sys
 import time
@@ -45,6 +43,7 @@ from culvert_vision.core.ports import (
 from culvert_vision.geometry.rig import Rig
 from culvert_vision.mission import analysis
 from culvert_vision.mission.controller import (
+    EVENT_TYPES,
     Action,
     Analyse,
     Analysed,
@@ -73,20 +72,6 @@ from culvert_vision.mission.controller import (
 )
 from culvert_vision.mission.findings import build_findings
 from culvert_vision.mission.hardware import HardwareFault, Robot
-from culvert_vision.mission.journal import (
-    Journal,
-    JournalContents,
-    atomic_write_json,
-    decode_depth_png,
-    depth_png_bytes,
-    png_bytes,
-    read_depth_png,
-    read_journal,
-    read_png,
-    read_truth,
-    truth_bytes,
-    write_new,
-)
 from culvert_vision.mission.records import (
     AssessmentRecord,
     CaptureRecord,
@@ -95,11 +80,28 @@ from culvert_vision.mission.records import (
     PlanRecord,
     ProposalRecord,
     ViewpointRecord,
+)
+from culvert_vision.runfolder import (
+    Journal,
+    JournalContents,
+    RunLayout,
+    atomic_write_json,
     decode,
+    decode_depth_png,
+    depth_png_bytes,
     encode,
+    png_bytes,
+    read_depth_png,
+    read_journal,
+    read_png,
+    read_truth,
+    rig_to_json,
+    truth_bytes,
+    write_findings,
+    write_mission,
+    write_new,
 )
 
-MISSION_SCHEMA = "culvert-vision/mission/1"
 _POSE_TOL_M = 0.02  # a stop within 2 cm of its target is there (legged bases stop with cm errors)
 
 
@@ -208,6 +210,7 @@ class MissionRunner:
         on_progress: Callable[[MissionRunner], None] | None = None,
     ) -> None:
         self.run_dir = Path(run_dir)
+        self.layout = RunLayout(self.run_dir)
         self.robot = robot
         self.rig = rig
         self.config = config
@@ -249,31 +252,30 @@ class MissionRunner:
         self, meta: dict[str, Any] | None = None, *, truth: dict[str, Any] | None = None
     ) -> None:
         """Create the run folder (fails if it holds a mission), connect, journal the start."""
-        if (self.run_dir / "journal.jsonl").exists():
+        if self.layout.journal.exists():
             raise FileExistsError(
                 f"{self.run_dir} already holds a mission; "
                 f"use --resume {self.run_dir} to continue it"
             )
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        (self.run_dir / "frames").mkdir(exist_ok=True)
-        (self.run_dir / "closeups").mkdir(exist_ok=True)
+        self.layout.frames.mkdir(exist_ok=True)
+        self.layout.closeups.mkdir(exist_ok=True)
         mission = {
-            "schema": MISSION_SCHEMA,
             "mission_id": self.mission_id,
             "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             "scene": self.scene,
             "seed": self.config.seed,
             "config": encode(self.config),
             "runner": encode(self.options),
-            "rig": _rig_dict(self.rig),
+            "rig": rig_to_json(self.rig),
             "versions": versions(),
             "vlm": self._vlm_meta(),
             **(meta or {}),
         }
-        atomic_write_json(self.run_dir / "mission.json", mission)
+        write_mission(self.run_dir, mission)
         if truth is not None:
-            atomic_write_json(self.run_dir / "truth.json", truth)
-        self.journal = Journal(self.run_dir / "journal.jsonl")
+            atomic_write_json(self.layout.truth_json, truth)
+        self.journal = Journal(self.layout.journal)
         self.robot.connect()
         self._t_offset = -self.robot.clock.now()
         self.journal.append(
@@ -291,12 +293,12 @@ class MissionRunner:
 
     def setup_resume(self, contents: JournalContents) -> None:
         """Continue from a journal: fold its events, put the robot back, go on."""
-        self.state = replay_events(self.config, contents.events())
+        self.state = replay_events(self.config, contents.events(EVENT_TYPES))
         if self.state.phase == "done":
             raise ValueError(
                 f"{self.run_dir}: this mission is complete (see findings.json); nothing to resume"
             )
-        self.journal = Journal(self.run_dir / "journal.jsonl", start_seq=contents.last_seq)
+        self.journal = Journal(self.layout.journal, start_seq=contents.last_seq)
         self._wall_before = _session_wall_s(contents.entries)
         self.robot.connect()
         # Put the robot back where the journal last saw it (a real robot is already there);
@@ -553,21 +555,20 @@ class MissionRunner:
             frame = r.camera1.capture()
         finally:
             r.lights.set_flood(False)
-        name = f"W{a.waypoint:02d}"
-        rel = f"frames/{name}.png"
+        rel = RunLayout.frame_rel(a.waypoint)
         sha = write_new(
             self.run_dir / rel, png_bytes(frame.rgb, compress_level=self.options.png_compress_level)
         )
         dpath = dsha = tpath = None
         if frame.depth is not None and self.options.save_depth:
-            dpath = f"frames/{name}.depth.png"
+            dpath = RunLayout.frame_rel(a.waypoint, "depth.png")
             data = depth_png_bytes(frame.depth)
             dsha = write_new(self.run_dir / dpath, data)
             # Decide on the depth as stored (1 mm steps), so that a resumed mission, which
             # reads it back from disk, decides exactly as this one.
             frame = dataclasses.replace(frame, depth=decode_depth_png(data))
         if frame.truth is not None:
-            tpath = f"frames/{name}.truth.npz"
+            tpath = RunLayout.frame_rel(a.waypoint, "truth.npz")
             write_new(self.run_dir / tpath, truth_bytes(frame.truth))
         self._frames[a.waypoint] = frame
         rec = FrameRecord(
@@ -602,13 +603,13 @@ class MissionRunner:
                 f"{math.degrees(cmd.requested_tilt_rad):.1f}) deg to "
                 f"({math.degrees(cmd.pan_rad):.1f}, {math.degrees(cmd.tilt_rad):.1f}) deg"
             )
-        rel = f"closeups/{s.id}.png"
+        rel = RunLayout.closeup_rel(s.id)
         sha = write_new(
             self.run_dir / rel, png_bytes(f.rgb, compress_level=self.options.png_compress_level)
         )
         tpath = None
         if f.truth is not None:
-            tpath = f"closeups/{s.id}.truth.npz"
+            tpath = RunLayout.closeup_rel(s.id, "truth.npz")
             write_new(self.run_dir / tpath, truth_bytes(f.truth))
         self._closeups[s.id] = f
         rec = CaptureRecord(
@@ -674,18 +675,10 @@ class MissionRunner:
             wall_time_s=self.wall_time_s,
             extra_summary=extra,
         )
-        path = self.run_dir / "findings.json"
-        if path.exists():  # an earlier attempt's findings: keep them, under their own name
-            try:
-                old = str(json.loads(path.read_text())["summary"]["status"])
-            except (ValueError, KeyError, TypeError):
-                old = "previous"
-            n = 1
-            while (self.run_dir / f"findings.{old}-{n}.json").exists():
-                n += 1
-            os.replace(path, self.run_dir / f"findings.{old}-{n}.json")
-        atomic_write_json(path, doc)
-        return FindingsWritten(status, "findings.json")
+        # An earlier attempt's findings are kept under their own name; an invalid document
+        # is kept as findings.invalid.json and raises (a bug in build_findings, never data).
+        path = write_findings(self.run_dir, doc)
+        return FindingsWritten(status, path.name)
 
     # -- frames in memory or on disk -------------------------------------------------------------
     def _frame(self, k: int) -> Camera1Frame:
@@ -820,22 +813,6 @@ def _session_wall_s(entries: list[dict[str, Any]]) -> float:
     return total
 
 
-def _rig_dict(rig: Rig) -> dict[str, Any]:
-    def cam(c: Any) -> dict[str, Any]:
-        return {k: getattr(c, k) for k in ("width", "height", "fx", "fy", "cx", "cy")}
-
-    return {
-        "name": rig.name,
-        "camera1": cam(rig.camera1),
-        "camera2": cam(rig.camera2),
-        "pan_limits_deg": [math.degrees(v) for v in rig.pan_limits_rad],
-        "tilt_limits_deg": [math.degrees(v) for v in rig.tilt_limits_rad],
-        "settle_s": rig.settle_s,
-        "base_speed_m_s": rig.base_speed_m_s,
-        "slew_deg_s": math.degrees(rig.slew_rad_s),
-    }
-
-
 def default_plan_fn() -> analysis.PlanFn:
     """The real planner (``culvert_vision.planning.plan_viewpoints``) with its shipped config."""
 
@@ -852,18 +829,6 @@ def default_plan_fn() -> analysis.PlanFn:
     return plan
 
 
-def load_mission_json(run_dir: Path) -> dict[str, Any]:
-    path = Path(run_dir) / "mission.json"
-    if not path.exists():
-        raise FileNotFoundError(
-            f"{path}: no mission.json; RUN_DIR must be a run folder of culvert-vision inspect"
-        )
-    data: dict[str, Any] = json.loads(path.read_text())
-    if data.get("schema") != MISSION_SCHEMA:
-        raise ValueError(f"{path}: schema {data.get('schema')!r} is not {MISSION_SCHEMA!r}")
-    return data
-
-
 def config_from_mission(data: dict[str, Any]) -> MissionConfig:
     cfg: MissionConfig = decode(MissionConfig, data["config"])
     return cfg
@@ -877,7 +842,7 @@ def options_from_mission(data: dict[str, Any]) -> RunnerOptions:
 
 
 def open_for_resume(run_dir: Path) -> JournalContents:
-    contents = read_journal(Path(run_dir) / "journal.jsonl")
+    contents = read_journal(RunLayout(Path(run_dir)).journal)
     for w in contents.warnings:
         print(f"warning: {w}", file=sys.stderr)
     return contents
@@ -888,7 +853,6 @@ __all__ = [
     "RunnerOptions",
     "config_from_mission",
     "default_plan_fn",
-    "load_mission_json",
     "open_for_resume",
     "options_from_mission",
 ]

@@ -489,7 +489,7 @@ def _read_closeup_truth(
 def evaluate_run(run_dir: str | Path) -> dict[str, Any]:
     """Evaluate a run folder against its ``truth.json``: recall, precision, per_kind,
     localisation error, assessment accuracy, close-up quality."""
-    from culvert_vision.report.runfolder import rig_of_run
+    from culvert_vision.runfolder import rig_of_run
 
     run = Path(run_dir)
     findings = load_findings(run)

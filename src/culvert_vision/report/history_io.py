@@ -28,7 +28,7 @@ from culvert_vision.report.history import (
     View,
     track_history,
 )
-from culvert_vision.report.runfolder import RunFolder, read_run, rig_of_run
+from culvert_vision.runfolder import RunFolder, read_run
 
 DEFAULT_RADIUS_M = 0.6
 
@@ -159,10 +159,9 @@ def run_views(run: RunFolder, rig: Rig) -> list[View]:
 def read_history_run(run_dir: str | Path) -> RunRecord:
     """A run folder as the tracking's input (raises FindingsError / FileNotFoundError)."""
     run = read_run(run_dir)
-    rig, rig_note = rig_of_run(run.path)
     circle, source = run_circle(run)
-    notes = [f"culvert circle: {source}"] + ([rig_note] if rig_note else [])
-    views = run_views(run, rig)
+    notes = [f"culvert circle: {source}"] + ([run.rig_note] if run.rig_note else [])
+    views = run_views(run, run.rig)
     if not views:
         notes.append("no images with a pose found: every track it does not see is 'not revisited'")
     return RunRecord(

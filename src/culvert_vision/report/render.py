@@ -33,8 +33,14 @@ from culvert_vision.report.images import (
     load_rgb,
 )
 from culvert_vision.report.kinds import KINDS
-from culvert_vision.report.runfolder import RunFolder, read_run, sha256_of, vlm_times
 from culvert_vision.report.wallmap import MapItem, wall_map_svg
+from culvert_vision.runfolder import (
+    RunFolder,
+    atomic_write_text,
+    read_run,
+    sha256_file,
+    vlm_times,
+)
 
 TWO_PI = 2.0 * math.pi
 
@@ -319,7 +325,7 @@ class _Images:
         p = self.path(rel, problems)
         if p is None:
             return None
-        if sha and sha256_of(p) != sha.lower():
+        if sha and sha256_file(p) != sha.lower():
             problems.append(f"close-up {rel}: sha256 differs from findings.json (file changed?)")
         try:
             img = downscale(load_rgb(p), CLOSEUP_MAX_PX)
@@ -720,12 +726,6 @@ def render_report(run: RunFolder, evaluation: dict[str, Any] | None = None) -> s
     return "\n".join(out)
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(path)
-
-
 def write_report(run_dir: str | Path, *, pdf: bool = False) -> Path:
     """Write ``report.html`` and ``findings.csv`` into the run folder from its files; with
     ``pdf``, also ``report.pdf`` when a PDF engine (headless Chromium) is installed, else a
@@ -740,10 +740,10 @@ def write_report(run_dir: str | Path, *, pdf: bool = False) -> Path:
             evaluation = evaluate_run(run.path)
         except (ValueError, KeyError, TypeError) as exc:
             run.notes.append(f"evaluation against truth.json failed: {exc}")
-    html_path = run.path / "report.html"
-    _atomic_write(html_path, render_report(run, evaluation))
+    html_path = run.layout.report_html
+    atomic_write_text(html_path, render_report(run, evaluation))
     write_findings_csv(
-        sorted(run.findings.findings, key=lambda f: f.sort_key), run.path / "findings.csv"
+        sorted(run.findings.findings, key=lambda f: f.sort_key), run.layout.findings_csv
     )
     if pdf:
         write_pdf(html_path)

@@ -12,7 +12,7 @@ from pathlib import Path
 from culvert_vision.report.findings import Finding
 from culvert_vision.report.images import LABEL_RGB, data_url, downscale, draw_boxes, load_rgb
 from culvert_vision.report.review import SHEET_COLUMNS, scene_of, sheet_rows
-from culvert_vision.report.runfolder import RunFolder
+from culvert_vision.runfolder import RunFolder
 
 _JS = """
 (function(){

@@ -300,7 +300,7 @@ class InspectionNode:
             self._run_lock.release()
 
     def _visit(self, gh: Any, res: Any) -> Any:
-        from culvert_vision.mission.journal import atomic_write_json, png_bytes, write_new
+        from culvert_vision.runfolder import MANUAL_DIR, atomic_write_json, png_bytes, write_new
 
         q, robot, rig = gh.request, self.runner.robot, self.runner.rig
         connected_here = not robot.base.is_connected
@@ -335,7 +335,7 @@ class InspectionNode:
                 robot.lights.set_inspection(False)
             self._manual += 1
             roi = "".join(c if c.isalnum() or c in "-_" else "_" for c in q.roi_id) or "manual"
-            rel = f"manual/{roi}-{int(time.time())}-{self._manual}.png"
+            rel = f"{MANUAL_DIR}/{roi}-{int(time.time())}-{self._manual}.png"
             out = Path(self.runner.run_dir) / rel
             out.parent.mkdir(parents=True, exist_ok=True)
             sha = write_new(out, png_bytes(frame.rgb))

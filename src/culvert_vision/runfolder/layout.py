@@ -1,0 +1,101 @@
+"""Where things are in a run folder, and the schema ids of its documents: one place for each.
+
+``runs/<mission-id>/`` holds::
+
+    mission.json        what was flown: config, runner options, rig (exact), versions, VLM
+    journal.jsonl       append-only, fsync'd; one event a line
+    truth.json          the simulator's ground truth (simulator runs only)
+    frames/W03.png      camera-1 frames (+ .depth.png in mm, + .truth.npz in a simulator)
+    closeups/S03-1.png  camera-2 close-ups (+ .truth.npz in a simulator)
+    findings.json       one finding per ROI, validated against ``findings.schema.json``
+    findings.csv        the same as a spreadsheet table (written by the report)
+    report.html         the self-contained report
+    orphans/            files of a killed attempt that were never journaled (moved, not lost)
+    manual/             operator close-ups taken through ROS 2 outside the plan (+ .json)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+MISSION_SCHEMA = "culvert-vision/mission/1"
+FINDINGS_SCHEMA = "culvert-vision/findings/1"
+RIG_SCHEMA = "culvert-vision/rig/1"
+
+MISSION_JSON = "mission.json"
+JOURNAL = "journal.jsonl"
+TRUTH_JSON = "truth.json"
+FINDINGS_JSON = "findings.json"
+FINDINGS_INVALID_JSON = "findings.invalid.json"
+FINDINGS_CSV = "findings.csv"
+REPORT_HTML = "report.html"
+FRAMES_DIR = "frames"
+CLOSEUPS_DIR = "closeups"
+ORPHANS_DIR = "orphans"
+MANUAL_DIR = "manual"
+
+
+def frame_name(waypoint: int) -> str:
+    """The stem of waypoint ``waypoint``'s files: ``W03``."""
+    return f"W{waypoint:02d}"
+
+
+@dataclass(frozen=True)
+class RunLayout:
+    """The paths of one run folder. Relative paths (``frame_rel``...) are what the journal and
+    ``findings.json`` record, so a run folder can be moved or copied whole."""
+
+    root: Path
+
+    @property
+    def mission_json(self) -> Path:
+        return self.root / MISSION_JSON
+
+    @property
+    def journal(self) -> Path:
+        return self.root / JOURNAL
+
+    @property
+    def truth_json(self) -> Path:
+        return self.root / TRUTH_JSON
+
+    @property
+    def findings_json(self) -> Path:
+        return self.root / FINDINGS_JSON
+
+    @property
+    def findings_csv(self) -> Path:
+        return self.root / FINDINGS_CSV
+
+    @property
+    def report_html(self) -> Path:
+        return self.root / REPORT_HTML
+
+    @property
+    def frames(self) -> Path:
+        return self.root / FRAMES_DIR
+
+    @property
+    def closeups(self) -> Path:
+        return self.root / CLOSEUPS_DIR
+
+    @staticmethod
+    def frame_rel(waypoint: int, part: str = "png") -> str:
+        """``frames/W03.png``; ``part`` "depth.png" or "truth.npz" for the companions."""
+        return f"{FRAMES_DIR}/{frame_name(waypoint)}.{part}"
+
+    @staticmethod
+    def closeup_rel(stop_id: str, part: str = "png") -> str:
+        """``closeups/S03-1.png``; ``part`` "truth.npz" for the simulator's truth."""
+        return f"{CLOSEUPS_DIR}/{stop_id}.{part}"
+
+    def resolve(self, rel: str) -> Path | None:
+        """A relative path from the journal or findings.json inside this folder, or None when
+        it points outside (a crafted ``../`` must not make the report read other files)."""
+        p = (self.root / rel).resolve()
+        try:
+            p.relative_to(self.root.resolve())
+        except ValueError:
+            return None
+        return p
