@@ -33,8 +33,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from culvert_vision.mission import launch
-from culvert_vision.mission.journal import read_journal
+from culvert_vision.app import launch
+from culvert_vision.runfolder import read_journal
 
 CONFIGS: dict[str, dict[str, object]] = {
     # the paper's loop: wait for each answer, one close-up per ROI, assess at the end

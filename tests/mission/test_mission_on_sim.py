@@ -16,8 +16,8 @@ import pytest
 
 pytest.importorskip("culvert_vision.sim.robot")
 
-from culvert_vision.mission import launch
-from culvert_vision.mission.journal import read_journal, sha256_file
+from culvert_vision.app import launch
+from culvert_vision.runfolder import read_journal, sha256_file
 
 SCALE = 0.25
 
@@ -63,9 +63,9 @@ def test_a_vlm_that_fails_every_call_completes_on_the_offline_proposer(
 ) -> None:  # type: ignore[no-untyped-def]
     from culvert_vision.mission import testing as T  # noqa: N812
 
-    runner, _ = launch.build_runner(
+    runner = launch.build_mission(
         launch.LaunchOptions(sim="smoke", camera_scale=SCALE), tmp_path / "run"
-    )
+    ).runner
     runner.proposer = T.FailingProposer()
     runner.setup()
     doc = finish(runner)

@@ -10,7 +10,7 @@ import pytest
 from culvert_vision.geometry import PinholeCamera, Rig
 from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
 from culvert_vision.perception.offline import OfflineAssessor, OfflineProposer, analyse, colour_name
-from culvert_vision.vlm.backends import make_assessor, make_proposer
+from culvert_vision.app.vlm import make_assessor, make_proposer
 from culvert_vision.vlm.types import RoiProposal
 
 REAL = (
@@ -139,7 +139,7 @@ def test_bad_input_is_a_clear_error_for_analyse_and_a_failure_for_propose() -> N
 
 
 def test_factory_gives_offline_and_rejects_unknown() -> None:
-    from culvert_vision.vlm.backends import BackendError
+    from culvert_vision.app.vlm import BackendError
 
     p = make_proposer("offline", z_threshold=5.0)
     assert isinstance(p, OfflineProposer) and p.config.z_threshold == 5.0

@@ -199,7 +199,7 @@ def test_inspection_parameters_configure_the_mission(graph: Any) -> None:
 
     from rclpy.parameter import Parameter
 
-    from culvert_vision.mission.launch import LaunchOptions
+    from culvert_vision.app.launch import LaunchOptions
     from culvert_vision.ros2.inspection import InspectionParams
     from culvert_vision.ros2.sim_mission import options_of, params_of
 

@@ -14,7 +14,7 @@ SCALE = 0.25  # both cameras at a quarter of their resolution: the same mission,
 
 
 def _opts() -> Any:
-    from culvert_vision.mission.launch import LaunchOptions
+    from culvert_vision.app.launch import LaunchOptions
 
     return LaunchOptions(sim="smoke", vlm="sim-oracle", seed=3, camera_scale=SCALE)
 
@@ -31,7 +31,7 @@ def _types(run_dir: Path) -> list[str]:
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The in-process mission, as ``culvert-vision inspect --sim smoke`` runs it."""
-    from culvert_vision.mission import launch
+    from culvert_vision.app import launch
 
     run_dir = tmp_path_factory.mktemp("inproc") / "run"
     runner = launch.start(_opts(), run_dir.parent, run_dir=run_dir)
@@ -133,7 +133,7 @@ def test_robot_mode_drives_a_robot_that_is_already_on_the_graph(
     import dataclasses
 
     from culvert_vision.config.rig import load_rig
-    from culvert_vision.mission.launch import scaled_rig
+    from culvert_vision.app.launch import scaled_rig
     from culvert_vision.ros2.bridge import BRIDGE_NODE, SimBridge
     from culvert_vision.ros2.graph import RosGraph
     from culvert_vision.ros2.sim_mission import run_sim_mission

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from culvert_vision.vlm.backends import BACKENDS, BackendError, make_assessor, make_proposer
+from culvert_vision.app.vlm import BACKENDS, BackendError, make_assessor, make_proposer
 
 
 def test_sim_oracle_options_reach_the_error_model() -> None:

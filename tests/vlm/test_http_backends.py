@@ -14,7 +14,7 @@ pytest.importorskip("openai")  # imported up front, so no test times openai's fi
 
 from culvert_vision.geometry import PinholeCamera
 from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
-from culvert_vision.vlm.backends import make_assessor, make_proposer
+from culvert_vision.app.vlm import make_assessor, make_proposer
 from culvert_vision.vlm.fake_server import FakeOpenAIServer, Reply
 from culvert_vision.vlm.parsing import from_unit_box
 from culvert_vision.vlm.types import ProposalResult, RoiProposal

@@ -94,7 +94,7 @@ def test_propose_openai_compatible_and_fallback(
         assert "missing confidence" in d["rois"][0]["warnings"]
         srv.push(Reply(text="garbage"))
         res = runner.invoke(build_app(), args)
-        assert res.exit_code == 1
+        assert res.exit_code == 2  # a broken answer is the user's to fix (README: exit codes)
         assert json.loads(res.output)["failure"]["kind"] == "unparseable"
         srv.push(Reply(text="garbage"))
         res = runner.invoke(build_app(), [*args, "--fallback"])
@@ -105,7 +105,7 @@ def test_propose_openai_compatible_and_fallback(
             and d["fallback_from"]["failure"]["kind"] == "unparseable"
         )
     res = runner.invoke(build_app(), ["propose", str(image), "--vlm", "openai", "--json"])
-    assert res.exit_code == 1 and json.loads(res.output)["failure"]["kind"] == "auth"
+    assert res.exit_code == 2 and json.loads(res.output)["failure"]["kind"] == "auth"
 
 
 def test_assess_offline_and_http(image: Path, tmp_path: Path) -> None:

@@ -40,18 +40,26 @@ def console() -> Console:
     return Console(stderr=False, highlight=False)
 
 
+def print_error(message: str) -> None:
+    """One red ``error:`` message on stderr."""
+    # The message is data (it may hold "[...]"), so escape it from rich's markup.
+    Console(stderr=True).print(f"[bold red]error:[/] {escape(message)}", highlight=False)
+
+
 @contextmanager
 def user_errors(*types: type[BaseException]) -> Iterator[None]:
-    """Print known errors as one red message and exit 2, instead of a traceback."""
-    from culvert_vision.config.loader import ConfigError
+    """A :class:`~culvert_vision.errors.UserError` becomes one red message and exit code 2;
+    anything else keeps its traceback (exit code 1: a bug). ``types`` adds errors that are the
+    user's at this command but come from a layer that cannot raise ``UserError`` (``geometry``
+    imports nothing of ours: ``CulvertFitError`` of ``fit-culvert``)."""
+    from culvert_vision.errors import EXIT_USER_ERROR, UserError
 
-    known: tuple[type[BaseException], ...] = (ConfigError, ValueError, FileNotFoundError, *types)
+    known: tuple[type[BaseException], ...] = (UserError, *types)
     try:
         yield
     except known as exc:
-        # The message is data (it may hold "[...]"), so escape it from rich's markup.
-        Console(stderr=True).print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False)
-        raise typer.Exit(2) from None
+        print_error(str(exc))
+        raise typer.Exit(EXIT_USER_ERROR) from None
 
 
 Command = Callable[..., Any]

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any
 import typer
 
 from culvert_vision.cli.common import console, user_errors
+from culvert_vision.errors import InputError
 
 if TYPE_CHECKING:
     from culvert_vision.mission.runner import MissionRunner
@@ -122,7 +123,7 @@ def _parse_faults(specs: list[str]) -> dict[str, int]:
     for s in specs:
         dev, _, n = s.partition(":")
         if not dev or not n.isdigit():
-            raise ValueError(f"--sim-fault takes DEVICE:CALL (e.g. camera2:3), got {s!r}")
+            raise InputError(f"--sim-fault takes DEVICE:CALL (e.g. camera2:3), got {s!r}")
         out[dev] = int(n)
     return out
 
@@ -134,151 +135,160 @@ def run_mission(runner: MissionRunner, *, progress: bool = True) -> MissionRunne
     return runner
 
 
+def inspect_cmd(
+    sim: str | None = typer.Option(
+        "smoke", "--sim", help="Simulated scene (smoke, culvert-110, or a YAML)."
+    ),
+    vlm: str = typer.Option(
+        "offline",
+        "--vlm",
+        help="Backend: offline, sim-oracle, openai, openai-compatible, replay.",
+    ),
+    model: str | None = typer.Option(None, "--model", help="VLM model name."),
+    base_url: str | None = typer.Option(
+        None, "--base-url", help="Server of an OpenAI-compatible VLM."
+    ),
+    prompt: str | None = typer.Option(
+        None,
+        "--prompt",
+        "--proposal-prompt",
+        help="Proposal prompt: a versioned prompt name (proposal-v1, proposal-paper) or YAML.",
+    ),
+    assessment_prompt: str | None = typer.Option(
+        None, "--assessment-prompt", help="Assessment prompt: a name (assessment-v1) or YAML."
+    ),
+    box_format: str | None = typer.Option(
+        None, "--box-format", help="Box format the model answers in."
+    ),
+    miss_rate: float = typer.Option(
+        0.0, "--oracle-miss-rate", help="sim-oracle: chance to miss a visible defect."
+    ),
+    false_alarm_rate: float = typer.Option(
+        0.0, "--oracle-false-alarm-rate", help="sim-oracle: false alarms per frame."
+    ),
+    jitter: float = typer.Option(
+        0.0, "--oracle-jitter", help="sim-oracle: box jitter (fraction of the box)."
+    ),
+    latency: float | None = typer.Option(
+        None, "--oracle-latency", help="sim-oracle: modelled latency per call (s)."
+    ),
+    spacing: float = typer.Option(5.0, "--waypoint-spacing", help="Metres between waypoints."),
+    length: float | None = typer.Option(
+        None, "--length", help="Metres to inspect (default: the scene's length)."
+    ),
+    seed: int = typer.Option(0, "--seed"),
+    out: Path = typer.Option(Path("runs"), "--out", help="Folder for run folders."),
+    rig: Path | None = typer.Option(
+        None, "--rig", help="Rig YAML (default: the shipped Spot rig)."
+    ),
+    no_pipeline: bool = typer.Option(
+        False, "--no-pipeline", help="The paper's loop: wait for each answer."
+    ),
+    next_frame: str = typer.Option(
+        "auto",
+        "--next-frame",
+        help="Pipelined: 'peek' walks ahead to the next waypoint for its frame and back; "
+        "'auto' peeks when answers are slow; "
+        "'sweep' takes several frames, then one pass; "
+        "'on-the-way' takes it in passing, --lookahead m early.",
+    ),
+    sweep: int = typer.Option(
+        2, "--sweep-waypoints", help="With --next-frame sweep: waypoints per pass."
+    ),
+    lookahead: float = typer.Option(
+        0.0,
+        "--lookahead",
+        help="Capture the next frame this many metres before its waypoint (pipelined).",
+    ),
+    no_merge_stops: bool = typer.Option(
+        False, "--no-merge-stops", help="One close-up per ROI, even where one frames several."
+    ),
+    camera_scale: float = typer.Option(
+        1.0, "--camera-scale", help="Scale both cameras' resolution (fast tests)."
+    ),
+    sim_fault: list[str] = typer.Option(
+        [], "--sim-fault", help="Inject a hardware fault: DEVICE:CALL (tests)."
+    ),
+    resume: Path | None = typer.Option(
+        None, "--resume", help="Continue the interrupted mission in RUN_DIR."
+    ),
+    replay: Path | None = typer.Option(
+        None, "--replay", help="Re-run RUN_DIR's decisions from its recorded answers."
+    ),
+    quiet: bool = typer.Option(False, "--quiet", help="No live progress line."),
+    no_report: bool = typer.Option(
+        False, "--no-report", help="Do not write report.html at the end."
+    ),
+) -> None:
+    """Run an inspection mission: see, decide, move, re-image, report (paper III)."""
+    from culvert_vision.app import launch
+    from culvert_vision.errors import BackendError
+
+    with user_errors(BackendError, FileExistsError):
+        if resume is not None and replay is not None:
+            raise InputError("use either --resume or --replay, not both")
+        if resume is not None:
+            runner = launch.resume(resume)
+            console().print(
+                f"resuming {resume}: {len(runner.state.frames)} frames, "
+                f"{len(runner.state.captures)} close-ups already done"
+            )
+        elif replay is not None:
+            runner = launch.replay(replay, out)
+            console().print(f"replaying the recorded answers of {replay}")
+        else:
+            opts = launch.LaunchOptions(
+                sim=sim,
+                vlm=vlm,
+                model=model,
+                base_url=base_url,
+                proposal_prompt=prompt,
+                assessment_prompt=assessment_prompt,
+                box_format=box_format,
+                oracle_miss_rate=miss_rate,
+                oracle_false_alarm_rate=false_alarm_rate,
+                oracle_jitter=jitter,
+                oracle_latency_s=latency,
+                waypoint_spacing_m=spacing,
+                length_m=length,
+                seed=seed,
+                rig=None if rig is None else str(rig),
+                pipeline=not no_pipeline,
+                lookahead_m=lookahead,
+                next_frame=next_frame,
+                sweep_waypoints=sweep,
+                merge_stops=not no_merge_stops,
+                camera_scale=camera_scale,
+                sim_faults=_parse_faults(sim_fault),
+            )
+            runner = launch.start(opts, out)
+    run_mission(runner, progress=not quiet)
+    _summary(runner)
+    if runner.state.phase != "done":
+        raise typer.Exit(3)
+    if not no_report:
+        _write_report(runner)
+
+
+def demo_cmd(
+    out: Path = typer.Option(Path("runs"), "--out", help="Folder for run folders."),
+    quiet: bool = typer.Option(False, "--quiet", help="No live progress line."),
+) -> None:
+    """A full simulated mission in the 66 m culvert-110 with the default (offline)
+    proposer, then its report."""
+    from culvert_vision.app import launch
+
+    with user_errors():
+        runner = launch.start(launch.LaunchOptions(sim="culvert-110"), out)
+    run_mission(runner, progress=not quiet)
+    _summary(runner)
+    _write_report(runner)
+
+
 def register(app: typer.Typer) -> None:
     """Add this area's commands to the app."""
-
-    @app.command("inspect")
-    def inspect(
-        sim: str | None = typer.Option(
-            "smoke", "--sim", help="Simulated scene (smoke, culvert-110, or a YAML)."
-        ),
-        vlm: str = typer.Option(
-            "offline",
-            "--vlm",
-            help="Backend: offline, sim-oracle, openai, openai-compatible, replay.",
-        ),
-        model: str | None = typer.Option(None, "--model", help="VLM model name."),
-        base_url: str | None = typer.Option(
-            None, "--base-url", help="Server of an OpenAI-compatible VLM."
-        ),
-        prompt: str | None = typer.Option(
-            None, "--prompt", help="Prompt name (versioned prompt file)."
-        ),
-        box_format: str | None = typer.Option(
-            None, "--box-format", help="Box format the model answers in."
-        ),
-        miss_rate: float = typer.Option(
-            0.0, "--oracle-miss-rate", help="sim-oracle: chance to miss a visible defect."
-        ),
-        false_alarm_rate: float = typer.Option(
-            0.0, "--oracle-false-alarm-rate", help="sim-oracle: false alarms per frame."
-        ),
-        jitter: float = typer.Option(
-            0.0, "--oracle-jitter", help="sim-oracle: box jitter (fraction of the box)."
-        ),
-        latency: float | None = typer.Option(
-            None, "--oracle-latency", help="sim-oracle: modelled latency per call (s)."
-        ),
-        spacing: float = typer.Option(5.0, "--waypoint-spacing", help="Metres between waypoints."),
-        length: float | None = typer.Option(
-            None, "--length", help="Metres to inspect (default: the scene's length)."
-        ),
-        seed: int = typer.Option(0, "--seed"),
-        out: Path = typer.Option(Path("runs"), "--out", help="Folder for run folders."),
-        rig: Path | None = typer.Option(
-            None, "--rig", help="Rig YAML (default: the shipped Spot rig)."
-        ),
-        no_pipeline: bool = typer.Option(
-            False, "--no-pipeline", help="The paper's loop: wait for each answer."
-        ),
-        next_frame: str = typer.Option(
-            "auto",
-            "--next-frame",
-            help="Pipelined: 'peek' walks ahead to the next waypoint for its frame and back; "
-            "'auto' peeks when answers are slow; "
-            "'sweep' takes several frames, then one pass; "
-            "'on-the-way' takes it in passing, --lookahead m early.",
-        ),
-        sweep: int = typer.Option(
-            2, "--sweep-waypoints", help="With --next-frame sweep: waypoints per pass."
-        ),
-        lookahead: float = typer.Option(
-            0.0,
-            "--lookahead",
-            help="Capture the next frame this many metres before its waypoint (pipelined).",
-        ),
-        no_merge_stops: bool = typer.Option(
-            False, "--no-merge-stops", help="One close-up per ROI, even where one frames several."
-        ),
-        camera_scale: float = typer.Option(
-            1.0, "--camera-scale", help="Scale both cameras' resolution (fast tests)."
-        ),
-        sim_fault: list[str] = typer.Option(
-            [], "--sim-fault", help="Inject a hardware fault: DEVICE:CALL (tests)."
-        ),
-        resume: Path | None = typer.Option(
-            None, "--resume", help="Continue the interrupted mission in RUN_DIR."
-        ),
-        replay: Path | None = typer.Option(
-            None, "--replay", help="Re-run RUN_DIR's decisions from its recorded answers."
-        ),
-        quiet: bool = typer.Option(False, "--quiet", help="No live progress line."),
-        no_report: bool = typer.Option(
-            False, "--no-report", help="Do not write report.html at the end."
-        ),
-    ) -> None:
-        """Run an inspection mission: see, decide, move, re-image, report (paper III)."""
-        from culvert_vision.mission import launch
-        from culvert_vision.vlm.backends import BackendError
-
-        with user_errors(BackendError, FileExistsError):
-            if resume is not None and replay is not None:
-                raise ValueError("use either --resume or --replay, not both")
-            if resume is not None:
-                runner = launch.resume(resume)
-                console().print(
-                    f"resuming {resume}: {len(runner.state.frames)} frames, "
-                    f"{len(runner.state.captures)} close-ups already done"
-                )
-            elif replay is not None:
-                runner = launch.replay(replay, out)
-                console().print(f"replaying the recorded answers of {replay}")
-            else:
-                opts = launch.LaunchOptions(
-                    sim=sim,
-                    vlm=vlm,
-                    model=model,
-                    base_url=base_url,
-                    prompt=prompt,
-                    box_format=box_format,
-                    oracle_miss_rate=miss_rate,
-                    oracle_false_alarm_rate=false_alarm_rate,
-                    oracle_jitter=jitter,
-                    oracle_latency_s=latency,
-                    waypoint_spacing_m=spacing,
-                    length_m=length,
-                    seed=seed,
-                    rig=None if rig is None else str(rig),
-                    pipeline=not no_pipeline,
-                    lookahead_m=lookahead,
-                    next_frame=next_frame,
-                    sweep_waypoints=sweep,
-                    merge_stops=not no_merge_stops,
-                    camera_scale=camera_scale,
-                    sim_faults=_parse_faults(sim_fault),
-                )
-                runner = launch.start(opts, out)
-        run_mission(runner, progress=not quiet)
-        _summary(runner)
-        if runner.state.phase != "done":
-            raise typer.Exit(3)
-        if not no_report:
-            _write_report(runner)
-
-    @app.command("demo")
-    def demo(
-        out: Path = typer.Option(Path("runs"), "--out", help="Folder for run folders."),
-        quiet: bool = typer.Option(False, "--quiet", help="No live progress line."),
-    ) -> None:
-        """A full simulated mission in the 66 m culvert-110 with the default (offline)
-        proposer, then its report."""
-        from culvert_vision.mission import launch
-
-        with user_errors():
-            runner = launch.start(launch.LaunchOptions(sim="culvert-110"), out)
-        run_mission(runner, progress=not quiet)
-        _summary(runner)
-        _write_report(runner)
+    app.command("inspect")(inspect_cmd)
+    app.command("demo")(demo_cmd)
 
 
 def _write_report(runner: MissionRunner) -> None:

@@ -8,6 +8,7 @@ import numpy as np
 import typer
 
 from culvert_vision.cli.common import console, print_json, user_errors
+from culvert_vision.errors import InputError
 
 RigOption = typer.Option(None, "--rig", help="Rig YAML (default: the shipped Spot rig).")
 
@@ -15,7 +16,7 @@ RigOption = typer.Option(None, "--rig", help="Rig YAML (default: the shipped Spo
 def load_points(path: Path) -> np.ndarray:
     """Read N x 3 CCF points from a .npy or .csv (comma or whitespace, optional header)."""
     if not path.exists():
-        raise FileNotFoundError(f"{path}: no such file")
+        raise InputError(f"{path}: no such file")
     if path.suffix.lower() == ".npy":
         pts = np.load(path, allow_pickle=False)
     elif path.suffix.lower() in (".csv", ".txt"):
@@ -29,10 +30,10 @@ def load_points(path: Path) -> np.ndarray:
                 skip = 1  # a header line
         pts = np.loadtxt(path, delimiter=delim, skiprows=skip, ndmin=2)
     else:
-        raise ValueError(f"{path}: unknown points format '{path.suffix}'; use .npy or .csv")
+        raise InputError(f"{path}: unknown points format '{path.suffix}'; use .npy or .csv")
     pts = np.asarray(pts, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3:
-        raise ValueError(
+        raise InputError(
             f"{path}: points must be N x 3 (x, y, z in the CCF), got shape {pts.shape}"
         )
     return pts
@@ -61,60 +62,62 @@ def rig_as_dict(rig_path: Path | None) -> dict[str, object]:
     }
 
 
+def show_cmd(
+    rig: Path | None = RigOption,
+    as_json: bool = typer.Option(False, "--json", help="Machine-readable output."),
+) -> None:
+    """Print the rig: intrinsics, T_S_C1, T_S_G0, T_G_C2 and the gimbal limits."""
+    with user_errors():
+        d = rig_as_dict(rig)
+    if as_json:
+        print_json(d)
+        return
+    c = console()
+    c.print(f"[bold]rig[/] {d['name']}")
+    for name in ("camera1", "camera2"):
+        c.print(f"  {name}: {d[name]}")
+    for name in ("T_S_C1", "T_S_G0", "T_G_C2"):
+        c.print(f"  {name}:")
+        for row in d[name]:  # type: ignore[attr-defined]
+            c.print("    " + "  ".join(f"{v:8.3f}" for v in row))
+    c.print(f"  pan limits {d['pan_limits_deg']} deg, tilt limits {d['tilt_limits_deg']} deg")
+
+
+def fit_culvert_cmd(
+    points: Path = typer.Argument(..., help=".npy or .csv of N x 3 CCF points."),
+    tol: float = typer.Option(0.02, "--tol", help="Inlier tolerance in metres."),
+    seed: int = typer.Option(0, "--seed"),
+    as_json: bool = typer.Option(False, "--json"),
+) -> None:
+    """Fit the culvert's circular section (RANSAC in the y-z plane) to a point cloud."""
+    from culvert_vision.geometry.culvert import CulvertFitError, fit_culvert
+
+    with user_errors(CulvertFitError):
+        pts = load_points(points)
+        fit = fit_culvert(pts, inlier_tol_m=tol, rng=seed)
+    out = {
+        "radius_m": fit.circle.radius_m,
+        "diameter_m": 2 * fit.circle.radius_m,
+        "center_y_m": fit.circle.center_y_m,
+        "center_z_m": fit.circle.center_z_m,
+        "inliers": fit.n_inliers,
+        "points": len(pts),
+        "rms_m": fit.rms_m,
+        "arc_deg": fit.arc_deg,
+    }
+    if as_json:
+        print_json(out)
+    else:
+        console().print(
+            f"radius {out['radius_m']:.4f} m (diameter {out['diameter_m']:.3f} m), centre "
+            f"(y, z) = ({out['center_y_m']:.4f}, {out['center_z_m']:.4f}) m, "
+            f"{out['inliers']} of {out['points']} points inliers, "
+            f"rms {fit.rms_m * 1000:.1f} mm, arc {fit.arc_deg:.0f} deg"
+        )
+
+
 def register(app: typer.Typer) -> None:
     rig_app = typer.Typer(help="The robot's cameras, gimbal and frames.", no_args_is_help=True)
     app.add_typer(rig_app, name="rig")
-
-    @rig_app.command("show")
-    def show(
-        rig: Path | None = RigOption,
-        as_json: bool = typer.Option(False, "--json", help="Machine-readable output."),
-    ) -> None:
-        """Print the rig: intrinsics, T_S_C1, T_S_G0, T_G_C2 and the gimbal limits."""
-        with user_errors():
-            d = rig_as_dict(rig)
-        if as_json:
-            print_json(d)
-            return
-        c = console()
-        c.print(f"[bold]rig[/] {d['name']}")
-        for name in ("camera1", "camera2"):
-            c.print(f"  {name}: {d[name]}")
-        for name in ("T_S_C1", "T_S_G0", "T_G_C2"):
-            c.print(f"  {name}:")
-            for row in d[name]:  # type: ignore[attr-defined]
-                c.print("    " + "  ".join(f"{v:8.3f}" for v in row))
-        c.print(f"  pan limits {d['pan_limits_deg']} deg, tilt limits {d['tilt_limits_deg']} deg")
-
-    @app.command("fit-culvert")
-    def fit_culvert_cmd(
-        points: Path = typer.Argument(..., help=".npy or .csv of N x 3 CCF points."),
-        tol: float = typer.Option(0.02, "--tol", help="Inlier tolerance in metres."),
-        seed: int = typer.Option(0, "--seed"),
-        as_json: bool = typer.Option(False, "--json"),
-    ) -> None:
-        """Fit the culvert's circular section (RANSAC in the y-z plane) to a point cloud."""
-        from culvert_vision.geometry.culvert import CulvertFitError, fit_culvert
-
-        with user_errors(CulvertFitError):
-            pts = load_points(points)
-            fit = fit_culvert(pts, inlier_tol_m=tol, rng=seed)
-        out = {
-            "radius_m": fit.circle.radius_m,
-            "diameter_m": 2 * fit.circle.radius_m,
-            "center_y_m": fit.circle.center_y_m,
-            "center_z_m": fit.circle.center_z_m,
-            "inliers": fit.n_inliers,
-            "points": len(pts),
-            "rms_m": fit.rms_m,
-            "arc_deg": fit.arc_deg,
-        }
-        if as_json:
-            print_json(out)
-        else:
-            console().print(
-                f"radius {out['radius_m']:.4f} m (diameter {out['diameter_m']:.3f} m), centre "
-                f"(y, z) = ({out['center_y_m']:.4f}, {out['center_z_m']:.4f}) m, "
-                f"{out['inliers']} of {out['points']} points inliers, "
-                f"rms {fit.rms_m * 1000:.1f} mm, arc {fit.arc_deg:.0f} deg"
-            )
+    rig_app.command("show")(show_cmd)
+    app.command("fit-culvert")(fit_culvert_cmd)

@@ -9,6 +9,7 @@ from typing import Any
 import typer
 
 from culvert_vision.cli.common import console, print_json, to_jsonable, user_errors
+from culvert_vision.errors import InputError
 
 SceneOption = typer.Option("smoke", "--scene", help="Shipped scene name or a scene YAML file.")
 
@@ -62,117 +63,120 @@ def _write_frame(out: Path, frame: Any, scene: Any, extra: dict[str, Any]) -> di
     return truth
 
 
+def scenes_cmd(
+    as_json: bool = typer.Option(False, "--json", help="Machine-readable output."),
+) -> None:
+    """List the shipped scenes."""
+    from culvert_vision.sim.scene import list_scenes, load_scene
+
+    rows: list[dict[str, Any]] = []
+    for name in list_scenes():
+        sc = load_scene(name)
+        rows.append(
+            {
+                "name": name,
+                "length_m": sc.length_m,
+                "diameter_m": 2 * sc.radius_m,
+                "materials": [s.material for s in sc.sections],
+                "defects": len(sc.defects),
+                "description": sc.config.description,
+            }
+        )
+    if as_json:
+        print_json(rows)
+        return
+    c = console()
+    for r in rows:
+        c.print(
+            f"[bold]{r['name']}[/]: {r['length_m']:g} m x {r['diameter_m']:g} m, "
+            f"{' / '.join(r['materials'])}, {r['defects']} defects - {r['description']}"
+        )
+
+
+def defects_cmd(scene: str = SceneOption) -> None:
+    """List a scene's ground-truth defects."""
+    from culvert_vision.sim.scene import describe_defect, load_scene
+
+    with user_errors():
+        sc = load_scene(scene)
+    for d in sc.defects:
+        console().print(describe_defect(d) + (f" ({d.note})" if d.note else ""))
+
+
+def render_cmd(
+    out: Path = typer.Option(..., "--out", help="Folder for the images and truth.json."),
+    scene: str = SceneOption,
+    x: float = typer.Option(0.0, "--x", help="Robot (gimbal) position along the culvert, m."),
+    camera: int = typer.Option(
+        1, "--camera", help="1: proposal camera (RGB + depth); 2: close-up."
+    ),
+    pan_deg: float = typer.Option(0.0, "--pan", help="Camera-2 pan, deg (+ turns left)."),
+    tilt_deg: float = typer.Option(0.0, "--tilt", help="Camera-2 tilt, deg (+ turns down)."),
+    aim: str | None = typer.Option(
+        None, "--aim", help="Camera-2: aim at this defect id (sets x, pan, tilt by geometry)."
+    ),
+    seed: int = typer.Option(0, "--seed"),
+    rig_path: Path | None = typer.Option(None, "--rig", help="Rig YAML (default: shipped)."),
+    noise: bool = typer.Option(True, "--noise/--no-noise", help="Sensor and depth noise."),
+) -> None:
+    """Render one frame of a scene and write rgb.png, depth, the defect mask and truth.json."""
+    import numpy as np
+
+    from culvert_vision.config.rig import load_rig
+    from culvert_vision.sim.aim import view_defect
+    from culvert_vision.sim.robot import make_sim_robot
+    from culvert_vision.sim.scene import load_scene
+
+    with user_errors(KeyError):
+        if camera not in (1, 2):
+            raise InputError(f"--camera must be 1 or 2, got {camera}")
+        sc = load_scene(scene)
+        rig = load_rig(rig_path)
+        pan, tilt = float(np.deg2rad(pan_deg)), float(np.deg2rad(tilt_deg))
+        if aim is not None:
+            camera = 2
+            pan, tilt, x = view_defect(rig, sc, sc.defect(aim))
+        if not -1.0 <= x <= sc.length_m + 1.0:
+            raise InputError(f"--x {x} is outside the culvert (0 to {sc.length_m} m)")
+        robot = make_sim_robot(
+            sc,
+            rig,
+            seed=seed,
+            odometry_drift_per_m=0.0,
+            stop_error_m=0.0,
+            sensor_noise=noise,
+            depth_noise=noise,
+            start_x_m=x,
+        )
+        robot.connect()
+        robot.lights.set_flood(True)
+        if camera == 1:
+            frame: Any = robot.camera1.capture()
+            extra: dict[str, Any] = {"camera": 1}
+        else:
+            cmd = robot.pan_tilt.command(pan, tilt)
+            if cmd.clamped:
+                console().print(
+                    f"[yellow]pan/tilt clamped to {np.rad2deg(cmd.pan_rad):.1f}, "
+                    f"{np.rad2deg(cmd.tilt_rad):.1f} deg[/]"
+                )
+            robot.lights.set_inspection(True)
+            frame = robot.camera2.capture()
+            extra = {
+                "camera": 2,
+                "pan_deg": float(np.rad2deg(cmd.pan_rad)),
+                "tilt_deg": float(np.rad2deg(cmd.tilt_rad)),
+            }
+        truth = _write_frame(out, frame, sc, extra)
+    counts = truth["frame"]["pixel_counts"]
+    seen = ", ".join(f"{k} ({v} px)" for k, v in counts.items()) or "none"
+    console().print(f"wrote {out}/ ({', '.join(truth['files'])}); defects in view: {seen}")
+
+
 def register(app: typer.Typer) -> None:
     """Add this area's commands to the app."""
     sim_app = typer.Typer(help="The simulated culvert: scenes and renders.", no_args_is_help=True)
     app.add_typer(sim_app, name="sim")
-
-    @sim_app.command("scenes")
-    def scenes(
-        as_json: bool = typer.Option(False, "--json", help="Machine-readable output."),
-    ) -> None:
-        """List the shipped scenes."""
-        from culvert_vision.sim.scene import list_scenes, load_scene
-
-        rows: list[dict[str, Any]] = []
-        for name in list_scenes():
-            sc = load_scene(name)
-            rows.append(
-                {
-                    "name": name,
-                    "length_m": sc.length_m,
-                    "diameter_m": 2 * sc.radius_m,
-                    "materials": [s.material for s in sc.sections],
-                    "defects": len(sc.defects),
-                    "description": sc.config.description,
-                }
-            )
-        if as_json:
-            print_json(rows)
-            return
-        c = console()
-        for r in rows:
-            c.print(
-                f"[bold]{r['name']}[/]: {r['length_m']:g} m x {r['diameter_m']:g} m, "
-                f"{' / '.join(r['materials'])}, {r['defects']} defects - {r['description']}"
-            )
-
-    @sim_app.command("defects")
-    def defects(scene: str = SceneOption) -> None:
-        """List a scene's ground-truth defects."""
-        from culvert_vision.sim.scene import describe_defect, load_scene
-
-        with user_errors():
-            sc = load_scene(scene)
-        for d in sc.defects:
-            console().print(describe_defect(d) + (f" ({d.note})" if d.note else ""))
-
-    @sim_app.command("render")
-    def render(
-        out: Path = typer.Option(..., "--out", help="Folder for the images and truth.json."),
-        scene: str = SceneOption,
-        x: float = typer.Option(0.0, "--x", help="Robot (gimbal) position along the culvert, m."),
-        camera: int = typer.Option(
-            1, "--camera", help="1: proposal camera (RGB + depth); 2: close-up."
-        ),
-        pan_deg: float = typer.Option(0.0, "--pan", help="Camera-2 pan, deg (+ turns left)."),
-        tilt_deg: float = typer.Option(0.0, "--tilt", help="Camera-2 tilt, deg (+ turns down)."),
-        aim: str | None = typer.Option(
-            None, "--aim", help="Camera-2: aim at this defect id (sets x, pan, tilt by geometry)."
-        ),
-        seed: int = typer.Option(0, "--seed"),
-        rig_path: Path | None = typer.Option(None, "--rig", help="Rig YAML (default: shipped)."),
-        noise: bool = typer.Option(True, "--noise/--no-noise", help="Sensor and depth noise."),
-    ) -> None:
-        """Render one frame of a scene and write rgb.png, depth, the defect mask and truth.json."""
-        import numpy as np
-
-        from culvert_vision.config.rig import load_rig
-        from culvert_vision.sim.aim import view_defect
-        from culvert_vision.sim.robot import make_sim_robot
-        from culvert_vision.sim.scene import load_scene
-
-        with user_errors(KeyError):
-            if camera not in (1, 2):
-                raise ValueError(f"--camera must be 1 or 2, got {camera}")
-            sc = load_scene(scene)
-            rig = load_rig(rig_path)
-            pan, tilt = float(np.deg2rad(pan_deg)), float(np.deg2rad(tilt_deg))
-            if aim is not None:
-                camera = 2
-                pan, tilt, x = view_defect(rig, sc, sc.defect(aim))
-            if not -1.0 <= x <= sc.length_m + 1.0:
-                raise ValueError(f"--x {x} is outside the culvert (0 to {sc.length_m} m)")
-            robot = make_sim_robot(
-                sc,
-                rig,
-                seed=seed,
-                odometry_drift_per_m=0.0,
-                stop_error_m=0.0,
-                sensor_noise=noise,
-                depth_noise=noise,
-                start_x_m=x,
-            )
-            robot.connect()
-            robot.lights.set_flood(True)
-            if camera == 1:
-                frame: Any = robot.camera1.capture()
-                extra: dict[str, Any] = {"camera": 1}
-            else:
-                cmd = robot.pan_tilt.command(pan, tilt)
-                if cmd.clamped:
-                    console().print(
-                        f"[yellow]pan/tilt clamped to {np.rad2deg(cmd.pan_rad):.1f}, "
-                        f"{np.rad2deg(cmd.tilt_rad):.1f} deg[/]"
-                    )
-                robot.lights.set_inspection(True)
-                frame = robot.camera2.capture()
-                extra = {
-                    "camera": 2,
-                    "pan_deg": float(np.rad2deg(cmd.pan_rad)),
-                    "tilt_deg": float(np.rad2deg(cmd.tilt_rad)),
-                }
-            truth = _write_frame(out, frame, sc, extra)
-        counts = truth["frame"]["pixel_counts"]
-        seen = ", ".join(f"{k} ({v} px)" for k, v in counts.items()) or "none"
-        console().print(f"wrote {out}/ ({', '.join(truth['files'])}); defects in view: {seen}")
+    sim_app.command("scenes")(scenes_cmd)
+    sim_app.command("defects")(defects_cmd)
+    sim_app.command("render")(render_cmd)

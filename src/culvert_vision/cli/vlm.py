@@ -11,6 +11,7 @@ import numpy as np
 import typer
 
 from culvert_vision.cli.common import console, print_json, user_errors
+from culvert_vision.errors import EXIT_USER_ERROR, InputError
 
 _VLM_HELP = "Backend: offline (default, no network), openai, openai-compatible, sim-oracle, replay."
 
@@ -20,19 +21,19 @@ def load_rgb(path: Path) -> np.ndarray:
     from PIL import Image, UnidentifiedImageError
 
     if not path.exists():
-        raise FileNotFoundError(f"{path}: no such file")
+        raise InputError(f"{path}: no such file")
     try:
         with Image.open(path) as im:
             return np.asarray(im.convert("RGB"))
     except UnidentifiedImageError:
-        raise ValueError(f"{path}: not an image file PIL can read (use PNG or JPEG)") from None
+        raise InputError(f"{path}: not an image file PIL can read (use PNG or JPEG)") from None
 
 
 def load_depth(path: Path, size: tuple[int, int]) -> np.ndarray:
     """Depth registered to the image: a .npy of metres (NaN where unknown) or a 16-bit PNG
     of millimetres (0 = unknown), as stereo cameras write it. Returns float32 metres (H, W)."""
     if not path.exists():
-        raise FileNotFoundError(f"{path}: no such file")
+        raise InputError(f"{path}: no such file")
     suffix = path.suffix.lower()
     if suffix == ".npy":
         d = np.load(path, allow_pickle=False).astype(np.float32)
@@ -42,21 +43,21 @@ def load_depth(path: Path, size: tuple[int, int]) -> np.ndarray:
         with Image.open(path) as im:
             raw = np.asarray(im)
         if raw.dtype not in (np.uint16, np.int32) and im.mode not in ("I;16", "I;16B", "I"):
-            raise ValueError(
+            raise InputError(
                 f"{path}: a depth PNG must be 16-bit millimetres, got mode {im.mode}; "
                 "save depth as uint16 mm or as a .npy of float32 metres"
             )
         d = raw.astype(np.float32) / 1000.0
         d[raw == 0] = np.nan
     else:
-        raise ValueError(
+        raise InputError(
             f"{path}: unknown depth format '{suffix}'; use .npy (float32 m) or .png (uint16 mm)"
         )
     d = np.squeeze(d)
     if d.ndim != 2:
-        raise ValueError(f"{path}: depth must be one channel (H, W), got shape {d.shape}")
+        raise InputError(f"{path}: depth must be one channel (H, W), got shape {d.shape}")
     if (d.shape[1], d.shape[0]) != size:
-        raise ValueError(
+        raise InputError(
             f"{path}: depth is {d.shape[1]} x {d.shape[0]} but the image is {size[0]} x {size[1]}; "
             "register the depth to the image (same size) first"
         )
@@ -67,7 +68,7 @@ def _parse_options(pairs: list[str]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for p in pairs:
         if "=" not in p:
-            raise ValueError(
+            raise InputError(
                 f"--option '{p}' must be KEY=VALUE (VALUE is read as JSON if it parses)"
             )
         k, v = p.split("=", 1)
@@ -113,16 +114,16 @@ def backend_options(
             "timeout_s": "--timeout",
         }
         flags = ", ".join(names[k] for k in given)
-        raise ValueError(
+        raise InputError(
             f"{flags} apply to --vlm openai / openai-compatible, not to --vlm {backend}"
         )
     if scene is not None:
         if b != "sim-oracle":
-            raise ValueError("--scene applies to --vlm sim-oracle only")
+            raise InputError("--scene applies to --vlm sim-oracle only")
         opts["scene"] = scene
     if run_dir is not None:
         if b != "replay":
-            raise ValueError("--run-dir applies to --vlm replay only")
+            raise InputError("--run-dir applies to --vlm replay only")
         opts["run_dir"] = run_dir
     return opts
 
@@ -151,213 +152,204 @@ def proposal_json(res: Any) -> dict[str, Any]:
     }
 
 
-def register(app: typer.Typer) -> None:
-    """Add this area's commands to the app."""
+def propose_cmd(
+    image: Path = typer.Argument(..., help="Camera-1 image (PNG/JPEG)."),
+    depth: Path | None = typer.Option(
+        None,
+        "--depth",
+        help="Registered depth: .npy float32 metres (NaN unknown) or 16-bit PNG mm.",
+    ),
+    rig: Path | None = typer.Option(
+        None, "--rig", help="Rig YAML (camera-1 intrinsics; default: shipped)."
+    ),
+    vlm: str = typer.Option("offline", "--vlm", help=_VLM_HELP),
+    model: str | None = typer.Option(None, "--model", help="Model name (openai default: gpt-5)."),
+    base_url: str | None = typer.Option(
+        None, "--base-url", help="Server URL for openai-compatible."
+    ),
+    prompt: str | None = typer.Option(
+        None, "--prompt", help="Prompt name or YAML path (default proposal-v1)."
+    ),
+    box_format: str | None = typer.Option(
+        None,
+        "--box-format",
+        help="auto|normalized|percent|permille|pixels|qwen2.5|qwen3|gemini|moondream|paligemma|florence2",
+    ),
+    timeout_s: float | None = typer.Option(None, "--timeout", help="Seconds per HTTP attempt."),
+    scene: str | None = typer.Option(None, "--scene", help="Scene for --vlm sim-oracle."),
+    run_dir: Path | None = typer.Option(
+        None, "--run-dir", help="Earlier mission for --vlm replay."
+    ),
+    option: list[str] = typer.Option([], "--option", "-o", help="Other backend option KEY=VALUE."),
+    fallback: bool = typer.Option(
+        False, "--fallback", help="On a VLM failure, answer with the offline proposer."
+    ),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+) -> None:
+    """Propose regions of interest in one camera-1 image."""
+    from culvert_vision.app.vlm import make_proposer
+    from culvert_vision.config.loader import ConfigError
+    from culvert_vision.config.rig import load_rig
+    from culvert_vision.perception.observation import Camera1Frame
 
-    @app.command("propose")
-    def propose(
-        image: Path = typer.Argument(..., help="Camera-1 image (PNG/JPEG)."),
-        depth: Path | None = typer.Option(
-            None,
-            "--depth",
-            help="Registered depth: .npy float32 metres (NaN unknown) or 16-bit PNG mm.",
-        ),
-        rig: Path | None = typer.Option(
-            None, "--rig", help="Rig YAML (camera-1 intrinsics; default: shipped)."
-        ),
-        vlm: str = typer.Option("offline", "--vlm", help=_VLM_HELP),
-        model: str | None = typer.Option(
-            None, "--model", help="Model name (openai default: gpt-5)."
-        ),
-        base_url: str | None = typer.Option(
-            None, "--base-url", help="Server URL for openai-compatible."
-        ),
-        prompt: str | None = typer.Option(
-            None, "--prompt", help="Prompt name or YAML path (default proposal-v1)."
-        ),
-        box_format: str | None = typer.Option(
-            None,
-            "--box-format",
-            help="auto|normalized|percent|permille|pixels|qwen2.5|qwen3|gemini|moondream|paligemma|florence2",
-        ),
-        timeout_s: float | None = typer.Option(None, "--timeout", help="Seconds per HTTP attempt."),
-        scene: str | None = typer.Option(None, "--scene", help="Scene for --vlm sim-oracle."),
-        run_dir: Path | None = typer.Option(
-            None, "--run-dir", help="Earlier mission for --vlm replay."
-        ),
-        option: list[str] = typer.Option(
-            [], "--option", "-o", help="Other backend option KEY=VALUE."
-        ),
-        fallback: bool = typer.Option(
-            False, "--fallback", help="On a VLM failure, answer with the offline proposer."
-        ),
-        as_json: bool = typer.Option(False, "--json", help="Print JSON."),
-    ) -> None:
-        """Propose regions of interest in one camera-1 image."""
-        from culvert_vision.config.loader import ConfigError
-        from culvert_vision.config.rig import load_rig
-        from culvert_vision.perception.observation import Camera1Frame
-        from culvert_vision.vlm.backends import make_proposer
+    with user_errors(ConfigError):
+        rgb = load_rgb(image)
+        H, W = rgb.shape[:2]
+        d = load_depth(depth, (W, H)) if depth is not None else None
+        r = load_rig(rig)
+        cam = r.camera1 if (r.camera1.width, r.camera1.height) == (W, H) else r.camera1.scaled(W, H)
+        frame = Camera1Frame(
+            rgb=rgb, depth=d, camera=cam, T_S_C1=r.T_S_C1(0.0), x_m=0.0, stamp_s=0.0
+        )
+        opts = backend_options(
+            vlm,
+            model=model,
+            base_url=base_url,
+            prompt=prompt,
+            box_format=box_format,
+            timeout_s=timeout_s,
+            scene=scene,
+            run_dir=run_dir,
+            extra=option,
+        )
+        proposer = make_proposer(vlm, **opts)
+    res = proposer.propose(frame)
+    out = proposal_json(res)
+    if fallback and res.failure is not None and res.backend != "offline":
+        from culvert_vision.perception.offline import OfflineProposer
 
-        with user_errors(ConfigError):
-            rgb = load_rgb(image)
+        first = out
+        out = proposal_json(OfflineProposer().propose(frame))
+        out["fallback_from"] = {k: first[k] for k in ("backend", "model", "prompt", "failure")}
+    if as_json:
+        print_json(out)
+    else:
+        _print_proposals(out, res.latency_s)
+    if out["failure"] is not None:
+        raise typer.Exit(EXIT_USER_ERROR)  # printed above, typed: an answer, not a bug
+
+
+def assess_cmd(
+    closeups: list[Path] = typer.Argument(..., help="Camera-2 close-up image(s) of one ROI."),
+    hypothesis: str = typer.Option(
+        ..., "--hypothesis", help="The ROI's rationale to confirm or reject."
+    ),
+    box: str | None = typer.Option(
+        None, "--box", help="The ROI's box x0,y0,x1,y1 in 0-1 of --frame."
+    ),
+    frame_path: Path | None = typer.Option(
+        None, "--frame", help="The camera-1 image the ROI came from."
+    ),
+    rig: Path | None = typer.Option(None, "--rig", help="Rig YAML (default: shipped)."),
+    vlm: str = typer.Option("offline", "--vlm", help=_VLM_HELP),
+    model: str | None = typer.Option(None, "--model"),
+    base_url: str | None = typer.Option(None, "--base-url"),
+    prompt: str | None = typer.Option(
+        None, "--prompt", help="Prompt name or YAML path (assessment-v1)."
+    ),
+    timeout_s: float | None = typer.Option(None, "--timeout", help="Seconds per HTTP attempt."),
+    scene: str | None = typer.Option(None, "--scene"),
+    run_dir: Path | None = typer.Option(None, "--run-dir"),
+    option: list[str] = typer.Option([], "--option", "-o", help="Other backend option KEY=VALUE."),
+    as_json: bool = typer.Option(False, "--json", help="Print JSON."),
+) -> None:
+    """Confirm or reject a hypothesis from its close-ups."""
+    from culvert_vision.app.vlm import make_assessor
+    from culvert_vision.config.loader import ConfigError
+    from culvert_vision.config.rig import load_rig
+    from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
+    from culvert_vision.vlm.types import RoiProposal
+
+    with user_errors(ConfigError):
+        r = load_rig(rig)
+        frames = []
+        for p in closeups:
+            rgb = load_rgb(p)
             H, W = rgb.shape[:2]
-            d = load_depth(depth, (W, H)) if depth is not None else None
-            r = load_rig(rig)
             cam = (
-                r.camera1
-                if (r.camera1.width, r.camera1.height) == (W, H)
-                else r.camera1.scaled(W, H)
+                r.camera2
+                if (r.camera2.width, r.camera2.height) == (W, H)
+                else r.camera2.scaled(W, H)
             )
-            frame = Camera1Frame(
-                rgb=rgb, depth=d, camera=cam, T_S_C1=r.T_S_C1(0.0), x_m=0.0, stamp_s=0.0
-            )
-            opts = backend_options(
-                vlm,
-                model=model,
-                base_url=base_url,
-                prompt=prompt,
-                box_format=box_format,
-                timeout_s=timeout_s,
-                scene=scene,
-                run_dir=run_dir,
-                extra=option,
-            )
-            proposer = make_proposer(vlm, **opts)
-        res = proposer.propose(frame)
-        out = proposal_json(res)
-        if fallback and res.failure is not None and res.backend != "offline":
-            from culvert_vision.perception.offline import OfflineProposer
-
-            first = out
-            out = proposal_json(OfflineProposer().propose(frame))
-            out["fallback_from"] = {k: first[k] for k in ("backend", "model", "prompt", "failure")}
-        if as_json:
-            print_json(out)
-        else:
-            _print_proposals(out, res.latency_s)
-        if out["failure"] is not None:
-            raise typer.Exit(1)
-
-    @app.command("assess")
-    def assess(
-        closeups: list[Path] = typer.Argument(..., help="Camera-2 close-up image(s) of one ROI."),
-        hypothesis: str = typer.Option(
-            ..., "--hypothesis", help="The ROI's rationale to confirm or reject."
-        ),
-        box: str | None = typer.Option(
-            None, "--box", help="The ROI's box x0,y0,x1,y1 in 0-1 of --frame."
-        ),
-        frame_path: Path | None = typer.Option(
-            None, "--frame", help="The camera-1 image the ROI came from."
-        ),
-        rig: Path | None = typer.Option(None, "--rig", help="Rig YAML (default: shipped)."),
-        vlm: str = typer.Option("offline", "--vlm", help=_VLM_HELP),
-        model: str | None = typer.Option(None, "--model"),
-        base_url: str | None = typer.Option(None, "--base-url"),
-        prompt: str | None = typer.Option(
-            None, "--prompt", help="Prompt name or YAML path (assessment-v1)."
-        ),
-        timeout_s: float | None = typer.Option(None, "--timeout", help="Seconds per HTTP attempt."),
-        scene: str | None = typer.Option(None, "--scene"),
-        run_dir: Path | None = typer.Option(None, "--run-dir"),
-        option: list[str] = typer.Option(
-            [], "--option", "-o", help="Other backend option KEY=VALUE."
-        ),
-        as_json: bool = typer.Option(False, "--json", help="Print JSON."),
-    ) -> None:
-        """Confirm or reject a hypothesis from its close-ups."""
-        from culvert_vision.config.loader import ConfigError
-        from culvert_vision.config.rig import load_rig
-        from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
-        from culvert_vision.vlm.backends import make_assessor
-        from culvert_vision.vlm.types import RoiProposal
-
-        with user_errors(ConfigError):
-            r = load_rig(rig)
-            frames = []
-            for p in closeups:
-                rgb = load_rgb(p)
-                H, W = rgb.shape[:2]
-                cam = (
-                    r.camera2
-                    if (r.camera2.width, r.camera2.height) == (W, H)
-                    else r.camera2.scaled(W, H)
-                )
-                frames.append(
-                    Camera2Frame(
-                        rgb=rgb,
-                        camera=cam,
-                        pan_rad=0.0,
-                        tilt_rad=0.0,
-                        x_m=0.0,
-                        T_S_C2=r.T_S_C2(0.0, 0.0, 0.0),
-                        stamp_s=0.0,
-                    )
-                )
-            b = (0.0, 0.0, 1.0, 1.0)
-            if box is not None:
-                vals = [float(v) for v in box.replace(" ", "").split(",")]
-                if (
-                    len(vals) != 4
-                    or not all(0 <= v <= 1 for v in vals)
-                    or vals[0] >= vals[2]
-                    or vals[1] >= vals[3]
-                ):
-                    raise ValueError(
-                        f"--box must be x0,y0,x1,y1 in 0-1 with x0 < x1 and y0 < y1, got {box}"
-                    )
-                b = (vals[0], vals[1], vals[2], vals[3])
-            frame = None
-            if frame_path is not None:
-                rgb1 = load_rgb(frame_path)
-                H1, W1 = rgb1.shape[:2]
-                frame = Camera1Frame(
-                    rgb=rgb1,
-                    depth=None,
-                    camera=r.camera1.scaled(W1, H1),
-                    T_S_C1=r.T_S_C1(0.0),
+            frames.append(
+                Camera2Frame(
+                    rgb=rgb,
+                    camera=cam,
+                    pan_rad=0.0,
+                    tilt_rad=0.0,
                     x_m=0.0,
+                    T_S_C2=r.T_S_C2(0.0, 0.0, 0.0),
                     stamp_s=0.0,
                 )
-            opts = backend_options(
-                vlm,
-                model=model,
-                base_url=base_url,
-                prompt=prompt,
-                box_format=None,
-                timeout_s=timeout_s,
-                scene=scene,
-                run_dir=run_dir,
-                extra=option,
             )
-            assessor = make_assessor(vlm, **opts)
-        hyp = RoiProposal(box=b, rationale=hypothesis, follow_up_probability=1.0)
-        res = assessor.assess(hyp, frames, frame)
-        out = {
-            "backend": res.backend,
-            "model": res.model,
-            "prompt": res.prompt,
-            "label": res.label,
-            "description": res.description,
-            "failure": None
-            if res.failure is None
-            else {"kind": res.failure.kind, "message": res.failure.message},
-        }
-        if as_json:
-            print_json(out)
-        else:
-            c = console()
-            c.print(
-                f"[bold]{res.backend}[/] {res.model or ''} prompt={res.prompt} "
-                f"({res.latency_s:.2f} s)"
+        b = (0.0, 0.0, 1.0, 1.0)
+        if box is not None:
+            vals = [float(v) for v in box.replace(" ", "").split(",")]
+            if (
+                len(vals) != 4
+                or not all(0 <= v <= 1 for v in vals)
+                or vals[0] >= vals[2]
+                or vals[1] >= vals[3]
+            ):
+                raise InputError(
+                    f"--box must be x0,y0,x1,y1 in 0-1 with x0 < x1 and y0 < y1, got {box}"
+                )
+            b = (vals[0], vals[1], vals[2], vals[3])
+        frame = None
+        if frame_path is not None:
+            rgb1 = load_rgb(frame_path)
+            H1, W1 = rgb1.shape[:2]
+            frame = Camera1Frame(
+                rgb=rgb1,
+                depth=None,
+                camera=r.camera1.scaled(W1, H1),
+                T_S_C1=r.T_S_C1(0.0),
+                x_m=0.0,
+                stamp_s=0.0,
             )
-            if res.failure is not None:
-                c.print(f"[bold red]failure[/] {res.failure.kind}: {res.failure.message}")
-            else:
-                c.print(f"[bold]{res.label}[/]: {res.description}")
+        opts = backend_options(
+            vlm,
+            model=model,
+            base_url=base_url,
+            prompt=prompt,
+            box_format=None,
+            timeout_s=timeout_s,
+            scene=scene,
+            run_dir=run_dir,
+            extra=option,
+        )
+        assessor = make_assessor(vlm, **opts)
+    hyp = RoiProposal(box=b, rationale=hypothesis, follow_up_probability=1.0)
+    res = assessor.assess(hyp, frames, frame)
+    out = {
+        "backend": res.backend,
+        "model": res.model,
+        "prompt": res.prompt,
+        "label": res.label,
+        "description": res.description,
+        "failure": None
+        if res.failure is None
+        else {"kind": res.failure.kind, "message": res.failure.message},
+    }
+    if as_json:
+        print_json(out)
+    else:
+        c = console()
+        c.print(
+            f"[bold]{res.backend}[/] {res.model or ''} prompt={res.prompt} ({res.latency_s:.2f} s)"
+        )
         if res.failure is not None:
-            raise typer.Exit(1)
+            c.print(f"[bold red]failure[/] {res.failure.kind}: {res.failure.message}")
+        else:
+            c.print(f"[bold]{res.label}[/]: {res.description}")
+    if res.failure is not None:
+        raise typer.Exit(EXIT_USER_ERROR)  # printed above, typed: an answer, not a bug
+
+
+def register(app: typer.Typer) -> None:
+    """Add this area's commands to the app."""
+    app.command("propose")(propose_cmd)
+    app.command("assess")(assess_cmd)
 
 
 def _print_proposals(out: dict[str, Any], latency_s: float) -> None:

@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import contextlib
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
 from culvert_vision.core.observation import Camera1Frame, Camera2Frame
@@ -178,7 +179,8 @@ class Lights(Device, Protocol):
 
 @dataclass
 class Robot:
-    """The devices a mission needs, bundled, with the clock they share."""
+    """The devices a mission needs, bundled, with the clock they share. ``on_disconnect``
+    runs after the devices are disconnected (shared resources they used: a ROS node, ...)."""
 
     base: AxialBase
     pan_tilt: PanTilt
@@ -186,6 +188,7 @@ class Robot:
     camera2: Camera2
     lights: Lights
     clock: Clock
+    on_disconnect: list[Callable[[], None]] = field(default_factory=list)
 
     def devices(self) -> list[Device]:
         return [self.base, self.pan_tilt, self.camera1, self.camera2, self.lights]
@@ -198,6 +201,9 @@ class Robot:
         for d in self.devices():
             if d.is_connected:
                 d.disconnect()
+        for fn in self.on_disconnect:
+            with contextlib.suppress(Exception):  # releasing must finish
+                fn()
 
     def safe_state(self) -> None:
         """Stop the base and switch the lights off; never raises (best effort on a fault)."""

@@ -2,8 +2,9 @@
 process (one multi-threaded executor, three nodes), and a mission executive that sends one
 ``InspectWaypoint`` goal per waypoint over the graph.
 
-The runner is built exactly as ``inspect --sim`` builds it (:func:`mission.launch.build_runner`);
-its simulated robot then moves behind the bridge, and the runner gets the ROS robot instead.
+The mission is built exactly as ``inspect --sim`` builds it (:func:`app.launch.build_mission`:
+the same rig, robot profile, proposer, assessor and mission config); its simulated robot then
+moves behind the bridge, and the runner gets the ROS robot instead.
 So the run folder and the findings are those of ``inspect --sim`` on the same options; only the
 robot calls went through DDS.
 """
@@ -21,6 +22,7 @@ from typing import Any
 from rclpy.action import ActionClient
 from rclpy.parameter import Parameter
 
+from culvert_vision.errors import ConfigError
 from culvert_vision.ros2 import build_interfaces
 from culvert_vision.ros2.bridge import BRIDGE_NODE, SimBridge
 from culvert_vision.ros2.devices import RosRobotConfig, make_ros_robot
@@ -113,7 +115,7 @@ def run_sim_mission(
 ) -> SimMissionResult:
     """Run (or resume) a simulated mission over a private ROS 2 graph.
 
-    ``opts`` are :class:`culvert_vision.mission.launch.LaunchOptions` (ignored on resume: the run
+    ``opts`` are :class:`culvert_vision.app.launch.LaunchOptions` (ignored on resume: the run
     folder's own are used). ``cancel(waypoint, step, progress)`` is asked on every feedback;
     True cancels that goal (the mission is then interrupted and resumable). With
     ``external_bridge`` the robot is another process's (``culvert-vision ros2 bridge``, or a
@@ -122,16 +124,16 @@ def run_sim_mission(
     clock (a real robot). With ``serve`` there is no executive: the inspection node serves
     goals from other processes until the mission is finished or ``serve`` is set.
     """
-    from culvert_vision.mission import launch
-    from culvert_vision.mission.records import encode
-    from culvert_vision.mission.runner import load_mission_json, open_for_resume
+    from culvert_vision.app import launch
+    from culvert_vision.mission.runner import open_for_resume
+    from culvert_vision.runfolder import read_mission
 
     build_interfaces.ensure()
     contents = None
     if resume is not None:
         run_dir = Path(resume)
         opts = dataclasses.replace(launch.launch_of(run_dir), sim_faults={})
-        planner = (load_mission_json(run_dir).get("ros2") or {}).get("planner") or None
+        planner = (read_mission(run_dir).get("ros2") or {}).get("planner") or None
         contents = open_for_resume(run_dir)
     else:
         run_dir = run_dir or launch.new_run_dir(Path(out), opts)
@@ -150,17 +152,17 @@ def run_sim_mission(
         params = InspectionParams().declare(node)
         opts = options_of(params, opts)
         plan_fn = planner_plan_fn(params.planner)
-        if opts.sim:
-            runner, truth = launch.build_runner(opts, run_dir, plan_fn=plan_fn)
-            sim_robot = runner.robot
-        else:
-            if not external_bridge:
-                raise ValueError(
-                    "without a scene the robot is on the graph already: add --external-bridge "
-                    "(a robot driver or 'culvert-vision ros2 bridge' serves it)"
-                )
-            runner = build_robot_runner(opts, run_dir, sim_time=sim_time, plan_fn=plan_fn)
-            truth, sim_robot = None, None
+        if not opts.sim and not external_bridge:
+            raise ConfigError(
+                "without a scene the robot is on the graph already: add --external-bridge "
+                "(a robot driver or 'culvert-vision ros2 bridge' serves it)"
+            )
+        # The simulated robot (with a scene) moves behind the bridge; the runner gets the ROS
+        # robot below. Without a scene the robot is another process's.
+        mission = launch.build_mission(
+            opts, run_dir, plan_fn=plan_fn, with_devices=bool(opts.sim), sim_time=sim_time
+        )
+        runner, sim_robot = mission.runner, mission.runner.robot
         bridge = (
             None
             if external_bridge or sim_robot is None
@@ -181,7 +183,7 @@ def run_sim_mission(
         try:
             if contents is None:
                 ros2_meta = {"transport": "rmw_fastrtps_cpp", "planner": params.planner or None}
-                runner.setup({"launch": encode(opts), "ros2": ros2_meta}, truth=truth)
+                launch.setup_and_check(mission, ros2=ros2_meta)
             else:
                 runner.setup_resume(contents)
             inspection = InspectionNode(node, runner, names=names)
@@ -246,51 +248,20 @@ def send_goal(
         )
 
 
-def build_robot_runner(opts: Any, run_dir: Path, *, sim_time: bool, plan_fn: Any = None) -> Any:
-    """A mission runner for a robot on the graph (no scene): the mission of ``opts`` over
-    ``length_m``, its robot set by the caller. Mirrors ``mission.launch.build_runner``."""
-    from culvert_vision.config.rig import load_rig
-    from culvert_vision.mission import launch
-    from culvert_vision.mission.runner import MissionRunner, RunnerOptions
-    from culvert_vision.vlm.backends import make_assessor, make_proposer
-
-    if not opts.length_m:
-        raise ValueError("a robot mission needs the length to inspect: --length METRES")
-    rig = launch.scaled_rig(load_rig(opts.rig), opts.camera_scale)
-    vlm_options: dict[str, Any] = launch.vlm_options(opts, None)
-    return MissionRunner(
-        run_dir=run_dir,
-        robot=None,  # type: ignore[arg-type]  # the ROS robot is set once the node exists
-        rig=rig,
-        config=launch.mission_config(opts, float(opts.length_m)),
-        proposer=make_proposer(opts.vlm, **vlm_options),
-        assessor=make_assessor(opts.vlm, **vlm_options),
-        fallback_proposer=make_proposer("offline"),
-        fallback_assessor=make_assessor("offline"),
-        plan_fn=plan_fn,
-        options=RunnerOptions(sim_time=sim_time, merge_stops=opts.merge_stops),
-        mission_id=run_dir.name,
-        scene=None,
-    )
-
-
 def serve_sim_bridge(
     opts: Any, *, domain_id: int | None = None, stop: threading.Event | None = None
 ) -> None:
     """Serve the simulated robot of ``opts`` (scene, rig, camera scale, seed) on the graph
     until ``stop`` is set (or forever): ``culvert-vision ros2 bridge``."""
-    from culvert_vision.config.rig import load_rig
-    from culvert_vision.mission.launch import scaled_rig
-    from culvert_vision.sim.robot import make_sim_robot
-    from culvert_vision.sim.scene import load_scene
+    from culvert_vision.app import launch
+    from culvert_vision.app.profile import load_robot_profile
 
     if not opts.sim:
-        raise ValueError("the bridge serves a simulated robot: give a scene (--scene smoke)")
-    rig = scaled_rig(load_rig(opts.rig), opts.camera_scale)
-    sim_opts: dict[str, Any] = {}
-    if opts.sim_faults:
-        sim_opts["fault_on_call"] = dict(opts.sim_faults)
-    robot = make_sim_robot(load_scene(opts.sim), rig, seed=opts.seed, **sim_opts)
+        raise ConfigError("the bridge serves a simulated robot: give a scene (--scene smoke)")
+    scene, _ = launch.load_scene_for(opts)
+    robot, _ = launch.build_devices(
+        opts, load_robot_profile(opts.robot), launch.load_rig_for(opts), scene
+    )
     stop = stop or threading.Event()
     with RosGraph(domain_id) as graph:
         bridge = SimBridge(graph.create_node(BRIDGE_NODE), robot).start()

@@ -48,10 +48,21 @@ class Request:
 
 class FakeOpenAIServer:
     """See the module docstring. ``reject_schema``: answer HTTP 400 to any Chat Completions
-    request that carries ``response_format`` (as servers without structured outputs do)."""
+    request that carries ``response_format`` (as servers without structured outputs do).
+    ``GET /v1/models`` lists ``models`` (none: an empty list). With ``api_key`` set, any
+    request without ``Authorization: Bearer <api_key>`` gets HTTP 401, as a real server's."""
 
-    def __init__(self, *, reject_schema: bool = False, default: Reply | None = None) -> None:
+    def __init__(
+        self,
+        *,
+        reject_schema: bool = False,
+        default: Reply | None = None,
+        models: tuple[str, ...] = (),
+        api_key: str | None = None,
+    ) -> None:
         self.reject_schema = reject_schema
+        self.models = tuple(models)
+        self.api_key = api_key
         self.default = default or Reply(text="[]")
         self.requests: list[Request] = []
         self._script: list[Reply] = []
@@ -94,7 +105,23 @@ class FakeOpenAIServer:
                 except json.JSONDecodeError:
                     body = {}
                 server.requests.append(Request(self.path, dict(self.headers.items()), body))
-                server._answer(self, body)
+                if server._authorized(self):
+                    server._answer(self, body)
+
+            def do_GET(self) -> None:
+                server.requests.append(Request(self.path, dict(self.headers.items()), {}))
+                if not server._authorized(self):
+                    return
+                if self.path.rstrip("/").endswith("/models"):
+                    data = [
+                        {"id": m, "object": "model", "created": 0, "owned_by": "fake"}
+                        for m in server.models
+                    ]
+                    server._send(self, 200, {"object": "list", "data": data})
+                else:
+                    server._send(
+                        self, 404, {"error": {"message": f"no route {self.path}", "type": "x"}}
+                    )
 
         self._httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
         self._httpd.daemon_threads = True
@@ -121,6 +148,14 @@ class FakeOpenAIServer:
         self.stop()
 
     # -- answers -----------------------------------------------------------------------------
+    def _authorized(self, h: BaseHTTPRequestHandler) -> bool:
+        """True when no key is required or the right one came; else answers 401."""
+        if self.api_key is None or h.headers.get("authorization") == f"Bearer {self.api_key}":
+            return True
+        error = {"message": "Incorrect API key provided", "type": "invalid_request_error"}
+        self._send(h, 401, {"error": {**error, "code": "invalid_api_key", "param": None}})
+        return False
+
     def _answer(self, h: BaseHTTPRequestHandler, body: dict[str, Any]) -> None:
         path = h.path.rstrip("/")
         if path.endswith("/chat/completions") and self.reject_schema and "response_format" in body:

@@ -37,6 +37,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from culvert_vision.core.observation import Camera1Frame, Camera2Frame
 from culvert_vision.core.ports import (
     AssessmentResult,
+    CheckResult,
     FailureKind,
     ProposalResult,
     RoiProposal,
@@ -58,6 +59,7 @@ log = logging.getLogger(__name__)
 OPENAI_KEY_ENV = "OPENAI_API_KEY"
 COMPATIBLE_KEY_ENV = "OPENAI_COMPATIBLE_API_KEY"
 DEFAULT_OPENAI_MODEL = "gpt-5"
+PREFLIGHT_TIMEOUT_S = 10.0  # the pre-flight request: a server that cannot answer a list is down
 
 
 class VlmConfig(BaseModel):
@@ -443,6 +445,48 @@ class _OpenAIBase:
             self._transport = cls(client, self.config, self.model)
             self._key = key
         return self._transport
+
+    def preflight(self) -> list[CheckResult]:
+        """Can this backend work? Its key variable is set (``openai``) and accepted: one tiny
+        authenticated request (``GET /models``), which also shows whether the server serves
+        the model. Never raises; a failed check's detail names the variable or the fix."""
+        where = self.config.base_url or "api.openai.com"
+        if self.name == "openai" and not os.environ.get(self._key_env):
+            return [
+                CheckResult(
+                    "key", False, f"{self._key_env} is not set: export it, or use --vlm offline"
+                )
+            ]
+        try:
+            client = self._get_transport().client.with_options(
+                timeout=min(self.config.timeout_s, PREFLIGHT_TIMEOUT_S), max_retries=0
+            )
+            served = [m.id for m in client.models.list().data]
+        except _CallFailed as exc:
+            return [CheckResult("client", False, exc.message)]
+        except Exception as exc:  # the openai client's errors, mapped below
+            import openai
+
+            if isinstance(exc, openai.NotFoundError):  # a server without /models
+                return [CheckResult("server", True, f"{where} lists no models; not checked")]
+            failed = _map_error(exc)
+            if failed.kind == "auth":
+                return [
+                    CheckResult(
+                        "key",
+                        False,
+                        f"{where} rejected the key in {self._key_env} (HTTP "
+                        f"{getattr(exc, 'status_code', '?')}): set the right key in "
+                        f"{self._key_env}",
+                    )
+                ]
+            return [CheckResult("server", False, f"{where}: {failed.message}")]
+        checks = [CheckResult("key", True, f"{where} accepted the request")]
+        if served and self.model not in served:
+            shown = ", ".join(served[:8]) + (" ..." if len(served) > 8 else "")
+            detail = f"{where} does not serve model '{self.model}'; it serves: {shown} (--model)"
+            return [*checks, CheckResult("model", False, detail)]
+        return [*checks, CheckResult("model", True, f"model '{self.model}'")]
 
     def _secrets(self) -> list[str | None]:
         return [self._key, os.environ.get(self._key_env), os.environ.get(OPENAI_KEY_ENV)]

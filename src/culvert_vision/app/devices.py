@@ -1,0 +1,228 @@
+"""The device-backend registry: how each device role of a robot profile is built.
+
+An entry is keyed by ``(role, backend)`` and is a factory ``(spec, ctx) -> Device``: ``spec``
+the profile's :class:`~culvert_vision.app.profile.DeviceSpec` (``spec.backend``,
+``spec.options``), ``ctx`` the :class:`BuildContext` (rig, clock, seed, the simulated scene when
+there is one, the devices built so far, and shared resources made on first use). Factories
+import their backend's module inside the function, so a missing extra is met only by the
+robot that needs it and mypy sees the import. See ``app/README.md``, "Adding a robot backend".
+"""
+
+from __future__ import annotations
+
+import contextlib
+import difflib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any, TypeVar
+
+from culvert_vision.app.profile import ROLES, DeviceSpec, RobotProfile
+from culvert_vision.errors import ConfigError
+from culvert_vision.geometry.rig import Rig
+from culvert_vision.mission.hardware import (
+    AxialBase,
+    Camera1,
+    Camera2,
+    Clock,
+    Device,
+    Lights,
+    PanTilt,
+    Robot,
+    WallClock,
+)
+
+T = TypeVar("T")
+
+
+@dataclass
+class BuildContext:
+    """What device factories share while one robot is built.
+
+    ``devices`` holds the roles built so far (in :data:`~culvert_vision.app.profile.ROLES`
+    order: base, pan_tilt, lights, then the cameras), so a simulated camera can render from
+    whatever base is configured. :meth:`resource` makes a shared resource once (e.g. one ROS 2
+    node and executor for every ROS device) and :meth:`close` releases them in reverse order.
+    """
+
+    rig: Rig
+    clock: Clock
+    seed: int = 0
+    scene: Any = None  # culvert_vision.sim.scene.Scene, for simulated devices
+    profile: RobotProfile | None = None
+    #: options for the simulated world given at launch (e.g. injected faults), not per device
+    sim_options: dict[str, Any] = field(default_factory=dict)
+    devices: dict[str, Device] = field(default_factory=dict)
+    _resources: dict[str, Any] = field(default_factory=dict)
+    _closers: list[Callable[[], None]] = field(default_factory=list)
+
+    def resource(
+        self, key: str, make: Callable[[], T], close: Callable[[T], None] | None = None
+    ) -> T:
+        """The shared resource ``key``, made by ``make()`` on first use; ``close(resource)``
+        runs at :meth:`close`. Keys are namespaced by backend (``"ros2.graph"``)."""
+        if key not in self._resources:
+            res = make()
+            self._resources[key] = res
+            if close is not None:
+                self._closers.append(lambda: close(res))
+        value: T = self._resources[key]
+        return value
+
+    def device(self, role: str) -> Device:
+        """The device of ``role``, built already (roles are built in ``ROLES`` order)."""
+        if role not in self.devices:
+            raise ConfigError(
+                f"the {role} is needed before it is built: roles are built in the order "
+                f"{', '.join(ROLES)}"
+            )
+        return self.devices[role]
+
+    def close(self) -> None:
+        """Release the shared resources, last made first; never raises."""
+        while self._closers:
+            with contextlib.suppress(Exception):
+                self._closers.pop()()
+        self._resources.clear()
+
+
+DeviceFactory = Callable[[DeviceSpec, BuildContext], Device]
+
+
+def check_options(spec: DeviceSpec, role: str, allowed: set[str], ctx: BuildContext) -> None:
+    """Reject options the backend does not take, naming the file and key and the fix."""
+    where = ctx.profile.source if ctx.profile is not None and ctx.profile.source else "profile"
+    for key in sorted(set(spec.options) - allowed):
+        hint = difflib.get_close_matches(key, sorted(allowed), n=1)
+        more = f" (did you mean '{hint[0]}'?)" if hint else ""
+        raise ConfigError(
+            f"{where}: devices.{role}.{key}: backend '{spec.backend}' does not take '{key}'"
+            f"{more}; it takes: {', '.join(sorted(allowed)) or 'no options'}"
+        )
+
+
+# -- sim ----------------------------------------------------------------------------------------
+def _sim_world(spec: DeviceSpec, role: str, ctx: BuildContext) -> Any:
+    """The simulated world all sim devices of this robot share, made on first use."""
+    from culvert_vision.sim.robot import SimOptions, SimWorld, sim_options
+
+    check_options(spec, role, set(SimOptions.__dataclass_fields__) - {"fault_on_call"}, ctx)
+    if ctx.scene is None:
+        raise ConfigError(
+            f"the simulated {role} needs a simulated scene: add --sim SCENE "
+            "(e.g. --sim smoke), or give the role a robot backend in the profile"
+        )
+
+    def make() -> Any:
+        opts: dict[str, Any] = {}
+        if ctx.profile is not None:
+            for r in ROLES:
+                s = ctx.profile.spec(r)
+                if s.backend == "sim":
+                    opts.update(s.options)
+        opts.update(ctx.sim_options)
+        try:
+            return SimWorld.create(ctx.scene, ctx.rig, ctx.seed, sim_options(**opts), ctx.clock)
+        except ValueError as exc:
+            raise ConfigError(f"simulated robot: {exc}") from None
+
+    return ctx.resource("sim.world", make)
+
+
+def _sim_base(spec: DeviceSpec, ctx: BuildContext) -> Device:
+    base: Device = _sim_world(spec, "base", ctx).base()
+    return base
+
+
+def _sim_pan_tilt(spec: DeviceSpec, ctx: BuildContext) -> Device:
+    pan_tilt: Device = _sim_world(spec, "pan_tilt", ctx).pan_tilt()
+    return pan_tilt
+
+
+def _sim_lights(spec: DeviceSpec, ctx: BuildContext) -> Device:
+    lights: Device = _sim_world(spec, "lights", ctx).lights()
+    return lights
+
+
+def _sim_camera1(spec: DeviceSpec, ctx: BuildContext) -> Device:
+    world = _sim_world(spec, "camera1", ctx)
+    cam: Device = world.camera1(ctx.device("base"), ctx.device("lights"))
+    return cam
+
+
+def _sim_camera2(spec: DeviceSpec, ctx: BuildContext) -> Device:
+    world = _sim_world(spec, "camera2", ctx)
+    cam: Device = world.camera2(ctx.device("base"), ctx.device("pan_tilt"), ctx.device("lights"))
+    return cam
+
+
+#: (role, backend) -> factory. Adding a robot backend is one entry here plus its module.
+DEVICE_BACKENDS: Mapping[tuple[str, str], DeviceFactory] = MappingProxyType(
+    {
+        ("base", "sim"): _sim_base,
+        ("pan_tilt", "sim"): _sim_pan_tilt,
+        ("lights", "sim"): _sim_lights,
+        ("camera1", "sim"): _sim_camera1,
+        ("camera2", "sim"): _sim_camera2,
+    }
+)
+
+
+def device_factory(role: str, backend: str, ctx: BuildContext) -> DeviceFactory:
+    """The registered factory, or a :class:`ConfigError` naming the file, key and choices."""
+    if (role, backend) in DEVICE_BACKENDS:
+        return DEVICE_BACKENDS[(role, backend)]
+    choices = sorted(b for r, b in DEVICE_BACKENDS if r == role)
+    hint = difflib.get_close_matches(backend, choices, n=1)
+    more = f" (did you mean '{hint[0]}'?)" if hint else ""
+    where = ctx.profile.source if ctx.profile is not None and ctx.profile.source else "profile"
+    raise ConfigError(
+        f"{where}: devices.{role}.backend: no '{backend}' backend for the {role}{more}; "
+        f"registered: {', '.join(choices)}"
+    )
+
+
+_ROLE_TYPES: dict[str, type] = {
+    "base": AxialBase,
+    "pan_tilt": PanTilt,
+    "lights": Lights,
+    "camera1": Camera1,
+    "camera2": Camera2,
+}
+
+
+def build_robot(profile: RobotProfile, ctx: BuildContext) -> Robot:
+    """Every device of ``profile``, built in :data:`ROLES` order into ``ctx.devices``."""
+    ctx.profile = profile
+    for role in ROLES:
+        spec = profile.spec(role)
+        ctx.devices[role] = device_factory(role, spec.backend, ctx)(spec, ctx)
+    d = ctx.devices
+    return Robot(
+        base=d["base"],  # type: ignore[arg-type]
+        pan_tilt=d["pan_tilt"],  # type: ignore[arg-type]
+        camera1=d["camera1"],  # type: ignore[arg-type]
+        camera2=d["camera2"],  # type: ignore[arg-type]
+        lights=d["lights"],  # type: ignore[arg-type]
+        clock=ctx.clock,
+    )
+
+
+def make_clock(profile: RobotProfile) -> Clock:
+    """The clock the profile names: simulated, or the robot's wall time."""
+    if profile.clock == "sim":
+        from culvert_vision.sim.robot import SimClock
+
+        return SimClock()
+    return WallClock()
+
+
+__all__ = [
+    "DEVICE_BACKENDS",
+    "BuildContext",
+    "DeviceFactory",
+    "build_robot",
+    "check_options",
+    "device_factory",
+    "make_clock",
+]

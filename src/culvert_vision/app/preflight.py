@@ -1,0 +1,96 @@
+"""The pre-flight step: before the robot moves, every configured backend is asked whether it
+can work. A backend answers through an optional ``preflight() -> list[CheckResult]`` method
+(devices, proposers, assessors); one without it is taken as ready. The first failure ends the
+mission with a :class:`~culvert_vision.errors.PreflightError` (exit code 2) naming it.
+
+Adding a check: give the backend a ``preflight()`` method (it must not move anything), or, for
+a check of the robot as a whole (lease, battery, disk space, intrinsics), add a function
+``(Mission) -> list[CheckResult]`` to :data:`MISSION_CHECKS`.
+"""
+
+from __future__ import annotations
+
+import shutil
+from collections.abc import Callable, Iterable
+from typing import TYPE_CHECKING, Any
+
+from culvert_vision.core.ports import CheckResult
+from culvert_vision.errors import PreflightError
+
+if TYPE_CHECKING:
+    from culvert_vision.app.launch import Mission
+
+#: Free space a run folder needs before a mission starts (frames and close-ups are PNGs).
+MIN_FREE_DISK_BYTES = 200 * 1024 * 1024
+
+
+def ask(name: str, obj: Any) -> list[CheckResult]:
+    """``obj.preflight()`` if it has one (checks named under ``name``); a crash in a check is
+    a failed check naming the exception, never an unchecked pass."""
+    check = getattr(obj, "preflight", None)
+    if check is None:
+        return []
+    try:
+        results = list(check())
+    except Exception as exc:  # a check that cannot run has not passed
+        return [CheckResult(name, False, f"the check itself failed: {type(exc).__name__}: {exc}")]
+    return [
+        r if r.name.startswith(name) else CheckResult(f"{name}.{r.name}", r.ok, r.detail)
+        for r in results
+    ]
+
+
+def backend_checks(mission: Mission) -> list[CheckResult]:
+    """Each device of the robot, then the proposer and the assessor."""
+    out: list[CheckResult] = []
+    robot = mission.runner.robot
+    for role, dev in zip(
+        ("base", "pan_tilt", "camera1", "camera2", "lights"), robot.devices(), strict=True
+    ):
+        out += ask(f"device.{role}", dev)
+    out += ask("vlm.proposer", mission.runner.proposer)
+    out += ask("vlm.assessor", mission.runner.assessor)
+    return out
+
+
+def disk_space(mission: Mission) -> list[CheckResult]:
+    """The run folder's disk has room for the mission's images."""
+    free = shutil.disk_usage(mission.runner.run_dir).free
+    ok = free >= MIN_FREE_DISK_BYTES
+    detail = f"{free / 2**20:.0f} MiB free at {mission.runner.run_dir}"
+    if not ok:
+        detail += f"; a mission needs at least {MIN_FREE_DISK_BYTES / 2**20:.0f} MiB: free space"
+    return [CheckResult("disk_space", ok, detail)]
+
+
+#: Checks of the mission as a whole, run after the backends' own, in this order.
+MISSION_CHECKS: tuple[Callable[[Mission], list[CheckResult]], ...] = (backend_checks, disk_space)
+
+
+def first_failure(results: Iterable[CheckResult]) -> CheckResult | None:
+    return next((r for r in results if not r.ok), None)
+
+
+def run_preflight(mission: Mission) -> list[CheckResult]:
+    """Run every check, journal them, and raise :class:`PreflightError` on the first failure
+    (after journaling it). The robot is connected but has not moved."""
+    results: list[CheckResult] = []
+    for check in MISSION_CHECKS:
+        results += check(mission)
+        if first_failure(results) is not None:
+            break  # later checks may need what failed (a key, a link)
+    runner = mission.runner
+    failed = first_failure(results)
+    if runner.journal is not None:
+        runner.journal.append(
+            "preflight",
+            runner.now(),
+            ok=failed is None,
+            checks=[{"name": r.name, "ok": r.ok, "detail": r.detail} for r in results],
+        )
+    if failed is not None:
+        raise PreflightError(failed.name, failed.detail)
+    return results
+
+
+__all__ = ["MISSION_CHECKS", "ask", "backend_checks", "disk_space", "run_preflight"]

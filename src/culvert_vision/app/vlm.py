@@ -1,0 +1,237 @@
+"""The VLM backend registry: one entry per ``--vlm`` name, each a pair of small factories with
+local imports (so a missing extra is met only by the backend that needs it, and mypy sees every
+import).
+
+========================  =====================================================================
+``openai``                OpenAI Responses API (GPT-5 by default), strict JSON schema; key from
+                          ``OPENAI_API_KEY`` only.
+``openai-compatible``     Chat Completions of any OpenAI-compatible server (vLLM, Ollama,
+                          llama.cpp server, LM Studio) at ``base_url``; a VLM on the robot.
+``offline``               No model, no network: :mod:`culvert_vision.perception.offline`.
+``sim-oracle``            Simulator truth through an error model (a test double, never a default).
+``replay``                Answers recorded in an earlier mission's journal (``run_dir``).
+========================  =====================================================================
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Any
+
+from culvert_vision.core.ports import Assessor, Proposer
+from culvert_vision.errors import BackendError
+
+DEFAULT_BACKEND = "offline"
+
+
+@dataclass(frozen=True)
+class VlmBackend:
+    """How one ``--vlm`` backend makes each role from its options (a dict the factory may
+    consume; it raises :class:`BackendError` for an option it does not take)."""
+
+    name: str
+    summary: str
+    proposer: Callable[[dict[str, Any]], Proposer]
+    assessor: Callable[[dict[str, Any]], Assessor]
+    #: the environment variable holding its key, for messages (None: no key)
+    key_env: str | None = None
+
+
+def _reject_unknown(options: Mapping[str, Any], allowed: set[str], backend: str) -> None:
+    unknown = sorted(set(options) - allowed)
+    if unknown:
+        raise BackendError(
+            f"backend '{backend}' does not take option(s) {', '.join(unknown)}; "
+            f"it takes: {', '.join(sorted(allowed)) or 'none'}"
+        )
+
+
+# -- offline ------------------------------------------------------------------------------------
+def _offline_options_error(exc: Exception) -> BackendError:
+    return BackendError(f"backend 'offline': {exc}")
+
+
+def _offline_proposer(options: dict[str, Any]) -> Proposer:
+    from pydantic import ValidationError
+
+    from culvert_vision.perception.offline import OfflineProposer
+
+    try:
+        return OfflineProposer(**options)
+    except (TypeError, ValidationError) as exc:  # an option it does not take, or a bad value
+        raise _offline_options_error(exc) from None
+
+
+def _offline_assessor(options: dict[str, Any]) -> Assessor:
+    from culvert_vision.perception.offline import OfflineAssessor
+
+    try:
+        return OfflineAssessor(**options)
+    except TypeError as exc:  # an option it does not take
+        raise _offline_options_error(exc) from None
+
+
+# -- openai / openai-compatible -----------------------------------------------------------------
+def _openai_proposer(backend: str) -> Callable[[dict[str, Any]], Proposer]:
+    def make(options: dict[str, Any]) -> Proposer:
+        from culvert_vision.vlm.backends.openai_api import make_openai_proposer
+
+        return make_openai_proposer(backend, **options)
+
+    return make
+
+
+def _openai_assessor(backend: str) -> Callable[[dict[str, Any]], Assessor]:
+    def make(options: dict[str, Any]) -> Assessor:
+        from culvert_vision.vlm.backends.openai_api import make_openai_assessor
+
+        return make_openai_assessor(backend, **options)
+
+    return make
+
+
+# -- sim-oracle ---------------------------------------------------------------------------------
+def _oracle_parts(options: dict[str, Any]) -> tuple[Any, Any, int]:
+    from culvert_vision.sim.oracle import OracleErrorModel
+    from culvert_vision.sim.scene import load_scene
+
+    error_keys = {f.name for f in dataclasses.fields(OracleErrorModel)}
+    _reject_unknown(options, {"scene", "seed", "error_model", *error_keys}, "sim-oracle")
+    scene = options.get("scene")
+    if scene is None:
+        raise BackendError(
+            "backend 'sim-oracle' needs scene= (a Scene or a scene name like 'culvert-110')"
+        )
+    if isinstance(scene, str):
+        scene = load_scene(scene)
+    em = options.get("error_model")
+    if em is None:
+        try:
+            em = OracleErrorModel(**{k: options[k] for k in error_keys if k in options})
+        except ValueError as exc:  # a rate out of range: the message names it
+            raise BackendError(f"backend 'sim-oracle': {exc}") from None
+    elif set(options) & error_keys:
+        raise BackendError("give either error_model= or its fields (miss_rate=, ...), not both")
+    return scene, em, int(options.get("seed", 0))
+
+
+def _oracle_proposer(options: dict[str, Any]) -> Proposer:
+    from culvert_vision.sim.oracle import SimOracleProposer
+
+    return SimOracleProposer(*_oracle_parts(options))
+
+
+def _oracle_assessor(options: dict[str, Any]) -> Assessor:
+    from culvert_vision.sim.oracle import SimOracleAssessor
+
+    return SimOracleAssessor(*_oracle_parts(options))
+
+
+# -- replay -------------------------------------------------------------------------------------
+def _replay_dir(options: dict[str, Any]) -> Any:
+    _reject_unknown(options, {"run_dir"}, "replay")
+    if "run_dir" not in options:
+        raise BackendError("backend 'replay' needs run_dir= (the folder of an earlier mission)")
+    return options["run_dir"]
+
+
+def _replay_proposer(options: dict[str, Any]) -> Proposer:
+    from culvert_vision.mission.replay import ReplayProposer
+
+    return ReplayProposer(_replay_dir(options))
+
+
+def _replay_assessor(options: dict[str, Any]) -> Assessor:
+    from culvert_vision.mission.replay import ReplayAssessor
+
+    return ReplayAssessor(_replay_dir(options))
+
+
+VLM_BACKENDS: Mapping[str, VlmBackend] = MappingProxyType(
+    {
+        b.name: b
+        for b in (
+            VlmBackend(
+                "openai",
+                "the OpenAI Responses API (GPT-5 by default)",
+                _openai_proposer("openai"),
+                _openai_assessor("openai"),
+                key_env="OPENAI_API_KEY",
+            ),
+            VlmBackend(
+                "openai-compatible",
+                "any OpenAI-compatible server at base_url (vLLM, Ollama, llama.cpp, LM Studio)",
+                _openai_proposer("openai-compatible"),
+                _openai_assessor("openai-compatible"),
+                key_env="OPENAI_COMPATIBLE_API_KEY",
+            ),
+            VlmBackend(
+                "offline",
+                "no model: appearance and depth anomalies",
+                _offline_proposer,
+                _offline_assessor,
+            ),
+            VlmBackend(
+                "sim-oracle",
+                "the simulator's truth through an error model (a test double)",
+                _oracle_proposer,
+                _oracle_assessor,
+            ),
+            VlmBackend(
+                "replay",
+                "answers recorded in an earlier mission's journal",
+                _replay_proposer,
+                _replay_assessor,
+            ),
+        )
+    }
+)
+BACKENDS: tuple[str, ...] = tuple(VLM_BACKENDS)
+
+
+def vlm_backend(backend: str) -> VlmBackend:
+    """The registry entry of ``backend`` (case and ``_``/``-`` do not matter)."""
+    b = backend.strip().lower().replace("_", "-")
+    if b not in VLM_BACKENDS:
+        hint = difflib.get_close_matches(b, BACKENDS, n=1)
+        more = f" (did you mean '{hint[0]}'?)" if hint else ""
+        raise BackendError(
+            f"unknown VLM backend '{backend}'{more}; choose one of {', '.join(BACKENDS)}"
+        )
+    return VLM_BACKENDS[b]
+
+
+def make_proposer(backend: str = DEFAULT_BACKEND, **options: Any) -> Proposer:
+    """A proposer for ``backend``; ``options`` go to its config.
+
+    openai / openai-compatible: ``model``, ``prompt``, ``box_format``, ``timeout_s``,
+    ``max_retries``, ``deadline_s``, ``max_output_tokens``, ... (see
+    :class:`culvert_vision.vlm.backends.openai_api.VlmConfig`), ``base_url`` for the latter.
+    offline: :class:`culvert_vision.perception.offline.OfflineConfig` fields and ``circle``.
+    sim-oracle: ``scene``, ``seed``, ``miss_rate``, ``false_alarm_rate``, ``jitter``,
+    ``confidence_noise``, ``latency_s``, ... (the fields of ``OracleErrorModel``, or
+    ``error_model=``). replay: ``run_dir``.
+    """
+    return vlm_backend(backend).proposer(dict(options))
+
+
+def make_assessor(backend: str = DEFAULT_BACKEND, **options: Any) -> Assessor:
+    """An assessor for ``backend``; options as for :func:`make_proposer` (offline takes the
+    thresholds of :class:`culvert_vision.perception.offline.OfflineAssessor`)."""
+    return vlm_backend(backend).assessor(dict(options))
+
+
+__all__ = [
+    "BACKENDS",
+    "DEFAULT_BACKEND",
+    "VLM_BACKENDS",
+    "BackendError",
+    "VlmBackend",
+    "make_assessor",
+    "make_proposer",
+    "vlm_backend",
+]
