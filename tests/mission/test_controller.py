@@ -6,8 +6,6 @@ import dataclasses
 import math
 
 import pytest
-from hypothesis import given
-from hypothesis import strategies as st
 
 from culvert_vision.mission import controller as C  # noqa: N812 - short, read like a namespace
 from culvert_vision.mission.records import (
@@ -381,31 +379,15 @@ def test_unplaced_rois_are_findings_without_a_plan() -> None:
     assert s.plans[0].stops == ()
 
 
-arc = st.floats(0.0, 2 * math.pi - 1e-6)
-width = st.floats(0.01, 2.0)
-
-
-@given(arc, width, arc, width, st.floats(-1.0, 1.0))
-def test_patch_overlap_is_symmetric_bounded_and_wraps_the_crown(
-    a0: float, wa: float, b0: float, wb: float, dx: float
-) -> None:
-    a = Extent(0.0, 1.0, a0, a0 + wa)
-    b = Extent(dx, dx + 1.0, b0, b0 + wb)
-    ab, ba = C.patch_overlap(a, b), C.patch_overlap(b, a)
-    assert ab == pytest.approx(ba, abs=1e-9)
-    assert 0.0 <= ab[0] <= ab[1] <= 1.0
-    # The same patch described one turn later is the same patch.
-    b_turned = Extent(
-        b.x_min_m, b.x_max_m, b.angle_start_rad + 2 * math.pi, b.angle_end_rad + 2 * math.pi
-    )
-    assert C.patch_overlap(a, b_turned)[0] == pytest.approx(ab[0], abs=1e-9)
-
-
-def test_patch_overlap_across_the_crown() -> None:
-    a = Extent(0.0, 1.0, 2 * math.pi - 0.2, 2 * math.pi + 0.2)  # wraps past 12 o'clock
+def test_merging_sees_a_patch_across_the_crown_again_from_its_mirror_piece() -> None:
+    # Seen first across 12 o'clock, then again just clockwise of it: the same ROI.
+    a = Extent(0.0, 1.0, 2 * math.pi - 0.2, 2 * math.pi + 0.2)
     b = Extent(0.0, 1.0, 0.0, 0.2)
-    iou, inside = C.patch_overlap(a, b)
-    assert inside == pytest.approx(1.0) and iou == pytest.approx(0.5)
+    assert C.same_patch(b, a, 0.2) == pytest.approx(0.5)
+    # ... and one turn later is the same description of the wall.
+    b_turned = Extent(0.0, 1.0, 2 * math.pi, 2 * math.pi + 0.2)
+    assert C.same_patch(b_turned, a, 0.2) == pytest.approx(0.5)
+    assert C.same_patch(Extent(0.0, 1.0, 2.0, 2.4), a, 0.2) == 0.0
 
 
 def test_peek_captures_the_next_frame_at_its_waypoint_before_the_stops() -> None:

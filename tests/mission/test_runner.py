@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import pytest
+from simple_planner import simple_plan
 
 from culvert_vision.config.rig import load_rig
 from culvert_vision.geometry.culvert import CulvertCircle
@@ -60,7 +61,7 @@ def make_runner(
         fallback_assessor=T.ScriptedAssessor(
             label="Partially Confirmed", latency_s=0.5, name="offline-double"
         ),
-        plan_fn=T.simple_plan,
+        plan_fn=simple_plan,
     )
 
 

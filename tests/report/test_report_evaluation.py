@@ -12,15 +12,13 @@ from typer.testing import CliRunner
 
 from culvert_vision.cli.main import build_app
 from culvert_vision.config.rig import load_rig
+from culvert_vision.geometry.wallpatch import WallPatch
 from culvert_vision.report.evaluation import (
     EvaluationError,
-    WallPatch,
-    angular_overlap,
     assessment_accuracy,
     evaluate,
     evaluate_run,
     match_matrix,
-    patch_iou,
     view_quality,
     wall_distance_m,
 )
@@ -43,43 +41,11 @@ patches = st.builds(
 ).filter(lambda p: p.a_end - p.a_start > 1e-6)  # zero-area patches have no IoU
 
 
-def _shift(p: WallPatch, da: float, dx: float = 0.0) -> WallPatch:
-    return WallPatch.normalised(p.x_min + dx, p.x_max + dx, p.a_start + da, p.a_end + da)
-
-
-# -- wall patches -----------------------------------------------------------------------------
-def test_patch_across_the_crown_overlaps_both_sides() -> None:
-    crown = WallPatch(0.0, 1.0, TWO_PI - 0.2, TWO_PI + 0.2)  # 11:37 to 0:23, across 12
-    right = WallPatch(0.0, 1.0, 0.0, 0.2)  # just clockwise of the crown
-    left = WallPatch(0.0, 1.0, TWO_PI - 0.2, TWO_PI - 1e-9)
-    assert patch_iou(crown, right) == pytest.approx(0.5)
-    assert patch_iou(crown, left) == pytest.approx(0.5, abs=1e-6)
-    assert crown.contains(0.5, 0.1) and crown.contains(0.5, TWO_PI - 0.1)
-    assert not crown.contains(0.5, math.pi)
-
-
-def test_angular_overlap_is_bounded_by_the_shorter_arc() -> None:
-    assert angular_overlap(0.0, TWO_PI, 1.0, 2.0) == pytest.approx(1.0)
-    assert angular_overlap(6.0, 6.0 + 1.0, 0.0, 0.5) == pytest.approx(0.5)
-
-
-@settings(max_examples=60, deadline=None)
-@given(patches, patches, st.floats(-10.0, 10.0))
-def test_iou_is_symmetric_bounded_and_rotation_invariant(
-    p: WallPatch, q: WallPatch, da: float
-) -> None:
-    a = patch_iou(p, q)
-    assert 0.0 <= a <= 1.0 + 1e-9
-    assert a == pytest.approx(patch_iou(q, p), abs=1e-9)
-    # Turning both patches about the axis cannot change their overlap (the wrap is seamless).
-    assert patch_iou(_shift(p, da), _shift(q, da)) == pytest.approx(a, abs=1e-7)
-
-
+# -- matching (the patch maths itself: tests/geometry/test_wallpatch.py) ----------------------
 @settings(max_examples=40, deadline=None)
 @given(patches)
 def test_a_patch_matches_itself_and_not_a_disjoint_one(p: WallPatch) -> None:
-    assert patch_iou(p, p) == pytest.approx(1.0)
-    far = _shift(p, 0.0, dx=5.0)
+    far = p.shifted(dx_m=5.0)
     m, _ = match_matrix([p], [p.centre], [p, far])
     assert m.tolist() == [[True, False]]
 

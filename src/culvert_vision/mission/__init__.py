@@ -8,7 +8,6 @@ writes (journal, atomic files, ``mission.json``, ``findings.json``) is
   ``step(state, event) -> (state, actions)``; :mod:`~culvert_vision.mission.records` its data.
 - :mod:`~culvert_vision.mission.analysis`: culvert fit, ROI placement and planning (pure).
 - :mod:`~culvert_vision.mission.runner`: the rim that performs the actions and journals them.
-- :mod:`~culvert_vision.mission.launch`: build, resume and replay missions (the CLI's wiring).
 - :mod:`~culvert_vision.mission.replay`: recorded answers as a proposer and an assessor.
 - :mod:`~culvert_vision.mission.testing`: scripted robot, proposers, assessors and planner.
 

@@ -6,7 +6,6 @@ No I/O: the runner calls these with a frame in memory and journals what they ret
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -25,6 +24,7 @@ from culvert_vision.geometry.culvert import (
 )
 from culvert_vision.geometry.rig import Rig
 from culvert_vision.geometry.transforms import apply_transform
+from culvert_vision.geometry.wallpatch import WallPatch
 from culvert_vision.mission.controller import roi_id
 from culvert_vision.mission.records import (
     Extent,
@@ -40,9 +40,8 @@ from culvert_vision.perception.fusion import (
     fuse_box,
     valid_depth_mask,
 )
+from culvert_vision.planning.types import RoiTarget
 from culvert_vision.seeding import rng_for
-
-TWO_PI = 2.0 * math.pi
 
 #: (rois, circle, robot_x_m, rig) -> object with ``.rois`` (ViewpointResult-like) and
 #: ``.schedule`` (Stop-like): the planner contract of ``culvert_vision.planning``.
@@ -109,19 +108,10 @@ def fit_section(
 
 
 def patch_extent(outline_S: NDArray[np.float64], circle: CulvertCircle) -> Extent:
-    """Smallest unrolled patch (x range, arc) that holds the outline points."""
+    """Smallest unrolled patch (x range, arc) that holds the outline points (N, 3) in S."""
     xa = unroll(outline_S, circle)
-    ang = np.sort(np.mod(xa[:, 1], TWO_PI))
-    if len(ang) == 1:
-        a0, a1 = float(ang[0]), float(ang[0])
-    else:
-        gaps = np.diff(np.concatenate([ang, [ang[0] + TWO_PI]]))
-        i = int(np.argmax(gaps))  # the arc is the complement of the largest gap
-        a0 = float(ang[(i + 1) % len(ang)])
-        a1 = float(ang[i]) + (TWO_PI if i + 1 < len(ang) else 0.0)
-        if a1 < a0:
-            a1 += TWO_PI
-    return Extent(float(xa[:, 0].min()), float(xa[:, 0].max()), a0, a1)
+    p = WallPatch.covering(xa[:, 0], xa[:, 1])
+    return Extent(p.x_min, p.x_max, p.a_start, p.a_end)
 
 
 def place_roi(
@@ -193,16 +183,6 @@ def place_rois(
     )
 
 
-def _roi_target(rid: str, points_S: NDArray[np.float64]) -> Any:
-    try:
-        from culvert_vision.planning import RoiTarget
-    except ImportError:  # the planner package is optional for scripted doubles
-        from culvert_vision.mission.testing import SimpleRoiTarget
-
-        return SimpleRoiTarget(rid, points_S)
-    return RoiTarget(rid, points_S)
-
-
 def plan_record(
     waypoint: int,
     rois: Sequence[RoiRecord],
@@ -218,9 +198,7 @@ def plan_record(
     With ``merge_stops`` the planner's schedule is used (several ROIs per close-up where one
     image frames them); without, each feasible ROI gets a stop of its own.
     """
-    targets = [
-        _roi_target(r.id, np.asarray(r.outline_S, dtype=np.float64)) for r in rois if r.placed
-    ]
+    targets = [RoiTarget(r.id, np.asarray(r.outline_S, dtype=np.float64)) for r in rois if r.placed]
     if not targets:
         return PlanRecord(waypoint, (), ())
     result = plan_fn(targets, circle_of(fit), robot_x_m, rig)

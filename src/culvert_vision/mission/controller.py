@@ -49,6 +49,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from culvert_vision.geometry.wallpatch import WallPatch, patch_overlap
 from culvert_vision.mission.records import (
     AssessmentRecord,
     CaptureRecord,
@@ -63,7 +64,6 @@ from culvert_vision.mission.records import (
 )
 
 Phase = Literal["ready", "running", "finishing", "done", "interrupted"]
-TWO_PI = 2.0 * math.pi
 
 
 @dataclass(frozen=True)
@@ -389,44 +389,20 @@ def roi_id(waypoint: int, index: int) -> str:
 # -- geometry of merging (pure) ------------------------------------------------------------------
 
 
-def _arc_overlap(a0: float, a1: float, b0: float, b1: float) -> float:
-    """Overlap (rad) of two arcs on the circle, each [start, end] with end >= start."""
-    a1, b1 = a1 - (a0 - a0 % TWO_PI), b1 - (b0 - b0 % TWO_PI)
-    a0, b0 = a0 % TWO_PI, b0 % TWO_PI
-    best = 0.0
-    for shift in (-TWO_PI, 0.0, TWO_PI):
-        lo, hi = max(a0, b0 + shift), min(a1, b1 + shift)
-        best = max(best, hi - lo)
-    return max(best, 0.0)
-
-
-def patch_overlap(a: Extent, b: Extent) -> tuple[float, float]:
-    """Overlap of two wall patches in unrolled (x, angle) coordinates: (intersection over
-    union, intersection over the smaller patch), each in [0, 1]."""
-    dx = min(a.x_max_m, b.x_max_m) - max(a.x_min_m, b.x_min_m)
-    if dx <= 0:
-        return 0.0, 0.0
-    da = _arc_overlap(a.angle_start_rad, a.angle_end_rad, b.angle_start_rad, b.angle_end_rad)
-    if da <= 0:
-        return 0.0, 0.0
-    area_a = max(a.x_max_m - a.x_min_m, 1e-6) * max(a.angle_end_rad - a.angle_start_rad, 1e-6)
-    area_b = max(b.x_max_m - b.x_min_m, 1e-6) * max(b.angle_end_rad - b.angle_start_rad, 1e-6)
-    inter = dx * da
-    return float(min(1.0, inter / (area_a + area_b - inter))), float(
-        min(1.0, inter / min(area_a, area_b))
-    )
+def wall_patch(e: Extent) -> WallPatch:
+    """The geometry of a journalled extent."""
+    return WallPatch.normalised(e.x_min_m, e.x_max_m, e.angle_start_rad, e.angle_end_rad)
 
 
 def same_patch(a: Extent, b: Extent, min_iou: float) -> float:
     """How strongly two sightings are the same wall patch (0 = not): their IoU when it reaches
     ``min_iou``, or a contained patch (>= 60 % inside) at most 5 x smaller; a patch inflated by
     a far, grazing view must not swallow every patch near it."""
-    iou, inside = patch_overlap(a, b)
+    pa, pb = wall_patch(a), wall_patch(b)
+    iou, inside = patch_overlap(pa, pb)
     if iou >= min_iou:
         return iou
-    area_a = (a.x_max_m - a.x_min_m) * (a.angle_end_rad - a.angle_start_rad)
-    area_b = (b.x_max_m - b.x_min_m) * (b.angle_end_rad - b.angle_start_rad)
-    ratio = max(area_a, area_b) / max(min(area_a, area_b), 1e-9)
+    ratio = max(pa.area, pb.area) / max(min(pa.area, pb.area), 1e-9)
     if inside >= 0.6 and ratio <= 5.0:
         return 0.5 * inside
     return 0.0

@@ -81,9 +81,11 @@ from culvert_vision.mission.records import (
     ProposalRecord,
     ViewpointRecord,
 )
+from culvert_vision.planning import plan_viewpoints
 from culvert_vision.runfolder import (
     Journal,
     JournalContents,
+    RunFolderError,
     RunLayout,
     atomic_write_json,
     decode,
@@ -295,7 +297,7 @@ class MissionRunner:
         """Continue from a journal: fold its events, put the robot back, go on."""
         self.state = replay_events(self.config, contents.events(EVENT_TYPES))
         if self.state.phase == "done":
-            raise ValueError(
+            raise RunFolderError(
                 f"{self.run_dir}: this mission is complete (see findings.json); nothing to resume"
             )
         self.journal = Journal(self.layout.journal, start_seq=contents.last_seq)
@@ -814,19 +816,8 @@ def _session_wall_s(entries: list[dict[str, Any]]) -> float:
 
 
 def default_plan_fn() -> analysis.PlanFn:
-    """The real planner (``culvert_vision.planning.plan_viewpoints``) with its shipped config."""
-
-    def plan(rois: Any, circle: Any, robot_x_m: float, rig: Rig) -> Any:
-        try:
-            from culvert_vision.planning import plan_viewpoints
-        except ImportError as exc:
-            raise RuntimeError(
-                "culvert_vision.planning.plan_viewpoints is not available; install the planner or "
-                "pass plan_fn (mission.testing.simple_plan for tests)"
-            ) from exc
-        return plan_viewpoints(rois, circle, robot_x_m, rig)
-
-    return plan
+    """The planner (:func:`culvert_vision.planning.plan_viewpoints`) with its shipped config."""
+    return plan_viewpoints
 
 
 def config_from_mission(data: dict[str, Any]) -> MissionConfig:

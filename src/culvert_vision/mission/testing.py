@@ -1,20 +1,21 @@
-"""Scripted test doubles for the mission, shipped with the library (py_trees style): a robot
-with a fake clock inside an ideal cylinder, proposers that see given wall patches, scripted
-assessors, a simple geometric planner, and fault injection.
+"""Scripted doubles for the mission, shipped with the library (py_trees style) so that users
+can script a mission without a robot or a model: a robot with a fake clock inside an ideal
+cylinder (``scripted_robot``; base, pan-tilt, lights, both cameras), fault injection
+(``FaultPlan``), proposers that see given wall patches (``PatchProposer``) or fail
+(``FailingProposer``), and scripted assessors (``ScriptedAssessor``).
 
 They follow the hardware and VLM protocols exactly, so a controller or runner test exercises
-the same code a robot does. Nothing here reads files or the network.
+the same code a robot does. Nothing here reads files or the network. (The tests' simple
+geometric planner lives in ``tests/mission``; missions always plan with
+:mod:`culvert_vision.planning`.)
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from culvert_vision.core.observation import Camera1Frame, Camera2Frame
 from culvert_vision.core.ports import AssessmentResult, ProposalResult, RoiProposal, VlmFailure
@@ -374,84 +375,3 @@ class ScriptedAssessor:
             f"{len(closeups)} close-up(s) of {hypothesis.rationale}",
             latency_s=self.latency_s,
         )
-
-
-# -- a simple planner ----------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class SimpleRoiTarget:
-    id: str
-    points_S: NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class SimpleViewpoint:
-    id: str
-    feasible: bool
-    reason: str | None
-    pan_rad: float
-    tilt_rad: float
-    x_m: float
-    cost: float
-    terms: dict[str, float]
-
-
-@dataclass(frozen=True)
-class SimpleStop:
-    x_m: float
-    pan_rad: float
-    tilt_rad: float
-    roi_ids: tuple[str, ...]
-
-
-@dataclass(frozen=True)
-class SimplePlan:
-    rois: list[SimpleViewpoint]
-    schedule: list[SimpleStop]
-
-
-def simple_plan(
-    rois: Sequence[Any],
-    circle: CulvertCircle,
-    robot_x_m: float,
-    rig: Rig,
-    *,
-    reverse_tolerance_m: float = 0.2,
-    infeasible: Sequence[str] = (),
-) -> SimplePlan:
-    """Aim camera-2's axis at each ROI's centre from the nearest x that keeps pan and tilt
-    inside 90 % of the limits. Infeasible when that x is behind the robot beyond the reverse
-    tolerance (or the id is listed in ``infeasible``). One stop per ROI."""
-    out, stops = [], []
-    pan_max = 0.9 * min(abs(v) for v in rig.pan_limits_rad)
-    tilt_max = 0.9 * min(abs(v) for v in rig.tilt_limits_rad)
-    for r in rois:
-        c = np.asarray(r.points_S, dtype=np.float64).mean(axis=0)
-        dy, dz = c[1], c[2]
-        dx = max(0.3, abs(dy) / math.tan(pan_max), abs(dz) / math.tan(tilt_max))
-        x = float(c[0] - dx)
-        pan = math.atan2(dy, dx)
-        tilt = math.atan2(-dz, math.hypot(dx, dy))
-        reason = None
-        if r.id in infeasible:
-            reason = "scripted infeasible"
-        elif x < robot_x_m - reverse_tolerance_m:
-            reason = f"needs x = {x:.2f} m, behind the robot at {robot_x_m:.2f} m"
-        ok = reason is None
-        out.append(
-            SimpleViewpoint(
-                r.id,
-                ok,
-                reason,
-                pan,
-                tilt,
-                x,
-                abs(pan) + abs(tilt),
-                {"range": float(math.hypot(dx, math.hypot(dy, dz)))},
-            )
-        )
-        if ok:
-            stops.append(SimpleStop(x, pan, tilt, (r.id,)))
-    stops.sort(key=lambda s: s.x_m)
-    return SimplePlan(out, stops)

@@ -5,9 +5,9 @@ thin rim that reads the run folder.
 
 Matching rule (issue 7): a proposal matches a defect when their wall patches overlap by
 IoU >= 0.1 in unrolled (x, wall angle) coordinates, or the proposal's centre lies inside the
-defect. Angles wrap at the crown: a patch is [start, end] with end >= start (end may exceed
-2 pi) and overlaps are taken over the shifts -2 pi, 0, +2 pi. IoU is invariant to scaling an
-axis, so (x, angle) and (x, arc length) give the same value.
+defect. Patches and their overlap are :mod:`culvert_vision.geometry.wallpatch` (wrap-aware at
+the crown; the same maths as the mission's ROI merging). IoU is invariant to scaling an axis,
+so (x, angle) and (x, arc length) give the same value.
 
 - recall: fraction of real defects matched by at least one proposal;
 - precision: fraction of proposals that match at least one real defect;
@@ -29,13 +29,13 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from culvert_vision.errors import UserError
 from culvert_vision.geometry.camera import PinholeCamera
 from culvert_vision.geometry.culvert import (
     CulvertCircle,
@@ -45,75 +45,12 @@ from culvert_vision.geometry.culvert import (
 )
 from culvert_vision.geometry.rig import Rig
 from culvert_vision.geometry.transforms import apply_transform, invert_transform
+from culvert_vision.geometry.wallpatch import TWO_PI, WallPatch, patch_iou
 from culvert_vision.report.findings import Finding, FindingsFile, load_findings
 from culvert_vision.report.kinds import kind_of_text
 
-TWO_PI = 2.0 * math.pi
 IOU_MIN = 0.1
 POSITIVE_LABELS = ("Confirmed", "Partially Confirmed")
-
-
-def _wrap(a: float) -> float:
-    """Angle into [0, 2 pi); ``-1e-300 % 2 pi`` is 2 pi in floating point, hence the guard."""
-    w = a % TWO_PI
-    return 0.0 if w >= TWO_PI else w
-
-
-@dataclass(frozen=True)
-class WallPatch:
-    """A patch of the wall in unrolled coordinates: x in m, wall angle in rad from the crown
-    (clockwise looking along +x); ``a_end >= a_start``, the end may exceed 2 pi."""
-
-    x_min: float
-    x_max: float
-    a_start: float
-    a_end: float
-
-    def __post_init__(self) -> None:
-        if not (self.x_max >= self.x_min and self.a_end >= self.a_start):
-            raise ValueError(f"degenerate wall patch {self}: need x_max >= x_min, a_end >= a_start")
-
-    @classmethod
-    def normalised(cls, x_min: float, x_max: float, a_start: float, a_end: float) -> WallPatch:
-        """Start wrapped into [0, 2 pi), width kept (capped at a full turn)."""
-        width = min(max(a_end - a_start, 0.0), TWO_PI)
-        a0 = _wrap(a_start)
-        return cls(float(x_min), float(x_max), a0, a0 + width)
-
-    @property
-    def area(self) -> float:
-        return (self.x_max - self.x_min) * (self.a_end - self.a_start)
-
-    @property
-    def centre(self) -> tuple[float, float]:
-        return 0.5 * (self.x_min + self.x_max), (0.5 * (self.a_start + self.a_end)) % TWO_PI
-
-    def contains(self, x: float, a: float) -> bool:
-        if not (self.x_min <= x <= self.x_max):
-            return False
-        d = _wrap(a - self.a_start)
-        return d <= self.a_end - self.a_start + 1e-12
-
-
-def angular_overlap(a0: float, a1: float, b0: float, b1: float) -> float:
-    """Length (rad) of the overlap of two arcs [a0, a1], [b0, b1] on the circle (wrap-aware)."""
-    wa = min(max(a1 - a0, 0.0), TWO_PI)  # widths before the starts are wrapped
-    wb = min(max(b1 - b0, 0.0), TWO_PI)
-    a0, b0 = _wrap(a0), _wrap(b0)
-    total = 0.0
-    for k in (-1, 0, 1):
-        lo = max(a0, b0 + k * TWO_PI)
-        hi = min(a0 + wa, b0 + wb + k * TWO_PI)
-        total += max(0.0, hi - lo)
-    return min(total, wa, wb)
-
-
-def patch_iou(p: WallPatch, q: WallPatch) -> float:
-    """Intersection over union of two wall patches in unrolled coordinates (wrap-aware)."""
-    dx = max(0.0, min(p.x_max, q.x_max) - max(p.x_min, q.x_min))
-    inter = dx * angular_overlap(p.a_start, p.a_end, q.a_start, q.a_end)
-    union = p.area + q.area - inter
-    return inter / union if union > 0 else 0.0
 
 
 def match_matrix(
@@ -412,7 +349,7 @@ def _planner_terms(fl: Sequence[Finding]) -> dict[str, dict[str, float | int | N
     return {k: _stats(v) for k, v in sorted(acc.items())}
 
 
-class EvaluationError(ValueError):
+class EvaluationError(UserError, ValueError):
     """The run cannot be evaluated (no ground truth, unreadable files); says what is missing."""
 
 

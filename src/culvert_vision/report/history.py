@@ -44,18 +44,17 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
+from culvert_vision.errors import UserError
 from culvert_vision.geometry.camera import PinholeCamera
 from culvert_vision.geometry.culvert import CulvertCircle
+from culvert_vision.geometry.wallpatch import WallPatch, arc_overlap, patch_iou
 from culvert_vision.report.evaluation import (
     IOU_MIN,
     POSITIVE_LABELS,
-    WallPatch,
     _centre,
-    angular_overlap,
     finding_patch,
     match_matrix,
     patch_in_view,
-    patch_iou,
 )
 from culvert_vision.report.findings import Finding
 
@@ -74,7 +73,7 @@ STATUSES: tuple[str, ...] = get_args(Status)
 SEEN_STATUSES = frozenset({"baseline", "new", "persisting", "grown", "shrunk", "reappeared"})
 
 
-class HistoryError(ValueError):
+class HistoryError(UserError, ValueError):
     """The runs cannot be compared (fewer than two, different culverts); says what to do."""
 
 
@@ -100,11 +99,11 @@ class HistoryConfig:
 
     def __post_init__(self) -> None:
         if self.growth_ratio <= 1.0:
-            raise ValueError(f"growth_ratio must exceed 1 (got {self.growth_ratio})")
+            raise HistoryError(f"growth_ratio must exceed 1 (got {self.growth_ratio})")
         if not 0.0 < self.coverage_min <= 1.0:
-            raise ValueError(f"coverage_min must be in (0, 1] (got {self.coverage_min})")
+            raise HistoryError(f"coverage_min must be in (0, 1] (got {self.coverage_min})")
         if self.max_offset_m < 0 or self.offset_step_m <= 0:
-            raise ValueError("max_offset_m must be >= 0 and offset_step_m > 0")
+            raise HistoryError("max_offset_m must be >= 0 and offset_step_m > 0")
 
 
 @dataclass(frozen=True)
@@ -136,11 +135,6 @@ class RunRecord:
 
 
 # -- pure helpers --------------------------------------------------------------------------
-def shift_patch(p: WallPatch, dx_m: float) -> WallPatch:
-    """The patch moved by ``dx_m`` along x."""
-    return WallPatch(p.x_min + dx_m, p.x_max + dx_m, p.a_start, p.a_end)
-
-
 def patch_area_m2(p: WallPatch, radius_m: float) -> float:
     """Area on the wall: along extent times arc length at the culvert radius."""
     return p.area * radius_m
@@ -278,7 +272,7 @@ def estimate_offset(
         for q, (qx, _) in zip(run, rc, strict=True)
         if abs(qx - px) <= cfg.max_offset_m
         and (
-            angular_overlap(p.a_start, p.a_end, q.a_start, q.a_end) > 0.0
+            arc_overlap(p.a_start, p.a_end, q.a_start, q.a_end) > 0.0
             or p.a_end == p.a_start
             or q.a_end == q.a_start
         )
@@ -289,7 +283,7 @@ def estimate_offset(
     cand = {0.0, *sorted(grid, key=lambda c: (-support[c], abs(c)))[: cfg.offset_candidates]}
 
     def pairs_at(c: float) -> tuple[list[tuple[int, int]], NDArray[np.float64]]:
-        moved = [shift_patch(q, -c) for q in run]
+        moved = [q.shifted(-c) for q in run]
         mc = [(x - c, a) for x, a in rc]
         m, iou = _match_both_ways(ref, fc, moved, mc, cfg.iou_min)
         return assign(m, iou)[0], iou
@@ -622,7 +616,7 @@ def track_history(
                 )
         offsets.append(off)
         o = off.offset_m
-        moved = [shift_patch(p, -o) for p in patches]
+        moved = [p.shifted(-o) for p in patches]
         mc = [(x - o, a) for x, a in centres]
         m, iou = _match_both_ways(
             [t.patch for t in tracks], _centres([t.patch for t in tracks]), moved, mc, cfg.iou_min
@@ -641,7 +635,7 @@ def track_history(
                 t.entries.append(e)
                 t.patch = moved[j]
             else:
-                cov, where = best_coverage(shift_patch(t.patch, o), run.circle, run.views, cfg)
+                cov, where = best_coverage(t.patch.shifted(o), run.circle, run.views, cfg)
                 t.entries.append(
                     TrackEntry(
                         run=k,

@@ -32,6 +32,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from culvert_vision.errors import UserError
 from culvert_vision.report.findings import Finding, FindingsFile, _csv_safe
 
 SHEET_COLUMNS = (
@@ -53,7 +54,7 @@ _YES = {"yes", "y", "true", "1", "agree", "agreed", "x"}
 _NO = {"no", "n", "false", "0", "disagree", "disagreed"}
 
 
-class ReviewSheetError(ValueError):
+class ReviewSheetError(UserError, ValueError):
     """A review sheet cannot be scored; the message names file, row and the fix."""
 
 

@@ -38,6 +38,10 @@ The whole folder (:mod:`~.run`)
     ``truth``, ``journal`` entries, ``notes``, ``started()``, ``resolve(rel)``);
     ``parse_time``; ``vlm_times(journal)``.
 
+Errors (:mod:`~.errors`) are user errors (exit code 2): ``RunFolderError`` (a ``ValueError``:
+not this format; ``RigRecordError`` and ``FindingsError`` are kinds of it or alike) and
+``RunFolderNotFound`` (a ``FileNotFoundError``: no such folder, no ``mission.json``, no journal).
+
 ``culvert_vision.runfolder`` imports ``geometry``, ``config``, ``core`` and ``errors`` only.
 """
 
@@ -52,6 +56,7 @@ from culvert_vision.runfolder.atomic import (
     write_new,
 )
 from culvert_vision.runfolder.codec import decode, encode
+from culvert_vision.runfolder.errors import RunFolderError, RunFolderNotFound
 from culvert_vision.runfolder.findings import (
     LABELS,
     Finding,
@@ -89,7 +94,6 @@ from culvert_vision.runfolder.layout import (
     RunLayout,
 )
 from culvert_vision.runfolder.mission import (
-    RunFolderError,
     read_json_object,
     read_mission,
     write_mission,
@@ -126,6 +130,7 @@ __all__ = [
     "RigRecordError",
     "RunFolder",
     "RunFolderError",
+    "RunFolderNotFound",
     "RunLayout",
     "atomic_write_bytes",
     "atomic_write_json",

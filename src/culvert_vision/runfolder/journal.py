@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from culvert_vision.runfolder.codec import decode, encode
+from culvert_vision.runfolder.errors import RunFolderNotFound
 
 
 @dataclass(frozen=True)
@@ -52,7 +53,7 @@ def read_journal(path: Path) -> JournalContents:
     """All whole lines of a journal; torn or garbled lines are skipped with a warning (a torn
     last line after a kill is expected; one in the middle is reported as such)."""
     if not path.exists():
-        raise FileNotFoundError(
+        raise RunFolderNotFound(
             f"{path}: no journal here; is this a run folder of culvert-vision inspect?"
         )
     entries: list[dict[str, Any]] = []

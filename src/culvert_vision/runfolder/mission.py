@@ -8,12 +8,8 @@ from pathlib import Path
 from typing import Any
 
 from culvert_vision.runfolder.atomic import atomic_write_json
+from culvert_vision.runfolder.errors import RunFolderError, RunFolderNotFound
 from culvert_vision.runfolder.layout import MISSION_JSON, MISSION_SCHEMA
-
-
-class RunFolderError(ValueError):
-    """A run folder's document is missing or not of this format; the message names the file
-    and what to do."""
 
 
 def write_mission(run_dir: Path, doc: dict[str, Any]) -> Path:
@@ -27,7 +23,7 @@ def read_mission(run_dir: Path) -> dict[str, Any]:
     """``mission.json`` of a run folder, strictly: it must exist and be of this format."""
     path = Path(run_dir) / MISSION_JSON
     if not path.exists():
-        raise FileNotFoundError(
+        raise RunFolderNotFound(
             f"{path}: no mission.json; RUN_DIR must be a run folder of culvert-vision inspect"
         )
     try:

@@ -23,11 +23,12 @@ from culvert_vision.config.rig import RigConfig, load_rig
 from culvert_vision.geometry.camera import PinholeCamera
 from culvert_vision.geometry.rig import Rig
 from culvert_vision.runfolder.codec import decode, encode
+from culvert_vision.runfolder.errors import RunFolderError
 from culvert_vision.runfolder.layout import MISSION_JSON, RIG_SCHEMA
 from culvert_vision.runfolder.mission import read_json_object
 
 
-class RigRecordError(ValueError):
+class RigRecordError(RunFolderError):
     """A ``mission.json`` rig record that cannot be decoded (names the field)."""
 
 

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from culvert_vision.geometry.rig import Rig
+from culvert_vision.runfolder.errors import RunFolderNotFound
 from culvert_vision.runfolder.findings import FindingsFile, load_findings
 from culvert_vision.runfolder.journal import read_journal
 from culvert_vision.runfolder.layout import JOURNAL, MISSION_JSON, TRUTH_JSON, RunLayout
@@ -91,7 +92,7 @@ def read_run(run_dir: str | Path) -> RunFolder:
     was assumed."""
     run = Path(run_dir)
     if not run.is_dir():
-        raise FileNotFoundError(
+        raise RunFolderNotFound(
             f"{run}: not a folder; pass a run folder such as runs/<mission-id>/"
         )
     findings = load_findings(run)
