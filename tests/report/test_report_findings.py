@@ -31,7 +31,7 @@ def test_synthetic_run_validates_and_round_trips(perfect_run: Path) -> None:
 
 
 def test_shipped_schema_matches_the_models() -> None:
-    # `culvert-vision findings schema --out src/culvert_vision/report/findings.schema.json`
+    # `culvert-vision findings schema --out src/culvert_vision/runfolder/findings.schema.json`
     assert json.loads(shipped_schema_path().read_text()) == findings_schema()
 
 

@@ -1,4 +1,6 @@
-"""Frames, rig, pinhole cameras and the culvert cylinder. Pure numpy, no I/O.
+"""Frames, rig, pinhole cameras, the culvert cylinder (fit, clock positions, ray exits) and
+wall patches (overlap and IoU, wrap at the crown). Plain numpy (SciPy's least squares for the
+culvert fit, imported where it is used), no I/O; imports nothing else of ours.
 
 Conventions (DESIGN.md, paper III-B): the culvert frame S has +x along the culvert, +z up and
 +y left; ``T_A_B`` maps coordinates of frame B into frame A; points are arrays of shape (N, 3).
@@ -34,6 +36,7 @@ from culvert_vision.geometry.transforms import (
     rotation_transform,
     translation,
 )
+from culvert_vision.geometry.wallpatch import WallPatch, arc_overlap, patch_iou, patch_overlap
 
 __all__ = [
     "R_OPTICAL_FROM_BODY",
@@ -45,7 +48,9 @@ __all__ = [
     "Rig",
     "Ry",
     "Rz",
+    "WallPatch",
     "apply_transform",
+    "arc_overlap",
     "check_points",
     "check_transform",
     "clip_to_wall",
@@ -57,6 +62,8 @@ __all__ = [
     "invert_transform",
     "inward_normal",
     "make_transform",
+    "patch_iou",
+    "patch_overlap",
     "radial_offset",
     "ray_exit_param",
     "rotation_transform",
