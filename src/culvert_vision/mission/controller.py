@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -650,165 +650,216 @@ def _fallback_fit(state: MissionState, k: int) -> FitRecord:
     return FitRecord(k, c.nominal_radius_m, c.nominal_center_y_m, c.nominal_center_z_m, "nominal")
 
 
-def _apply(state: MissionState, event: Event) -> tuple[MissionState, list[Action]]:
-    """Fold one event into the state; may return actions that must follow it directly."""
-    if isinstance(event, Start):
-        if state.phase != "ready":
-            raise ValueError(f"Start in phase {state.phase!r}: a mission starts once")
-        return _replace(state, phase="running"), []
-    if isinstance(event, Resumed):
-        if state.phase in ("done",):
-            return state, []
-        # Whatever was in flight died with the old process: schedule it again.
-        return _replace(state, phase="running", in_flight=(), fault=None, findings_status=None), []
-    if isinstance(event, HardwareFaulted):
-        if state.phase in ("done", "interrupted"):
-            return state, []
-        w = f"hardware fault on {event.device} during {event.action}: {event.message}"
-        key = "findings:interrupted"
-        state = _replace(
-            state, phase="interrupted", fault=event, in_flight=(key,), warnings=(*state.warnings, w)
-        )
-        return state, [SafeState("safe", w), WriteFindings(key, "interrupted")]
-    if isinstance(event, FindingsWritten):
-        phase: Phase = "done" if event.status == "completed" else "interrupted"
-        return _replace(state, phase=phase, findings_status=event.status, in_flight=()), []
+# -- the transitions, one per event ------------------------------------------------------------
+Transition = tuple[MissionState, list[Action]]
 
-    answers = (ProposalReady, AssessmentReady)
+
+def _on_start(state: MissionState, event: Start) -> Transition:
+    if state.phase != "ready":
+        raise ValueError(f"Start in phase {state.phase!r}: a mission starts once")
+    return _replace(state, phase="running"), []
+
+
+def _on_resumed(state: MissionState, event: Resumed) -> Transition:
+    if state.phase == "done":
+        return state, []
+    # Whatever was in flight died with the old process: schedule it again.
+    return _replace(state, phase="running", in_flight=(), fault=None, findings_status=None), []
+
+
+def _on_fault(state: MissionState, event: HardwareFaulted) -> Transition:
+    if state.phase in ("done", "interrupted"):
+        return state, []
+    w = f"hardware fault on {event.device} during {event.action}: {event.message}"
+    key = "findings:interrupted"
+    state = _replace(
+        state, phase="interrupted", fault=event, in_flight=(key,), warnings=(*state.warnings, w)
+    )
+    return state, [SafeState("safe", w), WriteFindings(key, "interrupted")]
+
+
+def _on_findings_written(state: MissionState, event: FindingsWritten) -> Transition:
+    phase: Phase = "done" if event.status == "completed" else "interrupted"
+    return _replace(state, phase=phase, findings_status=event.status, in_flight=()), []
+
+
+def _on_frame(state: MissionState, event: FrameCaptured) -> Transition:
+    f = event.frame
+    return _replace(
+        state,
+        frames={**state.frames, f.waypoint: f},
+        in_flight=_without(state.in_flight, frame_key(f.waypoint)),
+    ), []
+
+
+def _on_proposal(state: MissionState, event: ProposalReady) -> Transition:
+    """Accept a proposal (or record its failure); count the primary's failures in a row and
+    switch to the offline proposer after too many. A failed fallback leaves no ROIs."""
+    p = event.proposal
+    k = p.waypoint
+    warnings = list(state.warnings)
+    fails, disabled = state.vlm_failures_in_row, state.vlm_disabled
+    accepted = dict(state.proposals)
+    if p.role == "primary":
+        fails = 0 if p.ok else fails + 1
+        if fails >= state.config.vlm_max_consecutive_failures and not disabled:
+            disabled = True
+            warnings.append(
+                f"VLM failed {fails} times in a row: using the offline proposer from W{k:02d} on"
+            )
+    if p.ok:
+        accepted[k] = p
+    else:
+        warnings.append(
+            f"W{k:02d}: {p.role} proposer {p.backend} failed "
+            f"({p.failure_kind}): {p.failure_message}"
+        )
+        if p.role == "fallback":  # nothing left to ask: the waypoint has no ROIs
+            accepted[k] = dataclasses.replace(p, rois=())
+    return _replace(
+        state,
+        proposal_attempts={**state.proposal_attempts, k: (*state.proposal_attempts.get(k, ()), p)},
+        proposals=accepted,
+        in_flight=_without(state.in_flight, proposal_key(k, p.role)),
+        vlm_failures_in_row=fails,
+        vlm_disabled=disabled,
+        warnings=tuple(warnings),
+    ), []
+
+
+def _merge_sightings(
+    state: MissionState, k: int, sightings: Sequence[RoiRecord]
+) -> tuple[dict[str, RoiRecord], dict[str, str], list[RoiRecord]]:
+    """Fold waypoint k's ROIs into the known ones: (all ROIs, merged_into, the new primaries
+    that need a plan). A sighting of an earlier ROI whose viewpoint is feasible merges into
+    it (not visited twice); one of an earlier ROI that could not be imaged takes it over."""
+    rois = dict(state.rois)
+    merged = dict(state.merged_into)
+    new: list[RoiRecord] = []
+    for r in sightings:
+        rois[r.id] = r
+        primaries = [rois[i] for i in rois if i not in merged and rois[i].waypoint < k]
+        target = find_merge(r, primaries, state.config.merge_min_iou)
+        if target is None:
+            if r.placed:
+                new.append(r)
+            continue
+        vp = _viewpoint_in(state.plans, rois[target])
+        if vp is not None and vp.feasible:
+            merged[r.id] = target  # already imaged (or about to be): not visited twice
+        elif r.placed:
+            # The earlier sighting could not be imaged (e.g. too far, too large): this
+            # nearer one takes over and the earlier becomes part of it.
+            for later, prim in list(merged.items()):
+                if prim == target:
+                    merged[later] = r.id
+            merged[target] = r.id
+            new.append(r)
+    return rois, merged, new
+
+
+def _on_analysed(state: MissionState, event: Analysed) -> Transition:
+    """Record the fit and the placed ROIs, merge them with earlier sightings, and plan the
+    new ones (an empty plan when there are none)."""
+    k = event.waypoint
+    rois, merged, new = _merge_sightings(state, k, event.rois)
+    fit_warnings = () if event.fit.warning is None else (f"W{k:02d}: {event.fit.warning}",)
+    state = _replace(
+        state,
+        fits={**state.fits, k: event.fit},
+        rois=rois,
+        merged_into=merged,
+        in_flight=_without(state.in_flight, f"analyse:W{k:02d}"),
+        warnings=(*state.warnings, *fit_warnings),
+    )
+    if not new:
+        return _replace(state, plans={**state.plans, k: PlanRecord(k, (), ())}), []
+    action = _plan_action(state, k)
+    return _replace(state, in_flight=(*state.in_flight, action.key)), [action]
+
+
+def _on_planned(state: MissionState, event: Planned) -> Transition:
+    k = event.plan.waypoint
+    return _replace(
+        state,
+        plans={**state.plans, k: event.plan},
+        in_flight=_without(state.in_flight, f"plan:W{k:02d}"),
+    ), []
+
+
+def _on_stop_visited(state: MissionState, event: StopVisited) -> Transition:
+    c = event.capture
+    return _replace(
+        state,
+        captures={**state.captures, c.stop_id: c},
+        in_flight=_without(state.in_flight, stop_key(c.stop_id)),
+    ), []
+
+
+def _on_assessment(state: MissionState, event: AssessmentReady) -> Transition:
+    """Keep a good assessment (or the fallback's, whatever it says); a failure is a warning
+    and the scheduler asks the fallback."""
+    a = event.assessment
+    final = dict(state.assessments)
+    warnings = state.warnings
+    if a.ok or a.role == "fallback":
+        final[a.roi_id] = a
+    if not a.ok:
+        warnings = (
+            *warnings,
+            f"{a.roi_id}: {a.role} assessor {a.backend} failed "
+            f"({a.failure_kind}): {a.failure_message}",
+        )
+    return _replace(
+        state,
+        assessment_attempts={
+            **state.assessment_attempts,
+            a.roi_id: (*state.assessment_attempts.get(a.roi_id, ()), a),
+        },
+        assessments=final,
+        in_flight=_without(state.in_flight, assessment_key(a.roi_id, a.role)),
+        warnings=warnings,
+    ), []
+
+
+#: Events that change the mission's life cycle: handled in every phase.
+_LIFE_CYCLE: dict[type, Callable[[MissionState, Any], Transition]] = {
+    Start: _on_start,
+    Resumed: _on_resumed,
+    HardwareFaulted: _on_fault,
+    FindingsWritten: _on_findings_written,
+}
+#: Events of the work: handled while running (answers also once interrupted, see _apply).
+_WORK: dict[type, Callable[[MissionState, Any], Transition]] = {
+    FrameCaptured: _on_frame,
+    ProposalReady: _on_proposal,
+    Analysed: _on_analysed,
+    Planned: _on_planned,
+    StopVisited: _on_stop_visited,
+    AssessmentReady: _on_assessment,
+}
+
+
+def _apply(state: MissionState, event: Event) -> Transition:
+    """Fold one event into the state; may return actions that must follow it directly."""
+    life_cycle = _LIFE_CYCLE.get(type(event))
+    if life_cycle is not None:
+        return life_cycle(state, event)
+    work = _WORK.get(type(event))
+    if work is None:
+        raise TypeError(f"unknown event {type(event).__name__}")
+    answer = isinstance(event, ProposalReady | AssessmentReady)
     if state.phase not in ("running", "finishing") and not (
-        state.phase == "interrupted" and isinstance(event, answers)
+        state.phase == "interrupted" and answer
     ):
         # Robot events after a fault change nothing. VLM answers that were in flight are
         # kept (the runner drains them before it writes the interrupted findings), so a
         # resumed mission does not ask again.
         return state, []
-
-    if isinstance(event, FrameCaptured):
-        f = event.frame
-        return _replace(
-            state,
-            frames={**state.frames, f.waypoint: f},
-            in_flight=_without(state.in_flight, frame_key(f.waypoint)),
-        ), []
-
-    if isinstance(event, ProposalReady):
-        p = event.proposal
-        k = p.waypoint
-        in_flight = _without(state.in_flight, proposal_key(k, p.role))
-        attempts = {**state.proposal_attempts, k: (*state.proposal_attempts.get(k, ()), p)}
-        warnings = list(state.warnings)
-        fails, disabled = state.vlm_failures_in_row, state.vlm_disabled
-        accepted = dict(state.proposals)
-        if p.role == "primary":
-            fails = 0 if p.ok else fails + 1
-            if fails >= state.config.vlm_max_consecutive_failures and not disabled:
-                disabled = True
-                warnings.append(
-                    f"VLM failed {fails} times in a row: "
-                    f"using the offline proposer from W{k:02d} on"
-                )
-        if p.ok:
-            accepted[k] = p
-        else:
-            warnings.append(
-                f"W{k:02d}: {p.role} proposer {p.backend} failed "
-                f"({p.failure_kind}): {p.failure_message}"
-            )
-            if p.role == "fallback":  # nothing left to ask: the waypoint has no ROIs
-                accepted[k] = dataclasses.replace(p, rois=())
-        return _replace(
-            state,
-            proposal_attempts=attempts,
-            proposals=accepted,
-            in_flight=in_flight,
-            vlm_failures_in_row=fails,
-            vlm_disabled=disabled,
-            warnings=tuple(warnings),
-        ), []
-
-    if isinstance(event, Analysed):
-        k = event.waypoint
-        in_flight = _without(state.in_flight, f"analyse:W{k:02d}")
-        rois = dict(state.rois)
-        merged = dict(state.merged_into)
-        new: list[RoiRecord] = []
-        for r in event.rois:
-            rois[r.id] = r
-            primaries = [rois[i] for i in rois if i not in merged and rois[i].waypoint < k]
-            target = find_merge(r, primaries, state.config.merge_min_iou)
-            if target is None:
-                if r.placed:
-                    new.append(r)
-                continue
-            vp = _viewpoint_in(state.plans, rois[target])
-            if vp is not None and vp.feasible:
-                merged[r.id] = target  # already imaged (or about to be): not visited twice
-            elif r.placed:
-                # The earlier sighting could not be imaged (e.g. too far, too large): this
-                # nearer one takes over and the earlier becomes part of it.
-                for later, prim in list(merged.items()):
-                    if prim == target:
-                        merged[later] = r.id
-                merged[target] = r.id
-                new.append(r)
-        fit_warnings = () if event.fit.warning is None else (f"W{k:02d}: {event.fit.warning}",)
-        state = _replace(
-            state,
-            fits={**state.fits, k: event.fit},
-            rois=rois,
-            merged_into=merged,
-            in_flight=in_flight,
-            warnings=(*state.warnings, *fit_warnings),
-        )
-        if not new:
-            return _replace(state, plans={**state.plans, k: PlanRecord(k, (), ())}), []
-        action = _plan_action(state, k)
-        return _replace(state, in_flight=(*state.in_flight, action.key)), [action]
-
-    if isinstance(event, Planned):
-        k = event.plan.waypoint
-        return _replace(
-            state,
-            plans={**state.plans, k: event.plan},
-            in_flight=_without(state.in_flight, f"plan:W{k:02d}"),
-        ), []
-
-    if isinstance(event, StopVisited):
-        c = event.capture
-        return _replace(
-            state,
-            captures={**state.captures, c.stop_id: c},
-            in_flight=_without(state.in_flight, stop_key(c.stop_id)),
-        ), []
-
-    if isinstance(event, AssessmentReady):
-        a = event.assessment
-        a_attempts = {
-            **state.assessment_attempts,
-            a.roi_id: (*state.assessment_attempts.get(a.roi_id, ()), a),
-        }
-        final = dict(state.assessments)
-        a_warnings = state.warnings
-        if a.ok or a.role == "fallback":
-            final[a.roi_id] = a
-        if not a.ok:
-            a_warnings = (
-                *a_warnings,
-                f"{a.roi_id}: {a.role} assessor {a.backend} failed "
-                f"({a.failure_kind}): {a.failure_message}",
-            )
-        return _replace(
-            state,
-            assessment_attempts=a_attempts,
-            assessments=final,
-            in_flight=_without(state.in_flight, assessment_key(a.roi_id, a.role)),
-            warnings=a_warnings,
-        ), []
-
-    raise TypeError(f"unknown event {type(event).__name__}")
+    return work(state, event)
 
 
-def step(state: MissionState, event: Event) -> tuple[MissionState, list[Action]]:
+def step(state: MissionState, event: Event) -> Transition:
     """The transition: fold ``event`` into ``state`` and decide what to start next."""
     state, direct = _apply(state, event)
     state, scheduled = _schedule(state)
