@@ -5,6 +5,8 @@ PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV   := .venv
 BIN    := $(VENV)/bin
 EXTRAS := dev,vlm,ros2
+# make test runs on both cores of a CI machine; files stay whole on one worker (module fixtures)
+TEST_JOBS ?= 2
 STAMP  := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
 
 .PHONY: demo test lint venv clean bench
@@ -23,7 +25,7 @@ demo: $(STAMP)
 	$(BIN)/culvert-vision demo --out runs
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_JOBS) --dist loadfile
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks

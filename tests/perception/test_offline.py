@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from culvert_vision.app.vlm import make_assessor, make_proposer
 from culvert_vision.geometry import PinholeCamera, Rig
 from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
 from culvert_vision.perception.offline import OfflineAssessor, OfflineProposer, analyse, colour_name
-from culvert_vision.app.vlm import make_assessor, make_proposer
 from culvert_vision.vlm.types import RoiProposal
 
 REAL = (

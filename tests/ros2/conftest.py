@@ -16,8 +16,20 @@ except Exception as exc:  # ImportError, or a wheel's missing shared library
     HAVE_RCLPY = False
     WHY = f"rclpy is not importable ({exc}); install the extra: pip install -e '.[ros2]'"
 
-# One domain per test run (100..199), so parallel runs on one machine do not see each other.
-DOMAIN_ID = 100 + os.getpid() % 100
+
+def _domain_id() -> int:
+    """One domain per test process (100..199), so parallel runs on one machine do not see each
+    other: under pytest-xdist the workers of one run share the controller's pid and differ by
+    their index (gw0, gw1, ...); a plain run takes its own pid."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    if worker.startswith("gw") and worker[2:].isdigit():
+        n = max(1, int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")))
+        slots = 100 // n
+        return 100 + (os.getppid() % slots) * n + int(worker[2:]) % n
+    return 100 + os.getpid() % 100
+
+
+DOMAIN_ID = _domain_id()
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

@@ -132,8 +132,8 @@ def test_robot_mode_drives_a_robot_that_is_already_on_the_graph(
     in another ROS context) is found on the graph, as a robot driver would be."""
     import dataclasses
 
-    from culvert_vision.config.rig import load_rig
     from culvert_vision.app.launch import scaled_rig
+    from culvert_vision.config.rig import load_rig
     from culvert_vision.ros2.bridge import BRIDGE_NODE, SimBridge
     from culvert_vision.ros2.graph import RosGraph
     from culvert_vision.ros2.sim_mission import run_sim_mission

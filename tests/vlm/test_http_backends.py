@@ -12,9 +12,9 @@ import pytest
 
 pytest.importorskip("openai")  # imported up front, so no test times openai's first import
 
+from culvert_vision.app.vlm import make_assessor, make_proposer
 from culvert_vision.geometry import PinholeCamera
 from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
-from culvert_vision.app.vlm import make_assessor, make_proposer
 from culvert_vision.vlm.fake_server import FakeOpenAIServer, Reply
 from culvert_vision.vlm.parsing import from_unit_box
 from culvert_vision.vlm.types import ProposalResult, RoiProposal

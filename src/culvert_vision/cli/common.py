@@ -6,6 +6,7 @@ import json
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -63,3 +64,27 @@ def user_errors(*types: type[BaseException]) -> Iterator[None]:
 
 
 Command = Callable[..., Any]
+
+# -- options shared by the mission commands (inspect, demo, ros2 ...) --------------------------
+VlmOption: Any = typer.Option(
+    "offline", "--vlm", help="Backend: offline, sim-oracle, openai, openai-compatible, replay."
+)
+ModelOption: Any = typer.Option(None, "--model", help="VLM model name (openai: gpt-5).")
+BaseUrlOption: Any = typer.Option(None, "--base-url", help="Server of an OpenAI-compatible VLM.")
+ProposalPromptOption: Any = typer.Option(
+    None,
+    "--proposal-prompt",
+    help="Proposal prompt: a versioned name (proposal-v1, proposal-paper) or a YAML path.",
+)
+AssessmentPromptOption: Any = typer.Option(
+    None, "--assessment-prompt", help="Assessment prompt: a name (assessment-v1) or a YAML path."
+)
+RigOption: Any = typer.Option(None, "--rig", help="Rig YAML (default: the shipped Spot rig).")
+RobotOption: Any = typer.Option(
+    None, "--robot", help="Robot profile: a name in configs/robots/ (default: sim) or a YAML."
+)
+OutOption: Any = typer.Option(Path("runs"), "--out", help="Folder for run folders.")
+
+
+def path_str(p: Path | None) -> str | None:
+    return None if p is None else str(p)

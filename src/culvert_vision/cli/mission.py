@@ -8,10 +8,23 @@ from typing import TYPE_CHECKING, Any
 
 import typer
 
-from culvert_vision.cli.common import console, user_errors
-from culvert_vision.errors import InputError
+from culvert_vision.cli.common import (
+    AssessmentPromptOption,
+    BaseUrlOption,
+    ModelOption,
+    OutOption,
+    ProposalPromptOption,
+    RigOption,
+    RobotOption,
+    VlmOption,
+    console,
+    path_str,
+    user_errors,
+)
+from culvert_vision.errors import EXIT_INTERRUPTED, InputError
 
 if TYPE_CHECKING:
+    from culvert_vision.app.launch import LaunchOptions
     from culvert_vision.mission.runner import MissionRunner
 
 
@@ -139,24 +152,16 @@ def inspect_cmd(
     sim: str | None = typer.Option(
         "smoke", "--sim", help="Simulated scene (smoke, culvert-110, or a YAML)."
     ),
-    vlm: str = typer.Option(
-        "offline",
-        "--vlm",
-        help="Backend: offline, sim-oracle, openai, openai-compatible, replay.",
-    ),
-    model: str | None = typer.Option(None, "--model", help="VLM model name."),
-    base_url: str | None = typer.Option(
-        None, "--base-url", help="Server of an OpenAI-compatible VLM."
-    ),
+    vlm: str = VlmOption,
+    model: str | None = ModelOption,
+    base_url: str | None = BaseUrlOption,
     prompt: str | None = typer.Option(
         None,
         "--prompt",
         "--proposal-prompt",
         help="Proposal prompt: a versioned prompt name (proposal-v1, proposal-paper) or YAML.",
     ),
-    assessment_prompt: str | None = typer.Option(
-        None, "--assessment-prompt", help="Assessment prompt: a name (assessment-v1) or YAML."
-    ),
+    assessment_prompt: str | None = AssessmentPromptOption,
     box_format: str | None = typer.Option(
         None, "--box-format", help="Box format the model answers in."
     ),
@@ -177,10 +182,9 @@ def inspect_cmd(
         None, "--length", help="Metres to inspect (default: the scene's length)."
     ),
     seed: int = typer.Option(0, "--seed"),
-    out: Path = typer.Option(Path("runs"), "--out", help="Folder for run folders."),
-    rig: Path | None = typer.Option(
-        None, "--rig", help="Rig YAML (default: the shipped Spot rig)."
-    ),
+    out: Path = OutOption,
+    rig: Path | None = RigOption,
+    robot: Path | None = RobotOption,
     no_pipeline: bool = typer.Option(
         False, "--no-pipeline", help="The paper's loop: wait for each answer."
     ),
@@ -222,67 +226,98 @@ def inspect_cmd(
 ) -> None:
     """Run an inspection mission: see, decide, move, re-image, report (paper III)."""
     from culvert_vision.app import launch
-    from culvert_vision.errors import BackendError
 
-    with user_errors(BackendError, FileExistsError):
-        if resume is not None and replay is not None:
-            raise InputError("use either --resume or --replay, not both")
-        if resume is not None:
-            runner = launch.resume(resume)
-            console().print(
-                f"resuming {resume}: {len(runner.state.frames)} frames, "
-                f"{len(runner.state.captures)} close-ups already done"
-            )
-        elif replay is not None:
-            runner = launch.replay(replay, out)
-            console().print(f"replaying the recorded answers of {replay}")
-        else:
-            opts = launch.LaunchOptions(
-                sim=sim,
-                vlm=vlm,
-                model=model,
-                base_url=base_url,
-                proposal_prompt=prompt,
-                assessment_prompt=assessment_prompt,
-                box_format=box_format,
-                oracle_miss_rate=miss_rate,
-                oracle_false_alarm_rate=false_alarm_rate,
-                oracle_jitter=jitter,
-                oracle_latency_s=latency,
-                waypoint_spacing_m=spacing,
-                length_m=length,
-                seed=seed,
-                rig=None if rig is None else str(rig),
-                pipeline=not no_pipeline,
-                lookahead_m=lookahead,
-                next_frame=next_frame,
-                sweep_waypoints=sweep,
-                merge_stops=not no_merge_stops,
-                camera_scale=camera_scale,
-                sim_faults=_parse_faults(sim_fault),
-            )
-            runner = launch.start(opts, out)
-    run_mission(runner, progress=not quiet)
+    opts = launch.LaunchOptions(
+        sim=sim,
+        vlm=vlm,
+        model=model,
+        base_url=base_url,
+        proposal_prompt=prompt,
+        assessment_prompt=assessment_prompt,
+        box_format=box_format,
+        oracle_miss_rate=miss_rate,
+        oracle_false_alarm_rate=false_alarm_rate,
+        oracle_jitter=jitter,
+        oracle_latency_s=latency,
+        waypoint_spacing_m=spacing,
+        length_m=length,
+        seed=seed,
+        rig=path_str(rig),
+        robot=path_str(robot),
+        pipeline=not no_pipeline,
+        lookahead_m=lookahead,
+        next_frame=next_frame,
+        sweep_waypoints=sweep,
+        merge_stops=not no_merge_stops,
+        camera_scale=camera_scale,
+    )
+    with user_errors(FileExistsError):
+        runner = _open_runner(opts, sim_fault, out, resume=resume, replay=replay)
+    fly(runner, progress=not quiet, report=not no_report)
+
+
+def _open_runner(
+    opts: LaunchOptions,
+    sim_fault: list[str],
+    out: Path,
+    *,
+    resume: Path | None,
+    replay: Path | None,
+) -> MissionRunner:
+    """A new, resumed or replayed mission, set up and past its pre-flight."""
+    import dataclasses
+
+    from culvert_vision.app import launch
+
+    if resume is not None and replay is not None:
+        raise InputError("use either --resume or --replay, not both")
+    if resume is not None:
+        runner = launch.resume(resume)
+        console().print(
+            f"resuming {resume}: {len(runner.state.frames)} frames, "
+            f"{len(runner.state.captures)} close-ups already done"
+        )
+        return runner
+    if replay is not None:
+        console().print(f"replaying the recorded answers of {replay}")
+        return launch.replay(replay, out)
+    return launch.start(dataclasses.replace(opts, sim_faults=_parse_faults(sim_fault)), out)
+
+
+def fly(runner: MissionRunner, *, progress: bool, report: bool) -> None:
+    """Run the mission, print its summary, write the report; exit 3 if it did not finish."""
+    run_mission(runner, progress=progress)
     _summary(runner)
     if runner.state.phase != "done":
-        raise typer.Exit(3)
-    if not no_report:
+        raise typer.Exit(EXIT_INTERRUPTED)
+    if report:
         _write_report(runner)
 
 
 def demo_cmd(
-    out: Path = typer.Option(Path("runs"), "--out", help="Folder for run folders."),
+    out: Path = OutOption,
     quiet: bool = typer.Option(False, "--quiet", help="No live progress line."),
+    vlm: str = VlmOption,
+    model: str | None = ModelOption,
+    base_url: str | None = BaseUrlOption,
+    proposal_prompt: str | None = ProposalPromptOption,
+    assessment_prompt: str | None = AssessmentPromptOption,
 ) -> None:
     """A full simulated mission in the 66 m culvert-110 with the default (offline)
     proposer, then its report."""
     from culvert_vision.app import launch
 
+    opts = launch.LaunchOptions(
+        sim="culvert-110",
+        vlm=vlm,
+        model=model,
+        base_url=base_url,
+        proposal_prompt=proposal_prompt,
+        assessment_prompt=assessment_prompt,
+    )
     with user_errors():
-        runner = launch.start(launch.LaunchOptions(sim="culvert-110"), out)
-    run_mission(runner, progress=not quiet)
-    _summary(runner)
-    _write_report(runner)
+        runner = launch.start(opts, out)
+    fly(runner, progress=not quiet, report=True)
 
 
 def register(app: typer.Typer) -> None:

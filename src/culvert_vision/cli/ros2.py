@@ -7,11 +7,24 @@ import os
 import signal
 import threading
 from pathlib import Path
+from typing import Any
 
 import typer
 
-from culvert_vision.cli.common import console, user_errors
-from culvert_vision.errors import UserError
+from culvert_vision.cli.common import (
+    AssessmentPromptOption,
+    BaseUrlOption,
+    ModelOption,
+    OutOption,
+    ProposalPromptOption,
+    RigOption,
+    RobotOption,
+    VlmOption,
+    console,
+    path_str,
+    user_errors,
+)
+from culvert_vision.errors import EXIT_INTERRUPTED, UserError
 from culvert_vision.mission.hardware import HardwareFault
 
 # A robot that stops answering ends the command with a message (the journal is intact).
@@ -57,18 +70,19 @@ def sim_mission_cmd(
     scene: str = typer.Option(
         "smoke", "--scene", help="Simulated scene (smoke, culvert-110, or a YAML)."
     ),
-    vlm: str = typer.Option(
-        "offline", "--vlm", help="Proposer/assessor backend (offline, sim-oracle, ...)."
-    ),
+    vlm: str = VlmOption,
+    model: str | None = ModelOption,
+    base_url: str | None = BaseUrlOption,
+    proposal_prompt: str | None = ProposalPromptOption,
+    assessment_prompt: str | None = AssessmentPromptOption,
     seed: int = typer.Option(0, "--seed"),
-    out: Path = typer.Option(Path("runs"), "--out", help="Folder for run folders."),
+    out: Path = OutOption,
     spacing: float = typer.Option(5.0, "--waypoint-spacing", help="Metres between waypoints."),
     camera_scale: float = typer.Option(
         1.0, "--camera-scale", help="Scale both cameras' resolution."
     ),
-    rig: Path | None = typer.Option(
-        None, "--rig", help="Rig YAML (default: the shipped Spot rig)."
-    ),
+    rig: Path | None = RigOption,
+    robot: Path | None = RobotOption,
     domain_id: int | None = typer.Option(
         None,
         "--domain-id",
@@ -98,10 +112,15 @@ def sim_mission_cmd(
         opts = LaunchOptions(
             sim=scene,
             vlm=vlm,
+            model=model,
+            base_url=base_url,
+            proposal_prompt=proposal_prompt,
+            assessment_prompt=assessment_prompt,
             seed=seed,
             waypoint_spacing_m=spacing,
             camera_scale=camera_scale,
-            rig=None if rig is None else str(rig),
+            rig=path_str(rig),
+            robot=path_str(robot),
         )
         c = console()
         dom = _domain_id(domain_id)
@@ -120,10 +139,21 @@ def sim_mission_cmd(
             planner=None if planner is None else str(planner),
             serve=_serve_event() if serve else None,
         )
+    _print_outcomes(res, messages=True)
+    _print_summary(res, report=report)
+    _exit_unless_completed(res, "culvert-vision ros2 sim-mission --resume")
+
+
+def _print_outcomes(res: Any, *, messages: bool) -> None:
+    c = console()
     for o in res.outcomes:
-        c.print(
-            f"waypoint {o.waypoint}: {o.status}  ROIs {o.rois}, close-ups {o.visited}  {o.message}"
-        )
+        tail = f"  {o.message}" if messages else ""
+        c.print(f"waypoint {o.waypoint}: {o.status}  ROIs {o.rois}, close-ups {o.visited}{tail}")
+
+
+def _print_summary(res: Any, *, report: bool) -> None:
+    """The findings' summary, the robot's faults, the report."""
+    c = console()
     fpath = res.run_dir / "findings.json"
     if fpath.is_file():
         doc = json.loads(fpath.read_text())
@@ -139,10 +169,14 @@ def sim_mission_cmd(
         from culvert_vision.report import write_report
 
         c.print(f"report: [bold]{write_report(res.run_dir)}[/]")
+
+
+def _exit_unless_completed(res: Any, resume_with: str) -> None:
+    c = console()
     c.print(f"run folder: [bold]{res.run_dir}[/]")
     if res.status != "completed":
-        c.print(f"continue it with: culvert-vision ros2 sim-mission --resume {res.run_dir}")
-        raise typer.Exit(3)
+        c.print(f"continue it with: {resume_with} {res.run_dir}")
+        raise typer.Exit(EXIT_INTERRUPTED)
 
 
 def bridge_cmd(
@@ -151,9 +185,8 @@ def bridge_cmd(
     camera_scale: float = typer.Option(
         1.0, "--camera-scale", help="Scale both cameras' resolution."
     ),
-    rig: Path | None = typer.Option(
-        None, "--rig", help="Rig YAML (default: the shipped Spot rig)."
-    ),
+    rig: Path | None = RigOption,
+    robot: Path | None = RobotOption,
     domain_id: int | None = typer.Option(
         None, "--domain-id", help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID or 0)."
     ),
@@ -171,7 +204,8 @@ def bridge_cmd(
             sim=scene,
             seed=seed,
             camera_scale=camera_scale,
-            rig=None if rig is None else str(rig),
+            rig=path_str(rig),
+            robot=path_str(robot),
         )
         stop = _serve_event()
         dom = _domain_id(domain_id)
@@ -183,15 +217,15 @@ def bridge_cmd(
 
 def inspect_robot_cmd(
     length: float = typer.Option(..., "--length", help="Metres of culvert to inspect."),
-    vlm: str = typer.Option("offline", "--vlm", help="Proposer/assessor backend."),
-    model: str | None = typer.Option(None, "--model", help="VLM model name."),
-    base_url: str | None = typer.Option(None, "--base-url", help="OpenAI-compatible server."),
+    vlm: str = VlmOption,
+    model: str | None = ModelOption,
+    base_url: str | None = BaseUrlOption,
+    proposal_prompt: str | None = ProposalPromptOption,
+    assessment_prompt: str | None = AssessmentPromptOption,
     seed: int = typer.Option(0, "--seed"),
     spacing: float = typer.Option(5.0, "--waypoint-spacing", help="Metres between waypoints."),
-    rig: Path | None = typer.Option(
-        None, "--rig", help="Rig YAML (default: the shipped Spot rig)."
-    ),
-    out: Path = typer.Option(Path("runs"), "--out", help="Folder for run folders."),
+    rig: Path | None = RigOption,
+    out: Path = OutOption,
     wall_time: bool = typer.Option(
         False, "--wall-time", help="A real robot: wall clock instead of /clock."
     ),
@@ -216,10 +250,12 @@ def inspect_robot_cmd(
             vlm=vlm,
             model=model,
             base_url=base_url,
+            proposal_prompt=proposal_prompt,
+            assessment_prompt=assessment_prompt,
             seed=seed,
             waypoint_spacing_m=spacing,
             length_m=length,
-            rig=None if rig is None else str(rig),
+            rig=path_str(rig),
         )
         dom = _domain_id(domain_id)
         c = console()
@@ -236,12 +272,8 @@ def inspect_robot_cmd(
                 f"[dim]inspect_waypoint {k}: {step} {100 * p:.0f}%  {d}[/]"
             ),
         )
-    for o in res.outcomes:
-        c.print(f"waypoint {o.waypoint}: {o.status}  ROIs {o.rois}, close-ups {o.visited}")
-    c.print(f"run folder: [bold]{res.run_dir}[/]")
-    if res.status != "completed":
-        c.print(f"continue it with: culvert-vision ros2 inspect --resume {res.run_dir} ...")
-        raise typer.Exit(3)
+    _print_outcomes(res, messages=False)
+    _exit_unless_completed(res, "culvert-vision ros2 inspect --resume")
 
 
 def goal_cmd(
@@ -272,7 +304,7 @@ def goal_cmd(
     c.print(f"waypoint {o.waypoint}: {o.status}  ROIs {o.rois}, close-ups {o.visited}  {o.message}")
     print(json.dumps(o.findings, indent=2))
     if o.status != "succeeded":
-        raise typer.Exit(3)
+        raise typer.Exit(EXIT_INTERRUPTED)  # the goal was cancelled or aborted: resumable
 
 
 def register(app: typer.Typer) -> None:
