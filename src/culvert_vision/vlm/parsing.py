@@ -421,38 +421,37 @@ def parse_paligemma(text: str) -> list[dict[str, Any]]:
     return items
 
 
-# -- the parser -----------------------------------------------------------------------------------
-def parse_proposals(
-    text: str | None,
-    *,
-    box_format: str = "auto",
-    image_size: tuple[int, int] | None = None,
-    model: str | None = None,
-    expected_scale: str | None = None,
-    expect_confidence: bool = False,
-    finish_reason: str | None = None,
-    min_side: float = 0.004,
-    duplicate_iou: float = 0.85,
-) -> ParsedProposals:
-    """Parse a model's proposal answer (see the module docstring).
+# -- the parser: named stages ----------------------------------------------------------------------
+class _Failed(Exception):
+    """A stage found the answer unusable: ends :func:`parse_proposals` with this failure."""
 
-    ``image_size`` (width, height) of the image *as sent* (pixel formats need it);
-    ``expected_scale`` what the prompt asked for ('normalized' or 'percent');
-    ``expect_confidence`` whether a missing confidence is a repair worth a warning;
-    ``finish_reason`` 'length' marks a truncated answer. Boxes with a side under ``min_side``
-    (fraction of the image) after clamping are dropped; boxes overlapping by IoU >=
-    ``duplicate_iou`` are merged.
-    """
-    if box_format not in BOX_FORMATS:
-        raise ValueError(
-            f"unknown box format '{box_format}'; choose one of {', '.join(BOX_FORMATS)}"
-        )
-    meta: dict[str, Any] = {}
+    def __init__(self, kind: FailureKind, message: str, box_format: str | None = None) -> None:
+        super().__init__(message)
+        self.failure = VlmFailure(kind, message)
+        self.box_format = box_format
+
+
+@dataclass
+class _Candidate:
+    """One box on its way from the answer to a :class:`RoiProposal` (repairs in ``warnings``)."""
+
+    box: list[float]
+    reason: str
+    prob: float | None
+    conf: float | None
+    label: str | None
+    warnings: list[str]
+    index: int
+    native: list[float]
+    merged_reasons: list[str] = field(default_factory=list)
+
+
+def _extract_items(
+    text: str, box_format: str, finish_reason: str | None, meta: dict[str, Any]
+) -> tuple[list[Any], str | None]:
+    """Stage 1: the answer's region items and the JSON structure they came in. A truncated
+    answer keeps its whole items; a refusal, no JSON, or JSON without a list of regions fails."""
     truncated = finish_reason == "length"
-    if text is None or not text.strip():
-        kind: FailureKind = "truncated" if truncated else "empty"
-        return ParsedProposals((), None, VlmFailure(kind, "the model returned no text"), meta)
-
     structure: str | None = None
     if box_format == "paligemma" or (box_format == "auto" and _LOC_RE.search(text)):
         items: list[Any] = parse_paligemma(text)
@@ -465,61 +464,37 @@ def parse_proposals(
             meta["salvaged_items"] = len(items)
         elif value is None:
             if _REFUSAL_RE.search(text):
-                return ParsedProposals(
-                    (),
-                    None,
-                    VlmFailure("refusal", f"the model refused: {text.strip()[:300]}"),
-                    meta,
-                )
-            return ParsedProposals(
-                (),
-                None,
-                VlmFailure(
-                    "unparseable",
-                    f"no JSON and no box tokens in the answer: {text.strip()[:200]!r}",
-                ),
-                meta,
+                raise _Failed("refusal", f"the model refused: {text.strip()[:300]}")
+            raise _Failed(
+                "unparseable", f"no JSON and no box tokens in the answer: {text.strip()[:200]!r}"
             )
         else:
             items, structure = _items_of(value)
             if not items and not (isinstance(value, list) or _has_empty_list(value)):
-                return ParsedProposals(
-                    (),
-                    None,
-                    VlmFailure(
-                        "schema",
-                        f"the answer's JSON holds no list of regions: {json.dumps(value)[:200]}",
-                    ),
-                    meta,
+                raise _Failed(
+                    "schema",
+                    f"the answer's JSON holds no list of regions: {json.dumps(value)[:200]}",
                 )
-            if truncated and finish_reason == "length":
-                meta["truncated"] = True
     if truncated:
         meta["truncated"] = True
         if not items:
             if finish_reason != "length" and not _REFUSAL_RE.search(text):
-                return ParsedProposals(
-                    (),
-                    None,
-                    VlmFailure(
-                        "unparseable",
-                        f"unbalanced JSON and nothing whole in it: {text.strip()[:200]!r}",
-                    ),
-                    meta,
+                raise _Failed(
+                    "unparseable",
+                    f"unbalanced JSON and nothing whole in it: {text.strip()[:200]!r}",
                 )
-            return ParsedProposals(
-                (),
-                None,
-                VlmFailure(
-                    "truncated",
-                    "the answer was cut off before any region was complete; "
-                    "raise max_output_tokens",
-                ),
-                meta,
+            raise _Failed(
+                "truncated",
+                "the answer was cut off before any region was complete; raise max_output_tokens",
             )
+    return items, structure
 
-    # Gather raw coordinates per item.
-    dropped: list[dict[str, Any]] = []
+
+def _gather_coords(
+    items: list[Any], dropped: list[dict[str, Any]]
+) -> list[tuple[dict[str, Any], list[float], str | None]]:
+    """Stage 2: (item, its 4 raw numbers, the key they were under) per usable item; the rest
+    go to ``dropped`` with the reason."""
     parsed: list[tuple[dict[str, Any], list[float], str | None]] = []
     for i, it in enumerate(items):
         if not isinstance(it, dict):
@@ -540,11 +515,20 @@ def parse_proposals(
             dropped.append({"index": i, "reason": f"box is not 4 numbers: {str(kb[1])[:60]}"})
             continue
         parsed.append((it, c, kb[0]))
+    return parsed
 
-    if not parsed and not dropped:
-        meta["note"] = "the model proposed no regions"
-        return ParsedProposals((), box_format if box_format != "auto" else None, None, meta)
 
+def _choose_format(
+    box_format: str,
+    structure: str | None,
+    parsed: list[tuple[dict[str, Any], list[float], str | None]],
+    *,
+    model: str | None,
+    expected_scale: str | None,
+    image_size: tuple[int, int] | None,
+    meta: dict[str, Any],
+) -> str:
+    """Stage 3: the concrete box format (``auto`` decided, and why, in ``meta``)."""
     fmt = box_format
     if box_format == "auto":
         if structure == "paligemma":
@@ -562,18 +546,24 @@ def parse_proposals(
             )
         meta["box_format_reason"] = why
     if _SCALE[fmt] == "pixels" and image_size is None:
-        return ParsedProposals(
-            (),
+        raise _Failed(
+            "other",
+            f"box format '{fmt}' is in pixels but the size of the image as sent is unknown",
             fmt,
-            VlmFailure(
-                "other",
-                f"box format '{fmt}' is in pixels but the size of the image as sent is unknown",
-            ),
-            meta,
         )
+    return fmt
 
-    # Convert and repair.
-    cands: list[dict[str, Any]] = []
+
+def _to_candidates(
+    parsed: list[tuple[dict[str, Any], list[float], str | None]],
+    fmt: str,
+    image_size: tuple[int, int] | None,
+    min_side: float,
+    dropped: list[dict[str, Any]],
+) -> list[_Candidate]:
+    """Stage 4: boxes to [0, 1] x first, corners ordered, clamped to the image; boxes outside
+    the image, with NaN or under ``min_side`` go to ``dropped``."""
+    cands: list[_Candidate] = []
     for idx, (it, c, _) in enumerate(parsed):
         warns: list[str] = []
         if not all(math.isfinite(v) for v in c):
@@ -598,104 +588,165 @@ def parse_proposals(
         reason = _first(it, _REASON_KEYS)
         label = _first(it, ("label", "category", "class", "name"))
         cands.append(
-            {
-                "box": [x0, y0, x1, y1],
-                "reason": str(reason).strip() if reason is not None else "",
-                "prob": _num(_first(it, _PROB_KEYS)),
-                "conf": _num(_first(it, _CONF_KEYS)),
-                "label": str(label) if label is not None else None,
-                "warnings": warns,
-                "index": idx,
-                "native": c,
-            }
+            _Candidate(
+                box=[x0, y0, x1, y1],
+                reason=str(reason).strip() if reason is not None else "",
+                prob=_num(_first(it, _PROB_KEYS)),
+                conf=_num(_first(it, _CONF_KEYS)),
+                label=str(label) if label is not None else None,
+                warnings=warns,
+                index=idx,
+                native=c,
+            )
         )
-    if dropped:
-        meta["dropped"] = dropped
-    if not cands:
-        return ParsedProposals(
-            (),
-            fmt,
-            VlmFailure(
-                "empty",
-                "every box in the answer was unusable: "
-                + "; ".join(d["reason"] for d in dropped)[:300],
-            ),
-            meta,
-        )
+    return cands
 
-    # Probabilities and confidences: percent-like values, range, missing.
+
+def _repair_scores(cands: list[_Candidate], expect_confidence: bool) -> None:
+    """Stage 5: probabilities and confidences given in percent, out of range or missing."""
     for fld, name in (("prob", "follow-up probability"), ("conf", "confidence")):
-        vals = [cd[fld] for cd in cands if cd[fld] is not None]
-        if vals and max(vals) > 1.0 and max(vals) <= 100.0:
+        vals = [v for cd in cands if (v := getattr(cd, fld)) is not None]
+        if vals and 1.0 < max(vals) <= 100.0:
             for cd in cands:
-                if cd[fld] is not None:
-                    cd[fld] /= 100.0
-                    cd["warnings"].append(f"{name} given in percent: divided by 100")
+                if getattr(cd, fld) is not None:
+                    setattr(cd, fld, getattr(cd, fld) / 100.0)
+                    cd.warnings.append(f"{name} given in percent: divided by 100")
         for cd in cands:
-            v = cd[fld]
+            v = getattr(cd, fld)
             if v is not None and (not math.isfinite(v) or v < 0 or v > 1):
-                cd[fld] = min(max(v, 0.0), 1.0) if math.isfinite(v) else None
-                cd["warnings"].append(f"{name} {v} outside 0-1: clamped")
+                setattr(cd, fld, min(max(v, 0.0), 1.0) if math.isfinite(v) else None)
+                cd.warnings.append(f"{name} {v} outside 0-1: clamped")
     for cd in cands:
-        if not cd["reason"]:
-            cd["warnings"].append("missing reason")
-        if cd["conf"] is None and expect_confidence:
-            cd["warnings"].append("missing confidence")
+        if not cd.reason:
+            cd.warnings.append("missing reason")
+        if cd.conf is None and expect_confidence:
+            cd.warnings.append("missing confidence")
 
-    # Duplicates: merge into the more probable of the two.
-    merged: list[dict[str, Any]] = []
-    for cd in sorted(cands, key=lambda e: -(e["prob"] if e["prob"] is not None else -1)):
-        dup = next((m for m in merged if _iou(m["box"], cd["box"]) >= duplicate_iou), None)
+
+def _merge_duplicates(cands: list[_Candidate], duplicate_iou: float) -> list[_Candidate]:
+    """Stage 6: boxes overlapping by IoU >= ``duplicate_iou`` merge into the more probable
+    one (probabilities add, the higher confidence stays); answer order is kept."""
+    merged: list[_Candidate] = []
+    for cd in sorted(cands, key=lambda e: -(e.prob if e.prob is not None else -1)):
+        dup = next((m for m in merged if _iou(m.box, cd.box) >= duplicate_iou), None)
         if dup is None:
             merged.append(cd)
             continue
-        iou = _iou(dup["box"], cd["box"])
-        if cd["prob"] is not None:
-            dup["prob"] = (dup["prob"] or 0.0) + cd["prob"]
-        if cd["conf"] is not None:
-            dup["conf"] = max(dup["conf"] or 0.0, cd["conf"])
-        dup["warnings"].append(f"merged a duplicate box (IoU {iou:.2f}, item {cd['index']})")
-        if cd["reason"] and cd["reason"] != dup["reason"]:
-            dup.setdefault("merged_reasons", []).append(cd["reason"])
-    merged.sort(key=lambda e: e["index"])
+        iou = _iou(dup.box, cd.box)
+        if cd.prob is not None:
+            dup.prob = (dup.prob or 0.0) + cd.prob
+        if cd.conf is not None:
+            dup.conf = max(dup.conf or 0.0, cd.conf)
+        dup.warnings.append(f"merged a duplicate box (IoU {iou:.2f}, item {cd.index})")
+        if cd.reason and cd.reason != dup.reason:
+            dup.merged_reasons.append(cd.reason)
+    merged.sort(key=lambda e: e.index)
+    return merged
 
-    # Follow-up probabilities: fill the missing, then make them sum to 1.
-    missing = [cd for cd in merged if cd["prob"] is None]
+
+def _normalise_follow_up(cands: list[_Candidate]) -> list[float]:
+    """Stage 7: follow-up probabilities, the missing ones filled (from the confidence, else
+    an equal share of what is left), made to sum to 1 over the frame."""
+    missing = [cd for cd in cands if cd.prob is None]
     if missing:
-        known = sum(cd["prob"] for cd in merged if cd["prob"] is not None)
+        known = sum(cd.prob for cd in cands if cd.prob is not None)
         share = max(1.0 - known, 0.0) / len(missing) if known < 1.0 else 0.0
         for cd in missing:
-            if cd["conf"] is not None:
-                cd["prob"] = cd["conf"]
+            if cd.conf is not None:
+                cd.prob = cd.conf
             else:
-                cd["prob"] = share if share > 0 else 1.0 / len(merged)
-            cd["warnings"].append("missing follow-up probability")
-    total = sum(cd["prob"] for cd in merged)
+                cd.prob = share if share > 0 else 1.0 / len(cands)
+            cd.warnings.append("missing follow-up probability")
+    probs = [float(cd.prob or 0.0) for cd in cands]
+    total = sum(probs)
     if total <= 0:
-        for cd in merged:
-            cd["prob"] = 1.0 / len(merged)
-            cd["warnings"].append("follow-up probabilities were all zero: shared equally")
-    elif abs(total - 1.0) > 0.005:
-        for cd in merged:
-            cd["prob"] /= total
-            cd["warnings"].append(f"follow-up probabilities summed to {total:.3g}: renormalised")
-    else:
-        for cd in merged:
-            cd["prob"] /= total
+        for cd in cands:
+            cd.warnings.append("follow-up probabilities were all zero: shared equally")
+        return [1.0 / len(cands)] * len(cands)
+    if abs(total - 1.0) > 0.005:
+        for cd in cands:
+            cd.warnings.append(f"follow-up probabilities summed to {total:.3g}: renormalised")
+    return [p / total for p in probs]
 
-    rois = tuple(
-        RoiProposal(
-            box=(c["box"][0], c["box"][1], c["box"][2], c["box"][3]),
-            rationale=c["reason"],
-            follow_up_probability=c["prob"],
-            confidence=c["conf"],
-            label=c["label"],
-            warnings=tuple(dict.fromkeys(c["warnings"])),
-            extra={"native_box": c["native"], "box_format": fmt}
-            | ({"merged_reasons": c["merged_reasons"]} if "merged_reasons" in c else {}),
-        )
-        for c in merged
+
+def _proposal(cd: _Candidate, prob: float, fmt: str) -> RoiProposal:
+    return RoiProposal(
+        box=(cd.box[0], cd.box[1], cd.box[2], cd.box[3]),
+        rationale=cd.reason,
+        follow_up_probability=prob,
+        confidence=cd.conf,
+        label=cd.label,
+        warnings=tuple(dict.fromkeys(cd.warnings)),
+        extra={"native_box": cd.native, "box_format": fmt}
+        | ({"merged_reasons": cd.merged_reasons} if cd.merged_reasons else {}),
     )
+
+
+def parse_proposals(
+    text: str | None,
+    *,
+    box_format: str = "auto",
+    image_size: tuple[int, int] | None = None,
+    model: str | None = None,
+    expected_scale: str | None = None,
+    expect_confidence: bool = False,
+    finish_reason: str | None = None,
+    min_side: float = 0.004,
+    duplicate_iou: float = 0.85,
+) -> ParsedProposals:
+    """Parse a model's proposal answer (see the module docstring).
+
+    ``image_size`` (width, height) of the image *as sent* (pixel formats need it);
+    ``expected_scale`` what the prompt asked for ('normalized' or 'percent');
+    ``expect_confidence`` whether a missing confidence is a repair worth a warning;
+    ``finish_reason`` 'length' marks a truncated answer. Boxes with a side under ``min_side``
+    (fraction of the image) after clamping are dropped; boxes overlapping by IoU >=
+    ``duplicate_iou`` are merged.
+
+    Stages: extract the items, gather their coordinates, choose the box format, convert and
+    repair the boxes, repair the scores, merge duplicates, normalise the follow-up
+    probabilities. A stage that finds the answer unusable ends it with a typed failure.
+    """
+    if box_format not in BOX_FORMATS:
+        raise ValueError(
+            f"unknown box format '{box_format}'; choose one of {', '.join(BOX_FORMATS)}"
+        )
+    meta: dict[str, Any] = {}
+    if text is None or not text.strip():
+        kind: FailureKind = "truncated" if finish_reason == "length" else "empty"
+        return ParsedProposals((), None, VlmFailure(kind, "the model returned no text"), meta)
+    dropped: list[dict[str, Any]] = []
+    try:
+        items, structure = _extract_items(text, box_format, finish_reason, meta)
+        parsed = _gather_coords(items, dropped)
+        if not parsed and not dropped:
+            meta["note"] = "the model proposed no regions"
+            return ParsedProposals((), box_format if box_format != "auto" else None, None, meta)
+        fmt = _choose_format(
+            box_format,
+            structure,
+            parsed,
+            model=model,
+            expected_scale=expected_scale,
+            image_size=image_size,
+            meta=meta,
+        )
+        cands = _to_candidates(parsed, fmt, image_size, min_side, dropped)
+        if dropped:
+            meta["dropped"] = dropped
+        if not cands:
+            raise _Failed(
+                "empty",
+                "every box in the answer was unusable: "
+                + "; ".join(d["reason"] for d in dropped)[:300],
+                fmt,
+            )
+    except _Failed as f:
+        return ParsedProposals((), f.box_format, f.failure, meta)
+    _repair_scores(cands, expect_confidence)
+    merged = _merge_duplicates(cands, duplicate_iou)
+    probs = _normalise_follow_up(merged)
+    rois = tuple(_proposal(cd, p, fmt) for cd, p in zip(merged, probs, strict=True))
     return ParsedProposals(rois, fmt, None, meta)
 
 
