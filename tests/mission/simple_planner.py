@@ -5,46 +5,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from culvert_vision.geometry.culvert import CulvertCircle
 from culvert_vision.geometry.rig import Rig
-
-
-@dataclass(frozen=True)
-class SimpleRoiTarget:
-    id: str
-    points_S: NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class SimpleViewpoint:
-    id: str
-    feasible: bool
-    reason: str | None
-    pan_rad: float
-    tilt_rad: float
-    x_m: float
-    cost: float
-    terms: dict[str, float]
-
-
-@dataclass(frozen=True)
-class SimpleStop:
-    x_m: float
-    pan_rad: float
-    tilt_rad: float
-    roi_ids: tuple[str, ...]
-
-
-@dataclass(frozen=True)
-class SimplePlan:
-    rois: list[SimpleViewpoint]
-    schedule: list[SimpleStop]
+from culvert_vision.planning.types import PlanResult, Stop, ViewpointResult
 
 
 def simple_plan(
@@ -55,7 +22,7 @@ def simple_plan(
     *,
     reverse_tolerance_m: float = 0.2,
     infeasible: Sequence[str] = (),
-) -> SimplePlan:
+) -> PlanResult:
     """Aim camera-2's axis at each ROI's centre from the nearest x that keeps pan and tilt
     inside 90 % of the limits. Infeasible when that x is behind the robot beyond the reverse
     tolerance (or the id is listed in ``infeasible``). One stop per ROI."""
@@ -76,7 +43,7 @@ def simple_plan(
             reason = f"needs x = {x:.2f} m, behind the robot at {robot_x_m:.2f} m"
         ok = reason is None
         out.append(
-            SimpleViewpoint(
+            ViewpointResult(
                 r.id,
                 ok,
                 reason,
@@ -88,6 +55,6 @@ def simple_plan(
             )
         )
         if ok:
-            stops.append(SimpleStop(x, pan, tilt, (r.id,)))
+            stops.append(Stop(x, pan, tilt, (r.id,)))
     stops.sort(key=lambda s: s.x_m)
-    return SimplePlan(out, stops)
+    return PlanResult(out, stops, {"planner": "tests' simple planner"})

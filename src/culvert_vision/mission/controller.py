@@ -520,6 +520,11 @@ def _replace(state: MissionState, **changes: Any) -> MissionState:
     return dataclasses.replace(state, **changes)
 
 
+def _done(state: MissionState, key: str, **changes: Any) -> MissionState:
+    """The state with ``changes`` and the work ``key`` no longer in flight."""
+    return _replace(state, in_flight=_without(state.in_flight, key), **changes)
+
+
 def _without(keys: tuple[str, ...], key: str) -> tuple[str, ...]:
     return tuple(k for k in keys if k != key)
 
@@ -685,11 +690,7 @@ def _on_findings_written(state: MissionState, event: FindingsWritten) -> Transit
 
 def _on_frame(state: MissionState, event: FrameCaptured) -> Transition:
     f = event.frame
-    return _replace(
-        state,
-        frames={**state.frames, f.waypoint: f},
-        in_flight=_without(state.in_flight, frame_key(f.waypoint)),
-    ), []
+    return _done(state, frame_key(f.waypoint), frames={**state.frames, f.waypoint: f}), []
 
 
 def _on_proposal(state: MissionState, event: ProposalReady) -> Transition:
@@ -716,11 +717,11 @@ def _on_proposal(state: MissionState, event: ProposalReady) -> Transition:
         )
         if p.role == "fallback":  # nothing left to ask: the waypoint has no ROIs
             accepted[k] = dataclasses.replace(p, rois=())
-    return _replace(
+    return _done(
         state,
+        proposal_key(k, p.role),
         proposal_attempts={**state.proposal_attempts, k: (*state.proposal_attempts.get(k, ()), p)},
         proposals=accepted,
-        in_flight=_without(state.in_flight, proposal_key(k, p.role)),
         vlm_failures_in_row=fails,
         vlm_disabled=disabled,
         warnings=tuple(warnings),
@@ -764,12 +765,12 @@ def _on_analysed(state: MissionState, event: Analysed) -> Transition:
     k = event.waypoint
     rois, merged, new = _merge_sightings(state, k, event.rois)
     fit_warnings = () if event.fit.warning is None else (f"W{k:02d}: {event.fit.warning}",)
-    state = _replace(
+    state = _done(
         state,
+        f"analyse:W{k:02d}",
         fits={**state.fits, k: event.fit},
         rois=rois,
         merged_into=merged,
-        in_flight=_without(state.in_flight, f"analyse:W{k:02d}"),
         warnings=(*state.warnings, *fit_warnings),
     )
     if not new:
@@ -780,20 +781,12 @@ def _on_analysed(state: MissionState, event: Analysed) -> Transition:
 
 def _on_planned(state: MissionState, event: Planned) -> Transition:
     k = event.plan.waypoint
-    return _replace(
-        state,
-        plans={**state.plans, k: event.plan},
-        in_flight=_without(state.in_flight, f"plan:W{k:02d}"),
-    ), []
+    return _done(state, f"plan:W{k:02d}", plans={**state.plans, k: event.plan}), []
 
 
 def _on_stop_visited(state: MissionState, event: StopVisited) -> Transition:
     c = event.capture
-    return _replace(
-        state,
-        captures={**state.captures, c.stop_id: c},
-        in_flight=_without(state.in_flight, stop_key(c.stop_id)),
-    ), []
+    return _done(state, stop_key(c.stop_id), captures={**state.captures, c.stop_id: c}), []
 
 
 def _on_assessment(state: MissionState, event: AssessmentReady) -> Transition:
@@ -810,14 +803,14 @@ def _on_assessment(state: MissionState, event: AssessmentReady) -> Transition:
             f"{a.roi_id}: {a.role} assessor {a.backend} failed "
             f"({a.failure_kind}): {a.failure_message}",
         )
-    return _replace(
+    return _done(
         state,
+        assessment_key(a.roi_id, a.role),
         assessment_attempts={
             **state.assessment_attempts,
             a.roi_id: (*state.assessment_attempts.get(a.roi_id, ()), a),
         },
         assessments=final,
-        in_flight=_without(state.in_flight, assessment_key(a.roi_id, a.role)),
         warnings=warnings,
     ), []
 
