@@ -6,6 +6,7 @@ import json
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -40,18 +41,50 @@ def console() -> Console:
     return Console(stderr=False, highlight=False)
 
 
+def print_error(message: str) -> None:
+    """One red ``error:`` message on stderr."""
+    # The message is data (it may hold "[...]"), so escape it from rich's markup.
+    Console(stderr=True).print(f"[bold red]error:[/] {escape(message)}", highlight=False)
+
+
 @contextmanager
 def user_errors(*types: type[BaseException]) -> Iterator[None]:
-    """Print known errors as one red message and exit 2, instead of a traceback."""
-    from culvert_vision.config.loader import ConfigError
+    """A :class:`~culvert_vision.errors.UserError` becomes one red message and exit code 2;
+    anything else keeps its traceback (exit code 1: a bug). ``types`` adds errors that are the
+    user's at this command but come from a layer that cannot raise ``UserError`` (``geometry``
+    imports nothing of ours: ``CulvertFitError`` of ``fit-culvert``)."""
+    from culvert_vision.errors import EXIT_USER_ERROR, UserError
 
-    known: tuple[type[BaseException], ...] = (ConfigError, ValueError, FileNotFoundError, *types)
+    known: tuple[type[BaseException], ...] = (UserError, *types)
     try:
         yield
     except known as exc:
-        # The message is data (it may hold "[...]"), so escape it from rich's markup.
-        Console(stderr=True).print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False)
-        raise typer.Exit(2) from None
+        print_error(str(exc))
+        raise typer.Exit(EXIT_USER_ERROR) from None
 
 
 Command = Callable[..., Any]
+
+# -- options shared by the mission commands (inspect, demo, ros2 ...) --------------------------
+VlmOption: Any = typer.Option(
+    "offline", "--vlm", help="Backend: offline, sim-oracle, openai, openai-compatible, replay."
+)
+ModelOption: Any = typer.Option(None, "--model", help="VLM model name (openai: gpt-5).")
+BaseUrlOption: Any = typer.Option(None, "--base-url", help="Server of an OpenAI-compatible VLM.")
+ProposalPromptOption: Any = typer.Option(
+    None,
+    "--proposal-prompt",
+    help="Proposal prompt: a versioned name (proposal-v1, proposal-paper) or a YAML path.",
+)
+AssessmentPromptOption: Any = typer.Option(
+    None, "--assessment-prompt", help="Assessment prompt: a name (assessment-v1) or a YAML path."
+)
+RigOption: Any = typer.Option(None, "--rig", help="Rig YAML (default: the shipped Spot rig).")
+RobotOption: Any = typer.Option(
+    None, "--robot", help="Robot profile: a name in configs/robots/ (default: sim) or a YAML."
+)
+OutOption: Any = typer.Option(Path("runs"), "--out", help="Folder for run folders.")
+
+
+def path_str(p: Path | None) -> str | None:
+    return None if p is None else str(p)

@@ -48,7 +48,7 @@ def _truth_in_closeup(
     """Along, around (mm) and area (m^2) of the defect's pixels inside the measured window of
     the close-up, from the simulator's close-up truth and the true culvert."""
     from culvert_vision.geometry.culvert import CulvertCircle
-    from culvert_vision.mission.journal import read_truth
+    from culvert_vision.runfolder.images import read_truth
 
     tp = run / (closeup[: -len(".png")] + ".truth.npz")
     if not tp.is_file():
@@ -95,7 +95,7 @@ def evaluate_condition(
 ) -> dict[str, Any]:
     """Per-defect measurement error and condition-state agreement (see the module doc)."""
     from culvert_vision.report.findings import load_findings
-    from culvert_vision.report.runfolder import rig_of_run
+    from culvert_vision.runfolder import rig_of_run
 
     run = Path(run_dir)
     rig, _ = rig_of_run(run)

@@ -250,11 +250,11 @@ def assess_run(
     measure: bool = True,
 ) -> ConditionReport:
     """Code every finding of a run folder and summarise the culvert (see the module doc)."""
-    from culvert_vision.report.runfolder import read_run, rig_of_run
+    from culvert_vision.runfolder import read_run
 
     cfg = config if isinstance(config, ConditionConfig) else load_condition_config(config)
     run = read_run(run_dir)
-    rig, rig_note = rig_of_run(run_dir)
+    rig, rig_note = run.rig, run.rig_note
     notes = [rig_note] if rig_note else []
     if isinstance(culvert, CulvertDescription):
         desc: CulvertDescription | None = culvert

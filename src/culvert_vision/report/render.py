@@ -33,8 +33,14 @@ from culvert_vision.report.images import (
     load_rgb,
 )
 from culvert_vision.report.kinds import KINDS
-from culvert_vision.report.runfolder import RunFolder, read_run, sha256_of, vlm_times
 from culvert_vision.report.wallmap import MapItem, wall_map_svg
+from culvert_vision.runfolder import (
+    RunFolder,
+    atomic_write_text,
+    read_run,
+    sha256_file,
+    vlm_times,
+)
 
 TWO_PI = 2.0 * math.pi
 
@@ -319,7 +325,7 @@ class _Images:
         p = self.path(rel, problems)
         if p is None:
             return None
-        if sha and sha256_of(p) != sha.lower():
+        if sha and sha256_file(p) != sha.lower():
             problems.append(f"close-up {rel}: sha256 differs from findings.json (file changed?)")
         try:
             img = downscale(load_rgb(p), CLOSEUP_MAX_PX)
@@ -728,12 +734,6 @@ def render_report(
     return "\n".join(out)
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(path)
-
-
 def write_report(
     run_dir: str | Path,
     *,
@@ -759,10 +759,10 @@ def write_report(
             evaluation = evaluate_run(run.path, condition)
         except (ValueError, KeyError, TypeError) as exc:
             run.notes.append(f"evaluation against truth.json failed: {exc}")
-    html_path = run.path / "report.html"
-    _atomic_write(html_path, render_report(run, evaluation, condition))
+    html_path = run.layout.report_html
+    atomic_write_text(html_path, render_report(run, evaluation, condition))
     write_findings_csv(
-        sorted(run.findings.findings, key=lambda f: f.sort_key), run.path / "findings.csv",
+        sorted(run.findings.findings, key=lambda f: f.sort_key), run.layout.findings_csv,
         *csv_extra,
     )  # fmt: skip
     if pdf:

@@ -55,7 +55,7 @@ def write_closeup_survey(
     from PIL import Image
 
     from culvert_vision.config.rig import load_rig
-    from culvert_vision.mission.journal import truth_bytes
+    from culvert_vision.runfolder.images import truth_bytes
     from culvert_vision.sim.robot import FLOOD_G
 
     rig = rig or load_rig()
