@@ -38,7 +38,11 @@ def test_report_has_summary_map_and_every_finding(noisy_run: Path, noisy_html: s
     # Close-ups: two per finding; each camera-1 frame embedded once, its boxes drawn over it
     # per finding (SVG), so a frame with several findings does not weigh several times.
     frames = {f.frame for f in ff.findings}
-    assert noisy_html.count("data:image/jpeg;base64,") == 2 * len(ff.findings) + len(frames)
+    # ... plus the measured part of a close-up with its scale bar, per measured finding.
+    scale_bars = noisy_html.count('<div class="fgrid condition"><figure>')
+    assert noisy_html.count("data:image/jpeg;base64,") == (
+        2 * len(ff.findings) + len(frames) + scale_bars
+    )
     assert noisy_html.count('<use href="#frame-') == len(ff.findings)
     assert (
         "Length covered" in noisy_html

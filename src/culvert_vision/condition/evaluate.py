@@ -87,6 +87,34 @@ def _truth_in_closeup(
     }
 
 
+def truth_condition_state(
+    cfg: Any, d: dict[str, Any], radius_m: float
+) -> tuple[int | None, str]:
+    """A true defect's condition state: as its scene states it, else what the thresholds give
+    its true dimensions and observations (an O&M kind has none)."""
+    from culvert_vision.condition.coding import truth_state
+
+    if d.get("condition_state") is not None:
+        return int(d["condition_state"]), "scene"
+    try:
+        across = 1000.0 * max(
+            float(d["x_max_m"]) - float(d["x_min_m"]),
+            (float(d["angle_end_rad"]) - float(d["angle_start_rad"])) * radius_m,
+        )
+    except (KeyError, TypeError, ValueError):
+        across = None
+    cs, rule = truth_state(
+        cfg,
+        kind=str(d.get("kind")),
+        material=d.get("material"),
+        width_mm=d.get("width_mm"),
+        depth_mm=d.get("depth_mm"),
+        across_mm=across,
+        observations=list(d.get("observations") or []),
+    )
+    return cs, f"thresholds: {rule}"
+
+
 def evaluate_condition(
     run_dir: str | Path,
     report: ConditionReport,
@@ -94,7 +122,7 @@ def evaluate_condition(
     truth: dict[str, Any],
 ) -> dict[str, Any]:
     """Per-defect measurement error and condition-state agreement (see the module doc)."""
-    from culvert_vision.report.findings import load_findings
+    from culvert_vision.runfolder.findings import load_findings
     from culvert_vision.runfolder import rig_of_run
 
     run = Path(run_dir)
@@ -115,10 +143,12 @@ def evaluate_condition(
     size_ok: list[bool] = []
     for d in truth.get("defects", []):
         did = str(d.get("id"))
+        tcs, tsrc = truth_condition_state(report.config, d, float(truth["culvert"]["radius_m"]))
         row: dict[str, Any] = {
             "defect": did,
             "kind": d.get("kind"),
-            "truth_cs": d.get("condition_state"),
+            "truth_cs": tcs,
+            "truth_cs_source": tsrc,
             "truth_width_mm": d.get("width_mm"),
         }
         m = best.get(did)
@@ -138,7 +168,6 @@ def evaluate_condition(
                 "cs_range": list(c.cs_range) if c.cs_range else None,
             }
         )
-        tcs = d.get("condition_state")
         if tcs is not None:
             lo, hi = c.cs_range or (c.cs, c.cs)
             agree = c.cs is not None and lo is not None and hi is not None and lo <= tcs <= hi

@@ -184,7 +184,8 @@ def measure_crack(
     rc = rd.rc[ok]
     # Tangent along the crack (image), its wall length per pixel step and its wall direction.
     tr, tc = -normal[:, 1], normal[:, 0]
-    step_px = 1.0 / np.maximum(np.abs(tr), np.abs(tc))  # centreline pixels per unit length
+    # Wall length per centreline pixel: 1 px along the axis nearer the crack's direction.
+    step_px = 1.0 / np.maximum(np.maximum(np.abs(tr), np.abs(tc)), 0.5)
     wx = J[:, 0, 0] * tc + J[:, 0, 1] * tr
     ws = J[:, 1, 0] * tc + J[:, 1, 1] * tr
     seg_m = np.hypot(wx, ws) * step_px

@@ -131,7 +131,7 @@ def finding_rows(c: CodedFinding) -> list[tuple[str, str]]:
     return rows
 
 
-def scale_bar_png(run_dir: Path, c: CodedFinding, width_px: int = 520) -> bytes | None:
+def scale_bar_jpeg(run_dir: Path, c: CodedFinding, width_px: int = 520) -> bytes | None:
     """The measured window of the finding's close-up, downscaled, with a scale bar (a round
     length near a quarter of the width) drawn on it; None without a measurement."""
     from PIL import Image, ImageDraw
@@ -157,7 +157,7 @@ def scale_bar_png(run_dir: Path, c: CodedFinding, width_px: int = 520) -> bytes 
     dr.rectangle((x0, y0, x0 + L, y0 + 4), fill=(255, 255, 255))
     dr.text((x0 + L + 6, y0 - 8), f"{bar_mm} mm", fill=(255, 255, 255))
     buf = io.BytesIO()
-    crop.save(buf, format="PNG", optimize=True)
+    crop.save(buf, format="JPEG", quality=72, optimize=True, progressive=True)
     return buf.getvalue()
 
 
@@ -166,10 +166,10 @@ def finding_html(run_dir: Path, c: CodedFinding | None) -> str:
     if c is None or (c.pacp is None and c.measurement is None):
         return ""
     dl = "".join(f"<dt>{_e(k)}</dt><dd>{_e(v)}</dd>" for k, v in finding_rows(c))
-    img = scale_bar_png(run_dir, c)
+    img = scale_bar_jpeg(run_dir, c)
     fig = ""
     if img is not None:
-        uri = "data:image/png;base64," + base64.b64encode(img).decode()
+        uri = "data:image/jpeg;base64," + base64.b64encode(img).decode()
         fig = (
             f'<figure><img src="{uri}" alt="measured part of the close-up of {_e(c.finding_id)}">'
             "<figcaption>Measured part of the close-up, with a scale bar.</figcaption></figure>"

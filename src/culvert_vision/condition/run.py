@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
 
 from culvert_vision.condition.coding import CodedFinding, CulvertSummary, code_finding, summarise
 from culvert_vision.condition.config import (
@@ -59,18 +60,57 @@ class CulvertDescription:
         return self.sections[-1][2] if x_m >= self.sections[-1][1] else self.sections[0][2]
 
 
-def describe_culvert(path_or_scene: str | Path) -> CulvertDescription:
-    """A culvert description from a scene-style YAML (``culvert``, ``sections``, ``site``;
-    ``defects`` are ignored) or a shipped scene's name."""
-    from culvert_vision.sim.scene import load_scene
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="ignore")
+    x_m: tuple[float, float]
+    material: str
 
-    sc = load_scene(path_or_scene)
+
+class _Culvert(BaseModel):
+    model_config = ConfigDict(extra="ignore")
+    length_m: float = Field(gt=0)
+    diameter_m: float = Field(gt=0)
+
+
+class _Site(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    portal_lat_deg: float = Field(ge=-90, le=90)
+    portal_lon_deg: float = Field(ge=-180, le=180)
+    azimuth_deg: float = Field(ge=0, lt=360)
+    structure_id: str = ""
+    note: str = ""
+
+
+class CulvertFile(BaseModel):
+    """A culvert description file: the keys of a scene file that describe the structure
+    (``culvert``, ``sections``, ``site``); others (defects, lighting) are ignored, so a scene
+    file is also a culvert description."""
+
+    model_config = ConfigDict(extra="ignore")
+    name: str = ""
+    culvert: _Culvert
+    sections: list[_Section] = Field(min_length=1)
+    site: _Site | None = None
+
+
+def describe_culvert(path_or_scene: str | Path) -> CulvertDescription:
+    """A culvert description from a YAML file (see :class:`CulvertFile`) or the name of a
+    shipped scene; raises ``ConfigError`` naming the file and the bad key."""
+    from culvert_vision.config.loader import load_model, packaged_config_path
+
+    p = Path(path_or_scene)
+    if not p.is_file() and not str(path_or_scene).endswith((".yaml", ".yml")):
+        p = packaged_config_path("scenes", f"{path_or_scene}.yaml")
+    cf = load_model(p, CulvertFile)
+    secs = tuple(
+        (s.x_m[0], s.x_m[1], s.material) for s in sorted(cf.sections, key=lambda s: s.x_m[0])
+    )
     return CulvertDescription(
-        sc.length_m,
-        sc.config.culvert.diameter_m,
-        tuple((s.x_start_m, s.x_end_m, s.material) for s in sc.sections),
-        None if sc.config.site is None else sc.config.site.model_dump(),
-        str(sc.source or path_or_scene),
+        cf.culvert.length_m,
+        cf.culvert.diameter_m,
+        secs,
+        None if cf.site is None else cf.site.model_dump(),
+        str(p),
     )
 
 
@@ -132,11 +172,57 @@ def _camera_of(c: Any, rig: Rig, size: tuple[int, int]) -> PinholeCamera:
     return cam
 
 
-def finding_kind(f: Any) -> tuple[str | None, str, list[str]]:
-    """(vocabulary kind, where it came from, observations) of a finding: the v2 answer's
-    ``condition`` block where present, else the keyword map over its texts."""
+def v2_details(raw: str | None) -> dict[str, Any] | None:
+    """The v2 fields (``kind``, ``observations``) of an assessment's raw answer text, checked
+    against the vocabulary (the schema is ``vlm.schemas.AssessmentAnswerV2``): unknown values
+    are dropped and listed under ``rejected``. None when the answer has no v2 fields (a v1
+    answer, free text) or is no JSON object."""
+    import json
+
+    if not raw:
+        return None
+    a, b = raw.find("{"), raw.rfind("}")
+    if a < 0 or b <= a:
+        return None
+    try:
+        value = json.loads(raw[a : b + 1])
+    except json.JSONDecodeError:
+        return None
+    if not isinstance(value, dict) or ("kind" not in value and "observations" not in value):
+        return None
+    kind = normalise_kind(str(value.get("kind") or ""))
+    obs_in = value.get("observations") or []
+    obs_in = obs_in if isinstance(obs_in, list) else [obs_in]
+    obs = clean_observations(obs_in)
+    rejected = [f"observation {o!r}" for o in obs_in if clean_observations([o]) == []]
+    if kind is None and str(value.get("kind") or "other") != "other":
+        rejected.append(f"kind {value.get('kind')!r}")
+    return {"kind": kind, "observations": obs, "rejected": rejected}
+
+
+def assessment_answers(journal: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """The last successful assessment record per ROI id, from the journal."""
+    out: dict[str, dict[str, Any]] = {}
+    for e in journal:
+        if e.get("type") != "assessment":
+            continue
+        ev = e.get("event")
+        rec = ev.get("assessment") if isinstance(ev, dict) else None
+        if isinstance(rec, dict) and isinstance(rec.get("roi_id"), str) and rec.get("label"):
+            out[rec["roi_id"]] = rec
+    return out
+
+
+def finding_kind(
+    f: Any, answer: dict[str, Any] | None = None
+) -> tuple[str | None, str, list[str]]:
+    """(vocabulary kind, where it came from, observations) of a finding: the v2 fields of its
+    assessment answer (``condition_observations`` in findings.json, else the journal's raw
+    answer) where present, else the keyword map over its texts."""
     extra = f.model_extra or {}
     v2 = extra.get("condition_observations")
+    if not isinstance(v2, dict) and answer is not None:
+        v2 = v2_details(answer.get("raw"))
     texts = [f.description if f.label != "Not Confirmed" else None, f.rationale]
     if isinstance(v2, dict):
         k = normalise_kind(v2.get("kind"))
@@ -273,8 +359,9 @@ def assess_run(
         )
         notes.append("no culvert fit in the journal: close-ups measured on the scene's culvert")
     coded: list[CodedFinding] = []
+    answers = assessment_answers(run.journal)
     for f in sorted(run.findings.findings, key=lambda f: f.sort_key):
-        kind, source, obs = finding_kind(f)
+        kind, source, obs = finding_kind(f, answers.get(f.id))
         positive = f.label in ("Confirmed", "Partially Confirmed")
         m = _measure(run, f, kind, rig, fits, fallback, cfg.measurement, notes) if (measure and positive) else None
         e = f.extent

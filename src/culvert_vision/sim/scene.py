@@ -186,7 +186,7 @@ class DefectConfig(_Strict):
     #: depth profile when the file gives none.
     depth_mm: float | None = Field(default=None, gt=0, le=500)
     #: The defect's AASHTO condition state (1 good .. 4 severe) when the scene states it; else
-    #: the truth derives it from the dimensions and observations by the shipped thresholds.
+    #: the evaluation derives it from the true dimensions and observations by the thresholds.
     condition_state: int | None = Field(default=None, ge=1, le=4)
     observations: list[Observation] = []
     note: str = ""
@@ -347,7 +347,9 @@ class Defect:
             "width_mm": self.width_mm,
             "depth_mm": self.depth_mm,
             "observations": list(self.observations),
-            "condition_state_stated": self.condition_state,
+            # As the scene states it; None: the evaluation derives it from the dimensions and
+            # observations by the condition thresholds (``condition/evaluate.py``).
+            "condition_state": self.condition_state,
         }
 
 
@@ -518,31 +520,8 @@ def scene_truth(scene: Scene) -> dict[str, Any]:
             {"x_m": [s.x_start_m, s.x_end_m], "material": s.material} for s in scene.sections
         ],
         "site": None if scene.config.site is None else scene.config.site.model_dump(),
-        "defects": [_with_state(d) for d in scene.defects],
+        "defects": [d.truth() for d in scene.defects],
     }
-
-
-def _with_state(d: Defect) -> dict[str, Any]:
-    """A defect's truth with its condition state: as the scene states it, else what the
-    shipped thresholds give its true dimensions (and which of the two it is)."""
-    from culvert_vision.condition.coding import truth_state
-    from culvert_vision.condition.config import load_condition_config
-
-    t = d.truth()
-    if d.condition_state is not None:
-        t["condition_state"], t["condition_state_source"] = d.condition_state, "scene"
-        return t
-    cs, rule = truth_state(
-        load_condition_config(),
-        kind=d.kind,
-        material=d.material,
-        width_mm=d.width_mm,
-        depth_mm=d.depth_mm,
-        across_mm=1000.0 * max(d.x_max_m - d.x_min_m, d.angle_span_rad * d.radius_m),
-        observations=d.observations,
-    )
-    t["condition_state"], t["condition_state_source"] = cs, f"thresholds: {rule}"
-    return t
 
 
 def describe_defect(d: Defect) -> str:

@@ -53,11 +53,54 @@ class AssessmentAnswer(_Strict):
     description: str
 
 
+#: The closed defect vocabulary and the state-deciding observations of the v2 prompts (kept
+#: equal to ``culvert_vision.condition.vocabulary``; a test checks it).
+DefectKindV2 = Literal[
+    "rust_staining", "corrosion_section_loss", "spalling", "exposed_rebar", "cracking",
+    "seepage_wet_staining", "efflorescence", "joint_separation", "joint_offset", "deformation",
+    "mortar_breakdown", "split_stone", "displaced_stone", "abrasion", "settlement", "scour",
+    "impact_damage", "debris_invert", "ice_invert", "other",
+]  # fmt: skip
+ObservationV2 = Literal[
+    "rebar_visible", "rebar_section_loss", "active_water", "section_loss", "perforation",
+    "heavy_build_up", "rust_in_deposit", "displaced_stone", "missing_stone", "soil_visible",
+    "structural_review",
+]  # fmt: skip
+
+
+class RoiAnswerV2(_Strict):
+    """One item of ``proposal-v2``: ``proposal-v1`` plus the kind from the vocabulary."""
+
+    reason: str
+    probability: float
+    confidence: float
+    bbox: list[float]
+    kind: DefectKindV2
+
+
+class ProposalAnswerV2(_Strict):
+    rois: list[RoiAnswerV2]
+
+
+class AssessmentAnswerV2(_Strict):
+    """``assessment-v2``: ``assessment-v1`` plus the defect's kind from the closed vocabulary
+    and the observations that decide its condition state (empty when none applies)."""
+
+    rationale: str
+    label: Literal["Confirmed", "Partially Confirmed", "Not Confirmed"]
+    description: str
+    kind: DefectKindV2
+    observations: list[ObservationV2]
+
+
 ANSWER_MODELS: dict[str, type[BaseModel]] = {
     "paper-proposal": PaperProposalAnswer,
     "proposal-v1": ProposalAnswer,
     "assessment-v1": AssessmentAnswer,
+    "proposal-v2": ProposalAnswerV2,
+    "assessment-v2": AssessmentAnswerV2,
 }
+
 
 _BOUND_KEYS = frozenset(
     {
@@ -113,6 +156,9 @@ def answer_schema(answer: str) -> tuple[str, dict[str, Any]]:
 __all__ = [
     "ANSWER_MODELS",
     "AssessmentAnswer",
+    "AssessmentAnswerV2",
+    "ProposalAnswerV2",
+    "RoiAnswerV2",
     "PaperProposalAnswer",
     "PaperRoi",
     "ProposalAnswer",

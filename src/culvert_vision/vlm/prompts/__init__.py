@@ -2,7 +2,9 @@
 answer, so a result can always be traced to the exact words that produced it.
 
 Shipped: ``proposal-paper`` (the paper's contract: JSON array, boxes 0-100), ``proposal-v1``
-(ours: strict schema, boxes 0-1, a separate confidence) and ``assessment-v1``. A path to a YAML
+(ours: strict schema, boxes 0-1, a separate confidence), ``assessment-v1``, and the v2 pair
+(``proposal-v2``, ``assessment-v2``) whose answers also name the defect kind from the closed
+vocabulary and the observations that decide a condition state. A path to a YAML
 file of the same shape works wherever a name does.
 """
 
@@ -31,7 +33,9 @@ class PromptFile(BaseModel):
 
     name: str
     kind: PromptKind
-    answer: Literal["paper-proposal", "proposal-v1", "assessment-v1"]  # which answer schema
+    answer: Literal[  # which answer schema
+        "paper-proposal", "proposal-v1", "assessment-v1", "proposal-v2", "assessment-v2"
+    ]
     structured: bool = True  # send the strict JSON schema to servers that accept one
     box_scale: Literal["normalized", "percent"] = "normalized"  # what the prompt asks for
     system: str
