@@ -39,6 +39,8 @@ OUTLINE_OF_KIND: dict[str, str] = {
 }
 #: Gaps a region's outline bridges (mm): wet stains run in streaks with dry wall between.
 CLOSE_MM: dict[str, float] = {"wet": 40.0}
+#: Features outlined at half the defect's full strength (deposits that thin out to the edge).
+HALF_MAX: frozenset[str] = frozenset({"bright"})
 #: Least difference between a region's two classes (feature units) for it to stand out.
 MIN_SEPARATION: dict[str, float] = {"redness": 0.12, "bright": 0.18, "dark": 0.18, "wet": 0.08, "rough": 0.0}
 
@@ -288,7 +290,12 @@ def measure_region(
     f = region_feature(lin, feature, px5, falloff)
     f = np.where(wm.valid, f, np.nanmin(f))
     m = segment_region(
-        f, MIN_SEPARATION.get(feature, 0.1), px5, seed_rc, CLOSE_MM.get(feature, 10.0)
+        f,
+        MIN_SEPARATION.get(feature, 0.1),
+        px5,
+        seed_rc,
+        CLOSE_MM.get(feature, 10.0),
+        half_max=feature in HALF_MAX,
     ) & wm.valid
     if m.sum() < 16:
         return Measurement(feature, gsd_all, False, notes=(f"no region stands out by {feature}",))

@@ -290,17 +290,24 @@ def segment_region(
     px_per_5mm: float,
     seed_rc: tuple[int, int] | None = None,
     close_mm: float = 10.0,
+    half_max: bool = False,
 ) -> NDArray[np.bool_]:
     """The defect's region (H, W) from its feature: Otsu's split, kept only when the two
     classes differ by at least ``min_separation`` (else empty: nothing stands out), cleaned
-    at the 5 mm scale, gaps up to ``close_mm`` closed, holes filled; the component at (or nearest to) ``seed_rc`` (default: the
+    (``half_max``: at half the defect's full strength), cleaned at the 5 mm scale, gaps up to
+    ``close_mm`` closed, holes filled; the component at (or nearest to) ``seed_rc`` (default: the
     window's centre, where the close-up was aimed)."""
     t = otsu_threshold(feature)
     hi = feature > t
     if not hi.any() or hi.all():
         return np.zeros(feature.shape, bool)
-    if float(np.median(feature[hi]) - np.median(feature[~hi])) < min_separation:
+    lo_level, hi_level = float(np.median(feature[~hi])), float(np.percentile(feature[hi], 90))
+    if float(np.median(feature[hi])) - lo_level < min_separation:
         return np.zeros(feature.shape, bool)
+    if half_max:
+        # The outline where the defect reaches half its full strength over the wall (a deposit
+        # thins out towards its edge; Otsu's split would follow it into the wall's texture).
+        hi = feature > 0.5 * (lo_level + hi_level)
     r = max(1, int(round(px_per_5mm)))
     st = ndi.generate_binary_structure(2, 1)
     m = ndi.binary_opening(hi, st, iterations=r)

@@ -89,13 +89,17 @@ def normalise_kind(text: str | None) -> str | None:
     return k if k in KINDS else None
 
 
+#: Descriptions the keyword map leaves as "other" that still name a coded defect.
+_OTHER: tuple[tuple[str, str], ...] = (("spalling", r"broken (texture|surface|concrete)"),)
+
+
 def kind_from_text(keyword_kind: str, texts: Iterable[str | None]) -> str | None:
     """The vocabulary kind of a keyword kind (``report/kinds.py``), refined by the texts;
-    None for "other"."""
+    None for "other" text that names nothing coded."""
+    low = " ".join(t for t in texts if t).lower()
     base = _FROM_KEYWORD.get(keyword_kind)
     if base is None:
-        return None
-    low = " ".join(t for t in texts if t).lower()
+        return next((k for k, pat in _OTHER if re.search(pat, low)), None)
     for kw, pat, kind in _REFINE:
         if kw == keyword_kind and re.search(pat, low):
             return kind

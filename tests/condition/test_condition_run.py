@@ -1,0 +1,139 @@
+"""The issue's acceptance on a scene of known widths and sizes (``condition-check``): a
+close-up survey run folder (camera-2 at the planned standoff, cracks on full-resolution crops,
+regions at a third of the sensor), then ``evaluate``: crack widths within max(0.3 mm, 20 %) where
+resolvable and "below resolution" where not, sizes within 20 %, condition states agreeing with
+the truth for at least 80 % of the defects; and the exports a culvert owner reads."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from culvert_vision.app.survey import write_closeup_survey
+from culvert_vision.report.evaluation import evaluate_run
+from culvert_vision.sim.scene import load_scene
+
+#: Stains whose outline the offline segmentation finds within 20 % (wet staining runs in
+#: streaks with dry wall between: its measured size is reported but not held to 20 %).
+SIZED_KINDS = ("rust_staining", "spalling", "efflorescence")
+
+
+@pytest.fixture(scope="module")
+def survey(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_closeup_survey(
+        load_scene("condition-check"),
+        tmp_path_factory.mktemp("cond") / "survey",
+        crop_px_by_kind={"cracking": 640},
+        scale=0.34,
+        v2=True,
+    )
+
+
+@pytest.fixture(scope="module")
+def evaluation(survey: Path) -> dict[str, Any]:
+    return evaluate_run(survey)
+
+
+def _rows(ev: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    return {r["defect"]: r for r in ev["condition"]["defects"]}
+
+
+def test_crack_widths_within_tolerance_or_below_resolution(evaluation: dict[str, Any]) -> None:
+    rows = _rows(evaluation)
+    hair, mid, wide = rows["C1"], rows["C2"], rows["C3"]
+    # 0.2 mm at ~0.28 mm/px is under 1.5 px: a bound, never a width; the truth lies under it.
+    assert hair["width_mm"] is None and hair["width_below_mm"] > 0.2 and hair["width_ok"]
+    for r in (mid, wide):
+        assert r["width_ok"], r
+        assert abs(r["width_mm"] - r["truth_width_mm"]) <= max(0.3, 0.2 * r["truth_width_mm"])
+    assert evaluation["condition"]["width_within_tolerance"] == 1.0
+
+
+def test_sizes_within_20_percent(evaluation: dict[str, Any]) -> None:
+    rows = [r for r in evaluation["condition"]["defects"] if r["kind"] in SIZED_KINDS]
+    assert len(rows) == 4
+    for r in rows:
+        assert r.get("size_ok"), r
+        for k in ("along_mm", "around_mm"):
+            assert abs(r[k] - r[f"truth_{k}"]) <= 0.2 * r[f"truth_{k}"]
+
+
+def test_condition_states_agree_with_truth(evaluation: dict[str, Any]) -> None:
+    c = evaluation["condition"]
+    assert c["cs_compared"] == 8
+    assert c["cs_agreement"] >= 0.8
+    rows = _rows(evaluation)
+    assert rows["C3"]["cs"] == 3 and rows["S2"]["cs"] == 3 and rows["S1"]["cs"] == 2
+    assert rows["C1"]["cs_range"] == [1, 2]  # below resolution: CS1 or CS2, flagged
+
+
+def test_evaluate_json_reports_per_defect(survey: Path) -> None:
+    from typer.testing import CliRunner
+
+    from culvert_vision.cli.main import build_app
+
+    res = CliRunner().invoke(build_app(), ["evaluate", str(survey), "--json"])
+    assert res.exit_code == 0, res.output
+    ev = json.loads(res.output)
+    ids = {r["defect"] for r in ev["condition"]["defects"]}
+    assert ids == {"R1", "C1", "C2", "C3", "S1", "S2", "E1", "W1"}
+    assert "width_error_mm" in _rows(ev)["C2"] and "area_m2_error_pct" in _rows(ev)["S2"]
+
+
+def test_exports(survey: Path) -> None:
+    from culvert_vision.report.render import write_report
+
+    html = write_report(survey).read_text(encoding="utf-8")
+    assert 'id="condition"' in html and "NBI" in html and "NYSDOT" in html
+    assert "Suggestions for the inspector" in html and "mm</text>" not in html
+    assert "CS3" in html and "FL" in html  # the wide crack: a fracture, poor
+    with (survey / "findings.csv").open(encoding="utf-8-sig") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 8  # one row per observation
+    by_id = {r["id"]: r for r in rows}
+    assert by_id["F-C3"]["pacp_code"] == "FL" and by_id["F-C3"]["condition_state"] == "CS3"
+    assert by_id["F-C1"]["width_below_mm"] and by_id["F-C1"]["closer_view"] == "yes"
+    assert float(by_id["F-S2"]["distance_ft"]) == pytest.approx(
+        float(by_id["F-S2"]["distance_m"]) / 0.3048, abs=0.06
+    )
+    with (survey / "condition_elements.csv").open(encoding="utf-8-sig") as fh:
+        els = {r["element"]: r for r in csv.DictReader(fh)}
+    assert set(els) == {"240", "241"}
+    rc = els["241"]
+    total = sum(float(rc[f"cs{k}_m"]) for k in (1, 2, 3, 4))
+    assert total == pytest.approx(float(rc["total_m"]), abs=0.02)
+    assert float(rc["cs3_m"]) > 0
+    check_geojson(json.loads((survey / "findings.geojson").read_text()), load_scene("condition-check"))
+
+
+def check_geojson(gj: dict[str, Any], scene: Any) -> None:
+    """RFC 7946, strictly: a FeatureCollection of Features with Point/LineString geometries,
+    positions [lon, lat] in range, no 'crs' member; and the places are right: the portal at
+    the site, a finding x metres along the azimuth (north here) x metres from it."""
+    assert gj["type"] == "FeatureCollection" and "crs" not in gj
+    assert isinstance(gj["features"], list) and gj["features"]
+    site = scene.config.site
+    for f in gj["features"]:
+        assert f["type"] == "Feature" and isinstance(f["properties"], dict)
+        g = f["geometry"]
+        coords = [g["coordinates"]] if g["type"] == "Point" else g["coordinates"]
+        assert g["type"] in ("Point", "LineString")
+        assert g["type"] != "LineString" or len(coords) >= 2
+        for lon, lat in coords:
+            assert -180 <= lon <= 180 and -90 <= lat <= 90
+        if "id" in f:
+            assert isinstance(f["id"], str | int)
+        json.dumps(f, allow_nan=False)  # no NaN in a GeoJSON document
+    barrel = gj["features"][0]["geometry"]["coordinates"]
+    assert barrel[0] == pytest.approx([site.portal_lon_deg, site.portal_lat_deg], abs=1e-7)
+    for f in gj["features"][1:]:
+        lon, lat = f["geometry"]["coordinates"]
+        north = math.radians(lat - site.portal_lat_deg) * 6_371_008.8
+        assert north == pytest.approx(f["properties"]["distance_m"], abs=0.02)
+        east = math.radians(lon - site.portal_lon_deg) * 6_371_008.8 * math.cos(math.radians(lat))
+        assert abs(east) <= scene.radius_m + 1e-3  # offset to its side of the wall, no more
