@@ -15,7 +15,6 @@ from typing import Any
 import pytest
 
 from culvert_vision.app.survey import write_closeup_survey
-from culvert_vision.report.evaluation import evaluate_run
 from culvert_vision.sim.scene import load_scene
 
 #: Stains whose outline the offline segmentation finds within 20 % (wet staining runs in
@@ -36,7 +35,14 @@ def survey(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def evaluation(survey: Path) -> dict[str, Any]:
-    return evaluate_run(survey)
+    """``culvert-vision evaluate RUN --json``, as a user runs it."""
+    from typer.testing import CliRunner
+
+    from culvert_vision.cli.main import build_app
+
+    res = CliRunner().invoke(build_app(), ["evaluate", str(survey), "--json"])
+    assert res.exit_code == 0, res.output
+    return dict(json.loads(res.output))
 
 
 def _rows(ev: dict[str, Any]) -> dict[str, dict[str, Any]]:
@@ -72,17 +78,12 @@ def test_condition_states_agree_with_truth(evaluation: dict[str, Any]) -> None:
     assert rows["C1"]["cs_range"] == [1, 2]  # below resolution: CS1 or CS2, flagged
 
 
-def test_evaluate_json_reports_per_defect(survey: Path) -> None:
-    from typer.testing import CliRunner
-
-    from culvert_vision.cli.main import build_app
-
-    res = CliRunner().invoke(build_app(), ["evaluate", str(survey), "--json"])
-    assert res.exit_code == 0, res.output
-    ev = json.loads(res.output)
-    ids = {r["defect"] for r in ev["condition"]["defects"]}
+def test_evaluate_json_reports_per_defect(evaluation: dict[str, Any]) -> None:
+    ids = {r["defect"] for r in evaluation["condition"]["defects"]}
     assert ids == {"R1", "C1", "C2", "C3", "S1", "S2", "E1", "W1"}
-    assert "width_error_mm" in _rows(ev)["C2"] and "area_m2_error_pct" in _rows(ev)["S2"]
+    rows = _rows(evaluation)
+    assert "width_error_mm" in rows["C2"] and "area_m2_error_pct" in rows["S2"]
+    assert rows["C3"]["truth_cs_source"] == "scene"
 
 
 def test_exports(survey: Path) -> None:
@@ -108,7 +109,9 @@ def test_exports(survey: Path) -> None:
     total = sum(float(rc[f"cs{k}_m"]) for k in (1, 2, 3, 4))
     assert total == pytest.approx(float(rc["total_m"]), abs=0.02)
     assert float(rc["cs3_m"]) > 0
-    check_geojson(json.loads((survey / "findings.geojson").read_text()), load_scene("condition-check"))
+    check_geojson(
+        json.loads((survey / "findings.geojson").read_text()), load_scene("condition-check")
+    )
 
 
 def check_geojson(gj: dict[str, Any], scene: Any) -> None:

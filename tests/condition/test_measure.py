@@ -37,7 +37,7 @@ def _facing_wall(f: float = 2320.0, n: int = 400, yaw: float = 0.0) -> View:
 
 def test_wall_map_at_normal_incidence_is_range_over_focal_length() -> None:
     v = _facing_wall()
-    x, ang, area, J, ok = wall_at(v.camera, v.T_S_C, v.circle, np.array([[200.0, 200.0]]))
+    _x, ang, area, J, ok = wall_at(v.camera, v.T_S_C, v.circle, np.array([[200.0, 200.0]]))
     assert ok.all()
     assert ang[0] == pytest.approx(math.pi / 2, abs=1e-3)  # 3 o'clock, the right wall
     gsd = 0.6 / 2320.0
@@ -53,10 +53,12 @@ def test_wall_map_at_normal_incidence_is_range_over_focal_length() -> None:
     r=st.floats(0.4, 1.5),
     cy=st.floats(-0.1, 0.1),
 )
-def test_pixel_area_equals_the_jacobian_determinant(yaw: float, u: float, v: float, r: float, cy: float) -> None:
+def test_pixel_area_equals_the_jacobian_determinant(
+    yaw: float, u: float, v: float, r: float, cy: float
+) -> None:
     view = _facing_wall(yaw=yaw)
     circle = CulvertCircle(r, cy, 0.05)
-    x, ang, area, J, ok = wall_at(view.camera, view.T_S_C, circle, np.array([[u, v]]))
+    _x, _ang, area, J, ok = wall_at(view.camera, view.T_S_C, circle, np.array([[u, v]]))
     if ok[0]:
         assert area[0] == pytest.approx(abs(np.linalg.det(J[0])), rel=2e-3)
 
@@ -74,19 +76,25 @@ def test_wall_map_with_stride_sums_the_areas() -> None:
 def test_crack_coverage_integrates_to_the_width(w: float, fp: float, off: float) -> None:
     # Pixels of footprint fp across a crack: their coverage times fp adds up to the width.
     centres = (np.arange(-200, 201) + off) * fp
-    cov = crack_coverage(np.abs(centres).astype(np.float32), np.float32(w), np.full(centres.size, fp, np.float32))
+    cov = crack_coverage(
+        np.abs(centres).astype(np.float32), np.float32(w), np.full(centres.size, fp, np.float32)
+    )
     assert float(cov.sum()) * fp == pytest.approx(w, rel=2e-3, abs=2e-7)
     assert cov.max() <= 1.0
 
 
-def _line_image(width_px: float, n: int = 320, angle_deg: float = 20.0, seed: int = 0) -> np.ndarray:
+def _line_image(
+    width_px: float, n: int = 320, angle_deg: float = 20.0, seed: int = 0
+) -> np.ndarray:
     """Linear-light image (n, n, 3) of a wall at 0.4 with a dark straight crack (contrast
     0.9) of ``width_px``, box-filtered as the renderer draws it, plus noise."""
     g = np.random.default_rng(seed)
     yy, xx = np.mgrid[0:n, 0:n] + 0.5
     a = math.radians(angle_deg)
     d = np.abs((xx - n / 2) * math.sin(a) - (yy - n / 2) * math.cos(a))
-    cov = crack_coverage(d.astype(np.float32).ravel(), np.float32(width_px), np.ones(n * n, np.float32))
+    cov = crack_coverage(
+        d.astype(np.float32).ravel(), np.float32(width_px), np.ones(n * n, np.float32)
+    )
     L = 0.4 * (1 - 0.9 * cov.reshape(n, n)) * (1 + 0.02 * g.standard_normal((n, n)))
     return np.repeat(L[..., None], 3, axis=2)
 

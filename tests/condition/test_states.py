@@ -171,3 +171,43 @@ def test_vocabularies_agree_across_layers() -> None:
     assert set(DEFECT_KINDS) <= set(KINDS)
     cfg = load_condition_config()
     assert set(KINDS) == set(cfg.kinds)
+
+
+def test_v2_answer_fields_are_read_and_checked() -> None:
+    from culvert_vision.condition.run import v2_details
+
+    raw = (
+        'Here: {"rationale": "r", "label": "Confirmed", "description": "spall", '
+        '"kind": "Spalling", "observations": ["rebar visible", "wings"]}'
+    )
+    d = v2_details(raw)
+    assert d == {
+        "kind": "spalling",
+        "observations": ["rebar_visible"],
+        "rejected": ["observation 'wings'"],
+    }
+    assert v2_details('{"label": "Confirmed", "description": "x"}') is None  # a v1 answer
+    assert v2_details("not json at all") is None
+
+
+def test_strict_v2_schemas_validate_answers() -> None:
+    import pydantic
+
+    from culvert_vision.vlm.prompts import load_prompt
+    from culvert_vision.vlm.schemas import AssessmentAnswerV2, answer_schema
+
+    ok = {
+        "rationale": "r",
+        "label": "Confirmed",
+        "description": "d",
+        "kind": "cracking",
+        "observations": [],
+    }
+    AssessmentAnswerV2.model_validate(ok)
+    with pytest.raises(pydantic.ValidationError):
+        AssessmentAnswerV2.model_validate({**ok, "kind": "cracks"})
+    _name, schema = answer_schema("assessment-v2")
+    assert schema["additionalProperties"] is False and "kind" in schema["required"]
+    for p in ("assessment-v2", "proposal-v2"):
+        prompt = load_prompt(p)
+        assert prompt.spec.answer == p and "kind" in prompt.spec.user

@@ -110,9 +110,13 @@ def write_closeup_survey(
                     "tilt_deg": math.degrees(tilt),
                     "x_m": x,
                     "camera": {
-                        "width": cam.width, "height": cam.height, "fx": cam.fx, "fy": cam.fy,
-                        "cx": cam.cx, "cy": cam.cy,
-                    },  # fmt: skip
+                        "width": cam.width,
+                        "height": cam.height,
+                        "fx": cam.fx,
+                        "fy": cam.fy,
+                        "cx": cam.cx,
+                        "cy": cam.cy,
+                    },
                 }
             ],
         }
@@ -127,7 +131,9 @@ def write_closeup_survey(
         "kind": "closeup-survey",
         "rig": {
             "name": rig.name,
-            "camera2": {k: getattr(rig.camera2, k) for k in ("width", "height", "fx", "fy", "cx", "cy")},
+            "camera2": {
+                k: getattr(rig.camera2, k) for k in ("width", "height", "fx", "fy", "cx", "cy")
+            },
         },
     }
     fit = {

@@ -35,9 +35,9 @@ def register(app: typer.Typer) -> None:
         """Write the run's self-contained report.html (and findings.csv, optionally a PDF),
         with condition states, codes and the suggested rating (condition.json,
         condition_elements.csv, findings.geojson)."""
-        from culvert_vision.config.loader import ConfigError
         import warnings
 
+        from culvert_vision.config.loader import ConfigError
         from culvert_vision.report.findings import FindingsError
         from culvert_vision.report.render import write_pdf, write_report
 

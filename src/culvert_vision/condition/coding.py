@@ -101,7 +101,9 @@ class CodedFinding:
         }
 
 
-def measured_values(m: Measurement | None) -> tuple[dict[str, float | None], dict[str, float | None]]:
+def measured_values(
+    m: Measurement | None,
+) -> tuple[dict[str, float | None], dict[str, float | None]]:
     """Quantities a state rule reads (width_mm, depth_mm, across_mm) and upper bounds."""
     if m is None or not m.found:
         return {}, {}
@@ -163,7 +165,9 @@ def code_finding(
     if extra_values:
         values.update({k: v for k, v in extra_values.items() if v is not None})
     if pacp == "C":
-        pacp = crack_pacp(m.orientation if m else None, values.get("width_mm"), spec.fracture_above_mm)
+        pacp = crack_pacp(
+            m.orientation if m else None, values.get("width_mm"), spec.fracture_above_mm
+        )
     if spec.pacp_by_width and (values.get("width_mm") or 0) > spec.pacp_by_width.limit_mm:
         pacp = spec.pacp_by_width.above
     if spec.pacp_by_depth and (values.get("depth_mm") or 0) > spec.pacp_by_depth.limit_mm:

@@ -43,8 +43,14 @@ def width_verdict(
 
 
 def _truth_in_closeup(
-    run: Path, closeup: str, window: Sequence[int], defect_id: str, truth: dict[str, Any], report: ConditionReport, finding: Any, rig: Any
-) -> dict[str, float] | None:  # fmt: skip
+    run: Path,
+    closeup: str,
+    window: Sequence[int],
+    defect_id: str,
+    truth: dict[str, Any],
+    finding: Any,
+    rig: Any,
+) -> dict[str, float] | None:
     """Along, around (mm) and area (m^2) of the defect's pixels inside the measured window of
     the close-up, from the simulator's close-up truth and the true culvert."""
     from culvert_vision.geometry.culvert import CulvertCircle
@@ -66,9 +72,13 @@ def _truth_in_closeup(
     if sub.sum() < 4:
         return None
     c = next(cu for cu in finding.closeups if cu.path == closeup)
-    T = rig.T_S_C2(math.radians(c.pan_deg), math.radians(c.tilt_deg), float(t.get("x_true_m", c.x_m)))
+    T = rig.T_S_C2(
+        math.radians(c.pan_deg), math.radians(c.tilt_deg), float(t.get("x_true_m", c.x_m))
+    )
     cu = truth["culvert"]
-    circle = CulvertCircle(float(cu["radius_m"]), float(cu.get("center_y_m", 0)), float(cu.get("center_z_m", 0)))
+    circle = CulvertCircle(
+        float(cu["radius_m"]), float(cu.get("center_y_m", 0)), float(cu.get("center_z_m", 0))
+    )
     rr, cc = np.nonzero(sub)
     from culvert_vision.condition.run import _camera_of
 
@@ -87,9 +97,7 @@ def _truth_in_closeup(
     }
 
 
-def truth_condition_state(
-    cfg: Any, d: dict[str, Any], radius_m: float
-) -> tuple[int | None, str]:
+def truth_condition_state(cfg: Any, d: dict[str, Any], radius_m: float) -> tuple[int | None, str]:
     """A true defect's condition state: as its scene states it, else what the thresholds give
     its true dimensions and observations (an O&M kind has none)."""
     from culvert_vision.condition.coding import truth_state
@@ -122,8 +130,8 @@ def evaluate_condition(
     truth: dict[str, Any],
 ) -> dict[str, Any]:
     """Per-defect measurement error and condition-state agreement (see the module doc)."""
-    from culvert_vision.runfolder.findings import load_findings
     from culvert_vision.runfolder import rig_of_run
+    from culvert_vision.runfolder.findings import load_findings
 
     run = Path(run_dir)
     rig, _ = rig_of_run(run)
@@ -151,13 +159,13 @@ def evaluate_condition(
             "truth_cs_source": tsrc,
             "truth_width_mm": d.get("width_mm"),
         }
-        m = best.get(did)
-        if m is None:
+        match = best.get(did)
+        if match is None:
             row["finding"] = None
             row["note"] = "no confirmed finding matches this defect"
             rows.append(row)
             continue
-        c = coded[m["finding"]]
+        c = coded[match["finding"]]
         meas = c.measurement
         row.update(
             {
@@ -187,7 +195,7 @@ def evaluate_condition(
                     w_ok.append(ok)
             elif meas.area_m2 is not None and meas.closeup and meas.window:
                 ts = _truth_in_closeup(
-                    run, meas.closeup, meas.window, did, truth, report, findings[c.finding_id], rig
+                    run, meas.closeup, meas.window, did, truth, findings[c.finding_id], rig
                 )
                 if ts is not None:
                     errs = {}
@@ -211,7 +219,10 @@ def evaluate_condition(
         "widths_compared": len(w_ok),
         "size_within_20pct": _rate(size_ok),
         "sizes_compared": len(size_ok),
-        "tolerance": {"width": f"max({WIDTH_ABS_MM} mm, {WIDTH_REL:.0%})", "size": f"{SIZE_REL:.0%}"},
+        "tolerance": {
+            "width": f"max({WIDTH_ABS_MM} mm, {WIDTH_REL:.0%})",
+            "size": f"{SIZE_REL:.0%}",
+        },
         "summary": report.summary.to_json(),
     }
 
@@ -233,7 +244,11 @@ def evaluation_text(ev: dict[str, Any]) -> list[str]:
     ]
     for r in ev["defects"]:
         rng = r.get("cs_range")
-        cs = "–" if r.get("cs") is None else (f"{rng[0]}-{rng[1]}" if rng and rng[0] != rng[1] else str(r["cs"]))
+        cs = (
+            "–"
+            if r.get("cs") is None
+            else (f"{rng[0]}-{rng[1]}" if rng and rng[0] != rng[1] else str(r["cs"]))
+        )
         if r.get("width_mm") is not None:
             w = f"{r['width_mm']:.2f} ({f(r.get('truth_width_mm'))})"
         elif r.get("width_below_mm") is not None:
@@ -241,13 +256,14 @@ def evaluation_text(ev: dict[str, Any]) -> list[str]:
         else:
             w = "–"
         sz = (
-            f"{r['along_mm']:.0f}/{r['around_mm']:.0f} ({r['truth_along_mm']:.0f}/{r['truth_around_mm']:.0f})"
+            f"{r['along_mm']:.0f}/{r['around_mm']:.0f} "
+            f"({r['truth_along_mm']:.0f}/{r['truth_around_mm']:.0f})"
             if r.get("truth_along_mm") is not None
             else "–"
         )
         out.append(
-            f"  {r['defect']:7s} {str(r['kind']):24s} {str(r.get('finding') or '–'):9s} "
-            f"{str(r.get('pacp') or '–'):5s} {cs:5s} {f(r.get('truth_cs')):4s} {w:>16s} {sz:>26s}"
+            f"  {r['defect']:7s} {r['kind']!s:24s} {r.get('finding') or '–'!s:9s} "
+            f"{r.get('pacp') or '–'!s:5s} {cs:5s} {f(r.get('truth_cs')):4s} {w:>16s} {sz:>26s}"
         )
     return out
 

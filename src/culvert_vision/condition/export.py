@@ -139,11 +139,15 @@ def _place(site: dict[str, Any], x_m: float, left_m: float = 0.0) -> list[float]
     # +x along the azimuth; +y (left, looking along +x) is 90 deg anticlockwise of it.
     east = x_m * math.sin(az) - left_m * math.cos(az)
     north = x_m * math.cos(az) + left_m * math.sin(az)
-    lon, lat = offset_lonlat(float(site["portal_lat_deg"]), float(site["portal_lon_deg"]), east, north)
+    lon, lat = offset_lonlat(
+        float(site["portal_lat_deg"]), float(site["portal_lon_deg"]), east, north
+    )
     return [lon, lat]
 
 
-def findings_geojson(report: ConditionReport, mission_id: str | None = None) -> dict[str, Any] | None:
+def findings_geojson(
+    report: ConditionReport, mission_id: str | None = None
+) -> dict[str, Any] | None:
     """A FeatureCollection: the barrel's centreline (LineString) and one Point per placed
     finding at its distance along the barrel, offset to its side of the wall (clock 3 right,
     9 left), with its codes and measurements as properties. None without a site."""
@@ -209,7 +213,9 @@ def findings_geojson(report: ConditionReport, mission_id: str | None = None) -> 
     }
 
 
-def write_geojson(report: ConditionReport, path: str | Path, mission_id: str | None = None) -> Path | None:
+def write_geojson(
+    report: ConditionReport, path: str | Path, mission_id: str | None = None
+) -> Path | None:
     """Write ``findings.geojson``; None (nothing written) when the culvert has no site."""
     gj = findings_geojson(report, mission_id)
     if gj is None:
@@ -224,7 +230,9 @@ def write_geojson(report: ConditionReport, path: str | Path, mission_id: str | N
 def write_condition_json(report: ConditionReport, path: str | Path) -> Path:
     p = Path(path)
     tmp = p.with_name(p.name + ".tmp")
-    tmp.write_text(json.dumps(report.to_json(), indent=1, allow_nan=False, default=_jsonable), encoding="utf-8")
+    tmp.write_text(
+        json.dumps(report.to_json(), indent=1, allow_nan=False, default=_jsonable), encoding="utf-8"
+    )
     tmp.replace(p)
     return p
 

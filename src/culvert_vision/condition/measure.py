@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from culvert_vision.condition.config import MeasurementSpec
 from culvert_vision.condition.segment import find_ridges, region_feature, segment_region
-from culvert_vision.condition.wallmap import WallMap, light_falloff, wall_at, wall_map
+from culvert_vision.condition.wallmap import WallMap, wall_at, wall_map
 from culvert_vision.geometry.camera import PinholeCamera
 from culvert_vision.geometry.culvert import CulvertCircle
 
@@ -42,7 +42,13 @@ CLOSE_MM: dict[str, float] = {"wet": 40.0}
 #: Features outlined at half the defect's full strength (deposits that thin out to the edge).
 HALF_MAX: frozenset[str] = frozenset({"bright"})
 #: Least difference between a region's two classes (feature units) for it to stand out.
-MIN_SEPARATION: dict[str, float] = {"redness": 0.12, "bright": 0.18, "dark": 0.18, "wet": 0.08, "rough": 0.0}
+MIN_SEPARATION: dict[str, float] = {
+    "redness": 0.12,
+    "bright": 0.18,
+    "dark": 0.18,
+    "wet": 0.08,
+    "rough": 0.0,
+}
 
 
 @dataclass(frozen=True)
@@ -120,7 +126,7 @@ def orientation_class(angles_deg: F64, weights: F64) -> tuple[str, float]:
     return (best if shares[best] >= 0.6 * total else "multiple"), med
 
 
-def _extents(wm: WallMap, m: NDArray[np.bool_]) -> dict[str, float]:
+def _extents(wm: WallMap, m: NDArray[np.bool_]) -> dict[str, Any]:
     xs = wm.x_m[m]
     ang = wm.angle_rad[m]
     lo_x, hi_x = np.percentile(xs, [0.5, 99.5])
@@ -289,14 +295,17 @@ def measure_region(
         falloff = None  # light_falloff(...) is for lamps beside the camera only
     f = region_feature(lin, feature, px5, falloff)
     f = np.where(wm.valid, f, np.nanmin(f))
-    m = segment_region(
-        f,
-        MIN_SEPARATION.get(feature, 0.1),
-        px5,
-        seed_rc,
-        CLOSE_MM.get(feature, 10.0),
-        half_max=feature in HALF_MAX,
-    ) & wm.valid
+    m = (
+        segment_region(
+            f,
+            MIN_SEPARATION.get(feature, 0.1),
+            px5,
+            seed_rc,
+            CLOSE_MM.get(feature, 10.0),
+            half_max=feature in HALF_MAX,
+        )
+        & wm.valid
+    )
     if m.sum() < 16:
         return Measurement(feature, gsd_all, False, notes=(f"no region stands out by {feature}",))
     ext = _extents(wm, m)
@@ -353,7 +362,10 @@ def measure_window(
     outline = OUTLINE_OF_KIND.get(kind)
     if outline is None:
         return Measurement(
-            "none", _gsd_at_centre(view, window), False, notes=(f"{kind}: not measured from a close-up",)
+            "none",
+            _gsd_at_centre(view, window),
+            False,
+            notes=(f"{kind}: not measured from a close-up",),
         )
     lin = linear_rgb(rgb_window)
     if outline == "crack":

@@ -44,7 +44,9 @@ def summary_data(rep: ConditionReport) -> dict[str, Any]:
         "verify_note": rep.config.verify_note,
         "coded": sum(1 for c in rep.coded if c.pacp),
         "closer_views": [
-            c.finding_id for c in rep.coded if c.measurement is not None and c.measurement.closer_view
+            c.finding_id
+            for c in rep.coded
+            if c.measurement is not None and c.measurement.closer_view
         ],
         "notes": list(rep.notes),
     }
@@ -83,8 +85,8 @@ def summary_html(rep: ConditionReport) -> str:
         '<h2 id="condition">Condition</h2><div class="two">'
         f'<div class="panel"><h3>Barrel length by condition state</h3>{table}</div>'
         '<div class="panel"><h3>Suggested ratings</h3>'
-        f'<p><b>NBI {nbi["rating"]}</b> <small>(0-9, SNBI B.C.04)</small>: {_e(nbi["rule"])}</p>'
-        f'<p><b>NYSDOT {ny["rating"]}</b> <small>(1-7)</small>: {_e(ny["rule"])}</p>'
+        f"<p><b>NBI {nbi['rating']}</b> <small>(0-9, SNBI B.C.04)</small>: {_e(nbi['rule'])}</p>"
+        f"<p><b>NYSDOT {ny['rating']}</b> <small>(1-7)</small>: {_e(ny['rule'])}</p>"
         f"<p>PACP quick rating {_e(d['quick_rating'])} (structural "
         f"{_e(d['quick_rating_structural'])}, O&amp;M {_e(d['quick_rating_om'])})</p>"
         f"{closer}"
@@ -100,7 +102,9 @@ def finding_rows(c: CodedFinding) -> list[tuple[str, str]]:
     """(label, text) rows of a finding's codes, state and measurements."""
     rows: list[tuple[str, str]] = []
     if c.pacp:
-        rows.append(("PACP", f"{c.pacp}, grade {c.grade}" + (" (continuous)" if c.continuous else "")))
+        rows.append(
+            ("PACP", f"{c.pacp}, grade {c.grade}" + (" (continuous)" if c.continuous else ""))
+        )
     if c.defect is not None or c.element is not None:
         el = f"{c.element} {c.element_name}" if c.element else "element unknown"
         rows.append(("AASHTO", f"{el}; defect {c.defect} {c.defect_name or ''}".strip()))
@@ -111,7 +115,12 @@ def finding_rows(c: CodedFinding) -> list[tuple[str, str]]:
         if m.width_text:
             rows.append(("crack width", m.width_text))
         if m.length_mm is not None:
-            rows.append(("crack length", f"{m.length_mm / 1000:.2f} ± {(m.length_unc_mm or 0) / 1000:.2f} m"))
+            rows.append(
+                (
+                    "crack length",
+                    f"{m.length_mm / 1000:.2f} ± {(m.length_unc_mm or 0) / 1000:.2f} m",
+                )
+            )
         if m.orientation:
             rows.append(("orientation", m.orientation))
         if m.area_m2 is not None:
@@ -121,11 +130,19 @@ def finding_rows(c: CodedFinding) -> list[tuple[str, str]]:
                 (
                     "extent",
                     f"{m.along_mm:.0f} mm along × {m.around_mm:.0f} mm around "
-                    f"(± {m.size_unc_mm or 0:.0f} mm)" + (", runs off the close-up" if m.truncated else ""),
+                    f"(± {m.size_unc_mm or 0:.0f} mm)"
+                    + (", runs off the close-up" if m.truncated else ""),
                 )
             )
         rows.append(("resolution", f"{m.gsd_mm:.2f} mm/px"))
-    rows.append(("kind from", {"v2": "the VLM's v2 answer", "text": "keywords of the text"}.get(c.kind_source, c.kind_source)))
+    rows.append(
+        (
+            "kind from",
+            {"v2": "the VLM's v2 answer", "text": "keywords of the text"}.get(
+                c.kind_source, c.kind_source
+            ),
+        )
+    )
     for n in c.notes:
         rows.append(("note", n))
     return rows

@@ -213,9 +213,7 @@ def assessment_answers(journal: list[dict[str, Any]]) -> dict[str, dict[str, Any
     return out
 
 
-def finding_kind(
-    f: Any, answer: dict[str, Any] | None = None
-) -> tuple[str | None, str, list[str]]:
+def finding_kind(f: Any, answer: dict[str, Any] | None = None) -> tuple[str | None, str, list[str]]:
     """(vocabulary kind, where it came from, observations) of a finding: the v2 fields of its
     assessment answer (``condition_observations`` in findings.json, else the journal's raw
     answer) where present, else the keyword map over its texts."""
@@ -363,7 +361,11 @@ def assess_run(
     for f in sorted(run.findings.findings, key=lambda f: f.sort_key):
         kind, source, obs = finding_kind(f, answers.get(f.id))
         positive = f.label in ("Confirmed", "Partially Confirmed")
-        m = _measure(run, f, kind, rig, fits, fallback, cfg.measurement, notes) if (measure and positive) else None
+        m = (
+            _measure(run, f, kind, rig, fits, fallback, cfg.measurement, notes)
+            if (measure and positive)
+            else None
+        )
         e = f.extent
         coded.append(
             code_finding(

@@ -43,8 +43,7 @@ class Ridges:
 def _hessian(L: NDArray[np.float32], sigma: float) -> tuple[NDArray[np.float32], ...]:
     """Second derivatives (rr, cc, rc) of ``L`` at scale ``sigma`` px, float32."""
     out = tuple(
-        ndi.gaussian_filter(L, sigma, order=o, output=np.float32)
-        for o in ((2, 0), (0, 2), (1, 1))
+        ndi.gaussian_filter(L, sigma, order=o, output=np.float32) for o in ((2, 0), (0, 2), (1, 1))
     )
     return out
 
@@ -118,7 +117,9 @@ def find_ridges(
     H, W = L.shape
     rr, cc = np.nonzero(strong)
     er, ec = _ridge_normal(
-        hrr[rr, cc].astype(np.float64), hcc[rr, cc].astype(np.float64), hrc[rr, cc].astype(np.float64)
+        hrr[rr, cc].astype(np.float64),
+        hcc[rr, cc].astype(np.float64),
+        hrc[rr, cc].astype(np.float64),
     )
     nr = np.zeros(L.shape)
     nc = np.zeros(L.shape)
@@ -235,13 +236,13 @@ def region_feature(
         sig = 0.12 * max(logL.shape)
         w = np.ones(logL.shape)
         centre = (logL.shape[0] // 2, logL.shape[1] // 2)
+
         def resid(d: F64) -> F64:
             return sign * d if sign else ndi.gaussian_filter(np.abs(d), s)
 
         r = resid(logL - float(np.median(logL)))
         for _ in range(3):
-            bg = ndi.gaussian_filter(logL * w, sig) / np.maximum(ndi.gaussian_filter(w, sig), 1e-6)
-            r = resid(logL - bg)
+            r = resid(logL - _masked_smooth(logL, w, sig))
             lab, n = ndi.label(r > otsu_threshold(r))
             if n == 0:
                 break
@@ -255,6 +256,23 @@ def region_feature(
         # at the classes' midpoint puts the outline on the edge.
         return np.asarray(ndi.gaussian_filter(hp**2, s), dtype=np.float64)
     raise ValueError(f"unknown region feature {feature!r}; known: redness, bright, dark, rough")
+
+
+def _masked_smooth(v: F64, w: F64, sigma: float) -> F64:
+    """Gaussian smoothing of ``v`` over the weights ``w`` (normalised convolution), computed
+    on a grid decimated to about sigma / 6 (the result is smooth at that scale) and
+    interpolated back to (H, W)."""
+    k = max(1, int(sigma / 6))
+    H, W = v.shape
+    Hc, Wc = -(-H // k), -(-W // k)
+    pad = ((0, Hc * k - H), (0, Wc * k - W))
+    vw = np.pad(v * w, pad, mode="edge").reshape(Hc, k, Wc, k).mean(axis=(1, 3))
+    ww = np.pad(w, pad, mode="edge").reshape(Hc, k, Wc, k).mean(axis=(1, 3))
+    sm = ndi.gaussian_filter(vw, sigma / k) / np.maximum(ndi.gaussian_filter(ww, sigma / k), 1e-6)
+    rows = (np.arange(H) + 0.5) / k - 0.5
+    cols = (np.arange(W) + 0.5) / k - 0.5
+    rr, cc = np.meshgrid(rows, cols, indexing="ij")
+    return np.asarray(ndi.map_coordinates(sm, [rr, cc], order=1, mode="nearest"), dtype=np.float64)
 
 
 def _component_near(lab: NDArray[np.int32], rc: tuple[int, int]) -> int:
@@ -308,10 +326,10 @@ def segment_region(
         # The outline where the defect reaches half its full strength over the wall (a deposit
         # thins out towards its edge; Otsu's split would follow it into the wall's texture).
         hi = feature > 0.5 * (lo_level + hi_level)
-    r = max(1, int(round(px_per_5mm)))
+    r = max(1, round(px_per_5mm))
     st = ndi.generate_binary_structure(2, 1)
     m = ndi.binary_opening(hi, st, iterations=r)
-    m = ndi.binary_closing(m, st, iterations=max(1, int(round(close_mm / 5.0 * px_per_5mm))))
+    m = ndi.binary_closing(m, st, iterations=max(1, round(close_mm / 5.0 * px_per_5mm)))
     m = ndi.binary_fill_holes(m)
     lab, n = ndi.label(m)
     if n == 0:

@@ -81,10 +81,16 @@ def _fmt_limits(lim: tuple[float, float, float]) -> str:
 # -- PACP ------------------------------------------------------------------------------------
 
 
-def crack_pacp(orientation: str | None, width_mm: float | None, fracture_above_mm: float | None) -> str:
+def crack_pacp(
+    orientation: str | None, width_mm: float | None, fracture_above_mm: float | None
+) -> str:
     """PACP crack (C) or fracture (F) code with its orientation: L longitudinal,
     C circumferential, M multiple (a pattern of several directions), S spiral (diagonal)."""
-    base = "F" if (width_mm is not None and fracture_above_mm is not None and width_mm > fracture_above_mm) else "C"
+    base = (
+        "F"
+        if (width_mm is not None and fracture_above_mm is not None and width_mm > fracture_above_mm)
+        else "C"
+    )
     suffix = {"longitudinal": "L", "circumferential": "C", "diagonal": "S", "multiple": "M"}.get(
         orientation or "", "M"
     )
@@ -172,7 +178,7 @@ def element_quantities(
             a, b = max(a, inspected_m[0]), min(b, inspected_m[1])
         if b <= a:
             continue
-        n = max(1, int(round((b - a) / step_m)))
+        n = max(1, round((b - a) / step_m))
         xs = a + (np.arange(n) + 0.5) * (b - a) / n
         state = np.ones(n, dtype=np.int8)
         defects: set[int] = set()

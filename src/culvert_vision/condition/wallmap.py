@@ -114,18 +114,30 @@ def wall_map(
     vs = v0 + (np.arange((v1 - v0) // stride) + 0.5) * stride
     uu, vv = np.meshgrid(us, vs)
     H, W = uu.shape
-    x, ang, area, jac, valid = wall_at(camera, T_S_C, circle, np.stack([uu, vv], -1).reshape(-1, 2))
+    T = np.asarray(T_S_C, dtype=np.float64)
+    if T.shape != (4, 4):
+        raise ValueError(f"T_S_C must have shape (4, 4), got {T.shape}")
+    x, ang, t, cdl, valid = _cast(camera, T, circle, np.stack([uu, vv], -1).reshape(-1, 2))
+    area = np.where(valid, t**2 / (cdl * camera.fx * camera.fy), 0.0)
     # Unwrap around the window's centre angle so a window across the crown stays continuous.
     a2 = ang.reshape(H, W)
     c = a2[H // 2, W // 2]
     a2 = c + np.mod(a2 - c + math.pi, 2 * math.pi) - math.pi
     v2 = valid.reshape(H, W)
+    x2 = x.reshape(H, W)
+    jac = np.empty((H, W, 2, 2))
+    if H > 1 and W > 1:  # per cell step, from the grid itself (one ray per cell)
+        jac[..., 0, 1], jac[..., 0, 0] = np.gradient(x2)
+        jac[..., 1, 1], jac[..., 1, 0] = np.gradient(a2 * circle.radius_m)
+    else:
+        _, _, _, j1, _ = wall_at(camera, T, circle, np.stack([uu, vv], -1).reshape(-1, 2))
+        jac = j1.reshape(H, W, 2, 2) * stride
     return WallMap(
-        x_m=x.reshape(H, W),
+        x_m=x2,
         angle_rad=a2,
         s_m=a2 * circle.radius_m,
         area_m2=area.reshape(H, W) * stride * stride,
-        jac=jac.reshape(H, W, 2, 2) * stride,
+        jac=jac,
         valid=v2,
         window=(u0, v0, u0 + W * stride, v0 + H * stride),
         radius_m=circle.radius_m,

@@ -135,7 +135,7 @@ class _WallPoints:
     f: FArr = field(default_factory=lambda: np.empty(0, np.float32))
 
 
-def crack_coverage(dist: FArr, width_m: Any, fp: FArr) -> FArr:
+def crack_coverage(dist: NDArray[Any], width_m: Any, fp: NDArray[Any]) -> FArr:
     """Fraction (M,) of a pixel of footprint ``fp`` (M,) covered by a crack of full width
     ``width_m`` whose centreline lies ``dist`` (M,, >= 0) from the pixel's centre: the exact
     box-filter overlap, so a crack of width w darkens w / fp of a pixel it crosses."""
@@ -776,7 +776,7 @@ class SceneRenderer:
         h / cos(incidence). Untags points whose displaced position leaves their defect."""
         P, V, h = w.P, w.V, w.h
         M = P.shape[1]
-        P_disp = P
+        P_disp: NDArray[Any] = P
         big = np.flatnonzero(np.abs(h) > 2e-4)
         if big.size:
             if big.size > M // 4:  # dense ops beat gathers when most points move

@@ -205,12 +205,12 @@ class DefectConfig(_Strict):
                 f"width_mm applies to {', '.join(sorted(WIDTH_KINDS))}, not to {self.kind}; "
                 "remove it or use depth_mm"
             )
-        if self.width_mm is not None and self.kind in JOINT_KINDS:
-            if self.width_mm / 1000 > self.x_m[1] - self.x_m[0]:
-                raise ValueError(
-                    f"width_mm {self.width_mm} is wider than the joint's extent x_m "
-                    f"{list(self.x_m)}; widen x_m or narrow the gap"
-                )
+        too_wide = self.width_mm is not None and self.width_mm / 1000 > self.x_m[1] - self.x_m[0]
+        if self.kind in JOINT_KINDS and too_wide:
+            raise ValueError(
+                f"width_mm {self.width_mm} is wider than the joint's extent x_m "
+                f"{list(self.x_m)}; widen x_m or narrow the gap"
+            )
         return self
 
 
@@ -440,7 +440,11 @@ def scene_from_config(cfg: SceneConfig, source: str | None = None) -> Scene:
         )
         depth_mm = d.depth_mm if d.depth_mm is not None else (abs(depth) * 1000.0 or None)
         material = next(
-            (s.material for s in sections if s.x_start_m <= 0.5 * (d.x_m[0] + d.x_m[1]) < s.x_end_m),
+            (
+                s.material
+                for s in sections
+                if s.x_start_m <= 0.5 * (d.x_m[0] + d.x_m[1]) < s.x_end_m
+            ),
             sections[-1].material,
         )
         defects.append(
