@@ -209,6 +209,9 @@ def measure_crack(
     # A representative maximum: the 80th percentile along the crack (crossings and closing
     # ends excluded by the percentile).
     w80_px = float(np.percentile(width_px, 80))
+    # Whether the crack is resolved at all is decided on the median: noise and texture add
+    # a little deficit everywhere, which the upper percentile of a hairline crack picks up.
+    w50_px = float(np.median(width_px))
     scale = float(np.median(across_mm_px))
     c = float(np.median(ang))
     ang = c + np.mod(ang - c + math.pi, 2 * math.pi) - math.pi
@@ -246,10 +249,10 @@ def measure_crack(
         "across_mm": max(ext["along_mm"], ext["around_mm"]),
         **ext,
     }
-    if w80_px < spec.crack_min_width_px:
+    if w50_px < spec.crack_min_width_px:
         bound = spec.crack_min_width_px * scale
         notes.append(
-            f"crack width below resolution ({w80_px:.2g} px < {spec.crack_min_width_px:g} px "
+            f"crack width below resolution ({w50_px:.2g} px < {spec.crack_min_width_px:g} px "
             f"at {scale:.2g} mm/px): < {bound:.2g} mm; a closer view would resolve it"
         )
         return Measurement(**base, width_below_mm=bound, closer_view=True, notes=tuple(notes))
