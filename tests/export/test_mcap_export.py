@@ -16,13 +16,13 @@ from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 pytest.importorskip("foxglove", reason="needs the [mcap] extra (foxglove-sdk)")
-from mcap.reader import make_reader  # noqa: E402
-from mcap_protobuf.decoder import DecoderFactory  # noqa: E402
-from PIL import Image  # noqa: E402
-from scipy.spatial.transform import Rotation  # noqa: E402
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+from PIL import Image
+from scipy.spatial.transform import Rotation
 
-from culvert_vision.cli.main import build_app  # noqa: E402
-from culvert_vision.export.mcap_run import (  # noqa: E402
+from culvert_vision.cli.main import build_app
+from culvert_vision.export.mcap_run import (
     ExportError,
     check_transform,
     export_run,
@@ -154,7 +154,7 @@ def test_cli_refuses_to_overwrite_and_names_the_flag(run_dir: Path, tmp_path: Pa
     assert again.exit_code == 2 and "--force" in again.output
     forced = CliRunner().invoke(app, ["export", "mcap", str(run_dir), "--out", str(out), "--force"])
     assert forced.exit_code == 0
-    with pytest.raises(ExportError, match="journal.jsonl"):
+    with pytest.raises(ExportError, match=r"journal\.jsonl"):
         export_run(tmp_path, tmp_path / "x.mcap")
 
 
