@@ -26,8 +26,8 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 lint: $(STAMP)
-	$(BIN)/ruff check src tests benchmarks
-	$(BIN)/ruff format --check src tests benchmarks
+	$(BIN)/ruff check src tests benchmarks ros
+	$(BIN)/ruff format --check src tests benchmarks ros
 	$(BIN)/mypy
 
 bench: $(STAMP)

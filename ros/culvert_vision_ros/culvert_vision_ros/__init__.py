@@ -1,0 +1,1 @@
+"""culvert-vision's ROS 2 executables for a colcon workspace (see ``nodes``)."""
