@@ -384,36 +384,40 @@ def _calibration(ns: int, cam: Any, frame_id: str, width: int, height: int) -> A
     )
 
 
-def _write_frame(sink: _Sink, run: _Run, ns: int, fr: dict[str, Any], notes: list[str]) -> None:
-    """A camera-1 observation: its pose, colour image, depth and calibration."""
+def _write_view(
+    sink: _Sink,
+    run: _Run,
+    ns: int,
+    camera: str,
+    T_S_C: NDArray[np.float64],
+    rec: dict[str, Any],
+    notes: list[str],
+) -> None:
+    """One camera's view: gimbal and optical-frame poses, the PNG as recorded, calibration.
+    ``camera`` is ``camera1`` or ``camera2``; ``rec`` the journal's frame or capture record."""
     from foxglove import messages as m
 
-    T_S_C1 = check_transform(fr.get("T_S_C1"), f"frame {fr.get('path')}: T_S_C1")
-    x = float(fr.get("x_m") or T_S_C1[0, 3])
+    frame_id = f"{camera}_optical"
     T_S_G = np.eye(4)
-    T_S_G[0, 3] = x
-    sink.log(
-        "/tf",
-        m.FrameTransforms(
-            transforms=[_transform(ns, "gimbal", T_S_G), _transform(ns, "camera1_optical", T_S_C1)]
-        ),
-        ns,
-    )
-    png = _file_bytes(run, fr.get("path"), fr.get("sha256"), notes)
+    T_S_G[0, 3] = float(rec.get("x_m") or 0.0)
+    transforms = [_transform(ns, "gimbal", T_S_G), _transform(ns, frame_id, T_S_C)]
+    sink.log("/tf", m.FrameTransforms(transforms=transforms), ns)
+    png = _file_bytes(run, rec.get("path"), rec.get("sha256"), notes)
     if png is not None:
-        sink.log(
-            "/camera1/image",
-            m.CompressedImage(
-                timestamp=_ts(ns), frame_id="camera1_optical", data=png, format="png"
-            ),
-            ns,
-        )
+        image = m.CompressedImage(timestamp=_ts(ns), frame_id=frame_id, data=png, format="png")
+        sink.log(f"/{camera}/image", image, ns)
+    cam = getattr(run.rig, camera)
+    w, h = int(rec.get("width") or cam.width), int(rec.get("height") or cam.height)
+    sink.log(f"/{camera}/calibration", _calibration(ns, cam, frame_id, w, h), ns)
+
+
+def _write_frame(sink: _Sink, run: _Run, ns: int, fr: dict[str, Any], notes: list[str]) -> None:
+    """A camera-1 observation: its view, and its registered depth."""
+    T_S_C1 = check_transform(fr.get("T_S_C1"), f"frame {fr.get('path')}: T_S_C1")
+    _write_view(sink, run, ns, "camera1", T_S_C1, fr, notes)
     depth = _file_bytes(run, fr.get("depth_path"), fr.get("depth_sha256"), notes)
     if depth is not None:
         sink.log("/camera1/depth", _depth_image(ns, depth), ns)
-    w, h = int(fr.get("width") or run.rig.camera1.width), int(fr.get("height") or 0)
-    h = h or run.rig.camera1.height
-    sink.log("/camera1/calibration", _calibration(ns, run.rig.camera1, "camera1_optical", w, h), ns)
 
 
 def _depth_image(ns: int, png: bytes) -> Any:
@@ -437,47 +441,17 @@ def _depth_image(ns: int, png: bytes) -> Any:
 
 
 def _write_capture(sink: _Sink, run: _Run, ns: int, cap: dict[str, Any], notes: list[str]) -> None:
-    """A close-up: the gimbal and camera-2 poses, the joint angles, the image, calibration."""
+    """A close-up: its view and the gimbal's joint angles."""
     from foxglove import messages as m
 
     pan, tilt = float(cap.get("pan_rad") or 0.0), float(cap.get("tilt_rad") or 0.0)
-    x = float(cap.get("x_m") or 0.0)
     if cap.get("T_S_C2") is not None:
         T_S_C2 = check_transform(cap["T_S_C2"], f"close-up {cap.get('path')}: T_S_C2")
     else:
-        T_S_C2 = np.asarray(run.rig.T_S_C2(pan, tilt, x), dtype=np.float64)
-    T_S_G = np.eye(4)
-    T_S_G[0, 3] = x
-    sink.log(
-        "/tf",
-        m.FrameTransforms(
-            transforms=[_transform(ns, "gimbal", T_S_G), _transform(ns, "camera2_optical", T_S_C2)]
-        ),
-        ns,
-    )
-    sink.log(
-        "/gimbal/joint_states",
-        m.JointStates(
-            timestamp=_ts(ns),
-            joints=[
-                m.JointState(name="pan", position=pan),
-                m.JointState(name="tilt", position=tilt),
-            ],
-        ),
-        ns,
-    )
-    png = _file_bytes(run, cap.get("path"), cap.get("sha256"), notes)
-    if png is not None:
-        sink.log(
-            "/camera2/image",
-            m.CompressedImage(
-                timestamp=_ts(ns), frame_id="camera2_optical", data=png, format="png"
-            ),
-            ns,
-        )
-    w = int(cap.get("width") or run.rig.camera2.width)
-    h = int(cap.get("height") or run.rig.camera2.height)
-    sink.log("/camera2/calibration", _calibration(ns, run.rig.camera2, "camera2_optical", w, h), ns)
+        T_S_C2 = np.asarray(run.rig.T_S_C2(pan, tilt, float(cap.get("x_m") or 0.0)), dtype=float)
+    _write_view(sink, run, ns, "camera2", T_S_C2, cap, notes)
+    joints = [m.JointState(name="pan", position=pan), m.JointState(name="tilt", position=tilt)]
+    sink.log("/gimbal/joint_states", m.JointStates(timestamp=_ts(ns), joints=joints), ns)
 
 
 def _write_analysis(sink: _Sink, ns: int, event: dict[str, Any]) -> tuple[float, float, float]:
