@@ -68,6 +68,9 @@ def test_a_typo_in_a_profile_names_the_file_the_key_and_the_fix(tmp_path: Path) 
     path.write_text(yaml.safe_dump(bad))
     with pytest.raises(ConfigError, match=r"devices.base.gait_overhed_s: .*'gait_overhead_s'"):
         launch.build_mission(opts, tmp_path / "run")
+    path.write_text(yaml.safe_dump(dict(doc, clock="wal")))
+    with pytest.raises(ConfigError, match=r"typo.yaml: clock: no clock 'wal'.*'wall'"):
+        launch.build_mission(opts, tmp_path / "run")
     with pytest.raises(ConfigError, match="did you mean 'sim'"):
         load_robot_profile("simm")
 

@@ -11,13 +11,13 @@ robot that needs it and mypy sees the import. See ``app/README.md``, "Adding a r
 from __future__ import annotations
 
 import contextlib
-import difflib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any, TypeVar
 
 from culvert_vision.app.profile import ROLES, DeviceSpec, RobotProfile
+from culvert_vision.config.loader import did_you_mean
 from culvert_vision.errors import ConfigError
 from culvert_vision.geometry.rig import Rig
 from culvert_vision.mission.hardware import (
@@ -29,6 +29,7 @@ from culvert_vision.mission.hardware import (
     Lights,
     PanTilt,
     Robot,
+    SimulatedClock,
     WallClock,
 )
 
@@ -46,7 +47,8 @@ class BuildContext:
     """
 
     rig: Rig
-    clock: Clock
+    #: the robot's clock: made from the profile's ``clock`` (:data:`CLOCKS`) by build_robot
+    clock: Clock = field(default_factory=SimulatedClock)
     seed: int = 0
     scene: Any = None  # culvert_vision.sim.scene.Scene, for simulated devices
     profile: RobotProfile | None = None
@@ -68,6 +70,13 @@ class BuildContext:
                 self._closers.append(lambda: close(res))
         value: T = self._resources[key]
         return value
+
+    def provide(self, key: str, value: Any) -> None:
+        """Hand in a resource the caller owns (and closes), e.g. the ROS 2 node of
+        ``ros2 sim-mission`` under ``"ros2.node"``: :meth:`resource` then returns it."""
+        if key in self._resources:
+            raise ValueError(f"resource {key!r} is already there")
+        self._resources[key] = value
 
     def device(self, role: str) -> Device:
         """The device of ``role``, built already (roles are built in ``ROLES`` order)."""
@@ -91,14 +100,16 @@ DeviceFactory = Callable[[DeviceSpec, BuildContext], Device]
 
 def check_options(spec: DeviceSpec, role: str, allowed: set[str], ctx: BuildContext) -> None:
     """Reject options the backend does not take, naming the file and key and the fix."""
-    where = ctx.profile.source if ctx.profile is not None and ctx.profile.source else "profile"
     for key in sorted(set(spec.options) - allowed):
-        hint = difflib.get_close_matches(key, sorted(allowed), n=1)
-        more = f" (did you mean '{hint[0]}'?)" if hint else ""
         raise ConfigError(
-            f"{where}: devices.{role}.{key}: backend '{spec.backend}' does not take '{key}'"
-            f"{more}; it takes: {', '.join(sorted(allowed)) or 'no options'}"
+            f"{_where(ctx)}: devices.{role}.{key}: backend '{spec.backend}' does not take "
+            f"'{key}'{did_you_mean(key, sorted(allowed))}; "
+            f"it takes: {', '.join(sorted(allowed)) or 'no options'}"
         )
+
+
+def _where(ctx: BuildContext) -> str:
+    return ctx.profile.where if ctx.profile is not None else "robot profile"
 
 
 # -- sim ----------------------------------------------------------------------------------------
@@ -173,12 +184,9 @@ def device_factory(role: str, backend: str, ctx: BuildContext) -> DeviceFactory:
     if (role, backend) in DEVICE_BACKENDS:
         return DEVICE_BACKENDS[(role, backend)]
     choices = sorted(b for r, b in DEVICE_BACKENDS if r == role)
-    hint = difflib.get_close_matches(backend, choices, n=1)
-    more = f" (did you mean '{hint[0]}'?)" if hint else ""
-    where = ctx.profile.source if ctx.profile is not None and ctx.profile.source else "profile"
     raise ConfigError(
-        f"{where}: devices.{role}.backend: no '{backend}' backend for the {role}{more}; "
-        f"registered: {', '.join(choices)}"
+        f"{_where(ctx)}: devices.{role}.backend: no '{backend}' backend for the {role}"
+        f"{did_you_mean(backend, choices)}; registered: {', '.join(choices)}"
     )
 
 
@@ -192,8 +200,10 @@ _ROLE_TYPES: dict[str, type] = {
 
 
 def build_robot(profile: RobotProfile, ctx: BuildContext) -> Robot:
-    """Every device of ``profile``, built in :data:`ROLES` order into ``ctx.devices``."""
+    """The clock, then every device of ``profile`` in :data:`ROLES` order (into
+    ``ctx.devices``)."""
     ctx.profile = profile
+    ctx.clock = make_clock(profile, ctx)
     for role in ROLES:
         spec = profile.spec(role)
         ctx.devices[role] = device_factory(role, spec.backend, ctx)(spec, ctx)
@@ -208,16 +218,35 @@ def build_robot(profile: RobotProfile, ctx: BuildContext) -> Robot:
     )
 
 
-def make_clock(profile: RobotProfile) -> Clock:
-    """The clock the profile names: simulated, or the robot's wall time."""
-    if profile.clock == "sim":
-        from culvert_vision.sim.robot import SimClock
+def _sim_clock(ctx: BuildContext) -> Clock:
+    from culvert_vision.sim.robot import SimClock
 
-        return SimClock()
+    return SimClock()
+
+
+def _wall_clock(ctx: BuildContext) -> Clock:
     return WallClock()
 
 
+#: profile ``clock:`` -> factory ``(ctx) -> Clock``. A robot whose clock comes from its link
+#: (a ROS graph's /clock) adds an entry that takes it from a shared resource.
+CLOCKS: Mapping[str, Callable[[BuildContext], Clock]] = MappingProxyType(
+    {"sim": _sim_clock, "wall": _wall_clock}
+)
+
+
+def make_clock(profile: RobotProfile, ctx: BuildContext) -> Clock:
+    """The clock the profile names: simulated (never waits), or the robot's wall time."""
+    if profile.clock not in CLOCKS:
+        raise ConfigError(
+            f"{profile.where}: clock: no clock '{profile.clock}'"
+            f"{did_you_mean(profile.clock, CLOCKS)}; registered: {', '.join(CLOCKS)}"
+        )
+    return CLOCKS[profile.clock](ctx)
+
+
 __all__ = [
+    "CLOCKS",
     "DEVICE_BACKENDS",
     "BuildContext",
     "DeviceFactory",

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from culvert_vision.app.devices import BuildContext, build_robot, make_clock
+from culvert_vision.app.devices import BuildContext, build_robot
 from culvert_vision.app.profile import RobotProfile, load_robot_profile
 from culvert_vision.app.vlm import make_assessor, make_proposer, vlm_backend
 from culvert_vision.core.ports import Assessor, Proposer
@@ -184,9 +184,7 @@ def build_devices(
     sim_options: dict[str, Any] = {}
     if opts.sim_faults:
         sim_options["fault_on_call"] = dict(opts.sim_faults)
-    ctx = BuildContext(
-        rig=rig, clock=make_clock(profile), seed=opts.seed, scene=scene, sim_options=sim_options
-    )
+    ctx = BuildContext(rig=rig, seed=opts.seed, scene=scene, sim_options=sim_options)
     robot = build_robot(profile, ctx)
     robot.on_disconnect.append(ctx.close)  # shared resources (a ROS node, ...) go with it
     return robot, ctx
@@ -218,7 +216,7 @@ def build_mission(
     if with_devices:
         robot, ctx = build_devices(opts, profile, rig, scene)
     else:
-        robot, ctx = None, BuildContext(rig=rig, clock=make_clock(profile), seed=opts.seed)
+        robot, ctx = None, BuildContext(rig=rig, seed=opts.seed, profile=profile)
     proposer, assessor = build_vlm(opts, scene)
     runner = MissionRunner(
         run_dir=run_dir,

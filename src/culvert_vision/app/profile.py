@@ -20,11 +20,11 @@ names the file and the key and suggests the fix.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from culvert_vision.config.loader import load_model, packaged_config_path
+from culvert_vision.config.loader import did_you_mean, load_model, packaged_config_path
 from culvert_vision.errors import ConfigError
 
 #: The device roles of a robot, in the order they are built (cameras last: a simulated camera
@@ -72,11 +72,16 @@ class RobotProfile(BaseModel):
 
     name: str
     description: str = ""
-    clock: Literal["sim", "wall"] = "sim"
+    clock: str = "sim"  # a name in app.devices.CLOCKS: sim (never waits), wall
     devices: DevicesConfig
     safety: SafetyConfig = SafetyConfig()
     #: where it was loaded from (set by :func:`load_robot_profile`, for messages)
     source: str = Field(default="", exclude=True)
+
+    @property
+    def where(self) -> str:
+        """The file it came from, for messages."""
+        return self.source or f"robot profile '{self.name}'"
 
     def spec(self, role: str) -> DeviceSpec:
         spec: DeviceSpec = getattr(self.devices, role)
@@ -101,13 +106,10 @@ def profile_path(name_or_path: str | Path | None) -> Path:
         return Path(s)
     path = profiles_dir() / f"{s}.yaml"
     if not path.is_file():
-        import difflib
-
         names = shipped_profiles()
-        hint = difflib.get_close_matches(s, names, n=1)
-        more = f" (did you mean '{hint[0]}'?)" if hint else ""
         raise ConfigError(
-            f"no robot profile '{s}'{more}; shipped: {', '.join(names)}, or give a YAML path"
+            f"no robot profile '{s}'{did_you_mean(s, names)}; shipped: {', '.join(names)}, "
+            "or give a YAML path"
         )
     return path
 

@@ -16,12 +16,12 @@ import).
 from __future__ import annotations
 
 import dataclasses
-import difflib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any
 
+from culvert_vision.config.loader import did_you_mean
 from culvert_vision.core.ports import Assessor, Proposer
 from culvert_vision.errors import BackendError
 
@@ -197,10 +197,9 @@ def vlm_backend(backend: str) -> VlmBackend:
     """The registry entry of ``backend`` (case and ``_``/``-`` do not matter)."""
     b = backend.strip().lower().replace("_", "-")
     if b not in VLM_BACKENDS:
-        hint = difflib.get_close_matches(b, BACKENDS, n=1)
-        more = f" (did you mean '{hint[0]}'?)" if hint else ""
         raise BackendError(
-            f"unknown VLM backend '{backend}'{more}; choose one of {', '.join(BACKENDS)}"
+            f"unknown VLM backend '{backend}'{did_you_mean(b, BACKENDS)}; "
+            f"choose one of {', '.join(BACKENDS)}"
         )
     return VLM_BACKENDS[b]
 

@@ -16,12 +16,19 @@ M = TypeVar("M", bound=BaseModel)
 
 __all__ = [
     "ConfigError",
+    "did_you_mean",
     "format_validation_error",
     "load_model",
     "packaged_config_path",
     "read_yaml",
     "validate",
 ]
+
+
+def did_you_mean(name: str, choices: Any) -> str:
+    """`` (did you mean 'x'?)`` for the closest of ``choices`` to a mistyped ``name``, or ''."""
+    hint = difflib.get_close_matches(str(name), [str(c) for c in choices], n=1)
+    return f" (did you mean '{hint[0]}'?)" if hint else ""
 
 
 def _allowed_keys(model: type[BaseModel], loc: tuple[Any, ...]) -> list[str]:
@@ -56,10 +63,7 @@ def format_validation_error(err: ValidationError, model: type[BaseModel], source
         key = ".".join(str(p) for p in loc) or "(top level)"
         if e["type"] == "extra_forbidden":
             allowed = _allowed_keys(model, loc[:-1])
-            hint = difflib.get_close_matches(str(loc[-1]), allowed, n=1)
-            msg = f"unknown key '{loc[-1]}'"
-            if hint:
-                msg += f" (did you mean '{hint[0]}'?)"
+            msg = f"unknown key '{loc[-1]}'{did_you_mean(str(loc[-1]), allowed)}"
             if allowed:
                 msg += f"; allowed keys: {', '.join(allowed)}"
         else:
