@@ -130,3 +130,19 @@ def test_the_covering_patch_of_points_across_the_crown_wraps() -> None:
     assert p.a_start == pytest.approx(TWO_PI - 0.1) and p.a_end == pytest.approx(TWO_PI + 0.2)
     with pytest.raises(ValueError, match="as many angles"):
         WallPatch.covering([0.0, 1.0], [0.0])
+
+
+def test_the_journal_and_findings_extents_are_the_same_patch() -> None:
+    from culvert_vision.mission.records import Extent as JournalExtent
+    from culvert_vision.runfolder.findings import Extent as FindingsExtent
+
+    args = (1.0, 1.5, TWO_PI + 6.0, TWO_PI + 6.6)  # one turn on, across the crown
+    p = WallPatch.of_extent(JournalExtent(*args))
+    assert p == WallPatch.of_extent(
+        FindingsExtent(
+            **dict(
+                zip(("x_min_m", "x_max_m", "angle_start_rad", "angle_end_rad"), args, strict=True)
+            )
+        )
+    )
+    assert p.a_start == pytest.approx(6.0) and p.width_rad == pytest.approx(0.6)

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -31,6 +32,20 @@ def wrap_angle(a: float) -> float:
     guard."""
     w = a % TWO_PI
     return 0.0 if w >= TWO_PI else w
+
+
+class ExtentLike(Protocol):
+    """What the run folder's records call a patch (the journal's and findings.json's
+    ``extent``, a simulated defect): the same four numbers, with units in the names."""
+
+    @property
+    def x_min_m(self) -> float: ...
+    @property
+    def x_max_m(self) -> float: ...
+    @property
+    def angle_start_rad(self) -> float: ...
+    @property
+    def angle_end_rad(self) -> float: ...
 
 
 @dataclass(frozen=True)
@@ -52,6 +67,11 @@ class WallPatch:
         width = min(max(a_end - a_start, 0.0), TWO_PI)
         a0 = wrap_angle(a_start)
         return cls(float(x_min), float(x_max), a0, a0 + width)
+
+    @classmethod
+    def of_extent(cls, e: ExtentLike) -> WallPatch:
+        """The patch of a record's extent (start wrapped, width kept)."""
+        return cls.normalised(e.x_min_m, e.x_max_m, e.angle_start_rad, e.angle_end_rad)
 
     @classmethod
     def covering(cls, x: ArrayLike, angles: ArrayLike) -> WallPatch:

@@ -389,16 +389,11 @@ def roi_id(waypoint: int, index: int) -> str:
 # -- geometry of merging (pure) ------------------------------------------------------------------
 
 
-def wall_patch(e: Extent) -> WallPatch:
-    """The geometry of a journalled extent."""
-    return WallPatch.normalised(e.x_min_m, e.x_max_m, e.angle_start_rad, e.angle_end_rad)
-
-
 def same_patch(a: Extent, b: Extent, min_iou: float) -> float:
     """How strongly two sightings are the same wall patch (0 = not): their IoU when it reaches
     ``min_iou``, or a contained patch (>= 60 % inside) at most 5 x smaller; a patch inflated by
     a far, grazing view must not swallow every patch near it."""
-    pa, pb = wall_patch(a), wall_patch(b)
+    pa, pb = WallPatch.of_extent(a), WallPatch.of_extent(b)
     iou, inside = patch_overlap(pa, pb)
     if iou >= min_iou:
         return iou

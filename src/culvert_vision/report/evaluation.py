@@ -212,8 +212,7 @@ def finding_patch(f: Finding, radius_m: float) -> WallPatch | None:
     """The finding's wall patch: its extent, else its size around its centre, else a point;
     None when it was not placed on the wall."""
     if f.extent is not None:
-        e = f.extent
-        return WallPatch.normalised(e.x_min_m, e.x_max_m, e.angle_start_rad, e.angle_end_rad)
+        return WallPatch.of_extent(f.extent)
     if f.x_m is None or f.clock is None:
         return None
     a = float(clock_to_angle(f.clock))
