@@ -24,7 +24,7 @@ from culvert_vision.app.devices import BuildContext, build_robot
 from culvert_vision.app.profile import RobotProfile, load_robot_profile
 from culvert_vision.app.vlm import make_assessor, make_proposer, vlm_backend
 from culvert_vision.core.ports import Assessor, Proposer
-from culvert_vision.errors import BackendError, ConfigError
+from culvert_vision.errors import ConfigError
 from culvert_vision.geometry.rig import Rig
 from culvert_vision.mission.controller import MissionConfig
 from culvert_vision.mission.hardware import Robot
@@ -116,34 +116,7 @@ def load_scene_for(opts: LaunchOptions) -> tuple[Any, dict[str, Any] | None]:
 
 def vlm_options(opts: LaunchOptions, scene: Any, role: str = "proposer") -> dict[str, Any]:
     """The options of ``role``'s backend (``proposer`` or ``assessor``) from launch options."""
-    b = vlm_backend(opts.vlm).name
-    if b in ("openai", "openai-compatible"):
-        prompt = opts.proposal_prompt if role == "proposer" else opts.assessment_prompt
-        o: dict[str, Any] = {
-            "model": opts.model,
-            "prompt": prompt,
-            "box_format": opts.box_format if role == "proposer" else None,
-            "base_url": opts.base_url,
-        }
-        return {k: v for k, v in o.items() if v is not None}
-    if b == "sim-oracle":
-        if scene is None:
-            raise BackendError("--vlm sim-oracle needs a simulated scene: add --sim SCENE")
-        o = {
-            "scene": scene,
-            "seed": opts.seed,
-            "miss_rate": opts.oracle_miss_rate,
-            "false_alarm_rate": opts.oracle_false_alarm_rate,
-            "jitter": opts.oracle_jitter,
-        }
-        if opts.oracle_latency_s is not None:
-            o["latency_s"] = opts.oracle_latency_s
-        return o
-    if b == "replay":
-        if not opts.replay_dir:
-            raise BackendError("--vlm replay needs the run folder to replay: use --replay RUN_DIR")
-        return {"run_dir": opts.replay_dir}
-    return {}
+    return vlm_backend(opts.vlm).from_launch(opts, scene, role)
 
 
 def build_vlm(opts: LaunchOptions, scene: Any) -> tuple[Proposer, Assessor]:
@@ -153,18 +126,11 @@ def build_vlm(opts: LaunchOptions, scene: Any) -> tuple[Proposer, Assessor]:
     return proposer, assessor
 
 
-def _expected_latency_s(opts: LaunchOptions) -> float:
-    """What a first answer is expected to take, for the "auto" next-frame policy."""
-    if opts.vlm == "sim-oracle":
-        return 45.0 if opts.oracle_latency_s is None else opts.oracle_latency_s
-    return 0.0 if opts.vlm == "offline" else 45.0
-
-
 def mission_config(opts: LaunchOptions, length_m: float, rig: Rig) -> MissionConfig:
     """The controller's config; the peek threshold follows the rig's own axial speed."""
     return MissionConfig(
         peek_min_latency_s=2.0 * opts.waypoint_spacing_m / rig.base_speed_m_s,
-        expected_latency_s=_expected_latency_s(opts),
+        expected_latency_s=vlm_backend(opts.vlm).expected_latency_s(opts),
         length_m=length_m,
         waypoint_spacing_m=opts.waypoint_spacing_m,
         pipeline=opts.pipeline,

@@ -19,13 +19,20 @@ import dataclasses
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from culvert_vision.config.loader import did_you_mean
 from culvert_vision.core.ports import Assessor, Proposer
 from culvert_vision.errors import BackendError
 
+if TYPE_CHECKING:
+    from culvert_vision.app.launch import LaunchOptions
+
 DEFAULT_BACKEND = "offline"
+#: What a first answer is expected to take where a backend does not say (a VLM over a network).
+VLM_LATENCY_S = 45.0
+
+LaunchBuilder = Callable[["LaunchOptions", Any, str], dict[str, Any]]
 
 
 @dataclass(frozen=True)
@@ -37,6 +44,12 @@ class VlmBackend:
     summary: str
     proposer: Callable[[dict[str, Any]], Proposer]
     assessor: Callable[[dict[str, Any]], Assessor]
+    #: ``(launch options, scene or None, role) -> options`` for ``role`` (proposer/assessor)
+    from_launch: LaunchBuilder
+    #: the options that ``propose``/``assess`` may take from their own flags
+    cli_options: frozenset[str] = frozenset()
+    #: what a first answer is expected to take, for the "auto" next-frame policy
+    expected_latency_s: Callable[[LaunchOptions], float] = lambda _opts: VLM_LATENCY_S
     #: the environment variable holding its key, for messages (None: no key)
     key_env: str | None = None
 
@@ -48,6 +61,50 @@ def _reject_unknown(options: Mapping[str, Any], allowed: set[str], backend: str)
             f"backend '{backend}' does not take option(s) {', '.join(unknown)}; "
             f"it takes: {', '.join(sorted(allowed)) or 'none'}"
         )
+
+
+# -- options from the launch options (inspect's flags), per backend ---------------------------
+def _no_options(opts: LaunchOptions, scene: Any, role: str) -> dict[str, Any]:
+    return {}
+
+
+def _openai_options(opts: LaunchOptions, scene: Any, role: str) -> dict[str, Any]:
+    proposer = role == "proposer"
+    o = {
+        "model": opts.model,
+        "prompt": opts.proposal_prompt if proposer else opts.assessment_prompt,
+        "box_format": opts.box_format if proposer else None,
+        "base_url": opts.base_url,
+    }
+    return {k: v for k, v in o.items() if v is not None}
+
+
+def _oracle_options(opts: LaunchOptions, scene: Any, role: str) -> dict[str, Any]:
+    if scene is None:
+        raise BackendError("--vlm sim-oracle needs a simulated scene: add --sim SCENE")
+    o: dict[str, Any] = {
+        "scene": scene,
+        "seed": opts.seed,
+        "miss_rate": opts.oracle_miss_rate,
+        "false_alarm_rate": opts.oracle_false_alarm_rate,
+        "jitter": opts.oracle_jitter,
+    }
+    if opts.oracle_latency_s is not None:
+        o["latency_s"] = opts.oracle_latency_s
+    return o
+
+
+def _oracle_latency_s(opts: LaunchOptions) -> float:
+    return VLM_LATENCY_S if opts.oracle_latency_s is None else opts.oracle_latency_s
+
+
+def _replay_options(opts: LaunchOptions, scene: Any, role: str) -> dict[str, Any]:
+    if not opts.replay_dir:
+        raise BackendError("--vlm replay needs the run folder to replay: use --replay RUN_DIR")
+    return {"run_dir": opts.replay_dir}
+
+
+_HTTP_CLI = frozenset({"model", "base_url", "prompt", "box_format", "timeout_s"})
 
 
 # -- offline ------------------------------------------------------------------------------------
@@ -160,6 +217,8 @@ VLM_BACKENDS: Mapping[str, VlmBackend] = MappingProxyType(
                 "the OpenAI Responses API (GPT-5 by default)",
                 _openai_proposer("openai"),
                 _openai_assessor("openai"),
+                _openai_options,
+                cli_options=_HTTP_CLI,
                 key_env="OPENAI_API_KEY",
             ),
             VlmBackend(
@@ -167,6 +226,8 @@ VLM_BACKENDS: Mapping[str, VlmBackend] = MappingProxyType(
                 "any OpenAI-compatible server at base_url (vLLM, Ollama, llama.cpp, LM Studio)",
                 _openai_proposer("openai-compatible"),
                 _openai_assessor("openai-compatible"),
+                _openai_options,
+                cli_options=_HTTP_CLI,
                 key_env="OPENAI_COMPATIBLE_API_KEY",
             ),
             VlmBackend(
@@ -174,18 +235,25 @@ VLM_BACKENDS: Mapping[str, VlmBackend] = MappingProxyType(
                 "no model: appearance and depth anomalies",
                 _offline_proposer,
                 _offline_assessor,
+                _no_options,
+                expected_latency_s=lambda _opts: 0.0,  # answers at once
             ),
             VlmBackend(
                 "sim-oracle",
                 "the simulator's truth through an error model (a test double)",
                 _oracle_proposer,
                 _oracle_assessor,
+                _oracle_options,
+                cli_options=frozenset({"scene"}),
+                expected_latency_s=_oracle_latency_s,
             ),
             VlmBackend(
                 "replay",
                 "answers recorded in an earlier mission's journal",
                 _replay_proposer,
                 _replay_assessor,
+                _replay_options,
+                cli_options=frozenset({"run_dir"}),
             ),
         )
     }

@@ -79,6 +79,18 @@ def _parse_options(pairs: list[str]) -> dict[str, Any]:
     return out
 
 
+#: The flags of ``propose``/``assess`` that set a backend option, by option name.
+_FLAGS = {
+    "model": "--model",
+    "base_url": "--base-url",
+    "prompt": "--prompt",
+    "box_format": "--box-format",
+    "timeout_s": "--timeout",
+    "scene": "--scene",
+    "run_dir": "--run-dir",
+}
+
+
 def backend_options(
     backend: str,
     *,
@@ -92,39 +104,29 @@ def backend_options(
     extra: list[str],
 ) -> dict[str, Any]:
     """The options of ``make_proposer``/``make_assessor`` from the CLI flags; a flag the
-    backend does not take is an error naming the backends that do."""
-    b = backend.strip().lower()
+    backend does not take (its ``cli_options`` in the registry) is an error naming the
+    backends that do."""
+    from culvert_vision.app.vlm import VLM_BACKENDS, vlm_backend
+
+    entry = vlm_backend(backend)
     opts = _parse_options(extra)
-    vlm_flags = {
+    flags = {
         "model": model,
         "base_url": base_url,
         "prompt": prompt,
         "box_format": box_format,
         "timeout_s": timeout_s,
+        "scene": scene,
+        "run_dir": run_dir,
     }
-    given = {k: v for k, v in vlm_flags.items() if v is not None}
-    if b in ("openai", "openai-compatible"):
-        opts.update(given)
-    elif given:
-        names = {
-            "model": "--model",
-            "base_url": "--base-url",
-            "prompt": "--prompt",
-            "box_format": "--box-format",
-            "timeout_s": "--timeout",
-        }
-        flags = ", ".join(names[k] for k in given)
-        raise InputError(
-            f"{flags} apply to --vlm openai / openai-compatible, not to --vlm {backend}"
-        )
-    if scene is not None:
-        if b != "sim-oracle":
-            raise InputError("--scene applies to --vlm sim-oracle only")
-        opts["scene"] = scene
-    if run_dir is not None:
-        if b != "replay":
-            raise InputError("--run-dir applies to --vlm replay only")
-        opts["run_dir"] = run_dir
+    given = {k: v for k, v in flags.items() if v is not None}
+    refused = [k for k in given if k not in entry.cli_options]
+    if refused:
+        takers = sorted({b.name for b in VLM_BACKENDS.values() if set(refused) <= b.cli_options})
+        names = ", ".join(_FLAGS[k] for k in refused)
+        where = " / ".join(f"--vlm {b}" for b in takers) or "no backend"
+        raise InputError(f"{names} apply to {where}, not to --vlm {backend}")
+    opts.update(given)
     return opts
 
 
