@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from culvert_vision.report.testing import HOSTILE_RATIONALE, ErrorModel, write_synthetic_run
+from synthetic_runs import HOSTILE_RATIONALE, ErrorModel, write_synthetic_run
 
 
 @pytest.fixture(scope="session")

@@ -33,7 +33,7 @@ from culvert_vision.report.history import (
 )
 from culvert_vision.report.history_html import render_history
 from culvert_vision.report.history_io import history_of_runs
-from culvert_vision.report.testing import HOSTILE_RATIONALE, write_synthetic_run
+from synthetic_runs import HOSTILE_RATIONALE, write_synthetic_run
 
 OFFSET_M = 0.4
 # Indices (in x order) of the synthetic run's six findings (seed 3: x = 1.4, 7.4, 12.0, 19.3,

@@ -10,7 +10,7 @@ import pytest
 
 from culvert_vision.report.findings import load_findings
 from culvert_vision.report.render import find_browser, run_browser, write_pdf, write_report
-from culvert_vision.report.testing import HOSTILE_RATIONALE
+from synthetic_runs import HOSTILE_RATIONALE
 
 pytestmark = [
     pytest.mark.browser,

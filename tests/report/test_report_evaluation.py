@@ -23,7 +23,7 @@ from culvert_vision.report.evaluation import (
     wall_distance_m,
 )
 from culvert_vision.report.findings import parse_findings
-from culvert_vision.report.testing import (
+from synthetic_runs import (
     ErrorModel,
     aim_camera2,
     simulate_findings,
@@ -157,7 +157,7 @@ def test_view_quality_head_on_and_behind() -> None:
 
 
 def test_evaluate_without_truth_says_why(tmp_path: Path) -> None:
-    from culvert_vision.report.testing import write_synthetic_run
+    from synthetic_runs import write_synthetic_run
 
     run = write_synthetic_run(tmp_path / "r", n_defects=1, length_m=5.0, with_truth=False)
     with pytest.raises(EvaluationError, match="simulator run"):

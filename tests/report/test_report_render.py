@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 from culvert_vision.cli.main import build_app
 from culvert_vision.report.findings import load_findings
 from culvert_vision.report.render import write_pdf, write_report
-from culvert_vision.report.testing import write_synthetic_run
+from synthetic_runs import write_synthetic_run
 
 
 @pytest.fixture(scope="module")

@@ -4,8 +4,8 @@ import json
 import math
 from pathlib import Path
 
-from culvert_vision.report.testing import write_synthetic_run
 from culvert_vision.runfolder import parse_time, read_journal, read_run, rig_of_run
+from synthetic_runs import write_synthetic_run
 
 
 def test_rig_from_the_missions_summary(tmp_path: Path) -> None:

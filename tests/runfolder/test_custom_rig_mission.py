@@ -3,6 +3,7 @@ exactly that rig (not the shipped default's mounts), and the field time follows 
 
 from __future__ import annotations
 
+import itertools
 import json
 import shutil
 from pathlib import Path
@@ -75,7 +76,7 @@ def test_field_time_follows_the_custom_speed(custom_run: Path) -> None:
         for k in ("frame", "capture")
         if e.get("type") in ("observation", "capture") and k in (e.get("event") or {})
     ]
-    travel = sum(abs(b - a) for a, b in zip(xs, xs[1:], strict=False))
+    travel = sum(abs(b - a) for a, b in itertools.pairwise(xs))
     sim_time = load_findings(custom_run).summary.sim_time_s
     assert travel > 5.0 and sim_time is not None
     # walking at 0.17 m/s takes longer than the default rig's 0.3 m/s could explain

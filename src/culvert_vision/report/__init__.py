@@ -6,7 +6,6 @@
 - :mod:`~culvert_vision.report.evaluation`: recall, precision, localisation, assessment and
   close-up quality against a simulator's ``truth.json``.
 - :mod:`~culvert_vision.report.review`: review sheets and the paper's RAR / CC / DDS scores.
-- :mod:`~culvert_vision.report.testing`: synthetic run folders for tests.
 """
 
 from culvert_vision.report.evaluation import evaluate, evaluate_run

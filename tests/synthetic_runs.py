@@ -1,4 +1,7 @@
-"""Synthetic run folders for tests and demos of the report area (no simulator, no mission).
+"""Synthetic run folders for the tests of the report, the history and the archive (no
+simulator, no mission): ``from synthetic_runs import write_synthetic_run`` in any test folder
+(``tests/`` is on pytest's ``pythonpath``). Written through :mod:`culvert_vision.runfolder`,
+so they follow the format (``findings.json`` is validated as it is written).
 
 :func:`write_synthetic_run` writes a folder that follows the run-folder contract
 (``mission.json``, ``journal.jsonl``, ``frames/*.png``, ``closeups/*.png``, ``truth.json``,
@@ -12,8 +15,6 @@ the drawing; only :func:`write_synthetic_run` touches files.
 
 from __future__ import annotations
 
-import hashlib
-import io
 import json
 import math
 from collections.abc import Sequence
@@ -25,8 +26,20 @@ from typing import Any
 import numpy as np
 from PIL import Image, ImageDraw
 
+from culvert_vision.config.rig import load_rig
 from culvert_vision.geometry.culvert import CulvertCircle, format_clock, wall_point
-from culvert_vision.report.findings import SCHEMA_ID
+from culvert_vision.runfolder import (
+    FINDINGS_SCHEMA,
+    RunLayout,
+    atomic_write_json,
+    atomic_write_text,
+    png_bytes,
+    rig_to_json,
+    truth_bytes,
+    write_findings,
+    write_mission,
+    write_new,
+)
 
 TWO_PI = 2.0 * math.pi
 
@@ -332,16 +345,8 @@ def _blotch(
         d.ellipse([cx - rx, cy - ry, cx + rx, cy + ry], fill=col)
 
 
-def _png_bytes(img: Image.Image) -> bytes:
-    buf = io.BytesIO()
-    img.save(buf, format="PNG")
-    return buf.getvalue()
-
-
-def _write_bytes(path: Path, data: bytes) -> str:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_bytes(data)
-    return hashlib.sha256(data).hexdigest()
+def _write_png(path: Path, img: Image.Image) -> str:
+    return write_new(path, png_bytes(np.asarray(img.convert("RGB"))))
 
 
 def write_synthetic_run(
@@ -400,8 +405,8 @@ def write_synthetic_run(
         for f in mine:
             kind = next((d["kind"] for d in truth["defects"] if d["id"] == f["_truth"]), None)
             _blotch(img, f["box"], kind, rng)
-        rel = f"frames/W{wp:02d}.png"
-        sha = _write_bytes(run / rel, _png_bytes(img))
+        rel = RunLayout.frame_rel(wp)
+        sha = _write_png(run / rel, img)
         log(
             "observation",
             event={"frame": {"waypoint": wp, "x_m": wp * 5.0, "path": rel, "sha256": sha}},
@@ -440,7 +445,7 @@ def write_synthetic_run(
                 cimg = _wall_image(rng, cw, ch)
                 _blotch(cimg, (0.25, 0.25, 0.75, 0.75), kind, rng)
                 crel = f"closeups/{f['id']}-{k + 1}.png"
-                csha = _write_bytes(run / crel, _png_bytes(cimg))
+                csha = _write_png(run / crel, cimg)
                 f["closeups"].append(
                     {
                         "path": crel,
@@ -452,13 +457,8 @@ def write_synthetic_run(
                 )
                 # Close-up truth as the simulator leaves it: per-defect pixel counts.
                 counts = {f["_truth"]: int(0.18 * cw * ch)} if f["_truth"] else {}
-                meta = json.dumps(
-                    {"defect_ids": [d["id"] for d in truth["defects"]], "pixel_counts": counts}
-                )
-                np.savez_compressed(
-                    run / crel.replace(".png", ".truth.npz"),
-                    __json__=np.frombuffer(meta.encode(), dtype=np.uint8),
-                )
+                meta = {"defect_ids": [d["id"] for d in truth["defects"]], "pixel_counts": counts}
+                write_new(run / crel.replace(".png", ".truth.npz"), truth_bytes(meta))
                 log(
                     "capture",
                     event={"capture": {"roi_ids": [f["id"]], "path": crel, "sha256": csha}},
@@ -474,7 +474,7 @@ def write_synthetic_run(
     for f in findings:
         f.pop("_truth")
     doc = {
-        "schema": SCHEMA_ID,
+        "schema": FINDINGS_SCHEMA,
         "mission_id": mission_id,
         "scene": truth["scene"] if with_truth else None,
         "findings": findings,
@@ -492,14 +492,13 @@ def write_synthetic_run(
         "seed": seed,
         "started": start.isoformat(),
         "config": {"waypoint_spacing_m": 5.0, "proposer": "synthetic", "assessor": "synthetic"},
-        "rig": None,
+        "rig": rig_to_json(load_rig()),  # the camera-2 aim above uses the default rig's limits
         "versions": {"culvert_vision": "synthetic"},
     }
-    (run / "mission.json").write_text(json.dumps(mission, indent=2), encoding="utf-8")
-    (run / "findings.json").write_text(json.dumps(doc, indent=2), encoding="utf-8")
+    layout = RunLayout(run)
+    write_mission(run, mission)
+    write_findings(run, doc)
     if with_truth:
-        (run / "truth.json").write_text(json.dumps(truth, indent=2), encoding="utf-8")
-    (run / "journal.jsonl").write_text(
-        "".join(json.dumps(e) + "\n" for e in events), encoding="utf-8"
-    )
+        atomic_write_json(layout.truth_json, truth)
+    atomic_write_text(layout.journal, "".join(json.dumps(e) + "\n" for e in events))
     return run
