@@ -48,9 +48,9 @@ from culvert_vision.geometry.transforms import apply_transform, invert_transform
 from culvert_vision.geometry.wallpatch import TWO_PI, WallPatch, patch_iou
 from culvert_vision.report.findings import Finding, FindingsFile, load_findings
 from culvert_vision.report.kinds import kind_of_text
+from culvert_vision.runfolder.findings import POSITIVE_LABELS
 
 IOU_MIN = 0.1
-POSITIVE_LABELS = ("Confirmed", "Partially Confirmed")
 
 
 def match_matrix(

@@ -50,13 +50,13 @@ from culvert_vision.geometry.culvert import CulvertCircle
 from culvert_vision.geometry.wallpatch import WallPatch, arc_overlap, patch_iou
 from culvert_vision.report.evaluation import (
     IOU_MIN,
-    POSITIVE_LABELS,
     _centre,
     finding_patch,
     match_matrix,
     patch_in_view,
 )
 from culvert_vision.report.findings import Finding
+from culvert_vision.runfolder.findings import POSITIVE_LABELS
 
 HISTORY_SCHEMA = "culvert-vision/history/1"
 Status = Literal[

@@ -12,6 +12,7 @@ from culvert_vision.report.history import STATUSES, History, Track, TrackEntry
 from culvert_vision.report.images import data_url, downscale, load_rgb
 from culvert_vision.report.render import CSS, _badge, _fmt, esc, html_head
 from culvert_vision.report.wallmap import MapItem, wall_map_svg
+from culvert_vision.runfolder import atomic_write_text
 
 #: Colour of each status on the map and in the table.
 STATUS_HEX: dict[str, str] = {
@@ -276,9 +277,7 @@ def render_history(h: History, *, images: bool = True) -> str:
 def write_history_html(h: History, path: str | Path, *, images: bool = True) -> Path:
     """Write the page atomically (a reader never sees half of it)."""
     p = Path(path)
-    tmp = p.with_name(p.name + ".tmp")
-    tmp.write_text(render_history(h, images=images), encoding="utf-8")
-    tmp.replace(p)
+    atomic_write_text(p, render_history(h, images=images))
     return p
 
 

@@ -34,6 +34,7 @@ from typing import Any
 
 from culvert_vision.errors import UserError
 from culvert_vision.report.findings import Finding, FindingsFile, _csv_safe
+from culvert_vision.runfolder.findings import POSITIVE_LABELS
 
 SHEET_COLUMNS = (
     "reviewer",
@@ -98,7 +99,7 @@ def sheet_rows(ff: FindingsFile, reviewer: str = "", group: str = "") -> list[di
             row(scene, "scene", None, "Were significant defects missed in this scene? (yes/no)")
         )
         for f in fl:
-            if f.label in ("Confirmed", "Partially Confirmed") and f.description:
+            if f.label in POSITIVE_LABELS and f.description:
                 rows.append(row(scene, "description", f, f.description))
     return rows
 

@@ -12,7 +12,7 @@ from pathlib import Path
 from culvert_vision.report.findings import Finding
 from culvert_vision.report.images import LABEL_RGB, data_url, downscale, draw_boxes, load_rgb
 from culvert_vision.report.review import SHEET_COLUMNS, scene_of, sheet_rows
-from culvert_vision.runfolder import RunFolder
+from culvert_vision.runfolder import RunFolder, atomic_write_text
 
 _JS = """
 (function(){
@@ -151,5 +151,5 @@ def render_review_form(run: RunFolder) -> str:
 
 def write_review_form(run: RunFolder, path: str | Path) -> Path:
     p = Path(path)
-    p.write_text(render_review_form(run), encoding="utf-8")
+    atomic_write_text(p, render_review_form(run))
     return p

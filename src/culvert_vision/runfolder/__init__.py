@@ -29,10 +29,10 @@ Records (:mod:`~.codec`)
     note is None exactly when the rig is what was flown (older folders still read).
 ``findings.json`` (:mod:`~.findings`)
     pydantic models ``FindingsFile``, ``Finding``, ``Extent``, ``Closeup``, ``Viewpoint``,
-    ``Provenance``, ``Call``, ``Summary``; ``LABELS``; ``parse_findings``, ``load_findings``,
-    ``findings_schema()``, ``shipped_schema_path()``; ``write_findings(run_dir, doc)``
-    validates first: an invalid document goes to ``findings.invalid.json`` and
-    ``FindingsError`` (a ``UserError``) names each bad key.
+    ``Provenance``, ``Call``, ``Summary``; ``LABELS``, ``POSITIVE_LABELS``;
+    ``parse_findings``, ``load_findings``, ``findings_schema()``, ``shipped_schema_path()``;
+    ``write_findings(run_dir, doc)`` validates first: an invalid document goes to
+    ``findings.invalid.json`` and ``FindingsError`` (a ``UserError``) names each bad key.
 The whole folder (:mod:`~.run`)
     ``read_run(run_dir) -> RunFolder`` (``findings``, ``rig``, ``rig_note``, ``mission``,
     ``truth``, ``journal`` entries, ``notes``, ``started()``, ``resolve(rel)``);
@@ -59,6 +59,7 @@ from culvert_vision.runfolder.codec import decode, encode
 from culvert_vision.runfolder.errors import RunFolderError, RunFolderNotFound
 from culvert_vision.runfolder.findings import (
     LABELS,
+    POSITIVE_LABELS,
     Finding,
     FindingsError,
     FindingsFile,
@@ -119,6 +120,7 @@ __all__ = [
     "MANUAL_DIR",
     "MISSION_JSON",
     "MISSION_SCHEMA",
+    "POSITIVE_LABELS",
     "REPORT_HTML",
     "RIG_SCHEMA",
     "TRUTH_JSON",

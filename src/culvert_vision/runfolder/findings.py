@@ -26,6 +26,8 @@ from culvert_vision.runfolder.layout import FINDINGS_INVALID_JSON, FINDINGS_JSON
 SCHEMA_ID = FINDINGS_SCHEMA
 #: The assessment labels (the core's, one place), in the order a report lists them.
 LABELS: tuple[str, ...] = ASSESSMENT_LABELS
+#: The labels that confirm a defect (at least in part).
+POSITIVE_LABELS: tuple[str, ...] = tuple(lb for lb in LABELS if lb != "Not Confirmed")
 Label = AssessmentLabel
 
 

@@ -9,9 +9,11 @@ code by the parser instead, where a violation becomes a recorded repair, not a l
 from __future__ import annotations
 
 import copy
-from typing import Any, Literal
+from typing import Any
 
 from pydantic import BaseModel, ConfigDict
+
+from culvert_vision.core.ports import AssessmentLabel
 
 
 class _Strict(BaseModel):
@@ -49,7 +51,7 @@ class AssessmentAnswer(_Strict):
     """``assessment-v1``: the original hypothesis, a label and a one-line description."""
 
     rationale: str
-    label: Literal["Confirmed", "Partially Confirmed", "Not Confirmed"]
+    label: AssessmentLabel
     description: str
 
 
