@@ -9,7 +9,9 @@ writes (journal, atomic files, ``mission.json``, ``findings.json``) is
 - :mod:`~culvert_vision.mission.analysis`: culvert fit, ROI placement and planning (pure).
 - :mod:`~culvert_vision.mission.runner`: the rim that performs the actions and journals them.
 - :mod:`~culvert_vision.mission.replay`: recorded answers as a proposer and an assessor.
-- :mod:`~culvert_vision.mission.testing`: scripted robot, proposers, assessors and planner.
+- :mod:`~culvert_vision.mission.testing`: scripted robot devices, fault injection, proposers and
+  assessors, shipped for users to script a mission against (the tests' own doubles live in
+  ``tests/``).
 
 Nothing is imported here, so ``import culvert_vision.mission.hardware`` stays light.
 """
