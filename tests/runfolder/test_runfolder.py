@@ -10,11 +10,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from culvert_vision.config.rig import load_rig
+from culvert_vision.errors import UserError
 from culvert_vision.geometry.camera import PinholeCamera
 from culvert_vision.geometry.rig import Box3, Rig
 from culvert_vision.runfolder import (
     FINDINGS_INVALID_JSON,
-    FindingsError,
+    FindingsWriteError,
     Journal,
     RigRecordError,
     RunLayout,
@@ -169,10 +170,11 @@ def _findings_doc(box: list[float]) -> dict:
 
 def test_invalid_findings_are_kept_aside_and_the_error_names_the_key(tmp_path: Path) -> None:
     doc = _findings_doc([0.5, 0.5, 0.2, 0.9])  # empty box: x1 < x0
-    with pytest.raises(FindingsError) as err:
+    with pytest.raises(FindingsWriteError) as err:
         write_findings(tmp_path, doc)
     msg = str(err.value)
     assert "findings.1.box" in msg and FINDINGS_INVALID_JSON in msg
+    assert not isinstance(err.value, UserError)  # the program wrote it: a bug, with traceback
     assert not (tmp_path / "findings.json").exists()
     kept = json.loads((tmp_path / FINDINGS_INVALID_JSON).read_text())
     assert kept == doc  # nothing lost
@@ -186,7 +188,7 @@ def test_invalid_findings_are_kept_aside_and_the_error_names_the_key(tmp_path: P
 
 
 def test_a_nan_in_findings_is_refused_and_kept_aside(tmp_path: Path) -> None:
-    with pytest.raises(FindingsError, match=r"findings\.1\.box"):
+    with pytest.raises(FindingsWriteError, match=r"findings\.1\.box"):
         write_findings(tmp_path, _findings_doc([0.1, float("nan"), 0.3, 0.4]))
     assert not (tmp_path / "findings.json").exists()
     assert (

@@ -32,7 +32,8 @@ Records (:mod:`~.codec`)
     ``Provenance``, ``Call``, ``Summary``; ``LABELS``, ``POSITIVE_LABELS``;
     ``parse_findings``, ``load_findings``, ``findings_schema()``, ``shipped_schema_path()``;
     ``write_findings(run_dir, doc)`` validates first: an invalid document goes to
-    ``findings.invalid.json`` and ``FindingsError`` (a ``UserError``) names each bad key.
+    ``findings.invalid.json`` and ``FindingsWriteError`` (a bug, not a user error) names each
+    bad key. Reading a bad ``findings.json`` raises ``FindingsError`` (a ``UserError``).
 The whole folder (:mod:`~.run`)
     ``read_run(run_dir) -> RunFolder`` (``findings``, ``rig``, ``rig_note``, ``mission``,
     ``truth``, ``journal`` entries, ``notes``, ``started()``, ``resolve(rel)``);
@@ -63,6 +64,7 @@ from culvert_vision.runfolder.findings import (
     Finding,
     FindingsError,
     FindingsFile,
+    FindingsWriteError,
     findings_schema,
     load_findings,
     parse_findings,
@@ -127,6 +129,7 @@ __all__ = [
     "Finding",
     "FindingsError",
     "FindingsFile",
+    "FindingsWriteError",
     "Journal",
     "JournalContents",
     "RigRecordError",

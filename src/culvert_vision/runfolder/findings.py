@@ -36,6 +36,12 @@ class FindingsError(UserError, ValueError):
     names the file, the key and what is expected."""
 
 
+class FindingsWriteError(ValueError):
+    """The program produced a findings document that breaks the contract: a bug, not a user
+    error (it keeps its traceback). The document is kept as ``findings.invalid.json``; the
+    message names each bad key."""
+
+
 class _Open(BaseModel):
     # Forward compatible: extra keys survive a load/dump round trip.
     model_config = ConfigDict(extra="allow")
@@ -281,7 +287,7 @@ def write_findings(run_dir: Path, doc: dict[str, Any]) -> Path:
 
     An earlier attempt's ``findings.json`` is kept as ``findings.<status>-N.json``. An invalid
     document loses nothing: it is written to ``findings.invalid.json`` and
-    :class:`FindingsError` names each bad key (``findings.3.box: ...``)."""
+    :class:`FindingsWriteError` names each bad key (``findings.3.box: ...``)."""
     run = Path(run_dir)
     data = json_bytes(doc)
     try:
@@ -290,7 +296,7 @@ def write_findings(run_dir: Path, doc: dict[str, Any]) -> Path:
         aside = run / FINDINGS_INVALID_JSON
         set_aside(aside, "previous")
         atomic_write_bytes(aside, data)
-        raise FindingsError(
+        raise FindingsWriteError(
             f"{exc}\nthe document was kept as {aside}; findings.json was not written"
         ) from None
     path = run / FINDINGS_JSON
