@@ -283,9 +283,10 @@ def test_a_custom_rigs_speed_sets_the_field_time(tmp_path: Path) -> None:
     for speed in (0.3, 0.6):
         out = tmp_path / f"out-{speed}"
         rig = _rig_file(tmp_path, speed)
-        res = CliRunner().invoke(
-            build_app(), ["inspect", *FAST, "--rig", str(rig), "--out", str(out)]
-        )
+        # the oracle's modelled answers take no time: the field time is the robot's own
+        # (the offline proposer's answers take their real compute time, which varies)
+        args = ["--vlm", "sim-oracle", "--oracle-latency", "0", "--rig", str(rig)]
+        res = CliRunner().invoke(build_app(), ["inspect", *FAST, *args, "--out", str(out)])
         assert res.exit_code == 0, res.output
         runs[speed] = _walk(_only_run(out))
         mission = json.loads((_only_run(out) / "mission.json").read_text())
