@@ -146,3 +146,17 @@ def test_the_journal_and_findings_extents_are_the_same_patch() -> None:
         )
     )
     assert p.a_start == pytest.approx(6.0) and p.width_rad == pytest.approx(0.6)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.floats(0.01, 1.5), st.floats(0.01, 1.5), st.floats(0.1, 2.0))
+def test_a_patch_across_12_overlaps_each_of_its_pieces_by_the_piece(
+    before: float, after: float, length: float
+) -> None:
+    crown = WallPatch(0.0, length, TWO_PI - before, TWO_PI + after)
+    right = WallPatch(0.0, length, 0.0, after)  # the piece past 12 o'clock, as its own patch
+    left = WallPatch(0.0, length, TWO_PI - before, TWO_PI)
+    assert intersection_area(crown, right) == pytest.approx(length * after)
+    assert intersection_area(crown, left) == pytest.approx(length * before)
+    assert patch_iou(crown, right) + patch_iou(crown, left) == pytest.approx(1.0)
+    assert patch_overlap(right, crown)[1] == pytest.approx(1.0)
