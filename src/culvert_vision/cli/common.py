@@ -88,3 +88,20 @@ OutOption: Any = typer.Option(Path("runs"), "--out", help="Folder for run folder
 
 def path_str(p: Path | None) -> str | None:
     return None if p is None else str(p)
+
+
+def vlm_launch(
+    vlm: str,
+    model: str | None,
+    base_url: str | None,
+    proposal_prompt: str | None,
+    assessment_prompt: str | None,
+) -> dict[str, Any]:
+    """The VLM fields of ``LaunchOptions`` from the shared options above."""
+    return {
+        "vlm": vlm,
+        "model": model,
+        "base_url": base_url,
+        "proposal_prompt": proposal_prompt,
+        "assessment_prompt": assessment_prompt,
+    }

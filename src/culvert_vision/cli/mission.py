@@ -20,6 +20,7 @@ from culvert_vision.cli.common import (
     console,
     path_str,
     user_errors,
+    vlm_launch,
 )
 from culvert_vision.errors import EXIT_INTERRUPTED, InputError
 
@@ -229,11 +230,7 @@ def inspect_cmd(
 
     opts = launch.LaunchOptions(
         sim=sim,
-        vlm=vlm,
-        model=model,
-        base_url=base_url,
-        proposal_prompt=prompt,
-        assessment_prompt=assessment_prompt,
+        **vlm_launch(vlm, model, base_url, prompt, assessment_prompt),
         box_format=box_format,
         oracle_miss_rate=miss_rate,
         oracle_false_alarm_rate=false_alarm_rate,
@@ -308,12 +305,7 @@ def demo_cmd(
     from culvert_vision.app import launch
 
     opts = launch.LaunchOptions(
-        sim="culvert-110",
-        vlm=vlm,
-        model=model,
-        base_url=base_url,
-        proposal_prompt=proposal_prompt,
-        assessment_prompt=assessment_prompt,
+        sim="culvert-110", **vlm_launch(vlm, model, base_url, proposal_prompt, assessment_prompt)
     )
     with user_errors():
         runner = launch.start(opts, out)

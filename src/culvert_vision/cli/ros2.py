@@ -23,6 +23,7 @@ from culvert_vision.cli.common import (
     console,
     path_str,
     user_errors,
+    vlm_launch,
 )
 from culvert_vision.errors import EXIT_INTERRUPTED, UserError
 from culvert_vision.mission.hardware import HardwareFault
@@ -111,11 +112,7 @@ def sim_mission_cmd(
 
         opts = LaunchOptions(
             sim=scene,
-            vlm=vlm,
-            model=model,
-            base_url=base_url,
-            proposal_prompt=proposal_prompt,
-            assessment_prompt=assessment_prompt,
+            **vlm_launch(vlm, model, base_url, proposal_prompt, assessment_prompt),
             seed=seed,
             waypoint_spacing_m=spacing,
             camera_scale=camera_scale,
@@ -247,11 +244,7 @@ def inspect_robot_cmd(
 
         opts = LaunchOptions(
             sim=None,
-            vlm=vlm,
-            model=model,
-            base_url=base_url,
-            proposal_prompt=proposal_prompt,
-            assessment_prompt=assessment_prompt,
+            **vlm_launch(vlm, model, base_url, proposal_prompt, assessment_prompt),
             seed=seed,
             waypoint_spacing_m=spacing,
             length_m=length,
