@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from culvert_vision.core.kinds import kind_of_text
 from culvert_vision.errors import UserError
 from culvert_vision.geometry.camera import PinholeCamera
 from culvert_vision.geometry.culvert import (
@@ -47,7 +48,6 @@ from culvert_vision.geometry.rig import Rig
 from culvert_vision.geometry.transforms import apply_transform, invert_transform
 from culvert_vision.geometry.wallpatch import TWO_PI, WallPatch, patch_iou
 from culvert_vision.report.findings import Finding, FindingsFile, load_findings
-from culvert_vision.report.kinds import kind_of_text
 from culvert_vision.runfolder.findings import POSITIVE_LABELS
 
 IOU_MIN = 0.1

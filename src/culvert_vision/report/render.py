@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from culvert_vision import __version__
+from culvert_vision.core.kinds import KINDS
 from culvert_vision.report.findings import LABELS, Finding, write_findings_csv
 from culvert_vision.report.images import (
     CLOSEUP_JPEG_QUALITY,
@@ -32,7 +33,6 @@ from culvert_vision.report.images import (
     label_hex,
     load_rgb,
 )
-from culvert_vision.report.kinds import KINDS
 from culvert_vision.report.wallmap import MapItem, wall_map_svg
 from culvert_vision.runfolder import (
     RunFolder,
@@ -371,7 +371,7 @@ def _kind_table(findings: list[Finding]) -> str:
         + "".join(rows)
         + '</table><p class="loc">Counts exclude findings assessed Not Confirmed. '
         "Kinds are derived "
-        "from the description (else the rationale) by a keyword map (culvert_vision.report.kinds)."
+        "from the description (else the rationale) by a keyword map (culvert_vision.core.kinds)."
         "</p>"
     )
 

@@ -18,6 +18,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from culvert_vision.core.kinds import kind_of
 from culvert_vision.core.ports import ASSESSMENT_LABELS, AssessmentLabel
 from culvert_vision.errors import UserError
 from culvert_vision.runfolder.atomic import atomic_write_bytes, json_bytes, set_aside
@@ -160,9 +161,7 @@ class Finding(_Open):
     @property
     def kind(self) -> str:
         """Defect kind from the assessment description, else the rationale (see
-        :mod:`culvert_vision.report.kinds`, the report's vocabulary)."""
-        from culvert_vision.report.kinds import kind_of  # the report's vocabulary, not the format
-
+        :mod:`culvert_vision.core.kinds`)."""
         texts: list[str | None] = []
         if self.label != "Not Confirmed":
             texts.append(self.description)
