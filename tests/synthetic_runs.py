@@ -458,7 +458,7 @@ def write_synthetic_run(
                 # Close-up truth as the simulator leaves it: per-defect pixel counts.
                 counts = {f["_truth"]: int(0.18 * cw * ch)} if f["_truth"] else {}
                 meta = {"defect_ids": [d["id"] for d in truth["defects"]], "pixel_counts": counts}
-                write_new(run / crel.replace(".png", ".truth.npz"), truth_bytes(meta))
+                write_new(run / RunLayout.truth_rel(crel), truth_bytes(meta))
                 log(
                     "capture",
                     event={"capture": {"roi_ids": [f["id"]], "path": crel, "sha256": csha}},

@@ -227,6 +227,8 @@ def test_layout_paths_stay_inside_the_folder(tmp_path: Path) -> None:
     assert layout.frame_rel(3) == "frames/W03.png"
     assert layout.frame_rel(3, "depth.png") == "frames/W03.depth.png"
     assert layout.closeup_rel("S03-1") == "closeups/S03-1.png"
+    assert layout.truth_rel("closeups/S03-1.png") == "closeups/S03-1.truth.npz"
+    assert layout.truth_rel(layout.frame_rel(3)) == layout.frame_rel(3, "truth.npz")
     assert layout.resolve("../etc/passwd") is None
     assert layout.resolve("frames/W03.png") == (tmp_path / "frames" / "W03.png").resolve()
 

@@ -570,7 +570,7 @@ class MissionRunner:
             # reads it back from disk, decides exactly as this one.
             frame = dataclasses.replace(frame, depth=decode_depth_png(data))
         if frame.truth is not None:
-            tpath = RunLayout.frame_rel(a.waypoint, "truth.npz")
+            tpath = RunLayout.truth_rel(rel)
             write_new(self.run_dir / tpath, truth_bytes(frame.truth))
         self._frames[a.waypoint] = frame
         rec = FrameRecord(
@@ -611,7 +611,7 @@ class MissionRunner:
         )
         tpath = None
         if f.truth is not None:
-            tpath = RunLayout.closeup_rel(s.id, "truth.npz")
+            tpath = RunLayout.truth_rel(rel)
             write_new(self.run_dir / tpath, truth_bytes(f.truth))
         self._closeups[s.id] = f
         rec = CaptureRecord(

@@ -48,6 +48,7 @@ from culvert_vision.geometry.rig import Rig
 from culvert_vision.geometry.transforms import apply_transform, invert_transform
 from culvert_vision.geometry.wallpatch import TWO_PI, WallPatch, patch_iou
 from culvert_vision.report.findings import Finding, FindingsFile, load_findings
+from culvert_vision.runfolder import RunLayout, read_truth
 from culvert_vision.runfolder.findings import POSITIVE_LABELS
 
 IOU_MIN = 0.1
@@ -353,7 +354,7 @@ class EvaluationError(UserError, ValueError):
 
 
 def load_truth(run_dir: str | Path) -> dict[str, Any]:
-    p = Path(run_dir) / "truth.json"
+    p = RunLayout(Path(run_dir)).truth_json
     if not p.is_file():
         raise EvaluationError(
             f"{p} not found: evaluation against ground truth needs a simulator run "
@@ -400,19 +401,14 @@ def _read_closeup_truth(
     from PIL import Image
 
     out: dict[str, list[tuple[dict[str, int], int]]] = {}
+    layout = RunLayout(run)
     for f in findings.findings:
         for c in f.closeups:
-            tp = run / (
-                c.path[: -len(".png")] + ".truth.npz" if c.path.endswith(".png") else c.path
-            )
-            img = run / c.path
-            if not (tp.is_file() and img.is_file()):
+            tp, img = layout.resolve(RunLayout.truth_rel(c.path)), layout.resolve(c.path)
+            if tp is None or img is None or not (tp.is_file() and img.is_file()):
                 continue
             try:
-                with np.load(tp, allow_pickle=False) as z:
-                    meta = (
-                        json.loads(bytes(z["__json__"]).decode()) if "__json__" in z.files else {}
-                    )
+                meta = read_truth(tp)
                 with Image.open(img) as im:
                     n_px = im.size[0] * im.size[1]
             except (OSError, ValueError, KeyError):

@@ -90,6 +90,13 @@ class RunLayout:
         """``closeups/S03-1.png``; ``part`` "truth.npz" for the simulator's truth."""
         return f"{CLOSEUPS_DIR}/{stop_id}.{part}"
 
+    @staticmethod
+    def truth_rel(image_rel: str) -> str:
+        """The simulator's truth beside an image: ``closeups/S03-1.png`` ->
+        ``closeups/S03-1.truth.npz``."""
+        stem = image_rel[: -len(".png")] if image_rel.endswith(".png") else image_rel
+        return f"{stem}.truth.npz"
+
     def resolve(self, rel: str) -> Path | None:
         """A relative path from the journal or findings.json inside this folder, or None when
         it points outside (a crafted ``../`` must not make the report read other files)."""
