@@ -131,9 +131,11 @@ def test_older_rig_summaries_still_read(tmp_path: Path) -> None:
     assert rig.base_speed_m_s == 0.2 and rig.camera2.width == 612
     assert math.isclose(rig.slew_rad_s, math.radians(30.0))
     assert rig.t_G_C2 == load_rig().t_G_C2 and note is not None and "mounts" in note
-    # no rig at all: the default, said so
+    # no rig at all, or junk: the default, said so
     rig0, note0 = rig_from_mission({})
     assert rig0 == load_rig() and note0 is not None
+    rig42, note42 = rig_from_mission({"rig": 42})
+    assert rig42 == load_rig() and "default rig" in (note42 or "")
     # a rig config mapping (the YAML layout) is exact
     cfg = {
         "name": "yaml-rig",

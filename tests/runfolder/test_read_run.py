@@ -1,40 +1,11 @@
+"""Reading a whole run folder: the journal, start time, VLM call times (runfolder.run)."""
+
 from __future__ import annotations
 
-import json
-import math
 from pathlib import Path
 
-from culvert_vision.runfolder import parse_time, read_journal, read_run, rig_of_run
+from culvert_vision.runfolder import parse_time, read_journal, read_run
 from synthetic_runs import write_synthetic_run
-
-
-def test_rig_from_the_missions_summary(tmp_path: Path) -> None:
-    run = write_synthetic_run(tmp_path / "r", n_defects=1, length_m=5.0)
-    m = json.loads((run / "mission.json").read_text())
-    m["rig"] = {
-        "name": "test-rig",
-        "camera2": {
-            "width": 1224,
-            "height": 1024,
-            "fx": 1160.0,
-            "fy": 1160.0,
-            "cx": 612.0,
-            "cy": 512.0,
-        },
-        "pan_limits_deg": [-45.0, 45.0],
-        "tilt_limits_deg": [-20.0, 20.0],
-    }
-    (run / "mission.json").write_text(json.dumps(m))
-    rig, note = rig_of_run(run)
-    # An older run's summary: its intrinsics and limits are used; that the mounts were not
-    # recorded is said, never hidden.
-    assert rig.name == "test-rig"
-    assert note is not None and "mounts" in note
-    assert rig.camera2.width == 1224 and rig.camera2.fx == 1160.0
-    assert rig.pan_limits_rad[1] == math.radians(45.0)
-    m["rig"] = 42
-    (run / "mission.json").write_text(json.dumps(m))
-    assert "default rig" in (rig_of_run(run)[1] or "")
 
 
 def test_torn_last_journal_line_is_noted_not_fatal(tmp_path: Path) -> None:
