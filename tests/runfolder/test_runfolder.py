@@ -99,6 +99,10 @@ def test_a_broken_rig_record_names_the_field_and_falls_back_with_a_note() -> Non
     doc2["lens_model"] = "fisheye"
     with pytest.raises(RigRecordError, match="lens_model"):
         rig_from_json(doc2)
+    doc3 = _through_json(rig_to_json(custom_rig()))
+    del doc3["t_G_C2"]  # never silently the default mount
+    with pytest.raises(RigRecordError, match=r"missing field.*t_G_C2"):
+        rig_from_json(doc3)
 
 
 def test_older_rig_summaries_still_read(tmp_path: Path) -> None:

@@ -46,6 +46,9 @@ def rig_from_json(data: dict[str, Any], source: str = "mission.json:rig") -> Rig
     unknown = sorted(set(body) - names)
     if unknown:
         raise RigRecordError(f"{source}: unknown field(s) {', '.join(unknown)}")
+    missing = sorted(names - set(body))
+    if missing:  # a default here would be a rig that was not flown
+        raise RigRecordError(f"{source}: missing field(s) {', '.join(missing)}")
     try:
         rig: Rig = decode(Rig, body)
     except (TypeError, ValueError, KeyError) as exc:
