@@ -297,3 +297,21 @@ def test_a_custom_rigs_speed_sets_the_field_time(tmp_path: Path) -> None:
     assert walked > 5.0
     # every metre walked costs 1/0.3 - 1/0.6 s more at the slower speed (stop errors: mm)
     assert t_slow - t_fast == pytest.approx(walked * (1 / 0.3 - 1 / 0.6), abs=0.25)
+
+
+def test_a_resumed_mission_flies_the_rig_it_recorded_not_an_edited_file(tmp_path: Path) -> None:
+    rig_path = _rig_file(tmp_path, 0.6)
+    opts = launch.LaunchOptions(
+        sim="smoke", camera_scale=SCALE, rig=str(rig_path), sim_faults={"camera2": 2}
+    )
+    first = launch.start(opts, tmp_path)
+    flown = first.rig
+    first.run()
+    assert first.state.phase == "interrupted"
+    doc = yaml.safe_load(rig_path.read_text())
+    doc["base"]["axial_speed_m_s"] = 0.1  # edited after the flight
+    rig_path.write_text(yaml.safe_dump(doc))
+    again = launch.resume(first.run_dir)
+    assert again.rig == flown and again.rig.base_speed_m_s == 0.6
+    again.run()
+    assert again.state.phase == "done"

@@ -172,11 +172,13 @@ def build_mission(
     plan_fn: Any = None,
     with_devices: bool = True,
     sim_time: bool | None = None,
+    rig: Rig | None = None,
 ) -> Mission:
     """Every part of the mission of ``opts``, wired, writing into ``run_dir`` (nothing is
     connected or written yet). ``with_devices`` False leaves ``runner.robot`` for the caller
-    to set (a robot reached over ROS 2, whose node the caller owns)."""
-    rig = load_rig_for(opts)
+    to set (a robot reached over ROS 2, whose node the caller owns). ``rig`` replaces the
+    rig of ``opts`` (a resumed mission flies the rig it recorded)."""
+    rig = load_rig_for(opts) if rig is None else rig
     scene, truth = load_scene_for(opts)
     profile = load_robot_profile(opts.robot)
     if with_devices:
@@ -255,6 +257,15 @@ def _legacy_launch(data: dict[str, Any]) -> dict[str, Any]:
     return data
 
 
+def flown_rig(run_dir: Path, opts: LaunchOptions) -> Rig:
+    """The rig a run folder recorded (so an edited rig file cannot change a resumed or replayed
+    mission); folders that recorded it only in part fall back to ``opts``' rig file."""
+    from culvert_vision.runfolder import rig_of_run
+
+    rig, note = rig_of_run(run_dir)
+    return rig if note is None else load_rig_for(opts)
+
+
 def launch_of(run_dir: Path) -> LaunchOptions:
     data = read_mission(run_dir)
     if "launch" not in data:
@@ -274,7 +285,7 @@ def resume(
     # Faults injected for a test belong to the first attempt, not to the resumed one.
     opts = dataclasses.replace(opts, sim_faults={})
     contents = open_for_resume(run_dir)
-    mission = build_mission(opts, run_dir, on_progress=on_progress)
+    mission = build_mission(opts, run_dir, on_progress=on_progress, rig=flown_rig(run_dir, opts))
     mission.runner.setup_resume(contents)
     return mission.runner
 
@@ -285,7 +296,8 @@ def replay(
     """A new mission with the launch options of ``source`` and its recorded VLM answers."""
     opts = launch_of(Path(source))
     opts = dataclasses.replace(opts, vlm="replay", replay_dir=str(Path(source)), sim_faults={})
-    mission = build_mission(opts, new_run_dir(out, opts), on_progress=on_progress)
+    rig = flown_rig(Path(source), opts)
+    mission = build_mission(opts, new_run_dir(out, opts), on_progress=on_progress, rig=rig)
     return setup_and_check(mission, replay_of=str(source))
 
 

@@ -160,7 +160,12 @@ def run_sim_mission(
         # The simulated robot (with a scene) moves behind the bridge; the runner gets the ROS
         # robot below. Without a scene the robot is another process's.
         mission = launch.build_mission(
-            opts, run_dir, plan_fn=plan_fn, with_devices=bool(opts.sim), sim_time=sim_time
+            opts,
+            run_dir,
+            plan_fn=plan_fn,
+            with_devices=bool(opts.sim),
+            sim_time=sim_time,
+            rig=None if contents is None else launch.flown_rig(run_dir, opts),
         )
         runner, sim_robot = mission.runner, mission.runner.robot
         bridge = (
