@@ -17,7 +17,7 @@ from culvert_vision.cli.main import build_app
 from culvert_vision.config.rig import default_rig_path, load_rig
 from culvert_vision.report.evaluation import evaluate, evaluate_run, load_truth
 from culvert_vision.report.history_io import history_of_runs, read_history_run
-from culvert_vision.runfolder import load_findings, read_journal, read_run, rig_of_run
+from culvert_vision.runfolder import Entry, load_findings, read_journal, read_run, rig_of_run
 
 SPEED_M_S = 0.17  # the default rig walks at 0.3 m/s
 CAMERA2_MOUNT_M = [0.09, -0.015, 0.025]  # the default: [0.06, 0, 0]
@@ -70,6 +70,7 @@ def test_the_run_folder_records_exactly_the_rig_that_flew(custom_run: Path) -> N
 @pytest.mark.slow
 def test_field_time_follows_the_custom_speed(custom_run: Path) -> None:
     entries = read_journal(custom_run / "journal.jsonl").entries
+    assert {e["type"] for e in entries} <= {t.value for t in Entry}  # one name for each kind
     xs = [
         float(e["event"][k]["x_m"])
         for e in entries

@@ -24,7 +24,7 @@ from culvert_vision.core.ports import (
     VlmFailure,
 )
 from culvert_vision.mission.records import AssessmentRecord, FrameRecord, ProposalRecord
-from culvert_vision.runfolder import RunLayout, decode, read_journal
+from culvert_vision.runfolder import Entry, RunLayout, decode, read_journal
 
 
 def _event_payload(entry: dict[str, Any], key: str) -> Any:
@@ -42,11 +42,11 @@ class ReplayProposer:
         contents = read_journal(RunLayout(self.run_dir).journal)
         self.warnings = list(contents.warnings)
         self._frames_x: dict[int, float] = {}
-        for e in contents.of_type("observation"):
+        for e in contents.of_type(Entry.OBSERVATION):
             f: FrameRecord = decode(FrameRecord, _event_payload(e, "frame"))
             self._frames_x[f.waypoint] = f.x_m
         self._answers: dict[int, ProposalRecord] = {}
-        for e in contents.of_type("proposal"):
+        for e in contents.of_type(Entry.PROPOSAL):
             p: ProposalRecord = decode(ProposalRecord, _event_payload(e, "proposal"))
             if p.role == "primary" and p.waypoint not in self._answers:
                 self._answers[p.waypoint] = p
@@ -110,13 +110,13 @@ class ReplayAssessor:
         contents = read_journal(RunLayout(self.run_dir).journal)
         self.warnings = list(contents.warnings)
         self._by_id: dict[str, AssessmentRecord] = {}
-        for e in contents.of_type("assessment"):
+        for e in contents.of_type(Entry.ASSESSMENT):
             a: AssessmentRecord = decode(AssessmentRecord, _event_payload(e, "assessment"))
             if a.role == "primary" and a.roi_id not in self._by_id:
                 self._by_id[a.roi_id] = a
         # ROI ids by hypothesis, for assessors asked without an id.
         self._by_hyp: dict[tuple[tuple[float, ...], str], str] = {}
-        for e in contents.of_type("fusion"):
+        for e in contents.of_type(Entry.FUSION):
             for r in _event_payload(e, "rois") or []:
                 h = r["hypothesis"]
                 self._by_hyp[(tuple(round(float(v), 6) for v in h["box"]), h["rationale"])] = r[

@@ -83,6 +83,7 @@ from culvert_vision.mission.records import (
 )
 from culvert_vision.planning import plan_viewpoints
 from culvert_vision.runfolder import (
+    Entry,
     Journal,
     JournalContents,
     RunFolderError,
@@ -281,7 +282,7 @@ class MissionRunner:
         self.robot.connect()
         self._t_offset = -self.robot.clock.now()
         self.journal.append(
-            "mission_start",
+            Entry.MISSION_START,
             self.now(),
             mission_id=self.mission_id,
             config=encode(self.config),
@@ -291,7 +292,7 @@ class MissionRunner:
         self._pool = ThreadPoolExecutor(
             max_workers=self.config.vlm_max_in_flight, thread_name_prefix="vlm"
         )
-        self._feed(Start(), "start")
+        self._feed(Start(), Entry.START)
 
     def setup_resume(self, contents: JournalContents) -> None:
         """Continue from a journal: fold its events, put the robot back, go on."""
@@ -312,7 +313,7 @@ class MissionRunner:
         for w in contents.warnings:
             self.warnings.append(w)
         self.journal.append(
-            "resume",
+            Entry.RESUME,
             self.now(),
             warnings=contents.warnings,
             phase_before=self.state.phase,
@@ -324,9 +325,9 @@ class MissionRunner:
             max_workers=self.config.vlm_max_in_flight, thread_name_prefix="vlm"
         )
         if self.state.phase == "ready":
-            self._feed(Start(), "start")
+            self._feed(Start(), Entry.START)
         else:
-            self._feed(Resumed("resumed from the journal"), "resumed")
+            self._feed(Resumed("resumed from the journal"), Entry.RESUMED)
 
     def shutdown(self) -> None:
         self.robot.safe_state()
@@ -366,7 +367,7 @@ class MissionRunner:
         Safe to call between any two ticks (a ROS 2 cancel, Ctrl-C, a supervisor)."""
         if self._finished or self.state.phase in ("done", "interrupted"):
             return
-        self._feed(HardwareFaulted(device, reason, "run"), "fault")
+        self._feed(HardwareFaulted(device, reason, "run"), Entry.FAULT)
         while self._queue:
             self._perform(self._queue.popleft())
 
@@ -391,7 +392,7 @@ class MissionRunner:
             self._finished = True
             if self.journal is not None:
                 self.journal.append(
-                    "mission_end",
+                    Entry.MISSION_END,
                     self.now(),
                     status=self.state.findings_status,
                     wall_time_s=self.wall_time_s,
@@ -425,7 +426,7 @@ class MissionRunner:
             proposer = self.proposer if a.role == "primary" else self.fallback_proposer
             fut: Future[Any] = self._pool.submit(_call_proposer, proposer, frame)
             self.journal.append(
-                "vlm_request",
+                Entry.VLM_REQUEST,
                 self.now(),
                 key=a.key,
                 waypoint=a.waypoint,
@@ -442,7 +443,7 @@ class MissionRunner:
                 _call_assessor, assessor, hypothesis_proposal(r.hypothesis, rid), closeups, frame
             )
             self.journal.append(
-                "vlm_request",
+                Entry.VLM_REQUEST,
                 self.now(),
                 key=a.key,
                 roi_id=rid,
@@ -504,43 +505,43 @@ class MissionRunner:
         a = p.action
         if isinstance(a, RequestProposal):
             rec = proposal_record(a.waypoint, a.role, res)
-            self._feed(ProposalReady(rec), "proposal", n_rois=len(rec.rois), ok=rec.ok)
+            self._feed(ProposalReady(rec), Entry.PROPOSAL, n_rois=len(rec.rois), ok=rec.ok)
         else:
             arec = assessment_record(a.roi_id, a.role, res)
-            self._feed(AssessmentReady(arec), "assessment", label=arec.label, ok=arec.ok)
+            self._feed(AssessmentReady(arec), Entry.ASSESSMENT, label=arec.label, ok=arec.ok)
 
     def _perform(self, a: Action) -> None:
         try:
             if isinstance(a, CaptureFrame):
-                self._feed(self._capture_frame(a), "observation")
+                self._feed(self._capture_frame(a), Entry.OBSERVATION)
             elif isinstance(a, VisitStop):
-                self._feed(self._visit(a), "capture")
+                self._feed(self._visit(a), Entry.CAPTURE)
             elif isinstance(a, Analyse):
                 t0 = time.perf_counter()
                 ev = self._analyse(a)
                 dt = time.perf_counter() - t0
                 self.compute_wall_s += dt
-                self._feed(ev, "fusion", compute_wall_s=dt)
+                self._feed(ev, Entry.FUSION, compute_wall_s=dt)
             elif isinstance(a, PlanViewpoints):
                 t0 = time.perf_counter()
                 ev2 = self._plan(a)
                 dt = time.perf_counter() - t0
                 self.compute_wall_s += dt
-                self._feed(ev2, "plan", compute_wall_s=dt)
+                self._feed(ev2, Entry.PLAN, compute_wall_s=dt)
             elif isinstance(a, SafeState):
                 self.robot.safe_state()
                 assert self.journal is not None
-                self.journal.append("safe_state", self.now(), reason=a.reason)
+                self.journal.append(Entry.SAFE_STATE, self.now(), reason=a.reason)
             elif isinstance(a, WriteFindings):
                 if a.status == "interrupted":
                     self._drain()
-                self._feed(self._write_findings(a.status), "findings")
+                self._feed(self._write_findings(a.status), Entry.FINDINGS)
             else:
                 raise TypeError(f"unknown action {type(a).__name__}")
         except HardwareFault as exc:
             self._feed(
                 HardwareFaulted(exc.device, str(exc), a.key),
-                "fault",
+                Entry.FAULT,
                 traceback=traceback.format_exc(limit=3),
             )
 
@@ -791,10 +792,10 @@ def _last_x(contents: JournalContents) -> float:
     """Where the journal last saw the robot (journal order: clocks restart with a process)."""
     for e in reversed(contents.entries):
         ev = e.get("event") or {}
-        rec = ev.get("frame") if e.get("type") == "observation" else ev.get("capture")
-        if e.get("type") in ("observation", "capture") and isinstance(rec, dict):
+        rec = ev.get("frame") if e.get("type") == Entry.OBSERVATION else ev.get("capture")
+        if e.get("type") in (Entry.OBSERVATION, Entry.CAPTURE) and isinstance(rec, dict):
             return float(rec["x_m"])
-        if e.get("type") == "resume" and isinstance(e.get("x_m"), int | float):
+        if e.get("type") == Entry.RESUME and isinstance(e.get("x_m"), int | float):
             return float(e["x_m"])
     return 0.0
 
@@ -805,7 +806,7 @@ def _session_wall_s(entries: list[dict[str, Any]]) -> float:
         t = e.get("t_wall")
         if not isinstance(t, int | float):
             continue
-        if e.get("type") in ("mission_start", "resume"):
+        if e.get("type") in (Entry.MISSION_START, Entry.RESUME):
             if first is not None and last is not None:
                 total += last - first
             first = t

@@ -28,7 +28,7 @@ from culvert_vision.report.history import (
     View,
     track_history,
 )
-from culvert_vision.runfolder import RunFolder, read_run
+from culvert_vision.runfolder import Entry, RunFolder, read_run
 
 DEFAULT_RADIUS_M = 0.6
 
@@ -70,7 +70,7 @@ def run_circle(run: RunFolder) -> tuple[CulvertCircle, str]:
     fits = [
         r
         for e in run.journal
-        if e.get("type") == "fusion"
+        if e.get("type") == Entry.FUSION
         for r in _records(e, "fit")
         if r.get("source", "fit") == "fit" and _num(r.get("radius_m"))
     ]
@@ -109,7 +109,7 @@ def proposed_waypoints(journal: Sequence[dict[str, Any]]) -> set[Any] | None:
     seen = False
     ok: set[Any] = set()
     for e in journal:
-        if e.get("type") != "proposal":
+        if e.get("type") != Entry.PROPOSAL:
             continue
         for r in _records(e, "proposal"):
             seen = True

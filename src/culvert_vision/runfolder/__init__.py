@@ -15,6 +15,7 @@ Writing (:mod:`~.atomic`, :mod:`~.images`)
     ``sha256_file``, ``sha256_bytes``; ``png_bytes``, ``read_png``, ``depth_png_bytes``,
     ``decode_depth_png``, ``read_depth_png`` (16-bit mm), ``truth_bytes``, ``read_truth``.
 The journal (:mod:`~.journal`)
+    ``Entry`` (every line's ``type``, one name for writer and readers);
     ``Journal(path, start_seq=0)`` with ``append(type, t_sim_s, **payload)``,
     ``append_event(type, t_sim_s, record)``, ``close()``; ``read_journal(path) ->
     JournalContents`` (``entries``, ``warnings`` for torn lines, ``of_type(type)``,
@@ -79,7 +80,7 @@ from culvert_vision.runfolder.images import (
     read_truth,
     truth_bytes,
 )
-from culvert_vision.runfolder.journal import Journal, JournalContents, read_journal
+from culvert_vision.runfolder.journal import Entry, Journal, JournalContents, read_journal
 from culvert_vision.runfolder.layout import (
     CLOSEUPS_DIR,
     FINDINGS_CSV,
@@ -126,6 +127,7 @@ __all__ = [
     "REPORT_HTML",
     "RIG_SCHEMA",
     "TRUTH_JSON",
+    "Entry",
     "Finding",
     "FindingsError",
     "FindingsFile",

@@ -14,11 +14,35 @@ import os
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
+from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
 from culvert_vision.runfolder.codec import decode, encode
 from culvert_vision.runfolder.errors import RunFolderNotFound
+
+
+class Entry(StrEnum):
+    """The ``type`` of a journal line: one name for the writer and every reader. Controller
+    events (with ``event_type`` and ``event``) are START ... FAULT; the rest are the runner's
+    own notes. A reader must skip types it does not know (a newer writer may add some)."""
+
+    MISSION_START = "mission_start"  # mission id, config, VLM backends, waypoints
+    RESUME = "resume"  # a new process took over: warnings, where the robot was
+    PREFLIGHT = "preflight"  # the checks before the robot moved
+    START = "start"
+    RESUMED = "resumed"
+    OBSERVATION = "observation"  # a camera-1 frame (FrameCaptured)
+    VLM_REQUEST = "vlm_request"  # a proposer or assessor was asked (key, role, backend)
+    PROPOSAL = "proposal"  # its answer (ProposalReady)
+    FUSION = "fusion"  # culvert fit and ROIs placed on the wall (Analysed)
+    PLAN = "plan"  # viewpoints and stops (Planned)
+    CAPTURE = "capture"  # a camera-2 close-up (StopVisited)
+    ASSESSMENT = "assessment"  # (AssessmentReady)
+    FAULT = "fault"  # a hardware fault or an interrupt (HardwareFaulted)
+    SAFE_STATE = "safe_state"
+    FINDINGS = "findings"  # findings.json written (FindingsWritten)
+    MISSION_END = "mission_end"
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ from typing import Any
 from culvert_vision.geometry.rig import Rig
 from culvert_vision.runfolder.errors import RunFolderNotFound
 from culvert_vision.runfolder.findings import FindingsFile, load_findings
-from culvert_vision.runfolder.journal import read_journal
+from culvert_vision.runfolder.journal import Entry, read_journal
 from culvert_vision.runfolder.layout import JOURNAL, MISSION_JSON, TRUTH_JSON, RunLayout
 from culvert_vision.runfolder.mission import read_json_object
 from culvert_vision.runfolder.rig import rig_from_mission
@@ -125,19 +125,19 @@ def vlm_times(journal: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
         if not isinstance(t, int | float):
             continue
         typ = e.get("type")
-        if typ == "vlm_request" and isinstance(e.get("key"), str):
+        if typ == Entry.VLM_REQUEST and isinstance(e.get("key"), str):
             parts = e["key"].split(":")
             if len(parts) >= 2 and parts[0] in ("propose", "assess"):
                 slot(f"{parts[0]}:{parts[1]}").setdefault("requested_s", float(t))
             continue
         ev = e.get("event")
         body: dict[str, Any] = ev if isinstance(ev, dict) else {}
-        rec = body.get(typ) if typ in ("proposal", "assessment") else None
+        rec = body.get(typ) if typ in (Entry.PROPOSAL, Entry.ASSESSMENT) else None
         if not isinstance(rec, dict):
             continue
-        if typ == "proposal" and isinstance(rec.get("waypoint"), int):
+        if typ == Entry.PROPOSAL and isinstance(rec.get("waypoint"), int):
             key = f"propose:W{rec['waypoint']:02d}"
-        elif typ == "assessment" and isinstance(rec.get("roi_id"), str):
+        elif typ == Entry.ASSESSMENT and isinstance(rec.get("roi_id"), str):
             key = f"assess:{rec['roi_id']}"
         else:
             continue
