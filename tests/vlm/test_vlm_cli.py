@@ -153,3 +153,10 @@ def test_assess_offline_and_http(image: Path, tmp_path: Path) -> None:
         build_app(), ["assess", str(cp), "--hypothesis", "x", "--box", "0.5,0.5,0.1,0.9"]
     )
     assert res.exit_code == 2 and "--box" in _text(res)
+
+
+def test_a_box_that_is_not_numbers_is_a_user_error(image: Path) -> None:
+    res = runner.invoke(
+        build_app(), ["assess", str(image), "--hypothesis", "rust", "--box", "a,b,c,d"]
+    )
+    assert res.exit_code == 2 and "--box must be" in _text(res)

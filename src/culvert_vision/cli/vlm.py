@@ -154,6 +154,73 @@ def proposal_json(res: Any) -> dict[str, Any]:
     }
 
 
+def camera1_frame(image: Path, depth: Path | None, rig: Path | None) -> Any:
+    """A camera-1 frame of an image file (and its registered depth), the rig's camera-1
+    intrinsics scaled to the image's size, at x = 0."""
+    from culvert_vision.config.rig import load_rig
+    from culvert_vision.core.observation import Camera1Frame
+
+    rgb = load_rgb(image)
+    H, W = rgb.shape[:2]
+    d = load_depth(depth, (W, H)) if depth is not None else None
+    r = load_rig(rig)
+    cam = r.camera1 if (r.camera1.width, r.camera1.height) == (W, H) else r.camera1.scaled(W, H)
+    return Camera1Frame(rgb=rgb, depth=d, camera=cam, T_S_C1=r.T_S_C1(0.0), x_m=0.0, stamp_s=0.0)
+
+
+def closeup_frame(path: Path, rig: Any) -> Any:
+    """A camera-2 close-up of an image file at the gimbal's neutral pose, x = 0."""
+    from culvert_vision.core.observation import Camera2Frame
+
+    rgb = load_rgb(path)
+    H, W = rgb.shape[:2]
+    c2 = rig.camera2
+    cam = c2 if (c2.width, c2.height) == (W, H) else c2.scaled(W, H)
+    T = rig.T_S_C2(0.0, 0.0, 0.0)
+    return Camera2Frame(
+        rgb=rgb, camera=cam, pan_rad=0.0, tilt_rad=0.0, x_m=0.0, T_S_C2=T, stamp_s=0.0
+    )
+
+
+def parse_box(box: str) -> tuple[float, float, float, float]:
+    """``x0,y0,x1,y1`` in 0-1 with x0 < x1 and y0 < y1."""
+    try:
+        vals = [float(v) for v in box.replace(" ", "").split(",")]
+    except ValueError:
+        vals = []
+    if (
+        len(vals) != 4
+        or not all(0 <= v <= 1 for v in vals)
+        or vals[0] >= vals[2]
+        or vals[1] >= vals[3]
+    ):
+        raise InputError(f"--box must be x0,y0,x1,y1 in 0-1 with x0 < x1 and y0 < y1, got {box}")
+    return (vals[0], vals[1], vals[2], vals[3])
+
+
+def assessment_json(res: Any) -> dict[str, Any]:
+    """The ``assess --json`` record of an AssessmentResult."""
+    return {
+        "backend": res.backend,
+        "model": res.model,
+        "prompt": res.prompt,
+        "label": res.label,
+        "description": res.description,
+        "failure": None
+        if res.failure is None
+        else {"kind": res.failure.kind, "message": res.failure.message},
+    }
+
+
+def _print_assessment(res: Any) -> None:
+    c = console()
+    c.print(f"[bold]{res.backend}[/] {res.model or ''} prompt={res.prompt} ({res.latency_s:.2f} s)")
+    if res.failure is not None:
+        c.print(f"[bold red]failure[/] {res.failure.kind}: {res.failure.message}")
+    else:
+        c.print(f"[bold]{res.label}[/]: {res.description}")
+
+
 def propose_cmd(
     image: Path = typer.Argument(..., help="Camera-1 image (PNG/JPEG)."),
     depth: Path | None = typer.Option(
@@ -190,19 +257,9 @@ def propose_cmd(
 ) -> None:
     """Propose regions of interest in one camera-1 image."""
     from culvert_vision.app.vlm import make_proposer
-    from culvert_vision.config.loader import ConfigError
-    from culvert_vision.config.rig import load_rig
-    from culvert_vision.perception.observation import Camera1Frame
 
-    with user_errors(ConfigError):
-        rgb = load_rgb(image)
-        H, W = rgb.shape[:2]
-        d = load_depth(depth, (W, H)) if depth is not None else None
-        r = load_rig(rig)
-        cam = r.camera1 if (r.camera1.width, r.camera1.height) == (W, H) else r.camera1.scaled(W, H)
-        frame = Camera1Frame(
-            rgb=rgb, depth=d, camera=cam, T_S_C1=r.T_S_C1(0.0), x_m=0.0, stamp_s=0.0
-        )
+    with user_errors():
+        frame = camera1_frame(image, depth, rig)
         opts = backend_options(
             vlm,
             model=model,
@@ -257,58 +314,14 @@ def assess_cmd(
 ) -> None:
     """Confirm or reject a hypothesis from its close-ups."""
     from culvert_vision.app.vlm import make_assessor
-    from culvert_vision.config.loader import ConfigError
     from culvert_vision.config.rig import load_rig
-    from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
-    from culvert_vision.vlm.types import RoiProposal
+    from culvert_vision.core.ports import RoiProposal
 
-    with user_errors(ConfigError):
+    with user_errors():
         r = load_rig(rig)
-        frames = []
-        for p in closeups:
-            rgb = load_rgb(p)
-            H, W = rgb.shape[:2]
-            cam = (
-                r.camera2
-                if (r.camera2.width, r.camera2.height) == (W, H)
-                else r.camera2.scaled(W, H)
-            )
-            frames.append(
-                Camera2Frame(
-                    rgb=rgb,
-                    camera=cam,
-                    pan_rad=0.0,
-                    tilt_rad=0.0,
-                    x_m=0.0,
-                    T_S_C2=r.T_S_C2(0.0, 0.0, 0.0),
-                    stamp_s=0.0,
-                )
-            )
-        b = (0.0, 0.0, 1.0, 1.0)
-        if box is not None:
-            vals = [float(v) for v in box.replace(" ", "").split(",")]
-            if (
-                len(vals) != 4
-                or not all(0 <= v <= 1 for v in vals)
-                or vals[0] >= vals[2]
-                or vals[1] >= vals[3]
-            ):
-                raise InputError(
-                    f"--box must be x0,y0,x1,y1 in 0-1 with x0 < x1 and y0 < y1, got {box}"
-                )
-            b = (vals[0], vals[1], vals[2], vals[3])
-        frame = None
-        if frame_path is not None:
-            rgb1 = load_rgb(frame_path)
-            H1, W1 = rgb1.shape[:2]
-            frame = Camera1Frame(
-                rgb=rgb1,
-                depth=None,
-                camera=r.camera1.scaled(W1, H1),
-                T_S_C1=r.T_S_C1(0.0),
-                x_m=0.0,
-                stamp_s=0.0,
-            )
+        frames = [closeup_frame(p, r) for p in closeups]
+        b = (0.0, 0.0, 1.0, 1.0) if box is None else parse_box(box)
+        frame = None if frame_path is None else camera1_frame(frame_path, None, rig)
         opts = backend_options(
             vlm,
             model=model,
@@ -323,27 +336,11 @@ def assess_cmd(
         assessor = make_assessor(vlm, **opts)
     hyp = RoiProposal(box=b, rationale=hypothesis, follow_up_probability=1.0)
     res = assessor.assess(hyp, frames, frame)
-    out = {
-        "backend": res.backend,
-        "model": res.model,
-        "prompt": res.prompt,
-        "label": res.label,
-        "description": res.description,
-        "failure": None
-        if res.failure is None
-        else {"kind": res.failure.kind, "message": res.failure.message},
-    }
+    out = assessment_json(res)
     if as_json:
         print_json(out)
     else:
-        c = console()
-        c.print(
-            f"[bold]{res.backend}[/] {res.model or ''} prompt={res.prompt} ({res.latency_s:.2f} s)"
-        )
-        if res.failure is not None:
-            c.print(f"[bold red]failure[/] {res.failure.kind}: {res.failure.message}")
-        else:
-            c.print(f"[bold]{res.label}[/]: {res.description}")
+        _print_assessment(res)
     if res.failure is not None:
         raise typer.Exit(EXIT_USER_ERROR)  # printed above, typed: an answer, not a bug
 
