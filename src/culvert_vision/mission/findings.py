@@ -1,5 +1,8 @@
 """``findings.json`` from the controller's state (pure; the runner writes it through
-:func:`culvert_vision.runfolder.write_findings`, which validates it first)."""
+:func:`culvert_vision.runfolder.write_findings`, which validates it first).
+
+One finding per primary ROI, built in stages: its close-ups, its warnings (why it was not
+assessed, what was repaired or clamped), its viewpoint and provenance; then the summary."""
 
 from __future__ import annotations
 
@@ -8,6 +11,7 @@ from typing import Any
 
 from culvert_vision.geometry.culvert import format_clock
 from culvert_vision.mission.controller import MissionState
+from culvert_vision.mission.records import CaptureRecord, RoiRecord, ViewpointRecord
 from culvert_vision.runfolder.layout import FINDINGS_SCHEMA
 
 
@@ -15,6 +19,134 @@ def _num(v: float | None) -> float | None:
     if v is None or not math.isfinite(v):
         return None
     return float(v)
+
+
+def _captures(state: MissionState, r: RoiRecord) -> list[CaptureRecord]:
+    """The close-ups taken of the ROI, in stop order."""
+    return [c for s in state.stops_for(r.id) if (c := state.captures.get(s.id)) is not None]
+
+
+def _closeup_json(c: CaptureRecord) -> dict[str, Any]:
+    return {
+        "path": c.path,
+        "sha256": c.sha256,
+        "pan_deg": math.degrees(c.pan_rad),
+        "tilt_deg": math.degrees(c.tilt_rad),
+        "x_m": c.x_m,
+    }
+
+
+def _warnings(
+    state: MissionState, r: RoiRecord, captures: list[CaptureRecord], status: str
+) -> list[str]:
+    """What a reader of the finding must know: repairs, the fallback, clamps, and why it was
+    not assessed."""
+    prop = state.proposals.get(r.waypoint)
+    a = state.assessments.get(r.id)
+    vp = state.viewpoint(r.id)
+    warnings = list(r.hypothesis.warnings) + list(r.warnings)
+    if prop is not None and prop.role == "fallback":
+        first = state.proposal_attempts.get(r.waypoint, ())
+        why = next(
+            (f"{p.failure_kind}: {p.failure_message}" for p in first if not p.ok),
+            "VLM disabled",
+        )
+        warnings.append(f"proposed by the offline fallback ({why})")
+    for c in captures:
+        warnings += list(c.warnings)
+    if vp is not None and not vp.feasible:
+        warnings.append(f"viewpoint infeasible: {vp.reason}")
+    if a is None:
+        if not r.placed:
+            warnings.append("not assessed: the ROI could not be placed on the wall")
+        elif vp is not None and not vp.feasible:
+            warnings.append("not assessed: no close-up")
+        elif status != "completed":
+            warnings.append("not assessed: mission interrupted")
+    elif not a.ok:
+        warnings.append(f"assessment failed ({a.failure_kind}): {a.failure_message}")
+    return warnings
+
+
+def _viewpoint_json(vp: ViewpointRecord | None) -> dict[str, Any] | None:
+    if vp is None:
+        return None
+    return {
+        "feasible": vp.feasible,
+        "reason": vp.reason,
+        "pan_deg": math.degrees(vp.pan_rad),
+        "tilt_deg": math.degrees(vp.tilt_rad),
+        "x_m": vp.x_m,
+        "cost": _num(vp.cost),
+        "terms": {k: _num(v) for k, v in vp.terms.items()},
+    }
+
+
+def _finding(
+    state: MissionState, r: RoiRecord, merged_from: list[str], status: str
+) -> dict[str, Any]:
+    h = r.hypothesis
+    prop = state.proposals.get(r.waypoint)
+    frame = state.frames.get(r.waypoint)
+    a = state.assessments.get(r.id)
+    captures = _captures(state, r)
+    ext = r.extent
+    return {
+        "id": r.id,
+        "x_m": None if r.center_S is None else r.center_S[0],
+        "clock": r.clock_h,
+        "clock_label": None if r.clock_h is None else format_clock(r.clock_h),
+        "label": None if a is None else a.label,
+        "description": "" if a is None else a.description,
+        "waypoint": r.waypoint,
+        "frame": None if frame is None else frame.path,
+        "box": list(h.box),
+        "rationale": h.rationale,
+        "confidence": h.confidence,
+        "follow_up_probability": h.follow_up_probability,
+        "center_S": None if r.center_S is None else list(r.center_S),
+        "extent": None
+        if ext is None
+        else {
+            "x_min_m": ext.x_min_m,
+            "x_max_m": ext.x_max_m,
+            "angle_start_rad": ext.angle_start_rad,
+            "angle_end_rad": ext.angle_end_rad,
+        },
+        "size_m": None if r.size_m is None else list(r.size_m),
+        "closeups": [_closeup_json(c) for c in captures],
+        "viewpoint": _viewpoint_json(state.viewpoint(r.id)),
+        "provenance": {
+            "proposal": None
+            if prop is None
+            else {"backend": prop.backend, "model": prop.model, "prompt": prop.prompt},
+            "assessment": None
+            if a is None
+            else {"backend": a.backend, "model": a.model, "prompt": a.prompt},
+        },
+        "merged_from": sorted(merged_from),
+        "warnings": _warnings(state, r, captures, status),
+    }
+
+
+def _summary(
+    state: MissionState, n_findings: int, status: str, sim_time_s: float, wall_time_s: float
+) -> dict[str, Any]:
+    xs = [f.x_m for f in state.frames.values()]
+    return {
+        "status": status,
+        "waypoints": len(state.frames),
+        "waypoints_planned": state.n_waypoints,
+        "length_covered_m": max([max(xs, default=0.0)] + [c.x_m for c in state.captures.values()]),
+        "sim_time_s": sim_time_s,
+        "wall_time_s": wall_time_s,
+        "rois": len(state.rois),
+        "findings": n_findings,
+        "merged": len(state.merged_into),
+        "closeups": len(state.captures),
+        "assessed": sum(1 for a in state.assessments.values() if a.ok),
+        "warnings": list(state.warnings),
+    }
 
 
 def build_findings(
@@ -28,114 +160,14 @@ def build_findings(
     extra_summary: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """One finding per primary ROI (ROIs seen again later are listed in ``merged_from``)."""
-    findings = []
     merged_from: dict[str, list[str]] = {}
     for later, primary in state.merged_into.items():
         merged_from.setdefault(primary, []).append(later)
-    for r in sorted(state.primary_rois(), key=lambda r: (r.waypoint, r.index)):
-        h = r.hypothesis
-        prop = state.proposals.get(r.waypoint)
-        frame = state.frames.get(r.waypoint)
-        a = state.assessments.get(r.id)
-        vp = state.viewpoint(r.id)
-        warnings = list(h.warnings) + list(r.warnings)
-        if prop is not None and prop.role == "fallback":
-            first = state.proposal_attempts.get(r.waypoint, ())
-            why = next(
-                (f"{p.failure_kind}: {p.failure_message}" for p in first if not p.ok),
-                "VLM disabled",
-            )
-            warnings.append(f"proposed by the offline fallback ({why})")
-        closeups = []
-        for s in state.stops_for(r.id):
-            c = state.captures.get(s.id)
-            if c is None:
-                continue
-            closeups.append(
-                {
-                    "path": c.path,
-                    "sha256": c.sha256,
-                    "pan_deg": math.degrees(c.pan_rad),
-                    "tilt_deg": math.degrees(c.tilt_rad),
-                    "x_m": c.x_m,
-                }
-            )
-            warnings += list(c.warnings)
-        if vp is not None and not vp.feasible:
-            warnings.append(f"viewpoint infeasible: {vp.reason}")
-        if a is None:
-            if not r.placed:
-                warnings.append("not assessed: the ROI could not be placed on the wall")
-            elif vp is not None and not vp.feasible:
-                warnings.append("not assessed: no close-up")
-            elif status != "completed":
-                warnings.append("not assessed: mission interrupted")
-        elif not a.ok:
-            warnings.append(f"assessment failed ({a.failure_kind}): {a.failure_message}")
-        ext = r.extent
-        findings.append(
-            {
-                "id": r.id,
-                "x_m": None if r.center_S is None else r.center_S[0],
-                "clock": r.clock_h,
-                "clock_label": None if r.clock_h is None else format_clock(r.clock_h),
-                "label": None if a is None else a.label,
-                "description": "" if a is None else a.description,
-                "waypoint": r.waypoint,
-                "frame": None if frame is None else frame.path,
-                "box": list(h.box),
-                "rationale": h.rationale,
-                "confidence": h.confidence,
-                "follow_up_probability": h.follow_up_probability,
-                "center_S": None if r.center_S is None else list(r.center_S),
-                "extent": None
-                if ext is None
-                else {
-                    "x_min_m": ext.x_min_m,
-                    "x_max_m": ext.x_max_m,
-                    "angle_start_rad": ext.angle_start_rad,
-                    "angle_end_rad": ext.angle_end_rad,
-                },
-                "size_m": None if r.size_m is None else list(r.size_m),
-                "closeups": closeups,
-                "viewpoint": None
-                if vp is None
-                else {
-                    "feasible": vp.feasible,
-                    "reason": vp.reason,
-                    "pan_deg": math.degrees(vp.pan_rad),
-                    "tilt_deg": math.degrees(vp.tilt_rad),
-                    "x_m": vp.x_m,
-                    "cost": _num(vp.cost),
-                    "terms": {k: _num(v) for k, v in vp.terms.items()},
-                },
-                "provenance": {
-                    "proposal": None
-                    if prop is None
-                    else {"backend": prop.backend, "model": prop.model, "prompt": prop.prompt},
-                    "assessment": None
-                    if a is None
-                    else {"backend": a.backend, "model": a.model, "prompt": a.prompt},
-                },
-                "merged_from": sorted(merged_from.get(r.id, [])),
-                "warnings": warnings,
-            }
-        )
-    xs = [f.x_m for f in state.frames.values()]
-    summary: dict[str, Any] = {
-        "status": status,
-        "waypoints": len(state.frames),
-        "waypoints_planned": state.n_waypoints,
-        "length_covered_m": max([max(xs, default=0.0)] + [c.x_m for c in state.captures.values()]),
-        "sim_time_s": sim_time_s,
-        "wall_time_s": wall_time_s,
-        "rois": len(state.rois),
-        "findings": len(findings),
-        "merged": len(state.merged_into),
-        "closeups": len(state.captures),
-        "assessed": sum(1 for a in state.assessments.values() if a.ok),
-        "warnings": list(state.warnings),
-    }
+    findings = [
+        _finding(state, r, merged_from.get(r.id, []), status)
+        for r in sorted(state.primary_rois(), key=lambda r: (r.waypoint, r.index))
+    ]
+    summary = _summary(state, len(findings), status, sim_time_s, wall_time_s)
     if extra_summary:
         summary.update(extra_summary)
     return {
