@@ -160,3 +160,12 @@ def test_a_box_that_is_not_numbers_is_a_user_error(image: Path) -> None:
         build_app(), ["assess", str(image), "--hypothesis", "rust", "--box", "a,b,c,d"]
     )
     assert res.exit_code == 2 and "--box must be" in _text(res)
+
+
+def test_a_broken_answer_without_json_is_one_message_and_exit_2(image: Path) -> None:
+    with FakeOpenAIServer() as srv:
+        srv.push(Reply(text="garbage"))
+        args = ["propose", str(image), "--vlm", "openai-compatible", "--base-url", srv.base_url]
+        res = runner.invoke(build_app(), [*args, "--model", "m", "--timeout", "2"])
+    assert res.exit_code == 2 and "Traceback" not in res.output
+    assert _text(res).count("error:") == 1 and "unparseable" in _text(res)

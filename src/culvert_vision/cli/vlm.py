@@ -11,7 +11,7 @@ import numpy as np
 import typer
 
 from culvert_vision.cli.common import console, print_json, user_errors
-from culvert_vision.errors import EXIT_USER_ERROR, InputError
+from culvert_vision.errors import EXIT_USER_ERROR, InputError, VlmAnswerError
 
 _VLM_HELP = "Backend: offline (default, no network), openai, openai-compatible, sim-oracle, replay."
 
@@ -212,12 +212,21 @@ def assessment_json(res: Any) -> dict[str, Any]:
     }
 
 
+def answer_failed(failure: dict[str, Any] | None, as_json: bool) -> None:
+    """A VLM answer that could not be used is the user's to fix (a key, a model, a prompt):
+    exit code 2, with one message, or with the JSON (which names it) as the only output."""
+    if failure is None:
+        return
+    if as_json:
+        raise typer.Exit(EXIT_USER_ERROR)
+    with user_errors():
+        raise VlmAnswerError(f"the VLM's answer failed ({failure['kind']}): {failure['message']}")
+
+
 def _print_assessment(res: Any) -> None:
     c = console()
     c.print(f"[bold]{res.backend}[/] {res.model or ''} prompt={res.prompt} ({res.latency_s:.2f} s)")
-    if res.failure is not None:
-        c.print(f"[bold red]failure[/] {res.failure.kind}: {res.failure.message}")
-    else:
+    if res.failure is None:
         c.print(f"[bold]{res.label}[/]: {res.description}")
 
 
@@ -284,8 +293,7 @@ def propose_cmd(
         print_json(out)
     else:
         _print_proposals(out, res.latency_s)
-    if out["failure"] is not None:
-        raise typer.Exit(EXIT_USER_ERROR)  # printed above, typed: an answer, not a bug
+    answer_failed(out["failure"], as_json)
 
 
 def assess_cmd(
@@ -341,8 +349,7 @@ def assess_cmd(
         print_json(out)
     else:
         _print_assessment(res)
-    if res.failure is not None:
-        raise typer.Exit(EXIT_USER_ERROR)  # printed above, typed: an answer, not a bug
+    answer_failed(out["failure"], as_json)
 
 
 def register(app: typer.Typer) -> None:
@@ -366,8 +373,7 @@ def _print_proposals(out: dict[str, Any], latency_s: float) -> None:
             "offline fallback below[/]"
         )
     if out["failure"] is not None:
-        c.print(f"[bold red]failure[/] {out['failure']['kind']}: {out['failure']['message']}")
-        return
+        return  # answer_failed says it
     if not out["rois"]:
         c.print("no regions proposed")
         return
