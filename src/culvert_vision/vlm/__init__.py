@@ -1,10 +1,11 @@
 """The language in the loop: prompts, schemas, backends and the parsing and repair of answers.
 
-- :func:`culvert_vision.vlm.backends.make_proposer` / ``make_assessor``: one interface over
-  ``openai`` (Responses API, GPT-5), ``openai-compatible`` (vLLM, Ollama, llama.cpp server,
-  LM Studio), ``offline`` (:mod:`culvert_vision.perception.offline`), ``sim-oracle`` and
-  ``replay``. Proposers and assessors never raise for a bad answer: a typed
-  :class:`~culvert_vision.vlm.types.VlmFailure` comes back instead.
+- :mod:`~culvert_vision.vlm.backends.openai_api`: ``openai`` (Responses API, GPT-5) and
+  ``openai-compatible`` (vLLM, Ollama, llama.cpp server, LM Studio). Every ``--vlm`` backend
+  (these, ``offline``, ``sim-oracle``, ``replay``) is made through the registry of the
+  composition root, :func:`culvert_vision.app.vlm.make_proposer` / ``make_assessor``.
+  Proposers and assessors never raise for a bad answer: a typed
+  :class:`~culvert_vision.core.ports.VlmFailure` comes back instead.
 - :mod:`~culvert_vision.vlm.prompts`: versioned prompt files (``proposal-paper``,
   ``proposal-v1``, ``assessment-v1``); :mod:`~culvert_vision.vlm.schemas`: the answers as
   pydantic models and strict JSON schemas.

@@ -6,6 +6,7 @@ enough for the real ``openai`` client, and answers from a script of :class:`Repl
     with FakeOpenAIServer() as srv:
         srv.push(Reply(text='[{"reason": "rust", "probability": 1, "bbox": [10, 10, 30, 40]}]'))
         proposer = make_proposer("openai-compatible", base_url=srv.base_url, model="m")
+        # make_proposer: culvert_vision.app.vlm
 
 Stdlib only; one daemon thread per request; nothing leaves the loopback interface.
 """

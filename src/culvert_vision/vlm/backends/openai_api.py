@@ -12,7 +12,7 @@ attempt per worker thread (``max_retries``, ``timeout`` per attempt), so that ``
 bounds a whole call, retries and the one re-ask of a truncated answer included, and a request
 abandoned at the deadline ends at its own HTTP timeout instead of retrying on in the
 background. Proposers and assessors never raise for a bad
-answer or a failed call: they return a typed :class:`~culvert_vision.vlm.types.VlmFailure`.
+answer or a failed call: they return a typed :class:`~culvert_vision.core.ports.VlmFailure`.
 The API key is scrubbed from everything kept (raw answers, failure messages, meta).
 """
 
