@@ -535,53 +535,54 @@ def _roi_ready_for_assessment(state: MissionState, rid: str) -> tuple[str, ...] 
     return tuple(s.id for s in stops)
 
 
-def _schedule(state: MissionState) -> tuple[MissionState, list[Action]]:
-    """Decide what to start now, given what is done and what is in flight."""
-    if state.phase != "running":
-        return state, []
-    cfg = state.config
+def _vlm_in_flight(in_flight: list[str]) -> int:
+    return sum(1 for k in in_flight if k.startswith(("propose:", "assess:")))
+
+
+def _robot_action(
+    state: MissionState, item: AgendaItem | None, in_flight: list[str]
+) -> list[Action]:
+    """The robot: one action at a time, strictly in agenda order."""
+    if item is None or any(k.startswith(("frame:", "visit:")) for k in in_flight):
+        return []
+    kind, val = item
+    if kind == "frame":
+        action: Action = CaptureFrame(frame_key(val), val, state.config.capture_x(val))
+    elif kind == "stop":
+        action = VisitStop(stop_key(val.id), val)
+    else:
+        return []
+    in_flight.append(action.key)
+    return [action]
+
+
+def _compute_action(state: MissionState, in_flight: list[str]) -> list[Action]:
+    """Analyse and plan waypoints strictly in order (merging depends on the order)."""
+    if any(k.startswith(("analyse:", "plan:")) for k in in_flight):
+        return []
+    for k in range(state.n_waypoints):
+        if k in state.plans:
+            continue
+        action: Action
+        if k in state.proposals and k not in state.fits:
+            action = Analyse(f"analyse:W{k:02d}", k, _fallback_fit(state, k))
+        elif k in state.fits:  # analysed, the plan lost to a fault or a kill: plan again
+            action = _plan_action(state, k)
+        else:
+            return []
+        in_flight.append(action.key)
+        return [action]
+    return []
+
+
+def _proposal_requests(state: MissionState, in_flight: list[str]) -> list[Action]:
+    """Proposals for the frames without one (the robot waits on them), within the VLM's
+    concurrency; the fallback once the primary failed there or the VLM is disabled."""
     actions: list[Action] = []
-    in_flight = list(state.in_flight)
-    n = state.n_waypoints
-
-    # Robot: one action at a time, strictly in agenda order.
-    robot_busy = any(k.startswith(("frame:", "visit:")) for k in in_flight)
-    item = next_robot_item(state)
-    if not robot_busy and item is not None:
-        kind, val = item
-        if kind == "frame":
-            key = frame_key(val)
-            actions.append(CaptureFrame(key, val, cfg.capture_x(val)))
-            in_flight.append(key)
-        elif kind == "stop":
-            key = stop_key(val.id)
-            actions.append(VisitStop(key, val))
-            in_flight.append(key)
-
-    # Compute: analyse and plan waypoints strictly in order (merging depends on the order).
-    computing = any(k.startswith(("analyse:", "plan:")) for k in in_flight)
-    if not computing:
-        for k in range(n):
-            if k in state.plans:
-                continue
-            if k in state.proposals and k not in state.fits:
-                key = f"analyse:W{k:02d}"
-                actions.append(Analyse(key, k, _fallback_fit(state, k)))
-                in_flight.append(key)
-            elif k in state.fits:  # analysed, the plan lost to a fault or a kill: plan again
-                plan_action = _plan_action(state, k)
-                actions.append(plan_action)
-                in_flight.append(plan_action.key)
-            break
-
-    # VLM: proposals first (the robot waits on them), then assessments; bounded concurrency.
-    def vlm_count() -> int:
-        return sum(1 for k in in_flight if k.startswith(("propose:", "assess:")))
-
     for k in sorted(state.frames):
         if k in state.proposals or any(f.startswith(f"propose:W{k:02d}:") for f in in_flight):
             continue
-        if vlm_count() >= cfg.effective_max_in_flight:
+        if _vlm_in_flight(in_flight) >= state.config.effective_max_in_flight:
             break
         attempts = state.proposal_attempts.get(k, ())
         role = (
@@ -592,22 +593,42 @@ def _schedule(state: MissionState) -> tuple[MissionState, list[Action]]:
         key = proposal_key(k, role)
         actions.append(RequestProposal(key, k, role))
         in_flight.append(key)
+    return actions
 
+
+def _assessment_requests(state: MissionState, in_flight: list[str]) -> list[Action]:
+    """Assessments of the ROIs whose close-ups are all taken, within what the proposals left
+    of the VLM's concurrency; the fallback after a failed primary."""
+    actions: list[Action] = []
+    for rid in sorted(state.rois):
+        if rid in state.assessments or any(f.startswith(f"assess:{rid}:") for f in in_flight):
+            continue
+        stop_ids = _roi_ready_for_assessment(state, rid)
+        if stop_ids is None:
+            continue
+        if _vlm_in_flight(in_flight) >= state.config.effective_max_in_flight:
+            break
+        role = "fallback" if state.assessment_attempts.get(rid) else "primary"
+        key = assessment_key(rid, role)
+        actions.append(RequestAssessment(key, rid, role, stop_ids))
+        in_flight.append(key)
+    return actions
+
+
+def _schedule(state: MissionState) -> tuple[MissionState, list[Action]]:
+    """Decide what to start now, given what is done and what is in flight: robot, compute,
+    proposals, assessments (after the robot is done unless pipelined), then the findings."""
+    if state.phase != "running":
+        return state, []
+    cfg = state.config
+    in_flight = list(state.in_flight)
+    item = next_robot_item(state)
     robot_done = item is None
+    actions = _robot_action(state, item, in_flight)
+    actions += _compute_action(state, in_flight)
+    actions += _proposal_requests(state, in_flight)
     if cfg.assess and (cfg.pipeline or robot_done):
-        for rid in sorted(state.rois):
-            if rid in state.assessments or any(f.startswith(f"assess:{rid}:") for f in in_flight):
-                continue
-            stop_ids = _roi_ready_for_assessment(state, rid)
-            if stop_ids is None:
-                continue
-            if vlm_count() >= cfg.effective_max_in_flight:
-                break
-            role = "fallback" if state.assessment_attempts.get(rid) else "primary"
-            key = assessment_key(rid, role)
-            actions.append(RequestAssessment(key, rid, role, stop_ids))
-            in_flight.append(key)
-
+        actions += _assessment_requests(state, in_flight)
     state = _replace(state, in_flight=tuple(in_flight))
     if robot_done and not in_flight and _all_assessed(state):
         key = "findings:completed"
