@@ -251,7 +251,7 @@ class InspectionNode:
         res.findings_json = json.dumps(items)
 
     def _findings_doc(self) -> dict[str, Any] | None:
-        p = Path(self.runner.run_dir) / "findings.json"
+        p = self.runner.layout.findings_json
         if self.runner.state.findings_status is None or not p.is_file():
             return None
         doc: dict[str, Any] = json.loads(p.read_text())
