@@ -299,10 +299,20 @@ def test_a_custom_rigs_speed_sets_the_field_time(tmp_path: Path) -> None:
     assert t_slow - t_fast == pytest.approx(walked * (1 / 0.3 - 1 / 0.6), abs=0.25)
 
 
-def test_a_resumed_mission_flies_the_rig_it_recorded_not_an_edited_file(tmp_path: Path) -> None:
+def test_a_resumed_mission_flies_the_rig_and_robot_it_recorded_not_edited_files(
+    tmp_path: Path,
+) -> None:
     rig_path = _rig_file(tmp_path, 0.6)
+    profile = yaml.safe_load(Path(load_robot_profile("sim").source).read_text())
+    profile["devices"]["base"] = {"backend": "sim", "gait_overhead_s": 2.0}
+    profile_path = tmp_path / "robot.yaml"
+    profile_path.write_text(yaml.safe_dump(profile))
     opts = launch.LaunchOptions(
-        sim="smoke", camera_scale=SCALE, rig=str(rig_path), sim_faults={"camera2": 2}
+        sim="smoke",
+        camera_scale=SCALE,
+        rig=str(rig_path),
+        robot=str(profile_path),
+        sim_faults={"camera2": 2},
     )
     first = launch.start(opts, tmp_path)
     flown = first.rig
@@ -311,7 +321,10 @@ def test_a_resumed_mission_flies_the_rig_it_recorded_not_an_edited_file(tmp_path
     doc = yaml.safe_load(rig_path.read_text())
     doc["base"]["axial_speed_m_s"] = 0.1  # edited after the flight
     rig_path.write_text(yaml.safe_dump(doc))
+    profile["devices"]["base"] = {"backend": "simm"}  # broken after the flight
+    profile_path.write_text(yaml.safe_dump(profile))
     again = launch.resume(first.run_dir)
     assert again.rig == flown and again.rig.base_speed_m_s == 0.6
+    assert again.robot.base.opts.gait_overhead_s == 2.0  # type: ignore[attr-defined]
     again.run()
     assert again.state.phase == "done"

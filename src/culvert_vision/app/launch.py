@@ -173,14 +173,16 @@ def build_mission(
     with_devices: bool = True,
     sim_time: bool | None = None,
     rig: Rig | None = None,
+    profile: RobotProfile | None = None,
 ) -> Mission:
     """Every part of the mission of ``opts``, wired, writing into ``run_dir`` (nothing is
     connected or written yet). ``with_devices`` False leaves ``runner.robot`` for the caller
     to set (a robot reached over ROS 2, whose node the caller owns). ``rig`` replaces the
-    rig of ``opts`` (a resumed mission flies the rig it recorded)."""
+    rig of ``opts`` and ``profile`` its robot profile (a resumed mission flies the rig and the
+    robot it recorded)."""
     rig = load_rig_for(opts) if rig is None else rig
     scene, truth = load_scene_for(opts)
-    profile = load_robot_profile(opts.robot)
+    profile = load_robot_profile(opts.robot) if profile is None else profile
     if with_devices:
         robot, ctx = build_devices(opts, profile, rig, scene)
     else:
@@ -266,6 +268,19 @@ def flown_rig(run_dir: Path, opts: LaunchOptions) -> Rig:
     return rig if note is None else load_rig_for(opts)
 
 
+def flown_profile(run_dir: Path, opts: LaunchOptions) -> RobotProfile:
+    """The robot profile a run folder recorded (an edited profile file cannot change a resumed
+    mission); folders from before profiles take ``opts``' profile."""
+    from culvert_vision.config.loader import validate
+
+    recorded = read_mission(run_dir).get("robot_profile")
+    if not isinstance(recorded, dict):
+        return load_robot_profile(opts.robot)
+    where = f"{run_dir}/mission.json: robot_profile"
+    fields = {k: v for k, v in recorded.items() if k != "source"}
+    return validate(fields, RobotProfile, where).model_copy(update={"source": where})
+
+
 def launch_of(run_dir: Path) -> LaunchOptions:
     data = read_mission(run_dir)
     if "launch" not in data:
@@ -285,7 +300,13 @@ def resume(
     # Faults injected for a test belong to the first attempt, not to the resumed one.
     opts = dataclasses.replace(opts, sim_faults={})
     contents = open_for_resume(run_dir)
-    mission = build_mission(opts, run_dir, on_progress=on_progress, rig=flown_rig(run_dir, opts))
+    mission = build_mission(
+        opts,
+        run_dir,
+        on_progress=on_progress,
+        rig=flown_rig(run_dir, opts),
+        profile=flown_profile(run_dir, opts),
+    )
     mission.runner.setup_resume(contents)
     return mission.runner
 
@@ -296,8 +317,10 @@ def replay(
     """A new mission with the launch options of ``source`` and its recorded VLM answers."""
     opts = launch_of(Path(source))
     opts = dataclasses.replace(opts, vlm="replay", replay_dir=str(Path(source)), sim_faults={})
-    rig = flown_rig(Path(source), opts)
-    mission = build_mission(opts, new_run_dir(out, opts), on_progress=on_progress, rig=rig)
+    rig, profile = flown_rig(Path(source), opts), flown_profile(Path(source), opts)
+    mission = build_mission(
+        opts, new_run_dir(out, opts), on_progress=on_progress, rig=rig, profile=profile
+    )
     return setup_and_check(mission, replay_of=str(source))
 
 

@@ -166,6 +166,7 @@ def run_sim_mission(
             with_devices=bool(opts.sim),
             sim_time=sim_time,
             rig=None if contents is None else launch.flown_rig(run_dir, opts),
+            profile=None if contents is None else launch.flown_profile(run_dir, opts),
         )
         runner, sim_robot = mission.runner, mission.runner.robot
         bridge = (
