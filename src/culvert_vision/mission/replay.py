@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import itertools
 from pathlib import Path
-from typing import Any
 
 from culvert_vision.core.observation import Camera1Frame, Camera2Frame
 from culvert_vision.core.ports import (
@@ -24,12 +23,7 @@ from culvert_vision.core.ports import (
     VlmFailure,
 )
 from culvert_vision.mission.records import AssessmentRecord, FrameRecord, ProposalRecord
-from culvert_vision.runfolder import Entry, RunLayout, decode, read_journal
-
-
-def _event_payload(entry: dict[str, Any], key: str) -> Any:
-    ev = entry.get("event") or {}
-    return ev.get(key)
+from culvert_vision.runfolder import Entry, RunLayout, decode, event_field, read_journal
 
 
 class ReplayProposer:
@@ -43,11 +37,11 @@ class ReplayProposer:
         self.warnings = list(contents.warnings)
         self._frames_x: dict[int, float] = {}
         for e in contents.of_type(Entry.OBSERVATION):
-            f: FrameRecord = decode(FrameRecord, _event_payload(e, "frame"))
+            f: FrameRecord = decode(FrameRecord, event_field(e, "frame"))
             self._frames_x[f.waypoint] = f.x_m
         self._answers: dict[int, ProposalRecord] = {}
         for e in contents.of_type(Entry.PROPOSAL):
-            p: ProposalRecord = decode(ProposalRecord, _event_payload(e, "proposal"))
+            p: ProposalRecord = decode(ProposalRecord, event_field(e, "proposal"))
             if p.role == "primary" and p.waypoint not in self._answers:
                 self._answers[p.waypoint] = p
         xs = sorted(self._frames_x.values())
@@ -111,13 +105,13 @@ class ReplayAssessor:
         self.warnings = list(contents.warnings)
         self._by_id: dict[str, AssessmentRecord] = {}
         for e in contents.of_type(Entry.ASSESSMENT):
-            a: AssessmentRecord = decode(AssessmentRecord, _event_payload(e, "assessment"))
+            a: AssessmentRecord = decode(AssessmentRecord, event_field(e, "assessment"))
             if a.role == "primary" and a.roi_id not in self._by_id:
                 self._by_id[a.roi_id] = a
         # ROI ids by hypothesis, for assessors asked without an id.
         self._by_hyp: dict[tuple[tuple[float, ...], str], str] = {}
         for e in contents.of_type(Entry.FUSION):
-            for r in _event_payload(e, "rois") or []:
+            for r in event_field(e, "rois") or []:
                 h = r["hypothesis"]
                 self._by_hyp[(tuple(round(float(v), 6) for v in h["box"]), h["rationale"])] = r[
                     "id"

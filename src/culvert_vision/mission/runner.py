@@ -93,6 +93,7 @@ from culvert_vision.runfolder import (
     decode_depth_png,
     depth_png_bytes,
     encode,
+    event_field,
     png_bytes,
     read_depth_png,
     read_journal,
@@ -791,8 +792,7 @@ def _call_assessor(
 def _last_x(contents: JournalContents) -> float:
     """Where the journal last saw the robot (journal order: clocks restart with a process)."""
     for e in reversed(contents.entries):
-        ev = e.get("event") or {}
-        rec = ev.get("frame") if e.get("type") == Entry.OBSERVATION else ev.get("capture")
+        rec = event_field(e, "frame" if e.get("type") == Entry.OBSERVATION else "capture")
         if e.get("type") in (Entry.OBSERVATION, Entry.CAPTURE) and isinstance(rec, dict):
             return float(rec["x_m"])
         if e.get("type") == Entry.RESUME and isinstance(e.get("x_m"), int | float):

@@ -19,7 +19,8 @@ The journal (:mod:`~.journal`)
     ``Journal(path, start_seq=0)`` with ``append(type, t_sim_s, **payload)``,
     ``append_event(type, t_sim_s, record)``, ``close()``; ``read_journal(path) ->
     JournalContents`` (``entries``, ``warnings`` for torn lines, ``of_type(type)``,
-    ``events(EVENT_TYPES)``, ``last_seq``, ``last_t_sim``). Raises FileNotFoundError if absent.
+    ``events(EVENT_TYPES)``, ``last_seq``, ``last_t_sim``; ``RunFolderNotFound`` if absent);
+    ``event_field(entry, key)``: a field of a controller event's record in a line.
 Records (:mod:`~.codec`)
     ``encode(record) -> JSON-able``, ``decode(type, data) -> record`` (type-hint driven).
 ``mission.json`` and the rig (:mod:`~.mission`, :mod:`~.rig`)
@@ -80,7 +81,13 @@ from culvert_vision.runfolder.images import (
     read_truth,
     truth_bytes,
 )
-from culvert_vision.runfolder.journal import Entry, Journal, JournalContents, read_journal
+from culvert_vision.runfolder.journal import (
+    Entry,
+    Journal,
+    JournalContents,
+    event_field,
+    read_journal,
+)
 from culvert_vision.runfolder.layout import (
     CLOSEUPS_DIR,
     FINDINGS_CSV,
@@ -146,6 +153,7 @@ __all__ = [
     "decode_depth_png",
     "depth_png_bytes",
     "encode",
+    "event_field",
     "findings_schema",
     "json_bytes",
     "load_findings",

@@ -73,6 +73,13 @@ class JournalContents:
         return max((float(e.get("t_sim_s") or 0.0) for e in self.entries), default=0.0)
 
 
+def event_field(entry: dict[str, Any], key: str) -> Any:
+    """The field ``key`` of a controller event's record in a journal line (``frame`` of an
+    observation, ``proposal`` of a proposal, ``rois`` of a fusion), or None."""
+    ev = entry.get("event")
+    return ev.get(key) if isinstance(ev, dict) else None
+
+
 def read_journal(path: Path) -> JournalContents:
     """All whole lines of a journal; torn or garbled lines are skipped with a warning (a torn
     last line after a kill is expected; one in the middle is reported as such)."""

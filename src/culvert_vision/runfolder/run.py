@@ -13,7 +13,7 @@ from typing import Any
 from culvert_vision.geometry.rig import Rig
 from culvert_vision.runfolder.errors import RunFolderNotFound
 from culvert_vision.runfolder.findings import FindingsFile, load_findings
-from culvert_vision.runfolder.journal import Entry, read_journal
+from culvert_vision.runfolder.journal import Entry, event_field, read_journal
 from culvert_vision.runfolder.layout import JOURNAL, MISSION_JSON, TRUTH_JSON, RunLayout
 from culvert_vision.runfolder.mission import read_json_object
 from culvert_vision.runfolder.rig import rig_from_mission
@@ -130,9 +130,7 @@ def vlm_times(journal: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
             if len(parts) >= 2 and parts[0] in ("propose", "assess"):
                 slot(f"{parts[0]}:{parts[1]}").setdefault("requested_s", float(t))
             continue
-        ev = e.get("event")
-        body: dict[str, Any] = ev if isinstance(ev, dict) else {}
-        rec = body.get(typ) if typ in (Entry.PROPOSAL, Entry.ASSESSMENT) else None
+        rec = event_field(e, typ) if typ in (Entry.PROPOSAL, Entry.ASSESSMENT) else None
         if not isinstance(rec, dict):
             continue
         if typ == Entry.PROPOSAL and isinstance(rec.get("waypoint"), int):
