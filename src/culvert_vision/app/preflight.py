@@ -14,6 +14,7 @@ import shutil
 from collections.abc import Callable, Iterable
 from typing import TYPE_CHECKING, Any
 
+from culvert_vision.app.profile import ROLES
 from culvert_vision.core.ports import CheckResult
 from culvert_vision.errors import PreflightError
 
@@ -43,11 +44,8 @@ def ask(name: str, obj: Any) -> list[CheckResult]:
 def backend_checks(mission: Mission) -> list[CheckResult]:
     """Each device of the robot, then the proposer and the assessor."""
     out: list[CheckResult] = []
-    robot = mission.runner.robot
-    for role, dev in zip(
-        ("base", "pan_tilt", "camera1", "camera2", "lights"), robot.devices(), strict=True
-    ):
-        out += ask(f"device.{role}", dev)
+    for role in ROLES:
+        out += ask(f"device.{role}", getattr(mission.runner.robot, role))
     out += ask("vlm.proposer", mission.runner.proposer)
     out += ask("vlm.assessor", mission.runner.assessor)
     return out
