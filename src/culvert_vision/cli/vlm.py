@@ -140,16 +140,23 @@ def _roi_json(r: Any) -> dict[str, Any]:
     }
 
 
-def proposal_json(res: Any) -> dict[str, Any]:
-    """The ``propose --json`` record of a ProposalResult."""
+def _answer_json(res: Any) -> dict[str, Any]:
+    """What every answer's record holds: who answered, with which prompt, and its failure."""
     return {
         "backend": res.backend,
         "model": res.model,
         "prompt": res.prompt,
-        "box_format": res.box_format,
         "failure": None
         if res.failure is None
         else {"kind": res.failure.kind, "message": res.failure.message},
+    }
+
+
+def proposal_json(res: Any) -> dict[str, Any]:
+    """The ``propose --json`` record of a ProposalResult."""
+    return {
+        **_answer_json(res),
+        "box_format": res.box_format,
         "rois": [_roi_json(r) for r in res.rois],
     }
 
@@ -200,16 +207,7 @@ def parse_box(box: str) -> tuple[float, float, float, float]:
 
 def assessment_json(res: Any) -> dict[str, Any]:
     """The ``assess --json`` record of an AssessmentResult."""
-    return {
-        "backend": res.backend,
-        "model": res.model,
-        "prompt": res.prompt,
-        "label": res.label,
-        "description": res.description,
-        "failure": None
-        if res.failure is None
-        else {"kind": res.failure.kind, "message": res.failure.message},
-    }
+    return {**_answer_json(res), "label": res.label, "description": res.description}
 
 
 def answer_failed(failure: dict[str, Any] | None, as_json: bool) -> None:
