@@ -491,6 +491,23 @@ class _OpenAIBase:
     def _secrets(self) -> list[str | None]:
         return [self._key, os.environ.get(self._key_env), os.environ.get(OPENAI_KEY_ENV)]
 
+    def _result_fields(
+        self, t0: float, failure: VlmFailure | None, raw: str | None, meta: dict[str, Any]
+    ) -> tuple[dict[str, Any], list[str | None]]:
+        """What every result of this backend carries (who answered, the scrubbed failure, raw
+        answer and meta, the latency since ``t0``), and the secrets to scrub the rest with."""
+        secrets = self._secrets()
+        fields = {
+            "backend": self.name,
+            "model": self.model,
+            "prompt": self.prompt.name,
+            "failure": self._logged_failure(failure, secrets),
+            "raw": scrub(raw, secrets),
+            "latency_s": time.perf_counter() - t0,
+            "meta": scrub(meta, secrets),
+        }
+        return fields, secrets
+
     def _logged_failure(
         self, failure: VlmFailure | None, secrets: Sequence[str | None]
     ) -> VlmFailure | None:
@@ -622,18 +639,11 @@ class OpenAIProposer(_OpenAIBase):
         raw: str | None,
         meta: dict[str, Any],
     ) -> ProposalResult:
-        secrets = self._secrets()
-        failure = self._logged_failure(failure, secrets)
+        fields, secrets = self._result_fields(t0, failure, raw, meta)
         return ProposalResult(
-            backend=self.name,
-            model=self.model,
-            prompt=self.prompt.name,
             box_format=box_format,
             rois=tuple(replace(r, rationale=scrub(r.rationale, secrets)) for r in rois),
-            failure=failure,
-            raw=scrub(raw, secrets),
-            latency_s=time.perf_counter() - t0,
-            meta=scrub(meta, secrets),
+            **fields,
         )
 
 
@@ -697,19 +707,8 @@ class OpenAIAssessor(_OpenAIBase):
         raw: str | None,
         meta: dict[str, Any],
     ) -> AssessmentResult:
-        secrets = self._secrets()
-        failure = self._logged_failure(failure, secrets)
-        return AssessmentResult(
-            backend=self.name,
-            model=self.model,
-            prompt=self.prompt.name,
-            label=label,
-            description=scrub(description, secrets),
-            failure=failure,
-            raw=scrub(raw, secrets),
-            latency_s=time.perf_counter() - t0,
-            meta=scrub(meta, secrets),
-        )
+        fields, secrets = self._result_fields(t0, failure, raw, meta)
+        return AssessmentResult(label=label, description=scrub(description, secrets), **fields)
 
 
 def _crop(
