@@ -26,6 +26,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from culvert_vision.errors import UserError
+
 if TYPE_CHECKING:  # foxglove is an optional extra, imported where used
     from foxglove import messages as fm
 
@@ -53,7 +55,7 @@ LABEL_RGBA: dict[str, tuple[float, float, float, float]] = {
 _UNASSESSED_RGBA = (0.2, 0.45, 0.9, 0.9)
 
 
-class ExportError(ValueError):
+class ExportError(UserError):
     """The run folder cannot be exported (missing files, an existing output)."""
 
 
@@ -296,29 +298,35 @@ class _Run:
 
 def _read(run_dir: Path) -> _Run:
     """The journal, findings (none yet for an interrupted mission), mission.json and rig."""
-    import json
-
-    from culvert_vision.report.runfolder import read_journal, read_run, rig_of_run
+    from culvert_vision.runfolder import (
+        RunLayout,
+        read_journal,
+        read_json_object,
+        read_run,
+        rig_of_run,
+    )
 
     if not run_dir.is_dir():
         raise ExportError(f"{run_dir}: not a folder; pass a run folder such as runs/<mission-id>/")
-    journal, notes = read_journal(run_dir / "journal.jsonl")
-    if not journal:
-        raise ExportError(
-            f"{run_dir}: journal.jsonl is missing or empty; there is no mission to export"
-        )
+    layout = RunLayout(run_dir)
+    if not layout.journal.is_file():
+        raise ExportError(f"{run_dir}: no journal.jsonl; there is no mission to export")
+    contents = read_journal(layout.journal)
+    notes = list(contents.warnings)
+    if not contents.entries:
+        raise ExportError(f"{run_dir}: journal.jsonl is empty; there is no mission to export")
     findings: list[dict[str, Any]] = []
-    mission: dict[str, Any] = {}
-    if (run_dir / "findings.json").is_file():
+    if layout.findings_json.is_file():
         run = read_run(run_dir)
         findings = [f.model_dump(mode="json") for f in run.findings.findings]
-        mission = run.mission or {}
+        mission, rig, rig_note = run.mission or {}, run.rig, run.rig_note
     else:
         notes.append("no findings.json (an interrupted mission?): exported without findings")
-        if (run_dir / "mission.json").is_file():
-            mission = json.loads((run_dir / "mission.json").read_text(encoding="utf-8"))
-    rig, rig_note = rig_of_run(run_dir)
-    return _Run(run_dir, journal, findings, mission, rig, notes + ([rig_note] if rig_note else []))
+        mission = read_json_object(layout.mission_json, notes) or {}
+        rig, rig_note = rig_of_run(run_dir)
+    if rig_note:
+        notes.append(rig_note)
+    return _Run(run_dir, contents.entries, findings, mission, rig, notes)
 
 
 def _file_bytes(run: _Run, rel: Any, sha256: Any, notes: list[str]) -> bytes | None:

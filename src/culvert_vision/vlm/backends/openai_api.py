@@ -12,7 +12,7 @@ attempt per worker thread (``max_retries``, ``timeout`` per attempt), so that ``
 bounds a whole call, retries and the one re-ask of a truncated answer included, and a request
 abandoned at the deadline ends at its own HTTP timeout instead of retrying on in the
 background. Proposers and assessors never raise for a bad
-answer or a failed call: they return a typed :class:`~culvert_vision.vlm.types.VlmFailure`.
+answer or a failed call: they return a typed :class:`~culvert_vision.core.ports.VlmFailure`.
 The API key is scrubbed from everything kept (raw answers, failure messages, meta).
 """
 
@@ -34,7 +34,16 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
+from culvert_vision.core.observation import Camera1Frame, Camera2Frame
+from culvert_vision.core.ports import (
+    AssessmentResult,
+    CheckResult,
+    FailureKind,
+    ProposalResult,
+    RoiProposal,
+    VlmFailure,
+)
+from culvert_vision.errors import BackendError
 from culvert_vision.vlm.images import data_url, prepare_image, resize_rgb
 from culvert_vision.vlm.parsing import BOX_FORMATS, parse_assessment, parse_proposals
 from culvert_vision.vlm.prompts import (
@@ -44,19 +53,13 @@ from culvert_vision.vlm.prompts import (
     load_prompt,
 )
 from culvert_vision.vlm.schemas import answer_schema
-from culvert_vision.vlm.types import (
-    AssessmentResult,
-    FailureKind,
-    ProposalResult,
-    RoiProposal,
-    VlmFailure,
-)
 
 log = logging.getLogger(__name__)
 
 OPENAI_KEY_ENV = "OPENAI_API_KEY"
 COMPATIBLE_KEY_ENV = "OPENAI_COMPATIBLE_API_KEY"
 DEFAULT_OPENAI_MODEL = "gpt-5"
+PREFLIGHT_TIMEOUT_S = 10.0  # the pre-flight request: a server that cannot answer a list is down
 
 
 class VlmConfig(BaseModel):
@@ -382,7 +385,7 @@ class _OpenAIBase:
         self.name = backend
         self.config = config
         if config.box_format not in BOX_FORMATS:
-            raise ValueError(
+            raise BackendError(
                 f"unknown box format '{config.box_format}'; choose one of {', '.join(BOX_FORMATS)}"
             )
         default_prompt = (
@@ -391,16 +394,16 @@ class _OpenAIBase:
         self.prompt: Prompt = load_prompt(config.prompt or default_prompt, kind=self.kind)
         if backend == "openai":
             if config.api_key_env not in (None, OPENAI_KEY_ENV):
-                raise ValueError("the openai backend reads its key from OPENAI_API_KEY only")
+                raise BackendError("the openai backend reads its key from OPENAI_API_KEY only")
             self.model = config.model or DEFAULT_OPENAI_MODEL
             self._key_env = OPENAI_KEY_ENV
         else:
             if not config.base_url:
-                raise ValueError(
+                raise BackendError(
                     "the openai-compatible backend needs base_url (e.g. http://localhost:8000/v1)"
                 )
             if not config.model:
-                raise ValueError(
+                raise BackendError(
                     "the openai-compatible backend needs model (the name the server serves)"
                 )
             self.model = config.model
@@ -443,8 +446,67 @@ class _OpenAIBase:
             self._key = key
         return self._transport
 
+    def preflight(self) -> list[CheckResult]:
+        """Can this backend work? Its key variable is set (``openai``) and accepted: one tiny
+        authenticated request (``GET /models``), which also shows whether the server serves
+        the model. Never raises; a failed check's detail names the variable or the fix."""
+        where = self.config.base_url or "api.openai.com"
+        if self.name == "openai" and not os.environ.get(self._key_env):
+            return [
+                CheckResult(
+                    "key", False, f"{self._key_env} is not set: export it, or use --vlm offline"
+                )
+            ]
+        try:
+            client = self._get_transport().client.with_options(
+                timeout=min(self.config.timeout_s, PREFLIGHT_TIMEOUT_S), max_retries=0
+            )
+            served = [m.id for m in client.models.list().data]
+        except _CallFailed as exc:
+            return [CheckResult("client", False, exc.message)]
+        except Exception as exc:  # the openai client's errors, mapped below
+            import openai
+
+            if isinstance(exc, openai.NotFoundError):  # a server without /models
+                return [CheckResult("server", True, f"{where} lists no models; not checked")]
+            failed = _map_error(exc)
+            if failed.kind == "auth":
+                return [
+                    CheckResult(
+                        "key",
+                        False,
+                        f"{where} rejected the key in {self._key_env} (HTTP "
+                        f"{getattr(exc, 'status_code', '?')}): set the right key in "
+                        f"{self._key_env}",
+                    )
+                ]
+            return [CheckResult("server", False, f"{where}: {failed.message}")]
+        checks = [CheckResult("key", True, f"{where} accepted the request")]
+        if served and self.model not in served:
+            shown = ", ".join(served[:8]) + (" ..." if len(served) > 8 else "")
+            detail = f"{where} does not serve model '{self.model}'; it serves: {shown} (--model)"
+            return [*checks, CheckResult("model", False, detail)]
+        return [*checks, CheckResult("model", True, f"model '{self.model}'")]
+
     def _secrets(self) -> list[str | None]:
         return [self._key, os.environ.get(self._key_env), os.environ.get(OPENAI_KEY_ENV)]
+
+    def _result_fields(
+        self, t0: float, failure: VlmFailure | None, raw: str | None, meta: dict[str, Any]
+    ) -> tuple[dict[str, Any], list[str | None]]:
+        """What every result of this backend carries (who answered, the scrubbed failure, raw
+        answer and meta, the latency since ``t0``), and the secrets to scrub the rest with."""
+        secrets = self._secrets()
+        fields = {
+            "backend": self.name,
+            "model": self.model,
+            "prompt": self.prompt.name,
+            "failure": self._logged_failure(failure, secrets),
+            "raw": scrub(raw, secrets),
+            "latency_s": time.perf_counter() - t0,
+            "meta": scrub(meta, secrets),
+        }
+        return fields, secrets
 
     def _logged_failure(
         self, failure: VlmFailure | None, secrets: Sequence[str | None]
@@ -577,18 +639,11 @@ class OpenAIProposer(_OpenAIBase):
         raw: str | None,
         meta: dict[str, Any],
     ) -> ProposalResult:
-        secrets = self._secrets()
-        failure = self._logged_failure(failure, secrets)
+        fields, secrets = self._result_fields(t0, failure, raw, meta)
         return ProposalResult(
-            backend=self.name,
-            model=self.model,
-            prompt=self.prompt.name,
             box_format=box_format,
             rois=tuple(replace(r, rationale=scrub(r.rationale, secrets)) for r in rois),
-            failure=failure,
-            raw=scrub(raw, secrets),
-            latency_s=time.perf_counter() - t0,
-            meta=scrub(meta, secrets),
+            **fields,
         )
 
 
@@ -652,19 +707,8 @@ class OpenAIAssessor(_OpenAIBase):
         raw: str | None,
         meta: dict[str, Any],
     ) -> AssessmentResult:
-        secrets = self._secrets()
-        failure = self._logged_failure(failure, secrets)
-        return AssessmentResult(
-            backend=self.name,
-            model=self.model,
-            prompt=self.prompt.name,
-            label=label,
-            description=scrub(description, secrets),
-            failure=failure,
-            raw=scrub(raw, secrets),
-            latency_s=time.perf_counter() - t0,
-            meta=scrub(meta, secrets),
-        )
+        fields, secrets = self._result_fields(t0, failure, raw, meta)
+        return AssessmentResult(label=label, description=scrub(description, secrets), **fields)
 
 
 def _crop(
@@ -688,7 +732,7 @@ def _config(backend: str, options: dict[str, Any]) -> VlmConfig:
     except ValidationError as exc:
         from culvert_vision.config.loader import format_validation_error
 
-        raise ValueError(
+        raise BackendError(
             format_validation_error(exc, VlmConfig, f"--vlm {backend} options")
         ) from None
 
