@@ -16,6 +16,7 @@ import numpy as np
 
 from culvert_vision.condition.run import ConditionReport
 from culvert_vision.condition.wallmap import wall_at
+from culvert_vision.errors import UserError
 
 #: Crack widths agree within max(WIDTH_ABS_MM, WIDTH_REL x truth); sizes within SIZE_REL.
 WIDTH_ABS_MM = 0.3
@@ -282,5 +283,7 @@ def evaluate_condition_run(
     try:
         rep = report if report is not None else assess_run(run)
         return evaluate_condition(run, rep, matches, truth)
+    except UserError:
+        raise
     except (ValueError, OSError, KeyError) as exc:
         return {"error": f"condition coding failed: {exc}"}

@@ -14,6 +14,7 @@ from typing import Any
 from culvert_vision.condition.coding import CodedFinding
 from culvert_vision.condition.run import ConditionReport
 from culvert_vision.condition.states import M_PER_FT
+from culvert_vision.errors import UserError
 
 #: PACP-style columns appended to each row of findings.csv.
 PACP_COLUMNS: tuple[str, ...] = (
@@ -255,6 +256,8 @@ def code_run_for_report(
     cfg = load_condition_config(config or DEFAULT_CONDITION_CONFIG)
     try:
         rep = assess_run(run.path, config=cfg, culvert=culvert)
+    except UserError:
+        raise  # the user's to fix (a culvert file with a typo): never a silent note
     except (ValueError, OSError, KeyError) as exc:
         run.notes.append(f"condition coding failed: {exc}")
         return None, ()
