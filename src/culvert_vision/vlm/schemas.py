@@ -9,7 +9,7 @@ code by the parser instead, where a violation becomes a recorded repair, not a l
 from __future__ import annotations
 
 import copy
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict
 
@@ -89,7 +89,7 @@ class AssessmentAnswerV2(_Strict):
     and the observations that decide its condition state (empty when none applies)."""
 
     rationale: str
-    label: Literal["Confirmed", "Partially Confirmed", "Not Confirmed"]
+    label: AssessmentLabel
     description: str
     kind: DefectKindV2
     observations: list[ObservationV2]
