@@ -9,6 +9,8 @@ import json
 import shutil
 from pathlib import Path
 
+import pytest
+
 from culvert_vision.condition.run import assess_run
 from culvert_vision.report.render import write_report
 
@@ -35,3 +37,34 @@ def test_an_older_run_folder_reports_and_exports(noisy_run: Path, tmp_path: Path
     assert (run / "condition.json").is_file() and (run / "condition_elements.csv").is_file()
     assert not (run / "findings.geojson").exists()  # no site: no GeoJSON, and a note says so
     assert "no portal site" in html
+
+
+@pytest.mark.slow
+def test_culvert_110_report_carries_codes_states_and_the_suggested_rating(tmp_path: Path) -> None:
+    # The demo's culvert, its first 20 m (the metal extension, the junction, the concrete
+    # barrel's first cracks), flown with the perfect oracle at a quarter of the resolution.
+    from typer.testing import CliRunner
+
+    from culvert_vision.cli.main import build_app
+    from culvert_vision.sim.scene import load_scene
+
+    args = ["inspect", "--sim", "culvert-110", "--vlm", "sim-oracle", "--out", str(tmp_path)]
+    res = CliRunner().invoke(
+        build_app(), [*args, "--quiet", "--length", "20", "--camera-scale", "0.25", "--no-report"]
+    )
+    assert res.exit_code == 0, res.output[-600:]
+    (run,) = [p for p in tmp_path.iterdir() if p.is_dir()]
+    html = write_report(run).read_text(encoding="utf-8")
+    cond = json.loads((run / "condition.json").read_text())
+    codes = {f["pacp"] for f in cond["findings"] if f["pacp"]}
+    assert {"SCP", "JOM"} <= codes  # rust/corrosion on the steel, the offset junction
+    assert any(f["cs"] for f in cond["findings"])
+    nbi = cond["summary"]["nbi"]
+    assert nbi["suggestion"] is True and 0 <= nbi["rating"] <= 9 and nbi["rule"]
+    assert f"NBI {nbi['rating']}" in html and "SCP" in html and "CS" in html
+    with (run / "findings.csv").open(encoding="utf-8-sig") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == len(cond["findings"])  # one row per observation
+    from geojson_check import check_geojson
+
+    check_geojson(json.loads((run / "findings.geojson").read_text()), load_scene("culvert-110"))
