@@ -68,3 +68,31 @@ def test_culvert_110_report_carries_codes_states_and_the_suggested_rating(tmp_pa
     from geojson_check import check_geojson
 
     check_geojson(json.loads((run / "findings.geojson").read_text()), load_scene("culvert-110"))
+
+
+def test_report_cli_takes_a_culvert_description_and_names_a_bad_one(
+    noisy_run: Path, tmp_path: Path
+) -> None:
+    from typer.testing import CliRunner
+
+    from culvert_vision.cli.main import build_app
+
+    run = tmp_path / "run"
+    shutil.copytree(noisy_run, run)
+    good = tmp_path / "culvert.yaml"
+    good.write_text(
+        "culvert: {length_m: 40, diameter_m: 1.2}\n"
+        "sections: [{x_m: [0, 40], material: concrete}]\n"
+        "site: {portal_lat_deg: 43.2, portal_lon_deg: -78.6, azimuth_deg: 90}\n"
+    )
+    res = CliRunner().invoke(build_app(), ["report", str(run), "--culvert", str(good)])
+    assert res.exit_code == 0, res.output
+    gj = json.loads((run / "findings.geojson").read_text())
+    barrel = gj["features"][0]["geometry"]["coordinates"]
+    assert barrel[1][0] > barrel[0][0] and barrel[1][1] == pytest.approx(barrel[0][1])  # east
+    with (run / "condition_elements.csv").open(encoding="utf-8-sig") as fh:
+        assert [r["element"] for r in csv.DictReader(fh)] == ["241"]
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("culvert: {length_m: 40, diameter_m: 1.2}\nsections: []\n")
+    res = CliRunner().invoke(build_app(), ["report", str(run), "--culvert", str(bad)])
+    assert res.exit_code == 2 and "sections" in res.output
