@@ -211,3 +211,21 @@ def test_strict_v2_schemas_validate_answers() -> None:
     for p in ("assessment-v2", "proposal-v2"):
         prompt = load_prompt(p)
         assert prompt.spec.answer == p and "kind" in prompt.spec.user
+
+
+def test_summary_for_the_templated_report(cfg: ConditionConfig) -> None:
+    from culvert_vision.condition.coding import summarise
+    from culvert_vision.condition.report_html import summary_page_data
+    from culvert_vision.condition.run import ConditionReport
+
+    crack = code_finding(
+        cfg, finding_id="A", label="Confirmed", kind="cracking", kind_source="v2",
+        material="concrete", measurement=Measurement("crack", 0.28, True, width_mm=2.0),
+        x_m=5.0, x_range_m=(4.9, 5.1),
+    )  # fmt: skip
+    rep = ConditionReport(cfg, [crack], summarise(cfg, [crack], [(0.0, 20.0, "concrete")]), None)
+    d = summary_page_data(rep)
+    rows = dict(d["rows"])
+    assert rows["NBI 0-9, suggested"].startswith("5: ")
+    assert "CS3 0.2 m" in rows["241 Reinforced Concrete Culvert"]
+    assert "Suggestions for the inspector" in d["note"]

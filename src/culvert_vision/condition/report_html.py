@@ -183,10 +183,9 @@ def finding_html(run_dir: Path, c: CodedFinding | None) -> str:
     if c is None or (c.pacp is None and c.measurement is None):
         return ""
     dl = "".join(f"<dt>{_e(k)}</dt><dd>{_e(v)}</dd>" for k, v in finding_rows(c))
-    img = scale_bar_jpeg(run_dir, c)
+    uri = scale_bar_data_url(run_dir, c)
     fig = ""
-    if img is not None:
-        uri = "data:image/jpeg;base64," + base64.b64encode(img).decode()
+    if uri is not None:
         fig = (
             f'<figure><img src="{uri}" alt="measured part of the close-up of {_e(c.finding_id)}">'
             "<figcaption>Measured part of the close-up, with a scale bar.</figcaption></figure>"
@@ -195,3 +194,38 @@ def finding_html(run_dir: Path, c: CodedFinding | None) -> str:
         f'<div class="fgrid condition">{fig}<div><h4 style="margin:0 0 2px">Condition '
         f"{_e(c.state_text)}</h4><dl>{dl}</dl></div></div>"
     )
+
+
+def summary_page_data(rep: ConditionReport) -> dict[str, Any]:
+    """The summary in the shape of the templated report's ``ReportPage.condition``
+    (``title``, ``rows`` of (name, value), ``note``), for ``partials/condition_summary``."""
+    d = summary_data(rep)
+    rows: list[tuple[str, str]] = []
+    for q in d["elements"]:
+        states = ", ".join(
+            f"CS{k + 1} {m:.1f} m ({ft:.0f} ft)"
+            for k, (m, ft) in enumerate(zip(q["cs_m"], q["cs_ft"], strict=True))
+        )
+        rows.append((f"{q['element']} {q['name']}", states))
+    rows.append(("NBI 0-9, suggested", f"{d['nbi']['rating']}: {d['nbi']['rule']}"))
+    rows.append(("NYSDOT 1-7, suggested", f"{d['nysdot']['rating']}: {d['nysdot']['rule']}"))
+    rows.append(
+        (
+            "PACP quick rating",
+            f"{d['quick_rating']} (structural {d['quick_rating_structural']}, "
+            f"O&M {d['quick_rating_om']})",
+        )
+    )
+    if d["closer_views"]:
+        rows.append(("closer view suggested", ", ".join(d["closer_views"])))
+    return {
+        "title": "Condition",
+        "rows": rows,
+        "note": "Suggestions for the inspector, not an inspection result. " + d["verify_note"],
+    }
+
+
+def scale_bar_data_url(run_dir: Path, c: CodedFinding | None) -> str | None:
+    """:func:`scale_bar_jpeg` as a data URL (None without a measured close-up)."""
+    img = None if c is None else scale_bar_jpeg(run_dir, c)
+    return None if img is None else "data:image/jpeg;base64," + base64.b64encode(img).decode()
