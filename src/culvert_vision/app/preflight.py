@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 from culvert_vision.app.profile import ROLES
 from culvert_vision.core.ports import CheckResult
 from culvert_vision.errors import PreflightError
+from culvert_vision.runfolder import Entry
 
 if TYPE_CHECKING:
     from culvert_vision.app.launch import Mission
@@ -81,7 +82,7 @@ def run_preflight(mission: Mission) -> list[CheckResult]:
     failed = first_failure(results)
     if runner.journal is not None:
         runner.journal.append(
-            "preflight",
+            Entry.PREFLIGHT,
             runner.now(),
             ok=failed is None,
             checks=[{"name": r.name, "ok": r.ok, "detail": r.detail} for r in results],

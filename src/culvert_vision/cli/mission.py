@@ -87,7 +87,9 @@ def _summary(runner: MissionRunner) -> None:
     from rich.table import Table
 
     c = console()
-    path = runner.run_dir / "findings.json"
+    from culvert_vision.runfolder import RunLayout
+
+    path = RunLayout(runner.run_dir).findings_json
     doc = json.loads(path.read_text()) if path.exists() else None
     if doc is not None:
         t = Table(title=f"findings ({len(doc['findings'])})", show_lines=False, expand=True)

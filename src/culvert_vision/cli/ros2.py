@@ -151,7 +151,9 @@ def _print_outcomes(res: Any, *, messages: bool) -> None:
 def _print_summary(res: Any, *, report: bool) -> None:
     """The findings' summary, the robot's faults, the report."""
     c = console()
-    fpath = res.run_dir / "findings.json"
+    from culvert_vision.runfolder import RunLayout
+
+    fpath = RunLayout(res.run_dir).findings_json
     if fpath.is_file():
         doc = json.loads(fpath.read_text())
         s = doc["summary"]

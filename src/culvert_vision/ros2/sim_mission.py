@@ -60,7 +60,9 @@ class SimMissionResult:
         """ "completed" once the mission wrote complete findings, else "interrupted"."""
         import json
 
-        p = self.run_dir / "findings.json"
+        from culvert_vision.runfolder import RunLayout
+
+        p = RunLayout(self.run_dir).findings_json
         if any(o.status != "succeeded" for o in self.outcomes) or not p.is_file():
             return "interrupted"
         return str(json.loads(p.read_text())["summary"]["status"])
