@@ -129,13 +129,23 @@ def _matrix(T: Any) -> tuple[tuple[float, ...], ...]:
     return tuple(tuple(float(v) for v in row) for row in np.asarray(T, dtype=np.float64))
 
 
+def _answer_fields(res: ProposalResult | AssessmentResult) -> dict[str, Any]:
+    """What the journal keeps of any VLM answer: who answered, how it failed, the raw text."""
+    return {
+        "backend": res.backend,
+        "model": res.model,
+        "prompt": res.prompt,
+        "failure_kind": None if res.failure is None else res.failure.kind,
+        "failure_message": None if res.failure is None else res.failure.message,
+        "raw": res.raw,
+        "latency_s": float(res.latency_s),
+    }
+
+
 def proposal_record(k: int, role: str, res: ProposalResult) -> ProposalRecord:
     return ProposalRecord(
         waypoint=k,
         role=role,
-        backend=res.backend,
-        model=res.model,
-        prompt=res.prompt,
         box_format=res.box_format,
         rois=tuple(
             Hypothesis(
@@ -148,26 +158,13 @@ def proposal_record(k: int, role: str, res: ProposalResult) -> ProposalRecord:
             )
             for r in res.rois
         ),
-        failure_kind=None if res.failure is None else res.failure.kind,
-        failure_message=None if res.failure is None else res.failure.message,
-        raw=res.raw,
-        latency_s=float(res.latency_s),
+        **_answer_fields(res),
     )
 
 
 def assessment_record(rid: str, role: str, res: AssessmentResult) -> AssessmentRecord:
     return AssessmentRecord(
-        roi_id=rid,
-        role=role,
-        backend=res.backend,
-        model=res.model,
-        prompt=res.prompt,
-        label=res.label,
-        description=res.description,
-        failure_kind=None if res.failure is None else res.failure.kind,
-        failure_message=None if res.failure is None else res.failure.message,
-        raw=res.raw,
-        latency_s=float(res.latency_s),
+        roi_id=rid, role=role, label=res.label, description=res.description, **_answer_fields(res)
     )
 
 
