@@ -567,12 +567,7 @@ def _progress(
         e.label_change = (prev.label, e.label)
 
 
-def track_history(
-    runs: Sequence[RunRecord], config: HistoryConfig | None = None, *, reorder: bool = True
-) -> History:
-    """Track findings through runs of one culvert (module docstring). ``reorder`` sorts the runs
-    by start time when all have one."""
-    cfg = config or HistoryConfig()
+def _check_runs(runs: Sequence[RunRecord]) -> None:
     if len(runs) < 2:
         raise HistoryError(f"history needs two or more runs of the same culvert; got {len(runs)}")
     names = [r.name for r in runs]
@@ -581,39 +576,108 @@ def track_history(
         raise HistoryError(
             f"run {', '.join(twice)} given more than once; pass each run folder once"
         )
+
+
+def _placed_findings(run: RunRecord) -> tuple[list[tuple[Finding, WallPatch]], list[str]]:
+    """The run's findings with their wall patch, and the ids of those not placed on the wall."""
+    placed: list[tuple[Finding, WallPatch]] = []
+    lost: list[str] = []
+    for f in run.findings:
+        p = finding_patch(f, run.circle.radius_m)
+        if p is None:
+            lost.append(f.id)
+        else:
+            placed.append((f, p))
+    return placed, lost
+
+
+def _run_offset(
+    k: int,
+    run: RunRecord,
+    tracks: Sequence[Track],
+    patches: Sequence[WallPatch],
+    centres: Sequence[tuple[float, float]],
+    cfg: HistoryConfig,
+    notes: list[str],
+) -> OffsetEstimate:
+    """Run k's x offset against the tracks so far (the first run is the reference); what
+    makes it doubtful goes to ``notes``."""
+    if k == 0:
+        return OffsetEstimate(0.0, 0, None, 0.0, "reference run")
+    if not cfg.estimate_offsets:
+        return OffsetEstimate(0.0, 0, None, 0.0, "not estimated (x taken as recorded)")
+    off = estimate_offset([t.patch for t in tracks], patches, cfg, centres)
+    if off.method.startswith("none"):
+        notes.append(f"run {k + 1} ({run.name}): offset not estimated ({off.method})")
+    drift = off.drift_m
+    if drift is not None and abs(drift) > cfg.max_drift_m:
+        notes.append(
+            f"run {k + 1} ({run.name}): the offset changes by {drift:+.2f} m over "
+            f"{off.span_m:.0f} m of culvert (odometry scale error?); matching uses the "
+            "median, so defects far from the middle may not match"
+        )
+    return off
+
+
+def _continue_tracks(
+    k: int,
+    run: RunRecord,
+    tracks: Sequence[Track],
+    placed: Sequence[tuple[Finding, WallPatch]],
+    moved: Sequence[WallPatch],
+    pairs: Sequence[tuple[int, int]],
+    extras: Sequence[tuple[int, int]],
+    offset_m: float,
+    cfg: HistoryConfig,
+) -> None:
+    """Append run k's entry to every track: the matched finding (persisting, grown, ...,
+    with any extra findings it also matched), else resolved or not revisited by coverage."""
+    R = run.circle.radius_m
+    by_track = dict(pairs)
+    for i, t in enumerate(tracks):
+        prev = t.last_seen
+        if i in by_track:
+            j = by_track[i]
+            f, p = placed[j]
+            e = _seen_entry(k, f, p, R, offset_m, "persisting")
+            if prev is not None:
+                _progress(e, prev, t.patch, moved[j], R, cfg)
+            e.also = [placed[jj][0].id for ii, jj in extras if ii == i]
+            t.entries.append(e)
+            t.patch = moved[j]
+        else:
+            cov, where = best_coverage(t.patch.shifted(offset_m), run.circle, run.views, cfg)
+            t.entries.append(
+                TrackEntry(
+                    run=k,
+                    status="resolved" if cov >= cfg.coverage_min else "not_revisited",
+                    label=prev.label if prev else None,
+                    kind=prev.kind if prev else None,
+                    coverage=cov,
+                    covered_by=where,
+                )
+            )
+
+
+def track_history(
+    runs: Sequence[RunRecord], config: HistoryConfig | None = None, *, reorder: bool = True
+) -> History:
+    """Track findings through runs of one culvert (module docstring). ``reorder`` sorts the runs
+    by start time when all have one. Per run: place its findings, estimate its offset, match
+    them to the tracks, continue the tracks, start tracks for the rest."""
+    cfg = config or HistoryConfig()
+    _check_runs(runs)
     ordered, order = order_runs(runs) if reorder else (list(runs), "as given")
     tracks: list[Track] = []
     offsets: list[OffsetEstimate] = []
     unplaced: list[list[str]] = []
     notes: list[str] = []
     for k, run in enumerate(ordered):
-        R = run.circle.radius_m
-        placed: list[tuple[Finding, WallPatch]] = []
-        lost: list[str] = []
-        for f in run.findings:
-            p = finding_patch(f, R)
-            if p is None:
-                lost.append(f.id)
-            else:
-                placed.append((f, p))
+        placed, lost = _placed_findings(run)
         unplaced.append(lost)
         patches = [p for _, p in placed]
         centres = [_centre(f, p) for f, p in placed]
-        if k == 0:
-            off = OffsetEstimate(0.0, 0, None, 0.0, "reference run")
-        elif not cfg.estimate_offsets:
-            off = OffsetEstimate(0.0, 0, None, 0.0, "not estimated (x taken as recorded)")
-        else:
-            off = estimate_offset([t.patch for t in tracks], patches, cfg, centres)
-            if off.method.startswith("none"):
-                notes.append(f"run {k + 1} ({run.name}): offset not estimated ({off.method})")
-            drift = off.drift_m
-            if drift is not None and abs(drift) > cfg.max_drift_m:
-                notes.append(
-                    f"run {k + 1} ({run.name}): the offset changes by {drift:+.2f} m over "
-                    f"{off.span_m:.0f} m of culvert (odometry scale error?); matching uses the "
-                    "median, so defects far from the middle may not match"
-                )
+        off = _run_offset(k, run, tracks, patches, centres, cfg, notes)
         offsets.append(off)
         o = off.offset_m
         moved = [p.shifted(-o) for p in patches]
@@ -622,30 +686,7 @@ def track_history(
             [t.patch for t in tracks], _centres([t.patch for t in tracks]), moved, mc, cfg.iou_min
         )
         pairs, extras = assign(m, iou)
-        by_track = dict(pairs)
-        for i, t in enumerate(tracks):
-            prev = t.last_seen
-            if i in by_track:
-                j = by_track[i]
-                f, p = placed[j]
-                e = _seen_entry(k, f, p, R, o, "persisting")
-                if prev is not None:
-                    _progress(e, prev, t.patch, moved[j], R, cfg)
-                e.also = [placed[jj][0].id for ii, jj in extras if ii == i]
-                t.entries.append(e)
-                t.patch = moved[j]
-            else:
-                cov, where = best_coverage(t.patch.shifted(o), run.circle, run.views, cfg)
-                t.entries.append(
-                    TrackEntry(
-                        run=k,
-                        status="resolved" if cov >= cfg.coverage_min else "not_revisited",
-                        label=prev.label if prev else None,
-                        kind=prev.kind if prev else None,
-                        coverage=cov,
-                        covered_by=where,
-                    )
-                )
+        _continue_tracks(k, run, tracks, placed, moved, pairs, extras, o, cfg)
         used = {j for _, j in pairs} | {j for _, j in extras}
         fresh = sorted((j for j in range(len(placed)) if j not in used), key=lambda j: centres[j])
         gone = sum(t.entries[-1].status == "resolved" for t in tracks)
@@ -658,6 +699,8 @@ def track_history(
         for j in fresh:
             f, p = placed[j]
             t = Track(f"T{len(tracks) + 1:02d}", moved[j], k)
-            t.entries.append(_seen_entry(k, f, p, R, o, "baseline" if k == 0 else "new"))
+            t.entries.append(
+                _seen_entry(k, f, p, run.circle.radius_m, o, "baseline" if k == 0 else "new")
+            )
             tracks.append(t)
     return History(ordered, offsets, tracks, unplaced, cfg, order, notes)
