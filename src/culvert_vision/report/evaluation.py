@@ -247,11 +247,88 @@ def truth_circle(truth: dict[str, Any]) -> CulvertCircle:
     )
 
 
+def _best_match(match: NDArray[np.bool_], iou: NDArray[np.float64], i: int) -> int | None:
+    """The defect proposal i matches best (highest IoU among its matches), or None."""
+    js = np.flatnonzero(match[i])
+    return None if js.size == 0 else int(js[np.argmax(iou[i, js])])
+
+
+def _localisation(
+    fl: Sequence[Finding],
+    centres: Sequence[tuple[float, float]],
+    match: NDArray[np.bool_],
+    iou: NDArray[np.float64],
+    dpatches: Sequence[WallPatch],
+    dids: Sequence[str],
+    radius_m: float,
+) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """Distance on the wall from each matched proposal's centre to its best defect's centre
+    (stats, along x and around), and the matched pairs."""
+    loc, loc_x, loc_arc, pairs = [], [], [], []
+    for i, f in enumerate(fl):
+        j = _best_match(match, iou, i)
+        if j is None:
+            continue
+        dx, da = dpatches[j].centre
+        dist, ex, earc = wall_distance_m(centres[i][0], centres[i][1], dx, da, radius_m)
+        loc.append(dist)
+        loc_x.append(ex)
+        loc_arc.append(earc)
+        pairs.append({"finding": f.id, "defect": dids[j], "iou": float(iou[i, j]), "error_m": dist})
+    return {**_stats(loc), "x": _stats(loc_x), "arc": _stats(loc_arc)}, pairs
+
+
+def _closeup_quality(
+    fl: Sequence[Finding],
+    patches: Sequence[WallPatch | None],
+    match: NDArray[np.bool_],
+    iou: NDArray[np.float64],
+    dpatches: Sequence[WallPatch],
+    circle: CulvertCircle,
+    rig: Rig,
+) -> dict[str, Any]:
+    """For each placed proposal with close-up poses: its best view's quality, and how much of
+    its best matching defect the best pose frames."""
+    roi_q: list[dict[str, float]] = []
+    defect_frac: list[float] = []
+    for i, f in enumerate(fl):
+        patch = patches[i]
+        if patch is None:
+            continue
+        poses = [
+            (math.radians(c.pan_deg), math.radians(c.tilt_deg), c.x_m)
+            for c in f.closeups
+            if c.pan_deg is not None and c.tilt_deg is not None and c.x_m is not None
+        ]
+        if not poses:
+            continue
+        qs = [view_quality(patch, circle, rig, p, t, x) for p, t, x in poses]
+        roi_q.append(max(qs, key=lambda q: q["in_frame"]))
+        j = _best_match(match, iou, i)
+        if j is not None:
+            defect_frac.append(
+                max(
+                    view_quality(dpatches[j], circle, rig, p, t, x)["in_frame"] for p, t, x in poses
+                )
+            )
+    return {
+        "closeups": sum(len(f.closeups) for f in fl),
+        "rois_with_pose": len(roi_q),
+        "roi_in_frame": _stats([q["in_frame"] for q in roi_q]),
+        "defect_in_frame": _stats(defect_frac),
+        "range_m": _stats([q["range_m"] for q in roi_q]),
+        "obliquity_deg": _stats([q["obliquity_deg"] for q in roi_q]),
+        "gsd_mm_px": _stats([q["gsd_mm_px"] for q in roi_q]),
+        "planner_terms": _planner_terms(fl),
+    }
+
+
 def evaluate(
     findings: FindingsFile, truth: dict[str, Any], rig: Rig | None = None
 ) -> dict[str, Any]:
     """All ground-truth metrics of a run (see the module docstring). ``rig`` enables the
-    close-up quality block (camera-2 model and mounting)."""
+    close-up quality block (camera-2 model and mounting). Stages: match proposals to defects,
+    detection metrics, localisation, assessment accuracy, close-up quality."""
     circle = truth_circle(truth)
     R = circle.radius_m
     fl = findings.findings
@@ -266,68 +343,17 @@ def evaluate(
     if placed:
         m, u = match_matrix([props[i] for i in placed], [centres[i] for i in placed], dpatches)
         match[placed], iou[placed] = m, u
-    pkinds = [f.kind for f in fl]
-    out = detection_metrics(match, pkinds, dkinds)
+    out = detection_metrics(match, [f.kind for f in fl], dkinds)
     out["unplaced"] = len(fl) - len(placed)
-
-    loc, loc_x, loc_arc, pairs = [], [], [], []
-    for i, f in enumerate(fl):
-        js = np.flatnonzero(match[i])
-        if js.size == 0:
-            continue
-        j = int(js[np.argmax(iou[i, js])])
-        dx, da = dpatches[j].centre
-        dist, ex, earc = wall_distance_m(centres[i][0], centres[i][1], dx, da, R)
-        loc.append(dist)
-        loc_x.append(ex)
-        loc_arc.append(earc)
-        pairs.append({"finding": f.id, "defect": dids[j], "iou": float(iou[i, j]), "error_m": dist})
-    out["localisation_error_m"] = {**_stats(loc), "x": _stats(loc_x), "arc": _stats(loc_arc)}
-    out["matches"] = pairs
+    out["localisation_error_m"], out["matches"] = _localisation(
+        fl, centres, match, iou, dpatches, dids, R
+    )
     out["missed_defects"] = [dids[j] for j in range(len(dids)) if not match[:, j].any()]
     out["false_alarm_ids"] = [fl[i].id for i in range(len(fl)) if not match[i].any()]
     is_real = [bool(match[i].any()) for i in range(len(fl))]
     out["assessment"] = assessment_accuracy([f.label for f in fl], is_real)
-
     if rig is not None:
-        roi_q: list[dict[str, float]] = []
-        defect_frac: list[float] = []
-        for i, f in enumerate(fl):
-            if maybe[i] is None:
-                continue
-            poses = [
-                (c.pan_deg, c.tilt_deg, c.x_m)
-                for c in f.closeups
-                if c.pan_deg is not None and c.tilt_deg is not None and c.x_m is not None
-            ]
-            if not poses:
-                continue
-            qs = [
-                view_quality(props[i], circle, rig, math.radians(p), math.radians(t), x)
-                for p, t, x in poses
-            ]
-            roi_q.append(max(qs, key=lambda q: q["in_frame"]))
-            js = np.flatnonzero(match[i])
-            if js.size:
-                j = int(js[np.argmax(iou[i, js])])
-                defect_frac.append(
-                    max(
-                        view_quality(dpatches[j], circle, rig, math.radians(p), math.radians(t), x)[
-                            "in_frame"
-                        ]
-                        for p, t, x in poses
-                    )
-                )
-        out["closeup_quality"] = {
-            "closeups": sum(len(f.closeups) for f in fl),
-            "rois_with_pose": len(roi_q),
-            "roi_in_frame": _stats([q["in_frame"] for q in roi_q]),
-            "defect_in_frame": _stats(defect_frac),
-            "range_m": _stats([q["range_m"] for q in roi_q]),
-            "obliquity_deg": _stats([q["obliquity_deg"] for q in roi_q]),
-            "gsd_mm_px": _stats([q["gsd_mm_px"] for q in roi_q]),
-            "planner_terms": _planner_terms(fl),
-        }
+        out["closeup_quality"] = _closeup_quality(fl, maybe, match, iou, dpatches, circle, rig)
     return out
 
 
