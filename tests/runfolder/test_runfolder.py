@@ -250,3 +250,22 @@ def test_the_findings_model_reads_the_layouts_schema_id() -> None:
     from culvert_vision.runfolder import FINDINGS_SCHEMA, FindingsFile
 
     assert FindingsFile().to_json()["schema"] == FINDINGS_SCHEMA
+
+
+def test_a_write_that_fails_leaves_the_old_file_whole_and_no_temp(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import os
+
+    target = tmp_path / "mission.json"
+    atomic_write_bytes(target, b"old, whole")
+
+    def power_cut(src: object, dst: object) -> None:
+        raise OSError("power cut before the rename")
+
+    monkeypatch.setattr(os, "replace", power_cut)
+    with pytest.raises(OSError, match="power cut"):
+        atomic_write_bytes(target, b"new, never seen half-written")
+    monkeypatch.undo()
+    assert target.read_bytes() == b"old, whole"
+    assert [p.name for p in tmp_path.iterdir()] == ["mission.json"]
