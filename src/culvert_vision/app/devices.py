@@ -29,7 +29,6 @@ from culvert_vision.mission.hardware import (
     Lights,
     PanTilt,
     Robot,
-    SimulatedClock,
     WallClock,
 )
 
@@ -47,8 +46,8 @@ class BuildContext:
     """
 
     rig: Rig
-    #: the robot's clock: made from the profile's ``clock`` (:data:`CLOCKS`) by build_robot
-    clock: Clock = field(default_factory=SimulatedClock)
+    #: the robot's clock; None: :func:`build_robot` makes the profile's (:data:`CLOCKS`)
+    clock: Clock | None = None
     seed: int = 0
     scene: Any = None  # culvert_vision.sim.scene.Scene, for simulated devices
     profile: RobotProfile | None = None
@@ -203,7 +202,9 @@ def build_robot(profile: RobotProfile, ctx: BuildContext) -> Robot:
     """The clock, then every device of ``profile`` in :data:`ROLES` order (into
     ``ctx.devices``)."""
     ctx.profile = profile
-    ctx.clock = make_clock(profile, ctx)
+    if ctx.clock is None:
+        ctx.clock = make_clock(profile, ctx)
+    clock = ctx.clock
     for role in ROLES:
         spec = profile.spec(role)
         ctx.devices[role] = device_factory(role, spec.backend, ctx)(spec, ctx)
@@ -214,28 +215,28 @@ def build_robot(profile: RobotProfile, ctx: BuildContext) -> Robot:
         camera1=d["camera1"],  # type: ignore[arg-type]
         camera2=d["camera2"],  # type: ignore[arg-type]
         lights=d["lights"],  # type: ignore[arg-type]
-        clock=ctx.clock,
+        clock=clock,
     )
 
 
-def _sim_clock(ctx: BuildContext) -> Clock:
+def _sim_clock(ctx: BuildContext | None) -> Clock:
     from culvert_vision.sim.robot import SimClock
 
     return SimClock()
 
 
-def _wall_clock(ctx: BuildContext) -> Clock:
+def _wall_clock(ctx: BuildContext | None) -> Clock:
     return WallClock()
 
 
 #: profile ``clock:`` -> factory ``(ctx) -> Clock``. A robot whose clock comes from its link
 #: (a ROS graph's /clock) adds an entry that takes it from a shared resource.
-CLOCKS: Mapping[str, Callable[[BuildContext], Clock]] = MappingProxyType(
+CLOCKS: Mapping[str, Callable[[BuildContext | None], Clock]] = MappingProxyType(
     {"sim": _sim_clock, "wall": _wall_clock}
 )
 
 
-def make_clock(profile: RobotProfile, ctx: BuildContext) -> Clock:
+def make_clock(profile: RobotProfile, ctx: BuildContext | None = None) -> Clock:
     """The clock the profile names: simulated (never waits), or the robot's wall time."""
     if profile.clock not in CLOCKS:
         raise ConfigError(
