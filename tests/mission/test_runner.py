@@ -407,3 +407,29 @@ def test_an_interrupt_between_any_two_ticks_resumes_to_the_same_findings(
         ] == [(f["id"], f["label"], [c["sha256"] for c in f["closeups"]]) for f in want], (
             f"interrupt after tick {n}"
         )
+
+
+def test_resume_runs_the_pre_flight_before_the_robot_moves_back(tmp_path: Path, rig) -> None:  # type: ignore[no-untyped-def]
+    runner = make_runner(tmp_path / "run", rig, faults=T.FaultPlan({"camera2.capture": 2}))
+    assert run(runner)["summary"]["status"] == "interrupted"
+    contents = read_journal(runner.run_dir / "journal.jsonl")
+    r2 = make_runner(tmp_path / "run", rig)
+    seen: list[tuple[bool, list[float]]] = []
+
+    class NoKey(Exception):
+        pass
+
+    def preflight() -> None:
+        seen.append((r2.robot.base.is_connected, list(r2.robot.base.moves)))
+        assert r2.journal is not None
+        r2.journal.append("preflight", r2.now(), ok=False)
+        raise NoKey("OPENAI_API_KEY is not set")
+
+    with pytest.raises(NoKey):
+        r2.setup_resume(contents, before_motion=preflight)
+    r2.shutdown()
+    assert seen == [(True, [])]  # connected, not moved
+    assert r2.robot.base.moves == []  # the resume stopped before the walk back
+    j = read_journal(runner.run_dir / "journal.jsonl")
+    assert [e["type"] for e in j.entries[len(contents.entries) :]] == ["preflight"]
+    assert j.entries[-1]["t_sim_s"] == pytest.approx(contents.last_t_sim)  # mission time

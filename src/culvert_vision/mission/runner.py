@@ -292,8 +292,12 @@ class MissionRunner:
         )
         self._feed(Start(), Entry.START)
 
-    def setup_resume(self, contents: JournalContents) -> None:
-        """Continue from a journal: fold its events, put the robot back, go on."""
+    def setup_resume(
+        self, contents: JournalContents, *, before_motion: Callable[[], None] | None = None
+    ) -> None:
+        """Continue from a journal: fold its events, put the robot back, go on.
+        ``before_motion`` (the pre-flight) runs once the journal is open and the robot is
+        connected, before the robot moves back; what it raises stops the resume there."""
         self.state = replay_events(self.config, contents.events(EVENT_TYPES))
         if self.state.phase == "done":
             raise RunFolderError(
@@ -302,6 +306,9 @@ class MissionRunner:
         self.journal = Journal(self.layout.journal, start_seq=contents.last_seq)
         self._wall_before = _session_wall_s(contents.entries)
         self.robot.connect()
+        self._t_offset = contents.last_t_sim - self.robot.clock.now()
+        if before_motion is not None:
+            before_motion()
         # Put the robot back where the journal last saw it (a real robot is already there);
         # that walk is not mission time.
         x_last = _last_x(contents)
