@@ -328,3 +328,43 @@ def test_a_resumed_mission_flies_the_rig_and_robot_it_recorded_not_edited_files(
     assert again.robot.base.opts.gait_overhead_s == 2.0  # type: ignore[attr-defined]
     again.run()
     assert again.state.phase == "done"
+
+
+def test_a_resumed_mission_checks_its_key_before_the_robot_walks_back(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from culvert_vision.sim.robot import SimBase
+
+    key = "sk-test-compatible-123456"
+    monkeypatch.setenv("OPENAI_COMPATIBLE_API_KEY", key)
+    with FakeOpenAIServer(models=("m",), api_key=key) as srv:
+        srv.default = Reply(text=ASSESS_ANSWER)
+        srv.push(Reply(text=PAPER_ANSWER))
+        opts = launch.LaunchOptions(
+            sim="smoke",
+            vlm="openai-compatible",
+            base_url=srv.base_url,
+            model="m",
+            proposal_prompt="proposal-paper",
+            camera_scale=SCALE,
+            sim_faults={"camera2": 2},
+        )
+        first = launch.start(opts, tmp_path)
+        first.run()
+        assert first.state.phase == "interrupted"
+        lines_before = len(_journal(first.run_dir))
+
+        monkeypatch.setenv("OPENAI_COMPATIBLE_API_KEY", "sk-revoked-000000")
+        moves: list[float] = []
+        real_move = SimBase.move_to
+
+        def move_to(self: SimBase, x_m: float) -> Any:
+            moves.append(x_m)
+            return real_move(self, x_m)
+
+        monkeypatch.setattr(SimBase, "move_to", move_to)
+        with pytest.raises(PreflightError, match="OPENAI_COMPATIBLE_API_KEY"):
+            launch.resume(first.run_dir)
+    assert moves == []  # it never walked back
+    new = _journal(first.run_dir)[lines_before:]
+    assert [e["type"] for e in new] == ["preflight"] and new[0]["ok"] is False

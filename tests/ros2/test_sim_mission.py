@@ -116,7 +116,9 @@ def test_cancel_mid_mission_leaves_a_resumable_journal(
     resumed = run_sim_mission(None, tmp_path, domain_id=domain_id, resume=run_dir)
     assert resumed.status == "completed"
     journal = [json.loads(line) for line in (run_dir / "journal.jsonl").open()]
-    assert len(journal) > n_before and journal[n_before]["type"] == "resume"
+    # the resume's pre-flight (passed), then the resume itself
+    assert [e["type"] for e in journal[n_before : n_before + 2]] == ["preflight", "resume"]
+    assert journal[n_before]["ok"] is True
     # nothing captured twice, and the same findings as the uninterrupted mission
     caps = [e["event"]["capture"]["stop_id"] for e in journal if e["type"] == "capture"]
     assert len(caps) == len(set(caps))

@@ -235,6 +235,24 @@ def setup_and_check(mission: Mission, **meta: Any) -> MissionRunner:
     return runner
 
 
+def resume_and_check(mission: Mission, contents: Any) -> MissionRunner:
+    """Continue ``mission`` from its journal's ``contents``: the pre-flight runs once the
+    robot is connected, before it walks back to where the journal last saw it; a failure
+    shuts it down and raises ``PreflightError``."""
+    from culvert_vision.app.preflight import run_preflight
+
+    def check() -> None:
+        run_preflight(mission)
+
+    runner = mission.runner
+    try:
+        runner.setup_resume(contents, before_motion=check)
+    except BaseException:
+        runner.shutdown()
+        raise
+    return runner
+
+
 # -- entry points -------------------------------------------------------------------------------
 def start(
     opts: LaunchOptions,
@@ -307,8 +325,7 @@ def resume(
         rig=flown_rig(run_dir, opts),
         profile=flown_profile(run_dir, opts),
     )
-    mission.runner.setup_resume(contents)
-    return mission.runner
+    return resume_and_check(mission, contents)
 
 
 def replay(
@@ -334,6 +351,7 @@ __all__ = [
     "new_run_dir",
     "replay",
     "resume",
+    "resume_and_check",
     "scaled_rig",
     "setup_and_check",
     "start",

@@ -193,7 +193,7 @@ def run_sim_mission(
                 ros2_meta = {"transport": "rmw_fastrtps_cpp", "planner": params.planner or None}
                 launch.setup_and_check(mission, ros2=ros2_meta)
             else:
-                runner.setup_resume(contents)
+                launch.resume_and_check(mission, contents)
             inspection = InspectionNode(node, runner, names=names)
             if serve is not None:
                 # No executive here: goals come from elsewhere ('culvert-vision ros2 goal').
