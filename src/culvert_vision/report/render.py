@@ -488,6 +488,7 @@ def render_report(
     """The report as HTML text (see the module docstring); ``condition`` (a
     ``culvert_vision.condition.ConditionReport``) adds the condition summary and codes."""
     from culvert_vision.condition import report_html as cond_html
+
     ff = run.findings
     fl = sorted(ff.findings, key=lambda f: f.sort_key)
     numbers = {f.id: i + 1 for i, f in enumerate(fl)}
