@@ -56,6 +56,7 @@ def write_closeup_survey(
 
     from culvert_vision.config.rig import load_rig
     from culvert_vision.runfolder.images import truth_bytes
+    from culvert_vision.runfolder.rig import rig_to_json
     from culvert_vision.sim.robot import FLOOD_G
 
     rig = rig or load_rig()
@@ -129,12 +130,7 @@ def write_closeup_survey(
         "mission_id": run.name,
         "scene": scene.name,
         "kind": "closeup-survey",
-        "rig": {
-            "name": rig.name,
-            "camera2": {
-                k: getattr(rig.camera2, k) for k in ("width", "height", "fx", "fy", "cx", "cy")
-            },
-        },
+        "rig": rig_to_json(rig),
     }
     fit = {
         "type": "fusion",
