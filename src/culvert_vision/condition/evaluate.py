@@ -17,6 +17,7 @@ import numpy as np
 from culvert_vision.condition.run import ConditionReport
 from culvert_vision.condition.wallmap import wall_at
 from culvert_vision.errors import UserError
+from culvert_vision.sim.scene import WIDTH_KINDS
 
 #: Crack widths agree within max(WIDTH_ABS_MM, WIDTH_REL x truth); sizes within SIZE_REL.
 WIDTH_ABS_MM = 0.3
@@ -185,7 +186,7 @@ def evaluate_condition(
         if meas is not None and meas.found:
             row["width_mm"] = meas.width_mm
             row["width_below_mm"] = meas.width_below_mm
-            if d.get("kind") == "cracking":
+            if d.get("kind") in WIDTH_KINDS:  # crack widths and joint gaps
                 ok, how = width_verdict(d.get("width_mm"), meas.width_mm, meas.width_below_mm)
                 row["width_ok"], row["width_how"] = ok, how
                 if meas.width_mm is not None and d.get("width_mm"):

@@ -27,6 +27,8 @@ F64 = NDArray[np.float64]
 #: How each kind's outline is found: "crack" (dark ridges) or a region feature.
 OUTLINE_OF_KIND: dict[str, str] = {
     "cracking": "crack",
+    "joint_separation": "joint",
+    "joint_offset": "joint",
     "rust_staining": "redness",
     "corrosion_section_loss": "redness",
     "efflorescence": "bright",
@@ -261,6 +263,139 @@ def measure_crack(
     return Measurement(**base, width_mm=width, width_unc_mm=unc, notes=tuple(notes))
 
 
+def _wall_x_per_pixel(
+    view: View, window: tuple[int, int, int, int], shape: tuple[int, int]
+) -> tuple[F64, NDArray[np.bool_], WallMap]:
+    """Wall x (m) and validity of every pixel of ``window`` (``shape`` (H, W)): the wall map on
+    a grid of about 64 cells a side, interpolated bilinearly (x is smooth over a close-up), and
+    that coarse map."""
+    from scipy import ndimage as ndi
+
+    H, W = shape
+    q = max(1, min(H, W) // 64)
+    u0, v0 = window[0], window[1]
+    wm = wall_map(
+        view.camera, view.T_S_C, view.circle, (u0, v0, u0 + W // q * q, v0 + H // q * q), q
+    )
+    rows = (np.arange(H) + 0.5) / q - 0.5
+    cols = (np.arange(W) + 0.5) / q - 0.5
+    rr, cc = np.meshgrid(rows, cols, indexing="ij")
+    x = ndi.map_coordinates(wm.x_m, [rr, cc], order=1, mode="nearest")
+    ok = ndi.map_coordinates(wm.valid.astype(np.float64), [rr, cc], order=0, mode="nearest")
+    return np.asarray(x, dtype=np.float64), np.asarray(ok > 0.5), wm
+
+
+def joint_gap_profile(
+    x_m: F64, L: F64, bin_m: float
+) -> tuple[F64, F64]:
+    """The darkness profile across a ring joint: pixels' luminance ``L`` (N,) binned by their
+    wall position ``x_m`` (N,) along the barrel in bins of ``bin_m``; returns the bins' centres
+    (M,, m) and the deficit 1 - L / wall (M,), the wall's level a line fitted to the bins
+    outside the dark band (light falls off across a close-up)."""
+    x0 = float(np.min(x_m))
+    idx = ((x_m - x0) / bin_m).astype(np.intp)
+    n = int(idx.max()) + 1
+    cnt = np.bincount(idx, minlength=n).astype(np.float64)
+    tot = np.bincount(idx, weights=L, minlength=n)
+    have = cnt >= 3
+    centres = x0 + (np.arange(n) + 0.5) * bin_m
+    prof = np.where(have, tot / np.maximum(cnt, 1), np.nan)
+    xs, ps = centres[have], prof[have]
+    wall = np.full(xs.shape, float(np.median(ps)))
+    for _ in range(3):
+        D = 1.0 - ps / np.maximum(wall, 1e-6)
+        out = D < 0.5 * max(float(D.max()), 1e-6)
+        if out.sum() < 4:
+            break
+        coef = np.polyfit(xs[out], ps[out], 1)
+        wall = np.polyval(coef, xs)
+    return xs, 1.0 - ps / np.maximum(wall, 1e-6)
+
+
+def measure_joint(
+    lin: F64,
+    view: View,
+    window: tuple[int, int, int, int],
+    spec: MeasurementSpec,
+    x_range_m: tuple[float, float] | None = None,
+) -> Measurement:
+    """The open gap of a ring joint in the linear-light window ``lin`` (H, W, 3): a dark band
+    across the barrel, measured like a crack width but along the barrel axis (the joint runs
+    around it). The gap is the band's full width at half its darkness when it spans at least
+    4 px, else the integrated deficit over the crack contrast; under ``crack_min_width_px`` it
+    is reported as below resolution with the bound, never as a width.
+
+    Only the wall within ``x_range_m`` (the joint's patch, widened by its length either side
+    so wall flanks the gap) is profiled: a close-up of a ring joint also sees the barrel far
+    beyond it. Without it, the wall within half the window's diagonal of its centre."""
+    L = lin.mean(axis=2)
+    gsd0 = _gsd_at_centre(view, window)
+    if not math.isfinite(gsd0):
+        return Measurement("joint", gsd0, False, notes=("the close-up's centre misses the wall",))
+    x, ok, wm = _wall_x_per_pixel(view, window, L.shape)
+    if x_range_m is not None:
+        a, b = x_range_m
+        lo_x, hi_x = a - (b - a), b + (b - a)
+    else:
+        xc = float(x[L.shape[0] // 2, L.shape[1] // 2])
+        half = 0.5 * math.hypot(*L.shape) * gsd0 / 1000
+        lo_x, hi_x = xc - half, xc + half
+    ok &= (x >= lo_x) & (x <= hi_x)
+    if ok.sum() < 64:
+        return Measurement("joint", gsd0, False, notes=("the close-up misses the wall",))
+    # Bins a pixel wide along the barrel: the profile keeps the close-up's resolution.
+    xs, D = joint_gap_profile(x[ok], L[ok], gsd0 / 1000)
+    bound = spec.crack_min_width_px * gsd0
+    k = int(np.argmax(D))
+    peak = float(D[k])
+    # The band: the run of bins around the darkest one darker than half of it.
+    lo = hi = k
+    while lo > 0 and D[lo - 1] > 0.5 * peak:
+        lo -= 1
+    while hi < D.size - 1 and D[hi + 1] > 0.5 * peak:
+        hi += 1
+    fwhm_px = float(hi - lo + 1)
+    # Integrated over the band and its soft edges (twice the half-width either side).
+    a, b = max(0, lo - (hi - lo + 1)), min(D.size, hi + (hi - lo + 1) + 1)
+    int_px = float(np.clip(D[a:b], 0, None).sum()) / spec.crack_contrast
+    width_px = fwhm_px if fwhm_px >= 4 else int_px
+    ang = wm.angle_rad[wm.valid]
+    lo_a, hi_a = float(np.min(ang)), float(np.max(ang))
+    truncated = lo == 0 or hi == D.size - 1
+    base: dict[str, Any] = {
+        "outline": "joint",
+        "gsd_mm": gsd0,
+        "found": True,
+        "orientation": "circumferential",
+        "orientation_deg": 90.0,
+        "x_min_m": float(xs[lo]) - 0.5 * gsd0 / 1000,
+        "x_max_m": float(xs[hi]) + 0.5 * gsd0 / 1000,
+        "angle_start_rad": lo_a,
+        "angle_end_rad": hi_a,
+        "around_mm": (hi_a - lo_a) * view.circle.radius_m * 1000,
+        "truncated": truncated,
+    }
+    notes: list[str] = []
+    if truncated:
+        notes.append("the joint's gap runs off the close-up: its width is a lower bound")
+    if peak < 0.2 * spec.crack_contrast or width_px < spec.crack_min_width_px:
+        notes.append(
+            f"joint gap below resolution ({width_px:.2g} px < {spec.crack_min_width_px:g} px "
+            f"at {gsd0:.2g} mm/px): < {bound:.2g} mm; a closer view would resolve it"
+        )
+        return Measurement(**base, width_below_mm=bound, closer_view=True, notes=tuple(notes))
+    width = width_px * gsd0
+    unc = spec.width_rel_uncertainty * width + 0.5 * gsd0
+    return Measurement(
+        **base,
+        width_mm=width,
+        width_unc_mm=unc,
+        along_mm=width,
+        across_mm=width,
+        notes=tuple(notes),
+    )
+
+
 def _touches_edge(m: NDArray[np.bool_], px: int) -> bool:
     return bool(m[:px].any() or m[-px:].any() or m[:, :px].any() or m[:, -px:].any())
 
@@ -352,9 +487,11 @@ def measure_window(
     kind: str,
     spec: MeasurementSpec,
     seed_rc: tuple[int, int] | None = None,
+    x_range_m: tuple[float, float] | None = None,
 ) -> Measurement:
     """Measure a defect of ``kind`` in the sRGB pixels (H, W, 3) of ``window`` (u0, v0, u1,
-    v1) of a close-up seen through ``view``."""
+    v1) of a close-up seen through ``view``; ``x_range_m`` is the defect's extent along the
+    barrel where known (joints are profiled around it)."""
     from culvert_vision.condition.segment import linear_rgb
 
     u0, v0, u1, v1 = window
@@ -373,4 +510,6 @@ def measure_window(
     lin = linear_rgb(rgb_window)
     if outline == "crack":
         return measure_crack(lin, view, window, spec)
+    if outline == "joint":
+        return measure_joint(lin, view, window, spec, x_range_m)
     return measure_region(lin, view, window, outline, spec, seed_rc)

@@ -303,14 +303,17 @@ def _measure(
     if best is None:
         return None
     _, c, view, win = best
-    if OUTLINE_OF_KIND[kind] == "crack":
+    if OUTLINE_OF_KIND[kind] in ("crack", "joint"):  # both measured at full resolution
         win = _cap(win, MAX_CRACK_WINDOW_PX)
     p = run.resolve(c.path)
     assert p is not None
     with Image.open(p) as im:
         rgb = np.asarray(im.convert("RGB"))
     u0, v0, u1, v1 = win
-    return _tag(measure_window(rgb[v0:v1, u0:u1], view, win, kind, spec), c.path, win)
+    m = measure_window(
+        rgb[v0:v1, u0:u1], view, win, kind, spec, x_range_m=(e.x_min_m, e.x_max_m)
+    )
+    return _tag(m, c.path, win)
 
 
 def _tag(m: Measurement, path: str, win: tuple[int, int, int, int]) -> Measurement:
