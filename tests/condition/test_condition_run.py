@@ -112,3 +112,22 @@ def test_exports(survey: Path) -> None:
     check_geojson(
         json.loads((survey / "findings.geojson").read_text()), load_scene("condition-check")
     )
+
+
+def test_an_open_ring_joint_is_measured_and_rated(tmp_path: Path) -> None:
+    """culvert-110's D12: a 96 mm open joint in the concrete barrel, seen down the barrel.
+    Its gap is measured from the close-up (not left to the default state) and rated CS4 by
+    the config's joint thresholds (> 75 mm), as the truth has it."""
+    from culvert_vision.condition.run import assess_run
+    from culvert_vision.report.evaluation import evaluate_run
+
+    run = write_closeup_survey(
+        load_scene("culvert-110"), tmp_path / "j", scale=0.34, v2=True, defects=["D12"]
+    )
+    rep = assess_run(run)
+    ev = evaluate_run(run, rep)["condition"]
+    row = next(r for r in ev["defects"] if r["defect"] == "D12")
+    assert row["truth_width_mm"] == pytest.approx(96.0)
+    assert row["width_ok"], row
+    assert abs(row["width_mm"] - 96.0) <= 0.2 * 96.0
+    assert row["cs"] == row["truth_cs"] == 4

@@ -13,7 +13,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from culvert_vision.condition.config import MeasurementSpec
-from culvert_vision.condition.measure import View, measure_crack, measure_region, orientation_class
+from culvert_vision.condition.measure import (
+    View,
+    measure_crack,
+    measure_joint,
+    measure_region,
+    orientation_class,
+)
 from culvert_vision.condition.segment import find_ridges, otsu_threshold
 from culvert_vision.condition.wallmap import wall_at, wall_map
 from culvert_vision.geometry.camera import PinholeCamera
@@ -157,3 +163,42 @@ def test_region_size_of_a_red_stain() -> None:
 def test_otsu_splits_two_classes() -> None:
     v = np.r_[np.full(100, 1.0), np.full(50, 3.0)]
     assert 1.0 < otsu_threshold(v) < 3.0
+
+
+def _joint_image(width_px: float, n: int = 400, seed: int = 4) -> np.ndarray:
+    """A facing wall (image columns along the barrel) crossed by a dark ring-joint gap of
+    ``width_px`` at column 180 (box-filtered coverage, 97 % dark, 2 % noise), linear RGB."""
+    g = np.random.default_rng(seed)
+    cols = np.arange(n) + 0.5
+    cov = crack_coverage(
+        np.abs(cols - 180.0).astype(np.float32), np.float32(width_px), np.ones(n, np.float32)
+    )
+    L = 0.4 * (1 - 0.97 * cov[None, :]) * (1 + 0.02 * g.standard_normal((n, n)))
+    # Light falling off across the close-up, which the wall's level must follow.
+    L *= np.linspace(1.1, 0.85, n)[None, :]
+    return np.repeat(L[..., None], 3, axis=2)
+
+
+@pytest.mark.parametrize("width_px", [2.5, 12.0, 60.0])
+def test_joint_gap_width_of_a_resolved_band(width_px: float) -> None:
+    v = _facing_wall()
+    gsd_mm = 0.6 / 2320 * 1000
+    m = measure_joint(_joint_image(width_px), v, (0, 0, 400, 400), MeasurementSpec())
+    truth = width_px * gsd_mm
+    assert m.found and m.outline == "joint" and m.width_mm is not None, m
+    assert m.width_below_mm is None and not m.truncated
+    assert abs(m.width_mm - truth) <= max(0.5 * gsd_mm, 0.15 * truth)
+    assert m.orientation == "circumferential"
+    # Where the gap lies along the barrel: column 180 of the window.
+    assert m.x_min_m is not None and m.x_max_m is not None
+    centre_x = 0.5 * (m.x_min_m + m.x_max_m)
+    assert centre_x == pytest.approx((180 - 200) * gsd_mm / 1000, abs=2 * gsd_mm / 1000)
+
+
+def test_a_joint_gap_under_the_resolution_limit_is_reported_as_a_bound() -> None:
+    v = _facing_wall()
+    gsd_mm = 0.6 / 2320 * 1000
+    m = measure_joint(_joint_image(0.6), v, (0, 0, 400, 400), MeasurementSpec())
+    assert m.found and m.width_mm is None and m.closer_view
+    assert m.width_below_mm == pytest.approx(1.5 * gsd_mm, rel=0.05)
+    assert "below resolution" in " ".join(m.notes)

@@ -285,9 +285,7 @@ def _wall_x_per_pixel(
     return np.asarray(x, dtype=np.float64), np.asarray(ok > 0.5), wm
 
 
-def joint_gap_profile(
-    x_m: F64, L: F64, bin_m: float
-) -> tuple[F64, F64]:
+def joint_gap_profile(x_m: F64, L: F64, bin_m: float) -> tuple[F64, F64]:
     """The darkness profile across a ring joint: pixels' luminance ``L`` (N,) binned by their
     wall position ``x_m`` (N,) along the barrel in bins of ``bin_m``; returns the bins' centres
     (M,, m) and the deficit 1 - L / wall (M,), the wall's level a line fitted to the bins
@@ -303,13 +301,13 @@ def joint_gap_profile(
     xs, ps = centres[have], prof[have]
     wall = np.full(xs.shape, float(np.median(ps)))
     for _ in range(3):
-        D = 1.0 - ps / np.maximum(wall, 1e-6)
-        out = D < 0.5 * max(float(D.max()), 1e-6)
+        deficit = 1.0 - ps / np.maximum(wall, 1e-6)
+        out = deficit < 0.5 * max(float(deficit.max()), 1e-6)
         if out.sum() < 4:
             break
         coef = np.polyfit(xs[out], ps[out], 1)
         wall = np.polyval(coef, xs)
-    return xs, 1.0 - ps / np.maximum(wall, 1e-6)
+    return np.asarray(xs, dtype=np.float64), np.asarray(1.0 - ps / np.maximum(wall, 1e-6))
 
 
 def measure_joint(

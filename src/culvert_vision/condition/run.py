@@ -310,9 +310,7 @@ def _measure(
     with Image.open(p) as im:
         rgb = np.asarray(im.convert("RGB"))
     u0, v0, u1, v1 = win
-    m = measure_window(
-        rgb[v0:v1, u0:u1], view, win, kind, spec, x_range_m=(e.x_min_m, e.x_max_m)
-    )
+    m = measure_window(rgb[v0:v1, u0:u1], view, win, kind, spec, x_range_m=(e.x_min_m, e.x_max_m))
     return _tag(m, c.path, win)
 
 

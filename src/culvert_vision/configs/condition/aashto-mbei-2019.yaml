@@ -108,7 +108,10 @@ kinds:
     defects:
       corrugated_metal: {defect: 1020, name: Connection, pacp: JSM, grade: 1}
       any: {defect: 1900, name: Distortion, pacp: JSM, grade: 1}
-    # Gap (mm): agency values (the MBEI leaves joint gaps to the inspector's judgement).
+    # Gap (mm), measured from the close-up as a crack width is (a dark band across the barrel;
+    # under 1.5 px "below resolution"). Source: agency values modelled on state culvert manuals'
+    # joint-separation ratings for concrete pipe and masonry joints (the MBEI gives no gap
+    # widths for 1900/1610: it leaves them to the inspector). CHECK AGAINST YOUR MANUAL.
     state: {default: 2, by: [width_mm], limits: {width_mm: [6, 25, 75]}, raise_to: {soil_visible: 4}}
     pacp_by_width: {limit_mm: 25, above: JSL}
     grade_raise: {soil_visible: 4}
@@ -117,6 +120,9 @@ kinds:
     defects:
       corrugated_metal: {defect: 1020, name: Connection, pacp: JOM, grade: 1}
       any: {defect: 4000, name: Settlement, pacp: JOM, grade: 1}
+    # Offset (mm) of one side proud of the other: the same agency values (CHECK THEM). The
+    # close-up measures the gap of an offset joint, not the step's depth (a photometric step
+    # needs stereo), so the state stays at the default unless a depth is given.
     state: {default: 3, by: [depth_mm], limits: {depth_mm: [6, 25, 75]}, raise_to: {soil_visible: 4}}
     pacp_by_depth: {limit_mm: 25, above: JOL}
     grade_raise: {soil_visible: 4}
