@@ -164,8 +164,9 @@ def _gsd_at_centre(view: View, window: tuple[int, int, int, int]) -> float:
 def measure_crack(
     lin: F64, view: View, window: tuple[int, int, int, int], spec: MeasurementSpec
 ) -> Measurement:
-    """Cracks in the linear-light window ``lin`` (H, W, 3) of a close-up."""
-    L = lin.mean(axis=2)
+    """Cracks in the linear-light window ``lin`` (H, W, 3) of a close-up, or its linear
+    luminance (H, W)."""
+    L = lin if lin.ndim == 2 else lin.mean(axis=2)
     gsd0 = _gsd_at_centre(view, window)
     if not math.isfinite(gsd0):
         return Measurement("crack", gsd0, False, notes=("the close-up's centre misses the wall",))
@@ -321,12 +322,13 @@ def measure_joint(
     across the barrel, measured like a crack width but along the barrel axis (the joint runs
     around it). The gap is the band's full width at half its darkness when it spans at least
     4 px, else the integrated deficit over the crack contrast; under ``crack_min_width_px`` it
-    is reported as below resolution with the bound, never as a width.
+    is reported as below resolution with the bound, never as a width. ``lin`` may also be the
+    window's linear luminance (H, W).
 
     Only the wall within ``x_range_m`` (the joint's patch, widened by its length either side
     so wall flanks the gap) is profiled: a close-up of a ring joint also sees the barrel far
     beyond it. Without it, the wall within half the window's diagonal of its centre."""
-    L = lin.mean(axis=2)
+    L = lin if lin.ndim == 2 else lin.mean(axis=2)
     gsd0 = _gsd_at_centre(view, window)
     if not math.isfinite(gsd0):
         return Measurement("joint", gsd0, False, notes=("the close-up's centre misses the wall",))
@@ -490,7 +492,7 @@ def measure_window(
     """Measure a defect of ``kind`` in the sRGB pixels (H, W, 3) of ``window`` (u0, v0, u1,
     v1) of a close-up seen through ``view``; ``x_range_m`` is the defect's extent along the
     barrel where known (joints are profiled around it)."""
-    from culvert_vision.condition.segment import linear_rgb
+    from culvert_vision.condition.segment import linear_luminance, linear_rgb
 
     u0, v0, u1, v1 = window
     if rgb_window.shape[:2] != (v1 - v0, u1 - u0):
@@ -505,9 +507,9 @@ def measure_window(
             False,
             notes=(f"{kind}: not measured from a close-up",),
         )
-    lin = linear_rgb(rgb_window)
-    if outline == "crack":
-        return measure_crack(lin, view, window, spec)
+    if outline == "crack":  # cracks and joints read the luminance only
+        return measure_crack(linear_luminance(rgb_window), view, window, spec)
     if outline == "joint":
-        return measure_joint(lin, view, window, spec, x_range_m)
+        return measure_joint(linear_luminance(rgb_window), view, window, spec, x_range_m)
+    lin = linear_rgb(rgb_window)
     return measure_region(lin, view, window, outline, spec, seed_rc)

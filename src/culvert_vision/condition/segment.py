@@ -28,6 +28,22 @@ def linear_rgb(rgb: NDArray[np.uint8]) -> F64:
     return np.asarray(_SRGB_LUT[a], dtype=np.float64)
 
 
+_SRGB_LUT32 = _SRGB_LUT.astype(np.float32)
+
+
+def linear_luminance(rgb: NDArray[np.uint8]) -> NDArray[np.float32]:
+    """sRGB uint8 (H, W, 3) to the mean of the linear channels (H, W), float32: what the
+    crack and joint measurements read, without the (H, W, 3) float64 image."""
+    a = np.asarray(rgb)
+    if a.ndim != 3 or a.shape[2] != 3 or a.dtype != np.uint8:
+        raise ValueError(f"rgb must be uint8 (H, W, 3), got {a.dtype} {a.shape}")
+    L = _SRGB_LUT32[a[..., 0]]
+    L += _SRGB_LUT32[a[..., 1]]
+    L += _SRGB_LUT32[a[..., 2]]
+    L *= np.float32(1.0 / 3.0)
+    return L
+
+
 @dataclass(frozen=True)
 class Ridges:
     """Crack centreline pixels of an image window: their (row, col) (N, 2), the unit normal
@@ -89,57 +105,61 @@ def find_ridges(
     Centrelines are the pixels whose strength is a maximum across the ridge; components
     shorter than ``min_length_px`` are dropped. The deficit is integrated along the normal over
     +-``profile_half_px`` (default 3 x the largest sigma) minus the profile ends' baseline."""
-    L = np.asarray(L, dtype=np.float64)
-    if L.ndim != 2:
-        raise ValueError(f"L must be (H, W), got {L.shape}")
+    # float32 throughout (the filters' precision is far above the image noise); boolean
+    # updates by ``np.copyto(where=)``: fancy indexing of whole windows cost more than the
+    # filters themselves.
+    L32 = np.asarray(L, dtype=np.float32)
+    if L32.ndim != 2:
+        raise ValueError(f"L must be (H, W), got {L32.shape}")
     smax = max(sigmas)
     k = int(2 * np.ceil(3 * smax) + 1)
-    L32 = L.astype(np.float32)
     bg = ndi.grey_closing(ndi.gaussian_filter(L32, 1.0), size=(k, k))
     bg = ndi.uniform_filter(bg, size=k)
     np.maximum(bg, np.float32(1e-4), out=bg)
     inv_bg = np.float32(1.0) / bg
-    best = np.full(L.shape, -np.inf, np.float32)
-    hrr = np.zeros(L.shape, np.float32)
-    hcc = np.zeros(L.shape, np.float32)
-    hrc = np.zeros(L.shape, np.float32)
+    shape = L32.shape
+    best = np.full(shape, -np.inf, np.float32)
+    hrr = np.zeros(shape, np.float32)
+    hcc = np.zeros(shape, np.float32)
+    hrc = np.zeros(shape, np.float32)
+    better = np.empty(shape, bool)
     for s_ in sigmas:
         Lrr, Lcc, Lrc = _hessian(L32, s_)
         lam = _ridge_strength(Lrr, Lcc, Lrc)
-        lam *= inv_bg * np.float32(s_**2)  # scale-normalised contrast
-        better = lam > best
-        best[better] = lam[better]
-        hrr[better], hcc[better], hrc[better] = Lrr[better], Lcc[better], Lrc[better]
+        lam *= inv_bg
+        lam *= np.float32(s_**2)  # scale-normalised contrast
+        np.greater(lam, best, out=better)
+        for dst, src in ((best, lam), (hrr, Lrr), (hcc, Lcc), (hrc, Lrc)):
+            np.copyto(dst, src, where=better)
     med = float(np.median(best))
-    mad = float(np.median(np.abs(best - med))) + 1e-9
-    strong = best > med + k_mad * mad
+    mad = float(np.median(np.abs(best - np.float32(med)))) + 1e-9
+    strong = best > np.float32(med + k_mad * mad)
     # Non-maximum suppression across the ridge (nearest neighbours along the normal).
-    H, W = L.shape
+    H, W = shape
     rr, cc = np.nonzero(strong)
     er, ec = _ridge_normal(
         hrr[rr, cc].astype(np.float64),
         hcc[rr, cc].astype(np.float64),
         hrc[rr, cc].astype(np.float64),
     )
-    nr = np.zeros(L.shape)
-    nc = np.zeros(L.shape)
-    nr[rr, cc], nc[rr, cc] = er, ec
     dr = np.rint(er).astype(np.intp)
     dc = np.rint(ec).astype(np.intp)
     r1, c1 = np.clip(rr + dr, 0, H - 1), np.clip(cc + dc, 0, W - 1)
     r2, c2 = np.clip(rr - dr, 0, H - 1), np.clip(cc - dc, 0, W - 1)
     v = best[rr, cc]
     keep = (v >= best[r1, c1]) & (v >= best[r2, c2])
-    centre = np.zeros(L.shape, bool)
-    centre[rr[keep], cc[keep]] = True
+    rr, cc, er, ec = rr[keep], cc[keep], er[keep], ec[keep]
+    centre = np.zeros(shape, bool)
+    centre[rr, cc] = True
     # Centrelines as components; bridge one-pixel gaps that the suppression leaves.
     lab, n = ndi.label(ndi.binary_dilation(centre, iterations=1), structure=np.ones((3, 3)))
-    lab = np.where(centre, lab, 0)
-    counts = np.bincount(lab.ravel(), minlength=n + 1)
+    counts = np.bincount(lab[rr, cc], minlength=n + 1)
     ok = counts >= min_length_px
     ok[0] = False
-    rr, cc = np.nonzero(ok[lab])
-    normal = np.stack([nr[rr, cc], nc[rr, cc]], -1)
+    # Row-major order of the kept centreline pixels (np.nonzero's), as before.
+    sel = ok[lab[rr, cc]]
+    rr, cc, er, ec = rr[sel], cc[sel], er[sel], ec[sel]
+    normal = np.stack([er, ec], -1)
     deficit = _profile_deficit(
         1.0 - L32 * inv_bg, rr, cc, normal, profile_half_px or 3.0 * smax + 2.0
     )
