@@ -17,7 +17,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from culvert_vision.condition.config import MeasurementSpec
-from culvert_vision.condition.segment import find_ridges, region_feature, segment_region
+from culvert_vision.condition.segment import (
+    find_ridges,
+    linear_block_mean,
+    region_feature,
+    segment_region,
+)
 from culvert_vision.condition.wallmap import WallMap, wall_at, wall_map
 from culvert_vision.geometry.camera import PinholeCamera
 from culvert_vision.geometry.culvert import CulvertCircle
@@ -408,15 +413,19 @@ def measure_region(
     spec: MeasurementSpec,
     seed_rc: tuple[int, int] | None = None,
 ) -> Measurement:
-    """A stain, deposit or spall in the window ``lin`` (H, W, 3) as a region of ``feature``;
-    ``seed_rc`` (row, col in the window) picks the component (default: the largest)."""
+    """A stain, deposit or spall in the window ``lin`` (H, W, 3: linear light, or the sRGB
+    uint8 pixels themselves) as a region of ``feature``; ``seed_rc`` (row, col in the window)
+    picks the component (default: the largest)."""
     gsd0 = _gsd_at_centre(view, window)
     if not math.isfinite(gsd0):
         return Measurement(feature, gsd0, False, notes=("the close-up's centre misses the wall",))
     # Regions are measured at about 1.5 mm per pixel: their outlines need no finer sampling.
     q = max(1, int(1.5 / max(gsd0, 1e-6)))
-    if q > 1:
+    if lin.dtype == np.uint8:  # to linear light block by block, never the full float image
+        lin = linear_block_mean(lin, q)
+    elif q > 1:
         lin = _block_mean(lin, q)
+    if q > 1:
         seed_rc = None if seed_rc is None else (seed_rc[0] // q, seed_rc[1] // q)
     u0, v0 = window[0], window[1]
     wm = wall_map(
@@ -471,7 +480,8 @@ def _block_mean(a: F64, q: int) -> F64:
     """Mean over q x q blocks of the leading two axes (trailing rows/columns dropped)."""
     H, W = a.shape[0] // q * q, a.shape[1] // q * q
     b = a[:H, :W].reshape(H // q, q, W // q, q, *a.shape[2:])
-    return np.asarray(b.mean(axis=(1, 3)), dtype=np.float64)
+    # Two reductions over one axis each: far faster than one over the pair (1, 3).
+    return np.asarray(b.sum(axis=3).sum(axis=1) / (q * q), dtype=np.float64)
 
 
 def _erode(m: NDArray[np.bool_]) -> NDArray[np.bool_]:
@@ -492,7 +502,7 @@ def measure_window(
     """Measure a defect of ``kind`` in the sRGB pixels (H, W, 3) of ``window`` (u0, v0, u1,
     v1) of a close-up seen through ``view``; ``x_range_m`` is the defect's extent along the
     barrel where known (joints are profiled around it)."""
-    from culvert_vision.condition.segment import linear_luminance, linear_rgb
+    from culvert_vision.condition.segment import linear_luminance
 
     u0, v0, u1, v1 = window
     if rgb_window.shape[:2] != (v1 - v0, u1 - u0):
@@ -511,5 +521,4 @@ def measure_window(
         return measure_crack(linear_luminance(rgb_window), view, window, spec)
     if outline == "joint":
         return measure_joint(linear_luminance(rgb_window), view, window, spec, x_range_m)
-    lin = linear_rgb(rgb_window)
-    return measure_region(lin, view, window, outline, spec, seed_rc)
+    return measure_region(rgb_window, view, window, outline, spec, seed_rc)

@@ -44,6 +44,22 @@ def linear_luminance(rgb: NDArray[np.uint8]) -> NDArray[np.float32]:
     return L
 
 
+def linear_block_mean(rgb: NDArray[np.uint8], q: int) -> F64:
+    """sRGB uint8 (H, W, 3) to linear light averaged over q x q blocks (H // q, W // q, 3):
+    channel by channel in float32, so the full-resolution float image never exists."""
+    a = np.asarray(rgb)
+    if a.ndim != 3 or a.shape[2] != 3 or a.dtype != np.uint8:
+        raise ValueError(f"rgb must be uint8 (H, W, 3), got {a.dtype} {a.shape}")
+    if q < 1:
+        raise ValueError(f"block size q must be >= 1, got {q}")
+    H, W = a.shape[0] // q * q, a.shape[1] // q * q
+    out = np.empty((H // q, W // q, 3))
+    for c in range(3):
+        ch = _SRGB_LUT32[a[:H, :W, c]].reshape(H // q, q, W // q, q)
+        out[..., c] = ch.sum(axis=3, dtype=np.float64).sum(axis=1) / (q * q)
+    return out
+
+
 @dataclass(frozen=True)
 class Ridges:
     """Crack centreline pixels of an image window: their (row, col) (N, 2), the unit normal
