@@ -202,3 +202,39 @@ def test_a_joint_gap_under_the_resolution_limit_is_reported_as_a_bound() -> None
     assert m.found and m.width_mm is None and m.closer_view
     assert m.width_below_mm == pytest.approx(1.5 * gsd_mm, rel=0.05)
     assert "below resolution" in " ".join(m.notes)
+
+
+@settings(max_examples=20, deadline=None)
+@given(q=st.integers(1, 6), h=st.integers(6, 40), w=st.integers(6, 40), seed=st.integers(0, 99))
+def test_the_fast_linear_paths_equal_the_float64_reference(
+    q: int, h: int, w: int, seed: int
+) -> None:
+    """The measurement's shortcuts (luminance straight from the LUT, block means per channel
+    from the uint8 pixels) give what the full float64 linear image gives, to float32 rounding."""
+    from culvert_vision.condition.measure import _block_mean
+    from culvert_vision.condition.segment import linear_block_mean, linear_luminance, linear_rgb
+
+    rgb = np.random.default_rng(seed).integers(0, 256, (h, w, 3), dtype=np.uint8)
+    ref = linear_rgb(rgb)
+    np.testing.assert_allclose(linear_luminance(rgb), ref.mean(axis=2), rtol=1e-5, atol=1e-7)
+    if q <= min(h, w):
+        np.testing.assert_allclose(linear_block_mean(rgb, q), _block_mean(ref, q), atol=1e-6)
+
+
+def test_a_region_measures_the_same_from_srgb_pixels_as_from_linear_light() -> None:
+    from culvert_vision.condition.segment import linear_rgb
+
+    v = _facing_wall(n=400)  # 0.26 mm/px: regions are measured on 5 x 5 blocks
+    g = np.random.default_rng(5)
+    yy, xx = np.mgrid[0:400, 0:400] + 0.5
+    inside = ((xx - 200) / 120) ** 2 + ((yy - 200) / 80) ** 2 < 1
+    rgb = np.empty((400, 400, 3), np.uint8)
+    rgb[...] = [150, 145, 135]
+    rgb[inside] = [160, 100, 50]
+    noise = g.integers(-6, 7, (400, 400, 1))
+    rgb = np.clip(rgb.astype(int) + noise, 0, 255).astype(np.uint8)
+    a = measure_region(rgb, v, (0, 0, 400, 400), "redness", MeasurementSpec())
+    b = measure_region(linear_rgb(rgb), v, (0, 0, 400, 400), "redness", MeasurementSpec())
+    assert a.found and b.found
+    assert a.along_mm == pytest.approx(b.along_mm, rel=1e-3)
+    assert a.area_m2 == pytest.approx(b.area_m2, rel=1e-3)
