@@ -209,9 +209,13 @@ class StandinRobot:
     def estop_level(self) -> int:
         """The strictest stop level asserted: the hardware E-Stop, any endpoint's level, and
         CUT for an endpoint that has not checked in within its timeout."""
-        pb = self._estop_pb2
         if self.hardware_estop:
-            return int(pb.ESTOP_LEVEL_CUT)
+            return int(self._estop_pb2.ESTOP_LEVEL_CUT)
+        return self.software_estop_level()
+
+    def software_estop_level(self) -> int:
+        """The stop level the E-Stop endpoints assert (hardware E-Stop aside)."""
+        pb = self._estop_pb2
         now = self.robot_time()
         level = int(pb.ESTOP_LEVEL_NONE)
         for ep in self.estop_endpoints.values():

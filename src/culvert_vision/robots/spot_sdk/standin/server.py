@@ -506,10 +506,9 @@ def _servicers(robot: StandinRobot) -> list[tuple[Any, Any]]:
         b.estimated_runtime.CopyFrom(_dur(r.battery_percent / max(r.drain_percent_per_s, 1e-6)))
         b.status = robot_state_pb2.BatteryState.STATUS_DISCHARGING
         E = robot_state_pb2.EStopState
-        level = r.estop_level()
         for name, typ, on in (
             ("hardware_estop", E.TYPE_HARDWARE, r.hardware_estop),
-            ("software_estop", E.TYPE_SOFTWARE, level != estop_pb2.ESTOP_LEVEL_NONE),
+            ("software_estop", E.TYPE_SOFTWARE, r.software_estop_level() != estop_pb2.ESTOP_LEVEL_NONE),
         ):
             e = s.estop_states.add(name=name, type=typ)
             e.timestamp.CopyFrom(_ts(t))
