@@ -192,7 +192,7 @@ class SpotSdkBase:
             for c in (LeaseClient, PowerClient, RobotCommandClient, RobotStateClient, EstopClient):
                 self._clients[c.default_service_name] = robot.ensure_client(c.default_service_name)
             with contextlib.suppress(Exception):
-                self._serial = str(robot.get_id(timeout=cfg.rpc_timeout_s).serial_number)
+                self._serial = str(robot.get_id().serial_number)
 
     def disconnect(self) -> None:
         """Stop, power off (safe; cut at once after a power fault), return the lease, release
@@ -398,6 +398,14 @@ class SpotSdkBase:
 
     def pose_x(self) -> float:
         return self.pose_S().x
+
+    def odometry(self) -> tuple[SE2, SE2]:
+        """(``T_odom_body``, ``T_S_body``): the body in odom, as the robot reports it, and in
+        the culvert frame."""
+        self._require()
+        assert self.T_odom_S is not None
+        T_odom_body = self._odom_T_body(self._state())
+        return T_odom_body, body_in_culvert(self.T_odom_S, T_odom_body)
 
     def battery_percent(self) -> float | None:
         self._require()
