@@ -35,6 +35,9 @@ __all__ = [
 ]
 
 
+_STEP_EPS_M = 1e-6  # a step this much over the maximum is rounding, not a longer move
+
+
 def _finite(name: str, v: float) -> float:
     f = float(v)
     if not math.isfinite(f):
@@ -105,7 +108,8 @@ def bound_axial_move(
 
     The target is first clamped into [0, ``length_m``]; then, if it is farther than
     ``max_step_m`` from ``from_m``, the step is shortened to ``max_step_m`` in the same
-    direction (a long walk is a sequence of bounded steps, each checked before the next). A
+    direction (a long walk is a sequence of bounded steps, each checked before the next; a
+    request within a micrometre of the maximum step is taken as one step). A
     robot that starts outside the culvert (odometry drift at a portal) may still step back in.
     """
     x0 = _finite("current x_m", from_m)
@@ -117,7 +121,7 @@ def bound_axial_move(
         reasons.append("culvert")
     target = x_in
     final = True
-    if abs(x_in - x0) > step_max:
+    if abs(x_in - x0) > step_max + _STEP_EPS_M:
         target = x0 + math.copysign(step_max, x_in - x0)
         reasons.append("max_step")
         final = False
@@ -211,7 +215,8 @@ class AxisHoldCheck:
     def describe(self) -> str:
         return (
             f"lateral offset {self.lateral_m:+.2f} m (max {self.max_lateral_m:.2f}), heading "
-            f"{math.degrees(self.heading_rad):+.1f} deg (max {math.degrees(self.max_heading_rad):.1f})"
+            f"{math.degrees(self.heading_rad):+.1f} deg "
+            f"(max {math.degrees(self.max_heading_rad):.1f})"
         )
 
 
@@ -223,7 +228,10 @@ def check_axis_hold(
     y = _finite("lateral_m", lateral_m)
     h = math.remainder(_finite("heading_rad", heading_rad), 2.0 * math.pi)
     return AxisHoldCheck(
-        y, h, _non_negative("max_lateral_m", max_lateral_m), _non_negative("max_heading_rad", max_heading_rad)
+        y,
+        h,
+        _non_negative("max_lateral_m", max_lateral_m),
+        _non_negative("max_heading_rad", max_heading_rad),
     )
 
 
@@ -236,7 +244,9 @@ def check_battery(percent: float | None, min_percent: float) -> PreflightCheck:
     p = float(percent)
     if p < lo:
         return PreflightCheck(
-            "battery", False, f"battery at {p:.0f} %, below the profile's minimum {lo:.0f} %: charge it"
+            "battery",
+            False,
+            f"battery at {p:.0f} %, below the profile's minimum {lo:.0f} %: charge it",
         )
     return PreflightCheck("battery", True, f"battery at {p:.0f} % (minimum {lo:.0f} %)")
 

@@ -92,11 +92,13 @@ class SpotSdkBase:
         sleep: Callable[[float], None] = time.sleep,
     ) -> None:
         self.config = config
-        length = config.culvert_length_m if config.culvert_length_m is not None else culvert_length_m
+        length = (
+            config.culvert_length_m if config.culvert_length_m is not None else culvert_length_m
+        )
         if length is None or not math.isfinite(length) or length <= 0:
             raise SpotSetupError(
                 "the spot-sdk base needs the culvert's length to bound its moves: set "
-                "base.culvert_length_m in the robot profile (or run it in a mission, which knows it)"
+                "base.culvert_length_m in the robot profile (a mission passes its own)"
             )
         self.culvert_length_m = float(length)
         self.anchor_path = None if anchor_path is None else Path(anchor_path)
@@ -111,6 +113,7 @@ class SpotSdkBase:
         self._lease_failure: BaseException | None = None
         self._lock = threading.Lock()
         self._connected = False
+        self._unreachable = False
         self._authenticated = False
         self._powered_by_us = False
         self._standing = False
@@ -201,7 +204,7 @@ class SpotSdkBase:
             self._connected = False
             return
         with contextlib.suppress(HardwareFault):
-            if self._standing and self._lease_usable():
+            if self._standing and not self._unreachable and self._lease_usable():
                 self._send_stop()
         if self.config.power_off_at_end:
             self._power_off()
@@ -209,31 +212,50 @@ class SpotSdkBase:
         self._connected = False
 
     def _teardown(self) -> None:
-        if self._lease_keepalive is not None:
-            with contextlib.suppress(Exception):
-                self._lease_keepalive.shutdown()  # returns the lease (return_at_exit)
-            self._lease_keepalive = None
-        if self._estop_keepalive is not None:
-            with contextlib.suppress(Exception):
-                self._estop_keepalive.shutdown()
-            self._estop_keepalive = None
-        if self._estop_endpoint is not None:
-            with contextlib.suppress(Exception):
-                self._estop_endpoint.deregister(timeout=self.config.rpc_timeout_s)
-            self._estop_endpoint = None
-        if self._robot is not None:
-            with contextlib.suppress(Exception):
-                self._robot.time_sync.stop()
-            with contextlib.suppress(Exception):
-                self._robot.shutdown()
-        if self._sdk is not None:
-            with contextlib.suppress(Exception):
-                self._sdk.clear_robots()
+        """Release everything; bounded in time even when the robot has stopped answering (the
+        SDK's keep-alive threads are joined, and some of its calls have no timeout of ours)."""
+        steps = threading.Thread(target=self._teardown_steps, name="spot-teardown", daemon=True)
+        steps.start()
+        steps.join(timeout=4.0 * self.config.rpc_timeout_s + 3.0)
+        if steps.is_alive():
+            _LOG.warning("the robot link did not close in time; leaving it to the process exit")
         self._robot = None
         self._sdk = None
         self._clients = {}
         self._standing = False
         self._authenticated = False
+
+    def _teardown_steps(self) -> None:
+        t = self.config.rpc_timeout_s
+        reachable = not self._unreachable  # else each call below would wait out its timeout
+        if self._lease_keepalive is not None:
+            with contextlib.suppress(Exception):
+                self._lease_keepalive.shutdown()
+            if reachable:
+                with contextlib.suppress(Exception):
+                    self._clients["lease"].return_lease(
+                        self._robot.lease_wallet.get_lease(), timeout=t
+                    )
+            self._lease_keepalive = None
+        if self._estop_keepalive is not None:
+            with contextlib.suppress(Exception):
+                self._estop_keepalive.shutdown()
+            self._estop_keepalive = None
+        ep = self._estop_endpoint
+        if ep is not None and reachable:
+            # EstopEndpoint.deregister drops its timeout: call the client with ours
+            with contextlib.suppress(Exception):
+                ep.client.deregister(ep._config_id, ep, timeout=t)
+            self._estop_endpoint = None
+        robot, sdk = self._robot, self._sdk
+        if robot is not None:
+            with contextlib.suppress(Exception):
+                robot.time_sync.stop()
+            with contextlib.suppress(Exception):
+                robot.shutdown()
+        if sdk is not None:
+            with contextlib.suppress(Exception):
+                sdk.clear_robots()
 
     # -- set-up steps ----------------------------------------------------------------------------
     def _acquire_lease(self) -> None:
@@ -243,11 +265,22 @@ class SpotSdkBase:
         with self._sdk_errors("acquiring the body lease"):
             if self.config.take_lease:
                 lease_client.take(timeout=self.config.rpc_timeout_s)
+            rpc_timeout = self.config.rpc_timeout_s
+
+            class _KeepAlive(LeaseKeepAlive):
+                def _check_in(self) -> Any:
+                    # the SDK's check-in has the 30 s default timeout: a hung robot would hold
+                    # shutdown that long
+                    lease = self._lease_wallet.get_lease(self._resource)
+                    if not lease:
+                        return None
+                    return self._lease_client.retain_lease(lease, timeout=rpc_timeout)
+
             try:
-                self._lease_keepalive = LeaseKeepAlive(
+                self._lease_keepalive = _KeepAlive(
                     lease_client,
                     must_acquire=True,
-                    return_at_exit=True,
+                    return_at_exit=False,  # returned at disconnect, with our timeout
                     rpc_interval_seconds=1.0,
                     on_failure_callback=self._on_lease_failure,
                     warnings=False,
@@ -424,7 +457,7 @@ class SpotSdkBase:
                 self.pose_x(), float(x_m), self.culvert_length_m, self.config.max_step_m
             )
             self.last_bounds.append(bound)
-            if "culvert" in bound.reasons:
+            if "culvert" in bound.reasons and len(self.last_bounds) == 1:
                 _LOG.warning(
                     "target x = %.2f m is outside the culvert [0, %.2f]: clamped to %.2f m",
                     x_m,
@@ -554,12 +587,15 @@ class SpotSdkBase:
         return "stopped" if se2 in (F.STATUS_STOPPED, F.STATUS_AT_GOAL) else "moving"
 
     def _send_stop(self) -> None:
-        from bosdyn.client.robot_command import RobotCommandBuilder
+        from bosdyn.client.robot_command import NotPoweredOnError, RobotCommandBuilder
 
         with self._sdk_errors("stopping"):
-            self._clients["robot-command"].robot_command(
-                RobotCommandBuilder.stop_command(), timeout=self.config.rpc_timeout_s
-            )
+            try:
+                self._clients["robot-command"].robot_command(
+                    RobotCommandBuilder.stop_command(), timeout=self.config.rpc_timeout_s
+                )
+            except NotPoweredOnError:
+                self._standing = False  # motors off (E-Stop, power fault): nothing can move
 
     def _stop_quietly(self) -> None:
         with contextlib.suppress(HardwareFault):
@@ -568,7 +604,9 @@ class SpotSdkBase:
     # -- robot state -----------------------------------------------------------------------------
     def _state(self) -> Any:
         with self._sdk_errors("reading the robot state"):
-            return self._clients["robot-state"].get_robot_state(timeout=self.config.rpc_timeout_s)
+            st = self._clients["robot-state"].get_robot_state(timeout=self.config.rpc_timeout_s)
+        self._unreachable = False
+        return st
 
     @staticmethod
     def _odom_T_body(state: Any) -> SE2:
@@ -725,6 +763,7 @@ class SpotSdkBase:
         except (NotPoweredOnError, BehaviorFaultError) as exc:
             raise HardwareFault(DEVICE, f"{what}: {self._diagnose(exc)}") from exc
         except RpcError as exc:
+            self._unreachable = True
             raise HardwareFault(
                 DEVICE,
                 f"{what}: the robot at {self.config.address} stopped answering "

@@ -66,7 +66,8 @@ def spot_preflight(
             "time_sync",
             s.time_synced,
             (
-                f"time synced (skew {s.clock_skew_s:+.3f} s, round trip {1e3 * (s.round_trip_s or 0):.1f} ms)"
+                f"time synced (skew {s.clock_skew_s:+.3f} s, "
+                f"round trip {1e3 * (s.round_trip_s or 0):.1f} ms)"
                 if s.time_synced and s.clock_skew_s is not None
                 else "time synced"
                 if s.time_synced

@@ -40,7 +40,9 @@ def generate_certificates(out_dir: Path, *, valid_days: int = 7) -> StandinCerti
     now = dt.datetime.now(dt.UTC)
     start, end = now - dt.timedelta(minutes=5), now + dt.timedelta(days=valid_days)
     ca_key = ec.generate_private_key(ec.SECP256R1())
-    ca_name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "culvert-vision Spot stand-in CA")])
+    ca_name = x509.Name(
+        [x509.NameAttribute(NameOID.COMMON_NAME, "culvert-vision Spot stand-in CA")]
+    )
     ca_cert = (
         x509.CertificateBuilder()
         .subject_name(ca_name)

@@ -159,7 +159,11 @@ class StandinRobot:
             return now
 
     def _substep(self, t: float, dt: float) -> None:
-        if self._motors_on_at is not None and t >= self._motors_on_at and self.motors == "powering_on":
+        if (
+            self._motors_on_at is not None
+            and t >= self._motors_on_at
+            and self.motors == "powering_on"
+        ):
             self.motors = "on"
             self._motors_on_at = None
         if self._stand_done_at is not None and t >= self._stand_done_at:
@@ -365,7 +369,9 @@ class StandinRobot:
             if self.trajectory is not None and self.trajectory.status == "going":
                 self.trajectory.status = "overridden"
             cid = self.new_id()
-            self.trajectory = Trajectory(cid, goal, end_time_robot_s, vel_limit or DEFAULT_VEL_LIMIT)
+            self.trajectory = Trajectory(
+                cid, goal, end_time_robot_s, vel_limit or DEFAULT_VEL_LIMIT
+            )
             self.commands[cid] = {"kind": "trajectory", "trajectory": self.trajectory}
             return cid
 

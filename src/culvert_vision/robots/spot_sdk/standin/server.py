@@ -48,7 +48,7 @@ def _ts(t_s: float) -> Any:
     from google.protobuf.timestamp_pb2 import Timestamp
 
     ts = Timestamp()
-    ts.FromNanoseconds(int(round(t_s * 1e9)))
+    ts.FromNanoseconds(round(t_s * 1e9))
     return ts
 
 
@@ -60,7 +60,7 @@ def _dur(d_s: float) -> Any:
     from google.protobuf.duration_pb2 import Duration
 
     d = Duration()
-    d.FromNanoseconds(int(round(d_s * 1e9)))
+    d.FromNanoseconds(round(d_s * 1e9))
     return d
 
 
@@ -340,9 +340,7 @@ def _servicers(robot: StandinRobot) -> list[tuple[Any, Any]]:
                 m = self.robot.motors
                 if want is None:
                     return self._invalid(request, resp, t, "unknown power command id")
-                if want == "off":
-                    resp.status = power_pb2.STATUS_SUCCESS
-                elif m == "on":
+                if want == "off" or m == "on":
                     resp.status = power_pb2.STATUS_SUCCESS
                 elif m == "powering_on":
                     resp.status = power_pb2.STATUS_IN_PROGRESS
@@ -378,7 +376,9 @@ def _servicers(robot: StandinRobot) -> list[tuple[Any, Any]]:
             if lur.status != lease_pb2.LeaseUseResult.STATUS_OK:
                 return kind, RC.STATUS_UNKNOWN, None, None
             if kind == "unsupported":
-                resp.message = "the stand-in runs stop, safe power off, stand, sit and SE2 trajectories"
+                resp.message = (
+                    "the stand-in runs stop, safe power off, stand, sit and SE2 trajectories"
+                )
                 return kind, RC.STATUS_UNSUPPORTED, None, None
             if self.robot.motors != "on":
                 return kind, RC.STATUS_NOT_POWERED_ON, None, None
@@ -445,7 +445,9 @@ def _servicers(robot: StandinRobot) -> list[tuple[Any, Any]]:
                             S.STATUS_IS_STANDING if self.robot.standing else S.STATUS_IN_PROGRESS
                         )
                     elif kind == "sit":
-                        m.sit_feedback.status = basic_command_pb2.SitCommand.Feedback.STATUS_IS_SITTING
+                        m.sit_feedback.status = (
+                            basic_command_pb2.SitCommand.Feedback.STATUS_IS_SITTING
+                        )
                     else:
                         self._trajectory_feedback(c["trajectory"], m)
             return self._done(request, resp, t)
@@ -508,7 +510,11 @@ def _servicers(robot: StandinRobot) -> list[tuple[Any, Any]]:
         E = robot_state_pb2.EStopState
         for name, typ, on in (
             ("hardware_estop", E.TYPE_HARDWARE, r.hardware_estop),
-            ("software_estop", E.TYPE_SOFTWARE, r.software_estop_level() != estop_pb2.ESTOP_LEVEL_NONE),
+            (
+                "software_estop",
+                E.TYPE_SOFTWARE,
+                r.software_estop_level() != estop_pb2.ESTOP_LEVEL_NONE,
+            ),
         ):
             e = s.estop_states.add(name=name, type=typ)
             e.timestamp.CopyFrom(_ts(t))
@@ -528,7 +534,11 @@ def _servicers(robot: StandinRobot) -> list[tuple[Any, Any]]:
         edges = k.transforms_snapshot.child_to_parent_edge_map
         edges["body"].parent_frame_name = ""
         body_T_odom = r.pose.inverse()
-        for child, T in (("odom", body_T_odom), ("vision", body_T_odom), ("flat_body", SE2(0, 0, 0))):
+        for child, T in (
+            ("odom", body_T_odom),
+            ("vision", body_T_odom),
+            ("flat_body", SE2(0, 0, 0)),
+        ):
             e2 = edges[child]
             e2.parent_frame_name = "body"
             e2.parent_tform_child.CopyFrom(_se3(T))
@@ -600,7 +610,10 @@ def _servicers(robot: StandinRobot) -> list[tuple[Any, Any]]:
                         e
                         for e in eps.values()
                         if e.unique_id == request.target_endpoint.unique_id
-                        or (not request.target_endpoint.unique_id and e.role == request.target_endpoint.role)
+                        or (
+                            not request.target_endpoint.unique_id
+                            and e.role == request.target_endpoint.role
+                        )
                     ),
                     None,
                 )
@@ -670,12 +683,12 @@ def _servicers(robot: StandinRobot) -> list[tuple[Any, Any]]:
                         w.stop_level = estop_pb2.ESTOP_LEVEL_NONE
                         w.time_since_valid_response.CopyFrom(_dur(0.1))
                     else:
-                        w.stop_level = ep.level  # type: ignore[assignment]
+                        w.stop_level = ep.level
                         if ep.last_checkin_robot_s is not None:
                             w.time_since_valid_response.CopyFrom(_dur(t - ep.last_checkin_robot_s))
                         else:
                             w.time_since_valid_response.CopyFrom(_dur(1e6))
-                resp.status.stop_level = self.robot.estop_level()  # type: ignore[assignment]
+                resp.status.stop_level = self.robot.estop_level()
             return self._done(request, resp, t)
 
     def _ep_proto(ep: Any) -> Any:
