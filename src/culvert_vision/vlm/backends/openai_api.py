@@ -34,7 +34,16 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
+from culvert_vision.core.observation import Camera1Frame, Camera2Frame
+from culvert_vision.core.ports import (
+    AssessmentResult,
+    CheckResult,
+    FailureKind,
+    ProposalResult,
+    RoiProposal,
+    VlmFailure,
+)
+from culvert_vision.errors import BackendError
 from culvert_vision.vlm.images import data_url, prepare_image, resize_rgb
 from culvert_vision.vlm.parsing import BOX_FORMATS, parse_assessment, parse_proposals
 from culvert_vision.vlm.prompts import (
@@ -44,19 +53,13 @@ from culvert_vision.vlm.prompts import (
     load_prompt,
 )
 from culvert_vision.vlm.schemas import answer_schema
-from culvert_vision.vlm.types import (
-    AssessmentResult,
-    FailureKind,
-    ProposalResult,
-    RoiProposal,
-    VlmFailure,
-)
 
 log = logging.getLogger(__name__)
 
 OPENAI_KEY_ENV = "OPENAI_API_KEY"
 COMPATIBLE_KEY_ENV = "OPENAI_COMPATIBLE_API_KEY"
 DEFAULT_OPENAI_MODEL = "gpt-5"
+PREFLIGHT_TIMEOUT_S = 10.0  # the pre-flight request: a server that cannot answer a list is down
 
 
 class VlmConfig(BaseModel):
@@ -382,7 +385,7 @@ class _OpenAIBase:
         self.name = backend
         self.config = config
         if config.box_format not in BOX_FORMATS:
-            raise ValueError(
+            raise BackendError(
                 f"unknown box format '{config.box_format}'; choose one of {', '.join(BOX_FORMATS)}"
             )
         default_prompt = (
@@ -391,16 +394,16 @@ class _OpenAIBase:
         self.prompt: Prompt = load_prompt(config.prompt or default_prompt, kind=self.kind)
         if backend == "openai":
             if config.api_key_env not in (None, OPENAI_KEY_ENV):
-                raise ValueError("the openai backend reads its key from OPENAI_API_KEY only")
+                raise BackendError("the openai backend reads its key from OPENAI_API_KEY only")
             self.model = config.model or DEFAULT_OPENAI_MODEL
             self._key_env = OPENAI_KEY_ENV
         else:
             if not config.base_url:
-                raise ValueError(
+                raise BackendError(
                     "the openai-compatible backend needs base_url (e.g. http://localhost:8000/v1)"
                 )
             if not config.model:
-                raise ValueError(
+                raise BackendError(
                     "the openai-compatible backend needs model (the name the server serves)"
                 )
             self.model = config.model
@@ -442,6 +445,48 @@ class _OpenAIBase:
             self._transport = cls(client, self.config, self.model)
             self._key = key
         return self._transport
+
+    def preflight(self) -> list[CheckResult]:
+        """Can this backend work? Its key variable is set (``openai``) and accepted: one tiny
+        authenticated request (``GET /models``), which also shows whether the server serves
+        the model. Never raises; a failed check's detail names the variable or the fix."""
+        where = self.config.base_url or "api.openai.com"
+        if self.name == "openai" and not os.environ.get(self._key_env):
+            return [
+                CheckResult(
+                    "key", False, f"{self._key_env} is not set: export it, or use --vlm offline"
+                )
+            ]
+        try:
+            client = self._get_transport().client.with_options(
+                timeout=min(self.config.timeout_s, PREFLIGHT_TIMEOUT_S), max_retries=0
+            )
+            served = [m.id for m in client.models.list().data]
+        except _CallFailed as exc:
+            return [CheckResult("client", False, exc.message)]
+        except Exception as exc:  # the openai client's errors, mapped below
+            import openai
+
+            if isinstance(exc, openai.NotFoundError):  # a server without /models
+                return [CheckResult("server", True, f"{where} lists no models; not checked")]
+            failed = _map_error(exc)
+            if failed.kind == "auth":
+                return [
+                    CheckResult(
+                        "key",
+                        False,
+                        f"{where} rejected the key in {self._key_env} (HTTP "
+                        f"{getattr(exc, 'status_code', '?')}): set the right key in "
+                        f"{self._key_env}",
+                    )
+                ]
+            return [CheckResult("server", False, f"{where}: {failed.message}")]
+        checks = [CheckResult("key", True, f"{where} accepted the request")]
+        if served and self.model not in served:
+            shown = ", ".join(served[:8]) + (" ..." if len(served) > 8 else "")
+            detail = f"{where} does not serve model '{self.model}'; it serves: {shown} (--model)"
+            return [*checks, CheckResult("model", False, detail)]
+        return [*checks, CheckResult("model", True, f"model '{self.model}'")]
 
     def _secrets(self) -> list[str | None]:
         return [self._key, os.environ.get(self._key_env), os.environ.get(OPENAI_KEY_ENV)]
@@ -688,7 +733,7 @@ def _config(backend: str, options: dict[str, Any]) -> VlmConfig:
     except ValidationError as exc:
         from culvert_vision.config.loader import format_validation_error
 
-        raise ValueError(
+        raise BackendError(
             format_validation_error(exc, VlmConfig, f"--vlm {backend} options")
         ) from None
 
