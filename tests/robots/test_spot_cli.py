@@ -90,5 +90,5 @@ def test_walk_prints_odometry_before_and_after(standin: Any, spot_env: dict[str,
 def test_walk_refuses_on_a_failed_preflight(standin: Any, spot_env: dict[str, str]) -> None:
     standin.robot.set_battery(10.0)
     res = run(["spot", "walk", "--distance", "1", *link(standin)], spot_env)
-    assert res.exit_code == 2 and "pre-flight failed: battery" in res.output
+    assert res.exit_code == 2 and "pre-flight check 'battery' failed" in res.output
     assert not any(r.kind in ("power_on", "trajectory") for r in standin.robot.log)

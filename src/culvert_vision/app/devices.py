@@ -14,6 +14,7 @@ import contextlib
 import difflib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from types import MappingProxyType
 from typing import Any, TypeVar
 
@@ -52,6 +53,9 @@ class BuildContext:
     profile: RobotProfile | None = None
     #: options for the simulated world given at launch (e.g. injected faults), not per device
     sim_options: dict[str, Any] = field(default_factory=dict)
+    #: the mission's run folder (a backend keeps what a resume needs there) and length
+    run_dir: Path | None = None
+    length_m: float | None = None
     devices: dict[str, Device] = field(default_factory=dict)
     _resources: dict[str, Any] = field(default_factory=dict)
     _closers: list[Callable[[], None]] = field(default_factory=list)
@@ -156,6 +160,24 @@ def _sim_camera2(spec: DeviceSpec, ctx: BuildContext) -> Device:
     return cam
 
 
+# -- robots (not ROS) ---------------------------------------------------------------------------
+def _spot_sdk_base(spec: DeviceSpec, ctx: BuildContext) -> Device:
+    """A Spot through Boston Dynamics' SDK (the [spot] extra); the culvert frame's anchor is
+    kept in the run folder so that a resumed mission means the same place."""
+    from culvert_vision.robots.spot_sdk import config as spot
+    from culvert_vision.robots.spot_sdk.backend import ANCHOR_FILE, SpotSdkBase
+
+    where = ctx.profile.source if ctx.profile is not None and ctx.profile.source else "profile"
+    spot.reject_safety_keys(spec.options, where=where)  # they belong under safety:
+    check_options(spec, "base", set(spot.SpotSdkConfig.model_fields) - set(spot.SAFETY_OWNED), ctx)
+    safety = ctx.profile.safety.model_dump() if ctx.profile is not None else {}
+    return SpotSdkBase(
+        spot.config_from_profile(spec.options, safety, where=where),
+        culvert_length_m=ctx.length_m,
+        anchor_path=None if ctx.run_dir is None else ctx.run_dir / ANCHOR_FILE,
+    )
+
+
 #: (role, backend) -> factory. Adding a robot backend is one entry here plus its module.
 DEVICE_BACKENDS: Mapping[tuple[str, str], DeviceFactory] = MappingProxyType(
     {
@@ -164,6 +186,7 @@ DEVICE_BACKENDS: Mapping[tuple[str, str], DeviceFactory] = MappingProxyType(
         ("lights", "sim"): _sim_lights,
         ("camera1", "sim"): _sim_camera1,
         ("camera2", "sim"): _sim_camera2,
+        ("base", "spot-sdk"): _spot_sdk_base,
     }
 )
 

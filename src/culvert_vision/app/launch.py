@@ -178,14 +178,26 @@ def mission_config(opts: LaunchOptions, length_m: float, rig: Rig) -> MissionCon
 
 
 def build_devices(
-    opts: LaunchOptions, profile: RobotProfile, rig: Rig, scene: Any
+    opts: LaunchOptions,
+    profile: RobotProfile,
+    rig: Rig,
+    scene: Any,
+    *,
+    run_dir: Path | None = None,
+    length_m: float | None = None,
 ) -> tuple[Robot, BuildContext]:
     """The robot of ``profile``: each device role from the device-backend registry."""
     sim_options: dict[str, Any] = {}
     if opts.sim_faults:
         sim_options["fault_on_call"] = dict(opts.sim_faults)
     ctx = BuildContext(
-        rig=rig, clock=make_clock(profile), seed=opts.seed, scene=scene, sim_options=sim_options
+        rig=rig,
+        clock=make_clock(profile),
+        seed=opts.seed,
+        scene=scene,
+        sim_options=sim_options,
+        run_dir=run_dir,
+        length_m=length_m,
     )
     robot = build_robot(profile, ctx)
     robot.on_disconnect.append(ctx.close)  # shared resources (a ROS node, ...) go with it
@@ -216,7 +228,9 @@ def build_mission(
     scene, truth = load_scene_for(opts)
     profile = load_robot_profile(opts.robot)
     if with_devices:
-        robot, ctx = build_devices(opts, profile, rig, scene)
+        robot, ctx = build_devices(
+            opts, profile, rig, scene, run_dir=run_dir, length_m=mission_length_m(opts, scene)
+        )
     else:
         robot, ctx = None, BuildContext(rig=rig, clock=make_clock(profile), seed=opts.seed)
     proposer, assessor = build_vlm(opts, scene)

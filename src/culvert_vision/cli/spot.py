@@ -21,12 +21,18 @@ CaOption = typer.Option(
 
 
 def _config(host: str, port: int | None, ca: Path | None, **extra: Any) -> Any:
+    from pydantic import ValidationError
+
+    from culvert_vision.errors import ConfigError
     from culvert_vision.robots.spot_sdk.config import SpotSdkConfig
 
     try:
         return SpotSdkConfig(host=host, port=port, ca_file=ca, **extra)
-    except Exception as exc:  # pydantic's ValidationError: one line per problem
-        raise ValueError(f"spot options: {exc}") from None
+    except ValidationError as exc:
+        problems = "; ".join(
+            f"{'.'.join(str(p) for p in e['loc']) or 'options'}: {e['msg']}" for e in exc.errors()
+        )
+        raise ConfigError(f"spot options: {problems}") from None
 
 
 def _print_checks(checks: list[Any]) -> None:
@@ -59,6 +65,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Authenticate, time sync, lease availability, power, E-Stop, battery; takes nothing.
         Exit 2 naming the first check that fails."""
+        from culvert_vision.errors import PreflightError
         from culvert_vision.mission.hardware import HardwareFault
         from culvert_vision.robots.spot_sdk.backend import SpotSdkBase
         from culvert_vision.robots.spot_sdk.checks import first_failure, spot_preflight
@@ -90,7 +97,7 @@ def register(app: typer.Typer) -> None:
             else:
                 _print_checks(checks)
             if bad is not None:
-                raise ValueError(f"spot check failed: {bad.name}: {bad.detail}")
+                raise PreflightError(bad.name, bad.detail)
 
     @spot_app.command("walk")
     def walk(
@@ -107,13 +114,14 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """One checked axial move: pre-flight, power on, stand, walk DISTANCE holding the
         heading, then print odometry before and after as JSON; power off and return the lease."""
+        from culvert_vision.errors import InputError, PreflightError
         from culvert_vision.mission.hardware import HardwareFault
         from culvert_vision.robots.spot_sdk.backend import SpotSdkBase
         from culvert_vision.robots.spot_sdk.checks import first_failure, spot_preflight
 
         with user_errors(HardwareFault, ImportError):
             if not abs(distance) > 0:
-                raise ValueError(f"--distance must be non-zero, got {distance}")
+                raise InputError(f"--distance must be a non-zero number of metres, got {distance}")
             x0 = max(0.0, -distance)  # the walk is the "culvert": [0, |distance|]
             cfg = _config(
                 host,
@@ -138,7 +146,7 @@ def register(app: typer.Typer) -> None:
                 )
                 bad = first_failure(checks)
                 if bad is not None:
-                    raise ValueError(f"pre-flight failed: {bad.name}: {bad.detail}")
+                    raise PreflightError(bad.name, bad.detail)
                 before = _odometry(base)
                 t0 = time.monotonic()
                 res = base.move_to(x0 + distance)
@@ -160,9 +168,13 @@ def register(app: typer.Typer) -> None:
 
     @spot_app.command("stand-in")
     def stand_in(
-        port: int = typer.Option(0, "--port", help="Port on 127.0.0.1 (0: a free one)."),
-        cert_dir: Path | None = typer.Option(
-            None, "--cert-dir", help="Where ca.pem is written (default: a temporary folder)."
+        port: int = typer.Option(
+            50051, "--port", help="Port on 127.0.0.1 (0: a free one); spot-sdk-sim uses 50051."
+        ),
+        cert_dir: Path = typer.Option(
+            Path("spot-standin"),
+            "--cert-dir",
+            help="Where ca.pem is written (spot-sdk-sim reads spot-standin/ca.pem).",
         ),
         battery: float = typer.Option(95.0, "--battery", help="Starting charge, percent."),
         external_estop: bool = typer.Option(
@@ -194,7 +206,7 @@ def register(app: typer.Typer) -> None:
             server.start()
         out = sys.stdout
         out.write(f"stand-in Spot on {server.host}:{server.port}\n")
-        out.write(f"CA: {server.ca_path}\n")
+        out.write(f"CA: {Path(str(server.ca_path)).resolve()}\n")
         if not os.environ.get(PASSWORD_ENV):
             out.write(f"export {USERNAME_ENV}={user} {PASSWORD_ENV}={pw}\n")
         out.write(
@@ -222,13 +234,15 @@ _FAULTS = ("estop", "lease", "power", "robot", "hang", "slip", "battery")
 
 
 def _parse_fault(spec: str) -> tuple[str, float]:
+    from culvert_vision.errors import InputError
+
     name, _, at = spec.partition("@")
     if name not in _FAULTS:
-        raise ValueError(f"--fault {spec!r}: unknown fault {name!r}; allowed: {', '.join(_FAULTS)}")
+        raise InputError(f"--fault {spec!r}: unknown fault {name!r}; allowed: {', '.join(_FAULTS)}")
     try:
         t = float(at) if at else 0.0
     except ValueError:
-        raise ValueError(f"--fault {spec!r}: the time after '@' must be seconds") from None
+        raise InputError(f"--fault {spec!r}: the time after '@' must be seconds") from None
     return name, t
 
 

@@ -11,7 +11,8 @@ seconds, percent of battery); positions are axial positions ``x`` in the culvert
 * :func:`expected_progress_m` / :func:`check_progress`: slip (a stuck foot, a slide) is odometry
   that disagrees with the commanded motion by more than a tolerance.
 * :func:`check_axis_hold`: the body stays near the culvert axis (lateral offset, heading).
-* :func:`check_battery`: the battery is above a threshold (pre-flight, return-to-portal).
+* :func:`check_battery`: the battery is above a threshold (pre-flight, return-to-portal), as
+  a :class:`~culvert_vision.core.ports.CheckResult`.
 * :func:`move_timeout_s`: how long a move may take before it counts as stalled.
 """
 
@@ -20,10 +21,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from culvert_vision.core.ports import CheckResult
+
 __all__ = [
     "AxialMoveBound",
     "AxisHoldCheck",
-    "PreflightCheck",
     "ProgressCheck",
     "bound_axial_move",
     "check_axis_hold",
@@ -57,16 +59,6 @@ def _non_negative(name: str, v: float) -> float:
     if f < 0.0:
         raise ValueError(f"{name} must be >= 0, got {v!r}")
     return f
-
-
-@dataclass(frozen=True)
-class PreflightCheck:
-    """One pre-flight check: ``name`` (short, stable: 'battery', 'lease', ...), whether it
-    passed, and a one-line ``detail`` that names the value and, on failure, the fix."""
-
-    name: str
-    ok: bool
-    detail: str
 
 
 def clamp_axial_target(x_m: float, length_m: float) -> float:
@@ -235,20 +227,20 @@ def check_axis_hold(
     )
 
 
-def check_battery(percent: float | None, min_percent: float) -> PreflightCheck:
+def check_battery(percent: float | None, min_percent: float) -> CheckResult:
     """The battery is at or above ``min_percent`` (an unknown charge fails: a robot that cannot
     say how much charge it has must not walk into a culvert)."""
     lo = _finite("min_percent", min_percent)
     if percent is None or not math.isfinite(float(percent)):
-        return PreflightCheck("battery", False, "battery charge unknown (no battery state)")
+        return CheckResult("battery", False, "battery charge unknown (no battery state)")
     p = float(percent)
     if p < lo:
-        return PreflightCheck(
+        return CheckResult(
             "battery",
             False,
             f"battery at {p:.0f} %, below the profile's minimum {lo:.0f} %: charge it",
         )
-    return PreflightCheck("battery", True, f"battery at {p:.0f} % (minimum {lo:.0f} %)")
+    return CheckResult("battery", True, f"battery at {p:.0f} % (minimum {lo:.0f} %)")
 
 
 def move_timeout_s(

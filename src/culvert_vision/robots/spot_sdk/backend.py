@@ -36,6 +36,7 @@ from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
+from culvert_vision.core.ports import CheckResult
 from culvert_vision.mission.hardware import HardwareFault, MoveResult
 from culvert_vision.robots.safety import (
     AxialMoveBound,
@@ -59,6 +60,8 @@ _LOG = logging.getLogger(__name__)
 SDK_LOGGER = "culvert_vision.robots.spot_sdk.bosdyn"
 DEVICE = "base"
 ANCHOR_SCHEMA = "culvert-vision/spot-anchor/1"
+#: the anchor's name in a run folder
+ANCHOR_FILE = "spot-sdk-anchor.json"
 
 
 def _require_sdk() -> None:
@@ -111,11 +114,13 @@ class SpotSdkBase:
         self._estop_keepalive: Any = None
         self._estop_endpoint: Any = None
         self._lease_failure: BaseException | None = None
+        self._lease: Any = None  # the body lease we hold (bosdyn.client.lease.Lease)
         self._lock = threading.Lock()
         self._connected = False
         self._unreachable = False
         self._authenticated = False
         self._powered_by_us = False
+        self._commanded = False  # a motion command (stand, trajectory) was sent
         self._standing = False
         self._power_fault = False
         self._serial: str | None = None
@@ -285,6 +290,7 @@ class SpotSdkBase:
                     on_failure_callback=self._on_lease_failure,
                     warnings=False,
                 )
+                self._lease = self._robot.lease_wallet.get_lease()
             except ResourceAlreadyClaimedError as exc:
                 owner = _owner_name(getattr(exc.response, "lease_owner", None))
                 raise HardwareFault(
@@ -306,7 +312,9 @@ class SpotSdkBase:
         client = self._clients["estop"]
         with self._sdk_errors("checking the E-Stop"):
             status = client.get_status(timeout=self.config.rpc_timeout_s)
-            if _active_endpoints(status):
+            # an endpoint under our own name is a previous process's (a crash, a hang): it is
+            # about to time out and must not be taken for the operator's
+            if _active_endpoints(status, not_named=self.config.client_name):
                 return  # the operator's E-Stop (tablet, remote) is in charge
             if self.config.estop == "require-external":
                 raise HardwareFault(
@@ -316,11 +324,34 @@ class SpotSdkBase:
                     "estop: register",
                 )
             ep = EstopEndpoint(client, self.config.client_name, self.config.estop_timeout_s)
-            ep.force_simple_setup()
+            self._replace_estop_config(ep)
             self._estop_endpoint = ep
             self._estop_keepalive = EstopKeepAlive(
                 ep, rpc_timeout_seconds=self.config.rpc_timeout_s
             )
+
+    def _replace_estop_config(self, ep: Any) -> None:
+        """Make ``ep`` the robot's only E-Stop endpoint. The robot refuses while its motors
+        are on: that is a previous process's endpoint not yet timed out (after a crash, a hang,
+        a lease taken away), which cuts the motors when it does; wait for that, once."""
+        from bosdyn.client.estop import MotorsOnError
+
+        try:
+            ep.force_simple_setup()
+            return
+        except MotorsOnError:
+            pass
+        deadline = time.monotonic() + self.config.estop_timeout_s + 2.0
+        while _motors_on(self._state()) and time.monotonic() < deadline:
+            self._sleep(self.config.poll_s)
+        try:
+            ep.force_simple_setup()
+        except MotorsOnError:
+            raise HardwareFault(
+                DEVICE,
+                "the robot's motors are on under another client's E-Stop configuration: power "
+                "it off from the tablet (or start its E-Stop) before connecting",
+            ) from None
 
     def _anchor(self) -> None:
         T_odom_body = self._odom_T_body(self._state())
@@ -382,6 +413,7 @@ class SpotSdkBase:
                     timeout=cfg.rpc_timeout_s,
                 )
                 self._powered_by_us = True
+        self._commanded = True
         with self._sdk_errors("standing up"):
             blocking_stand(
                 self._clients["robot-command"],
@@ -472,8 +504,8 @@ class SpotSdkBase:
     def stop(self) -> None:
         """Stop at once (and sit, with ``safe_state: sit``). Raises HardwareFault when the
         robot cannot be told (the robot stops by itself when its trajectory's end time passes)."""
-        if self._robot is None:
-            return
+        if self._robot is None or not self._commanded:
+            return  # we never moved it: there is nothing of ours to stop
         self._send_stop()
         if self.config.safe_state == "sit":
             from bosdyn.client.robot_command import RobotCommandBuilder
@@ -589,10 +621,16 @@ class SpotSdkBase:
     def _send_stop(self) -> None:
         from bosdyn.client.robot_command import NotPoweredOnError, RobotCommandBuilder
 
+        # After the lease is lost the wallet refuses to send anything: the stop still goes out
+        # with the last lease we held (the robot refuses it if another client took control; a
+        # trajectory of ours ends by itself within the horizon either way).
+        lease = None if self._lease_usable() or self._lease is None else self._lease.lease_proto
         with self._sdk_errors("stopping"):
             try:
                 self._clients["robot-command"].robot_command(
-                    RobotCommandBuilder.stop_command(), timeout=self.config.rpc_timeout_s
+                    RobotCommandBuilder.stop_command(),
+                    lease=lease,
+                    timeout=self.config.rpc_timeout_s,
                 )
             except NotPoweredOnError:
                 self._standing = False  # motors off (E-Stop, power fault): nothing can move
@@ -721,6 +759,18 @@ class SpotSdkBase:
             faults=faults,
         )
 
+    def preflight(self) -> list[CheckResult]:
+        """The mission's pre-flight (after :meth:`connect`, before anything moves):
+        authenticated, time synced, lease held, not E-Stopped, an E-Stop endpoint, no faults,
+        battery above the profile's threshold."""
+        from culvert_vision.robots.spot_sdk.checks import spot_preflight
+
+        return spot_preflight(
+            self.status(),
+            min_battery_percent=self.config.min_battery_percent,
+            estop_policy=self.config.estop,
+        )
+
     # -- plumbing --------------------------------------------------------------------------------
     def _require(self) -> None:
         if not self._connected:
@@ -807,10 +857,13 @@ def _lease_message(exc: BaseException) -> str:
     )
 
 
-def _active_endpoints(status: Any) -> list[Any]:
-    """Endpoints of the E-Stop system that are checking in within their timeout."""
+def _active_endpoints(status: Any, not_named: str | None = None) -> list[Any]:
+    """Endpoints of the E-Stop system that are checking in within their timeout (but those
+    named ``not_named``)."""
     out = []
     for e in status.endpoints:
+        if not_named is not None and e.endpoint.name == not_named:
+            continue
         since = e.time_since_valid_response.seconds + e.time_since_valid_response.nanos * 1e-9
         timeout = e.endpoint.timeout.seconds + e.endpoint.timeout.nanos * 1e-9
         if e.time_since_valid_response.ByteSize() and since <= timeout:

@@ -1,7 +1,7 @@
 """Pre-flight checks of a Spot, as a pure function of what the robot reported.
 
 :class:`SpotStatus` is what :meth:`SpotSdkBase.status` read from the robot (no SDK types);
-:func:`spot_preflight` turns it into :class:`~culvert_vision.robots.safety.PreflightCheck` s in a
+:func:`spot_preflight` turns it into :class:`~culvert_vision.core.ports.CheckResult` s in a
 fixed order, so that ``culvert-vision spot check`` and the mission's pre-flight step fail on the
 same first problem with the same words.
 """
@@ -11,7 +11,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from culvert_vision.robots.safety import PreflightCheck, check_battery
+from culvert_vision.core.ports import CheckResult
+from culvert_vision.robots.safety import check_battery
 
 
 @dataclass(frozen=True)
@@ -49,20 +50,20 @@ def spot_preflight(
     estop_policy: str = "register",
     need_lease_held: bool = True,
     take_lease: bool = False,
-) -> list[PreflightCheck]:
+) -> list[CheckResult]:
     """The checks, in order: authenticated, time synced, lease (held, or for ``spot check``
     available to acquire or take), not E-Stopped, an E-Stop endpoint (or ours to register),
     no power or robot fault, battery above ``min_battery_percent``."""
     s = status
     out = [
-        PreflightCheck(
+        CheckResult(
             "authenticated",
             s.authenticated,
             f"authenticated to {s.address}" + (f" (robot {s.serial})" if s.serial else "")
             if s.authenticated
             else f"not authenticated to {s.address}",
         ),
-        PreflightCheck(
+        CheckResult(
             "time_sync",
             s.time_synced,
             (
@@ -77,7 +78,7 @@ def spot_preflight(
     ]
     if need_lease_held:
         out.append(
-            PreflightCheck(
+            CheckResult(
                 "lease",
                 s.lease_held,
                 "body lease held"
@@ -89,7 +90,7 @@ def spot_preflight(
     else:
         free = s.lease_owner is None or s.lease_held or take_lease
         out.append(
-            PreflightCheck(
+            CheckResult(
                 "lease",
                 free,
                 f"body lease available (owner: {s.lease_owner or 'nobody'}"
@@ -100,7 +101,7 @@ def spot_preflight(
             )
         )
     out.append(
-        PreflightCheck(
+        CheckResult(
             "estop",
             not s.estops_engaged,
             "not E-Stopped"
@@ -110,7 +111,7 @@ def spot_preflight(
     )
     endpoint_ok = s.estop_endpoint_active or estop_policy == "register"
     out.append(
-        PreflightCheck(
+        CheckResult(
             "estop_endpoint",
             endpoint_ok,
             "an E-Stop endpoint is checking in"
@@ -122,7 +123,7 @@ def spot_preflight(
         )
     )
     out.append(
-        PreflightCheck(
+        CheckResult(
             "faults",
             not s.faults and s.motor_power != "error",
             f"no robot faults (motor power {s.motor_power})"
@@ -134,5 +135,5 @@ def spot_preflight(
     return out
 
 
-def first_failure(checks: list[PreflightCheck]) -> PreflightCheck | None:
+def first_failure(checks: list[CheckResult]) -> CheckResult | None:
     return next((c for c in checks if not c.ok), None)

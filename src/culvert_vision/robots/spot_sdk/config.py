@@ -11,15 +11,17 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from culvert_vision.errors import ConfigError, UserError
 
 USERNAME_ENV = "BOSDYN_CLIENT_USERNAME"
 PASSWORD_ENV = "BOSDYN_CLIENT_PASSWORD"
 
 
-class SpotSetupError(ValueError):
+class SpotSetupError(UserError, ValueError):
     """Something the operator must fix before the robot can be used (credentials missing, a CA
     file that does not exist, a login the robot refuses). The message names it and the fix."""
 
@@ -127,3 +129,44 @@ class SpotSdkConfig(BaseModel):
     @property
     def address(self) -> str:
         return f"{self.host}:{self.port or 443}"
+
+
+#: Base options a robot profile keeps under ``safety:`` instead (one place for each
+#: threshold): base option -> safety key.
+SAFETY_OWNED = {
+    "min_battery_percent": "min_battery_percent",
+    "max_step_m": "max_step_m",
+    "slip_tolerance_m": "max_slip_m",
+}
+
+
+def reject_safety_keys(options: Mapping[str, Any], *, where: str) -> None:
+    """A threshold of :data:`SAFETY_OWNED` given as a base option is a :class:`ConfigError`
+    that says where it belongs."""
+    for key, safety_key in SAFETY_OWNED.items():
+        if key in options:
+            raise ConfigError(
+                f"{where}: devices.base.{key}: the robot's safety thresholds live under "
+                f"safety: (set safety.{safety_key} instead)"
+            )
+
+
+def config_from_profile(
+    options: Mapping[str, Any], safety: Mapping[str, float | None], *, where: str
+) -> SpotSdkConfig:
+    """The base's config from a robot profile: ``devices.base`` options (``backend`` aside)
+    and the profile's ``safety:`` thresholds, which win (a threshold set in both places is an
+    error, as is any invalid value, each naming the file and the key)."""
+    reject_safety_keys(options, where=where)
+    values = dict(options)
+    for key, safety_key in SAFETY_OWNED.items():
+        if safety.get(safety_key) is not None:
+            values[key] = safety[safety_key]
+    try:
+        return SpotSdkConfig(**values)
+    except ValidationError as exc:
+        problems = "; ".join(
+            f"{where}: devices.base.{'.'.join(str(p) for p in e['loc']) or 'options'}: {e['msg']}"
+            for e in exc.errors()
+        )
+        raise ConfigError(problems) from None

@@ -82,6 +82,7 @@ class StandinRobot:
         clock_offset_s: float = 1234.5,
         external_estop: bool = False,
         max_end_time_horizon_s: float = 30.0,
+        lease_stale_s: float = 3.0,
         local_clock: Callable[[], float] = time.time,
     ) -> None:
         from bosdyn.api import estop_pb2
@@ -117,6 +118,9 @@ class StandinRobot:
         self._lease_seq = 0
         self.active_lease: Any = None  # bosdyn.client.lease.Lease: the newest seen
         self.lease_owner: tuple[str, str] | None = None  # (client_name, user_name)
+        #: a lease nobody retained (or used) this long may be acquired by another client
+        self.lease_stale_s = float(lease_stale_s)
+        self._lease_used_at = 0.0
         # E-Stop
         self.estop_config_id = "config-" + secrets.token_hex(3)
         self.estop_endpoints: dict[str, EstopEndpointState] = {}
@@ -156,6 +160,11 @@ class StandinRobot:
                 self._substep(t + dt, dt)
                 t += dt
             self._t_last = now
+            if self.estop_level() != int(self._estop_pb2.ESTOP_LEVEL_NONE) and self.motors in (
+                "on",
+                "powering_on",
+            ):
+                self._cut()  # an E-Stop acts by itself, whether or not anyone is calling
             return now
 
     def _substep(self, t: float, dt: float) -> None:
@@ -201,6 +210,10 @@ class StandinRobot:
     def cut_motors(self, reason: str) -> None:
         with self.lock:
             self.advance()
+            self._cut()
+
+    def _cut(self) -> None:
+        with self.lock:
             self.motors = "error" if self.power_fault else "off"
             self._motors_on_at = None
             self.standing = False
@@ -233,12 +246,7 @@ class StandinRobot:
         return level
 
     def enforce_estop(self) -> None:
-        with self.lock:
-            if self.estop_level() != int(self._estop_pb2.ESTOP_LEVEL_NONE) and self.motors in (
-                "on",
-                "powering_on",
-            ):
-                self.cut_motors("estop")
+        self.advance()  # cuts the motors under an E-Stop
 
     # -- fault injection (tests, rehearsals) ------------------------------------------------------
     def engage_estop(self) -> None:
@@ -259,6 +267,7 @@ class StandinRobot:
             self._lease_seq += 1
             self.active_lease = Lease(self._lease_proto(self._lease_seq, client_name))
             self.lease_owner = (client_name, user_name)
+            self._lease_used_at = math.inf  # the tablet holds it until it hands it back
 
     def release_lease_holder(self) -> None:
         """The other client returns the lease (the operator hands control back)."""
@@ -317,10 +326,16 @@ class StandinRobot:
             resource="body", epoch=self.lease_epoch, sequence=[seq], client_names=[client_name]
         )
 
+    def lease_is_stale(self) -> bool:
+        """The holder stopped retaining the lease (its process died, its link dropped)."""
+        with self.lock:
+            return self.robot_time() - self._lease_used_at > self.lease_stale_s
+
     def grant_lease(self, client_name: str, user_name: str) -> Any:
         from bosdyn.client.lease import Lease
 
         with self.lock:
+            self._lease_used_at = self.robot_time()
             self._lease_seq += 1
             proto = self._lease_proto(self._lease_seq, client_name)
             self.active_lease = Lease(proto)
@@ -339,6 +354,8 @@ class StandinRobot:
                 return result
             # a client's (sub)lease of the newest root lease is OK, an older one is not
             result, _ = test_active_lease(lease_proto, self.active_lease)
+            if result.status == lease_pb2.LeaseUseResult.STATUS_OK:
+                self._lease_used_at = self.robot_time()
             if self.lease_owner is not None:
                 result.owner.client_name, result.owner.user_name = self.lease_owner
             return result

@@ -250,7 +250,7 @@ def _servicers(robot: StandinRobot) -> list[tuple[Any, Any]]:
             with self.robot.lock:
                 if request.resource != "body":
                     resp.status = lease_pb2.AcquireLeaseResponse.STATUS_INVALID_RESOURCE
-                elif self.robot.lease_owner is not None:
+                elif self.robot.lease_owner is not None and not self.robot.lease_is_stale():
                     resp.status = lease_pb2.AcquireLeaseResponse.STATUS_RESOURCE_ALREADY_CLAIMED
                     resp.lease_owner.CopyFrom(owner_proto())
                 else:
