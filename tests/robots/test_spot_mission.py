@@ -48,6 +48,10 @@ def mission_files(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Callable[[
         prof = prof.replace(
             "    safe_state: stop", "    safe_state: stop\n    estop_timeout_s: 2.0"
         )
+        # the simulated gimbal and cameras spend wall time too (clock: wall): keep it short
+        fast = "{backend: sim, mech_settle_s: 0.0, camera1_capture_s: 0.0, camera2_capture_s: 0.0}"
+        assert "  pan_tilt: {backend: sim}" in prof
+        prof = prof.replace("  pan_tilt: {backend: sim}", f"  pan_tilt: {fast}")
         path = tmp_path / f"spot-{standin.port}.yaml"
         path.write_text(prof)
         return LaunchOptions(
