@@ -298,3 +298,16 @@ def test_unreachable_robot_is_a_clear_fault(spot_cfg: Any, spot_env: dict[str, s
     cfg = spot_cfg().model_copy(update={"port": 1})
     with pytest.raises(HardwareFault, match=r"cannot authenticate to 127\.0\.0\.1:1 "):
         SpotSdkBase(cfg, culvert_length_m=5.0, environ=spot_env).connect()
+
+
+def test_safe_state_sit_stops_then_sits(standin: Any, make_base: Any) -> None:
+    base = make_base(safe_state="sit")
+    base.connect()
+    base.stop()  # never moved: nothing of ours to stop
+    assert not [r for r in standin.robot.log if r.kind in ROBOT_COMMANDS]
+    base.move_to(1.0)
+    base.stop()
+    kinds = [r.kind for r in standin.robot.log if r.kind in ROBOT_COMMANDS]
+    assert kinds[-2:] == ["stop", "sit"] and not standin.robot.standing
+    base.move_to(2.0)  # stands up again for the next move
+    assert base.pose_x() == pytest.approx(2.0, abs=0.05)
