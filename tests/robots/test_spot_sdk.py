@@ -311,3 +311,11 @@ def test_safe_state_sit_stops_then_sits(standin: Any, make_base: Any) -> None:
     assert kinds[-2:] == ["stop", "sit"] and not standin.robot.standing
     base.move_to(2.0)  # stands up again for the next move
     assert base.pose_x() == pytest.approx(2.0, abs=0.05)
+
+
+def test_a_blocked_path_is_a_fault_naming_where(standin: Any, make_base: Any) -> None:
+    base = make_base()
+    fault = fault_during_walk(base, standin.robot.set_blocked)
+    assert "path blocked" in str(fault) and "--resume" in str(fault)
+    assert last_robot_command(standin).kind == "stop"
+    assert not standin.robot.is_moving()

@@ -183,7 +183,8 @@ def register(app: typer.Typer) -> None:
         fault: list[str] = typer.Option(
             [],
             "--fault",
-            help="NAME@SECONDS after start: estop, lease, power, robot, hang, slip, battery.",
+            help="NAME@SECONDS after start (repeatable): estop, lease, power, robot, hang, "
+            "slip, blocked, battery.",
         ),
     ) -> None:
         """A local TLS gRPC stand-in of a Spot for rehearsals: prints its port, the CA to pass
@@ -230,7 +231,7 @@ def register(app: typer.Typer) -> None:
             server.stop()
 
 
-_FAULTS = ("estop", "lease", "power", "robot", "hang", "slip", "battery")
+_FAULTS = ("estop", "lease", "power", "robot", "hang", "slip", "blocked", "battery")
 
 
 def _parse_fault(spec: str) -> tuple[str, float]:
@@ -254,6 +255,7 @@ def _inject(robot: Any, name: str) -> None:
         "robot": robot.inject_behavior_fault,
         "hang": robot.stop_answering,
         "slip": lambda: robot.set_slip(0.2),
+        "blocked": robot.set_blocked,
         "battery": lambda: robot.set_battery(8.0),
     }[name]()
 

@@ -552,6 +552,13 @@ class SpotSdkBase:
                 self._stop_quietly()
                 raise HardwareFault(DEVICE, f"off the culvert axis: {hold.describe()}")
             status = self._trajectory_status(cmd_id)
+            if status == "blocked":
+                self._stop_quietly()
+                raise HardwareFault(
+                    DEVICE,
+                    f"walking to x = {bound.target_m:.2f} m: the robot reports its path blocked "
+                    f"at x = {pose.x:.2f} m (debris, an obstacle): clear it, then --resume",
+                )
             arrived = abs(pose.x - bound.target_m) <= cfg.arrive_tolerance_m
             if arrived and status in ("stopped", "timed_out"):
                 return
@@ -600,8 +607,9 @@ class SpotSdkBase:
         return cmd_id
 
     def _trajectory_status(self, cmd_id: int) -> str:
-        """'moving', 'stopped' (at or short of its goal), 'timed_out' (its end time passed)
-        or 'other' (overridden: a stop, an E-Stop)."""
+        """'moving', 'stopped' (at or short of its goal), 'blocked' (the robot says its goal
+        cannot be reached), 'timed_out' (its end time passed) or 'other' (overridden: a stop,
+        an E-Stop)."""
         from bosdyn.api import basic_command_pb2
 
         with self._sdk_errors("reading command feedback"):
@@ -614,9 +622,11 @@ class SpotSdkBase:
             return "timed_out"
         if mob.status != S.STATUS_PROCESSING:
             return "other"
-        se2 = mob.se2_trajectory_feedback.status
+        se2 = mob.se2_trajectory_feedback
         F = basic_command_pb2.SE2TrajectoryCommand.Feedback
-        return "stopped" if se2 in (F.STATUS_STOPPED, F.STATUS_AT_GOAL) else "moving"
+        if se2.status in (F.STATUS_STOPPED, F.STATUS_AT_GOAL):
+            return "blocked" if se2.final_goal_status == F.FINAL_GOAL_STATUS_BLOCKED else "stopped"
+        return "moving"
 
     def _send_stop(self) -> None:
         from bosdyn.client.robot_command import NotPoweredOnError, RobotCommandBuilder

@@ -54,7 +54,7 @@ class Trajectory:
     goal_odom: SE2
     end_time_robot_s: float
     vel_limit: tuple[float, float, float]
-    status: Literal["going", "at_goal", "timed_out", "overridden", "stopped"] = "going"
+    status: Literal["going", "at_goal", "timed_out", "overridden", "stopped", "blocked"] = "going"
 
 
 @dataclass
@@ -112,6 +112,7 @@ class StandinRobot:
         self.power_fault = False
         self.behavior_fault = False
         self.slip_factor = 1.0
+        self.blocked = False
         self.answering = True
         # lease (resource 'body'); a new epoch each start, like a booted robot
         self.lease_epoch = "epoch-" + secrets.token_hex(4)
@@ -195,6 +196,9 @@ class StandinRobot:
         ex, ey, eyaw = err_body.x, err_body.y, wrap_angle(tr.goal_odom.yaw - self.pose.yaw)
         if math.hypot(ex, ey) < _GOAL_TOL_M and abs(eyaw) < _GOAL_TOL_RAD:
             tr.status = "at_goal"
+            return False
+        if self.blocked:  # an obstacle ahead: the robot stops and says its goal is blocked
+            tr.status = "blocked"
             return False
         vx, vy, w = tr.vel_limit
         k = self.slip_factor
@@ -306,6 +310,12 @@ class StandinRobot:
     def resume_answering(self) -> None:
         with self.lock:
             self.answering = True
+
+    def set_blocked(self, blocked: bool = True) -> None:
+        """An obstacle in the way (debris on the invert): trajectories stop, goal blocked."""
+        with self.lock:
+            self.advance()
+            self.blocked = bool(blocked)
 
     def set_battery(self, percent: float) -> None:
         with self.lock:

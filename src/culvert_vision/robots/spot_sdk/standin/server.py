@@ -461,11 +461,10 @@ def _servicers(robot: StandinRobot) -> list[tuple[Any, Any]]:
             else:
                 f.status = SE2FB.STATUS_STOPPED
                 f.body_movement_status = SE2FB.BODY_STATUS_SETTLED
-                f.final_goal_status = (
-                    SE2FB.FINAL_GOAL_STATUS_ACHIEVABLE
-                    if tr.status == "at_goal"
-                    else SE2FB.FINAL_GOAL_STATUS_UNKNOWN
-                )
+                f.final_goal_status = {
+                    "at_goal": SE2FB.FINAL_GOAL_STATUS_ACHIEVABLE,
+                    "blocked": SE2FB.FINAL_GOAL_STATUS_BLOCKED,
+                }.get(tr.status, SE2FB.FINAL_GOAL_STATUS_UNKNOWN)
                 if tr.status == "timed_out":
                     m.status = FB.STATUS_COMMAND_TIMED_OUT
                 elif tr.status in ("overridden", "stopped"):
