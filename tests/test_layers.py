@@ -35,13 +35,14 @@ ALLOWED: dict[str, set[str]] = {
     "robots": _CORE | {"mission"},
     "report": _CORE | {"runfolder", "condition"},
     "archive": _CORE | {"runfolder", "condition", "report"},
+    "export": _CORE | {"runfolder"},  # run folders for other tools (MCAP for Foxglove)
     "ros2": _CORE | {"mission", "planning", "perception", "runfolder", "report", "app"},
     # the composition root wires every adapter (their factories import them locally)
     "app": _CORE
     | {"perception", "planning", "vlm", "runfolder", "mission", "sim", "robots", "ros2"},
     # the console script sees everything
     "cli": {*_CORE, "perception", "planning", "vlm", "runfolder", "condition", "mission"}
-    | {"sim", "robots", "report", "archive", "ros2", "app"},
+    | {"sim", "robots", "report", "archive", "export", "ros2", "app"},
     "__init__": set(),
 }
 

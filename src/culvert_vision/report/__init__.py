@@ -6,9 +6,9 @@
 - :mod:`~culvert_vision.report.evaluation`: recall, precision, localisation, assessment and
   close-up quality against a simulator's ``truth.json``.
 - :mod:`~culvert_vision.report.review`: review sheets and the paper's RAR / CC / DDS scores.
-- :mod:`~culvert_vision.report.testing`: synthetic run folders for tests.
 """
 
+from culvert_vision.core.kinds import KINDS, kind_of_text
 from culvert_vision.report.evaluation import evaluate, evaluate_run
 from culvert_vision.report.findings import (
     Finding,
@@ -18,7 +18,6 @@ from culvert_vision.report.findings import (
     load_findings,
     write_findings_csv,
 )
-from culvert_vision.report.kinds import KINDS, kind_of_text
 from culvert_vision.report.render import write_pdf, write_report
 from culvert_vision.report.review import score_sheets, write_review_sheet
 
