@@ -40,7 +40,6 @@ def mission_files(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Callable[[
             ("port: 50051", f"port: {standin.port}"),
             ("ca_file: spot-standin/ca.pem", f"ca_file: {standin.ca_path}"),
             ("max_speed_m_s: 0.3", "max_speed_m_s: 3.0"),
-            ("command_horizon_s: 2.0", "command_horizon_s: 1.0"),
             ("renew_every_s: 0.5", "renew_every_s: 0.3\n    poll_s: 0.03\n    rpc_timeout_s: 0.6"),
         ):
             assert a in prof
