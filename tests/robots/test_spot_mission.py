@@ -182,9 +182,9 @@ def test_a_fault_mid_mission_stops_the_robot_and_resume_reaches_the_same_finding
         r1 = run_mission(mission_files(s), tmp_path / "runs", on_progress=strike)
         assert fired
         status, _ = findings(r1.run_dir)
-        assert status == "interrupted"
+        assert status == "interrupted", [e.get("event") for e in journal(r1.run_dir)[-5:]]
         faults = [e for e in journal(r1.run_dir) if e.get("type") == "fault"]
-        assert faults and said in json.dumps(faults[0])
+        assert faults and said in json.dumps(faults[0]), [f.get("event") for f in faults]
         # the robot is still: told to stop, or (not answering) stopped by its trajectory's end
         deadline = time.monotonic() + 2.0
         while s.robot.is_moving():
