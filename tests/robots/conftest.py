@@ -4,10 +4,12 @@ a private environment, and a profile with short horizons so faults resolve in se
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any
 
 import pytest
 from spot_helpers import FAST, PASSWORD, USER
+from spot_missions import CONFIGS
 
 
 @pytest.fixture
@@ -57,3 +59,47 @@ def make_base(
     yield make
     for b in made:
         b.disconnect()
+
+
+@pytest.fixture
+def mission_files(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Callable[[Any], Any]:
+    """The shipped profile pointed at a stand-in, fast; a rig whose gimbal settles at once."""
+    monkeypatch.setenv("BOSDYN_CLIENT_USERNAME", USER)
+    monkeypatch.setenv("BOSDYN_CLIENT_PASSWORD", PASSWORD)
+    rig = (CONFIGS / "rig" / "spot-zed2i-blackfly.yaml").read_text()
+    for a, b in (("slew_deg_s: 60.0", "slew_deg_s: 3000.0"), ("settle_s: 5.0", "settle_s: 0.02")):
+        assert a in rig
+        rig = rig.replace(a, b)
+    (tmp_path / "rig.yaml").write_text(rig.replace("axial_speed_m_s: 0.3", "axial_speed_m_s: 3.0"))
+
+    def options(standin: Any) -> Any:
+        from culvert_vision.app.launch import LaunchOptions
+
+        prof = (CONFIGS / "robots" / "spot-sdk-sim.yaml").read_text()
+        for a, b in (
+            ("port: 50051", f"port: {standin.port}"),
+            ("ca_file: spot-standin/ca.pem", f"ca_file: {standin.ca_path}"),
+            ("max_speed_m_s: 0.3", "max_speed_m_s: 3.0"),
+            ("renew_every_s: 0.5", "renew_every_s: 0.3\n    poll_s: 0.03\n    rpc_timeout_s: 0.6"),
+        ):
+            assert a in prof
+            prof = prof.replace(a, b)
+        prof = prof.replace(
+            "    safe_state: stop", "    safe_state: stop\n    estop_timeout_s: 2.0"
+        )
+        # the simulated gimbal and cameras spend wall time too (clock: wall): keep it short
+        fast = "{backend: sim, mech_settle_s: 0.0, camera1_capture_s: 0.0, camera2_capture_s: 0.0}"
+        assert "  pan_tilt: {backend: sim}" in prof
+        prof = prof.replace("  pan_tilt: {backend: sim}", f"  pan_tilt: {fast}")
+        path = tmp_path / f"spot-{standin.port}.yaml"
+        path.write_text(prof)
+        return LaunchOptions(
+            sim="smoke",
+            vlm="sim-oracle",
+            oracle_latency_s=0.0,
+            robot=str(path),
+            rig=str(tmp_path / "rig.yaml"),
+            camera_scale=0.25,
+        )
+
+    return options
