@@ -59,3 +59,24 @@ def test_preflight_refuses_a_low_battery_before_anything_moves(
         assert s.robot.lease_owner is None  # returned on the way out
     finally:
         s.stop()
+
+
+def test_a_lease_held_elsewhere_ends_inspect_with_one_line(
+    mission_files: Callable[[Any], Any], tmp_path: Path
+) -> None:
+    from typer.testing import CliRunner
+
+    from culvert_vision.cli.main import build_app
+
+    s = standin_server()
+    try:
+        s.robot.revoke_lease("tablet", "operator")
+        opts = mission_files(s)
+        args = ["inspect", "--sim", "smoke", "--robot", opts.robot, "--rig", opts.rig]
+        res = CliRunner().invoke(build_app(), [*args, "--out", str(tmp_path / "runs")])
+        assert res.exit_code == 2, res.output
+        assert "held by tablet / operator" in res.output and "Traceback" not in res.output
+        assert s.robot.lease_owner == ("tablet", "operator")
+        assert not any(r.kind in ("power_on", *ROBOT_COMMANDS) for r in s.robot.log)
+    finally:
+        s.stop()

@@ -37,6 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from culvert_vision.core.ports import CheckResult
+from culvert_vision.errors import UserError
 from culvert_vision.mission.hardware import HardwareFault, MoveResult
 from culvert_vision.robots.safety import (
     AxialMoveBound,
@@ -62,6 +63,12 @@ DEVICE = "base"
 ANCHOR_SCHEMA = "culvert-vision/spot-anchor/1"
 #: the anchor's name in a run folder
 ANCHOR_FILE = "spot-sdk-anchor.json"
+
+
+class SpotConnectError(HardwareFault, UserError):
+    """The robot cannot be used as configured, found while connecting and before anything
+    moved (unreachable, the lease held elsewhere, no E-Stop endpoint): a user error (one line,
+    exit code 2), and a HardwareFault to code that handles device faults."""
 
 
 def _require_sdk() -> None:
@@ -137,14 +144,19 @@ class SpotSdkBase:
         """Link, lease, E-Stop and the culvert frame; the robot does not move."""
         if self._connected:
             return
-        self.open_link()
         try:
-            self._acquire_lease()
-            self._setup_estop()
-            self._anchor()
-        except BaseException:
-            self._teardown()
+            self.open_link()
+            try:
+                self._acquire_lease()
+                self._setup_estop()
+                self._anchor()
+            except BaseException:
+                self._teardown()
+                raise
+        except SpotConnectError:
             raise
+        except HardwareFault as exc:
+            raise SpotConnectError(DEVICE, str(exc).removeprefix(f"{DEVICE}: ")) from None
         self._connected = True
 
     def open_link(self) -> None:
