@@ -81,12 +81,10 @@ def mission_files(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Callable[[
             ("ca_file: spot-standin/ca.pem", f"ca_file: {standin.ca_path}"),
             ("max_speed_m_s: 0.3", "max_speed_m_s: 3.0"),
             ("renew_every_s: 0.5", "renew_every_s: 0.3\n    poll_s: 0.03\n    rpc_timeout_s: 0.6"),
+            ("max_lateral_m: 0.25", "max_lateral_m: 0.25\n    estop_timeout_s: 2.0"),
         ):
             assert a in prof
             prof = prof.replace(a, b)
-        prof = prof.replace(
-            "    safe_state: stop", "    safe_state: stop\n    estop_timeout_s: 2.0"
-        )
         # the simulated gimbal and cameras spend wall time too (clock: wall): keep it short
         fast = "{backend: sim, mech_settle_s: 0.0, camera1_capture_s: 0.0, camera2_capture_s: 0.0}"
         assert "  pan_tilt: {backend: sim}" in prof

@@ -24,7 +24,7 @@ devices:
     command_horizon_s: 2.0         # watchdog: each trajectory ends this long after it is sent
     renew_every_s: 0.5
     max_lateral_m: 0.25            # off the culvert axis (1.2 m pipe): a fault
-    safe_state: stop
+    safe_state: stop               # stand still after a fault (sit: into the invert's water)
   pan_tilt: {backend: sim}
   camera1: {backend: sim}
   camera2: {backend: sim}
