@@ -60,7 +60,9 @@ class SimMissionResult:
         """ "completed" once the mission wrote complete findings, else "interrupted"."""
         import json
 
-        p = self.run_dir / "findings.json"
+        from culvert_vision.runfolder import RunLayout
+
+        p = RunLayout(self.run_dir).findings_json
         if any(o.status != "succeeded" for o in self.outcomes) or not p.is_file():
             return "interrupted"
         return str(json.loads(p.read_text())["summary"]["status"])
@@ -191,7 +193,7 @@ def run_sim_mission(
                 ros2_meta = {"transport": "rmw_fastrtps_cpp", "planner": params.planner or None}
                 launch.setup_and_check(mission, ros2=ros2_meta)
             else:
-                runner.setup_resume(contents)
+                launch.resume_and_check(mission, contents)
             inspection = InspectionNode(node, runner, names=names)
             if serve is not None:
                 # No executive here: goals come from elsewhere ('culvert-vision ros2 goal').
