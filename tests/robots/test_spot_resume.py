@@ -94,6 +94,8 @@ def test_a_fault_mid_mission_stops_the_robot_and_resume_reaches_the_same_finding
                 time.sleep(0.05)
         r2 = launch.resume(r1.run_dir)
         r2.run()
+        pre = [e for e in journal(r1.run_dir) if e.get("type") == "preflight"]
+        assert len(pre) == 2 and "device.base.lease" in json.dumps(pre[1])  # checked again
         again = [e for e in journal(r1.run_dir) if e.get("type") == "fault"][1:]
         assert not again, [e.get("event") for e in again]
         assert findings(r1.run_dir) == (ref_status, ref_rows)
