@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 from typing import Any
 
 import pytest
 from spot_helpers import PASSWORD, USER
+from spot_missions import CONFIGS
 from typer.testing import CliRunner
 
 from culvert_vision.cli.main import build_app
@@ -92,3 +94,26 @@ def test_walk_refuses_on_a_failed_preflight(standin: Any, spot_env: dict[str, st
     res = run(["spot", "walk", "--distance", "1", *link(standin)], spot_env)
     assert res.exit_code == 2 and "pre-flight check 'battery' failed" in res.output
     assert not any(r.kind in ("power_on", "trajectory") for r in standin.robot.log)
+
+
+def test_check_and_walk_read_the_robot_profile(
+    standin: Any, spot_env: dict[str, str], tmp_path: Path
+) -> None:
+    prof = (CONFIGS / "robots" / "spot-sdk-sim.yaml").read_text()
+    prof = prof.replace("port: 50051", f"port: {standin.port}")
+    prof = prof.replace("ca_file: spot-standin/ca.pem", f"ca_file: {standin.ca_path}")
+    prof = prof.replace("min_battery_percent: 30", "min_battery_percent: 97")
+    path = tmp_path / "spot.yaml"
+    path.write_text(prof)
+    res = run(["spot", "check", "--robot", str(path)], spot_env)
+    assert res.exit_code == 2 and "below the profile's minimum 97 %" in res.output
+    res = run(["spot", "check", "--robot", str(path), "--min-battery", "20"], spot_env)
+    assert res.exit_code == 0, res.output  # a flag given wins over the profile
+    res = run(
+        ["spot", "walk", "--robot", str(path), "--distance", "0.6", "--min-battery", "20"], spot_env
+    )
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.stdout)["moved_m"] == pytest.approx(0.6, abs=0.05)
+    res = run(["spot", "check", "--robot", "sim"], spot_env)
+    assert res.exit_code == 2 and "not 'spot-sdk'" in res.output
+    assert run(["spot", "check"], spot_env).exit_code == 2  # no robot named at all

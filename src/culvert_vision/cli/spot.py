@@ -13,21 +13,50 @@ import typer
 
 from culvert_vision.cli.common import console, print_json, user_errors
 
-HostOption = typer.Option(..., "--host", help="The robot's address (or its payload port's).")
-PortOption = typer.Option(None, "--port", help="Secure port (default 443).")
+HostOption = typer.Option(
+    None, "--host", help="The robot's address (or its payload port's); default: the profile's."
+)
+PortOption = typer.Option(None, "--port", help="Secure port (default: the profile's, or 443).")
 CaOption = typer.Option(
-    None, "--ca", help="The robot's CA certificate (PEM); default: the one bosdyn-client ships."
+    None, "--ca", help="The robot's CA certificate (PEM); default: the profile's, or the SDK's."
+)
+RobotOption = typer.Option(
+    None,
+    "--robot",
+    help="A robot profile (name in configs/robots/ or YAML path) whose spot-sdk base to use.",
 )
 
 
-def _config(host: str, port: int | None, ca: Path | None, **extra: Any) -> Any:
+def _config(
+    robot: str | None, host: str | None, port: int | None, ca: Path | None, **flags: Any
+) -> Any:
+    """The base's config: a profile's spot-sdk base (``--robot``) and its safety block, then
+    the flags given on the command line (None: not given)."""
     from pydantic import ValidationError
 
-    from culvert_vision.errors import ConfigError
-    from culvert_vision.robots.spot_sdk.config import SpotSdkConfig
+    from culvert_vision.errors import ConfigError, InputError
+    from culvert_vision.robots.spot_sdk.config import SpotSdkConfig, config_from_profile
 
+    values: dict[str, Any] = {}
+    if robot is not None:
+        from culvert_vision.app.profile import load_robot_profile
+
+        profile = load_robot_profile(robot)
+        spec = profile.spec("base")
+        if spec.backend != "spot-sdk":
+            raise ConfigError(
+                f"{profile.source}: devices.base.backend is '{spec.backend}', not 'spot-sdk': "
+                "spot commands need a profile whose base is the Spot SDK"
+            )
+        where = profile.source or str(robot)
+        cfg = config_from_profile(spec.options, profile.safety.model_dump(), where=where)
+        values = cfg.model_dump()
+    given = {"host": host, "port": port, "ca_file": ca, **flags}
+    values.update({k: v for k, v in given.items() if v is not None})
+    if not values.get("host"):
+        raise InputError("give the robot: --host HOST, or --robot PROFILE")
     try:
-        return SpotSdkConfig(host=host, port=port, ca_file=ca, **extra)
+        return SpotSdkConfig(**values)
     except ValidationError as exc:
         problems = "; ".join(
             f"{'.'.join(str(p) for p in e['loc']) or 'options'}: {e['msg']}" for e in exc.errors()
@@ -53,12 +82,15 @@ def register(app: typer.Typer) -> None:
 
     @spot_app.command("check")
     def check(
-        host: str = HostOption,
+        host: str | None = HostOption,
         port: int | None = PortOption,
         ca: Path | None = CaOption,
-        min_battery: float = typer.Option(30.0, "--min-battery", help="Percent."),
-        estop: str = typer.Option(
-            "register", "--estop", help="register | require-external (as the profile's)."
+        robot: str | None = RobotOption,
+        min_battery: float | None = typer.Option(
+            None, "--min-battery", help="Percent (default: the profile's, or 30)."
+        ),
+        estop: str | None = typer.Option(
+            None, "--estop", help="register | require-external (default: the profile's)."
         ),
         take_lease: bool = typer.Option(False, "--take-lease", help="A held lease would be taken."),
         as_json: bool = typer.Option(False, "--json", help="Machine-readable output."),
@@ -71,7 +103,7 @@ def register(app: typer.Typer) -> None:
         from culvert_vision.robots.spot_sdk.checks import first_failure, spot_preflight
 
         with user_errors(HardwareFault, ImportError):
-            cfg = _config(host, port, ca, estop=estop, min_battery_percent=min_battery)
+            cfg = _config(robot, host, port, ca, estop=estop, min_battery_percent=min_battery)
             base = SpotSdkBase(cfg, culvert_length_m=1.0)
             try:
                 base.open_link()
@@ -83,7 +115,7 @@ def register(app: typer.Typer) -> None:
                 min_battery_percent=cfg.min_battery_percent,
                 estop_policy=cfg.estop,
                 need_lease_held=False,
-                take_lease=take_lease,
+                take_lease=take_lease or cfg.take_lease,
             )
             bad = first_failure(checks)
             if as_json:
@@ -102,14 +134,23 @@ def register(app: typer.Typer) -> None:
     @spot_app.command("walk")
     def walk(
         distance: float = typer.Option(..., "--distance", help="Metres along the body's heading."),
-        host: str = HostOption,
+        host: str | None = HostOption,
         port: int | None = PortOption,
         ca: Path | None = CaOption,
-        speed: float = typer.Option(0.3, "--speed", help="Velocity limit, m/s."),
-        max_step: float = typer.Option(3.0, "--max-step", help="Longest single move, m."),
-        min_battery: float = typer.Option(30.0, "--min-battery", help="Percent."),
+        robot: str | None = RobotOption,
+        speed: float | None = typer.Option(
+            None, "--speed", help="Velocity limit, m/s (default: the profile's, or 0.3)."
+        ),
+        max_step: float | None = typer.Option(
+            None, "--max-step", help="Longest single move, m (default: the profile's, or 3)."
+        ),
+        min_battery: float | None = typer.Option(
+            None, "--min-battery", help="Percent (default: the profile's, or 30)."
+        ),
         take_lease: bool = typer.Option(False, "--take-lease", help="Take a held lease."),
-        estop: str = typer.Option("register", "--estop", help="register | require-external."),
+        estop: str | None = typer.Option(
+            None, "--estop", help="register | require-external (default: the profile's)."
+        ),
         stay_powered: bool = typer.Option(False, "--stay-powered", help="Do not power off."),
     ) -> None:
         """One checked axial move: pre-flight, power on, stand, walk DISTANCE holding the
@@ -124,13 +165,14 @@ def register(app: typer.Typer) -> None:
                 raise InputError(f"--distance must be a non-zero number of metres, got {distance}")
             x0 = max(0.0, -distance)  # the walk is the "culvert": [0, |distance|]
             cfg = _config(
+                robot,
                 host,
                 port,
                 ca,
                 max_speed_m_s=speed,
                 max_step_m=max_step,
                 min_battery_percent=min_battery,
-                take_lease=take_lease,
+                take_lease=take_lease or None,
                 estop=estop,
                 start_x_m=x0,
                 culvert_length_m=abs(distance),
