@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 from typing import Any
 
@@ -117,3 +118,14 @@ def test_check_and_walk_read_the_robot_profile(
     res = run(["spot", "check", "--robot", "sim"], spot_env)
     assert res.exit_code == 2 and "not 'spot-sdk'" in res.output
     assert run(["spot", "check"], spot_env).exit_code == 2  # no robot named at all
+
+
+def test_check_leaves_a_powered_robot_as_it_found_it(
+    standin: Any, spot_env: dict[str, str]
+) -> None:
+    standin.robot.power_on()  # the tablet powered it
+    time.sleep(0.3)
+    assert run(["spot", "check", *link(standin)], spot_env).exit_code == 0
+    standin.robot.advance()
+    assert standin.robot.motors == "on"
+    assert not [r for r in standin.robot.log if r.kind in ("power_off", "safe_power_off")]

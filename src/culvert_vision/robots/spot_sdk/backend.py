@@ -438,6 +438,8 @@ class SpotSdkBase:
         from bosdyn.client.power import power_off_motors, safe_power_off_motors
 
         cfg = self.config
+        if not (self._powered_by_us or self._commanded or self._power_fault):
+            return  # we never moved it: leave the robot as we found it (spot check)
         try:
             st = self._state()
         except HardwareFault:
