@@ -80,7 +80,7 @@ def test_a_fault_mid_mission_stops_the_robot_and_resume_reaches_the_same_finding
         last = next(r for r in reversed(s.robot.log) if r.kind in ROBOT_COMMANDS)
         if fault == "hang":
             tr = s.robot.trajectory
-            assert tr is None or tr.status in ("timed_out", "at_goal")
+            assert tr is None or tr.status in ("timed_out", "at_goal"), tr
         else:
             assert last.kind == "stop", last
         assert_no_credentials(r1.run_dir)
@@ -90,16 +90,21 @@ def test_a_fault_mid_mission_stops_the_robot_and_resume_reaches_the_same_finding
         if fault == "hang":
             t0 = time.monotonic()
             while s.robot.advance() and (s.robot.motors != "off" or not s.robot.lease_is_stale()):
-                assert time.monotonic() - t0 < 10
+                assert time.monotonic() - t0 < 10, (s.robot.motors, s.robot.lease_owner)
                 time.sleep(0.05)
         r2 = launch.resume(r1.run_dir)
         r2.run()
         pre = [e for e in journal(r1.run_dir) if e.get("type") == "preflight"]
-        assert len(pre) == 2 and "device.base.lease" in json.dumps(pre[1])  # checked again
+        assert len(pre) == 2 and "device.base.lease" in json.dumps(pre[1]), pre  # checked again
         again = [e for e in journal(r1.run_dir) if e.get("type") == "fault"][1:]
         assert not again, [e.get("event") for e in again]
-        assert findings(r1.run_dir) == (ref_status, ref_rows)
-        assert s.robot.lease_owner is None and s.robot.motors == "off"
+        assert findings(r1.run_dir) == (ref_status, ref_rows), [
+            e.get("type") for e in journal(r1.run_dir)
+        ]
+        assert s.robot.lease_owner is None and s.robot.motors == "off", (
+            s.robot.lease_owner,
+            s.robot.motors,
+        )
         assert_no_credentials(r1.run_dir)
     finally:
         s.stop()
