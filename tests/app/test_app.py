@@ -368,3 +368,26 @@ def test_a_resumed_mission_checks_its_key_before_the_robot_walks_back(
     assert moves == []  # it never walked back
     new = _journal(first.run_dir)[lines_before:]
     assert [e["type"] for e in new] == ["preflight"] and new[0]["ok"] is False
+
+
+def test_shared_resources_are_made_once_and_closed_last_first() -> None:
+    """What a ROS 2 (or SDK) device backend relies on: one node for every device, released
+    when the robot disconnects; a resource the caller handed in is the caller's to close."""
+    from culvert_vision.config.rig import load_rig
+
+    ctx = BuildContext(rig=load_rig())
+    made: list[str] = []
+    closed: list[str] = []
+
+    def make_graph() -> str:
+        made.append("graph")
+        return "G"
+
+    for _ in range(3):  # three ROS devices ask for the one graph
+        assert ctx.resource("ros2.graph", make_graph, closed.append) == "G"
+    ctx.resource("spot.lease", lambda: "L", closed.append)
+    ctx.provide("ros2.node", "N")
+    assert ctx.resource("ros2.node", lambda: "other") == "N"
+    assert made == ["graph"]
+    ctx.close()
+    assert closed == ["L", "G"]  # last made first; the provided node is not closed here
