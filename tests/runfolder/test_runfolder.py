@@ -15,6 +15,7 @@ from culvert_vision.geometry.camera import PinholeCamera
 from culvert_vision.geometry.rig import Box3, Rig
 from culvert_vision.runfolder import (
     FINDINGS_INVALID_JSON,
+    FindingsError,
     FindingsWriteError,
     Journal,
     RigRecordError,
@@ -184,6 +185,8 @@ def test_invalid_findings_are_kept_aside_and_the_error_names_the_key(tmp_path: P
     assert not (tmp_path / "findings.json").exists()
     kept = json.loads((tmp_path / FINDINGS_INVALID_JSON).read_text())
     assert kept == doc  # nothing lost
+    with pytest.raises(FindingsError, match=FINDINGS_INVALID_JSON):  # the reader points to it
+        load_findings(tmp_path)
     # a later valid write succeeds; an earlier attempt's findings are kept, not overwritten
     write_findings(tmp_path, _findings_doc([0.2, 0.2, 0.4, 0.4]))
     doc2 = _findings_doc([0.2, 0.2, 0.5, 0.5])

@@ -270,6 +270,12 @@ def load_findings(path: str | Path) -> FindingsFile:
     if p.is_dir():
         p = p / FINDINGS_JSON
     if not p.is_file():
+        invalid = p.with_name(FINDINGS_INVALID_JSON)
+        if invalid.is_file():
+            raise FindingsError(
+                f"{p}: not written because the mission's findings broke the contract (a bug; "
+                f"please report it); the document is kept as {invalid}"
+            )
         raise FindingsError(
             f"{p}: no findings.json here; is this a run folder (runs/<mission-id>/) of a mission "
             "that reached its report step?"
