@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from culvert_vision.errors import UserError
+from culvert_vision.runfolder import Entry, event_field
 
 if TYPE_CHECKING:  # foxglove is an optional extra, imported where used
     from foxglove import messages as fm
@@ -288,7 +289,7 @@ class _Run:
     @property
     def t0_wall_s(self) -> float:
         for e in self.journal:
-            if e.get("type") == "mission_start" and isinstance(e.get("t_wall"), int | float):
+            if e.get("type") == Entry.MISSION_START and isinstance(e.get("t_wall"), int | float):
                 return float(e["t_wall"]) - float(e.get("t_sim_s") or 0.0)
         for e in self.journal:
             if isinstance(e.get("t_wall"), int | float):
@@ -331,16 +332,16 @@ def _read(run_dir: Path) -> _Run:
 
 def _file_bytes(run: _Run, rel: Any, sha256: Any, notes: list[str]) -> bytes | None:
     """Bytes of a file the journal names, checked against its recorded hash."""
-    import hashlib
+    from culvert_vision.runfolder import RunLayout, sha256_bytes
 
     if not isinstance(rel, str):
         return None
-    p = (run.path / rel).resolve()
-    if not p.is_relative_to(run.path.resolve()) or not p.is_file():
+    p = RunLayout(run.path).resolve(rel)
+    if p is None or not p.is_file():
         notes.append(f"{rel}: named in the journal but not in the run folder; skipped")
         return None
     data = p.read_bytes()
-    if isinstance(sha256, str) and hashlib.sha256(data).hexdigest() != sha256:
+    if isinstance(sha256, str) and sha256_bytes(data) != sha256:
         notes.append(f"{rel}: sha256 differs from the journal's; exported as it is on disk")
     return data
 
@@ -490,7 +491,7 @@ def _write_plan(sink: _Sink, run: _Run, ns: int, plan: dict[str, Any]) -> None:
         sink.log("/scene/viewpoints", m.SceneUpdate(entities=ents), ns)
 
 
-_LOG_LEVEL = {"fault": "ERROR", "safe_state": "WARNING", "warning": "WARNING"}
+_LOG_LEVEL = {Entry.FAULT: "ERROR", Entry.SAFE_STATE: "WARNING", "battery_low": "WARNING"}
 
 
 def _log_line(ns: int, e: dict[str, Any]) -> Any:
@@ -518,13 +519,6 @@ def _journal_stream(run: _Run) -> Iterator[tuple[int, dict[str, Any]]]:
     t0 = run.t0_wall_s
     for e in run.journal:
         yield ns_of(t0, float(e.get("t_sim_s") or 0.0)), e
-
-
-def _event(e: dict[str, Any], *keys: str) -> Any:
-    v: Any = e.get("event") or {}
-    for k in keys:
-        v = v.get(k) if isinstance(v, dict) else None
-    return v
 
 
 def require_foxglove() -> None:
@@ -578,17 +572,17 @@ def _write_mission(sink: _Sink, run: _Run, notes: list[str]) -> None:
         end_ns = max(end_ns, ns)
         kind = e.get("type")
         sink.log("/mission/log", _log_line(ns, e), ns)
-        if kind == "observation" and isinstance(_event(e, "frame"), dict):
-            _write_frame(sink, run, ns, _event(e, "frame"), notes)
-        elif kind == "capture" and isinstance(_event(e, "capture"), dict):
-            _write_capture(sink, run, ns, _event(e, "capture"), notes)
-        elif kind == "fusion" and isinstance(e.get("event"), dict):
+        if kind == Entry.OBSERVATION and isinstance(event_field(e, "frame"), dict):
+            _write_frame(sink, run, ns, event_field(e, "frame"), notes)
+        elif kind == Entry.CAPTURE and isinstance(event_field(e, "capture"), dict):
+            _write_capture(sink, run, ns, event_field(e, "capture"), notes)
+        elif kind == Entry.FUSION and isinstance(e.get("event"), dict):
             r, cy, cz = _write_analysis(sink, ns, e["event"])
             if math.isfinite(r):
                 radii.append(r)
                 centre = (cy, cz)
-        elif kind == "plan" and isinstance(_event(e, "plan"), dict):
-            _write_plan(sink, run, ns, _event(e, "plan"))
+        elif kind == Entry.PLAN and isinstance(event_field(e, "plan"), dict):
+            _write_plan(sink, run, ns, event_field(e, "plan"))
     t0 = ns_of(run.t0_wall_s, 0.0)
     cfg = run.mission.get("config") or {}
     radius = float(np.median(radii)) if radii else float(cfg.get("nominal_radius_m") or 0.6)
