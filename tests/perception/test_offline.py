@@ -166,7 +166,7 @@ def test_offline_assessor_confirms_a_stain_and_rejects_a_plain_wall() -> None:
     a = OfflineAssessor()
     yes = a.assess(hyp, [c2(stain)])
     no = a.assess(hyp, [c2(_wall(seed=5))])
-    assert yes.label == "Confirmed" and "no model" in yes.description
+    assert yes.label == "Confirmed" and "no VLM" in yes.description
     assert no.label == "Not Confirmed"
     assert a.assess(hyp, []).failure is not None
 

@@ -39,6 +39,7 @@ Pure numpy/SciPy; no I/O; deterministic.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -87,6 +88,15 @@ class OfflineConfig(BaseModel):
     # is not proposed: in the simulated benchmark scenes no region scoring under 2 covered a
     # defect (see benchmarks/offline_proposer.py), and such weak regions only fill slots.
     min_score: float = Field(default=2.0, ge=0)
+    # The learned stage (perception/offline_learned.py): regions scoring at least
+    # candidate_min_score (up to max_candidates, best first) are scored by the shipped model
+    # of P(the region is a defect) from their measurements; those at min_probability or above
+    # are proposed, max_rois at most, and the probability is their confidence. Without the
+    # model file, or with learned=False, min_score and the logistic fit below decide.
+    learned: bool = True
+    candidate_min_score: float = Field(default=0.3, ge=0)
+    max_candidates: int = Field(default=12, ge=1)
+    min_probability: float = Field(default=0.15, ge=0, le=1)
     merge_gap_fraction: float = Field(default=0.015, ge=0)  # boxes closer than this merge
     max_merged_area_fraction: float = Field(default=0.2, gt=0, le=1)  # unless they grow past
     pad_fraction: float = Field(default=0.01, ge=0)  # margin added around each box
@@ -152,6 +162,7 @@ class Anomaly:
     cues: dict[str, float]  # cue name -> summed excess z over the region
     rationale: str
     measurements: dict[str, Any] = field(default_factory=dict)
+    probability: float | None = None  # the learned stage's P(defect), None without it
 
 
 # -- colour -----------------------------------------------------------------------------------
@@ -395,6 +406,8 @@ class _Analysis:
     circle: CulvertCircle | None = None
     offset_m: NDArray[np.float64] | None = None  # (h, w) radial offset from the wall
     weight: NDArray[np.float64] | None = None  # (h, w) score weight (range), None = 1
+    range_m: NDArray[np.float64] | None = None  # (h, w) measured or modelled range
+    model: WallModel | None = None
     meta: dict[str, Any] = field(default_factory=dict)
 
 
@@ -716,6 +729,7 @@ def analyse(
     meta: dict[str, Any] = {"image_size": [W, H]}
     w = min(cfg.work_width, W)
     h = max(8, round(H * w / W))
+    meta["work_px"] = w * h
     rgb_w = _resize_rgb(np.ascontiguousarray(img), w, h)
     rgb_fine = (
         _resize_rgb(np.ascontiguousarray(img), 2 * w, 2 * h)
@@ -775,9 +789,13 @@ def analyse(
         circle=circle,
         offset_m=offset,
         weight=weight,
+        range_m=range_m if range_m is not None else depth_w,
+        model=model,
         meta=meta,
     )
     anomalies = _components(an, cfg)
+    if model is not None:
+        anomalies = _select(anomalies, cfg, meta)
     meta["circle"] = (
         None
         if circle is None
@@ -884,8 +902,13 @@ def _components(an: _Analysis, cfg: OfflineConfig) -> list[Anomaly]:
     for r in regions:
         r["score"] = float(r["cues"].sum() / (h * w) * 1000.0)
     regions.sort(key=lambda r: -r["score"])
-    regions = [r for r in regions if r["score"] >= cfg.min_score]
-    regions = _one_per_ring(regions, labels, names, an)[: cfg.max_rois]
+    # The learned stage knows culvert frames only (depth, pose and a wall fit): a plain photo
+    # is judged by the hand-set score.
+    learned = an.model is not None and _proposer_model(cfg) is not None
+    floor = cfg.candidate_min_score if learned else cfg.min_score
+    regions = [r for r in regions if r["score"] >= floor]
+    keep = cfg.max_candidates if learned else cfg.max_rois
+    regions = _one_per_ring(regions, labels, names, an)[:keep]
     out = []
     for r in regions:
         comp = np.isin(labels, r["labels"])
@@ -899,6 +922,7 @@ def _components(an: _Analysis, cfg: OfflineConfig) -> list[Anomaly]:
         )
         cues = {names[c]: float(r["cues"][c]) for c in range(len(names)) if r["cues"][c] > 0}
         meas = _measure(an, comp, box, cues)
+        meas.update(_region_stats(an, comp, r, h * w))
         out.append(
             Anomaly(
                 box=box,
@@ -945,6 +969,143 @@ def _one_per_ring(
         ring_x.append(xm)
         kept.append(r)
     return kept
+
+
+def _region_stats(
+    an: _Analysis, comp: NDArray[np.bool_], region: dict[str, Any], n_px: int
+) -> dict[str, Any]:
+    """What the learned stage reads about a region beyond its cues: size, fill, range, where
+    it lies against the water line, how much of it stereo ranged."""
+    area = float(np.count_nonzero(comp))
+    x0, y0, x1, y1 = region["box"]
+    h, w = comp.shape
+    out: dict[str, Any] = {
+        "n_px": n_px,
+        "area_frac": round(area / n_px, 6),
+        "fill": round(area / max((x1 - x0) * (y1 - y0), 1.0), 4),
+        "radius_frac": round(
+            float(np.hypot((x0 + x1) / 2 / w - 0.5, ((y0 + y1) / 2 / h - 0.5) * h / w)), 4
+        ),
+    }
+    if an.range_m is not None:
+        r = an.range_m[comp]
+        r = r[np.isfinite(r)]
+        out["range_m"] = round(float(np.median(r)), 3) if r.size else None
+    if an.depth is not None:
+        out["ranged_frac"] = round(float(np.mean(np.isfinite(an.depth[comp]))), 3)
+    if an.model is not None:
+        out["water_frac"] = round(float(np.mean(an.model.surface[comp] == 2)), 3)
+        wl = an.model.waterline_m[comp]
+        wl = wl[np.isfinite(wl)]
+        out["waterline_m"] = round(float(np.median(wl)), 3) if wl.size else None
+    total = np.stack(list(an.cues.values()), 0).max(axis=0)
+    out["peak_excess"] = round(float(total[comp].max()) if area else 0.0, 3)
+    return out
+
+
+#: What the learned stage reads about a region (perception/offline_learned.py), in order.
+REGION_FEATURES: tuple[str, ...] = (
+    "log_score",
+    *(f"cue_{c}" for c in ("colour", "bright", "dark", "texture", "lines")),
+    "cue_behind_wall",
+    "cue_protrudes",
+    "geo_share",
+    "log_area",
+    "fill",
+    "box_w",
+    "box_h",
+    "radius_frac",
+    "range_m",
+    "ranged_frac",
+    "water_frac",
+    "waterline_m",
+    "peak_excess",
+    "wall_offset_m",
+    "dL",
+    "size_along_m",
+    "size_around_m",
+    "clock_cos",
+    "clock_sin",
+    "rank",
+)
+
+
+def region_features(anomalies: list[Anomaly], n_px: int = 1) -> NDArray[np.float64]:
+    """Features (N, len(REGION_FEATURES)) of a frame's candidate regions, best score first.
+    Missing measurements (no depth, no wall fit) are given neutral values so that the model
+    also scores a plain photo."""
+    rows = []
+    for rank, a in enumerate(anomalies):
+        m = a.measurements
+        c = a.cues
+        app = sum(c.get(k, 0.0) for k in APPEARANCE_CUES)
+        geo = c.get("behind_wall", 0.0) + c.get("protrudes", 0.0)
+        size = m.get("size_m") or [0.0, 0.0]
+        clock = m.get("clock")
+        ang = 0.0 if clock is None else float(clock) / 12.0 * 2 * np.pi
+        per = 1000.0 / max(m.get("n_px", n_px), 1)
+
+        def num(key: str, default: float) -> float:
+            v = m.get(key)
+            return default if v is None else float(v)
+
+        rows.append(
+            [
+                float(np.log10(max(a.score, 1e-3))),
+                *(float(np.log1p(c.get(k, 0.0) * per)) for k in APPEARANCE_CUES[:5]),
+                float(np.log1p(c.get("behind_wall", 0.0) * per)),
+                float(np.log1p(c.get("protrudes", 0.0) * per)),
+                geo / max(app + geo, 1e-9),
+                float(np.log10(max(num("area_frac", 0.0), 1e-6))),
+                num("fill", 0.5),
+                a.box[2] - a.box[0],
+                a.box[3] - a.box[1],
+                num("radius_frac", 0.3),
+                num("range_m", -1.0),
+                num("ranged_frac", -1.0),
+                num("water_frac", -1.0),
+                num("waterline_m", 9.0),
+                num("peak_excess", 0.0),
+                num("wall_offset_m", 0.0),
+                num("dL", 0.0),
+                float(size[0]),
+                float(size[1]),
+                float(np.cos(ang)) if clock is not None else 0.0,
+                float(np.sin(ang)) if clock is not None else 0.0,
+                float(rank),
+            ]
+        )
+    return np.asarray(rows, dtype=np.float64).reshape(-1, len(REGION_FEATURES))
+
+
+def _proposer_model(cfg: OfflineConfig) -> Any:
+    if not cfg.learned:
+        return None
+    from culvert_vision.perception.offline_learned import load_model
+
+    model = load_model("proposer")
+    if model is not None and tuple(model.features) != REGION_FEATURES:
+        return None  # a model of other features: the hand-set scores decide
+    return model
+
+
+def _select(anomalies: list[Anomaly], cfg: OfflineConfig, meta: dict[str, Any]) -> list[Anomaly]:
+    """The learned stage: P(defect) for every candidate, those at ``min_probability`` or
+    above, most probable first, ``max_rois`` at most. Without the model: the candidates as
+    scored (already cut to ``max_rois`` by ``min_score``)."""
+    model = _proposer_model(cfg)
+    if model is None or not anomalies:
+        return anomalies
+    n_px = int(meta.get("work_px", 1))
+    p = model.predict_proba(region_features(anomalies, n_px))
+    meta["candidates"] = len(anomalies)
+    order = np.argsort(-p, kind="stable")
+    out = []
+    for i in order:
+        if p[i] < cfg.min_probability or len(out) >= cfg.max_rois:
+            break
+        out.append(dataclasses.replace(anomalies[i], probability=float(p[i])))
+    return out
 
 
 def _where_in_frame(box: tuple[float, float, float, float]) -> str:
@@ -1142,22 +1303,26 @@ class OfflineProposer:
                 ),
                 latency_s=time.perf_counter() - t0,
             )
-        total = sum(a.score for a in anomalies)
+        # Confidence: the learned P(defect) where the model scored the region, else the
+        # score's logistic fit; the follow-up probabilities share it out over the frame.
+        conf = [a.probability if a.probability is not None else _confidence(a.score) for a in anomalies]
+        total = sum(conf)
         rois = tuple(
             RoiProposal(
                 box=a.box,
                 rationale=a.rationale,
-                follow_up_probability=a.score / total if total > 0 else 1.0 / len(anomalies),
-                confidence=_confidence(a.score),
+                follow_up_probability=c / total if total > 0 else 1.0 / len(anomalies),
+                confidence=c,
                 label=None,
                 warnings=(),
                 extra={
                     "cues": {k: round(v, 2) for k, v in a.cues.items()},
                     "score": round(a.score, 3),
+                    "probability": None if a.probability is None else round(a.probability, 4),
                     "measurements": a.measurements,
                 },
             )
-            for a in anomalies
+            for a, c in zip(anomalies, conf, strict=True)
         )
         if not rois:
             meta["note"] = f"nothing in the frame stands out above z = {self.config.z_threshold}"
@@ -1173,18 +1338,46 @@ class OfflineProposer:
         )
 
 
+#: What the learned assessor reads about a close-up (:meth:`OfflineAssessor.features`).
+CLOSEUP_FEATURES: tuple[str, ...] = (
+    "colour_de",
+    "lightness_dl",
+    "lines_ratio",
+    "lines_centre",
+    "frame_colour_de",
+    "seg_area",
+    "seg_centre_dist",
+    "seg_z",
+    "seg_dark_frac",
+    "seg_colour_de",
+    "seg_dl",
+    "tex_ratio",
+    "coherence_centre",
+    "periodicity",
+    "mean_L",
+    "saturated_frac",
+)
+
+
 class OfflineAssessor:
     """Assessment with no model: does the close-up show something where the planner framed
     the ROI (its centre)?
 
-    Three contrasts are measured on each close-up, between its centre (the middle 40 %) and
-    its surround (the outer 15 %), and, for colour, between the centre and the proposal
-    frame's wall where that frame is given (a close-up filled by a stain has no surround):
-    colour (CIELAB chroma difference, robust to the light's strength), lightness, and
-    structure (the density of thin dark lines, black-hat, centre over surround). The
-    evidence is the largest contrast in units of its threshold: >= ``confirm`` is
-    Confirmed, >= ``partial`` Partially Confirmed, else Not Confirmed. A crude check, honest
-    about being one: its description says it was made without a model and what it measured.
+    Stages, each a method: :meth:`contrasts` (centre, the middle 40 %, against the surround,
+    the outer 15 %, and against the proposal frame's wall: colour, lightness, thin dark
+    lines), :meth:`segment` (the close-up's own anomaly map after its light cone is divided
+    out: the connected region at the centre that differs from the rest in lightness, colour
+    or thin dark lines, with its area, contrast and colour), :meth:`structure` (orientation
+    coherence at the centre and the periodicity of the whole close-up: joints, corrugations
+    and masonry courses are straight and repeat, defects are neither), then the decision.
+
+    With the shipped model (``learned``), P(defect) comes from those measurements
+    (:data:`CLOSEUP_FEATURES`, trained on generated scenes only); Confirmed needs
+    P >= ``confirm_p`` *and* a segmented region at the centre, Partially Confirmed
+    P >= ``partial_p``, else Not Confirmed; a contrast ``strong`` times the hand-set
+    threshold, segmented at the centre, confirms whatever the model says. Without it, the largest contrast in units of its
+    threshold decides (>= ``confirm`` Confirmed, >= ``partial`` Partially Confirmed). The
+    description says it was made without a model and what it saw and measured.
     """
 
     name = "offline"
@@ -1198,6 +1391,11 @@ class OfflineAssessor:
         confirm: float = 1.5,
         partial: float = 1.0,
         work_width: int = 256,
+        learned: bool = True,
+        confirm_p: float = 0.5,
+        partial_p: float = 0.25,
+        segment_z: float = 3.0,
+        strong: float = 2.0,
     ) -> None:
         self.colour_de = colour_de
         self.lightness_dl = lightness_dl
@@ -1205,25 +1403,36 @@ class OfflineAssessor:
         self.confirm = confirm
         self.partial = partial
         self.work_width = work_width
+        self.learned = learned
+        self.confirm_p = confirm_p
+        self.partial_p = partial_p
+        self.segment_z = segment_z
+        self.strong = strong
 
-    def measure(
-        self, closeup_rgb: NDArray[np.uint8], frame_rgb: NDArray[np.uint8] | None = None
+    def _model(self) -> Any:
+        if not self.learned:
+            return None
+        from culvert_vision.perception.offline_learned import load_model
+
+        m = load_model("assessor")
+        return m if m is not None and tuple(m.features) == CLOSEUP_FEATURES else None
+
+    def contrasts(
+        self, lab: NDArray[np.float64], frame_rgb: NDArray[np.uint8] | None = None
     ) -> dict[str, float]:
-        """The contrasts of one close-up (see the class docstring), each also as evidence."""
-        lab = _lab_small(closeup_rgb, self.work_width)
+        """Centre against surround and against the proposal frame's wall (see the class)."""
         H, W = lab.shape[:2]
-        ry = np.abs((np.arange(H)[:, None] + 0.5) / H - 0.5)
-        rx = np.abs((np.arange(W)[None, :] + 0.5) / W - 0.5)
-        centre = (ry < 0.2) & (rx < 0.2)
-        ring = (ry > 0.35) | (rx > 0.35)
+        centre, ring = _centre_ring(H, W)
         c_lab = np.median(lab[centre], axis=0)
         r_lab = np.median(lab[ring], axis=0)
         d_ab = c_lab[1:] - r_lab[1:]
+        frame_de = 0.0
         if frame_rgb is not None:
             f_lab = _lab_small(frame_rgb, 320)
             ok = f_lab[..., 0] > 5  # exposed wall, not the dark far end
             if np.count_nonzero(ok) >= 16:
                 d_frame = c_lab[1:] - np.median(f_lab[ok][:, 1:], axis=0)
+                frame_de = float(np.hypot(*d_frame))
                 if np.hypot(*d_frame) > np.hypot(*d_ab):
                     d_ab = d_frame
         L = lab[..., 0]
@@ -1235,6 +1444,8 @@ class OfflineAssessor:
             "colour_de": round(float(np.hypot(*d_ab)), 2),
             "lightness_dl": round(float(c_lab[0] - r_lab[0]), 2),
             "lines_ratio": round(ratio, 3),
+            "lines_centre": round(lines_c, 4),
+            "frame_colour_de": round(frame_de, 2),
             "chroma_a": round(float(d_ab[0]), 2),
             "chroma_b": round(float(d_ab[1]), 2),
         }
@@ -1242,6 +1453,125 @@ class OfflineAssessor:
         out["evidence_lightness"] = round(abs(out["lightness_dl"]) / self.lightness_dl, 3)
         out["evidence_structure"] = round(out["lines_ratio"] / self.lines_ratio, 3)
         return out
+
+    def segment(self, lab: NDArray[np.float64]) -> dict[str, float]:
+        """The region at the close-up's centre that differs from the rest of it."""
+        H, W = lab.shape[:2]
+        L = lab[..., 0]
+        # The inspection light's cone: divide out a smooth field so the bright centre of the
+        # beam is not itself a finding.
+        ok = L > 2.0
+        field_ = _normalized_blur(L, ok, sigma=max(H, W) / 5.0)
+        Ln = L - field_ + float(np.median(L[ok])) if np.any(ok) else L
+        mask_all = np.ones((H, W), dtype=bool)
+        zs = []
+        for v in (Ln, lab[..., 1], lab[..., 2]):
+            vp = _normalized_box(v, mask_all, 5)
+            zs.append(robust_z(vp, ok))
+        zL, za, zb = zs
+        bh = ndimage.grey_closing(Ln, size=(7, 7)) - Ln
+        zbh = robust_z(_normalized_box(bh, mask_all, 5), ok)
+        z = np.maximum.reduce([np.abs(zL), np.hypot(za, zb), zbh])
+        z = ndimage.uniform_filter(z, 3)
+        mask = (z > self.segment_z) & ok
+        labels, n = ndimage.label(mask)
+        out = {
+            "seg_area": 0.0,
+            "seg_centre_dist": 1.0,
+            "seg_z": 0.0,
+            "seg_dark_frac": 0.0,
+            "seg_colour_de": 0.0,
+            "seg_dl": 0.0,
+        }
+        if n == 0:
+            return out
+        centre, _ = _centre_ring(H, W, 0.25)
+        hits = np.bincount(labels[centre], minlength=n + 1)[1:]
+        if not np.any(hits):
+            return out
+        # The segmented region: every component that reaches into the middle half.
+        sel = np.isin(labels, np.flatnonzero(hits) + 1)
+        yy, xx = np.nonzero(sel)
+        bg = ok & ~ndimage.binary_dilation(mask, iterations=2)
+        if np.count_nonzero(bg) < 16:
+            bg = ok & ~sel
+        d_lab = np.median(lab[sel], axis=0) - (
+            np.median(lab[bg], axis=0) if np.count_nonzero(bg) else 0.0
+        )
+        out.update(
+            seg_area=round(float(sel.mean()), 4),
+            seg_centre_dist=round(
+                float(np.hypot(yy.mean() / H - 0.5, xx.mean() / W - 0.5)), 4
+            ),
+            seg_z=round(float(np.mean(z[sel])), 3),
+            seg_dark_frac=round(float(np.mean(zL[sel] < -self.segment_z)), 3),
+            seg_colour_de=round(float(np.hypot(d_lab[1], d_lab[2])), 2),
+            seg_dl=round(float(d_lab[0]), 2),
+        )
+        return out
+
+    def structure(self, lab: NDArray[np.float64]) -> dict[str, float]:
+        """Straightness at the centre and repetition over the close-up (structure cues)."""
+        H, W = lab.shape[:2]
+        L = lab[..., 0]
+        gx, gy = ndimage.sobel(L, 1), ndimage.sobel(L, 0)
+        jxx, jyy, jxy = (ndimage.gaussian_filter(v, 2.0) for v in (gx * gx, gy * gy, gx * gy))
+        coh = np.sqrt((jxx - jyy) ** 2 + 4 * jxy**2) / (jxx + jyy + 1e-9)
+        centre, ring = _centre_ring(H, W)
+        m1 = ndimage.uniform_filter(L, 5)
+        tex = np.sqrt(np.maximum(ndimage.uniform_filter(L * L, 5) - m1 * m1, 0.0))
+        per = 0.0
+        for prof in (L.mean(axis=0), L.mean(axis=1)):
+            p = prof - ndimage.uniform_filter1d(prof, max(5, len(prof) // 8))
+            spec = np.abs(np.fft.rfft(p * np.hanning(len(p)))) ** 2
+            if len(spec) > 4 and spec[2:].sum() > 0:
+                per = max(per, float(spec[2:].max() / spec[2:].sum()))
+        return {
+            "tex_ratio": round(float(np.median(tex[centre]) / max(np.median(tex[ring]), 1e-3)), 3),
+            "coherence_centre": round(float(np.median(coh[centre])), 3),
+            "periodicity": round(per, 4),
+            "mean_L": round(float(np.mean(L)), 2),
+            "saturated_frac": round(float(np.mean(L > 97.0)), 4),
+        }
+
+    def measure(
+        self, closeup_rgb: NDArray[np.uint8], frame_rgb: NDArray[np.uint8] | None = None
+    ) -> dict[str, float]:
+        """Every measurement of one close-up (the three stages above)."""
+        lab = _lab_small(closeup_rgb, self.work_width)
+        return {**self.contrasts(lab, frame_rgb), **self.segment(lab), **self.structure(lab)}
+
+    def features(self, closeup: Camera2Frame, frame: Camera1Frame | None = None) -> list[float]:
+        """The measurements the learned stage reads, in :data:`CLOSEUP_FEATURES` order."""
+        m = self.measure(closeup.rgb, frame.rgb if frame is not None else None)
+        return [float(m[k]) for k in CLOSEUP_FEATURES]
+
+    def _decide(self, m: dict[str, float]) -> tuple[AssessmentLabel, float, float | None]:
+        """(label, evidence, P(defect) or None) of one close-up's measurements."""
+        e = max(m["evidence_colour"], m["evidence_lightness"], m["evidence_structure"])
+        model = self._model()
+        if model is None:
+            lab_: AssessmentLabel = (
+                "Confirmed"
+                if e >= self.confirm
+                else "Partially Confirmed"
+                if e >= self.partial
+                else "Not Confirmed"
+            )
+            return lab_, e, None
+        p = float(model.predict_proba(np.array([[m[k] for k in CLOSEUP_FEATURES]]))[0])
+        if p >= self.confirm_p and m["seg_area"] > 0:
+            return "Confirmed", e, p
+        # Contrast far beyond the hand-set thresholds, in a region segmented at the centre (or
+        # over the whole close-up against the proposal frame's wall), is evidence enough even
+        # where the model, which has only seen simulated culverts, is unsure.
+        if e >= self.strong * self.confirm and (
+            m["seg_area"] > 0 or m["frame_colour_de"] >= self.strong * self.colour_de
+        ):
+            return "Confirmed", e, p
+        if p >= self.partial_p:
+            return "Partially Confirmed", e, p
+        return "Not Confirmed", e, p
 
     def assess(
         self,
@@ -1263,13 +1593,13 @@ class OfflineAssessor:
                 latency_s=time.perf_counter() - t0,
             )
         try:
-            best: dict[str, float] | None = None
-            best_e = -1.0
+            best: tuple[dict[str, float], AssessmentLabel, float, float | None] | None = None
             for c in closeups:
                 m = self.measure(c.rgb, frame.rgb if frame is not None else None)
-                e = max(m["evidence_colour"], m["evidence_lightness"], m["evidence_structure"])
-                if e > best_e:
-                    best, best_e = m, e
+                label, e, p = self._decide(m)
+                key = p if p is not None else e
+                if best is None or key > (best[3] if best[3] is not None else best[2]):
+                    best = (m, label, e, p)
         except Exception as exc:  # never raise from assess
             from culvert_vision.vlm.types import VlmFailure
 
@@ -1285,26 +1615,30 @@ class OfflineAssessor:
                 latency_s=time.perf_counter() - t0,
             )
         assert best is not None
-        label: AssessmentLabel
-        if best_e >= self.confirm:
-            label = "Confirmed"
-        elif best_e >= self.partial:
-            label = "Partially Confirmed"
-        else:
-            label = "Not Confirmed"
+        m, label, e, p = best
         return AssessmentResult(
             backend=self.name,
             model=OFFLINE_MODEL,
             prompt=None,
             label=label,
-            description=_assessment_text(best, best_e, label),
+            description=_assessment_text(m, e, label, p),
             latency_s=time.perf_counter() - t0,
             meta={
-                "measurements": best,
-                "evidence": round(best_e, 3),
+                "measurements": m,
+                "evidence": round(e, 3),
+                "probability": None if p is None else round(p, 4),
                 "hypothesis": hypothesis.rationale,
             },
         )
+
+
+def _centre_ring(
+    H: int, W: int, half: float = 0.2
+) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """The middle (|offset| < half of the frame) and the outer 15 % of an image (H, W)."""
+    ry = np.abs((np.arange(H)[:, None] + 0.5) / H - 0.5)
+    rx = np.abs((np.arange(W)[None, :] + 0.5) / W - 0.5)
+    return (ry < half) & (rx < half), (ry > 0.35) | (rx > 0.35)
 
 
 def _lab_small(rgb: NDArray[np.uint8], width: int) -> NDArray[np.float64]:
@@ -1314,8 +1648,18 @@ def _lab_small(rgb: NDArray[np.uint8], width: int) -> NDArray[np.float64]:
     return linear_to_lab(srgb_to_linear(_resize_rgb(img, w, h) / 255.0))
 
 
-def _assessment_text(m: dict[str, float], evidence: float, label: str) -> str:
+def _assessment_text(
+    m: dict[str, float], evidence: float, label: str, p: float | None = None
+) -> str:
     parts = []
+    if m.get("seg_area", 0) > 0:
+        name = colour_name(m["seg_dl"], 0.0, 0.0) if m["seg_colour_de"] < 8 else "coloured"
+        if m["seg_colour_de"] >= 8:
+            name = colour_name(m["seg_dl"], m["chroma_a"], m["chroma_b"])
+        parts.append(
+            f"a {name} region covering {m['seg_area']:.0%} of the close-up at its centre "
+            f"(dL {m['seg_dl']:+.0f}, dE {m['seg_colour_de']:.0f})"
+        )
     if m["evidence_colour"] >= 1.0:
         name = (
             colour_name(0.0, m["chroma_a"], m["chroma_b"])
@@ -1328,8 +1672,12 @@ def _assessment_text(m: dict[str, float], evidence: float, label: str) -> str:
         parts.append(f"its centre is {word} than its surround (dL {m['lightness_dl']:+.0f})")
     if m["evidence_structure"] >= 1.0:
         parts.append(f"thin dark lines are {m['lines_ratio']:.1f}x as dense in its centre")
+    if m.get("periodicity", 0) > 0.3:
+        parts.append(f"a repeating pattern (periodicity {m['periodicity']:.2f}: structure?)")
+    prob = f", P(defect) {p:.2f}" if p is not None else ""
     if not parts:
         return (
-            "Offline check (no model): the close-up's centre looks like its surround and the wall."
+            "Offline check (no VLM): the close-up's centre looks like its surround and the "
+            f"wall{prob}."
         )
-    return f"Offline check (no model), {label.lower()}: " + "; ".join(parts) + "."
+    return f"Offline check (no VLM), {label.lower()}{prob}: " + "; ".join(parts) + "."
