@@ -46,7 +46,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-import offline_common as oc  # noqa: E402
+import offline_common as oc
 
 
 def run_scene(

@@ -30,7 +30,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-import offline_common as oc  # noqa: E402
+import offline_common as oc
 
 CLOSEUPS_PER_FRAME = 5
 HYPER = {"n_trees": 80, "depth": 3, "learning_rate": 0.1, "min_leaf": 10}
@@ -69,7 +69,7 @@ def collect(data: Path, seeds: list[int]) -> None:
             Xp.append(X)
             yp += y
             gp += [seed] * len(y)
-            for a, p, lab in list(zip(anomalies, pats, y, strict=True))[:CLOSEUPS_PER_FRAME]:
+            for _a, p, lab in list(zip(anomalies, pats, y, strict=True))[:CLOSEUPS_PER_FRAME]:
                 if p is None:
                     continue
                 c = oc.closeup(robot, rig, p, scene)
@@ -116,8 +116,9 @@ def fit(data: Path, out_dir: Path) -> None:
         print(f"{role}: {len(y)} samples, {int(y.sum())} positive; validation log loss {ll:.3f}")
         for thr in (0.05, 0.1, 0.15, 0.2, 0.3, 0.5):
             sel = pv >= thr
+            prec = y[val][sel].mean() if sel.any() else float("nan")
             print(
-                f"  P >= {thr:.2f}: precision {y[val][sel].mean() if sel.any() else float('nan'):.2f}"
+                f"  P >= {thr:.2f}: precision {prec:.2f}"
                 f", share of the positives kept {sel[y[val] > 0].mean():.2f}"
             )
         for row in reliability_table(pv, y[val]):

@@ -421,94 +421,160 @@ def _appearance(
     range_m: NDArray[np.float64] | None = None,
     rgb_fine: NDArray[np.uint8] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_], dict[str, NDArray[np.float64]]]:
+    """Appearance cues of one frame at the working resolution (h, w): the light-corrected
+    CIELAB image (h, w, 3), the mask of pixels that can be judged, and each cue's excess z
+    (h, w). Stages: exposure mask, light falloff, outside light, range cut, colour and
+    lightness, structure (texture, thin lines, edges), excess over the threshold."""
     lin = srgb_to_linear(rgb_w / 255.0)
     Y = lin @ _M_RGB_XYZ[1]
+    assess = _exposed(lin, Y, depth_w is not None, cfg)
+    gain = _light_gain(Y, assess, depth_w, range_m, cfg, meta)
+    lab = linear_to_lab(np.clip(lin * gain[..., None], 0.0, 4.0))
+    if depth_w is not None and range_m is not None:
+        assess = assess & ~_outside_light(Y * gain, assess, depth_w, range_m, model, cfg, meta)
+    if np.count_nonzero(assess) < 64:
+        zero = np.zeros_like(Y)
+        return lab, assess, {k: zero for k in APPEARANCE_CUES}
+    assess = _within_range(assess, depth_w, range_m, cfg)
+    gidx = GroupIndex(groups, assess) if groups is not None else None
+    zL, z_col = _colour_lightness_z(lab, assess, gidx, cfg)
+    inner = _structure_mask(assess, depth_w, model, cfg)
+    gidx_in = GroupIndex(groups, inner) if groups is not None else None
+    z_tex, z_line, z_edge = _structure_z(
+        lab[..., 0], assess, inner, gidx_in, gain, rgb_fine, model, cfg
+    )
+    # Colour and lightness of a pixel a few counts above black are quantisation and noise
+    # (the dark far end); trust them in proportion to the raw signal.
+    L_raw = 116.0 * np.cbrt(np.clip(Y, 0.008856, None)) - 16.0
+    trust = np.clip((L_raw - cfg.min_signal_L) / cfg.min_signal_L, 0.0, 1.0)
+    trust_n = ndimage.uniform_filter(trust, 5)  # structure cues look at a neighbourhood
+    bright_ok = assess
+    if model is not None and depth_w is not None:
+        # Glints of the lamps on rippled water are bright by nature; colour still counts.
+        bright_ok = assess & ~((model.surface == 2) & ~np.isfinite(depth_w))
+    maps = {
+        "colour": (z_col * trust, assess, False),
+        "bright": (zL * trust, bright_ok, False),
+        "dark": (-zL * trust, assess, False),
+        "texture": (z_tex * trust_n, inner, True),
+        "lines": (z_line * trust_n, inner, True),
+        "edges": (z_edge * trust_n, inner, True),
+    }
+    cues = {k: _excess(*maps[k], cfg.z_threshold) for k in cfg.appearance_cues}
+    return lab, assess, cues
+
+
+def _exposed(
+    lin: NDArray[np.float64], Y: NDArray[np.float64], has_depth: bool, cfg: OfflineConfig
+) -> NDArray[np.bool_]:
+    """Pixels exposed well enough to judge: above the dark floor, not glare."""
     floor = cfg.dark_floor
-    if depth_w is None:
+    if not has_depth:
         floor = max(floor, cfg.dark_relative * float(np.median(Y)))
-    assess = (floor < Y) & ~np.all(lin > srgb_to_linear(np.array(cfg.saturated)), axis=-1)
-    h, w = Y.shape
-    gain: NDArray[np.float64]
-    if depth_w is not None:
-        lo, hi = cfg.depth_range_m
-        ok = assess & np.isfinite(depth_w) & (depth_w >= lo) & (depth_w <= hi)
-        if np.count_nonzero(ok) > 64:
-            # Light falloff: Y ~ d^-k (inverse square for a point source, flatter for a flood
-            # lit wall seen obliquely). Fit k robustly, then undo it.
-            ld, ly = np.log(depth_w[ok]), np.log(Y[ok])
-            step = max(1, len(ld) // 5000)  # a fixed stride: deterministic and fast
-            ld, ly = ld[::step], ly[::step]
-            k = 2.0
-            for _ in range(3):
-                res = ly + k * ld
-                c = np.median(res)
-                keep = np.abs(res - c) < 3 * 1.4826 * np.median(np.abs(res - c)) + 1e-9
-                A = np.stack([ld[keep], np.ones(int(keep.sum()))], -1)
-                sol = np.linalg.lstsq(A, ly[keep], rcond=None)[0]
-                k = float(np.clip(-sol[0], 0.0, 3.0))
-            d_ref = float(np.median(depth_w[ok]))
-            g = np.where(ok, (np.where(ok, depth_w, d_ref) / d_ref) ** k, np.nan)
-            if range_m is not None:
-                # Where stereo has holes the modelled surface gives the range (capped, so the
-                # noise of the dark far end is not blown up without bound).
-                r = np.clip(range_m, lo, cfg.appearance_max_depth_m or hi)
-                g = np.where(np.isfinite(g), g, (r / d_ref) ** k)
-            gain = np.where(np.isfinite(g), g, float(np.nanmedian(g)))
-            meta["falloff_exponent"] = round(k, 3)
-            # Pixels with no depth may be the dark far end of the culvert: only judge them if
-            # they are exposed like the rest.
-        else:
-            gain = np.ones_like(Y)
-            meta["falloff_exponent"] = None
-    else:
-        # No depth: divide out a smooth illumination field (light cone, vignetting).
+    return (floor < Y) & ~np.all(lin > srgb_to_linear(np.array(cfg.saturated)), axis=-1)
+
+
+def _light_gain(
+    Y: NDArray[np.float64],
+    assess: NDArray[np.bool_],
+    depth_w: NDArray[np.float64] | None,
+    range_m: NDArray[np.float64] | None,
+    cfg: OfflineConfig,
+    meta: dict[str, Any],
+) -> NDArray[np.float64]:
+    """The gain (h, w) that undoes the light: the falloff with range where depth is given,
+    else a smooth illumination field (light cone, vignetting)."""
+    if depth_w is None:
+        h, w = Y.shape
         field_ = _normalized_blur(Y, assess, sigma=max(w, h) / 6.0)
         gain = (
             float(np.median(Y[assess])) / np.maximum(field_, 1e-4)
             if np.any(assess)
             else np.ones_like(Y)
         )
-        gain = np.clip(gain, 0.25, 8.0)
-    lin_c = np.clip(lin * gain[..., None], 0.0, 4.0)
-    lab = linear_to_lab(lin_c)
-    if depth_w is not None and range_m is not None:
-        # Unranged pixels far brighter than the lamps could make them at their modelled
-        # range are not our wall: daylight through a portal, its reflection in the water.
-        lo, hi = cfg.depth_range_m
+        return np.clip(gain, 0.25, 8.0)
+    lo, hi = cfg.depth_range_m
+    ok = assess & np.isfinite(depth_w) & (depth_w >= lo) & (depth_w <= hi)
+    if np.count_nonzero(ok) <= 64:
+        meta["falloff_exponent"] = None
+        return np.ones_like(Y)
+    # Light falloff: Y ~ d^-k (inverse square for a point source, flatter for a flood lit
+    # wall seen obliquely). Fit k robustly, then undo it.
+    ld, ly = np.log(depth_w[ok]), np.log(Y[ok])
+    step = max(1, len(ld) // 5000)  # a fixed stride: deterministic and fast
+    ld, ly = ld[::step], ly[::step]
+    k = 2.0
+    for _ in range(3):
+        res = ly + k * ld
+        c = np.median(res)
+        keep = np.abs(res - c) < 3 * 1.4826 * np.median(np.abs(res - c)) + 1e-9
+        A = np.stack([ld[keep], np.ones(int(keep.sum()))], -1)
+        sol = np.linalg.lstsq(A, ly[keep], rcond=None)[0]
+        k = float(np.clip(-sol[0], 0.0, 3.0))
+    d_ref = float(np.median(depth_w[ok]))
+    g = np.where(ok, (np.where(ok, depth_w, d_ref) / d_ref) ** k, np.nan)
+    if range_m is not None:
+        # Where stereo has holes the modelled surface gives the range (capped, so the noise
+        # of the dark far end is not blown up without bound).
+        r = np.clip(range_m, lo, cfg.appearance_max_depth_m or hi)
+        g = np.where(np.isfinite(g), g, (r / d_ref) ** k)
+    meta["falloff_exponent"] = round(k, 3)
+    return np.where(np.isfinite(g), g, float(np.nanmedian(g)))
+
+
+def _outside_light(
+    Yc: NDArray[np.float64],
+    assess: NDArray[np.bool_],
+    depth_w: NDArray[np.float64],
+    range_m: NDArray[np.float64],
+    model: WallModel | None,
+    cfg: OfflineConfig,
+    meta: dict[str, Any],
+) -> NDArray[np.bool_]:
+    """Pixels lit by what is not our wall: unranged and far brighter (``Yc``, light-corrected
+    luminance) than the lamps could make them at their modelled range (daylight through a
+    portal, its reflection in the water), and water that mirrors what is far away."""
+    ranged_ = _ranged(depth_w, cfg)
+    ref_ok = assess & ranged_
+    if np.count_nonzero(ref_ok) <= 64:
+        return np.zeros_like(assess)
+    ref = float(np.median(Yc[ref_ok]))
+    outside = ~ranged_ & (Yc > cfg.outside_light_factor * ref)
+    # Rippled water breaks the reflection into glints: judge the neighbourhood.
+    outside |= ndimage.uniform_filter(outside.astype(np.float64), 9) > 0.15
+    outside = ndimage.binary_dilation(outside, iterations=2) & ~ranged_
+    if model is not None and cfg.close_range_m is not None:
+        # Water shows what it mirrors: the far end, a portal's daylight. Judge it only where
+        # what it mirrors is near.
         with np.errstate(invalid="ignore"):
-            ranged_ = np.isfinite(depth_w) & (depth_w >= lo) & (depth_w <= hi)
-        Yc = Y * gain
-        ref_ok = assess & ranged_
-        if np.count_nonzero(ref_ok) > 64:
-            ref = float(np.median(Yc[ref_ok]))
-            outside = ~ranged_ & (Yc > cfg.outside_light_factor * ref)
-            # Rippled water breaks the reflection into glints: judge the neighbourhood.
-            outside |= ndimage.uniform_filter(outside.astype(np.float64), 9) > 0.15
-            outside = ndimage.binary_dilation(outside, iterations=2) & ~ranged_
-            if model is not None and cfg.close_range_m is not None:
-                # Water shows what it mirrors: the far end, a portal's daylight. Judge it
-                # only where what it mirrors is near.
-                with np.errstate(invalid="ignore"):
-                    far = range_m > cfg.close_range_m
-                    if model.mirror_range_m is not None:
-                        far |= np.nan_to_num(model.mirror_range_m, nan=0.0) > cfg.close_range_m
-                    outside |= (model.surface == 2) & ~ranged_ & far
-            meta["outside_light_fraction"] = round(float(outside.mean()), 4)
-            assess = assess & ~outside
-    if np.count_nonzero(assess) < 64:
-        zero = np.zeros_like(Y)
-        return (
-            lab,
-            assess,
-            {k: zero for k in ("colour", "bright", "dark", "texture", "edges", "lines")},
-        )
-    if depth_w is not None and cfg.appearance_max_depth_m is not None:
-        # Beyond this range the next waypoint sees the wall closer and better.
-        with np.errstate(invalid="ignore"):
-            assess = assess & ~(depth_w > cfg.appearance_max_depth_m)
-            if range_m is not None:
-                assess &= ~(range_m > cfg.appearance_max_depth_m) & np.isfinite(range_m)
-    gidx = GroupIndex(groups, assess) if groups is not None else None
+            far = range_m > cfg.close_range_m
+            if model.mirror_range_m is not None:
+                far |= np.nan_to_num(model.mirror_range_m, nan=0.0) > cfg.close_range_m
+            outside |= (model.surface == 2) & ~ranged_ & far
+    meta["outside_light_fraction"] = round(float(outside.mean()), 4)
+    return np.asarray(outside, dtype=bool)
+
+
+def _within_range(
+    assess: NDArray[np.bool_],
+    depth_w: NDArray[np.float64] | None,
+    range_m: NDArray[np.float64] | None,
+    cfg: OfflineConfig,
+) -> NDArray[np.bool_]:
+    """Beyond ``appearance_max_depth_m`` the next waypoint sees the wall closer and better."""
+    if depth_w is None or cfg.appearance_max_depth_m is None:
+        return assess
+    with np.errstate(invalid="ignore"):
+        out = assess & ~(depth_w > cfg.appearance_max_depth_m)
+        if range_m is not None:
+            out &= ~(range_m > cfg.appearance_max_depth_m) & np.isfinite(range_m)
+    return np.asarray(out, dtype=bool)
+
+
+def _colour_lightness_z(
+    lab: NDArray[np.float64], assess: NDArray[np.bool_], gidx: GroupIndex | None, cfg: OfflineConfig
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Robust z of lightness (signed) and chroma (magnitude) of patches, per group."""
     # Colour and lightness of patches, not of pixels: a 5 x 5 mean over the assessable pixels
     # lifts a faint stain out of the sensor noise (and the fine corrugation stripes).
     k = cfg.patch_px
@@ -523,28 +589,48 @@ def _appearance(
         )
         for c in range(3)
     ]
-    L = lab[..., 0]
     zL = grouped_robust_z(lab_p[..., 0], assess, gidx, se[0])
     za = grouped_robust_z(lab_p[..., 1], assess, gidx, se[1])
     zb = grouped_robust_z(lab_p[..., 2], assess, gidx, se[2])
-    z_col = np.hypot(za, zb)
-    # Texture: local spread of lightness; edges: density of strong gradients; thin dark lines.
-    # Each looks at a neighbourhood, so it is judged only where all of it can be: the edge of
-    # the assessable area (far end, glare, range cut) is no edge of the wall.
-    Lf = np.where(assess, L, float(np.median(L[assess])))
+    return zL, np.hypot(za, zb)
+
+
+def _structure_mask(
+    assess: NDArray[np.bool_],
+    depth_w: NDArray[np.float64] | None,
+    model: WallModel | None,
+    cfg: OfflineConfig,
+) -> NDArray[np.bool_]:
+    """Where neighbourhood cues (texture, lines, edges) may be judged: all of the 7 x 7
+    neighbourhood assessable, not across the line where ranged wall meets what stereo cannot
+    range, and not on the wet band along the water line (the edge of the water is no crack)."""
     win = np.ones((7, 7), dtype=bool)
     inner = ndimage.binary_erosion(assess, structure=win, border_value=1)
     if depth_w is not None:
-        # Nor is the line where ranged wall meets what stereo cannot range (a water line).
-        lo, hi = cfg.depth_range_m
-        with np.errstate(invalid="ignore"):
-            ranged = np.isfinite(depth_w) & (depth_w >= lo) & (depth_w <= hi)
+        ranged = _ranged(depth_w, cfg)
         inner &= ndimage.binary_erosion(
             ranged, structure=win, border_value=1
         ) | ndimage.binary_erosion(~ranged, structure=win, border_value=1)
     if model is not None and model.water_z_m is not None and cfg.waterline_band_m > 0:
         band = np.abs(np.nan_to_num(model.waterline_m, nan=np.inf)) < cfg.waterline_band_m
         inner &= ~ndimage.binary_dilation(band, iterations=2)
+    return np.asarray(inner, dtype=bool)
+
+
+def _structure_z(
+    L: NDArray[np.float64],
+    assess: NDArray[np.bool_],
+    inner: NDArray[np.bool_],
+    gidx_in: GroupIndex | None,
+    gain: NDArray[np.float64],
+    rgb_fine: NDArray[np.uint8] | None,
+    model: WallModel | None,
+    cfg: OfflineConfig,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Robust z (h, w) of texture (local spread of lightness), thin dark lines (black-hat)
+    and edge density, with straight and repeated structure taken off."""
+    _h, _w = L.shape
+    Lf = np.where(assess, L, float(np.median(L[assess])))
     m1 = ndimage.uniform_filter(Lf, 5)
     m2 = ndimage.uniform_filter(Lf * Lf, 5)
     tex = np.sqrt(np.maximum(m2 - m1 * m1, 0.0))
@@ -554,35 +640,15 @@ def _appearance(
     g_mad = float(np.median(np.abs(grad[inner] - g_med))) if np.any(inner) else 1.0
     strong = grad > g_med + 4.0 * 1.4826 * g_mad
     edge_density = ndimage.uniform_filter(strong.astype(np.float64), 7)
-    # Thin dark lines (cracks, open joints): black-hat, the closing minus the image.
-    if rgb_fine is not None and rgb_fine.shape[:2] == (2 * h, 2 * w):
-        # Hairline cracks are a pixel wide at full resolution and vanish when averaged down:
-        # find thin dark lines at twice the working resolution, then pool their strength.
-        Y2 = srgb_to_linear(rgb_fine / 255.0) @ _M_RGB_XYZ[1]
-        Y2 = Y2 * np.repeat(np.repeat(gain, 2, 0), 2, 1)
-        f2 = np.where(Y2 > 0.008856, np.cbrt(np.clip(Y2, 0.0, 4.0)), 7.787 * Y2 + 16.0 / 116.0)
-        L2 = 116.0 * f2 - 16.0
-        L2 = np.where(np.repeat(np.repeat(assess, 2, 0), 2, 1), L2, float(np.median(L[assess])))
-        bh2 = ndimage.grey_closing(L2, size=(7, 7)) - L2
-        blackhat = bh2.reshape(h, 2, w, 2).mean(axis=(1, 3))
-    else:
-        blackhat = ndimage.grey_closing(Lf, size=(7, 7)) - Lf
+    blackhat = _black_hat(Lf, L, assess, gain, rgb_fine)
     if cfg.straight_suppression > 0 and model is not None:
         # Straight, long structure (block joints, seams, the water line, corrugation ridges)
         # has gradients of one orientation over a neighbourhood; cracks meander and spalls
         # break up. Weigh the structure cues by how little orientation coherence there is.
-        # Only in a modelled culvert (depth and a wall fit): a photo of anything else has
-        # no joints to expect, and its cracks may well run straight.
-        sig = 2.0
-        jxx = ndimage.gaussian_filter(gx * gx, sig)
-        jyy = ndimage.gaussian_filter(gy * gy, sig)
-        jxy = ndimage.gaussian_filter(gx * gy, sig)
-        coh = np.sqrt((jxx - jyy) ** 2 + 4 * jxy**2) / (jxx + jyy + 1e-9)
-        keep = 1.0 - cfg.straight_suppression * np.clip(coh, 0.0, 1.0)
-        tex = tex * keep
-        blackhat = blackhat * keep
-        edge_density = edge_density * keep
-    gidx_in = GroupIndex(groups, inner) if groups is not None else None
+        # Only in a modelled culvert (depth and a wall fit): a photo of anything else has no
+        # joints to expect, and its cracks may well run straight.
+        keep = 1.0 - cfg.straight_suppression * np.clip(_coherence(gx, gy), 0.0, 1.0)
+        tex, blackhat, edge_density = tex * keep, blackhat * keep, edge_density * keep
     # Judged as a density over a neighbourhood: a network of fine cracks darkens many pixels
     # a little (in the noise one by one), which a local mean lifts out of the noise.
     if cfg.line_window_px > 1:
@@ -595,35 +661,46 @@ def _appearance(
         z_tex = z_tex - repeated_structure(z_tex, model, inner)
         if "edges" in cfg.appearance_cues:
             z_edge = z_edge - repeated_structure(z_edge, model, inner)
+    return z_tex, z_line, z_edge
 
-    def excess(
-        z: NDArray[np.float64], where: NDArray[np.bool_], smooth: bool
-    ) -> NDArray[np.float64]:
-        zs = ndimage.uniform_filter(z, 3) if smooth else z  # a lone noisy pixel is no anomaly
-        return np.where(where, np.clip(zs - cfg.z_threshold, 0.0, 20.0), 0.0)
 
-    # Colour and lightness of a pixel a few counts above black are quantisation and noise
-    # (the dark far end); trust them in proportion to the raw signal.
-    L_raw = 116.0 * np.cbrt(np.clip(Y, 0.008856, None)) - 16.0
-    trust = np.clip((L_raw - cfg.min_signal_L) / cfg.min_signal_L, 0.0, 1.0)
-    z_col = z_col * trust
-    zL = zL * trust
-    trust_n = ndimage.uniform_filter(trust, 5)  # structure cues look at a neighbourhood
-    z_tex, z_line, z_edge = z_tex * trust_n, z_line * trust_n, z_edge * trust_n
-    bright_ok = assess
-    if model is not None and depth_w is not None:
-        # Glints of the lamps on rippled water are bright by nature; colour still counts.
-        bright_ok = assess & ~((model.surface == 2) & ~np.isfinite(depth_w))
-    maps = {
-        "colour": (z_col, assess, False),
-        "bright": (zL, bright_ok, False),
-        "dark": (-zL, assess, False),
-        "texture": (z_tex, inner, True),
-        "lines": (z_line, inner, True),
-        "edges": (z_edge, inner, True),
-    }
-    cues = {k: excess(*maps[k]) for k in cfg.appearance_cues}
-    return lab, assess, cues
+def _black_hat(
+    Lf: NDArray[np.float64],
+    L: NDArray[np.float64],
+    assess: NDArray[np.bool_],
+    gain: NDArray[np.float64],
+    rgb_fine: NDArray[np.uint8] | None,
+) -> NDArray[np.float64]:
+    """Thin dark lines (cracks, open joints): the closing minus the image (h, w)."""
+    h, w = Lf.shape
+    if rgb_fine is None or rgb_fine.shape[:2] != (2 * h, 2 * w):
+        return np.asarray(ndimage.grey_closing(Lf, size=(7, 7)) - Lf)
+    # Hairline cracks are a pixel wide at full resolution and vanish when averaged down:
+    # find thin dark lines at twice the working resolution, then pool their strength.
+    Y2 = srgb_to_linear(rgb_fine / 255.0) @ _M_RGB_XYZ[1]
+    Y2 = Y2 * np.repeat(np.repeat(gain, 2, 0), 2, 1)
+    f2 = np.where(Y2 > 0.008856, np.cbrt(np.clip(Y2, 0.0, 4.0)), 7.787 * Y2 + 16.0 / 116.0)
+    L2 = 116.0 * f2 - 16.0
+    L2 = np.where(np.repeat(np.repeat(assess, 2, 0), 2, 1), L2, float(np.median(L[assess])))
+    bh2 = ndimage.grey_closing(L2, size=(7, 7)) - L2
+    return np.asarray(bh2.reshape(h, 2, w, 2).mean(axis=(1, 3)))
+
+
+def _coherence(gx: NDArray[np.float64], gy: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Orientation coherence of the gradients (structure tensor, sigma 2 px): 1 straight."""
+    jxx = ndimage.gaussian_filter(gx * gx, 2.0)
+    jyy = ndimage.gaussian_filter(gy * gy, 2.0)
+    jxy = ndimage.gaussian_filter(gx * gy, 2.0)
+    return np.asarray(np.sqrt((jxx - jyy) ** 2 + 4 * jxy**2) / (jxx + jyy + 1e-9))
+
+
+def _excess(
+    z: NDArray[np.float64], where: NDArray[np.bool_], smooth: bool, z_threshold: float
+) -> NDArray[np.float64]:
+    """z above the threshold (>= 0), where it may be judged; neighbourhood cues are smoothed
+    first (a lone noisy pixel is no anomaly)."""
+    zs = ndimage.uniform_filter(z, 3) if smooth else z
+    return np.where(where, np.clip(zs - z_threshold, 0.0, 20.0), 0.0)
 
 
 def _geometry(
@@ -1045,7 +1122,7 @@ def region_features(anomalies: list[Anomaly], n_px: int = 1) -> NDArray[np.float
         ang = 0.0 if clock is None else float(clock) / 12.0 * 2 * np.pi
         per = 1000.0 / max(m.get("n_px", n_px), 1)
 
-        def num(key: str, default: float) -> float:
+        def num(key: str, default: float, m: dict[str, Any] = m) -> float:
             v = m.get(key)
             return default if v is None else float(v)
 
@@ -1100,7 +1177,7 @@ def _select(anomalies: list[Anomaly], cfg: OfflineConfig, meta: dict[str, Any]) 
     p = model.predict_proba(region_features(anomalies, n_px))
     meta["candidates"] = len(anomalies)
     order = np.argsort(-p, kind="stable")
-    out = []
+    out: list[Anomaly] = []
     for i in order:
         if p[i] < cfg.min_probability or len(out) >= cfg.max_rois:
             break
@@ -1305,7 +1382,9 @@ class OfflineProposer:
             )
         # Confidence: the learned P(defect) where the model scored the region, else the
         # score's logistic fit; the follow-up probabilities share it out over the frame.
-        conf = [a.probability if a.probability is not None else _confidence(a.score) for a in anomalies]
+        conf = [
+            a.probability if a.probability is not None else _confidence(a.score) for a in anomalies
+        ]
         total = sum(conf)
         rois = tuple(
             RoiProposal(
@@ -1375,9 +1454,10 @@ class OfflineAssessor:
     (:data:`CLOSEUP_FEATURES`, trained on generated scenes only); Confirmed needs
     P >= ``confirm_p`` *and* a segmented region at the centre, Partially Confirmed
     P >= ``partial_p``, else Not Confirmed; a contrast ``strong`` times the hand-set
-    threshold, segmented at the centre, confirms whatever the model says. Without it, the largest contrast in units of its
-    threshold decides (>= ``confirm`` Confirmed, >= ``partial`` Partially Confirmed). The
-    description says it was made without a model and what it saw and measured.
+    threshold, segmented at the centre, confirms whatever the model says. Without the
+    model, the largest contrast in units of its threshold decides (>= ``confirm``
+    Confirmed, >= ``partial`` Partially Confirmed). The description says it was made
+    without a VLM, what it saw and measured, and P(defect).
     """
 
     name = "offline"
@@ -1500,9 +1580,7 @@ class OfflineAssessor:
         )
         out.update(
             seg_area=round(float(sel.mean()), 4),
-            seg_centre_dist=round(
-                float(np.hypot(yy.mean() / H - 0.5, xx.mean() / W - 0.5)), 4
-            ),
+            seg_centre_dist=round(float(np.hypot(yy.mean() / H - 0.5, xx.mean() / W - 0.5)), 4),
             seg_z=round(float(np.mean(z[sel])), 3),
             seg_dark_frac=round(float(np.mean(zL[sel] < -self.segment_z)), 3),
             seg_colour_de=round(float(np.hypot(d_lab[1], d_lab[2])), 2),
@@ -1632,9 +1710,7 @@ class OfflineAssessor:
         )
 
 
-def _centre_ring(
-    H: int, W: int, half: float = 0.2
-) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+def _centre_ring(H: int, W: int, half: float = 0.2) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
     """The middle (|offset| < half of the frame) and the outer 15 % of an image (H, W)."""
     ry = np.abs((np.arange(H)[:, None] + 0.5) / H - 0.5)
     rx = np.abs((np.arange(W)[None, :] + 0.5) / W - 0.5)

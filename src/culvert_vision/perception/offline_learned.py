@@ -14,6 +14,7 @@ scenes of other seeds. Pure numpy; :func:`load_model` is the only function that 
 
 from __future__ import annotations
 
+import itertools
 import json
 from dataclasses import dataclass, field
 from functools import cache
@@ -130,7 +131,10 @@ def fit_boosted_trees(
         raise ValueError(f"X must be (N, {len(features)}) and y (N,), got {Xa.shape}, {ya.shape}")
     p0 = float(np.clip(ya.mean(), 1e-3, 1 - 1e-3))
     bias = float(np.log(p0 / (1 - p0)))
-    cuts = [np.unique(np.quantile(Xa[:, j], np.linspace(0, 1, n_bins + 1)[1:-1])) for j in range(Xa.shape[1])]
+    cuts = [
+        np.unique(np.quantile(Xa[:, j], np.linspace(0, 1, n_bins + 1)[1:-1]))
+        for j in range(Xa.shape[1])
+    ]
     t = np.full(len(Xa), bias)
     trees: list[Tree] = []
     for _ in range(n_trees):
@@ -220,7 +224,7 @@ def reliability_table(
     pa, ya = np.asarray(p, dtype=np.float64), np.asarray(y, dtype=np.float64)
     edges = np.linspace(0.0, 1.0, n_bins + 1)
     out: list[dict[str, float | int]] = []
-    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+    for lo, hi in itertools.pairwise(edges):
         m = (pa >= lo) & ((pa < hi) | (hi >= 1.0))
         if np.any(m):
             out.append(
