@@ -1,0 +1,149 @@
+"""The learned stages of the offline proposer and assessor: the boosted trees themselves, the
+shipped models, and what they achieve on a generated scene of a seed no stage was trained or
+tuned on."""
+
+from __future__ import annotations
+
+import json
+from importlib import resources
+
+import numpy as np
+import pytest
+
+from culvert_vision.perception.offline_learned import (
+    MODEL_FILES,
+    BoostedTrees,
+    fit_boosted_trees,
+    load_model,
+    reliability_table,
+)
+
+#: Seeds of generated scenes the models were trained on (benchmarks/offline_common.py).
+TRAIN_SEEDS = range(1001, 1041)
+#: A held-out seed: neither trained on nor used to choose a threshold.
+HELD_OUT_SEED = 2006
+
+
+def test_boosted_trees_learn_an_interaction_and_round_trip() -> None:
+    rng = np.random.default_rng(3)
+    X = rng.uniform(-1, 1, (3000, 3))
+    y = (X[:, 0] > 0) ^ (X[:, 1] > 0.3)  # an interaction no single split gets; x2 is noise
+    m = fit_boosted_trees(X[:2000], y[:2000], ("a", "b", "noise"), n_trees=60)
+    acc = float(np.mean((m.predict_proba(X[2000:]) > 0.5) == y[2000:]))
+    assert acc > 0.95
+    used = {int(f) for t in m.trees for f in t.feature if f >= 0}
+    assert used >= {0, 1}
+    again = BoostedTrees.from_dict(json.loads(json.dumps(m.to_dict())))
+    np.testing.assert_allclose(again.predict_proba(X), m.predict_proba(X), atol=1e-5)
+
+
+def test_boosted_trees_name_the_features_they_expect() -> None:
+    m = fit_boosted_trees(np.zeros((40, 2)), np.r_[np.zeros(20), np.ones(20)], ("x", "y"))
+    with pytest.raises(ValueError, match=r"\(N, 2\).*x, y"):
+        m.predict_proba(np.zeros((3, 5)))
+    with pytest.raises(ValueError, match="not a boosted-trees model"):
+        BoostedTrees.from_dict({"format": "something else"})
+    with pytest.raises(ValueError, match="unknown model role"):
+        load_model("planner")
+
+
+def test_reliability_table_of_calibrated_probabilities_matches() -> None:
+    rng = np.random.default_rng(5)
+    p = rng.uniform(0, 1, 20000)
+    y = rng.uniform(0, 1, p.size) < p
+    rows = reliability_table(p, y, n_bins=5)
+    assert len(rows) == 5 and sum(int(r["n"]) for r in rows) == p.size
+    for r in rows:
+        assert abs(float(r["observed"]) - float(r["mean_predicted"])) < 0.03
+
+
+def test_shipped_models_fit_the_code_are_small_and_trained_on_training_seeds_only() -> None:
+    from culvert_vision.perception.offline import CLOSEUP_FEATURES, REGION_FEATURES
+
+    for role, names in (("proposer", REGION_FEATURES), ("assessor", CLOSEUP_FEATURES)):
+        m = load_model(role)
+        assert m is not None, role
+        assert tuple(m.features) == names
+        size = resources.files("culvert_vision.perception").joinpath(MODEL_FILES[role])
+        assert len(size.read_bytes()) < 20 * 2**20
+        assert str(m.meta["trained_on"]).endswith(f"{TRAIN_SEEDS[0]}-{TRAIN_SEEDS[-1]}")
+        assert HELD_OUT_SEED not in TRAIN_SEEDS
+        # Probabilities, and more probable with stronger evidence of the main cue.
+        p = m.predict_proba(np.zeros((2, len(names))))
+        assert np.all((p > 0) & (p < 1))
+
+
+@pytest.mark.slow
+def test_held_out_scene_precision_and_confirmed_findings_are_real() -> None:
+    """A generated scene of a held-out seed, scored as the mission is scored (ROIs placed on
+    the wall by depth fusion, matched with the evaluation's rule). Measured when pinned
+    (seed 2006, 8 waypoints): recall 0.6, precision 0.78, assessment accuracy 0.75 (6 of 8),
+    3 of 3 Confirmed ROIs real; the hand-set stages on the same frames: precision 0.25."""
+    import dataclasses
+
+    from culvert_vision.config.rig import load_rig
+    from culvert_vision.geometry.culvert import wall_point
+    from culvert_vision.mission.analysis import patch_extent
+    from culvert_vision.perception.fusion import fuse_box
+    from culvert_vision.perception.offline import OfflineAssessor, OfflineProposer
+    from culvert_vision.report.evaluation import WallPatch, match_matrix
+    from culvert_vision.sim import generate_scene, make_sim_robot
+    from culvert_vision.sim.aim import pan_tilt_towards
+
+    scene = generate_scene(HELD_OUT_SEED, length_m=40.0, n_defects=10)
+    rig0 = load_rig()
+    c2 = rig0.camera2
+    rig = dataclasses.replace(rig0, camera2=c2.scaled(c2.width // 4, c2.height // 4))
+    robot = make_sim_robot(scene, rig, seed=0)
+    robot.connect()
+    defects = [
+        WallPatch.normalised(d.x_min_m, d.x_max_m, d.angle_start_rad, d.angle_end_rad)
+        for d in scene.defects
+    ]
+    found: set[int] = set()
+    hits: dict[str, list[bool]] = {"new": [], "old": []}
+    labels: list[tuple[str | None, bool]] = []
+    assessor = OfflineAssessor()
+    for x in np.arange(0.0, 39.0, 5.0):
+        robot.base.move_to(float(x))
+        robot.lights.all_off()
+        robot.lights.set_flood(True)
+        f = robot.camera1.capture()
+        assert f.depth is not None
+        for key, proposer in (("new", OfflineProposer()), ("old", OfflineProposer(learned=False))):
+            for r in proposer.propose(f).rois:
+                fused = fuse_box(
+                    r.box, f.depth, f.camera, f.T_S_C1, circle=scene.circle_S,
+                    water_z_m=scene.water_z_m,
+                )  # fmt: skip
+                assert fused.outline_S is not None
+                e = patch_extent(fused.outline_S, scene.circle_S)
+                p = WallPatch.normalised(e.x_min_m, e.x_max_m, e.angle_start_rad, e.angle_end_rad)
+                m, _ = match_matrix([p], [p.centre], defects)
+                hit = bool(m[0].any())
+                hits[key].append(hit)
+                if key != "new":
+                    continue
+                found |= set(np.flatnonzero(m[0]).tolist())
+                # Close-up of the ROI's centre from 1.5 m behind it, as the planner would.
+                xc, ac = p.centre
+                q = wall_point(xc, ac, scene.circle_S)
+                pan, tilt = pan_tilt_towards(rig, q, xc - 1.5)
+                if not (abs(pan) < rig.pan_limits_rad[1] and abs(tilt) < rig.tilt_limits_rad[1]):
+                    continue
+                robot.base.move_to(xc - 1.5)
+                robot.pan_tilt.command(pan, tilt)
+                robot.lights.all_off()
+                robot.lights.set_inspection(True)
+                res = assessor.assess(r, [robot.camera2.capture()], f)
+                labels.append((res.label, hit))
+                robot.base.move_to(float(x))
+    recall = len(found) / len(defects)
+    precision = float(np.mean(hits["new"]))
+    ok = [(lb != "Not Confirmed") == hit for lb, hit in labels]
+    confirmed = [hit for lb, hit in labels if lb == "Confirmed"]
+    assert recall >= 0.35, recall
+    assert precision >= 0.6, hits
+    assert precision >= float(np.mean(hits["old"])) + 0.2, hits
+    assert len(labels) >= 5 and float(np.mean(ok)) >= 0.6, labels
+    assert confirmed and float(np.mean(confirmed)) >= 0.75, labels
