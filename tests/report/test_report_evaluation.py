@@ -107,6 +107,16 @@ def test_assessment_accuracy_counts_unassessed_apart() -> None:
     assert acc["unassessed"] == 1
 
 
+def test_confirmed_precision_is_the_share_of_confirmed_that_are_real() -> None:
+    acc = assessment_accuracy(
+        ["Confirmed", "Confirmed", "Confirmed", "Partially Confirmed", "Not Confirmed", None],
+        [True, False, True, False, True, False],
+    )
+    assert (acc["confirmed"], acc["confirmed_real"]) == (3, 2)
+    assert acc["confirmed_precision"] == pytest.approx(2 / 3)
+    assert assessment_accuracy(["Not Confirmed"], [True])["confirmed_precision"] is None
+
+
 # -- whole runs -------------------------------------------------------------------------------
 def test_perfect_oracle_run_recovers_the_truth(perfect_run: Path) -> None:
     ev = evaluate_run(perfect_run)

@@ -51,6 +51,11 @@ def test_report_has_summary_map_and_every_finding(noisy_run: Path, noisy_html: s
     n_fa = noisy_html.count("false alarm: no true defect here")
     n_hit = len(re.findall(r"defect D\d\d \(\w+\), IoU", noisy_html))
     assert n_fa >= 1 and n_hit >= 1 and n_fa + n_hit == len(ff.findings)
+    # The ground-truth panel says how many of the Confirmed findings are real.
+    n_conf = sum(f.label == "Confirmed" for f in ff.findings)
+    if n_conf:
+        m = re.search(r"\((\d+)/(\d+) Confirmed findings match a true defect\)", noisy_html)
+        assert m and int(m.group(2)) == n_conf and int(m.group(1)) <= n_conf
 
 
 def test_vlm_text_is_escaped(noisy_html: str) -> None:

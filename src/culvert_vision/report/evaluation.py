@@ -190,11 +190,14 @@ def detection_metrics(
 def assessment_accuracy(labels: Sequence[str | None], is_real: Sequence[bool]) -> dict[str, Any]:
     """Accuracy of assessment labels: positive (Confirmed/Partially) on real defects,
     Not Confirmed on false alarms. ``None`` labels (not assessed) are counted apart."""
-    ok_real = n_real = ok_fa = n_fa = unassessed = 0
+    ok_real = n_real = ok_fa = n_fa = unassessed = confirmed = confirmed_real = 0
     for lab, real in zip(labels, is_real, strict=True):
         if lab is None:
             unassessed += 1
             continue
+        if lab == "Confirmed":
+            confirmed += 1
+            confirmed_real += bool(real)
         if real:
             n_real += 1
             ok_real += lab in POSITIVE_LABELS
@@ -205,6 +208,10 @@ def assessment_accuracy(labels: Sequence[str | None], is_real: Sequence[bool]) -
         "accuracy": _rate(ok_real + ok_fa, n_real + n_fa),
         "on_defects": _rate(ok_real, n_real),
         "on_false_alarms": _rate(ok_fa, n_fa),
+        # What a reader of the report needs most: how many of the Confirmed are real.
+        "confirmed": confirmed,
+        "confirmed_real": confirmed_real,
+        "confirmed_precision": _rate(confirmed_real, confirmed),
         "assessed": n_real + n_fa,
         "unassessed": unassessed,
     }

@@ -402,6 +402,15 @@ def _eval_panel(ev: dict[str, Any]) -> str:
         ),
         ("assessment accuracy", pct(acc.get("accuracy"))),
     ]
+    if acc.get("confirmed"):
+        rows.append(
+            (
+                "Confirmed that are real",
+                f"{pct(acc.get('confirmed_precision'))} "
+                f"({acc.get('confirmed_real')}/{acc.get('confirmed')} Confirmed findings "
+                "match a true defect)",
+            )
+        )
     q = ev.get("closeup_quality") or {}
     if q.get("rois_with_pose"):
         rows.append(
