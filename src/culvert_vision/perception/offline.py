@@ -31,10 +31,21 @@ That model is what keeps the usual false alarms out:
 
 Anomalous pixels become connected components, components become boxes, and each box gets a
 rationale written from what was measured (colour, size in metres and clock position when
-depth places it on the wall, frame-relative words when not), a follow-up probability from its
-score (they sum to 1 over the frame) and a confidence: the score's hit rate on the simulated
-benchmark scenes (a logistic fit, see ``benchmarks/offline_proposer.py --calibration``).
-Pure numpy/SciPy; no I/O; deterministic.
+depth places it on the wall, frame-relative words when not).
+
+In a modelled culvert a learned stage then decides (:mod:`culvert_vision.perception.
+offline_learned`): every candidate region (up to ``max_candidates``) is described by
+:data:`REGION_FEATURES` (cue strengths, wall residual, size, fill, range, place on the wall and
+against the water line) and a small boosted-tree model, trained on generated scenes only
+(``benchmarks/offline_training.py``), gives P(the region's wall patch matches a true defect).
+Regions at ``min_probability`` or above are proposed, most probable first; P is the ROI's
+confidence (calibrated: see the reliability table of ``benchmarks/offline_inspection.py``) and
+the follow-up probabilities share it out over the frame. A plain photo (no depth, no wall fit)
+is judged by the hand-set score and its logistic fit, as the model has never seen one.
+
+The assessor (:class:`OfflineAssessor`) segments the close-up's centre and decides from the
+close-up's own evidence, with a model of its own. Pure numpy/SciPy; no I/O beyond reading
+the shipped model files; deterministic.
 """
 
 from __future__ import annotations
@@ -1732,8 +1743,9 @@ def _assessment_text(
         name = colour_name(m["seg_dl"], 0.0, 0.0) if m["seg_colour_de"] < 8 else "coloured"
         if m["seg_colour_de"] >= 8:
             name = colour_name(m["seg_dl"], m["chroma_a"], m["chroma_b"])
+        article = "an" if name[0] in "aeiou" else "a"
         parts.append(
-            f"a {name} region covering {m['seg_area']:.0%} of the close-up at its centre "
+            f"{article} {name} region covering {m['seg_area']:.0%} of the close-up at its centre "
             f"(dL {m['seg_dl']:+.0f}, dE {m['seg_colour_de']:.0f})"
         )
     if m["evidence_colour"] >= 1.0:
