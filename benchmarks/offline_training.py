@@ -45,10 +45,7 @@ def collect(data: Path, seeds: list[int]) -> None:
         region_features,
     )
 
-    cfg = OfflineConfig(learned=False)
-    cand_cfg = cfg.model_copy(
-        update={"min_score": cfg.candidate_min_score, "max_rois": cfg.max_candidates}
-    )
+    cand_cfg = OfflineConfig(select=False)  # every candidate, as the learned stage sees them
     assessor = OfflineAssessor(learned=False)
     rig0 = load_rig()
     Xp, yp, gp, Xa, ya, ga = [], [], [], [], [], []

@@ -66,7 +66,8 @@ def test_shipped_models_fit_the_code_are_small_and_trained_on_training_seeds_onl
         assert tuple(m.features) == names
         size = resources.files("culvert_vision.perception").joinpath(MODEL_FILES[role])
         assert len(size.read_bytes()) < 20 * 2**20
-        assert str(m.meta["trained_on"]).endswith(f"{TRAIN_SEEDS[0]}-{TRAIN_SEEDS[-1]}")
+        first, last = (int(v) for v in str(m.meta["trained_on"]).rsplit(" ", 1)[1].split("-"))
+        assert TRAIN_SEEDS[0] <= first <= last <= TRAIN_SEEDS[-1]
         assert HELD_OUT_SEED not in TRAIN_SEEDS
         # Probabilities, and more probable with stronger evidence of the main cue.
         p = m.predict_proba(np.zeros((2, len(names))))

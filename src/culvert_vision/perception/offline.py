@@ -108,6 +108,12 @@ class OfflineConfig(BaseModel):
     candidate_min_score: float = Field(default=0.3, ge=0)
     max_candidates: int = Field(default=12, ge=1)
     min_probability: float = Field(default=0.15, ge=0, le=1)
+    # With the learned stage, a second, sensitive set of candidates (a lower z threshold and
+    # region floor) joins the first: faint, extended anomalies such as a dark ring joint or a
+    # whitish deposit a few metres ahead; the model tells them from noise.
+    sensitive_z_threshold: float | None = Field(default=2.2, gt=0)
+    select: bool = True  # False: every candidate, unselected (what the training reads)
+    sensitive_score_floor: float = Field(default=0.3, ge=0)
     merge_gap_fraction: float = Field(default=0.015, ge=0)  # boxes closer than this merge
     max_merged_area_fraction: float = Field(default=0.2, gt=0, le=1)  # unless they grow past
     pad_fraction: float = Field(default=0.01, ge=0)  # margin added around each box
@@ -419,6 +425,7 @@ class _Analysis:
     weight: NDArray[np.float64] | None = None  # (h, w) score weight (range), None = 1
     range_m: NDArray[np.float64] | None = None  # (h, w) measured or modelled range
     model: WallModel | None = None
+    background_lab: tuple[float, float, float] | None = None  # median L, a, b of ``assess``
     meta: dict[str, Any] = field(default_factory=dict)
 
 
@@ -431,11 +438,18 @@ def _appearance(
     model: WallModel | None = None,
     range_m: NDArray[np.float64] | None = None,
     rgb_fine: NDArray[np.uint8] | None = None,
-) -> tuple[NDArray[np.float64], NDArray[np.bool_], dict[str, NDArray[np.float64]]]:
+    sensitive_z: float | None = None,
+) -> tuple[
+    NDArray[np.float64],
+    NDArray[np.bool_],
+    dict[str, NDArray[np.float64]],
+    dict[str, NDArray[np.float64]] | None,
+]:
     """Appearance cues of one frame at the working resolution (h, w): the light-corrected
-    CIELAB image (h, w, 3), the mask of pixels that can be judged, and each cue's excess z
-    (h, w). Stages: exposure mask, light falloff, outside light, range cut, colour and
-    lightness, structure (texture, thin lines, edges), excess over the threshold."""
+    CIELAB image (h, w, 3), the mask of pixels that can be judged, each cue's excess z
+    (h, w) over ``z_threshold`` and, with ``sensitive_z``, over that. Stages: exposure
+    mask, light falloff, outside light, range cut, colour and lightness, structure (texture,
+    thin lines, edges), excess over the threshold."""
     lin = srgb_to_linear(rgb_w / 255.0)
     Y = lin @ _M_RGB_XYZ[1]
     assess = _exposed(lin, Y, depth_w is not None, cfg)
@@ -445,7 +459,8 @@ def _appearance(
         assess = assess & ~_outside_light(Y * gain, assess, depth_w, range_m, model, cfg, meta)
     if np.count_nonzero(assess) < 64:
         zero = np.zeros_like(Y)
-        return lab, assess, {k: zero for k in APPEARANCE_CUES}
+        none = {k: zero for k in APPEARANCE_CUES}
+        return lab, assess, none, (none if sensitive_z is not None else None)
     assess = _within_range(assess, depth_w, range_m, cfg)
     gidx = GroupIndex(groups, assess) if groups is not None else None
     zL, z_col = _colour_lightness_z(lab, assess, gidx, cfg)
@@ -472,7 +487,12 @@ def _appearance(
         "edges": (z_edge * trust_n, inner, True),
     }
     cues = {k: _excess(*maps[k], cfg.z_threshold) for k in cfg.appearance_cues}
-    return lab, assess, cues
+    faint = (
+        None
+        if sensitive_z is None
+        else {k: _excess(*maps[k], sensitive_z) for k in cfg.appearance_cues}
+    )
+    return lab, assess, cues, faint
 
 
 def _exposed(
@@ -858,7 +878,10 @@ def analyse(
             if groups is None:
                 groups = wall_groups(depth_w, cam_w, T, circle, cfg)
     meta["appearance_groups"] = 0 if groups is None else len(np.unique(groups[groups >= 0]))
-    lab, assess, cues = _appearance(rgb_w, depth_w, groups, cfg, meta, model, range_m, rgb_fine)
+    sensitive = cfg.sensitive_z_threshold if cfg.learned and model is not None else None
+    lab, assess, cues, faint = _appearance(
+        rgb_w, depth_w, groups, cfg, meta, model, range_m, rgb_fine, sensitive
+    )
     cues.update(gcues)
     weight = None
     if cfg.close_range_m is not None:
@@ -879,10 +902,17 @@ def analyse(
         weight=weight,
         range_m=range_m if range_m is not None else depth_w,
         model=model,
+        background_lab=(
+            tuple(float(v) for v in np.median(lab[assess], axis=0))  # type: ignore[arg-type]
+            if np.count_nonzero(assess) >= 16
+            else None
+        ),
         meta=meta,
     )
     anomalies = _components(an, cfg)
-    if model is not None:
+    if faint is not None:
+        anomalies = _with_faint(anomalies, dataclasses.replace(an, cues={**faint, **gcues}), cfg)
+    if model is not None and cfg.learned and cfg.select:
         anomalies = _select(anomalies, cfg, meta)
     meta["circle"] = (
         None
@@ -992,7 +1022,7 @@ def _components(an: _Analysis, cfg: OfflineConfig) -> list[Anomaly]:
     regions.sort(key=lambda r: -r["score"])
     # The learned stage knows culvert frames only (depth, pose and a wall fit): a plain photo
     # is judged by the hand-set score.
-    learned = an.model is not None and _proposer_model(cfg) is not None
+    learned = an.model is not None and cfg.learned
     floor = cfg.candidate_min_score if learned else cfg.min_score
     regions = [r for r in regions if r["score"] >= floor]
     keep = cfg.max_candidates if learned else cfg.max_rois
@@ -1010,7 +1040,7 @@ def _components(an: _Analysis, cfg: OfflineConfig) -> list[Anomaly]:
         )
         cues = {names[c]: float(r["cues"][c]) for c in range(len(names)) if r["cues"][c] > 0}
         meas = _measure(an, comp, box, cues)
-        meas.update(_region_stats(an, comp, r, h * w))
+        meas.update(_region_stats(an, comp, r, h * w, total))
         out.append(
             Anomaly(
                 box=box,
@@ -1060,7 +1090,11 @@ def _one_per_ring(
 
 
 def _region_stats(
-    an: _Analysis, comp: NDArray[np.bool_], region: dict[str, Any], n_px: int
+    an: _Analysis,
+    comp: NDArray[np.bool_],
+    region: dict[str, Any],
+    n_px: int,
+    total: NDArray[np.float64],
 ) -> dict[str, Any]:
     """What the learned stage reads about a region beyond its cues: size, fill, range, where
     it lies against the water line, how much of it stereo ranged."""
@@ -1086,7 +1120,6 @@ def _region_stats(
         wl = an.model.waterline_m[comp]
         wl = wl[np.isfinite(wl)]
         out["waterline_m"] = round(float(np.median(wl)), 3) if wl.size else None
-    total = np.stack(list(an.cues.values()), 0).max(axis=0)
     out["peak_excess"] = round(float(total[comp].max()) if area else 0.0, 3)
     return out
 
@@ -1115,6 +1148,7 @@ REGION_FEATURES: tuple[str, ...] = (
     "clock_cos",
     "clock_sin",
     "rank",
+    "sensitive",
 )
 
 
@@ -1161,6 +1195,7 @@ def region_features(anomalies: list[Anomaly], n_px: int = 1) -> NDArray[np.float
                 float(np.cos(ang)) if clock is not None else 0.0,
                 float(np.sin(ang)) if clock is not None else 0.0,
                 float(rank),
+                num("sensitive", 0.0),
             ]
         )
     return np.asarray(rows, dtype=np.float64).reshape(-1, len(REGION_FEATURES))
@@ -1177,13 +1212,35 @@ def _proposer_model(cfg: OfflineConfig) -> Any:
     return model
 
 
+def _with_faint(anomalies: list[Anomaly], faint_an: _Analysis, cfg: OfflineConfig) -> list[Anomaly]:
+    """The candidates plus those of the sensitive pass that are new (box IoU <= 0.5 with
+    every first-pass candidate), marked ``sensitive`` in their measurements."""
+    cfg2 = cfg.model_copy(update={"score_floor": cfg.sensitive_score_floor})
+    extra = []
+    for a in _components(faint_an, cfg2):
+        if all(_iou(a.box, b.box) <= 0.5 for b in anomalies):
+            a.measurements["sensitive"] = 1
+            extra.append(a)
+    return anomalies + extra
+
+
+def _iou(a: tuple[float, ...], b: tuple[float, ...]) -> float:
+    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = ix * iy
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
+    return inter / union if union > 0 else 0.0
+
+
 def _select(anomalies: list[Anomaly], cfg: OfflineConfig, meta: dict[str, Any]) -> list[Anomaly]:
     """The learned stage: P(defect) for every candidate, those at ``min_probability`` or
-    above, most probable first, ``max_rois`` at most. Without the model: the candidates as
-    scored (already cut to ``max_rois`` by ``min_score``)."""
+    above, most probable first, ``max_rois`` at most. Without the model file: those scoring
+    ``min_score`` or more, best first, ``max_rois`` at most."""
     model = _proposer_model(cfg)
     if model is None or not anomalies:
-        return anomalies
+        # No model (or one of other features): the hand-set score decides.
+        best = sorted((a for a in anomalies if a.score >= cfg.min_score), key=lambda a: -a.score)
+        return best[: cfg.max_rois]
     n_px = int(meta.get("work_px", 1))
     p = model.predict_proba(region_features(anomalies, n_px))
     meta["candidates"] = len(anomalies)
@@ -1220,14 +1277,16 @@ def _measure(
         "where": _where_in_frame(box),
     }
     lab = an.lab
-    bg = an.assess & ~comp
     sel = comp & an.assess
-    if np.count_nonzero(sel) and np.count_nonzero(bg):
-        L_bg = float(np.median(lab[..., 0][bg]))
+    if np.count_nonzero(sel) and an.background_lab is not None:
+        # The frame's background: the median over every assessable pixel, taken once per
+        # frame (a region is a small part of it).
+        bg = an.background_lab
+        L_bg = bg[0]
         meas["colour"] = colour_name(
             float(np.median(lab[..., 0][sel])) - L_bg,
-            float(np.median(lab[..., 1][sel]) - np.median(lab[..., 1][bg])),
-            float(np.median(lab[..., 2][sel]) - np.median(lab[..., 2][bg])),
+            float(np.median(lab[..., 1][sel]) - bg[1]),
+            float(np.median(lab[..., 2][sel]) - bg[2]),
         )
         meas["dL"] = round(float(np.median(lab[..., 0][sel])) - L_bg, 1)
     if an.points_S is not None:
