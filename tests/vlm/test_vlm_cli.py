@@ -94,7 +94,7 @@ def test_propose_openai_compatible_and_fallback(
         assert "missing confidence" in d["rois"][0]["warnings"]
         srv.push(Reply(text="garbage"))
         res = runner.invoke(build_app(), args)
-        assert res.exit_code == 1
+        assert res.exit_code == 2  # a broken answer is the user's to fix (README: exit codes)
         assert json.loads(res.output)["failure"]["kind"] == "unparseable"
         srv.push(Reply(text="garbage"))
         res = runner.invoke(build_app(), [*args, "--fallback"])
@@ -105,7 +105,7 @@ def test_propose_openai_compatible_and_fallback(
             and d["fallback_from"]["failure"]["kind"] == "unparseable"
         )
     res = runner.invoke(build_app(), ["propose", str(image), "--vlm", "openai", "--json"])
-    assert res.exit_code == 1 and json.loads(res.output)["failure"]["kind"] == "auth"
+    assert res.exit_code == 2 and json.loads(res.output)["failure"]["kind"] == "auth"
 
 
 def test_assess_offline_and_http(image: Path, tmp_path: Path) -> None:
@@ -153,3 +153,19 @@ def test_assess_offline_and_http(image: Path, tmp_path: Path) -> None:
         build_app(), ["assess", str(cp), "--hypothesis", "x", "--box", "0.5,0.5,0.1,0.9"]
     )
     assert res.exit_code == 2 and "--box" in _text(res)
+
+
+def test_a_box_that_is_not_numbers_is_a_user_error(image: Path) -> None:
+    res = runner.invoke(
+        build_app(), ["assess", str(image), "--hypothesis", "rust", "--box", "a,b,c,d"]
+    )
+    assert res.exit_code == 2 and "--box must be" in _text(res)
+
+
+def test_a_broken_answer_without_json_is_one_message_and_exit_2(image: Path) -> None:
+    with FakeOpenAIServer() as srv:
+        srv.push(Reply(text="garbage"))
+        args = ["propose", str(image), "--vlm", "openai-compatible", "--base-url", srv.base_url]
+        res = runner.invoke(build_app(), [*args, "--model", "m", "--timeout", "2"])
+    assert res.exit_code == 2 and "Traceback" not in res.output
+    assert _text(res).count("error:") == 1 and "unparseable" in _text(res)

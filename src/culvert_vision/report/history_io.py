@@ -28,7 +28,7 @@ from culvert_vision.report.history import (
     View,
     track_history,
 )
-from culvert_vision.report.runfolder import RunFolder, read_run, rig_of_run
+from culvert_vision.runfolder import Entry, RunFolder, read_run
 
 DEFAULT_RADIUS_M = 0.6
 
@@ -70,7 +70,7 @@ def run_circle(run: RunFolder) -> tuple[CulvertCircle, str]:
     fits = [
         r
         for e in run.journal
-        if e.get("type") == "fusion"
+        if e.get("type") == Entry.FUSION
         for r in _records(e, "fit")
         if r.get("source", "fit") == "fit" and _num(r.get("radius_m"))
     ]
@@ -109,7 +109,7 @@ def proposed_waypoints(journal: Sequence[dict[str, Any]]) -> set[Any] | None:
     seen = False
     ok: set[Any] = set()
     for e in journal:
-        if e.get("type") != "proposal":
+        if e.get("type") != Entry.PROPOSAL:
             continue
         for r in _records(e, "proposal"):
             seen = True
@@ -159,10 +159,9 @@ def run_views(run: RunFolder, rig: Rig) -> list[View]:
 def read_history_run(run_dir: str | Path) -> RunRecord:
     """A run folder as the tracking's input (raises FindingsError / FileNotFoundError)."""
     run = read_run(run_dir)
-    rig, rig_note = rig_of_run(run.path)
     circle, source = run_circle(run)
-    notes = [f"culvert circle: {source}"] + ([rig_note] if rig_note else [])
-    views = run_views(run, rig)
+    notes = [f"culvert circle: {source}"] + ([run.rig_note] if run.rig_note else [])
+    views = run_views(run, run.rig)
     if not views:
         notes.append("no images with a pose found: every track it does not see is 'not revisited'")
     return RunRecord(
