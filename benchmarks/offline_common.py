@@ -51,7 +51,7 @@ def frames(robot: Any, xs: np.ndarray) -> Iterator[Any]:
 
 
 def truth_patches(scene: Any) -> tuple[list[Any], list[str]]:
-    from culvert_vision.report.evaluation import WallPatch
+    from culvert_vision.geometry.wallpatch import WallPatch
 
     pats = [
         WallPatch.normalised(d.x_min_m, d.x_max_m, d.angle_start_rad, d.angle_end_rad)
@@ -62,9 +62,9 @@ def truth_patches(scene: Any) -> tuple[list[Any], list[str]]:
 
 def place(box: tuple[float, ...], frame: Any, scene: Any) -> Any:
     """The ROI's wall patch as the mission places it (None when it cannot be placed)."""
+    from culvert_vision.geometry.wallpatch import WallPatch
     from culvert_vision.mission.analysis import patch_extent
     from culvert_vision.perception.fusion import DegenerateBoxError, fuse_box
-    from culvert_vision.report.evaluation import WallPatch
 
     try:
         fused = fuse_box(

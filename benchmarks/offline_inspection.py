@@ -166,9 +166,9 @@ def reliability(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 def timing(rig0: Any, n: int) -> dict[str, Any]:
     """The assessor on full-resolution close-ups of culvert-110 (median seconds)."""
+    from culvert_vision.core.ports import RoiProposal
     from culvert_vision.perception.offline import OfflineAssessor
     from culvert_vision.sim.aim import view_defect
-    from culvert_vision.vlm.types import RoiProposal
 
     scene = oc.scene_for("culvert-110")
     robot, rig = oc.make_robot(scene, rig0, 0, closeup_scale=1)

@@ -84,10 +84,11 @@ def test_held_out_scene_precision_and_confirmed_findings_are_real() -> None:
 
     from culvert_vision.config.rig import load_rig
     from culvert_vision.geometry.culvert import wall_point
+    from culvert_vision.geometry.wallpatch import WallPatch
     from culvert_vision.mission.analysis import patch_extent
     from culvert_vision.perception.fusion import fuse_box
     from culvert_vision.perception.offline import OfflineAssessor, OfflineProposer
-    from culvert_vision.report.evaluation import WallPatch, match_matrix
+    from culvert_vision.report.evaluation import match_matrix
     from culvert_vision.sim import generate_scene, make_sim_robot
     from culvert_vision.sim.aim import pan_tilt_towards
 
