@@ -108,6 +108,8 @@ def closeup(robot: Any, rig: Any, patch: Any, scene: Any) -> Any | None:
         x = float(p[0] - back)
         if x < 0:
             break
+        if x > scene.length_m:  # placed beyond the far portal: nowhere to stand
+            continue
         pan, tilt = pan_tilt_towards(rig, p, x)
         if p0 + 0.02 <= pan <= p1 - 0.02 and t0 + 0.02 <= tilt <= t1 - 0.02:
             robot.base.move_to(x)

@@ -108,12 +108,7 @@ class OfflineConfig(BaseModel):
     candidate_min_score: float = Field(default=0.3, ge=0)
     max_candidates: int = Field(default=12, ge=1)
     min_probability: float = Field(default=0.15, ge=0, le=1)
-    # With the learned stage, a second, sensitive set of candidates (a lower z threshold and
-    # region floor) joins the first: faint, extended anomalies such as a dark ring joint or a
-    # whitish deposit a few metres ahead; the model tells them from noise.
-    sensitive_z_threshold: float | None = Field(default=2.2, gt=0)
     select: bool = True  # False: every candidate, unselected (what the training reads)
-    sensitive_score_floor: float = Field(default=0.3, ge=0)
     merge_gap_fraction: float = Field(default=0.015, ge=0)  # boxes closer than this merge
     max_merged_area_fraction: float = Field(default=0.2, gt=0, le=1)  # unless they grow past
     pad_fraction: float = Field(default=0.01, ge=0)  # margin added around each box
@@ -438,16 +433,10 @@ def _appearance(
     model: WallModel | None = None,
     range_m: NDArray[np.float64] | None = None,
     rgb_fine: NDArray[np.uint8] | None = None,
-    sensitive_z: float | None = None,
-) -> tuple[
-    NDArray[np.float64],
-    NDArray[np.bool_],
-    dict[str, NDArray[np.float64]],
-    dict[str, NDArray[np.float64]] | None,
-]:
+) -> tuple[NDArray[np.float64], NDArray[np.bool_], dict[str, NDArray[np.float64]]]:
     """Appearance cues of one frame at the working resolution (h, w): the light-corrected
-    CIELAB image (h, w, 3), the mask of pixels that can be judged, each cue's excess z
-    (h, w) over ``z_threshold`` and, with ``sensitive_z``, over that. Stages: exposure
+    CIELAB image (h, w, 3), the mask of pixels that can be judged, and each cue's
+    excess z (h, w) over ``z_threshold``. Stages: exposure
     mask, light falloff, outside light, range cut, colour and lightness, structure (texture,
     thin lines, edges), excess over the threshold."""
     lin = srgb_to_linear(rgb_w / 255.0)
@@ -459,8 +448,7 @@ def _appearance(
         assess = assess & ~_outside_light(Y * gain, assess, depth_w, range_m, model, cfg, meta)
     if np.count_nonzero(assess) < 64:
         zero = np.zeros_like(Y)
-        none = {k: zero for k in APPEARANCE_CUES}
-        return lab, assess, none, (none if sensitive_z is not None else None)
+        return lab, assess, {k: zero for k in APPEARANCE_CUES}
     assess = _within_range(assess, depth_w, range_m, cfg)
     gidx = GroupIndex(groups, assess) if groups is not None else None
     zL, z_col = _colour_lightness_z(lab, assess, gidx, cfg)
@@ -487,12 +475,7 @@ def _appearance(
         "edges": (z_edge * trust_n, inner, True),
     }
     cues = {k: _excess(*maps[k], cfg.z_threshold) for k in cfg.appearance_cues}
-    faint = (
-        None
-        if sensitive_z is None
-        else {k: _excess(*maps[k], sensitive_z) for k in cfg.appearance_cues}
-    )
-    return lab, assess, cues, faint
+    return lab, assess, cues
 
 
 def _exposed(
@@ -878,10 +861,7 @@ def analyse(
             if groups is None:
                 groups = wall_groups(depth_w, cam_w, T, circle, cfg)
     meta["appearance_groups"] = 0 if groups is None else len(np.unique(groups[groups >= 0]))
-    sensitive = cfg.sensitive_z_threshold if cfg.learned and model is not None else None
-    lab, assess, cues, faint = _appearance(
-        rgb_w, depth_w, groups, cfg, meta, model, range_m, rgb_fine, sensitive
-    )
+    lab, assess, cues = _appearance(rgb_w, depth_w, groups, cfg, meta, model, range_m, rgb_fine)
     cues.update(gcues)
     weight = None
     if cfg.close_range_m is not None:
@@ -910,8 +890,6 @@ def analyse(
         meta=meta,
     )
     anomalies = _components(an, cfg)
-    if faint is not None:
-        anomalies = _with_faint(anomalies, dataclasses.replace(an, cues={**faint, **gcues}), cfg)
     if model is not None and cfg.learned and cfg.select:
         anomalies = _select(anomalies, cfg, meta)
     meta["circle"] = (
@@ -1148,7 +1126,6 @@ REGION_FEATURES: tuple[str, ...] = (
     "clock_cos",
     "clock_sin",
     "rank",
-    "sensitive",
 )
 
 
@@ -1195,7 +1172,6 @@ def region_features(anomalies: list[Anomaly], n_px: int = 1) -> NDArray[np.float
                 float(np.cos(ang)) if clock is not None else 0.0,
                 float(np.sin(ang)) if clock is not None else 0.0,
                 float(rank),
-                num("sensitive", 0.0),
             ]
         )
     return np.asarray(rows, dtype=np.float64).reshape(-1, len(REGION_FEATURES))
@@ -1210,26 +1186,6 @@ def _proposer_model(cfg: OfflineConfig) -> Any:
     if model is not None and tuple(model.features) != REGION_FEATURES:
         return None  # a model of other features: the hand-set scores decide
     return model
-
-
-def _with_faint(anomalies: list[Anomaly], faint_an: _Analysis, cfg: OfflineConfig) -> list[Anomaly]:
-    """The candidates plus those of the sensitive pass that are new (box IoU <= 0.5 with
-    every first-pass candidate), marked ``sensitive`` in their measurements."""
-    cfg2 = cfg.model_copy(update={"score_floor": cfg.sensitive_score_floor})
-    extra = []
-    for a in _components(faint_an, cfg2):
-        if all(_iou(a.box, b.box) <= 0.5 for b in anomalies):
-            a.measurements["sensitive"] = 1
-            extra.append(a)
-    return anomalies + extra
-
-
-def _iou(a: tuple[float, ...], b: tuple[float, ...]) -> float:
-    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    inter = ix * iy
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
-    return inter / union if union > 0 else 0.0
 
 
 def _select(anomalies: list[Anomaly], cfg: OfflineConfig, meta: dict[str, Any]) -> list[Anomaly]:
