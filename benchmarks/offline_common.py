@@ -1,4 +1,4 @@
-"""Shared by ``offline_inspection.py`` (the benchmark) and ``offline_training.py`` (the
+"""Shared by ``offline_inspection.py`` (the benchmark) and ``tools/offline_training.py`` (the
 learned stages): scenes, frames along them, ROIs placed on the wall as the mission places them
 (depth fusion + the unrolled patch) and matched to the truth with the evaluation's rule
 (``report.evaluation.match_matrix``: IoU >= 0.1 or the ROI's centre inside the defect), and

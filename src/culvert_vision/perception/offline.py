@@ -37,7 +37,7 @@ In a modelled culvert a learned stage then decides (:mod:`culvert_vision.percept
 offline_learned`): every candidate region (up to ``max_candidates``) is described by
 :data:`REGION_FEATURES` (cue strengths, wall residual, size, fill, range, place on the wall and
 against the water line) and a small boosted-tree model, trained on generated scenes only
-(``benchmarks/offline_training.py``), gives P(the region's wall patch matches a true defect).
+(``tools/offline_training.py``), gives P(the region's wall patch matches a true defect).
 Regions at ``min_probability`` or above are proposed, most probable first; P is the ROI's
 confidence (calibrated: see the reliability table of ``benchmarks/offline_inspection.py``) and
 the follow-up probabilities share it out over the frame. A plain photo (no depth, no wall fit)

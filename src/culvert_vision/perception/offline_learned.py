@@ -6,7 +6,7 @@ colour difference, range, place on the wall) are few and meaningful, the data ar
 thousand regions from generated scenes, and a forest of depth-3 trees is a few kilobytes,
 runs in microseconds and needs nothing beyond numpy.
 
-The models are trained by ``benchmarks/offline_training.py`` on generated scenes only (seeds
+The models are trained by ``tools/offline_training.py`` on generated scenes only (seeds
 listed in the model file) and shipped as JSON beside this module; the benchmark
 (``benchmarks/offline_inspection.py``) evaluates them on ``culvert-110`` and on generated
 scenes of other seeds. Pure numpy; :func:`load_model` is the only function that reads a file.

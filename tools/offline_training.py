@@ -14,8 +14,9 @@ Stages: ``collect`` (renders; a few minutes on one core), ``fit`` (seconds). ``f
 the model files into the package (``src/culvert_vision/perception/offline_*_model.json``):
 the only thing this script writes into the repository.
 
-Run: .venv/bin/python benchmarks/offline_training.py collect --data /tmp/offline-train.npz
-     .venv/bin/python benchmarks/offline_training.py fit --data /tmp/offline-train.npz
+Run: .venv/bin/python tools/offline_training.py collect --data /tmp/offline-train.npz
+     .venv/bin/python tools/offline_training.py fit --data /tmp/offline-train.npz
+(here, not in benchmarks/: ``make bench`` runs every script there)
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 import offline_common as oc
 
