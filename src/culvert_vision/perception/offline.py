@@ -1430,7 +1430,12 @@ class OfflineProposer:
             for a, c in zip(anomalies, conf, strict=True)
         )
         if not rois:
-            meta["note"] = f"nothing in the frame stands out above z = {self.config.z_threshold}"
+            n = int(meta.get("candidates", 0))
+            meta["note"] = (
+                f"{n} candidate region(s), none with P(defect) >= {self.config.min_probability}"
+                if n
+                else f"nothing in the frame stands out above z = {self.config.z_threshold}"
+            )
         return ProposalResult(
             backend=self.name,
             model=OFFLINE_MODEL,
