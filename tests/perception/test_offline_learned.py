@@ -149,3 +149,32 @@ def test_held_out_scene_precision_and_confirmed_findings_are_real() -> None:
     assert precision >= float(np.mean(hits["old"])) + 0.2, hits
     assert len(labels) >= 5 and float(np.mean(ok)) >= 0.6, labels
     assert confirmed and float(np.mean(confirmed)) >= 0.75, labels
+
+
+def test_assessor_weighs_the_proposal_but_confirms_only_on_close_up_evidence() -> None:
+    """The proposal's confidence shifts the prior (Partially Confirmed may rest on it);
+    Confirmed needs the close-up's own evidence, however sure the proposal was."""
+    from culvert_vision.core.observation import Camera2Frame
+    from culvert_vision.core.ports import RoiProposal
+    from culvert_vision.geometry import PinholeCamera
+    from culvert_vision.perception.offline import OfflineAssessor
+
+    cam = PinholeCamera(320, 180, 300, 300, 160, 90)
+    rng = np.random.default_rng(9)
+    plain = np.clip(np.array([120.0, 118.0, 112.0]) + rng.normal(0, 4, (180, 320, 3)), 0, 255)
+    c2 = Camera2Frame(
+        rgb=plain.astype(np.uint8), camera=cam, pan_rad=0, tilt_rad=0, x_m=0,
+        T_S_C2=np.eye(4), stamp_s=0,
+    )  # fmt: skip
+    a = OfflineAssessor()
+
+    def hyp(conf: float | None) -> RoiProposal:
+        return RoiProposal(box=(0.4, 0.4, 0.6, 0.6), rationale="x", follow_up_probability=1.0,
+                           confidence=conf)  # fmt: skip
+
+    sure, doubtful, none = (a.assess(hyp(c), [c2]) for c in (0.98, 0.02, None))
+    assert sure.label != "Confirmed" and doubtful.label == "Not Confirmed"
+    p = none.meta["probability"]
+    assert sure.meta["probability"] == doubtful.meta["probability"] == p  # close-up alone
+    assert sure.meta["probability_with_proposal"] > p > doubtful.meta["probability_with_proposal"]
+    assert none.meta["probability_with_proposal"] == p

@@ -1483,9 +1483,11 @@ class OfflineAssessor:
 
     With the shipped model (``learned``), P(defect) comes from those measurements
     (:data:`CLOSEUP_FEATURES`, trained on generated scenes only); Confirmed needs
-    P >= ``confirm_p`` *and* a segmented region at the centre, Partially Confirmed
-    P >= ``partial_p``, else Not Confirmed; a contrast ``strong`` times the hand-set
-    threshold, segmented at the centre, confirms whatever the model says. Without the
+    P >= ``confirm_p`` *and* a segmented region at the centre, Partially Confirmed where P
+    combined with the proposal's own confidence (Bayes: the model's training base rate
+    replaced by that prior) reaches ``partial_p``, else Not Confirmed; a contrast
+    ``strong`` times the hand-set threshold, segmented at the centre, confirms whatever the
+    model says. Without the
     model, the largest contrast in units of its threshold decides (>= ``confirm``
     Confirmed, >= ``partial`` Partially Confirmed). The description says it was made
     without a VLM, what it saw and measured, and P(defect).
@@ -1504,7 +1506,7 @@ class OfflineAssessor:
         work_width: int = 256,
         learned: bool = True,
         confirm_p: float = 0.5,
-        partial_p: float = 0.25,
+        partial_p: float = 0.4,
         segment_z: float = 3.0,
         strong: float = 2.0,
     ) -> None:
@@ -1655,8 +1657,11 @@ class OfflineAssessor:
         m = self.measure(closeup.rgb, frame.rgb if frame is not None else None)
         return [float(m[k]) for k in CLOSEUP_FEATURES]
 
-    def _decide(self, m: dict[str, float]) -> tuple[AssessmentLabel, float, float | None]:
-        """(label, evidence, P(defect) or None) of one close-up's measurements."""
+    def _decide(
+        self, m: dict[str, float], prior: float | None = None
+    ) -> tuple[AssessmentLabel, float, float | None, float | None]:
+        """(label, evidence, P(defect | close-up), P(defect | close-up and proposal) or None)
+        of one close-up's measurements; ``prior`` is the proposal's own confidence."""
         e = max(m["evidence_colour"], m["evidence_lightness"], m["evidence_structure"])
         model = self._model()
         if model is None:
@@ -1667,20 +1672,29 @@ class OfflineAssessor:
                 if e >= self.partial
                 else "Not Confirmed"
             )
-            return lab_, e, None
+            return lab_, e, None, None
         p = float(model.predict_proba(np.array([[m[k] for k in CLOSEUP_FEATURES]]))[0])
+        # The model's P holds at its training base rate (sigmoid of its bias); the proposal's
+        # calibrated confidence replaces that prior (Bayes, the two views' evidence taken as
+        # independent given the truth). Only Partially Confirmed rests on it: Confirmed needs
+        # the close-up's own evidence.
+        post = p
+        if prior is not None and 0.0 < prior < 1.0:
+            q = float(np.clip(prior, 0.02, 0.98))
+            lo = np.log(max(p, 1e-6) / max(1 - p, 1e-6)) - model.bias + np.log(q / (1 - q))
+            post = float(1.0 / (1.0 + np.exp(-lo)))
         if p >= self.confirm_p and m["seg_area"] > 0:
-            return "Confirmed", e, p
+            return "Confirmed", e, p, post
         # Contrast far beyond the hand-set thresholds, in a region segmented at the centre (or
         # over the whole close-up against the proposal frame's wall), is evidence enough even
         # where the model, which has only seen simulated culverts, is unsure.
         if e >= self.strong * self.confirm and (
             m["seg_area"] > 0 or m["frame_colour_de"] >= self.strong * self.colour_de
         ):
-            return "Confirmed", e, p
-        if p >= self.partial_p:
-            return "Partially Confirmed", e, p
-        return "Not Confirmed", e, p
+            return "Confirmed", e, p, post
+        if post >= self.partial_p:
+            return "Partially Confirmed", e, p, post
+        return "Not Confirmed", e, p, post
 
     def assess(
         self,
@@ -1702,13 +1716,15 @@ class OfflineAssessor:
                 latency_s=time.perf_counter() - t0,
             )
         try:
-            best: tuple[dict[str, float], AssessmentLabel, float, float | None] | None = None
+            best: (
+                tuple[dict[str, float], AssessmentLabel, float, float | None, float | None] | None
+            ) = None
             for c in closeups:
                 m = self.measure(c.rgb, frame.rgb if frame is not None else None)
-                label, e, p = self._decide(m)
+                label, e, p, post = self._decide(m, hypothesis.confidence)
                 key = p if p is not None else e
                 if best is None or key > (best[3] if best[3] is not None else best[2]):
-                    best = (m, label, e, p)
+                    best = (m, label, e, p, post)
         except Exception as exc:  # never raise from assess
             from culvert_vision.core.ports import VlmFailure
 
@@ -1724,18 +1740,19 @@ class OfflineAssessor:
                 latency_s=time.perf_counter() - t0,
             )
         assert best is not None
-        m, label, e, p = best
+        m, label, e, p, post = best
         return AssessmentResult(
             backend=self.name,
             model=OFFLINE_MODEL,
             prompt=None,
             label=label,
-            description=_assessment_text(m, e, label, p),
+            description=_assessment_text(m, e, label, p, post),
             latency_s=time.perf_counter() - t0,
             meta={
                 "measurements": m,
                 "evidence": round(e, 3),
                 "probability": None if p is None else round(p, 4),
+                "probability_with_proposal": None if post is None else round(post, 4),
                 "hypothesis": hypothesis.rationale,
             },
         )
@@ -1756,7 +1773,11 @@ def _lab_small(rgb: NDArray[np.uint8], width: int) -> NDArray[np.float64]:
 
 
 def _assessment_text(
-    m: dict[str, float], evidence: float, label: str, p: float | None = None
+    m: dict[str, float],
+    evidence: float,
+    label: str,
+    p: float | None = None,
+    post: float | None = None,
 ) -> str:
     parts = []
     if m.get("seg_area", 0) > 0:
@@ -1782,7 +1803,9 @@ def _assessment_text(
         parts.append(f"thin dark lines are {m['lines_ratio']:.1f}x as dense in its centre")
     if m.get("periodicity", 0) > 0.3:
         parts.append(f"a repeating pattern (periodicity {m['periodicity']:.2f}: structure?)")
-    prob = f", P(defect) {p:.2f}" if p is not None else ""
+    prob = f", P(defect) {p:.2f} from the close-up" if p is not None else ""
+    if post is not None and p is not None and abs(post - p) >= 0.005:
+        prob += f", {post:.2f} with the proposal's confidence"
     if not parts:
         return (
             "Offline check (no VLM): the close-up's centre looks like its surround and the "
