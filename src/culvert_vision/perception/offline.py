@@ -1131,8 +1131,8 @@ REGION_FEATURES: tuple[str, ...] = (
 
 def region_features(anomalies: list[Anomaly], n_px: int = 1) -> NDArray[np.float64]:
     """Features (N, len(REGION_FEATURES)) of a frame's candidate regions, best score first.
-    Missing measurements (no depth, no wall fit) are given neutral values so that the model
-    also scores a plain photo."""
+    Missing measurements (a region stereo did not range, one on the water) get fixed
+    out-of-range values the trees can split on."""
     rows = []
     for rank, a in enumerate(anomalies):
         m = a.measurements
