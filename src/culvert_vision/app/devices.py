@@ -208,6 +208,20 @@ def build_robot(profile: RobotProfile, ctx: BuildContext) -> Robot:
     )
 
 
+def guard_base(robot: Robot, profile: RobotProfile, length_m: float) -> None:
+    """Put the motion guard (culvert bounds, step limit, slip check) in front of the base of
+    every robot whose base is not simulated, and of a simulated one whose profile asks for a
+    step or slip bound (tests of the guard)."""
+    from culvert_vision.robots.guard import GuardConfig, GuardedBase
+
+    safety = profile.safety
+    asked = safety.max_step_m is not None or safety.max_slip_m is not None
+    if profile.spec("base").backend == "sim" and not asked:
+        return
+    cfg = GuardConfig(length_m, safety.max_step_m, safety.max_slip_m)
+    robot.base = GuardedBase(robot.base, cfg)
+
+
 def make_clock(profile: RobotProfile) -> Clock:
     """The clock the profile names: simulated, or the robot's wall time."""
     if profile.clock == "sim":

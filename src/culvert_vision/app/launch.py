@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from culvert_vision.app.devices import BuildContext, build_robot, make_clock
+from culvert_vision.app.devices import BuildContext, build_robot, guard_base, make_clock
 from culvert_vision.app.profile import RobotProfile, load_robot_profile
 from culvert_vision.app.vlm import make_assessor, make_proposer, vlm_backend
 from culvert_vision.core.ports import Assessor, Proposer
@@ -215,8 +215,10 @@ def build_mission(
     rig = load_rig_for(opts)
     scene, truth = load_scene_for(opts)
     profile = load_robot_profile(opts.robot)
+    length_m = mission_length_m(opts, scene)
     if with_devices:
         robot, ctx = build_devices(opts, profile, rig, scene)
+        guard_base(robot, profile, length_m)
     else:
         robot, ctx = None, BuildContext(rig=rig, clock=make_clock(profile), seed=opts.seed)
     proposer, assessor = build_vlm(opts, scene)
@@ -224,7 +226,7 @@ def build_mission(
         run_dir=run_dir,
         robot=robot,  # type: ignore[arg-type]  # None only until the caller sets it
         rig=rig,
-        config=mission_config(opts, mission_length_m(opts, scene), rig),
+        config=mission_config(opts, length_m, rig),
         proposer=proposer,
         assessor=assessor,
         fallback_proposer=make_proposer("offline"),
@@ -233,6 +235,7 @@ def build_mission(
         options=RunnerOptions(
             sim_time=profile.clock == "sim" if sim_time is None else sim_time,
             merge_stops=opts.merge_stops,
+            return_battery_percent=profile.safety.return_battery_percent,
         ),
         mission_id=run_dir.name,
         scene=None if scene is None else scene.name,

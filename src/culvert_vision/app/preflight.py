@@ -20,8 +20,21 @@ from culvert_vision.errors import PreflightError
 if TYPE_CHECKING:
     from culvert_vision.app.launch import Mission
 
-#: Free space a run folder needs before a mission starts (frames and close-ups are PNGs).
+#: Free space a run folder needs at the least, whatever the estimate says.
 MIN_FREE_DISK_BYTES = 200 * 1024 * 1024
+#: Bytes per pixel of a stored image, measured on culvert-110 run folders (PNG level 1: colour
+#: ~1.6 B/px of 3, depth ~0.9 B/px of 2) with a margin; close-ups per waypoint as planned there.
+PNG_BYTES_PER_PX = {"rgb": 2.0, "depth": 1.2}
+CLOSEUPS_PER_WAYPOINT = 5.0
+DISK_MARGIN = 1.5
+
+
+def estimate_run_bytes(n_waypoints: int, camera1_px: int, camera2_px: int) -> int:
+    """What a run folder of ``n_waypoints`` will take on disk: a colour frame and its depth
+    per waypoint, the close-ups, times a margin (pure)."""
+    frame = camera1_px * (PNG_BYTES_PER_PX["rgb"] + PNG_BYTES_PER_PX["depth"])
+    closeups = CLOSEUPS_PER_WAYPOINT * camera2_px * PNG_BYTES_PER_PX["rgb"]
+    return int(DISK_MARGIN * n_waypoints * (frame + closeups))
 
 
 def ask(name: str, obj: Any) -> list[CheckResult]:
@@ -54,17 +67,45 @@ def backend_checks(mission: Mission) -> list[CheckResult]:
 
 
 def disk_space(mission: Mission) -> list[CheckResult]:
-    """The run folder's disk has room for the mission's images."""
-    free = shutil.disk_usage(mission.runner.run_dir).free
-    ok = free >= MIN_FREE_DISK_BYTES
-    detail = f"{free / 2**20:.0f} MiB free at {mission.runner.run_dir}"
+    """The run folder's disk has room for the mission's estimated size."""
+    runner = mission.runner
+    rig = runner.rig
+    need = max(
+        MIN_FREE_DISK_BYTES,
+        estimate_run_bytes(
+            len(runner.config.waypoints_m),
+            rig.camera1.width * rig.camera1.height,
+            rig.camera2.width * rig.camera2.height,
+        ),
+    )
+    free = shutil.disk_usage(runner.run_dir).free
+    ok = free >= need
+    detail = f"{free / 2**20:.0f} MiB free at {runner.run_dir}, {need / 2**20:.0f} MiB needed"
     if not ok:
-        detail += f"; a mission needs at least {MIN_FREE_DISK_BYTES / 2**20:.0f} MiB: free space"
+        detail += ": free space, or write the run elsewhere with --out"
     return [CheckResult("disk_space", ok, detail)]
 
 
+def battery(mission: Mission) -> list[CheckResult]:
+    """Charge at or above the profile's ``min_battery_percent`` (when it sets one)."""
+    from culvert_vision.mission.hardware import BatteryReporting
+    from culvert_vision.robots.safety import check_battery
+
+    need = mission.profile.safety.min_battery_percent
+    if need is None:
+        return []
+    base = mission.runner.robot.base
+    level = base.battery_percent() if isinstance(base, BatteryReporting) else None
+    r = check_battery(level, need)
+    return [CheckResult(r.name, r.ok, r.detail)]
+
+
 #: Checks of the mission as a whole, run after the backends' own, in this order.
-MISSION_CHECKS: tuple[Callable[[Mission], list[CheckResult]], ...] = (backend_checks, disk_space)
+MISSION_CHECKS: tuple[Callable[[Mission], list[CheckResult]], ...] = (
+    backend_checks,
+    battery,
+    disk_space,
+)
 
 
 def first_failure(results: Iterable[CheckResult]) -> CheckResult | None:
@@ -93,4 +134,12 @@ def run_preflight(mission: Mission) -> list[CheckResult]:
     return results
 
 
-__all__ = ["MISSION_CHECKS", "ask", "backend_checks", "disk_space", "run_preflight"]
+__all__ = [
+    "MISSION_CHECKS",
+    "ask",
+    "backend_checks",
+    "battery",
+    "disk_space",
+    "estimate_run_bytes",
+    "run_preflight",
+]

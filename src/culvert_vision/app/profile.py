@@ -22,7 +22,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from culvert_vision.config.loader import load_model, packaged_config_path
 from culvert_vision.errors import ConfigError
@@ -63,6 +63,18 @@ class SafetyConfig(BaseModel):
     min_battery_percent: float | None = Field(default=None, ge=0, le=100)
     max_step_m: float | None = Field(default=None, gt=0)  # longest one axial move commanded
     max_slip_m: float | None = Field(default=None, gt=0)  # odometry vs commanded, per move
+    #: below this charge the mission stops inspecting and walks back to the entrance portal
+    return_battery_percent: float | None = Field(default=None, ge=0, le=100)
+
+    @model_validator(mode="after")
+    def _return_below_start(self) -> SafetyConfig:
+        lo, start = self.return_battery_percent, self.min_battery_percent
+        if lo is not None and start is not None and lo >= start:
+            raise ValueError(
+                f"return_battery_percent ({lo:g}) must be below min_battery_percent ({start:g}): "
+                "a mission that may start must not have to turn back at once"
+            )
+        return self
 
 
 class RobotProfile(BaseModel):

@@ -63,7 +63,10 @@ from culvert_vision.mission.records import (
     ViewpointRecord,
 )
 
-Phase = Literal["ready", "running", "finishing", "done", "interrupted"]
+#: "returning": the battery fell below the return threshold and the robot walks back to the
+#: entrance portal; "returned": it is there, and the VLM work already started is finished before
+#: the findings are written as "aborted: battery".
+Phase = Literal["ready", "running", "finishing", "returning", "returned", "done", "interrupted"]
 
 
 @dataclass(frozen=True)
@@ -195,6 +198,22 @@ class FindingsWritten:
     path: str
 
 
+@dataclass(frozen=True)
+class BatteryLow:
+    """The base's battery read below the profile's return threshold, between robot actions."""
+
+    percent: float
+    threshold_percent: float
+    x_m: float
+
+
+@dataclass(frozen=True)
+class ReturnedToPortal:
+    """The robot walked back to the entrance portal (``x_m`` is where odometry says it is)."""
+
+    x_m: float
+
+
 Event = (
     Start
     | Resumed
@@ -206,6 +225,8 @@ Event = (
     | AssessmentReady
     | HardwareFaulted
     | FindingsWritten
+    | BatteryLow
+    | ReturnedToPortal
 )
 EVENT_TYPES: dict[str, type] = {
     t.__name__: t
@@ -220,6 +241,8 @@ EVENT_TYPES: dict[str, type] = {
         AssessmentReady,
         HardwareFaulted,
         FindingsWritten,
+        BatteryLow,
+        ReturnedToPortal,
     )
 }
 
@@ -297,6 +320,15 @@ class WriteFindings:
     status: str
 
 
+@dataclass(frozen=True)
+class ReturnToPortal:
+    """Robot: lights off, gimbal to neutral, walk back to the entrance portal (``x_m``)."""
+
+    key: str
+    x_m: float
+    reason: str
+
+
 Action = (
     CaptureFrame
     | VisitStop
@@ -306,8 +338,9 @@ Action = (
     | RequestAssessment
     | SafeState
     | WriteFindings
+    | ReturnToPortal
 )
-ROBOT_ACTIONS = (CaptureFrame, VisitStop)
+ROBOT_ACTIONS = (CaptureFrame, VisitStop, ReturnToPortal)
 VLM_ACTIONS = (RequestProposal, RequestAssessment)
 
 
@@ -335,6 +368,7 @@ class MissionState:
     vlm_disabled: bool = False
     fault: HardwareFaulted | None = None
     findings_status: str | None = None
+    abort_reason: str | None = None  # why the mission ended early but orderly ("battery")
     warnings: tuple[str, ...] = ()
 
     @property
@@ -542,16 +576,16 @@ def _roi_ready_for_assessment(state: MissionState, rid: str) -> tuple[str, ...] 
 
 def _schedule(state: MissionState) -> tuple[MissionState, list[Action]]:
     """Decide what to start now, given what is done and what is in flight."""
-    if state.phase != "running":
+    if state.phase not in ("running", "returned"):
         return state, []
     cfg = state.config
     actions: list[Action] = []
     in_flight = list(state.in_flight)
     n = state.n_waypoints
 
-    # Robot: one action at a time, strictly in agenda order.
+    # Robot: one action at a time, strictly in agenda order (none once back at the portal).
     robot_busy = any(k.startswith(("frame:", "visit:")) for k in in_flight)
-    item = next_robot_item(state)
+    item = next_robot_item(state) if state.phase == "running" else None
     if not robot_busy and item is not None:
         kind, val = item
         if kind == "frame":
@@ -615,9 +649,10 @@ def _schedule(state: MissionState) -> tuple[MissionState, list[Action]]:
 
     state = _replace(state, in_flight=tuple(in_flight))
     if robot_done and not in_flight and _all_assessed(state):
-        key = "findings:completed"
+        status = "completed" if state.abort_reason is None else f"aborted: {state.abort_reason}"
+        key = f"findings:{status}"
         state = _replace(state, phase="finishing", in_flight=(key,))
-        actions.append(WriteFindings(key, "completed"))
+        actions.append(WriteFindings(key, status))
     return state, actions
 
 
@@ -669,7 +704,9 @@ def _on_resumed(state: MissionState, event: Resumed) -> Transition:
     if state.phase == "done":
         return state, []
     # Whatever was in flight died with the old process: schedule it again.
-    return _replace(state, phase="running", in_flight=(), fault=None, findings_status=None), []
+    return _replace(
+        state, phase="running", in_flight=(), fault=None, findings_status=None, abort_reason=None
+    ), []
 
 
 def _on_fault(state: MissionState, event: HardwareFaulted) -> Transition:
@@ -681,6 +718,33 @@ def _on_fault(state: MissionState, event: HardwareFaulted) -> Transition:
         state, phase="interrupted", fault=event, in_flight=(key,), warnings=(*state.warnings, w)
     )
     return state, [SafeState("safe", w), WriteFindings(key, "interrupted")]
+
+
+def _on_battery_low(state: MissionState, event: BatteryLow) -> Transition:
+    """Stop inspecting and walk back to the portal; what is captured is still assessed."""
+    if state.phase != "running":
+        return state, []
+    w = (
+        f"battery at {event.percent:.0f} % at x = {event.x_m:.1f} m, below the return threshold "
+        f"{event.threshold_percent:.0f} %: inspection stopped, returning to the entrance portal"
+    )
+    key = "return:portal"
+    robot = ("frame:", "visit:")
+    in_flight = (*(k for k in state.in_flight if not k.startswith(robot)), key)
+    state = _replace(
+        state,
+        phase="returning",
+        abort_reason="battery",
+        in_flight=in_flight,
+        warnings=(*state.warnings, w),
+    )
+    return state, [ReturnToPortal(key, 0.0, w)]
+
+
+def _on_returned(state: MissionState, event: ReturnedToPortal) -> Transition:
+    if state.phase != "returning":
+        return state, []
+    return _done(state, "return:portal", phase="returned"), []
 
 
 def _on_findings_written(state: MissionState, event: FindingsWritten) -> Transition:
@@ -821,6 +885,8 @@ _LIFE_CYCLE: dict[type, Callable[[MissionState, Any], Transition]] = {
     Resumed: _on_resumed,
     HardwareFaulted: _on_fault,
     FindingsWritten: _on_findings_written,
+    BatteryLow: _on_battery_low,
+    ReturnedToPortal: _on_returned,
 }
 #: Events of the work: handled while running (answers also once interrupted, see _apply).
 _WORK: dict[type, Callable[[MissionState, Any], Transition]] = {
@@ -842,7 +908,7 @@ def _apply(state: MissionState, event: Event) -> Transition:
     if work is None:
         raise TypeError(f"unknown event {type(event).__name__}")
     answer = isinstance(event, ProposalReady | AssessmentReady)
-    if state.phase not in ("running", "finishing") and not (
+    if state.phase not in ("running", "finishing", "returning", "returned") and not (
         state.phase == "interrupted" and answer
     ):
         # Robot events after a fault change nothing. VLM answers that were in flight are

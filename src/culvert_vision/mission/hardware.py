@@ -119,6 +119,15 @@ class AxialBase(Device, Protocol):
         ...
 
 
+@runtime_checkable
+class BatteryReporting(Protocol):
+    """A base that knows its charge (a real robot's state; the simulator when configured)."""
+
+    def battery_percent(self) -> float | None:
+        """State of charge in percent, or None when it cannot be read now."""
+        ...
+
+
 @dataclass(frozen=True)
 class PanTiltCommand:
     """What a pan-tilt was asked for and what it actually commanded after its clamp (rad)."""

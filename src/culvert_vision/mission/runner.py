@@ -48,6 +48,7 @@ from culvert_vision.mission.controller import (
     Analyse,
     Analysed,
     AssessmentReady,
+    BatteryLow,
     CaptureFrame,
     Event,
     FindingsWritten,
@@ -61,6 +62,8 @@ from culvert_vision.mission.controller import (
     RequestAssessment,
     RequestProposal,
     Resumed,
+    ReturnedToPortal,
+    ReturnToPortal,
     SafeState,
     Start,
     StopVisited,
@@ -71,7 +74,7 @@ from culvert_vision.mission.controller import (
     step,
 )
 from culvert_vision.mission.findings import build_findings
-from culvert_vision.mission.hardware import HardwareFault, Robot
+from culvert_vision.mission.hardware import BatteryReporting, HardwareFault, Robot
 from culvert_vision.mission.records import (
     AssessmentRecord,
     CaptureRecord,
@@ -114,6 +117,9 @@ class RunnerOptions:
     png_compress_level: int = 1
     save_depth: bool = True
     drain_timeout_s: float = 90.0  # wait this long for answers in flight after a fault
+    #: Below this charge (percent), read between robot actions, the robot stops inspecting and
+    #: walks back to the entrance portal (the robot profile's ``safety.return_battery_percent``).
+    return_battery_percent: float | None = None
 
 
 @dataclass
@@ -417,6 +423,11 @@ class MissionRunner:
             # Nothing more is started: drop queued robot and compute work (it is redone on
             # resume); answers in flight are drained before the findings are written.
             self._queue = deque(a for a in self._queue if isinstance(a, WriteFindings))
+        elif self.state.phase in ("returning", "returned"):
+            # Walking back: no more inspection moves; computing and assessing go on.
+            self._queue = deque(
+                a for a in self._queue if not isinstance(a, CaptureFrame | VisitStop)
+            )
 
     def _submit(self, a: RequestProposal | RequestAssessment) -> None:
         assert self._pool is not None and self.journal is not None
@@ -509,12 +520,29 @@ class MissionRunner:
             arec = assessment_record(a.roi_id, a.role, res)
             self._feed(AssessmentReady(arec), "assessment", label=arec.label, ok=arec.ok)
 
+    def _battery_low(self) -> bool:
+        """Read the charge before a robot action; below the return threshold, tell the
+        controller (which sends the robot back to the portal) and return True."""
+        threshold = self.options.return_battery_percent
+        base = self.robot.base
+        if threshold is None or not isinstance(base, BatteryReporting):
+            return False
+        level = base.battery_percent()
+        if level is None or level >= threshold:
+            return False
+        self._feed(BatteryLow(float(level), float(threshold), base.pose_x()), "battery_low")
+        return True
+
     def _perform(self, a: Action) -> None:
         try:
+            if isinstance(a, CaptureFrame | VisitStop) and self._battery_low():
+                return
             if isinstance(a, CaptureFrame):
                 self._feed(self._capture_frame(a), "observation")
             elif isinstance(a, VisitStop):
                 self._feed(self._visit(a), "capture")
+            elif isinstance(a, ReturnToPortal):
+                self._feed(self._return_to_portal(a), "returned")
             elif isinstance(a, Analyse):
                 t0 = time.perf_counter()
                 ev = self._analyse(a)
@@ -548,6 +576,13 @@ class MissionRunner:
     def _move(self, x_m: float) -> None:
         if abs(self.robot.base.pose_x() - x_m) > _POSE_TOL_M:
             self.robot.base.move_to(x_m)
+
+    def _return_to_portal(self, a: ReturnToPortal) -> ReturnedToPortal:
+        r = self.robot
+        r.lights.all_off()
+        r.pan_tilt.command(0.0, 0.0)  # stowed at neutral for the walk
+        r.base.move_to(a.x_m)
+        return ReturnedToPortal(r.base.pose_x())
 
     def _capture_frame(self, a: CaptureFrame) -> FrameCaptured:
         r = self.robot
@@ -796,6 +831,8 @@ def _last_x(contents: JournalContents) -> float:
             return float(rec["x_m"])
         if e.get("type") == "resume" and isinstance(e.get("x_m"), int | float):
             return float(e["x_m"])
+        if e.get("type") == "returned" and isinstance(ev.get("x_m"), int | float):
+            return float(ev["x_m"])
     return 0.0
 
 

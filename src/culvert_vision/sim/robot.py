@@ -77,6 +77,12 @@ class SimOptions:
     depth_noise: bool = True
     depth_k_per_m: float = 0.0025
     x_limits_m: tuple[float, float] | None = None  # default: (-1, length + 1)
+    #: The base's battery: None reports no charge (as before); else the charge at the start, in
+    #: percent, draining linearly with mission time (Spot walks about 90 min on a charge).
+    battery_start_percent: float | None = None
+    battery_drain_percent_per_min: float = 1.1
+    #: A stuck foot (tests of the slip check): the base cannot get past this odometry x.
+    stuck_at_m: float | None = None
     #: Inject faults for tests: device name ('base', 'pan_tilt', 'camera1', 'camera2',
     #: 'lights') -> raise HardwareFault on that call number (1 = first call).
     fault_on_call: Mapping[str, int] | None = None
@@ -156,7 +162,17 @@ class SimBase(_DeviceBase):
         )
         self.clock.sleep(duration)
         self._x_odo = float(x_m + err) if dist >= 1e-9 else self._x_odo
+        stuck = self.opts.stuck_at_m
+        if stuck is not None and x_m > stuck:  # walked on the spot: odometry shows it
+            self._x_odo = min(self._x_odo, max(float(stuck), self._x_odo - dist))
         return MoveResult(x_m=self._x_odo, duration_s=duration)
+
+    def battery_percent(self) -> float | None:
+        start = self.opts.battery_start_percent
+        if start is None:
+            return None
+        used = self.opts.battery_drain_percent_per_min * self.clock.now() / 60.0
+        return max(0.0, float(start) - used)
 
     def pose_x(self) -> float:
         return self._x_odo

@@ -16,3 +16,4 @@ safety:
   min_battery_percent: null
   max_step_m: null
   max_slip_m: null
+  return_battery_percent: null
