@@ -68,6 +68,9 @@ def test_a_typo_in_a_profile_names_the_file_the_key_and_the_fix(tmp_path: Path) 
     path.write_text(yaml.safe_dump(bad))
     with pytest.raises(ConfigError, match=r"devices.base.gait_overhed_s: .*'gait_overhead_s'"):
         launch.build_mission(opts, tmp_path / "run")
+    path.write_text(yaml.safe_dump(dict(doc, clock="wal")))
+    with pytest.raises(ConfigError, match=r"typo.yaml: clock: no clock 'wal'.*'wall'"):
+        launch.build_mission(opts, tmp_path / "run")
     with pytest.raises(ConfigError, match="did you mean 'sim'"):
         load_robot_profile("simm")
 
@@ -280,9 +283,10 @@ def test_a_custom_rigs_speed_sets_the_field_time(tmp_path: Path) -> None:
     for speed in (0.3, 0.6):
         out = tmp_path / f"out-{speed}"
         rig = _rig_file(tmp_path, speed)
-        res = CliRunner().invoke(
-            build_app(), ["inspect", *FAST, "--rig", str(rig), "--out", str(out)]
-        )
+        # the oracle's modelled answers take no time: the field time is the robot's own
+        # (the offline proposer's answers take their real compute time, which varies)
+        args = ["--vlm", "sim-oracle", "--oracle-latency", "0", "--rig", str(rig)]
+        res = CliRunner().invoke(build_app(), ["inspect", *FAST, *args, "--out", str(out)])
         assert res.exit_code == 0, res.output
         runs[speed] = _walk(_only_run(out))
         mission = json.loads((_only_run(out) / "mission.json").read_text())
@@ -293,3 +297,34 @@ def test_a_custom_rigs_speed_sets_the_field_time(tmp_path: Path) -> None:
     assert walked > 5.0
     # every metre walked costs 1/0.3 - 1/0.6 s more at the slower speed (stop errors: mm)
     assert t_slow - t_fast == pytest.approx(walked * (1 / 0.3 - 1 / 0.6), abs=0.25)
+
+
+def test_a_resumed_mission_flies_the_rig_and_robot_it_recorded_not_edited_files(
+    tmp_path: Path,
+) -> None:
+    rig_path = _rig_file(tmp_path, 0.6)
+    profile = yaml.safe_load(Path(load_robot_profile("sim").source).read_text())
+    profile["devices"]["base"] = {"backend": "sim", "gait_overhead_s": 2.0}
+    profile_path = tmp_path / "robot.yaml"
+    profile_path.write_text(yaml.safe_dump(profile))
+    opts = launch.LaunchOptions(
+        sim="smoke",
+        camera_scale=SCALE,
+        rig=str(rig_path),
+        robot=str(profile_path),
+        sim_faults={"camera2": 2},
+    )
+    first = launch.start(opts, tmp_path)
+    flown = first.rig
+    first.run()
+    assert first.state.phase == "interrupted"
+    doc = yaml.safe_load(rig_path.read_text())
+    doc["base"]["axial_speed_m_s"] = 0.1  # edited after the flight
+    rig_path.write_text(yaml.safe_dump(doc))
+    profile["devices"]["base"] = {"backend": "simm"}  # broken after the flight
+    profile_path.write_text(yaml.safe_dump(profile))
+    again = launch.resume(first.run_dir)
+    assert again.rig == flown and again.rig.base_speed_m_s == 0.6
+    assert again.robot.base.opts.gait_overhead_s == 2.0  # type: ignore[attr-defined]
+    again.run()
+    assert again.state.phase == "done"

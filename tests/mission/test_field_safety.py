@@ -37,10 +37,9 @@ def inspect(out: Path, robot: Path, *extra: str) -> tuple[int, str]:
     return res.exit_code, res.output
 
 
-def resume(run: Path) -> tuple[int, str]:
-    res = CliRunner().invoke(
-        build_app(), ["inspect", "--resume", str(run), "--quiet", "--no-report"]
-    )
+def resume(run: Path, *extra: str) -> tuple[int, str]:
+    args = ["inspect", "--resume", str(run), "--quiet", "--no-report", *extra]
+    res = CliRunner().invoke(build_app(), args)
     return res.exit_code, res.output
 
 
@@ -117,10 +116,16 @@ def test_a_stuck_foot_stops_the_robot_as_a_fault_and_resumes_once_fixed(
     kinds = [e["type"] for e in events]
     assert kinds.index("safe_state") > kinds.index("fault")
     assert json.loads((run / "findings.json").read_text())["summary"]["status"] == "interrupted"
-    profile(robot, {}, max_slip_m=0.3, max_step_m=4.0)  # the operator freed the foot
+    # The same profile again would be stuck again; the operator frees the foot and says so.
     code, out = resume(run)
+    assert code == 3 and "stuck foot" in out, out
+    freed = profile(tmp_path / "freed.yaml", {}, max_slip_m=0.3, max_step_m=4.0)
+    code, out = resume(run, "--robot", str(freed))
     assert code == 0, out
     assert findings(run) == reference
+    assert any(
+        "resumed with the robot profile" in w for e in journal(run) for w in e.get("warnings", [])
+    )
 
 
 def test_preflight_refuses_a_flat_battery_before_any_motion(tmp_path: Path) -> None:

@@ -20,11 +20,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from culvert_vision.app.devices import BuildContext, build_robot, guard_base, make_clock
+from culvert_vision.app.devices import BuildContext, build_robot, guard_base
 from culvert_vision.app.profile import RobotProfile, load_robot_profile
 from culvert_vision.app.vlm import make_assessor, make_proposer, vlm_backend
 from culvert_vision.core.ports import Assessor, Proposer
-from culvert_vision.errors import BackendError, ConfigError
+from culvert_vision.errors import ConfigError
 from culvert_vision.geometry.rig import Rig
 from culvert_vision.mission.controller import MissionConfig
 from culvert_vision.mission.hardware import Robot
@@ -116,34 +116,7 @@ def load_scene_for(opts: LaunchOptions) -> tuple[Any, dict[str, Any] | None]:
 
 def vlm_options(opts: LaunchOptions, scene: Any, role: str = "proposer") -> dict[str, Any]:
     """The options of ``role``'s backend (``proposer`` or ``assessor``) from launch options."""
-    b = vlm_backend(opts.vlm).name
-    if b in ("openai", "openai-compatible"):
-        prompt = opts.proposal_prompt if role == "proposer" else opts.assessment_prompt
-        o: dict[str, Any] = {
-            "model": opts.model,
-            "prompt": prompt,
-            "box_format": opts.box_format if role == "proposer" else None,
-            "base_url": opts.base_url,
-        }
-        return {k: v for k, v in o.items() if v is not None}
-    if b == "sim-oracle":
-        if scene is None:
-            raise BackendError("--vlm sim-oracle needs a simulated scene: add --sim SCENE")
-        o = {
-            "scene": scene,
-            "seed": opts.seed,
-            "miss_rate": opts.oracle_miss_rate,
-            "false_alarm_rate": opts.oracle_false_alarm_rate,
-            "jitter": opts.oracle_jitter,
-        }
-        if opts.oracle_latency_s is not None:
-            o["latency_s"] = opts.oracle_latency_s
-        return o
-    if b == "replay":
-        if not opts.replay_dir:
-            raise BackendError("--vlm replay needs the run folder to replay: use --replay RUN_DIR")
-        return {"run_dir": opts.replay_dir}
-    return {}
+    return vlm_backend(opts.vlm).from_launch(opts, scene, role)
 
 
 def build_vlm(opts: LaunchOptions, scene: Any) -> tuple[Proposer, Assessor]:
@@ -153,18 +126,11 @@ def build_vlm(opts: LaunchOptions, scene: Any) -> tuple[Proposer, Assessor]:
     return proposer, assessor
 
 
-def _expected_latency_s(opts: LaunchOptions) -> float:
-    """What a first answer is expected to take, for the "auto" next-frame policy."""
-    if opts.vlm == "sim-oracle":
-        return 45.0 if opts.oracle_latency_s is None else opts.oracle_latency_s
-    return 0.0 if opts.vlm == "offline" else 45.0
-
-
 def mission_config(opts: LaunchOptions, length_m: float, rig: Rig) -> MissionConfig:
     """The controller's config; the peek threshold follows the rig's own axial speed."""
     return MissionConfig(
         peek_min_latency_s=2.0 * opts.waypoint_spacing_m / rig.base_speed_m_s,
-        expected_latency_s=_expected_latency_s(opts),
+        expected_latency_s=vlm_backend(opts.vlm).expected_latency_s(opts),
         length_m=length_m,
         waypoint_spacing_m=opts.waypoint_spacing_m,
         pipeline=opts.pipeline,
@@ -184,9 +150,7 @@ def build_devices(
     sim_options: dict[str, Any] = {}
     if opts.sim_faults:
         sim_options["fault_on_call"] = dict(opts.sim_faults)
-    ctx = BuildContext(
-        rig=rig, clock=make_clock(profile), seed=opts.seed, scene=scene, sim_options=sim_options
-    )
+    ctx = BuildContext(rig=rig, seed=opts.seed, scene=scene, sim_options=sim_options)
     robot = build_robot(profile, ctx)
     robot.on_disconnect.append(ctx.close)  # shared resources (a ROS node, ...) go with it
     return robot, ctx
@@ -208,19 +172,23 @@ def build_mission(
     plan_fn: Any = None,
     with_devices: bool = True,
     sim_time: bool | None = None,
+    rig: Rig | None = None,
+    profile: RobotProfile | None = None,
 ) -> Mission:
     """Every part of the mission of ``opts``, wired, writing into ``run_dir`` (nothing is
     connected or written yet). ``with_devices`` False leaves ``runner.robot`` for the caller
-    to set (a robot reached over ROS 2, whose node the caller owns)."""
-    rig = load_rig_for(opts)
+    to set (a robot reached over ROS 2, whose node the caller owns). ``rig`` replaces the
+    rig of ``opts`` and ``profile`` its robot profile (a resumed mission flies the rig and the
+    robot it recorded)."""
+    rig = load_rig_for(opts) if rig is None else rig
     scene, truth = load_scene_for(opts)
-    profile = load_robot_profile(opts.robot)
+    profile = load_robot_profile(opts.robot) if profile is None else profile
     length_m = mission_length_m(opts, scene)
     if with_devices:
         robot, ctx = build_devices(opts, profile, rig, scene)
         guard_base(robot, profile, length_m)
     else:
-        robot, ctx = None, BuildContext(rig=rig, clock=make_clock(profile), seed=opts.seed)
+        robot, ctx = None, BuildContext(rig=rig, seed=opts.seed, profile=profile)
     proposer, assessor = build_vlm(opts, scene)
     runner = MissionRunner(
         run_dir=run_dir,
@@ -294,6 +262,28 @@ def _legacy_launch(data: dict[str, Any]) -> dict[str, Any]:
     return data
 
 
+def flown_rig(run_dir: Path, opts: LaunchOptions) -> Rig:
+    """The rig a run folder recorded (so an edited rig file cannot change a resumed or replayed
+    mission); folders that recorded it only in part fall back to ``opts``' rig file."""
+    from culvert_vision.runfolder import rig_of_run
+
+    rig, note = rig_of_run(run_dir)
+    return rig if note is None else load_rig_for(opts)
+
+
+def flown_profile(run_dir: Path, opts: LaunchOptions) -> RobotProfile:
+    """The robot profile a run folder recorded (an edited profile file cannot change a resumed
+    mission); folders from before profiles take ``opts``' profile."""
+    from culvert_vision.config.loader import validate
+
+    recorded = read_mission(run_dir).get("robot_profile")
+    if not isinstance(recorded, dict):
+        return load_robot_profile(opts.robot)
+    where = f"{run_dir}/mission.json: robot_profile"
+    fields = {k: v for k, v in recorded.items() if k != "source"}
+    return validate(fields, RobotProfile, where).model_copy(update={"source": where})
+
+
 def launch_of(run_dir: Path) -> LaunchOptions:
     data = read_mission(run_dir)
     if "launch" not in data:
@@ -305,15 +295,33 @@ def launch_of(run_dir: Path) -> LaunchOptions:
 
 
 def resume(
-    run_dir: Path, *, on_progress: Callable[[MissionRunner], None] | None = None
+    run_dir: Path,
+    *,
+    on_progress: Callable[[MissionRunner], None] | None = None,
+    robot: str | None = None,
 ) -> MissionRunner:
-    """Set up a runner that continues the mission in ``run_dir`` from its journal."""
+    """Set up a runner that continues the mission in ``run_dir`` from its journal.
+
+    It flies the robot profile the run recorded, unless ``robot`` names a corrected one (a
+    renamed topic, a freed joint, a new lease host): that change is journaled with the resume.
+    """
     run_dir = Path(run_dir)
     opts = launch_of(run_dir)
     # Faults injected for a test belong to the first attempt, not to the resumed one.
     opts = dataclasses.replace(opts, sim_faults={})
     contents = open_for_resume(run_dir)
-    mission = build_mission(opts, run_dir, on_progress=on_progress)
+    if robot is None:
+        profile = flown_profile(run_dir, opts)
+    else:
+        profile = load_robot_profile(robot)
+        contents.warnings.append(f"resumed with the robot profile {profile.source}")
+    mission = build_mission(
+        opts,
+        run_dir,
+        on_progress=on_progress,
+        rig=flown_rig(run_dir, opts),
+        profile=profile,
+    )
     mission.runner.setup_resume(contents)
     return mission.runner
 
@@ -324,7 +332,10 @@ def replay(
     """A new mission with the launch options of ``source`` and its recorded VLM answers."""
     opts = launch_of(Path(source))
     opts = dataclasses.replace(opts, vlm="replay", replay_dir=str(Path(source)), sim_faults={})
-    mission = build_mission(opts, new_run_dir(out, opts), on_progress=on_progress)
+    rig, profile = flown_rig(Path(source), opts), flown_profile(Path(source), opts)
+    mission = build_mission(
+        opts, new_run_dir(out, opts), on_progress=on_progress, rig=rig, profile=profile
+    )
     return setup_and_check(mission, replay_of=str(source))
 
 

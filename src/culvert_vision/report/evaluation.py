@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from culvert_vision.core.kinds import kind_of_text
 from culvert_vision.errors import UserError
 from culvert_vision.geometry.camera import PinholeCamera
 from culvert_vision.geometry.culvert import (
@@ -47,10 +48,10 @@ from culvert_vision.geometry.rig import Rig
 from culvert_vision.geometry.transforms import apply_transform, invert_transform
 from culvert_vision.geometry.wallpatch import TWO_PI, WallPatch, patch_iou
 from culvert_vision.report.findings import Finding, FindingsFile, load_findings
-from culvert_vision.report.kinds import kind_of_text
+from culvert_vision.runfolder import RunLayout, read_truth
+from culvert_vision.runfolder.findings import POSITIVE_LABELS
 
 IOU_MIN = 0.1
-POSITIVE_LABELS = ("Confirmed", "Partially Confirmed")
 
 
 def match_matrix(
@@ -212,8 +213,7 @@ def finding_patch(f: Finding, radius_m: float) -> WallPatch | None:
     """The finding's wall patch: its extent, else its size around its centre, else a point;
     None when it was not placed on the wall."""
     if f.extent is not None:
-        e = f.extent
-        return WallPatch.normalised(e.x_min_m, e.x_max_m, e.angle_start_rad, e.angle_end_rad)
+        return WallPatch.of_extent(f.extent)
     if f.x_m is None or f.clock is None:
         return None
     a = float(clock_to_angle(f.clock))
@@ -354,7 +354,7 @@ class EvaluationError(UserError, ValueError):
 
 
 def load_truth(run_dir: str | Path) -> dict[str, Any]:
-    p = Path(run_dir) / "truth.json"
+    p = RunLayout(Path(run_dir)).truth_json
     if not p.is_file():
         raise EvaluationError(
             f"{p} not found: evaluation against ground truth needs a simulator run "
@@ -401,19 +401,14 @@ def _read_closeup_truth(
     from PIL import Image
 
     out: dict[str, list[tuple[dict[str, int], int]]] = {}
+    layout = RunLayout(run)
     for f in findings.findings:
         for c in f.closeups:
-            tp = run / (
-                c.path[: -len(".png")] + ".truth.npz" if c.path.endswith(".png") else c.path
-            )
-            img = run / c.path
-            if not (tp.is_file() and img.is_file()):
+            tp, img = layout.resolve(RunLayout.truth_rel(c.path)), layout.resolve(c.path)
+            if tp is None or img is None or not (tp.is_file() and img.is_file()):
                 continue
             try:
-                with np.load(tp, allow_pickle=False) as z:
-                    meta = (
-                        json.loads(bytes(z["__json__"]).decode()) if "__json__" in z.files else {}
-                    )
+                meta = read_truth(tp)
                 with Image.open(img) as im:
                     n_px = im.size[0] * im.size[1]
             except (OSError, ValueError, KeyError):

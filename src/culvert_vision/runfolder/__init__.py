@@ -15,10 +15,12 @@ Writing (:mod:`~.atomic`, :mod:`~.images`)
     ``sha256_file``, ``sha256_bytes``; ``png_bytes``, ``read_png``, ``depth_png_bytes``,
     ``decode_depth_png``, ``read_depth_png`` (16-bit mm), ``truth_bytes``, ``read_truth``.
 The journal (:mod:`~.journal`)
+    ``Entry`` (every line's ``type``, one name for writer and readers);
     ``Journal(path, start_seq=0)`` with ``append(type, t_sim_s, **payload)``,
     ``append_event(type, t_sim_s, record)``, ``close()``; ``read_journal(path) ->
     JournalContents`` (``entries``, ``warnings`` for torn lines, ``of_type(type)``,
-    ``events(EVENT_TYPES)``, ``last_seq``, ``last_t_sim``). Raises FileNotFoundError if absent.
+    ``events(EVENT_TYPES)``, ``last_seq``, ``last_t_sim``; ``RunFolderNotFound`` if absent);
+    ``event_field(entry, key)``: a field of a controller event's record in a line.
 Records (:mod:`~.codec`)
     ``encode(record) -> JSON-able``, ``decode(type, data) -> record`` (type-hint driven).
 ``mission.json`` and the rig (:mod:`~.mission`, :mod:`~.rig`)
@@ -29,10 +31,11 @@ Records (:mod:`~.codec`)
     note is None exactly when the rig is what was flown (older folders still read).
 ``findings.json`` (:mod:`~.findings`)
     pydantic models ``FindingsFile``, ``Finding``, ``Extent``, ``Closeup``, ``Viewpoint``,
-    ``Provenance``, ``Call``, ``Summary``; ``LABELS``; ``parse_findings``, ``load_findings``,
-    ``findings_schema()``, ``shipped_schema_path()``; ``write_findings(run_dir, doc)``
-    validates first: an invalid document goes to ``findings.invalid.json`` and
-    ``FindingsError`` (a ``UserError``) names each bad key.
+    ``Provenance``, ``Call``, ``Summary``; ``LABELS``, ``POSITIVE_LABELS``;
+    ``parse_findings``, ``load_findings``, ``findings_schema()``, ``shipped_schema_path()``;
+    ``write_findings(run_dir, doc)`` validates first: an invalid document goes to
+    ``findings.invalid.json`` and ``FindingsWriteError`` (a bug, not a user error) names each
+    bad key. Reading a bad ``findings.json`` raises ``FindingsError`` (a ``UserError``).
 The whole folder (:mod:`~.run`)
     ``read_run(run_dir) -> RunFolder`` (``findings``, ``rig``, ``rig_note``, ``mission``,
     ``truth``, ``journal`` entries, ``notes``, ``started()``, ``resolve(rel)``);
@@ -59,9 +62,11 @@ from culvert_vision.runfolder.codec import decode, encode
 from culvert_vision.runfolder.errors import RunFolderError, RunFolderNotFound
 from culvert_vision.runfolder.findings import (
     LABELS,
+    POSITIVE_LABELS,
     Finding,
     FindingsError,
     FindingsFile,
+    FindingsWriteError,
     findings_schema,
     load_findings,
     parse_findings,
@@ -76,7 +81,13 @@ from culvert_vision.runfolder.images import (
     read_truth,
     truth_bytes,
 )
-from culvert_vision.runfolder.journal import Journal, JournalContents, read_journal
+from culvert_vision.runfolder.journal import (
+    Entry,
+    Journal,
+    JournalContents,
+    event_field,
+    read_journal,
+)
 from culvert_vision.runfolder.layout import (
     CLOSEUPS_DIR,
     FINDINGS_CSV,
@@ -119,12 +130,15 @@ __all__ = [
     "MANUAL_DIR",
     "MISSION_JSON",
     "MISSION_SCHEMA",
+    "POSITIVE_LABELS",
     "REPORT_HTML",
     "RIG_SCHEMA",
     "TRUTH_JSON",
+    "Entry",
     "Finding",
     "FindingsError",
     "FindingsFile",
+    "FindingsWriteError",
     "Journal",
     "JournalContents",
     "RigRecordError",
@@ -139,6 +153,7 @@ __all__ = [
     "decode_depth_png",
     "depth_png_bytes",
     "encode",
+    "event_field",
     "findings_schema",
     "json_bytes",
     "load_findings",
