@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from types import MappingProxyType
 from typing import Any, TypeVar
 
@@ -53,6 +54,9 @@ class BuildContext:
     profile: RobotProfile | None = None
     #: options for the simulated world given at launch (e.g. injected faults), not per device
     sim_options: dict[str, Any] = field(default_factory=dict)
+    #: the mission's run folder (a backend keeps what a resume needs there) and length
+    run_dir: Path | None = None
+    length_m: float | None = None
     devices: dict[str, Device] = field(default_factory=dict)
     _resources: dict[str, Any] = field(default_factory=dict)
     _closers: list[Callable[[], None]] = field(default_factory=list)
@@ -166,6 +170,24 @@ def _sim_camera2(spec: DeviceSpec, ctx: BuildContext) -> Device:
     return cam
 
 
+# -- robots (not ROS) ---------------------------------------------------------------------------
+def _spot_sdk_base(spec: DeviceSpec, ctx: BuildContext) -> Device:
+    """A Spot through Boston Dynamics' SDK (the [spot] extra); the culvert frame's anchor is
+    kept in the run folder so that a resumed mission means the same place."""
+    from culvert_vision.robots.spot_sdk import config as spot
+    from culvert_vision.robots.spot_sdk.backend import ANCHOR_FILE, SpotSdkBase
+
+    where = ctx.profile.source if ctx.profile is not None and ctx.profile.source else "profile"
+    spot.reject_safety_keys(spec.options, where=where)  # they belong under safety:
+    check_options(spec, "base", set(spot.SpotSdkConfig.model_fields) - set(spot.SAFETY_OWNED), ctx)
+    safety = ctx.profile.safety.model_dump() if ctx.profile is not None else {}
+    return SpotSdkBase(
+        spot.config_from_profile(spec.options, safety, where=where),
+        culvert_length_m=ctx.length_m,
+        anchor_path=None if ctx.run_dir is None else ctx.run_dir / ANCHOR_FILE,
+    )
+
+
 #: (role, backend) -> factory. Adding a robot backend is one entry here plus its module.
 DEVICE_BACKENDS: Mapping[tuple[str, str], DeviceFactory] = MappingProxyType(
     {
@@ -174,6 +196,7 @@ DEVICE_BACKENDS: Mapping[tuple[str, str], DeviceFactory] = MappingProxyType(
         ("lights", "sim"): _sim_lights,
         ("camera1", "sim"): _sim_camera1,
         ("camera2", "sim"): _sim_camera2,
+        ("base", "spot-sdk"): _spot_sdk_base,
     }
 )
 
@@ -217,6 +240,20 @@ def build_robot(profile: RobotProfile, ctx: BuildContext) -> Robot:
         lights=d["lights"],  # type: ignore[arg-type]
         clock=clock,
     )
+
+
+def guard_base(robot: Robot, profile: RobotProfile, length_m: float) -> None:
+    """Put the motion guard (culvert bounds, step limit, slip check) in front of the base of
+    every robot whose base is not simulated, and of a simulated one whose profile asks for a
+    step or slip bound (tests of the guard)."""
+    from culvert_vision.robots.guard import GuardConfig, GuardedBase
+
+    safety = profile.safety
+    asked = safety.max_step_m is not None or safety.max_slip_m is not None
+    if profile.spec("base").backend == "sim" and not asked:
+        return
+    cfg = GuardConfig(length_m, safety.max_step_m, safety.max_slip_m)
+    robot.base = GuardedBase(robot.base, cfg)
 
 
 def _sim_clock(ctx: BuildContext | None) -> Clock:

@@ -31,14 +31,26 @@ That model is what keeps the usual false alarms out:
 
 Anomalous pixels become connected components, components become boxes, and each box gets a
 rationale written from what was measured (colour, size in metres and clock position when
-depth places it on the wall, frame-relative words when not), a follow-up probability from its
-score (they sum to 1 over the frame) and a confidence: the score's hit rate on the simulated
-benchmark scenes (a logistic fit, see ``benchmarks/offline_proposer.py --calibration``).
-Pure numpy/SciPy; no I/O; deterministic.
+depth places it on the wall, frame-relative words when not).
+
+In a modelled culvert a learned stage then decides (:mod:`culvert_vision.perception.
+offline_learned`): every candidate region (up to ``max_candidates``) is described by
+:data:`REGION_FEATURES` (cue strengths, wall residual, size, fill, range, place on the wall and
+against the water line) and a small boosted-tree model, trained on generated scenes only
+(``tools/offline_training.py``), gives P(the region's wall patch matches a true defect).
+Regions at ``min_probability`` or above are proposed, most probable first; P is the ROI's
+confidence (calibrated: see the reliability table of ``benchmarks/offline_inspection.py``) and
+the follow-up probabilities share it out over the frame. A plain photo (no depth, no wall fit)
+is judged by the hand-set score and its logistic fit, as the model has never seen one.
+
+The assessor (:class:`OfflineAssessor`) segments the close-up's centre and decides from the
+close-up's own evidence, with a model of its own. Pure numpy/SciPy; no I/O beyond reading
+the shipped model files; deterministic.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -87,6 +99,16 @@ class OfflineConfig(BaseModel):
     # is not proposed: in the simulated benchmark scenes no region scoring under 2 covered a
     # defect (see benchmarks/offline_proposer.py), and such weak regions only fill slots.
     min_score: float = Field(default=2.0, ge=0)
+    # The learned stage (perception/offline_learned.py): regions scoring at least
+    # candidate_min_score (up to max_candidates, best first) are scored by the shipped model
+    # of P(the region is a defect) from their measurements; those at min_probability or above
+    # are proposed, max_rois at most, and the probability is their confidence. Without the
+    # model file, or with learned=False, min_score and the logistic fit below decide.
+    learned: bool = True
+    candidate_min_score: float = Field(default=0.3, ge=0)
+    max_candidates: int = Field(default=12, ge=1)
+    min_probability: float = Field(default=0.15, ge=0, le=1)
+    select: bool = True  # False: every candidate, unselected (what the training reads)
     merge_gap_fraction: float = Field(default=0.015, ge=0)  # boxes closer than this merge
     max_merged_area_fraction: float = Field(default=0.2, gt=0, le=1)  # unless they grow past
     pad_fraction: float = Field(default=0.01, ge=0)  # margin added around each box
@@ -152,6 +174,7 @@ class Anomaly:
     cues: dict[str, float]  # cue name -> summed excess z over the region
     rationale: str
     measurements: dict[str, Any] = field(default_factory=dict)
+    probability: float | None = None  # the learned stage's P(defect), None without it
 
 
 # -- colour -----------------------------------------------------------------------------------
@@ -395,6 +418,9 @@ class _Analysis:
     circle: CulvertCircle | None = None
     offset_m: NDArray[np.float64] | None = None  # (h, w) radial offset from the wall
     weight: NDArray[np.float64] | None = None  # (h, w) score weight (range), None = 1
+    range_m: NDArray[np.float64] | None = None  # (h, w) measured or modelled range
+    model: WallModel | None = None
+    background_lab: tuple[float, float, float] | None = None  # median L, a, b of ``assess``
     meta: dict[str, Any] = field(default_factory=dict)
 
 
@@ -408,94 +434,161 @@ def _appearance(
     range_m: NDArray[np.float64] | None = None,
     rgb_fine: NDArray[np.uint8] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_], dict[str, NDArray[np.float64]]]:
+    """Appearance cues of one frame at the working resolution (h, w): the light-corrected
+    CIELAB image (h, w, 3), the mask of pixels that can be judged, and each cue's
+    excess z (h, w) over ``z_threshold``. Stages: exposure
+    mask, light falloff, outside light, range cut, colour and lightness, structure (texture,
+    thin lines, edges), excess over the threshold."""
     lin = srgb_to_linear(rgb_w / 255.0)
     Y = lin @ _M_RGB_XYZ[1]
+    assess = _exposed(lin, Y, depth_w is not None, cfg)
+    gain = _light_gain(Y, assess, depth_w, range_m, cfg, meta)
+    lab = linear_to_lab(np.clip(lin * gain[..., None], 0.0, 4.0))
+    if depth_w is not None and range_m is not None:
+        assess = assess & ~_outside_light(Y * gain, assess, depth_w, range_m, model, cfg, meta)
+    if np.count_nonzero(assess) < 64:
+        zero = np.zeros_like(Y)
+        return lab, assess, {k: zero for k in APPEARANCE_CUES}
+    assess = _within_range(assess, depth_w, range_m, cfg)
+    gidx = GroupIndex(groups, assess) if groups is not None else None
+    zL, z_col = _colour_lightness_z(lab, assess, gidx, cfg)
+    inner = _structure_mask(assess, depth_w, model, cfg)
+    gidx_in = GroupIndex(groups, inner) if groups is not None else None
+    z_tex, z_line, z_edge = _structure_z(
+        lab[..., 0], assess, inner, gidx_in, gain, rgb_fine, model, cfg
+    )
+    # Colour and lightness of a pixel a few counts above black are quantisation and noise
+    # (the dark far end); trust them in proportion to the raw signal.
+    L_raw = 116.0 * np.cbrt(np.clip(Y, 0.008856, None)) - 16.0
+    trust = np.clip((L_raw - cfg.min_signal_L) / cfg.min_signal_L, 0.0, 1.0)
+    trust_n = ndimage.uniform_filter(trust, 5)  # structure cues look at a neighbourhood
+    bright_ok = assess
+    if model is not None and depth_w is not None:
+        # Glints of the lamps on rippled water are bright by nature; colour still counts.
+        bright_ok = assess & ~((model.surface == 2) & ~np.isfinite(depth_w))
+    maps = {
+        "colour": (z_col * trust, assess, False),
+        "bright": (zL * trust, bright_ok, False),
+        "dark": (-zL * trust, assess, False),
+        "texture": (z_tex * trust_n, inner, True),
+        "lines": (z_line * trust_n, inner, True),
+        "edges": (z_edge * trust_n, inner, True),
+    }
+    cues = {k: _excess(*maps[k], cfg.z_threshold) for k in cfg.appearance_cues}
+    return lab, assess, cues
+
+
+def _exposed(
+    lin: NDArray[np.float64], Y: NDArray[np.float64], has_depth: bool, cfg: OfflineConfig
+) -> NDArray[np.bool_]:
+    """Pixels exposed well enough to judge: above the dark floor, not glare."""
     floor = cfg.dark_floor
-    if depth_w is None:
+    if not has_depth:
         floor = max(floor, cfg.dark_relative * float(np.median(Y)))
-    assess = (floor < Y) & ~np.all(lin > srgb_to_linear(np.array(cfg.saturated)), axis=-1)
-    h, w = Y.shape
-    gain: NDArray[np.float64]
-    if depth_w is not None:
-        lo, hi = cfg.depth_range_m
-        ok = assess & np.isfinite(depth_w) & (depth_w >= lo) & (depth_w <= hi)
-        if np.count_nonzero(ok) > 64:
-            # Light falloff: Y ~ d^-k (inverse square for a point source, flatter for a flood
-            # lit wall seen obliquely). Fit k robustly, then undo it.
-            ld, ly = np.log(depth_w[ok]), np.log(Y[ok])
-            step = max(1, len(ld) // 5000)  # a fixed stride: deterministic and fast
-            ld, ly = ld[::step], ly[::step]
-            k = 2.0
-            for _ in range(3):
-                res = ly + k * ld
-                c = np.median(res)
-                keep = np.abs(res - c) < 3 * 1.4826 * np.median(np.abs(res - c)) + 1e-9
-                A = np.stack([ld[keep], np.ones(int(keep.sum()))], -1)
-                sol = np.linalg.lstsq(A, ly[keep], rcond=None)[0]
-                k = float(np.clip(-sol[0], 0.0, 3.0))
-            d_ref = float(np.median(depth_w[ok]))
-            g = np.where(ok, (np.where(ok, depth_w, d_ref) / d_ref) ** k, np.nan)
-            if range_m is not None:
-                # Where stereo has holes the modelled surface gives the range (capped, so the
-                # noise of the dark far end is not blown up without bound).
-                r = np.clip(range_m, lo, cfg.appearance_max_depth_m or hi)
-                g = np.where(np.isfinite(g), g, (r / d_ref) ** k)
-            gain = np.where(np.isfinite(g), g, float(np.nanmedian(g)))
-            meta["falloff_exponent"] = round(k, 3)
-            # Pixels with no depth may be the dark far end of the culvert: only judge them if
-            # they are exposed like the rest.
-        else:
-            gain = np.ones_like(Y)
-            meta["falloff_exponent"] = None
-    else:
-        # No depth: divide out a smooth illumination field (light cone, vignetting).
+    return (floor < Y) & ~np.all(lin > srgb_to_linear(np.array(cfg.saturated)), axis=-1)
+
+
+def _light_gain(
+    Y: NDArray[np.float64],
+    assess: NDArray[np.bool_],
+    depth_w: NDArray[np.float64] | None,
+    range_m: NDArray[np.float64] | None,
+    cfg: OfflineConfig,
+    meta: dict[str, Any],
+) -> NDArray[np.float64]:
+    """The gain (h, w) that undoes the light: the falloff with range where depth is given,
+    else a smooth illumination field (light cone, vignetting)."""
+    if depth_w is None:
+        h, w = Y.shape
         field_ = _normalized_blur(Y, assess, sigma=max(w, h) / 6.0)
         gain = (
             float(np.median(Y[assess])) / np.maximum(field_, 1e-4)
             if np.any(assess)
             else np.ones_like(Y)
         )
-        gain = np.clip(gain, 0.25, 8.0)
-    lin_c = np.clip(lin * gain[..., None], 0.0, 4.0)
-    lab = linear_to_lab(lin_c)
-    if depth_w is not None and range_m is not None:
-        # Unranged pixels far brighter than the lamps could make them at their modelled
-        # range are not our wall: daylight through a portal, its reflection in the water.
-        lo, hi = cfg.depth_range_m
+        return np.clip(gain, 0.25, 8.0)
+    lo, hi = cfg.depth_range_m
+    ok = assess & np.isfinite(depth_w) & (depth_w >= lo) & (depth_w <= hi)
+    if np.count_nonzero(ok) <= 64:
+        meta["falloff_exponent"] = None
+        return np.ones_like(Y)
+    # Light falloff: Y ~ d^-k (inverse square for a point source, flatter for a flood lit
+    # wall seen obliquely). Fit k robustly, then undo it.
+    ld, ly = np.log(depth_w[ok]), np.log(Y[ok])
+    step = max(1, len(ld) // 5000)  # a fixed stride: deterministic and fast
+    ld, ly = ld[::step], ly[::step]
+    k = 2.0
+    for _ in range(3):
+        res = ly + k * ld
+        c = np.median(res)
+        keep = np.abs(res - c) < 3 * 1.4826 * np.median(np.abs(res - c)) + 1e-9
+        A = np.stack([ld[keep], np.ones(int(keep.sum()))], -1)
+        sol = np.linalg.lstsq(A, ly[keep], rcond=None)[0]
+        k = float(np.clip(-sol[0], 0.0, 3.0))
+    d_ref = float(np.median(depth_w[ok]))
+    g = np.where(ok, (np.where(ok, depth_w, d_ref) / d_ref) ** k, np.nan)
+    if range_m is not None:
+        # Where stereo has holes the modelled surface gives the range (capped, so the noise
+        # of the dark far end is not blown up without bound).
+        r = np.clip(range_m, lo, cfg.appearance_max_depth_m or hi)
+        g = np.where(np.isfinite(g), g, (r / d_ref) ** k)
+    meta["falloff_exponent"] = round(k, 3)
+    return np.where(np.isfinite(g), g, float(np.nanmedian(g)))
+
+
+def _outside_light(
+    Yc: NDArray[np.float64],
+    assess: NDArray[np.bool_],
+    depth_w: NDArray[np.float64],
+    range_m: NDArray[np.float64],
+    model: WallModel | None,
+    cfg: OfflineConfig,
+    meta: dict[str, Any],
+) -> NDArray[np.bool_]:
+    """Pixels lit by what is not our wall: unranged and far brighter (``Yc``, light-corrected
+    luminance) than the lamps could make them at their modelled range (daylight through a
+    portal, its reflection in the water), and water that mirrors what is far away."""
+    ranged_ = _ranged(depth_w, cfg)
+    ref_ok = assess & ranged_
+    if np.count_nonzero(ref_ok) <= 64:
+        return np.zeros_like(assess)
+    ref = float(np.median(Yc[ref_ok]))
+    outside = ~ranged_ & (Yc > cfg.outside_light_factor * ref)
+    # Rippled water breaks the reflection into glints: judge the neighbourhood.
+    outside |= ndimage.uniform_filter(outside.astype(np.float64), 9) > 0.15
+    outside = ndimage.binary_dilation(outside, iterations=2) & ~ranged_
+    if model is not None and cfg.close_range_m is not None:
+        # Water shows what it mirrors: the far end, a portal's daylight. Judge it only where
+        # what it mirrors is near.
         with np.errstate(invalid="ignore"):
-            ranged_ = np.isfinite(depth_w) & (depth_w >= lo) & (depth_w <= hi)
-        Yc = Y * gain
-        ref_ok = assess & ranged_
-        if np.count_nonzero(ref_ok) > 64:
-            ref = float(np.median(Yc[ref_ok]))
-            outside = ~ranged_ & (Yc > cfg.outside_light_factor * ref)
-            # Rippled water breaks the reflection into glints: judge the neighbourhood.
-            outside |= ndimage.uniform_filter(outside.astype(np.float64), 9) > 0.15
-            outside = ndimage.binary_dilation(outside, iterations=2) & ~ranged_
-            if model is not None and cfg.close_range_m is not None:
-                # Water shows what it mirrors: the far end, a portal's daylight. Judge it
-                # only where what it mirrors is near.
-                with np.errstate(invalid="ignore"):
-                    far = range_m > cfg.close_range_m
-                    if model.mirror_range_m is not None:
-                        far |= np.nan_to_num(model.mirror_range_m, nan=0.0) > cfg.close_range_m
-                    outside |= (model.surface == 2) & ~ranged_ & far
-            meta["outside_light_fraction"] = round(float(outside.mean()), 4)
-            assess = assess & ~outside
-    if np.count_nonzero(assess) < 64:
-        zero = np.zeros_like(Y)
-        return (
-            lab,
-            assess,
-            {k: zero for k in ("colour", "bright", "dark", "texture", "edges", "lines")},
-        )
-    if depth_w is not None and cfg.appearance_max_depth_m is not None:
-        # Beyond this range the next waypoint sees the wall closer and better.
-        with np.errstate(invalid="ignore"):
-            assess = assess & ~(depth_w > cfg.appearance_max_depth_m)
-            if range_m is not None:
-                assess &= ~(range_m > cfg.appearance_max_depth_m) & np.isfinite(range_m)
-    gidx = GroupIndex(groups, assess) if groups is not None else None
+            far = range_m > cfg.close_range_m
+            if model.mirror_range_m is not None:
+                far |= np.nan_to_num(model.mirror_range_m, nan=0.0) > cfg.close_range_m
+            outside |= (model.surface == 2) & ~ranged_ & far
+    meta["outside_light_fraction"] = round(float(outside.mean()), 4)
+    return np.asarray(outside, dtype=bool)
+
+
+def _within_range(
+    assess: NDArray[np.bool_],
+    depth_w: NDArray[np.float64] | None,
+    range_m: NDArray[np.float64] | None,
+    cfg: OfflineConfig,
+) -> NDArray[np.bool_]:
+    """Beyond ``appearance_max_depth_m`` the next waypoint sees the wall closer and better."""
+    if depth_w is None or cfg.appearance_max_depth_m is None:
+        return assess
+    with np.errstate(invalid="ignore"):
+        out = assess & ~(depth_w > cfg.appearance_max_depth_m)
+        if range_m is not None:
+            out &= ~(range_m > cfg.appearance_max_depth_m) & np.isfinite(range_m)
+    return np.asarray(out, dtype=bool)
+
+
+def _colour_lightness_z(
+    lab: NDArray[np.float64], assess: NDArray[np.bool_], gidx: GroupIndex | None, cfg: OfflineConfig
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Robust z of lightness (signed) and chroma (magnitude) of patches, per group."""
     # Colour and lightness of patches, not of pixels: a 5 x 5 mean over the assessable pixels
     # lifts a faint stain out of the sensor noise (and the fine corrugation stripes).
     k = cfg.patch_px
@@ -510,28 +603,48 @@ def _appearance(
         )
         for c in range(3)
     ]
-    L = lab[..., 0]
     zL = grouped_robust_z(lab_p[..., 0], assess, gidx, se[0])
     za = grouped_robust_z(lab_p[..., 1], assess, gidx, se[1])
     zb = grouped_robust_z(lab_p[..., 2], assess, gidx, se[2])
-    z_col = np.hypot(za, zb)
-    # Texture: local spread of lightness; edges: density of strong gradients; thin dark lines.
-    # Each looks at a neighbourhood, so it is judged only where all of it can be: the edge of
-    # the assessable area (far end, glare, range cut) is no edge of the wall.
-    Lf = np.where(assess, L, float(np.median(L[assess])))
+    return zL, np.hypot(za, zb)
+
+
+def _structure_mask(
+    assess: NDArray[np.bool_],
+    depth_w: NDArray[np.float64] | None,
+    model: WallModel | None,
+    cfg: OfflineConfig,
+) -> NDArray[np.bool_]:
+    """Where neighbourhood cues (texture, lines, edges) may be judged: all of the 7 x 7
+    neighbourhood assessable, not across the line where ranged wall meets what stereo cannot
+    range, and not on the wet band along the water line (the edge of the water is no crack)."""
     win = np.ones((7, 7), dtype=bool)
     inner = ndimage.binary_erosion(assess, structure=win, border_value=1)
     if depth_w is not None:
-        # Nor is the line where ranged wall meets what stereo cannot range (a water line).
-        lo, hi = cfg.depth_range_m
-        with np.errstate(invalid="ignore"):
-            ranged = np.isfinite(depth_w) & (depth_w >= lo) & (depth_w <= hi)
+        ranged = _ranged(depth_w, cfg)
         inner &= ndimage.binary_erosion(
             ranged, structure=win, border_value=1
         ) | ndimage.binary_erosion(~ranged, structure=win, border_value=1)
     if model is not None and model.water_z_m is not None and cfg.waterline_band_m > 0:
         band = np.abs(np.nan_to_num(model.waterline_m, nan=np.inf)) < cfg.waterline_band_m
         inner &= ~ndimage.binary_dilation(band, iterations=2)
+    return np.asarray(inner, dtype=bool)
+
+
+def _structure_z(
+    L: NDArray[np.float64],
+    assess: NDArray[np.bool_],
+    inner: NDArray[np.bool_],
+    gidx_in: GroupIndex | None,
+    gain: NDArray[np.float64],
+    rgb_fine: NDArray[np.uint8] | None,
+    model: WallModel | None,
+    cfg: OfflineConfig,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Robust z (h, w) of texture (local spread of lightness), thin dark lines (black-hat)
+    and edge density, with straight and repeated structure taken off."""
+    _h, _w = L.shape
+    Lf = np.where(assess, L, float(np.median(L[assess])))
     m1 = ndimage.uniform_filter(Lf, 5)
     m2 = ndimage.uniform_filter(Lf * Lf, 5)
     tex = np.sqrt(np.maximum(m2 - m1 * m1, 0.0))
@@ -541,35 +654,15 @@ def _appearance(
     g_mad = float(np.median(np.abs(grad[inner] - g_med))) if np.any(inner) else 1.0
     strong = grad > g_med + 4.0 * 1.4826 * g_mad
     edge_density = ndimage.uniform_filter(strong.astype(np.float64), 7)
-    # Thin dark lines (cracks, open joints): black-hat, the closing minus the image.
-    if rgb_fine is not None and rgb_fine.shape[:2] == (2 * h, 2 * w):
-        # Hairline cracks are a pixel wide at full resolution and vanish when averaged down:
-        # find thin dark lines at twice the working resolution, then pool their strength.
-        Y2 = srgb_to_linear(rgb_fine / 255.0) @ _M_RGB_XYZ[1]
-        Y2 = Y2 * np.repeat(np.repeat(gain, 2, 0), 2, 1)
-        f2 = np.where(Y2 > 0.008856, np.cbrt(np.clip(Y2, 0.0, 4.0)), 7.787 * Y2 + 16.0 / 116.0)
-        L2 = 116.0 * f2 - 16.0
-        L2 = np.where(np.repeat(np.repeat(assess, 2, 0), 2, 1), L2, float(np.median(L[assess])))
-        bh2 = ndimage.grey_closing(L2, size=(7, 7)) - L2
-        blackhat = bh2.reshape(h, 2, w, 2).mean(axis=(1, 3))
-    else:
-        blackhat = ndimage.grey_closing(Lf, size=(7, 7)) - Lf
+    blackhat = _black_hat(Lf, L, assess, gain, rgb_fine)
     if cfg.straight_suppression > 0 and model is not None:
         # Straight, long structure (block joints, seams, the water line, corrugation ridges)
         # has gradients of one orientation over a neighbourhood; cracks meander and spalls
         # break up. Weigh the structure cues by how little orientation coherence there is.
-        # Only in a modelled culvert (depth and a wall fit): a photo of anything else has
-        # no joints to expect, and its cracks may well run straight.
-        sig = 2.0
-        jxx = ndimage.gaussian_filter(gx * gx, sig)
-        jyy = ndimage.gaussian_filter(gy * gy, sig)
-        jxy = ndimage.gaussian_filter(gx * gy, sig)
-        coh = np.sqrt((jxx - jyy) ** 2 + 4 * jxy**2) / (jxx + jyy + 1e-9)
-        keep = 1.0 - cfg.straight_suppression * np.clip(coh, 0.0, 1.0)
-        tex = tex * keep
-        blackhat = blackhat * keep
-        edge_density = edge_density * keep
-    gidx_in = GroupIndex(groups, inner) if groups is not None else None
+        # Only in a modelled culvert (depth and a wall fit): a photo of anything else has no
+        # joints to expect, and its cracks may well run straight.
+        keep = 1.0 - cfg.straight_suppression * np.clip(_coherence(gx, gy), 0.0, 1.0)
+        tex, blackhat, edge_density = tex * keep, blackhat * keep, edge_density * keep
     # Judged as a density over a neighbourhood: a network of fine cracks darkens many pixels
     # a little (in the noise one by one), which a local mean lifts out of the noise.
     if cfg.line_window_px > 1:
@@ -582,35 +675,46 @@ def _appearance(
         z_tex = z_tex - repeated_structure(z_tex, model, inner)
         if "edges" in cfg.appearance_cues:
             z_edge = z_edge - repeated_structure(z_edge, model, inner)
+    return z_tex, z_line, z_edge
 
-    def excess(
-        z: NDArray[np.float64], where: NDArray[np.bool_], smooth: bool
-    ) -> NDArray[np.float64]:
-        zs = ndimage.uniform_filter(z, 3) if smooth else z  # a lone noisy pixel is no anomaly
-        return np.where(where, np.clip(zs - cfg.z_threshold, 0.0, 20.0), 0.0)
 
-    # Colour and lightness of a pixel a few counts above black are quantisation and noise
-    # (the dark far end); trust them in proportion to the raw signal.
-    L_raw = 116.0 * np.cbrt(np.clip(Y, 0.008856, None)) - 16.0
-    trust = np.clip((L_raw - cfg.min_signal_L) / cfg.min_signal_L, 0.0, 1.0)
-    z_col = z_col * trust
-    zL = zL * trust
-    trust_n = ndimage.uniform_filter(trust, 5)  # structure cues look at a neighbourhood
-    z_tex, z_line, z_edge = z_tex * trust_n, z_line * trust_n, z_edge * trust_n
-    bright_ok = assess
-    if model is not None and depth_w is not None:
-        # Glints of the lamps on rippled water are bright by nature; colour still counts.
-        bright_ok = assess & ~((model.surface == 2) & ~np.isfinite(depth_w))
-    maps = {
-        "colour": (z_col, assess, False),
-        "bright": (zL, bright_ok, False),
-        "dark": (-zL, assess, False),
-        "texture": (z_tex, inner, True),
-        "lines": (z_line, inner, True),
-        "edges": (z_edge, inner, True),
-    }
-    cues = {k: excess(*maps[k]) for k in cfg.appearance_cues}
-    return lab, assess, cues
+def _black_hat(
+    Lf: NDArray[np.float64],
+    L: NDArray[np.float64],
+    assess: NDArray[np.bool_],
+    gain: NDArray[np.float64],
+    rgb_fine: NDArray[np.uint8] | None,
+) -> NDArray[np.float64]:
+    """Thin dark lines (cracks, open joints): the closing minus the image (h, w)."""
+    h, w = Lf.shape
+    if rgb_fine is None or rgb_fine.shape[:2] != (2 * h, 2 * w):
+        return np.asarray(ndimage.grey_closing(Lf, size=(7, 7)) - Lf)
+    # Hairline cracks are a pixel wide at full resolution and vanish when averaged down:
+    # find thin dark lines at twice the working resolution, then pool their strength.
+    Y2 = srgb_to_linear(rgb_fine / 255.0) @ _M_RGB_XYZ[1]
+    Y2 = Y2 * np.repeat(np.repeat(gain, 2, 0), 2, 1)
+    f2 = np.where(Y2 > 0.008856, np.cbrt(np.clip(Y2, 0.0, 4.0)), 7.787 * Y2 + 16.0 / 116.0)
+    L2 = 116.0 * f2 - 16.0
+    L2 = np.where(np.repeat(np.repeat(assess, 2, 0), 2, 1), L2, float(np.median(L[assess])))
+    bh2 = ndimage.grey_closing(L2, size=(7, 7)) - L2
+    return np.asarray(bh2.reshape(h, 2, w, 2).mean(axis=(1, 3)))
+
+
+def _coherence(gx: NDArray[np.float64], gy: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Orientation coherence of the gradients (structure tensor, sigma 2 px): 1 straight."""
+    jxx = ndimage.gaussian_filter(gx * gx, 2.0)
+    jyy = ndimage.gaussian_filter(gy * gy, 2.0)
+    jxy = ndimage.gaussian_filter(gx * gy, 2.0)
+    return np.asarray(np.sqrt((jxx - jyy) ** 2 + 4 * jxy**2) / (jxx + jyy + 1e-9))
+
+
+def _excess(
+    z: NDArray[np.float64], where: NDArray[np.bool_], smooth: bool, z_threshold: float
+) -> NDArray[np.float64]:
+    """z above the threshold (>= 0), where it may be judged; neighbourhood cues are smoothed
+    first (a lone noisy pixel is no anomaly)."""
+    zs = ndimage.uniform_filter(z, 3) if smooth else z
+    return np.where(where, np.clip(zs - z_threshold, 0.0, 20.0), 0.0)
 
 
 def _geometry(
@@ -716,6 +820,7 @@ def analyse(
     meta: dict[str, Any] = {"image_size": [W, H]}
     w = min(cfg.work_width, W)
     h = max(8, round(H * w / W))
+    meta["work_px"] = w * h
     rgb_w = _resize_rgb(np.ascontiguousarray(img), w, h)
     rgb_fine = (
         _resize_rgb(np.ascontiguousarray(img), 2 * w, 2 * h)
@@ -775,9 +880,18 @@ def analyse(
         circle=circle,
         offset_m=offset,
         weight=weight,
+        range_m=range_m if range_m is not None else depth_w,
+        model=model,
+        background_lab=(
+            tuple(float(v) for v in np.median(lab[assess], axis=0))  # type: ignore[arg-type]
+            if np.count_nonzero(assess) >= 16
+            else None
+        ),
         meta=meta,
     )
     anomalies = _components(an, cfg)
+    if model is not None and cfg.learned and cfg.select:
+        anomalies = _select(anomalies, cfg, meta)
     meta["circle"] = (
         None
         if circle is None
@@ -884,8 +998,13 @@ def _components(an: _Analysis, cfg: OfflineConfig) -> list[Anomaly]:
     for r in regions:
         r["score"] = float(r["cues"].sum() / (h * w) * 1000.0)
     regions.sort(key=lambda r: -r["score"])
-    regions = [r for r in regions if r["score"] >= cfg.min_score]
-    regions = _one_per_ring(regions, labels, names, an)[: cfg.max_rois]
+    # The learned stage knows culvert frames only (depth, pose and a wall fit): a plain photo
+    # is judged by the hand-set score.
+    learned = an.model is not None and cfg.learned
+    floor = cfg.candidate_min_score if learned else cfg.min_score
+    regions = [r for r in regions if r["score"] >= floor]
+    keep = cfg.max_candidates if learned else cfg.max_rois
+    regions = _one_per_ring(regions, labels, names, an)[:keep]
     out = []
     for r in regions:
         comp = np.isin(labels, r["labels"])
@@ -899,6 +1018,7 @@ def _components(an: _Analysis, cfg: OfflineConfig) -> list[Anomaly]:
         )
         cues = {names[c]: float(r["cues"][c]) for c in range(len(names)) if r["cues"][c] > 0}
         meas = _measure(an, comp, box, cues)
+        meas.update(_region_stats(an, comp, r, h * w, total))
         out.append(
             Anomaly(
                 box=box,
@@ -947,6 +1067,148 @@ def _one_per_ring(
     return kept
 
 
+def _region_stats(
+    an: _Analysis,
+    comp: NDArray[np.bool_],
+    region: dict[str, Any],
+    n_px: int,
+    total: NDArray[np.float64],
+) -> dict[str, Any]:
+    """What the learned stage reads about a region beyond its cues: size, fill, range, where
+    it lies against the water line, how much of it stereo ranged."""
+    area = float(np.count_nonzero(comp))
+    x0, y0, x1, y1 = region["box"]
+    h, w = comp.shape
+    out: dict[str, Any] = {
+        "n_px": n_px,
+        "area_frac": round(area / n_px, 6),
+        "fill": round(area / max((x1 - x0) * (y1 - y0), 1.0), 4),
+        "radius_frac": round(
+            float(np.hypot((x0 + x1) / 2 / w - 0.5, ((y0 + y1) / 2 / h - 0.5) * h / w)), 4
+        ),
+    }
+    if an.range_m is not None:
+        r = an.range_m[comp]
+        r = r[np.isfinite(r)]
+        out["range_m"] = round(float(np.median(r)), 3) if r.size else None
+    if an.depth is not None:
+        out["ranged_frac"] = round(float(np.mean(np.isfinite(an.depth[comp]))), 3)
+    if an.model is not None:
+        out["water_frac"] = round(float(np.mean(an.model.surface[comp] == 2)), 3)
+        wl = an.model.waterline_m[comp]
+        wl = wl[np.isfinite(wl)]
+        out["waterline_m"] = round(float(np.median(wl)), 3) if wl.size else None
+    out["peak_excess"] = round(float(total[comp].max()) if area else 0.0, 3)
+    return out
+
+
+#: What the learned stage reads about a region (perception/offline_learned.py), in order.
+REGION_FEATURES: tuple[str, ...] = (
+    "log_score",
+    *(f"cue_{c}" for c in ("colour", "bright", "dark", "texture", "lines")),
+    "cue_behind_wall",
+    "cue_protrudes",
+    "geo_share",
+    "log_area",
+    "fill",
+    "box_w",
+    "box_h",
+    "radius_frac",
+    "range_m",
+    "ranged_frac",
+    "water_frac",
+    "waterline_m",
+    "peak_excess",
+    "wall_offset_m",
+    "dL",
+    "size_along_m",
+    "size_around_m",
+    "clock_cos",
+    "clock_sin",
+    "rank",
+)
+
+
+def region_features(anomalies: list[Anomaly], n_px: int = 1) -> NDArray[np.float64]:
+    """Features (N, len(REGION_FEATURES)) of a frame's candidate regions, best score first.
+    Missing measurements (a region stereo did not range, one on the water) get fixed
+    out-of-range values the trees can split on."""
+    rows = []
+    for rank, a in enumerate(anomalies):
+        m = a.measurements
+        c = a.cues
+        app = sum(c.get(k, 0.0) for k in APPEARANCE_CUES)
+        geo = c.get("behind_wall", 0.0) + c.get("protrudes", 0.0)
+        size = m.get("size_m") or [0.0, 0.0]
+        clock = m.get("clock")
+        ang = 0.0 if clock is None else float(clock) / 12.0 * 2 * np.pi
+        per = 1000.0 / max(m.get("n_px", n_px), 1)
+
+        def num(key: str, default: float, m: dict[str, Any] = m) -> float:
+            v = m.get(key)
+            return default if v is None else float(v)
+
+        rows.append(
+            [
+                float(np.log10(max(a.score, 1e-3))),
+                *(float(np.log1p(c.get(k, 0.0) * per)) for k in APPEARANCE_CUES[:5]),
+                float(np.log1p(c.get("behind_wall", 0.0) * per)),
+                float(np.log1p(c.get("protrudes", 0.0) * per)),
+                geo / max(app + geo, 1e-9),
+                float(np.log10(max(num("area_frac", 0.0), 1e-6))),
+                num("fill", 0.5),
+                a.box[2] - a.box[0],
+                a.box[3] - a.box[1],
+                num("radius_frac", 0.3),
+                num("range_m", -1.0),
+                num("ranged_frac", -1.0),
+                num("water_frac", -1.0),
+                num("waterline_m", 9.0),
+                num("peak_excess", 0.0),
+                num("wall_offset_m", 0.0),
+                num("dL", 0.0),
+                float(size[0]),
+                float(size[1]),
+                float(np.cos(ang)) if clock is not None else 0.0,
+                float(np.sin(ang)) if clock is not None else 0.0,
+                float(rank),
+            ]
+        )
+    return np.asarray(rows, dtype=np.float64).reshape(-1, len(REGION_FEATURES))
+
+
+def _proposer_model(cfg: OfflineConfig) -> Any:
+    if not cfg.learned:
+        return None
+    from culvert_vision.perception.offline_learned import load_model
+
+    model = load_model("proposer")
+    if model is not None and tuple(model.features) != REGION_FEATURES:
+        return None  # a model of other features: the hand-set scores decide
+    return model
+
+
+def _select(anomalies: list[Anomaly], cfg: OfflineConfig, meta: dict[str, Any]) -> list[Anomaly]:
+    """The learned stage: P(defect) for every candidate, those at ``min_probability`` or
+    above, most probable first, ``max_rois`` at most. Without the model file: those scoring
+    ``min_score`` or more, best first, ``max_rois`` at most."""
+    model = _proposer_model(cfg)
+    if model is None or not anomalies:
+        # No model (or one of other features): the hand-set score decides.
+        best = sorted((a for a in anomalies if a.score >= cfg.min_score), key=lambda a: -a.score)
+        return best[: cfg.max_rois]
+    n_px = int(meta.get("work_px", 1))
+    p = model.predict_proba(region_features(anomalies, n_px))
+    meta["candidates"] = len(anomalies)
+    order = np.argsort(-p, kind="stable")
+    out: list[Anomaly] = []
+    for i in order:
+        if p[i] < cfg.min_probability or len(out) >= cfg.max_rois:
+            break
+        out.append(dataclasses.replace(anomalies[i], probability=float(p[i])))
+    return out
+
+
 def _where_in_frame(box: tuple[float, float, float, float]) -> str:
     cx, cy = (box[0] + box[2]) / 2, (box[1] + box[3]) / 2
     row = "upper" if cy < 1 / 3 else ("lower" if cy > 2 / 3 else "middle")
@@ -971,14 +1233,16 @@ def _measure(
         "where": _where_in_frame(box),
     }
     lab = an.lab
-    bg = an.assess & ~comp
     sel = comp & an.assess
-    if np.count_nonzero(sel) and np.count_nonzero(bg):
-        L_bg = float(np.median(lab[..., 0][bg]))
+    if np.count_nonzero(sel) and an.background_lab is not None:
+        # The frame's background: the median over every assessable pixel, taken once per
+        # frame (a region is a small part of it).
+        bg = an.background_lab
+        L_bg = bg[0]
         meas["colour"] = colour_name(
             float(np.median(lab[..., 0][sel])) - L_bg,
-            float(np.median(lab[..., 1][sel]) - np.median(lab[..., 1][bg])),
-            float(np.median(lab[..., 2][sel]) - np.median(lab[..., 2][bg])),
+            float(np.median(lab[..., 1][sel]) - bg[1]),
+            float(np.median(lab[..., 2][sel]) - bg[2]),
         )
         meas["dL"] = round(float(np.median(lab[..., 0][sel])) - L_bg, 1)
     if an.points_S is not None:
@@ -1142,25 +1406,36 @@ class OfflineProposer:
                 ),
                 latency_s=time.perf_counter() - t0,
             )
-        total = sum(a.score for a in anomalies)
+        # Confidence: the learned P(defect) where the model scored the region, else the
+        # score's logistic fit; the follow-up probabilities share it out over the frame.
+        conf = [
+            a.probability if a.probability is not None else _confidence(a.score) for a in anomalies
+        ]
+        total = sum(conf)
         rois = tuple(
             RoiProposal(
                 box=a.box,
                 rationale=a.rationale,
-                follow_up_probability=a.score / total if total > 0 else 1.0 / len(anomalies),
-                confidence=_confidence(a.score),
+                follow_up_probability=c / total if total > 0 else 1.0 / len(anomalies),
+                confidence=c,
                 label=None,
                 warnings=(),
                 extra={
                     "cues": {k: round(v, 2) for k, v in a.cues.items()},
                     "score": round(a.score, 3),
+                    "probability": None if a.probability is None else round(a.probability, 4),
                     "measurements": a.measurements,
                 },
             )
-            for a in anomalies
+            for a, c in zip(anomalies, conf, strict=True)
         )
         if not rois:
-            meta["note"] = f"nothing in the frame stands out above z = {self.config.z_threshold}"
+            n = int(meta.get("candidates", 0))
+            meta["note"] = (
+                f"{n} candidate region(s), none with P(defect) >= {self.config.min_probability}"
+                if n
+                else f"nothing in the frame stands out above z = {self.config.z_threshold}"
+            )
         return ProposalResult(
             backend=self.name,
             model=OFFLINE_MODEL,
@@ -1173,18 +1448,49 @@ class OfflineProposer:
         )
 
 
+#: What the learned assessor reads about a close-up (:meth:`OfflineAssessor.features`).
+CLOSEUP_FEATURES: tuple[str, ...] = (
+    "colour_de",
+    "lightness_dl",
+    "lines_ratio",
+    "lines_centre",
+    "frame_colour_de",
+    "seg_area",
+    "seg_centre_dist",
+    "seg_z",
+    "seg_dark_frac",
+    "seg_colour_de",
+    "seg_dl",
+    "tex_ratio",
+    "coherence_centre",
+    "periodicity",
+    "mean_L",
+    "saturated_frac",
+)
+
+
 class OfflineAssessor:
     """Assessment with no model: does the close-up show something where the planner framed
     the ROI (its centre)?
 
-    Three contrasts are measured on each close-up, between its centre (the middle 40 %) and
-    its surround (the outer 15 %), and, for colour, between the centre and the proposal
-    frame's wall where that frame is given (a close-up filled by a stain has no surround):
-    colour (CIELAB chroma difference, robust to the light's strength), lightness, and
-    structure (the density of thin dark lines, black-hat, centre over surround). The
-    evidence is the largest contrast in units of its threshold: >= ``confirm`` is
-    Confirmed, >= ``partial`` Partially Confirmed, else Not Confirmed. A crude check, honest
-    about being one: its description says it was made without a model and what it measured.
+    Stages, each a method: :meth:`contrasts` (centre, the middle 40 %, against the surround,
+    the outer 15 %, and against the proposal frame's wall: colour, lightness, thin dark
+    lines), :meth:`segment` (the close-up's own anomaly map after its light cone is divided
+    out: the connected region at the centre that differs from the rest in lightness, colour
+    or thin dark lines, with its area, contrast and colour), :meth:`structure` (orientation
+    coherence at the centre and the periodicity of the whole close-up: joints, corrugations
+    and masonry courses are straight and repeat, defects are neither), then the decision.
+
+    With the shipped model (``learned``), P(defect) comes from those measurements
+    (:data:`CLOSEUP_FEATURES`, trained on generated scenes only); Confirmed needs
+    P >= ``confirm_p`` *and* a segmented region at the centre, Partially Confirmed where P
+    combined with the proposal's own confidence (Bayes: the model's training base rate
+    replaced by that prior) reaches ``partial_p``, else Not Confirmed; a contrast
+    ``strong`` times the hand-set threshold, segmented at the centre, confirms whatever the
+    model says. Without the
+    model, the largest contrast in units of its threshold decides (>= ``confirm``
+    Confirmed, >= ``partial`` Partially Confirmed). The description says it was made
+    without a VLM, what it saw and measured, and P(defect).
     """
 
     name = "offline"
@@ -1198,6 +1504,11 @@ class OfflineAssessor:
         confirm: float = 1.5,
         partial: float = 1.0,
         work_width: int = 256,
+        learned: bool = True,
+        confirm_p: float = 0.5,
+        partial_p: float = 0.4,
+        segment_z: float = 3.0,
+        strong: float = 2.0,
     ) -> None:
         self.colour_de = colour_de
         self.lightness_dl = lightness_dl
@@ -1205,25 +1516,36 @@ class OfflineAssessor:
         self.confirm = confirm
         self.partial = partial
         self.work_width = work_width
+        self.learned = learned
+        self.confirm_p = confirm_p
+        self.partial_p = partial_p
+        self.segment_z = segment_z
+        self.strong = strong
 
-    def measure(
-        self, closeup_rgb: NDArray[np.uint8], frame_rgb: NDArray[np.uint8] | None = None
+    def _model(self) -> Any:
+        if not self.learned:
+            return None
+        from culvert_vision.perception.offline_learned import load_model
+
+        m = load_model("assessor")
+        return m if m is not None and tuple(m.features) == CLOSEUP_FEATURES else None
+
+    def contrasts(
+        self, lab: NDArray[np.float64], frame_rgb: NDArray[np.uint8] | None = None
     ) -> dict[str, float]:
-        """The contrasts of one close-up (see the class docstring), each also as evidence."""
-        lab = _lab_small(closeup_rgb, self.work_width)
+        """Centre against surround and against the proposal frame's wall (see the class)."""
         H, W = lab.shape[:2]
-        ry = np.abs((np.arange(H)[:, None] + 0.5) / H - 0.5)
-        rx = np.abs((np.arange(W)[None, :] + 0.5) / W - 0.5)
-        centre = (ry < 0.2) & (rx < 0.2)
-        ring = (ry > 0.35) | (rx > 0.35)
+        centre, ring = _centre_ring(H, W)
         c_lab = np.median(lab[centre], axis=0)
         r_lab = np.median(lab[ring], axis=0)
         d_ab = c_lab[1:] - r_lab[1:]
+        frame_de = 0.0
         if frame_rgb is not None:
             f_lab = _lab_small(frame_rgb, 320)
             ok = f_lab[..., 0] > 5  # exposed wall, not the dark far end
             if np.count_nonzero(ok) >= 16:
                 d_frame = c_lab[1:] - np.median(f_lab[ok][:, 1:], axis=0)
+                frame_de = float(np.hypot(*d_frame))
                 if np.hypot(*d_frame) > np.hypot(*d_ab):
                     d_ab = d_frame
         L = lab[..., 0]
@@ -1235,6 +1557,8 @@ class OfflineAssessor:
             "colour_de": round(float(np.hypot(*d_ab)), 2),
             "lightness_dl": round(float(c_lab[0] - r_lab[0]), 2),
             "lines_ratio": round(ratio, 3),
+            "lines_centre": round(lines_c, 4),
+            "frame_colour_de": round(frame_de, 2),
             "chroma_a": round(float(d_ab[0]), 2),
             "chroma_b": round(float(d_ab[1]), 2),
         }
@@ -1242,6 +1566,135 @@ class OfflineAssessor:
         out["evidence_lightness"] = round(abs(out["lightness_dl"]) / self.lightness_dl, 3)
         out["evidence_structure"] = round(out["lines_ratio"] / self.lines_ratio, 3)
         return out
+
+    def segment(self, lab: NDArray[np.float64]) -> dict[str, float]:
+        """The region at the close-up's centre that differs from the rest of it."""
+        H, W = lab.shape[:2]
+        L = lab[..., 0]
+        # The inspection light's cone: divide out a smooth field so the bright centre of the
+        # beam is not itself a finding.
+        ok = L > 2.0
+        field_ = _normalized_blur(L, ok, sigma=max(H, W) / 5.0)
+        Ln = L - field_ + float(np.median(L[ok])) if np.any(ok) else L
+        mask_all = np.ones((H, W), dtype=bool)
+        zs = []
+        for v in (Ln, lab[..., 1], lab[..., 2]):
+            vp = _normalized_box(v, mask_all, 5)
+            zs.append(robust_z(vp, ok))
+        zL, za, zb = zs
+        bh = ndimage.grey_closing(Ln, size=(7, 7)) - Ln
+        zbh = robust_z(_normalized_box(bh, mask_all, 5), ok)
+        z = np.maximum.reduce([np.abs(zL), np.hypot(za, zb), zbh])
+        z = ndimage.uniform_filter(z, 3)
+        mask = (z > self.segment_z) & ok
+        labels, n = ndimage.label(mask)
+        out = {
+            "seg_area": 0.0,
+            "seg_centre_dist": 1.0,
+            "seg_z": 0.0,
+            "seg_dark_frac": 0.0,
+            "seg_colour_de": 0.0,
+            "seg_dl": 0.0,
+        }
+        if n == 0:
+            return out
+        centre, _ = _centre_ring(H, W, 0.25)
+        hits = np.bincount(labels[centre], minlength=n + 1)[1:]
+        if not np.any(hits):
+            return out
+        # The segmented region: every component that reaches into the middle half.
+        sel = np.isin(labels, np.flatnonzero(hits) + 1)
+        yy, xx = np.nonzero(sel)
+        bg = ok & ~ndimage.binary_dilation(mask, iterations=2)
+        if np.count_nonzero(bg) < 16:
+            bg = ok & ~sel
+        d_lab = np.median(lab[sel], axis=0) - (
+            np.median(lab[bg], axis=0) if np.count_nonzero(bg) else 0.0
+        )
+        out.update(
+            seg_area=round(float(sel.mean()), 4),
+            seg_centre_dist=round(float(np.hypot(yy.mean() / H - 0.5, xx.mean() / W - 0.5)), 4),
+            seg_z=round(float(np.mean(z[sel])), 3),
+            seg_dark_frac=round(float(np.mean(zL[sel] < -self.segment_z)), 3),
+            seg_colour_de=round(float(np.hypot(d_lab[1], d_lab[2])), 2),
+            seg_dl=round(float(d_lab[0]), 2),
+        )
+        return out
+
+    def structure(self, lab: NDArray[np.float64]) -> dict[str, float]:
+        """Straightness at the centre and repetition over the close-up (structure cues)."""
+        H, W = lab.shape[:2]
+        L = lab[..., 0]
+        gx, gy = ndimage.sobel(L, 1), ndimage.sobel(L, 0)
+        jxx, jyy, jxy = (ndimage.gaussian_filter(v, 2.0) for v in (gx * gx, gy * gy, gx * gy))
+        coh = np.sqrt((jxx - jyy) ** 2 + 4 * jxy**2) / (jxx + jyy + 1e-9)
+        centre, ring = _centre_ring(H, W)
+        m1 = ndimage.uniform_filter(L, 5)
+        tex = np.sqrt(np.maximum(ndimage.uniform_filter(L * L, 5) - m1 * m1, 0.0))
+        per = 0.0
+        for prof in (L.mean(axis=0), L.mean(axis=1)):
+            p = prof - ndimage.uniform_filter1d(prof, max(5, len(prof) // 8))
+            spec = np.abs(np.fft.rfft(p * np.hanning(len(p)))) ** 2
+            if len(spec) > 4 and spec[2:].sum() > 0:
+                per = max(per, float(spec[2:].max() / spec[2:].sum()))
+        return {
+            "tex_ratio": round(float(np.median(tex[centre]) / max(np.median(tex[ring]), 1e-3)), 3),
+            "coherence_centre": round(float(np.median(coh[centre])), 3),
+            "periodicity": round(per, 4),
+            "mean_L": round(float(np.mean(L)), 2),
+            "saturated_frac": round(float(np.mean(L > 97.0)), 4),
+        }
+
+    def measure(
+        self, closeup_rgb: NDArray[np.uint8], frame_rgb: NDArray[np.uint8] | None = None
+    ) -> dict[str, float]:
+        """Every measurement of one close-up (the three stages above)."""
+        lab = _lab_small(closeup_rgb, self.work_width)
+        return {**self.contrasts(lab, frame_rgb), **self.segment(lab), **self.structure(lab)}
+
+    def features(self, closeup: Camera2Frame, frame: Camera1Frame | None = None) -> list[float]:
+        """The measurements the learned stage reads, in :data:`CLOSEUP_FEATURES` order."""
+        m = self.measure(closeup.rgb, frame.rgb if frame is not None else None)
+        return [float(m[k]) for k in CLOSEUP_FEATURES]
+
+    def _decide(
+        self, m: dict[str, float], prior: float | None = None
+    ) -> tuple[AssessmentLabel, float, float | None, float | None]:
+        """(label, evidence, P(defect | close-up), P(defect | close-up and proposal) or None)
+        of one close-up's measurements; ``prior`` is the proposal's own confidence."""
+        e = max(m["evidence_colour"], m["evidence_lightness"], m["evidence_structure"])
+        model = self._model()
+        if model is None:
+            lab_: AssessmentLabel = (
+                "Confirmed"
+                if e >= self.confirm
+                else "Partially Confirmed"
+                if e >= self.partial
+                else "Not Confirmed"
+            )
+            return lab_, e, None, None
+        p = float(model.predict_proba(np.array([[m[k] for k in CLOSEUP_FEATURES]]))[0])
+        # The model's P holds at its training base rate (sigmoid of its bias); the proposal's
+        # calibrated confidence replaces that prior (Bayes, the two views' evidence taken as
+        # independent given the truth). Only Partially Confirmed rests on it: Confirmed needs
+        # the close-up's own evidence.
+        post = p
+        if prior is not None and 0.0 < prior < 1.0:
+            q = float(np.clip(prior, 0.02, 0.98))
+            lo = np.log(max(p, 1e-6) / max(1 - p, 1e-6)) - model.bias + np.log(q / (1 - q))
+            post = float(1.0 / (1.0 + np.exp(-lo)))
+        if p >= self.confirm_p and m["seg_area"] > 0:
+            return "Confirmed", e, p, post
+        # Contrast far beyond the hand-set thresholds, in a region segmented at the centre (or
+        # over the whole close-up against the proposal frame's wall), is evidence enough even
+        # where the model, which has only seen simulated culverts, is unsure.
+        if e >= self.strong * self.confirm and (
+            m["seg_area"] > 0 or m["frame_colour_de"] >= self.strong * self.colour_de
+        ):
+            return "Confirmed", e, p, post
+        if post >= self.partial_p:
+            return "Partially Confirmed", e, p, post
+        return "Not Confirmed", e, p, post
 
     def assess(
         self,
@@ -1263,13 +1716,15 @@ class OfflineAssessor:
                 latency_s=time.perf_counter() - t0,
             )
         try:
-            best: dict[str, float] | None = None
-            best_e = -1.0
+            best: (
+                tuple[dict[str, float], AssessmentLabel, float, float | None, float | None] | None
+            ) = None
             for c in closeups:
                 m = self.measure(c.rgb, frame.rgb if frame is not None else None)
-                e = max(m["evidence_colour"], m["evidence_lightness"], m["evidence_structure"])
-                if e > best_e:
-                    best, best_e = m, e
+                label, e, p, post = self._decide(m, hypothesis.confidence)
+                key = p if p is not None else e
+                if best is None or key > (best[3] if best[3] is not None else best[2]):
+                    best = (m, label, e, p, post)
         except Exception as exc:  # never raise from assess
             from culvert_vision.core.ports import VlmFailure
 
@@ -1285,26 +1740,29 @@ class OfflineAssessor:
                 latency_s=time.perf_counter() - t0,
             )
         assert best is not None
-        label: AssessmentLabel
-        if best_e >= self.confirm:
-            label = "Confirmed"
-        elif best_e >= self.partial:
-            label = "Partially Confirmed"
-        else:
-            label = "Not Confirmed"
+        m, label, e, p, post = best
         return AssessmentResult(
             backend=self.name,
             model=OFFLINE_MODEL,
             prompt=None,
             label=label,
-            description=_assessment_text(best, best_e, label),
+            description=_assessment_text(m, e, label, p, post),
             latency_s=time.perf_counter() - t0,
             meta={
-                "measurements": best,
-                "evidence": round(best_e, 3),
+                "measurements": m,
+                "evidence": round(e, 3),
+                "probability": None if p is None else round(p, 4),
+                "probability_with_proposal": None if post is None else round(post, 4),
                 "hypothesis": hypothesis.rationale,
             },
         )
+
+
+def _centre_ring(H: int, W: int, half: float = 0.2) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """The middle (|offset| < half of the frame) and the outer 15 % of an image (H, W)."""
+    ry = np.abs((np.arange(H)[:, None] + 0.5) / H - 0.5)
+    rx = np.abs((np.arange(W)[None, :] + 0.5) / W - 0.5)
+    return (ry < half) & (rx < half), (ry > 0.35) | (rx > 0.35)
 
 
 def _lab_small(rgb: NDArray[np.uint8], width: int) -> NDArray[np.float64]:
@@ -1314,8 +1772,23 @@ def _lab_small(rgb: NDArray[np.uint8], width: int) -> NDArray[np.float64]:
     return linear_to_lab(srgb_to_linear(_resize_rgb(img, w, h) / 255.0))
 
 
-def _assessment_text(m: dict[str, float], evidence: float, label: str) -> str:
+def _assessment_text(
+    m: dict[str, float],
+    evidence: float,
+    label: str,
+    p: float | None = None,
+    post: float | None = None,
+) -> str:
     parts = []
+    if m.get("seg_area", 0) > 0:
+        name = colour_name(m["seg_dl"], 0.0, 0.0) if m["seg_colour_de"] < 8 else "coloured"
+        if m["seg_colour_de"] >= 8:
+            name = colour_name(m["seg_dl"], m["chroma_a"], m["chroma_b"])
+        article = "an" if name[0] in "aeiou" else "a"
+        parts.append(
+            f"{article} {name} region covering {m['seg_area']:.0%} of the close-up at its centre "
+            f"(dL {m['seg_dl']:+.0f}, dE {m['seg_colour_de']:.0f})"
+        )
     if m["evidence_colour"] >= 1.0:
         name = (
             colour_name(0.0, m["chroma_a"], m["chroma_b"])
@@ -1328,8 +1801,14 @@ def _assessment_text(m: dict[str, float], evidence: float, label: str) -> str:
         parts.append(f"its centre is {word} than its surround (dL {m['lightness_dl']:+.0f})")
     if m["evidence_structure"] >= 1.0:
         parts.append(f"thin dark lines are {m['lines_ratio']:.1f}x as dense in its centre")
+    if m.get("periodicity", 0) > 0.3:
+        parts.append(f"a repeating pattern (periodicity {m['periodicity']:.2f}: structure?)")
+    prob = f", P(defect) {p:.2f} from the close-up" if p is not None else ""
+    if post is not None and p is not None and abs(post - p) >= 0.005:
+        prob += f", {post:.2f} with the proposal's confidence"
     if not parts:
         return (
-            "Offline check (no model): the close-up's centre looks like its surround and the wall."
+            "Offline check (no VLM): the close-up's centre looks like its surround and the "
+            f"wall{prob}."
         )
-    return f"Offline check (no model), {label.lower()}: " + "; ".join(parts) + "."
+    return f"Offline check (no VLM), {label.lower()}{prob}: " + "; ".join(parts) + "."
