@@ -167,7 +167,10 @@ def _gsd_at_centre(view: View, window: tuple[int, int, int, int]) -> float:
 
 
 def measure_crack(
-    lin: F64, view: View, window: tuple[int, int, int, int], spec: MeasurementSpec
+    lin: NDArray[np.floating[Any]],
+    view: View,
+    window: tuple[int, int, int, int],
+    spec: MeasurementSpec,
 ) -> Measurement:
     """Cracks in the linear-light window ``lin`` (H, W, 3) of a close-up, or its linear
     luminance (H, W)."""
@@ -291,7 +294,7 @@ def _wall_x_per_pixel(
     return np.asarray(x, dtype=np.float64), np.asarray(ok > 0.5), wm
 
 
-def joint_gap_profile(x_m: F64, L: F64, bin_m: float) -> tuple[F64, F64]:
+def joint_gap_profile(x_m: F64, L: NDArray[np.floating[Any]], bin_m: float) -> tuple[F64, F64]:
     """The darkness profile across a ring joint: pixels' luminance ``L`` (N,) binned by their
     wall position ``x_m`` (N,) along the barrel in bins of ``bin_m``; returns the bins' centres
     (M,, m) and the deficit 1 - L / wall (M,), the wall's level a line fitted to the bins
@@ -317,7 +320,7 @@ def joint_gap_profile(x_m: F64, L: F64, bin_m: float) -> tuple[F64, F64]:
 
 
 def measure_joint(
-    lin: F64,
+    lin: NDArray[np.floating[Any]],
     view: View,
     window: tuple[int, int, int, int],
     spec: MeasurementSpec,
@@ -406,14 +409,14 @@ def _touches_edge(m: NDArray[np.bool_], px: int) -> bool:
 
 
 def measure_region(
-    lin: F64,
+    pixels: NDArray[np.float64] | NDArray[np.uint8],
     view: View,
     window: tuple[int, int, int, int],
     feature: str,
     spec: MeasurementSpec,
     seed_rc: tuple[int, int] | None = None,
 ) -> Measurement:
-    """A stain, deposit or spall in the window ``lin`` (H, W, 3: linear light, or the sRGB
+    """A stain, deposit or spall in the window ``pixels`` (H, W, 3: linear light, or the sRGB
     uint8 pixels themselves) as a region of ``feature``; ``seed_rc`` (row, col in the window)
     picks the component (default: the largest)."""
     gsd0 = _gsd_at_centre(view, window)
@@ -421,10 +424,12 @@ def measure_region(
         return Measurement(feature, gsd0, False, notes=("the close-up's centre misses the wall",))
     # Regions are measured at about 1.5 mm per pixel: their outlines need no finer sampling.
     q = max(1, int(1.5 / max(gsd0, 1e-6)))
-    if lin.dtype == np.uint8:  # to linear light block by block, never the full float image
-        lin = linear_block_mean(lin, q)
-    elif q > 1:
-        lin = _block_mean(lin, q)
+    if pixels.dtype == np.uint8:  # to linear light block by block, never the full float image
+        lin = linear_block_mean(np.asarray(pixels, dtype=np.uint8), q)
+    else:
+        lin = np.asarray(pixels, dtype=np.float64)
+        if q > 1:
+            lin = _block_mean(lin, q)
     if q > 1:
         seed_rc = None if seed_rc is None else (seed_rc[0] // q, seed_rc[1] // q)
     u0, v0 = window[0], window[1]

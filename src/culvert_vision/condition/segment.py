@@ -6,6 +6,7 @@ threshold after removing the light's falloff). Pure numpy/SciPy on linear-light 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -106,7 +107,7 @@ def _ridge_normal(lrr: F64, lcc: F64, lrc: F64) -> tuple[F64, F64]:
 
 
 def find_ridges(
-    L: F64,
+    L: NDArray[np.floating[Any]],
     *,
     sigmas: tuple[float, ...] = (1.0, 2.0, 3.5),
     k_mad: float = 7.0,
