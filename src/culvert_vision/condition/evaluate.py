@@ -16,8 +16,8 @@ import numpy as np
 
 from culvert_vision.condition.run import ConditionReport
 from culvert_vision.condition.wallmap import wall_at
+from culvert_vision.core.kinds import WIDTH_KINDS
 from culvert_vision.errors import UserError
-from culvert_vision.sim.scene import WIDTH_KINDS
 
 #: Crack widths agree within max(WIDTH_ABS_MM, WIDTH_REL x truth); sizes within SIZE_REL.
 WIDTH_ABS_MM = 0.3

@@ -15,6 +15,10 @@ from __future__ import annotations
 import re
 from collections.abc import Iterable
 
+#: Scene defect kinds (the simulator's truth, the condition vocabulary's) that have a physical
+#: width: a crack's width, a joint's open gap. One set for the renderer and the evaluation.
+WIDTH_KINDS: frozenset[str] = frozenset({"cracking", "joint_separation", "joint_offset"})
+
 #: The closed set of kinds, in tie-break order.
 KINDS: tuple[str, ...] = (
     "rust",

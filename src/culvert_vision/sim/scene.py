@@ -27,6 +27,7 @@ from numpy.typing import ArrayLike, NDArray
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from culvert_vision.config.loader import ConfigError, load_model, packaged_config_path, validate
+from culvert_vision.core.kinds import WIDTH_KINDS
 from culvert_vision.geometry.culvert import CulvertCircle, format_clock
 from culvert_vision.seeding import rng_for
 
@@ -70,8 +71,7 @@ ProfileShape = Literal["dome", "flat", "rough", "step", "groove"]
 
 #: Depth profile a kind gets when the file gives none (positive depth: material lost, the
 #: surface recedes away from the axis; negative: it protrudes into the culvert).
-#: Kinds drawn with a physical width (crack width, joint gap) and those of joints.
-WIDTH_KINDS: frozenset[str] = frozenset({"cracking", "joint_separation", "joint_offset"})
+#: Kinds of joints (those drawn with a physical width are core.kinds.WIDTH_KINDS).
 JOINT_KINDS: frozenset[str] = frozenset({"joint_separation", "joint_offset"})
 #: Full width of a joint's open gap as a fraction of the joint's axial extent (the look the
 #: scenes were drawn with before widths were physical).
