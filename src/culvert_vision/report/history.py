@@ -573,6 +573,98 @@ def _progress(
         e.label_change = (prev.label, e.label)
 
 
+@dataclass
+class StepResult:
+    """What :func:`advance_tracks` learnt of one run besides the tracks it updated."""
+
+    offset: OffsetEstimate
+    unplaced: list[str]
+    notes: list[str]
+
+
+def advance_tracks(
+    tracks: list[Track], run: RunRecord, k: int, config: HistoryConfig | None = None
+) -> StepResult:
+    """One step of :func:`track_history`: match run ``k`` (0 = the reference run) against the
+    tracks of runs 0..k-1, appending an entry to every track and new tracks for new findings,
+    in place. The archive keeps ``tracks`` in its database and steps one imported run at a
+    time; :func:`track_history` steps through all runs at once, with the same result."""
+    cfg = config or HistoryConfig()
+    notes: list[str] = []
+    R = run.circle.radius_m
+    placed: list[tuple[Finding, WallPatch]] = []
+    lost: list[str] = []
+    for f in run.findings:
+        p = finding_patch(f, R)
+        if p is None:
+            lost.append(f.id)
+        else:
+            placed.append((f, p))
+    patches = [p for _, p in placed]
+    centres = [_centre(f, p) for f, p in placed]
+    if k == 0:
+        off = OffsetEstimate(0.0, 0, None, 0.0, "reference run")
+    elif not cfg.estimate_offsets:
+        off = OffsetEstimate(0.0, 0, None, 0.0, "not estimated (x taken as recorded)")
+    else:
+        off = estimate_offset([t.patch for t in tracks], patches, cfg, centres)
+        if off.method.startswith("none"):
+            notes.append(f"run {k + 1} ({run.name}): offset not estimated ({off.method})")
+        drift = off.drift_m
+        if drift is not None and abs(drift) > cfg.max_drift_m:
+            notes.append(
+                f"run {k + 1} ({run.name}): the offset changes by {drift:+.2f} m over "
+                f"{off.span_m:.0f} m of culvert (odometry scale error?); matching uses the "
+                "median, so defects far from the middle may not match"
+            )
+    o = off.offset_m
+    moved = [shift_patch(p, -o) for p in patches]
+    mc = [(x - o, a) for x, a in centres]
+    m, iou = _match_both_ways(
+        [t.patch for t in tracks], _centres([t.patch for t in tracks]), moved, mc, cfg.iou_min
+    )
+    pairs, extras = assign(m, iou)
+    by_track = dict(pairs)
+    for i, t in enumerate(tracks):
+        prev = t.last_seen
+        if i in by_track:
+            j = by_track[i]
+            f, p = placed[j]
+            e = _seen_entry(k, f, p, R, o, "persisting")
+            if prev is not None:
+                _progress(e, prev, t.patch, moved[j], R, cfg)
+            e.also = [placed[jj][0].id for ii, jj in extras if ii == i]
+            t.entries.append(e)
+            t.patch = moved[j]
+        else:
+            cov, where = best_coverage(shift_patch(t.patch, o), run.circle, run.views, cfg)
+            t.entries.append(
+                TrackEntry(
+                    run=k,
+                    status="resolved" if cov >= cfg.coverage_min else "not_revisited",
+                    label=prev.label if prev else None,
+                    kind=prev.kind if prev else None,
+                    coverage=cov,
+                    covered_by=where,
+                )
+            )
+    used = {j for _, j in pairs} | {j for _, j in extras}
+    fresh = sorted((j for j in range(len(placed)) if j not in used), key=lambda j: centres[j])
+    gone = sum(t.entries[-1].status == "resolved" for t in tracks)
+    if k > 0 and min(gone, len(fresh)) >= 2 and len(pairs) < min(gone, len(fresh)):
+        notes.append(
+            f"run {k + 1} ({run.name}): {gone} resolved and {len(fresh)} new against "
+            f"{len(pairs)} matched: are the runs misaligned by more than "
+            f"{cfg.max_offset_m:g} m (raise --max-offset) or of different culverts?"
+        )
+    for j in fresh:
+        f, p = placed[j]
+        t = Track(f"T{len(tracks) + 1:02d}", moved[j], k)
+        t.entries.append(_seen_entry(k, f, p, R, o, "baseline" if k == 0 else "new"))
+        tracks.append(t)
+    return StepResult(off, lost, notes)
+
+
 def track_history(
     runs: Sequence[RunRecord], config: HistoryConfig | None = None, *, reorder: bool = True
 ) -> History:
@@ -593,77 +685,8 @@ def track_history(
     unplaced: list[list[str]] = []
     notes: list[str] = []
     for k, run in enumerate(ordered):
-        R = run.circle.radius_m
-        placed: list[tuple[Finding, WallPatch]] = []
-        lost: list[str] = []
-        for f in run.findings:
-            p = finding_patch(f, R)
-            if p is None:
-                lost.append(f.id)
-            else:
-                placed.append((f, p))
-        unplaced.append(lost)
-        patches = [p for _, p in placed]
-        centres = [_centre(f, p) for f, p in placed]
-        if k == 0:
-            off = OffsetEstimate(0.0, 0, None, 0.0, "reference run")
-        elif not cfg.estimate_offsets:
-            off = OffsetEstimate(0.0, 0, None, 0.0, "not estimated (x taken as recorded)")
-        else:
-            off = estimate_offset([t.patch for t in tracks], patches, cfg, centres)
-            if off.method.startswith("none"):
-                notes.append(f"run {k + 1} ({run.name}): offset not estimated ({off.method})")
-            drift = off.drift_m
-            if drift is not None and abs(drift) > cfg.max_drift_m:
-                notes.append(
-                    f"run {k + 1} ({run.name}): the offset changes by {drift:+.2f} m over "
-                    f"{off.span_m:.0f} m of culvert (odometry scale error?); matching uses the "
-                    "median, so defects far from the middle may not match"
-                )
-        offsets.append(off)
-        o = off.offset_m
-        moved = [shift_patch(p, -o) for p in patches]
-        mc = [(x - o, a) for x, a in centres]
-        m, iou = _match_both_ways(
-            [t.patch for t in tracks], _centres([t.patch for t in tracks]), moved, mc, cfg.iou_min
-        )
-        pairs, extras = assign(m, iou)
-        by_track = dict(pairs)
-        for i, t in enumerate(tracks):
-            prev = t.last_seen
-            if i in by_track:
-                j = by_track[i]
-                f, p = placed[j]
-                e = _seen_entry(k, f, p, R, o, "persisting")
-                if prev is not None:
-                    _progress(e, prev, t.patch, moved[j], R, cfg)
-                e.also = [placed[jj][0].id for ii, jj in extras if ii == i]
-                t.entries.append(e)
-                t.patch = moved[j]
-            else:
-                cov, where = best_coverage(shift_patch(t.patch, o), run.circle, run.views, cfg)
-                t.entries.append(
-                    TrackEntry(
-                        run=k,
-                        status="resolved" if cov >= cfg.coverage_min else "not_revisited",
-                        label=prev.label if prev else None,
-                        kind=prev.kind if prev else None,
-                        coverage=cov,
-                        covered_by=where,
-                    )
-                )
-        used = {j for _, j in pairs} | {j for _, j in extras}
-        fresh = sorted((j for j in range(len(placed)) if j not in used), key=lambda j: centres[j])
-        gone = sum(t.entries[-1].status == "resolved" for t in tracks)
-        if k > 0 and min(gone, len(fresh)) >= 2 and len(pairs) < min(gone, len(fresh)):
-            notes.append(
-                f"run {k + 1} ({run.name}): {gone} resolved and {len(fresh)} new against "
-                f"{len(pairs)} matched: are the runs misaligned by more than "
-                f"{cfg.max_offset_m:g} m (raise --max-offset) or of different culverts?"
-            )
-        for j in fresh:
-            f, p = placed[j]
-            t = Track(f"T{len(tracks) + 1:02d}", moved[j], k)
-            t.entries.append(_seen_entry(k, f, p, R, o, "baseline" if k == 0 else "new"))
-            tracks.append(t)
+        step = advance_tracks(tracks, run, k, cfg)
+        offsets.append(step.offset)
+        unplaced.append(step.unplaced)
+        notes.extend(step.notes)
     return History(ordered, offsets, tracks, unplaced, cfg, order, notes)
