@@ -1,8 +1,11 @@
 """The inspection report: one self-contained HTML file (images as data URLs, inline CSS, no
 script, no external resource) readable offline on a tablet, and an optional PDF of it.
 
-Every text that came from a model, a file or a user goes through :func:`html.escape`: a
-rationale is data, never markup.
+The page is built in two steps: named stages turn the run folder into the page's data
+(:func:`build_report_page`: header and cards, counts, evaluation, wall map, index, one section
+per finding, footer), and Jinja2 templates with autoescaping (``templates/report.html.j2``)
+render it, the same templates and escaping as the archive's web pages. Every text that came
+from a model, a file or a user is data, never markup.
 """
 
 from __future__ import annotations
@@ -14,11 +17,12 @@ import subprocess
 import tempfile
 import warnings
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from html import escape
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from culvert_vision import __version__
 from culvert_vision.report.findings import LABELS, Finding, write_findings_csv
@@ -34,24 +38,23 @@ from culvert_vision.report.images import (
 )
 from culvert_vision.report.kinds import KINDS
 from culvert_vision.report.runfolder import RunFolder, read_run, sha256_of, vlm_times
+from culvert_vision.report.templating import badge_class, duration, fmt, make_environment
 from culvert_vision.report.wallmap import MapItem, wall_map_svg
+
+if TYPE_CHECKING:
+    import jinja2
+    from markupsafe import Markup
 
 TWO_PI = 2.0 * math.pi
 
 
 def html_head(title: str, css: str) -> list[str]:
     """The lines of a self-contained page up to ``<body>``: ``title`` (escaped here) and
-    ``css`` inline, and a policy that allows no script and no network."""
-    return [
-        "<!DOCTYPE html>",
-        '<html lang="en"><head><meta charset="utf-8">',
-        '<meta name="viewport" content="width=device-width, initial-scale=1">',
-        # No script, no network: the file must show the same offline, years later.
-        '<meta http-equiv="Content-Security-Policy" content="default-src \'none\'; '
-        "img-src data:; style-src 'unsafe-inline'\">",
-        f"<title>{esc(title)}</title>",
-        f"<style>{css}</style></head><body>",
-    ]
+    ``css`` inline, and a policy that allows no script and no network (the same head the
+    templates' ``partials/head.html.j2`` renders)."""
+    env = make_environment()
+    text = env.get_template("partials/head.html.j2").render(title=title, css=_markup(css))
+    return text.rstrip("\n").split("\n")
 
 
 def esc(v: Any) -> str:
@@ -59,19 +62,652 @@ def esc(v: Any) -> str:
     return "" if v is None else escape(str(v), quote=True)
 
 
-def _fmt(v: float | None, nd: int = 2, unit: str = "") -> str:
-    if v is None or not math.isfinite(v):
-        return "–"
-    return f"{v:.{nd}f}{unit}"
+_fmt = fmt
+_duration = duration
 
 
-def _duration(s: float | None) -> str:
-    if s is None or not math.isfinite(s):
-        return "–"
-    s = round(s)
-    h, rem = divmod(s, 3600)
-    m, sec = divmod(rem, 60)
-    return f"{h} h {m:02d} min" if h else f"{m} min {sec:02d} s"
+def _markup(text: str) -> Markup:
+    """Text that our own code drew (SVG, CSS) and escaped itself, for a template to keep."""
+    from markupsafe import Markup
+
+    return Markup(text)  # our drawing code escapes the texts it draws
+
+
+# -- the page's data -----------------------------------------------------------------------
+@dataclass(frozen=True)
+class Card:
+    """One summary card: ``value`` large, then ``small`` (a unit) and ``sub`` (a second
+    line)."""
+
+    key: str
+    value: str
+    small: str = ""
+    sub: str = ""
+
+
+@dataclass(frozen=True)
+class OverlayBox:
+    """One ROI box drawn over a shared frame, in the frame's pixels, with its number tag."""
+
+    x: float
+    y: float
+    w: float
+    h: float
+    colour: str
+    stroke: float
+    strong: bool
+    tag: str
+    tag_x: float
+    tag_y: float
+    tag_w: float
+    tag_h: float
+    tag_fill: str
+    font_px: float
+
+
+@dataclass(frozen=True)
+class FrameView:
+    """A finding's camera-1 frame: a ``<use>`` of the shared copy ``sid`` with the boxes."""
+
+    sid: str
+    width: int
+    height: int
+    finding_id: str
+    boxes: list[OverlayBox]
+
+
+@dataclass(frozen=True)
+class CloseupView:
+    number: int
+    path: str
+    url: str | None  # None: missing or unreadable (the reason is in the section's warnings)
+    pose: str
+
+
+@dataclass(frozen=True)
+class IndexRow:
+    number: int
+    id: str
+    anchor: str
+    x: str
+    clock: str
+    size: str
+    kind: str
+    label: str | None
+    description: str
+
+
+@dataclass(frozen=True)
+class FindingSection:
+    number: int
+    id: str
+    anchor: str
+    label: str | None
+    kind: str
+    where: str
+    size: str
+    frame: FrameView | None
+    frame_path: str | None
+    waypoint: int | None
+    rationale: str
+    description: str
+    rows: list[tuple[str, str]]
+    provenance: list[str]
+    closeups: list[CloseupView]
+    no_closeup_note: bool
+    warnings: list[str]
+
+
+@dataclass(frozen=True)
+class EvaluationPanel:
+    rows: list[tuple[str, str]]
+    missed: str | None
+
+
+@dataclass(frozen=True)
+class LegendEntry:
+    colour: str
+    text: str
+    truth: bool = False
+
+
+@dataclass
+class ReportPage:
+    """Everything the report template shows; ``condition`` is the optional condition summary
+    (rendered by ``partials/condition_summary.html.j2`` when set: ``title``, ``rows`` of
+    (name, value), ``note``)."""
+
+    title: str
+    culvert: str
+    mission_id: str
+    date: str
+    status: str
+    cards: list[Card]
+    label_rows: list[tuple[str | None, int]]
+    kind_rows: list[tuple[str, int, float]]
+    evaluation: EvaluationPanel | None
+    wall_map: Markup
+    legend: list[LegendEntry]
+    index: list[IndexRow]
+    sections: list[FindingSection]
+    version: str
+    generated: str
+    run_name: str
+    notes: list[str]
+    frames: list[tuple[str, int, int, str]] = field(default_factory=list)
+    condition: dict[str, Any] | None = None
+
+
+def _angle_of_clock(clock_h: float) -> float:
+    return (clock_h / 12.0 * TWO_PI) % TWO_PI
+
+
+def _patch(f: Finding, radius_m: float | None) -> tuple[float, float, float, float] | None:
+    if f.extent is not None:
+        e = f.extent
+        return e.x_min_m, e.x_max_m, e.angle_start_rad, e.angle_end_rad
+    if f.x_m is None or f.clock is None:
+        return None
+    a = _angle_of_clock(f.clock)
+    along, around = f.size_m if f.size_m else (0.1, 0.1)
+    half = 0.5 * around / (radius_m or 0.6)
+    return f.x_m - along / 2, f.x_m + along / 2, a - half, a + half
+
+
+def _where(f: Finding) -> str:
+    if not f.placed:
+        return "not placed on the wall"
+    return f"x = {f.x_m:.2f} m · {f.clock_text}"
+
+
+def _badge(label: str | None) -> str:
+    """A label's badge as HTML text (for pages not yet on the templates)."""
+    return f'<span class="badge {badge_class(label)}">{esc(label or "Not assessed")}</span>'
+
+
+class ReportImages:
+    """Loads the run's images and hands out their URLs for the page; records problems for the
+    finding. This one embeds data URLs (the report stands alone); the archive's live pages
+    override :meth:`frame_url` and :meth:`closeup_url` to link its signed-in image route."""
+
+    def __init__(self, run: RunFolder) -> None:
+        self.run = run
+        self.frames: dict[str, tuple[str, int, int, str]] = {}
+
+    def path(self, rel: str | None, problems: list[str]) -> Path | None:
+        if not rel:
+            return None
+        p = self.run.resolve(rel)
+        if p is None:
+            problems.append(f"image path {rel!r} points outside the run folder; not shown")
+            return None
+        if not p.is_file():
+            problems.append(f"image {rel} is missing from the run folder")
+            return None
+        return p
+
+    def frame_url(self, rel: str, p: Path, problems: list[str]) -> tuple[str, int, int] | None:
+        """URL and size of a frame as shown (downscaled to ``FRAME_MAX_PX``)."""
+        try:
+            img = downscale(load_rgb(p), FRAME_MAX_PX)
+        except OSError as exc:
+            problems.append(f"frame {rel} could not be read ({exc})")
+            return None
+        return data_url(img, quality=FRAME_JPEG_QUALITY), img.size[0], img.size[1]
+
+    def closeup_url(self, rel: str, p: Path, problems: list[str]) -> str | None:
+        try:
+            img = downscale(load_rgb(p), CLOSEUP_MAX_PX)
+        except OSError as exc:
+            problems.append(f"close-up {rel} could not be read ({exc})")
+            return None
+        return data_url(img, quality=CLOSEUP_JPEG_QUALITY)
+
+    def frame_ref(self, rel: str | None, problems: list[str]) -> tuple[str, int, int] | None:
+        """Id and size of the shared copy of a frame (loaded on first use)."""
+        if rel in self.frames:
+            sid, w, h, _ = self.frames[rel]
+            return sid, w, h
+        p = self.path(rel, problems)
+        if p is None or rel is None:
+            return None
+        got = self.frame_url(rel, p, problems)
+        if got is None:
+            return None
+        url, w, h = got
+        sid = f"frame-{len(self.frames) + 1}"
+        self.frames[rel] = (sid, w, h, url)
+        return sid, w, h
+
+    def closeup(self, rel: str, sha: str | None, problems: list[str]) -> str | None:
+        p = self.path(rel, problems)
+        if p is None:
+            return None
+        if sha and sha256_of(p) != sha.lower():
+            problems.append(f"close-up {rel}: sha256 differs from findings.json (file changed?)")
+        return self.closeup_url(rel, p, problems)
+
+
+def overlay_boxes(
+    boxes: Sequence[tuple[tuple[float, float, float, float], str, str | None, bool]], w: int, h: int
+) -> list[OverlayBox]:
+    """Boxes (box in 0-1, tag, label, emphasised) in a w x h frame's pixels, emphasised last
+    so they are drawn on top; neighbours thin and grey, so the finding stands out."""
+    lw = max(w, h) / 320
+    fs = max(h / 26, 11.0)
+    out = []
+    for box, tag, label, strong in sorted(boxes, key=lambda b: b[3]):
+        x0, y0, x1, y1 = box[0] * w, box[1] * h, box[2] * w, box[3] * h
+        width = 2 * lw if strong else lw
+        th = fs * 1.25
+        ty = y0 - th - width if y0 - th - width > 0 else y1 + width
+        tw = fs * (0.65 * len(tag) + 0.6)
+        tx = min(max(x0, 0.0), w - tw)
+        out.append(
+            OverlayBox(
+                x=x0,
+                y=y0,
+                w=x1 - x0,
+                h=y1 - y0,
+                colour=label_hex(label) if strong else "#ebebeb",
+                stroke=width,
+                strong=strong,
+                tag=tag,
+                tag_x=tx,
+                tag_y=ty,
+                tag_w=tw,
+                tag_h=th,
+                tag_fill=label_hex(label) if strong else "#3c3c3c",
+                font_px=fs,
+            )
+        )
+    return out
+
+
+def frame_view(
+    images: ReportImages,
+    f: Finding,
+    neighbours: list[tuple[int, Finding]],
+    number: int,
+    problems: list[str],
+) -> FrameView | None:
+    """The camera-1 frame with the finding's box (and, thin, its neighbours' boxes) over one
+    shared copy of the frame: a frame with five ROIs is embedded once, not five times."""
+    ref = images.frame_ref(f.frame, problems)
+    if ref is None:
+        return None
+    sid, w, h = ref
+    boxes = [(g.box, str(n), g.label, g.id == f.id) for n, g in neighbours]
+    if not any(b[3] for b in boxes):
+        boxes.append((f.box, str(number), f.label, True))
+    return FrameView(sid, w, h, f.id, overlay_boxes(boxes, w, h))
+
+
+def _frame_records(obj: Any, depth: int = 0) -> Iterator[dict[str, Any]]:
+    """Dicts in a journal event that describe a camera-1 frame (path under frames/, x_m)."""
+    if depth > 4:
+        return
+    if isinstance(obj, dict):
+        path, x = obj.get("path"), obj.get("x_m")
+        if isinstance(path, str) and path.startswith("frames/") and isinstance(x, int | float):
+            yield obj
+        for v in obj.values():
+            yield from _frame_records(v, depth + 1)
+
+
+def _waypoints_x(run: RunFolder) -> list[float]:
+    """Where camera-1 frames were taken, from the journal (wherever the event nests them)."""
+    xs = {round(float(r["x_m"]), 3) for e in run.journal for r in _frame_records(e)}
+    return sorted(x for x in xs if math.isfinite(x))
+
+
+def kind_rows(findings: list[Finding]) -> list[tuple[str, int, float]]:
+    """(kind, count, bar width in px) of the findings not assessed Not Confirmed."""
+    counts = Counter(f.kind for f in findings if f.label != "Not Confirmed")
+    if not counts:
+        return []
+    top = max(counts.values())
+    return [(k, counts[k], 120 * counts[k] / top) for k in KINDS if k in counts]
+
+
+def label_rows(findings: list[Finding]) -> list[tuple[str | None, int]]:
+    """(label, count) for every label, and 'not assessed' when there are such findings."""
+    counts: Counter[str | None] = Counter(f.label for f in findings)
+    return [
+        (lab, counts.get(lab, 0)) for lab in (*LABELS, None) if lab is not None or counts.get(None)
+    ]
+
+
+def evaluation_panel(ev: dict[str, Any]) -> EvaluationPanel:
+    """The rows of the 'against ground truth' panel from :func:`evaluate_run`'s result."""
+
+    def pct(v: Any) -> str:
+        return "–" if v is None else f"{100 * v:.0f} %"
+
+    loc = ev.get("localisation_error_m", {})
+    acc = ev.get("assessment", {})
+    rows = [
+        (
+            "proposal recall",
+            f"{pct(ev.get('recall'))} ({ev.get('detected')}/{ev.get('defects')} defects)",
+        ),
+        (
+            "proposal precision",
+            f"{pct(ev.get('precision'))} "
+            f"({ev.get('true_positives')}/{ev.get('proposals')} proposals)",
+        ),
+        (
+            "localisation error",
+            f"median {fmt(loc.get('median'), 2, ' m')}, max {fmt(loc.get('max'), 2, ' m')}",
+        ),
+        ("assessment accuracy", pct(acc.get("accuracy"))),
+    ]
+    q = ev.get("closeup_quality") or {}
+    if q.get("rois_with_pose"):
+        rows.append(
+            (
+                "close-ups",
+                f"ROI in frame {pct((q.get('roi_in_frame') or {}).get('mean'))} (mean), "
+                f"range {fmt((q.get('range_m') or {}).get('median'), 2, ' m')}, "
+                f"obliquity {fmt((q.get('obliquity_deg') or {}).get('median'), 0, '°')} (medians)",
+            )
+        )
+    missed = ev.get("missed_defects") or []
+    return EvaluationPanel(rows, ", ".join(missed) if missed else None)
+
+
+def _diameter_m(run: RunFolder) -> float | None:
+    """Culvert diameter: the simulator's truth, else the mission's nominal radius."""
+    for src in ((run.truth or {}).get("culvert"), (run.mission or {}).get("config")):
+        if isinstance(src, dict):
+            r = src.get("radius_m", src.get("nominal_radius_m"))
+            if isinstance(r, int | float) and r > 0:
+                return 2.0 * float(r)
+    return None
+
+
+def _truth_note(f: Finding, ev: dict[str, Any], truth: dict[str, Any]) -> str:
+    """What the finding is against the simulator's truth: its defect, or a false alarm."""
+    kinds = {str(d.get("id")): str(d.get("kind", "")) for d in truth.get("defects", []) or []}
+    for m in ev.get("matches", []):
+        if m.get("finding") == f.id:
+            d = str(m.get("defect"))
+            return (
+                f"defect {d} ({kinds.get(d, '?')}), IoU {m['iou']:.2f}, "
+                f"centre off by {m['error_m']:.2f} m"
+            )
+    return "not placed, so not matched" if not f.placed else "false alarm: no true defect here"
+
+
+def provenance_lines(f: Finding, times: dict[str, dict[str, float]]) -> list[str]:
+    """'proposal: backend · model · prompt · took · answered at' and the same for the
+    assessment; empty when the finding records none."""
+    pv = f.provenance
+    if pv is None:
+        return []
+    keys = {
+        "proposal": f"propose:W{f.waypoint:02d}" if f.waypoint is not None else "",
+        "assessment": f"assess:{f.id}",
+    }
+    parts = []
+    for name, c in (("proposal", pv.proposal), ("assessment", pv.assessment)):
+        if c is None:
+            continue
+        t = times.get(keys[name], {})
+        latency = c.latency_s if c.latency_s is not None else t.get("latency_s")
+        when = t.get("answered_s")
+        bits = " · ".join(
+            str(v)
+            for v in (
+                c.backend,
+                c.model,
+                c.prompt and f"prompt {c.prompt}",
+                latency is not None and f"took {latency:.1f} s",
+                when is not None and f"answered at t = {duration(when)}",
+            )
+            if v
+        )
+        parts.append(f"{name}: {bits or '–'}")
+    return parts
+
+
+def summary_cards(run: RunFolder, fl: list[Finding]) -> list[Card]:
+    """The summary cards: culvert, length covered, waypoints, findings, labels, time."""
+    s = run.findings.summary
+    labels = Counter(f.label for f in fl)
+    diameter = _diameter_m(run)
+    length = s.length_covered_m
+    return [
+        Card("Culvert", f"Ø {diameter:.2f}", small="m")
+        if diameter
+        else Card("Culvert", run.scene or "culvert"),
+        Card("Length covered", fmt(length, 1), small="m")
+        if length is not None
+        else Card("Length covered", "–"),
+        Card("Waypoints", str(s.n_waypoints if s.n_waypoints is not None else "–")),
+        Card("Findings", str(len(fl))),
+        Card(
+            "Confirmed",
+            str(labels.get("Confirmed", 0)),
+            small=f"+ {labels.get('Partially Confirmed', 0)} partially",
+        ),
+        Card("Not confirmed", str(labels.get("Not Confirmed", 0))),
+        Card(
+            "Mission time",
+            duration(s.sim_time_s),
+            sub=f"simulated; {duration(s.wall_time_s)} wall clock",
+        )
+        if run.scene and s.sim_time_s is not None
+        else Card("Mission time", duration(s.wall_time_s)),
+    ]
+
+
+def map_items(
+    run: RunFolder, fl: list[Finding], numbers: dict[str, int], radius_m: float | None
+) -> list[MapItem]:
+    """The findings' patches on the unrolled wall, then the simulator's true defects."""
+    items = [
+        MapItem(
+            *patch,
+            number=str(numbers[f.id]),
+            href="#" + f.anchor,
+            title=f"{numbers[f.id]}. {f.id}: {f.kind}, {f.label or 'not assessed'}, {_where(f)}",
+            label=f.label,
+        )
+        for f in fl
+        if (patch := _patch(f, radius_m)) is not None
+    ]
+    for d in (run.truth or {}).get("defects", []) or []:
+        try:
+            items.append(
+                MapItem(
+                    float(d["x_min_m"]),
+                    float(d["x_max_m"]),
+                    float(d["angle_start_rad"]),
+                    float(d["angle_end_rad"]),
+                    title=f"true defect {d.get('id', '')}: {d.get('kind', '')}",
+                    truth=True,
+                )
+            )
+        except (KeyError, TypeError, ValueError):
+            run.notes.append("truth.json: a defect without a usable extent was left off the map")
+    return items
+
+
+def map_legend(has_truth: bool) -> list[LegendEntry]:
+    out = [LegendEntry(label_hex(lab), lab or "not assessed") for lab in (*LABELS, None)]
+    if has_truth:
+        out.append(LegendEntry("", "true defect (simulation)", truth=True))
+    return out
+
+
+def index_rows(fl: list[Finding], numbers: dict[str, int]) -> list[IndexRow]:
+    return [
+        IndexRow(
+            number=numbers[f.id],
+            id=f.id,
+            anchor=f.anchor,
+            x=fmt(f.x_m),
+            clock=f.clock_text,
+            size=f"{f.size_m[0]:.2f} × {f.size_m[1]:.2f}" if f.size_m else "–",
+            kind=f.kind,
+            label=f.label,
+            description=f.description or "",
+        )
+        for f in fl
+    ]
+
+
+def finding_section(
+    f: Finding,
+    number: int,
+    neighbours: list[tuple[int, Finding]],
+    images: ReportImages,
+    times: dict[str, dict[str, float]],
+    evaluation: dict[str, Any] | None,
+    truth: dict[str, Any],
+) -> FindingSection:
+    """One finding's section: its frame with boxes, texts, facts, provenance, close-ups and
+    every problem met on the way (a missing image is a warning, never a failure)."""
+    problems: list[str] = []
+    frame = frame_view(images, f, neighbours, number, problems)
+    vp = f.viewpoint
+    vp_txt = "–"
+    if vp is not None:
+        vp_txt = (
+            f"pan {fmt(vp.pan_deg, 1, '°')}, tilt {fmt(vp.tilt_deg, 1, '°')}, "
+            f"x {fmt(vp.x_m, 2, ' m')}"
+            if vp.feasible
+            else f"unreachable: {vp.reason or 'no reason given'}"
+        )
+    rows = [
+        ("confidence", fmt(f.confidence, 2)),
+        ("follow-up probability", fmt(f.follow_up_probability, 2)),
+        (
+            "wall position",
+            _where(f)
+            + (f" ({f.clock:.2f} h)" if f.clock is not None else "")
+            + (f"; spans x {f.extent.x_min_m:.2f}–{f.extent.x_max_m:.2f} m" if f.extent else ""),
+        ),
+        ("camera-2 view", vp_txt),
+    ]
+    if f.merged_from:
+        rows.append(("merged from", ", ".join(f.merged_from)))
+    if evaluation is not None:
+        rows.append(("ground truth (sim)", _truth_note(f, evaluation, truth)))
+    shots = []
+    for i, c in enumerate(f.closeups, 1):
+        pose = ", ".join(
+            t
+            for t in (
+                c.pan_deg is not None and f"pan {c.pan_deg:.1f}°",
+                c.tilt_deg is not None and f"tilt {c.tilt_deg:.1f}°",
+                c.x_m is not None and f"x {c.x_m:.2f} m",
+            )
+            if t
+        )
+        shots.append(CloseupView(i, c.path, images.closeup(c.path, c.sha256, problems), pose))
+    return FindingSection(
+        number=number,
+        id=f.id,
+        anchor=f.anchor,
+        label=f.label,
+        kind=f.kind,
+        where=_where(f),
+        size=(
+            f"{f.size_m[0]:.2f} m along × {f.size_m[1]:.2f} m around"
+            if f.size_m
+            else "size unknown"
+        ),
+        frame=frame,
+        frame_path=f.frame,
+        waypoint=f.waypoint,
+        rationale=f.rationale,
+        description=f.description or "",
+        rows=rows,
+        provenance=provenance_lines(f, times),
+        closeups=shots,
+        no_closeup_note=not shots and (vp is None or vp.feasible),
+        warnings=list(f.warnings) + problems,
+    )
+
+
+def build_report_page(
+    run: RunFolder,
+    evaluation: dict[str, Any] | None = None,
+    *,
+    images: ReportImages | None = None,
+) -> ReportPage:
+    """The report's data from a decoded run folder (the stages above, in page order)."""
+    ff = run.findings
+    fl = sorted(ff.findings, key=lambda f: f.sort_key)
+    numbers = {f.id: i + 1 for i, f in enumerate(fl)}
+    truth = run.truth or {}
+    radius = (truth.get("culvert") or {}).get("radius_m")
+    started = run.started()
+    culvert = run.scene or "culvert"
+    length = max(
+        [
+            ff.summary.length_covered_m or 0.0,
+            float((truth.get("culvert") or {}).get("length_m") or 0.0),
+        ]
+        + [f.extent.x_max_m if f.extent else f.x_m or 0.0 for f in fl]
+    )
+    items = map_items(run, fl, numbers, radius)
+    images = images or ReportImages(run)
+    times = vlm_times(run.journal)
+    by_frame: dict[str | None, list[tuple[int, Finding]]] = {}
+    for f in fl:
+        by_frame.setdefault(f.frame, []).append((numbers[f.id], f))
+    sections = [
+        finding_section(
+            f,
+            numbers[f.id],
+            by_frame.get(f.frame, []) if f.frame else [],
+            images,
+            times,
+            evaluation,
+            truth,
+        )
+        for f in fl
+    ]
+    return ReportPage(
+        title=f"Culvert inspection report · {culvert} · {run.mission_id}",
+        culvert=culvert,
+        mission_id=run.mission_id,
+        date=started.strftime("%d %b %Y, %H:%M UTC") if started else "date unknown",
+        status=ff.summary.status or "unknown",
+        cards=summary_cards(run, fl),
+        label_rows=label_rows(fl),
+        kind_rows=kind_rows(fl),
+        evaluation=evaluation_panel(evaluation) if evaluation is not None else None,
+        wall_map=_markup(wall_map_svg(items, length, waypoints_x=_waypoints_x(run))),
+        legend=map_legend(bool(truth.get("defects"))),
+        index=index_rows(fl, numbers),
+        sections=sections,
+        version=__version__,
+        generated=datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        run_name=run.path.name,
+        notes=list(run.notes),
+        frames=list(images.frames.values()),
+    )
+
+
+def render_report(
+    run: RunFolder,
+    evaluation: dict[str, Any] | None = None,
+    *,
+    env: jinja2.Environment | None = None,
+    images: ReportImages | None = None,
+    template: str = "report.html.j2",
+    **context: Any,
+) -> str:
+    """The report as HTML text: :func:`build_report_page`, then ``template`` (another
+    environment's template may extend ``report.html.j2``; ``context`` is passed to it)."""
+    page = build_report_page(run, evaluation, images=images)
+    env = env or make_environment()
+    context.setdefault("title", page.title)
+    return env.get_template(template).render(page=page, css=_markup(CSS), **context)
 
 
 _CSS_TEMPLATE = """
@@ -172,552 +808,6 @@ CSS = (
     .replace("@not@", label_hex("Not Confirmed"))
     .replace("@none@", label_hex(None))
 )
-
-_BADGE: dict[str | None, str] = {
-    "Confirmed": "b-conf",
-    "Partially Confirmed": "b-part",
-    "Not Confirmed": "b-not",
-    None: "b-none",
-}
-
-
-def _badge(label: str | None) -> str:
-    cls = _BADGE.get(label, "b-none")
-    return f'<span class="badge {cls}">{esc(label or "Not assessed")}</span>'
-
-
-def _angle_of_clock(clock_h: float) -> float:
-    return (clock_h / 12.0 * TWO_PI) % TWO_PI
-
-
-def _patch(f: Finding, radius_m: float | None) -> tuple[float, float, float, float] | None:
-    if f.extent is not None:
-        e = f.extent
-        return e.x_min_m, e.x_max_m, e.angle_start_rad, e.angle_end_rad
-    if f.x_m is None or f.clock is None:
-        return None
-    a = _angle_of_clock(f.clock)
-    along, around = f.size_m if f.size_m else (0.1, 0.1)
-    half = 0.5 * around / (radius_m or 0.6)
-    return f.x_m - along / 2, f.x_m + along / 2, a - half, a + half
-
-
-def _where(f: Finding) -> str:
-    if not f.placed:
-        return "not placed on the wall"
-    return f"x = {f.x_m:.2f} m · {f.clock_text}"
-
-
-def _img_tag(url: str, alt: str) -> str:
-    return f'<img src="{url}" alt="{esc(alt)}" loading="lazy">'
-
-
-class _Images:
-    """Loads, draws and embeds the run's images; records problems for the finding."""
-
-    def __init__(self, run: RunFolder) -> None:
-        self.run = run
-        self.frames: dict[str, tuple[str, int, int, str]] = {}
-
-    def path(self, rel: str | None, problems: list[str]) -> Path | None:
-        if not rel:
-            return None
-        p = self.run.resolve(rel)
-        if p is None:
-            problems.append(f"image path {rel!r} points outside the run folder; not shown")
-            return None
-        if not p.is_file():
-            problems.append(f"image {rel} is missing from the run folder")
-            return None
-        return p
-
-    def frame(
-        self, f: Finding, neighbours: list[tuple[int, Finding]], number: int, problems: list[str]
-    ) -> str:
-        """The camera-1 frame with the finding's box (and, thin, its neighbours' boxes) as an
-        SVG overlay on one shared copy of the frame: a frame with five ROIs is embedded once,
-        not five times."""
-        ref = self.frame_ref(f.frame, problems)
-        if ref is None:
-            what = ": " + esc(f.frame) if f.frame else ""
-            return f'<div class="missing">camera-1 frame not available{what}</div>'
-        sid, w, h = ref
-        boxes = [(g.box, str(n), g.label, g.id == f.id) for n, g in neighbours]
-        if not any(b[3] for b in boxes):
-            boxes.append((f.box, str(number), f.label, True))
-        lw = max(w, h) / 320
-        fs = max(h / 26, 11.0)
-        parts = [
-            f'<svg class="frame" viewBox="0 0 {w} {h}" role="img" '
-            f'aria-label="camera-1 frame of {esc(f.id)} with its box">',
-            f'<use href="#{sid}"/>',
-        ]
-        for box, tag, label, strong in sorted(boxes, key=lambda b: b[3]):
-            x0, y0, x1, y1 = box[0] * w, box[1] * h, box[2] * w, box[3] * h
-            col = label_hex(label) if strong else "#ebebeb"
-            width = 2 * lw if strong else lw
-            if strong:  # a dark halo keeps the box visible on bright and dark walls alike
-                parts.append(
-                    f'<rect x="{x0:.1f}" y="{y0:.1f}" width="{x1 - x0:.1f}" height="{y1 - y0:.1f}" '
-                    f'fill="none" stroke="#000" stroke-opacity=".7" '
-                    f'stroke-width="{3 * width:.1f}"/>'
-                )
-            parts.append(
-                f'<rect x="{x0:.1f}" y="{y0:.1f}" width="{x1 - x0:.1f}" height="{y1 - y0:.1f}" '
-                f'fill="none" stroke="{col}" stroke-width="{width:.1f}"/>'
-            )
-            th = fs * 1.25
-            ty = y0 - th - width if y0 - th - width > 0 else y1 + width
-            tw = fs * (0.65 * len(tag) + 0.6)
-            tx = min(max(x0, 0.0), w - tw)
-            parts.append(
-                f'<rect x="{tx:.1f}" y="{ty:.1f}" width="{tw:.1f}" height="{th:.1f}" '
-                f'fill="{label_hex(label) if strong else "#3c3c3c"}"/>'
-                f'<text x="{tx + tw / 2:.1f}" y="{ty + fs:.1f}" font-size="{fs:.1f}" '
-                f'text-anchor="middle" fill="#fff" font-weight="700">{esc(tag)}</text>'
-            )
-        parts.append("</svg>")
-        return "".join(parts)
-
-    def frame_ref(self, rel: str | None, problems: list[str]) -> tuple[str, int, int] | None:
-        """Id and size of the shared, embedded copy of a frame (loaded on first use)."""
-        if rel in self.frames:
-            sid, w, h, _ = self.frames[rel]
-            return sid, w, h
-        p = self.path(rel, problems)
-        if p is None or rel is None:
-            return None
-        try:
-            img = downscale(load_rgb(p), FRAME_MAX_PX)
-        except OSError as exc:
-            problems.append(f"frame {rel} could not be read ({exc})")
-            return None
-        sid = f"frame-{len(self.frames) + 1}"
-        self.frames[rel] = (
-            sid,
-            img.size[0],
-            img.size[1],
-            data_url(img, quality=FRAME_JPEG_QUALITY),
-        )
-        return sid, img.size[0], img.size[1]
-
-    def defs(self) -> str:
-        """One hidden SVG holding every frame once, for the findings' overlays to <use>."""
-        if not self.frames:
-            return ""
-        images = "".join(
-            f'<image id="{sid}" href="{url}" width="{w}" height="{h}"/>'
-            for sid, w, h, url in self.frames.values()
-        )
-        # Zero-size, not display:none: some engines do not paint <use> of hidden content.
-        return (
-            '<svg width="0" height="0" style="position:absolute" aria-hidden="true">'
-            f"<defs>{images}</defs></svg>"
-        )
-
-    def closeup(self, rel: str, sha: str | None, problems: list[str]) -> str | None:
-        p = self.path(rel, problems)
-        if p is None:
-            return None
-        if sha and sha256_of(p) != sha.lower():
-            problems.append(f"close-up {rel}: sha256 differs from findings.json (file changed?)")
-        try:
-            img = downscale(load_rgb(p), CLOSEUP_MAX_PX)
-        except OSError as exc:
-            problems.append(f"close-up {rel} could not be read ({exc})")
-            return None
-        return data_url(img, quality=CLOSEUP_JPEG_QUALITY)
-
-
-def _frame_records(obj: Any, depth: int = 0) -> Iterator[dict[str, Any]]:
-    """Dicts in a journal event that describe a camera-1 frame (path under frames/, x_m)."""
-    if depth > 4:
-        return
-    if isinstance(obj, dict):
-        path, x = obj.get("path"), obj.get("x_m")
-        if isinstance(path, str) and path.startswith("frames/") and isinstance(x, int | float):
-            yield obj
-        for v in obj.values():
-            yield from _frame_records(v, depth + 1)
-
-
-def _waypoints_x(run: RunFolder) -> list[float]:
-    """Where camera-1 frames were taken, from the journal (wherever the event nests them)."""
-    xs = {round(float(r["x_m"]), 3) for e in run.journal for r in _frame_records(e)}
-    return sorted(x for x in xs if math.isfinite(x))
-
-
-def _kind_table(findings: list[Finding]) -> str:
-    real = [f for f in findings if f.label != "Not Confirmed"]
-    counts = Counter(f.kind for f in real)
-    if not counts:
-        return '<p class="loc">No confirmed or unassessed findings.</p>'
-    top = max(counts.values())
-    rows = []
-    for k in [k for k in KINDS if k in counts]:
-        w = 120 * counts[k] / top
-        rows.append(
-            f'<tr><td>{esc(k)}</td><td class="n">{counts[k]}</td>'
-            f'<td><span class="bar" style="width:{w:.0f}px"></span></td></tr>'
-        )
-    return (
-        '<table><tr><th>kind</th><th class="n">n</th><th></th></tr>'
-        + "".join(rows)
-        + '</table><p class="loc">Counts exclude findings assessed Not Confirmed. '
-        "Kinds are derived "
-        "from the description (else the rationale) by a keyword map (culvert_vision.report.kinds)."
-        "</p>"
-    )
-
-
-def _label_table(findings: list[Finding]) -> str:
-    counts: Counter[str | None] = Counter(f.label for f in findings)
-    rows = [
-        f'<tr><td>{_badge(lab)}</td><td class="n">{counts.get(lab, 0)}</td></tr>'
-        for lab in (*LABELS, None)
-        if lab is not None or counts.get(None)
-    ]
-    return '<table><tr><th>assessment</th><th class="n">n</th></tr>' + "".join(rows) + "</table>"
-
-
-def _eval_panel(ev: dict[str, Any]) -> str:
-    def pct(v: Any) -> str:
-        return "–" if v is None else f"{100 * v:.0f} %"
-
-    loc = ev.get("localisation_error_m", {})
-    acc = ev.get("assessment", {})
-    rows = [
-        (
-            "proposal recall",
-            f"{pct(ev.get('recall'))} ({ev.get('detected')}/{ev.get('defects')} defects)",
-        ),
-        (
-            "proposal precision",
-            f"{pct(ev.get('precision'))} "
-            f"({ev.get('true_positives')}/{ev.get('proposals')} proposals)",
-        ),
-        (
-            "localisation error",
-            f"median {_fmt(loc.get('median'), 2, ' m')}, max {_fmt(loc.get('max'), 2, ' m')}",
-        ),
-        ("assessment accuracy", pct(acc.get("accuracy"))),
-    ]
-    q = ev.get("closeup_quality") or {}
-    if q.get("rois_with_pose"):
-        rows.append(
-            (
-                "close-ups",
-                f"ROI in frame {pct((q.get('roi_in_frame') or {}).get('mean'))} (mean), "
-                f"range {_fmt((q.get('range_m') or {}).get('median'), 2, ' m')}, "
-                f"obliquity {_fmt((q.get('obliquity_deg') or {}).get('median'), 0, '°')} (medians)",
-            )
-        )
-    missed = ev.get("missed_defects") or []
-    body = "".join(f"<dt>{esc(k)}</dt><dd>{esc(v)}</dd>" for k, v in rows)
-    if missed:
-        body += f"<dt>missed defects</dt><dd>{esc(', '.join(missed))}</dd>"
-    return (
-        '<div class="panel"><h3>Against ground truth (simulation)</h3>'
-        f'<dl>{body}</dl><p class="loc">Dashed outlines on the map are the scene\'s true defects. '
-        "Full figures: <code>culvert-vision evaluate RUN_DIR --json</code>.</p></div>"
-    )
-
-
-def _diameter_m(run: RunFolder) -> float | None:
-    """Culvert diameter: the simulator's truth, else the mission's nominal radius."""
-    for src in ((run.truth or {}).get("culvert"), (run.mission or {}).get("config")):
-        if isinstance(src, dict):
-            r = src.get("radius_m", src.get("nominal_radius_m"))
-            if isinstance(r, int | float) and r > 0:
-                return 2.0 * float(r)
-    return None
-
-
-def _truth_note(f: Finding, ev: dict[str, Any], truth: dict[str, Any]) -> str:
-    """What the finding is against the simulator's truth: its defect, or a false alarm."""
-    kinds = {str(d.get("id")): str(d.get("kind", "")) for d in truth.get("defects", []) or []}
-    for m in ev.get("matches", []):
-        if m.get("finding") == f.id:
-            d = str(m.get("defect"))
-            return (
-                f"defect {d} ({kinds.get(d, '?')}), IoU {m['iou']:.2f}, "
-                f"centre off by {m['error_m']:.2f} m"
-            )
-    return "not placed, so not matched" if not f.placed else "false alarm: no true defect here"
-
-
-def _provenance(f: Finding, times: dict[str, dict[str, float]]) -> str:
-    pv = f.provenance
-    if pv is None:
-        return "–"
-    keys = {
-        "proposal": f"propose:W{f.waypoint:02d}" if f.waypoint is not None else "",
-        "assessment": f"assess:{f.id}",
-    }
-    parts = []
-    for name, c in (("proposal", pv.proposal), ("assessment", pv.assessment)):
-        if c is None:
-            continue
-        t = times.get(keys[name], {})
-        latency = c.latency_s if c.latency_s is not None else t.get("latency_s")
-        when = t.get("answered_s")
-        bits = " · ".join(
-            esc(v)
-            for v in (
-                c.backend,
-                c.model,
-                c.prompt and f"prompt {c.prompt}",
-                latency is not None and f"took {latency:.1f} s",
-                when is not None and f"answered at t = {_duration(when)}",
-            )
-            if v
-        )
-        parts.append(f"{esc(name)}: {bits or '–'}")
-    return "<br>".join(parts) or "–"
-
-
-def render_report(run: RunFolder, evaluation: dict[str, Any] | None = None) -> str:
-    """The report as HTML text (see the module docstring)."""
-    ff = run.findings
-    fl = sorted(ff.findings, key=lambda f: f.sort_key)
-    numbers = {f.id: i + 1 for i, f in enumerate(fl)}
-    s = ff.summary
-    truth = run.truth or {}
-    R = (truth.get("culvert") or {}).get("radius_m")
-    started = run.started()
-    date = started.strftime("%d %b %Y, %H:%M UTC") if started else "date unknown"
-    culvert = run.scene or "culvert"
-    length = s.length_covered_m
-    L = max(
-        [length or 0.0, float((truth.get("culvert") or {}).get("length_m") or 0.0)]
-        + [f.extent.x_max_m if f.extent else f.x_m or 0.0 for f in fl]
-    )
-    patches = {f.id: _patch(f, R) for f in fl}
-    labels = Counter(f.label for f in fl)
-    status = s.status or "unknown"
-
-    out: list[str] = [
-        *html_head(f"Culvert inspection report · {culvert} · {run.mission_id}", CSS),
-        '<header class="top" id="top">',
-        f"<h1>Culvert inspection report: {esc(culvert)}</h1>",
-        f'<div class="sub">Mission {esc(run.mission_id)} · {esc(date)} · '
-        f"status {esc(status)}</div>",
-        "</header><main>",
-        '<h2 id="summary">Summary</h2><div class="cards">',
-    ]
-    diameter = _diameter_m(run)
-    cards = [
-        ("Culvert", f"Ø {diameter:.2f} <small>m</small>" if diameter else esc(culvert)),
-        ("Length covered", f"{_fmt(length, 1)} <small>m</small>" if length is not None else "–"),
-        ("Waypoints", esc(s.n_waypoints if s.n_waypoints is not None else "–")),
-        ("Findings", str(len(fl))),
-        (
-            "Confirmed",
-            f"{labels.get('Confirmed', 0)} "
-            f"<small>+ {labels.get('Partially Confirmed', 0)} partially</small>",
-        ),
-        ("Not confirmed", str(labels.get("Not Confirmed", 0))),
-        (
-            "Mission time",
-            f'{esc(_duration(s.sim_time_s))} <span class="s">simulated; '
-            f"{esc(_duration(s.wall_time_s))} wall clock</span>"
-            if run.scene and s.sim_time_s is not None
-            else esc(_duration(s.wall_time_s)),
-        ),
-    ]
-    out += [
-        f'<div class="card"><div class="k">{esc(k)}</div><div class="v">{v}</div></div>'
-        for k, v in cards
-    ]
-    out.append("</div>")
-    if status != "completed":
-        out.append(
-            f'<p class="warn">The mission did not complete (status: {esc(status)}); '
-            "this report shows "
-            "what was recorded up to the interruption.</p>"
-        )
-    out.append('<div class="two">')
-    out.append(f'<div class="panel"><h3>By assessment</h3>{_label_table(fl)}</div>')
-    out.append(f'<div class="panel"><h3>By kind</h3>{_kind_table(fl)}</div>')
-    if evaluation is not None:
-        out.append(_eval_panel(evaluation))
-    out.append("</div>")
-
-    # -- map
-    items = [
-        MapItem(
-            *patch,
-            number=str(numbers[f.id]),
-            href="#" + f.anchor,
-            title=f"{numbers[f.id]}. {f.id}: {f.kind}, {f.label or 'not assessed'}, {_where(f)}",
-            label=f.label,
-        )
-        for f in fl
-        if (patch := patches[f.id]) is not None
-    ]
-    for d in truth.get("defects", []) or []:
-        try:
-            items.append(
-                MapItem(
-                    float(d["x_min_m"]),
-                    float(d["x_max_m"]),
-                    float(d["angle_start_rad"]),
-                    float(d["angle_end_rad"]),
-                    title=f"true defect {d.get('id', '')}: {d.get('kind', '')}",
-                    truth=True,
-                )
-            )
-        except (KeyError, TypeError, ValueError):
-            run.notes.append("truth.json: a defect without a usable extent was left off the map")
-    out.append('<h2 id="map">Wall map</h2>')
-    out.append(
-        '<p class="loc">The wall unrolled: distance from the portal across, '
-        "clock position (looking "
-        "downstream, along +x) down; cut along the invert, crown in the middle. Tap a marker to "
-        "jump to its finding.</p>"
-    )
-    out.append(
-        f'<div class="mapwrap">{wall_map_svg(items, L, waypoints_x=_waypoints_x(run))}</div>'
-    )
-    legend = [
-        f'<span><i style="background:{label_hex(lab)}"></i>{esc(lab or "not assessed")}</span>'
-        for lab in (*LABELS, None)
-    ]
-    if truth.get("defects"):
-        legend.append('<span><i class="t"></i>true defect (simulation)</span>')
-    legend.append("<span>dotted lines: waypoints</span>")
-    out.append(f'<div class="legend">{"".join(legend)}</div>')
-
-    # -- index table
-    out.append('<h2 id="index">Findings</h2>')
-    if not fl:
-        out.append('<p class="loc">No regions of interest were proposed in this mission.</p>')
-    else:
-        out.append(
-            '<div class="panel" style="overflow-x:auto"><table><tr><th class="n">#</th><th>id</th>'
-            '<th class="n">x (m)</th><th>clock</th><th>size (m)</th><th>kind</th>'
-            "<th>assessment</th>"
-            "<th>description</th></tr>"
-        )
-        for f in fl:
-            size = f"{f.size_m[0]:.2f} × {f.size_m[1]:.2f}" if f.size_m else "–"
-            out.append(
-                f'<tr><td class="n">{numbers[f.id]}</td>'
-                f'<td class="nw"><a href="#{esc(f.anchor)}">{esc(f.id)}</a></td>'
-                f'<td class="n">{_fmt(f.x_m)}</td><td class="nw">{esc(f.clock_text)}</td>'
-                f'<td class="nw">{esc(size)}</td><td>'
-                f"{esc(f.kind)}</td><td>{_badge(f.label)}</td>"
-                f'<td class="text">{esc(f.description or "")}</td></tr>'
-            )
-        out.append("</table></div>")
-
-    # -- one section per finding
-    images = _Images(run)
-    times = vlm_times(run.journal)
-    by_frame: dict[str | None, list[tuple[int, Finding]]] = {}
-    for f in fl:
-        by_frame.setdefault(f.frame, []).append((numbers[f.id], f))
-    for f in fl:
-        n = numbers[f.id]
-        problems: list[str] = []
-        frame_html = images.frame(f, by_frame.get(f.frame, []) if f.frame else [], n, problems)
-        size = (
-            f"{f.size_m[0]:.2f} m along × {f.size_m[1]:.2f} m around"
-            if f.size_m
-            else "size unknown"
-        )
-        out.append(f'<section class="finding" id="{esc(f.anchor)}">')
-        out.append(
-            f"<header><h3>{n}. {esc(f.id)}</h3>{_badge(f.label)}"
-            f'<span class="chip">{esc(f.kind)}</span>'
-            f'<span class="loc">{esc(_where(f))} · {esc(size)}</span>'
-            '<a class="toplink" href="#map">back to map</a></header>'
-        )
-        out.append('<div class="fgrid"><figure>' + frame_html)
-        out.append(
-            "<figcaption>Camera-1 proposal frame"
-            f"{', waypoint ' + esc(f.waypoint) if f.waypoint is not None else ''}"
-            f"{' (' + esc(f.frame) + ')' if f.frame else ''}; "
-            "the box of this finding is highlighted.</figcaption>"
-            "</figure><div>"
-        )
-        out.append('<h4 style="margin:0 0 2px">Why it was proposed</h4>')
-        out.append(f'<blockquote class="text">{esc(f.rationale) or "–"}</blockquote>')
-        out.append('<h4 style="margin:0 0 2px">Assessment after re-imaging</h4>')
-        out.append(f'<blockquote class="text">{_badge(f.label)} {esc(f.description)}</blockquote>')
-        vp = f.viewpoint
-        vp_txt = "–"
-        if vp is not None:
-            vp_txt = (
-                f"pan {_fmt(vp.pan_deg, 1, '°')}, tilt {_fmt(vp.tilt_deg, 1, '°')}, "
-                f"x {_fmt(vp.x_m, 2, ' m')}"
-                if vp.feasible
-                else f"unreachable: {vp.reason or 'no reason given'}"
-            )
-        rows = [
-            ("confidence", _fmt(f.confidence, 2)),
-            ("follow-up probability", _fmt(f.follow_up_probability, 2)),
-            (
-                "wall position",
-                _where(f)
-                + (f" ({f.clock:.2f} h)" if f.clock is not None else "")
-                + (
-                    f"; spans x {f.extent.x_min_m:.2f}–{f.extent.x_max_m:.2f} m" if f.extent else ""
-                ),
-            ),
-            ("camera-2 view", vp_txt),
-        ]
-        if f.merged_from:
-            rows.append(("merged from", ", ".join(f.merged_from)))
-        if evaluation is not None:
-            rows.append(("ground truth (sim)", _truth_note(f, evaluation, truth)))
-        dl = "".join(f"<dt>{esc(k)}</dt><dd>{esc(v)}</dd>" for k, v in rows)
-        dl += f"<dt>provenance</dt><dd>{_provenance(f, times)}</dd>"
-        out.append(f"<dl>{dl}</dl></div></div>")
-        shots = []
-        for i, c in enumerate(f.closeups, 1):
-            url = images.closeup(c.path, c.sha256, problems)
-            pose = ", ".join(
-                t
-                for t in (
-                    c.pan_deg is not None and f"pan {c.pan_deg:.1f}°",
-                    c.tilt_deg is not None and f"tilt {c.tilt_deg:.1f}°",
-                    c.x_m is not None and f"x {c.x_m:.2f} m",
-                )
-                if t
-            )
-            inner = (
-                _img_tag(url, f"close-up {i} of {f.id}")
-                if url
-                else f'<div class="missing">close-up missing: {esc(c.path)}</div>'
-            )
-            shots.append(
-                f"<figure>{inner}<figcaption>Close-up {i} "
-                f"(camera-2{', ' + esc(pose) if pose else ''})</figcaption></figure>"
-            )
-        if shots:
-            out.append('<div class="closeups">' + "".join(shots) + "</div>")
-        elif vp is None or vp.feasible:
-            out.append('<p class="loc">No close-up was captured for this finding.</p>')
-        warns = list(f.warnings) + problems
-        if warns:
-            out.append('<ul class="warn">' + "".join(f"<li>{esc(w)}</li>" for w in warns) + "</ul>")
-        out.append("</section>")
-
-    notes = list(run.notes)
-    gen = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
-    out.append(
-        f"<footer>Generated by culvert-vision {esc(__version__)} on {esc(gen)} "
-        f"from {esc(run.path.name)}/"
-        "findings.json. Positions: x from the portal along the culvert axis; clock positions "
-        "looking along the direction of travel (12 crown, 3 right wall, 6 invert)."
-    )
-    if notes:
-        out.append("<br>Notes: " + "; ".join(esc(n) for n in notes))
-    out.append("</footer></main>")
-    out.append(images.defs())
-    out.append("</body></html>")
-    return "\n".join(out)
 
 
 def _atomic_write(path: Path, text: str) -> None:
