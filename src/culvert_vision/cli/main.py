@@ -5,7 +5,7 @@ from __future__ import annotations
 import typer
 
 from culvert_vision import __version__
-from culvert_vision.cli import mission, plan, report, rig, ros2, sim, vlm
+from culvert_vision.cli import archive, mission, plan, report, rig, ros2, sim, vlm
 
 
 def _version(value: bool) -> None:
@@ -29,7 +29,7 @@ def build_app() -> typer.Typer:
     ) -> None:
         """Language-in-the-loop robotic inspection of culverts (see README)."""
 
-    for area in (rig, plan, sim, vlm, mission, report, ros2):
+    for area in (rig, plan, sim, vlm, mission, report, ros2, archive):
         area.register(app)
     return app
 

@@ -1,0 +1,457 @@
+"""Importing a run folder as an inspection of a registered culvert.
+
+1. **Scan**: every file of the run folder with its sha256 (derived outputs that ``report``
+   rewrites, and ``orphans/`` of killed attempts, aside); files whose sha256 the mission
+   recorded (frames, close-ups) must still match it.
+2. **Idempotent**: the run's mission id names the inspection. The same files again: the
+   existing inspection, nothing written. Any file changed, added or removed since: refused
+   with the list, never merged (an inspection is immutable once imported).
+3. **Store**: contents not yet in the store are encoded (lossless, see :mod:`.store`) in a
+   thread pool and written; rows for the inspection, its files, frames, close-ups and
+   findings are added, and the culvert's defect tracks stepped by this inspection
+   (:mod:`.tracks`), all in one transaction.
+
+Run folders are read with the report's reader (``report/runfolder.py``, ``history_io.py``):
+findings, journal (frames and captures with their poses), rig, culvert circle.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+from collections.abc import Iterable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from sqlalchemy import func, select
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from culvert_vision.archive import models as m
+from culvert_vision.archive.errors import ArchiveError
+from culvert_vision.archive.store import BlobStore, Encoded, encode_file
+from culvert_vision.archive.tracks import camera_json, update_tracks
+from culvert_vision.report.findings import FindingsError
+from culvert_vision.report.history import HistoryConfig, View
+from culvert_vision.report.history_io import _records, run_circle, run_views
+from culvert_vision.report.review import scene_of
+from culvert_vision.report.runfolder import RunFolder, read_run, rig_of_run
+
+#: Files ``culvert-vision report`` (re)writes from the others: not part of the record.
+DERIVED_FILES = frozenset({"report.html", "report.pdf", "findings.csv", "history.html"})
+#: Folders that are not part of the record: files of killed attempts the journal never named.
+IGNORED_DIRS = frozenset({"orphans"})
+HASH_CHUNK = 1 << 20
+
+
+@dataclass(frozen=True)
+class FileEntry:
+    path: str
+    sha256: str
+    size_bytes: int
+
+
+@dataclass
+class RunScan:
+    """A run folder's files as the archive keeps them."""
+
+    root: Path
+    files: list[FileEntry]
+    skipped: list[str] = field(default_factory=list)
+
+    @property
+    def manifest_sha256(self) -> str:
+        """The identity of the run's content: sha256 over its sorted (path, sha256) lines."""
+        h = hashlib.sha256()
+        for f in sorted(self.files, key=lambda f: f.path):
+            h.update(f"{f.path}\t{f.sha256}\n".encode())
+        return h.hexdigest()
+
+    @property
+    def run_bytes(self) -> int:
+        return sum(f.size_bytes for f in self.files)
+
+    def by_path(self) -> dict[str, FileEntry]:
+        return {f.path: f for f in self.files}
+
+
+@dataclass
+class ImportResult:
+    inspection: m.Inspection
+    created: bool
+    notes: list[str]
+    run_bytes: int
+    store_bytes_added: int
+
+
+def _sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as fh:
+        for chunk in iter(lambda: fh.read(HASH_CHUNK), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def scan_run(run_dir: str | Path) -> RunScan:
+    """Every file of a run folder with its sha256 (see the module docstring)."""
+    root = Path(run_dir)
+    if not root.is_dir():
+        raise ArchiveError(f"{root}: not a folder; pass a run folder such as runs/<mission-id>/")
+    files: list[FileEntry] = []
+    skipped: list[str] = []
+    for dirpath, dirnames, filenames in os.walk(root, followlinks=False):
+        d = Path(dirpath)
+        for name in list(dirnames):
+            if (d / name).is_symlink():
+                raise ArchiveError(
+                    f"{d / name} is a symbolic link: archive a run folder of plain files"
+                )
+            if d == root and name in IGNORED_DIRS:
+                dirnames.remove(name)
+                skipped.append(name + "/")
+        for name in filenames:
+            p = d / name
+            rel = p.relative_to(root).as_posix()
+            if p.is_symlink() or not p.is_file():
+                raise ArchiveError(f"{p} is not a plain file: archive a run folder of plain files")
+            if rel in DERIVED_FILES or name.startswith(".tmp"):
+                skipped.append(rel)
+                continue
+            files.append(FileEntry(rel, _sha256_file(p), p.stat().st_size))
+    files.sort(key=lambda f: f.path)
+    return RunScan(root, files, sorted(skipped))
+
+
+def recorded_hashes(run: RunFolder) -> dict[str, str]:
+    """sha256 per file as the mission recorded it (journal frames and captures, findings'
+    close-ups)."""
+    out: dict[str, str] = {}
+    for e in run.journal:
+        for key in ("frame", "capture"):
+            for r in _records(e, key):
+                for pk, sk in (("path", "sha256"), ("depth_path", "depth_sha256")):
+                    p, s = r.get(pk), r.get(sk)
+                    if isinstance(p, str) and isinstance(s, str):
+                        out[p] = s
+    for f in run.findings.findings:
+        for c in f.closeups:
+            if c.sha256:
+                out.setdefault(c.path, c.sha256)
+    return out
+
+
+def verify_recorded(scan: RunScan, run: RunFolder) -> list[str]:
+    """Refuse files that differ from the sha256 the mission recorded; notes on missing ones."""
+    have = scan.by_path()
+    bad, missing = [], []
+    for path, sha in sorted(recorded_hashes(run).items()):
+        f = have.get(path)
+        if f is None:
+            missing.append(path)
+        elif f.sha256 != sha:
+            bad.append(path)
+    if bad:
+        raise ArchiveError(
+            f"{scan.root}: {len(bad)} file(s) differ from the sha256 the mission recorded "
+            f"({_few(bad)}): changed or damaged after the mission; restore the original files"
+        )
+    return [f"recorded but missing from the run folder: {_few(missing)}"] if missing else []
+
+
+def _few(items: Iterable[str], n: int = 5) -> str:
+    items = list(items)
+    more = f" and {len(items) - n} more" if len(items) > n else ""
+    return ", ".join(items[:n]) + more
+
+
+def _refuse_changed(insp: m.Inspection, scan: RunScan) -> ArchiveError:
+    old = {f.path: f.sha256 for f in insp.files}
+    new = {f.path: f.sha256 for f in scan.files}
+    changed = sorted(p for p in old.keys() & new.keys() if old[p] != new[p])
+    added = sorted(new.keys() - old.keys())
+    removed = sorted(old.keys() - new.keys())
+    parts = [
+        f"{label}: {_few(ps)}"
+        for label, ps in (("changed", changed), ("added", added), ("removed", removed))
+        if ps
+    ]
+    return ArchiveError(
+        f"{scan.root}: mission {insp.mission_id} was imported on "
+        f"{insp.imported_at:%Y-%m-%d %H:%M} UTC as inspection {insp.id} of {insp.culvert_id}, "
+        f"and its files differ now ({'; '.join(parts)}). An imported inspection is immutable: "
+        "restore the original files, or give a new mission its own mission id"
+    )
+
+
+def _store_blobs(
+    session: Session, store: BlobStore, scan: RunScan, workers: int | None = None
+) -> int:
+    """Encode and write the contents the store lacks; add their Blob rows. Returns bytes added."""
+    shas = {f.sha256 for f in scan.files}
+    known = set(session.scalars(select(m.Blob.sha256).where(m.Blob.sha256.in_(shas))))
+    todo: dict[str, FileEntry] = {}
+    for f in scan.files:
+        if f.sha256 not in known:
+            todo.setdefault(f.sha256, f)
+
+    def encode(f: FileEntry) -> Encoded:
+        data = (scan.root / f.path).read_bytes()
+        if hashlib.sha256(data).hexdigest() != f.sha256:
+            raise ArchiveError(f"{scan.root / f.path} changed while it was being imported")
+        return encode_file(data, f.path, f.sha256)
+
+    added = 0
+    n = workers or min(4, os.cpu_count() or 1)
+    # Pillow's encoders release the GIL, so threads use the cores without copying images.
+    with ThreadPoolExecutor(max_workers=n) as pool:
+        for enc in pool.map(encode, todo.values()):
+            added += store.put(enc)
+            session.add(
+                m.Blob(
+                    sha256=enc.sha256,
+                    stored_path=enc.stored_path,
+                    encoding=enc.encoding,
+                    media_type=enc.media_type,
+                    size_bytes=enc.size_bytes,
+                    stored_bytes=len(enc.data),
+                    width=enc.width,
+                    height=enc.height,
+                    pixels_sha256=enc.pixels_sha256,
+                )
+            )
+    return added
+
+
+def _matrix(T: Any) -> list[list[float]]:
+    return [[float(v) for v in row] for row in T]
+
+
+def _num(v: Any) -> float | None:
+    return float(v) if isinstance(v, int | float) and not isinstance(v, bool) else None
+
+
+def _images(run: RunFolder, views: list[View], scan: RunScan) -> tuple[list[Any], list[Any]]:
+    """Frame and Closeup rows (without inspection) from the journal, findings and files."""
+    have = scan.by_path()
+    pose = {v.path: v for v in views}
+    frames: dict[str, m.Frame] = {}
+    closeups: dict[str, m.Closeup] = {}
+    for e in run.journal:
+        for r in _records(e, "frame"):
+            p = r.get("path")
+            if not isinstance(p, str) or p in frames:
+                continue
+            v = pose.get(p)
+            frames[p] = m.Frame(
+                path=p,
+                sha256=have[p].sha256 if p in have else None,
+                waypoint=r.get("waypoint") if isinstance(r.get("waypoint"), int) else None,
+                x_m=_num(r.get("x_m")),
+                answered=v is not None,
+                T_S_C=_matrix(v.T_S_C) if v else None,
+                camera=camera_json(v.camera) if v else None,
+            )
+        for r in _records(e, "capture"):
+            p = r.get("path")
+            if not isinstance(p, str) or p in closeups:
+                continue
+            v = pose.get(p)
+            pan, tilt = _num(r.get("pan_rad")), _num(r.get("tilt_rad"))
+            closeups[p] = m.Closeup(
+                path=p,
+                sha256=have[p].sha256 if p in have else None,
+                pan_deg=None if pan is None else math.degrees(pan),
+                tilt_deg=None if tilt is None else math.degrees(tilt),
+                x_m=_num(r.get("x_m")),
+                T_S_C=_matrix(v.T_S_C) if v else None,
+                camera=camera_json(v.camera) if v else None,
+            )
+    for f in run.findings.findings:
+        for c in f.closeups:
+            row = closeups.get(c.path)
+            if row is None:
+                v = pose.get(c.path)
+                row = m.Closeup(
+                    path=c.path,
+                    sha256=have[c.path].sha256 if c.path in have else None,
+                    T_S_C=_matrix(v.T_S_C) if v else None,
+                    camera=camera_json(v.camera) if v else None,
+                )
+                closeups[c.path] = row
+            row.pan_deg = c.pan_deg if c.pan_deg is not None else row.pan_deg
+            row.tilt_deg = c.tilt_deg if c.tilt_deg is not None else row.tilt_deg
+            row.x_m = c.x_m if c.x_m is not None else row.x_m
+    # An image that is not there looked at nothing.
+    for fr in frames.values():
+        if fr.sha256 is None:
+            fr.T_S_C, fr.answered = None, False
+    for cu in closeups.values():
+        if cu.sha256 is None:
+            cu.T_S_C = None
+    return list(frames.values()), list(closeups.values())
+
+
+def _finding_rows(run: RunFolder) -> list[m.Finding]:
+    rows = []
+    for f in run.findings.findings:
+        e = f.extent
+        rows.append(
+            m.Finding(
+                finding_key=f.id,
+                scene=scene_of(f),
+                waypoint=f.waypoint,
+                label=f.label,
+                kind=f.kind,
+                description=f.description,
+                rationale=f.rationale,
+                confidence=f.confidence,
+                x_m=f.x_m,
+                clock=f.clock,
+                clock_label=f.clock_label,
+                x_min_m=e.x_min_m if e else None,
+                x_max_m=e.x_max_m if e else None,
+                angle_start_rad=e.angle_start_rad if e else None,
+                angle_end_rad=e.angle_end_rad if e else None,
+                size_along_m=f.size_m[0] if f.size_m else None,
+                size_around_m=f.size_m[1] if f.size_m else None,
+                data=f.model_dump(mode="json", by_alias=True),
+            )
+        )
+    return rows
+
+
+def _check_culvert(session: Session, culvert_id: str, run: RunFolder) -> m.Culvert:
+    # Locks the culvert's row on PostgreSQL, so imports into one culvert take turns.
+    culvert = session.scalars(
+        select(m.Culvert).where(m.Culvert.id == culvert_id).with_for_update()
+    ).one_or_none()
+    if culvert is None:
+        raise ArchiveError(
+            f"no culvert {culvert_id!r} in the archive: register it first with "
+            f"`culvert-vision archive culvert add {culvert_id} --name ... --length ... "
+            "--diameter ...` (or `archive culvert add --from-yaml SCENE.yaml`)"
+        )
+    if culvert.scene and run.scene and culvert.scene != run.scene:
+        raise ArchiveError(
+            f"{run.path}: the run inspected scene {run.scene!r}, but culvert {culvert_id!r} is "
+            f"registered for scene {culvert.scene!r}: pass the culvert this run inspected"
+        )
+    return culvert
+
+
+def _place(session: Session, culvert_id: str, insp: m.Inspection) -> None:
+    """Set ``insp.seq`` by start time among the culvert's inspections (an inspection without a
+    start time goes last), shifting the later ones up by one."""
+    n = session.scalar(
+        select(func.count()).select_from(m.Inspection).where(m.Inspection.culvert_id == culvert_id)
+    )
+    insp.seq = int(n or 0)
+    if insp.started_at is None:
+        return
+    later = session.scalars(
+        select(m.Inspection)
+        .where(
+            m.Inspection.culvert_id == culvert_id,
+            m.Inspection.started_at.is_not(None),
+            m.Inspection.started_at > insp.started_at,
+        )
+        .order_by(m.Inspection.seq.desc())
+    ).all()
+    if later:
+        insp.seq = min(i.seq for i in later)
+        for i in later:  # highest first
+            i.seq += 1
+        session.flush()
+
+
+def import_run(
+    session: Session,
+    store: BlobStore | str | Path,
+    run_dir: str | Path,
+    culvert_id: str,
+    *,
+    imported_by: int | None = None,
+    history_config: HistoryConfig | None = None,
+    workers: int | None = None,
+) -> ImportResult:
+    """Import a run folder as an inspection of ``culvert_id`` (module docstring). The caller
+    owns the transaction (``with archive.session() as s``); on any error nothing is kept."""
+    store = store if isinstance(store, BlobStore) else BlobStore(store)
+    scan = scan_run(run_dir)
+    try:
+        run = read_run(scan.root)
+    except (FindingsError, FileNotFoundError) as exc:
+        raise ArchiveError(f"cannot import {scan.root}: {exc}") from exc
+    notes = verify_recorded(scan, run)
+    existing = session.scalars(
+        select(m.Inspection).where(m.Inspection.mission_id == run.mission_id)
+    ).one_or_none()
+    if existing is not None:
+        if existing.culvert_id != culvert_id:
+            raise ArchiveError(
+                f"{scan.root}: mission {run.mission_id} is already inspection {existing.id} of "
+                f"culvert {existing.culvert_id!r}, not of {culvert_id!r}"
+            )
+        if existing.manifest_sha256 != scan.manifest_sha256:
+            raise _refuse_changed(existing, scan)
+        return ImportResult(existing, False, ["already imported; nothing changed"], 0, 0)
+
+    _check_culvert(session, culvert_id, run)
+    rig, rig_note = rig_of_run(run.path)
+    circle, circle_source = run_circle(run)
+    views = run_views(run, rig)
+    notes += list(run.notes) + ([rig_note] if rig_note else []) + scan_notes(scan)
+    added = _store_blobs(session, store, scan, workers)
+    summary = run.findings.summary
+    frames, closeups = _images(run, views, scan)
+    insp = m.Inspection(
+        culvert_id=culvert_id,
+        mission_id=run.mission_id,
+        run_name=scan.root.name,
+        started_at=run.started(),
+        imported_by=imported_by,
+        manifest_sha256=scan.manifest_sha256,
+        status=str(summary.status),
+        scene=run.scene,
+        length_covered_m=summary.length_covered_m,
+        radius_m=circle.radius_m,
+        center_y_m=circle.center_y_m,
+        center_z_m=circle.center_z_m,
+        circle_source=circle_source,
+        n_findings=len(run.findings.findings),
+        n_frames=len(frames),
+        n_closeups=len(closeups),
+        run_bytes=scan.run_bytes,
+        store_bytes_added=added,
+        mission=run.mission or {},
+        summary=summary.model_dump(mode="json"),
+    )
+    _place(session, culvert_id, insp)
+    insp.files = [
+        m.InspectionFile(path=f.path, sha256=f.sha256, size_bytes=f.size_bytes) for f in scan.files
+    ]
+    insp.frames = frames
+    insp.closeups = closeups
+    insp.findings = _finding_rows(run)
+    session.add(insp)
+    try:
+        session.flush()
+    except IntegrityError as exc:
+        raise ArchiveError(
+            f"{scan.root}: mission {run.mission_id} was imported at the same time by another "
+            "import; run the import again (it will find that inspection)"
+        ) from exc
+    by_path = {c.path: c for c in closeups}
+    for frow, f in zip(insp.findings, run.findings.findings, strict=True):
+        frow.closeups = [by_path[c.path] for c in f.closeups if c.path in by_path]
+    notes += update_tracks(session, insp, history_config)
+    insp.notes = notes
+    session.flush()
+    return ImportResult(insp, True, notes, scan.run_bytes, added)
+
+
+def scan_notes(scan: RunScan) -> list[str]:
+    return [f"not archived (derived or left over): {_few(scan.skipped)}"] if scan.skipped else []

@@ -1,0 +1,198 @@
+"""The content-addressed blob store beside the database: every file of an imported run kept
+once, by the sha256 of its original bytes, lossless but not wasteful.
+
+- 8-bit RGB/RGBA/L images (frames, close-ups): lossless WebP when Pillow has it and it is
+  smaller (about 20 % under the mission's fast PNG), else PNG at maximum compression; the
+  decoded pixels are compared with the original's before the copy is kept, and their sha256
+  is recorded. 16-bit images (depth in mm) go to PNG at maximum compression.
+- Text (journal, findings, mission): gzip when that saves a tenth; already compressed files
+  (``.npz``, JPEG) as they are.
+
+Files are written to a temporary name and renamed, so a crash leaves no half blob; a blob
+written by an import that then failed is harmless (the next import of that content reuses it).
+Layout: ``<root>/blobs/<sha[:2]>/<sha>.<ext>``.
+"""
+
+from __future__ import annotations
+
+import gzip
+import hashlib
+import io
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+from culvert_vision.archive.errors import ArchiveError
+
+#: Lossless WebP effort: method 3 with quality 0 (the effort knob in lossless mode) is within
+#: 1 % of the slowest setting on rendered culvert frames at a tenth of its time.
+WEBP_METHOD = 3
+WEBP_QUALITY = 0
+TEXT_SUFFIXES = {".json", ".jsonl", ".csv", ".txt", ".yaml", ".yml", ".html", ".md", ".log"}
+IMAGE_SUFFIXES = {".png", ".tif", ".tiff", ".bmp", ".ppm"}
+MEDIA_TYPES = {
+    ".png": "image/png",
+    ".jpg": "image/jpeg",
+    ".jpeg": "image/jpeg",
+    ".webp": "image/webp",
+    ".json": "application/json",
+    ".jsonl": "application/x-ndjson",
+    ".csv": "text/csv",
+    ".html": "text/html",
+    ".npz": "application/x-npz",
+    ".npy": "application/x-npy",
+    ".mcap": "application/x-mcap",
+    ".pdf": "application/pdf",
+}
+ENCODING_SUFFIX = {"webp-lossless": ".webp", "png": ".png", "gzip": ".gz", "raw": ""}
+
+
+def sha256_bytes(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def media_type_of(name: str) -> str:
+    return MEDIA_TYPES.get(Path(name).suffix.lower(), "application/octet-stream")
+
+
+@dataclass(frozen=True)
+class Encoded:
+    """A file's content as it will be stored."""
+
+    sha256: str
+    data: bytes
+    encoding: str
+    media_type: str
+    size_bytes: int
+    width: int | None = None
+    height: int | None = None
+    pixels_sha256: str | None = None
+
+    @property
+    def stored_path(self) -> str:
+        return f"blobs/{self.sha256[:2]}/{self.sha256}{ENCODING_SUFFIX[self.encoding]}"
+
+
+def _pixels_sha(im: object) -> str:
+    from PIL import Image
+
+    assert isinstance(im, Image.Image)
+    h = hashlib.sha256(f"{im.mode}:{im.width}x{im.height}:".encode())
+    h.update(im.tobytes())
+    return h.hexdigest()
+
+
+def _encode_image(data: bytes, name: str, sha: str) -> Encoded | None:
+    """A smaller lossless copy of an image, or None (keep it as it is)."""
+    from PIL import Image, UnidentifiedImageError, features
+
+    try:
+        with Image.open(io.BytesIO(data)) as src:
+            src.load()
+            im = src.copy()
+    except (UnidentifiedImageError, OSError, ValueError):
+        return None
+    pix = _pixels_sha(im)
+    candidates: list[tuple[str, bytes]] = []
+    if im.mode in ("RGB", "RGBA") and features.check("webp"):
+        buf = io.BytesIO()
+        im.save(buf, format="WEBP", lossless=True, quality=WEBP_QUALITY, method=WEBP_METHOD)
+        candidates.append(("webp-lossless", buf.getvalue()))
+    if im.mode in ("RGB", "RGBA", "L", "LA", "P", "I;16", "I", "1"):
+        buf = io.BytesIO()
+        im.save(buf, format="PNG", compress_level=9)
+        candidates.append(("png", buf.getvalue()))
+    best: Encoded | None = None
+    for enc, blob in sorted(candidates, key=lambda c: len(c[1])):
+        if len(blob) >= len(data):
+            break
+        with Image.open(io.BytesIO(blob)) as back:
+            back.load()
+            # WebP decodes RGB as RGB; compare like with like, and refuse anything not exact.
+            if back.mode != im.mode or _pixels_sha(back) != pix:
+                continue
+        best = Encoded(sha, blob, enc, media_type_of(name), len(data), im.width, im.height, pix)
+        break
+    if best is None:
+        return Encoded(sha, data, "raw", media_type_of(name), len(data), im.width, im.height, pix)
+    return best
+
+
+def encode_file(data: bytes, name: str, sha: str | None = None) -> Encoded:
+    """How a file's bytes are stored (see the module docstring). Pure: no file I/O."""
+    sha = sha or sha256_bytes(data)
+    suffix = Path(name).suffix.lower()
+    if suffix in IMAGE_SUFFIXES:
+        enc = _encode_image(data, name, sha)
+        if enc is not None:
+            return enc
+    if suffix in TEXT_SUFFIXES and len(data) > 256:
+        z = gzip.compress(data, compresslevel=9, mtime=0)
+        if len(z) < 0.9 * len(data):
+            return Encoded(sha, z, "gzip", media_type_of(name), len(data))
+    return Encoded(sha, data, "raw", media_type_of(name), len(data))
+
+
+class BlobStore:
+    """A folder of blobs by sha256 (see the module docstring)."""
+
+    def __init__(self, root: str | Path) -> None:
+        self.root = Path(root)
+
+    def path_of(self, stored_path: str) -> Path:
+        """The file of a blob (``Blob.stored_path``); refuses paths that leave the store."""
+        p = (self.root / stored_path).resolve()
+        if not p.is_relative_to(self.root.resolve()):
+            raise ArchiveError(f"blob path {stored_path!r} leaves the store")
+        return p
+
+    def has(self, enc: Encoded) -> bool:
+        return self.path_of(enc.stored_path).is_file()
+
+    def put(self, enc: Encoded) -> int:
+        """Write a blob unless it is there; returns the bytes added (0 if it was there)."""
+        dest = self.path_of(enc.stored_path)
+        if dest.is_file() and dest.stat().st_size == len(enc.data):
+            return 0
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=dest.parent, prefix=".tmp-")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(enc.data)
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, dest)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return len(enc.data)
+
+    def read_stored(self, stored_path: str) -> bytes:
+        """A blob's bytes as stored (WebP/PNG for re-encoded images, gzip for text)."""
+        p = self.path_of(stored_path)
+        if not p.is_file():
+            raise ArchiveError(
+                f"blob {stored_path} is missing from the store at {self.root}: restore the store "
+                "from a backup (the database lists it)"
+            )
+        return p.read_bytes()
+
+    def read(self, stored_path: str, encoding: str) -> bytes:
+        """A blob's content in its original format: the original bytes for raw and gzip
+        blobs; for re-encoded images, a PNG of the identical pixels."""
+        data = self.read_stored(stored_path)
+        if encoding == "gzip":
+            return gzip.decompress(data)
+        if encoding == "webp-lossless":
+            from PIL import Image
+
+            with Image.open(io.BytesIO(data)) as im:
+                buf = io.BytesIO()
+                im.save(buf, format="PNG", compress_level=1)
+                return buf.getvalue()
+        return data
+
+    def total_bytes(self) -> int:
+        """Bytes of every blob in the store (for the size figures)."""
+        return sum(p.stat().st_size for p in (self.root / "blobs").rglob("*") if p.is_file())
