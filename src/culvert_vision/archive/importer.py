@@ -18,6 +18,7 @@ findings, journal (frames and captures with their poses), rig, culvert circle.
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 import os
 from collections.abc import Iterable
@@ -233,9 +234,11 @@ def _num(v: Any) -> float | None:
     return float(v) if isinstance(v, int | float) and not isinstance(v, bool) else None
 
 
-def _images(run: RunFolder, views: list[View], scan: RunScan) -> tuple[list[Any], list[Any]]:
-    """Frame and Closeup rows (without inspection) from the journal, findings and files."""
-    have = scan.by_path()
+def _images(
+    run: RunFolder, views: list[View], have: dict[str, str]
+) -> tuple[list[m.Frame], list[m.Closeup]]:
+    """Frame and Closeup rows (without inspection) from the journal and findings; ``have``:
+    sha256 of the image files present."""
     pose = {v.path: v for v in views}
     frames: dict[str, m.Frame] = {}
     closeups: dict[str, m.Closeup] = {}
@@ -247,7 +250,7 @@ def _images(run: RunFolder, views: list[View], scan: RunScan) -> tuple[list[Any]
             v = pose.get(p)
             frames[p] = m.Frame(
                 path=p,
-                sha256=have[p].sha256 if p in have else None,
+                sha256=have.get(p),
                 waypoint=r.get("waypoint") if isinstance(r.get("waypoint"), int) else None,
                 x_m=_num(r.get("x_m")),
                 answered=v is not None,
@@ -262,7 +265,7 @@ def _images(run: RunFolder, views: list[View], scan: RunScan) -> tuple[list[Any]
             pan, tilt = _num(r.get("pan_rad")), _num(r.get("tilt_rad"))
             closeups[p] = m.Closeup(
                 path=p,
-                sha256=have[p].sha256 if p in have else None,
+                sha256=have.get(p),
                 pan_deg=None if pan is None else math.degrees(pan),
                 tilt_deg=None if tilt is None else math.degrees(tilt),
                 x_m=_num(r.get("x_m")),
@@ -276,7 +279,7 @@ def _images(run: RunFolder, views: list[View], scan: RunScan) -> tuple[list[Any]
                 v = pose.get(c.path)
                 row = m.Closeup(
                     path=c.path,
-                    sha256=have[c.path].sha256 if c.path in have else None,
+                    sha256=have.get(c.path),
                     T_S_C=_matrix(v.T_S_C) if v else None,
                     camera=camera_json(v.camera) if v else None,
                 )
@@ -400,20 +403,54 @@ def import_run(
         return ImportResult(existing, False, ["already imported; nothing changed"], 0, 0)
 
     _check_culvert(session, culvert_id, run)
+    added = _store_blobs(session, store, scan, workers)
+    insp = add_inspection(
+        session,
+        culvert_id,
+        run,
+        scan,
+        notes=notes,
+        store_bytes_added=added,
+        imported_by=imported_by,
+        history_config=history_config,
+    )
+    return ImportResult(insp, True, list(insp.notes), scan.run_bytes, added)
+
+
+def add_inspection(
+    session: Session,
+    culvert_id: str,
+    run: RunFolder,
+    scan: RunScan | None,
+    *,
+    notes: list[str] | None = None,
+    store_bytes_added: int = 0,
+    imported_by: int | None = None,
+    history_config: HistoryConfig | None = None,
+) -> m.Inspection:
+    """The rows of one inspection from a read run folder, and its step of the culvert's tracks.
+    ``scan`` lists the files already in the store; None for a run held in memory (the
+    benchmark's synthetic inspections), whose images are taken as the journal names them."""
     rig, rig_note = rig_of_run(run.path)
     circle, circle_source = run_circle(run)
     views = run_views(run, rig)
-    notes += list(run.notes) + ([rig_note] if rig_note else []) + scan_notes(scan)
-    added = _store_blobs(session, store, scan, workers)
+    notes = list(notes or []) + list(run.notes) + ([rig_note] if rig_note else [])
+    if scan is not None:
+        notes += scan_notes(scan)
+        have = {f.path: f.sha256 for f in scan.files}
+        manifest = scan.manifest_sha256
+    else:
+        have = recorded_hashes(run)
+        manifest = hashlib.sha256(json.dumps(run.findings.to_json()).encode()).hexdigest()
     summary = run.findings.summary
-    frames, closeups = _images(run, views, scan)
+    frames, closeups = _images(run, views, have)
     insp = m.Inspection(
         culvert_id=culvert_id,
         mission_id=run.mission_id,
-        run_name=scan.root.name,
+        run_name=run.path.name,
         started_at=run.started(),
         imported_by=imported_by,
-        manifest_sha256=scan.manifest_sha256,
+        manifest_sha256=manifest,
         status=str(summary.status),
         scene=run.scene,
         length_covered_m=summary.length_covered_m,
@@ -424,15 +461,17 @@ def import_run(
         n_findings=len(run.findings.findings),
         n_frames=len(frames),
         n_closeups=len(closeups),
-        run_bytes=scan.run_bytes,
-        store_bytes_added=added,
+        run_bytes=scan.run_bytes if scan else 0,
+        store_bytes_added=store_bytes_added,
         mission=run.mission or {},
         summary=summary.model_dump(mode="json"),
     )
     _place(session, culvert_id, insp)
-    insp.files = [
-        m.InspectionFile(path=f.path, sha256=f.sha256, size_bytes=f.size_bytes) for f in scan.files
-    ]
+    if scan is not None:
+        insp.files = [
+            m.InspectionFile(path=f.path, sha256=f.sha256, size_bytes=f.size_bytes)
+            for f in scan.files
+        ]
     insp.frames = frames
     insp.closeups = closeups
     insp.findings = _finding_rows(run)
@@ -441,7 +480,7 @@ def import_run(
         session.flush()
     except IntegrityError as exc:
         raise ArchiveError(
-            f"{scan.root}: mission {run.mission_id} was imported at the same time by another "
+            f"{run.path}: mission {run.mission_id} was imported at the same time by another "
             "import; run the import again (it will find that inspection)"
         ) from exc
     by_path = {c.path: c for c in closeups}
@@ -450,7 +489,7 @@ def import_run(
     notes += update_tracks(session, insp, history_config)
     insp.notes = notes
     session.flush()
-    return ImportResult(insp, True, notes, scan.run_bytes, added)
+    return insp
 
 
 def scan_notes(scan: RunScan) -> list[str]:
