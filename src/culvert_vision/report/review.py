@@ -16,7 +16,7 @@ Sheet (one CSV per reviewer, long format, one question a row)::
 
     reviewer,group,mission,scene,item,roi_id,x_m,clock,text,answer
 
-``item`` is ``roi`` (answer yes/no: do you agree with the reasoning in ``text``?), ``scene``
+``item`` is ``roi`` (answer yes/no, or partially for half: do you agree with ``text``?), ``scene``
 (answer yes/no: were significant defects missed in this scene?) or ``description`` (answer 1-3:
 quality of the description in ``text``). A summary sheet (``group,scene,rar,cc,dds``: per-scene
 values as a paper's table gives them) is also accepted, so a published table can be re-scored.
@@ -51,6 +51,8 @@ ITEMS = ("roi", "scene", "description")
 
 _YES = {"yes", "y", "true", "1", "agree", "agreed", "x"}
 _NO = {"no", "n", "false", "0", "disagree", "disagreed"}
+# The archive's review form has a middle answer (Partially Confirmed): half an agreement.
+_PARTLY = {"partially", "partly", "partial", "0.5"}
 
 
 class ReviewSheetError(ValueError):
@@ -154,6 +156,8 @@ def _parse_answer(item: str, raw: str, where: str) -> float | None:
         return 1.0
     if a in _NO:
         return 0.0
+    if item == "roi" and a in _PARTLY:
+        return 0.5
     raise ReviewSheetError(f"{where}: answer {raw!r} must be yes or no")
 
 
@@ -292,20 +296,12 @@ def reviewer_means(answers: Iterable[Answer]) -> dict[str, dict[str, Any]]:
     return out
 
 
-def score_sheets(paths: Sequence[str | Path], *, group: str | None = None) -> dict[str, Any]:
-    """Score review sheets (reviewer sheets and/or summary sheets): per scene, per group,
-    per reviewer and overall (mean of the group means)."""
-    if not paths:
-        raise ReviewSheetError("no sheets given; pass one CSV per reviewer")
-    answers: list[Answer] = []
-    summaries: list[SceneScore] = []
-    for p in paths:
-        got = read_sheet(p, group=group)
-        if got and isinstance(got[0], SceneScore):
-            summaries.extend(s for s in got if isinstance(s, SceneScore))
-        else:
-            answers.extend(a for a in got if isinstance(a, Answer))
-    per_scene = scene_scores(answers) + summaries
+def score_answers(
+    answers: Sequence[Answer], summaries: Sequence[SceneScore] = ()
+) -> dict[str, Any]:
+    """RAR, CC and DDS per scene, per group, per reviewer and overall (mean of the group
+    means) from answers (a sheet's, or the archive's stored reviews) and per-scene scores."""
+    per_scene = scene_scores(answers) + list(summaries)
     groups = group_means(per_scene)
 
     def overall(key: str) -> float | None:
@@ -321,6 +317,22 @@ def score_sheets(paths: Sequence[str | Path], *, group: str | None = None) -> di
         "answers": len(answers),
         "unanswered": unanswered,
     }
+
+
+def score_sheets(paths: Sequence[str | Path], *, group: str | None = None) -> dict[str, Any]:
+    """Score review sheets (reviewer sheets and/or summary sheets): per scene, per group,
+    per reviewer and overall (mean of the group means)."""
+    if not paths:
+        raise ReviewSheetError("no sheets given; pass one CSV per reviewer")
+    answers: list[Answer] = []
+    summaries: list[SceneScore] = []
+    for p in paths:
+        got = read_sheet(p, group=group)
+        if got and isinstance(got[0], SceneScore):
+            summaries.extend(s for s in got if isinstance(s, SceneScore))
+        else:
+            answers.extend(a for a in got if isinstance(a, Answer))
+    return score_answers(answers, summaries)
 
 
 def fmt_pct(v: float | None) -> str:

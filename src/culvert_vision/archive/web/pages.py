@@ -1,0 +1,405 @@
+"""What the archive's pages and its JSON API show, read from the database: one function per
+page, returning plain data (dicts and lists) that the API sends as JSON and the templates
+render, so the two never disagree. Queries go through the ORM (parameterised)."""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from datetime import datetime
+from typing import Any
+
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session, selectinload
+
+from culvert_vision.archive.models import (
+    Culvert,
+    FindingReview,
+    Frame,
+    Inspection,
+    SceneReview,
+    Track,
+)
+from culvert_vision.archive.models import Finding as FindingRow
+from culvert_vision.report.findings import LABELS
+from culvert_vision.report.history_html import STATUS_HEX
+from culvert_vision.report.wallmap import MapItem, wall_map_svg
+
+#: Track statuses in the order the condition trend lists them.
+TREND_STATUSES = ("new", "grown", "persisting", "reappeared", "shrunk", "resolved")
+
+
+def _iso(t: datetime | None) -> str | None:
+    return t.isoformat() if t else None
+
+
+def _finite(v: float | None) -> float | None:
+    return v if v is not None and math.isfinite(v) else None
+
+
+def label_counts(s: Session, inspection_ids: list[int]) -> dict[int, dict[str, int]]:
+    """Per inspection: findings per assessment label ('not assessed' for none)."""
+    out: dict[int, dict[str, int]] = defaultdict(dict)
+    if not inspection_ids:
+        return out
+    q = (
+        select(FindingRow.inspection_id, FindingRow.label, func.count())
+        .where(FindingRow.inspection_id.in_(inspection_ids))
+        .group_by(FindingRow.inspection_id, FindingRow.label)
+    )
+    for iid, label, n in s.execute(q).all():
+        out[iid][label or "not assessed"] = int(n)
+    return out
+
+
+def inspection_summary(insp: Inspection, labels: dict[str, int]) -> dict[str, Any]:
+    return {
+        "id": insp.id,
+        "culvert_id": insp.culvert_id,
+        "seq": insp.seq,
+        "mission_id": insp.mission_id,
+        "run_name": insp.run_name,
+        "started_at": _iso(insp.started_at),
+        "imported_at": _iso(insp.imported_at),
+        "status": insp.status,
+        "length_covered_m": _finite(insp.length_covered_m),
+        "offset_m": insp.offset_m,
+        "n_findings": insp.n_findings,
+        "n_frames": insp.n_frames,
+        "n_closeups": insp.n_closeups,
+        "labels": {lab: labels.get(lab, 0) for lab in (*LABELS, "not assessed")},
+        "track_counts": dict(insp.track_counts or {}),
+    }
+
+
+def culvert_summary(c: Culvert) -> dict[str, Any]:
+    return {
+        "id": c.id,
+        "name": c.name,
+        "owner": c.owner,
+        "asset_id": c.asset_id,
+        "description": c.description,
+        "length_m": c.length_m,
+        "diameter_m": c.diameter_m,
+        "inlet": [c.inlet_lat_deg, c.inlet_lon_deg],
+        "outlet": [c.outlet_lat_deg, c.outlet_lon_deg],
+        "azimuth_deg": c.azimuth_deg,
+        "sections": [
+            {"x_start_m": x.x_start_m, "x_end_m": x.x_end_m, "material": x.material}
+            for x in c.sections
+        ],
+    }
+
+
+def culverts_page(s: Session) -> list[dict[str, Any]]:
+    """Every culvert with its number of inspections and its latest one's condition."""
+    culverts = s.scalars(select(Culvert).order_by(Culvert.id)).all()
+    counts = dict(
+        s.execute(select(Inspection.culvert_id, func.count()).group_by(Inspection.culvert_id))
+        .tuples()
+        .all()
+    )
+    latest_seq = (
+        select(Inspection.culvert_id, func.max(Inspection.seq).label("seq"))
+        .group_by(Inspection.culvert_id)
+        .subquery()
+    )
+    latest = {
+        i.culvert_id: i
+        for i in s.scalars(
+            select(Inspection).join(
+                latest_seq,
+                (Inspection.culvert_id == latest_seq.c.culvert_id)
+                & (Inspection.seq == latest_seq.c.seq),
+            )
+        ).all()
+    }
+    labels = label_counts(s, [i.id for i in latest.values()])
+    out = []
+    for c in culverts:
+        li = latest.get(c.id)
+        out.append(
+            {
+                "id": c.id,
+                "name": c.name,
+                "asset_id": c.asset_id,
+                "owner": c.owner,
+                "length_m": c.length_m,
+                "diameter_m": c.diameter_m,
+                "inspections": int(counts.get(c.id, 0)),
+                "latest": inspection_summary(li, labels.get(li.id, {})) if li else None,
+            }
+        )
+    return out
+
+
+def _track_json(t: Track) -> dict[str, Any]:
+    return {
+        "id": t.id,
+        "key": t.track_key,
+        "status": t.status,
+        "kind": t.kind,
+        "label": t.label,
+        "x_min_m": t.x_min_m,
+        "x_max_m": t.x_max_m,
+        "angle_start_rad": t.angle_start_rad,
+        "angle_end_rad": t.angle_end_rad,
+        "clock": t.clock,
+        "ever_confirmed": t.ever_confirmed,
+        "area_growth_since_first": t.area_growth_since_first,
+        "entries": [
+            {
+                "inspection_id": e.inspection_id,
+                "seq": e.seq,
+                "status": e.status,
+                "label": e.label,
+                "kind": e.kind,
+                "finding_id": e.finding_id,
+                "x_ref_m": e.x_ref_m,
+                "area_m2": e.area_m2,
+                "area_ratio": e.area_ratio,
+                "coverage": e.coverage,
+                "seen": e.x_min_m is not None,
+                "patch": [e.x_min_m, e.x_max_m, e.angle_start_rad, e.angle_end_rad]
+                if e.x_min_m is not None
+                else None,
+            }
+            for e in t.entries
+        ],
+    }
+
+
+def get_culvert(s: Session, culvert_id: str) -> Culvert:
+    c = s.get(Culvert, culvert_id)
+    if c is None:
+        raise LookupError(f"no culvert {culvert_id!r}")
+    return c
+
+
+def culvert_page(s: Session, culvert_id: str) -> dict[str, Any]:
+    """A culvert, its inspections (oldest first) and its defect tracks with every entry."""
+    c = get_culvert(s, culvert_id)
+    insps = s.scalars(
+        select(Inspection).where(Inspection.culvert_id == c.id).order_by(Inspection.seq)
+    ).all()
+    labels = label_counts(s, [i.id for i in insps])
+    tracks = s.scalars(
+        select(Track)
+        .where(Track.culvert_id == c.id)
+        .options(selectinload(Track.entries))
+        .order_by(Track.track_key)
+    ).all()
+    return {
+        "culvert": culvert_summary(c),
+        "inspections": [inspection_summary(i, labels.get(i.id, {})) for i in insps],
+        "tracks": [_track_json(t) for t in tracks],
+    }
+
+
+def _anchor(key: str) -> str:
+    return "trk-" + "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in key)
+
+
+def wall_maps(page: dict[str, Any]) -> list[dict[str, Any]]:
+    """One unrolled wall map per inspection, newest first: every track that has an entry in
+    it, at the patch seen then (else its latest one), coloured by its status then. The maps
+    are the report's (``report.wallmap``) in the history page's status colours."""
+    from markupsafe import Markup
+
+    length = max(
+        [float(page["culvert"]["length_m"] or 10.0)] + [t["x_max_m"] + 1.0 for t in page["tracks"]]
+    )
+    out = []
+    for insp in reversed(page["inspections"]):
+        items, rules = [], []
+        sel = f"#map-{insp['id']} svg.wallmap"
+        for t in page["tracks"]:
+            e = next((e for e in t["entries"] if e["inspection_id"] == insp["id"]), None)
+            if e is None:
+                continue
+            x0, x1, a0, a1 = e["patch"] or (
+                t["x_min_m"],
+                t["x_max_m"],
+                t["angle_start_rad"],
+                t["angle_end_rad"],
+            )
+            href = "#" + _anchor(t["key"])
+            items.append(
+                MapItem(
+                    x0,
+                    x1,
+                    a0,
+                    a1,
+                    number=t["key"].lstrip("T").lstrip("0") or "0",
+                    href=href,
+                    title=f"{t['key']}: {e['status'].replace('_', ' ')}, {e['kind'] or ''}",
+                )
+            )
+            col = STATUS_HEX.get(e["status"], "#1f77b4")
+            a = f'{sel} a[href="{href}"]'
+            rules.append(f"{a} .roi{{fill:{col};stroke:{col}}}{a} .pin{{fill:{col}}}")
+        out.append(
+            {
+                "inspection": insp,
+                # our own drawing code (it escapes its texts); the CSS holds only track keys
+                # made of letters and digits and the fixed status colours
+                "svg": Markup(wall_map_svg(items, length)),
+                "css": Markup("".join(rules)),
+            }
+        )
+    return out
+
+
+def condition_trend(
+    page: dict[str, Any], width: float = 640, height: float = 150
+) -> dict[str, Any]:
+    """Per inspection: confirmed (+ partially) findings and the track statuses, and the
+    points of a line of the confirmed count and of the new + grown count."""
+    rows = []
+    for i in page["inspections"]:
+        lab, tc = i["labels"], i["track_counts"]
+        rows.append(
+            {
+                "inspection": i,
+                "confirmed": lab.get("Confirmed", 0),
+                "partially": lab.get("Partially Confirmed", 0),
+                "statuses": {st: int(tc.get(st, 0)) for st in TREND_STATUSES},
+            }
+        )
+    top = max(
+        [1]
+        + [r["confirmed"] + r["partially"] for r in rows]
+        + [r["statuses"]["new"] + r["statuses"]["grown"] for r in rows]
+    )
+    n = len(rows)
+
+    def pts(vals: list[int]) -> str:
+        if n == 0:
+            return ""
+        xs = [40 + (width - 60) * (k / (n - 1) if n > 1 else 0.5) for k in range(n)]
+        return " ".join(
+            f"{x:.1f},{height - 25 - (height - 45) * v / top:.1f}"
+            for x, v in zip(xs, vals, strict=True)
+        )
+
+    return {
+        "rows": rows,
+        "width": width,
+        "height": height,
+        "top": top,
+        "confirmed_points": pts([r["confirmed"] + r["partially"] for r in rows]),
+        "changed_points": pts([r["statuses"]["new"] + r["statuses"]["grown"] for r in rows]),
+        "labels": [
+            (40 + (width - 60) * (k / (n - 1) if n > 1 else 0.5), r["inspection"]["seq"] + 1)
+            for k, r in enumerate(rows)
+        ],
+    }
+
+
+def get_inspection(s: Session, inspection_id: int) -> Inspection:
+    insp = s.get(Inspection, inspection_id)
+    if insp is None:
+        raise LookupError(f"no inspection {inspection_id}")
+    return insp
+
+
+def finding_json(f: FindingRow) -> dict[str, Any]:
+    return {
+        "id": f.id,
+        "key": f.finding_key,
+        "scene": f.scene,
+        "waypoint": f.waypoint,
+        "label": f.label,
+        "kind": f.kind,
+        "description": f.description,
+        "rationale": f.rationale,
+        "confidence": f.confidence,
+        "x_m": f.x_m,
+        "clock": f.clock,
+        "clock_label": f.clock_label,
+        "size_m": [f.size_along_m, f.size_around_m] if f.size_along_m is not None else None,
+        "closeups": [c.sha256 for c in f.closeups if c.sha256],
+    }
+
+
+def inspection_page(s: Session, inspection_id: int) -> dict[str, Any]:
+    insp = get_inspection(s, inspection_id)
+    labels = label_counts(s, [insp.id]).get(insp.id, {})
+    return {
+        **inspection_summary(insp, labels),
+        "findings": [finding_json(f) for f in insp.findings],
+        "notes": list(insp.notes or []),
+    }
+
+
+def review_page(s: Session, inspection_id: int, reviewer_id: int) -> dict[str, Any]:
+    """An inspection's scenes with their frame, findings and the reviewer's own answers."""
+    insp = get_inspection(s, inspection_id)
+    frames = {
+        fr.waypoint: fr.sha256
+        for fr in s.scalars(select(Frame).where(Frame.inspection_id == insp.id)).all()
+        if fr.waypoint is not None and fr.sha256
+    }
+    mine = {
+        r.finding_id: r
+        for r in s.scalars(
+            select(FindingReview)
+            .join(FindingRow, FindingReview.finding_id == FindingRow.id)
+            .where(FindingRow.inspection_id == insp.id, FindingReview.reviewer_id == reviewer_id)
+        ).all()
+    }
+    scene_mine = {
+        r.scene: r
+        for r in s.scalars(
+            select(SceneReview).where(
+                SceneReview.inspection_id == insp.id, SceneReview.reviewer_id == reviewer_id
+            )
+        ).all()
+    }
+    scenes: dict[str, dict[str, Any]] = {}
+    for f in sorted(insp.findings, key=lambda f: (f.scene, f.x_m or 0.0, f.finding_key)):
+        sc = scenes.setdefault(
+            f.scene,
+            {
+                "scene": f.scene,
+                "frame": frames.get(f.waypoint) if f.waypoint is not None else None,
+                "findings": [],
+                "missed": None,
+                "comment": "",
+            },
+        )
+        r = mine.get(f.id)
+        sc["findings"].append(
+            {
+                **finding_json(f),
+                "review": None
+                if r is None
+                else {
+                    "id": r.id,
+                    "verdict": r.verdict,
+                    "description_score": r.description_score,
+                    "comment": r.comment,
+                },
+            }
+        )
+    for name, sc in scenes.items():
+        r2 = scene_mine.get(name)
+        if r2 is not None:
+            sc["missed"], sc["comment"] = r2.missed, r2.comment
+    done = sum(1 for sc in scenes.values() for f in sc["findings"] if f["review"])
+    return {
+        "inspection": inspection_summary(insp, {}),
+        "scenes": list(scenes.values()),
+        "reviewed": done,
+        "findings": len(insp.findings),
+    }
+
+
+def image_allowed(s: Session, sha256: str) -> bool:
+    """Whether a sha256 is a file of some inspection (the image route serves nothing else)."""
+    from culvert_vision.archive.models import InspectionFile
+
+    return (
+        s.scalar(select(InspectionFile.id).where(InspectionFile.sha256 == sha256).limit(1))
+        is not None
+    )

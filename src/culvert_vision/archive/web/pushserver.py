@@ -1,0 +1,256 @@
+"""The server side of ``archive push``: a manifest in, what is missing out, files verified by
+their sha256 as they arrive, then the import.
+
+A push is named by the run's manifest sha256 (the importer's identity of a run: sha256 over
+its sorted ``path<TAB>sha256`` lines), so the same run pushed again, after an interruption or
+by another robot, finds the files that already arrived. Files are staged under
+``<store>/incoming/<push id>/<run name>/``: each is streamed to a temporary name, checked
+against the manifest's size and sha256 and its type (by content, not only by name), and only
+then renamed into place, so a staged file is always a verified one.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path, PurePosixPath
+from typing import Any
+
+from culvert_vision.archive.errors import ArchiveError
+
+SHA_RE = re.compile(r"^[0-9a-f]{64}$")
+NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+-]{0,199}$")
+#: What a run folder holds, by extension; anything else is refused at the manifest.
+ALLOWED_SUFFIXES = frozenset(
+    {".json", ".jsonl", ".png", ".jpg", ".jpeg", ".npy", ".npz", ".yaml", ".yml", ".txt", ".csv"}
+)
+_MAGIC = {
+    ".png": (b"\x89PNG\r\n\x1a\n",),
+    ".jpg": (b"\xff\xd8\xff",),
+    ".jpeg": (b"\xff\xd8\xff",),
+    ".npy": (b"\x93NUMPY",),
+    ".npz": (b"PK\x03\x04", b"PK\x05\x06"),
+}
+
+
+class PushError(ArchiveError):
+    """A push was refused; ``status`` is the HTTP status to answer with."""
+
+    def __init__(self, message: str, status: int = 422) -> None:
+        super().__init__(message)
+        self.status = status
+
+
+@dataclass(frozen=True)
+class Limits:
+    max_file_bytes: int = 256 * 1024 * 1024
+    max_push_bytes: int = 8 * 1024 * 1024 * 1024
+    max_files: int = 50_000
+
+
+@dataclass(frozen=True)
+class ManifestFile:
+    path: str
+    size: int
+    sha256: str
+
+
+@dataclass(frozen=True)
+class Manifest:
+    run_name: str
+    culvert_id: str
+    files: tuple[ManifestFile, ...]
+
+    @property
+    def push_id(self) -> str:
+        """The importer's manifest sha256 of the run."""
+        h = hashlib.sha256()
+        for f in sorted(self.files, key=lambda f: f.path):
+            h.update(f"{f.path}\t{f.sha256}\n".encode())
+        return h.hexdigest()
+
+    def by_path(self) -> dict[str, ManifestFile]:
+        return {f.path: f for f in self.files}
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "run_name": self.run_name,
+            "culvert_id": self.culvert_id,
+            "files": [{"path": f.path, "size": f.size, "sha256": f.sha256} for f in self.files],
+        }
+
+
+def check_rel_path(path: Any) -> str:
+    """A file's path inside a run folder: relative, '/'-separated, no '..', no hidden part,
+    an allowed type."""
+    if not isinstance(path, str) or not path or len(path) > 500:
+        raise PushError(f"file path {path!r}: give a relative path of 1-500 characters")
+    p = PurePosixPath(path)
+    if (
+        p.is_absolute()
+        or "\\" in path
+        or "\x00" in path
+        or any(part in ("", ".", "..") or part.startswith(".") for part in path.split("/"))
+    ):
+        raise PushError(f"file path {path!r} must stay inside the run folder (no '..', no '/')")
+    if p.suffix.lower() not in ALLOWED_SUFFIXES:
+        raise PushError(
+            f"file {path!r}: type {p.suffix or '(none)'} is not part of a run folder; allowed: "
+            + ", ".join(sorted(ALLOWED_SUFFIXES))
+        )
+    return path
+
+
+def parse_manifest(doc: Any, limits: Limits) -> Manifest:
+    """A manifest from the client's JSON; every field checked, with a message naming it."""
+    if not isinstance(doc, dict):
+        raise PushError("the manifest must be a JSON object with run_name, culvert_id, files")
+    run_name, culvert = doc.get("run_name"), doc.get("culvert_id")
+    if not isinstance(run_name, str) or not NAME_RE.match(run_name):
+        raise PushError(f"run_name {run_name!r}: the run folder's name (letters, digits, ._+-)")
+    if not isinstance(culvert, str) or not NAME_RE.match(culvert):
+        raise PushError(f"culvert_id {culvert!r}: the culvert's id in the archive (culvert-110)")
+    files = doc.get("files")
+    if not isinstance(files, list) or not files:
+        raise PushError("the manifest lists no files")
+    if len(files) > limits.max_files:
+        raise PushError(f"{len(files)} files: a push holds at most {limits.max_files}", 413)
+    out: list[ManifestFile] = []
+    seen: set[str] = set()
+    total = 0
+    for f in files:
+        if not isinstance(f, dict):
+            raise PushError("each manifest entry is an object with path, size, sha256")
+        path = check_rel_path(f.get("path"))
+        size, sha = f.get("size"), f.get("sha256")
+        if not isinstance(size, int) or isinstance(size, bool) or size < 0:
+            raise PushError(f"{path}: size {size!r} must be a whole number of bytes")
+        if size > limits.max_file_bytes:
+            raise PushError(
+                f"{path}: {size} bytes is over the server's limit of {limits.max_file_bytes}", 413
+            )
+        if not isinstance(sha, str) or not SHA_RE.match(sha):
+            raise PushError(f"{path}: sha256 {sha!r} must be 64 lower-case hex digits")
+        if path in seen:
+            raise PushError(f"{path} is listed twice")
+        seen.add(path)
+        total += size
+        out.append(ManifestFile(path, size, sha))
+    if total > limits.max_push_bytes:
+        raise PushError(f"{total} bytes in all is over the limit of {limits.max_push_bytes}", 413)
+    if "findings.json" not in seen:
+        raise PushError("the manifest has no findings.json: push a run folder")
+    return Manifest(run_name, culvert, tuple(sorted(out, key=lambda f: f.path)))
+
+
+class Staging:
+    """The files of pushes in progress, under ``root`` (``<store>/incoming``)."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = root
+
+    def folder(self, push_id: str) -> Path:
+        if not SHA_RE.match(push_id):
+            raise PushError(f"push id {push_id!r} is not a manifest sha256", 404)
+        return self.root / push_id
+
+    def open(self, manifest: Manifest) -> Path:
+        """Start (or find) the push of ``manifest``; returns its folder."""
+        d = self.folder(manifest.push_id)
+        (d / manifest.run_name).mkdir(parents=True, exist_ok=True)
+        mf = d / "manifest.json"
+        if not mf.is_file():
+            tmp = d / ".manifest.tmp"
+            tmp.write_text(json.dumps(manifest.to_json()), encoding="utf-8")
+            tmp.replace(mf)
+        return d
+
+    def manifest(self, push_id: str, limits: Limits) -> Manifest:
+        mf = self.folder(push_id) / "manifest.json"
+        if not mf.is_file():
+            raise PushError(f"no push {push_id}: send the manifest first", 404)
+        return parse_manifest(json.loads(mf.read_text(encoding="utf-8")), limits)
+
+    def run_dir(self, m: Manifest) -> Path:
+        return self.folder(m.push_id) / m.run_name
+
+    def present(self, m: Manifest) -> set[str]:
+        """Paths that arrived (and were verified when they did)."""
+        root = self.run_dir(m)
+        out = set()
+        for f in m.files:
+            p = root / f.path
+            if p.is_file() and p.stat().st_size == f.size:
+                out.add(f.path)
+        return out
+
+    def discard(self, push_id: str) -> None:
+        shutil.rmtree(self.folder(push_id), ignore_errors=True)
+
+
+def check_content(path: str, head: bytes, data_file: Path) -> None:
+    """A file's content against its type: image and array magic numbers, JSON that parses."""
+    suffix = PurePosixPath(path).suffix.lower()
+    magic = _MAGIC.get(suffix)
+    if magic is not None and not any(head.startswith(m) for m in magic):
+        raise PushError(f"{path}: the content is not a {suffix[1:].upper()} file", 415)
+    if suffix == ".json":
+        try:
+            json.loads(data_file.read_text(encoding="utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise PushError(f"{path}: not valid JSON ({exc})", 415) from None
+
+
+class Receiver:
+    """One file being received: written to a temporary name, hashed as it comes, size
+    capped; :meth:`finish` verifies and moves it into place."""
+
+    def __init__(self, staging: Staging, m: Manifest, path: str) -> None:
+        entry = m.by_path().get(path)
+        if entry is None:
+            raise PushError(f"{path} is not in this push's manifest", 404)
+        self.entry = entry
+        self.dest = staging.run_dir(m) / path
+        self.dest.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=self.dest.parent, prefix=".part-")
+        self.fh = os.fdopen(fd, "wb")
+        self.tmp = Path(tmp)
+        self.h = hashlib.sha256()
+        self.n = 0
+        self.head = b""
+
+    def write(self, chunk: bytes) -> None:
+        self.n += len(chunk)
+        if self.n > self.entry.size:
+            raise PushError(
+                f"{self.entry.path}: more than the {self.entry.size} bytes the manifest says", 413
+            )
+        if len(self.head) < 16:
+            self.head += chunk[: 16 - len(self.head)]
+        self.h.update(chunk)
+        self.fh.write(chunk)
+
+    def finish(self) -> None:
+        self.fh.close()
+        if self.n != self.entry.size:
+            raise PushError(
+                f"{self.entry.path}: {self.n} bytes arrived, the manifest says {self.entry.size}"
+            )
+        got = self.h.hexdigest()
+        if got != self.entry.sha256:
+            raise PushError(
+                f"{self.entry.path}: sha256 {got} differs from the manifest's "
+                f"{self.entry.sha256}; the file changed or was corrupted on the way: push again"
+            )
+        check_content(self.entry.path, self.head, self.tmp)
+        self.tmp.replace(self.dest)
+
+    def abort(self) -> None:
+        if not self.fh.closed:
+            self.fh.close()
+        self.tmp.unlink(missing_ok=True)
