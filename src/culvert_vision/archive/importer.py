@@ -235,10 +235,10 @@ def _num(v: Any) -> float | None:
 
 
 def _images(
-    run: RunFolder, views: list[View], have: dict[str, str]
+    run: RunFolder, views: list[View], have: dict[str, str | None]
 ) -> tuple[list[m.Frame], list[m.Closeup]]:
     """Frame and Closeup rows (without inspection) from the journal and findings; ``have``:
-    sha256 of the image files present."""
+    the image files present, with their sha256 in the store (None: not stored)."""
     pose = {v.path: v for v in views}
     frames: dict[str, m.Frame] = {}
     closeups: dict[str, m.Closeup] = {}
@@ -289,10 +289,10 @@ def _images(
             row.x_m = c.x_m if c.x_m is not None else row.x_m
     # An image that is not there looked at nothing.
     for fr in frames.values():
-        if fr.sha256 is None:
+        if fr.path not in have:
             fr.T_S_C, fr.answered = None, False
     for cu in closeups.values():
-        if cu.sha256 is None:
+        if cu.path not in have:
             cu.T_S_C = None
     return list(frames.values()), list(closeups.values())
 
@@ -437,10 +437,10 @@ def add_inspection(
     notes = list(notes or []) + list(run.notes) + ([rig_note] if rig_note else [])
     if scan is not None:
         notes += scan_notes(scan)
-        have = {f.path: f.sha256 for f in scan.files}
+        have: dict[str, str | None] = {f.path: f.sha256 for f in scan.files}
         manifest = scan.manifest_sha256
     else:
-        have = recorded_hashes(run)
+        have = dict.fromkeys(recorded_hashes(run))
         manifest = hashlib.sha256(json.dumps(run.findings.to_json()).encode()).hexdigest()
     summary = run.findings.summary
     frames, closeups = _images(run, views, have)

@@ -399,7 +399,13 @@ class TrackEntry(Base):
     """A track in one inspection (``report.history.TrackEntry``; ``data`` is its JSON)."""
 
     __tablename__ = "track_entries"
-    __table_args__ = (UniqueConstraint("track_id", "inspection_id"),)
+    __table_args__ = (
+        UniqueConstraint("track_id", "inspection_id"),
+        # Revision 0002: an inspection's tracks (its wall map, the rewind of an out-of-order
+        # import, ON DELETE CASCADE on PostgreSQL) and a finding's track, without a scan.
+        Index("ix_track_entries_inspection_id", "inspection_id"),
+        Index("ix_track_entries_finding_id", "finding_id"),
+    )
 
     id: Mapped[int] = mapped_column(primary_key=True)
     track_id: Mapped[int] = mapped_column(ForeignKey("tracks.id", ondelete="CASCADE"))

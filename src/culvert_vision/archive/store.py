@@ -99,7 +99,8 @@ def _encode_image(data: bytes, name: str, sha: str) -> Encoded | None:
         buf = io.BytesIO()
         im.save(buf, format="WEBP", lossless=True, quality=WEBP_QUALITY, method=WEBP_METHOD)
         candidates.append(("webp-lossless", buf.getvalue()))
-    if im.mode in ("RGB", "RGBA", "L", "LA", "P", "I;16", "I", "1"):
+    # PNG only where WebP cannot be had: lossless WebP beats it on photographs, at half the time.
+    if not candidates and im.mode in ("RGB", "RGBA", "L", "LA", "P", "I;16", "I", "1"):
         buf = io.BytesIO()
         im.save(buf, format="PNG", compress_level=9)
         candidates.append(("png", buf.getvalue()))
