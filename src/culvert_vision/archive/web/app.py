@@ -220,6 +220,8 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
 
     async def form_of(request: Request) -> dict[str, str]:
         ctype = request.headers.get("content-type", "")
+        if not ctype and request.headers.get("content-length", "0") == "0":
+            return {}  # an empty form (it will lack its CSRF token)
         if not ctype.startswith(("application/x-www-form-urlencoded", "multipart/form-data")):
             raise HttpError(415, "send the form as application/x-www-form-urlencoded")
         form = await request.form(max_files=0, max_fields=5000)

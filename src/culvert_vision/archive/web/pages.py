@@ -95,9 +95,7 @@ def culverts_page(s: Session) -> list[dict[str, Any]]:
     """Every culvert with its number of inspections and its latest one's condition."""
     culverts = s.scalars(select(Culvert).order_by(Culvert.id)).all()
     counts = dict(
-        s.execute(select(Inspection.culvert_id, func.count()).group_by(Inspection.culvert_id))
-        .tuples()
-        .all()
+        s.execute(select(Inspection.culvert_id, func.count()).group_by(Inspection.culvert_id)).all()
     )
     latest_seq = (
         select(Inspection.culvert_id, func.max(Inspection.seq).label("seq"))
