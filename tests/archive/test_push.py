@@ -1,0 +1,252 @@
+"""``archive push``: a run folder arrives verified by its hashes and is imported; a push that
+was cut off resumes without sending again what arrived; uploads are size-limited and
+type-checked; only robot tokens push; the CLI reads the token from the environment and never
+prints it. One test over a real socket (uvicorn on 127.0.0.1)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy import func, select
+from typer.testing import CliRunner
+from web_helpers import PASSWORDS, client_for, real_server
+
+from culvert_vision.archive import models as m
+from culvert_vision.archive.culverts import add_culvert, parse_spec
+from culvert_vision.archive.db import Archive, init_archive
+from culvert_vision.archive.push import TOKEN_ENV, PushFailed, build_manifest, push_run
+from culvert_vision.archive.web.app import WebConfig, create_app
+from culvert_vision.archive.web.auth import create_token, create_user, revoke_token
+from culvert_vision.archive.web.pushserver import Limits
+from culvert_vision.cli.main import build_app
+from culvert_vision.report.testing import write_synthetic_run
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_synthetic_run(
+        tmp_path_factory.mktemp("push") / "spot-run-1",
+        seed=21,
+        n_defects=4,
+        length_m=15.0,
+        frame_size=(320, 180),
+        closeup_size=(306, 256),
+        closeups_per_finding=2,
+    )
+
+
+@pytest.fixture
+def archive(tmp_path: Path) -> Iterator[tuple[Archive, str]]:
+    a = init_archive(f"sqlite:///{tmp_path / 'archive.db'}")
+    with a.session() as s:
+        add_culvert(
+            s, parse_spec({"id": "synthetic", "name": "S", "length_m": 15.0, "diameter_m": 1.2})
+        )
+        create_user(s, "admin", PASSWORDS["admin"], "admin")
+        _, token = create_token(s, "spot-01")
+    yield a, token
+    a.dispose()
+
+
+def _inspections(a: Archive) -> int:
+    with a.session() as s:
+        return int(s.scalar(select(func.count()).select_from(m.Inspection)) or 0)
+
+
+class CutAfter(TestClient):
+    """A client whose connection drops after ``n`` file uploads (the robot lost its link)."""
+
+    def __init__(self, app: Any, n: int) -> None:
+        super().__init__(app, base_url="https://testserver")
+        self.left = n
+
+    def put(self, *args: Any, **kwargs: Any) -> Any:  # type: ignore[override]
+        if self.left == 0:
+            raise httpx.ConnectError("link lost")
+        self.left -= 1
+        return super().put(*args, **kwargs)
+
+
+def test_interrupted_push_resumes_without_resending(
+    archive: tuple[Archive, str], run_dir: Path
+) -> None:
+    a, token = archive
+    app = create_app(a)
+    n_files = len(build_manifest(run_dir, "synthetic")["files"])
+    with pytest.raises(PushFailed, match="push again"):
+        push_run(run_dir, "", token, culvert="synthetic", client=CutAfter(app, 3), attempts=1)
+    assert _inspections(a) == 0
+    res = push_run(run_dir, "", token, culvert="synthetic", client=client_for(app))
+    assert len(res.already_there) == 3 and len(res.uploaded) == n_files - 3
+    assert not set(res.already_there) & set(res.uploaded)
+    assert res.created and res.inspection_id is not None and _inspections(a) == 1
+    # what was imported is the run, byte for byte (the importer's manifest sha256)
+    with a.session() as s:
+        insp = s.get(m.Inspection, res.inspection_id)
+        assert insp is not None and insp.manifest_sha256 == res.push_id
+        assert insp.imported_by is None
+    assert not (a.store_root / "incoming" / res.push_id).exists()  # staging cleared
+    again = push_run(run_dir, "", token, culvert="synthetic", client=client_for(app))
+    assert again.uploaded == [] and again.inspection_id == res.inspection_id
+    assert _inspections(a) == 1
+
+
+def test_retries_within_one_push(archive: tuple[Archive, str], run_dir: Path) -> None:
+    a, token = archive
+    client = CutAfter(create_app(a), 2)
+
+    def heal(*_: Any) -> None:
+        client.left = -1  # the link comes back
+
+    import culvert_vision.archive.push as push_mod
+
+    orig = push_mod.time.sleep
+    push_mod.time.sleep = heal  # type: ignore[assignment]
+    try:
+        res = push_run(run_dir, "", token, culvert="synthetic", client=client, attempts=3)
+    finally:
+        push_mod.time.sleep = orig
+    assert res.created and _inspections(a) == 1
+
+
+def _start(c: TestClient, token: str, files: list[dict[str, Any]]) -> dict[str, Any]:
+    r = c.post(
+        "/api/push",
+        json={"run_name": "r1", "culvert_id": "synthetic", "files": files},
+        headers={"Authorization": f"Bearer {token}"},
+    )
+    assert r.status_code == 200, r.text
+    return dict(r.json())
+
+
+def test_uploads_are_verified_size_limited_and_type_checked(
+    archive: tuple[Archive, str], tmp_path: Path
+) -> None:
+    a, token = archive
+    c = TestClient(
+        create_app(a, WebConfig(limits=Limits(max_file_bytes=4096))), base_url="https://testserver"
+    )
+    auth = {"Authorization": f"Bearer {token}"}
+    png = b"\x89PNG\r\n\x1a\n" + b"\0" * 100
+    text = b"not an image at all, but called one"
+    findings = json.dumps({"findings": []}).encode()
+
+    def entry(path: str, data: bytes) -> dict[str, Any]:
+        return {"path": path, "size": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+
+    ans = _start(
+        c,
+        token,
+        [
+            entry("findings.json", findings),
+            entry("frames/W00.png", png),
+            entry("frames/W01.png", text),
+        ],
+    )
+    pid = ans["push_id"]
+    assert sorted(ans["missing"]) == ["findings.json", "frames/W00.png", "frames/W01.png"]
+    # bytes that do not match the manifest's hash are refused and not kept
+    r = c.put(f"/api/push/{pid}/files/frames/W00.png", content=png[:-1] + b"\1", headers=auth)
+    assert r.status_code == 422 and "sha256" in r.json()["detail"]
+    # a text file named .png is refused by its content
+    r = c.put(f"/api/push/{pid}/files/frames/W01.png", content=text, headers=auth)
+    assert r.status_code == 415
+    # more bytes than the manifest says
+    r = c.put(f"/api/push/{pid}/files/frames/W00.png", content=png + b"x", headers=auth)
+    assert r.status_code == 413
+    ok = c.put(f"/api/push/{pid}/files/frames/W00.png", content=png, headers=auth)
+    assert ok.status_code == 200 and ok.json()["verified"]
+    again = _start(
+        c,
+        token,
+        [
+            entry("findings.json", findings),
+            entry("frames/W00.png", png),
+            entry("frames/W01.png", text),
+        ],
+    )
+    assert again["present"] == ["frames/W00.png"]
+    # a file not in the manifest; the commit before everything arrived
+    assert (
+        c.put(f"/api/push/{pid}/files/frames/X.png", content=png, headers=auth).status_code == 404
+    )
+    assert c.post(f"/api/push/{pid}/commit", headers=auth).status_code == 409
+    # manifests: over the size limit, paths out of the run, unknown types, bad hashes
+    big = {"path": "frames/big.png", "size": 5000, "sha256": "0" * 64}
+    for bad, status in (
+        ([entry("findings.json", findings), big], 413),
+        ([entry("findings.json", findings), entry("../evil.json", findings)], 422),
+        ([entry("findings.json", findings), entry("/etc/passwd.json", findings)], 422),
+        ([entry("findings.json", findings), entry("frames/x.exe", png)], 422),
+        ([entry("findings.json", findings), {"path": "a.json", "size": 1, "sha256": "zz"}], 422),
+        ([entry("frames/W00.png", png)], 422),  # no findings.json
+    ):
+        r = c.post(
+            "/api/push",
+            json={"run_name": "r1", "culvert_id": "synthetic", "files": bad},
+            headers=auth,
+        )
+        assert r.status_code == status, (bad, r.text)
+    r = c.post(
+        "/api/push",
+        json={
+            "run_name": "r1",
+            "culvert_id": "nowhere",
+            "files": [entry("findings.json", findings)],
+        },
+        headers=auth,
+    )
+    assert r.status_code == 404 and "archive culvert add" in r.json()["detail"]
+    assert not list((a.store_root / "incoming").rglob("*.exe"))
+
+
+def test_only_live_robot_tokens_push(archive: tuple[Archive, str], run_dir: Path) -> None:
+    a, token = archive
+    app = create_app(a)
+    with pytest.raises(PushFailed, match="refused the token"):
+        push_run(run_dir, "", "cvr_not-a-token", culvert="synthetic", client=client_for(app))
+    with a.session() as s:
+        tid = s.scalar(select(m.ApiToken.id))
+        assert tid is not None
+        revoke_token(s, tid)
+    with pytest.raises(PushFailed, match="refused the token"):
+        push_run(run_dir, "", token, culvert="synthetic", client=client_for(app))
+    assert _inspections(a) == 0
+
+
+def test_cli_push_over_a_real_socket(
+    archive: tuple[Archive, str], run_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    a, token = archive
+    run = shutil.copytree(run_dir, tmp_path / "spot-run-1")
+    cli = build_app()
+    with real_server(create_app(a)) as url:
+        monkeypatch.delenv(TOKEN_ENV, raising=False)
+        res = CliRunner().invoke(
+            cli, ["archive", "push", str(run), "--server", url, "--culvert", "synthetic"]
+        )
+        assert res.exit_code == 2 and TOKEN_ENV in res.output
+        monkeypatch.setenv(TOKEN_ENV, token)
+        res = CliRunner().invoke(
+            cli, ["archive", "push", str(run), "--server", url, "--culvert", "synthetic", "--json"]
+        )
+        assert res.exit_code == 0, res.output
+        out = json.loads(res.output)
+        assert out["created"] and out["inspection_id"] == 1
+        assert token not in res.output
+        # the pushed inspection is on the pages, over the same socket, for a signed-in user
+        with httpx.Client(base_url=url) as h:
+            assert h.get("/api/culverts").status_code == 401
+            assert (
+                h.get(f"/inspections/{out['inspection_id']}", follow_redirects=False).status_code
+                == 303
+            )
+    assert _inspections(a) == 1
