@@ -52,13 +52,27 @@ def resolve_url(db: str | None) -> URL:
     return url
 
 
-def _sqlite_pragmas(dbapi_conn: Any, _record: Any) -> None:
+SQLITE_BEGIN = {"IMMEDIATE": "BEGIN IMMEDIATE", "DEFERRED": "BEGIN DEFERRED"}
+
+
+def _sqlite_connect(dbapi_conn: Any, _record: Any) -> None:
+    # We emit BEGIN ourselves (below), so pysqlite must not.
+    dbapi_conn.isolation_level = None
     cur = dbapi_conn.cursor()
-    # Foreign keys are off by default in SQLite; WAL lets the web app read during an import.
+    # Foreign keys are off by default in SQLite; WAL lets readers go on during a write.
     cur.execute("PRAGMA foreign_keys=ON")
     cur.execute("PRAGMA journal_mode=WAL")
     cur.execute("PRAGMA busy_timeout=30000")
     cur.close()
+
+
+def _sqlite_begin(conn: Any) -> None:
+    """Transactions take SQLite's write lock at BEGIN (waiting up to the busy timeout): a
+    deferred one that reads, then writes after another writer committed, fails at once with
+    'database is locked' instead of waiting. ``execution_options(sqlite_begin="DEFERRED")``
+    gives read-only work a transaction that never waits for writers."""
+    mode = conn.get_execution_options().get("sqlite_begin", "IMMEDIATE")
+    conn.exec_driver_sql(SQLITE_BEGIN[mode])
 
 
 def make_engine(url: URL | str, *, create_dir: bool = False) -> Engine:
@@ -78,7 +92,8 @@ def make_engine(url: URL | str, *, create_dir: bool = False) -> Engine:
     except NoSuchModuleError as exc:
         raise ArchiveError(f"database driver missing for {url.drivername}: {exc}") from exc
     if url.get_backend_name() == "sqlite":
-        event.listen(engine, "connect", _sqlite_pragmas)
+        event.listen(engine, "connect", _sqlite_connect)
+        event.listen(engine, "begin", _sqlite_begin)
     return engine
 
 

@@ -7,9 +7,11 @@
    existing inspection, nothing written. Any file changed, added or removed since: refused
    with the list, never merged (an inspection is immutable once imported).
 3. **Store**: contents not yet in the store are encoded (lossless, see :mod:`.store`) in a
-   thread pool and written; rows for the inspection, its files, frames, close-ups and
-   findings are added, and the culvert's defect tracks stepped by this inspection
-   (:mod:`.tracks`), all in one transaction.
+   thread pool and written, before the first database statement (the transaction, which on
+   SQLite holds the write lock, stays short; a content written for an import that is then
+   refused stays in the store unlisted, and a later import of it reuses it). Then rows for
+   the inspection, its files, frames, close-ups and findings are added and the culvert's
+   defect tracks stepped by this inspection (:mod:`.tracks`), all in one transaction.
 
 Run folders are read with the report's reader (``report/runfolder.py``, ``history_io.py``):
 findings, journal (frames and captures with their poses), rig, culvert circle.
@@ -187,43 +189,65 @@ def _refuse_changed(insp: m.Inspection, scan: RunScan) -> ArchiveError:
     )
 
 
-def _store_blobs(
-    session: Session, store: BlobStore, scan: RunScan, workers: int | None = None
-) -> int:
-    """Encode and write the contents the store lacks; add their Blob rows. Returns bytes added."""
-    shas = {f.sha256 for f in scan.files}
-    known = set(session.scalars(select(m.Blob.sha256).where(m.Blob.sha256.in_(shas))))
+def _blob_row(enc: Encoded) -> dict[str, Any]:
+    return {
+        "sha256": enc.sha256,
+        "stored_path": enc.stored_path,
+        "encoding": enc.encoding,
+        "media_type": enc.media_type,
+        "size_bytes": enc.size_bytes,
+        "stored_bytes": len(enc.data),
+        "width": enc.width,
+        "height": enc.height,
+        "pixels_sha256": enc.pixels_sha256,
+    }
+
+
+def _encode(scan: RunScan, f: FileEntry) -> Encoded:
+    data = (scan.root / f.path).read_bytes()
+    if hashlib.sha256(data).hexdigest() != f.sha256:
+        raise ArchiveError(f"{scan.root / f.path} changed while it was being imported")
+    return encode_file(data, f.path, f.sha256)
+
+
+def store_new_contents(
+    store: BlobStore, scan: RunScan, workers: int | None = None
+) -> tuple[dict[str, dict[str, Any]], int]:
+    """Encode and write the run's contents the store does not hold yet, before any database
+    work (so the database is not locked while images are encoded). Returns their Blob rows'
+    fields by sha256, and the bytes written."""
     todo: dict[str, FileEntry] = {}
     for f in scan.files:
-        if f.sha256 not in known:
-            todo.setdefault(f.sha256, f)
-
-    def encode(f: FileEntry) -> Encoded:
-        data = (scan.root / f.path).read_bytes()
-        if hashlib.sha256(data).hexdigest() != f.sha256:
-            raise ArchiveError(f"{scan.root / f.path} changed while it was being imported")
-        return encode_file(data, f.path, f.sha256)
-
+        if f.sha256 not in todo and store.find(f.sha256) is None:
+            todo[f.sha256] = f
+    rows: dict[str, dict[str, Any]] = {}
     added = 0
     n = workers or min(4, os.cpu_count() or 1)
     # Pillow's encoders release the GIL, so threads use the cores without copying images.
     with ThreadPoolExecutor(max_workers=n) as pool:
-        for enc in pool.map(encode, todo.values()):
+        for enc in pool.map(lambda f: _encode(scan, f), todo.values()):
             added += store.put(enc)
-            session.add(
-                m.Blob(
-                    sha256=enc.sha256,
-                    stored_path=enc.stored_path,
-                    encoding=enc.encoding,
-                    media_type=enc.media_type,
-                    size_bytes=enc.size_bytes,
-                    stored_bytes=len(enc.data),
-                    width=enc.width,
-                    height=enc.height,
-                    pixels_sha256=enc.pixels_sha256,
-                )
-            )
-    return added
+            rows[enc.sha256] = _blob_row(enc)
+    return rows, added
+
+
+def _add_blob_rows(
+    session: Session, store: BlobStore, scan: RunScan, rows: dict[str, dict[str, Any]]
+) -> None:
+    """Blob rows for the run's contents the database does not list yet (a content already in
+    the store but not listed, left by an import that failed later, is described again)."""
+    shas = {f.sha256 for f in scan.files}
+    known = set(session.scalars(select(m.Blob.sha256).where(m.Blob.sha256.in_(shas))))
+    for f in scan.files:
+        if f.sha256 in known:
+            continue
+        row = rows.get(f.sha256)
+        if row is None:
+            enc = _encode(scan, f)
+            store.put(enc)
+            row = _blob_row(enc)
+        session.add(m.Blob(**row))
+        known.add(f.sha256)
 
 
 def _matrix(T: Any) -> list[list[float]]:
@@ -389,6 +413,9 @@ def import_run(
     except (FindingsError, FileNotFoundError) as exc:
         raise ArchiveError(f"cannot import {scan.root}: {exc}") from exc
     notes = verify_recorded(scan, run)
+    # Images are encoded before the first statement, so the transaction (which on SQLite holds
+    # the write lock from its start) stays short. A re-import finds every content stored.
+    blob_rows, added = store_new_contents(store, scan, workers)
     existing = session.scalars(
         select(m.Inspection).where(m.Inspection.mission_id == run.mission_id)
     ).one_or_none()
@@ -403,7 +430,7 @@ def import_run(
         return ImportResult(existing, False, ["already imported; nothing changed"], 0, 0)
 
     _check_culvert(session, culvert_id, run)
-    added = _store_blobs(session, store, scan, workers)
+    _add_blob_rows(session, store, scan, blob_rows)
     insp = add_inspection(
         session,
         culvert_id,

@@ -148,8 +148,13 @@ class BlobStore:
             raise ArchiveError(f"blob path {stored_path!r} leaves the store")
         return p
 
-    def has(self, enc: Encoded) -> bool:
-        return self.path_of(enc.stored_path).is_file()
+    def find(self, sha256: str) -> str | None:
+        """The stored path of a content, whatever its encoding, or None."""
+        for suffix in ENCODING_SUFFIX.values():
+            rel = f"blobs/{sha256[:2]}/{sha256}{suffix}"
+            if (self.root / rel).is_file():
+                return rel
+        return None
 
     def put(self, enc: Encoded) -> int:
         """Write a blob unless it is there; returns the bytes added (0 if it was there)."""

@@ -14,7 +14,8 @@ with engine.connect() as connection:
     if sqlite:
         # A batch migration copies and drops tables; with foreign keys on, dropping a parent
         # would cascade-delete its children (SQLite's documented procedure turns them off).
-        connection.exec_driver_sql("PRAGMA foreign_keys=OFF")
+        # Outside any transaction (there it would be a no-op): on the driver's connection.
+        connection.connection.driver_connection.execute("PRAGMA foreign_keys=OFF")
     context.configure(
         connection=connection,
         target_metadata=Base.metadata,
@@ -26,7 +27,8 @@ with engine.connect() as connection:
         context.run_migrations()
     connection.commit()
     if sqlite:
-        bad = connection.exec_driver_sql("PRAGMA foreign_key_check").fetchall()
-        connection.exec_driver_sql("PRAGMA foreign_keys=ON")
+        raw = connection.connection.driver_connection
+        bad = raw.execute("PRAGMA foreign_key_check").fetchall()
+        raw.execute("PRAGMA foreign_keys=ON")
         if bad:
             raise RuntimeError(f"migration left rows breaking foreign keys: {bad[:5]}")
