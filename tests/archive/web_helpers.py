@@ -50,9 +50,9 @@ class WebArchive:
     url: str
 
 
-def make_runs(root: Path) -> tuple[list[Path], Path]:
-    runs, _ = culvert_110_series(root / "c110", n=2)
-    hostile = write_synthetic_run(
+def hostile_run(root: Path) -> Path:
+    """A small run whose first finding's rationale is markup and script."""
+    return write_synthetic_run(
         root / "hostile-run",
         seed=11,
         n_defects=3,
@@ -61,7 +61,11 @@ def make_runs(root: Path) -> tuple[list[Path], Path]:
         frame_size=(320, 180),
         closeup_size=(306, 256),
     )
-    return runs, hostile
+
+
+def make_runs(root: Path) -> tuple[list[Path], Path]:
+    runs, _ = culvert_110_series(root / "c110", n=2)
+    return runs, hostile_run(root)
 
 
 def build_archive(db_url: str, store: Path, runs: list[Path], hostile: Path) -> WebArchive:

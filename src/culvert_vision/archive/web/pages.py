@@ -317,6 +317,7 @@ def finding_json(f: FindingRow) -> dict[str, Any]:
         "clock_label": f.clock_label,
         "size_m": [f.size_along_m, f.size_around_m] if f.size_along_m is not None else None,
         "closeups": [c.sha256 for c in f.closeups if c.sha256],
+        "box": (f.data or {}).get("box"),
     }
 
 
@@ -334,7 +335,7 @@ def review_page(s: Session, inspection_id: int, reviewer_id: int) -> dict[str, A
     """An inspection's scenes with their frame, findings and the reviewer's own answers."""
     insp = get_inspection(s, inspection_id)
     frames = {
-        fr.waypoint: fr.sha256
+        fr.waypoint: fr
         for fr in s.scalars(select(Frame).where(Frame.inspection_id == insp.id)).all()
         if fr.waypoint is not None and fr.sha256
     }
@@ -360,7 +361,8 @@ def review_page(s: Session, inspection_id: int, reviewer_id: int) -> dict[str, A
             f.scene,
             {
                 "scene": f.scene,
-                "frame": frames.get(f.waypoint) if f.waypoint is not None else None,
+                "frame_row": frames.get(f.waypoint) if f.waypoint is not None else None,
+                "frame": None,
                 "findings": [],
                 "missed": None,
                 "comment": "",
@@ -381,6 +383,7 @@ def review_page(s: Session, inspection_id: int, reviewer_id: int) -> dict[str, A
             }
         )
     for name, sc in scenes.items():
+        sc["frame"] = _scene_overlay(s, sc.pop("frame_row"), sc["findings"])
         r2 = scene_mine.get(name)
         if r2 is not None:
             sc["missed"], sc["comment"] = r2.missed, r2.comment
@@ -390,6 +393,34 @@ def review_page(s: Session, inspection_id: int, reviewer_id: int) -> dict[str, A
         "scenes": list(scenes.values()),
         "reviewed": done,
         "findings": len(insp.findings),
+    }
+
+
+def _scene_overlay(
+    s: Session, frame: Frame | None, findings: list[dict[str, Any]]
+) -> dict[str, Any] | None:
+    """A scene's camera-1 frame with every finding's numbered box over it (the report's
+    overlay), for the ``frame_overlay`` macro."""
+    from culvert_vision.archive.models import Blob
+    from culvert_vision.report.render import overlay_boxes
+
+    if frame is None or frame.sha256 is None:
+        return None
+    blob = s.get(Blob, frame.sha256)
+    w, h = (blob.width or 1280, blob.height or 720) if blob else (1280, 720)
+    boxes = []
+    for n, f in enumerate(findings, 1):
+        f["number"] = n
+        box = f.get("box")
+        if box:
+            boxes.append((tuple(box), str(n), f["label"], True))
+    return {
+        "href": f"/images/{frame.sha256}",
+        "sid": "",
+        "width": w,
+        "height": h,
+        "finding_id": "scene",
+        "boxes": overlay_boxes(boxes, w, h),
     }
 
 

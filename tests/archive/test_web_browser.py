@@ -1,0 +1,136 @@
+"""The archive in a real browser: Debian's headless Chromium driven through its chromedriver
+(selenium), against the app served by uvicorn on 127.0.0.1. A reviewer signs in, reviews an
+inspection in the form, and sees the reviewer metrics change; hostile text stays text."""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from web_helpers import PASSWORDS, WebArchive, build_archive, hostile_run, real_server
+
+from culvert_vision.archive.web.app import create_app
+from culvert_vision.report.testing import HOSTILE_RATIONALE
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+CHROMEDRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
+
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.skipif(
+        not (Path(CHROMIUM).is_file() and Path(CHROMEDRIVER).is_file()),
+        reason="no headless Chromium with its driver (apt-get install chromium chromium-driver)",
+    ),
+]
+
+
+@pytest.fixture(scope="module")
+def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[WebArchive, str]]:
+    tmp = tmp_path_factory.mktemp("browser")
+    hostile = hostile_run(tmp / "runs")
+    w = build_archive(f"sqlite:///{tmp / 'archive.db'}", tmp / "store", [], hostile)
+    with real_server(create_app(w.archive)) as url:
+        yield w, url
+    w.archive.dispose()
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Any]:
+    webdriver = pytest.importorskip("selenium.webdriver")
+    from selenium.webdriver.chrome.service import Service
+
+    profile = tempfile.mkdtemp(prefix="cv-chromium-")
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = CHROMIUM
+    for flag in (
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-dev-shm-usage",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--no-first-run",
+        "--window-size=1280,1600",
+        f"--user-data-dir={profile}",
+    ):
+        opts.add_argument(flag)
+    drv = webdriver.Chrome(service=Service(executable_path=CHROMEDRIVER), options=opts)
+    drv.set_page_load_timeout(30)
+    try:
+        yield drv
+    finally:
+        drv.quit()
+        shutil.rmtree(profile, ignore_errors=True)
+
+
+def _sign_in(drv: Any, url: str, user: str) -> None:
+    from selenium.webdriver.common.by import By
+
+    drv.get(url + "/login")
+    drv.delete_all_cookies()
+    drv.get(url + "/")  # no session: sent to the sign-in form
+    assert "/login" in drv.current_url
+    drv.find_element(By.ID, "username").send_keys(user)
+    drv.find_element(By.ID, "password").send_keys(PASSWORDS[user])
+    drv.find_element(By.ID, "sign-in").click()
+    assert drv.find_element(By.ID, "culverts")  # the culverts list
+
+
+def test_sign_in_review_and_see_the_metrics_change(
+    browser: Any, served: tuple[WebArchive, str], tmp_path: Path
+) -> None:
+    from selenium.webdriver.common.by import By
+
+    _, url = served
+    _sign_in(browser, url, "sme1")
+    browser.get(url + "/metrics")
+    assert browser.find_element(By.ID, "overall-rar").text == "–"
+    browser.find_element(By.LINK_TEXT, "Culverts").click()
+    browser.find_element(By.LINK_TEXT, "synthetic").click()
+    browser.find_element(By.LINK_TEXT, "review").click()
+    form = browser.find_element(By.ID, "review-form")
+    radios = form.find_elements(By.CSS_SELECTOR, 'input[type=radio][value="Confirmed"]')
+    assert radios
+    for r in radios:
+        r.click()
+    for r in form.find_elements(By.CSS_SELECTOR, 'input[type=radio][value="no"]'):
+        r.click()
+    browser.find_element(By.ID, "save-review").click()
+    assert "Saved" in browser.find_element(By.ID, "saved").text
+    browser.get(url + "/metrics")
+    assert browser.find_element(By.ID, "overall-rar").text == "100.0 %"
+    assert browser.find_element(By.ID, "overall-cc").text == "100.0 %"
+    assert "SME" in browser.find_element(By.ID, "per-group").text
+    browser.save_screenshot(str(tmp_path / "metrics.png"))
+
+
+def test_hostile_text_stays_text_and_images_load(
+    browser: Any, served: tuple[WebArchive, str]
+) -> None:
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    _, url = served
+    _sign_in(browser, url, "insp")
+    browser.get(url + "/culverts/synthetic")
+    browser.find_element(By.CSS_SELECTOR, "#inspections a").click()
+    assert "Culvert inspection report" in browser.title
+    assert browser.execute_script("return document.querySelectorAll('script').length") == 0
+    assert "pwned" not in browser.title
+    assert browser.execute_script("return document.body.getAttribute('data-pwned')") is None
+    assert HOSTILE_RATIONALE in browser.find_element(By.TAG_NAME, "body").text
+    # close-ups come from the signed-in image route and actually decode
+    imgs = browser.find_elements(By.CSS_SELECTOR, "div.closeups img")
+    assert imgs
+    for i in imgs:
+        browser.execute_script("arguments[0].scrollIntoView()", i)
+        WebDriverWait(browser, 10).until(
+            lambda d, i=i: d.execute_script("return arguments[0].complete", i)
+        )
+    widths = [browser.execute_script("return arguments[0].naturalWidth", i) for i in imgs]
+    assert all(wd > 0 for wd in widths)
