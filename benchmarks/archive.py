@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import hashlib
+import itertools
 import json
 import math
 import os
@@ -34,6 +35,7 @@ import statistics
 import tempfile
 import time
 from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Any
@@ -45,10 +47,11 @@ from sqlalchemy.orm import Session, selectinload
 from culvert_vision.archive import importer as imp
 from culvert_vision.archive import models as m
 from culvert_vision.archive.culverts import add_culvert, parse_spec
-from culvert_vision.archive.db import Archive, init_archive
+from culvert_vision.archive.db import Archive, init_archive, open_archive
 from culvert_vision.archive.store import BlobStore
 from culvert_vision.archive.testing import TemporaryPostgres, temporary_database
 from culvert_vision.config.rig import load_rig
+from culvert_vision.geometry.rig import Rig
 from culvert_vision.report.findings import SCHEMA_ID, parse_findings
 from culvert_vision.report.runfolder import RunFolder
 from culvert_vision.report.testing import ErrorModel, simulate_findings, synthetic_truth
@@ -109,7 +112,7 @@ def _shift(f: dict[str, Any], dx: float) -> None:
 
 
 def synthetic_inspection(
-    culvert: str, k: int, truth: dict[str, Any], rng: np.random.Generator, rig: Any
+    culvert: str, k: int, truth: dict[str, Any], rng: np.random.Generator, rig: Rig
 ) -> RunFolder:
     """Inspection ``k`` of a culvert as a run folder held in memory (findings, journal with
     camera-1 frames and their poses, mission), with an odometry offset."""
@@ -166,68 +169,101 @@ def timed_tracks(sink: list[float]) -> Iterator[None]:
 
 
 def db_bytes(a: Archive) -> int:
-    with a.engine.connect() as c:
-        if a.engine.dialect.name == "postgresql":
+    if a.engine.dialect.name == "postgresql":
+        with a.engine.connect() as c:
             return int(c.execute(text("SELECT pg_database_size(current_database())")).scalar_one())
-        c.execute(text("PRAGMA wal_checkpoint(TRUNCATE)"))
-        pages = c.execute(text("PRAGMA page_count")).scalar_one()
-        size = c.execute(text("PRAGMA page_size")).scalar_one()
+    raw = a.engine.raw_connection()  # outside a transaction: a checkpoint cannot run in one
+    try:
+        db = raw.driver_connection
+        assert db is not None
+        db.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+        pages = db.execute("PRAGMA page_count").fetchone()[0]
+        size = db.execute("PRAGMA page_size").fetchone()[0]
         return int(pages) * int(size)
+    finally:
+        raw.close()
 
 
-def build(a: Archive, n_culverts: int, n_insp: int, log: Callable[[str], None]) -> dict[str, Any]:
-    rig = load_rig()
+#: State of a build worker process (its archive and rig), set by :func:`_worker_init`.
+_WORKER: dict[str, Any] = {}
+
+
+def _worker_init(url: str) -> None:
+    import scipy.stats  # noqa: F401  (history imports it on first use: not a track update's cost)
+
+    _WORKER["archive"] = open_archive(url)
+    _WORKER["rig"] = load_rig()
+    _WORKER["track_s"] = []
+    _WORKER["timer"] = timed_tracks(_WORKER["track_s"])
+    _WORKER["timer"].__enter__()
+
+
+def build_culvert(job: tuple[int, int]) -> tuple[list[float], list[float]]:
+    """Register culvert ``c`` and import its ``n`` inspections one by one; returns the import
+    times and the track-update times (s)."""
+    c, n = job
+    a: Archive = _WORKER["archive"]
+    rng = np.random.default_rng(1000 + c)
+    L = float(rng.uniform(20.0, 90.0))
+    R = float(rng.choice([0.45, 0.6, 0.75, 0.9]))
+    cid = f"C{c:04d}"
+    spec = {
+        "id": cid,
+        "name": f"Culvert {c}",
+        "asset_id": f"{c:05d}",
+        "length_m": L,
+        "diameter_m": 2 * R,
+        "sections": [{"x_m": [0.0, L], "material": "concrete"}],
+    }
+    with a.session() as s:
+        add_culvert(s, parse_spec(spec))
+    truth = synthetic_truth(rng, n_defects=int(rng.integers(4, 12)), length_m=L, radius_m=R)
+    import_s: list[float] = []
+    track_s: list[float] = _WORKER["track_s"]
+    track_s.clear()
+    for k in range(n):
+        if k:
+            truth = _evolve(truth, rng, k)
+        run = synthetic_inspection(cid, k, truth, rng, _WORKER["rig"])
+        t0 = time.perf_counter()
+        with a.session() as s:
+            imp.add_inspection(s, cid, run, None)
+        import_s.append(time.perf_counter() - t0)
+    return import_s, list(track_s)
+
+
+def build(
+    a: Archive, url: str, n_culverts: int, n_insp: int, workers: int, log: Callable[[str], None]
+) -> dict[str, Any]:
+    """The archive, a quarter of the culverts at a time (each culvert's inspections in order,
+    culverts in parallel over ``workers`` processes); the database size after each quarter."""
     import_s: list[float] = []
     track_s: list[float] = []
     growth: list[tuple[int, int]] = [(0, db_bytes(a))]
-    marks = {max(1, round(n_culverts * f)) for f in (0.25, 0.5, 0.75, 1.0)}
     t_start = time.perf_counter()
-    with timed_tracks(track_s):
-        for c in range(n_culverts):
-            rng = np.random.default_rng(1000 + c)
-            L = float(rng.uniform(20.0, 90.0))
-            R = float(rng.choice([0.45, 0.6, 0.75, 0.9]))
-            cid = f"C{c:04d}"
-            with a.session() as s:
-                add_culvert(
-                    s,
-                    parse_spec(
-                        {
-                            "id": cid,
-                            "name": f"Culvert {c}",
-                            "asset_id": f"{c:05d}",
-                            "length_m": L,
-                            "diameter_m": 2 * R,
-                            "sections": [{"x_m": [0.0, L], "material": "concrete"}],
-                        }
-                    ),
-                )
-            truth = synthetic_truth(
-                rng, n_defects=int(rng.integers(4, 12)), length_m=L, radius_m=R, scene=cid
+    bounds = [round(n_culverts * q / 4) for q in range(5)]
+    with ProcessPoolExecutor(workers, initializer=_worker_init, initargs=(url,)) as pool:
+        for lo, hi in itertools.pairwise(bounds):
+            jobs = [(c, n_insp) for c in range(lo, hi)]
+            for imp_s, trk_s in pool.map(build_culvert, jobs, chunksize=4):
+                import_s += imp_s
+                track_s += trk_s
+            growth.append((hi * n_insp, db_bytes(a)))
+            log(
+                f"  {hi} culverts, {hi * n_insp} inspections, db {growth[-1][1] / 1e6:.1f} MB, "
+                f"{time.perf_counter() - t_start:.0f} s"
             )
-            for k in range(n_insp):
-                if k:
-                    truth = _evolve(truth, rng, k)
-                run = synthetic_inspection(cid, k, truth, rng, rig)
-                t0 = time.perf_counter()
-                with a.session() as s:
-                    imp.add_inspection(s, cid, run, None)
-                import_s.append(time.perf_counter() - t0)
-            if c + 1 in marks:
-                growth.append(((c + 1) * n_insp, db_bytes(a)))
-                log(
-                    f"  {c + 1} culverts, {(c + 1) * n_insp} inspections, "
-                    f"db {growth[-1][1] / 1e6:.1f} MB, {time.perf_counter() - t_start:.0f} s"
-                )
-    per = [(b1 - b0) / (n1 - n0) for (n0, b0), (n1, b1) in zip(growth, growth[1:], strict=False)]
+    per = [(b1 - b0) / (n1 - n0) for (n0, b0), (n1, b1) in itertools.pairwise(growth) if n1 > n0]
     return {
         "import_median_s": statistics.median(import_s),
         "import_p95_s": float(np.percentile(import_s, 95)),
         "track_update_median_s": statistics.median(track_s),
+        "track_update_p95_s": float(np.percentile(track_s, 95)),
         "track_update_max_s": max(track_s),
         "db_bytes": growth[-1][1],
         "db_bytes_per_inspection_by_quarter": per,
         "build_s": time.perf_counter() - t_start,
+        "workers": workers,
     }
 
 
@@ -370,7 +406,8 @@ def measure_http(a: Archive, sample: list[str]) -> dict[str, Any]:
         return {}
     with a.session() as s:
         auth.create_user(s, "bench-admin", "bench-password-123", "admin")
-    client = TestClient(create_app(a))
+    # The session cookie is Secure (__Host-): the client must speak https to get it back.
+    client = TestClient(create_app(a), base_url="https://testserver")
     page = client.get("/login")
     token = _csrf_of(page.text)
     resp = client.post(
@@ -411,15 +448,9 @@ def store_growth(runs: list[Path], work: Path, log: Callable[[str], None]) -> di
     if not runs:
         from culvert_vision.report.testing import write_synthetic_run
 
+        quarter = {"frame_size": (320, 180), "closeup_size": (612, 512)}
         runs = [
-            write_synthetic_run(
-                work / f"syn-{k}",
-                seed=k,
-                n_defects=8,
-                length_m=66.0,
-                frame_size=(320, 180),
-                closeup_size=(612, 512),
-            )  # fmt: skip
+            write_synthetic_run(work / f"syn-{k}", seed=k, n_defects=8, length_m=66.0, **quarter)
             for k in range(4)
         ]
     a = init_archive(f"sqlite:///{work / 'store-bench.db'}", work / "store")
@@ -473,6 +504,7 @@ def main() -> None:
     ap.add_argument("--inspections", type=int, default=10)
     ap.add_argument("--small", action="store_true", help="60 culverts (a quick run)")
     ap.add_argument("--backend", choices=["sqlite", "postgresql", "both"], default="both")
+    ap.add_argument("--workers", type=int, default=2, help="build processes (culverts in parallel)")
     ap.add_argument("--review-share", type=float, default=0.1, help="share of inspections reviewed")
     ap.add_argument("--runs", type=Path, nargs="*", default=[], help="run folders for the store")
     args = ap.parse_args()
@@ -491,7 +523,7 @@ def main() -> None:
             log(f"{name}: building {n_c} culverts x {args.inspections} inspections")
             with backend_url(name, work) as url:
                 a = init_archive(url, work / f"store-{name}")
-                r = build(a, n_c, args.inspections, log)
+                r = build(a, url, n_c, args.inspections, args.workers, log)
                 r["finding_reviews"] = add_reviews(a, args.review_share, np.random.default_rng(5))
                 with a.sessions() as s:
                     r["findings"] = s.scalar(select(func.count()).select_from(m.Finding))
