@@ -161,6 +161,7 @@ def push_run(
                     result.already_there = list(ans["present"])
                 if ans.get("imported"):
                     result.inspection_id = ans["inspection_id"]
+                    result.mission_id = ans.get("mission_id")
                     break
                 for path in ans["missing"]:
                     size, sha = sizes[path]

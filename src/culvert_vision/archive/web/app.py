@@ -52,7 +52,7 @@ CSP = (
     "form-action 'self'; frame-ancestors 'none'; base-uri 'none'"
 )
 LOGIN_COOKIE = "cv_login"
-UPLOAD_CHUNK = 1 << 16
+MAX_FORM_BYTES = 2 * 1024 * 1024
 
 _WEB_CSS = """
 nav.top{display:flex;gap:16px;align-items:center;background:#173a5a;color:#fff;padding:8px 28px;
@@ -224,6 +224,9 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
             return {}  # an empty form (it will lack its CSRF token)
         if not ctype.startswith(("application/x-www-form-urlencoded", "multipart/form-data")):
             raise HttpError(415, "send the form as application/x-www-form-urlencoded")
+        length = request.headers.get("content-length", "")
+        if not length.isdigit() or int(length) > MAX_FORM_BYTES:
+            raise HttpError(413, f"a form is at most {MAX_FORM_BYTES // 1024} KiB, with its length")
         form = await request.form(max_files=0, max_fields=5000)
         return {k: v for k, v in form.items() if isinstance(v, str)}
 
@@ -742,13 +745,16 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
                         "adds it with `culvert-vision archive culvert add`",
                         404,
                     )
-                done = s.scalar(
-                    select(Inspection.id).where(Inspection.manifest_sha256 == m.push_id)
-                )
+                done = s.execute(
+                    select(Inspection.id, Inspection.mission_id).where(
+                        Inspection.manifest_sha256 == m.push_id
+                    )
+                ).first()
             if done is not None:
                 return {
                     "push_id": m.push_id,
-                    "inspection_id": done,
+                    "inspection_id": done[0],
+                    "mission_id": done[1],
                     "missing": [],
                     "present": [f.path for f in m.files],
                     "imported": True,
