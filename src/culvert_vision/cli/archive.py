@@ -98,7 +98,7 @@ def build_archive_app() -> typer.Typer:
             None, "--scene", help="take length, diameter and materials from this scene"
         ),
         material: list[str] = typer.Option(
-            [], "--section", help="a material section START:END:MATERIAL (m), repeatable"
+            [], "--section", help="a material section START:END:MATERIAL (metres), repeatable"
         ),
         owner: str | None = typer.Option(None, "--owner"),
         asset_id: str | None = typer.Option(None, "--asset-id", help="the owner's asset id"),
@@ -255,7 +255,8 @@ def _section(text: str) -> dict[str, Any]:
         return {"x_m": [float(parts[0]), float(parts[1])], "material": parts[2]}
     except ValueError:
         raise ArchiveError(
-            f"--section {text!r}: write START:END:MATERIAL in metres, e.g. 0:14:corrugated_metal"
+            f"--section {text!r}: give start and end (m) and the material, joined by colons, "
+            "e.g. 0:14:corrugated_metal"
         ) from None
 
 
