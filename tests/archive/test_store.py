@@ -1,0 +1,82 @@
+"""The blob store: every encoding it picks gives back the exact pixels (any image mode the
+mission writes), text exactly, and it never stores more than the original."""
+
+from __future__ import annotations
+
+import gzip
+import io
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from PIL import Image
+
+from culvert_vision.archive.errors import ArchiveError
+from culvert_vision.archive.store import BlobStore, encode_file, sha256_bytes
+
+
+def _png(arr: np.ndarray, mode: str | None = None, level: int = 1) -> bytes:
+    buf = io.BytesIO()
+    Image.fromarray(arr, mode).save(buf, format="PNG", compress_level=level)
+    return buf.getvalue()
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    shape=st.tuples(st.integers(1, 48), st.integers(1, 48)),
+    kind=st.sampled_from(["rgb", "rgba", "gray", "depth16", "flat"]),
+)
+def test_images_come_back_pixel_for_pixel(seed: int, shape: tuple[int, int], kind: str) -> None:
+    rng = np.random.default_rng(seed)
+    h, w = shape
+    if kind == "rgb":
+        arr = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+    elif kind == "rgba":
+        arr = rng.integers(0, 256, (h, w, 4), dtype=np.uint8)
+    elif kind == "gray":
+        arr = rng.integers(0, 256, (h, w), dtype=np.uint8)
+    elif kind == "depth16":  # the mission's depth PNGs: millimetres in 16 bits
+        arr = rng.integers(0, 65536, (h, w), dtype=np.uint16)
+    else:
+        arr = np.full((h, w, 3), 77, dtype=np.uint8)
+    data = _png(arr)
+    enc = encode_file(data, "frames/W00.png")
+    assert enc.sha256 == sha256_bytes(data) and enc.size_bytes == len(data)
+    assert len(enc.data) <= len(data)
+    with Image.open(io.BytesIO(data)) as a, Image.open(io.BytesIO(enc.data)) as b:
+        assert b.mode == a.mode and b.size == a.size and b.tobytes() == a.tobytes()
+
+
+def test_rendered_frame_is_kept_smaller_as_lossless_webp() -> None:
+    rng = np.random.default_rng(0)
+    _, xx = np.mgrid[0:180, 0:320]
+    g = 90 + 40 * np.sin(xx / 9.0) + rng.normal(0, 3, (180, 320))
+    arr = np.clip(np.stack([g, g * 0.9, g * 0.8], -1), 0, 255).astype(np.uint8)
+    data = _png(arr)
+    enc = encode_file(data, "closeups/W01-R1.png")
+    assert enc.encoding == "webp-lossless" and len(enc.data) < 0.9 * len(data)
+
+
+def test_text_gzip_and_raw(tmp_path: Path) -> None:
+    journal = b"".join(b'{"seq": %d, "type": "observation"}\n' % i for i in range(200))
+    enc = encode_file(journal, "journal.jsonl")
+    assert enc.encoding == "gzip" and gzip.decompress(enc.data) == journal
+    npz = bytes(np.random.default_rng(1).integers(0, 256, 4000, dtype=np.uint8))
+    assert encode_file(npz, "closeups/x.truth.npz").encoding == "raw"
+    store = BlobStore(tmp_path)
+    assert store.put(enc) == len(enc.data) and store.put(enc) == 0  # once only
+    assert store.find(enc.sha256) == enc.stored_path
+    assert store.read(enc.stored_path, enc.encoding) == journal
+    with pytest.raises(ArchiveError, match="leaves the store"):
+        store.path_of("../../etc/passwd")
+    with pytest.raises(ArchiveError, match="missing from the store"):
+        store.read_stored("blobs/00/" + "0" * 64)
+
+
+def test_not_an_image_stays_raw() -> None:
+    data = b"\x89PNG\r\n\x1a\n" + b"garbage" * 50
+    enc = encode_file(data, "frames/broken.png")
+    assert enc.encoding == "raw" and enc.data == data
