@@ -61,6 +61,7 @@ def browser() -> Iterator[Any]:
         opts.add_argument(flag)
     drv = webdriver.Chrome(service=Service(executable_path=CHROMEDRIVER), options=opts)
     drv.set_page_load_timeout(30)
+    drv.implicitly_wait(10)  # find_element waits for the page a click navigated to
     try:
         yield drv
     finally:

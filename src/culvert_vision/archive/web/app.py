@@ -18,6 +18,8 @@ import csv
 import io
 import json
 import secrets
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -145,6 +147,16 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
     app = FastAPI(title="culvert-vision archive", docs_url=None, redoc_url=None, openapi_url=None)
 
     # -- plumbing ------------------------------------------------------------------------
+    @contextmanager
+    def reading() -> Iterator[Session]:
+        """A read-only session for GET requests: on SQLite a deferred transaction, which
+        never waits for an import's write lock (WAL lets it read meanwhile)."""
+        with (
+            archive.engine.connect().execution_options(sqlite_begin="DEFERRED") as conn,
+            Session(bind=conn) as s,
+        ):
+            yield s
+
     def who_of(request: Request, s: Session) -> Who:
         header = request.headers.get("authorization")
         if header:
@@ -309,14 +321,14 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
     # -- pages -----------------------------------------------------------------------------
     @app.get("/")
     def culverts(request: Request) -> Any:
-        with archive.session() as s:
+        with reading() as s:
             w = signed_in(request, s)
             rows = pages.culverts_page(s)
             return page(request, "culverts.html.j2", w, title="Culverts", culverts=rows)
 
     @app.get("/culverts/{culvert_id}")
     def culvert(request: Request, culvert_id: str) -> Any:
-        with archive.session() as s:
+        with reading() as s:
             w = signed_in(request, s)
             data = pages.culvert_page(s, culvert_id)
             maps = pages.wall_maps(data)
@@ -334,7 +346,7 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
     def inspection(request: Request, inspection_id: int) -> Any:
         from culvert_vision.archive.web.live import live_report
 
-        with archive.session() as s:
+        with reading() as s:
             w = signed_in(request, s)
             insp = pages.get_inspection(s, inspection_id)
             html = live_report(
@@ -352,7 +364,7 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
 
     @app.get("/inspections/{inspection_id}/review")
     def review_form(request: Request, inspection_id: int, saved: int = 0) -> Any:
-        with archive.session() as s:
+        with reading() as s:
             w = signed_in(request, s)
             assert w.user is not None
             data = pages.review_page(s, inspection_id, w.user.id)
@@ -428,7 +440,7 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
     def metrics_page(
         request: Request, inspection: int | None = None, culvert: str | None = None
     ) -> Any:
-        with archive.session() as s:
+        with reading() as s:
             w = signed_in(request, s)
             data = metrics_data(s, w, inspection, culvert)
             return page(request, "metrics.html.j2", w, title="Reviewer metrics", mt=data)
@@ -436,7 +448,7 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
     # -- downloads -------------------------------------------------------------------------
     @app.get("/downloads/reviews.csv")
     def reviews_csv(request: Request, inspection: int | None = None) -> Any:
-        with archive.session() as s:
+        with reading() as s:
             w = signed_in(request, s)
             assert w.user is not None
             answers = rv.stored_answers(
@@ -450,7 +462,7 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
     def metrics_csv(
         request: Request, inspection: int | None = None, culvert: str | None = None
     ) -> Any:
-        with archive.session() as s:
+        with reading() as s:
             data = metrics_data(s, signed_in(request, s), inspection, culvert)
         buf = io.StringIO()
         wr = csv.writer(buf)
@@ -476,13 +488,13 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
     def metrics_json(
         request: Request, inspection: int | None = None, culvert: str | None = None
     ) -> Any:
-        with archive.session() as s:
+        with reading() as s:
             data = metrics_data(s, signed_in(request, s), inspection, culvert)
         return _download(json.dumps(data, indent=2), "metrics.json", "application/json")
 
     @app.get("/downloads/culverts.csv")
     def culverts_csv(request: Request) -> Any:
-        with archive.session() as s:
+        with reading() as s:
             signed_in(request, s)
             rows = pages.culverts_page(s)
         buf = io.StringIO()
@@ -526,7 +538,7 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
     def findings_csv(request: Request, inspection_id: int) -> Any:
         from culvert_vision.report.findings import Finding, write_findings_csv
 
-        with archive.session() as s:
+        with reading() as s:
             signed_in(request, s)
             insp = pages.get_inspection(s, inspection_id)
             fl = [Finding.model_validate(f.data) for f in insp.findings]
@@ -541,7 +553,7 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
     # -- images: only to signed-in users, only files of inspections ------------------------
     @app.get("/images/{sha256}")
     def image(request: Request, sha256: str) -> Any:
-        with archive.session() as s:
+        with reading() as s:
             signed_in(request, s)
             if len(sha256) != 64 or not pages.image_allowed(s, sha256):
                 raise HttpError(404, "no such image")
@@ -559,7 +571,7 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
     # -- JSON API --------------------------------------------------------------------------
     @app.get("/api/me")
     def api_me(request: Request) -> Any:
-        with archive.session() as s:
+        with reading() as s:
             w = signed_in(request, s)
             assert w.user is not None and w.session is not None
             return {
@@ -571,19 +583,19 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
 
     @app.get("/api/culverts")
     def api_culverts(request: Request) -> Any:
-        with archive.session() as s:
+        with reading() as s:
             signed_in(request, s)
             return pages.culverts_page(s)
 
     @app.get("/api/culverts/{culvert_id}")
     def api_culvert(request: Request, culvert_id: str) -> Any:
-        with archive.session() as s:
+        with reading() as s:
             signed_in(request, s)
             return pages.culvert_page(s, culvert_id)
 
     @app.get("/api/inspections/{inspection_id}")
     def api_inspection(request: Request, inspection_id: int) -> Any:
-        with archive.session() as s:
+        with reading() as s:
             signed_in(request, s)
             return pages.inspection_page(s, inspection_id)
 
@@ -591,7 +603,7 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
     def api_metrics(
         request: Request, inspection: int | None = None, culvert: str | None = None
     ) -> Any:
-        with archive.session() as s:
+        with reading() as s:
             return metrics_data(s, signed_in(request, s), inspection, culvert)
 
     def review_json(r: FindingReview) -> dict[str, Any]:
@@ -609,7 +621,7 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
     def api_reviews(request: Request, inspection: int | None = None) -> Any:
         from culvert_vision.archive.models import Finding as FindingRow
 
-        with archive.session() as s:
+        with reading() as s:
             w = signed_in(request, s)
             assert w.user is not None
             q = select(FindingReview).join(FindingRow, FindingReview.finding_id == FindingRow.id)
@@ -622,7 +634,7 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
 
     @app.get("/api/reviews/{review_id}")
     def api_review(request: Request, review_id: int) -> Any:
-        with archive.session() as s:
+        with reading() as s:
             w = signed_in(request, s)
             assert w.user is not None
             r = s.get(FindingReview, review_id)
