@@ -8,6 +8,7 @@ from __future__ import annotations
 import io
 import json
 import shutil
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -217,3 +218,25 @@ def test_store_is_lossless_and_smaller(archive: Archive, series: Any, tmp_path: 
         assert (out / name).read_bytes() == (runs[0] / name).read_bytes()
     with Image.open(out / "frames/W00.png") as a, Image.open(runs[0] / "frames/W00.png") as b:
         assert a.tobytes() == b.tobytes()
+
+
+def test_concurrent_imports_into_one_culvert(archive: Archive, series: Any) -> None:
+    """Three robots' runs of one culvert arriving at once (sharing identical files): each
+    import waits for the culvert (its row lock on PostgreSQL, the write lock on SQLite), and
+    the tracks are those of the runs in time order."""
+    runs, _ = series
+    errors: list[BaseException] = []
+
+    def go(run: Path) -> None:
+        try:
+            _import(archive, run)
+        except BaseException as exc:  # reported below, with the thread's error
+            errors.append(exc)
+
+    threads = [threading.Thread(target=go, args=(r,)) for r in reversed(runs)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=120)
+    assert not errors, errors
+    assert _tracks(archive) == _reference(runs)

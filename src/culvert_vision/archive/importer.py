@@ -235,9 +235,12 @@ def _add_blob_rows(
     session: Session, store: BlobStore, scan: RunScan, rows: dict[str, dict[str, Any]]
 ) -> None:
     """Blob rows for the run's contents the database does not list yet (a content already in
-    the store but not listed, left by an import that failed later, is described again)."""
+    the store but not listed, left by an import that failed later, is described again).
+    Inserted with ON CONFLICT DO NOTHING: two imports sharing a content at the same time both
+    succeed."""
     shas = {f.sha256 for f in scan.files}
     known = set(session.scalars(select(m.Blob.sha256).where(m.Blob.sha256.in_(shas))))
+    new: list[dict[str, Any]] = []
     for f in scan.files:
         if f.sha256 in known:
             continue
@@ -246,8 +249,21 @@ def _add_blob_rows(
             enc = _encode(scan, f)
             store.put(enc)
             row = _blob_row(enc)
-        session.add(m.Blob(**row))
+        new.append({**row, "created_at": m.utcnow()})
         known.add(f.sha256)
+    if not new:
+        return
+    dialect = session.get_bind().dialect.name
+    if dialect == "postgresql":
+        from sqlalchemy.dialects.postgresql import insert as pg_insert
+
+        session.execute(pg_insert(m.Blob).on_conflict_do_nothing(index_elements=["sha256"]), new)
+    else:
+        from sqlalchemy.dialects.sqlite import insert as sqlite_insert
+
+        session.execute(
+            sqlite_insert(m.Blob).on_conflict_do_nothing(index_elements=["sha256"]), new
+        )
 
 
 def _matrix(T: Any) -> list[list[float]]:
