@@ -240,3 +240,22 @@ def test_concurrent_imports_into_one_culvert(archive: Archive, series: Any) -> N
         t.join(timeout=120)
     assert not errors, errors
     assert _tracks(archive) == _reference(runs)
+
+
+def test_imported_record_cannot_be_edited(archive: Archive, series: Any) -> None:
+    runs, _ = series
+    insp_id, _ = _import(archive, runs[0])
+    with pytest.raises(ArchiveError, match="immutable"), archive.session() as s:
+        f = s.scalars(select(m.Finding).where(m.Finding.inspection_id == insp_id)).first()
+        assert f is not None
+        f.label = "Not Confirmed"
+    with (
+        pytest.raises(ArchiveError, match=r"immutable once imported .*mission_id"),
+        archive.session() as s,
+    ):
+        insp = s.get(m.Inspection, insp_id)
+        assert insp is not None
+        insp.mission_id = "another"
+    with archive.session() as s:
+        f = s.scalars(select(m.Finding).where(m.Finding.inspection_id == insp_id)).first()
+        assert f is not None and f.label == "Confirmed"

@@ -21,6 +21,7 @@ from sqlalchemy.engine import URL, make_url
 from sqlalchemy.exc import ArgumentError, NoSuchModuleError
 from sqlalchemy.orm import Session, sessionmaker
 
+from culvert_vision.archive import models as m
 from culvert_vision.archive.errors import ArchiveError
 from culvert_vision.archive.models import ArchiveSetting
 
@@ -153,6 +154,44 @@ def default_store(url: URL) -> Path | None:
     return None
 
 
+#: What an imported inspection may still change: its place among the culvert's inspections
+#: and the tracking results, which an older run imported later recomputes.
+INSPECTION_DERIVED = frozenset({"seq", "offset_m", "offset", "track_counts", "notes"})
+IMMUTABLE = (m.Finding, m.InspectionFile, m.Frame, m.Closeup, m.Blob)
+
+
+def refuse_changes_to_imported(session: Session, _ctx: Any, _instances: Any) -> None:
+    """``before_flush`` guard: an imported inspection's record (its findings, files, images,
+    blobs and own columns) is never updated in place; only its tracking results are."""
+    for obj in session.dirty:
+        if isinstance(obj, IMMUTABLE) and session.is_modified(obj, include_collections=False):
+            raise ArchiveError(
+                f"{type(obj).__name__} rows of an imported inspection are immutable; import "
+                "a new run instead of changing one"
+            )
+        if isinstance(obj, m.Inspection):
+            state = inspect(obj)
+            changed = {
+                a.key
+                for a in state.attrs
+                if a.key not in INSPECTION_DERIVED
+                and a.history.has_changes()
+                and a.key in state.mapper.column_attrs
+            }
+            if changed:
+                raise ArchiveError(
+                    f"inspection {obj.id} is immutable once imported (tried to change "
+                    f"{', '.join(sorted(changed))})"
+                )
+
+
+def make_sessions(engine: Engine) -> sessionmaker[Session]:
+    """The archive's session factory, with the immutability guard."""
+    sessions = sessionmaker(engine, expire_on_commit=False)
+    event.listen(sessions, "before_flush", refuse_changes_to_imported)
+    return sessions
+
+
 @dataclass
 class Archive:
     """An open archive: its engine, session factory and blob store root."""
@@ -176,7 +215,7 @@ def init_archive(db: str | None = None, store: str | Path | None = None) -> Arch
     url = resolve_url(db)
     engine = make_engine(url, create_dir=True)
     upgrade(engine)
-    sessions = sessionmaker(engine, expire_on_commit=False)
+    sessions = make_sessions(engine)
     with sessions() as s, s.begin():
         row = s.get(ArchiveSetting, STORE_KEY)
         if store is not None:
@@ -207,7 +246,7 @@ def open_archive(db: str | None = None) -> Archive:
     url = resolve_url(db)
     engine = make_engine(url)
     check_schema(engine)
-    sessions = sessionmaker(engine, expire_on_commit=False)
+    sessions = make_sessions(engine)
     with sessions() as s:
         value = s.scalar(select(ArchiveSetting.value).where(ArchiveSetting.key == STORE_KEY))
     if value is None:
