@@ -24,10 +24,12 @@ from web_helpers import (
     csrf_of,
     make_runs,
     postgres_db,
+    sign_in,
 )
 
 from culvert_vision.archive import models as m
-from culvert_vision.archive.web.app import create_app
+from culvert_vision.archive.web.app import WebConfig, create_app
+from culvert_vision.archive.web.auth import sign_in_wait_s
 from culvert_vision.report.review import score_sheets
 from culvert_vision.report.testing import HOSTILE_RATIONALE
 
@@ -396,3 +398,53 @@ def test_sql_and_markup_stay_inert(app: Any, web: WebArchive) -> None:
     assert c.get("/api/reviews", params={"inspection": "1 OR 1=1"}).status_code == 422
     with web.archive.session() as s:
         assert s.scalar(select(func.count()).select_from(m.User)) == 5  # the table is there
+
+
+def test_sign_in_is_throttled(web: WebArchive) -> None:
+    app = create_app(web.archive, WebConfig(sign_in_limit=2, sign_in_window_s=60.0))
+    c = client_for(app)
+    for _ in range(2):
+        page = c.get("/login")
+        r = c.post(
+            "/login",
+            data={
+                "username": "rev1",
+                "password": "wrong-password",
+                "csrf_token": csrf_of(page.text),
+            },
+            follow_redirects=False,
+        )
+        assert r.status_code == 401
+    page = c.get("/login")
+    r = c.post(
+        "/login",
+        data={"username": "rev1", "password": PASSWORDS["rev1"], "csrf_token": csrf_of(page.text)},
+        follow_redirects=False,
+    )
+    assert r.status_code == 429 and int(r.headers["retry-after"]) > 0
+    assert "cv_session" not in r.headers.get("set-cookie", "")
+    sign_in(client_for(app), "rev2")  # other names are not held up
+
+
+def test_sign_in_wait() -> None:
+    assert sign_in_wait_s([], 100.0) == 0.0
+    assert sign_in_wait_s([1.0, 2.0, 3.0, 4.0], 10.0, limit=5) == 0.0
+    assert sign_in_wait_s([1.0, 2.0, 3.0, 4.0, 5.0], 10.0, limit=5, window_s=60.0) == 51.0
+    assert sign_in_wait_s([1.0, 2.0, 3.0, 4.0, 5.0], 70.0, limit=5, window_s=60.0) == 0.0
+
+
+def test_review_api_shows_only_own_answers(app: Any, web: WebArchive) -> None:
+    iid = _inspection_ids(web)[web.runs[1].name]
+    one, two = client_for(app, "rev1"), client_for(app, "rev2")
+    scene = one.get(f"/api/inspections/{iid}/review").json()["scenes"][0]["scene"]
+    r = one.post(
+        "/api/scene-reviews",
+        json={"inspection_id": iid, "scene": scene, "missed": True, "comment": "a joint"},
+        headers={"X-CSRF-Token": one.get("/api/me").json()["csrf_token"]},
+    )
+    assert r.status_code == 200
+    assert r.json()["id"] in {x["id"] for x in one.get("/api/scene-reviews").json()}
+    assert r.json()["id"] not in {x["id"] for x in two.get("/api/scene-reviews").json()}
+    form = two.get(f"/api/inspections/{iid}/review").json()
+    assert all(sc["missed"] is None or sc["scene"] != scene for sc in form["scenes"])
+    assert form["scenes"][0]["frame"] is None or len(form["scenes"][0]["frame"]) == 64

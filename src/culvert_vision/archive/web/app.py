@@ -18,6 +18,7 @@ import csv
 import io
 import json
 import secrets
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -95,6 +96,9 @@ class WebConfig:
     secure_cookies: bool = True
     session_hours: float = auth.SESSION_HOURS
     limits: Limits = field(default_factory=Limits)
+    #: failed sign-ins a (user name, client) pair gets within the window before it waits
+    sign_in_limit: int = 5
+    sign_in_window_s: float = 900.0
 
     @property
     def cookie_name(self) -> str:
@@ -144,6 +148,7 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
     css = Markup(REPORT_CSS + _WEB_CSS)  # our own stylesheet, kept as it is
     with archive.session() as s0:
         secret = auth.server_secret(s0)
+    throttle = auth.SignInThrottle(cfg.sign_in_limit, cfg.sign_in_window_s)
     app = FastAPI(title="culvert-vision archive", docs_url=None, redoc_url=None, openapi_url=None)
 
     # -- plumbing ------------------------------------------------------------------------
@@ -276,6 +281,19 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
         if not expected or not auth.csrf_ok(expected, form.get("csrf_token")):
             raise HttpError(403, "the sign-in form's CSRF token is missing or wrong: reload it")
         nxt = _safe_next(form.get("next") or "/")
+        key = (form.get("username", "").strip().lower()[:100], _client(request))
+        wait = throttle.wait_s(key, time.monotonic())
+        if wait > 0:
+            resp = page(
+                request,
+                "error.html.j2",
+                None,
+                429,
+                title="Too many tries",
+                message=f"Too many failed sign-ins: try again in {wait / 60:.0f} min.",
+            )
+            resp.headers["Retry-After"] = str(int(wait) + 1)
+            return resp
 
         def check() -> auth.NewSession | None:
             with archive.session() as s:
@@ -286,6 +304,7 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
 
         new = await run_in_threadpool(check)
         if new is None:
+            throttle.failed(key, time.monotonic())
             token = secrets.token_urlsafe(24)
             resp = page(
                 request,
@@ -299,6 +318,7 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
             )
             _set_cookie(resp, LOGIN_COOKIE, token, cfg, max_age=1800)
             return resp
+        throttle.succeeded(key)
         resp = RedirectResponse(nxt, 303)
         _set_cookie(resp, cfg.cookie_name, new.cookie, cfg, max_age=int(cfg.session_hours * 3600))
         resp.delete_cookie(LOGIN_COOKIE, path="/")
@@ -705,6 +725,44 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
             s.delete(rv.own_review(s, w.user, review_id))
             return {"deleted": review_id}
 
+    @app.get("/api/scene-reviews")
+    def api_scene_reviews(request: Request, inspection: int | None = None) -> Any:
+        from culvert_vision.archive.models import SceneReview
+
+        with reading() as s:
+            w = signed_in(request, s)
+            assert w.user is not None
+            q = select(SceneReview)
+            if inspection is not None:
+                q = q.where(SceneReview.inspection_id == inspection)
+            mine = rv.visible_reviewer(w.user)
+            if mine is not None:
+                q = q.where(SceneReview.reviewer_id == mine)
+            return [
+                {
+                    "id": r.id,
+                    "inspection_id": r.inspection_id,
+                    "scene": r.scene,
+                    "reviewer_id": r.reviewer_id,
+                    "missed": r.missed,
+                    "comment": r.comment,
+                    "updated_at": r.updated_at.isoformat(),
+                }
+                for r in s.scalars(q.order_by(SceneReview.id)).all()
+            ]
+
+    @app.get("/api/inspections/{inspection_id}/review")
+    def api_review_page(request: Request, inspection_id: int) -> Any:
+        """The review form's content: scenes, findings and the caller's own answers."""
+        with reading() as s:
+            w = signed_in(request, s)
+            assert w.user is not None
+            data = pages.review_page(s, inspection_id, w.user.id)
+            for sc in data["scenes"]:
+                fr = sc.get("frame")
+                sc["frame"] = fr["href"].rsplit("/", 1)[-1] if fr else None
+            return data
+
     @app.post("/api/scene-reviews")
     async def api_scene_review(request: Request) -> Any:
         doc = await json_of(request)
@@ -837,6 +895,10 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
         return await run_in_threadpool(commit)
 
     return app
+
+
+def _client(request: Request) -> str:
+    return request.client.host if request.client else ""
 
 
 def _safe_next(nxt: str) -> str:

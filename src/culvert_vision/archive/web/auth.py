@@ -219,3 +219,44 @@ def revoke_token(s: Session, token_id: int) -> ApiToken:
         raise ArchiveError(f"no token with id {token_id} (list them with `archive token list`)")
     row.revoked_at = row.revoked_at or datetime.now(UTC)
     return row
+
+
+def sign_in_wait_s(
+    failures: list[float], now: float, *, limit: int = 5, window_s: float = 900.0
+) -> float:
+    """Seconds until another sign-in may be tried, given the times of the recent failures
+    (0 when fewer than ``limit`` fell within ``window_s``). Pure: the app keeps the times."""
+    recent = sorted(t for t in failures if now - t < window_s)
+    if len(recent) < limit:
+        return 0.0
+    return max(0.0, recent[-limit] + window_s - now)
+
+
+class SignInThrottle:
+    """Failed sign-ins per (user name, client address), kept by one app: after ``limit``
+    failures in ``window_s`` that pair waits (429) until the oldest of them ages out.
+    argon2 already makes each guess cost; this bounds how many a client gets."""
+
+    def __init__(self, limit: int = 5, window_s: float = 900.0) -> None:
+        import threading
+
+        self.limit, self.window_s = limit, window_s
+        self._failures: dict[tuple[str, str], list[float]] = {}
+        self._lock = threading.Lock()
+
+    def wait_s(self, key: tuple[str, str], now: float) -> float:
+        with self._lock:
+            got = [t for t in self._failures.get(key, []) if now - t < self.window_s]
+            if got:
+                self._failures[key] = got
+            else:
+                self._failures.pop(key, None)
+            return sign_in_wait_s(got, now, limit=self.limit, window_s=self.window_s)
+
+    def failed(self, key: tuple[str, str], now: float) -> None:
+        with self._lock:
+            self._failures.setdefault(key, []).append(now)
+
+    def succeeded(self, key: tuple[str, str]) -> None:
+        with self._lock:
+            self._failures.pop(key, None)
