@@ -78,3 +78,46 @@ def test_token_is_shown_once_and_kept_as_a_hash(db: str) -> None:
     with a.session() as s:
         assert token_of_secret(s, secret.group(0)) is None
     a.dispose()
+
+
+def test_archive_serve_starts_and_guards_its_pages(db: str) -> None:
+    import os
+    import subprocess
+    import sys
+    import time
+
+    import httpx
+    from web_helpers import free_port
+
+    port = free_port()
+    exe = Path(sys.executable).with_name("culvert-vision")
+    proc = subprocess.Popen(
+        [str(exe), "archive", "serve", "--db", db, "--port", str(port)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        env={**os.environ, "NO_COLOR": "1"},
+    )
+    try:
+        url = f"http://127.0.0.1:{port}"
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                r = httpx.get(url + "/login", timeout=2)
+                break
+            except httpx.TransportError:
+                assert proc.poll() is None, proc.stdout.read().decode() if proc.stdout else ""
+                assert time.monotonic() < deadline, "archive serve did not start"
+                time.sleep(0.2)
+        assert r.status_code == 200 and 'name="csrf_token"' in r.text
+        assert httpx.get(url + "/api/culverts").status_code == 401
+        assert httpx.get(url + "/", follow_redirects=False).status_code == 303
+    finally:
+        proc.terminate()
+        proc.wait(timeout=15)
+
+
+def test_serve_refuses_a_missing_archive(tmp_path: Path) -> None:
+    res = CliRunner().invoke(
+        build_app(), ["archive", "serve", "--db", f"sqlite:///{tmp_path / 'none.db'}"]
+    )
+    assert res.exit_code == 2 and "archive init" in res.output
