@@ -93,6 +93,15 @@ def test_culvert_page_shows_the_tracks_of_two_inspections(app: Any, web: WebArch
     assert row["inspections"] == 2 and row["latest"]["seq"] == 1
     assert row["latest"]["track_counts"].get("new", 0) >= 1
     assert "culvert-110" in c.get("/").text
+    # search: a bound, escaped LIKE over id, name, asset id and owner
+    assert [r["id"] for r in c.get("/api/culverts", params={"q": "SYN"}).json()] == ["synthetic"]
+    for wild in ("%", "_", "' OR 1=1 --"):
+        assert c.get("/api/culverts", params={"q": wild}).json() == []
+    page = c.get("/", params={"q": "110"}).text
+    assert 'href="/culverts/culvert-110"' in page and 'href="/culverts/synthetic"' not in page
+    assert [r["id"] for r in c.get("/api/culverts", params={"offset": 1, "limit": 1}).json()] == [
+        "synthetic"
+    ]
 
 
 def test_inspection_page_is_the_live_report_with_linked_images(app: Any, web: WebArchive) -> None:

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from fastapi import Request  # routes' annotations are resolved from this module's names
+from fastapi import Query, Request  # routes' annotations are resolved from this module's names
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
@@ -56,6 +56,7 @@ CSP = (
 )
 LOGIN_COOKIE = "cv_login"
 MAX_FORM_BYTES = 2 * 1024 * 1024
+PER_PAGE = 100  # culverts a list page shows (an owner may have thousands)
 
 _WEB_CSS = """
 nav.top{display:flex;gap:16px;align-items:center;background:#173a5a;color:#fff;padding:8px 28px;
@@ -340,11 +341,24 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
 
     # -- pages -----------------------------------------------------------------------------
     @app.get("/")
-    def culverts(request: Request) -> Any:
+    def culverts(request: Request, q: str = "", page_no: int = Query(1, alias="page", ge=1)) -> Any:
         with reading() as s:
             w = signed_in(request, s)
-            rows = pages.culverts_page(s)
-            return page(request, "culverts.html.j2", w, title="Culverts", culverts=rows)
+            total = pages.count_culverts(s, q or None)
+            rows = pages.culverts_page(
+                s, q=q or None, offset=(page_no - 1) * PER_PAGE, limit=PER_PAGE
+            )
+            return page(
+                request,
+                "culverts.html.j2",
+                w,
+                title="Culverts",
+                culverts=rows,
+                q=q,
+                page_no=page_no,
+                pages=max(1, -(-total // PER_PAGE)),
+                total=total,
+            )
 
     @app.get("/culverts/{culvert_id}")
     def culvert(request: Request, culvert_id: str) -> Any:
@@ -602,10 +616,15 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
             }
 
     @app.get("/api/culverts")
-    def api_culverts(request: Request) -> Any:
+    def api_culverts(
+        request: Request,
+        q: str = "",
+        offset: int = Query(0, ge=0),
+        limit: int | None = Query(None, ge=1),
+    ) -> Any:
         with reading() as s:
             signed_in(request, s)
-            return pages.culverts_page(s)
+            return pages.culverts_page(s, q=q or None, offset=offset, limit=limit)
 
     @app.get("/api/culverts/{culvert_id}")
     def api_culvert(request: Request, culvert_id: str) -> Any:

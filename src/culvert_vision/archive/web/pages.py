@@ -9,7 +9,7 @@ from collections import defaultdict
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import func, select
+from sqlalchemy import func, or_, select
 from sqlalchemy.orm import Session, selectinload
 
 from culvert_vision.archive.models import (
@@ -91,14 +91,47 @@ def culvert_summary(c: Culvert) -> dict[str, Any]:
     }
 
 
-def culverts_page(s: Session) -> list[dict[str, Any]]:
-    """Every culvert with its number of inspections and its latest one's condition."""
-    culverts = s.scalars(select(Culvert).order_by(Culvert.id)).all()
+def _culvert_filter(q: str | None) -> Any:
+    """Culverts whose id, name, asset id or owner contains ``q`` (case-insensitive; a bound
+    parameter, with LIKE's wildcards escaped)."""
+    if not q:
+        return None
+    pat = (
+        "%" + q.strip().lower().replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_") + "%"
+    )
+    cols = (Culvert.id, Culvert.name, Culvert.asset_id, Culvert.owner)
+    return or_(*(func.lower(c).like(pat, escape="\\") for c in cols))
+
+
+def count_culverts(s: Session, q: str | None = None) -> int:
+    query = select(func.count()).select_from(Culvert)
+    if (cond := _culvert_filter(q)) is not None:
+        query = query.where(cond)
+    return int(s.scalar(query) or 0)
+
+
+def culverts_page(
+    s: Session, *, q: str | None = None, offset: int = 0, limit: int | None = None
+) -> list[dict[str, Any]]:
+    """Culverts (by id; those matching ``q``, ``limit`` from ``offset``) with their number
+    of inspections and their latest one's condition."""
+    query = select(Culvert).order_by(Culvert.id).offset(offset)
+    if (cond := _culvert_filter(q)) is not None:
+        query = query.where(cond)
+    if limit is not None:
+        query = query.limit(limit)
+    culverts = s.scalars(query).all()
+    ids = [c.id for c in culverts]
     counts = dict(
-        s.execute(select(Inspection.culvert_id, func.count()).group_by(Inspection.culvert_id)).all()
+        s.execute(
+            select(Inspection.culvert_id, func.count())
+            .where(Inspection.culvert_id.in_(ids))
+            .group_by(Inspection.culvert_id)
+        ).all()
     )
     latest_seq = (
         select(Inspection.culvert_id, func.max(Inspection.seq).label("seq"))
+        .where(Inspection.culvert_id.in_(ids))
         .group_by(Inspection.culvert_id)
         .subquery()
     )
