@@ -233,7 +233,13 @@ def build_culvert(job: tuple[int, int]) -> tuple[list[float], list[float]]:
 
 
 def build(
-    a: Archive, url: str, n_culverts: int, n_insp: int, workers: int, log: Callable[[str], None]
+    a: Archive,
+    url: str,
+    n_culverts: int,
+    n_insp: int,
+    workers: int,
+    log: Callable[[str], None],
+    on_quarter: Callable[[int], None] | None = None,
 ) -> dict[str, Any]:
     """The archive, a quarter of the culverts at a time (each culvert's inspections in order,
     culverts in parallel over ``workers`` processes); the database size after each quarter."""
@@ -253,6 +259,8 @@ def build(
                 f"  {hi} culverts, {hi * n_insp} inspections, db {growth[-1][1] / 1e6:.1f} MB, "
                 f"{time.perf_counter() - t_start:.0f} s"
             )
+            if on_quarter is not None:
+                on_quarter(hi)
     per = [(b1 - b0) / (n1 - n0) for (n0, b0), (n1, b1) in itertools.pairwise(growth) if n1 > n0]
     return {
         "import_median_s": statistics.median(import_s),
@@ -395,6 +403,22 @@ def measure(a: Archive, n_culverts: int, rng: np.random.Generator) -> dict[str, 
     return out
 
 
+def quarter_queries(a: Archive, log: Callable[[str], None]) -> Callable[[int], None]:
+    """After each quarter of the build: the culvert page's queries and one culvert's history
+    at that size (so growth in time shows, and a cut-off run still has figures)."""
+
+    def run(n_built: int) -> None:
+        rng = np.random.default_rng(n_built)
+        ids = [f"C{c:04d}" for c in rng.choice(n_built, size=min(10, n_built), replace=False)]
+        it = iter(ids * 100)
+        with a.sessions() as s:
+            page = median_ms(lambda: culvert_page_queries(s, next(it)), 10)
+            hist = median_ms(lambda: culvert_history(s, next(it)), 10)
+        log(f"    at {n_built} culverts: page queries {page:.1f} ms, history {hist:.1f} ms")
+
+    return run
+
+
 def measure_http(a: Archive, sample: list[str]) -> dict[str, Any]:
     """The pages themselves, over HTTP through the web app (signed in as an admin)."""
     try:
@@ -506,6 +530,7 @@ def main() -> None:
     ap.add_argument("--backend", choices=["sqlite", "postgresql", "both"], default="both")
     ap.add_argument("--workers", type=int, default=2, help="build processes (culverts in parallel)")
     ap.add_argument("--review-share", type=float, default=0.1, help="share of inspections reviewed")
+    ap.add_argument("--skip-store", action="store_true", help="no store-growth part")
     ap.add_argument("--runs", type=Path, nargs="*", default=[], help="run folders for the store")
     args = ap.parse_args()
     n_c = 60 if args.small else args.culverts
@@ -516,14 +541,15 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory(prefix="cv-archive-bench-") as tmp:
         work = Path(tmp)
-        log("store growth on run folders:")
-        results["store"] = store_growth(list(args.runs), work, log)
+        if not args.skip_store:
+            log("store growth on run folders:")
+            results["store"] = store_growth(list(args.runs), work, log)
         backends = ["sqlite", "postgresql"] if args.backend == "both" else [args.backend]
         for name in backends:
             log(f"{name}: building {n_c} culverts x {args.inspections} inspections")
             with backend_url(name, work) as url:
                 a = init_archive(url, work / f"store-{name}")
-                r = build(a, url, n_c, args.inspections, args.workers, log)
+                r = build(a, url, n_c, args.inspections, args.workers, log, quarter_queries(a, log))
                 r["finding_reviews"] = add_reviews(a, args.review_share, np.random.default_rng(5))
                 with a.sessions() as s:
                     r["findings"] = s.scalar(select(func.count()).select_from(m.Finding))
