@@ -31,7 +31,9 @@ import itertools
 import json
 import math
 import os
+import signal
 import statistics
+import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterator
@@ -533,6 +535,8 @@ def main() -> None:
     ap.add_argument("--skip-store", action="store_true", help="no store-growth part")
     ap.add_argument("--runs", type=Path, nargs="*", default=[], help="run folders for the store")
     args = ap.parse_args()
+    # A kill (SIGTERM) unwinds like Ctrl-C, so a throwaway PostgreSQL is stopped and deleted.
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     n_c = 60 if args.small else args.culverts
     results: dict[str, Any] = {"culverts": n_c, "inspections_per_culvert": args.inspections}
 
