@@ -4,7 +4,6 @@ list | import | inspections``; the web app's commands (serve, push, users, token
 
 from __future__ import annotations
 
-import importlib
 from pathlib import Path
 from typing import Any
 
@@ -28,8 +27,8 @@ def _errors() -> tuple[type[BaseException], ...]:
 
 def _need_extra() -> None:
     try:
-        importlib.import_module("sqlalchemy")
-        importlib.import_module("alembic")
+        import alembic  # noqa: F401
+        import sqlalchemy  # noqa: F401
     except ModuleNotFoundError as exc:
         console().print(
             f"[bold red]error:[/] the archive needs the [archive] extra ({exc.name} is missing): "
@@ -273,14 +272,10 @@ def _latlon(text: str, key: str) -> dict[str, float]:
 
 
 def _register_web(app: typer.Typer) -> None:
-    """The web app's commands, where archive-web's module is installed."""
-    try:
-        web = importlib.import_module("culvert_vision.cli.archive_web")
-    except ModuleNotFoundError as exc:
-        if exc.name != "culvert_vision.cli.archive_web":
-            raise
-        return
-    web.register(app)
+    """The web app's commands (serve, push, users, tokens): ``cli/archive_web.py``."""
+    from culvert_vision.cli import archive_web
+
+    archive_web.register(app)
 
 
 def register(app: typer.Typer) -> None:
