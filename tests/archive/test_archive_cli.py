@@ -10,8 +10,8 @@ from pathlib import Path
 from archive_runs import culvert_110_series
 from typer.testing import CliRunner
 
+from culvert_vision.archive.culverts import scene_file
 from culvert_vision.cli.main import build_app
-from culvert_vision.sim.scene import scene_path
 
 RUNNER = CliRunner()
 
@@ -31,7 +31,7 @@ def test_archive_session(tmp_path: Path) -> None:
 
     # Culverts from a scene file and from options (portals, azimuth, sections).
     code, out = _run(
-        "archive", "culvert", "add", "--from-yaml", str(scene_path("culvert-110")), "--db", db
+        "archive", "culvert", "add", "--from-yaml", str(scene_file("culvert-110")), "--db", db
     )
     assert code == 0 and "culvert-110: added" in out
     code, out = _run(

@@ -104,15 +104,54 @@ def parse_spec(data: dict[str, Any], source: str = "culvert") -> CulvertSpec:
         raise ArchiveError(_errors(err, source)) from None
 
 
+class _SceneSection(BaseModel):
+    model_config = ConfigDict(extra="ignore")
+    x_m: tuple[float, float]
+    material: str
+    note: str = ""
+
+
+class _SceneCulvert(BaseModel):
+    model_config = ConfigDict(extra="ignore")
+    length_m: float = Field(gt=0.0)
+    diameter_m: float = Field(gt=0.0)
+
+
+class _SceneFile(BaseModel):
+    """What registering a culvert reads of a simulator scene file (the simulator itself
+    validates the rest when it renders the scene)."""
+
+    model_config = ConfigDict(extra="ignore")
+    name: str
+    description: str = ""
+    culvert: _SceneCulvert
+    sections: list[_SceneSection] = Field(min_length=1)
+
+
+def scene_file(scene: str) -> Path:
+    """A shipped scene's file (``culvert-110``) or the path given."""
+    from culvert_vision.config.loader import packaged_config_path
+
+    if scene.endswith((".yaml", ".yml")) or "/" in scene or Path(scene).exists():
+        return Path(scene)
+    p = packaged_config_path("scenes", f"{scene}.yaml")
+    if not p.is_file():
+        shipped = sorted(q.stem for q in p.parent.glob("*.yaml"))
+        raise ArchiveError(
+            f"no shipped scene named {scene!r} (shipped: {', '.join(shipped)}); give the path "
+            "of a scene YAML file"
+        )
+    return p
+
+
 def with_scene(spec: CulvertSpec) -> CulvertSpec:
     """Fill length, diameter and sections from the spec's scene where it leaves them out."""
     if spec.scene is None:
         return spec
     from culvert_vision.config.loader import ConfigError, load_model
-    from culvert_vision.sim.scene import SceneConfig, scene_path
 
     try:
-        sc = load_model(scene_path(spec.scene), SceneConfig)
+        sc = load_model(scene_file(spec.scene), _SceneFile)
     except ConfigError as exc:
         raise ArchiveError(f"culvert {spec.id}: scene {spec.scene!r}: {exc}") from exc
     upd: dict[str, Any] = {"scene": sc.name}
@@ -122,7 +161,7 @@ def with_scene(spec: CulvertSpec) -> CulvertSpec:
         upd["diameter_m"] = sc.culvert.diameter_m
     if not spec.sections:
         upd["sections"] = [
-            SectionSpec(x_m=s.x_m, material=str(s.material), note=s.note) for s in sc.sections
+            SectionSpec(x_m=s.x_m, material=s.material, note=s.note) for s in sc.sections
         ]
     if not spec.name:
         upd["name"] = sc.description or sc.name
