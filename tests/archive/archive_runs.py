@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from culvert_vision.report.testing import write_synthetic_run
+from synthetic_runs import write_synthetic_run
 
 SCENE = "culvert-110"
 GROWN, RESOLVED = 1, 3

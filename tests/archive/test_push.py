@@ -27,7 +27,7 @@ from culvert_vision.archive.web.app import WebConfig, create_app
 from culvert_vision.archive.web.auth import create_token, create_user, revoke_token
 from culvert_vision.archive.web.pushserver import Limits
 from culvert_vision.cli.main import build_app
-from culvert_vision.report.testing import write_synthetic_run
+from synthetic_runs import write_synthetic_run
 
 
 @pytest.fixture(scope="module")

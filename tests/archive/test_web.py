@@ -31,7 +31,7 @@ from culvert_vision.archive import models as m
 from culvert_vision.archive.web.app import WebConfig, create_app
 from culvert_vision.archive.web.auth import sign_in_wait_s
 from culvert_vision.report.review import score_sheets
-from culvert_vision.report.testing import HOSTILE_RATIONALE
+from synthetic_runs import HOSTILE_RATIONALE
 
 SQL = "x'); DROP TABLE users; --"
 MARKUP = '<script>alert("pwned")</script><img src=x onerror=alert(1)>'

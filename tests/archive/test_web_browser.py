@@ -14,7 +14,7 @@ import pytest
 from web_helpers import PASSWORDS, WebArchive, build_archive, hostile_run, real_server
 
 from culvert_vision.archive.web.app import create_app
-from culvert_vision.report.testing import HOSTILE_RATIONALE
+from synthetic_runs import HOSTILE_RATIONALE
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 CHROMEDRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"

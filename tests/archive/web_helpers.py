@@ -23,7 +23,7 @@ from culvert_vision.archive.culverts import add_culvert, parse_spec
 from culvert_vision.archive.db import Archive, init_archive
 from culvert_vision.archive.importer import import_run
 from culvert_vision.archive.web.auth import create_token, create_user
-from culvert_vision.report.testing import HOSTILE_RATIONALE, write_synthetic_run
+from synthetic_runs import HOSTILE_RATIONALE, write_synthetic_run
 
 PASSWORDS = {
     "admin": "admin-password-1",

@@ -14,7 +14,7 @@ SCALE = 0.25  # both cameras at a quarter of their resolution: the same mission,
 
 
 def _opts() -> Any:
-    from culvert_vision.mission.launch import LaunchOptions
+    from culvert_vision.app.launch import LaunchOptions
 
     return LaunchOptions(sim="smoke", vlm="sim-oracle", seed=3, camera_scale=SCALE)
 
@@ -31,7 +31,7 @@ def _types(run_dir: Path) -> list[str]:
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The in-process mission, as ``culvert-vision inspect --sim smoke`` runs it."""
-    from culvert_vision.mission import launch
+    from culvert_vision.app import launch
 
     run_dir = tmp_path_factory.mktemp("inproc") / "run"
     runner = launch.start(_opts(), run_dir.parent, run_dir=run_dir)
@@ -116,7 +116,9 @@ def test_cancel_mid_mission_leaves_a_resumable_journal(
     resumed = run_sim_mission(None, tmp_path, domain_id=domain_id, resume=run_dir)
     assert resumed.status == "completed"
     journal = [json.loads(line) for line in (run_dir / "journal.jsonl").open()]
-    assert len(journal) > n_before and journal[n_before]["type"] == "resume"
+    # the resume's pre-flight (passed), then the resume itself
+    assert [e["type"] for e in journal[n_before : n_before + 2]] == ["preflight", "resume"]
+    assert journal[n_before]["ok"] is True
     # nothing captured twice, and the same findings as the uninterrupted mission
     caps = [e["event"]["capture"]["stop_id"] for e in journal if e["type"] == "capture"]
     assert len(caps) == len(set(caps))
@@ -132,8 +134,8 @@ def test_robot_mode_drives_a_robot_that_is_already_on_the_graph(
     in another ROS context) is found on the graph, as a robot driver would be."""
     import dataclasses
 
+    from culvert_vision.app.launch import scaled_rig
     from culvert_vision.config.rig import load_rig
-    from culvert_vision.mission.launch import scaled_rig
     from culvert_vision.ros2.bridge import BRIDGE_NODE, SimBridge
     from culvert_vision.ros2.graph import RosGraph
     from culvert_vision.ros2.sim_mission import run_sim_mission

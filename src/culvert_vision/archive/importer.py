@@ -13,7 +13,7 @@
    the inspection, its files, frames, close-ups and findings are added and the culvert's
    defect tracks stepped by this inspection (:mod:`.tracks`), all in one transaction.
 
-Run folders are read with the report's reader (``report/runfolder.py``, ``history_io.py``):
+Run folders are read with the report's reader (``culvert_vision.runfolder``, ``history_io.py``):
 findings, journal (frames and captures with their poses), rig, culvert circle.
 """
 
@@ -37,11 +37,11 @@ from culvert_vision.archive import models as m
 from culvert_vision.archive.errors import ArchiveError
 from culvert_vision.archive.store import BlobStore, Encoded, encode_file
 from culvert_vision.archive.tracks import camera_json, update_tracks
-from culvert_vision.report.findings import FindingsError
 from culvert_vision.report.history import HistoryConfig, View
 from culvert_vision.report.history_io import _records, run_circle, run_views
 from culvert_vision.report.review import scene_of
-from culvert_vision.report.runfolder import RunFolder, read_run, rig_of_run
+from culvert_vision.runfolder import RunFolder, read_run
+from culvert_vision.runfolder.findings import FindingsError
 
 #: Files ``culvert-vision report`` (re)writes from the others: not part of the record.
 DERIVED_FILES = frozenset({"report.html", "report.pdf", "findings.csv", "history.html"})
@@ -474,7 +474,7 @@ def add_inspection(
     """The rows of one inspection from a read run folder, and its step of the culvert's tracks.
     ``scan`` lists the files already in the store; None for a run held in memory (the
     benchmark's synthetic inspections), whose images are taken as the journal names them."""
-    rig, rig_note = rig_of_run(run.path)
+    rig, rig_note = run.rig, run.rig_note
     circle, circle_source = run_circle(run)
     views = run_views(run, rig)
     notes = list(notes or []) + list(run.notes) + ([rig_note] if rig_note else [])

@@ -22,8 +22,8 @@ from sqlalchemy.orm import Session, selectinload
 from culvert_vision.archive import models as m
 from culvert_vision.geometry.camera import PinholeCamera
 from culvert_vision.geometry.culvert import CulvertCircle
+from culvert_vision.geometry.wallpatch import WallPatch
 from culvert_vision.report import history as h
-from culvert_vision.report.evaluation import WallPatch
 from culvert_vision.report.findings import Finding
 
 

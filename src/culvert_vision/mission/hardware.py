@@ -11,11 +11,13 @@ and return what was actually done. A device that cannot do what it is asked rais
 from __future__ import annotations
 
 import contextlib
-from dataclasses import dataclass
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
+from culvert_vision.core.observation import Camera1Frame, Camera2Frame
 from culvert_vision.geometry.camera import PinholeCamera
-from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
 
 
 class HardwareFault(RuntimeError):
@@ -51,6 +53,18 @@ class SimulatedClock:
         if seconds < 0:
             raise ValueError(f"cannot sleep a negative time ({seconds} s)")
         self._t += float(seconds)
+
+
+class WallClock:
+    """Wall time (a real robot): ``now`` from ``time.monotonic``, ``sleep`` really sleeps."""
+
+    def now(self) -> float:
+        return time.monotonic()
+
+    def sleep(self, seconds: float) -> None:
+        if seconds < 0:
+            raise ValueError(f"cannot sleep a negative time ({seconds} s)")
+        time.sleep(seconds)
 
 
 @runtime_checkable
@@ -165,7 +179,8 @@ class Lights(Device, Protocol):
 
 @dataclass
 class Robot:
-    """The devices a mission needs, bundled, with the clock they share."""
+    """The devices a mission needs, bundled, with the clock they share. ``on_disconnect``
+    runs after the devices are disconnected (shared resources they used: a ROS node, ...)."""
 
     base: AxialBase
     pan_tilt: PanTilt
@@ -173,6 +188,7 @@ class Robot:
     camera2: Camera2
     lights: Lights
     clock: Clock
+    on_disconnect: list[Callable[[], None]] = field(default_factory=list)
 
     def devices(self) -> list[Device]:
         return [self.base, self.pan_tilt, self.camera1, self.camera2, self.lights]
@@ -185,6 +201,9 @@ class Robot:
         for d in self.devices():
             if d.is_connected:
                 d.disconnect()
+        for fn in self.on_disconnect:
+            with contextlib.suppress(Exception):  # releasing must finish
+                fn()
 
     def safe_state(self) -> None:
         """Stop the base and switch the lights off; never raises (best effort on a fault)."""

@@ -5,9 +5,9 @@ thin rim that reads the run folder.
 
 Matching rule (issue 7): a proposal matches a defect when their wall patches overlap by
 IoU >= 0.1 in unrolled (x, wall angle) coordinates, or the proposal's centre lies inside the
-defect. Angles wrap at the crown: a patch is [start, end] with end >= start (end may exceed
-2 pi) and overlaps are taken over the shifts -2 pi, 0, +2 pi. IoU is invariant to scaling an
-axis, so (x, angle) and (x, arc length) give the same value.
+defect. Patches and their overlap are :mod:`culvert_vision.geometry.wallpatch` (wrap-aware at
+the crown; the same maths as the mission's ROI merging). IoU is invariant to scaling an axis,
+so (x, angle) and (x, arc length) give the same value.
 
 - recall: fraction of real defects matched by at least one proposal;
 - precision: fraction of proposals that match at least one real defect;
@@ -29,13 +29,14 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from culvert_vision.core.kinds import kind_of_text
+from culvert_vision.errors import UserError
 from culvert_vision.geometry.camera import PinholeCamera
 from culvert_vision.geometry.culvert import (
     CulvertCircle,
@@ -45,75 +46,12 @@ from culvert_vision.geometry.culvert import (
 )
 from culvert_vision.geometry.rig import Rig
 from culvert_vision.geometry.transforms import apply_transform, invert_transform
+from culvert_vision.geometry.wallpatch import TWO_PI, WallPatch, patch_iou
 from culvert_vision.report.findings import Finding, FindingsFile, load_findings
-from culvert_vision.report.kinds import kind_of_text
+from culvert_vision.runfolder import RunLayout, read_truth
+from culvert_vision.runfolder.findings import POSITIVE_LABELS
 
-TWO_PI = 2.0 * math.pi
 IOU_MIN = 0.1
-POSITIVE_LABELS = ("Confirmed", "Partially Confirmed")
-
-
-def _wrap(a: float) -> float:
-    """Angle into [0, 2 pi); ``-1e-300 % 2 pi`` is 2 pi in floating point, hence the guard."""
-    w = a % TWO_PI
-    return 0.0 if w >= TWO_PI else w
-
-
-@dataclass(frozen=True)
-class WallPatch:
-    """A patch of the wall in unrolled coordinates: x in m, wall angle in rad from the crown
-    (clockwise looking along +x); ``a_end >= a_start``, the end may exceed 2 pi."""
-
-    x_min: float
-    x_max: float
-    a_start: float
-    a_end: float
-
-    def __post_init__(self) -> None:
-        if not (self.x_max >= self.x_min and self.a_end >= self.a_start):
-            raise ValueError(f"degenerate wall patch {self}: need x_max >= x_min, a_end >= a_start")
-
-    @classmethod
-    def normalised(cls, x_min: float, x_max: float, a_start: float, a_end: float) -> WallPatch:
-        """Start wrapped into [0, 2 pi), width kept (capped at a full turn)."""
-        width = min(max(a_end - a_start, 0.0), TWO_PI)
-        a0 = _wrap(a_start)
-        return cls(float(x_min), float(x_max), a0, a0 + width)
-
-    @property
-    def area(self) -> float:
-        return (self.x_max - self.x_min) * (self.a_end - self.a_start)
-
-    @property
-    def centre(self) -> tuple[float, float]:
-        return 0.5 * (self.x_min + self.x_max), (0.5 * (self.a_start + self.a_end)) % TWO_PI
-
-    def contains(self, x: float, a: float) -> bool:
-        if not (self.x_min <= x <= self.x_max):
-            return False
-        d = _wrap(a - self.a_start)
-        return d <= self.a_end - self.a_start + 1e-12
-
-
-def angular_overlap(a0: float, a1: float, b0: float, b1: float) -> float:
-    """Length (rad) of the overlap of two arcs [a0, a1], [b0, b1] on the circle (wrap-aware)."""
-    wa = min(max(a1 - a0, 0.0), TWO_PI)  # widths before the starts are wrapped
-    wb = min(max(b1 - b0, 0.0), TWO_PI)
-    a0, b0 = _wrap(a0), _wrap(b0)
-    total = 0.0
-    for k in (-1, 0, 1):
-        lo = max(a0, b0 + k * TWO_PI)
-        hi = min(a0 + wa, b0 + wb + k * TWO_PI)
-        total += max(0.0, hi - lo)
-    return min(total, wa, wb)
-
-
-def patch_iou(p: WallPatch, q: WallPatch) -> float:
-    """Intersection over union of two wall patches in unrolled coordinates (wrap-aware)."""
-    dx = max(0.0, min(p.x_max, q.x_max) - max(p.x_min, q.x_min))
-    inter = dx * angular_overlap(p.a_start, p.a_end, q.a_start, q.a_end)
-    union = p.area + q.area - inter
-    return inter / union if union > 0 else 0.0
 
 
 def match_matrix(
@@ -275,8 +213,7 @@ def finding_patch(f: Finding, radius_m: float) -> WallPatch | None:
     """The finding's wall patch: its extent, else its size around its centre, else a point;
     None when it was not placed on the wall."""
     if f.extent is not None:
-        e = f.extent
-        return WallPatch.normalised(e.x_min_m, e.x_max_m, e.angle_start_rad, e.angle_end_rad)
+        return WallPatch.of_extent(f.extent)
     if f.x_m is None or f.clock is None:
         return None
     a = float(clock_to_angle(f.clock))
@@ -310,11 +247,88 @@ def truth_circle(truth: dict[str, Any]) -> CulvertCircle:
     )
 
 
+def _best_match(match: NDArray[np.bool_], iou: NDArray[np.float64], i: int) -> int | None:
+    """The defect proposal i matches best (highest IoU among its matches), or None."""
+    js = np.flatnonzero(match[i])
+    return None if js.size == 0 else int(js[np.argmax(iou[i, js])])
+
+
+def _localisation(
+    fl: Sequence[Finding],
+    centres: Sequence[tuple[float, float]],
+    match: NDArray[np.bool_],
+    iou: NDArray[np.float64],
+    dpatches: Sequence[WallPatch],
+    dids: Sequence[str],
+    radius_m: float,
+) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """Distance on the wall from each matched proposal's centre to its best defect's centre
+    (stats, along x and around), and the matched pairs."""
+    loc, loc_x, loc_arc, pairs = [], [], [], []
+    for i, f in enumerate(fl):
+        j = _best_match(match, iou, i)
+        if j is None:
+            continue
+        dx, da = dpatches[j].centre
+        dist, ex, earc = wall_distance_m(centres[i][0], centres[i][1], dx, da, radius_m)
+        loc.append(dist)
+        loc_x.append(ex)
+        loc_arc.append(earc)
+        pairs.append({"finding": f.id, "defect": dids[j], "iou": float(iou[i, j]), "error_m": dist})
+    return {**_stats(loc), "x": _stats(loc_x), "arc": _stats(loc_arc)}, pairs
+
+
+def _closeup_quality(
+    fl: Sequence[Finding],
+    patches: Sequence[WallPatch | None],
+    match: NDArray[np.bool_],
+    iou: NDArray[np.float64],
+    dpatches: Sequence[WallPatch],
+    circle: CulvertCircle,
+    rig: Rig,
+) -> dict[str, Any]:
+    """For each placed proposal with close-up poses: its best view's quality, and how much of
+    its best matching defect the best pose frames."""
+    roi_q: list[dict[str, float]] = []
+    defect_frac: list[float] = []
+    for i, f in enumerate(fl):
+        patch = patches[i]
+        if patch is None:
+            continue
+        poses = [
+            (math.radians(c.pan_deg), math.radians(c.tilt_deg), c.x_m)
+            for c in f.closeups
+            if c.pan_deg is not None and c.tilt_deg is not None and c.x_m is not None
+        ]
+        if not poses:
+            continue
+        qs = [view_quality(patch, circle, rig, p, t, x) for p, t, x in poses]
+        roi_q.append(max(qs, key=lambda q: q["in_frame"]))
+        j = _best_match(match, iou, i)
+        if j is not None:
+            defect_frac.append(
+                max(
+                    view_quality(dpatches[j], circle, rig, p, t, x)["in_frame"] for p, t, x in poses
+                )
+            )
+    return {
+        "closeups": sum(len(f.closeups) for f in fl),
+        "rois_with_pose": len(roi_q),
+        "roi_in_frame": _stats([q["in_frame"] for q in roi_q]),
+        "defect_in_frame": _stats(defect_frac),
+        "range_m": _stats([q["range_m"] for q in roi_q]),
+        "obliquity_deg": _stats([q["obliquity_deg"] for q in roi_q]),
+        "gsd_mm_px": _stats([q["gsd_mm_px"] for q in roi_q]),
+        "planner_terms": _planner_terms(fl),
+    }
+
+
 def evaluate(
     findings: FindingsFile, truth: dict[str, Any], rig: Rig | None = None
 ) -> dict[str, Any]:
     """All ground-truth metrics of a run (see the module docstring). ``rig`` enables the
-    close-up quality block (camera-2 model and mounting)."""
+    close-up quality block (camera-2 model and mounting). Stages: match proposals to defects,
+    detection metrics, localisation, assessment accuracy, close-up quality."""
     circle = truth_circle(truth)
     R = circle.radius_m
     fl = findings.findings
@@ -329,68 +343,17 @@ def evaluate(
     if placed:
         m, u = match_matrix([props[i] for i in placed], [centres[i] for i in placed], dpatches)
         match[placed], iou[placed] = m, u
-    pkinds = [f.kind for f in fl]
-    out = detection_metrics(match, pkinds, dkinds)
+    out = detection_metrics(match, [f.kind for f in fl], dkinds)
     out["unplaced"] = len(fl) - len(placed)
-
-    loc, loc_x, loc_arc, pairs = [], [], [], []
-    for i, f in enumerate(fl):
-        js = np.flatnonzero(match[i])
-        if js.size == 0:
-            continue
-        j = int(js[np.argmax(iou[i, js])])
-        dx, da = dpatches[j].centre
-        dist, ex, earc = wall_distance_m(centres[i][0], centres[i][1], dx, da, R)
-        loc.append(dist)
-        loc_x.append(ex)
-        loc_arc.append(earc)
-        pairs.append({"finding": f.id, "defect": dids[j], "iou": float(iou[i, j]), "error_m": dist})
-    out["localisation_error_m"] = {**_stats(loc), "x": _stats(loc_x), "arc": _stats(loc_arc)}
-    out["matches"] = pairs
+    out["localisation_error_m"], out["matches"] = _localisation(
+        fl, centres, match, iou, dpatches, dids, R
+    )
     out["missed_defects"] = [dids[j] for j in range(len(dids)) if not match[:, j].any()]
     out["false_alarm_ids"] = [fl[i].id for i in range(len(fl)) if not match[i].any()]
     is_real = [bool(match[i].any()) for i in range(len(fl))]
     out["assessment"] = assessment_accuracy([f.label for f in fl], is_real)
-
     if rig is not None:
-        roi_q: list[dict[str, float]] = []
-        defect_frac: list[float] = []
-        for i, f in enumerate(fl):
-            if maybe[i] is None:
-                continue
-            poses = [
-                (c.pan_deg, c.tilt_deg, c.x_m)
-                for c in f.closeups
-                if c.pan_deg is not None and c.tilt_deg is not None and c.x_m is not None
-            ]
-            if not poses:
-                continue
-            qs = [
-                view_quality(props[i], circle, rig, math.radians(p), math.radians(t), x)
-                for p, t, x in poses
-            ]
-            roi_q.append(max(qs, key=lambda q: q["in_frame"]))
-            js = np.flatnonzero(match[i])
-            if js.size:
-                j = int(js[np.argmax(iou[i, js])])
-                defect_frac.append(
-                    max(
-                        view_quality(dpatches[j], circle, rig, math.radians(p), math.radians(t), x)[
-                            "in_frame"
-                        ]
-                        for p, t, x in poses
-                    )
-                )
-        out["closeup_quality"] = {
-            "closeups": sum(len(f.closeups) for f in fl),
-            "rois_with_pose": len(roi_q),
-            "roi_in_frame": _stats([q["in_frame"] for q in roi_q]),
-            "defect_in_frame": _stats(defect_frac),
-            "range_m": _stats([q["range_m"] for q in roi_q]),
-            "obliquity_deg": _stats([q["obliquity_deg"] for q in roi_q]),
-            "gsd_mm_px": _stats([q["gsd_mm_px"] for q in roi_q]),
-            "planner_terms": _planner_terms(fl),
-        }
+        out["closeup_quality"] = _closeup_quality(fl, maybe, match, iou, dpatches, circle, rig)
     return out
 
 
@@ -412,12 +375,12 @@ def _planner_terms(fl: Sequence[Finding]) -> dict[str, dict[str, float | int | N
     return {k: _stats(v) for k, v in sorted(acc.items())}
 
 
-class EvaluationError(ValueError):
+class EvaluationError(UserError, ValueError):
     """The run cannot be evaluated (no ground truth, unreadable files); says what is missing."""
 
 
 def load_truth(run_dir: str | Path) -> dict[str, Any]:
-    p = Path(run_dir) / "truth.json"
+    p = RunLayout(Path(run_dir)).truth_json
     if not p.is_file():
         raise EvaluationError(
             f"{p} not found: evaluation against ground truth needs a simulator run "
@@ -464,19 +427,14 @@ def _read_closeup_truth(
     from PIL import Image
 
     out: dict[str, list[tuple[dict[str, int], int]]] = {}
+    layout = RunLayout(run)
     for f in findings.findings:
         for c in f.closeups:
-            tp = run / (
-                c.path[: -len(".png")] + ".truth.npz" if c.path.endswith(".png") else c.path
-            )
-            img = run / c.path
-            if not (tp.is_file() and img.is_file()):
+            tp, img = layout.resolve(RunLayout.truth_rel(c.path)), layout.resolve(c.path)
+            if tp is None or img is None or not (tp.is_file() and img.is_file()):
                 continue
             try:
-                with np.load(tp, allow_pickle=False) as z:
-                    meta = (
-                        json.loads(bytes(z["__json__"]).decode()) if "__json__" in z.files else {}
-                    )
+                meta = read_truth(tp)
                 with Image.open(img) as im:
                     n_px = im.size[0] * im.size[1]
             except (OSError, ValueError, KeyError):
@@ -489,7 +447,7 @@ def _read_closeup_truth(
 def evaluate_run(run_dir: str | Path) -> dict[str, Any]:
     """Evaluate a run folder against its ``truth.json``: recall, precision, per_kind,
     localisation error, assessment accuracy, close-up quality."""
-    from culvert_vision.report.runfolder import rig_of_run
+    from culvert_vision.runfolder import rig_of_run
 
     run = Path(run_dir)
     findings = load_findings(run)

@@ -44,20 +44,19 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
+from culvert_vision.errors import UserError
 from culvert_vision.geometry.camera import PinholeCamera
 from culvert_vision.geometry.culvert import CulvertCircle
+from culvert_vision.geometry.wallpatch import WallPatch, arc_overlap, patch_iou
 from culvert_vision.report.evaluation import (
     IOU_MIN,
-    POSITIVE_LABELS,
-    WallPatch,
     _centre,
-    angular_overlap,
     finding_patch,
     match_matrix,
     patch_in_view,
-    patch_iou,
 )
 from culvert_vision.report.findings import Finding
+from culvert_vision.runfolder.findings import POSITIVE_LABELS
 
 HISTORY_SCHEMA = "culvert-vision/history/1"
 Status = Literal[
@@ -74,7 +73,7 @@ STATUSES: tuple[str, ...] = get_args(Status)
 SEEN_STATUSES = frozenset({"baseline", "new", "persisting", "grown", "shrunk", "reappeared"})
 
 
-class HistoryError(ValueError):
+class HistoryError(UserError, ValueError):
     """The runs cannot be compared (fewer than two, different culverts); says what to do."""
 
 
@@ -100,11 +99,11 @@ class HistoryConfig:
 
     def __post_init__(self) -> None:
         if self.growth_ratio <= 1.0:
-            raise ValueError(f"growth_ratio must exceed 1 (got {self.growth_ratio})")
+            raise HistoryError(f"growth_ratio must exceed 1 (got {self.growth_ratio})")
         if not 0.0 < self.coverage_min <= 1.0:
-            raise ValueError(f"coverage_min must be in (0, 1] (got {self.coverage_min})")
+            raise HistoryError(f"coverage_min must be in (0, 1] (got {self.coverage_min})")
         if self.max_offset_m < 0 or self.offset_step_m <= 0:
-            raise ValueError("max_offset_m must be >= 0 and offset_step_m > 0")
+            raise HistoryError("max_offset_m must be >= 0 and offset_step_m > 0")
 
 
 @dataclass(frozen=True)
@@ -136,11 +135,6 @@ class RunRecord:
 
 
 # -- pure helpers --------------------------------------------------------------------------
-def shift_patch(p: WallPatch, dx_m: float) -> WallPatch:
-    """The patch moved by ``dx_m`` along x."""
-    return WallPatch(p.x_min + dx_m, p.x_max + dx_m, p.a_start, p.a_end)
-
-
 def patch_area_m2(p: WallPatch, radius_m: float) -> float:
     """Area on the wall: along extent times arc length at the culvert radius."""
     return p.area * radius_m
@@ -278,7 +272,7 @@ def estimate_offset(
         for q, (qx, _) in zip(run, rc, strict=True)
         if abs(qx - px) <= cfg.max_offset_m
         and (
-            angular_overlap(p.a_start, p.a_end, q.a_start, q.a_end) > 0.0
+            arc_overlap(p.a_start, p.a_end, q.a_start, q.a_end) > 0.0
             or p.a_end == p.a_start
             or q.a_end == q.a_start
         )
@@ -289,7 +283,7 @@ def estimate_offset(
     cand = {0.0, *sorted(grid, key=lambda c: (-support[c], abs(c)))[: cfg.offset_candidates]}
 
     def pairs_at(c: float) -> tuple[list[tuple[int, int]], NDArray[np.float64]]:
-        moved = [shift_patch(q, -c) for q in run]
+        moved = [q.shifted(-c) for q in run]
         mc = [(x - c, a) for x, a in rc]
         m, iou = _match_both_ways(ref, fc, moved, mc, cfg.iou_min)
         return assign(m, iou)[0], iou
@@ -588,66 +582,23 @@ def advance_tracks(
     """One step of :func:`track_history`: match run ``k`` (0 = the reference run) against the
     tracks of runs 0..k-1, appending an entry to every track and new tracks for new findings,
     in place. The archive keeps ``tracks`` in its database and steps one imported run at a
-    time; :func:`track_history` steps through all runs at once, with the same result."""
+    time; :func:`track_history` steps through all runs at once, with the same result. Per run:
+    place its findings, estimate its offset, match them to the tracks, continue the tracks,
+    start tracks for the rest."""
     cfg = config or HistoryConfig()
     notes: list[str] = []
-    R = run.circle.radius_m
-    placed: list[tuple[Finding, WallPatch]] = []
-    lost: list[str] = []
-    for f in run.findings:
-        p = finding_patch(f, R)
-        if p is None:
-            lost.append(f.id)
-        else:
-            placed.append((f, p))
+    placed, lost = _placed_findings(run)
     patches = [p for _, p in placed]
     centres = [_centre(f, p) for f, p in placed]
-    if k == 0:
-        off = OffsetEstimate(0.0, 0, None, 0.0, "reference run")
-    elif not cfg.estimate_offsets:
-        off = OffsetEstimate(0.0, 0, None, 0.0, "not estimated (x taken as recorded)")
-    else:
-        off = estimate_offset([t.patch for t in tracks], patches, cfg, centres)
-        if off.method.startswith("none"):
-            notes.append(f"run {k + 1} ({run.name}): offset not estimated ({off.method})")
-        drift = off.drift_m
-        if drift is not None and abs(drift) > cfg.max_drift_m:
-            notes.append(
-                f"run {k + 1} ({run.name}): the offset changes by {drift:+.2f} m over "
-                f"{off.span_m:.0f} m of culvert (odometry scale error?); matching uses the "
-                "median, so defects far from the middle may not match"
-            )
+    off = _run_offset(k, run, tracks, patches, centres, cfg, notes)
     o = off.offset_m
-    moved = [shift_patch(p, -o) for p in patches]
+    moved = [p.shifted(-o) for p in patches]
     mc = [(x - o, a) for x, a in centres]
     m, iou = _match_both_ways(
         [t.patch for t in tracks], _centres([t.patch for t in tracks]), moved, mc, cfg.iou_min
     )
     pairs, extras = assign(m, iou)
-    by_track = dict(pairs)
-    for i, t in enumerate(tracks):
-        prev = t.last_seen
-        if i in by_track:
-            j = by_track[i]
-            f, p = placed[j]
-            e = _seen_entry(k, f, p, R, o, "persisting")
-            if prev is not None:
-                _progress(e, prev, t.patch, moved[j], R, cfg)
-            e.also = [placed[jj][0].id for ii, jj in extras if ii == i]
-            t.entries.append(e)
-            t.patch = moved[j]
-        else:
-            cov, where = best_coverage(shift_patch(t.patch, o), run.circle, run.views, cfg)
-            t.entries.append(
-                TrackEntry(
-                    run=k,
-                    status="resolved" if cov >= cfg.coverage_min else "not_revisited",
-                    label=prev.label if prev else None,
-                    kind=prev.kind if prev else None,
-                    coverage=cov,
-                    covered_by=where,
-                )
-            )
+    _continue_tracks(k, run, tracks, placed, moved, pairs, extras, o, cfg)
     used = {j for _, j in pairs} | {j for _, j in extras}
     fresh = sorted((j for j in range(len(placed)) if j not in used), key=lambda j: centres[j])
     gone = sum(t.entries[-1].status == "resolved" for t in tracks)
@@ -660,17 +611,14 @@ def advance_tracks(
     for j in fresh:
         f, p = placed[j]
         t = Track(f"T{len(tracks) + 1:02d}", moved[j], k)
-        t.entries.append(_seen_entry(k, f, p, R, o, "baseline" if k == 0 else "new"))
+        t.entries.append(
+            _seen_entry(k, f, p, run.circle.radius_m, o, "baseline" if k == 0 else "new")
+        )
         tracks.append(t)
     return StepResult(off, lost, notes)
 
 
-def track_history(
-    runs: Sequence[RunRecord], config: HistoryConfig | None = None, *, reorder: bool = True
-) -> History:
-    """Track findings through runs of one culvert (module docstring). ``reorder`` sorts the runs
-    by start time when all have one."""
-    cfg = config or HistoryConfig()
+def _check_runs(runs: Sequence[RunRecord]) -> None:
     if len(runs) < 2:
         raise HistoryError(f"history needs two or more runs of the same culvert; got {len(runs)}")
     names = [r.name for r in runs]
@@ -679,6 +627,97 @@ def track_history(
         raise HistoryError(
             f"run {', '.join(twice)} given more than once; pass each run folder once"
         )
+
+
+def _placed_findings(run: RunRecord) -> tuple[list[tuple[Finding, WallPatch]], list[str]]:
+    """The run's findings with their wall patch, and the ids of those not placed on the wall."""
+    placed: list[tuple[Finding, WallPatch]] = []
+    lost: list[str] = []
+    for f in run.findings:
+        p = finding_patch(f, run.circle.radius_m)
+        if p is None:
+            lost.append(f.id)
+        else:
+            placed.append((f, p))
+    return placed, lost
+
+
+def _run_offset(
+    k: int,
+    run: RunRecord,
+    tracks: Sequence[Track],
+    patches: Sequence[WallPatch],
+    centres: Sequence[tuple[float, float]],
+    cfg: HistoryConfig,
+    notes: list[str],
+) -> OffsetEstimate:
+    """Run k's x offset against the tracks so far (the first run is the reference); what
+    makes it doubtful goes to ``notes``."""
+    if k == 0:
+        return OffsetEstimate(0.0, 0, None, 0.0, "reference run")
+    if not cfg.estimate_offsets:
+        return OffsetEstimate(0.0, 0, None, 0.0, "not estimated (x taken as recorded)")
+    off = estimate_offset([t.patch for t in tracks], patches, cfg, centres)
+    if off.method.startswith("none"):
+        notes.append(f"run {k + 1} ({run.name}): offset not estimated ({off.method})")
+    drift = off.drift_m
+    if drift is not None and abs(drift) > cfg.max_drift_m:
+        notes.append(
+            f"run {k + 1} ({run.name}): the offset changes by {drift:+.2f} m over "
+            f"{off.span_m:.0f} m of culvert (odometry scale error?); matching uses the "
+            "median, so defects far from the middle may not match"
+        )
+    return off
+
+
+def _continue_tracks(
+    k: int,
+    run: RunRecord,
+    tracks: Sequence[Track],
+    placed: Sequence[tuple[Finding, WallPatch]],
+    moved: Sequence[WallPatch],
+    pairs: Sequence[tuple[int, int]],
+    extras: Sequence[tuple[int, int]],
+    offset_m: float,
+    cfg: HistoryConfig,
+) -> None:
+    """Append run k's entry to every track: the matched finding (persisting, grown, ...,
+    with any extra findings it also matched), else resolved or not revisited by coverage."""
+    R = run.circle.radius_m
+    by_track = dict(pairs)
+    for i, t in enumerate(tracks):
+        prev = t.last_seen
+        if i in by_track:
+            j = by_track[i]
+            f, p = placed[j]
+            e = _seen_entry(k, f, p, R, offset_m, "persisting")
+            if prev is not None:
+                _progress(e, prev, t.patch, moved[j], R, cfg)
+            e.also = [placed[jj][0].id for ii, jj in extras if ii == i]
+            t.entries.append(e)
+            t.patch = moved[j]
+        else:
+            cov, where = best_coverage(t.patch.shifted(offset_m), run.circle, run.views, cfg)
+            t.entries.append(
+                TrackEntry(
+                    run=k,
+                    status="resolved" if cov >= cfg.coverage_min else "not_revisited",
+                    label=prev.label if prev else None,
+                    kind=prev.kind if prev else None,
+                    coverage=cov,
+                    covered_by=where,
+                )
+            )
+
+
+def track_history(
+    runs: Sequence[RunRecord], config: HistoryConfig | None = None, *, reorder: bool = True
+) -> History:
+    """Track findings through runs of one culvert (module docstring). ``reorder`` sorts the runs
+    by start time when all have one. Per run: place its findings, estimate its offset, match
+    them to the tracks, continue the tracks, start tracks for the rest."""
+    cfg = config or HistoryConfig()
+    _check_runs(runs)
     ordered, order = order_runs(runs) if reorder else (list(runs), "as given")
     tracks: list[Track] = []
     offsets: list[OffsetEstimate] = []

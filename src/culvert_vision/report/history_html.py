@@ -17,6 +17,7 @@ from culvert_vision.report.images import data_url, downscale, load_rgb
 from culvert_vision.report.render import CSS, Card, LegendEntry, _markup
 from culvert_vision.report.templating import fmt, make_environment
 from culvert_vision.report.wallmap import MapItem, wall_map_svg
+from culvert_vision.runfolder import atomic_write_text
 
 if TYPE_CHECKING:
     import jinja2
@@ -324,9 +325,7 @@ def render_history(
 def write_history_html(h: History, path: str | Path, *, images: bool = True) -> Path:
     """Write the page atomically (a reader never sees half of it)."""
     p = Path(path)
-    tmp = p.with_name(p.name + ".tmp")
-    tmp.write_text(render_history(h, images=images), encoding="utf-8")
-    tmp.replace(p)
+    atomic_write_text(p, render_history(h, images=images))
     return p
 
 

@@ -32,7 +32,9 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from culvert_vision.errors import UserError
 from culvert_vision.report.findings import Finding, FindingsFile, _csv_safe
+from culvert_vision.runfolder.findings import POSITIVE_LABELS
 
 SHEET_COLUMNS = (
     "reviewer",
@@ -55,7 +57,7 @@ _NO = {"no", "n", "false", "0", "disagree", "disagreed"}
 _PARTLY = {"partially", "partly", "partial", "0.5"}
 
 
-class ReviewSheetError(ValueError):
+class ReviewSheetError(UserError, ValueError):
     """A review sheet cannot be scored; the message names file, row and the fix."""
 
 
@@ -99,7 +101,7 @@ def sheet_rows(ff: FindingsFile, reviewer: str = "", group: str = "") -> list[di
             row(scene, "scene", None, "Were significant defects missed in this scene? (yes/no)")
         )
         for f in fl:
-            if f.label in ("Confirmed", "Partially Confirmed") and f.description:
+            if f.label in POSITIVE_LABELS and f.description:
                 rows.append(row(scene, "description", f, f.description))
     return rows
 

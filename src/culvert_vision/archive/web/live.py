@@ -11,7 +11,7 @@ from typing import Any
 from culvert_vision.archive.models import Inspection, InspectionFile
 from culvert_vision.archive.store import BlobStore
 from culvert_vision.report.render import ReportImages
-from culvert_vision.report.runfolder import RunFolder, read_run
+from culvert_vision.runfolder import RunFolder, read_run
 
 #: The run's files the report reads besides its images.
 TEXT_FILES = ("findings.json", "mission.json", "truth.json", "journal.jsonl")
