@@ -42,6 +42,7 @@ from culvert_vision.archive.store import BlobStore
 from culvert_vision.archive.web import auth, pages
 from culvert_vision.archive.web import reviews as rv
 from culvert_vision.archive.web.pushserver import Limits, PushError, Receiver, Staging
+from culvert_vision.errors import UserError
 from culvert_vision.report.templating import make_environment
 
 if TYPE_CHECKING:
@@ -220,6 +221,11 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
 
     @app.exception_handler(ArchiveError)
     async def _archive_error(request: Request, exc: ArchiveError) -> Any:
+        return render_error(request, 422, str(exc))
+
+    @app.exception_handler(UserError)
+    async def _user_error(request: Request, exc: UserError) -> Any:
+        # e.g. a stored run folder that the run folder reader refuses (RunFolderError)
         return render_error(request, 422, str(exc))
 
     @app.exception_handler(LookupError)
