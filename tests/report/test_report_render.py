@@ -119,3 +119,29 @@ def test_real_robot_run_has_no_ground_truth_parts(tmp_path: Path) -> None:
     assert "Against ground truth" not in html
     assert 'class="truth"' not in html and "true defect" not in html
     assert html.count('<section class="finding"') == 2
+
+
+def test_condition_blocks_render_escaped(noisy_run: Path) -> None:
+    from culvert_vision.report.render import build_report_page
+    from culvert_vision.report.templating import make_environment
+    from culvert_vision.runfolder import read_run
+
+    page = build_report_page(read_run(noisy_run))
+    page.condition = {
+        "title": "Condition",
+        "rows": [("NBI", "6 <b>satisfactory</b>")],
+        "note": "suggested",
+    }
+    page.sections[0].condition = {
+        "title": "Condition CS2",
+        "rows": [("crack width", "0.4 mm")],
+        "figure": {"url": "data:image/jpeg;base64,AAAA", "alt": "scale bar", "caption": "bar"},
+    }
+    html = (
+        make_environment()
+        .get_template("report.html.j2")
+        .render(page=page, css="", title=page.title)
+    )
+    assert '<h2 id="condition">Condition</h2>' in html
+    assert "6 &lt;b&gt;satisfactory&lt;/b&gt;" in html and "<b>satisfactory" not in html
+    assert "Condition CS2" in html and 'src="data:image/jpeg;base64,AAAA"' in html

@@ -143,8 +143,12 @@ class IndexRow:
     description: str
 
 
-@dataclass(frozen=True)
+@dataclass
 class FindingSection:
+    """One finding's section; ``condition`` is its optional condition block (rendered by
+    ``partials/finding_condition.html.j2`` when set: ``title``, ``rows`` of (name, value),
+    ``figure`` {``url``, ``alt``, ``caption``})."""
+
     number: int
     id: str
     anchor: str
@@ -162,6 +166,7 @@ class FindingSection:
     closeups: list[CloseupView]
     no_closeup_note: bool
     warnings: list[str]
+    condition: dict[str, Any] | None = None
 
 
 @dataclass(frozen=True)
