@@ -19,6 +19,7 @@ from culvert_vision.archive.models import (
     Inspection,
     SceneReview,
     Track,
+    User,
 )
 from culvert_vision.archive.models import Finding as FindingRow
 from culvert_vision.report.findings import LABELS
@@ -465,3 +466,22 @@ def image_allowed(s: Session, sha256: str) -> bool:
         s.scalar(select(InspectionFile.id).where(InspectionFile.sha256 == sha256).limit(1))
         is not None
     )
+
+
+def metrics_for(
+    s: Session, user: User, inspection: int | None, culvert: str | None
+) -> dict[str, Any]:
+    """The reviewer metrics of one inspection, one culvert or everything, as ``user`` may see
+    them (a reviewer's per-reviewer rows are only their own)."""
+    from culvert_vision.archive.web import reviews as rv
+
+    ids = None
+    if inspection is not None:
+        ids = [get_inspection(s, inspection).id]
+    elif culvert is not None:
+        ids = [i["id"] for i in culvert_page(s, culvert)["inspections"]]
+    out = rv.metrics(rv.stored_answers(s, inspection_ids=ids))
+    if rv.visible_reviewer(user) is not None:  # a reviewer sees only their own row
+        out["per_reviewer"] = {k: v for k, v in out["per_reviewer"].items() if k == user.username}
+    out["scope"] = {"inspection": inspection, "culvert": culvert}
+    return out

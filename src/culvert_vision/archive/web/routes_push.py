@@ -1,0 +1,124 @@
+"""The server side of ``archive push`` under ``/api/push`` (robot tokens only): the manifest,
+each file verified as it arrives, then the import (see :mod:`.pushserver`)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import FastAPI, Request  # routes' annotations resolve from these names
+from fastapi.concurrency import run_in_threadpool
+from sqlalchemy import select
+
+from culvert_vision.archive.models import ApiToken
+from culvert_vision.archive.web.context import (
+    HttpError,
+    WebContext,
+)
+from culvert_vision.archive.web.pushserver import PushError, Receiver
+
+
+def add_routes(app: FastAPI, ctx: WebContext) -> None:
+    """Register this module's routes on ``app``."""
+
+    def robot(request: Request) -> ApiToken:
+        with ctx.archive.session() as s:
+            w = ctx.who_of(request, s)
+            if w.token is None:
+                raise HttpError(401, "push needs a robot token: Authorization: Bearer <token>")
+            return w.token
+
+    @app.post("/api/push")
+    async def push_manifest(request: Request) -> Any:
+        from culvert_vision.archive.models import Culvert, Inspection
+        from culvert_vision.archive.web.pushserver import parse_manifest
+
+        await run_in_threadpool(robot, request)
+        doc = await ctx.json_of(request)
+        m = parse_manifest(doc, ctx.cfg.limits)
+
+        def answer() -> dict[str, Any]:
+            with ctx.archive.session() as s:
+                if s.get(Culvert, m.culvert_id) is None:
+                    raise PushError(
+                        f"the archive has no culvert {m.culvert_id!r}: an admin "
+                        "adds it with `culvert-vision archive culvert add`",
+                        404,
+                    )
+                done = s.execute(
+                    select(Inspection.id, Inspection.mission_id).where(
+                        Inspection.manifest_sha256 == m.push_id
+                    )
+                ).first()
+            if done is not None:
+                return {
+                    "push_id": m.push_id,
+                    "inspection_id": done[0],
+                    "mission_id": done[1],
+                    "missing": [],
+                    "present": [f.path for f in m.files],
+                    "imported": True,
+                }
+            ctx.staging.open(m)
+            present = ctx.staging.present(m)
+            return {
+                "push_id": m.push_id,
+                "inspection_id": None,
+                "imported": False,
+                "missing": [f.path for f in m.files if f.path not in present],
+                "present": sorted(present),
+            }
+
+        return await run_in_threadpool(answer)
+
+    @app.put("/api/push/{push_id}/files/{path:path}")
+    async def push_file(request: Request, push_id: str, path: str) -> Any:
+        await run_in_threadpool(robot, request)
+        m = ctx.staging.manifest(push_id, ctx.cfg.limits)
+        declared = request.headers.get("content-length")
+        entry = m.by_path().get(path)
+        if entry is None:
+            raise PushError(f"{path} is not in this push's manifest", 404)
+        if declared is not None and declared.isdigit() and int(declared) != entry.size:
+            raise PushError(
+                f"{path}: Content-Length {declared} differs from the manifest's {entry.size} bytes",
+                413 if int(declared) > entry.size else 422,
+            )
+        rec = Receiver(ctx.staging, m, path)
+        try:
+            async for chunk in request.stream():
+                rec.write(chunk)
+            rec.finish()
+        except BaseException:
+            rec.abort()
+            raise
+        return {"path": path, "sha256": entry.sha256, "verified": True}
+
+    @app.post("/api/push/{push_id}/commit")
+    async def push_commit(request: Request, push_id: str) -> Any:
+        from culvert_vision.archive.importer import import_run
+
+        await run_in_threadpool(robot, request)
+        m = ctx.staging.manifest(push_id, ctx.cfg.limits)
+
+        def commit() -> dict[str, Any]:
+            present = ctx.staging.present(m)
+            missing = [f.path for f in m.files if f.path not in present]
+            if missing:
+                raise PushError(
+                    f"{len(missing)} file(s) have not arrived: " + ", ".join(missing[:5]), 409
+                )
+            with ctx.archive.session() as s:
+                res = import_run(s, ctx.store, ctx.staging.run_dir(m), m.culvert_id)
+                if res.inspection.manifest_sha256 != m.push_id:  # staged files are verified
+                    raise PushError("the staged run differs from its manifest", 409)
+                out = {
+                    "inspection_id": res.inspection.id,
+                    "created": res.created,
+                    "notes": res.notes,
+                    "culvert_id": m.culvert_id,
+                    "mission_id": res.inspection.mission_id,
+                }
+            ctx.staging.discard(m.push_id)
+            return out
+
+        return await run_in_threadpool(commit)
