@@ -457,3 +457,24 @@ def test_review_api_shows_only_own_answers(app: Any, web: WebArchive) -> None:
     form = two.get(f"/api/inspections/{iid}/review").json()
     assert all(sc["missed"] is None or sc["scene"] != scene for sc in form["scenes"])
     assert form["scenes"][0]["frame"] is None or len(form["scenes"][0]["frame"]) == 64
+
+
+def test_metrics_added_up_in_sql_equal_the_review_score_maths(web: WebArchive) -> None:
+    from culvert_vision.archive.web import reviews as rv
+
+    with web.archive.session() as s:
+        fast = rv.metrics_of(s)
+        slow = rv.metrics(rv.stored_answers(s))
+    assert slow["answers"] > 0 and fast["answers"] == slow["answers"]
+
+    def scenes(d: dict[str, Any]) -> dict[tuple[str, str], tuple[Any, ...]]:
+        return {(x["group"], x["scene"]): (x["rar"], x["cc"], x["dds"]) for x in d["per_scene"]}
+
+    assert scenes(fast).keys() == scenes(slow).keys()
+    for k, v in scenes(slow).items():
+        assert scenes(fast)[k] == pytest.approx(v)
+    for part in ("per_group", "per_reviewer"):
+        assert fast[part].keys() == slow[part].keys()
+        for k, v in slow[part].items():
+            assert fast[part][k] == pytest.approx(v)
+    assert fast["overall"] == pytest.approx(slow["overall"])

@@ -243,29 +243,46 @@ def _mean(v: Sequence[float]) -> float | None:
     return sum(v) / len(v) if v else None
 
 
+@dataclass
+class SceneSums:
+    """Sums and counts of one (group, scene)'s answers, of which its scores are the means (so
+    a database can add them up and hand over only these)."""
+
+    agreed: float = 0.0  # roi answers: 1 agree, 0.5 partially, 0 not
+    rois: int = 0
+    missed: float = 0.0  # scene answers: 1 when significant defects were missed
+    scenes: int = 0
+    score: float = 0.0  # description scores, 1-3
+    descriptions: int = 0
+
+    def add(self, item: str, value: float) -> None:
+        if item == "roi":
+            self.agreed, self.rois = self.agreed + value, self.rois + 1
+        elif item == "scene":
+            self.missed, self.scenes = self.missed + value, self.scenes + 1
+        else:
+            self.score, self.descriptions = self.score + value, self.descriptions + 1
+
+    def scores(self, group: str, scene: str) -> SceneScore:
+        """RAR = agreed / ROI answers; CC = share saying nothing significant was missed;
+        DDS = mean description score (None where the scene has no such answer)."""
+        return SceneScore(
+            group,
+            scene,
+            self.agreed / self.rois if self.rois else None,
+            1.0 - self.missed / self.scenes if self.scenes else None,
+            self.score / self.descriptions if self.descriptions else None,
+        )
+
+
 def scene_scores(answers: Iterable[Answer]) -> list[SceneScore]:
     """Per (group, scene) RAR, CC and DDS from answers (unanswered questions are left out)."""
-    acc: dict[tuple[str, str], dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
-    order: list[tuple[str, str]] = []
+    acc: dict[tuple[str, str], SceneSums] = {}
     for a in answers:
-        key = (a.group, a.scene)
-        if key not in acc:
-            order.append(key)
-        bucket = acc[key]
-        if a.value is None:
-            continue
-        if a.item == "roi":
-            bucket["rar"].append(a.value)
-        elif a.item == "scene":
-            bucket["cc"].append(1.0 - a.value)  # CC: nothing significant missed
-        else:
-            bucket["dds"].append(a.value)
-    return [
-        SceneScore(
-            g, s, _mean(acc[(g, s)]["rar"]), _mean(acc[(g, s)]["cc"]), _mean(acc[(g, s)]["dds"])
-        )
-        for g, s in order
-    ]
+        sums = acc.setdefault((a.group, a.scene), SceneSums())
+        if a.value is not None:
+            sums.add(a.item, a.value)
+    return [sums.scores(g, sc) for (g, sc), sums in acc.items()]
 
 
 def group_means(scores: Iterable[SceneScore]) -> dict[str, dict[str, Any]]:
@@ -285,17 +302,45 @@ def group_means(scores: Iterable[SceneScore]) -> dict[str, dict[str, Any]]:
     return out
 
 
+def reviewer_row(groups: Iterable[str], scores: Iterable[SceneScore]) -> dict[str, Any]:
+    """One reviewer's means over the scenes they answered (their scene scores pooled)."""
+    pooled = group_means(replace(sc, group="_") for sc in scores).get("_")
+    empty = {"scenes": 0, "rar": None, "cc": None, "dds": None, "dds_scenes": 0}
+    return {"group": ",".join(sorted(set(groups))), **(pooled or empty)}
+
+
 def reviewer_means(answers: Iterable[Answer]) -> dict[str, dict[str, Any]]:
     """Per reviewer: the same scores over the scenes that reviewer answered."""
     by: dict[str, list[Answer]] = defaultdict(list)
     for a in answers:
         by[a.reviewer].append(a)
-    out = {}
-    for r, ans in by.items():
-        groups = sorted({a.group for a in ans})
-        pooled = group_means(scene_scores(replace(a, group="_") for a in ans))["_"]
-        out[r] = {"group": ",".join(groups), **pooled}
-    return out
+    return {
+        r: reviewer_row((a.group for a in ans), scene_scores(replace(a, group="_") for a in ans))
+        for r, ans in by.items()
+    }
+
+
+def summarise(
+    per_scene: Sequence[SceneScore],
+    per_reviewer: dict[str, dict[str, Any]],
+    answers: int,
+    unanswered: int = 0,
+) -> dict[str, Any]:
+    """The scores' report: per scene, per group (mean over its scenes), per reviewer and
+    overall (the mean of the group means, as the paper's 67.96 % RAR)."""
+    groups = group_means(per_scene)
+
+    def overall(key: str) -> float | None:
+        return _mean([v[key] for v in groups.values() if v[key] is not None])
+
+    return {
+        "per_scene": [sc.__dict__ for sc in per_scene],
+        "per_group": groups,
+        "per_reviewer": per_reviewer,
+        "overall": {"rar": overall("rar"), "cc": overall("cc"), "dds": overall("dds")},
+        "answers": answers,
+        "unanswered": unanswered,
+    }
 
 
 def score_answers(
@@ -303,22 +348,12 @@ def score_answers(
 ) -> dict[str, Any]:
     """RAR, CC and DDS per scene, per group, per reviewer and overall (mean of the group
     means) from answers (a sheet's, or the archive's stored reviews) and per-scene scores."""
-    per_scene = scene_scores(answers) + list(summaries)
-    groups = group_means(per_scene)
-
-    def overall(key: str) -> float | None:
-        vals = [v[key] for v in groups.values() if v[key] is not None]
-        return _mean(vals)
-
-    unanswered = sum(a.value is None for a in answers)
-    return {
-        "per_scene": [s.__dict__ for s in per_scene],
-        "per_group": groups,
-        "per_reviewer": reviewer_means(answers) if answers else {},
-        "overall": {"rar": overall("rar"), "cc": overall("cc"), "dds": overall("dds")},
-        "answers": len(answers),
-        "unanswered": unanswered,
-    }
+    return summarise(
+        scene_scores(answers) + list(summaries),
+        reviewer_means(answers) if answers else {},
+        len(answers),
+        sum(a.value is None for a in answers),
+    )
 
 
 def score_sheets(paths: Sequence[str | Path], *, group: str | None = None) -> dict[str, Any]:

@@ -480,7 +480,7 @@ def metrics_for(
         ids = [get_inspection(s, inspection).id]
     elif culvert is not None:
         ids = [i["id"] for i in culvert_page(s, culvert)["inspections"]]
-    out = rv.metrics(rv.stored_answers(s, inspection_ids=ids))
+    out = rv.metrics_of(s, inspection_ids=ids)
     if rv.visible_reviewer(user) is not None:  # a reviewer sees only their own row
         out["per_reviewer"] = {k: v for k, v in out["per_reviewer"].items() if k == user.username}
     out["scope"] = {"inspection": inspection, "culvert": culvert}

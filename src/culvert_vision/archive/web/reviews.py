@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any
 
-from sqlalchemy import select
+from sqlalchemy import case, func, select
 from sqlalchemy.orm import Session
 
 from culvert_vision.archive.errors import ArchiveError
@@ -30,7 +30,14 @@ from culvert_vision.archive.models import (
     User,
 )
 from culvert_vision.report.findings import _csv_safe
-from culvert_vision.report.review import SHEET_COLUMNS, Answer, score_answers
+from culvert_vision.report.review import (
+    SHEET_COLUMNS,
+    Answer,
+    SceneSums,
+    reviewer_row,
+    score_answers,
+    summarise,
+)
 
 #: What a verdict counts for in RAR (agreement with the proposal's reasoning).
 VERDICT_VALUE: dict[str, float] = {
@@ -259,6 +266,78 @@ def stored_answers(
 def metrics(answers: Iterable[StoredAnswer]) -> dict[str, Any]:
     """RAR, CC and DDS (per scene, group, reviewer, overall) of stored answers."""
     return score_answers([a.as_answer() for a in answers])
+
+
+def metrics_of(s: Session, *, inspection_ids: Sequence[int] | None = None) -> dict[str, Any]:
+    """The same as ``metrics(stored_answers(s, ...))``, with the per-scene sums and counts
+    added up by the database (GROUP BY group or reviewer, inspection, scene): a page over
+    tens of thousands of reviews reads a few hundred rows, not every review."""
+    group = func.coalesce(User.reviewer_group, NO_GROUP)
+    value = case(*((FindingReview.verdict == v, x) for v, x in VERDICT_VALUE.items()), else_=0.0)
+    by_group: dict[tuple[str, str], SceneSums] = {}
+    by_reviewer: dict[str, tuple[str, dict[str, SceneSums]]] = {}
+    n = 0
+
+    def sums(who: Any, key: Any) -> SceneSums:
+        return by_group.setdefault((who, key), SceneSums())
+
+    def rsums(name: str, grp: str, key: str) -> SceneSums:
+        return by_reviewer.setdefault(name, (grp, {}))[1].setdefault(key, SceneSums())
+
+    fq = (
+        select(
+            User.username,
+            group,
+            Inspection.mission_id,
+            Finding.scene,
+            func.sum(value),
+            func.count(),
+            func.sum(FindingReview.description_score),
+            func.count(FindingReview.description_score),
+        )
+        .join(Finding, FindingReview.finding_id == Finding.id)
+        .join(Inspection, Finding.inspection_id == Inspection.id)
+        .join(User, FindingReview.reviewer_id == User.id)
+        .group_by(User.username, group, Inspection.mission_id, Finding.scene)
+        .order_by(Inspection.mission_id, Finding.scene, User.username)
+    )
+    sq = (
+        select(
+            User.username,
+            group,
+            Inspection.mission_id,
+            SceneReview.scene,
+            func.sum(case((SceneReview.missed, 1.0), else_=0.0)),
+            func.count(),
+        )
+        .join(Inspection, SceneReview.inspection_id == Inspection.id)
+        .join(User, SceneReview.reviewer_id == User.id)
+        .group_by(User.username, group, Inspection.mission_id, SceneReview.scene)
+        .order_by(Inspection.mission_id, SceneReview.scene, User.username)
+    )
+    if inspection_ids is not None:
+        fq = fq.where(Finding.inspection_id.in_(list(inspection_ids)))
+        sq = sq.where(SceneReview.inspection_id.in_(list(inspection_ids)))
+    for name, grp, mission, scene, agreed, rois, score, descs in s.execute(fq).all():
+        key = f"{mission}/{scene}"
+        for acc in (sums(grp, key), rsums(name, grp, key)):
+            acc.agreed += float(agreed or 0.0)
+            acc.rois += int(rois)
+            acc.score += float(score or 0.0)
+            acc.descriptions += int(descs)
+        n += int(rois) + int(descs)
+    for name, grp, mission, scene, missed, count in s.execute(sq).all():
+        key = f"{mission}/{scene}"
+        for acc in (sums(grp, key), rsums(name, grp, key)):
+            acc.missed += float(missed or 0.0)
+            acc.scenes += int(count)
+        n += int(count)
+    per_scene = [acc.scores(g, key) for (g, key), acc in sorted(by_group.items())]
+    per_reviewer = {
+        name: reviewer_row([grp], [acc.scores("_", key) for key, acc in scenes.items()])
+        for name, (grp, scenes) in sorted(by_reviewer.items())
+    }
+    return summarise(per_scene, per_reviewer, n)
 
 
 def sheet_csv(answers: Iterable[StoredAnswer]) -> str:
