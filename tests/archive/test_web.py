@@ -478,3 +478,27 @@ def test_metrics_added_up_in_sql_equal_the_review_score_maths(web: WebArchive) -
         for k, v in slow[part].items():
             assert fast[part][k] == pytest.approx(v)
     assert fast["overall"] == pytest.approx(slow["overall"])
+
+
+def test_metrics_cache_follows_every_review_change(web: WebArchive) -> None:
+    from culvert_vision.archive.web import reviews as rv
+
+    cache = rv.MetricsCache()
+    iid = _inspection_ids(web)[web.hostile_run.name]
+    with web.archive.session() as s:
+        sme = s.scalar(select(m.User).where(m.User.username == "sme1"))
+        f = s.scalar(select(m.Finding).where(m.Finding.inspection_id == iid).limit(1))
+        assert sme is not None and f is not None
+        before = cache.get(s, "all", None)["per_group"]["SME"]["rar"]
+        assert cache.get(s, "all", None)["per_group"]["SME"]["rar"] == before  # a hit
+        old = s.scalar(
+            select(m.FindingReview.verdict).where(
+                m.FindingReview.finding_id == f.id, m.FindingReview.reviewer_id == sme.id
+            )
+        )
+        new = "Not Confirmed" if old != "Not Confirmed" else "Confirmed"
+        rv.save_finding_review(s, sme, f.id, new)
+    with web.archive.session() as s:
+        after = cache.get(s, "all", None)["per_group"]["SME"]["rar"]
+        assert after != before
+        assert after == pytest.approx(rv.metrics_of(s)["per_group"]["SME"]["rar"])

@@ -17,6 +17,7 @@ from culvert_vision.archive.models import ApiToken, AuthSession, User
 from culvert_vision.archive.store import BlobStore
 from culvert_vision.archive.web import auth
 from culvert_vision.archive.web.pushserver import Limits, Staging
+from culvert_vision.archive.web.reviews import MetricsCache
 
 if TYPE_CHECKING:
     import jinja2
@@ -124,6 +125,7 @@ class WebContext:
     css: Markup
     secret: bytes
     throttle: auth.SignInThrottle
+    metrics: MetricsCache = field(default_factory=MetricsCache)
 
     @contextmanager
     def reading(self) -> Iterator[Session]:

@@ -469,10 +469,15 @@ def image_allowed(s: Session, sha256: str) -> bool:
 
 
 def metrics_for(
-    s: Session, user: User, inspection: int | None, culvert: str | None
+    s: Session,
+    user: User,
+    inspection: int | None,
+    culvert: str | None,
+    cache: Any = None,
 ) -> dict[str, Any]:
     """The reviewer metrics of one inspection, one culvert or everything, as ``user`` may see
-    them (a reviewer's per-reviewer rows are only their own)."""
+    them (a reviewer's per-reviewer rows are only their own); ``cache``: a
+    :class:`~.reviews.MetricsCache`."""
     from culvert_vision.archive.web import reviews as rv
 
     ids = None
@@ -480,7 +485,10 @@ def metrics_for(
         ids = [get_inspection(s, inspection).id]
     elif culvert is not None:
         ids = [i["id"] for i in culvert_page(s, culvert)["inspections"]]
-    out = rv.metrics_of(s, inspection_ids=ids)
+    if cache is not None:
+        out = cache.get(s, (inspection, culvert), ids)
+    else:
+        out = rv.metrics_of(s, inspection_ids=ids)
     if rv.visible_reviewer(user) is not None:  # a reviewer sees only their own row
         out["per_reviewer"] = {k: v for k, v in out["per_reviewer"].items() if k == user.username}
     out["scope"] = {"inspection": inspection, "culvert": culvert}

@@ -340,6 +340,43 @@ def metrics_of(s: Session, *, inspection_ids: Sequence[int] | None = None) -> di
     return summarise(per_scene, per_reviewer, n)
 
 
+def review_state(s: Session) -> tuple[Any, ...]:
+    """A fingerprint of every stored review (counts, last ids, last changes): it changes
+    whenever a review is added, changed or deleted, and costs two index lookups."""
+    out: list[Any] = []
+    for t in (FindingReview, SceneReview):
+        out.extend(s.execute(select(func.count(), func.max(t.id), func.max(t.updated_at))).one())
+    return tuple(out)
+
+
+class MetricsCache:
+    """The metrics of each scope (all, an inspection's, a culvert's), kept until a review
+    changes (:func:`review_state`): summing every review of a large archive takes seconds,
+    reading the fingerprint a millisecond. Bounded; one per app."""
+
+    def __init__(self, size: int = 64) -> None:
+        import threading
+
+        self.size = size
+        self._data: dict[Any, tuple[tuple[Any, ...], dict[str, Any]]] = {}
+        self._lock = threading.Lock()
+
+    def get(self, s: Session, scope: Any, inspection_ids: Sequence[int] | None) -> dict[str, Any]:
+        import copy
+
+        state = review_state(s)
+        with self._lock:
+            hit = self._data.get(scope)
+        if hit is not None and hit[0] == state:
+            return copy.deepcopy(hit[1])
+        out = metrics_of(s, inspection_ids=inspection_ids)
+        with self._lock:
+            if len(self._data) >= self.size:
+                self._data.pop(next(iter(self._data)))
+            self._data[scope] = (state, out)
+        return copy.deepcopy(out)
+
+
 def sheet_csv(answers: Iterable[StoredAnswer]) -> str:
     """Stored answers as a review sheet (``review-score`` reads it back to the same scores)."""
     buf = io.StringIO()

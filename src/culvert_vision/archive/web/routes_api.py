@@ -59,7 +59,9 @@ def add_routes(app: FastAPI, ctx: WebContext) -> None:
         request: Request, inspection: int | None = None, culvert: str | None = None
     ) -> Any:
         with ctx.reading() as s:
-            return pages.metrics_for(s, user_of(ctx.signed_in(request, s)), inspection, culvert)
+            return pages.metrics_for(
+                s, user_of(ctx.signed_in(request, s)), inspection, culvert, ctx.metrics
+            )
 
     def review_json(r: FindingReview) -> dict[str, Any]:
         return {

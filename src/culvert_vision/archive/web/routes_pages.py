@@ -256,7 +256,7 @@ def add_page_routes(app: FastAPI, ctx: WebContext) -> None:
     ) -> Any:
         with ctx.reading() as s:
             w = ctx.signed_in(request, s)
-            data = pages.metrics_for(s, user_of(w), inspection, culvert)
+            data = pages.metrics_for(s, user_of(w), inspection, culvert, ctx.metrics)
             return ctx.page(request, "metrics.html.j2", w, title="Reviewer metrics", mt=data)
 
 
@@ -280,7 +280,9 @@ def add_download_routes(app: FastAPI, ctx: WebContext) -> None:
         request: Request, inspection: int | None = None, culvert: str | None = None
     ) -> Any:
         with ctx.reading() as s:
-            data = pages.metrics_for(s, user_of(ctx.signed_in(request, s)), inspection, culvert)
+            data = pages.metrics_for(
+                s, user_of(ctx.signed_in(request, s)), inspection, culvert, ctx.metrics
+            )
         buf = io.StringIO()
         wr = csv.writer(buf)
         wr.writerow(["level", "group", "scene", "rar", "cc", "dds"])
@@ -306,7 +308,9 @@ def add_download_routes(app: FastAPI, ctx: WebContext) -> None:
         request: Request, inspection: int | None = None, culvert: str | None = None
     ) -> Any:
         with ctx.reading() as s:
-            data = pages.metrics_for(s, user_of(ctx.signed_in(request, s)), inspection, culvert)
+            data = pages.metrics_for(
+                s, user_of(ctx.signed_in(request, s)), inspection, culvert, ctx.metrics
+            )
         return download(json.dumps(data, indent=2), "metrics.json", "application/json")
 
     @app.get("/downloads/culverts.csv")
