@@ -362,19 +362,19 @@ class MetricsCache:
         self._lock = threading.Lock()
 
     def get(self, s: Session, scope: Any, inspection_ids: Sequence[int] | None) -> dict[str, Any]:
-        import copy
-
+        """The metrics of ``scope``: a shallow copy (replace its keys, do not change its
+        values in place)."""
         state = review_state(s)
         with self._lock:
             hit = self._data.get(scope)
         if hit is not None and hit[0] == state:
-            return copy.deepcopy(hit[1])
+            return dict(hit[1])
         out = metrics_of(s, inspection_ids=inspection_ids)
         with self._lock:
             if len(self._data) >= self.size:
                 self._data.pop(next(iter(self._data)))
             self._data[scope] = (state, out)
-        return copy.deepcopy(out)
+        return dict(out)
 
 
 def sheet_csv(answers: Iterable[StoredAnswer]) -> str:
