@@ -509,6 +509,25 @@ def store_growth(runs: list[Path], work: Path, log: Callable[[str], None]) -> di
     }
 
 
+def measure_existing(url: str, review_share: float, log: Callable[[str], None]) -> dict[str, Any]:
+    """The queries on an archive built earlier (e.g. by a build that was cut off)."""
+    a = open_archive(url)
+    with a.sessions() as s:
+        n_c = int(s.scalar(select(func.count()).select_from(m.Culvert)) or 0)
+        n_i = int(s.scalar(select(func.count()).select_from(m.Inspection)) or 0)
+        n_r = int(s.scalar(select(func.count()).select_from(m.FindingReview)) or 0)
+    log(f"existing archive: {n_c} culverts, {n_i} inspections, {db_bytes(a) / 1e6:.0f} MB")
+    out: dict[str, Any] = {"culverts": n_c, "inspections": n_i, "db_bytes": db_bytes(a)}
+    if n_r == 0:
+        out["finding_reviews"] = add_reviews(a, review_share, np.random.default_rng(5))
+    out.update(measure(a, n_c - 1, np.random.default_rng(9)))  # the last may be half built
+    for k, v in out.items():
+        if k.endswith("_ms"):
+            log(f"  {k}: {v:.1f} ms")
+    a.dispose()
+    return out
+
+
 # -- main ----------------------------------------------------------------------------------------
 @contextlib.contextmanager
 def backend_url(name: str, work: Path) -> Iterator[str]:
@@ -533,6 +552,9 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2, help="build processes (culverts in parallel)")
     ap.add_argument("--review-share", type=float, default=0.1, help="share of inspections reviewed")
     ap.add_argument("--skip-store", action="store_true", help="no store-growth part")
+    ap.add_argument(
+        "--existing", help="measure an archive already built (its URL) instead of building one"
+    )
     ap.add_argument("--runs", type=Path, nargs="*", default=[], help="run folders for the store")
     args = ap.parse_args()
     # A kill (SIGTERM) unwinds like Ctrl-C, so a throwaway PostgreSQL is stopped and deleted.
@@ -548,6 +570,10 @@ def main() -> None:
         if not args.skip_store:
             log("store growth on run folders:")
             results["store"] = store_growth(list(args.runs), work, log)
+        if args.existing:
+            results["existing"] = measure_existing(args.existing, args.review_share, log)
+            print(json.dumps(results))
+            return
         backends = ["sqlite", "postgresql"] if args.backend == "both" else [args.backend]
         for name in backends:
             log(f"{name}: building {n_c} culverts x {args.inspections} inspections")
