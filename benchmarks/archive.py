@@ -3,7 +3,7 @@ Canal Corporation inspects 2,065 structures), on SQLite and on PostgreSQL.
 
 Per backend it builds the archive inspection by inspection through the importer's own path
 (:func:`culvert_vision.archive.importer.add_inspection`: rows, then the incremental track
-update) from synthetic inspections held in memory (findings from ``report/testing.py``'s error
+update) from synthetic inspections held in memory (findings from ``tests/synthetic_runs.py``'s error
 model on a drifting truth: defects grow, get repaired, new ones appear; odometry offsets of a
 few decimetres; camera-1 frames every 5 m with their poses), then adds reviews and measures:
 
@@ -54,9 +54,17 @@ from culvert_vision.archive.store import BlobStore
 from culvert_vision.archive.testing import TemporaryPostgres, temporary_database
 from culvert_vision.config.rig import load_rig
 from culvert_vision.geometry.rig import Rig
-from culvert_vision.report.findings import SCHEMA_ID, parse_findings
-from culvert_vision.report.runfolder import RunFolder
-from culvert_vision.report.testing import ErrorModel, simulate_findings, synthetic_truth
+from culvert_vision.runfolder import RunFolder
+from culvert_vision.runfolder.findings import SCHEMA_ID, parse_findings
+
+# The synthetic run folders and their error model are test helpers (tests/synthetic_runs.py).
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from synthetic_runs import (
+    ErrorModel,
+    simulate_findings,
+    synthetic_truth,
+    write_synthetic_run,
+)
 
 PG_ENV = "CULVERT_VISION_TEST_POSTGRES_URL"
 TWO_PI = 2.0 * math.pi
@@ -147,7 +155,7 @@ def synthetic_inspection(
         "started": started.isoformat(),
         "config": {"nominal_radius_m": truth["culvert"]["radius_m"]},
     }
-    return RunFolder(Path(mission_id), parse_findings(doc), mission, None, events, [])
+    return RunFolder(Path(mission_id), parse_findings(doc), rig, mission, None, events, [])
 
 
 # -- building ----------------------------------------------------------------------------------
@@ -454,7 +462,11 @@ def measure_http(a: Archive, sample: list[str]) -> dict[str, Any]:
 
         return call
 
+    t0 = time.perf_counter()
+    get("/metrics")()  # the first view computes; later ones may be served from a cache
+    first_metrics_ms = 1000.0 * (time.perf_counter() - t0)
     return {
+        "http_metrics_page_first_ms": first_metrics_ms,
         "http_culvert_page_ms": median_ms(get("/culverts/{}"), 20),
         "http_culverts_list_ms": median_ms(get("/"), 5),
         "http_metrics_page_ms": median_ms(get("/metrics"), 3),
@@ -472,8 +484,6 @@ def _csrf_of(html: str) -> str:
 def store_growth(runs: list[Path], work: Path, log: Callable[[str], None]) -> dict[str, Any]:
     """Import run folders of one culvert in order; the store's growth against the folders."""
     if not runs:
-        from culvert_vision.report.testing import write_synthetic_run
-
         quarter = {"frame_size": (320, 180), "closeup_size": (612, 512)}
         runs = [
             write_synthetic_run(work / f"syn-{k}", seed=k, n_defects=8, length_m=66.0, **quarter)
