@@ -24,8 +24,8 @@ from culvert_vision.archive.store import BlobStore
 from culvert_vision.archive.web import auth, pages
 from culvert_vision.archive.web import reviews as rv
 from culvert_vision.archive.web.context import (
-    _WEB_CSS,
     CSP,
+    WEB_CSS,
     WEB_TEMPLATES,
     HttpError,
     WebConfig,
@@ -60,7 +60,7 @@ def make_context(archive: Archive, config: WebConfig | None = None) -> WebContex
         store=BlobStore(archive.store_root),
         staging=Staging(archive.store_root / "incoming"),
         env=env,
-        css=Markup(REPORT_CSS + _WEB_CSS),  # our own stylesheet, kept as it is
+        css=Markup(REPORT_CSS + WEB_CSS),  # our own stylesheet, kept as it is
         secret=secret,
         throttle=auth.SignInThrottle(cfg.sign_in_limit, cfg.sign_in_window_s),
     )

@@ -36,7 +36,7 @@ MAX_FORM_BYTES = 2 * 1024 * 1024
 MAX_JSON_BYTES = 16 * 1024 * 1024
 PER_PAGE = 100  # culverts a list page shows (an owner may have thousands)
 
-_WEB_CSS = """
+WEB_CSS = """
 nav.top{display:flex;gap:16px;align-items:center;background:#173a5a;color:#fff;padding:8px 28px;
 font-size:14px}
 nav.top a{color:#fff;text-decoration:none}nav.top a:hover{text-decoration:underline}
