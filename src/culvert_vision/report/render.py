@@ -167,6 +167,7 @@ class FindingSection:
     no_closeup_note: bool
     warnings: list[str]
     condition: dict[str, Any] | None = None
+    condition_html: Markup | None = None
 
 
 @dataclass(frozen=True)
@@ -207,6 +208,8 @@ class ReportPage:
     notes: list[str]
     frames: list[tuple[str, int, int, str]] = field(default_factory=list)
     condition: dict[str, Any] | None = None
+    #: the condition coding's summary as the condition module draws it (it escapes its texts)
+    condition_html: Markup | None = None
 
 
 def _angle_of_clock(clock_h: float) -> float:
@@ -648,8 +651,11 @@ def build_report_page(
     evaluation: dict[str, Any] | None = None,
     *,
     images: ReportImages | None = None,
+    condition: Any = None,
 ) -> ReportPage:
-    """The report's data from a decoded run folder (the stages above, in page order)."""
+    """The report's data from a decoded run folder (the stages above, in page order);
+    ``condition`` (a ``culvert_vision.condition.ConditionReport``) adds the condition summary
+    and each coded finding's block."""
     ff = run.findings
     fl = sorted(ff.findings, key=lambda f: f.sort_key)
     numbers = {f.id: i + 1 for i, f in enumerate(fl)}
@@ -682,6 +688,15 @@ def build_report_page(
         )
         for f in fl
     ]
+    summary_html = None
+    if condition is not None:
+        from culvert_vision.condition import report_html as cond_html
+
+        coded = condition.by_finding()
+        summary_html = _markup(cond_html.summary_html(condition))
+        for sec in sections:
+            block = cond_html.finding_html(run.path, coded.get(sec.id))
+            sec.condition_html = _markup(block) if block else None
     return ReportPage(
         title=f"Culvert inspection report · {culvert} · {run.mission_id}",
         culvert=culvert,
@@ -701,12 +716,14 @@ def build_report_page(
         run_name=run.path.name,
         notes=list(run.notes),
         frames=list(images.frames.values()),
+        condition_html=summary_html,
     )
 
 
 def render_report(
     run: RunFolder,
     evaluation: dict[str, Any] | None = None,
+    condition: Any = None,
     *,
     env: jinja2.Environment | None = None,
     images: ReportImages | None = None,
@@ -714,8 +731,10 @@ def render_report(
     **context: Any,
 ) -> str:
     """The report as HTML text: :func:`build_report_page`, then ``template`` (another
-    environment's template may extend ``report.html.j2``; ``context`` is passed to it)."""
-    page = build_report_page(run, evaluation, images=images)
+    environment's template may extend ``report.html.j2``; ``context`` is passed to it);
+    ``condition`` (a ``culvert_vision.condition.ConditionReport``) adds the condition summary
+    and codes."""
+    page = build_report_page(run, evaluation, images=images, condition=condition)
     env = env or make_environment()
     context.setdefault("title", page.title)
     return env.get_template(template).render(page=page, css=_markup(CSS), **context)
@@ -821,24 +840,37 @@ CSS = (
 )
 
 
-def write_report(run_dir: str | Path, *, pdf: bool = False) -> Path:
-    """Write ``report.html`` and ``findings.csv`` into the run folder from its files; with
-    ``pdf``, also ``report.pdf`` when a PDF engine (headless Chromium) is installed, else a
-    warning says it was skipped. Returns the HTML path. Derived files are replaced atomically
-    (a reader never sees half a report); the mission's own records are never touched."""
+def write_report(
+    run_dir: str | Path,
+    *,
+    pdf: bool = False,
+    condition_config: str | Path | None = None,
+    culvert: str | Path | None = None,
+) -> Path:
+    """Write ``report.html`` and ``findings.csv`` into the run folder from its files, and the
+    condition coding's files (``condition.json``, ``condition_elements.csv``,
+    ``findings.geojson`` where the culvert has a site); with ``pdf``, also ``report.pdf``
+    when a PDF engine (headless Chromium) is installed, else a warning says it was skipped.
+    Returns the HTML path. Derived files are replaced atomically (a reader never sees half a
+    report); the mission's own records are never touched."""
+    from culvert_vision.condition.export import code_run_for_report
+
     run = read_run(run_dir)
+    condition, csv_extra = code_run_for_report(run, condition_config, culvert)
     evaluation = None
     if run.truth is not None:
         from culvert_vision.report.evaluation import evaluate_run
 
         try:
-            evaluation = evaluate_run(run.path)
+            evaluation = evaluate_run(run.path, condition)
         except (ValueError, KeyError, TypeError) as exc:
             run.notes.append(f"evaluation against truth.json failed: {exc}")
     html_path = run.layout.report_html
-    atomic_write_text(html_path, render_report(run, evaluation))
+    atomic_write_text(html_path, render_report(run, evaluation, condition))
     write_findings_csv(
-        sorted(run.findings.findings, key=lambda f: f.sort_key), run.layout.findings_csv
+        sorted(run.findings.findings, key=lambda f: f.sort_key),
+        run.layout.findings_csv,
+        *csv_extra,
     )
     if pdf:
         write_pdf(html_path)
