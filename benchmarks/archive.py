@@ -438,15 +438,16 @@ def measure_http(a: Archive, sample: list[str]) -> dict[str, Any]:
         from culvert_vision.archive.web.app import create_app
     except ImportError:
         return {}
+    admin = f"bench-admin-{os.getpid()}"  # a fresh account on an archive measured before
     with a.session() as s:
-        auth.create_user(s, "bench-admin", "bench-password-123", "admin")
+        auth.create_user(s, admin, "bench-password-123", "admin")
     # The session cookie is Secure (__Host-): the client must speak https to get it back.
     client = TestClient(create_app(a), base_url="https://testserver")
     page = client.get("/login")
     token = _csrf_of(page.text)
     resp = client.post(
         "/login",
-        data={"username": "bench-admin", "password": "bench-password-123", "csrf_token": token},
+        data={"username": admin, "password": "bench-password-123", "csrf_token": token},
         follow_redirects=False,
     )
     if resp.status_code >= 400:
