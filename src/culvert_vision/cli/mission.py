@@ -271,7 +271,7 @@ def _open_runner(
     if resume is not None and replay is not None:
         raise InputError("use either --resume or --replay, not both")
     if resume is not None:
-        runner = launch.resume(resume)
+        runner = launch.resume(resume, robot=opts.robot)  # --robot: a corrected profile
         console().print(
             f"resuming {resume}: {len(runner.state.frames)} frames, "
             f"{len(runner.state.captures)} close-ups already done"

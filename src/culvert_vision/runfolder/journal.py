@@ -41,6 +41,8 @@ class Entry(StrEnum):
     ASSESSMENT = "assessment"  # (AssessmentReady)
     FAULT = "fault"  # a hardware fault or an interrupt (HardwareFaulted)
     SAFE_STATE = "safe_state"
+    BATTERY_LOW = "battery_low"  # below the return threshold (BatteryLow)
+    RETURNED = "returned"  # back at the entrance portal (ReturnedToPortal)
     FINDINGS = "findings"  # findings.json written (FindingsWritten)
     MISSION_END = "mission_end"
 
