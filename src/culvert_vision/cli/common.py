@@ -38,13 +38,15 @@ def print_json(obj: Any) -> None:
 
 
 def console() -> Console:
-    return Console(stderr=False, highlight=False)
+    return Console(stderr=False, highlight=False, emoji=False)
 
 
 def print_error(message: str) -> None:
     """One red ``error:`` message on stderr."""
     # The message is data (it may hold "[...]"), so escape it from rich's markup.
-    Console(stderr=True).print(f"[bold red]error:[/] {escape(message)}", highlight=False)
+    Console(stderr=True, emoji=False).print(
+        f"[bold red]error:[/] {escape(message)}", highlight=False
+    )
 
 
 @contextmanager
