@@ -123,10 +123,23 @@ def test_interface_build_is_current_and_keyed_by_the_sources(tmp_path: Any) -> N
 
     bi.ensure()
     assert bi.is_current()
-    copy = tmp_path / "pkg"
-    shutil.copytree(bi.source_dir(), copy)
+    copy = tmp_path / "interfaces"
+    shutil.copytree(bi.interfaces_dir(), copy)
     assert bi.source_digest(copy) == bi.source_digest()
-    (copy / "action" / "MoveAxial.action").write_text("float64 x_m\n---\n---\n")
+    (copy / "culvert_vision_interfaces" / "action" / "MoveAxial.action").write_text(
+        "float64 x_m\n---\n---\n"
+    )
+    assert bi.source_digest(copy) != bi.source_digest()
+    shutil.rmtree(copy)
+    shutil.copytree(bi.interfaces_dir(), copy)
+    (copy / "spot_msgs" / "action" / "Trajectory.action").write_text("---\n---\n")
     assert bi.source_digest(copy) != bi.source_digest()
     actions = bi.load_actions()
     assert {"InspectWaypoint", "VisitViewpoint", "MoveAxial"} <= set(dir(actions))
+    # upstream's types under upstream's names, as the drivers have them on the wire
+    fjt = bi.load_actions("control_msgs").FollowJointTrajectory
+    assert fjt.Result.GOAL_TOLERANCE_VIOLATED == -5
+    assert "component_goal_tolerance" in fjt.Goal.get_fields_and_field_types()
+    traj = bi.load_actions("spot_msgs").Trajectory
+    assert traj.Goal.get_fields_and_field_types()["target_pose"] == "geometry_msgs/PoseStamped"
+    assert set(traj.Result.get_fields_and_field_types()) == {"success", "message"}

@@ -1,15 +1,25 @@
-"""Build the ROS 2 action interfaces of culvert-vision from the project's own files.
+"""Build the ROS 2 interface packages culvert-vision needs from the project's own files.
 
-The ``culvert_vision_interfaces`` package (``ros2/interfaces/culvert_vision_interfaces``: two
-``.action`` files, a ``package.xml`` and a ``CMakeLists.txt``) is generated with plain CMake and
-the rosidl generators that the ``[ros2]`` extra installs from PyPI, and installed into the
-running environment's prefix (``sys.prefix``) beside the ROS wheels, so it loads exactly like
-them: libraries in ``<prefix>/lib`` (which the wheels' bootstrapper puts on
-``LD_LIBRARY_PATH``), Python code in site-packages, the ament index in ``<prefix>/share``.
+Three packages live in ``ros2/interfaces/`` (each a ``package.xml``, a ``CMakeLists.txt`` and its
+``.msg``/``.action`` files):
 
-The build runs once per environment (about 20 s on two cores), on first use or with
-``culvert-vision ros2 build-interfaces``; a digest of the interface files is stored beside the
-installed package, so an edited ``.action`` file triggers a rebuild and nothing else does.
+* ``culvert_vision_interfaces``: our own actions (InspectWaypoint, VisitViewpoint, MoveAxial);
+* ``control_msgs`` (FollowJointTrajectory and its tolerance messages) and ``spot_msgs`` (the
+  Trajectory action): upstream's definitions, pinned and with their licences (``UPSTREAM.md``
+  in each), under upstream's package and type names, so they match the drivers on the wire
+  (a ros2_control joint_trajectory_controller, spot_ros2). PyPI has neither package.
+
+They are generated with plain CMake and the rosidl generators that the ``[ros2]`` extra
+installs from PyPI, and installed into the running environment's prefix (``sys.prefix``) beside
+the ROS wheels, so they load exactly like them: libraries in ``<prefix>/lib`` (which the
+wheels' bootstrapper puts on ``LD_LIBRARY_PATH``), Python code in site-packages, the ament
+index in ``<prefix>/share``. The wheels' one defect (CMake targets naming the build machine's
+include paths) is corrected by ``pypi_wheels.cmake``, injected into each build; the packages'
+own CMakeLists stay as a colcon build on a ROS installation wants them.
+
+The build runs once per environment (about a minute on two cores), on first use or with
+``culvert-vision ros2 build-interfaces``; one digest over all the interface files is stored
+beside the installed packages, so an edited file triggers a rebuild and nothing else does.
 """
 
 from __future__ import annotations
@@ -29,23 +39,35 @@ from pathlib import Path
 from types import ModuleType
 
 PACKAGE = "culvert_vision_interfaces"
+#: Built in this order into one prefix (none depends on another).
+PACKAGES = ("culvert_vision_interfaces", "control_msgs", "spot_msgs")
 _STAMP = "culvert_vision.sha256"
+_WHEEL_FIX = "pypi_wheels.cmake"
 
 
 class InterfaceBuildError(RuntimeError):
     """The interface package could not be built; the message says why and what to do."""
 
 
-def source_dir() -> Path:
-    """The interface package's sources inside this Python package."""
-    return Path(__file__).resolve().parent / "interfaces" / PACKAGE
+def interfaces_dir() -> Path:
+    """The folder of all interface packages inside this Python package."""
+    return Path(__file__).resolve().parent / "interfaces"
+
+
+def source_dir(package: str = PACKAGE) -> Path:
+    """One interface package's sources inside this Python package."""
+    return interfaces_dir() / package
 
 
 def source_digest(src: Path | None = None) -> str:
-    """sha256 over the interface package's files (names and contents), in a stable order."""
-    src = src or source_dir()
+    """sha256 over the files (names and contents) of every package in ``PACKAGES`` and the
+    wheel fix, in a stable order; ``src`` is the interfaces folder (default: the shipped one)."""
+    src = src or interfaces_dir()
+    files = [src / _WHEEL_FIX]
+    for pkg in PACKAGES:
+        files += sorted(q for q in (src / pkg).rglob("*") if q.is_file())
     h = hashlib.sha256()
-    for p in sorted(q for q in src.rglob("*") if q.is_file()):
+    for p in files:
         h.update(p.relative_to(src).as_posix().encode() + b"\0" + p.read_bytes() + b"\0")
     return h.hexdigest()
 
@@ -88,8 +110,8 @@ def _which(tool: str) -> str | None:
 
 
 def _check_tools(prefix: Path) -> None:
-    src = source_dir()
-    need = ["package.xml", "CMakeLists.txt", "action/InspectWaypoint.action"]
+    src = interfaces_dir()
+    need = [_WHEEL_FIX] + [f"{p}/{n}" for p in PACKAGES for n in ("package.xml", "CMakeLists.txt")]
     if not all((src / n).is_file() for n in need):
         raise InterfaceBuildError(
             f"the interface sources are missing from {src}: install culvert-vision from a "
@@ -114,7 +136,7 @@ def _check_tools(prefix: Path) -> None:
 
 
 def build(prefix: Path | None = None, *, log: Callable[[str], None] | None = None) -> Path:
-    """Configure, build and install the interface package into ``prefix`` (default: this
+    """Configure, build and install every interface package into ``prefix`` (default: this
     environment). Returns the prefix. Raises :class:`InterfaceBuildError` with the tail of the
     build log on failure (the build folder is kept and named then)."""
     prefix = Path(prefix or sys.prefix).resolve()
@@ -126,27 +148,31 @@ def build(prefix: Path | None = None, *, log: Callable[[str], None] | None = Non
         env[var] = os.pathsep.join(p for p in (str(prefix), env.get(var, "")) if p)
     env.setdefault("CMAKE_BUILD_PARALLEL_LEVEL", str(os.cpu_count() or 2))
     include = sysconfig.get_paths()["include"]
-    steps = [
-        [
-            "cmake",
-            "-S",
-            str(source_dir()),
-            "-B",
-            str(work / "build"),
-            f"-DCMAKE_INSTALL_PREFIX={prefix}",
-            f"-DPython3_EXECUTABLE={sys.executable}",
-            f"-DPython3_INCLUDE_DIR={include}",
-            "-DBUILD_TESTING=OFF",
-            "-DCMAKE_BUILD_TYPE=Release",
-        ],
-        ["cmake", "--build", str(work / "build")],
-        ["cmake", "--install", str(work / "build")],
-    ]
+    steps: list[list[str]] = []
+    for pkg in PACKAGES:
+        b = str(work / "build" / pkg)
+        steps += [
+            [
+                "cmake",
+                "-S",
+                str(source_dir(pkg)),
+                "-B",
+                b,
+                f"-DCMAKE_INSTALL_PREFIX={prefix}",
+                f"-DCMAKE_PROJECT_INCLUDE={interfaces_dir() / _WHEEL_FIX}",
+                f"-DPython3_EXECUTABLE={sys.executable}",
+                f"-DPython3_INCLUDE_DIR={include}",
+                "-DBUILD_TESTING=OFF",
+                "-DCMAKE_BUILD_TYPE=Release",
+            ],
+            ["cmake", "--build", b],
+            ["cmake", "--install", b],
+        ]
     log_path = work / "build.log"
     with log_path.open("w") as out:
         for cmd in steps:
             if log:
-                log(" ".join(cmd[:3]))
+                log(" ".join(cmd[:3]) + f"  ({Path(cmd[2]).name})")
             out.write("$ " + " ".join(cmd) + "\n")
             out.flush()
             rc = subprocess.run(cmd, env=env, stdout=out, stderr=subprocess.STDOUT).returncode
@@ -175,8 +201,11 @@ def ensure(
     return prefix
 
 
-def load_actions() -> ModuleType:
-    """``culvert_vision_interfaces.action`` (InspectWaypoint, VisitViewpoint), built first if
+def load_actions(package: str = PACKAGE) -> ModuleType:
+    """``<package>.action``: ours (InspectWaypoint, VisitViewpoint, MoveAxial) by default,
+    ``control_msgs`` (FollowJointTrajectory) or ``spot_msgs`` (Trajectory); built first if
     needed."""
+    if package not in PACKAGES:
+        raise ValueError(f"unknown interface package {package!r}; built are {PACKAGES}")
     ensure()
-    return importlib.import_module(f"{PACKAGE}.action")
+    return importlib.import_module(f"{package}.action")
