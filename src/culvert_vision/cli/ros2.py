@@ -173,9 +173,25 @@ def register(app: typer.Typer) -> None:
         domain_id: int | None = typer.Option(
             None, "--domain-id", help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID or 0)."
         ),
+        profile: str | None = typer.Option(
+            None,
+            "--profile",
+            help="Serve the vendors' driver interfaces this robot profile names "
+            "(spot-ros2-zed-flir, or a YAML) instead of culvert-vision's own.",
+        ),
+        rate: float = typer.Option(
+            1.0, "--rate", help="With --profile: simulated seconds per wall second (/clock)."
+        ),
+        fault: list[str] = typer.Option(
+            [], "--fault", help="With --profile: inject a fault, NAME=VALUE (repeatable)."
+        ),
+        depth_16uc1: bool = typer.Option(
+            False, "--depth-16uc1", help="With --profile: the ZED's openni_depth_mode (mm)."
+        ),
     ) -> None:
         """Serve a simulated robot on the ROS 2 graph until interrupted: cameras, depth,
-        odometry, /clock out; MoveAxial, gimbal trajectories, lights in."""
+        odometry, /clock out; MoveAxial, gimbal trajectories, lights in. With --profile, as
+        the vendors' drivers instead (ZED, Spinnaker, joint_trajectory_controller, spot_ros2)."""
         from culvert_vision.ros2 import build_interfaces
 
         with user_errors(build_interfaces.InterfaceBuildError):
@@ -191,10 +207,30 @@ def register(app: typer.Typer) -> None:
             )
             stop = _serve_event()
             dom = _domain_id(domain_id)
-            console().print(
-                f"simulator bridge for {scene} (seed {seed}) on ROS domain {dom}; Ctrl-C stops it"
+            if profile is None:
+                console().print(
+                    f"simulator bridge for {scene} (seed {seed}) on ROS domain {dom}; "
+                    "Ctrl-C stops it"
+                )
+                serve_sim_bridge(opts, domain_id=dom, stop=stop)
+                return
+            from culvert_vision.ros2.driver_sim import (
+                DriverSimOptions,
+                parse_faults,
+                serve_driver_sim,
             )
-            serve_sim_bridge(opts, domain_id=dom, stop=stop)
+            from culvert_vision.ros2.drivers.profile import load_profile
+
+            prof = load_profile(profile)
+            sim_opts = DriverSimOptions(
+                rate=rate, seed=seed, faults=parse_faults(fault), openni_depth_mode=depth_16uc1
+            )
+            sim_opts.check()
+            console().print(
+                f"driver simulator for {scene} as {prof.name} on ROS domain {dom} "
+                f"({rate:g}x real time); Ctrl-C stops it"
+            )
+            serve_driver_sim(prof, opts, sim_opts, domain_id=dom, stop=stop)
 
     @ros2.command("inspect")
     def inspect_robot(
@@ -221,9 +257,19 @@ def register(app: typer.Typer) -> None:
         serve: bool = typer.Option(
             False, "--serve", help="No executive: serve goals from 'culvert-vision ros2 goal'."
         ),
+        profile: str | None = typer.Option(
+            None,
+            "--profile",
+            help="Robot profile of the vendors' drivers (spot-ros2-zed-flir, or a YAML); "
+            "on --resume the run folder's own by default.",
+        ),
+        report: bool = typer.Option(
+            True, "--report/--no-report", help="Write report.html at the end."
+        ),
     ) -> None:
-        """Inspect with a robot that is already on the ROS 2 graph (a robot driver speaking
-        culvert-vision's topics and actions, or 'culvert-vision ros2 bridge')."""
+        """Inspect with a robot that is already on the ROS 2 graph: the vendors' drivers a
+        robot profile names (--profile), or a driver speaking culvert-vision's own topics and
+        actions, or 'culvert-vision ros2 bridge'."""
         from culvert_vision.ros2 import build_interfaces
 
         with user_errors(build_interfaces.InterfaceBuildError, FileExistsError, *_LINK_ERRORS):
@@ -243,12 +289,18 @@ def register(app: typer.Typer) -> None:
             )
             dom = _domain_id(domain_id)
             c = console()
+            prof = None
+            if profile is not None:
+                from culvert_vision.ros2.drivers.profile import load_profile
+
+                prof = load_profile(profile)
             res = run_sim_mission(
                 opts,
                 out,
                 domain_id=dom,
                 resume=resume,
                 external_bridge=True,
+                profile=prof,
                 sim_time=not wall_time,
                 planner=None if planner is None else str(planner),
                 serve=_serve_event() if serve else None,
@@ -257,7 +309,15 @@ def register(app: typer.Typer) -> None:
                 ),
             )
         for o in res.outcomes:
-            c.print(f"waypoint {o.waypoint}: {o.status}  ROIs {o.rois}, close-ups {o.visited}")
+            c.print(
+                f"waypoint {o.waypoint}: {o.status}  ROIs {o.rois}, close-ups {o.visited}  "
+                f"{o.message}"
+            )
+        fpath = res.run_dir / "findings.json"
+        if report and fpath.is_file():
+            from culvert_vision.report import write_report
+
+            c.print(f"report: [bold]{write_report(res.run_dir)}[/]")
         c.print(f"run folder: [bold]{res.run_dir}[/]")
         if res.status != "completed":
             c.print(f"continue it with: culvert-vision ros2 inspect --resume {res.run_dir} ...")

@@ -110,6 +110,7 @@ def run_sim_mission(
     sim_time: bool = True,
     planner: str | None = None,
     serve: threading.Event | None = None,
+    profile: Any = None,
 ) -> SimMissionResult:
     """Run (or resume) a simulated mission over a private ROS 2 graph.
 
@@ -120,7 +121,11 @@ def run_sim_mission(
     real robot's driver) and only the inspection node and the executive run here; without a
     scene (``opts.sim`` None) the robot must be external, and ``sim_time`` False takes the wall
     clock (a real robot). With ``serve`` there is no executive: the inspection node serves
-    goals from other processes until the mission is finished or ``serve`` is set.
+    goals from other processes until the mission is finished or ``serve`` is set. With a
+    robot ``profile`` (:class:`culvert_vision.ros2.drivers.profile.DriverProfile`) the robot
+    is the vendors' drivers it names (on the graph already, or ``ros2 bridge --profile``); its
+    clock decides ``sim_time``, and the profile is kept in the run folder (a resume reads it
+    from there).
     """
     from culvert_vision.mission import launch
     from culvert_vision.mission.records import encode
@@ -133,12 +138,18 @@ def run_sim_mission(
         opts = dataclasses.replace(launch.launch_of(run_dir), sim_faults={})
         planner = (load_mission_json(run_dir).get("ros2") or {}).get("planner") or None
         contents = open_for_resume(run_dir)
+        if profile is None:
+            profile = saved_profile(run_dir)
     else:
         run_dir = run_dir or launch.new_run_dir(Path(out), opts)
+    if profile is not None:
+        external_bridge = True
     names = RosNames()
     feedback: list[tuple[int, str, float, str]] = []
     outcomes: list[WaypointOutcome] = []
     with RosGraph(domain_id) as graph:
+        if profile is not None:
+            sim_time = _profile_sim_time(graph, profile)
         # The inspection node's parameters configure the mission (rig, proposer, planner, ...).
         node = graph.create_node(
             INSPECTION_NODE,
@@ -175,12 +186,40 @@ def run_sim_mission(
             # was executed (not merely that the gimbal was already close)
             pan_tilt_tolerance_rad=0.0 if sim_time else 1e-3,
         )
-        runner.robot = make_ros_robot(node, runner.rig, cfg)
+        if profile is None:
+            runner.robot = make_ros_robot(node, runner.rig, cfg)
+        else:
+            from culvert_vision.ros2.drivers import make_driver_robot
+
+            runner.robot = make_driver_robot(
+                node,
+                runner.rig,
+                profile,
+                sim_time=sim_time,
+                warn=lambda dev, msg: _journal_warning(runner, dev, msg),
+                state_dir=run_dir,
+            )
         if bridge is not None:
             bridge.start()
         try:
             if contents is None:
-                ros2_meta = {"transport": "rmw_fastrtps_cpp", "planner": params.planner or None}
+                ros2_meta: dict[str, Any] = {
+                    "transport": "rmw_fastrtps_cpp",
+                    "planner": params.planner or None,
+                }
+                if profile is not None:
+                    ros2_meta["robot_profile"] = {
+                        "name": profile.name,
+                        "file": PROFILE_FILE,
+                        "sim_time": sim_time,
+                        "topics": profile.topics(),
+                    }
+                    Path(run_dir).mkdir(parents=True, exist_ok=True)
+                    if (Path(run_dir) / "journal.jsonl").exists():
+                        raise FileExistsError(
+                            f"{run_dir} already holds a mission; use --resume {run_dir}"
+                        )
+                    (Path(run_dir) / PROFILE_FILE).write_text(profile.source)
                 runner.setup({"launch": encode(opts), "ros2": ros2_meta}, truth=truth)
             else:
                 runner.setup_resume(contents)
@@ -207,6 +246,40 @@ def run_sim_mission(
             if bridge is not None:
                 bridge.close()
     return SimMissionResult(run_dir, outcomes, feedback, _faults(bridge))
+
+
+PROFILE_FILE = "robot-profile.yaml"
+
+
+def saved_profile(run_dir: Path) -> Any:
+    """The robot profile a run folder was recorded with (None for a run without one)."""
+    p = Path(run_dir) / PROFILE_FILE
+    if not p.is_file():
+        return None
+    from culvert_vision.ros2.drivers.profile import load_profile
+
+    return load_profile(p)
+
+
+def _profile_sim_time(graph: RosGraph, profile: Any) -> bool:
+    """The profile's clock: sim or wall, or auto (sim time when something publishes /clock)."""
+    mode = profile.ros2.clock
+    if mode != "auto":
+        return bool(mode == "sim")
+    probe = graph.create_node("culvert_clock_probe")
+    deadline = time.monotonic() + profile.ros2.clock_probe_s
+    while time.monotonic() < deadline:
+        if probe.count_publishers("/clock") > 0:
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def _journal_warning(runner: Any, device: str, message: str) -> None:
+    """A device's warning (e.g. intrinsics that disagree with the rig) into the journal."""
+    runner.warnings.append(f"{device}: {message}")
+    if runner.journal is not None:
+        runner.journal.append("device_warning", runner.now(), device=device, message=message)
 
 
 def _faults(bridge: SimBridge | None) -> list[str]:

@@ -1,0 +1,55 @@
+# A Spot with a ZED 2i, a Blackfly S close-up camera on a ros2_control pan-tilt, on the vendors'
+# own ROS 2 drivers with their default names. A field team edits names here, never in code:
+# every topic, service, action, parameter, joint and frame the mission uses is below (relative
+# names are under the device's node or namespace; a leading / makes a name absolute).
+name: spot-ros2-zed-flir
+description: >-
+  spot_ros2 (no spot_name), zed-ros2-wrapper >= 5.1 (camera_name zed), spinnaker_camera_driver
+  (node flir_camera, software trigger), joint_trajectory_controller gimbal_trajectory_controller.
+ros2:
+  clock: auto            # /clock when a simulator publishes one, else wall time
+  discovery_timeout_s: 20.0
+devices:
+  base:
+    backend: spot-ros2   # bdaiinstitute/spot_ros2
+    spot_name: ""        # empty: claim, power_on, stand, stop, trajectory, odometry at the root
+    claim: claim
+    power_on: power_on
+    stand: stand
+    stop: stop
+    trajectory: trajectory       # spot_msgs/action/Trajectory, goals in body
+    odometry: odometry           # nav_msgs/Odometry odom -> body (preferred_odom_frame: odom)
+    body_frame: body             # spot_ros2 aborts any other frame
+    culvert_odometry: /culvert/odom   # odometry republished into the culvert frame
+    culvert_frame: culvert
+    speed_m_s: null              # null: the rig's base speed
+    precise_positioning: true
+    position_tolerance_m: 0.03
+    lateral_tolerance_m: 0.05
+    stall_s: 4.0                 # a goal under which odometry does not move: stop, fault
+  pan_tilt:
+    backend: jtc         # ros2_control joint_trajectory_controller
+    action: /gimbal_trajectory_controller/follow_joint_trajectory
+    joint_states: /joint_states
+    joints: [gimbal_pan_joint, gimbal_tilt_joint]   # pan, tilt
+    goal_time_tolerance_s: 1.0
+    goal_tolerance_rad: null     # null: the controller's configured goal tolerance
+    reached_tolerance_rad: 0.01  # /joint_states further than this from the goal: a fault
+  camera1:
+    backend: zed-ros2    # stereolabs/zed-ros2-wrapper
+    node: /zed/zed_node
+    names: "5.1"         # "4.x" for wrappers before 5.1 (rgb/image_rect_color)
+    reliability: best_effort
+    stale_after_s: 3.0
+    intrinsics_tolerance: 0.01
+  camera2:
+    backend: spinnaker-ros2   # ros-drivers/flir_camera_driver
+    node: /flir_camera
+    image: image_raw
+    camera_info: camera_info
+    trigger: software    # needs trigger_software in the driver's parameter file (README)
+    trigger_timeout_s: 5.0
+    exposure_us: null    # a number: exposure_auto Off, then exposure_time
+    gain_db: null
+  lights:
+    backend: none        # the robot's lights are not switched by the mission

@@ -1,0 +1,358 @@
+"""The base through ``bdaiinstitute/spot_ros2``, as it is: ``std_srvs/Trigger`` services
+(``claim``, ``power_on``, ``stand``, ``stop``), the ``trajectory`` action
+(``spot_msgs/action/Trajectory``: a pose in ``body`` and a duration, of which the driver reads
+whole seconds) and ``odometry`` (``nav_msgs/Odometry``, ``odom`` -> ``body``).
+
+The driver accepts every trajectory goal and refuses cancels; a robot that is not claimed,
+powered or standing reports "Moving to goal" until the duration has passed and then aborts with
+"timeout". So connect claims, powers on and stands (each checked); a move is one or more goals
+computed from odometry (the walk, then corrections of what odometry says is left: distance,
+lateral drift and heading), each with a duration bounded by distance and speed; a goal under
+which odometry does not move is stopped early with ``stop`` and is a fault; ``stop`` is the
+safe state. Odometry is republished into the culvert frame.
+
+The culvert frame S: x along the culvert axis, the robot's heading at the start of the mission,
+through the robot's position then (at ``start_x_m``). Its anchor in the odom frame is kept in the
+run folder, so a resumed mission (a new process) goes on in the same frame.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from rclpy.action import ActionClient
+from std_srvs.srv import Trigger
+
+from culvert_vision.geometry.rig import Rig
+from culvert_vision.mission.hardware import HardwareFault, MoveResult
+from culvert_vision.ros2 import build_interfaces
+from culvert_vision.ros2.drivers.common import (
+    DriverContext,
+    call,
+    stamp_ns,
+    state_qos,
+    wait_service,
+    wait_until,
+)
+from culvert_vision.ros2.drivers.config import SpotRos2Config
+from culvert_vision.ros2.graph import wait_future
+
+ANCHOR_FILE = "base-anchor.json"
+
+
+@dataclass(frozen=True)
+class Pose2:
+    """A planar pose: position (m) and heading (rad)."""
+
+    x: float
+    y: float
+    yaw: float
+
+
+def yaw_of(q: Any) -> float:
+    """Heading (rad) of a quaternion (x, y, z, w) about z."""
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def wrap(a: float) -> float:
+    """An angle in (-pi, pi]."""
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+def pose_of(msg: Odometry) -> Pose2:
+    p = msg.pose.pose
+    return Pose2(float(p.position.x), float(p.position.y), yaw_of(p.orientation))
+
+
+def to_culvert(p_odom: Pose2, anchor: Pose2, start_x_m: float) -> Pose2:
+    """A pose in the odom frame expressed in the culvert frame anchored at ``anchor``."""
+    c, s = math.cos(anchor.yaw), math.sin(anchor.yaw)
+    dx, dy = p_odom.x - anchor.x, p_odom.y - anchor.y
+    return Pose2(start_x_m + c * dx + s * dy, -s * dx + c * dy, wrap(p_odom.yaw - anchor.yaw))
+
+
+def body_goal(current_S: Pose2, x_target: float) -> Pose2:
+    """The goal, in the body frame, that takes the robot from ``current_S`` to the culvert
+    axis at ``x_target`` facing along +x_S (pure; the correction of drift and heading)."""
+    ex, ey = x_target - current_S.x, -current_S.y
+    c, s = math.cos(current_S.yaw), math.sin(current_S.yaw)
+    return Pose2(c * ex + s * ey, -s * ex + c * ey, wrap(-current_S.yaw))
+
+
+def goal_duration_s(
+    goal_B: Pose2, speed_m_s: float, turn_rate_rad_s: float, margin_s: float
+) -> int:
+    """Whole seconds for a goal (the driver reads ``duration.sec`` only): the time to walk the
+    distance and turn the heading at the given rates, plus a margin, rounded up, at least 1."""
+    walk = math.hypot(goal_B.x, goal_B.y) / speed_m_s
+    turn = abs(goal_B.yaw) / turn_rate_rad_s
+    return max(1, math.ceil(max(walk, turn) + margin_s))
+
+
+class SpotRos2Base:
+    """:class:`~culvert_vision.mission.hardware.AxialBase` over spot_ros2."""
+
+    name = "base"
+
+    def __init__(self, ctx: DriverContext, rig: Rig, config: SpotRos2Config | None = None) -> None:
+        self.ctx, self.rig = ctx, rig
+        self.cfg = config or SpotRos2Config()
+        self.Action = build_interfaces.load_actions("spot_msgs").Trajectory
+        self._connected = False
+        self.cond = threading.Condition()
+        self._odom: Odometry | None = None
+        self._odom_wall = 0.0
+        self._anchor: Pose2 | None = None
+        self._entities: list[Any] = []
+        self.clients: dict[str, Any] = {}
+        self._action: Any = None
+        self._pub: Any = None
+
+    # -- odometry --------------------------------------------------------------------------------
+    def _on_odom(self, msg: Odometry) -> None:
+        with self.cond:
+            self._odom, self._odom_wall = msg, time.monotonic()
+            anchor = self._anchor
+            self.cond.notify_all()
+        if anchor is not None and self._pub is not None:
+            self._pub.publish(self._culvert_odom(msg, anchor))
+
+    def _culvert_odom(self, msg: Odometry, anchor: Pose2) -> Odometry:
+        p = to_culvert(pose_of(msg), anchor, self.cfg.start_x_m)
+        out = Odometry()
+        out.header.stamp = msg.header.stamp
+        out.header.frame_id = self.cfg.culvert_frame
+        out.child_frame_id = msg.child_frame_id
+        out.pose.pose.position.x, out.pose.pose.position.y = p.x, p.y
+        out.pose.pose.orientation.z = math.sin(p.yaw / 2.0)
+        out.pose.pose.orientation.w = math.cos(p.yaw / 2.0)
+        return out
+
+    def _check_odom_fresh(self) -> None:
+        age = time.monotonic() - self._odom_wall
+        if self._odom is None or age > self.cfg.stale_after_s:
+            raise HardwareFault(
+                self.name,
+                f"no odometry on {self.cfg.name('odometry')} for {age:.1f} s "
+                "(has the spot_ros2 driver stopped?)",
+            )
+
+    def pose_S(self) -> Pose2:
+        """Where odometry says the robot is, in the culvert frame."""
+        with self.cond:
+            m, anchor = self._odom, self._anchor
+        if m is None or anchor is None:
+            raise HardwareFault(self.name, f"no odometry on {self.cfg.name('odometry')} yet")
+        self._check_odom_fresh()
+        return to_culvert(pose_of(m), anchor, self.cfg.start_x_m)
+
+    def pose_x(self) -> float:
+        return self.pose_S().x
+
+    # -- life cycle ------------------------------------------------------------------------------
+    def connect(self) -> None:
+        node, cfg, ctx = self.ctx.node, self.cfg, self.ctx
+        if not self._entities:
+            self._pub = node.create_publisher(Odometry, cfg.culvert_odometry, state_qos(1))
+            sub = node.create_subscription(
+                Odometry, cfg.name("odometry"), self._on_odom, state_qos()
+            )
+            self._action = ActionClient(node, self.Action, cfg.name("trajectory"))
+            for s in ("claim", "power_on", "stand", "stop"):
+                self.clients[s] = node.create_client(Trigger, cfg.name(s))
+            self._entities = [sub]
+        for s in ("claim", "power_on", "stand", "stop"):
+            wait_service(self.clients[s], self.name, cfg.name(s), ctx.discovery_timeout_s, 0.0)
+        wait_service(
+            self._action,
+            self.name,
+            cfg.name("trajectory"),
+            ctx.discovery_timeout_s,
+            ctx.match_settle_s,
+        )
+        wait_until(
+            self.cond,
+            lambda: self._odom,
+            ctx.discovery_timeout_s,
+            self.name,
+            f"no odometry on {cfg.name('odometry')}",
+        )
+        for s in ("claim", "power_on", "stand"):
+            resp = call(
+                self.clients[s], Trigger.Request(), self.name, cfg.name(s), cfg.service_timeout_s
+            )
+            if not resp.success:
+                raise HardwareFault(
+                    self.name, f"{cfg.name(s)} failed: {resp.message or 'no message'}"
+                )
+        self._anchor = self._load_or_set_anchor()
+        with self.cond:
+            m = self._odom
+        assert m is not None
+        self.ctx.motion.settled(stamp_ns(m.header.stamp))
+        self._connected = True
+
+    def _load_or_set_anchor(self) -> Pose2:
+        """The culvert frame's anchor: the run folder's (a resumed mission), else the robot's
+        pose now (kept there for a resume)."""
+        d = self.ctx.state_dir
+        path = Path(d) / ANCHOR_FILE if d is not None else None
+        if path is not None and path.is_file():
+            a = json.loads(path.read_text())
+            if a.get("odometry") != self.cfg.name("odometry"):
+                self.ctx.warn(
+                    self.name,
+                    f"the run's culvert frame was anchored on {a.get('odometry')}, now "
+                    f"{self.cfg.name('odometry')}: positions continue only if both are the "
+                    "same robot's odometry",
+                )
+            return Pose2(float(a["x"]), float(a["y"]), float(a["yaw"]))
+        with self.cond:
+            m = self._odom
+        assert m is not None
+        p = pose_of(m)
+        if path is not None:
+            from culvert_vision.mission.journal import atomic_write_json
+
+            atomic_write_json(
+                path,
+                {
+                    "odometry": self.cfg.name("odometry"),
+                    "frame_id": m.header.frame_id,
+                    "x": p.x,
+                    "y": p.y,
+                    "yaw": p.yaw,
+                    "start_x_m": self.cfg.start_x_m,
+                },
+            )
+        return p
+
+    def disconnect(self) -> None:
+        node = self.ctx.node
+        for e in self._entities:
+            node.destroy_subscription(e)
+        if self._pub is not None:
+            node.destroy_publisher(self._pub)
+        for c in self.clients.values():
+            node.destroy_client(c)
+        if self._action is not None:
+            self._action.destroy()
+        self._entities, self.clients, self._action, self._pub = [], {}, None, None
+        self._connected = False
+
+    @property
+    def is_connected(self) -> bool:
+        return self._connected
+
+    # -- motion ----------------------------------------------------------------------------------
+    @property
+    def speed_m_s(self) -> float:
+        return self.cfg.speed_m_s or self.rig.base_speed_m_s
+
+    def _arrived(self, p: Pose2, x_m: float) -> bool:
+        c = self.cfg
+        return (
+            abs(x_m - p.x) <= c.position_tolerance_m
+            and abs(p.y) <= c.lateral_tolerance_m
+            and abs(p.yaw) <= c.heading_tolerance_rad
+        )
+
+    def move_to(self, x_m: float) -> MoveResult:
+        if not self._connected:
+            raise HardwareFault(self.name, "not connected: call connect() first")
+        if not math.isfinite(x_m):
+            raise HardwareFault(self.name, f"target x must be finite, got {x_m}")
+        t0 = self.ctx.clock.now()
+        self.ctx.motion.start()
+        for _ in range(self.cfg.max_goals):
+            p = self.pose_S()
+            if self._arrived(p, x_m):
+                break
+            self._walk(body_goal(p, x_m), x_m)
+        else:
+            p = self.pose_S()
+            if not self._arrived(p, x_m):
+                raise HardwareFault(
+                    self.name,
+                    f"not at x = {x_m:.3f} m after {self.cfg.max_goals} trajectory goals: "
+                    f"odometry says x = {p.x:.3f} m, y = {p.y:.3f} m, heading "
+                    f"{math.degrees(p.yaw):.1f} deg in the culvert frame",
+                )
+        if self.cfg.settle_s > 0:
+            self.ctx.clock.sleep(self.cfg.settle_s)
+        with self.cond:
+            m = self._odom
+        assert m is not None
+        self.ctx.motion.settled(stamp_ns(m.header.stamp))
+        p = self.pose_S()
+        return MoveResult(x_m=p.x, duration_s=max(0.0, self.ctx.clock.now() - t0))
+
+    def _walk(self, goal_B: Pose2, x_m: float) -> None:
+        """One trajectory goal, watched: odometry must move under it."""
+        cfg = self.cfg
+        dur = goal_duration_s(goal_B, self.speed_m_s, cfg.turn_rate_rad_s, cfg.duration_margin_s)
+        g = self.Action.Goal()
+        ps: PoseStamped = g.target_pose
+        ps.header.frame_id = cfg.body_frame
+        ps.header.stamp = self.ctx.node.get_clock().now().to_msg()
+        ps.pose.position.x, ps.pose.position.y = goal_B.x, goal_B.y
+        ps.pose.orientation.z = math.sin(goal_B.yaw / 2.0)
+        ps.pose.orientation.w = math.cos(goal_B.yaw / 2.0)
+        g.duration.sec = dur
+        g.precise_positioning = cfg.precise_positioning
+        action = cfg.name("trajectory")
+        what = (
+            f"the trajectory goal to x = {x_m:.3f} m ({goal_B.x:+.3f}, {goal_B.y:+.3f} m in body)"
+        )
+        if not self._action.server_is_ready():
+            raise HardwareFault(self.name, f"{action} is not available (the driver is gone?)")
+        try:
+            gh = wait_future(self._action.send_goal_async(g), cfg.service_timeout_s, "accept")
+        except TimeoutError:
+            raise HardwareFault(self.name, f"{action} did not answer {what}") from None
+        if not gh.accepted:
+            raise HardwareFault(self.name, f"{action} rejected {what}")
+        result = gh.get_result_async()
+        start = self.pose_S()
+        t_start = self.ctx.clock.now()
+        wall_limit = time.monotonic() + dur * 2 + cfg.service_timeout_s  # robot time may be slow
+        done = threading.Event()
+        result.add_done_callback(lambda _f: done.set())
+        while not done.wait(0.05):
+            p = self.pose_S()  # raises on stale odometry: the driver died under the goal
+            moved = math.hypot(p.x - start.x, p.y - start.y) + abs(wrap(p.yaw - start.yaw))
+            if moved < cfg.stall_m and self.ctx.clock.now() - t_start > cfg.stall_s:
+                self.stop()
+                raise HardwareFault(
+                    self.name,
+                    f"odometry did not move for {cfg.stall_s:g} s under {what}; stopped it "
+                    "(spot_ros2 reports 'Moving to goal' when the robot is not claimed, "
+                    "powered on and standing: is the lease taken, or the robot e-stopped?)",
+                )
+            if time.monotonic() > wall_limit:
+                self.stop()
+                raise HardwareFault(self.name, f"{action} gave no result for {what}")
+        r = result.result()
+        from action_msgs.msg import GoalStatus
+
+        if r.status != GoalStatus.STATUS_SUCCEEDED or not r.result.success:
+            raise HardwareFault(
+                self.name,
+                f"{action} aborted {what}: {r.result.message or 'no message'}",
+            )
+
+    def stop(self) -> None:
+        """``stop`` (the safe state): best effort, never raises, bounded."""
+        c = self.clients.get("stop")
+        if c is not None and c.service_is_ready():
+            with contextlib.suppress(Exception):  # best effort on a dead link
+                wait_future(c.call_async(Trigger.Request()), 3.0, "stop")
