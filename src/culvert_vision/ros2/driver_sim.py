@@ -56,8 +56,8 @@ from culvert_vision.mission.hardware import Robot
 from culvert_vision.ros2 import build_interfaces
 from culvert_vision.ros2.drivers.config import join_name
 from culvert_vision.ros2.drivers.images import mosaic
+from culvert_vision.ros2.drivers.planar import Pose2, wrap, yaw_of
 from culvert_vision.ros2.drivers.profile import DriverProfile
-from culvert_vision.ros2.drivers.spot_ros2 import Pose2, wrap, yaw_of
 from culvert_vision.ros2.graph import RosGraph
 
 if TYPE_CHECKING:

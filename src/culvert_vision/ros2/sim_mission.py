@@ -262,15 +262,23 @@ def saved_profile(run_dir: Path) -> Any:
 
 
 def _profile_sim_time(graph: RosGraph, profile: Any) -> bool:
-    """The profile's clock: sim or wall, or auto (sim time when something publishes /clock)."""
+    """The profile's clock: sim or wall, or auto: sim time when something publishes /clock.
+    Auto looks until /clock is found, or until the drivers' topics are discovered (then
+    discovery has happened) and /clock still is not."""
     mode = profile.ros2.clock
     if mode != "auto":
         return bool(mode == "sim")
     probe = graph.create_node("culvert_clock_probe")
+    topics = profile.topics()
     deadline = time.monotonic() + profile.ros2.clock_probe_s
+    seen_drivers: float | None = None
     while time.monotonic() < deadline:
         if probe.count_publishers("/clock") > 0:
             return True
+        if seen_drivers is None and any(probe.count_publishers(t) > 0 for t in topics):
+            seen_drivers = time.monotonic()
+        if seen_drivers is not None and time.monotonic() - seen_drivers > 1.0:
+            return False
         time.sleep(0.05)
     return False
 

@@ -224,6 +224,7 @@ class SpotRos2Config:
     stale_after_s: float = 3.0  # wall seconds without odometry: the driver is gone
     service_timeout_s: float = 15.0  # claim, power_on and stand can take seconds each
     settle_s: float = 0.0  # robot seconds to wait after a move before it counts as settled
+    max_clock_skew_s: float = 5.0  # odometry stamps this far from our clock: a fault
 
     def check(self) -> None:
         _positive(self, "speed_m_s", "turn_rate_rad_s", "stall_s", "stale_after_s")
@@ -249,7 +250,7 @@ class GraphConfig:
     """How the mission's node joins the graph (the profile's ``ros2`` section)."""
 
     clock: Literal["auto", "sim", "wall"] = "auto"  # auto: /clock if published, else wall
-    clock_probe_s: float = 2.0  # wall seconds to look for a /clock publisher (auto)
+    clock_probe_s: float = 10.0  # wall seconds to look for a /clock publisher (auto)
     discovery_timeout_s: float = 20.0  # wall seconds for each driver to appear
     match_settle_s: float = 0.5
 

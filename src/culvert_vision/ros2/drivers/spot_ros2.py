@@ -23,7 +23,6 @@ import json
 import math
 import threading
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -44,58 +43,17 @@ from culvert_vision.ros2.drivers.common import (
     wait_until,
 )
 from culvert_vision.ros2.drivers.config import SpotRos2Config
+from culvert_vision.ros2.drivers.planar import (
+    Pose2,
+    body_goal,
+    goal_duration_s,
+    pose_of,
+    to_culvert,
+    wrap,
+)
 from culvert_vision.ros2.graph import wait_future
 
 ANCHOR_FILE = "base-anchor.json"
-
-
-@dataclass(frozen=True)
-class Pose2:
-    """A planar pose: position (m) and heading (rad)."""
-
-    x: float
-    y: float
-    yaw: float
-
-
-def yaw_of(q: Any) -> float:
-    """Heading (rad) of a quaternion (x, y, z, w) about z."""
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-
-
-def wrap(a: float) -> float:
-    """An angle in (-pi, pi]."""
-    return math.atan2(math.sin(a), math.cos(a))
-
-
-def pose_of(msg: Odometry) -> Pose2:
-    p = msg.pose.pose
-    return Pose2(float(p.position.x), float(p.position.y), yaw_of(p.orientation))
-
-
-def to_culvert(p_odom: Pose2, anchor: Pose2, start_x_m: float) -> Pose2:
-    """A pose in the odom frame expressed in the culvert frame anchored at ``anchor``."""
-    c, s = math.cos(anchor.yaw), math.sin(anchor.yaw)
-    dx, dy = p_odom.x - anchor.x, p_odom.y - anchor.y
-    return Pose2(start_x_m + c * dx + s * dy, -s * dx + c * dy, wrap(p_odom.yaw - anchor.yaw))
-
-
-def body_goal(current_S: Pose2, x_target: float) -> Pose2:
-    """The goal, in the body frame, that takes the robot from ``current_S`` to the culvert
-    axis at ``x_target`` facing along +x_S (pure; the correction of drift and heading)."""
-    ex, ey = x_target - current_S.x, -current_S.y
-    c, s = math.cos(current_S.yaw), math.sin(current_S.yaw)
-    return Pose2(c * ex + s * ey, -s * ex + c * ey, wrap(-current_S.yaw))
-
-
-def goal_duration_s(
-    goal_B: Pose2, speed_m_s: float, turn_rate_rad_s: float, margin_s: float
-) -> int:
-    """Whole seconds for a goal (the driver reads ``duration.sec`` only): the time to walk the
-    distance and turn the heading at the given rates, plus a margin, rounded up, at least 1."""
-    walk = math.hypot(goal_B.x, goal_B.y) / speed_m_s
-    turn = abs(goal_B.yaw) / turn_rate_rad_s
-    return max(1, math.ceil(max(walk, turn) + margin_s))
 
 
 class SpotRos2Base:
@@ -186,6 +144,7 @@ class SpotRos2Base:
             self.name,
             f"no odometry on {cfg.name('odometry')}",
         )
+        self._check_clock()
         for s in ("claim", "power_on", "stand"):
             resp = call(
                 self.clients[s], Trigger.Request(), self.name, cfg.name(s), cfg.service_timeout_s
@@ -200,6 +159,22 @@ class SpotRos2Base:
         assert m is not None
         self.ctx.motion.settled(stamp_ns(m.header.stamp))
         self._connected = True
+
+    def _check_clock(self) -> None:
+        """Odometry stamped far from our clock makes "after the robot settled" meaningless:
+        a simulator's /clock with wall time here, or unsynchronised computers."""
+        with self.cond:
+            m = self._odom
+        assert m is not None
+        skew = stamp_ns(m.header.stamp) * 1e-9 - self.ctx.clock.now()
+        if abs(skew) > self.cfg.max_clock_skew_s:
+            mode = "sim (/clock)" if self.ctx.clock.simulated else "wall"
+            raise HardwareFault(
+                self.name,
+                f"{self.cfg.name('odometry')} is stamped {skew:+.1f} s from this computer's "
+                f"{mode} clock: set the profile's ros2.clock (sim for a simulator's /clock), "
+                "or synchronise the clocks (chrony) of the robot's and this computer",
+            )
 
     def _load_or_set_anchor(self) -> Pose2:
         """The culvert frame's anchor: the run folder's (a resumed mission), else the robot's
@@ -315,20 +290,17 @@ class SpotRos2Base:
         )
         if not self._action.server_is_ready():
             raise HardwareFault(self.name, f"{action} is not available (the driver is gone?)")
-        try:
-            gh = wait_future(self._action.send_goal_async(g), cfg.service_timeout_s, "accept")
-        except TimeoutError:
-            raise HardwareFault(self.name, f"{action} did not answer {what}") from None
+        # Every wait below watches odometry: a driver that dies under a goal is a fault within
+        # stale_after_s, not a wait for a reply that never comes.
+        gh = self._await(self._action.send_goal_async(g), cfg.service_timeout_s, action, what)
         if not gh.accepted:
             raise HardwareFault(self.name, f"{action} rejected {what}")
         result = gh.get_result_async()
         start = self.pose_S()
         t_start = self.ctx.clock.now()
-        wall_limit = time.monotonic() + dur * 2 + cfg.service_timeout_s  # robot time may be slow
-        done = threading.Event()
-        result.add_done_callback(lambda _f: done.set())
-        while not done.wait(0.05):
-            p = self.pose_S()  # raises on stale odometry: the driver died under the goal
+
+        def stalled() -> None:
+            p = self.pose_S()
             moved = math.hypot(p.x - start.x, p.y - start.y) + abs(wrap(p.yaw - start.yaw))
             if moved < cfg.stall_m and self.ctx.clock.now() - t_start > cfg.stall_s:
                 self.stop()
@@ -338,9 +310,9 @@ class SpotRos2Base:
                     "(spot_ros2 reports 'Moving to goal' when the robot is not claimed, "
                     "powered on and standing: is the lease taken, or the robot e-stopped?)",
                 )
-            if time.monotonic() > wall_limit:
-                self.stop()
-                raise HardwareFault(self.name, f"{action} gave no result for {what}")
+
+        # robot time may run slower than wall time: allow twice the duration in wall seconds
+        self._await(result, dur * 2 + cfg.service_timeout_s, action, what, stalled)
         r = result.result()
         from action_msgs.msg import GoalStatus
 
@@ -349,6 +321,45 @@ class SpotRos2Base:
                 self.name,
                 f"{action} aborted {what}: {r.result.message or 'no message'}",
             )
+        self._fresh_odometry(what)
+
+    def _fresh_odometry(self, what: str) -> None:
+        """Until odometry stamped after now arrives (the pose where the goal ended, not one
+        from the walk, which the next correction would be computed from)."""
+        t = self.ctx.clock.now_ns()
+
+        def fresh() -> bool:
+            return self._odom is not None and stamp_ns(self._odom.header.stamp) >= t
+
+        wait_until(
+            self.cond,
+            fresh,
+            self.cfg.stale_after_s,
+            self.name,
+            f"no odometry on {self.cfg.name('odometry')} after {what}",
+        )
+
+    def _await(
+        self,
+        future: Any,
+        timeout_s: float,
+        action: str,
+        what: str,
+        check: Any = None,
+    ) -> Any:
+        """The future's result, checking odometry (and ``check``) while waiting; a timeout
+        stops the robot and is a fault."""
+        done = threading.Event()
+        future.add_done_callback(lambda _f: done.set())
+        deadline = time.monotonic() + timeout_s
+        while not done.wait(0.05):
+            self.pose_S()  # raises on stale odometry: the driver is gone
+            if check is not None:
+                check()
+            if time.monotonic() > deadline:
+                self.stop()
+                raise HardwareFault(self.name, f"{action} did not answer {what}")
+        return future.result()
 
     def stop(self) -> None:
         """``stop`` (the safe state): best effort, never raises, bounded."""

@@ -1,0 +1,395 @@
+"""Missions over the vendors' driver interfaces: the driver-shaped simulator
+(``culvert-vision ros2 bridge --profile spot-ros2-zed-flir``) in another process on a private
+domain, the mission in this one with the profile, and faults injected over the graph. Each
+fault ends in the safe state with the fault journaled, and the run resumes to completion.
+
+One simulator process serves the module (reset between tests, faults set as its parameters);
+a driver that dies and a renamed profile need processes of their own.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+RATE = 40.0  # simulated seconds per wall second
+SCALE = "0.25"  # both cameras at a quarter of their resolution
+LENGTH_M = 10.0
+# private domains for this module's simulators (the session's other tests use 100..199)
+DOMAIN = 200 + os.getpid() % 16
+DOMAIN_2 = DOMAIN + 16
+
+
+def _profile_data() -> dict[str, Any]:
+    from culvert_vision.ros2.drivers.profile import load_profile
+
+    data: dict[str, Any] = yaml.safe_load(load_profile("spot-ros2-zed-flir").source)
+    return data
+
+
+def _write_profile(path: Path, data: dict[str, Any], **device_overrides: dict[str, Any]) -> Path:
+    """A copy of the shipped profile with shorter timeouts for tests (a fault shows in seconds)
+    and the given device options changed."""
+    d = json.loads(json.dumps(data))
+    dev = d["devices"]
+    dev["camera1"] |= {"stale_after_s": 1.5, "pair_timeout_s": 3.0}
+    dev["camera2"] |= {"trigger_timeout_s": 2.0}
+    dev["base"] |= {"stale_after_s": 1.5}
+    for role, opts in device_overrides.items():
+        dev[role] |= opts
+    path.write_text(yaml.safe_dump(d, sort_keys=False))
+    return path
+
+
+class Bridge:
+    """``culvert-vision ros2 bridge --profile`` in its own process."""
+
+    def __init__(self, profile: Path, domain: int, log: Path, *faults: str) -> None:
+        cmd = [sys.executable, "-m", "culvert_vision.cli.main", "ros2", "bridge"]
+        cmd += ["--profile", str(profile), "--scene", "smoke", "--camera-scale", SCALE]
+        cmd += ["--rate", str(RATE), "--domain-id", str(domain)]
+        for f in faults:
+            cmd += ["--fault", f]
+        self.log = log
+        self.proc = subprocess.Popen(cmd, stdout=log.open("w"), stderr=subprocess.STDOUT)
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5)
+
+
+@dataclass
+class Sim:
+    """The module's simulator and a client to reset it and set its faults."""
+
+    bridge: Bridge
+    profile: Path
+    set_params: Callable[..., None]
+    reset: Callable[[], None]
+
+
+@pytest.fixture(scope="module")
+def sim(interfaces: None, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Sim]:
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+    from std_srvs.srv import Trigger
+
+    from culvert_vision.ros2.driver_sim import SIM_NODE
+    from culvert_vision.ros2.graph import RosGraph, wait_future
+
+    tmp = tmp_path_factory.mktemp("drivers")
+    profile = _write_profile(tmp / "profile.yaml", _profile_data())
+    bridge = Bridge(profile, DOMAIN, tmp / "bridge.log")
+    graph = RosGraph(DOMAIN).start()
+    node = graph.create_node("test_sim_control")
+    params = node.create_client(SetParameters, f"/{SIM_NODE}/set_parameters")
+    reset_cli = node.create_client(Trigger, f"/{SIM_NODE}/reset")
+    try:
+        assert params.wait_for_service(timeout_sec=60), bridge.log.read_text()
+        assert reset_cli.wait_for_service(timeout_sec=10)
+        time.sleep(0.5)
+
+        def set_params(**faults: Any) -> None:
+            req = SetParameters.Request()
+            req.parameters = [
+                Parameter(f"fault.{k}", value=v).to_parameter_msg() for k, v in faults.items()
+            ]
+            resp = wait_future(params.call_async(req), 10, "set faults")
+            assert all(r.successful for r in resp.results)
+
+        def reset() -> None:
+            set_params(
+                camera1_streaming=True,
+                camera2_triggered_frames=True,
+                gimbal_reject_goals=False,
+                spot_lease_lost=False,
+            )
+            assert wait_future(reset_cli.call_async(Trigger.Request()), 10, "reset").success
+
+        yield Sim(bridge, profile, set_params, reset)
+    finally:
+        graph.close()
+        bridge.stop()
+
+
+def _opts() -> Any:
+    from culvert_vision.mission.launch import LaunchOptions
+
+    return LaunchOptions(sim=None, vlm="offline", seed=0, length_m=LENGTH_M)
+
+
+def _run(
+    profile: Path,
+    out: Path,
+    domain: int,
+    *,
+    resume: Path | None = None,
+    hook: Callable[[int, str], None] | None = None,
+) -> Any:
+    """A mission with the profile (or a resume of one), as ``ros2 inspect --profile`` runs it;
+    ``hook(waypoint, step)`` is called on every feedback (to inject a fault mid-mission)."""
+    from culvert_vision.ros2.drivers.profile import load_profile
+    from culvert_vision.ros2.sim_mission import run_sim_mission
+
+    def cancel(k: int, step: str, _p: float) -> bool:
+        if hook is not None:
+            hook(k, step)
+        return False
+
+    return run_sim_mission(
+        _opts(),
+        out,
+        domain_id=domain,
+        resume=resume,
+        run_dir=None if resume is not None else out / "run",
+        profile=load_profile(profile),
+        cancel=cancel,
+        timeout_s=120.0,
+    )
+
+
+def _journal(run_dir: Path) -> list[dict[str, Any]]:
+    return [json.loads(line) for line in (run_dir / "journal.jsonl").open()]
+
+
+def _assert_faulted_safely(run_dir: Path, device: str, *words: str) -> str:
+    """The run ended with the fault journaled, the safe state after it, findings marked
+    interrupted; returns the fault's message."""
+    j = _journal(run_dir)
+    faults = [e for e in j if e["type"] == "fault"]
+    assert faults, [e["type"] for e in j]
+    msg = str(faults[0]["event"]["message"])
+    assert faults[0]["event"]["device"] == device, msg
+    for w in words:
+        assert w in msg, msg
+    i = j.index(faults[0])
+    assert any(e["type"] == "safe_state" for e in j[i:]), "no safe state after the fault"
+    doc = json.loads((run_dir / "findings.json").read_text())
+    assert doc["summary"]["status"] == "interrupted"
+    return msg
+
+
+def _assert_completed(res: Any) -> dict[str, Any]:
+    assert res.status == "completed", [(o.status, o.message) for o in res.outcomes]
+    doc: dict[str, Any] = json.loads((res.run_dir / "findings.json").read_text())
+    assert doc["findings"], "the mission found nothing"
+    return doc
+
+
+def _resume_completes(sim: Sim, run_dir: Path, profile: Path | None = None) -> dict[str, Any]:
+    # the robot stays where the fault left it (the resume walks it back if needed)
+    res = _run(profile or sim.profile, run_dir.parent, DOMAIN, resume=run_dir)
+    doc = _assert_completed(res)
+    assert any(e["type"] == "resume" for e in _journal(run_dir))
+    return doc
+
+
+# -- a whole mission --------------------------------------------------------------------------
+
+
+def test_mission_over_the_vendor_drivers_completes(sim: Sim, tmp_path: Path) -> None:
+    sim.reset()
+    t0 = time.monotonic()
+    res = _run(sim.profile, tmp_path, DOMAIN)
+    wall = time.monotonic() - t0
+    doc = _assert_completed(res)
+    run = res.run_dir
+    assert [o.status for o in res.outcomes] == ["succeeded", "succeeded"]
+    # the profile is kept in the run folder, with the topics the mission used
+    assert (run / "robot-profile.yaml").read_text() == sim.profile.read_text()
+    meta = json.loads((run / "mission.json").read_text())["ros2"]["robot_profile"]
+    assert meta["sim_time"] is True  # the simulator's /clock was found
+    assert "/zed/zed_node/rgb/color/rect/image" in meta["topics"]
+    j = _journal(run)
+    # frames at their waypoints (odometry in the culvert frame) and measured gimbal angles
+    # with every close-up, near what was asked (the controller reaches its goals here)
+    xs = [e["event"]["frame"]["x_m"] for e in j if e["type"] == "observation"]
+    assert xs == pytest.approx([0.0, 5.0], abs=0.03)
+    caps = [e["event"]["capture"] for e in j if e["type"] == "capture"]
+    assert caps
+    for c in caps:
+        assert abs(c["pan_rad"] - c["requested_pan_rad"]) < 0.01
+        assert abs(c["tilt_rad"] - c["requested_tilt_rad"]) < 0.01
+    # the rig and the simulated drivers agree on the intrinsics: no warning
+    assert not [e for e in j if e["type"] == "device_warning"]
+    assert doc["summary"]["closeups"] == len(caps)
+    print(f"mission over the driver simulator: {wall:.1f} s wall")
+
+
+def test_frames_are_taken_after_the_robot_settled(sim: Sim, tmp_path: Path) -> None:
+    """A capture right after a move is the first pair stamped after the base settled: the
+    same picture as one taken later at rest (a frame from during the walk would differ), and
+    the close-up likewise after the gimbal settled, at the measured angles."""
+    import numpy as np
+
+    from culvert_vision.config.rig import load_rig
+    from culvert_vision.mission.launch import scaled_rig
+    from culvert_vision.ros2.drivers import make_driver_robot
+    from culvert_vision.ros2.drivers.profile import load_profile
+    from culvert_vision.ros2.graph import RosGraph
+
+    sim.reset()
+    rig = scaled_rig(load_rig(), float(SCALE))
+    with RosGraph(DOMAIN) as graph:
+        from rclpy.parameter import Parameter
+
+        node = graph.create_node(
+            "test_settle", parameter_overrides=[Parameter("use_sim_time", value=True)]
+        )
+        warnings: list[tuple[str, str]] = []
+        robot = make_driver_robot(
+            node,
+            rig,
+            load_profile(sim.profile),
+            sim_time=True,
+            warn=lambda d, m: warnings.append((d, m)),
+            state_dir=tmp_path,
+        )
+        robot.connect()
+        try:
+            moved = robot.base.move_to(2.0)
+            settled = robot.camera1.ctx.motion.settled_ns  # type: ignore[attr-defined]
+            a = robot.camera1.capture()
+            assert a.stamp_s * 1e9 >= settled and moved.x_m == pytest.approx(2.0, abs=0.03)
+            assert a.x_m == pytest.approx(moved.x_m, abs=1e-9)
+            robot.clock.sleep(2.0)
+            b = robot.camera1.capture()
+            assert b.stamp_s > a.stamp_s
+            np.testing.assert_array_equal(a.rgb, b.rgb)
+            np.testing.assert_array_equal(a.depth, b.depth)
+            assert np.isfinite(a.depth).mean() > 0.5  # the culvert wall in range
+            cmd = robot.pan_tilt.command(0.5, -0.2)
+            c = robot.camera2.capture()
+            assert (c.pan_rad, c.tilt_rad) == pytest.approx((cmd.pan_rad, cmd.tilt_rad), abs=0.01)
+            assert c.stamp_s * 1e9 >= robot.camera1.ctx.motion.settled_ns  # type: ignore[attr-defined]
+            assert c.rgb.shape == (rig.camera2.height, rig.camera2.width, 3)
+            # the clamp is ours, before the controller sees the goal
+            far = robot.pan_tilt.command(3.0, 0.0)
+            assert far.clamped and far.pan_rad == pytest.approx(rig.pan_limits_rad[1])
+        finally:
+            robot.safe_state()
+            robot.disconnect()
+    assert not warnings
+
+
+# -- faults over the graph --------------------------------------------------------------------
+
+
+def test_camera_that_stops_streaming(sim: Sim, tmp_path: Path) -> None:
+    sim.reset()
+
+    def hook(k: int, step: str) -> None:
+        if k == 1 and step == "see":
+            sim.set_params(camera1_streaming=False)
+
+    res = _run(sim.profile, tmp_path, DOMAIN, hook=hook)
+    assert res.status == "interrupted"
+    _assert_faulted_safely(res.run_dir, "camera1", "/zed/zed_node/rgb/color/rect/image", "stale")
+    sim.set_params(camera1_streaming=True)
+    _resume_completes(sim, res.run_dir)
+
+
+def test_gimbal_goal_the_controller_rejects(sim: Sim, tmp_path: Path) -> None:
+    sim.reset()
+    sim.set_params(gimbal_reject_goals=True)
+    res = _run(sim.profile, tmp_path, DOMAIN)
+    _assert_faulted_safely(
+        res.run_dir,
+        "pan_tilt",
+        "/gimbal_trajectory_controller/follow_joint_trajectory",
+        "rejected",
+    )
+    sim.set_params(gimbal_reject_goals=False)
+    _resume_completes(sim, res.run_dir)
+
+
+def test_trajectory_on_a_robot_that_is_not_claimed(sim: Sim, tmp_path: Path) -> None:
+    """The driver accepts the goal and reports "Moving to goal"; odometry does not move, so the
+    client stops it early (long before the goal's duration) and faults."""
+    sim.reset()
+
+    def hook(k: int, step: str) -> None:
+        if k == 1 and step == "see":
+            sim.set_params(spot_lease_lost=True)
+
+    res = _run(sim.profile, tmp_path, DOMAIN, hook=hook)
+    _assert_faulted_safely(res.run_dir, "base", "odometry did not move", "stopped it")
+    _resume_completes(sim, res.run_dir)  # connect claims the robot again
+
+
+def test_trajectory_in_a_frame_the_driver_refuses(sim: Sim, tmp_path: Path) -> None:
+    sim.reset()
+    wrong = _write_profile(
+        tmp_path / "wrong-frame.yaml", _profile_data(), base={"body_frame": "base_link"}
+    )
+    res = _run(wrong, tmp_path, DOMAIN)
+    _assert_faulted_safely(res.run_dir, "base", "frame_id of target_pose must be 'body'")
+    _resume_completes(sim, res.run_dir, sim.profile)  # resumed with the corrected profile
+
+
+def test_triggered_frame_that_never_comes(sim: Sim, tmp_path: Path) -> None:
+    sim.reset()
+    sim.set_params(camera2_triggered_frames=False)
+    t0 = time.monotonic()
+    res = _run(sim.profile, tmp_path, DOMAIN)
+    assert time.monotonic() - t0 < 60  # a timeout, not a hang
+    _assert_faulted_safely(res.run_dir, "camera2", "/flir_camera/image_raw", "software trigger")
+    sim.set_params(camera2_triggered_frames=True)
+    _resume_completes(sim, res.run_dir)
+
+
+def test_driver_that_dies_mid_mission(sim: Sim, tmp_path: Path) -> None:
+    """The whole driver stack dies at the second trajectory goal; the mission faults within
+    seconds (odometry stale), and resumes on a driver stack that is back."""
+    dying = Bridge(sim.profile, DOMAIN_2, tmp_path / "dying.log", "die_at_goal=2")
+    try:
+        res = _run(sim.profile, tmp_path, DOMAIN_2)
+        assert dying.proc.wait(30) == 17, dying.log.read_text()
+    finally:
+        dying.stop()
+    _assert_faulted_safely(res.run_dir, "base", "/odometry")
+    sim.reset()
+    _resume_completes(sim, res.run_dir)
+
+
+def test_renamed_namespaces_need_no_code_change(tmp_path: Path, interfaces: None) -> None:
+    """Every name comes from the profile: a Spot named spot1, the ZED under another camera
+    name and an older wrapper, another camera node and controller, other joint names."""
+    renamed = _write_profile(
+        tmp_path / "renamed.yaml",
+        _profile_data(),
+        base={"spot_name": "spot1"},
+        camera1={"node": "/front/zed_node", "names": "4.x"},
+        camera2={"node": "/inspection/blackfly"},
+        pan_tilt={
+            "action": "/ptu_controller/follow_joint_trajectory",
+            "joint_states": "/ptu/joint_states",
+            "joints": ["ptu_pan", "ptu_tilt"],
+        },
+    )
+    bridge = Bridge(renamed, DOMAIN_2, tmp_path / "renamed.log")
+    try:
+        res = _run(renamed, tmp_path, DOMAIN_2)
+    finally:
+        bridge.stop()
+    _assert_completed(res)
+    topics = json.loads((res.run_dir / "mission.json").read_text())["ros2"]["robot_profile"][
+        "topics"
+    ]
+    assert "/spot1/odometry" in topics and "/front/zed_node/rgb/image_rect_color" in topics
+    assert "/inspection/blackfly/image_raw" in topics
