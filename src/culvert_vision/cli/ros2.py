@@ -234,7 +234,9 @@ def register(app: typer.Typer) -> None:
 
     @ros2.command("inspect")
     def inspect_robot(
-        length: float = typer.Option(..., "--length", help="Metres of culvert to inspect."),
+        length: float | None = typer.Option(
+            None, "--length", help="Metres of culvert to inspect (not on --resume)."
+        ),
         vlm: str = typer.Option("offline", "--vlm", help="Proposer/assessor backend."),
         model: str | None = typer.Option(None, "--model", help="VLM model name."),
         base_url: str | None = typer.Option(None, "--base-url", help="OpenAI-compatible server."),

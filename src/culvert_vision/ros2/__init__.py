@@ -20,7 +20,11 @@ imports ROS, and the mission runner runs over ROS unchanged, through the hardwar
 - :mod:`.sim_mission` -- ``culvert-vision ros2 sim-mission`` / ``ros2 inspect`` / ``ros2
   bridge``: the nodes in one process (or two) and a mission executive sending one
   ``InspectWaypoint`` goal per waypoint.
-- :mod:`.build_interfaces` -- builds the action interfaces from this package's own files.
+- :mod:`.drivers` -- clients of the vendors' drivers (ZED, Spinnaker, joint_trajectory_controller,
+  spot_ros2) implementing the same Protocols, named by a robot profile; :mod:`.driver_sim`
+  serves exactly those interfaces from the simulator (``ros2 bridge --profile``).
+- :mod:`.build_interfaces` -- builds the interface packages (ours, and upstream's
+  ``control_msgs``/``spot_msgs`` subsets) from this package's own files.
 
 Why custom action interfaces, built at install time, and not standard types: no package on
 PyPI carries a usable action type (no ``example_interfaces``, ``control_msgs`` or
@@ -32,7 +36,7 @@ generated with plain CMake and the rosidl generators the extra installs from PyP
 environment (about 20 s, on first use or ``culvert-vision ros2 build-interfaces``), into the
 environment's own prefix, so they load exactly like the ROS wheels. The one fragility of those
 wheels (exported CMake targets naming the build machine's Python include paths) is corrected
-inside our ``CMakeLists.txt``, without touching the installed wheels. Everything the robot side
+in the build (``interfaces/pypi_wheels.cmake``), without touching the installed wheels. Everything the robot side
 needs besides ``MoveAxial`` is a standard message or service, so a robot driver written in C++
 or another language needs only that one action definition.
 
