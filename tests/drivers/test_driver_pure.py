@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from culvert_vision.geometry.camera import PinholeCamera
-from culvert_vision.ros2.drivers.config import ProfileError, ZedConfig, join_name
+from culvert_vision.ros2.drivers.config import ZedConfig, join_name
 from culvert_vision.ros2.drivers.images import (
     compare_intrinsics,
     demosaic,
@@ -29,7 +29,7 @@ from culvert_vision.ros2.drivers.planar import (
     to_culvert,
     wrap,
 )
-from culvert_vision.ros2.drivers.profile import load_profile, parse_profile
+from culvert_vision.ros2.drivers.profile import load_driver_profile
 
 PATTERNS = ("rggb", "bggr", "gbrg", "grbg")
 
@@ -149,8 +149,9 @@ def test_goal_duration_is_whole_seconds_bounded_by_distance_and_speed() -> None:
 
 
 def test_shipped_profile_has_the_drivers_default_names() -> None:
-    p = load_profile("spot-ros2-zed-flir")
+    p = load_driver_profile("spot-ros2-zed-flir")
     d = {k: e.config for k, e in p.devices.items()}
+    assert set(d) == {"base", "pan_tilt", "camera1", "camera2"}  # lights: none
     assert d["camera1"].topic("image") == "/zed/zed_node/rgb/color/rect/image"
     assert d["camera1"].topic("depth") == "/zed/zed_node/depth/depth_registered"
     assert d["camera2"].topic("image") == "/flir_camera/image_raw"
@@ -168,21 +169,22 @@ def test_shipped_profile_has_the_drivers_default_names() -> None:
 
 
 def test_profile_mistakes_name_the_key(tmp_path: Path) -> None:
-    base = yaml.safe_load(load_profile("spot-ros2-zed-flir").source)
-    bad = dict(base, devices=dict(base["devices"], camera1={"backend": "zed-ros2", "nod": "/x"}))
-    with pytest.raises(ProfileError, match=r"camera1.*unknown option\(s\) \['nod'\]"):
-        parse_profile(bad)
-    bad = dict(base, devices=dict(base["devices"], base={"backend": "spot-sdk2"}))
-    with pytest.raises(ProfileError, match=r"spot-sdk2.*use one of"):
-        parse_profile(bad)
-    bad = dict(
-        base,
-        devices=dict(base["devices"], camera2={"backend": "spinnaker-ros2", "trigger": "hardware"}),
-    )
-    with pytest.raises(ProfileError, match="trigger must be software or none"):
-        parse_profile(bad)
-    bad = dict(base, devices=dict(base["devices"], base={"backend": "spot-ros2", "stall_s": "4"}))
-    with pytest.raises(ProfileError, match="stall_s must be a number"):
-        parse_profile(bad)
-    with pytest.raises(ProfileError, match="no robot profile 'nope'"):
-        load_profile("nope")
+    from culvert_vision.errors import ConfigError
+
+    base = yaml.safe_load(load_driver_profile("spot-ros2-zed-flir").source)
+
+    def load(**devices: object) -> None:
+        p = tmp_path / "p.yaml"
+        p.write_text(yaml.safe_dump(dict(base, devices=dict(base["devices"], **devices))))
+        load_driver_profile(p)
+
+    with pytest.raises(ConfigError, match=r"camera1.*unknown option\(s\) \['nod'\]"):
+        load(camera1={"backend": "zed-ros2", "nod": "/x"})
+    with pytest.raises(ConfigError, match="trigger must be software or none"):
+        load(camera2={"backend": "spinnaker-ros2", "trigger": "hardware"})
+    with pytest.raises(ConfigError, match="stall_s must be a number"):
+        load(base={"backend": "spot-ros2", "stall_s": "4"})
+    with pytest.raises(ConfigError, match="no device uses a ROS 2 driver backend"):
+        load_driver_profile("sim")
+    with pytest.raises(ConfigError, match="no robot profile 'nope'"):
+        load_driver_profile("nope")

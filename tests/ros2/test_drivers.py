@@ -31,9 +31,9 @@ DOMAIN_2 = DOMAIN + 16
 
 
 def _profile_data() -> dict[str, Any]:
-    from culvert_vision.ros2.drivers.profile import load_profile
+    from culvert_vision.ros2.drivers.profile import load_driver_profile
 
-    data: dict[str, Any] = yaml.safe_load(load_profile("spot-ros2-zed-flir").source)
+    data: dict[str, Any] = yaml.safe_load(load_driver_profile("spot-ros2-zed-flir").source)
     return data
 
 
@@ -118,6 +118,8 @@ def sim(interfaces: None, tmp_path_factory: pytest.TempPathFactory) -> Iterator[
                 camera2_triggered_frames=True,
                 gimbal_reject_goals=False,
                 spot_lease_lost=False,
+                camera1_stop_at_goal=0,
+                spot_lease_lost_at_goal=0,
             )
             assert wait_future(reset_cli.call_async(Trigger.Request()), 10, "reset").success
 
@@ -127,10 +129,10 @@ def sim(interfaces: None, tmp_path_factory: pytest.TempPathFactory) -> Iterator[
         bridge.stop()
 
 
-def _opts() -> Any:
-    from culvert_vision.mission.launch import LaunchOptions
+def _opts(profile: Path) -> Any:
+    from culvert_vision.app.launch import LaunchOptions
 
-    return LaunchOptions(sim=None, vlm="offline", seed=0, length_m=LENGTH_M)
+    return LaunchOptions(sim=None, vlm="offline", seed=0, length_m=LENGTH_M, robot=str(profile))
 
 
 def _run(
@@ -143,7 +145,6 @@ def _run(
 ) -> Any:
     """A mission with the profile (or a resume of one), as ``ros2 inspect --profile`` runs it;
     ``hook(waypoint, step)`` is called on every feedback (to inject a fault mid-mission)."""
-    from culvert_vision.ros2.drivers.profile import load_profile
     from culvert_vision.ros2.sim_mission import run_sim_mission
 
     def cancel(k: int, step: str, _p: float) -> bool:
@@ -152,12 +153,12 @@ def _run(
         return False
 
     return run_sim_mission(
-        _opts(),
+        _opts(profile),
         out,
         domain_id=domain,
         resume=resume,
+        resume_robot=str(profile) if resume is not None else None,
         run_dir=None if resume is not None else out / "run",
-        profile=load_profile(profile),
         cancel=cancel,
         timeout_s=120.0,
     )
@@ -237,10 +238,10 @@ def test_frames_are_taken_after_the_robot_settled(sim: Sim, tmp_path: Path) -> N
     the close-up likewise after the gimbal settled, at the measured angles."""
     import numpy as np
 
+    from culvert_vision.app.launch import scaled_rig
+    from culvert_vision.app.profile import load_robot_profile
     from culvert_vision.config.rig import load_rig
-    from culvert_vision.mission.launch import scaled_rig
     from culvert_vision.ros2.drivers import make_driver_robot
-    from culvert_vision.ros2.drivers.profile import load_profile
     from culvert_vision.ros2.graph import RosGraph
 
     sim.reset()
@@ -255,7 +256,7 @@ def test_frames_are_taken_after_the_robot_settled(sim: Sim, tmp_path: Path) -> N
         robot = make_driver_robot(
             node,
             rig,
-            load_profile(sim.profile),
+            load_robot_profile(sim.profile),
             sim_time=True,
             warn=lambda d, m: warnings.append((d, m)),
             state_dir=tmp_path,
@@ -291,16 +292,17 @@ def test_frames_are_taken_after_the_robot_settled(sim: Sim, tmp_path: Path) -> N
 
 
 def test_camera_that_stops_streaming(sim: Sim, tmp_path: Path) -> None:
+    """The ZED stops streaming once the robot walks (the first trajectory goal): the next
+    frame, at the second waypoint, is a fault naming the topic."""
     sim.reset()
-
-    def hook(k: int, step: str) -> None:
-        if k == 1 and step == "see":
-            sim.set_params(camera1_streaming=False)
-
-    res = _run(sim.profile, tmp_path, DOMAIN, hook=hook)
+    sim.set_params(camera1_stop_at_goal=1)
+    res = _run(sim.profile, tmp_path, DOMAIN)
     assert res.status == "interrupted"
     _assert_faulted_safely(res.run_dir, "camera1", "/zed/zed_node/rgb/color/rect/image", "stale")
-    sim.set_params(camera1_streaming=True)
+    assert [
+        e["event"]["frame"]["waypoint"] for e in _journal(res.run_dir) if e["type"] == "observation"
+    ] == [0]
+    sim.set_params(camera1_stop_at_goal=0, camera1_streaming=True)
     _resume_completes(sim, res.run_dir)
 
 
@@ -322,13 +324,10 @@ def test_trajectory_on_a_robot_that_is_not_claimed(sim: Sim, tmp_path: Path) -> 
     """The driver accepts the goal and reports "Moving to goal"; odometry does not move, so the
     client stops it early (long before the goal's duration) and faults."""
     sim.reset()
-
-    def hook(k: int, step: str) -> None:
-        if k == 1 and step == "see":
-            sim.set_params(spot_lease_lost=True)
-
-    res = _run(sim.profile, tmp_path, DOMAIN, hook=hook)
+    sim.set_params(spot_lease_lost_at_goal=2)  # the tablet takes the lease mid-mission
+    res = _run(sim.profile, tmp_path, DOMAIN)
     _assert_faulted_safely(res.run_dir, "base", "odometry did not move", "stopped it")
+    sim.set_params(spot_lease_lost_at_goal=0)
     _resume_completes(sim, res.run_dir)  # connect claims the robot again
 
 
@@ -340,6 +339,8 @@ def test_trajectory_in_a_frame_the_driver_refuses(sim: Sim, tmp_path: Path) -> N
     res = _run(wrong, tmp_path, DOMAIN)
     _assert_faulted_safely(res.run_dir, "base", "frame_id of target_pose must be 'body'")
     _resume_completes(sim, res.run_dir, sim.profile)  # resumed with the corrected profile
+    assert "base_link" in (res.run_dir / "robot-profile.before-1.yaml").read_text()
+    assert (res.run_dir / "robot-profile.yaml").read_text() == sim.profile.read_text()
 
 
 def test_triggered_frame_that_never_comes(sim: Sim, tmp_path: Path) -> None:

@@ -36,9 +36,9 @@ generated with plain CMake and the rosidl generators the extra installs from PyP
 environment (about 20 s, on first use or ``culvert-vision ros2 build-interfaces``), into the
 environment's own prefix, so they load exactly like the ROS wheels. The one fragility of those
 wheels (exported CMake targets naming the build machine's Python include paths) is corrected
-in the build (``interfaces/pypi_wheels.cmake``), without touching the installed wheels. Everything the robot side
-needs besides ``MoveAxial`` is a standard message or service, so a robot driver written in C++
-or another language needs only that one action definition.
+in the build (``interfaces/pypi_wheels.cmake``), without touching the installed wheels.
+Everything the robot side needs besides ``MoveAxial`` is a standard message or service, so a
+robot driver written in C++ or another language needs only that one action definition.
 
 Nothing here runs at import time; importing this package does not import rclpy.
 """

@@ -50,6 +50,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_srvs.srv import Trigger
 
+from culvert_vision.errors import ConfigError
 from culvert_vision.geometry.camera import PinholeCamera
 from culvert_vision.geometry.rig import Rig
 from culvert_vision.mission.hardware import Robot
@@ -73,6 +74,8 @@ FAULTS: dict[str, Any] = {
     "gimbal_limit_scale": 1.0,  # URDF limits as a fraction of the rig's
     "spot_lease_lost": False,  # True: the robot is no longer claimed (the tablet took it)
     "die_at_goal": 0,  # N > 0: the process dies when the N-th trajectory goal arrives
+    "camera1_stop_at_goal": 0,  # N > 0: the ZED stops streaming at the N-th trajectory goal
+    "spot_lease_lost_at_goal": 0,  # N > 0: the lease is taken at the N-th trajectory goal
     "lateral_drift_per_m": 0.0,  # sideways error per metre walked (odometry sees it)
 }
 
@@ -228,9 +231,15 @@ class DriverSim:
         self.lock = threading.RLock()
         self.group = ReentrantCallbackGroup()
         self.rng = np.random.default_rng(opts.seed)
-        d = profile.devices
-        self.c_base, self.c_gimbal = d["base"].config, d["pan_tilt"].config
-        self.c_zed, self.c_flir = d["camera1"].config, d["camera2"].config
+        need = ("base", "pan_tilt", "camera1", "camera2")
+        missing = [r for r in need if r not in profile.devices]
+        if missing:
+            raise ConfigError(
+                f"{profile.path}: the driver simulator serves ROS 2 driver backends for "
+                f"{', '.join(need)}; {', '.join(missing)} use another backend"
+            )
+        self.c_base, self.c_gimbal = profile.config("base"), profile.config("pan_tilt")
+        self.c_zed, self.c_flir = profile.config("camera1"), profile.config("camera2")
         # robot state
         self.base = _Segment((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0)
         self.gimbal = _Segment((0.0, 0.0), (0.0, 0.0), 0.0, 0.0)
@@ -374,6 +383,7 @@ class DriverSim:
             self.gimbal = _Segment((0.0, 0.0), (0.0, 0.0), t, t)
             self.claimed = self.powered = self.standing = False
             self._pending_triggers.clear()
+            self.goals = 0
         resp.success, resp.message = True, "reset"
         return resp
 
@@ -505,7 +515,8 @@ class DriverSim:
 
     def _claim(self, _r: Any, resp: Any) -> Any:
         self.claimed = True
-        self.faults["spot_lease_lost"] = False
+        if not int(self.faults["spot_lease_lost_at_goal"]):
+            self.faults["spot_lease_lost"] = False  # the lease is ours again
         return self._trigger(resp, True, "Success")
 
     def _release(self, _r: Any, resp: Any) -> Any:
@@ -541,10 +552,15 @@ class DriverSim:
 
     def _spot_goal(self, _goal: Any) -> GoalResponse:
         self.goals += 1
-        n = int(self.faults["die_at_goal"])
+        f = self.faults
+        n = int(f["die_at_goal"])
         if n and self.goals >= n:
             self.spot.get_logger().error(f"simulated driver death at trajectory goal {self.goals}")
             os._exit(17)
+        if 0 < int(f["camera1_stop_at_goal"]) <= self.goals:
+            f["camera1_streaming"] = False
+        if 0 < int(f["spot_lease_lost_at_goal"]) <= self.goals:
+            f["spot_lease_lost"] = True
         return GoalResponse.ACCEPT  # spot_ros2 accepts every goal
 
     def _execute_trajectory(self, gh: Any) -> Any:
@@ -687,13 +703,13 @@ def serve_driver_sim(
 ) -> None:
     """Serve the simulated robot of launch options ``opts`` (scene, rig, camera scale, seed)
     as the drivers of ``profile`` until ``stop`` is set."""
+    from culvert_vision.app.launch import scaled_rig
     from culvert_vision.config.rig import load_rig
-    from culvert_vision.mission.launch import scaled_rig
     from culvert_vision.sim.robot import make_sim_robot
     from culvert_vision.sim.scene import load_scene
 
     if not opts.sim:
-        raise ValueError("the driver simulator serves a simulated robot: give a scene (--scene)")
+        raise ConfigError("the driver simulator serves a simulated robot: give a scene (--scene)")
     rig = scaled_rig(load_rig(opts.rig), opts.camera_scale)
     robot = make_sim_robot(load_scene(opts.sim), rig, seed=opts.seed)
     stop = stop or threading.Event()

@@ -2,8 +2,9 @@
 process (one multi-threaded executor, three nodes), and a mission executive that sends one
 ``InspectWaypoint`` goal per waypoint over the graph.
 
-The runner is built exactly as ``inspect --sim`` builds it (:func:`mission.launch.build_runner`);
-its simulated robot then moves behind the bridge, and the runner gets the ROS robot instead.
+The mission is built exactly as ``inspect --sim`` builds it (:func:`app.launch.build_mission`:
+the same rig, robot profile, proposer, assessor and mission config); its simulated robot then
+moves behind the bridge, and the runner gets the ROS robot instead.
 So the run folder and the findings are those of ``inspect --sim`` on the same options; only the
 robot calls went through DDS.
 """
@@ -21,6 +22,7 @@ from typing import Any
 from rclpy.action import ActionClient
 from rclpy.parameter import Parameter
 
+from culvert_vision.errors import ConfigError
 from culvert_vision.ros2 import build_interfaces
 from culvert_vision.ros2.bridge import BRIDGE_NODE, SimBridge
 from culvert_vision.ros2.devices import RosRobotConfig, make_ros_robot
@@ -110,46 +112,53 @@ def run_sim_mission(
     sim_time: bool = True,
     planner: str | None = None,
     serve: threading.Event | None = None,
-    profile: Any = None,
+    resume_robot: str | None = None,
 ) -> SimMissionResult:
     """Run (or resume) a simulated mission over a private ROS 2 graph.
 
-    ``opts`` are :class:`culvert_vision.mission.launch.LaunchOptions` (ignored on resume: the run
+    ``opts`` are :class:`culvert_vision.app.launch.LaunchOptions` (ignored on resume: the run
     folder's own are used). ``cancel(waypoint, step, progress)`` is asked on every feedback;
     True cancels that goal (the mission is then interrupted and resumable). With
     ``external_bridge`` the robot is another process's (``culvert-vision ros2 bridge``, or a
     real robot's driver) and only the inspection node and the executive run here; without a
     scene (``opts.sim`` None) the robot must be external, and ``sim_time`` False takes the wall
     clock (a real robot). With ``serve`` there is no executive: the inspection node serves
-    goals from other processes until the mission is finished or ``serve`` is set. With a
-    robot ``profile`` (:class:`culvert_vision.ros2.drivers.profile.DriverProfile`) the robot
-    is the vendors' drivers it names (on the graph already, or ``ros2 bridge --profile``); its
-    clock decides ``sim_time``, and the profile is kept in the run folder (a resume reads it
-    from there).
+    goals from other processes until the mission is finished or ``serve`` is set.
+
+    A robot profile (``opts.robot``) whose devices are the vendors' ROS 2 drivers
+    (``spot-ros2``, ``jtc``, ``zed-ros2``, ``spinnaker-ros2``) makes the robot those drivers'
+    clients, built through the app's device registry on this node: the robot is on the graph
+    already (a real one, or ``ros2 bridge --profile``); the graph's ``/clock``, when something
+    publishes one, is the mission's time. The profile is copied into the run folder and a
+    resume reads it from there, unless ``resume_robot`` names another (a corrected profile:
+    the run folder keeps the earlier one beside it).
     """
-    from culvert_vision.mission import launch
-    from culvert_vision.mission.records import encode
-    from culvert_vision.mission.runner import load_mission_json, open_for_resume
+    from culvert_vision.app import launch
+    from culvert_vision.mission.runner import open_for_resume
+    from culvert_vision.runfolder import read_mission
 
     build_interfaces.ensure()
     contents = None
     if resume is not None:
         run_dir = Path(resume)
         opts = dataclasses.replace(launch.launch_of(run_dir), sim_faults={})
-        planner = (load_mission_json(run_dir).get("ros2") or {}).get("planner") or None
+        if resume_robot is not None:
+            _replace_profile(Path(run_dir), resume_robot)
+        if (Path(run_dir) / PROFILE_FILE).is_file():  # the profile the mission was run with
+            opts = dataclasses.replace(opts, robot=str(Path(run_dir) / PROFILE_FILE))
+        planner = (read_mission(run_dir).get("ros2") or {}).get("planner") or None
         contents = open_for_resume(run_dir)
-        if profile is None:
-            profile = saved_profile(run_dir)
     else:
         run_dir = run_dir or launch.new_run_dir(Path(out), opts)
-    if profile is not None:
+    drivers = _driver_profile(opts)
+    if drivers is not None:
         external_bridge = True
     names = RosNames()
     feedback: list[tuple[int, str, float, str]] = []
     outcomes: list[WaypointOutcome] = []
     with RosGraph(domain_id) as graph:
-        if profile is not None:
-            sim_time = _profile_sim_time(graph, profile)
+        if drivers is not None:
+            sim_time = _graph_sim_time(graph, drivers)
         # The inspection node's parameters configure the mission (rig, proposer, planner, ...).
         node = graph.create_node(
             INSPECTION_NODE,
@@ -161,17 +170,22 @@ def run_sim_mission(
         params = InspectionParams().declare(node)
         opts = options_of(params, opts)
         plan_fn = planner_plan_fn(params.planner)
-        if opts.sim:
-            runner, truth = launch.build_runner(opts, run_dir, plan_fn=plan_fn)
-            sim_robot = runner.robot
-        else:
-            if not external_bridge:
-                raise ValueError(
-                    "without a scene the robot is on the graph already: add --external-bridge "
-                    "(a robot driver or 'culvert-vision ros2 bridge' serves it)"
-                )
-            runner = build_robot_runner(opts, run_dir, sim_time=sim_time, plan_fn=plan_fn)
-            truth, sim_robot = None, None
+        if not opts.sim and not external_bridge:
+            raise ConfigError(
+                "without a scene the robot is on the graph already: add --external-bridge "
+                "(a robot driver or 'culvert-vision ros2 bridge' serves it)"
+            )
+        # The simulated robot (with a scene) moves behind the bridge; the runner gets the ROS
+        # robot below. Without a scene the robot is another process's.
+        mission = launch.build_mission(
+            opts,
+            run_dir,
+            plan_fn=plan_fn,
+            with_devices=bool(opts.sim) and drivers is None,
+            # a driver's clock runs by itself (wall, or a simulator's free-running /clock)
+            sim_time=sim_time and drivers is None,
+        )
+        runner, sim_robot = mission.runner, mission.runner.robot
         bridge = (
             None
             if external_bridge or sim_robot is None
@@ -186,19 +200,10 @@ def run_sim_mission(
             # was executed (not merely that the gimbal was already close)
             pan_tilt_tolerance_rad=0.0 if sim_time else 1e-3,
         )
-        if profile is None:
+        if drivers is None:
             runner.robot = make_ros_robot(node, runner.rig, cfg)
         else:
-            from culvert_vision.ros2.drivers import make_driver_robot
-
-            runner.robot = make_driver_robot(
-                node,
-                runner.rig,
-                profile,
-                sim_time=sim_time,
-                warn=lambda dev, msg: _journal_warning(runner, dev, msg),
-                state_dir=run_dir,
-            )
+            runner.robot = _driver_robot(mission, node, sim_time, run_dir)
         if bridge is not None:
             bridge.start()
         try:
@@ -207,20 +212,15 @@ def run_sim_mission(
                     "transport": "rmw_fastrtps_cpp",
                     "planner": params.planner or None,
                 }
-                if profile is not None:
+                if drivers is not None:
                     ros2_meta["robot_profile"] = {
-                        "name": profile.name,
+                        "name": drivers.name,
                         "file": PROFILE_FILE,
                         "sim_time": sim_time,
-                        "topics": profile.topics(),
+                        "topics": drivers.topics(),
                     }
-                    Path(run_dir).mkdir(parents=True, exist_ok=True)
-                    if (Path(run_dir) / "journal.jsonl").exists():
-                        raise FileExistsError(
-                            f"{run_dir} already holds a mission; use --resume {run_dir}"
-                        )
-                    (Path(run_dir) / PROFILE_FILE).write_text(profile.source)
-                runner.setup({"launch": encode(opts), "ros2": ros2_meta}, truth=truth)
+                    _keep_profile(Path(run_dir), drivers)
+                launch.setup_and_check(mission, ros2=ros2_meta)
             else:
                 runner.setup_resume(contents)
             inspection = InspectionNode(node, runner, names=names)
@@ -251,26 +251,71 @@ def run_sim_mission(
 PROFILE_FILE = "robot-profile.yaml"
 
 
-def saved_profile(run_dir: Path) -> Any:
-    """The robot profile a run folder was recorded with (None for a run without one)."""
-    p = Path(run_dir) / PROFILE_FILE
-    if not p.is_file():
-        return None
-    from culvert_vision.ros2.drivers.profile import load_profile
+def _driver_profile(opts: Any) -> Any:
+    """The driver view of the launch's robot profile, or None (no ROS 2 driver backends)."""
+    from culvert_vision.app.profile import load_robot_profile
+    from culvert_vision.ros2.drivers.profile import driver_profile
 
-    return load_profile(p)
+    try:
+        return driver_profile(load_robot_profile(opts.robot))
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
 
 
-def _profile_sim_time(graph: RosGraph, profile: Any) -> bool:
-    """The profile's clock: sim or wall, or auto: sim time when something publishes /clock.
-    Auto looks until /clock is found, or until the drivers' topics are discovered (then
-    discovery has happened) and /clock still is not."""
-    mode = profile.ros2.clock
-    if mode != "auto":
-        return bool(mode == "sim")
+def _keep_profile(run_dir: Path, drivers: Any) -> None:
+    """The profile's text into the run folder (before the mission starts there)."""
+    if (run_dir / "journal.jsonl").exists():
+        raise FileExistsError(f"{run_dir} already holds a mission; use --resume {run_dir}")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / PROFILE_FILE).write_text(drivers.source)
+
+
+def _replace_profile(run_dir: Path, robot: str) -> None:
+    """A resume with another profile: it becomes the run folder's, the earlier one is kept
+    as ``robot-profile.before-N.yaml``."""
+    from culvert_vision.app.profile import profile_path
+
+    text = profile_path(robot).read_text()
+    cur = run_dir / PROFILE_FILE
+    if cur.is_file():
+        if cur.read_text() == text:
+            return
+        n = 1
+        while (run_dir / f"robot-profile.before-{n}.yaml").exists():
+            n += 1
+        cur.rename(run_dir / f"robot-profile.before-{n}.yaml")
+    cur.write_text(text)
+
+
+def _driver_robot(mission: Any, node: Any, sim_time: bool, run_dir: Path) -> Any:
+    """The robot of the mission's profile, its driver devices as clients on ``node``, built
+    through the app's device registry (other backends of a mixed profile as registered)."""
+    from culvert_vision.app.devices import build_robot
+    from culvert_vision.ros2.drivers import provide_driver_context
+
+    ctx, runner = mission.context, mission.runner
+    ctx.profile = mission.profile
+    dctx = provide_driver_context(
+        ctx,
+        node,
+        sim_time=sim_time,
+        warn=lambda dev, msg: _journal_warning(runner, dev, msg),
+        state_dir=run_dir,
+    )
+    robot = build_robot(mission.profile, ctx)
+    robot.clock = dctx.clock  # the graph's: /clock with sim time, else the system's
+    robot.on_disconnect.append(ctx.close)
+    return robot
+
+
+def _graph_sim_time(graph: RosGraph, drivers: Any) -> bool:
+    """Sim time when something publishes /clock (a simulator under the drivers' names): look
+    until /clock is found, or until the drivers' topics are discovered (then discovery has
+    happened) and /clock still is not. A profile with ``clock: sim`` insists on /clock."""
     probe = graph.create_node("culvert_clock_probe")
-    topics = profile.topics()
-    deadline = time.monotonic() + profile.ros2.clock_probe_s
+    topics = drivers.topics()
+    g = drivers.graph
+    deadline = time.monotonic() + g.clock_probe_s
     seen_drivers: float | None = None
     while time.monotonic() < deadline:
         if probe.count_publishers("/clock") > 0:
@@ -278,8 +323,12 @@ def _profile_sim_time(graph: RosGraph, profile: Any) -> bool:
         if seen_drivers is None and any(probe.count_publishers(t) > 0 for t in topics):
             seen_drivers = time.monotonic()
         if seen_drivers is not None and time.monotonic() - seen_drivers > 1.0:
-            return False
+            break
         time.sleep(0.05)
+    if drivers.clock == "sim":
+        raise ConfigError(
+            f"{drivers.path}: clock: sim, but nothing publishes /clock on this ROS domain"
+        )
     return False
 
 
@@ -327,51 +376,20 @@ def send_goal(
         )
 
 
-def build_robot_runner(opts: Any, run_dir: Path, *, sim_time: bool, plan_fn: Any = None) -> Any:
-    """A mission runner for a robot on the graph (no scene): the mission of ``opts`` over
-    ``length_m``, its robot set by the caller. Mirrors ``mission.launch.build_runner``."""
-    from culvert_vision.config.rig import load_rig
-    from culvert_vision.mission import launch
-    from culvert_vision.mission.runner import MissionRunner, RunnerOptions
-    from culvert_vision.vlm.backends import make_assessor, make_proposer
-
-    if not opts.length_m:
-        raise ValueError("a robot mission needs the length to inspect: --length METRES")
-    rig = launch.scaled_rig(load_rig(opts.rig), opts.camera_scale)
-    vlm_options: dict[str, Any] = launch.vlm_options(opts, None)
-    return MissionRunner(
-        run_dir=run_dir,
-        robot=None,  # type: ignore[arg-type]  # the ROS robot is set once the node exists
-        rig=rig,
-        config=launch.mission_config(opts, float(opts.length_m)),
-        proposer=make_proposer(opts.vlm, **vlm_options),
-        assessor=make_assessor(opts.vlm, **vlm_options),
-        fallback_proposer=make_proposer("offline"),
-        fallback_assessor=make_assessor("offline"),
-        plan_fn=plan_fn,
-        options=RunnerOptions(sim_time=sim_time, merge_stops=opts.merge_stops),
-        mission_id=run_dir.name,
-        scene=None,
-    )
-
-
 def serve_sim_bridge(
     opts: Any, *, domain_id: int | None = None, stop: threading.Event | None = None
 ) -> None:
     """Serve the simulated robot of ``opts`` (scene, rig, camera scale, seed) on the graph
     until ``stop`` is set (or forever): ``culvert-vision ros2 bridge``."""
-    from culvert_vision.config.rig import load_rig
-    from culvert_vision.mission.launch import scaled_rig
-    from culvert_vision.sim.robot import make_sim_robot
-    from culvert_vision.sim.scene import load_scene
+    from culvert_vision.app import launch
+    from culvert_vision.app.profile import load_robot_profile
 
     if not opts.sim:
-        raise ValueError("the bridge serves a simulated robot: give a scene (--scene smoke)")
-    rig = scaled_rig(load_rig(opts.rig), opts.camera_scale)
-    sim_opts: dict[str, Any] = {}
-    if opts.sim_faults:
-        sim_opts["fault_on_call"] = dict(opts.sim_faults)
-    robot = make_sim_robot(load_scene(opts.sim), rig, seed=opts.seed, **sim_opts)
+        raise ConfigError("the bridge serves a simulated robot: give a scene (--scene smoke)")
+    scene, _ = launch.load_scene_for(opts)
+    robot, _ = launch.build_devices(
+        opts, load_robot_profile(opts.robot), launch.load_rig_for(opts), scene
+    )
     stop = stop or threading.Event()
     with RosGraph(domain_id) as graph:
         bridge = SimBridge(graph.create_node(BRIDGE_NODE), robot).start()

@@ -6,9 +6,7 @@ name: spot-ros2-zed-flir
 description: >-
   spot_ros2 (no spot_name), zed-ros2-wrapper >= 5.1 (camera_name zed), spinnaker_camera_driver
   (node flir_camera, software trigger), joint_trajectory_controller gimbal_trajectory_controller.
-ros2:
-  clock: auto            # /clock when a simulator publishes one, else wall time
-  discovery_timeout_s: 20.0
+clock: wall              # the robot's time; a simulator's /clock takes over when one is published
 devices:
   base:
     backend: spot-ros2   # bdaiinstitute/spot_ros2
@@ -53,3 +51,7 @@ devices:
     gain_db: null
   lights:
     backend: none        # the robot's lights are not switched by the mission
+safety:                  # thresholds of the safety checks (null: not checked)
+  min_battery_percent: null
+  max_step_m: null
+  max_slip_m: null

@@ -16,30 +16,25 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from culvert_vision.geometry.rig import Rig
 from culvert_vision.mission.hardware import Robot
 
 
-def make_driver_robot(
+def provide_driver_context(
+    ctx: Any,
     node: Any,
-    rig: Rig,
-    profile: Any,
     *,
     sim_time: bool,
     warn: Callable[[str, str], None] | None = None,
     state_dir: Path | None = None,
-) -> Robot:
-    """A :class:`Robot` whose devices are clients of the drivers that ``profile`` names,
-    over ``node``. ``warn(device, message)`` receives the devices' warnings (the mission
-    journal); ``state_dir`` (the run folder) keeps what a resume needs (the culvert frame)."""
-    from culvert_vision.ros2.drivers.common import DriverContext, GraphClock, NoLights
-    from culvert_vision.ros2.drivers.jtc import JtcPanTilt
-    from culvert_vision.ros2.drivers.spinnaker import SpinnakerCamera2
-    from culvert_vision.ros2.drivers.spot_ros2 import SpotRos2Base
-    from culvert_vision.ros2.drivers.zed import ZedCamera1
+) -> Any:
+    """Hand the driver clients their shared context (``node``, its clock, the warning sink,
+    the run folder) through the app's build context ``ctx``, before the robot is built."""
+    from culvert_vision.ros2.drivers.backends import RESOURCE
+    from culvert_vision.ros2.drivers.common import DriverContext, GraphClock
+    from culvert_vision.ros2.drivers.config import GraphConfig
 
-    g = profile.ros2
-    ctx = DriverContext(
+    g = GraphConfig()
+    dctx = DriverContext(
         node=node,
         clock=GraphClock(node, sim_time=sim_time, timeout_s=g.discovery_timeout_s),
         warn=warn or (lambda _d, _m: None),
@@ -47,31 +42,28 @@ def make_driver_robot(
         match_settle_s=g.match_settle_s,
         state_dir=state_dir,
     )
-    makers: dict[tuple[str, str], Callable[[Any], Any]] = {
-        ("base", "spot-ros2"): lambda c: SpotRos2Base(ctx, rig, c),
-        ("pan_tilt", "jtc"): lambda c: JtcPanTilt(ctx, rig, c),
-        ("camera1", "zed-ros2"): lambda c: ZedCamera1(ctx, rig, c),
-        ("camera2", "spinnaker-ros2"): lambda c: SpinnakerCamera2(ctx, rig, c),
-        ("lights", "none"): lambda _c: NoLights(),
-    }
-    dev = {role: makers[(role, e.backend)](e.config) for role, e in profile.devices.items()}
-    ctx.pose_x = dev["base"].pose_x
-    ctx.pan_tilt = dev["pan_tilt"].read
-    return _DriverRobot(
-        base=dev["base"],
-        pan_tilt=dev["pan_tilt"],
-        camera1=dev["camera1"],
-        camera2=dev["camera2"],
-        lights=dev["lights"],
-        clock=ctx.clock,
-    )
+    ctx.resource(RESOURCE, lambda: dctx)
+    return dctx
 
 
-class _DriverRobot(Robot):
-    """Connect the clock first (sim time needs /clock before anything is stamped)."""
+def make_driver_robot(
+    node: Any,
+    rig: Any,
+    profile: Any,
+    *,
+    sim_time: bool,
+    warn: Callable[[str, str], None] | None = None,
+    state_dir: Path | None = None,
+) -> Robot:
+    """The :class:`Robot` of an app ``RobotProfile`` whose devices include driver clients,
+    over ``node``, built through the app's device registry (a profile may mix backends).
+    The robot's clock is the graph's (``/clock`` with sim time), which the drivers stamp by."""
+    from culvert_vision.app.devices import BuildContext, build_robot, make_clock
 
-    def connect(self) -> None:
-        connect = getattr(self.clock, "connect", None)
-        if connect is not None:
-            connect()
-        super().connect()
+    ctx = BuildContext(rig=rig, clock=make_clock(profile))
+    ctx.profile = profile
+    dctx = provide_driver_context(ctx, node, sim_time=sim_time, warn=warn, state_dir=state_dir)
+    robot = build_robot(profile, ctx)
+    robot.clock = dctx.clock  # the graph's: /clock with sim time, else the system's
+    robot.on_disconnect.append(ctx.close)
+    return robot

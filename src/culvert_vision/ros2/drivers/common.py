@@ -25,7 +25,7 @@ from rclpy.qos import (
     ReliabilityPolicy,
 )
 
-from culvert_vision.mission.hardware import FlagDevice, HardwareFault
+from culvert_vision.mission.hardware import HardwareFault
 from culvert_vision.ros2.graph import wait_future
 
 #: (device, message) -> None: where a device's warnings go (the mission journal).
@@ -237,18 +237,3 @@ def set_parameters(
             raise HardwareFault(
                 device, f"{node_name} refused parameter {p.name} = {p.value!r}: {why}"
             )
-
-
-class NoLights(FlagDevice):
-    """Lights that are not switchable from the mission (``backend: none``): the calls are
-    accepted and change nothing."""
-
-    def set_flood(self, on: bool) -> None:
-        pass
-
-    def set_inspection(self, on: bool, level: float = 1.0) -> None:
-        if not 0.0 <= level <= 1.0:
-            raise ValueError(f"inspection light level must be in [0, 1], got {level}")
-
-    def all_off(self) -> None:
-        pass

@@ -14,10 +14,12 @@ import math
 from dataclasses import dataclass
 from typing import Any, Literal, TypeVar
 
+from culvert_vision.errors import ConfigError
+
 T = TypeVar("T")
 
 
-class ProfileError(ValueError):
+class ProfileError(ConfigError):
     """A robot profile's device options are wrong; the message names the key and the fix."""
 
 
@@ -238,11 +240,6 @@ class SpotRos2Config:
 
     def topics(self) -> list[str]:
         return [self.name("odometry"), self.culvert_odometry]
-
-
-@dataclass(frozen=True)
-class NoLightsConfig:
-    """No switchable lights (the robot's own are on, or there are none)."""
 
 
 @dataclass(frozen=True)

@@ -93,6 +93,7 @@ class JtcPanTilt:
 
     def connect(self) -> None:
         node, cfg = self.ctx.node, self.cfg
+        self.ctx.clock.connect()  # with sim time: /clock first, every stamp needs it
         if self._client is None:
             self._client = ActionClient(node, self.Action, cfg.action)
             self._sub = node.create_subscription(

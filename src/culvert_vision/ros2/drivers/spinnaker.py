@@ -92,6 +92,7 @@ class SpinnakerCamera2:
 
     def connect(self) -> None:
         node, cfg = self.ctx.node, self.cfg
+        self.ctx.clock.connect()  # with sim time: /clock first, every stamp needs it
         if not self._subs:
             q = sensor_qos(cfg.reliability, depth=4)
             self._subs.append(node.create_subscription(Image, self.image.topic, self.image.put, q))

@@ -119,6 +119,7 @@ class SpotRos2Base:
     # -- life cycle ------------------------------------------------------------------------------
     def connect(self) -> None:
         node, cfg, ctx = self.ctx.node, self.cfg, self.ctx
+        self.ctx.clock.connect()  # with sim time: /clock first, every stamp needs it
         if not self._entities:
             self._pub = node.create_publisher(Odometry, cfg.culvert_odometry, state_qos(1))
             sub = node.create_subscription(
@@ -196,7 +197,7 @@ class SpotRos2Base:
         assert m is not None
         p = pose_of(m)
         if path is not None:
-            from culvert_vision.mission.journal import atomic_write_json
+            from culvert_vision.runfolder.atomic import atomic_write_json
 
             atomic_write_json(
                 path,
@@ -296,19 +297,22 @@ class SpotRos2Base:
         if not gh.accepted:
             raise HardwareFault(self.name, f"{action} rejected {what}")
         result = gh.get_result_async()
-        start = self.pose_S()
-        t_start = self.ctx.clock.now()
+        # the stall watch: odometry must move stall_m within every stall_s of the goal
+        p0, t0 = self.pose_S(), self.ctx.clock.now()
 
         def stalled() -> None:
+            nonlocal p0, t0
             p = self.pose_S()
-            moved = math.hypot(p.x - start.x, p.y - start.y) + abs(wrap(p.yaw - start.yaw))
-            if moved < cfg.stall_m and self.ctx.clock.now() - t_start > cfg.stall_s:
+            if math.hypot(p.x - p0.x, p.y - p0.y) + abs(wrap(p.yaw - p0.yaw)) >= cfg.stall_m:
+                p0, t0 = p, self.ctx.clock.now()
+            elif self.ctx.clock.now() - t0 > cfg.stall_s:
                 self.stop()
                 raise HardwareFault(
                     self.name,
                     f"odometry did not move for {cfg.stall_s:g} s under {what}; stopped it "
                     "(spot_ros2 reports 'Moving to goal' when the robot is not claimed, "
-                    "powered on and standing: is the lease taken, or the robot e-stopped?)",
+                    "powered on and standing: is the lease taken, or the robot e-stopped or "
+                    "blocked?)",
                 )
 
         # robot time may run slower than wall time: allow twice the duration in wall seconds

@@ -110,6 +110,7 @@ class ZedCamera1:
     # -- life cycle ------------------------------------------------------------------------------
     def connect(self) -> None:
         node, cfg = self.ctx.node, self.cfg
+        self.ctx.clock.connect()  # with sim time: /clock first, every stamp needs it
         q: QoSProfile = sensor_qos(cfg.reliability, depth=4)
         qi = sensor_qos(cfg.reliability, depth=2)
         if not self._subs:
