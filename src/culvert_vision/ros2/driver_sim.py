@@ -36,7 +36,7 @@ import os
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, cast
+from typing import Any, Protocol, cast
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -61,8 +61,16 @@ from culvert_vision.ros2.drivers.planar import Pose2, wrap, yaw_of
 from culvert_vision.ros2.drivers.profile import DriverProfile
 from culvert_vision.ros2.graph import RosGraph
 
-if TYPE_CHECKING:
-    from culvert_vision.sim.robot import SimCamera1, SimCamera2
+
+class _Renders1(Protocol):
+    """The simulator's camera-1: renders at any odometry pose (``sim.robot.SimCamera1``)."""
+
+    def render_at(self, x_odo: float) -> tuple[Any, float]: ...
+
+
+class _Renders2(Protocol):
+    def render_at(self, pan: float, tilt: float, x_odo: float) -> tuple[Any, float]: ...
+
 
 SIM_NODE = "culvert_driver_sim"
 
@@ -224,8 +232,8 @@ class DriverSim:
         opts.check()
         self.graph, self.robot, self.rig, self.profile, self.opts = graph, robot, rig, profile, opts
         # the simulator's cameras render at any pose (a simulated robot's, see make_sim_robot)
-        self.cam1 = cast("SimCamera1", robot.camera1)
-        self.cam2 = cast("SimCamera2", robot.camera2)
+        self.cam1 = cast(_Renders1, robot.camera1)
+        self.cam2 = cast(_Renders2, robot.camera2)
         self.time = SimTime(opts.rate)
         self.stop_event = threading.Event()
         self.lock = threading.RLock()
@@ -703,15 +711,15 @@ def serve_driver_sim(
 ) -> None:
     """Serve the simulated robot of launch options ``opts`` (scene, rig, camera scale, seed)
     as the drivers of ``profile`` until ``stop`` is set."""
-    from culvert_vision.app.launch import scaled_rig
-    from culvert_vision.config.rig import load_rig
-    from culvert_vision.sim.robot import make_sim_robot
-    from culvert_vision.sim.scene import load_scene
+    from culvert_vision.app import launch
+    from culvert_vision.app.profile import load_robot_profile
 
     if not opts.sim:
         raise ConfigError("the driver simulator serves a simulated robot: give a scene (--scene)")
-    rig = scaled_rig(load_rig(opts.rig), opts.camera_scale)
-    robot = make_sim_robot(load_scene(opts.sim), rig, seed=opts.seed)
+    # the simulated robot, built as inspect --sim builds it (the shipped sim profile)
+    rig = launch.load_rig_for(opts)
+    scene, _ = launch.load_scene_for(opts)
+    robot, _ = launch.build_devices(opts, load_robot_profile("sim"), rig, scene)
     stop = stop or threading.Event()
     with RosGraph(domain_id, num_threads=8) as graph:
         sim = DriverSim(graph, robot, rig, profile, sim_opts).start()
