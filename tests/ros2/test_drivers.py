@@ -282,10 +282,111 @@ def test_frames_are_taken_after_the_robot_settled(sim: Sim, tmp_path: Path) -> N
             # the clamp is ours, before the controller sees the goal
             far = robot.pan_tilt.command(3.0, 0.0)
             assert far.clamped and far.pan_rad == pytest.approx(rig.pan_limits_rad[1])
+            _drivers_as_they_are(sim, robot, node, rig)
         finally:
             robot.safe_state()
             robot.disconnect()
     assert not warnings
+
+
+def _set_params(node: Any, target: str, **values: Any) -> Any:
+    """Set parameters of another node (one call), returning its results."""
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    from culvert_vision.ros2.graph import wait_future
+
+    cli = node.create_client(SetParameters, f"{target}/set_parameters")
+    assert cli.wait_for_service(timeout_sec=10)
+    req = SetParameters.Request()
+    req.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+    return wait_future(cli.call_async(req), 10, "set parameters").results
+
+
+def _drivers_as_they_are(sim: Sim, robot: Any, node: Any, rig: Any) -> None:
+    """The behaviours of the drivers the clients rely on, over the graph."""
+    import numpy as np
+
+    from culvert_vision.mission.hardware import HardwareFault
+    from culvert_vision.ros2.drivers.config import JtcConfig
+    from culvert_vision.ros2.drivers.jtc import JtcPanTilt
+
+    # the ZED's openni_depth_mode: 16UC1 millimetres, read back as metres (1 mm steps)
+    a = robot.camera1.capture()
+    assert all(
+        r.successful
+        for r in _set_params(node, "/zed/zed_node", **{"depth.openni_depth_mode": True})
+    )
+    b = robot.camera1.capture()
+    ok = np.isfinite(a.depth) & np.isfinite(b.depth)
+    assert ok.mean() > 0.5 and np.abs(a.depth[ok] - b.depth[ok]).max() <= 0.0005 + 1e-6
+    _set_params(node, "/zed/zed_node", **{"depth.openni_depth_mode": False})
+    # Spinnaker's rule: the trigger source changes only with trigger_mode Off (we set On)
+    (r,) = _set_params(node, "/flir_camera", trigger_source="Line0")
+    assert not r.successful and "trigger_mode is Off" in r.reason
+    # ros2_control clamps at the URDF limit and the controller does not check it: without a
+    # goal tolerance it "succeeds" short of the target, with one it aborts; both are faults
+    sim.set_params(gimbal_limit_scale=0.5)
+    try:
+        with pytest.raises(HardwareFault, match="reported success but /joint_states say"):
+            robot.pan_tilt.command(0.9, 0.0)
+        strict = JtcPanTilt(robot.pan_tilt.ctx, rig, JtcConfig(goal_tolerance_rad=0.01))
+        strict.connect()
+        with pytest.raises(HardwareFault, match=r"aborted .*GOAL_TOLERANCE_VIOLATED \(Aborted"):
+            strict.command(-0.9, 0.0)
+        strict.disconnect()
+    finally:
+        sim.set_params(gimbal_limit_scale=1.0)
+    assert robot.pan_tilt.command(0.1, 0.1).pan_rad == pytest.approx(0.1)
+
+
+def test_intrinsics_that_disagree_with_the_rig_are_a_journal_warning(
+    sim: Sim, tmp_path: Path
+) -> None:
+    """A rig whose camera-1 focal length is 3 % off what the ZED publishes: one warning
+    naming the topic, and the frames carry the driver's intrinsics."""
+    import dataclasses
+
+    from rclpy.parameter import Parameter
+
+    from culvert_vision.app.launch import scaled_rig
+    from culvert_vision.app.profile import load_robot_profile
+    from culvert_vision.config.rig import load_rig
+    from culvert_vision.geometry.camera import PinholeCamera
+    from culvert_vision.ros2.drivers import make_driver_robot
+    from culvert_vision.ros2.graph import RosGraph
+
+    sim.reset()
+    rig = scaled_rig(load_rig(), float(SCALE))
+    c = rig.camera1
+    off = dataclasses.replace(
+        rig, camera1=PinholeCamera(c.width, c.height, c.fx * 1.03, c.fy, c.cx, c.cy)
+    )
+    warnings: list[tuple[str, str]] = []
+    with RosGraph(DOMAIN) as graph:
+        node = graph.create_node(
+            "test_intrinsics", parameter_overrides=[Parameter("use_sim_time", value=True)]
+        )
+        robot = make_driver_robot(
+            node,
+            off,
+            load_robot_profile(sim.profile),
+            sim_time=True,
+            warn=lambda d, m: warnings.append((d, m)),
+            state_dir=tmp_path,
+        )
+        robot.connect()
+        try:
+            f = robot.camera1.capture()
+            robot.camera1.capture()
+        finally:
+            robot.disconnect()
+    assert f.camera.fx == pytest.approx(c.fx)  # the driver's, not the rig's
+    assert len(warnings) == 1, warnings
+    dev, msg = warnings[0]
+    assert (
+        dev == "camera1" and "/zed/zed_node/rgb/color/rect/camera_info" in msg and "(2.9 %)" in msg
+    )  # relative to the rig
 
 
 # -- faults over the graph --------------------------------------------------------------------
