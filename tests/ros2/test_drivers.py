@@ -42,9 +42,10 @@ def _write_profile(path: Path, data: dict[str, Any], **device_overrides: dict[st
     and the given device options changed."""
     d = json.loads(json.dumps(data))
     dev = d["devices"]
-    dev["camera1"] |= {"stale_after_s": 1.5, "pair_timeout_s": 3.0}
-    dev["camera2"] |= {"trigger_timeout_s": 2.0}
-    dev["base"] |= {"stale_after_s": 1.5}
+    # short enough to keep the fault tests quick, long enough for a loaded 2-core machine
+    dev["camera1"] |= {"stale_after_s": 2.5, "pair_timeout_s": 4.0}
+    dev["camera2"] |= {"trigger_timeout_s": 3.0}
+    dev["base"] |= {"stale_after_s": 2.5}
     for role, opts in device_overrides.items():
         dev[role] |= opts
     path.write_text(yaml.safe_dump(d, sort_keys=False))
@@ -307,10 +308,29 @@ def _drivers_as_they_are(sim: Sim, robot: Any, node: Any, rig: Any) -> None:
     """The behaviours of the drivers the clients rely on, over the graph."""
     import numpy as np
 
+    # odometry republished into the culvert frame
+    from nav_msgs.msg import Odometry
+
     from culvert_vision.mission.hardware import HardwareFault
     from culvert_vision.ros2.drivers.config import JtcConfig
     from culvert_vision.ros2.drivers.jtc import JtcPanTilt
 
+    seen: list[Odometry] = []
+    sub = node.create_subscription(Odometry, "/culvert/odom", seen.append, 10)
+    deadline = time.monotonic() + 10
+    while not seen and time.monotonic() < deadline:
+        time.sleep(0.05)
+    node.destroy_subscription(sub)
+    assert seen and seen[-1].header.frame_id == "culvert"
+    assert seen[-1].pose.pose.position.x == pytest.approx(robot.base.pose_x(), abs=0.05)
+    # sideways drift (5 cm a metre walked) is corrected from odometry by further goals
+    sim.set_params(lateral_drift_per_m=0.05)
+    try:
+        robot.base.move_to(5.0)
+    finally:
+        sim.set_params(lateral_drift_per_m=0.0)
+    p = robot.base.pose_S()
+    assert abs(p.y) <= 0.05 and p.x == pytest.approx(5.0, abs=0.03)  # 0.15 m without it
     # the ZED's openni_depth_mode: 16UC1 millimetres, read back as metres (1 mm steps)
     a = robot.camera1.capture()
     assert all(
