@@ -307,14 +307,13 @@ def _set_params(node: Any, target: str, **values: Any) -> Any:
 def _drivers_as_they_are(sim: Sim, robot: Any, node: Any, rig: Any) -> None:
     """The behaviours of the drivers the clients rely on, over the graph."""
     import numpy as np
-
-    # odometry republished into the culvert frame
     from nav_msgs.msg import Odometry
 
     from culvert_vision.mission.hardware import HardwareFault
     from culvert_vision.ros2.drivers.config import JtcConfig
     from culvert_vision.ros2.drivers.jtc import JtcPanTilt
 
+    # odometry republished into the culvert frame
     seen: list[Odometry] = []
     sub = node.create_subscription(Odometry, "/culvert/odom", seen.append, 10)
     deadline = time.monotonic() + 10
