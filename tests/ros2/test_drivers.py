@@ -480,10 +480,10 @@ def test_driver_that_dies_mid_mission(sim: Sim, tmp_path: Path) -> None:
     dying = Bridge(sim.profile, DOMAIN_2, tmp_path / "dying.log", "die_at_goal=2")
     try:
         res = _run(sim.profile, tmp_path, DOMAIN_2)
+        _assert_faulted_safely(res.run_dir, "base", "/odometry")
         assert dying.proc.wait(30) == 17, dying.log.read_text()
     finally:
         dying.stop()
-    _assert_faulted_safely(res.run_dir, "base", "/odometry")
     sim.reset()
     _resume_completes(sim, res.run_dir)
 

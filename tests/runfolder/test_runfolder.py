@@ -10,11 +10,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from culvert_vision.config.rig import load_rig
+from culvert_vision.errors import UserError
 from culvert_vision.geometry.camera import PinholeCamera
 from culvert_vision.geometry.rig import Box3, Rig
 from culvert_vision.runfolder import (
     FINDINGS_INVALID_JSON,
-    FindingsError,
+    FindingsWriteError,
     Journal,
     RigRecordError,
     RunLayout,
@@ -98,6 +99,10 @@ def test_a_broken_rig_record_names_the_field_and_falls_back_with_a_note() -> Non
     doc2["lens_model"] = "fisheye"
     with pytest.raises(RigRecordError, match="lens_model"):
         rig_from_json(doc2)
+    doc3 = _through_json(rig_to_json(custom_rig()))
+    del doc3["t_G_C2"]  # never silently the default mount
+    with pytest.raises(RigRecordError, match=r"missing field.*t_G_C2"):
+        rig_from_json(doc3)
 
 
 def test_older_rig_summaries_still_read(tmp_path: Path) -> None:
@@ -130,9 +135,11 @@ def test_older_rig_summaries_still_read(tmp_path: Path) -> None:
     assert rig.base_speed_m_s == 0.2 and rig.camera2.width == 612
     assert math.isclose(rig.slew_rad_s, math.radians(30.0))
     assert rig.t_G_C2 == load_rig().t_G_C2 and note is not None and "mounts" in note
-    # no rig at all: the default, said so
+    # no rig at all, or junk: the default, said so
     rig0, note0 = rig_from_mission({})
     assert rig0 == load_rig() and note0 is not None
+    rig42, note42 = rig_from_mission({"rig": 42})
+    assert rig42 == load_rig() and "default rig" in (note42 or "")
     # a rig config mapping (the YAML layout) is exact
     cfg = {
         "name": "yaml-rig",
@@ -169,10 +176,11 @@ def _findings_doc(box: list[float]) -> dict:
 
 def test_invalid_findings_are_kept_aside_and_the_error_names_the_key(tmp_path: Path) -> None:
     doc = _findings_doc([0.5, 0.5, 0.2, 0.9])  # empty box: x1 < x0
-    with pytest.raises(FindingsError) as err:
+    with pytest.raises(FindingsWriteError) as err:
         write_findings(tmp_path, doc)
     msg = str(err.value)
     assert "findings.1.box" in msg and FINDINGS_INVALID_JSON in msg
+    assert not isinstance(err.value, UserError)  # the program wrote it: a bug, with traceback
     assert not (tmp_path / "findings.json").exists()
     kept = json.loads((tmp_path / FINDINGS_INVALID_JSON).read_text())
     assert kept == doc  # nothing lost
@@ -186,7 +194,7 @@ def test_invalid_findings_are_kept_aside_and_the_error_names_the_key(tmp_path: P
 
 
 def test_a_nan_in_findings_is_refused_and_kept_aside(tmp_path: Path) -> None:
-    with pytest.raises(FindingsError, match=r"findings\.1\.box"):
+    with pytest.raises(FindingsWriteError, match=r"findings\.1\.box"):
         write_findings(tmp_path, _findings_doc([0.1, float("nan"), 0.3, 0.4]))
     assert not (tmp_path / "findings.json").exists()
     assert (
@@ -225,6 +233,8 @@ def test_layout_paths_stay_inside_the_folder(tmp_path: Path) -> None:
     assert layout.frame_rel(3) == "frames/W03.png"
     assert layout.frame_rel(3, "depth.png") == "frames/W03.depth.png"
     assert layout.closeup_rel("S03-1") == "closeups/S03-1.png"
+    assert layout.truth_rel("closeups/S03-1.png") == "closeups/S03-1.truth.npz"
+    assert layout.truth_rel(layout.frame_rel(3)) == layout.frame_rel(3, "truth.npz")
     assert layout.resolve("../etc/passwd") is None
     assert layout.resolve("frames/W03.png") == (tmp_path / "frames" / "W03.png").resolve()
 

@@ -11,7 +11,7 @@ import numpy as np
 import typer
 
 from culvert_vision.cli.common import console, print_json, user_errors
-from culvert_vision.errors import EXIT_USER_ERROR, InputError
+from culvert_vision.errors import EXIT_USER_ERROR, InputError, VlmAnswerError
 
 _VLM_HELP = "Backend: offline (default, no network), openai, openai-compatible, sim-oracle, replay."
 
@@ -79,6 +79,18 @@ def _parse_options(pairs: list[str]) -> dict[str, Any]:
     return out
 
 
+#: The flags of ``propose``/``assess`` that set a backend option, by option name.
+_FLAGS = {
+    "model": "--model",
+    "base_url": "--base-url",
+    "prompt": "--prompt",
+    "box_format": "--box-format",
+    "timeout_s": "--timeout",
+    "scene": "--scene",
+    "run_dir": "--run-dir",
+}
+
+
 def backend_options(
     backend: str,
     *,
@@ -92,39 +104,29 @@ def backend_options(
     extra: list[str],
 ) -> dict[str, Any]:
     """The options of ``make_proposer``/``make_assessor`` from the CLI flags; a flag the
-    backend does not take is an error naming the backends that do."""
-    b = backend.strip().lower()
+    backend does not take (its ``cli_options`` in the registry) is an error naming the
+    backends that do."""
+    from culvert_vision.app.vlm import VLM_BACKENDS, vlm_backend
+
+    entry = vlm_backend(backend)
     opts = _parse_options(extra)
-    vlm_flags = {
+    flags = {
         "model": model,
         "base_url": base_url,
         "prompt": prompt,
         "box_format": box_format,
         "timeout_s": timeout_s,
+        "scene": scene,
+        "run_dir": run_dir,
     }
-    given = {k: v for k, v in vlm_flags.items() if v is not None}
-    if b in ("openai", "openai-compatible"):
-        opts.update(given)
-    elif given:
-        names = {
-            "model": "--model",
-            "base_url": "--base-url",
-            "prompt": "--prompt",
-            "box_format": "--box-format",
-            "timeout_s": "--timeout",
-        }
-        flags = ", ".join(names[k] for k in given)
-        raise InputError(
-            f"{flags} apply to --vlm openai / openai-compatible, not to --vlm {backend}"
-        )
-    if scene is not None:
-        if b != "sim-oracle":
-            raise InputError("--scene applies to --vlm sim-oracle only")
-        opts["scene"] = scene
-    if run_dir is not None:
-        if b != "replay":
-            raise InputError("--run-dir applies to --vlm replay only")
-        opts["run_dir"] = run_dir
+    given = {k: v for k, v in flags.items() if v is not None}
+    refused = [k for k in given if k not in entry.cli_options]
+    if refused:
+        takers = sorted({b.name for b in VLM_BACKENDS.values() if set(refused) <= b.cli_options})
+        names = ", ".join(_FLAGS[k] for k in refused)
+        where = " / ".join(f"--vlm {b}" for b in takers) or "no backend"
+        raise InputError(f"{names} apply to {where}, not to --vlm {backend}")
+    opts.update(given)
     return opts
 
 
@@ -138,18 +140,92 @@ def _roi_json(r: Any) -> dict[str, Any]:
     }
 
 
-def proposal_json(res: Any) -> dict[str, Any]:
-    """The ``propose --json`` record of a ProposalResult."""
+def _answer_json(res: Any) -> dict[str, Any]:
+    """What every answer's record holds: who answered, with which prompt, and its failure."""
     return {
         "backend": res.backend,
         "model": res.model,
         "prompt": res.prompt,
-        "box_format": res.box_format,
         "failure": None
         if res.failure is None
         else {"kind": res.failure.kind, "message": res.failure.message},
+    }
+
+
+def proposal_json(res: Any) -> dict[str, Any]:
+    """The ``propose --json`` record of a ProposalResult."""
+    return {
+        **_answer_json(res),
+        "box_format": res.box_format,
         "rois": [_roi_json(r) for r in res.rois],
     }
+
+
+def camera1_frame(image: Path, depth: Path | None, rig: Path | None) -> Any:
+    """A camera-1 frame of an image file (and its registered depth), the rig's camera-1
+    intrinsics scaled to the image's size, at x = 0."""
+    from culvert_vision.config.rig import load_rig
+    from culvert_vision.core.observation import Camera1Frame
+
+    rgb = load_rgb(image)
+    H, W = rgb.shape[:2]
+    d = load_depth(depth, (W, H)) if depth is not None else None
+    r = load_rig(rig)
+    cam = r.camera1 if (r.camera1.width, r.camera1.height) == (W, H) else r.camera1.scaled(W, H)
+    return Camera1Frame(rgb=rgb, depth=d, camera=cam, T_S_C1=r.T_S_C1(0.0), x_m=0.0, stamp_s=0.0)
+
+
+def closeup_frame(path: Path, rig: Any) -> Any:
+    """A camera-2 close-up of an image file at the gimbal's neutral pose, x = 0."""
+    from culvert_vision.core.observation import Camera2Frame
+
+    rgb = load_rgb(path)
+    H, W = rgb.shape[:2]
+    c2 = rig.camera2
+    cam = c2 if (c2.width, c2.height) == (W, H) else c2.scaled(W, H)
+    T = rig.T_S_C2(0.0, 0.0, 0.0)
+    return Camera2Frame(
+        rgb=rgb, camera=cam, pan_rad=0.0, tilt_rad=0.0, x_m=0.0, T_S_C2=T, stamp_s=0.0
+    )
+
+
+def parse_box(box: str) -> tuple[float, float, float, float]:
+    """``x0,y0,x1,y1`` in 0-1 with x0 < x1 and y0 < y1."""
+    try:
+        vals = [float(v) for v in box.replace(" ", "").split(",")]
+    except ValueError:
+        vals = []
+    if (
+        len(vals) != 4
+        or not all(0 <= v <= 1 for v in vals)
+        or vals[0] >= vals[2]
+        or vals[1] >= vals[3]
+    ):
+        raise InputError(f"--box must be x0,y0,x1,y1 in 0-1 with x0 < x1 and y0 < y1, got {box}")
+    return (vals[0], vals[1], vals[2], vals[3])
+
+
+def assessment_json(res: Any) -> dict[str, Any]:
+    """The ``assess --json`` record of an AssessmentResult."""
+    return {**_answer_json(res), "label": res.label, "description": res.description}
+
+
+def answer_failed(failure: dict[str, Any] | None, as_json: bool) -> None:
+    """A VLM answer that could not be used is the user's to fix (a key, a model, a prompt):
+    exit code 2, with one message, or with the JSON (which names it) as the only output."""
+    if failure is None:
+        return
+    if as_json:
+        raise typer.Exit(EXIT_USER_ERROR)
+    with user_errors():
+        raise VlmAnswerError(f"the VLM's answer failed ({failure['kind']}): {failure['message']}")
+
+
+def _print_assessment(res: Any) -> None:
+    c = console()
+    c.print(f"[bold]{res.backend}[/] {res.model or ''} prompt={res.prompt} ({res.latency_s:.2f} s)")
+    if res.failure is None:
+        c.print(f"[bold]{res.label}[/]: {res.description}")
 
 
 def propose_cmd(
@@ -188,19 +264,9 @@ def propose_cmd(
 ) -> None:
     """Propose regions of interest in one camera-1 image."""
     from culvert_vision.app.vlm import make_proposer
-    from culvert_vision.config.loader import ConfigError
-    from culvert_vision.config.rig import load_rig
-    from culvert_vision.perception.observation import Camera1Frame
 
-    with user_errors(ConfigError):
-        rgb = load_rgb(image)
-        H, W = rgb.shape[:2]
-        d = load_depth(depth, (W, H)) if depth is not None else None
-        r = load_rig(rig)
-        cam = r.camera1 if (r.camera1.width, r.camera1.height) == (W, H) else r.camera1.scaled(W, H)
-        frame = Camera1Frame(
-            rgb=rgb, depth=d, camera=cam, T_S_C1=r.T_S_C1(0.0), x_m=0.0, stamp_s=0.0
-        )
+    with user_errors():
+        frame = camera1_frame(image, depth, rig)
         opts = backend_options(
             vlm,
             model=model,
@@ -225,8 +291,7 @@ def propose_cmd(
         print_json(out)
     else:
         _print_proposals(out, res.latency_s)
-    if out["failure"] is not None:
-        raise typer.Exit(EXIT_USER_ERROR)  # printed above, typed: an answer, not a bug
+    answer_failed(out["failure"], as_json)
 
 
 def assess_cmd(
@@ -255,58 +320,14 @@ def assess_cmd(
 ) -> None:
     """Confirm or reject a hypothesis from its close-ups."""
     from culvert_vision.app.vlm import make_assessor
-    from culvert_vision.config.loader import ConfigError
     from culvert_vision.config.rig import load_rig
-    from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
-    from culvert_vision.vlm.types import RoiProposal
+    from culvert_vision.core.ports import RoiProposal
 
-    with user_errors(ConfigError):
+    with user_errors():
         r = load_rig(rig)
-        frames = []
-        for p in closeups:
-            rgb = load_rgb(p)
-            H, W = rgb.shape[:2]
-            cam = (
-                r.camera2
-                if (r.camera2.width, r.camera2.height) == (W, H)
-                else r.camera2.scaled(W, H)
-            )
-            frames.append(
-                Camera2Frame(
-                    rgb=rgb,
-                    camera=cam,
-                    pan_rad=0.0,
-                    tilt_rad=0.0,
-                    x_m=0.0,
-                    T_S_C2=r.T_S_C2(0.0, 0.0, 0.0),
-                    stamp_s=0.0,
-                )
-            )
-        b = (0.0, 0.0, 1.0, 1.0)
-        if box is not None:
-            vals = [float(v) for v in box.replace(" ", "").split(",")]
-            if (
-                len(vals) != 4
-                or not all(0 <= v <= 1 for v in vals)
-                or vals[0] >= vals[2]
-                or vals[1] >= vals[3]
-            ):
-                raise InputError(
-                    f"--box must be x0,y0,x1,y1 in 0-1 with x0 < x1 and y0 < y1, got {box}"
-                )
-            b = (vals[0], vals[1], vals[2], vals[3])
-        frame = None
-        if frame_path is not None:
-            rgb1 = load_rgb(frame_path)
-            H1, W1 = rgb1.shape[:2]
-            frame = Camera1Frame(
-                rgb=rgb1,
-                depth=None,
-                camera=r.camera1.scaled(W1, H1),
-                T_S_C1=r.T_S_C1(0.0),
-                x_m=0.0,
-                stamp_s=0.0,
-            )
+        frames = [closeup_frame(p, r) for p in closeups]
+        b = (0.0, 0.0, 1.0, 1.0) if box is None else parse_box(box)
+        frame = None if frame_path is None else camera1_frame(frame_path, None, rig)
         opts = backend_options(
             vlm,
             model=model,
@@ -321,29 +342,12 @@ def assess_cmd(
         assessor = make_assessor(vlm, **opts)
     hyp = RoiProposal(box=b, rationale=hypothesis, follow_up_probability=1.0)
     res = assessor.assess(hyp, frames, frame)
-    out = {
-        "backend": res.backend,
-        "model": res.model,
-        "prompt": res.prompt,
-        "label": res.label,
-        "description": res.description,
-        "failure": None
-        if res.failure is None
-        else {"kind": res.failure.kind, "message": res.failure.message},
-    }
+    out = assessment_json(res)
     if as_json:
         print_json(out)
     else:
-        c = console()
-        c.print(
-            f"[bold]{res.backend}[/] {res.model or ''} prompt={res.prompt} ({res.latency_s:.2f} s)"
-        )
-        if res.failure is not None:
-            c.print(f"[bold red]failure[/] {res.failure.kind}: {res.failure.message}")
-        else:
-            c.print(f"[bold]{res.label}[/]: {res.description}")
-    if res.failure is not None:
-        raise typer.Exit(EXIT_USER_ERROR)  # printed above, typed: an answer, not a bug
+        _print_assessment(res)
+    answer_failed(out["failure"], as_json)
 
 
 def register(app: typer.Typer) -> None:
@@ -367,8 +371,7 @@ def _print_proposals(out: dict[str, Any], latency_s: float) -> None:
             "offline fallback below[/]"
         )
     if out["failure"] is not None:
-        c.print(f"[bold red]failure[/] {out['failure']['kind']}: {out['failure']['message']}")
-        return
+        return  # answer_failed says it
     if not out["rois"]:
         c.print("no regions proposed")
         return

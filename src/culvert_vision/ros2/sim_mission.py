@@ -144,13 +144,12 @@ def run_sim_mission(
         opts = dataclasses.replace(launch.launch_of(run_dir), sim_faults={})
         if resume_robot is not None:
             _replace_profile(Path(run_dir), resume_robot)
-        if (Path(run_dir) / PROFILE_FILE).is_file():  # the profile the mission was run with
-            opts = dataclasses.replace(opts, robot=str(Path(run_dir) / PROFILE_FILE))
         planner = (read_mission(run_dir).get("ros2") or {}).get("planner") or None
         contents = open_for_resume(run_dir)
     else:
         run_dir = run_dir or launch.new_run_dir(Path(out), opts)
-    drivers = _driver_profile(opts)
+    robot_profile = _robot_profile(opts, Path(run_dir), resumed=contents is not None)
+    drivers = _driver_profile(robot_profile)
     if drivers is not None:
         external_bridge = True
     names = RosNames()
@@ -184,6 +183,8 @@ def run_sim_mission(
             with_devices=bool(opts.sim) and drivers is None,
             # a driver's clock runs by itself (wall, or a simulator's free-running /clock)
             sim_time=sim_time and drivers is None,
+            rig=None if contents is None else launch.flown_rig(run_dir, opts),
+            profile=robot_profile,
         )
         runner, sim_robot = mission.runner, mission.runner.robot
         bridge = (
@@ -251,13 +252,26 @@ def run_sim_mission(
 PROFILE_FILE = "robot-profile.yaml"
 
 
-def _driver_profile(opts: Any) -> Any:
-    """The driver view of the launch's robot profile, or None (no ROS 2 driver backends)."""
+def _robot_profile(opts: Any, run_dir: Path, *, resumed: bool) -> Any:
+    """The robot profile to fly: the launch's; on a resume the run folder's (its
+    ``robot-profile.yaml`` when the mission ran on drivers: the latest, a corrected one
+    included), else what ``mission.json`` recorded."""
+    from culvert_vision.app import launch
     from culvert_vision.app.profile import load_robot_profile
+
+    if not resumed:
+        return load_robot_profile(opts.robot)
+    if (run_dir / PROFILE_FILE).is_file():
+        return load_robot_profile(run_dir / PROFILE_FILE)
+    return launch.flown_profile(run_dir, opts)
+
+
+def _driver_profile(robot_profile: Any) -> Any:
+    """The driver view of the robot profile, or None (no ROS 2 driver backends)."""
     from culvert_vision.ros2.drivers.profile import driver_profile
 
     try:
-        return driver_profile(load_robot_profile(opts.robot))
+        return driver_profile(robot_profile)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
 
@@ -295,27 +309,33 @@ def _driver_robot(mission: Any, node: Any, sim_time: bool, run_dir: Path) -> Any
 
     ctx, runner = mission.context, mission.runner
     ctx.profile = mission.profile
-    dctx = provide_driver_context(
+    provide_driver_context(
         ctx,
         node,
         sim_time=sim_time,
         warn=lambda dev, msg: _journal_warning(runner, dev, msg),
         state_dir=run_dir,
     )
-    robot = build_robot(mission.profile, ctx)
-    robot.clock = dctx.clock  # the graph's: /clock with sim time, else the system's
+    robot = build_robot(mission.profile, ctx)  # clock: ros2 is the graph's (/clock or system)
     robot.on_disconnect.append(ctx.close)
     return robot
 
 
 def _graph_sim_time(graph: RosGraph, drivers: Any) -> bool:
-    """Sim time when something publishes /clock (a simulator under the drivers' names): look
-    until /clock is found, or until the drivers' topics are discovered (then discovery has
-    happened) and /clock still is not. A profile with ``clock: sim`` insists on /clock."""
+    """The profile's ``clock``: ``wall`` is the system's; ``ros2`` (the drivers' own) is sim
+    time when something publishes /clock (a simulator under the drivers' names): look until
+    /clock is found, or until the drivers' topics are discovered (then discovery has happened)
+    and /clock still is not."""
+    if drivers.clock == "wall":
+        return False
+    if drivers.clock != "ros2":
+        raise ConfigError(
+            f"{drivers.path}: clock: {drivers.clock}: a robot on ROS 2 drivers runs on "
+            "clock: ros2 (the graph's: a simulator's /clock, else the system's) or wall"
+        )
     probe = graph.create_node("culvert_clock_probe")
     topics = drivers.topics()
-    g = drivers.graph
-    deadline = time.monotonic() + g.clock_probe_s
+    deadline = time.monotonic() + drivers.graph.clock_probe_s
     seen_drivers: float | None = None
     while time.monotonic() < deadline:
         if probe.count_publishers("/clock") > 0:
@@ -325,10 +345,6 @@ def _graph_sim_time(graph: RosGraph, drivers: Any) -> bool:
         if seen_drivers is not None and time.monotonic() - seen_drivers > 1.0:
             break
         time.sleep(0.05)
-    if drivers.clock == "sim":
-        raise ConfigError(
-            f"{drivers.path}: clock: sim, but nothing publishes /clock on this ROS domain"
-        )
     return False
 
 

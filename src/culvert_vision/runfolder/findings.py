@@ -18,6 +18,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from culvert_vision.core.kinds import kind_of
 from culvert_vision.core.ports import ASSESSMENT_LABELS, AssessmentLabel
 from culvert_vision.errors import UserError
 from culvert_vision.runfolder.atomic import atomic_write_bytes, json_bytes, set_aside
@@ -26,12 +27,20 @@ from culvert_vision.runfolder.layout import FINDINGS_INVALID_JSON, FINDINGS_JSON
 SCHEMA_ID = FINDINGS_SCHEMA
 #: The assessment labels (the core's, one place), in the order a report lists them.
 LABELS: tuple[str, ...] = ASSESSMENT_LABELS
+#: The labels that confirm a defect (at least in part).
+POSITIVE_LABELS: tuple[str, ...] = tuple(lb for lb in LABELS if lb != "Not Confirmed")
 Label = AssessmentLabel
 
 
 class FindingsError(UserError, ValueError):
     """A findings.json is missing, unreadable or does not follow the contract; the message
     names the file, the key and what is expected."""
+
+
+class FindingsWriteError(ValueError):
+    """The program produced a findings document that breaks the contract: a bug, not a user
+    error (it keeps its traceback). The document is kept as ``findings.invalid.json``; the
+    message names each bad key."""
 
 
 class _Open(BaseModel):
@@ -152,9 +161,7 @@ class Finding(_Open):
     @property
     def kind(self) -> str:
         """Defect kind from the assessment description, else the rationale (see
-        :mod:`culvert_vision.report.kinds`, the report's vocabulary)."""
-        from culvert_vision.report.kinds import kind_of  # the report's vocabulary, not the format
-
+        :mod:`culvert_vision.core.kinds`)."""
         texts: list[str | None] = []
         if self.label != "Not Confirmed":
             texts.append(self.description)
@@ -279,7 +286,7 @@ def write_findings(run_dir: Path, doc: dict[str, Any]) -> Path:
 
     An earlier attempt's ``findings.json`` is kept as ``findings.<status>-N.json``. An invalid
     document loses nothing: it is written to ``findings.invalid.json`` and
-    :class:`FindingsError` names each bad key (``findings.3.box: ...``)."""
+    :class:`FindingsWriteError` names each bad key (``findings.3.box: ...``)."""
     run = Path(run_dir)
     data = json_bytes(doc)
     try:
@@ -288,7 +295,7 @@ def write_findings(run_dir: Path, doc: dict[str, Any]) -> Path:
         aside = run / FINDINGS_INVALID_JSON
         set_aside(aside, "previous")
         atomic_write_bytes(aside, data)
-        raise FindingsError(
+        raise FindingsWriteError(
             f"{exc}\nthe document was kept as {aside}; findings.json was not written"
         ) from None
     path = run / FINDINGS_JSON

@@ -6,7 +6,7 @@ name: spot-ros2-zed-flir
 description: >-
   spot_ros2 (no spot_name), zed-ros2-wrapper >= 5.1 (camera_name zed), spinnaker_camera_driver
   (node flir_camera, software trigger), joint_trajectory_controller gimbal_trajectory_controller.
-clock: wall              # the robot's time; a simulator's /clock takes over when one is published
+clock: ros2   # the graph's: a simulator's /clock when one is published, else the system's
 devices:
   base:
     backend: spot-ros2   # bdaiinstitute/spot_ros2

@@ -42,7 +42,7 @@ def provide_driver_context(
         match_settle_s=g.match_settle_s,
         state_dir=state_dir,
     )
-    ctx.resource(RESOURCE, lambda: dctx)
+    ctx.provide(RESOURCE, dctx)
     return dctx
 
 
@@ -57,13 +57,11 @@ def make_driver_robot(
 ) -> Robot:
     """The :class:`Robot` of an app ``RobotProfile`` whose devices include driver clients,
     over ``node``, built through the app's device registry (a profile may mix backends).
-    The robot's clock is the graph's (``/clock`` with sim time), which the drivers stamp by."""
-    from culvert_vision.app.devices import BuildContext, build_robot, make_clock
+    With ``clock: ros2`` the robot's clock is the graph's (``/clock`` with sim time)."""
+    from culvert_vision.app.devices import BuildContext, build_robot
 
-    ctx = BuildContext(rig=rig, clock=make_clock(profile))
-    ctx.profile = profile
-    dctx = provide_driver_context(ctx, node, sim_time=sim_time, warn=warn, state_dir=state_dir)
-    robot = build_robot(profile, ctx)
-    robot.clock = dctx.clock  # the graph's: /clock with sim time, else the system's
+    ctx = BuildContext(rig=rig, profile=profile)
+    provide_driver_context(ctx, node, sim_time=sim_time, warn=warn, state_dir=state_dir)
+    robot = build_robot(profile, ctx)  # clock: ros2 is the graph's (sim time: /clock)
     robot.on_disconnect.append(ctx.close)
     return robot

@@ -25,6 +25,11 @@ def _no_context() -> Any:
     )
 
 
+def graph_clock(ctx: Any) -> Any:
+    """The clock of the graph the drivers are on (profile ``clock: ros2``)."""
+    return ctx.resource(RESOURCE, _no_context).clock
+
+
 def make_device(spec: Any, ctx: Any) -> Any:
     """The client of the driver ``spec`` names for its role (the role is found from the
     backend; every driver backend serves one role)."""

@@ -83,7 +83,13 @@ def driver_profile(profile: Any) -> DriverProfile | None:
             )
     if not devices:
         return None
-    text = Path(profile.source).read_text() if profile.source else ""
+    src = Path(profile.source) if profile.source else None
+    if src is not None and src.is_file():
+        text = src.read_text()
+    else:  # recorded in a run folder's mission.json: its fields as YAML
+        import yaml
+
+        text = yaml.safe_dump(profile.model_dump(), sort_keys=False)
     return DriverProfile(profile.name, profile.clock, devices, text, profile.source)
 
 
