@@ -342,7 +342,9 @@ def _graph_sim_time(graph: RosGraph, drivers: Any) -> bool:
             return True
         if seen_drivers is None and any(probe.count_publishers(t) > 0 for t in topics):
             seen_drivers = time.monotonic()
-        if seen_drivers is not None and time.monotonic() - seen_drivers > 1.0:
+        # endpoints of one participant are discovered one by one, slowly on a loaded
+        # machine: give /clock a few seconds after the first driver topic
+        if seen_drivers is not None and time.monotonic() - seen_drivers > 3.0:
             break
         time.sleep(0.05)
     return False
