@@ -4,7 +4,7 @@
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV   := .venv
 BIN    := $(VENV)/bin
-EXTRAS := dev,vlm,ros2
+EXTRAS := dev,vlm,ros2,mcap
 # make test runs on both cores of a CI machine; files stay whole on one worker (module fixtures)
 TEST_JOBS ?= 2
 STAMP  := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
@@ -28,8 +28,8 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q -n $(TEST_JOBS) --dist loadfile
 
 lint: $(STAMP)
-	$(BIN)/ruff check src tests benchmarks
-	$(BIN)/ruff format --check src tests benchmarks
+	$(BIN)/ruff check src tests benchmarks ros
+	$(BIN)/ruff format --check src tests benchmarks ros
 	$(BIN)/mypy
 
 bench: $(STAMP)
