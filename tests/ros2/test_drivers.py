@@ -26,8 +26,9 @@ RATE = 40.0  # simulated seconds per wall second
 SCALE = "0.25"  # both cameras at a quarter of their resolution
 LENGTH_M = 10.0
 # private domains for this module's simulators (the session's other tests use 100..199)
-DOMAIN = 200 + os.getpid() % 16
-DOMAIN_2 = DOMAIN + 16
+DOMAIN = 200 + os.getpid() % 11
+DOMAIN_2 = DOMAIN + 11  # a driver stack that dies
+DOMAIN_3 = DOMAIN + 22  # the renamed profile's
 
 
 def _profile_data() -> dict[str, Any]:
@@ -45,7 +46,8 @@ def _write_profile(path: Path, data: dict[str, Any], **device_overrides: dict[st
     # short enough to keep the fault tests quick, long enough for a loaded 2-core machine
     dev["camera1"] |= {"stale_after_s": 2.5, "pair_timeout_s": 4.0}
     dev["camera2"] |= {"trigger_timeout_s": 3.0}
-    dev["base"] |= {"stale_after_s": 2.5}
+    # at 40x a wall second of a starved simulator is 40 s of its clock
+    dev["base"] |= {"stale_after_s": 2.5, "max_clock_skew_s": 600.0}
     for role, opts in device_overrides.items():
         dev[role] |= opts
     path.write_text(yaml.safe_dump(d, sort_keys=False))
@@ -503,9 +505,9 @@ def test_renamed_namespaces_need_no_code_change(tmp_path: Path, interfaces: None
             "joints": ["ptu_pan", "ptu_tilt"],
         },
     )
-    bridge = Bridge(renamed, DOMAIN_2, tmp_path / "renamed.log")
+    bridge = Bridge(renamed, DOMAIN_3, tmp_path / "renamed.log")
     try:
-        res = _run(renamed, tmp_path, DOMAIN_2)
+        res = _run(renamed, tmp_path, DOMAIN_3)
     finally:
         bridge.stop()
     _assert_completed(res)

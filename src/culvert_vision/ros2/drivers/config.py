@@ -226,7 +226,7 @@ class SpotRos2Config:
     stale_after_s: float = 3.0  # wall seconds without odometry: the driver is gone
     service_timeout_s: float = 15.0  # claim, power_on and stand can take seconds each
     settle_s: float = 0.0  # robot seconds to wait after a move before it counts as settled
-    max_clock_skew_s: float = 5.0  # odometry stamps this far from our clock: a fault
+    max_clock_skew_s: float = 60.0  # odometry stamped this far from our clock: a fault
 
     def check(self) -> None:
         _positive(self, "speed_m_s", "turn_rate_rad_s", "stall_s", "stale_after_s")

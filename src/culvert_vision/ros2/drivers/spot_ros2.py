@@ -163,18 +163,29 @@ class SpotRos2Base:
 
     def _check_clock(self) -> None:
         """Odometry stamped far from our clock makes "after the robot settled" meaningless:
-        a simulator's /clock with wall time here, or unsynchronised computers."""
+        a simulator's /clock with wall time here, or unsynchronised computers. Judged on a
+        sample received now (the first one may be a latched, old one)."""
         with self.cond:
-            m = self._odom
-        assert m is not None
+            t_wall = time.monotonic()
+
+        def fresh() -> Odometry | None:
+            return self._odom if self._odom_wall >= t_wall else None
+
+        m = wait_until(
+            self.cond,
+            fresh,
+            self.cfg.stale_after_s,
+            self.name,
+            f"no odometry on {self.cfg.name('odometry')}",
+        )
         skew = stamp_ns(m.header.stamp) * 1e-9 - self.ctx.clock.now()
         if abs(skew) > self.cfg.max_clock_skew_s:
-            mode = "sim (/clock)" if self.ctx.clock.simulated else "wall"
+            mode = "sim (/clock)" if self.ctx.clock.simulated else "system"
             raise HardwareFault(
                 self.name,
                 f"{self.cfg.name('odometry')} is stamped {skew:+.1f} s from this computer's "
-                f"{mode} clock: set the profile's ros2.clock (sim for a simulator's /clock), "
-                "or synchronise the clocks (chrony) of the robot's and this computer",
+                f"{mode} clock: with a simulator's /clock use the profile's clock: ros2, "
+                "else synchronise the clocks (chrony) of the robot's computers and this one",
             )
 
     def _load_or_set_anchor(self) -> Pose2:
