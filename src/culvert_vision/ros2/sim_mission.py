@@ -323,9 +323,7 @@ def _driver_robot(mission: Any, node: Any, sim_time: bool, run_dir: Path) -> Any
 
 def _graph_sim_time(graph: RosGraph, drivers: Any) -> bool:
     """The profile's ``clock``: ``wall`` is the system's; ``ros2`` (the drivers' own) is sim
-    time when something publishes /clock (a simulator under the drivers' names): look until
-    /clock is found, or until the drivers' topics are discovered (then discovery has happened)
-    and /clock still is not."""
+    time when something publishes /clock (a simulator under the drivers' names)."""
     if drivers.clock == "wall":
         return False
     if drivers.clock != "ros2":
@@ -333,19 +331,13 @@ def _graph_sim_time(graph: RosGraph, drivers: Any) -> bool:
             f"{drivers.path}: clock: {drivers.clock}: a robot on ROS 2 drivers runs on "
             "clock: ros2 (the graph's: a simulator's /clock, else the system's) or wall"
         )
+    # Endpoints are discovered one by one (slowly on a loaded machine): look for the whole
+    # probe time unless /clock shows up (a real robot's mission starts that much later).
     probe = graph.create_node("culvert_clock_probe")
-    topics = drivers.topics()
     deadline = time.monotonic() + drivers.graph.clock_probe_s
-    seen_drivers: float | None = None
     while time.monotonic() < deadline:
         if probe.count_publishers("/clock") > 0:
             return True
-        if seen_drivers is None and any(probe.count_publishers(t) > 0 for t in topics):
-            seen_drivers = time.monotonic()
-        # endpoints of one participant are discovered one by one, slowly on a loaded
-        # machine: give /clock a few seconds after the first driver topic
-        if seen_drivers is not None and time.monotonic() - seen_drivers > 3.0:
-            break
         time.sleep(0.05)
     return False
 

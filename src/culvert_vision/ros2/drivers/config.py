@@ -244,13 +244,9 @@ class SpotRos2Config:
 
 @dataclass(frozen=True)
 class GraphConfig:
-    """How the mission's node joins the graph (the profile's ``ros2`` section)."""
+    """How the mission's node joins the drivers' graph (fixed here; the profile names the
+    clock: ``clock: ros2`` or ``wall``)."""
 
-    clock: Literal["auto", "sim", "wall"] = "auto"  # auto: /clock if published, else wall
-    clock_probe_s: float = 10.0  # wall seconds to look for a /clock publisher (auto)
+    clock_probe_s: float = 10.0  # wall seconds to look for a /clock publisher (clock: ros2)
     discovery_timeout_s: float = 20.0  # wall seconds for each driver to appear
-    match_settle_s: float = 0.5
-
-    def check(self) -> None:
-        if self.clock not in ("auto", "sim", "wall"):
-            raise ValueError(f"clock must be auto, sim or wall, got {self.clock!r}")
+    match_settle_s: float = 0.5  # after discovering a server, before the first request
