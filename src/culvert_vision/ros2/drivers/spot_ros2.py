@@ -310,17 +310,19 @@ class SpotRos2Base:
         result = gh.get_result_async()
         # the stall watch: odometry must move stall_m within every stall_s of the goal
         p0, t0 = self.pose_S(), self.ctx.clock.now()
+        # a short goal gets a shorter watch, so a stall is seen before the driver's timeout
+        stall_s = min(cfg.stall_s, max(1.5, 0.5 * dur))
 
         def stalled() -> None:
             nonlocal p0, t0
             p = self.pose_S()
             if math.hypot(p.x - p0.x, p.y - p0.y) + abs(wrap(p.yaw - p0.yaw)) >= cfg.stall_m:
                 p0, t0 = p, self.ctx.clock.now()
-            elif self.ctx.clock.now() - t0 > cfg.stall_s:
+            elif self.ctx.clock.now() - t0 > stall_s:
                 self.stop()
                 raise HardwareFault(
                     self.name,
-                    f"odometry did not move for {cfg.stall_s:g} s under {what}; stopped it "
+                    f"odometry did not move for {stall_s:g} s under {what}; stopped it "
                     "(spot_ros2 reports 'Moving to goal' when the robot is not claimed, "
                     "powered on and standing: is the lease taken, or the robot e-stopped or "
                     "blocked?)",
@@ -332,10 +334,14 @@ class SpotRos2Base:
         from action_msgs.msg import GoalStatus
 
         if r.status != GoalStatus.STATUS_SUCCEEDED or not r.result.success:
-            raise HardwareFault(
-                self.name,
-                f"{action} aborted {what}: {r.result.message or 'no message'}",
+            why = r.result.message or "no message"
+            hint = (
+                " (spot_ros2 says so when the robot is not claimed, powered on and standing, "
+                "or did not get there in the goal's duration)"
+                if why == "timeout"
+                else ""
             )
+            raise HardwareFault(self.name, f"{action} aborted {what}: {why}{hint}")
         self._fresh_odometry(what)
 
     def _fresh_odometry(self, what: str) -> None:
