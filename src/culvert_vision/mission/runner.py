@@ -129,13 +129,23 @@ def _matrix(T: Any) -> tuple[tuple[float, ...], ...]:
     return tuple(tuple(float(v) for v in row) for row in np.asarray(T, dtype=np.float64))
 
 
+def _answer_fields(res: ProposalResult | AssessmentResult) -> dict[str, Any]:
+    """What the journal keeps of any VLM answer: who answered, how it failed, the raw text."""
+    return {
+        "backend": res.backend,
+        "model": res.model,
+        "prompt": res.prompt,
+        "failure_kind": None if res.failure is None else res.failure.kind,
+        "failure_message": None if res.failure is None else res.failure.message,
+        "raw": res.raw,
+        "latency_s": float(res.latency_s),
+    }
+
+
 def proposal_record(k: int, role: str, res: ProposalResult) -> ProposalRecord:
     return ProposalRecord(
         waypoint=k,
         role=role,
-        backend=res.backend,
-        model=res.model,
-        prompt=res.prompt,
         box_format=res.box_format,
         rois=tuple(
             Hypothesis(
@@ -148,26 +158,13 @@ def proposal_record(k: int, role: str, res: ProposalResult) -> ProposalRecord:
             )
             for r in res.rois
         ),
-        failure_kind=None if res.failure is None else res.failure.kind,
-        failure_message=None if res.failure is None else res.failure.message,
-        raw=res.raw,
-        latency_s=float(res.latency_s),
+        **_answer_fields(res),
     )
 
 
 def assessment_record(rid: str, role: str, res: AssessmentResult) -> AssessmentRecord:
     return AssessmentRecord(
-        roi_id=rid,
-        role=role,
-        backend=res.backend,
-        model=res.model,
-        prompt=res.prompt,
-        label=res.label,
-        description=res.description,
-        failure_kind=None if res.failure is None else res.failure.kind,
-        failure_message=None if res.failure is None else res.failure.message,
-        raw=res.raw,
-        latency_s=float(res.latency_s),
+        roi_id=rid, role=role, label=res.label, description=res.description, **_answer_fields(res)
     )
 
 
@@ -295,8 +292,12 @@ class MissionRunner:
         )
         self._feed(Start(), Entry.START)
 
-    def setup_resume(self, contents: JournalContents) -> None:
-        """Continue from a journal: fold its events, put the robot back, go on."""
+    def setup_resume(
+        self, contents: JournalContents, *, before_motion: Callable[[], None] | None = None
+    ) -> None:
+        """Continue from a journal: fold its events, put the robot back, go on.
+        ``before_motion`` (the pre-flight) runs once the journal is open and the robot is
+        connected, before the robot moves back; what it raises stops the resume there."""
         self.state = replay_events(self.config, contents.events(EVENT_TYPES))
         if self.state.phase == "done":
             raise RunFolderError(
@@ -305,6 +306,9 @@ class MissionRunner:
         self.journal = Journal(self.layout.journal, start_seq=contents.last_seq)
         self._wall_before = _session_wall_s(contents.entries)
         self.robot.connect()
+        self._t_offset = contents.last_t_sim - self.robot.clock.now()
+        if before_motion is not None:
+            before_motion()
         # Put the robot back where the journal last saw it (a real robot is already there);
         # that walk is not mission time.
         x_last = _last_x(contents)
