@@ -98,7 +98,7 @@ SPOT_LEGS = tuple(
 class DriverSimOptions:
     rate: float = 1.0  # simulated seconds per wall second
     clock_hz: float = 50.0  # wall Hz of /clock
-    state_hz: float = 20.0  # wall Hz of odometry and joint_states
+    state_hz: float = 50.0  # wall Hz of odometry and joint_states
     stream_hz: float = 4.0  # wall Hz of the camera streams
     trigger_delay_s: float = 0.3  # simulated seconds from trigger_software to its frame
     camera1_encoding: str = "bgra8"

@@ -76,6 +76,7 @@ class JtcPanTilt:
         self._angles: tuple[float, float] | None = None
         self._angles_ns = 0
         self._angles_wall = 0.0
+        self._previous: tuple[float, float] | None = None  # the sample before _angles
         self.Action = build_interfaces.load_actions("control_msgs").FollowJointTrajectory
 
     @property
@@ -87,6 +88,7 @@ class JtcPanTilt:
         if v is None:
             return
         with self.cond:
+            self._previous = self._angles
             self._angles, self._angles_ns = v, stamp_ns(msg.header.stamp)
             self._angles_wall = time.monotonic()
             self.cond.notify_all()
@@ -214,8 +216,12 @@ class JtcPanTilt:
             return max(abs(v[0] - pan), abs(v[1] - tilt))
 
         def judged() -> tuple[bool, tuple[float, float]] | None:
-            v = self._angles
-            if v is None or self._angles_ns < t_done:
+            # judged on a gimbal at rest: two samples in a row that agree (one taken while it
+            # still swept through the target, seen late on a loaded link, is not "reached")
+            v, u = self._angles, self._previous
+            if v is None or u is None or self._angles_ns < t_done:
+                return None
+            if max(abs(v[0] - u[0]), abs(v[1] - u[1])) > 0.25 * tol:
                 return None
             if off(v) <= tol:
                 return True, v

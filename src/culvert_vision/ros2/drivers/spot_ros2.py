@@ -68,6 +68,7 @@ class SpotRos2Base:
         self._connected = False
         self.cond = threading.Condition()
         self._odom: Odometry | None = None
+        self._previous: Odometry | None = None  # the sample before _odom
         self._odom_wall = 0.0
         self._anchor: Pose2 | None = None
         self._entities: list[Any] = []
@@ -78,7 +79,7 @@ class SpotRos2Base:
     # -- odometry --------------------------------------------------------------------------------
     def _on_odom(self, msg: Odometry) -> None:
         with self.cond:
-            self._odom, self._odom_wall = msg, time.monotonic()
+            self._previous, self._odom, self._odom_wall = self._odom, msg, time.monotonic()
             anchor = self._anchor
             self.cond.notify_all()
         if anchor is not None and self._pub is not None:
@@ -308,21 +309,24 @@ class SpotRos2Base:
         if not gh.accepted:
             raise HardwareFault(self.name, f"{action} rejected {what}")
         result = gh.get_result_async()
-        # the stall watch: odometry must move stall_m within every stall_s of the goal
-        p0, t0 = self.pose_S(), self.ctx.clock.now()
-        # a short goal gets a shorter watch, so a stall is seen before the driver's timeout
-        stall_s = min(cfg.stall_s, max(1.5, 0.5 * dur))
+        # The stall watch, on odometry's own stamps (its cadence and any lag do not matter):
+        # samples stall_s apart that have not moved, short of the goal, are a stall. A short
+        # goal gets a shorter watch, so a stall is seen before the driver's timeout.
+        stall_ns = round(min(cfg.stall_s, max(1.5, 0.5 * dur)) * 1e9)
+        p0, s0 = self.pose_S(), self._odom_stamp_ns()
 
         def stalled() -> None:
-            nonlocal p0, t0
-            p = self.pose_S()
+            nonlocal p0, s0
+            p, s = self.pose_S(), self._odom_stamp_ns()
             if math.hypot(p.x - p0.x, p.y - p0.y) + abs(wrap(p.yaw - p0.yaw)) >= cfg.stall_m:
-                p0, t0 = p, self.ctx.clock.now()
-            elif self.ctx.clock.now() - t0 > stall_s:
+                p0, s0 = p, s
+            elif self._arrived(p, x_m):
+                s0 = s  # there, and the result is on its way: no stall
+            elif s - s0 > stall_ns:
                 self.stop()
                 raise HardwareFault(
                     self.name,
-                    f"odometry did not move for {stall_s:g} s under {what}; stopped it "
+                    f"odometry did not move for {stall_ns * 1e-9:g} s under {what}; stopped it "
                     "(spot_ros2 reports 'Moving to goal' when the robot is not claimed, "
                     "powered on and standing: is the lease taken, or the robot e-stopped or "
                     "blocked?)",
@@ -344,20 +348,30 @@ class SpotRos2Base:
             raise HardwareFault(self.name, f"{action} aborted {what}: {why}{hint}")
         self._fresh_odometry(what)
 
+    def _odom_stamp_ns(self) -> int:
+        with self.cond:
+            m = self._odom
+        return 0 if m is None else stamp_ns(m.header.stamp)
+
     def _fresh_odometry(self, what: str) -> None:
-        """Until odometry stamped after now arrives (the pose where the goal ended, not one
-        from the walk, which the next correction would be computed from)."""
+        """Until odometry stamped after now shows the robot at rest (two samples in a row that
+        agree): the pose where the goal ended, not one from the walk seen late, which the next
+        correction would be computed from."""
         t = self.ctx.clock.now_ns()
 
-        def fresh() -> bool:
-            return self._odom is not None and stamp_ns(self._odom.header.stamp) >= t
+        def at_rest() -> bool:
+            m, u = self._odom, self._previous
+            if m is None or u is None or stamp_ns(m.header.stamp) < t:
+                return False
+            a, b = pose_of(m), pose_of(u)
+            return math.hypot(a.x - b.x, a.y - b.y) + abs(wrap(a.yaw - b.yaw)) < 0.005
 
         wait_until(
             self.cond,
-            fresh,
-            self.cfg.stale_after_s,
+            at_rest,
+            self.cfg.stale_after_s + self.cfg.stall_s,
             self.name,
-            f"no odometry on {self.cfg.name('odometry')} after {what}",
+            f"no odometry of the robot at rest on {self.cfg.name('odometry')} after {what}",
         )
 
     def _await(
