@@ -231,6 +231,9 @@ def test_mission_over_the_vendor_drivers_completes(sim: Sim, tmp_path: Path) -> 
         assert abs(c["tilt_rad"] - c["requested_tilt_rad"]) < 0.01
     # the rig and the simulated drivers agree on the intrinsics: no warning
     assert not [e for e in j if e["type"] == "device_warning"]
+    # the pre-flight asked the driver clients: streams alive, odometry alive
+    pre = {c["name"]: c["ok"] for e in j if e["type"] == "preflight" for c in e["checks"]}
+    assert pre.get("device.camera1.streams") is True and pre.get("device.base.odometry") is True
     assert doc["summary"]["closeups"] == len(caps)
     print(f"mission over the driver simulator: {wall:.1f} s wall")
 

@@ -224,6 +224,16 @@ class SpotRos2Base:
             )
         return p
 
+    def preflight(self) -> list[Any]:
+        """Odometry alive (claim, power and stand were checked at connect)."""
+        from culvert_vision.core.ports import CheckResult
+
+        try:
+            self._check_odom_fresh()
+        except HardwareFault as exc:
+            return [CheckResult("device.base.odometry", False, str(exc))]
+        return [CheckResult("device.base.odometry", True, self.cfg.name("odometry"))]
+
     def disconnect(self) -> None:
         node = self.ctx.node
         for e in self._entities:

@@ -136,6 +136,28 @@ class ZedCamera1:
     def is_connected(self) -> bool:
         return self._connected
 
+    def preflight(self) -> list[Any]:
+        """The streams alive, and the intrinsics against the rig (a disagreement is a journal
+        warning at connect, not a failure: the driver's values are used)."""
+        from culvert_vision.core.ports import CheckResult
+
+        stale = [s.topic for s in self.streams.values() if s.age_s() > self.cfg.stale_after_s]
+        out = [
+            CheckResult(
+                "device.camera1.streams",
+                not stale,
+                f"no images for {self.cfg.stale_after_s:g} s on {', '.join(stale)}"
+                if stale
+                else "",
+            )
+        ]
+        info = self.info["camera_info"].latest()
+        cam = camera_from_info(info) if info is not None else None
+        if cam is not None:
+            chk = compare_intrinsics(cam, self.rig.camera1)
+            out.append(CheckResult("device.camera1.intrinsics", True, chk.message))
+        return out
+
     # -- data ------------------------------------------------------------------------------------
     @property
     def camera(self) -> PinholeCamera:
