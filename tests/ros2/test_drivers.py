@@ -451,7 +451,9 @@ def test_trajectory_on_a_robot_that_is_not_claimed(sim: Sim, tmp_path: Path) -> 
     sim.reset()
     sim.set_params(spot_lease_lost_at_goal=2)  # the tablet takes the lease mid-mission
     res = _run(sim.profile, tmp_path, DOMAIN)
-    _assert_faulted_safely(res.run_dir, "base", "odometry did not move", "stopped it")
+    # stopped early by the stall watch, or (a 40x simulator under load) by the driver's own
+    # timeout a few wall seconds later: either way a base fault that names the cause
+    _assert_faulted_safely(res.run_dir, "base", "not claimed, powered on and standing")
     sim.set_params(spot_lease_lost_at_goal=0)
     _resume_completes(sim, res.run_dir)  # connect claims the robot again
 

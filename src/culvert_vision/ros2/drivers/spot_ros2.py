@@ -323,16 +323,18 @@ class SpotRos2Base:
         # samples stall_s apart that have not moved, short of the goal, are a stall. A short
         # goal gets a shorter watch, so a stall is seen before the driver's timeout.
         stall_ns = round(min(cfg.stall_s, max(1.5, 0.5 * dur)) * 1e9)
-        p0, s0 = self.pose_S(), self._odom_stamp_ns()
+        # (and 0.3 wall seconds at least: a simulator faster than real time must not make the
+        # link's latency look like a stall)
+        p0, s0, w0 = self.pose_S(), self._odom_stamp_ns(), time.monotonic()
 
         def stalled() -> None:
-            nonlocal p0, s0
+            nonlocal p0, s0, w0
             p, s = self.pose_S(), self._odom_stamp_ns()
             if math.hypot(p.x - p0.x, p.y - p0.y) + abs(wrap(p.yaw - p0.yaw)) >= cfg.stall_m:
-                p0, s0 = p, s
+                p0, s0, w0 = p, s, time.monotonic()
             elif self._arrived(p, x_m):
-                s0 = s  # there, and the result is on its way: no stall
-            elif s - s0 > stall_ns:
+                s0, w0 = s, time.monotonic()  # there, and the result is on its way: no stall
+            elif s - s0 > stall_ns and time.monotonic() - w0 > 0.3:
                 self.stop()
                 raise HardwareFault(
                     self.name,
