@@ -567,6 +567,57 @@ def _progress(
         e.label_change = (prev.label, e.label)
 
 
+@dataclass
+class StepResult:
+    """What :func:`advance_tracks` learnt of one run besides the tracks it updated."""
+
+    offset: OffsetEstimate
+    unplaced: list[str]
+    notes: list[str]
+
+
+def advance_tracks(
+    tracks: list[Track], run: RunRecord, k: int, config: HistoryConfig | None = None
+) -> StepResult:
+    """One step of :func:`track_history`: match run ``k`` (0 = the reference run) against the
+    tracks of runs 0..k-1, appending an entry to every track and new tracks for new findings,
+    in place. The archive keeps ``tracks`` in its database and steps one imported run at a
+    time; :func:`track_history` steps through all runs at once, with the same result. Per run:
+    place its findings, estimate its offset, match them to the tracks, continue the tracks,
+    start tracks for the rest."""
+    cfg = config or HistoryConfig()
+    notes: list[str] = []
+    placed, lost = _placed_findings(run)
+    patches = [p for _, p in placed]
+    centres = [_centre(f, p) for f, p in placed]
+    off = _run_offset(k, run, tracks, patches, centres, cfg, notes)
+    o = off.offset_m
+    moved = [p.shifted(-o) for p in patches]
+    mc = [(x - o, a) for x, a in centres]
+    m, iou = _match_both_ways(
+        [t.patch for t in tracks], _centres([t.patch for t in tracks]), moved, mc, cfg.iou_min
+    )
+    pairs, extras = assign(m, iou)
+    _continue_tracks(k, run, tracks, placed, moved, pairs, extras, o, cfg)
+    used = {j for _, j in pairs} | {j for _, j in extras}
+    fresh = sorted((j for j in range(len(placed)) if j not in used), key=lambda j: centres[j])
+    gone = sum(t.entries[-1].status == "resolved" for t in tracks)
+    if k > 0 and min(gone, len(fresh)) >= 2 and len(pairs) < min(gone, len(fresh)):
+        notes.append(
+            f"run {k + 1} ({run.name}): {gone} resolved and {len(fresh)} new against "
+            f"{len(pairs)} matched: are the runs misaligned by more than "
+            f"{cfg.max_offset_m:g} m (raise --max-offset) or of different culverts?"
+        )
+    for j in fresh:
+        f, p = placed[j]
+        t = Track(f"T{len(tracks) + 1:02d}", moved[j], k)
+        t.entries.append(
+            _seen_entry(k, f, p, run.circle.radius_m, o, "baseline" if k == 0 else "new")
+        )
+        tracks.append(t)
+    return StepResult(off, lost, notes)
+
+
 def _check_runs(runs: Sequence[RunRecord]) -> None:
     if len(runs) < 2:
         raise HistoryError(f"history needs two or more runs of the same culvert; got {len(runs)}")
@@ -673,34 +724,8 @@ def track_history(
     unplaced: list[list[str]] = []
     notes: list[str] = []
     for k, run in enumerate(ordered):
-        placed, lost = _placed_findings(run)
-        unplaced.append(lost)
-        patches = [p for _, p in placed]
-        centres = [_centre(f, p) for f, p in placed]
-        off = _run_offset(k, run, tracks, patches, centres, cfg, notes)
-        offsets.append(off)
-        o = off.offset_m
-        moved = [p.shifted(-o) for p in patches]
-        mc = [(x - o, a) for x, a in centres]
-        m, iou = _match_both_ways(
-            [t.patch for t in tracks], _centres([t.patch for t in tracks]), moved, mc, cfg.iou_min
-        )
-        pairs, extras = assign(m, iou)
-        _continue_tracks(k, run, tracks, placed, moved, pairs, extras, o, cfg)
-        used = {j for _, j in pairs} | {j for _, j in extras}
-        fresh = sorted((j for j in range(len(placed)) if j not in used), key=lambda j: centres[j])
-        gone = sum(t.entries[-1].status == "resolved" for t in tracks)
-        if k > 0 and min(gone, len(fresh)) >= 2 and len(pairs) < min(gone, len(fresh)):
-            notes.append(
-                f"run {k + 1} ({run.name}): {gone} resolved and {len(fresh)} new against "
-                f"{len(pairs)} matched: are the runs misaligned by more than "
-                f"{cfg.max_offset_m:g} m (raise --max-offset) or of different culverts?"
-            )
-        for j in fresh:
-            f, p = placed[j]
-            t = Track(f"T{len(tracks) + 1:02d}", moved[j], k)
-            t.entries.append(
-                _seen_entry(k, f, p, run.circle.radius_m, o, "baseline" if k == 0 else "new")
-            )
-            tracks.append(t)
+        step = advance_tracks(tracks, run, k, cfg)
+        offsets.append(step.offset)
+        unplaced.append(step.unplaced)
+        notes.extend(step.notes)
     return History(ordered, offsets, tracks, unplaced, cfg, order, notes)
