@@ -69,6 +69,8 @@ def test_colcon_builds_the_workspace_and_ros2_run_finds_the_nodes(tmp_path: Path
             "build",
             "--cmake-args",
             f"-DPython3_EXECUTABLE={sys.executable}",
+            # the PyPI wheels' include-path fix (a ROS installation needs none)
+            f"-DCMAKE_PROJECT_INCLUDE={build_interfaces.interfaces_dir() / 'pypi_wheels.cmake'}",
             "-DBUILD_TESTING=OFF",
         ],
         cwd=tmp_path / "ws",

@@ -170,6 +170,23 @@ def _sim_camera2(spec: DeviceSpec, ctx: BuildContext) -> Device:
     return cam
 
 
+# -- ROS 2 drivers (the vendors' own: spot_ros2, joint_trajectory_controller, ZED, Spinnaker) ---
+def _ros2_driver(spec: DeviceSpec, ctx: BuildContext) -> Device:
+    """A client of a vendor's ROS 2 driver (``culvert_vision.ros2.drivers``; the ros2 extra)."""
+    from culvert_vision.ros2.drivers.backends import make_device
+
+    device: Device = make_device(spec, ctx)
+    return device
+
+
+def _no_lights(spec: DeviceSpec, ctx: BuildContext) -> Device:
+    """Lights the mission does not switch (the robot's own are on, or there are none)."""
+    from culvert_vision.ros2.drivers.lights import NoLights
+
+    check_options(spec, "lights", set(), ctx)
+    return NoLights()
+
+
 # -- robots (not ROS) ---------------------------------------------------------------------------
 def _spot_sdk_base(spec: DeviceSpec, ctx: BuildContext) -> Device:
     """A Spot through Boston Dynamics' SDK (the [spot] extra); the culvert frame's anchor is
@@ -196,6 +213,11 @@ DEVICE_BACKENDS: Mapping[tuple[str, str], DeviceFactory] = MappingProxyType(
         ("lights", "sim"): _sim_lights,
         ("camera1", "sim"): _sim_camera1,
         ("camera2", "sim"): _sim_camera2,
+        ("base", "spot-ros2"): _ros2_driver,
+        ("pan_tilt", "jtc"): _ros2_driver,
+        ("camera1", "zed-ros2"): _ros2_driver,
+        ("camera2", "spinnaker-ros2"): _ros2_driver,
+        ("lights", "none"): _no_lights,
         ("base", "spot-sdk"): _spot_sdk_base,
     }
 )
@@ -266,10 +288,23 @@ def _wall_clock(ctx: BuildContext | None) -> Clock:
     return WallClock()
 
 
+def _ros2_clock(ctx: BuildContext | None) -> Clock:
+    """The ROS graph's: a simulator's /clock when one is published, else the system's."""
+    from culvert_vision.ros2.drivers.backends import graph_clock
+
+    if ctx is None:
+        raise ConfigError(
+            "clock: ros2 is the clock of the graph the ROS 2 drivers are on: "
+            "run the mission with 'culvert-vision ros2 inspect --robot PROFILE'"
+        )
+    clock: Clock = graph_clock(ctx)
+    return clock
+
+
 #: profile ``clock:`` -> factory ``(ctx) -> Clock``. A robot whose clock comes from its link
 #: (a ROS graph's /clock) adds an entry that takes it from a shared resource.
 CLOCKS: Mapping[str, Callable[[BuildContext | None], Clock]] = MappingProxyType(
-    {"sim": _sim_clock, "wall": _wall_clock}
+    {"sim": _sim_clock, "wall": _wall_clock, "ros2": _ros2_clock}
 )
 
 
