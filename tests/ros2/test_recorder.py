@@ -30,17 +30,16 @@ def test_recorded_images_and_odometry_decode_to_what_was_published(
     from sensor_msgs.msg import Image
 
     out = tmp_path / "rec.mcap"
-    topics = {
-        "/zed/zed_node/rgb/color/rect/image": "sensor_msgs/msg/Image",
-        "/odometry": "nav_msgs/msg/Odometry",
-    }
-    rec = McapRecorder(out, topics)
-    rec.setup(graph.create_node("recorder"))
+    # The image's type given, the odometry's taken from its publisher; nobody publishes /gone.
+    topics = {"/zed/zed_node/rgb/color/rect/image": "sensor_msgs/msg/Image", "/odometry": None}
     pub_node = graph.create_node("publisher")
     pub_img = pub_node.create_publisher(
         Image, "/zed/zed_node/rgb/color/rect/image", qos_profile_sensor_data
     )
     pub_odom = pub_node.create_publisher(Odometry, "/odometry", qos_profile_sensor_data)
+    rec = McapRecorder(out, {**topics, "/gone": None})
+    rec.setup(graph.create_node("recorder"))
+    assert rec.topics["/odometry"] == "nav_msgs/msg/Odometry" and rec.skipped == ["/gone"]
     _wait(lambda: pub_img.get_subscription_count() > 0 and pub_odom.get_subscription_count() > 0)
     rng = np.random.default_rng(4)
     sent = []

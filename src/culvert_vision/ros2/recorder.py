@@ -3,8 +3,9 @@ bytes as they came off the wire, with ``ros2msg`` schemas (the message definitio
 dependencies, concatenated), so Foxglove, ``ros2 bag`` and ``mcap-ros2-support`` read it.
 
 Life cycle: construct with the output path and the topics (topic name -> type name such as
-``sensor_msgs/msg/Image``), :meth:`McapRecorder.setup` on a node (creates raw subscriptions),
-let the graph spin, :meth:`McapRecorder.shutdown` to finish the file. The file is written as
+``sensor_msgs/msg/Image``, or None to take the type its publishers advertise),
+:meth:`McapRecorder.setup` on a node (creates raw subscriptions), let the graph spin,
+:meth:`McapRecorder.shutdown` to finish the file. The file is written as
 ``<name>.partial`` and renamed when it is complete, so a crash leaves no half file that looks
 whole (the partial one is still readable up to its last chunk).
 """
@@ -110,14 +111,15 @@ class McapRecorder:
     def __init__(
         self,
         path: str | Path,
-        topics: Mapping[str, str],
+        topics: Mapping[str, str | None],
         *,
         read_msg: Callable[[str, str], str] = read_installed_msg,
     ) -> None:
         if not topics:
             raise ValueError("nothing to record: give at least one topic")
         self.path = Path(path)
-        self.topics = dict(topics)
+        self.topics: dict[str, str | None] = dict(topics)
+        self.skipped: list[str] = []
         self._read_msg = read_msg
         self._lock = threading.Lock()
         self._writer: Any = None
@@ -131,8 +133,33 @@ class McapRecorder:
     def partial_path(self) -> Path:
         return self.path.with_name(self.path.name + ".partial")
 
+    def resolve_types(self, node: Any, timeout_s: float = 5.0) -> None:
+        """Fill in the type of every topic given as None from the graph (what its publishers
+        advertise), waiting up to ``timeout_s`` for them to be discovered; a topic still
+        unknown then is dropped from the recording and named in :attr:`skipped`."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            known = dict(node.get_topic_names_and_types())
+            missing = [t for t, ty in self.topics.items() if ty is None and not known.get(t)]
+            if not missing or time.monotonic() > deadline:
+                break
+            time.sleep(0.1)
+        for topic, type_name in list(self.topics.items()):
+            if type_name is None:
+                types = known.get(topic) or []
+                if types:
+                    self.topics[topic] = types[0]
+                else:
+                    del self.topics[topic]
+                    del self.counts[topic]
+                    self.skipped.append(topic)
+        if not self.topics:
+            raise ValueError(f"nothing to record: no publisher seen on {self.skipped}")
+
     def setup(self, node: Any) -> None:
         """Open the file, register a schema and channel per topic, subscribe raw."""
+        if any(t is None for t in self.topics.values()):
+            self.resolve_types(node)
         import importlib
 
         from mcap.writer import CompressionType, Writer
@@ -145,6 +172,7 @@ class McapRecorder:
         self._writer = Writer(self._file, compression=CompressionType.ZSTD)
         self._writer.start(profile="ros2", library="culvert-vision")
         for topic, type_name in self.topics.items():
+            assert type_name is not None  # resolved above
             pkg, name = check_type_name(type_name)
             full = f"{pkg}/msg/{name}"
             schema_id = self._writer.register_schema(
