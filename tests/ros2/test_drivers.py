@@ -145,6 +145,7 @@ def _run(
     *,
     resume: Path | None = None,
     hook: Callable[[int, str], None] | None = None,
+    record: bool = False,
 ) -> Any:
     """A mission with the profile (or a resume of one), as ``ros2 inspect --profile`` runs it;
     ``hook(waypoint, step)`` is called on every feedback (to inject a fault mid-mission)."""
@@ -164,6 +165,7 @@ def _run(
         run_dir=None if resume is not None else out / "run",
         cancel=cancel,
         timeout_s=120.0,
+        record=record,
     )
 
 
@@ -206,13 +208,35 @@ def _resume_completes(sim: Sim, run_dir: Path, profile: Path | None = None) -> d
 # -- a whole mission --------------------------------------------------------------------------
 
 
+def _assert_recording(path: Path) -> None:
+    """``--record`` left an MCAP whose camera topics hold images that decode (ros2msg/CDR)."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    counts: dict[str, int] = {}
+    shapes: dict[str, tuple[int, int, str]] = {}
+    with path.open("rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for schema, channel, _msg, decoded in reader.iter_decoded_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if schema.name == "sensor_msgs/msg/Image":
+                assert len(decoded.data) == decoded.step * decoded.height
+                shapes[channel.topic] = (decoded.width, decoded.height, decoded.encoding)
+    for topic in ("/zed/zed_node/rgb/color/rect/image", "/zed/zed_node/depth/depth_registered"):
+        assert counts.get(topic, 0) >= 2, counts
+    assert counts.get("/flir_camera/image_raw", 0) >= 1, counts  # the triggered close-ups
+    assert counts.get("/inspection/events", 0) >= 1, counts
+    assert shapes["/zed/zed_node/rgb/color/rect/image"][2] == "bgra8"
+
+
 def test_mission_over_the_vendor_drivers_completes(sim: Sim, tmp_path: Path) -> None:
     sim.reset()
     t0 = time.monotonic()
-    res = _run(sim.profile, tmp_path, DOMAIN)
+    res = _run(sim.profile, tmp_path, DOMAIN, record=True)
     wall = time.monotonic() - t0
     doc = _assert_completed(res)
     run = res.run_dir
+    _assert_recording(run / "recording.mcap")
     assert [o.status for o in res.outcomes] == ["succeeded", "succeeded"]
     # the profile is kept in the run folder, with the topics the mission used
     assert (run / "robot-profile.yaml").read_text() == sim.profile.read_text()

@@ -34,6 +34,11 @@ _LINK_ERRORS: tuple[type[BaseException], ...] = (TimeoutError, HardwareFault)
 _EXTRA = "the ROS 2 extra is not installed: pip install -e '.[ros2]' (or make venv)"
 
 
+RecordOption = typer.Option(
+    False, "--record", help="Record the topics the mission used to RUN_DIR/recording.mcap."
+)
+
+
 def _need_rclpy() -> None:
     try:
         import rclpy  # noqa: F401
@@ -100,6 +105,7 @@ def sim_mission_cmd(
     serve: bool = typer.Option(
         False, "--serve", help="No executive: serve goals from 'culvert-vision ros2 goal'."
     ),
+    record: bool = RecordOption,
 ) -> None:
     """Run a simulated mission over a real ROS 2 graph: the simulator bridge and the
     inspection node in one process, one InspectWaypoint action goal per waypoint."""
@@ -135,6 +141,7 @@ def sim_mission_cmd(
             external_bridge=external_bridge,
             planner=None if planner is None else str(planner),
             serve=_serve_event() if serve else None,
+            record=record,
         )
     _print_outcomes(res, messages=True)
     _print_summary(res, report=report)
@@ -289,6 +296,7 @@ def inspect_robot_cmd(
         "folder's own.",
     ),
     report: bool = typer.Option(True, "--report/--no-report", help="Write report.html at the end."),
+    record: bool = RecordOption,
 ) -> None:
     """Inspect with a robot that is already on the ROS 2 graph: the vendors' drivers a robot
     profile names (--robot/--profile), or a driver speaking culvert-vision's own topics and
@@ -324,6 +332,7 @@ def inspect_robot_cmd(
                 f"[dim]inspect_waypoint {k}: {step} {100 * p:.0f}%  {d}[/]"
             ),
             resume_robot=robot if resume is not None else None,
+            record=record,
         )
     _print_outcomes(res, messages=True)
     _print_summary(res, report=report)

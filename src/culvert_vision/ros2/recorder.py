@@ -133,7 +133,7 @@ class McapRecorder:
     def partial_path(self) -> Path:
         return self.path.with_name(self.path.name + ".partial")
 
-    def resolve_types(self, node: Any, timeout_s: float = 5.0) -> None:
+    def resolve_types(self, node: Any, timeout_s: float = 3.0) -> None:
         """Fill in the type of every topic given as None from the graph (what its publishers
         advertise), waiting up to ``timeout_s`` for them to be discovered; a topic still
         unknown then is dropped from the recording and named in :attr:`skipped`."""

@@ -34,6 +34,7 @@ from culvert_vision.ros2.inspection import (
     planner_plan_fn,
 )
 from culvert_vision.ros2.names import RosNames
+from culvert_vision.ros2.recorder import McapRecorder
 
 EXECUTIVE_NODE = "culvert_mission_executive"
 
@@ -115,6 +116,7 @@ def run_sim_mission(
     planner: str | None = None,
     serve: threading.Event | None = None,
     resume_robot: str | None = None,
+    record: bool = False,
 ) -> SimMissionResult:
     """Run (or resume) a simulated mission over a private ROS 2 graph.
 
@@ -134,6 +136,10 @@ def run_sim_mission(
     publishes one, is the mission's time. The profile is copied into the run folder and a
     resume reads it from there, unless ``resume_robot`` names another (a corrected profile:
     the run folder keeps the earlier one beside it).
+
+    ``record`` writes the topics the mission used (the drivers' streams, or the bridge's, and
+    the inspection node's markers, findings and events) to ``RUN_DIR/recording.mcap``
+    (``recording-2.mcap`` ... on a resume) for Foxglove.
     """
     from culvert_vision.app import launch
     from culvert_vision.mission.runner import open_for_resume
@@ -157,6 +163,7 @@ def run_sim_mission(
     names = RosNames()
     feedback: list[tuple[int, str, float, str]] = []
     outcomes: list[WaypointOutcome] = []
+    recorder: McapRecorder | None = None
     with RosGraph(domain_id) as graph:
         if drivers is not None:
             sim_time = _graph_sim_time(graph, drivers)
@@ -227,6 +234,8 @@ def run_sim_mission(
             else:
                 launch.resume_and_check(mission, contents)
             inspection = InspectionNode(node, runner, names=names)
+            if record:
+                recorder = _start_recorder(graph, Path(run_dir), names, drivers)
             if serve is not None:
                 # No executive here: goals come from elsewhere ('culvert-vision ros2 goal').
                 while not runner.finished and not serve.wait(0.2):
@@ -246,12 +255,45 @@ def run_sim_mission(
                     break
         finally:
             runner.shutdown()  # safe state over the graph, disconnect, close the journal
+            if recorder is not None:
+                recorder.shutdown()
             if bridge is not None:
                 bridge.close()
     return SimMissionResult(run_dir, outcomes, feedback, _faults(bridge))
 
 
 PROFILE_FILE = "robot-profile.yaml"
+
+
+def recording_path(run_dir: Path) -> Path:
+    """``recording.mcap``, or ``recording-N.mcap`` for a resumed mission's later sessions."""
+    path, n = run_dir / "recording.mcap", 2
+    while path.exists() or path.with_name(path.name + ".partial").exists():
+        path, n = run_dir / f"recording-{n}.mcap", n + 1
+    return path
+
+
+def _start_recorder(graph: RosGraph, run_dir: Path, names: RosNames, drivers: Any) -> McapRecorder:
+    """Record what the mission uses: the drivers' topics (types from their publishers), or
+    the simulator bridge's, and the inspection node's outputs."""
+    if drivers is not None:
+        robot_topics = list(drivers.topics())
+    else:
+        robot_topics = [
+            names.camera1_rgb,
+            names.camera1_depth,
+            names.camera1_info,
+            names.camera2_image,
+            names.camera2_info,
+            names.odom,
+            names.culvert_odom,
+            names.joint_states,
+        ]
+    ours = [names.markers, names.findings, names.events]
+    topics = {t if t.startswith("/") else f"/{t}": None for t in [*robot_topics, *ours]}
+    recorder = McapRecorder(recording_path(run_dir), topics)
+    recorder.setup(graph.create_node("culvert_vision_recorder"))
+    return recorder
 
 
 def _robot_profile(opts: Any, run_dir: Path, *, resumed: bool) -> Any:
