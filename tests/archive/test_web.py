@@ -14,6 +14,7 @@ from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from sqlalchemy import func, select, update
 from web_helpers import (
@@ -478,6 +479,65 @@ def test_metrics_added_up_in_sql_equal_the_review_score_maths(web: WebArchive) -
         for k, v in slow[part].items():
             assert fast[part][k] == pytest.approx(v)
     assert fast["overall"] == pytest.approx(slow["overall"])
+
+
+def test_metrics_in_sql_equal_the_review_score_maths_on_random_reviews(web: WebArchive) -> None:
+    """Random reviewers (two groups and one without), random verdicts, scores (some left
+    out) and scene answers, some reviews changed afterwards: the database's sums give what
+    ``review-score`` gives from the same answers, scene by scene and reviewer by reviewer."""
+    from culvert_vision.archive.web import reviews as rv
+
+    rng = np.random.default_rng(20261215)
+    one = _inspection_ids(web)[web.runs[0].name]
+    with web.archive.sessions() as s, s.begin():
+        users = [
+            m.User(username=f"rnd{i}", password_hash="x", role="reviewer", reviewer_group=g)
+            for i, g in enumerate(["NAE", "NAE", "SME", "SME", None])
+        ]
+        s.add_all(users)
+        s.flush()
+        findings = s.execute(select(m.Finding.id, m.Finding.inspection_id, m.Finding.scene)).all()
+        assert len(findings) > 5
+        for u in users:
+            for fid, _, _ in findings:
+                if rng.random() < 0.7:
+                    score = int(rng.integers(1, 4)) if rng.random() < 0.6 else None
+                    rv.save_finding_review(s, u, fid, str(rng.choice(m.VERDICTS)), score)
+            for iid, scene in sorted({(iid, scene) for _, iid, scene in findings}):
+                if rng.random() < 0.5:
+                    rv.save_scene_review(s, u, iid, scene, bool(rng.random() < 0.3))
+        for fid, _, _ in findings[: len(findings) // 3]:  # second thoughts
+            rv.save_finding_review(s, users[0], fid, "Partially Confirmed", 2)
+        fast = rv.metrics_of(s)
+        slow = rv.score_answers([a.as_answer() for a in rv.stored_answers(s)])
+        fast_one = rv.metrics_of(s, inspection_ids=[one])
+        slow_one = rv.metrics(rv.stored_answers(s, inspection_ids=[one]))
+        s.rollback()  # the module's other tests see none of it
+
+    def close(a: dict[str, Any], b: dict[str, Any]) -> bool:
+        """Equal keys, equal text and None, numbers equal up to the order of summation."""
+        return a.keys() == b.keys() and all(
+            a[k] == b[k]
+            if a[k] is None or b[k] is None or isinstance(a[k], str)
+            else a[k] == pytest.approx(b[k], rel=1e-12, abs=1e-15)
+            for k in a
+        )
+
+    for f, sl in ((fast, slow), (fast_one, slow_one)):
+        assert f["answers"] == sl["answers"] > 0
+        assert {f"rnd{i}" for i in range(5)} & set(f["per_reviewer"])
+        assert [(x["group"], x["scene"]) for x in f["per_scene"]] == sorted(
+            (x["group"], x["scene"]) for x in sl["per_scene"]
+        )
+        by_key = {(x["group"], x["scene"]): x for x in sl["per_scene"]}
+        for x in f["per_scene"]:
+            assert close(x, by_key[(x["group"], x["scene"])])
+        assert {"NAE", "SME", rv.NO_GROUP} <= set(f["per_group"])
+        for part in ("per_group", "per_reviewer"):
+            assert f[part].keys() == sl[part].keys()
+            for k, v in sl[part].items():
+                assert close(f[part][k], v), (part, k)
+        assert close(f["overall"], sl["overall"])
 
 
 def test_metrics_cache_follows_every_review_change(web: WebArchive) -> None:

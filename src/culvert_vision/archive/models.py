@@ -325,7 +325,11 @@ class Finding(Base):
     """One finding of an inspection; ``data`` is its findings.json entry, complete."""
 
     __tablename__ = "findings"
-    __table_args__ = (UniqueConstraint("inspection_id", "finding_key"),)
+    __table_args__ = (
+        UniqueConstraint("inspection_id", "finding_key"),
+        # Revision 0003: the reviewer metrics read a finding's scene without its wide row.
+        Index("ix_findings_id_scene", "id", "inspection_id", "scene"),
+    )
 
     id: Mapped[int] = mapped_column(primary_key=True)
     inspection_id: Mapped[int] = mapped_column(ForeignKey("inspections.id", ondelete="CASCADE"))
@@ -436,7 +440,17 @@ class FindingReview(Base):
     description (the paper's RAR and DDS)."""
 
     __tablename__ = "finding_reviews"
-    __table_args__ = (UniqueConstraint("reviewer_id", "finding_id"),)
+    __table_args__ = (
+        UniqueConstraint("reviewer_id", "finding_id"),
+        # Revision 0003: the reviewer metrics sum verdicts and scores from this index alone.
+        Index(
+            "ix_finding_reviews_metrics",
+            "finding_id",
+            "reviewer_id",
+            "verdict",
+            "description_score",
+        ),
+    )
 
     id: Mapped[int] = mapped_column(primary_key=True)
     finding_id: Mapped[int] = mapped_column(
@@ -454,7 +468,11 @@ class SceneReview(Base):
     (the paper's CC)."""
 
     __tablename__ = "scene_reviews"
-    __table_args__ = (UniqueConstraint("reviewer_id", "inspection_id", "scene"),)
+    __table_args__ = (
+        UniqueConstraint("reviewer_id", "inspection_id", "scene"),
+        # Revision 0003: the reviewer metrics read the scene answers from this index alone.
+        Index("ix_scene_reviews_metrics", "reviewer_id", "inspection_id", "scene", "missed"),
+    )
 
     id: Mapped[int] = mapped_column(primary_key=True)
     inspection_id: Mapped[int] = mapped_column(

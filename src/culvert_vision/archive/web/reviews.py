@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any
 
-from sqlalchemy import case, func, select
+from sqlalchemy import Float, case, cast, func, select
 from sqlalchemy.orm import Session
 
 from culvert_vision.archive.errors import ArchiveError
@@ -34,7 +34,6 @@ from culvert_vision.report.review import (
     SHEET_COLUMNS,
     Answer,
     SceneSums,
-    reviewer_row,
     score_answers,
     summarise,
 )
@@ -269,75 +268,136 @@ def metrics(answers: Iterable[StoredAnswer]) -> dict[str, Any]:
 
 
 def metrics_of(s: Session, *, inspection_ids: Sequence[int] | None = None) -> dict[str, Any]:
-    """The same as ``metrics(stored_answers(s, ...))``, with the per-scene sums and counts
-    added up by the database (GROUP BY group or reviewer, inspection, scene): a page over
-    tens of thousands of reviews reads a few hundred rows, not every review."""
+    """The same as ``metrics(stored_answers(s, ...))``, added up by the database: per
+    (group, inspection, scene) the sums and counts whose ratios are the scene's scores, and
+    per reviewer the means over their scenes of those ratios, so a page over tens of
+    thousands of reviews reads the scenes' rows and one row per reviewer, not every review.
+    The covering indexes of revision 0003 spare every review's finding its wide row."""
+    value = cast(
+        case(*((FindingReview.verdict == v, x) for v, x in VERDICT_VALUE.items()), else_=0.0),
+        Float,
+    )
+    missed = cast(case((SceneReview.missed, 1.0), else_=0.0), Float)
     group = func.coalesce(User.reviewer_group, NO_GROUP)
-    value = case(*((FindingReview.verdict == v, x) for v, x in VERDICT_VALUE.items()), else_=0.0)
-    by_group: dict[tuple[str, str], SceneSums] = {}
-    by_reviewer: dict[str, tuple[str, dict[str, SceneSums]]] = {}
-    n = 0
-
-    def sums(who: Any, key: Any) -> SceneSums:
-        return by_group.setdefault((who, key), SceneSums())
-
-    def rsums(name: str, grp: str, key: str) -> SceneSums:
-        return by_reviewer.setdefault(name, (grp, {}))[1].setdefault(key, SceneSums())
-
-    fq = (
+    fg = (
         select(
-            User.username,
-            group,
-            Inspection.mission_id,
-            Finding.scene,
-            func.sum(value),
-            func.count(),
-            func.sum(FindingReview.description_score),
-            func.count(FindingReview.description_score),
+            group.label("grp"),
+            Finding.inspection_id.label("iid"),
+            Finding.scene.label("scene"),
+            func.sum(value).label("agreed"),
+            func.count().label("rois"),
+            func.sum(FindingReview.description_score).label("score"),
+            func.count(FindingReview.description_score).label("descs"),
         )
         .join(Finding, FindingReview.finding_id == Finding.id)
-        .join(Inspection, Finding.inspection_id == Inspection.id)
         .join(User, FindingReview.reviewer_id == User.id)
-        .group_by(User.username, group, Inspection.mission_id, Finding.scene)
-        .order_by(Inspection.mission_id, Finding.scene, User.username)
+        .group_by(group, Finding.inspection_id, Finding.scene)
     )
-    sq = (
+    sg = (
         select(
-            User.username,
-            group,
-            Inspection.mission_id,
-            SceneReview.scene,
-            func.sum(case((SceneReview.missed, 1.0), else_=0.0)),
-            func.count(),
+            group.label("grp"),
+            SceneReview.inspection_id.label("iid"),
+            SceneReview.scene.label("scene"),
+            func.sum(missed).label("missed"),
+            func.count().label("scenes"),
         )
-        .join(Inspection, SceneReview.inspection_id == Inspection.id)
         .join(User, SceneReview.reviewer_id == User.id)
-        .group_by(User.username, group, Inspection.mission_id, SceneReview.scene)
-        .order_by(Inspection.mission_id, SceneReview.scene, User.username)
+        .group_by(group, SceneReview.inspection_id, SceneReview.scene)
+    )
+    # Per reviewer and scene (one scene review at most: the unique constraint) its ratios.
+    fr = (
+        select(
+            FindingReview.reviewer_id.label("rid"),
+            (func.sum(value) / func.count()).label("rar"),
+            (
+                cast(func.sum(FindingReview.description_score), Float)
+                / func.nullif(func.count(FindingReview.description_score), 0)
+            ).label("dds"),
+            func.count(SceneReview.id).label("answered"),
+        )
+        .join(Finding, FindingReview.finding_id == Finding.id)
+        .outerjoin(
+            SceneReview,
+            (SceneReview.reviewer_id == FindingReview.reviewer_id)
+            & (SceneReview.inspection_id == Finding.inspection_id)
+            & (SceneReview.scene == Finding.scene),
+        )
+        .group_by(FindingReview.reviewer_id, Finding.inspection_id, Finding.scene)
+    )
+    sr = select(SceneReview.reviewer_id, func.avg(1.0 - missed), func.count()).group_by(
+        SceneReview.reviewer_id
     )
     if inspection_ids is not None:
-        fq = fq.where(Finding.inspection_id.in_(list(inspection_ids)))
-        sq = sq.where(SceneReview.inspection_id.in_(list(inspection_ids)))
-    for name, grp, mission, scene, agreed, rois, score, descs in s.execute(fq).all():
-        key = f"{mission}/{scene}"
-        for acc in (sums(grp, key), rsums(name, grp, key)):
-            acc.agreed += float(agreed or 0.0)
-            acc.rois += int(rois)
-            acc.score += float(score or 0.0)
-            acc.descriptions += int(descs)
+        ids = list(inspection_ids)
+        fg = fg.where(Finding.inspection_id.in_(ids))
+        fr = fr.where(Finding.inspection_id.in_(ids))
+        sg = sg.where(SceneReview.inspection_id.in_(ids))
+        sr = sr.where(SceneReview.inspection_id.in_(ids))
+    fsub, ssub, frs = fg.subquery(), sg.subquery(), fr.subquery()
+    by_group: dict[tuple[str, str], SceneSums] = {}
+    n = 0
+    for grp, mission, scene, agreed, rois, score, descs in s.execute(
+        select(fsub, Inspection.mission_id)
+        .join(Inspection, Inspection.id == fsub.c.iid)
+        .with_only_columns(
+            fsub.c.grp,
+            Inspection.mission_id,
+            fsub.c.scene,
+            fsub.c.agreed,
+            fsub.c.rois,
+            fsub.c.score,
+            fsub.c.descs,
+        )
+    ):
+        acc = by_group.setdefault((grp, f"{mission}/{scene}"), SceneSums())
+        acc.agreed, acc.rois = float(agreed or 0.0), int(rois)
+        acc.score, acc.descriptions = float(score or 0.0), int(descs)
         n += int(rois) + int(descs)
-    for name, grp, mission, scene, missed, count in s.execute(sq).all():
-        key = f"{mission}/{scene}"
-        for acc in (sums(grp, key), rsums(name, grp, key)):
-            acc.missed += float(missed or 0.0)
-            acc.scenes += int(count)
+    for grp, mission, scene, miss, count in s.execute(
+        select(ssub.c.grp, Inspection.mission_id, ssub.c.scene, ssub.c.missed, ssub.c.scenes).join(
+            Inspection, Inspection.id == ssub.c.iid
+        )
+    ):
+        acc = by_group.setdefault((grp, f"{mission}/{scene}"), SceneSums())
+        acc.missed, acc.scenes = float(miss or 0.0), int(count)
         n += int(count)
-    per_scene = [acc.scores(g, key) for (g, key), acc in sorted(by_group.items())]
-    per_reviewer = {
-        name: reviewer_row([grp], [acc.scores("_", key) for key, acc in scenes.items()])
-        for name, (grp, scenes) in sorted(by_reviewer.items())
+    rows: dict[int, dict[str, Any]] = {}
+    for rid, rar, dds, dds_scenes, keys, both in s.execute(
+        select(
+            frs.c.rid,
+            func.avg(frs.c.rar),
+            func.avg(frs.c.dds),
+            func.count(frs.c.dds),
+            func.count(),
+            func.sum(case((frs.c.answered > 0, 1), else_=0)),
+        ).group_by(frs.c.rid)
+    ):
+        rows[rid] = {"rar": rar, "dds": dds, "dds_scenes": int(dds_scenes), "_keys": keys - both}
+    for rid, cc, count in s.execute(sr):
+        row = rows.setdefault(rid, {"rar": None, "dds": None, "dds_scenes": 0, "_keys": 0})
+        row["cc"], row["_keys"] = cc, row["_keys"] + count
+    users = {
+        uid: (name, grp or NO_GROUP)
+        for uid, name, grp in s.execute(
+            select(User.id, User.username, User.reviewer_group).where(User.id.in_(list(rows)))
+        )
     }
+    per_reviewer = {}
+    for rid, row in sorted(rows.items(), key=lambda kv: users[kv[0]][0]):
+        per_reviewer[users[rid][0]] = {
+            "group": users[rid][1],
+            "scenes": int(row["_keys"]),
+            "rar": _float(row["rar"]),
+            "cc": _float(row.get("cc")),
+            "dds": _float(row["dds"]),
+            "dds_scenes": row["dds_scenes"],
+        }
+    per_scene = [acc.scores(g, key) for (g, key), acc in sorted(by_group.items())]
     return summarise(per_scene, per_reviewer, n)
+
+
+def _float(v: Any) -> float | None:
+    return None if v is None else float(v)
 
 
 def review_state(s: Session) -> tuple[Any, ...]:
