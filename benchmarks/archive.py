@@ -409,6 +409,8 @@ def measure(a: Archive, n_culverts: int, rng: np.random.Generator) -> dict[str, 
     out["review_metrics_all_ms"] = median_ms(
         with_session(lambda s: reviews.metrics(reviews.stored_answers(s))), 3
     )
+    # What the metrics page computes (the same scores, added up in SQL), without its cache.
+    out["review_metrics_sql_ms"] = median_ms(with_session(reviews.metrics_of), 5)
     out.update(measure_http(a, sample))
     return out
 
