@@ -189,15 +189,38 @@ def stored_answers(
     reviewer_id: int | None = None,
 ) -> list[StoredAnswer]:
     """Every stored review (of the inspections, of one reviewer) as sheet answers."""
+    # Columns, not entities: a finding's row carries its whole findings.json entry, and
+    # loading tens of thousands of them as objects took seconds.
     q = (
-        select(FindingReview, Finding, Inspection.mission_id, User)
+        select(
+            FindingReview.verdict,
+            FindingReview.description_score,
+            Finding.scene,
+            Finding.finding_key,
+            Finding.x_m,
+            Finding.clock,
+            Finding.clock_label,
+            Finding.rationale,
+            Finding.description,
+            Inspection.mission_id,
+            User.username,
+            User.reviewer_group,
+        )
+        .select_from(FindingReview)
         .join(Finding, FindingReview.finding_id == Finding.id)
         .join(Inspection, Finding.inspection_id == Inspection.id)
         .join(User, FindingReview.reviewer_id == User.id)
         .order_by(Inspection.id, Finding.scene, Finding.x_m, Finding.finding_key, User.username)
     )
     sq = (
-        select(SceneReview, Inspection.mission_id, User)
+        select(
+            SceneReview.scene,
+            SceneReview.missed,
+            Inspection.mission_id,
+            User.username,
+            User.reviewer_group,
+        )
+        .select_from(SceneReview)
         .join(Inspection, SceneReview.inspection_id == Inspection.id)
         .join(User, SceneReview.reviewer_id == User.id)
         .order_by(Inspection.id, SceneReview.scene, User.username)
@@ -209,54 +232,67 @@ def stored_answers(
         q = q.where(FindingReview.reviewer_id == reviewer_id)
         sq = sq.where(SceneReview.reviewer_id == reviewer_id)
     out: list[StoredAnswer] = []
-    for r, f, mission, u in s.execute(q).all():
-        group = u.reviewer_group or NO_GROUP
-        clock = f.clock_label or (f"{f.clock:.1f} h" if f.clock is not None else "")
+    for (
+        verdict,
+        dscore,
+        scene,
+        key,
+        x_m,
+        clock_h,
+        clock_label,
+        rationale,
+        description,
+        mission,
+        name,
+        grp,
+    ) in s.execute(q):
+        group = grp or NO_GROUP
+        clock = clock_label or (f"{clock_h:.1f} h" if clock_h is not None else "")
         out.append(
             StoredAnswer(
-                u.username,
+                name,
                 group,
                 mission,
-                f.scene,
+                scene,
                 "roi",
-                f.finding_key,
-                f.x_m,
+                key,
+                x_m,
                 clock,
-                f.rationale,
-                VERDICT_ANSWER[r.verdict],
-                VERDICT_VALUE[r.verdict],
+                rationale,
+                VERDICT_ANSWER[verdict],
+                VERDICT_VALUE[verdict],
             )
         )
-        if r.description_score is not None:
+        if dscore is not None:
             out.append(
                 StoredAnswer(
-                    u.username,
+                    name,
                     group,
                     mission,
-                    f.scene,
+                    scene,
                     "description",
-                    f.finding_key,
-                    f.x_m,
+                    key,
+                    x_m,
                     clock,
-                    f.description or "",
-                    str(r.description_score),
-                    float(r.description_score),
+                    description or "",
+                    str(dscore),
+                    float(dscore),
                 )
             )
-    for sr, mission, u in s.execute(sq).all():
+    for scene, missed, mission, name, grp in s.execute(sq):
         out.append(
             StoredAnswer(
-                u.username,
-                u.reviewer_group or NO_GROUP,
+                name,
+                grp or NO_GROUP,
                 mission,
-                sr.scene,
+                scene,
                 "scene",
                 "",
                 None,
                 "",
                 "Were significant defects missed in this scene? (yes/no)",
-                "yes" if sr.missed else "no",
-                1.0 if sr.missed else 0.0,
+                "yes" if missed else "no",
+                1.0 if missed else 0.0,
             )
         )
     return out
