@@ -502,3 +502,24 @@ def write_synthetic_run(
         atomic_write_json(layout.truth_json, truth)
     atomic_write_text(layout.journal, "".join(json.dumps(e) + "\n" for e in events))
     return run
+
+
+def shift_finding(f: dict[str, Any], dx: float) -> None:
+    """Move a findings.json finding ``dx`` metres along the barrel (an odometry offset)."""
+    f["x_m"] += dx
+    f["center_S"][0] += dx
+    f["extent"]["x_min_m"] += dx
+    f["extent"]["x_max_m"] += dx
+    f["viewpoint"]["x_m"] += dx
+    for c in f["closeups"]:
+        c["x_m"] += dx
+
+
+def grow(f: dict[str, Any], k_along: float, k_around: float) -> None:
+    """Scale a finding's extent about its centre (a defect that grew between inspections)."""
+    e = f["extent"]
+    xc, h = 0.5 * (e["x_min_m"] + e["x_max_m"]), 0.5 * (e["x_max_m"] - e["x_min_m"]) * k_along
+    ac = 0.5 * (e["angle_start_rad"] + e["angle_end_rad"])
+    ha = 0.5 * (e["angle_end_rad"] - e["angle_start_rad"]) * k_around
+    e.update(x_min_m=xc - h, x_max_m=xc + h, angle_start_rad=ac - ha, angle_end_rad=ac + ha)
+    f["size_m"] = [f["size_m"][0] * k_along, f["size_m"][1] * k_around]

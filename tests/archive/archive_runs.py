@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from synthetic_runs import write_synthetic_run
+from synthetic_runs import grow, shift_finding, write_synthetic_run
 
 SCENE = "culvert-110"
 GROWN, RESOLVED = 1, 3
@@ -55,25 +55,6 @@ def copy_run(src: Path, dst: Path, edit: Edit, days: int) -> Path:
     truth["scene"] = SCENE
     (dst / "truth.json").write_text(json.dumps(truth))
     return dst
-
-
-def shift_finding(f: dict[str, Any], dx: float) -> None:
-    f["x_m"] += dx
-    f["center_S"][0] += dx
-    f["extent"]["x_min_m"] += dx
-    f["extent"]["x_max_m"] += dx
-    f["viewpoint"]["x_m"] += dx
-    for c in f["closeups"]:
-        c["x_m"] += dx
-
-
-def grow(f: dict[str, Any], k_along: float, k_around: float) -> None:
-    e = f["extent"]
-    xc, h = 0.5 * (e["x_min_m"] + e["x_max_m"]), 0.5 * (e["x_max_m"] - e["x_min_m"]) * k_along
-    ac = 0.5 * (e["angle_start_rad"] + e["angle_end_rad"])
-    ha = 0.5 * (e["angle_end_rad"] - e["angle_start_rad"]) * k_around
-    e.update(x_min_m=xc - h, x_max_m=xc + h, angle_start_rad=ac - ha, angle_end_rad=ac + ha)
-    f["size_m"] = [f["size_m"][0] * k_along, f["size_m"][1] * k_around]
 
 
 def _new_finding(template: dict[str, Any], fid: str, x_m: float) -> dict[str, Any]:

@@ -33,7 +33,7 @@ from culvert_vision.report.history import (
 )
 from culvert_vision.report.history_html import render_history
 from culvert_vision.report.history_io import history_of_runs
-from synthetic_runs import HOSTILE_RATIONALE, write_synthetic_run
+from synthetic_runs import HOSTILE_RATIONALE, grow, shift_finding, write_synthetic_run
 
 OFFSET_M = 0.4
 # Indices (in x order) of the synthetic run's six findings (seed 3: x = 1.4, 7.4, 12.0, 19.3,
@@ -60,25 +60,6 @@ def _copy_run(
     return dst
 
 
-def _shift_finding(f: dict[str, Any], dx: float) -> None:
-    f["x_m"] += dx
-    f["center_S"][0] += dx
-    f["extent"]["x_min_m"] += dx
-    f["extent"]["x_max_m"] += dx
-    f["viewpoint"]["x_m"] += dx
-    for c in f["closeups"]:
-        c["x_m"] += dx
-
-
-def _grow(f: dict[str, Any], k_along: float, k_around: float) -> None:
-    e = f["extent"]
-    xc, h = 0.5 * (e["x_min_m"] + e["x_max_m"]), 0.5 * (e["x_max_m"] - e["x_min_m"]) * k_along
-    ac = 0.5 * (e["angle_start_rad"] + e["angle_end_rad"])
-    ha = 0.5 * (e["angle_end_rad"] - e["angle_start_rad"]) * k_around
-    e.update(x_min_m=xc - h, x_max_m=xc + h, angle_start_rad=ac - ha, angle_end_rad=ac + ha)
-    f["size_m"] = [f["size_m"][0] * k_along, f["size_m"][1] * k_around]
-
-
 @pytest.fixture(scope="module")
 def scenario(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     root = tmp_path_factory.mktemp("history")
@@ -97,9 +78,9 @@ def scenario(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
             i = ids.index(f["id"])
             if i == RESOLVED or i in NOT_REVISITED:
                 continue
-            _shift_finding(f, OFFSET_M + float(rng.normal(0.0, 0.01)))
+            shift_finding(f, OFFSET_M + float(rng.normal(0.0, 0.01)))
             if i == GROWN:
-                _grow(f, 1.6, 1.4)
+                grow(f, 1.6, 1.4)
             if i == LABEL_CHANGED:
                 f["label"] = "Confirmed"
                 f["description"] = HOSTILE_RATIONALE
@@ -107,7 +88,7 @@ def scenario(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
         new = json.loads(json.dumps(keep[0]))
         new["id"] = "W03-R9"
         new["closeups"] = []
-        _shift_finding(new, 16.5 + OFFSET_M - new["x_m"])
+        shift_finding(new, 16.5 + OFFSET_M - new["x_m"])
         new["clock"], new["clock_label"] = 3.0, "3 o'clock"
         new["extent"]["angle_start_rad"] = math.pi / 2 - 0.2
         new["extent"]["angle_end_rad"] = math.pi / 2 + 0.2

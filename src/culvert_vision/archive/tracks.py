@@ -58,14 +58,7 @@ def entry_from_json(d: dict[str, Any]) -> h.TrackEntry:
 def _camera(spec: dict[str, Any] | None) -> PinholeCamera | None:
     if not spec:
         return None
-    return PinholeCamera(
-        int(spec["width"]),
-        int(spec["height"]),
-        float(spec["fx"]),
-        float(spec["fy"]),
-        float(spec["cx"]),
-        float(spec["cy"]),
-    )
+    return PinholeCamera.from_mapping(spec)
 
 
 def camera_json(cam: PinholeCamera) -> dict[str, Any]:

@@ -158,14 +158,7 @@ def _fits(journal: list[dict[str, Any]]) -> dict[int, CulvertCircle]:
 def _camera_of(c: Any, rig: Rig, size: tuple[int, int]) -> PinholeCamera:
     spec = (c.model_extra or {}).get("camera")
     if isinstance(spec, dict):
-        return PinholeCamera(
-            int(spec["width"]),
-            int(spec["height"]),
-            float(spec["fx"]),
-            float(spec["fy"]),
-            float(spec["cx"]),
-            float(spec["cy"]),
-        )
+        return PinholeCamera.from_mapping(spec)
     cam = rig.camera2
     if (cam.width, cam.height) != size:
         cam = cam.scaled(*size)

@@ -9,6 +9,9 @@ from __future__ import annotations
 
 import re
 from collections.abc import Iterable
+from typing import get_args
+
+from culvert_vision.core.kinds import Observation
 
 #: The closed vocabulary (the simulator's defect kinds and the rest an inspector codes).
 KINDS: tuple[str, ...] = (
@@ -34,19 +37,7 @@ KINDS: tuple[str, ...] = (
 )
 
 #: What a v2 answer (and a scene's truth) may observe about a defect.
-OBSERVATIONS: tuple[str, ...] = (
-    "rebar_visible",
-    "rebar_section_loss",
-    "active_water",
-    "section_loss",
-    "perforation",
-    "heavy_build_up",
-    "rust_in_deposit",
-    "displaced_stone",
-    "missing_stone",
-    "soil_visible",
-    "structural_review",
-)
+OBSERVATIONS: tuple[str, ...] = get_args(Observation)
 
 #: Keyword kinds of ``report/kinds.py`` to vocabulary kinds (before refinement by the text).
 _FROM_KEYWORD: dict[str, str] = {

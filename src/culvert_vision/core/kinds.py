@@ -14,10 +14,27 @@ from __future__ import annotations
 
 import re
 from collections.abc import Iterable
+from typing import Literal
 
 #: Scene defect kinds (the simulator's truth, the condition vocabulary's) that have a physical
 #: width: a crack's width, a joint's open gap. One set for the renderer and the evaluation.
 WIDTH_KINDS: frozenset[str] = frozenset({"cracking", "joint_separation", "joint_offset"})
+
+#: What a defect may show beyond its dimensions, deciding its condition state: a scene's truth
+#: and a v2 answer name the same ones (``condition.vocabulary.OBSERVATIONS``).
+Observation = Literal[
+    "rebar_visible",
+    "rebar_section_loss",
+    "active_water",
+    "section_loss",
+    "perforation",
+    "heavy_build_up",
+    "rust_in_deposit",
+    "displaced_stone",
+    "missing_stone",
+    "soil_visible",
+    "structural_review",
+]
 
 #: The closed set of kinds, in tie-break order.
 KINDS: tuple[str, ...] = (

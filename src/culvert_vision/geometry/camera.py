@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -25,6 +27,18 @@ class PinholeCamera:
             raise ValueError(f"camera size must be positive, got {self.width} x {self.height}")
         if self.fx <= 0 or self.fy <= 0:
             raise ValueError(f"focal lengths must be positive, got fx={self.fx}, fy={self.fy}")
+
+    @classmethod
+    def from_mapping(cls, spec: Mapping[str, Any]) -> PinholeCamera:
+        """A camera from ``{width, height, fx, fy, cx, cy}`` (a rig record, a JSON file)."""
+        return cls(
+            int(spec["width"]),
+            int(spec["height"]),
+            float(spec["fx"]),
+            float(spec["fy"]),
+            float(spec["cx"]),
+            float(spec["cy"]),
+        )
 
     @property
     def K(self) -> NDArray[np.float64]:

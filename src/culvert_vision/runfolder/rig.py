@@ -62,14 +62,7 @@ def _camera(spec: Any, base: PinholeCamera) -> PinholeCamera:
     keys = ("width", "height", "fx", "fy", "cx", "cy")
     if not all(isinstance(spec.get(k), int | float) for k in keys):
         return base
-    return PinholeCamera(
-        int(spec["width"]),
-        int(spec["height"]),
-        float(spec["fx"]),
-        float(spec["fy"]),
-        float(spec["cx"]),
-        float(spec["cy"]),
-    )
+    return PinholeCamera.from_mapping(spec)
 
 
 def _limits_rad(spec: Any, base: tuple[float, float]) -> tuple[float, float]:

@@ -27,7 +27,7 @@ from numpy.typing import ArrayLike, NDArray
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from culvert_vision.config.loader import ConfigError, load_model, packaged_config_path, validate
-from culvert_vision.core.kinds import WIDTH_KINDS
+from culvert_vision.core.kinds import WIDTH_KINDS, Observation
 from culvert_vision.geometry.culvert import CulvertCircle, format_clock
 from culvert_vision.seeding import rng_for
 
@@ -153,23 +153,6 @@ class LightingConfig(_Strict):
 class DepthProfileConfig(_Strict):
     shape: ProfileShape
     depth_m: float = Field(ge=-0.5, le=0.5)  # + recess (material lost), - protrusion
-
-
-#: Observations a scene may state about a defect (the truth of what decides its condition state
-#: beyond its dimensions; the v2 assessment prompt asks a VLM for the same ones).
-Observation = Literal[
-    "rebar_visible",
-    "rebar_section_loss",
-    "active_water",
-    "section_loss",
-    "perforation",
-    "heavy_build_up",
-    "rust_in_deposit",
-    "displaced_stone",
-    "missing_stone",
-    "soil_visible",
-    "structural_review",
-]
 
 
 class DefectConfig(_Strict):
