@@ -3,7 +3,7 @@ accuracy, confidence calibration and runtime, on ``culvert-110`` and on held-out
 scenes.
 
 What is scored is what a mission would report. Camera-1 is rendered at the mission's
-waypoints (every ``--step`` m from the portal, flood light on, sensor and stereo noise as
+waypoints (every ``--spacing`` m from the portal, flood light on, sensor and stereo noise as
 simulated); the offline proposer runs on each frame; every ROI is placed on the wall as the
 mission places it (depth fusion, the unrolled patch of the box's outline) and matched to the
 scene's defects with the evaluation's rule (``report.evaluation.match_matrix``: IoU >= 0.1,
@@ -29,7 +29,7 @@ on every photo in ``--real-dir`` and counts failures. Writes nothing. Prints a t
 one JSON line.
 
 Run: .venv/bin/python benchmarks/offline_inspection.py [--scenes culvert-110 generated:2001]
-     [--held-out 4] [--step 5] [--frames N] [--no-assess] [--real]
+     [--held-out 4] [--spacing 2.5 5] [--frames N] [--no-assess] [--real]
 """
 
 from __future__ import annotations
@@ -227,7 +227,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenes", nargs="*", default=None, help="default: culvert-110 + held-out")
     ap.add_argument("--held-out", type=int, default=4, help="held-out generated seeds to use")
-    ap.add_argument("--step", type=float, default=5.0, help="metres between waypoints")
+    ap.add_argument(
+        "--spacing",
+        "--step",
+        dest="spacing",
+        type=float,
+        nargs="+",
+        default=[5.0],
+        help="metres between waypoints; several values are measured in one run",
+    )
     ap.add_argument("--frames", type=int, default=None, help="at most this many per scene")
     ap.add_argument("--no-assess", action="store_true")
     ap.add_argument("--full-closeups", action="store_true", help="assess at full resolution")
@@ -248,25 +256,28 @@ def main() -> None:
     train = {f"generated:{s}" for s in oc.TRAIN_SEEDS}
     if train & set(names):
         print(f"warning: {sorted(train & set(names))} are training scenes", file=sys.stderr)
-    runs = [
-        run_scene(
-            n,
-            rig0,
-            args.step,
-            args.frames,
-            not args.no_assess,
-            1 if args.full_closeups else 4,
-            options=args.options,
-        )
-        for n in names
-    ]
-    groups = {
-        "culvert-110": [r for r in runs if r["scene"] == "culvert-110"],
-        "held-out": [r for r in runs if r["scene"].startswith("generated:")],
-    }
-    out: dict[str, Any] = {"benchmark": "offline_inspection", "step_m": args.step}
+    out: dict[str, Any] = {"benchmark": "offline_inspection", "spacing_m": args.spacing}
+    runs: list[dict[str, Any]] = []
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for step in args.spacing:
+        rs = [
+            run_scene(
+                n,
+                rig0,
+                step,
+                args.frames,
+                not args.no_assess,
+                1 if args.full_closeups else 4,
+                options=args.options,
+            )
+            for n in names
+        ]
+        runs += rs
+        tag = f" @{step:g} m" if len(args.spacing) > 1 else ""
+        groups[f"culvert-110{tag}"] = [r for r in rs if r["scene"] == "culvert-110"]
+        groups[f"held-out{tag}"] = [r for r in rs if r["scene"].startswith("generated:")]
     print(
-        f"\n{'scenes':12s} {'defects':>7s} {'recall':>6s} {'ROIs':>5s} {'prec':>5s} "
+        f"\n{'scenes':20s} {'defects':>7s} {'recall':>6s} {'ROIs':>5s} {'prec':>5s} "
         f"{'top':>5s} {'assess':>6s} {'conf.prec':>9s}"
     )
     for g, rs in groups.items():
@@ -277,7 +288,7 @@ def main() -> None:
         s["reliability"] = reliability(rs)
         out[g] = s
         print(
-            f"{g:12s} {s['defects']:7d} {_fmt(s['recall']):>6s} {s['rois']:5d} "
+            f"{g:20s} {s['defects']:7d} {_fmt(s['recall']):>6s} {s['rois']:5d} "
             f"{_fmt(s['precision'])} {_fmt(s['precision_top_roi'])} "
             f"{_fmt(s['assessment_accuracy']):>6s} {_fmt(s['confirmed_precision']):>9s}"
             f"   missed: {', '.join(s['missed']) or '-'}"
@@ -286,7 +297,7 @@ def main() -> None:
     for g in groups:
         for row in out.get(g, {}).get("reliability", []):
             print(
-                f"  {g:12s} [{row['lo']:.1f}, {row['hi']:.1f}): n {row['n']:3d}  "
+                f"  {g:20s} [{row['lo']:.1f}, {row['hi']:.1f}): n {row['n']:3d}  "
                 f"predicted {row['mean_predicted']:.2f}  observed {row['observed']:.2f}"
             )
     lat = [t for r in runs for t in r["propose_s"]]

@@ -126,6 +126,35 @@ def test_the_robot_profile_is_recorded_in_the_run_folder(tmp_path: Path) -> None
     rp = doc["robot_profile"]
     assert rp["name"] == "sim" and rp["devices"]["camera1"] == {"backend": "sim"}
     assert rp["source"].endswith("robots/sim.yaml") and "safety" in rp
+    # the offline proposer's own spacing, recorded as flown (a resume flies the same stops)
+    assert doc["launch"]["waypoint_spacing_m"] == 2.5
+
+
+# -- waypoint spacing -----------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("vlm", "given", "flown"),
+    [
+        ("offline", None, 2.5),
+        ("sim-oracle", None, 5.0),
+        ("offline", 4.0, 4.0),
+        ("openai", 3.0, 3.0),
+    ],
+)
+def test_the_waypoint_spacing_follows_the_proposer_unless_the_user_sets_it(
+    vlm: str, given: float | None, flown: float
+) -> None:
+    # the offline proposer finds the small dark defects only within ~2.5 m, the paper's VLM
+    # at 5 m; --waypoint-spacing always wins
+    opts = launch.LaunchOptions(sim="smoke", vlm=vlm, waypoint_spacing_m=given)
+    rig = launch.load_rig_for(opts)
+    config = launch.mission_config(opts, 20.0, rig)
+    assert config.waypoint_spacing_m == flown
+    assert config.peek_min_latency_s == pytest.approx(2.0 * flown / rig.base_speed_m_s)
+    assert config.waypoints_m[:2] == (0.0, flown)
+    if vlm != "openai":  # (its proposer needs a key to be built)
+        mission = launch.build_mission(dataclasses_replace(opts, camera_scale=SCALE), Path("/x/r"))
+        assert mission.meta()["launch"]["waypoint_spacing_m"] == flown
+        assert mission.runner.config.waypoint_spacing_m == flown
 
 
 # -- prompts per role -----------------------------------------------------------------------------

@@ -48,7 +48,9 @@ class LaunchOptions:
     oracle_jitter: float = 0.0
     oracle_latency_s: float | None = None
     replay_dir: str | None = None
-    waypoint_spacing_m: float = 5.0
+    #: None: the proposer's own (``VlmBackend.waypoint_spacing_m``: 2.5 m offline, 5 m with a
+    #: VLM); resolved when the mission is built, so mission.json records the spacing flown
+    waypoint_spacing_m: float | None = None
     length_m: float | None = None
     seed: int = 0
     rig: str | None = None
@@ -126,13 +128,30 @@ def build_vlm(opts: LaunchOptions, scene: Any) -> tuple[Proposer, Assessor]:
     return proposer, assessor
 
 
+def waypoint_spacing_m(opts: LaunchOptions) -> float:
+    """Metres between waypoints: ``--waypoint-spacing`` if given, else what the proposer needs
+    (the offline one sees the small dark defects only within ~2.5 m, the paper's VLM at 5 m).
+    A mission whose VLM link drops midway keeps its spacing: the waypoints are planned once."""
+    if opts.waypoint_spacing_m is not None:
+        return float(opts.waypoint_spacing_m)
+    return vlm_backend(opts.vlm).waypoint_spacing_m
+
+
+def with_resolved_defaults(opts: LaunchOptions) -> LaunchOptions:
+    """``opts`` with the defaults that depend on other options filled in (the waypoint
+    spacing), so that what mission.json records is what was flown, and a resume or a replay
+    flies the same waypoints."""
+    return dataclasses.replace(opts, waypoint_spacing_m=waypoint_spacing_m(opts))
+
+
 def mission_config(opts: LaunchOptions, length_m: float, rig: Rig) -> MissionConfig:
     """The controller's config; the peek threshold follows the rig's own axial speed."""
+    spacing = waypoint_spacing_m(opts)
     return MissionConfig(
-        peek_min_latency_s=2.0 * opts.waypoint_spacing_m / rig.base_speed_m_s,
+        peek_min_latency_s=2.0 * spacing / rig.base_speed_m_s,
         expected_latency_s=vlm_backend(opts.vlm).expected_latency_s(opts),
         length_m=length_m,
-        waypoint_spacing_m=opts.waypoint_spacing_m,
+        waypoint_spacing_m=spacing,
         pipeline=opts.pipeline,
         lookahead_m=opts.lookahead_m,
         next_frame=opts.next_frame,
@@ -180,6 +199,7 @@ def build_mission(
     to set (a robot reached over ROS 2, whose node the caller owns). ``rig`` replaces the
     rig of ``opts`` and ``profile`` its robot profile (a resumed mission flies the rig and the
     robot it recorded)."""
+    opts = with_resolved_defaults(opts)
     rig = load_rig_for(opts) if rig is None else rig
     scene, truth = load_scene_for(opts)
     profile = load_robot_profile(opts.robot) if profile is None else profile
@@ -356,4 +376,6 @@ __all__ = [
     "setup_and_check",
     "start",
     "vlm_options",
+    "waypoint_spacing_m",
+    "with_resolved_defaults",
 ]

@@ -31,6 +31,14 @@ if TYPE_CHECKING:
 DEFAULT_BACKEND = "offline"
 #: What a first answer is expected to take where a backend does not say (a VLM over a network).
 VLM_LATENCY_S = 45.0
+#: Metres between waypoints where neither the user nor the backend says: the paper's VLM
+#: finds a defect from 5 m.
+VLM_WAYPOINT_SPACING_M = 5.0
+#: The offline proposer's: it finds the small dark defects (joints, spalling, seepage in the
+#: unlit far field) only within ~2.5 m; at 5 m most of them are seen from one waypoint only,
+#: 3.5-5 m ahead, and missed (benchmarks/offline_inspection.py --spacing 2.5 5: recall about
+#: 0.46 at 5 m, 0.75+ at 2.5 m, precision and assessment unchanged).
+OFFLINE_WAYPOINT_SPACING_M = 2.5
 
 LaunchBuilder = Callable[["LaunchOptions", Any, str], dict[str, Any]]
 
@@ -50,6 +58,9 @@ class VlmBackend:
     cli_options: frozenset[str] = frozenset()
     #: what a first answer is expected to take, for the "auto" next-frame policy
     expected_latency_s: Callable[[LaunchOptions], float] = lambda _opts: VLM_LATENCY_S
+    #: metres between waypoints when ``--waypoint-spacing`` is not given: how near this
+    #: proposer needs a defect to find it
+    waypoint_spacing_m: float = VLM_WAYPOINT_SPACING_M
     #: the environment variable holding its key, for messages (None: no key)
     key_env: str | None = None
 
@@ -237,6 +248,7 @@ VLM_BACKENDS: Mapping[str, VlmBackend] = MappingProxyType(
                 _offline_assessor,
                 _no_options,
                 expected_latency_s=lambda _opts: 0.0,  # answers at once
+                waypoint_spacing_m=OFFLINE_WAYPOINT_SPACING_M,
             ),
             VlmBackend(
                 "sim-oracle",

@@ -180,7 +180,11 @@ def inspect_cmd(
     latency: float | None = typer.Option(
         None, "--oracle-latency", help="sim-oracle: modelled latency per call (s)."
     ),
-    spacing: float = typer.Option(5.0, "--waypoint-spacing", help="Metres between waypoints."),
+    spacing: float | None = typer.Option(
+        None,
+        "--waypoint-spacing",
+        help="Metres between waypoints (default: 2.5 with the offline proposer, else 5).",
+    ),
     length: float | None = typer.Option(
         None, "--length", help="Metres to inspect (default: the scene's length)."
     ),

@@ -78,7 +78,11 @@ def sim_mission_cmd(
     assessment_prompt: str | None = AssessmentPromptOption,
     seed: int = typer.Option(0, "--seed"),
     out: Path = OutOption,
-    spacing: float = typer.Option(5.0, "--waypoint-spacing", help="Metres between waypoints."),
+    spacing: float | None = typer.Option(
+        None,
+        "--waypoint-spacing",
+        help="Metres between waypoints (default: 2.5 with the offline proposer, else 5).",
+    ),
     camera_scale: float = typer.Option(
         1.0, "--camera-scale", help="Scale both cameras' resolution."
     ),
@@ -222,7 +226,11 @@ def inspect_robot_cmd(
     proposal_prompt: str | None = ProposalPromptOption,
     assessment_prompt: str | None = AssessmentPromptOption,
     seed: int = typer.Option(0, "--seed"),
-    spacing: float = typer.Option(5.0, "--waypoint-spacing", help="Metres between waypoints."),
+    spacing: float | None = typer.Option(
+        None,
+        "--waypoint-spacing",
+        help="Metres between waypoints (default: 2.5 with the offline proposer, else 5).",
+    ),
     rig: Path | None = RigOption,
     out: Path = OutOption,
     wall_time: bool = typer.Option(

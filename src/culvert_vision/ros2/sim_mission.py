@@ -70,6 +70,8 @@ class SimMissionResult:
 
 def params_of(opts: Any, planner: str | None = None) -> InspectionParams:
     """The inspection node's parameters for launch options (what the node declares)."""
+    from culvert_vision.app.launch import waypoint_spacing_m
+
     return InspectionParams(
         rig=opts.rig or "",
         proposer=opts.vlm,
@@ -78,7 +80,7 @@ def params_of(opts: Any, planner: str | None = None) -> InspectionParams:
         planner=planner or "",
         scene=opts.sim or "",
         seed=opts.seed,
-        waypoint_spacing_m=opts.waypoint_spacing_m,
+        waypoint_spacing_m=waypoint_spacing_m(opts),
         length_m=opts.length_m or 0.0,
         camera_scale=opts.camera_scale,
     )
