@@ -63,9 +63,9 @@ def test_a_vlm_that_fails_every_call_completes_on_the_offline_proposer(
 ) -> None:  # type: ignore[no-untyped-def]
     from culvert_vision.mission import testing as T  # noqa: N812
 
-    runner = launch.build_mission(
-        launch.LaunchOptions(sim="smoke", camera_scale=SCALE), tmp_path / "run"
-    ).runner
+    # a VLM mission's spacing (5 m: two waypoints in smoke); its link fails from the first call
+    opts = launch.LaunchOptions(sim="smoke", camera_scale=SCALE, waypoint_spacing_m=5.0)
+    runner = launch.build_mission(opts, tmp_path / "run").runner
     runner.proposer = T.FailingProposer()
     runner.setup()
     doc = finish(runner)
