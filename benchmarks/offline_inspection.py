@@ -233,8 +233,9 @@ def main() -> None:
         dest="spacing",
         type=float,
         nargs="+",
-        default=[5.0],
-        help="metres between waypoints; several values are measured in one run",
+        default=None,
+        help="metres between waypoints; several values are measured in one run (default: the "
+        "offline mission's 2.5 and the paper's 5)",
     )
     ap.add_argument("--frames", type=int, default=None, help="at most this many per scene")
     ap.add_argument("--no-assess", action="store_true")
@@ -246,7 +247,11 @@ def main() -> None:
     ap.add_argument("--real-dir", type=Path, default=Path("/work/shared/data/real-defects"))
     args = ap.parse_args()
 
+    from culvert_vision.app.vlm import OFFLINE_WAYPOINT_SPACING_M, VLM_WAYPOINT_SPACING_M
     from culvert_vision.config.rig import load_rig
+
+    if args.spacing is None:
+        args.spacing = [OFFLINE_WAYPOINT_SPACING_M, VLM_WAYPOINT_SPACING_M]
 
     rig0 = load_rig()
     names = args.scenes or [
