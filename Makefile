@@ -4,7 +4,7 @@
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV   := .venv
 BIN    := $(VENV)/bin
-EXTRAS := dev,vlm,ros2,mcap
+EXTRAS := dev,vlm,ros2,mcap,spot
 # make test runs on both cores of a CI machine; files stay whole on one worker (module fixtures)
 TEST_JOBS ?= 2
 STAMP  := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)

@@ -13,7 +13,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from culvert_vision.condition.config import MeasurementSpec
-from culvert_vision.condition.measure import View, measure_crack, measure_region, orientation_class
+from culvert_vision.condition.measure import (
+    View,
+    measure_crack,
+    measure_joint,
+    measure_region,
+    orientation_class,
+)
 from culvert_vision.condition.segment import find_ridges, otsu_threshold
 from culvert_vision.condition.wallmap import wall_at, wall_map
 from culvert_vision.geometry.camera import PinholeCamera
@@ -157,3 +163,78 @@ def test_region_size_of_a_red_stain() -> None:
 def test_otsu_splits_two_classes() -> None:
     v = np.r_[np.full(100, 1.0), np.full(50, 3.0)]
     assert 1.0 < otsu_threshold(v) < 3.0
+
+
+def _joint_image(width_px: float, n: int = 400, seed: int = 4) -> np.ndarray:
+    """A facing wall (image columns along the barrel) crossed by a dark ring-joint gap of
+    ``width_px`` at column 180 (box-filtered coverage, 97 % dark, 2 % noise), linear RGB."""
+    g = np.random.default_rng(seed)
+    cols = np.arange(n) + 0.5
+    cov = crack_coverage(
+        np.abs(cols - 180.0).astype(np.float32), np.float32(width_px), np.ones(n, np.float32)
+    )
+    L = 0.4 * (1 - 0.97 * cov[None, :]) * (1 + 0.02 * g.standard_normal((n, n)))
+    # Light falling off across the close-up, which the wall's level must follow.
+    L *= np.linspace(1.1, 0.85, n)[None, :]
+    return np.repeat(L[..., None], 3, axis=2)
+
+
+@pytest.mark.parametrize("width_px", [2.5, 12.0, 60.0])
+def test_joint_gap_width_of_a_resolved_band(width_px: float) -> None:
+    v = _facing_wall()
+    gsd_mm = 0.6 / 2320 * 1000
+    m = measure_joint(_joint_image(width_px), v, (0, 0, 400, 400), MeasurementSpec())
+    truth = width_px * gsd_mm
+    assert m.found and m.outline == "joint" and m.width_mm is not None, m
+    assert m.width_below_mm is None and not m.truncated
+    assert abs(m.width_mm - truth) <= max(0.5 * gsd_mm, 0.15 * truth)
+    assert m.orientation == "circumferential"
+    # Where the gap lies along the barrel: column 180 of the window.
+    assert m.x_min_m is not None and m.x_max_m is not None
+    centre_x = 0.5 * (m.x_min_m + m.x_max_m)
+    assert centre_x == pytest.approx((180 - 200) * gsd_mm / 1000, abs=2 * gsd_mm / 1000)
+
+
+def test_a_joint_gap_under_the_resolution_limit_is_reported_as_a_bound() -> None:
+    v = _facing_wall()
+    gsd_mm = 0.6 / 2320 * 1000
+    m = measure_joint(_joint_image(0.6), v, (0, 0, 400, 400), MeasurementSpec())
+    assert m.found and m.width_mm is None and m.closer_view
+    assert m.width_below_mm == pytest.approx(1.5 * gsd_mm, rel=0.05)
+    assert "below resolution" in " ".join(m.notes)
+
+
+@settings(max_examples=20, deadline=None)
+@given(q=st.integers(1, 6), h=st.integers(6, 40), w=st.integers(6, 40), seed=st.integers(0, 99))
+def test_the_fast_linear_paths_equal_the_float64_reference(
+    q: int, h: int, w: int, seed: int
+) -> None:
+    """The measurement's shortcuts (luminance straight from the LUT, block means per channel
+    from the uint8 pixels) give what the full float64 linear image gives, to float32 rounding."""
+    from culvert_vision.condition.measure import _block_mean
+    from culvert_vision.condition.segment import linear_block_mean, linear_luminance, linear_rgb
+
+    rgb = np.random.default_rng(seed).integers(0, 256, (h, w, 3), dtype=np.uint8)
+    ref = linear_rgb(rgb)
+    np.testing.assert_allclose(linear_luminance(rgb), ref.mean(axis=2), rtol=1e-5, atol=1e-7)
+    if q <= min(h, w):
+        np.testing.assert_allclose(linear_block_mean(rgb, q), _block_mean(ref, q), atol=1e-6)
+
+
+def test_a_region_measures_the_same_from_srgb_pixels_as_from_linear_light() -> None:
+    from culvert_vision.condition.segment import linear_rgb
+
+    v = _facing_wall(n=400)  # 0.26 mm/px: regions are measured on 5 x 5 blocks
+    g = np.random.default_rng(5)
+    yy, xx = np.mgrid[0:400, 0:400] + 0.5
+    inside = ((xx - 200) / 120) ** 2 + ((yy - 200) / 80) ** 2 < 1
+    rgb = np.empty((400, 400, 3), np.uint8)
+    rgb[...] = [150, 145, 135]
+    rgb[inside] = [160, 100, 50]
+    noise = g.integers(-6, 7, (400, 400, 1))
+    rgb = np.clip(rgb.astype(int) + noise, 0, 255).astype(np.uint8)
+    a = measure_region(rgb, v, (0, 0, 400, 400), "redness", MeasurementSpec())
+    b = measure_region(linear_rgb(rgb), v, (0, 0, 400, 400), "redness", MeasurementSpec())
+    assert a.found and b.found
+    assert a.along_mm == pytest.approx(b.along_mm, rel=1e-3)
+    assert a.area_m2 == pytest.approx(b.area_m2, rel=1e-3)

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from culvert_vision.app.devices import BuildContext, build_robot
+from culvert_vision.app.devices import BuildContext, build_robot, guard_base
 from culvert_vision.app.profile import RobotProfile, load_robot_profile
 from culvert_vision.app.vlm import make_assessor, make_proposer, vlm_backend
 from culvert_vision.core.ports import Assessor, Proposer
@@ -163,13 +163,26 @@ def mission_config(opts: LaunchOptions, length_m: float, rig: Rig) -> MissionCon
 
 
 def build_devices(
-    opts: LaunchOptions, profile: RobotProfile, rig: Rig, scene: Any
+    opts: LaunchOptions,
+    profile: RobotProfile,
+    rig: Rig,
+    scene: Any,
+    *,
+    run_dir: Path | None = None,
+    length_m: float | None = None,
 ) -> tuple[Robot, BuildContext]:
     """The robot of ``profile``: each device role from the device-backend registry."""
     sim_options: dict[str, Any] = {}
     if opts.sim_faults:
         sim_options["fault_on_call"] = dict(opts.sim_faults)
-    ctx = BuildContext(rig=rig, seed=opts.seed, scene=scene, sim_options=sim_options)
+    ctx = BuildContext(
+        rig=rig,
+        seed=opts.seed,
+        scene=scene,
+        sim_options=sim_options,
+        run_dir=run_dir,
+        length_m=length_m,
+    )
     robot = build_robot(profile, ctx)
     robot.on_disconnect.append(ctx.close)  # shared resources (a ROS node, ...) go with it
     return robot, ctx
@@ -203,8 +216,10 @@ def build_mission(
     rig = load_rig_for(opts) if rig is None else rig
     scene, truth = load_scene_for(opts)
     profile = load_robot_profile(opts.robot) if profile is None else profile
+    length_m = mission_length_m(opts, scene)
     if with_devices:
-        robot, ctx = build_devices(opts, profile, rig, scene)
+        robot, ctx = build_devices(opts, profile, rig, scene, run_dir=run_dir, length_m=length_m)
+        guard_base(robot, profile, length_m)
     else:
         robot, ctx = None, BuildContext(rig=rig, seed=opts.seed, profile=profile)
     proposer, assessor = build_vlm(opts, scene)
@@ -212,7 +227,7 @@ def build_mission(
         run_dir=run_dir,
         robot=robot,  # type: ignore[arg-type]  # None only until the caller sets it
         rig=rig,
-        config=mission_config(opts, mission_length_m(opts, scene), rig),
+        config=mission_config(opts, length_m, rig),
         proposer=proposer,
         assessor=assessor,
         fallback_proposer=make_proposer("offline"),
@@ -221,6 +236,7 @@ def build_mission(
         options=RunnerOptions(
             sim_time=profile.clock == "sim" if sim_time is None else sim_time,
             merge_stops=opts.merge_stops,
+            return_battery_percent=profile.safety.return_battery_percent,
         ),
         mission_id=run_dir.name,
         scene=None if scene is None else scene.name,
@@ -330,20 +346,32 @@ def launch_of(run_dir: Path) -> LaunchOptions:
 
 
 def resume(
-    run_dir: Path, *, on_progress: Callable[[MissionRunner], None] | None = None
+    run_dir: Path,
+    *,
+    on_progress: Callable[[MissionRunner], None] | None = None,
+    robot: str | None = None,
 ) -> MissionRunner:
-    """Set up a runner that continues the mission in ``run_dir`` from its journal."""
+    """Set up a runner that continues the mission in ``run_dir`` from its journal.
+
+    It flies the robot profile the run recorded, unless ``robot`` names a corrected one (a
+    renamed topic, a freed joint, a new lease host): that change is journaled with the resume.
+    """
     run_dir = Path(run_dir)
     opts = launch_of(run_dir)
     # Faults injected for a test belong to the first attempt, not to the resumed one.
     opts = dataclasses.replace(opts, sim_faults={})
     contents = open_for_resume(run_dir)
+    if robot is None:
+        profile = flown_profile(run_dir, opts)
+    else:
+        profile = load_robot_profile(robot)
+        contents.warnings.append(f"resumed with the robot profile {profile.source}")
     mission = build_mission(
         opts,
         run_dir,
         on_progress=on_progress,
         rig=flown_rig(run_dir, opts),
-        profile=flown_profile(run_dir, opts),
+        profile=profile,
     )
     return resume_and_check(mission, contents)
 
