@@ -193,9 +193,25 @@ def bridge_cmd(
     domain_id: int | None = typer.Option(
         None, "--domain-id", help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID or 0)."
     ),
+    profile: str | None = typer.Option(
+        None,
+        "--profile",
+        help="Serve the vendors' driver interfaces this robot profile names "
+        "(spot-ros2-zed-flir, or a YAML) instead of culvert-vision's own.",
+    ),
+    rate: float = typer.Option(
+        1.0, "--rate", help="With --profile: simulated seconds per wall second (/clock)."
+    ),
+    fault: list[str] = typer.Option(
+        [], "--fault", help="With --profile: inject a fault, NAME=VALUE (repeatable)."
+    ),
+    depth_16uc1: bool = typer.Option(
+        False, "--depth-16uc1", help="With --profile: the ZED's openni_depth_mode (mm)."
+    ),
 ) -> None:
     """Serve a simulated robot on the ROS 2 graph until interrupted: cameras, depth,
-    odometry, /clock out; MoveAxial, gimbal trajectories, lights in."""
+    odometry, /clock out; MoveAxial, gimbal trajectories, lights in. With --profile, as the
+    vendors' drivers instead (ZED, Spinnaker, joint_trajectory_controller, spot_ros2)."""
     from culvert_vision.ros2 import build_interfaces
 
     with user_errors(build_interfaces.InterfaceBuildError):
@@ -212,14 +228,44 @@ def bridge_cmd(
         )
         stop = _serve_event()
         dom = _domain_id(domain_id)
+        if profile is not None:
+            _serve_drivers(opts, profile, rate, fault, depth_16uc1, dom, stop)
+            return
         console().print(
             f"simulator bridge for {scene} (seed {seed}) on ROS domain {dom}; Ctrl-C stops it"
         )
         serve_sim_bridge(opts, domain_id=dom, stop=stop)
 
 
+def _serve_drivers(
+    opts: Any,
+    profile: str,
+    rate: float,
+    fault: list[str],
+    depth_16uc1: bool,
+    domain_id: int,
+    stop: threading.Event,
+) -> None:
+    """``ros2 bridge --profile``: the simulated robot as the vendors' drivers."""
+    from culvert_vision.ros2.driver_sim import DriverSimOptions, parse_faults, serve_driver_sim
+    from culvert_vision.ros2.drivers.profile import load_driver_profile
+
+    prof = load_driver_profile(profile)
+    sim_opts = DriverSimOptions(
+        rate=rate, seed=opts.seed, faults=parse_faults(fault), openni_depth_mode=depth_16uc1
+    )
+    sim_opts.check()
+    console().print(
+        f"driver simulator for {opts.sim} as {prof.name} on ROS domain {domain_id} "
+        f"({rate:g}x real time); Ctrl-C stops it"
+    )
+    serve_driver_sim(prof, opts, sim_opts, domain_id=domain_id, stop=stop)
+
+
 def inspect_robot_cmd(
-    length: float = typer.Option(..., "--length", help="Metres of culvert to inspect."),
+    length: float | None = typer.Option(
+        None, "--length", help="Metres of culvert to inspect (not on --resume)."
+    ),
     vlm: str = VlmOption,
     model: str | None = ModelOption,
     base_url: str | None = BaseUrlOption,
@@ -242,9 +288,19 @@ def inspect_robot_cmd(
     serve: bool = typer.Option(
         False, "--serve", help="No executive: serve goals from 'culvert-vision ros2 goal'."
     ),
+    robot: str | None = typer.Option(
+        None,
+        "--robot",
+        "--profile",
+        help="Robot profile: the vendors' ROS 2 drivers it names (spot-ros2-zed-flir, or a "
+        "YAML); none: a driver speaking culvert-vision's own topics. On --resume, the run "
+        "folder's own.",
+    ),
+    report: bool = typer.Option(True, "--report/--no-report", help="Write report.html at the end."),
 ) -> None:
-    """Inspect with a robot that is already on the ROS 2 graph (a robot driver speaking
-    culvert-vision's topics and actions, or 'culvert-vision ros2 bridge')."""
+    """Inspect with a robot that is already on the ROS 2 graph: the vendors' drivers a robot
+    profile names (--robot/--profile), or a driver speaking culvert-vision's own topics and
+    actions, or 'culvert-vision ros2 bridge'."""
     from culvert_vision.ros2 import build_interfaces
 
     with user_errors(build_interfaces.InterfaceBuildError, FileExistsError, *_LINK_ERRORS):
@@ -259,6 +315,7 @@ def inspect_robot_cmd(
             waypoint_spacing_m=spacing,
             length_m=length,
             rig=path_str(rig),
+            robot=robot,
         )
         dom = _domain_id(domain_id)
         c = console()
@@ -274,8 +331,10 @@ def inspect_robot_cmd(
             on_feedback=lambda k, step, p, d: c.print(
                 f"[dim]inspect_waypoint {k}: {step} {100 * p:.0f}%  {d}[/]"
             ),
+            resume_robot=robot if resume is not None else None,
         )
-    _print_outcomes(res, messages=False)
+    _print_outcomes(res, messages=True)
+    _print_summary(res, report=report)
     _exit_unless_completed(res, "culvert-vision ros2 inspect --resume")
 
 

@@ -116,6 +116,7 @@ def run_sim_mission(
     sim_time: bool = True,
     planner: str | None = None,
     serve: threading.Event | None = None,
+    resume_robot: str | None = None,
 ) -> SimMissionResult:
     """Run (or resume) a simulated mission over a private ROS 2 graph.
 
@@ -127,6 +128,14 @@ def run_sim_mission(
     scene (``opts.sim`` None) the robot must be external, and ``sim_time`` False takes the wall
     clock (a real robot). With ``serve`` there is no executive: the inspection node serves
     goals from other processes until the mission is finished or ``serve`` is set.
+
+    A robot profile (``opts.robot``) whose devices are the vendors' ROS 2 drivers
+    (``spot-ros2``, ``jtc``, ``zed-ros2``, ``spinnaker-ros2``) makes the robot those drivers'
+    clients, built through the app's device registry on this node: the robot is on the graph
+    already (a real one, or ``ros2 bridge --profile``); the graph's ``/clock``, when something
+    publishes one, is the mission's time. The profile is copied into the run folder and a
+    resume reads it from there, unless ``resume_robot`` names another (a corrected profile:
+    the run folder keeps the earlier one beside it).
     """
     from culvert_vision.app import launch
     from culvert_vision.mission.runner import open_for_resume
@@ -137,14 +146,22 @@ def run_sim_mission(
     if resume is not None:
         run_dir = Path(resume)
         opts = dataclasses.replace(launch.launch_of(run_dir), sim_faults={})
+        if resume_robot is not None:
+            _replace_profile(Path(run_dir), resume_robot)
         planner = (read_mission(run_dir).get("ros2") or {}).get("planner") or None
         contents = open_for_resume(run_dir)
     else:
         run_dir = run_dir or launch.new_run_dir(Path(out), opts)
+    robot_profile = _robot_profile(opts, Path(run_dir), resumed=contents is not None)
+    drivers = _driver_profile(robot_profile)
+    if drivers is not None:
+        external_bridge = True
     names = RosNames()
     feedback: list[tuple[int, str, float, str]] = []
     outcomes: list[WaypointOutcome] = []
     with RosGraph(domain_id) as graph:
+        if drivers is not None:
+            sim_time = _graph_sim_time(graph, drivers)
         # The inspection node's parameters configure the mission (rig, proposer, planner, ...).
         node = graph.create_node(
             INSPECTION_NODE,
@@ -167,10 +184,11 @@ def run_sim_mission(
             opts,
             run_dir,
             plan_fn=plan_fn,
-            with_devices=bool(opts.sim),
-            sim_time=sim_time,
+            with_devices=bool(opts.sim) and drivers is None,
+            # a driver's clock runs by itself (wall, or a simulator's free-running /clock)
+            sim_time=sim_time and drivers is None,
             rig=None if contents is None else launch.flown_rig(run_dir, opts),
-            profile=None if contents is None else launch.flown_profile(run_dir, opts),
+            profile=robot_profile,
         )
         runner, sim_robot = mission.runner, mission.runner.robot
         bridge = (
@@ -187,12 +205,26 @@ def run_sim_mission(
             # was executed (not merely that the gimbal was already close)
             pan_tilt_tolerance_rad=0.0 if sim_time else 1e-3,
         )
-        runner.robot = make_ros_robot(node, runner.rig, cfg)
+        if drivers is None:
+            runner.robot = make_ros_robot(node, runner.rig, cfg)
+        else:
+            runner.robot = _driver_robot(mission, node, sim_time, run_dir)
         if bridge is not None:
             bridge.start()
         try:
             if contents is None:
-                ros2_meta = {"transport": "rmw_fastrtps_cpp", "planner": params.planner or None}
+                ros2_meta: dict[str, Any] = {
+                    "transport": "rmw_fastrtps_cpp",
+                    "planner": params.planner or None,
+                }
+                if drivers is not None:
+                    ros2_meta["robot_profile"] = {
+                        "name": drivers.name,
+                        "file": PROFILE_FILE,
+                        "sim_time": sim_time,
+                        "topics": drivers.topics(),
+                    }
+                    _keep_profile(Path(run_dir), drivers)
                 launch.setup_and_check(mission, ros2=ros2_meta)
             else:
                 launch.resume_and_check(mission, contents)
@@ -219,6 +251,106 @@ def run_sim_mission(
             if bridge is not None:
                 bridge.close()
     return SimMissionResult(run_dir, outcomes, feedback, _faults(bridge))
+
+
+PROFILE_FILE = "robot-profile.yaml"
+
+
+def _robot_profile(opts: Any, run_dir: Path, *, resumed: bool) -> Any:
+    """The robot profile to fly: the launch's; on a resume the run folder's (its
+    ``robot-profile.yaml`` when the mission ran on drivers: the latest, a corrected one
+    included), else what ``mission.json`` recorded."""
+    from culvert_vision.app import launch
+    from culvert_vision.app.profile import load_robot_profile
+
+    if not resumed:
+        return load_robot_profile(opts.robot)
+    if (run_dir / PROFILE_FILE).is_file():
+        return load_robot_profile(run_dir / PROFILE_FILE)
+    return launch.flown_profile(run_dir, opts)
+
+
+def _driver_profile(robot_profile: Any) -> Any:
+    """The driver view of the robot profile, or None (no ROS 2 driver backends)."""
+    from culvert_vision.ros2.drivers.profile import driver_profile
+
+    try:
+        return driver_profile(robot_profile)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+
+
+def _keep_profile(run_dir: Path, drivers: Any) -> None:
+    """The profile's text into the run folder (before the mission starts there)."""
+    if (run_dir / "journal.jsonl").exists():
+        raise FileExistsError(f"{run_dir} already holds a mission; use --resume {run_dir}")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / PROFILE_FILE).write_text(drivers.source)
+
+
+def _replace_profile(run_dir: Path, robot: str) -> None:
+    """A resume with another profile: it becomes the run folder's, the earlier one is kept
+    as ``robot-profile.before-N.yaml``."""
+    from culvert_vision.app.profile import profile_path
+
+    text = profile_path(robot).read_text()
+    cur = run_dir / PROFILE_FILE
+    if cur.is_file():
+        if cur.read_text() == text:
+            return
+        n = 1
+        while (run_dir / f"robot-profile.before-{n}.yaml").exists():
+            n += 1
+        cur.rename(run_dir / f"robot-profile.before-{n}.yaml")
+    cur.write_text(text)
+
+
+def _driver_robot(mission: Any, node: Any, sim_time: bool, run_dir: Path) -> Any:
+    """The robot of the mission's profile, its driver devices as clients on ``node``, built
+    through the app's device registry (other backends of a mixed profile as registered)."""
+    from culvert_vision.app.devices import build_robot
+    from culvert_vision.ros2.drivers import provide_driver_context
+
+    ctx, runner = mission.context, mission.runner
+    ctx.profile = mission.profile
+    provide_driver_context(
+        ctx,
+        node,
+        sim_time=sim_time,
+        warn=lambda dev, msg: _journal_warning(runner, dev, msg),
+        state_dir=run_dir,
+    )
+    robot = build_robot(mission.profile, ctx)  # clock: ros2 is the graph's (/clock or system)
+    robot.on_disconnect.append(ctx.close)
+    return robot
+
+
+def _graph_sim_time(graph: RosGraph, drivers: Any) -> bool:
+    """The profile's ``clock``: ``wall`` is the system's; ``ros2`` (the drivers' own) is sim
+    time when something publishes /clock (a simulator under the drivers' names)."""
+    if drivers.clock == "wall":
+        return False
+    if drivers.clock != "ros2":
+        raise ConfigError(
+            f"{drivers.path}: clock: {drivers.clock}: a robot on ROS 2 drivers runs on "
+            "clock: ros2 (the graph's: a simulator's /clock, else the system's) or wall"
+        )
+    # Endpoints are discovered one by one (slowly on a loaded machine): look for the whole
+    # probe time unless /clock shows up (a real robot's mission starts that much later).
+    probe = graph.create_node("culvert_clock_probe")
+    deadline = time.monotonic() + drivers.graph.clock_probe_s
+    while time.monotonic() < deadline:
+        if probe.count_publishers("/clock") > 0:
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def _journal_warning(runner: Any, device: str, message: str) -> None:
+    """A device's warning (e.g. intrinsics that disagree with the rig) into the journal."""
+    runner.warnings.append(f"{device}: {message}")
+    if runner.journal is not None:
+        runner.journal.append("device_warning", runner.now(), device=device, message=message)
 
 
 def _faults(bridge: SimBridge | None) -> list[str]:

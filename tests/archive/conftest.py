@@ -1,0 +1,53 @@
+"""Archive test fixtures: a database URL on SQLite and on a real PostgreSQL server.
+
+PostgreSQL: ``$CULVERT_VISION_TEST_POSTGRES_URL`` when set (a role that may CREATE DATABASE),
+else a throwaway cluster of the installed server (:class:`~culvert_vision.archive.testing.
+TemporaryPostgres`: initdb into a temporary folder, a free 127.0.0.1 port, as the ``postgres``
+user under root). Each test gets a database of its own. Where no server can be had, the
+PostgreSQL variants skip and say why.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from culvert_vision.archive.testing import (
+    PostgresUnavailable,
+    TemporaryPostgres,
+    temporary_database,
+)
+
+PG_ENV = "CULVERT_VISION_TEST_POSTGRES_URL"
+
+
+@pytest.fixture(scope="session")
+def postgres_server() -> Iterator[str]:
+    """URL of a PostgreSQL server's maintenance database (skips when none can be had)."""
+    env = os.environ.get(PG_ENV)
+    if env:
+        yield env
+        return
+    try:
+        server = TemporaryPostgres()
+        url = server.start()
+    except PostgresUnavailable as exc:
+        pytest.skip(f"PostgreSQL variants skipped: {exc} (or set ${PG_ENV})")
+    try:
+        yield url
+    finally:
+        server.stop()
+
+
+@pytest.fixture(params=["sqlite", pytest.param("postgresql", marks=pytest.mark.postgres)])
+def db_url(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[str]:
+    """An empty database, once on SQLite (a file) and once on PostgreSQL."""
+    if request.param == "sqlite":
+        yield f"sqlite:///{tmp_path / 'archive.db'}"
+        return
+    server = request.getfixturevalue("postgres_server")
+    with temporary_database(server) as url:
+        yield url
