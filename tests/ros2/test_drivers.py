@@ -135,7 +135,15 @@ def sim(interfaces: None, tmp_path_factory: pytest.TempPathFactory) -> Iterator[
 def _opts(profile: Path) -> Any:
     from culvert_vision.app.launch import LaunchOptions
 
-    return LaunchOptions(sim=None, vlm="offline", seed=0, length_m=LENGTH_M, robot=str(profile))
+    # 5 m spacing (two waypoints), not the offline proposer's 2.5 m: this is about the drivers
+    return LaunchOptions(
+        sim=None,
+        vlm="offline",
+        seed=0,
+        length_m=LENGTH_M,
+        robot=str(profile),
+        waypoint_spacing_m=5.0,
+    )
 
 
 def _run(
