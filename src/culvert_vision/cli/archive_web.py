@@ -6,7 +6,9 @@ token comes from $CULVERT_VISION_ARCHIVE_TOKEN, a new token is printed once."""
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -39,210 +41,230 @@ def _need_web() -> None:
             raise typer.Exit(2) from None
 
 
+def _list_rows(
+    db: str | None,
+    json_out: bool,
+    query: Any,
+    to_row: Callable[[Any], dict[str, Any]],
+    line: Callable[[dict[str, Any]], str],
+) -> None:
+    """Open the archive, run ``query`` (a select statement over one model), turn each
+    result into a dict with ``to_row`` and print the rows as JSON or one ``line`` each."""
+    from culvert_vision.archive.db import open_archive
+
+    with user_errors(*_errors()):
+        a = open_archive(db)
+    with a.session() as s:
+        rows = [to_row(obj) for obj in s.scalars(query).all()]
+    if json_out:
+        print_json(rows)
+        return
+    for r in rows:
+        console().print(line(r))
+
+
+def serve_cmd(
+    db: str | None = typer.Option(None, "--db", help=DB_HELP),
+    host: str = typer.Option("127.0.0.1", "--host", help="address to listen on"),
+    port: int = typer.Option(8000, "--port", min=1, max=65535),
+    insecure_cookie: bool = typer.Option(
+        False,
+        "--insecure-cookie",
+        help="send the session cookie over plain http to other hosts than this one "
+        "(only on a trusted network; put TLS in front instead)",
+    ),
+) -> None:
+    """The web app: culverts, wall maps across inspections, live reports, reviews and
+    reviewer metrics, CSV/JSON downloads, the JSON API under /api/, and push uploads."""
+    _need_web()
+    from culvert_vision.archive.db import open_archive
+    from culvert_vision.archive.web.app import WebConfig, serve
+
+    with user_errors(*_errors()):
+        a = open_archive(db)
+    console().print(f"serving the archive on http://{host}:{port}/ (Ctrl-C stops)")
+    serve(a, host, port, WebConfig(secure_cookies=not insecure_cookie))
+
+
+def push_cmd(
+    run_dir: Path = typer.Argument(..., help="the run folder to upload"),
+    server: str = typer.Option(..., "--server", help="the archive's URL, e.g. http://host:8000"),
+    culvert: str | None = typer.Option(
+        None, "--culvert", help="the culvert's id in the archive (default: the run's scene)"
+    ),
+    json_out: bool = typer.Option(False, "--json"),
+) -> None:
+    """Upload a run folder after a mission: resumable (what arrived is not sent again) and
+    verified by sha256; the server imports it. Token: $CULVERT_VISION_ARCHIVE_TOKEN."""
+    _need_web()
+    from culvert_vision.archive.push import push_run, token_from_env
+
+    with user_errors(*_errors()):
+        res = push_run(run_dir, server, token_from_env(), culvert=culvert)
+    if json_out:
+        print_json(res.to_json())
+        return
+    done = "already in the archive" if not res.created else "imported"
+    console().print(
+        f"{res.mission_id}: {done} as inspection {res.inspection_id} of {res.culvert_id}; "
+        f"sent {len(res.uploaded)} of {res.files} files ({res.bytes_sent / 1e6:.1f} MB), "
+        f"{len(res.already_there)} were there already"
+    )
+
+
+def user_add_cmd(
+    username: str = typer.Argument(...),
+    role: str = typer.Option(..., "--role", help="admin, inspector or reviewer"),
+    group: str | None = typer.Option(
+        None, "--group", help="a reviewer's group for the metrics (e.g. NAE, SME)"
+    ),
+    name: str | None = typer.Option(None, "--name", help="display name"),
+    db: str | None = typer.Option(None, "--db", help=DB_HELP),
+) -> None:
+    """Create an account. The password is asked for (twice), or read from
+    $CULVERT_VISION_ARCHIVE_PASSWORD; never given on the command line."""
+    _need_web()
+    from culvert_vision.archive.db import open_archive
+    from culvert_vision.archive.web.auth import check_password, create_user
+
+    password = os.environ.get(PASSWORD_ENV)
+    if not password:
+        password = typer.prompt("password", hide_input=True, confirmation_prompt=True)
+    with user_errors(*_errors()):
+        check_password(password)
+        a = open_archive(db)
+        with a.session() as s:
+            u = create_user(s, username, password, role, group=group, display_name=name)
+            uname, urole = u.username, u.role
+    console().print(f"user {uname} ({urole}) created")
+
+
+def _user_row(u: Any) -> dict[str, Any]:
+    return {
+        "username": u.username,
+        "role": u.role,
+        "group": u.reviewer_group,
+        "disabled": u.disabled,
+        "created_at": u.created_at.isoformat(),
+    }
+
+
+def _user_line(r: dict[str, Any]) -> str:
+    off = " (disabled)" if r["disabled"] else ""
+    return f"{r['username']}\t{r['role']}\t{r['group'] or ''}{off}"
+
+
+def user_list_cmd(
+    db: str | None = typer.Option(None, "--db", help=DB_HELP),
+    json_out: bool = typer.Option(False, "--json"),
+) -> None:
+    """The accounts (never their password hashes)."""
+    _need_web()
+    from sqlalchemy import select
+
+    from culvert_vision.archive.models import User
+
+    _list_rows(db, json_out, select(User).order_by(User.username), _user_row, _user_line)
+
+
+def user_disable_cmd(
+    username: str = typer.Argument(...),
+    db: str | None = typer.Option(None, "--db", help=DB_HELP),
+) -> None:
+    """Disable an account and end its sessions (its reviews stay)."""
+    _need_web()
+    from sqlalchemy import delete, select
+
+    from culvert_vision.archive.db import open_archive
+    from culvert_vision.archive.errors import ArchiveError
+    from culvert_vision.archive.models import AuthSession, User
+
+    with user_errors(*_errors()):
+        a = open_archive(db)
+        with a.session() as s:
+            u = s.scalar(select(User).where(User.username == username.strip().lower()))
+            if u is None:
+                raise ArchiveError(f"no user {username!r} (see `archive user list`)")
+            u.disabled = True
+            s.execute(delete(AuthSession).where(AuthSession.user_id == u.id))
+    console().print(f"user {username} disabled")
+
+
+def token_add_cmd(
+    name: str = typer.Argument(..., help="the robot's name, e.g. spot-01"),
+    db: str | None = typer.Option(None, "--db", help=DB_HELP),
+) -> None:
+    """A robot token for `archive push`, printed once: keep it in the robot's
+    $CULVERT_VISION_ARCHIVE_TOKEN. The archive keeps only its hash."""
+    _need_web()
+    from culvert_vision.archive.db import open_archive
+    from culvert_vision.archive.web.auth import create_token
+
+    with user_errors(*_errors()):
+        a = open_archive(db)
+        with a.session() as s:
+            row, secret = create_token(s, name)
+            tid = row.id
+    console().print(f"token {tid} for {name} (shown once, it cannot be read back):")
+    typer.echo(secret)
+
+
+def _token_row(t: Any) -> dict[str, Any]:
+    return {
+        "id": t.id,
+        "name": t.name,
+        "prefix": t.prefix,
+        "created_at": t.created_at.isoformat(),
+        "last_used_at": t.last_used_at.isoformat() if t.last_used_at else None,
+        "revoked_at": t.revoked_at.isoformat() if t.revoked_at else None,
+    }
+
+
+def _token_line(r: dict[str, Any]) -> str:
+    state = f"revoked {str(r['revoked_at'])[:16]}" if r["revoked_at"] else "live"
+    return f"{r['id']}\t{r['name']}\tcvr_{r['prefix']}…\t{state}"
+
+
+def token_list_cmd(
+    db: str | None = typer.Option(None, "--db", help=DB_HELP),
+    json_out: bool = typer.Option(False, "--json"),
+) -> None:
+    """The tokens: id, name, first characters, created, last used, revoked."""
+    _need_web()
+    from sqlalchemy import select
+
+    from culvert_vision.archive.models import ApiToken
+
+    _list_rows(db, json_out, select(ApiToken).order_by(ApiToken.id), _token_row, _token_line)
+
+
+def token_revoke_cmd(
+    token_id: int = typer.Argument(...),
+    db: str | None = typer.Option(None, "--db", help=DB_HELP),
+) -> None:
+    """Revoke a token (the robot can no longer push with it)."""
+    _need_web()
+    from culvert_vision.archive.db import open_archive
+    from culvert_vision.archive.web.auth import revoke_token
+
+    with user_errors(*_errors()):
+        a = open_archive(db)
+        with a.session() as s:
+            revoke_token(s, token_id)
+    console().print(f"token {token_id} revoked")
+
+
 def register(archive_app: typer.Typer) -> None:
     """Add the web side's commands to the ``archive`` group."""
     user_app = typer.Typer(help="Accounts of the web app (admin, inspector, reviewer).")
     token_app = typer.Typer(help="Robot tokens for `archive push` (they can only push).")
     archive_app.add_typer(user_app, name="user")
     archive_app.add_typer(token_app, name="token")
-
-    @archive_app.command("serve")
-    def serve_cmd(
-        db: str | None = typer.Option(None, "--db", help=DB_HELP),
-        host: str = typer.Option("127.0.0.1", "--host", help="address to listen on"),
-        port: int = typer.Option(8000, "--port", min=1, max=65535),
-        insecure_cookie: bool = typer.Option(
-            False,
-            "--insecure-cookie",
-            help="send the session cookie over plain http to other hosts than this one "
-            "(only on a trusted network; put TLS in front instead)",
-        ),
-    ) -> None:
-        """The web app: culverts, wall maps across inspections, live reports, reviews and
-        reviewer metrics, CSV/JSON downloads, the JSON API under /api/, and push uploads."""
-        _need_web()
-        from culvert_vision.archive.db import open_archive
-        from culvert_vision.archive.web.app import WebConfig, serve
-
-        with user_errors(*_errors()):
-            a = open_archive(db)
-        console().print(f"serving the archive on http://{host}:{port}/ (Ctrl-C stops)")
-        serve(a, host, port, WebConfig(secure_cookies=not insecure_cookie))
-
-    @archive_app.command("push")
-    def push_cmd(
-        run_dir: Path = typer.Argument(..., help="the run folder to upload"),
-        server: str = typer.Option(
-            ..., "--server", help="the archive's URL, e.g. http://host:8000"
-        ),
-        culvert: str | None = typer.Option(
-            None, "--culvert", help="the culvert's id in the archive (default: the run's scene)"
-        ),
-        json_out: bool = typer.Option(False, "--json"),
-    ) -> None:
-        """Upload a run folder after a mission: resumable (what arrived is not sent again) and
-        verified by sha256; the server imports it. Token: $CULVERT_VISION_ARCHIVE_TOKEN."""
-        _need_web()
-        from culvert_vision.archive.push import push_run, token_from_env
-
-        with user_errors(*_errors()):
-            res = push_run(run_dir, server, token_from_env(), culvert=culvert)
-        if json_out:
-            print_json(res.to_json())
-            return
-        done = "already in the archive" if not res.created else "imported"
-        console().print(
-            f"{res.mission_id}: {done} as inspection {res.inspection_id} of {res.culvert_id}; "
-            f"sent {len(res.uploaded)} of {res.files} files ({res.bytes_sent / 1e6:.1f} MB), "
-            f"{len(res.already_there)} were there already"
-        )
-
-    @user_app.command("add")
-    def user_add(
-        username: str = typer.Argument(...),
-        role: str = typer.Option(..., "--role", help="admin, inspector or reviewer"),
-        group: str | None = typer.Option(
-            None, "--group", help="a reviewer's group for the metrics (e.g. NAE, SME)"
-        ),
-        name: str | None = typer.Option(None, "--name", help="display name"),
-        db: str | None = typer.Option(None, "--db", help=DB_HELP),
-    ) -> None:
-        """Create an account. The password is asked for (twice), or read from
-        $CULVERT_VISION_ARCHIVE_PASSWORD; never given on the command line."""
-        _need_web()
-        from culvert_vision.archive.db import open_archive
-        from culvert_vision.archive.web.auth import check_password, create_user
-
-        password = os.environ.get(PASSWORD_ENV)
-        if not password:
-            password = typer.prompt("password", hide_input=True, confirmation_prompt=True)
-        with user_errors(*_errors()):
-            check_password(password)
-            a = open_archive(db)
-            with a.session() as s:
-                u = create_user(s, username, password, role, group=group, display_name=name)
-                uname, urole = u.username, u.role
-        console().print(f"user {uname} ({urole}) created")
-
-    @user_app.command("list")
-    def user_list(
-        db: str | None = typer.Option(None, "--db", help=DB_HELP),
-        json_out: bool = typer.Option(False, "--json"),
-    ) -> None:
-        """The accounts (never their password hashes)."""
-        _need_web()
-        from sqlalchemy import select
-
-        from culvert_vision.archive.db import open_archive
-        from culvert_vision.archive.models import User
-
-        with user_errors(*_errors()):
-            a = open_archive(db)
-        with a.session() as s:
-            rows = [
-                {
-                    "username": u.username,
-                    "role": u.role,
-                    "group": u.reviewer_group,
-                    "disabled": u.disabled,
-                    "created_at": u.created_at.isoformat(),
-                }
-                for u in s.scalars(select(User).order_by(User.username)).all()
-            ]
-        if json_out:
-            print_json(rows)
-            return
-        for r in rows:
-            off = " (disabled)" if r["disabled"] else ""
-            console().print(f"{r['username']}\t{r['role']}\t{r['group'] or ''}{off}")
-
-    @user_app.command("disable")
-    def user_disable(
-        username: str = typer.Argument(...),
-        db: str | None = typer.Option(None, "--db", help=DB_HELP),
-    ) -> None:
-        """Disable an account and end its sessions (its reviews stay)."""
-        _need_web()
-        from sqlalchemy import delete, select
-
-        from culvert_vision.archive.db import open_archive
-        from culvert_vision.archive.errors import ArchiveError
-        from culvert_vision.archive.models import AuthSession, User
-
-        with user_errors(*_errors()):
-            a = open_archive(db)
-            with a.session() as s:
-                u = s.scalar(select(User).where(User.username == username.strip().lower()))
-                if u is None:
-                    raise ArchiveError(f"no user {username!r} (see `archive user list`)")
-                u.disabled = True
-                s.execute(delete(AuthSession).where(AuthSession.user_id == u.id))
-        console().print(f"user {username} disabled")
-
-    @token_app.command("add")
-    def token_add(
-        name: str = typer.Argument(..., help="the robot's name, e.g. spot-01"),
-        db: str | None = typer.Option(None, "--db", help=DB_HELP),
-    ) -> None:
-        """A robot token for `archive push`, printed once: keep it in the robot's
-        $CULVERT_VISION_ARCHIVE_TOKEN. The archive keeps only its hash."""
-        _need_web()
-        from culvert_vision.archive.db import open_archive
-        from culvert_vision.archive.web.auth import create_token
-
-        with user_errors(*_errors()):
-            a = open_archive(db)
-            with a.session() as s:
-                row, secret = create_token(s, name)
-                tid = row.id
-        console().print(f"token {tid} for {name} (shown once, it cannot be read back):")
-        typer.echo(secret)
-
-    @token_app.command("list")
-    def token_list(
-        db: str | None = typer.Option(None, "--db", help=DB_HELP),
-        json_out: bool = typer.Option(False, "--json"),
-    ) -> None:
-        """The tokens: id, name, first characters, created, last used, revoked."""
-        _need_web()
-        from sqlalchemy import select
-
-        from culvert_vision.archive.db import open_archive
-        from culvert_vision.archive.models import ApiToken
-
-        with user_errors(*_errors()):
-            a = open_archive(db)
-        with a.session() as s:
-            rows = [
-                {
-                    "id": t.id,
-                    "name": t.name,
-                    "prefix": t.prefix,
-                    "created_at": t.created_at.isoformat(),
-                    "last_used_at": t.last_used_at.isoformat() if t.last_used_at else None,
-                    "revoked_at": t.revoked_at.isoformat() if t.revoked_at else None,
-                }
-                for t in s.scalars(select(ApiToken).order_by(ApiToken.id)).all()
-            ]
-        if json_out:
-            print_json(rows)
-            return
-        for r in rows:
-            state = f"revoked {str(r['revoked_at'])[:16]}" if r["revoked_at"] else "live"
-            console().print(f"{r['id']}\t{r['name']}\tcvr_{r['prefix']}…\t{state}")
-
-    @token_app.command("revoke")
-    def token_revoke(
-        token_id: int = typer.Argument(...),
-        db: str | None = typer.Option(None, "--db", help=DB_HELP),
-    ) -> None:
-        """Revoke a token (the robot can no longer push with it)."""
-        _need_web()
-        from culvert_vision.archive.db import open_archive
-        from culvert_vision.archive.web.auth import revoke_token
-
-        with user_errors(*_errors()):
-            a = open_archive(db)
-            with a.session() as s:
-                revoke_token(s, token_id)
-        console().print(f"token {token_id} revoked")
+    archive_app.command("serve")(serve_cmd)
+    archive_app.command("push")(push_cmd)
+    user_app.command("add")(user_add_cmd)
+    user_app.command("list")(user_list_cmd)
+    user_app.command("disable")(user_disable_cmd)
+    token_app.command("add")(token_add_cmd)
+    token_app.command("list")(token_list_cmd)
+    token_app.command("revoke")(token_revoke_cmd)
