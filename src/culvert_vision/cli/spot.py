@@ -26,6 +26,14 @@ RobotOption = typer.Option(
     help="A robot profile (name in configs/robots/ or YAML path) whose spot-sdk base to use.",
 )
 
+MinBatteryOption = typer.Option(
+    None, "--min-battery", help="Percent (default: the profile's, or 30)."
+)
+EstopOption = typer.Option(
+    None, "--estop", help="register | require-external (default: the profile's)."
+)
+JsonOption = typer.Option(False, "--json", help="Machine-readable output.")
+
 
 def _config(
     robot: str | None, host: str | None, port: int | None, ca: Path | None, **flags: Any
@@ -71,6 +79,195 @@ def _print_checks(checks: list[Any]) -> None:
         c.print(f"{mark} {ch.name:<15} {ch.detail}", highlight=False)
 
 
+def check_cmd(
+    host: str | None = HostOption,
+    port: int | None = PortOption,
+    ca: Path | None = CaOption,
+    robot: str | None = RobotOption,
+    min_battery: float | None = MinBatteryOption,
+    estop: str | None = EstopOption,
+    take_lease: bool = typer.Option(False, "--take-lease", help="A held lease would be taken."),
+    as_json: bool = JsonOption,
+) -> None:
+    """Authenticate, time sync, lease availability, power, E-Stop, battery; takes nothing.
+    Exit 2 naming the first check that fails."""
+    from culvert_vision.errors import PreflightError
+    from culvert_vision.mission.hardware import HardwareFault
+    from culvert_vision.robots.spot_sdk.backend import SpotSdkBase
+    from culvert_vision.robots.spot_sdk.checks import first_failure, spot_preflight
+
+    with user_errors(HardwareFault, ImportError):
+        cfg = _config(robot, host, port, ca, estop=estop, min_battery_percent=min_battery)
+        base = SpotSdkBase(cfg, culvert_length_m=1.0)
+        try:
+            base.open_link()
+            status = base.status()
+        finally:
+            base.disconnect()
+        checks = spot_preflight(
+            status,
+            min_battery_percent=cfg.min_battery_percent,
+            estop_policy=cfg.estop,
+            need_lease_held=False,
+            take_lease=take_lease or cfg.take_lease,
+        )
+        bad = first_failure(checks)
+        if as_json:
+            print_json(
+                {
+                    "ok": bad is None,
+                    "status": status.as_dict(),
+                    "checks": [vars(c) for c in checks],
+                }
+            )
+        else:
+            _print_checks(checks)
+        if bad is not None:
+            raise PreflightError(bad.name, bad.detail)
+
+
+def walk_cmd(
+    distance: float = typer.Option(..., "--distance", help="Metres along the body's heading."),
+    host: str | None = HostOption,
+    port: int | None = PortOption,
+    ca: Path | None = CaOption,
+    robot: str | None = RobotOption,
+    speed: float | None = typer.Option(
+        None, "--speed", help="Velocity limit, m/s (default: the profile's, or 0.3)."
+    ),
+    max_step: float | None = typer.Option(
+        None, "--max-step", help="Longest single move, m (default: the profile's, or 3)."
+    ),
+    min_battery: float | None = MinBatteryOption,
+    take_lease: bool = typer.Option(False, "--take-lease", help="Take a held lease."),
+    estop: str | None = EstopOption,
+    stay_powered: bool = typer.Option(False, "--stay-powered", help="Do not power off."),
+) -> None:
+    """One checked axial move: pre-flight, power on, stand, walk DISTANCE holding the
+    heading, then print odometry before and after as JSON; power off and return the lease."""
+    from culvert_vision.errors import InputError
+    from culvert_vision.mission.hardware import HardwareFault
+
+    with user_errors(HardwareFault, ImportError):
+        if not abs(distance) > 0:
+            raise InputError(f"--distance must be a non-zero number of metres, got {distance}")
+        x0 = max(0.0, -distance)  # the walk is the "culvert": [0, |distance|]
+        cfg = _config(
+            robot,
+            host,
+            port,
+            ca,
+            max_speed_m_s=speed,
+            max_step_m=max_step,
+            min_battery_percent=min_battery,
+            take_lease=take_lease or None,
+            estop=estop,
+            start_x_m=x0,
+            culvert_length_m=abs(distance),
+            power_off_at_end=not stay_powered,
+        )
+        print_json(_walk_once(cfg, x0, distance))
+
+
+def _walk_once(cfg: Any, x0: float, distance: float) -> dict[str, Any]:
+    """Connect, pre-flight, move from X0 by DISTANCE, disconnect; the walk's JSON record."""
+    from culvert_vision.errors import PreflightError
+    from culvert_vision.robots.spot_sdk.backend import SpotSdkBase
+    from culvert_vision.robots.spot_sdk.checks import first_failure, spot_preflight
+
+    base = SpotSdkBase(cfg)
+    base.connect()
+    try:
+        checks = spot_preflight(
+            base.status(),
+            min_battery_percent=cfg.min_battery_percent,
+            estop_policy=cfg.estop,
+        )
+        bad = first_failure(checks)
+        if bad is not None:
+            raise PreflightError(bad.name, bad.detail)
+        before = _odometry(base)
+        t0 = time.monotonic()
+        res = base.move_to(x0 + distance)
+        after = _odometry(base)
+        bounds = [vars(b) for b in base.last_bounds]
+    finally:
+        base.disconnect()
+    return {
+        "distance_m": distance,
+        "before": before,
+        "after": after,
+        "moved_m": after["x_S"] - before["x_S"],
+        "duration_s": res.duration_s,
+        "wall_s": time.monotonic() - t0,
+        "steps": bounds,
+    }
+
+
+def stand_in_cmd(
+    port: int = typer.Option(
+        50051, "--port", help="Port on 127.0.0.1 (0: a free one); spot-sdk-sim uses 50051."
+    ),
+    cert_dir: Path = typer.Option(
+        Path("spot-standin"),
+        "--cert-dir",
+        help="Where ca.pem is written (spot-sdk-sim reads spot-standin/ca.pem).",
+    ),
+    battery: float = typer.Option(95.0, "--battery", help="Starting charge, percent."),
+    external_estop: bool = typer.Option(
+        False, "--external-estop", help="Pretend an operator's E-Stop is checking in."
+    ),
+    fault: list[str] = typer.Option(
+        [],
+        "--fault",
+        help="NAME@SECONDS after start (repeatable): estop, lease, power, robot, hang, "
+        "slip, blocked, battery.",
+    ),
+) -> None:
+    """A local TLS gRPC stand-in of a Spot for rehearsals: prints its port, the CA to pass
+    as --ca and the credentials to export; Ctrl-C stops it."""
+    from culvert_vision.robots.spot_sdk.config import PASSWORD_ENV, USERNAME_ENV
+    from culvert_vision.robots.spot_sdk.standin.server import StandinServer
+
+    with user_errors(ImportError):
+        schedule = [_parse_fault(f) for f in fault]
+        user = os.environ.get(USERNAME_ENV) or "operator"
+        pw = os.environ.get(PASSWORD_ENV) or secrets.token_urlsafe(12)
+        server = StandinServer(
+            username=user,
+            password=pw,
+            port=port,
+            cert_dir=cert_dir,
+            battery_percent=battery,
+            external_estop=external_estop,
+        )
+        server.start()
+    out = sys.stdout
+    out.write(f"stand-in Spot on {server.host}:{server.port}\n")
+    out.write(f"CA: {Path(str(server.ca_path)).resolve()}\n")
+    if not os.environ.get(PASSWORD_ENV):
+        out.write(f"export {USERNAME_ENV}={user} {PASSWORD_ENV}={pw}\n")
+    out.write(
+        f"try: culvert-vision spot check --host {server.host} --port {server.port} "
+        f"--ca {server.ca_path}\n"
+    )
+    out.flush()
+    t0 = time.monotonic()
+    try:
+        while True:
+            time.sleep(0.1)
+            for item in list(schedule):
+                if time.monotonic() - t0 >= item[1]:
+                    _inject(server.robot, item[0])
+                    out.write(f"injected fault: {item[0]}\n")
+                    out.flush()
+                    schedule.remove(item)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.stop()
+
+
 def register(app: typer.Typer) -> None:
     """Add this area's commands to the app."""
     spot_app = typer.Typer(
@@ -79,198 +276,9 @@ def register(app: typer.Typer) -> None:
         no_args_is_help=True,
     )
     app.add_typer(spot_app, name="spot")
-
-    @spot_app.command("check")
-    def check(
-        host: str | None = HostOption,
-        port: int | None = PortOption,
-        ca: Path | None = CaOption,
-        robot: str | None = RobotOption,
-        min_battery: float | None = typer.Option(
-            None, "--min-battery", help="Percent (default: the profile's, or 30)."
-        ),
-        estop: str | None = typer.Option(
-            None, "--estop", help="register | require-external (default: the profile's)."
-        ),
-        take_lease: bool = typer.Option(False, "--take-lease", help="A held lease would be taken."),
-        as_json: bool = typer.Option(False, "--json", help="Machine-readable output."),
-    ) -> None:
-        """Authenticate, time sync, lease availability, power, E-Stop, battery; takes nothing.
-        Exit 2 naming the first check that fails."""
-        from culvert_vision.errors import PreflightError
-        from culvert_vision.mission.hardware import HardwareFault
-        from culvert_vision.robots.spot_sdk.backend import SpotSdkBase
-        from culvert_vision.robots.spot_sdk.checks import first_failure, spot_preflight
-
-        with user_errors(HardwareFault, ImportError):
-            cfg = _config(robot, host, port, ca, estop=estop, min_battery_percent=min_battery)
-            base = SpotSdkBase(cfg, culvert_length_m=1.0)
-            try:
-                base.open_link()
-                status = base.status()
-            finally:
-                base.disconnect()
-            checks = spot_preflight(
-                status,
-                min_battery_percent=cfg.min_battery_percent,
-                estop_policy=cfg.estop,
-                need_lease_held=False,
-                take_lease=take_lease or cfg.take_lease,
-            )
-            bad = first_failure(checks)
-            if as_json:
-                print_json(
-                    {
-                        "ok": bad is None,
-                        "status": status.as_dict(),
-                        "checks": [vars(c) for c in checks],
-                    }
-                )
-            else:
-                _print_checks(checks)
-            if bad is not None:
-                raise PreflightError(bad.name, bad.detail)
-
-    @spot_app.command("walk")
-    def walk(
-        distance: float = typer.Option(..., "--distance", help="Metres along the body's heading."),
-        host: str | None = HostOption,
-        port: int | None = PortOption,
-        ca: Path | None = CaOption,
-        robot: str | None = RobotOption,
-        speed: float | None = typer.Option(
-            None, "--speed", help="Velocity limit, m/s (default: the profile's, or 0.3)."
-        ),
-        max_step: float | None = typer.Option(
-            None, "--max-step", help="Longest single move, m (default: the profile's, or 3)."
-        ),
-        min_battery: float | None = typer.Option(
-            None, "--min-battery", help="Percent (default: the profile's, or 30)."
-        ),
-        take_lease: bool = typer.Option(False, "--take-lease", help="Take a held lease."),
-        estop: str | None = typer.Option(
-            None, "--estop", help="register | require-external (default: the profile's)."
-        ),
-        stay_powered: bool = typer.Option(False, "--stay-powered", help="Do not power off."),
-    ) -> None:
-        """One checked axial move: pre-flight, power on, stand, walk DISTANCE holding the
-        heading, then print odometry before and after as JSON; power off and return the lease."""
-        from culvert_vision.errors import InputError, PreflightError
-        from culvert_vision.mission.hardware import HardwareFault
-        from culvert_vision.robots.spot_sdk.backend import SpotSdkBase
-        from culvert_vision.robots.spot_sdk.checks import first_failure, spot_preflight
-
-        with user_errors(HardwareFault, ImportError):
-            if not abs(distance) > 0:
-                raise InputError(f"--distance must be a non-zero number of metres, got {distance}")
-            x0 = max(0.0, -distance)  # the walk is the "culvert": [0, |distance|]
-            cfg = _config(
-                robot,
-                host,
-                port,
-                ca,
-                max_speed_m_s=speed,
-                max_step_m=max_step,
-                min_battery_percent=min_battery,
-                take_lease=take_lease or None,
-                estop=estop,
-                start_x_m=x0,
-                culvert_length_m=abs(distance),
-                power_off_at_end=not stay_powered,
-            )
-            base = SpotSdkBase(cfg)
-            base.connect()
-            try:
-                checks = spot_preflight(
-                    base.status(),
-                    min_battery_percent=cfg.min_battery_percent,
-                    estop_policy=cfg.estop,
-                )
-                bad = first_failure(checks)
-                if bad is not None:
-                    raise PreflightError(bad.name, bad.detail)
-                before = _odometry(base)
-                t0 = time.monotonic()
-                res = base.move_to(x0 + distance)
-                after = _odometry(base)
-                bounds = [vars(b) for b in base.last_bounds]
-            finally:
-                base.disconnect()
-            print_json(
-                {
-                    "distance_m": distance,
-                    "before": before,
-                    "after": after,
-                    "moved_m": after["x_S"] - before["x_S"],
-                    "duration_s": res.duration_s,
-                    "wall_s": time.monotonic() - t0,
-                    "steps": bounds,
-                }
-            )
-
-    @spot_app.command("stand-in")
-    def stand_in(
-        port: int = typer.Option(
-            50051, "--port", help="Port on 127.0.0.1 (0: a free one); spot-sdk-sim uses 50051."
-        ),
-        cert_dir: Path = typer.Option(
-            Path("spot-standin"),
-            "--cert-dir",
-            help="Where ca.pem is written (spot-sdk-sim reads spot-standin/ca.pem).",
-        ),
-        battery: float = typer.Option(95.0, "--battery", help="Starting charge, percent."),
-        external_estop: bool = typer.Option(
-            False, "--external-estop", help="Pretend an operator's E-Stop is checking in."
-        ),
-        fault: list[str] = typer.Option(
-            [],
-            "--fault",
-            help="NAME@SECONDS after start (repeatable): estop, lease, power, robot, hang, "
-            "slip, blocked, battery.",
-        ),
-    ) -> None:
-        """A local TLS gRPC stand-in of a Spot for rehearsals: prints its port, the CA to pass
-        as --ca and the credentials to export; Ctrl-C stops it."""
-        from culvert_vision.robots.spot_sdk.config import PASSWORD_ENV, USERNAME_ENV
-        from culvert_vision.robots.spot_sdk.standin.server import StandinServer
-
-        with user_errors(ImportError):
-            schedule = [_parse_fault(f) for f in fault]
-            user = os.environ.get(USERNAME_ENV) or "operator"
-            pw = os.environ.get(PASSWORD_ENV) or secrets.token_urlsafe(12)
-            server = StandinServer(
-                username=user,
-                password=pw,
-                port=port,
-                cert_dir=cert_dir,
-                battery_percent=battery,
-                external_estop=external_estop,
-            )
-            server.start()
-        out = sys.stdout
-        out.write(f"stand-in Spot on {server.host}:{server.port}\n")
-        out.write(f"CA: {Path(str(server.ca_path)).resolve()}\n")
-        if not os.environ.get(PASSWORD_ENV):
-            out.write(f"export {USERNAME_ENV}={user} {PASSWORD_ENV}={pw}\n")
-        out.write(
-            f"try: culvert-vision spot check --host {server.host} --port {server.port} "
-            f"--ca {server.ca_path}\n"
-        )
-        out.flush()
-        t0 = time.monotonic()
-        try:
-            while True:
-                time.sleep(0.1)
-                for item in list(schedule):
-                    if time.monotonic() - t0 >= item[1]:
-                        _inject(server.robot, item[0])
-                        out.write(f"injected fault: {item[0]}\n")
-                        out.flush()
-                        schedule.remove(item)
-        except KeyboardInterrupt:
-            pass
-        finally:
-            server.stop()
+    spot_app.command("check")(check_cmd)
+    spot_app.command("walk")(walk_cmd)
+    spot_app.command("stand-in")(stand_in_cmd)
 
 
 _FAULTS = ("estop", "lease", "power", "robot", "hang", "slip", "blocked", "battery")
