@@ -19,17 +19,10 @@ from sensor_msgs.msg import CameraInfo, Image, JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from culvert_vision.geometry.camera import PinholeCamera
+from culvert_vision.ros2.drivers.images import RAW_ENCODINGS, raw_array
 
-#: encoding -> (numpy dtype, channels)
-ENCODINGS: dict[str, tuple[np.dtype[Any], int]] = {
-    "rgb8": (np.dtype(np.uint8), 3),
-    "bgr8": (np.dtype(np.uint8), 3),
-    "mono8": (np.dtype(np.uint8), 1),
-    "mono16": (np.dtype(np.uint16), 1),
-    "16UC1": (np.dtype(np.uint16), 1),
-    "16SC1": (np.dtype(np.int16), 1),
-    "32FC1": (np.dtype(np.float32), 1),
-}
+#: encoding -> (numpy dtype, channels): one table for the bridge and the drivers' clients
+ENCODINGS = RAW_ENCODINGS
 
 
 def to_time(t_s: float) -> Time:
@@ -76,20 +69,9 @@ def image_msg(array: NDArray[Any], encoding: str, stamp: Time, frame_id: str) ->
 
 def image_array(msg: Image) -> NDArray[Any]:
     """A sensor_msgs/Image as a numpy array (a copy), shape (H, W) or (H, W, C)."""
-    if msg.encoding not in ENCODINGS:
-        raise ValueError(f"unsupported image encoding {msg.encoding!r}")
-    dtype, channels = ENCODINGS[msg.encoding]
-    dt = dtype.newbyteorder(">" if msg.is_bigendian else "<")
-    row = msg.width * channels * dtype.itemsize
-    buf = np.frombuffer(bytes(msg.data), dtype=np.uint8)
-    if msg.step < row or buf.size < msg.step * msg.height:
-        raise ValueError(
-            f"image data too short: {buf.size} bytes for {msg.height} rows of step {msg.step}"
-        )
-    rows = buf[: msg.step * msg.height].reshape(msg.height, msg.step)[:, :row]
-    a = np.ascontiguousarray(rows).view(dt).astype(dtype, copy=False)
-    shape = (msg.height, msg.width) if channels == 1 else (msg.height, msg.width, channels)
-    return a.reshape(shape).copy()
+    return raw_array(
+        bytes(msg.data), msg.width, msg.height, msg.step, msg.encoding, bool(msg.is_bigendian)
+    )
 
 
 def camera_info_msg(camera: PinholeCamera, stamp: Time, frame_id: str) -> CameraInfo:

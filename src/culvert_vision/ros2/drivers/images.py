@@ -27,6 +27,7 @@ RAW_ENCODINGS: dict[str, tuple[np.dtype[Any], int]] = {
     "mono16": (np.dtype(np.uint16), 1),
     "32FC1": (np.dtype(np.float32), 1),
     "16UC1": (np.dtype(np.uint16), 1),
+    "16SC1": (np.dtype(np.int16), 1),
     **{f"bayer_{p}8": (np.dtype(np.uint8), 1) for p in ("rggb", "bggr", "gbrg", "grbg")},
     **{f"bayer_{p}16": (np.dtype(np.uint16), 1) for p in ("rggb", "bggr", "gbrg", "grbg")},
 }
