@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-TRAIN_SEEDS = range(1001, 1041)
+TRAIN_SEEDS = range(1001, 1101)
 HELD_OUT_SEEDS = (2001, 2002, 2003, 2004, 2005, 2006)
 
 

@@ -73,10 +73,14 @@ def run_scene(
     top: list[bool] = []
     lat: list[float] = []
     cpu: list[float] = []
+    prev = None
     for f in list(oc.frames(robot, xs)):
         c0 = time.process_time()
-        res = proposer.propose(f)
+        # As the mission calls it: with the previous waypoint's frame (its candidates are
+        # cached from the previous call, as in a mission).
+        res = proposer.propose(f, previous=prev)
         cpu.append(time.process_time() - c0)
+        prev = f
         lat.append(res.latency_s)
         best_p, best_hit = -1.0, False
         for r in res.rois:
@@ -153,15 +157,19 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def reliability(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+def reliability(runs: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], float | None]:
+    """The reliability table of the proposer's confidence and its expected calibration error
+    (the ROI-weighted mean |predicted - observed| over the bands)."""
     from culvert_vision.perception.offline_learned import reliability_table
 
     rois = [q for r in runs for q in r["rois"] if q["confidence"] is not None]
     if not rois:
-        return []
-    return reliability_table(
+        return [], None
+    table = reliability_table(
         np.array([q["confidence"] for q in rois]), np.array([bool(q["hit"]) for q in rois])
     )
+    ece = sum(r["n"] * abs(r["mean_predicted"] - r["observed"]) for r in table) / len(rois)
+    return table, float(ece)
 
 
 def timing(rig0: Any, n: int) -> dict[str, Any]:
@@ -290,7 +298,7 @@ def main() -> None:
             continue
         s = summarise(rs)
         s["scenes"] = [r["scene"] for r in rs]
-        s["reliability"] = reliability(rs)
+        s["reliability"], s["ece"] = reliability(rs)
         out[g] = s
         print(
             f"{g:20s} {s['defects']:7d} {_fmt(s['recall']):>6s} {s['rois']:5d} "
@@ -300,6 +308,8 @@ def main() -> None:
         )
     print("\nreliability of the proposer's confidence (observed hit rate per band):")
     for g in groups:
+        if out.get(g, {}).get("ece") is not None:
+            print(f"  {g:20s} expected calibration error {out[g]['ece']:.3f}")
         for row in out.get(g, {}).get("reliability", []):
             print(
                 f"  {g:20s} [{row['lo']:.1f}, {row['hi']:.1f}): n {row['n']:3d}  "

@@ -121,12 +121,14 @@ def main() -> None:
     latencies = []
     render_s = []
     scored: list[tuple[float, bool]] = []  # (score, hit) of every ROI
+    prev = None
     for x in xs:
         robot.base.move_to(float(x))
         t0 = time.perf_counter()
         frame = robot.camera1.capture()
         render_s.append(time.perf_counter() - t0)
-        res = proposer.propose(frame)
+        res = proposer.propose(frame, previous=prev)  # as the mission calls it
+        prev = frame
         latencies.append(res.latency_s)
         assert frame.truth is not None
         s = score_frame(

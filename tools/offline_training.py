@@ -3,19 +3,23 @@
 Training data come only from generated scenes of the training seeds (``offline_common.
 TRAIN_SEEDS``; never ``culvert-110`` nor the benchmark's held-out seeds):
 
-- proposer: every candidate region of camera-1 frames every 5 m (offset per seed), with its
-  measurements (``offline.region_features``) and whether its wall patch, placed as the mission
-  places it, matches a true defect (the evaluation's rule);
+- proposer: every candidate region of camera-1 frames every 2.5 m (the offline mission's
+  spacing, offset per seed), with its measurements (``offline.region_features``, the previous
+  frame's candidates on the same wall included, as the mission's proposer sees them; every
+  fourth frame without, as at the first waypoint or after a 5 m step) and whether its wall
+  patch, placed as the mission places it, matches a true defect (the evaluation's rule);
 - assessor: camera-2 close-ups (a quarter of full resolution) aimed at the proposer's top
   candidates, with the close-up's measurements (``offline.closeup_features``) and the same
   label.
 
-Stages: ``collect`` (renders; a few minutes on one core), ``fit`` (seconds). ``fit`` writes
+Stages: ``collect`` (renders; about 40 s a seed on one core, so chunks of seeds may run in
+parallel into several files), ``fit`` (a minute; reads every ``--data`` file). ``fit`` writes
 the model files into the package (``src/culvert_vision/perception/offline_*_model.json``):
 the only thing this script writes into the repository.
 
-Run: .venv/bin/python tools/offline_training.py collect --data /tmp/offline-train.npz
-     .venv/bin/python tools/offline_training.py fit --data /tmp/offline-train.npz
+Run: .venv/bin/python tools/offline_training.py collect --data /tmp/a.npz --seeds 1001 1050
+     .venv/bin/python tools/offline_training.py collect --data /tmp/b.npz --seeds 1051 1100
+     .venv/bin/python tools/offline_training.py fit --data /tmp/a.npz /tmp/b.npz
 (here, not in benchmarks/: ``make bench`` runs every script there)
 """
 
@@ -33,7 +37,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 import offline_common as oc
 
-CLOSEUPS_PER_FRAME = 5
+CLOSEUPS_PER_FRAME = 3
+SPACING_M = 2.5
 HYPER = {"n_trees": 80, "depth": 3, "learning_rate": 0.1, "min_leaf": 10}
 
 
@@ -41,12 +46,13 @@ def collect(data: Path, seeds: list[int]) -> None:
     from culvert_vision.config.rig import load_rig
     from culvert_vision.perception.offline import (
         OfflineAssessor,
-        OfflineConfig,
-        analyse,
+        OfflineProposer,
         region_features,
+        select,
     )
 
-    cand_cfg = OfflineConfig(select=False)  # every candidate, as the learned stage sees them
+    # Every candidate, as the learned stage sees them (with the previous view's evidence).
+    proposer = OfflineProposer(select=False)
     assessor = OfflineAssessor(learned=False)
     rig0 = load_rig()
     Xp, yp, gp, Xa, ya, ga = [], [], [], [], [], []
@@ -55,10 +61,13 @@ def collect(data: Path, seeds: list[int]) -> None:
         scene = oc.scene_for(f"generated:{seed}")
         defects, ids = oc.truth_patches(scene)
         robot, rig = oc.make_robot(scene, rig0, seed)
-        xs = np.arange((seed % 4) * 1.25, scene.length_m - 1.0, 5.0)
-        for f in list(oc.frames(robot, xs)):
-            cam = f.camera
-            anomalies, _ = analyse(f.rgb, f.depth, cam, f.T_S_C1, config=cand_cfg)
+        xs = np.arange((seed % 2) * 1.25, scene.length_m - 1.0, SPACING_M)
+        prev = None
+        for k, f in enumerate(list(oc.frames(robot, xs))):
+            found, meta = proposer.candidates(f)
+            previous = proposer.previous_view(f, prev) if k % 4 != 3 else None
+            anomalies = select(found, meta, proposer.config, previous)
+            prev = f
             if not anomalies:
                 continue
             X = region_features(anomalies)
@@ -92,7 +101,7 @@ def collect(data: Path, seeds: list[int]) -> None:
         )
 
 
-def fit(data: Path, out_dir: Path) -> None:
+def fit(data: list[Path], out_dir: Path) -> None:
     from culvert_vision.perception.offline import CLOSEUP_FEATURES, REGION_FEATURES
     from culvert_vision.perception.offline_learned import (
         MODEL_FILES,
@@ -100,7 +109,8 @@ def fit(data: Path, out_dir: Path) -> None:
         reliability_table,
     )
 
-    d = np.load(data)
+    parts = [np.load(p) for p in data]
+    d = {k: np.concatenate([q[k] for q in parts]) for k in ("Xp", "yp", "gp", "Xa", "ya", "ga")}
     for role, X, y, g, names in (
         ("proposer", d["Xp"], d["yp"], d["gp"], REGION_FEATURES),
         ("assessor", d["Xa"], d["ya"], d["ga"], CLOSEUP_FEATURES),
@@ -129,7 +139,11 @@ def fit(data: Path, out_dir: Path) -> None:
             y,
             names,
             **HYPER,
-            meta={"trained_on": f"generated scenes, seeds {seeds[0]}-{seeds[-1]}", "n": len(y)},
+            meta={
+                "trained_on": f"generated scenes, seeds {seeds[0]}-{seeds[-1]}",
+                "seeds": seeds,
+                "n": len(y),
+            },
         )
         path = out_dir / MODEL_FILES[role]
         path.write_text(json.dumps(model.to_dict(), separators=(",", ":")) + "\n")
@@ -139,8 +153,17 @@ def fit(data: Path, out_dir: Path) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("stage", choices=("collect", "fit"))
-    ap.add_argument("--data", type=Path, required=True, help="the training data (.npz)")
-    ap.add_argument("--seeds", type=int, default=len(oc.TRAIN_SEEDS), help="how many seeds")
+    ap.add_argument(
+        "--data", type=Path, nargs="+", required=True, help="training data (.npz; fit: several)"
+    )
+    ap.add_argument(
+        "--seeds",
+        type=int,
+        nargs=2,
+        default=(oc.TRAIN_SEEDS[0], oc.TRAIN_SEEDS[-1]),
+        metavar=("FIRST", "LAST"),
+        help="collect: the training seeds FIRST-LAST (within offline_common.TRAIN_SEEDS)",
+    )
     ap.add_argument(
         "--out-dir",
         type=Path,
@@ -148,7 +171,11 @@ def main() -> None:
     )
     args = ap.parse_args()
     if args.stage == "collect":
-        collect(args.data, list(oc.TRAIN_SEEDS)[: args.seeds])
+        first, last = args.seeds
+        seeds = [s for s in oc.TRAIN_SEEDS if first <= s <= last]
+        if not seeds or len(args.data) != 1:
+            ap.error(f"collect needs one --data file and seeds within {oc.TRAIN_SEEDS}")
+        collect(args.data[0], seeds)
     else:
         fit(args.data, args.out_dir)
 

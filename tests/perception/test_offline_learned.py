@@ -19,7 +19,7 @@ from culvert_vision.perception.offline_learned import (
 )
 
 #: Seeds of generated scenes the models were trained on (benchmarks/offline_common.py).
-TRAIN_SEEDS = range(1001, 1041)
+TRAIN_SEEDS = range(1001, 1101)
 #: A held-out seed: neither trained on nor used to choose a threshold.
 HELD_OUT_SEED = 2006
 
@@ -68,6 +68,7 @@ def test_shipped_models_fit_the_code_are_small_and_trained_on_training_seeds_onl
         assert len(size.read_bytes()) < 20 * 2**20
         first, last = (int(v) for v in str(m.meta["trained_on"]).rsplit(" ", 1)[1].split("-"))
         assert TRAIN_SEEDS[0] <= first <= last <= TRAIN_SEEDS[-1]
+        assert set(m.meta["seeds"]) <= set(TRAIN_SEEDS)
         assert HELD_OUT_SEED not in TRAIN_SEEDS
         # Probabilities, and more probable with stronger evidence of the main cue.
         p = m.predict_proba(np.zeros((2, len(names))))
@@ -181,14 +182,20 @@ def test_waypoints_every_2_5_m_find_what_5_m_misses_on_a_held_out_scene() -> Non
     proposer = OfflineProposer()
     found: dict[float, set[int]] = {2.5: set(), 5.0: set()}
     hits: dict[float, list[bool]] = {2.5: [], 5.0: []}
+    prev = None
     for k, x in enumerate(np.arange(0.0, 39.0, 2.5)):
         robot.base.move_to(float(x))
         robot.lights.all_off()
         robot.lights.set_flood(True)
         f = robot.camera1.capture()
         assert f.depth is not None
-        spacings = (2.5, 5.0) if k % 2 == 0 else (2.5,)
-        for r in proposer.propose(f).rois:
+        # As the mission calls it: with the previous waypoint's frame (2.5 m back; at 5 m
+        # spacing the previous frame is too far back to count as a second view).
+        rois = [(2.5, r) for r in proposer.propose(f, previous=prev).rois]
+        prev = f
+        if k % 2 == 0:
+            rois += [(5.0, r) for r in proposer.propose(f).rois]
+        for s, r in rois:
             fused = fuse_box(
                 r.box, f.depth, f.camera, f.T_S_C1, circle=scene.circle_S,
                 water_z_m=scene.water_z_m,
@@ -197,9 +204,8 @@ def test_waypoints_every_2_5_m_find_what_5_m_misses_on_a_held_out_scene() -> Non
             e = patch_extent(fused.outline_S, scene.circle_S)
             p = WallPatch.normalised(e.x_min_m, e.x_max_m, e.angle_start_rad, e.angle_end_rad)
             m, _ = match_matrix([p], [p.centre], defects)
-            for s in spacings:
-                hits[s].append(bool(m[0].any()))
-                found[s] |= set(np.flatnonzero(m[0]).tolist())
+            hits[s].append(bool(m[0].any()))
+            found[s] |= set(np.flatnonzero(m[0]).tolist())
     recall = {s: len(v) / len(defects) for s, v in found.items()}
     precision = {s: float(np.mean(v)) for s, v in hits.items()}
     # measured: recall 0.8 (8/10) at 2.5 m, 0.4 at 5 m; precision 0.69 (9/13) and 0.83 (5/6)

@@ -440,7 +440,15 @@ class MissionRunner:
         if isinstance(a, RequestProposal):
             frame = self._frame(a.waypoint)
             proposer = self.proposer if a.role == "primary" else self.fallback_proposer
-            fut: Future[Any] = self._pool.submit(_call_proposer, proposer, frame)
+            # A proposer that weighs two views gets the previous waypoint's frame: from the
+            # run folder, as every frame, so a resumed mission proposes as this one would.
+            k = a.waypoint - 1
+            previous = (
+                self._frame(k)
+                if getattr(proposer, "uses_previous_frame", False) and k in self.state.frames
+                else None
+            )
+            fut: Future[Any] = self._pool.submit(_call_proposer, proposer, frame, previous)
             self.journal.append(
                 Entry.VLM_REQUEST,
                 self.now(),
@@ -795,8 +803,12 @@ def _str_or_none(v: Any) -> str | None:
     return str(getattr(v, "name", None) or getattr(v, "version", None) or type(v).__name__)
 
 
-def _call_proposer(proposer: Proposer, frame: Camera1Frame) -> ProposalResult:
+def _call_proposer(
+    proposer: Proposer, frame: Camera1Frame, previous: Camera1Frame | None = None
+) -> ProposalResult:
     try:
+        if previous is not None:
+            return proposer.propose(frame, previous=previous)  # type: ignore[call-arg]
         return proposer.propose(frame)
     except Exception as exc:
         return ProposalResult(

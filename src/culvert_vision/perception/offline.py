@@ -33,11 +33,24 @@ Anomalous pixels become connected components, components become boxes, and each 
 rationale written from what was measured (colour, size in metres and clock position when
 depth places it on the wall, frame-relative words when not).
 
+A region that runs round the culvert (a ring joint, a joint offset) is boxed on one piece of
+the ring, where the box's edge lies on the ring: the box of the whole ring is mostly nearer
+wall and far interior, and the ROI placed from it would land in front of the joint.
+
+Two views: the mission passes the previous waypoint's frame (``propose(frame, previous=...)``,
+at most ``cross_view_max_gap_m`` back). Each candidate's patch of wall (the modelled surface of
+its pixels, in the culvert frame S through ``T_S_C1``) is matched with the previous frame's
+candidates: a patch that looks off from both waypoints counts more, a glint or a reflection on
+the water moves with the lamps and is seen once. The proposal is a function of the two frames
+alone (the candidates of the previous one are cached, not remembered), so a resumed mission,
+which reads both frames back from its run folder, proposes what an uninterrupted one did.
+
 In a modelled culvert a learned stage then decides (:mod:`culvert_vision.perception.
 offline_learned`): every candidate region (up to ``max_candidates``) is described by
 :data:`REGION_FEATURES` (cue strengths, wall residual, size, fill, range, place on the wall and
-against the water line) and a small boosted-tree model, trained on generated scenes only
-(``tools/offline_training.py``), gives P(the region's wall patch matches a true defect).
+against the water line, how far round the wall it runs, what the previous view saw there) and
+a small boosted-tree model, trained on generated scenes only (``tools/offline_training.py``),
+gives P(the region's wall patch matches a true defect).
 Regions at ``min_probability`` or above are proposed, most probable first; P is the ROI's
 confidence (calibrated: see the reliability table of ``benchmarks/offline_inspection.py``) and
 the follow-up probabilities share it out over the frame. A plain photo (no depth, no wall fit)
@@ -51,7 +64,10 @@ the shipped model files; deterministic.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import threading
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -73,6 +89,7 @@ from culvert_vision.geometry.culvert import (
     wall_angle,
 )
 from culvert_vision.geometry.transforms import apply_transform
+from culvert_vision.geometry.wallpatch import WallPatch, patch_overlap
 from culvert_vision.perception.fusion import ray_cylinder_depth
 from culvert_vision.perception.offline_wall import (
     WallModel,
@@ -106,12 +123,24 @@ class OfflineConfig(BaseModel):
     # model file, or with learned=False, min_score and the logistic fit below decide.
     learned: bool = True
     candidate_min_score: float = Field(default=0.3, ge=0)
-    max_candidates: int = Field(default=12, ge=1)
+    max_candidates: int = Field(default=20, ge=1)
     min_probability: float = Field(default=0.15, ge=0, le=1)
     select: bool = True  # False: every candidate, unselected (what the training reads)
     merge_gap_fraction: float = Field(default=0.015, ge=0)  # boxes closer than this merge
     max_merged_area_fraction: float = Field(default=0.2, gt=0, le=1)  # unless they grow past
     pad_fraction: float = Field(default=0.01, ge=0)  # margin added around each box
+    # A region running more than ring_arc_deg round the wall (a ring joint, an offset) is
+    # boxed on its strongest ring_piece_deg of wall, so that its ROI frames the ring.
+    ring_arc_deg: float = Field(default=100.0, gt=0)
+    ring_piece_deg: float = Field(default=45.0, gt=0, le=360)
+    # Two views (the previous waypoint's frame, at most cross_view_max_gap_m behind): each
+    # candidate's wall patch is matched with the previous frame's candidates, grown by
+    # cross_view_tol_m along and cross_view_tol_rad around (the two placements' noise). A
+    # patch of wall that looks off from both counts more; a glint or a reflection moves.
+    cross_view: bool = True
+    cross_view_max_gap_m: float = Field(default=3.0, gt=0)
+    cross_view_tol_m: float = Field(default=0.15, ge=0)
+    cross_view_tol_rad: float = Field(default=0.15, ge=0)
     # Under-exposed: linear luminance below dark_floor, or (without depth, where the dark far
     # end of a culvert cannot be told from a dark stain) below dark_relative x the median.
     dark_floor: float = Field(default=0.003, ge=0)
@@ -803,14 +832,53 @@ def analyse(
     *,
     circle: CulvertCircle | None = None,
     config: OfflineConfig | None = None,
+    previous: list[Anomaly] | None = None,
 ) -> tuple[list[Anomaly], dict[str, Any]]:
     """Find what looks off in one frame.
 
     ``rgb`` (H, W, 3) uint8; ``depth`` (H', W') float metres registered to it (any size with
     the same aspect; NaN where unknown) or None; ``camera`` the intrinsics of ``rgb`` (needed,
-    with ``T_S_C1`` (4, 4), for the geometric cue and metric sizes). Returns the anomalies,
-    best first, and a dict of what was measured about the frame (fit, falloff, timings).
+    with ``T_S_C1`` (4, 4), for the geometric cue and metric sizes); ``previous`` the
+    candidates of the previous waypoint's frame (:func:`candidates`), for the two-view
+    evidence. Returns the anomalies, best first (most probable first once the learned stage
+    chose them), and a dict of what was measured about the frame (fit, falloff).
     """
+    cfg = config or OfflineConfig()
+    found, meta = candidates(rgb, depth, camera, T_S_C1, circle=circle, config=cfg)
+    return select(found, meta, cfg, previous), meta
+
+
+def select(
+    found: list[Anomaly],
+    meta: dict[str, Any],
+    cfg: OfflineConfig,
+    previous: list[Anomaly] | None = None,
+) -> list[Anomaly]:
+    """The proposals among a frame's candidates: in a modelled culvert, with what the previous
+    view saw on each one's patch of wall (when ``previous`` is given), chosen by the learned
+    stage; a plain photo's candidates are already its proposals. Writes ``meta["candidates"]``."""
+    if not meta.get("modelled"):
+        return found
+    if previous is not None and cfg.cross_view:
+        found = with_views(found, previous, cfg)
+        meta["previous_view_candidates"] = len(previous)
+    if cfg.learned and cfg.select:
+        found = _select(found, cfg, meta)
+    return found
+
+
+def candidates(
+    rgb: NDArray[np.uint8],
+    depth: NDArray[np.floating] | None = None,
+    camera: PinholeCamera | None = None,
+    T_S_C1: NDArray[np.float64] | None = None,
+    *,
+    circle: CulvertCircle | None = None,
+    config: OfflineConfig | None = None,
+) -> tuple[list[Anomaly], dict[str, Any]]:
+    """Every candidate region of one frame, best score first, before any choice (arguments as
+    :func:`analyse`). In a modelled culvert (``meta["modelled"]``) up to ``max_candidates`` of
+    them; in a plain photo those the hand-set score keeps (``max_rois`` at most)."""
     cfg = config or OfflineConfig()
     img = np.asarray(rgb)
     if img.ndim != 3 or img.shape[2] < 3 or img.dtype != np.uint8:
@@ -890,8 +958,7 @@ def analyse(
         meta=meta,
     )
     anomalies = _components(an, cfg)
-    if model is not None and cfg.learned and cfg.select:
-        anomalies = _select(anomalies, cfg, meta)
+    meta["modelled"] = model is not None
     meta["circle"] = (
         None
         if circle is None
@@ -1008,6 +1075,11 @@ def _components(an: _Analysis, cfg: OfflineConfig) -> list[Anomaly]:
     out = []
     for r in regions:
         comp = np.isin(labels, r["labels"])
+        arc_deg = _arc_deg(an, comp)
+        if arc_deg is not None and arc_deg > cfg.ring_arc_deg:
+            comp = _ring_piece(an, comp, total, cfg.ring_piece_deg)
+            ys, xs = np.nonzero(comp)
+            r = {**r, "box": np.array([xs.min(), ys.min(), xs.max() + 1, ys.max() + 1], float)}
         pad_x, pad_y = cfg.pad_fraction * w, cfg.pad_fraction * h
         x0, y0, x1, y1 = r["box"]
         box = (
@@ -1019,6 +1091,12 @@ def _components(an: _Analysis, cfg: OfflineConfig) -> list[Anomaly]:
         cues = {names[c]: float(r["cues"][c]) for c in range(len(names)) if r["cues"][c] > 0}
         meas = _measure(an, comp, box, cues)
         meas.update(_region_stats(an, comp, r, h * w, total))
+        if arc_deg is not None:
+            meas["arc_deg"] = round(arc_deg, 1)
+        patch = _wall_patch(an, comp)
+        if patch is not None:
+            meas["patch"] = [round(patch.x_min, 3), round(patch.x_max, 3),
+                             round(patch.a_start, 4), round(patch.a_end, 4)]  # fmt: skip
         out.append(
             Anomaly(
                 box=box,
@@ -1029,6 +1107,122 @@ def _components(an: _Analysis, cfg: OfflineConfig) -> list[Anomaly]:
             )
         )
     return out
+
+
+def _wall_patch(an: _Analysis, comp: NDArray[np.bool_]) -> WallPatch | None:
+    """The patch of wall (culvert frame S, unrolled) a region shows, from the modelled
+    surface of its pixels (ranged or not): x from the 5th to the 95th percentile, the arc
+    that covers their wall angles; pixels on the water count as the invert (6 o'clock).
+    What the cross-view match compares between two waypoints."""
+    if an.model is None:
+        return None
+    x = an.model.x_m[comp]
+    ang = np.where(an.model.surface[comp] == 2, np.pi, an.model.angle_rad[comp])
+    ok = np.isfinite(x) & np.isfinite(ang)
+    if np.count_nonzero(ok) < 3:
+        return None
+    x, ang = x[ok], ang[ok]
+    lo, hi = np.percentile(x, [5.0, 95.0])
+    arc = WallPatch.covering(x, ang)
+    return WallPatch(float(lo), float(hi), arc.a_start, arc.a_end)
+
+
+def with_views(
+    anomalies: list[Anomaly], previous: list[Anomaly], cfg: OfflineConfig
+) -> list[Anomaly]:
+    """Each candidate with what the previous view saw on its patch of wall
+    (``measurements["views"]``): how many of the previous frame's candidates overlap it (both
+    patches grown by the placement tolerance), the best overlap (intersection over the smaller
+    patch) and the highest score among them. ``previous``: the previous frame's candidates,
+    unselected (:func:`candidates`)."""
+
+    def grown(m: dict[str, Any]) -> WallPatch | None:
+        p = m.get("patch")
+        if p is None:
+            return None
+        t, r = cfg.cross_view_tol_m, cfg.cross_view_tol_rad
+        return WallPatch.normalised(p[0] - t, p[1] + t, p[2] - r, p[3] + r)
+
+    prev = [(q, grown(q.measurements)) for q in previous]
+    prev_ok = [(q, g) for q, g in prev if g is not None]
+    out = []
+    for a in anomalies:
+        g = grown(a.measurements)
+        n, best, score = 0, 0.0, 0.0
+        if g is not None:
+            for q, gq in prev_ok:
+                ov = patch_overlap(g, gq)[1]
+                if ov > 0:
+                    n += 1
+                    best = max(best, ov)
+                    score = max(score, q.score)
+        views = {"prev_n": n, "prev_overlap": round(best, 4), "prev_score": round(score, 4)}
+        out.append(dataclasses.replace(a, measurements={**a.measurements, "views": views}))
+    return out
+
+
+def _arc_deg(an: _Analysis, comp: NDArray[np.bool_]) -> float | None:
+    """How far round the wall a region runs (degrees, 5th to 95th percentile of its pixels'
+    modelled wall angles about their circular mean); None off the wall or without a model."""
+    if an.model is None:
+        return None
+    ang = an.model.angle_rad[comp]
+    ang = ang[np.isfinite(ang)]
+    if ang.size < 5:
+        return None
+    ref = float(np.angle(np.mean(np.exp(1j * ang))))
+    rel = np.angle(np.exp(1j * (ang - ref)))
+    return float(np.degrees(np.percentile(rel, 95) - np.percentile(rel, 5)))
+
+
+def _ring_piece(
+    an: _Analysis, comp: NDArray[np.bool_], total: NDArray[np.float64], piece_deg: float
+) -> NDArray[np.bool_]:
+    """The part (h, w) of a region that runs round the culvert (a ring joint, an offset) lying
+    in one ``piece_deg`` sector of wall: of the sectors holding at least half the most anomaly
+    any sector holds, the one whose box edge lies on the wall nearest the ring's own x (the
+    modelled x along the box's boundary spreads least), not cut by the frame's edge. Why:
+    the box around a whole ring is mostly nearer wall (its corners) and far interior, so the
+    ROI placed from its boundary lands in front of the joint; the box of a piece where the
+    ring runs square to the image has the ring along its edges."""
+    assert an.model is not None
+    ang = np.where(comp, an.model.angle_rad, np.nan)
+    ok = comp & np.isfinite(ang)
+    a, m = ang[ok], total[ok]
+    half = np.radians(piece_deg) / 2.0
+    centres = np.radians(np.arange(0.0, 360.0, piece_deg / 4.0))
+    mass = np.array(
+        [float(m[np.abs(np.angle(np.exp(1j * (a - c)))) <= half].sum()) for c in centres]
+    )
+    x_ring = float(np.nanmedian(an.model.x_m[ok])) if np.any(ok) else 0.0
+    best, best_spread = comp, np.inf
+    for c, mc in zip(centres, mass, strict=True):
+        if mc < 0.5 * mass.max() or mc <= 0:
+            continue
+        with np.errstate(invalid="ignore"):
+            piece = ok & (np.abs(np.angle(np.exp(1j * (ang - c)))) <= half)
+        if np.count_nonzero(piece) < 4:
+            continue
+        ys, xs = np.nonzero(piece)
+        y0, y1, x0, x1 = ys.min(), ys.max(), xs.min(), xs.max()
+        edge = np.concatenate(
+            [
+                an.model.x_m[y0, x0 : x1 + 1],
+                an.model.x_m[y1, x0 : x1 + 1],
+                an.model.x_m[y0 : y1 + 1, x0],
+                an.model.x_m[y0 : y1 + 1, x1],
+            ]
+        )
+        edge = edge[np.isfinite(edge)]
+        if edge.size == 0:
+            continue
+        spread = float(np.percentile(np.abs(edge - x_ring), 90))
+        h, w = comp.shape
+        if y0 == 0 or x0 == 0 or y1 == h - 1 or x1 == w - 1:
+            spread += 1.0  # cut by the frame's edge: the ring runs on out of view
+        if spread < best_spread:
+            best, best_spread = piece, spread
+    return np.asarray(best, dtype=bool)
 
 
 def _one_per_ring(
@@ -1126,6 +1320,10 @@ REGION_FEATURES: tuple[str, ...] = (
     "clock_cos",
     "clock_sin",
     "rank",
+    "arc_deg",
+    "view_prev_n",
+    "view_prev_overlap",
+    "view_prev_log_score",
 )
 
 
@@ -1143,6 +1341,7 @@ def region_features(anomalies: list[Anomaly], n_px: int = 1) -> NDArray[np.float
         clock = m.get("clock")
         ang = 0.0 if clock is None else float(clock) / 12.0 * 2 * np.pi
         per = 1000.0 / max(m.get("n_px", n_px), 1)
+        views = m.get("views")
 
         def num(key: str, default: float, m: dict[str, Any] = m) -> float:
             v = m.get(key)
@@ -1172,6 +1371,11 @@ def region_features(anomalies: list[Anomaly], n_px: int = 1) -> NDArray[np.float
                 float(np.cos(ang)) if clock is not None else 0.0,
                 float(np.sin(ang)) if clock is not None else 0.0,
                 float(rank),
+                num("arc_deg", -1.0),
+                # No previous view (the first waypoint, or one too far back): -1 / -4.
+                float(views["prev_n"]) if views else -1.0,
+                float(views["prev_overlap"]) if views else -1.0,
+                (float(np.log10(max(views["prev_score"], 1e-3))) if views else -4.0),
             ]
         )
     return np.asarray(rows, dtype=np.float64).reshape(-1, len(REGION_FEATURES))
@@ -1382,17 +1586,60 @@ class OfflineProposer:
             OfflineConfig.model_validate({**base.model_dump(), **overrides}) if overrides else base
         )
         self.circle = circle
+        # The candidates of the last frames analysed, by content: the previous waypoint's
+        # are wanted again for the next one. Only a cache; what is proposed is a function of
+        # the two frames alone, so a resumed mission (frames read back from the run folder)
+        # proposes exactly what an uninterrupted one did.
+        self._cache: OrderedDict[bytes, tuple[list[Anomaly], dict[str, Any]]] = OrderedDict()
+        self._lock = threading.Lock()
 
-    def propose(self, frame: Camera1Frame) -> ProposalResult:
-        t0 = time.perf_counter()
-        try:
+    #: The mission passes the previous waypoint's frame (``propose(frame, previous=...)``).
+    uses_previous_frame = True
+
+    def candidates(self, frame: Camera1Frame) -> tuple[list[Anomaly], dict[str, Any]]:
+        """Every candidate region of ``frame`` (:func:`candidates`) and a copy of its meta."""
+        h = hashlib.blake2b(digest_size=16)
+        h.update(np.ascontiguousarray(frame.rgb).data)
+        if frame.depth is not None:
+            h.update(np.ascontiguousarray(frame.depth).data)
+        h.update(np.ascontiguousarray(frame.T_S_C1, dtype=np.float64).data)
+        key = h.digest()
+        with self._lock:
+            hit = self._cache.get(key)
+        if hit is None:
             cam = frame.camera
             H, W = frame.rgb.shape[:2]
             if (cam.width, cam.height) != (W, H):
                 cam = cam.scaled(W, H)
-            anomalies, meta = analyse(
+            hit = candidates(
                 frame.rgb, frame.depth, cam, frame.T_S_C1, circle=self.circle, config=self.config
             )
+            with self._lock:
+                self._cache[key] = hit
+                while len(self._cache) > 4:
+                    self._cache.popitem(last=False)
+        return list(hit[0]), dict(hit[1])
+
+    def previous_view(
+        self, frame: Camera1Frame, previous: Camera1Frame | None
+    ) -> list[Anomaly] | None:
+        """The previous frame's candidates when it is a view of the same wall from behind
+        (at most ``cross_view_max_gap_m`` back), else None."""
+        if previous is None or not self.config.cross_view:
+            return None
+        gap = float(frame.x_m) - float(previous.x_m)
+        if not 0.0 < gap <= self.config.cross_view_max_gap_m:
+            return None
+        return self.candidates(previous)[0]
+
+    def propose(self, frame: Camera1Frame, previous: Camera1Frame | None = None) -> ProposalResult:
+        """ROIs of ``frame``; ``previous``: the previous waypoint's frame, whose candidates
+        on the same patch of wall count as a second view."""
+        t0 = time.perf_counter()
+        try:
+            found, meta = self.candidates(frame)
+            prev = self.previous_view(frame, previous)
+            anomalies = select(found, meta, self.config, prev)
         except Exception as exc:  # never raise from propose: the mission must go on
             from culvert_vision.core.ports import VlmFailure
 
