@@ -79,8 +79,9 @@ def test_shipped_models_fit_the_code_are_small_and_trained_on_training_seeds_onl
 def test_held_out_scene_precision_and_confirmed_findings_are_real() -> None:
     """A generated scene of a held-out seed, scored as the mission is scored (ROIs placed on
     the wall by depth fusion, matched with the evaluation's rule). Measured when pinned
-    (seed 2006, 8 waypoints): recall 0.6, precision 0.78, assessment accuracy 0.75 (6 of 8),
-    3 of 3 Confirmed ROIs real; the hand-set stages on the same frames: precision 0.25."""
+    (seed 2006, 8 waypoints, models of issue 16's second round): recall 0.7, precision 0.78,
+    assessment accuracy 0.875 (7 of 8), 4 of 4 Confirmed ROIs real; the hand-set stages on
+    the same frames: precision 0.31 (the first round's models: recall 0.6, accuracy 0.75)."""
     import dataclasses
 
     from culvert_vision.config.rig import load_rig
@@ -145,10 +146,10 @@ def test_held_out_scene_precision_and_confirmed_findings_are_real() -> None:
     precision = float(np.mean(hits["new"]))
     ok = [(lb != "Not Confirmed") == hit for lb, hit in labels]
     confirmed = [hit for lb, hit in labels if lb == "Confirmed"]
-    assert recall >= 0.35, recall
+    assert recall >= 0.5, recall
     assert precision >= 0.6, hits
     assert precision >= float(np.mean(hits["old"])) + 0.2, hits
-    assert len(labels) >= 5 and float(np.mean(ok)) >= 0.6, labels
+    assert len(labels) >= 5 and float(np.mean(ok)) >= 0.7, labels
     assert confirmed and float(np.mean(confirmed)) >= 0.75, labels
 
 
@@ -163,7 +164,8 @@ def test_waypoints_every_2_5_m_find_what_5_m_misses_on_a_held_out_scene() -> Non
     spacing sees from one waypoint only, 3.5-5 m ahead in the unlit far end, are found from
     the nearer waypoint, at no cost in precision. Scored as the mission is scored (ROIs placed
     on the wall by depth fusion, the evaluation's matching rule); the 5 m figures come from
-    the same frames (every other one). Measured when pinned: seed 2005, 16 waypoints."""
+    the same frames (every other one), proposed without a previous view (5 m back is too far
+    for one). Measured when pinned: seed 2005, 16 waypoints."""
     from culvert_vision.config.rig import load_rig
     from culvert_vision.geometry.wallpatch import WallPatch
     from culvert_vision.mission.analysis import patch_extent
@@ -208,7 +210,8 @@ def test_waypoints_every_2_5_m_find_what_5_m_misses_on_a_held_out_scene() -> Non
             found[s] |= set(np.flatnonzero(m[0]).tolist())
     recall = {s: len(v) / len(defects) for s, v in found.items()}
     precision = {s: float(np.mean(v)) for s, v in hits.items()}
-    # measured: recall 0.8 (8/10) at 2.5 m, 0.4 at 5 m; precision 0.69 (9/13) and 0.83 (5/6)
+    # measured: recall 0.7 (7/10) at 2.5 m, 0.4 at 5 m; precision 0.62 (8/13) and 0.83 (5/6)
+    # (the first round's models: 0.8 and 0.4; 0.69 and 0.83)
     assert recall[2.5] >= 0.6, recall
     assert recall[2.5] >= recall[5.0] + 0.2, recall
     assert precision[2.5] >= 0.5, precision

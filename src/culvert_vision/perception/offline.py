@@ -124,7 +124,7 @@ class OfflineConfig(BaseModel):
     learned: bool = True
     candidate_min_score: float = Field(default=0.3, ge=0)
     max_candidates: int = Field(default=20, ge=1)
-    min_probability: float = Field(default=0.15, ge=0, le=1)
+    min_probability: float = Field(default=0.10, ge=0, le=1)
     select: bool = True  # False: every candidate, unselected (what the training reads)
     merge_gap_fraction: float = Field(default=0.015, ge=0)  # boxes closer than this merge
     max_merged_area_fraction: float = Field(default=0.2, gt=0, le=1)  # unless they grow past
