@@ -119,6 +119,13 @@ def upgrade(engine: Engine, revision: str = "head") -> None:
     command.upgrade(migrations_config(engine), revision)
 
 
+def downgrade(engine: Engine, revision: str) -> None:
+    """Migrate the database back to ``revision`` (what its newer revisions added is dropped)."""
+    from alembic import command
+
+    command.downgrade(migrations_config(engine), revision)
+
+
 def current_revision(engine: Engine) -> str | None:
     from alembic.runtime.migration import MigrationContext
 

@@ -483,3 +483,68 @@ class SceneReview(Base):
     missed: Mapped[bool] = mapped_column(Boolean)
     comment: Mapped[str] = mapped_column(Text, default="")
     updated_at: Mapped[datetime] = mapped_column(default=utcnow, onupdate=utcnow)
+
+
+#: The sums' foreign keys are checked at commit (revision 0004 says why).
+DEFERRED: dict[str, Any] = {"deferrable": True, "initially": "DEFERRED"}
+
+
+class ReviewSums(Base):
+    """Running sums of one reviewer's answers in one scene of an inspection: the counts and
+    sums of which the scene's RAR, CC and DDS are ratios (revision 0004). Kept by database
+    triggers on the review tables (and on ``users`` for the group) in the transaction of
+    every change; never written by the application. ``agreed_halves`` counts Confirmed 2 and
+    Partially Confirmed 1, so every sum is an integer and adds and subtracts exactly."""
+
+    __tablename__ = "review_sums"
+    __table_args__ = (
+        Index("ix_review_sums_inspection_id", "inspection_id", "scene"),
+        # The reviewers' means add up their rows by counts, from this index alone.
+        Index(
+            "ix_review_sums_reviewer_counts",
+            "reviewer_id",
+            "rois",
+            "descriptions",
+            "agreed_halves",
+            "score_sum",
+            "scene_answers",
+            "missed",
+        ),
+    )
+
+    reviewer_id: Mapped[int] = mapped_column(
+        ForeignKey("users.id", ondelete="CASCADE", **DEFERRED), primary_key=True
+    )
+    inspection_id: Mapped[int] = mapped_column(
+        ForeignKey("inspections.id", ondelete="CASCADE", **DEFERRED), primary_key=True
+    )
+    scene: Mapped[str] = mapped_column(String(100), primary_key=True)
+    #: The reviewer's group as the metrics name it (``ungrouped`` for none), kept current.
+    reviewer_group: Mapped[str] = mapped_column(String(50))
+    rois: Mapped[int] = mapped_column(Integer, server_default="0")
+    agreed_halves: Mapped[int] = mapped_column(Integer, server_default="0")
+    descriptions: Mapped[int] = mapped_column(Integer, server_default="0")
+    score_sum: Mapped[int] = mapped_column(Integer, server_default="0")
+    scene_answers: Mapped[int] = mapped_column(Integer, server_default="0")
+    missed: Mapped[int] = mapped_column(Integer, server_default="0")
+
+
+class ReviewGroupSums(Base):
+    """The same sums per reviewer group and scene (the sum of its reviewers' rows of
+    :class:`ReviewSums`, passed on by a trigger on that table): what the per-scene and
+    per-group metrics read."""
+
+    __tablename__ = "review_group_sums"
+    __table_args__ = (Index("ix_review_group_sums_inspection_id", "inspection_id"),)
+
+    reviewer_group: Mapped[str] = mapped_column(String(50), primary_key=True)
+    inspection_id: Mapped[int] = mapped_column(
+        ForeignKey("inspections.id", ondelete="CASCADE", **DEFERRED), primary_key=True
+    )
+    scene: Mapped[str] = mapped_column(String(100), primary_key=True)
+    rois: Mapped[int] = mapped_column(Integer, server_default="0")
+    agreed_halves: Mapped[int] = mapped_column(Integer, server_default="0")
+    descriptions: Mapped[int] = mapped_column(Integer, server_default="0")
+    score_sum: Mapped[int] = mapped_column(Integer, server_default="0")
+    scene_answers: Mapped[int] = mapped_column(Integer, server_default="0")
+    missed: Mapped[int] = mapped_column(Integer, server_default="0")

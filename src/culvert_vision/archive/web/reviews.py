@@ -12,12 +12,14 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
+from fractions import Fraction
 from typing import Any
 
-from sqlalchemy import Float, case, cast, func, select
+from sqlalchemy import case, func, literal, select, union_all
 from sqlalchemy.orm import Session
 
 from culvert_vision.archive.errors import ArchiveError
@@ -26,6 +28,8 @@ from culvert_vision.archive.models import (
     Finding,
     FindingReview,
     Inspection,
+    ReviewGroupSums,
+    ReviewSums,
     SceneReview,
     User,
 )
@@ -303,24 +307,61 @@ def metrics(answers: Iterable[StoredAnswer]) -> dict[str, Any]:
     return score_answers([a.as_answer() for a in answers])
 
 
+#: Running sums of one scene (revision 0004's ``review_sums``, or the same added up from the
+#: reviews): ROI verdicts, agreement in halves (Confirmed 2, Partially 1), description scores
+#: and their sum, scene answers, "missed" answers. A group's row names its scene
+#: (group, mission, scene, *sums); a reviewer's row is (reviewer id, *sums).
+SUMS = ("rois", "agreed_halves", "descriptions", "score_sum", "scene_answers", "missed")
+
+
 def metrics_of(s: Session, *, inspection_ids: Sequence[int] | None = None) -> dict[str, Any]:
-    """The same as ``metrics(stored_answers(s, ...))``, added up by the database: per
-    (group, inspection, scene) the sums and counts whose ratios are the scene's scores, and
-    per reviewer the means over their scenes of those ratios, so a page over tens of
-    thousands of reviews reads the scenes' rows and one row per reviewer, not every review.
-    The covering indexes of revision 0003 spare every review's finding its wide row."""
-    value = cast(
-        case(*((FindingReview.verdict == v, x) for v, x in VERDICT_VALUE.items()), else_=0.0),
-        Float,
+    """RAR, CC and DDS (per scene, group, reviewer, overall) of the stored reviews, read from
+    the running sums the database keeps (revision 0004): per group and scene its row of
+    ``review_group_sums``, per reviewer their rows of ``review_sums`` added up by their counts
+    (from an index), not every review. Equal, to the last digit, to
+    :func:`metrics_from_reviews`: the sums are integers, and both hand the same ones to the
+    same arithmetic."""
+    g, r = ReviewGroupSums, ReviewSums
+    gq = select(
+        g.reviewer_group, Inspection.mission_id, g.scene, *(getattr(g, c) for c in SUMS)
+    ).join(Inspection, Inspection.id == g.inspection_id)
+    rq = select(
+        r.reviewer_id,
+        r.rois,
+        r.descriptions,
+        func.count(),
+        *(func.sum(getattr(r, c)) for c in ("agreed_halves", "score_sum", "scene_answers")),
+        func.sum(r.missed),
+    ).group_by(r.reviewer_id, r.rois, r.descriptions)
+    if inspection_ids is not None:
+        ids = list(inspection_ids)
+        gq, rq = gq.where(g.inspection_id.in_(ids)), rq.where(r.inspection_id.in_(ids))
+    by_group, n = _group_sums(s.execute(gq))
+    return _summary(by_group, _per_reviewer(s.execute(rq), _users(s)), n)
+
+
+def metrics_from_reviews(
+    s: Session, *, inspection_ids: Sequence[int] | None = None
+) -> dict[str, Any]:
+    """The same as :func:`metrics_of`, added up by the database from the reviews themselves
+    (the reference the running sums are tested against, and what :func:`metrics_of` computed
+    before revision 0004): per (group, inspection, scene) the sums and counts whose ratios are
+    the scene's scores, and per (reviewer, inspection, scene) the same for the reviewers'
+    means. Equal to ``metrics(stored_answers(s, ...))`` but for the order in which a group's
+    scene scores are summed (here by scene name, as the page lists them)."""
+    halves = case(
+        (FindingReview.verdict == "Confirmed", 2),
+        (FindingReview.verdict == "Partially Confirmed", 1),
+        else_=0,
     )
-    missed = cast(case((SceneReview.missed, 1.0), else_=0.0), Float)
+    missed = case((SceneReview.missed, 1), else_=0)
     group = func.coalesce(User.reviewer_group, NO_GROUP)
     fg = (
         select(
             group.label("grp"),
             Finding.inspection_id.label("iid"),
             Finding.scene.label("scene"),
-            func.sum(value).label("agreed"),
+            func.sum(halves).label("halves"),
             func.count().label("rois"),
             func.sum(FindingReview.description_score).label("score"),
             func.count(FindingReview.description_score).label("descs"),
@@ -340,28 +381,31 @@ def metrics_of(s: Session, *, inspection_ids: Sequence[int] | None = None) -> di
         .join(User, SceneReview.reviewer_id == User.id)
         .group_by(group, SceneReview.inspection_id, SceneReview.scene)
     )
-    # Per reviewer and scene (one scene review at most: the unique constraint) its ratios.
     fr = (
         select(
             FindingReview.reviewer_id.label("rid"),
-            (func.sum(value) / func.count()).label("rar"),
-            (
-                cast(func.sum(FindingReview.description_score), Float)
-                / func.nullif(func.count(FindingReview.description_score), 0)
-            ).label("dds"),
-            func.count(SceneReview.id).label("answered"),
+            Finding.inspection_id.label("iid"),
+            Finding.scene.label("scene"),
+            func.count().label("rois"),
+            func.sum(halves).label("halves"),
+            func.count(FindingReview.description_score).label("descs"),
+            func.coalesce(func.sum(FindingReview.description_score), 0).label("score"),
+            literal(0).label("answers"),
+            literal(0).label("missed"),
         )
         .join(Finding, FindingReview.finding_id == Finding.id)
-        .outerjoin(
-            SceneReview,
-            (SceneReview.reviewer_id == FindingReview.reviewer_id)
-            & (SceneReview.inspection_id == Finding.inspection_id)
-            & (SceneReview.scene == Finding.scene),
-        )
         .group_by(FindingReview.reviewer_id, Finding.inspection_id, Finding.scene)
     )
-    sr = select(SceneReview.reviewer_id, func.avg(1.0 - missed), func.count()).group_by(
-        SceneReview.reviewer_id
+    sr = select(
+        SceneReview.reviewer_id.label("rid"),
+        SceneReview.inspection_id.label("iid"),
+        SceneReview.scene.label("scene"),
+        literal(0).label("rois"),
+        literal(0).label("halves"),
+        literal(0).label("descs"),
+        literal(0).label("score"),
+        literal(1).label("answers"),
+        missed.label("missed"),
     )
     if inspection_ids is not None:
         ids = list(inspection_ids)
@@ -369,86 +413,139 @@ def metrics_of(s: Session, *, inspection_ids: Sequence[int] | None = None) -> di
         fr = fr.where(Finding.inspection_id.in_(ids))
         sg = sg.where(SceneReview.inspection_id.in_(ids))
         sr = sr.where(SceneReview.inspection_id.in_(ids))
-    fsub, ssub, frs = fg.subquery(), sg.subquery(), fr.subquery()
-    by_group: dict[tuple[str, str], SceneSums] = {}
-    n = 0
-    for grp, mission, scene, agreed, rois, score, descs in s.execute(
-        select(fsub, Inspection.mission_id)
-        .join(Inspection, Inspection.id == fsub.c.iid)
-        .with_only_columns(
+    fsub, ssub, both = fg.subquery(), sg.subquery(), union_all(fr, sr).subquery()
+    finding_rows = s.execute(
+        select(
             fsub.c.grp,
             Inspection.mission_id,
             fsub.c.scene,
-            fsub.c.agreed,
             fsub.c.rois,
-            fsub.c.score,
+            fsub.c.halves,
             fsub.c.descs,
-        )
-    ):
-        acc = by_group.setdefault((grp, f"{mission}/{scene}"), SceneSums())
-        acc.agreed, acc.rois = float(agreed or 0.0), int(rois)
-        acc.score, acc.descriptions = float(score or 0.0), int(descs)
-        n += int(rois) + int(descs)
-    for grp, mission, scene, miss, count in s.execute(
-        select(ssub.c.grp, Inspection.mission_id, ssub.c.scene, ssub.c.missed, ssub.c.scenes).join(
-            Inspection, Inspection.id == ssub.c.iid
-        )
-    ):
-        acc = by_group.setdefault((grp, f"{mission}/{scene}"), SceneSums())
-        acc.missed, acc.scenes = float(miss or 0.0), int(count)
-        n += int(count)
-    rows: dict[int, dict[str, Any]] = {}
-    for rid, rar, dds, dds_scenes, keys, both in s.execute(
+            func.coalesce(fsub.c.score, 0),
+            literal(0),
+            literal(0),
+        ).join(Inspection, Inspection.id == fsub.c.iid)
+    )
+    scene_rows = s.execute(
         select(
-            frs.c.rid,
-            func.avg(frs.c.rar),
-            func.avg(frs.c.dds),
-            func.count(frs.c.dds),
-            func.count(),
-            func.sum(case((frs.c.answered > 0, 1), else_=0)),
-        ).group_by(frs.c.rid)
+            ssub.c.grp,
+            Inspection.mission_id,
+            ssub.c.scene,
+            *(literal(0) for _ in range(4)),
+            ssub.c.scenes,
+            ssub.c.missed,
+        ).join(Inspection, Inspection.id == ssub.c.iid)
+    )
+    by_group, n = _group_sums(itertools.chain(finding_rows, scene_rows))
+    # Per (reviewer, inspection, scene) its sums, then as metrics_of reads them: per reviewer
+    # and (ROI verdicts, description scores) the count of such scenes and their sums.
+    buckets: dict[tuple[int, int, int], list[int]] = {}
+    for rid, rois, halves, descs, score, answers, miss in s.execute(
+        select(
+            both.c.rid,
+            *(func.sum(both.c[k]) for k in ("rois", "halves", "descs", "score", "answers")),
+            func.sum(both.c.missed),
+        ).group_by(both.c.rid, both.c.iid, both.c.scene)
     ):
-        rows[rid] = {"rar": rar, "dds": dds, "dds_scenes": int(dds_scenes), "_keys": keys - both}
-    for rid, cc, count in s.execute(sr):
-        row = rows.setdefault(rid, {"rar": None, "dds": None, "dds_scenes": 0, "_keys": 0})
-        row["cc"], row["_keys"] = cc, row["_keys"] + count
-    users = {
+        b = buckets.setdefault((rid, int(rois), int(descs)), [0, 0, 0, 0, 0])
+        for i, v in enumerate((1, halves, score, answers, miss)):
+            b[i] += int(v)  # PostgreSQL sums bigints as numeric
+    rows = [(*k, *v) for k, v in buckets.items()]
+    return _summary(by_group, _per_reviewer(rows, _users(s)), n)
+
+
+def _group_sums(
+    rows: Iterable[tuple[Any, ...]],
+) -> tuple[dict[tuple[str, str], SceneSums], int]:
+    """Per (group, ``mission/scene``) the scene's sums from rows (group, mission, scene,
+    *:data:`SUMS`; a scene may come in several rows, which add up), and the answers' count."""
+    by_group: dict[tuple[str, str], SceneSums] = {}
+    n = 0
+    for grp, mission, scene, rois, halves, descs, score, answers, missed in rows:
+        acc = by_group.setdefault((grp, f"{mission}/{scene}"), SceneSums())
+        # Each the float sum review-score makes of its values (1, 0.5, 0; 1-3; 1, 0): exact.
+        acc.agreed += int(halves) / 2
+        acc.rois += int(rois)
+        acc.score += float(score)
+        acc.descriptions += int(descs)
+        acc.missed += float(missed)
+        acc.scenes += int(answers)
+        n += int(rois) + int(descs) + int(answers)
+    return by_group, n
+
+
+def _users(s: Session) -> dict[int, tuple[str, str]]:
+    return {
         uid: (name, grp or NO_GROUP)
-        for uid, name, grp in s.execute(
-            select(User.id, User.username, User.reviewer_group).where(User.id.in_(list(rows)))
-        )
+        for uid, name, grp in s.execute(select(User.id, User.username, User.reviewer_group))
     }
-    per_reviewer = {}
-    for rid, row in sorted(rows.items(), key=lambda kv: users[kv[0]][0]):
-        per_reviewer[users[rid][0]] = {
+
+
+def _exact_mean(total: Fraction, count: int) -> float | None:
+    return float(total / count) if count else None
+
+
+def _per_reviewer(
+    buckets: Iterable[Sequence[int]], users: dict[int, tuple[str, str]]
+) -> dict[str, dict[str, Any]]:
+    """Per reviewer the means over their scenes (``review-score``'s ``reviewer_row``) from
+    buckets (reviewer id, ROI verdicts, description scores, number of such scenes, and their
+    sums of agreement halves, scores, scene answers, "missed"): a reviewer's RAR is the mean
+    over their scenes of agreed/verdicts, which is, scenes of equal verdict count taken
+    together, sum(halves / (2 * verdicts)) / scenes, and so for DDS. Added up as exact
+    fractions and rounded once, so the mean does not depend on the order of the scenes (a
+    float sum would, in its last digits)."""
+    by: dict[int, list[Any]] = {}
+    for rid, rois, descs, count, halves, score, answers, missed in buckets:
+        # scenes, RAR sum and scenes, DDS sum and scenes, scene answers, "missed" answers
+        m = by.setdefault(rid, [0, Fraction(0), 0, Fraction(0), 0, 0, 0])
+        m[0] += count
+        if rois:
+            m[1] += Fraction(int(halves), 2 * int(rois))
+            m[2] += count
+        if descs:
+            m[3] += Fraction(int(score), int(descs))
+            m[4] += count
+        m[5] += int(answers)
+        m[6] += int(missed)
+    out = {}
+    for rid, (scenes, rar, n_rar, dds, n_dds, answers, missed) in sorted(
+        by.items(), key=lambda kv: users[kv[0]][0]
+    ):
+        out[users[rid][0]] = {
             "group": users[rid][1],
-            "scenes": int(row["_keys"]),
-            "rar": _float(row["rar"]),
-            "cc": _float(row.get("cc")),
-            "dds": _float(row["dds"]),
-            "dds_scenes": row["dds_scenes"],
+            "scenes": int(scenes),
+            "rar": _exact_mean(rar, n_rar),
+            "cc": _exact_mean(Fraction(answers - missed), answers),
+            "dds": _exact_mean(dds, n_dds),
+            "dds_scenes": int(n_dds),
         }
+    return out
+
+
+def _summary(
+    by_group: dict[tuple[str, str], SceneSums], per_reviewer: dict[str, Any], n: int
+) -> dict[str, Any]:
     per_scene = [acc.scores(g, key) for (g, key), acc in sorted(by_group.items())]
     return summarise(per_scene, per_reviewer, n)
 
 
-def _float(v: Any) -> float | None:
-    return None if v is None else float(v)
-
-
 def review_state(s: Session) -> tuple[Any, ...]:
-    """A fingerprint of every stored review (counts, last ids, last changes): it changes
-    whenever a review is added, changed or deleted, and costs two index lookups."""
+    """A fingerprint of every stored review (counts, last ids, last changes) and of the
+    reviewers' groups: it changes whenever a review is added, changed or deleted or a
+    reviewer changes group, and costs two index lookups and a read of the (few) users."""
     out: list[Any] = []
     for t in (FindingReview, SceneReview):
         out.extend(s.execute(select(func.count(), func.max(t.id), func.max(t.updated_at))).one())
+    out.extend(s.execute(select(User.id, User.reviewer_group).order_by(User.id)))
     return tuple(out)
 
 
 class MetricsCache:
     """The metrics of each scope (all, an inspection's, a culvert's), kept until a review
-    changes (:func:`review_state`): summing every review of a large archive takes seconds,
-    reading the fingerprint a millisecond. Bounded; one per app."""
+    changes (:func:`review_state`): reading the running sums of a large archive takes tens of
+    milliseconds, the fingerprint one. Bounded; one per app."""
 
     def __init__(self, size: int = 64) -> None:
         import threading
