@@ -336,8 +336,10 @@ def metrics_of(s: Session, *, inspection_ids: Sequence[int] | None = None) -> di
     if inspection_ids is not None:
         ids = list(inspection_ids)
         gq, rq = gq.where(g.inspection_id.in_(ids)), rq.where(r.inspection_id.in_(ids))
-    by_group, n = _group_sums(s.execute(gq))
-    return _summary(by_group, _per_reviewer(s.execute(rq), _users(s)), n)
+    # Core rows from the connection: the ORM's result handling cost more than the query.
+    conn = s.connection()
+    by_group, n = _group_sums(conn.execute(gq).all())
+    return _summary(by_group, _per_reviewer(conn.execute(rq).all(), _users(s)), n)
 
 
 def metrics_from_reviews(
@@ -437,7 +439,10 @@ def metrics_from_reviews(
             ssub.c.missed,
         ).join(Inspection, Inspection.id == ssub.c.iid)
     )
-    by_group, n = _group_sums(itertools.chain(finding_rows, scene_rows))
+    by_group, n = _group_sums(
+        (grp, mission, scene, *(int(v) for v in sums))  # PostgreSQL: numeric sums
+        for grp, mission, scene, *sums in itertools.chain(finding_rows, scene_rows)
+    )
     # Per (reviewer, inspection, scene) its sums, then as metrics_of reads them: per reviewer
     # and (ROI verdicts, description scores) the count of such scenes and their sums.
     buckets: dict[tuple[int, int, int], list[int]] = {}
@@ -463,15 +468,18 @@ def _group_sums(
     by_group: dict[tuple[str, str], SceneSums] = {}
     n = 0
     for grp, mission, scene, rois, halves, descs, score, answers, missed in rows:
-        acc = by_group.setdefault((grp, f"{mission}/{scene}"), SceneSums())
+        key = (grp, f"{mission}/{scene}")
+        acc = by_group.get(key)
+        if acc is None:
+            acc = by_group[key] = SceneSums()
         # Each the float sum review-score makes of its values (1, 0.5, 0; 1-3; 1, 0): exact.
-        acc.agreed += int(halves) / 2
-        acc.rois += int(rois)
-        acc.score += float(score)
-        acc.descriptions += int(descs)
-        acc.missed += float(missed)
-        acc.scenes += int(answers)
-        n += int(rois) + int(descs) + int(answers)
+        acc.agreed += halves / 2
+        acc.rois += rois
+        acc.score += score
+        acc.descriptions += descs
+        acc.missed += missed
+        acc.scenes += answers
+        n += rois + descs + answers
     return by_group, n
 
 
@@ -527,7 +535,7 @@ def _per_reviewer(
 def _summary(
     by_group: dict[tuple[str, str], SceneSums], per_reviewer: dict[str, Any], n: int
 ) -> dict[str, Any]:
-    per_scene = [acc.scores(g, key) for (g, key), acc in sorted(by_group.items())]
+    per_scene = [by_group[k].scores(*k) for k in sorted(by_group)]
     return summarise(per_scene, per_reviewer, n)
 
 
