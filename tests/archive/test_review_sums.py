@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from review_rows import GROUPS, add_culvert, add_inspection, add_reviewer
 from sqlalchemy import delete, func, inspect, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -28,40 +29,7 @@ from culvert_vision.archive.db import (
 )
 from culvert_vision.archive.web import reviews as rv
 
-GROUPS = ("NAE", "SME", None)
 HALVES = {"Confirmed": 2, "Partially Confirmed": 1, "Not Confirmed": 0}
-
-
-def add_inspection(s: Session, rng: np.random.Generator, k: int) -> int:
-    """An inspection of 2-4 scenes with 1-4 findings each (rows only: the sums need no run)."""
-    insp = m.Inspection(
-        culvert_id="c1",
-        mission_id=f"mission-{k:03d}",
-        run_name=f"run-{k}",
-        seq=k,
-        manifest_sha256=f"{k:064x}",
-        radius_m=0.6,
-    )
-    s.add(insp)
-    s.flush()
-    for w in range(int(rng.integers(2, 5))):
-        for r in range(int(rng.integers(1, 5))):
-            s.add(
-                m.Finding(
-                    inspection_id=insp.id,
-                    finding_key=f"W{w:02d}-R{r}",
-                    scene=f"W{w:02d}",
-                    kind="crack",
-                    x_m=float(rng.uniform(0, 30)) if rng.random() < 0.9 else None,
-                    data={},
-                )
-            )
-    return insp.id
-
-
-def add_reviewer(s: Session, rng: np.random.Generator, k: int) -> None:
-    group = GROUPS[int(rng.integers(len(GROUPS)))]
-    s.add(m.User(username=f"r{k:03d}", password_hash="x", role="reviewer", reviewer_group=group))
 
 
 def expected_sums(s: Session) -> Counter[tuple[Any, ...]]:
@@ -250,7 +218,7 @@ def archive(db_url: str, tmp_path: Path) -> Iterator[Archive]:
     a = init_archive(db_url, tmp_path / "store")
     rng = np.random.default_rng(7)
     with a.session() as s:
-        s.add(m.Culvert(id="c1", name="one", length_m=30.0, diameter_m=1.2))
+        add_culvert(s)
         for k in range(5):
             add_reviewer(s, rng, k)
         for k in range(4):
@@ -306,7 +274,7 @@ def _reviews_at_0003(url: str, rng: np.random.Generator) -> None:
     """Users, an inspection and reviews written into a database at revision 0003."""
     engine = make_engine(url)
     with sessionmaker(engine)() as s, s.begin():
-        s.add(m.Culvert(id="c1", name="one", length_m=30.0, diameter_m=1.2))
+        add_culvert(s)
         for k in range(4):
             add_reviewer(s, rng, k)
         s.flush()

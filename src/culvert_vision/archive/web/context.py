@@ -244,6 +244,18 @@ def download(text: str, filename: str, media: str) -> Any:
     )
 
 
+def download_stream(chunks: Iterator[str], filename: str, media: str) -> Any:
+    """A download sent as it is made (chunked): the first rows go out before the last are read,
+    and memory does not grow with the file."""
+    from fastapi.responses import StreamingResponse
+
+    return StreamingResponse(
+        chunks,
+        media_type=media + ("; charset=utf-8" if media.startswith("text/") else ""),
+        headers={"Content-Disposition": f'attachment; filename="{filename}"'},
+    )
+
+
 def num(v: float | None) -> str:
     return "" if v is None else f"{v:.4f}"
 

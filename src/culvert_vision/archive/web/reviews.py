@@ -13,7 +13,7 @@ from __future__ import annotations
 import csv
 import io
 import itertools
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from fractions import Fraction
@@ -193,6 +193,22 @@ def stored_answers(
     reviewer_id: int | None = None,
 ) -> list[StoredAnswer]:
     """Every stored review (of the inspections, of one reviewer) as sheet answers."""
+    return list(iter_stored_answers(s, inspection_ids=inspection_ids, reviewer_id=reviewer_id))
+
+
+#: Rows a streamed download fetches from the database at a time (a server-side cursor on
+#: PostgreSQL), and sheet rows per chunk it sends.
+STREAM_ROWS = 1000
+
+
+def iter_stored_answers(
+    s: Session,
+    *,
+    inspection_ids: Sequence[int] | None = None,
+    reviewer_id: int | None = None,
+) -> Iterator[StoredAnswer]:
+    """:func:`stored_answers` one by one, fetched :data:`STREAM_ROWS` rows at a time (finding
+    reviews, then scene answers): memory stays the same whatever the archive holds."""
     # Columns, not entities: a finding's row carries its whole findings.json entry, and
     # loading tens of thousands of them as objects took seconds.
     q = (
@@ -235,7 +251,7 @@ def stored_answers(
     if reviewer_id is not None:
         q = q.where(FindingReview.reviewer_id == reviewer_id)
         sq = sq.where(SceneReview.reviewer_id == reviewer_id)
-    out: list[StoredAnswer] = []
+    conn, streamed = s.connection(), {"yield_per": STREAM_ROWS}
     for (
         verdict,
         dscore,
@@ -249,57 +265,50 @@ def stored_answers(
         mission,
         name,
         grp,
-    ) in s.execute(q):
+    ) in conn.execute(q, execution_options=streamed):
         group = grp or NO_GROUP
         clock = clock_label or (f"{clock_h:.1f} h" if clock_h is not None else "")
-        out.append(
-            StoredAnswer(
+        yield StoredAnswer(
+            name,
+            group,
+            mission,
+            scene,
+            "roi",
+            key,
+            x_m,
+            clock,
+            rationale,
+            VERDICT_ANSWER[verdict],
+            VERDICT_VALUE[verdict],
+        )
+        if dscore is not None:
+            yield StoredAnswer(
                 name,
                 group,
                 mission,
                 scene,
-                "roi",
+                "description",
                 key,
                 x_m,
                 clock,
-                rationale,
-                VERDICT_ANSWER[verdict],
-                VERDICT_VALUE[verdict],
+                description or "",
+                str(dscore),
+                float(dscore),
             )
+    for scene, missed, mission, name, grp in conn.execute(sq, execution_options=streamed):
+        yield StoredAnswer(
+            name,
+            grp or NO_GROUP,
+            mission,
+            scene,
+            "scene",
+            "",
+            None,
+            "",
+            "Were significant defects missed in this scene? (yes/no)",
+            "yes" if missed else "no",
+            1.0 if missed else 0.0,
         )
-        if dscore is not None:
-            out.append(
-                StoredAnswer(
-                    name,
-                    group,
-                    mission,
-                    scene,
-                    "description",
-                    key,
-                    x_m,
-                    clock,
-                    description or "",
-                    str(dscore),
-                    float(dscore),
-                )
-            )
-    for scene, missed, mission, name, grp in s.execute(sq):
-        out.append(
-            StoredAnswer(
-                name,
-                grp or NO_GROUP,
-                mission,
-                scene,
-                "scene",
-                "",
-                None,
-                "",
-                "Were significant defects missed in this scene? (yes/no)",
-                "yes" if missed else "no",
-                1.0 if missed else 0.0,
-            )
-        )
-    return out
 
 
 def metrics(answers: Iterable[StoredAnswer]) -> dict[str, Any]:
@@ -580,21 +589,47 @@ class MetricsCache:
 
 def sheet_csv(answers: Iterable[StoredAnswer]) -> str:
     """Stored answers as a review sheet (``review-score`` reads it back to the same scores)."""
+    return "".join(sheet_csv_chunks(answers))
+
+
+#: A cell starting with one of these is a formula to a spreadsheet (``_csv_safe`` decides).
+_FORMULA_START = frozenset("=+-@\t\r")
+
+
+def _cell(v: str) -> str:
+    # The common case (a cell that cannot be a formula) without the call.
+    return _csv_safe(v) if v[:1] in _FORMULA_START else v
+
+
+def sheet_csv_chunks(
+    answers: Iterable[StoredAnswer], rows_per_chunk: int = STREAM_ROWS
+) -> Iterator[str]:
+    """:func:`sheet_csv` in pieces of ``rows_per_chunk`` rows (the header with the first), for
+    a download that streams: a cell that a spreadsheet would run as a formula (= + - @ first)
+    is neutralised with a leading quote, as ``report.findings`` does for its CSV."""
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(SHEET_COLUMNS))
-    w.writeheader()
+    w = csv.writer(buf)
+    w.writerow(SHEET_COLUMNS)
+    n = 0
     for a in answers:
-        row = {
-            "reviewer": a.reviewer,
-            "group": a.group,
-            "mission": a.mission,
-            "scene": a.scene,
-            "item": a.item,
-            "roi_id": a.roi_id,
-            "x_m": "" if a.x_m is None else f"{a.x_m:.2f}",
-            "clock": a.clock,
-            "text": a.text,
-            "answer": a.answer,
-        }
-        w.writerow({k: _csv_safe(v) for k, v in row.items()})
-    return buf.getvalue()
+        w.writerow(
+            (
+                _cell(a.reviewer),
+                _cell(a.group),
+                _cell(a.mission),
+                _cell(a.scene),
+                a.item,
+                _cell(a.roi_id),
+                "" if a.x_m is None else _cell(f"{a.x_m:.2f}"),
+                _cell(a.clock),
+                _cell(a.text),
+                _cell(a.answer),
+            )
+        )
+        n += 1
+        if n % rows_per_chunk == 0:
+            yield buf.getvalue()
+            buf.seek(0)
+            buf.truncate()
+    if buf.tell() or n == 0:
+        yield buf.getvalue()

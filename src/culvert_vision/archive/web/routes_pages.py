@@ -8,12 +8,14 @@ import io
 import json
 import secrets
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 from fastapi import FastAPI, Query, Request  # routes' annotations resolve from these names
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
+from sqlalchemy.orm import Session
 
 from culvert_vision.archive.models import VERDICTS, Blob
 from culvert_vision.archive.web import auth, pages
@@ -27,6 +29,7 @@ from culvert_vision.archive.web.context import (
     client_host,
     csv_cell,
     download,
+    download_stream,
     num,
     safe_next,
     set_cookie,
@@ -265,15 +268,26 @@ def add_download_routes(app: FastAPI, ctx: WebContext) -> None:
 
     @app.get("/downloads/reviews.csv")
     def reviews_csv(request: Request, inspection: int | None = None) -> Any:
-        with ctx.reading() as s:
+        with ctx.reading() as s:  # who may download what, answered before the first byte
             w = ctx.signed_in(request, s)
             assert w.user is not None
-            answers = rv.stored_answers(
-                s,
-                inspection_ids=[inspection] if inspection is not None else None,
-                reviewer_id=rv.visible_reviewer(w.user),
-            )
-            return download(rv.sheet_csv(answers), "reviews.csv", "text/csv")
+            reviewer = rv.visible_reviewer(w.user)
+        ids = [inspection] if inspection is not None else None
+
+        def sheet() -> Iterator[str]:
+            # A session of its own, open while the response streams; on PostgreSQL one
+            # snapshot for both queries (finding reviews, then scene answers).
+            opts: dict[str, Any] = {"sqlite_begin": "DEFERRED"}
+            if ctx.archive.engine.dialect.name == "postgresql":
+                opts["isolation_level"] = "REPEATABLE READ"
+            with (
+                ctx.archive.engine.connect().execution_options(**opts) as conn,
+                Session(bind=conn) as s,
+            ):
+                answers = rv.iter_stored_answers(s, inspection_ids=ids, reviewer_id=reviewer)
+                yield from rv.sheet_csv_chunks(answers)
+
+        return download_stream(sheet(), "reviews.csv", "text/csv")
 
     @app.get("/downloads/metrics.csv")
     def metrics_csv(
