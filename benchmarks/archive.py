@@ -32,6 +32,7 @@ import json
 import math
 import os
 import signal
+import socket
 import statistics
 import sys
 import tempfile
@@ -412,6 +413,7 @@ def measure(a: Archive, n_culverts: int, rng: np.random.Generator) -> dict[str, 
     # What the metrics page computes (the same scores, added up in SQL), without its cache.
     out["review_metrics_sql_ms"] = median_ms(with_session(reviews.metrics_of), 5)
     out.update(measure_http(a, sample))
+    out.update(measure_reviews(a))
     return out
 
 
@@ -474,6 +476,109 @@ def measure_http(a: Archive, sample: list[str]) -> dict[str, Any]:
         "http_culverts_list_ms": median_ms(get("/"), 5),
         "http_metrics_page_ms": median_ms(get("/metrics"), 3),
     }
+
+
+def measure_reviews(a: Archive, repeats: int = 5) -> dict[str, Any]:
+    """The review metrics from the running sums (what the pages read) against the same added
+    up from every review; the metrics pages' first view after a review change (over HTTP:
+    the change empties the app's cache); and the reviews CSV streamed by a real server (first
+    byte, whole, peak Python memory by tracemalloc, server and client together) against
+    building it whole as before."""
+    import threading
+    import tracemalloc
+
+    try:
+        import httpx
+        import uvicorn
+        from fastapi.testclient import TestClient
+
+        from culvert_vision.archive.web import auth, reviews
+        from culvert_vision.archive.web.app import WebConfig, create_app
+    except ImportError:
+        return {}
+    out: dict[str, Any] = {}
+
+    def timed(fn: Callable[[Session], object]) -> Callable[[], object]:
+        def call() -> object:
+            with a.sessions() as s:
+                return fn(s)
+
+        return call
+
+    out["metrics_from_sums_ms"] = median_ms(timed(reviews.metrics_of), repeats)
+    out["metrics_from_reviews_ms"] = median_ms(timed(reviews.metrics_from_reviews), 3)
+    name = f"bench-rev-{os.getpid()}"
+    with a.session() as s:
+        auth.create_user(s, name, "bench-password-123", "reviewer", group="SME")
+        insp = s.scalars(select(m.Inspection.id).join(m.ReviewSums).limit(1)).first()
+        fids = s.scalars(select(m.Finding.id).where(m.Finding.inspection_id == insp)).all()
+    app = create_app(a, WebConfig(secure_cookies=False))
+    client = TestClient(app, base_url="http://testserver")
+    token = _csrf_of(client.get("/login").text)
+    form = {"username": name, "password": "bench-password-123", "csrf_token": token}
+    client.post("/login", data=form, follow_redirects=False)
+    client.get("/metrics")
+    client.get(f"/metrics?inspection={insp}")
+    views: dict[str, list[float]] = {"all": [], "inspection": []}
+    for k in range(repeats):  # a review changes, then the first view of each page
+        with a.session() as s:
+            me = s.scalars(select(m.User).where(m.User.username == name)).one()
+            reviews.save_finding_review(s, me, fids[k % len(fids)], m.VERDICTS[k % 3], 1 + k % 3)
+        for scope, path in (("all", "/metrics"), ("inspection", f"/metrics?inspection={insp}")):
+            t0 = time.perf_counter()
+            if client.get(path).status_code != 200:
+                raise RuntimeError(f"GET {path} failed")
+            views[scope].append(1000.0 * (time.perf_counter() - t0))
+    out["http_metrics_first_view_after_change_ms"] = statistics.median(views["all"])
+    out["http_inspection_metrics_first_view_after_change_ms"] = statistics.median(
+        views["inspection"]
+    )
+    # The CSV from a real server (uvicorn in a thread), read as it comes.
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = int(sock.getsockname()[1])
+    server = uvicorn.Server(uvicorn.Config(app, port=port, log_level="warning", lifespan="off"))
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    while not server.started:
+        time.sleep(0.02)
+    try:
+        http = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=120)
+        admin = f"bench-csv-{os.getpid()}"  # an admin's sheet holds every review
+        with a.session() as s:
+            auth.create_user(s, admin, "bench-password-123", "admin")
+        form.update(username=admin, csrf_token=_csrf_of(http.get("/login").text))
+        http.post("/login", data=form, follow_redirects=False)
+
+        def download() -> tuple[float, float, int]:
+            t0 = time.perf_counter()
+            first, size = None, 0
+            with http.stream("GET", "/downloads/reviews.csv") as r:
+                for chunk in r.iter_bytes():
+                    first = first or time.perf_counter()
+                    size += len(chunk)
+            return 1000.0 * ((first or t0) - t0), 1000.0 * (time.perf_counter() - t0), size
+
+        runs = [download() for _ in range(3)]
+        out["csv_first_byte_ms"] = statistics.median(r[0] for r in runs)
+        out["csv_total_ms"] = statistics.median(r[1] for r in runs)
+        out["csv_bytes"] = runs[0][2]
+        tracemalloc.start()
+        download()
+        out["csv_stream_peak_mb"] = tracemalloc.get_traced_memory()[1] / 1e6
+        tracemalloc.stop()
+    finally:
+        server.should_exit = True
+        thread.join(timeout=10)
+    # Built whole, as before streaming: the answers as a list, the sheet as one string.
+    out["csv_whole_ms"] = median_ms(
+        timed(lambda s: reviews.sheet_csv(reviews.stored_answers(s))), 3
+    )
+    tracemalloc.start()
+    timed(lambda s: reviews.sheet_csv(reviews.stored_answers(s)))()
+    out["csv_whole_peak_mb"] = tracemalloc.get_traced_memory()[1] / 1e6
+    tracemalloc.stop()
+    return out
 
 
 def _csrf_of(html: str) -> str:
