@@ -319,7 +319,7 @@ def test_upgrade_from_0003_backfills_and_downgrade_drops_the_sums(db_url: str) -
     assert current_revision(engine) == "0004"
     sessions = sessionmaker(engine)
     with sessions() as s:
-        assert s.scalar(select(func.count()).select_from(m.FindingReview)) > 10
+        assert (s.scalar(select(func.count()).select_from(m.FindingReview)) or 0) > 10
         check_exact(s, [1])
         check_review_score(s)
     # Back to 0003: the table and its triggers go, reviews still save; up again backfills them.

@@ -455,16 +455,18 @@ def metrics_from_reviews(
     # Per (reviewer, inspection, scene) its sums, then as metrics_of reads them: per reviewer
     # and (ROI verdicts, description scores) the count of such scenes and their sums.
     buckets: dict[tuple[int, int, int], list[int]] = {}
-    for rid, rois, halves, descs, score, answers, miss in s.execute(
+    per_scene = s.execute(
         select(
             both.c.rid,
             *(func.sum(both.c[k]) for k in ("rois", "halves", "descs", "score", "answers")),
             func.sum(both.c.missed),
         ).group_by(both.c.rid, both.c.iid, both.c.scene)
-    ):
-        b = buckets.setdefault((rid, int(rois), int(descs)), [0, 0, 0, 0, 0])
-        for i, v in enumerate((1, halves, score, answers, miss)):
-            b[i] += int(v)  # PostgreSQL sums bigints as numeric
+    )
+    for row in per_scene:
+        rid, rois, agreed, descs, score, answers, miss = (int(v) for v in row)  # PG: numeric
+        b = buckets.setdefault((rid, rois, descs), [0, 0, 0, 0, 0])
+        for i, v in enumerate((1, agreed, score, answers, miss)):
+            b[i] += v
     rows = [(*k, *v) for k, v in buckets.items()]
     return _summary(by_group, _per_reviewer(rows, _users(s)), n)
 

@@ -273,17 +273,14 @@ def backfill() -> None:
     )
 
 
-#: The sums' foreign keys are checked at commit: PostgreSQL checks a row updated twice in one
-#: transaction at once, and during an inspection's cascade its rows are updated (by the
-#: triggers) after the inspection is gone, before the cascade removes them too.
-DEFERRED = {"deferrable": True, "initially": "DEFERRED"}
-
-
 def _counts() -> list[sa.Column[int]]:
     return [sa.Column(c, sa.Integer(), nullable=False, server_default="0") for c in COUNTS]
 
 
 def upgrade() -> None:
+    # The sums' foreign keys are checked at commit: PostgreSQL checks a row updated twice in
+    # one transaction at once, and during an inspection's cascade its rows are updated (by
+    # the triggers) after the inspection is gone, before the cascade removes them too.
     op.create_table(
         SUMS,
         sa.Column("reviewer_id", sa.Integer(), nullable=False),
@@ -296,14 +293,16 @@ def upgrade() -> None:
             ["inspections.id"],
             name=op.f("fk_review_sums_inspection_id_inspections"),
             ondelete="CASCADE",
-            **DEFERRED,
+            deferrable=True,
+            initially="DEFERRED",
         ),
         sa.ForeignKeyConstraint(
             ["reviewer_id"],
             ["users.id"],
             name=op.f("fk_review_sums_reviewer_id_users"),
             ondelete="CASCADE",
-            **DEFERRED,
+            deferrable=True,
+            initially="DEFERRED",
         ),
         sa.PrimaryKeyConstraint(
             "reviewer_id", "inspection_id", "scene", name=op.f("pk_review_sums")
@@ -324,7 +323,8 @@ def upgrade() -> None:
             ["inspections.id"],
             name=op.f("fk_review_group_sums_inspection_id_inspections"),
             ondelete="CASCADE",
-            **DEFERRED,
+            deferrable=True,
+            initially="DEFERRED",
         ),
         sa.PrimaryKeyConstraint(
             "reviewer_group", "inspection_id", "scene", name=op.f("pk_review_group_sums")
