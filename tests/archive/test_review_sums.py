@@ -205,8 +205,10 @@ def random_step(s: Session, rng: np.random.Generator, counter: Iterator[int]) ->
                 s.execute(delete(m.Inspection).where(m.Inspection.id == pick(iids)))
             s.flush()
             add_inspection(s, rng, next(counter))
-    elif op == "delete_finding" and findings:
-        s.execute(delete(m.Finding).where(m.Finding.id == pick(findings)[0]))
+    elif op == "delete_finding" and fr_ids:  # a reviewed one
+        row = s.get(m.FindingReview, pick(fr_ids))
+        assert row is not None
+        s.execute(delete(m.Finding).where(m.Finding.id == row.finding_id))
     else:
         return "nothing"
     s.flush()
