@@ -6,6 +6,13 @@ Confirmed 0.5, Not Confirmed 0: agreement with the VLM's reasoning), its 1-3 des
 the ``description`` question, and "significant defects missed?" per scene the ``scene``
 question. Scenes are keyed ``mission/scene`` as in the sheets, so inspections never collide.
 Reviewers without a group are scored as the group ``ungrouped``.
+
+The metrics read running sums that the database keeps in the transaction of every change
+(revision 0004's triggers: reviews saved here, through the API or the CLI, by a script's own
+SQL, or removed by a cascade; a reviewer's group changing), so a page reads one row per group
+and scene, not every review; :func:`metrics_from_reviews` adds the same up from the reviews
+themselves and is the reference the sums are tested against. The review sheet download
+streams (:func:`iter_stored_answers`, :func:`sheet_csv_chunks`).
 """
 
 from __future__ import annotations
