@@ -32,7 +32,6 @@ import json
 import math
 import os
 import signal
-import socket
 import statistics
 import sys
 import tempfile
@@ -484,6 +483,7 @@ def measure_reviews(a: Archive, repeats: int = 5) -> dict[str, Any]:
     the change empties the app's cache); and the reviews CSV streamed by a real server (first
     byte, whole, peak Python memory by tracemalloc, server and client together) against
     building it whole as before."""
+    import socket
     import threading
     import tracemalloc
 
