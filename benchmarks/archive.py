@@ -506,6 +506,12 @@ def measure_reviews(a: Archive, repeats: int = 5) -> dict[str, Any]:
         return call
 
     out["metrics_from_sums_ms"] = median_ms(timed(reviews.metrics_of), repeats)
+    cpu = []
+    for _ in range(repeats):
+        c0 = time.process_time()
+        timed(reviews.metrics_of)()
+        cpu.append(1000.0 * (time.process_time() - c0))
+    out["metrics_from_sums_cpu_ms"] = statistics.median(cpu)
     out["metrics_from_reviews_ms"] = median_ms(timed(reviews.metrics_from_reviews), 3)
     name = f"bench-rev-{os.getpid()}"
     with a.session() as s:
@@ -519,17 +525,20 @@ def measure_reviews(a: Archive, repeats: int = 5) -> dict[str, Any]:
     client.post("/login", data=form, follow_redirects=False)
     client.get("/metrics")
     client.get(f"/metrics?inspection={insp}")
-    views: dict[str, list[float]] = {"all": [], "inspection": []}
+    views: dict[str, list[float]] = {"all": [], "inspection": [], "all_cpu": []}
     for k in range(repeats):  # a review changes, then the first view of each page
         with a.session() as s:
             me = s.scalars(select(m.User).where(m.User.username == name)).one()
             reviews.save_finding_review(s, me, fids[k % len(fids)], m.VERDICTS[k % 3], 1 + k % 3)
         for scope, path in (("all", "/metrics"), ("inspection", f"/metrics?inspection={insp}")):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             if client.get(path).status_code != 200:
                 raise RuntimeError(f"GET {path} failed")
             views[scope].append(1000.0 * (time.perf_counter() - t0))
+            if scope == "all":  # CPU time: what the wall time is on a machine not shared
+                views["all_cpu"].append(1000.0 * (time.process_time() - c0))
     out["http_metrics_first_view_after_change_ms"] = statistics.median(views["all"])
+    out["http_metrics_first_view_after_change_cpu_ms"] = statistics.median(views["all_cpu"])
     out["http_inspection_metrics_first_view_after_change_ms"] = statistics.median(
         views["inspection"]
     )
