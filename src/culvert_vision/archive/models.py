@@ -185,6 +185,24 @@ class ApiToken(Base):
     revoked_at: Mapped[datetime | None]
 
 
+class AuditEntry(Base):
+    """One change an admin made to accounts or tokens (who, what, when); never updated.
+    ``actor_name`` keeps the name when the actor's account is gone; ``detail`` says what
+    changed (never a password or a token secret)."""
+
+    __tablename__ = "audit_log"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    at: Mapped[datetime] = mapped_column(default=utcnow, index=True)
+    actor_id: Mapped[int | None] = mapped_column(ForeignKey("users.id", ondelete="SET NULL"))
+    actor_name: Mapped[str] = mapped_column(String(100))
+    #: ``user.create``, ``user.role``, ``user.disable``, ``token.revoke``, ...
+    action: Mapped[str] = mapped_column(String(50))
+    #: What it was done to: ``user:rev1``, ``token:3``.
+    target: Mapped[str] = mapped_column(String(200))
+    detail: Mapped[dict[str, Any]] = mapped_column(default=dict)
+
+
 # -- the content-addressed store -------------------------------------------------------------
 class Blob(Base):
     """One stored file content, keyed by the sha256 of the original bytes (what the journal and

@@ -4,7 +4,8 @@ Pages (:mod:`.routes_pages`): culverts with their latest condition; a culvert wi
 maps across inspections and the condition trend; an inspection's run report, live; the review
 form; the reviewer metrics (RAR, CC, DDS per group); CSV and JSON downloads. Everything is
 also JSON under ``/api/`` (:mod:`.routes_api`). The robots' ``archive push`` talks to
-``/api/push`` (:mod:`.routes_push`).
+``/api/push`` (:mod:`.routes_push`). Admins manage accounts and robot tokens on ``/admin``
+(:mod:`.routes_admin`).
 
 Who may do what: nobody without a session (pages redirect to sign-in, the API and images
 answer 401); robot tokens (``Authorization: Bearer``) only push; reviewers see and change only
@@ -118,7 +119,7 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
         raise ArchiveError(
             "the archive's web app needs the [archive] extra: pip install 'culvert-vision[archive]'"
         ) from exc
-    from culvert_vision.archive.web import routes_api, routes_pages, routes_push
+    from culvert_vision.archive.web import routes_admin, routes_api, routes_pages, routes_push
 
     ctx = make_context(archive, config)
     app = FastAPI(title="culvert-vision archive", docs_url=None, redoc_url=None, openapi_url=None)
@@ -127,6 +128,7 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
     routes_pages.add_routes(app, ctx)
     routes_api.add_routes(app, ctx)
     routes_push.add_routes(app, ctx)
+    routes_admin.add_routes(app, ctx)
     return app
 
 
