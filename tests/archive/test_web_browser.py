@@ -135,3 +135,52 @@ def test_hostile_text_stays_text_and_images_load(
         )
     widths = [browser.execute_script("return arguments[0].naturalWidth", i) for i in imgs]
     assert all(wd > 0 for wd in widths)
+
+
+def test_admin_creates_a_reviewer_who_signs_in_and_reviews(
+    browser: Any, served: tuple[WebArchive, str]
+) -> None:
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import Select
+    from sqlalchemy import func, select
+
+    from culvert_vision.archive import models as m
+
+    w, url = served
+    _sign_in(browser, url, "admin")
+    browser.find_element(By.LINK_TEXT, "Admin").click()
+    browser.find_element(By.ID, "nu-username").send_keys("newrev")
+    browser.find_element(By.ID, "nu-display").send_keys("New <b>Reviewer</b>")
+    Select(browser.find_element(By.ID, "nu-role")).select_by_value("reviewer")
+    browser.find_element(By.ID, "nu-group").send_keys("NAE")
+    browser.find_element(By.ID, "nu-password").send_keys("new-reviewer-pw")
+    browser.find_element(By.ID, "create-user").click()
+    assert "User newrev created." in browser.find_element(By.ID, "admin-message").text
+    row = browser.find_element(By.ID, "user-newrev")
+    assert "New <b>Reviewer</b>" in row.text  # markup shown as text
+    browser.find_element(By.CSS_SELECTOR, "nav.top button.link").click()  # sign out
+    assert "/login" in browser.current_url
+    browser.find_element(By.ID, "username").send_keys("newrev")
+    browser.find_element(By.ID, "password").send_keys("new-reviewer-pw")
+    browser.find_element(By.ID, "sign-in").click()
+    assert "newrev · reviewer (NAE)" in browser.find_element(By.CSS_SELECTOR, "nav.top").text
+    assert not browser.find_elements(By.LINK_TEXT, "Admin")
+    browser.find_element(By.LINK_TEXT, "synthetic").click()
+    browser.find_element(By.LINK_TEXT, "review").click()
+    form = browser.find_element(By.ID, "review-form")
+    radios = form.find_elements(By.CSS_SELECTOR, 'input[type=radio][value="Not Confirmed"]')
+    assert radios
+    for r in radios:
+        r.click()
+    browser.find_element(By.ID, "save-review").click()
+    assert "Saved" in browser.find_element(By.ID, "saved").text
+    with w.archive.session() as s:
+        uid = s.scalar(select(m.User.id).where(m.User.username == "newrev"))
+        n = s.scalar(
+            select(func.count())
+            .select_from(m.FindingReview)
+            .where(m.FindingReview.reviewer_id == uid, m.FindingReview.verdict == "Not Confirmed")
+        )
+        assert n == len(radios)
+        log = s.scalars(select(m.AuditEntry.action).where(m.AuditEntry.target == "user:newrev"))
+        assert list(log) == ["user.create"]
