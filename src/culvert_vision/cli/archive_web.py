@@ -125,7 +125,8 @@ def user_add_cmd(
     $CULVERT_VISION_ARCHIVE_PASSWORD; never given on the command line."""
     _need_web()
     from culvert_vision.archive.db import open_archive
-    from culvert_vision.archive.web.auth import check_password, create_user
+    from culvert_vision.archive.web.admin import add_user
+    from culvert_vision.archive.web.auth import check_password
 
     password = os.environ.get(PASSWORD_ENV)
     if not password:
@@ -134,7 +135,7 @@ def user_add_cmd(
         check_password(password)
         a = open_archive(db)
         with a.session() as s:
-            u = create_user(s, username, password, role, group=group, display_name=name)
+            u = add_user(s, None, username, password, role, group=group, display_name=name)
             uname, urole = u.username, u.role
     console().print(f"user {uname} ({urole}) created")
 
@@ -173,11 +174,12 @@ def user_disable_cmd(
 ) -> None:
     """Disable an account and end its sessions (its reviews stay)."""
     _need_web()
-    from sqlalchemy import delete, select
+    from sqlalchemy import select
 
     from culvert_vision.archive.db import open_archive
     from culvert_vision.archive.errors import ArchiveError
-    from culvert_vision.archive.models import AuthSession, User
+    from culvert_vision.archive.models import User
+    from culvert_vision.archive.web.admin import set_disabled
 
     with user_errors(*_errors()):
         a = open_archive(db)
@@ -185,8 +187,7 @@ def user_disable_cmd(
             u = s.scalar(select(User).where(User.username == username.strip().lower()))
             if u is None:
                 raise ArchiveError(f"no user {username!r} (see `archive user list`)")
-            u.disabled = True
-            s.execute(delete(AuthSession).where(AuthSession.user_id == u.id))
+            set_disabled(s, None, u.id, True)  # its sessions end; audited as "cli"
     console().print(f"user {username} disabled")
 
 
@@ -198,12 +199,12 @@ def token_add_cmd(
     $CULVERT_VISION_ARCHIVE_TOKEN. The archive keeps only its hash."""
     _need_web()
     from culvert_vision.archive.db import open_archive
-    from culvert_vision.archive.web.auth import create_token
+    from culvert_vision.archive.web.admin import add_token
 
     with user_errors(*_errors()):
         a = open_archive(db)
         with a.session() as s:
-            row, secret = create_token(s, name)
+            row, secret = add_token(s, None, name)
             tid = row.id
     console().print(f"token {tid} for {name} (shown once, it cannot be read back):")
     typer.echo(secret)
@@ -245,12 +246,18 @@ def token_revoke_cmd(
     """Revoke a token (the robot can no longer push with it)."""
     _need_web()
     from culvert_vision.archive.db import open_archive
-    from culvert_vision.archive.web.auth import revoke_token
+    from culvert_vision.archive.errors import ArchiveError
+    from culvert_vision.archive.web.admin import revoke
 
     with user_errors(*_errors()):
         a = open_archive(db)
         with a.session() as s:
-            revoke_token(s, token_id)
+            try:
+                revoke(s, None, token_id)
+            except LookupError:
+                raise ArchiveError(
+                    f"no token with id {token_id} (list them with `archive token list`)"
+                ) from None
     console().print(f"token {token_id} revoked")
 
 
