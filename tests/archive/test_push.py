@@ -85,7 +85,9 @@ def test_interrupted_push_resumes_without_resending(
         push_run(run_dir, "", token, culvert="synthetic", client=CutAfter(app, 3), attempts=1)
     assert _inspections(a) == 0
     res = push_run(run_dir, "", token, culvert="synthetic", client=client_for(app))
-    assert len(res.already_there) == 3 and len(res.uploaded) == n_files - 3
+    # the 3 files that arrived (and any file of the same content, which arrived with them)
+    assert len(res.already_there) >= 3
+    assert len(res.already_there) + len(res.uploaded) == n_files
     assert not set(res.already_there) & set(res.uploaded)
     assert res.created and res.inspection_id is not None and _inspections(a) == 1
     # what was imported is the run, byte for byte (the importer's manifest sha256)

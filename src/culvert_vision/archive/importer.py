@@ -8,8 +8,10 @@
    with the list, never merged (an inspection is immutable once imported).
 3. **Store**: contents not yet in the store are encoded (lossless, see :mod:`.store`) in a
    thread pool and written, before the first database statement (the transaction, which on
-   SQLite holds the write lock, stays short; a content written for an import that is then
-   refused stays in the store unlisted, and a later import of it reuses it). Then rows for
+   SQLite holds the write lock, stays short). A changed run or a run of another culvert is
+   refused before anything is written; an import that fails after writing removes the
+   contents it added that no committed row lists (``archive gc`` sweeps what a crash left).
+   Then rows for
    the inspection, its files, frames, close-ups and findings are added and the culvert's
    defect tracks stepped by this inspection (:mod:`.tracks`), all in one transaction.
 
@@ -23,13 +25,14 @@ import hashlib
 import json
 import math
 import os
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import func, select
+from sqlalchemy import Engine, func, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -211,11 +214,15 @@ def _encode(scan: RunScan, f: FileEntry) -> Encoded:
 
 
 def store_new_contents(
-    store: BlobStore, scan: RunScan, workers: int | None = None
+    store: BlobStore,
+    scan: RunScan,
+    workers: int | None = None,
+    written: dict[str, tuple[str, tuple[int, int]]] | None = None,
 ) -> tuple[dict[str, dict[str, Any]], int]:
     """Encode and write the run's contents the store does not hold yet, before any database
     work (so the database is not locked while images are encoded). Returns their Blob rows'
-    fields by sha256, and the bytes written."""
+    fields by sha256, and the bytes written; ``written`` collects each new blob's stored path
+    and file mark as it is written (also when a later one fails), for :func:`discard_unlisted`."""
     todo: dict[str, FileEntry] = {}
     for f in scan.files:
         if f.sha256 not in todo and store.find(f.sha256) is None:
@@ -226,9 +233,59 @@ def store_new_contents(
     # Pillow's encoders release the GIL, so threads use the cores without copying images.
     with ThreadPoolExecutor(max_workers=n) as pool:
         for enc in pool.map(lambda f: _encode(scan, f), todo.values()):
-            added += store.put(enc)
+            n_put = store.put(enc)
+            if n_put and written is not None:
+                written[enc.sha256] = (enc.stored_path, store.mark(enc.stored_path))
+            added += n_put
             rows[enc.sha256] = _blob_row(enc)
     return rows, added
+
+
+@contextmanager
+def _read_committed(session: Session) -> Iterator[Session | None]:
+    """A session on a connection of its own that sees only committed rows (on SQLite a
+    deferred transaction: it takes no write lock); None when the caller bound a connection."""
+    bind = session.get_bind()
+    if not isinstance(bind, Engine):
+        yield None
+        return
+    with (
+        bind.connect().execution_options(sqlite_begin="DEFERRED") as conn,
+        Session(bind=conn) as s,
+    ):
+        yield s
+
+
+def refuse_before_storing(session: Session, scan: RunScan, run: RunFolder, culvert_id: str) -> None:
+    """The refusals that need no store, checked against what is committed before a byte is
+    written: a changed run, a run already imported for another culvert, a culvert of another
+    scene. (The transaction checks all again; an unknown culvert may be the caller's own
+    uncommitted one, so it is refused there.)"""
+    with _read_committed(session) as s:
+        if s is None:
+            return
+        existing = s.scalars(
+            select(m.Inspection).where(m.Inspection.mission_id == run.mission_id)
+        ).one_or_none()
+        if existing is not None:
+            _check_existing(existing, scan, culvert_id)
+        culvert = s.get(m.Culvert, culvert_id)
+        if culvert is not None:
+            _check_scene(culvert, culvert_id, run)
+
+
+def discard_unlisted(
+    session: Session, store: BlobStore, written: dict[str, tuple[str, tuple[int, int]]]
+) -> int:
+    """After a failed import: remove the blobs it wrote that no committed row lists and no
+    other import has written again since (their file mark is unchanged). Returns how many."""
+    if not written:
+        return 0
+    with _read_committed(session) as s:
+        if s is None:
+            return 0  # cannot tell what is committed: `archive gc` sweeps them later
+        listed = set(s.scalars(select(m.Blob.sha256).where(m.Blob.sha256.in_(list(written)))))
+    return store.discard({path: mark for sha, (path, mark) in written.items() if sha not in listed})
 
 
 def _add_blob_rows(
@@ -366,6 +423,25 @@ def _finding_rows(run: RunFolder) -> list[m.Finding]:
     return rows
 
 
+def _check_existing(existing: m.Inspection, scan: RunScan, culvert_id: str) -> None:
+    """Refuse a run whose mission is imported already, for another culvert or changed."""
+    if existing.culvert_id != culvert_id:
+        raise ArchiveError(
+            f"{scan.root}: mission {existing.mission_id} is already inspection {existing.id} "
+            f"of culvert {existing.culvert_id!r}, not of {culvert_id!r}"
+        )
+    if existing.manifest_sha256 != scan.manifest_sha256:
+        raise _refuse_changed(existing, scan)
+
+
+def _check_scene(culvert: m.Culvert, culvert_id: str, run: RunFolder) -> None:
+    if culvert.scene and run.scene and culvert.scene != run.scene:
+        raise ArchiveError(
+            f"{run.path}: the run inspected scene {run.scene!r}, but culvert {culvert_id!r} is "
+            f"registered for scene {culvert.scene!r}: pass the culvert this run inspected"
+        )
+
+
 def _check_culvert(session: Session, culvert_id: str, run: RunFolder) -> m.Culvert:
     # Locks the culvert's row on PostgreSQL, so imports into one culvert take turns.
     culvert = session.scalars(
@@ -377,11 +453,7 @@ def _check_culvert(session: Session, culvert_id: str, run: RunFolder) -> m.Culve
             f"`culvert-vision archive culvert add {culvert_id} --name ... --length ... "
             "--diameter ...` (or `archive culvert add --from-yaml SCENE.yaml`)"
         )
-    if culvert.scene and run.scene and culvert.scene != run.scene:
-        raise ArchiveError(
-            f"{run.path}: the run inspected scene {run.scene!r}, but culvert {culvert_id!r} is "
-            f"registered for scene {culvert.scene!r}: pass the culvert this run inspected"
-        )
+    _check_scene(culvert, culvert_id, run)
     return culvert
 
 
@@ -429,34 +501,34 @@ def import_run(
     except (FindingsError, FileNotFoundError) as exc:
         raise ArchiveError(f"cannot import {scan.root}: {exc}") from exc
     notes = verify_recorded(scan, run)
+    refuse_before_storing(session, scan, run, culvert_id)
     # Images are encoded before the first statement, so the transaction (which on SQLite holds
     # the write lock from its start) stays short. A re-import finds every content stored.
-    blob_rows, added = store_new_contents(store, scan, workers)
-    existing = session.scalars(
-        select(m.Inspection).where(m.Inspection.mission_id == run.mission_id)
-    ).one_or_none()
-    if existing is not None:
-        if existing.culvert_id != culvert_id:
-            raise ArchiveError(
-                f"{scan.root}: mission {run.mission_id} is already inspection {existing.id} of "
-                f"culvert {existing.culvert_id!r}, not of {culvert_id!r}"
-            )
-        if existing.manifest_sha256 != scan.manifest_sha256:
-            raise _refuse_changed(existing, scan)
-        return ImportResult(existing, False, ["already imported; nothing changed"], 0, 0)
+    written: dict[str, tuple[str, tuple[int, int]]] = {}
+    try:
+        blob_rows, added = store_new_contents(store, scan, workers, written)
+        existing = session.scalars(
+            select(m.Inspection).where(m.Inspection.mission_id == run.mission_id)
+        ).one_or_none()
+        if existing is not None:
+            _check_existing(existing, scan, culvert_id)
+            return ImportResult(existing, False, ["already imported; nothing changed"], 0, 0)
 
-    _check_culvert(session, culvert_id, run)
-    _add_blob_rows(session, store, scan, blob_rows)
-    insp = add_inspection(
-        session,
-        culvert_id,
-        run,
-        scan,
-        notes=notes,
-        store_bytes_added=added,
-        imported_by=imported_by,
-        history_config=history_config,
-    )
+        _check_culvert(session, culvert_id, run)
+        _add_blob_rows(session, store, scan, blob_rows)
+        insp = add_inspection(
+            session,
+            culvert_id,
+            run,
+            scan,
+            notes=notes,
+            store_bytes_added=added,
+            imported_by=imported_by,
+            history_config=history_config,
+        )
+    except BaseException:
+        discard_unlisted(session, store, written)
+        raise
     return ImportResult(insp, True, list(insp.notes), scan.run_bytes, added)
 
 

@@ -8,8 +8,10 @@ after a mission, resumable and verified by hashes.
 3. The client asks the server to import; the server verifies every file again through the
    importer, which names the run by the same manifest sha256.
 
-A push that is interrupted (network, power, Ctrl-C) and started again sends only the files
-that had not arrived; transient network failures are retried within one push. The robot's
+A push that is interrupted (network, power, Ctrl-C) and started again sends only what had not
+arrived: whole files that had not, and of a file cut mid-way only the rest (the server keeps
+the bytes that arrived and says how many; the client sends from there with a
+``Content-Range``). Transient network failures are retried within one push. The robot's
 token comes from $CULVERT_VISION_ARCHIVE_TOKEN, never the command line, and is never printed.
 """
 
@@ -55,7 +57,10 @@ class PushResult:
     files: int
     uploaded: list[str] = field(default_factory=list)
     already_there: list[str] = field(default_factory=list)
+    #: file bytes handed to the connection (a cut upload's too)
     bytes_sent: int = 0
+    #: files sent from a byte the server already had: path -> that byte
+    resumed: dict[str, int] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
@@ -115,17 +120,45 @@ def _check(resp: Any, what: str) -> dict[str, Any]:
     return out
 
 
-def _file_chunks(path: Path, size: int, sha256: str) -> Iterator[bytes]:
-    """The file's bytes; a file that changed since the manifest fails here, not later."""
+def _file_chunks(
+    path: Path, size: int, sha256: str, start: int = 0, sent: list[int] | None = None
+) -> Iterator[bytes]:
+    """The file's bytes from ``start`` (those before are read for the hash only); a file
+    that changed since the manifest fails here, not later. ``sent[0]`` counts what went."""
     h = hashlib.sha256()
     n = 0
     with path.open("rb") as fh:
         while chunk := fh.read(CHUNK):
-            n += len(chunk)
             h.update(chunk)
-            yield chunk
+            skip = max(0, min(len(chunk), start - n))
+            n += len(chunk)
+            if skip < len(chunk):
+                if sent is not None:
+                    sent[0] += len(chunk) - skip
+                yield chunk[skip:]
     if n != size or h.hexdigest() != sha256:
         raise PushFailed(f"{path} changed while it was being pushed; push again")
+
+
+def _put_file(
+    c: Any,
+    url: str,
+    path: Path,
+    size: int,
+    sha256: str,
+    start: int,
+    headers: dict[str, str],
+    sent: list[int],
+) -> Any:
+    """One PUT of a file from byte ``start`` (all of it from 0)."""
+    h = {
+        **headers,
+        "Content-Length": str(size - start),
+        "Content-Type": "application/octet-stream",
+    }
+    if start:
+        h["Content-Range"] = f"bytes {start}-{size - 1}/{size}"
+    return c.put(url, content=_file_chunks(path, size, sha256, start, sent), headers=h)
 
 
 def push_run(
@@ -163,23 +196,26 @@ def push_run(
                     result.inspection_id = ans["inspection_id"]
                     result.mission_id = ans.get("mission_id")
                     break
+                partial = ans.get("partial") or {}
                 for path in ans["missing"]:
                     size, sha = sizes[path]
                     url = f"/api/push/{result.push_id}/files/{quote(path, safe='/')}"
-                    _check(
-                        c.put(
-                            url,
-                            content=_file_chunks(root / path, size, sha),
-                            headers={
-                                **headers,
-                                "Content-Length": str(size),
-                                "Content-Type": "application/octet-stream",
-                            },
-                        ),
-                        path,
-                    )
+                    start = int(partial.get(path, 0))
+                    if 0 < start < size:
+                        result.resumed[path] = start
+                    else:
+                        start = 0
+                    sent = [0]
+                    try:
+                        r = _put_file(c, url, root / path, size, sha, start, headers, sent)
+                        if r.status_code == 416:  # the server holds another count: ask it
+                            start = int(_check(c.get(url, headers=headers), path)["received"])
+                            result.resumed[path] = start
+                            r = _put_file(c, url, root / path, size, sha, start, headers, sent)
+                        _check(r, path)
+                    finally:
+                        result.bytes_sent += sent[0]
                     uploaded.add(path)
-                    result.bytes_sent += size
                 done = _check(
                     c.post(f"/api/push/{result.push_id}/commit", headers=headers), "import"
                 )

@@ -8,9 +8,10 @@ once, by the sha256 of its original bytes, lossless but not wasteful.
 - Text (journal, findings, mission): gzip when that saves a tenth; already compressed files
   (``.npz``, JPEG) as they are.
 
-Files are written to a temporary name and renamed, so a crash leaves no half blob; a blob
-written by an import that then failed is harmless (the next import of that content reuses it).
-Layout: ``<root>/blobs/<sha[:2]>/<sha>.<ext>``.
+Files are written to a temporary name and renamed, so a crash leaves no half blob. An import
+that fails removes the blobs it wrote that nothing lists (:meth:`BlobStore.discard`, guarded
+by each file's mark: a blob another import wrote again since is kept); what a crash left is
+swept by ``archive gc`` after a grace period. Layout: ``<root>/blobs/<sha[:2]>/<sha>.<ext>``.
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ import hashlib
 import io
 import os
 import tempfile
+import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -157,9 +160,11 @@ class BlobStore:
         return None
 
     def put(self, enc: Encoded) -> int:
-        """Write a blob unless it is there; returns the bytes added (0 if it was there)."""
+        """Write a blob unless it is there; returns the bytes added (0 if it was there, whose
+        time is then moved on: a failed import that wrote it leaves it, gc's grace restarts)."""
         dest = self.path_of(enc.stored_path)
         if dest.is_file() and dest.stat().st_size == len(enc.data):
+            self._touch(dest)
             return 0
         dest.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=dest.parent, prefix=".tmp-")
@@ -173,6 +178,43 @@ class BlobStore:
             Path(tmp).unlink(missing_ok=True)
             raise
         return len(enc.data)
+
+    @staticmethod
+    def _touch(p: Path) -> None:
+        try:
+            old = p.stat().st_mtime_ns
+            now = max(time.time_ns(), old + 1)  # a mark that differs even on coarse clocks
+            os.utime(p, ns=(now, now))
+        except OSError:
+            pass
+
+    def mark(self, stored_path: str) -> tuple[int, int]:
+        """A blob file's identity now (inode, mtime in ns): it changes when it is written
+        or reused."""
+        st = self.path_of(stored_path).stat()
+        return st.st_ino, st.st_mtime_ns
+
+    def discard(self, marks: dict[str, tuple[int, int]]) -> int:
+        """Remove the blob files of ``marks`` (stored path: the mark taken when it was
+        written) that nobody wrote or reused since; returns how many went."""
+        n = 0
+        for rel, mark in marks.items():
+            try:
+                if self.mark(rel) == mark:
+                    self.path_of(rel).unlink()
+                    n += 1
+            except FileNotFoundError:
+                continue
+        return n
+
+    def files(self) -> Iterator[tuple[str, Path]]:
+        """Every file under ``blobs/`` (temporary ones too), as (stored path, file)."""
+        base = self.root / "blobs"
+        if not base.is_dir():
+            return
+        for p in sorted(base.rglob("*")):
+            if p.is_file():
+                yield p.relative_to(self.root).as_posix(), p
 
     def read_stored(self, stored_path: str) -> bytes:
         """A blob's bytes as stored (WebP/PNG for re-encoded images, gzip for text)."""

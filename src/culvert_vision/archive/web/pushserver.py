@@ -4,9 +4,18 @@ their sha256 as they arrive, then the import.
 A push is named by the run's manifest sha256 (the importer's identity of a run: sha256 over
 its sorted ``path<TAB>sha256`` lines), so the same run pushed again, after an interruption or
 by another robot, finds the files that already arrived. Files are staged under
-``<store>/incoming/<push id>/<run name>/``: each is streamed to a temporary name, checked
+``<store>/incoming/<push id>/<run name>/``: each is streamed to a partial upload, checked
 against the manifest's size and sha256 and its type (by content, not only by name), and only
 then renamed into place, so a staged file is always a verified one.
+
+Resuming within a file: the partial upload of each (push, file sha256) is kept at
+``<push id>/partial/<sha256>`` with the bytes received so far, also when the connection drops
+mid-file. The client asks how many arrived (the manifest's answer, or ``GET``/``HEAD`` on the
+file: ``received``, header ``Upload-Offset``) and sends the rest with ``Content-Range: bytes
+START-END/SIZE``; START must be what the server holds (else 416, naming it). When the last
+byte is in, the whole file is checked as above; a partial that fails its sha256 is discarded
+with an error that says so. Pushes untouched for longer than an age limit are swept
+(:meth:`Staging.sweep`, at every manifest and by ``archive gc``).
 """
 
 from __future__ import annotations
@@ -16,7 +25,7 @@ import json
 import os
 import re
 import shutil
-import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import Any
@@ -51,6 +60,8 @@ class Limits:
     max_file_bytes: int = 256 * 1024 * 1024
     max_push_bytes: int = 8 * 1024 * 1024 * 1024
     max_files: int = 50_000
+    #: a push (its partial uploads and staged files) untouched this long is swept
+    upload_max_age_s: float = 7 * 86400.0
 
 
 @dataclass(frozen=True)
@@ -192,6 +203,49 @@ class Staging:
     def discard(self, push_id: str) -> None:
         shutil.rmtree(self.folder(push_id), ignore_errors=True)
 
+    def partial_path(self, m: Manifest, sha256: str) -> Path:
+        return self.folder(m.push_id) / "partial" / sha256
+
+    def received(self, m: Manifest, entry: ManifestFile) -> int:
+        """Bytes of ``entry`` the server holds: its size once verified, else the partial's."""
+        if (self.run_dir(m) / entry.path).is_file():
+            return entry.size
+        p = self.partial_path(m, entry.sha256)
+        return p.stat().st_size if p.is_file() else 0
+
+    def partials(self, m: Manifest) -> dict[str, int]:
+        """Missing files of which some bytes arrived: path -> bytes received."""
+        present = self.present(m)
+        out = {}
+        for f in m.files:
+            if f.path not in present:
+                n = self.received(m, f)
+                if n:
+                    out[f.path] = n
+        return out
+
+    def sweep(
+        self, max_age_s: float, *, now: float | None = None, dry_run: bool = False
+    ) -> list[str]:
+        """Remove pushes nothing touched for ``max_age_s`` (the newest file inside counts);
+        returns their folders (``incoming/<push id>``)."""
+        now = time.time() if now is None else now
+        out: list[str] = []
+        if not self.root.is_dir():
+            return out
+        for d in sorted(self.root.iterdir()):
+            if not d.is_dir() or not SHA_RE.match(d.name):
+                continue
+            try:
+                newest = max([d.stat().st_mtime, *(p.stat().st_mtime for p in d.rglob("*"))])
+            except FileNotFoundError:  # finished (or swept) meanwhile
+                continue
+            if now - newest > max_age_s:
+                out.append(f"incoming/{d.name}")
+                if not dry_run:
+                    shutil.rmtree(d, ignore_errors=True)
+        return out
+
 
 def check_content(path: str, head: bytes, data_file: Path) -> None:
     """A file's content against its type: image and array magic numbers, JSON that parses."""
@@ -206,23 +260,73 @@ def check_content(path: str, head: bytes, data_file: Path) -> None:
             raise PushError(f"{path}: not valid JSON ({exc})", 415) from None
 
 
-class Receiver:
-    """One file being received: written to a temporary name, hashed as it comes, size
-    capped; :meth:`finish` verifies and moves it into place."""
+def parse_content_range(header: str | None, size: int) -> int:
+    """The first byte a ``Content-Range: bytes START-END/SIZE`` sends (0 without one: the
+    whole file); END must be the file's last byte and SIZE the manifest's."""
+    if header is None:
+        return 0
+    m = re.fullmatch(r"bytes (\d+)-(\d+)/(\d+)", header.strip())
+    if not m:
+        raise PushError(f"Content-Range {header!r}: send 'bytes START-END/SIZE'", 400)
+    start, end, total = (int(g) for g in m.groups())
+    if total != size or end != size - 1 or start > end:
+        raise PushError(
+            f"Content-Range {header!r}: this file has {size} bytes: send 'bytes "
+            f"START-{size - 1}/{size}' with START the bytes the server has",
+            416,
+        )
+    return start
 
-    def __init__(self, staging: Staging, m: Manifest, path: str) -> None:
+
+class Receiver:
+    """One file being received into its partial upload (kept when the connection drops),
+    hashed as it comes, size capped; :meth:`finish` verifies the whole file and moves it into
+    place. One connection at a time per partial (a lock on it)."""
+
+    def __init__(self, staging: Staging, m: Manifest, path: str, start: int = 0) -> None:
+        import fcntl
+
         entry = m.by_path().get(path)
         if entry is None:
             raise PushError(f"{path} is not in this push's manifest", 404)
         self.entry = entry
+        self.staging, self.manifest = staging, m
         self.dest = staging.run_dir(m) / path
         self.dest.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=self.dest.parent, prefix=".part-")
-        self.fh = os.fdopen(fd, "wb")
-        self.tmp = Path(tmp)
+        self.partial = staging.partial_path(m, entry.sha256)
+        self.partial.parent.mkdir(parents=True, exist_ok=True)
+        self.fh = self.partial.open("ab")
+        try:
+            fcntl.flock(self.fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self.fh.close()
+            raise PushError(
+                f"{path} is being received on another connection: wait for it, then ask "
+                "again how many bytes arrived",
+                409,
+            ) from None
+        have = self.fh.seek(0, os.SEEK_END)
+        if start == 0 and have:
+            self.fh.truncate(0)  # the whole file again: start over
+            have = 0
+        if start != have:
+            self.fh.close()
+            raise PushError(
+                f"{path}: the server has {have} bytes of it, not {start}: send from byte {have}",
+                416,
+            )
         self.h = hashlib.sha256()
-        self.n = 0
         self.head = b""
+        with self.partial.open("rb") as old:  # the hash and head of what arrived before
+            while chunk := old.read(1 << 20):
+                self._note(chunk)
+        self.n = have
+        self.start = start
+
+    def _note(self, chunk: bytes) -> None:
+        if len(self.head) < 16:
+            self.head += chunk[: 16 - len(self.head)]
+        self.h.update(chunk)
 
     def write(self, chunk: bytes) -> None:
         self.n += len(chunk)
@@ -230,27 +334,44 @@ class Receiver:
             raise PushError(
                 f"{self.entry.path}: more than the {self.entry.size} bytes the manifest says", 413
             )
-        if len(self.head) < 16:
-            self.head += chunk[: 16 - len(self.head)]
-        self.h.update(chunk)
+        self._note(chunk)
         self.fh.write(chunk)
+        self.fh.flush()  # what arrived is on disk when the link drops
 
-    def finish(self) -> None:
-        self.fh.close()
-        if self.n != self.entry.size:
-            raise PushError(
-                f"{self.entry.path}: {self.n} bytes arrived, the manifest says {self.entry.size}"
-            )
+    def finish(self) -> bool:
+        """Verify and move the file into place once complete; False: more bytes to come."""
+        self.fh.flush()
+        os.fsync(self.fh.fileno())
+        if self.n < self.entry.size:
+            self.fh.close()
+            return False
         got = self.h.hexdigest()
         if got != self.entry.sha256:
             raise PushError(
                 f"{self.entry.path}: sha256 {got} differs from the manifest's "
-                f"{self.entry.sha256}; the file changed or was corrupted on the way: push again"
+                f"{self.entry.sha256}; the partial upload was discarded (the file changed or "
+                "was corrupted on the way): push again to send it whole"
             )
-        check_content(self.entry.path, self.head, self.tmp)
-        self.tmp.replace(self.dest)
+        check_content(self.entry.path, self.head, self.partial)
+        self.partial.replace(self.dest)
+        self.fh.close()
+        # the same content at another path of the run arrives with it
+        for f in self.manifest.files:
+            other = self.staging.run_dir(self.manifest) / f.path
+            if f.sha256 == self.entry.sha256 and f.path != self.entry.path and not other.exists():
+                other.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(self.dest, other)
+        return True
+
+    def keep(self) -> None:
+        """The connection dropped: keep what arrived for the resumed upload."""
+        if not self.fh.closed:
+            self.fh.flush()
+            os.fsync(self.fh.fileno())
+            self.fh.close()
 
     def abort(self) -> None:
+        """The bytes are wrong (too many, bad hash, wrong type): discard the partial."""
         if not self.fh.closed:
             self.fh.close()
-        self.tmp.unlink(missing_ok=True)
+        self.partial.unlink(missing_ok=True)

@@ -1,5 +1,7 @@
 """The server side of ``archive push`` under ``/api/push`` (robot tokens only): the manifest,
-each file verified as it arrives, then the import (see :mod:`.pushserver`)."""
+each file verified as it arrives (resumable within a file: ``GET``/``HEAD`` says how many
+bytes arrived, ``PUT`` with ``Content-Range`` sends the rest), then the import (see
+:mod:`.pushserver`)."""
 
 from __future__ import annotations
 
@@ -14,7 +16,7 @@ from culvert_vision.archive.web.context import (
     HttpError,
     WebContext,
 )
-from culvert_vision.archive.web.pushserver import PushError, Receiver
+from culvert_vision.archive.web.pushserver import PushError, Receiver, parse_content_range
 
 
 def add_routes(app: FastAPI, ctx: WebContext) -> None:
@@ -58,6 +60,7 @@ def add_routes(app: FastAPI, ctx: WebContext) -> None:
                     "present": [f.path for f in m.files],
                     "imported": True,
                 }
+            ctx.staging.sweep(ctx.cfg.limits.upload_max_age_s)
             ctx.staging.open(m)
             present = ctx.staging.present(m)
             return {
@@ -66,32 +69,66 @@ def add_routes(app: FastAPI, ctx: WebContext) -> None:
                 "imported": False,
                 "missing": [f.path for f in m.files if f.path not in present],
                 "present": sorted(present),
+                # missing files of which some bytes arrived: send from there
+                "partial": ctx.staging.partials(m),
             }
 
         return await run_in_threadpool(answer)
 
+    @app.api_route("/api/push/{push_id}/files/{path:path}", methods=["GET", "HEAD"])
+    async def push_file_status(request: Request, push_id: str, path: str) -> Any:
+        """How many bytes of a file arrived (JSON, and the ``Upload-Offset`` header)."""
+        from fastapi.responses import JSONResponse
+
+        await run_in_threadpool(robot, request)
+        m = ctx.staging.manifest(push_id, ctx.cfg.limits)
+        entry = m.by_path().get(path)
+        if entry is None:
+            raise PushError(f"{path} is not in this push's manifest", 404)
+        n = ctx.staging.received(m, entry)
+        return JSONResponse(
+            {"path": path, "size": entry.size, "received": n, "complete": n == entry.size},
+            headers={"Upload-Offset": str(n)},
+        )
+
     @app.put("/api/push/{push_id}/files/{path:path}")
     async def push_file(request: Request, push_id: str, path: str) -> Any:
+        from starlette.requests import ClientDisconnect
+
         await run_in_threadpool(robot, request)
         m = ctx.staging.manifest(push_id, ctx.cfg.limits)
         declared = request.headers.get("content-length")
         entry = m.by_path().get(path)
         if entry is None:
             raise PushError(f"{path} is not in this push's manifest", 404)
-        if declared is not None and declared.isdigit() and int(declared) != entry.size:
+        start = parse_content_range(request.headers.get("content-range"), entry.size)
+        rest = entry.size - start
+        if declared is not None and declared.isdigit() and int(declared) != rest:
             raise PushError(
-                f"{path}: Content-Length {declared} differs from the manifest's {entry.size} bytes",
-                413 if int(declared) > entry.size else 422,
+                f"{path}: Content-Length {declared} differs from the {rest} bytes the manifest "
+                f"says are left from byte {start}",
+                413 if int(declared) > rest else 422,
             )
-        rec = Receiver(ctx.staging, m, path)
+        rec = await run_in_threadpool(Receiver, ctx.staging, m, path, start)
         try:
             async for chunk in request.stream():
                 rec.write(chunk)
-            rec.finish()
-        except BaseException:
+            complete = rec.finish()
+        except PushError:
             rec.abort()
             raise
-        return {"path": path, "sha256": entry.sha256, "verified": True}
+        except ClientDisconnect:
+            rec.keep()  # the resumed upload sends the rest
+            raise PushError(f"{path}: the connection dropped after {rec.n} bytes", 400) from None
+        except BaseException:
+            rec.keep()
+            raise
+        return {
+            "path": path,
+            "sha256": entry.sha256,
+            "received": rec.n,
+            "verified": complete,
+        }
 
     @app.post("/api/push/{push_id}/commit")
     async def push_commit(request: Request, push_id: str) -> Any:
