@@ -1,5 +1,5 @@
 """CLI commands of the archive: ``culvert-vision archive init | upgrade | culvert add | culvert
-list | import | inspections``; the web app's commands (serve, push, users, tokens) are added by
+list | import | inspections | gc``; the web app's commands (serve, push, users, tokens) are added by
 ``cli/archive_web.py``."""
 
 from __future__ import annotations
@@ -235,6 +235,62 @@ def import_cmd(
         c.print(f"[yellow]note:[/] {n}")
 
 
+def gc_cmd(
+    db: str | None = DB_OPTION,
+    grace_hours: float = typer.Option(
+        24.0,
+        "--grace-hours",
+        min=0.0,
+        help="keep unlisted blobs younger than this (an import may be writing them now)",
+    ),
+    upload_days: float = typer.Option(
+        7.0, "--upload-days", min=0.0, help="remove push uploads untouched for this long"
+    ),
+    dry_run: bool = typer.Option(False, "--dry-run", help="list what would go, remove nothing"),
+    verify: bool = typer.Option(
+        True, "--verify/--no-verify", help="read every listed blob back and check its hash"
+    ),
+    as_json: bool = JSON_OPTION,
+) -> None:
+    """Sweep the blob store: remove blobs no inspection lists (older than the grace period)
+    and stale push uploads, and check every listed blob's hash. A listed blob is never
+    removed; a missing or damaged one is reported (exit 2)."""
+    _need_extra()
+    from culvert_vision.archive.db import open_archive
+    from culvert_vision.archive.gc import collect
+
+    with user_errors(*_errors()):
+        a = open_archive(db)
+        rep = collect(
+            a, grace_hours=grace_hours, upload_days=upload_days, dry_run=dry_run, verify=verify
+        )
+    if as_json:
+        print_json(rep.to_json())
+    else:
+        c = console()
+        verb = "would remove" if dry_run else "removed"
+        for rel in rep.unlisted_files:
+            c.print(f"{verb} unlisted {rel}")
+        for rel in rep.unreferenced_blobs:
+            c.print(f"{verb} unreferenced {rel}")
+        for rel in rep.stale_uploads:
+            c.print(f"{verb} stale upload {rel}")
+        c.print(
+            f"{verb} {len(rep.unlisted_files) + len(rep.unreferenced_blobs)} blob file(s), "
+            f"{_mb(rep.bytes_freed)}, and {len(rep.stale_uploads)} upload(s); kept "
+            f"{rep.kept_young} younger than {grace_hours:g} h"
+            + (f"; checked {rep.checked} listed blob(s)" if verify else "")
+        )
+    if not rep.ok:
+        bad = [f"{p}: missing" for p in rep.missing] + rep.damaged
+        console().print(
+            f"[bold red]error:[/] {len(bad)} listed blob(s) missing or damaged "
+            f"({'; '.join(bad[:5])}{' …' if len(bad) > 5 else ''}): restore the store "
+            f"{a.store_root} from a backup"
+        )
+        raise typer.Exit(2)
+
+
 def build_archive_app() -> typer.Typer:
     app = typer.Typer(
         help="The inspection archive: culverts, inspections, defect tracks (SQLite/PostgreSQL).",
@@ -247,6 +303,7 @@ def build_archive_app() -> typer.Typer:
     culvert_app.command("add")(culvert_add)
     culvert_app.command("list")(culvert_list)
     app.command("import")(import_cmd)
+    app.command("gc")(gc_cmd)
     _register_web(app)
     return app
 
