@@ -8,11 +8,13 @@ from __future__ import annotations
 import hashlib
 import json
 import shutil
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import httpx
+import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import func, select
@@ -252,3 +254,203 @@ def test_cli_push_over_a_real_socket(
                 == 303
             )
     assert _inspections(a) == 1
+
+
+# -- resuming within a file ---------------------------------------------------------------------
+class CutMidFile(httpx.BaseTransport):
+    """A real connection whose first upload of ``path`` is cut after ``cut_at`` bytes: the
+    bytes go out, the server is given time to write them (its status says so), then the link
+    drops (``httpx.WriteError``), as when the robot loses its radio mid-file."""
+
+    def __init__(self, url: str, token: str, path: str, cut_at: int) -> None:
+        self.inner = httpx.HTTPTransport()
+        self.url, self.token, self.path, self.cut_at = url, token, path, cut_at
+        self.cut = False
+
+    def _wait_for_server(self, status_url: str) -> None:
+        with httpx.Client(base_url=self.url) as h:
+            for _ in range(200):
+                got = h.get(status_url, headers={"Authorization": f"Bearer {self.token}"})
+                if got.json()["received"] >= self.cut_at:
+                    return
+                time.sleep(0.02)
+        raise AssertionError("the server never held the bytes sent before the cut")
+
+    def handle_request(self, request: httpx.Request) -> httpx.Response:
+        if request.method == "PUT" and request.url.path.endswith("/" + self.path) and not self.cut:
+            self.cut = True
+            body, status_url = request.stream, request.url.path
+
+            def cut_stream() -> Iterator[bytes]:
+                n = 0
+                for chunk in body:  # type: ignore[union-attr]
+                    take = chunk[: self.cut_at - n]
+                    n += len(take)
+                    if take:
+                        yield take
+                    if n >= self.cut_at:
+                        self._wait_for_server(status_url)
+                        raise httpx.WriteError("link lost mid-file")
+
+            request.stream = _Iter(cut_stream())
+        return self.inner.handle_request(request)
+
+    def close(self) -> None:
+        self.inner.close()
+
+
+class _Iter(httpx.SyncByteStream):
+    def __init__(self, it: Iterator[bytes]) -> None:
+        self.it = it
+
+    def __iter__(self) -> Iterator[bytes]:
+        return self.it
+
+
+def _record(a: Archive, inspection_id: int) -> dict[str, Any]:
+    """What an inspection is, byte for byte: its files, blobs and findings."""
+    with a.session() as s:
+        insp = s.get(m.Inspection, inspection_id)
+        assert insp is not None
+        return {
+            "manifest": insp.manifest_sha256,
+            "files": [(f.path, f.sha256, f.size_bytes) for f in insp.files],
+            "blobs": sorted(
+                (f.blob.sha256, f.blob.encoding, f.blob.stored_bytes) for f in insp.files
+            ),
+            "findings": [f.data for f in insp.findings],
+            "frames": [(f.path, f.sha256) for f in insp.frames],
+            "closeups": [(c.path, c.sha256) for c in insp.closeups],
+        }
+
+
+def test_push_cut_mid_file_resumes_with_only_the_rest(
+    archive: tuple[Archive, str], run_dir: Path, tmp_path: Path
+) -> None:
+    a, token = archive
+    files = build_manifest(run_dir, "synthetic")["files"]
+    big = max(files, key=lambda f: f["size"])
+    cut_at = big["size"] // 3
+    assert cut_at > 1000
+    auth = {"Authorization": f"Bearer {token}"}
+    with real_server(create_app(a)) as url:
+        cutting = httpx.Client(base_url=url, transport=CutMidFile(url, token, big["path"], cut_at))
+        with pytest.raises(PushFailed, match="push again"):
+            push_run(run_dir, url, token, culvert="synthetic", client=cutting, attempts=1)
+        cutting.close()
+        with httpx.Client(base_url=url) as h:
+            ans = h.post("/api/push", json=build_manifest(run_dir, "synthetic"), headers=auth)
+            ans = ans.json()
+            assert ans["partial"] == {big["path"]: cut_at}  # kept across the drop
+            status = h.head(f"/api/push/{ans['push_id']}/files/{big['path']}", headers=auth)
+            assert status.headers["Upload-Offset"] == str(cut_at)
+        missing = [f for f in files if f["path"] in ans["missing"]]
+        res = push_run(run_dir, url, token, culvert="synthetic")
+    assert res.created and res.resumed == {big["path"]: cut_at}
+    # only the rest of the cut file went again, and the files that had not arrived
+    assert res.bytes_sent == sum(f["size"] for f in missing) - cut_at
+    assert big["path"] in res.uploaded
+    # the same inspection as one pushed in one go into another archive
+    b = init_archive(f"sqlite:///{tmp_path / 'other.db'}")
+    try:
+        with b.session() as s:
+            add_culvert(
+                s,
+                parse_spec({"id": "synthetic", "name": "S", "length_m": 15.0, "diameter_m": 1.2}),
+            )
+            _, tok_b = create_token(s, "spot-02")
+        once = push_run(run_dir, "", tok_b, culvert="synthetic", client=client_for(create_app(b)))
+        assert once.bytes_sent == sum(f["size"] for f in files) and not once.resumed
+        assert res.inspection_id is not None and once.inspection_id is not None
+        assert _record(a, res.inspection_id) == _record(b, once.inspection_id)
+    finally:
+        b.dispose()
+    assert not (a.store_root / "incoming" / res.push_id).exists()
+
+
+def test_content_range_pieces_offsets_and_a_bad_partial(
+    archive: tuple[Archive, str], tmp_path: Path
+) -> None:
+    a, token = archive
+    c = TestClient(create_app(a), base_url="https://testserver")
+    auth = {"Authorization": f"Bearer {token}"}
+    rng = np.random.default_rng(5)
+    png = b"\x89PNG\r\n\x1a\n" + rng.integers(0, 256, 3000, dtype=np.uint8).tobytes()
+    other = b"\x89PNG\r\n\x1a\n" + rng.integers(0, 256, 3000, dtype=np.uint8).tobytes()
+    findings = json.dumps({"findings": []}).encode()
+
+    def entry(path: str, data: bytes) -> dict[str, Any]:
+        return {"path": path, "size": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+
+    ans = _start(
+        c,
+        token,
+        [
+            entry("findings.json", findings),
+            entry("frames/W00.png", png),
+            entry("frames/W01.png", other),
+        ],
+    )
+    pid = ans["push_id"]
+    url = f"/api/push/{pid}/files/frames/W00.png"
+    # a first piece (the connection gave out after 1000 bytes): kept, not yet verified
+    r = c.put(url, content=png[:1000], headers=auth)
+    assert r.status_code == 200 and r.json() == {
+        "path": "frames/W00.png",
+        "sha256": entry("x", png)["sha256"],
+        "received": 1000,
+        "verified": False,
+    }
+    assert c.get(url, headers=auth).json()["received"] == 1000
+    assert _start(
+        c,
+        token,
+        [
+            entry("findings.json", findings),
+            entry("frames/W00.png", png),
+            entry("frames/W01.png", other),
+        ],
+    )["partial"] == {"frames/W00.png": 1000}
+    size = len(png)
+    # a resumed piece must start where the server is
+    r = c.put(
+        url, content=png[500:], headers={**auth, "Content-Range": f"bytes 500-{size - 1}/{size}"}
+    )
+    assert r.status_code == 416 and "has 1000 bytes" in r.json()["detail"]
+    for bad, status in ((f"bytes 1000-{size}/{size + 1}", 416), ("bytes=1000-", 400)):
+        r = c.put(url, content=png[1000:], headers={**auth, "Content-Range": bad})
+        assert r.status_code == status, bad
+    assert c.get(url, headers=auth).json()["received"] == 1000  # refusals keep the partial
+    r = c.put(
+        url, content=png[1000:], headers={**auth, "Content-Range": f"bytes 1000-{size - 1}/{size}"}
+    )
+    assert r.status_code == 200 and r.json()["verified"]
+    assert c.get(url, headers=auth).json() == {
+        "path": "frames/W00.png",
+        "size": size,
+        "received": size,
+        "complete": True,
+    }
+    # a partial whose rest does not fit its hash is discarded, with an error saying so
+    url1 = f"/api/push/{pid}/files/frames/W01.png"
+    assert c.put(url1, content=other[:2000], headers=auth).json()["received"] == 2000
+    r = c.put(
+        url1,
+        content=b"\0" * (size - 2000),
+        headers={**auth, "Content-Range": f"bytes 2000-{size - 1}/{size}"},
+    )
+    assert r.status_code == 422 and "partial upload was discarded" in r.json()["detail"]
+    assert c.get(url1, headers=auth).json()["received"] == 0
+    assert not list((a.store_root / "incoming" / pid / "partial").iterdir())
+    # a whole PUT (no Content-Range) starts over whatever was there
+    assert c.put(url1, content=other[:10], headers=auth).json()["received"] == 10
+    assert c.put(url1, content=other, headers=auth).json()["verified"]
+    # pushes nobody touched for longer than the limit are swept
+    from culvert_vision.archive.web.pushserver import Staging
+
+    staging = Staging(a.store_root / "incoming")
+    assert staging.sweep(3600.0) == []
+    assert staging.sweep(3600.0, now=time.time() + 7200.0, dry_run=True) == [f"incoming/{pid}"]
+    assert (a.store_root / "incoming" / pid).exists()
+    assert staging.sweep(3600.0, now=time.time() + 7200.0) == [f"incoming/{pid}"]
+    assert not (a.store_root / "incoming" / pid).exists()

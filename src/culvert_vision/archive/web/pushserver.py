@@ -260,22 +260,22 @@ def check_content(path: str, head: bytes, data_file: Path) -> None:
             raise PushError(f"{path}: not valid JSON ({exc})", 415) from None
 
 
-def parse_content_range(header: str | None, size: int) -> int:
-    """The first byte a ``Content-Range: bytes START-END/SIZE`` sends (0 without one: the
-    whole file); END must be the file's last byte and SIZE the manifest's."""
+def parse_content_range(header: str | None, size: int) -> tuple[int, int]:
+    """The first and last byte a ``Content-Range: bytes START-END/SIZE`` sends (without one:
+    the whole file); SIZE must be the manifest's. A piece may end before the file does."""
     if header is None:
-        return 0
+        return 0, size - 1
     m = re.fullmatch(r"bytes (\d+)-(\d+)/(\d+)", header.strip())
     if not m:
         raise PushError(f"Content-Range {header!r}: send 'bytes START-END/SIZE'", 400)
     start, end, total = (int(g) for g in m.groups())
-    if total != size or end != size - 1 or start > end:
+    if total != size or end >= size or start > end:
         raise PushError(
             f"Content-Range {header!r}: this file has {size} bytes: send 'bytes "
             f"START-{size - 1}/{size}' with START the bytes the server has",
             416,
         )
-    return start
+    return start, end
 
 
 class Receiver:
@@ -283,7 +283,9 @@ class Receiver:
     hashed as it comes, size capped; :meth:`finish` verifies the whole file and moves it into
     place. One connection at a time per partial (a lock on it)."""
 
-    def __init__(self, staging: Staging, m: Manifest, path: str, start: int = 0) -> None:
+    def __init__(
+        self, staging: Staging, m: Manifest, path: str, start: int = 0, end: int | None = None
+    ) -> None:
         import fcntl
 
         entry = m.by_path().get(path)
@@ -322,6 +324,8 @@ class Receiver:
                 self._note(chunk)
         self.n = have
         self.start = start
+        #: bytes this request may bring the file to (its Content-Range's end)
+        self.limit = entry.size if end is None else min(entry.size, end + 1)
 
     def _note(self, chunk: bytes) -> None:
         if len(self.head) < 16:
@@ -330,9 +334,12 @@ class Receiver:
 
     def write(self, chunk: bytes) -> None:
         self.n += len(chunk)
-        if self.n > self.entry.size:
+        if self.n > self.limit:
             raise PushError(
-                f"{self.entry.path}: more than the {self.entry.size} bytes the manifest says", 413
+                f"{self.entry.path}: more than the {self.entry.size} bytes the manifest says"
+                if self.limit == self.entry.size
+                else f"{self.entry.path}: more bytes than the Content-Range says",
+                413,
             )
         self._note(chunk)
         self.fh.write(chunk)

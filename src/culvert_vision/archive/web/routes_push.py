@@ -101,15 +101,16 @@ def add_routes(app: FastAPI, ctx: WebContext) -> None:
         entry = m.by_path().get(path)
         if entry is None:
             raise PushError(f"{path} is not in this push's manifest", 404)
-        start = parse_content_range(request.headers.get("content-range"), entry.size)
-        rest = entry.size - start
-        if declared is not None and declared.isdigit() and int(declared) != rest:
+        start, end = parse_content_range(request.headers.get("content-range"), entry.size)
+        rest = end + 1 - start
+        # fewer is a cut piece (the next PUT goes on from there); more cannot be this file
+        if declared is not None and declared.isdigit() and int(declared) > rest:
             raise PushError(
-                f"{path}: Content-Length {declared} differs from the {rest} bytes the manifest "
-                f"says are left from byte {start}",
-                413 if int(declared) > rest else 422,
+                f"{path}: Content-Length {declared} is over the {rest} bytes from byte "
+                f"{start} to {end} (the manifest says {entry.size} in all)",
+                413,
             )
-        rec = await run_in_threadpool(Receiver, ctx.staging, m, path, start)
+        rec = await run_in_threadpool(Receiver, ctx.staging, m, path, start, end)
         try:
             async for chunk in request.stream():
                 rec.write(chunk)
