@@ -22,7 +22,7 @@ from culvert_vision.archive.db import Archive, init_archive
 from culvert_vision.archive.importer import import_run
 from culvert_vision.archive.web import admin
 from culvert_vision.archive.web.app import create_app
-from culvert_vision.archive.web.auth import create_token, create_user, sha256_hex
+from culvert_vision.archive.web.auth import create_token, hash_password, sha256_hex
 
 MARKUP = '<script>alert("pwned")</script><img src=x onerror=alert(1)>'
 NEW_PASSWORD = "a-brand-new-password"
@@ -46,10 +46,17 @@ API_CHANGES = [
 ]
 
 
+@pytest.fixture(scope="module")
+def hashes() -> dict[str, str]:
+    """The accounts' argon2 hashes, made once (each costs a tenth of a second on purpose)."""
+    return {name: hash_password(pw) for name, pw in PASSWORDS.items()}
+
+
 @pytest.fixture
-def arch(tmp_path: Path, small_run: Path) -> Iterator[Archive]:
-    """An archive with one small inspection, every account of ROLES and one robot token."""
-    a = init_archive(f"sqlite:///{tmp_path / 'archive.db'}", tmp_path / "store")
+def arch(db_url: str, tmp_path: Path, hashes: dict[str, str]) -> Iterator[Archive]:
+    """An archive with a culvert, every account of ROLES and one robot token (on SQLite and
+    on PostgreSQL)."""
+    a = init_archive(db_url, tmp_path / "store")
     with a.session() as s:
         add_culvert(
             s,
@@ -57,9 +64,10 @@ def arch(tmp_path: Path, small_run: Path) -> Iterator[Archive]:
                 {"id": "synthetic", "name": "Synthetic", "length_m": 12.0, "diameter_m": 1.2}
             ),
         )
-        import_run(s, a.store_root, small_run, "synthetic")
         for name, (role, group) in ROLES.items():
-            create_user(s, name, PASSWORDS[name], role, group=group)
+            s.add(
+                m.User(username=name, password_hash=hashes[name], role=role, reviewer_group=group)
+            )
         create_token(s, "spot-01")
     yield a
     a.dispose()
@@ -281,7 +289,9 @@ def test_admin_forms_and_calls_without_their_csrf_token_are_refused(arch: Archiv
         assert s.scalar(select(func.count()).select_from(m.ApiToken)) == 1
 
 
-def test_disabled_users_session_ends_and_their_reviews_stay(arch: Archive) -> None:
+def test_disabled_users_session_ends_and_their_reviews_stay(arch: Archive, small_run: Path) -> None:
+    with arch.session() as s:
+        import_run(s, arch.store_root, small_run, "synthetic")
     app = create_app(arch)
     c = client_for(app, "admin")
     rev = client_for(app, "rev1")
