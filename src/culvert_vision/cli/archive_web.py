@@ -73,17 +73,27 @@ def serve_cmd(
         help="send the session cookie over plain http to other hosts than this one "
         "(only on a trusted network; put TLS in front instead)",
     ),
+    upload_days: float = typer.Option(
+        7.0,
+        "--upload-days",
+        min=0.0,
+        help="sweep push uploads (partial files of a cut push) untouched for this many days",
+    ),
 ) -> None:
     """The web app: culverts, wall maps across inspections, live reports, reviews and
     reviewer metrics, CSV/JSON downloads, the JSON API under /api/, and push uploads."""
     _need_web()
     from culvert_vision.archive.db import open_archive
     from culvert_vision.archive.web.app import WebConfig, serve
+    from culvert_vision.archive.web.pushserver import Limits
 
     with user_errors(*_errors()):
         a = open_archive(db)
     console().print(f"serving the archive on http://{host}:{port}/ (Ctrl-C stops)")
-    serve(a, host, port, WebConfig(secure_cookies=not insecure_cookie))
+    cfg = WebConfig(
+        secure_cookies=not insecure_cookie, limits=Limits(upload_max_age_s=upload_days * 86400.0)
+    )
+    serve(a, host, port, cfg)
 
 
 def push_cmd(
@@ -109,6 +119,7 @@ def push_cmd(
         f"{res.mission_id}: {done} as inspection {res.inspection_id} of {res.culvert_id}; "
         f"sent {len(res.uploaded)} of {res.files} files ({res.bytes_sent / 1e6:.1f} MB), "
         f"{len(res.already_there)} were there already"
+        + (f"; {len(res.resumed)} resumed mid-file" if res.resumed else "")
     )
 
 
