@@ -476,3 +476,26 @@ def test_markup_in_names_and_groups_stays_text(arch: Archive) -> None:
     assert r.status_code == 422 and "<script>alert" not in r.text and "&lt;script&gt;" in r.text
     # the message after a redirect fills in the name as text too
     assert "<script>" not in c.get("/admin", params={"done": "created", "who": MARKUP}).text
+
+
+def test_a_changed_reviewer_group_shows_in_the_metrics(arch: Archive, small_run: Path) -> None:
+    with arch.session() as s:
+        import_run(s, arch.store_root, small_run, "synthetic")
+    app = create_app(arch)
+    rev = client_for(app, "rev1")
+    fid = rev.get("/api/inspections/1").json()["findings"][0]["id"]
+    r = rev.post(
+        "/api/reviews",
+        json={"finding_id": fid, "verdict": "Confirmed", "description_score": 3},
+        headers={"X-CSRF-Token": _api_token(rev)},
+    )
+    assert r.status_code == 200
+    c = client_for(app, "admin")
+    assert set(c.get("/api/metrics").json()["per_group"]) == {"NAE"}
+    r = c.patch(
+        f"/api/admin/users/{_uid(arch, 'rev1')}",
+        json={"group": "SME"},
+        headers={"X-CSRF-Token": _api_token(c)},
+    )
+    assert r.status_code == 200
+    assert set(c.get("/api/metrics").json()["per_group"]) == {"SME"}

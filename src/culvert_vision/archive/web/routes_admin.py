@@ -17,6 +17,7 @@ from culvert_vision.archive.errors import ArchiveError
 from culvert_vision.archive.models import ROLES, User
 from culvert_vision.archive.web import admin, auth
 from culvert_vision.archive.web.context import HttpError, WebContext, Who
+from culvert_vision.archive.web.reviews import MetricsCache
 
 #: What a redirect after a form says (a fixed text; only the user's name is filled in).
 DONE = {
@@ -41,6 +42,12 @@ def admin_of(ctx: WebContext, request: Request, s: Session) -> Who:
     if w.user is None or w.user.role != "admin":
         raise HttpError(403, "only admins manage accounts and tokens")
     return w
+
+
+def regrouped(ctx: WebContext) -> None:
+    """A reviewer's group or role changed: the cached metrics (kept per review state) are
+    summed by group, so this app sums them again."""
+    ctx.metrics = MetricsCache()
 
 
 def _actor(w: Who) -> User:
@@ -128,6 +135,7 @@ def add_page_routes(app: FastAPI, ctx: WebContext) -> None:
             if "display_name" in f:
                 kw["display_name"] = f["display_name"]
             u = admin.change_user(s, _actor(w), user_id, **kw)
+            regrouped(ctx)
             return back("changed", u.username)
 
         return await run_form(request, change)
@@ -248,6 +256,7 @@ def add_api_routes(app: FastAPI, ctx: WebContext) -> None:
                 )
             kw = {k: d[k] for k in ("role", "group", "display_name") if k in d}
             u = admin.change_user(s, _actor(w), user_id, **kw)
+            regrouped(ctx)
             if "disabled" in d:
                 if not isinstance(d["disabled"], bool):
                     raise ArchiveError("disabled must be true or false")
