@@ -57,6 +57,16 @@ def test_first_admin_and_a_reviewer(db: str, monkeypatch: pytest.MonkeyPatch) ->
     assert res.exit_code == 0
     with a.session() as s:
         assert authenticate(s, "bob", "reviewer-password") is None
+    # the only admin is not disabled, not even from the server's command line
+    res = run.invoke(cli, ["archive", "user", "disable", "alice", "--db", db])
+    assert res.exit_code == 2 and "last enabled admin" in res.output
+    with a.session() as s:  # the command line's changes are in the audit log too
+        log = [(e.actor_name, e.action, e.target) for e in s.scalars(select(m.AuditEntry))]
+    assert log == [
+        ("cli", "user.create", "user:alice"),
+        ("cli", "user.create", "user:bob"),
+        ("cli", "user.disable", "user:bob"),
+    ]
     a.dispose()
 
 
