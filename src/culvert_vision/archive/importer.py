@@ -25,19 +25,19 @@ import hashlib
 import json
 import math
 import os
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from concurrent.futures import ThreadPoolExecutor
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import Engine, func, select
+from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from culvert_vision.archive import models as m
 from culvert_vision.archive.errors import ArchiveError
+from culvert_vision.archive.gc import discard_unlisted, read_committed
 from culvert_vision.archive.store import BlobStore, Encoded, encode_file
 from culvert_vision.archive.tracks import camera_json, update_tracks
 from culvert_vision.report.history import HistoryConfig, View
@@ -222,7 +222,7 @@ def store_new_contents(
     """Encode and write the run's contents the store does not hold yet, before any database
     work (so the database is not locked while images are encoded). Returns their Blob rows'
     fields by sha256, and the bytes written; ``written`` collects each new blob's stored path
-    and file mark as it is written (also when a later one fails), for :func:`discard_unlisted`."""
+    and file mark as it is written (also when a later one fails), for ``gc.discard_unlisted``."""
     todo: dict[str, FileEntry] = {}
     for f in scan.files:
         if f.sha256 not in todo and store.find(f.sha256) is None:
@@ -241,27 +241,12 @@ def store_new_contents(
     return rows, added
 
 
-@contextmanager
-def _read_committed(session: Session) -> Iterator[Session | None]:
-    """A session on a connection of its own that sees only committed rows (on SQLite a
-    deferred transaction: it takes no write lock); None when the caller bound a connection."""
-    bind = session.get_bind()
-    if not isinstance(bind, Engine):
-        yield None
-        return
-    with (
-        bind.connect().execution_options(sqlite_begin="DEFERRED") as conn,
-        Session(bind=conn) as s,
-    ):
-        yield s
-
-
 def refuse_before_storing(session: Session, scan: RunScan, run: RunFolder, culvert_id: str) -> None:
     """The refusals that need no store, checked against what is committed before a byte is
     written: a changed run, a run already imported for another culvert, a culvert of another
     scene. (The transaction checks all again; an unknown culvert may be the caller's own
     uncommitted one, so it is refused there.)"""
-    with _read_committed(session) as s:
+    with read_committed(session) as s:
         if s is None:
             return
         existing = s.scalars(
@@ -272,20 +257,6 @@ def refuse_before_storing(session: Session, scan: RunScan, run: RunFolder, culve
         culvert = s.get(m.Culvert, culvert_id)
         if culvert is not None:
             _check_scene(culvert, culvert_id, run)
-
-
-def discard_unlisted(
-    session: Session, store: BlobStore, written: dict[str, tuple[str, tuple[int, int]]]
-) -> int:
-    """After a failed import: remove the blobs it wrote that no committed row lists and no
-    other import has written again since (their file mark is unchanged). Returns how many."""
-    if not written:
-        return 0
-    with _read_committed(session) as s:
-        if s is None:
-            return 0  # cannot tell what is committed: `archive gc` sweeps them later
-        listed = set(s.scalars(select(m.Blob.sha256).where(m.Blob.sha256.in_(list(written)))))
-    return store.discard({path: mark for sha, (path, mark) in written.items() if sha not in listed})
 
 
 def _add_blob_rows(
