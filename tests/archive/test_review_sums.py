@@ -23,6 +23,7 @@ from culvert_vision.archive.db import (
     Archive,
     current_revision,
     downgrade,
+    head_revision,
     init_archive,
     make_engine,
     upgrade,
@@ -318,7 +319,7 @@ def test_upgrade_from_0003_backfills_and_downgrade_drops_the_sums(db_url: str) -
     assert not inspect(engine).has_table("review_sums")
     _reviews_at_0003(db_url, np.random.default_rng(3))
     upgrade(engine)
-    assert current_revision(engine) == "0004"
+    assert current_revision(engine) == head_revision(engine)
     sessions = sessionmaker(engine)
     with sessions() as s:
         assert (s.scalar(select(func.count()).select_from(m.FindingReview)) or 0) > 10
