@@ -1,7 +1,7 @@
 """The admin page's audit log: who changed which account or robot token, when, and how.
 
 Revision ID: 0005
-Revises: 0003 (on branch ``admin``; rechain onto 0004 when review-metric sums land)
+Revises: 0004
 Create Date: 2026-12-15
 """
 
@@ -11,7 +11,7 @@ import sqlalchemy as sa
 from alembic import op
 
 revision = "0005"
-down_revision = "0003"
+down_revision = "0004"
 branch_labels = None
 depends_on = None
 
