@@ -4,7 +4,8 @@ scenes.
 
 What is scored is what a mission would report. Camera-1 is rendered at the mission's
 waypoints (every ``--spacing`` m from the portal, flood light on, sensor and stereo noise as
-simulated); the offline proposer runs on each frame; every ROI is placed on the wall as the
+simulated); the offline proposer runs on each frame with the previous waypoint's frame, as the
+mission calls it; every ROI is placed on the wall as the
 mission places it (depth fusion, the unrolled patch of the box's outline) and matched to the
 scene's defects with the evaluation's rule (``report.evaluation.match_matrix``: IoU >= 0.1,
 or the ROI's centre inside the defect). Then:
@@ -18,15 +19,16 @@ or the ROI's centre inside the defect). Then:
   Confirmed/Partially Confirmed on ROIs that match a defect and Not Confirmed on the others
   (the evaluation's rule); "confirmed precision" is the share of Confirmed ROIs that match a
   defect;
-- calibration: observed hit rate per band of the proposer's confidence (a reliability table);
+- calibration: observed hit rate per band of the proposer's confidence (a reliability table)
+  and the expected calibration error (ECE: the ROI-weighted mean gap between the two);
 - runtime: the proposer per camera-1 frame (1280 x 720, median) and the assessor per full
   resolution close-up (2448 x 2048, median over ``--timing-closeups`` of them), with the load
   average noted (the machine is shared).
 
 Held-out scenes are generated scenes of seeds the learned stages never saw
-(``offline_common.HELD_OUT_SEEDS``; training uses 1001-1040). ``--real`` also runs the proposer
-on every photo in ``--real-dir`` and counts failures. Writes nothing. Prints a table and, last,
-one JSON line.
+(``offline_common.HELD_OUT_SEEDS``; training uses seeds within 1001-1100). ``--real`` also
+runs the proposer on every photo in ``--real-dir`` and counts failures. Writes nothing.
+Prints a table and, last, one JSON line.
 
 Run: .venv/bin/python benchmarks/offline_inspection.py [--scenes culvert-110 generated:2001]
      [--held-out 4] [--spacing 2.5 5] [--frames N] [--no-assess] [--real]
