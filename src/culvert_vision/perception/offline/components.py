@@ -124,7 +124,86 @@ def _geometry(
     # Each excess is in units of the tolerance, comparable to the appearance z excesses.
     behind = np.nan_to_num(behind) * 4.0
     inside = np.nan_to_num(inside) * 4.0
+    if cfg.ring_residual:
+        ring = _ring_residual(offset, pts_S, circle, cfg, meta)
+        behind = np.maximum(behind, np.where(offset > 0, ring, 0.0))
+        inside = np.maximum(inside, np.where(offset < 0, ring, 0.0))
     return pts_S, circle, offset, {"behind_wall": behind, "protrudes": inside}
+
+
+def _ring_residual(
+    offset: NDArray[np.float64],
+    pts_S: NDArray[np.float64],
+    circle: CulvertCircle,
+    cfg: OfflineConfig,
+    meta: dict[str, Any],
+) -> NDArray[np.float64]:
+    """Excess (h, w) of rings of wall whose residual, pooled round the culvert, stands off
+    the wall beside them: a joint offset's step or an open joint shifts a whole band of
+    constant x by 1-3 cm, under the per-patch tolerance but far above the noise of medians
+    over many pixels. Bands ``ring_bin_m`` wide along x (in two phases); in each, the residual
+    less the median of the bands around it (``ring_context_bins`` each side, the adjacent
+    ones left out) is pooled in 15-degree sectors of wall; a band counts when sectors of one
+    sign, each clearing ``ring_min_dev_m`` and 4 standard errors of its own pixels, cover
+    ``ring_min_arc_deg``: a ring, not a local bump (which the per-patch cue judges). The
+    band's pixels off the wall on that side get 4 x the band's shift over the floor."""
+    h, w = offset.shape
+    out = np.zeros((h, w))
+    ok = np.isfinite(offset) & np.isfinite(pts_S[..., 0])
+    if np.count_nonzero(ok) < 100:
+        return out
+    x = pts_S[..., 0][ok]
+    off = offset[ok]
+    ang = wall_angle(pts_S[ok], circle)
+    flat_idx = np.flatnonzero(ok)
+    sector = np.floor(np.mod(ang, 2 * np.pi) / np.radians(15.0)).astype(np.int64)
+    k = cfg.ring_context_bins
+    rings: list[dict[str, Any]] = []
+    # Two phases of the bands: a ring cut in two by a band edge is whole in the other.
+    for phase in (0.0, 0.5):
+        b = np.floor((x - x.min()) / cfg.ring_bin_m + phase).astype(np.int64)
+        nb = int(b.max()) + 1
+        order = np.argsort(b, kind="stable")
+        starts = np.searchsorted(b[order], np.arange(nb + 1))
+        med = np.full(nb, np.nan)
+        for i in range(nb):
+            v = off[order[starts[i] : starts[i + 1]]]
+            if v.size >= cfg.ring_min_px:
+                med[i] = np.median(v)
+        for i in range(nb):
+            if not np.isfinite(med[i]):
+                continue
+            ctx = np.concatenate([med[max(0, i - k) : max(0, i - 1)], med[i + 2 : i + k + 1]])
+            ctx = ctx[np.isfinite(ctx)]
+            if ctx.size < 2:
+                continue
+            sel = order[starts[i] : starts[i + 1]]
+            sv, ss = off[sel] - float(np.median(ctx)), sector[sel]
+            # Per sector: the median shift, counted where it clears the floor and 4 standard
+            # errors of its own pixels (the noise grows with range).
+            signs = []
+            for q in np.unique(ss):
+                v = sv[ss == q]
+                if v.size < 5:
+                    continue
+                m = float(np.median(v))
+                sem = 1.4826 * float(np.median(np.abs(v - m))) / np.sqrt(v.size)
+                if abs(m) >= max(cfg.ring_min_dev_m, 4.0 * sem):
+                    signs.append(np.sign(m))
+            if not signs:
+                continue
+            sgn = 1.0 if sum(signs) >= 0 else -1.0
+            n_arc = sum(1 for q in signs if q == sgn)
+            if n_arc * 15.0 < cfg.ring_min_arc_deg:
+                continue
+            dev = float(np.median(sv[np.sign(sv) == sgn]))
+            px = flat_idx[sel][(np.sign(sv) == sgn) & (np.abs(sv) >= cfg.ring_min_dev_m)]
+            out.flat[px] = np.maximum(out.flat[px], 4.0 * abs(dev) / cfg.ring_min_dev_m)
+            rings.append({"x_m": round(float(np.median(x[sel])), 3), "dev_m": round(dev, 4),
+                          "arc_deg": n_arc * 15.0})  # fmt: skip
+    if rings:
+        meta["ring_residual"] = rings
+    return out
 
 
 def _model(

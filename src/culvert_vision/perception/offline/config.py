@@ -62,6 +62,15 @@ class OfflineConfig(BaseModel):
     )  # 3 sigma of stereo per z^2, per pixel
     wall_residual_rms_factor: float = Field(default=4.0, gt=0)
     geometry_max_depth_m: float = Field(default=8.0, gt=0)
+    # Rings of wall whose residual, pooled round the culvert, stands off the wall (a joint
+    # offset's step, an open joint: 1-3 cm, under the per-patch tolerance); see
+    # components._ring_residual. Off by default until the learned stage is trained with it.
+    ring_residual: bool = False
+    ring_bin_m: float = Field(default=0.05, gt=0)
+    ring_context_bins: int = Field(default=6, ge=2)
+    ring_min_dev_m: float = Field(default=0.008, gt=0)
+    ring_min_arc_deg: float = Field(default=45.0, ge=0, le=360)
+    ring_min_px: int = Field(default=20, ge=5)
     # Appearance statistics per band of equal depth (0: one set for the frame); beyond
     # appearance_max_depth_m the wall is not judged (the next waypoint sees it closer).
     depth_bins: int = Field(default=6, ge=0)
