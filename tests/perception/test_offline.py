@@ -378,3 +378,71 @@ def test_simulated_culvert_plain_stretch_is_quiet_and_defects_are_found() -> Non
     assert {"ice_invert", "rust_staining"} <= {kinds[d] for d in hit}
     assert res.meta["water_z_m"] is not None
     assert all(0.0 < r.confidence < 1.0 for r in res.rois if r.confidence is not None)
+
+
+def _ringed_culvert(
+    seed: int, *, step_m: float = 0.015, arc_deg: float = 240.0
+) -> tuple[Camera1Frame, Camera1Frame]:
+    """A culvert frame (stereo-like noise growing as z^2) with a band of wall at x 2.00-2.05 m
+    standing ``step_m`` proud over ``arc_deg`` from 8 o'clock over the crown (a joint
+    offset's step, under the per-patch tolerance), and the same frame without the band."""
+    from culvert_vision.geometry import CulvertCircle
+    from culvert_vision.geometry.culvert import wall_angle
+    from culvert_vision.geometry.transforms import apply_transform
+    from culvert_vision.perception.fusion import ray_cylinder_depth
+
+    rig = _rig()
+    cam, T = rig.camera1, rig.T_S_C1(0.0)
+    uv = cam.pixel_grid(1).reshape(-1, 2)
+    z0 = ray_cylinder_depth(uv, cam, T, CulvertCircle(0.6, 0.0, 0.0))
+    z1 = ray_cylinder_depth(uv, cam, T, CulvertCircle(0.6 - step_m, 0.0, 0.0))
+    ok = np.isfinite(z0)
+    p_S = np.full((len(z0), 3), np.nan)
+    p_S[ok] = apply_transform(T, cam.backproject(uv[ok], z0[ok]))
+    with np.errstate(invalid="ignore"):
+        rel = np.mod(wall_angle(np.nan_to_num(p_S)) - np.radians(240.0), 2 * np.pi)
+        band = ok & (p_S[:, 0] >= 2.0) & (p_S[:, 0] < 2.05) & (rel <= np.radians(arc_deg))
+    rng = np.random.default_rng(seed)
+    noise = rng.normal(0.0, 1.0, z0.shape) * 0.002 * np.nan_to_num(z0) ** 2
+    plain = (z0 + noise).reshape(cam.height, cam.width).astype(np.float32)
+    ringed = np.where(band, z1, z0) + noise
+    ringed = ringed.reshape(cam.height, cam.width).astype(np.float32)
+    img = _wall(seed=seed)
+
+    def frame(depth: np.ndarray) -> Camera1Frame:
+        return Camera1Frame(rgb=img, depth=depth, camera=cam, T_S_C1=T, x_m=0.0, stamp_s=0.0)
+
+    return frame(ringed), frame(plain)
+
+
+def test_ring_residual_finds_a_joint_offset_under_the_patch_tolerance() -> None:
+    from culvert_vision.perception.offline import candidates
+
+    for seed in range(2):
+        ringed, plain = _ringed_culvert(seed)
+        cam = ringed.camera
+        off = OfflineProposer(select=False)
+        on = OfflineProposer(select=False, ring_residual=True)
+        # The per-patch cue alone does not see a 1.5 cm step.
+        assert not any(
+            1.9 <= a.measurements.get("x_m", 0) <= 2.15 and "protrudes" in a.cues
+            for a in off.candidates(ringed)[0]
+        )
+        found, meta = on.candidates(ringed)
+        rings = meta["ring_residual"]
+        assert all(1.95 <= r["x_m"] <= 2.1 for r in rings), rings
+        assert any(r["dev_m"] == pytest.approx(-0.015, abs=0.005) for r in rings), rings
+        hit = [a for a in found if "protrudes" in a.cues and 1.9 <= a.measurements["x_m"] <= 2.15]
+        assert hit and "proud of the fitted wall" in hit[0].rationale
+        # Noise alone raises no ring, and the ring's candidates are added to the others,
+        # which stay as they were.
+        assert "ring_residual" not in on.candidates(plain)[1]
+        base = {a.box for a in candidates(ringed.rgb, ringed.depth, cam, ringed.T_S_C1)[0]}
+        assert base <= {a.box for a in found}
+
+
+def test_ring_residual_leaves_a_local_bump_to_the_patch_cue() -> None:
+    # The same 1.5 cm step over 25 degrees of wall: not a ring.
+    ringed, _ = _ringed_culvert(0, arc_deg=25.0)
+    _, meta = OfflineProposer(select=False, ring_residual=True).candidates(ringed)
+    assert "ring_residual" not in meta

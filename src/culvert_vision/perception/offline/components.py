@@ -124,11 +124,24 @@ def _geometry(
     # Each excess is in units of the tolerance, comparable to the appearance z excesses.
     behind = np.nan_to_num(behind) * 4.0
     inside = np.nan_to_num(inside) * 4.0
-    if cfg.ring_residual:
-        ring = _ring_residual(offset, pts_S, circle, cfg, meta)
-        behind = np.maximum(behind, np.where(offset > 0, ring, 0.0))
-        inside = np.maximum(inside, np.where(offset < 0, ring, 0.0))
     return pts_S, circle, offset, {"behind_wall": behind, "protrudes": inside}
+
+
+def ring_cues(
+    offset: NDArray[np.float64],
+    pts_S: NDArray[np.float64],
+    circle: CulvertCircle,
+    cfg: OfflineConfig,
+    meta: dict[str, Any],
+) -> dict[str, NDArray[np.float64]]:
+    """The ring residual (:func:`_ring_residual`) as the geometric cues (h, w) it stands for:
+    behind the wall where the band lies behind it, proud where in front. Kept apart from the
+    per-patch cues so that a ring does not join, and re-box, the regions it crosses."""
+    ring = _ring_residual(offset, pts_S, circle, cfg, meta)
+    return {
+        "behind_wall": np.where(offset > 0, ring, 0.0),
+        "protrudes": np.where(offset < 0, ring, 0.0),
+    }
 
 
 def _ring_residual(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import threading
 import time
@@ -25,7 +26,13 @@ from culvert_vision.perception.offline.appearance import (
     depth_groups,
     wall_groups,
 )
-from culvert_vision.perception.offline.components import _Analysis, _components, _geometry, _model
+from culvert_vision.perception.offline.components import (
+    _Analysis,
+    _components,
+    _geometry,
+    _model,
+    ring_cues,
+)
 from culvert_vision.perception.offline.config import OFFLINE_MODEL, Anomaly, OfflineConfig
 from culvert_vision.perception.offline.features import _confidence, _select, with_views
 from culvert_vision.perception.offline_wall import (
@@ -168,6 +175,15 @@ def candidates(
         meta=meta,
     )
     anomalies = _components(an, cfg)
+    if cfg.ring_residual and model is not None and offset is not None and pts_S is not None:
+        # Rings of wall off by 1-3 cm (joint offsets), found apart and added as candidates
+        # of their own: the regions above stay as they were.
+        assert circle is not None
+        ring_an = dataclasses.replace(an, cues=ring_cues(offset, pts_S, circle, cfg, meta))
+        if any(np.any(v > 0) for v in ring_an.cues.values()):
+            anomalies += _components(ring_an, cfg)
+            anomalies.sort(key=lambda a: -a.score)
+            anomalies = anomalies[: cfg.max_candidates]
     meta["modelled"] = model is not None
     meta["circle"] = (
         None
