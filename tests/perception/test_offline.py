@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -381,11 +382,17 @@ def test_simulated_culvert_plain_stretch_is_quiet_and_defects_are_found() -> Non
 
 
 def _ringed_culvert(
-    seed: int, *, step_m: float = 0.015, arc_deg: float = 240.0
+    seed: int,
+    *,
+    step_m: float = 0.015,
+    arc_deg: float = 240.0,
+    start_deg: float = 240.0,
+    x_m: tuple[float, float] = (2.0, 2.05),
 ) -> tuple[Camera1Frame, Camera1Frame]:
-    """A culvert frame (stereo-like noise growing as z^2) with a band of wall at x 2.00-2.05 m
-    standing ``step_m`` proud over ``arc_deg`` from 8 o'clock over the crown (a joint
-    offset's step, under the per-patch tolerance), and the same frame without the band."""
+    """A culvert frame (stereo-like noise growing as z^2) with a piece of wall at ``x_m``
+    standing ``step_m`` proud (negative: behind) over ``arc_deg`` from ``start_deg``
+    clockwise (default: a band from 8 o'clock over the crown, a joint offset's step, under
+    the per-patch tolerance), and the same frame without it."""
     from culvert_vision.geometry import CulvertCircle
     from culvert_vision.geometry.culvert import wall_angle
     from culvert_vision.geometry.transforms import apply_transform
@@ -400,8 +407,8 @@ def _ringed_culvert(
     p_S = np.full((len(z0), 3), np.nan)
     p_S[ok] = apply_transform(T, cam.backproject(uv[ok], z0[ok]))
     with np.errstate(invalid="ignore"):
-        rel = np.mod(wall_angle(np.nan_to_num(p_S)) - np.radians(240.0), 2 * np.pi)
-        band = ok & (p_S[:, 0] >= 2.0) & (p_S[:, 0] < 2.05) & (rel <= np.radians(arc_deg))
+        rel = np.mod(wall_angle(np.nan_to_num(p_S)) - np.radians(start_deg), 2 * np.pi)
+        band = ok & (p_S[:, 0] >= x_m[0]) & (p_S[:, 0] < x_m[1]) & (rel <= np.radians(arc_deg))
     rng = np.random.default_rng(seed)
     noise = rng.normal(0.0, 1.0, z0.shape) * 0.002 * np.nan_to_num(z0) ** 2
     plain = (z0 + noise).reshape(cam.height, cam.width).astype(np.float32)
@@ -446,3 +453,25 @@ def test_ring_residual_leaves_a_local_bump_to_the_patch_cue() -> None:
     ringed, _ = _ringed_culvert(0, arc_deg=25.0)
     _, meta = OfflineProposer(select=False, ring_residual=True).candidates(ringed)
     assert "ring_residual" not in meta
+
+
+def test_pooled_residual_finds_a_shallow_spall_under_the_patch_tolerance() -> None:
+    # 2 cm of material lost over 0.5 m x 40 degrees of the right wall, 1.4-1.9 m ahead.
+    spall = {"step_m": -0.02, "arc_deg": 40.0, "start_deg": 60.0, "x_m": (1.4, 1.9)}
+    for seed in range(2):
+        spalled, plain = _ringed_culvert(seed, **spall)  # type: ignore[arg-type]
+
+        def near(found: list[Any]) -> list[Any]:
+            return [
+                a
+                for a in found
+                if "behind_wall" in a.cues
+                and 1.3 <= a.measurements.get("x_m", 0) <= 2.0
+                and 1.5 <= a.measurements.get("clock", 0) <= 3.5
+            ]
+
+        assert not near(OfflineProposer(select=False).candidates(spalled)[0])
+        on = OfflineProposer(select=False, pooled_residual=True)
+        hit = near(on.candidates(spalled)[0])
+        assert hit and "behind the fitted wall" in hit[0].rationale
+        assert not [a for a in on.candidates(plain)[0] if "behind_wall" in a.cues]

@@ -127,6 +127,32 @@ def _geometry(
     return pts_S, circle, offset, {"behind_wall": behind, "protrudes": inside}
 
 
+def pooled_cues(
+    offset: NDArray[np.float64],
+    depth_w: NDArray[np.float64],
+    cfg: OfflineConfig,
+    rms_m: float,
+) -> dict[str, NDArray[np.float64]]:
+    """Residual cues (h, w) over patches ``pooled_px`` wide: a shallow spall or a low bulge
+    (1-3 cm over a hand's width of wall) is under the per-patch tolerance, but its mean over
+    a larger patch is far above that patch's noise. Tolerance: ``pooled_min_m``, the stereo
+    noise of the patch mean, and ``pooled_rms_factor`` x the fit's rms (structure the circle
+    cannot follow, corrugations)."""
+    good = np.isfinite(offset)
+    k = cfg.pooled_px
+    off_p = _normalized_box(np.nan_to_num(offset), good, k)
+    cover = _normalized_box(good.astype(np.float64), np.ones_like(good), k)
+    tol = np.maximum(
+        np.maximum(cfg.pooled_min_m, cfg.wall_residual_k_per_m * np.nan_to_num(depth_w) ** 2 / k),
+        cfg.pooled_rms_factor * rms_m,
+    )
+    use = good & (cover >= 0.5)
+    with np.errstate(invalid="ignore"):
+        behind = np.where(use, np.clip((off_p - tol) / tol, 0.0, 20.0), 0.0)
+        inside = np.where(use, np.clip((-off_p - tol) / tol, 0.0, 20.0), 0.0)
+    return {"behind_wall": np.nan_to_num(behind) * 4.0, "protrudes": np.nan_to_num(inside) * 4.0}
+
+
 def ring_cues(
     offset: NDArray[np.float64],
     pts_S: NDArray[np.float64],

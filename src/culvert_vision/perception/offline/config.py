@@ -71,6 +71,12 @@ class OfflineConfig(BaseModel):
     ring_min_dev_m: float = Field(default=0.008, gt=0)
     ring_min_arc_deg: float = Field(default=45.0, ge=0, le=360)
     ring_min_px: int = Field(default=20, ge=5)
+    # Residuals pooled over larger patches (shallow spalls, low bulges), found apart like
+    # the rings (components.pooled_cues). Off by default: not yet benchmarked as a default.
+    pooled_residual: bool = False
+    pooled_px: int = Field(default=9, ge=3)
+    pooled_min_m: float = Field(default=0.012, gt=0)
+    pooled_rms_factor: float = Field(default=2.0, ge=0)
     # Appearance statistics per band of equal depth (0: one set for the frame); beyond
     # appearance_max_depth_m the wall is not judged (the next waypoint sees it closer).
     depth_bins: int = Field(default=6, ge=0)

@@ -31,6 +31,7 @@ from culvert_vision.perception.offline.components import (
     _components,
     _geometry,
     _model,
+    pooled_cues,
     ring_cues,
 )
 from culvert_vision.perception.offline.config import OFFLINE_MODEL, Anomaly, OfflineConfig
@@ -182,8 +183,14 @@ def candidates(
         ring_an = dataclasses.replace(an, cues=ring_cues(offset, pts_S, circle, cfg, meta))
         if any(np.any(v > 0) for v in ring_an.cues.values()):
             anomalies += _components(ring_an, cfg)
-            anomalies.sort(key=lambda a: -a.score)
-            anomalies = anomalies[: cfg.max_candidates]
+    if cfg.pooled_residual and model is not None and offset is not None and depth_w is not None:
+        fit = meta.get("culvert_fit", {})
+        rms = float(fit.get("rms_m", 0.0) or 0.0)
+        pooled_an = dataclasses.replace(an, cues=pooled_cues(offset, depth_w, cfg, rms))
+        if any(np.any(v > 0) for v in pooled_an.cues.values()):
+            anomalies += _components(pooled_an, cfg)
+    anomalies.sort(key=lambda a: -a.score)
+    anomalies = anomalies[: cfg.max_candidates]
     meta["modelled"] = model is not None
     meta["circle"] = (
         None
