@@ -423,13 +423,10 @@ def _ringed_culvert(
 
 
 def test_ring_residual_finds_a_joint_offset_under_the_patch_tolerance() -> None:
-    from culvert_vision.perception.offline import candidates
-
     for seed in range(2):
         ringed, plain = _ringed_culvert(seed)
-        cam = ringed.camera
-        off = OfflineProposer(select=False)
-        on = OfflineProposer(select=False, ring_residual=True)
+        off = OfflineProposer(select=False, ring_residual=False, pooled_residual=False)
+        on = OfflineProposer(select=False, pooled_residual=False)
         # The per-patch cue alone does not see a 1.5 cm step.
         assert not any(
             1.9 <= a.measurements.get("x_m", 0) <= 2.15 and "protrudes" in a.cues
@@ -444,14 +441,14 @@ def test_ring_residual_finds_a_joint_offset_under_the_patch_tolerance() -> None:
         # Noise alone raises no ring, and the ring's candidates are added to the others,
         # which stay as they were.
         assert "ring_residual" not in on.candidates(plain)[1]
-        base = {a.box for a in candidates(ringed.rgb, ringed.depth, cam, ringed.T_S_C1)[0]}
+        base = {a.box for a in off.candidates(ringed)[0]}
         assert base <= {a.box for a in found}
 
 
 def test_ring_residual_leaves_a_local_bump_to_the_patch_cue() -> None:
     # The same 1.5 cm step over 25 degrees of wall: not a ring.
     ringed, _ = _ringed_culvert(0, arc_deg=25.0)
-    _, meta = OfflineProposer(select=False, ring_residual=True).candidates(ringed)
+    _, meta = OfflineProposer(select=False).candidates(ringed)
     assert "ring_residual" not in meta
 
 
@@ -470,8 +467,9 @@ def test_pooled_residual_finds_a_shallow_spall_under_the_patch_tolerance() -> No
                 and 1.5 <= a.measurements.get("clock", 0) <= 3.5
             ]
 
-        assert not near(OfflineProposer(select=False).candidates(spalled)[0])
-        on = OfflineProposer(select=False, pooled_residual=True)
+        patch_only = OfflineProposer(select=False, ring_residual=False, pooled_residual=False)
+        assert not near(patch_only.candidates(spalled)[0])
+        on = OfflineProposer(select=False)
         hit = near(on.candidates(spalled)[0])
         assert hit and "behind the fitted wall" in hit[0].rationale
         assert not [a for a in on.candidates(plain)[0] if "behind_wall" in a.cues]

@@ -64,16 +64,17 @@ class OfflineConfig(BaseModel):
     geometry_max_depth_m: float = Field(default=8.0, gt=0)
     # Rings of wall whose residual, pooled round the culvert, stands off the wall (a joint
     # offset's step, an open joint: 1-3 cm, under the per-patch tolerance); see
-    # components._ring_residual. Off by default until the learned stage is trained with it.
-    ring_residual: bool = False
+    # components._ring_residual. Found apart and added as candidates; the learned stage
+    # (trained without them) takes them as it takes the per-patch cue's rings.
+    ring_residual: bool = True
     ring_bin_m: float = Field(default=0.05, gt=0)
     ring_context_bins: int = Field(default=6, ge=2)
     ring_min_dev_m: float = Field(default=0.008, gt=0)
     ring_min_arc_deg: float = Field(default=45.0, ge=0, le=360)
     ring_min_px: int = Field(default=20, ge=5)
     # Residuals pooled over larger patches (shallow spalls, low bulges), found apart like
-    # the rings (components.pooled_cues). Off by default: not yet benchmarked as a default.
-    pooled_residual: bool = False
+    # the rings (components.pooled_cues).
+    pooled_residual: bool = True
     pooled_px: int = Field(default=9, ge=3)
     pooled_min_m: float = Field(default=0.012, gt=0)
     pooled_rms_factor: float = Field(default=2.0, ge=0)

@@ -18,6 +18,7 @@ from culvert_vision.geometry.camera import PinholeCamera
 from culvert_vision.geometry.culvert import (
     CulvertCircle,
 )
+from culvert_vision.geometry.wallpatch import WallPatch, patch_overlap
 from culvert_vision.perception.offline.appearance import (
     _appearance,
     _ranged,
@@ -182,13 +183,13 @@ def candidates(
         assert circle is not None
         ring_an = dataclasses.replace(an, cues=ring_cues(offset, pts_S, circle, cfg, meta))
         if any(np.any(v > 0) for v in ring_an.cues.values()):
-            anomalies += _components(ring_an, cfg)
+            anomalies += _novel(_components(ring_an, cfg), anomalies)
     if cfg.pooled_residual and model is not None and offset is not None and depth_w is not None:
         fit = meta.get("culvert_fit", {})
         rms = float(fit.get("rms_m", 0.0) or 0.0)
         pooled_an = dataclasses.replace(an, cues=pooled_cues(offset, depth_w, cfg, rms))
         if any(np.any(v > 0) for v in pooled_an.cues.values()):
-            anomalies += _components(pooled_an, cfg)
+            anomalies += _novel(_components(pooled_an, cfg), anomalies)
     anomalies.sort(key=lambda a: -a.score)
     anomalies = anomalies[: cfg.max_candidates]
     meta["modelled"] = model is not None
@@ -202,6 +203,32 @@ def candidates(
         }
     )
     return anomalies, meta
+
+
+def _novel(extra: list[Anomaly], kept: list[Anomaly]) -> list[Anomaly]:
+    """The regions of ``extra`` that are not already among ``kept``: one whose patch of wall
+    lies half inside a kept one's (intersection over the smaller), or, where either has no
+    patch of wall (the water's has no area), one whose box centre lies in a kept box, is the
+    same find again (the pooled residual re-finds what the per-patch cue found) and would
+    only take a slot. A ring boxed on the joint, beside a kept box that stops short of it,
+    is new."""
+
+    def patch(a: Anomaly) -> WallPatch | None:
+        p = a.measurements.get("patch")
+        return None if p is None else WallPatch(*p)
+
+    def same(a: Anomaly, b: Anomaly) -> bool:
+        pa, pb = patch(a), patch(b)
+        if pa is not None and pb is not None and pa.area > 0 and pb.area > 0:
+            return patch_overlap(pa, pb)[1] >= 0.5
+        cx, cy = (a.box[0] + a.box[2]) / 2, (a.box[1] + a.box[3]) / 2
+        return b.box[0] <= cx <= b.box[2] and b.box[1] <= cy <= b.box[3]
+
+    out: list[Anomaly] = []
+    for a in extra:
+        if not any(same(a, b) or same(b, a) for b in [*kept, *out]):
+            out.append(a)
+    return out
 
 
 class OfflineProposer:
