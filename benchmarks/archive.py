@@ -43,7 +43,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from sqlalchemy import func, select, text
+from sqlalchemy import func, insert, select, text
 from sqlalchemy.orm import Session, selectinload
 
 from culvert_vision.archive import importer as imp
@@ -171,11 +171,11 @@ def timed_tracks(sink: list[float]) -> Iterator[None]:
         finally:
             sink.append(time.perf_counter() - t0)
 
-    imp.update_tracks = wrapper  # type: ignore[assignment]
+    imp.update_tracks = wrapper
     try:
         yield
     finally:
-        imp.update_tracks = orig  # type: ignore[assignment]
+        imp.update_tracks = orig
 
 
 def db_bytes(a: Archive) -> int:
@@ -208,38 +208,108 @@ def _worker_init(url: str) -> None:
     _WORKER["timer"].__enter__()
 
 
-def build_culvert(job: tuple[int, int]) -> tuple[list[float], list[float]]:
-    """Register culvert ``c`` and import its ``n`` inspections one by one; returns the import
-    times and the track-update times (s)."""
-    c, n = job
-    a: Archive = _WORKER["archive"]
-    rng = np.random.default_rng(1000 + c)
+def culvert_spec(c: int, rng: np.random.Generator) -> dict[str, Any]:
     L = float(rng.uniform(20.0, 90.0))
     R = float(rng.choice([0.45, 0.6, 0.75, 0.9]))
-    cid = f"C{c:04d}"
-    spec = {
-        "id": cid,
+    return {
+        "id": f"C{c:04d}",
         "name": f"Culvert {c}",
         "asset_id": f"{c:05d}",
         "length_m": L,
         "diameter_m": 2 * R,
         "sections": [{"x_m": [0.0, L], "material": "concrete"}],
     }
-    with a.session() as s:
-        add_culvert(s, parse_spec(spec))
+
+
+def culvert_inspections(c: int, n: int, rig: Rig) -> Iterator[tuple[dict[str, Any], RunFolder]]:
+    """Culvert ``c``'s spec with its ``n`` synthetic inspections in time order: the same ones
+    on every call (one seeded generator per culvert), so a build cut off inside a culvert
+    continues with the inspections it had not imported."""
+    rng = np.random.default_rng(1000 + c)
+    spec = culvert_spec(c, rng)
+    L, R = spec["length_m"], spec["diameter_m"] / 2
     truth = synthetic_truth(rng, n_defects=int(rng.integers(4, 12)), length_m=L, radius_m=R)
-    import_s: list[float] = []
-    track_s: list[float] = _WORKER["track_s"]
-    track_s.clear()
     for k in range(n):
         if k:
             truth = _evolve(truth, rng, k)
-        run = synthetic_inspection(cid, k, truth, rng, _WORKER["rig"])
+        yield spec, synthetic_inspection(spec["id"], k, truth, rng, rig)
+
+
+def build_culvert(job: tuple[int, int]) -> tuple[list[float], list[float]]:
+    """Register culvert ``c`` (unless it is) and import those of its ``n`` inspections the
+    archive lacks, one by one, each in its own transaction as the importer runs; returns the
+    import times and the track-update times (s) of those imported."""
+    c, n = job
+    a: Archive = _WORKER["archive"]
+    cid = f"C{c:04d}"
+    with a.sessions() as s:
+        known = s.get(m.Culvert, cid) is not None
+        have = set(s.scalars(select(m.Inspection.mission_id).where(m.Inspection.culvert_id == cid)))
+    import_s: list[float] = []
+    track_s: list[float] = _WORKER["track_s"]
+    track_s.clear()
+    for spec, run in culvert_inspections(c, n, _WORKER["rig"]):
+        if not known:
+            with a.session() as s:
+                add_culvert(s, parse_spec(spec))
+            known = True
+        if run.mission_id in have:
+            continue
         t0 = time.perf_counter()
         with a.session() as s:
             imp.add_inspection(s, cid, run, None)
         import_s.append(time.perf_counter() - t0)
     return import_s, list(track_s)
+
+
+def chunks(n_culverts: int, n_insp: int, every: int) -> list[tuple[int, int]]:
+    """Culvert ranges [lo, hi) of about ``every`` inspections each (at least one culvert),
+    the last one ending at ``n_culverts``: the build's checkpoints."""
+    if n_culverts <= 0 or n_insp <= 0 or every <= 0:
+        raise ValueError(
+            f"culverts, inspections and checkpoint must be > 0, got {n_culverts}, {n_insp}, {every}"
+        )
+    step = max(1, round(every / n_insp))
+    return [(lo, min(lo + step, n_culverts)) for lo in range(0, n_culverts, step)]
+
+
+def spread(xs: list[float]) -> dict[str, float]:
+    """Median, p95 and max (NaN for none)."""
+    if not xs:
+        return {"n": 0, "median": math.nan, "p95": math.nan, "max": math.nan}
+    return {
+        "n": len(xs),
+        "median": statistics.median(xs),
+        "p95": float(np.percentile(xs, 95)),
+        "max": max(xs),
+    }
+
+
+class Checkpoints:
+    """The build's checkpoints of one backend, one JSON line each in ``path``: what a resumed
+    run skips, and what the summary is made of."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.rows: list[dict[str, Any]] = []
+        if path.exists():
+            for line in path.read_text().splitlines():
+                if line.strip():
+                    self.rows.append(json.loads(line))
+
+    def done(self, hi: int) -> bool:
+        return any(r.get("culverts") == hi and r.get("kind") == "build" for r in self.rows)
+
+    def add(self, row: dict[str, Any]) -> None:
+        self.rows.append(row)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with self.path.open("a") as fh:  # a line is whole or absent (json is written at once)
+            fh.write(json.dumps(row) + "\n")
+
+    def builds(self) -> list[dict[str, Any]]:
+        return sorted(
+            (r for r in self.rows if r.get("kind") == "build"), key=lambda r: r["culverts"]
+        )
 
 
 def build(
@@ -248,81 +318,142 @@ def build(
     n_culverts: int,
     n_insp: int,
     workers: int,
+    every: int,
+    points: Checkpoints,
     log: Callable[[str], None],
-    on_quarter: Callable[[int], None] | None = None,
-) -> dict[str, Any]:
-    """The archive, a quarter of the culverts at a time (each culvert's inspections in order,
-    culverts in parallel over ``workers`` processes); the database size after each quarter."""
-    import_s: list[float] = []
-    track_s: list[float] = []
-    growth: list[tuple[int, int]] = [(0, db_bytes(a))]
-    t_start = time.perf_counter()
-    bounds = [round(n_culverts * q / 4) for q in range(5)]
+    measure_at: Callable[[int], dict[str, Any]],
+) -> None:
+    """The archive, ``every`` inspections at a time (each culvert's inspections in order,
+    culverts in parallel over ``workers`` processes); at each checkpoint the chunk's import
+    and track-update times, the database size, reviews of a share of the chunk and the
+    queries at that size, recorded in ``points``. Chunks recorded before are skipped."""
     with ProcessPoolExecutor(workers, initializer=_worker_init, initargs=(url,)) as pool:
-        for lo, hi in itertools.pairwise(bounds):
+        for lo, hi in chunks(n_culverts, n_insp, every):
+            if points.done(hi):
+                continue
+            t0 = time.perf_counter()
+            import_s: list[float] = []
+            track_s: list[float] = []
             jobs = [(c, n_insp) for c in range(lo, hi)]
-            for imp_s, trk_s in pool.map(build_culvert, jobs, chunksize=4):
+            for imp_s, trk_s in pool.map(build_culvert, jobs, chunksize=2):
                 import_s += imp_s
                 track_s += trk_s
-            growth.append((hi * n_insp, db_bytes(a)))
-            log(
-                f"  {hi} culverts, {hi * n_insp} inspections, db {growth[-1][1] / 1e6:.1f} MB, "
-                f"{time.perf_counter() - t_start:.0f} s"
+            build_s = time.perf_counter() - t0
+            row: dict[str, Any] = {
+                "kind": "build",
+                "culverts": hi,
+                "inspections": count(a, m.Inspection),
+                "db_bytes": db_bytes(a),
+                "chunk_build_s": build_s,
+                "imported": len(import_s),
+                "import": spread(import_s),
+                "track_update": spread(track_s),
+                "track_s": [round(t, 5) for t in track_s],
+                "load": os.getloadavg(),
+            }
+            t1 = time.perf_counter()
+            row["finding_reviews_added"] = add_reviews(
+                a, range(lo, hi), REVIEW_SHARE, np.random.default_rng(hi)
             )
-            if on_quarter is not None:
-                on_quarter(hi)
-    per = [(b1 - b0) / (n1 - n0) for (n0, b0), (n1, b1) in itertools.pairwise(growth) if n1 > n0]
-    return {
-        "import_median_s": statistics.median(import_s),
-        "import_p95_s": float(np.percentile(import_s, 95)),
-        "track_update_median_s": statistics.median(track_s),
-        "track_update_p95_s": float(np.percentile(track_s, 95)),
-        "track_update_max_s": max(track_s),
-        "db_bytes": growth[-1][1],
-        "db_bytes_per_inspection_by_quarter": per,
-        "build_s": time.perf_counter() - t_start,
-        "workers": workers,
-    }
+            row["reviews_s"] = time.perf_counter() - t1
+            row.update(measure_at(hi))
+            row["time"] = datetime.now(UTC).isoformat(timespec="seconds")
+            points.add(row)
+            tr = row["track_update"]
+            log(
+                f"  {hi} culverts, {row['inspections']} inspections: db "
+                f"{row['db_bytes'] / 1e6:.1f} MB, chunk {build_s:.0f} s, track update median "
+                f"{1000 * tr['median']:.0f} ms p95 {1000 * tr['p95']:.0f} max "
+                f"{1000 * tr['max']:.0f} ms; "
+                + ", ".join(f"{k[:-3]} {v:.0f}" for k, v in row.items() if k.endswith("_ms"))
+                + f" ms; load {row['load'][0]:.1f}"
+            )
 
 
-def add_reviews(a: Archive, share: float, rng: np.random.Generator) -> int:
-    """Six reviewers in two groups review ``share`` of the inspections completely."""
+def count(a: Archive, model: type[m.Base]) -> int:
+    with a.sessions() as s:
+        return int(s.scalar(select(func.count()).select_from(model)) or 0)
+
+
+#: Share of the inspections reviewed, by every one of the six reviewers.
+REVIEW_SHARE = 0.1
+
+
+def reviewers(a: Archive) -> list[int]:
+    """Six reviewers in two groups (created on first use)."""
+    names = [(f"rev{g}{i}", g) for g in ("NAE", "SME") for i in range(3)]
     with a.session() as s:
-        users = [
-            m.User(username=f"rev{g}{i}", password_hash="x", role="reviewer", reviewer_group=g)
-            for g in ("NAE", "SME")
-            for i in range(3)
+        have = {n: i for n, i in s.execute(select(m.User.username, m.User.id))}
+        for name, g in names:
+            if name not in have:
+                u = m.User(username=name, password_hash="x", role="reviewer", reviewer_group=g)
+                s.add(u)
+                s.flush()
+                have[name] = u.id
+    return [have[name] for name, _ in names]
+
+
+def add_reviews(a: Archive, culverts: range, share: float, rng: np.random.Generator) -> int:
+    """The six reviewers review ``share`` of the inspections of ``culverts`` completely (every
+    finding, every scene), inserted in bulk in one transaction; inspections reviewed before
+    (a resumed run) are left as they are. Returns the finding reviews added."""
+    users = reviewers(a)
+    ids = [f"C{c:04d}" for c in culverts]
+    with a.session() as s:
+        insp_ids = sorted(
+            s.scalars(select(m.Inspection.id).where(m.Inspection.culvert_id.in_(ids)))
+        )
+        if not insp_ids:
+            return 0
+        chosen = sorted(
+            rng.choice(insp_ids, size=max(1, round(share * len(insp_ids))), replace=False).tolist()
+        )
+        done = set(
+            s.scalars(
+                select(m.SceneReview.inspection_id)
+                .where(m.SceneReview.inspection_id.in_(chosen))
+                .distinct()
+            )
+        )
+        findings = s.execute(
+            select(m.Finding.id, m.Finding.inspection_id, m.Finding.scene)
+            .where(m.Finding.inspection_id.in_([i for i in chosen if i not in done]))
+            .order_by(m.Finding.id)
+        ).all()
+        now = m.utcnow()
+        verdicts = rng.choice(m.VERDICTS, p=[0.6, 0.2, 0.2], size=(len(findings), len(users)))
+        scores = rng.integers(1, 4, size=(len(findings), len(users)))
+        f_rows = [
+            {
+                "finding_id": fid,
+                "reviewer_id": u,
+                "verdict": str(verdicts[i, j]),
+                "description_score": int(scores[i, j]),
+                "comment": "",
+                "updated_at": now,
+            }
+            for i, (fid, _, _) in enumerate(findings)
+            for j, u in enumerate(users)
         ]
-        s.add_all(users)
-        s.flush()
-        ids = list(s.scalars(select(m.Inspection.id)))
-        chosen = rng.choice(ids, size=max(1, int(share * len(ids))), replace=False)
-        n = 0
-        for iid in chosen.tolist():
-            findings = s.execute(
-                select(m.Finding.id, m.Finding.scene).where(m.Finding.inspection_id == iid)
-            ).all()
-            for u in users:
-                for fid, _ in findings:
-                    s.add(
-                        m.FindingReview(
-                            finding_id=fid,
-                            reviewer_id=u.id,
-                            verdict=str(rng.choice(m.VERDICTS, p=[0.6, 0.2, 0.2])),
-                            description_score=int(rng.integers(1, 4)),
-                        )
-                    )
-                    n += 1
-                for scene in sorted({sc for _, sc in findings}):
-                    s.add(
-                        m.SceneReview(
-                            inspection_id=iid,
-                            scene=scene,
-                            reviewer_id=u.id,
-                            missed=bool(rng.random() < 0.2),
-                        )
-                    )
-    return n
+        scenes = sorted({(iid, sc) for _, iid, sc in findings})
+        missed = rng.random((len(scenes), len(users))) < 0.2
+        s_rows = [
+            {
+                "inspection_id": iid,
+                "scene": sc,
+                "reviewer_id": u,
+                "missed": bool(missed[i, j]),
+                "comment": "",
+                "updated_at": now,
+            }
+            for i, (iid, sc) in enumerate(scenes)
+            for j, u in enumerate(users)
+        ]
+        if f_rows:
+            s.execute(insert(m.FindingReview), f_rows)
+        if s_rows:
+            s.execute(insert(m.SceneReview), s_rows)
+    return len(f_rows)
 
 
 # -- queries -----------------------------------------------------------------------------------
@@ -373,6 +504,7 @@ def culvert_history(s: Session, cid: str) -> list[dict[str, Any]]:
 
 
 def median_ms(fn: Callable[[], object], repeats: int) -> float:
+    """Median of ``repeats`` calls (ms), after one call that warms caches and connections."""
     fn()
     times = []
     for _ in range(repeats):
@@ -382,10 +514,13 @@ def median_ms(fn: Callable[[], object], repeats: int) -> float:
     return 1000.0 * statistics.median(times)
 
 
-def measure(a: Archive, n_culverts: int, rng: np.random.Generator) -> dict[str, Any]:
-    sample = [f"C{c:04d}" for c in rng.choice(n_culverts, size=min(20, n_culverts), replace=False)]
+def measure(a: Archive, n_built: int, rng: np.random.Generator) -> dict[str, Any]:
+    """The queries and pages at the archive's present size: on ``n_built`` culverts, a sample
+    of 20 (each request another culvert): the culvert page's queries and one culvert's history
+    (the archive's models), then the web app's pages over HTTP and the review metrics."""
+    sample = [f"C{c:04d}" for c in rng.choice(n_built, size=min(20, n_built), replace=False)]
+    it = itertools.cycle(sample)
     out: dict[str, Any] = {}
-    it = iter(sample * 100)
 
     def with_session(fn: Callable[[Session], object]) -> Callable[[], object]:
         def call() -> object:
@@ -398,82 +533,84 @@ def measure(a: Archive, n_culverts: int, rng: np.random.Generator) -> dict[str, 
         with_session(lambda s: culvert_page_queries(s, next(it))), 20
     )
     out["culvert_history_ms"] = median_ms(with_session(lambda s: culvert_history(s, next(it))), 20)
-    try:
-        from culvert_vision.archive.web import pages, reviews
-    except ImportError:
+    client = web_client(a)
+    if client is None:
         return out
-    out["web_culvert_page_data_ms"] = median_ms(
-        with_session(lambda s: pages.culvert_page(s, next(it))), 20
+    out["http_culvert_page_ms"] = median_ms(get(client, lambda: f"/culverts/{next(it)}"), 20)
+    out["http_culverts_list_ms"] = median_ms(get(client, lambda: "/"), 5)
+    out["http_culvert_history_json_ms"] = median_ms(
+        get(client, lambda: f"/api/culverts/{next(it)}"), 10
     )
-    out["web_culverts_list_data_ms"] = median_ms(with_session(pages.culverts_page), 5)
-    out["review_metrics_all_ms"] = median_ms(
-        with_session(lambda s: reviews.metrics(reviews.stored_answers(s))), 3
-    )
-    # What the metrics page computes (the same scores, added up in SQL), without its cache.
-    out["review_metrics_sql_ms"] = median_ms(with_session(reviews.metrics_of), 5)
-    out.update(measure_http(a, sample))
+    out.update(measure_metrics(a, client, rng))
     return out
 
 
-def quarter_queries(a: Archive, log: Callable[[str], None]) -> Callable[[int], None]:
-    """After each quarter of the build: the culvert page's queries and one culvert's history
-    at that size (so growth in time shows, and a cut-off run still has figures)."""
+def measure_metrics(a: Archive, client: Any, rng: np.random.Generator) -> dict[str, Any]:
+    """The review metrics: the whole archive's page (its first view computes, later ones may be
+    served from the app's cache until a review changes) and its computation without the cache;
+    one inspection's page (each request another reviewed inspection, so none is cached)."""
+    from culvert_vision.archive.web import reviews
 
-    def run(n_built: int) -> None:
-        rng = np.random.default_rng(n_built)
-        ids = [f"C{c:04d}" for c in rng.choice(n_built, size=min(10, n_built), replace=False)]
-        it = iter(ids * 100)
+    with a.sessions() as s:
+        reviewed = sorted(set(s.scalars(select(m.SceneReview.inspection_id).distinct())))
+    out: dict[str, Any] = {}
+    if not reviewed:
+        return out
+    t0 = time.perf_counter()
+    get(client, lambda: "/metrics")()
+    out["http_metrics_first_ms"] = 1000.0 * (time.perf_counter() - t0)
+    out["http_metrics_ms"] = median_ms(get(client, lambda: "/metrics"), 5)
+    picks = itertools.cycle(rng.choice(reviewed, size=min(30, len(reviewed)), replace=False))
+    out["http_metrics_inspection_ms"] = median_ms(
+        get(client, lambda: f"/metrics?inspection={next(picks)}"), 20
+    )
+
+    def all_uncached() -> object:
         with a.sessions() as s:
-            page = median_ms(lambda: culvert_page_queries(s, next(it)), 10)
-            hist = median_ms(lambda: culvert_history(s, next(it)), 10)
-        log(f"    at {n_built} culverts: page queries {page:.1f} ms, history {hist:.1f} ms")
+            return reviews.metrics_of(s)
 
-    return run
+    out["metrics_all_uncached_ms"] = median_ms(all_uncached, 3)
+    return out
 
 
-def measure_http(a: Archive, sample: list[str]) -> dict[str, Any]:
-    """The pages themselves, over HTTP through the web app (signed in as an admin)."""
+def web_client(a: Archive) -> Any:
+    """A client of the web app signed in as a fresh admin (None without the web extra)."""
     try:
         from fastapi.testclient import TestClient
 
         from culvert_vision.archive.web import auth
         from culvert_vision.archive.web.app import create_app
     except ImportError:
-        return {}
-    admin = f"bench-admin-{os.getpid()}"  # a fresh account on an archive measured before
+        return None
+    import secrets
+
+    admin = f"bench-admin-{secrets.token_hex(4)}"  # an archive measured before has others
     with a.session() as s:
         auth.create_user(s, admin, "bench-password-123", "admin")
     # The session cookie is Secure (__Host-): the client must speak https to get it back.
     client = TestClient(create_app(a), base_url="https://testserver")
-    page = client.get("/login")
-    token = _csrf_of(page.text)
+    token = _csrf_of(client.get("/login").text)
     resp = client.post(
         "/login",
         data={"username": admin, "password": "bench-password-123", "csrf_token": token},
         follow_redirects=False,
     )
     if resp.status_code >= 400:
-        return {"http_error": f"login answered {resp.status_code}"}
-    it = iter(sample * 100)
+        raise RuntimeError(f"benchmark sign-in answered {resp.status_code}")
+    return client
 
-    def get(path: str) -> Callable[[], object]:
-        def call() -> object:
-            r = client.get(path.format(next(it)) if "{}" in path else path)
-            if r.status_code != 200:
-                raise RuntimeError(f"GET {path}: {r.status_code}")
-            return r
 
-        return call
+def get(client: Any, path: Callable[[], str]) -> Callable[[], object]:
+    """A GET of ``path()`` that must answer 200."""
 
-    t0 = time.perf_counter()
-    get("/metrics")()  # the first view computes; later ones may be served from a cache
-    first_metrics_ms = 1000.0 * (time.perf_counter() - t0)
-    return {
-        "http_metrics_page_first_ms": first_metrics_ms,
-        "http_culvert_page_ms": median_ms(get("/culverts/{}"), 20),
-        "http_culverts_list_ms": median_ms(get("/"), 5),
-        "http_metrics_page_ms": median_ms(get("/metrics"), 3),
-    }
+    def call() -> object:
+        url = path()
+        r = client.get(url)
+        if r.status_code != 200:
+            raise RuntimeError(f"GET {url}: {r.status_code}")
+        return r
+
+    return call
 
 
 def _csrf_of(html: str) -> str:
@@ -486,6 +623,7 @@ def _csrf_of(html: str) -> str:
 # -- the store, on run folders -------------------------------------------------------------------
 def store_growth(runs: list[Path], work: Path, log: Callable[[str], None]) -> dict[str, Any]:
     """Import run folders of one culvert in order; the store's growth against the folders."""
+    work.mkdir(parents=True, exist_ok=True)
     if not runs:
         quarter = {"frame_size": (320, 180), "closeup_size": (612, 512)}
         runs = [
@@ -495,7 +633,7 @@ def store_growth(runs: list[Path], work: Path, log: Callable[[str], None]) -> di
     a = init_archive(f"sqlite:///{work / 'store-bench.db'}", work / "store")
     with a.session() as s:
         add_culvert(s, parse_spec({"id": "bench", "length_m": 66.0, "diameter_m": 1.2}))
-    rows = []
+    rows: list[dict[str, Any]] = []
     store = BlobStore(a.store_root)
     for run in runs:
         t0 = time.perf_counter()
@@ -512,27 +650,25 @@ def store_growth(runs: list[Path], work: Path, log: Callable[[str], None]) -> di
         )
     total = store.total_bytes()
     a.dispose()
-    run_total = sum(r["run_bytes"] for r in rows)
+    run_total = sum(int(r["run_bytes"]) for r in rows)
     return {
         "runs": rows,
         "store_bytes": total,
         "run_bytes": run_total,
         "store_to_run_ratio": total / max(run_total, 1),
-        "import_s_median": statistics.median(r["s"] for r in rows),
+        "import_s_median": statistics.median(float(r["s"]) for r in rows),
     }
 
 
-def measure_existing(url: str, review_share: float, log: Callable[[str], None]) -> dict[str, Any]:
-    """The queries on an archive built earlier (e.g. by a build that was cut off)."""
+def measure_existing(url: str, log: Callable[[str], None]) -> dict[str, Any]:
+    """The queries on an archive built earlier by this script (e.g. a build that was cut off);
+    reviews are added first where it has none."""
     a = open_archive(url)
-    with a.sessions() as s:
-        n_c = int(s.scalar(select(func.count()).select_from(m.Culvert)) or 0)
-        n_i = int(s.scalar(select(func.count()).select_from(m.Inspection)) or 0)
-        n_r = int(s.scalar(select(func.count()).select_from(m.FindingReview)) or 0)
+    n_c, n_i = count(a, m.Culvert), count(a, m.Inspection)
     log(f"existing archive: {n_c} culverts, {n_i} inspections, {db_bytes(a) / 1e6:.0f} MB")
     out: dict[str, Any] = {"culverts": n_c, "inspections": n_i, "db_bytes": db_bytes(a)}
-    if n_r == 0:
-        out["finding_reviews"] = add_reviews(a, review_share, np.random.default_rng(5))
+    if count(a, m.FindingReview) == 0:
+        out["finding_reviews"] = add_reviews(a, range(n_c), REVIEW_SHARE, np.random.default_rng(5))
     out.update(measure(a, n_c - 1, np.random.default_rng(9)))  # the last may be half built
     for k, v in out.items():
         if k.endswith("_ms"):
@@ -541,19 +677,132 @@ def measure_existing(url: str, review_share: float, log: Callable[[str], None]) 
     return out
 
 
+def summary(points: Checkpoints) -> dict[str, Any]:
+    """The whole build from its checkpoints: import and track-update times over every
+    inspection imported, the database's growth per inspection between checkpoints (linear:
+    about the same in each), and the last checkpoint's queries."""
+    rows = points.builds()
+    if not rows:
+        return {}
+    track_s = [t for r in rows for t in r["track_s"]]
+    empty = [r["db_bytes"] for r in points.rows if r.get("kind") == "empty"]
+    sizes = [(0, empty[0])] if empty else []
+    sizes += [(r["inspections"], r["db_bytes"]) for r in rows]
+    per = [(b1 - b0) / (n1 - n0) for (n0, b0), (n1, b1) in itertools.pairwise(sizes) if n1 > n0]
+    last = rows[-1]
+    out: dict[str, Any] = {
+        "culverts": last["culverts"],
+        "inspections": last["inspections"],
+        "db_bytes": last["db_bytes"],
+        "db_bytes_per_inspection": last["db_bytes"] / max(last["inspections"], 1),
+        "db_bytes_per_inspection_by_checkpoint": per,
+        "track_update": spread(track_s),
+        "import_median_s": statistics.median(r["import"]["median"] for r in rows if r["imported"]),
+        "build_s": sum(r["chunk_build_s"] for r in rows),
+        "load_range": [min(r["load"][0] for r in rows), max(r["load"][0] for r in rows)],
+    }
+    out.update({k: v for k, v in last.items() if k.endswith("_ms")})
+    later = [r for r in points.rows if r.get("kind") == "metrics"]
+    if later:
+        out["metrics_rerun"] = later[-1]
+    return out
+
+
 # -- main ----------------------------------------------------------------------------------------
 @contextlib.contextmanager
-def backend_url(name: str, work: Path) -> Iterator[str]:
+def backend_url(name: str, work: Path, keep: bool) -> Iterator[str]:
+    """The backend's database: a SQLite file in ``work``; on PostgreSQL a database of
+    $CULVERT_VISION_TEST_POSTGRES_URL's server, else of a throwaway server of the installed
+    PostgreSQL, kept in ``work/pg`` (and the database with it) when ``keep``."""
     if name == "sqlite":
         yield f"sqlite:///{work / 'bench.db'}"
         return
     server = os.environ.get(PG_ENV)
-    if server:
+    if server and not keep:
         with temporary_database(server) as url:
             yield url
         return
-    with TemporaryPostgres() as server_url, temporary_database(server_url) as url:
-        yield url
+    if server:
+        yield _ensure_database(server, "cv_archive_bench")
+        return
+    with TemporaryPostgres(root=work / "pg" if keep else None) as server_url:
+        if keep:
+            yield _ensure_database(server_url, "cv_archive_bench")
+        else:
+            with temporary_database(server_url) as url:
+                yield url
+
+
+def _ensure_database(server_url: str, name: str) -> str:
+    from sqlalchemy import create_engine
+    from sqlalchemy.engine import make_url
+
+    admin = create_engine(server_url, isolation_level="AUTOCOMMIT")
+    try:
+        with admin.connect() as c:
+            there = c.execute(text("SELECT 1 FROM pg_database WHERE datname = :n"), {"n": name})
+            if there.first() is None:
+                c.execute(text(f'CREATE DATABASE "{name}"'))
+    finally:
+        admin.dispose()
+    return make_url(server_url).set(database=name).render_as_string(hide_password=False)
+
+
+def run_backend(
+    args: argparse.Namespace, name: str, work: Path, log: Callable[[str], None]
+) -> dict[str, Any]:
+    """Build (or continue building) one backend's archive in ``work/name`` and measure it."""
+    n_c = 60 if args.small else args.culverts
+    folder = work / name
+    folder.mkdir(parents=True, exist_ok=True)
+    points = Checkpoints(folder / "checkpoints.jsonl")
+    with backend_url(name, folder, keep=args.work is not None) as url:
+        a = init_archive(url, folder / "store")
+        if not args.metrics_only:
+            have = count(a, m.Inspection)
+            log(
+                f"{name}: building {n_c} culverts x {args.inspections} inspections"
+                + (f" (continuing from {have})" if have else "")
+            )
+            if not points.rows and have == 0:
+                points.add({"kind": "empty", "db_bytes": db_bytes(a)})
+            build(
+                a,
+                url,
+                n_c,
+                args.inspections,
+                args.workers,
+                args.checkpoint,
+                points,
+                log,
+                lambda hi: measure(a, hi, np.random.default_rng(hi)),
+            )
+        else:
+            client = web_client(a)
+            row = {
+                "kind": "metrics",
+                "inspections": count(a, m.Inspection),
+                "finding_reviews": count(a, m.FindingReview),
+                "load": os.getloadavg(),
+                "time": datetime.now(UTC).isoformat(timespec="seconds"),
+                **measure_metrics(a, client, np.random.default_rng(9)),
+            }
+            points.add(row)
+            log(f"{name}: metrics at {row['inspections']} inspections: " + json.dumps(row))
+        a.dispose()
+    r = summary(points)
+    if r:
+        tr = r["track_update"]
+        log(
+            f"{name}: {r['inspections']} inspections, track update median "
+            f"{1000 * tr['median']:.0f} ms, p95 {1000 * tr['p95']:.0f} ms, max "
+            f"{1000 * tr['max']:.0f} ms; db {r['db_bytes'] / 1e6:.0f} MB = "
+            f"{r['db_bytes_per_inspection'] / 1e3:.1f} kB/inspection"
+        )
+        for k, v in r.items():
+            if k.endswith("_ms"):
+                log(f"  {k}: {v:.1f} ms")
+    return r
 
 
 def main() -> None:
@@ -563,14 +812,29 @@ def main() -> None:
     ap.add_argument("--small", action="store_true", help="60 culverts (a quick run)")
     ap.add_argument("--backend", choices=["sqlite", "postgresql", "both"], default="both")
     ap.add_argument("--workers", type=int, default=2, help="build processes (culverts in parallel)")
-    ap.add_argument("--review-share", type=float, default=0.1, help="share of inspections reviewed")
+    ap.add_argument(
+        "--checkpoint", type=int, default=2000, help="measure every this many inspections"
+    )
+    ap.add_argument(
+        "--work",
+        type=Path,
+        help="keep the archives (SQLite file, PostgreSQL cluster) and checkpoints here, and "
+        "continue a build found there; default: a temporary folder, deleted at the end",
+    )
+    ap.add_argument(
+        "--metrics-only",
+        action="store_true",
+        help="no building: measure the review metrics of the archives in --work again",
+    )
     ap.add_argument("--skip-store", action="store_true", help="no store-growth part")
     ap.add_argument(
         "--existing", help="measure an archive already built (its URL) instead of building one"
     )
     ap.add_argument("--runs", type=Path, nargs="*", default=[], help="run folders for the store")
     args = ap.parse_args()
-    # A kill (SIGTERM) unwinds like Ctrl-C, so a throwaway PostgreSQL is stopped and deleted.
+    if args.metrics_only and args.work is None:
+        ap.error("--metrics-only measures the archives of a --work folder: pass --work DIR")
+    # A kill (SIGTERM) unwinds like Ctrl-C, so a throwaway PostgreSQL is stopped (and deleted).
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     n_c = 60 if args.small else args.culverts
     results: dict[str, Any] = {"culverts": n_c, "inspections_per_culvert": args.inspections}
@@ -578,38 +842,22 @@ def main() -> None:
     def log(msg: str) -> None:
         print(msg, flush=True)
 
-    with tempfile.TemporaryDirectory(prefix="cv-archive-bench-") as tmp:
-        work = Path(tmp)
-        if not args.skip_store:
+    with contextlib.ExitStack() as stack:
+        if args.work is None:
+            work = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="cv-archive-")))
+        else:
+            work = args.work.resolve()
+            work.mkdir(parents=True, exist_ok=True)
+        if not args.skip_store and not args.metrics_only:
             log("store growth on run folders:")
-            results["store"] = store_growth(list(args.runs), work, log)
+            results["store"] = store_growth(list(args.runs), work / "store-bench", log)
         if args.existing:
-            results["existing"] = measure_existing(args.existing, args.review_share, log)
+            results["existing"] = measure_existing(args.existing, log)
             print(json.dumps(results))
             return
         backends = ["sqlite", "postgresql"] if args.backend == "both" else [args.backend]
         for name in backends:
-            log(f"{name}: building {n_c} culverts x {args.inspections} inspections")
-            with backend_url(name, work) as url:
-                a = init_archive(url, work / f"store-{name}")
-                r = build(a, url, n_c, args.inspections, args.workers, log, quarter_queries(a, log))
-                r["finding_reviews"] = add_reviews(a, args.review_share, np.random.default_rng(5))
-                with a.sessions() as s:
-                    r["findings"] = s.scalar(select(func.count()).select_from(m.Finding))
-                    r["track_entries"] = s.scalar(select(func.count()).select_from(m.TrackEntry))
-                r.update(measure(a, n_c, np.random.default_rng(9)))
-                a.dispose()
-            results[name] = r
-            log(
-                f"{name}: import {1000 * r['import_median_s']:.0f} ms/inspection (median), "
-                f"track update {1000 * r['track_update_median_s']:.0f} ms "
-                f"(max {1000 * r['track_update_max_s']:.0f} ms), "
-                f"db {r['db_bytes'] / 1e6:.0f} MB = "
-                f"{r['db_bytes'] / (n_c * args.inspections) / 1e3:.1f} kB/inspection"
-            )
-            for k, v in r.items():
-                if k.endswith("_ms"):
-                    log(f"  {k}: {v:.1f} ms")
+            results[name] = run_backend(args, name, work, log)
     print(json.dumps(results))
 
 

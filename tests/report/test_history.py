@@ -409,3 +409,56 @@ def test_two_simulated_missions_track_every_defect(tmp_path: Path) -> None:
     assert all(t["entries"][1]["status"] == "persisting" for t in baseline)
     assert d["counts"]["latest"]["new"] == 0
     assert abs(d["offsets_m"][1]) < 0.1
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**16),
+    n_views=st.integers(0, 12),
+    closeups=st.integers(0, 4),
+)
+def test_best_coverage_batched_matches_view_by_view(seed: int, n_views: int, closeups: int) -> None:
+    """The batched coverage (views of one camera in one array) gives exactly the fractions of
+    view_coverage one view at a time, and the same best view (the first of the best), for
+    frames and close-ups of two cameras at their own ranges, patches across the crown too."""
+    from culvert_vision.config.rig import load_rig
+    from culvert_vision.report.history import View, best_coverage, view_coverage
+
+    rng = np.random.default_rng(seed)
+    rig = load_rig()
+    circle = CulvertCircle(0.6, 0.0, 0.05)
+    x0 = float(rng.uniform(0.0, 30.0))
+    a0 = float(rng.uniform(0.0, 2 * math.pi))
+    patch = WallPatch(x0, x0 + float(rng.uniform(0.05, 1.0)), a0, a0 + float(rng.uniform(0.1, 2)))
+    views = [
+        View("frame", f"f{i}", rig.T_S_C1(x0 + float(rng.uniform(-6.0, 3.0))), rig.camera1)
+        for i in range(n_views)
+    ]
+    for i in range(closeups):
+        pan, tilt = float(rng.uniform(-3.0, 3.0)), float(rng.uniform(-1.2, 1.2))
+        T = rig.T_S_C2(pan, tilt, x0 + float(rng.uniform(-1.0, 1.0)))
+        views.insert(int(rng.integers(0, len(views) + 1)), View("closeup", f"c{i}", T, rig.camera2))
+    if views and rng.random() < 0.3:
+        views.append(views[0])  # a tie: the first keeps it
+    cfg = HistoryConfig()
+    one_by_one = [
+        view_coverage(
+            patch,
+            circle,
+            v,
+            cfg.closeup_max_range_m if v.kind == "closeup" else cfg.frame_max_range_m,
+        )
+        for v in views
+    ]
+    best, where = 0.0, None
+    for v, c in zip(views, one_by_one, strict=True):
+        if c > best:
+            best, where = c, v.path
+    assert best_coverage(patch, circle, views, cfg) == (best, where)
+    frames = [i for i, v in enumerate(views) if v.kind == "frame"]
+    if frames:
+        from culvert_vision.report.evaluation import patch_in_views
+
+        Ts = np.stack([views[i].T_S_C for i in frames])
+        batched = patch_in_views(patch, circle, rig.camera1, Ts, cfg.frame_max_range_m)
+        assert batched.tolist() == [one_by_one[i] for i in frames]

@@ -518,6 +518,11 @@ def add_inspection(
     insp.frames = frames
     insp.closeups = closeups
     insp.findings = _finding_rows(run)
+    # Linked while the rows are pending: on a flushed finding, assigning its close-ups loads
+    # the (empty) collection first, one SELECT per finding.
+    by_path = {c.path: c for c in closeups}
+    for frow, f in zip(insp.findings, run.findings.findings, strict=True):
+        frow.closeups = [by_path[c.path] for c in f.closeups if c.path in by_path]
     session.add(insp)
     try:
         session.flush()
@@ -526,9 +531,6 @@ def add_inspection(
             f"{run.path}: mission {run.mission_id} was imported at the same time by another "
             "import; run the import again (it will find that inspection)"
         ) from exc
-    by_path = {c.path: c for c in closeups}
-    for frow, f in zip(insp.findings, run.findings.findings, strict=True):
-        frow.closeups = [by_path[c.path] for c in f.closeups if c.path in by_path]
     notes += update_tracks(session, insp, history_config)
     insp.notes = notes
     session.flush()

@@ -9,6 +9,9 @@ started on a free 127.0.0.1 port with durability off (fsync, synchronous commit)
         with temporary_database(server) as url:
             archive = init_archive(url, store_dir)
 
+``TemporaryPostgres(root=DIR)`` keeps the cluster in ``DIR`` instead: created on the first
+start, started again from there later, stopped but not deleted (a benchmark that resumes).
+
 For tests and benchmarks only: trust authentication, no durability.
 """
 
@@ -55,9 +58,10 @@ def postgres_bindir() -> Path | None:
 
 class TemporaryPostgres:
     """A throwaway PostgreSQL cluster (see the module docstring). ``start()`` returns the URL
-    of its ``postgres`` database; ``stop()`` ends it and deletes its files."""
+    of its ``postgres`` database; ``stop()`` ends it and deletes its files (those of a cluster
+    kept in ``root`` stay there)."""
 
-    def __init__(self, bindir: Path | None = None) -> None:
+    def __init__(self, bindir: Path | None = None, root: Path | None = None) -> None:
         found = bindir or postgres_bindir()
         if found is None:
             raise PostgresUnavailable(
@@ -81,6 +85,7 @@ class TemporaryPostgres:
             self.as_user = ["runuser", "-u", "postgres", "--"]
             self.uid, self.gid = pw.pw_uid, pw.pw_gid
         self.root: Path | None = None
+        self.keep_root = Path(root).resolve() if root is not None else None
         self.port = 0
 
     def _run(self, *args: str) -> None:
@@ -93,16 +98,22 @@ class TemporaryPostgres:
             )
 
     def start(self) -> str:
-        self.root = Path(tempfile.mkdtemp(prefix="cv-pg-"))
+        if self.keep_root is not None:
+            self.keep_root.mkdir(parents=True, exist_ok=True)
+            self.root = self.keep_root
+        else:
+            self.root = Path(tempfile.mkdtemp(prefix="cv-pg-"))
         if self.as_user:
             os.chown(self.root, self.uid, self.gid)
         data = self.root / "data"
         self.port = free_port()
         try:
-            self._run(
-                str(self.bindir / "initdb"),
-                *("-D", str(data), "-U", "postgres", "--auth=trust", "-E", "UTF8", "--no-sync"),
-            )
+            if not (data / "PG_VERSION").is_file():
+                self._run(
+                    str(self.bindir / "initdb"),
+                    *("-D", str(data), "-U", "postgres", "--auth=trust", "-E", "UTF8"),
+                    "--no-sync",
+                )
             opts = (
                 f"-p {self.port} -c listen_addresses=127.0.0.1 -k {self.root} "
                 "-c fsync=off -c synchronous_commit=off -c full_page_writes=off"
@@ -124,7 +135,8 @@ class TemporaryPostgres:
             self._run(
                 str(self.bindir / "pg_ctl"), "-D", str(self.root / "data"), "-m", "fast", "stop"
             )
-        shutil.rmtree(self.root, ignore_errors=True)
+        if self.root != self.keep_root:
+            shutil.rmtree(self.root, ignore_errors=True)
         self.root = None
 
     def __enter__(self) -> str:

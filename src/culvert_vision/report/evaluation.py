@@ -182,6 +182,31 @@ def patch_in_view(
     return float(np.mean(ok))
 
 
+def patch_in_views(
+    patch: WallPatch,
+    circle: CulvertCircle,
+    camera: PinholeCamera,
+    T_S_Cs: NDArray[np.float64],
+    max_range_m: float = math.inf,
+    n: int = 9,
+) -> NDArray[np.float64]:
+    """:func:`patch_in_view` for K poses of one camera at once: ``T_S_Cs`` (K, 4, 4) -> (K,)
+    fractions, each the one :func:`patch_in_view` gives (the same arithmetic per pose: the
+    wall samples are computed once, the K inverses and projections in one array)."""
+    T = np.asarray(T_S_Cs, dtype=np.float64)
+    if T.ndim != 3 or T.shape[1:] != (4, 4):
+        raise ValueError(f"T_S_Cs must have shape (K, 4, 4), got {T.shape}")
+    xs, a_s = patch_samples(patch, n)
+    p_S = wall_point(xs, a_s, circle)
+    T_C_S = invert_transform(T)
+    # p @ R.T + t per pose, as apply_transform does for one pose.
+    p_C = np.matmul(p_S[None], np.swapaxes(T_C_S[:, :3, :3], -1, -2)) + T_C_S[:, None, :3, 3]
+    uv, z = camera.project(p_C)
+    rng = np.linalg.norm(p_C, axis=-1)
+    ok = (z > 0) & camera.in_image(np.nan_to_num(uv, nan=-1e9)) & (rng <= max_range_m)
+    return np.mean(ok, axis=-1)
+
+
 def view_quality(
     patch: WallPatch, circle: CulvertCircle, rig: Rig, pan_rad: float, tilt_rad: float, x_m: float
 ) -> dict[str, float]:

@@ -54,6 +54,7 @@ from culvert_vision.report.evaluation import (
     finding_patch,
     match_matrix,
     patch_in_view,
+    patch_in_views,
 )
 from culvert_vision.report.findings import Finding
 from culvert_vision.runfolder.findings import POSITIVE_LABELS
@@ -152,11 +153,19 @@ def view_coverage(
 def best_coverage(
     patch: WallPatch, circle: CulvertCircle, views: Sequence[View], config: HistoryConfig
 ) -> tuple[float, str | None]:
-    """Best coverage of a patch by any view of a run, and that view's image path."""
+    """Best coverage of a patch by any view of a run, and that view's image path (the first
+    such view in ``views``' order). Views of one camera and range are computed as one array
+    (:func:`patch_in_views`): the same fractions as :func:`view_coverage` one by one."""
+    cov = np.zeros(len(views))
+    groups: dict[tuple[PinholeCamera, str], list[int]] = {}
+    for i, v in enumerate(views):
+        groups.setdefault((v.camera, v.kind), []).append(i)
+    for (camera, kind), idx in groups.items():
+        r = config.closeup_max_range_m if kind == "closeup" else config.frame_max_range_m
+        Ts = np.stack([views[i].T_S_C for i in idx])
+        cov[idx] = patch_in_views(patch, circle, camera, Ts, r)
     best, where = 0.0, None
-    for v in views:
-        r = config.closeup_max_range_m if v.kind == "closeup" else config.frame_max_range_m
-        c = view_coverage(patch, circle, v, r)
+    for v, c in zip(views, cov.tolist(), strict=True):
         if c > best:
             best, where = c, v.path
     return best, where
