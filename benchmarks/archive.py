@@ -160,16 +160,19 @@ def synthetic_inspection(
 
 # -- building ----------------------------------------------------------------------------------
 @contextlib.contextmanager
-def timed_tracks(sink: list[float]) -> Iterator[None]:
-    """Time every call of the importer's incremental track update."""
+def timed_tracks(sink: list[float], cpu_sink: list[float]) -> Iterator[None]:
+    """Time every call of the importer's incremental track update: wall time into ``sink``,
+    this process's CPU time into ``cpu_sink`` (on a loaded machine the wall time is mostly
+    waiting for a core; the CPU time is what the update costs)."""
     orig = imp.update_tracks
 
     def wrapper(*a: Any, **kw: Any) -> Any:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             return orig(*a, **kw)
         finally:
             sink.append(time.perf_counter() - t0)
+            cpu_sink.append(time.process_time() - c0)
 
     imp.update_tracks = wrapper
     try:
@@ -204,7 +207,8 @@ def _worker_init(url: str) -> None:
     _WORKER["archive"] = open_archive(url)
     _WORKER["rig"] = load_rig()
     _WORKER["track_s"] = []
-    _WORKER["timer"] = timed_tracks(_WORKER["track_s"])
+    _WORKER["track_cpu_s"] = []
+    _WORKER["timer"] = timed_tracks(_WORKER["track_s"], _WORKER["track_cpu_s"])
     _WORKER["timer"].__enter__()
 
 
@@ -235,10 +239,10 @@ def culvert_inspections(c: int, n: int, rig: Rig) -> Iterator[tuple[dict[str, An
         yield spec, synthetic_inspection(spec["id"], k, truth, rng, rig)
 
 
-def build_culvert(job: tuple[int, int]) -> tuple[list[float], list[float]]:
+def build_culvert(job: tuple[int, int]) -> tuple[list[float], list[float], list[float]]:
     """Register culvert ``c`` (unless it is) and import those of its ``n`` inspections the
     archive lacks, one by one, each in its own transaction as the importer runs; returns the
-    import times and the track-update times (s) of those imported."""
+    import times, the track-update times and their CPU times (s) of those imported."""
     c, n = job
     a: Archive = _WORKER["archive"]
     cid = f"C{c:04d}"
@@ -247,7 +251,9 @@ def build_culvert(job: tuple[int, int]) -> tuple[list[float], list[float]]:
         have = set(s.scalars(select(m.Inspection.mission_id).where(m.Inspection.culvert_id == cid)))
     import_s: list[float] = []
     track_s: list[float] = _WORKER["track_s"]
+    track_cpu_s: list[float] = _WORKER["track_cpu_s"]
     track_s.clear()
+    track_cpu_s.clear()
     for spec, run in culvert_inspections(c, n, _WORKER["rig"]):
         if not known:
             with a.session() as s:
@@ -259,7 +265,7 @@ def build_culvert(job: tuple[int, int]) -> tuple[list[float], list[float]]:
         with a.session() as s:
             imp.add_inspection(s, cid, run, None)
         import_s.append(time.perf_counter() - t0)
-    return import_s, list(track_s)
+    return import_s, list(track_s), list(track_cpu_s)
 
 
 def chunks(n_culverts: int, n_insp: int, every: int) -> list[tuple[int, int]]:
@@ -334,10 +340,12 @@ def build(
             t0 = time.perf_counter()
             import_s: list[float] = []
             track_s: list[float] = []
+            track_cpu_s: list[float] = []
             jobs = [(c, n_insp) for c in range(lo, hi)]
-            for imp_s, trk_s in pool.map(build_culvert, jobs, chunksize=2):
+            for imp_s, trk_s, trk_cpu_s in pool.map(build_culvert, jobs, chunksize=2):
                 import_s += imp_s
                 track_s += trk_s
+                track_cpu_s += trk_cpu_s
             build_s = time.perf_counter() - t0
             row: dict[str, Any] = {
                 "kind": "build",
@@ -349,6 +357,8 @@ def build(
                 "import": spread(import_s),
                 "track_update": spread(track_s),
                 "track_s": [round(t, 5) for t in track_s],
+                "track_update_cpu": spread(track_cpu_s),
+                "track_cpu_s": [round(t, 5) for t in track_cpu_s],
                 "load": os.getloadavg(),
             }
             t1 = time.perf_counter()
@@ -364,7 +374,8 @@ def build(
                 f"  {hi} culverts, {row['inspections']} inspections: db "
                 f"{row['db_bytes'] / 1e6:.1f} MB, chunk {build_s:.0f} s, track update median "
                 f"{1000 * tr['median']:.0f} ms p95 {1000 * tr['p95']:.0f} max "
-                f"{1000 * tr['max']:.0f} ms; "
+                f"{1000 * tr['max']:.0f} ms (CPU median "
+                f"{1000 * row['track_update_cpu']['median']:.0f} ms); "
                 + ", ".join(f"{k[:-3]} {v:.0f}" for k, v in row.items() if k.endswith("_ms"))
                 + f" ms; load {row['load'][0]:.1f}"
             )
@@ -685,6 +696,7 @@ def summary(points: Checkpoints) -> dict[str, Any]:
     if not rows:
         return {}
     track_s = [t for r in rows for t in r["track_s"]]
+    track_cpu_s = [t for r in rows for t in r.get("track_cpu_s", [])]
     empty = [r["db_bytes"] for r in points.rows if r.get("kind") == "empty"]
     sizes = [(0, empty[0])] if empty else []
     sizes += [(r["inspections"], r["db_bytes"]) for r in rows]
@@ -697,6 +709,8 @@ def summary(points: Checkpoints) -> dict[str, Any]:
         "db_bytes_per_inspection": last["db_bytes"] / max(last["inspections"], 1),
         "db_bytes_per_inspection_by_checkpoint": per,
         "track_update": spread(track_s),
+        "track_update_cpu": spread(track_cpu_s),
+        "track_update_cpu_checkpoints": sum("track_cpu_s" in r for r in rows),
         "import_median_s": statistics.median(r["import"]["median"] for r in rows if r["imported"]),
         "build_s": sum(r["chunk_build_s"] for r in rows),
         "load_range": [min(r["load"][0] for r in rows), max(r["load"][0] for r in rows)],
@@ -827,6 +841,7 @@ def main() -> None:
         help="no building: measure the review metrics of the archives in --work again",
     )
     ap.add_argument("--skip-store", action="store_true", help="no store-growth part")
+    ap.add_argument("--store-only", action="store_true", help="only the store-growth part")
     ap.add_argument(
         "--existing", help="measure an archive already built (its URL) instead of building one"
     )
@@ -851,6 +866,9 @@ def main() -> None:
         if not args.skip_store and not args.metrics_only:
             log("store growth on run folders:")
             results["store"] = store_growth(list(args.runs), work / "store-bench", log)
+        if args.store_only:
+            print(json.dumps(results))
+            return
         if args.existing:
             results["existing"] = measure_existing(args.existing, log)
             print(json.dumps(results))
