@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import gzip
 import io
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -46,7 +47,11 @@ def test_images_come_back_pixel_for_pixel(seed: int, shape: tuple[int, int], kin
     enc = encode_file(data, "frames/W00.png")
     assert enc.sha256 == sha256_bytes(data) and enc.size_bytes == len(data)
     assert len(enc.data) <= len(data)
-    with Image.open(io.BytesIO(data)) as a, Image.open(io.BytesIO(enc.data)) as b:
+    with tempfile.TemporaryDirectory() as tmp:  # back through the store, as every reader does
+        store = BlobStore(tmp)
+        store.put(enc)
+        back = store.read(enc.stored_path, enc.encoding)
+    with Image.open(io.BytesIO(data)) as a, Image.open(io.BytesIO(back)) as b:
         assert b.mode == a.mode and b.size == a.size and b.tobytes() == a.tobytes()
 
 
@@ -58,6 +63,35 @@ def test_rendered_frame_is_kept_smaller_as_lossless_webp() -> None:
     data = _png(arr)
     enc = encode_file(data, "closeups/W01-R1.png")
     assert enc.encoding == "webp-lossless" and len(enc.data) < 0.9 * len(data)
+
+
+def _depth_mm(h: int, w: int, seed: int) -> np.ndarray:
+    """A rendered depth frame's kind of content: a smooth wall in mm with sensor noise, holes
+    (0) where nothing was measured, and the extremes of 16 bits."""
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[0:h, 0:w]
+    z = 900 + 15000 * (xx / w) ** 3 + 300 * np.cos(yy / h * np.pi) + rng.normal(0, 2, (h, w))
+    d = np.clip(z, 1, 65535).astype(np.uint16)
+    d[rng.random((h, w)) < 0.05] = 0
+    d[0, 0], d[-1, -1] = 65535, 0
+    return d
+
+
+def test_depth_is_kept_as_two_byte_webp_pixel_for_pixel(tmp_path: Path) -> None:
+    """16-bit depth: stored as lossless WebP of its low and high bytes, smaller than PNG at
+    maximum compression, and read back as a 16-bit PNG of exactly the same millimetres."""
+    d = _depth_mm(180, 320, 1)
+    data = _png(d, level=1)
+    enc = encode_file(data, "frames/W03.depth.png")
+    assert enc.encoding == "webp-lossless-u16"
+    assert enc.stored_path.endswith(".u16.webp")
+    assert len(enc.data) < len(_png(d, level=9))
+    store = BlobStore(tmp_path)
+    store.put(enc)
+    assert store.find(enc.sha256) == enc.stored_path
+    with Image.open(io.BytesIO(store.read(enc.stored_path, enc.encoding))) as back:
+        assert back.mode == "I;16"
+        assert np.array_equal(np.asarray(back), d)
 
 
 def test_text_gzip_and_raw(tmp_path: Path) -> None:

@@ -4,7 +4,10 @@ once, by the sha256 of its original bytes, lossless but not wasteful.
 - 8-bit RGB/RGBA/L images (frames, close-ups): lossless WebP when Pillow has it and it is
   smaller (about 20 % under the mission's fast PNG), else PNG at maximum compression; the
   decoded pixels are compared with the original's before the copy is kept, and their sha256
-  is recorded. 16-bit images (depth in mm) go to PNG at maximum compression.
+  is recorded. 16-bit images (depth in mm) as lossless WebP too, their low and high bytes in
+  two channels (``webp-lossless-u16``: about 15 % under PNG at maximum compression, in a tenth
+  of its time; zlib's level 9 on depth took 7-20 s a frame), else PNG at maximum compression.
+  :meth:`BlobStore.read` gives any of them back as a PNG of the identical pixels.
 - Text (journal, findings, mission): gzip when that saves a tenth; already compressed files
   (``.npz``, JPEG) as they are.
 
@@ -45,7 +48,13 @@ MEDIA_TYPES = {
     ".mcap": "application/x-mcap",
     ".pdf": "application/pdf",
 }
-ENCODING_SUFFIX = {"webp-lossless": ".webp", "png": ".png", "gzip": ".gz", "raw": ""}
+ENCODING_SUFFIX = {
+    "webp-lossless": ".webp",
+    "webp-lossless-u16": ".u16.webp",
+    "png": ".png",
+    "gzip": ".gz",
+    "raw": "",
+}
 
 
 def sha256_bytes(data: bytes) -> str:
@@ -83,6 +92,50 @@ def _pixels_sha(im: object) -> str:
     return h.hexdigest()
 
 
+def _u16_to_webp(im: object) -> bytes | None:
+    """A 16-bit grey image (``I;16``) as a lossless RGB WebP: low byte in R, high byte in G,
+    B zero (the high byte of depth is smooth, so WebP's predictors take most of it); None
+    where WebP cannot hold it (larger than 16383 px)."""
+    import numpy as np
+    from PIL import Image
+
+    assert isinstance(im, Image.Image)
+    a = np.asarray(im, dtype=np.uint16)
+    rgb = np.zeros((*a.shape, 3), dtype=np.uint8)
+    rgb[..., 0] = a & 0xFF
+    rgb[..., 1] = a >> 8
+    buf = io.BytesIO()
+    try:
+        Image.fromarray(rgb).save(
+            buf, format="WEBP", lossless=True, quality=WEBP_QUALITY, method=WEBP_METHOD
+        )
+    except (OSError, ValueError):
+        return None
+    return buf.getvalue()
+
+
+def _webp_to_u16(data: bytes) -> object:
+    """Inverse of :func:`_u16_to_webp`: the ``I;16`` image."""
+    import numpy as np
+    from PIL import Image
+
+    with Image.open(io.BytesIO(data)) as im:
+        rgb = np.asarray(im.convert("RGB"))
+    a = rgb[..., 0].astype(np.uint16) | (rgb[..., 1].astype(np.uint16) << 8)
+    return Image.fromarray(a)  # uint16 (H, W): mode I;16
+
+
+def _decoded(enc: str, blob: bytes) -> object:
+    """The image a stored blob holds (opened and loaded)."""
+    from PIL import Image
+
+    if enc == "webp-lossless-u16":
+        return _webp_to_u16(blob)
+    with Image.open(io.BytesIO(blob)) as back:
+        back.load()
+        return back.copy()
+
+
 def _encode_image(data: bytes, name: str, sha: str) -> Encoded | None:
     """A smaller lossless copy of an image, or None (keep it as it is)."""
     from PIL import Image, UnidentifiedImageError, features
@@ -99,6 +152,10 @@ def _encode_image(data: bytes, name: str, sha: str) -> Encoded | None:
         buf = io.BytesIO()
         im.save(buf, format="WEBP", lossless=True, quality=WEBP_QUALITY, method=WEBP_METHOD)
         candidates.append(("webp-lossless", buf.getvalue()))
+    if im.mode == "I;16" and features.check("webp"):
+        u16 = _u16_to_webp(im)
+        if u16 is not None:
+            candidates.append(("webp-lossless-u16", u16))
     # PNG only where WebP cannot be had: lossless WebP beats it on photographs, at half the time.
     if not candidates and im.mode in ("RGB", "RGBA", "L", "LA", "P", "I;16", "I", "1"):
         buf = io.BytesIO()
@@ -108,11 +165,11 @@ def _encode_image(data: bytes, name: str, sha: str) -> Encoded | None:
     for enc, blob in sorted(candidates, key=lambda c: len(c[1])):
         if len(blob) >= len(data):
             break
-        with Image.open(io.BytesIO(blob)) as back:
-            back.load()
-            # WebP decodes RGB as RGB; compare like with like, and refuse anything not exact.
-            if back.mode != im.mode or _pixels_sha(back) != pix:
-                continue
+        back = _decoded(enc, blob)
+        assert isinstance(back, Image.Image)
+        # WebP decodes RGB as RGB; compare like with like, and refuse anything not exact.
+        if back.mode != im.mode or _pixels_sha(back) != pix:
+            continue
         best = Encoded(sha, blob, enc, media_type_of(name), len(data), im.width, im.height, pix)
         break
     if best is None:
@@ -190,13 +247,14 @@ class BlobStore:
         data = self.read_stored(stored_path)
         if encoding == "gzip":
             return gzip.decompress(data)
-        if encoding == "webp-lossless":
+        if encoding in ("webp-lossless", "webp-lossless-u16"):
             from PIL import Image
 
-            with Image.open(io.BytesIO(data)) as im:
-                buf = io.BytesIO()
-                im.save(buf, format="PNG", compress_level=1)
-                return buf.getvalue()
+            im = _decoded(encoding, data)
+            assert isinstance(im, Image.Image)
+            buf = io.BytesIO()
+            im.save(buf, format="PNG", compress_level=1)
+            return buf.getvalue()
         return data
 
     def total_bytes(self) -> int:
