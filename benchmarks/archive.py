@@ -368,6 +368,7 @@ def build(
             row["reviews_s"] = time.perf_counter() - t1
             row.update(measure_at(hi))
             row["time"] = datetime.now(UTC).isoformat(timespec="seconds")
+            row["code"] = git_head()
             points.add(row)
             tr = row["track_update"]
             log(
@@ -514,15 +515,23 @@ def culvert_history(s: Session, cid: str) -> list[dict[str, Any]]:
     return [dict(r._mapping) for r in rows]
 
 
-def median_ms(fn: Callable[[], object], repeats: int) -> float:
-    """Median of ``repeats`` calls (ms), after one call that warms caches and connections."""
+def median_ms(fn: Callable[[], object], repeats: int) -> tuple[float, float]:
+    """Median wall and CPU time (ms) of ``repeats`` calls, after one call that warms caches and
+    connections. The CPU time is this process's (the web app runs in it; a PostgreSQL server's
+    own is not counted): on a loaded machine the wall time is mostly waiting for a core."""
     fn()
-    times = []
+    walls, cpus = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t0)
-    return 1000.0 * statistics.median(times)
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    return 1000.0 * statistics.median(walls), 1000.0 * statistics.median(cpus)
+
+
+def timing(out: dict[str, Any], name: str, fn: Callable[[], object], repeats: int) -> None:
+    """``out[name_ms]`` and ``out[name_cpu_ms]``: :func:`median_ms` of ``fn``."""
+    out[f"{name}_ms"], out[f"{name}_cpu_ms"] = median_ms(fn, repeats)
 
 
 def measure(a: Archive, n_built: int, rng: np.random.Generator) -> dict[str, Any]:
@@ -540,18 +549,16 @@ def measure(a: Archive, n_built: int, rng: np.random.Generator) -> dict[str, Any
 
         return call
 
-    out["culvert_page_queries_ms"] = median_ms(
-        with_session(lambda s: culvert_page_queries(s, next(it))), 20
+    timing(
+        out, "culvert_page_queries", with_session(lambda s: culvert_page_queries(s, next(it))), 20
     )
-    out["culvert_history_ms"] = median_ms(with_session(lambda s: culvert_history(s, next(it))), 20)
+    timing(out, "culvert_history", with_session(lambda s: culvert_history(s, next(it))), 20)
     client = web_client(a)
     if client is None:
         return out
-    out["http_culvert_page_ms"] = median_ms(get(client, lambda: f"/culverts/{next(it)}"), 20)
-    out["http_culverts_list_ms"] = median_ms(get(client, lambda: "/"), 5)
-    out["http_culvert_history_json_ms"] = median_ms(
-        get(client, lambda: f"/api/culverts/{next(it)}"), 10
-    )
+    timing(out, "http_culvert_page", get(client, lambda: f"/culverts/{next(it)}"), 20)
+    timing(out, "http_culverts_list", get(client, lambda: "/"), 5)
+    timing(out, "http_culvert_history_json", get(client, lambda: f"/api/culverts/{next(it)}"), 10)
     out.update(measure_metrics(a, client, rng))
     return out
 
@@ -567,20 +574,24 @@ def measure_metrics(a: Archive, client: Any, rng: np.random.Generator) -> dict[s
     out: dict[str, Any] = {}
     if not reviewed:
         return out
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     get(client, lambda: "/metrics")()
     out["http_metrics_first_ms"] = 1000.0 * (time.perf_counter() - t0)
-    out["http_metrics_ms"] = median_ms(get(client, lambda: "/metrics"), 5)
+    out["http_metrics_first_cpu_ms"] = 1000.0 * (time.process_time() - c0)
+    timing(out, "http_metrics", get(client, lambda: "/metrics"), 5)
     picks = itertools.cycle(rng.choice(reviewed, size=min(30, len(reviewed)), replace=False))
-    out["http_metrics_inspection_ms"] = median_ms(
-        get(client, lambda: f"/metrics?inspection={next(picks)}"), 20
+    timing(
+        out,
+        "http_metrics_inspection",
+        get(client, lambda: f"/metrics?inspection={next(picks)}"),
+        20,
     )
 
     def all_uncached() -> object:
         with a.sessions() as s:
             return reviews.metrics_of(s)
 
-    out["metrics_all_uncached_ms"] = median_ms(all_uncached, 3)
+    timing(out, "metrics_all_uncached", all_uncached, 3)
     return out
 
 
@@ -716,10 +727,27 @@ def summary(points: Checkpoints) -> dict[str, Any]:
         "load_range": [min(r["load"][0] for r in rows), max(r["load"][0] for r in rows)],
     }
     out.update({k: v for k, v in last.items() if k.endswith("_ms")})
+    final = [r for r in points.rows if r.get("kind") == "final"]
+    if final:  # measured again once the build was done
+        out["final"] = final[-1]
     later = [r for r in points.rows if r.get("kind") == "metrics"]
     if later:
         out["metrics_rerun"] = later[-1]
     return out
+
+
+def git_head() -> str:
+    """The commit the benchmark ran (the build may span restarts with changed code)."""
+    import subprocess
+
+    out = subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"],
+        cwd=Path(__file__).parent,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    return out.stdout.strip() or "unknown"
 
 
 # -- main ----------------------------------------------------------------------------------------
@@ -772,7 +800,19 @@ def run_backend(
     points = Checkpoints(folder / "checkpoints.jsonl")
     with backend_url(name, folder, keep=args.work is not None) as url:
         a = init_archive(url, folder / "store")
-        if not args.metrics_only:
+        if args.measure_only:
+            row = {
+                "kind": "final",
+                "inspections": count(a, m.Inspection),
+                "finding_reviews": count(a, m.FindingReview),
+                "load": os.getloadavg(),
+                **measure(a, n_c, np.random.default_rng(7)),
+                "time": datetime.now(UTC).isoformat(timespec="seconds"),
+                "code": git_head(),
+            }
+            points.add(row)
+            log(f"{name}: measured at {row['inspections']} inspections: " + json.dumps(row))
+        elif not args.metrics_only:
             have = count(a, m.Inspection)
             log(
                 f"{name}: building {n_c} culverts x {args.inspections} inspections"
@@ -800,6 +840,7 @@ def run_backend(
                 "load": os.getloadavg(),
                 "time": datetime.now(UTC).isoformat(timespec="seconds"),
                 **measure_metrics(a, client, np.random.default_rng(9)),
+                "code": git_head(),
             }
             points.add(row)
             log(f"{name}: metrics at {row['inspections']} inspections: " + json.dumps(row))
@@ -840,6 +881,11 @@ def main() -> None:
         action="store_true",
         help="no building: measure the review metrics of the archives in --work again",
     )
+    ap.add_argument(
+        "--measure-only",
+        action="store_true",
+        help="no building: measure the pages and metrics of the archives in --work again",
+    )
     ap.add_argument("--skip-store", action="store_true", help="no store-growth part")
     ap.add_argument("--store-only", action="store_true", help="only the store-growth part")
     ap.add_argument(
@@ -847,8 +893,8 @@ def main() -> None:
     )
     ap.add_argument("--runs", type=Path, nargs="*", default=[], help="run folders for the store")
     args = ap.parse_args()
-    if args.metrics_only and args.work is None:
-        ap.error("--metrics-only measures the archives of a --work folder: pass --work DIR")
+    if (args.metrics_only or args.measure_only) and args.work is None:
+        ap.error("--metrics-only and --measure-only measure the archives of --work DIR: pass it")
     # A kill (SIGTERM) unwinds like Ctrl-C, so a throwaway PostgreSQL is stopped (and deleted).
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     n_c = 60 if args.small else args.culverts
@@ -863,7 +909,7 @@ def main() -> None:
         else:
             work = args.work.resolve()
             work.mkdir(parents=True, exist_ok=True)
-        if not args.skip_store and not args.metrics_only:
+        if not (args.skip_store or args.metrics_only or args.measure_only):
             log("store growth on run folders:")
             results["store"] = store_growth(list(args.runs), work / "store-bench", log)
         if args.store_only:
