@@ -3,23 +3,31 @@ Canal Corporation inspects 2,065 structures), on SQLite and on PostgreSQL.
 
 Per backend it builds the archive inspection by inspection through the importer's own path
 (:func:`culvert_vision.archive.importer.add_inspection`: rows, then the incremental track
-update) from synthetic inspections held in memory (findings from ``tests/synthetic_runs.py``'s error
-model on a drifting truth: defects grow, get repaired, new ones appear; odometry offsets of a
-few decimetres; camera-1 frames every 5 m with their poses), then adds reviews and measures:
+update, one transaction per inspection) from synthetic inspections held in memory (findings
+from ``tests/synthetic_runs.py``'s error model on a drifting truth: defects grow, get repaired,
+new ones appear; odometry offsets of a few decimetres; camera-1 frames every 5 m with their
+poses). Every ``--checkpoint`` inspections (2,000) it records, one JSON line per checkpoint:
 
-- import of one inspection and, inside it, the incremental track update (target < 1 s);
-- the culvert page's queries (the web app's ``pages.culvert_page`` when it is installed, and
-  the page itself over HTTP through the app), the culverts list, one culvert's history and the
-  review metrics (target: a page < 200 ms);
-- the database's growth per inspection at checkpoints (linear?).
+- the chunk's import and track-update times per inspection, wall and CPU (median, p95, max;
+  target < 1 s), and the database size (growth per inspection between checkpoints: linear?);
+- reviews of a tenth of the chunk's inspections by six reviewers (inserted in bulk), then the
+  culvert page's queries, one culvert's history, and over HTTP through the web app the culvert
+  page, the culverts list, a culvert's JSON, the whole archive's and one inspection's review
+  metrics (target: a page < 200 ms); medians of several requests, wall and CPU.
+
+With ``--work DIR`` the archives (a SQLite file, a PostgreSQL cluster of the installed server)
+and the checkpoints stay in DIR, and a run started again continues where one stopped (chunks
+recorded are skipped; a culvert cut off midway gets the inspections it lacks, the same ones).
+``--measure-only`` / ``--metrics-only`` measure a finished build again.
 
 The store's growth per inspection is measured on real run folders: ``--runs DIR...`` imports
 them (e.g. a 66 m ``culvert-vision demo`` run) and compares the store with the folders; without
 ``--runs`` it writes a series of synthetic run folders at 1/4 camera resolution.
 
-Run: .venv/bin/python benchmarks/archive.py [--small] [--backend sqlite|postgresql|both]
-(--small: 60 culverts x 10 inspections). PostgreSQL: $CULVERT_VISION_TEST_POSTGRES_URL, else a
-throwaway server of the installed PostgreSQL. Medians; the last line is JSON.
+Run: nice -n 10 .venv/bin/python benchmarks/archive.py [--small] [--backend sqlite|postgresql|
+both] [--work DIR] [--workers N] (--small: 60 culverts x 10 inspections; SQLite takes one
+writer at a time, so --workers 1 there). PostgreSQL: $CULVERT_VISION_TEST_POSTGRES_URL, else a
+server of the installed PostgreSQL. Medians; the last line is JSON.
 """
 
 from __future__ import annotations
