@@ -259,3 +259,26 @@ def test_imported_record_cannot_be_edited(archive: Archive, series: Any) -> None
     with archive.session() as s:
         f = s.scalars(select(m.Finding).where(m.Finding.inspection_id == insp_id)).first()
         assert f is not None and f.label == "Confirmed"
+
+
+def test_findings_keep_their_closeups(archive: Archive, series: Any) -> None:
+    """Each finding is linked to the close-ups findings.json names for it (linked while the
+    rows are new, so the import does not load each finding's empty collection first)."""
+    from culvert_vision.runfolder import read_run
+
+    runs, _ = series
+    run = read_run(runs[0])
+    want = {f.id: sorted(c.path for c in f.closeups) for f in run.findings.findings}
+    assert any(want.values())
+    iid, _ = _import(archive, runs[0])
+    with archive.sessions() as s:
+        rows = s.execute(
+            select(m.Finding.finding_key, m.Closeup.path)
+            .join(m.FindingCloseup, m.FindingCloseup.finding_id == m.Finding.id)
+            .join(m.Closeup, m.Closeup.id == m.FindingCloseup.closeup_id)
+            .where(m.Finding.inspection_id == iid)
+        ).all()
+    got: dict[str, list[str]] = {k: [] for k in want}
+    for key, path in rows:
+        got[key].append(path)
+    assert {k: sorted(v) for k, v in got.items()} == want
