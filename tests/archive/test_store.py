@@ -114,3 +114,29 @@ def test_not_an_image_stays_raw() -> None:
     data = b"\x89PNG\r\n\x1a\n" + b"garbage" * 50
     enc = encode_file(data, "frames/broken.png")
     assert enc.encoding == "raw" and enc.data == data
+
+
+def test_gc_checks_a_depth_blob_by_its_pixels(tmp_path: Path) -> None:
+    """`archive gc --verify` decodes a two-byte depth WebP to its 16-bit pixels: the blob as
+    stored is sound, another depth's pixels in its place are damage."""
+    from culvert_vision.archive import models as m
+    from culvert_vision.archive.gc import blob_problem
+
+    store = BlobStore(tmp_path)
+    encs = [encode_file(_png(_depth_mm(60, 80, k)), f"frames/W0{k}.depth.png") for k in (1, 2)]
+    rows = []
+    for enc in encs:
+        assert enc.encoding == "webp-lossless-u16"
+        store.put(enc)
+        rows.append(
+            m.Blob(
+                sha256=enc.sha256,
+                stored_path=enc.stored_path,
+                encoding=enc.encoding,
+                pixels_sha256=enc.pixels_sha256,
+            )
+        )
+    assert blob_problem(store, rows[0]) is None and blob_problem(store, rows[1]) is None
+    (tmp_path / encs[0].stored_path).write_bytes(encs[1].data)
+    problem = blob_problem(store, rows[0])
+    assert problem is not None and problem.startswith("damaged")
