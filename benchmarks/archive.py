@@ -333,6 +333,7 @@ def build(
     n_insp: int,
     workers: int,
     every: int,
+    review_share: float,
     points: Checkpoints,
     log: Callable[[str], None],
     measure_at: Callable[[int], dict[str, Any]],
@@ -371,7 +372,7 @@ def build(
             }
             t1 = time.perf_counter()
             row["finding_reviews_added"] = add_reviews(
-                a, range(lo, hi), REVIEW_SHARE, np.random.default_rng(hi)
+                a, range(lo, hi), review_share, np.random.default_rng(hi)
             )
             row["reviews_s"] = time.perf_counter() - t1
             row.update(measure_at(hi))
@@ -393,10 +394,6 @@ def build(
 def count(a: Archive, model: type[m.Base]) -> int:
     with a.sessions() as s:
         return int(s.scalar(select(func.count()).select_from(model)) or 0)
-
-
-#: Share of the inspections reviewed, by every one of the six reviewers.
-REVIEW_SHARE = 0.1
 
 
 def reviewers(a: Archive) -> list[int]:
@@ -795,7 +792,7 @@ def store_growth(runs: list[Path], work: Path, log: Callable[[str], None]) -> di
     }
 
 
-def measure_existing(url: str, log: Callable[[str], None]) -> dict[str, Any]:
+def measure_existing(url: str, review_share: float, log: Callable[[str], None]) -> dict[str, Any]:
     """The queries on an archive built earlier by this script (e.g. a build that was cut off);
     reviews are added first where it has none."""
     a = open_archive(url)
@@ -803,7 +800,7 @@ def measure_existing(url: str, log: Callable[[str], None]) -> dict[str, Any]:
     log(f"existing archive: {n_c} culverts, {n_i} inspections, {db_bytes(a) / 1e6:.0f} MB")
     out: dict[str, Any] = {"culverts": n_c, "inspections": n_i, "db_bytes": db_bytes(a)}
     if count(a, m.FindingReview) == 0:
-        out["finding_reviews"] = add_reviews(a, range(n_c), REVIEW_SHARE, np.random.default_rng(5))
+        out["finding_reviews"] = add_reviews(a, range(n_c), review_share, np.random.default_rng(5))
     out.update(measure(a, n_c - 1, np.random.default_rng(9)))  # the last may be half built
     for k, v in out.items():
         if k.endswith("_ms"):
@@ -941,6 +938,7 @@ def run_backend(
                 args.inspections,
                 args.workers,
                 args.checkpoint,
+                args.review_share,
                 points,
                 log,
                 lambda hi: measure(a, hi, np.random.default_rng(hi)),
@@ -1001,6 +999,12 @@ def main() -> None:
         action="store_true",
         help="no building: measure the pages and metrics of the archives in --work again",
     )
+    ap.add_argument(
+        "--review-share",
+        type=float,
+        default=0.1,
+        help="share of each checkpoint's inspections the six reviewers review completely",
+    )
     ap.add_argument("--skip-store", action="store_true", help="no store-growth part")
     ap.add_argument("--store-only", action="store_true", help="only the store-growth part")
     ap.add_argument(
@@ -1031,7 +1035,7 @@ def main() -> None:
             print(json.dumps(results))
             return
         if args.existing:
-            results["existing"] = measure_existing(args.existing, log)
+            results["existing"] = measure_existing(args.existing, args.review_share, log)
             print(json.dumps(results))
             return
         backends = ["sqlite", "postgresql"] if args.backend == "both" else [args.backend]
