@@ -110,6 +110,7 @@ class RosGraph:
         if self.executor is not None:
             self.executor.shutdown(timeout_sec=2.0)
         for node in reversed(self._nodes):
+            destroy_actions(node)
             with contextlib.suppress(Exception):  # best effort at shutdown
                 node.destroy_node()
         self._nodes.clear()
@@ -126,6 +127,20 @@ class RosGraph:
         tb: TracebackType | None,
     ) -> None:
         self.close()
+
+
+def destroy_actions(node: Node) -> None:
+    """Destroy the node's action servers and clients. ``Node.destroy_node`` leaves them (they
+    are waitables), and each keeps the node, and so the context's DDS participant, alive until
+    the garbage collector finds it: a closed graph then stays on the domain with a server that
+    answers no goal, slowing discovery for every graph after it (and a client may send its goal
+    to the dead server)."""
+    from rclpy.action import ActionClient, ActionServer
+
+    for w in list(node.waitables):
+        if isinstance(w, ActionServer | ActionClient):
+            with contextlib.suppress(Exception):  # best effort at shutdown
+                w.destroy()
 
 
 class Waiter:
