@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import os
+import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
@@ -42,6 +44,34 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             item.add_marker(pytest.mark.flaky(reruns=1, reruns_delay=2))
             if not HAVE_RCLPY:
                 item.add_marker(pytest.mark.skip(reason=WHY))
+
+
+def _participants() -> set[str]:
+    """The DDS participants alive in this process: Fast DDS runs one event thread per
+    participant, named ``dds.ev.<participant id>`` (empty where /proc is not readable)."""
+    names = set()
+    for task in Path("/proc/self/task").glob("*/comm"):
+        try:
+            name = task.read_text().strip()
+        except OSError:  # the thread ended meanwhile
+            continue
+        if name.startswith("dds.ev."):
+            names.add(name)
+    return names
+
+
+@pytest.fixture(autouse=True)
+def no_participant_outlives_its_test() -> Iterator[None]:
+    """A graph closed by its test leaves nothing on the domain: a participant that lives on
+    (a node kept alive by an action server or client that was not destroyed) stays
+    discoverable, with servers that answer nobody, and slows discovery for every later test
+    in this worker."""
+    before = _participants()
+    yield
+    deadline = time.monotonic() + 5.0
+    while (left := _participants() - before) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not left, f"DDS participant(s) still alive after the test: {sorted(left)}"
 
 
 @pytest.fixture(scope="session")
