@@ -201,6 +201,19 @@ def wait_until(
             cond.wait(min(left, 0.05))
 
 
+def wait_matched(subscription: Any, device: str, topic: str, timeout_s: float) -> None:
+    """Until ``subscription`` has matched a publisher. A frame fired on request (a software
+    trigger) is published once: a subscription the driver has not matched yet loses it, and
+    discovering the service that fires it says nothing about the image topic."""
+    deadline = time.monotonic() + timeout_s
+    while subscription.get_publisher_count() < 1:
+        if time.monotonic() >= deadline:
+            raise HardwareFault(
+                device, f"no publisher on {topic} within {timeout_s:.1f} s (is the driver running?)"
+            )
+        time.sleep(0.02)
+
+
 def wait_service(client: Any, device: str, name: str, timeout_s: float, settle_s: float) -> None:
     """Until a service or action server is discovered (then let the endpoints match: Fast DDS
     drops a reply to a reader it has not matched yet)."""

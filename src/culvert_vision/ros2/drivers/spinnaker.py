@@ -6,7 +6,9 @@ With ``trigger: software`` the camera is put in software-trigger mode at connect
 Spinnaker requires (``trigger_source`` changes only while ``trigger_mode`` is Off):
 ``trigger_mode: Off``, ``trigger_source: Software``, ``trigger_mode: On``; a capture then sets
 the command parameter ``trigger_software`` (which the team adds to the driver's parameter file,
-see the README) and waits for the first frame stamped after it. With ``trigger: none`` a capture
+see the README) and waits for the first frame stamped after it (the image subscription has
+matched the driver's publisher by then, and a fired frame that was lost on the way, best effort,
+is fired again). With ``trigger: none`` a capture
 is the first streamed frame stamped after the robot settled. A frame that does not come within
 the timeout is a :class:`HardwareFault`, never a hang. Exposure and gain, when the profile sets
 them, are applied with their ``*_auto`` Off first (they apply only then).
@@ -15,6 +17,7 @@ them, are applied with their ``*_auto`` Off first (they apply only then).
 from __future__ import annotations
 
 import threading
+import time
 from typing import Any
 
 from rcl_interfaces.srv import SetParameters
@@ -30,6 +33,7 @@ from culvert_vision.ros2.drivers.common import (
     Stream,
     sensor_qos,
     set_parameters,
+    wait_matched,
     wait_service,
     wait_until,
 )
@@ -38,6 +42,8 @@ from culvert_vision.ros2.drivers.images import to_rgb
 from culvert_vision.ros2.drivers.zed import IntrinsicsWatch, image_pixels
 
 _PARAM_TIMEOUT_S = 10.0
+#: fire again when a fired frame has not come in this fraction of the trigger timeout
+_REFIRE_FRACTION = 1.0 / 3.0
 
 
 def trigger_setup(cfg: SpinnakerConfig) -> list[Parameter]:
@@ -113,6 +119,8 @@ class SpinnakerCamera2:
                 self.ctx.match_settle_s,
             )
             set_parameters(self._params, setup, self.name, self._node_name, _PARAM_TIMEOUT_S)
+        if cfg.trigger == "software":
+            wait_matched(self._subs[0], self.name, self.image.topic, self.ctx.discovery_timeout_s)
         if cfg.trigger == "none":
             self.image.wait_first(self.name, self.ctx.discovery_timeout_s)
         self._connected = True
@@ -147,20 +155,42 @@ class SpinnakerCamera2:
         cfg = self.cfg
         t_min = max(self.ctx.motion.settled_ns, self.ctx.clock.now_ns())
         if cfg.trigger == "software":
-            # Any value executes the command (the parameter is declared with dynamic typing).
-            fire = Parameter(cfg.trigger_software_param, value=True)
-            set_parameters(self._params, [fire], self.name, self._node_name, _PARAM_TIMEOUT_S)
-            timeout, what = cfg.trigger_timeout_s, "the software trigger"
-        else:
-            timeout, what = cfg.frame_timeout_s, "the robot settled"
+            return self._frame(self._fire(t_min))
         msg = wait_until(
             self.image.cond,
             lambda: self._first_after(t_min),
-            timeout,
+            cfg.frame_timeout_s,
             self.name,
-            f"no frame on {self.image.topic} stamped after {what} ({t_min * 1e-9:.3f} s)",
+            f"no frame on {self.image.topic} stamped after the robot settled "
+            f"({t_min * 1e-9:.3f} s)",
         )
         return self._frame(msg)
+
+    def _fire(self, t_min: int) -> Image:
+        """Fire the software trigger until a frame stamped after ``t_min`` comes, within
+        ``trigger_timeout_s``: a frame lost on the way (best effort, a loaded host) is fired
+        again after a third of it; a camera that never sends one is a fault."""
+        cfg = self.cfg
+        # Any value executes the command (the parameter is declared with dynamic typing).
+        fire = Parameter(cfg.trigger_software_param, value=True)
+        deadline = time.monotonic() + cfg.trigger_timeout_s
+        while True:
+            set_parameters(self._params, [fire], self.name, self._node_name, _PARAM_TIMEOUT_S)
+            refire_at = min(deadline, time.monotonic() + cfg.trigger_timeout_s * _REFIRE_FRACTION)
+            with self.image.cond:
+                while (msg := self._first_after(t_min)) is None:
+                    left = refire_at - time.monotonic()
+                    if left <= 0:
+                        break
+                    self.image.cond.wait(min(left, 0.05))
+            if msg is not None:
+                return msg
+            if time.monotonic() >= deadline:
+                raise HardwareFault(
+                    self.name,
+                    f"no frame on {self.image.topic} stamped after the software trigger "
+                    f"({t_min * 1e-9:.3f} s) within {cfg.trigger_timeout_s:.1f} s",
+                )
 
     def _frame(self, msg: Image) -> Camera2Frame:
         try:
