@@ -303,7 +303,8 @@ class StandinRobot:
             self.behavior_fault = False
 
     def stop_answering(self) -> None:
-        """Every RPC hangs from now on (a dead radio link, a wedged robot computer)."""
+        """Every RPC hangs from now on (a dead radio link, a wedged robot computer) until its
+        client gives up; none of them is ever carried out, even after :meth:`resume_answering`."""
         with self.lock:
             self.answering = False
 

@@ -75,12 +75,14 @@ class _Base:
     def _enter(self, request: Any, context: Any) -> float:
         import grpc
 
-        while not self.robot.answering:
-            # a robot that stops answering: hold the call until the client gives up
-            if not context.is_active():
-                break
-            time.sleep(0.02)
         if not self.robot.answering:
+            # A robot that stops answering: hold the call until the client gives up, then drop
+            # it, even when the robot answers again meanwhile. A call sent into the hang is
+            # lost with it: run late, after its client had given up, a lease retain renewed a
+            # lease its holder had let go (the resume then found the body lease held), and a
+            # trajectory would move a robot its client had reported stopped.
+            while not self.robot.answering and context.is_active():
+                time.sleep(0.02)
             context.abort(grpc.StatusCode.UNAVAILABLE, "robot not answering")
         if self.service not in _NO_TOKEN:
             md = dict(context.invocation_metadata())
