@@ -37,9 +37,6 @@ def reference_findings(tmp_path_factory: pytest.TempPathFactory) -> dict[str, An
     return {}
 
 
-# 'hang' failed 2 times in about 12 runs under heavy load (a race fixed, the other unexplained;
-# its asserts print what they saw): one rerun, counted in the summary line (R).
-@pytest.mark.flaky(reruns=1, reruns_delay=2)
 @pytest.mark.parametrize("fault", sorted(FAULTS))
 def test_a_fault_mid_mission_stops_the_robot_and_resume_reaches_the_same_findings(
     fault: str,

@@ -38,10 +38,6 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         if "tests/ros2/" in str(item.fspath).replace(os.sep, "/"):
             item.add_marker(pytest.mark.ros2)
-            # DDS discovery on a loaded 2-core machine has, rarely, missed a server for 30 s
-            # (seen once in a resume after a cancel). One rerun keeps CI honest about real
-            # failures; the summary line counts reruns (R), so a flake is still visible.
-            item.add_marker(pytest.mark.flaky(reruns=1, reruns_delay=2))
             if not HAVE_RCLPY:
                 item.add_marker(pytest.mark.skip(reason=WHY))
 
