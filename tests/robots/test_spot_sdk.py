@@ -319,3 +319,31 @@ def test_a_blocked_path_is_a_fault_naming_where(standin: Any, make_base: Any) ->
     assert "path blocked" in str(fault) and "--resume" in str(fault)
     assert last_robot_command(standin).kind == "stop"
     assert not standin.robot.is_moving()
+
+
+def test_a_call_sent_into_a_hang_is_never_carried_out(standin: Any) -> None:
+    """The robot answers again while a call sent during the hang is still waiting: the call
+    fails, and the robot does not act on it (a late lease call renewed a dead link's lease,
+    and the resume that followed found the body lease held)."""
+    import bosdyn.client
+    from bosdyn.client.exceptions import RpcError
+    from bosdyn.client.lease import LeaseClient
+
+    sdk = bosdyn.client.create_standard_sdk("hang-probe", cert_resource_glob=str(standin.ca_path))
+    robot = sdk.create_robot(standin.host)
+    robot.update_secure_channel_port(standin.port)
+    robot.authenticate(USER, PASSWORD, timeout=5.0)
+    lease_client = robot.ensure_client(LeaseClient.default_service_name)
+    standin.robot.stop_answering()
+    timer = threading.Timer(0.5, standin.robot.resume_answering)
+    timer.start()
+    t0 = time.monotonic()
+    try:
+        with pytest.raises(RpcError):
+            lease_client.acquire(timeout=5.0)
+    finally:
+        timer.join()
+    assert 0.4 < time.monotonic() - t0 < 4.0  # it ended when the robot came back, as lost
+    assert standin.robot.lease_owner is None  # never granted
+    assert lease_client.acquire(timeout=5.0) is not None  # a call sent now is carried out
+    robot.shutdown()
