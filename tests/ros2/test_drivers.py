@@ -119,6 +119,7 @@ def sim(interfaces: None, tmp_path_factory: pytest.TempPathFactory) -> Iterator[
             set_params(
                 camera1_streaming=True,
                 camera2_triggered_frames=True,
+                camera2_lose_fired=0,
                 gimbal_reject_goals=False,
                 spot_lease_lost=False,
                 camera1_stop_at_goal=0,
@@ -500,6 +501,14 @@ def test_trajectory_in_a_frame_the_driver_refuses(sim: Sim, tmp_path: Path) -> N
     _resume_completes(sim, res.run_dir, sim.profile)  # resumed with the corrected profile
     assert "base_link" in (res.run_dir / "robot-profile.before-1.yaml").read_text()
     assert (res.run_dir / "robot-profile.yaml").read_text() == sim.profile.read_text()
+
+
+def test_a_fired_frame_lost_on_the_way_is_fired_again(sim: Sim, tmp_path: Path) -> None:
+    """Best effort loses a frame now and then: the capture fires again, the mission does not
+    end at the first close-up."""
+    sim.reset()
+    sim.set_params(camera2_lose_fired=2)
+    _assert_completed(_run(sim.profile, tmp_path, DOMAIN))
 
 
 def test_triggered_frame_that_never_comes(sim: Sim, tmp_path: Path) -> None:

@@ -78,6 +78,7 @@ SIM_NODE = "culvert_driver_sim"
 FAULTS: dict[str, Any] = {
     "camera1_streaming": True,  # False: the ZED stops publishing
     "camera2_triggered_frames": True,  # False: software triggers are accepted, no frame comes
+    "camera2_lose_fired": 0,  # N > 0: the next N fired frames are lost on the way
     "gimbal_reject_goals": False,  # True: the controller rejects every goal
     "gimbal_limit_scale": 1.0,  # URDF limits as a fraction of the rig's
     "spot_lease_lost": False,  # True: the robot is no longer claimed (the tablet took it)
@@ -513,6 +514,9 @@ class DriverSim:
                 src = self.flir.get_parameter(cf.trigger_source_param).value
                 if mode == "On" and src == "Software" and self.faults["camera2_triggered_frames"]:
                     with self.lock:
+                        if int(self.faults["camera2_lose_fired"]) > 0:
+                            self.faults["camera2_lose_fired"] -= 1
+                            continue
                         self._pending_triggers.append(self.time.now() + self.opts.trigger_delay_s)
         return SetParametersResult(successful=True)
 
