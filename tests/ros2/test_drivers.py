@@ -456,7 +456,11 @@ def test_camera_that_stops_streaming(sim: Sim, tmp_path: Path) -> None:
     sim.set_params(camera1_stop_at_goal=1)
     res = _run(sim.profile, tmp_path, DOMAIN)
     assert res.status == "interrupted"
-    _assert_faulted_safely(res.run_dir, "camera1", "/zed/zed_node/rgb/color/rect/image", "stale")
+    msg = _assert_faulted_safely(res.run_dir, "camera1", "stale")
+    # both streams stop: the one whose last message is the older (depth is published first,
+    # so by a few ms under load) may be the one named
+    zed = ("/zed/zed_node/rgb/color/rect/image", "/zed/zed_node/depth/depth_registered")
+    assert any(t in msg for t in zed), msg
     assert [
         e["event"]["frame"]["waypoint"] for e in _journal(res.run_dir) if e["type"] == "observation"
     ] == [0]
