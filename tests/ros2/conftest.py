@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import os
+import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
@@ -34,14 +36,45 @@ DOMAIN_ID = _domain_id()
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for item in items:
-        if "tests/ros2/" in str(item.fspath).replace(os.sep, "/"):
+        path = str(item.fspath).replace(os.sep, "/")
+        if "tests/ros2/" in path:
             item.add_marker(pytest.mark.ros2)
-            # DDS discovery on a loaded 2-core machine has, rarely, missed a server for 30 s
-            # (seen once in a resume after a cancel). One rerun keeps CI honest about real
-            # failures; the summary line counts reruns (R), so a flake is still visible.
-            item.add_marker(pytest.mark.flaky(reruns=1, reruns_delay=2))
+            if path.endswith("/test_drivers.py"):
+                # Not yet explained, under heavy load (load average 13 on 2 cores), in the
+                # resume after a fault, about 1 in 3 runs of this file: a "stall" of a robot
+                # whose simulator runs 40x (4 sim s = 0.1 wall s, the watch's 0.3 wall s floor
+                # then decides) and a fired frame that never came. One rerun, listed (-rR).
+                item.add_marker(pytest.mark.flaky(reruns=1, reruns_delay=2))
             if not HAVE_RCLPY:
                 item.add_marker(pytest.mark.skip(reason=WHY))
+
+
+def _participants() -> set[str]:
+    """The DDS participants alive in this process: Fast DDS runs one event thread per
+    participant, named ``dds.ev.<participant id>`` (empty where /proc is not readable)."""
+    names = set()
+    for task in Path("/proc/self/task").glob("*/comm"):
+        try:
+            name = task.read_text().strip()
+        except OSError:  # the thread ended meanwhile
+            continue
+        if name.startswith("dds.ev."):
+            names.add(name)
+    return names
+
+
+@pytest.fixture(autouse=True)
+def no_participant_outlives_its_test() -> Iterator[None]:
+    """A graph closed by its test leaves nothing on the domain: a participant that lives on
+    (a node kept alive by an action server or client that was not destroyed) stays
+    discoverable, with servers that answer nobody, and slows discovery for every later test
+    in this worker."""
+    before = _participants()
+    yield
+    deadline = time.monotonic() + 5.0
+    while (left := _participants() - before) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not left, f"DDS participant(s) still alive after the test: {sorted(left)}"
 
 
 @pytest.fixture(scope="session")
