@@ -69,6 +69,24 @@ def browser() -> Iterator[Any]:
         shutil.rmtree(profile, ignore_errors=True)
 
 
+def _text_of(drv: Any, css: str, contains: str) -> str:
+    """The text of ``css`` once it contains ``contains``: a click that submits a form returns
+    before the next page is there, so a plain find may read (or lose, stale) the old page."""
+    from selenium.common.exceptions import NoSuchElementException, StaleElementReferenceException
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    def ready(d: Any) -> str | None:
+        text = str(d.find_element(By.CSS_SELECTOR, css).text)
+        return text if contains in text else None
+
+    ignored = (NoSuchElementException, StaleElementReferenceException)
+    try:
+        return str(WebDriverWait(drv, 10, ignored_exceptions=ignored).until(ready))
+    except Exception as exc:
+        raise AssertionError(f"{css!r} never contained {contains!r}") from exc
+
+
 def _sign_in(drv: Any, url: str, user: str) -> None:
     from selenium.webdriver.common.by import By
 
@@ -155,15 +173,16 @@ def test_admin_creates_a_reviewer_who_signs_in_and_reviews(
     browser.find_element(By.ID, "nu-group").send_keys("NAE")
     browser.find_element(By.ID, "nu-password").send_keys("new-reviewer-pw")
     browser.find_element(By.ID, "create-user").click()
-    assert "User newrev created." in browser.find_element(By.ID, "admin-message").text
+    _text_of(browser, "#admin-message", "User newrev created.")
     row = browser.find_element(By.ID, "user-newrev")
     assert "New <b>Reviewer</b>" in row.text  # markup shown as text
     browser.find_element(By.CSS_SELECTOR, "nav.top button.link").click()  # sign out
+    _text_of(browser, "#sign-in", "")
     assert "/login" in browser.current_url
     browser.find_element(By.ID, "username").send_keys("newrev")
     browser.find_element(By.ID, "password").send_keys("new-reviewer-pw")
     browser.find_element(By.ID, "sign-in").click()
-    assert "newrev · reviewer (NAE)" in browser.find_element(By.CSS_SELECTOR, "nav.top").text
+    _text_of(browser, "nav.top", "newrev · reviewer (NAE)")
     assert not browser.find_elements(By.LINK_TEXT, "Admin")
     browser.find_element(By.LINK_TEXT, "synthetic").click()
     browser.find_element(By.LINK_TEXT, "review").click()
@@ -173,7 +192,7 @@ def test_admin_creates_a_reviewer_who_signs_in_and_reviews(
     for r in radios:
         r.click()
     browser.find_element(By.ID, "save-review").click()
-    assert "Saved" in browser.find_element(By.ID, "saved").text
+    _text_of(browser, "#saved", "Saved")
     with w.archive.session() as s:
         uid = s.scalar(select(m.User.id).where(m.User.username == "newrev"))
         n = s.scalar(
