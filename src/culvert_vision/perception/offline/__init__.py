@@ -9,7 +9,10 @@ nothing is tuned to one culvert or one defect taxonomy:
 - geometry (depth only): residuals of the surface against the fitted culvert wall
   (:func:`~culvert_vision.geometry.fit_culvert`, :func:`~culvert_vision.geometry.radial_offset`):
   material missing behind the wall (spalling, section loss, open joints) or protruding into the
-  culvert (debris, deformation, joint offsets). A cue a VLM does not have.
+  culvert (debris, deformation, joint offsets). A cue a VLM does not have. Two more
+  residual stages find what is under the per-patch tolerance: rings of wall whose residual,
+  pooled round the culvert, stands off their neighbours (a joint offset's 1-3 cm step), and
+  residuals pooled over larger patches (shallow spalls); their regions are added where new.
 
 In a culvert (depth, a pose and a wall fit) the scene is modelled first
 (:mod:`culvert_vision.perception.offline_wall`): the water plane from where the ranged wall
