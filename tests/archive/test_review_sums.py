@@ -1,12 +1,14 @@
 """The running sums of the reviews (revision 0004's ``review_sums``, kept by triggers): after
 every kind of change (reviews created, changed and deleted through the app's functions, through
 plain SQL and by cascades; reviewers changing group; users, inspections and findings removed)
-the metrics read from the sums equal, to the last digit, the metrics added up from the reviews
-themselves, and the table holds exactly the sums of the stored reviews. On SQLite and on
+the metrics read from the sums equal the metrics added up from the reviews themselves (every
+scene's scores and every count exactly, the means over scenes, which the database averages, to
+a relative 1e-12), and the table holds exactly the sums of the stored reviews. On SQLite and on
 PostgreSQL; and the migration backfills an archive that already holds reviews."""
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
@@ -101,10 +103,37 @@ def check_exact(s: Session, subset: list[int]) -> None:
     got, keys = stored_sums(s, m.ReviewGroupSums)
     assert got == by_group(s, want)
     assert keys == {k[:3] for k in by_group(s, want)}
-    assert rv.metrics_of(s) == rv.metrics_from_reviews(s)
-    assert rv.metrics_of(s, inspection_ids=subset) == rv.metrics_from_reviews(
-        s, inspection_ids=subset
+    assert_same_metrics(rv.metrics_of(s), rv.metrics_from_reviews(s))
+    assert_same_metrics(
+        rv.metrics_of(s, inspection_ids=subset), rv.metrics_from_reviews(s, inspection_ids=subset)
     )
+
+
+def assert_same_metrics(fast: dict[str, Any], ref: dict[str, Any]) -> None:
+    """The metrics from the sums against the reference: every scene's row and every count
+    (scenes, answers) equal exactly; the means over scenes (groups, reviewers, overall) to a
+    relative 1e-12, because the database averages them (SQL AVG over the sums' rows) in its
+    own order, and a float sum in another order differs in its last digits."""
+    assert fast["per_scene"] == ref["per_scene"]
+    assert fast["answers"] == ref["answers"] and fast["unanswered"] == ref["unanswered"]
+    assert fast["scenes"] == len(ref["per_scene"])
+    for part in ("per_group", "per_reviewer"):
+        assert list(fast[part]) == list(ref[part]), part
+        for name, want in ref[part].items():
+            assert fast[part][name].keys() == want.keys()
+            for k, x in want.items():
+                close(fast[part][name][k], x, (part, name, k))
+    assert fast["overall"].keys() == ref["overall"].keys()
+    for k, x in ref["overall"].items():
+        close(fast["overall"][k], x, ("overall", k))
+
+
+def close(got: Any, want: Any, where: Any) -> None:
+    """Floats to a relative 1e-12; counts, names and None exactly."""
+    if isinstance(want, float) and isinstance(got, float):
+        assert math.isclose(got, want, rel_tol=1e-12), (where, got, want)
+    else:
+        assert got == want and type(got) is type(want), (where, got, want)
 
 
 def check_review_score(s: Session) -> None:

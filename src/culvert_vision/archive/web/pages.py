@@ -468,28 +468,45 @@ def image_allowed(s: Session, sha256: str) -> bool:
     )
 
 
+def metrics_scope(s: Session, inspection: int | None, culvert: str | None) -> list[int] | None:
+    """The inspections whose reviews the metrics of one inspection or one culvert cover (None:
+    everything); a 404 for an unknown one."""
+    if inspection is not None:
+        return [get_inspection(s, inspection).id]
+    if culvert is not None:
+        return [i["id"] for i in culvert_page(s, culvert)["inspections"]]
+    return None
+
+
 def metrics_for(
     s: Session,
     user: User,
     inspection: int | None,
     culvert: str | None,
     cache: Any = None,
+    *,
+    offset: int = 0,
+    limit: int | None = None,
 ) -> dict[str, Any]:
     """The reviewer metrics of one inspection, one culvert or everything, as ``user`` may see
-    them (a reviewer's per-reviewer rows are only their own); ``cache``: a
-    :class:`~.reviews.MetricsCache`."""
+    them (a reviewer's per-reviewer rows are only their own): the summary (groups, reviewers,
+    overall; ``cache``: a :class:`~.reviews.MetricsCache`) and one page of ``limit`` scene
+    rows from ``offset``, the newest inspections first (``scenes``: how many there are;
+    ``next_offset``/``prev_offset``: the neighbouring pages, None at an end). A whole archive
+    has tens of thousands of scenes: the downloads (metrics.csv, metrics.json) hold them all."""
     from culvert_vision.archive.web import reviews as rv
 
-    ids = None
-    if inspection is not None:
-        ids = [get_inspection(s, inspection).id]
-    elif culvert is not None:
-        ids = [i["id"] for i in culvert_page(s, culvert)["inspections"]]
+    limit = rv.SCENE_PAGE if limit is None else limit
+    ids = metrics_scope(s, inspection, culvert)
     if cache is not None:
         out = cache.get(s, (inspection, culvert), ids)
     else:
-        out = rv.metrics_of(s, inspection_ids=ids)
+        out = rv.metrics_summary(s, inspection_ids=ids)
     if rv.visible_reviewer(user) is not None:  # a reviewer sees only their own row
         out["per_reviewer"] = {k: v for k, v in out["per_reviewer"].items() if k == user.username}
+    out["per_scene"] = rv.scene_page(s, inspection_ids=ids, limit=limit, offset=offset)
+    out["scene_offset"], out["scene_limit"] = offset, limit
+    out["next_offset"] = offset + limit if offset + limit < out["scenes"] else None
+    out["prev_offset"] = max(0, offset - limit) if offset > 0 else None
     out["scope"] = {"inspection": inspection, "culvert": culvert}
     return out

@@ -26,7 +26,7 @@ from datetime import UTC, datetime
 from fractions import Fraction
 from typing import Any
 
-from sqlalchemy import case, func, literal, select, union_all
+from sqlalchemy import Float, case, cast, func, literal, select, union_all
 from sqlalchemy.orm import Session
 
 from culvert_vision.archive.errors import ArchiveError
@@ -332,30 +332,185 @@ SUMS = ("rois", "agreed_halves", "descriptions", "score_sum", "scene_answers", "
 
 def metrics_of(s: Session, *, inspection_ids: Sequence[int] | None = None) -> dict[str, Any]:
     """RAR, CC and DDS (per scene, group, reviewer, overall) of the stored reviews, read from
-    the running sums the database keeps (revision 0004): per group and scene its row of
-    ``review_group_sums``, per reviewer their rows of ``review_sums`` added up by their counts
-    (from an index), not every review. Equal, to the last digit, to
-    :func:`metrics_from_reviews`: the sums are integers, and both hand the same ones to the
-    same arithmetic."""
+    the running sums the database keeps (revision 0004): :func:`metrics_summary` and every
+    scene's row (:func:`iter_scene_scores`, sorted by group and ``mission/scene``). What the
+    downloads hold; the pages show the summary and a page of scenes (:func:`scene_page`).
+    The scene rows equal :func:`metrics_from_reviews`' to the last digit (the same integer
+    sums through the same arithmetic); the means over scenes are float means added up by the
+    database in its own order, so they may differ from it in the last digits."""
+    out = metrics_summary(s, inspection_ids=inspection_ids)
+    out["per_scene"] = sorted(
+        (_public(x) for x in iter_scene_scores(s, inspection_ids=inspection_ids)),
+        key=lambda x: (x["group"], x["scene"]),
+    )
+    return out
+
+
+def _ratio(num: Any, den: Any, scale: int = 1) -> Any:
+    """``num / (scale * den)`` in double precision, NULL where ``den`` is 0 (a score not
+    defined in that scene, which AVG and COUNT then leave out). The cast matters: on
+    PostgreSQL an integer over an integer is an integer."""
+    return cast(num, Float) / (scale * func.nullif(den, 0))
+
+
+def _scene_rar(t: Any) -> Any:
+    return _ratio(t.agreed_halves, t.rois, 2)
+
+
+def _scene_cc(t: Any) -> Any:
+    return literal(1.0, Float) - _ratio(t.missed, t.scene_answers)
+
+
+def _scene_dds(t: Any) -> Any:
+    return _ratio(t.score_sum, t.descriptions)
+
+
+def metrics_summary(s: Session, *, inspection_ids: Sequence[int] | None = None) -> dict[str, Any]:
+    """The metrics without the per-scene rows: per group and per reviewer the means over
+    their scenes, and overall the mean of the group means, averaged by the database with
+    GROUP BY over the running sums (one row per group, one per reviewer come back, whatever
+    the archive holds); ``scenes``: the number of (group, scene) rows."""
     g, r = ReviewGroupSums, ReviewSums
     gq = select(
-        g.reviewer_group, Inspection.mission_id, g.scene, *(getattr(g, c) for c in SUMS)
-    ).join(Inspection, Inspection.id == g.inspection_id)
+        g.reviewer_group,
+        func.count(),
+        func.avg(_scene_rar(g)),
+        func.avg(_scene_cc(g)),
+        func.avg(_scene_dds(g)),
+        func.count(_scene_dds(g)),
+        func.sum(g.rois + g.descriptions + g.scene_answers),
+    ).group_by(g.reviewer_group)
+    # From the covering index ix_review_sums_reviewer_counts alone.
     rq = select(
         r.reviewer_id,
-        r.rois,
-        r.descriptions,
         func.count(),
-        *(func.sum(getattr(r, c)) for c in ("agreed_halves", "score_sum", "scene_answers")),
+        func.avg(_scene_rar(r)),
+        func.avg(_scene_dds(r)),
+        func.count(_scene_dds(r)),
+        func.sum(r.scene_answers),
         func.sum(r.missed),
-    ).group_by(r.reviewer_id, r.rois, r.descriptions)
+    ).group_by(r.reviewer_id)
     if inspection_ids is not None:
         ids = list(inspection_ids)
         gq, rq = gq.where(g.inspection_id.in_(ids)), rq.where(r.inspection_id.in_(ids))
-    # Core rows from the connection: the ORM's result handling cost more than the query.
     conn = s.connection()
-    by_group, n = _group_sums(conn.execute(gq).all())
-    return _summary(by_group, _per_reviewer(conn.execute(rq).all(), _users(s)), n)
+    per_group: dict[str, dict[str, Any]] = {}
+    n = 0
+    for grp, scenes, rar, cc, dds, n_dds, answers in sorted(conn.execute(gq).all()):
+        per_group[grp] = {
+            "scenes": int(scenes),
+            "rar": _float(rar),
+            "cc": _float(cc),
+            "dds": _float(dds),
+            "dds_scenes": int(n_dds),
+        }
+        n += int(answers or 0)
+    users = _users(s)
+    per_reviewer: dict[str, dict[str, Any]] = {}
+    rows = sorted(conn.execute(rq).all(), key=lambda row: users[row[0]][0])
+    for rid, scenes, rar, dds, n_dds, answers, missed in rows:
+        answers, missed = int(answers or 0), int(missed or 0)  # PostgreSQL: numeric sums
+        per_reviewer[users[rid][0]] = {
+            "group": users[rid][1],
+            "scenes": int(scenes),
+            "rar": _float(rar),
+            # One answer per scene: the mean over scenes of 0/1 is the share of "no".
+            "cc": (answers - missed) / answers if answers else None,
+            "dds": _float(dds),
+            "dds_scenes": int(n_dds),
+        }
+
+    def overall(key: str) -> float | None:
+        vals = [v[key] for v in per_group.values() if v[key] is not None]
+        return sum(vals) / len(vals) if vals else None
+
+    return {
+        "per_group": per_group,
+        "per_reviewer": per_reviewer,
+        "overall": {"rar": overall("rar"), "cc": overall("cc"), "dds": overall("dds")},
+        "answers": n,
+        "unanswered": 0,
+        "scenes": sum(v["scenes"] for v in per_group.values()),
+    }
+
+
+def _float(v: Any) -> float | None:
+    return None if v is None else float(v)
+
+
+def _scene_rows(inspection_ids: Sequence[int] | None) -> Any:
+    g = ReviewGroupSums
+    q = select(
+        g.reviewer_group,
+        g.inspection_id,
+        Inspection.mission_id,
+        g.scene,
+        *(getattr(g, c) for c in SUMS),
+    ).join(Inspection, Inspection.id == g.inspection_id)
+    if inspection_ids is not None:
+        q = q.where(g.inspection_id.in_(list(inspection_ids)))
+    return q
+
+
+def _scene_score(row: Sequence[Any]) -> dict[str, Any]:
+    """A (group, inspection, mission, scene, *:data:`SUMS`) row's scores, by
+    :meth:`SceneSums.scores` as the reference computes them."""
+    grp, iid, mission, scene, rois, halves, descs, score, answers, missed = row
+    sums = SceneSums(
+        agreed=halves / 2,
+        rois=rois,
+        missed=missed,
+        scenes=answers,
+        score=score,
+        descriptions=descs,
+    )
+    out = sums.scores(grp, f"{mission}/{scene}").__dict__
+    out["inspection"] = iid
+    return out
+
+
+def _public(x: dict[str, Any]) -> dict[str, Any]:
+    """A scene row as :func:`metrics_from_reviews` gives it (without the inspection id)."""
+    return {k: v for k, v in x.items() if k != "inspection"}
+
+
+def iter_scene_scores(
+    s: Session, *, inspection_ids: Sequence[int] | None = None
+) -> Iterator[dict[str, Any]]:
+    """Every (group, scene)'s scores with its ``inspection`` id, in the primary key's order
+    (group, inspection, scene), fetched :data:`STREAM_ROWS` rows at a time (a download of
+    every scene keeps its memory whatever the archive holds)."""
+    g = ReviewGroupSums
+    q = _scene_rows(inspection_ids).order_by(g.reviewer_group, g.inspection_id, g.scene)
+    for row in s.connection().execute(q, execution_options={"yield_per": STREAM_ROWS}):
+        yield _scene_score(row)
+
+
+#: Scene rows a metrics page shows at a time (the rest: its next pages and the downloads),
+#: and the most one page or API call may ask for.
+SCENE_PAGE = 50
+MAX_SCENE_PAGE = 1000
+
+
+def scene_page(
+    s: Session,
+    *,
+    inspection_ids: Sequence[int] | None = None,
+    limit: int = SCENE_PAGE,
+    offset: int = 0,
+) -> list[dict[str, Any]]:
+    """One page of (group, scene) scores, the newest inspections first (then by group and
+    scene), each with its ``inspection`` id: a LIMIT/OFFSET read down the sums' inspection
+    index, so a page costs the same whether the archive holds a hundred scenes or a million
+    (plus the rows skipped by ``offset``)."""
+    g = ReviewGroupSums
+    q = (
+        _scene_rows(inspection_ids)
+        .order_by(g.inspection_id.desc(), g.reviewer_group, g.scene)
+        .limit(limit)
+        .offset(offset)
+    )
+    return [_scene_score(row) for row in s.connection().execute(q)]
 
 
 def metrics_from_reviews(
@@ -569,9 +724,10 @@ def review_state(s: Session) -> tuple[Any, ...]:
 
 
 class MetricsCache:
-    """The metrics of each scope (all, an inspection's, a culvert's), kept until a review
-    changes (:func:`review_state`): reading the running sums of a large archive takes tens of
-    milliseconds, the fingerprint one. Bounded; one per app."""
+    """The metrics summary (:func:`metrics_summary`, no per-scene rows) of each scope (all,
+    an inspection's, a culvert's), kept until a review changes (:func:`review_state`):
+    averaging the running sums of a large archive takes tens of milliseconds, the fingerprint
+    less than one. Bounded; one per app."""
 
     def __init__(self, size: int = 64) -> None:
         import threading
@@ -581,14 +737,14 @@ class MetricsCache:
         self._lock = threading.Lock()
 
     def get(self, s: Session, scope: Any, inspection_ids: Sequence[int] | None) -> dict[str, Any]:
-        """The metrics of ``scope``: a shallow copy (replace its keys, do not change its
-        values in place)."""
+        """The metrics summary of ``scope``: a shallow copy (replace its keys, do not change
+        its values in place)."""
         state = review_state(s)
         with self._lock:
             hit = self._data.get(scope)
         if hit is not None and hit[0] == state:
             return dict(hit[1])
-        out = metrics_of(s, inspection_ids=inspection_ids)
+        out = metrics_summary(s, inspection_ids=inspection_ids)
         with self._lock:
             if len(self._data) >= self.size:
                 self._data.pop(next(iter(self._data)))

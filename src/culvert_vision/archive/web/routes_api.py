@@ -56,11 +56,23 @@ def add_routes(app: FastAPI, ctx: WebContext) -> None:
 
     @app.get("/api/metrics")
     def api_metrics(
-        request: Request, inspection: int | None = None, culvert: str | None = None
+        request: Request,
+        inspection: int | None = None,
+        culvert: str | None = None,
+        offset: int = Query(0, ge=0),
+        limit: int = Query(rv.SCENE_PAGE, ge=1, le=rv.MAX_SCENE_PAGE),
     ) -> Any:
+        """The summary and one page of scenes (``next_offset`` names the next); every scene:
+        /downloads/metrics.json."""
         with ctx.reading() as s:
             return pages.metrics_for(
-                s, user_of(ctx.signed_in(request, s)), inspection, culvert, ctx.metrics
+                s,
+                user_of(ctx.signed_in(request, s)),
+                inspection,
+                culvert,
+                ctx.metrics,
+                offset=offset,
+                limit=limit,
             )
 
     def review_json(r: FindingReview) -> dict[str, Any]:

@@ -3,6 +3,7 @@ review form, the reviewer metrics, CSV/JSON downloads and the signed-in image ro
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -255,16 +256,35 @@ def add_page_routes(app: FastAPI, ctx: WebContext) -> None:
 
     @app.get("/metrics")
     def metrics_page(
-        request: Request, inspection: int | None = None, culvert: str | None = None
+        request: Request,
+        inspection: int | None = None,
+        culvert: str | None = None,
+        offset: int = Query(0, ge=0),
+        limit: int = Query(rv.SCENE_PAGE, ge=1, le=rv.MAX_SCENE_PAGE),
     ) -> Any:
         with ctx.reading() as s:
             w = ctx.signed_in(request, s)
-            data = pages.metrics_for(s, user_of(w), inspection, culvert, ctx.metrics)
+            data = pages.metrics_for(
+                s, user_of(w), inspection, culvert, ctx.metrics, offset=offset, limit=limit
+            )
             return ctx.page(request, "metrics.html.j2", w, title="Reviewer metrics", mt=data)
 
 
 def add_download_routes(app: FastAPI, ctx: WebContext) -> None:
     """CSV and JSON files: review sheets, metrics, culverts, an inspection's findings."""
+
+    @contextlib.contextmanager
+    def snapshot() -> Iterator[Session]:
+        """A session of its own for a download that streams, open while the response goes
+        out; on PostgreSQL one snapshot for all its queries."""
+        opts: dict[str, Any] = {"sqlite_begin": "DEFERRED"}
+        if ctx.archive.engine.dialect.name == "postgresql":
+            opts["isolation_level"] = "REPEATABLE READ"
+        with (
+            ctx.archive.engine.connect().execution_options(**opts) as conn,
+            Session(bind=conn) as s,
+        ):
+            yield s
 
     @app.get("/downloads/reviews.csv")
     def reviews_csv(request: Request, inspection: int | None = None) -> Any:
@@ -275,57 +295,87 @@ def add_download_routes(app: FastAPI, ctx: WebContext) -> None:
         ids = [inspection] if inspection is not None else None
 
         def sheet() -> Iterator[str]:
-            # A session of its own, open while the response streams; on PostgreSQL one
-            # snapshot for both queries (finding reviews, then scene answers).
-            opts: dict[str, Any] = {"sqlite_begin": "DEFERRED"}
-            if ctx.archive.engine.dialect.name == "postgresql":
-                opts["isolation_level"] = "REPEATABLE READ"
-            with (
-                ctx.archive.engine.connect().execution_options(**opts) as conn,
-                Session(bind=conn) as s,
-            ):
+            with snapshot() as s:  # finding reviews, then scene answers
                 answers = rv.iter_stored_answers(s, inspection_ids=ids, reviewer_id=reviewer)
                 yield from rv.sheet_csv_chunks(answers)
 
         return download_stream(sheet(), "reviews.csv", "text/csv")
 
+    def metrics_download(
+        request: Request, inspection: int | None, culvert: str | None
+    ) -> Iterator[dict[str, Any]]:
+        """The checks (signed in, the scope exists) answered before the first byte; then, in
+        a snapshot of its own, the summary (cached) first and every scene after it."""
+        with ctx.reading() as s:
+            user = user_of(ctx.signed_in(request, s))
+            ids = pages.metrics_scope(s, inspection, culvert)
+
+        def items() -> Iterator[dict[str, Any]]:
+            with snapshot() as s:
+                summary = ctx.metrics.get(s, (inspection, culvert), ids)
+                if rv.visible_reviewer(user) is not None:  # a reviewer: only their own row
+                    mine = {k: v for k, v in summary["per_reviewer"].items() if k == user.username}
+                    summary["per_reviewer"] = mine
+                summary["scope"] = {"inspection": inspection, "culvert": culvert}
+                yield summary
+                yield from rv.iter_scene_scores(s, inspection_ids=ids)
+
+        return items()
+
     @app.get("/downloads/metrics.csv")
     def metrics_csv(
         request: Request, inspection: int | None = None, culvert: str | None = None
     ) -> Any:
-        with ctx.reading() as s:
-            data = pages.metrics_for(
-                s, user_of(ctx.signed_in(request, s)), inspection, culvert, ctx.metrics
-            )
-        buf = io.StringIO()
-        wr = csv.writer(buf)
-        wr.writerow(["level", "group", "scene", "rar", "cc", "dds"])
-        for g, v in data["per_group"].items():
-            wr.writerow(["group", g, "", num(v["rar"]), num(v["cc"]), num(v["dds"])])
-        for sc in data["per_scene"]:
-            wr.writerow(
-                [
-                    "scene",
-                    sc["group"],
-                    sc["scene"],
-                    num(sc["rar"]),
-                    num(sc["cc"]),
-                    num(sc["dds"]),
-                ]
-            )
-        o = data["overall"]
-        wr.writerow(["overall", "", "", num(o["rar"]), num(o["cc"]), num(o["dds"])])
-        return download(buf.getvalue(), "metrics.csv", "text/csv")
+        items = metrics_download(request, inspection, culvert)
+
+        def rows() -> Iterator[str]:
+            data = next(items)
+            buf = io.StringIO()
+            wr = csv.writer(buf)
+            wr.writerow(["level", "group", "scene", "rar", "cc", "dds", "inspection"])
+            for g, v in data["per_group"].items():
+                wr.writerow(["group", csv_cell(g), "", num(v["rar"]), num(v["cc"]), num(v["dds"])])
+            for n, sc in enumerate(items, 1):
+                wr.writerow(
+                    [
+                        "scene",
+                        csv_cell(sc["group"]),
+                        csv_cell(sc["scene"]),
+                        num(sc["rar"]),
+                        num(sc["cc"]),
+                        num(sc["dds"]),
+                        sc["inspection"],
+                    ]
+                )
+                if n % rv.STREAM_ROWS == 0:
+                    yield buf.getvalue()
+                    buf.seek(0)
+                    buf.truncate()
+            o = data["overall"]
+            wr.writerow(["overall", "", "", num(o["rar"]), num(o["cc"]), num(o["dds"])])
+            yield buf.getvalue()
+
+        return download_stream(rows(), "metrics.csv", "text/csv")
 
     @app.get("/downloads/metrics.json")
     def metrics_json(
         request: Request, inspection: int | None = None, culvert: str | None = None
     ) -> Any:
-        with ctx.reading() as s:
-            data = pages.metrics_for(
-                s, user_of(ctx.signed_in(request, s)), inspection, culvert, ctx.metrics
-            )
-        return download(json.dumps(data, indent=2), "metrics.json", "application/json")
+        items = metrics_download(request, inspection, culvert)
+
+        def parts() -> Iterator[str]:
+            # The summary, then every scene (with its inspection id) as it is read.
+            head = json.dumps(next(items), indent=2)
+            yield head[: -len("\n}")] + ',\n  "per_scene": ['
+            chunk: list[str] = []
+            for n, sc in enumerate(items):
+                chunk.append(("," if n else "") + "\n    " + json.dumps(sc))
+                if len(chunk) == rv.STREAM_ROWS:
+                    yield "".join(chunk)
+                    chunk.clear()
+            yield "".join(chunk) + "\n  ]\n}\n"
+
+        return download_stream(parts(), "metrics.json", "application/json")
 
     @app.get("/downloads/culverts.csv")
     def culverts_csv(request: Request) -> Any:
