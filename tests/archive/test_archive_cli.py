@@ -27,7 +27,7 @@ def test_archive_session(tmp_path: Path) -> None:
     code, out = _run("archive", "import", str(tmp_path), "--culvert", "x", "--db", db)
     assert code == 2 and "archive init" in out
     code, out = _run("archive", "init", "--db", db)
-    assert code == 0 and "schema 0005" in out and str(tmp_path / "a" / "store") in out
+    assert code == 0 and "schema 0006" in out and str(tmp_path / "a" / "store") in out
 
     # Culverts from a scene file and from options (portals, azimuth, sections).
     code, out = _run(

@@ -86,7 +86,7 @@ def test_upgrade_from_the_previous_revision_keeps_the_data(db_url: str, tmp_path
 
     archive = init_archive(db_url)  # upgrades to head
     try:
-        assert current_revision(archive.engine) == head_revision(archive.engine) == "0005"
+        assert current_revision(archive.engine) == head_revision(archive.engine) == "0006"
         names = {ix["name"] for ix in inspect(archive.engine).get_indexes("track_entries")}
         assert {"ix_track_entries_inspection_id", "ix_track_entries_finding_id"} <= names
         names = {ix["name"] for ix in inspect(archive.engine).get_indexes("finding_reviews")}

@@ -271,10 +271,12 @@ def test_sums_stay_exact_through_random_changes(archive: Archive) -> None:
     for step in range(160):
         with archive.sessions() as s, s.begin():
             subset = sorted(set(s.scalars(select(m.Inspection.id)).all()))[:2]
-            before = rv.metrics_of(s)
+            before, state = rv.metrics_of(s), rv.review_state(s)
             op = random_step(s, rng, counter)
             done[op] += 1
             check_exact(s, subset)
+            if rv.metrics_of(s) != before:  # the cache's fingerprint sees every change
+                assert rv.review_state(s) != state, op
             if step % 20 == 19:
                 check_review_score(s)
             if rng.random() < 0.15:

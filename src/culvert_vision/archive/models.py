@@ -21,6 +21,7 @@ from typing import Any
 
 from sqlalchemy import (
     JSON,
+    BigInteger,
     Boolean,
     DateTime,
     Float,
@@ -566,3 +567,14 @@ class ReviewGroupSums(Base):
     score_sum: Mapped[int] = mapped_column(Integer, server_default="0")
     scene_answers: Mapped[int] = mapped_column(Integer, server_default="0")
     missed: Mapped[int] = mapped_column(Integer, server_default="0")
+
+
+class ReviewMetricsVersion(Base):
+    """One row whose ``version`` the database counts up on every change of
+    :class:`ReviewGroupSums` (revision 0006's triggers): the review metrics' fingerprint,
+    read in one lookup however many reviews the archive holds."""
+
+    __tablename__ = "review_metrics_version"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    version: Mapped[int] = mapped_column(BigInteger, server_default="0")

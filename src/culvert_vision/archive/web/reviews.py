@@ -36,6 +36,7 @@ from culvert_vision.archive.models import (
     FindingReview,
     Inspection,
     ReviewGroupSums,
+    ReviewMetricsVersion,
     ReviewSums,
     SceneReview,
     User,
@@ -713,21 +714,23 @@ def _summary(
 
 
 def review_state(s: Session) -> tuple[Any, ...]:
-    """A fingerprint of every stored review (counts, last ids, last changes) and of the
-    reviewers' groups: it changes whenever a review is added, changed or deleted or a
-    reviewer changes group, and costs two index lookups and a read of the (few) users."""
-    out: list[Any] = []
-    for t in (FindingReview, SceneReview):
-        out.extend(s.execute(select(func.count(), func.max(t.id), func.max(t.updated_at))).one())
-    out.extend(s.execute(select(User.id, User.reviewer_group).order_by(User.id)))
-    return tuple(out)
+    """A fingerprint of the review metrics: the version the database counts up on every
+    change of the running sums (revision 0006: any review added, changed or deleted, by any
+    path, a cascade, a reviewer changing group) and the users' names and groups (the
+    per-reviewer rows are named by them). One primary-key lookup and a read of the (few)
+    users, whatever the archive holds."""
+    version = s.scalar(select(ReviewMetricsVersion.version).where(ReviewMetricsVersion.id == 1))
+    users = s.execute(select(User.id, User.username, User.reviewer_group).order_by(User.id))
+    return (version, *users)
 
 
 class MetricsCache:
     """The metrics summary (:func:`metrics_summary`, no per-scene rows) of each scope (all,
     an inspection's, a culvert's), kept until a review changes (:func:`review_state`):
     averaging the running sums of a large archive takes tens of milliseconds, the fingerprint
-    less than one. Bounded; one per app."""
+    less than one. Read it in a transaction that only reads (as the pages do): metrics seen
+    inside a writer's transaction that then rolls back would carry a version that a later
+    change reuses. Bounded; one per app."""
 
     def __init__(self, size: int = 64) -> None:
         import threading
