@@ -513,6 +513,9 @@ def measure_reviews(a: Archive, repeats: int = 5) -> dict[str, Any]:
         cpu.append(1000.0 * (time.process_time() - c0))
     out["metrics_from_sums_cpu_ms"] = statistics.median(cpu)
     out["metrics_from_reviews_ms"] = median_ms(timed(reviews.metrics_from_reviews), 3)
+    # What a metrics page computes: the summary (SQL AVG over the sums) and the cache's key.
+    out["metrics_summary_ms"] = median_ms(timed(reviews.metrics_summary), repeats)
+    out["review_state_ms"] = median_ms(timed(reviews.review_state), 20)
     name = f"bench-rev-{os.getpid()}"
     with a.session() as s:
         auth.create_user(s, name, "bench-password-123", "reviewer", group="SME")
