@@ -102,7 +102,9 @@ def test_the_page_shows_one_page_of_scenes_with_links(archive: Archive) -> None:
     html = c.get("/metrics", params={"limit": 10, "offset": last}).text
     assert 'rel="prev"' in html and 'rel="next"' not in html
     # one inspection's page: its scenes only, and still the summary of that inspection
-    iid = int(re.search(r'href="/metrics\?inspection=(\d+)"', table).group(1))  # type: ignore[union-attr]
+    hit = re.search(r'href="/metrics\?inspection=(\d+)"', table)
+    assert hit is not None
+    iid = int(hit.group(1))
     one = c.get("/api/metrics", params={"inspection": iid, "limit": 1000}).json()
     assert one["per_scene"] and {x["inspection"] for x in one["per_scene"]} == {iid}
     assert one["scenes"] == len(one["per_scene"]) and one["next_offset"] is None
