@@ -5,7 +5,8 @@ archive and missed a script's ``UPDATE`` that left ``updated_at`` alone).
 
 Every change that moves a metric passes through ``review_group_sums`` (0004's triggers carry
 reviews saved anywhere, cascades and a reviewer's change of group there), so a trigger on that
-table alone sees them all: SQLite one per event and row, PostgreSQL one per statement.
+table alone sees them all: SQLite one per event and row (an update in place), PostgreSQL one
+per statement that bumps the version once per transaction.
 
 Revision ID: 0006
 Revises: 0005
@@ -26,6 +27,7 @@ TABLE = "review_metrics_version"
 TRIGGER = "trg_review_metrics_version"
 BUMP = f"UPDATE {TABLE} SET version = version + 1 WHERE id = 1"
 EVENTS = ("INSERT", "UPDATE", "DELETE")
+FLAG = "culvert_vision.review_metrics_bumped"
 
 
 def upgrade() -> None:
@@ -43,9 +45,18 @@ def upgrade() -> None:
                 f"FOR EACH ROW\nBEGIN\n{BUMP};\nEND"
             )
         return
+    # Once per transaction (a transaction-local flag): readers see the new version with all
+    # of the transaction's changes, and a bulk write does not update the one row thousands of
+    # times (each update of a row already updated in the same transaction walks the chain of
+    # its versions: quadratic).
     op.execute(
         f"CREATE FUNCTION {TRIGGER}() RETURNS trigger LANGUAGE plpgsql AS $$\n"
-        f"BEGIN\n  {BUMP};\n  RETURN NULL;\nEND\n$$"
+        f"BEGIN\n"
+        f"  IF current_setting('{FLAG}', true) IS DISTINCT FROM 'bumped' THEN\n"
+        f"    {BUMP};\n"
+        f"    PERFORM set_config('{FLAG}', 'bumped', true);\n"
+        f"  END IF;\n"
+        f"  RETURN NULL;\nEND\n$$"
     )
     op.execute(
         f"CREATE TRIGGER {TRIGGER} AFTER {' OR '.join(EVENTS)} ON review_group_sums "
