@@ -4,7 +4,8 @@ scenes.
 
 What is scored is what a mission would report. Camera-1 is rendered at the mission's
 waypoints (every ``--spacing`` m from the portal, flood light on, sensor and stereo noise as
-simulated); the offline proposer runs on each frame; every ROI is placed on the wall as the
+simulated); the offline proposer runs on each frame with the previous waypoint's frame, as the
+mission calls it; every ROI is placed on the wall as the
 mission places it (depth fusion, the unrolled patch of the box's outline) and matched to the
 scene's defects with the evaluation's rule (``report.evaluation.match_matrix``: IoU >= 0.1,
 or the ROI's centre inside the defect). Then:
@@ -18,15 +19,16 @@ or the ROI's centre inside the defect). Then:
   Confirmed/Partially Confirmed on ROIs that match a defect and Not Confirmed on the others
   (the evaluation's rule); "confirmed precision" is the share of Confirmed ROIs that match a
   defect;
-- calibration: observed hit rate per band of the proposer's confidence (a reliability table);
+- calibration: observed hit rate per band of the proposer's confidence (a reliability table)
+  and the expected calibration error (ECE: the ROI-weighted mean gap between the two);
 - runtime: the proposer per camera-1 frame (1280 x 720, median) and the assessor per full
   resolution close-up (2448 x 2048, median over ``--timing-closeups`` of them), with the load
   average noted (the machine is shared).
 
 Held-out scenes are generated scenes of seeds the learned stages never saw
-(``offline_common.HELD_OUT_SEEDS``; training uses 1001-1040). ``--real`` also runs the proposer
-on every photo in ``--real-dir`` and counts failures. Writes nothing. Prints a table and, last,
-one JSON line.
+(``offline_common.HELD_OUT_SEEDS``; training uses seeds within 1001-1100). ``--real`` also
+runs the proposer on every photo in ``--real-dir`` and counts failures. Writes nothing.
+Prints a table and, last, one JSON line.
 
 Run: .venv/bin/python benchmarks/offline_inspection.py [--scenes culvert-110 generated:2001]
      [--held-out 4] [--spacing 2.5 5] [--frames N] [--no-assess] [--real]
@@ -73,10 +75,14 @@ def run_scene(
     top: list[bool] = []
     lat: list[float] = []
     cpu: list[float] = []
+    prev = None
     for f in list(oc.frames(robot, xs)):
         c0 = time.process_time()
-        res = proposer.propose(f)
+        # As the mission calls it: with the previous waypoint's frame (its candidates are
+        # cached from the previous call, as in a mission).
+        res = proposer.propose(f, previous=prev)
         cpu.append(time.process_time() - c0)
+        prev = f
         lat.append(res.latency_s)
         best_p, best_hit = -1.0, False
         for r in res.rois:
@@ -153,15 +159,19 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def reliability(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+def reliability(runs: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], float | None]:
+    """The reliability table of the proposer's confidence and its expected calibration error
+    (the ROI-weighted mean |predicted - observed| over the bands)."""
     from culvert_vision.perception.offline_learned import reliability_table
 
     rois = [q for r in runs for q in r["rois"] if q["confidence"] is not None]
     if not rois:
-        return []
-    return reliability_table(
+        return [], None
+    table = reliability_table(
         np.array([q["confidence"] for q in rois]), np.array([bool(q["hit"]) for q in rois])
     )
+    ece = sum(r["n"] * abs(r["mean_predicted"] - r["observed"]) for r in table) / len(rois)
+    return table, float(ece)
 
 
 def timing(rig0: Any, n: int) -> dict[str, Any]:
@@ -290,7 +300,7 @@ def main() -> None:
             continue
         s = summarise(rs)
         s["scenes"] = [r["scene"] for r in rs]
-        s["reliability"] = reliability(rs)
+        s["reliability"], s["ece"] = reliability(rs)
         out[g] = s
         print(
             f"{g:20s} {s['defects']:7d} {_fmt(s['recall']):>6s} {s['rois']:5d} "
@@ -300,6 +310,8 @@ def main() -> None:
         )
     print("\nreliability of the proposer's confidence (observed hit rate per band):")
     for g in groups:
+        if out.get(g, {}).get("ece") is not None:
+            print(f"  {g:20s} expected calibration error {out[g]['ece']:.3f}")
         for row in out.get(g, {}).get("reliability", []):
             print(
                 f"  {g:20s} [{row['lo']:.1f}, {row['hi']:.1f}): n {row['n']:3d}  "

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import gzip
 import hashlib
-import io
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -98,14 +97,10 @@ def blob_problem(store: BlobStore, blob: m.Blob) -> str | None:
     try:
         if blob.encoding == "gzip":
             data = gzip.decompress(data)
-        if blob.encoding in ("webp-lossless", "png"):
-            from PIL import Image
+        if blob.encoding in ("webp-lossless", "webp-lossless-u16", "png"):
+            from culvert_vision.archive.store import _decoded, _pixels_sha
 
-            from culvert_vision.archive.store import _pixels_sha
-
-            with Image.open(io.BytesIO(data)) as im:
-                im.load()
-                got = _pixels_sha(im)
+            got = _pixels_sha(_decoded(blob.encoding, data))
             want = blob.pixels_sha256
             return None if got == want else f"damaged: its pixels' sha256 is {got}, not {want}"
     except (OSError, ValueError, EOFError) as exc:
