@@ -670,6 +670,9 @@ def measure_reviews(a: Archive, repeats: int = 5) -> dict[str, Any]:
 
     timing(out, "metrics_from_sums", timed(reviews.metrics_of), repeats)
     timing(out, "metrics_from_reviews", timed(reviews.metrics_from_reviews), 3)
+    # What a metrics page computes: the summary (SQL AVG over the sums) and the cache's key.
+    timing(out, "metrics_summary", timed(reviews.metrics_summary), repeats)
+    timing(out, "review_state", timed(reviews.review_state), 20)
     name = f"bench-rev-{os.getpid()}"
     with a.session() as s:
         auth.create_user(s, name, "bench-password-123", "reviewer", group="SME")
