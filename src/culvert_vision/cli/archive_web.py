@@ -44,22 +44,22 @@ def _need_web() -> None:
 def _list_rows(
     db: str | None,
     json_out: bool,
-    query: Any,
-    to_row: Callable[[Any], dict[str, Any]],
+    rows: Callable[[Any], list[dict[str, Any]]],
     line: Callable[[dict[str, Any]], str],
 ) -> None:
-    """Open the archive, run ``query`` (a select statement over one model), turn each
-    result into a dict with ``to_row`` and print the rows as JSON or one ``line`` each."""
+    """Open the archive, read ``rows`` (the admin page's own listing, e.g.
+    :func:`culvert_vision.archive.web.admin.list_users`) in a session and print them as JSON
+    or one ``line`` each."""
     from culvert_vision.archive.db import open_archive
 
     with user_errors(*_errors()):
         a = open_archive(db)
     with a.session() as s:
-        rows = [to_row(obj) for obj in s.scalars(query).all()]
+        got = rows(s)
     if json_out:
-        print_json(rows)
+        print_json(got)
         return
-    for r in rows:
+    for r in got:
         console().print(line(r))
 
 
@@ -151,16 +151,6 @@ def user_add_cmd(
     console().print(f"user {uname} ({urole}) created")
 
 
-def _user_row(u: Any) -> dict[str, Any]:
-    return {
-        "username": u.username,
-        "role": u.role,
-        "group": u.reviewer_group,
-        "disabled": u.disabled,
-        "created_at": u.created_at.isoformat(),
-    }
-
-
 def _user_line(r: dict[str, Any]) -> str:
     off = " (disabled)" if r["disabled"] else ""
     return f"{r['username']}\t{r['role']}\t{r['group'] or ''}{off}"
@@ -172,11 +162,9 @@ def user_list_cmd(
 ) -> None:
     """The accounts (never their password hashes)."""
     _need_web()
-    from sqlalchemy import select
+    from culvert_vision.archive.web.admin import list_users
 
-    from culvert_vision.archive.models import User
-
-    _list_rows(db, json_out, select(User).order_by(User.username), _user_row, _user_line)
+    _list_rows(db, json_out, list_users, _user_line)
 
 
 def user_disable_cmd(
@@ -221,20 +209,9 @@ def token_add_cmd(
     typer.echo(secret)
 
 
-def _token_row(t: Any) -> dict[str, Any]:
-    return {
-        "id": t.id,
-        "name": t.name,
-        "prefix": t.prefix,
-        "created_at": t.created_at.isoformat(),
-        "last_used_at": t.last_used_at.isoformat() if t.last_used_at else None,
-        "revoked_at": t.revoked_at.isoformat() if t.revoked_at else None,
-    }
-
-
 def _token_line(r: dict[str, Any]) -> str:
     state = f"revoked {str(r['revoked_at'])[:16]}" if r["revoked_at"] else "live"
-    return f"{r['id']}\t{r['name']}\tcvr_{r['prefix']}…\t{state}"
+    return f"{r['id']}\t{r['name']}\t{r['prefix']}…\t{state}"
 
 
 def token_list_cmd(
@@ -243,11 +220,9 @@ def token_list_cmd(
 ) -> None:
     """The tokens: id, name, first characters, created, last used, revoked."""
     _need_web()
-    from sqlalchemy import select
+    from culvert_vision.archive.web.admin import list_tokens
 
-    from culvert_vision.archive.models import ApiToken
-
-    _list_rows(db, json_out, select(ApiToken).order_by(ApiToken.id), _token_row, _token_line)
+    _list_rows(db, json_out, list_tokens, _token_line)
 
 
 def token_revoke_cmd(
