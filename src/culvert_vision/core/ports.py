@@ -5,7 +5,7 @@ proposer, the simulator's oracle, the mission and the report; no I/O."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Literal, Protocol
+from typing import Any, Literal, Protocol, runtime_checkable
 
 from culvert_vision.core.observation import Camera1Frame, Camera2Frame
 
@@ -103,6 +103,21 @@ class Proposer(Protocol):
     name: str
 
     def propose(self, frame: Camera1Frame) -> ProposalResult: ...
+
+
+@runtime_checkable
+class TwoViewProposer(Protocol):
+    """A proposer that also weighs the previous waypoint's frame (evidence that agrees across
+    two views counts more). The mission passes that frame from the run folder, so a resumed
+    mission proposes exactly what an uninterrupted one did. ``uses_previous_frame`` is what
+    tells it apart from a plain :class:`Proposer` at run time."""
+
+    name: str
+    uses_previous_frame: Literal[True]
+
+    def propose(
+        self, frame: Camera1Frame, previous: Camera1Frame | None = None
+    ) -> ProposalResult: ...
 
 
 class Assessor(Protocol):

@@ -38,6 +38,7 @@ from culvert_vision.core.ports import (
     ProposalResult,
     Proposer,
     RoiProposal,
+    TwoViewProposer,
     VlmFailure,
 )
 from culvert_vision.geometry.rig import Rig
@@ -445,7 +446,7 @@ class MissionRunner:
             k = a.waypoint - 1
             previous = (
                 self._frame(k)
-                if getattr(proposer, "uses_previous_frame", False) and k in self.state.frames
+                if isinstance(proposer, TwoViewProposer) and k in self.state.frames
                 else None
             )
             fut: Future[Any] = self._pool.submit(_call_proposer, proposer, frame, previous)
@@ -807,8 +808,8 @@ def _call_proposer(
     proposer: Proposer, frame: Camera1Frame, previous: Camera1Frame | None = None
 ) -> ProposalResult:
     try:
-        if previous is not None:
-            return proposer.propose(frame, previous=previous)  # type: ignore[call-arg]
+        if previous is not None and isinstance(proposer, TwoViewProposer):
+            return proposer.propose(frame, previous=previous)
         return proposer.propose(frame)
     except Exception as exc:
         return ProposalResult(

@@ -7,7 +7,7 @@ import hashlib
 import threading
 import time
 from collections import OrderedDict
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -259,8 +259,8 @@ class OfflineProposer:
         self._cache: OrderedDict[bytes, tuple[list[Anomaly], dict[str, Any]]] = OrderedDict()
         self._lock = threading.Lock()
 
-    #: The mission passes the previous waypoint's frame (``propose(frame, previous=...)``).
-    uses_previous_frame = True
+    #: The mission passes the previous waypoint's frame (``core.ports.TwoViewProposer``).
+    uses_previous_frame: Literal[True] = True
 
     def candidates(self, frame: Camera1Frame) -> tuple[list[Anomaly], dict[str, Any]]:
         """Every candidate region of ``frame`` (:func:`candidates`) and a copy of its meta."""
