@@ -17,7 +17,6 @@ the blobs it wrote that nothing lists (:func:`discard_unlisted`).
 from __future__ import annotations
 
 import gzip
-import hashlib
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -29,6 +28,7 @@ from sqlalchemy.orm import Session
 
 from culvert_vision.archive import models as m
 from culvert_vision.archive.store import BlobStore
+from culvert_vision.runfolder import sha256_bytes
 
 if TYPE_CHECKING:
     from culvert_vision.archive.db import Archive
@@ -105,7 +105,7 @@ def blob_problem(store: BlobStore, blob: m.Blob) -> str | None:
             return None if got == want else f"damaged: its pixels' sha256 is {got}, not {want}"
     except (OSError, ValueError, EOFError) as exc:
         return f"damaged: cannot be decoded ({exc})"
-    got = hashlib.sha256(data).hexdigest()
+    got = sha256_bytes(data)
     return None if got == blob.sha256 else f"damaged: its sha256 is {got}"
 
 

@@ -43,14 +43,13 @@ from culvert_vision.archive.tracks import camera_json, update_tracks
 from culvert_vision.report.history import HistoryConfig, View
 from culvert_vision.report.history_io import _records, run_circle, run_views
 from culvert_vision.report.review import scene_of
-from culvert_vision.runfolder import RunFolder, read_run
+from culvert_vision.runfolder import RunFolder, read_run, sha256_bytes, sha256_file
 from culvert_vision.runfolder.findings import FindingsError
 
 #: Files ``culvert-vision report`` (re)writes from the others: not part of the record.
 DERIVED_FILES = frozenset({"report.html", "report.pdf", "findings.csv", "history.html"})
 #: Folders that are not part of the record: files of killed attempts the journal never named.
 IGNORED_DIRS = frozenset({"orphans"})
-HASH_CHUNK = 1 << 20
 
 
 @dataclass(frozen=True)
@@ -70,11 +69,8 @@ class RunScan:
 
     @property
     def manifest_sha256(self) -> str:
-        """The identity of the run's content: sha256 over its sorted (path, sha256) lines."""
-        h = hashlib.sha256()
-        for f in sorted(self.files, key=lambda f: f.path):
-            h.update(f"{f.path}\t{f.sha256}\n".encode())
-        return h.hexdigest()
+        """The identity of the run's content (:func:`manifest_sha256`)."""
+        return manifest_sha256((f.path, f.sha256) for f in self.files)
 
     @property
     def run_bytes(self) -> int:
@@ -93,11 +89,12 @@ class ImportResult:
     store_bytes_added: int
 
 
-def _sha256_file(path: Path) -> str:
+def manifest_sha256(files: Iterable[tuple[str, str]]) -> str:
+    """The identity of a run's content: sha256 over its (path, sha256) lines sorted by path.
+    The inspection's key in the archive and the id of a push of the same run."""
     h = hashlib.sha256()
-    with path.open("rb") as fh:
-        for chunk in iter(lambda: fh.read(HASH_CHUNK), b""):
-            h.update(chunk)
+    for path, sha in sorted(files):
+        h.update(f"{path}\t{sha}\n".encode())
     return h.hexdigest()
 
 
@@ -126,7 +123,7 @@ def scan_run(run_dir: str | Path) -> RunScan:
             if rel in DERIVED_FILES or name.startswith(".tmp"):
                 skipped.append(rel)
                 continue
-            files.append(FileEntry(rel, _sha256_file(p), p.stat().st_size))
+            files.append(FileEntry(rel, sha256_file(p), p.stat().st_size))
     files.sort(key=lambda f: f.path)
     return RunScan(root, files, sorted(skipped))
 
@@ -208,7 +205,7 @@ def _blob_row(enc: Encoded) -> dict[str, Any]:
 
 def _encode(scan: RunScan, f: FileEntry) -> Encoded:
     data = (scan.root / f.path).read_bytes()
-    if hashlib.sha256(data).hexdigest() != f.sha256:
+    if sha256_bytes(data) != f.sha256:
         raise ArchiveError(f"{scan.root / f.path} changed while it was being imported")
     return encode_file(data, f.path, f.sha256)
 

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from culvert_vision.archive.errors import ArchiveError
+from culvert_vision.runfolder import sha256_bytes
 
 #: Lossless WebP effort: method 3 with quality 0 (the effort knob in lossless mode) is within
 #: 1 % of the slowest setting on rendered culvert frames at a tenth of its time.
@@ -58,10 +59,6 @@ ENCODING_SUFFIX = {
     "gzip": ".gz",
     "raw": "",
 }
-
-
-def sha256_bytes(data: bytes) -> str:
-    return hashlib.sha256(data).hexdigest()
 
 
 def media_type_of(name: str) -> str:

@@ -31,6 +31,7 @@ from pathlib import Path, PurePosixPath
 from typing import Any
 
 from culvert_vision.archive.errors import ArchiveError
+from culvert_vision.archive.importer import manifest_sha256
 
 SHA_RE = re.compile(r"^[0-9a-f]{64}$")
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+-]{0,199}$")
@@ -80,10 +81,7 @@ class Manifest:
     @property
     def push_id(self) -> str:
         """The importer's manifest sha256 of the run."""
-        h = hashlib.sha256()
-        for f in sorted(self.files, key=lambda f: f.path):
-            h.update(f"{f.path}\t{f.sha256}\n".encode())
-        return h.hexdigest()
+        return manifest_sha256((f.path, f.sha256) for f in self.files)
 
     def by_path(self) -> dict[str, ManifestFile]:
         return {f.path: f for f in self.files}
