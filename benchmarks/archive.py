@@ -913,20 +913,27 @@ def run_backend(
     points = Checkpoints(folder / "checkpoints.jsonl")
     with backend_url(name, folder, keep=args.work is not None) as url:
         a = init_archive(url, folder / "store")
-        if args.measure_only:
+        if args.measure_only or args.metrics_only:
+            # A finished build measured again: everything, or the metrics only.
+            if args.measure_only:
+                kind, what = "final", "measured"
+                measured = measure(a, n_c, np.random.default_rng(7))
+            else:
+                kind, what = "metrics", "metrics"
+                measured = measure_metrics(a, web_client(a), np.random.default_rng(9))
             row = {
-                "kind": "final",
+                "kind": kind,
                 "inspections": count(a, m.Inspection),
                 "finding_reviews": count(a, m.FindingReview),
                 "load": os.getloadavg(),
-                **measure(a, n_c, np.random.default_rng(7)),
-                **measure_reviews(a),
                 "time": datetime.now(UTC).isoformat(timespec="seconds"),
+                **measured,
+                **measure_reviews(a),
                 "code": git_head(),
             }
             points.add(row)
-            log(f"{name}: measured at {row['inspections']} inspections: " + json.dumps(row))
-        elif not args.metrics_only:
+            log(f"{name}: {what} at {row['inspections']} inspections: " + json.dumps(row))
+        else:
             have = count(a, m.Inspection)
             log(
                 f"{name}: building {n_c} culverts x {args.inspections} inspections"
@@ -946,20 +953,6 @@ def run_backend(
                 log,
                 lambda hi: measure(a, hi, np.random.default_rng(hi)),
             )
-        else:
-            client = web_client(a)
-            row = {
-                "kind": "metrics",
-                "inspections": count(a, m.Inspection),
-                "finding_reviews": count(a, m.FindingReview),
-                "load": os.getloadavg(),
-                "time": datetime.now(UTC).isoformat(timespec="seconds"),
-                **measure_metrics(a, client, np.random.default_rng(9)),
-                **measure_reviews(a),
-                "code": git_head(),
-            }
-            points.add(row)
-            log(f"{name}: metrics at {row['inspections']} inspections: " + json.dumps(row))
         a.dispose()
     r = summary(points)
     if r:
