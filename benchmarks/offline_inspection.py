@@ -162,7 +162,7 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
 def reliability(runs: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], float | None]:
     """The reliability table of the proposer's confidence and its expected calibration error
     (the ROI-weighted mean |predicted - observed| over the bands)."""
-    from culvert_vision.perception.offline_learned import reliability_table
+    from culvert_vision.perception.offline.learned import reliability_table
 
     rois = [q for r in runs for q in r["rois"] if q["confidence"] is not None]
     if not rois:

@@ -14,7 +14,7 @@ TRAIN_SEEDS``; never ``culvert-110`` nor the benchmark's held-out seeds):
 
 Stages: ``collect`` (renders; about 40 s a seed on one core, so chunks of seeds may run in
 parallel into several files), ``fit`` (a minute; reads every ``--data`` file). ``fit`` writes
-the model files into the package (``src/culvert_vision/perception/offline_*_model.json``):
+the model files into the package (``src/culvert_vision/perception/offline/*_model.json``):
 the only thing this script writes into the repository.
 
 Run: .venv/bin/python tools/offline_training.py collect --data /tmp/a.npz --seeds 1001 1050
@@ -103,7 +103,7 @@ def collect(data: Path, seeds: list[int]) -> None:
 
 def fit(data: list[Path], out_dir: Path) -> None:
     from culvert_vision.perception.offline import CLOSEUP_FEATURES, REGION_FEATURES
-    from culvert_vision.perception.offline_learned import (
+    from culvert_vision.perception.offline.learned import (
         MODEL_FILES,
         fit_boosted_trees,
         reliability_table,
@@ -167,7 +167,7 @@ def main() -> None:
     ap.add_argument(
         "--out-dir",
         type=Path,
-        default=Path(__file__).resolve().parents[1] / "src/culvert_vision/perception",
+        default=Path(__file__).resolve().parents[1] / "src/culvert_vision/perception/offline",
     )
     args = ap.parse_args()
     if args.stage == "collect":

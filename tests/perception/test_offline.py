@@ -295,7 +295,7 @@ def test_water_level_from_where_the_ranged_wall_stops() -> None:
 
 def test_wall_model_tells_water_from_wall_and_measures_the_water_line() -> None:
     from culvert_vision.geometry import CulvertCircle
-    from culvert_vision.perception.offline_wall import WALL, WATER, wall_model
+    from culvert_vision.perception.offline.wall import WALL, WATER, wall_model
 
     rig = _rig()
     cam, T = rig.camera1, rig.T_S_C1(0.0)
@@ -317,7 +317,7 @@ def test_wall_model_tells_water_from_wall_and_measures_the_water_line() -> None:
 
 def test_repeated_structure_explains_a_ring_joint_but_not_a_local_patch() -> None:
     from culvert_vision.geometry import CulvertCircle
-    from culvert_vision.perception.offline_wall import repeated_structure, wall_model
+    from culvert_vision.perception.offline.wall import repeated_structure, wall_model
 
     rig = _rig()
     cam, T = rig.camera1, rig.T_S_C1(0.0)

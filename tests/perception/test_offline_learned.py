@@ -10,7 +10,7 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from culvert_vision.perception.offline_learned import (
+from culvert_vision.perception.offline.learned import (
     MODEL_FILES,
     BoostedTrees,
     fit_boosted_trees,
@@ -64,7 +64,7 @@ def test_shipped_models_fit_the_code_are_small_and_trained_on_training_seeds_onl
         m = load_model(role)
         assert m is not None, role
         assert tuple(m.features) == names
-        size = resources.files("culvert_vision.perception").joinpath(MODEL_FILES[role])
+        size = resources.files("culvert_vision.perception.offline").joinpath(MODEL_FILES[role])
         assert len(size.read_bytes()) < 20 * 2**20
         first, last = (int(v) for v in str(m.meta["trained_on"]).rsplit(" ", 1)[1].split("-"))
         assert TRAIN_SEEDS[0] <= first <= last <= TRAIN_SEEDS[-1]

@@ -15,7 +15,7 @@ nothing is tuned to one culvert or one defect taxonomy:
   residuals pooled over larger patches (shallow spalls); their regions are added where new.
 
 In a culvert (depth, a pose and a wall fit) the scene is modelled first
-(:mod:`culvert_vision.perception.offline_wall`): the water plane from where the ranged wall
+(:mod:`culvert_vision.perception.offline.wall`): the water plane from where the ranged wall
 stops, and for every pixel the surface it shows (wall or water), its range (measured, or
 modelled where stereo has holes), its place on the wall and its distance from the water line.
 That model is what keeps the usual false alarms out:
@@ -49,7 +49,7 @@ alone (the candidates of the previous one are cached, not remembered), so a resu
 which reads both frames back from its run folder, proposes what an uninterrupted one did.
 
 In a modelled culvert a learned stage then decides (:mod:`culvert_vision.perception.
-offline_learned`): every candidate region (up to ``max_candidates``) is described by
+offline.learned`): every candidate region (up to ``max_candidates``) is described by
 :data:`REGION_FEATURES` (cue strengths, wall residual, size, fill, range, place on the wall and
 against the water line, how far round the wall it runs, what the previous view saw there) and
 a small boosted-tree model, trained on generated scenes only (``tools/offline_training.py``),

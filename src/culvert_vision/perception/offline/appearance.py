@@ -17,7 +17,7 @@ from culvert_vision.geometry.culvert import (
 from culvert_vision.geometry.transforms import apply_transform
 from culvert_vision.perception.fusion import ray_cylinder_depth
 from culvert_vision.perception.offline.config import APPEARANCE_CUES, OfflineConfig
-from culvert_vision.perception.offline_wall import (
+from culvert_vision.perception.offline.wall import (
     WallModel,
     repeated_structure,
 )

@@ -99,7 +99,7 @@ class OfflineAssessor:
     def _model(self) -> Any:
         if not self.learned:
             return None
-        from culvert_vision.perception.offline_learned import load_model
+        from culvert_vision.perception.offline.learned import load_model
 
         m = load_model("assessor")
         return m if m is not None and tuple(m.features) == CLOSEUP_FEATURES else None

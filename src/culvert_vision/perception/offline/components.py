@@ -24,7 +24,7 @@ from culvert_vision.geometry.transforms import apply_transform
 from culvert_vision.geometry.wallpatch import WallPatch
 from culvert_vision.perception.offline.appearance import _normalized_box, _ranged, colour_name
 from culvert_vision.perception.offline.config import Anomaly, OfflineConfig
-from culvert_vision.perception.offline_wall import (
+from culvert_vision.perception.offline.wall import (
     WallModel,
     wall_model,
 )

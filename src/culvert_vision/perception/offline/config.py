@@ -25,7 +25,7 @@ class OfflineConfig(BaseModel):
     # is not proposed: in the simulated benchmark scenes no region scoring under 2 covered a
     # defect (see benchmarks/offline_proposer.py), and such weak regions only fill slots.
     min_score: float = Field(default=2.0, ge=0)
-    # The learned stage (perception/offline_learned.py): regions scoring at least
+    # The learned stage (perception/offline/learned.py): regions scoring at least
     # candidate_min_score (up to max_candidates, best first) are scored by the shipped model
     # of P(the region is a defect) from their measurements; those at min_probability or above
     # are proposed, max_rois at most, and the probability is their confidence. Without the

@@ -47,7 +47,7 @@ def with_views(
     return out
 
 
-#: What the learned stage reads about a region (perception/offline_learned.py), in order.
+#: What the learned stage reads about a region (perception/offline/learned.py), in order.
 REGION_FEATURES: tuple[str, ...] = (
     "log_score",
     *(f"cue_{c}" for c in ("colour", "bright", "dark", "texture", "lines")),
@@ -135,7 +135,7 @@ def region_features(anomalies: list[Anomaly], n_px: int = 1) -> NDArray[np.float
 def _proposer_model(cfg: OfflineConfig) -> Any:
     if not cfg.learned:
         return None
-    from culvert_vision.perception.offline_learned import load_model
+    from culvert_vision.perception.offline.learned import load_model
 
     model = load_model("proposer")
     if model is not None and tuple(model.features) != REGION_FEATURES:

@@ -37,7 +37,7 @@ from culvert_vision.perception.offline.components import (
 )
 from culvert_vision.perception.offline.config import OFFLINE_MODEL, Anomaly, OfflineConfig
 from culvert_vision.perception.offline.features import _confidence, _select, with_views
-from culvert_vision.perception.offline_wall import (
+from culvert_vision.perception.offline.wall import (
     WallModel,
     model_groups,
 )

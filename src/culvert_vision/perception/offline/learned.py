@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-MODEL_FILES = {"proposer": "offline_proposer_model.json", "assessor": "offline_assessor_model.json"}
+MODEL_FILES = {"proposer": "proposer_model.json", "assessor": "assessor_model.json"}
 
 
 @dataclass(frozen=True)
@@ -247,7 +247,7 @@ def load_model(role: str) -> BoostedTrees | None:
     if name is None:
         raise ValueError(f"unknown model role {role!r}; known: {', '.join(MODEL_FILES)}")
     try:
-        text = resources.files("culvert_vision.perception").joinpath(name).read_text("utf-8")
+        text = resources.files(__package__ or "").joinpath(name).read_text("utf-8")
     except FileNotFoundError:
         return None
     return BoostedTrees.from_dict(json.loads(text))
