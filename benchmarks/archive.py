@@ -572,7 +572,7 @@ def measure_metrics(a: Archive, client: Any, rng: np.random.Generator) -> dict[s
     """The review metrics: the whole archive's page (its first view computes, later ones may be
     served from the app's cache until a review changes) and its computation without the cache;
     one inspection's page (each request another reviewed inspection, so none is cached)."""
-    from culvert_vision.archive.web import reviews
+    from culvert_vision.archive.services import reviews
 
     with a.sessions() as s:
         reviewed = sorted(set(s.scalars(select(m.SceneReview.inspection_id).distinct())))
@@ -605,7 +605,7 @@ def web_client(a: Archive) -> Any:
     try:
         from fastapi.testclient import TestClient
 
-        from culvert_vision.archive.web import auth
+        from culvert_vision.archive.services import accounts
         from culvert_vision.archive.web.app import create_app
     except ImportError:
         return None
@@ -613,7 +613,7 @@ def web_client(a: Archive) -> Any:
 
     admin = f"bench-admin-{secrets.token_hex(4)}"  # an archive measured before has others
     with a.session() as s:
-        auth.create_user(s, admin, "bench-password-123", "admin")
+        accounts.create_user(s, admin, "bench-password-123", "admin")
     # The session cookie is Secure (__Host-): the client must speak https to get it back.
     client = TestClient(create_app(a), base_url="https://testserver")
     token = _csrf_of(client.get("/login").text)
@@ -655,7 +655,7 @@ def measure_reviews(a: Archive, repeats: int = 5) -> dict[str, Any]:
         import uvicorn
         from fastapi.testclient import TestClient
 
-        from culvert_vision.archive.web import auth, reviews
+        from culvert_vision.archive.services import accounts, reviews
         from culvert_vision.archive.web.app import WebConfig, create_app
     except ImportError:
         return {}
@@ -675,7 +675,7 @@ def measure_reviews(a: Archive, repeats: int = 5) -> dict[str, Any]:
     timing(out, "review_state", timed(reviews.review_state), 20)
     name = f"bench-rev-{os.getpid()}"
     with a.session() as s:
-        auth.create_user(s, name, "bench-password-123", "reviewer", group="SME")
+        accounts.create_user(s, name, "bench-password-123", "reviewer", group="SME")
         insp = s.scalars(select(m.Inspection.id).join(m.ReviewSums).limit(1)).first()
         fids = s.scalars(select(m.Finding.id).where(m.Finding.inspection_id == insp)).all()
     app = create_app(a, WebConfig(secure_cookies=False))
@@ -715,7 +715,7 @@ def measure_reviews(a: Archive, repeats: int = 5) -> dict[str, Any]:
         http = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=120)
         admin = f"bench-csv-{os.getpid()}"  # an admin's sheet holds every review
         with a.session() as s:
-            auth.create_user(s, admin, "bench-password-123", "admin")
+            accounts.create_user(s, admin, "bench-password-123", "admin")
         form.update(username=admin, csrf_token=_csrf_of(http.get("/login").text))
         http.post("/login", data=form, follow_redirects=False)
 

@@ -20,9 +20,9 @@ from culvert_vision.archive import models as m
 from culvert_vision.archive.culverts import add_culvert, parse_spec
 from culvert_vision.archive.db import Archive, init_archive
 from culvert_vision.archive.importer import import_run
-from culvert_vision.archive.web import admin
+from culvert_vision.archive.services import admin
+from culvert_vision.archive.services.accounts import create_token, hash_password, sha256_hex
 from culvert_vision.archive.web.app import create_app
-from culvert_vision.archive.web.auth import create_token, hash_password, sha256_hex
 
 MARKUP = '<script>alert("pwned")</script><img src=x onerror=alert(1)>'
 NEW_PASSWORD = "a-brand-new-password"

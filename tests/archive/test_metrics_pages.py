@@ -22,8 +22,8 @@ from web_helpers import client_for, sign_in
 
 from culvert_vision.archive import models as m
 from culvert_vision.archive.db import Archive, init_archive
-from culvert_vision.archive.web import auth
-from culvert_vision.archive.web import reviews as rv
+from culvert_vision.archive.services import accounts
+from culvert_vision.archive.services import reviews as rv
 from culvert_vision.archive.web.app import create_app
 
 PASSWORD = "metrics-pages-password-1"
@@ -38,9 +38,9 @@ def archive(db_url: str, tmp_path: Path) -> Iterator[Archive]:
         add_culvert(s)
         for k in range(12):
             add_inspection(s, rng, k)
-        auth.create_user(s, "boss", PASSWORD, "admin")
+        accounts.create_user(s, "boss", PASSWORD, "admin")
         users = [
-            auth.create_user(s, f"rev{k}", PASSWORD, "reviewer", group=g)
+            accounts.create_user(s, f"rev{k}", PASSWORD, "reviewer", group=g)
             for k, g in enumerate(["NAE", "SME", None])
         ]
         s.flush()

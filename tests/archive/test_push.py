@@ -25,9 +25,9 @@ from culvert_vision.archive import models as m
 from culvert_vision.archive.culverts import add_culvert, parse_spec
 from culvert_vision.archive.db import Archive, init_archive
 from culvert_vision.archive.push import TOKEN_ENV, PushFailed, build_manifest, push_run
+from culvert_vision.archive.services.accounts import create_token, create_user, revoke_token
+from culvert_vision.archive.services.staging import Limits
 from culvert_vision.archive.web.app import WebConfig, create_app
-from culvert_vision.archive.web.auth import create_token, create_user, revoke_token
-from culvert_vision.archive.web.pushserver import Limits
 from culvert_vision.cli.main import build_app
 from synthetic_runs import write_synthetic_run
 
@@ -446,7 +446,7 @@ def test_content_range_pieces_offsets_and_a_bad_partial(
     assert c.put(url1, content=other[:10], headers=auth).json()["received"] == 10
     assert c.put(url1, content=other, headers=auth).json()["verified"]
     # pushes nobody touched for longer than the limit are swept
-    from culvert_vision.archive.web.pushserver import Staging
+    from culvert_vision.archive.services.staging import Staging
 
     staging = Staging(a.store_root / "incoming")
     assert staging.sweep(3600.0) == []

@@ -21,8 +21,8 @@ from web_helpers import sign_in
 
 from culvert_vision.archive import models as m
 from culvert_vision.archive.db import Archive, init_archive
-from culvert_vision.archive.web import reviews as rv
-from culvert_vision.archive.web.auth import create_user
+from culvert_vision.archive.services import reviews as rv
+from culvert_vision.archive.services.accounts import create_user
 from culvert_vision.report.findings import _csv_safe
 from culvert_vision.report.review import SHEET_COLUMNS
 

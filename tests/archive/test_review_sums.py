@@ -30,7 +30,7 @@ from culvert_vision.archive.db import (
     make_engine,
     upgrade,
 )
-from culvert_vision.archive.web import reviews as rv
+from culvert_vision.archive.services import reviews as rv
 
 HALVES = {"Confirmed": 2, "Partially Confirmed": 1, "Not Confirmed": 0}
 

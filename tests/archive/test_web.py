@@ -29,8 +29,8 @@ from web_helpers import (
 )
 
 from culvert_vision.archive import models as m
+from culvert_vision.archive.services.accounts import sign_in_wait_s
 from culvert_vision.archive.web.app import WebConfig, create_app
-from culvert_vision.archive.web.auth import sign_in_wait_s
 from culvert_vision.report.review import score_sheets
 from synthetic_runs import HOSTILE_RATIONALE
 
@@ -461,7 +461,7 @@ def test_review_api_shows_only_own_answers(app: Any, web: WebArchive) -> None:
 
 
 def test_metrics_added_up_in_sql_equal_the_review_score_maths(web: WebArchive) -> None:
-    from culvert_vision.archive.web import reviews as rv
+    from culvert_vision.archive.services import reviews as rv
 
     with web.archive.session() as s:
         fast = rv.metrics_of(s)
@@ -485,7 +485,7 @@ def test_metrics_in_sql_equal_the_review_score_maths_on_random_reviews(web: WebA
     """Random reviewers (two groups and one without), random verdicts, scores (some left
     out) and scene answers, some reviews changed afterwards: the database's sums give what
     ``review-score`` gives from the same answers, scene by scene and reviewer by reviewer."""
-    from culvert_vision.archive.web import reviews as rv
+    from culvert_vision.archive.services import reviews as rv
 
     rng = np.random.default_rng(20261215)
     one = _inspection_ids(web)[web.runs[0].name]
@@ -541,7 +541,7 @@ def test_metrics_in_sql_equal_the_review_score_maths_on_random_reviews(web: WebA
 
 
 def test_metrics_cache_follows_every_review_change(web: WebArchive) -> None:
-    from culvert_vision.archive.web import reviews as rv
+    from culvert_vision.archive.services import reviews as rv
 
     cache = rv.MetricsCache()
     iid = _inspection_ids(web)[web.hostile_run.name]

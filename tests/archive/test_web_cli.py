@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 
 from culvert_vision.archive import models as m
 from culvert_vision.archive.db import init_archive, open_archive
-from culvert_vision.archive.web.auth import authenticate, sha256_hex, token_of_secret
+from culvert_vision.archive.services.accounts import authenticate, sha256_hex, token_of_secret
 from culvert_vision.cli.archive_web import PASSWORD_ENV
 from culvert_vision.cli.main import build_app
 

@@ -22,7 +22,7 @@ from sqlalchemy.engine import make_url
 from culvert_vision.archive.culverts import add_culvert, parse_spec
 from culvert_vision.archive.db import Archive, init_archive
 from culvert_vision.archive.importer import import_run
-from culvert_vision.archive.web.auth import create_token, create_user
+from culvert_vision.archive.services.accounts import create_token, create_user
 from synthetic_runs import HOSTILE_RATIONALE, write_synthetic_run
 
 PASSWORDS = {

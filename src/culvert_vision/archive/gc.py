@@ -11,22 +11,20 @@ removes) what no inspection needs, and checks that what they need is whole:
   reported with the fix (restore the store from a backup), never removed.
 
 A referenced blob is never removed, whatever its age. An import that fails removes at once
-the blobs it wrote that nothing lists (:func:`discard_unlisted`).
+the blobs it wrote that nothing lists (:func:`culvert_vision.archive.importer.discard_unlisted`).
 """
 
 from __future__ import annotations
 
 import gzip
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from sqlalchemy import Engine, delete, select, union
-from sqlalchemy.orm import Session
+from sqlalchemy import delete, select, union
 
 from culvert_vision.archive import models as m
+from culvert_vision.archive.services.staging import Staging
 from culvert_vision.archive.store import BlobStore
 from culvert_vision.runfolder import sha256_bytes
 
@@ -57,35 +55,6 @@ class GcReport:
 
     def to_json(self) -> dict[str, Any]:
         return {**self.__dict__, "ok": self.ok}
-
-
-@contextmanager
-def read_committed(session: Session) -> Iterator[Session | None]:
-    """A session on a connection of its own that sees only committed rows (on SQLite a
-    deferred transaction: it takes no write lock); None when the caller bound a connection."""
-    bind = session.get_bind()
-    if not isinstance(bind, Engine):
-        yield None
-        return
-    with (
-        bind.connect().execution_options(sqlite_begin="DEFERRED") as conn,
-        Session(bind=conn) as s,
-    ):
-        yield s
-
-
-def discard_unlisted(
-    session: Session, store: BlobStore, written: dict[str, tuple[str, tuple[int, int]]]
-) -> int:
-    """After a failed import: remove the blobs it wrote that no committed row lists and no
-    other import has written again since (their file mark is unchanged). Returns how many."""
-    if not written:
-        return 0
-    with read_committed(session) as s:
-        if s is None:
-            return 0  # cannot tell what is committed: `archive gc` sweeps them later
-        listed = set(s.scalars(select(m.Blob.sha256).where(m.Blob.sha256.in_(list(written)))))
-    return store.discard({path: mark for sha, (path, mark) in written.items() if sha not in listed})
 
 
 def blob_problem(store: BlobStore, blob: m.Blob) -> str | None:
@@ -128,8 +97,6 @@ def collect(
     now: float | None = None,
 ) -> GcReport:
     """Sweep and check the archive's store (module docstring)."""
-    from culvert_vision.archive.web.pushserver import Staging
-
     now = time.time() if now is None else now
     cutoff = now - grace_hours * 3600.0
     store = BlobStore(archive.store_root)

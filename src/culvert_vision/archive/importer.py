@@ -25,19 +25,19 @@ import hashlib
 import json
 import math
 import os
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import func, select
+from sqlalchemy import Engine, func, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from culvert_vision.archive import models as m
 from culvert_vision.archive.errors import ArchiveError
-from culvert_vision.archive.gc import discard_unlisted, read_committed
 from culvert_vision.archive.store import BlobStore, Encoded, encode_file
 from culvert_vision.archive.tracks import camera_json, update_tracks
 from culvert_vision.report.history import HistoryConfig, View
@@ -87,6 +87,35 @@ class ImportResult:
     notes: list[str]
     run_bytes: int
     store_bytes_added: int
+
+
+@contextmanager
+def read_committed(session: Session) -> Iterator[Session | None]:
+    """A session on a connection of its own that sees only committed rows (on SQLite a
+    deferred transaction: it takes no write lock); None when the caller bound a connection."""
+    bind = session.get_bind()
+    if not isinstance(bind, Engine):
+        yield None
+        return
+    with (
+        bind.connect().execution_options(sqlite_begin="DEFERRED") as conn,
+        Session(bind=conn) as s,
+    ):
+        yield s
+
+
+def discard_unlisted(
+    session: Session, store: BlobStore, written: dict[str, tuple[str, tuple[int, int]]]
+) -> int:
+    """After a failed import: remove the blobs it wrote that no committed row lists and no
+    other import has written again since (their file mark is unchanged). Returns how many."""
+    if not written:
+        return 0
+    with read_committed(session) as s:
+        if s is None:
+            return 0  # cannot tell what is committed: `archive gc` sweeps them later
+        listed = set(s.scalars(select(m.Blob.sha256).where(m.Blob.sha256.in_(list(written)))))
+    return store.discard({path: mark for sha, (path, mark) in written.items() if sha not in listed})
 
 
 def manifest_sha256(files: Iterable[tuple[str, str]]) -> str:
@@ -219,7 +248,7 @@ def store_new_contents(
     """Encode and write the run's contents the store does not hold yet, before any database
     work (so the database is not locked while images are encoded). Returns their Blob rows'
     fields by sha256, and the bytes written; ``written`` collects each new blob's stored path
-    and file mark as it is written (also when a later one fails), for ``gc.discard_unlisted``."""
+    and file mark as it is written (also when a later one fails), for :func:`discard_unlisted`."""
     todo: dict[str, FileEntry] = {}
     for f in scan.files:
         if f.sha256 not in todo and store.find(f.sha256) is None:

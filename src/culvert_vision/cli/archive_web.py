@@ -48,7 +48,7 @@ def _list_rows(
     line: Callable[[dict[str, Any]], str],
 ) -> None:
     """Open the archive, read ``rows`` (the admin page's own listing, e.g.
-    :func:`culvert_vision.archive.web.admin.list_users`) in a session and print them as JSON
+    :func:`culvert_vision.archive.services.admin.list_users`) in a session and print them as JSON
     or one ``line`` each."""
     from culvert_vision.archive.db import open_archive
 
@@ -84,8 +84,8 @@ def serve_cmd(
     reviewer metrics, CSV/JSON downloads, the JSON API under /api/, and push uploads."""
     _need_web()
     from culvert_vision.archive.db import open_archive
+    from culvert_vision.archive.services.staging import Limits
     from culvert_vision.archive.web.app import WebConfig, serve
-    from culvert_vision.archive.web.pushserver import Limits
 
     with user_errors(*_errors()):
         a = open_archive(db)
@@ -136,8 +136,8 @@ def user_add_cmd(
     $CULVERT_VISION_ARCHIVE_PASSWORD; never given on the command line."""
     _need_web()
     from culvert_vision.archive.db import open_archive
-    from culvert_vision.archive.web.admin import add_user
-    from culvert_vision.archive.web.auth import check_password
+    from culvert_vision.archive.services.accounts import check_password
+    from culvert_vision.archive.services.admin import add_user
 
     password = os.environ.get(PASSWORD_ENV)
     if not password:
@@ -162,7 +162,7 @@ def user_list_cmd(
 ) -> None:
     """The accounts (never their password hashes)."""
     _need_web()
-    from culvert_vision.archive.web.admin import list_users
+    from culvert_vision.archive.services.admin import list_users
 
     _list_rows(db, json_out, list_users, _user_line)
 
@@ -178,7 +178,7 @@ def user_disable_cmd(
     from culvert_vision.archive.db import open_archive
     from culvert_vision.archive.errors import ArchiveError
     from culvert_vision.archive.models import User
-    from culvert_vision.archive.web.admin import set_disabled
+    from culvert_vision.archive.services.admin import set_disabled
 
     with user_errors(*_errors()):
         a = open_archive(db)
@@ -198,7 +198,7 @@ def token_add_cmd(
     $CULVERT_VISION_ARCHIVE_TOKEN. The archive keeps only its hash."""
     _need_web()
     from culvert_vision.archive.db import open_archive
-    from culvert_vision.archive.web.admin import add_token
+    from culvert_vision.archive.services.admin import add_token
 
     with user_errors(*_errors()):
         a = open_archive(db)
@@ -220,7 +220,7 @@ def token_list_cmd(
 ) -> None:
     """The tokens: id, name, first characters, created, last used, revoked."""
     _need_web()
-    from culvert_vision.archive.web.admin import list_tokens
+    from culvert_vision.archive.services.admin import list_tokens
 
     _list_rows(db, json_out, list_tokens, _token_line)
 
@@ -233,7 +233,7 @@ def token_revoke_cmd(
     _need_web()
     from culvert_vision.archive.db import open_archive
     from culvert_vision.archive.errors import ArchiveError
-    from culvert_vision.archive.web.admin import revoke
+    from culvert_vision.archive.services.admin import revoke
 
     with user_errors(*_errors()):
         a = open_archive(db)

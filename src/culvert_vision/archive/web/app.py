@@ -21,9 +21,11 @@ from typing import TYPE_CHECKING, Any
 from fastapi import Request  # the handlers' annotations resolve from this module's names
 
 from culvert_vision.archive.errors import ArchiveError
+from culvert_vision.archive.services import accounts
+from culvert_vision.archive.services import reviews as rv
+from culvert_vision.archive.services.staging import PushError, Staging
 from culvert_vision.archive.store import BlobStore
-from culvert_vision.archive.web import auth, pages
-from culvert_vision.archive.web import reviews as rv
+from culvert_vision.archive.web import pages
 from culvert_vision.archive.web.context import (
     CSP,
     WEB_CSS,
@@ -34,7 +36,6 @@ from culvert_vision.archive.web.context import (
     safe_next,
     wants_json,
 )
-from culvert_vision.archive.web.pushserver import PushError, Staging
 from culvert_vision.errors import UserError
 from culvert_vision.report.templating import make_environment
 
@@ -54,7 +55,7 @@ def make_context(archive: Archive, config: WebConfig | None = None) -> WebContex
     env = make_environment([WEB_TEMPLATES])
     env.globals["status_hex"] = pages.STATUS_HEX
     with archive.session() as s:
-        secret = auth.server_secret(s)
+        secret = accounts.server_secret(s)
     return WebContext(
         archive=archive,
         cfg=cfg,
@@ -63,7 +64,7 @@ def make_context(archive: Archive, config: WebConfig | None = None) -> WebContex
         env=env,
         css=Markup(REPORT_CSS + WEB_CSS),  # our own stylesheet, kept as it is
         secret=secret,
-        throttle=auth.SignInThrottle(cfg.sign_in_limit, cfg.sign_in_window_s),
+        throttle=accounts.SignInThrottle(cfg.sign_in_limit, cfg.sign_in_window_s),
     )
 
 

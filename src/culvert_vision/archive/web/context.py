@@ -14,10 +14,10 @@ from fastapi import Request
 from sqlalchemy.orm import Session
 
 from culvert_vision.archive.models import ApiToken, AuthSession, User
+from culvert_vision.archive.services import accounts
+from culvert_vision.archive.services.reviews import MetricsCache
+from culvert_vision.archive.services.staging import Limits, Staging
 from culvert_vision.archive.store import BlobStore
-from culvert_vision.archive.web import auth
-from culvert_vision.archive.web.pushserver import Limits, Staging
-from culvert_vision.archive.web.reviews import MetricsCache
 
 if TYPE_CHECKING:
     import jinja2
@@ -73,7 +73,7 @@ class WebConfig:
     off knowingly)."""
 
     secure_cookies: bool = True
-    session_hours: float = auth.SESSION_HOURS
+    session_hours: float = accounts.SESSION_HOURS
     limits: Limits = field(default_factory=Limits)
     #: failed sign-ins a (user name, client) pair gets within the window before it waits
     sign_in_limit: int = 5
@@ -124,7 +124,7 @@ class WebContext:
     env: jinja2.Environment
     css: Markup
     secret: bytes
-    throttle: auth.SignInThrottle
+    throttle: accounts.SignInThrottle
     metrics: MetricsCache = field(default_factory=MetricsCache)
 
     @contextmanager
@@ -143,11 +143,11 @@ class WebContext:
             scheme, _, cred = header.partition(" ")
             if scheme.lower() != "bearer":
                 raise HttpError(401, "use 'Authorization: Bearer <token>'")
-            tok = auth.token_of_secret(s, cred.strip())
+            tok = accounts.token_of_secret(s, cred.strip())
             if tok is None:
                 raise HttpError(401, "unknown or revoked token")
             return Who(token=tok)
-        got = auth.session_of_cookie(s, request.cookies.get(self.cfg.cookie_name), self.secret)
+        got = accounts.session_of_cookie(s, request.cookies.get(self.cfg.cookie_name), self.secret)
         return Who() if got is None else Who(user=got[0], session=got[1])
 
     def signed_in(self, request: Request, s: Session) -> Who:
@@ -160,7 +160,7 @@ class WebContext:
         return w
 
     def check_csrf(self, w: Who, given: str | None) -> None:
-        if w.session is None or not auth.csrf_ok(w.session.csrf_token, given):
+        if w.session is None or not accounts.csrf_ok(w.session.csrf_token, given):
             raise HttpError(403, "the form's CSRF token is missing or wrong: reload the page")
 
     def page(

@@ -494,7 +494,7 @@ def metrics_for(
     rows from ``offset``, the newest inspections first (``scenes``: how many there are;
     ``next_offset``/``prev_offset``: the neighbouring pages, None at an end). A whole archive
     has tens of thousands of scenes: the downloads (metrics.csv, metrics.json) hold them all."""
-    from culvert_vision.archive.web import reviews as rv
+    from culvert_vision.archive.services import reviews as rv
 
     limit = rv.SCENE_PAGE if limit is None else limit
     ids = metrics_scope(s, inspection, culvert)

@@ -15,9 +15,9 @@ from sqlalchemy.orm import Session
 
 from culvert_vision.archive.errors import ArchiveError
 from culvert_vision.archive.models import ROLES, User
-from culvert_vision.archive.web import admin, auth
+from culvert_vision.archive.services import accounts, admin
+from culvert_vision.archive.services.reviews import MetricsCache
 from culvert_vision.archive.web.context import HttpError, WebContext, Who
-from culvert_vision.archive.web.reviews import MetricsCache
 
 #: What a redirect after a form says (a fixed text; only the user's name is filled in).
 DONE = {
@@ -66,7 +66,7 @@ def _page_data(s: Session, **shown: Any) -> dict[str, Any]:
         "tokens": admin.list_tokens(s),
         "audit": admin.recent_audit(s),
         "roles": ROLES,
-        "min_password": auth.MIN_PASSWORD,
+        "min_password": accounts.MIN_PASSWORD,
     }
 
 

@@ -11,8 +11,8 @@ from sqlalchemy import select
 
 from culvert_vision.archive.errors import ArchiveError
 from culvert_vision.archive.models import FindingReview
+from culvert_vision.archive.services import reviews as rv
 from culvert_vision.archive.web import pages
-from culvert_vision.archive.web import reviews as rv
 from culvert_vision.archive.web.context import HttpError, WebContext, user_of
 
 

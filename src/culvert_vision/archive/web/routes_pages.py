@@ -19,8 +19,9 @@ from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from sqlalchemy.orm import Session
 
 from culvert_vision.archive.models import VERDICTS, Blob
-from culvert_vision.archive.web import auth, pages
-from culvert_vision.archive.web import reviews as rv
+from culvert_vision.archive.services import accounts
+from culvert_vision.archive.services import reviews as rv
+from culvert_vision.archive.web import pages
 from culvert_vision.archive.web.context import (
     CSP,
     LOGIN_COOKIE,
@@ -68,7 +69,7 @@ def add_sign_in_routes(app: FastAPI, ctx: WebContext) -> None:
     async def login(request: Request) -> Any:
         form = await ctx.form_of(request)
         expected = request.cookies.get(LOGIN_COOKIE) or ""
-        if not expected or not auth.csrf_ok(expected, form.get("csrf_token")):
+        if not expected or not accounts.csrf_ok(expected, form.get("csrf_token")):
             raise HttpError(403, "the sign-in form's CSRF token is missing or wrong: reload it")
         nxt = safe_next(form.get("next") or "/")
         key = (form.get("username", "").strip().lower()[:100], client_host(request))
@@ -85,12 +86,12 @@ def add_sign_in_routes(app: FastAPI, ctx: WebContext) -> None:
             resp.headers["Retry-After"] = str(int(wait) + 1)
             return resp
 
-        def check() -> auth.NewSession | None:
+        def check() -> accounts.NewSession | None:
             with ctx.archive.session() as s:
-                user = auth.authenticate(s, form.get("username", ""), form.get("password", ""))
+                user = accounts.authenticate(s, form.get("username", ""), form.get("password", ""))
                 if user is None:
                     return None
-                return auth.start_session(s, user, ctx.secret, hours=ctx.cfg.session_hours)
+                return accounts.start_session(s, user, ctx.secret, hours=ctx.cfg.session_hours)
 
         new = await run_in_threadpool(check)
         if new is None:
@@ -127,7 +128,7 @@ def add_sign_in_routes(app: FastAPI, ctx: WebContext) -> None:
         def end() -> None:
             with ctx.archive.session() as s:
                 ctx.check_csrf(ctx.signed_in(request, s), form.get("csrf_token"))
-                auth.end_session(s, request.cookies.get(ctx.cfg.cookie_name))
+                accounts.end_session(s, request.cookies.get(ctx.cfg.cookie_name))
 
         await run_in_threadpool(end)
         resp = RedirectResponse("/login", 303)

@@ -12,11 +12,11 @@ from fastapi.concurrency import run_in_threadpool
 from sqlalchemy import select
 
 from culvert_vision.archive.models import ApiToken
+from culvert_vision.archive.services.staging import PushError, Receiver, parse_content_range
 from culvert_vision.archive.web.context import (
     HttpError,
     WebContext,
 )
-from culvert_vision.archive.web.pushserver import PushError, Receiver, parse_content_range
 
 
 def add_routes(app: FastAPI, ctx: WebContext) -> None:
@@ -32,7 +32,7 @@ def add_routes(app: FastAPI, ctx: WebContext) -> None:
     @app.post("/api/push")
     async def push_manifest(request: Request) -> Any:
         from culvert_vision.archive.models import Culvert, Inspection
-        from culvert_vision.archive.web.pushserver import parse_manifest
+        from culvert_vision.archive.services.staging import parse_manifest
 
         await run_in_threadpool(robot, request)
         doc = await ctx.json_of(request)

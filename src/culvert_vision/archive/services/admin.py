@@ -18,7 +18,7 @@ from sqlalchemy.orm import Session
 
 from culvert_vision.archive.errors import ArchiveError
 from culvert_vision.archive.models import ROLES, ApiToken, AuditEntry, AuthSession, User
-from culvert_vision.archive.web import auth
+from culvert_vision.archive.services import accounts
 
 MAX_GROUP = 50
 MAX_DISPLAY = 200
@@ -62,7 +62,7 @@ def token_json(t: ApiToken) -> dict[str, Any]:
     return {
         "id": t.id,
         "name": t.name,
-        "prefix": auth.TOKEN_PREFIX + t.prefix,
+        "prefix": accounts.TOKEN_PREFIX + t.prefix,
         "role": t.role,
         "created_at": _iso(t.created_at),
         "last_used_at": _iso(t.last_used_at),
@@ -164,7 +164,7 @@ def add_user(
     group: str | None = None,
     display_name: str | None = None,
 ) -> User:
-    u = auth.create_user(
+    u = accounts.create_user(
         s,
         username,
         password,
@@ -236,7 +236,7 @@ def reset_password(
 ) -> User:
     """A new password; the account's other sessions end (whoever had it is signed out)."""
     u = get_user(s, user_id)
-    u.password_hash = auth.hash_password(password)
+    u.password_hash = accounts.hash_password(password)
     ended = end_sessions(s, u, keep_session if u.id == actor.id else None)
     audit(s, actor, "user.password", f"user:{u.username}", sessions_ended=ended)
     return u
@@ -244,7 +244,7 @@ def reset_password(
 
 def add_token(s: Session, actor: User | None, name: str) -> tuple[ApiToken, str]:
     """A robot token: its row and the secret, which is shown once and never stored."""
-    row, secret = auth.create_token(s, name, actor)
+    row, secret = accounts.create_token(s, name, actor)
     audit(s, actor, "token.create", f"token:{row.id}", name=row.name, prefix=row.prefix)
     return row, secret
 
