@@ -8,3 +8,12 @@ from culvert_vision.errors import UserError
 class ArchiveError(UserError, ValueError):
     """An archive operation was refused (not an archive, a changed run, an unknown culvert); the
     message names the problem and the fix, and nothing was written."""
+
+
+class NotFound(ArchiveError):
+    """The culvert, inspection, review, user or token asked for does not exist (the web app
+    answers 404; only this type does, so a mistyped key in our code is no "not found")."""
+
+
+class Forbidden(ArchiveError):
+    """The signed-in user may not do this (answered with 403)."""

@@ -232,7 +232,7 @@ def token_revoke_cmd(
     """Revoke a token (the robot can no longer push with it)."""
     _need_web()
     from culvert_vision.archive.db import open_archive
-    from culvert_vision.archive.errors import ArchiveError
+    from culvert_vision.archive.errors import ArchiveError, NotFound
     from culvert_vision.archive.services.admin import revoke
 
     with user_errors(*_errors()):
@@ -240,7 +240,7 @@ def token_revoke_cmd(
         with a.session() as s:
             try:
                 revoke(s, None, token_id)
-            except LookupError:
+            except NotFound:
                 raise ArchiveError(
                     f"no token with id {token_id} (list them with `archive token list`)"
                 ) from None

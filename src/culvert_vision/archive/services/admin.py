@@ -16,7 +16,7 @@ from typing import Any
 from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session
 
-from culvert_vision.archive.errors import ArchiveError
+from culvert_vision.archive.errors import ArchiveError, NotFound
 from culvert_vision.archive.models import ROLES, ApiToken, AuditEntry, AuthSession, User
 from culvert_vision.archive.services import accounts
 
@@ -97,7 +97,7 @@ def recent_audit(s: Session, limit: int = AUDIT_ROWS) -> list[dict[str, Any]]:
 def get_user(s: Session, user_id: int) -> User:
     u = s.get(User, user_id)
     if u is None:
-        raise LookupError(f"no user with id {user_id}")
+        raise NotFound(f"no user with id {user_id}")
     return u
 
 
@@ -252,7 +252,7 @@ def add_token(s: Session, actor: User | None, name: str) -> tuple[ApiToken, str]
 def revoke(s: Session, actor: User | None, token_id: int) -> ApiToken:
     row = s.get(ApiToken, token_id)
     if row is None:
-        raise LookupError(f"no token with id {token_id}")
+        raise NotFound(f"no token with id {token_id}")
     if row.revoked_at is None:
         row.revoked_at = datetime.now(UTC)
         audit(s, actor, "token.revoke", f"token:{row.id}", name=row.name)

@@ -29,7 +29,7 @@ from typing import Any
 from sqlalchemy import Float, case, cast, func, literal, select, union_all
 from sqlalchemy.orm import Session
 
-from culvert_vision.archive.errors import ArchiveError
+from culvert_vision.archive.errors import ArchiveError, Forbidden
 from culvert_vision.archive.models import (
     VERDICTS,
     Finding,
@@ -60,10 +60,6 @@ VERDICT_VALUE: dict[str, float] = {
 VERDICT_ANSWER = {"Confirmed": "yes", "Partially Confirmed": "partially", "Not Confirmed": "no"}
 NO_GROUP = "ungrouped"
 MAX_COMMENT = 4000
-
-
-class Forbidden(ArchiveError):
-    """The signed-in user may not do this (answered with 403)."""
 
 
 def check_verdict(v: str) -> str:

@@ -20,9 +20,8 @@ from typing import TYPE_CHECKING, Any
 
 from fastapi import Request  # the handlers' annotations resolve from this module's names
 
-from culvert_vision.archive.errors import ArchiveError
+from culvert_vision.archive.errors import ArchiveError, Forbidden, NotFound
 from culvert_vision.archive.services import accounts
-from culvert_vision.archive.services import reviews as rv
 from culvert_vision.archive.services.staging import PushError, Staging
 from culvert_vision.archive.store import BlobStore
 from culvert_vision.archive.web import pages
@@ -69,35 +68,32 @@ def make_context(archive: Archive, config: WebConfig | None = None) -> WebContex
 
 
 def add_error_handlers(app: FastAPI, ctx: WebContext) -> None:
-    """Errors as pages (or JSON for the API): a missing session goes to sign-in."""
+    """Our own errors as pages (or JSON for the API), by type only: a missing session goes to
+    sign-in; :class:`NotFound` 404, :class:`Forbidden` 403, a refused push its own status,
+    any other refusal (:class:`ArchiveError`, :class:`UserError`) 422. Anything else is a
+    bug and a 500 (a mistyped dict key is no "not found")."""
     from fastapi.responses import RedirectResponse
 
-    @app.exception_handler(HttpError)
-    async def _http_error(request: Request, exc: HttpError) -> Any:
+    async def http_error(request: Request, exc: Exception) -> Any:
+        assert isinstance(exc, HttpError)
         if exc.status == 401 and not wants_json(request):
             return RedirectResponse("/login?next=" + safe_next(request.url.path), 303)
         return ctx.render_error(request, exc.status, exc.message)
 
-    @app.exception_handler(rv.Forbidden)
-    async def _forbidden(request: Request, exc: rv.Forbidden) -> Any:
-        return ctx.render_error(request, 403, str(exc))
+    def status_of(exc: Exception) -> int:
+        if isinstance(exc, NotFound):
+            return 404
+        if isinstance(exc, Forbidden):
+            return 403
+        if isinstance(exc, PushError):
+            return exc.status
+        return 422  # an ArchiveError, or e.g. a stored run the run folder reader refuses
 
-    @app.exception_handler(PushError)
-    async def _push_error(request: Request, exc: PushError) -> Any:
-        return ctx.render_error(request, exc.status, str(exc))
+    async def refused(request: Request, exc: Exception) -> Any:
+        return ctx.render_error(request, status_of(exc), str(exc))
 
-    @app.exception_handler(ArchiveError)
-    async def _archive_error(request: Request, exc: ArchiveError) -> Any:
-        return ctx.render_error(request, 422, str(exc))
-
-    @app.exception_handler(UserError)
-    async def _user_error(request: Request, exc: UserError) -> Any:
-        # e.g. a stored run folder that the run folder reader refuses (RunFolderError)
-        return ctx.render_error(request, 422, str(exc))
-
-    @app.exception_handler(LookupError)
-    async def _not_found(request: Request, exc: LookupError) -> Any:
-        return ctx.render_error(request, 404, str(exc.args[0]) if exc.args else "not found")
+    app.add_exception_handler(HttpError, http_error)
+    app.add_exception_handler(UserError, refused)  # ArchiveError and its kinds are UserErrors
 
 
 def add_security_headers(app: FastAPI) -> None:
@@ -120,16 +116,36 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
         raise ArchiveError(
             "the archive's web app needs the [archive] extra: pip install 'culvert-vision[archive]'"
         ) from exc
-    from culvert_vision.archive.web import routes_admin, routes_api, routes_pages, routes_push
+    from culvert_vision.archive.web import (
+        routes_admin,
+        routes_api,
+        routes_docs,
+        routes_live,
+        routes_pages,
+        routes_push,
+    )
 
-    ctx = make_context(archive, config)
-    app = FastAPI(title="culvert-vision archive", docs_url=None, redoc_url=None, openapi_url=None)
-    add_error_handlers(app, ctx)
+    app = FastAPI(
+        title="culvert-vision archive",
+        summary="Culverts, inspections, reviews and pushes of the inspection archive",
+        docs_url=None,  # served to signed-in users by routes_docs
+        redoc_url=None,
+        openapi_url=None,
+    )
+    app.state.ctx = make_context(archive, config)
+    add_error_handlers(app, app.state.ctx)
     add_security_headers(app)
-    routes_pages.add_routes(app, ctx)
-    routes_api.add_routes(app, ctx)
-    routes_push.add_routes(app, ctx)
-    routes_admin.add_routes(app, ctx)
+    for router in (
+        routes_pages.public_router,
+        routes_pages.router,
+        routes_live.router,
+        routes_api.router,
+        routes_docs.router,
+        routes_push.router,
+        routes_admin.pages_router,
+        routes_admin.api_router,
+    ):
+        app.include_router(router)
     return app
 
 

@@ -4,7 +4,6 @@ and reading a form or a JSON body with their limits."""
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -102,7 +101,7 @@ class HttpError(Exception):
 
 
 def user_of(w: Who) -> User:
-    """The user of a signed-in caller (after :meth:`WebContext.signed_in`)."""
+    """The user of a signed-in caller (:func:`.deps.current_user`)."""
     if w.user is None:
         raise HttpError(401, "sign in first")
     return w.user
@@ -150,15 +149,6 @@ class WebContext:
         got = accounts.session_of_cookie(s, request.cookies.get(self.cfg.cookie_name), self.secret)
         return Who() if got is None else Who(user=got[0], session=got[1])
 
-    def signed_in(self, request: Request, s: Session) -> Who:
-        """The signed-in user (401 without a session; robot tokens 403: they only push)."""
-        w = self.who_of(request, s)
-        if w.token is not None:
-            raise HttpError(403, "robot tokens may only push run folders (/api/push)")
-        if w.user is None:
-            raise HttpError(401, "sign in first")
-        return w
-
     def check_csrf(self, w: Who, given: str | None) -> None:
         if w.session is None or not accounts.csrf_ok(w.session.csrf_token, given):
             raise HttpError(403, "the form's CSRF token is missing or wrong: reload the page")
@@ -197,18 +187,6 @@ class WebContext:
             raise HttpError(413, f"a form is at most {MAX_FORM_BYTES // 1024} KiB, with its length")
         form = await request.form(max_files=0, max_fields=5000)
         return {k: v for k, v in form.items() if isinstance(v, str)}
-
-    async def json_of(self, request: Request) -> Any:
-        """A JSON body, its size bounded."""
-        if not request.headers.get("content-type", "").startswith("application/json"):
-            raise HttpError(415, "send JSON (Content-Type: application/json)")
-        body = await request.body()
-        if len(body) > MAX_JSON_BYTES:
-            raise HttpError(413, f"the JSON body is over {MAX_JSON_BYTES // 2**20} MiB")
-        try:
-            return json.loads(body)
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise HttpError(400, f"the body is not JSON ({exc})") from None
 
 
 def client_host(request: Request) -> str:

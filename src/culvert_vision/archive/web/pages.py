@@ -12,6 +12,7 @@ from typing import Any
 from sqlalchemy import func, or_, select
 from sqlalchemy.orm import Session, selectinload
 
+from culvert_vision.archive.errors import NotFound
 from culvert_vision.archive.models import (
     Culvert,
     FindingReview,
@@ -204,7 +205,7 @@ def _track_json(t: Track) -> dict[str, Any]:
 def get_culvert(s: Session, culvert_id: str) -> Culvert:
     c = s.get(Culvert, culvert_id)
     if c is None:
-        raise LookupError(f"no culvert {culvert_id!r}")
+        raise NotFound(f"no culvert {culvert_id!r}")
     return c
 
 
@@ -331,7 +332,7 @@ def condition_trend(
 def get_inspection(s: Session, inspection_id: int) -> Inspection:
     insp = s.get(Inspection, inspection_id)
     if insp is None:
-        raise LookupError(f"no inspection {inspection_id}")
+        raise NotFound(f"no inspection {inspection_id}")
     return insp
 
 

@@ -1,23 +1,32 @@
 """The admin page (``/admin``) and the same under ``/api/admin/``: accounts, robot tokens and
-the audit log (:mod:`.admin`). Admins only: everyone else gets 403, robot tokens too; no
-session: the page sends to sign-in, the API answers 401. Forms carry the session's CSRF token,
-API calls its ``X-CSRF-Token`` header."""
+the audit log (:mod:`..services.admin`). Admins only (:data:`.deps.admin_user`, on the
+router): everyone else gets 403, robot tokens too; no session: the page sends to sign-in, the
+API answers 401. Forms carry the session's CSRF token, API calls its ``X-CSRF-Token`` header."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 from urllib.parse import urlencode
 
-from fastapi import FastAPI, Request  # routes' annotations resolve from these names
+from fastapi import APIRouter, Depends, Request
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import JSONResponse, RedirectResponse
+from fastapi.responses import RedirectResponse
 from sqlalchemy.orm import Session
 
-from culvert_vision.archive.errors import ArchiveError
-from culvert_vision.archive.models import ROLES, User
+from culvert_vision.archive.errors import ArchiveError, NotFound
+from culvert_vision.archive.models import ROLES
 from culvert_vision.archive.services import accounts, admin
 from culvert_vision.archive.services.reviews import MetricsCache
-from culvert_vision.archive.web.context import HttpError, WebContext, Who
+from culvert_vision.archive.web import schemas as sc
+from culvert_vision.archive.web.context import WebContext, Who, user_of
+from culvert_vision.archive.web.deps import (
+    BoundedJsonRoute,
+    admin_user,
+    context,
+    csrf_form,
+    csrf_header,
+)
 
 #: What a redirect after a form says (a fixed text; only the user's name is filled in).
 DONE = {
@@ -29,30 +38,19 @@ DONE = {
     "revoked": "Token {who} revoked.",
 }
 
-
-def add_routes(app: FastAPI, ctx: WebContext) -> None:
-    """Register this module's routes on ``app``."""
-    add_page_routes(app, ctx)
-    add_api_routes(app, ctx)
-
-
-def admin_of(ctx: WebContext, request: Request, s: Session) -> Who:
-    """The signed-in admin (401 without a session, 403 for anyone else)."""
-    w = ctx.signed_in(request, s)
-    if w.user is None or w.user.role != "admin":
-        raise HttpError(403, "only admins manage accounts and tokens")
-    return w
+pages_router = APIRouter(prefix="/admin", dependencies=[Depends(admin_user)], tags=["admin"])
+api_router = APIRouter(
+    prefix="/api/admin",
+    dependencies=[Depends(admin_user)],
+    tags=["admin"],
+    route_class=BoundedJsonRoute,
+)
 
 
 def regrouped(ctx: WebContext) -> None:
     """A reviewer's group or role changed: the cached metrics (kept per review state) are
     summed by group, so this app sums them again."""
     ctx.metrics = MetricsCache()
-
-
-def _actor(w: Who) -> User:
-    assert w.user is not None
-    return w.user
 
 
 def _page_data(s: Session, **shown: Any) -> dict[str, Any]:
@@ -70,222 +68,245 @@ def _page_data(s: Session, **shown: Any) -> dict[str, Any]:
     }
 
 
-def add_page_routes(app: FastAPI, ctx: WebContext) -> None:
-    """The admin page and its forms (each answers with a redirect back to the page)."""
-
-    @app.get("/admin")
-    def admin_page(request: Request, done: str = "", who: str = "") -> Any:
-        with ctx.reading() as s:
-            w = admin_of(ctx, request, s)
-            msg = DONE[done].format(who=who) if done in DONE else None
-            return ctx.page(
-                request, "admin.html.j2", w, title="Admin", **_page_data(s, message=msg)
-            )
-
-    def back(done: str, who: str) -> Any:
-        return RedirectResponse("/admin?" + urlencode({"done": done, "who": who}), 303)
-
-    async def run_form(request: Request, change: Any) -> Any:
-        """Check the admin and the form's CSRF token, then ``change(s, admin, form)``; a
-        refused change shows the page again with the reason (422)."""
-        form = await ctx.form_of(request)
-
-        def work() -> Any:
-            with ctx.archive.session() as s:
-                w = admin_of(ctx, request, s)
-                ctx.check_csrf(w, form.get("csrf_token"))
-                return change(s, w, form)
-
-        try:
-            return await run_in_threadpool(work)
-        except ArchiveError as exc:
-            with ctx.reading() as s:
-                w = admin_of(ctx, request, s)
-                return ctx.page(
-                    request,
-                    "admin.html.j2",
-                    w,
-                    422,
-                    title="Admin",
-                    **_page_data(s, error=str(exc)),
-                )
-
-    @app.post("/admin/users")
-    async def create_user(request: Request) -> Any:
-        def change(s: Session, w: Who, f: dict[str, str]) -> Any:
-            u = admin.add_user(
-                s,
-                _actor(w),
-                f.get("username", ""),
-                f.get("password", ""),
-                f.get("role", ""),
-                group=f.get("group"),
-                display_name=f.get("display_name"),
-            )
-            return back("created", u.username)
-
-        return await run_form(request, change)
-
-    @app.post("/admin/users/{user_id}")
-    async def change_user(request: Request, user_id: int) -> Any:
-        def change(s: Session, w: Who, f: dict[str, str]) -> Any:
-            kw: dict[str, Any] = {"role": f.get("role") or None}
-            if "group" in f:
-                kw["group"] = f["group"]
-            if "display_name" in f:
-                kw["display_name"] = f["display_name"]
-            u = admin.change_user(s, _actor(w), user_id, **kw)
-            regrouped(ctx)
-            return back("changed", u.username)
-
-        return await run_form(request, change)
-
-    @app.post("/admin/users/{user_id}/disable")
-    async def disable_user(request: Request, user_id: int) -> Any:
-        def change(s: Session, w: Who, _f: dict[str, str]) -> Any:
-            return back("disabled", admin.set_disabled(s, _actor(w), user_id, True).username)
-
-        return await run_form(request, change)
-
-    @app.post("/admin/users/{user_id}/enable")
-    async def enable_user(request: Request, user_id: int) -> Any:
-        def change(s: Session, w: Who, _f: dict[str, str]) -> Any:
-            return back("enabled", admin.set_disabled(s, _actor(w), user_id, False).username)
-
-        return await run_form(request, change)
-
-    @app.post("/admin/users/{user_id}/password")
-    async def reset_password(request: Request, user_id: int) -> Any:
-        def change(s: Session, w: Who, f: dict[str, str]) -> Any:
-            keep = w.session.id if w.session else None
-            u = admin.reset_password(s, _actor(w), user_id, f.get("password", ""), keep)
-            return back("password", u.username)
-
-        return await run_form(request, change)
-
-    @app.post("/admin/tokens")
-    async def create_token(request: Request) -> Any:
-        def change(s: Session, w: Who, f: dict[str, str]) -> Any:
-            row, secret = admin.add_token(s, _actor(w), f.get("name", ""))
-            s.flush()
-            # shown on this answer only (not a redirect: the secret is in no URL or log)
-            return ctx.page(
-                request,
-                "admin.html.j2",
-                w,
-                201,
-                title="Admin",
-                **_page_data(s, new_token={"name": row.name, "secret": secret}),
-            )
-
-        return await run_form(request, change)
-
-    @app.post("/admin/tokens/{token_id}/revoke")
-    async def revoke_token(request: Request, token_id: int) -> Any:
-        def change(s: Session, w: Who, _f: dict[str, str]) -> Any:
-            row = admin.revoke(s, _actor(w), token_id)
-            return back("revoked", f"{row.id} ({row.name})")
-
-        return await run_form(request, change)
+@pages_router.get("")
+def admin_page(
+    request: Request,
+    done: str = "",
+    who: str = "",
+    w: Who = Depends(admin_user),
+    ctx: WebContext = Depends(context),
+) -> Any:
+    msg = DONE[done].format(who=who) if done in DONE else None
+    with ctx.reading() as s:
+        return ctx.page(request, "admin.html.j2", w, title="Admin", **_page_data(s, message=msg))
 
 
-def add_api_routes(app: FastAPI, ctx: WebContext) -> None:
-    """``/api/admin/``: the same actions as JSON (``X-CSRF-Token`` on every change)."""
+def back(done: str, who: str) -> Any:
+    return RedirectResponse("/admin?" + urlencode({"done": done, "who": who}), 303)
 
-    def read(request: Request, what: Any) -> Any:
-        with ctx.reading() as s:
-            admin_of(ctx, request, s)
-            return what(s)
 
-    @app.get("/api/admin/users")
-    def api_users(request: Request) -> Any:
-        return read(request, admin.list_users)
+#: A form's change: (session, the admin, the form's fields) -> the answer.
+Change = Callable[[Session, Who, dict[str, str]], Any]
 
-    @app.get("/api/admin/tokens")
-    def api_tokens(request: Request) -> Any:
-        return read(request, admin.list_tokens)
 
-    @app.get("/api/admin/audit")
-    def api_audit(request: Request) -> Any:
-        return read(request, admin.recent_audit)
+async def run_form(
+    request: Request, ctx: WebContext, w: Who, form: dict[str, str], change: Change
+) -> Any:
+    """``change(s, admin, form)`` in a transaction; a refused change shows the page again
+    with the reason (422); an unknown user or token is a 404."""
 
-    async def run_json(request: Request, change: Any, *, body: bool = True) -> Any:
-        doc = await ctx.json_of(request) if body else {}
-        if not isinstance(doc, dict):
-            raise HttpError(400, "send a JSON object")
+    def work() -> Any:
+        with ctx.archive.session() as s:
+            return change(s, w, form)
 
-        def work() -> Any:
-            with ctx.archive.session() as s:
-                w = admin_of(ctx, request, s)
-                ctx.check_csrf(w, request.headers.get("x-csrf-token"))
-                return change(s, w, doc)
-
+    try:
         return await run_in_threadpool(work)
-
-    def text(doc: dict[str, Any], key: str) -> str:
-        v = doc.get(key, "")
-        if not isinstance(v, str):
-            raise ArchiveError(f"{key} must be text")
-        return v
-
-    @app.post("/api/admin/users")
-    async def api_create_user(request: Request) -> Any:
-        def change(s: Session, w: Who, d: dict[str, Any]) -> Any:
-            u = admin.add_user(
-                s,
-                _actor(w),
-                text(d, "username"),
-                text(d, "password"),
-                text(d, "role"),
-                group=d.get("group"),
-                display_name=d.get("display_name"),
+    except NotFound:
+        raise
+    except ArchiveError as exc:
+        with ctx.reading() as s:
+            return ctx.page(
+                request, "admin.html.j2", w, 422, title="Admin", **_page_data(s, error=str(exc))
             )
-            s.flush()
-            return JSONResponse(admin.user_json(u), status_code=201)
 
-        return await run_json(request, change)
 
-    @app.patch("/api/admin/users/{user_id}")
-    async def api_change_user(request: Request, user_id: int) -> Any:
-        def change(s: Session, w: Who, d: dict[str, Any]) -> Any:
-            unknown = set(d) - {"role", "group", "display_name", "disabled"}
-            if unknown:
-                raise ArchiveError(
-                    f"unknown field(s) {', '.join(sorted(unknown))}: change role, group, "
-                    "display_name or disabled (passwords: POST .../password)"
-                )
-            kw = {k: d[k] for k in ("role", "group", "display_name") if k in d}
-            u = admin.change_user(s, _actor(w), user_id, **kw)
-            regrouped(ctx)
-            if "disabled" in d:
-                if not isinstance(d["disabled"], bool):
-                    raise ArchiveError("disabled must be true or false")
-                u = admin.set_disabled(s, _actor(w), user_id, d["disabled"])
-            return admin.user_json(u)
+class Form:
+    """What every admin form route takes: the request, the app, the admin, the checked form."""
 
-        return await run_json(request, change)
+    def __init__(
+        self,
+        request: Request,
+        w: Who = Depends(admin_user),
+        form: dict[str, str] = Depends(csrf_form),
+        ctx: WebContext = Depends(context),
+    ) -> None:
+        self.request, self.w, self.form, self.ctx = request, w, form, ctx
 
-    @app.post("/api/admin/users/{user_id}/password")
-    async def api_password(request: Request, user_id: int) -> Any:
-        def change(s: Session, w: Who, d: dict[str, Any]) -> Any:
-            keep = w.session.id if w.session else None
-            u = admin.reset_password(s, _actor(w), user_id, text(d, "password"), keep)
-            return {"id": u.id, "username": u.username, "password_reset": True}
+    async def run(self, change: Change) -> Any:
+        return await run_form(self.request, self.ctx, self.w, self.form, change)
 
-        return await run_json(request, change)
 
-    @app.post("/api/admin/tokens")
-    async def api_create_token(request: Request) -> Any:
-        def change(s: Session, w: Who, d: dict[str, Any]) -> Any:
-            row, secret = admin.add_token(s, _actor(w), text(d, "name"))
-            s.flush()
-            return JSONResponse({**admin.token_json(row), "token": secret}, status_code=201)
+@pages_router.post("/users")
+async def create_user(f: Form = Depends()) -> Any:
+    def change(s: Session, w: Who, form: dict[str, str]) -> Any:
+        u = admin.add_user(
+            s,
+            user_of(w),
+            form.get("username", ""),
+            form.get("password", ""),
+            form.get("role", ""),
+            group=form.get("group"),
+            display_name=form.get("display_name"),
+        )
+        return back("created", u.username)
 
-        return await run_json(request, change)
+    return await f.run(change)
 
-    @app.delete("/api/admin/tokens/{token_id}")
-    async def api_revoke_token(request: Request, token_id: int) -> Any:
-        def change(s: Session, w: Who, _d: dict[str, Any]) -> Any:
-            return admin.token_json(admin.revoke(s, _actor(w), token_id))
 
-        return await run_json(request, change, body=False)
+@pages_router.post("/users/{user_id}")
+async def change_user(user_id: int, f: Form = Depends()) -> Any:
+    def change(s: Session, w: Who, form: dict[str, str]) -> Any:
+        kw: dict[str, Any] = {"role": form.get("role") or None}
+        if "group" in form:
+            kw["group"] = form["group"]
+        if "display_name" in form:
+            kw["display_name"] = form["display_name"]
+        u = admin.change_user(s, user_of(w), user_id, **kw)
+        regrouped(f.ctx)
+        return back("changed", u.username)
+
+    return await f.run(change)
+
+
+@pages_router.post("/users/{user_id}/disable")
+async def disable_user(user_id: int, f: Form = Depends()) -> Any:
+    def change(s: Session, w: Who, _form: dict[str, str]) -> Any:
+        return back("disabled", admin.set_disabled(s, user_of(w), user_id, True).username)
+
+    return await f.run(change)
+
+
+@pages_router.post("/users/{user_id}/enable")
+async def enable_user(user_id: int, f: Form = Depends()) -> Any:
+    def change(s: Session, w: Who, _form: dict[str, str]) -> Any:
+        return back("enabled", admin.set_disabled(s, user_of(w), user_id, False).username)
+
+    return await f.run(change)
+
+
+@pages_router.post("/users/{user_id}/password")
+async def reset_password(user_id: int, f: Form = Depends()) -> Any:
+    def change(s: Session, w: Who, form: dict[str, str]) -> Any:
+        keep = w.session.id if w.session else None
+        u = admin.reset_password(s, user_of(w), user_id, form.get("password", ""), keep)
+        return back("password", u.username)
+
+    return await f.run(change)
+
+
+@pages_router.post("/tokens")
+async def create_token(f: Form = Depends()) -> Any:
+    def change(s: Session, w: Who, form: dict[str, str]) -> Any:
+        row, secret = admin.add_token(s, user_of(w), form.get("name", ""))
+        s.flush()
+        # shown on this answer only (not a redirect: the secret is in no URL or log)
+        return f.ctx.page(
+            f.request,
+            "admin.html.j2",
+            w,
+            201,
+            title="Admin",
+            **_page_data(s, new_token={"name": row.name, "secret": secret}),
+        )
+
+    return await f.run(change)
+
+
+@pages_router.post("/tokens/{token_id}/revoke")
+async def revoke_token(token_id: int, f: Form = Depends()) -> Any:
+    def change(s: Session, w: Who, _form: dict[str, str]) -> Any:
+        row = admin.revoke(s, user_of(w), token_id)
+        return back("revoked", f"{row.id} ({row.name})")
+
+    return await f.run(change)
+
+
+# -- /api/admin/ -------------------------------------------------------------------------------
+@api_router.get("/users", response_model=list[sc.UserOut])
+def api_users(ctx: WebContext = Depends(context)) -> Any:
+    with ctx.reading() as s:
+        return admin.list_users(s)
+
+
+@api_router.get("/tokens", response_model=list[sc.TokenOut])
+def api_tokens(ctx: WebContext = Depends(context)) -> Any:
+    with ctx.reading() as s:
+        return admin.list_tokens(s)
+
+
+@api_router.get("/audit", response_model=list[sc.AuditRow])
+def api_audit(ctx: WebContext = Depends(context)) -> Any:
+    with ctx.reading() as s:
+        return admin.recent_audit(s)
+
+
+def _in_session(ctx: WebContext, work: Callable[[Session], Any]) -> Any:
+    with ctx.archive.session() as s:
+        return work(s)
+
+
+@api_router.post("/users", response_model=sc.UserOut, status_code=201)
+async def api_create_user(
+    body: sc.UserIn, w: Who = Depends(csrf_header), ctx: WebContext = Depends(context)
+) -> Any:
+    def work(s: Session) -> Any:
+        u = admin.add_user(
+            s,
+            user_of(w),
+            body.username,
+            body.password,
+            body.role,
+            group=body.group,
+            display_name=body.display_name,
+        )
+        s.flush()
+        return admin.user_json(u)
+
+    return await run_in_threadpool(_in_session, ctx, work)
+
+
+@api_router.patch("/users/{user_id}", response_model=sc.UserOut)
+async def api_change_user(
+    user_id: int,
+    body: sc.UserChange,
+    w: Who = Depends(csrf_header),
+    ctx: WebContext = Depends(context),
+) -> Any:
+    given = body.model_fields_set
+
+    def work(s: Session) -> Any:
+        kw = {k: getattr(body, k) for k in ("role", "group", "display_name") if k in given}
+        u = admin.change_user(s, user_of(w), user_id, **kw)
+        regrouped(ctx)
+        if body.disabled is not None:
+            u = admin.set_disabled(s, user_of(w), user_id, body.disabled)
+        return admin.user_json(u)
+
+    return await run_in_threadpool(_in_session, ctx, work)
+
+
+@api_router.post("/users/{user_id}/password", response_model=sc.PasswordReset)
+async def api_password(
+    user_id: int,
+    body: sc.PasswordIn,
+    w: Who = Depends(csrf_header),
+    ctx: WebContext = Depends(context),
+) -> Any:
+    def work(s: Session) -> Any:
+        keep = w.session.id if w.session else None
+        u = admin.reset_password(s, user_of(w), user_id, body.password, keep)
+        return {"id": u.id, "username": u.username, "password_reset": True}
+
+    return await run_in_threadpool(_in_session, ctx, work)
+
+
+@api_router.post("/tokens", response_model=sc.NewToken, status_code=201)
+async def api_create_token(
+    body: sc.TokenIn, w: Who = Depends(csrf_header), ctx: WebContext = Depends(context)
+) -> Any:
+    def work(s: Session) -> Any:
+        row, secret = admin.add_token(s, user_of(w), body.name)
+        s.flush()
+        return {**admin.token_json(row), "token": secret}
+
+    return await run_in_threadpool(_in_session, ctx, work)
+
+
+@api_router.delete("/tokens/{token_id}", response_model=sc.TokenOut)
+async def api_revoke_token(
+    token_id: int, w: Who = Depends(csrf_header), ctx: WebContext = Depends(context)
+) -> Any:
+    def work(s: Session) -> Any:
+        return admin.token_json(admin.revoke(s, user_of(w), token_id))
+
+    return await run_in_threadpool(_in_session, ctx, work)
