@@ -159,3 +159,126 @@ def test_the_walk_sees_string_imports(tmp_path: Path, monkeypatch: pytest.Monkey
     monkeypatch.setattr(__import__(__name__), "SRC", root)
     with pytest.raises(AssertionError, match=r"culvert_vision\.sim"):
         test_no_string_imports_of_our_modules()
+
+
+# -- the archive: a thin web layer over its services, and no import cycle ----------------------
+ARCHIVE = "culvert_vision.archive"
+WEB = ARCHIVE + ".web"
+#: Outside the web layer only the console script may import the web app, to serve it.
+WEB_ENTRY = {"cli": {WEB + ".app"}}
+
+
+def _is_module(name: str) -> bool:
+    rel = Path(*name.split(".")[1:])
+    return (SRC / rel).with_suffix(".py").is_file() or (SRC / rel / "__init__.py").is_file()
+
+
+def _archive_edges(path: Path, module: str) -> list[tuple[int, str]]:
+    """(line, archive module) this file imports: ``from a import b`` names ``a.b`` when that
+    is a module; imports under ``if TYPE_CHECKING:`` are left out (they never run)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
+    skip: set[int] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            skip |= {id(n) for stmt in node.body for n in ast.walk(stmt)}
+    package = module if path.name == "__init__.py" else module.rsplit(".", 1)[0]
+    out: list[tuple[int, str]] = []
+    for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
+        if isinstance(node, ast.Import):
+            out += [(node.lineno, a.name) for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                parts = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join([*parts, *([node.module] if node.module else [])])
+            for a in node.names:
+                sub = f"{base}.{a.name}"
+                out.append((node.lineno, sub if _is_module(sub) else base))
+    return [(n, m) for n, m in out if m.startswith(ARCHIVE + ".")]
+
+
+def _archive_graph() -> dict[str, set[str]]:
+    graph: dict[str, set[str]] = {}
+    for path in _sources():
+        module = _module_of(path)
+        if module.startswith(ARCHIVE + "."):
+            graph[module] = {m for _, m in _archive_edges(path, module) if m != module}
+    return graph
+
+
+def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One import cycle of ``graph`` (its modules in order, the first again at the end)."""
+    state: dict[str, int] = {}  # 1: on the path, 2: done
+    path: list[str] = []
+
+    def visit(node: str) -> list[str] | None:
+        state[node] = 1
+        path.append(node)
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == 1:
+                return [*path[path.index(nxt) :], nxt]
+            if nxt not in state and (found := visit(nxt)) is not None:
+                return found
+        path.pop()
+        state[node] = 2
+        return None
+
+    for node in sorted(graph):
+        if node not in state and (found := visit(node)) is not None:
+            return found
+    return None
+
+
+def test_no_import_cycle_between_modules_of_the_archive() -> None:
+    cycle = _cycle(_archive_graph())
+    assert cycle is None, "an import cycle in archive/: " + " -> ".join(cycle or [])
+
+
+def test_only_the_web_layer_imports_archive_web() -> None:
+    bad = []
+    for path in _sources():
+        module = _module_of(path)
+        if module == WEB or module.startswith(WEB + "."):
+            continue
+        allowed = WEB_ENTRY.get(_layer(module), set())
+        for line, imported in _imports(path, module):
+            if (imported == WEB or imported.startswith(WEB + ".")) and imported not in allowed:
+                bad.append(f"{path.relative_to(SRC.parent)}:{line}: {module} -> {imported}")
+    assert not bad, "archive.web imported from outside the web layer (use archive.services):\n" + (
+        "\n".join(bad)
+    )
+
+
+@pytest.mark.parametrize(
+    ("files", "match"),
+    [
+        (  # the cycle issue 23 removed: gc -> staging -> importer -> gc, one import lazy
+            {
+                "gc.py": "def f():\n    from culvert_vision.archive.services.staging import S\n",
+                "services/staging.py": "from culvert_vision.archive.importer import x\n",
+                "importer.py": "from culvert_vision.archive import gc\n",
+            },
+            "import cycle in archive/",
+        ),
+        (
+            {"store.py": "from culvert_vision.archive.web.context import CSP\n"},
+            "outside the web layer",
+        ),
+    ],
+)
+def test_the_archive_checks_can_fail(
+    tmp_path: Path, files: dict[str, str], match: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    root = tmp_path / "culvert_vision"
+    for pkg in ("", "archive", "archive/services", "archive/web"):
+        (root / pkg).mkdir(parents=True, exist_ok=True)
+        (root / pkg / "__init__.py").write_text("")
+    (root / "archive" / "web" / "context.py").write_text("CSP = ''\n")
+    for rel, text in files.items():
+        (root / "archive" / rel).write_text(text)
+    monkeypatch.setattr(__import__(__name__), "SRC", root)
+    with pytest.raises(AssertionError, match=match):
+        test_no_import_cycle_between_modules_of_the_archive()
+        test_only_the_web_layer_imports_archive_web()

@@ -20,7 +20,9 @@ OPENAPI_URL = "/api/openapi.json"
 CDN = "https://cdn.jsdelivr.net"
 _INLINE_SCRIPT = re.compile(r"<script>(.*?)</script>", re.S)
 
-router = APIRouter(prefix="/api", dependencies=[Depends(current_user)], include_in_schema=False)
+router = APIRouter(
+    prefix="/api", tags=["docs"], dependencies=[Depends(current_user)], include_in_schema=False
+)
 
 
 @router.get("/openapi.json")

@@ -43,9 +43,8 @@ async def push_manifest(body: sc.ManifestIn, ctx: WebContext = Depends(context))
     return await run_in_threadpool(_start, ctx, body)
 
 
-@router.api_route(
-    "/{push_id}/files/{path:path}", methods=["GET", "HEAD"], response_model=sc.FileStatus
-)
+@router.get("/{push_id}/files/{path:path}", response_model=sc.FileStatus)
+@router.head("/{push_id}/files/{path:path}", response_model=sc.FileStatus)
 async def push_file_status(push_id: str, path: str, ctx: WebContext = Depends(context)) -> Any:
     """How many bytes of a file arrived (JSON, and the ``Upload-Offset`` header)."""
     m = ctx.staging.manifest(push_id, ctx.cfg.limits)
