@@ -14,9 +14,10 @@ from typing import Any
 from fastapi import Depends, Header, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.routing import APIRoute
+from sqlalchemy.orm import Session
 
-from culvert_vision.archive.models import ApiToken
-from culvert_vision.archive.web.context import MAX_JSON_BYTES, HttpError, WebContext, Who
+from culvert_vision.archive.models import ApiToken, User
+from culvert_vision.archive.web.context import MAX_JSON_BYTES, HttpError, WebContext, Who, user_of
 
 #: The tag of the routes anyone may call (signing in); every other route needs a caller.
 PUBLIC = "public"
@@ -81,6 +82,21 @@ def csrf_header(
     """The caller of an API change, which carries its session's ``X-CSRF-Token``."""
     ctx.check_csrf(w, x_csrf_token)
     return w
+
+
+class ApiChange:
+    """What an API change takes: its caller (with the CSRF header checked) and the app;
+    :meth:`run` does ``work(session, user)`` in one transaction, off the event loop."""
+
+    def __init__(self, w: Who = Depends(csrf_header), ctx: WebContext = Depends(context)) -> None:
+        self.w, self.ctx = w, ctx
+
+    async def run(self, work: Callable[[Session, User], Any]) -> Any:
+        def in_session() -> Any:
+            with self.ctx.archive.session() as s:
+                return work(s, user_of(self.w))
+
+        return await run_in_threadpool(in_session)
 
 
 async def csrf_form(

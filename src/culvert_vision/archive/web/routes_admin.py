@@ -15,17 +15,17 @@ from fastapi.responses import RedirectResponse
 from sqlalchemy.orm import Session
 
 from culvert_vision.archive.errors import ArchiveError, NotFound
-from culvert_vision.archive.models import ROLES
+from culvert_vision.archive.models import ROLES, User
 from culvert_vision.archive.services import accounts, admin
 from culvert_vision.archive.services.reviews import MetricsCache
 from culvert_vision.archive.web import schemas as sc
 from culvert_vision.archive.web.context import WebContext, Who, user_of
 from culvert_vision.archive.web.deps import (
+    ApiChange,
     BoundedJsonRoute,
     admin_user,
     context,
     csrf_form,
-    csrf_header,
 )
 
 #: What a redirect after a form says (a fixed text; only the user's name is filled in).
@@ -230,19 +230,12 @@ def api_audit(ctx: WebContext = Depends(context)) -> Any:
         return admin.recent_audit(s)
 
 
-def _in_session(ctx: WebContext, work: Callable[[Session], Any]) -> Any:
-    with ctx.archive.session() as s:
-        return work(s)
-
-
 @api_router.post("/users", response_model=sc.UserOut, status_code=201)
-async def api_create_user(
-    body: sc.UserIn, w: Who = Depends(csrf_header), ctx: WebContext = Depends(context)
-) -> Any:
-    def work(s: Session) -> Any:
+async def api_create_user(body: sc.UserIn, tx: ApiChange = Depends()) -> Any:
+    def work(s: Session, actor: User) -> Any:
         u = admin.add_user(
             s,
-            user_of(w),
+            actor,
             body.username,
             body.password,
             body.role,
@@ -252,61 +245,49 @@ async def api_create_user(
         s.flush()
         return admin.user_json(u)
 
-    return await run_in_threadpool(_in_session, ctx, work)
+    return await tx.run(work)
 
 
 @api_router.patch("/users/{user_id}", response_model=sc.UserOut)
-async def api_change_user(
-    user_id: int,
-    body: sc.UserChange,
-    w: Who = Depends(csrf_header),
-    ctx: WebContext = Depends(context),
-) -> Any:
+async def api_change_user(user_id: int, body: sc.UserChange, tx: ApiChange = Depends()) -> Any:
+    """What the body gives changes (and nothing else)."""
     given = body.model_fields_set
 
-    def work(s: Session) -> Any:
+    def work(s: Session, actor: User) -> Any:
         kw = {k: getattr(body, k) for k in ("role", "group", "display_name") if k in given}
-        u = admin.change_user(s, user_of(w), user_id, **kw)
-        regrouped(ctx)
+        u = admin.change_user(s, actor, user_id, **kw)
+        regrouped(tx.ctx)
         if body.disabled is not None:
-            u = admin.set_disabled(s, user_of(w), user_id, body.disabled)
+            u = admin.set_disabled(s, actor, user_id, body.disabled)
         return admin.user_json(u)
 
-    return await run_in_threadpool(_in_session, ctx, work)
+    return await tx.run(work)
 
 
 @api_router.post("/users/{user_id}/password", response_model=sc.PasswordReset)
-async def api_password(
-    user_id: int,
-    body: sc.PasswordIn,
-    w: Who = Depends(csrf_header),
-    ctx: WebContext = Depends(context),
-) -> Any:
-    def work(s: Session) -> Any:
-        keep = w.session.id if w.session else None
-        u = admin.reset_password(s, user_of(w), user_id, body.password, keep)
+async def api_password(user_id: int, body: sc.PasswordIn, tx: ApiChange = Depends()) -> Any:
+    """A new password; the user's other sessions end (the caller's own stays)."""
+    keep = tx.w.session.id if tx.w.session else None
+
+    def work(s: Session, actor: User) -> Any:
+        u = admin.reset_password(s, actor, user_id, body.password, keep)
         return {"id": u.id, "username": u.username, "password_reset": True}
 
-    return await run_in_threadpool(_in_session, ctx, work)
+    return await tx.run(work)
 
 
 @api_router.post("/tokens", response_model=sc.NewToken, status_code=201)
-async def api_create_token(
-    body: sc.TokenIn, w: Who = Depends(csrf_header), ctx: WebContext = Depends(context)
-) -> Any:
-    def work(s: Session) -> Any:
-        row, secret = admin.add_token(s, user_of(w), body.name)
+async def api_create_token(body: sc.TokenIn, tx: ApiChange = Depends()) -> Any:
+    """A robot token; its secret is in this answer only."""
+
+    def work(s: Session, actor: User) -> Any:
+        row, secret = admin.add_token(s, actor, body.name)
         s.flush()
         return {**admin.token_json(row), "token": secret}
 
-    return await run_in_threadpool(_in_session, ctx, work)
+    return await tx.run(work)
 
 
 @api_router.delete("/tokens/{token_id}", response_model=sc.TokenOut)
-async def api_revoke_token(
-    token_id: int, w: Who = Depends(csrf_header), ctx: WebContext = Depends(context)
-) -> Any:
-    def work(s: Session) -> Any:
-        return admin.token_json(admin.revoke(s, user_of(w), token_id))
-
-    return await run_in_threadpool(_in_session, ctx, work)
+async def api_revoke_token(token_id: int, tx: ApiChange = Depends()) -> Any:
+    return await tx.run(lambda s, actor: admin.token_json(admin.revoke(s, actor, token_id)))

@@ -7,18 +7,18 @@ from __future__ import annotations
 from typing import Any
 
 from fastapi import APIRouter, Depends, Query
-from fastapi.concurrency import run_in_threadpool
 from sqlalchemy import select
+from sqlalchemy.orm import Session
 
 from culvert_vision.archive.errors import Forbidden, NotFound
 from culvert_vision.archive.models import Finding as FindingRow
-from culvert_vision.archive.models import FindingReview
+from culvert_vision.archive.models import FindingReview, User
 from culvert_vision.archive.models import SceneReview as SceneReviewRow
 from culvert_vision.archive.services import reviews as rv
 from culvert_vision.archive.web import pages
 from culvert_vision.archive.web import schemas as sc
 from culvert_vision.archive.web.context import WebContext, Who, user_of
-from culvert_vision.archive.web.deps import BoundedJsonRoute, context, csrf_header, current_user
+from culvert_vision.archive.web.deps import ApiChange, BoundedJsonRoute, context, current_user
 
 router = APIRouter(
     prefix="/api", tags=["api"], dependencies=[Depends(current_user)], route_class=BoundedJsonRoute
@@ -131,28 +131,32 @@ def api_review(
         return review_json(r)
 
 
-def _save_review(ctx: WebContext, w: Who, body: sc.ReviewIn) -> dict[str, Any]:
-    with ctx.archive.session() as s:
-        r = rv.save_finding_review(
-            s, user_of(w), body.finding_id, body.verdict, body.description_score, body.comment
-        )
-        return review_json(r)
-
-
 @router.post("/reviews", response_model=sc.Review)
-async def api_review_save(
-    body: sc.ReviewIn, w: Who = Depends(csrf_header), ctx: WebContext = Depends(context)
+async def api_review_save(body: sc.ReviewIn, tx: ApiChange = Depends()) -> Any:
+    """The caller's review of a finding, made or changed."""
+
+    def work(s: Session, user: User) -> Any:
+        return review_json(
+            rv.save_finding_review(
+                s, user, body.finding_id, body.verdict, body.description_score, body.comment
+            )
+        )
+
+    return await tx.run(work)
+
+
+@router.put("/reviews/{review_id}", response_model=sc.Review)
+async def api_review_change(
+    review_id: int, body: sc.ReviewChange, tx: ApiChange = Depends()
 ) -> Any:
-    return await run_in_threadpool(_save_review, ctx, w, body)
-
-
-def _change_review(ctx: WebContext, w: Who, review_id: int, body: sc.ReviewChange) -> Any:
+    """The caller's own review changed: what the body gives, the rest kept."""
     given = body.model_fields_set
-    with ctx.archive.session() as s:
-        r = rv.own_review(s, user_of(w), review_id)
+
+    def work(s: Session, user: User) -> Any:
+        r = rv.own_review(s, user, review_id)
         r = rv.save_finding_review(
             s,
-            user_of(w),
+            user,
             r.finding_id,
             str(body.verdict) if "verdict" in given else r.verdict,
             body.description_score if "description_score" in given else r.description_score,
@@ -160,24 +164,16 @@ def _change_review(ctx: WebContext, w: Who, review_id: int, body: sc.ReviewChang
         )
         return review_json(r)
 
-
-@router.put("/reviews/{review_id}", response_model=sc.Review)
-async def api_review_change(
-    review_id: int,
-    body: sc.ReviewChange,
-    w: Who = Depends(csrf_header),
-    ctx: WebContext = Depends(context),
-) -> Any:
-    return await run_in_threadpool(_change_review, ctx, w, review_id, body)
+    return await tx.run(work)
 
 
 @router.delete("/reviews/{review_id}", response_model=sc.Deleted)
-def api_review_delete(
-    review_id: int, w: Who = Depends(csrf_header), ctx: WebContext = Depends(context)
-) -> Any:
-    with ctx.archive.session() as s:
-        s.delete(rv.own_review(s, user_of(w), review_id))
-    return {"deleted": review_id}
+async def api_review_delete(review_id: int, tx: ApiChange = Depends()) -> Any:
+    def work(s: Session, user: User) -> Any:
+        s.delete(rv.own_review(s, user, review_id))
+        return {"deleted": review_id}
+
+    return await tx.run(work)
 
 
 @router.get("/scene-reviews", response_model=list[sc.SceneReview])
@@ -206,11 +202,12 @@ def api_scene_reviews(
         ]
 
 
-def _save_scene_review(ctx: WebContext, w: Who, body: sc.SceneReviewIn) -> dict[str, Any]:
-    with ctx.archive.session() as s:
-        r = rv.save_scene_review(
-            s, user_of(w), body.inspection_id, body.scene, body.missed, body.comment
-        )
+@router.post("/scene-reviews", response_model=sc.SceneReviewSaved)
+async def api_scene_review(body: sc.SceneReviewIn, tx: ApiChange = Depends()) -> Any:
+    """The caller's answer to "significant defects missed?" for a scene."""
+
+    def work(s: Session, user: User) -> Any:
+        r = rv.save_scene_review(s, user, body.inspection_id, body.scene, body.missed, body.comment)
         return {
             "id": r.id,
             "inspection_id": r.inspection_id,
@@ -219,9 +216,4 @@ def _save_scene_review(ctx: WebContext, w: Who, body: sc.SceneReviewIn) -> dict[
             "comment": r.comment,
         }
 
-
-@router.post("/scene-reviews", response_model=sc.SceneReviewSaved)
-async def api_scene_review(
-    body: sc.SceneReviewIn, w: Who = Depends(csrf_header), ctx: WebContext = Depends(context)
-) -> Any:
-    return await run_in_threadpool(_save_scene_review, ctx, w, body)
+    return await tx.run(work)

@@ -286,10 +286,14 @@ def reviews_csv(
 
 
 def metrics_download(
-    ctx: WebContext, w: Who, inspection: int | None, culvert: str | None
+    inspection: int | None = None,
+    culvert: str | None = None,
+    w: Who = Depends(current_user),
+    ctx: WebContext = Depends(context),
 ) -> Iterator[dict[str, Any]]:
-    """The checks (the scope exists) answered before the first byte; then, in a snapshot of
-    its own, the summary (cached) first and every scene after it."""
+    """The metrics downloads' content (a dependency): the checks (the scope exists) answered
+    before the first byte; then, in a snapshot of its own, the summary (cached) first and
+    every scene after it."""
     user = user_of(w)
     with ctx.reading() as s:
         ids = pages.metrics_scope(s, inspection, culvert)
@@ -336,13 +340,7 @@ def _metrics_csv_rows(items: Iterator[dict[str, Any]]) -> Iterator[str]:
 
 
 @router.get("/downloads/metrics.csv")
-def metrics_csv(
-    inspection: int | None = None,
-    culvert: str | None = None,
-    w: Who = Depends(current_user),
-    ctx: WebContext = Depends(context),
-) -> Any:
-    items = metrics_download(ctx, w, inspection, culvert)
+def metrics_csv(items: Iterator[dict[str, Any]] = Depends(metrics_download)) -> Any:
     return download_stream(_metrics_csv_rows(items), "metrics.csv", "text/csv")
 
 
@@ -360,13 +358,7 @@ def _metrics_json_parts(items: Iterator[dict[str, Any]]) -> Iterator[str]:
 
 
 @router.get("/downloads/metrics.json")
-def metrics_json(
-    inspection: int | None = None,
-    culvert: str | None = None,
-    w: Who = Depends(current_user),
-    ctx: WebContext = Depends(context),
-) -> Any:
-    items = metrics_download(ctx, w, inspection, culvert)
+def metrics_json(items: Iterator[dict[str, Any]] = Depends(metrics_download)) -> Any:
     return download_stream(_metrics_json_parts(items), "metrics.json", "application/json")
 
 
