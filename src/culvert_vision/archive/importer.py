@@ -43,11 +43,10 @@ from culvert_vision.archive.tracks import camera_json, update_tracks
 from culvert_vision.report.history import HistoryConfig, View
 from culvert_vision.report.history_io import _records, run_circle, run_views
 from culvert_vision.report.review import scene_of
-from culvert_vision.runfolder import RunFolder, read_run, sha256_bytes, sha256_file
+from culvert_vision.runfolder import RunFolder, integrity, read_run, sha256_bytes, sha256_file
 from culvert_vision.runfolder.findings import FindingsError
+from culvert_vision.runfolder.layout import DERIVED_FILES
 
-#: Files ``culvert-vision report`` (re)writes from the others: not part of the record.
-DERIVED_FILES = frozenset({"report.html", "report.pdf", "findings.csv", "history.html"})
 #: Folders that are not part of the record: files of killed attempts the journal never named.
 IGNORED_DIRS = frozenset({"orphans"})
 
@@ -131,37 +130,17 @@ def scan_run(run_dir: str | Path) -> RunScan:
 def recorded_hashes(run: RunFolder) -> dict[str, str]:
     """sha256 per file as the mission recorded it (journal frames and captures, findings'
     close-ups)."""
-    out: dict[str, str] = {}
-    for e in run.journal:
-        for key in ("frame", "capture"):
-            for r in _records(e, key):
-                for pk, sk in (("path", "sha256"), ("depth_path", "depth_sha256")):
-                    p, s = r.get(pk), r.get(sk)
-                    if isinstance(p, str) and isinstance(s, str):
-                        out[p] = s
-    for f in run.findings.findings:
-        for c in f.closeups:
-            if c.sha256:
-                out.setdefault(c.path, c.sha256)
-    return out
+    return integrity.recorded_hashes(run.journal, run.findings.to_json())
 
 
-def verify_recorded(scan: RunScan, run: RunFolder) -> list[str]:
-    """Refuse files that differ from the sha256 the mission recorded; notes on missing ones."""
-    have = scan.by_path()
-    bad, missing = [], []
-    for path, sha in sorted(recorded_hashes(run).items()):
-        f = have.get(path)
-        if f is None:
-            missing.append(path)
-        elif f.sha256 != sha:
-            bad.append(path)
-    if bad:
-        raise ArchiveError(
-            f"{scan.root}: {len(bad)} file(s) differ from the sha256 the mission recorded "
-            f"({_few(bad)}): changed or damaged after the mission; restore the original files"
-        )
-    return [f"recorded but missing from the run folder: {_few(missing)}"] if missing else []
+def verify_recorded(scan: RunScan) -> list[str]:
+    """Refuse a damaged run folder (a journal cut short or ending without its mission_end, a
+    file that differs from the sha256 the mission recorded: ``runfolder.integrity``); notes on
+    recorded files that are missing."""
+    res = integrity.check_run_folder(scan.root, {f.path: f.sha256 for f in scan.files})
+    if not res.ok:
+        raise ArchiveError(f"cannot import: {res.message()}")
+    return res.notes
 
 
 def _few(items: Iterable[str], n: int = 5) -> str:
@@ -468,7 +447,7 @@ def import_run(
         run = read_run(scan.root)
     except (FindingsError, FileNotFoundError) as exc:
         raise ArchiveError(f"cannot import {scan.root}: {exc}") from exc
-    notes = verify_recorded(scan, run)
+    notes = verify_recorded(scan)
     refuse_before_storing(session, scan, run, culvert_id)
     # Images are encoded before the first statement, so the transaction (which on SQLite holds
     # the write lock from its start) stays short. A re-import finds every content stored.

@@ -80,11 +80,36 @@ def culvert_of_run(run_dir: Path) -> str | None:
     return None
 
 
+def check_server_url(server: str) -> str:
+    """The archive's base URL, refused unless it is ``http(s)://host[:port]``."""
+    from urllib.parse import urlsplit
+
+    u = urlsplit(server.strip())
+    if u.scheme not in ("http", "https") or not u.hostname:
+        raise PushFailed(
+            f"--server {server!r}: give the archive's URL with its scheme, e.g. "
+            f"http://{server.strip() or 'host:8000'} (or https://...)"
+        )
+    return server.strip().rstrip("/")
+
+
 def build_manifest(run_dir: str | Path, culvert: str | None) -> dict[str, Any]:
-    """The manifest of a run folder (the importer's scan: the same files and hashes)."""
+    """The manifest of a run folder (the importer's scan: the same files and hashes), refused
+    when the folder is no run folder or is damaged (``runfolder.integrity``)."""
     from culvert_vision.archive.importer import scan_run
+    from culvert_vision.runfolder import FINDINGS_JSON, JOURNAL, check_run_folder
 
     scan = scan_run(run_dir)
+    have = {f.path: f.sha256 for f in scan.files}
+    lacking = [n for n in (FINDINGS_JSON, JOURNAL) if n not in have]
+    if lacking:
+        raise PushFailed(
+            f"{scan.root}: not a run folder ({' and '.join(lacking)} missing): push a folder "
+            "that `culvert-vision inspect` wrote, runs/<mission-id>/"
+        )
+    state = check_run_folder(scan.root, have)
+    if not state.ok:
+        raise PushFailed(f"not pushed: {state.message()}")
     cid = culvert or culvert_of_run(scan.root)
     if not cid:
         raise PushFailed(
@@ -178,10 +203,11 @@ def push_run(
     import httpx
 
     root = Path(run_dir)
+    server = check_server_url(server) if client is None else server
     manifest = build_manifest(root, culvert)
     sizes = {f["path"]: (f["size"], f["sha256"]) for f in manifest["files"]}
     own = client is None
-    c = client or httpx.Client(base_url=server.rstrip("/"), timeout=timeout_s)
+    c = client or httpx.Client(base_url=server, timeout=timeout_s)
     headers = {"Authorization": f"Bearer {token}"}
     result = PushResult("", None, manifest["culvert_id"], None, False, len(sizes))
     uploaded: set[str] = set()

@@ -36,6 +36,11 @@ Records (:mod:`~.codec`)
     ``write_findings(run_dir, doc)`` validates first: an invalid document goes to
     ``findings.invalid.json`` and ``FindingsWriteError`` (a bug, not a user error) names each
     bad key. Reading a bad ``findings.json`` raises ``FindingsError`` (a ``UserError``).
+Integrity (:mod:`~.integrity`)
+    ``check_run_folder(run_dir, have=None) -> Integrity`` (``problems``: a journal cut
+    mid-line, no ``mission_end`` beside ``findings.json``, files that differ from their
+    recorded sha256; ``notes``; ``message()``); ``require_intact`` raises
+    ``RunFolderDamaged`` (exit 2) naming each problem and the recovery.
 The whole folder (:mod:`~.run`)
     ``read_run(run_dir) -> RunFolder`` (``findings``, ``rig``, ``rig_note``, ``mission``,
     ``truth``, ``journal`` entries, ``notes``, ``started()``, ``resolve(rel)``);
@@ -80,6 +85,12 @@ from culvert_vision.runfolder.images import (
     read_png,
     read_truth,
     truth_bytes,
+)
+from culvert_vision.runfolder.integrity import (
+    Integrity,
+    RunFolderDamaged,
+    check_run_folder,
+    require_intact,
 )
 from culvert_vision.runfolder.journal import (
     Entry,
@@ -139,16 +150,19 @@ __all__ = [
     "FindingsError",
     "FindingsFile",
     "FindingsWriteError",
+    "Integrity",
     "Journal",
     "JournalContents",
     "RigRecordError",
     "RunFolder",
+    "RunFolderDamaged",
     "RunFolderError",
     "RunFolderNotFound",
     "RunLayout",
     "atomic_write_bytes",
     "atomic_write_json",
     "atomic_write_text",
+    "check_run_folder",
     "decode",
     "decode_depth_png",
     "depth_png_bytes",
@@ -167,6 +181,7 @@ __all__ = [
     "read_png",
     "read_run",
     "read_truth",
+    "require_intact",
     "rig_from_json",
     "rig_from_mission",
     "rig_of_run",

@@ -9,7 +9,10 @@
     closeups/S03-1.png  camera-2 close-ups (+ .truth.npz in a simulator)
     findings.json       one finding per ROI, validated against ``findings.schema.json``
     findings.csv        the same as a spreadsheet table (written by the report)
-    report.html         the self-contained report
+    report.html         the self-contained report (+ report.pdf with ``report --pdf``)
+    condition.json      the condition coding (written by the report), with
+    condition_elements.csv  the AASHTO element table and
+    findings.geojson    the findings on the map (where the culvert has a site)
     orphans/            files of a killed attempt that were never journaled (moved, not lost)
     manual/             operator close-ups taken through ROS 2 outside the plan (+ .json)
 """
@@ -34,6 +37,35 @@ FRAMES_DIR = "frames"
 CLOSEUPS_DIR = "closeups"
 ORPHANS_DIR = "orphans"
 MANUAL_DIR = "manual"
+REPORT_PDF = "report.pdf"
+CONDITION_JSON = "condition.json"
+CONDITION_ELEMENTS_CSV = "condition_elements.csv"
+FINDINGS_GEOJSON = "findings.geojson"
+HISTORY_HTML = "history.html"
+
+#: Files the report (re)writes from the mission's records: not part of the record itself (the
+#: archive does not keep them; a re-run ``report`` may change them without changing the run).
+DERIVED_FILES = frozenset(
+    {
+        REPORT_HTML,
+        REPORT_PDF,
+        FINDINGS_CSV,
+        HISTORY_HTML,
+        CONDITION_JSON,
+        CONDITION_ELEMENTS_CSV,
+        FINDINGS_GEOJSON,
+    }
+)
+#: The derived files of the condition coding: rewritten together, or removed together.
+CONDITION_FILES = (CONDITION_JSON, CONDITION_ELEMENTS_CSV, FINDINGS_GEOJSON)
+#: Every kind of file this project writes into a run folder, by extension: the mission's
+#: records (.json, .jsonl, .png, .npz), the derived files above, the review sheet (.csv,
+#: .html), what a robot or the operator adds (.jpg close-ups, .npy/.yaml/.txt notes). The
+#: archive's push server accepts exactly these (``archive.web.pushserver``).
+RUN_FILE_SUFFIXES = frozenset(
+    {".json", ".jsonl", ".png", ".jpg", ".jpeg", ".npy", ".npz", ".yaml", ".yml", ".txt"}
+    | {"." + name.rsplit(".", 1)[1] for name in DERIVED_FILES}
+)
 
 
 def frame_name(waypoint: int) -> str:

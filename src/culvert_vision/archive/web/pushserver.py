@@ -32,13 +32,13 @@ from typing import Any
 
 from culvert_vision.archive.errors import ArchiveError
 from culvert_vision.archive.importer import manifest_sha256
+from culvert_vision.runfolder.layout import FINDINGS_JSON, RUN_FILE_SUFFIXES
 
 SHA_RE = re.compile(r"^[0-9a-f]{64}$")
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+-]{0,199}$")
-#: What a run folder holds, by extension; anything else is refused at the manifest.
-ALLOWED_SUFFIXES = frozenset(
-    {".json", ".jsonl", ".png", ".jpg", ".jpeg", ".npy", ".npz", ".yaml", ".yml", ".txt", ".csv"}
-)
+#: What a run folder holds, by extension (``runfolder``'s layout, the one list of what the
+#: project writes there); anything else is refused at the manifest.
+ALLOWED_SUFFIXES = RUN_FILE_SUFFIXES
 _MAGIC = {
     ".png": (b"\x89PNG\r\n\x1a\n",),
     ".jpg": (b"\xff\xd8\xff",),
@@ -152,7 +152,7 @@ def parse_manifest(doc: Any, limits: Limits) -> Manifest:
         out.append(ManifestFile(path, size, sha))
     if total > limits.max_push_bytes:
         raise PushError(f"{total} bytes in all is over the limit of {limits.max_push_bytes}", 413)
-    if "findings.json" not in seen:
+    if FINDINGS_JSON not in seen:
         raise PushError("the manifest has no findings.json: push a run folder")
     return Manifest(run_name, culvert, tuple(sorted(out, key=lambda f: f.path)))
 
