@@ -14,6 +14,7 @@ same robot, proposer and assessor.
 from __future__ import annotations
 
 import dataclasses
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -22,11 +23,12 @@ from typing import Any
 
 from culvert_vision.app.devices import BuildContext, build_robot, guard_base
 from culvert_vision.app.profile import RobotProfile, load_robot_profile
-from culvert_vision.app.vlm import make_assessor, make_proposer, vlm_backend
+from culvert_vision.app.vlm import make_assessor, make_proposer, refuse_flags, vlm_backend
+from culvert_vision.config.inputs import check_choice, check_number, check_output_dir
 from culvert_vision.core.ports import Assessor, Proposer
-from culvert_vision.errors import ConfigError
+from culvert_vision.errors import ConfigError, PreflightError
 from culvert_vision.geometry.rig import Rig
-from culvert_vision.mission.controller import MissionConfig
+from culvert_vision.mission.controller import NEXT_FRAME_POLICIES, MissionConfig
 from culvert_vision.mission.hardware import Robot
 from culvert_vision.mission.runner import MissionRunner, RunnerOptions, open_for_resume
 from culvert_vision.runfolder import decode, encode, read_mission
@@ -188,6 +190,48 @@ def build_devices(
     return robot, ctx
 
 
+def check_launch(opts: LaunchOptions, scene: Any) -> None:
+    """The launch options' values at the boundary, before a device is built or the robot
+    moves: each bad one is an ``InputError`` naming its flag (a length beyond the simulated
+    culvert would otherwise walk until the base refuses the target, as a hardware fault)."""
+    top = None if scene is None else float(scene.length_m)
+    why = "" if scene is None else f" (scene {scene.name} is {top:g} m long)"
+    check_number(opts.length_m, "--length", positive=True, maximum=top, unit="m", why_max=why)
+    check_number(opts.waypoint_spacing_m, "--waypoint-spacing", positive=True, unit="m")
+    check_number(opts.lookahead_m, "--lookahead", minimum=0.0, unit="m")
+    check_choice(opts.next_frame, "--next-frame", NEXT_FRAME_POLICIES)
+    check_number(opts.sweep_waypoints, "--sweep-waypoints", minimum=1)
+    check_number(opts.camera_scale, "--camera-scale", minimum=0.01, maximum=1.0)
+    for flag, v in (
+        ("--oracle-miss-rate", opts.oracle_miss_rate),
+        ("--oracle-false-alarm-rate", opts.oracle_false_alarm_rate),
+        ("--oracle-jitter", opts.oracle_jitter),
+    ):
+        check_number(v, flag, minimum=0.0, maximum=1.0)
+    check_number(opts.oracle_latency_s, "--oracle-latency", minimum=0.0, unit="s")
+
+
+#: inspect's flags of the VLM options, for :func:`check_vlm_flags`.
+_INSPECT_FLAGS = {
+    "model": "--model",
+    "base_url": "--base-url",
+    "prompt": "--prompt / --assessment-prompt",
+    "box_format": "--box-format",
+}
+
+
+def check_vlm_flags(opts: LaunchOptions) -> None:
+    """A VLM flag the backend does not take is refused, as ``propose`` refuses it (it would be
+    ignored, and recorded in mission.json as if it had been used)."""
+    given = {
+        "model": opts.model,
+        "base_url": opts.base_url,
+        "prompt": opts.proposal_prompt or opts.assessment_prompt,
+        "box_format": opts.box_format,
+    }
+    refuse_flags(opts.vlm, [k for k, v in given.items() if v is not None], _INSPECT_FLAGS)
+
+
 def mission_length_m(opts: LaunchOptions, scene: Any) -> float:
     if opts.length_m is not None:
         return float(opts.length_m)
@@ -215,6 +259,7 @@ def build_mission(
     opts = with_resolved_defaults(opts)
     rig = load_rig_for(opts) if rig is None else rig
     scene, truth = load_scene_for(opts)
+    check_launch(opts, scene)
     profile = load_robot_profile(opts.robot) if profile is None else profile
     length_m = mission_length_m(opts, scene)
     if with_devices:
@@ -246,6 +291,7 @@ def build_mission(
 
 
 def new_run_dir(out: Path, opts: LaunchOptions) -> Path:
+    check_output_dir(out, "--out")
     stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
     base = f"{stamp}-{opts.sim or 'robot'}-s{opts.seed}"
     d = Path(out) / base
@@ -297,9 +343,19 @@ def start(
     on_progress: Callable[[MissionRunner], None] | None = None,
     run_dir: Path | None = None,
 ) -> MissionRunner:
-    """A new mission: run folder created, robot connected, pre-flight passed, start journaled."""
+    """A new mission: run folder created, robot connected, pre-flight passed, start journaled.
+    A pre-flight that fails removes the run folder it created (the robot never moved; a
+    folder per failed try would only be clutter)."""
+    check_vlm_flags(opts)
     run_dir = run_dir or new_run_dir(out, opts)
-    return setup_and_check(build_mission(opts, run_dir, on_progress=on_progress))
+    mission = build_mission(opts, run_dir, on_progress=on_progress)
+    created = not run_dir.exists()
+    try:
+        return setup_and_check(mission)
+    except PreflightError:
+        if created:
+            shutil.rmtree(run_dir, ignore_errors=True)
+        raise
 
 
 def _legacy_launch(data: dict[str, Any]) -> dict[str, Any]:
@@ -394,6 +450,8 @@ __all__ = [
     "Mission",
     "build_mission",
     "build_vlm",
+    "check_launch",
+    "check_vlm_flags",
     "launch_of",
     "mission_config",
     "new_run_dir",

@@ -16,14 +16,14 @@ import).
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
 from culvert_vision.config.loader import did_you_mean
 from culvert_vision.core.ports import Assessor, Proposer
-from culvert_vision.errors import BackendError
+from culvert_vision.errors import BackendError, InputError
 
 if TYPE_CHECKING:
     from culvert_vision.app.launch import LaunchOptions
@@ -119,8 +119,23 @@ _HTTP_CLI = frozenset({"model", "base_url", "prompt", "box_format", "timeout_s"}
 
 
 # -- offline ------------------------------------------------------------------------------------
-def _offline_options_error(exc: Exception) -> BackendError:
-    return BackendError(f"backend 'offline': {exc}")
+def _offline_options_error(exc: Exception, allowed: Iterable[str] = ()) -> BackendError:
+    """One line for a bad ``-o KEY=VALUE`` of the offline backend (pydantic's own message is
+    several lines with a web address)."""
+    from pydantic import ValidationError
+
+    if not isinstance(exc, ValidationError):
+        return BackendError(f"backend 'offline': {exc}")
+    names = sorted(allowed)
+    parts = []
+    for e in exc.errors():
+        key = ".".join(str(p) for p in e["loc"]) or "(options)"
+        if e["type"] == "extra_forbidden":
+            parts.append(f"unknown option '{key}'{did_you_mean(key, names)}")
+        else:
+            parts.append(f"option '{key}': {e['msg']} (got {e.get('input')!r})")
+    takes = f"; it takes: {', '.join(names)}" if names else ""
+    return BackendError(f"backend 'offline': {'; '.join(parts)}{takes}")
 
 
 def _offline_proposer(options: dict[str, Any]) -> Proposer:
@@ -131,7 +146,13 @@ def _offline_proposer(options: dict[str, Any]) -> Proposer:
     try:
         return OfflineProposer(**options)
     except (TypeError, ValidationError) as exc:  # an option it does not take, or a bad value
-        raise _offline_options_error(exc) from None
+        raise _offline_options_error(exc, _offline_option_names()) from None
+
+
+def _offline_option_names() -> list[str]:
+    from culvert_vision.perception.offline import OfflineConfig
+
+    return [*OfflineConfig.model_fields, "config", "circle"]
 
 
 def _offline_assessor(options: dict[str, Any]) -> Assessor:
@@ -172,7 +193,8 @@ def _oracle_parts(options: dict[str, Any]) -> tuple[Any, Any, int]:
     scene = options.get("scene")
     if scene is None:
         raise BackendError(
-            "backend 'sim-oracle' needs scene= (a Scene or a scene name like 'culvert-110')"
+            "--vlm sim-oracle needs the simulated scene it answers from: add --scene NAME "
+            "(e.g. --scene culvert-110; inspect takes it from --sim)"
         )
     if isinstance(scene, str):
         scene = load_scene(scene)
@@ -284,6 +306,19 @@ def vlm_backend(backend: str) -> VlmBackend:
     return VLM_BACKENDS[b]
 
 
+def refuse_flags(backend: str, given: Iterable[str], flag_of: Mapping[str, str]) -> None:
+    """Refuse the command-line flags a backend does not take (its ``cli_options``), naming
+    the backends that do: one rule for ``propose``/``assess`` and ``inspect``. ``given``: the
+    options set (``model``, ``prompt``, ``box_format`` ...), ``flag_of``: each one's flag."""
+    entry = vlm_backend(backend)
+    refused = [k for k in given if k not in entry.cli_options]
+    if refused:
+        takers = sorted({b.name for b in VLM_BACKENDS.values() if set(refused) <= b.cli_options})
+        names = ", ".join(flag_of.get(k, k) for k in refused)
+        where = " / ".join(f"--vlm {b}" for b in takers) or "no backend"
+        raise InputError(f"{names} apply to {where}, not to --vlm {entry.name}")
+
+
 def make_proposer(backend: str = DEFAULT_BACKEND, **options: Any) -> Proposer:
     """A proposer for ``backend``; ``options`` go to its config.
 
@@ -312,5 +347,6 @@ __all__ = [
     "VlmBackend",
     "make_assessor",
     "make_proposer",
+    "refuse_flags",
     "vlm_backend",
 ]

@@ -189,7 +189,7 @@ def _put_file(
 def push_run(
     run_dir: str | Path,
     server: str,
-    token: str,
+    token: str | None,
     *,
     culvert: str | None = None,
     client: Any = None,
@@ -199,12 +199,14 @@ def push_run(
 ) -> PushResult:
     """Push a run folder (module docstring). ``client``: an ``httpx.Client`` to use (tests
     pass one over the ASGI app); transport errors are retried ``attempts`` times in all,
-    each retry asking the server again what is missing."""
+    each retry asking the server again what is missing. ``token`` None: read from
+    $CULVERT_VISION_ARCHIVE_TOKEN once the URL and the run folder have passed their checks."""
     import httpx
 
     root = Path(run_dir)
     server = check_server_url(server) if client is None else server
     manifest = build_manifest(root, culvert)
+    token = token_from_env() if token is None else token
     sizes = {f["path"]: (f["size"], f["sha256"]) for f in manifest["files"]}
     own = client is None
     c = client or httpx.Client(base_url=server, timeout=timeout_s)

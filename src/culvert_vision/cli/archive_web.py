@@ -107,10 +107,10 @@ def push_cmd(
     """Upload a run folder after a mission: resumable (what arrived is not sent again) and
     verified by sha256; the server imports it. Token: $CULVERT_VISION_ARCHIVE_TOKEN."""
     _need_web()
-    from culvert_vision.archive.push import push_run, token_from_env
+    from culvert_vision.archive.push import push_run
 
     with user_errors(*_errors()):
-        res = push_run(run_dir, server, token_from_env(), culvert=culvert)
+        res = push_run(run_dir, server, None, culvert=culvert)
     if json_out:
         print_json(res.to_json())
         return

@@ -49,6 +49,26 @@ def print_error(message: str) -> None:
     )
 
 
+def print_warning(message: str) -> None:
+    """One yellow ``warning:`` message on stderr."""
+    Console(stderr=True, emoji=False).print(
+        f"[bold yellow]warning:[/] {escape(message)}", highlight=False
+    )
+
+
+def warn_if_damaged(*run_dirs: Path) -> None:
+    """A console warning for each run folder that fails its integrity check (a cut journal,
+    a lost mission_end, files changed since the mission): what is made of it (a report, an
+    evaluation, a history, an export) may then be short of what was flown."""
+    from culvert_vision.runfolder import check_run_folder
+
+    for d in run_dirs:
+        if Path(d).is_dir():
+            state = check_run_folder(d)
+            if not state.ok:
+                print_warning(state.message() + "; what is made of it now may be incomplete")
+
+
 @contextmanager
 def user_errors(*types: type[BaseException]) -> Iterator[None]:
     """A :class:`~culvert_vision.errors.UserError` becomes one red message and exit code 2;

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from culvert_vision.cli.common import console, print_json, user_errors
+from culvert_vision.cli.common import console, print_json, user_errors, warn_if_damaged
 
 
 def export_mcap(
@@ -18,9 +18,13 @@ def export_mcap(
     """Write the mission as MCAP with Foxglove schemas: frames, close-ups, poses as
     transforms, culvert, ROIs, viewpoints and findings as 3D scene entities, the journal as
     log messages. Open it in Foxglove; no ROS needed."""
+    from culvert_vision.config.inputs import check_output_file
     from culvert_vision.export.mcap_run import ExportError, export_run, require_foxglove
 
+    warn_if_damaged(run_dir)
     with user_errors(ExportError):
+        if out is not None:
+            check_output_file(out, "--out")
         require_foxglove()
         summary = export_run(run_dir, out, overwrite=force)
     if json_out:

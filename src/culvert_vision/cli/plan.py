@@ -7,13 +7,13 @@ Input (JSON): ``{"culvert": {"radius_m", "center_y_m", "center_z_m"}, "robot_x_m
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 import typer
 
 from culvert_vision.cli.common import console, print_json, user_errors
+from culvert_vision.config.inputs import read_json
 from culvert_vision.errors import InputError
 
 
@@ -65,12 +65,7 @@ def plan_cmd(
     from culvert_vision.planning import load_planner_config, plan_viewpoints
 
     with user_errors():
-        if not rois_json.exists():
-            raise InputError(f"{rois_json}: no such file")
-        try:
-            data = json.loads(rois_json.read_text(encoding="utf-8"))
-        except json.JSONDecodeError as exc:
-            raise InputError(f"{rois_json}: not valid JSON: {exc}") from None
+        data = read_json(rois_json, "ROIs JSON")
         circle, robot_x, rois = parse_plan_request(data, str(rois_json))
         the_rig = load_rig(rig)
         cfg = load_planner_config(config)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from culvert_vision.cli.common import console, print_json, user_errors
+from culvert_vision.cli.common import console, print_json, user_errors, warn_if_damaged
 
 
 def _pct(v: float | None) -> str:
@@ -36,6 +36,7 @@ def report_cmd(
     from culvert_vision.report.findings import FindingsError
     from culvert_vision.report.render import write_pdf, write_report
 
+    warn_if_damaged(run_dir)
     with user_errors(FindingsError):
         path = write_report(run_dir, condition_config=condition_config, culvert=culvert)
     c = console()
@@ -62,6 +63,7 @@ def evaluate_cmd(
     from culvert_vision.report.evaluation import EvaluationError, evaluate_run
     from culvert_vision.report.findings import FindingsError
 
+    warn_if_damaged(run_dir)
     with user_errors(FindingsError, EvaluationError):
         ev = evaluate_run(run_dir)
     if as_json:
@@ -254,6 +256,7 @@ def history_cmd(
     from culvert_vision.report.history_html import write_history_html
     from culvert_vision.report.history_io import history_of_runs
 
+    warn_if_damaged(*run_dirs)
     with user_errors(FindingsError):
         cfg = HistoryConfig(
             max_offset_m=max_offset,

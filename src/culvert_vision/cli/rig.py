@@ -15,12 +15,14 @@ RigOption = typer.Option(None, "--rig", help="Rig YAML (default: the shipped Spo
 
 def load_points(path: Path) -> np.ndarray:
     """Read N x 3 CCF points from a .npy or .csv (comma or whitespace, optional header)."""
+    from culvert_vision.config.inputs import load_npy, read_text
+
     if not path.exists():
         raise InputError(f"{path}: no such file")
     if path.suffix.lower() == ".npy":
-        pts = np.load(path, allow_pickle=False)
+        pts = load_npy(path, "points")
     elif path.suffix.lower() in (".csv", ".txt"):
-        text = path.read_text().strip().splitlines()
+        text = read_text(path, "points").strip().splitlines()
         delim = "," if text and "," in text[0] else None
         skip = 0
         if text:
@@ -28,7 +30,10 @@ def load_points(path: Path) -> np.ndarray:
                 [float(v) for v in text[0].replace(",", " ").split()]
             except ValueError:
                 skip = 1  # a header line
-        pts = np.loadtxt(path, delimiter=delim, skiprows=skip, ndmin=2)
+        try:
+            pts = np.loadtxt(path, delimiter=delim, skiprows=skip, ndmin=2)
+        except ValueError as exc:
+            raise InputError(f"points {path}: not a table of numbers ({exc})") from None
     else:
         raise InputError(f"{path}: unknown points format '{path.suffix}'; use .npy or .csv")
     pts = np.asarray(pts, dtype=np.float64)
@@ -90,9 +95,11 @@ def fit_culvert_cmd(
     as_json: bool = typer.Option(False, "--json"),
 ) -> None:
     """Fit the culvert's circular section (RANSAC in the y-z plane) to a point cloud."""
+    from culvert_vision.config.inputs import check_number
     from culvert_vision.geometry.culvert import CulvertFitError, fit_culvert
 
     with user_errors(CulvertFitError):
+        check_number(tol, "--tol", positive=True, unit="m")
         pts = load_points(points)
         fit = fit_culvert(pts, inlier_tol_m=tol, rng=seed)
     out = {

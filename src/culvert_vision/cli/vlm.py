@@ -11,37 +11,28 @@ import numpy as np
 import typer
 
 from culvert_vision.cli.common import console, print_json, user_errors
+from culvert_vision.config.inputs import load_npy, load_rgb
 from culvert_vision.errors import EXIT_USER_ERROR, InputError, VlmAnswerError
 
 _VLM_HELP = "Backend: offline (default, no network), openai, openai-compatible, sim-oracle, replay."
-
-
-def load_rgb(path: Path) -> np.ndarray:
-    """An image file as RGB uint8 (H, W, 3)."""
-    from PIL import Image, UnidentifiedImageError
-
-    if not path.exists():
-        raise InputError(f"{path}: no such file")
-    try:
-        with Image.open(path) as im:
-            return np.asarray(im.convert("RGB"))
-    except UnidentifiedImageError:
-        raise InputError(f"{path}: not an image file PIL can read (use PNG or JPEG)") from None
 
 
 def load_depth(path: Path, size: tuple[int, int]) -> np.ndarray:
     """Depth registered to the image: a .npy of metres (NaN where unknown) or a 16-bit PNG
     of millimetres (0 = unknown), as stereo cameras write it. Returns float32 metres (H, W)."""
     if not path.exists():
-        raise InputError(f"{path}: no such file")
+        raise InputError(f"--depth {path}: no such file")
     suffix = path.suffix.lower()
     if suffix == ".npy":
-        d = np.load(path, allow_pickle=False).astype(np.float32)
+        d = load_npy(path, "--depth").astype(np.float32)
     elif suffix == ".png":
-        from PIL import Image
+        from PIL import Image, UnidentifiedImageError
 
-        with Image.open(path) as im:
-            raw = np.asarray(im)
+        try:
+            with Image.open(path) as im:
+                raw = np.asarray(im)
+        except (UnidentifiedImageError, OSError, ValueError) as exc:
+            raise InputError(f"--depth {path} cannot be decoded as a PNG ({exc})") from None
         if raw.dtype not in (np.uint16, np.int32) and im.mode not in ("I;16", "I;16B", "I"):
             raise InputError(
                 f"{path}: a depth PNG must be 16-bit millimetres, got mode {im.mode}; "
@@ -106,9 +97,9 @@ def backend_options(
     """The options of ``make_proposer``/``make_assessor`` from the CLI flags; a flag the
     backend does not take (its ``cli_options`` in the registry) is an error naming the
     backends that do."""
-    from culvert_vision.app.vlm import VLM_BACKENDS, vlm_backend
+    from culvert_vision.app.vlm import refuse_flags, vlm_backend
 
-    entry = vlm_backend(backend)
+    vlm_backend(backend)  # an unknown backend first, with its suggestion
     opts = _parse_options(extra)
     flags = {
         "model": model,
@@ -120,12 +111,7 @@ def backend_options(
         "run_dir": run_dir,
     }
     given = {k: v for k, v in flags.items() if v is not None}
-    refused = [k for k in given if k not in entry.cli_options]
-    if refused:
-        takers = sorted({b.name for b in VLM_BACKENDS.values() if set(refused) <= b.cli_options})
-        names = ", ".join(_FLAGS[k] for k in refused)
-        where = " / ".join(f"--vlm {b}" for b in takers) or "no backend"
-        raise InputError(f"{names} apply to {where}, not to --vlm {backend}")
+    refuse_flags(backend, given, _FLAGS)
     opts.update(given)
     return opts
 

@@ -75,17 +75,18 @@ def format_validation_error(err: ValidationError, model: type[BaseModel], source
 
 
 def read_yaml(path: Path) -> Any:
-    """Parse a YAML file; a missing file or a syntax error raises :class:`ConfigError`."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such file") from None
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read: {exc}") from exc
+    """Parse a YAML file; a missing file, a folder, a binary file or a syntax error raises
+    :class:`ConfigError` (one line, naming the file and where)."""
+    from culvert_vision.config.inputs import read_text
+
+    text = read_text(path, "YAML file", ConfigError, kind="YAML")
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML: {exc}") from exc
+        mark = getattr(exc, "problem_mark", None)
+        where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigError(f"{path}: not valid YAML{where}: {problem}") from None
 
 
 def validate(data: Any, model: type[M], source: str) -> M:

@@ -533,7 +533,9 @@ def require_foxglove() -> None:
 
 
 def default_output(run_dir: Path) -> Path:
-    return Path(run_dir) / "mission.mcap"
+    from culvert_vision.runfolder.layout import MISSION_MCAP
+
+    return Path(run_dir) / MISSION_MCAP
 
 
 def export_run(

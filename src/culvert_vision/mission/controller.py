@@ -69,6 +69,10 @@ from culvert_vision.mission.records import (
 Phase = Literal["ready", "running", "finishing", "returning", "returned", "done", "interrupted"]
 
 
+#: The ``next_frame`` policies (module docstring); ``--next-frame`` takes these.
+NEXT_FRAME_POLICIES = ("auto", "on-the-way", "peek", "sweep")
+
+
 @dataclass(frozen=True)
 class MissionConfig:
     """What the controller needs to decide. Lengths in metres, angles in radians."""
@@ -108,7 +112,7 @@ class MissionConfig:
                 f"lookahead_m must be in [0, waypoint spacing {self.waypoint_spacing_m}), got "
                 f"{self.lookahead_m}: a frame taken a whole spacing early is the previous frame"
             )
-        if self.next_frame not in ("auto", "on-the-way", "peek", "sweep"):
+        if self.next_frame not in NEXT_FRAME_POLICIES:
             raise ValueError(
                 "next_frame must be 'auto', 'on-the-way', 'peek' or 'sweep', "
                 f"got {self.next_frame!r}"

@@ -22,6 +22,7 @@ from culvert_vision.core.ports import (
     RoiProposal,
     VlmFailure,
 )
+from culvert_vision.errors import BackendError
 from culvert_vision.mission.records import AssessmentRecord, FrameRecord, ProposalRecord
 from culvert_vision.runfolder import Entry, RunLayout, decode, event_field, read_journal
 
@@ -44,6 +45,11 @@ class ReplayProposer:
             p: ProposalRecord = decode(ProposalRecord, event_field(e, "proposal"))
             if p.role == "primary" and p.waypoint not in self._answers:
                 self._answers[p.waypoint] = p
+        if not self._answers:
+            raise BackendError(
+                f"--replay {self.run_dir}: its journal holds no recorded proposals to replay "
+                "(the mission got no answer); replay a run that did, or run it anew"
+            )
         xs = sorted(self._frames_x.values())
         spacing = min((b - a for a, b in itertools.pairwise(xs)), default=5.0)
         self.max_dx_m = max_dx_m if max_dx_m is not None else max(0.25, 0.5 * spacing)

@@ -307,6 +307,12 @@ class MissionRunner:
         connected, before the robot moves back; what it raises stops the resume there."""
         self.state = replay_events(self.config, contents.events(EVENT_TYPES))
         if self.state.phase == "done":
+            if not self.layout.findings_json.is_file():
+                raise RunFolderError(
+                    f"{self.run_dir}: this mission is complete but its findings.json is missing "
+                    "(deleted or not copied); copy the run folder again from the robot, or run "
+                    "the mission anew: the journal alone is not resumed"
+                )
             raise RunFolderError(
                 f"{self.run_dir}: this mission is complete (see findings.json); nothing to resume"
             )

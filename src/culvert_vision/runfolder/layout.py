@@ -13,6 +13,7 @@
     condition.json      the condition coding (written by the report), with
     condition_elements.csv  the AASHTO element table and
     findings.geojson    the findings on the map (where the culvert has a site)
+    mission.mcap        the mission for Foxglove (``export mcap``)
     orphans/            files of a killed attempt that were never journaled (moved, not lost)
     manual/             operator close-ups taken through ROS 2 outside the plan (+ .json)
 """
@@ -42,6 +43,7 @@ CONDITION_JSON = "condition.json"
 CONDITION_ELEMENTS_CSV = "condition_elements.csv"
 FINDINGS_GEOJSON = "findings.geojson"
 HISTORY_HTML = "history.html"
+MISSION_MCAP = "mission.mcap"
 
 #: Files the report (re)writes from the mission's records: not part of the record itself (the
 #: archive does not keep them; a re-run ``report`` may change them without changing the run).
@@ -54,6 +56,7 @@ DERIVED_FILES = frozenset(
         CONDITION_JSON,
         CONDITION_ELEMENTS_CSV,
         FINDINGS_GEOJSON,
+        MISSION_MCAP,
     }
 )
 #: The derived files of the condition coding: rewritten together, or removed together.
