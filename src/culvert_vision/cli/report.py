@@ -7,7 +7,13 @@ from pathlib import Path
 
 import typer
 
-from culvert_vision.cli.common import console, print_json, user_errors, warn_if_damaged
+from culvert_vision.cli.common import (
+    console,
+    print_json,
+    print_warning,
+    user_errors,
+    warn_if_damaged,
+)
 
 
 def _pct(v: float | None) -> str:
@@ -38,7 +44,9 @@ def report_cmd(
 
     warn_if_damaged(run_dir)
     with user_errors(FindingsError):
-        path = write_report(run_dir, condition_config=condition_config, culvert=culvert)
+        path = write_report(
+            run_dir, condition_config=condition_config, culvert=culvert, warn=print_warning
+        )
     c = console()
     c.print(f"report: {path}")
     c.print(f"findings table: {path.with_name('findings.csv')}")

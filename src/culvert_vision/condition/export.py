@@ -8,6 +8,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -15,6 +16,12 @@ from culvert_vision.condition.coding import CodedFinding
 from culvert_vision.condition.run import ConditionReport
 from culvert_vision.condition.states import M_PER_FT
 from culvert_vision.errors import UserError
+from culvert_vision.runfolder.layout import (
+    CONDITION_ELEMENTS_CSV,
+    CONDITION_FILES,
+    CONDITION_JSON,
+    FINDINGS_GEOJSON,
+)
 
 #: PACP-style columns appended to each row of findings.csv.
 PACP_COLUMNS: tuple[str, ...] = (
@@ -244,12 +251,28 @@ def _jsonable(v: Any) -> Any:
     raise TypeError(f"not JSON-able: {type(v).__name__}")
 
 
+def remove_condition_files(run_dir: Path) -> list[str]:
+    """Remove the condition coding's derived files of a run folder; the names removed."""
+    out = []
+    for name in CONDITION_FILES:
+        p = Path(run_dir) / name
+        if p.is_file():
+            p.unlink()
+            out.append(name)
+    return out
+
+
 def code_run_for_report(
-    run: Any, config: str | Path | None = None, culvert: str | Path | None = None
+    run: Any,
+    config: str | Path | None = None,
+    culvert: str | Path | None = None,
+    warn: Callable[[str], None] | None = None,
 ) -> tuple[ConditionReport | None, tuple[Any, ...]]:
     """For the report: the run's condition coding, its files written beside the report, and
     (row function, columns) that add the PACP columns to findings.csv. A config error is the
-    user's (raised); a coding failure on the data is noted and the report goes on without it."""
+    user's (raised); a coding failure on the data is noted (its earlier files removed) and the
+    report goes on without it; a close-up that cannot be read costs only its finding's
+    measurement. ``warn`` is told each of these, for the console."""
     from culvert_vision.condition.config import DEFAULT_CONDITION_CONFIG, load_condition_config
     from culvert_vision.condition.run import assess_run
 
@@ -259,11 +282,22 @@ def code_run_for_report(
     except UserError:
         raise  # the user's to fix (a culvert file with a typo): never a silent note
     except (ValueError, OSError, KeyError) as exc:
-        run.notes.append(f"condition coding failed: {exc}")
+        # Files of an earlier coding would be read as this run's: removed, never left stale.
+        removed = remove_condition_files(run.path)
+        note = f"condition coding failed: {exc}" + (
+            f" (removed the earlier {', '.join(removed)})" if removed else ""
+        )
+        run.notes.append(note)
+        if warn is not None:
+            warn(note)
         return None, ()
-    write_condition_json(rep, run.path / "condition.json")
-    write_element_csv(rep, run.path / "condition_elements.csv")
-    if write_geojson(rep, run.path / "findings.geojson", run.mission_id) is None:
+    write_condition_json(rep, run.path / CONDITION_JSON)
+    write_element_csv(rep, run.path / CONDITION_ELEMENTS_CSV)
+    if write_geojson(rep, run.path / FINDINGS_GEOJSON, run.mission_id) is None:
+        (run.path / FINDINGS_GEOJSON).unlink(missing_ok=True)
         run.notes.append("no GeoJSON: the culvert's description gives no portal site")
+    for n in rep.notes if warn is not None else ():
+        if "cannot be read" in n or "cannot be decoded" in n:
+            warn(n)  # a close-up lost: the console says so, as the report does beside it
     coded = rep.by_finding()
     return rep, (lambda f: pacp_row(coded.get(f.id)), PACP_COLUMNS)

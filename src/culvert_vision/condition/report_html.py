@@ -180,7 +180,7 @@ def scale_bar_jpeg(run_dir: Path, c: CodedFinding, width_px: int = 520) -> bytes
 
 def finding_html(run_dir: Path, c: CodedFinding | None) -> str:
     """The condition block of one finding (empty when it was not coded)."""
-    if c is None or (c.pacp is None and c.measurement is None):
+    if c is None or (c.pacp is None and c.measurement is None and not c.notes):
         return ""
     dl = "".join(f"<dt>{_e(k)}</dt><dd>{_e(v)}</dd>" for k, v in finding_rows(c))
     uri = scale_bar_data_url(run_dir, c)

@@ -13,7 +13,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from culvert_vision.condition.coding import CodedFinding, CulvertSummary, code_finding, summarise
@@ -31,6 +30,8 @@ from culvert_vision.condition.vocabulary import (
     observations_from_text,
 )
 from culvert_vision.condition.wallmap import project_patch_window
+from culvert_vision.config.inputs import load_rgb
+from culvert_vision.errors import InputError
 from culvert_vision.geometry.camera import PinholeCamera
 from culvert_vision.geometry.culvert import CulvertCircle
 from culvert_vision.geometry.rig import Rig
@@ -263,8 +264,8 @@ def _measure(
     fallback: CulvertCircle | None, spec: MeasurementSpec, notes: list[str],
 ) -> Measurement | None:  # fmt: skip
     """The finding measured on the close-up that frames most of its patch (None: no kind
-    that a close-up measures, no pose, no image, no culvert)."""
-    from PIL import Image
+    that a close-up measures, no pose, no image, no culvert). A close-up that cannot be read
+    costs this finding its measurement only: noted (``f.id: ...``) and skipped."""
 
     if kind is None or kind not in OUTLINE_OF_KIND or f.extent is None:
         return None
@@ -281,8 +282,10 @@ def _measure(
         p = run.resolve(c.path)
         if p is None or not p.is_file():
             continue
-        with Image.open(p) as im:
-            size = im.size
+        size = _image_size(p)
+        if isinstance(size, str):
+            notes.append(f"{f.id}: close-up {c.path} cannot be read ({size}); not measured")
+            continue
         cam = _camera_of(c, rig, size)
         T = rig.T_S_C2(math.radians(c.pan_deg), math.radians(c.tilt_deg), c.x_m)
         win = project_patch_window(
@@ -300,11 +303,28 @@ def _measure(
         win = _cap(win, MAX_CRACK_WINDOW_PX)
     p = run.resolve(c.path)
     assert p is not None
-    with Image.open(p) as im:
-        rgb = np.asarray(im.convert("RGB"))
+    try:
+        rgb = load_rgb(p, "close-up")
+    except InputError as exc:
+        notes.append(f"{f.id}: {exc}; not measured")
+        return None
     u0, v0, u1, v1 = win
     m = measure_window(rgb[v0:v1, u0:u1], view, win, kind, spec, x_range_m=(e.x_min_m, e.x_max_m))
     return _tag(m, c.path, win)
+
+
+def _image_size(p: Path) -> tuple[int, int] | str:
+    """An image's (width, height), or why it cannot be read."""
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(p) as im:
+            w, h = im.size
+            return (int(w), int(h))
+    except UnidentifiedImageError:
+        return "not an image file"
+    except (OSError, ValueError, SyntaxError) as exc:
+        return f"{type(exc).__name__}: {str(exc).replace(str(p), p.name)}"
 
 
 def _tag(m: Measurement, path: str, win: tuple[int, int, int, int]) -> Measurement:
@@ -355,33 +375,45 @@ def assess_run(
     for f in sorted(run.findings.findings, key=lambda f: f.sort_key):
         kind, source, obs = finding_kind(f, answers.get(f.id))
         positive = f.label in ("Confirmed", "Partially Confirmed")
+        mine: list[str] = []
         m = (
-            _measure(run, f, kind, rig, fits, fallback, cfg.measurement, notes)
+            _measure(run, f, kind, rig, fits, fallback, cfg.measurement, mine)
             if (measure and positive)
             else None
         )
+        notes.extend(mine)
         e = f.extent
         coded.append(
-            code_finding(
-                cfg,
-                finding_id=f.id,
-                label=f.label,
-                kind=kind,
-                kind_source=source if kind else "none",
-                material=desc.material_at(f.x_m) if desc else None,
-                measurement=m,
-                observations=obs,
-                x_m=f.x_m,
-                x_range_m=None if e is None else (e.x_min_m, e.x_max_m),
-                clock_range=None
-                if e is None
-                else (_clock(e.angle_start_rad), _clock(e.angle_end_rad)),
+            _with_notes(
+                code_finding(
+                    cfg,
+                    finding_id=f.id,
+                    label=f.label,
+                    kind=kind,
+                    kind_source=source if kind else "none",
+                    material=desc.material_at(f.x_m) if desc else None,
+                    measurement=m,
+                    observations=obs,
+                    x_m=f.x_m,
+                    x_range_m=None if e is None else (e.x_min_m, e.x_max_m),
+                    clock_range=None
+                    if e is None
+                    else (_clock(e.angle_start_rad), _clock(e.angle_end_rad)),
+                ),
+                mine,
             )
         )
     covered = run.findings.summary.length_covered_m
     inspected = (0.0, float(covered)) if covered else None
     sections = desc.sections if desc else ()
     return ConditionReport(cfg, coded, summarise(cfg, coded, sections, inspected), desc, notes)
+
+
+def _with_notes(c: CodedFinding, notes: list[str]) -> CodedFinding:
+    """The coded finding with its own measurement notes (shown next to it in the report)."""
+    from dataclasses import replace
+
+    return replace(c, notes=(*c.notes, *notes)) if notes else c
 
 
 def _clock(angle_rad: float) -> float:

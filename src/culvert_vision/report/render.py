@@ -17,7 +17,7 @@ import subprocess
 import tempfile
 import warnings
 from collections import Counter
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from html import escape
@@ -855,17 +855,19 @@ def write_report(
     pdf: bool = False,
     condition_config: str | Path | None = None,
     culvert: str | Path | None = None,
+    warn: Callable[[str], None] | None = None,
 ) -> Path:
     """Write ``report.html`` and ``findings.csv`` into the run folder from its files, and the
     condition coding's files (``condition.json``, ``condition_elements.csv``,
     ``findings.geojson`` where the culvert has a site); with ``pdf``, also ``report.pdf``
     when a PDF engine (headless Chromium) is installed, else a warning says it was skipped.
     Returns the HTML path. Derived files are replaced atomically (a reader never sees half a
-    report); the mission's own records are never touched."""
+    report); the mission's own records are never touched. ``warn`` is told what the report
+    had to leave out (a close-up that cannot be read, a failed coding), for the console."""
     from culvert_vision.condition.export import code_run_for_report
 
     run = read_run(run_dir)
-    condition, csv_extra = code_run_for_report(run, condition_config, culvert)
+    condition, csv_extra = code_run_for_report(run, condition_config, culvert, warn)
     evaluation = None
     if run.truth is not None:
         from culvert_vision.report.evaluation import evaluate_run
@@ -874,6 +876,8 @@ def write_report(
             evaluation = evaluate_run(run.path, condition)
         except (ValueError, KeyError, TypeError) as exc:
             run.notes.append(f"evaluation against truth.json failed: {exc}")
+            if warn is not None:
+                warn(run.notes[-1])
     html_path = run.layout.report_html
     atomic_write_text(html_path, render_report(run, evaluation, condition))
     write_findings_csv(
