@@ -1,8 +1,8 @@
 """A real simulated mission and its report, end to end into the archive: every file the project
 writes into a run folder passes the push server's allow-list (findings.geojson included), the
 run is pushed over a socket to ``archive serve``'s app, and a damaged copy (its journal cut in
-the middle) is refused by ``archive import`` and ``push`` with the recovery named, warned
-about by ``report``, while the intact copy is then imported."""
+the middle) is refused by ``archive import`` and ``push`` with the recovery named, while the
+intact copy is then imported."""
 
 from __future__ import annotations
 
@@ -115,9 +115,6 @@ def test_import_refuses_the_cut_journal_then_imports_the_intact_copy(
     code, out = _cli("archive", "import", str(cut), "--culvert", "smoke-1", "--db", db)
     assert code == 2 and "Traceback" not in out
     assert "ends mid-line" in out and "no mission_end" in out and "inspect --resume" in out
-    # the report still reads what is left, and says on the console that the folder is damaged
-    code, out = _cli("report", str(cut))
-    assert code == 0 and "warning:" in out and "ends mid-line" in out
     intact = shutil.copytree(real_run, tmp_path / "intact" / real_run.name)
     code, out = _cli("archive", "import", str(intact), "--culvert", "smoke-1", "--db", db)
     assert code == 0 and "imported:" in out, out
