@@ -349,12 +349,16 @@ def start(
     check_vlm_flags(opts)
     run_dir = run_dir or new_run_dir(out, opts)
     mission = build_mission(opts, run_dir, on_progress=on_progress)
-    created = not run_dir.exists()
+    # the folders this start creates (the run folder; --out itself when new)
+    made = [d for d in (run_dir, *run_dir.parents) if not d.exists()]
     try:
         return setup_and_check(mission)
     except PreflightError:
-        if created:
-            shutil.rmtree(run_dir, ignore_errors=True)
+        for d in made:  # innermost first
+            if d == run_dir:
+                shutil.rmtree(d, ignore_errors=True)
+            elif d.is_dir() and not any(d.iterdir()):
+                d.rmdir()
         raise
 
 

@@ -176,15 +176,10 @@ def _dump(v: Any) -> Any:
 
 def specs_from_yaml(path: str | Path) -> list[CulvertSpec]:
     """Culverts from a YAML: an owner's list (``culverts:``) or one simulator scene file."""
-    import yaml
+    from culvert_vision.config.loader import read_yaml
 
     p = Path(path)
-    try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ArchiveError(f"{p}: cannot read ({exc.strerror})") from exc
-    except yaml.YAMLError as exc:
-        raise ArchiveError(f"{p}: not valid YAML ({exc})") from exc
+    data = read_yaml(p)  # a missing, binary or malformed file: one line naming it
     if isinstance(data, dict) and isinstance(data.get("culverts"), list):
         return [
             with_scene(parse_spec(d if isinstance(d, dict) else {}, f"{p}: culverts[{i}]"))

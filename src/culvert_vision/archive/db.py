@@ -82,6 +82,9 @@ def make_engine(url: URL | str, *, create_dir: bool = False) -> Engine:
     if url.get_backend_name() == "sqlite" and url.database not in (None, "", ":memory:"):
         parent = Path(url.database).parent
         if create_dir:
+            from culvert_vision.config.inputs import check_output_dir
+
+            check_output_dir(parent, "--db")  # not under a file
             parent.mkdir(parents=True, exist_ok=True)
         elif not Path(url.database).is_file():
             raise ArchiveError(

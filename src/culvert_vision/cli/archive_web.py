@@ -136,9 +136,13 @@ def user_add_cmd(
     $CULVERT_VISION_ARCHIVE_PASSWORD; never given on the command line."""
     _need_web()
     from culvert_vision.archive.db import open_archive
+    from culvert_vision.archive.models import ROLES
     from culvert_vision.archive.web.admin import add_user
     from culvert_vision.archive.web.auth import check_password
+    from culvert_vision.config.inputs import check_choice
 
+    with user_errors(*_errors()):
+        check_choice(role, "--role", ROLES)  # before the password is asked for
     password = os.environ.get(PASSWORD_ENV)
     if not password:
         password = typer.prompt("password", hide_input=True, confirmation_prompt=True)

@@ -23,6 +23,8 @@ def load_points(path: Path) -> np.ndarray:
         pts = load_npy(path, "points")
     elif path.suffix.lower() in (".csv", ".txt"):
         text = read_text(path, "points").strip().splitlines()
+        if not text:
+            raise InputError(f"points {path} is empty: give N x 3 points (x, y, z), one a line")
         delim = "," if text and "," in text[0] else None
         skip = 0
         if text:

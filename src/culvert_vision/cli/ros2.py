@@ -223,7 +223,8 @@ def bridge_cmd(
 
     with user_errors(build_interfaces.InterfaceBuildError):
         _need_rclpy()
-        from culvert_vision.app.launch import LaunchOptions
+        from culvert_vision.app.launch import LaunchOptions, check_launch
+        from culvert_vision.config.inputs import check_number
         from culvert_vision.ros2.sim_mission import serve_sim_bridge
 
         opts = LaunchOptions(
@@ -233,6 +234,8 @@ def bridge_cmd(
             rig=path_str(rig),
             robot=path_str(robot),
         )
+        check_number(rate, "--rate", positive=True, unit="x real time")
+        check_launch(opts, None)
         stop = _serve_event()
         dom = _domain_id(domain_id)
         if profile is not None:
@@ -358,9 +361,12 @@ def goal_cmd(
 ) -> None:
     """Send one InspectWaypoint goal to a serving inspection node, print its feedback and
     result (the graph has no 'ros2 action' tool when ROS comes from PyPI)."""
+    from culvert_vision.config.inputs import check_number
     from culvert_vision.ros2 import build_interfaces
 
     with user_errors(build_interfaces.InterfaceBuildError, *_LINK_ERRORS):
+        check_number(waypoint, "--waypoint", minimum=-1)
+        check_number(cancel_after, "--cancel-after", minimum=0.0, unit="s")
         _need_rclpy()
         from culvert_vision.ros2.sim_mission import send_goal
 

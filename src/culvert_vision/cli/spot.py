@@ -226,10 +226,14 @@ def stand_in_cmd(
 ) -> None:
     """A local TLS gRPC stand-in of a Spot for rehearsals: prints its port, the CA to pass
     as --ca and the credentials to export; Ctrl-C stops it."""
+    from culvert_vision.config.inputs import check_number, check_output_dir
     from culvert_vision.robots.spot_sdk.config import PASSWORD_ENV, USERNAME_ENV
     from culvert_vision.robots.spot_sdk.standin.server import StandinServer
 
     with user_errors(ImportError):
+        check_number(port, "--port", minimum=0, maximum=65535)
+        check_number(battery, "--battery", minimum=0, maximum=100, unit="%")
+        check_output_dir(cert_dir, "--cert-dir")
         schedule = [_parse_fault(f) for f in fault]
         user = os.environ.get(USERNAME_ENV) or "operator"
         pw = os.environ.get(PASSWORD_ENV) or secrets.token_urlsafe(12)
