@@ -69,11 +69,11 @@ def test_a_line_torn_by_a_kill_then_resumed_is_not_damage(run: Path) -> None:
     lines = _lines(run)
     k = len(lines) // 2
     resume = json.dumps({"seq": 999, "type": "resume", "t_sim_s": 1.0, "warnings": []}) + "\n"
-    torn = lines[:k] + [lines[k][:20] + b"\n", resume.encode()] + lines[k:]
+    torn = [*lines[:k], lines[k][:20] + b"\n", resume.encode(), *lines[k:]]
     (run / "journal.jsonl").write_bytes(b"".join(torn))
     assert check_run_folder(run).ok
     # the same torn line without a resume after it is garbled, not recovered
-    (run / "journal.jsonl").write_bytes(b"".join(lines[:k] + [lines[k][:20] + b"\n"] + lines[k:]))
+    (run / "journal.jsonl").write_bytes(b"".join([*lines[:k], lines[k][:20] + b"\n", *lines[k:]]))
     (state,) = [check_run_folder(run)]
     assert len(state.problems) == 1 and "garbled" in state.problems[0]
 

@@ -14,6 +14,7 @@ from culvert_vision.cli.common import (
     user_errors,
     warn_if_damaged,
 )
+from culvert_vision.config.inputs import check_output_file
 
 
 def _pct(v: float | None) -> str:
@@ -192,8 +193,10 @@ def schema_cmd(out: Path | None = typer.Option(None, "--out", help="write to a f
     text = json.dumps(findings_schema(), indent=2) + "\n"
     if out is None:
         typer.echo(text, nl=False)
-    else:
-        out.write_text(text, encoding="utf-8")
+        return
+    with user_errors():
+        check_output_file(out, "--out")
+    out.write_text(text, encoding="utf-8")
 
 
 def validate_cmd(
@@ -216,6 +219,8 @@ def csv_cmd(
 
     with user_errors(FindingsError):
         ff = load_findings(run_dir)
+        if out is not None:
+            check_output_file(out, "--out")
         path = write_findings_csv(
             sorted(ff.findings, key=lambda f: f.sort_key),
             out or Path(run_dir) / "findings.csv",

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import itertools
 from pathlib import Path
+from typing import Any, TypeVar
 
 from culvert_vision.core.observation import Camera1Frame, Camera2Frame
 from culvert_vision.core.ports import (
@@ -26,6 +27,20 @@ from culvert_vision.errors import BackendError
 from culvert_vision.mission.records import AssessmentRecord, FrameRecord, ProposalRecord
 from culvert_vision.runfolder import Entry, RunLayout, decode, event_field, read_journal
 
+R = TypeVar("R")
+
+
+def _decoded(run_dir: Path, contents: Any, type_: str, key: str, cls: type[R]) -> list[R]:
+    """The records of ``type_`` events, decoded; events of another format (a run folder not
+    written by ``inspect``, or damaged) are the user's to fix, named."""
+    try:
+        return [decode(cls, event_field(e, key)) for e in contents.of_type(type_)]
+    except (TypeError, KeyError, ValueError, AttributeError) as exc:
+        raise BackendError(
+            f"--replay {run_dir}: its journal's {type_} events are not those of "
+            f"culvert-vision inspect ({exc}); replay a run folder that inspect wrote"
+        ) from None
+
 
 class ReplayProposer:
     """Proposer protocol over the ``proposal`` events of ``run_dir/journal.jsonl``."""
@@ -37,12 +52,10 @@ class ReplayProposer:
         contents = read_journal(RunLayout(self.run_dir).journal)
         self.warnings = list(contents.warnings)
         self._frames_x: dict[int, float] = {}
-        for e in contents.of_type(Entry.OBSERVATION):
-            f: FrameRecord = decode(FrameRecord, event_field(e, "frame"))
+        for f in _decoded(self.run_dir, contents, Entry.OBSERVATION, "frame", FrameRecord):
             self._frames_x[f.waypoint] = f.x_m
         self._answers: dict[int, ProposalRecord] = {}
-        for e in contents.of_type(Entry.PROPOSAL):
-            p: ProposalRecord = decode(ProposalRecord, event_field(e, "proposal"))
+        for p in _decoded(self.run_dir, contents, Entry.PROPOSAL, "proposal", ProposalRecord):
             if p.role == "primary" and p.waypoint not in self._answers:
                 self._answers[p.waypoint] = p
         if not self._answers:
@@ -110,8 +123,7 @@ class ReplayAssessor:
         contents = read_journal(RunLayout(self.run_dir).journal)
         self.warnings = list(contents.warnings)
         self._by_id: dict[str, AssessmentRecord] = {}
-        for e in contents.of_type(Entry.ASSESSMENT):
-            a: AssessmentRecord = decode(AssessmentRecord, event_field(e, "assessment"))
+        for a in _decoded(self.run_dir, contents, Entry.ASSESSMENT, "assessment", AssessmentRecord):
             if a.role == "primary" and a.roi_id not in self._by_id:
                 self._by_id[a.roi_id] = a
         # ROI ids by hypothesis, for assessors asked without an id.
