@@ -118,3 +118,13 @@ def test_import_refuses_the_cut_journal_then_imports_the_intact_copy(
     intact = shutil.copytree(real_run, tmp_path / "intact" / real_run.name)
     code, out = _cli("archive", "import", str(intact), "--culvert", "smoke-1", "--db", db)
     assert code == 0 and "imported:" in out, out
+
+
+def test_resume_of_a_complete_run_without_its_findings_says_so(
+    real_run: Path, tmp_path: Path
+) -> None:
+    run = Path(shutil.copytree(real_run, tmp_path / real_run.name))
+    (run / "findings.json").unlink()
+    code, out = _cli("inspect", "--resume", str(run), "--quiet")
+    assert code == 2 and "findings.json is missing" in out and "Traceback" not in out
+    assert not (run / "findings.json").exists()

@@ -92,6 +92,7 @@ CASES: dict[str, list[Case]] = {
         C("wrong type", "{img} -o nokeyvalue", "KEY=VALUE"),
         C("wrong type", "{img} --box-format qwen2.5", "--box-format"),
         C("binary", "{img} --depth {txtnpy}", "--depth"),
+        C("out of range", "{img} --vlm openai --timeout -3", "--timeout"),
     ],
     "assess": [
         C("binary", "{bin} --hypothesis crack", "not an image"),
@@ -359,3 +360,28 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(
 def test_the_cases_cover_every_kind_of_mistake() -> None:
     kinds = {c.kind for cs in CASES.values() for c in cs}
     assert kinds == set(KINDS)
+
+
+def test_16_bit_and_cmyk_images_propose_as_their_8_bit_rgb_copy(tmp_path: Path) -> None:
+    """A 16-bit grey PNG is scaled to 8 bits, not clipped to white (which finds nothing);
+    a CMYK JPEG is converted."""
+    rng = np.random.default_rng(3)
+    g8 = np.clip(140 + rng.normal(0, 4, (180, 320)), 0, 255).astype(np.uint8)
+    g8[60:110, 150:230] = 60  # a dark patch the offline proposer flags
+    Image.fromarray(g8).save(tmp_path / "g8.png")
+    Image.fromarray(g8.astype(np.uint16) * 257).save(tmp_path / "g16.png")
+    rgb = np.repeat(g8[..., None], 3, axis=2)
+    Image.fromarray(rgb).convert("CMYK").save(tmp_path / "cmyk.jpg", quality=100)
+    Image.fromarray(rgb).save(tmp_path / "rgb.jpg", quality=100)
+
+    def boxes(name: str) -> list[list[float]]:
+        res = CliRunner().invoke(build_app(), ["propose", str(tmp_path / name), "--json"])
+        assert res.exit_code == 0, res.output
+        return [r["box"] for r in json.loads(res.output)["rois"]]
+
+    assert Image.open(tmp_path / "g16.png").mode.startswith("I;16")
+    ref = boxes("g8.png")
+    assert ref and boxes("g16.png") == ref
+    cmyk, jpg = boxes("cmyk.jpg"), boxes("rgb.jpg")
+    assert jpg and len(cmyk) == len(jpg)
+    assert np.allclose(cmyk, jpg, atol=0.02)

@@ -99,7 +99,10 @@ def backend_options(
     backends that do."""
     from culvert_vision.app.vlm import refuse_flags, vlm_backend
 
+    from culvert_vision.config.inputs import check_number
+
     vlm_backend(backend)  # an unknown backend first, with its suggestion
+    check_number(timeout_s, "--timeout", positive=True, unit="s")
     opts = _parse_options(extra)
     flags = {
         "model": model,
