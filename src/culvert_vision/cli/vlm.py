@@ -98,7 +98,6 @@ def backend_options(
     backend does not take (its ``cli_options`` in the registry) is an error naming the
     backends that do."""
     from culvert_vision.app.vlm import refuse_flags, vlm_backend
-
     from culvert_vision.config.inputs import check_number
 
     vlm_backend(backend)  # an unknown backend first, with its suggestion
