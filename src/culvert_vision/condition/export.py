@@ -296,8 +296,9 @@ def code_run_for_report(
     if write_geojson(rep, run.path / FINDINGS_GEOJSON, run.mission_id) is None:
         (run.path / FINDINGS_GEOJSON).unlink(missing_ok=True)
         run.notes.append("no GeoJSON: the culvert's description gives no portal site")
-    for n in rep.notes if warn is not None else ():
-        if "cannot be read" in n or "cannot be decoded" in n:
-            warn(n)  # a close-up lost: the console says so, as the report does beside it
+    if warn is not None:  # a close-up lost: the console says so, as the report does beside it
+        for n in rep.notes:
+            if "cannot be read" in n or "cannot be decoded" in n:
+                warn(n)
     coded = rep.by_finding()
     return rep, (lambda f: pacp_row(coded.get(f.id)), PACP_COLUMNS)
