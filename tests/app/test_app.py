@@ -217,19 +217,21 @@ def test_inspect_openai_without_a_key_exits_2_before_any_motion(
     assert res.exit_code == 2, res.output
     assert "OPENAI_API_KEY" in _text(res) and "vlm.proposer" in _text(res)
     assert "Traceback" not in res.output and _text(res).count("error:") == 1
-    entries = _journal(_only_run(tmp_path))
-    assert not {e["type"] for e in entries} & MOTION  # no frame, no move, no VLM call
-    (pre,) = [e for e in entries if e["type"] == "preflight"]
-    failed = [c["name"] for c in pre["checks"] if not c["ok"]]
-    assert pre["ok"] is False and failed[0] == "vlm.proposer.key"
+    assert list(tmp_path.iterdir()) == []  # no run folder left behind per failed try (#27)
 
-    # the same through the API: the simulated robot never moved and no time passed
+    # the same through the API, which keeps the record: the simulated robot never moved and
+    # no time passed, the journal holds the failed pre-flight and no motion
     mission = launch.build_mission(
         launch.LaunchOptions(sim="smoke", vlm="openai", camera_scale=SCALE), tmp_path / "api"
     )
     with pytest.raises(PreflightError, match="OPENAI_API_KEY") as info:
         launch.setup_and_check(mission)
     assert info.value.check == "vlm.proposer.key"
+    entries = _journal(tmp_path / "api")
+    assert not {e["type"] for e in entries} & MOTION  # no frame, no move, no VLM call
+    (pre,) = [e for e in entries if e["type"] == "preflight"]
+    failed = [c["name"] for c in pre["checks"] if not c["ok"]]
+    assert pre["ok"] is False and failed[0] == "vlm.proposer.key"
     robot = mission.runner.robot
     assert robot.base.pose_x() == 0.0 and robot.clock.now() == 0.0 and not robot.base.is_connected
 

@@ -137,7 +137,15 @@ def test_preflight_refuses_a_flat_battery_before_any_motion(tmp_path: Path) -> N
     )
     code, out = inspect(tmp_path / "runs", robot)
     assert code == 2 and "battery" in out and "45" in out, out
-    run = only_run(tmp_path / "runs")
+    assert not (tmp_path / "runs").exists()  # the CLI leaves no run folder per refused try
+    # the API keeps the record: the refused pre-flight, and no motion
+    from culvert_vision.app import launch
+    from culvert_vision.errors import PreflightError
+
+    opts = launch.LaunchOptions(sim="smoke", vlm="sim-oracle", robot=str(robot), camera_scale=0.25)
+    run = tmp_path / "api"
+    with pytest.raises(PreflightError, match="battery"):
+        launch.setup_and_check(launch.build_mission(opts, run))
     kinds = [e["type"] for e in journal(run)]
     assert "preflight" in kinds
     assert not {"observation", "capture", "battery_low"} & set(kinds)

@@ -16,7 +16,7 @@ def test_sim_oracle_options_reach_the_error_model() -> None:
     assert p.error_model.miss_rate == 0.25 and p.error_model.latency_s == 3.0 and p.seed == 7
     a = make_assessor("sim-oracle", scene="smoke", assess_flip_rate=0.1)
     assert isinstance(a, oracle.SimOracleAssessor) and a.error_model.assess_flip_rate == 0.1
-    with pytest.raises(BackendError, match="needs scene"):
+    with pytest.raises(BackendError, match="needs the simulated scene"):
         make_proposer("sim-oracle")
     with pytest.raises(BackendError, match="does not take option"):
         make_proposer("sim-oracle", scene="smoke", miss=0.1)
