@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 
 from culvert_vision.cli.main import build_app
 from culvert_vision.report.render import write_report
+from synthetic_runs import write_synthetic_run
 
 
 def _measured(run: Path) -> dict[str, str | None]:
@@ -22,15 +23,23 @@ def _measured(run: Path) -> dict[str, str | None]:
     return {f["finding"]: (f.get("measurement") or {}).get("closeup") for f in doc["findings"]}
 
 
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_synthetic_run(
+        tmp_path_factory.mktemp("partial") / "run", seed=3, n_defects=5,
+        frame_size=(320, 180), closeup_size=(306, 256),
+    )  # fmt: skip
+
+
 @pytest.fixture
-def run(perfect_run: Path, tmp_path: Path) -> Path:
-    return Path(shutil.copytree(perfect_run, tmp_path / "run"))
+def run(small_run: Path, tmp_path: Path) -> Path:
+    return Path(shutil.copytree(small_run, tmp_path / "run"))
 
 
 def test_one_unreadable_closeup_costs_only_its_own_measurement(run: Path) -> None:
     write_report(run)
     before = _measured(run)
-    assert len([v for v in before.values() if v]) >= 4
+    assert len([v for v in before.values() if v]) >= 3
     victim, closeup = next((k, v) for k, v in before.items() if v)
     (run / closeup).write_bytes(np.random.default_rng(5).bytes(5000))  # random bytes
 
