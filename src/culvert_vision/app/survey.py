@@ -153,8 +153,7 @@ def write_closeup_survey(
         "summary": {"status": "completed", "length_covered_m": scene.length_m},
     }
     # a whole survey: its journal ends as every finished mission's does (runfolder.integrity)
-    end = {"seq": int(fit.get("seq", 1)) + 1, "type": "mission_end", "t_sim_s": 0.0}
-    end["status"] = "completed"
+    end = {"seq": 2, "type": "mission_end", "t_sim_s": 0.0, "status": "completed"}
     journal = json.dumps(fit) + "\n" + json.dumps(end) + "\n"
     (run / "journal.jsonl").write_text(journal, encoding="utf-8")
     (run / "mission.json").write_text(json.dumps(mission, indent=1), encoding="utf-8")

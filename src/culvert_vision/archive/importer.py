@@ -41,7 +41,7 @@ from culvert_vision.archive.gc import discard_unlisted, read_committed
 from culvert_vision.archive.store import BlobStore, Encoded, encode_file
 from culvert_vision.archive.tracks import camera_json, update_tracks
 from culvert_vision.report.history import HistoryConfig, View
-from culvert_vision.report.history_io import _records, run_circle, run_views
+from culvert_vision.report.history_io import run_circle, run_views
 from culvert_vision.report.review import scene_of
 from culvert_vision.runfolder import RunFolder, integrity, read_run, sha256_bytes, sha256_file
 from culvert_vision.runfolder.findings import FindingsError
@@ -287,7 +287,7 @@ def _images(
     frames: dict[str, m.Frame] = {}
     closeups: dict[str, m.Closeup] = {}
     for e in run.journal:
-        for r in _records(e, "frame"):
+        for r in integrity.records_under(e, "frame"):
             p = r.get("path")
             if not isinstance(p, str) or p in frames:
                 continue
@@ -301,7 +301,7 @@ def _images(
                 T_S_C=_matrix(v.T_S_C) if v else None,
                 camera=camera_json(v.camera) if v else None,
             )
-        for r in _records(e, "capture"):
+        for r in integrity.records_under(e, "capture"):
             p = r.get("path")
             if not isinstance(p, str) or p in closeups:
                 continue

@@ -11,7 +11,7 @@ fit was journalled; ground truth never decides a status).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -29,20 +29,9 @@ from culvert_vision.report.history import (
     track_history,
 )
 from culvert_vision.runfolder import Entry, RunFolder, read_run
+from culvert_vision.runfolder.integrity import records_under
 
 DEFAULT_RADIUS_M = 0.6
-
-
-def _records(obj: Any, key: str, depth: int = 0) -> Iterator[dict[str, Any]]:
-    """Dicts under ``key`` anywhere (a few levels deep) in a journal event."""
-    if depth > 4 or not isinstance(obj, dict):
-        return
-    v = obj.get(key)
-    if isinstance(v, dict):
-        yield v
-    for w in obj.values():
-        if isinstance(w, dict):
-            yield from _records(w, key, depth + 1)
 
 
 def _num(v: Any) -> float | None:
@@ -71,7 +60,7 @@ def run_circle(run: RunFolder) -> tuple[CulvertCircle, str]:
         r
         for e in run.journal
         if e.get("type") == Entry.FUSION
-        for r in _records(e, "fit")
+        for r in records_under(e, "fit")
         if r.get("source", "fit") == "fit" and _num(r.get("radius_m"))
     ]
     if fits:
@@ -111,7 +100,7 @@ def proposed_waypoints(journal: Sequence[dict[str, Any]]) -> set[Any] | None:
     for e in journal:
         if e.get("type") != Entry.PROPOSAL:
             continue
-        for r in _records(e, "proposal"):
+        for r in records_under(e, "proposal"):
             seen = True
             if not r.get("failure_kind") and "waypoint" in r:
                 ok.add(r["waypoint"])
@@ -125,7 +114,7 @@ def run_views(run: RunFolder, rig: Rig) -> list[View]:
     views: dict[str, View] = {}
     answered = proposed_waypoints(run.journal)
     for e in run.journal:
-        for r in _records(e, "frame"):
+        for r in records_under(e, "frame"):
             path, x = r.get("path"), _num(r.get("x_m"))
             if not isinstance(path, str) or path in views:
                 continue
@@ -137,7 +126,7 @@ def run_views(run: RunFolder, rig: Rig) -> list[View]:
                 T = rig.T_S_C1(x)
             if T is not None:
                 views[path] = View("frame", path, T, _sized(rig.camera1, r))
-        for r in _records(e, "capture"):
+        for r in records_under(e, "capture"):
             path = r.get("path")
             if not isinstance(path, str) or path in views:
                 continue

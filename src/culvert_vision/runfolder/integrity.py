@@ -61,8 +61,9 @@ def _few(items: list[str], n: int = 3) -> str:
     return ", ".join(items[:n]) + more
 
 
-def _records(obj: Any, key: str, depth: int = 0) -> Iterator[dict[str, Any]]:
-    """Dicts under ``key`` anywhere (a few levels deep) in a journal event."""
+def records_under(obj: Any, key: str, depth: int = 0) -> Iterator[dict[str, Any]]:
+    """Dicts under ``key`` anywhere (a few levels deep) in a journal event (the frame record
+    of an observation, the captures of a plan's stop ...), for readers of any journal age."""
     if depth > 4 or not isinstance(obj, dict):
         return
     v = obj.get(key)
@@ -70,7 +71,7 @@ def _records(obj: Any, key: str, depth: int = 0) -> Iterator[dict[str, Any]]:
         yield v
     for w in obj.values():
         if isinstance(w, dict):
-            yield from _records(w, key, depth + 1)
+            yield from records_under(w, key, depth + 1)
 
 
 def recorded_hashes(
@@ -81,7 +82,7 @@ def recorded_hashes(
     out: dict[str, str] = {}
     for e in journal:
         for key in ("frame", "capture"):
-            for r in _records(e, key):
+            for r in records_under(e, key):
                 for pk, sk in (("path", "sha256"), ("depth_path", "depth_sha256")):
                     p, s = r.get(pk), r.get(sk)
                     if isinstance(p, str) and isinstance(s, str):
