@@ -107,10 +107,10 @@ def push_cmd(
     """Upload a run folder after a mission: resumable (what arrived is not sent again) and
     verified by sha256; the server imports it. Token: $CULVERT_VISION_ARCHIVE_TOKEN."""
     _need_web()
-    from culvert_vision.archive.push import push_run, token_from_env
+    from culvert_vision.archive.push import push_run
 
     with user_errors(*_errors()):
-        res = push_run(run_dir, server, token_from_env(), culvert=culvert)
+        res = push_run(run_dir, server, None, culvert=culvert)
     if json_out:
         print_json(res.to_json())
         return
@@ -136,9 +136,13 @@ def user_add_cmd(
     $CULVERT_VISION_ARCHIVE_PASSWORD; never given on the command line."""
     _need_web()
     from culvert_vision.archive.db import open_archive
+    from culvert_vision.archive.models import ROLES
     from culvert_vision.archive.services.accounts import check_password
     from culvert_vision.archive.services.admin import add_user
+    from culvert_vision.config.inputs import check_choice
 
+    with user_errors(*_errors()):
+        check_choice(role, "--role", ROLES)  # before the password is asked for
     password = os.environ.get(PASSWORD_ENV)
     if not password:
         password = typer.prompt("password", hide_input=True, confirmation_prompt=True)

@@ -7,7 +7,14 @@ from pathlib import Path
 
 import typer
 
-from culvert_vision.cli.common import console, print_json, user_errors
+from culvert_vision.cli.common import (
+    console,
+    print_json,
+    print_warning,
+    user_errors,
+    warn_if_damaged,
+)
+from culvert_vision.config.inputs import check_output_file
 
 
 def _pct(v: float | None) -> str:
@@ -36,8 +43,11 @@ def report_cmd(
     from culvert_vision.report.findings import FindingsError
     from culvert_vision.report.render import write_pdf, write_report
 
+    warn_if_damaged(run_dir)
     with user_errors(FindingsError):
-        path = write_report(run_dir, condition_config=condition_config, culvert=culvert)
+        path = write_report(
+            run_dir, condition_config=condition_config, culvert=culvert, warn=print_warning
+        )
     c = console()
     c.print(f"report: {path}")
     c.print(f"findings table: {path.with_name('findings.csv')}")
@@ -62,6 +72,7 @@ def evaluate_cmd(
     from culvert_vision.report.evaluation import EvaluationError, evaluate_run
     from culvert_vision.report.findings import FindingsError
 
+    warn_if_damaged(run_dir)
     with user_errors(FindingsError, EvaluationError):
         ev = evaluate_run(run_dir)
     if as_json:
@@ -182,8 +193,10 @@ def schema_cmd(out: Path | None = typer.Option(None, "--out", help="write to a f
     text = json.dumps(findings_schema(), indent=2) + "\n"
     if out is None:
         typer.echo(text, nl=False)
-    else:
-        out.write_text(text, encoding="utf-8")
+        return
+    with user_errors():
+        check_output_file(out, "--out")
+    out.write_text(text, encoding="utf-8")
 
 
 def validate_cmd(
@@ -206,6 +219,8 @@ def csv_cmd(
 
     with user_errors(FindingsError):
         ff = load_findings(run_dir)
+        if out is not None:
+            check_output_file(out, "--out")
         path = write_findings_csv(
             sorted(ff.findings, key=lambda f: f.sort_key),
             out or Path(run_dir) / "findings.csv",
@@ -254,6 +269,7 @@ def history_cmd(
     from culvert_vision.report.history_html import write_history_html
     from culvert_vision.report.history_io import history_of_runs
 
+    warn_if_damaged(*run_dirs)
     with user_errors(FindingsError):
         cfg = HistoryConfig(
             max_offset_m=max_offset,
