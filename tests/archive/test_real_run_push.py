@@ -19,9 +19,9 @@ from web_helpers import real_server
 from culvert_vision.archive.culverts import add_culvert, parse_spec
 from culvert_vision.archive.db import Archive, init_archive
 from culvert_vision.archive.push import TOKEN_ENV
-from culvert_vision.archive.web.app import create_app
 from culvert_vision.archive.services.accounts import create_token
 from culvert_vision.archive.services.staging import check_rel_path
+from culvert_vision.archive.web.app import create_app
 from culvert_vision.cli.main import build_app
 
 CLI = CliRunner()
