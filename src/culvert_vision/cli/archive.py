@@ -1,5 +1,6 @@
 """CLI commands of the archive: ``culvert-vision archive init | upgrade | culvert add | culvert
-list | import | inspections | gc``; the web app's commands (serve, push, users, tokens) are added by
+list | import | inspections | gc``; backup, restore and check are added by
+``cli/archive_backup.py``, the web app's commands (serve, push, users, tokens) by
 ``cli/archive_web.py``."""
 
 from __future__ import annotations
@@ -304,6 +305,7 @@ def build_archive_app() -> typer.Typer:
     culvert_app.command("list")(culvert_list)
     app.command("import")(import_cmd)
     app.command("gc")(gc_cmd)
+    _register_backup(app)
     _register_web(app)
     return app
 
@@ -333,6 +335,13 @@ def _latlon(text: str, key: str) -> dict[str, float]:
             f"--{key} {text!r}: write LAT,LON in degrees, e.g. 43.19,-78.57"
         ) from None
     return {"lat_deg": lat, "lon_deg": lon}
+
+
+def _register_backup(app: typer.Typer) -> None:
+    """backup, restore, check: ``cli/archive_backup.py``."""
+    from culvert_vision.cli import archive_backup
+
+    archive_backup.register(app)
 
 
 def _register_web(app: typer.Typer) -> None:
