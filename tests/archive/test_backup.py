@@ -24,9 +24,9 @@ from culvert_vision.archive.culverts import add_culvert, parse_spec
 from culvert_vision.archive.db import Archive, init_archive, open_archive
 from culvert_vision.archive.errors import ArchiveError
 from culvert_vision.archive.importer import import_run
+from culvert_vision.archive.services import reviews as rv
 from culvert_vision.archive.store import BlobStore
 from culvert_vision.archive.testing import temporary_database
-from culvert_vision.archive.web import reviews as rv
 from culvert_vision.cli.main import build_app
 
 #: what must come back whole (the rows' own columns, ids included)

@@ -28,7 +28,7 @@ from culvert_vision.archive.check import check_archive
 from culvert_vision.archive.culverts import add_culvert, parse_spec
 from culvert_vision.archive.db import init_archive, open_archive
 from culvert_vision.archive.push import PushFailed, build_manifest, push_run
-from culvert_vision.archive.web.auth import create_token
+from culvert_vision.archive.services.accounts import create_token
 from synthetic_runs import write_synthetic_run
 
 #: kill points per database (the issue's 20 across both; more with the variable); seeded,
