@@ -28,7 +28,8 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from culvert_vision.archive import models as m
-from culvert_vision.archive.gc import _referenced, blob_problem, read_committed
+from culvert_vision.archive.gc import _referenced, blob_problem
+from culvert_vision.archive.importer import read_committed
 from culvert_vision.archive.store import BlobStore
 
 if TYPE_CHECKING:
