@@ -10,7 +10,13 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from culvert_vision.archive.models import Culvert, Inspection
-from culvert_vision.archive.services.staging import Limits, Manifest, PushError, Staging
+from culvert_vision.archive.services.staging import (
+    Limits,
+    Manifest,
+    PushError,
+    Staging,
+    no_space,
+)
 from culvert_vision.archive.store import BlobStore
 
 
@@ -58,7 +64,10 @@ def commit_push(s: Session, store: BlobStore, staging: Staging, m: Manifest) -> 
     missing = [f.path for f in m.files if f.path not in present]
     if missing:
         raise PushError(f"{len(missing)} file(s) have not arrived: " + ", ".join(missing[:5]), 409)
-    res = import_run(s, store, staging.run_dir(m), m.culvert_id)
+    try:
+        res = import_run(s, store, staging.run_dir(m), m.culvert_id)
+    except OSError as exc:  # the transaction rolls back; the import removes what it wrote
+        raise no_space(exc, "importing the run into the store") or exc from None
     if res.inspection.manifest_sha256 != m.push_id:  # staged files are verified
         raise PushError("the staged run differs from its manifest", 409)
     return {

@@ -20,6 +20,7 @@ with an error that says so. Pushes untouched for longer than an age limit are sw
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import json
 import os
@@ -54,6 +55,22 @@ class PushError(ArchiveError):
     def __init__(self, message: str, status: int = 422) -> None:
         super().__init__(message)
         self.status = status
+
+
+#: errno values that mean the store's filesystem has no room left (507 Insufficient Storage)
+_NO_SPACE = frozenset({errno.ENOSPC, errno.EDQUOT})
+
+
+def no_space(exc: OSError, doing: str) -> PushError | None:
+    """The 507 a full disk answers with (None for any other OSError): it names the cause and
+    what to do, and the caller keeps nothing half-written."""
+    if exc.errno not in _NO_SPACE:
+        return None
+    return PushError(
+        f"the archive server's disk is full ({os.strerror(exc.errno or 0)}) while {doing}: "
+        "nothing of it was kept; free space on the archive's store, then push again",
+        507,
+    )
 
 
 @dataclass(frozen=True)
@@ -175,7 +192,11 @@ class Staging:
         mf = d / "manifest.json"
         if not mf.is_file():
             tmp = d / ".manifest.tmp"
-            tmp.write_text(json.dumps(manifest.to_json()), encoding="utf-8")
+            try:
+                tmp.write_text(json.dumps(manifest.to_json()), encoding="utf-8")
+            except OSError as exc:
+                tmp.unlink(missing_ok=True)
+                raise no_space(exc, "starting the push") or exc from None
             tmp.replace(mf)
         return d
 
@@ -340,11 +361,20 @@ class Receiver:
                 413,
             )
         self._note(chunk)
-        self.fh.write(chunk)
-        self.fh.flush()  # what arrived is on disk when the link drops
+        try:
+            self.fh.write(chunk)
+            self.fh.flush()  # what arrived is on disk when the link drops
+        except OSError as exc:
+            raise no_space(exc, f"receiving {self.entry.path}") or exc from None
 
     def finish(self) -> bool:
         """Verify and move the file into place once complete; False: more bytes to come."""
+        try:
+            return self._finish()
+        except OSError as exc:
+            raise no_space(exc, f"storing {self.entry.path}") or exc from None
+
+    def _finish(self) -> bool:
         self.fh.flush()
         os.fsync(self.fh.fileno())
         if self.n < self.entry.size:
