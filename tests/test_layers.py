@@ -251,6 +251,26 @@ def test_only_the_web_layer_imports_archive_web() -> None:
     )
 
 
+def test_the_archive_services_have_no_web_in_them() -> None:
+    bad = []
+    for path in sorted((SRC / "archive" / "services").rglob("*.py")):
+        tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
+        for node in ast.walk(tree):
+            names = (
+                [a.name for a in node.names]
+                if isinstance(node, ast.Import)
+                else [node.module or ""]
+                if isinstance(node, ast.ImportFrom)
+                else []
+            )
+            bad += [
+                f"{path.relative_to(SRC.parent)}:{node.lineno}: {n}"
+                for n in names
+                if n.split(".")[0] in {"fastapi", "starlette", "uvicorn"}
+            ]
+    assert not bad, "the services import the web framework:\n" + "\n".join(bad)
+
+
 @pytest.mark.parametrize(
     ("files", "match"),
     [

@@ -1,11 +1,12 @@
 """The archive's web app (FastAPI, server-side Jinja2 templates, no script, no build step).
 
 Pages (:mod:`.routes_pages`): culverts with their latest condition; a culvert with its wall
-maps across inspections and the condition trend; an inspection's run report, live; the review
-form; the reviewer metrics (RAR, CC, DDS per group); CSV and JSON downloads. Everything is
-also JSON under ``/api/`` (:mod:`.routes_api`). The robots' ``archive push`` talks to
-``/api/push`` (:mod:`.routes_push`). Admins manage accounts and robot tokens on ``/admin``
-(:mod:`.routes_admin`).
+maps across inspections and the condition trend; an inspection's run report, live
+(:mod:`.routes_live`); the review form; the reviewer metrics (RAR, CC, DDS per group); CSV
+and JSON downloads. Everything is also JSON under ``/api/`` (:mod:`.routes_api`, described at
+``/api/docs``: :mod:`.routes_docs`). The robots' ``archive push`` talks to ``/api/push``
+(:mod:`.routes_push`). Admins manage accounts and robot tokens on ``/admin``
+(:mod:`.routes_admin`). Each router carries who may call it (:mod:`.deps`).
 
 Who may do what: nobody without a session (pages redirect to sign-in, the API and images
 answer 401); robot tokens (``Authorization: Bearer``) only push; reviewers see and change only
