@@ -61,11 +61,11 @@ def _free_port() -> int:
 
 
 @contextmanager
-def _server(db: str, port: int) -> Iterator[subprocess.Popen[bytes]]:
+def _server(db: str, port: int, *extra: str) -> Iterator[subprocess.Popen[bytes]]:
     """``archive serve`` in a process of its own, answering; killed (if still alive) after."""
     cmd = [sys.executable, "-c", "from culvert_vision.cli.main import main; main()"]
     proc = subprocess.Popen(
-        [*cmd, "archive", "serve", "--db", db, "--port", str(port)],
+        [*cmd, "archive", "serve", "--db", db, "--port", str(port), *extra],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
@@ -83,7 +83,11 @@ def _server(db: str, port: int) -> Iterator[subprocess.Popen[bytes]]:
         yield proc
     finally:
         if proc.poll() is None:
-            proc.kill()
+            proc.terminate()  # uvicorn's supervisor stops its workers on SIGTERM
+            try:
+                proc.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                proc.kill()
         proc.wait(timeout=10)
 
 
@@ -173,3 +177,47 @@ def _assert_whole(db_url: str, n_inspections: int, n_files: int) -> None:
         assert rep.ok, rep.problems
     finally:
         a.dispose()
+
+
+def _children(pid: int) -> list[int]:
+    out: list[int] = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        out += [int(c) for c in (task / "children").read_text().split()]
+    return out
+
+
+def test_two_worker_processes_take_concurrent_pushes_of_one_run_and_of_others(
+    db_url: str, run_dirs: list[Path], tmp_path: Path
+) -> None:
+    """``archive serve --workers 2``: robots pushing the same run and different runs at once
+    get one inspection per run, and the archive is consistent."""
+    a = init_archive(db_url, tmp_path / "store")
+    with a.session() as s:
+        add_culvert(
+            s, parse_spec({"id": "synthetic", "name": "S", "length_m": 10.0, "diameter_m": 1.2})
+        )
+        _, token = create_token(s, "spot-08")
+    a.dispose()
+    port = _free_port()
+    pushes = [run_dirs[0], run_dirs[0], run_dirs[1], run_dirs[2]]  # one run twice at once
+    results: list[object] = [None] * len(pushes)
+
+    def push(k: int) -> None:
+        try:
+            results[k] = push_run(pushes[k], f"http://127.0.0.1:{port}", token, culvert="synthetic")
+        except Exception as exc:  # reported below, with the others
+            results[k] = exc
+
+    with _server(db_url, port, "--workers", "2") as proc:
+        assert len(_children(proc.pid)) >= 2
+        threads = [threading.Thread(target=push, args=(k,)) for k in range(len(pushes))]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(timeout=180)
+    for r in results:
+        assert not isinstance(r, Exception) and r is not None, results
+    ids = [r.inspection_id for r in results]  # type: ignore[attr-defined]
+    assert ids[0] == ids[1] and len(set(ids)) == 3
+    n_files = sum(len(build_manifest(p, "synthetic")["files"]) for p in run_dirs[:3])
+    _assert_whole(db_url, 3, n_files)

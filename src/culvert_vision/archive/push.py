@@ -133,7 +133,15 @@ def _detail(resp: Any) -> str:
     return (resp.text or "")[:300]
 
 
+class _AskAgain(PushFailed):
+    """An answer that means the push's state moved under it (another robot pushing the same
+    run: a file being received on another connection, the push imported and its staging gone):
+    ask the server again what is missing, as after a dropped connection."""
+
+
 def _check(resp: Any, what: str) -> dict[str, Any]:
+    if resp.status_code == 409 or (resp.status_code == 404 and "no push" in _detail(resp)):
+        raise _AskAgain(f"{what}: the server answered {resp.status_code}: {_detail(resp)}")
     if resp.status_code == 401:
         raise PushFailed(
             f"{what}: the server refused the token ({_detail(resp)}); check "
@@ -252,6 +260,10 @@ def push_run(
                 result.mission_id = done.get("mission_id")
                 result.notes = list(done.get("notes") or [])
                 break
+            except _AskAgain:
+                if attempt == attempts - 1:
+                    raise
+                time.sleep(backoff_s * 2**attempt)
             except httpx.TransportError as exc:
                 if attempt == attempts - 1:
                     raise PushFailed(

@@ -79,6 +79,14 @@ def serve_cmd(
         min=0.0,
         help="sweep push uploads (partial files of a cut push) untouched for this many days",
     ),
+    workers: int = typer.Option(
+        1,
+        "--workers",
+        min=1,
+        max=64,
+        help="uvicorn worker processes (each opens the archive; the database keeps them "
+        "consistent). Sign-in rate limits are counted per worker",
+    ),
 ) -> None:
     """The web app: culverts, wall maps across inspections, live reports, reviews and
     reviewer metrics, CSV/JSON downloads, the JSON API under /api/, and push uploads."""
@@ -93,7 +101,7 @@ def serve_cmd(
     cfg = WebConfig(
         secure_cookies=not insecure_cookie, limits=Limits(upload_max_age_s=upload_days * 86400.0)
     )
-    serve(a, host, port, cfg)
+    serve(a, host, port, cfg, workers=workers)
 
 
 def push_cmd(

@@ -20,6 +20,25 @@ from culvert_vision.archive.services.staging import (
 from culvert_vision.archive.store import BlobStore
 
 
+def imported_push(s: Session, push_id: str, culvert_id: str | None = None) -> dict[str, Any] | None:
+    """The commit answer of a push whose run is already an inspection (another robot's push
+    of the same run, or this push's own commit before a lost answer), else None."""
+    done = s.execute(
+        select(Inspection.id, Inspection.mission_id, Inspection.culvert_id).where(
+            Inspection.manifest_sha256 == push_id
+        )
+    ).first()
+    if done is None:
+        return None
+    return {
+        "inspection_id": done[0],
+        "created": False,
+        "notes": [],
+        "culvert_id": culvert_id or done[2],
+        "mission_id": done[1],
+    }
+
+
 def start_push(s: Session, staging: Staging, m: Manifest, limits: Limits) -> dict[str, Any]:
     """The answer to a manifest: the inspection when this run was imported already, else the
     push opened in staging with the files that are missing, present and partly sent."""
@@ -29,14 +48,12 @@ def start_push(s: Session, staging: Staging, m: Manifest, limits: Limits) -> dic
             "adds it with `culvert-vision archive culvert add`",
             404,
         )
-    done = s.execute(
-        select(Inspection.id, Inspection.mission_id).where(Inspection.manifest_sha256 == m.push_id)
-    ).first()
+    done = imported_push(s, m.push_id, m.culvert_id)
     if done is not None:
         return {
             "push_id": m.push_id,
-            "inspection_id": done[0],
-            "mission_id": done[1],
+            "inspection_id": done["inspection_id"],
+            "mission_id": done["mission_id"],
             "missing": [],
             "present": [f.path for f in m.files],
             "imported": True,

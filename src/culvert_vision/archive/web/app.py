@@ -150,18 +150,60 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
     return app
 
 
-def serve(archive: Archive, host: str, port: int, config: WebConfig | None = None) -> None:
-    """Run the app with uvicorn until interrupted."""
+#: How ``serve(workers=N)`` hands its configuration to the worker processes uvicorn starts
+#: (each builds its own app and engine: nothing is shared between them but the database and
+#: the store, so every guarantee rests on the database's transactions, not on this process).
+CONFIG_ENV = "CULVERT_VISION_ARCHIVE_WEB_CONFIG"
+
+
+def app_from_env() -> FastAPI:
+    """The app of one worker process: the archive at ``$CULVERT_VISION_ARCHIVE_DB`` and the
+    :class:`WebConfig` fields in ``$CULVERT_VISION_ARCHIVE_WEB_CONFIG`` (JSON)."""
+    import json
+    import os
+
+    from culvert_vision.archive.db import DB_ENV, open_archive
+    from culvert_vision.archive.services.staging import Limits
+
+    doc = json.loads(os.environ.get(CONFIG_ENV, "{}"))
+    config = WebConfig(**{**doc, "limits": Limits(**doc.get("limits", {}))})
+    return create_app(open_archive(os.environ[DB_ENV]), config)
+
+
+def serve(
+    archive: Archive,
+    host: str,
+    port: int,
+    config: WebConfig | None = None,
+    *,
+    workers: int = 1,
+) -> None:
+    """Run the app with uvicorn until interrupted; ``workers`` > 1 runs that many worker
+    processes (each opens the archive itself, see :func:`app_from_env`)."""
     import uvicorn
 
+    common: dict[str, Any] = {
+        "host": host,
+        "port": port,
+        "log_level": "info",
+        "proxy_headers": False,
+        "server_header": False,
+    }
+    if workers <= 1:
+        uvicorn.run(create_app(archive, config), **common)
+        return
+    import dataclasses
+    import json
+    import os
+
+    from culvert_vision.archive.db import DB_ENV
+
+    os.environ[DB_ENV] = archive.engine.url.render_as_string(hide_password=False)
+    os.environ[CONFIG_ENV] = json.dumps(dataclasses.asdict(config or WebConfig()))
+    archive.dispose()  # the workers open their own
     uvicorn.run(
-        create_app(archive, config),
-        host=host,
-        port=port,
-        log_level="info",
-        proxy_headers=False,
-        server_header=False,
+        "culvert_vision.archive.web.app:app_from_env", factory=True, workers=workers, **common
     )
 
 
-__all__ = ["WebConfig", "create_app", "make_context", "serve"]
+__all__ = ["WebConfig", "app_from_env", "create_app", "make_context", "serve"]

@@ -11,7 +11,8 @@ from fastapi import APIRouter, Depends, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
-from culvert_vision.archive.services.imports import commit_push, start_push
+from culvert_vision.archive.errors import ArchiveError
+from culvert_vision.archive.services.imports import commit_push, imported_push, start_push
 from culvert_vision.archive.services.staging import (
     PushError,
     Receiver,
@@ -97,9 +98,22 @@ async def push_file(
 
 
 def _commit(ctx: WebContext, push_id: str) -> dict[str, Any]:
-    m = ctx.staging.manifest(push_id, ctx.cfg.limits)
+    # Idempotent: a second robot's push of the same run (or a retry whose answer was lost)
+    # finds the inspection the first commit made, whatever became of the staged files.
     with ctx.archive.session() as s:
-        out = commit_push(s, ctx.store, ctx.staging, m)
+        done = imported_push(s, push_id)
+    if done is not None:
+        return done
+    m = ctx.staging.manifest(push_id, ctx.cfg.limits)
+    try:
+        with ctx.archive.session() as s:
+            out = commit_push(s, ctx.store, ctx.staging, m)
+    except (ArchiveError, OSError):
+        with ctx.archive.session() as s:  # the same run imported at the same time elsewhere
+            done = imported_push(s, push_id)
+        if done is None:
+            raise
+        return done
     ctx.staging.discard(m.push_id)  # after the commit: a failed one keeps the staged files
     return out
 
