@@ -44,6 +44,34 @@ class PreflightError(UserError):
         self.detail = detail
 
 
+class MissingExtraError(UserError, ImportError):
+    """An optional part is not installed. The message names the extra and the command that
+    installs it, both from a wheel and from a checkout (``-e``: only a clone has ``.``)."""
+
+    def __init__(
+        self, extra: str, what: str, missing: str | None = None, *, reason: str | None = None
+    ) -> None:
+        why = f" ({reason})" if reason else f" ({missing} is missing)" if missing else ""
+        super().__init__(
+            f"{what} needs the [{extra}] extra{why}: pip install 'culvert-vision[{extra}]' "
+            f"(in a checkout: pip install -e '.[{extra}]')"
+        )
+        self.extra = extra
+        self.missing = missing
+
+
+def require_extra(extra: str, what: str, *modules: str) -> None:
+    """Import ``modules`` (dotted names); the first that is missing raises
+    :class:`MissingExtraError` naming ``extra``. ``what`` says what needs it ("the archive")."""
+    import importlib
+
+    for mod in modules:
+        try:
+            importlib.import_module(mod)
+        except ImportError as exc:
+            raise MissingExtraError(extra, what, getattr(exc, "name", None) or mod) from None
+
+
 #: Exit codes of every ``culvert-vision`` command (README "Exit codes").
 EXIT_OK = 0
 EXIT_BUG = 1  # an unexpected error: a bug, with its traceback
@@ -58,7 +86,9 @@ __all__ = [
     "BackendError",
     "ConfigError",
     "InputError",
+    "MissingExtraError",
     "PreflightError",
     "UserError",
     "VlmAnswerError",
+    "require_extra",
 ]

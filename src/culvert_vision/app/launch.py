@@ -14,8 +14,10 @@ same robot, proposer and assessor.
 from __future__ import annotations
 
 import dataclasses
+import re
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -245,15 +247,48 @@ def build_mission(
     return Mission(opts, profile, runner, truth, ctx)
 
 
+def run_name(sim: str | None) -> str:
+    """The culvert part of a run folder's name: a shipped scene's name, a scene file's stem
+    (what the user typed: ``path/to/my-culvert.yaml`` is ``my-culvert``), ``robot`` for a robot
+    mission; never a path, only letters, digits, ``.``, ``_`` and ``-`` (others become ``-``)."""
+    if not sim:
+        return "robot"
+    p = Path(sim)
+    is_file = p.suffix.lower() in (".yaml", ".yml") or len(p.parts) > 1
+    name = p.stem if is_file else sim
+    slug = re.sub(r"[^A-Za-z0-9._-]+", "-", name).strip("-.")
+    return slug or "scene"
+
+
 def new_run_dir(out: Path, opts: LaunchOptions) -> Path:
+    """A new, empty run folder under ``out``, ``<UTC stamp>-<run_name>-s<seed>``, created
+    here (``mkdir`` without ``exist_ok``) so that no folder is ever reused, not even by a
+    mission started in the same second by another process: a taken name gets ``-2``, ``-3``."""
     stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
-    base = f"{stamp}-{opts.sim or 'robot'}-s{opts.seed}"
-    d = Path(out) / base
-    n = 2
-    while d.exists():
-        d = Path(out) / f"{base}-{n}"
-        n += 1
-    return d
+    base = f"{stamp}-{run_name(opts.sim)}-s{opts.seed}"
+    Path(out).mkdir(parents=True, exist_ok=True)
+    d, n = Path(out) / base, 2
+    while True:
+        try:
+            d.mkdir()
+            return d
+        except FileExistsError:
+            d, n = Path(out) / f"{base}-{n}", n + 1
+
+
+@contextmanager
+def reserved_run_dir(out: Path, opts: LaunchOptions, run_dir: Path | None = None) -> Iterator[Path]:
+    """``run_dir``, or a new one from :func:`new_run_dir`; a new one that is still empty when
+    the block fails (a config error before the mission's start) is removed again, so that a
+    typo leaves no empty folders behind."""
+    given = run_dir is not None
+    d = run_dir if run_dir is not None else new_run_dir(out, opts)
+    try:
+        yield d
+    except BaseException:
+        if not given and d.is_dir() and not any(d.iterdir()):
+            d.rmdir()
+        raise
 
 
 def setup_and_check(mission: Mission, **meta: Any) -> MissionRunner:
@@ -298,8 +333,8 @@ def start(
     run_dir: Path | None = None,
 ) -> MissionRunner:
     """A new mission: run folder created, robot connected, pre-flight passed, start journaled."""
-    run_dir = run_dir or new_run_dir(out, opts)
-    return setup_and_check(build_mission(opts, run_dir, on_progress=on_progress))
+    with reserved_run_dir(out, opts, run_dir) as d:
+        return setup_and_check(build_mission(opts, d, on_progress=on_progress))
 
 
 def _legacy_launch(data: dict[str, Any]) -> dict[str, Any]:
@@ -383,10 +418,9 @@ def replay(
     opts = launch_of(Path(source))
     opts = dataclasses.replace(opts, vlm="replay", replay_dir=str(Path(source)), sim_faults={})
     rig, profile = flown_rig(Path(source), opts), flown_profile(Path(source), opts)
-    mission = build_mission(
-        opts, new_run_dir(out, opts), on_progress=on_progress, rig=rig, profile=profile
-    )
-    return setup_and_check(mission, replay_of=str(source))
+    with reserved_run_dir(out, opts) as d:
+        mission = build_mission(opts, d, on_progress=on_progress, rig=rig, profile=profile)
+        return setup_and_check(mission, replay_of=str(source))
 
 
 __all__ = [
@@ -398,8 +432,10 @@ __all__ = [
     "mission_config",
     "new_run_dir",
     "replay",
+    "reserved_run_dir",
     "resume",
     "resume_and_check",
+    "run_name",
     "scaled_rig",
     "setup_and_check",
     "start",

@@ -24,6 +24,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from culvert_vision.archive import models as m
 from culvert_vision.archive.errors import ArchiveError
 from culvert_vision.archive.models import ArchiveSetting
+from culvert_vision.errors import MissingExtraError
 
 DB_ENV = "CULVERT_VISION_ARCHIVE_DB"
 DEFAULT_DB = "sqlite:///archive/archive.db"
@@ -103,9 +104,7 @@ def migrations_config(engine: Engine) -> Any:
     try:
         from alembic.config import Config
     except ModuleNotFoundError as exc:
-        raise ArchiveError(
-            "the archive needs the [archive] extra: pip install 'culvert-vision[archive]'"
-        ) from exc
+        raise MissingExtraError("archive", "the archive", exc.name) from exc
     cfg = Config()
     cfg.set_main_option("script_location", str(Path(__file__).parent / "migrations"))
     cfg.attributes["engine"] = engine

@@ -8,8 +8,9 @@ from pathlib import Path
 from typing import Any
 
 import typer
+from rich.markup import escape
 
-from culvert_vision.cli.common import console, print_json, user_errors
+from culvert_vision.cli.common import console, print_error, print_json, user_errors
 
 DB_HELP = (
     "database URL: sqlite:///path/archive.db or postgresql+psycopg://user@host/db "
@@ -29,14 +30,12 @@ def _errors() -> tuple[type[BaseException], ...]:
 
 
 def _need_extra() -> None:
+    from culvert_vision.errors import MissingExtraError, require_extra
+
     try:
-        import alembic  # noqa: F401
-        import sqlalchemy  # noqa: F401
-    except ModuleNotFoundError as exc:
-        console().print(
-            f"[bold red]error:[/] the archive needs the [archive] extra ({exc.name} is missing): "
-            "pip install 'culvert-vision[archive]'"
-        )
+        require_extra("archive", "the archive", "sqlalchemy", "alembic")
+    except MissingExtraError as exc:
+        print_error(str(exc))
         raise typer.Exit(2) from None
 
 
@@ -232,7 +231,7 @@ def import_cmd(
             f"{_mb(out['store_bytes_added'])}"
         )
     for n in r.notes:
-        c.print(f"[yellow]note:[/] {n}")
+        c.print(f"[yellow]note:[/] {escape(n)}")
 
 
 def gc_cmd(
@@ -283,8 +282,8 @@ def gc_cmd(
         )
     if not rep.ok:
         bad = [f"{p}: missing" for p in rep.missing] + rep.damaged
-        console().print(
-            f"[bold red]error:[/] {len(bad)} listed blob(s) missing or damaged "
+        print_error(
+            f"{len(bad)} listed blob(s) missing or damaged "
             f"({'; '.join(bad[:5])}{' …' if len(bad) > 5 else ''}): restore the store "
             f"{a.store_root} from a backup"
         )

@@ -12,7 +12,7 @@ from typing import Any
 
 import typer
 
-from culvert_vision.cli.common import console, print_json, user_errors
+from culvert_vision.cli.common import console, print_error, print_json, user_errors
 
 DB_HELP = (
     "database URL: sqlite:///path/archive.db or postgresql+psycopg://user@host/db "
@@ -28,17 +28,21 @@ def _errors() -> tuple[type[BaseException], ...]:
 
 
 def _need_web() -> None:
-    import importlib
+    from culvert_vision.errors import MissingExtraError, require_extra
 
-    for mod in ("sqlalchemy", "fastapi", "uvicorn", "argon2", "httpx"):
-        try:
-            importlib.import_module(mod)
-        except ModuleNotFoundError:
-            console().print(
-                f"[bold red]error:[/] the archive's web side needs the [archive] extra ({mod} "
-                "is missing): pip install 'culvert-vision[archive]'"
-            )
-            raise typer.Exit(2) from None
+    try:
+        require_extra(
+            "archive",
+            "the archive's web side",
+            "sqlalchemy",
+            "fastapi",
+            "uvicorn",
+            "argon2",
+            "httpx",
+        )
+    except MissingExtraError as exc:
+        print_error(str(exc))
+        raise typer.Exit(2) from None
 
 
 def _list_rows(

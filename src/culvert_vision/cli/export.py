@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
+from rich.markup import escape
 
 from culvert_vision.cli.common import console, print_json, user_errors
 
@@ -41,7 +42,7 @@ def export_mcap(
     span = (summary.end_ns - summary.start_ns) / 1e9
     c.print(f"  {span:.1f} s of mission time")
     for note in summary.notes:
-        c.print(f"[yellow]note:[/] {note}")
+        c.print(f"[yellow]note:[/] {escape(note)}")
 
 
 def register(app: typer.Typer) -> None:

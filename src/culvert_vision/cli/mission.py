@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import typer
+from rich.markup import escape
 
 from culvert_vision.cli.common import (
     AssessmentPromptOption,
@@ -128,7 +129,7 @@ def _summary(runner: MissionRunner) -> None:
             + ("" if s.get("pipeline", True) else " [dim](no pipelining)[/]")
         )
         for w in s.get("warnings", [])[:8]:
-            c.print(f"[yellow]warning:[/] {w}")
+            c.print(f"[yellow]warning:[/] {escape(str(w))}")
         if s["status"] != "completed":
             c.print(f"continue it with: culvert-vision inspect --resume {runner.run_dir}")
     c.print(f"run folder: [bold]{runner.run_dir}[/]")

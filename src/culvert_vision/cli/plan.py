@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import typer
+from rich.markup import escape
 
 from culvert_vision.cli.common import console, print_json, user_errors
 from culvert_vision.errors import InputError
@@ -92,7 +93,7 @@ def plan_cmd(
                 f"view {r.terms['obliquity_deg']:.0f} deg off normal  cost {r.cost:.3f}"
             )
         else:
-            c.print(f"  {r.id}: [red]infeasible[/]: {r.reason}")
+            c.print(f"  {escape(str(r.id))}: [red]infeasible[/]: {escape(str(r.reason))}")
     c.print(f"[bold]schedule[/] ({len(result.schedule)} stop(s)):")
     for i, s in enumerate(result.schedule, 1):
         c.print(

@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import typer
+from rich.markup import escape
 
 from culvert_vision.cli.common import console, print_json, user_errors
 
@@ -48,7 +49,7 @@ def report_cmd(
         if out is not None:
             c.print(f"pdf: {out}")
         for w in caught:
-            c.print(f"[yellow]{w.message}[/]")
+            c.print(f"[yellow]{escape(str(w.message))}[/]")
 
 
 def evaluate_cmd(
@@ -268,7 +269,6 @@ def history_cmd(
     if as_json:
         print_json(d)
         return
-    from rich.markup import escape
     from rich.table import Table
 
     c = console()

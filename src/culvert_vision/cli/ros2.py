@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import typer
+from rich.markup import escape
 
 from culvert_vision.cli.common import (
     AssessmentPromptOption,
@@ -25,13 +26,11 @@ from culvert_vision.cli.common import (
     user_errors,
     vlm_launch,
 )
-from culvert_vision.errors import EXIT_INTERRUPTED, UserError
+from culvert_vision.errors import EXIT_INTERRUPTED
 from culvert_vision.mission.hardware import HardwareFault
 
 # A robot that stops answering ends the command with a message (the journal is intact).
 _LINK_ERRORS: tuple[type[BaseException], ...] = (TimeoutError, HardwareFault)
-
-_EXTRA = "the ROS 2 extra is not installed: pip install -e '.[ros2]' (or make venv)"
 
 
 RecordOption = typer.Option(
@@ -40,10 +39,42 @@ RecordOption = typer.Option(
 
 
 def _need_rclpy() -> None:
+    from culvert_vision.errors import MissingExtraError
+
     try:
         import rclpy  # noqa: F401
-    except Exception as exc:
-        raise UserError(f"{_EXTRA} ({exc})") from None
+    except Exception as exc:  # a broken install raises more than ImportError (a missing .so)
+        missing = isinstance(exc, ModuleNotFoundError) and exc.name == "rclpy"
+        why = None if missing else f"rclpy does not import: {exc}"
+        raise MissingExtraError("ros2", "ROS 2", "rclpy", reason=why) from None
+
+
+def _install_transport(profile: str | Path | None, rig: str | None) -> None:
+    """Before this process's first DDS participant: point Fast DDS at a profiles file for the
+    robot profile's ``transport`` (shared memory sized for the rig's frames, or UDP with
+    large socket buffers), unless the user named their own; a profile without ROS 2 driver
+    devices changes nothing."""
+    import tempfile
+
+    from culvert_vision.config.rig import load_rig
+    from culvert_vision.ros2.drivers.profile import driver_profile
+    from culvert_vision.ros2.drivers.transport import (
+        frames_of_rig,
+        install_profiles_file,
+        largest_frame_of,
+    )
+
+    if profile is None:
+        return
+    from culvert_vision.app.profile import load_robot_profile
+
+    drivers = driver_profile(load_robot_profile(profile))
+    if drivers is None:
+        return
+    r = load_rig(rig)  # the drivers publish at the cameras' own resolution, never scaled
+    frames = frames_of_rig((r.camera1.width, r.camera1.height), (r.camera2.width, r.camera2.height))
+    where = Path(tempfile.gettempdir()) / f"culvert-vision-fastdds-{os.getpid()}"
+    install_profiles_file(drivers.transport, largest_frame_of(frames), where)
 
 
 def _serve_event() -> threading.Event:
@@ -174,7 +205,7 @@ def _print_summary(res: Any, *, report: bool) -> None:
             f"wall {s['wall_time_s']:.1f} s"
         )
     if res.bridge_faults:
-        c.print(f"[yellow]robot faults:[/] {'; '.join(res.bridge_faults)}")
+        c.print(f"[yellow]robot faults:[/] {escape('; '.join(res.bridge_faults))}")
     if report and fpath.is_file():
         from culvert_vision.report import write_report
 
@@ -215,6 +246,15 @@ def bridge_cmd(
     depth_16uc1: bool = typer.Option(
         False, "--depth-16uc1", help="With --profile: the ZED's openni_depth_mode (mm)."
     ),
+    full_resolution: bool = typer.Option(
+        False,
+        "--full-resolution",
+        help="With --profile: publish the cameras at the rig's resolution whatever "
+        "--camera-scale renders (2448x2048, 1280x720).",
+    ),
+    camera2_encoding: str = typer.Option(
+        "bayer_rggb8", "--camera2-encoding", help="With --profile: bayer_rggb8, bgr8, rgb8, mono8."
+    ),
 ) -> None:
     """Serve a simulated robot on the ROS 2 graph until interrupted: cameras, depth,
     odometry, /clock out; MoveAxial, gimbal trajectories, lights in. With --profile, as the
@@ -236,7 +276,15 @@ def bridge_cmd(
         stop = _serve_event()
         dom = _domain_id(domain_id)
         if profile is not None:
-            _serve_drivers(opts, profile, rate, fault, depth_16uc1, dom, stop)
+            sim_opts = {
+                "rate": rate,
+                "seed": seed,
+                "faults": fault,
+                "openni_depth_mode": depth_16uc1,
+                "full_resolution": full_resolution,
+                "camera2_encoding": camera2_encoding,
+            }
+            _serve_drivers(opts, profile, sim_opts, dom, stop)
             return
         console().print(
             f"simulator bridge for {scene} (seed {seed}) on ROS domain {dom}; Ctrl-C stops it"
@@ -247,9 +295,7 @@ def bridge_cmd(
 def _serve_drivers(
     opts: Any,
     profile: str,
-    rate: float,
-    fault: list[str],
-    depth_16uc1: bool,
+    sim: dict[str, Any],
     domain_id: int,
     stop: threading.Event,
 ) -> None:
@@ -258,10 +304,10 @@ def _serve_drivers(
     from culvert_vision.ros2.drivers.profile import load_driver_profile
 
     prof = load_driver_profile(profile)
-    sim_opts = DriverSimOptions(
-        rate=rate, seed=opts.seed, faults=parse_faults(fault), openni_depth_mode=depth_16uc1
-    )
+    _install_transport(profile, opts.rig)
+    sim_opts = DriverSimOptions(**{**sim, "faults": parse_faults(sim["faults"])})
     sim_opts.check()
+    rate = sim_opts.rate
     console().print(
         f"driver simulator for {opts.sim} as {prof.name} on ROS domain {domain_id} "
         f"({rate:g}x real time); Ctrl-C stops it"
@@ -327,6 +373,8 @@ def inspect_robot_cmd(
         )
         dom = _domain_id(domain_id)
         c = console()
+        flown = None if resume is None else Path(resume) / "robot-profile.yaml"
+        _install_transport(robot or (flown if flown and flown.is_file() else None), opts.rig)
         res = run_sim_mission(
             opts,
             out,

@@ -79,6 +79,12 @@ def _print_checks(checks: list[Any]) -> None:
         c.print(f"{mark} {ch.name:<15} {ch.detail}", highlight=False)
 
 
+def _need_spot() -> None:
+    from culvert_vision.errors import require_extra
+
+    require_extra("spot", "culvert-vision spot", "bosdyn.client", "grpc", "cryptography")
+
+
 def check_cmd(
     host: str | None = HostOption,
     port: int | None = PortOption,
@@ -97,6 +103,7 @@ def check_cmd(
     from culvert_vision.robots.spot_sdk.checks import first_failure, spot_preflight
 
     with user_errors(HardwareFault, ImportError):
+        _need_spot()
         cfg = _config(robot, host, port, ca, estop=estop, min_battery_percent=min_battery)
         base = SpotSdkBase(cfg, culvert_length_m=1.0)
         try:
@@ -149,6 +156,7 @@ def walk_cmd(
     from culvert_vision.mission.hardware import HardwareFault
 
     with user_errors(HardwareFault, ImportError):
+        _need_spot()
         if not abs(distance) > 0:
             raise InputError(f"--distance must be a non-zero number of metres, got {distance}")
         x0 = max(0.0, -distance)  # the walk is the "culvert": [0, |distance|]
@@ -227,9 +235,11 @@ def stand_in_cmd(
     """A local TLS gRPC stand-in of a Spot for rehearsals: prints its port, the CA to pass
     as --ca and the credentials to export; Ctrl-C stops it."""
     from culvert_vision.robots.spot_sdk.config import PASSWORD_ENV, USERNAME_ENV
-    from culvert_vision.robots.spot_sdk.standin.server import StandinServer
 
     with user_errors(ImportError):
+        _need_spot()
+        from culvert_vision.robots.spot_sdk.standin.server import StandinServer
+
         schedule = [_parse_fault(f) for f in fault]
         user = os.environ.get(USERNAME_ENV) or "operator"
         pw = os.environ.get(PASSWORD_ENV) or secrets.token_urlsafe(12)

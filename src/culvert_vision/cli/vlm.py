@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 import typer
+from rich.markup import escape
 
 from culvert_vision.cli.common import console, print_json, user_errors
 from culvert_vision.errors import EXIT_USER_ERROR, InputError, VlmAnswerError
@@ -367,8 +368,9 @@ def _print_proposals(out: dict[str, Any], latency_s: float) -> None:
     if "fallback_from" in out:
         f = out["fallback_from"]
         c.print(
-            f"[yellow]{f['backend']} failed ({f['failure']['kind']}: {f['failure']['message']}); "
-            "offline fallback below[/]"
+            "[yellow]"
+            + escape(f"{f['backend']} failed ({f['failure']['kind']}: {f['failure']['message']}); ")
+            + "offline fallback below[/]"
         )
     if out["failure"] is not None:
         return  # answer_failed says it

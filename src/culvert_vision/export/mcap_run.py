@@ -523,13 +523,9 @@ def _journal_stream(run: _Run) -> Iterator[tuple[int, dict[str, Any]]]:
 
 def require_foxglove() -> None:
     """Raise :class:`ExportError` naming the extra when ``foxglove-sdk`` is not installed."""
-    try:
-        import foxglove  # noqa: F401
-    except ImportError as exc:
-        raise ExportError(
-            f"MCAP export needs foxglove-sdk ({exc}); install the extra: "
-            "pip install 'culvert-vision[mcap]'"
-        ) from None
+    from culvert_vision.errors import require_extra
+
+    require_extra("mcap", "MCAP export", "foxglove")
 
 
 def default_output(run_dir: Path) -> Path:

@@ -115,7 +115,8 @@ def _check_tools(prefix: Path) -> None:
     if not all((src / n).is_file() for n in need):
         raise InterfaceBuildError(
             f"the interface sources are missing from {src}: install culvert-vision from a "
-            "clone (pip install -e '.[ros2]'), or a wheel that ships ros2/interfaces/"
+            "clone (pip install -e '.[ros2]'), or a wheel that ships ros2/interfaces/ "
+            "(pip install 'culvert-vision[ros2]')"
         )
     missing = [t for t in ("cmake", "make", "cc", "c++") if _which(t) is None]
     if missing:
@@ -125,8 +126,8 @@ def _check_tools(prefix: Path) -> None:
         )
     if not (prefix / "share" / "rosidl_default_generators").is_dir():
         raise InterfaceBuildError(
-            f"the rosidl generators are not installed in {prefix}: "
-            "pip install 'culvert-vision[ros2]'"
+            f"the rosidl generators are not installed in {prefix}: the [ros2] extra brings "
+            "them: pip install 'culvert-vision[ros2]' (in a checkout: pip install -e '.[ros2]')"
         )
     if not os.access(prefix, os.W_OK):
         raise InterfaceBuildError(

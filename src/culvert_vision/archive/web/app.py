@@ -35,7 +35,7 @@ from culvert_vision.archive.web.context import (
     wants_json,
 )
 from culvert_vision.archive.web.pushserver import PushError, Staging
-from culvert_vision.errors import UserError
+from culvert_vision.errors import MissingExtraError, UserError
 from culvert_vision.report.templating import make_environment
 
 if TYPE_CHECKING:
@@ -116,9 +116,7 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
     try:
         from fastapi import FastAPI
     except ModuleNotFoundError as exc:
-        raise ArchiveError(
-            "the archive's web app needs the [archive] extra: pip install 'culvert-vision[archive]'"
-        ) from exc
+        raise MissingExtraError("archive", "the archive's web app", exc.name) from exc
     from culvert_vision.archive.web import routes_admin, routes_api, routes_pages, routes_push
 
     ctx = make_context(archive, config)

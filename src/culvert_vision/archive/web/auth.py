@@ -27,6 +27,7 @@ from sqlalchemy.orm import Session
 
 from culvert_vision.archive.errors import ArchiveError
 from culvert_vision.archive.models import ROLES, ApiToken, ArchiveSetting, AuthSession, User
+from culvert_vision.errors import MissingExtraError
 
 SESSION_HOURS = 12
 SECRET_KEY = "web_secret"
@@ -39,9 +40,7 @@ def _hasher() -> Any:
     try:
         from argon2 import PasswordHasher
     except ModuleNotFoundError as exc:
-        raise ArchiveError(
-            "the archive's accounts need the [archive] extra: pip install 'culvert-vision[archive]'"
-        ) from exc
+        raise MissingExtraError("archive", "the archive's accounts", exc.name) from exc
     return PasswordHasher()
 
 

@@ -72,13 +72,9 @@ class SpotConnectError(HardwareFault, UserError):
 
 
 def _require_sdk() -> None:
-    try:
-        import bosdyn.client  # noqa: F401
-    except ImportError as exc:
-        raise ImportError(
-            "the spot-sdk base needs the [spot] extra: pip install 'culvert-vision[spot]' "
-            "(bosdyn-client, bosdyn-api, bosdyn-core 5.x)"
-        ) from exc
+    from culvert_vision.errors import require_extra
+
+    require_extra("spot", "the spot-sdk base (bosdyn-client 5.x)", "bosdyn.client")
 
 
 class SpotSdkBase:

@@ -43,7 +43,7 @@ from culvert_vision.core.ports import (
     RoiProposal,
     VlmFailure,
 )
-from culvert_vision.errors import BackendError
+from culvert_vision.errors import BackendError, MissingExtraError, require_extra
 from culvert_vision.vlm.images import data_url, prepare_image, resize_rgb
 from culvert_vision.vlm.parsing import BOX_FORMATS, parse_assessment, parse_proposals
 from culvert_vision.vlm.prompts import (
@@ -384,6 +384,8 @@ class _OpenAIBase:
     def __init__(self, backend: str, config: VlmConfig) -> None:
         self.name = backend
         self.config = config
+        # the client package is the [vlm] extra: say so before any call, at construction
+        require_extra("vlm", f"the {backend} VLM backend", "openai")
         if config.box_format not in BOX_FORMATS:
             raise BackendError(
                 f"unknown box format '{config.box_format}'; choose one of {', '.join(BOX_FORMATS)}"
@@ -433,7 +435,7 @@ class _OpenAIBase:
                 import openai
             except ImportError as exc:
                 raise _CallFailed(
-                    "other", "the openai package is missing: pip install 'culvert-vision[vlm]'"
+                    "other", str(MissingExtraError("vlm", self.name, "openai"))
                 ) from exc
             client = openai.OpenAI(
                 api_key=key,

@@ -33,9 +33,9 @@ def generate_certificates(out_dir: Path, *, valid_days: int = 7) -> StandinCerti
         from cryptography.hazmat.primitives.asymmetric import ec
         from cryptography.x509.oid import NameOID
     except ImportError as exc:
-        raise ImportError(
-            "the Spot stand-in needs the [spot] extra: pip install 'culvert-vision[spot]'"
-        ) from exc
+        from culvert_vision.errors import MissingExtraError
+
+        raise MissingExtraError("spot", "the Spot stand-in", exc.name) from exc
 
     now = dt.datetime.now(dt.UTC)
     start, end = now - dt.timedelta(minutes=5), now + dt.timedelta(days=valid_days)

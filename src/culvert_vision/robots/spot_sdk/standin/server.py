@@ -763,9 +763,9 @@ class StandinServer:
         try:
             import grpc
         except ImportError as exc:
-            raise ImportError(
-                "the Spot stand-in needs the [spot] extra: pip install 'culvert-vision[spot]'"
-            ) from exc
+            from culvert_vision.errors import MissingExtraError
+
+            raise MissingExtraError("spot", "the Spot stand-in", exc.name) from exc
         if self._cert_dir is None:
             self._tmp = tempfile.TemporaryDirectory(prefix="spot-standin-")
             cert_dir = Path(self._tmp.name)
