@@ -87,6 +87,9 @@ class RobotProfile(BaseModel):
     clock: str = "sim"  # a name in app.devices.CLOCKS: sim (never waits), wall
     devices: DevicesConfig
     safety: SafetyConfig = SafetyConfig()
+    #: how camera frames travel from ROS 2 drivers (ros2.drivers.transport.TransportConfig:
+    #: kind shm|udp, segment_mb, socket_buffer_mb); unused by other backends
+    transport: dict[str, Any] = Field(default_factory=dict)
     #: where it was loaded from (set by :func:`load_robot_profile`, for messages)
     source: str = Field(default="", exclude=True)
 

@@ -107,6 +107,9 @@ class DriverSimOptions:
     openni_depth_mode: bool = False  # the ZED's depth in 16UC1 mm instead of 32FC1 m
     jtc_goal_tolerance_rad: float = 0.0  # the controller's default goal tolerance (0: none)
     stop_error_m: float = 0.004  # std of where the base stops around its goal
+    # publish both cameras at the rig's own resolution (2448x2048, 1280x720) whatever the
+    # render scale: the render is enlarged (nearest), so the frames carry a driver's bytes
+    full_resolution: bool = False
     seed: int = 0
     faults: dict[str, Any] = field(default_factory=dict)
 
@@ -116,6 +119,8 @@ class DriverSimOptions:
         unknown = sorted(set(self.faults) - set(FAULTS))
         if unknown:
             raise ValueError(f"unknown fault(s) {unknown}; known: {sorted(FAULTS)}")
+        for enc in (self.camera1_encoding, self.camera2_encoding):
+            encode_colour(np.zeros((2, 2, 3), np.uint8), enc)  # a ValueError naming it
 
 
 def parse_faults(items: list[str]) -> dict[str, Any]:
@@ -199,6 +204,17 @@ def _image(a: np.ndarray, encoding: str, stamp: Time, frame: str) -> Image:
     return m
 
 
+def enlarge(a: np.ndarray, width: int, height: int) -> np.ndarray:
+    """(h, w, ...) to (height, width, ...) by nearest neighbour (a rendered frame at the
+    camera's full resolution: its bytes, not new detail)."""
+    h, w = a.shape[:2]
+    if (w, h) == (width, height):
+        return a
+    rows = (np.arange(height) * h // height).astype(np.intp)
+    cols = (np.arange(width) * w // width).astype(np.intp)
+    return np.ascontiguousarray(a[rows][:, cols])
+
+
 def encode_colour(rgb: np.ndarray, encoding: str) -> np.ndarray:
     """RGB (H, W, 3) as a driver publishes it in ``encoding``."""
     if encoding == "rgb8":
@@ -208,9 +224,13 @@ def encode_colour(rgb: np.ndarray, encoding: str) -> np.ndarray:
     if encoding == "bgra8":
         alpha = np.full((*rgb.shape[:2], 1), 255, np.uint8)
         return np.concatenate([rgb[..., ::-1], alpha], axis=2)
+    if encoding == "mono8":
+        return np.round(rgb @ np.array([0.299, 0.587, 0.114])).astype(np.uint8)
     if encoding.startswith("bayer_") and encoding.endswith("8"):
         return mosaic(rgb, encoding[len("bayer_") : -1])
-    raise ValueError(f"the simulator cannot publish {encoding!r}")
+    raise ValueError(
+        f"the simulator cannot publish {encoding!r}: rgb8, bgr8, bgra8, mono8 or bayer_*8"
+    )
 
 
 def _node_path(full: str) -> tuple[str, str]:
@@ -229,7 +249,10 @@ class DriverSim:
         rig: Rig,
         profile: DriverProfile,
         opts: DriverSimOptions,
+        published: tuple[PinholeCamera, PinholeCamera] | None = None,
     ) -> None:
+        """``published``: the cameras (1, 2) as the drivers publish them, when not the
+        rendering robot's own (``full_resolution``: the unscaled rig's)."""
         opts.check()
         self.graph, self.robot, self.rig, self.profile, self.opts = graph, robot, rig, profile, opts
         # the simulator's cameras render at any pose (a simulated robot's, see make_sim_robot)
@@ -258,6 +281,7 @@ class DriverSim:
         self._pending_triggers: list[float] = []
         self._render_cache: dict[tuple[Any, ...], Any] = {}  # the last render per camera
         self.faults: dict[str, Any] = {**FAULTS, **opts.faults}
+        self.published = published or (robot.camera1.camera, robot.camera2.camera)
         self._make_nodes()
 
     # -- nodes -----------------------------------------------------------------------------------
@@ -469,7 +493,8 @@ class DriverSim:
             x = self.base_pose(t).x
         rgb, depth = self._render1(x)
         stamp, frame = self.time.msg(t), cz.frame_id
-        cam = self.robot.camera1.camera
+        cam = self.published[0]
+        rgb, depth = enlarge(rgb, cam.width, cam.height), enlarge(depth, cam.width, cam.height)
         if self.zed.get_parameter(cz.openni_depth_mode_param).value:
             d = np.where(np.isfinite(depth), np.clip(np.round(depth * 1000), 0, 65535), 0)
             dmsg = _image(d.astype(np.uint16), "16UC1", stamp, frame)
@@ -485,9 +510,10 @@ class DriverSim:
         with self.lock:
             x = self.base_pose(t).x
             pan, tilt = self.gimbal.at(t)
-        rgb = self._render2(x, pan, tilt)
+        cam = self.published[1]
+        rgb = enlarge(self._render2(x, pan, tilt), cam.width, cam.height)
         stamp, frame = self.time.msg(t), self.c_flir.frame_id
-        self.pub_flir["camera_info"].publish(_info(self.robot.camera2.camera, stamp, frame))
+        self.pub_flir["camera_info"].publish(_info(cam, stamp, frame))
         enc = self.opts.camera2_encoding
         self.pub_flir["image"].publish(_image(encode_colour(rgb, enc), enc, stamp, frame))
 
@@ -724,9 +750,15 @@ def serve_driver_sim(
     rig = launch.load_rig_for(opts)
     scene, _ = launch.load_scene_for(opts)
     robot, _ = launch.build_devices(opts, load_robot_profile("sim"), rig, scene)
+    published = None
+    if sim_opts.full_resolution:
+        from culvert_vision.config.rig import load_rig
+
+        full = load_rig(opts.rig)
+        published = (full.camera1, full.camera2)
     stop = stop or threading.Event()
     with RosGraph(domain_id, num_threads=8) as graph:
-        sim = DriverSim(graph, robot, rig, profile, sim_opts).start()
+        sim = DriverSim(graph, robot, rig, profile, sim_opts, published).start()
         if ready is not None:
             ready.set()
         try:

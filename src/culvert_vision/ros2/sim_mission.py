@@ -12,6 +12,7 @@ robot calls went through DDS.
 from __future__ import annotations
 
 import dataclasses
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -26,6 +27,7 @@ from culvert_vision.errors import ConfigError
 from culvert_vision.ros2 import build_interfaces
 from culvert_vision.ros2.bridge import BRIDGE_NODE, SimBridge
 from culvert_vision.ros2.devices import RosRobotConfig, make_ros_robot
+from culvert_vision.ros2.drivers.transport import PROFILES_ENV
 from culvert_vision.ros2.graph import RosGraph, wait_future
 from culvert_vision.ros2.inspection import (
     INSPECTION_NODE,
@@ -230,6 +232,9 @@ def run_sim_mission(
                         "file": PROFILE_FILE,
                         "sim_time": sim_time,
                         "topics": drivers.topics(),
+                        # how frames travel: the profile's choice and the Fast DDS file used
+                        "frames_transport": drivers.transport.kind,
+                        "fastdds_profiles_file": os.environ.get(PROFILES_ENV[0]),
                     }
                     _keep_profile(Path(run_dir), drivers)
                 launch.setup_and_check(mission, ros2=ros2_meta)

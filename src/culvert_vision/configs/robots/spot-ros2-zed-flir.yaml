@@ -37,7 +37,8 @@ devices:
     backend: zed-ros2    # stereolabs/zed-ros2-wrapper
     node: /zed/zed_node
     names: "5.1"         # "4.x" for wrappers before 5.1 (rgb/image_rect_color)
-    reliability: best_effort
+    reliability: reliable   # the wrapper publishes reliable (qos_reliability: 1): a 3.7 MB
+                            # colour frame and its depth arrive whole or are re-sent
     stale_after_s: 3.0
     intrinsics_tolerance: 0.01
   camera2:
@@ -47,10 +48,24 @@ devices:
     camera_info: camera_info
     trigger: software    # needs trigger_software in the driver's parameter file (README)
     trigger_timeout_s: 5.0
+    reliability: reliable   # a triggered close-up is never lost to best effort: a 15 MB frame
+                            # is ~230 UDP fragments, one lost loses it (image_transport's
+                            # publisher is reliable, keep-last; pre-flight checks it matches)
     exposure_us: null    # a number: exposure_auto Off, then exposure_time
     gain_db: null
   lights:
     backend: none        # the robot's lights are not switched by the mission
+# How frames travel (Fast DDS; `ros2 inspect` and `ros2 bridge` write a profiles file and set
+# FASTDDS_DEFAULT_PROFILES_FILE unless you set your own). shm: driver and mission on one host
+# (the robot's computer): shared memory, segments sized for the rig's frames (the default
+# 512 kB overflows; data sharing needs bounded types, sensor_msgs/Image is not). udp: a driver
+# on another computer: socket buffers of several frames, capped by the kernel's
+# net.core.rmem_max (pre-flight says the sysctl to run when it is too small). The drivers'
+# own processes need the same file: export FASTDDS_DEFAULT_PROFILES_FILE in their launch.
+transport:
+  kind: shm
+  segment_mb: null       # null: 4 frames of the largest camera (4 x 15 MB) plus 1 MB
+  socket_buffer_mb: null # udp: null: the same
 safety:                  # thresholds of the safety checks (null: not checked)
   min_battery_percent: null
   max_step_m: null

@@ -31,9 +31,14 @@ def provide_driver_context(
     the run folder) through the app's build context ``ctx``, before the robot is built."""
     from culvert_vision.ros2.drivers.backends import RESOURCE
     from culvert_vision.ros2.drivers.common import DriverContext, GraphClock
-    from culvert_vision.ros2.drivers.config import GraphConfig
+    from culvert_vision.ros2.drivers.config import GraphConfig, parse_options
+    from culvert_vision.ros2.drivers.transport import TransportConfig
 
     g = GraphConfig()
+    profile = getattr(ctx, "profile", None)
+    transport = parse_options(
+        TransportConfig, "transport", dict(getattr(profile, "transport", None) or {})
+    )
     dctx = DriverContext(
         node=node,
         clock=GraphClock(node, sim_time=sim_time, timeout_s=g.discovery_timeout_s),
@@ -41,6 +46,7 @@ def provide_driver_context(
         discovery_timeout_s=g.discovery_timeout_s,
         match_settle_s=g.match_settle_s,
         state_dir=state_dir,
+        transport=transport,
     )
     ctx.provide(RESOURCE, dctx)
     return dctx

@@ -26,6 +26,13 @@ from rclpy.qos import (
 )
 
 from culvert_vision.mission.hardware import HardwareFault
+from culvert_vision.ros2.drivers.transport import (
+    PublisherQos,
+    TransportConfig,
+    check_publisher_qos,
+    check_socket_buffers,
+    read_sysctl,
+)
 from culvert_vision.ros2.graph import wait_future
 
 #: (device, message) -> None: where a device's warnings go (the mission journal).
@@ -134,6 +141,7 @@ class DriverContext:
     # the culvert frame, the gimbal's measured angles)
     pose_x: Callable[[], float] | None = None
     pan_tilt: Callable[[], tuple[float, float]] | None = None
+    transport: TransportConfig = field(default_factory=TransportConfig)  # the profile's
 
     def robot_x(self, device: str) -> float:
         if self.pose_x is None:
@@ -250,3 +258,50 @@ def set_parameters(
             raise HardwareFault(
                 device, f"{node_name} refused parameter {p.name} = {p.value!r}: {why}"
             )
+
+
+def publishers_qos(node: Node, topic: str) -> list[PublisherQos]:
+    """What the publishers on ``topic`` offer, from the graph's endpoint info."""
+    return [
+        PublisherQos(
+            reliable=p.qos_profile.reliability == ReliabilityPolicy.RELIABLE,
+            depth=int(p.qos_profile.depth),
+        )
+        for p in node.get_publishers_info_by_topic(topic)
+    ]
+
+
+def transport_checks(
+    ctx: DriverContext,
+    device: str,
+    topics: list[str],
+    reliability: str,
+    *,
+    triggered: bool,
+    largest_frame: int,
+) -> list[Any]:
+    """Pre-flight of a camera's frames: each topic's matched publisher against the
+    subscription's reliability, and (``transport.kind: udp``) the kernel's
+    ``net.core.rmem_max`` against the frame size; each failure says what to change."""
+    from culvert_vision.core.ports import CheckResult
+
+    setting = f"devices.{device}.reliability"
+    bad = [
+        d
+        for t in topics
+        if (
+            d := check_publisher_qos(
+                t,
+                reliability,
+                publishers_qos(ctx.node, t),
+                triggered=triggered,
+                largest_frame=largest_frame,
+                setting=setting,
+            )
+        )
+    ]
+    sock = check_socket_buffers(ctx.transport, largest_frame, read_sysctl("net.core.rmem_max"))
+    return [
+        CheckResult(f"device.{device}.qos", not bad, "; ".join(bad)),
+        CheckResult(f"device.{device}.transport", not sock, sock),
+    ]

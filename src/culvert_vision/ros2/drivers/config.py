@@ -115,7 +115,7 @@ class ZedConfig:
     depth: str | None = None
     depth_info: str | None = None
     frame_id: str = "zed_left_camera_frame_optical"  # our simulator's, when it serves this
-    reliability: Literal["best_effort", "reliable"] = "best_effort"
+    reliability: Literal["best_effort", "reliable"] = "reliable"  # the wrapper's default QoS
     stale_after_s: float = 3.0  # wall seconds without a new image: the stream is stale
     pair_timeout_s: float = 5.0  # wall seconds to wait for a colour+depth pair after settle
     intrinsics_tolerance: float = 0.01  # relative; over it: a journal warning
@@ -161,12 +161,18 @@ class SpinnakerConfig:
     exposure_param: str = "exposure_time"
     gain_auto_param: str = "gain_auto"
     gain_param: str = "gain"
-    reliability: Literal["best_effort", "reliable"] = "best_effort"
+    # reliable: a triggered close-up is never lost to best effort (image_transport publishes
+    # reliable); pre-flight refuses best effort for large triggered frames
+    reliability: Literal["best_effort", "reliable"] = "reliable"
     intrinsics_tolerance: float = 0.01
 
     def check(self) -> None:
         if self.trigger not in ("software", "none"):
             raise ValueError(f"trigger must be software or none, got {self.trigger!r}")
+        if self.reliability not in ("best_effort", "reliable"):
+            raise ValueError(
+                f"reliability must be best_effort or reliable, not {self.reliability!r}"
+            )
         _positive(self, "trigger_timeout_s", "frame_timeout_s", "exposure_us")
 
     def topic(self, what: str) -> str:

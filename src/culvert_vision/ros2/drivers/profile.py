@@ -20,6 +20,7 @@ from culvert_vision.ros2.drivers.config import (
     ZedConfig,
     parse_options,
 )
+from culvert_vision.ros2.drivers.transport import TransportConfig
 
 #: (role, backend) -> options type: the ROS 2 driver backends (registered in app/devices.py).
 DRIVER_BACKENDS: dict[tuple[str, str], type] = {
@@ -46,6 +47,7 @@ class DriverProfile:
     source: str = ""  # the profile's YAML text (kept in the run folder)
     path: str = ""
     graph: GraphConfig = field(default_factory=GraphConfig)
+    transport: TransportConfig = field(default_factory=TransportConfig)
 
     def topics(self) -> list[str]:
         """Every topic the mission's driver devices use (for a recorder: the mission's)."""
@@ -90,7 +92,10 @@ def driver_profile(profile: Any) -> DriverProfile | None:
         import yaml
 
         text = yaml.safe_dump(profile.model_dump(), sort_keys=False)
-    return DriverProfile(profile.name, profile.clock, devices, text, profile.source)
+    transport = parse_options(TransportConfig, f"{where}: transport", dict(profile.transport))
+    return DriverProfile(
+        profile.name, profile.clock, devices, text, profile.source, transport=transport
+    )
 
 
 def load_driver_profile(name_or_path: str | Path) -> DriverProfile:

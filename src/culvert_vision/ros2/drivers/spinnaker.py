@@ -33,12 +33,14 @@ from culvert_vision.ros2.drivers.common import (
     Stream,
     sensor_qos,
     set_parameters,
+    transport_checks,
     wait_matched,
     wait_service,
     wait_until,
 )
 from culvert_vision.ros2.drivers.config import SpinnakerConfig
 from culvert_vision.ros2.drivers.images import to_rgb
+from culvert_vision.ros2.drivers.transport import frame_bytes
 from culvert_vision.ros2.drivers.zed import IntrinsicsWatch, image_pixels
 
 _PARAM_TIMEOUT_S = 10.0
@@ -141,6 +143,26 @@ class SpinnakerCamera2:
     @property
     def camera(self) -> PinholeCamera:
         return self.intrinsics.camera(self.info.latest())
+
+    def largest_frame(self) -> int:
+        """Bytes of one close-up: the driver's resolution when its camera_info came, else the
+        rig's, as ``bgr8`` (the largest encoding a Blackfly publishes)."""
+        info = self.info.latest()
+        cam = self.rig.camera2
+        w, h = (int(info.width), int(info.height)) if info is not None else (cam.width, cam.height)
+        return max(frame_bytes(w, h, "bgr8"), frame_bytes(cam.width, cam.height, "bgr8"))
+
+    def preflight(self) -> list[Any]:
+        """The image publisher's QoS against the subscription (a triggered close-up is never
+        subscribed best effort) and the transport's buffers against the frame size."""
+        return transport_checks(
+            self.ctx,
+            self.name,
+            [self.image.topic],
+            self.cfg.reliability,
+            triggered=self.cfg.trigger == "software",
+            largest_frame=self.largest_frame(),
+        )
 
     def _first_after(self, t_min_ns: int) -> Image | None:
         with self.image.cond:

@@ -22,7 +22,13 @@ from culvert_vision.geometry.camera import PinholeCamera
 from culvert_vision.geometry.rig import Rig
 from culvert_vision.mission.hardware import HardwareFault
 from culvert_vision.perception.observation import Camera1Frame
-from culvert_vision.ros2.drivers.common import DriverContext, Stream, sensor_qos, wait_until
+from culvert_vision.ros2.drivers.common import (
+    DriverContext,
+    Stream,
+    sensor_qos,
+    transport_checks,
+    wait_until,
+)
 from culvert_vision.ros2.drivers.config import ZedConfig
 from culvert_vision.ros2.drivers.images import (
     DEPTH_ENCODINGS,
@@ -156,7 +162,17 @@ class ZedCamera1:
         if cam is not None:
             chk = compare_intrinsics(cam, self.rig.camera1)
             out.append(CheckResult("device.camera1.intrinsics", True, chk.message))
-        return out
+        rig = self.rig.camera1
+        w, h = (cam.width, cam.height) if cam is not None else (rig.width, rig.height)
+        largest = max(w * h, rig.width * rig.height) * 4  # bgra8 colour, 32FC1 depth
+        return out + transport_checks(
+            self.ctx,
+            self.name,
+            [s.topic for s in self.streams.values()],
+            self.cfg.reliability,
+            triggered=False,
+            largest_frame=largest,
+        )
 
     # -- data ------------------------------------------------------------------------------------
     @property
