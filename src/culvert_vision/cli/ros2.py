@@ -255,6 +255,12 @@ def bridge_cmd(
     camera2_encoding: str = typer.Option(
         "bayer_rggb8", "--camera2-encoding", help="With --profile: bayer_rggb8, bgr8, rgb8, mono8."
     ),
+    control_msgs: str | None = typer.Option(
+        None,
+        "--control-msgs",
+        help="With --profile: the simulated controller's distribution (humble, jazzy, kilted; "
+        "default: the profile's devices.pan_tilt.control_msgs).",
+    ),
 ) -> None:
     """Serve a simulated robot on the ROS 2 graph until interrupted: cameras, depth,
     odometry, /clock out; MoveAxial, gimbal trajectories, lights in. With --profile, as the
@@ -284,7 +290,7 @@ def bridge_cmd(
                 "full_resolution": full_resolution,
                 "camera2_encoding": camera2_encoding,
             }
-            _serve_drivers(opts, profile, sim_opts, dom, stop)
+            _serve_drivers(opts, profile, sim_opts, dom, stop, control_msgs)
             return
         console().print(
             f"simulator bridge for {scene} (seed {seed}) on ROS domain {dom}; Ctrl-C stops it"
@@ -298,13 +304,17 @@ def _serve_drivers(
     sim: dict[str, Any],
     domain_id: int,
     stop: threading.Event,
+    control_msgs: str | None = None,
 ) -> None:
     """``ros2 bridge --profile``: the simulated robot as the vendors' drivers."""
+    from culvert_vision.ros2 import build_interfaces
     from culvert_vision.ros2.driver_sim import DriverSimOptions, parse_faults, serve_driver_sim
     from culvert_vision.ros2.drivers.profile import load_driver_profile
 
     prof = load_driver_profile(profile)
     _install_transport(profile, opts.rig)
+    if "pan_tilt" in prof.devices:  # the simulated controller speaks one generation
+        build_interfaces.use_control_msgs(control_msgs or prof.config("pan_tilt").control_msgs)
     sim_opts = DriverSimOptions(**{**sim, "faults": parse_faults(sim["faults"])})
     sim_opts.check()
     rate = sim_opts.rate

@@ -234,6 +234,11 @@ def run_sim_mission(
                         "topics": drivers.topics(),
                         # how frames travel: the profile's choice and the Fast DDS file used
                         "frames_transport": drivers.transport.kind,
+                        "control_msgs": (
+                            drivers.config("pan_tilt").control_msgs
+                            if "pan_tilt" in drivers.devices
+                            else None
+                        ),
                         "fastdds_profiles_file": os.environ.get(PROFILES_ENV[0]),
                     }
                     _keep_profile(Path(run_dir), drivers)

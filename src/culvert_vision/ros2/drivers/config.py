@@ -194,8 +194,16 @@ class JtcConfig:
     goal_tolerance_rad: float | None = None  # None: the controller's configured default
     reached_tolerance_rad: float = 0.01  # joint_states this close to the target: reached
     timeout_s: float = 10.0  # wall seconds beyond the trajectory's duration
+    # the controller's ROS 2 distribution: its control_msgs generation (humble and jazzy
+    # speak 4.x/5.x, the same FollowJointTrajectory; kilted and rolling 6.x, which differs)
+    control_msgs: Literal["humble", "jazzy", "kilted"] = "jazzy"
 
     def check(self) -> None:
+        if self.control_msgs not in ("humble", "jazzy", "kilted"):
+            raise ValueError(
+                f"control_msgs must be humble, jazzy or kilted (the controller's ROS 2 "
+                f"distribution; rolling speaks kilted's), got {self.control_msgs!r}"
+            )
         if len(self.joints) != 2 or not all(isinstance(j, str) and j for j in self.joints):
             raise ValueError(f"joints must be [pan_joint, tilt_joint], got {list(self.joints)}")
         _positive(self, "min_duration_s", "reached_tolerance_rad", "timeout_s")

@@ -77,6 +77,8 @@ class JtcPanTilt:
         self._angles_ns = 0
         self._angles_wall = 0.0
         self._previous: tuple[float, float] | None = None  # the sample before _angles
+        # the generation the profile names, before control_msgs is imported (one a process)
+        build_interfaces.use_control_msgs(self.cfg.control_msgs)
         self.Action = build_interfaces.load_actions("control_msgs").FollowJointTrajectory
 
     @property
@@ -101,13 +103,17 @@ class JtcPanTilt:
             self._sub = node.create_subscription(
                 JointState, cfg.joint_states, self._on_joints, state_qos()
             )
-        wait_service(
-            self._client,
-            self.name,
-            cfg.action,
-            self.ctx.discovery_timeout_s,
-            self.ctx.match_settle_s,
-        )
+        try:
+            wait_service(
+                self._client,
+                self.name,
+                cfg.action,
+                self.ctx.discovery_timeout_s,
+                self.ctx.match_settle_s,
+            )
+        except HardwareFault:
+            self._raise_if_other_generation()
+            raise
         wait_until(
             self.cond,
             lambda: self._angles,
@@ -116,6 +122,35 @@ class JtcPanTilt:
             f"no {cfg.joint_states} naming {list(cfg.joints)}",
         )
         self._connected = True
+
+    def _raise_if_other_generation(self) -> None:
+        """An action server that is on the graph but never matches: its FollowJointTrajectory
+        is another control_msgs generation (a Kilted controller and a Jazzy profile, or the
+        other way round). A pre-flight error naming both and the profile key to change."""
+        from culvert_vision.errors import PreflightError
+
+        topic = f"{self.cfg.action}/_action/feedback"
+        theirs = {
+            str(getattr(p, "topic_type_hash", "") or "")
+            for p in self.ctx.node.get_publishers_info_by_topic(topic)
+        } - {""}
+        ours = build_interfaces.loaded_feedback_hash()
+        if not theirs or ours in theirs:
+            return
+        known = build_interfaces.generation_hashes()
+        names = sorted({g for g, h in known.items() if h in theirs} - {"humble"}) or ["another"]
+        fix = (
+            f"set devices.pan_tilt.control_msgs: {names[0]}"
+            if names[0] != "another"
+            else "name the controller's ROS 2 distribution in devices.pan_tilt.control_msgs"
+        )
+        raise PreflightError(
+            "device.pan_tilt.control_msgs",
+            f"the controller at {self.cfg.action} speaks control_msgs {names[0]} "
+            f"(FollowJointTrajectory feedback {sorted(theirs)[0][:20]}...), the profile says "
+            f"{self.cfg.control_msgs} ({(ours or '?')[:20]}...); the two never match on the "
+            f"wire: {fix}",
+        )
 
     def disconnect(self) -> None:
         if self._client is not None:
