@@ -36,7 +36,8 @@ ALLOWED: dict[str, set[str]] = {
     "report": _CORE | {"runfolder", "condition"},
     "archive": _CORE | {"runfolder", "condition", "report"},
     "export": _CORE | {"runfolder"},  # run folders for other tools (MCAP for Foxglove)
-    "ros2": _CORE | {"mission", "planning", "perception", "runfolder", "report", "app"},
+    # (robots: the pure safety checks the driver clients share with the SDK base)
+    "ros2": _CORE | {"mission", "planning", "perception", "runfolder", "report", "app", "robots"},
     # the composition root wires every adapter (their factories import them locally)
     "app": _CORE
     | {"perception", "planning", "vlm", "runfolder", "mission", "sim", "robots", "ros2"},

@@ -124,6 +124,7 @@ def sim(interfaces: None, tmp_path_factory: pytest.TempPathFactory) -> Iterator[
                 spot_lease_lost=False,
                 camera1_stop_at_goal=0,
                 spot_lease_lost_at_goal=0,
+                odometry_reset_at_m=0.0,
             )
             assert wait_future(reset_cli.call_async(Trigger.Request()), 10, "reset").success
 
@@ -538,6 +539,23 @@ def test_driver_that_dies_mid_mission(sim: Sim, tmp_path: Path) -> None:
         dying.stop()
     sim.reset()
     _resume_completes(sim, res.run_dir)
+
+
+def test_odometry_that_jumps_back_is_a_fault_and_the_run_resumes(sim: Sim, tmp_path: Path) -> None:
+    """spot_ros2 restarts while the robot walks (past 2.5 m): its odometry begins again at
+    its origin. A fault, the safe state, the culvert frame re-anchored where the robot was,
+    and the run resumes with its positions in the same frame."""
+    sim.reset()
+    sim.set_params(odometry_reset_at_m=2.5)
+    res = _run(sim.profile, tmp_path, DOMAIN)
+    msg = _assert_faulted_safely(res.run_dir, "base", "odometry jumped", "resume the run")
+    assert "re-anchored at x = 2." in msg, msg
+    anchor = json.loads((res.run_dir / "base-anchor.json").read_text())
+    assert "driver restarted" in anchor["reanchored"]["why"]
+    _resume_completes(sim, res.run_dir)
+    j = _journal(res.run_dir)
+    xs = [e["event"]["frame"]["x_m"] for e in j if e["type"] == "observation"]
+    assert xs[-1] == pytest.approx(5.0, abs=0.05), xs  # the second waypoint where it belongs
 
 
 def test_renamed_namespaces_need_no_code_change(tmp_path: Path, interfaces: None) -> None:

@@ -215,6 +215,7 @@ DEVICE_BACKENDS: Mapping[tuple[str, str], DeviceFactory] = MappingProxyType(
         ("camera2", "sim"): _sim_camera2,
         ("base", "spot-ros2"): _ros2_driver,
         ("pan_tilt", "jtc"): _ros2_driver,
+        ("pan_tilt", "flir-ptu"): _ros2_driver,
         ("camera1", "zed-ros2"): _ros2_driver,
         ("camera2", "spinnaker-ros2"): _ros2_driver,
         ("lights", "none"): _no_lights,

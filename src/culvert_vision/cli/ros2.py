@@ -313,8 +313,11 @@ def _serve_drivers(
 
     prof = load_driver_profile(profile)
     _install_transport(profile, opts.rig)
-    if "pan_tilt" in prof.devices:  # the simulated controller speaks one generation
-        build_interfaces.use_control_msgs(control_msgs or prof.config("pan_tilt").control_msgs)
+    from culvert_vision.ros2.sim_mission import control_msgs_of
+
+    gen = control_msgs or control_msgs_of(prof)
+    if gen is not None:  # a simulated joint_trajectory_controller speaks one generation
+        build_interfaces.use_control_msgs(gen)
     sim_opts = DriverSimOptions(**{**sim, "faults": parse_faults(sim["faults"])})
     sim_opts.check()
     rate = sim_opts.rate

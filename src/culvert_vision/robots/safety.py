@@ -14,6 +14,8 @@ seconds, percent of battery); positions are axial positions ``x`` in the culvert
 * :func:`check_battery`: the battery is above a threshold (pre-flight, return-to-portal), as
   a :class:`~culvert_vision.core.ports.CheckResult`.
 * :func:`move_timeout_s`: how long a move may take before it counts as stalled.
+* :func:`check_odometry_continuity`: odometry that jumps (back to its origin when the driver
+  restarts, or its stamps going back) further than the robot can move between two samples.
 """
 
 from __future__ import annotations
@@ -26,10 +28,12 @@ from culvert_vision.core.ports import CheckResult
 __all__ = [
     "AxialMoveBound",
     "AxisHoldCheck",
+    "OdometryContinuity",
     "ProgressCheck",
     "bound_axial_move",
     "check_axis_hold",
     "check_battery",
+    "check_odometry_continuity",
     "check_progress",
     "clamp_axial_target",
     "expected_progress_m",
@@ -251,3 +255,56 @@ def move_timeout_s(
     d = abs(_finite("distance_m", distance_m))
     v = _positive("speed_m_s", speed_m_s)
     return _positive("factor", factor) * d / v + _non_negative("overhead_s", overhead_s)
+
+
+@dataclass(frozen=True)
+class OdometryContinuity:
+    """Whether two consecutive odometry samples can be the same robot's motion."""
+
+    ok: bool
+    jump_m: float  # how far the position moved between the samples
+    allowed_m: float  # how far it could have moved in their time
+    dt_s: float  # the stamps' difference (negative: they went back)
+    detail: str  # why not, naming the numbers ('' when ok)
+
+
+def check_odometry_continuity(
+    prev_xy: tuple[float, float],
+    prev_t_s: float,
+    xy: tuple[float, float],
+    t_s: float,
+    max_speed_m_s: float,
+    *,
+    tolerance_m: float = 0.15,
+) -> OdometryContinuity:
+    """Odometry positions (m, its own frame) at stamps (s): a sample further from the one
+    before than ``max_speed_m_s`` times their time apart plus ``tolerance_m`` (noise, a
+    correction of the filter), or stamped before it, is not motion: a driver restart (its
+    odometry starts again at its origin), a clock reset, or another robot's odometry."""
+    x0, y0 = _finite("previous x", prev_xy[0]), _finite("previous y", prev_xy[1])
+    x1, y1 = _finite("x", xy[0]), _finite("y", xy[1])
+    speed = _positive("max_speed_m_s", max_speed_m_s)
+    tol = _non_negative("tolerance_m", tolerance_m)
+    dt = _finite("t_s", t_s) - _finite("prev_t_s", prev_t_s)
+    jump = math.hypot(x1 - x0, y1 - y0)
+    allowed = tol + speed * max(dt, 0.0)
+    if dt < 0:
+        return OdometryContinuity(
+            False,
+            jump,
+            allowed,
+            dt,
+            f"odometry stamps went back {-dt:.3f} s (from {prev_t_s:.3f} to {t_s:.3f} s): the "
+            "driver or its clock restarted",
+        )
+    if jump > allowed:
+        return OdometryContinuity(
+            False,
+            jump,
+            allowed,
+            dt,
+            f"odometry jumped {jump:.2f} m in {dt:.3f} s, from ({x0:.2f}, {y0:.2f}) to "
+            f"({x1:.2f}, {y1:.2f}) m (at most {allowed:.2f} m is motion): the driver restarted "
+            "and its odometry began again at its origin",
+        )
+    return OdometryContinuity(True, jump, allowed, dt, "")

@@ -86,6 +86,9 @@ FAULTS: dict[str, Any] = {
     "camera1_stop_at_goal": 0,  # N > 0: the ZED stops streaming at the N-th trajectory goal
     "spot_lease_lost_at_goal": 0,  # N > 0: the lease is taken at the N-th trajectory goal
     "lateral_drift_per_m": 0.0,  # sideways error per metre walked (odometry sees it)
+    # X > 0: when the robot walks past x = X m the driver restarts (once): its odometry begins
+    # again at its origin, the robot's pose then, as spot_ros2's does after a reboot
+    "odometry_reset_at_m": 0.0,
 }
 
 SPOT_LEGS = tuple(
@@ -239,6 +242,13 @@ def _node_path(full: str) -> tuple[str, str]:
     return ("/" + "/".join(parts[:-1]) if len(parts) > 1 else "/"), parts[-1]
 
 
+def _relative(p: Pose2, origin: Pose2) -> Pose2:
+    """World pose ``p`` in a frame whose origin is the world pose ``origin``."""
+    c, s = math.cos(origin.yaw), math.sin(origin.yaw)
+    dx, dy = p.x - origin.x, p.y - origin.y
+    return Pose2(c * dx + s * dy, -s * dx + c * dy, wrap(p.yaw - origin.yaw))
+
+
 class DriverSim:
     """The simulated ``robot`` served as the drivers of ``profile`` on ``graph``."""
 
@@ -277,6 +287,7 @@ class DriverSim:
         self.gimbal = _Segment((0.0, 0.0), (0.0, 0.0), 0.0, 0.0)
         self.claimed = self.powered = self.standing = False
         self.goals = 0
+        self.odom_origin = Pose2(0.0, 0.0, 0.0)  # where odometry's frame starts, in the world
         self._stop_walk = threading.Event()
         self._pending_triggers: list[float] = []
         self._render_cache: dict[tuple[Any, ...], Any] = {}  # the last render per camera
@@ -327,8 +338,22 @@ class DriverSim:
             callback_group=grp,
         )
 
-        # joint_trajectory_controller
+        self._make_gimbal()
+        self._make_cameras()
+
+    def _make_gimbal(self) -> None:
+        g, grp = self.graph, self.group
         cg = self.c_gimbal
+        if self.profile.devices["pan_tilt"].backend == "flir-ptu":
+            # flir_ptu_driver: node ptu_driver in the command's namespace, depth-1 topics
+            ns, _ = _node_path(cg.cmd)
+            self.ptu = g.create_node("ptu_driver", namespace=ns or "/")
+            self.pub_joints = self.ptu.create_publisher(JointState, cg.joint_states, 1)
+            self.ptu.create_subscription(
+                JointState, cg.cmd, self._on_ptu_cmd, 1, callback_group=grp
+            )
+            return
+        # joint_trajectory_controller
         ns, name = _node_path(cg.action.rsplit("/", 1)[0] or "/gimbal_controller")
         self.jtc = g.create_node(name, namespace=ns)
         self.pub_joints = self.jtc.create_publisher(JointState, cg.joint_states, 10)
@@ -344,6 +369,8 @@ class DriverSim:
             callback_group=grp,
         )
 
+    def _make_cameras(self) -> None:
+        g = self.graph
         # ZED
         cz = self.c_zed
         ns, name = _node_path(cz.node)
@@ -413,6 +440,7 @@ class DriverSim:
         with self.lock:
             t = self.time.now()
             self.base = _Segment((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), t, t)
+            self.odom_origin = Pose2(0.0, 0.0, 0.0)
             self.gimbal = _Segment((0.0, 0.0), (0.0, 0.0), t, t)
             self.claimed = self.powered = self.standing = False
             self._pending_triggers.clear()
@@ -439,7 +467,12 @@ class DriverSim:
     def _publish_state(self, t: float) -> None:
         cb, cg = self.c_base, self.c_gimbal
         with self.lock:
-            p = self.base_pose(t)
+            world = self.base_pose(t)
+            at = float(self.faults["odometry_reset_at_m"])
+            if at > 0 and world.x >= at:
+                self.faults["odometry_reset_at_m"] = 0.0  # a driver restarts once
+                self.odom_origin = world
+            p = _relative(world, self.odom_origin)  # in odometry's own frame
             pan, tilt = self.gimbal.at(t)
         stamp = self.time.msg(t)
         prefix = cb.spot_name.strip("/") + "/" if cb.spot_name.strip("/") else ""
@@ -728,6 +761,26 @@ class DriverSim:
 
     def _slew(self) -> float:
         return self.rig.slew_rad_s
+
+    # -- FLIR PTU ------------------------------------------------------------------------------
+    def _on_ptu_cmd(self, msg: JointState) -> None:
+        """flir_ptu_driver's cmdCallback: position [pan, tilt] by order (two or ignored),
+        velocity [pan, tilt] rad/s (else its default); the unit moves there at that speed
+        and stops at its limits (``limits_enabled``)."""
+        if len(msg.position) != 2:
+            return  # the driver logs "wrong number of position elements" and does nothing
+        speed = float(max(msg.velocity)) if len(msg.velocity) == 2 else self._slew()
+        speed = speed if speed > 0 else self._slew()
+        (plo, phi), (tlo, thi) = self._limits()
+        target = (
+            min(max(float(msg.position[0]), plo), phi),
+            min(max(float(msg.position[1]), tlo), thi),
+        )
+        t0 = self.time.now()
+        with self.lock:
+            cur = self.gimbal.at(t0)
+            swing = max(abs(target[0] - cur[0]), abs(target[1] - cur[1]))
+            self.gimbal = _Segment(cur, target, t0, t0 + swing / speed)
 
 
 def serve_driver_sim(

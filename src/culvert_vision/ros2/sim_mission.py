@@ -234,11 +234,7 @@ def run_sim_mission(
                         "topics": drivers.topics(),
                         # how frames travel: the profile's choice and the Fast DDS file used
                         "frames_transport": drivers.transport.kind,
-                        "control_msgs": (
-                            drivers.config("pan_tilt").control_msgs
-                            if "pan_tilt" in drivers.devices
-                            else None
-                        ),
+                        "control_msgs": control_msgs_of(drivers),
                         "fastdds_profiles_file": os.environ.get(PROFILES_ENV[0]),
                     }
                     _keep_profile(Path(run_dir), drivers)
@@ -375,6 +371,12 @@ def _driver_robot(mission: Any, node: Any, sim_time: bool, run_dir: Path) -> Any
     robot = build_robot(mission.profile, ctx)  # clock: ros2 is the graph's (/clock or system)
     robot.on_disconnect.append(ctx.close)
     return robot
+
+
+def control_msgs_of(drivers: Any) -> str | None:
+    """The control_msgs generation a profile's pan-tilt speaks (None: no action, a PTU)."""
+    entry = drivers.devices.get("pan_tilt")
+    return None if entry is None else getattr(entry.config, "control_msgs", None)
 
 
 def _graph_sim_time(graph: RosGraph, drivers: Any) -> bool:

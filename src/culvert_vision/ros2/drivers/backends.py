@@ -1,6 +1,6 @@
 """The device factories of the ROS 2 driver backends (registered in ``app/devices.py``):
-``spot-ros2`` (base), ``jtc`` (pan-tilt), ``zed-ros2`` (camera-1), ``spinnaker-ros2``
-(camera-2).
+``spot-ros2`` (base), ``jtc`` and ``flir-ptu`` (pan-tilt), ``zed-ros2`` (camera-1),
+``spinnaker-ros2`` (camera-2).
 
 The devices of one robot share a :class:`~culvert_vision.ros2.drivers.common.DriverContext`
 (the node, the clock, the journal's warning sink, the run folder), which the ROS 2 commands
@@ -41,6 +41,10 @@ def make_device(spec: Any, ctx: Any) -> Any:
         from culvert_vision.ros2.drivers.spot_ros2 import SpotRos2Base
 
         return SpotRos2Base(dctx, ctx.rig, cfg)
+    if spec.backend == "flir-ptu":
+        from culvert_vision.ros2.drivers.ptu import PtuPanTilt
+
+        return PtuPanTilt(dctx, ctx.rig, cfg)
     if role == "pan_tilt":
         from culvert_vision.ros2.drivers.jtc import JtcPanTilt
 

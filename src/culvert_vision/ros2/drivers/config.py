@@ -210,6 +210,28 @@ class JtcConfig:
 
 
 @dataclass(frozen=True)
+class PtuConfig:
+    """The pan-tilt on a FLIR PTU through ``flir_ptu_driver`` (node ``/ptu/ptu_driver``):
+    commands on ``cmd``, angles on ``state`` remapped to ``/joint_states``."""
+
+    cmd: str = "/ptu/cmd"
+    joint_states: str = "/joint_states"
+    joints: tuple[str, str] = ("ptu_pan", "ptu_tilt")  # <joint_name_prefix>pan, ...tilt
+    velocity_rad_s: float | None = None  # None: the rig's slew rate
+    reached_tolerance_rad: float = 0.01  # at rest this close to the target: reached
+    settle_s: float = 0.5  # robot seconds past the swing's time before "short of it" counts
+    timeout_s: float = 10.0  # wall seconds beyond the swing's time
+
+    def check(self) -> None:
+        if len(self.joints) != 2 or not all(isinstance(j, str) and j for j in self.joints):
+            raise ValueError(f"joints must be [pan_joint, tilt_joint], got {list(self.joints)}")
+        _positive(self, "velocity_rad_s", "reached_tolerance_rad", "timeout_s")
+
+    def topics(self) -> list[str]:
+        return [self.cmd, self.joint_states]
+
+
+@dataclass(frozen=True)
 class SpotRos2Config:
     """The base through ``bdaiinstitute/spot_ros2``: ``std_srvs/Trigger`` services, the
     ``trajectory`` action (``spot_msgs/action/Trajectory`` in ``body``) and ``odometry``, all

@@ -14,26 +14,18 @@ are short of the target are all a :class:`HardwareFault`.
 from __future__ import annotations
 
 import math
-import threading
-import time
 from typing import Any
 
 from builtin_interfaces.msg import Duration
 from rclpy.action import ActionClient
-from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectoryPoint
 
 from culvert_vision.geometry.rig import Rig
 from culvert_vision.mission.hardware import HardwareFault, PanTiltCommand
 from culvert_vision.ros2 import build_interfaces
-from culvert_vision.ros2.drivers.common import (
-    DriverContext,
-    stamp_ns,
-    state_qos,
-    wait_service,
-    wait_until,
-)
+from culvert_vision.ros2.drivers.common import DriverContext, wait_service
 from culvert_vision.ros2.drivers.config import JtcConfig
+from culvert_vision.ros2.drivers.joints import JointStateWatch, deg_pair
 from culvert_vision.ros2.graph import wait_future
 
 #: control_msgs FollowJointTrajectory result codes -> names (for the fault message)
@@ -52,15 +44,6 @@ def duration_msg(seconds: float) -> Duration:
     return Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
-def joint_positions(msg: JointState, joints: tuple[str, str]) -> tuple[float, float] | None:
-    """(pan, tilt) from a JointState that names both joints (other joints are ignored:
-    ``/joint_states`` carries the whole robot's), else None."""
-    pos = dict(zip(msg.name, msg.position, strict=False))
-    if joints[0] not in pos or joints[1] not in pos:
-        return None
-    return float(pos[joints[0]]), float(pos[joints[1]])
-
-
 class JtcPanTilt:
     """:class:`~culvert_vision.mission.hardware.PanTilt` over a joint_trajectory_controller."""
 
@@ -71,12 +54,7 @@ class JtcPanTilt:
         self.cfg = config or JtcConfig()
         self._connected = False
         self._client: Any = None
-        self._sub: Any = None
-        self.cond = threading.Condition()
-        self._angles: tuple[float, float] | None = None
-        self._angles_ns = 0
-        self._angles_wall = 0.0
-        self._previous: tuple[float, float] | None = None  # the sample before _angles
+        self.joints = JointStateWatch(ctx, self.name, self.cfg.joint_states, self.cfg.joints)
         # the generation the profile names, before control_msgs is imported (one a process)
         build_interfaces.use_control_msgs(self.cfg.control_msgs)
         self.Action = build_interfaces.load_actions("control_msgs").FollowJointTrajectory
@@ -85,24 +63,12 @@ class JtcPanTilt:
     def limits_rad(self) -> tuple[tuple[float, float], tuple[float, float]]:
         return (tuple(self.rig.pan_limits_rad), tuple(self.rig.tilt_limits_rad))  # type: ignore[return-value]
 
-    def _on_joints(self, msg: JointState) -> None:
-        v = joint_positions(msg, self.cfg.joints)
-        if v is None:
-            return
-        with self.cond:
-            self._previous = self._angles
-            self._angles, self._angles_ns = v, stamp_ns(msg.header.stamp)
-            self._angles_wall = time.monotonic()
-            self.cond.notify_all()
-
     def connect(self) -> None:
         node, cfg = self.ctx.node, self.cfg
         self.ctx.clock.connect()  # with sim time: /clock first, every stamp needs it
         if self._client is None:
             self._client = ActionClient(node, self.Action, cfg.action)
-            self._sub = node.create_subscription(
-                JointState, cfg.joint_states, self._on_joints, state_qos()
-            )
+            self.joints.subscribe()
         try:
             wait_service(
                 self._client,
@@ -114,13 +80,7 @@ class JtcPanTilt:
         except HardwareFault:
             self._raise_if_other_generation()
             raise
-        wait_until(
-            self.cond,
-            lambda: self._angles,
-            self.ctx.discovery_timeout_s,
-            self.name,
-            f"no {cfg.joint_states} naming {list(cfg.joints)}",
-        )
+        self.joints.wait_first()
         self._connected = True
 
     def _raise_if_other_generation(self) -> None:
@@ -155,8 +115,8 @@ class JtcPanTilt:
     def disconnect(self) -> None:
         if self._client is not None:
             self._client.destroy()
-            self.ctx.node.destroy_subscription(self._sub)
-            self._client = self._sub = None
+            self._client = None
+        self.joints.close()
         self._connected = False
 
     @property
@@ -164,11 +124,7 @@ class JtcPanTilt:
         return self._connected
 
     def read(self) -> tuple[float, float]:
-        with self.cond:
-            v = self._angles
-        if v is None:
-            raise HardwareFault(self.name, f"no {self.cfg.joint_states} yet")
-        return v
+        return self.joints.read()
 
     def goal(self, pan: float, tilt: float, duration_s: float) -> Any:
         """The FollowJointTrajectory goal to (pan, tilt), reached ``duration_s`` after start."""
@@ -244,41 +200,20 @@ class JtcPanTilt:
         # /joint_states lag the controller's result a little: wait for angles at the target,
         # and judge "short of it" only on angles stamped a goal-time tolerance after the result.
         t_done = self.ctx.clock.now_ns()
-        t_judge = t_done + round(cfg.goal_time_tolerance_s * 1e9)
         tol = cfg.reached_tolerance_rad
-
-        def off(v: tuple[float, float]) -> float:
-            return max(abs(v[0] - pan), abs(v[1] - tilt))
-
-        def judged() -> tuple[bool, tuple[float, float]] | None:
-            # judged on a gimbal at rest: two samples in a row that agree (one taken while it
-            # still swept through the target, seen late on a loaded link, is not "reached")
-            v, u = self._angles, self._previous
-            if v is None or u is None or self._angles_ns < t_done:
-                return None
-            if max(abs(v[0] - u[0]), abs(v[1] - u[1])) > 0.25 * tol:
-                return None
-            if off(v) <= tol:
-                return True, v
-            return (False, v) if self._angles_ns >= t_judge else None
-
-        ok, v = wait_until(
-            self.cond,
-            judged,
-            cfg.goal_time_tolerance_s + cfg.timeout_s,
-            self.name,
-            f"no {cfg.joint_states} at the goal {target}",
+        settled_ns = self.joints.wait_at_rest(
+            (pan, tilt),
+            after_ns=t_done,
+            judge_ns=t_done + round(cfg.goal_time_tolerance_s * 1e9),
+            tolerance_rad=tol,
+            timeout_s=cfg.goal_time_tolerance_s + cfg.timeout_s,
+            what=target,
+            short=lambda v: (
+                f"{cfg.action} reported success but {cfg.joint_states} say {deg_pair(v)}, "
+                f"short of {target} (over {math.degrees(tol):.2f} deg off: a joint limit in "
+                "the URDF, or an obstruction)"
+            ),
         )
-        if not ok:
-            raise HardwareFault(
-                self.name,
-                f"{cfg.action} reported success but {cfg.joint_states} say "
-                f"({math.degrees(v[0]):.2f}, {math.degrees(v[1]):.2f}) deg, short of {target} "
-                f"(over {math.degrees(tol):.2f} deg off: a joint limit in the URDF, or an "
-                "obstruction)",
-            )
-        with self.cond:
-            settled_ns = self._angles_ns
         self.ctx.motion.settled(settled_ns)
         return PanTiltCommand(
             float(pan_rad), float(tilt_rad), pan, tilt, max(0.0, self.ctx.clock.now() - t0)

@@ -44,6 +44,16 @@ def to_culvert(p_odom: Pose2, anchor: Pose2, start_x_m: float) -> Pose2:
     return Pose2(start_x_m + c * dx + s * dy, -s * dx + c * dy, wrap(p_odom.yaw - anchor.yaw))
 
 
+def reanchor(p_odom: Pose2, p_S: Pose2, start_x_m: float) -> Pose2:
+    """The anchor under which ``p_odom`` is ``p_S`` in the culvert frame (the inverse of
+    :func:`to_culvert` for the anchor): after the driver's odometry began again at a new
+    origin, the robot's pose before the jump keeps its culvert position."""
+    yaw = wrap(p_odom.yaw - p_S.yaw)
+    c, s = math.cos(yaw), math.sin(yaw)
+    u, v = p_S.x - start_x_m, p_S.y
+    return Pose2(p_odom.x - (c * u - s * v), p_odom.y - (s * u + c * v), yaw)
+
+
 def body_goal(current_S: Pose2, x_target: float) -> Pose2:
     """The goal, in the body frame, that takes the robot from ``current_S`` to the culvert
     axis at ``x_target`` facing along +x_S (pure; the correction of drift and heading)."""

@@ -15,6 +15,7 @@ from typing import Any
 from culvert_vision.ros2.drivers.config import (
     GraphConfig,
     JtcConfig,
+    PtuConfig,
     SpinnakerConfig,
     SpotRos2Config,
     ZedConfig,
@@ -26,6 +27,7 @@ from culvert_vision.ros2.drivers.transport import TransportConfig
 DRIVER_BACKENDS: dict[tuple[str, str], type] = {
     ("base", "spot-ros2"): SpotRos2Config,
     ("pan_tilt", "jtc"): JtcConfig,
+    ("pan_tilt", "flir-ptu"): PtuConfig,
     ("camera1", "zed-ros2"): ZedConfig,
     ("camera2", "spinnaker-ros2"): SpinnakerConfig,
 }

@@ -33,6 +33,7 @@ from std_srvs.srv import Trigger
 
 from culvert_vision.geometry.rig import Rig
 from culvert_vision.mission.hardware import HardwareFault, MoveResult
+from culvert_vision.robots.safety import check_odometry_continuity
 from culvert_vision.ros2 import build_interfaces
 from culvert_vision.ros2.drivers.common import (
     DriverContext,
@@ -48,6 +49,7 @@ from culvert_vision.ros2.drivers.planar import (
     body_goal,
     goal_duration_s,
     pose_of,
+    reanchor,
     to_culvert,
     wrap,
 )
@@ -71,6 +73,7 @@ class SpotRos2Base:
         self._previous: Odometry | None = None  # the sample before _odom
         self._odom_wall = 0.0
         self._anchor: Pose2 | None = None
+        self._odom_fault: str | None = None  # odometry that jumped: the mission must stop
         self._entities: list[Any] = []
         self.clients: dict[str, Any] = {}
         self._action: Any = None
@@ -79,8 +82,11 @@ class SpotRos2Base:
     # -- odometry --------------------------------------------------------------------------------
     def _on_odom(self, msg: Odometry) -> None:
         with self.cond:
-            self._previous, self._odom, self._odom_wall = self._odom, msg, time.monotonic()
-            anchor = self._anchor
+            prev, anchor = self._odom, self._anchor
+            if prev is not None and anchor is not None and self._odom_fault is None:
+                self._check_continuity(prev, msg, anchor)
+                anchor = self._anchor
+            self._previous, self._odom, self._odom_wall = prev, msg, time.monotonic()
             self.cond.notify_all()
         if anchor is not None and self._pub is not None:
             self._pub.publish(self._culvert_odom(msg, anchor))
@@ -96,7 +102,48 @@ class SpotRos2Base:
         out.pose.pose.orientation.w = math.cos(p.yaw / 2.0)
         return out
 
+    def _check_continuity(self, prev: Odometry, msg: Odometry, anchor: Pose2) -> None:
+        """A sample the robot cannot have moved to from the one before (a driver restart
+        begins its odometry again at its origin) latches a fault, and the culvert frame is
+        re-anchored so that the robot keeps the position it had before the jump (it does not
+        move while its driver restarts): the run folder's anchor is replaced, so a resume goes
+        on in the same culvert frame. Called with ``cond`` held."""
+        chk = check_odometry_continuity(
+            (prev.pose.pose.position.x, prev.pose.pose.position.y),
+            stamp_ns(prev.header.stamp) * 1e-9,
+            (msg.pose.pose.position.x, msg.pose.pose.position.y),
+            stamp_ns(msg.header.stamp) * 1e-9,
+            3.0 * max(self.speed_m_s, 0.1),  # a robot walks at most this fast
+        )
+        if chk.ok:
+            return
+        before_S = self._extrapolated_S(prev, msg, anchor)
+        self._anchor = reanchor(pose_of(msg), before_S, self.cfg.start_x_m)
+        self._write_anchor(msg, self._anchor, reset=chk.detail)
+        self._odom_fault = (
+            f"{self.cfg.name('odometry')}: {chk.detail}; stopped. The culvert frame was "
+            f"re-anchored at x = {before_S.x:.2f} m, where the robot was: resume the run"
+        )
+
+    def _extrapolated_S(self, prev: Odometry, msg: Odometry, anchor: Pose2) -> Pose2:
+        """Where the robot was at ``msg``'s stamp, in the culvert frame: the last good sample
+        moved on at the velocity of the two last good ones (a walking robot keeps walking
+        while its driver restarts)."""
+        p1 = to_culvert(pose_of(prev), anchor, self.cfg.start_x_m)
+        pp = self._previous
+        if pp is None:
+            return p1
+        p0 = to_culvert(pose_of(pp), anchor, self.cfg.start_x_m)
+        t0, t1 = stamp_ns(pp.header.stamp), stamp_ns(prev.header.stamp)
+        t2 = stamp_ns(msg.header.stamp)
+        if t1 <= t0 or t2 <= t1:
+            return p1
+        f = (t2 - t1) / (t1 - t0)
+        return Pose2(p1.x + f * (p1.x - p0.x), p1.y + f * (p1.y - p0.y), p1.yaw)
+
     def _check_odom_fresh(self) -> None:
+        if self._odom_fault is not None:
+            raise HardwareFault(self.name, self._odom_fault)
         age = time.monotonic() - self._odom_wall
         if self._odom is None or age > self.cfg.stale_after_s:
             raise HardwareFault(
@@ -208,21 +255,28 @@ class SpotRos2Base:
             m = self._odom
         assert m is not None
         p = pose_of(m)
-        if path is not None:
-            from culvert_vision.runfolder.atomic import atomic_write_json
-
-            atomic_write_json(
-                path,
-                {
-                    "odometry": self.cfg.name("odometry"),
-                    "frame_id": m.header.frame_id,
-                    "x": p.x,
-                    "y": p.y,
-                    "yaw": p.yaw,
-                    "start_x_m": self.cfg.start_x_m,
-                },
-            )
+        self._write_anchor(m, p)
         return p
+
+    def _write_anchor(self, m: Odometry, anchor: Pose2, reset: str | None = None) -> None:
+        """Keep the culvert frame's anchor in the run folder (for a resume); ``reset``: why it
+        was moved (odometry that jumped), kept beside it."""
+        d = self.ctx.state_dir
+        if d is None:
+            return
+        from culvert_vision.runfolder.atomic import atomic_write_json
+
+        doc: dict[str, Any] = {
+            "odometry": self.cfg.name("odometry"),
+            "frame_id": m.header.frame_id,
+            "x": anchor.x,
+            "y": anchor.y,
+            "yaw": anchor.yaw,
+            "start_x_m": self.cfg.start_x_m,
+        }
+        if reset is not None:
+            doc["reanchored"] = {"why": reset, "stamp_s": stamp_ns(m.header.stamp) * 1e-9}
+        atomic_write_json(Path(d) / ANCHOR_FILE, doc)
 
     def preflight(self) -> list[Any]:
         """Odometry alive (claim, power and stand were checked at connect)."""

@@ -1,0 +1,73 @@
+# A Spot with a ZED 2i and a Blackfly S close-up camera on a FLIR PTU (D46/E46) pan-tilt, on the
+# vendors' own ROS 2 drivers with their default names (spot-ros2-zed-flir with the PTU's driver
+# in place of a ros2_control joint_trajectory_controller). A field team edits names here, never in code:
+# every topic, service, action, parameter, joint and frame the mission uses is below (relative
+# names are under the device's node or namespace; a leading / makes a name absolute).
+name: spot-ros2-zed-ptu
+description: >-
+  spot_ros2 (no spot_name), zed-ros2-wrapper >= 5.1 (camera_name zed), spinnaker_camera_driver
+  (node flir_camera, software trigger), flir_ptu_driver (node /ptu/ptu_driver, state remapped to
+  /joint_states as its launch file does).
+clock: ros2   # the graph's: a simulator's /clock when one is published, else the system's
+devices:
+  base:
+    backend: spot-ros2   # bdaiinstitute/spot_ros2
+    spot_name: ""        # empty: claim, power_on, stand, stop, trajectory, odometry at the root
+    claim: claim
+    power_on: power_on
+    stand: stand
+    stop: stop
+    trajectory: trajectory       # spot_msgs/action/Trajectory, goals in body
+    odometry: odometry           # nav_msgs/Odometry odom -> body (preferred_odom_frame: odom)
+    body_frame: body             # spot_ros2 aborts any other frame
+    culvert_odometry: /culvert/odom   # odometry republished into the culvert frame
+    culvert_frame: culvert
+    speed_m_s: null              # null: the rig's base speed
+    precise_positioning: true
+    position_tolerance_m: 0.03
+    lateral_tolerance_m: 0.05
+    stall_s: 4.0                 # a goal under which odometry does not move: stop, fault
+  pan_tilt:
+    backend: flir-ptu    # ros-drivers/flir_ptu: JointState commands, no goal or result
+    cmd: /ptu/cmd        # position [pan, tilt] rad and velocity [pan, tilt] rad/s, by order
+    joint_states: /joint_states      # the driver's ~state, remapped by its launch file
+    joints: [ptu_pan, ptu_tilt]      # <joint_name_prefix>pan, tilt (prefix ptu_)
+    velocity_rad_s: null         # null: the rig's slew rate
+    reached_tolerance_rad: 0.01  # at rest further than this from the target: a fault
+  camera1:
+    backend: zed-ros2    # stereolabs/zed-ros2-wrapper
+    node: /zed/zed_node
+    names: "5.1"         # "4.x" for wrappers before 5.1 (rgb/image_rect_color)
+    reliability: reliable   # the wrapper publishes reliable (qos_reliability: 1): a 3.7 MB
+                            # colour frame and its depth arrive whole or are re-sent
+    stale_after_s: 3.0
+    intrinsics_tolerance: 0.01
+  camera2:
+    backend: spinnaker-ros2   # ros-drivers/flir_camera_driver
+    node: /flir_camera
+    image: image_raw
+    camera_info: camera_info
+    trigger: software    # needs trigger_software in the driver's parameter file (README)
+    trigger_timeout_s: 5.0
+    reliability: reliable   # a triggered close-up is never lost to best effort: a 15 MB frame
+                            # is ~230 UDP fragments, one lost loses it (image_transport's
+                            # publisher is reliable, keep-last; pre-flight checks it matches)
+    exposure_us: null    # a number: exposure_auto Off, then exposure_time
+    gain_db: null
+  lights:
+    backend: none        # the robot's lights are not switched by the mission
+# How frames travel (Fast DDS; `ros2 inspect` and `ros2 bridge` write a profiles file and set
+# FASTDDS_DEFAULT_PROFILES_FILE unless you set your own). shm: driver and mission on one host
+# (the robot's computer): shared memory, segments sized for the rig's frames (the default
+# 512 kB overflows; data sharing needs bounded types, sensor_msgs/Image is not). udp: a driver
+# on another computer: socket buffers of several frames, capped by the kernel's
+# net.core.rmem_max (pre-flight says the sysctl to run when it is too small). The drivers'
+# own processes need the same file: export FASTDDS_DEFAULT_PROFILES_FILE in their launch.
+transport:
+  kind: shm
+  segment_mb: null       # null: 4 frames of the largest camera (4 x 15 MB) plus 1 MB
+  socket_buffer_mb: null # udp: null: the same
+safety:                  # thresholds of the safety checks (null: not checked)
+  min_battery_percent: null
+  max_step_m: null
+  max_slip_m: null
