@@ -312,7 +312,10 @@ def _serve_drivers(
     from culvert_vision.ros2.drivers.profile import load_driver_profile
 
     prof = load_driver_profile(profile)
-    _install_transport(profile, opts.rig)
+    if sim.get("full_resolution"):
+        # frames of a driver's size need the profile's transport; the scaled-down frames of a
+        # rehearsal keep Fast DDS's defaults (as a team's own drivers would, unconfigured)
+        _install_transport(profile, opts.rig)
     from culvert_vision.ros2.sim_mission import control_msgs_of
 
     gen = control_msgs or control_msgs_of(prof)
