@@ -86,6 +86,9 @@ FAULTS: dict[str, Any] = {
     "camera1_stop_at_goal": 0,  # N > 0: the ZED stops streaming at the N-th trajectory goal
     "spot_lease_lost_at_goal": 0,  # N > 0: the lease is taken at the N-th trajectory goal
     "lateral_drift_per_m": 0.0,  # sideways error per metre walked (odometry sees it)
+    # X > 0: when the robot walks past x = X m the driver restarts (once): its odometry begins
+    # again at its origin, the robot's pose then, as spot_ros2's does after a reboot
+    "odometry_reset_at_m": 0.0,
 }
 
 SPOT_LEGS = tuple(
@@ -107,6 +110,9 @@ class DriverSimOptions:
     openni_depth_mode: bool = False  # the ZED's depth in 16UC1 mm instead of 32FC1 m
     jtc_goal_tolerance_rad: float = 0.0  # the controller's default goal tolerance (0: none)
     stop_error_m: float = 0.004  # std of where the base stops around its goal
+    # publish both cameras at the rig's own resolution (2448x2048, 1280x720) whatever the
+    # render scale: the render is enlarged (nearest), so the frames carry a driver's bytes
+    full_resolution: bool = False
     seed: int = 0
     faults: dict[str, Any] = field(default_factory=dict)
 
@@ -116,6 +122,8 @@ class DriverSimOptions:
         unknown = sorted(set(self.faults) - set(FAULTS))
         if unknown:
             raise ValueError(f"unknown fault(s) {unknown}; known: {sorted(FAULTS)}")
+        for enc in (self.camera1_encoding, self.camera2_encoding):
+            encode_colour(np.zeros((2, 2, 3), np.uint8), enc)  # a ValueError naming it
 
 
 def parse_faults(items: list[str]) -> dict[str, Any]:
@@ -199,6 +207,17 @@ def _image(a: np.ndarray, encoding: str, stamp: Time, frame: str) -> Image:
     return m
 
 
+def enlarge(a: np.ndarray, width: int, height: int) -> np.ndarray:
+    """(h, w, ...) to (height, width, ...) by nearest neighbour (a rendered frame at the
+    camera's full resolution: its bytes, not new detail)."""
+    h, w = a.shape[:2]
+    if (w, h) == (width, height):
+        return a
+    rows = (np.arange(height) * h // height).astype(np.intp)
+    cols = (np.arange(width) * w // width).astype(np.intp)
+    return np.ascontiguousarray(a[rows][:, cols])
+
+
 def encode_colour(rgb: np.ndarray, encoding: str) -> np.ndarray:
     """RGB (H, W, 3) as a driver publishes it in ``encoding``."""
     if encoding == "rgb8":
@@ -208,15 +227,26 @@ def encode_colour(rgb: np.ndarray, encoding: str) -> np.ndarray:
     if encoding == "bgra8":
         alpha = np.full((*rgb.shape[:2], 1), 255, np.uint8)
         return np.concatenate([rgb[..., ::-1], alpha], axis=2)
+    if encoding == "mono8":
+        return np.round(rgb @ np.array([0.299, 0.587, 0.114])).astype(np.uint8)
     if encoding.startswith("bayer_") and encoding.endswith("8"):
         return mosaic(rgb, encoding[len("bayer_") : -1])
-    raise ValueError(f"the simulator cannot publish {encoding!r}")
+    raise ValueError(
+        f"the simulator cannot publish {encoding!r}: rgb8, bgr8, bgra8, mono8 or bayer_*8"
+    )
 
 
 def _node_path(full: str) -> tuple[str, str]:
     """('/zed', 'zed_node') of '/zed/zed_node'."""
     parts = full.strip("/").split("/")
     return ("/" + "/".join(parts[:-1]) if len(parts) > 1 else "/"), parts[-1]
+
+
+def _relative(p: Pose2, origin: Pose2) -> Pose2:
+    """World pose ``p`` in a frame whose origin is the world pose ``origin``."""
+    c, s = math.cos(origin.yaw), math.sin(origin.yaw)
+    dx, dy = p.x - origin.x, p.y - origin.y
+    return Pose2(c * dx + s * dy, -s * dx + c * dy, wrap(p.yaw - origin.yaw))
 
 
 class DriverSim:
@@ -229,7 +259,10 @@ class DriverSim:
         rig: Rig,
         profile: DriverProfile,
         opts: DriverSimOptions,
+        published: tuple[PinholeCamera, PinholeCamera] | None = None,
     ) -> None:
+        """``published``: the cameras (1, 2) as the drivers publish them, when not the
+        rendering robot's own (``full_resolution``: the unscaled rig's)."""
         opts.check()
         self.graph, self.robot, self.rig, self.profile, self.opts = graph, robot, rig, profile, opts
         # the simulator's cameras render at any pose (a simulated robot's, see make_sim_robot)
@@ -254,10 +287,12 @@ class DriverSim:
         self.gimbal = _Segment((0.0, 0.0), (0.0, 0.0), 0.0, 0.0)
         self.claimed = self.powered = self.standing = False
         self.goals = 0
+        self.odom_origin = Pose2(0.0, 0.0, 0.0)  # where odometry's frame starts, in the world
         self._stop_walk = threading.Event()
         self._pending_triggers: list[float] = []
         self._render_cache: dict[tuple[Any, ...], Any] = {}  # the last render per camera
         self.faults: dict[str, Any] = {**FAULTS, **opts.faults}
+        self.published = published or (robot.camera1.camera, robot.camera2.camera)
         self._make_nodes()
 
     # -- nodes -----------------------------------------------------------------------------------
@@ -303,8 +338,22 @@ class DriverSim:
             callback_group=grp,
         )
 
-        # joint_trajectory_controller
+        self._make_gimbal()
+        self._make_cameras()
+
+    def _make_gimbal(self) -> None:
+        g, grp = self.graph, self.group
         cg = self.c_gimbal
+        if self.profile.devices["pan_tilt"].backend == "flir-ptu":
+            # flir_ptu_driver: node ptu_driver in the command's namespace, depth-1 topics
+            ns, _ = _node_path(cg.cmd)
+            self.ptu = g.create_node("ptu_driver", namespace=ns or "/")
+            self.pub_joints = self.ptu.create_publisher(JointState, cg.joint_states, 1)
+            self.ptu.create_subscription(
+                JointState, cg.cmd, self._on_ptu_cmd, 1, callback_group=grp
+            )
+            return
+        # joint_trajectory_controller
         ns, name = _node_path(cg.action.rsplit("/", 1)[0] or "/gimbal_controller")
         self.jtc = g.create_node(name, namespace=ns)
         self.pub_joints = self.jtc.create_publisher(JointState, cg.joint_states, 10)
@@ -320,6 +369,8 @@ class DriverSim:
             callback_group=grp,
         )
 
+    def _make_cameras(self) -> None:
+        g = self.graph
         # ZED
         cz = self.c_zed
         ns, name = _node_path(cz.node)
@@ -389,6 +440,7 @@ class DriverSim:
         with self.lock:
             t = self.time.now()
             self.base = _Segment((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), t, t)
+            self.odom_origin = Pose2(0.0, 0.0, 0.0)
             self.gimbal = _Segment((0.0, 0.0), (0.0, 0.0), t, t)
             self.claimed = self.powered = self.standing = False
             self._pending_triggers.clear()
@@ -415,7 +467,12 @@ class DriverSim:
     def _publish_state(self, t: float) -> None:
         cb, cg = self.c_base, self.c_gimbal
         with self.lock:
-            p = self.base_pose(t)
+            world = self.base_pose(t)
+            at = float(self.faults["odometry_reset_at_m"])
+            if at > 0 and world.x >= at:
+                self.faults["odometry_reset_at_m"] = 0.0  # a driver restarts once
+                self.odom_origin = world
+            p = _relative(world, self.odom_origin)  # in odometry's own frame
             pan, tilt = self.gimbal.at(t)
         stamp = self.time.msg(t)
         prefix = cb.spot_name.strip("/") + "/" if cb.spot_name.strip("/") else ""
@@ -469,7 +526,8 @@ class DriverSim:
             x = self.base_pose(t).x
         rgb, depth = self._render1(x)
         stamp, frame = self.time.msg(t), cz.frame_id
-        cam = self.robot.camera1.camera
+        cam = self.published[0]
+        rgb, depth = enlarge(rgb, cam.width, cam.height), enlarge(depth, cam.width, cam.height)
         if self.zed.get_parameter(cz.openni_depth_mode_param).value:
             d = np.where(np.isfinite(depth), np.clip(np.round(depth * 1000), 0, 65535), 0)
             dmsg = _image(d.astype(np.uint16), "16UC1", stamp, frame)
@@ -485,9 +543,10 @@ class DriverSim:
         with self.lock:
             x = self.base_pose(t).x
             pan, tilt = self.gimbal.at(t)
-        rgb = self._render2(x, pan, tilt)
+        cam = self.published[1]
+        rgb = enlarge(self._render2(x, pan, tilt), cam.width, cam.height)
         stamp, frame = self.time.msg(t), self.c_flir.frame_id
-        self.pub_flir["camera_info"].publish(_info(self.robot.camera2.camera, stamp, frame))
+        self.pub_flir["camera_info"].publish(_info(cam, stamp, frame))
         enc = self.opts.camera2_encoding
         self.pub_flir["image"].publish(_image(encode_colour(rgb, enc), enc, stamp, frame))
 
@@ -703,6 +762,26 @@ class DriverSim:
     def _slew(self) -> float:
         return self.rig.slew_rad_s
 
+    # -- FLIR PTU ------------------------------------------------------------------------------
+    def _on_ptu_cmd(self, msg: JointState) -> None:
+        """flir_ptu_driver's cmdCallback: position [pan, tilt] by order (two or ignored),
+        velocity [pan, tilt] rad/s (else its default); the unit moves there at that speed
+        and stops at its limits (``limits_enabled``)."""
+        if len(msg.position) != 2:
+            return  # the driver logs "wrong number of position elements" and does nothing
+        speed = float(max(msg.velocity)) if len(msg.velocity) == 2 else self._slew()
+        speed = speed if speed > 0 else self._slew()
+        (plo, phi), (tlo, thi) = self._limits()
+        target = (
+            min(max(float(msg.position[0]), plo), phi),
+            min(max(float(msg.position[1]), tlo), thi),
+        )
+        t0 = self.time.now()
+        with self.lock:
+            cur = self.gimbal.at(t0)
+            swing = max(abs(target[0] - cur[0]), abs(target[1] - cur[1]))
+            self.gimbal = _Segment(cur, target, t0, t0 + swing / speed)
+
 
 def serve_driver_sim(
     profile: DriverProfile,
@@ -724,9 +803,15 @@ def serve_driver_sim(
     rig = launch.load_rig_for(opts)
     scene, _ = launch.load_scene_for(opts)
     robot, _ = launch.build_devices(opts, load_robot_profile("sim"), rig, scene)
+    published = None
+    if sim_opts.full_resolution:
+        from culvert_vision.config.rig import load_rig
+
+        full = load_rig(opts.rig)
+        published = (full.camera1, full.camera2)
     stop = stop or threading.Event()
     with RosGraph(domain_id, num_threads=8) as graph:
-        sim = DriverSim(graph, robot, rig, profile, sim_opts).start()
+        sim = DriverSim(graph, robot, rig, profile, sim_opts, published).start()
         if ready is not None:
             ready.set()
         try:

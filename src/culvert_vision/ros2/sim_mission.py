@@ -12,6 +12,7 @@ robot calls went through DDS.
 from __future__ import annotations
 
 import dataclasses
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -26,6 +27,7 @@ from culvert_vision.errors import ConfigError
 from culvert_vision.ros2 import build_interfaces
 from culvert_vision.ros2.bridge import BRIDGE_NODE, SimBridge
 from culvert_vision.ros2.devices import RosRobotConfig, make_ros_robot
+from culvert_vision.ros2.drivers.transport import PROFILES_ENV
 from culvert_vision.ros2.graph import RosGraph, wait_future
 from culvert_vision.ros2.inspection import (
     INSPECTION_NODE,
@@ -230,6 +232,10 @@ def run_sim_mission(
                         "file": PROFILE_FILE,
                         "sim_time": sim_time,
                         "topics": drivers.topics(),
+                        # how frames travel: the profile's choice and the Fast DDS file used
+                        "frames_transport": drivers.transport.kind,
+                        "control_msgs": control_msgs_of(drivers),
+                        "fastdds_profiles_file": os.environ.get(PROFILES_ENV[0]),
                     }
                     _keep_profile(Path(run_dir), drivers)
                 launch.setup_and_check(mission, ros2=ros2_meta)
@@ -365,6 +371,12 @@ def _driver_robot(mission: Any, node: Any, sim_time: bool, run_dir: Path) -> Any
     robot = build_robot(mission.profile, ctx)  # clock: ros2 is the graph's (/clock or system)
     robot.on_disconnect.append(ctx.close)
     return robot
+
+
+def control_msgs_of(drivers: Any) -> str | None:
+    """The control_msgs generation a profile's pan-tilt speaks (None: no action, a PTU)."""
+    entry = drivers.devices.get("pan_tilt")
+    return None if entry is None else getattr(entry.config, "control_msgs", None)
 
 
 def _graph_sim_time(graph: RosGraph, drivers: Any) -> bool:

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 from fastapi import Request  # the handlers' annotations resolve from this module's names
 
-from culvert_vision.archive.errors import ArchiveError, Forbidden, NotFound
+from culvert_vision.archive.errors import Forbidden, NotFound
 from culvert_vision.archive.services import accounts
 from culvert_vision.archive.services.staging import PushError, Staging
 from culvert_vision.archive.store import BlobStore
@@ -36,7 +36,7 @@ from culvert_vision.archive.web.context import (
     safe_next,
     wants_json,
 )
-from culvert_vision.errors import UserError
+from culvert_vision.errors import MissingExtraError, UserError
 from culvert_vision.report.templating import make_environment
 
 if TYPE_CHECKING:
@@ -114,9 +114,7 @@ def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
     try:
         from fastapi import FastAPI
     except ModuleNotFoundError as exc:
-        raise ArchiveError(
-            "the archive's web app needs the [archive] extra: pip install 'culvert-vision[archive]'"
-        ) from exc
+        raise MissingExtraError("archive", "the archive's web app", exc.name) from exc
     from culvert_vision.archive.web import (
         routes_admin,
         routes_api,

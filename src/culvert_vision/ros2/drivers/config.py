@@ -115,7 +115,7 @@ class ZedConfig:
     depth: str | None = None
     depth_info: str | None = None
     frame_id: str = "zed_left_camera_frame_optical"  # our simulator's, when it serves this
-    reliability: Literal["best_effort", "reliable"] = "best_effort"
+    reliability: Literal["best_effort", "reliable"] = "reliable"  # the wrapper's default QoS
     stale_after_s: float = 3.0  # wall seconds without a new image: the stream is stale
     pair_timeout_s: float = 5.0  # wall seconds to wait for a colour+depth pair after settle
     intrinsics_tolerance: float = 0.01  # relative; over it: a journal warning
@@ -161,12 +161,18 @@ class SpinnakerConfig:
     exposure_param: str = "exposure_time"
     gain_auto_param: str = "gain_auto"
     gain_param: str = "gain"
-    reliability: Literal["best_effort", "reliable"] = "best_effort"
+    # reliable: a triggered close-up is never lost to best effort (image_transport publishes
+    # reliable); pre-flight refuses best effort for large triggered frames
+    reliability: Literal["best_effort", "reliable"] = "reliable"
     intrinsics_tolerance: float = 0.01
 
     def check(self) -> None:
         if self.trigger not in ("software", "none"):
             raise ValueError(f"trigger must be software or none, got {self.trigger!r}")
+        if self.reliability not in ("best_effort", "reliable"):
+            raise ValueError(
+                f"reliability must be best_effort or reliable, not {self.reliability!r}"
+            )
         _positive(self, "trigger_timeout_s", "frame_timeout_s", "exposure_us")
 
     def topic(self, what: str) -> str:
@@ -188,11 +194,41 @@ class JtcConfig:
     goal_tolerance_rad: float | None = None  # None: the controller's configured default
     reached_tolerance_rad: float = 0.01  # joint_states this close to the target: reached
     timeout_s: float = 10.0  # wall seconds beyond the trajectory's duration
+    # the controller's ROS 2 distribution: its control_msgs generation (humble and jazzy
+    # speak 4.x/5.x, the same FollowJointTrajectory; kilted and rolling 6.x, which differs)
+    control_msgs: Literal["humble", "jazzy", "kilted"] = "jazzy"
+
+    def check(self) -> None:
+        if self.control_msgs not in ("humble", "jazzy", "kilted"):
+            raise ValueError(
+                f"control_msgs must be humble, jazzy or kilted (the controller's ROS 2 "
+                f"distribution; rolling speaks kilted's), got {self.control_msgs!r}"
+            )
+        if len(self.joints) != 2 or not all(isinstance(j, str) and j for j in self.joints):
+            raise ValueError(f"joints must be [pan_joint, tilt_joint], got {list(self.joints)}")
+        _positive(self, "min_duration_s", "reached_tolerance_rad", "timeout_s")
+
+
+@dataclass(frozen=True)
+class PtuConfig:
+    """The pan-tilt on a FLIR PTU through ``flir_ptu_driver`` (node ``/ptu/ptu_driver``):
+    commands on ``cmd``, angles on ``state`` remapped to ``/joint_states``."""
+
+    cmd: str = "/ptu/cmd"
+    joint_states: str = "/joint_states"
+    joints: tuple[str, str] = ("ptu_pan", "ptu_tilt")  # <joint_name_prefix>pan, ...tilt
+    velocity_rad_s: float | None = None  # None: the rig's slew rate
+    reached_tolerance_rad: float = 0.01  # at rest this close to the target: reached
+    settle_s: float = 0.5  # robot seconds past the swing's time before "short of it" counts
+    timeout_s: float = 10.0  # wall seconds beyond the swing's time
 
     def check(self) -> None:
         if len(self.joints) != 2 or not all(isinstance(j, str) and j for j in self.joints):
             raise ValueError(f"joints must be [pan_joint, tilt_joint], got {list(self.joints)}")
-        _positive(self, "min_duration_s", "reached_tolerance_rad", "timeout_s")
+        _positive(self, "velocity_rad_s", "reached_tolerance_rad", "timeout_s")
+
+    def topics(self) -> list[str]:
+        return [self.cmd, self.joint_states]
 
 
 @dataclass(frozen=True)
