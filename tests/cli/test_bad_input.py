@@ -166,6 +166,13 @@ CASES: dict[str, list[Case]] = {
         C("truncated", "{cut} --server http://127.0.0.1:9", "ends mid-line"),
     ],
     "archive gc": [C("out of range", "--grace-hours -1 --db {db}", "--grace-hours")],
+    "archive backup": [C("missing", "--db {nodb} --out {tmp}/backup", "archive init")],
+    "archive restore": [
+        C("missing", "{tmp}/nothing --db {nodb}", "not an archive backup"),
+        C("wrong type", "{dir} --db {nodb}", "not an archive backup"),
+        C("binary", "{run} --db {nodb}", "not an archive backup"),
+    ],
+    "archive check": [C("missing", "--db {nodb}", "archive init")],
     "archive serve": [
         C("out of range", "--port 70000 --db {db}", "--port"),
         C("missing", "--db {nodb}", "archive init"),
