@@ -25,7 +25,7 @@ from culvert_vision.app.profile import RobotProfile, load_robot_profile
 from culvert_vision.app.vlm import make_assessor, make_proposer, vlm_backend
 from culvert_vision.core.ports import Assessor, Proposer
 from culvert_vision.errors import ConfigError
-from culvert_vision.geometry.rig import Rig
+from culvert_vision.geometry.rig import Rig, motion_check
 from culvert_vision.mission.controller import MissionConfig
 from culvert_vision.mission.hardware import Robot
 from culvert_vision.mission.runner import MissionRunner, RunnerOptions, open_for_resume
@@ -47,6 +47,7 @@ class LaunchOptions:
     oracle_false_alarm_rate: float = 0.0
     oracle_jitter: float = 0.0
     oracle_latency_s: float | None = None
+    oracle_rate_limit_rate: float = 0.0  # sim-oracle: share of calls refused with a 429
     replay_dir: str | None = None
     #: None: the proposer's own (``VlmBackend.waypoint_spacing_m``: 2.5 m offline, 5 m with a
     #: VLM); resolved when the mission is built, so mission.json records the spacing flown
@@ -63,7 +64,15 @@ class LaunchOptions:
     camera_scale: float = 1.0
     sim_faults: dict[str, int] = dataclasses.field(default_factory=dict)
     vlm_max_in_flight: int = 4
+    vlm_reserved_for_proposals: int = 1  # slots assessments leave free while frames remain
     nominal_diameter_m: float = 1.2
+    #: Where the robot leaves: "far" or "entrance" (survey out, inspect back); None: the
+    #: culvert config's (a simulated scene's ``culvert.exit``), else "far".
+    exit: str | None = None
+    #: Camera-1 frames without stopping; None: when the rig's motion check passes.
+    frames_on_the_move: bool | None = None
+    #: The VLM backend's rate limit (calls started per minute); None: none.
+    vlm_rate_limit_per_min: float | None = None
 
 
 @dataclass
@@ -144,6 +153,25 @@ def with_resolved_defaults(opts: LaunchOptions) -> LaunchOptions:
     return dataclasses.replace(opts, waypoint_spacing_m=waypoint_spacing_m(opts))
 
 
+def resolve_site(opts: LaunchOptions, scene: Any, rig: Rig) -> LaunchOptions:
+    """``opts`` with the exit portal (the culvert config's unless given) and whether frames
+    are taken on the move (the rig's motion check at full camera resolution) filled in, so
+    that mission.json records what was flown."""
+    exit_ = opts.exit
+    if exit_ is None:
+        exit_ = getattr(getattr(getattr(scene, "config", None), "culvert", None), "exit", None)
+    if exit_ not in (None, "far", "entrance"):
+        raise ConfigError(f"exit must be 'far' or 'entrance', got {exit_!r}")
+    on_move = opts.frames_on_the_move
+    if on_move is None:
+        # The blur in pixels scales with the camera's resolution: judge the full-size camera.
+        check = motion_check(
+            rig, 0.5 * opts.nominal_diameter_m, max_blur_px=1.0 * opts.camera_scale
+        )
+        on_move = check.ok
+    return dataclasses.replace(opts, exit=exit_ or "far", frames_on_the_move=on_move)
+
+
 def mission_config(opts: LaunchOptions, length_m: float, rig: Rig) -> MissionConfig:
     """The controller's config; the peek threshold follows the rig's own axial speed."""
     spacing = waypoint_spacing_m(opts)
@@ -158,6 +186,9 @@ def mission_config(opts: LaunchOptions, length_m: float, rig: Rig) -> MissionCon
         sweep_waypoints=opts.sweep_waypoints,
         nominal_radius_m=0.5 * opts.nominal_diameter_m,
         vlm_max_in_flight=opts.vlm_max_in_flight,
+        vlm_reserved_for_proposals=opts.vlm_reserved_for_proposals,
+        exit=opts.exit,
+        frames_on_the_move=bool(opts.frames_on_the_move),
         seed=opts.seed,
     )
 
@@ -215,6 +246,7 @@ def build_mission(
     opts = with_resolved_defaults(opts)
     rig = load_rig_for(opts) if rig is None else rig
     scene, truth = load_scene_for(opts)
+    opts = resolve_site(opts, scene, rig)
     profile = load_robot_profile(opts.robot) if profile is None else profile
     length_m = mission_length_m(opts, scene)
     if with_devices:
@@ -237,6 +269,7 @@ def build_mission(
             sim_time=profile.clock == "sim" if sim_time is None else sim_time,
             merge_stops=opts.merge_stops,
             return_battery_percent=profile.safety.return_battery_percent,
+            vlm_rate_limit_per_min=opts.vlm_rate_limit_per_min,
         ),
         mission_id=run_dir.name,
         scene=None if scene is None else scene.name,
@@ -398,6 +431,7 @@ __all__ = [
     "mission_config",
     "new_run_dir",
     "replay",
+    "resolve_site",
     "resume",
     "resume_and_check",
     "scaled_rig",

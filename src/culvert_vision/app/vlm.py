@@ -102,6 +102,8 @@ def _oracle_options(opts: LaunchOptions, scene: Any, role: str) -> dict[str, Any
     }
     if opts.oracle_latency_s is not None:
         o["latency_s"] = opts.oracle_latency_s
+    if opts.oracle_rate_limit_rate:
+        o["rate_limit_rate"] = opts.oracle_rate_limit_rate
     return o
 
 

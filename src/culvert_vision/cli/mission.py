@@ -29,6 +29,19 @@ if TYPE_CHECKING:
     from culvert_vision.mission.runner import MissionRunner
 
 
+def field_time_line(s: dict[str, Any]) -> str:
+    """The summary's field time, portal to portal, beside its floor (older runs: none)."""
+    field, floor = s.get("field_time_s"), s.get("floor_s")
+    if not isinstance(field, int | float):
+        return "simulated field time not recorded"
+    out = f"simulated field time {_fmt_time(field)} ({field / 60:.1f} min) portal to portal"
+    if s.get("exit"):
+        out += f" ({s['exit']} exit)"
+    if isinstance(floor, int | float) and floor > 0:
+        out += f", floor {floor / 60:.1f} min ({field / floor:.2f}x)"
+    return out
+
+
 def _fmt_time(s: float) -> str:
     m, sec = divmod(max(s, 0.0), 60)
     h, m = divmod(m, 60)
@@ -123,7 +136,8 @@ def _summary(runner: MissionRunner) -> None:
             f"{s['assessed']} assessed, {s['merged']} re-sightings merged"
         )
         c.print(
-            f"simulated field time {_fmt_time(s['sim_time_s'])} ({s['sim_time_s'] / 60:.1f} min), "
+            field_time_line(s)
+            + f", findings at {_fmt_time(s['sim_time_s'])} ({s['sim_time_s'] / 60:.1f} min), "
             f"wall time {s['wall_time_s']:.1f} s"
             + ("" if s.get("pipeline", True) else " [dim](no pipelining)[/]")
         )
@@ -214,6 +228,26 @@ def inspect_cmd(
     no_merge_stops: bool = typer.Option(
         False, "--no-merge-stops", help="One close-up per ROI, even where one frames several."
     ),
+    exit_portal: str | None = typer.Option(
+        None,
+        "--exit",
+        help="Where the robot leaves: 'far' (the far portal) or 'entrance' (survey out, "
+        "inspect back); default: the culvert config's, else far.",
+    ),
+    max_inflight: int = typer.Option(
+        4, "--max-inflight", min=1, help="VLM calls in flight at once (proposals, assessments)."
+    ),
+    vlm_rate_limit: float | None = typer.Option(
+        None,
+        "--vlm-rate-limit",
+        help="The VLM backend's rate limit, calls per minute (HTTP 429s also back off).",
+    ),
+    stop_for_frames: bool = typer.Option(
+        False,
+        "--stop-for-frames",
+        help="Stop for every camera-1 frame even where the rig's motion check allows one "
+        "taken on the move.",
+    ),
     camera_scale: float = typer.Option(
         1.0, "--camera-scale", help="Scale both cameras' resolution (fast tests)."
     ),
@@ -253,6 +287,10 @@ def inspect_cmd(
         sweep_waypoints=sweep,
         merge_stops=not no_merge_stops,
         camera_scale=camera_scale,
+        exit=exit_portal,
+        vlm_max_in_flight=max_inflight,
+        vlm_rate_limit_per_min=vlm_rate_limit,
+        frames_on_the_move=False if stop_for_frames else None,
     )
     with user_errors(FileExistsError):
         runner = _open_runner(opts, sim_fault, out, resume=resume, replay=replay)

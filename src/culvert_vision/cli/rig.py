@@ -9,6 +9,7 @@ import typer
 
 from culvert_vision.cli.common import console, print_json, user_errors
 from culvert_vision.errors import InputError
+from culvert_vision.geometry.rig import Rig, motion_check
 
 RigOption = typer.Option(None, "--rig", help="Rig YAML (default: the shipped Spot rig).")
 
@@ -59,6 +60,19 @@ def rig_as_dict(rig_path: Path | None) -> dict[str, object]:
             "min_m": list(rig.body_keepout_G.lo),
             "max_m": list(rig.body_keepout_G.hi),
         },
+        "camera1_on_the_move": _motion(rig),
+    }
+
+
+def _motion(rig: Rig) -> dict[str, object]:
+    """Camera-1's motion check at the base's speed in a 1.2 m culvert (the mission's own
+    check uses the culvert's nominal diameter)."""
+    m = motion_check(rig, 0.6)
+    return {
+        "ok": m.ok,
+        "blur_px": round(m.blur_px, 3),
+        "shift_mm": round(1e3 * m.shift_m, 2),
+        "why": m.reason,
     }
 
 
@@ -81,6 +95,7 @@ def show_cmd(
         for row in d[name]:  # type: ignore[attr-defined]
             c.print("    " + "  ".join(f"{v:8.3f}" for v in row))
     c.print(f"  pan limits {d['pan_limits_deg']} deg, tilt limits {d['tilt_limits_deg']} deg")
+    c.print(f"  camera-1 frames on the move (1.2 m culvert): {d['camera1_on_the_move']}")
 
 
 def fit_culvert_cmd(

@@ -30,6 +30,9 @@ class CameraConfig(_Strict):
     pitch_deg: float = Field(default=0.0, ge=-90, le=90)
     depth_min_m: float = Field(default=0.3, gt=0)
     depth_max_m: float = Field(default=20.0, gt=0)
+    #: exposure with the flood light and rolling-shutter readout (camera-1: frames on the move)
+    exposure_ms: float | None = Field(default=None, gt=0)
+    readout_ms: float = Field(default=0.0, ge=0)
 
     def camera(self) -> PinholeCamera:
         return PinholeCamera(self.width, self.height, self.fx, self.fy, self.cx, self.cy)
@@ -100,6 +103,10 @@ class RigConfig(_Strict):
             slew_rad_s=float(np.deg2rad(g.slew_deg_s)),
             settle_s=g.settle_s,
             base_speed_m_s=self.base.axial_speed_m_s,
+            camera1_exposure_s=None
+            if self.camera1.exposure_ms is None
+            else self.camera1.exposure_ms / 1000.0,
+            camera1_readout_s=self.camera1.readout_ms / 1000.0,
             body_keepout_G=Box3(self.body_keepout.min_m, self.body_keepout.max_m),
             name=self.name,
         )

@@ -10,6 +10,7 @@ The CCF origin is the gimbal's rotation centre at mission start, and the robot m
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -48,6 +49,10 @@ class Rig:
     slew_rad_s: float = np.deg2rad(60.0)
     settle_s: float = 5.0
     base_speed_m_s: float = 0.3
+    #: Camera-1's exposure with the flood light (None: not known, frames are taken standing)
+    #: and the time its rolling shutter takes to read a frame out.
+    camera1_exposure_s: float | None = None
+    camera1_readout_s: float = 0.0
     #: The robot's own body as a box in the (non-rotating) gimbal base frame, for the planner's
     #: self-occlusion keep-out.
     body_keepout_G: Box3 = field(default_factory=lambda: Box3((-1.1, -0.3, -0.7), (0.0, 0.3, -0.1)))
@@ -109,3 +114,54 @@ class Rig:
             float(np.clip(pan, *self.pan_limits_rad)),
             float(np.clip(tilt, *self.tilt_limits_rad)),
         )
+
+
+#: Rig fields added after runs were first recorded: a mission.json without them is read with
+#: these defaults (camera-1's exposure unknown: frames were taken standing).
+RIG_FIELDS_ADDED: dict[str, object] = {"camera1_exposure_s": None, "camera1_readout_s": 0.0}
+
+
+@dataclass(frozen=True)
+class MotionCheck:
+    """Whether camera-1 can take its frame while the base walks: the worst motion blur in the
+    frame (px) and how far the robot moves while the frame is exposed and read out (m)."""
+
+    ok: bool
+    blur_px: float
+    shift_m: float
+    reason: str
+
+
+def motion_check(
+    rig: Rig,
+    wall_radius_m: float,
+    *,
+    speed_m_s: float | None = None,
+    max_blur_px: float = 1.0,
+    max_shift_m: float = 0.01,
+) -> MotionCheck:
+    """Camera-1 on the move along +x inside a culvert of ``wall_radius_m``.
+
+    Walking d = v T towards the scene during the exposure T moves a wall point at image radius
+    r (px) and depth Z by r d / Z. The wall lies ``wall_radius_m`` off the axis, so r = f R / Z
+    and the blur is r^2 d / (f R): worst at the image's corner, where the nearest wall shows.
+    Stereo depth stays valid when both views blur by under ``max_blur_px`` (they are exposed
+    together) and the robot moves under ``max_shift_m`` while the rolling shutter reads the
+    frame out (rows taken from places that far apart no longer describe one section)."""
+    if not wall_radius_m > 0:
+        raise ValueError(f"wall_radius_m must be > 0, got {wall_radius_m}")
+    v = rig.base_speed_m_s if speed_m_s is None else float(speed_m_s)
+    T = rig.camera1_exposure_s
+    if T is None:
+        return MotionCheck(False, math.inf, math.inf, "camera-1 exposure unknown: frames stop")
+    cam = rig.camera1
+    r_px = math.hypot(max(cam.cx, cam.width - cam.cx), max(cam.cy, cam.height - cam.cy))
+    blur = r_px**2 * v * T / (min(cam.fx, cam.fy) * wall_radius_m)
+    shift = v * (T + rig.camera1_readout_s)
+    if blur > max_blur_px:
+        why = f"motion blur {blur:.2f} px > {max_blur_px:g} px at {v:g} m/s, {T * 1e3:g} ms"
+        return MotionCheck(False, blur, shift, why + ": frames stop")
+    if shift > max_shift_m:
+        why = f"the robot moves {shift * 1e3:.1f} mm > {max_shift_m * 1e3:g} mm during the frame"
+        return MotionCheck(False, blur, shift, why + ": frames stop")
+    return MotionCheck(True, blur, shift, f"sharp on the move ({blur:.2f} px blur)")

@@ -94,7 +94,17 @@ class MissionConfig:
     nominal_center_y_m: float = 0.0
     nominal_center_z_m: float = 0.0
     vlm_max_in_flight: int = 4
+    #: VLM slots an assessment may not take while frames are still to be captured: the robot
+    #: waits on proposals, never on assessments (they can finish after the robot is out).
+    vlm_reserved_for_proposals: int = 1
     vlm_max_consecutive_failures: int = 3
+    #: Where the robot leaves the culvert: "far" (the portal at length_m), "entrance" (back
+    #: out the way it came in: survey out, inspect back), or None: where the last work ended
+    #: (missions before issue 26, whose journals must replay as they were flown).
+    exit: str | None = None
+    #: Take camera-1 frames without stopping (the rig's exposure and speed give a sharp frame
+    #: and valid depth in motion: :func:`culvert_vision.geometry.rig.motion_check`).
+    frames_on_the_move: bool = False
     assess: bool = True
     seed: int = 0
 
@@ -117,6 +127,12 @@ class MissionConfig:
             raise ValueError(f"sweep_waypoints must be >= 1, got {self.sweep_waypoints}")
         if self.vlm_max_in_flight < 1:
             raise ValueError(f"vlm_max_in_flight must be >= 1, got {self.vlm_max_in_flight}")
+        if self.vlm_reserved_for_proposals < 0:
+            raise ValueError(
+                f"vlm_reserved_for_proposals must be >= 0, got {self.vlm_reserved_for_proposals}"
+            )
+        if self.exit not in (None, "far", "entrance"):
+            raise ValueError(f"exit must be 'far' or 'entrance', got {self.exit!r}")
 
     @property
     def waypoints_m(self) -> tuple[float, ...]:
@@ -131,6 +147,11 @@ class MissionConfig:
         if self.pipeline and k > 0 and self.next_frame in ("on-the-way", "auto"):
             return max(self.waypoints_m[k - 1], x - self.lookahead_m)
         return x
+
+    @property
+    def exit_x_m(self) -> float | None:
+        """Where the exit portal is (the robot starts at the entrance, x = 0)."""
+        return {"far": self.length_m, "entrance": 0.0}.get(self.exit or "")
 
     @property
     def effective_max_in_flight(self) -> int:
@@ -214,6 +235,13 @@ class ReturnedToPortal:
     x_m: float
 
 
+@dataclass(frozen=True)
+class LeftCulvert:
+    """The robot's work is done and it is out at its exit portal (``x_m`` from odometry)."""
+
+    x_m: float
+
+
 Event = (
     Start
     | Resumed
@@ -227,6 +255,7 @@ Event = (
     | FindingsWritten
     | BatteryLow
     | ReturnedToPortal
+    | LeftCulvert
 )
 EVENT_TYPES: dict[str, type] = {
     t.__name__: t
@@ -243,6 +272,7 @@ EVENT_TYPES: dict[str, type] = {
         FindingsWritten,
         BatteryLow,
         ReturnedToPortal,
+        LeftCulvert,
     )
 }
 
@@ -252,11 +282,13 @@ EVENT_TYPES: dict[str, type] = {
 
 @dataclass(frozen=True)
 class CaptureFrame:
-    """Robot: walk to ``x_m``, flood light on, capture camera-1, flood light off."""
+    """Robot: walk to ``x_m``, flood light on, capture camera-1, flood light off; with
+    ``on_the_move`` the robot walks through ``x_m`` and captures there without stopping."""
 
     key: str
     waypoint: int
     x_m: float
+    on_the_move: bool = False
 
 
 @dataclass(frozen=True)
@@ -329,6 +361,14 @@ class ReturnToPortal:
     reason: str
 
 
+@dataclass(frozen=True)
+class LeaveCulvert:
+    """Robot: lights off, gimbal to neutral, walk out to the exit portal (``x_m``)."""
+
+    key: str
+    x_m: float
+
+
 Action = (
     CaptureFrame
     | VisitStop
@@ -339,8 +379,9 @@ Action = (
     | SafeState
     | WriteFindings
     | ReturnToPortal
+    | LeaveCulvert
 )
-ROBOT_ACTIONS = (CaptureFrame, VisitStop, ReturnToPortal)
+ROBOT_ACTIONS = (CaptureFrame, VisitStop, ReturnToPortal, LeaveCulvert)
 VLM_ACTIONS = (RequestProposal, RequestAssessment)
 
 
@@ -369,6 +410,7 @@ class MissionState:
     fault: HardwareFaulted | None = None
     findings_status: str | None = None
     abort_reason: str | None = None  # why the mission ended early but orderly ("battery")
+    exited: bool = False  # out at the exit portal (MissionConfig.exit)
     warnings: tuple[str, ...] = ()
 
     @property
@@ -453,13 +495,45 @@ def find_merge(new: RoiRecord, known: Iterable[RoiRecord], min_iou: float) -> st
 
 # -- the agenda ----------------------------------------------------------------------------------
 
-AgendaItem = tuple[str, Any]  # ("frame", k) | ("stop", StopRecord) | ("wait", k)
+AgendaItem = tuple[str, Any]  # ("frame", k) | ("stop", StopRecord) | ("wait", k) | ("exit", x)
+
+EXIT_KEY = "exit:portal"
 
 
 def robot_agenda(state: MissionState) -> list[AgendaItem]:
     """The robot's work in order, as far as it is known: frames and stops, ending with
-    ("wait", k) where waypoint k's plan is still missing. A pure function of the config and
-    the plans, so answers arriving earlier or later never change the order."""
+    ("wait", k) where waypoint k's plan is still missing, else with the walk out to the exit
+    portal (when the config names one). A pure function of the config and the plans, so
+    answers arriving earlier or later never change the order."""
+    cfg = state.config
+    if cfg.pipeline and cfg.exit == "entrance":
+        items = _survey_out_inspect_back(state)
+    else:
+        items = _inspection_agenda(state)
+    x_exit = cfg.exit_x_m
+    if x_exit is not None and not (items and items[-1][0] == "wait"):
+        items.append(("exit", x_exit))
+    return items
+
+
+def _survey_out_inspect_back(state: MissionState) -> list[AgendaItem]:
+    """Exit at the entrance: every frame on the way out (their proposals in flight while the
+    robot walks), then every stop on the way back in the order the walk meets them (descending
+    x). Plans are made in waypoint order and the walk back meets the far waypoints first, so
+    it starts once the last plan is in: the robot waits at the far end, not along the way."""
+    n = state.n_waypoints
+    items: list[AgendaItem] = [("frame", k) for k in range(n)]
+    missing = next((k for k in range(n) if k not in state.plans), None)
+    if missing is not None:
+        items.append(("wait", missing))
+        return items
+    stops = (s for p in state.plans.values() for s in p.stops)
+    items += [("stop", s) for s in sorted(stops, key=lambda s: (-s.x_m, s.id))]
+    return items
+
+
+def _inspection_agenda(state: MissionState) -> list[AgendaItem]:
+    """Frames and stops waypoint by waypoint, in the next-frame policy's order."""
     cfg = state.config
     n = state.n_waypoints
     items: list[AgendaItem] = []
@@ -531,6 +605,8 @@ def _item_done(state: MissionState, item: AgendaItem) -> bool:
         return val in state.frames
     if kind == "stop":
         return val.id in state.captures
+    if kind == "exit":
+        return state.exited
     return False
 
 
@@ -569,6 +645,10 @@ def _roi_ready_for_assessment(state: MissionState, rid: str) -> tuple[str, ...] 
     return tuple(s.id for s in stops)
 
 
+#: Key prefixes of robot work (one at a time).
+ROBOT_KEYS = ("frame:", "visit:", "exit:")
+
+
 def _vlm_in_flight(in_flight: list[str]) -> int:
     return sum(1 for k in in_flight if k.startswith(("propose:", "assess:")))
 
@@ -577,13 +657,18 @@ def _robot_action(
     state: MissionState, item: AgendaItem | None, in_flight: list[str]
 ) -> list[Action]:
     """The robot: one action at a time, strictly in agenda order."""
-    if item is None or any(k.startswith(("frame:", "visit:")) for k in in_flight):
+    if item is None or any(k.startswith(ROBOT_KEYS) for k in in_flight):
         return []
     kind, val = item
     if kind == "frame":
-        action: Action = CaptureFrame(frame_key(val), val, state.config.capture_x(val))
+        cfg = state.config
+        action: Action = CaptureFrame(
+            frame_key(val), val, cfg.capture_x(val), cfg.frames_on_the_move
+        )
     elif kind == "stop":
         action = VisitStop(stop_key(val.id), val)
+    elif kind == "exit":
+        action = LeaveCulvert(EXIT_KEY, float(val))
     else:
         return []
     in_flight.append(action.key)
@@ -634,19 +719,30 @@ def _assessment_requests(state: MissionState, in_flight: list[str]) -> list[Acti
     """Assessments of the ROIs whose close-ups are all taken, within what the proposals left
     of the VLM's concurrency; the fallback after a failed primary."""
     actions: list[Action] = []
+    limit = _assessment_slots(state)
     for rid in sorted(state.rois):
         if rid in state.assessments or any(f.startswith(f"assess:{rid}:") for f in in_flight):
             continue
         stop_ids = _roi_ready_for_assessment(state, rid)
         if stop_ids is None:
             continue
-        if _vlm_in_flight(in_flight) >= state.config.effective_max_in_flight:
+        if _vlm_in_flight(in_flight) >= limit:
             break
         role = "fallback" if state.assessment_attempts.get(rid) else "primary"
         key = assessment_key(rid, role)
         actions.append(RequestAssessment(key, rid, role, stop_ids))
         in_flight.append(key)
     return actions
+
+
+def _assessment_slots(state: MissionState) -> int:
+    """VLM slots assessments may fill: all of them once every frame is taken, else all but
+    the ones reserved for proposals (at least one slot stays open to assessments)."""
+    cfg = state.config
+    n = cfg.effective_max_in_flight
+    if len(state.frames) >= state.n_waypoints:
+        return n
+    return n - min(cfg.vlm_reserved_for_proposals, n - 1)
 
 
 def _schedule(state: MissionState) -> tuple[MissionState, list[Action]]:
@@ -746,8 +842,7 @@ def _on_battery_low(state: MissionState, event: BatteryLow) -> Transition:
         f"{event.threshold_percent:.0f} %: inspection stopped, returning to the entrance portal"
     )
     key = "return:portal"
-    robot = ("frame:", "visit:")
-    in_flight = (*(k for k in state.in_flight if not k.startswith(robot)), key)
+    in_flight = (*(k for k in state.in_flight if not k.startswith(ROBOT_KEYS)), key)
     state = _replace(
         state,
         phase="returning",
@@ -762,6 +857,10 @@ def _on_returned(state: MissionState, event: ReturnedToPortal) -> Transition:
     if state.phase != "returning":
         return state, []
     return _done(state, "return:portal", phase="returned"), []
+
+
+def _on_left_culvert(state: MissionState, event: LeftCulvert) -> Transition:
+    return _done(state, EXIT_KEY, exited=True), []
 
 
 def _on_findings_written(state: MissionState, event: FindingsWritten) -> Transition:
@@ -913,6 +1012,7 @@ _WORK: dict[type, Callable[[MissionState, Any], Transition]] = {
     Planned: _on_planned,
     StopVisited: _on_stop_visited,
     AssessmentReady: _on_assessment,
+    LeftCulvert: _on_left_culvert,
 }
 
 

@@ -120,6 +120,14 @@ class AxialBase(Device, Protocol):
 
 
 @runtime_checkable
+class WalksThrough(Protocol):
+    """A base that can walk through ``x_m`` without stopping there (a camera-1 frame taken
+    on the move); it keeps walking until the next command."""
+
+    def walk_through(self, x_m: float) -> MoveResult: ...
+
+
+@runtime_checkable
 class BatteryReporting(Protocol):
     """A base that knows its charge (a real robot's state; the simulator when configured)."""
 

@@ -55,6 +55,8 @@ from culvert_vision.mission.controller import (
     FindingsWritten,
     FrameCaptured,
     HardwareFaulted,
+    LeaveCulvert,
+    LeftCulvert,
     MissionConfig,
     MissionState,
     Planned,
@@ -74,8 +76,9 @@ from culvert_vision.mission.controller import (
     replay_events,
     step,
 )
+from culvert_vision.mission.fieldtime import field_floor
 from culvert_vision.mission.findings import build_findings
-from culvert_vision.mission.hardware import BatteryReporting, HardwareFault, Robot
+from culvert_vision.mission.hardware import BatteryReporting, HardwareFault, Robot, WalksThrough
 from culvert_vision.mission.records import (
     AssessmentRecord,
     CaptureRecord,
@@ -123,13 +126,28 @@ class RunnerOptions:
     #: Below this charge (percent), read between robot actions, the robot stops inspecting and
     #: walks back to the entrance portal (the robot profile's ``safety.return_battery_percent``).
     return_battery_percent: float | None = None
+    #: The VLM backend's rate limit: at most this many calls started in any 60 s (None: no
+    #: limit). Calls beyond it start later; the robot waits only on an answer it needs.
+    vlm_rate_limit_per_min: float | None = None
+    #: A call answered "rate_limit" (HTTP 429 after the client's own retries) is asked again
+    #: after ``vlm_backoff_s`` (doubling), up to this many times, before it counts as failed.
+    vlm_rate_limit_retries: int = 6
+    vlm_backoff_s: float = 15.0
 
 
 @dataclass
 class _Pending:
     action: RequestProposal | RequestAssessment
     future: Future[Any]
-    t_request: float
+    t_request: float  # when the call starts (after a rate-limit delay or a backoff)
+    retries: int = 0  # rate-limited answers so far
+
+
+def _call_later(delay_s: float, fn: Callable[..., Any], *args: Any) -> Any:
+    """``fn(*args)`` after ``delay_s`` of wall time (a backoff; simulated time waits nothing)."""
+    if delay_s > 0:
+        time.sleep(delay_s)
+    return fn(*args)
 
 
 def _matrix(T: Any) -> tuple[tuple[float, ...], ...]:
@@ -243,6 +261,8 @@ class MissionRunner:
         self._wall_before = 0.0
         self.compute_wall_s = 0.0
         self.vlm_busy_s = 0.0
+        self._call_starts: deque[float] = deque()  # mission times calls started (rate limit)
+        self.field_time_s = 0.0  # mission time the robot's last work (or its exit) ended
         self.warnings: list[str] = []
         self._finished = False
 
@@ -312,6 +332,7 @@ class MissionRunner:
             )
         self.journal = Journal(self.layout.journal, start_seq=contents.last_seq)
         self._wall_before = _session_wall_s(contents.entries)
+        self.field_time_s = _last_robot_t(contents)
         self.robot.connect()
         self._t_offset = contents.last_t_sim - self.robot.clock.now()
         if before_motion is not None:
@@ -408,6 +429,7 @@ class MissionRunner:
                     self.now(),
                     status=self.state.findings_status,
                     wall_time_s=self.wall_time_s,
+                    **self.field_summary(),
                 )
         if self.on_progress is not None:
             self.on_progress(self)
@@ -426,6 +448,8 @@ class MissionRunner:
                 self._perform(a)
             else:
                 self._queue.append(a)
+        if isinstance(event, FrameCaptured | StopVisited | LeftCulvert | ReturnedToPortal):
+            self.field_time_s = self.now()
         if self.state.phase == "interrupted":
             # Nothing more is started: drop queued robot and compute work (it is redone on
             # resume); answers in flight are drained before the findings are written.
@@ -433,11 +457,30 @@ class MissionRunner:
         elif self.state.phase in ("returning", "returned"):
             # Walking back: no more inspection moves; computing and assessing go on.
             self._queue = deque(
-                a for a in self._queue if not isinstance(a, CaptureFrame | VisitStop)
+                a for a in self._queue if not isinstance(a, CaptureFrame | VisitStop | LeaveCulvert)
             )
 
-    def _submit(self, a: RequestProposal | RequestAssessment) -> None:
+    def _start_delay_s(self, backoff_s: float = 0.0) -> float:
+        """Seconds from now until a call may start: its backoff, then the rate limit (at most
+        ``vlm_rate_limit_per_min`` starts in any 60 s); the start is booked."""
+        t = self.now() + backoff_s
+        limit = self.options.vlm_rate_limit_per_min
+        if limit is not None and limit > 0:
+            n = max(1, math.floor(limit))
+            starts = self._call_starts
+            while starts and starts[0] <= t - 60.0:
+                starts.popleft()
+            if len(starts) >= n:
+                t = max(t, starts[-n] + 60.0)
+            starts.append(t)
+        return t - self.now()
+
+    def _submit(
+        self, a: RequestProposal | RequestAssessment, backoff_s: float = 0.0, retries: int = 0
+    ) -> None:
         assert self._pool is not None and self.journal is not None
+        delay = self._start_delay_s(backoff_s)
+        wall_delay = 0.0 if self.options.sim_time else delay
         if isinstance(a, RequestProposal):
             frame = self._frame(a.waypoint)
             proposer = self.proposer if a.role == "primary" else self.fallback_proposer
@@ -449,7 +492,9 @@ class MissionRunner:
                 if isinstance(proposer, TwoViewProposer) and k in self.state.frames
                 else None
             )
-            fut: Future[Any] = self._pool.submit(_call_proposer, proposer, frame, previous)
+            fut: Future[Any] = self._pool.submit(
+                _call_later, wall_delay, _call_proposer, proposer, frame, previous
+            )
             self.journal.append(
                 Entry.VLM_REQUEST,
                 self.now(),
@@ -457,6 +502,7 @@ class MissionRunner:
                 waypoint=a.waypoint,
                 role=a.role,
                 backend=getattr(proposer, "name", type(proposer).__name__),
+                start_delay_s=delay,
             )
         else:
             rid = a.roi_id
@@ -464,8 +510,9 @@ class MissionRunner:
             closeups = [self._closeup(s) for s in a.stop_ids]
             frame = self._frame(r.waypoint)
             assessor = self.assessor if a.role == "primary" else self.fallback_assessor
+            hyp = hypothesis_proposal(r.hypothesis, rid)
             fut = self._pool.submit(
-                _call_assessor, assessor, hypothesis_proposal(r.hypothesis, rid), closeups, frame
+                _call_later, wall_delay, _call_assessor, assessor, hyp, closeups, frame
             )
             self.journal.append(
                 Entry.VLM_REQUEST,
@@ -474,8 +521,9 @@ class MissionRunner:
                 roi_id=rid,
                 role=a.role,
                 backend=getattr(assessor, "name", type(assessor).__name__),
+                start_delay_s=delay,
             )
-        self._pending[a.key] = _Pending(a, fut, self.now())
+        self._pending[a.key] = _Pending(a, fut, self.now() + delay, retries)
 
     def _due_times(self) -> list[tuple[float, str]]:
         out = []
@@ -528,12 +576,45 @@ class MissionRunner:
         res = p.future.result()
         self.vlm_busy_s += float(res.latency_s)
         a = p.action
+        if self._backs_off(p, res):
+            return
         if isinstance(a, RequestProposal):
             rec = proposal_record(a.waypoint, a.role, res)
             self._feed(ProposalReady(rec), Entry.PROPOSAL, n_rois=len(rec.rois), ok=rec.ok)
         else:
             arec = assessment_record(a.roi_id, a.role, res)
             self._feed(AssessmentReady(arec), Entry.ASSESSMENT, label=arec.label, ok=arec.ok)
+
+    def _backs_off(self, p: _Pending, res: ProposalResult | AssessmentResult) -> bool:
+        """A rate-limited answer: journal it and ask again after a doubling backoff (the
+        controller never sees it, so a resume or a replay decides the same); False once the
+        retries are spent, and the failure goes to the controller as any other."""
+        if res.failure is None or res.failure.kind != "rate_limit":
+            return False
+        if p.retries >= self.options.vlm_rate_limit_retries or self.state.phase == "interrupted":
+            return False
+        backoff = self.options.vlm_backoff_s * 2.0**p.retries
+        assert self.journal is not None
+        self.journal.append(
+            Entry.VLM_BACKOFF,
+            self.now(),
+            key=p.action.key,
+            retry=p.retries + 1,
+            backoff_s=backoff,
+            message=res.failure.message,
+        )
+        self._submit(p.action, backoff, p.retries + 1)
+        return True
+
+    def field_summary(self) -> dict[str, Any]:
+        """Field time portal to portal and its floor (walk and close-up stops) as recorded."""
+        fl = field_floor(self.state, self.rig.base_speed_m_s, self.rig.settle_s)
+        return {
+            "field_time_s": round(self.field_time_s, 3),
+            "floor_s": round(fl.floor_s, 3),
+            "floor_walk_m": round(fl.walk_m, 3),
+            "exit": self.config.exit,
+        }
 
     def _battery_low(self) -> bool:
         """Read the charge before a robot action; below the return threshold, tell the
@@ -550,7 +631,7 @@ class MissionRunner:
 
     def _perform(self, a: Action) -> None:
         try:
-            if isinstance(a, CaptureFrame | VisitStop) and self._battery_low():
+            if isinstance(a, CaptureFrame | VisitStop | LeaveCulvert) and self._battery_low():
                 return
             if isinstance(a, CaptureFrame):
                 self._feed(self._capture_frame(a), Entry.OBSERVATION)
@@ -558,6 +639,8 @@ class MissionRunner:
                 self._feed(self._visit(a), Entry.CAPTURE)
             elif isinstance(a, ReturnToPortal):
                 self._feed(self._return_to_portal(a), Entry.RETURNED)
+            elif isinstance(a, LeaveCulvert):
+                self._feed(self._leave(a), Entry.EXITED)
             elif isinstance(a, Analyse):
                 t0 = time.perf_counter()
                 ev = self._analyse(a)
@@ -599,9 +682,19 @@ class MissionRunner:
         r.base.move_to(a.x_m)
         return ReturnedToPortal(r.base.pose_x())
 
+    def _leave(self, a: LeaveCulvert) -> LeftCulvert:
+        r = self.robot
+        r.lights.all_off()
+        r.pan_tilt.command(0.0, 0.0)  # stowed at neutral for the walk out
+        self._move(a.x_m)
+        return LeftCulvert(r.base.pose_x())
+
     def _capture_frame(self, a: CaptureFrame) -> FrameCaptured:
         r = self.robot
-        self._move(a.x_m)
+        if a.on_the_move and isinstance(r.base, WalksThrough):
+            r.base.walk_through(a.x_m)  # no stop: the exposure is short enough (config)
+        else:
+            self._move(a.x_m)
         r.lights.set_flood(True)
         try:
             frame = r.camera1.capture()
@@ -717,6 +810,7 @@ class MissionRunner:
             "compute_wall_s": self.compute_wall_s,
             "pipeline": self.config.pipeline,
             "lookahead_m": self.config.lookahead_m,
+            **self.field_summary(),
         }
         doc = build_findings(
             self.state,
@@ -853,6 +947,13 @@ def _last_x(contents: JournalContents) -> float:
         if isinstance(back, dict) and isinstance(back.get("x_m"), int | float):
             return float(back["x_m"])
     return 0.0
+
+
+def _last_robot_t(contents: JournalContents) -> float:
+    """Mission time of the journal's last robot event (the field time so far)."""
+    robot = (Entry.OBSERVATION, Entry.CAPTURE, Entry.EXITED, Entry.RETURNED)
+    ts = [e.get("t_sim_s") for e in contents.entries if e.get("type") in robot]
+    return max((float(t) for t in ts if isinstance(t, int | float)), default=0.0)
 
 
 def _session_wall_s(entries: list[dict[str, Any]]) -> float:

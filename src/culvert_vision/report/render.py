@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from culvert_vision import __version__
-from culvert_vision.report.findings import LABELS, Finding, write_findings_csv
+from culvert_vision.report.findings import LABELS, Finding, Summary, write_findings_csv
 from culvert_vision.report.images import (
     CLOSEUP_JPEG_QUALITY,
     CLOSEUP_MAX_PX,
@@ -522,7 +522,18 @@ def summary_cards(run: RunFolder, fl: list[Finding]) -> list[Card]:
         )
         if run.scene and s.sim_time_s is not None
         else Card("Mission time", duration(s.wall_time_s)),
+        *_field_time_card(s),
     ]
+
+
+def _field_time_card(s: Summary) -> list[Card]:
+    """Field time portal to portal beside its physical floor (runs before issue 26: none)."""
+    if s.field_time_s is None:
+        return []
+    sub = f"to the {s.exit} portal" if s.exit else "to the last robot work"
+    if s.floor_s:
+        sub += f"; floor {duration(s.floor_s)} ({s.field_time_s / s.floor_s:.2f}x)"
+    return [Card("Field time", duration(s.field_time_s), sub=sub)]
 
 
 def map_items(

@@ -196,6 +196,13 @@ class Summary(_Open):
     length_covered_m: float | None = None
     sim_time_s: float | None = None
     wall_time_s: float | None = None
+    #: Portal to portal (simulated or robot clock): until the robot is out at its exit portal;
+    #: its floor is the walk through every frame and close-up to that portal at the base's
+    #: speed plus a settle per close-up stop. Absent in runs before issue 26.
+    field_time_s: float | None = None
+    floor_s: float | None = None
+    floor_walk_m: float | None = None
+    exit: str | None = None
 
     @property
     def n_waypoints(self) -> int | None:

@@ -43,6 +43,8 @@ class Entry(StrEnum):
     SAFE_STATE = "safe_state"
     BATTERY_LOW = "battery_low"  # below the return threshold (BatteryLow)
     RETURNED = "returned"  # back at the entrance portal (ReturnedToPortal)
+    EXITED = "exited"  # out at the exit portal, the robot's work done (LeftCulvert)
+    VLM_BACKOFF = "vlm_backoff"  # a rate-limited call, asked again after a backoff
     FINDINGS = "findings"  # findings.json written (FindingsWritten)
     MISSION_END = "mission_end"
 

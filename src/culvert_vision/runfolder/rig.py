@@ -21,7 +21,7 @@ from typing import Any
 from culvert_vision.config.loader import ConfigError, validate
 from culvert_vision.config.rig import RigConfig, load_rig
 from culvert_vision.geometry.camera import PinholeCamera
-from culvert_vision.geometry.rig import Rig
+from culvert_vision.geometry.rig import RIG_FIELDS_ADDED, Rig
 from culvert_vision.runfolder.codec import decode, encode
 from culvert_vision.runfolder.errors import RunFolderError
 from culvert_vision.runfolder.layout import MISSION_JSON, RIG_SCHEMA
@@ -46,6 +46,7 @@ def rig_from_json(data: dict[str, Any], source: str = "mission.json:rig") -> Rig
     unknown = sorted(set(body) - names)
     if unknown:
         raise RigRecordError(f"{source}: unknown field(s) {', '.join(unknown)}")
+    body = {**RIG_FIELDS_ADDED, **body}  # recorded before these fields existed
     missing = sorted(names - set(body))
     if missing:  # a default here would be a rig that was not flown
         raise RigRecordError(f"{source}: missing field(s) {', '.join(missing)}")

@@ -11,6 +11,9 @@ Error model (:class:`OracleErrorModel`):
 * ``confidence_noise``: std of Gaussian noise on the reported confidence.
 * ``latency_s``: modelled latency of each call (the paper: < 60 s per proposal request).
 * ``assess_flip_rate``: probability that the assessor's label is replaced by another one.
+* ``rate_limit_rate``: probability that a call is refused as rate limited (HTTP 429, after
+  the client's own retries), drawn per request and attempt; the refusal takes
+  ``rate_limit_latency_s``. The mission backs off and asks again.
 
 A defect is *visible* in a frame when its truth-mask pixels cover at least
 ``min_area_fraction`` of the image. Every draw comes from ``rng_for(seed, ...)`` keyed by the
@@ -21,6 +24,7 @@ the answers of an uninterrupted one.
 from __future__ import annotations
 
 import json
+import threading
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -58,9 +62,11 @@ class OracleErrorModel:
     min_area_fraction: float = 1.5e-4  # of the image, for a defect to count as visible
     confirm_view_fraction: float = 0.7  # of the defect's extent inside a close-up to confirm
     confirm_area_fraction: float = 0.01  # of the close-up the defect must cover to confirm
+    rate_limit_rate: float = 0.0
+    rate_limit_latency_s: float = 5.0
 
     def __post_init__(self) -> None:
-        for name in ("miss_rate", "assess_flip_rate"):
+        for name in ("miss_rate", "assess_flip_rate", "rate_limit_rate"):
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"{name} is a probability in [0, 1], got {v}")
@@ -154,6 +160,21 @@ class _Oracle:
         self.scene = scene
         self.error_model = error_model or OracleErrorModel()
         self.seed = int(seed)
+        self._attempts: dict[tuple[Any, ...], int] = {}
+        self._lock = threading.Lock()
+
+    def _refused(self, *request: Any) -> VlmFailure | None:
+        """A simulated 429 for this attempt at ``request`` (drawn per request and attempt,
+        so a resumed mission, which asks again from the first attempt, sees the same)."""
+        rate = self.error_model.rate_limit_rate
+        if rate <= 0:
+            return None
+        with self._lock:
+            n = self._attempts.get(request, 0)
+            self._attempts[request] = n + 1
+        if rng_for(self.seed, "oracle", "429", *request, n).random() >= rate:
+            return None
+        return VlmFailure("rate_limit", "HTTP 429 Too Many Requests (simulated rate limit)")
 
 
 class SimOracleProposer(_Oracle):
@@ -181,6 +202,11 @@ class SimOracleProposer(_Oracle):
         mask = np.asarray(truth["defect_mask"])
         H, W = mask.shape
         xkey = round(float(frame.x_m), 4)
+        refused = self._refused("propose", xkey)
+        if refused is not None:
+            return ProposalResult(
+                NAME, MODEL, None, "xyxy01", failure=refused, latency_s=em.rate_limit_latency_s
+            )
         boxes = _box_of(mask, W, H)
         rois: list[tuple[RoiProposal, float]] = []
         for idx, (box, count) in sorted(boxes.items()):
@@ -348,9 +374,13 @@ class SimOracleAssessor(_Oracle):
         xkey = round(
             float(frame.x_m if frame is not None else (closeups[0].x_m if closeups else 0.0)), 4
         )
-        g = rng_for(
-            self.seed, "oracle", "assess", xkey, *(round(float(b), 4) for b in hypothesis.box)
-        )
+        box_key = tuple(round(float(b), 4) for b in hypothesis.box)
+        refused = self._refused("assess", xkey, *box_key)
+        if refused is not None:
+            return AssessmentResult(
+                NAME, MODEL, None, None, "", failure=refused, latency_s=em.rate_limit_latency_s
+            )
+        g = rng_for(self.seed, "oracle", "assess", xkey, *box_key)
         meta: dict[str, Any] = {"defect_id": d.id if d else None, "seed": self.seed}
         label: AssessmentLabel
         if not closeups:

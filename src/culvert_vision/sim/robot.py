@@ -143,6 +143,14 @@ class SimBase(_DeviceBase):
         return self._x_odo + self.drift(self._x_odo)
 
     def move_to(self, x_m: float) -> MoveResult:
+        return self._walk(x_m, stop=True)
+
+    def walk_through(self, x_m: float) -> MoveResult:
+        """Walk on through ``x_m`` without stopping (a frame taken on the move): no gait
+        start and stop."""
+        return self._walk(x_m, stop=False)
+
+    def _walk(self, x_m: float, *, stop: bool) -> MoveResult:
         self._require()
         self.faults.check(self.name)
         if not np.isfinite(x_m):
@@ -152,14 +160,15 @@ class SimBase(_DeviceBase):
             raise HardwareFault(
                 self.name, f"target x = {x_m:.3f} m is outside the culvert ({lo} to {hi} m)"
             )
+        # Where the base is when odometry says x_m: the same error whether it stops there or
+        # triggers a frame as it passes (the trigger's latency at walking speed).
         err = (
             float(rng_for(self.seed, "base-stop", round(float(x_m), 4)).standard_normal())
             * self.opts.stop_error_m
         )
         dist = abs(x_m - self._x_odo)
-        duration = (
-            0.0 if dist < 1e-9 else dist / self.rig.base_speed_m_s + self.opts.gait_overhead_s
-        )
+        overhead = self.opts.gait_overhead_s if stop else 0.0
+        duration = 0.0 if dist < 1e-9 else dist / self.rig.base_speed_m_s + overhead
         self.clock.sleep(duration)
         self._x_odo = float(x_m + err) if dist >= 1e-9 else self._x_odo
         stuck = self.opts.stuck_at_m

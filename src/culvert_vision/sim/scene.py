@@ -105,6 +105,9 @@ class _Strict(BaseModel):
 class CulvertConfig(_Strict):
     length_m: float = Field(default=66.0, gt=0, le=2000)
     diameter_m: float = Field(default=1.2, gt=0.2, le=10)
+    #: Where an inspection leaves: the portal at the far end, or back out of the entrance (a
+    #: culvert under a canal is mostly entered and left by one portal). None: "far".
+    exit: Literal["far", "entrance"] | None = None
 
 
 class RobotPoseConfig(_Strict):

@@ -15,6 +15,12 @@ camera1:
   pitch_deg: 0.0          # positive looks down
   depth_min_m: 0.3
   depth_max_m: 20.0
+  # With the flood light on, exposure is short enough to take the frame while walking at
+  # 0.3 m/s (under 1 px of motion blur at the image corner, the robot moves 5.5 mm while the
+  # rolling shutter reads out a 60 Hz frame); a rig with a longer exposure stops for its frames.
+  # Measure both on the rig you fly: `culvert-vision rig show` prints the motion check.
+  exposure_ms: 1.5
+  readout_ms: 16.7
 camera2:
   model: Blackfly S BFS-U3-51S5C, 8 mm lens, 3.45 um pixels
   width: 2448
