@@ -120,6 +120,14 @@ class AxialBase(Device, Protocol):
 
 
 @runtime_checkable
+class AimsAhead(Protocol):
+    """A gimbal that starts a slew and returns at once, so that it turns while the base walks;
+    the next ``command`` to that pose waits only for what is left of the slew."""
+
+    def aim(self, pan_rad: float, tilt_rad: float) -> None: ...
+
+
+@runtime_checkable
 class WalksThrough(Protocol):
     """A base that can walk through ``x_m`` without stopping there (a camera-1 frame taken
     on the move); it keeps walking until the next command."""

@@ -78,7 +78,13 @@ from culvert_vision.mission.controller import (
 )
 from culvert_vision.mission.fieldtime import field_floor
 from culvert_vision.mission.findings import build_findings
-from culvert_vision.mission.hardware import BatteryReporting, HardwareFault, Robot, WalksThrough
+from culvert_vision.mission.hardware import (
+    AimsAhead,
+    BatteryReporting,
+    HardwareFault,
+    Robot,
+    WalksThrough,
+)
 from culvert_vision.mission.records import (
     AssessmentRecord,
     CaptureRecord,
@@ -733,6 +739,8 @@ class MissionRunner:
 
     def _visit(self, a: VisitStop) -> StopVisited:
         r, s = self.robot, a.stop
+        if isinstance(r.pan_tilt, AimsAhead):
+            r.pan_tilt.aim(s.pan_rad, s.tilt_rad)  # the gimbal turns while the base walks
         self._move(s.x_m)
         cmd = r.pan_tilt.command(s.pan_rad, s.tilt_rad)
         r.lights.set_inspection(True)

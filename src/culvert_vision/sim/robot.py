@@ -198,14 +198,14 @@ class SimPanTilt(_DeviceBase):
         self.rig, self.clock, self.opts, self.faults = rig, clock, opts, faults
         self._pan = 0.0
         self._tilt = 0.0
+        self._aimed: tuple[float, float, float] | None = None  # pan, tilt, mission time there
 
     @property
     def limits_rad(self) -> tuple[tuple[float, float], tuple[float, float]]:
         return (tuple(self.rig.pan_limits_rad), tuple(self.rig.tilt_limits_rad))  # type: ignore[return-value]
 
-    def command(self, pan_rad: float, tilt_rad: float) -> PanTiltCommand:
-        self._require()
-        self.faults.check(self.name)
+    def _target(self, pan_rad: float, tilt_rad: float) -> tuple[float, float, float]:
+        """The clamped pose and how long the slew to it takes (s)."""
         if not (np.isfinite(pan_rad) and np.isfinite(tilt_rad)):
             raise HardwareFault(
                 self.name, f"pan and tilt must be finite, got ({pan_rad}, {tilt_rad})"
@@ -213,6 +213,21 @@ class SimPanTilt(_DeviceBase):
         pan, tilt = self.rig.clamp_pan_tilt(pan_rad, tilt_rad)
         swing = max(abs(pan - self._pan), abs(tilt - self._tilt))
         duration = swing / self.rig.slew_rad_s + (self.opts.mech_settle_s if swing > 0 else 0.0)
+        return pan, tilt, duration
+
+    def aim(self, pan_rad: float, tilt_rad: float) -> None:
+        """Start the slew and return at once (the base walks meanwhile)."""
+        self._require()
+        pan, tilt, duration = self._target(pan_rad, tilt_rad)
+        self._aimed = (pan, tilt, self.clock.now() + duration)
+
+    def command(self, pan_rad: float, tilt_rad: float) -> PanTiltCommand:
+        self._require()
+        self.faults.check(self.name)
+        pan, tilt, duration = self._target(pan_rad, tilt_rad)
+        aimed, self._aimed = self._aimed, None
+        if aimed is not None and (aimed[0], aimed[1]) == (pan, tilt):
+            duration = max(0.0, aimed[2] - self.clock.now())  # what is left of that slew
         self.clock.sleep(duration)
         self._pan, self._tilt = pan, tilt
         return PanTiltCommand(float(pan_rad), float(tilt_rad), pan, tilt, duration)
