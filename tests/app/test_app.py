@@ -296,15 +296,18 @@ def _rig_file(tmp_path: Path, speed: float) -> Path:
     return path
 
 
-def _walk(run_dir: Path) -> tuple[list[float], float]:
-    """The axial positions the robot stopped at, in order, and the field time."""
+def _walk(run_dir: Path) -> tuple[list[float], float, float]:
+    """The axial positions the robot worked at, in order, ending at its exit portal, the field
+    time portal to portal and its floor."""
     xs = []
     for e in _journal(run_dir):
         if e["type"] in ("observation", "capture"):
             rec = e["event"]["frame" if e["type"] == "observation" else "capture"]
             xs.append(float(rec["x_m"]))
-    doc = json.loads((run_dir / "findings.json").read_text())
-    return xs, float(doc["summary"]["sim_time_s"])
+        if e["type"] == "exited":
+            xs.append(float(e["event"]["x_m"]))
+    s = json.loads((run_dir / "findings.json").read_text())["summary"]
+    return xs, float(s["field_time_s"]), float(s["floor_s"])
 
 
 def test_a_custom_rigs_speed_sets_the_field_time(tmp_path: Path) -> None:
@@ -320,12 +323,16 @@ def test_a_custom_rigs_speed_sets_the_field_time(tmp_path: Path) -> None:
         runs[speed] = _walk(_only_run(out))
         mission = json.loads((_only_run(out) / "mission.json").read_text())
         assert mission["launch"]["rig"] == str(rig)
-    (xs_slow, t_slow), (xs_fast, t_fast) = runs[0.3], runs[0.6]
+    (xs_slow, t_slow, floor_slow), (xs_fast, t_fast, floor_fast) = runs[0.3], runs[0.6]
     assert xs_slow == pytest.approx(xs_fast)  # the same stops (the mount moved both alike)
     walked = float(np.abs(np.diff([0.0, *xs_slow])).sum())
     assert walked > 5.0
-    # every metre walked costs 1/0.3 - 1/0.6 s more at the slower speed (stop errors: mm)
-    assert t_slow - t_fast == pytest.approx(walked * (1 / 0.3 - 1 / 0.6), abs=0.25)
+    # every metre walked costs 1/0.3 - 1/0.6 s more at the slower speed (stop errors: mm),
+    # less what of the gimbal's slews the longer walks hide (it turns while the base walks)
+    extra = walked * (1 / 0.3 - 1 / 0.6)
+    assert 0.8 * extra <= t_slow - t_fast <= extra + 0.25
+    # the floor walks the same route at the rig's own speed
+    assert floor_slow - floor_fast == pytest.approx(extra, rel=0.02)
 
 
 def test_a_resumed_mission_flies_the_rig_and_robot_it_recorded_not_edited_files(

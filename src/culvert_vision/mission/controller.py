@@ -37,8 +37,19 @@ decides what can overlap it:
   little, since k's stops lie before x_{k+1}).
 
 Assessments run as soon as an ROI's close-ups exist, up to ``vlm_max_in_flight`` calls at a
-time. ``pipeline=False`` is the paper's loop: frame, wait, stops, next waypoint, and one VLM
-call at a time with the assessments after the last waypoint.
+time, leaving ``vlm_reserved_for_proposals`` of them to proposals while frames remain (the
+robot waits on proposals, never on assessments). ``pipeline=False`` is the paper's loop: frame,
+wait, stops, next waypoint, and one VLM call at a time with the assessments after the last
+waypoint.
+
+The exit (issue 26): ``exit="far"`` ends the robot's work with the walk out of the far portal,
+the schedules above unchanged. ``exit="entrance"`` (most culverts under a canal are left by the
+portal they were entered by) is "survey out, inspect back": every frame on the way out, taken
+on the move where the rig allows (``frames_on_the_move``), their proposals in flight while the
+robot walks; at the far end it waits for the last plan (plans are made in waypoint order and
+the walk back meets the far waypoints first), then visits every stop in descending x, the
+order the walk back meets them, and walks out of the entrance. ``exit=None`` (runs before
+issue 26) ends where the last work ended.
 """
 
 from __future__ import annotations
