@@ -55,6 +55,13 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "today": {"next_frame": "auto", "exit": "far", **_TODAY},
     "far": {"next_frame": "auto", "exit": "far"},
     "far-sweep3": {"next_frame": "sweep", "sweep_waypoints": 3, "exit": "far"},
+    "far-sweep3-r3": {
+        "next_frame": "sweep",
+        "sweep_waypoints": 3,
+        "exit": "far",
+        "vlm_reserved_for_proposals": 3,
+    },
+    "far-r2": {"next_frame": "auto", "exit": "far", "vlm_reserved_for_proposals": 2},
     "far-stop": {"next_frame": "auto", "exit": "far", "frames_on_the_move": False},
     "far-429": {"next_frame": "auto", "exit": "far", "oracle_rate_limit_rate": 0.3},
     "entrance": {"exit": "entrance"},

@@ -28,6 +28,18 @@ def _types(run_dir: Path) -> list[str]:
     return [json.loads(line)["type"] for line in (run_dir / "journal.jsonl").open()]
 
 
+class _Without:
+    """A device with one optional capability hidden (the protocols check for the method)."""
+
+    def __init__(self, device: Any, hidden: str) -> None:
+        self._device, self._hidden = device, hidden
+
+    def __getattr__(self, name: str) -> Any:
+        if name == self._hidden:
+            raise AttributeError(name)
+        return getattr(self._device, name)
+
+
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The in-process mission, as ``culvert-vision inspect --sim smoke`` runs it."""
@@ -35,6 +47,11 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
     run_dir = tmp_path_factory.mktemp("inproc") / "run"
     runner = launch.start(_opts(), run_dir.parent, run_dir=run_dir)
+    # The ROS 2 devices neither start a slew and return nor walk through a frame (issue 26's
+    # optional AimsAhead / WalksThrough): fly the in-process robot without them too, so the
+    # two missions must agree to the microsecond.
+    runner.robot.base = _Without(runner.robot.base, "walk_through")  # type: ignore[assignment]
+    runner.robot.pan_tilt = _Without(runner.robot.pan_tilt, "aim")  # type: ignore[assignment]
     runner.run()
     assert _findings(run_dir)["summary"]["status"] == "completed"
     return run_dir

@@ -138,7 +138,7 @@ class RunnerOptions:
     #: A call answered "rate_limit" (HTTP 429 after the client's own retries) is asked again
     #: after ``vlm_backoff_s`` (doubling), up to this many times, before it counts as failed.
     vlm_rate_limit_retries: int = 6
-    vlm_backoff_s: float = 15.0
+    vlm_backoff_s: float = 5.0
 
 
 @dataclass
