@@ -43,7 +43,10 @@ def test_entrance_exit_surveys_out_then_inspects_back_in_the_order_the_walk_meet
     s, acts = drive(s, [C.FrameCaptured(frame(0, 0.0))])
     assert kinds(acts) == ["CaptureFrame", "RequestProposal"] and acts[0].x_m == 5.0
     s = _plan_waypoint(s, 0, [1.0, 4.0])
-    s, acts = drive(s, [C.FrameCaptured(frame(1, 5.0)), C.FrameCaptured(frame(2, 10.0))])
+    s, acts = drive(s, [C.FrameCaptured(frame(1, 5.0))])
+    last = next(a for a in acts if isinstance(a, C.CaptureFrame))
+    assert (last.waypoint, last.on_the_move) == (2, False)  # it turns round there: it stops
+    s, acts = drive(s, [C.FrameCaptured(frame(2, 10.0))])
     assert _order(s)[-1] == ("wait", 1)  # the far end waits for the last plans
     s = _plan_waypoint(s, 1, [6.0])
     assert _order(s)[-1] == ("wait", 2)

@@ -656,6 +656,25 @@ def _roi_ready_for_assessment(state: MissionState, rid: str) -> tuple[str, ...] 
     return tuple(s.id for s in stops)
 
 
+def _walks_on_past(state: MissionState, item: AgendaItem, x_m: float) -> bool:
+    """Whether the robot's next work after ``item`` lies further on in +x: only then does it
+    walk through ``x_m`` (it stops to turn round, or to wait for a plan, anyway)."""
+    agenda = robot_agenda(state)
+    i = next((j for j, it in enumerate(agenda) if it is item or it == item), None)
+    if i is None or i + 1 >= len(agenda):
+        return False
+    kind, val = agenda[i + 1]
+    if kind == "frame":
+        nxt = state.config.capture_x(val)
+    elif kind == "stop":
+        nxt = val.x_m
+    elif kind == "exit":
+        nxt = float(val)
+    else:  # a wait: the robot stands there
+        return False
+    return bool(nxt > x_m + 1e-6)
+
+
 #: Key prefixes of robot work (one at a time).
 ROBOT_KEYS = ("frame:", "visit:", "exit:")
 
@@ -673,9 +692,9 @@ def _robot_action(
     kind, val = item
     if kind == "frame":
         cfg = state.config
-        action: Action = CaptureFrame(
-            frame_key(val), val, cfg.capture_x(val), cfg.frames_on_the_move
-        )
+        x = cfg.capture_x(val)
+        on_move = cfg.frames_on_the_move and _walks_on_past(state, item, x)
+        action: Action = CaptureFrame(frame_key(val), val, x, on_move)
     elif kind == "stop":
         action = VisitStop(stop_key(val.id), val)
     elif kind == "exit":
