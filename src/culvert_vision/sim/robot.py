@@ -143,6 +143,14 @@ class SimBase(_DeviceBase):
         return self._x_odo + self.drift(self._x_odo)
 
     def move_to(self, x_m: float) -> MoveResult:
+        return self._walk(x_m, stop=True)
+
+    def walk_through(self, x_m: float) -> MoveResult:
+        """Walk on through ``x_m`` without stopping (a frame taken on the move): no gait
+        start and stop."""
+        return self._walk(x_m, stop=False)
+
+    def _walk(self, x_m: float, *, stop: bool) -> MoveResult:
         self._require()
         self.faults.check(self.name)
         if not np.isfinite(x_m):
@@ -152,14 +160,15 @@ class SimBase(_DeviceBase):
             raise HardwareFault(
                 self.name, f"target x = {x_m:.3f} m is outside the culvert ({lo} to {hi} m)"
             )
+        # Where the base is when odometry says x_m: the same error whether it stops there or
+        # triggers a frame as it passes (the trigger's latency at walking speed).
         err = (
             float(rng_for(self.seed, "base-stop", round(float(x_m), 4)).standard_normal())
             * self.opts.stop_error_m
         )
         dist = abs(x_m - self._x_odo)
-        duration = (
-            0.0 if dist < 1e-9 else dist / self.rig.base_speed_m_s + self.opts.gait_overhead_s
-        )
+        overhead = self.opts.gait_overhead_s if stop else 0.0
+        duration = 0.0 if dist < 1e-9 else dist / self.rig.base_speed_m_s + overhead
         self.clock.sleep(duration)
         self._x_odo = float(x_m + err) if dist >= 1e-9 else self._x_odo
         stuck = self.opts.stuck_at_m
@@ -189,14 +198,14 @@ class SimPanTilt(_DeviceBase):
         self.rig, self.clock, self.opts, self.faults = rig, clock, opts, faults
         self._pan = 0.0
         self._tilt = 0.0
+        self._aimed: tuple[float, float, float] | None = None  # pan, tilt, mission time there
 
     @property
     def limits_rad(self) -> tuple[tuple[float, float], tuple[float, float]]:
         return (tuple(self.rig.pan_limits_rad), tuple(self.rig.tilt_limits_rad))  # type: ignore[return-value]
 
-    def command(self, pan_rad: float, tilt_rad: float) -> PanTiltCommand:
-        self._require()
-        self.faults.check(self.name)
+    def _target(self, pan_rad: float, tilt_rad: float) -> tuple[float, float, float]:
+        """The clamped pose and how long the slew to it takes (s)."""
         if not (np.isfinite(pan_rad) and np.isfinite(tilt_rad)):
             raise HardwareFault(
                 self.name, f"pan and tilt must be finite, got ({pan_rad}, {tilt_rad})"
@@ -204,6 +213,21 @@ class SimPanTilt(_DeviceBase):
         pan, tilt = self.rig.clamp_pan_tilt(pan_rad, tilt_rad)
         swing = max(abs(pan - self._pan), abs(tilt - self._tilt))
         duration = swing / self.rig.slew_rad_s + (self.opts.mech_settle_s if swing > 0 else 0.0)
+        return pan, tilt, duration
+
+    def aim(self, pan_rad: float, tilt_rad: float) -> None:
+        """Start the slew and return at once (the base walks meanwhile)."""
+        self._require()
+        pan, tilt, duration = self._target(pan_rad, tilt_rad)
+        self._aimed = (pan, tilt, self.clock.now() + duration)
+
+    def command(self, pan_rad: float, tilt_rad: float) -> PanTiltCommand:
+        self._require()
+        self.faults.check(self.name)
+        pan, tilt, duration = self._target(pan_rad, tilt_rad)
+        aimed, self._aimed = self._aimed, None
+        if aimed is not None and (aimed[0], aimed[1]) == (pan, tilt):
+            duration = max(0.0, aimed[2] - self.clock.now())  # what is left of that slew
         self.clock.sleep(duration)
         self._pan, self._tilt = pan, tilt
         return PanTiltCommand(float(pan_rad), float(tilt_rad), pan, tilt, duration)
