@@ -159,6 +159,9 @@ def run_sim_mission(
         planner = (read_mission(run_dir).get("ros2") or {}).get("planner") or None
         contents = open_for_resume(run_dir)
     else:
+        # the options are checked before the run folder exists (build_mission checks them
+        # again, too late to leave no folder behind)
+        launch.check_launch(opts, launch.load_scene_for(opts)[0])
         run_dir = run_dir or launch.new_run_dir(Path(out), opts)
     robot_profile = _robot_profile(opts, Path(run_dir), resumed=contents is not None)
     drivers = _driver_profile(robot_profile)
