@@ -17,6 +17,8 @@ from typing import Any
 import pytest
 import yaml
 
+pytestmark = pytest.mark.slow  # a driver simulator process and a mission: ~1 min loaded
+
 DOMAIN = 70 + os.getpid() % 11  # the suite's other ROS 2 tests use 40..66 and 100..232
 
 
