@@ -19,7 +19,7 @@ import yaml
 
 pytestmark = pytest.mark.slow  # a driver simulator process and a mission: ~1 min loaded
 
-DOMAIN = 70 + os.getpid() % 11  # the suite's other ROS 2 tests use 40..66 and 100..232
+DOMAIN = 72 + os.getpid() % 11  # the suite's other ROS 2 tests use 40..70 and 100..232
 
 
 def _profile(path: Path) -> Path:
