@@ -79,7 +79,7 @@ def main() -> None:
     ap.add_argument("--load", type=int, default=2, help="busy processes beside the two")
     ap.add_argument("--rate", type=float, default=5.0, help="simulated s per wall s")
     ap.add_argument("--length", type=float, default=66.0)
-    ap.add_argument("--domain-id", type=int, default=61)
+    ap.add_argument("--domain-id", type=int, default=90)  # apart from the tests
     a = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench-fullres-") as d:
         res = run(a.load, a.rate, a.length, a.domain_id, Path(d))
