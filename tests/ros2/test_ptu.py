@@ -17,7 +17,9 @@ from typing import Any
 import pytest
 import yaml
 
-DOMAIN = 70 + os.getpid() % 11  # the suite's other ROS 2 tests use 40..66 and 100..232
+pytestmark = pytest.mark.slow  # a driver simulator process and a mission: ~1 min loaded
+
+DOMAIN = 72 + os.getpid() % 11  # the suite's other ROS 2 tests use 40..70 and 100..232
 
 
 def _profile(path: Path) -> Path:
