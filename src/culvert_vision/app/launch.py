@@ -64,6 +64,8 @@ class LaunchOptions:
     sim_faults: dict[str, int] = dataclasses.field(default_factory=dict)
     vlm_max_in_flight: int = 4
     nominal_diameter_m: float = 1.2
+    #: An earlier run folder of the same culvert to revisit (its known defects first).
+    revisit: str | None = None
 
 
 @dataclass
@@ -223,11 +225,17 @@ def build_mission(
     else:
         robot, ctx = None, BuildContext(rig=rig, seed=opts.seed, profile=profile)
     proposer, assessor = build_vlm(opts, scene)
+    config = mission_config(opts, length_m, rig)
+    if opts.revisit is not None:
+        from culvert_vision.app.revisit import load_revisit_plan
+
+        culvert = None if scene is None else scene.name
+        config = dataclasses.replace(config, revisit=load_revisit_plan(opts.revisit, rig, culvert))
     runner = MissionRunner(
         run_dir=run_dir,
         robot=robot,  # type: ignore[arg-type]  # None only until the caller sets it
         rig=rig,
-        config=mission_config(opts, length_m, rig),
+        config=config,
         proposer=proposer,
         assessor=assessor,
         fallback_proposer=make_proposer("offline"),

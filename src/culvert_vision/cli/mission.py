@@ -230,6 +230,12 @@ def inspect_cmd(
     no_report: bool = typer.Option(
         False, "--no-report", help="Do not write report.html at the end."
     ),
+    revisit: Path | None = typer.Option(
+        None,
+        "--revisit",
+        help="Revisit RUN_DIR's known defects (an earlier run of this culvert, same rig): "
+        "their close-ups first, change measured, new ones still looked for.",
+    ),
 ) -> None:
     """Run an inspection mission: see, decide, move, re-image, report (paper III)."""
     from culvert_vision.app import launch
@@ -253,6 +259,7 @@ def inspect_cmd(
         sweep_waypoints=sweep,
         merge_stops=not no_merge_stops,
         camera_scale=camera_scale,
+        revisit=path_str(revisit),
     )
     with user_errors(FileExistsError):
         runner = _open_runner(opts, sim_fault, out, resume=resume, replay=replay)

@@ -173,6 +173,48 @@ def render_cmd(
     console().print(f"wrote {out}/ ({', '.join(truth['files'])}); defects in view: {seen}")
 
 
+def age_cmd(
+    scene: str = typer.Argument(..., help="Shipped scene name or a scene YAML file."),
+    months: float = typer.Option(12.0, "--months", help="How much later, in months."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the drawn rates and new defects."),
+    out: Path = typer.Option(..., "--out", help="Scene YAML to write (never overwritten)."),
+    offset_m: float | None = typer.Option(
+        None, "--odometry-offset", help="Second run's odometry offset, m (robot key)."
+    ),
+    scale_error: float | None = typer.Option(
+        None, "--odometry-scale-error", help="Second run's odometry scale error (0.005: 0.5 %)."
+    ),
+    texture_seed: int = typer.Option(
+        0, "--texture-seed", help="Seed the earlier inspection flew with (its wall texture)."
+    ),
+) -> None:
+    """Write the same culvert MONTHS later: defects grown, repaired, new (ids kept)."""
+    from culvert_vision.config.loader import load_model
+    from culvert_vision.sim.aging import age_scene
+    from culvert_vision.sim.scene import SceneConfig, scene_config_yaml, scene_path
+
+    with user_errors(ValueError):
+        if out.exists():
+            raise InputError(f"{out} exists; give a new --out file (scenes are never overwritten)")
+        cfg = load_model(scene_path(scene), SceneConfig)
+        aged = age_scene(
+            cfg,
+            months=months,
+            seed=seed,
+            odometry_offset_m=offset_m,
+            odometry_scale_error=scale_error,
+            texture_seed=texture_seed,
+        )
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(scene_config_yaml(aged))
+    a = aged.aged_from or {}
+    console().print(
+        f"wrote {out}: {cfg.name} {months:g} months later; repaired {a.get('repaired')}, "
+        f"new {a.get('new')}, odometry offset {aged.robot.odometry_offset_m} m, "
+        f"scale error {aged.robot.odometry_scale_error}"
+    )
+
+
 def register(app: typer.Typer) -> None:
     """Add this area's commands to the app."""
     sim_app = typer.Typer(help="The simulated culvert: scenes and renders.", no_args_is_help=True)
@@ -180,3 +222,4 @@ def register(app: typer.Typer) -> None:
     sim_app.command("scenes")(scenes_cmd)
     sim_app.command("defects")(defects_cmd)
     sim_app.command("render")(render_cmd)
+    sim_app.command("age")(age_cmd)

@@ -50,6 +50,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from culvert_vision.geometry.wallpatch import WallPatch, patch_overlap
+from culvert_vision.mission import revisit
 from culvert_vision.mission.records import (
     AssessmentRecord,
     CaptureRecord,
@@ -97,6 +98,8 @@ class MissionConfig:
     vlm_max_consecutive_failures: int = 3
     assess: bool = True
     seed: int = 0
+    #: A revisit: the earlier inspection's known defects, imaged on purpose (mission.revisit).
+    revisit: revisit.RevisitPlan | None = None
 
     def __post_init__(self) -> None:
         if not (self.length_m > 0 and math.isfinite(self.length_m)):
@@ -208,6 +211,20 @@ class BatteryLow:
 
 
 @dataclass(frozen=True)
+class Registered:
+    """A revisit's odometry registered against the earlier run after a waypoint's frame."""
+
+    registration: revisit.RegistrationRecord
+
+
+@dataclass(frozen=True)
+class KnownChecked:
+    """A known defect's close-up compared with the earlier one."""
+
+    check: revisit.KnownCheck
+
+
+@dataclass(frozen=True)
 class ReturnedToPortal:
     """The robot walked back to the entrance portal (``x_m`` is where odometry says it is)."""
 
@@ -227,6 +244,8 @@ Event = (
     | FindingsWritten
     | BatteryLow
     | ReturnedToPortal
+    | Registered
+    | KnownChecked
 )
 EVENT_TYPES: dict[str, type] = {
     t.__name__: t
@@ -243,6 +262,8 @@ EVENT_TYPES: dict[str, type] = {
         FindingsWritten,
         BatteryLow,
         ReturnedToPortal,
+        Registered,
+        KnownChecked,
     )
 }
 
@@ -321,6 +342,23 @@ class WriteFindings:
 
 
 @dataclass(frozen=True)
+class Register:
+    """Compute (revisit): register waypoint k's frame against the earlier run's."""
+
+    key: str
+    waypoint: int
+
+
+@dataclass(frozen=True)
+class CheckKnown:
+    """Compute (revisit): compare a known defect's new close-up with the earlier one."""
+
+    key: str
+    roi_id: str
+    stop_id: str
+
+
+@dataclass(frozen=True)
 class ReturnToPortal:
     """Robot: lights off, gimbal to neutral, walk back to the entrance portal (``x_m``)."""
 
@@ -339,6 +377,8 @@ Action = (
     | SafeState
     | WriteFindings
     | ReturnToPortal
+    | Register
+    | CheckKnown
 )
 ROBOT_ACTIONS = (CaptureFrame, VisitStop, ReturnToPortal)
 VLM_ACTIONS = (RequestProposal, RequestAssessment)
@@ -370,6 +410,11 @@ class MissionState:
     findings_status: str | None = None
     abort_reason: str | None = None  # why the mission ended early but orderly ("battery")
     warnings: tuple[str, ...] = ()
+    # revisits (mission.revisit): registrations by waypoint, known defects' base stops and
+    # the checks of their close-ups, by ROI id
+    registrations: dict[int, revisit.RegistrationRecord] = field(default_factory=dict)
+    known_stops: dict[str, StopRecord] = field(default_factory=dict)
+    known_checks: dict[str, tuple[revisit.KnownCheck, ...]] = field(default_factory=dict)
 
     @property
     def n_waypoints(self) -> int:
@@ -380,9 +425,13 @@ class MissionState:
         return [r for r in self.rois.values() if r.id not in self.merged_into]
 
     def viewpoint(self, roi_id: str) -> ViewpointRecord | None:
+        if roi_id in self.known_stops:
+            return revisit.known_viewpoint(self, roi_id)
         return _viewpoint_in(self.plans, self.rois[roi_id])
 
     def stops_for(self, roi_id: str) -> list[StopRecord]:
+        if roi_id in self.known_stops:
+            return revisit.known_stops_for(self, roi_id)
         plan = self.plans.get(self.rois[roi_id].waypoint)
         if plan is None:
             return []
@@ -463,6 +512,8 @@ def robot_agenda(state: MissionState) -> list[AgendaItem]:
     cfg = state.config
     n = state.n_waypoints
     items: list[AgendaItem] = []
+    if cfg.revisit is not None:
+        return revisit.revisit_agenda(state)
     if cfg.pipeline and cfg.next_frame == "sweep":
         return _sweep_agenda(state)
     for k in range(n):
@@ -563,6 +614,8 @@ def _roi_ready_for_assessment(state: MissionState, rid: str) -> tuple[str, ...] 
     some are still to come or when it has none (not placed, merged, infeasible)."""
     if rid in state.merged_into:
         return None
+    if rid in state.known_stops and revisit.pending_checks(state, rid):
+        return None  # its close-up is still being compared (a search may follow)
     stops = state.stops_for(rid)
     if not stops or any(s.id not in state.captures for s in stops):
         return None
@@ -661,6 +714,8 @@ def _schedule(state: MissionState) -> tuple[MissionState, list[Action]]:
     robot_done = item is None
     actions = _robot_action(state, item, in_flight)
     actions += _compute_action(state, in_flight)
+    if cfg.revisit is not None:
+        actions += _revisit_actions(state, in_flight)
     actions += _proposal_requests(state, in_flight)
     if cfg.assess and (cfg.pipeline or robot_done):
         actions += _assessment_requests(state, in_flight)
@@ -671,6 +726,21 @@ def _schedule(state: MissionState) -> tuple[MissionState, list[Action]]:
         state = _replace(state, phase="finishing", in_flight=(key,))
         actions.append(WriteFindings(key, status))
     return state, actions
+
+
+def _revisit_actions(state: MissionState, in_flight: list[str]) -> list[Action]:
+    """Register each frame in order, and check each known close-up, once."""
+    actions: list[Action] = []
+    todo = [k for k in sorted(state.frames) if k not in state.registrations]
+    if todo and not any(k.startswith("register:") for k in in_flight):
+        key = f"register:W{todo[0]:02d}"
+        actions.append(Register(key, todo[0]))
+    for rid, sid in revisit.pending_checks(state):
+        key = f"check:{sid}"
+        if key not in in_flight:
+            actions.append(CheckKnown(key, rid, sid))
+    in_flight += [a.key for a in actions]
+    return actions
 
 
 def _all_assessed(state: MissionState) -> bool:
@@ -818,9 +888,18 @@ def _merge_sightings(
     rois = dict(state.rois)
     merged = dict(state.merged_into)
     new: list[RoiRecord] = []
+    known = [rois[i] for i in state.known_stops]
     for r in sightings:
         rois[r.id] = r
-        primaries = [rois[i] for i in rois if i not in merged and rois[i].waypoint < k]
+        kid = revisit.match_known(r, known, state.config.merge_min_iou) if known else None
+        if kid is not None:  # a known defect seen again: imaged on purpose, not new
+            merged[r.id] = kid
+            continue
+        primaries = [
+            rois[i]
+            for i in rois
+            if i not in merged and i not in state.known_stops and rois[i].waypoint < k
+        ]
         target = find_merge(r, primaries, state.config.merge_min_iou)
         if target is None:
             if r.placed:
@@ -896,6 +975,26 @@ def _on_assessment(state: MissionState, event: AssessmentReady) -> Transition:
     ), []
 
 
+def _on_registered(state: MissionState, event: Registered) -> Transition:
+    reg = event.registration
+    rois, stops = revisit.place_known(state, reg.waypoint, reg)
+    warnings = state.warnings + ((f"W{reg.waypoint:02d}: {reg.warning}",) if reg.warning else ())
+    return _done(
+        state,
+        f"register:W{reg.waypoint:02d}",
+        registrations={**state.registrations, reg.waypoint: reg},
+        rois=rois,
+        known_stops=stops,
+        warnings=warnings,
+    ), []
+
+
+def _on_known_checked(state: MissionState, event: KnownChecked) -> Transition:
+    c = event.check
+    checks = {**state.known_checks, c.roi_id: (*state.known_checks.get(c.roi_id, ()), c)}
+    return _done(state, f"check:{c.stop_id}", known_checks=checks), []
+
+
 #: Events that change the mission's life cycle: handled in every phase.
 _LIFE_CYCLE: dict[type, Callable[[MissionState, Any], Transition]] = {
     Start: _on_start,
@@ -913,6 +1012,8 @@ _WORK: dict[type, Callable[[MissionState, Any], Transition]] = {
     Planned: _on_planned,
     StopVisited: _on_stop_visited,
     AssessmentReady: _on_assessment,
+    Registered: _on_registered,
+    KnownChecked: _on_known_checked,
 }
 
 

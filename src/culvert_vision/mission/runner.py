@@ -51,6 +51,7 @@ from culvert_vision.mission.controller import (
     AssessmentReady,
     BatteryLow,
     CaptureFrame,
+    CheckKnown,
     Event,
     FindingsWritten,
     FrameCaptured,
@@ -60,6 +61,7 @@ from culvert_vision.mission.controller import (
     Planned,
     PlanViewpoints,
     ProposalReady,
+    Register,
     RequestAssessment,
     RequestProposal,
     Resumed,
@@ -570,6 +572,10 @@ class MissionRunner:
                 dt = time.perf_counter() - t0
                 self.compute_wall_s += dt
                 self._feed(ev2, Entry.PLAN, compute_wall_s=dt)
+            elif isinstance(a, Register | CheckKnown):
+                from culvert_vision.mission import revisit_run
+
+                self._feed(*revisit_run.perform(self, a))
             elif isinstance(a, SafeState):
                 self.robot.safe_state()
                 assert self.journal is not None

@@ -44,6 +44,8 @@ class Entry(StrEnum):
     BATTERY_LOW = "battery_low"  # below the return threshold (BatteryLow)
     RETURNED = "returned"  # back at the entrance portal (ReturnedToPortal)
     FINDINGS = "findings"  # findings.json written (FindingsWritten)
+    REGISTRATION = "registration"  # a revisit's odometry against the earlier run (Registered)
+    KNOWN_CHECK = "known_check"  # a known defect's close-up against the earlier one
     MISSION_END = "mission_end"
 
 

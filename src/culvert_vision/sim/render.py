@@ -195,8 +195,9 @@ class SceneRenderer:
         self.seed = int(seed)
         circ = TWO_PI * scene.radius_m
         # Textures depend on the scene's seed only, never on the render order.
+        tex_seed = seed if scene.config.texture_seed is None else scene.config.texture_seed
         self.macro, self.micro = make_wall_textures(
-            rng_for(seed, "sim", "textures", scene.name), circ
+            rng_for(tex_seed, "sim", "textures", scene.name), circ
         )
         self._pixels: dict[PinholeCamera, _Pixels] = {}
         self._bounds = np.array([s.x_start_m for s in scene.sections[1:]], dtype=np.float32)

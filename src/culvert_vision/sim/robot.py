@@ -135,8 +135,13 @@ class SimBase(_DeviceBase):
         self.x_limits_m = (float(lim[0]), float(lim[1]))
 
     def drift(self, x_odo: float) -> float:
-        """True minus odometry position at odometry position ``x_odo`` (m)."""
-        return float(np.interp(x_odo, self._drift_x, self._drift))
+        """True minus odometry position at odometry position ``x_odo`` (m): the random walk,
+        plus the scene's start offset and scale error (``robot.odometry_offset_m``: truly at
+        offset while odometry reads 0; ``odometry_scale_error``: odometry reads that much long).
+        """
+        rc = self.scene.config.robot
+        walked = x_odo / (1.0 + rc.odometry_scale_error) - x_odo
+        return float(np.interp(x_odo, self._drift_x, self._drift)) + rc.odometry_offset_m + walked
 
     @property
     def true_x(self) -> float:

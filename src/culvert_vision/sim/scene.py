@@ -30,6 +30,7 @@ from culvert_vision.config.loader import ConfigError, load_model, packaged_confi
 from culvert_vision.core.kinds import WIDTH_KINDS, Observation
 from culvert_vision.geometry.culvert import CulvertCircle, format_clock
 from culvert_vision.seeding import rng_for
+from culvert_vision.sim.aging import ProgressionConfig
 
 TWO_PI = 2.0 * math.pi
 
@@ -110,6 +111,11 @@ class CulvertConfig(_Strict):
 class RobotPoseConfig(_Strict):
     gimbal_height_above_invert_m: float = Field(default=0.65, gt=0)
     lateral_offset_m: float = 0.0  # + is left (+y) of the culvert axis
+    #: Where the robot truly starts (m along the culvert) while its odometry reads 0: "the
+    #: robot believes it is at x - offset" (another start point than an earlier run's).
+    odometry_offset_m: float = Field(default=0.0, ge=-5.0, le=5.0)
+    #: Odometry reads this fraction long (0.005: 0.5 % more than walked).
+    odometry_scale_error: float = Field(default=0.0, gt=-0.2, lt=0.2)
 
 
 class CorrugationConfig(_Strict):
@@ -221,6 +227,13 @@ class SceneConfig(_Strict):
     water: WaterConfig = WaterConfig()
     lighting: LightingConfig = LightingConfig()
     site: SiteConfig | None = None
+    #: Seed of the wall's texture (None: the mission's seed). An aged scene keeps the texture
+    #: of the culvert it ages, so a revisit sees the same wall whatever seed it flies.
+    texture_seed: int | None = None
+    #: What the scene was aged from (``sim age``): source scene, months, seed.
+    aged_from: dict[str, Any] | None = None
+    #: How the defects change with time (``sim age``): per-defect rates, repaired, new.
+    progression: ProgressionConfig | None = None
     defects: list[DefectConfig] = []
 
     @model_validator(mode="after")
@@ -507,6 +520,11 @@ def scene_truth(scene: Scene) -> dict[str, Any]:
             {"x_m": [s.x_start_m, s.x_end_m], "material": s.material} for s in scene.sections
         ],
         "site": None if scene.config.site is None else scene.config.site.model_dump(),
+        "robot": {
+            "odometry_offset_m": scene.config.robot.odometry_offset_m,
+            "odometry_scale_error": scene.config.robot.odometry_scale_error,
+        },
+        "aged_from": scene.config.aged_from,
         "defects": [d.truth() for d in scene.defects],
     }
 

@@ -120,3 +120,12 @@ defects:
     clock: [8.5, 10.0]
     severity: 2
     note: white deposits on the masonry joints
+# How the culvert changes with time (culvert-vision sim age culvert-110 --months 12): the
+# cracking widens by 0.05 mm and lengthens by 2 cm a month, the wet stain grows by 4.5 % of its
+# area a month, the spall is repaired and two new defects appear; the rest is stable.
+progression:
+  rates:
+    D08: {width_mm_per_month: 0.05, length_m_per_month: 0.02}
+    D11: {area_per_month: 0.045}
+  repaired: [D10]
+  new: 2
