@@ -15,6 +15,7 @@ from typing import Any
 
 from culvert_vision.errors import InputError, UserError
 from culvert_vision.geometry.rig import Rig
+from culvert_vision.geometry.wallpatch import WallPatch, patch_overlap
 from culvert_vision.mission.records import Extent
 from culvert_vision.mission.revisit import KnownDefect, ReferenceFrame, RevisitPlan
 from culvert_vision.runfolder import POSITIVE_LABELS, read_run, rig_to_json
@@ -107,6 +108,24 @@ def _known(f: Any, cond: dict[str, Any] | None) -> KnownDefect | None:
     )
 
 
+def _distinct(known: list[KnownDefect]) -> tuple[KnownDefect, ...]:
+    """One known defect per wall patch: an earlier run that found the same defect from two
+    waypoints (a patch mostly inside the other's) keeps the confirmed, larger one."""
+    rank = {"Confirmed": 0, "Partially Confirmed": 1}
+    order = sorted(known, key=lambda k: (rank.get(k.label or "", 2), -_area(k)))
+    kept: list[KnownDefect] = []
+    for k in order:
+        pk = WallPatch.of_extent(k.extent)
+        if all(max(patch_overlap(pk, WallPatch.of_extent(o.extent))) < 0.5 for o in kept):
+            kept.append(k)
+    return tuple(sorted(kept, key=lambda k: k.x_m))
+
+
+def _area(k: KnownDefect) -> float:
+    e = k.extent
+    return (e.x_max_m - e.x_min_m) * (e.angle_end_rad - e.angle_start_rad)
+
+
 def load_revisit_plan(run_dir: str | Path, rig: Rig, culvert: str | None) -> RevisitPlan:
     """The known defects of the earlier run ``run_dir``; a :class:`UserError` when it cannot
     be revisited by this mission (unreadable, another culvert, another rig)."""
@@ -132,7 +151,9 @@ def load_revisit_plan(run_dir: str | Path, rig: Rig, culvert: str | None) -> Rev
                 "the same rig (--rig, --camera-scale) or inspect afresh"
             )
     cond = _condition(d)
-    known = tuple(k for f in run.findings.findings if (k := _known(f, cond.get(f.id))) is not None)
+    known = _distinct(
+        [k for f in run.findings.findings if (k := _known(f, cond.get(f.id))) is not None]
+    )
     if not known:
         raise InputError(
             f"--revisit {run_dir}: the earlier run has no confirmed finding with a close-up "

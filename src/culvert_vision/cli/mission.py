@@ -300,6 +300,8 @@ def fly(runner: MissionRunner, *, progress: bool, report: bool) -> None:
     _summary(runner)
     if runner.state.phase != "done":
         raise typer.Exit(EXIT_INTERRUPTED)
+    if runner.config.revisit is not None:
+        _write_changes(runner)
     if report:
         _write_report(runner)
 
@@ -329,6 +331,24 @@ def register(app: typer.Typer) -> None:
     """Add this area's commands to the app."""
     app.command("inspect")(inspect_cmd)
     app.command("demo")(demo_cmd)
+
+
+def _write_changes(runner: MissionRunner) -> None:
+    """changes.json of a revisit, and its summary line."""
+    from culvert_vision.report.changes import build_changes
+    from culvert_vision.runfolder.changes import write_changes
+
+    doc = build_changes(runner.run_dir)
+    write_changes(runner.run_dir, doc)
+    reg = doc["registration"] or {}
+    counts = ", ".join(f"{n} {s}" for s, n in sorted(doc["summary"].items()))
+    unc = reg.get("offset_unc_m")
+    console().print(
+        f"changes since {doc['revisited']['date']}: {counts}; odometry offset "
+        f"{reg.get('offset_m', 0.0):+.3f} m"
+        + (f" +- {unc:.3f}" if unc is not None else " (unregistered)")
+        + f", scale error {100 * reg.get('scale_error', 0.0):+.2f} %"
+    )
 
 
 def _write_report(runner: MissionRunner) -> None:

@@ -1,0 +1,112 @@
+"""Revisit of an aged culvert-110 against a blind re-inspection of it (issue 21).
+
+Three simulated missions with the sim-oracle (its default error rates) at the same modelled
+VLM latency: the first inspection of culvert-110 (seed 0), the same culvert 12 months later
+(``sim age``: the cracking D08 widens by 0.6 mm, the wet stain D11 grows by 54 % of its area,
+the spall D10 is repaired, two new defects; the second run's odometry starts 0.4 m off and
+reads 0.5 % long) inspected blind and revisited (``inspect --revisit`` of the first run).
+
+Prints field time of both and their ratio (target <= 0.70), the odometry offset found and its
+error (target <= 0.1 m), the change calls against the aged truth (every one right), the
+widening error (within max(0.2 mm, 25 %)) and the new defects found; JSON on the last line.
+
+    PYTHONPATH=src python benchmarks/revisit.py [--camera-scale 0.5] [--out DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from culvert_vision.app import launch
+from culvert_vision.config.loader import load_model
+from culvert_vision.report import write_report
+from culvert_vision.report.changes import evaluate_changes, write_run_changes
+from culvert_vision.sim.aging import age_scene
+from culvert_vision.sim.scene import SceneConfig, scene_config_yaml, scene_path
+
+
+def _fly(opts: launch.LaunchOptions, out: Path, name: str) -> tuple[Path, float, float]:
+    t0 = time.perf_counter()
+    runner = launch.start(opts, out, run_dir=out / name)
+    runner.run()
+    if runner.state.phase != "done":
+        raise SystemExit(f"{name}: mission ended {runner.state.phase}")
+    doc = json.loads((out / name / "findings.json").read_text())
+    return out / name, float(doc["summary"]["sim_time_s"]), time.perf_counter() - t0
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--camera-scale", type=float, default=0.5)
+    ap.add_argument("--months", type=float, default=12.0)
+    ap.add_argument("--out", type=Path, default=None)
+    args = ap.parse_args()
+    out = args.out or Path(tempfile.mkdtemp(prefix="revisit-bench-"))
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = load_model(scene_path("culvert-110"), SceneConfig)
+    aged = age_scene(
+        cfg, months=args.months, seed=0, odometry_offset_m=0.4, odometry_scale_error=0.005
+    )
+    aged_path = out / "culvert-110-aged.yaml"
+    aged_path.write_text(scene_config_yaml(aged))
+    common = {"vlm": "sim-oracle", "camera_scale": args.camera_scale}
+    first, t_first, w_first = _fly(
+        launch.LaunchOptions(sim="culvert-110", seed=0, **common), out, "first"
+    )
+    write_report(first)  # condition.json: the earlier measurements
+    blind, t_blind, w_blind = _fly(
+        launch.LaunchOptions(sim=str(aged_path), seed=1, **common), out, "blind"
+    )
+    rev, t_rev, w_rev = _fly(
+        launch.LaunchOptions(sim=str(aged_path), seed=1, revisit=str(first), **common),
+        out,
+        "revisit",
+    )
+    write_run_changes(rev)
+    ev = evaluate_changes(rev)
+    ratio = t_rev / t_blind
+    print(f"aged culvert-110 ({args.months:g} months), camera scale {args.camera_scale}")
+    print(f"field time: first {t_first:.0f} s, blind re-inspection {t_blind:.0f} s, revisit "
+          f"{t_rev:.0f} s: {ratio:.0%} of blind (target <= 70 %)")  # fmt: skip
+    print(f"odometry offset: found {ev['offset_found_m']:+.3f} m, true {ev['offset_true_m']:+.3f} "
+          f"m, error {ev['offset_error_m']:.3f} m (target <= 0.1); scale error found "
+          f"{100 * (ev['scale_found'] or 0):+.2f} %, true {100 * ev['scale_true']:+.2f} %")  # fmt: skip
+    print(f"change calls: {ev['calls_right']} of {ev['known']} right, "
+          f"{ev['revisited']} of {ev['known']} revisited")  # fmt: skip
+    for r in ev["rows"]:
+        print(f"  {r['previous_finding']:>8} ({r['truth']}): called {r['call']}, true {r['true']}")
+    for w in ev["widening"]:
+        print(f"  widening {w['truth']}: measured {w['widening_measured_mm']:+.2f} mm, true "
+              f"{w['widening_true_mm']:+.2f} mm, within max(0.2 mm, 25 %): {w['widening_ok']}")  # fmt: skip
+    print(f"new defects: found {ev['new_found']} of {ev['new_true']} ({ev['new_calls']} new calls)")
+    print(f"wall time: first {w_first:.0f} s, blind {w_blind:.0f} s, revisit {w_rev:.0f} s; "
+          f"run folders under {out}")  # fmt: skip
+    result = {
+        "field_time_blind_s": t_blind,
+        "field_time_revisit_s": t_rev,
+        "field_time_ratio": ratio,
+        "offset_found_m": ev["offset_found_m"],
+        "offset_error_m": ev["offset_error_m"],
+        "scale_found": ev["scale_found"],
+        "change_call_accuracy": ev["call_accuracy"],
+        "revisited": ev["revisited"],
+        "known": ev["known"],
+        "widening": [
+            {k: w[k] for k in ("truth", "widening_true_mm", "widening_measured_mm", "widening_ok")}
+            for w in ev["widening"]
+        ],
+        "new_found": ev["new_found"],
+        "new_true": ev["new_true"],
+        "camera_scale": args.camera_scale,
+    }
+    print(json.dumps(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,362 @@
+"""What changed since the earlier inspection, from a revisit's close-ups: ``changes.json``,
+its scoring against the simulator's aged truth, and the rows of the report's table.
+
+Each known defect is re-measured with the condition measurement on the close-up taken from
+its earlier viewpoint (in the registered frame) and compared with its earlier measurement:
+
+* ``not_revisited``: no close-up of it in this run (infeasible, mission ended), with why;
+* ``repaired``: imaged where it was (and searched around), the assessor does not confirm it
+  or the measurement finds no outline;
+* ``grown`` / ``shrunk``: a width (cracks, joints) that changed by more than
+  ``max(2 sigma, WIDTH_MIN_MM)``, a length by more than ``max(2 sigma, LENGTH_MIN_MM)``, or an
+  area by more than 2 sigma and ``AREA_MIN_REL`` of it;
+* ``stable``: otherwise.
+
+Findings of this run that are not a known defect (nor merged into one) and are confirmed are
+``new``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+from culvert_vision.geometry.wallpatch import WallPatch, patch_overlap
+from culvert_vision.runfolder import POSITIVE_LABELS, read_run
+from culvert_vision.runfolder.changes import CHANGES_JSON, CHANGES_SCHEMA, write_changes
+
+WIDTH_MIN_MM = 0.2
+LENGTH_MIN_MM = 100.0
+AREA_MIN_REL = 0.25
+WIDTH_KINDS = frozenset({"cracking", "joint_separation", "joint_offset"})
+
+
+def _condition_of(run_dir: Path, *, fresh: bool) -> dict[str, dict[str, Any]]:
+    """finding id -> its condition coding (condition.json, or measured now)."""
+    p = run_dir / "condition.json"
+    if not fresh and p.is_file():
+        doc = json.loads(p.read_text())
+    else:
+        from culvert_vision.condition.run import assess_run
+
+        doc = assess_run(run_dir).to_json()
+    return {str(c["finding"]): c for c in doc.get("findings", [])}
+
+
+def _measured(c: dict[str, Any] | None) -> dict[str, Any] | None:
+    if c is None:
+        return None
+    m = c.get("measurement") or {}
+    return {
+        "width_mm": m.get("width_mm"),
+        "width_unc_mm": m.get("width_unc_mm"),
+        "length_mm": m.get("length_mm"),
+        "length_unc_mm": m.get("length_unc_mm"),
+        "area_m2": m.get("area_m2") if m.get("found", True) else None,
+        "area_unc_m2": m.get("area_unc_m2"),
+        "condition_state": c.get("cs"),
+        "closeup": m.get("closeup"),
+    }
+
+
+def _delta(b: dict[str, Any], a: dict[str, Any], q: str, unc_key: str) -> dict[str, Any] | None:
+    if b.get(q) is None or a.get(q) is None:
+        return None
+    d = float(a[q]) - float(b[q])
+    u = math.hypot(float(b.get(unc_key) or 0.0), float(a.get(unc_key) or 0.0))
+    rel = d / float(b[q]) if float(b[q]) > 0 else None
+    return {"quantity": q, "change": d, "unc": u, "relative": rel}
+
+
+def classify(kind: str | None, before: dict[str, Any], after: dict[str, Any]) -> tuple[str, list[dict[str, Any]], str]:  # fmt: skip
+    """(status, deltas, rule) of one known defect measured before and after."""
+    deltas = [
+        d
+        for d in (
+            _delta(before, after, "width_mm", "width_unc_mm"),
+            _delta(before, after, "length_mm", "length_unc_mm"),
+            _delta(before, after, "area_m2", "area_unc_m2"),
+        )
+        if d is not None
+    ]
+    by_q = {d["quantity"]: d for d in deltas}
+    if kind in WIDTH_KINDS and "width_mm" in by_q:
+        d = by_q["width_mm"]
+        lim = max(2.0 * d["unc"], WIDTH_MIN_MM)
+        rule = f"width change beyond max(2 sigma, {WIDTH_MIN_MM} mm) = {lim:.2f} mm"
+        if d["change"] > lim:
+            return "grown", deltas, rule
+        if d["change"] < -lim:
+            return "shrunk", deltas, rule
+        dl = by_q.get("length_mm")
+        if dl is not None and dl["change"] > max(2.0 * dl["unc"], LENGTH_MIN_MM):
+            return "grown", deltas, f"length grew beyond max(2 sigma, {LENGTH_MIN_MM:.0f} mm)"
+        return "stable", deltas, rule
+    if "area_m2" in by_q:
+        d = by_q["area_m2"]
+        rel = d["relative"] or 0.0
+        rule = f"area change beyond 2 sigma and {AREA_MIN_REL:.0%} of the area"
+        if d["change"] > 2.0 * d["unc"] and rel > AREA_MIN_REL:
+            return "grown", deltas, rule
+        if d["change"] < -2.0 * d["unc"] and rel < -AREA_MIN_REL:
+            return "shrunk", deltas, rule
+        return "stable", deltas, rule
+    return "stable", deltas, "re-imaged and confirmed; no measurement to compare"
+
+
+def _registration(journal: list[dict[str, Any]]) -> dict[str, Any] | None:
+    regs = [e["event"]["registration"] for e in journal if e.get("event_type") == "Registered"]
+    if not regs:
+        return None
+    r = regs[-1]
+    return {
+        "offset_m": r["offset_m"],
+        "offset_unc_m": r["offset_unc_m"],
+        "scale_error": r["scale_error"],
+        "scale_unc": r["scale_unc"],
+        "method": r["method"],
+        "observations": len(r["observations"]),
+        "used": r["used"],
+    }
+
+
+def _checks(journal: list[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
+    out: dict[str, list[dict[str, Any]]] = {}
+    for e in journal:
+        if e.get("event_type") == "KnownChecked":
+            c = e["event"]["check"]
+            out.setdefault(c["roi_id"], []).append(c)
+    return out
+
+
+def _known_entry(
+    kd: dict[str, Any], f: Any, cond: dict[str, dict[str, Any]], checks: list[dict[str, Any]],
+    earlier: dict[str, dict[str, Any]],
+) -> dict[str, Any]:  # fmt: skip
+    prev = kd["previous_finding"]
+    kind = kd.get("kind") or (earlier.get(prev) or {}).get("kind")
+    before = _measured(earlier.get(prev)) or {}
+    if not before.get("condition_state"):
+        before["condition_state"] = kd.get("condition_state")
+    base = {
+        "previous_finding": prev,
+        "finding": None if f is None else f.id,
+        "kind": kind,
+        "x_m": None if f is None else f.x_m,
+        "clock": None if f is None else f.clock,
+        "before": before,
+    }
+    if f is None or not f.closeups:
+        why = "no close-up: " + (
+            "; ".join(f.warnings)
+            if f is not None and f.warnings
+            else "the mission ended before its stop"
+        )
+        return {**base, "status": "not_revisited", "rule": "not imaged", "why": why}
+    found = [c for c in checks if c["found"]]
+    best = max(checks, key=lambda c: c["score"]) if checks else None
+    align = (
+        None
+        if best is None
+        else {"shift_px": best["shift_px"], "score": best["score"], "stops_tried": len(checks)}
+    )
+    c_after = cond.get(f.id)
+    after = _measured(c_after) or {}
+    m = (c_after or {}).get("measurement") or {}
+    if f.label not in POSITIVE_LABELS or (c_after is not None and m and not m.get("found", True)):
+        where = "where expected" if found else f"where expected nor {len(checks) - 1} stops around"
+        return {
+            **base, "after": after, "status": "repaired", "alignment": align,
+            "rule": f"imaged ({where}), assessed {f.label or 'not assessed'}: absent",
+        }  # fmt: skip
+    status, deltas, rule = classify(kind, before, after)
+    cs_b, cs_a = before.get("condition_state"), after.get("condition_state")
+    moved = f"CS{cs_b} -> CS{cs_a}" if cs_b and cs_a and cs_b != cs_a else None
+    return {
+        **base, "after": after, "status": status, "deltas": deltas, "rule": rule,
+        "condition_state_moved": moved, "alignment": align,
+    }  # fmt: skip
+
+
+def build_changes(run_dir: str | Path) -> dict[str, Any]:
+    """The ``changes.json`` document of a revisit run (ValueError: not a revisit)."""
+    d = Path(run_dir)
+    run = read_run(d)
+    plan = ((run.mission or {}).get("config") or {}).get("revisit")
+    if not plan:
+        raise ValueError(f"{d} is not a revisit (no config.revisit in mission.json)")
+    source = Path(plan["source"])
+    cond = _condition_of(d, fresh=False)
+    earlier = _condition_of(source, fresh=False) if source.is_dir() else {}
+    by_id = {f.id: f for f in run.findings.findings}
+    checks = _checks(run.journal)
+    entries = []
+    for kd in plan["known"]:
+        rid = "K-" + kd["previous_finding"]
+        entries.append(_known_entry(kd, by_id.get(rid), cond, checks.get(rid, []), earlier))
+    for f in run.findings.findings:
+        if f.id.startswith("K-") or f.label not in POSITIVE_LABELS:
+            continue
+        c = cond.get(f.id)
+        entries.append(
+            {
+                "previous_finding": None,
+                "finding": f.id,
+                "status": "new",
+                "kind": None if c is None else c.get("kind"),
+                "x_m": f.x_m,
+                "clock": f.clock,
+                "after": _measured(c),
+                "rule": "confirmed here, not a known defect's patch",
+            }  # fmt: skip
+        )
+    summary: dict[str, int] = {}
+    for e in entries:
+        summary[e["status"]] = summary.get(e["status"], 0) + 1
+    return {
+        "schema": CHANGES_SCHEMA,
+        "mission_id": run.mission_id,
+        "revisited": {
+            "source": plan["source"],
+            "mission": plan["source_mission"],
+            "date": plan["source_date"],
+            "culvert": plan.get("culvert"),
+        },
+        "registration": _registration(run.journal),
+        "entries": entries,
+        "summary": summary,
+    }
+
+
+def write_run_changes(run_dir: str | Path) -> Path:
+    """Build and write ``changes.json`` of a revisit run (validated)."""
+    return write_changes(run_dir, build_changes(run_dir))
+
+
+def is_revisit(run_dir: str | Path) -> bool:
+    p = Path(run_dir) / "mission.json"
+    try:
+        return bool((json.loads(p.read_text()).get("config") or {}).get("revisit"))
+    except (OSError, ValueError):
+        return False
+
+
+# -- scoring against the aged truth ----------------------------------------------------------
+
+
+def _patch(e: Any) -> WallPatch:
+    return WallPatch.of_extent(SimpleNamespace(**e) if isinstance(e, dict) else e)
+
+
+def _match_truth(extent: Any, defects: list[dict[str, Any]], shift: float = 0.0) -> dict[str, Any] | None:  # fmt: skip
+    """The truth defect a finding's extent (shifted by ``shift`` m into the truth's x)
+    overlaps most, or None."""
+    e = {
+        "x_min_m": extent.x_min_m + shift, "x_max_m": extent.x_max_m + shift,
+        "angle_start_rad": extent.angle_start_rad, "angle_end_rad": extent.angle_end_rad,
+    }  # fmt: skip
+    pa = _patch(e)
+    best, score = None, 0.0
+    for d in defects:
+        iou, inside = patch_overlap(pa, _patch({k: d[k] for k in e}))
+        s = max(iou, inside)
+        if s > score:
+            best, score = d, s
+    return best if score > 0.05 else None
+
+
+def truth_status(before: dict[str, Any], after: dict[str, Any] | None) -> tuple[str, float | None]:
+    """The true change of one defect (same id in both truths) and its true widening (mm)."""
+    if after is None:
+        return "repaired", None
+    wb, wa = before.get("width_mm"), after.get("width_mm")
+    if before["kind"] == "cracking" and wb is not None and wa is not None:
+        dw = wa - wb
+        if dw >= WIDTH_MIN_MM:
+            return "grown", dw
+        if dw <= -WIDTH_MIN_MM:
+            return "shrunk", dw
+        dl = (after["x_max_m"] - after["x_min_m"]) - (before["x_max_m"] - before["x_min_m"])
+        return ("grown" if dl * 1000 >= LENGTH_MIN_MM else "stable"), dw
+
+    def area(d: dict[str, Any]) -> float:
+        return (d["x_max_m"] - d["x_min_m"]) * (d["angle_end_rad"] - d["angle_start_rad"])
+
+    rel = area(after) / area(before) - 1.0
+    if rel >= AREA_MIN_REL:
+        return "grown", None
+    if rel <= -AREA_MIN_REL:
+        return "shrunk", None
+    return "stable", None
+
+
+def evaluate_changes(run_dir: str | Path) -> dict[str, Any]:
+    """Score a revisit's ``changes.json`` against the earlier and the aged truth.json."""
+    d = Path(run_dir)
+    doc = json.loads((d / CHANGES_JSON).read_text())
+    run = read_run(d)
+    earlier = read_run(Path(doc["revisited"]["source"]))
+    if run.truth is None or earlier.truth is None:
+        raise ValueError("scoring changes needs both runs' truth.json (simulator runs)")
+    t_before = {t["id"]: t for t in earlier.truth["defects"]}
+    t_after = {t["id"]: t for t in run.truth["defects"]}
+    robot = run.truth.get("robot") or {}
+    off, se = robot.get("odometry_offset_m", 0.0), robot.get("odometry_scale_error", 0.0)
+    prev = {f.id: f for f in earlier.findings.findings}
+    rows, right, widening = [], 0, []
+    for e in doc["entries"]:
+        if e["status"] == "new":
+            continue
+        f = prev.get(e["previous_finding"])
+        t = (
+            None
+            if f is None or f.extent is None
+            else _match_truth(f.extent, list(t_before.values()))
+        )
+        if t is None:
+            rows.append({"previous_finding": e["previous_finding"], "truth": None, "call": e["status"], "true": None, "right": False})  # fmt: skip
+            continue
+        true, dw = truth_status(t, t_after.get(t["id"]))
+        ok = true == e["status"]
+        right += ok
+        row = {"previous_finding": e["previous_finding"], "truth": t["id"], "call": e["status"], "true": true, "right": ok}  # fmt: skip
+        wd = next((x for x in e.get("deltas", []) if x["quantity"] == "width_mm"), None)
+        if dw is not None and true == "grown" and wd is not None:
+            err = wd["change"] - dw
+            row["widening_true_mm"], row["widening_measured_mm"] = dw, wd["change"]
+            row["widening_ok"] = abs(err) <= max(0.2, 0.25 * abs(dw))
+            widening.append(row)
+        rows.append(row)
+    new_truth = [t for i, t in t_after.items() if i not in t_before]
+    by_id = {f.id: f for f in run.findings.findings}
+    found_new = set()
+    for e in doc["entries"]:
+        f = by_id.get(e["finding"] or "")
+        if e["status"] != "new" or f is None or f.extent is None:
+            continue
+        # This run's odometry into the truth's x: x_true = offset + x / (1 + scale error).
+        mid = 0.5 * (f.extent.x_min_m + f.extent.x_max_m)
+        t = _match_truth(f.extent, new_truth, off + mid / (1 + se) - mid)
+        if t is not None:
+            found_new.add(t["id"])
+    reg = doc.get("registration") or {}
+    known = [r for r in rows]
+    return {
+        "known": len(known),
+        "calls_right": right,
+        "call_accuracy": right / len(known) if known else None,
+        "revisited": sum(1 for r in rows if r["call"] != "not_revisited"),
+        "rows": rows,
+        "offset_true_m": off,
+        "offset_found_m": reg.get("offset_m"),
+        "offset_error_m": None if not reg else abs(reg["offset_m"] - off),
+        "scale_true": se,
+        "scale_found": reg.get("scale_error"),
+        "widening": widening,
+        "new_true": sorted(t["id"] for t in new_truth),
+        "new_found": sorted(found_new),
+        "new_calls": sum(1 for e in doc["entries"] if e["status"] == "new"),
+    }

@@ -1,0 +1,248 @@
+"""Revisits: registration of two runs' odometry, close-up alignment, the aged scene, and a
+revisit of a short culvert end to end (offset found, every known defect imaged, changes.json
+valid, refused revisits, a resumed revisit ending with the same change calls)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from culvert_vision.app import launch
+from culvert_vision.config.loader import load_model
+from culvert_vision.errors import InputError
+from culvert_vision.mission import revisit as rv
+from culvert_vision.report.changes import build_changes, classify, evaluate_changes
+from culvert_vision.runfolder.changes import ChangesError, parse_changes, write_changes
+from culvert_vision.sim.aging import age_scene
+from culvert_vision.sim.scene import SceneConfig, scene_config_yaml, scene_from_config, scene_path
+
+
+def _texture(rng: np.random.Generator, n: int, m: int) -> np.ndarray:
+    g = rng.standard_normal((n, m))
+    return rv._high_pass(g, 3)
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(-40, 40), st.integers(0, 10_000))
+def test_match_shift_recovers_an_axial_shift(bins: int, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    wall = _texture(rng, 400, 36)
+    ref = wall[100:300]
+    cur = wall[100 - bins : 300 - bins] + 0.3 * rng.standard_normal((200, 36))
+    shift, unc, _, prom = rv.match_shift(ref, cur, max_shift_m=1.0)
+    assert prom > 4
+    assert abs(shift - (-bins) * rv.GRID_BIN_M) <= max(unc, rv.GRID_BIN_M)
+
+
+def test_fit_registration_recovers_offset_and_scale() -> None:
+    rng = np.random.default_rng(3)
+    off, s = 0.4, 0.005
+    obs = []
+    for k, x in enumerate(np.arange(3.0, 60.0, 5.0)):
+        shift = off + x / (1 + s) - x + rng.normal(0, 0.01)
+        obs.append(rv.ShiftObservation(k, float(x), float(shift), 0.01, 0.3, 8.0))
+    obs.append(rv.ShiftObservation(99, 30.0, 1.2, 0.01, 0.3, 8.0))  # an outlier
+    reg = rv.fit_registration(12, obs)
+    assert reg.method == "offset+scale"
+    assert abs(reg.offset_m - off) < 0.03 and abs(reg.scale_error - s) < 0.002
+    assert reg.used == len(obs) - 1
+    assert abs(reg.to_this(reg.to_earlier(17.0)) - 17.0) < 1e-9
+    early = rv.fit_registration(0, obs[:1])  # one frame: the offset only
+    assert early.method == "offset" and early.scale_unc is None
+    assert abs(early.offset_m - off) < 0.05
+
+
+def test_align_closeups_finds_the_translation_and_rejects_another_wall() -> None:
+    rng = np.random.default_rng(5)
+    big = np.clip(128 + 40 * rng.standard_normal((300, 340)), 0, 255)
+    before = big[20:276, 20:276]
+    after = big[31:287, 13:269]  # the wall moved 11 px up and 7 px right in the image
+    du, dv, score = rv.align_closeups(before, after, size=256)
+    assert (du, dv) == (7.0, -11.0) and score > 0.5
+    other = np.clip(128 + 40 * rng.standard_normal((256, 256)), 0, 255)
+    assert rv.align_closeups(before, other, size=256)[2] < 0.15
+
+
+def test_age_scene_keeps_ids_and_applies_the_progression() -> None:
+    cfg = load_model(scene_path("culvert-110"), SceneConfig)
+    aged = age_scene(cfg, months=12, odometry_offset_m=0.4, odometry_scale_error=0.005)
+    before = {d.id: d for d in scene_from_config(cfg).defects}
+    after = {d.id: d for d in scene_from_config(aged).defects}
+    assert "D10" not in after and len(set(after) - set(before)) == 2
+    assert after["D08"].width_mm - before["D08"].width_mm == pytest.approx(0.6)
+    area = [(d.x_max_m - d.x_min_m) * d.angle_span_rad for d in (before["D11"], after["D11"])]
+    assert area[1] / area[0] == pytest.approx(1.54, abs=0.03)
+    assert after["D03"] == dataclasses.replace(before["D03"])  # stable
+    assert aged.name == cfg.name and aged.texture_seed == 0
+    assert aged.robot.odometry_offset_m == 0.4
+    assert load_model_roundtrip(aged) == aged
+
+
+def load_model_roundtrip(cfg: SceneConfig) -> SceneConfig:
+    import yaml
+
+    from culvert_vision.config.loader import validate
+
+    return validate(yaml.safe_load(scene_config_yaml(cfg)), SceneConfig, "aged")
+
+
+def test_sim_base_honours_the_odometry_offset_and_scale() -> None:
+    from culvert_vision.config.rig import load_rig
+    from culvert_vision.sim.robot import SimWorld, sim_options
+
+    cfg = load_model(scene_path("smoke"), SceneConfig)
+    data = cfg.model_dump(mode="json")
+    data["robot"].update(odometry_offset_m=0.4, odometry_scale_error=0.005)
+    scene = scene_from_config(SceneConfig.model_validate(data))
+    base = SimWorld.create(scene, load_rig(None), 0, sim_options(odometry_drift_per_m=0.0)).base()
+    assert base.drift(0.0) == pytest.approx(0.4)
+    assert 5.0 + base.drift(5.0) == pytest.approx(0.4 + 5.0 / 1.005)
+
+
+def test_change_rules() -> None:
+    grown = classify(
+        "cracking", {"width_mm": 0.6, "width_unc_mm": 0.05}, {"width_mm": 1.1, "width_unc_mm": 0.05}
+    )
+    assert grown[0] == "grown" and grown[1][0]["change"] == pytest.approx(0.5)
+    assert (
+        classify(
+            "cracking",
+            {"width_mm": 0.6, "width_unc_mm": 0.05},
+            {"width_mm": 0.7, "width_unc_mm": 0.05},
+        )[0]
+        == "stable"
+    )
+    assert (
+        classify(
+            "spalling",
+            {"area_m2": 0.10, "area_unc_m2": 0.01},
+            {"area_m2": 0.16, "area_unc_m2": 0.01},
+        )[0]
+        == "grown"
+    )
+    assert (
+        classify(
+            "spalling",
+            {"area_m2": 0.10, "area_unc_m2": 0.04},
+            {"area_m2": 0.16, "area_unc_m2": 0.04},
+        )[0]
+        == "stable"
+    )
+    assert (
+        classify(
+            "efflorescence",
+            {"area_m2": 0.2, "area_unc_m2": 0.01},
+            {"area_m2": 0.1, "area_unc_m2": 0.01},
+        )[0]
+        == "shrunk"
+    )
+
+
+# -- end to end on the short smoke culvert -------------------------------------------------------
+
+OPTS = {"vlm": "sim-oracle", "camera_scale": 0.25, "length_m": 7.0}
+
+
+def _fly(opts: launch.LaunchOptions, run_dir: Path) -> Path:
+    runner = launch.start(opts, run_dir.parent, run_dir=run_dir)
+    runner.run()
+    return run_dir
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    from culvert_vision.report import write_report
+
+    out = tmp_path_factory.mktemp("revisit")
+    first = _fly(launch.LaunchOptions(sim="smoke", seed=0, **OPTS), out / "first")
+    write_report(first)
+    cfg = load_model(scene_path("smoke"), SceneConfig)
+    aged = out / "smoke-aged.yaml"
+    aged.write_text(
+        scene_config_yaml(
+            age_scene(cfg, months=12, odometry_offset_m=0.4, odometry_scale_error=0.005)
+        )
+    )
+    opts = launch.LaunchOptions(sim=str(aged), seed=1, revisit=str(first), **OPTS)
+    rev = _fly(opts, out / "revisit")
+    return {"out": out, "first": first, "aged": aged, "revisit": rev}
+
+
+def test_revisit_registers_and_images_every_known_defect(runs: dict[str, Path]) -> None:
+    mission = json.loads((runs["revisit"] / "mission.json").read_text())
+    known = mission["config"]["revisit"]["known"]
+    assert known
+    doc = build_changes(runs["revisit"])
+    parse_changes(doc)
+    write_changes(runs["revisit"], doc)
+    ev = evaluate_changes(runs["revisit"])
+    assert ev["offset_error_m"] <= 0.1
+    assert ev["revisited"] == ev["known"] == len(known)
+    findings = json.loads((runs["revisit"] / "findings.json").read_text())["findings"]
+    ids = {f["id"] for f in findings}
+    assert {"K-" + k["previous_finding"] for k in known} <= ids
+    # the registration came before the first known close-up
+    journal = [json.loads(line) for line in (runs["revisit"] / "journal.jsonl").open()]
+    types = [e["type"] for e in journal]
+    assert types.index("registration") < types.index("capture")
+    assert ev["new_true"] and ev["new_found"] == ev["new_true"]
+
+
+def test_changes_json_is_validated() -> None:
+    with pytest.raises(ChangesError, match="status"):
+        parse_changes(
+            {
+                "schema": "culvert-vision/changes/1",
+                "mission_id": "m",
+                "revisited": {},
+                "registration": None,
+                "summary": {},
+                "entries": [
+                    {"previous_finding": "a", "finding": None, "status": "worse", "rule": ""}
+                ],
+            }  # fmt: skip
+        )
+
+
+def test_revisit_refuses_another_culvert_another_rig_and_unreadable(
+    runs: dict[str, Path], tmp_path: Path
+) -> None:
+    other = tmp_path / "other.yaml"
+    cfg = load_model(scene_path("smoke"), SceneConfig)
+    other.write_text(scene_config_yaml(cfg.model_copy(update={"name": "culvert-7"})))
+    first = str(runs["first"])
+    cases = {
+        "culvert 'culvert-7'": launch.LaunchOptions(sim=str(other), revisit=first, **OPTS),
+        "another rig": launch.LaunchOptions(
+            sim="smoke", revisit=first, **{**OPTS, "camera_scale": 0.3}
+        ),
+        "cannot read": launch.LaunchOptions(sim="smoke", revisit=str(tmp_path), **OPTS),
+    }
+    for why, opts in cases.items():
+        with pytest.raises(InputError, match=why):
+            launch.build_mission(opts, tmp_path / "run")
+        assert not (tmp_path / "run").exists()  # refused before anything was written
+
+
+def test_resumed_revisit_ends_with_the_same_change_calls(runs: dict[str, Path]) -> None:
+    opts = launch.LaunchOptions(
+        sim=str(runs["aged"]), seed=1, revisit=str(runs["first"]), sim_faults={"camera2": 2}, **OPTS
+    )
+    d = _fly(opts, runs["out"] / "interrupted")
+    assert json.loads((d / "findings.json").read_text())["summary"]["status"] == "interrupted"
+    runner = launch.resume(d)
+    runner.run()
+    assert runner.state.phase == "done"
+
+    def calls(p: Path) -> list[tuple[str | None, str]]:
+        return sorted((e["previous_finding"], e["status"]) for e in build_changes(p)["entries"])
+
+    assert calls(d) == calls(runs["revisit"])
+    assert not math.isnan(evaluate_changes(runs["revisit"])["offset_found_m"])
