@@ -59,7 +59,7 @@ def main() -> int:
         launch.LaunchOptions(sim="culvert-110", seed=0, **common), out, "first"
     )
     write_report(first)  # condition.json: the earlier measurements
-    blind, t_blind, w_blind = _fly(
+    _, t_blind, w_blind = _fly(
         launch.LaunchOptions(sim=str(aged_path), seed=1, **common), out, "blind"
     )
     rev, t_rev, w_rev = _fly(
@@ -71,21 +71,31 @@ def main() -> int:
     ev = evaluate_changes(rev)
     ratio = t_rev / t_blind
     print(f"aged culvert-110 ({args.months:g} months), camera scale {args.camera_scale}")
-    print(f"field time: first {t_first:.0f} s, blind re-inspection {t_blind:.0f} s, revisit "
-          f"{t_rev:.0f} s: {ratio:.0%} of blind (target <= 70 %)")  # fmt: skip
-    print(f"odometry offset: found {ev['offset_found_m']:+.3f} m, true {ev['offset_true_m']:+.3f} "
-          f"m, error {ev['offset_error_m']:.3f} m (target <= 0.1); scale error found "
-          f"{100 * (ev['scale_found'] or 0):+.2f} %, true {100 * ev['scale_true']:+.2f} %")  # fmt: skip
-    print(f"change calls: {ev['calls_right']} of {ev['known']} right, "
-          f"{ev['revisited']} of {ev['known']} revisited")  # fmt: skip
+    print(
+        f"field time: first {t_first:.0f} s, blind re-inspection {t_blind:.0f} s, revisit "
+        f"{t_rev:.0f} s: {ratio:.0%} of blind (target <= 70 %)"
+    )
+    print(
+        f"odometry offset: found {ev['offset_found_m']:+.3f} m, true {ev['offset_true_m']:+.3f} "
+        f"m, error {ev['offset_error_m']:.3f} m (target <= 0.1); scale error found "
+        f"{100 * (ev['scale_found'] or 0):+.2f} %, true {100 * ev['scale_true']:+.2f} %"
+    )
+    print(
+        f"change calls: {ev['calls_right']} of {ev['known']} right, "
+        f"{ev['revisited']} of {ev['known']} revisited"
+    )
     for r in ev["rows"]:
         print(f"  {r['previous_finding']:>8} ({r['truth']}): called {r['call']}, true {r['true']}")
     for w in ev["widening"]:
-        print(f"  widening {w['truth']}: measured {w['widening_measured_mm']:+.2f} mm, true "
-              f"{w['widening_true_mm']:+.2f} mm, within max(0.2 mm, 25 %): {w['widening_ok']}")  # fmt: skip
+        print(
+            f"  widening {w['truth']}: measured {w['widening_measured_mm']:+.2f} mm, true "
+            f"{w['widening_true_mm']:+.2f} mm, within max(0.2 mm, 25 %): {w['widening_ok']}"
+        )
     print(f"new defects: found {ev['new_found']} of {ev['new_true']} ({ev['new_calls']} new calls)")
-    print(f"wall time: first {w_first:.0f} s, blind {w_blind:.0f} s, revisit {w_rev:.0f} s; "
-          f"run folders under {out}")  # fmt: skip
+    print(
+        f"wall time: first {w_first:.0f} s, blind {w_blind:.0f} s, revisit {w_rev:.0f} s; "
+        f"run folders under {out}"
+    )
     result = {
         "field_time_blind_s": t_blind,
         "field_time_revisit_s": t_rev,

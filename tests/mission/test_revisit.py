@@ -207,7 +207,7 @@ def test_changes_json_is_validated() -> None:
                 "entries": [
                     {"previous_finding": "a", "finding": None, "status": "worse", "rule": ""}
                 ],
-            }  # fmt: skip
+            }
         )
 
 
@@ -219,7 +219,7 @@ def test_revisit_refuses_another_culvert_another_rig_and_unreadable(
     other.write_text(scene_config_yaml(cfg.model_copy(update={"name": "culvert-7"})))
     first = str(runs["first"])
     cases = {
-        "culvert 'culvert-7'": launch.LaunchOptions(sim=str(other), revisit=first, **OPTS),
+        "inspects 'culvert-7'": launch.LaunchOptions(sim=str(other), revisit=first, **OPTS),
         "another rig": launch.LaunchOptions(
             sim="smoke", revisit=first, **{**OPTS, "camera_scale": 0.3}
         ),
@@ -241,8 +241,9 @@ def test_resumed_revisit_ends_with_the_same_change_calls(runs: dict[str, Path]) 
     runner.run()
     assert runner.state.phase == "done"
 
-    def calls(p: Path) -> list[tuple[str | None, str]]:
-        return sorted((e["previous_finding"], e["status"]) for e in build_changes(p)["entries"])
+    def calls(p: Path) -> list[tuple[str, str]]:
+        entries = build_changes(p)["entries"]
+        return sorted((e["previous_finding"] or e["finding"], e["status"]) for e in entries)
 
     assert calls(d) == calls(runs["revisit"])
     assert not math.isnan(evaluate_changes(runs["revisit"])["offset_found_m"])

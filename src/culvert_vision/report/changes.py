@@ -71,7 +71,9 @@ def _delta(b: dict[str, Any], a: dict[str, Any], q: str, unc_key: str) -> dict[s
     return {"quantity": q, "change": d, "unc": u, "relative": rel}
 
 
-def classify(kind: str | None, before: dict[str, Any], after: dict[str, Any]) -> tuple[str, list[dict[str, Any]], str]:  # fmt: skip
+def classify(
+    kind: str | None, before: dict[str, Any], after: dict[str, Any]
+) -> tuple[str, list[dict[str, Any]], str]:
     """(status, deltas, rule) of one known defect measured before and after."""
     deltas = [
         d
@@ -133,9 +135,12 @@ def _checks(journal: list[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
 
 
 def _known_entry(
-    kd: dict[str, Any], f: Any, cond: dict[str, dict[str, Any]], checks: list[dict[str, Any]],
+    kd: dict[str, Any],
+    f: Any,
+    cond: dict[str, dict[str, Any]],
+    checks: list[dict[str, Any]],
     earlier: dict[str, dict[str, Any]],
-) -> dict[str, Any]:  # fmt: skip
+) -> dict[str, Any]:
     prev = kd["previous_finding"]
     kind = kd.get("kind") or (earlier.get(prev) or {}).get("kind")
     before = _measured(earlier.get(prev)) or {}
@@ -169,16 +174,24 @@ def _known_entry(
     if f.label not in POSITIVE_LABELS or (c_after is not None and m and not m.get("found", True)):
         where = "where expected" if found else f"where expected nor {len(checks) - 1} stops around"
         return {
-            **base, "after": after, "status": "repaired", "alignment": align,
+            **base,
+            "after": after,
+            "status": "repaired",
+            "alignment": align,
             "rule": f"imaged ({where}), assessed {f.label or 'not assessed'}: absent",
-        }  # fmt: skip
+        }
     status, deltas, rule = classify(kind, before, after)
     cs_b, cs_a = before.get("condition_state"), after.get("condition_state")
     moved = f"CS{cs_b} -> CS{cs_a}" if cs_b and cs_a and cs_b != cs_a else None
     return {
-        **base, "after": after, "status": status, "deltas": deltas, "rule": rule,
-        "condition_state_moved": moved, "alignment": align,
-    }  # fmt: skip
+        **base,
+        "after": after,
+        "status": status,
+        "deltas": deltas,
+        "rule": rule,
+        "condition_state_moved": moved,
+        "alignment": align,
+    }
 
 
 def build_changes(run_dir: str | Path) -> dict[str, Any]:
@@ -211,7 +224,7 @@ def build_changes(run_dir: str | Path) -> dict[str, Any]:
                 "clock": f.clock,
                 "after": _measured(c),
                 "rule": "confirmed here, not a known defect's patch",
-            }  # fmt: skip
+            }
         )
     summary: dict[str, int] = {}
     for e in entries:
@@ -251,13 +264,17 @@ def _patch(e: Any) -> WallPatch:
     return WallPatch.of_extent(SimpleNamespace(**e) if isinstance(e, dict) else e)
 
 
-def _match_truth(extent: Any, defects: list[dict[str, Any]], shift: float = 0.0) -> dict[str, Any] | None:  # fmt: skip
+def _match_truth(
+    extent: Any, defects: list[dict[str, Any]], shift: float = 0.0
+) -> dict[str, Any] | None:
     """The truth defect a finding's extent (shifted by ``shift`` m into the truth's x)
     overlaps most, or None."""
     e = {
-        "x_min_m": extent.x_min_m + shift, "x_max_m": extent.x_max_m + shift,
-        "angle_start_rad": extent.angle_start_rad, "angle_end_rad": extent.angle_end_rad,
-    }  # fmt: skip
+        "x_min_m": extent.x_min_m + shift,
+        "x_max_m": extent.x_max_m + shift,
+        "angle_start_rad": extent.angle_start_rad,
+        "angle_end_rad": extent.angle_end_rad,
+    }
     pa = _patch(e)
     best, score = None, 0.0
     for d in defects:
@@ -317,12 +334,26 @@ def evaluate_changes(run_dir: str | Path) -> dict[str, Any]:
             else _match_truth(f.extent, list(t_before.values()))
         )
         if t is None:
-            rows.append({"previous_finding": e["previous_finding"], "truth": None, "call": e["status"], "true": None, "right": False})  # fmt: skip
+            rows.append(
+                {
+                    "previous_finding": e["previous_finding"],
+                    "truth": None,
+                    "call": e["status"],
+                    "true": None,
+                    "right": False,
+                }
+            )
             continue
         true, dw = truth_status(t, t_after.get(t["id"]))
         ok = true == e["status"]
         right += ok
-        row = {"previous_finding": e["previous_finding"], "truth": t["id"], "call": e["status"], "true": true, "right": ok}  # fmt: skip
+        row = {
+            "previous_finding": e["previous_finding"],
+            "truth": t["id"],
+            "call": e["status"],
+            "true": true,
+            "right": ok,
+        }
         wd = next((x for x in e.get("deltas", []) if x["quantity"] == "width_mm"), None)
         if dw is not None and true == "grown" and wd is not None:
             err = wd["change"] - dw

@@ -875,7 +875,10 @@ def write_report(
         except (ValueError, KeyError, TypeError) as exc:
             run.notes.append(f"evaluation against truth.json failed: {exc}")
     html_path = run.layout.report_html
-    atomic_write_text(html_path, render_report(run, evaluation, condition))
+    from culvert_vision.report.changes_html import changes_section
+
+    changes = changes_section(run.path)  # a revisit opens with what changed
+    atomic_write_text(html_path, render_report(run, evaluation, condition, changes_html=changes))
     write_findings_csv(
         sorted(run.findings.findings, key=lambda f: f.sort_key),
         run.layout.findings_csv,
