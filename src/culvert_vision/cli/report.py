@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -64,6 +65,11 @@ def evaluate_cmd(
 
     with user_errors(FindingsError, EvaluationError):
         ev = evaluate_run(run_dir)
+    if (Path(run_dir) / "changes.json").is_file():  # a revisit: its change calls too
+        from culvert_vision.report.changes import evaluate_changes
+
+        with user_errors(ValueError, KeyError, OSError):
+            ev["changes"] = evaluate_changes(run_dir)
     if as_json:
         print_json(ev)
         return
@@ -113,6 +119,28 @@ def evaluate_cmd(
     cond = ev.get("condition") or {}
     for line in evaluation_text(cond) if "defects" in cond else [str(cond.get("error", ""))]:
         c.print(line, markup=False, highlight=False, soft_wrap=True)
+    if "changes" in ev:
+        _print_changes(ev["changes"])
+
+
+def _print_changes(ch: dict[str, Any]) -> None:
+    """The revisit's change calls against the aged truth."""
+    c = console()
+    err = ch["offset_error_m"]
+    c.print(
+        f"revisit: change calls {ch['calls_right']}/{ch['known']} right, "
+        f"{ch['revisited']}/{ch['known']} revisited; odometry offset found "
+        f"{_num(ch['offset_found_m'])} m (true {_num(ch['offset_true_m'])}, error {_num(err)})"
+        f"; new defects found {len(ch['new_found'])}/{len(ch['new_true'])}"
+    )
+    for r in ch["rows"]:
+        mark = "ok" if r["right"] else "WRONG"
+        c.print(f"  {r['previous_finding']} ({r['truth']}): {r['call']} (true {r['true']}) {mark}")
+    for w in ch["widening"]:
+        c.print(
+            f"  widening {w['truth']}: {w['widening_measured_mm']:+.2f} mm measured, "
+            f"{w['widening_true_mm']:+.2f} mm true"
+        )
 
 
 def review_sheet_cmd(

@@ -231,8 +231,8 @@ def match_shift(
     stands above their median)."""
     if ref.shape != cur.shape:
         raise ValueError(f"grids must have one shape, got {ref.shape} and {cur.shape}")
-    S = int(max_shift_m / GRID_BIN_M)
     n = ref.shape[0]
+    S = min(int(max_shift_m / GRID_BIN_M), n // 2)
     shifts = np.arange(-S, S + 1)
     score = np.full(len(shifts), -1.0)
     for i, s in enumerate(shifts):
@@ -271,21 +271,25 @@ def register_frames(
     x_m: float,
     ref: tuple[NDArray[Any], PinholeCamera, F64, CulvertCircle],
     cur: tuple[NDArray[Any], PinholeCamera, F64, CulvertCircle],
+    length_m: float = math.inf,
 ) -> ShiftObservation:
     """One observation of ``x_E - x_N`` from the earlier and this run's frames of a waypoint
     (each: rgb (H, W, 3), camera, T_S_C1 (4, 4) in its own run's frame, culvert circle)."""
-    lo, hi = x_m + GRID_AHEAD_M[0], x_m + GRID_AHEAD_M[1]
+    lo, hi = x_m + GRID_AHEAD_M[0], min(x_m + GRID_AHEAD_M[1], length_m)  # not past the end
+    if hi - lo < 2.0:
+        return ShiftObservation(waypoint, x_m, 0.0, 1.0, 0.0, 0.0)  # nothing to compare
     g_ref = unrolled_wall(ref[0], ref[1], ref[2], ref[3], (lo, hi))
     g_cur = unrolled_wall(cur[0], cur[1], cur[2], cur[3], (lo, hi))
     shift, unc, score, prom = match_shift(g_ref, g_cur)
-    return ShiftObservation(waypoint, x_m + 0.5 * sum(GRID_AHEAD_M), shift, unc, score, prom)
+    return ShiftObservation(waypoint, 0.5 * (lo + hi), shift, unc, score, prom)
 
 
 def fit_registration(
-    waypoint: int, observations: Sequence[ShiftObservation], min_prominence: float = 4.0
+    waypoint: int, observations: Sequence[ShiftObservation], min_prominence: float = 3.0
 ) -> RegistrationRecord:
     """The offset (and scale, over a long enough stretch) from the observations so far:
     weighted least squares of ``shift = a + b x_N``, dropping weak matches and outliers."""
+    # A weak peak can be right: the line's outlier test, not this threshold, is the guard.
     obs = [o for o in observations if o.prominence >= min_prominence and math.isfinite(o.shift_m)]
     if not obs:
         return RegistrationRecord(
@@ -444,9 +448,25 @@ def match_known(new: RoiRecord, known: Iterable[RoiRecord], min_iou: float) -> s
             continue
         iou, inside = patch_overlap(pa, WallPatch.of_extent(r.extent))
         score = max(iou, 0.8 * inside) if (iou >= 0.5 * min_iou or inside >= 0.4) else 0.0
+        if _same_joint(new, r):  # a joint rings the barrel: another arc of it is the same
+            score = max(score, 0.5)
         if score > best:
             best_id, best = r.id, score
     return best_id
+
+
+def _same_joint(a: RoiRecord, b: RoiRecord, tol_m: float = 0.15) -> bool:
+    if a.extent is None or b.extent is None:
+        return False
+    if (
+        "joint" not in a.hypothesis.rationale.lower()
+        or "joint" not in b.hypothesis.rationale.lower()
+    ):
+        return False
+    return (
+        a.extent.x_min_m - tol_m <= b.extent.x_max_m
+        and b.extent.x_min_m - tol_m <= a.extent.x_max_m
+    )
 
 
 # -- the agenda ------------------------------------------------------------------------------
@@ -509,7 +529,7 @@ def pending_checks(state: MissionState, only: str | None = None) -> list[tuple[s
 
 
 def align_closeups(
-    before: NDArray[Any], after: NDArray[Any], size: int = 256
+    before: NDArray[Any], after: NDArray[Any], size: int = 128
 ) -> tuple[float, float, float]:
     """Translation (du, dv) in pixels of ``after`` against ``before`` (both (H, W, 3) or (H, W),
     same size) by phase correlation on the wall's texture, and the correlation of the aligned
@@ -545,7 +565,7 @@ def _block(a: F64, f: int) -> F64:
 def _hp(a: F64) -> F64:
     """Log brightness minus its blurred self: texture, not the light's fall-off."""
     la = np.log(a + 1.0)
-    k = max(3, min(a.shape) // 16)
+    k = max(3, min(a.shape) // 4)  # the wall's blotches, not the sensor's noise
     pad = np.pad(la, k, mode="edge")
     c = np.cumsum(np.cumsum(pad, 0), 1)
     c = np.pad(c, ((1, 0), (1, 0)))
@@ -556,11 +576,17 @@ def _hp(a: F64) -> F64:
 
 
 def _overlap_corr(a: F64, b: F64, dx: int, dy: int) -> float:
+    """Correlation of the overlap of ``a`` and ``b`` moved by (dx, dy), on its outer ring:
+    the middle, where the known defect is framed and may have changed, does not count."""
     h, w = a.shape
     if abs(dx) >= w // 2 or abs(dy) >= h // 2:
         return 0.0
     A = a[max(0, -dy) : h - max(0, dy), max(0, -dx) : w - max(0, dx)]
     B = b[max(0, dy) : h - max(0, -dy), max(0, dx) : w - max(0, -dx)]
+    ring = np.ones(A.shape, bool)
+    hh, ww = A.shape
+    ring[hh // 4 : hh - hh // 4, ww // 4 : ww - ww // 4] = False
+    A, B = A[ring], B[ring]
     A, B = A - A.mean(), B - B.mean()
     den = math.sqrt(float((A * A).sum() * (B * B).sum()))
     return float((A * B).sum() / den) if den > 0 else 0.0

@@ -25,7 +25,7 @@ if TYPE_CHECKING:
 
 #: Least correlation of a new close-up with the earlier one for the wall to be the same
 #: patch (found where expected); below it the defect is looked for around its patch.
-FOUND_MIN_SCORE = 0.15
+FOUND_MIN_SCORE = 0.3
 #: Farthest a reference frame may be from this run's frame (m) to register against it.
 MAX_FRAME_GAP_M = 1.5
 
@@ -71,6 +71,7 @@ def register(runner: MissionRunner, k: int) -> Registered:
             float(frame.x_m),
             (ref_rgb, ref_cam, np.asarray(ref.T_S_C1), ref_circle),
             (frame.rgb, frame.camera, np.asarray(frame.T_S_C1), circle),
+            length_m=runner.config.length_m,
         )
         obs.append(o)
     return Registered(revisit.fit_registration(k, obs))

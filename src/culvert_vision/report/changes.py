@@ -32,6 +32,12 @@ WIDTH_MIN_MM = 0.2
 LENGTH_MIN_MM = 100.0
 AREA_MIN_REL = 0.25
 WIDTH_KINDS = frozenset({"cracking", "joint_separation", "joint_offset"})
+#: Operation-and-maintenance observations: re-imaged, not measured for change.
+OM_KINDS = frozenset({"debris_invert", "ice_invert"})
+#: The proportional part of each measurement's uncertainty (condition/measure.py's
+#: width_rel_uncertainty, the length's 10 %, size_rel_uncertainty).
+REL_UNC = {"width_mm": 0.15, "length_mm": 0.10, "area_m2": 0.10}
+REPEAT_PX = 0.25
 
 
 def _condition_of(run_dir: Path, *, fresh: bool) -> dict[str, dict[str, Any]]:
@@ -57,17 +63,29 @@ def _measured(c: dict[str, Any] | None) -> dict[str, Any] | None:
         "length_unc_mm": m.get("length_unc_mm"),
         "area_m2": m.get("area_m2") if m.get("found", True) else None,
         "area_unc_m2": m.get("area_unc_m2"),
+        "gsd_mm": m.get("gsd_mm"),
         "condition_state": c.get("cs"),
         "closeup": m.get("closeup"),
     }
 
 
 def _delta(b: dict[str, Any], a: dict[str, Any], q: str, unc_key: str) -> dict[str, Any] | None:
+    """after - before of quantity ``q`` with the uncertainty of a change measured twice by
+    one method from one viewpoint: the proportional (calibration) part of each figure's
+    uncertainty is common to both and scales the change; the rest is independent. A width's
+    independent part is REPEAT_PX of a pixel (its half-pixel is mostly blur, common too)."""
     if b.get(q) is None or a.get(q) is None:
         return None
-    d = float(a[q]) - float(b[q])
-    u = math.hypot(float(b.get(unc_key) or 0.0), float(a.get(unc_key) or 0.0))
-    rel = d / float(b[q]) if float(b[q]) > 0 else None
+    vb, va = float(b[q]), float(a[q])
+    d = va - vb
+    rel_u = REL_UNC[q]
+    if q == "width_mm":
+        gsd = float(a.get("gsd_mm") or b.get("gsd_mm") or 0.0)
+        indep = [REPEAT_PX * gsd] * 2
+    else:
+        indep = [max(float(m.get(unc_key) or 0.0) - rel_u * v, 0.0) for m, v in ((b, vb), (a, va))]
+    u = math.sqrt((rel_u * d) ** 2 + indep[0] ** 2 + indep[1] ** 2)
+    rel = d / vb if vb > 0 else None
     return {"quantity": q, "change": d, "unc": u, "relative": rel}
 
 
@@ -85,6 +103,8 @@ def classify(
         if d is not None
     ]
     by_q = {d["quantity"]: d for d in deltas}
+    if kind in OM_KINDS:
+        return "stable", deltas, "O&M observation (debris, ice): re-imaged, not measured for change"
     if kind in WIDTH_KINDS and "width_mm" in by_q:
         d = by_q["width_mm"]
         lim = max(2.0 * d["unc"], WIDTH_MIN_MM)
@@ -170,8 +190,7 @@ def _known_entry(
     )
     c_after = cond.get(f.id)
     after = _measured(c_after) or {}
-    m = (c_after or {}).get("measurement") or {}
-    if f.label not in POSITIVE_LABELS or (c_after is not None and m and not m.get("found", True)):
+    if f.label not in POSITIVE_LABELS:
         where = "where expected" if found else f"where expected nor {len(checks) - 1} stops around"
         return {
             **base,

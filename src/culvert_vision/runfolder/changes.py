@@ -34,6 +34,7 @@ class Measured(_Model):
     length_unc_mm: float | None = None
     area_m2: float | None = None
     area_unc_m2: float | None = None
+    gsd_mm: float | None = None
     condition_state: int | None = None
     closeup: str | None = None  # relative to its own run folder
 

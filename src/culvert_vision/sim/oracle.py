@@ -38,6 +38,7 @@ from culvert_vision.core.ports import (
 )
 from culvert_vision.geometry.culvert import format_clock, wall_point
 from culvert_vision.geometry.transforms import apply_transform, invert_transform
+from culvert_vision.mission.revisit import KNOWN_PREFIX
 from culvert_vision.seeding import rng_for
 from culvert_vision.sim.scene import DEFECT_KINDS, INVERT_KINDS, KIND_PHRASES, Defect, Scene
 
@@ -297,7 +298,13 @@ class SimOracleAssessor(_Oracle):
     when only part of it shows, and rejects false alarms; labels flip with the error model's
     ``assess_flip_rate``."""
 
-    def _hypothesis_defect(self, hyp: RoiProposal, frame: Camera1Frame | None) -> Defect | None:
+    def _hypothesis_defect(
+        self, hyp: RoiProposal, frame: Camera1Frame | None, closeups: list[Camera2Frame] = ()
+    ) -> Defect | None:
+        if hyp.extra and str(hyp.extra.get("roi_id", "")).startswith(KNOWN_PREFIX):
+            # A revisit's known defect was not proposed from this frame: the inspector looks
+            # for it in the middle of its close-ups, where its earlier viewpoint framed it.
+            return self._defect_in_middle(closeups)
         did = hyp.extra.get("defect_id") if hyp.extra else None
         if isinstance(did, str):
             try:
@@ -323,6 +330,25 @@ class SimOracleAssessor(_Oracle):
             return None
         return self.scene.defects[best - 1]
 
+    def _defect_in_middle(self, closeups: list[Camera2Frame]) -> Defect | None:
+        """The defect covering most of the close-ups' middle half (None: plain wall)."""
+        counts = np.zeros(len(self.scene.defects) + 1, np.int64)
+        total = 0
+        for cu in closeups:
+            m = (cu.truth or {}).get("defect_mask")
+            if m is None:
+                continue
+            m = np.asarray(m)
+            H, W = m.shape
+            mid = m[H // 4 : H - H // 4, W // 4 : W - W // 4]
+            counts += np.bincount(mid.ravel(), minlength=len(counts))[: len(counts)]
+            total += mid.size
+        counts[0] = 0
+        best = int(np.argmax(counts))
+        if best == 0 or counts[best] < 0.01 * max(total, 1):
+            return None
+        return self.scene.defects[best - 1]
+
     def _view_fraction(self, d: Defect, cu: Camera2Frame) -> float:
         """Fraction of the defect's extent (a 7 x 7 grid on the wall) inside the close-up."""
         truth = cu.truth or {}
@@ -344,7 +370,7 @@ class SimOracleAssessor(_Oracle):
         frame: Camera1Frame | None = None,
     ) -> AssessmentResult:
         em = self.error_model
-        d = self._hypothesis_defect(hypothesis, frame)
+        d = self._hypothesis_defect(hypothesis, frame, closeups)
         xkey = round(
             float(frame.x_m if frame is not None else (closeups[0].x_m if closeups else 0.0)), 4
         )
