@@ -247,3 +247,32 @@ def test_resumed_revisit_ends_with_the_same_change_calls(runs: dict[str, Path]) 
 
     assert calls(d) == calls(runs["revisit"])
     assert not math.isnan(evaluate_changes(runs["revisit"])["offset_found_m"])
+
+
+def test_revisit_from_the_archive_knows_the_open_tracks(
+    runs: dict[str, Path], tmp_path: Path
+) -> None:
+    pytest.importorskip("sqlalchemy")
+    from culvert_vision.app.revisit import load_revisit_plan
+    from culvert_vision.archive.culverts import add_culvert, parse_spec
+    from culvert_vision.archive.db import init_archive
+    from culvert_vision.archive.importer import import_run
+    from culvert_vision.archive.revisit import revisit_source
+    from culvert_vision.runfolder import rig_of_run
+
+    db = f"sqlite:///{tmp_path / 'archive.db'}"
+    arch = init_archive(db, tmp_path / "store")
+    with arch.session() as s:
+        add_culvert(s, parse_spec({"id": "smoke", "scene": "smoke"}))
+        import_run(s, arch.store_root, runs["first"], "smoke")
+    arch.dispose()
+    folder, tracks, label = revisit_source(db, "smoke", tmp_path / "out")
+    assert "smoke" in label and tracks
+    rig, _ = rig_of_run(runs["first"])
+    plan = load_revisit_plan(folder, rig, "smoke", tracks=tracks, label=label)
+    assert plan.known and all(k.track in tracks.values() for k in plan.known)
+    assert {k.previous_finding for k in plan.known} <= set(tracks)
+    from culvert_vision.archive.errors import ArchiveError
+
+    with pytest.raises(ArchiveError, match="no inspection"):
+        revisit_source(db, "culvert-9", tmp_path / "out")

@@ -66,6 +66,10 @@ class LaunchOptions:
     nominal_diameter_m: float = 1.2
     #: An earlier run folder of the same culvert to revisit (its known defects first).
     revisit: str | None = None
+    #: --revisit-archive: the open tracks of the archived inspection in ``revisit``
+    #: (finding id -> track key) and where it came from
+    revisit_tracks: dict[str, str] | None = None
+    revisit_label: str = ""
 
 
 @dataclass
@@ -230,7 +234,10 @@ def build_mission(
         from culvert_vision.app.revisit import load_revisit_plan
 
         culvert = None if scene is None else scene.name
-        config = dataclasses.replace(config, revisit=load_revisit_plan(opts.revisit, rig, culvert))
+        plan = load_revisit_plan(
+            opts.revisit, rig, culvert, tracks=opts.revisit_tracks, label=opts.revisit_label
+        )
+        config = dataclasses.replace(config, revisit=plan)
     runner = MissionRunner(
         run_dir=run_dir,
         robot=robot,  # type: ignore[arg-type]  # None only until the caller sets it

@@ -8,6 +8,7 @@ one, and the close-up kept is the one the measurement used (else the first)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -126,9 +127,17 @@ def _area(k: KnownDefect) -> float:
     return (e.x_max_m - e.x_min_m) * (e.angle_end_rad - e.angle_start_rad)
 
 
-def load_revisit_plan(run_dir: str | Path, rig: Rig, culvert: str | None) -> RevisitPlan:
+def load_revisit_plan(
+    run_dir: str | Path,
+    rig: Rig,
+    culvert: str | None,
+    *,
+    tracks: dict[str, str] | None = None,
+    label: str = "",
+) -> RevisitPlan:
     """The known defects of the earlier run ``run_dir``; a :class:`UserError` when it cannot
-    be revisited by this mission (unreadable, another culvert, another rig)."""
+    be revisited by this mission (unreadable, another culvert, another rig). ``tracks``
+    (finding id -> archive track key) keeps only the findings of open tracks, named so."""
     d = Path(run_dir).resolve()
     try:
         run = read_run(d)
@@ -154,6 +163,12 @@ def load_revisit_plan(run_dir: str | Path, rig: Rig, culvert: str | None) -> Rev
     known = _distinct(
         [k for f in run.findings.findings if (k := _known(f, cond.get(f.id))) is not None]
     )
+    if tracks is not None:
+        known = tuple(
+            dataclasses.replace(k, track=tracks[k.previous_finding])
+            for k in known
+            if k.previous_finding in tracks
+        )
     if not known:
         raise InputError(
             f"--revisit {run_dir}: the earlier run has no confirmed finding with a close-up "
@@ -167,4 +182,5 @@ def load_revisit_plan(run_dir: str | Path, rig: Rig, culvert: str | None) -> Rev
         culvert=earlier,
         known=known,
         frames=_reference_frames(run.journal),
+        label=label or f"run {run.mission_id}",
     )

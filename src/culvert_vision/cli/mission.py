@@ -236,10 +236,20 @@ def inspect_cmd(
         help="Revisit RUN_DIR's known defects (an earlier run of this culvert, same rig): "
         "their close-ups first, change measured, new ones still looked for.",
     ),
+    revisit_archive: bool = typer.Option(
+        False,
+        "--revisit-archive",
+        help="Revisit the open tracks of --culvert's latest inspection in the archive (--db).",
+    ),
+    culvert: str | None = typer.Option(None, "--culvert", help="Archive culvert id."),
+    db: str | None = typer.Option(None, "--db", help="Archive database URL (see archive)."),
 ) -> None:
     """Run an inspection mission: see, decide, move, re-image, report (paper III)."""
     from culvert_vision.app import launch
 
+    tracks, source = None, ""
+    if revisit_archive:
+        revisit, tracks, source = _archive_source(revisit, culvert, db, out)
     opts = launch.LaunchOptions(
         sim=sim,
         **vlm_launch(vlm, model, base_url, prompt, assessment_prompt),
@@ -260,10 +270,29 @@ def inspect_cmd(
         merge_stops=not no_merge_stops,
         camera_scale=camera_scale,
         revisit=path_str(revisit),
+        revisit_tracks=tracks,
+        revisit_label=source,
     )
     with user_errors(FileExistsError):
         runner = _open_runner(opts, sim_fault, out, resume=resume, replay=replay)
     fly(runner, progress=not quiet, report=not no_report)
+
+
+def _archive_source(
+    revisit: Path | None, culvert: str | None, db: str | None, out: Path
+) -> tuple[Path, dict[str, str], str]:
+    """The archived inspection to revisit, written out under OUT/.revisit-archive/."""
+    if revisit is not None:
+        raise InputError("use either --revisit RUN_DIR or --revisit-archive, not both")
+    if not culvert:
+        raise InputError("--revisit-archive needs --culvert ID (the archive's culvert id)")
+    from culvert_vision.archive.errors import ArchiveError
+    from culvert_vision.archive.revisit import revisit_source
+
+    with user_errors(ArchiveError):
+        folder, tracks, label = revisit_source(db, culvert, out / ".revisit-archive")
+    console().print(f"revisiting {label}: {len(tracks)} open tracks")
+    return folder, tracks, label
 
 
 def _open_runner(

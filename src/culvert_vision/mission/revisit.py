@@ -81,6 +81,7 @@ class KnownDefect:
     measurement: dict[str, float | None]
     condition_state: int | None = None
     box: tuple[float, float, float, float] = (0.0, 0.0, 1.0, 1.0)  # in the earlier frame
+    track: str | None = None  # the archive's track key, when revisited from the archive
 
     @property
     def roi_id(self) -> str:
@@ -113,6 +114,7 @@ class RevisitPlan:
     known: tuple[KnownDefect, ...]
     frames: tuple[ReferenceFrame, ...] = ()
     search: bool = True
+    label: str = ""  # where it came from, for people ("archive inspection 3 of culvert-110")
 
 
 @dataclass(frozen=True)

@@ -168,6 +168,7 @@ def _known_entry(
         before["condition_state"] = kd.get("condition_state")
     base = {
         "previous_finding": prev,
+        "track": kd.get("track"),
         "finding": None if f is None else f.id,
         "kind": kind,
         "x_m": None if f is None else f.x_m,
@@ -256,6 +257,7 @@ def build_changes(run_dir: str | Path) -> dict[str, Any]:
             "mission": plan["source_mission"],
             "date": plan["source_date"],
             "culvert": plan.get("culvert"),
+            "label": plan.get("label", ""),
         },
         "registration": _registration(run.journal),
         "entries": entries,

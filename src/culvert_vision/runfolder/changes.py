@@ -68,6 +68,7 @@ class Alignment(_Model):
 
 class ChangeEntry(_Model):
     previous_finding: str | None
+    track: str | None = None  # the archive's track key (--revisit-archive)
     finding: str | None
     status: Status
     kind: str | None = None

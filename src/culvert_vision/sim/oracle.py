@@ -21,6 +21,7 @@ the answers of an uninterrupted one.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -299,7 +300,7 @@ class SimOracleAssessor(_Oracle):
     ``assess_flip_rate``."""
 
     def _hypothesis_defect(
-        self, hyp: RoiProposal, frame: Camera1Frame | None, closeups: list[Camera2Frame] = ()
+        self, hyp: RoiProposal, frame: Camera1Frame | None, closeups: Sequence[Camera2Frame] = ()
     ) -> Defect | None:
         if hyp.extra and str(hyp.extra.get("roi_id", "")).startswith(KNOWN_PREFIX):
             # A revisit's known defect was not proposed from this frame: the inspector looks
@@ -330,7 +331,7 @@ class SimOracleAssessor(_Oracle):
             return None
         return self.scene.defects[best - 1]
 
-    def _defect_in_middle(self, closeups: list[Camera2Frame]) -> Defect | None:
+    def _defect_in_middle(self, closeups: Sequence[Camera2Frame]) -> Defect | None:
         """The defect covering most of the close-ups' middle half (None: plain wall)."""
         counts = np.zeros(len(self.scene.defects) + 1, np.int64)
         total = 0
