@@ -110,6 +110,9 @@ def sim_mission_cmd(
         False, "--serve", help="No executive: serve goals from 'culvert-vision ros2 goal'."
     ),
     record: bool = RecordOption,
+    revisit: Path | None = typer.Option(
+        None, "--revisit", help="Revisit RUN_DIR's known defects (see inspect --revisit)."
+    ),
 ) -> None:
     """Run a simulated mission over a real ROS 2 graph: the simulator bridge and the
     inspection node in one process, one InspectWaypoint action goal per waypoint."""
@@ -128,6 +131,7 @@ def sim_mission_cmd(
             camera_scale=camera_scale,
             rig=path_str(rig),
             robot=path_str(robot),
+            revisit=path_str(revisit),
         )
         c = console()
         dom = _domain_id(domain_id)
@@ -175,6 +179,10 @@ def _print_summary(res: Any, *, report: bool) -> None:
         )
     if res.bridge_faults:
         c.print(f"[yellow]robot faults:[/] {'; '.join(res.bridge_faults)}")
+    from culvert_vision.report.changes import is_revisit, write_run_changes
+
+    if fpath.is_file() and is_revisit(res.run_dir):
+        c.print(f"changes: [bold]{write_run_changes(res.run_dir)}[/]")
     if report and fpath.is_file():
         from culvert_vision.report import write_report
 
