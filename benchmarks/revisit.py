@@ -45,6 +45,7 @@ def main() -> int:
     ap.add_argument("--camera-scale", type=float, default=0.5)
     ap.add_argument("--months", type=float, default=12.0)
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--lag", type=int, default=1, help="new stops after this many waypoints")
     args = ap.parse_args()
     out = args.out or Path(tempfile.mkdtemp(prefix="revisit-bench-"))
     out.mkdir(parents=True, exist_ok=True)
@@ -63,7 +64,13 @@ def main() -> int:
         launch.LaunchOptions(sim=str(aged_path), seed=1, **common), out, "blind"
     )
     rev, t_rev, w_rev = _fly(
-        launch.LaunchOptions(sim=str(aged_path), seed=1, revisit=str(first), **common),
+        launch.LaunchOptions(
+            sim=str(aged_path),
+            seed=1,
+            revisit=str(first),
+            revisit_new_stop_lag=args.lag,
+            **common,
+        ),
         out,
         "revisit",
     )

@@ -276,3 +276,21 @@ def test_revisit_from_the_archive_knows_the_open_tracks(
 
     with pytest.raises(ArchiveError, match="no inspection"):
         revisit_source(db, "culvert-9", tmp_path / "out")
+
+
+def test_sim_age_cli_writes_an_aged_scene_and_never_overwrites(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from culvert_vision.cli.main import build_app
+    from culvert_vision.sim.scene import load_scene
+
+    out = tmp_path / "aged.yaml"
+    args = ["sim", "age", "smoke", "--months", "6", "--seed", "2", "--out", str(out)]
+    args += ["--odometry-offset", "0.25"]
+    res = CliRunner().invoke(build_app(), args)
+    assert res.exit_code == 0, res.output
+    aged, base = load_scene(out), load_scene("smoke")
+    assert {d.id for d in base.defects} - {d.id for d in aged.defects}  # one repaired
+    assert aged.config.robot.odometry_offset_m == 0.25 and aged.name == base.name
+    again = CliRunner().invoke(build_app(), args)
+    assert again.exit_code == 2 and "exists" in again.output

@@ -70,6 +70,7 @@ class LaunchOptions:
     #: (finding id -> track key) and where it came from
     revisit_tracks: dict[str, str] | None = None
     revisit_label: str = ""
+    revisit_new_stop_lag: int = 1  # see mission.revisit.RevisitPlan.new_stop_lag
 
 
 @dataclass
@@ -235,7 +236,12 @@ def build_mission(
 
         culvert = None if scene is None else scene.name
         plan = load_revisit_plan(
-            opts.revisit, rig, culvert, tracks=opts.revisit_tracks, label=opts.revisit_label
+            opts.revisit,
+            rig,
+            culvert,
+            tracks=opts.revisit_tracks,
+            label=opts.revisit_label,
+            new_stop_lag=opts.revisit_new_stop_lag,
         )
         config = dataclasses.replace(config, revisit=plan)
     runner = MissionRunner(

@@ -21,6 +21,8 @@ from culvert_vision.mission.records import Extent
 from culvert_vision.mission.revisit import KnownDefect, ReferenceFrame, RevisitPlan
 from culvert_vision.runfolder import POSITIVE_LABELS, read_run, rig_to_json
 
+#: How much a known defect's measured patch is widened each side for its new close-up.
+GROWTH_MARGIN = 0.25
 #: condition.json measurement keys carried as a known defect's last measurement.
 MEASURED_KEYS = (
     "width_mm", "width_unc_mm", "width_below_mm", "length_mm", "length_unc_mm", "area_m2",
@@ -81,6 +83,21 @@ def _reference_frames(journal: list[dict[str, Any]]) -> tuple[ReferenceFrame, ..
     return tuple(out)
 
 
+def _measured_extent(m: dict[str, Any]) -> Extent | None:
+    """The patch the earlier close-up's measurement outlined, widened by GROWTH_MARGIN each
+    side (the defect may have grown): tighter than the proposal's patch seen from metres away,
+    so the new close-up is measured in a window centred on the defect."""
+    keys = ("x_min_m", "x_max_m", "angle_start_rad", "angle_end_rad")
+    if not m.get("found") or not all(isinstance(m.get(k), int | float) for k in keys):
+        return None
+    x0, x1, a0, a1 = (float(m[k]) for k in keys)
+    dx = max(0.05, GROWTH_MARGIN * (x1 - x0))
+    da = max(math.radians(5.0), GROWTH_MARGIN * (a1 - a0))
+    return Extent(
+        x0 - dx, x1 + dx, (a0 - da) % (2 * math.pi), (a0 - da) % (2 * math.pi) + (a1 - a0) + 2 * da
+    )
+
+
 def _known(f: Any, cond: dict[str, Any] | None) -> KnownDefect | None:
     if f.label not in POSITIVE_LABELS or f.extent is None or not f.closeups:
         return None
@@ -89,14 +106,16 @@ def _known(f: Any, cond: dict[str, Any] | None) -> KnownDefect | None:
     c = next((c for c in f.closeups if c.path == used), f.closeups[0])
     if c.pan_deg is None or c.tilt_deg is None or c.x_m is None:
         return None
-    e = f.extent
+    e = _measured_extent(m) or Extent(
+        f.extent.x_min_m, f.extent.x_max_m, f.extent.angle_start_rad, f.extent.angle_end_rad
+    )
     center = f.center_S or (0.5 * (e.x_min_m + e.x_max_m), 0.0, 0.0)
     return KnownDefect(
         previous_finding=f.id,
         kind=(cond or {}).get("kind"),
         label=f.label,
         rationale=f.rationale,
-        extent=Extent(e.x_min_m, e.x_max_m, e.angle_start_rad, e.angle_end_rad),
+        extent=e,
         center_S=(float(center[0]), float(center[1]), float(center[2])),
         clock_h=f.clock,
         pan_rad=math.radians(c.pan_deg),
@@ -134,6 +153,7 @@ def load_revisit_plan(
     *,
     tracks: dict[str, str] | None = None,
     label: str = "",
+    new_stop_lag: int = 1,
 ) -> RevisitPlan:
     """The known defects of the earlier run ``run_dir``; a :class:`UserError` when it cannot
     be revisited by this mission (unreadable, another culvert, another rig). ``tracks``
@@ -183,4 +203,5 @@ def load_revisit_plan(
         known=known,
         frames=_reference_frames(run.journal),
         label=label or f"run {run.mission_id}",
+        new_stop_lag=new_stop_lag,
     )

@@ -261,9 +261,12 @@ class ConditionReport:
 def _measure(
     run: Any, f: Any, kind: str | None, rig: Rig, fits: dict[int, CulvertCircle],
     fallback: CulvertCircle | None, spec: MeasurementSpec, notes: list[str],
+    seed_xa: tuple[float, float] | None = None,
 ) -> Measurement | None:  # fmt: skip
     """The finding measured on the close-up that frames most of its patch (None: no kind
-    that a close-up measures, no pose, no image, no culvert)."""
+    that a close-up measures, no pose, no image, no culvert). ``seed_xa`` (x m, wall angle
+    rad): a region's outline is the component there (a revisit's known defect, where the
+    earlier close-up outlined it), not the one nearest the window's centre."""
     from PIL import Image
 
     if kind is None or kind not in OUTLINE_OF_KIND or f.extent is None:
@@ -303,8 +306,26 @@ def _measure(
     with Image.open(p) as im:
         rgb = np.asarray(im.convert("RGB"))
     u0, v0, u1, v1 = win
-    m = measure_window(rgb[v0:v1, u0:u1], view, win, kind, spec, x_range_m=(e.x_min_m, e.x_max_m))
+    seed = None if seed_xa is None else _seed_in(view, win, seed_xa)
+    m = measure_window(
+        rgb[v0:v1, u0:u1], view, win, kind, spec, x_range_m=(e.x_min_m, e.x_max_m), seed_rc=seed
+    )
     return _tag(m, c.path, win)
+
+
+def _seed_in(
+    view: View, win: tuple[int, int, int, int], seed_xa: tuple[float, float]
+) -> tuple[int, int] | None:
+    """(row, col) in the window of the wall point (x, angle), or None outside it."""
+    from culvert_vision.geometry.culvert import wall_point
+    from culvert_vision.geometry.transforms import apply_transform, invert_transform
+
+    p_S = wall_point(seed_xa[0], seed_xa[1], view.circle).reshape(1, 3)
+    uv, z = view.camera.project(apply_transform(invert_transform(view.T_S_C), p_S))
+    u, v = float(uv[0, 0]), float(uv[0, 1])
+    if not (z[0] > 0 and win[0] <= u < win[2] and win[1] <= v < win[3]):
+        return None
+    return int(v - win[1]), int(u - win[0])
 
 
 def _tag(m: Measurement, path: str, win: tuple[int, int, int, int]) -> Measurement:

@@ -683,7 +683,9 @@ def _proposal_requests(state: MissionState, in_flight: list[str]) -> list[Action
     return actions
 
 
-def _assessment_requests(state: MissionState, in_flight: list[str]) -> list[Action]:
+def _assessment_requests(
+    state: MissionState, in_flight: list[str], reserve: int = 0
+) -> list[Action]:
     """Assessments of the ROIs whose close-ups are all taken, within what the proposals left
     of the VLM's concurrency; the fallback after a failed primary."""
     actions: list[Action] = []
@@ -693,7 +695,7 @@ def _assessment_requests(state: MissionState, in_flight: list[str]) -> list[Acti
         stop_ids = _roi_ready_for_assessment(state, rid)
         if stop_ids is None:
             continue
-        if _vlm_in_flight(in_flight) >= state.config.effective_max_in_flight:
+        if _vlm_in_flight(in_flight) >= state.config.effective_max_in_flight - reserve:
             break
         role = "fallback" if state.assessment_attempts.get(rid) else "primary"
         key = assessment_key(rid, role)
@@ -718,7 +720,7 @@ def _schedule(state: MissionState) -> tuple[MissionState, list[Action]]:
         actions += _revisit_actions(state, in_flight)
     actions += _proposal_requests(state, in_flight)
     if cfg.assess and (cfg.pipeline or robot_done):
-        actions += _assessment_requests(state, in_flight)
+        actions += _assessment_requests(state, in_flight, revisit.proposal_reserve(state))
     state = _replace(state, in_flight=tuple(in_flight))
     if robot_done and not in_flight and _all_assessed(state):
         status = "completed" if state.abort_reason is None else f"aborted: {state.abort_reason}"

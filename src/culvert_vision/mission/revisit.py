@@ -18,7 +18,8 @@ culvert (:func:`fit_registration`). The first is there before the first known de
 The agenda (:func:`revisit_agenda`): at each waypoint the frame, its registration, the known
 defects' close-ups of that stretch in ascending x (each followed by a check against the
 earlier close-up; one not found where expected is looked for around it, ``SEARCH_OFFSETS_M``),
-then the new ROIs of the previous waypoint, whose proposal had the robot's walk to answer.
+then the new ROIs of the previous waypoint (``RevisitPlan.new_stop_lag``), whose proposal
+had the robot's walk to answer.
 """
 
 from __future__ import annotations
@@ -115,6 +116,9 @@ class RevisitPlan:
     frames: tuple[ReferenceFrame, ...] = ()
     search: bool = True
     label: str = ""  # where it came from, for people ("archive inspection 3 of culvert-110")
+    #: New ROIs of waypoint k are visited after waypoint k + lag's known close-ups: more lag
+    #: hides more of the proposer's latency, at the cost of a longer walk back to new ones.
+    new_stop_lag: int = 1
 
 
 @dataclass(frozen=True)
@@ -479,6 +483,7 @@ def revisit_agenda(state: MissionState) -> list[AgendaItem]:
     and the previous waypoint's new stops; a pure function of the journaled records."""
     n = state.n_waypoints
     items: list[AgendaItem] = []
+    lag = state.config.revisit.new_stop_lag if state.config.revisit else 1
     by_seg: dict[int, list[StopRecord]] = {}
     for s in state.known_stops.values():
         by_seg.setdefault(s.waypoint, []).append(s)
@@ -496,10 +501,11 @@ def revisit_agenda(state: MissionState) -> list[AgendaItem]:
                 if not _checked(state, rid, s.id):
                     items.append(("wait", ("check", rid)))
                     return items
-        if k > 0 and not _new_stops(state, k - 1, items):
+        if k >= lag and not _new_stops(state, k - lag, items):
             return items
-    if not _new_stops(state, n - 1, items):
-        return items
+    for j in range(max(0, n - lag), n):
+        if not _new_stops(state, j, items):
+            return items
     return items
 
 
@@ -515,6 +521,20 @@ def _new_stops(state: MissionState, k: int, items: list[AgendaItem]) -> bool:
         return False
     items += [("stop", s) for s in sorted(plan.stops, key=lambda s: (s.x_m, s.id))]
     return True
+
+
+def proposal_reserve(state: MissionState) -> int:
+    """VLM slots assessments leave free (1 in a revisit while frames remain): a revisit's
+    known close-ups come fast, and their assessments must not hold up the next frame's
+    proposal, which the robot's schedule waits on."""
+    cfg = state.config
+    if cfg.revisit is None or cfg.effective_max_in_flight < 2:
+        return 0
+    return 1 if len(state.frames) < state.n_waypoints or _proposals_pending(state) else 0
+
+
+def _proposals_pending(state: MissionState) -> bool:
+    return any(k not in state.proposals for k in state.frames)
 
 
 def pending_checks(state: MissionState, only: str | None = None) -> list[tuple[str, str]]:

@@ -129,6 +129,26 @@ def classify(
     return "stable", deltas, "re-imaged and confirmed; no measurement to compare"
 
 
+def _remeasurer(run: Any) -> Any:
+    """f(finding, kind) -> the known finding re-measured on its new close-up, its region
+    outlined where the earlier close-up outlined it (its patch's centre), as JSON (or None)."""
+    from culvert_vision.condition.config import load_condition_config
+    from culvert_vision.condition.run import DEFAULT_CONDITION_CONFIG, _fits, _measure
+
+    spec = load_condition_config(DEFAULT_CONDITION_CONFIG).measurement
+    fits = _fits(run.journal)
+
+    def remeasure(f: Any, kind: str | None) -> dict[str, Any] | None:
+        e = f.extent
+        if e is None:
+            return None
+        seed = (0.5 * (e.x_min_m + e.x_max_m), 0.5 * (e.angle_start_rad + e.angle_end_rad))
+        m = _measure(run, f, kind, run.rig, fits, None, spec, [], seed_xa=seed)
+        return None if m is None else dict(m.to_json())
+
+    return remeasure
+
+
 def _registration(journal: list[dict[str, Any]]) -> dict[str, Any] | None:
     regs = [e["event"]["registration"] for e in journal if e.get("event_type") == "Registered"]
     if not regs:
@@ -160,6 +180,7 @@ def _known_entry(
     cond: dict[str, dict[str, Any]],
     checks: list[dict[str, Any]],
     earlier: dict[str, dict[str, Any]],
+    remeasure: Any = None,
 ) -> dict[str, Any]:
     prev = kd["previous_finding"]
     kind = kd.get("kind") or (earlier.get(prev) or {}).get("kind")
@@ -190,6 +211,8 @@ def _known_entry(
         else {"shift_px": best["shift_px"], "score": best["score"], "stops_tried": len(checks)}
     )
     c_after = cond.get(f.id)
+    if c_after is not None and remeasure is not None:
+        c_after = {**c_after, "measurement": remeasure(f, kind) or c_after.get("measurement")}
     after = _measured(c_after) or {}
     if f.label not in POSITIVE_LABELS:
         where = "where expected" if found else f"where expected nor {len(checks) - 1} stops around"
@@ -226,10 +249,13 @@ def build_changes(run_dir: str | Path) -> dict[str, Any]:
     earlier = _condition_of(source, fresh=False) if source.is_dir() else {}
     by_id = {f.id: f for f in run.findings.findings}
     checks = _checks(run.journal)
+    remeasure = _remeasurer(run)
     entries = []
     for kd in plan["known"]:
         rid = "K-" + kd["previous_finding"]
-        entries.append(_known_entry(kd, by_id.get(rid), cond, checks.get(rid, []), earlier))
+        entries.append(
+            _known_entry(kd, by_id.get(rid), cond, checks.get(rid, []), earlier, remeasure)
+        )
     for f in run.findings.findings:
         if f.id.startswith("K-") or f.label not in POSITIVE_LABELS:
             continue
@@ -286,13 +312,13 @@ def _patch(e: Any) -> WallPatch:
 
 
 def _match_truth(
-    extent: Any, defects: list[dict[str, Any]], shift: float = 0.0
+    extent: Any, defects: list[dict[str, Any]], shift: float = 0.0, margin_m: float = 0.0
 ) -> dict[str, Any] | None:
-    """The truth defect a finding's extent (shifted by ``shift`` m into the truth's x)
-    overlaps most, or None."""
+    """The truth defect a finding's extent (shifted by ``shift`` m into the truth's x,
+    widened by ``margin_m`` each side) overlaps most, or None."""
     e = {
-        "x_min_m": extent.x_min_m + shift,
-        "x_max_m": extent.x_max_m + shift,
+        "x_min_m": extent.x_min_m + shift - margin_m,
+        "x_max_m": extent.x_max_m + shift + margin_m,
         "angle_start_rad": extent.angle_start_rad,
         "angle_end_rad": extent.angle_end_rad,
     }
@@ -391,7 +417,8 @@ def evaluate_changes(run_dir: str | Path) -> dict[str, Any]:
             continue
         # This run's odometry into the truth's x: x_true = offset + x / (1 + scale error).
         mid = 0.5 * (f.extent.x_min_m + f.extent.x_max_m)
-        t = _match_truth(f.extent, new_truth, off + mid / (1 + se) - mid)
+        # A new finding's patch is its proposal's, seen from metres away: 0.3 m of slack.
+        t = _match_truth(f.extent, new_truth, off + mid / (1 + se) - mid, margin_m=0.3)
         if t is not None:
             found_new.add(t["id"])
     reg = doc.get("registration") or {}
