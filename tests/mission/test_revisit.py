@@ -175,6 +175,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     return {"out": out, "first": first, "aged": aged, "revisit": rev}
 
 
+@pytest.mark.slow
 def test_revisit_registers_and_images_every_known_defect(runs: dict[str, Path]) -> None:
     mission = json.loads((runs["revisit"] / "mission.json").read_text())
     known = mission["config"]["revisit"]["known"]
@@ -231,6 +232,7 @@ def test_revisit_refuses_another_culvert_another_rig_and_unreadable(
         assert not (tmp_path / "run").exists()  # refused before anything was written
 
 
+@pytest.mark.slow
 def test_resumed_revisit_ends_with_the_same_change_calls(runs: dict[str, Path]) -> None:
     opts = launch.LaunchOptions(
         sim=str(runs["aged"]), seed=1, revisit=str(runs["first"]), sim_faults={"camera2": 2}, **OPTS
@@ -249,6 +251,7 @@ def test_resumed_revisit_ends_with_the_same_change_calls(runs: dict[str, Path]) 
     assert not math.isnan(evaluate_changes(runs["revisit"])["offset_found_m"])
 
 
+@pytest.mark.slow
 def test_revisit_from_the_archive_knows_the_open_tracks(
     runs: dict[str, Path], tmp_path: Path
 ) -> None:
