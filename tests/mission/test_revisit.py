@@ -194,6 +194,10 @@ def test_revisit_registers_and_images_every_known_defect(runs: dict[str, Path]) 
     types = [e["type"] for e in journal]
     assert types.index("registration") < types.index("capture")
     assert ev["new_true"] and ev["new_found"] == ev["new_true"]
+    from culvert_vision.report import write_report
+
+    html = write_report(runs["revisit"]).read_text()
+    assert html.index("What changed since") < html.index('id="summary"')
 
 
 def test_changes_json_is_validated() -> None:

@@ -38,6 +38,7 @@ OM_KINDS = frozenset({"debris_invert", "ice_invert"})
 #: width_rel_uncertainty, the length's 10 %, size_rel_uncertainty).
 REL_UNC = {"width_mm": 0.15, "length_mm": 0.10, "area_m2": 0.10}
 REPEAT_PX = 0.25
+JOINT_MIN_REL = 0.10
 
 
 def _condition_of(run_dir: Path, *, fresh: bool) -> dict[str, dict[str, Any]]:
@@ -107,8 +108,12 @@ def classify(
         return "stable", deltas, "O&M observation (debris, ice): re-imaged, not measured for change"
     if kind in WIDTH_KINDS and "width_mm" in by_q:
         d = by_q["width_mm"]
-        lim = max(2.0 * d["unc"], WIDTH_MIN_MM)
-        rule = f"width change beyond max(2 sigma, {WIDTH_MIN_MM} mm) = {lim:.2f} mm"
+        if kind == "cracking":
+            lim = max(2.0 * d["unc"], WIDTH_MIN_MM)
+            rule = f"width change beyond max(2 sigma, {WIDTH_MIN_MM} mm) = {lim:.2f} mm"
+        else:  # a joint's gap is tens of mm, outlined to a pixel or two at each end
+            lim = max(2.0 * d["unc"], WIDTH_MIN_MM, JOINT_MIN_REL * float(before["width_mm"]))
+            rule = f"gap change beyond max(2 sigma, {JOINT_MIN_REL:.0%} of the gap) = {lim:.1f} mm"
         if d["change"] > lim:
             return "grown", deltas, rule
         if d["change"] < -lim:
