@@ -77,6 +77,13 @@ class LaunchOptions:
     frames_on_the_move: bool | None = None
     #: The VLM backend's rate limit (calls started per minute); None: none.
     vlm_rate_limit_per_min: float | None = None
+    #: An earlier run folder of the same culvert to revisit (its known defects first).
+    revisit: str | None = None
+    #: --revisit-archive: the open tracks of the archived inspection in ``revisit``
+    #: (finding id -> track key) and where it came from
+    revisit_tracks: dict[str, str] | None = None
+    revisit_label: str = ""
+    revisit_new_stop_lag: int = 1  # see mission.revisit.RevisitPlan.new_stop_lag
 
 
 @dataclass
@@ -302,11 +309,25 @@ def build_mission(
     else:
         robot, ctx = None, BuildContext(rig=rig, seed=opts.seed, profile=profile)
     proposer, assessor = build_vlm(opts, scene)
+    config = mission_config(opts, length_m, rig)
+    if opts.revisit is not None:
+        from culvert_vision.app.revisit import load_revisit_plan
+
+        culvert = None if scene is None else scene.name
+        plan = load_revisit_plan(
+            opts.revisit,
+            rig,
+            culvert,
+            tracks=opts.revisit_tracks,
+            label=opts.revisit_label,
+            new_stop_lag=opts.revisit_new_stop_lag,
+        )
+        config = dataclasses.replace(config, revisit=plan)
     runner = MissionRunner(
         run_dir=run_dir,
         robot=robot,  # type: ignore[arg-type]  # None only until the caller sets it
         rig=rig,
-        config=mission_config(opts, length_m, rig),
+        config=config,
         proposer=proposer,
         assessor=assessor,
         fallback_proposer=make_proposer("offline"),

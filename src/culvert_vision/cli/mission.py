@@ -265,10 +265,26 @@ def inspect_cmd(
     no_report: bool = typer.Option(
         False, "--no-report", help="Do not write report.html at the end."
     ),
+    revisit: Path | None = typer.Option(
+        None,
+        "--revisit",
+        help="Revisit RUN_DIR's known defects (an earlier run of this culvert, same rig): "
+        "their close-ups first, change measured, new ones still looked for.",
+    ),
+    revisit_archive: bool = typer.Option(
+        False,
+        "--revisit-archive",
+        help="Revisit the open tracks of --culvert's latest inspection in the archive (--db).",
+    ),
+    culvert: str | None = typer.Option(None, "--culvert", help="Archive culvert id."),
+    db: str | None = typer.Option(None, "--db", help="Archive database URL (see archive)."),
 ) -> None:
     """Run an inspection mission: see, decide, move, re-image, report (paper III)."""
     from culvert_vision.app import launch
 
+    tracks, source = None, ""
+    if revisit_archive:
+        revisit, tracks, source = _archive_source(revisit, culvert, db, out)
     opts = launch.LaunchOptions(
         sim=sim,
         **vlm_launch(vlm, model, base_url, prompt, assessment_prompt),
@@ -292,10 +308,30 @@ def inspect_cmd(
         vlm_max_in_flight=max_inflight,
         vlm_rate_limit_per_min=vlm_rate_limit,
         frames_on_the_move=False if stop_for_frames else None,
+        revisit=path_str(revisit),
+        revisit_tracks=tracks,
+        revisit_label=source,
     )
     with user_errors(FileExistsError):
         runner = _open_runner(opts, sim_fault, out, resume=resume, replay=replay)
     fly(runner, progress=not quiet, report=not no_report)
+
+
+def _archive_source(
+    revisit: Path | None, culvert: str | None, db: str | None, out: Path
+) -> tuple[Path, dict[str, str], str]:
+    """The archived inspection to revisit, written out under OUT/.revisit-archive/."""
+    if revisit is not None:
+        raise InputError("use either --revisit RUN_DIR or --revisit-archive, not both")
+    if not culvert:
+        raise InputError("--revisit-archive needs --culvert ID (the archive's culvert id)")
+    from culvert_vision.archive.errors import ArchiveError
+    from culvert_vision.archive.revisit import revisit_source
+
+    with user_errors(ArchiveError):
+        folder, tracks, label = revisit_source(db, culvert, out / ".revisit-archive")
+    console().print(f"revisiting {label}: {len(tracks)} open tracks")
+    return folder, tracks, label
 
 
 def _open_runner(
@@ -332,6 +368,8 @@ def fly(runner: MissionRunner, *, progress: bool, report: bool) -> None:
     _summary(runner)
     if runner.state.phase != "done":
         raise typer.Exit(EXIT_INTERRUPTED)
+    if runner.config.revisit is not None:
+        _write_changes(runner)
     if report:
         _write_report(runner)
 
@@ -361,6 +399,24 @@ def register(app: typer.Typer) -> None:
     """Add this area's commands to the app."""
     app.command("inspect")(inspect_cmd)
     app.command("demo")(demo_cmd)
+
+
+def _write_changes(runner: MissionRunner) -> None:
+    """changes.json of a revisit, and its summary line."""
+    from culvert_vision.report.changes import build_changes
+    from culvert_vision.runfolder.changes import write_changes
+
+    doc = build_changes(runner.run_dir)
+    write_changes(runner.run_dir, doc)
+    reg = doc["registration"] or {}
+    counts = ", ".join(f"{n} {s}" for s, n in sorted(doc["summary"].items()))
+    unc = reg.get("offset_unc_m")
+    console().print(
+        f"changes since {doc['revisited']['date']}: {counts}; odometry offset "
+        f"{reg.get('offset_m', 0.0):+.3f} m"
+        + (f" +- {unc:.3f}" if unc is not None else " (unregistered)")
+        + f", scale error {100 * reg.get('scale_error', 0.0):+.2f} %"
+    )
 
 
 def _write_report(runner: MissionRunner) -> None:

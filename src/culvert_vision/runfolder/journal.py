@@ -46,6 +46,8 @@ class Entry(StrEnum):
     EXITED = "exited"  # out at the exit portal, the robot's work done (LeftCulvert)
     VLM_BACKOFF = "vlm_backoff"  # a rate-limited call, asked again after a backoff
     FINDINGS = "findings"  # findings.json written (FindingsWritten)
+    REGISTRATION = "registration"  # a revisit's odometry against the earlier run (Registered)
+    KNOWN_CHECK = "known_check"  # a known defect's close-up against the earlier one
     MISSION_END = "mission_end"
 
 
