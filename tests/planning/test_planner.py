@@ -154,7 +154,8 @@ def test_reasons_for_other_infeasible_rois(rig, cfg, circle) -> None:
     far = patch(circle, 30.0, np.pi / 2, 0.1, 0.1, roi_id="far")
     big = patch(circle, 2.0, np.pi / 2, 2.5, 0.2, roi_id="big")
     empty = RoiTarget("empty", np.zeros((0, 3)))
-    plan = plan_viewpoints([far, big, empty], circle, 0.0, rig, cfg)
+    untiled = cfg.model_copy(update={"tiling": cfg.tiling.model_copy(update={"enabled": False})})
+    plan = plan_viewpoints([far, big, empty], circle, 0.0, rig, untiled)
     r = {v.id: v for v in plan.rois}
     assert r["far"].reason.startswith("out of reach")
     assert r["big"].reason.startswith("too large")
@@ -184,7 +185,7 @@ def test_never_raises_on_odd_geometry(rig, cfg, circle) -> None:
     assert len(plan.rois) == len(rois)
     for v in plan.rois:
         assert v.feasible or v.reason.startswith(REASON_CODES)
-        if v.feasible:
+        if v.feasible and not v.tiles:  # (a tiled ROI's pose frames one tile: test_tiling)
             roi = next(r for r in rois if r.id == v.id)
             check_result(rig, cfg, circle, roi, v, 0.0)
 

@@ -81,3 +81,13 @@ stage2:
   max_iter: 50
   fd_step_rad: 1.0e-4
   fd_step_m: 1.0e-4
+
+# Tiled close-ups: an ROI no single pose frames with the margin ("too large") is covered by a
+# set of close-ups (a greedy set cover over its unrolled patch, planned in one batch), each
+# tile a square of the footprint camera-2 frames at the standoff, shrunk by the overlap.
+tiling:
+  enabled: true
+  max_tiles: 12
+  overlap_fraction: 0.2
+  cell_m: 0.02
+  target_share: 0.98

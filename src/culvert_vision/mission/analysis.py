@@ -33,6 +33,7 @@ from culvert_vision.mission.records import (
     PlanRecord,
     RoiRecord,
     StopRecord,
+    TileRecord,
     ViewpointRecord,
 )
 from culvert_vision.perception.fusion import (
@@ -183,6 +184,25 @@ def place_rois(
     )
 
 
+def tile_records(tiles: Sequence[Any]) -> tuple[TileRecord, ...]:
+    """Journal records of a planner's tiles (``planning.TileResult``-like)."""
+    return tuple(
+        TileRecord(
+            str(t.id),
+            bool(t.feasible),
+            None if t.reason is None else str(t.reason),
+            float(t.pan_rad),
+            float(t.tilt_rad),
+            float(t.x_m),
+            Extent(
+                float(t.x_min_m), float(t.x_max_m), float(t.angle_start_rad), float(t.angle_end_rad)
+            ),
+            float(t.covered_share),
+        )
+        for t in tiles
+    )
+
+
 def plan_record(
     waypoint: int,
     rois: Sequence[RoiRecord],
@@ -212,6 +232,8 @@ def plan_record(
             float(v.x_m),
             float(v.cost),
             {str(k): float(t) for k, t in dict(v.terms).items()},
+            tile_records(getattr(v, "tiles", ())),
+            None if getattr(v, "covered_share", None) is None else float(v.covered_share),
         )
         for v in result.rois
     )

@@ -11,7 +11,7 @@ from typing import Any
 
 from culvert_vision.geometry.culvert import format_clock
 from culvert_vision.mission.controller import MissionState
-from culvert_vision.mission.records import CaptureRecord, RoiRecord, ViewpointRecord
+from culvert_vision.mission.records import CaptureRecord, RoiRecord, TileRecord, ViewpointRecord
 from culvert_vision.runfolder.layout import FINDINGS_SCHEMA
 
 
@@ -56,6 +56,8 @@ def _warnings(
         warnings += list(c.warnings)
     if vp is not None and not vp.feasible:
         warnings.append(f"viewpoint infeasible: {vp.reason}")
+    if vp is not None and vp.tiles:
+        warnings += _tile_warnings(vp)
     if a is None:
         if not r.placed:
             warnings.append("not assessed: the ROI could not be placed on the wall")
@@ -68,10 +70,44 @@ def _warnings(
     return warnings
 
 
+#: Share of a tiled ROI's patch under which the finding says what stays uncovered and why.
+TILE_COVER_GOAL = 0.9
+
+
+def _tile_warnings(vp: ViewpointRecord) -> list[str]:
+    """How much of a tiled ROI's patch its close-ups cover and, per tile that covers nothing,
+    why (gimbal limit, occlusion, range, tile limit)."""
+    share = vp.covered_share or 0.0
+    n_ok = sum(1 for t in vp.tiles if t.feasible)
+    out = [f"tiled: {n_ok} of {len(vp.tiles)} tiles imaged, {share:.0%} of the patch covered"]
+    if share < TILE_COVER_GOAL:
+        out += [f"tile {t.id} not imaged: {t.reason}" for t in vp.tiles if not t.feasible]
+    return out
+
+
+def _tile_json(t: TileRecord) -> dict[str, Any]:
+    e = t.extent
+    return {
+        "id": t.id,
+        "feasible": t.feasible,
+        "reason": t.reason,
+        "pan_deg": _num(math.degrees(t.pan_rad)),
+        "tilt_deg": _num(math.degrees(t.tilt_rad)),
+        "x_m": _num(t.x_m),
+        "extent": {
+            "x_min_m": e.x_min_m,
+            "x_max_m": e.x_max_m,
+            "angle_start_rad": e.angle_start_rad,
+            "angle_end_rad": e.angle_end_rad,
+        },
+        "covered_share": t.covered_share,
+    }
+
+
 def _viewpoint_json(vp: ViewpointRecord | None) -> dict[str, Any] | None:
     if vp is None:
         return None
-    return {
+    out: dict[str, Any] = {
         "feasible": vp.feasible,
         "reason": vp.reason,
         "pan_deg": math.degrees(vp.pan_rad),
@@ -80,6 +116,10 @@ def _viewpoint_json(vp: ViewpointRecord | None) -> dict[str, Any] | None:
         "cost": _num(vp.cost),
         "terms": {k: _num(v) for k, v in vp.terms.items()},
     }
+    if vp.tiles:
+        out["tiles"] = [_tile_json(t) for t in vp.tiles]
+        out["covered_share"] = _num(vp.covered_share)
+    return out
 
 
 def _finding(

@@ -113,7 +113,26 @@ class RoiRecord:
 
 
 @dataclass(frozen=True)
+class TileRecord:
+    """One close-up of a tiled ROI (see ``planning.TileResult``): the unrolled patch it was
+    planned for, the pose of the stop that images it, the share of the ROI's patch it covers
+    and, when infeasible, why (gimbal limit, occlusion, range, tile limit)."""
+
+    id: str
+    feasible: bool
+    reason: str | None
+    pan_rad: float
+    tilt_rad: float
+    x_m: float
+    extent: Extent
+    covered_share: float
+
+
+@dataclass(frozen=True)
 class ViewpointRecord:
+    """The plan for one ROI; a tiled ROI (no single pose frames it) has its ``tiles`` and the
+    share of its patch they cover (``covered_share``)."""
+
     roi_id: str
     feasible: bool
     reason: str | None
@@ -122,6 +141,8 @@ class ViewpointRecord:
     x_m: float
     cost: float
     terms: dict[str, float] = field(default_factory=dict)
+    tiles: tuple[TileRecord, ...] = ()
+    covered_share: float | None = None
 
 
 @dataclass(frozen=True)

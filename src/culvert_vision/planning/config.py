@@ -72,6 +72,19 @@ class Stage2(_Strict):
     fd_step_m: float = Field(default=1e-4, gt=0)
 
 
+class Tiling(_Strict):
+    """Tiled close-ups of an ROI that no single pose frames (see ``planning/tiling.py``)."""
+
+    enabled: bool = True
+    max_tiles: int = Field(default=12, ge=1, le=64)
+    #: Share of a tile's footprint that its neighbours' footprints overlap.
+    overlap_fraction: float = Field(default=0.2, ge=0, lt=0.9)
+    #: Unrolled grid cell (m) the set cover and the covered share are computed on.
+    cell_m: float = Field(default=0.02, gt=0)
+    #: Share of the patch the tiles aim to cover (the greedy cover stops there).
+    target_share: float = Field(default=0.98, gt=0, le=1)
+
+
 class PlannerConfig(_Strict):
     """All planner settings; see ``configs/planner.yaml`` for what each one is for."""
 
@@ -88,6 +101,7 @@ class PlannerConfig(_Strict):
     travel: Travel = Travel()
     quality: Quality = Quality()
     stage2: Stage2 = Stage2()
+    tiling: Tiling = Tiling()
 
     @model_validator(mode="after")
     def _ranges(self) -> PlannerConfig:
@@ -122,6 +136,7 @@ class PlannerConfig(_Strict):
             "travel": self.travel.model_dump(),
             "quality": self.quality.model_dump(),
             "merge": self.merge,
+            "tiling": self.tiling.model_dump(),
         }
 
 

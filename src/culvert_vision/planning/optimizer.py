@@ -549,6 +549,76 @@ def _plan_one(
     return _result(roi.id, attempt, pts, centre, normal, reason or "out of reach", rig, cm)
 
 
+def _tile_too_large(
+    rois: Sequence[RoiTarget],
+    results: list[ViewpointResult],
+    circle: CulvertCircle,
+    robot_x_m: float,
+    rig: Rig,
+    cfg: PlannerConfig,
+) -> tuple[list[Any], list[RoiTarget], list[ViewpointResult]]:
+    """Tile every ROI that no single close-up frames (all tiles of all of them planned in one
+    batch). Returns each tiled ROI's tile plan with its tiles' results, and the targets and
+    results the schedule is built from (tiles in place of their ROI)."""
+    from culvert_vision.planning import tiling
+
+    side = tiling.tile_side_m(rig, cfg)
+    big = [
+        i
+        for i, v in enumerate(results)
+        if cfg.tiling.enabled and tiling.needs_tiles(v, rois[i], circle, side)
+    ]
+    if not big:
+        return [], list(rois), results
+    plans = [tiling.prepare(i, rois[i], circle, rig, cfg) for i in big]
+    planned = plan_batch(
+        [t for tp in plans for t in tp.targets[: tp.n_planned]], circle, robot_x_m, rig, cfg
+    )
+    s_rois = [r for i, r in enumerate(rois) if i not in big]
+    s_results = [v for i, v in enumerate(results) if i not in big]
+    tiled: list[Any] = []
+    k = 0
+    for tp in plans:
+        mine = planned[k : k + tp.n_planned]
+        k += tp.n_planned
+        tiled.append((tp, mine))
+        s_rois += tp.targets[: tp.n_planned]
+        s_results += mine
+    return tiled, s_rois, s_results
+
+
+def _finish_tiles(
+    rois: Sequence[RoiTarget],
+    results: list[ViewpointResult],
+    tiled: list[Any],
+    schedule: list[Stop],
+    circle: CulvertCircle,
+    rig: Rig,
+    cfg: PlannerConfig,
+) -> tuple[list[ViewpointResult], list[Stop]]:
+    """The tiled ROIs' results from the poses of the stops that image their tiles (a stop
+    may frame several tiles), and the schedule with tile ids replaced by their ROI's."""
+    from culvert_vision.planning import tiling
+
+    if not tiled:
+        return results, schedule
+    cm = CostModel.build(rig, cfg)
+    stop_pose = {i: np.array([s.pan_rad, s.tilt_rad, s.x_m]) for s in schedule for i in s.roi_ids}
+    out = list(results)
+    parent: dict[str, str] = {}
+    for tp, mine in tiled:
+        tiles, share = tiling.tile_results(tp, mine, stop_pose, rig, circle, cm, cfg)
+        out[tp.roi_index] = tiling.parent_result(results[tp.roi_index], tiles, share, mine)
+        parent.update({t.id: rois[tp.roi_index].id for t in tp.targets})
+    return out, [_stop_for_parents(s, parent) for s in schedule]
+
+
+def _stop_for_parents(stop: Stop, parent: dict[str, str]) -> Stop:
+    """A stop of the schedule with tile ids replaced by their ROI's (each id once)."""
+    ids = tuple(dict.fromkeys(parent.get(i, i) for i in stop.roi_ids))
+    return stop if ids == stop.roi_ids else Stop(stop.x_m, stop.pan_rad, stop.tilt_rad, ids)
+
+
 def plan_viewpoints(
     rois: Sequence[RoiTarget],
     circle: CulvertCircle,
@@ -571,7 +641,9 @@ def plan_viewpoints(
         raise ValueError(f"ROI ids must be unique; repeated: {dup}")
     with single_blas_thread():
         results = plan_batch(rois, circle, robot_x_m, rig, cfg)
-        schedule: list[Stop] = build_schedule(rois, results, circle, robot_x_m, rig, cfg)
+        tiled, s_rois, s_results = _tile_too_large(rois, results, circle, robot_x_m, rig, cfg)
+        schedule: list[Stop] = build_schedule(s_rois, s_results, circle, robot_x_m, rig, cfg)
+        results, schedule = _finish_tiles(rois, results, tiled, schedule, circle, rig, cfg)
     settings = cfg.settings()
     grid = Grid.build(rig, cfg)
     settings.update(

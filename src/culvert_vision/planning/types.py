@@ -19,6 +19,7 @@ REASON_CODES: tuple[str, ...] = (
     "too oblique",
     "too large",
     "no points",
+    "tile limit",
 )
 
 
@@ -62,6 +63,43 @@ class _PanTiltDeg:
 
 
 @dataclass(frozen=True)
+class TileResult(_PanTiltDeg):
+    """One close-up of a tiled ROI: the wall patch it was planned for (unrolled: x range, arc
+    in rad), its pose, and the share of the parent ROI's patch its image covers. An infeasible
+    tile (``reason`` from :data:`REASON_CODES`) covers nothing; ``reason`` of a feasible tile
+    is None."""
+
+    id: str
+    feasible: bool
+    reason: str | None
+    pan_rad: float
+    tilt_rad: float
+    x_m: float
+    x_min_m: float
+    x_max_m: float
+    angle_start_rad: float
+    angle_end_rad: float
+    covered_share: float
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "id": self.id,
+            "feasible": bool(self.feasible),
+            "reason": self.reason,
+            "pan_deg": _num(self.pan_deg, 6),
+            "tilt_deg": _num(self.tilt_deg, 6),
+            "x_m": _num(self.x_m, 6),
+            "patch": {
+                "x_min_m": _num(self.x_min_m, 6),
+                "x_max_m": _num(self.x_max_m, 6),
+                "angle_start_rad": _num(self.angle_start_rad, 6),
+                "angle_end_rad": _num(self.angle_end_rad, 6),
+            },
+            "covered_share": _num(self.covered_share, 4),
+        }
+
+
+@dataclass(frozen=True)
 class ViewpointResult(_PanTiltDeg):
     """The camera-2 pose chosen for one ROI.
 
@@ -70,6 +108,10 @@ class ViewpointResult(_PanTiltDeg):
     command them. ``cost`` is J1 at the pose (the quality objective); ``terms`` holds each
     dimensionless term, unweighted, plus diagnostics (``range_m``, ``obliquity_deg``,
     ``min_margin_px``).
+
+    A tiled ROI (one no single pose frames) has its close-ups in ``tiles`` and the share of
+    its patch they cover in ``covered_share``; it is feasible when any tile is, and its pose
+    is then the first feasible tile's.
     """
 
     id: str
@@ -80,6 +122,8 @@ class ViewpointResult(_PanTiltDeg):
     x_m: float
     cost: float
     terms: dict[str, float] = field(default_factory=dict)
+    tiles: tuple[TileResult, ...] = ()
+    covered_share: float | None = None
 
     def to_json(self) -> dict[str, Any]:
         """JSON-able dict, degrees for angles; NaN (no pose at all) becomes null."""
@@ -92,6 +136,14 @@ class ViewpointResult(_PanTiltDeg):
             "x_m": _num(self.x_m, 6),
             "cost": _num(self.cost),
             "terms": {k: _num(v) for k, v in self.terms.items()},
+            **(
+                {
+                    "tiles": [t.to_json() for t in self.tiles],
+                    "covered_share": _num(self.covered_share or 0.0, 4),
+                }
+                if self.tiles
+                else {}
+            ),
         }
 
 

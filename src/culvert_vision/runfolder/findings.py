@@ -88,8 +88,23 @@ class Closeup(_Open):
     x_m: float | None = None
 
 
+class Tile(_Open):
+    """One close-up of a tiled ROI: the wall patch it was planned for, its stop's pose, the
+    share of the ROI's patch it covers, and why not when it was not imaged."""
+
+    id: str
+    feasible: bool = True
+    reason: str | None = None
+    pan_deg: float | None = None
+    tilt_deg: float | None = None
+    x_m: float | None = None
+    extent: Extent | None = None
+    covered_share: float = 0.0
+
+
 class Viewpoint(_Open):
-    """The planner's viewpoint for the ROI (camera-2 pose) and its cost terms."""
+    """The planner's viewpoint for the ROI (camera-2 pose) and its cost terms; for an ROI no
+    single close-up frames, its tiles and the share of its patch they cover."""
 
     feasible: bool = True
     reason: str | None = None
@@ -98,6 +113,8 @@ class Viewpoint(_Open):
     x_m: float | None = None
     cost: float | None = None
     terms: dict[str, float | None] = Field(default_factory=dict)
+    tiles: list[Tile] = Field(default_factory=list)
+    covered_share: float | None = None
 
 
 class Call(_Open):
