@@ -247,7 +247,9 @@ def build_mission(
 
 def new_run_dir(out: Path, opts: LaunchOptions) -> Path:
     stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
-    base = f"{stamp}-{opts.sim or 'robot'}-s{opts.seed}"
+    # A scene given as a YAML path is named by its file's stem (a path would nest folders).
+    sim = Path(opts.sim).stem if opts.sim and opts.sim.endswith((".yaml", ".yml")) else opts.sim
+    base = f"{stamp}-{sim or 'robot'}-s{opts.seed}"
     d = Path(out) / base
     n = 2
     while d.exists():

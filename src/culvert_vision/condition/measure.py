@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -157,18 +157,40 @@ class View:
     T_S_C: F64
     circle: CulvertCircle
 
+    @property
+    def radius_m(self) -> float:
+        return self.circle.radius_m
 
-def _gsd_at_centre(view: View, window: tuple[int, int, int, int]) -> float:
+    def wall_at(self, uv: F64) -> tuple[F64, F64, F64, F64, NDArray[np.bool_]]:
+        """Wall x, angle, pixel area, Jacobian and validity of pixels ``uv`` (N, 2)."""
+        return wall_at(self.camera, self.T_S_C, self.circle, uv)
+
+    def wall_map(self, window: tuple[int, int, int, int], stride: int = 1) -> WallMap:
+        """The wall map of an image window (see :func:`wall_map`)."""
+        return wall_map(self.camera, self.T_S_C, self.circle, window, stride)
+
+
+class WallView(Protocol):
+    """Where an image's pixels lie on the wall: a calibrated close-up (:class:`View`) or a
+    mosaic of close-ups registered on the unrolled wall (``condition.mosaic``)."""
+
+    @property
+    def radius_m(self) -> float: ...
+
+    def wall_at(self, uv: F64) -> tuple[F64, F64, F64, F64, NDArray[np.bool_]]: ...
+
+    def wall_map(self, window: tuple[int, int, int, int], stride: int = 1) -> WallMap: ...
+
+
+def _gsd_at_centre(view: WallView, window: tuple[int, int, int, int]) -> float:
     u0, v0, u1, v1 = window
-    _, _, area, _, valid = wall_at(
-        view.camera, view.T_S_C, view.circle, np.array([[0.5 * (u0 + u1), 0.5 * (v0 + v1)]])
-    )
+    _, _, area, _, valid = view.wall_at(np.array([[0.5 * (u0 + u1), 0.5 * (v0 + v1)]]))
     return float(np.sqrt(area[0])) * 1000 if valid[0] else float("nan")
 
 
 def measure_crack(
     lin: NDArray[np.floating[Any]],
-    view: View,
+    view: WallView,
     window: tuple[int, int, int, int],
     spec: MeasurementSpec,
 ) -> Measurement:
@@ -196,7 +218,7 @@ def measure_crack(
         )
     u0, v0 = window[0], window[1]
     uv = np.stack([rd.rc[:, 1] + u0 + 0.5, rd.rc[:, 0] + v0 + 0.5], -1)
-    x, ang, _area, J, ok = wall_at(view.camera, view.T_S_C, view.circle, uv)
+    x, ang, _area, J, ok = view.wall_at(uv)
     if not ok.any():
         return Measurement("crack", gsd0, False, notes=("ridges lie off the wall",))
     normal, deficit, J, x, ang = rd.normal[ok], rd.deficit_px[ok], J[ok], x[ok], ang[ok]
@@ -234,7 +256,7 @@ def measure_crack(
         "angle_start_rad": float(lo_a),
         "angle_end_rad": float(hi_a),
         "along_mm": float(hi_x - lo_x) * 1000,
-        "around_mm": float(hi_a - lo_a) * view.circle.radius_m * 1000,
+        "around_mm": float(hi_a - lo_a) * view.radius_m * 1000,
     }
     # Mean spacing of the cracks: the area of the cracked zone over the crack length.
     zone = max(ext["along_mm"], 10 * scale) * max(ext["around_mm"], 10 * scale) / 1e6
@@ -273,7 +295,7 @@ def measure_crack(
 
 
 def _wall_x_per_pixel(
-    view: View, window: tuple[int, int, int, int], shape: tuple[int, int]
+    view: WallView, window: tuple[int, int, int, int], shape: tuple[int, int]
 ) -> tuple[F64, NDArray[np.bool_], WallMap]:
     """Wall x (m) and validity of every pixel of ``window`` (``shape`` (H, W)): the wall map on
     a grid of about 64 cells a side, interpolated bilinearly (x is smooth over a close-up), and
@@ -283,9 +305,7 @@ def _wall_x_per_pixel(
     H, W = shape
     q = max(1, min(H, W) // 64)
     u0, v0 = window[0], window[1]
-    wm = wall_map(
-        view.camera, view.T_S_C, view.circle, (u0, v0, u0 + W // q * q, v0 + H // q * q), q
-    )
+    wm = view.wall_map((u0, v0, u0 + W // q * q, v0 + H // q * q), q)
     rows = (np.arange(H) + 0.5) / q - 0.5
     cols = (np.arange(W) + 0.5) / q - 0.5
     rr, cc = np.meshgrid(rows, cols, indexing="ij")
@@ -321,7 +341,7 @@ def joint_gap_profile(x_m: F64, L: NDArray[np.floating[Any]], bin_m: float) -> t
 
 def measure_joint(
     lin: NDArray[np.floating[Any]],
-    view: View,
+    view: WallView,
     window: tuple[int, int, int, int],
     spec: MeasurementSpec,
     x_range_m: tuple[float, float] | None = None,
@@ -380,7 +400,7 @@ def measure_joint(
         "x_max_m": float(xs[hi]) + 0.5 * gsd0 / 1000,
         "angle_start_rad": lo_a,
         "angle_end_rad": hi_a,
-        "around_mm": (hi_a - lo_a) * view.circle.radius_m * 1000,
+        "around_mm": (hi_a - lo_a) * view.radius_m * 1000,
         "truncated": truncated,
     }
     notes: list[str] = []
@@ -410,7 +430,7 @@ def _touches_edge(m: NDArray[np.bool_], px: int) -> bool:
 
 def measure_region(
     pixels: NDArray[np.float64] | NDArray[np.uint8],
-    view: View,
+    view: WallView,
     window: tuple[int, int, int, int],
     feature: str,
     spec: MeasurementSpec,
@@ -433,13 +453,7 @@ def measure_region(
     if q > 1:
         seed_rc = None if seed_rc is None else (seed_rc[0] // q, seed_rc[1] // q)
     u0, v0 = window[0], window[1]
-    wm = wall_map(
-        view.camera,
-        view.T_S_C,
-        view.circle,
-        (u0, v0, u0 + lin.shape[1] * q, v0 + lin.shape[0] * q),
-        stride=q,
-    )
+    wm = view.wall_map((u0, v0, u0 + lin.shape[1] * q, v0 + lin.shape[0] * q), stride=q)
     gsd_all = gsd0 * q
     px5 = 5.0 / max(gsd_all, 1e-6)
     falloff = None
@@ -497,7 +511,7 @@ def _erode(m: NDArray[np.bool_]) -> NDArray[np.bool_]:
 
 def measure_window(
     rgb_window: NDArray[np.uint8],
-    view: View,
+    view: WallView,
     window: tuple[int, int, int, int],
     kind: str,
     spec: MeasurementSpec,

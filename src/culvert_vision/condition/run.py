@@ -24,6 +24,7 @@ from culvert_vision.condition.config import (
     load_condition_config,
 )
 from culvert_vision.condition.measure import OUTLINE_OF_KIND, Measurement, View, measure_window
+from culvert_vision.condition.mosaic import Mosaic, Tile, build_mosaic
 from culvert_vision.condition.vocabulary import (
     clean_observations,
     kind_from_text,
@@ -274,6 +275,8 @@ def _measure(
         notes.append(f"{f.id}: no culvert fit to measure on")
         return None
     e = f.extent
+    if is_tiled(f):
+        return _measure_mosaic(run, f, kind, rig, circle, spec)
     best: tuple[int, Any, Any, tuple[int, int, int, int]] | None = None
     for c in f.closeups:
         if c.pan_deg is None or c.tilt_deg is None or c.x_m is None:
@@ -305,6 +308,77 @@ def _measure(
     u0, v0, u1, v1 = win
     m = measure_window(rgb[v0:v1, u0:u1], view, win, kind, spec, x_range_m=(e.x_min_m, e.x_max_m))
     return _tag(m, c.path, win)
+
+
+#: Mosaic pixel (m) each outline is measured at: cracks and joints near the close-ups' own
+#: resolution, regions at the 1.5 mm their outlines are measured at anyway.
+MOSAIC_CELL_M: dict[str, float] = {"crack": 0.0005, "joint": 0.001}
+#: The mosaic reaches this far (m) past the finding's patch on every side.
+MOSAIC_MARGIN_M = 0.12
+
+
+def is_tiled(f: Any) -> bool:
+    """Whether a finding was imaged in tiles (its viewpoint lists them, several close-ups)."""
+    vp = f.viewpoint
+    return vp is not None and bool(getattr(vp, "tiles", None)) and len(f.closeups) > 1
+
+
+def finding_mosaic(
+    run: Any, f: Any, rig: Rig, circle: CulvertCircle, cell_m: float = 0.0015
+) -> Mosaic | None:
+    """The mosaic of a tiled finding's close-ups over its patch (grown by
+    ``MOSAIC_MARGIN_M``), registered on the culvert ``circle``; None without close-ups."""
+    from PIL import Image
+
+    e = f.extent
+    if e is None:
+        return None
+    tiles = []
+    for c in f.closeups:
+        if c.pan_deg is None or c.tilt_deg is None or c.x_m is None:
+            continue
+        p = run.resolve(c.path)
+        if p is None or not p.is_file():
+            continue
+        with Image.open(p) as im:
+            rgb = np.asarray(im.convert("RGB"))
+        cam = _camera_of(c, rig, (rgb.shape[1], rgb.shape[0]))
+        T = rig.T_S_C2(math.radians(c.pan_deg), math.radians(c.tilt_deg), c.x_m)
+        tiles.append(Tile(rgb, cam, T, c.path))
+    if not tiles:
+        return None
+    g = MOSAIC_MARGIN_M
+    da = g / circle.radius_m
+    return build_mosaic(
+        tiles,
+        circle,
+        (e.x_min_m - g, e.x_max_m + g),
+        (e.angle_start_rad - da, e.angle_end_rad + da),
+        cell_m,
+    )
+
+
+def _measure_mosaic(
+    run: Any, f: Any, kind: str, rig: Rig, circle: CulvertCircle, spec: MeasurementSpec
+) -> Measurement | None:
+    """A tiled finding measured on the mosaic of its close-ups (a crack's length across the
+    tiles, a stain's area over them)."""
+    from dataclasses import replace
+
+    outline = OUTLINE_OF_KIND[kind]
+    mos = finding_mosaic(run, f, rig, circle, MOSAIC_CELL_M.get(outline, 0.0015))
+    if mos is None:
+        return None
+    H, W = mos.view.shape
+    e = f.extent
+    m = measure_window(
+        mos.rgb, mos.view, (0, 0, W, H), kind, spec, x_range_m=(e.x_min_m, e.x_max_m)
+    )
+    note = (
+        f"measured on the mosaic of {len(f.closeups)} tiled close-ups "
+        f"({mos.covered_share:.0%} of the mosaic seen, {mos.view.cell_m * 1000:.2g} mm a pixel)"
+    )
+    return replace(m, closeup=None, window=None, notes=(note, *m.notes))
 
 
 def _tag(m: Measurement, path: str, win: tuple[int, int, int, int]) -> Measurement:

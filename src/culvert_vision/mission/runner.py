@@ -74,6 +74,7 @@ from culvert_vision.mission.controller import (
     replay_events,
     step,
 )
+from culvert_vision.mission.coverage import coverage_doc
 from culvert_vision.mission.findings import build_findings
 from culvert_vision.mission.hardware import BatteryReporting, HardwareFault, Robot
 from culvert_vision.mission.records import (
@@ -109,6 +110,7 @@ from culvert_vision.runfolder import (
     write_mission,
     write_new,
 )
+from culvert_vision.runfolder.coverage import write_coverage
 
 _POSE_TOL_M = 0.02  # a stop within 2 cm of its target is there (legged bases stop with cm errors)
 
@@ -730,6 +732,8 @@ class MissionRunner:
         # An earlier attempt's findings are kept under their own name; an invalid document
         # is kept as findings.invalid.json and raises (a bug in build_findings, never data).
         path = write_findings(self.run_dir, doc)
+        # What the cameras saw of the wall, at what resolution (the report draws it).
+        write_coverage(self.run_dir, coverage_doc(self.state, self.rig))
         return FindingsWritten(status, path.name)
 
     # -- frames in memory or on disk -------------------------------------------------------------

@@ -566,7 +566,7 @@ def _tile_too_large(
     big = [
         i
         for i, v in enumerate(results)
-        if cfg.tiling.enabled and tiling.needs_tiles(v, rois[i], circle, side)
+        if cfg.tiling.enabled and tiling.needs_tiles(v, rois[i], circle, side, robot_x_m, cfg)
     ]
     if not big:
         return [], list(rois), results
@@ -606,11 +606,20 @@ def _finish_tiles(
     stop_pose = {i: np.array([s.pan_rad, s.tilt_rad, s.x_m]) for s in schedule for i in s.roi_ids}
     out = list(results)
     parent: dict[str, str] = {}
+    single: list[Stop] = []
     for tp, mine in tiled:
         tiles, share = tiling.tile_results(tp, mine, stop_pose, rig, circle, cm, cfg)
-        out[tp.roi_index] = tiling.parent_result(results[tp.roi_index], tiles, share, mine)
+        own = results[tp.roi_index]
         parent.update({t.id: rois[tp.roi_index].id for t in tp.targets})
-    return out, [_stop_for_parents(s, parent) for s in schedule]
+        if own.feasible and share < cfg.tiling.min_share_over_single:
+            # The single (far) view frames all of it; tiles would leave part out: keep it.
+            drop = {t.id for t in tp.targets}
+            schedule = [s for s in schedule if not set(s.roi_ids) <= drop]
+            single.append(Stop(own.x_m, own.pan_rad, own.tilt_rad, (own.id,)))
+            continue
+        out[tp.roi_index] = tiling.parent_result(own, tiles, share, mine)
+    stops = [_stop_for_parents(s, parent) for s in schedule] + single
+    return out, sorted(stops, key=lambda s: s.x_m)
 
 
 def _stop_for_parents(stop: Stop, parent: dict[str, str]) -> Stop:

@@ -234,10 +234,7 @@ def prepare(
     index: int, roi: RoiTarget, circle: CulvertCircle, rig: Rig, cfg: PlannerConfig
 ) -> TilePlan:
     """The set cover of one ROI's patch (tiles past ``max_tiles`` kept, marked unplanned)."""
-    pts, _, _ = roi_geometry(roi.points_S, circle)
-    xa = unroll(pts, circle)
-    patch = WallPatch.covering(xa[:, 0], xa[:, 1])
-    rect = patch_rect(patch, circle.radius_m)
+    rect = patch_rect(patch_of(roi, circle), circle.radius_m)
     tc = cfg.tiling
     side = tile_side_m(rig, cfg)
     rects, cells = cover_patch(rect, side, tc.cell_m, tc.target_share)
@@ -329,15 +326,34 @@ def parent_result(
     )
 
 
-def needs_tiles(v: ViewpointResult, roi: RoiTarget, circle: CulvertCircle, side_m: float) -> bool:
-    """Whether an infeasible ROI is one that no single pose frames (too large, or out of
-    reach framing it whole) and is larger than one tile, so that tiles may cover it."""
-    reason = v.reason or ""
-    if v.feasible or not (
-        reason.startswith("too large") or (reason.startswith("out of reach") and "frames" in reason)
-    ):
-        return False
+def patch_of(roi: RoiTarget, circle: CulvertCircle) -> WallPatch:
     pts, _, _ = roi_geometry(roi.points_S, circle)
     xa = unroll(pts, circle)
-    p = WallPatch.covering(xa[:, 0], xa[:, 1])
-    return max(p.x_max - p.x_min, (p.a_end - p.a_start) * circle.radius_m) > side_m
+    return WallPatch.covering(xa[:, 0], xa[:, 1])
+
+
+def needs_tiles(
+    v: ViewpointResult,
+    roi: RoiTarget,
+    circle: CulvertCircle,
+    side_m: float,
+    robot_x_m: float,
+    cfg: PlannerConfig,
+) -> bool:
+    """Whether tiles should image an ROI larger than one tile: when no single pose frames it
+    (too large, or out of reach framing it whole), or when the single pose that does is so far
+    (beyond the standoff's merge tolerance) that tiles resolve it finer. ROIs whose near end
+    lies more than ``tiling.max_distance_m`` ahead are left to a nearer waypoint: from afar
+    their extent along the barrel is poorly known (camera-1 sees the wall at grazing angles)."""
+    p = patch_of(roi, circle)
+    if max(p.x_max - p.x_min, (p.a_end - p.a_start) * circle.radius_m) <= side_m:
+        return False
+    if p.x_min - robot_x_m > cfg.tiling.max_distance_m:
+        return False
+    reason = v.reason or ""
+    if v.feasible:
+        far = cfg.standoff_m * (1.0 + cfg.quality.merge_range_tolerance)
+        return bool(v.terms.get("range_m", 0.0) > far)
+    return reason.startswith("too large") or (
+        reason.startswith("out of reach") and "frames" in reason
+    )

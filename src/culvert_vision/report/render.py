@@ -210,6 +210,8 @@ class ReportPage:
     condition: dict[str, Any] | None = None
     #: the condition coding's summary as the condition module draws it (it escapes its texts)
     condition_html: Markup | None = None
+    #: the shares of the wall each camera saw at each resolution (``coverage.json``)
+    coverage: Any = None
 
 
 def _angle_of_clock(clock_h: float) -> float:
@@ -706,6 +708,7 @@ def build_report_page(
         for sec in sections:
             block = cond_html.finding_html(run.path, coded.get(sec.id))
             sec.condition_html = _markup(block) if block else None
+    shades, coverage = _coverage(run)
     return ReportPage(
         title=f"Culvert inspection report · {culvert} · {run.mission_id}",
         culvert=culvert,
@@ -716,7 +719,7 @@ def build_report_page(
         label_rows=label_rows(fl),
         kind_rows=kind_rows(fl),
         evaluation=evaluation_panel(evaluation) if evaluation is not None else None,
-        wall_map=_markup(wall_map_svg(items, length, waypoints_x=_waypoints_x(run))),
+        wall_map=_markup(wall_map_svg(items, length, waypoints_x=_waypoints_x(run), shades=shades)),
         legend=map_legend(bool(truth.get("defects"))),
         index=index_rows(fl, numbers),
         sections=sections,
@@ -726,7 +729,24 @@ def build_report_page(
         notes=list(run.notes),
         frames=list(images.frames.values()),
         condition_html=summary_html,
+        coverage=coverage,
     )
+
+
+def _coverage(run: RunFolder) -> tuple[list[Any], Any]:
+    """The coverage map's shades and table of a run with ``coverage.json`` (else none)."""
+    from culvert_vision.report.coverage import coverage_panel, coverage_shades
+    from culvert_vision.runfolder.coverage import read_coverage
+    from culvert_vision.runfolder.errors import RunFolderError
+
+    try:
+        doc = read_coverage(run.path)
+    except RunFolderError as exc:
+        run.notes.append(f"coverage map not shown: {exc}")
+        return [], None
+    if doc is None:
+        return [], None
+    return coverage_shades(doc), coverage_panel(doc)
 
 
 def render_report(
@@ -792,7 +812,7 @@ color:var(--muted);background:#fff}
 overflow-x:auto}
 svg.wallmap{display:block;width:100%;height:auto;font-family:inherit}
 svg .wall{fill:#eef1f5;stroke:#9aa5b4}
-svg .invert{fill:#dde8f3}
+svg .invert{fill:#dde8f3}svg .cov{stroke:none}
 svg .hour{stroke:#c4ccd7;stroke-dasharray:3 4}
 svg .wp{stroke:#7d8a9c;stroke-dasharray:1 3}
 svg .tick{stroke:#7d8a9c}

@@ -30,6 +30,18 @@ class MapItem:
     truth: bool = False
 
 
+@dataclass(frozen=True)
+class Shade:
+    """A shaded wall patch under the findings (the coverage map): x range, arc, fill."""
+
+    x_min: float
+    x_max: float
+    a_start: float
+    a_end: float
+    fill: str
+    title: str = ""
+
+
 def _u(angle: float) -> float:
     """Map coordinate down the page, 0 at the top edge (invert), pi at the crown."""
     return (angle - math.pi) % TWO_PI
@@ -40,8 +52,10 @@ def wall_map_svg(
     length_m: float,
     *,
     waypoints_x: Sequence[float] = (),
+    shades: Sequence[Shade] = (),
 ) -> str:
-    """SVG text of the unrolled wall. Every text is escaped; hrefs must be '#anchor' links."""
+    """SVG text of the unrolled wall, ``shades`` (the coverage map) under the findings. Every
+    text is escaped; hrefs must be '#anchor' links."""
     L = max(float(length_m), 1.0)
     px_m = min(max(1000.0 / L, 18.0), 120.0)
     min_px_m = 12.0  # below this the map scrolls sideways instead of shrinking further
@@ -61,6 +75,12 @@ def wall_map_svg(
         'aria-label="Unrolled map of the culvert wall">',
         f'<rect x="{left}" y="{top}" width="{W:.1f}" height="{H:.1f}" class="wall"/>',
     ]
+    for sh in shades:
+        y0, y1 = sorted((_u(sh.a_start), _u(sh.a_start) + (sh.a_end - sh.a_start)))
+        out.append(
+            f'<rect x="{X(sh.x_min):.1f}" y="{Y(y0):.1f}" width="{X(sh.x_max) - X(sh.x_min):.1f}" '
+            f'height="{Y(y1) - Y(y0):.1f}" fill="{escape(sh.fill)}" class="cov"/>'
+        )
     # Bands: invert (water) near the edges, crown in the middle; hour lines every 3 h.
     band = H / 12.0
     out.append(f'<rect x="{left}" y="{top}" width="{W:.1f}" height="{band:.1f}" class="invert"/>')

@@ -9,6 +9,7 @@
     closeups/S03-1.png  camera-2 close-ups (+ .truth.npz in a simulator)
     findings.json       one finding per ROI, validated against ``findings.schema.json``
     findings.csv        the same as a spreadsheet table (written by the report)
+    coverage.json       per camera the unrolled wall grid, the finest mm/px per cell, shares
     report.html         the self-contained report
     orphans/            files of a killed attempt that were never journaled (moved, not lost)
     manual/             operator close-ups taken through ROS 2 outside the plan (+ .json)
@@ -22,6 +23,7 @@ from pathlib import Path
 MISSION_SCHEMA = "culvert-vision/mission/1"
 FINDINGS_SCHEMA = "culvert-vision/findings/1"
 RIG_SCHEMA = "culvert-vision/rig/1"
+COVERAGE_SCHEMA = "culvert-vision/coverage/1"
 
 MISSION_JSON = "mission.json"
 JOURNAL = "journal.jsonl"
@@ -29,6 +31,7 @@ TRUTH_JSON = "truth.json"
 FINDINGS_JSON = "findings.json"
 FINDINGS_INVALID_JSON = "findings.invalid.json"
 FINDINGS_CSV = "findings.csv"
+COVERAGE_JSON = "coverage.json"
 REPORT_HTML = "report.html"
 FRAMES_DIR = "frames"
 CLOSEUPS_DIR = "closeups"

@@ -904,6 +904,26 @@ class SceneRenderer:
             region = prof > 0.12
             crease = np.clip(F32(1.0) - np.abs(prof - F32(0.3)) * F32(8), 0, 1) * F32(0.3)
             A = mix(A, [0.25, 0.12, 0.05], crease)
+        elif kind == "cracking" and df.pattern == "line":
+            # One crack along the extent's longer side (Defect.line_centre), of known length.
+            along = half_x >= half_s
+            t = (u if along else v) * F32(0.5) + F32(0.5)
+            xc, sc = df.line_centre(t)
+            ds = F32(2 * math.pi * df.LINE_WAVES * df.LINE_AMPLITUDE) * np.cos(
+                F32(2 * math.pi * df.LINE_WAVES) * t
+            )
+            if along:
+                off = rel * F32(Rw) - sc.astype(np.float32)
+                slope = ds * half_s / (F32(2.0) * half_x)
+            else:
+                off = x[sel] - xc.astype(np.float32)
+                slope = ds * half_x / (F32(2.0) * half_s)
+            dist = np.abs(off) / np.sqrt(F32(1.0) + slope * slope)
+            line = crack_coverage(dist, F32(_crack_width_m(df)), fps)
+            A *= F32(1.0) - F32(0.9) * line
+            h[sel] += F32(0.003) * line
+            region = dist < F32(max(3 * _crack_width_m(df), 0.01))
+            rough[sel[region]] = 0.7
         elif kind == "cracking":
             shape = blob(2.0, 0.9)
             region = shape > 0

@@ -172,6 +172,10 @@ class DefectConfig(_Strict):
     #: the evaluation derives it from the true dimensions and observations by the thresholds.
     condition_state: int | None = Field(default=None, ge=1, le=4)
     observations: list[Observation] = []
+    #: Cracks only: "network" (boundaries of a noise field opened in a blob, the default) or
+    #: "line" (one crack along the extent's longer side, wandering gently: its true length
+    #: is known, ``Defect.crack_length_m``).
+    pattern: Literal["network", "line"] = "network"
     note: str = ""
 
     @model_validator(mode="after")
@@ -188,6 +192,8 @@ class DefectConfig(_Strict):
                 f"width_mm applies to {', '.join(sorted(WIDTH_KINDS))}, not to {self.kind}; "
                 "remove it or use depth_mm"
             )
+        if self.pattern != "network" and self.kind != "cracking":
+            raise ValueError(f"pattern applies to cracking only, not to {self.kind}")
         too_wide = self.width_mm is not None and self.width_mm / 1000 > self.x_m[1] - self.x_m[0]
         if self.kind in JOINT_KINDS and too_wide:
             raise ValueError(
@@ -274,6 +280,30 @@ class Defect:
     observations: tuple[str, ...] = ()
     material: str | None = None  # of the section the defect lies in
     radius_m: float = 0.6  # of the culvert (for the arc length of the extent)
+    pattern: str = "network"  # cracks: "network" or "line" (see DefectConfig)
+
+    #: A line crack's wander: amplitude (share of the half-arc) and wavelengths per length.
+    LINE_AMPLITUDE = 0.3
+    LINE_WAVES = 2.5
+
+    def line_centre(self, t: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """A line crack's centreline at parameter t in [0, 1] (...): wall x (m) and arc s (m)
+        from the extent's start angle. Along the extent's longer side."""
+        t = np.asarray(t, dtype=np.float64)
+        L = self.x_max_m - self.x_min_m
+        H = self.angle_span_rad * self.radius_m
+        wob = self.LINE_AMPLITUDE * np.sin(2 * np.pi * self.LINE_WAVES * t)
+        if L >= H:
+            return self.x_min_m + t * L, 0.5 * H * (1.0 + wob)
+        return self.x_min_m + 0.5 * L * (1.0 + wob), t * H
+
+    @property
+    def crack_length_m(self) -> float | None:
+        """True length of a line crack (its centreline's arc length), else None."""
+        if self.kind != "cracking" or self.pattern != "line":
+            return None
+        x, s = self.line_centre(np.linspace(0.0, 1.0, 4001))
+        return float(np.sum(np.hypot(np.diff(x), np.diff(s))))
 
     @property
     def x_center_m(self) -> float:
@@ -330,6 +360,8 @@ class Defect:
             "width_mm": self.width_mm,
             "depth_mm": self.depth_mm,
             "observations": list(self.observations),
+            "pattern": self.pattern,
+            "crack_length_m": self.crack_length_m,
             # As the scene states it; None: the evaluation derives it from the dimensions and
             # observations by the condition thresholds (``condition/evaluate.py``).
             "condition_state": self.condition_state,
@@ -448,6 +480,7 @@ def scene_from_config(cfg: SceneConfig, source: str | None = None) -> Scene:
                 observations=tuple(d.observations),
                 material=material,
                 radius_m=r,
+                pattern=d.pattern,
             )
         )
     return Scene(cfg.name, cfg, circle, sections, tuple(defects), source)
