@@ -34,6 +34,8 @@ ALLOWED: dict[str, set[str]] = {
     "sim": _CORE | {"mission"},
     "robots": _CORE | {"mission"},
     "report": _CORE | {"runfolder", "condition"},
+    # the rig study: the real planner on the simulator's generated scenes
+    "study": _CORE | {"planning", "sim"},
     "archive": _CORE | {"runfolder", "condition", "report"},
     "export": _CORE | {"runfolder"},  # run folders for other tools (MCAP for Foxglove)
     "ros2": _CORE | {"mission", "planning", "perception", "runfolder", "report", "app"},
@@ -42,7 +44,7 @@ ALLOWED: dict[str, set[str]] = {
     | {"perception", "planning", "vlm", "runfolder", "mission", "sim", "robots", "ros2"},
     # the console script sees everything
     "cli": {*_CORE, "perception", "planning", "vlm", "runfolder", "condition", "mission"}
-    | {"sim", "robots", "report", "archive", "export", "ros2", "app"},
+    | {"sim", "robots", "report", "archive", "export", "ros2", "app", "study"},
     "__init__": set(),
 }
 

@@ -116,8 +116,47 @@ def fit_culvert_cmd(
         )
 
 
+def study_cmd(
+    config: Path = typer.Argument(..., help="Study YAML (see configs/study/example.yaml)."),
+    out: Path = typer.Option(..., "--out", help="Folder for study.csv/json/html (resumable)."),
+    workers: int | None = typer.Option(
+        None, "--workers", help="Local worker processes (default: one per CPU)."
+    ),
+    ray: str | None = typer.Option(
+        None, "--ray", help="Run the jobs on a Ray cluster at this address (ray extra)."
+    ),
+    max_jobs: int | None = typer.Option(
+        None, "--max-jobs", help="Stop after this many new jobs (resume later)."
+    ),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress lines."),
+) -> None:
+    """Sweep rig designs over culverts with the real planner: reachable wall share, close-up
+    resolution and obliquity, tiles, close-ups per metre, field time; Pareto fronts and the
+    best design for the target. Interrupted studies resume from DIR/jobs.jsonl."""
+    from culvert_vision.study.config import load_study_config
+    from culvert_vision.study.run import run_study
+
+    with user_errors():
+        cfg = load_study_config(config)
+        c = console()
+
+        def progress(done: int, total: int) -> None:
+            if not quiet:
+                c.print(f"  {done}/{total} jobs")
+
+        doc = run_study(
+            cfg, out, workers=workers, ray_address=ray, max_jobs=max_jobs, progress=progress
+        )
+    best = doc["best"]
+    c.print(f"[bold]rig study[/] {cfg.name}: {doc['jobs']['done']}/{doc['jobs']['total']} jobs")
+    c.print(f"  best for the target: {best.get('design')} ({best.get('why')})")
+    c.print(f"  {doc['paper']['text']}")
+    c.print(f"  {out / 'study.html'}")
+
+
 def register(app: typer.Typer) -> None:
     rig_app = typer.Typer(help="The robot's cameras, gimbal and frames.", no_args_is_help=True)
     app.add_typer(rig_app, name="rig")
     rig_app.command("show")(show_cmd)
+    rig_app.command("study")(study_cmd)
     app.command("fit-culvert")(fit_culvert_cmd)
