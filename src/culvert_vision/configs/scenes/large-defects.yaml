@@ -27,14 +27,14 @@ defects:
   - id: C1
     kind: cracking
     pattern: line
-    x_m: [3.0, 6.0]
+    x_m: [1.0, 4.0]
     clock: [2.8, 3.2]
     width_mm: 1.5
     condition_state: 3
     note: one crack 3 m along the barrel at 3 o'clock
   - id: W1
     kind: seepage_wet_staining
-    x_m: [8.0, 8.6]
+    x_m: [6.5, 7.1]
     clock: [1.2, 4.5]
     severity: 4
     condition_state: 2
