@@ -29,6 +29,8 @@ F64 = NDArray[np.float64]
 MAX_PIXELS = 12_000_000
 #: Pixels from an image's border over which a tile's weight rises to full (feathered seams).
 FEATHER_PX = 150.0
+#: Range (m) at which a flattened tile keeps its brightness (the planner's standoff).
+STANDOFF_M = 0.65
 
 
 @dataclass(frozen=True)
@@ -144,7 +146,9 @@ def _bilinear(img: NDArray[np.uint8], u: F64, v: F64) -> F64:
     return np.asarray((a * (1 - fx) + b * fx) * (1 - fy) + (c * (1 - fx) + d * fx) * fy)
 
 
-def _tile_samples(tile: Tile, p_S: F64, circle: CulvertCircle) -> tuple[NDArray[np.intp], F64, F64]:
+def _tile_samples(
+    tile: Tile, p_S: F64, circle: CulvertCircle, flatten: bool = False
+) -> tuple[NDArray[np.intp], F64, F64]:
     """Indices of the wall points (N, 3) the tile sees, their linear colours (K, 3) and
     blending weights (K,): the feather from the image border times the resolution (1 / the
     pixel's wall footprint, by range and incidence)."""
@@ -171,7 +175,16 @@ def _tile_samples(tile: Tile, p_S: F64, circle: CulvertCircle) -> tuple[NDArray[
     cos_inc = np.clip(-(d * n).sum(axis=1) / np.maximum(rng, 1e-9), 0.05, 1.0)
     feather = np.clip(border[idx] / FEATHER_PX, 0.0, 1.0) ** 2
     w = feather * cos_inc / np.maximum(rng, 1e-3) ** 2
-    return idx, _bilinear(tile.rgb, u[idx], v[idx]), w
+    col = _bilinear(tile.rgb, u[idx], v[idx])
+    if flatten:
+        # The inspection light sits beside the camera: the wall's irradiance falls with
+        # cos(incidence) / range^2 and the lens vignettes with cos^4 of the off-axis angle.
+        # Dividing both out puts every tile on one brightness scale (seams would otherwise
+        # read as stains); the standoff range keeps the levels near the close-ups' own.
+        cos_off = np.clip(z[idx] / np.maximum(np.linalg.norm(p_C[idx], axis=1), 1e-9), 0.2, 1.0)
+        gain = (rng / STANDOFF_M) ** 2 / (cos_inc * cos_off**4)
+        col = col * np.clip(gain, 0.0, 20.0)[:, None]
+    return idx, col, w
 
 
 def build_mosaic(
@@ -181,10 +194,13 @@ def build_mosaic(
     angle_range_rad: tuple[float, float],
     cell_m: float,
     max_pixels: int = MAX_PIXELS,
+    *,
+    flatten: bool = False,
 ) -> Mosaic:
     """The tiles resampled onto the unrolled wall patch ``x_range_m`` x ``angle_range_rad``
     (start, end; end may pass 2 pi) at ``cell_m`` a pixel (grown to stay within
-    ``max_pixels``)."""
+    ``max_pixels``); with ``flatten`` the inspection light's falloff is divided out of each
+    tile first (for the brightness features of stains and deposits)."""
     if not tiles:
         raise ValueError("a mosaic needs at least one tile")
     if cell_m <= 0:
@@ -206,7 +222,7 @@ def build_mosaic(
         p_S = wall_point(x0 + uu.ravel() * c, (s0 + vv.ravel() * c) / R, circle)
         base = r0 * W
         for k, t in enumerate(tiles):
-            idx, col, w = _tile_samples(t, p_S, circle)
+            idx, col, w = _tile_samples(t, p_S, circle, flatten)
             if k >= len(counts):
                 counts.append(0)
             counts[k] += int(idx.size)

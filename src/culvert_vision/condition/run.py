@@ -313,6 +313,8 @@ def _measure(
 #: Mosaic pixel (m) each outline is measured at: cracks and joints near the close-ups' own
 #: resolution, regions at the 1.5 mm their outlines are measured at anyway.
 MOSAIC_CELL_M: dict[str, float] = {"crack": 0.0005, "joint": 0.001}
+#: Outlines read from brightness: their mosaics divide the inspection light's falloff out.
+FLATTENED: frozenset[str] = frozenset({"wet", "dark", "bright"})
 #: The mosaic reaches this far (m) past the finding's patch on every side.
 MOSAIC_MARGIN_M = 0.12
 
@@ -324,7 +326,7 @@ def is_tiled(f: Any) -> bool:
 
 
 def finding_mosaic(
-    run: Any, f: Any, rig: Rig, circle: CulvertCircle, cell_m: float = 0.0015
+    run: Any, f: Any, rig: Rig, circle: CulvertCircle, cell_m: float = 0.0015, flatten: bool = False
 ) -> Mosaic | None:
     """The mosaic of a tiled finding's close-ups over its patch (grown by
     ``MOSAIC_MARGIN_M``), registered on the culvert ``circle``; None without close-ups."""
@@ -355,6 +357,7 @@ def finding_mosaic(
         (e.x_min_m - g, e.x_max_m + g),
         (e.angle_start_rad - da, e.angle_end_rad + da),
         cell_m,
+        flatten=flatten,
     )
 
 
@@ -366,7 +369,8 @@ def _measure_mosaic(
     from dataclasses import replace
 
     outline = OUTLINE_OF_KIND[kind]
-    mos = finding_mosaic(run, f, rig, circle, MOSAIC_CELL_M.get(outline, 0.0015))
+    flat = outline in FLATTENED
+    mos = finding_mosaic(run, f, rig, circle, MOSAIC_CELL_M.get(outline, 0.0015), flat)
     if mos is None:
         return None
     H, W = mos.view.shape

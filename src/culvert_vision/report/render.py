@@ -168,6 +168,8 @@ class FindingSection:
     warnings: list[str]
     condition: dict[str, Any] | None = None
     condition_html: Markup | None = None
+    #: a tiled finding's mosaic: (data URL, caption)
+    mosaic: tuple[str, str] | None = None
 
 
 @dataclass(frozen=True)
@@ -708,6 +710,8 @@ def build_report_page(
         for sec in sections:
             block = cond_html.finding_html(run.path, coded.get(sec.id))
             sec.condition_html = _markup(block) if block else None
+    for sec, f in zip(sections, fl, strict=True):
+        sec.mosaic = _mosaic_figure(run, f)
     shades, coverage = _coverage(run)
     return ReportPage(
         title=f"Culvert inspection report · {culvert} · {run.mission_id}",
@@ -731,6 +735,45 @@ def build_report_page(
         condition_html=summary_html,
         coverage=coverage,
     )
+
+
+#: Widest a mosaic is drawn in the report (px).
+MOSAIC_WIDTH_PX = 1600
+
+
+def _mosaic_figure(run: RunFolder, f: Finding) -> tuple[str, str] | None:
+    """A tiled finding's close-ups as one mosaic registered on the wall (JPEG data URL and
+    caption), or None for a finding of one close-up."""
+    import base64
+    import io
+
+    from PIL import Image
+
+    from culvert_vision.condition.run import _fits, finding_mosaic, is_tiled
+
+    if not is_tiled(f) or f.extent is None:
+        return None
+    fits = _fits(run.journal)
+    circle = fits.get(f.waypoint) if f.waypoint is not None else None
+    circle = circle or next(iter(fits.values()), None)
+    if circle is None:
+        return None
+    e = f.extent
+    span = max(e.x_max_m - e.x_min_m, (e.angle_end_rad - e.angle_start_rad) * circle.radius_m)
+    mos = finding_mosaic(run, f, run.rig, circle, max(0.0015, (span + 0.3) / MOSAIC_WIDTH_PX))
+    if mos is None:
+        return None
+    buf = io.BytesIO()
+    Image.fromarray(mos.rgb).save(buf, format="JPEG", quality=82)
+    share = getattr(f.viewpoint, "covered_share", None)
+    caption = (
+        f"Mosaic of the {len(f.closeups)} tiled close-ups registered on the wall (x "
+        f"{e.x_min_m:.2f}–{e.x_max_m:.2f} m across, around the wall down, "
+        f"{mos.view.cell_m * 1000:.1f} mm a pixel)"
+        + (f"; the tiles cover {share:.0%} of the patch" if share is not None else "")
+        + "; black: not imaged."
+    )
+    return "data:image/jpeg;base64," + base64.b64encode(buf.getvalue()).decode(), caption
 
 
 def _coverage(run: RunFolder) -> tuple[list[Any], Any]:
