@@ -29,13 +29,13 @@ from culvert_vision.geometry.culvert import CulvertCircle
 from culvert_vision.runfolder import read_run
 from culvert_vision.runfolder.images import read_truth
 
-SCENE = Path(__file__).resolve().parents[1] / "configs" / "scenes" / "large-defects.yaml"
+SCENE = "large-defects"
 
 
 def fly(out: Path) -> Path:
     from culvert_vision.app import launch
 
-    opts = launch.LaunchOptions(sim=str(SCENE), vlm="sim-oracle")
+    opts = launch.LaunchOptions(sim=SCENE, vlm="sim-oracle")
     runner = launch.start(opts, out)
     runner.run()
     return runner.run_dir

@@ -214,7 +214,7 @@ def build_mosaic(
     W, H = max(1, round((x1 - x0) / c)), max(1, round((s1 - s0) / c))
     acc = np.zeros((H * W, 3))
     wsum = np.zeros(H * W)
-    counts = []
+    counts: list[int] = []
     rows = max(1, 2_000_000 // W)  # rows a chunk: bounded memory whatever the mosaic's size
     for r0 in range(0, H, rows):
         r1 = min(H, r0 + rows)
