@@ -188,19 +188,36 @@ def _gsd_at_centre(view: WallView, window: tuple[int, int, int, int]) -> float:
     return float(np.sqrt(area[0])) * 1000 if valid[0] else float("nan")
 
 
+def _strong_components(rd: Any, min_share: float) -> Any:
+    """The ridge pixels at least ``min_share`` as dark (integrated deficit) as the crack's
+    darkest stretch (the 98th percentile): on a mosaic of a long crack, the wall's faint
+    streaks over metres would otherwise add up to more length than the crack itself."""
+    from dataclasses import replace
+
+    keep = rd.deficit_px >= min_share * float(np.percentile(rd.deficit_px, 98))
+    return replace(
+        rd, rc=rd.rc[keep], normal=rd.normal[keep], deficit_px=rd.deficit_px[keep],
+        label=rd.label[keep],
+    )  # fmt: skip
+
+
 def measure_crack(
     lin: NDArray[np.floating[Any]],
     view: WallView,
     window: tuple[int, int, int, int],
     spec: MeasurementSpec,
+    strong_share: float | None = None,
 ) -> Measurement:
     """Cracks in the linear-light window ``lin`` (H, W, 3) of a close-up, or its linear
-    luminance (H, W)."""
+    luminance (H, W). With ``strong_share`` only the ridge components at least that share
+    as dark as the darkest are kept (mosaics: see :func:`_strong_components`)."""
     L = lin if lin.ndim == 2 else lin.mean(axis=2)
     gsd0 = _gsd_at_centre(view, window)
     if not math.isfinite(gsd0):
         return Measurement("crack", gsd0, False, notes=("the close-up's centre misses the wall",))
     rd = find_ridges(L, min_length_px=max(8.0, spec.min_crack_length_mm / gsd0))
+    if strong_share is not None and rd.rc.shape[0] > 0:
+        rd = _strong_components(rd, strong_share)
     if rd.rc.shape[0] == 0:
         # Confirmed as a crack, yet no ridge resolves: it is finer than what this close-up
         # shows (or lies outside it). Say so, with the bound, and ask for a closer view.
@@ -517,6 +534,7 @@ def measure_window(
     spec: MeasurementSpec,
     seed_rc: tuple[int, int] | None = None,
     x_range_m: tuple[float, float] | None = None,
+    crack_strong_share: float | None = None,
 ) -> Measurement:
     """Measure a defect of ``kind`` in the sRGB pixels (H, W, 3) of ``window`` (u0, v0, u1,
     v1) of a close-up seen through ``view``; ``x_range_m`` is the defect's extent along the
@@ -537,7 +555,7 @@ def measure_window(
             notes=(f"{kind}: not measured from a close-up",),
         )
     if outline == "crack":  # cracks and joints read the luminance only
-        return measure_crack(linear_luminance(rgb_window), view, window, spec)
+        return measure_crack(linear_luminance(rgb_window), view, window, spec, crack_strong_share)
     if outline == "joint":
         return measure_joint(linear_luminance(rgb_window), view, window, spec, x_range_m)
     return measure_region(rgb_window, view, window, outline, spec, seed_rc)

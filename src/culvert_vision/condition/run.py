@@ -313,6 +313,8 @@ def _measure(
 #: Mosaic pixel (m) each outline is measured at: cracks and joints near the close-ups' own
 #: resolution, regions at the 1.5 mm their outlines are measured at anyway.
 MOSAIC_CELL_M: dict[str, float] = {"crack": 0.0005, "joint": 0.001}
+#: On a mosaic, crack components fainter than this share of the darkest are the wall's texture.
+MOSAIC_CRACK_STRONG_SHARE = 0.4
 #: Outlines read from brightness: their mosaics divide the inspection light's falloff out.
 FLATTENED: frozenset[str] = frozenset({"wet", "dark", "bright"})
 #: The mosaic reaches this far (m) past the finding's patch on every side.
@@ -376,7 +378,13 @@ def _measure_mosaic(
     H, W = mos.view.shape
     e = f.extent
     m = measure_window(
-        mos.rgb, mos.view, (0, 0, W, H), kind, spec, x_range_m=(e.x_min_m, e.x_max_m)
+        mos.rgb,
+        mos.view,
+        (0, 0, W, H),
+        kind,
+        spec,
+        x_range_m=(e.x_min_m, e.x_max_m),
+        crack_strong_share=MOSAIC_CRACK_STRONG_SHARE,
     )
     note = (
         f"measured on the mosaic of {len(f.closeups)} tiled close-ups "

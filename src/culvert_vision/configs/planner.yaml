@@ -95,5 +95,5 @@ tiling:
   overlap_fraction: 0.2
   cell_m: 0.02
   target_share: 0.98
-  max_distance_m: 6.0
+  max_distance_m: 4.0
   min_share_over_single: 0.9

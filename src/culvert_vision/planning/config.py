@@ -84,7 +84,7 @@ class Tiling(_Strict):
     #: Share of the patch the tiles aim to cover (the greedy cover stops there).
     target_share: float = Field(default=0.98, gt=0, le=1)
     #: ROIs whose near end lies farther ahead (m) are not tiled: a nearer waypoint sees them.
-    max_distance_m: float = Field(default=6.0, gt=0)
+    max_distance_m: float = Field(default=4.0, gt=0)
     #: A single view of a tiled-size ROI is kept unless the tiles cover at least this share.
     min_share_over_single: float = Field(default=0.9, gt=0, le=1)
 
