@@ -25,9 +25,10 @@ if TYPE_CHECKING:
 #: Free space a run folder needs at the least, whatever the estimate says.
 MIN_FREE_DISK_BYTES = 200 * 1024 * 1024
 #: Bytes per pixel of a stored image, measured on culvert-110 run folders (PNG level 1: colour
-#: ~1.6 B/px of 3, depth ~0.9 B/px of 2) with a margin; close-ups per waypoint as planned there.
+#: ~1.6 B/px of 3, depth ~0.9 B/px of 2) with a margin; close-ups per waypoint as planned there
+#: (8 since large ROIs are tiled: the smoke mission takes 7 a waypoint).
 PNG_BYTES_PER_PX = {"rgb": 2.0, "depth": 1.2}
-CLOSEUPS_PER_WAYPOINT = 5.0
+CLOSEUPS_PER_WAYPOINT = 8.0
 DISK_MARGIN = 1.5
 
 
