@@ -23,6 +23,7 @@ from culvert_vision.condition.config import (
     load_condition_config,
 )
 from culvert_vision.condition.measure import OUTLINE_OF_KIND, Measurement, View, measure_window
+from culvert_vision.condition.mosaic import Mosaic, Tile, build_mosaic
 from culvert_vision.condition.vocabulary import (
     clean_observations,
     kind_from_text,
@@ -278,6 +279,8 @@ def _measure(
         notes.append(f"{f.id}: no culvert fit to measure on")
         return None
     e = f.extent
+    if is_tiled(f):
+        return _measure_mosaic(run, f, kind, rig, circle, spec)
     best: tuple[int, Any, Any, tuple[int, int, int, int]] | None = None
     for c in f.closeups:
         if c.pan_deg is None or c.tilt_deg is None or c.x_m is None:
@@ -346,6 +349,89 @@ def _seed_in(
     if not (z[0] > 0 and win[0] <= u < win[2] and win[1] <= v < win[3]):
         return None
     return int(v - win[1]), int(u - win[0])
+
+
+#: Mosaic pixel (m) each outline is measured at: cracks and joints near the close-ups' own
+#: resolution, regions at the 1.5 mm their outlines are measured at anyway.
+MOSAIC_CELL_M: dict[str, float] = {"crack": 0.0005, "joint": 0.001}
+#: On a mosaic, crack components fainter than this share of the darkest are the wall's texture.
+MOSAIC_CRACK_STRONG_SHARE = 0.4
+#: Outlines read from brightness: their mosaics divide the inspection light's falloff out.
+FLATTENED: frozenset[str] = frozenset({"wet", "dark", "bright"})
+#: The mosaic reaches this far (m) past the finding's patch on every side.
+MOSAIC_MARGIN_M = 0.12
+
+
+def is_tiled(f: Any) -> bool:
+    """Whether a finding was imaged in tiles (its viewpoint lists them, several close-ups)."""
+    vp = f.viewpoint
+    return vp is not None and bool(getattr(vp, "tiles", None)) and len(f.closeups) > 1
+
+
+def finding_mosaic(
+    run: Any, f: Any, rig: Rig, circle: CulvertCircle, cell_m: float = 0.0015, flatten: bool = False
+) -> Mosaic | None:
+    """The mosaic of a tiled finding's close-ups over its patch (grown by
+    ``MOSAIC_MARGIN_M``), registered on the culvert ``circle``; None without close-ups."""
+    e = f.extent
+    if e is None:
+        return None
+    tiles = []
+    for c in f.closeups:
+        if c.pan_deg is None or c.tilt_deg is None or c.x_m is None:
+            continue
+        p = run.resolve(c.path)
+        if p is None or not p.is_file():
+            continue
+        try:
+            rgb = load_rgb(p, "close-up")
+        except InputError:  # an unreadable tile leaves a gap in the mosaic, not a failure
+            continue
+        cam = _camera_of(c, rig, (rgb.shape[1], rgb.shape[0]))
+        T = rig.T_S_C2(math.radians(c.pan_deg), math.radians(c.tilt_deg), c.x_m)
+        tiles.append(Tile(rgb, cam, T, c.path))
+    if not tiles:
+        return None
+    g = MOSAIC_MARGIN_M
+    da = g / circle.radius_m
+    return build_mosaic(
+        tiles,
+        circle,
+        (e.x_min_m - g, e.x_max_m + g),
+        (e.angle_start_rad - da, e.angle_end_rad + da),
+        cell_m,
+        flatten=flatten,
+    )
+
+
+def _measure_mosaic(
+    run: Any, f: Any, kind: str, rig: Rig, circle: CulvertCircle, spec: MeasurementSpec
+) -> Measurement | None:
+    """A tiled finding measured on the mosaic of its close-ups (a crack's length across the
+    tiles, a stain's area over them)."""
+    from dataclasses import replace
+
+    outline = OUTLINE_OF_KIND[kind]
+    flat = outline in FLATTENED
+    mos = finding_mosaic(run, f, rig, circle, MOSAIC_CELL_M.get(outline, 0.0015), flat)
+    if mos is None:
+        return None
+    H, W = mos.view.shape
+    e = f.extent
+    m = measure_window(
+        mos.rgb,
+        mos.view,
+        (0, 0, W, H),
+        kind,
+        spec,
+        x_range_m=(e.x_min_m, e.x_max_m),
+        crack_strong_share=MOSAIC_CRACK_STRONG_SHARE,
+    )
+    note = (
+        f"measured on the mosaic of {len(f.closeups)} tiled close-ups "
+        f"({mos.covered_share:.0%} of the mosaic seen, {mos.view.cell_m * 1000:.2g} mm a pixel)"
+    )
+    return replace(m, closeup=None, window=None, notes=(note, *m.notes))
 
 
 def _tag(m: Measurement, path: str, win: tuple[int, int, int, int]) -> Measurement:

@@ -168,6 +168,8 @@ class FindingSection:
     warnings: list[str]
     condition: dict[str, Any] | None = None
     condition_html: Markup | None = None
+    #: a tiled finding's mosaic: (data URL, caption)
+    mosaic: tuple[str, str] | None = None
 
 
 @dataclass(frozen=True)
@@ -210,6 +212,8 @@ class ReportPage:
     condition: dict[str, Any] | None = None
     #: the condition coding's summary as the condition module draws it (it escapes its texts)
     condition_html: Markup | None = None
+    #: the shares of the wall each camera saw at each resolution (``coverage.json``)
+    coverage: Any = None
 
 
 def _angle_of_clock(clock_h: float) -> float:
@@ -717,6 +721,9 @@ def build_report_page(
         for sec in sections:
             block = cond_html.finding_html(run.path, coded.get(sec.id))
             sec.condition_html = _markup(block) if block else None
+    for sec, f in zip(sections, fl, strict=True):
+        sec.mosaic = _mosaic_figure(run, f)
+    shades, coverage = _coverage(run)
     return ReportPage(
         title=f"Culvert inspection report · {culvert} · {run.mission_id}",
         culvert=culvert,
@@ -727,7 +734,7 @@ def build_report_page(
         label_rows=label_rows(fl),
         kind_rows=kind_rows(fl),
         evaluation=evaluation_panel(evaluation) if evaluation is not None else None,
-        wall_map=_markup(wall_map_svg(items, length, waypoints_x=_waypoints_x(run))),
+        wall_map=_markup(wall_map_svg(items, length, waypoints_x=_waypoints_x(run), shades=shades)),
         legend=map_legend(bool(truth.get("defects"))),
         index=index_rows(fl, numbers),
         sections=sections,
@@ -737,7 +744,63 @@ def build_report_page(
         notes=list(run.notes),
         frames=list(images.frames.values()),
         condition_html=summary_html,
+        coverage=coverage,
     )
+
+
+#: Widest a mosaic is drawn in the report (px).
+MOSAIC_WIDTH_PX = 1600
+
+
+def _mosaic_figure(run: RunFolder, f: Finding) -> tuple[str, str] | None:
+    """A tiled finding's close-ups as one mosaic registered on the wall (JPEG data URL and
+    caption), or None for a finding of one close-up."""
+    import base64
+    import io
+
+    from PIL import Image
+
+    from culvert_vision.condition.run import _fits, finding_mosaic, is_tiled
+
+    if not is_tiled(f) or f.extent is None:
+        return None
+    fits = _fits(run.journal)
+    circle = fits.get(f.waypoint) if f.waypoint is not None else None
+    circle = circle or next(iter(fits.values()), None)
+    if circle is None:
+        return None
+    e = f.extent
+    span = max(e.x_max_m - e.x_min_m, (e.angle_end_rad - e.angle_start_rad) * circle.radius_m)
+    mos = finding_mosaic(run, f, run.rig, circle, max(0.0015, (span + 0.3) / MOSAIC_WIDTH_PX))
+    if mos is None:
+        return None
+    buf = io.BytesIO()
+    Image.fromarray(mos.rgb).save(buf, format="JPEG", quality=82)
+    share = getattr(f.viewpoint, "covered_share", None)
+    caption = (
+        f"Mosaic of the {len(f.closeups)} tiled close-ups registered on the wall (x "
+        f"{e.x_min_m:.2f}–{e.x_max_m:.2f} m across, around the wall down, "
+        f"{mos.view.cell_m * 1000:.1f} mm a pixel)"
+        + (f"; the tiles cover {share:.0%} of the patch" if share is not None else "")
+        + "; black: not imaged."
+    )
+    return "data:image/jpeg;base64," + base64.b64encode(buf.getvalue()).decode(), caption
+
+
+def _coverage(run: RunFolder) -> tuple[list[Any], Any]:
+    """The coverage map's shades and table of a run with ``coverage.json`` (else none)."""
+    from culvert_vision.report.coverage import coverage_panel, coverage_shades
+    from culvert_vision.runfolder.coverage import read_coverage
+    from culvert_vision.runfolder.errors import RunFolderError
+
+    try:
+        doc = read_coverage(run.path)
+    except RunFolderError as exc:
+        run.notes.append(f"coverage map not shown: {exc}")
+        return [], None
+    if doc is None:
+        return [], None
+    return coverage_shades(doc), coverage_panel(doc)
 
 
 def render_report(
@@ -803,7 +866,7 @@ color:var(--muted);background:#fff}
 overflow-x:auto}
 svg.wallmap{display:block;width:100%;height:auto;font-family:inherit}
 svg .wall{fill:#eef1f5;stroke:#9aa5b4}
-svg .invert{fill:#dde8f3}
+svg .invert{fill:#dde8f3}svg .cov{stroke:none}
 svg .hour{stroke:#c4ccd7;stroke-dasharray:3 4}
 svg .wp{stroke:#7d8a9c;stroke-dasharray:1 3}
 svg .tick{stroke:#7d8a9c}
