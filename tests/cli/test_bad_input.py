@@ -167,6 +167,15 @@ CASES: dict[str, list[Case]] = {
     ],
     "archive gc": [C("out of range", "--grace-hours -1 --db {db}", "--grace-hours")],
     "archive backup": [C("missing", "--db {nodb} --out {tmp}/backup", "archive init")],
+    "sim age": [
+        C("typo", "smok --months 12 --out {tmp}/aged.yaml", "smok"),
+        C("out of range", "smoke --months -3 --out {tmp}/aged.yaml", "months"),
+        C("binary", "{bin} --months 12 --out {tmp}/aged.yaml", "binary file"),
+    ],
+    "rig study": [
+        C("binary", "{bin} --out {tmp}/study", "binary file"),
+        C("missing", "{tmp}/nope.yaml --out {tmp}/study", "no such file"),
+    ],
     "archive restore": [
         C("missing", "{tmp}/nothing --db {nodb}", "not an archive backup"),
         C("wrong type", "{dir} --db {nodb}", "not an archive backup"),

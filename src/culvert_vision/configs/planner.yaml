@@ -85,9 +85,10 @@ stage2:
 # Tiled close-ups: an ROI no single pose frames with the margin ("too large") is covered by a
 # set of close-ups (a greedy set cover over its unrolled patch, planned in one batch), each
 # tile a square of the footprint camera-2 frames at the standoff, shrunk by the overlap.
-# Also tiled: an ROI larger than a tile whose single view is farther than the standoff's merge
-# tolerance (tiles resolve it finer), unless the tiles cover less than min_share_over_single
-# of it. Not tiled: ROIs whose near end is over max_distance_m ahead (a nearer waypoint sees
+# With tile_far_single_views, also tiled: an ROI larger than a tile whose single view is
+# farther than the standoff's merge tolerance (tiles resolve it finer), unless the tiles cover
+# less than min_share_over_single of it; off by default, since it doubled make demo's field
+# time (85 close-ups instead of 19) for ROIs a single view already frames. Not tiled: ROIs whose near end is over max_distance_m ahead (a nearer waypoint sees
 # them, and their extent along the barrel is poorly known from afar).
 tiling:
   enabled: true
@@ -97,3 +98,5 @@ tiling:
   target_share: 0.98
   max_distance_m: 4.0
   min_share_over_single: 0.9
+  # true: also tile ROIs one far view frames whole (finer, but ~2x the close-ups and field time)
+  tile_far_single_views: false

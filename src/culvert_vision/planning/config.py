@@ -87,6 +87,9 @@ class Tiling(_Strict):
     max_distance_m: float = Field(default=4.0, gt=0)
     #: A single view of a tiled-size ROI is kept unless the tiles cover at least this share.
     min_share_over_single: float = Field(default=0.9, gt=0, le=1)
+    #: Also tile ROIs that one far view frames whole (finer close-ups, but on make demo 85
+    #: close-ups instead of 19 and twice the field time): off, tiles are for what no view frames.
+    tile_far_single_views: bool = False
 
 
 class PlannerConfig(_Strict):

@@ -341,8 +341,9 @@ def needs_tiles(
     cfg: PlannerConfig,
 ) -> bool:
     """Whether tiles should image an ROI larger than one tile: when no single pose frames it
-    (too large, or out of reach framing it whole), or when the single pose that does is so far
-    (beyond the standoff's merge tolerance) that tiles resolve it finer. ROIs whose near end
+    (too large, or out of reach framing it whole), or, with ``tiling.tile_far_single_views``,
+    when the single pose that does is so far (beyond the standoff's merge tolerance) that tiles
+    resolve it finer. ROIs whose near end
     lies more than ``tiling.max_distance_m`` ahead are left to a nearer waypoint: from afar
     their extent along the barrel is poorly known (camera-1 sees the wall at grazing angles)."""
     p = patch_of(roi, circle)
@@ -352,6 +353,8 @@ def needs_tiles(
         return False
     reason = v.reason or ""
     if v.feasible:
+        if not cfg.tiling.tile_far_single_views:
+            return False
         far = cfg.standoff_m * (1.0 + cfg.quality.merge_range_tolerance)
         return bool(v.terms.get("range_m", 0.0) > far)
     return reason.startswith("too large") or (
