@@ -14,8 +14,10 @@ TRAIN_SEEDS``; never ``culvert-110`` nor the benchmark's held-out seeds):
 
 Stages: ``collect`` (renders; about 40 s a seed on one core, so chunks of seeds may run in
 parallel into several files), ``fit`` (a minute; reads every ``--data`` file). ``fit`` writes
-the model files into the package (``src/culvert_vision/perception/offline/*_model.json``):
-the only thing this script writes into the repository.
+the model files into the package (``src/culvert_vision/perception/offline/*_model.onnx``):
+the only thing this script writes into the repository. ``fit`` needs the ``[train]`` extra
+(scikit-learn's ``HistGradientBoostingClassifier``, converted to ONNX by skl2onnx); the
+package runs the files with onnxruntime alone.
 
 Run: .venv/bin/python tools/offline_training.py collect --data /tmp/a.npz --seeds 1001 1050
      .venv/bin/python tools/offline_training.py collect --data /tmp/b.npz --seeds 1051 1100
@@ -30,6 +32,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -39,7 +42,16 @@ import offline_common as oc
 
 CLOSEUPS_PER_FRAME = 3
 SPACING_M = 2.5
-HYPER = {"n_trees": 80, "depth": 3, "learning_rate": 0.1, "min_leaf": 10}
+#: scikit-learn's names; the numbers of the numpy trees this replaced (80 depth-3 trees, rate
+#: 0.1, at least 10 rows a leaf, L2 1).
+HYPER: dict[str, Any] = {
+    "max_iter": 80,
+    "max_depth": 3,
+    "max_leaf_nodes": None,
+    "learning_rate": 0.1,
+    "min_samples_leaf": 10,
+    "l2_regularization": 1.0,
+}
 
 
 def collect(data: Path, seeds: list[int]) -> None:
@@ -101,11 +113,78 @@ def collect(data: Path, seeds: list[int]) -> None:
         )
 
 
+def make_classifier(**hyper: Any) -> Any:
+    """scikit-learn's histogram gradient boosting on the log loss, as the stages are fitted
+    (``HYPER`` unless overridden). Deterministic: no early stopping, no subsampling."""
+    from sklearn.ensemble import HistGradientBoostingClassifier
+
+    return HistGradientBoostingClassifier(
+        **{**HYPER, **hyper}, early_stopping=False, random_state=0
+    )
+
+
+def fit_classifier(X: np.ndarray, y: np.ndarray, **hyper: Any) -> Any:
+    """The classifier fitted on X (N, F) and y (N,) in {0, 1}, features prepared as the
+    runtime prepares them (``learned.prepare``)."""
+    from threadpoolctl import threadpool_limits
+
+    from culvert_vision.perception.offline.learned import prepare
+
+    # One thread: a few thousand rows gain nothing from OpenMP, and on a loaded machine its
+    # spinning threads make the fit a hundred times slower.
+    with threadpool_limits(1):
+        return make_classifier(**hyper).fit(prepare(X), np.asarray(y, dtype=np.int64))
+
+
+def to_onnx_file(
+    clf: Any, features: tuple[str, ...], info: dict[str, Any], X_check: np.ndarray, path: Path
+) -> None:
+    """Convert a fitted classifier with skl2onnx and write it to ``path``, with the metadata
+    ``learned.load_classifier`` reads: the feature names, ``info`` (where it was trained) and
+    scikit-learn's probabilities on the rows ``X_check`` (so the shipped file can be checked
+    against the model it came from without scikit-learn)."""
+    import onnx
+    import sklearn
+    from skl2onnx import to_onnx
+
+    from culvert_vision.perception.offline import learned
+
+    Xc = learned.prepare(X_check)
+    onx = to_onnx(
+        clf,
+        Xc[:1],
+        options={"zipmap": False},
+        target_opset={"": 17, "ai.onnx.ml": 3},
+    )
+    check = {
+        "X": Xc.astype(float).tolist(),
+        "p": [round(float(v), 7) for v in clf.predict_proba(Xc)[:, 1]],
+    }
+    info = {**info, "library": f"scikit-learn {sklearn.__version__}", "check": check}
+    onnx.helper.set_model_props(
+        onx,
+        {
+            learned.META_FORMAT: learned.FORMAT,
+            learned.META_FEATURES: json.dumps(list(features)),
+            learned.META_INFO: json.dumps(info, separators=(",", ":")),
+        },
+    )
+    onx.producer_name = "culvert-vision tools/offline_training.py"
+    path.write_bytes(onx.SerializeToString())
+
+
+def _check_rows(X: np.ndarray, y: np.ndarray, n: int = 6) -> np.ndarray:
+    """A few positive and negative training rows to pin the conversion with."""
+    pos, neg = np.flatnonzero(y > 0)[:n], np.flatnonzero(y == 0)[:n]
+    return X[np.r_[pos, neg]]
+
+
 def fit(data: list[Path], out_dir: Path) -> None:
     from culvert_vision.perception.offline import CLOSEUP_FEATURES, REGION_FEATURES
     from culvert_vision.perception.offline.learned import (
         MODEL_FILES,
-        fit_boosted_trees,
+        expected_calibration_error,
+        prepare,
         reliability_table,
     )
 
@@ -115,13 +194,17 @@ def fit(data: list[Path], out_dir: Path) -> None:
         ("proposer", d["Xp"], d["yp"], d["gp"], REGION_FEATURES),
         ("assessor", d["Xa"], d["ya"], d["ga"], CLOSEUP_FEATURES),
     ):
+        y = np.asarray(y, dtype=np.int64)
         seeds = sorted({int(s) for s in g})
         # Honest figures first: fit on 3/4 of the seeds, report on the rest.
         val = np.isin(g, seeds[::4])
-        m = fit_boosted_trees(X[~val], y[~val], names, **HYPER)
-        pv = m.predict_proba(X[val])
+        m = fit_classifier(X[~val], y[~val])
+        pv = m.predict_proba(prepare(X[val]))[:, 1]
         ll = float(-np.mean(y[val] * np.log(pv + 1e-9) + (1 - y[val]) * np.log(1 - pv + 1e-9)))
-        print(f"{role}: {len(y)} samples, {int(y.sum())} positive; validation log loss {ll:.3f}")
+        print(
+            f"{role}: {len(y)} samples, {int(y.sum())} positive; validation log loss {ll:.3f}, "
+            f"ECE {expected_calibration_error(pv, y[val]):.3f}"
+        )
         for thr in (0.05, 0.1, 0.15, 0.2, 0.3, 0.5):
             sel = pv >= thr
             prec = y[val][sel].mean() if sel.any() else float("nan")
@@ -134,19 +217,18 @@ def fit(data: list[Path], out_dir: Path) -> None:
                 f"  P in [{row['lo']:.1f}, {row['hi']:.1f}): n {row['n']:4d}  "
                 f"predicted {row['mean_predicted']:.2f}  observed {row['observed']:.2f}"
             )
-        model = fit_boosted_trees(
-            X,
-            y,
-            names,
-            **HYPER,
-            meta={
-                "trained_on": f"generated scenes, seeds {seeds[0]}-{seeds[-1]}",
-                "seeds": seeds,
-                "n": len(y),
-            },
-        )
+        model = fit_classifier(X, y)
+        rate = float(np.clip(y.mean(), 1e-3, 1 - 1e-3))
+        info = {
+            "bias": float(np.log(rate / (1 - rate))),  # the base rate's log-odds
+            "trained_on": f"generated scenes, seeds {seeds[0]}-{seeds[-1]}",
+            "seeds": seeds,
+            "n": len(y),
+            "estimator": "HistGradientBoostingClassifier",
+            "hyper": HYPER,
+        }
         path = out_dir / MODEL_FILES[role]
-        path.write_text(json.dumps(model.to_dict(), separators=(",", ":")) + "\n")
+        to_onnx_file(model, names, info, _check_rows(X, y), path)
         print(f"  wrote {path} ({path.stat().st_size / 1024:.0f} KiB)")
 
 

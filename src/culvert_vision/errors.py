@@ -44,6 +44,11 @@ class PreflightError(UserError):
         self.detail = detail
 
 
+class ModelFileError(UserError, ValueError):
+    """A learned model's file is missing, unreadable, not a model of ours, or of features the
+    code does not compute. The message names the file and how to get a good one."""
+
+
 #: Exit codes of every ``culvert-vision`` command (README "Exit codes").
 EXIT_OK = 0
 EXIT_BUG = 1  # an unexpected error: a bug, with its traceback
@@ -58,6 +63,7 @@ __all__ = [
     "BackendError",
     "ConfigError",
     "InputError",
+    "ModelFileError",
     "PreflightError",
     "UserError",
     "VlmAnswerError",

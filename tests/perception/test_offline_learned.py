@@ -1,20 +1,23 @@
-"""The learned stages of the offline proposer and assessor: the boosted trees themselves, the
-shipped models, and what they achieve on a generated scene of a seed no stage was trained or
-tuned on."""
+"""The learned stages of the offline proposer and assessor: scikit-learn's boosted trees as
+ONNX files run by onnxruntime, the shipped models, and what they achieve on a generated scene
+of a seed no stage was trained or tuned on."""
 
 from __future__ import annotations
 
-import json
-from importlib import resources
+import importlib.util
+import sys
+from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 import pytest
 
+from culvert_vision.errors import ModelFileError, UserError
+from culvert_vision.perception.offline import learned
 from culvert_vision.perception.offline.learned import (
-    MODEL_FILES,
-    BoostedTrees,
-    fit_boosted_trees,
+    load_classifier,
     load_model,
+    model_path,
     reliability_table,
 )
 
@@ -22,29 +25,107 @@ from culvert_vision.perception.offline.learned import (
 TRAIN_SEEDS = range(1001, 1101)
 #: A held-out seed: neither trained on nor used to choose a threshold.
 HELD_OUT_SEED = 2006
+REPO = Path(__file__).resolve().parents[2]
 
 
-def test_boosted_trees_learn_an_interaction_and_round_trip() -> None:
+def _training_tool() -> ModuleType:
+    """tools/offline_training.py, which fits and converts the models ([train] extra)."""
+    pytest.importorskip("sklearn")
+    pytest.importorskip("skl2onnx")
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    spec = importlib.util.spec_from_file_location(
+        "offline_training", REPO / "tools" / "offline_training.py"
+    )
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_onnx_file_gives_scikit_learns_probabilities(tmp_path: Path) -> None:
+    """The training tool's model, converted and run by onnxruntime, is the model scikit-learn
+    fitted: same probabilities on a fixed feature matrix, an interaction learnt, and the
+    metadata the runtime reads (features, base rate, check rows) round trip."""
+    tool = _training_tool()
     rng = np.random.default_rng(3)
     X = rng.uniform(-1, 1, (3000, 3))
-    y = (X[:, 0] > 0) ^ (X[:, 1] > 0.3)  # an interaction no single split gets; x2 is noise
-    m = fit_boosted_trees(X[:2000], y[:2000], ("a", "b", "noise"), n_trees=60)
-    acc = float(np.mean((m.predict_proba(X[2000:]) > 0.5) == y[2000:]))
-    assert acc > 0.95
-    used = {int(f) for t in m.trees for f in t.feature if f >= 0}
-    assert used >= {0, 1}
-    again = BoostedTrees.from_dict(json.loads(json.dumps(m.to_dict())))
-    np.testing.assert_allclose(again.predict_proba(X), m.predict_proba(X), atol=1e-5)
-
-
-def test_boosted_trees_name_the_features_they_expect() -> None:
-    m = fit_boosted_trees(np.zeros((40, 2)), np.r_[np.zeros(20), np.ones(20)], ("x", "y"))
-    with pytest.raises(ValueError, match=r"\(N, 2\).*x, y"):
+    y = ((X[:, 0] > 0) ^ (X[:, 1] > 0.3)).astype(int)  # no single split gets it; x2 is noise
+    clf = tool.fit_classifier(X[:2000], y[:2000], max_iter=40)
+    path = tmp_path / "m.onnx"
+    info = {"bias": 0.0, "trained_on": "synthetic"}
+    tool.to_onnx_file(clf, ("a", "b", "noise"), info, X[:5], path)
+    m = load_classifier(path)
+    assert m.features == ("a", "b", "noise") and m.meta["trained_on"] == "synthetic"
+    Xt = rng.uniform(-1.2, 1.2, (500, 3))
+    Xt[:3] = [np.nan, np.inf, -np.inf]  # prepared as in training (learned.prepare)
+    p_sk = clf.predict_proba(learned.prepare(Xt))[:, 1]
+    np.testing.assert_allclose(m.predict_proba(Xt), p_sk, atol=1e-5)
+    np.testing.assert_allclose(
+        m.predict_proba(np.asarray(m.meta["check"]["X"])), m.meta["check"]["p"], atol=1e-5
+    )
+    assert float(np.mean((m.predict_proba(X[2000:]) > 0.5) == y[2000:])) > 0.95
+    with pytest.raises(ValueError, match=r"\(N, 3\).*a, b, noise"):
         m.predict_proba(np.zeros((3, 5)))
-    with pytest.raises(ValueError, match="not a boosted-trees model"):
-        BoostedTrees.from_dict({"format": "something else"})
+
+
+def test_shipped_models_are_the_trained_ones_small_and_of_training_seeds_only() -> None:
+    """Each shipped file, run by onnxruntime, reproduces scikit-learn's probabilities on the
+    rows the training tool pinned in it (no scikit-learn needed), reads the features the code
+    computes, and was trained on training seeds only."""
+    from culvert_vision.perception.offline import CLOSEUP_FEATURES, REGION_FEATURES
+
+    for role, names in (("proposer", REGION_FEATURES), ("assessor", CLOSEUP_FEATURES)):
+        m = load_model(role, names)
+        assert m.features == names
+        assert model_path(role).suffix == ".onnx"
+        assert model_path(role).stat().st_size < 1 * 2**20
+        check = m.meta["check"]
+        np.testing.assert_allclose(m.predict_proba(np.asarray(check["X"])), check["p"], atol=1e-5)
+        assert m.meta["estimator"] == "HistGradientBoostingClassifier"
+        first, last = (int(v) for v in str(m.meta["trained_on"]).rsplit(" ", 1)[1].split("-"))
+        assert TRAIN_SEEDS[0] <= first <= last <= TRAIN_SEEDS[-1]
+        assert set(m.meta["seeds"]) <= set(TRAIN_SEEDS)
+        assert HELD_OUT_SEED not in TRAIN_SEEDS
+        p = m.predict_proba(np.zeros((2, len(names))))
+        assert np.all((p > 0) & (p < 1)) and np.isfinite(m.bias)
     with pytest.raises(ValueError, match="unknown model role"):
         load_model("planner")
+
+
+def test_a_missing_corrupt_or_foreign_model_file_is_an_error_naming_it(tmp_path: Path) -> None:
+    missing = tmp_path / "proposer_model.onnx"
+    with pytest.raises(ModelFileError, match=f"{missing}.*missing.*offline_training"):
+        load_classifier(missing)
+    corrupt = tmp_path / "corrupt.onnx"
+    corrupt.write_bytes(model_path("proposer").read_bytes()[:300])
+    with pytest.raises(ModelFileError, match=f"{corrupt}.*not a readable ONNX model"):
+        load_classifier(corrupt)
+    assert issubclass(ModelFileError, UserError)  # the CLI's exit 2 and one-line message
+    onnx = pytest.importorskip("onnx")
+    foreign = onnx.load(str(model_path("assessor")))
+    del foreign.metadata_props[:]
+    path = tmp_path / "foreign.onnx"
+    onnx.save(foreign, str(path))
+    with pytest.raises(ModelFileError, match=f"{path}.*not a culvert-vision classifier"):
+        load_classifier(path)
+
+
+def test_proposer_with_a_broken_model_file_says_which_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Never a silent fall back to the hand-set scores: the learned stage's file is named."""
+    from culvert_vision.perception.offline import OfflineConfig, _proposer_model
+
+    bad = tmp_path / "proposer_model.onnx"
+    bad.write_bytes(b"not a model")
+    monkeypatch.setattr(learned, "model_path", lambda role: bad)
+    load_model.cache_clear()
+    try:
+        with pytest.raises(ModelFileError, match=str(bad)):
+            _proposer_model(OfflineConfig())
+        assert _proposer_model(OfflineConfig(learned=False)) is None
+    finally:
+        load_model.cache_clear()
 
 
 def test_reliability_table_of_calibrated_probabilities_matches() -> None:
@@ -55,24 +136,10 @@ def test_reliability_table_of_calibrated_probabilities_matches() -> None:
     assert len(rows) == 5 and sum(int(r["n"]) for r in rows) == p.size
     for r in rows:
         assert abs(float(r["observed"]) - float(r["mean_predicted"])) < 0.03
-
-
-def test_shipped_models_fit_the_code_are_small_and_trained_on_training_seeds_only() -> None:
-    from culvert_vision.perception.offline import CLOSEUP_FEATURES, REGION_FEATURES
-
-    for role, names in (("proposer", REGION_FEATURES), ("assessor", CLOSEUP_FEATURES)):
-        m = load_model(role)
-        assert m is not None, role
-        assert tuple(m.features) == names
-        size = resources.files("culvert_vision.perception.offline").joinpath(MODEL_FILES[role])
-        assert len(size.read_bytes()) < 20 * 2**20
-        first, last = (int(v) for v in str(m.meta["trained_on"]).rsplit(" ", 1)[1].split("-"))
-        assert TRAIN_SEEDS[0] <= first <= last <= TRAIN_SEEDS[-1]
-        assert set(m.meta["seeds"]) <= set(TRAIN_SEEDS)
-        assert HELD_OUT_SEED not in TRAIN_SEEDS
-        # Probabilities, and more probable with stronger evidence of the main cue.
-        p = m.predict_proba(np.zeros((2, len(names))))
-        assert np.all((p > 0) & (p < 1))
+    assert learned.expected_calibration_error(p, y) < 0.03
+    assert learned.expected_calibration_error(np.full(1000, 0.9), np.zeros(1000)) == pytest.approx(
+        0.9
+    )
 
 
 @pytest.mark.slow

@@ -52,16 +52,16 @@ In a modelled culvert a learned stage then decides (:mod:`culvert_vision.percept
 offline.learned`): every candidate region (up to ``max_candidates``) is described by
 :data:`REGION_FEATURES` (cue strengths, wall residual, size, fill, range, place on the wall and
 against the water line, how far round the wall it runs, what the previous view saw there) and
-a small boosted-tree model, trained on generated scenes only (``tools/offline_training.py``),
-gives P(the region's wall patch matches a true defect).
+a small boosted-tree model, trained on generated scenes only (``tools/offline_training.py``,
+scikit-learn) and run by onnxruntime, gives P(the region's wall patch matches a true defect).
 Regions at ``min_probability`` or above are proposed, most probable first; P is the ROI's
 confidence (calibrated: see the reliability table of ``benchmarks/offline_inspection.py``) and
 the follow-up probabilities share it out over the frame. A plain photo (no depth, no wall fit)
 is judged by the hand-set score and its logistic fit, as the model has never seen one.
 
 The assessor (:class:`OfflineAssessor`) segments the close-up's centre and decides from the
-close-up's own evidence, with a model of its own. Pure numpy/SciPy; no I/O beyond reading
-the shipped model files; deterministic.
+close-up's own evidence, with a model of its own. Pure numpy/SciPy and onnxruntime; no I/O
+beyond reading the shipped model files; deterministic.
 
 Modules: ``config`` (settings, :class:`Anomaly`), ``appearance`` (appearance cues),
 ``components`` (wall residuals, regions and their measurements), ``features`` (what the

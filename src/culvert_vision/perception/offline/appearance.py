@@ -281,7 +281,7 @@ def _appearance(
     inner = _structure_mask(assess, depth_w, model, cfg)
     gidx_in = GroupIndex(groups, inner) if groups is not None else None
     z_tex, z_line, z_edge = _structure_z(
-        lab[..., 0], assess, inner, gidx_in, gain, rgb_fine, model, cfg
+        lab[..., 0], assess, inner, gidx_in, gain, rgb_fine, model, cfg, depth_w is None
     )
     # Colour and lightness of a pixel a few counts above black are quantisation and noise
     # (the dark far end); trust them in proportion to the raw signal.
@@ -466,9 +466,12 @@ def _structure_z(
     rgb_fine: NDArray[np.uint8] | None,
     model: WallModel | None,
     cfg: OfflineConfig,
+    photo: bool = False,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Robust z (h, w) of texture (local spread of lightness), thin dark lines (black-hat)
-    and edge density, with straight and repeated structure taken off."""
+    and edge density, with straight and repeated structure taken off. ``photo``: a frame
+    without depth, whose thin dark lines are judged by how far they run (see
+    :func:`_oriented_lines`)."""
     _h, _w = L.shape
     Lf = np.where(assess, L, float(np.median(L[assess])))
     m1 = ndimage.uniform_filter(Lf, 5)
@@ -489,9 +492,11 @@ def _structure_z(
         # joints to expect, and its cracks may well run straight.
         keep = 1.0 - cfg.straight_suppression * np.clip(_coherence(gx, gy), 0.0, 1.0)
         tex, blackhat, edge_density = tex * keep, blackhat * keep, edge_density * keep
-    # Judged as a density over a neighbourhood: a network of fine cracks darkens many pixels
-    # a little (in the noise one by one), which a local mean lifts out of the noise.
-    if cfg.line_window_px > 1:
+    if photo and cfg.photo_line_px > 1:
+        blackhat = _oriented_lines(blackhat, inner, cfg.photo_line_px)
+    elif cfg.line_window_px > 1:
+        # Judged as a density over a neighbourhood: a network of fine cracks darkens many
+        # pixels a little (in the noise one by one), which a local mean lifts out of it.
         blackhat = _normalized_box(blackhat, inner, cfg.line_window_px)
     z_line = grouped_robust_z(blackhat, inner, gidx_in)
     z_tex = grouped_robust_z(tex, inner, gidx_in)
@@ -524,6 +529,30 @@ def _black_hat(
     L2 = np.where(np.repeat(np.repeat(assess, 2, 0), 2, 1), L2, float(np.median(L[assess])))
     bh2 = ndimage.grey_closing(L2, size=(7, 7)) - L2
     return np.asarray(bh2.reshape(h, 2, w, 2).mean(axis=(1, 3)))
+
+
+def _oriented_lines(
+    bh: NDArray[np.float64], mask: NDArray[np.bool_], length: int, n_angles: int = 12
+) -> NDArray[np.float64]:
+    """How strongly a thin dark line runs through each pixel (h, w): the black-hat ``bh``
+    averaged along a segment of ``length`` px, best of ``n_angles`` directions, less its mean
+    over the length x length square (a line detector). On a real wall the aggregate, pores
+    and grain are dark specks as strong as a crack pixel by pixel; only a crack keeps its
+    darkness along a line. Pixels outside ``mask`` count as the median."""
+    from scipy.signal import fftconvolve
+
+    v = np.where(mask, bh, float(np.median(bh[mask])) if np.any(mask) else 0.0)
+    r = (length - 1) / 2.0
+    t = np.linspace(-r, r, 2 * length)
+    best = np.full(v.shape, -np.inf)
+    for ang in np.arange(n_angles) * np.pi / n_angles:
+        k = np.zeros((length, length))
+        xs = np.clip(np.rint(r + t * np.cos(ang)).astype(int), 0, length - 1)
+        ys = np.clip(np.rint(r + t * np.sin(ang)).astype(int), 0, length - 1)
+        k[ys, xs] = 1.0
+        best = np.maximum(best, fftconvolve(v, k / k.sum(), mode="same"))
+    square = ndimage.uniform_filter(v, length, mode="nearest")
+    return np.asarray(np.maximum(best - square, 0.0))
 
 
 def _coherence(gx: NDArray[np.float64], gy: NDArray[np.float64]) -> NDArray[np.float64]:

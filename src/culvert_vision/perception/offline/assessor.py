@@ -101,8 +101,8 @@ class OfflineAssessor:
             return None
         from culvert_vision.perception.offline.learned import load_model
 
-        m = load_model("assessor")
-        return m if m is not None and tuple(m.features) == CLOSEUP_FEATURES else None
+        # A missing, corrupt or mismatched file is a ModelFileError naming it.
+        return load_model("assessor", CLOSEUP_FEATURES)
 
     def contrasts(
         self, lab: NDArray[np.float64], frame_rgb: NDArray[np.uint8] | None = None

@@ -28,8 +28,9 @@ class OfflineConfig(BaseModel):
     # The learned stage (perception/offline/learned.py): regions scoring at least
     # candidate_min_score (up to max_candidates, best first) are scored by the shipped model
     # of P(the region is a defect) from their measurements; those at min_probability or above
-    # are proposed, max_rois at most, and the probability is their confidence. Without the
-    # model file, or with learned=False, min_score and the logistic fit below decide.
+    # are proposed, max_rois at most, and the probability is their confidence (an ONNX file
+    # run by onnxruntime; a missing or corrupt one is an error naming it). With
+    # learned=False, min_score and the logistic fit below decide.
     learned: bool = True
     candidate_min_score: float = Field(default=0.3, ge=0)
     max_candidates: int = Field(default=20, ge=1)
@@ -99,6 +100,15 @@ class OfflineConfig(BaseModel):
     # masonry courses, seams) from the texture, line and edge cues.
     suppress_repeats: bool = True
     line_window_px: int = Field(default=7, ge=1)  # thin-line density window (working px)
+    # In a photo without depth, thin dark lines are judged along segments this long (working
+    # px; 1: by density, as in a culvert): real walls' grain and pores are dark specks, a
+    # crack is a dark line (appearance._oriented_lines).
+    photo_line_px: int = Field(default=15, ge=1)
+    # A photo without depth (``propose IMAGE``, a frame whose depth was ignored): these
+    # replace appearance_cues and max_rois when set (None: as in a culvert). Chosen on the
+    # quay-wall photos of two sites (benchmarks/real_proposer.py; the third held out).
+    photo_appearance_cues: tuple[str, ...] | None = None
+    photo_max_rois: int | None = Field(default=None, ge=1)
     min_signal_L: float = Field(default=6.0, ge=0)  # raw CIELAB L below which colour is noise
     # Weight taken off coherent straight structure (joints) in the texture and line cues,
     # in a culvert modelled from depth.
@@ -110,9 +120,20 @@ class OfflineConfig(BaseModel):
     fit_iterations: int = Field(default=200, ge=10)
     seed: int = 0
 
-    @field_validator("appearance_cues")
+    def for_photo(self) -> OfflineConfig:
+        """The settings a frame without depth is judged with (the photo_* fields applied)."""
+        update: dict[str, Any] = {}
+        if self.photo_appearance_cues is not None:
+            update["appearance_cues"] = self.photo_appearance_cues
+        if self.photo_max_rois is not None:
+            update["max_rois"] = self.photo_max_rois
+        return self.model_copy(update=update) if update else self
+
+    @field_validator("appearance_cues", "photo_appearance_cues")
     @classmethod
-    def _known_cues(cls, v: tuple[str, ...]) -> tuple[str, ...]:
+    def _known_cues(cls, v: tuple[str, ...] | None) -> tuple[str, ...] | None:
+        if v is None:
+            return v
         bad = sorted(set(v) - set(APPEARANCE_CUES))
         if bad:
             raise ValueError(f"unknown cue(s) {bad}; known: {', '.join(APPEARANCE_CUES)}")

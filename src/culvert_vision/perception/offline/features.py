@@ -133,23 +133,22 @@ def region_features(anomalies: list[Anomaly], n_px: int = 1) -> NDArray[np.float
 
 
 def _proposer_model(cfg: OfflineConfig) -> Any:
+    """The shipped proposer model (onnxruntime), None with ``learned=False``; a missing,
+    corrupt or mismatched file is a ModelFileError naming it, never a silent fallback."""
     if not cfg.learned:
         return None
     from culvert_vision.perception.offline.learned import load_model
 
-    model = load_model("proposer")
-    if model is not None and tuple(model.features) != REGION_FEATURES:
-        return None  # a model of other features: the hand-set scores decide
-    return model
+    return load_model("proposer", REGION_FEATURES)
 
 
 def _select(anomalies: list[Anomaly], cfg: OfflineConfig, meta: dict[str, Any]) -> list[Anomaly]:
     """The learned stage: P(defect) for every candidate, those at ``min_probability`` or
-    above, most probable first, ``max_rois`` at most. Without the model file: those scoring
+    above, most probable first, ``max_rois`` at most. With ``learned=False``: those scoring
     ``min_score`` or more, best first, ``max_rois`` at most."""
     model = _proposer_model(cfg)
     if model is None or not anomalies:
-        # No model (or one of other features): the hand-set score decides.
+        # learned=False: the hand-set score decides.
         best = sorted((a for a in anomalies if a.score >= cfg.min_score), key=lambda a: -a.score)
         return best[: cfg.max_rois]
     n_px = int(meta.get("work_px", 1))

@@ -1,15 +1,22 @@
-"""The learned stages of the offline proposer and assessor: small gradient-boosted trees on
-hand-made features, fitted and evaluated in plain numpy.
+"""The learned stages of the offline proposer and assessor: gradient-boosted trees on
+hand-made features, shipped as ONNX and run by onnxruntime (the runtime of every learned
+model of the project).
 
 Why trees on features rather than a network: the features (cue strengths, wall residual,
 colour difference, range, place on the wall) are few and meaningful, the data are a few
-thousand regions from generated scenes, and a forest of depth-3 trees is a few kilobytes,
-runs in microseconds and needs nothing beyond numpy.
+thousand regions from generated scenes, and a forest of depth-3 trees is a few kilobytes and
+runs in microseconds.
 
-The models are trained by ``tools/offline_training.py`` on generated scenes only (seeds
-listed in the model file) and shipped as JSON beside this module; the benchmark
-(``benchmarks/offline_inspection.py``) evaluates them on ``culvert-110`` and on generated
-scenes of other seeds. Pure numpy; :func:`load_model` is the only function that reads a file.
+The models are trained by ``tools/offline_training.py`` (scikit-learn's
+``HistGradientBoostingClassifier``, from the ``[train]`` extra, converted by skl2onnx) on
+generated scenes only (seeds listed in the model's metadata) and shipped as ``*.onnx`` beside
+this module; the benchmark (``benchmarks/offline_inspection.py``) evaluates them on
+``culvert-110`` and on generated scenes of other seeds. Each file carries, in its metadata,
+the features it reads (in order), where it was trained, and scikit-learn's probabilities on a
+few rows of its training data, so that the shipped file can be checked against the model it
+was converted from without scikit-learn. :func:`load_classifier` is the only function that
+reads a file; a missing or unreadable one is a :class:`~culvert_vision.errors.ModelFileError`
+naming it, never a silent fallback.
 """
 
 from __future__ import annotations
@@ -19,47 +26,37 @@ import json
 from dataclasses import dataclass, field
 from functools import cache
 from importlib import resources
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-MODEL_FILES = {"proposer": "proposer_model.json", "assessor": "assessor_model.json"}
+from culvert_vision.errors import ModelFileError
+
+MODEL_FILES = {"proposer": "proposer_model.onnx", "assessor": "assessor_model.onnx"}
+#: ``metadata_props`` keys of a model file (written by tools/offline_training.py).
+META_FORMAT, META_FEATURES, META_INFO = "culvert_vision_format", "features", "trained"
+FORMAT = "culvert-vision-classifier-v2"
+#: What onnxruntime cannot take: NaN and infinities become these (as in training).
+_NAN, _BIG = 0.0, 1e6
+_RETRAIN = "retrain it with tools/offline_training.py fit, or reinstall culvert-vision"
 
 
 @dataclass(frozen=True)
-class Tree:
-    """One regression tree in flat arrays: node i splits on ``feature[i]`` at
-    ``threshold[i]`` (x <= t goes to ``left[i]``), or is a leaf (``feature[i] < 0``) with
-    ``value[i]``."""
+class OnnxClassifier:
+    """A binary classifier in an ONNX file: P(y = 1 | x) for rows of ``features``."""
 
-    feature: NDArray[np.int64]
-    threshold: NDArray[np.float64]
-    left: NDArray[np.int64]
-    right: NDArray[np.int64]
-    value: NDArray[np.float64]
-
-    def predict(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
-        node = np.zeros(len(X), dtype=np.int64)
-        for _ in range(64):  # depth bound; trees are shallow
-            f = self.feature[node]
-            inner = f >= 0
-            if not np.any(inner):
-                break
-            xi = X[np.arange(len(X)), np.maximum(f, 0)]
-            go_left = xi <= self.threshold[node]
-            node = np.where(inner, np.where(go_left, self.left[node], self.right[node]), node)
-        return self.value[node]
-
-
-@dataclass(frozen=True)
-class BoostedTrees:
-    """A binary classifier: P(y = 1 | x) = sigmoid(bias + sum of the trees' outputs)."""
-
+    path: str
     features: tuple[str, ...]
-    bias: float
-    trees: tuple[Tree, ...]
-    meta: dict[str, Any] = field(default_factory=dict, compare=False)
+    meta: dict[str, Any] = field(compare=False)
+    session: Any = field(compare=False, repr=False)  # onnxruntime.InferenceSession
+
+    @property
+    def bias(self) -> float:
+        """The log-odds of the training base rate (the trees' starting point): the prior the
+        model's probabilities hold at."""
+        return float(self.meta["bias"])
 
     def predict_proba(self, X: NDArray[np.floating]) -> NDArray[np.float64]:
         """X (N, F) with F = len(features) -> probabilities (N,)."""
@@ -69,151 +66,79 @@ class BoostedTrees:
                 f"features must be (N, {len(self.features)}), got {Xa.shape}: "
                 f"expected {', '.join(self.features)}"
             )
-        Xa = np.nan_to_num(Xa, nan=0.0, posinf=1e6, neginf=-1e6)
-        t = np.full(len(Xa), self.bias)
-        for tr in self.trees:
-            t += tr.predict(Xa)
-        return 1.0 / (1.0 + np.exp(-t))
+        if len(Xa) == 0:
+            return np.zeros(0)
+        x32 = prepare(Xa)
+        name = self.session.get_inputs()[0].name
+        (proba,) = self.session.run(["probabilities"], {name: x32})
+        return np.asarray(proba, dtype=np.float64)[:, 1]
 
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "format": "culvert-vision-boosted-trees-v1",
-            "features": list(self.features),
-            "bias": self.bias,
-            "trees": [
-                {
-                    "feature": t.feature.tolist(),
-                    "threshold": [round(float(v), 6) for v in t.threshold],
-                    "left": t.left.tolist(),
-                    "right": t.right.tolist(),
-                    "value": [round(float(v), 6) for v in t.value],
-                }
-                for t in self.trees
-            ],
-            "meta": self.meta,
-        }
 
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> BoostedTrees:
-        if d.get("format") != "culvert-vision-boosted-trees-v1":
-            raise ValueError(f"not a boosted-trees model (format {d.get('format')!r})")
-        trees = tuple(
-            Tree(
-                np.asarray(t["feature"], dtype=np.int64),
-                np.asarray(t["threshold"], dtype=np.float64),
-                np.asarray(t["left"], dtype=np.int64),
-                np.asarray(t["right"], dtype=np.int64),
-                np.asarray(t["value"], dtype=np.float64),
-            )
-            for t in d["trees"]
+def prepare(X: NDArray[np.floating]) -> NDArray[np.float32]:
+    """Features as the model reads them, in training and at run time: float32, NaN -> 0,
+    infinities -> +-1e6."""
+    Xa = np.nan_to_num(np.asarray(X, dtype=np.float64), nan=_NAN, posinf=_BIG, neginf=-_BIG)
+    return np.ascontiguousarray(Xa, dtype=np.float32)
+
+
+def load_classifier(path: str | Path) -> OnnxClassifier:
+    """The classifier in ``path`` (an ONNX file written by tools/offline_training.py).
+    Raises ModelFileError naming the file when it is missing, unreadable or not ours."""
+    p = Path(path)
+    if not p.is_file():
+        raise ModelFileError(f"model file {p} is missing: {_RETRAIN}")
+    try:
+        import onnxruntime as ort
+    except ImportError as exc:  # a core dependency: only a broken install lacks it
+        raise ModelFileError(
+            f"model file {p} needs onnxruntime, which is not installed: pip install onnxruntime"
+        ) from exc
+    opts = ort.SessionOptions()
+    # A few dozen rows a frame: one thread, no pool to spin up or contend for.
+    opts.intra_op_num_threads = 1
+    opts.inter_op_num_threads = 1
+    opts.log_severity_level = 3
+    try:
+        session = ort.InferenceSession(str(p), opts, providers=["CPUExecutionProvider"])
+    except Exception as exc:  # onnxruntime raises its own types for a corrupt file
+        raise ModelFileError(
+            f"model file {p} is not a readable ONNX model ({type(exc).__name__}: "
+            f"{str(exc).splitlines()[0][:200]}): {_RETRAIN}"
+        ) from exc
+    props = session.get_modelmeta().custom_metadata_map
+    if props.get(META_FORMAT) != FORMAT or META_FEATURES not in props:
+        raise ModelFileError(
+            f"model file {p} is an ONNX model but not a culvert-vision classifier (metadata "
+            f"{META_FORMAT!r} is {props.get(META_FORMAT)!r}, expected {FORMAT!r}): {_RETRAIN}"
         )
-        return cls(tuple(d["features"]), float(d["bias"]), trees, dict(d.get("meta", {})))
+    if "probabilities" not in {o.name for o in session.get_outputs()}:
+        raise ModelFileError(f"model file {p} has no 'probabilities' output: {_RETRAIN}")
+    features = tuple(json.loads(props[META_FEATURES]))
+    meta = json.loads(props.get(META_INFO, "{}"))
+    if not isinstance(meta.get("bias"), float | int):
+        raise ModelFileError(f"model file {p} lacks its base rate ('bias'): {_RETRAIN}")
+    return OnnxClassifier(str(p), features, meta, session)
 
 
-def fit_boosted_trees(
-    X: NDArray[np.floating],
-    y: NDArray[np.integer] | NDArray[np.bool_],
-    features: tuple[str, ...],
-    *,
-    n_trees: int = 120,
-    depth: int = 3,
-    learning_rate: float = 0.1,
-    min_leaf: int = 8,
-    l2: float = 1.0,
-    n_bins: int = 24,
-    meta: dict[str, Any] | None = None,
-) -> BoostedTrees:
-    """Newton boosting of depth-``depth`` trees on the log loss (split candidates at feature
-    quantiles). X (N, F), y (N,) in {0, 1}. Deterministic."""
-    Xa = np.nan_to_num(np.asarray(X, dtype=np.float64), nan=0.0, posinf=1e6, neginf=-1e6)
-    ya = np.asarray(y, dtype=np.float64)
-    if Xa.ndim != 2 or Xa.shape[1] != len(features) or len(ya) != len(Xa):
-        raise ValueError(f"X must be (N, {len(features)}) and y (N,), got {Xa.shape}, {ya.shape}")
-    p0 = float(np.clip(ya.mean(), 1e-3, 1 - 1e-3))
-    bias = float(np.log(p0 / (1 - p0)))
-    cuts = [
-        np.unique(np.quantile(Xa[:, j], np.linspace(0, 1, n_bins + 1)[1:-1]))
-        for j in range(Xa.shape[1])
-    ]
-    t = np.full(len(Xa), bias)
-    trees: list[Tree] = []
-    for _ in range(n_trees):
-        p = 1.0 / (1.0 + np.exp(-t))
-        g, h = p - ya, np.maximum(p * (1 - p), 1e-6)
-        tree = _fit_tree(Xa, g, h, cuts, depth, min_leaf, l2, learning_rate)
-        trees.append(tree)
-        t += tree.predict(Xa)
-    return BoostedTrees(tuple(features), bias, tuple(trees), dict(meta or {}))
+def model_path(role: str) -> Path:
+    """Where the shipped model of ``role`` ("proposer" or "assessor") lies."""
+    name = MODEL_FILES.get(role)
+    if name is None:
+        raise ValueError(f"unknown model role {role!r}; known: {', '.join(MODEL_FILES)}")
+    return Path(str(resources.files(__package__ or "").joinpath(name)))
 
 
-def _fit_tree(
-    X: NDArray[np.float64],
-    g: NDArray[np.float64],
-    h: NDArray[np.float64],
-    cuts: list[NDArray[np.float64]],
-    depth: int,
-    min_leaf: int,
-    l2: float,
-    lr: float,
-) -> Tree:
-    feature: list[int] = []
-    threshold: list[float] = []
-    left: list[int] = []
-    right: list[int] = []
-    value: list[float] = []
-
-    def leaf(idx: NDArray[np.intp]) -> int:
-        feature.append(-1)
-        threshold.append(0.0)
-        left.append(-1)
-        right.append(-1)
-        value.append(float(-lr * g[idx].sum() / (h[idx].sum() + l2)))
-        return len(value) - 1
-
-    def grow(idx: NDArray[np.intp], d: int) -> int:
-        if d == 0 or len(idx) < 2 * min_leaf:
-            return leaf(idx)
-        G, Hs = g[idx].sum(), h[idx].sum()
-        base = G * G / (Hs + l2)
-        best = (0.0, -1, 0.0)
-        for j, cj in enumerate(cuts):
-            if len(cj) == 0:
-                continue
-            xj = X[idx, j]
-            b = np.searchsorted(cj, xj, side="left")  # x <= cj[k] -> bin <= k
-            gl = np.bincount(b, weights=g[idx], minlength=len(cj) + 1).cumsum()[:-1]
-            hl = np.bincount(b, weights=h[idx], minlength=len(cj) + 1).cumsum()[:-1]
-            nl = np.bincount(b, minlength=len(cj) + 1).cumsum()[:-1]
-            ok = (nl >= min_leaf) & (len(idx) - nl >= min_leaf)
-            if not np.any(ok):
-                continue
-            gain = gl**2 / (hl + l2) + (G - gl) ** 2 / (Hs - hl + l2) - base
-            gain = np.where(ok, gain, -np.inf)
-            k = int(np.argmax(gain))
-            if gain[k] > best[0]:
-                best = (float(gain[k]), j, float(cj[k]))
-        if best[1] < 0:
-            return leaf(idx)
-        j, thr = best[1], best[2]
-        node = len(value)
-        feature.append(j)
-        threshold.append(thr)
-        left.append(-1)
-        right.append(-1)
-        value.append(0.0)
-        m = X[idx, j] <= thr
-        left[node] = grow(idx[m], d - 1)
-        right[node] = grow(idx[~m], d - 1)
-        return node
-
-    grow(np.arange(len(X)), depth)
-    return Tree(
-        np.asarray(feature, dtype=np.int64),
-        np.asarray(threshold),
-        np.asarray(left, dtype=np.int64),
-        np.asarray(right, dtype=np.int64),
-        np.asarray(value),
-    )
+@cache
+def load_model(role: str, expected_features: tuple[str, ...] | None = None) -> OnnxClassifier:
+    """The shipped model of ``role``; with ``expected_features``, a ModelFileError unless the
+    file reads exactly those (a model of other features would be fed the wrong columns)."""
+    m = load_classifier(model_path(role))
+    if expected_features is not None and m.features != tuple(expected_features):
+        raise ModelFileError(
+            f"model file {m.path} reads features {', '.join(m.features)}; this version of the "
+            f"code computes {', '.join(expected_features)}: {_RETRAIN}"
+        )
+    return m
 
 
 def reliability_table(
@@ -239,15 +164,15 @@ def reliability_table(
     return out
 
 
-@cache
-def load_model(role: str) -> BoostedTrees | None:
-    """The shipped model of ``role`` ("proposer" or "assessor"), None when it is not there
-    (the hand-set scores are used then)."""
-    name = MODEL_FILES.get(role)
-    if name is None:
-        raise ValueError(f"unknown model role {role!r}; known: {', '.join(MODEL_FILES)}")
-    try:
-        text = resources.files(__package__ or "").joinpath(name).read_text("utf-8")
-    except FileNotFoundError:
-        return None
-    return BoostedTrees.from_dict(json.loads(text))
+def expected_calibration_error(
+    p: NDArray[np.floating], y: NDArray[np.integer] | NDArray[np.bool_], n_bins: int = 5
+) -> float:
+    """The row-weighted mean gap between predicted and observed rate over
+    :func:`reliability_table`'s bands."""
+    rows = reliability_table(p, y, n_bins)
+    n = sum(int(r["n"]) for r in rows)
+    if n == 0:
+        return float("nan")
+    return float(
+        sum(int(r["n"]) * abs(float(r["observed"]) - float(r["mean_predicted"])) for r in rows) / n
+    )

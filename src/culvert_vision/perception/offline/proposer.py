@@ -126,6 +126,8 @@ def candidates(
             ]
         else:
             depth_w = _resize_depth(dep, w, h)
+    if depth_w is None:
+        cfg = cfg.for_photo()  # a plain photo: the photo_* settings
     pts_S = None
     offset = None
     model: WallModel | None = None
