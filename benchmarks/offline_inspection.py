@@ -162,16 +162,33 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
 def reliability(runs: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], float | None]:
     """The reliability table of the proposer's confidence and its expected calibration error
     (the ROI-weighted mean |predicted - observed| over the bands)."""
-    from culvert_vision.perception.offline.learned import reliability_table
+    from culvert_vision.perception.offline.learned import (
+        expected_calibration_error,
+        reliability_table,
+    )
 
     rois = [q for r in runs for q in r["rois"] if q["confidence"] is not None]
     if not rois:
         return [], None
-    table = reliability_table(
-        np.array([q["confidence"] for q in rois]), np.array([bool(q["hit"]) for q in rois])
-    )
-    ece = sum(r["n"] * abs(r["mean_predicted"] - r["observed"]) for r in table) / len(rois)
-    return table, float(ece)
+    p = np.array([q["confidence"] for q in rois])
+    y = np.array([bool(q["hit"]) for q in rois])
+    return reliability_table(p, y), expected_calibration_error(p, y)
+
+
+def models() -> dict[str, dict[str, Any]]:
+    """What trained the learned stages being measured (the model files' own metadata): no
+    retraining on a new generator goes unnoticed in the figures."""
+    from culvert_vision.perception.offline.learned import MODEL_FILES, load_model
+
+    out = {}
+    for role in MODEL_FILES:
+        m = load_model(role)
+        out[role] = {
+            "file": Path(m.path).name,
+            "runtime": "onnxruntime",
+            **{k: m.meta.get(k) for k in ("estimator", "library", "trained_on", "n")},
+        }
+    return out
 
 
 def timing(rig0: Any, n: int) -> dict[str, Any]:
@@ -271,7 +288,13 @@ def main() -> None:
     train = {f"generated:{s}" for s in oc.TRAIN_SEEDS}
     if train & set(names):
         print(f"warning: {sorted(train & set(names))} are training scenes", file=sys.stderr)
-    out: dict[str, Any] = {"benchmark": "offline_inspection", "spacing_m": args.spacing}
+    out: dict[str, Any] = {
+        "benchmark": "offline_inspection",
+        "spacing_m": args.spacing,
+        "models": models(),
+    }
+    for role, m in out["models"].items():
+        print(f"{role} model: {m['file']}, {m['estimator']} ({m['library']}), {m['trained_on']}")
     runs: list[dict[str, Any]] = []
     groups: dict[str, list[dict[str, Any]]] = {}
     for step in args.spacing:

@@ -11,7 +11,13 @@ import pytest
 from culvert_vision.app.vlm import make_assessor, make_proposer
 from culvert_vision.geometry import PinholeCamera, Rig
 from culvert_vision.perception.observation import Camera1Frame, Camera2Frame
-from culvert_vision.perception.offline import OfflineAssessor, OfflineProposer, analyse, colour_name
+from culvert_vision.perception.offline import (
+    OfflineAssessor,
+    OfflineConfig,
+    OfflineProposer,
+    analyse,
+    colour_name,
+)
 from culvert_vision.vlm.types import RoiProposal
 
 REAL = (
@@ -23,6 +29,9 @@ REAL = (
     / "crspee-train7"
 )
 REAL = Path("/work/shared/data/real-defects/crspee-train7") if not REAL.exists() else REAL
+#: Drone tiles of harbour quay walls with crack boxes (Komi et al., Sensors 25, 4325, 2025;
+#: CC BY-SA 4.0), read where they lie, never copied into the repository.
+QUAY = REAL.parents[1] / "real-cracks" / "quay-walls"
 
 
 def _wall(h: int = 180, w: int = 320, seed: int = 0) -> np.ndarray:
@@ -195,6 +204,56 @@ def test_runs_on_every_real_photo() -> None:
             assert sum(r.follow_up_probability for r in res.rois) == pytest.approx(1.0)
     # Every photo shows a crack or a spall; nearly all should raise something.
     assert n_with >= 0.9 * len(files)
+
+
+@pytest.mark.skipif(not QUAY.exists(), reason="quay-wall photos not present")
+def test_a_whole_photo_of_a_real_cracked_wall_gets_an_roi_on_the_labelled_crack() -> None:
+    """``propose IMAGE`` (no depth) on a tile of the held-out site (o6, on which no setting was
+    chosen): some ROI overlaps the labelled crack box (IoU >= 0.1 or its centre inside:
+    benchmarks/real_proposer.py's rule), and every ROI of this one-crack tile lies on it."""
+    from culvert_vision.cli.vlm import camera1_frame
+
+    name = "o6-MAX_0954_4_17"
+    cls, cx, cy, w, h = (float(v) for v in (QUAY / "labels" / f"{name}.txt").read_text().split())
+    crack = (cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2)
+    assert cls == 0  # a crack
+    res = OfflineProposer().propose(camera1_frame(QUAY / "images" / f"{name}.jpg", None, None))
+    assert res.ok and res.rois
+
+    def on_crack(b: tuple[float, float, float, float]) -> bool:
+        ix = max(0.0, min(b[2], crack[2]) - max(b[0], crack[0]))
+        iy = max(0.0, min(b[3], crack[3]) - max(b[1], crack[1]))
+        area = (b[2] - b[0]) * (b[3] - b[1]) + w * h - ix * iy
+        centre_in = (
+            crack[0] <= (b[0] + b[2]) / 2 <= crack[2] and crack[1] <= (b[1] + b[3]) / 2 <= crack[3]
+        )
+        return ix * iy / area >= 0.1 or centre_in
+
+    assert all(on_crack(r.box) for r in res.rois), [r.box for r in res.rois]
+
+
+def test_a_photo_without_depth_takes_the_photo_settings() -> None:
+    """A frame without depth is judged with the photo_* settings (more ROIs, thin dark lines
+    judged along segments); a culvert frame keeps the waypoint's."""
+    cfg = OfflineConfig()
+    photo = cfg.for_photo()
+    assert photo.max_rois == cfg.photo_max_rois == 5 and cfg.max_rois == 3
+    assert OfflineConfig(photo_max_rois=None).for_photo().max_rois == 3
+    assert OfflineConfig(photo_appearance_cues=("dark",)).for_photo().appearance_cues == ("dark",)
+    with pytest.raises(ValueError, match="unknown cue"):
+        OfflineConfig(photo_appearance_cues=("sparkle",))
+    # A long thin dark line on speckled grain: the photo path finds it, the grain alone not.
+    rng = np.random.default_rng(4)
+    img = np.clip(128 + rng.normal(0, 14, (256, 256, 3)), 0, 255)
+    img[rng.uniform(size=(256, 256)) < 0.04] *= 0.55  # dark pores, as real aggregate
+    grain = img.astype(np.uint8)
+    cracked = img.copy()
+    for x in range(30, 226):
+        y = int(128 + 20 * np.sin(x / 25.0))
+        cracked[y : y + 2, x] *= 0.45
+    boxes = [r.box for r in OfflineProposer().propose(_frame(cracked.astype(np.uint8))).rois]
+    assert any(b[1] <= 0.5 <= b[3] and b[2] - b[0] > 0.3 for b in boxes), boxes
+    assert len(OfflineProposer().propose(_frame(grain)).rois) <= 1
 
 
 def test_config_rejects_unknown_cues_and_keys() -> None:

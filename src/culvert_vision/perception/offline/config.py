@@ -105,10 +105,13 @@ class OfflineConfig(BaseModel):
     # crack is a dark line (appearance._oriented_lines).
     photo_line_px: int = Field(default=15, ge=1)
     # A photo without depth (``propose IMAGE``, a frame whose depth was ignored): these
-    # replace appearance_cues and max_rois when set (None: as in a culvert). Chosen on the
-    # quay-wall photos of two sites (benchmarks/real_proposer.py; the third held out).
+    # replace appearance_cues and max_rois when set (None: as in a culvert). A whole photo
+    # of a wall holds more than a waypoint's 3 ROIs: 5 find 0.67 of the quay-wall crack
+    # boxes of sites h1/k1 where 3 find 0.59 (precision 0.42 / 0.44; every other photo,
+    # without the bright and texture cues, site o6 held out: benchmarks/real_proposer.py);
+    # dropping those two cues (dry grass, aggregate) did not help, so they stay.
     photo_appearance_cues: tuple[str, ...] | None = None
-    photo_max_rois: int | None = Field(default=None, ge=1)
+    photo_max_rois: int | None = Field(default=5, ge=1)
     min_signal_L: float = Field(default=6.0, ge=0)  # raw CIELAB L below which colour is noise
     # Weight taken off coherent straight structure (joints) in the texture and line cues,
     # in a culvert modelled from depth.
