@@ -42,15 +42,15 @@ import offline_common as oc
 
 CLOSEUPS_PER_FRAME = 3
 SPACING_M = 2.5
-#: Depth-3 trees, at least 10 rows a leaf, L2 1, as the numpy trees this replaced; 150 at
-#: rate 0.05 rather than 80 at 0.1: on the validation seeds of the same data, log loss 0.120
-#: against 0.127 (numpy trees) and 0.123 (80 at 0.1) for the proposer, 0.261 against 0.253
-#: and 0.265 for the assessor.
+#: The numbers of the numpy trees this replaced (80 depth-3 trees at rate 0.1, at least 10 rows
+#: a leaf, L2 1). On the validation seeds of the shipped models' data (fit's split), log loss
+#: 0.102 against 0.109 for the numpy trees (proposer) and 0.217 against 0.219 (assessor);
+#: 150 trees at 0.05 gave 0.106 and 0.225.
 HYPER: dict[str, Any] = {
-    "max_iter": 150,
+    "max_iter": 80,
     "max_depth": 3,
     "max_leaf_nodes": None,
-    "learning_rate": 0.05,
+    "learning_rate": 0.1,
     "min_samples_leaf": 10,
     "l2_regularization": 1.0,
 }
