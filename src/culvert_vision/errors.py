@@ -72,6 +72,11 @@ def require_extra(extra: str, what: str, *modules: str) -> None:
             raise MissingExtraError(extra, what, getattr(exc, "name", None) or mod) from None
 
 
+class ModelFileError(UserError, ValueError):
+    """A learned model's file is missing, unreadable, not a model of ours, or of features the
+    code does not compute. The message names the file and how to get a good one."""
+
+
 #: Exit codes of every ``culvert-vision`` command (README "Exit codes").
 EXIT_OK = 0
 EXIT_BUG = 1  # an unexpected error: a bug, with its traceback
@@ -87,6 +92,7 @@ __all__ = [
     "ConfigError",
     "InputError",
     "MissingExtraError",
+    "ModelFileError",
     "PreflightError",
     "UserError",
     "VlmAnswerError",
