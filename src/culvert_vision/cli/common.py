@@ -86,6 +86,12 @@ RobotOption: Any = typer.Option(
     None, "--robot", help="Robot profile: a name in configs/robots/ (default: sim) or a YAML."
 )
 OutOption: Any = typer.Option(Path("runs"), "--out", help="Folder for run folders.")
+CrackModelOption: Any = typer.Option(
+    None,
+    "--crack-model",
+    help="ONNX crack model that measures cracks (default: the shipped one; 'ridge': the "
+    "ridge filter).",
+)
 
 
 def path_str(p: Path | None) -> str | None:

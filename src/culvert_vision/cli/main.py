@@ -5,7 +5,19 @@ from __future__ import annotations
 import typer
 
 from culvert_vision import __version__
-from culvert_vision.cli import archive, export, mission, plan, report, rig, ros2, sim, spot, vlm
+from culvert_vision.cli import (
+    archive,
+    export,
+    images,
+    mission,
+    plan,
+    report,
+    rig,
+    ros2,
+    sim,
+    spot,
+    vlm,
+)
 
 
 def _version(value: bool) -> None:
@@ -29,7 +41,7 @@ def build_app() -> typer.Typer:
     ) -> None:
         """Language-in-the-loop robotic inspection of culverts (see README)."""
 
-    for area in (rig, plan, sim, vlm, mission, report, export, ros2, spot, archive):
+    for area in (rig, plan, sim, vlm, mission, report, images, export, ros2, spot, archive):
         area.register(app)
     return app
 

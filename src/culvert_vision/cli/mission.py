@@ -11,6 +11,7 @@ import typer
 from culvert_vision.cli.common import (
     AssessmentPromptOption,
     BaseUrlOption,
+    CrackModelOption,
     ModelOption,
     OutOption,
     ProposalPromptOption,
@@ -230,9 +231,14 @@ def inspect_cmd(
     no_report: bool = typer.Option(
         False, "--no-report", help="Do not write report.html at the end."
     ),
+    crack_model: str | None = CrackModelOption,
 ) -> None:
     """Run an inspection mission: see, decide, move, re-image, report (paper III)."""
     from culvert_vision.app import launch
+    from culvert_vision.condition.crackmodel import crack_segmenter
+
+    with user_errors():
+        crack_segmenter(crack_model)  # a bad model file fails now, not after the mission
 
     opts = launch.LaunchOptions(
         sim=sim,
@@ -256,7 +262,7 @@ def inspect_cmd(
     )
     with user_errors(FileExistsError):
         runner = _open_runner(opts, sim_fault, out, resume=resume, replay=replay)
-    fly(runner, progress=not quiet, report=not no_report)
+    fly(runner, progress=not quiet, report=not no_report, crack_model=crack_model)
 
 
 def _open_runner(
@@ -287,14 +293,16 @@ def _open_runner(
     return launch.start(dataclasses.replace(opts, sim_faults=_parse_faults(sim_fault)), out)
 
 
-def fly(runner: MissionRunner, *, progress: bool, report: bool) -> None:
+def fly(
+    runner: MissionRunner, *, progress: bool, report: bool, crack_model: str | None = None
+) -> None:
     """Run the mission, print its summary, write the report; exit 3 if it did not finish."""
     run_mission(runner, progress=progress)
     _summary(runner)
     if runner.state.phase != "done":
         raise typer.Exit(EXIT_INTERRUPTED)
     if report:
-        _write_report(runner)
+        _write_report(runner, crack_model)
 
 
 def demo_cmd(
@@ -324,8 +332,9 @@ def register(app: typer.Typer) -> None:
     app.command("demo")(demo_cmd)
 
 
-def _write_report(runner: MissionRunner) -> None:
+def _write_report(runner: MissionRunner, crack_model: str | None = None) -> None:
     from culvert_vision.report import write_report
 
-    path = write_report(runner.run_dir)
+    with user_errors():
+        path = write_report(runner.run_dir, crack_model=crack_model)
     console().print(f"report: [bold]{path}[/]")

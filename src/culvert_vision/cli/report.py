@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from culvert_vision.cli.common import console, print_json, user_errors
+from culvert_vision.cli.common import CrackModelOption, console, print_json, user_errors
 
 
 def _pct(v: float | None) -> str:
@@ -27,6 +27,7 @@ def report_cmd(
     culvert: Path | None = typer.Option(
         None, "--culvert", help="culvert description (scene-style YAML: sections, site)"
     ),
+    crack_model: str | None = CrackModelOption,
 ) -> None:
     """Write the run's self-contained report.html (and findings.csv, optionally a PDF), with
     condition states, codes and the suggested rating (condition.json, condition_elements.csv,
@@ -37,7 +38,9 @@ def report_cmd(
     from culvert_vision.report.render import write_pdf, write_report
 
     with user_errors(FindingsError):
-        path = write_report(run_dir, condition_config=condition_config, culvert=culvert)
+        path = write_report(
+            run_dir, condition_config=condition_config, culvert=culvert, crack_model=crack_model
+        )
     c = console()
     c.print(f"report: {path}")
     c.print(f"findings table: {path.with_name('findings.csv')}")

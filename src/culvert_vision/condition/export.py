@@ -245,7 +245,10 @@ def _jsonable(v: Any) -> Any:
 
 
 def code_run_for_report(
-    run: Any, config: str | Path | None = None, culvert: str | Path | None = None
+    run: Any,
+    config: str | Path | None = None,
+    culvert: str | Path | None = None,
+    crack_model: str | Path | None = None,
 ) -> tuple[ConditionReport | None, tuple[Any, ...]]:
     """For the report: the run's condition coding, its files written beside the report, and
     (row function, columns) that add the PACP columns to findings.csv. A config error is the
@@ -255,7 +258,7 @@ def code_run_for_report(
 
     cfg = load_condition_config(config or DEFAULT_CONDITION_CONFIG)
     try:
-        rep = assess_run(run.path, config=cfg, culvert=culvert)
+        rep = assess_run(run.path, config=cfg, culvert=culvert, crack_model=crack_model)
     except UserError:
         raise  # the user's to fix (a culvert file with a typo): never a silent note
     except (ValueError, OSError, KeyError) as exc:

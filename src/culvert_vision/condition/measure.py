@@ -17,8 +17,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from culvert_vision.condition.config import MeasurementSpec
+from culvert_vision.condition.crackmodel import CrackSegmenter, RidgeSegmenter
 from culvert_vision.condition.segment import (
-    find_ridges,
     linear_block_mean,
     region_feature,
     segment_region,
@@ -90,6 +90,7 @@ class Measurement:
     closer_view: bool = False
     closeup: str | None = None
     window: tuple[int, int, int, int] | None = None  # (u0, v0, u1, v1) of the close-up measured
+    segmenter: str | None = None  # what found a crack: "ridge filter" or "crack model <file>"
     notes: tuple[str, ...] = field(default_factory=tuple)
 
     def to_json(self) -> dict[str, Any]:
@@ -171,14 +172,17 @@ def measure_crack(
     view: View,
     window: tuple[int, int, int, int],
     spec: MeasurementSpec,
+    segmenter: CrackSegmenter | None = None,
 ) -> Measurement:
     """Cracks in the linear-light window ``lin`` (H, W, 3) of a close-up, or its linear
-    luminance (H, W)."""
+    luminance (H, W), found by ``segmenter`` (default: the ridge filter at the spec's crack
+    contrast); the measurement names the segmenter."""
     L = lin if lin.ndim == 2 else lin.mean(axis=2)
     gsd0 = _gsd_at_centre(view, window)
+    seg = segmenter if segmenter is not None else RidgeSegmenter(spec.crack_contrast)
     if not math.isfinite(gsd0):
         return Measurement("crack", gsd0, False, notes=("the close-up's centre misses the wall",))
-    rd = find_ridges(L, min_length_px=max(8.0, spec.min_crack_length_mm / gsd0))
+    rd = seg.find(L, min_length_px=max(8.0, spec.min_crack_length_mm / gsd0))
     if rd.rc.shape[0] == 0:
         # Confirmed as a crack, yet no ridge resolves: it is finer than what this close-up
         # shows (or lies outside it). Say so, with the bound, and ask for a closer view.
@@ -189,6 +193,7 @@ def measure_crack(
             True,
             width_below_mm=bound,
             closer_view=True,
+            segmenter=seg.name,
             notes=(
                 f"no crack resolved at {gsd0:.2g} mm/px: finer than about {bound:.2g} mm "
                 "(below resolution) or outside this close-up; a closer view would tell",
@@ -198,8 +203,10 @@ def measure_crack(
     uv = np.stack([rd.rc[:, 1] + u0 + 0.5, rd.rc[:, 0] + v0 + 0.5], -1)
     x, ang, _area, J, ok = wall_at(view.camera, view.T_S_C, view.circle, uv)
     if not ok.any():
-        return Measurement("crack", gsd0, False, notes=("ridges lie off the wall",))
-    normal, deficit, J, x, ang = rd.normal[ok], rd.deficit_px[ok], J[ok], x[ok], ang[ok]
+        return Measurement(
+            "crack", gsd0, False, segmenter=seg.name, notes=("ridges lie off the wall",)
+        )
+    normal, width_px, J, x, ang = rd.normal[ok], rd.width_px[ok], J[ok], x[ok], ang[ok]
     rc = rd.rc[ok]
     # Tangent along the crack (image), its wall length per pixel step and its wall direction.
     tr, tc = -normal[:, 1], normal[:, 0]
@@ -211,12 +218,11 @@ def measure_crack(
     length_mm = float(seg_m.sum()) * 1000
     dir_deg = np.degrees(np.arctan2(np.abs(ws), np.abs(wx)))
     orient, odeg = orientation_class(dir_deg, seg_m)
-    # Width across the crack: the integrated deficit over the crack's contrast, in px, then mm
-    # at the scale across the crack at that pixel.
+    # Width across the crack in px (the ridge filter: the integrated deficit over the crack's
+    # contrast; the model: its crack pixels' width), then mm at the scale across the crack.
     nx = J[:, 0, 0] * normal[:, 1] + J[:, 0, 1] * normal[:, 0]
     ns = J[:, 1, 0] * normal[:, 1] + J[:, 1, 1] * normal[:, 0]
     across_mm_px = np.hypot(nx, ns) * 1000
-    width_px = np.maximum(deficit, 0) / spec.crack_contrast
     # A representative maximum: the 80th percentile along the crack (crossings and closing
     # ends excluded by the percentile).
     w80_px = float(np.percentile(width_px, 80))
@@ -239,7 +245,7 @@ def measure_crack(
     # Mean spacing of the cracks: the area of the cracked zone over the crack length.
     zone = max(ext["along_mm"], 10 * scale) * max(ext["around_mm"], 10 * scale) / 1e6
     spacing = zone / max(length_mm / 1000, 1e-9) * 1000
-    notes: list[str] = []
+    notes: list[str] = [f"crack found and measured by the {seg.name}"]
     m = np.zeros(L.shape, bool)
     m[rc[:, 0], rc[:, 1]] = True
     truncated = _touches_edge(m, 3)
@@ -247,6 +253,7 @@ def measure_crack(
         notes.append("cracks run off the close-up: length and extents are lower bounds")
     base: dict[str, Any] = {
         "outline": "crack",
+        "segmenter": seg.name,
         "gsd_mm": scale,
         "found": True,
         "length_mm": length_mm,
@@ -503,10 +510,12 @@ def measure_window(
     spec: MeasurementSpec,
     seed_rc: tuple[int, int] | None = None,
     x_range_m: tuple[float, float] | None = None,
+    segmenter: CrackSegmenter | None = None,
 ) -> Measurement:
     """Measure a defect of ``kind`` in the sRGB pixels (H, W, 3) of ``window`` (u0, v0, u1,
     v1) of a close-up seen through ``view``; ``x_range_m`` is the defect's extent along the
-    barrel where known (joints are profiled around it)."""
+    barrel where known (joints are profiled around it); ``segmenter`` finds cracks (default:
+    the ridge filter)."""
     from culvert_vision.condition.segment import linear_luminance
 
     u0, v0, u1, v1 = window
@@ -523,7 +532,7 @@ def measure_window(
             notes=(f"{kind}: not measured from a close-up",),
         )
     if outline == "crack":  # cracks and joints read the luminance only
-        return measure_crack(linear_luminance(rgb_window), view, window, spec)
+        return measure_crack(linear_luminance(rgb_window), view, window, spec, segmenter)
     if outline == "joint":
         return measure_joint(linear_luminance(rgb_window), view, window, spec, x_range_m)
     return measure_region(rgb_window, view, window, outline, spec, seed_rc)

@@ -23,6 +23,7 @@ from culvert_vision.condition.config import (
     MeasurementSpec,
     load_condition_config,
 )
+from culvert_vision.condition.crackmodel import CrackSegmenter
 from culvert_vision.condition.measure import OUTLINE_OF_KIND, Measurement, View, measure_window
 from culvert_vision.condition.vocabulary import (
     clean_observations,
@@ -261,6 +262,7 @@ class ConditionReport:
 def _measure(
     run: Any, f: Any, kind: str | None, rig: Rig, fits: dict[int, CulvertCircle],
     fallback: CulvertCircle | None, spec: MeasurementSpec, notes: list[str],
+    segmenter: CrackSegmenter | None = None,
 ) -> Measurement | None:  # fmt: skip
     """The finding measured on the close-up that frames most of its patch (None: no kind
     that a close-up measures, no pose, no image, no culvert)."""
@@ -303,7 +305,10 @@ def _measure(
     with Image.open(p) as im:
         rgb = np.asarray(im.convert("RGB"))
     u0, v0, u1, v1 = win
-    m = measure_window(rgb[v0:v1, u0:u1], view, win, kind, spec, x_range_m=(e.x_min_m, e.x_max_m))
+    m = measure_window(
+        rgb[v0:v1, u0:u1], view, win, kind, spec,
+        x_range_m=(e.x_min_m, e.x_max_m), segmenter=segmenter,
+    )  # fmt: skip
     return _tag(m, c.path, win)
 
 
@@ -326,8 +331,12 @@ def assess_run(
     config: str | Path | ConditionConfig = DEFAULT_CONDITION_CONFIG,
     culvert: str | Path | CulvertDescription | None = None,
     measure: bool = True,
+    crack_model: str | Path | None = None,
 ) -> ConditionReport:
-    """Code every finding of a run folder and summarise the culvert (see the module doc)."""
+    """Code every finding of a run folder and summarise the culvert (see the module doc).
+    Cracks are found by ``crack_model`` (an ONNX file, or "ridge"), by default the shipped
+    model where installed, else the ridge filter; each measurement names its segmenter."""
+    from culvert_vision.condition.crackmodel import crack_segmenter
     from culvert_vision.runfolder import read_run
 
     cfg = config if isinstance(config, ConditionConfig) else load_condition_config(config)
@@ -351,12 +360,13 @@ def assess_run(
         )
         notes.append("no culvert fit in the journal: close-ups measured on the scene's culvert")
     coded: list[CodedFinding] = []
+    segmenter = crack_segmenter(crack_model, cfg.measurement.crack_contrast) if measure else None
     answers = assessment_answers(run.journal)
     for f in sorted(run.findings.findings, key=lambda f: f.sort_key):
         kind, source, obs = finding_kind(f, answers.get(f.id))
         positive = f.label in ("Confirmed", "Partially Confirmed")
         m = (
-            _measure(run, f, kind, rig, fits, fallback, cfg.measurement, notes)
+            _measure(run, f, kind, rig, fits, fallback, cfg.measurement, notes, segmenter)
             if (measure and positive)
             else None
         )

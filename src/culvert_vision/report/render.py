@@ -855,6 +855,7 @@ def write_report(
     pdf: bool = False,
     condition_config: str | Path | None = None,
     culvert: str | Path | None = None,
+    crack_model: str | Path | None = None,
 ) -> Path:
     """Write ``report.html`` and ``findings.csv`` into the run folder from its files, and the
     condition coding's files (``condition.json``, ``condition_elements.csv``,
@@ -865,7 +866,7 @@ def write_report(
     from culvert_vision.condition.export import code_run_for_report
 
     run = read_run(run_dir)
-    condition, csv_extra = code_run_for_report(run, condition_config, culvert)
+    condition, csv_extra = code_run_for_report(run, condition_config, culvert, crack_model)
     evaluation = None
     if run.truth is not None:
         from culvert_vision.report.evaluation import evaluate_run

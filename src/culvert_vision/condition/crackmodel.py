@@ -1,0 +1,304 @@
+"""The close-up crack segmenters behind one interface: the learned model (a compact
+encoder-decoder CNN in ONNX, run by onnxruntime on the CPU, tiled over the close-up) and the
+Hessian ridge filter of :mod:`culvert_vision.condition.segment`, the fallback when no model is
+installed. Both return a :class:`CrackMap`: centreline pixels, the normal across the crack,
+the width in px, a component label, the crack pixels, and which segmenter found them.
+
+The shipped model (``models/crack_unet.onnx``) is trained on generated walls only (see
+``models/README.md``). A model file that is named but missing or unreadable is a UserError
+naming it, never a silent fallback."""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage as ndi
+
+from culvert_vision.errors import UserError
+
+F64 = NDArray[np.float64]
+F32 = NDArray[np.float32]
+SHIPPED_MODEL = Path(__file__).with_name("models") / "crack_unet.onnx"
+#: Metadata key of the ONNX file holding the probability threshold chosen on held-out images.
+THRESHOLD_KEY = "crack_threshold"
+RIDGE_NAME = "ridge filter"
+#: Tile side (px) of the tiled inference and the overlap kept between tiles.
+TILE_PX, OVERLAP_PX = 512, 32
+
+
+@dataclass(frozen=True)
+class CrackMap:
+    """Cracks found in an image window of ``shape`` (H, W): centreline pixels ``rc`` (N, 2)
+    (row, col), the unit normal across the crack (N, 2) (drow, dcol), the crack's width in px
+    there (N,), a component label (N,), the segmenter's name and, where the segmenter has
+    them, its crack pixels ``mask`` (H, W) (else :meth:`pixels` paints them from the
+    centreline and widths)."""
+
+    rc: NDArray[np.intp]
+    normal: F64
+    width_px: F64
+    label: NDArray[np.intp]
+    shape: tuple[int, int]
+    segmenter: str
+    mask: NDArray[np.bool_] | None = None
+
+    @property
+    def centreline(self) -> NDArray[np.bool_]:
+        """The centreline pixels as an image (H, W)."""
+        out = np.zeros(self.shape, bool)
+        out[self.rc[:, 0], self.rc[:, 1]] = True
+        return out
+
+    def pixels(self) -> NDArray[np.bool_]:
+        """The crack pixels (H, W): the segmenter's, else every pixel within half the width of
+        its nearest centreline pixel."""
+        if self.mask is not None:
+            return self.mask
+        if self.rc.shape[0] == 0:
+            return np.zeros(self.shape, bool)
+        wimg = np.zeros(self.shape)
+        wimg[self.rc[:, 0], self.rc[:, 1]] = self.width_px
+        d, (ir, ic) = ndi.distance_transform_edt(~self.centreline, return_indices=True)
+        return np.asarray(d <= np.maximum(wimg[ir, ic] / 2, 0.5))
+
+
+class CrackSegmenter(Protocol):
+    """What measures a crack: linear luminance (H, W) in, a :class:`CrackMap` out."""
+
+    name: str
+
+    def find(self, L: NDArray[np.floating[Any]], min_length_px: float = 20.0) -> CrackMap: ...
+
+
+# -- shared geometry of a crack mask ---------------------------------------------------------
+
+
+def _zs_luts() -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """Zhang-Suen thinning: for each 8-neighbour code (bits N, NE, E, SE, S, SW, W, NW), whether
+    the pixel is removed in the first and the second sub-iteration."""
+    codes = np.arange(256)
+    p = (codes[:, None] >> np.arange(8)[None, :]) & 1
+    b = p.sum(1)
+    a = ((p == 0) & (np.roll(p, -1, axis=1) == 1)).sum(1)
+    base = (b >= 2) & (b <= 6) & (a == 1)
+    first = base & (p[:, 0] * p[:, 2] * p[:, 4] == 0) & (p[:, 2] * p[:, 4] * p[:, 6] == 0)
+    second = base & (p[:, 0] * p[:, 2] * p[:, 6] == 0) & (p[:, 0] * p[:, 4] * p[:, 6] == 0)
+    return first, second
+
+
+_ZS_FIRST, _ZS_SECOND = _zs_luts()
+_ZS_WEIGHTS = np.array([[128, 1, 2], [64, 0, 4], [32, 16, 8]], np.int32)
+
+
+def _thin(m: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    s = np.pad(m, 1).astype(np.int32)
+    for _ in range(200):
+        changed = False
+        for lut in (_ZS_FIRST, _ZS_SECOND):
+            code = ndi.correlate(s, _ZS_WEIGHTS, mode="constant")
+            kill = (s == 1) & lut[code]
+            if kill.any():
+                s[kill] = 0
+                changed = True
+        if not changed:
+            break
+    return s[1:-1, 1:-1].astype(bool)
+
+
+def skeleton(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """The one-pixel centreline (H, W) of a binary mask (Zhang-Suen thinning), computed on each
+    component's bounding box (cracks are sparse)."""
+    m = np.asarray(mask, bool)
+    out = np.zeros(m.shape, bool)
+    lab, _ = ndi.label(m, structure=np.ones((3, 3)))
+    for k, sl in enumerate(ndi.find_objects(lab), start=1):
+        if sl is None:
+            continue
+        out[sl] |= _thin(lab[sl] == k)
+    return out
+
+
+def mask_width_px(mask: NDArray[np.bool_], rc: NDArray[np.intp]) -> F64:
+    """The mask's width (px) at centreline pixels ``rc`` (N, 2): twice the distance to the
+    nearest background pixel, minus the centre pixel itself (a one-pixel line is 1 px wide)."""
+    if rc.shape[0] == 0:
+        return np.zeros(0)
+    d = ndi.distance_transform_edt(np.pad(mask, 1))[1:-1, 1:-1]
+    return np.asarray(np.maximum(2.0 * d[rc[:, 0], rc[:, 1]] - 1.0, 1.0), dtype=np.float64)
+
+
+def centreline_normals(centre: NDArray[np.bool_], rc: NDArray[np.intp]) -> F64:
+    """Unit normals (N, 2) (drow, dcol) across a centreline at its pixels ``rc``: the principal
+    direction of the structure tensor of the centreline image (its gradients point across)."""
+    if rc.shape[0] == 0:
+        return np.zeros((0, 2))
+    S = ndi.gaussian_filter(centre.astype(np.float32), 1.0)
+    gr = ndi.sobel(S, 0)
+    gc = ndi.sobel(S, 1)
+    jrr = ndi.gaussian_filter(gr * gr, 2.0)[rc[:, 0], rc[:, 1]].astype(np.float64)
+    jcc = ndi.gaussian_filter(gc * gc, 2.0)[rc[:, 0], rc[:, 1]].astype(np.float64)
+    jrc = ndi.gaussian_filter(gr * gc, 2.0)[rc[:, 0], rc[:, 1]].astype(np.float64)
+    theta = 0.5 * np.arctan2(2 * jrc, jrr - jcc)
+    return np.stack([np.cos(theta), np.sin(theta)], -1)
+
+
+def crack_map_from_mask(
+    mask: NDArray[np.bool_], segmenter: str, min_length_px: float = 20.0
+) -> CrackMap:
+    """The :class:`CrackMap` of a crack mask (H, W): its centreline, dropping centreline
+    components shorter than ``min_length_px``, the widths and normals there."""
+    centre = skeleton(mask)
+    lab, n = ndi.label(centre, structure=np.ones((3, 3)))
+    counts = np.bincount(lab.ravel(), minlength=n + 1)
+    ok = counts >= min_length_px
+    ok[0] = False
+    keep = ok[lab]
+    rr, cc = np.nonzero(keep)
+    rc = np.stack([rr, cc], -1).astype(np.intp)
+    # The crack pixels kept: the mask's components that hold a kept centreline.
+    mlab, _ = ndi.label(mask, structure=np.ones((3, 3)))
+    kept_m = np.unique(mlab[rr, cc])
+    mask_kept = np.isin(mlab, kept_m[kept_m > 0])
+    return CrackMap(
+        rc,
+        centreline_normals(keep, rc),
+        mask_width_px(mask, rc),
+        lab[rr, cc].astype(np.intp),
+        mask.shape,
+        segmenter,
+        mask_kept,
+    )
+
+
+def crack_map_from_prob(
+    prob: F32, threshold: float, segmenter: str, min_length_px: float = 20.0
+) -> CrackMap:
+    """The :class:`CrackMap` of a probability map (H, W) at ``threshold``."""
+    return crack_map_from_mask(prob > threshold, segmenter, min_length_px)
+
+
+# -- the ridge filter, behind the same interface ---------------------------------------------
+
+
+class RidgeSegmenter:
+    """The Hessian ridge filter (:func:`culvert_vision.condition.segment.find_ridges`); width
+    from the brightness deficit across the ridge over the crack's ``contrast``."""
+
+    name = RIDGE_NAME
+
+    def __init__(self, contrast: float = 0.9) -> None:
+        self.contrast = contrast
+
+    def find(self, L: NDArray[np.floating[Any]], min_length_px: float = 20.0) -> CrackMap:
+        from culvert_vision.condition.segment import find_ridges
+
+        rd = find_ridges(L, min_length_px=min_length_px)
+        width = np.maximum(rd.deficit_px, 0) / self.contrast
+        H, W = np.shape(L)
+        return CrackMap(rd.rc, rd.normal, width, rd.label, (H, W), self.name)
+
+
+# -- the learned model ---------------------------------------------------------------------
+
+
+def model_input(L: NDArray[np.floating[Any]]) -> F32:
+    """The network's input (H, W) float32 from linear luminance (H, W): back to a display
+    gamma (cracks are dark detail, which gamma spreads out), centred and scaled by the
+    window's own mean and spread, so exposure and the light's level do not matter."""
+    g = np.power(np.clip(np.asarray(L, dtype=np.float32), 0, 1), np.float32(1 / 2.2))
+    sub = g[::4, ::4]
+    mu, sd = float(sub.mean()), float(sub.std())
+    return np.asarray((g - np.float32(mu)) / np.float32(sd + 0.02), dtype=np.float32)
+
+
+class OnnxCrackModel:
+    """The learned crack segmenter in an ONNX file, run by onnxruntime on one thread, tiled in
+    ``TILE_PX`` tiles with ``OVERLAP_PX`` of context either side."""
+
+    def __init__(self, path: str | Path, threads: int = 1) -> None:
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise UserError(
+                f"crack model {self.path}: no such file; give an ONNX file written by "
+                "`culvert-vision train crack-model`, or leave out --crack-model"
+            )
+        try:
+            import onnxruntime as ort
+
+            so = ort.SessionOptions()
+            so.intra_op_num_threads = threads
+            so.inter_op_num_threads = 1
+            self._session = ort.InferenceSession(
+                str(self.path), so, providers=["CPUExecutionProvider"]
+            )
+            meta = self._session.get_modelmeta().custom_metadata_map
+            self.threshold = float(meta.get(THRESHOLD_KEY, "0.5"))
+            self._input = self._session.get_inputs()[0].name
+        except ImportError:
+            raise UserError(
+                "the learned crack model needs onnxruntime: pip install onnxruntime"
+            ) from None
+        except Exception as exc:  # onnxruntime raises its own types for a corrupt file
+            raise UserError(
+                f"crack model {self.path} is not a readable ONNX crack model ({exc}); "
+                "re-export it with `culvert-vision train crack-model`"
+            ) from None
+        self.name = f"crack model {self.path.name}"
+
+    def _run(self, x: F32) -> F32:
+        H, W = x.shape
+        Hp, Wp = -(-H // 8) * 8, -(-W // 8) * 8
+        xp = np.pad(x, ((0, Hp - H), (0, Wp - W)), mode="reflect")
+        out = self._session.run(None, {self._input: xp[None, None]})[0]
+        return np.asarray(out[0, 0, :H, :W], dtype=np.float32)
+
+    def probability(self, L: NDArray[np.floating[Any]]) -> F32:
+        """Crack probability (H, W) of linear luminance ``L`` (H, W), tile by tile."""
+        x = model_input(L)
+        H, W = x.shape
+        if H <= TILE_PX + 2 * OVERLAP_PX and W <= TILE_PX + 2 * OVERLAP_PX:
+            return self._run(x)
+        prob = np.empty((H, W), np.float32)
+        for r0 in range(0, H, TILE_PX):
+            for c0 in range(0, W, TILE_PX):
+                ra, ca = max(0, r0 - OVERLAP_PX), max(0, c0 - OVERLAP_PX)
+                rb, cb = min(H, r0 + TILE_PX + OVERLAP_PX), min(W, c0 + TILE_PX + OVERLAP_PX)
+                p = self._run(x[ra:rb, ca:cb])
+                r1, c1 = min(H, r0 + TILE_PX), min(W, c0 + TILE_PX)
+                prob[r0:r1, c0:c1] = p[r0 - ra : r1 - ra, c0 - ca : c1 - ca]
+        return prob
+
+    def find(self, L: NDArray[np.floating[Any]], min_length_px: float = 20.0) -> CrackMap:
+        return crack_map_from_prob(self.probability(L), self.threshold, self.name, min_length_px)
+
+
+_CACHE: dict[tuple[str, float], OnnxCrackModel] = {}
+_LOCK = threading.Lock()
+
+
+def crack_segmenter(model: str | Path | None = None, contrast: float = 0.9) -> CrackSegmenter:
+    """The segmenter that measures cracks: the model file ``model`` when given (a UserError
+    when it is missing or unreadable), else the shipped model when it and onnxruntime are
+    installed, else the ridge filter (``model="ridge"`` asks for it). Loaded sessions are
+    kept per file."""
+    if model is not None and str(model) == "ridge":
+        return RidgeSegmenter(contrast)
+    if model is None:
+        if not SHIPPED_MODEL.is_file():
+            return RidgeSegmenter(contrast)
+        try:
+            import onnxruntime  # noqa: F401
+        except ImportError:
+            return RidgeSegmenter(contrast)
+        model = SHIPPED_MODEL
+    p = Path(model).resolve()
+    key = (str(p), p.stat().st_mtime if p.is_file() else 0.0)
+    with _LOCK:
+        if key not in _CACHE:
+            _CACHE[key] = OnnxCrackModel(p)
+        return _CACHE[key]

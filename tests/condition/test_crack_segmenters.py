@@ -1,0 +1,141 @@
+"""The crack segmenters behind one interface (the learned ONNX model and the ridge filter),
+the scores of the real-photo benchmark, and the model file's errors."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from culvert_vision.condition.crackgen import generate_sample
+from culvert_vision.condition.crackmodel import (
+    SHIPPED_MODEL,
+    OnnxCrackModel,
+    RidgeSegmenter,
+    crack_map_from_mask,
+    crack_segmenter,
+    mask_width_px,
+    skeleton,
+)
+from culvert_vision.condition.crackscore import score_image, score_set
+from culvert_vision.condition.segment import linear_luminance
+from culvert_vision.errors import UserError
+
+DEEPCRACK = Path("/work/shared/data/real-cracks/deepcrack/train")
+#: (name, window (r0, c0, r1, c1)) of a DeepCrack train photo: a crack, and wall without one.
+CRACKED = ("11111", (0, 0, 192, 192))
+CRACK_FREE = ("11111", (0, 352, 128, 480))
+
+
+def _bar(width: int, shape: tuple[int, int] = (64, 96), row: int = 30) -> np.ndarray:
+    m = np.zeros(shape, bool)
+    m[row - width // 2 : row - width // 2 + width, 10:86] = True
+    return m
+
+
+@pytest.mark.parametrize("width", [1, 3, 7, 11])
+def test_a_bar_of_known_width_has_a_one_pixel_centreline_and_that_width(width: int) -> None:
+    m = _bar(width)
+    cm = crack_map_from_mask(m, "test")
+    assert cm.rc.shape[0] >= 60
+    assert set(np.unique(cm.rc[:, 0])) <= {30 - width // 2 + (width - 1) // 2, 30}
+    assert np.median(cm.width_px) == pytest.approx(width, abs=0.5)
+    # The normal of a horizontal bar points along the rows.
+    assert np.median(np.abs(cm.normal[:, 0])) > 0.95
+
+
+def test_a_perfect_prediction_scores_one_and_a_shifted_one_zero() -> None:
+    m = _bar(5)
+    perfect = crack_map_from_mask(m, "test")
+    s = score_set([perfect], [m])
+    assert s.precision == pytest.approx(1.0) and s.recall == pytest.approx(1.0)
+    assert s.width_within_30pct == 1.0
+    far = crack_map_from_mask(_bar(5, row=45), "test")
+    s2 = score_image(far, m)
+    assert s2.n_pred_ok == 0 and s2.n_true_found == 0
+
+
+def test_skeleton_of_two_crossing_lines_stays_connected() -> None:
+    m = _bar(5) | np.rot90(_bar(5, (96, 64)))[:64, :96]
+    sk = skeleton(m)
+    from scipy import ndimage as ndi
+
+    assert ndi.label(sk, structure=np.ones((3, 3)))[1] == 1
+    assert mask_width_px(m, np.argwhere(sk)[:5]).min() >= 1.0
+
+
+def test_generated_walls_are_seeded_and_drawn_to_the_cracks_width() -> None:
+    a, ma = generate_sample(np.random.default_rng(3), 96, p_crack=1.0)
+    b, mb = generate_sample(np.random.default_rng(3), 96, p_crack=1.0)
+    assert np.array_equal(a, b) and np.array_equal(ma, mb)
+    assert a.dtype == np.uint8 and a.shape == (96, 96) and ma.any()
+    # Cracks are darker than the wall beside them (a ring 4 px wide around the mask).
+    from scipy import ndimage as ndi
+
+    darker = 0
+    for seed in range(6):
+        g, m = generate_sample(np.random.default_rng(seed), 128, p_crack=1.0)
+        ring = ndi.binary_dilation(m, iterations=4) & ~m
+        darker += int(g[m].mean() < g[ring].mean())
+    assert darker >= 5
+    _, mc = generate_sample(np.random.default_rng(4), 96, p_crack=0.0)
+    assert not mc.any()
+
+
+def test_a_missing_or_corrupt_model_file_is_a_user_error_naming_it(tmp_path: Path) -> None:
+    missing = tmp_path / "nope.onnx"
+    with pytest.raises(UserError, match="nope.onnx"):
+        crack_segmenter(missing)
+    bad = tmp_path / "bad.onnx"
+    bad.write_bytes(b"not an onnx file")
+    with pytest.raises(UserError, match="bad.onnx"):
+        OnnxCrackModel(bad)
+
+
+def test_ridge_is_asked_for_by_name() -> None:
+    assert isinstance(crack_segmenter("ridge"), RidgeSegmenter)
+
+
+def _real_crop(name: str, window: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray]:
+    from culvert_vision.condition.crackscore import read_pair
+
+    rgb, m = read_pair(DEEPCRACK / "images" / f"{name}.jpg", DEEPCRACK / "masks" / f"{name}.png")
+    r0, c0, r1, c1 = window
+    return rgb[r0:r1, c0:c1], m[r0:r1, c0:c1]
+
+
+@pytest.mark.skipif(
+    not (SHIPPED_MODEL.is_file() and DEEPCRACK.is_dir()), reason="model or shared data absent"
+)
+def test_the_shipped_model_finds_a_real_crack_where_the_mask_is_and_none_off_it() -> None:
+    pytest.importorskip("onnxruntime")
+    seg = crack_segmenter()
+    assert isinstance(seg, OnnxCrackModel)
+    rgb, m = _real_crop(*CRACKED)
+    cm = seg.find(linear_luminance(rgb))
+    s = score_image(cm, m)
+    assert cm.segmenter.startswith("crack model")
+    assert s.detected and s.n_pred_ok / s.n_pred > 0.7 and s.n_true_found / s.n_true > 0.5
+    rgb0, m0 = _real_crop(*CRACK_FREE)
+    assert not m0.any()
+    assert seg.find(linear_luminance(rgb0)).rc.shape[0] == 0
+
+
+def test_onnx_matches_pytorch(tmp_path: Path) -> None:
+    torch = pytest.importorskip("torch")
+    pytest.importorskip("onnx")
+    from culvert_vision.condition.crack_train import build_model, export_onnx, predict_torch
+    from culvert_vision.condition.crackmodel import model_input
+
+    torch.manual_seed(0)
+    model = build_model().eval()
+    path = export_onnx(model, tmp_path / "m.onnx", 0.4, {"trained_on": "nothing"})
+    g, _ = generate_sample(np.random.default_rng(0), 96, p_crack=1.0)
+    L = linear_luminance(np.repeat(g[..., None], 3, axis=2))[:90, :84]
+    onnx_model = OnnxCrackModel(path)
+    assert onnx_model.threshold == pytest.approx(0.4)
+    p_onnx = onnx_model.probability(L)
+    p_torch = predict_torch(model, model_input(L))
+    assert p_onnx.shape == (90, 84)
+    assert np.abs(p_onnx - p_torch).max() < 1e-4
