@@ -85,11 +85,11 @@ def test_generated_walls_are_seeded_and_drawn_to_the_cracks_width() -> None:
 
 def test_a_missing_or_corrupt_model_file_is_a_user_error_naming_it(tmp_path: Path) -> None:
     missing = tmp_path / "nope.onnx"
-    with pytest.raises(UserError, match="nope.onnx"):
+    with pytest.raises(UserError, match=r"nope\.onnx"):
         crack_segmenter(missing)
     bad = tmp_path / "bad.onnx"
     bad.write_bytes(b"not an onnx file")
-    with pytest.raises(UserError, match="bad.onnx"):
+    with pytest.raises(UserError, match=r"bad\.onnx"):
         OnnxCrackModel(bad)
 
 

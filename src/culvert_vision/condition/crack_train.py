@@ -43,7 +43,7 @@ def build_model(widths: Sequence[int] = (8, 16, 32, 64)) -> Any:
             nn.ReLU(inplace=True),
         )
 
-    class CrackUNet(nn.Module):  # type: ignore[misc, name-defined]
+    class CrackUNet(nn.Module):  # type: ignore[name-defined]
         def __init__(self, w: Sequence[int]) -> None:
             super().__init__()
             c0, c1, c2, c3 = w
