@@ -250,6 +250,10 @@ def fine_tune(
     torch.manual_seed(seed)
     if out.suffix.lower() != ".onnx":
         raise UserError(f"--out {out}: the model is written as ONNX, name it FILE.onnx")
+    try:  # before training: a folder that cannot be written fails now, not after it
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"--out {out}: cannot create its folder ({exc})") from None
     pairs = labelled_pairs(images_dir, masks_dir)
     if len(pairs) < 2 * holdout_every:
         raise UserError(
