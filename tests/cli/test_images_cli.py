@@ -69,3 +69,13 @@ def test_train_crack_model_without_the_train_extra_names_it(
     )  # fmt: skip
     assert res.exit_code == 2
     assert "culvert-vision[train]" in res.output
+
+
+@pytest.mark.parametrize("command", [["inspect", "--sim", "smoke"], ["report", "runs/none"]])
+def test_a_missing_crack_model_stops_report_and_inspect_naming_it(
+    command: list[str], tmp_path: Path
+) -> None:
+    missing = tmp_path / "gone.onnx"
+    res = CliRunner().invoke(build_app(), [*command, "--crack-model", str(missing)])
+    assert res.exit_code == 2, res.output
+    assert "gone.onnx" in res.output and "Traceback" not in res.output

@@ -34,10 +34,12 @@ def report_cmd(
     findings.geojson)."""
     import warnings
 
+    from culvert_vision.condition.crackmodel import crack_segmenter
     from culvert_vision.report.findings import FindingsError
     from culvert_vision.report.render import write_pdf, write_report
 
     with user_errors(FindingsError):
+        crack_segmenter(crack_model)  # a bad model file is named first, whatever the run
         path = write_report(
             run_dir, condition_config=condition_config, culvert=culvert, crack_model=crack_model
         )
