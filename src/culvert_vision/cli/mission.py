@@ -12,6 +12,7 @@ from rich.markup import escape
 from culvert_vision.cli.common import (
     AssessmentPromptOption,
     BaseUrlOption,
+    CrackModelOption,
     ModelOption,
     OutOption,
     ProposalPromptOption,
@@ -278,9 +279,14 @@ def inspect_cmd(
     ),
     culvert: str | None = typer.Option(None, "--culvert", help="Archive culvert id."),
     db: str | None = typer.Option(None, "--db", help="Archive database URL (see archive)."),
+    crack_model: str | None = CrackModelOption,
 ) -> None:
     """Run an inspection mission: see, decide, move, re-image, report (paper III)."""
     from culvert_vision.app import launch
+    from culvert_vision.condition.crackmodel import crack_segmenter
+
+    with user_errors():
+        crack_segmenter(crack_model)  # a bad model file fails now, not after the mission
 
     tracks, source = None, ""
     if revisit_archive:
@@ -314,7 +320,7 @@ def inspect_cmd(
     )
     with user_errors(FileExistsError):
         runner = _open_runner(opts, sim_fault, out, resume=resume, replay=replay)
-    fly(runner, progress=not quiet, report=not no_report)
+    fly(runner, progress=not quiet, report=not no_report, crack_model=crack_model)
 
 
 def _archive_source(
@@ -362,7 +368,9 @@ def _open_runner(
     return launch.start(dataclasses.replace(opts, sim_faults=_parse_faults(sim_fault)), out)
 
 
-def fly(runner: MissionRunner, *, progress: bool, report: bool) -> None:
+def fly(
+    runner: MissionRunner, *, progress: bool, report: bool, crack_model: str | None = None
+) -> None:
     """Run the mission, print its summary, write the report; exit 3 if it did not finish."""
     run_mission(runner, progress=progress)
     _summary(runner)
@@ -371,7 +379,7 @@ def fly(runner: MissionRunner, *, progress: bool, report: bool) -> None:
     if runner.config.revisit is not None:
         _write_changes(runner)
     if report:
-        _write_report(runner)
+        _write_report(runner, crack_model)
 
 
 def demo_cmd(
@@ -419,8 +427,9 @@ def _write_changes(runner: MissionRunner) -> None:
     )
 
 
-def _write_report(runner: MissionRunner) -> None:
+def _write_report(runner: MissionRunner, crack_model: str | None = None) -> None:
     from culvert_vision.report import write_report
 
-    path = write_report(runner.run_dir)
+    with user_errors():
+        path = write_report(runner.run_dir, crack_model=crack_model)
     console().print(f"report: [bold]{path}[/]")

@@ -10,6 +10,7 @@ import typer
 from rich.markup import escape
 
 from culvert_vision.cli.common import (
+    CrackModelOption,
     console,
     print_json,
     print_warning,
@@ -36,19 +37,26 @@ def report_cmd(
     culvert: Path | None = typer.Option(
         None, "--culvert", help="culvert description (scene-style YAML: sections, site)"
     ),
+    crack_model: str | None = CrackModelOption,
 ) -> None:
     """Write the run's self-contained report.html (and findings.csv, optionally a PDF), with
     condition states, codes and the suggested rating (condition.json, condition_elements.csv,
     findings.geojson)."""
     import warnings
 
+    from culvert_vision.condition.crackmodel import crack_segmenter
     from culvert_vision.report.findings import FindingsError
     from culvert_vision.report.render import write_pdf, write_report
 
     warn_if_damaged(run_dir)
     with user_errors(FindingsError):
+        crack_segmenter(crack_model)  # a bad model file is named first, whatever the run
         path = write_report(
-            run_dir, condition_config=condition_config, culvert=culvert, warn=print_warning
+            run_dir,
+            condition_config=condition_config,
+            culvert=culvert,
+            warn=print_warning,
+            crack_model=crack_model,
         )
     c = console()
     c.print(f"report: {path}")

@@ -17,8 +17,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from culvert_vision.condition.config import MeasurementSpec
+from culvert_vision.condition.crackmodel import CrackSegmenter, RidgeSegmenter
 from culvert_vision.condition.segment import (
-    find_ridges,
     linear_block_mean,
     region_feature,
     segment_region,
@@ -90,6 +90,7 @@ class Measurement:
     closer_view: bool = False
     closeup: str | None = None
     window: tuple[int, int, int, int] | None = None  # (u0, v0, u1, v1) of the close-up measured
+    segmenter: str | None = None  # what found a crack: "ridge filter" or "crack model <file>"
     notes: tuple[str, ...] = field(default_factory=tuple)
 
     def to_json(self) -> dict[str, Any]:
@@ -189,15 +190,17 @@ def _gsd_at_centre(view: WallView, window: tuple[int, int, int, int]) -> float:
 
 
 def _strong_components(rd: Any, min_share: float) -> Any:
-    """The ridge pixels at least ``min_share`` as dark (integrated deficit) as the crack's
-    darkest stretch (the 98th percentile): on a mosaic of a long crack, the wall's faint
-    streaks over metres would otherwise add up to more length than the crack itself."""
+    """The crack pixels (a :class:`~culvert_vision.condition.crackmodel.CrackMap`) at least
+    ``min_share`` as wide as the crack's widest stretch (the 98th percentile; the ridge
+    filter's width is its integrated deficit over the contrast, so this is "as dark"): on a
+    mosaic of a long crack, the wall's faint streaks over metres would otherwise add up to
+    more length than the crack itself."""
     from dataclasses import replace
 
-    keep = rd.deficit_px >= min_share * float(np.percentile(rd.deficit_px, 98))
+    keep = rd.width_px >= min_share * float(np.percentile(rd.width_px, 98))
     return replace(
-        rd, rc=rd.rc[keep], normal=rd.normal[keep], deficit_px=rd.deficit_px[keep],
-        label=rd.label[keep],
+        rd, rc=rd.rc[keep], normal=rd.normal[keep], width_px=rd.width_px[keep],
+        label=rd.label[keep], mask=None,
     )  # fmt: skip
 
 
@@ -207,15 +210,19 @@ def measure_crack(
     window: tuple[int, int, int, int],
     spec: MeasurementSpec,
     strong_share: float | None = None,
+    segmenter: CrackSegmenter | None = None,
 ) -> Measurement:
     """Cracks in the linear-light window ``lin`` (H, W, 3) of a close-up, or its linear
-    luminance (H, W). With ``strong_share`` only the ridge components at least that share
-    as dark as the darkest are kept (mosaics: see :func:`_strong_components`)."""
+    luminance (H, W), found by ``segmenter`` (default: the ridge filter at the spec's crack
+    contrast); the measurement names the segmenter. With ``strong_share`` only the crack
+    pixels at least that share as wide as the widest are kept (mosaics: see
+    :func:`_strong_components`)."""
     L = lin if lin.ndim == 2 else lin.mean(axis=2)
     gsd0 = _gsd_at_centre(view, window)
+    seg = segmenter if segmenter is not None else RidgeSegmenter(spec.crack_contrast)
     if not math.isfinite(gsd0):
         return Measurement("crack", gsd0, False, notes=("the close-up's centre misses the wall",))
-    rd = find_ridges(L, min_length_px=max(8.0, spec.min_crack_length_mm / gsd0))
+    rd = seg.find(L, min_length_px=max(8.0, spec.min_crack_length_mm / gsd0))
     if strong_share is not None and rd.rc.shape[0] > 0:
         rd = _strong_components(rd, strong_share)
     if rd.rc.shape[0] == 0:
@@ -228,6 +235,7 @@ def measure_crack(
             True,
             width_below_mm=bound,
             closer_view=True,
+            segmenter=seg.name,
             notes=(
                 f"no crack resolved at {gsd0:.2g} mm/px: finer than about {bound:.2g} mm "
                 "(below resolution) or outside this close-up; a closer view would tell",
@@ -237,8 +245,10 @@ def measure_crack(
     uv = np.stack([rd.rc[:, 1] + u0 + 0.5, rd.rc[:, 0] + v0 + 0.5], -1)
     x, ang, _area, J, ok = view.wall_at(uv)
     if not ok.any():
-        return Measurement("crack", gsd0, False, notes=("ridges lie off the wall",))
-    normal, deficit, J, x, ang = rd.normal[ok], rd.deficit_px[ok], J[ok], x[ok], ang[ok]
+        return Measurement(
+            "crack", gsd0, False, segmenter=seg.name, notes=("ridges lie off the wall",)
+        )
+    normal, width_px, J, x, ang = rd.normal[ok], rd.width_px[ok], J[ok], x[ok], ang[ok]
     rc = rd.rc[ok]
     # Tangent along the crack (image), its wall length per pixel step and its wall direction.
     tr, tc = -normal[:, 1], normal[:, 0]
@@ -250,12 +260,11 @@ def measure_crack(
     length_mm = float(seg_m.sum()) * 1000
     dir_deg = np.degrees(np.arctan2(np.abs(ws), np.abs(wx)))
     orient, odeg = orientation_class(dir_deg, seg_m)
-    # Width across the crack: the integrated deficit over the crack's contrast, in px, then mm
-    # at the scale across the crack at that pixel.
+    # Width across the crack in px (the ridge filter: the integrated deficit over the crack's
+    # contrast; the model: its crack pixels' width), then mm at the scale across the crack.
     nx = J[:, 0, 0] * normal[:, 1] + J[:, 0, 1] * normal[:, 0]
     ns = J[:, 1, 0] * normal[:, 1] + J[:, 1, 1] * normal[:, 0]
     across_mm_px = np.hypot(nx, ns) * 1000
-    width_px = np.maximum(deficit, 0) / spec.crack_contrast
     # A representative maximum: the 80th percentile along the crack (crossings and closing
     # ends excluded by the percentile).
     w80_px = float(np.percentile(width_px, 80))
@@ -278,7 +287,7 @@ def measure_crack(
     # Mean spacing of the cracks: the area of the cracked zone over the crack length.
     zone = max(ext["along_mm"], 10 * scale) * max(ext["around_mm"], 10 * scale) / 1e6
     spacing = zone / max(length_mm / 1000, 1e-9) * 1000
-    notes: list[str] = []
+    notes: list[str] = [f"crack found and measured by the {seg.name}"]
     m = np.zeros(L.shape, bool)
     m[rc[:, 0], rc[:, 1]] = True
     truncated = _touches_edge(m, 3)
@@ -286,6 +295,7 @@ def measure_crack(
         notes.append("cracks run off the close-up: length and extents are lower bounds")
     base: dict[str, Any] = {
         "outline": "crack",
+        "segmenter": seg.name,
         "gsd_mm": scale,
         "found": True,
         "length_mm": length_mm,
@@ -535,10 +545,12 @@ def measure_window(
     seed_rc: tuple[int, int] | None = None,
     x_range_m: tuple[float, float] | None = None,
     crack_strong_share: float | None = None,
+    segmenter: CrackSegmenter | None = None,
 ) -> Measurement:
     """Measure a defect of ``kind`` in the sRGB pixels (H, W, 3) of ``window`` (u0, v0, u1,
     v1) of a close-up seen through ``view``; ``x_range_m`` is the defect's extent along the
-    barrel where known (joints are profiled around it)."""
+    barrel where known (joints are profiled around it); ``segmenter`` finds cracks (default:
+    the ridge filter)."""
     from culvert_vision.condition.segment import linear_luminance
 
     u0, v0, u1, v1 = window
@@ -555,7 +567,9 @@ def measure_window(
             notes=(f"{kind}: not measured from a close-up",),
         )
     if outline == "crack":  # cracks and joints read the luminance only
-        return measure_crack(linear_luminance(rgb_window), view, window, spec, crack_strong_share)
+        return measure_crack(
+            linear_luminance(rgb_window), view, window, spec, crack_strong_share, segmenter
+        )
     if outline == "joint":
         return measure_joint(linear_luminance(rgb_window), view, window, spec, x_range_m)
     return measure_region(rgb_window, view, window, outline, spec, seed_rc)
