@@ -172,6 +172,13 @@ CASES: dict[str, list[Case]] = {
         C("out of range", "smoke --months -3 --out {tmp}/aged.yaml", "months"),
         C("binary", "{bin} --months 12 --out {tmp}/aged.yaml", "binary file"),
     ],
+    "evaluate-images": [
+        C("missing", "{tmp}/nope --masks {dir}", "does not exist"),
+        C("binary", "{dir} --masks {dir} --crack-model {bin}", "not a readable ONNX"),
+    ],
+    "train crack-model": [
+        C("missing", "--images {tmp}/nope --masks {dir} --out {tmp}/m.onnx", "does not exist"),
+    ],
     "rig study": [
         C("binary", "{bin} --out {tmp}/study", "binary file"),
         C("missing", "{tmp}/nope.yaml --out {tmp}/study", "no such file"),
