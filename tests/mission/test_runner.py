@@ -433,3 +433,36 @@ def test_resume_runs_the_pre_flight_before_the_robot_moves_back(tmp_path: Path, 
     j = read_journal(runner.run_dir / "journal.jsonl")
     assert [e["type"] for e in j.entries[len(contents.entries) :]] == ["preflight"]
     assert j.entries[-1]["t_sim_s"] == pytest.approx(contents.last_t_sim)  # mission time
+
+
+class _LeaseKeepingBase:
+    """The scripted base, whose release fails the way a real robot's can (a lease not
+    returned): everything else passes through."""
+
+    def __init__(self, inner) -> None:  # type: ignore[no-untyped-def]
+        self.inner = inner
+        self.name = "base"
+
+    def __getattr__(self, attr: str):  # type: ignore[no-untyped-def]
+        return getattr(self.inner, attr)
+
+    def teardown_failures(self) -> list[str]:
+        return ["return the body lease failed: RpcError: timed out"]
+
+
+def test_a_release_step_that_fails_is_journaled_after_the_mission(tmp_path: Path, rig) -> None:  # type: ignore[no-untyped-def]
+    robot = T.scripted_robot(rig, CIRCLE, camera1_size=(320, 180))
+    robot.base = _LeaseKeepingBase(robot.base)  # type: ignore[assignment]
+    runner = make_runner(tmp_path / "run", rig, robot=robot, length=5.0)
+    doc = run(runner)
+    assert doc["summary"]["status"] == "completed"
+    j = read_journal(runner.run_dir / "journal.jsonl")
+    (td,) = j.of_type("teardown")
+    assert td["problems"] == ["base: return the body lease failed: RpcError: timed out"]
+    assert j.entries[-1]["type"] == "teardown"  # after mission_end: the release comes last
+
+
+def test_a_clean_release_journals_nothing(tmp_path: Path, rig) -> None:  # type: ignore[no-untyped-def]
+    runner = make_runner(tmp_path / "run", rig, length=5.0)
+    run(runner)
+    assert not read_journal(runner.run_dir / "journal.jsonl").of_type("teardown")

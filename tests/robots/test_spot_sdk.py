@@ -92,6 +92,7 @@ def test_the_real_sdk_connects_walks_and_reads_odometry(standin: Any, make_base:
     base.disconnect()
     assert standin.robot.motors == "off"
     assert standin.robot.lease_owner is None  # returned
+    assert base.teardown_failures() == []  # every release step succeeded
     assert not standin.robot.estop_endpoints  # our E-Stop endpoint released
 
 
@@ -125,7 +126,7 @@ def test_watchdog_a_mission_that_dies_leaves_a_robot_that_stops(
     assert base.T_odom_S is not None
     from culvert_vision.robots.spot_sdk.frames import axis_goal_in_odom
 
-    base._send_trajectory(axis_goal_in_odom(base.T_odom_S, 15.0))  # then the process "dies"
+    base.motion.send_trajectory(axis_goal_in_odom(base.T_odom_S, 15.0))  # then the process "dies"
     t_sent = time.monotonic()
     time.sleep(0.1)
     assert standin.robot.is_moving()
@@ -195,6 +196,8 @@ def test_a_robot_that_stops_answering_stops_by_itself(standin: Any, make_base: A
     t1 = time.monotonic()
     base.disconnect()  # bounded, even with nobody answering
     assert time.monotonic() - t1 < 8.0
+    # the lease left on the robot is said, not swallowed (the next client meets it)
+    assert any(f.startswith("return the body lease") for f in base.teardown_failures())
     assert time.monotonic() - t0 < 15.0
 
 

@@ -128,6 +128,16 @@ class BatteryReporting(Protocol):
         ...
 
 
+@runtime_checkable
+class ReportsTeardown(Protocol):
+    """A device whose release is best effort (a real robot's lease, E-Stop endpoint, link) and
+    that says which of its release steps failed, so the mission can journal it."""
+
+    def teardown_failures(self) -> list[str]:
+        """The release steps of the last ``disconnect()`` that failed, described."""
+        ...
+
+
 @dataclass(frozen=True)
 class PanTiltCommand:
     """What a pan-tilt was asked for and what it actually commanded after its clamp (rad)."""
@@ -206,16 +216,31 @@ class Robot:
         for d in self.devices():
             d.connect()
 
-    def disconnect(self) -> None:
+    def disconnect(self) -> list[str]:
+        """Disconnect every device, then run ``on_disconnect``. Returns what failed on the
+        way ("device: step failed: cause"), for the journal; releasing always finishes."""
+        problems: list[str] = []
         for d in self.devices():
             if d.is_connected:
-                d.disconnect()
+                try:
+                    d.disconnect()
+                except Exception as exc:  # the other devices must still be released
+                    problems.append(f"{_device_name(d)}: disconnect failed: {exc!r}")
+            if isinstance(d, ReportsTeardown):
+                problems.extend(f"{_device_name(d)}: {p}" for p in d.teardown_failures())
         for fn in self.on_disconnect:
-            with contextlib.suppress(Exception):  # releasing must finish
+            try:
                 fn()
+            except Exception as exc:
+                problems.append(f"{getattr(fn, '__qualname__', 'on_disconnect')}: {exc!r}")
+        return problems
 
     def safe_state(self) -> None:
         """Stop the base and switch the lights off; never raises (best effort on a fault)."""
         for fn in (self.base.stop, self.lights.all_off):
             with contextlib.suppress(Exception):
                 fn()
+
+
+def _device_name(d: object) -> str:
+    return str(getattr(d, "name", type(d).__name__))

@@ -15,7 +15,6 @@ delivered depends on simulated time alone: a mission is reproducible to the seco
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import math
 import platform
@@ -346,9 +345,14 @@ class MissionRunner:
         if self._pool is not None:
             self._pool.shutdown(wait=False, cancel_futures=True)
             self._pool = None
-        with contextlib.suppress(Exception):  # shutting down must finish
-            self.robot.disconnect()
+        problems: list[str] = []
+        try:
+            problems = self.robot.disconnect()
+        except Exception as exc:  # shutting down must finish
+            problems = [f"disconnect failed: {exc!r}"]
         if self.journal is not None:
+            if problems:  # a lease not returned is the next operator's "lease held"
+                self.journal.append(Entry.TEARDOWN, self.now(), problems=problems)
             self.journal.close()
 
     @property

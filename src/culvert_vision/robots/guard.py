@@ -18,7 +18,13 @@ import math
 from dataclasses import dataclass
 
 from culvert_vision.core.ports import CheckResult
-from culvert_vision.mission.hardware import AxialBase, BatteryReporting, HardwareFault, MoveResult
+from culvert_vision.mission.hardware import (
+    AxialBase,
+    BatteryReporting,
+    HardwareFault,
+    MoveResult,
+    ReportsTeardown,
+)
 from culvert_vision.robots.safety import AxialMoveBound, bound_axial_move, check_progress
 
 
@@ -57,6 +63,9 @@ class GuardedBase:
     @property
     def is_connected(self) -> bool:
         return self.inner.is_connected
+
+    def teardown_failures(self) -> list[str]:
+        return self.inner.teardown_failures() if isinstance(self.inner, ReportsTeardown) else []
 
     def preflight(self) -> list[CheckResult]:
         check = getattr(self.inner, "preflight", None)

@@ -45,6 +45,7 @@ class Entry(StrEnum):
     RETURNED = "returned"  # back at the entrance portal (ReturnedToPortal)
     FINDINGS = "findings"  # findings.json written (FindingsWritten)
     MISSION_END = "mission_end"
+    TEARDOWN = "teardown"  # release steps that failed at disconnect (a lease not returned)
 
 
 @dataclass(frozen=True)
