@@ -49,6 +49,7 @@ class Entry(StrEnum):
     REGISTRATION = "registration"  # a revisit's odometry against the earlier run (Registered)
     KNOWN_CHECK = "known_check"  # a known defect's close-up against the earlier one
     MISSION_END = "mission_end"
+    TEARDOWN = "teardown"  # release steps that failed at disconnect (a lease not returned)
 
 
 @dataclass(frozen=True)
