@@ -109,7 +109,8 @@ def test_a_failed_import_keeps_a_blob_another_import_wrote_again(tmp_path: Path)
 def _gc(db: str, *args: str) -> tuple[int, Any]:
     r = CliRunner().invoke(build_app(), ["archive", "gc", "--db", db, "--json", *args])
     try:
-        return r.exit_code, json.loads(r.output[: r.output.rindex("}") + 1])
+        # the JSON document, whatever was written to stderr around it (the error line)
+        return r.exit_code, json.loads(r.output[r.output.index("{") : r.output.rindex("}") + 1])
     except ValueError:
         raise AssertionError(r.output) from None
 

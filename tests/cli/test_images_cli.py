@@ -78,4 +78,5 @@ def test_a_missing_crack_model_stops_report_and_inspect_naming_it(
     missing = tmp_path / "gone.onnx"
     res = CliRunner().invoke(build_app(), [*command, "--crack-model", str(missing)])
     assert res.exit_code == 2, res.output
-    assert "gone.onnx" in res.output and "Traceback" not in res.output
+    out = "".join(res.output.split())  # the console wraps long paths
+    assert "gone.onnx" in out and "Traceback" not in res.output

@@ -44,8 +44,14 @@ def bare_install(tmp_path_factory: pytest.TempPathFactory) -> Path:
     install = [*PIP, "--python", str(venv / "bin" / "python"), "install", "--no-compile"]
     offline = [*install, "--no-index", "--find-links", str(house), str(wheel)]
     if subprocess.run(offline, capture_output=True, env=ENV).returncode != 0:
-        house.mkdir(parents=True, exist_ok=True)  # first run: the core deps from PyPI
+        house.mkdir(parents=True, exist_ok=True)  # first run, or new core deps: from PyPI
+        # pip keeps a copy of the wheel it resolved from; a stale one (same name and version,
+        # older dependencies) would be taken for this one and its new deps never fetched
+        for old in house.glob("culvert_vision-*.whl"):
+            old.unlink()
         subprocess.run([*PIP, "download", "-d", str(house), str(wheel)], check=True, env=ENV)
+        for copy in house.glob("culvert_vision-*.whl"):
+            copy.unlink()
         subprocess.run(offline, check=True, env=ENV)
     return venv / "bin" / "culvert-vision"
 

@@ -11,6 +11,7 @@ from typing import Any
 
 import pytest
 import yaml
+from like_ros_devices import fly_like_ros_devices
 
 SCALE = 0.25
 
@@ -49,7 +50,8 @@ def test_a_custom_rig_flies_the_same_over_ros2_as_in_process(
         rig=str(_rig(tmp_path)),
     )
     ref = tmp_path / "inproc"
-    launch.start(opts, tmp_path, run_dir=ref).run()
+    # the ROS 2 devices neither aim ahead nor walk through frames: nor does the reference
+    fly_like_ros_devices(launch.start(opts, tmp_path, run_dir=ref)).run()
     res = run_sim_mission(opts, tmp_path, domain_id=domain_id, run_dir=tmp_path / "ros")
     assert res.status == "completed" and not res.bridge_faults
 
@@ -65,6 +67,6 @@ def test_a_custom_rig_flies_the_same_over_ros2_as_in_process(
 
     # and the speed is what set the field time: the default rig's speed, same mount, is slower
     slow = dataclasses.replace(opts, rig=None)
-    launch.start(slow, tmp_path, run_dir=tmp_path / "slow").run()
+    fly_like_ros_devices(launch.start(slow, tmp_path, run_dir=tmp_path / "slow")).run()
     t_slow = _doc(tmp_path / "slow", "findings.json")["summary"]["sim_time_s"]
     assert t_slow > ros["summary"]["sim_time_s"] + 5.0

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from like_ros_devices import fly_like_ros_devices
 
 SCALE = 0.25  # both cameras at a quarter of their resolution: the same mission, lighter topics
 
@@ -28,18 +29,6 @@ def _types(run_dir: Path) -> list[str]:
     return [json.loads(line)["type"] for line in (run_dir / "journal.jsonl").open()]
 
 
-class _Without:
-    """A device with one optional capability hidden (the protocols check for the method)."""
-
-    def __init__(self, device: Any, hidden: str) -> None:
-        self._device, self._hidden = device, hidden
-
-    def __getattr__(self, name: str) -> Any:
-        if name == self._hidden:
-            raise AttributeError(name)
-        return getattr(self._device, name)
-
-
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The in-process mission, as ``culvert-vision inspect --sim smoke`` runs it."""
@@ -50,9 +39,7 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
     # The ROS 2 devices neither start a slew and return nor walk through a frame (issue 26's
     # optional AimsAhead / WalksThrough): fly the in-process robot without them too, so the
     # two missions must agree to the microsecond.
-    runner.robot.base = _Without(runner.robot.base, "walk_through")  # type: ignore[assignment]
-    runner.robot.pan_tilt = _Without(runner.robot.pan_tilt, "aim")  # type: ignore[assignment]
-    runner.run()
+    fly_like_ros_devices(runner).run()
     assert _findings(run_dir)["summary"]["status"] == "completed"
     return run_dir
 
