@@ -43,16 +43,17 @@ def console() -> Console:
 
 def print_error(message: str) -> None:
     """One red ``error:`` message on stderr."""
-    # The message is data (it may hold "[...]"), so escape it from rich's markup.
+    # The message is data (it may hold "[...]"), so escape it from rich's markup; soft wrap:
+    # the terminal folds it, and a path in it copies whole (no newline inserted mid-path).
     Console(stderr=True, emoji=False).print(
-        f"[bold red]error:[/] {escape(message)}", highlight=False
+        f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True
     )
 
 
 def print_warning(message: str) -> None:
     """One yellow ``warning:`` message on stderr."""
     Console(stderr=True, emoji=False).print(
-        f"[bold yellow]warning:[/] {escape(message)}", highlight=False
+        f"[bold yellow]warning:[/] {escape(message)}", highlight=False, soft_wrap=True
     )
 
 
