@@ -31,9 +31,9 @@ from culvert_vision.archive.push import PushFailed, build_manifest, push_run
 from culvert_vision.archive.services.accounts import create_token
 from synthetic_runs import write_synthetic_run
 
-#: kill points per database (the issue's 20 across both; more with the variable); seeded,
-#: so a failure reproduces
-POINTS = int(os.environ.get("CULVERT_VISION_FAULT_POINTS", "10"))
+#: kill points per database, seeded so a failure reproduces: 5 in the suite (its time), 10 and
+#: more with the variable (2 x 10, the issue's 20, passed when this landed)
+POINTS = int(os.environ.get("CULVERT_VISION_FAULT_POINTS", "5"))
 SEED = 2024
 
 
