@@ -32,7 +32,7 @@ def bare_install(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The ``culvert-vision`` script of a fresh venv holding the wheel and its core deps."""
     tmp = tmp_path_factory.mktemp("wheel")
     subprocess.run(
-        [*PIP, "wheel", "--no-deps", "--no-build-isolation", "-w", str(tmp), str(ROOT)],
+        [*PIP, "wheel", "--no-deps", "-w", str(tmp), str(ROOT)],  # build deps as pyproject says
         check=True,
         capture_output=True,
         env=ENV,

@@ -104,8 +104,13 @@ def test_a_study_runs_and_resumes_without_redoing_jobs(tmp_path) -> None:
 
 
 @pytest.mark.slow
-def test_ray_gives_the_same_table(tmp_path) -> None:
+def test_ray_gives_the_same_table(tmp_path, monkeypatch) -> None:
     pytest.importorskip("ray")
+    # Ray 2.5x+ clusters want a token (as a real one would): one of the test's own, read by
+    # the head node and by the study's client from RAY_AUTH_TOKEN_PATH
+    token = tmp_path / "ray-token"
+    token.write_text(__import__("secrets").token_hex(32))
+    monkeypatch.setenv("RAY_AUTH_TOKEN_PATH", str(token))
     ray_bin = shutil.which("ray") or str(Path(__import__("sys").executable).with_name("ray"))
     cfg = load_study_config(_write(tmp_path, TINY))
     local = run_study(cfg, tmp_path / "local", workers=1)

@@ -102,9 +102,14 @@ def train_crack_model_cmd(
     extra); prints the benchmark's figures on the held-out photos. Use the result with
     --crack-model FILE.onnx."""
     from culvert_vision.condition.crack_train import fine_tune
+    from culvert_vision.errors import InputError
 
     c = console()
     with user_errors():
+        # the user's folders first: a typo is named whether or not the [train] extra is there
+        for flag, what, folder in (("--images", "images", images), ("--masks", "masks", masks)):
+            if not folder.is_dir():
+                raise InputError(f"{flag}: {what} folder {folder} does not exist")
         r = fine_tune(
             images, masks, out, minutes=minutes, steps=steps, holdout_every=holdout_every,
             base=base, log=c.print,
