@@ -37,7 +37,7 @@ def image(tmp_path: Path) -> Path:
 def test_propose_offline_json(image: Path) -> None:
     res = runner.invoke(build_app(), ["propose", str(image), "--json"])
     assert res.exit_code == 0, res.output
-    d = json.loads(res.output)
+    d = json.loads(res.stdout)
     assert set(d) == KEYS and d["backend"] == "offline" and d["failure"] is None
     roi = d["rois"][0]
     assert set(roi) == {"box", "confidence", "rationale", "follow_up_probability", "warnings"}
@@ -88,24 +88,24 @@ def test_propose_openai_compatible_and_fallback(
         ]
         res = runner.invoke(build_app(), args)
         assert res.exit_code == 0, res.output
-        d = json.loads(res.output)
+        d = json.loads(res.stdout)
         assert set(d) == KEYS and d["box_format"] == "gemini" and d["prompt"] == "proposal-v1"
         assert d["rois"][0]["box"] == pytest.approx([0.2, 0.1, 0.6, 0.5])
         assert "missing confidence" in d["rois"][0]["warnings"]
         srv.push(Reply(text="garbage"))
         res = runner.invoke(build_app(), args)
         assert res.exit_code == 2  # a broken answer is the user's to fix (README: exit codes)
-        assert json.loads(res.output)["failure"]["kind"] == "unparseable"
+        assert json.loads(res.stdout)["failure"]["kind"] == "unparseable"
         srv.push(Reply(text="garbage"))
         res = runner.invoke(build_app(), [*args, "--fallback"])
-        d = json.loads(res.output)
+        d = json.loads(res.stdout)
         assert (
             res.exit_code == 0
             and d["backend"] == "offline"
             and d["fallback_from"]["failure"]["kind"] == "unparseable"
         )
     res = runner.invoke(build_app(), ["propose", str(image), "--vlm", "openai", "--json"])
-    assert res.exit_code == 2 and json.loads(res.output)["failure"]["kind"] == "auth"
+    assert res.exit_code == 2 and json.loads(res.stdout)["failure"]["kind"] == "auth"
 
 
 def test_assess_offline_and_http(image: Path, tmp_path: Path) -> None:
@@ -118,7 +118,7 @@ def test_assess_offline_and_http(image: Path, tmp_path: Path) -> None:
         build_app(), ["assess", str(cp), "--hypothesis", "orange-brown staining", "--json"]
     )
     assert res.exit_code == 0, res.output
-    d = json.loads(res.output)
+    d = json.loads(res.stdout)
     assert d["label"] == "Confirmed" and d["backend"] == "offline"
     with FakeOpenAIServer() as srv:
         srv.push(
@@ -146,7 +146,7 @@ def test_assess_offline_and_http(image: Path, tmp_path: Path) -> None:
             ],
         )
         assert res.exit_code == 0, res.output
-        d = json.loads(res.output)
+        d = json.loads(res.stdout)
         assert d["label"] == "Not Confirmed" and d["description"] == "A shadow."
         assert len(srv.requests[-1].body["messages"][1]["content"]) == 4
     res = runner.invoke(
