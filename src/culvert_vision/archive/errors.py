@@ -17,3 +17,8 @@ class NotFound(ArchiveError):
 
 class Forbidden(ArchiveError):
     """The signed-in user may not do this (answered with 403)."""
+
+
+class Conflict(ArchiveError):
+    """What a change was made from changed in the meantime (a review edited elsewhere since
+    the version the edit names): answered with 409; nothing was written."""

@@ -13,6 +13,9 @@ started on a free 127.0.0.1 port with durability off (fsync, synchronous commit)
 start, started again from there later, stopped but not deleted (a benchmark that resumes).
 
 For tests and benchmarks only: trust authentication, no durability.
+
+:func:`archive_server` runs ``culvert-vision archive serve`` in a process of its own on
+127.0.0.1 (``--workers N`` and other options passed on) and yields it once it answers.
 """
 
 from __future__ import annotations
@@ -24,7 +27,9 @@ import secrets
 import shutil
 import socket
 import subprocess
+import sys
 import tempfile
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from types import TracebackType
@@ -169,3 +174,43 @@ def temporary_database(server_url: str) -> Iterator[str]:
         with admin.connect() as c:
             c.execute(text("DROP DATABASE IF EXISTS " + quoted + " WITH (FORCE)"))
         admin.dispose()
+
+
+@contextlib.contextmanager
+def archive_server(
+    db: str, port: int, *extra: str, log: Path | None = None, start_s: float = 60.0
+) -> Iterator[subprocess.Popen[bytes]]:
+    """``archive serve --db DB --port PORT EXTRA...`` in a process of its own, yielded once
+    ``/login`` answers; stopped (SIGTERM: uvicorn's supervisor stops its workers, then SIGKILL)
+    after, if still alive. ``log``: the server's output goes there (else nowhere)."""
+    import httpx
+
+    out = open(log, "ab") if log is not None else subprocess.DEVNULL  # noqa: SIM115
+    cmd = [sys.executable, "-c", "from culvert_vision.cli.main import main; main()"]
+    proc = subprocess.Popen(
+        [*cmd, "archive", "serve", "--db", db, "--port", str(port), *extra],
+        stdout=out,
+        stderr=subprocess.STDOUT,
+    )
+    try:
+        deadline = time.monotonic() + start_s
+        while True:
+            try:
+                if httpx.get(f"http://127.0.0.1:{port}/login", timeout=1.0).status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            if proc.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"archive serve did not start (exit {proc.poll()})")
+            time.sleep(0.05)
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+        proc.wait(timeout=10)
+        if log is not None:
+            out.close()  # type: ignore[union-attr]

@@ -19,6 +19,7 @@ from sqlalchemy.orm import Session
 from culvert_vision.archive.errors import ArchiveError, NotFound
 from culvert_vision.archive.models import ROLES, ApiToken, AuditEntry, AuthSession, User
 from culvert_vision.archive.services import accounts
+from culvert_vision.archive.services.reviews import lock_review_writes
 
 MAX_GROUP = 50
 MAX_DISPLAY = 200
@@ -199,6 +200,7 @@ def change_user(
     if group is not _UNSET:
         g = check_group(group)
         if g != u.reviewer_group:
+            lock_review_writes(s)  # the group's sums move: the review writers' order
             diff["group"] = [u.reviewer_group, g]
             u.reviewer_group = g
     if display_name is not _UNSET:

@@ -13,6 +13,14 @@ SQL, or removed by a cascade; a reviewer's group changing), so a page reads one 
 and scene, not every review; :func:`metrics_from_reviews` adds the same up from the reviews
 themselves and is the reference the sums are tested against. The review sheet download
 streams (:func:`iter_stored_answers`, :func:`sheet_csv_chunks`).
+
+Concurrency, enforced by the database: every transaction that writes reviews first locks the
+metrics version row (:func:`lock_review_writes`), the one row each such write updates anyway
+(revision 0006's trigger), so review writes queue in one order instead of deadlocking on the
+sums' rows, and a reviewer's first save from two tabs at once finds the other's row instead of
+failing on the unique key. An edit that names the version it was made from
+(``base_updated_at``) is refused with :class:`Conflict` (409) when the review changed since:
+one edit wins, the other is told, none is lost silently.
 """
 
 from __future__ import annotations
@@ -29,7 +37,7 @@ from typing import Any
 from sqlalchemy import Float, case, cast, func, literal, select, union_all
 from sqlalchemy.orm import Session
 
-from culvert_vision.archive.errors import ArchiveError, Forbidden
+from culvert_vision.archive.errors import ArchiveError, Conflict, Forbidden
 from culvert_vision.archive.models import (
     VERDICTS,
     Finding,
@@ -59,6 +67,8 @@ VERDICT_VALUE: dict[str, float] = {
 #: The same as a sheet's answer (``review-score`` reads "partially" as 0.5).
 VERDICT_ANSWER = {"Confirmed": "yes", "Partially Confirmed": "partially", "Not Confirmed": "no"}
 NO_GROUP = "ungrouped"
+#: ``base_updated_at`` of an edit made where there was no review yet
+NEW_REVIEW = "new"
 MAX_COMMENT = 4000
 
 
@@ -91,6 +101,38 @@ def can_review(user: User) -> bool:
     return user.role in ("reviewer", "admin")
 
 
+def lock_review_writes(s: Session) -> None:
+    """Take the review writers' lock (module docstring): on PostgreSQL the metrics version
+    row ``FOR UPDATE``, held to the end of the transaction; SQLite's write transactions are
+    one at a time already."""
+    if s.get_bind().dialect.name == "postgresql":
+        s.execute(
+            select(ReviewMetricsVersion.id).where(ReviewMetricsVersion.id == 1).with_for_update()
+        )
+
+
+def _unchanged(row: FindingReview | None, base: str) -> bool:
+    """Whether ``row`` is the version ``base`` names ("new": no review yet)."""
+    if base == NEW_REVIEW:
+        return row is None
+    return row is not None and same_version(row.updated_at, base)
+
+
+def same_version(stored: datetime, given: str) -> bool:
+    """Whether ``given`` (an ``updated_at`` as the API wrote it) is ``stored``."""
+    try:
+        g = datetime.fromisoformat(given)
+    except ValueError:
+        raise ArchiveError(
+            f"base_updated_at {given!r} is not a time: send the review's updated_at as read"
+        ) from None
+    a, b = (
+        (stored.replace(tzinfo=UTC) if stored.tzinfo is None else stored),
+        (g.replace(tzinfo=UTC) if g.tzinfo is None else g),
+    )
+    return a == b
+
+
 def save_finding_review(
     s: Session,
     user: User,
@@ -98,10 +140,15 @@ def save_finding_review(
     verdict: str,
     description_score: Any = None,
     comment: Any = "",
+    *,
+    base_updated_at: str | None = None,
 ) -> FindingReview:
-    """Create or change ``user``'s own review of a finding."""
+    """Create or change ``user``'s own review of a finding; with ``base_updated_at`` (the
+    version the edit was made from, :data:`NEW_REVIEW` where there was none) a review changed
+    since is refused (:class:`Conflict`)."""
     if not can_review(user):
         raise Forbidden(f"{user.role}s do not review; a reviewer or admin account does")
+    lock_review_writes(s)
     if s.get(Finding, finding_id) is None:
         raise ArchiveError(f"no finding with id {finding_id}")
     row = s.scalar(
@@ -109,6 +156,12 @@ def save_finding_review(
             FindingReview.reviewer_id == user.id, FindingReview.finding_id == finding_id
         )
     )
+    if base_updated_at is not None and not _unchanged(row, base_updated_at):
+        now = "it is not there" if row is None else f"it is at {row.updated_at.isoformat()}"
+        raise Conflict(
+            f"review of finding {finding_id} changed since {base_updated_at} ({now}): read it "
+            "again and make the edit on what is there now"
+        )
     if row is None:
         row = FindingReview(finding_id=finding_id, reviewer_id=user.id)
         s.add(row)
@@ -126,6 +179,7 @@ def save_scene_review(
     """Create or change ``user``'s own answer to "significant defects missed?" for a scene."""
     if not can_review(user):
         raise Forbidden(f"{user.role}s do not review; a reviewer or admin account does")
+    lock_review_writes(s)
     scenes = set(
         s.scalars(select(Finding.scene).where(Finding.inspection_id == inspection_id)).all()
     )
@@ -149,7 +203,9 @@ def save_scene_review(
 
 
 def own_review(s: Session, user: User, review_id: int) -> FindingReview:
-    """A finding review the user may change: only its author's (403 for anyone else)."""
+    """A finding review the user may change: only its author's (403 for anyone else); the
+    review writers' lock is taken first (the caller changes or deletes it)."""
+    lock_review_writes(s)
     row = s.get(FindingReview, review_id)
     if row is None:
         raise ArchiveError(f"no review with id {review_id}")

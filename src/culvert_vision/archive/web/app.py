@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 from fastapi import Request  # the handlers' annotations resolve from this module's names
 
-from culvert_vision.archive.errors import Forbidden, NotFound
+from culvert_vision.archive.errors import Conflict, Forbidden, NotFound
 from culvert_vision.archive.services import accounts
 from culvert_vision.archive.services.staging import PushError, Staging
 from culvert_vision.archive.store import BlobStore
@@ -70,9 +70,9 @@ def make_context(archive: Archive, config: WebConfig | None = None) -> WebContex
 
 def add_error_handlers(app: FastAPI, ctx: WebContext) -> None:
     """Our own errors as pages (or JSON for the API), by type only: a missing session goes to
-    sign-in; :class:`NotFound` 404, :class:`Forbidden` 403, a refused push its own status,
-    any other refusal (:class:`ArchiveError`, :class:`UserError`) 422. Anything else is a
-    bug and a 500 (a mistyped dict key is no "not found")."""
+    sign-in; :class:`NotFound` 404, :class:`Forbidden` 403, :class:`Conflict` 409, a refused
+    push its own status, any other refusal (:class:`ArchiveError`, :class:`UserError`) 422.
+    Anything else is a bug and a 500 (a mistyped dict key is no "not found")."""
     from fastapi.responses import RedirectResponse
 
     async def http_error(request: Request, exc: Exception) -> Any:
@@ -86,6 +86,8 @@ def add_error_handlers(app: FastAPI, ctx: WebContext) -> None:
             return 404
         if isinstance(exc, Forbidden):
             return 403
+        if isinstance(exc, Conflict):
+            return 409
         if isinstance(exc, PushError):
             return exc.status
         return 422  # an ArchiveError, or e.g. a stored run the run folder reader refuses

@@ -414,6 +414,7 @@ def review_page(s: Session, inspection_id: int, reviewer_id: int) -> dict[str, A
                     "verdict": r.verdict,
                     "description_score": r.description_score,
                     "comment": r.comment,
+                    "updated_at": r.updated_at.isoformat(),
                 },
             }
         )

@@ -161,6 +161,7 @@ async def api_review_change(
             str(body.verdict) if "verdict" in given else r.verdict,
             body.description_score if "description_score" in given else r.description_score,
             body.comment if "comment" in given else r.comment,
+            base_updated_at=body.base_updated_at,
         )
         return review_json(r)
 

@@ -215,6 +215,9 @@ def _save_review_form(ctx: WebContext, w: Who, inspection_id: int, form: dict[st
                     verdict,
                     form.get(f"score-{f['id']}"),
                     form.get(f"comment-{f['id']}", ""),
+                    # the version this form showed: a review changed since (another tab, another
+                    # session) is a 409, not overwritten
+                    base_updated_at=form.get(f"base-{f['id']}") or None,
                 )
                 n += 1
             missed = form.get(f"missed-{sc['scene']}", "")

@@ -99,6 +99,11 @@ class ReviewChange(BaseModel):
     verdict: str | None = None
     description_score: int | str | None = None
     comment: str | None = None
+    base_updated_at: str | None = Field(
+        None,
+        description="the review's updated_at the edit was made from: if it changed since, "
+        "the edit is refused with 409 (another edit won) instead of overwriting it",
+    )
 
 
 class Review(BaseModel):
