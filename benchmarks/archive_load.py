@@ -326,7 +326,7 @@ def run_load(
     base = f"http://127.0.0.1:{port}"
     serve = ("--workers", str(workers), "--insecure-cookie")  # plain http on 127.0.0.1
     load_before = os.getloadavg()
-    with archive_server(db, port, *serve, log=log):
+    with archive_server(db, port, *serve, log=log, start_s=300.0):
         deadline = time.monotonic() + duration_s
         threads = [
             threading.Thread(

@@ -10,8 +10,12 @@ removes) what no inspection needs, and checks that what they need is whole:
   re-encoded images by the sha256 of their decoded pixels; missing or damaged ones are
   reported with the fix (restore the store from a backup), never removed.
 
-A referenced blob is never removed, whatever its age. An import that fails removes at once
-the blobs it wrote that nothing lists (:func:`culvert_vision.archive.importer.discard_unlisted`).
+A referenced blob is never removed, whatever its age, also while imports run: rows and files
+are removed under the store lock taken alone (:func:`culvert_vision.archive.importer.
+lock_store`), with the listing read again under it, and an import makes sure, under the same
+lock taken shared, that every content it lists is in the store before it commits. An import
+that fails removes at once the blobs it wrote that nothing lists
+(:func:`culvert_vision.archive.importer.discard_unlisted`).
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from typing import TYPE_CHECKING, Any
 from sqlalchemy import delete, select, union
 
 from culvert_vision.archive import models as m
+from culvert_vision.archive.importer import lock_store
 from culvert_vision.archive.services.staging import Staging
 from culvert_vision.archive.store import BlobStore
 from culvert_vision.runfolder import sha256_bytes
@@ -102,6 +107,7 @@ def collect(
     store = BlobStore(archive.store_root)
     rep = GcReport(dry_run=dry_run)
     with archive.session() as s:
+        lock_store(s, exclusive=True)
         blobs = {b.sha256: b for b in s.scalars(select(m.Blob))}
         referenced = _referenced(s)
         for sha, b in sorted(blobs.items()):
@@ -111,21 +117,24 @@ def collect(
             if not dry_run:
                 s.execute(delete(m.Blob).where(m.Blob.sha256 == sha))
     gone = set(rep.unreferenced_blobs)
-    listed = {b.stored_path for b in blobs.values()} - gone
-    # Files go after their rows are committed: a failed commit leaves no listed blob without
-    # its file.
-    for rel, p in store.files():
-        if rel in listed:
-            continue
-        st = p.stat()
-        if rel not in gone and st.st_mtime > cutoff:
-            rep.kept_young += 1
-            continue
-        if rel not in gone:
-            rep.unlisted_files.append(rel)
-        if not dry_run:
-            p.unlink(missing_ok=True)
-        rep.bytes_freed += st.st_size
+    # Files go after their rows are committed (a failed commit leaves no listed blob without
+    # its file), under the store lock again with the listing read again: an import since may
+    # have listed a content anew.
+    with archive.session() as s:
+        lock_store(s, exclusive=True)
+        listed = set(s.scalars(select(m.Blob.stored_path)))
+        for rel, p in store.files():
+            if rel in listed:
+                continue
+            st = p.stat()
+            if rel not in gone and st.st_mtime > cutoff:
+                rep.kept_young += 1
+                continue
+            if rel not in gone:
+                rep.unlisted_files.append(rel)
+            if not dry_run:
+                p.unlink(missing_ok=True)
+            rep.bytes_freed += st.st_size
     rep.stale_uploads = Staging(archive.store_root / "incoming").sweep(
         upload_days * 86400.0, now=now, dry_run=dry_run
     )

@@ -11,7 +11,9 @@
    SQLite holds the write lock, stays short). A changed run or a run of another culvert is
    refused before anything is written; an import that fails after writing removes the
    contents it added that no committed row lists (``archive gc`` sweeps what a crash left).
-   Then rows for
+   Under the store lock (:func:`lock_store`, shared; ``gc`` takes it alone) every content the
+   inspection lists is made sure to be in the store, so ``gc`` running at the same time
+   never removes a blob a committed inspection lists. Then rows for
    the inspection, its files, frames, close-ups and findings are added and the culvert's
    defect tracks stepped by this inspection (:mod:`.tracks`), all in one transaction.
 
@@ -101,6 +103,31 @@ def read_committed(session: Session) -> Iterator[Session | None]:
         Session(bind=conn) as s,
     ):
         yield s
+
+
+#: the PostgreSQL advisory lock of the store (imports share it, ``gc`` removes files alone)
+STORE_LOCK = 0x43565354  # "CVST"
+
+
+def lock_store(session: Session, *, exclusive: bool) -> None:
+    """Take the store lock until the transaction ends: shared by imports (each makes sure the
+    contents it lists are in the store), exclusive for ``gc``'s removals. On PostgreSQL an
+    advisory transaction lock (across processes and hosts sharing the database); SQLite's
+    write transactions are one at a time already."""
+    if session.get_bind().dialect.name != "postgresql":
+        return
+    fn = "pg_advisory_xact_lock" if exclusive else "pg_advisory_xact_lock_shared"
+    session.execute(select(getattr(func, fn)(STORE_LOCK)))
+
+
+def ensure_stored(store: BlobStore, scan: RunScan) -> None:
+    """Every content of the run in the store (one ``gc`` removed before this import took the
+    store lock is written again); under :func:`lock_store`."""
+    seen: set[str] = set()
+    for f in scan.files:
+        if f.sha256 not in seen and store.find(f.sha256) is None:
+            store.put(_encode(scan, f))
+        seen.add(f.sha256)
 
 
 def discard_unlisted(
@@ -491,6 +518,8 @@ def import_run(
             return ImportResult(existing, False, ["already imported; nothing changed"], 0, 0)
 
         _check_culvert(session, culvert_id, run)
+        lock_store(session, exclusive=False)
+        ensure_stored(store, scan)
         _add_blob_rows(session, store, scan, blob_rows)
         insp = add_inspection(
             session,
