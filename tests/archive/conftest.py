@@ -25,21 +25,29 @@ PG_ENV = "CULVERT_VISION_TEST_POSTGRES_URL"
 
 
 @pytest.fixture(scope="session")
-def postgres_server() -> Iterator[str]:
-    """URL of a PostgreSQL server's maintenance database (skips when none can be had)."""
-    env = os.environ.get(PG_ENV)
-    if env:
-        yield env
+def postgres_cluster() -> Iterator[TemporaryPostgres | None]:
+    """This session's throwaway PostgreSQL (None with ``$CULVERT_VISION_TEST_POSTGRES_URL``);
+    skips when none can be had."""
+    if os.environ.get(PG_ENV):
+        yield None
         return
     try:
         server = TemporaryPostgres()
-        url = server.start()
+        server.start()
     except PostgresUnavailable as exc:
         pytest.skip(f"PostgreSQL variants skipped: {exc} (or set ${PG_ENV})")
     try:
-        yield url
+        yield server
     finally:
         server.stop()
+
+
+@pytest.fixture(scope="session")
+def postgres_server(postgres_cluster: TemporaryPostgres | None) -> str:
+    """URL of a PostgreSQL server's maintenance database (skips when none can be had)."""
+    if postgres_cluster is None:
+        return os.environ[PG_ENV]
+    return f"postgresql+psycopg://postgres@127.0.0.1:{postgres_cluster.port}/postgres"
 
 
 @pytest.fixture(params=["sqlite", pytest.param("postgresql", marks=pytest.mark.postgres)])

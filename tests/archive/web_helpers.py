@@ -93,7 +93,7 @@ def build_archive(db_url: str, store: Path, runs: list[Path], hostile: Path) -> 
 def postgres_db(server_url: str) -> Iterator[str]:
     """A new empty database on a PostgreSQL server, dropped afterwards."""
     name = "cv_web_" + secrets.token_hex(6)
-    admin = create_engine(server_url, isolation_level="AUTOCOMMIT")
+    admin = create_engine(server_url, isolation_level="AUTOCOMMIT", pool_pre_ping=True)
     quoted = admin.dialect.identifier_preparer.quote(name)  # DDL takes no parameters
     try:
         with admin.connect() as c:

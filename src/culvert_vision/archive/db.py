@@ -93,7 +93,9 @@ def make_engine(url: URL | str, *, create_dir: bool = False) -> Engine:
                 f"--db {url.render_as_string(hide_password=True)}`"
             )
     try:
-        engine = create_engine(url, future=True)
+        # pre-ping: a pooled connection a restarted or dropped server left is replaced
+        # before use, not failed on
+        engine = create_engine(url, future=True, pool_pre_ping=url.get_backend_name() != "sqlite")
     except NoSuchModuleError as exc:
         raise ArchiveError(f"database driver missing for {url.drivername}: {exc}") from exc
     if url.get_backend_name() == "sqlite":

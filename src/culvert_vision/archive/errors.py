@@ -22,3 +22,8 @@ class Forbidden(ArchiveError):
 class Conflict(ArchiveError):
     """What a change was made from changed in the meantime (a review edited elsewhere since
     the version the edit names): answered with 409; nothing was written."""
+
+
+class DamagedBlob(ArchiveError):
+    """A blob in the store does not read back as its row says (damaged on disk): it is not
+    handed out (the web app answers 500 naming it and the fix)."""

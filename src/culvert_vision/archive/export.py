@@ -42,7 +42,7 @@ def materialize_run(
         if not target.is_relative_to(root):
             raise ArchiveError(f"stored path {f.path!r} leaves the run folder; not written")
         target.parent.mkdir(parents=True, exist_ok=True)
-        data = store.read(f.blob.stored_path, f.blob.encoding)
+        data = store.read_checked(f.blob)
         tmp = target.with_name(f".tmp-{target.name}")
         tmp.write_bytes(data)
         os.replace(tmp, target)

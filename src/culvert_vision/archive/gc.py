@@ -20,7 +20,6 @@ that fails removes at once the blobs it wrote that nothing lists
 
 from __future__ import annotations
 
-import gzip
 import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -31,7 +30,6 @@ from culvert_vision.archive import models as m
 from culvert_vision.archive.importer import lock_store
 from culvert_vision.archive.services.staging import Staging
 from culvert_vision.archive.store import BlobStore
-from culvert_vision.runfolder import sha256_bytes
 
 if TYPE_CHECKING:
     from culvert_vision.archive.db import Archive
@@ -64,23 +62,7 @@ class GcReport:
 
 def blob_problem(store: BlobStore, blob: m.Blob) -> str | None:
     """Why a listed blob is not what its row says ("missing", "damaged: ..."), or None."""
-    p = store.path_of(blob.stored_path)
-    if not p.is_file():
-        return "missing"
-    data = p.read_bytes()
-    try:
-        if blob.encoding == "gzip":
-            data = gzip.decompress(data)
-        if blob.encoding in ("webp-lossless", "webp-lossless-u16", "png"):
-            from culvert_vision.archive.store import _decoded, _pixels_sha
-
-            got = _pixels_sha(_decoded(blob.encoding, data))
-            want = blob.pixels_sha256
-            return None if got == want else f"damaged: its pixels' sha256 is {got}, not {want}"
-    except (OSError, ValueError, EOFError) as exc:
-        return f"damaged: cannot be decoded ({exc})"
-    got = sha256_bytes(data)
-    return None if got == blob.sha256 else f"damaged: its sha256 is {got}"
+    return store.problem(blob)
 
 
 def _referenced(s: Any) -> set[str]:

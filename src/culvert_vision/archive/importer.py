@@ -40,7 +40,7 @@ from sqlalchemy.orm import Session
 
 from culvert_vision.archive import models as m
 from culvert_vision.archive.errors import ArchiveError
-from culvert_vision.archive.store import BlobStore, Encoded, encode_file
+from culvert_vision.archive.store import BlobStore, Encoded, content_problem, encode_file
 from culvert_vision.archive.tracks import camera_json, update_tracks
 from culvert_vision.report.history import HistoryConfig, View
 from culvert_vision.report.history_io import run_circle, run_views
@@ -128,6 +128,23 @@ def ensure_stored(store: BlobStore, scan: RunScan) -> None:
         if f.sha256 not in seen and store.find(f.sha256) is None:
             store.put(_encode(scan, f))
         seen.add(f.sha256)
+
+
+def repair_blobs(session: Session, store: BlobStore, scan: RunScan) -> int:
+    """The listed blobs of an imported run that are missing or damaged in the store written
+    again from the run folder (verified against their rows first); how many."""
+    fixed = 0
+    seen: set[str] = set()
+    for f in scan.files:
+        row = session.get(m.Blob, f.sha256) if f.sha256 not in seen else None
+        seen.add(f.sha256)
+        if row is None or store.problem(row) is None:
+            continue
+        enc = _encode(scan, f)
+        if enc.stored_path == row.stored_path and content_problem(enc.data, row) is None:
+            store.put(enc, replace=True)
+            fixed += 1
+    return fixed
 
 
 def discard_unlisted(
@@ -515,7 +532,11 @@ def import_run(
         ).one_or_none()
         if existing is not None:
             _check_existing(existing, scan, culvert_id)
-            return ImportResult(existing, False, ["already imported; nothing changed"], 0, 0)
+            fixed = repair_blobs(session, store, scan)
+            note = "already imported; nothing changed"
+            if fixed:
+                note = f"already imported; {fixed} damaged or missing blob(s) stored again"
+            return ImportResult(existing, False, [note], 0, 0)
 
         _check_culvert(session, culvert_id, run)
         lock_store(session, exclusive=False)

@@ -140,7 +140,8 @@ class _AskAgain(PushFailed):
 
 
 def _check(resp: Any, what: str) -> dict[str, Any]:
-    if resp.status_code == 409 or (resp.status_code == 404 and "no push" in _detail(resp)):
+    # 503: the server's database went away mid-request (rolled back): ask again, as here
+    if resp.status_code in (409, 503) or (resp.status_code == 404 and "no push" in _detail(resp)):
         raise _AskAgain(f"{what}: the server answered {resp.status_code}: {_detail(resp)}")
     if resp.status_code == 401:
         raise PushFailed(

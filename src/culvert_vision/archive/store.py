@@ -15,6 +15,10 @@ Files are written to a temporary name and renamed, so a crash leaves no half blo
 that fails removes the blobs it wrote that nothing lists (:meth:`BlobStore.discard`, guarded
 by each file's mark: a blob another import wrote again since is kept); what a crash left is
 swept by ``archive gc`` after a grace period. Layout: ``<root>/blobs/<sha[:2]>/<sha>.<ext>``.
+
+What the archive hands out is verified first (:meth:`BlobStore.read_checked`: raw and gzip
+blobs by the sha256 of their bytes, images by that of their decoded pixels): a blob damaged on
+disk is refused with :class:`DamagedBlob`, never served as if whole.
 """
 
 from __future__ import annotations
@@ -25,11 +29,13 @@ import io
 import os
 import tempfile
 import time
+import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
-from culvert_vision.archive.errors import ArchiveError
+from culvert_vision.archive.errors import ArchiveError, DamagedBlob
 from culvert_vision.runfolder import sha256_bytes
 
 #: Lossless WebP effort: method 3 with quality 0 (the effort knob in lossless mode) is within
@@ -192,6 +198,32 @@ def encode_file(data: bytes, name: str, sha: str | None = None) -> Encoded:
     return Encoded(sha, data, "raw", media_type_of(name), len(data))
 
 
+class BlobRow(Protocol):
+    """What the store needs of a ``blobs`` row to check a blob."""
+
+    stored_path: str
+    encoding: str
+    sha256: str
+    pixels_sha256: str | None
+
+
+def content_problem(data: bytes, blob: BlobRow) -> str | None:
+    """Why ``data`` (a blob's bytes as stored) is not what its row says ("damaged: ..."), or
+    None: raw and gzip blobs by the sha256 of their original bytes, re-encoded images by the
+    sha256 of their decoded pixels."""
+    try:
+        if blob.encoding == "gzip":
+            data = gzip.decompress(data)
+        if blob.encoding in ("webp-lossless", "webp-lossless-u16", "png"):
+            got = _pixels_sha(_decoded(blob.encoding, data))
+            want = blob.pixels_sha256
+            return None if got == want else f"damaged: its pixels' sha256 is {got}, not {want}"
+    except (OSError, ValueError, EOFError, zlib.error) as exc:
+        return f"damaged: cannot be decoded ({exc})"
+    got = sha256_bytes(data)
+    return None if got == blob.sha256 else f"damaged: its sha256 is {got}"
+
+
 class BlobStore:
     """A folder of blobs by sha256 (see the module docstring)."""
 
@@ -213,11 +245,12 @@ class BlobStore:
                 return rel
         return None
 
-    def put(self, enc: Encoded) -> int:
+    def put(self, enc: Encoded, *, replace: bool = False) -> int:
         """Write a blob unless it is there; returns the bytes added (0 if it was there, whose
-        time is then moved on: a failed import that wrote it leaves it, gc's grace restarts)."""
+        time is then moved on: a failed import that wrote it leaves it, gc's grace restarts).
+        ``replace``: write it anyway (a damaged one repaired)."""
         dest = self.path_of(enc.stored_path)
-        if dest.is_file() and dest.stat().st_size == len(enc.data):
+        if not replace and dest.is_file() and dest.stat().st_size == len(enc.data):
             self._touch(dest)
             return 0
         dest.parent.mkdir(parents=True, exist_ok=True)
@@ -280,10 +313,34 @@ class BlobStore:
             )
         return p.read_bytes()
 
+    def problem(self, blob: BlobRow) -> str | None:
+        """Why the stored blob is not what its row says ("missing", "damaged: ..."), or None."""
+        p = self.path_of(blob.stored_path)
+        if not p.is_file():
+            return "missing"
+        return content_problem(p.read_bytes(), blob)
+
+    def read_checked(self, blob: BlobRow, *, as_stored: bool = False) -> bytes:
+        """A blob's content (as :meth:`read` gives it, or as stored), once it is verified;
+        :class:`DamagedBlob` naming it and the fix when it is not whole."""
+        data = self.read_stored(blob.stored_path)
+        why = content_problem(data, blob)
+        if why is not None:
+            raise DamagedBlob(
+                f"blob {blob.stored_path} in the store at {self.root} is {why}: not handing it "
+                "out. Restore it from a backup (`culvert-vision archive restore`) or import its "
+                "run folder again, then run `culvert-vision archive check`"
+            )
+        return data if as_stored else self.decoded(data, blob.encoding)
+
     def read(self, stored_path: str, encoding: str) -> bytes:
         """A blob's content in its original format: the original bytes for raw and gzip
         blobs; for re-encoded images, a PNG of the identical pixels."""
-        data = self.read_stored(stored_path)
+        return self.decoded(self.read_stored(stored_path), encoding)
+
+    @staticmethod
+    def decoded(data: bytes, encoding: str) -> bytes:
+        """Stored bytes in their original format (see :meth:`read`)."""
         if encoding == "gzip":
             return gzip.decompress(data)
         if encoding in ("webp-lossless", "webp-lossless-u16"):

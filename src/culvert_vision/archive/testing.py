@@ -133,6 +133,17 @@ class TemporaryPostgres:
             raise PostgresUnavailable(f"cannot start a throwaway PostgreSQL: {exc}") from exc
         return f"postgresql+psycopg://postgres@127.0.0.1:{self.port}/postgres"
 
+    def restart(self, mode: str = "immediate") -> None:
+        """Stop the server (``immediate``: as a crash, recovered at start) and start it again
+        on the same port; every open connection is cut."""
+        assert self.root is not None, "start() first"
+        self._run(
+            str(self.bindir / "pg_ctl"),
+            *("-D", str(self.root / "data"), "-m", mode, "-w", "-t", "60"),
+            *("-l", str(self.root / "log")),  # else the server holds our pipe open
+            "restart",
+        )
+
     def stop(self) -> None:
         if self.root is None:
             return
@@ -164,7 +175,7 @@ def temporary_database(server_url: str) -> Iterator[str]:
     from sqlalchemy.engine import make_url
 
     name = "cv_test_" + secrets.token_hex(6)
-    admin = create_engine(server_url, isolation_level="AUTOCOMMIT")
+    admin = create_engine(server_url, isolation_level="AUTOCOMMIT", pool_pre_ping=True)
     quoted = admin.dialect.identifier_preparer.quote(name)  # DDL takes no bound parameters
     try:
         with admin.connect() as c:

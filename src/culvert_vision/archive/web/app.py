@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 from fastapi import Request  # the handlers' annotations resolve from this module's names
 
-from culvert_vision.archive.errors import Conflict, Forbidden, NotFound
+from culvert_vision.archive.errors import Conflict, DamagedBlob, Forbidden, NotFound
 from culvert_vision.archive.services import accounts
 from culvert_vision.archive.services.staging import PushError, Staging
 from culvert_vision.archive.store import BlobStore
@@ -70,9 +70,11 @@ def make_context(archive: Archive, config: WebConfig | None = None) -> WebContex
 
 def add_error_handlers(app: FastAPI, ctx: WebContext) -> None:
     """Our own errors as pages (or JSON for the API), by type only: a missing session goes to
-    sign-in; :class:`NotFound` 404, :class:`Forbidden` 403, :class:`Conflict` 409, a refused
-    push its own status, any other refusal (:class:`ArchiveError`, :class:`UserError`) 422.
-    Anything else is a bug and a 500 (a mistyped dict key is no "not found")."""
+    sign-in; :class:`NotFound` 404, :class:`Forbidden` 403, :class:`Conflict` 409,
+    :class:`DamagedBlob` 500 (the store's fault, named), a refused push its own status, any
+    other refusal (:class:`ArchiveError`, :class:`UserError`) 422. Anything else is a bug and
+    a 500 (a mistyped dict key is no "not found"). A database that went away mid-request
+    (connection dropped, server restarted, a deadlock's victim) is a 503 to send again."""
     from fastapi.responses import RedirectResponse
 
     async def http_error(request: Request, exc: Exception) -> Any:
@@ -88,6 +90,8 @@ def add_error_handlers(app: FastAPI, ctx: WebContext) -> None:
             return 403
         if isinstance(exc, Conflict):
             return 409
+        if isinstance(exc, DamagedBlob):
+            return 500  # the server's store is damaged: no fault of the request
         if isinstance(exc, PushError):
             return exc.status
         return 422  # an ArchiveError, or e.g. a stored run the run folder reader refuses
@@ -95,8 +99,25 @@ def add_error_handlers(app: FastAPI, ctx: WebContext) -> None:
     async def refused(request: Request, exc: Exception) -> Any:
         return ctx.render_error(request, status_of(exc), str(exc))
 
+    async def database_gone(request: Request, exc: Exception) -> Any:
+        # The connection dropped, the server restarted, a deadlock chose this transaction:
+        # it was rolled back, so nothing of the request was kept and it may be sent again.
+        first = str(getattr(exc, "orig", exc)).strip().splitlines()[:1]
+        resp = ctx.render_error(
+            request,
+            503,
+            "the archive's database could not finish this request "
+            f"({first[0] if first else type(exc).__name__}); nothing of it was kept: "
+            "send it again in a moment",
+        )
+        resp.headers["Retry-After"] = "2"
+        return resp
+
+    from sqlalchemy.exc import OperationalError
+
     app.add_exception_handler(HttpError, http_error)
     app.add_exception_handler(UserError, refused)  # ArchiveError and its kinds are UserErrors
+    app.add_exception_handler(OperationalError, database_gone)
 
 
 def add_security_headers(app: FastAPI) -> None:

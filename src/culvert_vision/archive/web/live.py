@@ -66,7 +66,7 @@ def run_folder_of(insp: Inspection, store: BlobStore, workdir: Path) -> RunFolde
     root.mkdir(parents=True, exist_ok=True)
     for f in insp.files:
         if f.path in TEXT_FILES:
-            (root / f.path).write_bytes(store.read(f.blob.stored_path, f.blob.encoding))
+            (root / f.path).write_bytes(store.read_checked(f.blob))
     return read_run(root)
 
 

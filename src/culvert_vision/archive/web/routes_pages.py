@@ -435,9 +435,9 @@ def image(sha256: str, ctx: WebContext = Depends(context)) -> Any:
         if blob is None or not blob.media_type.startswith("image/"):
             raise HttpError(404, "no such image")
         if blob.encoding == "webp-lossless":  # the same pixels, no re-encoding per view
-            data, media = ctx.store.read_stored(blob.stored_path), "image/webp"
+            data, media = ctx.store.read_checked(blob, as_stored=True), "image/webp"
         else:
-            data, media = ctx.store.read(blob.stored_path, blob.encoding), blob.media_type
+            data, media = ctx.store.read_checked(blob), blob.media_type
     return Response(
         data, media_type=media, headers={"Cache-Control": "private, max-age=86400, immutable"}
     )
