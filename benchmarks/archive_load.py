@@ -258,7 +258,7 @@ def reviewer(
             rec.failed(str(exc))
             return
         n = 0
-        while time.monotonic() < deadline:
+        while n == 0 or time.monotonic() < deadline:  # one round at least
             n += 1
             try:
                 client.get("/")

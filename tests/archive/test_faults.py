@@ -9,13 +9,8 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
-import sys
 import threading
-import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
 import httpx
@@ -29,6 +24,7 @@ from culvert_vision.archive.culverts import add_culvert, parse_spec
 from culvert_vision.archive.db import init_archive, open_archive
 from culvert_vision.archive.push import PushFailed, build_manifest, push_run
 from culvert_vision.archive.services.accounts import create_token
+from culvert_vision.archive.testing import archive_server, free_port
 from synthetic_runs import write_synthetic_run
 
 #: kill points per database, seeded so a failure reproduces: 5 in the suite (its time), 10 and
@@ -47,48 +43,11 @@ def run_dirs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
             seed=100 + k,
             n_defects=3,
             length_m=10.0,
-            frame_size=(320, 180),
-            closeup_size=(306, 256),
+            frame_size=(160, 90),
+            closeup_size=(153, 128),
         )
         for k in range(POINTS)
     ]
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-@contextmanager
-def _server(db: str, port: int, *extra: str) -> Iterator[subprocess.Popen[bytes]]:
-    """``archive serve`` in a process of its own, answering; killed (if still alive) after."""
-    cmd = [sys.executable, "-c", "from culvert_vision.cli.main import main; main()"]
-    proc = subprocess.Popen(
-        [*cmd, "archive", "serve", "--db", db, "--port", str(port), *extra],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    try:
-        deadline = time.monotonic() + 60.0
-        while True:
-            try:
-                if httpx.get(f"http://127.0.0.1:{port}/login", timeout=1.0).status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            if proc.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError(f"archive serve did not start (exit {proc.returncode})")
-            time.sleep(0.1)
-        yield proc
-    finally:
-        if proc.poll() is None:
-            proc.terminate()  # uvicorn's supervisor stops its workers on SIGTERM
-            try:
-                proc.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-        proc.wait(timeout=10)
 
 
 class KillAt:
@@ -99,15 +58,23 @@ class KillAt:
         self.proc, self.at, self.delay_s = proc, at, delay_s
         self.n = 0
         self.killed = threading.Event()
+        self.timer: threading.Timer | None = None
 
     def __call__(self, request: httpx.Request) -> None:
         self.n += 1
         if self.killed.is_set():
             return
         if request.url.path.endswith("/commit"):  # the import: kill while it runs
-            threading.Timer(self.delay_s, self._kill).start()
+            self.timer = threading.Timer(self.delay_s, self._kill)
+            self.timer.start()
         elif self.n == self.at:
             self._kill()
+
+    def settle(self) -> bool:
+        """Whether the server was killed, once the import's timer (if any) has fired."""
+        if self.timer is not None:
+            self.timer.join(timeout=10.0)
+        return self.killed.is_set()
 
     def _kill(self) -> None:
         if not self.killed.is_set():
@@ -127,11 +94,11 @@ def test_a_server_killed_at_random_points_of_push_and_import_loses_nothing(
         _, token = create_token(s, "spot-07")
     a.dispose()
     rng = np.random.default_rng(SEED)
-    port = _free_port()
+    port = free_port()
     outcomes: list[str] = []
     n_files = 0
     # One server at a time: the one started after a kill is the next point's victim.
-    server = _server(db_url, port)
+    server = archive_server(db_url, port)
     proc = server.__enter__()
     try:
         for k, run_dir in enumerate(run_dirs):
@@ -140,10 +107,10 @@ def test_a_server_killed_at_random_points_of_push_and_import_loses_nothing(
             # a kill at one of the push's requests (manifest, files, import) or inside the import
             hook = KillAt(proc, int(rng.integers(1, per_run + 3)), float(rng.uniform(0.0, 0.6)))
             outcomes.append(_push_once(run_dir, port, token, hook))
-            hook.killed.wait(timeout=5.0)  # the import's timer may fire after the answer
-            server.__exit__(None, None, None)
-            server = _server(db_url, port)  # started again: the same push runs to its end
-            proc = server.__enter__()
+            if hook.settle():  # started again (else the same server): the push runs to its end
+                server.__exit__(None, None, None)
+                server = archive_server(db_url, port)
+                proc = server.__enter__()
             res = push_run(run_dir, f"http://127.0.0.1:{port}", token, culvert="synthetic")
             assert res.inspection_id is not None
             _assert_whole(db_url, k + 1, n_files)
@@ -198,7 +165,7 @@ def test_two_worker_processes_take_concurrent_pushes_of_one_run_and_of_others(
         )
         _, token = create_token(s, "spot-08")
     a.dispose()
-    port = _free_port()
+    port = free_port()
     pushes = [run_dirs[0], run_dirs[0], run_dirs[1], run_dirs[2]]  # one run twice at once
     results: list[object] = [None] * len(pushes)
 
@@ -208,7 +175,7 @@ def test_two_worker_processes_take_concurrent_pushes_of_one_run_and_of_others(
         except Exception as exc:  # reported below, with the others
             results[k] = exc
 
-    with _server(db_url, port, "--workers", "2") as proc:
+    with archive_server(db_url, port, "--workers", "2") as proc:
         assert len(_children(proc.pid)) >= 2
         threads = [threading.Thread(target=push, args=(k,)) for k in range(len(pushes))]
         for t in threads:
