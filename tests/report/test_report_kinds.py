@@ -2,7 +2,7 @@ from __future__ import annotations
 
 import pytest
 
-from culvert_vision.report.kinds import KIND_KEYWORDS, KINDS, kind_of, kind_of_text
+from culvert_vision.report.kinds import KEYWORD_KINDS, KIND_KEYWORDS, kind_of, kind_of_text
 
 
 @pytest.mark.parametrize(
@@ -42,7 +42,7 @@ def test_kind_of_falls_back_to_later_texts() -> None:
 
 
 def test_every_kind_has_keywords_except_other() -> None:
-    assert set(KIND_KEYWORDS) == set(KINDS) - {"other"}
+    assert set(KIND_KEYWORDS) == set(KEYWORD_KINDS) - {"other"}
     assert all(KIND_KEYWORDS[k] for k in KIND_KEYWORDS)
 
 

@@ -25,6 +25,7 @@ from culvert_vision.condition.states import (
     rating_facts,
     suggest_rating,
 )
+from culvert_vision.core.defects import KIND_NAMES
 
 
 @dataclass(frozen=True)
@@ -156,9 +157,12 @@ def code_finding(
     spec = cfg.kinds.get(kind or "")
     code = cfg.code_for(kind or "", material)
     if spec is None or code is None:
-        return CodedFinding(
-            **base, notes=(f"kind {kind or 'unknown'} is outside the vocabulary: not coded",)
+        why = (
+            f"has no code in condition config {cfg.name}"
+            if kind in KIND_NAMES
+            else "is outside the vocabulary"
         )
+        return CodedFinding(**base, notes=(f"kind {kind or 'unknown'} {why}: not coded",))
     el = cfg.elements.get(material or "")
     pacp, grade = code.pacp, code.grade
     values, bounds = measured_values(m)

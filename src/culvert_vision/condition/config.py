@@ -12,6 +12,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from culvert_vision.config.loader import ConfigError, load_model, packaged_config_path
+from culvert_vision.core.defects import KIND_NAMES
 
 DEFAULT_CONDITION_CONFIG = "aashto-mbei-2019"
 Quantity = Literal["width_mm", "depth_mm", "across_mm"]
@@ -71,6 +72,8 @@ class ThresholdCode(_Strict):
 
 
 class KindSpec(_Strict):
+    """One kind's coding, keyed in :attr:`ConditionConfig.kinds` by its vocabulary name."""
+
     phrase: str
     defects: dict[str, DefectCode] = Field(min_length=1)  # material or "any" -> codes
     state: StateRule | None  # None: O&M only, not counted in element states
@@ -110,6 +113,13 @@ class ConditionConfig(_Strict):
 
     @model_validator(mode="after")
     def _check(self) -> ConditionConfig:
+        unknown = [k for k in self.kinds if k not in KIND_NAMES]
+        if unknown:
+            raise ValueError(
+                f"kinds {', '.join(map(repr, unknown))} are not in the defect vocabulary "
+                f"({', '.join(KIND_NAMES)}); a new kind is added to "
+                "culvert_vision/core/defects.py first"
+            )
         for rules, name in ((self.nbi_rules, "nbi_rules"), (self.nysdot_rules, "nysdot_rules")):
             last = rules[-1].if_
             if last != RuleIf():

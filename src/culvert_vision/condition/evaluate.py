@@ -16,7 +16,7 @@ import numpy as np
 
 from culvert_vision.condition.run import ConditionReport
 from culvert_vision.condition.wallmap import wall_at
-from culvert_vision.core.kinds import WIDTH_KINDS
+from culvert_vision.core.defects import WIDTH_KINDS
 from culvert_vision.errors import UserError
 
 #: Crack widths agree within max(WIDTH_ABS_MM, WIDTH_REL x truth); sizes within SIZE_REL.

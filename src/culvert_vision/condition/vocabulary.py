@@ -1,9 +1,10 @@
-"""The closed defect vocabulary and how a finding's kind is decided.
+"""How a finding's kind in the closed defect vocabulary (``core.defects``) is decided.
 
 A v2 assessment names its kind from :data:`KINDS` and the observations (:data:`OBSERVATIONS`)
 that decide a state. Older runs and free text fall back to the keyword map of
-``report/kinds.py`` (a small set such as "crack", "joint"), refined here by a few words of
-the text ("ice", "offset") into a vocabulary kind."""
+``core/kinds.py`` (a small set such as "crack", "joint"): each keyword kind falls back to the
+vocabulary kind whose row names it, refined here by a few words of the text ("ice",
+"offset")."""
 
 from __future__ import annotations
 
@@ -11,46 +12,14 @@ import re
 from collections.abc import Iterable
 from typing import get_args
 
+from culvert_vision.core.defects import KIND_NAMES, base_kind_of_keyword
 from culvert_vision.core.kinds import Observation
 
-#: The closed vocabulary (the simulator's defect kinds and the rest an inspector codes).
-KINDS: tuple[str, ...] = (
-    "rust_staining",
-    "corrosion_section_loss",
-    "spalling",
-    "exposed_rebar",
-    "cracking",
-    "seepage_wet_staining",
-    "efflorescence",
-    "joint_separation",
-    "joint_offset",
-    "deformation",
-    "mortar_breakdown",
-    "split_stone",
-    "displaced_stone",
-    "abrasion",
-    "settlement",
-    "scour",
-    "impact_damage",
-    "debris_invert",
-    "ice_invert",
-)
+#: The closed vocabulary (``core.defects``, where a kind is added).
+KINDS: tuple[str, ...] = KIND_NAMES
 
 #: What a v2 answer (and a scene's truth) may observe about a defect.
 OBSERVATIONS: tuple[str, ...] = get_args(Observation)
-
-#: Keyword kinds of ``report/kinds.py`` to vocabulary kinds (before refinement by the text).
-_FROM_KEYWORD: dict[str, str] = {
-    "rust": "rust_staining",
-    "corrosion": "corrosion_section_loss",
-    "crack": "cracking",
-    "spall": "spalling",
-    "seepage": "seepage_wet_staining",
-    "efflorescence": "efflorescence",
-    "joint": "joint_separation",
-    "debris": "debris_invert",
-    "deformation": "deformation",
-}
 
 #: Words that refine a keyword kind: (keyword kind, pattern) -> vocabulary kind.
 _REFINE: tuple[tuple[str, str, str], ...] = (
@@ -85,10 +54,10 @@ _OTHER: tuple[tuple[str, str], ...] = (("spalling", r"broken (texture|surface|co
 
 
 def kind_from_text(keyword_kind: str, texts: Iterable[str | None]) -> str | None:
-    """The vocabulary kind of a keyword kind (``report/kinds.py``), refined by the texts;
+    """The vocabulary kind of a keyword kind (``core/kinds.py``), refined by the texts;
     None for "other" text that names nothing coded."""
     low = " ".join(t for t in texts if t).lower()
-    base = _FROM_KEYWORD.get(keyword_kind)
+    base = base_kind_of_keyword(keyword_kind)
     if base is None:
         return next((k for k, pat in _OTHER if re.search(pat, low)), None)
     for kw, pat, kind in _REFINE:

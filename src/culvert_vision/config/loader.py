@@ -77,16 +77,25 @@ def format_validation_error(err: ValidationError, model: type[BaseModel], source
 def read_yaml(path: Path) -> Any:
     """Parse a YAML file; a missing file, a folder, a binary file or a syntax error raises
     :class:`ConfigError` (one line, naming the file and where)."""
+    return parse_yaml(read_yaml_text(path), str(path))
+
+
+def read_yaml_text(path: Path) -> str:
+    """The text of a YAML file (the errors of :func:`read_yaml`, before parsing)."""
     from culvert_vision.config.inputs import read_text
 
-    text = read_text(path, "YAML file", ConfigError, kind="YAML")
+    return read_text(path, "YAML file", ConfigError, kind="YAML")
+
+
+def parse_yaml(text: str, source: str) -> Any:
+    """Parse YAML ``text`` read from ``source``; a syntax error raises :class:`ConfigError`."""
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ConfigError(f"{path}: not valid YAML{where}: {problem}") from None
+        raise ConfigError(f"{source}: not valid YAML{where}: {problem}") from None
 
 
 def validate(data: Any, model: type[M], source: str) -> M:

@@ -1,13 +1,14 @@
-"""Defect kinds for counts by kind: a transparent keyword map over free text.
+"""Keyword kinds for counts by kind: a transparent keyword map over free text.
 
 A VLM names defects in open vocabulary ("orange staining along the seam", "hairline cracking").
-Reports and the evaluation need a small closed set to count by, so the text is mapped to one of
-:data:`KINDS` by the keywords below. The rule is deliberately simple so an inspector can predict
-it: the keyword that occurs *earliest* in the text wins (inspectors and VLMs name the defect
-first and its context after: "rust staining at the joint" is rust, "joint offset with rust" is
-a joint); ties at the same position go to the order of :data:`KINDS`. Text with no keyword is
-``"other"``. Matching is case-insensitive on word starts, so "cracking" and "cracks" match
-"crack" but "racks" does not.
+Reports and the evaluation need a small closed set to count by, so the text is mapped to one
+of :data:`KEYWORD_KINDS` by the keywords below. The rule is deliberately simple so an inspector
+can predict it: the keyword that occurs *earliest* in the text wins (inspectors and VLMs name
+the defect first and its context after: "rust staining at the joint" is rust, "joint offset
+with rust" is a joint); ties at the same position go to the order of :data:`KEYWORD_KINDS`.
+Text with no keyword is ``"other"``. Matching is case-insensitive on word starts, so
+"cracking" and "cracks" match "crack" but "racks" does not. (The defect vocabulary that
+findings are coded in is ``core.defects``; each of its rows names the keyword kind it refines.)
 """
 
 from __future__ import annotations
@@ -15,10 +16,6 @@ from __future__ import annotations
 import re
 from collections.abc import Iterable
 from typing import Literal
-
-#: Scene defect kinds (the simulator's truth, the condition vocabulary's) that have a physical
-#: width: a crack's width, a joint's open gap. One set for the renderer and the evaluation.
-WIDTH_KINDS: frozenset[str] = frozenset({"cracking", "joint_separation", "joint_offset"})
 
 #: What a defect may show beyond its dimensions, deciding its condition state: a scene's truth
 #: and a v2 answer name the same ones (``condition.vocabulary.OBSERVATIONS``).
@@ -36,8 +33,9 @@ Observation = Literal[
     "structural_review",
 ]
 
-#: The closed set of kinds, in tie-break order.
-KINDS: tuple[str, ...] = (
+#: The keyword kinds, in tie-break order: a small set to count free text by (not the defect
+#: vocabulary of ``core.defects``, whose rows name the keyword kind they fall back from).
+KEYWORD_KINDS: tuple[str, ...] = (
     "rust",
     "corrosion",
     "crack",
@@ -86,7 +84,7 @@ KIND_KEYWORDS: dict[str, tuple[str, ...]] = {
 
 _PATTERNS: list[tuple[int, str, re.Pattern[str]]] = [
     (rank, kind, re.compile(r"(?<![a-z])" + re.escape(kw)))
-    for rank, kind in enumerate(KINDS)
+    for rank, kind in enumerate(KEYWORD_KINDS)
     for kw in KIND_KEYWORDS.get(kind, ())
 ]
 

@@ -8,7 +8,7 @@
 - :mod:`~culvert_vision.report.review`: review sheets and the paper's RAR / CC / DDS scores.
 """
 
-from culvert_vision.core.kinds import KINDS, kind_of_text
+from culvert_vision.core.kinds import KEYWORD_KINDS, kind_of_text
 from culvert_vision.report.evaluation import evaluate, evaluate_run
 from culvert_vision.report.findings import (
     Finding,
@@ -22,7 +22,7 @@ from culvert_vision.report.render import write_pdf, write_report
 from culvert_vision.report.review import score_sheets, write_review_sheet
 
 __all__ = [
-    "KINDS",
+    "KEYWORD_KINDS",
     "Finding",
     "FindingsError",
     "FindingsFile",

@@ -24,6 +24,7 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
+from culvert_vision.core.defects import OM_KINDS, WIDTH_KINDS
 from culvert_vision.geometry.wallpatch import WallPatch, patch_overlap
 from culvert_vision.runfolder import POSITIVE_LABELS, read_run
 from culvert_vision.runfolder.changes import CHANGES_JSON, CHANGES_SCHEMA, write_changes
@@ -31,9 +32,6 @@ from culvert_vision.runfolder.changes import CHANGES_JSON, CHANGES_SCHEMA, write
 WIDTH_MIN_MM = 0.2
 LENGTH_MIN_MM = 100.0
 AREA_MIN_REL = 0.25
-WIDTH_KINDS = frozenset({"cracking", "joint_separation", "joint_offset"})
-#: Operation-and-maintenance observations: re-imaged, not measured for change.
-OM_KINDS = frozenset({"debris_invert", "ice_invert"})
 #: The proportional part of each measurement's uncertainty (condition/measure.py's
 #: width_rel_uncertainty, the length's 10 %, size_rel_uncertainty).
 REL_UNC = {"width_mm": 0.15, "length_mm": 0.10, "area_m2": 0.10}

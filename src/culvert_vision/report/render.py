@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from culvert_vision import __version__
+from culvert_vision.core.kinds import KEYWORD_KINDS
 from culvert_vision.report.findings import LABELS, Finding, Summary, write_findings_csv
 from culvert_vision.report.images import (
     CLOSEUP_JPEG_QUALITY,
@@ -36,7 +37,6 @@ from culvert_vision.report.images import (
     label_hex,
     load_rgb,
 )
-from culvert_vision.report.kinds import KINDS
 from culvert_vision.report.templating import badge_class, duration, fmt, make_environment
 from culvert_vision.report.wallmap import MapItem, wall_map_svg
 from culvert_vision.runfolder import (
@@ -385,7 +385,7 @@ def kind_rows(findings: list[Finding]) -> list[tuple[str, int, float]]:
     if not counts:
         return []
     top = max(counts.values())
-    return [(k, counts[k], 120 * counts[k] / top) for k in KINDS if k in counts]
+    return [(k, counts[k], 120 * counts[k] / top) for k in KEYWORD_KINDS if k in counts]
 
 
 def label_rows(findings: list[Finding]) -> list[tuple[str | None, int]]:

@@ -27,9 +27,19 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from culvert_vision.core.defects import INVERT_KINDS, kind_entry
 from culvert_vision.geometry.camera import PinholeCamera
 from culvert_vision.seeding import rng_for
-from culvert_vision.sim.scene import INVERT_KINDS, TWO_PI, Defect, Scene
+from culvert_vision.sim.looks import (
+    INVERT_LOOKS,
+    WALL_LOOKS,
+    Patch,
+    Region,
+    invert_patch,
+    smooth,
+)
+from culvert_vision.sim.looks import crack_coverage as crack_coverage  # its importers'
+from culvert_vision.sim.scene import TWO_PI, Defect, Scene
 from culvert_vision.sim.textures import make_wall_textures
 
 F32 = np.float32
@@ -135,36 +145,10 @@ class _WallPoints:
     f: FArr = field(default_factory=lambda: np.empty(0, np.float32))
 
 
-def crack_coverage(dist: NDArray[Any], width_m: Any, fp: NDArray[Any]) -> FArr:
-    """Fraction (M,) of a pixel of footprint ``fp`` (M,) covered by a crack of full width
-    ``width_m`` whose centreline lies ``dist`` (M,, >= 0) from the pixel's centre: the exact
-    box-filter overlap, so a crack of width w darkens w / fp of a pixel it crosses."""
-    half = F32(0.5) * fp
-    w2 = F32(0.5) * width_m
-    ov = np.minimum(dist + half, w2) - np.maximum(dist - half, -w2)
-    return np.clip(ov / fp, 0, 1).astype(np.float32, copy=False)
-
-
-def _crack_width_m(df: Defect) -> float:
-    return (df.width_mm if df.width_mm is not None else 0.8 * df.severity) / 1000.0
-
-
-def _gap_width_m(df: Defect) -> float:
-    if df.width_mm is not None:
-        return df.width_mm / 1000.0
-    frac = {"joint_offset": 0.3}.get(df.kind, 0.6)
-    return frac * (df.x_max_m - df.x_min_m)
-
-
 def _hash2(a: FArr, b: FArr) -> FArr:
     """Cheap deterministic hash of two integer-valued arrays to [0, 1)."""
     h = np.sin(a * F32(12.9898) + b * F32(78.233)) * F32(43758.5453)
     return (h - np.floor(h)).astype(np.float32, copy=False)
-
-
-def _smooth(e0: Any, e1: Any, x: FArr) -> FArr:
-    t = np.clip((x - F32(e0)) / F32(e1 - e0), 0, 1)
-    return t * t * (F32(3) - F32(2) * t)
 
 
 def _half_vector_cos(pos: FArr, P: FArr, view: FArr, n: FArr) -> tuple[FArr, FArr]:
@@ -200,6 +184,8 @@ class SceneRenderer:
             rng_for(tex_seed, "sim", "textures", scene.name), circ
         )
         self._pixels: dict[PinholeCamera, _Pixels] = {}
+        #: Each defect's look (its painter in sim/looks.py), from the defect vocabulary.
+        self._looks = {d.id: str(kind_entry(d.kind).sim_look) for d in scene.defects}
         self._bounds = np.array([s.x_start_m for s in scene.sections[1:]], dtype=np.float32)
         self._sections = scene.sections
         self._rows = [
@@ -712,7 +698,7 @@ class SceneRenderer:
             wet = np.flatnonzero(w.P[2] < F32(sc.water_z_m + 0.06))
             if wet.size:
                 hgt = (w.P[2, wet] - F32(sc.water_z_m)) * F32(1.0 / 0.06)
-                wt = F32(1.0) - _smooth(0.3, 1.0, hgt + F32(0.25) * (w.edge[wet] - F32(0.5)))
+                wt = F32(1.0) - smooth(0.3, 1.0, hgt + F32(0.25) * (w.edge[wet] - F32(0.5)))
                 f[wet] *= F32(1.0) - F32(0.55) * wt
                 w.spec[wet] = F32(0.25) * wt
 
@@ -748,10 +734,7 @@ class SceneRenderer:
             dsel = dsel[df.contains(x[dsel], ang[dsel])]
             if dsel.size == 0:
                 continue
-            region = self._wall_defect(
-                df, dsel, x, ang, w.s, w.fp, w.edge, w.grain, albedo, w.spec, w.h, w.hx, w.hs,
-                w.rough,
-            )  # fmt: skip
+            region = self._wall_defect(df, dsel, w, albedo)
             ids[dsel[region]] = i + 1
         return ids
 
@@ -761,7 +744,7 @@ class SceneRenderer:
         hx, hs = w.hx, w.hs
         close = np.flatnonzero(w.fp < F32(0.004))
         if close.size:
-            wgt = w.rough[close] * F32(0.004) * _smooth(0.0005, 0.004, F32(0.0045) - w.fp[close])
+            wgt = w.rough[close] * F32(0.004) * smooth(0.0005, 0.004, F32(0.0045) - w.fp[close])
             hx[close] += wgt * w.gx[close]
             hs[close] += wgt * w.gs[close]
         # Perturbed normal n = n_in + hx e_x + hs e_theta.
@@ -826,206 +809,49 @@ class SceneRenderer:
         return rad
 
     def _wall_defect(
-        self,
-        df: Defect,
-        sel: NDArray[np.intp],
-        x: FArr,
-        ang: FArr,
-        s: FArr,
-        fp: FArr,
-        edge_all: FArr,
-        grain_all: FArr,
-        albedo: FArr,
-        spec: FArr,
-        h: FArr,
-        hx: FArr,
-        hs: FArr,
-        rough: FArr,
-    ) -> NDArray[np.bool_]:
-        """Paint one wall defect onto the points ``sel`` inside its extent (in place; albedo is
-        (3, M)). Returns the region (len(sel),) that belongs to the defect (its truth mask)."""
+        self, df: Defect, sel: NDArray[np.intp], w: _WallPoints, albedo: FArr
+    ) -> Region:
+        """Paint one wall defect onto the points ``sel`` inside its extent with its look
+        (``sim/looks.py``; in place, albedo is (3, M)). Returns the region (len(sel),) that
+        belongs to the defect (its truth mask)."""
         Rw = self.scene.radius_m
         half_x = F32(max(0.5 * (df.x_max_m - df.x_min_m), 1e-3))
         half_s = F32(max(0.5 * df.angle_span_rad * Rw, 1e-3))
-        u = (x[sel] - F32(df.x_center_m)) / half_x
-        rel = np.mod(ang[sel] - F32(df.angle_start_rad), F32(TWO_PI))
-        v = (rel * F32(Rw) - half_s) / half_s  # -1 at angle_start, +1 at angle_end
-        edge = edge_all[sel] - F32(0.5)
-        grain = grain_all[sel]
-        fps = fp[sel]
-        sev = F32(0.6 + 0.1 * df.severity)
-        kind = df.kind
-        A = albedo[:, sel]
-
-        def mix(A: FArr, col: Any, amt: FArr) -> FArr:
-            """Blend towards colour ``col`` ((3,) or (3, m)) by ``amt`` (m,)."""
-            colv = np.asarray(col, np.float32)
-            if colv.ndim == 1:
-                colv = colv[:, None]
-            return (A + (colv - A) * amt).astype(np.float32, copy=False)
-
-        def blob(power: float = 2.0, irregular: float = 0.8) -> FArr:
-            r = np.abs(u) ** F32(power) + np.abs(v) ** F32(power)
-            return (F32(1.0) - r + F32(irregular) * edge).astype(np.float32)
-
-        if kind in ("joint_offset", "joint_separation"):
-            # A band across the extent, ragged along its length.
-            shape = F32(1.0) - np.abs(v) ** 8 + F32(0.15) * edge
-            region = shape > 0
-            depth = F32(df.profile_depth_m)
-            # The open gap: full width ``width_mm`` at half darkness, soft edges either side.
-            gw = F32(_gap_width_m(df) / 2)
-            ramp = F32(min(0.1 * float(half_x), 0.25 * float(gw) * 2))
-            adx = np.abs(x[sel] - F32(df.x_center_m))
-            if kind == "joint_offset":
-                ramp = F32(min(0.05 * float(half_x), 0.25 * float(gw) * 2))
-                gap = _smooth(-gw - ramp, -gw + ramp, -adx) * region
-                step = (u > 0) * region
-                h[sel] += -depth * step + depth * F32(1.5) * gap  # older side proud, open gap
-                # Rust bloom on the metal side, mineral crust on the older side, black gap.
-                rust = np.clip(F32(0.6) + edge * 2, 0, 1) * (u < 0) * region * sev
-                crust = np.clip(F32(0.4) + (grain - F32(0.5)) * 2, 0, 1) * (u > 0.35) * region
-                A = mix(A, [0.30, 0.12, 0.04], rust)
-                A = mix(A, [0.6, 0.58, 0.52], crust * F32(0.5))
-                A *= F32(1.0) - F32(0.95) * gap
-                rough[sel[region]] = 0.9
-            else:
-                gap = _smooth(-gw - ramp, -gw + ramp, -adx) * region
-                h[sel] += depth * gap
-                A *= F32(1.0) - F32(0.97) * gap
-                rough[sel[region]] = 0.8
-        elif kind == "deformation":
-            r2 = u * u + v * v
-            prof = np.clip(F32(1.0) - r2, 0, 1) ** 2
-            depth = F32(df.profile_depth_m)
-            h[sel] += depth * prof
-            dprof = -F32(4.0) * np.clip(F32(1.0) - r2, 0, 1)
-            hx[sel] += depth * dprof * u / half_x
-            hs[sel] += depth * dprof * v / half_s
-            region = prof > 0.12
-            crease = np.clip(F32(1.0) - np.abs(prof - F32(0.3)) * F32(8), 0, 1) * F32(0.3)
-            A = mix(A, [0.25, 0.12, 0.05], crease)
-        elif kind == "cracking" and df.pattern == "line":
-            # One crack along the extent's longer side (Defect.line_centre), of known length.
-            along = half_x >= half_s
-            t = (u if along else v) * F32(0.5) + F32(0.5)
-            xc, sc = df.line_centre(t)
-            ds = F32(2 * math.pi * df.LINE_WAVES * df.LINE_AMPLITUDE) * np.cos(
-                F32(2 * math.pi * df.LINE_WAVES) * t
-            )
-            if along:
-                off = rel * F32(Rw) - sc.astype(np.float32)
-                slope = ds * half_s / (F32(2.0) * half_x)
-            else:
-                off = x[sel] - xc.astype(np.float32)
-                slope = ds * half_x / (F32(2.0) * half_s)
-            dist = np.abs(off) / np.sqrt(F32(1.0) + slope * slope)
-            line = crack_coverage(dist, F32(_crack_width_m(df)), fps)
-            A *= F32(1.0) - F32(0.9) * line
-            h[sel] += F32(0.003) * line
-            region = dist < F32(max(3 * _crack_width_m(df), 0.01))
-            rough[sel[region]] = 0.7
-        elif kind == "cracking":
-            shape = blob(2.0, 0.9)
-            region = shape > 0
-            # Long, wandering cracks: the field sampled stretched along the culvert.
-            sx, ss = F32(0.6), F32(1.6)
-            cf, gate, cgx, cgs = self.macro.sample(
-                x[sel] * sx, s[sel] * ss, fps, (2, 3, 5, 6), bilinear_below=1.0
-            )
-            gnorm = np.sqrt((cgx * sx) ** 2 + (cgs * ss) ** 2) + F32(1e-3)
-            dist = (cf - F32(0.5) + F32(0.006) * (grain - F32(0.5))) / gnorm
-            np.abs(dist, out=dist)
-            line = crack_coverage(dist, F32(_crack_width_m(df)), fps)
-            # Only some boundaries have opened, more of them towards the centre of the patch.
-            line *= _smooth(0.3, 0.4, gate + F32(0.35) * shape)
-            line *= _smooth(0.0, 0.2, shape)
-            A *= F32(1.0) - F32(0.9) * line
-            h[sel] += F32(0.003) * line
-            rough[sel[region]] = 0.7
-        else:
-            shape = blob(2.0, 0.9)
-            region = shape > 0
-            a = _smooth(0.0, 0.35, shape)
-            if kind == "rust_staining":
-                (st,) = self.macro.sample(x[sel] * F32(5.0), s[sel] * F32(0.4), fps, (4,))
-                amt = (
-                    a
-                    * np.clip(F32(0.35) + F32(1.3) * (st - F32(0.5)) + F32(0.3) * grain, 0, 1)
-                    * sev
-                )
-                col = np.array([0.36, 0.13, 0.035], np.float32)[:, None] * (
-                    F32(0.7) + F32(0.6) * grain
-                )
-                A = mix(A, col, amt)
-            elif kind == "corrosion_section_loss":
-                col = np.array([0.16, 0.07, 0.03], np.float32)[:, None] * (F32(0.5) + grain)
-                A = mix(A, col, a * sev)
-                hole = (shape > 0.45) & (grain > 0.62)
-                A[:, hole] *= F32(0.05)
-                depth = F32(df.profile_depth_m)
-                h[sel] += depth * a * (F32(0.6) + F32(0.8) * grain)
-                rough[sel[region]] = 1.5
-            elif kind == "spalling":
-                a2 = _smooth(0.0, 0.08, shape)  # a sharp broken edge
-                depth = F32(df.profile_depth_m)
-                h[sel] += depth * a2 * (F32(0.7) + F32(0.6) * grain)
-                col = np.array([0.52, 0.49, 0.44], np.float32)[:, None] * (
-                    F32(0.6) + F32(0.8) * grain
-                )
-                A = mix(A, col, a2)
-                rim = np.clip(F32(1.0) - np.abs(shape - F32(0.04)) * F32(25), 0, 1) * F32(0.6)
-                A *= F32(1.0) - rim
-                rough[sel[region]] = 2.0
-            elif kind == "seepage_wet_staining":
-                (st,) = self.macro.sample(x[sel] * F32(4.0), s[sel] * F32(0.5), fps, (4,))
-                # Dark wet streaks running down the wall from the top of the patch.
-                amt = a * np.clip(F32(0.6) + F32(1.5) * (st - F32(0.5)), 0, 1) * sev
-                A *= F32(1.0) - F32(0.8) * amt
-                A[2] *= F32(1.0) - F32(0.1) * amt
-                spec[sel] = np.maximum(spec[sel], F32(0.35) * amt)
-            elif kind == "efflorescence":
-                amt = a * np.clip(F32(0.3) + F32(1.4) * (grain - F32(0.4)) + edge, 0, 1) * sev
-                A = mix(A, [0.82, 0.82, 0.78], amt)
-                h[sel] -= F32(0.002) * amt
-                rough[sel[region]] = 0.8
-        albedo[:, sel] = A
+        rel = np.mod(w.ang[sel] - F32(df.angle_start_rad), F32(TWO_PI))
+        patch = Patch(
+            df=df,
+            sel=sel,
+            x_all=w.x,
+            s_all=w.s,
+            radius_m=Rw,
+            half_x=half_x,
+            half_s=half_s,
+            u=(w.x[sel] - F32(df.x_center_m)) / half_x,
+            v=(rel * F32(Rw) - half_s) / half_s,  # -1 at angle_start, +1 at angle_end
+            rel=rel,
+            edge=w.edge[sel] - F32(0.5),
+            grain=w.grain[sel],
+            fps=w.fp[sel],
+            sev=F32(0.6 + 0.1 * df.severity),
+            A=albedo[:, sel],
+            h=w.h,
+            hx=w.hx,
+            hs=w.hs,
+            rough=w.rough,
+            spec=w.spec,
+            macro=self.macro,
+        )
+        region = WALL_LOOKS[self._looks[df.id]](patch)
+        albedo[:, sel] = patch.A
         return np.asarray(region, dtype=bool)
 
     def _invert_defect(
         self, df: Defect, p: FArr, ang: FArr, fp: FArr
     ) -> tuple[NDArray[np.bool_], FArr, FArr]:
         """Region (m,), albedo (3, m) and specular weight (m,) of ice or debris on the water at
-        points p (3, m)."""
-        Rw = self.scene.radius_m
-        x = p[0]
-        half_x = F32(max(0.5 * (df.x_max_m - df.x_min_m), 1e-3))
-        half_s = F32(max(0.5 * df.angle_span_rad * Rw, 1e-3))
-        u = (x - F32(df.x_center_m)) / half_x
-        rel = np.mod(ang - F32(df.angle_start_rad), F32(TWO_PI))
-        v = (rel * F32(Rw) - half_s) / half_s
-        m_blot, m_edge, m_crack = self.macro.sample(x, p[1] * F32(3.0), fp, (0, 1, 2))
-        (m_grain,) = self.micro.sample(x, p[1], fp, (0,))
-        shape = F32(1.0) - u * u - v * v + F32(0.9) * (m_edge - F32(0.5))
-        m = x.shape[0]
-        if df.kind == "ice_invert":
-            region = shape > 0
-            # Grey-white, translucent, cracked plates: darker towards the thin edges.
-            tone = (F32(0.55) + F32(0.5) * m_blot) * (F32(0.85) + F32(0.3) * m_grain)
-            tone *= _smooth(0.0, 0.3, shape) * F32(0.6) + F32(0.4)
-            crack = np.abs(m_crack - F32(0.5)) < F32(0.012)
-            tone[crack] *= F32(0.45)
-            alb = np.array([0.42, 0.46, 0.50], np.float32)[:, None] * tone
-            spec = np.full(m, 0.3, np.float32)
-        else:
-            clutter = shape + F32(1.2) * (m_blot - F32(0.5))
-            region = clutter > 0.05
-            # Silt, leaves and twigs: dark, mottled brown-grey.
-            tone = (F32(0.3) + F32(1.2) * m_grain) * (F32(0.6) + F32(0.8) * m_blot)
-            alb = np.array([0.11, 0.09, 0.065], np.float32)[:, None] * tone
-            twig = np.abs(m_crack - F32(0.5)) < F32(0.02)
-            alb[:, twig] = np.array([0.05, 0.035, 0.02], np.float32)[:, None]
-            spec = np.full(m, 0.05, np.float32)
+        points p (3, m), painted with the defect's look (``sim/looks.py``)."""
+        q = invert_patch(df, p, ang, fp, self.scene.radius_m, self.macro, self.micro)
+        region, alb, spec = INVERT_LOOKS[self._looks[df.id]](q)
         return region, alb.astype(np.float32, copy=False), spec
 
     # -- camera --------------------------------------------------------------------------------

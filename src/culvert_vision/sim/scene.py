@@ -19,7 +19,7 @@ import itertools
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import yaml
@@ -27,52 +27,31 @@ from numpy.typing import ArrayLike, NDArray
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from culvert_vision.config.loader import ConfigError, load_model, packaged_config_path, validate
-from culvert_vision.core.kinds import WIDTH_KINDS, Observation
+from culvert_vision.core.defects import INVERT_KINDS as INVERT_KINDS  # the sim's importers'
+from culvert_vision.core.defects import SIM_KINDS, VOCABULARY, WIDTH_KINDS
+from culvert_vision.core.kinds import Observation
 from culvert_vision.geometry.culvert import CulvertCircle, format_clock
 from culvert_vision.seeding import rng_for
 from culvert_vision.sim.aging import ProgressionConfig
 
 TWO_PI = 2.0 * math.pi
 
-DefectKind = Literal[
-    "rust_staining",
-    "corrosion_section_loss",
-    "spalling",
-    "cracking",
-    "seepage_wet_staining",
-    "efflorescence",
-    "joint_separation",
-    "joint_offset",
-    "debris_invert",
-    "ice_invert",
-    "deformation",
-]
-DEFECT_KINDS: tuple[str, ...] = DefectKind.__args__  # type: ignore[attr-defined]
-
-#: Kinds that lie on the invert: on the water surface when there is standing water.
-INVERT_KINDS: frozenset[str] = frozenset({"debris_invert", "ice_invert"})
+#: The kinds a scene may hold: the vocabulary's rows with a simulator look (``core.defects``).
+if TYPE_CHECKING:
+    DefectKind = str
+else:
+    DefectKind = Literal[SIM_KINDS]
+DEFECT_KINDS: tuple[str, ...] = SIM_KINDS
 
 #: How an inspector (and the sim-oracle) names each kind, first words of a rationale.
-KIND_PHRASES: dict[str, str] = {
-    "rust_staining": "rust staining",
-    "corrosion_section_loss": "corrosion with section loss",
-    "spalling": "spalling",
-    "cracking": "cracking",
-    "seepage_wet_staining": "seepage with dark wet staining",
-    "efflorescence": "efflorescence (white mineral deposits)",
-    "joint_separation": "joint separation",
-    "joint_offset": "joint offset",
-    "debris_invert": "debris on the invert",
-    "ice_invert": "ice on the invert",
-    "deformation": "deformation of the barrel",
-}
+KIND_PHRASES: dict[str, str] = {k.name: k.phrase for k in VOCABULARY if k.sim_look}
 
 Material = Literal["corrugated_metal", "concrete", "stone_masonry"]
 ProfileShape = Literal["dome", "flat", "rough", "step", "groove"]
 
 #: Depth profile a kind gets when the file gives none (positive depth: material lost, the
 #: surface recedes away from the axis; negative: it protrudes into the culvert).
-#: Kinds of joints (those drawn with a physical width are core.kinds.WIDTH_KINDS).
+#: Kinds of joints (those drawn with a physical width are core.defects.WIDTH_KINDS).
 JOINT_KINDS: frozenset[str] = frozenset({"joint_separation", "joint_offset"})
 #: Full width of a joint's open gap as a fraction of the joint's axial extent (the look the
 #: scenes were drawn with before widths were physical).

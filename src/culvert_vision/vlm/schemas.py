@@ -9,10 +9,12 @@ code by the parser instead, where a violation becomes a recorded repair, not a l
 from __future__ import annotations
 
 import copy
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from pydantic import BaseModel, ConfigDict
 
+from culvert_vision.core.defects import ANSWER_KINDS
+from culvert_vision.core.kinds import Observation
 from culvert_vision.core.ports import AssessmentLabel
 
 
@@ -55,19 +57,14 @@ class AssessmentAnswer(_Strict):
     description: str
 
 
-#: The closed defect vocabulary and the state-deciding observations of the v2 prompts (kept
-#: equal to ``culvert_vision.condition.vocabulary``; a test checks it).
-DefectKindV2 = Literal[
-    "rust_staining", "corrosion_section_loss", "spalling", "exposed_rebar", "cracking",
-    "seepage_wet_staining", "efflorescence", "joint_separation", "joint_offset", "deformation",
-    "mortar_breakdown", "split_stone", "displaced_stone", "abrasion", "settlement", "scour",
-    "impact_damage", "debris_invert", "ice_invert", "other",
-]  # fmt: skip
-ObservationV2 = Literal[
-    "rebar_visible", "rebar_section_loss", "active_water", "section_loss", "perforation",
-    "heavy_build_up", "rust_in_deposit", "displaced_stone", "missing_stone", "soil_visible",
-    "structural_review",
-]  # fmt: skip
+#: The v2 answers' ``kind``: the defect vocabulary of ``core.defects`` and "other", built from
+#: that table (mypy sees a str; pydantic and the strict schema see the enum); the observations
+#: that decide a state are ``core.kinds.Observation``.
+if TYPE_CHECKING:
+    DefectKindV2 = str
+else:
+    DefectKindV2 = Literal[ANSWER_KINDS]
+ObservationV2 = Observation
 
 
 class RoiAnswerV2(_Strict):

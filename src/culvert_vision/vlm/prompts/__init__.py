@@ -6,6 +6,11 @@ Shipped: ``proposal-paper`` (the paper's contract: JSON array, boxes 0-100), ``p
 (``proposal-v2``, ``assessment-v2``) whose answers also name the defect kind from the closed
 vocabulary and the observations that decide a condition state. A path to a YAML
 file of the same shape works wherever a name does.
+
+A line holding ``{{defect_kinds}}`` gets the answer enum of the defect vocabulary
+(``core.defects``) in its place when the file is loaded, wrapped like the rest of the file, so
+a kind added to the vocabulary reaches every prompt. The hash is of the text so filled: with
+the vocabulary unchanged it is the hash of the file as it was written out by hand before.
 """
 
 from __future__ import annotations
@@ -19,7 +24,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict
 
-from culvert_vision.config.loader import ConfigError, load_model, validate
+from culvert_vision.config.loader import ConfigError, parse_yaml, read_yaml_text, validate
+from culvert_vision.core.defects import kind_enum_text
 
 PromptKind = Literal["proposal", "assessment"]
 DEFAULT_PROPOSAL_PROMPT = "proposal-v1"
@@ -78,13 +84,31 @@ def list_prompts() -> list[str]:
     )
 
 
+KIND_TOKEN = "{{defect_kinds}}"
+
+
+def fill_kinds(text: str) -> str:
+    """``text`` with each line's ``{{defect_kinds}}`` replaced by the vocabulary's answer enum
+    (the text before the token starts the first line, the text after it ends the last)."""
+    if KIND_TOKEN not in text:
+        return text
+    lines = []
+    for line in text.split("\n"):
+        if KIND_TOKEN in line:
+            before, after = line.split(KIND_TOKEN, 1)
+            line = kind_enum_text(before, after)
+        lines.append(line)
+    return "\n".join(lines)
+
+
 def load_prompt(name_or_path: str | Path, kind: PromptKind | None = None) -> Prompt:
     """A shipped prompt by name, or a prompt file by path. Raises :class:`ConfigError` naming
     the shipped prompts when the name is unknown, or when ``kind`` does not match."""
     p = Path(name_or_path)
     if p.suffix in (".yaml", ".yml") and p.exists():
-        spec = load_model(p, PromptFile)
-        text = p.read_text(encoding="utf-8")
+        spec = validate(parse_yaml(fill_kinds(read_yaml_text(p)), str(p)), PromptFile, str(p))
+        # hashed as read before the token existed (universal newlines, a BOM kept)
+        text = fill_kinds(p.read_text(encoding="utf-8"))
         source = str(p)
     else:
         res = _packaged() / f"{name_or_path}.yaml"
@@ -93,11 +117,9 @@ def load_prompt(name_or_path: str | Path, kind: PromptKind | None = None) -> Pro
                 f"unknown prompt '{name_or_path}'; shipped prompts: {', '.join(list_prompts())} "
                 "(or give the path of a .yaml prompt file)"
             )
-        import yaml
-
-        text = res.read_text(encoding="utf-8")
-        spec = validate(yaml.safe_load(text), PromptFile, f"prompt {name_or_path}")
+        text = fill_kinds(res.read_text(encoding="utf-8"))
         source = f"culvert_vision/vlm/prompts/{name_or_path}.yaml"
+        spec = validate(parse_yaml(text, source), PromptFile, f"prompt {name_or_path}")
     if kind is not None and spec.kind != kind:
         raise ConfigError(
             f"prompt '{spec.name}' is a {spec.kind} prompt; a {kind} prompt is needed here"

@@ -21,10 +21,7 @@ user: |
    "label": exactly one of "Confirmed", "Partially Confirmed", "Not Confirmed",
    "description": one line describing the defect you see (type, extent, severity), or why the
    hypothesis is not confirmed,
-   "kind": exactly one of "rust_staining", "corrosion_section_loss", "spalling",
-   "exposed_rebar", "cracking", "seepage_wet_staining", "efflorescence", "joint_separation",
-   "joint_offset", "deformation", "mortar_breakdown", "split_stone", "displaced_stone",
-   "abrasion", "settlement", "scour", "impact_damage", "debris_invert", "ice_invert", "other",
+   "kind": exactly one of {{defect_kinds}},
    "observations": a list, possibly empty, of those you can see: "rebar_visible" (reinforcing
    steel exposed), "rebar_section_loss" (exposed steel visibly thinned), "active_water" (water
    running or dripping now, not just a stain), "section_loss" (metal visibly thinned or

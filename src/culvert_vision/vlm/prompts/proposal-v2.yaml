@@ -22,8 +22,5 @@ user: |
    "confidence": your confidence from 0.00 to 1.00 that there is a defect in this region,
    "bbox": [x_min, y_min, x_max, y_max] normalised to 0-1 by the image's width and height,
    (0, 0) at the top-left,
-   "kind": exactly one of "rust_staining", "corrosion_section_loss", "spalling",
-   "exposed_rebar", "cracking", "seepage_wet_staining", "efflorescence", "joint_separation",
-   "joint_offset", "deformation", "mortar_breakdown", "split_stone", "displaced_stone",
-   "abrasion", "settlement", "scour", "impact_damage", "debris_invert", "ice_invert", "other"}
+   "kind": exactly one of {{defect_kinds}}}
   The follow-up probabilities must sum to exactly 1.00 over the image.
