@@ -31,6 +31,7 @@ PARAMS = {
     "sha256": "0" * 64,
     "push_id": "0" * 64,
     "path": "findings.json",
+    "name": "swagger-ui.css",
 }
 CHANGES = {"POST", "PUT", "PATCH", "DELETE"}
 
@@ -175,6 +176,23 @@ def test_the_api_docs_render_for_a_signed_in_user_only(app: Any) -> None:
     assert "/api/openapi.json" in page.text
     policy = page.headers["Content-Security-Policy"]
     assert "'sha256-" in policy and "unsafe-inline" not in policy.split("style-src")[0]
+    # offline: the page, its policy and what it loads name no other host; the archive serves
+    # Swagger UI's files itself, to signed-in users
+    assert not re.search(r"(https?:)?//[\w.-]+\.\w", page.text + policy), page.text
+    loaded = re.findall(r'(?:src|href)="([^"]+)"', page.text)
+    assert {"/api/docs/assets/swagger-ui-bundle.js", "/api/docs/assets/swagger-ui.css"} <= set(
+        loaded
+    )
+    for url in loaded:
+        if url.startswith("data:"):
+            continue
+        got = c.get(url)
+        assert got.status_code == 200 and len(got.content) > 10_000, url
+        assert "http" not in got.headers["content-type"]
+    assert "SwaggerUIBundle" in c.get("/api/docs/assets/swagger-ui-bundle.js").text
+    assert client_for(app).get("/api/docs/assets/swagger-ui.css").status_code == 401
+    assert c.get("/api/docs/assets/index.html").status_code == 404
+    assert c.get("/api/docs/assets/..%2Fcore.py").status_code == 404
     spec = c.get("/api/openapi.json").json()
     assert spec["info"]["title"] == "culvert-vision archive"
     assert {"/api/reviews", "/api/admin/users", "/api/push"} <= set(spec["paths"])

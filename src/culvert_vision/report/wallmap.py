@@ -47,6 +47,52 @@ def _u(angle: float) -> float:
     return (angle - math.pi) % TWO_PI
 
 
+@dataclass(frozen=True)
+class _Page:
+    """Where the unrolled wall lies on the page: ``px_m`` pixels a metre along x, the wall's
+    box (``left``, ``top``, ``W``, ``H``) and the whole view (``vw``, ``vh``)."""
+
+    L: float
+    px_m: float
+    left: float = 56.0
+    top: float = 18.0
+    right: float = 16.0
+    bottom: float = 40.0
+    H: float = 260.0
+    min_px_m: float = 12.0  # below this the map scrolls sideways instead of shrinking further
+
+    @property
+    def W(self) -> float:
+        return self.L * self.px_m
+
+    @property
+    def vw(self) -> float:
+        return self.left + self.W + self.right
+
+    @property
+    def vh(self) -> float:
+        return self.top + self.H + self.bottom
+
+    def X(self, x: float) -> float:
+        return self.left + x * self.px_m
+
+    def Y(self, u: float) -> float:
+        return self.top + u / TWO_PI * self.H
+
+    def rects(self, it: MapItem) -> list[tuple[float, float, float, float]]:
+        """(x, y, width, height) of the item's patch, two where it crosses the invert."""
+        width = min(max(it.a_end - it.a_start, 0.0), TWO_PI)
+        u0 = _u(it.a_start)
+        spans = [(u0, min(u0 + width, TWO_PI))]
+        if u0 + width > TWO_PI:  # split where the map is cut (the invert)
+            spans.append((0.0, u0 + width - TWO_PI))
+        x0, x1 = self.X(it.x_min), self.X(it.x_max)
+        if x1 - x0 < 5:  # keep small patches visible
+            c = 0.5 * (x0 + x1)
+            x0, x1 = c - 2.5, c + 2.5
+        return [(x0, self.Y(a), x1 - x0, max(self.Y(b) - self.Y(a), 3.0)) for a, b in spans]
+
+
 def wall_map_svg(
     items: Sequence[MapItem],
     length_m: float,
@@ -57,33 +103,34 @@ def wall_map_svg(
     """SVG text of the unrolled wall, ``shades`` (the coverage map) under the findings. Every
     text is escaped; hrefs must be '#anchor' links."""
     L = max(float(length_m), 1.0)
-    px_m = min(max(1000.0 / L, 18.0), 120.0)
-    min_px_m = 12.0  # below this the map scrolls sideways instead of shrinking further
-    left, top, right, bottom = 56.0, 18.0, 16.0, 40.0
-    W, H = L * px_m, 260.0
-    vw, vh = left + W + right, top + H + bottom
-
-    def X(x: float) -> float:
-        return left + x * px_m
-
-    def Y(u: float) -> float:
-        return top + u / TWO_PI * H
-
+    pg = _Page(L=L, px_m=min(max(1000.0 / L, 18.0), 120.0))
     out: list[str] = [
-        f'<svg class="wallmap" xmlns="http://www.w3.org/2000/svg" viewBox="0 0 {vw:.0f} {vh:.0f}" '
-        f'style="min-width:{left + right + L * min_px_m:.0f}px" role="img" '
+        f'<svg class="wallmap" xmlns="http://www.w3.org/2000/svg" '
+        f'viewBox="0 0 {pg.vw:.0f} {pg.vh:.0f}" '
+        f'style="min-width:{pg.left + pg.right + L * pg.min_px_m:.0f}px" role="img" '
         'aria-label="Unrolled map of the culvert wall">',
-        f'<rect x="{left}" y="{top}" width="{W:.1f}" height="{H:.1f}" class="wall"/>',
+        f'<rect x="{pg.left}" y="{pg.top}" width="{pg.W:.1f}" height="{pg.H:.1f}" class="wall"/>',
     ]
     for sh in shades:
         y0, y1 = sorted((_u(sh.a_start), _u(sh.a_start) + (sh.a_end - sh.a_start)))
         out.append(
-            f'<rect x="{X(sh.x_min):.1f}" y="{Y(y0):.1f}" width="{X(sh.x_max) - X(sh.x_min):.1f}" '
-            f'height="{Y(y1) - Y(y0):.1f}" fill="{escape(sh.fill)}" class="cov"/>'
+            f'<rect x="{pg.X(sh.x_min):.1f}" y="{pg.Y(y0):.1f}" '
+            f'width="{pg.X(sh.x_max) - pg.X(sh.x_min):.1f}" '
+            f'height="{pg.Y(y1) - pg.Y(y0):.1f}" fill="{escape(sh.fill)}" class="cov"/>'
         )
-    # Bands: invert (water) near the edges, crown in the middle; hour lines every 3 h.
+    out += _hours(pg)
+    out += _distances(pg, waypoints_x)
+    out += _truth(pg, [i for i in items if i.truth])
+    out += _findings(pg, [i for i in items if not i.truth])
+    out.append("</svg>")
+    return "\n".join(out)
+
+
+def _hours(pg: _Page) -> list[str]:
+    """Bands: invert (water) near the edges, crown in the middle; hour lines every 3 h."""
+    left, top, W, H = pg.left, pg.top, pg.W, pg.H
     band = H / 12.0
-    out.append(f'<rect x="{left}" y="{top}" width="{W:.1f}" height="{band:.1f}" class="invert"/>')
+    out = [f'<rect x="{left}" y="{top}" width="{W:.1f}" height="{band:.1f}" class="invert"/>']
     out.append(
         f'<rect x="{left}" y="{top + H - band:.1f}" width="{W:.1f}" height="{band:.1f}" '
         'class="invert"/>'
@@ -91,7 +138,7 @@ def wall_map_svg(
     for k, (hour, side) in enumerate(
         ((6, "invert"), (9, "left"), (12, "crown"), (3, "right"), (6, "invert"))
     ):
-        y = Y(k * math.pi / 2)
+        y = pg.Y(k * math.pi / 2)
         out.append(
             f'<line x1="{left}" y1="{y:.1f}" x2="{left + W:.1f}" y2="{y:.1f}" class="hour"/>'
         )
@@ -100,7 +147,13 @@ def wall_map_svg(
         )
         if 0 < k < 4:
             out.append(f'<text x="{left + 4}" y="{y - 3:.1f}" class="side">{side}</text>')
-    # x ticks
+    return out
+
+
+def _distances(pg: _Page, waypoints_x: Sequence[float]) -> list[str]:
+    """The x axis (ticks, labels, its title) and the waypoints' lines."""
+    L, top, H, X = pg.L, pg.top, pg.H, pg.X
+    out = []
     step = next(s for s in (1, 2, 5, 10, 20, 50, 100) if L / s <= 14)
     x = 0.0
     while x <= L + 1e-9:
@@ -114,8 +167,8 @@ def wall_map_svg(
         )
         x += step
     out.append(
-        f'<text x="{left + W / 2:.1f}" y="{vh - 4:.1f}" class="axis" text-anchor="middle">'
-        "distance from the portal, x (m)</text>"
+        f'<text x="{pg.left + pg.W / 2:.1f}" y="{pg.vh - 4:.1f}" class="axis" '
+        'text-anchor="middle">distance from the portal, x (m)</text>'
     )
     for wx in waypoints_x:
         if 0 <= wx <= L:
@@ -123,61 +176,55 @@ def wall_map_svg(
                 f'<line x1="{X(wx):.1f}" y1="{top}" x2="{X(wx):.1f}" '
                 f'y2="{top + H:.1f}" class="wp"/>'
             )
+    return out
 
-    def rects(it: MapItem) -> list[tuple[float, float, float, float]]:
-        width = min(max(it.a_end - it.a_start, 0.0), TWO_PI)
-        u0 = _u(it.a_start)
-        spans = [(u0, min(u0 + width, TWO_PI))]
-        if u0 + width > TWO_PI:  # split where the map is cut (the invert)
-            spans.append((0.0, u0 + width - TWO_PI))
-        x0, x1 = X(it.x_min), X(it.x_max)
-        if x1 - x0 < 5:  # keep small patches visible
-            c = 0.5 * (x0 + x1)
-            x0, x1 = c - 2.5, c + 2.5
-        return [(x0, Y(a), x1 - x0, max(Y(b) - Y(a), 3.0)) for a, b in spans]
 
-    for it in [i for i in items if i.truth]:
-        for rx, ry, rw, rh in rects(it):
-            out.append(
-                f'<rect x="{rx:.1f}" y="{ry:.1f}" width="{rw:.1f}" height="{rh:.1f}" class="truth">'
-                f"<title>{escape(it.title)}</title></rect>"
-            )
-    rois = [i for i in items if not i.truth]
+def _truth(pg: _Page, truth: Sequence[MapItem]) -> list[str]:
+    return [
+        f'<rect x="{rx:.1f}" y="{ry:.1f}" width="{rw:.1f}" height="{rh:.1f}" class="truth">'
+        f"<title>{escape(it.title)}</title></rect>"
+        for it in truth
+        for rx, ry, rw, rh in pg.rects(it)
+    ]
 
-    def link(it: MapItem, body: str) -> str:
-        body = f"<title>{escape(it.title)}</title>" + body
-        if it.href:
-            return f'<a href="{escape(it.href)}" class="maplink">{body}</a>'
-        return f"<g>{body}</g>"
 
-    # Patches largest first so small ones stay on top; then every pin above every patch.
+def _link(it: MapItem, body: str) -> str:
+    body = f"<title>{escape(it.title)}</title>" + body
+    if it.href:
+        return f'<a href="{escape(it.href)}" class="maplink">{body}</a>'
+    return f"<g>{body}</g>"
+
+
+def _findings(pg: _Page, rois: Sequence[MapItem]) -> list[str]:
+    """Patches largest first so small ones stay on top; then every pin above every patch."""
+
     def area(it: MapItem) -> float:
         return (it.x_max - it.x_min) * (it.a_end - it.a_start)
 
+    out = []
     for it in sorted(rois, key=area, reverse=True):
         col = label_hex(it.label)
         big = " big" if it.x_max - it.x_min > 3.0 else ""  # metres: no ROI is that long
         out.append(
-            link(
+            _link(
                 it,
                 "".join(
                     f'<rect x="{rx:.1f}" y="{ry:.1f}" width="{rw:.1f}" height="{rh:.1f}" '
                     f'class="roi{big}" fill="{col}" stroke="{col}"/>'
-                    for rx, ry, rw, rh in rects(it)
+                    for rx, ry, rw, rh in pg.rects(it)
                 ),
             )
         )
     for it in rois:
         col = label_hex(it.label)
-        cx = 0.5 * (X(it.x_min) + X(it.x_max))
-        cy = Y(_u(0.5 * (it.a_start + it.a_end)))
+        cx = 0.5 * (pg.X(it.x_min) + pg.X(it.x_max))
+        cy = pg.Y(_u(0.5 * (it.a_start + it.a_end)))
         out.append(
-            link(
+            _link(
                 it,
                 f'<circle cx="{cx:.1f}" cy="{cy:.1f}" r="9" class="pin" fill="{col}"/>'
                 f'<text x="{cx:.1f}" y="{cy + 3.5:.1f}" class="pintext" text-anchor="middle">'
                 f"{escape(it.number)}</text>",
             )
         )
-    out.append("</svg>")
-    return "\n".join(out)
+    return out

@@ -370,22 +370,7 @@ class SceneRenderer:
             ir, trw, pr, dr = ir[w_in], trw[w_in], pr[:, w_in], dr[:, w_in]
         lw = ray_len[ir]
         fp_w = trw * lw / focal
-        r1, r2 = self.macro.sample(pr[0] * F32(3.0), pr[1] * F32(3.0), fp_w, (1, 4))
-        rip = F32(sc.config.water.ripple * 4.0)
-        nw = np.empty_like(pr)
-        nw[0] = (r1 - F32(0.5)) * rip
-        nw[1] = (r2 - F32(0.5)) * rip
-        nw[2] = 1.0
-        nw /= np.sqrt(nw[0] * nw[0] + nw[1] * nw[1] + F32(1.0))
-        dn = dr / lw
-        dot = dn[0] * nw[0] + dn[1] * nw[1] + dn[2] * nw[2]
-        rr = dn - (F32(2.0) * dot) * nw
-        np.abs(rr[2], out=rr[2])
-        cos_w = np.clip(-dot, 0, 1)
-        fresnel = F32(1.0) - cos_w
-        fresnel *= fresnel * fresnel * fresnel * fresnel
-        fresnel *= F32(0.65)
-        fresnel += F32(0.3 + 0.65 * 0.02)
+        nw, dn, rr, fresnel = self._water_surface(pr, dr, lw, fp_w)
         t_ref = self._hit_cylinder(pr[1], pr[2], rr[1], rr[2], F32(sc.radius_m))
         p_ref = rr * t_ref
         p_ref += pr
@@ -423,6 +408,53 @@ class SceneRenderer:
         rad_water += self._glints(pr, dn, nw, light)
         surface[ir] = SURF_WATER
         # Defects floating on (or standing out of) the water: ice, debris.
+        self._invert_defects(pr, fp_w, ir, trw, refl, rad_water, light, mask, surface, depth_true)
+        radiance[:, ir] = rad_water
+        if out_idx.size:
+            radiance[:, out_idx] = self._outside_radiance()[:, None]
+
+    def _water_surface(
+        self, pr: FArr, dr: FArr, lw: FArr, fp_w: FArr
+    ) -> tuple[FArr, FArr, FArr, FArr]:
+        """At the water points ``pr`` (3, m) hit by rays ``dr`` (3, m) of lengths ``lw`` (m,):
+        the rippled normal ``nw``, the unit rays ``dn``, the mirrored rays ``rr`` (all (3, m))
+        and the Fresnel weight of the reflection (m,)."""
+        r1, r2 = self.macro.sample(pr[0] * F32(3.0), pr[1] * F32(3.0), fp_w, (1, 4))
+        rip = F32(self.scene.config.water.ripple * 4.0)
+        nw = np.empty_like(pr)
+        nw[0] = (r1 - F32(0.5)) * rip
+        nw[1] = (r2 - F32(0.5)) * rip
+        nw[2] = 1.0
+        nw /= np.sqrt(nw[0] * nw[0] + nw[1] * nw[1] + F32(1.0))
+        dn = dr / lw
+        dot = dn[0] * nw[0] + dn[1] * nw[1] + dn[2] * nw[2]
+        rr = dn - (F32(2.0) * dot) * nw
+        np.abs(rr[2], out=rr[2])
+        cos_w = np.clip(-dot, 0, 1)
+        fresnel = F32(1.0) - cos_w
+        fresnel *= fresnel * fresnel * fresnel * fresnel
+        fresnel *= F32(0.65)
+        fresnel += F32(0.3 + 0.65 * 0.02)
+        return nw, dn, rr, fresnel
+
+    def _invert_defects(
+        self,
+        pr: FArr,
+        fp_w: FArr,
+        ir: NDArray[np.intp],
+        trw: FArr,
+        refl: FArr,
+        rad_water: FArr,
+        light: list[tuple[FArr, FArr, float, float]],
+        mask: NDArray[np.int16],
+        surface: NDArray[np.uint8],
+        depth_true: FArr,
+    ) -> None:
+        """Paint the invert defects onto the water points ``pr`` (3, m) (rays ``ir``, at
+        distances ``trw``): their radiance into ``rad_water`` (3, m), over the reflection
+        ``refl``, and their ids, surface code and depth into the output views."""
+        sc = self.scene
+        up = np.array([0, 0, 1], dtype=np.float32)
         inv = [(i, df) for i, df in enumerate(sc.defects) if df.kind in INVERT_KINDS]
         if inv and ir.size:
             xw = pr[0]
@@ -445,9 +477,6 @@ class SceneRenderer:
                 mask[ir[sub]] = i + 1
                 surface[ir[sub]] = SURF_INVERT_DEFECT
                 depth_true[ir[sub]] = trw[sub] - F32(0.01)
-        radiance[:, ir] = rad_water
-        if out_idx.size:
-            radiance[:, out_idx] = self._outside_radiance()[:, None]
 
     # -- light ---------------------------------------------------------------------------------
     def _lights(
