@@ -4,6 +4,7 @@ function that runs several stages is split into named ones. Generated migrations
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "culvert_vision"
@@ -47,10 +48,15 @@ def long_functions(root: Path, limit: int = MAX_LINES) -> list[tuple[str, str, i
     return found
 
 
+@functools.cache
+def _src_long() -> list[tuple[str, str, int, int]]:
+    return long_functions(SRC)
+
+
 def test_no_function_is_over_120_lines() -> None:
     long = [
         f"{rel}:{line} {name} is {n} lines"
-        for rel, name, line, n in long_functions(SRC)
+        for rel, name, line, n in _src_long()
         if not rel.startswith(GENERATED) and (rel, name) not in PENDING
     ]
     assert not long, "split into named stages: " + "; ".join(long)
@@ -58,7 +64,7 @@ def test_no_function_is_over_120_lines() -> None:
 
 def test_the_pending_entries_are_still_long() -> None:
     """An entry whose function was split (or moved) is removed from PENDING."""
-    long = {(rel, name) for rel, name, _, _ in long_functions(SRC)}
+    long = {(rel, name) for rel, name, _, _ in _src_long()}
     stale = sorted(PENDING - long)
     assert not stale, f"remove from PENDING, no longer over {MAX_LINES} lines: {stale}"
 
