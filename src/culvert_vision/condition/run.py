@@ -3,7 +3,7 @@ culvert fits of the journal and the culvert's description (sections, site), meas
 confirmed finding on its best close-up, codes it and summarises the culvert.
 
 Works on run folders of any age: findings without v2 fields take their kind from the keyword
-map of ``report/kinds.py``; a run without fits in its journal measures on the culvert of its
+map of ``core/kinds.py``; a run without fits in its journal measures on the culvert of its
 description (noted)."""
 
 from __future__ import annotations

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from culvert_vision.core.defects import INVERT_KINDS
 from culvert_vision.geometry.camera import PinholeCamera
 from culvert_vision.geometry.culvert import CulvertCircle, wall_point
 from culvert_vision.geometry.rig import Rig
@@ -140,7 +141,7 @@ def _scene_defects(cfg: StudyConfig, diameter_m: float, seed: int) -> list[Any]:
         diameter_m=diameter_m,
         water_depth_m=cfg.water_depth_m,
     )
-    return [d for d in sc.defects if d.kind not in ("debris_invert", "ice_invert")]
+    return [d for d in sc.defects if d.kind not in INVERT_KINDS]
 
 
 def _defect_target(df: Any, circle: CulvertCircle, n: int = 5) -> RoiTarget:
