@@ -16,6 +16,7 @@ from culvert_vision.condition.coding import CodedFinding
 from culvert_vision.condition.run import ConditionReport
 from culvert_vision.condition.states import M_PER_FT
 from culvert_vision.errors import UserError
+from culvert_vision.runfolder.codec import csv_number
 from culvert_vision.runfolder.layout import (
     CONDITION_ELEMENTS_CSV,
     CONDITION_FILES,
@@ -68,7 +69,7 @@ ELEMENT_COLUMNS: tuple[str, ...] = (
 
 
 def _n(v: float | None, nd: int = 3) -> str:
-    return "" if v is None or not math.isfinite(v) else f"{round(v, nd):g}"
+    return csv_number(v, nd)
 
 
 def pacp_row(c: CodedFinding | None) -> dict[str, str]:

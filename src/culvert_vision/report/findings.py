@@ -14,6 +14,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from culvert_vision.runfolder.atomic import atomic_write_bytes
+from culvert_vision.runfolder.codec import csv_number
 from culvert_vision.runfolder.findings import (
     LABELS,
     SCHEMA_ID,
@@ -73,7 +74,7 @@ CSV_COLUMNS: tuple[str, ...] = (
 
 
 def _num(v: float | None, nd: int = 4) -> str:
-    return "" if v is None or not math.isfinite(v) else f"{round(v, nd):g}"
+    return csv_number(v, nd)
 
 
 def finding_row(f: Finding) -> dict[str, str]:

@@ -83,3 +83,9 @@ def decode(tp: Any, data: Any) -> Any:
             raise TypeError(f"expected true/false, got {data!r}")
         return data
     return data
+
+
+def csv_number(v: float | None, nd: int) -> str:
+    """A number as a CSV cell of the run folder's exports: rounded to ``nd`` decimals, without
+    trailing zeros; empty for a missing or non-finite value."""
+    return "" if v is None or not math.isfinite(v) else f"{round(v, nd):g}"
