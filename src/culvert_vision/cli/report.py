@@ -30,7 +30,12 @@ def _num(v: float | None, nd: int = 2) -> str:
 
 def report_cmd(
     run_dir: Path = typer.Argument(..., help="run folder (runs/<mission-id>/)"),
-    pdf: bool = typer.Option(False, "--pdf", help="also print report.pdf (needs chromium)"),
+    pdf: bool = typer.Option(
+        False, "--pdf", help="also print report.pdf, the print layout (needs chromium)"
+    ),
+    paper: str = typer.Option(
+        "letter", "--paper", help="report.pdf's paper: letter or a4", case_sensitive=False
+    ),
     condition_config: str | None = typer.Option(
         None, "--condition-config", help="condition codes/thresholds: a shipped name or YAML"
     ),
@@ -45,14 +50,22 @@ def report_cmd(
     import warnings
 
     from culvert_vision.condition.crackmodel import crack_segmenter
+    from culvert_vision.errors import UserError
     from culvert_vision.report.findings import FindingsError
-    from culvert_vision.report.render import write_pdf, write_report
+    from culvert_vision.report.printing import PAPERS
+    from culvert_vision.report.render import write_report
 
+    paper = paper.lower()
     warn_if_damaged(run_dir)
-    with user_errors(FindingsError):
+    with user_errors(FindingsError), warnings.catch_warnings(record=True) as caught:
+        if paper not in PAPERS:
+            raise UserError(f"--paper {paper!r}: choose one of {', '.join(PAPERS)}")
+        warnings.simplefilter("always")
         crack_segmenter(crack_model)  # a bad model file is named first, whatever the run
         path = write_report(
             run_dir,
+            pdf=pdf,
+            paper=paper,
             condition_config=condition_config,
             culvert=culvert,
             warn=print_warning,
@@ -61,14 +74,11 @@ def report_cmd(
     c = console()
     c.print(f"report: {path}")
     c.print(f"findings table: {path.with_name('findings.csv')}")
-    if pdf:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            out = write_pdf(path)
-        if out is not None:
-            c.print(f"pdf: {out}")
-        for w in caught:
-            c.print(f"[yellow]{escape(str(w.message))}[/]")
+    pdf_path = path.with_suffix(".pdf")
+    if pdf and pdf_path.is_file() and pdf_path.stat().st_mtime >= path.stat().st_mtime:
+        c.print(f"pdf: {pdf_path} ({paper})")
+    for w in caught:
+        c.print(f"[yellow]{escape(str(w.message))}[/]")
 
 
 def evaluate_cmd(

@@ -170,6 +170,8 @@ class FindingSection:
     condition_html: Markup | None = None
     #: a tiled finding's mosaic: (data URL, caption)
     mosaic: tuple[str, str] | None = None
+    #: the facts of the printed report's compact entry: the view, the codes and measurements
+    print_rows: list[tuple[str, str]] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -667,6 +669,7 @@ def finding_section(
         closeups=shots,
         no_closeup_note=not shots and (vp is None or vp.feasible),
         warnings=list(f.warnings) + problems,
+        print_rows=[rows[3], rows[0]],
     )
 
 
@@ -719,8 +722,11 @@ def build_report_page(
         coded = condition.by_finding()
         summary_html = _markup(cond_html.summary_html(condition))
         for sec in sections:
-            block = cond_html.finding_html(run.path, coded.get(sec.id))
+            c = coded.get(sec.id)
+            block = cond_html.finding_html(run.path, c)
             sec.condition_html = _markup(block) if block else None
+            if c is not None:
+                sec.print_rows += [r for r in cond_html.finding_rows(c) if r[0] in PRINT_CODES]
     for sec, f in zip(sections, fl, strict=True):
         sec.mosaic = _mosaic_figure(run, f)
     shades, coverage = _coverage(run)
@@ -747,6 +753,11 @@ def build_report_page(
         coverage=coverage,
     )
 
+
+#: Rows of a finding's condition block its printed compact entry repeats.
+PRINT_CODES = frozenset(
+    {"PACP", "AASHTO", "condition state", "crack width", "crack length", "area", "extent"}
+)
 
 #: Widest a mosaic is drawn in the report (px).
 MOSAIC_WIDTH_PX = 1600
@@ -818,6 +829,18 @@ def render_report(
     ``condition`` (a ``culvert_vision.condition.ConditionReport``) adds the condition summary
     and codes."""
     page = build_report_page(run, evaluation, images=images, condition=condition)
+    return render_page(page, env=env, template=template, **context)
+
+
+def render_page(
+    page: ReportPage,
+    *,
+    env: jinja2.Environment | None = None,
+    template: str = "report.html.j2",
+    **context: Any,
+) -> str:
+    """A built :class:`ReportPage` through ``template`` (the screen report, or the printed
+    one of :mod:`culvert_vision.report.printing`)."""
     env = env or make_environment()
     context.setdefault("title", page.title)
     return env.get_template(template).render(page=page, css=_markup(CSS), **context)
@@ -927,6 +950,8 @@ def write_report(
     run_dir: str | Path,
     *,
     pdf: bool = False,
+    paper: str = "letter",
+    pdf_probe: bool = False,
     condition_config: str | Path | None = None,
     culvert: str | Path | None = None,
     warn: Callable[[str], None] | None = None,
@@ -934,8 +959,10 @@ def write_report(
 ) -> Path:
     """Write ``report.html`` and ``findings.csv`` into the run folder from its files, and the
     condition coding's files (``condition.json``, ``condition_elements.csv``,
-    ``findings.geojson`` where the culvert has a site); with ``pdf``, also ``report.pdf``
-    when a PDF engine (headless Chromium) is installed, else a warning says it was skipped.
+    ``findings.geojson`` where the culvert has a site); with ``pdf``, also ``report.pdf`` in
+    the print layout on ``paper`` ("letter" or "a4", :mod:`culvert_vision.report.printing`)
+    when a PDF engine (headless Chromium) is installed, else a warning says it was skipped
+    (``pdf_probe``: with the position marks :mod:`culvert_vision.report.pdfcheck` reads).
     Returns the HTML path. Derived files are replaced atomically (a reader never sees half a
     report); the mission's own records are never touched. ``warn`` is told what the report
     had to leave out (a close-up that cannot be read, a failed coding), for the console."""
@@ -957,14 +984,19 @@ def write_report(
     from culvert_vision.report.changes_html import changes_section
 
     changes = changes_section(run.path)  # a revisit opens with what changed
-    atomic_write_text(html_path, render_report(run, evaluation, condition, changes_html=changes))
+    page = build_report_page(run, evaluation, condition=condition)
+    atomic_write_text(html_path, render_page(page, changes_html=changes))
     write_findings_csv(
         sorted(run.findings.findings, key=lambda f: f.sort_key),
         run.layout.findings_csv,
         *csv_extra,
     )
     if pdf:
-        write_pdf(html_path)
+        from culvert_vision.report.printing import write_print_pdf
+
+        write_print_pdf(
+            page, html_path.with_suffix(".pdf"), paper=paper, probe=pdf_probe, changes_html=changes
+        )
     return html_path
 
 
