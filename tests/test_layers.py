@@ -28,8 +28,9 @@ ALLOWED: dict[str, set[str]] = {
     "vlm": _CORE,  # prompts, parsing, the HTTP backends; never perception, mission, sim
     "runfolder": _CORE,  # the run folder's format, below everything that reads or writes it
     "condition": _CORE | {"runfolder"},
-    # the mission codes against ports only: no sim, ros2, vlm (backends), app
-    "mission": _CORE | {"perception", "planning", "runfolder"},
+    # the mission codes against ports only: no sim, ros2, vlm (backends), app (condition: the
+    # mosaic a tiled ROI's assessor sees, condition.mosaic)
+    "mission": _CORE | {"perception", "planning", "runfolder", "condition"},
     # adapters at the rim: they implement the mission's ports
     "sim": _CORE | {"mission"},
     "robots": _CORE | {"mission"},

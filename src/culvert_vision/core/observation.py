@@ -42,3 +42,37 @@ class Camera2Frame:
     T_S_C2: NDArray[np.float64]
     stamp_s: float
     truth: dict[str, Any] | None = field(default=None, compare=False, repr=False)
+
+
+@dataclass(frozen=True)
+class WallMosaic:
+    """The close-ups of a tiled ROI resampled onto the unrolled wall (``condition.mosaic``):
+    RGB (H, W, 3) uint8 whose column u lies at x = x_range_m[0] + (u + 0.5) * cell_m and row v
+    at arc s = angle_range_rad[0] * R + (v + 0.5) * cell_m (R: ``radius_m``); ``valid`` (H, W)
+    where a tile saw the wall. ``tiles``: the close-ups it is made of."""
+
+    rgb: NDArray[np.uint8]
+    valid: NDArray[np.bool_]
+    x_range_m: tuple[float, float]
+    angle_range_rad: tuple[float, float]
+    cell_m: float
+    radius_m: float
+    tiles: int
+
+    @property
+    def seen_share(self) -> float:
+        """Share of the mosaic's pixels a tile saw."""
+        return float(self.valid.mean()) if self.valid.size else 0.0
+
+    def seen_at(self, x_m: np.ndarray, angle_rad: np.ndarray) -> np.ndarray:
+        """Whether wall points (x, wall angle; any equal shapes) lie in a seen mosaic pixel."""
+        x_m, angle_rad = np.asarray(x_m, float), np.asarray(angle_rad, float)
+        u = np.floor((x_m - self.x_range_m[0]) / self.cell_m).astype(int)
+        a0 = self.angle_range_rad[0]
+        da = np.mod(angle_rad - a0, 2.0 * np.pi)  # the patch may wrap past the crown
+        v = np.floor(da * self.radius_m / self.cell_m).astype(int)
+        H, W = self.valid.shape
+        inside = (u >= 0) & (u < W) & (v >= 0) & (v < H)
+        out = np.zeros(x_m.shape, dtype=bool)
+        out[inside] = self.valid[v[inside], u[inside]]
+        return out

@@ -7,7 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol, runtime_checkable
 
-from culvert_vision.core.observation import Camera1Frame, Camera2Frame
+from culvert_vision.core.observation import Camera1Frame, Camera2Frame, WallMosaic
 
 AssessmentLabel = Literal["Confirmed", "Partially Confirmed", "Not Confirmed"]
 ASSESSMENT_LABELS: tuple[AssessmentLabel, ...] = (
@@ -121,7 +121,8 @@ class TwoViewProposer(Protocol):
 
 
 class Assessor(Protocol):
-    """Confirms or rejects a hypothesis from its close-ups (and the original frame)."""
+    """Confirms or rejects a hypothesis from its close-ups (and the original frame); a tiled
+    ROI's assessor gets all its tiles and their ``mosaic`` registered on the wall."""
 
     name: str
 
@@ -130,6 +131,7 @@ class Assessor(Protocol):
         hypothesis: RoiProposal,
         closeups: list[Camera2Frame],
         frame: Camera1Frame | None = None,
+        mosaic: WallMosaic | None = None,
     ) -> AssessmentResult: ...
 
 

@@ -15,7 +15,7 @@ import itertools
 from pathlib import Path
 from typing import Any, TypeVar
 
-from culvert_vision.core.observation import Camera1Frame, Camera2Frame
+from culvert_vision.core.observation import Camera1Frame, Camera2Frame, WallMosaic
 from culvert_vision.core.ports import (
     ASSESSMENT_LABELS,
     AssessmentResult,
@@ -143,6 +143,7 @@ class ReplayAssessor:
         hypothesis: RoiProposal,
         closeups: list[Camera2Frame],
         frame: Camera1Frame | None = None,
+        mosaic: WallMosaic | None = None,
     ) -> AssessmentResult:
         rid = hypothesis.extra.get("roi_id")
         if rid is None:

@@ -87,9 +87,12 @@ from culvert_vision.mission.hardware import (
     Robot,
     WalksThrough,
 )
+from culvert_vision.mission.mosaic import mosaic_cell_m, mosaic_note, mosaic_patch, roi_mosaic
 from culvert_vision.mission.records import (
     AssessmentRecord,
     CaptureRecord,
+    Extent,
+    FitRecord,
     FrameRecord,
     Hypothesis,
     PlanRecord,
@@ -531,8 +534,9 @@ class MissionRunner:
             frame = self._frame(r.waypoint)
             assessor = self.assessor if a.role == "primary" else self.fallback_assessor
             hyp = hypothesis_proposal(r.hypothesis, rid)
+            tiled = self._tiled_patch(rid, len(closeups))
             fut = self._pool.submit(
-                _call_later, wall_delay, _call_assessor, assessor, hyp, closeups, frame
+                _call_later, wall_delay, _call_assessor, assessor, hyp, closeups, frame, tiled
             )
             self.journal.append(
                 Entry.VLM_REQUEST,
@@ -542,8 +546,18 @@ class MissionRunner:
                 role=a.role,
                 backend=getattr(assessor, "name", type(assessor).__name__),
                 start_delay_s=delay,
+                **({"mosaic": _mosaic_request(len(closeups), *tiled)} if tiled else {}),
             )
         self._pending[a.key] = _Pending(a, fut, self.now() + delay, retries)
+
+    def _tiled_patch(self, rid: str, n_closeups: int) -> tuple[FitRecord, Extent] | None:
+        """The fit and patch a tiled ROI's mosaic is built on (None: not tiled)."""
+        r = self.state.rois[rid]
+        vp = self.state.viewpoint(rid)
+        if n_closeups < 2 or vp is None or not vp.tiles or r.extent is None:
+            return None
+        fit = self.state.fits.get(r.waypoint)
+        return None if fit is None else (fit, r.extent)
 
     def _due_times(self) -> list[tuple[float, str]]:
         out = []
@@ -943,15 +957,38 @@ def _call_proposer(
         )
 
 
+def _mosaic_request(n: int, fit: FitRecord, extent: Extent) -> dict[str, Any]:
+    """What the request journal records of the mosaic a tiled ROI's assessor is shown."""
+    xr, ar = mosaic_patch(extent, fit.radius_m)
+    return {
+        "tiles": n,
+        "x_range_m": [round(v, 3) for v in xr],
+        "angle_range_deg": [round(math.degrees(v), 2) for v in ar],
+        "cell_mm": round(mosaic_cell_m(extent, fit.radius_m) * 1000.0, 3),
+    }
+
+
 def _call_assessor(
-    assessor: Assessor | None, hyp: RoiProposal, closeups: list[Camera2Frame], frame: Camera1Frame
+    assessor: Assessor | None,
+    hyp: RoiProposal,
+    closeups: list[Camera2Frame],
+    frame: Camera1Frame,
+    tiled: tuple[FitRecord, Extent] | None = None,
 ) -> AssessmentResult:
+    """Ask the assessor (in a worker thread); a tiled ROI's mosaic is built here, off the
+    mission's tick, and noted in the answer's meta."""
     if assessor is None:
         return AssessmentResult(
             "none", None, None, None, "", failure=VlmFailure("other", "no fallback assessor")
         )
     try:
-        return assessor.assess(hyp, closeups, frame)
+        if tiled is None:
+            return assessor.assess(hyp, closeups, frame)
+        mosaic = roi_mosaic(closeups, *tiled)
+        res = assessor.assess(hyp, closeups, frame, mosaic=mosaic)
+        if mosaic is not None:
+            res = dataclasses.replace(res, meta={**res.meta, "mosaic": mosaic_note(mosaic)})
+        return res
     except Exception as exc:
         return AssessmentResult(
             getattr(assessor, "name", type(assessor).__name__),

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from culvert_vision.core.observation import Camera1Frame, Camera2Frame
+from culvert_vision.core.observation import Camera1Frame, Camera2Frame, WallMosaic
 from culvert_vision.core.ports import AssessmentResult, ProposalResult, RoiProposal, VlmFailure
 from culvert_vision.geometry.camera import PinholeCamera
 from culvert_vision.geometry.culvert import CulvertCircle, wall_point
@@ -348,15 +348,19 @@ class ScriptedAssessor:
     ) -> None:
         self.label, self.latency_s, self.fail_ids, self.name = label, latency_s, set(fail_ids), name
         self.calls: list[str] = []
+        #: per ROI id: the close-ups it was shown and the mosaic (a tiled ROI's), if any
+        self.shown: dict[str, tuple[int, WallMosaic | None]] = {}
 
     def assess(
         self,
         hypothesis: RoiProposal,
         closeups: list[Camera2Frame],
         frame: Camera1Frame | None = None,
+        mosaic: WallMosaic | None = None,
     ) -> AssessmentResult:
         rid = str(hypothesis.extra.get("roi_id", "?"))
         self.calls.append(rid)
+        self.shown[rid] = (len(closeups), mosaic)
         if rid in self.fail_ids:
             return AssessmentResult(
                 self.name,

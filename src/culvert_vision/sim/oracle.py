@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from culvert_vision.core.observation import Camera1Frame, Camera2Frame
+from culvert_vision.core.observation import Camera1Frame, Camera2Frame, WallMosaic
 from culvert_vision.core.ports import (
     ASSESSMENT_LABELS,
     AssessmentLabel,
@@ -376,6 +376,17 @@ class SimOracleAssessor(_Oracle):
             return None
         return self.scene.defects[best - 1]
 
+    def _mosaic_view(self, d: Defect, m: WallMosaic) -> tuple[float, float]:
+        """Fraction of the defect's extent (a 15 x 15 grid on the wall) a tiled ROI's mosaic
+        saw, and the share of the mosaic that part covers."""
+        xs = np.linspace(d.x_min_m, d.x_max_m, 15)
+        xx, aa = np.meshgrid(xs, np.linspace(d.angle_start_rad, d.angle_end_rad, 15))
+        view = float(np.mean(m.seen_at(xx, aa)))
+        R = self.scene.circle_S.radius_m
+        defect_m2 = (d.x_max_m - d.x_min_m) * (d.angle_end_rad - d.angle_start_rad) * R
+        mosaic_m2 = m.valid.size * m.cell_m**2
+        return view, min(1.0, view * defect_m2 / max(mosaic_m2, 1e-12))
+
     def _view_fraction(self, d: Defect, cu: Camera2Frame) -> float:
         """Fraction of the defect's extent (a 7 x 7 grid on the wall) inside the close-up."""
         truth = cu.truth or {}
@@ -395,6 +406,7 @@ class SimOracleAssessor(_Oracle):
         hypothesis: RoiProposal,
         closeups: list[Camera2Frame],
         frame: Camera1Frame | None = None,
+        mosaic: WallMosaic | None = None,
     ) -> AssessmentResult:
         em = self.error_model
         d = self._hypothesis_defect(hypothesis, frame, closeups)
@@ -432,6 +444,10 @@ class SimOracleAssessor(_Oracle):
                 view = self._view_fraction(d, cu) if n else 0.0
                 if (view, area) > (best_view, best_area):
                     best_n, best_view, best_area = n, view, area
+            if mosaic is not None and best_n:  # the tiles together, registered on the wall
+                view, area = self._mosaic_view(d, mosaic)
+                meta.update(mosaic_view_fraction=round(view, 3))
+                best_view, best_area = max((best_view, best_area), (view, area))
             meta.update(view_fraction=round(best_view, 3), area_fraction=round(best_area, 4))
             size = f"about {d.x_max_m - d.x_min_m:.2f} m along the barrel"
             what = f"{d.phrase} {_where(d)}, x {d.x_min_m:.1f}-{d.x_max_m:.1f} m, {size}"

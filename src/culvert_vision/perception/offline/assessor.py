@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from culvert_vision.core.observation import Camera1Frame, Camera2Frame
+from culvert_vision.core.observation import Camera1Frame, Camera2Frame, WallMosaic
 from culvert_vision.core.ports import AssessmentLabel, AssessmentResult, RoiProposal
 from culvert_vision.perception.offline.appearance import (
     _normalized_blur,
@@ -275,6 +275,7 @@ class OfflineAssessor:
         hypothesis: RoiProposal,
         closeups: list[Camera2Frame],
         frame: Camera1Frame | None = None,
+        mosaic: WallMosaic | None = None,
     ) -> AssessmentResult:
         t0 = time.perf_counter()
         if not closeups:
@@ -293,12 +294,15 @@ class OfflineAssessor:
             best: (
                 tuple[dict[str, float], AssessmentLabel, float, float | None, float | None] | None
             ) = None
-            for c in closeups:
-                m = self.measure(c.rgb, frame.rgb if frame is not None else None)
+            # A tiled ROI's mosaic is one more view: the whole defect, the tiles registered.
+            views = [c.rgb for c in closeups] + ([_filled(mosaic)] if mosaic is not None else [])
+            best_view = 0
+            for i, rgb in enumerate(views):
+                m = self.measure(rgb, frame.rgb if frame is not None else None)
                 label, e, p, post = self._decide(m, hypothesis.confidence)
                 key = p if p is not None else e
                 if best is None or key > (best[3] if best[3] is not None else best[2]):
-                    best = (m, label, e, p, post)
+                    best, best_view = (m, label, e, p, post), i
         except Exception as exc:  # never raise from assess
             from culvert_vision.core.ports import VlmFailure
 
@@ -328,8 +332,20 @@ class OfflineAssessor:
                 "probability": None if p is None else round(p, 4),
                 "probability_with_proposal": None if post is None else round(post, 4),
                 "hypothesis": hypothesis.rationale,
+                "best_view": (
+                    "mosaic" if best_view == len(closeups) else f"close-up {best_view + 1}"
+                ),
             },
         )
+
+
+def _filled(m: WallMosaic) -> NDArray[np.uint8]:
+    """A mosaic's pixels with what no tile saw (black) set to the median seen wall: black
+    would read as a dark defect."""
+    rgb = m.rgb.copy()
+    if m.valid.any() and not m.valid.all():
+        rgb[~m.valid] = np.median(rgb[m.valid], axis=0).astype(np.uint8)
+    return rgb
 
 
 def _centre_ring(H: int, W: int, half: float = 0.2) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:

@@ -34,7 +34,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from culvert_vision.core.observation import Camera1Frame, Camera2Frame
+from culvert_vision.core.observation import Camera1Frame, Camera2Frame, WallMosaic
 from culvert_vision.core.ports import (
     AssessmentResult,
     CheckResult,
@@ -659,6 +659,7 @@ class OpenAIAssessor(_OpenAIBase):
         hypothesis: RoiProposal,
         closeups: list[Camera2Frame],
         frame: Camera1Frame | None = None,
+        mosaic: WallMosaic | None = None,
     ) -> AssessmentResult:
         t0 = time.perf_counter()
         meta: dict[str, Any] = {"prompt_sha256": self.prompt.sha256, "structured": self.structured}
@@ -671,11 +672,15 @@ class OpenAIAssessor(_OpenAIBase):
                 img, _ = prepare_image(c.rgb, max_side=self.config.closeup_max_side)
                 urls.append(data_url(img))
             context = ""
+            if mosaic is not None:  # a tiled ROI: its tiles, then them registered on the wall
+                img, _ = prepare_image(mosaic.rgb, max_side=self.config.closeup_max_side)
+                urls.append(data_url(img))
+                context = mosaic_context(mosaic)
             if frame is not None:
                 crop = _crop(frame.rgb, hypothesis.box)
                 if crop is not None:
                     urls.append(data_url(crop))
-                    context = ", followed by the region as cropped from the wide image"
+                    context += ", followed by the region as cropped from the wide image"
             box = "[" + ", ".join(f"{v:.3f}" for v in hypothesis.box) + "]"
             system, user = self.prompt.render(
                 rationale=hypothesis.rationale, box=box, n_closeups=len(closeups), context=context
@@ -711,6 +716,18 @@ class OpenAIAssessor(_OpenAIBase):
     ) -> AssessmentResult:
         fields, secrets = self._result_fields(t0, failure, raw, meta)
         return AssessmentResult(label=label, description=scrub(description, secrets), **fields)
+
+
+def mosaic_context(m: WallMosaic) -> str:
+    """The prompt's words for a tiled ROI's mosaic (the image after its close-ups)."""
+    along = m.x_range_m[1] - m.x_range_m[0]
+    around = (m.angle_range_rad[1] - m.angle_range_rad[0]) * m.radius_m
+    return (
+        f", followed by one mosaic of these {m.tiles} close-ups registered on the wall (the "
+        f"defect is larger than one close-up): {along:.2f} m along the barrel left to right, "
+        f"{around:.2f} m around the wall top to bottom, {m.cell_m * 1000:.1f} mm a pixel, "
+        "black where no close-up saw the wall"
+    )
 
 
 def _crop(
