@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -158,7 +159,7 @@ def study_cmd(
     resolution and obliquity, tiles, close-ups per metre, field time; Pareto fronts and the
     best design for the target. Interrupted studies resume from DIR/jobs.jsonl."""
     from culvert_vision.study.config import load_study_config
-    from culvert_vision.study.run import run_study
+    from culvert_vision.study.run import jobs_cpu_s, run_study
 
     with user_errors():
         cfg = load_study_config(config)
@@ -175,6 +176,13 @@ def study_cmd(
     c.print(f"[bold]rig study[/] {cfg.name}: {doc['jobs']['done']}/{doc['jobs']['total']} jobs")
     c.print(f"  best for the target: {best.get('design')} ({best.get('why')})")
     c.print(f"  {doc['paper']['text']}")
+    cpu = jobs_cpu_s(out)
+    if cpu:
+        c.print(
+            f"  CPU of the jobs: {sum(cpu):.0f} s, median {float(np.median(cpu)):.2f} s a job "
+            f"(about {sum(cpu) / max(1, workers or os.cpu_count() or 1) / 60:.1f} min of wall "
+            "time on idle cores)"
+        )
     c.print(f"  {out / 'study.html'}")
 
 

@@ -19,6 +19,7 @@ Figures of a job:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Any
 
@@ -58,6 +59,12 @@ def design_rig(base: Rig, d: dict[str, Any]) -> Rig:
         base_speed_m_s=float(d["speed_m_s"]),
         name="study",
     )
+
+
+@functools.lru_cache(maxsize=1)
+def _shipped_study_planner() -> PlannerConfig:
+    """The study's planner of the shipped config, read once a worker process."""
+    return study_planner(load_planner_config())
 
 
 def study_planner(cfg: PlannerConfig | None = None) -> PlannerConfig:
@@ -131,16 +138,29 @@ def reachable_share(
 
 
 def _scene_defects(cfg: StudyConfig, diameter_m: float, seed: int) -> list[Any]:
+    return list(
+        _wall_defects(
+            seed, cfg.scene_length_m, cfg.defects_per_scene, diameter_m, cfg.water_depth_m
+        )
+    )
+
+
+@functools.lru_cache(maxsize=16)
+def _wall_defects(
+    seed: int, length_m: float, n_defects: int, diameter_m: float, water_depth_m: float
+) -> tuple[Any, ...]:
+    """The wall defects of a generated scene (every geometry's job of one diameter and seed
+    shares it: generated once a worker process)."""
     from culvert_vision.sim.scene import generate_scene
 
     sc = generate_scene(
         seed,
-        length_m=cfg.scene_length_m,
-        n_defects=cfg.defects_per_scene,
+        length_m=length_m,
+        n_defects=n_defects,
         diameter_m=diameter_m,
-        water_depth_m=cfg.water_depth_m,
+        water_depth_m=water_depth_m,
     )
-    return [d for d in sc.defects if d.kind not in ("debris_invert", "ice_invert")]
+    return tuple(d for d in sc.defects if d.kind not in ("debris_invert", "ice_invert"))
 
 
 def _defect_target(df: Any, circle: CulvertCircle, n: int = 5) -> RoiTarget:
@@ -197,7 +217,7 @@ def evaluate_job(job: dict[str, Any], cfg: StudyConfig, base: Rig) -> list[dict[
     all but the time keys; ``diameter_m``; ``scene_seed``), one dict per design."""
     d = job["designs"][0]
     rig = design_rig(base, d)
-    pcfg = study_planner()
+    pcfg = _shipped_study_planner()
     circle = culvert_of(job["diameter_m"], d)
     water_z = circle.center_z_m - circle.radius_m + cfg.water_depth_m
     share, _ = reachable_share(rig, circle, water_z, cfg.target.mm_per_px, pcfg)

@@ -12,8 +12,10 @@ the same table.
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import os
+import time
 from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
@@ -22,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from culvert_vision.errors import UserError
+from culvert_vision.geometry.rig import Rig
 from culvert_vision.study.config import PAPER_DESIGN, Lens, StudyConfig
 from culvert_vision.study.evaluate import TIME_KEYS, evaluate_job
 
@@ -111,14 +114,23 @@ def jobs_of(cfg: StudyConfig) -> list[dict[str, Any]]:
 
 def run_job(job: dict[str, Any], cfg_json: dict[str, Any]) -> dict[str, Any]:
     """One job (a top-level function: it runs in a worker process or a Ray task)."""
-    from culvert_vision.config.rig import load_rig
     from culvert_vision.planning._threads import single_blas_thread
 
+    t0 = time.process_time()
     cfg = StudyConfig.model_validate(cfg_json)
     j = {**job, "designs": [_design_of(d) for d in job["designs"]]}
     with single_blas_thread():
-        rows = evaluate_job(j, cfg, load_rig())
-    return {"key": job["key"], "rows": rows}
+        rows = evaluate_job(j, cfg, _base_rig())
+    # CPU seconds of the job (the checkpoint's record; not part of the seeded table)
+    return {"key": job["key"], "rows": rows, "cpu_s": round(time.process_time() - t0, 3)}
+
+
+@functools.lru_cache(maxsize=1)
+def _base_rig() -> Rig:
+    """The shipped rig the designs vary, read once a worker process."""
+    from culvert_vision.config.rig import load_rig
+
+    return load_rig()
 
 
 def read_checkpoint(out: Path, fingerprint: str) -> dict[str, list[dict[str, Any]]]:
@@ -142,6 +154,22 @@ def read_checkpoint(out: Path, fingerprint: str) -> dict[str, list[dict[str, Any
         if "key" in rec and "rows" in rec:
             done[rec["key"]] = rec["rows"]
     return done
+
+
+def jobs_cpu_s(out: Path) -> list[float]:
+    """CPU seconds of each finished job in ``out``'s checkpoint (jobs of older studies, which
+    did not record it, are left out)."""
+    path = out / JOBS_FILE
+    cpu = []
+    if path.is_file():
+        for line in path.read_text(encoding="utf-8").splitlines():
+            try:
+                rec = json.loads(line)
+            except ValueError:
+                continue
+            if isinstance(rec.get("cpu_s"), int | float):
+                cpu.append(float(rec["cpu_s"]))
+    return cpu
 
 
 def _append(path: Path, rec: dict[str, Any]) -> None:
