@@ -2,7 +2,10 @@
 proposer, so that the proposals frame the defects whole), its condition coding on the
 mosaics of the tiles, and the measured crack length and wet-band area against the truth.
 
-    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/tiling.py [--run RUN_DIR]
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/tiling.py [--run RUN_DIR] [--shipped-tiling]
+
+The mission flies with ``tiling.tile_far_single_views`` on (``--shipped-tiling``: the shipped
+planner, which leaves ROIs one far close-up frames whole untiled, the two defects included).
 
 The crack's true length is the simulator's (its centreline, ``crack_length_m``); the band's
 true area is the union, on a 5 mm grid of the unrolled wall, of the band's pixels in the
@@ -32,11 +35,25 @@ from culvert_vision.runfolder.images import read_truth
 SCENE = "large-defects"
 
 
-def fly(out: Path) -> Path:
-    from culvert_vision.app import launch
+def fly(out: Path, tile_far: bool = True) -> Path:
+    """The mission on the scene; ``tile_far``: with ``tiling.tile_far_single_views`` on (the
+    shipped planner leaves an ROI one far close-up frames whole untiled: the 3 m crack and the
+    band are then seen from 1.3-1.5 m in one frame each)."""
+    import functools
 
+    from culvert_vision.app import launch
+    from culvert_vision.planning import load_planner_config, plan_viewpoints
+
+    cfg = load_planner_config()
+    cfg = cfg.model_copy(
+        update={"tiling": cfg.tiling.model_copy(update={"tile_far_single_views": tile_far})}
+    )
     opts = launch.LaunchOptions(sim=SCENE, vlm="sim-oracle")
-    runner = launch.start(opts, out)
+    with launch.reserved_run_dir(out, opts) as d:
+        mission = launch.build_mission(
+            opts, d, plan_fn=functools.partial(plan_viewpoints, config=cfg)
+        )
+        runner = launch.setup_and_check(mission)
     runner.run()
     return runner.run_dir
 
@@ -80,11 +97,18 @@ def true_area(run: Any, defect_id: str, findings: list[Any], cell_m: float = 0.0
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--run", type=Path, help="measure this run folder instead of flying one")
+    ap.add_argument(
+        "--shipped-tiling",
+        action="store_true",
+        help="fly the shipped planner (tile_far_single_views off) instead of tiling far views",
+    )
     args = ap.parse_args()
     t0 = time.perf_counter()
-    run_dir = args.run or fly(Path(tempfile.mkdtemp(prefix="tiling-")))
+    tmp = Path(tempfile.mkdtemp(prefix="tiling-"))
+    run_dir = args.run or fly(tmp, tile_far=not args.shipped_tiling)
     rep = assess_run(run_dir)
     run = read_run(run_dir)
+    assert run.truth is not None, f"{run_dir} is no simulator run (no truth.json)"
     truth = {d["id"]: d for d in run.truth["defects"]}
     coded = rep.by_finding()
     by_kind: dict[str, list[Any]] = {}
@@ -92,7 +116,7 @@ def main() -> None:
         c = coded.get(f.id)
         if c is not None and c.kind:
             by_kind.setdefault(c.kind, []).append((f, c))
-    out: dict[str, Any] = {"run": str(run_dir)}
+    out: dict[str, Any] = {"run": str(run_dir), "tile_far_single_views": not args.shipped_tiling}
     cracks = by_kind.get("cracking", [])
     lengths = [
         c.measurement.length_mm / 1000

@@ -1,7 +1,7 @@
 """A tiled ROI's assessor sees all its tiles and their mosaic registered on the wall: the
 runner builds it from the close-ups and the culvert fit, the scripted, offline and OpenAI
-assessors get it (the VLM as one more image, with words saying what it is), and the answer's
-meta records it for the journal."""
+assessors get it (the VLM as one more image, with words saying what it is), and the request
+journal's note and the answer's meta say what it was."""
 
 from __future__ import annotations
 
@@ -17,6 +17,7 @@ from culvert_vision.core.observation import Camera2Frame, WallMosaic
 from culvert_vision.core.ports import RoiProposal
 from culvert_vision.geometry import CulvertCircle
 from culvert_vision.geometry.camera import PinholeCamera
+from culvert_vision.geometry.rig import Rig
 from culvert_vision.mission.mosaic import roi_mosaic
 from culvert_vision.mission.records import Extent, FitRecord
 from culvert_vision.mission.runner import _call_assessor, _mosaic_request
@@ -30,7 +31,7 @@ STAIN_X, STAIN_A = 1.6, math.pi / 2 - 0.08
 EXTENT = Extent(1.25, 1.95, STAIN_A - 0.25, STAIN_A + 0.25)
 
 
-def _closeup(rig, x_m: float) -> Camera2Frame:
+def _closeup(rig: Rig, x_m: float) -> Camera2Frame:
     """A close-up from x_m panned 75 deg right of grey wall with the stain."""
     pan = -math.radians(75.0)
     T = rig.T_S_C2(pan, 0.0, x_m)

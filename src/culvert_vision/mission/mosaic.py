@@ -6,6 +6,7 @@ out."""
 from __future__ import annotations
 
 import math
+from typing import Any
 
 from culvert_vision.core.observation import Camera2Frame, WallMosaic
 from culvert_vision.geometry.culvert import CulvertCircle
@@ -62,7 +63,7 @@ def roi_mosaic(closeups: list[Camera2Frame], fit: FitRecord, extent: Extent) -> 
     )
 
 
-def mosaic_note(m: WallMosaic) -> dict[str, float | int]:
+def mosaic_note(m: WallMosaic) -> dict[str, Any]:
     """What the journal records of the mosaic an assessor was shown."""
     return {
         "tiles": m.tiles,
