@@ -104,3 +104,17 @@ def test_a_users_own_profiles_file_is_kept(tmp_path: Path) -> None:
     meta = install_profiles_file(TransportConfig(), FLIR, tmp_path / "b", mine)
     assert meta["users_own"] is True and meta["profiles_file"] == "/etc/team/fastdds.xml"
     assert not (tmp_path / "b").exists()
+
+
+def test_one_profiles_file_per_transport_however_many_runs(tmp_path: Path) -> None:
+    """Every ``ros2 inspect`` / ``ros2 bridge`` writes its file into one shared folder: the
+    same transport reuses one file (nothing piles up run after run), another gets its own."""
+    paths = {
+        str(install_profiles_file(TransportConfig(), FLIR, tmp_path, {})["profiles_file"])
+        for _ in range(3)
+    }
+    udp = install_profiles_file(TransportConfig(kind="udp"), FLIR, tmp_path, {})["profiles_file"]
+    assert len(paths) == 1 and udp not in paths
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        Path(p).name for p in (*paths, str(udp))
+    )

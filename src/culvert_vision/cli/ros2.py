@@ -73,7 +73,8 @@ def _install_transport(profile: str | Path | None, rig: str | None) -> None:
         return
     r = load_rig(rig)  # the drivers publish at the cameras' own resolution, never scaled
     frames = frames_of_rig((r.camera1.width, r.camera1.height), (r.camera2.width, r.camera2.height))
-    where = Path(tempfile.gettempdir()) / f"culvert-vision-fastdds-{os.getpid()}"
+    # one folder per user, one file per transport (a folder per process piled up in /tmp)
+    where = Path(tempfile.gettempdir()) / f"culvert-vision-fastdds-{os.getuid()}"
     install_profiles_file(drivers.transport, largest_frame_of(frames), where)
 
 

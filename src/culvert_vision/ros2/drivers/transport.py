@@ -20,6 +20,7 @@ before the process's first participant (the ROS 2 commands do it first thing).
 
 from __future__ import annotations
 
+import hashlib
 import os
 from collections.abc import MutableMapping
 from dataclasses import dataclass
@@ -199,9 +200,14 @@ def install_profiles_file(
     directory: Path,
     env: MutableMapping[str, str] | None = None,
 ) -> dict[str, object]:
-    """Write :func:`fastdds_xml` to ``directory/fastdds-profiles.xml`` and name it in the
-    Fast DDS variables of ``env`` (the process's environment), unless the user has named a
-    profiles file of their own, which is kept. Returns what was used, for the journal."""
+    """Write :func:`fastdds_xml` to ``directory/fastdds-profiles-<digest>.xml`` and name it
+    in the Fast DDS variables of ``env`` (the process's environment), unless the user has
+    named a profiles file of their own, which is kept. Returns what was used, for the journal.
+
+    The name is the text's digest, written atomically: processes with the same transport
+    share one file (a driver and its mission, every later run), so a shared ``directory``
+    holds one file per configuration, not one per run, and the path a run journals stays
+    readable after it."""
     env = os.environ if env is None else env
     own = next((env[k] for k in PROFILES_ENV if env.get(k)), None)
     meta: dict[str, object] = {
@@ -211,9 +217,12 @@ def install_profiles_file(
     }
     if own:
         return meta | {"profiles_file": own, "users_own": True}
+    xml = fastdds_xml(cfg, largest_frame)
     directory.mkdir(parents=True, exist_ok=True)
-    path = directory / "fastdds-profiles.xml"
-    path.write_text(fastdds_xml(cfg, largest_frame), encoding="utf-8")
+    path = directory / f"fastdds-profiles-{hashlib.sha256(xml.encode()).hexdigest()[:16]}.xml"
+    tmp = path.with_name(f".{path.name}.{os.getpid()}")
+    tmp.write_text(xml, encoding="utf-8")
+    os.replace(tmp, path)  # a process reading it meanwhile never sees half a file
     for k in PROFILES_ENV:
         env[k] = str(path)
     return meta | {"profiles_file": str(path), "users_own": False}
