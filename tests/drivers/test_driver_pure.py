@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -188,3 +189,40 @@ def test_profile_mistakes_name_the_key(tmp_path: Path) -> None:
         load_driver_profile("sim")
     with pytest.raises(ConfigError, match="no robot profile 'nope'"):
         load_driver_profile("nope")
+
+
+def test_the_profiles_graph_block_sets_the_discovery_timeouts(tmp_path: Path) -> None:
+    """``graph:`` (optional) reaches the drivers' context; a mistyped key names itself."""
+    from culvert_vision.app.profile import load_robot_profile
+    from culvert_vision.errors import ConfigError
+    from culvert_vision.ros2.drivers import provide_driver_context
+    from culvert_vision.ros2.drivers.config import GraphConfig
+
+    base = yaml.safe_load(load_driver_profile("spot-ros2-zed-flir").source)
+    assert load_driver_profile("spot-ros2-zed-flir").graph == GraphConfig()
+    p = tmp_path / "p.yaml"
+    p.write_text(
+        yaml.safe_dump(dict(base, graph={"discovery_timeout_s": 6, "match_settle_s": 0.2}))
+    )
+    assert load_driver_profile(p).graph == GraphConfig(discovery_timeout_s=6.0, match_settle_s=0.2)
+    rp = load_robot_profile(p)
+    assert rp.graph == {"discovery_timeout_s": 6, "match_settle_s": 0.2}
+    # what the driver clients wait with (provide_driver_context reads the app's profile)
+    pytest.importorskip("rclpy", reason="the drivers' context needs the [ros2] extra")
+    provided: dict[str, Any] = {}
+
+    class Ctx:
+        profile = rp
+
+        def provide(self, key: str, value: object) -> None:
+            provided[key] = value
+
+    dctx = provide_driver_context(Ctx(), None, sim_time=False)
+    assert (dctx.discovery_timeout_s, dctx.match_settle_s, dctx.clock.timeout_s) == (6, 0.2, 6)
+    assert list(provided.values()) == [dctx]
+    p.write_text(yaml.safe_dump(dict(base, graph={"discovery_timeout": 6})))
+    with pytest.raises(ConfigError, match=r"graph.*unknown option\(s\) \['discovery_timeout'\]"):
+        load_driver_profile(p)
+    p.write_text(yaml.safe_dump(dict(base, graph={"discovery_timeout_s": 0})))
+    with pytest.raises(ConfigError, match="discovery_timeout_s must be > 0"):
+        load_driver_profile(p)

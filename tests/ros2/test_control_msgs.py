@@ -23,7 +23,7 @@ pytestmark = pytest.mark.slow
 DOMAIN = 60 + os.getpid() % 11  # the suite's other ROS 2 tests use 40..50 and 100..232
 
 
-def _profile(path: Path, control_msgs: str | None) -> Path:
+def _profile(path: Path, control_msgs: str | None, discovery_timeout_s: float = 20.0) -> Path:
     from culvert_vision.ros2.drivers.profile import load_driver_profile
 
     d: dict[str, Any] = yaml.safe_load(load_driver_profile("spot-ros2-zed-flir").source)
@@ -33,6 +33,7 @@ def _profile(path: Path, control_msgs: str | None) -> Path:
     dev["base"] |= {"stale_after_s": 10.0, "max_clock_skew_s": 600.0}
     if control_msgs is not None:
         dev["pan_tilt"]["control_msgs"] = control_msgs
+    d["graph"] = {"discovery_timeout_s": discovery_timeout_s}
     path.write_text(yaml.safe_dump(d, sort_keys=False))
     return path
 
@@ -53,6 +54,7 @@ def kilted_driver(interfaces: None, tmp_path_factory: pytest.TempPathFactory) ->
     cmd += ["--control-msgs", "kilted"]
     proc = subprocess.Popen(cmd, stdout=(tmp / "bridge.log").open("w"), stderr=subprocess.STDOUT)
     try:
+        _wait_for_the_driver(tmp / "bridge.log")
         yield tmp
     finally:
         proc.terminate()
@@ -60,6 +62,23 @@ def kilted_driver(interfaces: None, tmp_path_factory: pytest.TempPathFactory) ->
             proc.wait(10)
         except subprocess.TimeoutExpired:
             proc.kill()
+
+
+def _wait_for_the_driver(log: Path) -> None:
+    """Until the simulator serves its graph: each test's mission then finds it at once (the
+    mismatch test's short discovery timeout is the pre-flight's wait, not the start-up's)."""
+    from rcl_interfaces.srv import SetParameters
+
+    from culvert_vision.ros2.driver_sim import SIM_NODE
+    from culvert_vision.ros2.graph import RosGraph
+
+    with RosGraph(DOMAIN) as graph:
+        node = graph.create_node("test_wait_for_driver")
+        cli = node.create_client(SetParameters, f"/{SIM_NODE}/set_parameters")
+        try:
+            assert cli.wait_for_service(timeout_sec=90), log.read_text()
+        finally:
+            node.destroy_client(cli)
 
 
 def _inspect(profile: Path, out: Path) -> subprocess.CompletedProcess[str]:
@@ -85,7 +104,8 @@ def test_a_kilted_controller_is_spoken_when_the_profile_says_so(
 def test_a_jazzy_profile_against_a_kilted_controller_names_the_mismatch(
     kilted_driver: Path, tmp_path: Path
 ) -> None:
-    r = _inspect(_profile(tmp_path / "jazzy.yaml", None), tmp_path / "runs")
+    # the controller is on the graph (the fixture waited for it): 6 s to find it, not 20
+    r = _inspect(_profile(tmp_path / "jazzy.yaml", None, 6.0), tmp_path / "runs")
     text = " ".join((r.stdout + r.stderr).split())
     assert r.returncode == 2, text[-3000:]
     assert "device.pan_tilt.control_msgs" in text

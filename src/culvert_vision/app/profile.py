@@ -90,6 +90,9 @@ class RobotProfile(BaseModel):
     #: how camera frames travel from ROS 2 drivers (ros2.drivers.transport.TransportConfig:
     #: kind shm|udp, segment_mb, socket_buffer_mb); unused by other backends
     transport: dict[str, Any] = Field(default_factory=dict)
+    #: how the mission joins the drivers' graph (ros2.drivers.config.GraphConfig:
+    #: discovery_timeout_s, match_settle_s, clock_probe_s); unused by other backends
+    graph: dict[str, Any] = Field(default_factory=dict)
     #: where it was loaded from (set by :func:`load_robot_profile`, for messages)
     source: str = Field(default="", exclude=True)
 

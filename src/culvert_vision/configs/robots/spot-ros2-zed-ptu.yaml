@@ -67,6 +67,11 @@ transport:
   kind: shm
   segment_mb: null       # null: 4 frames of the largest camera (4 x 15 MB) plus 1 MB
   socket_buffer_mb: null # udp: null: the same
+# How the mission joins the drivers' graph (optional; the defaults, in wall seconds):
+# graph:
+#   discovery_timeout_s: 20.0   # for each driver to appear (its service, action or topic)
+#   match_settle_s: 0.5         # after discovering a server, before the first request
+#   clock_probe_s: 10.0         # to look for a /clock publisher (clock: ros2)
 safety:                  # thresholds of the safety checks (null: not checked)
   min_battery_percent: null
   max_step_m: null

@@ -34,8 +34,8 @@ def provide_driver_context(
     from culvert_vision.ros2.drivers.config import GraphConfig, parse_options
     from culvert_vision.ros2.drivers.transport import TransportConfig
 
-    g = GraphConfig()
     profile = getattr(ctx, "profile", None)
+    g = parse_options(GraphConfig, "graph", dict(getattr(profile, "graph", None) or {}))
     transport = parse_options(
         TransportConfig, "transport", dict(getattr(profile, "transport", None) or {})
     )

@@ -280,9 +280,13 @@ class SpotRos2Config:
 
 @dataclass(frozen=True)
 class GraphConfig:
-    """How the mission's node joins the drivers' graph (fixed here; the profile names the
-    clock: ``clock: ros2`` or ``wall``)."""
+    """How the mission's node joins the drivers' graph: the profile's optional ``graph:``
+    block (the defaults suit a robot's own computer; the profile names the clock:
+    ``clock: ros2`` or ``wall``)."""
 
     clock_probe_s: float = 10.0  # wall seconds to look for a /clock publisher (clock: ros2)
     discovery_timeout_s: float = 20.0  # wall seconds for each driver to appear
     match_settle_s: float = 0.5  # after discovering a server, before the first request
+
+    def check(self) -> None:
+        _positive(self, "clock_probe_s", "discovery_timeout_s")

@@ -95,8 +95,9 @@ def driver_profile(profile: Any) -> DriverProfile | None:
 
         text = yaml.safe_dump(profile.model_dump(), sort_keys=False)
     transport = parse_options(TransportConfig, f"{where}: transport", dict(profile.transport))
+    graph = parse_options(GraphConfig, f"{where}: graph", dict(profile.graph))
     return DriverProfile(
-        profile.name, profile.clock, devices, text, profile.source, transport=transport
+        profile.name, profile.clock, devices, text, profile.source, graph=graph, transport=transport
     )
 
 
