@@ -7,6 +7,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 EXTRAS := dev,vlm,ros2,mcap,spot,archive,docs,study
 # make test runs on both cores of a CI machine; files stay whole on one worker (module fixtures)
+# and go out slowest first, in tests/conftest.py's order (xdist's own reorder counts tests)
 TEST_JOBS ?= 2
 STAMP  := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
 
@@ -26,7 +27,7 @@ demo: $(STAMP)
 	$(BIN)/culvert-vision demo --out runs
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n $(TEST_JOBS) --dist loadfile
+	$(BIN)/python -m pytest -q -n $(TEST_JOBS) --dist loadfile --no-loadscope-reorder
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks ros
