@@ -8,6 +8,7 @@ import json
 import shutil
 import subprocess
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -77,15 +78,25 @@ sweep:
 """
 
 
-@pytest.mark.slow
-def test_a_study_runs_and_resumes_without_redoing_jobs(tmp_path) -> None:
-    cfg = load_study_config(_write(tmp_path, TINY))
-    out = tmp_path / "out"
+@pytest.fixture(scope="module")
+def resumed(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[str], dict[str, Any]]:
+    """The tiny study run locally one job, then resumed to the end: its folder, the jobs
+    file's lines after the first part, and the final result (the Ray test's reference)."""
+    tmp = tmp_path_factory.mktemp("study")
+    cfg = load_study_config(_write(tmp, TINY))
+    out = tmp / "out"
     part = run_study(cfg, out, workers=1, max_jobs=1)
     assert part["jobs"] == {"total": 2, "done": 1}
     lines = (out / JOBS_FILE).read_text().splitlines()
+    return out, lines, run_study(cfg, out, workers=1)
+
+
+@pytest.mark.slow
+def test_a_study_runs_and_resumes_without_redoing_jobs(
+    tmp_path: Path, resumed: tuple[Path, list[str], dict[str, Any]]
+) -> None:
+    out, lines, full = resumed
     assert len(lines) == 2  # the config line and one job
-    full = run_study(cfg, out, workers=1)
     assert full["jobs"] == {"total": 2, "done": 2}
     lines = (out / JOBS_FILE).read_text().splitlines()
     assert len(lines) == 3  # the finished job was not run again
@@ -104,7 +115,10 @@ def test_a_study_runs_and_resumes_without_redoing_jobs(tmp_path) -> None:
 
 
 @pytest.mark.slow
-def test_ray_gives_the_same_table(tmp_path, monkeypatch) -> None:
+def test_ray_gives_the_same_table(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, resumed: tuple[Path, list[str], dict[str, Any]]
+) -> None:
+    """The same rows as the local study (resumed half-way: the same as one run whole)."""
     pytest.importorskip("ray")
     # Ray 2.5x+ clusters want a token (as a real one would): one of the test's own, read by
     # the head node and by the study's client from RAY_AUTH_TOKEN_PATH
@@ -113,7 +127,6 @@ def test_ray_gives_the_same_table(tmp_path, monkeypatch) -> None:
     monkeypatch.setenv("RAY_AUTH_TOKEN_PATH", str(token))
     ray_bin = shutil.which("ray") or str(Path(__import__("sys").executable).with_name("ray"))
     cfg = load_study_config(_write(tmp_path, TINY))
-    local = run_study(cfg, tmp_path / "local", workers=1)
     port = "6391"
     subprocess.run(
         [ray_bin, "start", "--head", "--node-ip-address=127.0.0.1", f"--port={port}",
@@ -124,4 +137,4 @@ def test_ray_gives_the_same_table(tmp_path, monkeypatch) -> None:
         remote = run_study(cfg, tmp_path / "ray", ray_address=f"127.0.0.1:{port}")
     finally:
         subprocess.run([ray_bin, "stop"], capture_output=True, timeout=120)
-    assert remote["rows"] == local["rows"]
+    assert remote["rows"] == resumed[2]["rows"]
