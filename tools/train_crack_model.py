@@ -43,12 +43,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--minutes", type=float, default=25.0)
-    ap.add_argument("--steps", type=int, default=3000)
-    ap.add_argument("--pool", type=int, default=600)
+    ap.add_argument("--steps", type=int, default=40000)
+    ap.add_argument("--pool", type=int, default=2000)
     ap.add_argument("--size", type=int, default=160)
-    ap.add_argument("--batch", type=int, default=8)
-    ap.add_argument("--refresh-every", type=int, default=3)
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--batch", type=int, default=12)
+    ap.add_argument("--refresh-every", type=int, default=1)
+    ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--seed", type=int, default=20)
     ap.add_argument("--holdout", type=Path, default=DEFAULT_HOLDOUT)
     a = ap.parse_args()
@@ -68,10 +68,16 @@ def main() -> None:
             return pool[int(r.integers(len(pool)))]
         return generated(r, a.size + 32)
 
+    def checkpoint(m: object, step: int) -> None:
+        a.out.parent.mkdir(parents=True, exist_ok=True)
+        torch.save(m.state_dict(), a.out.with_suffix(".ckpt.pt"))  # type: ignore[attr-defined]
+        print(f"checkpoint at step {step}: {a.out.with_suffix('.ckpt.pt')}", flush=True)
+
     budget = a.minutes * 60 - (time.perf_counter() - t0)
     train_model(
         model, pool, steps=a.steps, batch=a.batch, size=a.size, seed=a.seed,
         refresh=refresh, time_limit_s=budget, log=lambda s: print(s, flush=True),
+        checkpoint=checkpoint,
     )  # fmt: skip
     threshold, f = 0.5, float("nan")
     if a.holdout.is_dir():

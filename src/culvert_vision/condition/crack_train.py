@@ -6,6 +6,7 @@ probability threshold on a held-out split, and the export to ONNX that
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -29,10 +30,19 @@ def require_torch() -> Any:
     return torch
 
 
-def build_model(widths: Sequence[int] = (8, 16, 32, 64)) -> Any:
-    """The compact U-Net (about 0.2 M parameters): a full-resolution stem, three stride-2
-    stages, and a decoder that upsamples and merges each stage's features; one probability
-    per pixel (sigmoid inside, so the ONNX file outputs probabilities)."""
+#: The network's input side must be a multiple of this (a space-to-depth stem and three
+#: stride-2 stages).
+STRIDE = 16
+
+
+def build_model(widths: Sequence[int] = (12, 24, 48, 64)) -> Any:
+    """The compact encoder-decoder (about 0.15 M parameters), built for speed on a CPU: a
+    space-to-depth stem (each 2 x 2 block of pixels becomes 4 channels, so no layer runs at
+    full resolution yet no pixel is lost), three stride-2 stages, a decoder that upsamples
+    and adds each stage's features (FPN-style, cheaper than concatenation), and a head that
+    predicts the 2 x 2 pixels of each half-resolution cell (depth-to-space) so the output has
+    the input's full resolution. One probability per pixel (sigmoid inside, so the ONNX file
+    outputs probabilities)."""
     torch = require_torch()
     nn = torch.nn
 
@@ -43,31 +53,34 @@ def build_model(widths: Sequence[int] = (8, 16, 32, 64)) -> Any:
             nn.ReLU(inplace=True),
         )
 
-    class CrackUNet(nn.Module):  # type: ignore[name-defined]
+    class CrackNet(nn.Module):  # type: ignore[name-defined]
         def __init__(self, w: Sequence[int]) -> None:
             super().__init__()
             c0, c1, c2, c3 = w
-            self.stem = block(1, c0)
-            self.down1 = nn.Sequential(block(c0, c1, 2), block(c1, c1))
-            self.down2 = nn.Sequential(block(c1, c2, 2), block(c2, c2))
-            self.down3 = nn.Sequential(block(c2, c3, 2), block(c3, c3))
-            self.up2 = block(c3 + c2, c2)
-            self.up1 = block(c2 + c1, c1)
-            self.up0 = block(c1 + c0, c0)
-            self.head = nn.Conv2d(c0, 1, 1)
+            self.stem = nn.Sequential(block(4, c0), block(c0, c0))  # H/2
+            self.down1 = nn.Sequential(block(c0, c1, 2), block(c1, c1))  # H/4
+            self.down2 = nn.Sequential(block(c1, c2, 2), block(c2, c2))  # H/8
+            self.down3 = nn.Sequential(block(c2, c3, 2), block(c3, c3))  # H/16
+            self.lat3 = nn.Conv2d(c3, c2, 1)
+            self.up2 = block(c2, c2)
+            self.lat2 = nn.Conv2d(c2, c1, 1)
+            self.up1 = block(c1, c1)
+            self.lat1 = nn.Conv2d(c1, c0, 1)
+            self.up0 = block(c0, c0)
+            self.head = nn.Conv2d(c0, 4, 1)
 
         def forward(self, x: Any) -> Any:
             up = nn.functional.interpolate
-            e0 = self.stem(x)
+            e0 = self.stem(nn.functional.pixel_unshuffle(x, 2))
             e1 = self.down1(e0)
             e2 = self.down2(e1)
             e3 = self.down3(e2)
-            d2 = self.up2(torch.cat([up(e3, scale_factor=2.0, mode="nearest"), e2], 1))
-            d1 = self.up1(torch.cat([up(d2, scale_factor=2.0, mode="nearest"), e1], 1))
-            d0 = self.up0(torch.cat([up(d1, scale_factor=2.0, mode="nearest"), e0], 1))
-            return torch.sigmoid(self.head(d0))
+            d2 = self.up2(e2 + up(self.lat3(e3), scale_factor=2.0, mode="nearest"))
+            d1 = self.up1(e1 + up(self.lat2(d2), scale_factor=2.0, mode="nearest"))
+            d0 = self.up0(e0 + up(self.lat1(d1), scale_factor=2.0, mode="nearest"))
+            return torch.sigmoid(nn.functional.pixel_shuffle(self.head(d0), 2))
 
-    return CrackUNet(tuple(widths))
+    return CrackNet(tuple(widths))
 
 
 def _loss(torch: Any, p: Any, y: Any) -> Any:
@@ -111,19 +124,33 @@ def train_model(
     | None = None,
     log: Callable[[str], None] = print,
     time_limit_s: float | None = None,
+    checkpoint: Callable[[Any, int], None] | None = None,
+    checkpoint_every_s: float = 300.0,
 ) -> Any:
     """Train ``model`` on random crops (``size`` px, rotated and flipped) of the ``pool`` of
     (normalised input (H, W), mask (H, W)); ``refresh`` draws a new sample that replaces a
-    random one of the pool every step (a generator keeps the pool fresh). Adam with a cosine
-    learning rate; stops at ``steps`` or ``time_limit_s``."""
+    random one of the pool every step (a generator keeps the pool fresh). Adam; the learning
+    rate warms up over the first 3 % and then follows a cosine to zero over the run, whose
+    length is ``steps`` or ``time_limit_s``, whichever is reached first (so a run cut short
+    by its time limit still ends annealed). ``checkpoint(model, step)`` is called every
+    ``checkpoint_every_s``."""
     torch = require_torch()
     rng = np.random.default_rng(seed)
     opt = torch.optim.Adam(model.parameters(), lr=lr)
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=steps, pct_start=0.1)
     model.train()
     t0 = time.perf_counter()
+    t_saved = t0
     running = 0.0
     for step in range(steps):
+        elapsed = time.perf_counter() - t0
+        frac = step / steps
+        if time_limit_s:
+            frac = max(frac, elapsed / time_limit_s)
+        if frac >= 1.0:
+            log(f"time limit reached at step {step}")
+            break
+        for g in opt.param_groups:
+            g["lr"] = lr * min(1.0, frac / 0.03) * 0.5 * (1 + math.cos(math.pi * frac))
         xs, ys = [], []
         for _ in range(batch):
             x, y = pool[int(rng.integers(len(pool)))]
@@ -136,27 +163,27 @@ def train_model(
         opt.zero_grad()
         loss.backward()
         opt.step()
-        sched.step()
         lv = float(loss.detach())
         running = 0.98 * running + 0.02 * lv if step else lv
         if refresh is not None:
             pool[int(rng.integers(len(pool)))] = refresh(rng)
-        elapsed = time.perf_counter() - t0
         if step % 100 == 0 or step == steps - 1:
             log(f"step {step}/{steps} loss {running:.4f} ({elapsed:.0f} s)")
-        if time_limit_s is not None and elapsed > time_limit_s:
-            log(f"time limit reached at step {step}")
-            break
+        if checkpoint is not None and time.perf_counter() - t_saved > checkpoint_every_s:
+            model.eval()
+            checkpoint(model, step)
+            model.train()
+            t_saved = time.perf_counter()
     model.eval()
     return model
 
 
 def predict_torch(model: Any, x: NDArray[np.float32]) -> NDArray[np.float32]:
     """The model's probabilities (H, W) for one normalised input (H, W) (padded to a multiple
-    of 8 and cropped back)."""
+    of ``STRIDE`` and cropped back)."""
     torch = require_torch()
     H, W = x.shape
-    Hp, Wp = -(-H // 8) * 8, -(-W // 8) * 8
+    Hp, Wp = -(-H // STRIDE) * STRIDE, -(-W // STRIDE) * STRIDE
     xp = np.pad(x, ((0, Hp - H), (0, Wp - W)), mode="reflect")
     with torch.no_grad():
         p = model(torch.from_numpy(xp[None, None].astype(np.float32)))
@@ -164,7 +191,7 @@ def predict_torch(model: Any, x: NDArray[np.float32]) -> NDArray[np.float32]:
 
 
 def export_onnx(model: Any, path: Path, threshold: float, meta: dict[str, str]) -> Path:
-    """Write ``model`` as ONNX (input ``image`` (1, 1, H, W), H and W multiples of 8, output
+    """Write ``model`` as ONNX (input ``image`` (1, 1, H, W), H and W multiples of 16, output
     ``prob``) with the threshold and provenance in its metadata."""
     torch = require_torch()
     import onnx

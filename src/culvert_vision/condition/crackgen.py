@@ -19,7 +19,10 @@ from numpy.typing import NDArray
 from scipy import ndimage as ndi
 
 F32 = NDArray[np.float32]
-TEXTURES = ("concrete", "asphalt", "masonry", "formwork", "corrugated")
+TEXTURES = ("concrete", "asphalt", "pavement", "masonry", "formwork", "corrugated")
+#: How often each texture is drawn: granular pavement and plain concrete most (the walls
+#: whose faint hairline cracks are hardest to tell from their grain).
+TEXTURE_P = (0.22, 0.14, 0.24, 0.16, 0.16, 0.08)
 
 
 def _noise(rng: np.random.Generator, shape: tuple[int, int], sigma: float) -> F32:
@@ -72,6 +75,36 @@ def _masonry(rng: np.random.Generator, shape: tuple[int, int]) -> F32:
     return np.asarray(m, dtype=np.float32)
 
 
+def _aggregate(rng: np.random.Generator, img: F32, shape: tuple[int, int]) -> F32:
+    """Granular pavement: strong grain at 1-3 px, and stones (light and dark blobs of 2-8 px,
+    some elongated) packed over it: the texture in which thin faint cracks hide."""
+    grain = _noise(rng, shape, rng.uniform(0.5, 1.2)) * np.float32(rng.uniform(0.04, 0.14))
+    img = img + grain
+    n = int(shape[0] * shape[1] * rng.uniform(0.002, 0.02))
+    stones = np.zeros(shape, np.float32)
+    rr, cc = rng.integers(0, shape[0], n), rng.integers(0, shape[1], n)
+    stones[rr, cc] = rng.normal(0, 1, n).astype(np.float32)
+    sig = rng.uniform(0.8, 2.5)
+    stones = ndi.gaussian_filter(stones, (sig, sig * rng.uniform(0.6, 1.6))) * (6 * sig)
+    img += np.clip(stones, -2, 2) * np.float32(rng.uniform(0.03, 0.12))
+    return np.asarray(img, dtype=np.float32)
+
+
+def _false_lines(rng: np.random.Generator, img: F32) -> F32:
+    """Straight dark or light lines that are not cracks (saw-cut joints, formwork seams,
+    scratches, paint marks, cable shadows): hard negatives, drawn on any texture."""
+    H, W = img.shape
+    yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
+    for _ in range(int(rng.integers(1, 4))):
+        ang = rng.uniform(0, math.pi)
+        d = (xx - W / 2) * math.cos(ang) + (yy - H / 2) * math.sin(ang)
+        dist = np.abs(d - np.float32(rng.uniform(-0.4, 0.4) * max(H, W)))
+        line = np.clip(rng.uniform(0.8, 4.0) / 2 + 0.7 - dist, 0, 1)
+        sign = -1.0 if rng.random() < 0.7 else 1.0
+        img = img * (1 + np.float32(sign * rng.uniform(0.05, 0.3)) * line)
+    return img
+
+
 def _background(rng: np.random.Generator, shape: tuple[int, int], texture: str) -> F32:
     """A wall texture (H, W), brightness around 0.5, and its hard negatives."""
     base = np.float32(rng.uniform(0.25, 0.75))
@@ -80,6 +113,10 @@ def _background(rng: np.random.Generator, shape: tuple[int, int], texture: str) 
     if texture == "asphalt":
         grains = _noise(rng, shape, rng.uniform(0.6, 1.5))
         img += grains * np.float32(rng.uniform(0.03, 0.1))
+    elif texture == "pavement":
+        img = _aggregate(rng, img, shape)
+    elif texture == "concrete" and rng.random() < 0.5:
+        img += _noise(rng, shape, rng.uniform(0.5, 1.2)) * np.float32(rng.uniform(0.01, 0.05))
     elif texture == "masonry":
         joints = _masonry(rng, shape)
         sign = 1.0 if rng.random() < 0.6 else -1.0  # recessed dark joints, or light mortar
@@ -134,12 +171,17 @@ def _walk(
     hd = heading + turns
     steps = 0.5 * np.stack([np.sin(hd), np.cos(hd)], -1).astype(np.float32)
     pts = p[None, :] + np.cumsum(steps, axis=0)
-    w0 = math.exp(rng.uniform(math.log(1.0), math.log(15.0)))
+    # Widths: half the cracks hairlines (0.6-3 px, where faint thin cracks are missed), the
+    # rest 1-15 px; under 1 px the crack is drawn at its partial coverage but labelled 1 px.
+    if rng.random() < 0.5:
+        w0 = math.exp(rng.uniform(math.log(0.6), math.log(3.0)))
+    else:
+        w0 = math.exp(rng.uniform(math.log(1.0), math.log(15.0)))
     wv = ndi.gaussian_filter1d(rng.normal(0, 1, n), rng.uniform(20, 120))
     wv = wv / (np.abs(wv).max() + 1e-6)
     width = w0 * np.exp(rng.uniform(0.0, 0.5) * wv)
     taper = np.minimum(1.0, np.minimum(np.arange(n), np.arange(n)[::-1]) / rng.uniform(10, 80))
-    width = np.maximum(width * (0.35 + 0.65 * taper), 1.0)
+    width = np.maximum(width * (0.35 + 0.65 * taper), min(w0, 1.0) * 0.8)
     return pts.astype(np.float32), width.astype(np.float32)
 
 
@@ -180,9 +222,11 @@ def _render_cracks(
     d = d[pad:-pad, pad:-pad].astype(np.float32)
     half = wmap[ir, ic][pad:-pad, pad:-pad] / 2
     mask = d <= np.maximum(half, 0.5)
-    # Darkness: deep in the middle of a wide crack, shallower (and blurred) in a hairline.
-    depth = np.float32(rng.uniform(0.45, 0.9))
+    # Darkness: deep in the middle of a wide crack, shallower (and blurred) in a hairline;
+    # from faint (12 % darker: sealed or dusty pavement cracks) to deep shadow.
+    depth = np.float32(math.exp(rng.uniform(math.log(0.12), math.log(0.9))))
     core = np.clip(half + 0.6 - d, 0, 1) * np.clip(0.6 + 0.3 * half, 0, 1)
+    core = core * np.clip(2 * half, 0.5, 1)  # a sub-pixel crack darkens at its coverage
     core = core * (1 + 0.3 * _noise(rng, img.shape, 1.5))
     out = img * (1 - depth * np.clip(core, 0, 1))
     if rng.random() < 0.3:  # a light, chipped rim along the crack's edges
@@ -225,8 +269,14 @@ def _camera(rng: np.random.Generator, img: F32) -> NDArray[np.uint8]:
     """Blur, noise, a tone curve and JPEG: the sRGB uint8 grey image (H, W)."""
     from PIL import Image
 
-    img = ndi.gaussian_filter(img, rng.uniform(0.0, 1.3))
-    img = img + rng.normal(0, rng.uniform(0.0, 0.03), img.shape).astype(np.float32)
+    if rng.random() < 0.2:  # a lower-resolution sensor, upsampled
+        f = rng.uniform(1.3, 2.0)
+        small = ndi.zoom(img, 1 / f, order=1)
+        img = ndi.zoom(small, np.array(img.shape) / np.array(small.shape), order=1)[
+            : img.shape[0], : img.shape[1]
+        ]
+    img = ndi.gaussian_filter(img, rng.uniform(0.0, 1.5))
+    img = img + rng.normal(0, rng.uniform(0.0, 0.04), img.shape).astype(np.float32)
     img = np.clip(img, 0, 1) ** np.float32(rng.uniform(0.7, 1.4))
     u8 = np.clip(np.rint(img * 255), 0, 255).astype(np.uint8)
     if rng.random() < 0.7:
@@ -244,9 +294,11 @@ def generate_sample(
     """One generated wall: the grey sRGB image (size, size) uint8 and its crack mask (size,
     size) bool (empty when the sample has no crack, with probability 1 - ``p_crack``)."""
     shape = (size, size)
-    texture = TEXTURES[int(rng.integers(len(TEXTURES)))]
+    texture = TEXTURES[int(rng.choice(len(TEXTURES), p=TEXTURE_P))]
     img = _background(rng, shape, texture)
     img = _stains(rng, img)
+    if rng.random() < 0.25:
+        img = _false_lines(rng, img)
     mask = np.zeros(shape, bool)
     if rng.random() < p_crack:
         pts, wid = _cracks(rng, shape)

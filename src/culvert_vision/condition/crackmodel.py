@@ -29,6 +29,8 @@ THRESHOLD_KEY = "crack_threshold"
 RIDGE_NAME = "ridge filter"
 #: Tile side (px) of the tiled inference and the overlap kept between tiles.
 TILE_PX, OVERLAP_PX = 512, 32
+#: The model's input side is padded to a multiple of this (its total stride).
+MODEL_STRIDE = 16
 
 
 @dataclass(frozen=True)
@@ -252,7 +254,7 @@ class OnnxCrackModel:
 
     def _run(self, x: F32) -> F32:
         H, W = x.shape
-        Hp, Wp = -(-H // 8) * 8, -(-W // 8) * 8
+        Hp, Wp = -(-H // MODEL_STRIDE) * MODEL_STRIDE, -(-W // MODEL_STRIDE) * MODEL_STRIDE
         xp = np.pad(x, ((0, Hp - H), (0, Wp - W)), mode="reflect")
         out = self._session.run(None, {self._input: xp[None, None]})[0]
         return np.asarray(out[0, 0, :H, :W], dtype=np.float32)
