@@ -64,19 +64,21 @@ def _set_files(name: str, limit: int | None) -> tuple[list[Path], list[Path | No
     return ims, ms, bx
 
 
-def closeup_seconds(segmenter: Any, repeats: int = 3) -> float:
+def closeup_seconds(segmenter: Any, repeats: int = 3) -> dict[str, float]:
     """Median seconds of one full 2448 x 2048 close-up (a DeepCrack test photo mirrored out
-    to that size)."""
+    to that size), wall clock and this process's CPU time (on a loaded machine the CPU time
+    is the figure an idle core would give)."""
     im = read_image(sorted((DATA / "deepcrack/test/images").iterdir())[0])
     reps = (-(-2048 // im.shape[0]), -(-2448 // im.shape[1]), 1)
     big = np.tile(im, reps)[:2048, :2448]
     L = linear_luminance(np.ascontiguousarray(big))
-    times = []
+    wall, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         segmenter.find(L)
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return {"wall_s": round(statistics.median(wall), 3), "cpu_s": round(statistics.median(cpu), 3)}
 
 
 def crack_part(sets: list[str], model: str | None, limit: int | None) -> dict[str, Any]:
@@ -94,8 +96,12 @@ def crack_part(sets: list[str], model: str | None, limit: int | None) -> dict[st
             print(f"{name:16s} {key:6s} {_line(row[key])} ({time.perf_counter() - t0:.0f} s)")
             sys.stdout.flush()
         out[name] = row
-    out["closeup_s"] = {k: round(closeup_seconds(s), 3) for k, s in segmenters.items()}
-    print(f"full 2448 x 2048 close-up, one core: {out['closeup_s']} s")
+    out["closeup_s"] = {k: closeup_seconds(s) for k, s in segmenters.items()}
+    for k, t in out["closeup_s"].items():
+        print(
+            f"full 2448 x 2048 close-up, one core, {k}: {t['cpu_s']:.2f} s CPU "
+            f"({t['wall_s']:.2f} s wall)"
+        )
     return out
 
 

@@ -11,11 +11,14 @@ import pytest
 from culvert_vision.condition.crackgen import generate_sample
 from culvert_vision.condition.crackmodel import (
     SHIPPED_MODEL,
+    WIDTH_OFFSET_PX,
     OnnxCrackModel,
     RidgeSegmenter,
     crack_map_from_mask,
+    crack_map_from_prob,
     crack_segmenter,
     mask_width_px,
+    profile_width_px,
     skeleton,
 )
 from culvert_vision.condition.crackscore import score_image, score_set
@@ -43,6 +46,37 @@ def test_a_bar_of_known_width_has_a_one_pixel_centreline_and_that_width(width: i
     assert np.median(cm.width_px) == pytest.approx(width, abs=0.5)
     # The normal of a horizontal bar points along the rows.
     assert np.median(np.abs(cm.normal[:, 0])) > 0.95
+
+
+def _soft_bar(width: float, centre: float, shape: tuple[int, int] = (64, 96)) -> np.ndarray:
+    """A probability map (H, W) of a horizontal crack ``width`` px wide (partial coverage at
+    its edges) centred on row ``centre``, columns 10-85."""
+    rows = np.arange(shape[0])[:, None] + 0.5
+    lo, hi = centre - width / 2, centre + width / 2
+    cover = np.clip(np.minimum(rows + 0.5, hi) - np.maximum(rows - 0.5, lo), 0, 1)
+    p = np.zeros(shape, np.float32)
+    p[:, 10:86] = cover
+    return p
+
+
+@pytest.mark.parametrize("width", [1.0, 2.5, 4.0, 6.5, 13.0])
+def test_the_probability_profile_gives_a_sub_pixel_width(width: float) -> None:
+    prob = _soft_bar(width, 30.5)
+    cm = crack_map_from_prob(prob, 0.45, "test")
+    assert cm.rc.shape[0] >= 60
+    w = profile_width_px(prob, cm.rc, cm.normal, np.full(cm.rc.shape[0], width))
+    assert np.median(w) == pytest.approx(width, abs=0.1)
+    assert np.median(cm.width_px) == pytest.approx(max(width - WIDTH_OFFSET_PX, 1.0), abs=0.1)
+
+
+def test_a_neighbouring_crack_does_not_widen_a_crack() -> None:
+    prob = np.maximum(_soft_bar(3.0, 20.5), _soft_bar(6.0, 29.5))  # 3.5 px of wall between
+    cm = crack_map_from_prob(prob, 0.5, "test")
+    near_thin = np.abs(cm.rc[:, 0] - 20) <= 1
+    assert near_thin.sum() >= 60 and cm.label.max() == 2
+    w = profile_width_px(prob, cm.rc, cm.normal, np.full(cm.rc.shape[0], 6.0))
+    assert np.median(w[near_thin]) == pytest.approx(3.0, abs=0.15)
+    assert np.median(w[~near_thin]) == pytest.approx(6.0, abs=0.15)
 
 
 def test_a_perfect_prediction_scores_one_and_a_shifted_one_zero() -> None:

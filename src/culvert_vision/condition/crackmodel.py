@@ -149,39 +149,123 @@ def centreline_normals(centre: NDArray[np.bool_], rc: NDArray[np.intp]) -> F64:
     return np.stack([np.cos(theta), np.sin(theta)], -1)
 
 
+_EIGHT = np.ones((3, 3), bool)
+#: Margin (px) around a component's bounding box for its thinning and normals.
+_BOX_PAD = 6
+
+
+def _component_centrelines(
+    mask: NDArray[np.bool_], min_length_px: float
+) -> tuple[NDArray[np.intp], F64, F64, NDArray[np.intp], NDArray[np.bool_]]:
+    """Centreline pixels (N, 2), normals (N, 2), mask widths (N,), labels (N,) and the crack
+    pixels kept (H, W) of a crack mask (H, W), worked out inside each component's bounding
+    box (cracks cover a few percent of a close-up: full-frame thinning and distance
+    transforms cost ten times more). Centreline pieces shorter than ``min_length_px`` are
+    dropped, and the mask components left without one."""
+    H, W = mask.shape
+    lab, n = ndi.label(mask, structure=_EIGHT)
+    sizes = np.bincount(lab.ravel(), minlength=n + 1)
+    kept = np.zeros(mask.shape, bool)
+    rcs, nrm, wid, labs = [], [], [], []
+    next_label = 1
+    for k, sl in enumerate(ndi.find_objects(lab), start=1):
+        if sl is None or sizes[k] < min_length_px:  # too few pixels to hold a long centreline
+            continue
+        r0, c0 = max(0, sl[0].start - _BOX_PAD), max(0, sl[1].start - _BOX_PAD)
+        r1, c1 = min(H, sl[0].stop + _BOX_PAD), min(W, sl[1].stop + _BOX_PAD)
+        comp = lab[r0:r1, c0:c1] == k
+        centre = _thin(comp)
+        clab, cn = ndi.label(centre, structure=_EIGHT)
+        ok = np.bincount(clab.ravel(), minlength=cn + 1) >= min_length_px
+        ok[0] = False
+        keep = ok[clab]
+        if not keep.any():
+            continue
+        rr, cc = np.nonzero(keep)
+        rc = np.stack([rr, cc], -1).astype(np.intp)
+        ids = np.cumsum(ok) * ok  # kept pieces numbered 1.. in this box
+        rcs.append(rc + np.array([r0, c0]))
+        nrm.append(centreline_normals(keep, rc))
+        wid.append(mask_width_px(comp, rc))
+        labs.append(ids[clab[rr, cc]] + next_label - 1)
+        next_label += int(ok.sum())
+        kept[r0:r1, c0:c1] |= comp
+    if not rcs:
+        return np.zeros((0, 2), np.intp), np.zeros((0, 2)), np.zeros(0), np.zeros(0, np.intp), kept
+    return (
+        np.concatenate(rcs),
+        np.concatenate(nrm),
+        np.concatenate(wid),
+        np.concatenate(labs).astype(np.intp),
+        kept,
+    )
+
+
 def crack_map_from_mask(
     mask: NDArray[np.bool_], segmenter: str, min_length_px: float = 20.0
 ) -> CrackMap:
     """The :class:`CrackMap` of a crack mask (H, W): its centreline, dropping centreline
-    components shorter than ``min_length_px``, the widths and normals there."""
-    centre = skeleton(mask)
-    lab, n = ndi.label(centre, structure=np.ones((3, 3)))
-    counts = np.bincount(lab.ravel(), minlength=n + 1)
-    ok = counts >= min_length_px
-    ok[0] = False
-    keep = ok[lab]
-    rr, cc = np.nonzero(keep)
-    rc = np.stack([rr, cc], -1).astype(np.intp)
-    # The crack pixels kept: the mask's components that hold a kept centreline.
-    mlab, _ = ndi.label(mask, structure=np.ones((3, 3)))
-    kept_m = np.unique(mlab[rr, cc])
-    mask_kept = np.isin(mlab, kept_m[kept_m > 0])
-    return CrackMap(
-        rc,
-        centreline_normals(keep, rc),
-        mask_width_px(mask, rc),
-        lab[rr, cc].astype(np.intp),
-        mask.shape,
-        segmenter,
-        mask_kept,
-    )
+    components shorter than ``min_length_px``, the mask's widths and the normals there."""
+    mask = np.asarray(mask, bool)
+    rc, normal, width, label, kept = _component_centrelines(mask, min_length_px)
+    return CrackMap(rc, normal, width, label, mask.shape, segmenter, kept)
+
+
+#: Step (px) of the probability profiles sampled across a crack.
+_PROFILE_STEP = 0.25
+#: The model's width is its integrated probability across the crack less this (px): the
+#: map of a hairline spreads over more pixels than the crack (its features are at half
+#: resolution), about as much at any width. Chosen on generated images (the simulator's
+#: close-ups of the condition benchmark: widths in mm) and a held-out part of DeepCrack's
+#: train split (the share of cracks within 30 % of the mask's median width), never on
+#: DeepCrack's test split or CrackForest.
+WIDTH_OFFSET_PX = 1.0
+
+
+def profile_width_px(prob: F32, rc: NDArray[np.intp], normal: F64, mask_width: F64) -> F64:
+    """Sub-pixel crack width (N,) at centreline pixels ``rc`` (N, 2): the probability map
+    (H, W) integrated along the normal (N, 2) over the crack's own run (where it stays above
+    a fifth of its peak at the centre, so a neighbouring crack does not count), reaching out
+    to twice the mask's width ``mask_width`` (N,) plus 3 px. A well-calibrated map of a crack
+    ``w`` px wide integrates to ``w`` at any width, where the thresholded mask's width moves
+    in whole pixels and with the threshold."""
+    if rc.shape[0] == 0:
+        return np.zeros(0)
+    reach = np.clip(mask_width + 3.0, 3.0, 64.0)
+    out = np.empty(rc.shape[0])
+    # Sampled in groups of similar reach: a wide crack's long profile does not make every
+    # hairline's long too.
+    for lo, hi in ((0, 6), (6, 12), (12, 24), (24, 65)):
+        sel = np.nonzero((reach > lo) & (reach <= hi))[0]
+        if sel.size == 0:
+            continue
+        t = np.arange(-hi, hi + 1e-9, _PROFILE_STEP)
+        pts = rc[sel, None, :] + normal[sel, None, :] * t[None, :, None]  # (n, T, 2)
+        prof = ndi.map_coordinates(
+            prob, [pts[..., 0].ravel(), pts[..., 1].ravel()], order=1, mode="nearest"
+        ).reshape(sel.size, t.size)
+        mid = t.size // 2
+        peak = prof[:, mid - 4 : mid + 5].max(1)
+        above = (prof >= 0.2 * peak[:, None]) & (np.abs(t)[None, :] <= reach[sel, None])
+        # The run around the centre: no sample below the floor between it and the centre.
+        left = np.cumprod(above[:, mid::-1], axis=1)[:, ::-1]
+        right = np.cumprod(above[:, mid:], axis=1)
+        run = np.concatenate([left[:, :-1], right], axis=1).astype(bool)
+        out[sel] = (prof * run).sum(1) * _PROFILE_STEP
+    return out
 
 
 def crack_map_from_prob(
     prob: F32, threshold: float, segmenter: str, min_length_px: float = 20.0
 ) -> CrackMap:
-    """The :class:`CrackMap` of a probability map (H, W) at ``threshold``."""
-    return crack_map_from_mask(prob > threshold, segmenter, min_length_px)
+    """The :class:`CrackMap` of a probability map (H, W) at ``threshold``: the thresholded
+    mask's centrelines and normals, the width from the probability across the crack
+    (:func:`profile_width_px`, less ``WIDTH_OFFSET_PX``; at least 1 px)."""
+    mask = prob > threshold
+    rc, normal, width, label, kept = _component_centrelines(mask, min_length_px)
+    if rc.size:
+        width = np.maximum(profile_width_px(prob, rc, normal, width) - WIDTH_OFFSET_PX, 1.0)
+    return CrackMap(rc, normal, width, label, mask.shape, segmenter, kept)
 
 
 # -- the ridge filter, behind the same interface ---------------------------------------------

@@ -339,7 +339,7 @@ def evaluate_images(
     """Every figure of the module for a folder of labelled photos run through ``segmenter``
     (a :class:`~culvert_vision.condition.crackmodel.CrackSegmenter`): the set's centreline
     scores and widths (images with a mask), false cracks on crack-free crops, box recall and
-    precision (images with a YOLO box file), seconds per megapixel; with ``save_predictions``
+    precision (images with a YOLO box file), CPU seconds per megapixel; with ``save_predictions``
     each image's crack pixels as ``<stem>.png`` there (255 = crack)."""
     import time
 
@@ -360,9 +360,9 @@ def evaluate_images(
     for i, img_path in enumerate(images):
         mp = masks[i]
         rgb, m = read_pair(img_path, mp) if mp is not None else (read_image(img_path), None)
-        t0 = time.perf_counter()
+        t0 = time.process_time()  # CPU time: the one-core figure, whatever the machine's load
         pred = find(rgb)
-        t_total += time.perf_counter() - t0
+        t_total += time.process_time() - t0
         mpx += rgb.shape[0] * rgb.shape[1] / 1e6
         if m is not None:
             scores.append(score_image(pred, m))
