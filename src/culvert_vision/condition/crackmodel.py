@@ -28,7 +28,7 @@ SHIPPED_MODEL = Path(__file__).with_name("models") / "crack_unet.onnx"
 THRESHOLD_KEY = "crack_threshold"
 RIDGE_NAME = "ridge filter"
 #: Tile side (px) of the tiled inference and the overlap kept between tiles.
-TILE_PX, OVERLAP_PX = 512, 32
+TILE_PX, OVERLAP_PX = 1024, 32
 #: The model's input side is padded to a multiple of this (its total stride).
 MODEL_STRIDE = 16
 
@@ -94,18 +94,29 @@ def _zs_luts() -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
 
 
 _ZS_FIRST, _ZS_SECOND = _zs_luts()
-_ZS_WEIGHTS = np.array([[128, 1, 2], [64, 0, 4], [32, 16, 8]], np.int32)
+#: Bit k of a pixel's neighbour code is its neighbour in direction k (N, NE, E, SE, S, SW,
+#: W, NW): (drow, dcol) offsets.
+_ZS_OFFSETS = ((-1, 0), (-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1))
 
 
 def _thin(m: NDArray[np.bool_]) -> NDArray[np.bool_]:
-    s = np.pad(m, 1).astype(np.int32)
+    """Zhang-Suen thinning of a mask (H, W), on the list of its pixels (flat indices) rather
+    than the whole image: each sub-iteration costs the pixels left, not the frame."""
+    s = np.pad(np.asarray(m, bool), 1).astype(np.uint8)
+    W = s.shape[1]
+    flat = s.ravel()
+    offsets = np.array([dr * W + dc for dr, dc in _ZS_OFFSETS], np.intp)
+    idx = np.flatnonzero(flat)
     for _ in range(200):
         changed = False
         for lut in (_ZS_FIRST, _ZS_SECOND):
-            code = ndi.correlate(s, _ZS_WEIGHTS, mode="constant")
-            kill = (s == 1) & lut[code]
+            code = np.zeros(idx.size, np.intp)
+            for k, o in enumerate(offsets):
+                code |= flat[idx + o].astype(np.intp) << k
+            kill = lut[code]
             if kill.any():
-                s[kill] = 0
+                flat[idx[kill]] = 0  # all at once: the codes were taken before any removal
+                idx = idx[~kill]
                 changed = True
         if not changed:
             break
@@ -113,16 +124,8 @@ def _thin(m: NDArray[np.bool_]) -> NDArray[np.bool_]:
 
 
 def skeleton(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
-    """The one-pixel centreline (H, W) of a binary mask (Zhang-Suen thinning), computed on each
-    component's bounding box (cracks are sparse)."""
-    m = np.asarray(mask, bool)
-    out = np.zeros(m.shape, bool)
-    lab, _ = ndi.label(m, structure=np.ones((3, 3)))
-    for k, sl in enumerate(ndi.find_objects(lab), start=1):
-        if sl is None:
-            continue
-        out[sl] |= _thin(lab[sl] == k)
-    return out
+    """The one-pixel centreline (H, W) of a binary mask (Zhang-Suen thinning)."""
+    return _thin(np.asarray(mask, bool))
 
 
 def mask_width_px(mask: NDArray[np.bool_], rc: NDArray[np.intp]) -> F64:
@@ -134,71 +137,59 @@ def mask_width_px(mask: NDArray[np.bool_], rc: NDArray[np.intp]) -> F64:
     return np.asarray(np.maximum(2.0 * d[rc[:, 0], rc[:, 1]] - 1.0, 1.0), dtype=np.float64)
 
 
+#: Radius (px) of the centreline neighbourhood whose scatter gives a centreline's direction.
+_NORMAL_RADIUS = 3
+
+
 def centreline_normals(centre: NDArray[np.bool_], rc: NDArray[np.intp]) -> F64:
-    """Unit normals (N, 2) (drow, dcol) across a centreline at its pixels ``rc``: the principal
-    direction of the structure tensor of the centreline image (its gradients point across)."""
+    """Unit normals (N, 2) (drow, dcol) across a centreline (H, W) at its pixels ``rc``: at
+    right angles to the principal direction of the centreline pixels within
+    ``_NORMAL_RADIUS`` (their scatter matrix, gathered pixel by pixel: no full-frame
+    filter)."""
     if rc.shape[0] == 0:
         return np.zeros((0, 2))
-    S = ndi.gaussian_filter(centre.astype(np.float32), 1.0)
-    gr = ndi.sobel(S, 0)
-    gc = ndi.sobel(S, 1)
-    jrr = ndi.gaussian_filter(gr * gr, 2.0)[rc[:, 0], rc[:, 1]].astype(np.float64)
-    jcc = ndi.gaussian_filter(gc * gc, 2.0)[rc[:, 0], rc[:, 1]].astype(np.float64)
-    jrc = ndi.gaussian_filter(gr * gc, 2.0)[rc[:, 0], rc[:, 1]].astype(np.float64)
-    theta = 0.5 * np.arctan2(2 * jrc, jrr - jcc)
+    R = _NORMAL_RADIUS
+    c = np.pad(np.asarray(centre, bool), R)
+    dr, dc = np.mgrid[-R : R + 1, -R : R + 1]
+    inside = dr**2 + dc**2 <= R * R + 1
+    dr, dc = dr[inside], dc[inside]
+    on = c[rc[:, 0, None] + R + dr, rc[:, 1, None] + R + dc].astype(np.float64)
+    fr, fc = dr.astype(np.float64), dc.astype(np.float64)
+    n = np.maximum(on.sum(1), 1.0)
+    mr, mc = (on * fr).sum(1) / n, (on * fc).sum(1) / n
+    srr = (on * fr * fr).sum(1) / n - mr * mr
+    scc = (on * fc * fc).sum(1) / n - mc * mc
+    src = (on * fr * fc).sum(1) / n - mr * mc
+    # The tangent is the scatter's major axis; the normal is at right angles to it.
+    theta = 0.5 * np.arctan2(2 * src, srr - scc) + np.pi / 2
     return np.stack([np.cos(theta), np.sin(theta)], -1)
 
 
 _EIGHT = np.ones((3, 3), bool)
-#: Margin (px) around a component's bounding box for its thinning and normals.
-_BOX_PAD = 6
 
 
 def _component_centrelines(
     mask: NDArray[np.bool_], min_length_px: float
-) -> tuple[NDArray[np.intp], F64, F64, NDArray[np.intp], NDArray[np.bool_]]:
-    """Centreline pixels (N, 2), normals (N, 2), mask widths (N,), labels (N,) and the crack
-    pixels kept (H, W) of a crack mask (H, W), worked out inside each component's bounding
-    box (cracks cover a few percent of a close-up: full-frame thinning and distance
-    transforms cost ten times more). Centreline pieces shorter than ``min_length_px`` are
-    dropped, and the mask components left without one."""
-    H, W = mask.shape
+) -> tuple[NDArray[np.intp], F64, NDArray[np.intp], NDArray[np.bool_]]:
+    """Centreline pixels (N, 2), normals (N, 2) and labels (N,) of a crack mask (H, W), and
+    the crack pixels kept (H, W): centreline pieces shorter than ``min_length_px`` are
+    dropped, and the mask components left without one (components with fewer pixels than
+    that are dropped before thinning)."""
     lab, n = ndi.label(mask, structure=_EIGHT)
     sizes = np.bincount(lab.ravel(), minlength=n + 1)
-    kept = np.zeros(mask.shape, bool)
-    rcs, nrm, wid, labs = [], [], [], []
-    next_label = 1
-    for k, sl in enumerate(ndi.find_objects(lab), start=1):
-        if sl is None or sizes[k] < min_length_px:  # too few pixels to hold a long centreline
-            continue
-        r0, c0 = max(0, sl[0].start - _BOX_PAD), max(0, sl[1].start - _BOX_PAD)
-        r1, c1 = min(H, sl[0].stop + _BOX_PAD), min(W, sl[1].stop + _BOX_PAD)
-        comp = lab[r0:r1, c0:c1] == k
-        centre = _thin(comp)
-        clab, cn = ndi.label(centre, structure=_EIGHT)
-        ok = np.bincount(clab.ravel(), minlength=cn + 1) >= min_length_px
-        ok[0] = False
-        keep = ok[clab]
-        if not keep.any():
-            continue
-        rr, cc = np.nonzero(keep)
-        rc = np.stack([rr, cc], -1).astype(np.intp)
-        ids = np.cumsum(ok) * ok  # kept pieces numbered 1.. in this box
-        rcs.append(rc + np.array([r0, c0]))
-        nrm.append(centreline_normals(keep, rc))
-        wid.append(mask_width_px(comp, rc))
-        labs.append(ids[clab[rr, cc]] + next_label - 1)
-        next_label += int(ok.sum())
-        kept[r0:r1, c0:c1] |= comp
-    if not rcs:
-        return np.zeros((0, 2), np.intp), np.zeros((0, 2)), np.zeros(0), np.zeros(0, np.intp), kept
-    return (
-        np.concatenate(rcs),
-        np.concatenate(nrm),
-        np.concatenate(wid),
-        np.concatenate(labs).astype(np.intp),
-        kept,
-    )
+    big = sizes >= min_length_px
+    big[0] = False
+    centre = _thin(big[lab])
+    clab, cn = ndi.label(centre, structure=_EIGHT)
+    ok = np.bincount(clab.ravel(), minlength=cn + 1) >= min_length_px
+    ok[0] = False
+    ids = (np.cumsum(ok) * ok).astype(np.intp)  # kept pieces numbered 1..
+    rr, cc = np.nonzero(ok[clab])
+    rc = np.stack([rr, cc], -1).astype(np.intp)
+    keep_m = np.zeros(n + 1, bool)
+    keep_m[lab[rr, cc]] = True
+    keep_m[0] = False
+    return rc, centreline_normals(ok[clab], rc), ids[clab[rr, cc]], keep_m[lab]
 
 
 def crack_map_from_mask(
@@ -207,12 +198,12 @@ def crack_map_from_mask(
     """The :class:`CrackMap` of a crack mask (H, W): its centreline, dropping centreline
     components shorter than ``min_length_px``, the mask's widths and the normals there."""
     mask = np.asarray(mask, bool)
-    rc, normal, width, label, kept = _component_centrelines(mask, min_length_px)
-    return CrackMap(rc, normal, width, label, mask.shape, segmenter, kept)
+    rc, normal, label, kept = _component_centrelines(mask, min_length_px)
+    return CrackMap(rc, normal, mask_width_px(mask, rc), label, mask.shape, segmenter, kept)
 
 
 #: Step (px) of the probability profiles sampled across a crack.
-_PROFILE_STEP = 0.25
+_PROFILE_STEP = 0.5
 #: The model's width is its integrated probability across the crack less this (px): the
 #: map of a hairline spreads over more pixels than the crack (its features are at half
 #: resolution), about as much at any width. Chosen on generated images (the simulator's
@@ -262,10 +253,28 @@ def crack_map_from_prob(
     mask's centrelines and normals, the width from the probability across the crack
     (:func:`profile_width_px`, less ``WIDTH_OFFSET_PX``; at least 1 px)."""
     mask = prob > threshold
-    rc, normal, width, label, kept = _component_centrelines(mask, min_length_px)
+    rc, normal, label, kept = _component_centrelines(mask, min_length_px)
+    width = np.zeros(0)
     if rc.size:
-        width = np.maximum(profile_width_px(prob, rc, normal, width) - WIDTH_OFFSET_PX, 1.0)
+        reach = _run_width_px(kept, rc, normal)
+        width = np.maximum(profile_width_px(prob, rc, normal, reach) - WIDTH_OFFSET_PX, 1.0)
     return CrackMap(rc, normal, width, label, mask.shape, segmenter, kept)
+
+
+def _run_width_px(mask: NDArray[np.bool_], rc: NDArray[np.intp], normal: F64) -> F64:
+    """The mask's (H, W) width (N,) along the normals (N, 2) at centreline pixels ``rc``
+    (N, 2): its unbroken run through the centre, sampled every pixel out to 32 px (the
+    profiles' reach, without a distance transform of the frame)."""
+    t = np.arange(-32.0, 33.0)
+    r = np.rint(rc[:, 0, None] + normal[:, 0, None] * t).astype(np.intp)
+    c = np.rint(rc[:, 1, None] + normal[:, 1, None] * t).astype(np.intp)
+    H, W = mask.shape
+    on = mask[np.clip(r, 0, H - 1), np.clip(c, 0, W - 1)]
+    on &= (r >= 0) & (r < H) & (c >= 0) & (c < W)
+    mid = t.size // 2
+    left = np.cumprod(on[:, mid::-1], axis=1).sum(1)
+    right = np.cumprod(on[:, mid:], axis=1).sum(1)
+    return np.maximum(left + right - 1, 1).astype(np.float64)
 
 
 # -- the ridge filter, behind the same interface ---------------------------------------------
