@@ -210,7 +210,7 @@ _PROFILE_STEP = 0.5
 #: close-ups of the condition benchmark: widths in mm) and a held-out part of DeepCrack's
 #: train split (the share of cracks within 30 % of the mask's median width), never on
 #: DeepCrack's test split or CrackForest.
-WIDTH_OFFSET_PX = 1.0
+WIDTH_OFFSET_PX = 0.5
 
 
 def profile_width_px(prob: F32, rc: NDArray[np.intp], normal: F64, mask_width: F64) -> F64:
