@@ -5,7 +5,9 @@ learned stages): scenes, frames along them, ROIs placed on the wall as the missi
 close-ups aimed at an ROI.
 
 Seeds: generated scenes of seeds 1000-1999 are the training set; the benchmark's held-out
-scenes use seeds 2000 and up, and ``culvert-110`` is never trained on.
+scenes use seeds 2001-2006, the proposer's operating point (``min_probability``) is chosen on
+seeds 2007-2022 (``tools/offline_training.py operating-point``), and ``culvert-110`` is never
+trained or tuned on.
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ import numpy as np
 
 TRAIN_SEEDS = range(1001, 1101)
 HELD_OUT_SEEDS = (2001, 2002, 2003, 2004, 2005, 2006)
+#: Neither trained on nor held out: where the operating point is chosen.
+TUNING_SEEDS = tuple(range(2007, 2023))
 
 
 def scene_for(name: str) -> Any:

@@ -127,7 +127,10 @@ def proposer_part() -> dict[str, Any]:
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    result: dict[str, Any] = mod.measure()
+    t0 = time.perf_counter()
+    result: dict[str, Any] = mod.measure(DATA.parent)
+    result["wall_s"] = time.perf_counter() - t0
+    mod._table(result)
     return result
 
 

@@ -17,9 +17,11 @@ precision: ROIs matching at least one labelled box / all ROIs. Image-level recal
 real-defects: photos with at least one ROI / all photos (no boxes there, so no precision).
 
 Nothing was tuned on ``o6-`` (the held-out site; it is reported apart) nor on real-defects.
-Runtime: the proposer's own latency per photo (median), with the megapixels of the photos.
+Runtime: the proposer's own time per photo and per megapixel (medians, per set and over all),
+wall and CPU seconds; run with OMP_NUM_THREADS=1 for one core's figures.
 
-Run: .venv/bin/python benchmarks/real_proposer.py [--sets ../shared/data] [--limit N]
+Run: OMP_NUM_THREADS=1 .venv/bin/python benchmarks/real_proposer.py [--sets ../shared/data]
+     [--limit N]
 Prints a table and, last, one JSON line. ``measure(sets_root)`` returns the same dict.
 """
 
@@ -72,17 +74,23 @@ def box_match(rois: np.ndarray, truth: np.ndarray) -> np.ndarray:
     return (iou >= MIN_IOU) | inside
 
 
-def _propose(path: Path, proposer: Any) -> tuple[list[tuple[float, ...]], float, float]:
+def _propose(
+    path: Path, proposer: Any
+) -> tuple[list[tuple[float, ...]], tuple[float, float], float]:
     """ROI boxes in [0, 1] of one photo as ``propose IMAGE`` gives them, the proposer's
-    latency (s) and the photo's megapixels."""
+    (wall latency, CPU seconds) and the photo's megapixels. CPU seconds are the process's,
+    one core's worth with OMP_NUM_THREADS=1: unlike the wall time, they hold on a loaded
+    machine."""
     from culvert_vision.cli.vlm import camera1_frame
 
     frame = camera1_frame(path, None, None)
+    c0 = time.process_time()
     res = proposer.propose(frame)
+    cpu = time.process_time() - c0
     if res.failure is not None:
         raise RuntimeError(f"{path.name}: {res.failure}")
     H, W = frame.rgb.shape[:2]
-    return [tuple(r.box) for r in res.rois], float(res.latency_s), W * H / 1e6
+    return [tuple(r.box) for r in res.rois], (float(res.latency_s), cpu), W * H / 1e6
 
 
 def _images(folder: Path) -> list[Path]:
@@ -96,7 +104,7 @@ def quay_walls(
     per: dict[str, dict[str, int]] = {
         s: {"images": 0, "boxes": 0, "found": 0, "rois": 0, "hits": 0, "with_roi": 0} for s in SITES
     }
-    lat: list[float] = []
+    lat: list[tuple[float, float]] = []
     mpx: list[float] = []
     images = _images(root / "images")
     if sites is not None:
@@ -142,7 +150,7 @@ def _rates(c: dict[str, int]) -> dict[str, Any]:
 def real_defects(root: Path, proposer: Any, limit: int | None = None) -> dict[str, Any]:
     """Photos with at least one ROI, of every photo under ``root``."""
     n = with_roi = rois = 0
-    lat: list[float] = []
+    lat: list[tuple[float, float]] = []
     mpx: list[float] = []
     missed: list[str] = []
     for img in _images(root)[:limit]:
@@ -187,27 +195,47 @@ def measure(
             or (options and k in options)
         },
     }
-    lat: list[float] = []
+    lat: list[tuple[float, float]] = []
     mpx: list[float] = []
+    by_set: dict[str, dict[str, float]] = {}
     if (sets_root / QUAY / "images").is_dir():
         q = quay_walls(sets_root / QUAY, proposer, limit, sites)
+        by_set["quay_walls"] = _runtime(q["latency_s"], q["mpx"])
         lat += q.pop("latency_s")
         mpx += q.pop("mpx")
         out["quay_walls"] = q["rows"]
     if (sets_root / DEFECTS).is_dir():
         d = real_defects(sets_root / DEFECTS, proposer, limit)
+        by_set["real_defects"] = _runtime(d["latency_s"], d["mpx"])
         lat += d.pop("latency_s")
         mpx += d.pop("mpx")
         out["real_defects"] = d
     if lat:
-        la, ma = np.asarray(lat), np.asarray(mpx)
         out["runtime"] = {
-            "median_s_per_photo": float(np.median(la)),
-            "median_s_per_mpx": float(np.median(la / np.maximum(ma, 1e-9))),
-            "median_mpx": float(np.median(ma)),
+            **_runtime(lat, mpx),
+            "by_set": by_set,
+            "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
             "load_avg_1min": os.getloadavg()[0],
         }
     return out
+
+
+def _runtime(lat: list[tuple[float, float]], mpx: list[float]) -> dict[str, float]:
+    """Medians of the proposer's time per photo and per megapixel: wall seconds and CPU
+    seconds (one core's worth with OMP_NUM_THREADS=1). A photo is analysed at ``work_width``
+    (320 px wide), so the time per photo hardly grows with its size."""
+    w, c, m = (
+        np.asarray(v, dtype=np.float64) for v in ([t[0] for t in lat], [t[1] for t in lat], mpx)
+    )
+    m = np.maximum(m, 1e-9)
+    return {
+        "photos": len(lat),
+        "median_s_per_photo": float(np.median(w)),
+        "median_cpu_s_per_photo": float(np.median(c)),
+        "median_s_per_mpx": float(np.median(w / m)),
+        "median_cpu_s_per_mpx": float(np.median(c / m)),
+        "median_mpx": float(np.median(m)),
+    }
 
 
 def _table(res: dict[str, Any]) -> None:
@@ -232,10 +260,16 @@ def _table(res: dict[str, Any]) -> None:
         )
     rt = res.get("runtime")
     if rt:
+        for name, r in [*rt.get("by_set", {}).items(), ("all", rt)]:
+            print(
+                f"runtime {name:12s}: {r['median_cpu_s_per_photo'] * 1000:.0f} ms CPU a photo "
+                f"({r['median_mpx']:.2f} Mpx), {r['median_cpu_s_per_mpx']:.2f} CPU s/Mpx; wall "
+                f"{r['median_s_per_photo'] * 1000:.0f} ms, {r['median_s_per_mpx']:.2f} s/Mpx "
+                f"(medians of {r['photos']})"
+            )
         print(
-            f"runtime: {rt['median_s_per_photo'] * 1000:.0f} ms a photo (median, "
-            f"{rt['median_mpx']:.2f} Mpx), {rt['median_s_per_mpx']:.2f} s/Mpx, "
-            f"load {rt['load_avg_1min']:.1f}"
+            f"  OMP_NUM_THREADS={rt['omp_num_threads']}, load {rt['load_avg_1min']:.1f}"
+            " (wall times are load-bound on a shared machine; CPU time is one core's)"
         )
 
 

@@ -13,15 +13,19 @@ TRAIN_SEEDS``; never ``culvert-110`` nor the benchmark's held-out seeds):
   label.
 
 Stages: ``collect`` (renders; about 40 s a seed on one core, so chunks of seeds may run in
-parallel into several files), ``fit`` (a minute; reads every ``--data`` file). ``fit`` writes
-the model files into the package (``src/culvert_vision/perception/offline/*_model.onnx``):
-the only thing this script writes into the repository. ``fit`` needs the ``[train]`` extra
-(scikit-learn's ``HistGradientBoostingClassifier``, converted to ONNX by skl2onnx); the
+parallel into several files), ``fit`` (a minute; reads every ``--data`` file),
+``operating-point`` (the proposer's ``min_probability``, chosen on the tuning seeds
+``offline_common.TUNING_SEEDS``, neither trained on nor held out: see
+:func:`operating_point`). ``fit`` writes the model files into the package
+(``src/culvert_vision/perception/offline/*_model.onnx``): the only thing this script
+writes into the repository. ``fit`` needs the ``[train]`` extra (scikit-learn's
+``HistGradientBoostingClassifier``, converted to ONNX by skl2onnx); the
 package runs the files with onnxruntime alone.
 
 Run: .venv/bin/python tools/offline_training.py collect --data /tmp/a.npz --seeds 1001 1050
      .venv/bin/python tools/offline_training.py collect --data /tmp/b.npz --seeds 1051 1100
      .venv/bin/python tools/offline_training.py fit --data /tmp/a.npz /tmp/b.npz
+     .venv/bin/python tools/offline_training.py operating-point
 (here, not in benchmarks/: ``make bench`` runs every script there)
 """
 
@@ -113,6 +117,122 @@ def collect(data: Path, seeds: list[int]) -> None:
             ya=np.asarray(ya),
             ga=np.asarray(ga),
         )
+
+
+#: Thresholds ``operating-point`` tries, and the rule it chooses by (written down before the
+#: held-out scenes were measured with the choice): the largest F1 of the tuning scenes' recall
+#: and precision, the lower threshold on a tie (a missed defect costs more than a spare ROI).
+THRESHOLDS = tuple(round(t, 2) for t in np.arange(0.05, 0.401, 0.01))
+
+
+def frame_scores(seeds: list[int], spacing_m: float = SPACING_M) -> list[dict[str, Any]]:
+    """Every camera-1 frame of the generated scenes of ``seeds``, as the offline mission sees
+    them (every ``spacing_m`` from the portal, the previous waypoint's frame as second view):
+    :func:`score_frame`'s row of each. What :func:`operating_curve` chooses among."""
+    from culvert_vision.config.rig import load_rig
+    from culvert_vision.perception.offline import OfflineProposer
+
+    proposer = OfflineProposer(select=False)
+    rig0 = load_rig()
+    out: list[dict[str, Any]] = []
+    for seed in seeds:
+        t0 = time.perf_counter()
+        name = f"generated:{seed}"
+        scene = oc.scene_for(name)
+        robot, _ = oc.make_robot(scene, rig0, 0)
+        prev = None
+        for f in list(oc.frames(robot, np.arange(0.0, scene.length_m - 1.0 + 1e-9, spacing_m))):
+            out.append(score_frame(proposer, f, prev, scene, name))
+            prev = f
+        print(f"{name}: {time.perf_counter() - t0:.0f} s", flush=True)
+    return out
+
+
+def score_frame(proposer: Any, frame: Any, previous: Any, scene: Any, name: str) -> dict[str, Any]:
+    """One frame as the learned stage sees it before its choice: the shipped model's
+    P(defect) of every candidate (``p``, in the candidates' order, with the previous frame's
+    evidence as the mission gives it) and the ids of the true defects each candidate's wall
+    patch matches (``hits``, the evaluation's rule). ``proposer``: an ``OfflineProposer``
+    with ``select=False``."""
+    from culvert_vision.perception.offline import region_features, select
+    from culvert_vision.perception.offline.features import _proposer_model
+
+    defects, ids = oc.truth_patches(scene)
+    found, meta = proposer.candidates(frame)
+    an = select(found, meta, proposer.config, proposer.previous_view(frame, previous))
+    p = _proposer_model(proposer.config).predict_proba(
+        region_features(an, int(meta.get("work_px", 1)))
+    )
+    hits = [oc.match(oc.place(a.box, frame, scene), defects, ids) for a in an]
+    return {"scene": name, "defects": ids, "p": p.tolist(), "hits": hits}
+
+
+def operating_curve(
+    frames: list[dict[str, Any]], thresholds: tuple[float, ...], max_rois: int = 3
+) -> list[dict[str, Any]]:
+    """Recall and precision of the proposals at each threshold, chosen per frame as the
+    proposer chooses (``features._select``: the candidates at the threshold or above, most
+    probable first, ``max_rois`` at most). ``frames``: :func:`frame_scores`' rows. Recall is
+    over every scene's defects (those matched by at least one proposal), precision over the
+    proposals (those matching a defect)."""
+    defects = {(f["scene"], d) for f in frames for d in f["defects"]}
+    rows = []
+    for t in thresholds:
+        found: set[tuple[str, str]] = set()
+        n, tp = 0, 0
+        for f in frames:
+            p = np.asarray(f["p"], dtype=np.float64)
+            for i in np.argsort(-p, kind="stable")[:max_rois]:
+                if p[i] < t:
+                    break
+                n += 1
+                tp += bool(f["hits"][i])
+                found |= {(f["scene"], d) for d in f["hits"][i]}
+        recall = len(found) / len(defects) if defects else 0.0
+        precision = tp / n if n else 0.0
+        f1 = 2 * recall * precision / (recall + precision) if recall + precision else 0.0
+        rows.append(
+            {
+                "min_probability": float(t),
+                "recall": recall,
+                "found": len(found),
+                "defects": len(defects),
+                "rois": n,
+                "precision": precision,
+                "f1": f1,
+            }
+        )
+    return rows
+
+
+def choose_operating_point(curve: list[dict[str, Any]]) -> dict[str, Any]:
+    """The row of :func:`operating_curve` with the largest F1, the lowest threshold among
+    equals (F1 compared to 1e-9)."""
+    best = max(r["f1"] for r in curve)
+    return min((r for r in curve if r["f1"] >= best - 1e-9), key=lambda r: r["min_probability"])
+
+
+def operating_point(seeds: list[int], dump: Path | None) -> dict[str, Any]:
+    """Print the operating curve of the tuning scenes and the chosen threshold (JSON last)."""
+    frames = frame_scores(seeds)
+    if dump is not None:
+        dump.write_text(json.dumps(frames))
+    curve = operating_curve(frames, THRESHOLDS)
+    for r in curve:
+        print(
+            f"  P >= {r['min_probability']:.2f}: recall {r['recall']:.3f} "
+            f"({r['found']}/{r['defects']}), {r['rois']} ROIs, precision {r['precision']:.3f}, "
+            f"F1 {r['f1']:.3f}"
+        )
+    chosen = choose_operating_point(curve)
+    print(
+        f"chosen min_probability {chosen['min_probability']:.2f} (largest F1 on generated seeds "
+        f"{seeds[0]}-{seeds[-1]}): recall {chosen['recall']:.3f}, precision "
+        f"{chosen['precision']:.3f}"
+    )
+    res = {"seeds": seeds, "chosen": chosen, "curve": curve}
+    print(json.dumps(res))
+    return res
 
 
 def make_classifier(**hyper: Any) -> Any:
@@ -236,9 +356,10 @@ def fit(data: list[Path], out_dir: Path) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("stage", choices=("collect", "fit"))
+    ap.add_argument("stage", choices=("collect", "fit", "operating-point"))
+    ap.add_argument("--data", type=Path, nargs="+", help="training data (.npz; fit: several)")
     ap.add_argument(
-        "--data", type=Path, nargs="+", required=True, help="training data (.npz; fit: several)"
+        "--dump", type=Path, default=None, help="operating-point: write the per-frame scores here"
     )
     ap.add_argument(
         "--seeds",
@@ -254,6 +375,11 @@ def main() -> None:
         default=Path(__file__).resolve().parents[1] / "src/culvert_vision/perception/offline",
     )
     args = ap.parse_args()
+    if args.stage == "operating-point":
+        operating_point(list(oc.TUNING_SEEDS), args.dump)
+        return
+    if not args.data:
+        ap.error(f"{args.stage} needs --data")
     if args.stage == "collect":
         first, last = args.seeds
         seeds = [s for s in oc.TRAIN_SEEDS if first <= s <= last]
