@@ -25,8 +25,9 @@ or the ROI's centre inside the defect). Then:
   resolution close-up (2448 x 2048, median over ``--timing-closeups`` of them), with the load
   average noted (the machine is shared).
 
-Held-out scenes are generated scenes of seeds the learned stages never saw
-(``offline_common.HELD_OUT_SEEDS``; training uses seeds within 1001-1100). ``--real`` also
+Held-out scenes are generated scenes of seeds the learned stages never saw and no threshold was
+chosen on (``offline_common.HELD_OUT_SEEDS``; training uses seeds within 1001-1100, the
+proposer's ``min_probability`` was chosen on ``TUNING_SEEDS`` 2007-2022). ``--real`` also
 runs the proposer on every photo in ``--real-dir`` and counts failures. Writes nothing.
 Prints a table and, last, one JSON line.
 
@@ -191,6 +192,25 @@ def models() -> dict[str, dict[str, Any]]:
     return out
 
 
+def operating_point(options: dict[str, Any]) -> dict[str, Any]:
+    """The proposer's threshold being measured and where it was chosen (the tuning seeds,
+    never the held-out ones, unless ``--options`` overrides it)."""
+    from culvert_vision.perception.offline import OfflineConfig
+
+    default = OfflineConfig().min_probability
+    value = options.get("min_probability", default)
+    seeds = f"generated seeds {oc.TUNING_SEEDS[0]}-{oc.TUNING_SEEDS[-1]}"
+    return {
+        "min_probability": value,
+        "max_rois": options.get("max_rois", OfflineConfig().max_rois),
+        "chosen_on": (
+            f"the default, chosen on {seeds} by tools/offline_training.py operating-point"
+            if value == default
+            else "set by --options, not the default"
+        ),
+    }
+
+
 def timing(rig0: Any, n: int) -> dict[str, Any]:
     """The assessor on full-resolution close-ups of culvert-110 (median seconds)."""
     from culvert_vision.core.ports import RoiProposal
@@ -285,16 +305,20 @@ def main() -> None:
         "culvert-110",
         *(f"generated:{s}" for s in oc.HELD_OUT_SEEDS[: args.held_out]),
     ]
-    train = {f"generated:{s}" for s in oc.TRAIN_SEEDS}
-    if train & set(names):
-        print(f"warning: {sorted(train & set(names))} are training scenes", file=sys.stderr)
+    for kind, seeds in (("training", oc.TRAIN_SEEDS), ("tuning", oc.TUNING_SEEDS)):
+        seen = {f"generated:{s}" for s in seeds} & set(names)
+        if seen:
+            print(f"warning: {sorted(seen)} are {kind} scenes", file=sys.stderr)
     out: dict[str, Any] = {
         "benchmark": "offline_inspection",
         "spacing_m": args.spacing,
         "models": models(),
+        "operating_point": operating_point(args.options),
     }
     for role, m in out["models"].items():
         print(f"{role} model: {m['file']}, {m['estimator']} ({m['library']}), {m['trained_on']}")
+    op = out["operating_point"]
+    print(f"proposer operating point: min_probability {op['min_probability']} ({op['chosen_on']})")
     runs: list[dict[str, Any]] = []
     groups: dict[str, list[dict[str, Any]]] = {}
     for step in args.spacing:

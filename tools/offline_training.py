@@ -119,9 +119,13 @@ def collect(data: Path, seeds: list[int]) -> None:
         )
 
 
-#: Thresholds ``operating-point`` tries, and the rule it chooses by (written down before the
-#: held-out scenes were measured with the choice): the largest F1 of the tuning scenes' recall
-#: and precision, the lower threshold on a tie (a missed defect costs more than a spare ROI).
+#: Thresholds ``operating-point`` tries, and the rule it chooses by: the lowest threshold (the
+#: most recall) at which the tuning scenes' proposals reach ``TARGET_PRECISION``, the held-out
+#: precision of the numpy trees the ONNX models replaced (issue 20: the figures must stay).
+#: The largest F1, tried first, kept raising the threshold to the end of the grid (0.40,
+#: recall 0.75 on the tuning scenes where 0.10-0.22 keep 0.78): it trades the recall the
+#: issue says must stay.
+TARGET_PRECISION = 0.73
 THRESHOLDS = tuple(round(t, 2) for t in np.arange(0.05, 0.401, 0.01))
 
 
@@ -205,16 +209,24 @@ def operating_curve(
     return rows
 
 
-def choose_operating_point(curve: list[dict[str, Any]]) -> dict[str, Any]:
-    """The row of :func:`operating_curve` with the largest F1, the lowest threshold among
-    equals (F1 compared to 1e-9)."""
-    best = max(r["f1"] for r in curve)
-    return min((r for r in curve if r["f1"] >= best - 1e-9), key=lambda r: r["min_probability"])
+def choose_operating_point(
+    curve: list[dict[str, Any]], target_precision: float = TARGET_PRECISION
+) -> dict[str, Any]:
+    """The row of :func:`operating_curve` with the lowest threshold whose precision reaches
+    ``target_precision``; where none does, the most precise (the lower threshold of equals)."""
+    ok = [r for r in curve if r["precision"] >= target_precision]
+    if ok:
+        return min(ok, key=lambda r: r["min_probability"])
+    best = max(r["precision"] for r in curve)
+    return min(
+        (r for r in curve if r["precision"] >= best - 1e-9), key=lambda r: r["min_probability"]
+    )
 
 
-def operating_point(seeds: list[int], dump: Path | None) -> dict[str, Any]:
-    """Print the operating curve of the tuning scenes and the chosen threshold (JSON last)."""
-    frames = frame_scores(seeds)
+def operating_point(seeds: list[int], dump: Path | None, load: Path | None) -> dict[str, Any]:
+    """Print the operating curve of the tuning scenes and the chosen threshold (JSON last).
+    ``load``: frames written by an earlier run's ``dump`` (no rendering)."""
+    frames = json.loads(load.read_text()) if load is not None else frame_scores(seeds)
     if dump is not None:
         dump.write_text(json.dumps(frames))
     curve = operating_curve(frames, THRESHOLDS)
@@ -225,12 +237,13 @@ def operating_point(seeds: list[int], dump: Path | None) -> dict[str, Any]:
             f"F1 {r['f1']:.3f}"
         )
     chosen = choose_operating_point(curve)
+    scenes = sorted({f["scene"] for f in frames})
     print(
-        f"chosen min_probability {chosen['min_probability']:.2f} (largest F1 on generated seeds "
-        f"{seeds[0]}-{seeds[-1]}): recall {chosen['recall']:.3f}, precision "
-        f"{chosen['precision']:.3f}"
+        f"chosen min_probability {chosen['min_probability']:.2f} (the lowest reaching precision "
+        f"{TARGET_PRECISION} on {len(scenes)} scenes, {scenes[0]} ... {scenes[-1]}): recall "
+        f"{chosen['recall']:.3f}, precision {chosen['precision']:.3f}"
     )
-    res = {"seeds": seeds, "chosen": chosen, "curve": curve}
+    res = {"scenes": scenes, "target_precision": TARGET_PRECISION, "chosen": chosen, "curve": curve}
     print(json.dumps(res))
     return res
 
@@ -362,6 +375,9 @@ def main() -> None:
         "--dump", type=Path, default=None, help="operating-point: write the per-frame scores here"
     )
     ap.add_argument(
+        "--load", type=Path, default=None, help="operating-point: a --dump file, not rendered again"
+    )
+    ap.add_argument(
         "--seeds",
         type=int,
         nargs=2,
@@ -376,7 +392,7 @@ def main() -> None:
     )
     args = ap.parse_args()
     if args.stage == "operating-point":
-        operating_point(list(oc.TUNING_SEEDS), args.dump)
+        operating_point(list(oc.TUNING_SEEDS), args.dump, args.load)
         return
     if not args.data:
         ap.error(f"{args.stage} needs --data")

@@ -60,16 +60,19 @@ def test_operating_curve_counts_what_the_proposer_would_propose_in_each_frame() 
     assert (two["rois"], two["found"]) == (3, 1)
 
 
-def test_operating_point_is_the_best_f1_and_the_lower_threshold_of_equals() -> None:
+def test_operating_point_is_the_lowest_threshold_reaching_the_target_precision() -> None:
     tool = _tool()
     curve = tool.operating_curve(_frames(), (0.04, 0.1, 0.4))
     f1 = {r["min_probability"]: r["f1"] for r in curve}
     assert f1[0.04] == pytest.approx(2 * (2 / 3) * 0.6 / (2 / 3 + 0.6))
-    assert tool.choose_operating_point(curve)["min_probability"] == 0.04
-    tie = [{**r, "f1": 0.5} for r in curve]
-    assert tool.choose_operating_point(tie)["min_probability"] == 0.04
-    best_high = [{**r, "f1": 0.9 if r["min_probability"] == 0.4 else 0.1} for r in curve]
-    assert tool.choose_operating_point(best_high)["min_probability"] == 0.4
+    # precision 0.6 / 0.5 / 0.5: 0.04 is the lowest reaching 0.5, and the only one at 0.6.
+    assert tool.choose_operating_point(curve, 0.5)["min_probability"] == 0.04
+    assert tool.choose_operating_point(curve, 0.6)["min_probability"] == 0.04
+    raised = [{**r, "precision": 0.9 if r["min_probability"] == 0.4 else 0.5} for r in curve]
+    assert tool.choose_operating_point(raised, 0.73)["min_probability"] == 0.4
+    # None reaches it: the most precise, the lower threshold of equals.
+    assert tool.choose_operating_point(curve, 0.95)["min_probability"] == 0.04
+    assert tool.choose_operating_point(raised, 0.95)["min_probability"] == 0.4
 
 
 def test_tuning_seeds_are_neither_training_nor_held_out_seeds() -> None:
@@ -105,4 +108,4 @@ def test_the_tool_scores_a_frame_as_the_mission_s_proposer_chooses_from_it() -> 
         assert len(row["hits"]) == len(row["p"])
         np.testing.assert_allclose([r.confidence for r in rois], kept, atol=1e-6)
         n += len(rois)
-    assert n >= 4  # seed 2007 at 10 m: 4 candidates at P >= 0.1, 3 proposed; 2 at 12.5 m
+    assert n >= 4  # seed 2007: 3 proposed at 10 m (P 0.96, 0.36, 0.28), 2 at 12.5 m

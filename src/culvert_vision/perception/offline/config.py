@@ -34,7 +34,10 @@ class OfflineConfig(BaseModel):
     learned: bool = True
     candidate_min_score: float = Field(default=0.3, ge=0)
     max_candidates: int = Field(default=20, ge=1)
-    min_probability: float = Field(default=0.10, ge=0, le=1)
+    # min_probability: chosen on generated seeds 2007-2022 (neither trained on nor held out)
+    # by tools/offline_training.py operating-point: the lowest threshold whose proposals reach
+    # precision 0.73 there (0.73, recall 0.78 at 0.17; 0.65 at the same recall at 0.10).
+    min_probability: float = Field(default=0.17, ge=0, le=1)
     select: bool = True  # False: every candidate, unselected (what the training reads)
     merge_gap_fraction: float = Field(default=0.015, ge=0)  # boxes closer than this merge
     max_merged_area_fraction: float = Field(default=0.2, gt=0, le=1)  # unless they grow past
