@@ -106,6 +106,7 @@ def test_the_tool_scores_a_frame_as_the_mission_s_proposer_chooses_from_it() -> 
         p = np.sort(np.asarray(row["p"]))[::-1]
         kept = p[p >= proposer.config.min_probability][: proposer.config.max_rois]
         assert len(row["hits"]) == len(row["p"])
-        np.testing.assert_allclose([r.confidence for r in rois], kept, atol=1e-6)
+        conf = np.array([r.confidence for r in rois], dtype=np.float64)
+        np.testing.assert_allclose(conf, kept, atol=1e-6)
         n += len(rois)
     assert n >= 4  # seed 2007: 3 proposed at 10 m (P 0.96, 0.36, 0.28), 2 at 12.5 m
