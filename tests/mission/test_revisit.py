@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 from culvert_vision.app import launch
 from culvert_vision.config.loader import load_model
 from culvert_vision.errors import InputError
+from culvert_vision.geometry.imreg import align_closeups
 from culvert_vision.mission import revisit as rv
 from culvert_vision.report.changes import build_changes, classify, evaluate_changes
 from culvert_vision.runfolder.changes import ChangesError, parse_changes, write_changes
@@ -64,10 +65,10 @@ def test_align_closeups_finds_the_translation_and_rejects_another_wall() -> None
     big = np.clip(128 + 40 * rng.standard_normal((300, 340)), 0, 255)
     before = big[20:276, 20:276]
     after = big[31:287, 13:269]  # the wall moved 11 px up and 7 px right in the image
-    du, dv, score = rv.align_closeups(before, after, size=256)
+    du, dv, score = align_closeups(before, after, size=256)
     assert (du, dv) == (7.0, -11.0) and score > 0.5
     other = np.clip(128 + 40 * rng.standard_normal((256, 256)), 0, 255)
-    assert rv.align_closeups(before, other, size=256)[2] < 0.15
+    assert align_closeups(before, other, size=256)[2] < 0.15
 
 
 def test_age_scene_keeps_ids_and_applies_the_progression() -> None:

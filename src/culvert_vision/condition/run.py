@@ -280,33 +280,13 @@ def _measure(
     if circle is None:
         notes.append(f"{f.id}: no culvert fit to measure on")
         return None
-    e = f.extent
     if is_tiled(f):
         return _measure_mosaic(run, f, kind, rig, circle, spec)
-    best: tuple[int, Any, Any, tuple[int, int, int, int]] | None = None
-    for c in f.closeups:
-        if c.pan_deg is None or c.tilt_deg is None or c.x_m is None:
-            continue
-        p = run.resolve(c.path)
-        if p is None or not p.is_file():
-            continue
-        size = _image_size(p)
-        if isinstance(size, str):
-            notes.append(f"{f.id}: close-up {c.path} cannot be read ({size}); not measured")
-            continue
-        cam = _camera_of(c, rig, size)
-        T = rig.T_S_C2(math.radians(c.pan_deg), math.radians(c.tilt_deg), c.x_m)
-        win = project_patch_window(
-            cam, T, circle, (e.x_min_m, e.x_max_m), (e.angle_start_rad, e.angle_end_rad), 0.3
-        )
-        if win is None:
-            continue
-        area = (win[2] - win[0]) * (win[3] - win[1])
-        if best is None or area > best[0]:
-            best = (area, c, View(cam, T, circle), win)
+    best = measurement_view(run, f, rig, circle, notes)
     if best is None:
         return None
-    _, c, view, win = best
+    c, view, win = best
+    e = f.extent
     if OUTLINE_OF_KIND[kind] in ("crack", "joint"):  # both measured at full resolution
         win = _cap(win, MAX_CRACK_WINDOW_PX)
     p = run.resolve(c.path)
@@ -323,6 +303,37 @@ def _measure(
         x_range_m=(e.x_min_m, e.x_max_m), seed_rc=seed, segmenter=segmenter,
     )  # fmt: skip
     return _tag(m, c.path, win)
+
+
+def measurement_view(
+    run: Any, f: Any, rig: Rig, circle: CulvertCircle, notes: list[str] | None = None
+) -> tuple[Any, View, tuple[int, int, int, int]] | None:
+    """The close-up of ``f`` that frames most of its patch, its calibrated view and the
+    patch's window in it (u0, v0, u1, v1), or None (no readable close-up frames it)."""
+    e = f.extent
+    best: tuple[int, Any, Any, tuple[int, int, int, int]] | None = None
+    for c in f.closeups:
+        if c.pan_deg is None or c.tilt_deg is None or c.x_m is None:
+            continue
+        p = run.resolve(c.path)
+        if p is None or not p.is_file():
+            continue
+        size = _image_size(p)
+        if isinstance(size, str):
+            if notes is not None:
+                notes.append(f"{f.id}: close-up {c.path} cannot be read ({size}); not measured")
+            continue
+        cam = _camera_of(c, rig, size)
+        T = rig.T_S_C2(math.radians(c.pan_deg), math.radians(c.tilt_deg), c.x_m)
+        win = project_patch_window(
+            cam, T, circle, (e.x_min_m, e.x_max_m), (e.angle_start_rad, e.angle_end_rad), 0.3
+        )
+        if win is None:
+            continue
+        area = (win[2] - win[0]) * (win[3] - win[1])
+        if best is None or area > best[0]:
+            best = (area, c, View(cam, T, circle), win)
+    return None if best is None else best[1:]
 
 
 def _image_size(p: Path) -> tuple[int, int] | str:

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from culvert_vision.geometry.culvert import CulvertCircle
+from culvert_vision.geometry.imreg import align_closeups
 from culvert_vision.mission import analysis, revisit
 from culvert_vision.mission.controller import (
     CheckKnown,
@@ -89,7 +90,7 @@ def check(runner: MissionRunner, rid: str, sid: str) -> KnownChecked:
     if before.shape != after.shape:
         note = f"earlier close-up is {before.shape[1]}x{before.shape[0]}: not compared"
         return KnownChecked(revisit.KnownCheck(rid, sid, True, (0.0, 0.0), 0.0, note))
-    du, dv, score = revisit.align_closeups(before, after)
+    du, dv, score = align_closeups(before, after)
     found = score >= FOUND_MIN_SCORE
     note = "" if found else f"wall does not match the earlier close-up (correlation {score:.2f})"
     return KnownChecked(revisit.KnownCheck(rid, sid, found, (du, dv), score, note))

@@ -39,6 +39,8 @@ OM_KINDS = frozenset({"debris_invert", "ice_invert"})
 REL_UNC = {"width_mm": 0.15, "length_mm": 0.10, "area_m2": 0.10}
 REPEAT_PX = 0.25
 JOINT_MIN_REL = 0.10
+#: Largest shift (share of the frame) between a pair's close-ups still read as one viewpoint.
+MAX_PAIR_SHIFT = 0.04
 
 
 def _condition_of(run_dir: Path, *, fresh: bool) -> dict[str, dict[str, Any]]:
@@ -90,16 +92,29 @@ def _delta(b: dict[str, Any], a: dict[str, Any], q: str, unc_key: str) -> dict[s
     return {"quantity": q, "change": d, "unc": u, "relative": rel}
 
 
+def _region_delta(before: dict[str, Any], rc: Any) -> dict[str, Any]:
+    """The area delta of a region change read off the aligned pair (its proportional part
+    of the uncertainty, the calibration's, scales the change)."""
+    d = float(rc.net_m2)
+    u = math.sqrt((REL_UNC["area_m2"] * d) ** 2 + float(rc.unc_m2) ** 2)
+    vb = before.get("area_m2")
+    rel = d / float(vb) if vb else None
+    return {"quantity": "area_m2", "change": d, "unc": u, "relative": rel}
+
+
 def classify(
-    kind: str | None, before: dict[str, Any], after: dict[str, Any]
+    kind: str | None, before: dict[str, Any], after: dict[str, Any], region: Any = None
 ) -> tuple[str, list[dict[str, Any]], str]:
-    """(status, deltas, rule) of one known defect measured before and after."""
+    """(status, deltas, rule) of one known defect measured before and after; ``region``
+    (a :class:`culvert_vision.condition.change.RegionChange`): the area's change as read off
+    the aligned pair of close-ups, in place of the difference of the two outlines."""
     deltas = [
         d
         for d in (
             _delta(before, after, "width_mm", "width_unc_mm"),
             _delta(before, after, "length_mm", "length_unc_mm"),
-            _delta(before, after, "area_m2", "area_unc_m2"),
+            None if region is not None else _delta(before, after, "area_m2", "area_unc_m2"),
+            None if region is None else _region_delta(before, region),
         )
         if d is not None
     ]
@@ -134,24 +149,125 @@ def classify(
     return "stable", deltas, "re-imaged and confirmed; no measurement to compare"
 
 
-def _remeasurer(run: Any) -> Any:
-    """f(finding, kind) -> the known finding re-measured on its new close-up, its region
-    outlined where the earlier close-up outlined it (its patch's centre), as JSON (or None)."""
+def _patch_mask(wm: Any, e: dict[str, float]) -> Any:
+    """The pixels (H, W) of wall map ``wm`` inside the extent ``e`` (angles wrap)."""
+    import numpy as np
+
+    span = (e["angle_end_rad"] - e["angle_start_rad"]) % (2 * math.pi) or 2 * math.pi
+    da = np.mod(wm.angle_rad - e["angle_start_rad"], 2 * math.pi)
+    return wm.valid & (wm.x_m >= e["x_min_m"]) & (wm.x_m <= e["x_max_m"]) & (da <= span)
+
+
+def _pair_measurer(run: Any, earlier: Any | None) -> Any:
+    """f(known defect, finding, kind) -> (before, after, region change) measured on the pair
+    of close-ups: the earlier one (the known defect's, in the earlier run) and this run's,
+    both from one viewpoint, the same patch (the known defect's measured outline) framing the
+    same window in each. Cracks and joints are re-measured in that window on both; a region's
+    change is read off the aligned pair itself (:func:`culvert_vision.condition.change.
+    region_change`). A missing side is None."""
     from culvert_vision.condition.config import load_condition_config
-    from culvert_vision.condition.run import DEFAULT_CONDITION_CONFIG, _fits, _measure
+    from culvert_vision.condition.measure import OUTLINE_OF_KIND
+    from culvert_vision.condition.run import (
+        DEFAULT_CONDITION_CONFIG,
+        _fits,
+        _measure,
+    )
 
     spec = load_condition_config(DEFAULT_CONDITION_CONFIG).measurement
     fits = _fits(run.journal)
+    fits_e = {} if earlier is None else _fits(earlier.journal)
+    closeups_e = (
+        {}
+        if earlier is None
+        else {c.path: (g, c) for g in earlier.findings.findings for c in g.closeups}
+    )
 
-    def remeasure(f: Any, kind: str | None) -> dict[str, Any] | None:
-        e = f.extent
-        if e is None:
-            return None
-        seed = (0.5 * (e.x_min_m + e.x_max_m), 0.5 * (e.angle_start_rad + e.angle_end_rad))
-        m = _measure(run, f, kind, run.rig, fits, None, spec, [], seed_xa=seed)
+    def centre(e: Any) -> tuple[float, float]:
+        return (0.5 * (e.x_min_m + e.x_max_m), 0.5 * (e.angle_start_rad + e.angle_end_rad))
+
+    def measure(r: Any, fs: Any, f: Any, kind: str | None) -> Any:
+        m = _measure(r, f, kind, r.rig, fs, None, spec, [], seed_xa=centre(f.extent))
         return None if m is None else dict(m.to_json())
 
-    return remeasure
+    def pair(
+        kd: dict[str, Any], f: Any, kind: str | None, stop_id: str | None = None
+    ) -> tuple[Any, Any, Any]:
+        e = f.extent
+        if e is None or kind is None:
+            return None, None, None
+        # This run's close-up is the stop where the check found the earlier wall (a search
+        # stop when the expected one missed it).
+        mine = [c for c in f.closeups if Path(c.path).stem == stop_id] or f.closeups[:1]
+        after_f = SimpleNamespace(
+            id=f.id, extent=e, closeups=mine, waypoint=f.waypoint, viewpoint=None
+        )
+        hit = closeups_e.get(kd.get("closeup") or "")
+        if hit is None or not kd.get("extent") or not mine[0].path.endswith("-S.png"):
+            # No earlier close-up, or this one is a search stop's (another viewpoint): the two
+            # outlines are compared, each measured on its own.
+            return None, measure(run, fits, f, kind), None
+        g, c = hit
+        before_f = SimpleNamespace(
+            id=g.id,
+            extent=SimpleNamespace(**kd["extent"]),
+            closeups=[c],
+            waypoint=g.waypoint,
+            viewpoint=None,
+        )
+        outline = OUTLINE_OF_KIND.get(kind)
+        if outline in ("crack", "joint"):
+            return measure(earlier, fits_e, before_f, kind), measure(run, fits, after_f, kind), None
+        if outline is None:
+            return None, None, None
+        rc = _region_pair(earlier, fits_e, before_f, run, after_f, outline, kd)
+        if rc is None:
+            return None, measure(run, fits, f, kind), None
+        return None, None, rc
+
+    return pair
+
+
+def _region_pair(
+    earlier: Any, fits_e: Any, before_f: Any, run: Any, after_f: Any, outline: str, kd: Any
+) -> Any:
+    """The region change of a known defect on its pair of close-ups (None: not measurable)."""
+    from culvert_vision.condition.change import region_change
+    from culvert_vision.condition.segment import linear_block_mean
+    from culvert_vision.config.inputs import load_rgb
+    from culvert_vision.errors import InputError
+
+    circle = fits_e.get(before_f.waypoint) or next(iter(fits_e.values()), None)
+    if circle is None:
+        return None
+    from culvert_vision.condition.run import measurement_view
+
+    best = measurement_view(earlier, before_f, earlier.rig, circle)
+    pa = run.resolve(after_f.closeups[0].path) if after_f.closeups else None
+    pb = earlier.resolve(before_f.closeups[0].path)
+    if best is None or pa is None or pb is None:
+        return None
+    _, view, (u0, v0, u1, v1) = best
+    try:
+        rb, ra = load_rgb(pb, "close-up"), load_rgb(pa, "close-up")
+    except InputError:
+        return None
+    if rb.shape != ra.shape:
+        return None
+    from culvert_vision.condition.measure import _gsd_at_centre
+
+    gsd0 = _gsd_at_centre(view, (u0, v0, u1, v1))
+    if not math.isfinite(gsd0):
+        return None
+    # One block size for both (regions are read at about 1.5 mm per pixel).
+    q = max(1, int(1.5 / max(gsd0, 1e-6)))
+    lb = linear_block_mean(rb[v0:v1, u0:u1], q)
+    la = linear_block_mean(ra[v0:v1, u0:u1], q)
+    wm = view.wall_map((u0, v0, u0 + lb.shape[1] * q, v0 + lb.shape[0] * q), stride=q)
+    area = wm.area_m2 * wm.valid
+    rc = region_change(lb, la, outline, 5.0 / (gsd0 * q), area, _patch_mask(wm, kd["extent"]))
+    if max(abs(rc.shift_px[0]) / lb.shape[1], abs(rc.shift_px[1]) / lb.shape[0]) > MAX_PAIR_SHIFT:
+        return None  # the viewpoints differ: parallax, not change, would fill the difference
+    return rc
 
 
 def _registration(journal: list[dict[str, Any]]) -> dict[str, Any] | None:
@@ -216,9 +332,19 @@ def _known_entry(
         else {"shift_px": best["shift_px"], "score": best["score"], "stops_tried": len(checks)}
     )
     c_after = cond.get(f.id)
-    if c_after is not None and remeasure is not None:
-        c_after = {**c_after, "measurement": remeasure(f, kind) or c_after.get("measurement")}
+    stop = None if best is None else best["stop_id"]
+    pb, pa, region = (None, None, None) if remeasure is None else remeasure(kd, f, kind, stop)
+    if pa is not None:
+        c_after = {**(c_after or {}), "measurement": pa}
     after = _measured(c_after) or {}
+    if pb is not None:  # the earlier close-up re-measured in the same window as this one's
+        before = {**before, **(_measured({"measurement": pb}) or {})}
+        before["condition_state"] = (_measured(earlier.get(prev)) or {}).get(
+            "condition_state"
+        ) or kd.get("condition_state")
+    if region is not None and before.get("area_m2") is not None:
+        after = {**after, "area_m2": max(float(before["area_m2"]) + region.net_m2, 0.0)}
+        after["area_unc_m2"] = _region_delta(before, region)["unc"]
     if f.label not in POSITIVE_LABELS:
         where = "where expected" if found else f"where expected nor {len(checks) - 1} stops around"
         return {
@@ -228,7 +354,7 @@ def _known_entry(
             "alignment": align,
             "rule": f"imaged ({where}), assessed {f.label or 'not assessed'}: absent",
         }
-    status, deltas, rule = classify(kind, before, after)
+    status, deltas, rule = classify(kind, before, after, region)
     cs_b, cs_a = before.get("condition_state"), after.get("condition_state")
     moved = f"CS{cs_b} -> CS{cs_a}" if cs_b and cs_a and cs_b != cs_a else None
     return {
@@ -254,7 +380,7 @@ def build_changes(run_dir: str | Path) -> dict[str, Any]:
     earlier = _condition_of(source, fresh=False) if source.is_dir() else {}
     by_id = {f.id: f for f in run.findings.findings}
     checks = _checks(run.journal)
-    remeasure = _remeasurer(run)
+    remeasure = _pair_measurer(run, read_run(source) if source.is_dir() else None)
     entries = []
     for kd in plan["known"]:
         rid = "K-" + kd["previous_finding"]
