@@ -46,12 +46,18 @@ def main() -> int:
     ap.add_argument("--months", type=float, default=12.0)
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--lag", type=int, default=1, help="new stops after this many waypoints")
+    ap.add_argument("--age-seed", type=int, default=0, help="seed of the aging (new defects)")
+    ap.add_argument("--seed", type=int, default=1, help="seed of the blind and revisit runs")
     args = ap.parse_args()
     out = args.out or Path(tempfile.mkdtemp(prefix="revisit-bench-"))
     out.mkdir(parents=True, exist_ok=True)
     cfg = load_model(scene_path("culvert-110"), SceneConfig)
     aged = age_scene(
-        cfg, months=args.months, seed=0, odometry_offset_m=0.4, odometry_scale_error=0.005
+        cfg,
+        months=args.months,
+        seed=args.age_seed,
+        odometry_offset_m=0.4,
+        odometry_scale_error=0.005,
     )
     aged_path = out / "culvert-110-aged.yaml"
     aged_path.write_text(scene_config_yaml(aged))
@@ -61,12 +67,12 @@ def main() -> int:
     )
     write_report(first)  # condition.json: the earlier measurements
     _, t_blind, w_blind = _fly(
-        launch.LaunchOptions(sim=str(aged_path), seed=1, **common), out, "blind"
+        launch.LaunchOptions(sim=str(aged_path), seed=args.seed, **common), out, "blind"
     )
     rev, t_rev, w_rev = _fly(
         launch.LaunchOptions(
             sim=str(aged_path),
-            seed=1,
+            seed=args.seed,
             revisit=str(first),
             revisit_new_stop_lag=args.lag,
             **common,
@@ -77,7 +83,10 @@ def main() -> int:
     write_run_changes(rev)
     ev = evaluate_changes(rev)
     ratio = t_rev / t_blind
-    print(f"aged culvert-110 ({args.months:g} months), camera scale {args.camera_scale}")
+    print(
+        f"aged culvert-110 ({args.months:g} months, aging seed {args.age_seed}), camera scale "
+        f"{args.camera_scale}, run seed {args.seed}"
+    )
     print(
         f"field time: first {t_first:.0f} s, blind re-inspection {t_blind:.0f} s, revisit "
         f"{t_rev:.0f} s: {ratio:.0%} of blind (target <= 70 %)"
@@ -120,6 +129,8 @@ def main() -> int:
         "new_found": ev["new_found"],
         "new_true": ev["new_true"],
         "camera_scale": args.camera_scale,
+        "age_seed": args.age_seed,
+        "seed": args.seed,
     }
     print(json.dumps(result))
     return 0

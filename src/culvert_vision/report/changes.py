@@ -69,6 +69,7 @@ def _measured(c: dict[str, Any] | None) -> dict[str, Any] | None:
         "gsd_mm": m.get("gsd_mm"),
         "condition_state": c.get("cs"),
         "closeup": m.get("closeup"),
+        "truncated": m.get("truncated"),
     }
 
 
@@ -102,6 +103,18 @@ def _region_delta(before: dict[str, Any], rc: Any) -> dict[str, Any]:
     return {"quantity": "area_m2", "change": d, "unc": u, "relative": rel}
 
 
+def _only_a_bound(change: float, before: dict[str, Any], after: dict[str, Any]) -> str | None:
+    """Why a change of two outlines measured each on its own says nothing (None: it does): a
+    loss where only the after outline runs off its close-up (a lower bound), or a gain where
+    only the before one does."""
+    tb, ta = bool(before.get("truncated")), bool(after.get("truncated"))
+    if change < 0 and ta and not tb:
+        return "not comparable: the after outline runs off its close-up (a lower bound)"
+    if change > 0 and tb and not ta:
+        return "not comparable: the before outline runs off its close-up (a lower bound)"
+    return None
+
+
 def classify(
     kind: str | None, before: dict[str, Any], after: dict[str, Any], region: Any = None
 ) -> tuple[str, list[dict[str, Any]], str]:
@@ -129,6 +142,9 @@ def classify(
         else:  # a joint's gap is tens of mm, outlined to a pixel or two at each end
             lim = max(2.0 * d["unc"], WIDTH_MIN_MM, JOINT_MIN_REL * float(before["width_mm"]))
             rule = f"gap change beyond max(2 sigma, {JOINT_MIN_REL:.0%} of the gap) = {lim:.1f} mm"
+        bound = _only_a_bound(d["change"], before, after) if kind != "cracking" else None
+        if bound:
+            return "stable", deltas, bound
         if d["change"] > lim:
             return "grown", deltas, rule
         if d["change"] < -lim:
@@ -141,6 +157,10 @@ def classify(
         d = by_q["area_m2"]
         rel = d["relative"] or 0.0
         rule = f"area change beyond 2 sigma and {AREA_MIN_REL:.0%} of the area"
+        if region is not None:
+            rule += " (read off the aligned pair of close-ups)"
+        elif bound := _only_a_bound(d["change"], before, after):
+            return "stable", deltas, bound
         if d["change"] > 2.0 * d["unc"] and rel > AREA_MIN_REL:
             return "grown", deltas, rule
         if d["change"] < -2.0 * d["unc"] and rel < -AREA_MIN_REL:
@@ -202,9 +222,7 @@ def _pair_measurer(run: Any, earlier: Any | None) -> Any:
             id=f.id, extent=e, closeups=mine, waypoint=f.waypoint, viewpoint=None
         )
         hit = closeups_e.get(kd.get("closeup") or "")
-        if hit is None or not kd.get("extent") or not mine[0].path.endswith("-S.png"):
-            # No earlier close-up, or this one is a search stop's (another viewpoint): the two
-            # outlines are compared, each measured on its own.
+        if hit is None or not kd.get("extent"):
             return None, measure(run, fits, f, kind), None
         g, c = hit
         before_f = SimpleNamespace(
@@ -215,14 +233,16 @@ def _pair_measurer(run: Any, earlier: Any | None) -> Any:
             viewpoint=None,
         )
         outline = OUTLINE_OF_KIND.get(kind)
-        if outline in ("crack", "joint"):
-            return measure(earlier, fits_e, before_f, kind), measure(run, fits, after_f, kind), None
         if outline is None:
             return None, None, None
-        rc = _region_pair(earlier, fits_e, before_f, run, after_f, outline, kd)
-        if rc is None:
-            return None, measure(run, fits, f, kind), None
-        return None, None, rc
+        # A search stop's close-up is another viewpoint: no pair to difference.
+        same_view = mine[0].path.endswith("-S.png")
+        if outline not in ("crack", "joint") and same_view:
+            rc = _region_pair(earlier, fits_e, before_f, run, after_f, outline, kd)
+            if rc is not None:
+                return None, None, rc
+        # Each outlined on its own, in the window the same patch frames in each close-up.
+        return measure(earlier, fits_e, before_f, kind), measure(run, fits, after_f, kind), None
 
     return pair
 

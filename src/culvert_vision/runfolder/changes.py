@@ -37,6 +37,7 @@ class Measured(_Model):
     gsd_mm: float | None = None
     condition_state: int | None = None
     closeup: str | None = None  # relative to its own run folder
+    truncated: bool | None = None  # the outline runs off the close-up: sizes are lower bounds
 
 
 class Delta(_Model):
