@@ -285,7 +285,8 @@ def _region_pair(
     wm = view.wall_map((u0, v0, u0 + lb.shape[1] * q, v0 + lb.shape[0] * q), stride=q)
     area = wm.area_m2 * wm.valid
     rc = region_change(lb, la, outline, 5.0 / (gsd0 * q), area, _patch_mask(wm, kd["extent"]))
-    if max(abs(rc.shift_px[0]) / lb.shape[1], abs(rc.shift_px[1]) / lb.shape[0]) > MAX_PAIR_SHIFT:
+    H, W = rb.shape[:2]  # the viewpoints' difference, as a share of the whole frame
+    if max(abs(rc.shift_px[0]) * q / W, abs(rc.shift_px[1]) * q / H) > MAX_PAIR_SHIFT:
         return None  # the viewpoints differ: parallax, not change, would fill the difference
     return rc
 
