@@ -19,6 +19,8 @@ SLOWEST_FIRST = (
     "tests/archive/test_faults.py",
     "tests/ros2/test_colcon_package.py",
     "tests/ros2/test_sim_mission.py",
+    "tests/ros2/test_revisit_over_ros2.py",
+    "tests/test_defect_vocabulary.py",
     "tests/robots/test_spot_resume.py",
     "tests/ros2/test_control_msgs.py",
     "tests/ros2/test_full_resolution.py",
