@@ -103,7 +103,7 @@ def test_simulated_cameras_render_from_whatever_base_is_configured() -> None:
     ctx.devices["base"] = base
     sim = DeviceSpec(backend="sim")
     for role in ("pan_tilt", "lights", "camera1"):
-        ctx.devices[role] = DEVICE_BACKENDS[(role, "sim")](sim, ctx)
+        ctx.devices[role] = DEVICE_BACKENDS[(role, "sim")].factory(sim, ctx)
     for d in ctx.devices.values():
         d.connect()
     base.move_to(3.0)

@@ -1,11 +1,16 @@
 """The device-backend registry: how each device role of a robot profile is built.
 
-An entry is keyed by ``(role, backend)`` and is a factory ``(spec, ctx) -> Device``: ``spec``
-the profile's :class:`~culvert_vision.app.profile.DeviceSpec` (``spec.backend``,
-``spec.options``), ``ctx`` the :class:`BuildContext` (rig, clock, seed, the simulated scene when
-there is one, the devices built so far, and shared resources made on first use). Factories
-import their backend's module inside the function, so a missing extra is met only by the
-robot that needs it and mypy sees the import. See ``app/README.md``, "Adding a robot backend".
+A backend registers once, as one :class:`DeviceBackend` entry of :data:`DEVICE_BACKENDS`
+keyed by ``(role, backend)``: its typed options (``options``, a dataclass; None: the factory
+checks the profile's keys itself), its factory ``(options, ctx) -> Device`` and, for a ROS 2
+driver, its simulator counterpart (``simulate``, what ``ros2 bridge --profile`` serves for
+it). The app (:func:`build_robot`), the driver view of a profile
+(:func:`culvert_vision.ros2.drivers.profile.driver_profile`) and the driver simulator
+(:class:`culvert_vision.ros2.driver_sim.DriverSim`) all read that entry. ``ctx`` is the
+:class:`BuildContext` (rig, clock, seed, the simulated scene when there is one, the devices
+built so far, and shared resources made on first use). Factories import their backend's module
+inside the function, so a missing extra is met only by the robot that needs it and mypy sees
+the import. See ``app/README.md``, "Adding a robot backend".
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ from types import MappingProxyType
 from typing import Any, TypeVar
 
 from culvert_vision.app.profile import ROLES, DeviceSpec, RobotProfile
+from culvert_vision.app.registry import DeviceBackend, DeviceFactory, DeviceRegistry, registry
 from culvert_vision.config.loader import did_you_mean
 from culvert_vision.errors import ConfigError
 from culvert_vision.geometry.rig import Rig
@@ -32,6 +38,7 @@ from culvert_vision.mission.hardware import (
     Robot,
     WallClock,
 )
+from culvert_vision.ros2.drivers import backends as drivers  # pure: no rclpy until built
 
 T = TypeVar("T")
 
@@ -57,6 +64,8 @@ class BuildContext:
     #: the mission's run folder (a backend keeps what a resume needs there) and length
     run_dir: Path | None = None
     length_m: float | None = None
+    #: the registry the robot is built from (None: :data:`DEVICE_BACKENDS`)
+    backends: DeviceRegistry | None = None
     devices: dict[str, Device] = field(default_factory=dict)
     _resources: dict[str, Any] = field(default_factory=dict)
     _closers: list[Callable[[], None]] = field(default_factory=list)
@@ -96,9 +105,6 @@ class BuildContext:
             with contextlib.suppress(Exception):
                 self._closers.pop()()
         self._resources.clear()
-
-
-DeviceFactory = Callable[[DeviceSpec, BuildContext], Device]
 
 
 def check_options(spec: DeviceSpec, role: str, allowed: set[str], ctx: BuildContext) -> None:
@@ -170,15 +176,7 @@ def _sim_camera2(spec: DeviceSpec, ctx: BuildContext) -> Device:
     return cam
 
 
-# -- ROS 2 drivers (the vendors' own: spot_ros2, joint_trajectory_controller, ZED, Spinnaker) ---
-def _ros2_driver(spec: DeviceSpec, ctx: BuildContext) -> Device:
-    """A client of a vendor's ROS 2 driver (``culvert_vision.ros2.drivers``; the ros2 extra)."""
-    from culvert_vision.ros2.drivers.backends import make_device
-
-    device: Device = make_device(spec, ctx)
-    return device
-
-
+# -- ROS 2 drivers (the vendors' own) ------------------------------------------------------
 def _no_lights(spec: DeviceSpec, ctx: BuildContext) -> Device:
     """Lights the mission does not switch (the robot's own are on, or there are none)."""
     from culvert_vision.ros2.drivers.lights import NoLights
@@ -205,34 +203,34 @@ def _spot_sdk_base(spec: DeviceSpec, ctx: BuildContext) -> Device:
     )
 
 
-#: (role, backend) -> factory. Adding a robot backend is one entry here plus its module.
-DEVICE_BACKENDS: Mapping[tuple[str, str], DeviceFactory] = MappingProxyType(
-    {
-        ("base", "sim"): _sim_base,
-        ("pan_tilt", "sim"): _sim_pan_tilt,
-        ("lights", "sim"): _sim_lights,
-        ("camera1", "sim"): _sim_camera1,
-        ("camera2", "sim"): _sim_camera2,
-        ("base", "spot-ros2"): _ros2_driver,
-        ("pan_tilt", "jtc"): _ros2_driver,
-        ("pan_tilt", "flir-ptu"): _ros2_driver,
-        ("camera1", "zed-ros2"): _ros2_driver,
-        ("camera2", "spinnaker-ros2"): _ros2_driver,
-        ("lights", "none"): _no_lights,
-        ("base", "spot-sdk"): _spot_sdk_base,
-    }
+#: (role, backend) -> its entry. Adding a robot backend is one entry here plus its module.
+DEVICE_BACKENDS: DeviceRegistry = registry(
+    DeviceBackend("base", "sim", _sim_base),
+    DeviceBackend("pan_tilt", "sim", _sim_pan_tilt),
+    DeviceBackend("lights", "sim", _sim_lights),
+    DeviceBackend("camera1", "sim", _sim_camera1),
+    DeviceBackend("camera2", "sim", _sim_camera2),
+    *drivers.DRIVER_BACKENDS,
+    DeviceBackend("lights", "none", _no_lights),
+    DeviceBackend("base", "spot-sdk", _spot_sdk_base),
 )
 
 
-def device_factory(role: str, backend: str, ctx: BuildContext) -> DeviceFactory:
-    """The registered factory, or a :class:`ConfigError` naming the file, key and choices."""
-    if (role, backend) in DEVICE_BACKENDS:
-        return DEVICE_BACKENDS[(role, backend)]
-    choices = sorted(b for r, b in DEVICE_BACKENDS if r == role)
+def device_backend(role: str, backend: str, ctx: BuildContext) -> DeviceBackend:
+    """The registered entry, or a :class:`ConfigError` naming the file, key and choices."""
+    backends = DEVICE_BACKENDS if ctx.backends is None else ctx.backends
+    if (role, backend) in backends:
+        return backends[(role, backend)]
+    choices = sorted(b for r, b in backends if r == role)
     raise ConfigError(
         f"{_where(ctx)}: devices.{role}.backend: no '{backend}' backend for the {role}"
         f"{did_you_mean(backend, choices)}; registered: {', '.join(choices)}"
     )
+
+
+def device_factory(role: str, backend: str, ctx: BuildContext) -> DeviceFactory:
+    """The registered factory (see :func:`device_backend`)."""
+    return device_backend(role, backend, ctx).factory
 
 
 _ROLE_TYPES: dict[str, type] = {
@@ -253,7 +251,8 @@ def build_robot(profile: RobotProfile, ctx: BuildContext) -> Robot:
     clock = ctx.clock
     for role in ROLES:
         spec = profile.spec(role)
-        ctx.devices[role] = device_factory(role, spec.backend, ctx)(spec, ctx)
+        entry = device_backend(role, spec.backend, ctx)
+        ctx.devices[role] = entry.factory(entry.configure(spec, profile.where), ctx)
     d = ctx.devices
     return Robot(
         base=d["base"],  # type: ignore[arg-type]
@@ -291,14 +290,12 @@ def _wall_clock(ctx: BuildContext | None) -> Clock:
 
 def _ros2_clock(ctx: BuildContext | None) -> Clock:
     """The ROS graph's: a simulator's /clock when one is published, else the system's."""
-    from culvert_vision.ros2.drivers.backends import graph_clock
-
     if ctx is None:
         raise ConfigError(
             "clock: ros2 is the clock of the graph the ROS 2 drivers are on: "
             "run the mission with 'culvert-vision ros2 inspect --robot PROFILE'"
         )
-    clock: Clock = graph_clock(ctx)
+    clock: Clock = drivers.graph_clock(ctx)
     return clock
 
 
@@ -323,9 +320,13 @@ __all__ = [
     "CLOCKS",
     "DEVICE_BACKENDS",
     "BuildContext",
+    "DeviceBackend",
     "DeviceFactory",
+    "DeviceRegistry",
     "build_robot",
     "check_options",
+    "device_backend",
     "device_factory",
     "make_clock",
+    "registry",
 ]

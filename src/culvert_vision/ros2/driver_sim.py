@@ -35,6 +35,7 @@ import math
 import os
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol, cast
 
@@ -60,6 +61,11 @@ from culvert_vision.ros2.drivers.images import mosaic
 from culvert_vision.ros2.drivers.planar import Pose2, wrap, yaw_of
 from culvert_vision.ros2.drivers.profile import DriverProfile
 from culvert_vision.ros2.graph import RosGraph
+
+_LATCHED = QoSProfile(
+    depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+)
+_SENSOR = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE)
 
 
 class _Renders1(Protocol):
@@ -280,8 +286,6 @@ class DriverSim:
                 f"{profile.path}: the driver simulator serves ROS 2 driver backends for "
                 f"{', '.join(need)}; {', '.join(missing)} use another backend"
             )
-        self.c_base, self.c_gimbal = profile.config("base"), profile.config("pan_tilt")
-        self.c_zed, self.c_flir = profile.config("camera1"), profile.config("camera2")
         # robot state
         self.base = _Segment((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0)
         self.gimbal = _Segment((0.0, 0.0), (0.0, 0.0), 0.0, 0.0)
@@ -293,29 +297,42 @@ class DriverSim:
         self._render_cache: dict[tuple[Any, ...], Any] = {}  # the last render per camera
         self.faults: dict[str, Any] = {**FAULTS, **opts.faults}
         self.published = published or (robot.camera1.camera, robot.camera2.camera)
-        self._make_nodes()
+        #: what the drivers' parts publish: on every /clock tick, at state_hz, at stream_hz
+        #: (each ``fn(t)`` with the simulated time)
+        self.on_tick: list[Callable[[float], None]] = []
+        self.on_state: list[Callable[[float], None]] = []
+        self.on_stream: list[Callable[[float], None]] = []
+        self._make_sim_node()
+        for role, device in profile.devices.items():
+            self._serve(role, device)
+
+    def _serve(self, role: str, device: Any) -> None:
+        """The driver of ``role``, served by its registry entry's simulator counterpart."""
+        simulate = getattr(device.entry, "simulate", None)
+        if simulate is None:
+            raise ConfigError(
+                f"{self.profile.path}: devices.{role}: the driver simulator has no "
+                f"counterpart of backend '{device.backend}'"
+            )
+        simulate(self, device.config)
 
     # -- nodes -----------------------------------------------------------------------------------
-    def _make_nodes(self) -> None:
-        g, grp = self.graph, self.group
-        latched = QoSProfile(
-            depth=1,
-            reliability=ReliabilityPolicy.RELIABLE,
-            durability=DurabilityPolicy.TRANSIENT_LOCAL,
-        )
-        self.sim = g.create_node(SIM_NODE)
+    def _make_sim_node(self) -> None:
+        self.sim = self.graph.create_node(SIM_NODE)
         for k, v in self.faults.items():
             self.sim.declare_parameter(f"fault.{k}", v)
         self.sim.add_on_set_parameters_callback(self._on_fault_params)
-        self.sim.create_service(Trigger, "~/reset", self._reset, callback_group=grp)
+        self.sim.create_service(Trigger, "~/reset", self._reset, callback_group=self.group)
         self.pub_clock = self.sim.create_publisher(Clock, "/clock", 10)
 
-        # spot_ros2
-        cb = self.c_base
+    def serve_spot_ros2(self, cb: Any) -> None:
+        """spot_ros2's services, ``trajectory`` action, odometry and legs' joint states."""
+        g, grp = self.graph, self.group
+        self.c_base = cb
         self.spot = g.create_node("spot_ros2", namespace="/" + cb.spot_name.strip("/"))
-        self.pub_odom = self.spot.create_publisher(Odometry, cb.name("odometry"), latched)
+        self.pub_odom = self.spot.create_publisher(Odometry, cb.name("odometry"), _LATCHED)
         self.pub_legs = self.spot.create_publisher(
-            JointState, join_name(cb.spot_name, "joint_states"), latched
+            JointState, join_name(cb.spot_name, "joint_states"), _LATCHED
         )
         for s, fn in (
             ("claim", self._claim),
@@ -337,25 +354,24 @@ class DriverSim:
             cancel_callback=lambda _g: CancelResponse.REJECT,  # spot_ros2: use stop
             callback_group=grp,
         )
+        self.on_state.append(self._publish_spot_state)
 
-        self._make_gimbal()
-        self._make_cameras()
+    def serve_flir_ptu(self, cg: Any) -> None:
+        """flir_ptu_driver: node ptu_driver in the command's namespace, depth-1 topics."""
+        self.c_gimbal = cg
+        ns, _ = _node_path(cg.cmd)
+        self.ptu = self.graph.create_node("ptu_driver", namespace=ns or "/")
+        self.pub_joints = self.ptu.create_publisher(JointState, cg.joint_states, 1)
+        self.ptu.create_subscription(
+            JointState, cg.cmd, self._on_ptu_cmd, 1, callback_group=self.group
+        )
+        self.on_state.append(self._publish_gimbal_state)
 
-    def _make_gimbal(self) -> None:
-        g, grp = self.graph, self.group
-        cg = self.c_gimbal
-        if self.profile.devices["pan_tilt"].backend == "flir-ptu":
-            # flir_ptu_driver: node ptu_driver in the command's namespace, depth-1 topics
-            ns, _ = _node_path(cg.cmd)
-            self.ptu = g.create_node("ptu_driver", namespace=ns or "/")
-            self.pub_joints = self.ptu.create_publisher(JointState, cg.joint_states, 1)
-            self.ptu.create_subscription(
-                JointState, cg.cmd, self._on_ptu_cmd, 1, callback_group=grp
-            )
-            return
-        # joint_trajectory_controller
+    def serve_jtc(self, cg: Any) -> None:
+        """ros2_control's joint_trajectory_controller and its ``/joint_states``."""
+        self.c_gimbal = cg
         ns, name = _node_path(cg.action.rsplit("/", 1)[0] or "/gimbal_controller")
-        self.jtc = g.create_node(name, namespace=ns)
+        self.jtc = self.graph.create_node(name, namespace=ns)
         self.pub_joints = self.jtc.create_publisher(JointState, cg.joint_states, 10)
         fjt = build_interfaces.load_actions("control_msgs").FollowJointTrajectory
         self.FJT = fjt
@@ -366,26 +382,27 @@ class DriverSim:
             execute_callback=self._execute_jtc,
             goal_callback=self._jtc_goal,
             cancel_callback=lambda _g: CancelResponse.ACCEPT,
-            callback_group=grp,
+            callback_group=self.group,
         )
+        self.on_state.append(self._publish_gimbal_state)
 
-    def _make_cameras(self) -> None:
-        g = self.graph
-        # ZED
-        cz = self.c_zed
+    def serve_zed(self, cz: Any) -> None:
+        """The ZED wrapper's colour and depth streams, each with its camera_info."""
+        self.c_zed = cz
         ns, name = _node_path(cz.node)
-        self.zed = g.create_node(name, namespace=ns)
+        self.zed = self.graph.create_node(name, namespace=ns)
         self.zed.declare_parameter(cz.openni_depth_mode_param, self.opts.openni_depth_mode)
-        sensor = QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE)
         self.pub_zed = {
-            w: self.zed.create_publisher(CameraInfo if "info" in w else Image, cz.topic(w), sensor)
+            w: self.zed.create_publisher(CameraInfo if "info" in w else Image, cz.topic(w), _SENSOR)
             for w in ("image", "camera_info", "depth", "depth_info")
         }
+        self.on_stream.append(self._stream_zed)
 
-        # Spinnaker
-        cf = self.c_flir
+    def serve_spinnaker(self, cf: Any) -> None:
+        """spinnaker_camera_driver: its image, camera_info and trigger parameters."""
+        self.c_flir = cf
         ns, name = _node_path(cf.node)
-        self.flir = g.create_node(name, namespace=ns)
+        self.flir = self.graph.create_node(name, namespace=ns)
         self.flir.declare_parameter(cf.trigger_mode_param, "Off")
         self.flir.declare_parameter(cf.trigger_source_param, "Line0")  # Spinnaker's power-up
         self.flir.declare_parameter("trigger_selector", "FrameStart")
@@ -401,10 +418,12 @@ class DriverSim:
         self.flir.add_on_set_parameters_callback(self._on_flir_params)
         self.pub_flir = {
             w: self.flir.create_publisher(
-                CameraInfo if w == "camera_info" else Image, cf.topic(w), sensor
+                CameraInfo if w == "camera_info" else Image, cf.topic(w), _SENSOR
             )
             for w in ("image", "camera_info")
         }
+        self.on_stream.append(self._stream_flir)
+        self.on_tick.append(self._fire_due)
 
     # -- life cycle ------------------------------------------------------------------------------
     def start(self) -> DriverSim:
@@ -461,11 +480,21 @@ class DriverSim:
             self.pub_clock.publish(Clock(clock=self.time.msg(now)))
             if time.monotonic() >= next_state:
                 next_state = time.monotonic() + 1.0 / o.state_hz
-                self._publish_state(now)
-            self._fire_due(now)
+                for fn in self.on_state:
+                    fn(now)
+            for fn in self.on_tick:
+                fn(now)
 
-    def _publish_state(self, t: float) -> None:
-        cb, cg = self.c_base, self.c_gimbal
+    def _publish_gimbal_state(self, t: float) -> None:
+        with self.lock:
+            pan, tilt = self.gimbal.at(t)
+        js = JointState()
+        js.header.stamp = self.time.msg(t)
+        js.name, js.position = list(self.c_gimbal.joints), [float(pan), float(tilt)]
+        self.pub_joints.publish(js)
+
+    def _publish_spot_state(self, t: float) -> None:
+        cb = self.c_base
         with self.lock:
             world = self.base_pose(t)
             at = float(self.faults["odometry_reset_at_m"])
@@ -473,7 +502,6 @@ class DriverSim:
                 self.faults["odometry_reset_at_m"] = 0.0  # a driver restarts once
                 self.odom_origin = world
             p = _relative(world, self.odom_origin)  # in odometry's own frame
-            pan, tilt = self.gimbal.at(t)
         stamp = self.time.msg(t)
         prefix = cb.spot_name.strip("/") + "/" if cb.spot_name.strip("/") else ""
         m = Odometry()
@@ -485,10 +513,6 @@ class DriverSim:
             math.cos(p.yaw / 2),
         )
         self.pub_odom.publish(m)
-        js = JointState()
-        js.header.stamp = stamp
-        js.name, js.position = list(cg.joints), [float(pan), float(tilt)]
-        self.pub_joints.publish(js)
         legs = JointState()
         legs.header.stamp = stamp
         legs.name, legs.position = [prefix + n for n in SPOT_LEGS], [0.0] * len(SPOT_LEGS)
@@ -514,11 +538,16 @@ class DriverSim:
     def _loop_streams(self) -> None:
         period = 1.0 / self.opts.stream_hz
         while not self.stop_event.wait(period):
-            if self.faults["camera1_streaming"]:
-                self._publish_zed(self.time.now())
-            mode = self.flir.get_parameter(self.c_flir.trigger_mode_param).value
-            if mode == "Off":
-                self._publish_flir(self.time.now())
+            for fn in self.on_stream:
+                fn(self.time.now())
+
+    def _stream_zed(self, t: float) -> None:
+        if self.faults["camera1_streaming"]:
+            self._publish_zed(t)
+
+    def _stream_flir(self, t: float) -> None:
+        if self.flir.get_parameter(self.c_flir.trigger_mode_param).value == "Off":
+            self._publish_flir(t)
 
     def _publish_zed(self, t: float) -> None:
         cz = self.c_zed

@@ -7,7 +7,8 @@ of :mod:`culvert_vision.mission.hardware` (one module per driver):
 * :mod:`.spot_ros2` the base through ``spot_ros2`` (claim, power on, stand, ``trajectory``).
 
 Their options (every name: namespaces, topics, actions, joints, frames) come from a robot
-profile (:mod:`.profile`, ``configs/robots/*.yaml``); nothing is named in code.
+profile (:mod:`.profile`, ``configs/robots/*.yaml``); nothing is named in code. Each driver is
+registered once, in :mod:`.backends` (options type, client factory, simulator counterpart).
 """
 
 from __future__ import annotations
@@ -60,13 +61,15 @@ def make_driver_robot(
     sim_time: bool,
     warn: Callable[[str, str], None] | None = None,
     state_dir: Path | None = None,
+    backends: Any = None,
 ) -> Robot:
     """The :class:`Robot` of an app ``RobotProfile`` whose devices include driver clients,
-    over ``node``, built through the app's device registry (a profile may mix backends).
+    over ``node``, built through the app's device registry (``backends``; None: the app's
+    ``DEVICE_BACKENDS``; a profile may mix backends).
     With ``clock: ros2`` the robot's clock is the graph's (``/clock`` with sim time)."""
     from culvert_vision.app.devices import BuildContext, build_robot
 
-    ctx = BuildContext(rig=rig, profile=profile)
+    ctx = BuildContext(rig=rig, profile=profile, backends=backends)
     provide_driver_context(ctx, node, sim_time=sim_time, warn=warn, state_dir=state_dir)
     robot = build_robot(profile, ctx)  # clock: ros2 is the graph's (sim time: /clock)
     robot.on_disconnect.append(ctx.close)

@@ -137,21 +137,7 @@ class DriverContext:
     discovery_timeout_s: float = 20.0
     match_settle_s: float = 0.5
     state_dir: Any = None  # Path of the run folder, for state that must survive a resume
-    # set by the robot's factory: where the cameras read their pose (the base's odometry in
-    # the culvert frame, the gimbal's measured angles)
-    pose_x: Callable[[], float] | None = None
-    pan_tilt: Callable[[], tuple[float, float]] | None = None
     transport: TransportConfig = field(default_factory=TransportConfig)  # the profile's
-
-    def robot_x(self, device: str) -> float:
-        if self.pose_x is None:
-            raise HardwareFault(device, "no base to read the pose from")
-        return float(self.pose_x())
-
-    def gimbal_angles(self, device: str) -> tuple[float, float]:
-        if self.pan_tilt is None:
-            raise HardwareFault(device, "no pan-tilt to read the angles from")
-        return self.pan_tilt()
 
 
 class Stream:

@@ -4,6 +4,8 @@ backend is one of the ROS 2 driver backends here, and the topics they use.
 
 A profile may mix them with other backends (a ``spot-sdk`` base with ROS 2 cameras); the
 driver simulator serves, and these clients use, only the roles given to a driver backend.
+Which backends are drivers, their options' types and their simulator counterparts are read
+from the app's device registry (an entry with ``driver=True``).
 """
 
 from __future__ import annotations
@@ -12,31 +14,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from culvert_vision.ros2.drivers.config import (
-    GraphConfig,
-    JtcConfig,
-    PtuConfig,
-    SpinnakerConfig,
-    SpotRos2Config,
-    ZedConfig,
-    parse_options,
-)
+from culvert_vision.ros2.drivers.config import GraphConfig, parse_options
 from culvert_vision.ros2.drivers.transport import TransportConfig
-
-#: (role, backend) -> options type: the ROS 2 driver backends (registered in app/devices.py).
-DRIVER_BACKENDS: dict[tuple[str, str], type] = {
-    ("base", "spot-ros2"): SpotRos2Config,
-    ("pan_tilt", "jtc"): JtcConfig,
-    ("pan_tilt", "flir-ptu"): PtuConfig,
-    ("camera1", "zed-ros2"): ZedConfig,
-    ("camera2", "spinnaker-ros2"): SpinnakerConfig,
-}
 
 
 @dataclass(frozen=True)
 class DeviceEntry:
+    """One driver device of the profile: its backend's name, its typed options and the
+    registry's entry (``entry.simulate`` is its simulator counterpart)."""
+
     backend: str
     config: Any
+    entry: Any = None
 
 
 @dataclass(frozen=True)
@@ -64,27 +53,27 @@ class DriverProfile:
         return self.devices[role].config
 
 
-def is_driver_backend(role: str, backend: str) -> bool:
-    return (role, backend) in DRIVER_BACKENDS
+def driver_backends(backends: Any = None) -> dict[tuple[str, str], Any]:
+    """The entries of ``backends`` (None: the app's registry) that are ROS 2 drivers."""
+    if backends is None:
+        from culvert_vision.app.devices import DEVICE_BACKENDS
+
+        backends = DEVICE_BACKENDS
+    return {k: e for k, e in backends.items() if e.driver}
 
 
-def driver_options(role: str, backend: str, options: dict[str, Any], where: str) -> Any:
-    """The typed options of one driver device (a ``ValueError`` naming the key if wrong)."""
-    return parse_options(DRIVER_BACKENDS[(role, backend)], f"{where}: devices.{role}", options)
-
-
-def driver_profile(profile: Any) -> DriverProfile | None:
-    """The driver view of an app ``RobotProfile``, or None if no role uses a driver backend."""
+def driver_profile(profile: Any, backends: Any = None) -> DriverProfile | None:
+    """The driver view of an app ``RobotProfile``, or None if no role uses a driver backend
+    of ``backends`` (None: the app's registry)."""
     from culvert_vision.app.profile import ROLES
 
-    where = profile.source or f"robot profile '{profile.name}'"
+    drivers = driver_backends(backends)
     devices: dict[str, DeviceEntry] = {}
     for role in ROLES:
         spec = profile.spec(role)
-        if is_driver_backend(role, spec.backend):
-            devices[role] = DeviceEntry(
-                spec.backend, driver_options(role, spec.backend, spec.options, where)
-            )
+        entry = drivers.get((role, spec.backend))
+        if entry is not None:
+            devices[role] = DeviceEntry(spec.backend, entry.configure(spec, profile.where), entry)
     if not devices:
         return None
     src = Path(profile.source) if profile.source else None
@@ -94,25 +83,28 @@ def driver_profile(profile: Any) -> DriverProfile | None:
         import yaml
 
         text = yaml.safe_dump(profile.model_dump(), sort_keys=False)
-    transport = parse_options(TransportConfig, f"{where}: transport", dict(profile.transport))
+    transport = parse_options(
+        TransportConfig, f"{profile.where}: transport", dict(profile.transport)
+    )
     return DriverProfile(
         profile.name, profile.clock, devices, text, profile.source, transport=transport
     )
 
 
-def load_driver_profile(name_or_path: str | Path) -> DriverProfile:
-    """A robot profile (shipped name or YAML) that uses ROS 2 driver backends."""
+def load_driver_profile(name_or_path: str | Path, backends: Any = None) -> DriverProfile:
+    """A robot profile (shipped name or YAML) that uses ROS 2 driver backends (of
+    ``backends``; None: the app's registry)."""
     from culvert_vision.app.profile import load_robot_profile
     from culvert_vision.errors import ConfigError
 
     rp = load_robot_profile(name_or_path)
     try:
-        dp = driver_profile(rp)
+        dp = driver_profile(rp, backends)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     if dp is None:
         raise ConfigError(
             f"{rp.source or rp.name}: no device uses a ROS 2 driver backend "
-            f"({', '.join(sorted(b for _r, b in DRIVER_BACKENDS))})"
+            f"({', '.join(sorted(b for _r, b in driver_backends(backends)))})"
         )
     return dp

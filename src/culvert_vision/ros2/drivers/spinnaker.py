@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 from rcl_interfaces.srv import SetParameters
@@ -76,8 +77,18 @@ class SpinnakerCamera2:
 
     name = "camera2"
 
-    def __init__(self, ctx: DriverContext, rig: Rig, config: SpinnakerConfig | None = None) -> None:
-        self.ctx, self.rig = ctx, rig
+    def __init__(
+        self,
+        ctx: DriverContext,
+        rig: Rig,
+        config: SpinnakerConfig | None = None,
+        *,
+        pose_x: Callable[[], float],
+        pan_tilt: Callable[[], tuple[float, float]],
+    ) -> None:
+        """``pose_x`` and ``pan_tilt``: where the robot is and how the gimbal points (the
+        base's odometry, the pan-tilt's measured angles), read for every close-up."""
+        self.ctx, self.rig, self.pose_x, self.pan_tilt = ctx, rig, pose_x, pan_tilt
         self.cfg = config or SpinnakerConfig()
         self._connected = False
         self._subs: list[Any] = []
@@ -229,8 +240,8 @@ class SpinnakerCamera2:
         cam = self.camera
         if (cam.width, cam.height) != (rgb.shape[1], rgb.shape[0]):
             cam = cam.scaled(rgb.shape[1], rgb.shape[0])
-        x = self.ctx.robot_x(self.name)
-        pan, tilt = self.ctx.gimbal_angles(self.name)
+        x = float(self.pose_x())
+        pan, tilt = self.pan_tilt()
         t = msg.header.stamp
         return Camera2Frame(
             rgb=rgb,

@@ -13,6 +13,7 @@ missing is a :class:`HardwareFault` naming the topic.
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from typing import Any
 
 from rclpy.qos import QoSProfile
@@ -97,8 +98,17 @@ class ZedCamera1:
 
     name = "camera1"
 
-    def __init__(self, ctx: DriverContext, rig: Rig, config: ZedConfig | None = None) -> None:
-        self.ctx, self.rig = ctx, rig
+    def __init__(
+        self,
+        ctx: DriverContext,
+        rig: Rig,
+        config: ZedConfig | None = None,
+        *,
+        pose_x: Callable[[], float],
+    ) -> None:
+        """``pose_x``: where the robot is (the base's odometry in the culvert frame), read for
+        every frame."""
+        self.ctx, self.rig, self.pose_x = ctx, rig, pose_x
         self.cfg = config or ZedConfig()
         self._connected = False
         self._subs: list[Any] = []
@@ -239,7 +249,7 @@ class ZedCamera1:
         cam = self.camera
         if (cam.width, cam.height) != (rgb.shape[1], rgb.shape[0]):
             cam = cam.scaled(rgb.shape[1], rgb.shape[0])
-        x = self.ctx.robot_x(self.name)
+        x = float(self.pose_x())
         t = rgb_msg.header.stamp
         return Camera1Frame(
             rgb=rgb,
