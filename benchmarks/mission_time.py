@@ -74,7 +74,7 @@ DEFAULT_CONFIGS = "paper,today,far,far-sweep3,entrance,far-429,entrance-429"
 
 def _options(name: str, latency_s: float, scale: float, fa: float, seed: int) -> Any:
     over = {k: v for k, v in CONFIGS[name].items() if not k.startswith("_")}
-    return launch.LaunchOptions(
+    return launch.LaunchOptions.of(
         sim="culvert-110",
         vlm="sim-oracle",
         oracle_latency_s=latency_s,

@@ -57,14 +57,14 @@ def main() -> int:
     aged_path.write_text(scene_config_yaml(aged))
     common = {"vlm": "sim-oracle", "camera_scale": args.camera_scale}
     first, t_first, w_first = _fly(
-        launch.LaunchOptions(sim="culvert-110", seed=0, **common), out, "first"
+        launch.LaunchOptions.of(sim="culvert-110", seed=0, **common), out, "first"
     )
     write_report(first)  # condition.json: the earlier measurements
     _, t_blind, w_blind = _fly(
-        launch.LaunchOptions(sim=str(aged_path), seed=1, **common), out, "blind"
+        launch.LaunchOptions.of(sim=str(aged_path), seed=1, **common), out, "blind"
     )
     rev, t_rev, w_rev = _fly(
-        launch.LaunchOptions(
+        launch.LaunchOptions.of(
             sim=str(aged_path),
             seed=1,
             revisit=str(first),

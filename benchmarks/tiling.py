@@ -35,7 +35,7 @@ SCENE = "large-defects"
 def fly(out: Path) -> Path:
     from culvert_vision.app import launch
 
-    opts = launch.LaunchOptions(sim=SCENE, vlm="sim-oracle")
+    opts = launch.LaunchOptions.of(sim=SCENE, vlm="sim-oracle")
     runner = launch.start(opts, out)
     runner.run()
     return runner.run_dir

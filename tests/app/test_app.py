@@ -46,7 +46,7 @@ def test_the_shipped_sim_profile_loads_and_builds_the_simulator() -> None:
     assert {profile.spec(r).backend for r in ("base", "camera1", "lights")} == {"sim"}
     assert profile.safety.min_battery_percent is None
     mission = launch.build_mission(
-        launch.LaunchOptions(sim="smoke", camera_scale=SCALE), Path("/nonexistent/run")
+        launch.LaunchOptions.of(sim="smoke", camera_scale=SCALE), Path("/nonexistent/run")
     )
     assert type(mission.runner.robot.camera2).__name__ == "SimCamera2"
 
@@ -61,7 +61,7 @@ def test_a_typo_in_a_profile_names_the_file_the_key_and_the_fix(tmp_path: Path) 
         load_robot_profile(path)
     bad = dict(doc, devices={**doc["devices"], "base": {"backend": "simm"}})
     path.write_text(yaml.safe_dump(bad))
-    opts = launch.LaunchOptions(sim="smoke", camera_scale=SCALE, robot=str(path))
+    opts = launch.LaunchOptions.of(sim="smoke", camera_scale=SCALE, robot=str(path))
     with pytest.raises(ConfigError, match=r"devices.base.backend: .*'simm'.*did you mean 'sim'"):
         launch.build_mission(opts, tmp_path / "run")
     bad = dict(doc, devices={**doc["devices"], "base": {"backend": "sim", "gait_overhed_s": 1}})
@@ -80,7 +80,7 @@ def test_sim_options_in_a_profile_reach_the_simulated_robot(tmp_path: Path) -> N
     doc["devices"]["base"] = {"backend": "sim", "gait_overhead_s": 4.0}
     path = tmp_path / "slow-gait.yaml"
     path.write_text(yaml.safe_dump(doc))
-    opts = launch.LaunchOptions(sim="smoke", camera_scale=SCALE, robot=str(path))
+    opts = launch.LaunchOptions.of(sim="smoke", camera_scale=SCALE, robot=str(path))
     robot = launch.build_mission(opts, tmp_path / "run").runner.robot
     robot.connect()
     assert robot.base.move_to(1.0).duration_s == pytest.approx(1.0 / 0.3 + 4.0, abs=0.1)
@@ -127,7 +127,7 @@ def test_the_robot_profile_is_recorded_in_the_run_folder(tmp_path: Path) -> None
     assert rp["name"] == "sim" and rp["devices"]["camera1"] == {"backend": "sim"}
     assert rp["source"].endswith("robots/sim.yaml") and "safety" in rp
     # the offline proposer's own spacing, recorded as flown (a resume flies the same stops)
-    assert doc["launch"]["waypoint_spacing_m"] == 2.5
+    assert doc["launch"]["mission"]["waypoint_spacing_m"] == 2.5
 
 
 # -- waypoint spacing -----------------------------------------------------------------------------
@@ -145,7 +145,7 @@ def test_the_waypoint_spacing_follows_the_proposer_unless_the_user_sets_it(
 ) -> None:
     # the offline proposer finds the small dark defects only within ~2.5 m, the paper's VLM
     # at 5 m; --waypoint-spacing always wins
-    opts = launch.LaunchOptions(sim="smoke", vlm=vlm, waypoint_spacing_m=given)
+    opts = launch.LaunchOptions.of(sim="smoke", vlm=vlm, waypoint_spacing_m=given)
     rig = launch.load_rig_for(opts)
     config = launch.mission_config(opts, 20.0, rig)
     assert config.waypoint_spacing_m == flown
@@ -153,7 +153,7 @@ def test_the_waypoint_spacing_follows_the_proposer_unless_the_user_sets_it(
     assert config.waypoints_m[:2] == (0.0, flown)
     if vlm != "openai":  # (its proposer needs a key to be built)
         mission = launch.build_mission(dataclasses_replace(opts, camera_scale=SCALE), Path("/x/r"))
-        assert mission.meta()["launch"]["waypoint_spacing_m"] == flown
+        assert mission.meta()["launch"]["mission"]["waypoint_spacing_m"] == flown
         assert mission.runner.config.waypoint_spacing_m == flown
 
 
@@ -198,12 +198,12 @@ def test_inspect_with_the_papers_proposal_prompt_against_a_scripted_server(
 
 
 def test_prompt_flags_are_per_role() -> None:
-    opts = launch.LaunchOptions(
+    opts = launch.LaunchOptions.of(
         vlm="openai", proposal_prompt="proposal-paper", assessment_prompt="assessment-v1"
     )
     assert launch.vlm_options(opts, None, "proposer")["prompt"] == "proposal-paper"
     assert launch.vlm_options(opts, None, "assessor")["prompt"] == "assessment-v1"
-    assert "prompt" not in launch.vlm_options(launch.LaunchOptions(vlm="openai"), None)
+    assert "prompt" not in launch.vlm_options(launch.LaunchOptions.of(vlm="openai"), None)
 
 
 # -- pre-flight -----------------------------------------------------------------------------------
@@ -222,7 +222,7 @@ def test_inspect_openai_without_a_key_exits_2_before_any_motion(
     # the same through the API, which keeps the record: the simulated robot never moved and
     # no time passed, the journal holds the failed pre-flight and no motion
     mission = launch.build_mission(
-        launch.LaunchOptions(sim="smoke", vlm="openai", camera_scale=SCALE), tmp_path / "api"
+        launch.LaunchOptions.of(sim="smoke", vlm="openai", camera_scale=SCALE), tmp_path / "api"
     )
     with pytest.raises(PreflightError, match="OPENAI_API_KEY") as info:
         launch.setup_and_check(mission)
@@ -249,7 +249,7 @@ def test_a_rejected_key_names_its_variable(tmp_path: Path, monkeypatch: pytest.M
 
 def test_a_model_the_server_does_not_serve_fails_preflight(tmp_path: Path) -> None:
     with FakeOpenAIServer(models=("qwen2.5-vl",)) as srv:
-        opts = launch.LaunchOptions(
+        opts = launch.LaunchOptions.of(
             sim="smoke", vlm="openai-compatible", base_url=srv.base_url, model="qwen-typo"
         )
         mission = launch.build_mission(dataclasses_replace(opts, camera_scale=SCALE), tmp_path)
@@ -258,9 +258,7 @@ def test_a_model_the_server_does_not_serve_fails_preflight(tmp_path: Path) -> No
 
 
 def dataclasses_replace(opts: launch.LaunchOptions, **kw: Any) -> launch.LaunchOptions:
-    import dataclasses
-
-    return dataclasses.replace(opts, **kw)
+    return opts.replace(**kw)
 
 
 def test_a_device_check_fails_the_mission_and_a_crashing_check_is_a_failure(
@@ -279,7 +277,7 @@ def test_a_device_check_fails_the_mission_and_a_crashing_check_is_a_failure(
 
     assert ask("device.base", object()) == []
     assert ask("device.base", Broken())[0].ok is False
-    mission = launch.build_mission(launch.LaunchOptions(camera_scale=SCALE), tmp_path / "r")
+    mission = launch.build_mission(launch.LaunchOptions.of(camera_scale=SCALE), tmp_path / "r")
     mission.runner.robot.base.preflight = LowBattery().preflight  # type: ignore[attr-defined]
     with pytest.raises(PreflightError, match=r"device\.base\.battery.*12 %"):
         launch.setup_and_check(mission)
@@ -324,7 +322,7 @@ def test_a_custom_rigs_speed_sets_the_field_time(tmp_path: Path) -> None:
         assert res.exit_code == 0, res.output
         runs[speed] = _walk(_only_run(out))
         mission = json.loads((_only_run(out) / "mission.json").read_text())
-        assert mission["launch"]["rig"] == str(rig)
+        assert mission["launch"]["robot"]["rig"] == str(rig)
     (xs_slow, t_slow, floor_slow), (xs_fast, t_fast, floor_fast) = runs[0.3], runs[0.6]
     assert xs_slow == pytest.approx(xs_fast)  # the same stops (the mount moved both alike)
     walked = float(np.abs(np.diff([0.0, *xs_slow])).sum())
@@ -345,7 +343,7 @@ def test_a_resumed_mission_flies_the_rig_and_robot_it_recorded_not_edited_files(
     profile["devices"]["base"] = {"backend": "sim", "gait_overhead_s": 2.0}
     profile_path = tmp_path / "robot.yaml"
     profile_path.write_text(yaml.safe_dump(profile))
-    opts = launch.LaunchOptions(
+    opts = launch.LaunchOptions.of(
         sim="smoke",
         camera_scale=SCALE,
         rig=str(rig_path),
@@ -378,7 +376,7 @@ def test_a_resumed_mission_checks_its_key_before_the_robot_walks_back(
     with FakeOpenAIServer(models=("m",), api_key=key) as srv:
         srv.default = Reply(text=ASSESS_ANSWER)
         srv.push(Reply(text=PAPER_ANSWER))
-        opts = launch.LaunchOptions(
+        opts = launch.LaunchOptions.of(
             sim="smoke",
             vlm="openai-compatible",
             base_url=srv.base_url,

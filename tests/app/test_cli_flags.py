@@ -42,7 +42,10 @@ def test_inspect_and_demo_pass_each_roles_prompt(
     res = CliRunner().invoke(build_app(), command)
     assert isinstance(res.exception, _Captured), res.output
     (opts,) = seen
-    assert (opts.proposal_prompt, opts.assessment_prompt) == ("proposal-paper", "assessment-v1")
+    assert (opts.vlm.proposal_prompt, opts.vlm.assessment_prompt) == (
+        "proposal-paper",
+        "assessment-v1",
+    )
 
 
 @pytest.mark.parametrize(
@@ -61,6 +64,9 @@ def test_the_ros2_mission_commands_pass_each_roles_prompt(
     res = CliRunner().invoke(build_app(), command)
     assert isinstance(res.exception, _Captured), res.output
     (opts,) = seen
-    assert (opts.proposal_prompt, opts.assessment_prompt) == ("proposal-paper", "assessment-v1")
+    assert (opts.vlm.proposal_prompt, opts.vlm.assessment_prompt) == (
+        "proposal-paper",
+        "assessment-v1",
+    )
     if "--robot" in command:
-        assert opts.robot == "sim"
+        assert opts.robot.profile == "sim"

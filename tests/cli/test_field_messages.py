@@ -36,7 +36,7 @@ def test_a_run_name_is_never_a_path(sim: str | None, name: str) -> None:
 
 
 def test_a_run_folder_is_never_reused(tmp_path: Path) -> None:
-    opts = LaunchOptions(sim="x/my-culvert.yaml", seed=3)
+    opts = LaunchOptions.of(sim="x/my-culvert.yaml", seed=3)
     dirs = [new_run_dir(tmp_path, opts) for _ in range(3)]
     assert len(set(dirs)) == 3 and all(d.is_dir() and d.parent == tmp_path for d in dirs)
     assert all(re.fullmatch(r"\d{8}-\d{6}-my-culvert-s3(-\d+)?", d.name) for d in dirs)

@@ -142,7 +142,9 @@ def test_preflight_refuses_a_flat_battery_before_any_motion(tmp_path: Path) -> N
     from culvert_vision.app import launch
     from culvert_vision.errors import PreflightError
 
-    opts = launch.LaunchOptions(sim="smoke", vlm="sim-oracle", robot=str(robot), camera_scale=0.25)
+    opts = launch.LaunchOptions.of(
+        sim="smoke", vlm="sim-oracle", robot=str(robot), camera_scale=0.25
+    )
     run = tmp_path / "api"
     with pytest.raises(PreflightError, match="battery"):
         launch.setup_and_check(launch.build_mission(opts, run))

@@ -23,7 +23,7 @@ SCALE = 0.25
 
 
 def oracle_opts(**kw: object) -> launch.LaunchOptions:
-    return launch.LaunchOptions(sim="smoke", vlm="sim-oracle", camera_scale=SCALE, **kw)  # type: ignore[arg-type]
+    return launch.LaunchOptions.of(sim="smoke", vlm="sim-oracle", camera_scale=SCALE, **kw)  # type: ignore[arg-type]
 
 
 def finish(runner) -> dict:  # type: ignore[no-untyped-def,type-arg]
@@ -64,7 +64,7 @@ def test_a_vlm_that_fails_every_call_completes_on_the_offline_proposer(
     from culvert_vision.mission import testing as T  # noqa: N812
 
     # a VLM mission's spacing (5 m: two waypoints in smoke); its link fails from the first call
-    opts = launch.LaunchOptions(sim="smoke", camera_scale=SCALE, waypoint_spacing_m=5.0)
+    opts = launch.LaunchOptions.of(sim="smoke", camera_scale=SCALE, waypoint_spacing_m=5.0)
     runner = launch.build_mission(opts, tmp_path / "run").runner
     runner.proposer = T.FailingProposer()
     runner.setup()
@@ -109,7 +109,7 @@ def _decisions(doc: dict) -> list:  # type: ignore[type-arg]
 def test_sigkill_at_random_points_resumes_to_the_same_findings(tmp_path: Path) -> None:
     scale = 0.2
     ref_runner = launch.start(
-        launch.LaunchOptions(sim="smoke", vlm="sim-oracle", camera_scale=scale), tmp_path / "ref"
+        launch.LaunchOptions.of(sim="smoke", vlm="sim-oracle", camera_scale=scale), tmp_path / "ref"
     )
     ref = finish(ref_runner)
     ref_dir = ref_runner.run_dir

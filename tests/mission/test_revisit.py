@@ -161,7 +161,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     from culvert_vision.report import write_report
 
     out = tmp_path_factory.mktemp("revisit")
-    first = _fly(launch.LaunchOptions(sim="smoke", seed=0, **OPTS), out / "first")
+    first = _fly(launch.LaunchOptions.of(sim="smoke", seed=0, **OPTS), out / "first")
     write_report(first)
     cfg = load_model(scene_path("smoke"), SceneConfig)
     aged = out / "smoke-aged.yaml"
@@ -170,7 +170,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
             age_scene(cfg, months=12, odometry_offset_m=0.4, odometry_scale_error=0.005)
         )
     )
-    opts = launch.LaunchOptions(sim=str(aged), seed=1, revisit=str(first), **OPTS)
+    opts = launch.LaunchOptions.of(sim=str(aged), seed=1, revisit=str(first), **OPTS)
     rev = _fly(opts, out / "revisit")
     return {"out": out, "first": first, "aged": aged, "revisit": rev}
 
@@ -224,11 +224,11 @@ def test_revisit_refuses_another_culvert_another_rig_and_unreadable(
     other.write_text(scene_config_yaml(cfg.model_copy(update={"name": "culvert-7"})))
     first = str(runs["first"])
     cases = {
-        "inspects 'culvert-7'": launch.LaunchOptions(sim=str(other), revisit=first, **OPTS),
-        "another rig": launch.LaunchOptions(
+        "inspects 'culvert-7'": launch.LaunchOptions.of(sim=str(other), revisit=first, **OPTS),
+        "another rig": launch.LaunchOptions.of(
             sim="smoke", revisit=first, **{**OPTS, "camera_scale": 0.3}
         ),
-        "cannot read": launch.LaunchOptions(sim="smoke", revisit=str(tmp_path), **OPTS),
+        "cannot read": launch.LaunchOptions.of(sim="smoke", revisit=str(tmp_path), **OPTS),
     }
     for why, opts in cases.items():
         with pytest.raises(InputError, match=why):
@@ -238,7 +238,7 @@ def test_revisit_refuses_another_culvert_another_rig_and_unreadable(
 
 @pytest.mark.slow
 def test_resumed_revisit_ends_with_the_same_change_calls(runs: dict[str, Path]) -> None:
-    opts = launch.LaunchOptions(
+    opts = launch.LaunchOptions.of(
         sim=str(runs["aged"]), seed=1, revisit=str(runs["first"]), sim_faults={"camera2": 2}, **OPTS
     )
     d = _fly(opts, runs["out"] / "interrupted")

@@ -91,7 +91,7 @@ def mission_files(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Callable[[
         prof = prof.replace("  pan_tilt: {backend: sim}", f"  pan_tilt: {fast}")
         path = tmp_path / f"spot-{standin.port}.yaml"
         path.write_text(prof)
-        return LaunchOptions(
+        return LaunchOptions.of(
             sim="smoke",
             vlm="sim-oracle",
             oracle_latency_s=0.0,

@@ -72,7 +72,7 @@ def test_a_lease_held_elsewhere_ends_inspect_with_one_line(
     try:
         s.robot.revoke_lease("tablet", "operator")
         opts = mission_files(s)
-        args = ["inspect", "--sim", "smoke", "--robot", opts.robot, "--rig", opts.rig]
+        args = ["inspect", "--sim", "smoke", "--robot", opts.robot.profile, "--rig", opts.robot.rig]
         res = CliRunner().invoke(build_app(), [*args, "--out", str(tmp_path / "runs")])
         assert res.exit_code == 2, res.output
         assert "held by tablet / operator" in res.output and "Traceback" not in res.output

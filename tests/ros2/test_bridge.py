@@ -193,23 +193,18 @@ def test_visit_viewpoint_action_takes_an_operators_closeup(
     assert steps == ["move", "aim", "light", "settle", "capture"]
 
 
-def test_inspection_parameters_configure_the_mission(graph: Any) -> None:
-    """rig, proposer, planner, ... are ROS parameters; what the node holds wins."""
-    import dataclasses
-
-    from rclpy.parameter import Parameter
-
+def test_inspection_parameters_show_the_mission_of_the_launch_options(graph: Any) -> None:
+    """rig, proposer, planner, ... are ROS parameters of the inspection node, declared from
+    the launch options the mission is built from (as is: nothing is read back)."""
     from culvert_vision.app.launch import LaunchOptions
     from culvert_vision.ros2.inspection import InspectionParams
-    from culvert_vision.ros2.sim_mission import options_of, params_of
+    from culvert_vision.ros2.sim_mission import params_of
 
-    base = LaunchOptions(sim="smoke", vlm="offline", seed=1)
-    given = dataclasses.replace(params_of(base, "my-planner.yaml"), proposer="sim-oracle", seed=9)
+    opts = LaunchOptions.of(sim="smoke", vlm="sim-oracle", seed=9, camera_scale=0.5)
+    given = params_of(opts, "my-planner.yaml")
     node = graph.create_node("inspection_params", parameter_overrides=given.overrides())
     got = InspectionParams().declare(node)
     assert got == given
+    assert (got.proposer, got.seed, got.scene, got.camera_scale) == ("sim-oracle", 9, "smoke", 0.5)
+    assert got.waypoint_spacing_m == 5.0 and got.length_m == 0.0  # resolved; 0: the scene's
     assert node.get_parameter("planner").value == "my-planner.yaml"
-    opts = options_of(got, base)
-    assert (opts.vlm, opts.seed, opts.sim, opts.length_m) == ("sim-oracle", 9, "smoke", None)
-    node.set_parameters([Parameter("camera_scale", value=0.5)])
-    assert options_of(InspectionParams().declare(node), base).camera_scale == 0.5

@@ -4,7 +4,6 @@ findings and field time, and the run folder records exactly that rig."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 from typing import Any
@@ -41,7 +40,7 @@ def test_a_custom_rig_flies_the_same_over_ros2_as_in_process(
     from culvert_vision.runfolder import rig_of_run
 
     # 25 s answers: at 0.6 m/s a 5 m peek and back (16.7 s) hides them, at 0.3 m/s (33 s) not
-    opts = launch.LaunchOptions(
+    opts = launch.LaunchOptions.of(
         sim="smoke",
         vlm="sim-oracle",
         oracle_latency_s=25.0,
@@ -66,7 +65,7 @@ def test_a_custom_rig_flies_the_same_over_ros2_as_in_process(
     assert ros["summary"]["sim_time_s"] == pytest.approx(inproc["summary"]["sim_time_s"], abs=1e-6)
 
     # and the speed is what set the field time: the default rig's speed, same mount, is slower
-    slow = dataclasses.replace(opts, rig=None)
+    slow = opts.replace(rig=None)
     fly_like_ros_devices(launch.start(slow, tmp_path, run_dir=tmp_path / "slow")).run()
     t_slow = _doc(tmp_path / "slow", "findings.json")["summary"]["sim_time_s"]
     assert t_slow > ros["summary"]["sim_time_s"] + 5.0

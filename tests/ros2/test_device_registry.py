@@ -118,7 +118,7 @@ def test_a_registered_driver_is_built_by_the_app_and_served_by_the_simulator(
     rig, profile = _rig(), load_robot_profile(_profile(tmp_path, label="culvert 7"))
     drivers = driver_profile(profile, BACKENDS)
     assert drivers is not None
-    opts = launch.LaunchOptions(sim="smoke", camera_scale=0.1)
+    opts = launch.LaunchOptions.of(sim="smoke", camera_scale=0.1)
     sim_robot, _ = launch.build_devices(
         opts, load_robot_profile("sim"), rig, launch.load_scene_for(opts)[0]
     )

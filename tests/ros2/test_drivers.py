@@ -138,7 +138,7 @@ def _opts(profile: Path) -> Any:
     from culvert_vision.app.launch import LaunchOptions
 
     # 5 m spacing (two waypoints), not the offline proposer's 2.5 m: this is about the drivers
-    return LaunchOptions(
+    return LaunchOptions.of(
         sim=None,
         vlm="offline",
         seed=0,

@@ -56,7 +56,7 @@ def test_the_ptu_profile_runs_the_smoke_mission(ptu_sim: Path, tmp_path: Path) -
     from culvert_vision.app.launch import LaunchOptions
     from culvert_vision.ros2.sim_mission import run_sim_mission
 
-    opts = LaunchOptions(
+    opts = LaunchOptions.of(
         sim=None, vlm="offline", seed=0, length_m=10.0, robot=str(ptu_sim), waypoint_spacing_m=5.0
     )
     t0 = time.monotonic()

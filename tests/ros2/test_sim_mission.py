@@ -17,7 +17,7 @@ SCALE = 0.25  # both cameras at a quarter of their resolution: the same mission,
 def _opts() -> Any:
     from culvert_vision.app.launch import LaunchOptions
 
-    return LaunchOptions(sim="smoke", vlm="sim-oracle", seed=3, camera_scale=SCALE)
+    return LaunchOptions.of(sim="smoke", vlm="sim-oracle", seed=3, camera_scale=SCALE)
 
 
 def _findings(run_dir: Path) -> dict[str, Any]:

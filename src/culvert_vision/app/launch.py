@@ -24,66 +24,23 @@ from pathlib import Path
 from typing import Any
 
 from culvert_vision.app.devices import BuildContext, build_robot, guard_base
+from culvert_vision.app.options import (
+    LaunchOptions,
+    MissionOptions,
+    OutputOptions,
+    RobotOptions,
+    VlmOptions,
+)
 from culvert_vision.app.profile import RobotProfile, load_robot_profile
 from culvert_vision.app.vlm import make_assessor, make_proposer, refuse_flags, vlm_backend
-from culvert_vision.config.inputs import check_choice, check_number, check_output_dir
+from culvert_vision.config.inputs import check_number, check_output_dir
 from culvert_vision.core.ports import Assessor, Proposer
 from culvert_vision.errors import ConfigError, PreflightError
 from culvert_vision.geometry.rig import Rig, motion_check
-from culvert_vision.mission.controller import NEXT_FRAME_POLICIES, MissionConfig
+from culvert_vision.mission.controller import MissionConfig
 from culvert_vision.mission.hardware import Robot
 from culvert_vision.mission.runner import MissionRunner, RunnerOptions, open_for_resume
-from culvert_vision.runfolder import decode, encode, read_mission
-
-
-@dataclass(frozen=True)
-class LaunchOptions:
-    """Everything ``culvert-vision inspect`` takes. Degrees and metres at this edge."""
-
-    sim: str | None = "smoke"
-    vlm: str = "offline"
-    model: str | None = None
-    base_url: str | None = None
-    proposal_prompt: str | None = None
-    assessment_prompt: str | None = None
-    box_format: str | None = None
-    oracle_miss_rate: float = 0.0
-    oracle_false_alarm_rate: float = 0.0
-    oracle_jitter: float = 0.0
-    oracle_latency_s: float | None = None
-    oracle_rate_limit_rate: float = 0.0  # sim-oracle: share of calls refused with a 429
-    replay_dir: str | None = None
-    #: None: the proposer's own (``VlmBackend.waypoint_spacing_m``: 2.5 m offline, 5 m with a
-    #: VLM); resolved when the mission is built, so mission.json records the spacing flown
-    waypoint_spacing_m: float | None = None
-    length_m: float | None = None
-    seed: int = 0
-    rig: str | None = None
-    robot: str | None = None  # robot profile: a name in configs/robots/ or a YAML path
-    pipeline: bool = True
-    lookahead_m: float = 0.0
-    next_frame: str = "auto"
-    sweep_waypoints: int = 2
-    merge_stops: bool = True
-    camera_scale: float = 1.0
-    sim_faults: dict[str, int] = dataclasses.field(default_factory=dict)
-    vlm_max_in_flight: int = 4
-    vlm_reserved_for_proposals: int = 1  # slots assessments leave free while frames remain
-    nominal_diameter_m: float = 1.2
-    #: Where the robot leaves: "far" or "entrance" (survey out, inspect back); None: the
-    #: culvert config's (a simulated scene's ``culvert.exit``), else "far".
-    exit: str | None = None
-    #: Camera-1 frames without stopping; None: when the rig's motion check passes.
-    frames_on_the_move: bool | None = None
-    #: The VLM backend's rate limit (calls started per minute); None: none.
-    vlm_rate_limit_per_min: float | None = None
-    #: An earlier run folder of the same culvert to revisit (its known defects first).
-    revisit: str | None = None
-    #: --revisit-archive: the open tracks of the archived inspection in ``revisit``
-    #: (finding id -> track key) and where it came from
-    revisit_tracks: dict[str, str] | None = None
-    revisit_label: str = ""
-    revisit_new_stop_lag: int = 1  # see mission.revisit.RevisitPlan.new_stop_lag
+from culvert_vision.runfolder import encode, read_mission
 
 
 @dataclass
@@ -123,28 +80,28 @@ def scaled_rig(rig: Rig, scale: float) -> Rig:
 def load_rig_for(opts: LaunchOptions) -> Rig:
     from culvert_vision.config.rig import load_rig
 
-    return scaled_rig(load_rig(opts.rig), opts.camera_scale)
+    return scaled_rig(load_rig(opts.robot.rig), opts.robot.camera_scale)
 
 
 def load_scene_for(opts: LaunchOptions) -> tuple[Any, dict[str, Any] | None]:
     """The simulated scene and its truth, or (None, None) without ``--sim``."""
-    if opts.sim is None:
+    if opts.robot.scene is None:
         return None, None
     from culvert_vision.sim import scene as sim_scene
 
-    scene = sim_scene.load_scene(opts.sim)
+    scene = sim_scene.load_scene(opts.robot.scene)
     return scene, sim_scene.scene_truth(scene)
 
 
 def vlm_options(opts: LaunchOptions, scene: Any, role: str = "proposer") -> dict[str, Any]:
     """The options of ``role``'s backend (``proposer`` or ``assessor``) from launch options."""
-    return vlm_backend(opts.vlm).from_launch(opts, scene, role)
+    return vlm_backend(opts.vlm.backend).from_launch(opts, scene, role)
 
 
 def build_vlm(opts: LaunchOptions, scene: Any) -> tuple[Proposer, Assessor]:
-    """The proposer and the assessor of ``opts.vlm``, each with its own role's prompt."""
-    proposer = make_proposer(opts.vlm, **vlm_options(opts, scene, "proposer"))
-    assessor = make_assessor(opts.vlm, **vlm_options(opts, scene, "assessor"))
+    """The proposer and the assessor of ``opts.vlm.backend``, each with its own role's prompt."""
+    proposer = make_proposer(opts.vlm.backend, **vlm_options(opts, scene, "proposer"))
+    assessor = make_assessor(opts.vlm.backend, **vlm_options(opts, scene, "assessor"))
     return proposer, assessor
 
 
@@ -152,35 +109,35 @@ def waypoint_spacing_m(opts: LaunchOptions) -> float:
     """Metres between waypoints: ``--waypoint-spacing`` if given, else what the proposer needs
     (the offline one sees the small dark defects only within ~2.5 m, the paper's VLM at 5 m).
     A mission whose VLM link drops midway keeps its spacing: the waypoints are planned once."""
-    if opts.waypoint_spacing_m is not None:
-        return float(opts.waypoint_spacing_m)
-    return vlm_backend(opts.vlm).waypoint_spacing_m
+    if opts.mission.waypoint_spacing_m is not None:
+        return float(opts.mission.waypoint_spacing_m)
+    return vlm_backend(opts.vlm.backend).waypoint_spacing_m
 
 
 def with_resolved_defaults(opts: LaunchOptions) -> LaunchOptions:
     """``opts`` with the defaults that depend on other options filled in (the waypoint
     spacing), so that what mission.json records is what was flown, and a resume or a replay
     flies the same waypoints."""
-    return dataclasses.replace(opts, waypoint_spacing_m=waypoint_spacing_m(opts))
+    return opts.replace(waypoint_spacing_m=waypoint_spacing_m(opts))
 
 
 def resolve_site(opts: LaunchOptions, scene: Any, rig: Rig) -> LaunchOptions:
     """``opts`` with the exit portal (the culvert config's unless given) and whether frames
     are taken on the move (the rig's motion check at full camera resolution) filled in, so
     that mission.json records what was flown."""
-    exit_ = opts.exit
+    exit_ = opts.mission.exit
     if exit_ is None:
         exit_ = getattr(getattr(getattr(scene, "config", None), "culvert", None), "exit", None)
     if exit_ not in (None, "far", "entrance"):
         raise ConfigError(f"exit must be 'far' or 'entrance', got {exit_!r}")
-    on_move = opts.frames_on_the_move
+    on_move = opts.mission.frames_on_the_move
     if on_move is None:
         # The blur in pixels scales with the camera's resolution: judge the full-size camera.
         check = motion_check(
-            rig, 0.5 * opts.nominal_diameter_m, max_blur_px=1.0 * opts.camera_scale
+            rig, 0.5 * opts.mission.nominal_diameter_m, max_blur_px=1.0 * opts.robot.camera_scale
         )
         on_move = check.ok
-    return dataclasses.replace(opts, exit=exit_ or "far", frames_on_the_move=on_move)
+    return opts.replace(exit=exit_ or "far", frames_on_the_move=on_move)
 
 
 def mission_config(opts: LaunchOptions, length_m: float, rig: Rig) -> MissionConfig:
@@ -188,19 +145,43 @@ def mission_config(opts: LaunchOptions, length_m: float, rig: Rig) -> MissionCon
     spacing = waypoint_spacing_m(opts)
     return MissionConfig(
         peek_min_latency_s=2.0 * spacing / rig.base_speed_m_s,
-        expected_latency_s=vlm_backend(opts.vlm).expected_latency_s(opts),
+        expected_latency_s=vlm_backend(opts.vlm.backend).expected_latency_s(opts),
         length_m=length_m,
         waypoint_spacing_m=spacing,
-        pipeline=opts.pipeline,
-        lookahead_m=opts.lookahead_m,
-        next_frame=opts.next_frame,
-        sweep_waypoints=opts.sweep_waypoints,
-        nominal_radius_m=0.5 * opts.nominal_diameter_m,
-        vlm_max_in_flight=opts.vlm_max_in_flight,
-        vlm_reserved_for_proposals=opts.vlm_reserved_for_proposals,
-        exit=opts.exit,
-        frames_on_the_move=bool(opts.frames_on_the_move),
-        seed=opts.seed,
+        pipeline=opts.mission.pipeline,
+        lookahead_m=opts.mission.lookahead_m,
+        next_frame=opts.mission.next_frame,
+        sweep_waypoints=opts.mission.sweep_waypoints,
+        nominal_radius_m=0.5 * opts.mission.nominal_diameter_m,
+        vlm_max_in_flight=opts.vlm.max_in_flight,
+        vlm_reserved_for_proposals=opts.vlm.reserved_for_proposals,
+        exit=opts.mission.exit,
+        frames_on_the_move=bool(opts.mission.frames_on_the_move),
+        seed=opts.mission.seed,
+    )
+
+
+def build_context(
+    opts: LaunchOptions,
+    profile: RobotProfile,
+    rig: Rig,
+    scene: Any,
+    *,
+    run_dir: Path | None = None,
+    length_m: float | None = None,
+) -> BuildContext:
+    """What the device factories of one robot share (faults injected for a test included)."""
+    sim_options: dict[str, Any] = {}
+    if opts.robot.sim_faults:
+        sim_options["fault_on_call"] = dict(opts.robot.sim_faults)
+    return BuildContext(
+        rig=rig,
+        seed=opts.mission.seed,
+        scene=scene,
+        profile=profile,
+        sim_options=sim_options,
+        run_dir=run_dir,
+        length_m=length_m,
     )
 
 
@@ -214,41 +195,20 @@ def build_devices(
     length_m: float | None = None,
 ) -> tuple[Robot, BuildContext]:
     """The robot of ``profile``: each device role from the device-backend registry."""
-    sim_options: dict[str, Any] = {}
-    if opts.sim_faults:
-        sim_options["fault_on_call"] = dict(opts.sim_faults)
-    ctx = BuildContext(
-        rig=rig,
-        seed=opts.seed,
-        scene=scene,
-        sim_options=sim_options,
-        run_dir=run_dir,
-        length_m=length_m,
-    )
+    ctx = build_context(opts, profile, rig, scene, run_dir=run_dir, length_m=length_m)
     robot = build_robot(profile, ctx)
     robot.on_disconnect.append(ctx.close)  # shared resources (a ROS node, ...) go with it
     return robot, ctx
 
 
 def check_launch(opts: LaunchOptions, scene: Any) -> None:
-    """The launch options' values at the boundary, before a device is built or the robot
-    moves: each bad one is an ``InputError`` naming its flag (a length beyond the simulated
-    culvert would otherwise walk until the base refuses the target, as a hardware fault)."""
+    """What the launch options' own checks (made when they were) cannot know: the length
+    against the simulated culvert, before a device is built or the robot moves (a length
+    beyond it would otherwise walk until the base refuses the target, as a hardware fault)."""
     top = None if scene is None else float(scene.length_m)
     why = "" if scene is None else f" (scene {scene.name} is {top:g} m long)"
-    check_number(opts.length_m, "--length", positive=True, maximum=top, unit="m", why_max=why)
-    check_number(opts.waypoint_spacing_m, "--waypoint-spacing", positive=True, unit="m")
-    check_number(opts.lookahead_m, "--lookahead", minimum=0.0, unit="m")
-    check_choice(opts.next_frame, "--next-frame", NEXT_FRAME_POLICIES)
-    check_number(opts.sweep_waypoints, "--sweep-waypoints", minimum=1)
-    check_number(opts.camera_scale, "--camera-scale", minimum=0.01, maximum=1.0)
-    for flag, v in (
-        ("--oracle-miss-rate", opts.oracle_miss_rate),
-        ("--oracle-false-alarm-rate", opts.oracle_false_alarm_rate),
-        ("--oracle-jitter", opts.oracle_jitter),
-    ):
-        check_number(v, flag, minimum=0.0, maximum=1.0)
-    check_number(opts.oracle_latency_s, "--oracle-latency", minimum=0.0, unit="s")
+    length = opts.mission.length_m
+    check_number(length, "--length", positive=True, maximum=top, unit="m", why_max=why)
 
 
 #: inspect's flags of the VLM options, for :func:`check_vlm_flags`.
@@ -264,20 +224,25 @@ def check_vlm_flags(opts: LaunchOptions) -> None:
     """A VLM flag the backend does not take is refused, as ``propose`` refuses it (it would be
     ignored, and recorded in mission.json as if it had been used)."""
     given = {
-        "model": opts.model,
-        "base_url": opts.base_url,
-        "prompt": opts.proposal_prompt or opts.assessment_prompt,
-        "box_format": opts.box_format,
+        "model": opts.vlm.model,
+        "base_url": opts.vlm.base_url,
+        "prompt": opts.vlm.proposal_prompt or opts.vlm.assessment_prompt,
+        "box_format": opts.vlm.box_format,
     }
-    refuse_flags(opts.vlm, [k for k, v in given.items() if v is not None], _INSPECT_FLAGS)
+    refuse_flags(opts.vlm.backend, [k for k, v in given.items() if v is not None], _INSPECT_FLAGS)
 
 
 def mission_length_m(opts: LaunchOptions, scene: Any) -> float:
-    if opts.length_m is not None:
-        return float(opts.length_m)
+    if opts.mission.length_m is not None:
+        return float(opts.mission.length_m)
     if scene is None:
         raise ConfigError("a robot mission needs the length to inspect: --length METRES")
     return float(scene.length_m)
+
+
+#: How a caller reaches the robot instead of building the profile's devices (a robot over
+#: ROS 2, whose node the caller owns): ``(ctx) -> Robot``, not connected.
+RobotMaker = Callable[[BuildContext], Robot]
 
 
 def build_mission(
@@ -286,46 +251,37 @@ def build_mission(
     *,
     on_progress: Callable[[MissionRunner], None] | None = None,
     plan_fn: Any = None,
-    with_devices: bool = True,
+    make_robot: RobotMaker | None = None,
     sim_time: bool | None = None,
     rig: Rig | None = None,
     profile: RobotProfile | None = None,
 ) -> Mission:
     """Every part of the mission of ``opts``, wired, writing into ``run_dir`` (nothing is
-    connected or written yet). ``with_devices`` False leaves ``runner.robot`` for the caller
-    to set (a robot reached over ROS 2, whose node the caller owns). ``rig`` replaces the
-    rig of ``opts`` and ``profile`` its robot profile (a resumed mission flies the rig and the
-    robot it recorded)."""
+    connected or written yet). The robot is the profile's devices, from the device registry,
+    unless ``make_robot(ctx)`` makes it (``ros2 sim-mission``: the robot over the graph; the
+    context holds the rig, the scene, the profile, the run folder and the length). ``rig``
+    replaces the rig of ``opts`` and ``profile`` its robot profile (a resumed mission flies
+    the rig and the robot it recorded)."""
     opts = with_resolved_defaults(opts)
     rig = load_rig_for(opts) if rig is None else rig
     scene, truth = load_scene_for(opts)
     check_launch(opts, scene)
     opts = resolve_site(opts, scene, rig)
-    profile = load_robot_profile(opts.robot) if profile is None else profile
+    profile = load_robot_profile(opts.robot.profile) if profile is None else profile
     length_m = mission_length_m(opts, scene)
-    if with_devices:
+    if make_robot is None:
         robot, ctx = build_devices(opts, profile, rig, scene, run_dir=run_dir, length_m=length_m)
         guard_base(robot, profile, length_m)
     else:
-        robot, ctx = None, BuildContext(rig=rig, seed=opts.seed, profile=profile)
+        ctx = build_context(opts, profile, rig, scene, run_dir=run_dir, length_m=length_m)
+        robot = make_robot(ctx)
     proposer, assessor = build_vlm(opts, scene)
     config = mission_config(opts, length_m, rig)
-    if opts.revisit is not None:
-        from culvert_vision.app.revisit import load_revisit_plan
-
-        culvert = None if scene is None else scene.name
-        plan = load_revisit_plan(
-            opts.revisit,
-            rig,
-            culvert,
-            tracks=opts.revisit_tracks,
-            label=opts.revisit_label,
-            new_stop_lag=opts.revisit_new_stop_lag,
-        )
-        config = dataclasses.replace(config, revisit=plan)
+    if opts.mission.revisit is not None:
+        config = dataclasses.replace(config, revisit=revisit_plan(opts, rig, scene))
     runner = MissionRunner(
         run_dir=run_dir,
-        robot=robot,  # type: ignore[arg-type]  # None only until the caller sets it
+        robot=robot,
         rig=rig,
         config=config,
         proposer=proposer,
@@ -335,15 +291,31 @@ def build_mission(
         plan_fn=plan_fn,
         options=RunnerOptions(
             sim_time=profile.clock == "sim" if sim_time is None else sim_time,
-            merge_stops=opts.merge_stops,
+            merge_stops=opts.mission.merge_stops,
             return_battery_percent=profile.safety.return_battery_percent,
-            vlm_rate_limit_per_min=opts.vlm_rate_limit_per_min,
+            vlm_rate_limit_per_min=opts.vlm.rate_limit_per_min,
         ),
         mission_id=run_dir.name,
         scene=None if scene is None else scene.name,
         on_progress=on_progress,
     )
     return Mission(opts, profile, runner, truth, ctx)
+
+
+def revisit_plan(opts: LaunchOptions, rig: Rig, scene: Any) -> Any:
+    """The revisit plan of ``opts.mission.revisit`` (an earlier run folder of the culvert)."""
+    from culvert_vision.app.revisit import load_revisit_plan
+
+    m = opts.mission
+    assert m.revisit is not None
+    return load_revisit_plan(
+        m.revisit,
+        rig,
+        None if scene is None else scene.name,
+        tracks=m.revisit_tracks,
+        label=m.revisit_label,
+        new_stop_lag=m.revisit_new_stop_lag,
+    )
 
 
 def run_name(sim: str | None) -> str:
@@ -365,7 +337,7 @@ def new_run_dir(out: Path, opts: LaunchOptions) -> Path:
     mission started in the same second by another process: a taken name gets ``-2``, ``-3``."""
     check_output_dir(out, "--out")
     stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
-    base = f"{stamp}-{run_name(opts.sim)}-s{opts.seed}"
+    base = f"{stamp}-{run_name(opts.robot.scene)}-s{opts.mission.seed}"
     Path(out).mkdir(parents=True, exist_ok=True)
     d, n = Path(out) / base, 2
     while True:
@@ -445,17 +417,6 @@ def start(
         return setup_and_check(build_mission(opts, d, on_progress=on_progress))
 
 
-def _legacy_launch(data: dict[str, Any]) -> dict[str, Any]:
-    """Launch options of run folders written before the prompts were per role: their one
-    ``prompt`` went to both roles."""
-    if "prompt" in data:
-        data = dict(data)
-        prompt = data.pop("prompt")
-        data.setdefault("proposal_prompt", prompt)
-        data.setdefault("assessment_prompt", prompt)
-    return data
-
-
 def flown_rig(run_dir: Path, opts: LaunchOptions) -> Rig:
     """The rig a run folder recorded (so an edited rig file cannot change a resumed or replayed
     mission); folders that recorded it only in part fall back to ``opts``' rig file."""
@@ -472,20 +433,20 @@ def flown_profile(run_dir: Path, opts: LaunchOptions) -> RobotProfile:
 
     recorded = read_mission(run_dir).get("robot_profile")
     if not isinstance(recorded, dict):
-        return load_robot_profile(opts.robot)
+        return load_robot_profile(opts.robot.profile)
     where = f"{run_dir}/mission.json: robot_profile"
     fields = {k: v for k, v in recorded.items() if k != "source"}
     return validate(fields, RobotProfile, where).model_copy(update={"source": where})
 
 
 def launch_of(run_dir: Path) -> LaunchOptions:
+    """What a run folder was launched with (the groups, or an older folder's flat options)."""
     data = read_mission(run_dir)
     if "launch" not in data:
         raise ConfigError(
             f"{run_dir}/mission.json has no launch options; it was not started by inspect"
         )
-    launch: LaunchOptions = decode(LaunchOptions, _legacy_launch(data["launch"]))
-    return launch
+    return LaunchOptions.from_record(data["launch"], f"{run_dir}/mission.json")
 
 
 def resume(
@@ -502,7 +463,7 @@ def resume(
     run_dir = Path(run_dir)
     opts = launch_of(run_dir)
     # Faults injected for a test belong to the first attempt, not to the resumed one.
-    opts = dataclasses.replace(opts, sim_faults={})
+    opts = opts.replace(sim_faults={})
     contents = open_for_resume(run_dir)
     if robot is None:
         profile = flown_profile(run_dir, opts)
@@ -524,7 +485,7 @@ def replay(
 ) -> MissionRunner:
     """A new mission with the launch options of ``source`` and its recorded VLM answers."""
     opts = launch_of(Path(source))
-    opts = dataclasses.replace(opts, vlm="replay", replay_dir=str(Path(source)), sim_faults={})
+    opts = opts.replace(vlm="replay", replay_dir=str(Path(source)), sim_faults={})
     rig, profile = flown_rig(Path(source), opts), flown_profile(Path(source), opts)
     with reserved_run_dir(out, opts) as d:
         mission = build_mission(opts, d, on_progress=on_progress, rig=rig, profile=profile)
@@ -534,6 +495,12 @@ def replay(
 __all__ = [
     "LaunchOptions",
     "Mission",
+    "MissionOptions",
+    "OutputOptions",
+    "RobotOptions",
+    "VlmOptions",
+    "build_context",
+    "build_devices",
     "build_mission",
     "build_vlm",
     "check_launch",
@@ -546,6 +513,7 @@ __all__ = [
     "resolve_site",
     "resume",
     "resume_and_check",
+    "revisit_plan",
     "run_name",
     "scaled_rig",
     "setup_and_check",

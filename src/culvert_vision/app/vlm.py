@@ -82,10 +82,10 @@ def _no_options(opts: LaunchOptions, scene: Any, role: str) -> dict[str, Any]:
 def _openai_options(opts: LaunchOptions, scene: Any, role: str) -> dict[str, Any]:
     proposer = role == "proposer"
     o = {
-        "model": opts.model,
-        "prompt": opts.proposal_prompt if proposer else opts.assessment_prompt,
-        "box_format": opts.box_format if proposer else None,
-        "base_url": opts.base_url,
+        "model": opts.vlm.model,
+        "prompt": opts.vlm.proposal_prompt if proposer else opts.vlm.assessment_prompt,
+        "box_format": opts.vlm.box_format if proposer else None,
+        "base_url": opts.vlm.base_url,
     }
     return {k: v for k, v in o.items() if v is not None}
 
@@ -95,26 +95,26 @@ def _oracle_options(opts: LaunchOptions, scene: Any, role: str) -> dict[str, Any
         raise BackendError("--vlm sim-oracle needs a simulated scene: add --sim SCENE")
     o: dict[str, Any] = {
         "scene": scene,
-        "seed": opts.seed,
-        "miss_rate": opts.oracle_miss_rate,
-        "false_alarm_rate": opts.oracle_false_alarm_rate,
-        "jitter": opts.oracle_jitter,
+        "seed": opts.mission.seed,
+        "miss_rate": opts.vlm.oracle_miss_rate,
+        "false_alarm_rate": opts.vlm.oracle_false_alarm_rate,
+        "jitter": opts.vlm.oracle_jitter,
     }
-    if opts.oracle_latency_s is not None:
-        o["latency_s"] = opts.oracle_latency_s
-    if opts.oracle_rate_limit_rate:
-        o["rate_limit_rate"] = opts.oracle_rate_limit_rate
+    if opts.vlm.oracle_latency_s is not None:
+        o["latency_s"] = opts.vlm.oracle_latency_s
+    if opts.vlm.oracle_rate_limit_rate:
+        o["rate_limit_rate"] = opts.vlm.oracle_rate_limit_rate
     return o
 
 
 def _oracle_latency_s(opts: LaunchOptions) -> float:
-    return VLM_LATENCY_S if opts.oracle_latency_s is None else opts.oracle_latency_s
+    return VLM_LATENCY_S if opts.vlm.oracle_latency_s is None else opts.vlm.oracle_latency_s
 
 
 def _replay_options(opts: LaunchOptions, scene: Any, role: str) -> dict[str, Any]:
-    if not opts.replay_dir:
+    if not opts.vlm.replay_dir:
         raise BackendError("--vlm replay needs the run folder to replay: use --replay RUN_DIR")
-    return {"run_dir": opts.replay_dir}
+    return {"run_dir": opts.vlm.replay_dir}
 
 
 _HTTP_CLI = frozenset({"model", "base_url", "prompt", "box_format", "timeout_s"})

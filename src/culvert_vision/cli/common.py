@@ -126,9 +126,9 @@ def vlm_launch(
     proposal_prompt: str | None,
     assessment_prompt: str | None,
 ) -> dict[str, Any]:
-    """The VLM fields of ``LaunchOptions`` from the shared options above."""
+    """The fields of the launch options' ``VlmOptions`` from the shared options above."""
     return {
-        "vlm": vlm,
+        "backend": vlm,
         "model": model,
         "base_url": base_url,
         "proposal_prompt": proposal_prompt,

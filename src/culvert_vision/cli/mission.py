@@ -291,33 +291,37 @@ def inspect_cmd(
     tracks, source = None, ""
     if revisit_archive:
         revisit, tracks, source = _archive_source(revisit, culvert, db, out)
-    opts = launch.LaunchOptions(
-        sim=sim,
-        **vlm_launch(vlm, model, base_url, prompt, assessment_prompt),
-        box_format=box_format,
-        oracle_miss_rate=miss_rate,
-        oracle_false_alarm_rate=false_alarm_rate,
-        oracle_jitter=jitter,
-        oracle_latency_s=latency,
-        waypoint_spacing_m=spacing,
-        length_m=length,
-        seed=seed,
-        rig=path_str(rig),
-        robot=path_str(robot),
-        pipeline=not no_pipeline,
-        lookahead_m=lookahead,
-        next_frame=next_frame,
-        sweep_waypoints=sweep,
-        merge_stops=not no_merge_stops,
-        camera_scale=camera_scale,
-        exit=exit_portal,
-        vlm_max_in_flight=max_inflight,
-        vlm_rate_limit_per_min=vlm_rate_limit,
-        frames_on_the_move=False if stop_for_frames else None,
-        revisit=path_str(revisit),
-        revisit_tracks=tracks,
-        revisit_label=source,
-    )
+    with user_errors():  # each option is checked as it is made
+        opts = launch.LaunchOptions(
+            robot=launch.RobotOptions(
+                scene=sim, profile=path_str(robot), rig=path_str(rig), camera_scale=camera_scale
+            ),
+            vlm=launch.VlmOptions(
+                **vlm_launch(vlm, model, base_url, prompt, assessment_prompt),
+                box_format=box_format,
+                oracle_miss_rate=miss_rate,
+                oracle_false_alarm_rate=false_alarm_rate,
+                oracle_jitter=jitter,
+                oracle_latency_s=latency,
+                max_in_flight=max_inflight,
+                rate_limit_per_min=vlm_rate_limit,
+            ),
+            mission=launch.MissionOptions(
+                waypoint_spacing_m=spacing,
+                length_m=length,
+                seed=seed,
+                pipeline=not no_pipeline,
+                lookahead_m=lookahead,
+                next_frame=next_frame,
+                sweep_waypoints=sweep,
+                merge_stops=not no_merge_stops,
+                exit=exit_portal,
+                frames_on_the_move=False if stop_for_frames else None,
+                revisit=path_str(revisit),
+                revisit_tracks=tracks,
+                revisit_label=source,
+            ),
+        )
     with user_errors(FileExistsError):
         runner = _open_runner(opts, sim_fault, out, resume=resume, replay=replay)
     fly(runner, progress=not quiet, report=not no_report, crack_model=crack_model)
@@ -349,14 +353,12 @@ def _open_runner(
     replay: Path | None,
 ) -> MissionRunner:
     """A new, resumed or replayed mission, set up and past its pre-flight."""
-    import dataclasses
-
     from culvert_vision.app import launch
 
     if resume is not None and replay is not None:
         raise InputError("use either --resume or --replay, not both")
     if resume is not None:
-        runner = launch.resume(resume, robot=opts.robot)  # --robot: a corrected profile
+        runner = launch.resume(resume, robot=opts.robot.profile)  # --robot: a corrected profile
         console().print(
             f"resuming {resume}: {len(runner.state.frames)} frames, "
             f"{len(runner.state.captures)} close-ups already done"
@@ -365,7 +367,7 @@ def _open_runner(
     if replay is not None:
         console().print(f"replaying the recorded answers of {replay}")
         return launch.replay(replay, out)
-    return launch.start(dataclasses.replace(opts, sim_faults=_parse_faults(sim_fault)), out)
+    return launch.start(opts.replace(sim_faults=_parse_faults(sim_fault)), out)
 
 
 def fly(
@@ -395,10 +397,13 @@ def demo_cmd(
     proposer, then its report."""
     from culvert_vision.app import launch
 
-    opts = launch.LaunchOptions(
-        sim="culvert-110", **vlm_launch(vlm, model, base_url, proposal_prompt, assessment_prompt)
-    )
     with user_errors():
+        opts = launch.LaunchOptions(
+            robot=launch.RobotOptions(scene="culvert-110"),
+            vlm=launch.VlmOptions(
+                **vlm_launch(vlm, model, base_url, proposal_prompt, assessment_prompt)
+            ),
+        )
         runner = launch.start(opts, out)
     fly(runner, progress=not quiet, report=True)
 

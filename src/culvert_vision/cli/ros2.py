@@ -151,18 +151,20 @@ def sim_mission_cmd(
 
     with user_errors(build_interfaces.InterfaceBuildError, FileExistsError, *_LINK_ERRORS):
         _need_rclpy()
-        from culvert_vision.app.launch import LaunchOptions
+        from culvert_vision.app import launch
         from culvert_vision.ros2.sim_mission import run_sim_mission
 
-        opts = LaunchOptions(
-            sim=scene,
-            **vlm_launch(vlm, model, base_url, proposal_prompt, assessment_prompt),
-            seed=seed,
-            waypoint_spacing_m=spacing,
-            camera_scale=camera_scale,
-            rig=path_str(rig),
-            robot=path_str(robot),
-            revisit=path_str(revisit),
+        opts = launch.LaunchOptions(
+            robot=launch.RobotOptions(
+                scene=scene, profile=path_str(robot), rig=path_str(rig), camera_scale=camera_scale
+            ),
+            vlm=launch.VlmOptions(
+                **vlm_launch(vlm, model, base_url, proposal_prompt, assessment_prompt)
+            ),
+            mission=launch.MissionOptions(
+                seed=seed, waypoint_spacing_m=spacing, revisit=path_str(revisit)
+            ),
+            output=launch.OutputOptions(record=record),
         )
         c = console()
         dom = _domain_id(domain_id)
@@ -277,19 +279,17 @@ def bridge_cmd(
 
     with user_errors(build_interfaces.InterfaceBuildError):
         _need_rclpy()
-        from culvert_vision.app.launch import LaunchOptions, check_launch
+        from culvert_vision.app import launch
         from culvert_vision.config.inputs import check_number
         from culvert_vision.ros2.sim_mission import serve_sim_bridge
 
-        opts = LaunchOptions(
-            sim=scene,
-            seed=seed,
-            camera_scale=camera_scale,
-            rig=path_str(rig),
-            robot=path_str(robot),
+        opts = launch.LaunchOptions(
+            robot=launch.RobotOptions(
+                scene=scene, profile=path_str(robot), rig=path_str(rig), camera_scale=camera_scale
+            ),
+            mission=launch.MissionOptions(seed=seed),
         )
         check_number(rate, "--rate", positive=True, unit="x real time")
-        check_launch(opts, None)
         stop = _serve_event()
         dom = _domain_id(domain_id)
         if profile is not None:
@@ -326,7 +326,7 @@ def _serve_drivers(
     if sim.get("full_resolution"):
         # frames of a driver's size need the profile's transport; the scaled-down frames of a
         # rehearsal keep Fast DDS's defaults (as a team's own drivers would, unconfigured)
-        _install_transport(profile, opts.rig)
+        _install_transport(profile, opts.robot.rig)
     from culvert_vision.ros2.sim_mission import control_msgs_of
 
     gen = control_msgs or control_msgs_of(prof)
@@ -336,7 +336,7 @@ def _serve_drivers(
     sim_opts.check()
     rate = sim_opts.rate
     console().print(
-        f"driver simulator for {opts.sim} as {prof.name} on ROS domain {domain_id} "
+        f"driver simulator for {opts.robot.scene} as {prof.name} on ROS domain {domain_id} "
         f"({rate:g}x real time); Ctrl-C stops it"
     )
     serve_driver_sim(prof, opts, sim_opts, domain_id=domain_id, stop=stop)
@@ -386,22 +386,21 @@ def inspect_robot_cmd(
 
     with user_errors(build_interfaces.InterfaceBuildError, FileExistsError, *_LINK_ERRORS):
         _need_rclpy()
-        from culvert_vision.app.launch import LaunchOptions
+        from culvert_vision.app import launch
         from culvert_vision.ros2.sim_mission import run_sim_mission
 
-        opts = LaunchOptions(
-            sim=None,
-            **vlm_launch(vlm, model, base_url, proposal_prompt, assessment_prompt),
-            seed=seed,
-            waypoint_spacing_m=spacing,
-            length_m=length,
-            rig=path_str(rig),
-            robot=robot,
+        opts = launch.LaunchOptions(
+            robot=launch.RobotOptions(scene=None, profile=robot, rig=path_str(rig)),
+            vlm=launch.VlmOptions(
+                **vlm_launch(vlm, model, base_url, proposal_prompt, assessment_prompt)
+            ),
+            mission=launch.MissionOptions(seed=seed, waypoint_spacing_m=spacing, length_m=length),
+            output=launch.OutputOptions(record=record),
         )
         dom = _domain_id(domain_id)
         c = console()
         flown = None if resume is None else Path(resume) / "robot-profile.yaml"
-        _install_transport(robot or (flown if flown and flown.is_file() else None), opts.rig)
+        _install_transport(robot or (flown if flown and flown.is_file() else None), opts.robot.rig)
         res = run_sim_mission(
             opts,
             out,

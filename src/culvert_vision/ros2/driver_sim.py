@@ -826,7 +826,7 @@ def serve_driver_sim(
     from culvert_vision.app import launch
     from culvert_vision.app.profile import load_robot_profile
 
-    if not opts.sim:
+    if not opts.robot.scene:
         raise ConfigError("the driver simulator serves a simulated robot: give a scene (--scene)")
     # the simulated robot, built as inspect --sim builds it (the shipped sim profile)
     rig = launch.load_rig_for(opts)
@@ -836,7 +836,7 @@ def serve_driver_sim(
     if sim_opts.full_resolution:
         from culvert_vision.config.rig import load_rig
 
-        full = load_rig(opts.rig)
+        full = load_rig(opts.robot.rig)
         published = (full.camera1, full.camera2)
     stop = stop or threading.Event()
     with RosGraph(domain_id, num_threads=8) as graph:

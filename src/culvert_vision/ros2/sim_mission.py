@@ -11,7 +11,6 @@ robot calls went through DDS.
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import threading
 import time
@@ -76,33 +75,129 @@ def params_of(opts: Any, planner: str | None = None) -> InspectionParams:
     from culvert_vision.app.launch import waypoint_spacing_m
 
     return InspectionParams(
-        rig=opts.rig or "",
-        proposer=opts.vlm,
-        model=opts.model or "",
-        base_url=opts.base_url or "",
+        rig=opts.robot.rig or "",
+        proposer=opts.vlm.backend,
+        model=opts.vlm.model or "",
+        base_url=opts.vlm.base_url or "",
         planner=planner or "",
-        scene=opts.sim or "",
-        seed=opts.seed,
+        scene=opts.robot.scene or "",
+        seed=opts.mission.seed,
         waypoint_spacing_m=waypoint_spacing_m(opts),
-        length_m=opts.length_m or 0.0,
-        camera_scale=opts.camera_scale,
+        length_m=opts.mission.length_m or 0.0,
+        camera_scale=opts.robot.camera_scale,
     )
 
 
-def options_of(params: InspectionParams, base: Any) -> Any:
-    """Launch options from the node's parameters (they win), the rest from ``base``."""
-    return dataclasses.replace(
-        base,
-        rig=params.rig or None,
-        vlm=params.proposer,
-        model=params.model or None,
-        base_url=params.base_url or None,
-        sim=params.scene or None,
-        seed=int(params.seed),
-        waypoint_spacing_m=float(params.waypoint_spacing_m),
-        length_m=float(params.length_m) or None,
-        camera_scale=float(params.camera_scale),
-    )
+@dataclass
+class _Start:
+    """What a (resumed) sim-mission flies: its launch options, run folder, robot profile,
+    planner, and on a resume the journal's contents and the recorded rig."""
+
+    opts: Any
+    run_dir: Path
+    profile: Any
+    planner: str | None
+    contents: Any = None
+    rig: Any = None
+
+
+def _mission_start(
+    opts: Any,
+    out: Path,
+    *,
+    resume: Path | None,
+    run_dir: Path | None,
+    resume_robot: str | None,
+    planner: str | None,
+    external_bridge: bool,
+) -> _Start:
+    """A new mission's options and (new) run folder, or a resumed one's, as it recorded them
+    (faults injected for a test belong to the first attempt)."""
+    from culvert_vision.app import launch
+    from culvert_vision.mission.runner import open_for_resume
+    from culvert_vision.runfolder import read_mission
+
+    if resume is None:
+        # checked before the run folder exists (build_mission checks again, too late to
+        # leave no folder behind)
+        launch.check_launch(opts, launch.load_scene_for(opts)[0])
+        profile = _robot_profile(opts, Path(out), resumed=False)
+        _check_external(opts, _driver_profile(profile), external_bridge)
+        run_dir = run_dir or launch.new_run_dir(Path(out), opts)
+        return _Start(opts, Path(run_dir), profile, planner)
+    run_dir = Path(resume)
+    opts = launch.launch_of(run_dir).replace(sim_faults={})
+    if resume_robot is not None:
+        _replace_profile(run_dir, resume_robot)
+    planner = (read_mission(run_dir).get("ros2") or {}).get("planner") or None
+    profile = _robot_profile(opts, run_dir, resumed=True)
+    contents = open_for_resume(run_dir)
+    return _Start(opts, run_dir, profile, planner, contents, launch.flown_rig(run_dir, opts))
+
+
+def _check_external(opts: Any, drivers: Any, external_bridge: bool) -> None:
+    if not opts.robot.scene and not external_bridge and drivers is None:
+        raise ConfigError(
+            "without a scene the robot is on the graph already: add --external-bridge "
+            "(a robot driver or 'culvert-vision ros2 bridge' serves it)"
+        )
+
+
+@dataclass
+class _RobotLink:
+    """How the mission reaches its robot over the graph: the vendors' drivers (a profile on
+    driver backends), or culvert-vision's own interface served by the simulator bridge here
+    (with a scene) or by another process. :meth:`make_robot` is the app's ``make_robot``."""
+
+    graph: RosGraph
+    node: Any
+    names: RosNames
+    drivers: Any
+    sim_time: bool
+    run_dir: Path
+    serve_sim: bool  # the simulated robot behind a bridge in this process
+    runner: Any = None  # set once the mission is built (the journal of device warnings)
+    bridge: SimBridge | None = None
+
+    def make_robot(self, ctx: Any) -> Any:
+        from culvert_vision.app.devices import build_robot, guard_base
+
+        if self.drivers is not None:
+            return self._driver_robot(ctx)
+        if self.serve_sim:
+            # the simulated robot, built as inspect --sim builds it, moves behind the bridge
+            sim_robot = build_robot(ctx.profile, ctx)
+            sim_robot.on_disconnect.append(ctx.close)
+            guard_base(sim_robot, ctx.profile, ctx.length_m)
+            node = self.graph.create_node(BRIDGE_NODE)
+            self.bridge = SimBridge(node, sim_robot, names=self.names)
+        cfg = RosRobotConfig(
+            names=self.names,
+            sim_time=self.sim_time,
+            expect_truth=ctx.scene is not None,
+            odom_match_tolerance_m=1e-6 if self.sim_time else 0.05,
+            # a simulator reports the commanded angles exactly: equality proves the command
+            # was executed (not merely that the gimbal was already close)
+            pan_tilt_tolerance_rad=0.0 if self.sim_time else 1e-3,
+        )
+        return make_ros_robot(self.node, ctx.rig, cfg)
+
+    def _driver_robot(self, ctx: Any) -> Any:
+        """The robot of the profile, its driver devices as clients on the node, built through
+        the app's device registry (other backends of a mixed profile as registered)."""
+        from culvert_vision.app.devices import build_robot
+        from culvert_vision.ros2.drivers import provide_driver_context
+
+        provide_driver_context(
+            ctx,
+            self.node,
+            sim_time=self.sim_time,
+            warn=lambda dev, msg: _journal_warning(self.runner, dev, msg),
+            state_dir=self.run_dir,
+        )
+        robot = build_robot(ctx.profile, ctx)  # clock: ros2 is the graph's (/clock or system)
+        robot.on_disconnect.append(ctx.close)
+        return robot
 
 
 def run_sim_mission(
@@ -120,20 +215,22 @@ def run_sim_mission(
     planner: str | None = None,
     serve: threading.Event | None = None,
     resume_robot: str | None = None,
-    record: bool = False,
+    record: bool | None = None,
 ) -> SimMissionResult:
     """Run (or resume) a simulated mission over a private ROS 2 graph.
 
     ``opts`` are :class:`culvert_vision.app.launch.LaunchOptions` (ignored on resume: the run
-    folder's own are used). ``cancel(waypoint, step, progress)`` is asked on every feedback;
+    folder's own are used); the app builds the mission from them
+    (:func:`culvert_vision.app.launch.build_mission`), its robot the one over the graph
+    (:class:`_RobotLink`). ``cancel(waypoint, step, progress)`` is asked on every feedback;
     True cancels that goal (the mission is then interrupted and resumable). With
     ``external_bridge`` the robot is another process's (``culvert-vision ros2 bridge``, or a
     real robot's driver) and only the inspection node and the executive run here; without a
-    scene (``opts.sim`` None) the robot must be external, and ``sim_time`` False takes the wall
-    clock (a real robot). With ``serve`` there is no executive: the inspection node serves
-    goals from other processes until the mission is finished or ``serve`` is set.
+    scene (``opts.robot.scene`` None) the robot must be external, and ``sim_time`` False takes
+    the wall clock (a real robot). With ``serve`` there is no executive: the inspection node
+    serves goals from other processes until the mission is finished or ``serve`` is set.
 
-    A robot profile (``opts.robot``) whose devices are the vendors' ROS 2 drivers
+    A robot profile (``opts.robot.profile``) whose devices are the vendors' ROS 2 drivers
     (``spot-ros2``, ``jtc``, ``zed-ros2``, ``spinnaker-ros2``) makes the robot those drivers'
     clients, built through the app's device registry on this node: the robot is on the graph
     already (a real one, or ``ros2 bridge --profile``); the graph's ``/clock``, when something
@@ -141,135 +238,138 @@ def run_sim_mission(
     resume reads it from there, unless ``resume_robot`` names another (a corrected profile:
     the run folder keeps the earlier one beside it).
 
-    ``record`` writes the topics the mission used (the drivers' streams, or the bridge's, and
-    the inspection node's markers, findings and events) to ``RUN_DIR/recording.mcap``
-    (``recording-2.mcap`` ... on a resume) for Foxglove.
+    ``record`` (None: ``opts.output.record``) writes the topics the mission used (the drivers'
+    streams, or the bridge's, and the inspection node's markers, findings and events) to
+    ``RUN_DIR/recording.mcap`` (``recording-2.mcap`` ... on a resume) for Foxglove.
     """
     from culvert_vision.app import launch
-    from culvert_vision.mission.runner import open_for_resume
-    from culvert_vision.runfolder import read_mission
 
     build_interfaces.ensure()
-    contents = None
-    if resume is not None:
-        run_dir = Path(resume)
-        opts = dataclasses.replace(launch.launch_of(run_dir), sim_faults={})
-        if resume_robot is not None:
-            _replace_profile(Path(run_dir), resume_robot)
-        planner = (read_mission(run_dir).get("ros2") or {}).get("planner") or None
-        contents = open_for_resume(run_dir)
-    else:
-        # the options are checked before the run folder exists (build_mission checks them
-        # again, too late to leave no folder behind)
-        launch.check_launch(opts, launch.load_scene_for(opts)[0])
-        run_dir = run_dir or launch.new_run_dir(Path(out), opts)
-    robot_profile = _robot_profile(opts, Path(run_dir), resumed=contents is not None)
-    drivers = _driver_profile(robot_profile)
-    if drivers is not None:
-        external_bridge = True
-    names = RosNames()
-    feedback: list[tuple[int, str, float, str]] = []
-    outcomes: list[WaypointOutcome] = []
-    recorder: McapRecorder | None = None
+    start = _mission_start(
+        opts,
+        out,
+        resume=resume,
+        run_dir=run_dir,
+        resume_robot=resume_robot,
+        planner=planner,
+        external_bridge=external_bridge,
+    )
+    drivers = _driver_profile(start.profile)
+    external_bridge = external_bridge or drivers is not None
+    _check_external(start.opts, drivers, external_bridge)
+    record = start.opts.output.record if record is None else record
     with RosGraph(domain_id) as graph:
         if drivers is not None:
             sim_time = _graph_sim_time(graph, drivers)
-        # The inspection node's parameters configure the mission (rig, proposer, planner, ...).
-        node = graph.create_node(
-            INSPECTION_NODE,
-            parameter_overrides=[
-                *params_of(opts, planner).overrides(),
-                Parameter("use_sim_time", value=sim_time),
-            ],
+        link = _RobotLink(
+            graph,
+            _inspection_node(graph, start.opts, start.planner, sim_time),
+            RosNames(),
+            drivers,
+            sim_time,
+            start.run_dir,
+            serve_sim=bool(start.opts.robot.scene) and not external_bridge,
         )
-        params = InspectionParams().declare(node)
-        opts = options_of(params, opts)
-        plan_fn = planner_plan_fn(params.planner)
-        if not opts.sim and not external_bridge:
-            raise ConfigError(
-                "without a scene the robot is on the graph already: add --external-bridge "
-                "(a robot driver or 'culvert-vision ros2 bridge' serves it)"
-            )
-        # The simulated robot (with a scene) moves behind the bridge; the runner gets the ROS
-        # robot below. Without a scene the robot is another process's.
         mission = launch.build_mission(
-            opts,
-            run_dir,
-            plan_fn=plan_fn,
-            with_devices=bool(opts.sim) and drivers is None,
+            start.opts,
+            start.run_dir,
+            plan_fn=planner_plan_fn(start.planner or ""),
+            make_robot=link.make_robot,
             # a driver's clock runs by itself (wall, or a simulator's free-running /clock)
             sim_time=sim_time and drivers is None,
-            rig=None if contents is None else launch.flown_rig(run_dir, opts),
-            profile=robot_profile,
+            rig=start.rig,
+            profile=start.profile,
         )
-        runner, sim_robot = mission.runner, mission.runner.robot
-        bridge = (
-            None
-            if external_bridge or sim_robot is None
-            else SimBridge(graph.create_node(BRIDGE_NODE), sim_robot, names=names)
-        )
-        cfg = RosRobotConfig(
-            names=names,
-            sim_time=sim_time,
-            expect_truth=bool(opts.sim),
-            odom_match_tolerance_m=1e-6 if sim_time else 0.05,
-            # a simulator reports the commanded angles exactly: equality proves the command
-            # was executed (not merely that the gimbal was already close)
-            pan_tilt_tolerance_rad=0.0 if sim_time else 1e-3,
-        )
-        if drivers is None:
-            runner.robot = make_ros_robot(node, runner.rig, cfg)
-        else:
-            runner.robot = _driver_robot(mission, node, sim_time, run_dir)
-        if bridge is not None:
-            bridge.start()
+        link.runner = mission.runner
+        recorder: McapRecorder | None = None
+        if link.bridge is not None:
+            link.bridge.start()
         try:
-            if contents is None:
-                ros2_meta: dict[str, Any] = {
-                    "transport": "rmw_fastrtps_cpp",
-                    "planner": params.planner or None,
-                }
-                if drivers is not None:
-                    ros2_meta["robot_profile"] = {
-                        "name": drivers.name,
-                        "file": PROFILE_FILE,
-                        "sim_time": sim_time,
-                        "topics": drivers.topics(),
-                        # how frames travel: the profile's choice and the Fast DDS file used
-                        "frames_transport": drivers.transport.kind,
-                        "control_msgs": control_msgs_of(drivers),
-                        "fastdds_profiles_file": os.environ.get(PROFILES_ENV[0]),
-                    }
-                    _keep_profile(Path(run_dir), drivers)
-                launch.setup_and_check(mission, ros2=ros2_meta)
-            else:
-                launch.resume_and_check(mission, contents)
-            inspection = InspectionNode(node, runner, names=names)
+            _begin(mission, start, link)
+            inspection = InspectionNode(link.node, mission.runner, names=link.names)
             if record:
-                recorder = _start_recorder(graph, Path(run_dir), names, drivers)
+                recorder = _start_recorder(graph, start.run_dir, link.names, drivers)
             if serve is not None:
                 # No executive here: goals come from elsewhere ('culvert-vision ros2 goal').
-                while not runner.finished and not serve.wait(0.2):
+                while not mission.runner.finished and not serve.wait(0.2):
                     pass
-                return SimMissionResult(run_dir, [], feedback, _faults(bridge))
-            exe = graph.create_node(EXECUTIVE_NODE)
-            client: Any = ActionClient(exe, inspection.Inspect, names.inspect_waypoint)
-            if not client.wait_for_server(timeout_sec=30.0):
-                raise RuntimeError("the inspection node's inspect_waypoint action did not appear")
-            time.sleep(0.5)  # let the endpoints match (see devices.RosLink.ready)
-            for k in range(runner.state.n_waypoints):
-                o = _send_waypoint(
-                    client, inspection.Inspect, k, feedback, cancel, on_feedback, timeout_s
-                )
-                outcomes.append(o)
-                if o.status != "succeeded" or runner.finished:
-                    break
+                return SimMissionResult(start.run_dir, [], [], _faults(link.bridge))
+            return _execute(
+                graph, inspection, mission.runner, start.run_dir, link.bridge,
+                cancel=cancel, on_feedback=on_feedback, timeout_s=timeout_s,
+            )  # fmt: skip
         finally:
-            runner.shutdown()  # safe state over the graph, disconnect, close the journal
+            mission.runner.shutdown()  # safe state over the graph, disconnect, close the journal
             if recorder is not None:
                 recorder.shutdown()
-            if bridge is not None:
-                bridge.close()
+            if link.bridge is not None:
+                link.bridge.close()
+
+
+def _inspection_node(graph: RosGraph, opts: Any, planner: str | None, sim_time: bool) -> Any:
+    """The inspection node, its parameters declared from the launch options (what a ROS user
+    sees of the mission: rig, proposer, planner, scene, ...)."""
+    node = graph.create_node(
+        INSPECTION_NODE,
+        parameter_overrides=[
+            *params_of(opts, planner).overrides(),
+            Parameter("use_sim_time", value=sim_time),
+        ],
+    )
+    InspectionParams().declare(node)
+    return node
+
+
+def _begin(mission: Any, start: _Start, link: _RobotLink) -> None:
+    """Set up the run folder and pass the pre-flight: a new mission's start (with what it
+    flies on the graph in mission.json), or a resume from its journal."""
+    from culvert_vision.app import launch
+
+    if start.contents is not None:
+        launch.resume_and_check(mission, start.contents)
+        return
+    drivers = link.drivers
+    ros2_meta: dict[str, Any] = {"transport": "rmw_fastrtps_cpp", "planner": start.planner}
+    if drivers is not None:
+        ros2_meta["robot_profile"] = {
+            "name": drivers.name,
+            "file": PROFILE_FILE,
+            "sim_time": link.sim_time,
+            "topics": drivers.topics(),
+            # how frames travel: the profile's choice and the Fast DDS file used
+            "frames_transport": drivers.transport.kind,
+            "control_msgs": control_msgs_of(drivers),
+            "fastdds_profiles_file": os.environ.get(PROFILES_ENV[0]),
+        }
+        _keep_profile(start.run_dir, drivers)
+    launch.setup_and_check(mission, ros2=ros2_meta)
+
+
+def _execute(
+    graph: RosGraph,
+    inspection: InspectionNode,
+    runner: Any,
+    run_dir: Path,
+    bridge: SimBridge | None,
+    *,
+    cancel: Callable[[int, str, float], bool] | None,
+    on_feedback: Callable[[int, str, float, str], None] | None,
+    timeout_s: float,
+) -> SimMissionResult:
+    """The mission executive: one ``InspectWaypoint`` goal per waypoint, until one fails or
+    the mission is finished."""
+    feedback: list[tuple[int, str, float, str]] = []
+    outcomes: list[WaypointOutcome] = []
+    exe = graph.create_node(EXECUTIVE_NODE)
+    client: Any = ActionClient(exe, inspection.Inspect, inspection.n.inspect_waypoint)
+    if not client.wait_for_server(timeout_sec=30.0):
+        raise RuntimeError("the inspection node's inspect_waypoint action did not appear")
+    time.sleep(0.5)  # let the endpoints match (see devices.RosLink.ready)
+    for k in range(runner.state.n_waypoints):
+        o = _send_waypoint(client, inspection.Inspect, k, feedback, cancel, on_feedback, timeout_s)
+        outcomes.append(o)
+        if o.status != "succeeded" or runner.finished:
+            break
     return SimMissionResult(run_dir, outcomes, feedback, _faults(bridge))
 
 
@@ -315,7 +415,7 @@ def _robot_profile(opts: Any, run_dir: Path, *, resumed: bool) -> Any:
     from culvert_vision.app.profile import load_robot_profile
 
     if not resumed:
-        return load_robot_profile(opts.robot)
+        return load_robot_profile(opts.robot.profile)
     if (run_dir / PROFILE_FILE).is_file():
         return load_robot_profile(run_dir / PROFILE_FILE)
     return launch.flown_profile(run_dir, opts)
@@ -354,26 +454,6 @@ def _replace_profile(run_dir: Path, robot: str) -> None:
             n += 1
         cur.rename(run_dir / f"robot-profile.before-{n}.yaml")
     cur.write_text(text)
-
-
-def _driver_robot(mission: Any, node: Any, sim_time: bool, run_dir: Path) -> Any:
-    """The robot of the mission's profile, its driver devices as clients on ``node``, built
-    through the app's device registry (other backends of a mixed profile as registered)."""
-    from culvert_vision.app.devices import build_robot
-    from culvert_vision.ros2.drivers import provide_driver_context
-
-    ctx, runner = mission.context, mission.runner
-    ctx.profile = mission.profile
-    provide_driver_context(
-        ctx,
-        node,
-        sim_time=sim_time,
-        warn=lambda dev, msg: _journal_warning(runner, dev, msg),
-        state_dir=run_dir,
-    )
-    robot = build_robot(mission.profile, ctx)  # clock: ros2 is the graph's (/clock or system)
-    robot.on_disconnect.append(ctx.close)
-    return robot
 
 
 def control_msgs_of(drivers: Any) -> str | None:
@@ -455,11 +535,11 @@ def serve_sim_bridge(
     from culvert_vision.app import launch
     from culvert_vision.app.profile import load_robot_profile
 
-    if not opts.sim:
+    if not opts.robot.scene:
         raise ConfigError("the bridge serves a simulated robot: give a scene (--scene smoke)")
     scene, _ = launch.load_scene_for(opts)
     robot, _ = launch.build_devices(
-        opts, load_robot_profile(opts.robot), launch.load_rig_for(opts), scene
+        opts, load_robot_profile(opts.robot.profile), launch.load_rig_for(opts), scene
     )
     stop = stop or threading.Event()
     with RosGraph(domain_id) as graph:
