@@ -184,21 +184,42 @@ class LaunchOptions:
     @classmethod
     def from_record(cls, data: dict[str, Any], where: str = "mission.json") -> LaunchOptions:
         """What ``mission.json`` recorded under ``launch``: the groups, or the flat options of
-        run folders written before them (whose one ``prompt`` went to both roles)."""
-        from culvert_vision.runfolder import decode
-
-        try:
-            if isinstance(data.get("vlm"), dict):
-                launch: LaunchOptions = decode(cls, data)
-                return launch
+        run folders written before them (whose one ``prompt`` went to both roles). A value
+        of the wrong type is a ``ConfigError`` naming its key."""
+        if isinstance(data.get("vlm"), dict):
+            unknown = sorted(set(data) - set(GROUPS))
+            if unknown:
+                raise ConfigError(f"{where}: launch: unknown group(s) {unknown}")
+            groups = {g: dict(data.get(g) or {}) for g in GROUPS}
+            names = {(g, f): f"{g}.{f}" for g, kw in groups.items() for f in kw}
+        else:
             data = dict(data)
             if "prompt" in data:
                 prompt = data.pop("prompt")
                 data.setdefault("proposal_prompt", prompt)
                 data.setdefault("assessment_prompt", prompt)
-            return cls(**{g: decode(GROUPS[g], kw) for g, kw in _grouped(data).items()})
+            groups = _grouped(data)
+            names = {FLAT[k]: k for k in data}
+        return cls(**{g: _decode_group(GROUPS[g], g, kw, names, where) for g, kw in groups.items()})
+
+
+def _decode_group(
+    tp: type, group: str, kw: dict[str, Any], names: dict[tuple[str, str], str], where: str
+) -> Any:
+    import typing
+
+    from culvert_vision.runfolder import decode
+
+    hints = typing.get_type_hints(tp)
+    out: dict[str, Any] = {}
+    for k, v in kw.items():
+        if k not in hints:
+            raise ConfigError(f"{where}: launch.{group}: unknown option {k!r}")
+        try:
+            out[k] = decode(hints[k], v)
         except (TypeError, ValueError) as exc:
-            raise ConfigError(f"{where}: launch: {exc}") from None
+            raise ConfigError(f"{where}: launch.{names[(group, k)]}: {exc}") from None
+    return tp(**out)
 
 
 __all__ = [
