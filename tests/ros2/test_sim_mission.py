@@ -136,7 +136,6 @@ def test_robot_mode_drives_a_robot_that_is_already_on_the_graph(
 ) -> None:
     """No scene on the inspection side: the robot (here the smoke simulator behind its bridge,
     in another ROS context) is found on the graph, as a robot driver would be."""
-    import dataclasses
 
     from culvert_vision.app.launch import scaled_rig
     from culvert_vision.config.rig import load_rig
@@ -147,9 +146,7 @@ def test_robot_mode_drives_a_robot_that_is_already_on_the_graph(
     from culvert_vision.sim.scene import load_scene
 
     robot = make_sim_robot(load_scene("smoke"), scaled_rig(load_rig(), SCALE), seed=3)
-    opts = dataclasses.replace(
-        _opts(), sim=None, vlm="offline", length_m=10.0, waypoint_spacing_m=5.0
-    )
+    opts = _opts().replace(sim=None, vlm="offline", length_m=10.0, waypoint_spacing_m=5.0)
     with RosGraph(domain_id) as robot_side:
         bridge = SimBridge(robot_side.create_node(BRIDGE_NODE), robot).start()
         res = run_sim_mission(opts, tmp_path, domain_id=domain_id, external_bridge=True)
