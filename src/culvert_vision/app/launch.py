@@ -7,8 +7,9 @@ scene and its truth (:func:`load_scene_for`), the robot profile and its devices
 config (:func:`mission_config`), and the runner. :func:`start` then creates the run folder and
 runs the pre-flight checks (:mod:`culvert_vision.app.preflight`) before anything moves.
 
-The launch options are written into ``mission.json``, so ``--resume`` rebuilds exactly the
-same robot, proposer and assessor.
+The launch options (:mod:`culvert_vision.app.options`, grouped as robot, VLM, mission and
+output) are written into ``mission.json``, so ``--resume`` rebuilds exactly the same robot,
+proposer and assessor.
 """
 
 from __future__ import annotations
