@@ -48,7 +48,7 @@ def fly(out: Path, tile_far: bool = True) -> Path:
     cfg = cfg.model_copy(
         update={"tiling": cfg.tiling.model_copy(update={"tile_far_single_views": tile_far})}
     )
-    opts = launch.LaunchOptions(sim=SCENE, vlm="sim-oracle")
+    opts = launch.LaunchOptions.of(sim=SCENE, vlm="sim-oracle")
     with launch.reserved_run_dir(out, opts) as d:
         mission = launch.build_mission(
             opts, d, plan_fn=functools.partial(plan_viewpoints, config=cfg)

@@ -30,7 +30,7 @@ def earlier(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
     out = tmp_path_factory.mktemp("revisit-ros2")
     first = out / "first"
-    launch.start(launch.LaunchOptions(sim="smoke", seed=0, **OPTS), out, run_dir=first).run()
+    launch.start(launch.LaunchOptions.of(sim="smoke", seed=0, **OPTS), out, run_dir=first).run()
     write_report(first)
     cfg = load_model(scene_path("smoke"), SceneConfig)
     aged = out / "smoke-aged.yaml"
@@ -50,7 +50,7 @@ def test_revisit_over_ros2_makes_the_in_process_change_calls(
     from culvert_vision.report.changes import evaluate_changes, write_run_changes
     from culvert_vision.ros2.sim_mission import run_sim_mission
 
-    opts = launch.LaunchOptions(
+    opts = launch.LaunchOptions.of(
         sim=str(earlier["aged"]), seed=1, revisit=str(earlier["first"]), **OPTS
     )
     ref = tmp_path / "inproc"
