@@ -13,16 +13,8 @@ MAX_LINES = 120
 #: Generated code: Alembic's migrations are written once and never edited.
 GENERATED = ("archive/migrations/versions/",)
 
-#: Functions that helper i23c (issue 23, items 3 and 4) rewrites in its branch; split there.
-#: The lead removes these entries after merging i23c.
-PENDING: frozenset[tuple[str, str]] = frozenset(
-    {
-        ("app/survey.py", "write_closeup_survey"),
-        ("ros2/sim_mission.py", "run_sim_mission"),
-        # typed launch options (item 4) replace its flat option list and LaunchOptions copy
-        ("cli/mission.py", "inspect_cmd"),
-    }
-)
+#: Functions allowed over the limit, with the reason; empty: every function is split.
+PENDING: frozenset[tuple[str, str]] = frozenset()
 
 
 def long_functions(root: Path, limit: int = MAX_LINES) -> list[tuple[str, str, int, int]]:

@@ -167,116 +167,138 @@ def run_mission(runner: MissionRunner, *, progress: bool = True) -> MissionRunne
     return runner
 
 
+# inspect's options: defined here so that the command's signature reads as a list
+_SIM_OPTION = typer.Option(
+    "smoke", "--sim", help="Simulated scene (smoke, culvert-110, or a YAML)."
+)
+_PROMPT_OPTION = typer.Option(
+    None,
+    "--prompt",
+    "--proposal-prompt",
+    help="Proposal prompt: a versioned prompt name (proposal-v1, proposal-paper) or YAML.",
+)
+_BOX_FORMAT_OPTION = typer.Option(None, "--box-format", help="Box format the model answers in.")
+_MISS_RATE_OPTION = typer.Option(
+    0.0, "--oracle-miss-rate", help="sim-oracle: chance to miss a visible defect."
+)
+_FALSE_ALARM_RATE_OPTION = typer.Option(
+    0.0, "--oracle-false-alarm-rate", help="sim-oracle: false alarms per frame."
+)
+_JITTER_OPTION = typer.Option(
+    0.0, "--oracle-jitter", help="sim-oracle: box jitter (fraction of the box)."
+)
+_LATENCY_OPTION = typer.Option(
+    None, "--oracle-latency", help="sim-oracle: modelled latency per call (s)."
+)
+_SPACING_OPTION = typer.Option(
+    None,
+    "--waypoint-spacing",
+    help="Metres between waypoints (default: 2.5 with the offline proposer, else 5).",
+)
+_LENGTH_OPTION = typer.Option(
+    None, "--length", help="Metres to inspect (default: the scene's length)."
+)
+_NO_PIPELINE_OPTION = typer.Option(
+    False, "--no-pipeline", help="The paper's loop: wait for each answer."
+)
+_NEXT_FRAME_OPTION = typer.Option(
+    "auto",
+    "--next-frame",
+    help="Pipelined: 'peek' walks ahead to the next waypoint for its frame and back; "
+    "'auto' peeks when answers are slow; "
+    "'sweep' takes several frames, then one pass; "
+    "'on-the-way' takes it in passing, --lookahead m early.",
+)
+_SWEEP_OPTION = typer.Option(
+    2, "--sweep-waypoints", help="With --next-frame sweep: waypoints per pass."
+)
+_LOOKAHEAD_OPTION = typer.Option(
+    0.0,
+    "--lookahead",
+    help="Capture the next frame this many metres before its waypoint (pipelined).",
+)
+_NO_MERGE_STOPS_OPTION = typer.Option(
+    False, "--no-merge-stops", help="One close-up per ROI, even where one frames several."
+)
+_EXIT_PORTAL_OPTION = typer.Option(
+    None,
+    "--exit",
+    help="Where the robot leaves: 'far' (the far portal) or 'entrance' (survey out, "
+    "inspect back); default: the culvert config's, else far.",
+)
+_MAX_INFLIGHT_OPTION = typer.Option(
+    4, "--max-inflight", min=1, help="VLM calls in flight at once (proposals, assessments)."
+)
+_VLM_RATE_LIMIT_OPTION = typer.Option(
+    None,
+    "--vlm-rate-limit",
+    help="The VLM backend's rate limit, calls per minute (HTTP 429s also back off).",
+)
+_STOP_FOR_FRAMES_OPTION = typer.Option(
+    False,
+    "--stop-for-frames",
+    help="Stop for every camera-1 frame even where the rig's motion check allows one "
+    "taken on the move.",
+)
+_CAMERA_SCALE_OPTION = typer.Option(
+    1.0, "--camera-scale", help="Scale both cameras' resolution (fast tests)."
+)
+_SIM_FAULT_OPTION = typer.Option(
+    [], "--sim-fault", help="Inject a hardware fault: DEVICE:CALL (tests)."
+)
+_RESUME_OPTION = typer.Option(None, "--resume", help="Continue the interrupted mission in RUN_DIR.")
+_REPLAY_OPTION = typer.Option(
+    None, "--replay", help="Re-run RUN_DIR's decisions from its recorded answers."
+)
+_NO_REPORT_OPTION = typer.Option(False, "--no-report", help="Do not write report.html at the end.")
+_REVISIT_OPTION = typer.Option(
+    None,
+    "--revisit",
+    help="Revisit RUN_DIR's known defects (an earlier run of this culvert, same rig): "
+    "their close-ups first, change measured, new ones still looked for.",
+)
+_REVISIT_ARCHIVE_OPTION = typer.Option(
+    False,
+    "--revisit-archive",
+    help="Revisit the open tracks of --culvert's latest inspection in the archive (--db).",
+)
+
+
 def inspect_cmd(
-    sim: str | None = typer.Option(
-        "smoke", "--sim", help="Simulated scene (smoke, culvert-110, or a YAML)."
-    ),
+    sim: str | None = _SIM_OPTION,
     vlm: str = VlmOption,
     model: str | None = ModelOption,
     base_url: str | None = BaseUrlOption,
-    prompt: str | None = typer.Option(
-        None,
-        "--prompt",
-        "--proposal-prompt",
-        help="Proposal prompt: a versioned prompt name (proposal-v1, proposal-paper) or YAML.",
-    ),
+    prompt: str | None = _PROMPT_OPTION,
     assessment_prompt: str | None = AssessmentPromptOption,
-    box_format: str | None = typer.Option(
-        None, "--box-format", help="Box format the model answers in."
-    ),
-    miss_rate: float = typer.Option(
-        0.0, "--oracle-miss-rate", help="sim-oracle: chance to miss a visible defect."
-    ),
-    false_alarm_rate: float = typer.Option(
-        0.0, "--oracle-false-alarm-rate", help="sim-oracle: false alarms per frame."
-    ),
-    jitter: float = typer.Option(
-        0.0, "--oracle-jitter", help="sim-oracle: box jitter (fraction of the box)."
-    ),
-    latency: float | None = typer.Option(
-        None, "--oracle-latency", help="sim-oracle: modelled latency per call (s)."
-    ),
-    spacing: float | None = typer.Option(
-        None,
-        "--waypoint-spacing",
-        help="Metres between waypoints (default: 2.5 with the offline proposer, else 5).",
-    ),
-    length: float | None = typer.Option(
-        None, "--length", help="Metres to inspect (default: the scene's length)."
-    ),
+    box_format: str | None = _BOX_FORMAT_OPTION,
+    miss_rate: float = _MISS_RATE_OPTION,
+    false_alarm_rate: float = _FALSE_ALARM_RATE_OPTION,
+    jitter: float = _JITTER_OPTION,
+    latency: float | None = _LATENCY_OPTION,
+    spacing: float | None = _SPACING_OPTION,
+    length: float | None = _LENGTH_OPTION,
     seed: int = typer.Option(0, "--seed"),
     out: Path = OutOption,
     rig: Path | None = RigOption,
     robot: Path | None = RobotOption,
-    no_pipeline: bool = typer.Option(
-        False, "--no-pipeline", help="The paper's loop: wait for each answer."
-    ),
-    next_frame: str = typer.Option(
-        "auto",
-        "--next-frame",
-        help="Pipelined: 'peek' walks ahead to the next waypoint for its frame and back; "
-        "'auto' peeks when answers are slow; "
-        "'sweep' takes several frames, then one pass; "
-        "'on-the-way' takes it in passing, --lookahead m early.",
-    ),
-    sweep: int = typer.Option(
-        2, "--sweep-waypoints", help="With --next-frame sweep: waypoints per pass."
-    ),
-    lookahead: float = typer.Option(
-        0.0,
-        "--lookahead",
-        help="Capture the next frame this many metres before its waypoint (pipelined).",
-    ),
-    no_merge_stops: bool = typer.Option(
-        False, "--no-merge-stops", help="One close-up per ROI, even where one frames several."
-    ),
-    exit_portal: str | None = typer.Option(
-        None,
-        "--exit",
-        help="Where the robot leaves: 'far' (the far portal) or 'entrance' (survey out, "
-        "inspect back); default: the culvert config's, else far.",
-    ),
-    max_inflight: int = typer.Option(
-        4, "--max-inflight", min=1, help="VLM calls in flight at once (proposals, assessments)."
-    ),
-    vlm_rate_limit: float | None = typer.Option(
-        None,
-        "--vlm-rate-limit",
-        help="The VLM backend's rate limit, calls per minute (HTTP 429s also back off).",
-    ),
-    stop_for_frames: bool = typer.Option(
-        False,
-        "--stop-for-frames",
-        help="Stop for every camera-1 frame even where the rig's motion check allows one "
-        "taken on the move.",
-    ),
-    camera_scale: float = typer.Option(
-        1.0, "--camera-scale", help="Scale both cameras' resolution (fast tests)."
-    ),
-    sim_fault: list[str] = typer.Option(
-        [], "--sim-fault", help="Inject a hardware fault: DEVICE:CALL (tests)."
-    ),
-    resume: Path | None = typer.Option(
-        None, "--resume", help="Continue the interrupted mission in RUN_DIR."
-    ),
-    replay: Path | None = typer.Option(
-        None, "--replay", help="Re-run RUN_DIR's decisions from its recorded answers."
-    ),
+    no_pipeline: bool = _NO_PIPELINE_OPTION,
+    next_frame: str = _NEXT_FRAME_OPTION,
+    sweep: int = _SWEEP_OPTION,
+    lookahead: float = _LOOKAHEAD_OPTION,
+    no_merge_stops: bool = _NO_MERGE_STOPS_OPTION,
+    exit_portal: str | None = _EXIT_PORTAL_OPTION,
+    max_inflight: int = _MAX_INFLIGHT_OPTION,
+    vlm_rate_limit: float | None = _VLM_RATE_LIMIT_OPTION,
+    stop_for_frames: bool = _STOP_FOR_FRAMES_OPTION,
+    camera_scale: float = _CAMERA_SCALE_OPTION,
+    sim_fault: list[str] = _SIM_FAULT_OPTION,
+    resume: Path | None = _RESUME_OPTION,
+    replay: Path | None = _REPLAY_OPTION,
     quiet: bool = typer.Option(False, "--quiet", help="No live progress line."),
-    no_report: bool = typer.Option(
-        False, "--no-report", help="Do not write report.html at the end."
-    ),
-    revisit: Path | None = typer.Option(
-        None,
-        "--revisit",
-        help="Revisit RUN_DIR's known defects (an earlier run of this culvert, same rig): "
-        "their close-ups first, change measured, new ones still looked for.",
-    ),
-    revisit_archive: bool = typer.Option(
-        False,
-        "--revisit-archive",
-        help="Revisit the open tracks of --culvert's latest inspection in the archive (--db).",
-    ),
+    no_report: bool = _NO_REPORT_OPTION,
+    revisit: Path | None = _REVISIT_OPTION,
+    revisit_archive: bool = _REVISIT_ARCHIVE_OPTION,
     culvert: str | None = typer.Option(None, "--culvert", help="Archive culvert id."),
     db: str | None = typer.Option(None, "--db", help="Archive database URL (see archive)."),
     crack_model: str | None = CrackModelOption,
