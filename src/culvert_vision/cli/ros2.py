@@ -73,7 +73,8 @@ def _install_transport(profile: str | Path | None, rig: str | None) -> None:
         return
     r = load_rig(rig)  # the drivers publish at the cameras' own resolution, never scaled
     frames = frames_of_rig((r.camera1.width, r.camera1.height), (r.camera2.width, r.camera2.height))
-    where = Path(tempfile.gettempdir()) / f"culvert-vision-fastdds-{os.getpid()}"
+    # one folder per user, one file per transport (a folder per process piled up in /tmp)
+    where = Path(tempfile.gettempdir()) / f"culvert-vision-fastdds-{os.getuid()}"
     install_profiles_file(drivers.transport, largest_frame_of(frames), where)
 
 
@@ -151,18 +152,20 @@ def sim_mission_cmd(
 
     with user_errors(build_interfaces.InterfaceBuildError, FileExistsError, *_LINK_ERRORS):
         _need_rclpy()
-        from culvert_vision.app.launch import LaunchOptions
+        from culvert_vision.app import launch
         from culvert_vision.ros2.sim_mission import run_sim_mission
 
-        opts = LaunchOptions(
-            sim=scene,
-            **vlm_launch(vlm, model, base_url, proposal_prompt, assessment_prompt),
-            seed=seed,
-            waypoint_spacing_m=spacing,
-            camera_scale=camera_scale,
-            rig=path_str(rig),
-            robot=path_str(robot),
-            revisit=path_str(revisit),
+        opts = launch.LaunchOptions(
+            robot=launch.RobotOptions(
+                scene=scene, profile=path_str(robot), rig=path_str(rig), camera_scale=camera_scale
+            ),
+            vlm=launch.VlmOptions(
+                **vlm_launch(vlm, model, base_url, proposal_prompt, assessment_prompt)
+            ),
+            mission=launch.MissionOptions(
+                seed=seed, waypoint_spacing_m=spacing, revisit=path_str(revisit)
+            ),
+            output=launch.OutputOptions(record=record),
         )
         c = console()
         dom = _domain_id(domain_id)
@@ -277,19 +280,17 @@ def bridge_cmd(
 
     with user_errors(build_interfaces.InterfaceBuildError):
         _need_rclpy()
-        from culvert_vision.app.launch import LaunchOptions, check_launch
+        from culvert_vision.app import launch
         from culvert_vision.config.inputs import check_number
         from culvert_vision.ros2.sim_mission import serve_sim_bridge
 
-        opts = LaunchOptions(
-            sim=scene,
-            seed=seed,
-            camera_scale=camera_scale,
-            rig=path_str(rig),
-            robot=path_str(robot),
+        opts = launch.LaunchOptions(
+            robot=launch.RobotOptions(
+                scene=scene, profile=path_str(robot), rig=path_str(rig), camera_scale=camera_scale
+            ),
+            mission=launch.MissionOptions(seed=seed),
         )
         check_number(rate, "--rate", positive=True, unit="x real time")
-        check_launch(opts, None)
         stop = _serve_event()
         dom = _domain_id(domain_id)
         if profile is not None:
@@ -326,7 +327,7 @@ def _serve_drivers(
     if sim.get("full_resolution"):
         # frames of a driver's size need the profile's transport; the scaled-down frames of a
         # rehearsal keep Fast DDS's defaults (as a team's own drivers would, unconfigured)
-        _install_transport(profile, opts.rig)
+        _install_transport(profile, opts.robot.rig)
     from culvert_vision.ros2.sim_mission import control_msgs_of
 
     gen = control_msgs or control_msgs_of(prof)
@@ -336,7 +337,7 @@ def _serve_drivers(
     sim_opts.check()
     rate = sim_opts.rate
     console().print(
-        f"driver simulator for {opts.sim} as {prof.name} on ROS domain {domain_id} "
+        f"driver simulator for {opts.robot.scene} as {prof.name} on ROS domain {domain_id} "
         f"({rate:g}x real time); Ctrl-C stops it"
     )
     serve_driver_sim(prof, opts, sim_opts, domain_id=domain_id, stop=stop)
@@ -386,22 +387,21 @@ def inspect_robot_cmd(
 
     with user_errors(build_interfaces.InterfaceBuildError, FileExistsError, *_LINK_ERRORS):
         _need_rclpy()
-        from culvert_vision.app.launch import LaunchOptions
+        from culvert_vision.app import launch
         from culvert_vision.ros2.sim_mission import run_sim_mission
 
-        opts = LaunchOptions(
-            sim=None,
-            **vlm_launch(vlm, model, base_url, proposal_prompt, assessment_prompt),
-            seed=seed,
-            waypoint_spacing_m=spacing,
-            length_m=length,
-            rig=path_str(rig),
-            robot=robot,
+        opts = launch.LaunchOptions(
+            robot=launch.RobotOptions(scene=None, profile=robot, rig=path_str(rig)),
+            vlm=launch.VlmOptions(
+                **vlm_launch(vlm, model, base_url, proposal_prompt, assessment_prompt)
+            ),
+            mission=launch.MissionOptions(seed=seed, waypoint_spacing_m=spacing, length_m=length),
+            output=launch.OutputOptions(record=record),
         )
         dom = _domain_id(domain_id)
         c = console()
         flown = None if resume is None else Path(resume) / "robot-profile.yaml"
-        _install_transport(robot or (flown if flown and flown.is_file() else None), opts.rig)
+        _install_transport(robot or (flown if flown and flown.is_file() else None), opts.robot.rig)
         res = run_sim_mission(
             opts,
             out,

@@ -28,7 +28,9 @@ SHIPPED_MODEL = Path(__file__).with_name("models") / "crack_unet.onnx"
 THRESHOLD_KEY = "crack_threshold"
 RIDGE_NAME = "ridge filter"
 #: Tile side (px) of the tiled inference and the overlap kept between tiles.
-TILE_PX, OVERLAP_PX = 512, 32
+TILE_PX, OVERLAP_PX = 1024, 32
+#: The model's input side is padded to a multiple of this (its total stride).
+MODEL_STRIDE = 16
 
 
 @dataclass(frozen=True)
@@ -92,18 +94,29 @@ def _zs_luts() -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
 
 
 _ZS_FIRST, _ZS_SECOND = _zs_luts()
-_ZS_WEIGHTS = np.array([[128, 1, 2], [64, 0, 4], [32, 16, 8]], np.int32)
+#: Bit k of a pixel's neighbour code is its neighbour in direction k (N, NE, E, SE, S, SW,
+#: W, NW): (drow, dcol) offsets.
+_ZS_OFFSETS = ((-1, 0), (-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1))
 
 
 def _thin(m: NDArray[np.bool_]) -> NDArray[np.bool_]:
-    s = np.pad(m, 1).astype(np.int32)
+    """Zhang-Suen thinning of a mask (H, W), on the list of its pixels (flat indices) rather
+    than the whole image: each sub-iteration costs the pixels left, not the frame."""
+    s = np.pad(np.asarray(m, bool), 1).astype(np.uint8)
+    W = s.shape[1]
+    flat = s.ravel()
+    offsets = np.array([dr * W + dc for dr, dc in _ZS_OFFSETS], np.intp)
+    idx = np.flatnonzero(flat)
     for _ in range(200):
         changed = False
         for lut in (_ZS_FIRST, _ZS_SECOND):
-            code = ndi.correlate(s, _ZS_WEIGHTS, mode="constant")
-            kill = (s == 1) & lut[code]
+            code = np.zeros(idx.size, np.intp)
+            for k, o in enumerate(offsets):
+                code |= flat[idx + o].astype(np.intp) << k
+            kill = lut[code]
             if kill.any():
-                s[kill] = 0
+                flat[idx[kill]] = 0  # all at once: the codes were taken before any removal
+                idx = idx[~kill]
                 changed = True
         if not changed:
             break
@@ -111,16 +124,8 @@ def _thin(m: NDArray[np.bool_]) -> NDArray[np.bool_]:
 
 
 def skeleton(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
-    """The one-pixel centreline (H, W) of a binary mask (Zhang-Suen thinning), computed on each
-    component's bounding box (cracks are sparse)."""
-    m = np.asarray(mask, bool)
-    out = np.zeros(m.shape, bool)
-    lab, _ = ndi.label(m, structure=np.ones((3, 3)))
-    for k, sl in enumerate(ndi.find_objects(lab), start=1):
-        if sl is None:
-            continue
-        out[sl] |= _thin(lab[sl] == k)
-    return out
+    """The one-pixel centreline (H, W) of a binary mask (Zhang-Suen thinning)."""
+    return _thin(np.asarray(mask, bool))
 
 
 def mask_width_px(mask: NDArray[np.bool_], rc: NDArray[np.intp]) -> F64:
@@ -132,54 +137,144 @@ def mask_width_px(mask: NDArray[np.bool_], rc: NDArray[np.intp]) -> F64:
     return np.asarray(np.maximum(2.0 * d[rc[:, 0], rc[:, 1]] - 1.0, 1.0), dtype=np.float64)
 
 
+#: Radius (px) of the centreline neighbourhood whose scatter gives a centreline's direction.
+_NORMAL_RADIUS = 3
+
+
 def centreline_normals(centre: NDArray[np.bool_], rc: NDArray[np.intp]) -> F64:
-    """Unit normals (N, 2) (drow, dcol) across a centreline at its pixels ``rc``: the principal
-    direction of the structure tensor of the centreline image (its gradients point across)."""
+    """Unit normals (N, 2) (drow, dcol) across a centreline (H, W) at its pixels ``rc``: at
+    right angles to the principal direction of the centreline pixels within
+    ``_NORMAL_RADIUS`` (their scatter matrix, gathered pixel by pixel: no full-frame
+    filter)."""
     if rc.shape[0] == 0:
         return np.zeros((0, 2))
-    S = ndi.gaussian_filter(centre.astype(np.float32), 1.0)
-    gr = ndi.sobel(S, 0)
-    gc = ndi.sobel(S, 1)
-    jrr = ndi.gaussian_filter(gr * gr, 2.0)[rc[:, 0], rc[:, 1]].astype(np.float64)
-    jcc = ndi.gaussian_filter(gc * gc, 2.0)[rc[:, 0], rc[:, 1]].astype(np.float64)
-    jrc = ndi.gaussian_filter(gr * gc, 2.0)[rc[:, 0], rc[:, 1]].astype(np.float64)
-    theta = 0.5 * np.arctan2(2 * jrc, jrr - jcc)
+    R = _NORMAL_RADIUS
+    c = np.pad(np.asarray(centre, bool), R)
+    dr, dc = np.mgrid[-R : R + 1, -R : R + 1]
+    inside = dr**2 + dc**2 <= R * R + 1
+    dr, dc = dr[inside], dc[inside]
+    on = c[rc[:, 0, None] + R + dr, rc[:, 1, None] + R + dc].astype(np.float64)
+    fr, fc = dr.astype(np.float64), dc.astype(np.float64)
+    n = np.maximum(on.sum(1), 1.0)
+    mr, mc = (on * fr).sum(1) / n, (on * fc).sum(1) / n
+    srr = (on * fr * fr).sum(1) / n - mr * mr
+    scc = (on * fc * fc).sum(1) / n - mc * mc
+    src = (on * fr * fc).sum(1) / n - mr * mc
+    # The tangent is the scatter's major axis; the normal is at right angles to it.
+    theta = 0.5 * np.arctan2(2 * src, srr - scc) + np.pi / 2
     return np.stack([np.cos(theta), np.sin(theta)], -1)
+
+
+_EIGHT = np.ones((3, 3), bool)
+
+
+def _component_centrelines(
+    mask: NDArray[np.bool_], min_length_px: float
+) -> tuple[NDArray[np.intp], F64, NDArray[np.intp], NDArray[np.bool_]]:
+    """Centreline pixels (N, 2), normals (N, 2) and labels (N,) of a crack mask (H, W), and
+    the crack pixels kept (H, W): centreline pieces shorter than ``min_length_px`` are
+    dropped, and the mask components left without one (components with fewer pixels than
+    that are dropped before thinning)."""
+    lab, n = ndi.label(mask, structure=_EIGHT)
+    sizes = np.bincount(lab.ravel(), minlength=n + 1)
+    big = sizes >= min_length_px
+    big[0] = False
+    centre = _thin(big[lab])
+    clab, cn = ndi.label(centre, structure=_EIGHT)
+    ok = np.bincount(clab.ravel(), minlength=cn + 1) >= min_length_px
+    ok[0] = False
+    ids = (np.cumsum(ok) * ok).astype(np.intp)  # kept pieces numbered 1..
+    rr, cc = np.nonzero(ok[clab])
+    rc = np.stack([rr, cc], -1).astype(np.intp)
+    keep_m = np.zeros(n + 1, bool)
+    keep_m[lab[rr, cc]] = True
+    keep_m[0] = False
+    return rc, centreline_normals(ok[clab], rc), ids[clab[rr, cc]], keep_m[lab]
 
 
 def crack_map_from_mask(
     mask: NDArray[np.bool_], segmenter: str, min_length_px: float = 20.0
 ) -> CrackMap:
     """The :class:`CrackMap` of a crack mask (H, W): its centreline, dropping centreline
-    components shorter than ``min_length_px``, the widths and normals there."""
-    centre = skeleton(mask)
-    lab, n = ndi.label(centre, structure=np.ones((3, 3)))
-    counts = np.bincount(lab.ravel(), minlength=n + 1)
-    ok = counts >= min_length_px
-    ok[0] = False
-    keep = ok[lab]
-    rr, cc = np.nonzero(keep)
-    rc = np.stack([rr, cc], -1).astype(np.intp)
-    # The crack pixels kept: the mask's components that hold a kept centreline.
-    mlab, _ = ndi.label(mask, structure=np.ones((3, 3)))
-    kept_m = np.unique(mlab[rr, cc])
-    mask_kept = np.isin(mlab, kept_m[kept_m > 0])
-    return CrackMap(
-        rc,
-        centreline_normals(keep, rc),
-        mask_width_px(mask, rc),
-        lab[rr, cc].astype(np.intp),
-        mask.shape,
-        segmenter,
-        mask_kept,
-    )
+    components shorter than ``min_length_px``, the mask's widths and the normals there."""
+    mask = np.asarray(mask, bool)
+    rc, normal, label, kept = _component_centrelines(mask, min_length_px)
+    return CrackMap(rc, normal, mask_width_px(mask, rc), label, mask.shape, segmenter, kept)
+
+
+#: Step (px) of the probability profiles sampled across a crack.
+_PROFILE_STEP = 0.5
+#: The model's width is its integrated probability across the crack less this (px): the
+#: map of a hairline spreads over more pixels than the crack (its features are at half
+#: resolution), about as much at any width. Chosen on generated images (the simulator's
+#: close-ups of the condition benchmark: widths in mm) and a held-out part of DeepCrack's
+#: train split (the share of cracks within 30 % of the mask's median width), never on
+#: DeepCrack's test split or CrackForest.
+WIDTH_OFFSET_PX = 0.5
+
+
+def profile_width_px(prob: F32, rc: NDArray[np.intp], normal: F64, mask_width: F64) -> F64:
+    """Sub-pixel crack width (N,) at centreline pixels ``rc`` (N, 2): the probability map
+    (H, W) integrated along the normal (N, 2) over the crack's own run (where it stays above
+    a fifth of its peak at the centre, so a neighbouring crack does not count), reaching out
+    to twice the mask's width ``mask_width`` (N,) plus 3 px. A well-calibrated map of a crack
+    ``w`` px wide integrates to ``w`` at any width, where the thresholded mask's width moves
+    in whole pixels and with the threshold."""
+    if rc.shape[0] == 0:
+        return np.zeros(0)
+    reach = np.clip(mask_width + 3.0, 3.0, 64.0)
+    out = np.empty(rc.shape[0])
+    # Sampled in groups of similar reach: a wide crack's long profile does not make every
+    # hairline's long too.
+    for lo, hi in ((0, 6), (6, 12), (12, 24), (24, 65)):
+        sel = np.nonzero((reach > lo) & (reach <= hi))[0]
+        if sel.size == 0:
+            continue
+        t = np.arange(-hi, hi + 1e-9, _PROFILE_STEP)
+        pts = rc[sel, None, :] + normal[sel, None, :] * t[None, :, None]  # (n, T, 2)
+        prof = ndi.map_coordinates(
+            prob, [pts[..., 0].ravel(), pts[..., 1].ravel()], order=1, mode="nearest"
+        ).reshape(sel.size, t.size)
+        mid = t.size // 2
+        peak = prof[:, mid - 4 : mid + 5].max(1)
+        above = (prof >= 0.2 * peak[:, None]) & (np.abs(t)[None, :] <= reach[sel, None])
+        # The run around the centre: no sample below the floor between it and the centre.
+        left = np.cumprod(above[:, mid::-1], axis=1)[:, ::-1]
+        right = np.cumprod(above[:, mid:], axis=1)
+        run = np.concatenate([left[:, :-1], right], axis=1).astype(bool)
+        out[sel] = (prof * run).sum(1) * _PROFILE_STEP
+    return out
 
 
 def crack_map_from_prob(
     prob: F32, threshold: float, segmenter: str, min_length_px: float = 20.0
 ) -> CrackMap:
-    """The :class:`CrackMap` of a probability map (H, W) at ``threshold``."""
-    return crack_map_from_mask(prob > threshold, segmenter, min_length_px)
+    """The :class:`CrackMap` of a probability map (H, W) at ``threshold``: the thresholded
+    mask's centrelines and normals, the width from the probability across the crack
+    (:func:`profile_width_px`, less ``WIDTH_OFFSET_PX``; at least 1 px)."""
+    mask = prob > threshold
+    rc, normal, label, kept = _component_centrelines(mask, min_length_px)
+    width = np.zeros(0)
+    if rc.size:
+        reach = _run_width_px(kept, rc, normal)
+        width = np.maximum(profile_width_px(prob, rc, normal, reach) - WIDTH_OFFSET_PX, 1.0)
+    return CrackMap(rc, normal, width, label, mask.shape, segmenter, kept)
+
+
+def _run_width_px(mask: NDArray[np.bool_], rc: NDArray[np.intp], normal: F64) -> F64:
+    """The mask's (H, W) width (N,) along the normals (N, 2) at centreline pixels ``rc``
+    (N, 2): its unbroken run through the centre, sampled every pixel out to 32 px (the
+    profiles' reach, without a distance transform of the frame)."""
+    t = np.arange(-32.0, 33.0)
+    r = np.rint(rc[:, 0, None] + normal[:, 0, None] * t).astype(np.intp)
+    c = np.rint(rc[:, 1, None] + normal[:, 1, None] * t).astype(np.intp)
+    H, W = mask.shape
+    on = mask[np.clip(r, 0, H - 1), np.clip(c, 0, W - 1)]
+    on &= (r >= 0) & (r < H) & (c >= 0) & (c < W)
+    mid = t.size // 2
+    left = np.cumprod(on[:, mid::-1], axis=1).sum(1)
+    right = np.cumprod(on[:, mid:], axis=1).sum(1)
+    return np.maximum(left + right - 1, 1).astype(np.float64)
 
 
 # -- the ridge filter, behind the same interface ---------------------------------------------
@@ -252,7 +347,7 @@ class OnnxCrackModel:
 
     def _run(self, x: F32) -> F32:
         H, W = x.shape
-        Hp, Wp = -(-H // 8) * 8, -(-W // 8) * 8
+        Hp, Wp = -(-H // MODEL_STRIDE) * MODEL_STRIDE, -(-W // MODEL_STRIDE) * MODEL_STRIDE
         xp = np.pad(x, ((0, Hp - H), (0, Wp - W)), mode="reflect")
         out = self._session.run(None, {self._input: xp[None, None]})[0]
         return np.asarray(out[0, 0, :H, :W], dtype=np.float32)
