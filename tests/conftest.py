@@ -25,6 +25,7 @@ SLOWEST_FIRST = (
     "tests/ros2/test_control_msgs.py",
     "tests/ros2/test_full_resolution.py",
     "tests/archive/test_web_browser.py",
+    "tests/archive/test_archive_load.py",
     "tests/archive/test_review_sums.py",
     "tests/study/test_study.py",
     "tests/ros2/test_ptu.py",
