@@ -85,11 +85,19 @@ stage2:
 # Tiled close-ups: an ROI no single pose frames with the margin ("too large") is covered by a
 # set of close-ups (a greedy set cover over its unrolled patch, planned in one batch), each
 # tile a square of the footprint camera-2 frames at the standoff, shrunk by the overlap.
-# With tile_far_single_views, also tiled: an ROI larger than a tile whose single view is
-# farther than the standoff's merge tolerance (tiles resolve it finer), unless the tiles cover
-# less than min_share_over_single of it; off by default, since it doubled make demo's field
-# time (85 close-ups instead of 19) for ROIs a single view already frames. Not tiled: ROIs whose near end is over max_distance_m ahead (a nearer waypoint sees
-# them, and their extent along the barrel is poorly known from afar).
+# Also tiled: an ROI larger than a tile whose single (feasible) view sees less than
+# min_fine_share of its unrolled patch at fine_mm_per_px or finer (inside the image with the
+# margin, within the range bounds; resolution as in coverage.json). 1.5 mm/px is the cell the
+# condition coding measures regions on (condition/run.py); a long ROI framed from afar (its
+# far end at grazing range, past max_range_m) falls under half and is tiled, a compact one
+# framed from 1-1.4 m is not. Measured: large-defects' 3 m crack and 1.15 m band see 44 % of
+# their patch from their single views (tiled: crack 3.03 m of 3.01, band 0.58 m2 of 0.49);
+# make demo's far single views 57-98 % (kept). fine_mm_per_px: null turns the rule off.
+# With tile_far_single_views, every ROI larger than a tile whose single view is farther than
+# the standoff's merge tolerance is tiled (85 close-ups instead of 19 on make demo), unless
+# the tiles cover less than min_share_over_single of it. Not tiled: ROIs whose near end is
+# over max_distance_m ahead (a nearer waypoint sees them, and their extent along the barrel
+# is poorly known from afar).
 tiling:
   enabled: true
   max_tiles: 12
@@ -98,5 +106,7 @@ tiling:
   target_share: 0.98
   max_distance_m: 4.0
   min_share_over_single: 0.9
-  # true: also tile ROIs one far view frames whole (finer, but ~2x the close-ups and field time)
+  fine_mm_per_px: 1.5
+  min_fine_share: 0.5
+  # true: tile every ROI one far view frames whole (finer, but ~2x the close-ups and field time)
   tile_far_single_views: false

@@ -87,9 +87,14 @@ class Tiling(_Strict):
     max_distance_m: float = Field(default=4.0, gt=0)
     #: A single view of a tiled-size ROI is kept unless the tiles cover at least this share.
     min_share_over_single: float = Field(default=0.9, gt=0, le=1)
-    #: Also tile ROIs that one far view frames whole (finer close-ups, but on make demo 85
-    #: close-ups instead of 19 and twice the field time): off, tiles are for what no view frames.
+    #: Also tile every ROI that one far view frames whole (finer close-ups, but on make demo 85
+    #: close-ups instead of 19 and twice the field time). Off: the resolution rule below decides.
     tile_far_single_views: bool = False
+    #: Resolution (mm of wall per pixel) a single view must reach on an ROI's patch ...
+    fine_mm_per_px: float | None = Field(default=1.5, gt=0)
+    #: ... on at least this share of it; else the ROI (larger than one tile) is tiled.
+    #: ``fine_mm_per_px: null`` turns the rule off (single views kept whatever they resolve).
+    min_fine_share: float = Field(default=0.5, gt=0, le=1)
 
 
 class PlannerConfig(_Strict):

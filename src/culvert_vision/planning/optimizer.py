@@ -566,7 +566,7 @@ def _tile_too_large(
     big = [
         i
         for i, v in enumerate(results)
-        if cfg.tiling.enabled and tiling.needs_tiles(v, rois[i], circle, side, robot_x_m, cfg)
+        if cfg.tiling.enabled and tiling.needs_tiles(v, rois[i], circle, side, robot_x_m, rig, cfg)
     ]
     if not big:
         return [], list(rois), results

@@ -332,18 +332,51 @@ def patch_of(roi: RoiTarget, circle: CulvertCircle) -> WallPatch:
     return WallPatch.covering(xa[:, 0], xa[:, 1])
 
 
+def fine_share(
+    v: ViewpointResult, roi: RoiTarget, circle: CulvertCircle, rig: Rig, cfg: PlannerConfig
+) -> float:
+    """Share of the ROI's patch that camera-2 at ``v``'s pose sees at or under
+    ``tiling.fine_mm_per_px`` (resolution as in the coverage map: range / (f sqrt(cos
+    incidence)), inside the image with the margin, within the range bounds); cells it does
+    not see count as coarse."""
+    from culvert_vision.planning.coverage import View, WallGrid, view_resolution
+
+    fine = cfg.tiling.fine_mm_per_px
+    if fine is None:
+        return 1.0
+    p = patch_of(roi, circle)
+    cell = max(cfg.tiling.cell_m, 0.02)
+    nx = max(1, int(np.ceil((p.x_max - p.x_min) / cell - 1e-9)))
+    n_around = max(4, int(np.ceil(2 * np.pi * circle.radius_m / cell)))
+    grid = WallGrid(p.x_min, (p.x_max - p.x_min) / nx if p.x_max > p.x_min else cell, nx, n_around)
+    cam = rig.camera2
+    T_S_C = rig.T_S_C2(v.pan_rad, v.tilt_rad, v.x_m)
+    margin = cfg.margin_fraction * min(cam.width, cam.height)
+    q = cfg.quality
+    res = view_resolution(View(cam, T_S_C, circle), grid, (q.min_range_m, q.max_range_m), margin)
+    width = p.a_end - p.a_start
+    inside = np.mod(grid.angle_centres - p.a_start, 2 * np.pi) <= width + 1e-9
+    if not inside.any():  # a patch thinner than a cell: the cells nearest its middle
+        mid = np.mod(p.a_start + 0.5 * width, 2 * np.pi)
+        inside = np.abs(np.angle(np.exp(1j * (grid.angle_centres - mid)))) <= np.pi / n_around
+    return float((res[:, inside] <= fine).mean())
+
+
 def needs_tiles(
     v: ViewpointResult,
     roi: RoiTarget,
     circle: CulvertCircle,
     side_m: float,
     robot_x_m: float,
+    rig: Rig,
     cfg: PlannerConfig,
 ) -> bool:
     """Whether tiles should image an ROI larger than one tile: when no single pose frames it
-    (too large, or out of reach framing it whole), or, with ``tiling.tile_far_single_views``,
-    when the single pose that does is so far (beyond the standoff's merge tolerance) that tiles
-    resolve it finer. ROIs whose near end
+    (too large, or out of reach framing it whole), or when the single pose that does sees
+    less than ``tiling.min_fine_share`` of its patch at ``tiling.fine_mm_per_px`` or finer
+    (:func:`fine_share`: a long ROI framed from afar, its far end at grazing range), or, with
+    ``tiling.tile_far_single_views``, whenever that pose is beyond the standoff's merge
+    tolerance. ROIs whose near end
     lies more than ``tiling.max_distance_m`` ahead are left to a nearer waypoint: from afar
     their extent along the barrel is poorly known (camera-1 sees the wall at grazing angles)."""
     p = patch_of(roi, circle)
@@ -353,10 +386,10 @@ def needs_tiles(
         return False
     reason = v.reason or ""
     if v.feasible:
-        if not cfg.tiling.tile_far_single_views:
-            return False
-        far = cfg.standoff_m * (1.0 + cfg.quality.merge_range_tolerance)
-        return bool(v.terms.get("range_m", 0.0) > far)
+        if cfg.tiling.tile_far_single_views:
+            far = cfg.standoff_m * (1.0 + cfg.quality.merge_range_tolerance)
+            return bool(v.terms.get("range_m", 0.0) > far)
+        return fine_share(v, roi, circle, rig, cfg) < cfg.tiling.min_fine_share
     return reason.startswith("too large") or (
         reason.startswith("out of reach") and "frames" in reason
     )
