@@ -1,6 +1,7 @@
 """Tiled close-ups: the set cover of an unrolled patch (property tests), and the planner
 covering ROIs that no single pose frames (a crack 3 m along the barrel, a band 1 m round
-the wall) with tiles whose images cover the patch."""
+the wall) with tiles whose images cover the patch, and tiling ROIs whose one far view
+resolves too little of them."""
 
 from __future__ import annotations
 
@@ -9,12 +10,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from planning_helpers import patch, project_all
 
-from culvert_vision.geometry import clip_to_wall
-from culvert_vision.planning import plan_viewpoints
+from culvert_vision.geometry import CulvertCircle, clip_to_wall
+from culvert_vision.planning import RoiTarget, plan_viewpoints
 from culvert_vision.planning.tiling import (
     Rect,
     candidate_tiles,
     cover_patch,
+    fine_share,
     greedy_cover,
     grid_cells,
     tile_points_S,
@@ -109,3 +111,69 @@ def test_the_tile_limit_is_reported(rig, cfg, circle) -> None:
     assert limited and all(t.reason.startswith("tile limit") for t in limited)
     assert sum(1 for t in v.tiles if t.feasible) == 3
     assert 0.2 < v.covered_share < 0.7
+
+
+# ROI outlines as the proposers placed them (camera-1 boxes put on the fitted wall, narrower
+# at their far end): robot x, fitted circle (radius, centre y, z) and the outline (M, 3).
+LARGE_DEFECTS_CRACK = (  # large-defects' 3 m crack, sim-oracle, waypoint 0
+    0.0,
+    (0.6, 0.0, -0.05),
+    [
+        [3.66, -0.586, 0.08], [1.942, -0.598, -0.002], [1.313, -0.6, -0.028],
+        [1.018, -0.6, -0.041], [3.702, -0.599, -0.079], [1.951, -0.599, -0.078],
+        [1.311, -0.599, -0.079], [1.018, -0.599, -0.079], [3.684, -0.595, 0.028],
+        [3.686, -0.599, -0.025], [1.017, -0.6, -0.054], [1.018, -0.6, -0.066],
+    ],
+)  # fmt: skip
+LARGE_DEFECTS_BAND = (  # large-defects' wet band, 1.15 m round the wall, waypoint 1
+    5.006,
+    (0.6, 0.0, -0.05),
+    [
+        [6.769, -0.33, 0.451], [6.603, -0.407, 0.391], [6.421, -0.459, 0.336],
+        [6.29, -0.495, 0.288], [6.921, -0.361, -0.529], [6.695, -0.432, -0.467],
+        [6.469, -0.477, -0.414], [6.319, -0.507, -0.371], [7.572, -0.516, 0.257],
+        [7.789, -0.566, -0.249], [6.487, -0.582, 0.097], [6.508, -0.59, -0.16],
+    ],
+)  # fmt: skip
+DEMO_FAR_COMPACT = (  # make demo's W01-R2 (offline proposer): 1.0 x 1.2 m, framed from 1.4 m
+    2.504,
+    (0.6, -0.03, -0.05),
+    [
+        [5.825, 0.489, -0.352], [5.825, 0.275, -0.567], [5.825, -0.313, -0.579],
+        [5.825, -0.544, -0.359], [4.792, 0.29, -0.558], [4.792, 0.106, -0.634],
+        [4.792, -0.127, -0.642], [4.792, -0.324, -0.573], [5.825, 0.411, -0.457],
+        [5.426, 0.342, -0.521], [5.825, -0.464, -0.464], [5.426, -0.389, -0.531],
+    ],
+)  # fmt: skip
+
+
+def test_a_long_roi_framed_from_afar_is_tiled_a_compact_one_is_not(rig, cfg) -> None:
+    """The resolution rule: a single view that sees under ``min_fine_share`` of the ROI's
+    patch at ``fine_mm_per_px`` or finer is replaced by tiles; one that sees more is kept,
+    however far it stands."""
+    single = cfg.model_copy(update={"tiling": cfg.tiling.model_copy(update={"enabled": False})})
+    tc = cfg.tiling
+    for name, (robot_x, (r, cy, cz), pts) in {
+        "crack": LARGE_DEFECTS_CRACK,
+        "band": LARGE_DEFECTS_BAND,
+        "compact": DEMO_FAR_COMPACT,
+    }.items():
+        circle = CulvertCircle(r, cy, cz)
+        roi = RoiTarget(name, np.asarray(pts))
+        one = plan_viewpoints([roi], circle, robot_x, rig, single).rois[0]
+        # One pose frames each whole, from beyond the standoff.
+        assert one.feasible and one.terms["range_m"] > 1.2 * cfg.standoff_m, (name, one.reason)
+        share = fine_share(one, roi, circle, rig, cfg)
+        v = plan_viewpoints([roi], circle, robot_x, rig, cfg).rois[0]
+        if name == "compact":
+            assert share >= tc.min_fine_share, share
+            assert v.feasible and not v.tiles and v.covered_share is None
+            continue
+        assert share < tc.min_fine_share, (name, share)
+        assert v.feasible and 2 <= len(v.tiles) <= tc.max_tiles, (name, v.reason)
+        assert v.covered_share is not None and v.covered_share >= 0.9, (name, v.covered_share)
+        # The tiles resolve the patch finer than the far view did.
+        assert fine_share(v, roi, circle, rig, cfg) > share or v.covered_share > share
+        # With the rule off the far view is kept.
+        off = cfg.model_copy(update={"tiling": tc.model_copy(update={"fine_mm_per_px": None})})
+        assert not plan_viewpoints([roi], circle, robot_x, rig, off).rois[0].tiles
