@@ -2,10 +2,14 @@
 proposer, so that the proposals frame the defects whole), its condition coding on the
 mosaics of the tiles, and the measured crack length and wet-band area against the truth.
 
-    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/tiling.py [--run RUN_DIR] [--shipped-tiling]
+    OMP_NUM_THREADS=1 .venv/bin/python benchmarks/tiling.py [--run RUN_DIR] [--tile-far]
+        [--no-fine-rule]
 
-The mission flies with ``tiling.tile_far_single_views`` on (``--shipped-tiling``: the shipped
-planner, which leaves ROIs one far close-up frames whole untiled, the two defects included).
+The mission flies with the shipped planner: its resolution rule (``tiling.fine_mm_per_px``,
+``tiling.min_fine_share``) tiles the two defects, whose single far views see under half of
+their patch at 1.5 mm/px. ``--no-fine-rule``: the rule off (each defect one far close-up, the
+planner before the rule); ``--tile-far``: ``tiling.tile_far_single_views`` on (every ROI whose
+single view is beyond the standoff tiled).
 
 The crack's true length is the simulator's (its centreline, ``crack_length_m``); the band's
 true area is the union, on a 5 mm grid of the unrolled wall, of the band's pixels in the
@@ -35,19 +39,20 @@ from culvert_vision.runfolder.images import read_truth
 SCENE = "large-defects"
 
 
-def fly(out: Path, tile_far: bool = True) -> Path:
-    """The mission on the scene; ``tile_far``: with ``tiling.tile_far_single_views`` on (the
-    shipped planner leaves an ROI one far close-up frames whole untiled: the 3 m crack and the
-    band are then seen from 1.3-1.5 m in one frame each)."""
+def fly(out: Path, tile_far: bool = False, fine_rule: bool = True) -> Path:
+    """The mission on the scene with the shipped planner; ``tile_far``: with
+    ``tiling.tile_far_single_views`` on; ``fine_rule=False``: ``tiling.fine_mm_per_px`` off
+    (then the 3 m crack and the band are seen from 1.3-1.5 m in one frame each)."""
     import functools
 
     from culvert_vision.app import launch
     from culvert_vision.planning import load_planner_config, plan_viewpoints
 
     cfg = load_planner_config()
-    cfg = cfg.model_copy(
-        update={"tiling": cfg.tiling.model_copy(update={"tile_far_single_views": tile_far})}
-    )
+    tiling: dict[str, Any] = {"tile_far_single_views": tile_far}
+    if not fine_rule:
+        tiling["fine_mm_per_px"] = None
+    cfg = cfg.model_copy(update={"tiling": cfg.tiling.model_copy(update=tiling)})
     opts = launch.LaunchOptions(sim=SCENE, vlm="sim-oracle")
     with launch.reserved_run_dir(out, opts) as d:
         mission = launch.build_mission(
@@ -98,14 +103,19 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--run", type=Path, help="measure this run folder instead of flying one")
     ap.add_argument(
-        "--shipped-tiling",
+        "--tile-far",
         action="store_true",
-        help="fly the shipped planner (tile_far_single_views off) instead of tiling far views",
+        help="fly with tiling.tile_far_single_views on (every far single view tiled)",
+    )
+    ap.add_argument(
+        "--no-fine-rule",
+        action="store_true",
+        help="fly with tiling.fine_mm_per_px off (far single views kept whatever they resolve)",
     )
     args = ap.parse_args()
     t0 = time.perf_counter()
     tmp = Path(tempfile.mkdtemp(prefix="tiling-"))
-    run_dir = args.run or fly(tmp, tile_far=not args.shipped_tiling)
+    run_dir = args.run or fly(tmp, tile_far=args.tile_far, fine_rule=not args.no_fine_rule)
     rep = assess_run(run_dir)
     run = read_run(run_dir)
     assert run.truth is not None, f"{run_dir} is no simulator run (no truth.json)"
@@ -116,7 +126,11 @@ def main() -> None:
         c = coded.get(f.id)
         if c is not None and c.kind:
             by_kind.setdefault(c.kind, []).append((f, c))
-    out: dict[str, Any] = {"run": str(run_dir), "tile_far_single_views": not args.shipped_tiling}
+    out: dict[str, Any] = {
+        "run": str(run_dir),
+        "tile_far_single_views": args.tile_far,
+        "fine_rule": not args.no_fine_rule,
+    }
     cracks = by_kind.get("cracking", [])
     lengths = [
         c.measurement.length_mm / 1000
