@@ -11,7 +11,8 @@ from hypothesis import strategies as st
 from planning_helpers import patch, project_all
 
 from culvert_vision.geometry import CulvertCircle, clip_to_wall
-from culvert_vision.planning import RoiTarget, plan_viewpoints
+from culvert_vision.geometry.rig import Rig
+from culvert_vision.planning import PlannerConfig, RoiTarget, plan_viewpoints
 from culvert_vision.planning.tiling import (
     Rect,
     candidate_tiles,
@@ -147,7 +148,9 @@ DEMO_FAR_COMPACT = (  # make demo's W01-R2 (offline proposer): 1.0 x 1.2 m, fram
 )  # fmt: skip
 
 
-def test_a_long_roi_framed_from_afar_is_tiled_a_compact_one_is_not(rig, cfg) -> None:
+def test_a_long_roi_framed_from_afar_is_tiled_a_compact_one_is_not(
+    rig: Rig, cfg: PlannerConfig
+) -> None:
     """The resolution rule: a single view that sees under ``min_fine_share`` of the ROI's
     patch at ``fine_mm_per_px`` or finer is replaced by tiles; one that sees more is kept,
     however far it stands."""
