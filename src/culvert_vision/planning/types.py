@@ -31,6 +31,18 @@ def _num(v: float, digits: int | None = None) -> float | None:
     return round(f, digits) if digits is not None else f
 
 
+def _pose_json(v: TileResult | ViewpointResult) -> dict[str, Any]:
+    """The fields a tile and a viewpoint write alike, first and in this order."""
+    return {
+        "id": v.id,
+        "feasible": bool(v.feasible),
+        "reason": v.reason,
+        "pan_deg": _num(v.pan_deg, 6),
+        "tilt_deg": _num(v.tilt_deg, 6),
+        "x_m": _num(v.x_m, 6),
+    }
+
+
 @dataclass(frozen=True, eq=False)
 class RoiTarget:
     """A region of interest to re-image: its points in the CCF, shape (M, 3), M >= 1.
@@ -83,12 +95,7 @@ class TileResult(_PanTiltDeg):
 
     def to_json(self) -> dict[str, Any]:
         return {
-            "id": self.id,
-            "feasible": bool(self.feasible),
-            "reason": self.reason,
-            "pan_deg": _num(self.pan_deg, 6),
-            "tilt_deg": _num(self.tilt_deg, 6),
-            "x_m": _num(self.x_m, 6),
+            **_pose_json(self),
             "patch": {
                 "x_min_m": _num(self.x_min_m, 6),
                 "x_max_m": _num(self.x_max_m, 6),
@@ -128,12 +135,7 @@ class ViewpointResult(_PanTiltDeg):
     def to_json(self) -> dict[str, Any]:
         """JSON-able dict, degrees for angles; NaN (no pose at all) becomes null."""
         return {
-            "id": self.id,
-            "feasible": bool(self.feasible),
-            "reason": self.reason,
-            "pan_deg": _num(self.pan_deg, 6),
-            "tilt_deg": _num(self.tilt_deg, 6),
-            "x_m": _num(self.x_m, 6),
+            **_pose_json(self),
             "cost": _num(self.cost),
             "terms": {k: _num(v) for k, v in self.terms.items()},
             **(
