@@ -98,9 +98,15 @@ def test_a_fault_mid_mission_stops_the_robot_and_resume_reaches_the_same_finding
         assert len(pre) == 2 and "device.base.lease" in json.dumps(pre[1]), pre  # checked again
         again = [e for e in journal(r1.run_dir) if e.get("type") == "fault"][1:]
         assert not again, [e.get("event") for e in again]
-        assert findings(r1.run_dir) == (ref_status, ref_rows), [
-            e.get("type") for e in journal(r1.run_dir)
-        ]
+        # the same findings and verdicts, each within 2 cm along the barrel: the robot a
+        # fault stopped is walked back to the journal's last pose and, like a real one, stops
+        # within the runner's 2 cm pose tolerance, not to the micrometre of the reference run
+        # (under load a finding at 7.975 m once rounded the other way)
+        status2, rows2 = findings(r1.run_dir)
+        types = [e.get("type") for e in journal(r1.run_dir)]
+        assert status2 == ref_status, types
+        assert [r[:2] for r in rows2] == [r[:2] for r in ref_rows], types
+        assert [r[2] for r in rows2] == pytest.approx([r[2] for r in ref_rows], abs=0.02)
         assert s.robot.lease_owner is None and s.robot.motors == "off", (
             s.robot.lease_owner,
             s.robot.motors,
