@@ -49,7 +49,7 @@ from culvert_vision.ros2.convert import (
     trajectory_msg,
     truth_from_json,
 )
-from culvert_vision.ros2.graph import Waiter, wait_future
+from culvert_vision.ros2.graph import Waiter, wait_discovered, wait_future
 from culvert_vision.ros2.names import RosNames
 from culvert_vision.ros2.qos import latched, reliable
 
@@ -184,8 +184,7 @@ class RosLink:
         server has not matched within 100 ms, which happens under load right after discovery."""
         if id(client) in self._ready:
             return
-        wait = getattr(client, "wait_for_service", None) or client.wait_for_server
-        if not wait(timeout_sec=self.cfg.timeout_s):
+        if not wait_discovered(client, self.cfg.timeout_s):
             name = getattr(client, "srv_name", None) or getattr(client, "_action_name", "?")
             raise HardwareFault(device, f"{name} is not available ({what})")
         time.sleep(self.cfg.match_settle_s)
@@ -209,8 +208,7 @@ class RosLink:
         clients = [self.move_client, self.cli_trigger1, self.cli_trigger2, self.cli_flood]
         clients += [self.cli_inspection, self.cli_stop]
         for cl in clients:
-            wait = getattr(cl, "wait_for_service", None) or cl.wait_for_server
-            if not wait(timeout_sec=self.cfg.timeout_s):
+            if not wait_discovered(cl, self.cfg.timeout_s):
                 name = getattr(cl, "srv_name", None) or getattr(cl, "_action_name", "?")
                 raise HardwareFault("robot", f"{name} is not available")
         time.sleep(self.cfg.match_settle_s)

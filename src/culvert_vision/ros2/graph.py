@@ -179,3 +179,29 @@ def wait_future(future: Any, timeout_s: float, what: str) -> Any:
     if exc is not None:
         raise exc
     return future.result()
+
+
+#: How often :func:`wait_discovered` looks (rclpy's own waits sleep 0.25 s between looks).
+_DISCOVERY_POLL_S = 0.01
+
+
+def wait_discovered(client: Any, timeout_s: float) -> bool:
+    """Whether a service client's server (or an action client's) is discovered within
+    ``timeout_s`` wall seconds. rclpy's ``wait_for_service`` / ``wait_for_server`` sleep a
+    quarter second between looks (ros2/rclpy#58), which costs up to that per server on every
+    connect; asking ``service_is_ready`` / ``server_is_ready`` every 10 ms does not."""
+    is_ready = getattr(client, "service_is_ready", None) or client.server_is_ready
+    deadline = time.monotonic() + timeout_s
+    while not is_ready():
+        if time.monotonic() >= deadline or not _context_ok(client):
+            return bool(is_ready())
+        time.sleep(_DISCOVERY_POLL_S)
+    return True
+
+
+def _context_ok(client: Any) -> bool:
+    """Whether the client's context is still up (a closed graph discovers nothing more)."""
+    ctx = getattr(client, "context", None) or getattr(
+        getattr(client, "_node", None), "context", None
+    )
+    return ctx is None or bool(ctx.ok())

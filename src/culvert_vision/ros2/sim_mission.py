@@ -27,7 +27,7 @@ from culvert_vision.ros2 import build_interfaces
 from culvert_vision.ros2.bridge import BRIDGE_NODE, SimBridge
 from culvert_vision.ros2.devices import RosRobotConfig, make_ros_robot
 from culvert_vision.ros2.drivers.transport import PROFILES_ENV
-from culvert_vision.ros2.graph import RosGraph, wait_future
+from culvert_vision.ros2.graph import RosGraph, wait_discovered, wait_future
 from culvert_vision.ros2.inspection import (
     INSPECTION_NODE,
     InspectionNode,
@@ -362,7 +362,7 @@ def _execute(
     outcomes: list[WaypointOutcome] = []
     exe = graph.create_node(EXECUTIVE_NODE)
     client: Any = ActionClient(exe, inspection.Inspect, inspection.n.inspect_waypoint)
-    if not client.wait_for_server(timeout_sec=30.0):
+    if not wait_discovered(client, 30.0):
         raise RuntimeError("the inspection node's inspect_waypoint action did not appear")
     time.sleep(0.5)  # let the endpoints match (see devices.RosLink.ready)
     for k in range(runner.state.n_waypoints):
@@ -512,7 +512,7 @@ def send_goal(
         client: Any = ActionClient(
             graph.create_node("culvert_operator"), actions.InspectWaypoint, names.inspect_waypoint
         )
-        if not client.wait_for_server(timeout_sec=30.0):
+        if not wait_discovered(client, 30.0):
             raise TimeoutError("no inspection node serves inspection/inspect_waypoint")
         time.sleep(0.5)  # let the endpoints match (see devices.RosLink.ready)
         cancel = None

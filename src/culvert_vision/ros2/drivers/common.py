@@ -33,7 +33,7 @@ from culvert_vision.ros2.drivers.transport import (
     check_socket_buffers,
     read_sysctl,
 )
-from culvert_vision.ros2.graph import wait_future
+from culvert_vision.ros2.graph import wait_discovered, wait_future
 
 #: (device, message) -> None: where a device's warnings go (the mission journal).
 WarnFn = Callable[[str, str], None]
@@ -211,8 +211,7 @@ def wait_matched(subscription: Any, device: str, topic: str, timeout_s: float) -
 def wait_service(client: Any, device: str, name: str, timeout_s: float, settle_s: float) -> None:
     """Until a service or action server is discovered (then let the endpoints match: Fast DDS
     drops a reply to a reader it has not matched yet)."""
-    wait = getattr(client, "wait_for_service", None) or client.wait_for_server
-    if not wait(timeout_sec=timeout_s):
+    if not wait_discovered(client, timeout_s):
         raise HardwareFault(device, f"{name} is not available (is the driver running?)")
     time.sleep(settle_s)
 
