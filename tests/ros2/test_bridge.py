@@ -208,3 +208,26 @@ def test_inspection_parameters_show_the_mission_of_the_launch_options(graph: Any
     assert (got.proposer, got.seed, got.scene, got.camera_scale) == ("sim-oracle", 9, "smoke", 0.5)
     assert got.waypoint_spacing_m == 5.0 and got.length_m == 0.0  # resolved; 0: the scene's
     assert node.get_parameter("planner").value == "my-planner.yaml"
+
+
+def test_wait_discovered_finds_a_server_that_comes_late_and_times_out_on_none(graph: Any) -> None:
+    """A service client waits for its server (one created while it waits is found), and one
+    with no server gives up at its timeout."""
+    import threading
+
+    from std_srvs.srv import Trigger
+
+    from culvert_vision.ros2.graph import wait_discovered
+
+    a, b = graph.create_node("wd_a"), graph.create_node("wd_b")
+    none = b.create_client(Trigger, "wd/nobody")
+    t0 = time.monotonic()
+    assert not wait_discovered(none, 0.3)
+    assert 0.3 <= time.monotonic() - t0 < 5.0
+    late = b.create_client(Trigger, "wd/late")
+    timer = threading.Timer(0.2, lambda: a.create_service(Trigger, "wd/late", lambda _q, r: r))
+    timer.start()
+    try:
+        assert wait_discovered(late, 20.0)
+    finally:
+        timer.cancel()
