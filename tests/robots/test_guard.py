@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 from culvert_vision.mission.hardware import FlagDevice, HardwareFault, MoveResult
 from culvert_vision.robots.guard import GuardConfig, GuardedBase
+from culvert_vision.robots.safety import STEP_SLACK_M
 
 
 class ScriptedBase(FlagDevice):
@@ -53,10 +54,20 @@ def test_every_commanded_target_is_in_the_culvert_and_no_step_is_too_long(
     moves = [x for kind, x in inner.calls if kind == "move"]
     assert all(0.0 <= x <= length for x in moves)
     starts = [x0 * length, *moves[:-1]]
-    assert all(abs(b - a) <= step + 1e-9 for a, b in zip(starts, moves, strict=True))
+    assert all(abs(b - a) <= step + STEP_SLACK_M + 1e-9 for a, b in zip(starts, moves, strict=True))
     assert res.x_m == pytest.approx(min(max(target, 0.0), length))
     assert [b.target_m for b in guard.commanded] == moves  # what was commanded, recorded
     assert guard.commanded[-1].final and all(not b.final for b in guard.commanded[:-1])
+
+
+def test_a_walk_of_two_steps_whose_first_stops_short_is_still_two_steps() -> None:
+    """A legged base stops a centimetre short of its goal: the rest of a 6 m walk in 3 m steps
+    (3.01 m) is one step, not a second full step and a 1 cm third."""
+    inner = ScriptedBase(0.0, lag=0.01)
+    guard = GuardedBase(inner, GuardConfig(10.0, max_step_m=3.0, max_slip_m=0.1))
+    guard.move_to(6.0)
+    assert [b.target_m for b in guard.commanded] == pytest.approx([3.0, 6.0])
+    assert inner.x == pytest.approx(5.99)
 
 
 @settings(max_examples=100, deadline=None)

@@ -9,6 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from culvert_vision.robots.safety import (
+    STEP_SLACK_M,
     bound_axial_move,
     check_axis_hold,
     check_battery,
@@ -44,7 +45,7 @@ def test_bound_never_leaves_the_culvert_nor_exceeds_the_step(
     x0: float, req: float, L: float, s: float
 ) -> None:
     b = bound_axial_move(x0, req, L, s)
-    assert abs(b.step_m) <= s + 1e-6
+    assert abs(b.step_m) <= s + STEP_SLACK_M + 1e-9
     inside = clamp_axial_target(req, L)
     if 0.0 <= x0 <= L:  # from inside the culvert a step never leaves it
         assert -1e-9 <= b.target_m <= L + 1e-9

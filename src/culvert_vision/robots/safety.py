@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from culvert_vision.core.ports import CheckResult
 
 __all__ = [
+    "STEP_SLACK_M",
     "AxialMoveBound",
     "AxisHoldCheck",
     "OdometryContinuity",
@@ -41,7 +42,10 @@ __all__ = [
 ]
 
 
-_STEP_EPS_M = 1e-6  # a step this much over the maximum is rounding, not a longer move
+#: A step at most this much over the maximum is taken as one step. A legged base stops within
+#: a centimetre or two of its goal, so after one full step the rest of a long walk is a full step
+#: plus that stop error: split, it would cost a whole gait start and stop for a few centimetres.
+STEP_SLACK_M = 0.02
 
 
 def _finite(name: str, v: float) -> float:
@@ -105,8 +109,8 @@ def bound_axial_move(
     The target is first clamped into [0, ``length_m``]; then, if it is farther than
     ``max_step_m`` from ``from_m``, the step is shortened to ``max_step_m`` in the same
     direction (a long walk is a sequence of bounded steps, each checked before the next; a
-    request within a micrometre of the maximum step is taken as one step). A
-    robot that starts outside the culvert (odometry drift at a portal) may still step back in.
+    request within ``STEP_SLACK_M`` of the maximum step is taken as one step). A robot that
+    starts outside the culvert (odometry drift at a portal) may still step back in.
     """
     x0 = _finite("current x_m", from_m)
     req = _finite("target x_m", requested_m)
@@ -117,7 +121,7 @@ def bound_axial_move(
         reasons.append("culvert")
     target = x_in
     final = True
-    if abs(x_in - x0) > step_max + _STEP_EPS_M:
+    if abs(x_in - x0) > step_max + STEP_SLACK_M:
         target = x0 + math.copysign(step_max, x_in - x0)
         reasons.append("max_step")
         final = False
