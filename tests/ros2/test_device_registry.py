@@ -140,3 +140,31 @@ def test_a_registered_driver_is_built_by_the_app_and_served_by_the_simulator(
     finally:
         cam.disconnect()
         sim.close()
+
+
+def test_the_missions_driver_robot_walks_behind_the_motion_guard(
+    graph: Any, tmp_path: Path
+) -> None:
+    """The vendor's driver walks wherever it is told: the mission's robot over the drivers
+    has the culvert bounds, the step limit and the slip check of its profile in front of it."""
+    from culvert_vision.robots.guard import GuardedBase
+    from culvert_vision.ros2.names import RosNames
+    from culvert_vision.ros2.sim_mission import _RobotLink
+
+    d = yaml.safe_load(load_driver_profile("spot-ros2-zed-flir").source)
+    d["safety"] |= {"max_step_m": 2.5, "max_slip_m": 0.2}
+    path = tmp_path / "guarded.yaml"
+    path.write_text(yaml.safe_dump(d, sort_keys=False))
+    profile = load_robot_profile(path)
+    link = _RobotLink(
+        graph, graph.create_node("guard_client"), RosNames(), driver_profile(profile), False,
+        tmp_path, serve_sim=False,
+    )  # fmt: skip
+    ctx = BuildContext(rig=_rig(), profile=profile, run_dir=tmp_path, length_m=12.0)
+    robot = link.make_robot(ctx)
+    try:
+        assert isinstance(robot.base, GuardedBase)
+        assert (robot.base.config.length_m, robot.base.config.max_step_m) == (12.0, 2.5)
+        assert robot.base.config.max_slip_m == 0.2
+    finally:
+        ctx.close()

@@ -185,7 +185,7 @@ class _RobotLink:
     def _driver_robot(self, ctx: Any) -> Any:
         """The robot of the profile, its driver devices as clients on the node, built through
         the app's device registry (other backends of a mixed profile as registered)."""
-        from culvert_vision.app.devices import build_robot
+        from culvert_vision.app.devices import build_robot, guard_base
         from culvert_vision.ros2.drivers import provide_driver_context
 
         provide_driver_context(
@@ -197,6 +197,10 @@ class _RobotLink:
         )
         robot = build_robot(ctx.profile, ctx)  # clock: ros2 is the graph's (/clock or system)
         robot.on_disconnect.append(ctx.close)
+        # the vendor's driver walks wherever it is told: the culvert bounds, the step limit
+        # and the slip check go in front of it, as in front of every base that is not simulated
+        if ctx.length_m is not None:
+            guard_base(robot, ctx.profile, ctx.length_m)
         return robot
 
 
