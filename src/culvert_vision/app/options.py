@@ -58,10 +58,11 @@ class VlmOptions:
     def __post_init__(self) -> None:
         for flag, v in (
             ("--oracle-miss-rate", self.oracle_miss_rate),
-            ("--oracle-false-alarm-rate", self.oracle_false_alarm_rate),
             ("--oracle-jitter", self.oracle_jitter),
         ):
             check_number(v, flag, minimum=0.0, maximum=1.0)
+        # the expected number of false alarms a frame (a Poisson mean), not a probability
+        check_number(self.oracle_false_alarm_rate, "--oracle-false-alarm-rate", minimum=0.0)
         check_number(self.oracle_latency_s, "--oracle-latency", minimum=0.0, unit="s")
 
 
@@ -85,6 +86,9 @@ class MissionOptions:
     exit: str | None = None
     #: camera-1 frames without stopping; None: when the rig's motion check passes
     frames_on_the_move: bool | None = None
+    #: VLM slots and plans in the order the robot's route needs them (MissionConfig.need_ordered);
+    #: False: in waypoint order, as before issue 26's need-ordered schedule
+    need_ordered: bool = True
     #: an earlier run folder of the same culvert to revisit (its known defects first)
     revisit: str | None = None
     #: --revisit-archive: the open tracks of the archived inspection in ``revisit``
