@@ -25,11 +25,13 @@ the reference configuration (``--reference``, default ``today``) assesses and th
 Configurations (``CONFIGS``): ``paper`` (wait for each answer), ``today`` (the default before
 issue 26: ``auto`` next frame, stopping for frames, assessments free to fill every VLM slot),
 ``far`` (the default for a far exit: ``auto``, frames on the move, a slot kept for proposals),
-``far-sweep3``, ``entrance`` (survey out, inspect back: the default for an entrance exit),
+``far-sweep3``, ``far-lookahead`` (each frame 4.9 m before its waypoint), ``entrance``
+(survey out, inspect back, need-ordered: the default for an entrance exit),
 ``today-entrance`` (derived from ``today``'s run: its last robot work, then the walk back to
-the entrance), ``*-stop`` (frames taken standing), ``entrance-8`` (8 calls in flight) and
-``*-429`` (30 % of calls
-refused as rate limited; the mission backs off and asks again).
+the entrance), ``entrance-fifo`` (proposals and plans in waypoint order: the entrance default
+before the need-ordered schedule), ``*-stop`` (frames taken standing), ``entrance-8`` (8 calls
+in flight) and ``*-429`` (30 % of calls refused as rate limited; the mission backs off and
+asks again).
 
 Prints a table and, as its last line, the figures as JSON.
 """
@@ -63,9 +65,13 @@ CONFIGS: dict[str, dict[str, Any]] = {
     },
     "far-r2": {"next_frame": "auto", "exit": "far", "vlm_reserved_for_proposals": 2},
     "far-stop": {"next_frame": "auto", "exit": "far", "frames_on_the_move": False},
+    # look-ahead: waypoint k's frame taken 4.9 m early, at x_{k-1} + 0.1 m (issue 26's far-exit
+    # question: do frames from further back keep recall and close-up resolution?)
+    "far-lookahead": {"next_frame": "on-the-way", "lookahead_m": 4.9, "exit": "far"},
     "far-429": {"next_frame": "auto", "exit": "far", "oracle_rate_limit_rate": 0.3},
     "entrance": {"exit": "entrance"},
     "entrance-stop": {"exit": "entrance", "frames_on_the_move": False},
+    "entrance-fifo": {"exit": "entrance", "need_ordered": False},
     "entrance-429": {"exit": "entrance", "oracle_rate_limit_rate": 0.3},
     "entrance-8": {"exit": "entrance", "vlm_max_in_flight": 8},
 }

@@ -157,3 +157,61 @@ def test_motion_blur_is_the_wall_corner_pixel_moving_during_the_exposure() -> No
     assert m.ok and m.blur_px < 1.0  # the shipped rig's 1.5 ms exposure at 0.3 m/s
     slow = motion_check(rig, R, speed_m_s=1.2)
     assert not slow.ok and "motion blur" in slow.reason
+
+
+def _need_ordered(length_m: float = 20.0, slots: int = 1) -> C.MissionConfig:
+    return C.MissionConfig(
+        length_m=length_m,
+        exit="entrance",
+        frames_on_the_move=True,
+        need_ordered=True,
+        vlm_max_in_flight=slots,
+        vlm_reserved_for_proposals=0,
+        stop_reach_m=6.0,
+    )
+
+
+def _requested(acts: list[C.Action]) -> list[int]:
+    return [a.waypoint for a in acts if isinstance(a, C.RequestProposal)]
+
+
+def test_a_free_slot_proposes_the_frame_the_walk_back_needs_first() -> None:
+    s, acts = drive(C.initial_state(_need_ordered()), [C.Start(), C.FrameCaptured(frame(0, 0.0))])
+    assert _requested(acts) == [0]  # the only frame yet: the slot would idle otherwise
+    s, acts = drive(s, [C.FrameCaptured(frame(k, 5.0 * k)) for k in (1, 2, 3)])
+    assert _requested(acts) == []  # one slot, taken
+    s, acts = drive(s, [C.ProposalReady(proposal(0, 1))])
+    # The walk back meets W03 first: it is asked next (not W01), and W00's answer waits
+    # to be analysed until every waypoint past it is planned.
+    assert _requested(acts) == [3]
+    assert not any(isinstance(a, C.Analyse) for a in acts)
+    s, acts = drive(s, [C.ProposalReady(proposal(3, 1))])
+    assert _requested(acts) == [2]
+    assert [a.waypoint for a in acts if isinstance(a, C.Analyse)] == [3]
+
+
+def test_plans_from_the_far_end_let_the_walk_back_start_before_the_near_answers() -> None:
+    s, _ = drive(C.initial_state(_need_ordered(slots=4)), [C.Start()])
+    s, _ = drive(s, [C.FrameCaptured(frame(k, 5.0 * k)) for k in range(4)])
+    assert _order(s)[-1] == ("wait", 3)
+    r3 = (roi(3, 0, 15.5, 1.0), roi(3, 1, 19.0, 2.0))
+    s, _ = drive(
+        s,
+        [C.ProposalReady(proposal(3, 2)), C.Analysed(3, fit(3), r3)],
+    )
+    s, _ = drive(s, [C.Planned(plan_for(3, r3, [15.5, 19.0]))])
+    # W02's stops lie at most stop_reach_m = 6 m past its frame (x <= 16): the 19 m stop
+    # can go now, the 15.5 m one waits for W02's plan, whatever W00 and W01 still owe.
+    assert _order(s)[4:] == [("stop", 19.0), ("wait", 2)]
+    # A W02 sighting of the patch W03 images is merged into W03's nearer one, not planned.
+    r2 = (roi(2, 0, 15.5, 1.0), roi(2, 1, 12.0, 3.0))
+    s, acts = drive(s, [C.ProposalReady(proposal(2, 2)), C.Analysed(2, fit(2), r2)])
+    assert s.merged_into == {"W02-R1": "W03-R1"}
+    plan = next(a for a in acts if isinstance(a, C.PlanViewpoints))
+    assert [r.id for r in plan.rois] == ["W02-R2"]
+    s, _ = drive(s, [C.Planned(plan_for(2, plan.rois, [12.0]))])
+    assert _order(s)[4:] == [("stop", 19.0), ("stop", 15.5), ("stop", 12.0), ("wait", 1)]
+    for k in (1, 0):
+        s = _plan_waypoint(s, k, [5.0 * k + 1.0])
+    xs = [v for kind, v in _order(s)[4:-1]]
+    assert xs == [19.0, 15.5, 12.0, 6.0, 1.0] and _order(s)[-1] == ("exit", 0.0)

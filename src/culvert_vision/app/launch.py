@@ -41,6 +41,7 @@ from culvert_vision.geometry.rig import Rig, motion_check
 from culvert_vision.mission.controller import MissionConfig
 from culvert_vision.mission.hardware import Robot
 from culvert_vision.mission.runner import MissionRunner, RunnerOptions, open_for_resume
+from culvert_vision.planning.config import PlannerConfig
 from culvert_vision.runfolder import encode, read_mission
 
 
@@ -158,6 +159,9 @@ def mission_config(opts: LaunchOptions, length_m: float, rig: Rig) -> MissionCon
         vlm_reserved_for_proposals=opts.vlm.reserved_for_proposals,
         exit=opts.mission.exit,
         frames_on_the_move=bool(opts.mission.frames_on_the_move),
+        need_ordered=opts.mission.need_ordered,
+        # the shipped planner's (runner.default_plan_fn): how far past a frame its stops lie
+        stop_reach_m=PlannerConfig().travel.max_advance_m,
         seed=opts.mission.seed,
     )
 

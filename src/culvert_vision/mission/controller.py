@@ -121,6 +121,16 @@ class MissionConfig:
     #: Take camera-1 frames without stopping (the rig's exposure and speed give a sharp frame
     #: and valid depth in motion: :func:`culvert_vision.geometry.rig.motion_check`).
     frames_on_the_move: bool = False
+    #: Need-ordered work (issue 26): a free VLM slot goes to the proposal whose plan the
+    #: robot's route needs soonest, and with an entrance exit the waypoints are analysed and
+    #: planned from the far end, the order the walk back meets them (an earlier waypoint's
+    #: sighting of a patch merges into the later, nearer one's). False: frames' proposals and
+    #: plans in waypoint order (missions before it, whose journals must replay as flown).
+    need_ordered: bool = False
+    #: How far past its frame a waypoint's close-up stops can lie (the planner's travel
+    #: window, ``planning.Travel.max_advance_m``): the walk back passes a place only once no
+    #: plan still to come can put a stop above it.
+    stop_reach_m: float = 10.0
     assess: bool = True
     seed: int = 0
     #: A revisit: the earlier inspection's known defects, imaged on purpose (mission.revisit).
@@ -151,6 +161,8 @@ class MissionConfig:
             )
         if self.exit not in (None, "far", "entrance"):
             raise ValueError(f"exit must be 'far' or 'entrance', got {self.exit!r}")
+        if not self.stop_reach_m >= 0:
+            raise ValueError(f"stop_reach_m must be >= 0, got {self.stop_reach_m}")
 
     @property
     def waypoints_m(self) -> tuple[float, ...]:
@@ -165,6 +177,21 @@ class MissionConfig:
         if self.pipeline and k > 0 and self.next_frame in ("on-the-way", "auto"):
             return max(self.waypoints_m[k - 1], x - self.lookahead_m)
         return x
+
+    @property
+    def plans_from_far_end(self) -> bool:
+        """Whether waypoints are analysed and planned from the far end (:attr:`need_ordered`
+        with the survey-out-inspect-back schedule)."""
+        return (
+            self.need_ordered and self.pipeline and self.exit == "entrance" and self.revisit is None
+        )
+
+    @property
+    def plan_order(self) -> tuple[int, ...]:
+        """The order waypoints are analysed and planned in: merging a waypoint's sightings
+        into those of the waypoints planned before it depends on it."""
+        n = len(self.waypoints_m)
+        return tuple(range(n - 1, -1, -1)) if self.plans_from_far_end else tuple(range(n))
 
     @property
     def exit_x_m(self) -> float | None:
@@ -454,7 +481,7 @@ class MissionState:
     proposals: dict[int, ProposalRecord] = field(default_factory=dict)  # accepted
     fits: dict[int, FitRecord] = field(default_factory=dict)
     rois: dict[str, RoiRecord] = field(default_factory=dict)
-    merged_into: dict[str, str] = field(default_factory=dict)  # later roi id -> primary id
+    merged_into: dict[str, str] = field(default_factory=dict)  # merged roi id -> primary id
     plans: dict[int, PlanRecord] = field(default_factory=dict)
     captures: dict[str, CaptureRecord] = field(default_factory=dict)  # by stop id
     assessment_attempts: dict[str, tuple[AssessmentRecord, ...]] = field(default_factory=dict)
@@ -543,13 +570,19 @@ def same_patch(a: Extent, b: Extent, min_iou: float) -> float:
     return 0.0
 
 
-def find_merge(new: RoiRecord, known: Iterable[RoiRecord], min_iou: float) -> str | None:
-    """The id of the earlier ROI that ``new`` sees again (strongest match), or None."""
+def find_merge(
+    new: RoiRecord, known: Iterable[RoiRecord], min_iou: float, *, earlier_only: bool = True
+) -> str | None:
+    """The id of the earlier ROI that ``new`` sees again (strongest match), or None; with
+    ``earlier_only=False`` any ROI of ``known`` from another waypoint (the caller chose them:
+    those planned before ``new``'s waypoint)."""
     if new.extent is None:
         return None
     best_id, best = None, 0.0
     for r in known:
-        if r.extent is None or r.waypoint >= new.waypoint:
+        if r.extent is None or r.waypoint == new.waypoint:
+            continue
+        if earlier_only and r.waypoint > new.waypoint:
             continue
         score = same_patch(new.extent, r.extent, min_iou)
         if score > best:
@@ -583,16 +616,25 @@ def robot_agenda(state: MissionState) -> list[AgendaItem]:
 def _survey_out_inspect_back(state: MissionState) -> list[AgendaItem]:
     """Exit at the entrance: every frame on the way out (their proposals in flight while the
     robot walks), then every stop on the way back in the order the walk meets them (descending
-    x). Plans are made in waypoint order and the walk back meets the far waypoints first, so
-    it starts once the last plan is in: the robot waits at the far end, not along the way."""
+    x). With plans in waypoint order the walk back meets the far waypoints first, so it starts
+    once the last plan is in: the robot waits at the far end. With plans from the far end
+    (:attr:`MissionConfig.plans_from_far_end`) it walks down as far as no plan still to come
+    can put a stop above it (``stop_reach_m`` past that waypoint's frame) and waits there."""
+    cfg = state.config
     n = state.n_waypoints
     items: list[AgendaItem] = [("frame", k) for k in range(n)]
-    missing = next((k for k in range(n) if k not in state.plans), None)
-    if missing is not None:
+    missing = next((k for k in cfg.plan_order if k not in state.plans), None)
+    stops = (s for p in state.plans.values() for s in p.stops)
+    if missing is not None and not cfg.plans_from_far_end:
         items.append(("wait", missing))
         return items
-    stops = (s for p in state.plans.values() for s in p.stops)
-    items += [("stop", s) for s in sorted(stops, key=lambda s: (-s.x_m, s.id))]
+    horizon = -math.inf
+    if missing is not None:  # plans from the far end: every waypoint up to ``missing`` is to come
+        f = state.frames.get(missing)  # plans start from where the frame was taken
+        horizon = (f.x_m if f is not None else cfg.capture_x(missing)) + cfg.stop_reach_m
+    items += [("stop", s) for s in sorted(stops, key=lambda s: (-s.x_m, s.id)) if s.x_m > horizon]
+    if missing is not None:
+        items.append(("wait", missing))
     return items
 
 
@@ -763,10 +805,11 @@ def _robot_action(
 
 
 def _compute_action(state: MissionState, in_flight: list[str]) -> list[Action]:
-    """Analyse and plan waypoints strictly in order (merging depends on the order)."""
+    """Analyse and plan waypoints strictly in the config's plan order (merging depends on
+    the order)."""
     if any(k.startswith(("analyse:", "plan:")) for k in in_flight):
         return []
-    for k in range(state.n_waypoints):
+    for k in state.config.plan_order:
         if k in state.plans:
             continue
         action: Action
@@ -783,9 +826,11 @@ def _compute_action(state: MissionState, in_flight: list[str]) -> list[Action]:
 
 def _proposal_requests(state: MissionState, in_flight: list[str]) -> list[Action]:
     """Proposals for the frames without one (the robot waits on them), within the VLM's
-    concurrency; the fallback once the primary failed there or the VLM is disabled."""
+    concurrency, the one whose plan comes first in the plan order first (with plans from the
+    far end: the frame taken furthest out, which the walk back needs first); the fallback once
+    the primary failed there or the VLM is disabled."""
     actions: list[Action] = []
-    for k in sorted(state.frames):
+    for k in (j for j in state.config.plan_order if j in state.frames):
         if k in state.proposals or any(f.startswith(f"propose:W{k:02d}:") for f in in_flight):
             continue
         if _vlm_in_flight(in_flight) >= state.config.effective_max_in_flight:
@@ -902,8 +947,9 @@ def _plan_action(state: MissionState, k: int) -> PlanViewpoints:
 
 
 def _fallback_fit(state: MissionState, k: int) -> FitRecord:
-    """The last good fit before waypoint k, else the configured nominal section."""
-    for j in range(k - 1, -1, -1):
+    """The last good fit analysed before waypoint k, else the configured nominal section."""
+    order = state.config.plan_order
+    for j in reversed(order[: order.index(k)]):
         f = state.fits.get(j)
         if f is not None and f.source == "fit":
             return FitRecord(k, f.radius_m, f.center_y_m, f.center_z_m, "previous")
@@ -1020,12 +1066,16 @@ def _merge_sightings(
     state: MissionState, k: int, sightings: Sequence[RoiRecord]
 ) -> tuple[dict[str, RoiRecord], dict[str, str], list[RoiRecord]]:
     """Fold waypoint k's ROIs into the known ones: (all ROIs, merged_into, the new primaries
-    that need a plan). A sighting of an earlier ROI whose viewpoint is feasible merges into
-    it (not visited twice); one of an earlier ROI that could not be imaged takes it over."""
+    that need a plan). "Earlier" is earlier in the plan order (the far end first when
+    :attr:`MissionConfig.plans_from_far_end`). A sighting of an earlier ROI whose viewpoint
+    is feasible merges into it (not visited twice); one of an earlier ROI that could not be
+    imaged takes it over."""
     rois = dict(state.rois)
     merged = dict(state.merged_into)
     new: list[RoiRecord] = []
     known = [rois[i] for i in state.known_stops]
+    order = state.config.plan_order
+    before = set(order[: order.index(k)])  # the waypoints planned before k
     for r in sightings:
         rois[r.id] = r
         kid = revisit.match_known(r, known, state.config.merge_min_iou) if known else None
@@ -1035,9 +1085,9 @@ def _merge_sightings(
         primaries = [
             rois[i]
             for i in rois
-            if i not in merged and i not in state.known_stops and rois[i].waypoint < k
+            if i not in merged and i not in state.known_stops and rois[i].waypoint in before
         ]
-        target = find_merge(r, primaries, state.config.merge_min_iou)
+        target = find_merge(r, primaries, state.config.merge_min_iou, earlier_only=False)
         if target is None:
             if r.placed:
                 new.append(r)
@@ -1047,7 +1097,7 @@ def _merge_sightings(
             merged[r.id] = target  # already imaged (or about to be): not visited twice
         elif r.placed:
             # The earlier sighting could not be imaged (e.g. too far, too large): this
-            # nearer one takes over and the earlier becomes part of it.
+            # one takes over and the earlier becomes part of it.
             for later, prim in list(merged.items()):
                 if prim == target:
                     merged[later] = r.id
