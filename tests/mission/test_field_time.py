@@ -215,3 +215,20 @@ def test_plans_from_the_far_end_let_the_walk_back_start_before_the_near_answers(
         s = _plan_waypoint(s, k, [5.0 * k + 1.0])
     xs = [v for kind, v in _order(s)[4:-1]]
     assert xs == [19.0, 15.5, 12.0, 6.0, 1.0] and _order(s)[-1] == ("exit", 0.0)
+
+
+def test_slots_are_held_for_the_far_frames_the_walk_back_needs_first() -> None:
+    # 3 slots; W02 and W03 lie within stop_reach_m of the far end: their plans start the walk
+    # back, so their answers must not queue behind W01's, which the walk back needs last.
+    s, acts = drive(
+        C.initial_state(_need_ordered(slots=3)), [C.Start(), C.FrameCaptured(frame(0, 0.0))]
+    )
+    assert _requested(acts) == [0]
+    s, acts = drive(s, [C.FrameCaptured(frame(1, 5.0))])
+    assert _requested(acts) == []  # a free slot, held for W02 and W03
+    s, acts = drive(s, [C.FrameCaptured(frame(2, 10.0))])
+    assert _requested(acts) == [2]
+    s, acts = drive(s, [C.FrameCaptured(frame(3, 15.0))])
+    assert _requested(acts) == [3]
+    s, acts = drive(s, [C.ProposalReady(proposal(0, 1))])
+    assert _requested(acts) == [1]  # every frame is in: nothing is held any more

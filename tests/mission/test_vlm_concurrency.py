@@ -60,6 +60,7 @@ def make(
     refuse: tuple[str, ...] = (),
     options: RunnerOptions | None = None,
     exit_: str = "entrance",
+    need_ordered: bool = True,
 ) -> MissionRunner:
     proposer: Any = T.PatchProposer(PATCHES, CIRCLE, latency_s=latency)
     assessor: Any = T.ScriptedAssessor(latency_s=latency)
@@ -67,7 +68,9 @@ def make(
         run_dir=run_dir,
         robot=T.scripted_robot(rig, CIRCLE, camera1_size=(320, 180)),
         rig=rig,
-        config=MissionConfig(length_m=25.0, exit=exit_, vlm_max_in_flight=4),
+        config=MissionConfig(
+            length_m=25.0, exit=exit_, vlm_max_in_flight=4, need_ordered=need_ordered
+        ),
         proposer=RefusedFirst(proposer) if "proposer" in refuse else proposer,
         assessor=RefusedFirst(assessor) if "assessor" in refuse else assessor,
         fallback_proposer=T.PatchProposer(PATCHES[:1], CIRCLE, latency_s=0.5, name="offline"),
@@ -94,12 +97,14 @@ def finished(r: MissionRunner) -> tuple[list[Any], dict[str, Any]]:
     return findings(r.run_dir)
 
 
+@pytest.mark.parametrize("need_ordered", [True, False])
 def test_a_mission_killed_with_four_calls_in_flight_resumes_to_the_same_findings(
-    tmp_path: Path, rig: Any
+    tmp_path: Path, rig: Any, need_ordered: bool
 ) -> None:
-    want, ref = finished(make(tmp_path / "ref", rig))
+    # need-ordered: the far frames' calls first and plans from the far end; else in order
+    want, ref = finished(make(tmp_path / "ref", rig, need_ordered=need_ordered))
     assert want and ref["status"] == "completed" and ref["exit"] == "entrance"
-    r = make(tmp_path / "run", rig)
+    r = make(tmp_path / "run", rig, need_ordered=need_ordered)
     r.setup()
     while len(r._pending) < 4:
         assert r.tick(), "the mission ended before four calls were in flight"
@@ -108,7 +113,7 @@ def test_a_mission_killed_with_four_calls_in_flight_resumes_to_the_same_findings
     j = read_journal(r.run_dir / "journal.jsonl")
     answered = {e["event"]["proposal"]["waypoint"] for e in j.of_type("proposal")}
     assert len(j.of_type("vlm_request")) - len(answered) == 4
-    resumed = make(r.run_dir, rig)
+    resumed = make(r.run_dir, rig, need_ordered=need_ordered)
     resumed.setup_resume(read_journal(r.run_dir / "journal.jsonl"))
     resumed.run()
     got, summary = findings(r.run_dir)

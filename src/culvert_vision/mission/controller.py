@@ -830,11 +830,16 @@ def _proposal_requests(state: MissionState, in_flight: list[str]) -> list[Action
     far end: the frame taken furthest out, which the walk back needs first); the fallback once
     the primary failed there or the VLM is disabled."""
     actions: list[Action] = []
+    n_slots = state.config.effective_max_in_flight
+    first = _first_needed(state)
     for k in (j for j in state.config.plan_order if j in state.frames):
-        if k in state.proposals or any(f.startswith(f"propose:W{k:02d}:") for f in in_flight):
+        if k in state.proposals or _proposing(k, in_flight):
             continue
-        if _vlm_in_flight(in_flight) >= state.config.effective_max_in_flight:
+        if _vlm_in_flight(in_flight) >= n_slots:
             break
+        held = [j for j in first if j not in state.proposals and not _proposing(j, in_flight)]
+        if k not in first and _vlm_in_flight(in_flight) + min(n_slots - 1, len(held)) >= n_slots:
+            continue  # the slot is held for a frame still to be taken that is needed sooner
         attempts = state.proposal_attempts.get(k, ())
         role = (
             "fallback"
@@ -845,6 +850,23 @@ def _proposal_requests(state: MissionState, in_flight: list[str]) -> list[Action
         actions.append(RequestProposal(key, k, role))
         in_flight.append(key)
     return actions
+
+
+def _proposing(k: int, in_flight: list[str]) -> bool:
+    return any(f.startswith(f"propose:W{k:02d}:") for f in in_flight)
+
+
+def _first_needed(state: MissionState) -> tuple[int, ...]:
+    """With plans from the far end, while frames are still to be taken: the waypoints whose
+    plans the walk back needs before it can start (the last frame's, and every one whose stops
+    can reach it). A VLM slot is held for each of them (all but one slot at most), so that
+    their answers start the moment their frames are taken instead of queueing behind nearer
+    frames' calls, which the walk back needs last."""
+    cfg = state.config
+    if not cfg.plans_from_far_end or len(state.frames) >= state.n_waypoints:
+        return ()
+    xs = cfg.waypoints_m
+    return tuple(k for k in cfg.plan_order if xs[k] + cfg.stop_reach_m >= xs[-1])
 
 
 def _assessment_requests(
