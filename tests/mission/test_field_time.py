@@ -232,3 +232,18 @@ def test_slots_are_held_for_the_far_frames_the_walk_back_needs_first() -> None:
     assert _requested(acts) == [3]
     s, acts = drive(s, [C.ProposalReady(proposal(0, 1))])
     assert _requested(acts) == [1]  # every frame is in: nothing is held any more
+
+
+def test_on_the_walk_back_an_assessment_never_takes_a_slot_a_proposal_waits_for() -> None:
+    s, _ = drive(C.initial_state(_need_ordered(slots=1)), [C.Start()])
+    s, _ = drive(s, [C.FrameCaptured(frame(k, 5.0 * k)) for k in range(4)])
+    s, acts = drive(s, [C.ProposalReady(proposal(0, 1))])
+    assert _requested(acts) == [3]
+    s = _plan_waypoint(s, 3, [19.0])  # W03 answered and planned: its slot went to W02
+    s, acts = drive(s, [C.StopVisited(capture(s.plans[3].stops[0]))])
+    assert not any(isinstance(a, C.RequestAssessment) for a in acts)  # the slot is W02's
+    s, acts = drive(s, [C.ProposalReady(proposal(2, 0))])
+    # W01 still waits for its proposal: it gets the slot, W03-R1's assessment waits
+    assert _requested(acts) == [1] and not any(isinstance(a, C.RequestAssessment) for a in acts)
+    s, acts = drive(s, [C.ProposalReady(proposal(1, 0))])
+    assert [a.roi_id for a in acts if isinstance(a, C.RequestAssessment)] == ["W03-R1"]
