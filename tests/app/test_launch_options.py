@@ -41,6 +41,7 @@ def test_every_flat_name_maps_to_one_field_of_one_group() -> None:
         ({"camera_scale": 2.0}, "--camera-scale"),
         ({"oracle_miss_rate": 1.5}, "--oracle-miss-rate"),
         ({"sweep_waypoints": 0}, "--sweep-waypoints"),
+        ({"oracle_false_alarm_rate": -0.5}, "--oracle-false-alarm-rate"),
     ],
 )
 def test_a_bad_value_is_refused_when_the_options_are_made(flat: dict, flag: str) -> None:
@@ -48,6 +49,11 @@ def test_a_bad_value_is_refused_when_the_options_are_made(flat: dict, flag: str)
         LaunchOptions.of(**flat)
     with pytest.raises(InputError, match=flag):  # a change is checked too
         LaunchOptions().replace(**flat)
+
+
+def test_false_alarms_are_a_mean_a_frame_not_a_probability() -> None:
+    # benchmarks/mission_time.py draws 2.5 a frame (Poisson mean) to get ~3.9 ROIs a waypoint
+    assert LaunchOptions.of(oracle_false_alarm_rate=2.5).vlm.oracle_false_alarm_rate == 2.5
 
 
 def test_the_length_is_checked_against_the_scene_it_flies() -> None:
