@@ -46,10 +46,13 @@ The exit (issue 26): ``exit="far"`` ends the robot's work with the walk out of t
 the schedules above unchanged. ``exit="entrance"`` (most culverts under a canal are left by the
 portal they were entered by) is "survey out, inspect back": every frame on the way out, taken
 on the move where the rig allows (``frames_on_the_move``), their proposals in flight while the
-robot walks; at the far end it waits for the last plan (plans are made in waypoint order and
-the walk back meets the far waypoints first), then visits every stop in descending x, the
-order the walk back meets them, and walks out of the entrance. ``exit=None`` (runs before
-issue 26) ends where the last work ended.
+robot walks, then every stop in descending x, the order the walk back meets them, and out of
+the entrance. With ``need_ordered`` (every new mission) the work follows the walk back's
+needs: the furthest frame's proposal first, slots held for the frames near the far end while
+they are still to be taken, waypoints analysed and planned from the far end, and the walk back
+starts as soon as no plan still to come can put a stop above it; without it (journals from
+before) plans are made in waypoint order and the robot waits at the far end for the last.
+``exit=None`` (runs before issue 26) ends where the last work ended.
 """
 
 from __future__ import annotations
