@@ -105,6 +105,33 @@ def test_culvert_page_shows_the_tracks_of_two_inspections(app: Any, web: WebArch
     ]
 
 
+def test_culvert_page_plots_each_tracks_measured_area_over_its_inspections(
+    app: Any, web: WebArchive
+) -> None:
+    c = client_for(app, "insp")
+    data = c.get("/api/culverts/culvert-110").json()
+    html = c.get("/culverts/culvert-110").text
+    both = [t for t in data["tracks"] if sum(e["area_m2"] is not None for e in t["entries"]) == 2]
+    assert both, "the fixture has tracks measured in both inspections"
+    for t in both:
+        row = html[html.index(f'id="trk-{t["key"]}"') :]
+        row = row[: row.index("</tr>")]
+        plot = re.search(r'<svg class="trackplot".*?</svg>', row)
+        assert plot is not None, f"{t['key']}: no plot in its row"
+        points = re.findall(r'<circle class="pt" cx="([\d.]+)" cy="([\d.]+)"', plot.group(0))
+        titles = re.findall(r"<title>#(\d+): ([\d.]+) m", plot.group(0))
+        # one point per inspection, in order, at the area each measured
+        assert [int(n) for n, _ in titles] == [1, 2]
+        areas = [e["area_m2"] for e in sorted(t["entries"], key=lambda e: e["seq"])]
+        assert [float(a) for _, a in titles] == pytest.approx(areas, abs=5e-4)
+        (x0, y0), (x1, y1) = [(float(x), float(y)) for x, y in points]
+        assert x0 < x1
+        # higher on the plot (smaller y) for the larger area
+        assert (y1 < y0) == (areas[1] > areas[0]) or areas[0] == pytest.approx(areas[1])
+    grown = next(t for t in both if t["entries"][-1]["status"] == "grown")
+    assert grown["entries"][-1]["area_m2"] > grown["entries"][0]["area_m2"]
+
+
 def test_inspection_page_is_the_live_report_with_linked_images(app: Any, web: WebArchive) -> None:
     c = client_for(app, "insp")
     iid = _inspection_ids(web)[web.runs[1].name]

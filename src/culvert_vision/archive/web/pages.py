@@ -283,6 +283,53 @@ def wall_maps(page: dict[str, Any]) -> list[dict[str, Any]]:
     return out
 
 
+def track_plots(page: dict[str, Any], width: float = 168, height: float = 44) -> dict[str, Any]:
+    """Per track key, an SVG of its measured area (m2) over the culvert's inspections: one
+    point per inspection that measured it (its title the inspection and the figure), joined
+    in order; x is the inspection's place in the culvert's list, y from 0 to the track's
+    largest area. Tracks with no measured area get none."""
+    from markupsafe import Markup, escape
+
+    seqs = [i["seq"] for i in page["inspections"]]
+    n = len(seqs)
+    out: dict[str, Any] = {}
+    for t in page["tracks"]:
+        pts = [
+            (seqs.index(e["seq"]), float(e["area_m2"]), e["status"])
+            for e in t["entries"]
+            if e["seq"] in seqs and _finite(e["area_m2"]) is not None
+        ]
+        if not pts:
+            continue
+        top = max(a for _, a, _ in pts) or 1.0
+        xy = [
+            (
+                8 + (width - 16) * (k / (n - 1) if n > 1 else 0.5),
+                height - 8 - (height - 16) * a / top,
+                a,
+                st,
+                k,
+            )
+            for k, a, st in pts
+        ]
+        marks = "".join(
+            f'<circle class="pt" cx="{x:.1f}" cy="{y:.1f}" r="3" '
+            f'fill="{STATUS_HEX.get(st, "#1f77b4")}"><title>#{seqs[k] + 1}: '
+            f"{a:.3f} m\u00b2, {escape(st.replace('_', ' '))}</title></circle>"
+            for x, y, a, st, k in xy
+        )
+        line = " ".join(f"{x:.1f},{y:.1f}" for x, y, *_ in xy)
+        out[t["key"]] = Markup(
+            f'<svg class="trackplot" width="{width:.0f}" height="{height:.0f}" '
+            f'viewBox="0 0 {width:.0f} {height:.0f}" role="img" '
+            f'aria-label="measured area of {escape(t["key"])} over inspections">'
+            f'<line x1="8" y1="{height - 8:.0f}" x2="{width - 8:.0f}" y2="{height - 8:.0f}" '
+            f'stroke="#9aa5b4"/><polyline points="{line}" fill="none" stroke="#5b6676"/>'
+            f"{marks}</svg>"
+        )
+    return out
+
+
 def condition_trend(
     page: dict[str, Any], width: float = 640, height: float = 150
 ) -> dict[str, Any]:

@@ -171,6 +171,7 @@ def culvert(
             c=data,
             maps=maps,
             trend=pages.condition_trend(data),
+            plots=pages.track_plots(data),
         )
 
 
