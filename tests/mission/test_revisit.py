@@ -5,9 +5,11 @@ valid, refused revisits, a resumed revisit ending with the same change calls).""
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -19,6 +21,13 @@ from culvert_vision.config.loader import load_model
 from culvert_vision.errors import InputError
 from culvert_vision.geometry.imreg import align_closeups
 from culvert_vision.mission import revisit as rv
+from culvert_vision.mission.controller import (
+    MissionConfig,
+    MissionState,
+    initial_state,
+    robot_agenda,
+)
+from culvert_vision.mission.records import PlanRecord, StopRecord
 from culvert_vision.report.changes import build_changes, classify, evaluate_changes
 from culvert_vision.runfolder.changes import ChangesError, parse_changes, write_changes
 from culvert_vision.sim.aging import age_scene
@@ -302,3 +311,95 @@ def test_sim_age_cli_writes_an_aged_scene_and_never_overwrites(tmp_path: Path) -
     assert aged.config.robot.odometry_offset_m == 0.25 and aged.name == base.name
     again = CliRunner().invoke(build_app(), args)
     assert again.exit_code == 2 and "exists" in again.output
+
+
+# -- the paced agenda (pure) ---------------------------------------------------------------------
+
+PACE = rv.Pace(speed_m_s=0.3, stop_s=6.5)
+
+
+def _agenda_state(
+    known_x: list[float],
+    new_x: dict[int, list[float]],
+    *,
+    length_m: float = 15.0,
+    pace: rv.Pace | None = PACE,
+    planned: int | None = None,
+) -> MissionState:
+    """A revisit mid-flight, every frame taken and registered and every known close-up taken
+    and found: known stops at ``known_x``, waypoint k's plan with new stops at ``new_x[k]``
+    (plans of waypoints >= ``planned`` still missing)."""
+    plan = rv.RevisitPlan("earlier", "m0", "", "c", (), pace=pace)
+    cfg = MissionConfig(length_m=length_m, exit="far", revisit=plan)
+    n = len(cfg.waypoints_m)
+    known = {}
+    for i, x in enumerate(sorted(known_x)):
+        k = max(j for j in range(n) if cfg.waypoints_m[j] <= x)
+        known[f"K-{i}"] = StopRecord(f"K-{i}-S", k, x, 0.0, 0.0, (f"K-{i}",))
+    plans = {
+        k: PlanRecord(
+            k, (), tuple(StopRecord(f"W{k}-S{i}", k, x, 0.0, 0.0, (f"W{k}-R{i}",))
+                         for i, x in enumerate(sorted(new_x.get(k, []))))
+        )
+        for k in range(n)
+        if planned is None or k < planned
+    }  # fmt: skip
+    done: Any = object()  # the agenda only asks whether a frame or a close-up exists
+    stop_ids = [s.id for s in known.values()] + [s.id for p in plans.values() for s in p.stops]
+    return dataclasses.replace(
+        initial_state(cfg),
+        frames=dict.fromkeys(range(n), done),
+        registrations=dict.fromkeys(range(n), rv.IDENTITY),
+        known_stops=known,
+        known_checks={
+            rid: (rv.KnownCheck(rid, s.id, True, (0.0, 0.0), 1.0),) for rid, s in known.items()
+        },
+        captures=dict.fromkeys(stop_ids, done),
+        plans=plans,
+    )
+
+
+def _route_m(items: list[Any]) -> float:
+    """The robot's walk through the agenda's frames (5 m apart), stops and exit."""
+    at = {"frame": lambda k: 5.0 * k, "stop": lambda s: s.x_m, "exit": float}
+    xs = [0.0] + [float(at[kind](v)) for kind, v in items]
+    return float(sum(abs(b - a) for a, b in itertools.pairwise(xs)))
+
+
+def test_paced_agenda_takes_a_new_stop_on_the_way_not_after_the_known_ones_past_it() -> None:
+    # Stretch 0 is dense with known defects: waypoint 0's plan is forecast to be in by the
+    # time the robot leaves frame 1, so its new stop at 6.0 m is taken on the way to the
+    # known one at 8.0 m; the lag-only agenda takes it after, walking back 2 m and on again.
+    known, new = [1.0, 2.0, 3.0, 4.0, 8.0], {0: [6.0]}
+    paced = robot_agenda(_agenda_state(known, new))
+    old = robot_agenda(_agenda_state(known, new, pace=None))
+    xs = [v.x_m for kind, v in paced if kind == "stop"]
+    assert xs == sorted(xs)
+    assert [v.x_m for kind, v in old if kind == "stop"][4:6] == [8.0, 6.0]
+    assert _route_m(paced) < _route_m(old) - 3.9
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.lists(st.floats(0.5, 19.5), max_size=6),
+    st.dictionaries(st.integers(0, 3), st.lists(st.floats(1.0, 6.0), max_size=3), max_size=4),
+    st.integers(0, 4),
+)
+def test_paced_agenda_is_stable_and_visits_every_stop_once(
+    known: list[float], new_rel: dict[int, list[float]], planned: int
+) -> None:
+    new = {k: [5.0 * k + d for d in ds] for k, ds in new_rel.items()}
+    full = robot_agenda(_agenda_state(known, new, length_m=20.0))
+    part = robot_agenda(_agenda_state(known, new, length_m=20.0, planned=planned))
+    # What is laid out before a missing plan does not change once it is in: the robot never
+    # finds that what it did was out of order.
+    if part[-1][0] == "wait":
+        part = part[:-1]
+    assert full[: len(part)] == part
+    stops = [v.id for kind, v in full if kind == "stop"]
+    assert sorted(stops) == sorted(
+        [f"K-{i}-S" for i in range(len(known))]
+        + [f"W{k}-S{i}" for k, ds in new.items() for i in range(len(ds))]
+    )
+    assert [v for kind, v in full if kind == "frame"] == [0, 1, 2, 3]
+    assert full[-1] == ("exit", 20.0)

@@ -316,6 +316,7 @@ def revisit_plan(opts: LaunchOptions, rig: Rig, scene: Any) -> Any:
         tracks=m.revisit_tracks,
         label=m.revisit_label,
         new_stop_lag=m.revisit_new_stop_lag,
+        paced=m.revisit_paced,
     )
 
 

@@ -92,6 +92,9 @@ class MissionOptions:
     revisit_tracks: dict[str, str] | None = None
     revisit_label: str = ""
     revisit_new_stop_lag: int = 1  # see mission.revisit.RevisitPlan.new_stop_lag
+    #: New stops join where their plan is forecast to be in (mission.revisit.paced_agenda);
+    #: False: after the lag's known stops, as revisits were flown before.
+    revisit_paced: bool = True
 
     def __post_init__(self) -> None:
         from culvert_vision.mission.controller import NEXT_FRAME_POLICIES

@@ -18,11 +18,14 @@ from culvert_vision.errors import InputError, UserError
 from culvert_vision.geometry.rig import Rig
 from culvert_vision.geometry.wallpatch import WallPatch, patch_overlap
 from culvert_vision.mission.records import Extent
-from culvert_vision.mission.revisit import KnownDefect, ReferenceFrame, RevisitPlan
+from culvert_vision.mission.revisit import KnownDefect, Pace, ReferenceFrame, RevisitPlan
 from culvert_vision.runfolder import POSITIVE_LABELS, read_run, rig_to_json
 
 #: How much a known defect's measured patch is widened each side for its new close-up.
 GROWTH_MARGIN = 0.25
+#: A close-up stop beyond the settle: camera-2's capture, the gimbal's settle, the gait's
+#: stop and start (s), for the revisit agenda's forecast.
+STOP_OVERHEAD_S = 1.5
 #: condition.json measurement keys carried as a known defect's last measurement.
 MEASURED_KEYS = (
     "width_mm", "width_unc_mm", "width_below_mm", "length_mm", "length_unc_mm", "area_m2",
@@ -154,6 +157,7 @@ def load_revisit_plan(
     tracks: dict[str, str] | None = None,
     label: str = "",
     new_stop_lag: int = 1,
+    paced: bool = True,
 ) -> RevisitPlan:
     """The known defects of the earlier run ``run_dir``; a :class:`UserError` when it cannot
     be revisited by this mission (unreadable, another culvert, another rig). ``tracks``
@@ -204,4 +208,6 @@ def load_revisit_plan(
         frames=_reference_frames(run.journal),
         label=label or f"run {run.mission_id}",
         new_stop_lag=new_stop_lag,
+        # a close-up stop: the settle, camera-2's capture and the gait's stop and start
+        pace=Pace(rig.base_speed_m_s, rig.settle_s + STOP_OVERHEAD_S) if paced else None,
     )

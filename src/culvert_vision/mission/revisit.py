@@ -58,6 +58,11 @@ GRID_SECTORS = 72
 MAX_SHIFT_M = 1.2  # the largest odometry offset the registration looks for
 MIN_SCALE_SPAN_M = 15.0  # observations spanning less fit the offset only
 KNOWN_PREFIX = "K-"
+#: The share of a revisit's waypoints whose plan has new stops (the paced agenda's prior: a
+#: wait longer than this share of a walk back one stretch and on again defers the plan).
+DEFER_NEW_STOP_SHARE = 0.25
+#: At most this many waypoints past the lag a plan's new stops may be deferred.
+DEFER_MAX_EXTRA_LAG = 1
 
 
 # -- records ---------------------------------------------------------------------------------
@@ -105,6 +110,21 @@ class ReferenceFrame:
 
 
 @dataclass(frozen=True)
+class Pace:
+    """How long the robot's work takes, for the agenda's forecast: walking at ``speed_m_s``,
+    a close-up stop ``stop_s`` (settle, capture, the gait's stop and start)."""
+
+    speed_m_s: float
+    stop_s: float
+
+    def __post_init__(self) -> None:
+        if not (self.speed_m_s > 0 and self.stop_s >= 0):
+            raise ValueError(
+                f"pace needs speed_m_s > 0 and stop_s >= 0, got {self.speed_m_s}, {self.stop_s}"
+            )
+
+
+@dataclass(frozen=True)
 class RevisitPlan:
     """What a revisit flies against: the earlier inspection and its known defects."""
 
@@ -119,6 +139,11 @@ class RevisitPlan:
     #: New ROIs of waypoint k are visited after waypoint k + lag's known close-ups: more lag
     #: hides more of the proposer's latency, at the cost of a longer walk back to new ones.
     new_stop_lag: int = 1
+    #: The robot's pace: with it, each waypoint's new stops join the agenda where its plan is
+    #: forecast to be in (at the latest ``new_stop_lag`` waypoints on), in x order with the
+    #: known stops still ahead (:func:`paced_agenda`); None: after waypoint k + lag's known
+    #: stops, as revisits before it were flown.
+    pace: Pace | None = None
 
 
 @dataclass(frozen=True)
@@ -481,6 +506,9 @@ def _same_joint(a: RoiRecord, b: RoiRecord, tol_m: float = 0.15) -> bool:
 def revisit_agenda(state: MissionState) -> list[AgendaItem]:
     """Frames, registrations, known stops of each stretch (with their checks and searches),
     and the previous waypoint's new stops; a pure function of the journaled records."""
+    plan = state.config.revisit
+    if plan is not None and plan.pace is not None:
+        return paced_agenda(state, plan.pace)
     n = state.n_waypoints
     items: list[AgendaItem] = []
     lag = state.config.revisit.new_stop_lag if state.config.revisit else 1
@@ -507,6 +535,141 @@ def revisit_agenda(state: MissionState) -> list[AgendaItem]:
         if not _new_stops(state, j, items):
             return items
     return items
+
+
+class _Forecast:
+    """Where the robot is and when, as the agenda is laid out: walking at the pace's speed,
+    each close-up stop its stop time, and standing while it waits for a plan (the forecast
+    latency after its frame). Predicted from the plans alone, never from when an answer
+    came, so the agenda is a pure function of the journaled records."""
+
+    def __init__(self, pace: Pace) -> None:
+        self.pace = pace
+        self.t = 0.0
+        self.x = 0.0
+
+    def walk_s(self, x_m: float) -> float:
+        return abs(x_m - self.x) / self.pace.speed_m_s
+
+    def go(self, x_m: float, stop: bool) -> None:
+        self.t += self.walk_s(x_m) + (self.pace.stop_s if stop else 0.0)
+        self.x = x_m
+
+
+class _Paced:
+    """The paced agenda being laid out (:func:`paced_agenda`): the items so far, the
+    forecast, the waypoints whose new stops are still to join, and the new stops that have
+    joined and lie ahead of the robot (ascending x)."""
+
+    def __init__(self, state: MissionState, pace: Pace) -> None:
+        self.state = state
+        self.items: list[AgendaItem] = []
+        self.fc = _Forecast(pace)
+        self.latency_s = state.config.expected_latency_s
+        self.arrival: dict[int, float] = {}
+        self.pending: list[int] = []
+        self.ahead: list[StopRecord] = []
+        assert state.config.revisit is not None
+        self.lag = state.config.revisit.new_stop_lag
+        # a walk back one stretch and on again, as likely as a waypoint with new stops
+        spacing = state.config.waypoint_spacing_m
+        self.defer_s = DEFER_NEW_STOP_SHARE * 2.0 * spacing / pace.speed_m_s
+
+    def frame(self, k: int) -> None:
+        x = self.state.config.capture_x(k)
+        self.items.append(("frame", k))
+        self.fc.go(x, stop=False)
+        self.arrival[k] = self.fc.t + self.latency_s
+        self.pending.append(k)
+
+    def stop(self, s: StopRecord) -> None:
+        self.items.append(("stop", s))
+        self.fc.go(s.x_m, stop=True)
+
+    def ahead_until(self, x_m: float) -> None:
+        """The joined new stops that lie before ``x_m``, in ascending x."""
+        while self.ahead and self.ahead[0].x_m < x_m:
+            self.stop(self.ahead.pop(0))
+
+    def join_due(self, next_x_m: float | None, end_of: int | None = None) -> bool:
+        """Join the new stops of the plans that are due before the robot walks on to
+        ``next_x_m``: those forecast to be in before it is half way there and, at the end of
+        stretch ``end_of``, those whose lag is up there. False (a wait appended) while a
+        due plan is missing."""
+        while self.pending:
+            k = self.pending[0]
+            half = 0.5 * self.fc.walk_s(next_x_m) if next_x_m is not None else 0.0
+            if self.fc.t + half < self.arrival[k] and not self._forced(k, end_of):
+                return True
+            plan = self.state.plans.get(k)
+            if plan is None:
+                self.items.append(("wait", k))
+                return False
+            self.pending.pop(0)
+            self.fc.t = max(self.fc.t, self.arrival[k])
+            new = sorted(plan.stops, key=lambda s: (s.x_m, s.id))
+            x0 = self.fc.x
+            for s in [s for s in new if s.x_m < x0]:  # behind: back to the lowest, then up
+                self.stop(s)
+            self.ahead = sorted(
+                self.ahead + [s for s in new if s.x_m >= x0], key=lambda s: (s.x_m, s.id)
+            )
+        return True
+
+    def _forced(self, k: int, end_of: int | None) -> bool:
+        """Whether waypoint k's plan must join at the end of stretch ``end_of``: its lag is
+        up, unless the robot would stand waiting there longer than a walk back for its new
+        stops is likely to cost one stretch later (then it joins there, or at the end)."""
+        if end_of is None:
+            return False
+        n = self.state.n_waypoints
+        if end_of >= n:
+            return True
+        lag = end_of - k
+        if lag < self.lag:
+            return False
+        idle = self.arrival[k] - self.fc.t
+        return lag >= self.lag + DEFER_MAX_EXTRA_LAG or end_of + 1 >= n or idle <= self.defer_s
+
+
+def paced_agenda(state: MissionState, pace: Pace) -> list[AgendaItem]:
+    """The revisit's agenda with a forecast of the robot's time: frames and known stops in
+    ascending x as in :func:`revisit_agenda`, and each waypoint's new stops joining where
+    its plan is forecast to be in (a wait there when it is not), at the latest after waypoint
+    k + lag's known stops, then visited in x order with the known stops still ahead. The
+    robot waits only where its plan is due, and it does not walk back over known stops to
+    reach a new one."""
+    cfg = state.config
+    lay = _Paced(state, pace)
+    by_seg: dict[int, list[StopRecord]] = {}
+    for s in state.known_stops.values():
+        by_seg.setdefault(s.waypoint, []).append(s)
+    for k in range(state.n_waypoints):
+        x = cfg.capture_x(k)
+        if not lay.join_due(x):
+            return lay.items
+        lay.ahead_until(x)
+        lay.frame(k)
+        if k not in state.registrations:
+            lay.items.append(("wait", ("register", k)))
+            return lay.items
+        for base in sorted(by_seg.get(k, []), key=lambda s: (s.x_m, s.id)):
+            rid = base.roi_ids[0]
+            for s in known_stops_for(state, rid):
+                if not lay.join_due(s.x_m):
+                    return lay.items
+                lay.ahead_until(s.x_m)
+                lay.stop(s)
+                if s.id not in state.captures:
+                    return lay.items
+                if not _checked(state, rid, s.id):
+                    lay.items.append(("wait", ("check", rid)))
+                    return lay.items
+        if not lay.join_due(None, end_of=k):
+            return lay.items
+    if lay.join_due(None, end_of=state.n_waypoints):
+        lay.ahead_until(math.inf)
+    return lay.items
 
 
 def _checked(state: MissionState, rid: str, stop_id: str) -> bool:
