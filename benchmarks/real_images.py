@@ -7,7 +7,9 @@ DeepCrack's test and train splits and CrackForest: centreline precision, recall 
 2-pixel tolerance (counts summed over the set at the model's fixed threshold, chosen on a
 held-out part of DeepCrack's train split, never on its test split), image-level detection,
 false crack length on crack-free 128-px crops of the same photos, crack width in px against
-the mask's (share of cracks within 30 % of the mask's median width), box recall of the
+the mask's (share of cracks within 30 % of the mask's median width: the mask's width across
+the crack, the headline, and beside it twice the distance transform on the centreline and
+that minus one, ``crackscore.WIDTH_REFERENCES``), box recall of the
 crack finder on the quay-wall tiles, seconds per megapixel on one core, and the time of one
 full 2448 x 2048 close-up. Part ``proposer``: the offline proposer on whole photos, measured by
 ``benchmarks/real_proposer.py`` when that module is present.
@@ -111,7 +113,9 @@ def _line(r: dict[str, Any]) -> str:
         return (
             f"F {r['f']:.3f} P {r['precision']:.3f} R {r['recall']:.3f} "
             f"det {r['detection']:.2f} width<=30% {r['width_within_30pct']:.2f} "
-            f"(med err {r['width_median_rel_error']:.2f}, {r['cracks']} cracks) "
+            f"(med err {r['width_median_rel_error']:.2f}, {r['cracks']} cracks; "
+            f"vs 2xEDT {r['width_within_30pct_2edt']:.2f}, "
+            f"2xEDT-1 {r['width_within_30pct_2edt_minus_1']:.2f}) "
             f"false {fc['px_per_mpx']:.0f} px/Mpx on {fc['crops']} crops "
             f"({fc['share_with_crack']:.2f} with one) {r['s_per_mpx']:.2f} s/Mpx"
         )

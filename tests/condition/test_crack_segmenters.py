@@ -11,12 +11,13 @@ import pytest
 from culvert_vision.condition.crackgen import generate_sample
 from culvert_vision.condition.crackmodel import (
     SHIPPED_MODEL,
-    WIDTH_OFFSET_PX,
     OnnxCrackModel,
     RidgeSegmenter,
+    calibrated_width_px,
     crack_map_from_mask,
     crack_map_from_prob,
     crack_segmenter,
+    mask_width_across_px,
     mask_width_px,
     profile_width_px,
     skeleton,
@@ -66,7 +67,47 @@ def test_the_probability_profile_gives_a_sub_pixel_width(width: float) -> None:
     assert cm.rc.shape[0] >= 60
     w = profile_width_px(prob, cm.rc, cm.normal, np.full(cm.rc.shape[0], width))
     assert np.median(w) == pytest.approx(width, abs=0.1)
-    assert np.median(cm.width_px) == pytest.approx(max(width - WIDTH_OFFSET_PX, 1.0), abs=0.1)
+    assert np.median(cm.width_px) == pytest.approx(calibrated_width_px(np.array(width)), abs=0.1)
+
+
+@pytest.mark.parametrize("width", [1, 2, 3, 4, 7, 8])
+def test_the_mask_width_across_the_crack_has_no_parity(width: int) -> None:
+    # Twice the distance transform is exact for even widths and 1 px wide for odd ones; less
+    # the centre pixel it is exact for odd ones and 1 px short for even ones. Across the
+    # crack the mask reads its width at both parities, straight or at a slant.
+    m = _bar(width)
+    rc = np.argwhere(skeleton(m))
+    rc = rc[(rc[:, 1] > 15) & (rc[:, 1] < 80)]
+    assert np.median(mask_width_across_px(m, rc)) == pytest.approx(width, abs=0.1)
+    assert np.median(mask_width_px(m, rc)) == pytest.approx(width - (width % 2 == 0), abs=0.01)
+    from scipy import ndimage as ndi
+
+    tilted = ndi.rotate(m.astype(float), 30, reshape=False, order=1) > 0.5
+    rt = np.argwhere(skeleton(tilted))
+    mid = (np.abs(rt[:, 1] - 48) < 20) & (np.abs(rt[:, 0] - 32) < 12)
+    assert np.median(mask_width_across_px(tilted, rt[mid])) == pytest.approx(width, abs=0.6)
+
+
+def test_the_width_calibration_reads_soft_bars_close_to_their_width() -> None:
+    # The calibration is fitted on generated walls (tools/fit_crack_width.py); on an ideal
+    # probability map it must stay within a few tenths of a pixel of the width it maps.
+    for width in (2.0, 3.0, 5.0, 8.0, 12.0):
+        prob = _soft_bar(width, 30.5)
+        cm = crack_map_from_prob(prob, 0.45, "test")
+        assert np.median(cm.width_px) == pytest.approx(width, rel=0.15, abs=0.35)
+
+
+def test_the_score_gives_the_share_under_every_width_reference() -> None:
+    m = _bar(4)
+    s = score_set([crack_map_from_mask(m, "test")], [m])
+    # The mask's own map reads 2 x EDT - 1 = 3 px: exact against that reference, 25 % short
+    # of 2 x EDT and across the crack (4 px), within the 30 % tolerance of both.
+    assert s.width_within_30pct_2edt_minus_1 == 1.0
+    assert s.width_within_30pct_2edt == 1.0 and s.width_within_30pct == 1.0
+    assert s.width_median_rel_error == pytest.approx(0.25, abs=0.03)
+    m2 = _bar(2)
+    s2 = score_set([crack_map_from_mask(m2, "test")], [m2])
+    assert s2.width_within_30pct_2edt_minus_1 == 1.0 and s2.width_within_30pct == 0.0
 
 
 def test_a_neighbouring_crack_does_not_widen_a_crack() -> None:

@@ -21,8 +21,11 @@ def _print_figures(r: dict[str, Any]) -> None:
             "the cracked images"
         )
         c.print(
-            f"width within 30 % of the mask's on {r['width_within_30pct']:.0%} of "
-            f"{r['cracks']} cracks (median error {r['width_median_rel_error']:.0%})"
+            f"width within 30 % of the mask's (across the crack) on "
+            f"{r['width_within_30pct']:.0%} of {r['cracks']} cracks (median error "
+            f"{r['width_median_rel_error']:.0%}; against 2 x EDT "
+            f"{r['width_within_30pct_2edt']:.0%}, 2 x EDT - 1 "
+            f"{r['width_within_30pct_2edt_minus_1']:.0%})"
         )
         fc = r["false_cracks"]
         c.print(

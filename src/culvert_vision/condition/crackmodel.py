@@ -204,13 +204,20 @@ def crack_map_from_mask(
 
 #: Step (px) of the probability profiles sampled across a crack.
 _PROFILE_STEP = 0.5
-#: The model's width is its integrated probability across the crack less this (px): the
-#: map of a hairline spreads over more pixels than the crack (its features are at half
-#: resolution), about as much at any width. Chosen on generated images (the simulator's
-#: close-ups of the condition benchmark: widths in mm) and a held-out part of DeepCrack's
-#: train split (the share of cracks within 30 % of the mask's median width), never on
-#: DeepCrack's test split or CrackForest.
-WIDTH_OFFSET_PX = 0.5
+#: The model's width is its integrated probability across the crack, calibrated linearly:
+#: ``WIDTH_GAIN * integral + WIDTH_INTERCEPT_PX`` (at least 1 px). The map of a hairline
+#: spreads over more pixels than the crack (its features are at half resolution) and a wide
+#: crack's edges add a little, so the raw integral reads about 0.3-1 px wide. Fitted (least
+#: squares, every centreline pixel inside a generated crack, integrals 1.5-16 px) on generated
+#: walls whose drawn width is known: ``tools/fit_crack_width.py`` reruns the fit and prints
+#: these. Never fitted on DeepCrack or CrackForest (measured only).
+WIDTH_GAIN = 0.86
+WIDTH_INTERCEPT_PX = 0.25
+
+
+def calibrated_width_px(integral_px: F64) -> F64:
+    """The crack width (N,) in px from the probability integrated across it (N,)."""
+    return np.maximum(WIDTH_GAIN * np.asarray(integral_px) + WIDTH_INTERCEPT_PX, 1.0)
 
 
 def profile_width_px(prob: F32, rc: NDArray[np.intp], normal: F64, mask_width: F64) -> F64:
@@ -251,13 +258,13 @@ def crack_map_from_prob(
 ) -> CrackMap:
     """The :class:`CrackMap` of a probability map (H, W) at ``threshold``: the thresholded
     mask's centrelines and normals, the width from the probability across the crack
-    (:func:`profile_width_px`, less ``WIDTH_OFFSET_PX``; at least 1 px)."""
+    (:func:`profile_width_px`, then :func:`calibrated_width_px`)."""
     mask = prob > threshold
     rc, normal, label, kept = _component_centrelines(mask, min_length_px)
     width = np.zeros(0)
     if rc.size:
         reach = _run_width_px(kept, rc, normal)
-        width = np.maximum(profile_width_px(prob, rc, normal, reach) - WIDTH_OFFSET_PX, 1.0)
+        width = calibrated_width_px(profile_width_px(prob, rc, normal, reach))
     return CrackMap(rc, normal, width, label, mask.shape, segmenter, kept)
 
 
@@ -275,6 +282,22 @@ def _run_width_px(mask: NDArray[np.bool_], rc: NDArray[np.intp], normal: F64) ->
     left = np.cumprod(on[:, mid::-1], axis=1).sum(1)
     right = np.cumprod(on[:, mid:], axis=1).sum(1)
     return np.maximum(left + right - 1, 1).astype(np.float64)
+
+
+def mask_width_across_px(mask: NDArray[np.bool_], rc: NDArray[np.intp]) -> F64:
+    """The mask's (H, W) width (N,) at its centreline pixels ``rc`` (N, 2) measured across the
+    crack: the mask (0/1) integrated along the centreline's normal over its run through the
+    centre, sampled every half pixel (:func:`profile_width_px`, the estimator the model's
+    width uses on its probability). Unlike twice the distance transform it has no parity: a
+    2-px mask reads 2 (2 x EDT - 1 reads 1), a 1-px mask reads 1 (2 x EDT reads 2)."""
+    if rc.shape[0] == 0:
+        return np.zeros(0)
+    centre = np.zeros(mask.shape, bool)
+    centre[rc[:, 0], rc[:, 1]] = True
+    normal = centreline_normals(centre, rc)
+    m = np.asarray(mask, bool)
+    w = profile_width_px(m.astype(np.float32), rc, normal, _run_width_px(m, rc, normal))
+    return np.asarray(np.maximum(w, 1.0), dtype=np.float64)
 
 
 # -- the ridge filter, behind the same interface ---------------------------------------------

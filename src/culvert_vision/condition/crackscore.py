@@ -3,8 +3,11 @@ literature measures them: centreline precision, recall and F at a pixel toleranc
 predicted centreline pixel is right when it lies within ``tol_px`` of the mask, a mask
 centreline pixel is found when a predicted centreline lies within ``tol_px``; counts summed
 over the set at one fixed threshold, ODS-style), image-level detection, false crack length on
-crack-free crops, and the crack width in px against the mask's (twice the distance transform
-on the mask's centreline, minus the centre pixel). Pure numpy/SciPy; the benchmark
+crack-free crops, and the crack width in px against the mask's. The mask's width is given
+three ways (:data:`WIDTH_REFERENCES`): across the crack along the centreline's normal (the
+headline: sub-pixel, no parity, the estimator the model's width uses), twice the distance
+transform on the centreline (exact for even widths, 1 px wide for odd ones) and that minus
+the centre pixel (exact for odd widths, 1 px short for even ones). Pure numpy/SciPy; the benchmark
 (``benchmarks/real_images.py``) and ``culvert-vision evaluate-images`` both use it."""
 
 from __future__ import annotations
@@ -18,19 +21,28 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage as ndi
 
-from culvert_vision.condition.crackmodel import CrackMap, mask_width_px, skeleton
+from culvert_vision.condition.crackmodel import (
+    CrackMap,
+    mask_width_across_px,
+    mask_width_px,
+    skeleton,
+)
 
 #: A crack (mask component) counts when its centreline is at least this long (px).
 MIN_CRACK_PX = 20
 #: A width is right when within this share of the mask's median width.
 WIDTH_TOLERANCE = 0.30
+#: The mask's width references, in the order :attr:`ImageScore.widths` holds them: across the
+#: crack (the headline), 2 x EDT on the centreline, 2 x EDT - 1.
+WIDTH_REFERENCES = ("across", "2edt", "2edt_minus_1")
 
 
 @dataclass
 class ImageScore:
     """Counts of one image: predicted centreline pixels and those near the mask, mask
     centreline pixels and those found, and per crack (mask component) the mask's median
-    width and the predicted one (None: nothing predicted on it)."""
+    widths (one per :data:`WIDTH_REFERENCES`) and the predicted one (None: nothing
+    predicted on it)."""
 
     n_pred: int
     n_pred_ok: int
@@ -38,7 +50,7 @@ class ImageScore:
     n_true_found: int
     has_crack: bool
     detected: bool
-    widths: list[tuple[float, float | None]] = field(default_factory=list)
+    widths: list[tuple[tuple[float, float, float], float | None]] = field(default_factory=list)
 
 
 def _within(a: NDArray[np.bool_], tol_px: float) -> NDArray[np.bool_]:
@@ -72,14 +84,17 @@ def score_image(pred: CrackMap, mask: NDArray[np.bool_], tol_px: float = 2.0) ->
 
 def _crack_widths(
     pred: CrackMap, mask: NDArray[np.bool_], tc: NDArray[np.bool_], tol_px: float
-) -> list[tuple[float, float | None]]:
+) -> list[tuple[tuple[float, float, float], float | None]]:
     """Per crack of the mask (components with a centreline of ``MIN_CRACK_PX``): its median
-    width and the median width predicted on the centreline pixels nearest to it."""
+    widths (:data:`WIDTH_REFERENCES`) and the median width predicted on the centreline
+    pixels nearest to it (fewer than 5 of them: None)."""
     lab, n = ndi.label(mask, structure=np.ones((3, 3)))
     if n == 0:
         return []
     rr, cc = np.nonzero(tc)
-    w_true = mask_width_px(mask, np.stack([rr, cc], -1))
+    rc = np.stack([rr, cc], -1)
+    w_edt1 = mask_width_px(mask, rc)  # 2 x EDT - 1 (a mask pixel's EDT is at least 1)
+    w_across = mask_width_across_px(mask, rc)
     lab_true = lab[rr, cc]
     d, (ir, ic) = ndi.distance_transform_edt(lab == 0, return_indices=True)
     prc = pred.rc
@@ -88,13 +103,15 @@ def _crack_widths(
         lab_pred = np.where(near, lab[ir[prc[:, 0], prc[:, 1]], ic[prc[:, 0], prc[:, 1]]], 0)
     else:
         lab_pred = np.zeros(0, np.intp)
-    out: list[tuple[float, float | None]] = []
+    out: list[tuple[tuple[float, float, float], float | None]] = []
     for k in range(1, n + 1):
         sel = lab_true == k
         if sel.sum() < MIN_CRACK_PX:
             continue
         wp = pred.width_px[lab_pred == k]
-        out.append((float(np.median(w_true[sel])), float(np.median(wp)) if wp.size >= 5 else None))
+        e1 = float(np.median(w_edt1[sel]))
+        refs = (float(np.median(w_across[sel])), e1 + 1.0, e1)
+        out.append((refs, float(np.median(wp)) if wp.size >= 5 else None))
     return out
 
 
@@ -111,6 +128,9 @@ class SetScore:
     width_within_30pct: float  # share of the cracks whose predicted width is within 30 %
     width_median_rel_error: float  # median |predicted - mask| / mask over measured cracks
     cracks_measured: int
+    # The same share against the other references (WIDTH_REFERENCES): 2 x EDT, 2 x EDT - 1.
+    width_within_30pct_2edt: float = float("nan")
+    width_within_30pct_2edt_minus_1: float = float("nan")
 
     def to_json(self) -> dict[str, Any]:
         return {k: (round(v, 4) if isinstance(v, float) else v) for k, v in asdict(self).items()}
@@ -130,8 +150,14 @@ def summarise(scores: Sequence[ImageScore]) -> SetScore:
     cracked = [s for s in scores if s.has_crack]
     det = _ratio(sum(s.detected for s in cracked), len(cracked))
     widths = [w for s in scores for w in s.widths]
-    errs = [abs(wp - wt) / wt for wt, wp in widths if wp is not None]
-    within = _ratio(sum(e <= WIDTH_TOLERANCE for e in errs), len(widths))
+
+    def errors(j: int) -> list[float]:
+        return [abs(wp - refs[j]) / refs[j] for refs, wp in widths if wp is not None]
+
+    def within(j: int) -> float:
+        return _ratio(sum(e <= WIDTH_TOLERANCE for e in errors(j)), len(widths))
+
+    errs = errors(0)
     return SetScore(
         len(scores),
         p,
@@ -139,9 +165,11 @@ def summarise(scores: Sequence[ImageScore]) -> SetScore:
         f,
         det,
         len(widths),
-        within,
+        within(0),
         float(np.median(errs)) if errs else float("nan"),
         len(errs),
+        within(1),
+        within(2),
     )
 
 
