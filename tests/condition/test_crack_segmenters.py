@@ -88,15 +88,6 @@ def test_the_mask_width_across_the_crack_has_no_parity(width: int) -> None:
     assert np.median(mask_width_across_px(tilted, rt[mid])) == pytest.approx(width, abs=0.6)
 
 
-def test_the_width_calibration_reads_soft_bars_close_to_their_width() -> None:
-    # The calibration is fitted on generated walls (tools/fit_crack_width.py); on an ideal
-    # probability map it must stay within a few tenths of a pixel of the width it maps.
-    for width in (2.0, 3.0, 5.0, 8.0, 12.0):
-        prob = _soft_bar(width, 30.5)
-        cm = crack_map_from_prob(prob, 0.45, "test")
-        assert np.median(cm.width_px) == pytest.approx(width, rel=0.15, abs=0.35)
-
-
 def test_the_score_gives_the_share_under_every_width_reference() -> None:
     m = _bar(4)
     s = score_set([crack_map_from_mask(m, "test")], [m])

@@ -293,16 +293,6 @@ def generate_sample(
 ) -> tuple[NDArray[np.uint8], NDArray[np.bool_]]:
     """One generated wall: the grey sRGB image (size, size) uint8 and its crack mask (size,
     size) bool (empty when the sample has no crack, with probability 1 - ``p_crack``)."""
-    img, mask, _ = generate_measured_sample(rng, size, p_crack)
-    return img, mask
-
-
-def generate_measured_sample(
-    rng: np.random.Generator, size: int = 192, p_crack: float = 0.8
-) -> tuple[NDArray[np.uint8], NDArray[np.bool_], F32]:
-    """:func:`generate_sample` (the same draws for the same generator) and the drawn width
-    (px) of the crack nearest to every pixel (size, size) (0 with no crack): the truth a
-    width calibration is fitted on."""
     shape = (size, size)
     texture = TEXTURES[int(rng.choice(len(TEXTURES), p=TEXTURE_P))]
     img = _background(rng, shape, texture)
@@ -310,24 +300,8 @@ def generate_measured_sample(
     if rng.random() < 0.25:
         img = _false_lines(rng, img)
     mask = np.zeros(shape, bool)
-    width = np.zeros(shape, np.float32)
     if rng.random() < p_crack:
         pts, wid = _cracks(rng, shape)
         img, mask = _render_cracks(rng, img, pts, wid)
-        width = _nearest_width(shape, pts, wid)
     img = _light(rng, img)
-    return _camera(rng, img), mask, width
-
-
-def _nearest_width(shape: tuple[int, int], pts: F32, wid: F32) -> F32:
-    """The width (H, W) of the centreline point (pts (N, 2), wid (N,)) nearest each pixel."""
-    H, W = shape
-    pad = 24
-    seeds = np.ones((H + 2 * pad, W + 2 * pad), bool)
-    r = np.clip(np.rint(pts[:, 0]).astype(int) + pad, 0, H + 2 * pad - 1)
-    c = np.clip(np.rint(pts[:, 1]).astype(int) + pad, 0, W + 2 * pad - 1)
-    wmap = np.zeros(seeds.shape, np.float32)
-    np.maximum.at(wmap, (r, c), wid)
-    seeds[r, c] = False
-    _, (ir, ic) = ndi.distance_transform_edt(seeds, return_indices=True)
-    return np.asarray(wmap[ir, ic][pad:-pad, pad:-pad], dtype=np.float32)
+    return _camera(rng, img), mask

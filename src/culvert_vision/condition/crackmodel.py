@@ -204,20 +204,22 @@ def crack_map_from_mask(
 
 #: Step (px) of the probability profiles sampled across a crack.
 _PROFILE_STEP = 0.5
-#: The model's width is its integrated probability across the crack, calibrated linearly:
-#: ``WIDTH_GAIN * integral + WIDTH_INTERCEPT_PX`` (at least 1 px). The map of a hairline
-#: spreads over more pixels than the crack (its features are at half resolution) and a wide
-#: crack's edges add a little, so the raw integral reads about 0.3-1 px wide. Fitted (least
-#: squares, every centreline pixel inside a generated crack, integrals 1.5-16 px) on generated
-#: walls whose drawn width is known: ``tools/fit_crack_width.py`` reruns the fit and prints
-#: these. Never fitted on DeepCrack or CrackForest (measured only).
-WIDTH_GAIN = 0.86
-WIDTH_INTERCEPT_PX = 0.25
+#: The model's width is its integrated probability across the crack less this (px): the
+#: map of a hairline spreads over more pixels than the crack (its features are at half
+#: resolution), about as much at any width. Chosen on generated images (the simulator's
+#: close-ups of the condition benchmark: widths in mm) and a held-out part of DeepCrack's
+#: train split (the share of cracks within 30 % of the mask's median width), never on
+#: DeepCrack's test split or CrackForest. A least-squares line fitted on generated walls
+#: (drawn width from the integral: 0.86 x integral + 0.25) was tried and not kept: it read
+#: fewer generated cracks within 30 % and made sub-pixel hairlines (the integral's floor is
+#: about 1.5-2 px, whatever the crack) look resolved (20e's note).
+WIDTH_OFFSET_PX = 0.5
 
 
 def calibrated_width_px(integral_px: F64) -> F64:
-    """The crack width (N,) in px from the probability integrated across it (N,)."""
-    return np.maximum(WIDTH_GAIN * np.asarray(integral_px) + WIDTH_INTERCEPT_PX, 1.0)
+    """The crack width (N,) in px from the probability integrated across it (N,):
+    less ``WIDTH_OFFSET_PX``, at least 1 px."""
+    return np.maximum(np.asarray(integral_px, dtype=np.float64) - WIDTH_OFFSET_PX, 1.0)
 
 
 def profile_width_px(prob: F32, rc: NDArray[np.intp], normal: F64, mask_width: F64) -> F64:
