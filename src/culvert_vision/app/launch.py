@@ -40,7 +40,12 @@ from culvert_vision.errors import ConfigError, PreflightError
 from culvert_vision.geometry.rig import Rig, motion_check
 from culvert_vision.mission.controller import MissionConfig
 from culvert_vision.mission.hardware import Robot
-from culvert_vision.mission.runner import MissionRunner, RunnerOptions, open_for_resume
+from culvert_vision.mission.runner import (
+    MissionRunner,
+    RunnerOptions,
+    last_x,
+    open_for_resume,
+)
 from culvert_vision.runfolder import encode, read_mission
 
 
@@ -170,11 +175,18 @@ def build_context(
     *,
     run_dir: Path | None = None,
     length_m: float | None = None,
+    robot_at_m: float | None = None,
 ) -> BuildContext:
-    """What the device factories of one robot share (faults injected for a test included)."""
+    """What the device factories of one robot share (faults injected for a test included).
+    ``robot_at_m``: where the robot stands (odometry x) as the mission goes on, on a resume
+    where the journal last saw it: a simulated robot is built standing there, as a real one
+    stays where it stopped while the software restarts (walked back from its start instead, it
+    would stop with another stop error and take the next close-up from another pose)."""
     sim_options: dict[str, Any] = {}
     if opts.robot.sim_faults:
         sim_options["fault_on_call"] = dict(opts.robot.sim_faults)
+    if robot_at_m is not None:
+        sim_options["start_x_m"] = float(robot_at_m)
     return BuildContext(
         rig=rig,
         seed=opts.mission.seed,
@@ -194,9 +206,13 @@ def build_devices(
     *,
     run_dir: Path | None = None,
     length_m: float | None = None,
+    robot_at_m: float | None = None,
 ) -> tuple[Robot, BuildContext]:
-    """The robot of ``profile``: each device role from the device-backend registry."""
-    ctx = build_context(opts, profile, rig, scene, run_dir=run_dir, length_m=length_m)
+    """The robot of ``profile``: each device role from the device-backend registry
+    (``robot_at_m``: :func:`build_context`)."""
+    ctx = build_context(
+        opts, profile, rig, scene, run_dir=run_dir, length_m=length_m, robot_at_m=robot_at_m
+    )
     robot = build_robot(profile, ctx)
     robot.on_disconnect.append(ctx.close)  # shared resources (a ROS node, ...) go with it
     return robot, ctx
@@ -256,13 +272,15 @@ def build_mission(
     sim_time: bool | None = None,
     rig: Rig | None = None,
     profile: RobotProfile | None = None,
+    robot_at_m: float | None = None,
 ) -> Mission:
     """Every part of the mission of ``opts``, wired, writing into ``run_dir`` (nothing is
     connected or written yet). The robot is the profile's devices, from the device registry,
     unless ``make_robot(ctx)`` makes it (``ros2 sim-mission``: the robot over the graph; the
     context holds the rig, the scene, the profile, the run folder and the length). ``rig``
     replaces the rig of ``opts`` and ``profile`` its robot profile (a resumed mission flies
-    the rig and the robot it recorded)."""
+    the rig and the robot it recorded); ``robot_at_m`` is where a resumed mission finds the
+    robot (:func:`build_context`)."""
     opts = with_resolved_defaults(opts)
     rig = load_rig_for(opts) if rig is None else rig
     scene, truth = load_scene_for(opts)
@@ -271,10 +289,14 @@ def build_mission(
     profile = load_robot_profile(opts.robot.profile) if profile is None else profile
     length_m = mission_length_m(opts, scene)
     if make_robot is None:
-        robot, ctx = build_devices(opts, profile, rig, scene, run_dir=run_dir, length_m=length_m)
+        robot, ctx = build_devices(
+            opts, profile, rig, scene, run_dir=run_dir, length_m=length_m, robot_at_m=robot_at_m
+        )
         guard_base(robot, profile, length_m)
     else:
-        ctx = build_context(opts, profile, rig, scene, run_dir=run_dir, length_m=length_m)
+        ctx = build_context(
+            opts, profile, rig, scene, run_dir=run_dir, length_m=length_m, robot_at_m=robot_at_m
+        )
         robot = make_robot(ctx)
     proposer, assessor = build_vlm(opts, scene)
     config = mission_config(opts, length_m, rig)
@@ -477,6 +499,7 @@ def resume(
         on_progress=on_progress,
         rig=flown_rig(run_dir, opts),
         profile=profile,
+        robot_at_m=last_x(contents),
     )
     return resume_and_check(mission, contents)
 

@@ -355,9 +355,11 @@ class MissionRunner:
         self._t_offset = contents.last_t_sim - self.robot.clock.now()
         if before_motion is not None:
             before_motion()
-        # Put the robot back where the journal last saw it (a real robot is already there);
-        # that walk is not mission time.
-        x_last = _last_x(contents)
+        # Put the robot back where the journal last saw it: a real robot is already there (it
+        # stayed where it stopped), and so is a simulated one (the app builds it there); one
+        # that is not (a stand-in restarted at its origin) walks back, and that walk is not
+        # mission time.
+        x_last = last_x(contents)
         if abs(self.robot.base.pose_x() - x_last) > _POSE_TOL_M:
             self.robot.base.move_to(x_last)
         self._t_offset = contents.last_t_sim - self.robot.clock.now()
@@ -1000,8 +1002,9 @@ def _call_assessor(
         )
 
 
-def _last_x(contents: JournalContents) -> float:
-    """Where the journal last saw the robot (journal order: clocks restart with a process)."""
+def last_x(contents: JournalContents) -> float:
+    """Where the journal last saw the robot, as its odometry read then (journal order: clocks
+    restart with a process): where a resumed mission finds it."""
     for e in reversed(contents.entries):
         rec = event_field(e, "frame" if e.get("type") == Entry.OBSERVATION else "capture")
         if e.get("type") in (Entry.OBSERVATION, Entry.CAPTURE) and isinstance(rec, dict):
@@ -1066,6 +1069,7 @@ __all__ = [
     "RunnerOptions",
     "config_from_mission",
     "default_plan_fn",
+    "last_x",
     "open_for_resume",
     "options_from_mission",
 ]

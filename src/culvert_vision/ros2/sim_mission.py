@@ -91,7 +91,8 @@ def params_of(opts: Any, planner: str | None = None) -> InspectionParams:
 @dataclass
 class _Start:
     """What a (resumed) sim-mission flies: its launch options, run folder, robot profile,
-    planner, and on a resume the journal's contents and the recorded rig."""
+    planner, and on a resume the journal's contents, the recorded rig and where the journal
+    last saw the robot (the simulated robot behind the bridge is built standing there)."""
 
     opts: Any
     run_dir: Path
@@ -99,6 +100,7 @@ class _Start:
     planner: str | None
     contents: Any = None
     rig: Any = None
+    robot_at_m: float | None = None
 
 
 def _mission_start(
@@ -114,7 +116,7 @@ def _mission_start(
     """A new mission's options and (new) run folder, or a resumed one's, as it recorded them
     (faults injected for a test belong to the first attempt)."""
     from culvert_vision.app import launch
-    from culvert_vision.mission.runner import open_for_resume
+    from culvert_vision.mission.runner import last_x, open_for_resume
     from culvert_vision.runfolder import read_mission
 
     if resume is None:
@@ -132,7 +134,8 @@ def _mission_start(
     planner = (read_mission(run_dir).get("ros2") or {}).get("planner") or None
     profile = _robot_profile(opts, run_dir, resumed=True)
     contents = open_for_resume(run_dir)
-    return _Start(opts, run_dir, profile, planner, contents, launch.flown_rig(run_dir, opts))
+    rig = launch.flown_rig(run_dir, opts)
+    return _Start(opts, run_dir, profile, planner, contents, rig, last_x(contents))
 
 
 def _check_external(opts: Any, drivers: Any, external_bridge: bool) -> None:
@@ -279,6 +282,7 @@ def run_sim_mission(
             sim_time=sim_time and drivers is None,
             rig=start.rig,
             profile=start.profile,
+            robot_at_m=start.robot_at_m,
         )
         link.runner = mission.runner
         recorder: McapRecorder | None = None
