@@ -17,6 +17,7 @@ import pytest
 pytest.importorskip("culvert_vision.sim.robot")
 
 from culvert_vision.app import launch
+from culvert_vision.mission.runner import MissionRunner
 from culvert_vision.runfolder import read_journal, sha256_file
 
 SCALE = 0.25
@@ -31,9 +32,19 @@ def finish(runner) -> dict:  # type: ignore[no-untyped-def,type-arg]
     return json.loads((runner.run_dir / "findings.json").read_text())
 
 
-def test_smoke_with_the_oracle_visits_every_reachable_roi_in_ascending_x(tmp_path: Path) -> None:
-    runner = launch.start(oracle_opts(), tmp_path)
-    doc = finish(runner)
+@pytest.fixture(scope="module")
+def oracle_run(tmp_path_factory: pytest.TempPathFactory) -> MissionRunner:
+    """The smoke mission with the sim-oracle, flown to the end (shared: do not write into it)."""
+    runner = launch.start(oracle_opts(), tmp_path_factory.mktemp("oracle"))
+    finish(runner)
+    return runner
+
+
+def test_smoke_with_the_oracle_visits_every_reachable_roi_in_ascending_x(
+    oracle_run: MissionRunner,
+) -> None:
+    runner = oracle_run
+    doc = json.loads((runner.run_dir / "findings.json").read_text())
     assert doc["summary"]["status"] == "completed" and doc["scene"] == "smoke"
     assert (runner.run_dir / "truth.json").exists() and (runner.run_dir / "mission.json").exists()
     reachable = [f for f in doc["findings"] if f["viewpoint"] and f["viewpoint"]["feasible"]]
@@ -56,6 +67,26 @@ def test_smoke_with_the_oracle_visits_every_reachable_roi_in_ascending_x(tmp_pat
         d["id"] for d in json.loads((runner.run_dir / "truth.json").read_text())["defects"]
     }
     assert len(truth_ids) == 4
+
+
+def test_a_crash_between_two_closeups_from_one_pose_resumes_to_the_same_findings(
+    oracle_run: MissionRunner, tmp_path: Path
+) -> None:
+    """Tiles a few mm apart are taken from one stop (the second without moving). A crash
+    between them: the resumed simulated robot stands where the journal last saw it, so the
+    second tile is taken from the pose the uninterrupted mission took it from (walked back
+    from its start instead, the base stopped with a fresh stop error, mm off)."""
+    from resume_cases import captures, crash_between_closeups_from_one_pose
+
+    want = json.loads((oracle_run.run_dir / "findings.json").read_text())["findings"]
+    run_dir = tmp_path / "crash"
+    stop_id, x_m = crash_between_closeups_from_one_pose(oracle_run.run_dir, run_dir)
+    doc = finish(launch.resume(run_dir))
+    assert doc["summary"]["status"] == "completed"
+    caps = captures(run_dir)
+    assert caps[stop_id]["x_m"] == x_m, "the next close-up is taken from the same pose"
+    assert sorted(caps) == sorted(captures(oracle_run.run_dir)), "no close-up lost or repeated"
+    assert doc["findings"] == want
 
 
 def test_a_vlm_that_fails_every_call_completes_on_the_offline_proposer(

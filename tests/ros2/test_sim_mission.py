@@ -131,6 +131,26 @@ def test_cancel_mid_mission_leaves_a_resumable_journal(
     assert doc["findings"] == _findings(reference)["findings"]
 
 
+def test_a_resume_over_ros2_between_two_closeups_from_one_pose_takes_the_second_from_it(
+    interfaces: None, domain_id: int, reference: Path, tmp_path: Path
+) -> None:
+    """Where a cancel lands depends on timing; a crash between two tiles taken from one pose
+    (the in-process mission's folder cut there: the two missions are bit-identical) resumed
+    over the graph: the simulated robot behind the bridge stands where the journal last saw
+    it, so the second tile is taken from the same pose and the findings are the same."""
+    from culvert_vision.ros2.sim_mission import run_sim_mission
+    from resume_cases import captures, crash_between_closeups_from_one_pose
+
+    run_dir = tmp_path / "crash"
+    stop_id, x_m = crash_between_closeups_from_one_pose(reference, run_dir)
+    resumed = run_sim_mission(None, tmp_path, domain_id=domain_id, resume=run_dir)
+    assert resumed.status == "completed"
+    caps = captures(run_dir)
+    assert caps[stop_id]["x_m"] == pytest.approx(x_m, abs=1e-9)
+    assert sorted(caps) == sorted(captures(reference))
+    assert _findings(run_dir)["findings"] == _findings(reference)["findings"]
+
+
 def test_robot_mode_drives_a_robot_that_is_already_on_the_graph(
     interfaces: None, domain_id: int, tmp_path: Path
 ) -> None:
