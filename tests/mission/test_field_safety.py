@@ -70,7 +70,9 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> list[tuple[Any, ...]]
 def test_low_battery_walks_back_to_the_portal_and_resumes_to_the_same_findings(
     tmp_path: Path, reference: list[tuple[Any, ...]]
 ) -> None:
-    base = {"battery_start_percent": 50.0, "battery_drain_percent_per_min": 8.0}
+    # 6 %/min: a charge (10 % above the return threshold) outlasts the rest of the smoke mission
+    # on resume; its far single views are tiled when they resolve under half their patch.
+    base = {"battery_start_percent": 50.0, "battery_drain_percent_per_min": 6.0}
     robot = profile(
         tmp_path / "robot.yaml",
         base,

@@ -107,10 +107,7 @@ tiling:
   target_share: 0.98
   max_distance_m: 4.0
   min_share_over_single: 0.9
-  # The resolution rule is off by default (null) for now: with 1.5 the smoke mission tiles two
-  # far views, and a ROS 2 mission cancelled between two tiles taken from one x resumes with the
-  # second tile 0.2 mm off (tests/ros2/test_sim_mission.py's resume test). Set 1.5 to use it.
-  fine_mm_per_px: null
+  fine_mm_per_px: 1.5
   min_fine_share: 0.5
   # true: tile every ROI one far view frames whole (finer, but ~2x the close-ups and field time)
   tile_far_single_views: false

@@ -91,10 +91,10 @@ class Tiling(_Strict):
     #: close-ups instead of 19 and twice the field time). Off: the resolution rule below decides.
     tile_far_single_views: bool = False
     #: Resolution (mm of wall per pixel) a single view must reach on an ROI's patch ...
-    fine_mm_per_px: float | None = Field(default=None, gt=0)
+    fine_mm_per_px: float | None = Field(default=1.5, gt=0)
     #: ... on at least this share of it; else the ROI (larger than one tile) is tiled.
-    #: ``fine_mm_per_px: null`` (the default) turns the rule off (single views kept whatever they
-    #: resolve); 1.5 is the measured setting (planner.yaml).
+    #: ``fine_mm_per_px: null`` turns the rule off (single views kept whatever they resolve);
+    #: 1.5, the default, is the measured setting (planner.yaml).
     min_fine_share: float = Field(default=0.5, gt=0, le=1)
 
 
