@@ -5,11 +5,11 @@ mosaics of the tiles, and the measured crack length and wet-band area against th
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/tiling.py [--run RUN_DIR] [--tile-far]
         [--no-fine-rule]
 
-The mission flies with the planner's resolution rule on (``tiling.fine_mm_per_px`` 1.5, off in
-the shipped planner.yaml; ``tiling.min_fine_share``): it tiles the two defects, whose single
-far views see under half of their patch at 1.5 mm/px. ``--no-fine-rule``: the rule off (each
-defect one far close-up, the shipped planner); ``--tile-far``:
-``tiling.tile_far_single_views`` on (every ROI whose single view is beyond the standoff tiled).
+The mission flies with the shipped planner: its resolution rule (``tiling.fine_mm_per_px`` 1.5,
+``tiling.min_fine_share`` 0.5) tiles the two defects, whose single far views see under half of
+their patch at 1.5 mm/px. ``--no-fine-rule``: the rule off (each defect one far close-up, the
+planner before the rule); ``--tile-far``: ``tiling.tile_far_single_views`` on (every ROI whose
+single view is beyond the standoff tiled).
 
 The crack's true length is the simulator's (its centreline, ``crack_length_m``); the band's
 true area is the union, on a 5 mm grid of the unrolled wall, of the band's pixels in the
@@ -37,8 +37,6 @@ from culvert_vision.runfolder import read_run
 from culvert_vision.runfolder.images import read_truth
 
 SCENE = "large-defects"
-#: the resolution rule's setting this benchmark flies with (off in the shipped planner.yaml)
-FINE_MM_PER_PX = 1.5
 
 
 def fly(out: Path, tile_far: bool = False, fine_rule: bool = True) -> Path:
@@ -52,7 +50,8 @@ def fly(out: Path, tile_far: bool = False, fine_rule: bool = True) -> Path:
 
     cfg = load_planner_config()
     tiling: dict[str, Any] = {"tile_far_single_views": tile_far}
-    tiling["fine_mm_per_px"] = FINE_MM_PER_PX if fine_rule else None
+    if not fine_rule:
+        tiling["fine_mm_per_px"] = None
     cfg = cfg.model_copy(update={"tiling": cfg.tiling.model_copy(update=tiling)})
     opts = launch.LaunchOptions.of(sim=SCENE, vlm="sim-oracle")
     with launch.reserved_run_dir(out, opts) as d:

@@ -399,6 +399,9 @@ def test_a_resumed_mission_checks_its_key_before_the_robot_walks_back(
             return real_move(self, x_m)
 
         monkeypatch.setattr(SimBase, "move_to", move_to)
+        # A resumed simulated robot stands where the journal last saw it; this one is found at
+        # the portal (as a stand-in restarted at its origin), so the runner would walk it back.
+        monkeypatch.setattr(launch, "last_x", lambda _contents: 0.0)
         with pytest.raises(PreflightError, match="OPENAI_COMPATIBLE_API_KEY"):
             launch.resume(first.run_dir)
     assert moves == []  # it never walked back

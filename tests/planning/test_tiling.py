@@ -154,8 +154,7 @@ def test_a_long_roi_framed_from_afar_is_tiled_a_compact_one_is_not(
     """The resolution rule: a single view that sees under ``min_fine_share`` of the ROI's
     patch at ``fine_mm_per_px`` or finer is replaced by tiles; one that sees more is kept,
     however far it stands."""
-    # the rule at its measured setting (the shipped planner.yaml has it off for now)
-    cfg = cfg.model_copy(update={"tiling": cfg.tiling.model_copy(update={"fine_mm_per_px": 1.5})})
+    assert cfg.tiling.fine_mm_per_px == 1.5  # the rule at its measured setting, the default
     single = cfg.model_copy(update={"tiling": cfg.tiling.model_copy(update={"enabled": False})})
     tc = cfg.tiling
     for name, (robot_x, (r, cy, cz), pts) in {
