@@ -92,8 +92,9 @@ stage2:
 # far end at grazing range, past max_range_m) falls under half and is tiled, a compact one
 # framed from 1-1.4 m is not. Measured: large-defects' 3 m crack and 1.15 m band see 44 % of
 # their patch from their single views (tiled: crack 3.03 m of 3.01, band 0.58 m2 of 0.49);
-# make demo's single views of ROIs larger than a tile 57-99 % (kept: 38 close-ups, as
-# before the rule). The margin is thin (0.44 against 0.57). fine_mm_per_px: null: rule off.
+# make demo's single views of ROIs larger than a tile 57-99 % (kept: its findings and 34
+# close-ups identical with and without the rule). The margin is thin (0.44 against 0.57).
+# fine_mm_per_px: null: rule off.
 # With tile_far_single_views, every ROI larger than a tile whose single view is farther than
 # the standoff's merge tolerance is tiled (85 close-ups instead of 19 on make demo), unless
 # the tiles cover less than min_share_over_single of it. Not tiled: ROIs whose near end is
