@@ -92,8 +92,9 @@ stage2:
 # far end at grazing range, past max_range_m) falls under half and is tiled, a compact one
 # framed from 1-1.4 m is not. Measured: large-defects' 3 m crack and 1.15 m band see 44 % of
 # their patch from their single views (tiled: crack 3.03 m of 3.01, band 0.58 m2 of 0.49);
-# make demo's single views of ROIs larger than a tile 57-99 % (kept: 38 close-ups, as
-# before the rule). The margin is thin (0.44 against 0.57). fine_mm_per_px: null: rule off.
+# make demo's single views of ROIs larger than a tile 57-99 % (kept: its findings and 34
+# close-ups identical with and without the rule). The margin is thin (0.44 against 0.57).
+# fine_mm_per_px: null: rule off.
 # With tile_far_single_views, every ROI larger than a tile whose single view is farther than
 # the standoff's merge tolerance is tiled (85 close-ups instead of 19 on make demo), unless
 # the tiles cover less than min_share_over_single of it. Not tiled: ROIs whose near end is
@@ -107,10 +108,7 @@ tiling:
   target_share: 0.98
   max_distance_m: 4.0
   min_share_over_single: 0.9
-  # The resolution rule is off by default (null) for now: with 1.5 the smoke mission tiles two
-  # far views, and a ROS 2 mission cancelled between two tiles taken from one x resumes with the
-  # second tile 0.2 mm off (tests/ros2/test_sim_mission.py's resume test). Set 1.5 to use it.
-  fine_mm_per_px: null
+  fine_mm_per_px: 1.5
   min_fine_share: 0.5
   # true: tile every ROI one far view frames whole (finer, but ~2x the close-ups and field time)
   tile_far_single_views: false
