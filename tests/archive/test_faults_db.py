@@ -89,12 +89,33 @@ def _terminate_backends(db_url: str) -> None:
 
 
 @pytest.mark.postgres
-# One clean-clone run in three saw the restart case answer 500, not 503: the request after the
-# restart failed on 'relation "blobs" does not exist' (a ProgrammingError, so no 503). Not yet
-# understood; rerun once (the summary lists a rerun, never hides it) until it is.
-@pytest.mark.parametrize(
-    "fault", [pytest.param("restart", marks=pytest.mark.flaky(reruns=1)), "terminate"]
-)
+def test_the_throwaway_cluster_keeps_every_acknowledged_commit_across_a_crash_restart(
+    request: pytest.FixtureRequest,
+) -> None:
+    """The restart test's premise: what committed before ``restart()`` (as a crash) is there
+    after it. With ``synchronous_commit=off`` the tables just created were lost every time
+    (and the restart test answered 500 on 'relation "blobs" does not exist')."""
+    from culvert_vision.archive.testing import temporary_database
+
+    cluster: TemporaryPostgres | None = request.getfixturevalue("postgres_cluster")
+    if cluster is None:
+        pytest.skip("restarting needs the suite's own PostgreSQL (not $..._POSTGRES_URL)")
+    with temporary_database(request.getfixturevalue("postgres_server")) as db_url:
+        eng = create_engine(db_url)
+        try:
+            with eng.begin() as c:
+                c.execute(text("CREATE TABLE acknowledged (x int)"))
+                c.execute(text("INSERT INTO acknowledged VALUES (7)"))
+            cluster.restart()
+            eng.dispose()  # its connections died with the server
+            with eng.connect() as c:
+                assert c.execute(text("SELECT x FROM acknowledged")).scalar() == 7
+        finally:
+            eng.dispose()
+
+
+@pytest.mark.postgres
+@pytest.mark.parametrize("fault", ["restart", "terminate"])
 def test_postgres_restarted_or_cut_mid_import_is_a_503_and_the_push_completes(
     fault: str,
     request: pytest.FixtureRequest,

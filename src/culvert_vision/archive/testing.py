@@ -2,8 +2,9 @@
 
 :class:`TemporaryPostgres` runs a private cluster of the installed PostgreSQL (Debian's
 ``/usr/lib/postgresql/*/bin``, else ``pg_config --bindir``): initdb into a temporary folder,
-started on a free 127.0.0.1 port with durability off (fsync, synchronous commit), as the
-``postgres`` user when run as root (the server refuses root), stopped and deleted on exit::
+started on a free 127.0.0.1 port with fsync off (a killed server loses no acknowledged commit,
+a crashed machine may), as the ``postgres`` user when run as root (the server refuses root),
+stopped and deleted on exit::
 
     with TemporaryPostgres() as server:       # postgresql+psycopg://postgres@127.0.0.1:PORT/postgres
         with temporary_database(server) as url:
@@ -12,7 +13,7 @@ started on a free 127.0.0.1 port with durability off (fsync, synchronous commit)
 ``TemporaryPostgres(root=DIR)`` keeps the cluster in ``DIR`` instead: created on the first
 start, started again from there later, stopped but not deleted (a benchmark that resumes).
 
-For tests and benchmarks only: trust authentication, no durability.
+For tests and benchmarks only: trust authentication, no durability across a machine crash.
 
 :func:`archive_server` runs ``culvert-vision archive serve`` in a process of its own on
 127.0.0.1 (``--workers N`` and other options passed on) and yields it once it answers.
@@ -121,7 +122,13 @@ class TemporaryPostgres:
                 )
             opts = (
                 f"-p {self.port} -c listen_addresses=127.0.0.1 -k {self.root} "
-                "-c fsync=off -c synchronous_commit=off -c full_page_writes=off"
+                # fsync off: what a killed server wrote stays in the OS's page cache, so only a
+                # machine crash could lose it. Synchronous commit stays on: with it off, a
+                # commit is acknowledged before its WAL leaves shared memory, and a crash-like
+                # restart (restart(), -m immediate) silently loses the last acknowledged
+                # transactions (a test's freshly created tables: 'relation "blobs" does not
+                # exist'). With fsync off, waiting for that write costs next to nothing.
+                "-c fsync=off -c full_page_writes=off"
             )
             self._run(
                 str(self.bindir / "pg_ctl"),
