@@ -131,3 +131,22 @@ def test_serve_refuses_a_missing_archive(tmp_path: Path) -> None:
         build_app(), ["archive", "serve", "--db", f"sqlite:///{tmp_path / 'none.db'}"]
     )
     assert res.exit_code == 2 and "archive init" in res.output
+
+
+def test_serve_with_workers_gives_a_busy_worker_a_minute_before_replacing_it(
+    db: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """uvicorn's supervisor kills a worker that misses its 5 s ping; on a saturated machine a
+    busy worker missed it (the load benchmark: three killed in 60 s, their requests cut)."""
+    import uvicorn
+
+    from culvert_vision.archive.db import DB_ENV
+    from culvert_vision.archive.web.app import CONFIG_ENV, WORKER_HEALTHCHECK_S, serve
+
+    got: dict[str, object] = {}
+    monkeypatch.setattr(uvicorn, "run", lambda app, **kw: got.update(kw, app=app))
+    monkeypatch.setenv(DB_ENV, "unset")  # serve sets both for its workers; restored after
+    monkeypatch.setenv(CONFIG_ENV, "{}")
+    serve(open_archive(db), "127.0.0.1", 1, workers=2)
+    assert got["workers"] == 2 and got["factory"] is True
+    assert got["timeout_worker_healthcheck"] == WORKER_HEALTHCHECK_S >= 30

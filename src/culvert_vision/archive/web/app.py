@@ -191,6 +191,11 @@ def app_from_env() -> FastAPI:
     return create_app(open_archive(os.environ[DB_ENV]), config)
 
 
+#: How long ``serve(workers=N)``'s supervisor waits for a busy worker's answer before it
+#: replaces the worker (uvicorn's default is 5 s).
+WORKER_HEALTHCHECK_S = 60
+
+
 def serve(
     archive: Archive,
     host: str,
@@ -222,6 +227,15 @@ def serve(
     os.environ[DB_ENV] = archive.engine.url.render_as_string(hide_password=False)
     os.environ[CONFIG_ENV] = json.dumps(dataclasses.asdict(config or WebConfig()))
     archive.dispose()  # the workers open their own
+    import inspect
+
+    if "timeout_worker_healthcheck" in inspect.signature(uvicorn.Config).parameters:
+        # uvicorn's supervisor kills a worker that does not answer its ping within 5 s (the
+        # default), and a worker busy on a saturated machine (an import's image encoding
+        # holding the GIL, a CPU shared with other work) misses it: the load benchmark saw
+        # three workers killed in 60 s, every request in flight on them cut. A minute still
+        # replaces a worker that is truly hung.
+        common["timeout_worker_healthcheck"] = WORKER_HEALTHCHECK_S
     uvicorn.run(
         "culvert_vision.archive.web.app:app_from_env", factory=True, workers=workers, **common
     )
