@@ -785,25 +785,16 @@ class MetricsCache:
     change reuses. Bounded; one per app."""
 
     def __init__(self, size: int = 64) -> None:
-        import threading
+        from culvert_vision.archive.cache import StateCache
 
-        self.size = size
-        self._data: dict[Any, tuple[tuple[Any, ...], dict[str, Any]]] = {}
-        self._lock = threading.Lock()
+        self._cache: StateCache[dict[str, Any]] = StateCache(size)
 
     def get(self, s: Session, scope: Any, inspection_ids: Sequence[int] | None) -> dict[str, Any]:
         """The metrics summary of ``scope``: a shallow copy (replace its keys, do not change
         its values in place)."""
-        state = review_state(s)
-        with self._lock:
-            hit = self._data.get(scope)
-        if hit is not None and hit[0] == state:
-            return dict(hit[1])
-        out = metrics_summary(s, inspection_ids=inspection_ids)
-        with self._lock:
-            if len(self._data) >= self.size:
-                self._data.pop(next(iter(self._data)))
-            self._data[scope] = (state, out)
+        out = self._cache.get(
+            scope, review_state(s), lambda: metrics_summary(s, inspection_ids=inspection_ids)
+        )
         return dict(out)
 
 

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any
 from fastapi import Request
 from sqlalchemy.orm import Session
 
+from culvert_vision.archive.cache import StateCache
 from culvert_vision.archive.models import ApiToken, AuthSession, User
 from culvert_vision.archive.services import accounts
 from culvert_vision.archive.services.reviews import MetricsCache
@@ -125,6 +126,8 @@ class WebContext:
     secret: bytes
     throttle: accounts.SignInThrottle
     metrics: MetricsCache = field(default_factory=MetricsCache)
+    #: page parts the same for every user, by the state they were made from (the culvert page)
+    parts: StateCache[Any] = field(default_factory=StateCache)
 
     @contextmanager
     def reading(self) -> Iterator[Session]:

@@ -10,8 +10,9 @@ from datetime import datetime
 from typing import Any
 
 from sqlalchemy import func, or_, select
-from sqlalchemy.orm import Session, selectinload
+from sqlalchemy.orm import Session, defer, selectinload
 
+from culvert_vision.archive.cache import StateCache
 from culvert_vision.archive.errors import NotFound
 from culvert_vision.archive.models import (
     Culvert,
@@ -20,6 +21,7 @@ from culvert_vision.archive.models import (
     Inspection,
     SceneReview,
     Track,
+    TrackEntry,
     User,
 )
 from culvert_vision.archive.models import Finding as FindingRow
@@ -212,14 +214,20 @@ def get_culvert(s: Session, culvert_id: str) -> Culvert:
 def culvert_page(s: Session, culvert_id: str) -> dict[str, Any]:
     """A culvert, its inspections (oldest first) and its defect tracks with every entry."""
     c = get_culvert(s, culvert_id)
+    # The page shows none of the runs' JSON documents (mission, summary, notes, offset, the
+    # entries' data): leave them unread.
     insps = s.scalars(
-        select(Inspection).where(Inspection.culvert_id == c.id).order_by(Inspection.seq)
+        select(Inspection)
+        .where(Inspection.culvert_id == c.id)
+        .order_by(Inspection.seq)
+        .options(*(defer(getattr(Inspection, k)) for k in ("mission", "summary", "notes")))
+        .options(defer(Inspection.offset))
     ).all()
     labels = label_counts(s, [i.id for i in insps])
     tracks = s.scalars(
         select(Track)
         .where(Track.culvert_id == c.id)
-        .options(selectinload(Track.entries))
+        .options(selectinload(Track.entries).defer(TrackEntry.data))
         .order_by(Track.track_key)
     ).all()
     return {
@@ -229,11 +237,48 @@ def culvert_page(s: Session, culvert_id: str) -> dict[str, Any]:
     }
 
 
+def culvert_state(s: Session, c: Culvert) -> tuple[Any, ...]:
+    """What :func:`culvert_page` is made of, as a fingerprint: the culvert's record and
+    sections, its inspections (id, position) and its tracks (how many, the newest id).
+    Inspections never change once imported, and tracks change only in an import into the
+    culvert, which adds an inspection (a rewind also makes the later tracks again, under new
+    ids): the same fingerprint is the same page. Three small indexed queries."""
+    import json
+
+    insps = s.execute(
+        select(Inspection.id, Inspection.seq)
+        .where(Inspection.culvert_id == c.id)
+        .order_by(Inspection.seq)
+    ).all()
+    n_tracks, last_track = s.execute(
+        select(func.count(Track.id), func.max(Track.id)).where(Track.culvert_id == c.id)
+    ).one()
+    record = json.dumps(culvert_summary(c), sort_keys=True, default=str)
+    return record, tuple(map(tuple, insps)), n_tracks, last_track
+
+
+def track_cells(page: dict[str, Any]) -> list[list[dict[str, Any] | None]]:
+    """Per track (in :func:`culvert_page`'s order): its entry in each inspection (oldest
+    first), None where it has none. A track has at most one entry per inspection."""
+    col = {insp["id"]: k for k, insp in enumerate(page["inspections"])}
+    out: list[list[dict[str, Any] | None]] = []
+    for t in page["tracks"]:
+        row: list[dict[str, Any] | None] = [None] * len(col)
+        for e in t["entries"]:
+            k = col.get(e["inspection_id"])
+            if k is not None and row[k] is None:
+                row[k] = e
+        out.append(row)
+    return out
+
+
 def _anchor(key: str) -> str:
     return "trk-" + "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in key)
 
 
-def wall_maps(page: dict[str, Any]) -> list[dict[str, Any]]:
+def wall_maps(
+    page: dict[str, Any], cells: list[list[dict[str, Any] | None]] | None = None
+) -> list[dict[str, Any]]:
     """One unrolled wall map per inspection, newest first: every track that has an entry in
     it, at the patch seen then (else its latest one), coloured by its status then. The maps
     are the report's (``report.wallmap``) in the history page's status colours."""
@@ -242,12 +287,14 @@ def wall_maps(page: dict[str, Any]) -> list[dict[str, Any]]:
     length = max(
         [float(page["culvert"]["length_m"] or 10.0)] + [t["x_max_m"] + 1.0 for t in page["tracks"]]
     )
+    cells = track_cells(page) if cells is None else cells
     out = []
-    for insp in reversed(page["inspections"]):
+    for k in reversed(range(len(page["inspections"]))):
+        insp = page["inspections"][k]
         items, rules = [], []
         sel = f"#map-{insp['id']} svg.wallmap"
-        for t in page["tracks"]:
-            e = next((e for e in t["entries"] if e["inspection_id"] == insp["id"]), None)
+        for t, row in zip(page["tracks"], cells, strict=True):
+            e = row[k]
             if e is None:
                 continue
             x0, x1, a0, a1 = e["patch"] or (
@@ -366,32 +413,32 @@ def inspection_page(s: Session, inspection_id: int) -> dict[str, Any]:
     }
 
 
-def review_page(s: Session, inspection_id: int, reviewer_id: int) -> dict[str, Any]:
-    """An inspection's scenes with their frame, findings and the reviewer's own answers."""
+def review_state(s: Session, inspection_id: int) -> str:
+    """The fingerprint of an inspection's review form without anyone's answers (the
+    inspection never changes once imported: its run's manifest); a 404 for an unknown one."""
+    got = s.scalar(select(Inspection.manifest_sha256).where(Inspection.id == inspection_id))
+    if got is None:
+        raise NotFound(f"no inspection {inspection_id}")
+    return got
+
+
+def review_scenes(s: Session, inspection_id: int) -> dict[str, Any]:
+    """An inspection's review form without anyone's answers: its scenes with their frame (the
+    findings' numbered boxes over it) and findings. The same for every reviewer."""
     insp = get_inspection(s, inspection_id)
     frames = {
         fr.waypoint: fr
         for fr in s.scalars(select(Frame).where(Frame.inspection_id == insp.id)).all()
         if fr.waypoint is not None and fr.sha256
     }
-    mine = {
-        r.finding_id: r
-        for r in s.scalars(
-            select(FindingReview)
-            .join(FindingRow, FindingReview.finding_id == FindingRow.id)
-            .where(FindingRow.inspection_id == insp.id, FindingReview.reviewer_id == reviewer_id)
-        ).all()
-    }
-    scene_mine = {
-        r.scene: r
-        for r in s.scalars(
-            select(SceneReview).where(
-                SceneReview.inspection_id == insp.id, SceneReview.reviewer_id == reviewer_id
-            )
-        ).all()
-    }
+    findings = s.scalars(
+        select(FindingRow)
+        .where(FindingRow.inspection_id == insp.id)
+        .order_by(FindingRow.x_m)
+        .options(selectinload(FindingRow.closeups))  # one query, not one per finding
+    ).all()
     scenes: dict[str, dict[str, Any]] = {}
-    for f in sorted(insp.findings, key=lambda f: (f.scene, f.x_m or 0.0, f.finding_key)):
+    for f in sorted(findings, key=lambda f: (f.scene, f.x_m or 0.0, f.finding_key)):
         sc = scenes.setdefault(
             f.scene,
             {
@@ -399,36 +446,84 @@ def review_page(s: Session, inspection_id: int, reviewer_id: int) -> dict[str, A
                 "frame_row": frames.get(f.waypoint) if f.waypoint is not None else None,
                 "frame": None,
                 "findings": [],
-                "missed": None,
-                "comment": "",
             },
         )
-        r = mine.get(f.id)
-        sc["findings"].append(
-            {
-                **finding_json(f),
-                "review": None
-                if r is None
-                else {
-                    "id": r.id,
-                    "verdict": r.verdict,
-                    "description_score": r.description_score,
-                    "comment": r.comment,
-                    "updated_at": r.updated_at.isoformat(),
-                },
-            }
-        )
-    for name, sc in scenes.items():
+        sc["findings"].append(finding_json(f))
+    for sc in scenes.values():
         sc["frame"] = _scene_overlay(s, sc.pop("frame_row"), sc["findings"])
-        r2 = scene_mine.get(name)
-        if r2 is not None:
-            sc["missed"], sc["comment"] = r2.missed, r2.comment
-    done = sum(1 for sc in scenes.values() for f in sc["findings"] if f["review"])
     return {
         "inspection": inspection_summary(insp, {}),
         "scenes": list(scenes.values()),
+        "findings": len(findings),
+    }
+
+
+def kept_review_scenes(s: Session, inspection_id: int, cache: StateCache[Any]) -> dict[str, Any]:
+    """:func:`review_scenes`, made once per inspection and kept in ``cache`` (a 404 for an
+    unknown inspection). Read-only: :func:`review_page` copies what it adds answers to."""
+    got: dict[str, Any] = cache.get(
+        ("review", inspection_id),
+        review_state(s, inspection_id),
+        lambda: review_scenes(s, inspection_id),
+    )
+    return got
+
+
+def review_page(
+    s: Session, inspection_id: int, reviewer_id: int, scenes: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """An inspection's scenes with their frame, findings and the reviewer's own answers.
+    ``scenes``: :func:`review_scenes` of the inspection when the caller keeps it (it is left
+    as it is: the answers go into copies)."""
+    static = review_scenes(s, inspection_id) if scenes is None else scenes
+    iid = static["inspection"]["id"]
+    mine = {
+        r.finding_id: r
+        for r in s.scalars(
+            select(FindingReview)
+            .join(FindingRow, FindingReview.finding_id == FindingRow.id)
+            .where(FindingRow.inspection_id == iid, FindingReview.reviewer_id == reviewer_id)
+        ).all()
+    }
+    scene_mine = {
+        r.scene: r
+        for r in s.scalars(
+            select(SceneReview).where(
+                SceneReview.inspection_id == iid, SceneReview.reviewer_id == reviewer_id
+            )
+        ).all()
+    }
+    out = []
+    for sc in static["scenes"]:
+        r2 = scene_mine.get(sc["scene"])
+        out.append(
+            {
+                **sc,
+                "findings": [
+                    {**f, "review": _review_json(mine.get(f["id"]))} for f in sc["findings"]
+                ],
+                "missed": None if r2 is None else r2.missed,
+                "comment": "" if r2 is None else r2.comment,
+            }
+        )
+    done = sum(1 for sc in out for f in sc["findings"] if f["review"])
+    return {
+        "inspection": static["inspection"],
+        "scenes": out,
         "reviewed": done,
-        "findings": len(insp.findings),
+        "findings": static["findings"],
+    }
+
+
+def _review_json(r: FindingReview | None) -> dict[str, Any] | None:
+    if r is None:
+        return None
+    return {
+        "id": r.id,
+        "verdict": r.verdict,
+        "description_score": r.description_score,
+        "comment": r.comment,
+        "updated_at": r.updated_at.isoformat(),
     }
 
 

@@ -66,7 +66,8 @@ def api_review_page(
 ) -> Any:
     """The review form's content: scenes, findings and the caller's own answers."""
     with ctx.reading() as s:
-        data = pages.review_page(s, inspection_id, user_of(w).id)
+        scenes = pages.kept_review_scenes(s, inspection_id, ctx.parts)
+        data = pages.review_page(s, inspection_id, user_of(w).id, scenes)
     for scene in data["scenes"]:
         fr = scene.get("frame")
         scene["frame"] = fr["href"].rsplit("/", 1)[-1] if fr else None

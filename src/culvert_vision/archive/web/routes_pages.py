@@ -18,6 +18,7 @@ from typing import Any
 from fastapi import APIRouter, Depends, Query, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import RedirectResponse, Response
+from markupsafe import Markup
 from sqlalchemy.orm import Session
 
 from culvert_vision.archive.models import VERDICTS, Blob
@@ -153,6 +154,29 @@ def culverts(
         )
 
 
+def culvert_body(ctx: WebContext, s: Session, culvert_id: str) -> tuple[str, Markup]:
+    """A culvert page's title and content: the same for every user, so rendered once per
+    state of the culvert (:func:`.pages.culvert_state`) and kept by this process (a 404 for
+    an unknown culvert)."""
+    from markupsafe import Markup
+
+    c = pages.get_culvert(s, culvert_id)
+
+    def make() -> tuple[str, Markup]:
+        data = pages.culvert_page(s, c.id)
+        cells = pages.track_cells(data)
+        body = ctx.env.get_template("culvert_body.html.j2").render(
+            c=data,
+            maps=pages.wall_maps(data, cells),
+            trend=pages.condition_trend(data),
+            cells=cells,
+        )
+        return data["culvert"]["name"], Markup(body)  # our template's output, escaped there
+
+    got: tuple[str, Markup] = ctx.parts.get(("culvert", c.id), pages.culvert_state(s, c), make)
+    return got
+
+
 @router.get("/culverts/{culvert_id}")
 def culvert(
     request: Request,
@@ -161,17 +185,8 @@ def culvert(
     ctx: WebContext = Depends(context),
 ) -> Any:
     with ctx.reading() as s:
-        data = pages.culvert_page(s, culvert_id)
-        maps = pages.wall_maps(data)
-        return ctx.page(
-            request,
-            "culvert.html.j2",
-            w,
-            title=data["culvert"]["name"],
-            c=data,
-            maps=maps,
-            trend=pages.condition_trend(data),
-        )
+        title, body = culvert_body(ctx, s, culvert_id)
+    return ctx.page(request, "culvert.html.j2", w, title=title, body=body)
 
 
 @router.get("/inspections/{inspection_id}/review")
@@ -184,7 +199,9 @@ def review_form(
 ) -> Any:
     user = user_of(w)
     with ctx.reading() as s:
-        data = pages.review_page(s, inspection_id, user.id)
+        data = pages.review_page(
+            s, inspection_id, user.id, pages.kept_review_scenes(s, inspection_id, ctx.parts)
+        )
         return ctx.page(
             request,
             "review.html.j2",
@@ -201,7 +218,7 @@ def _save_review_form(ctx: WebContext, w: Who, inspection_id: int, form: dict[st
     """The review form's answers saved (those given); how many."""
     user = user_of(w)
     with ctx.archive.session() as s:
-        data = pages.review_page(s, inspection_id, user.id)
+        data = pages.kept_review_scenes(s, inspection_id, ctx.parts)
         n = 0
         for sc in data["scenes"]:
             for f in sc["findings"]:
