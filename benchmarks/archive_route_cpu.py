@@ -12,8 +12,9 @@ route's cProfile (cumulative) as well.
 
 Run: nice -n 15 .venv/bin/python benchmarks/archive_route_cpu.py [--backend postgresql|sqlite]
 [--culverts 5] [--inspections 12] [--repeats 20] [--work DIR] [--profile "GET /culverts/{id}"].
-Medians (and p95) of ``--repeats`` requests per route, after one that warms it; the last line
-is JSON.
+Medians (and p95) of ``--repeats`` requests per route, after every culvert page and review
+form was viewed once (as the load's thirty reviewers soon have: what the app keeps per culvert
+or inspection is then at hand); the last line is JSON.
 """
 
 from __future__ import annotations
@@ -103,6 +104,10 @@ def routes(client: Any, culverts: list[str], rng: random.Random) -> dict[str, Ca
         return sorted({int(i) for i in re.findall(r"/inspections/(\d+)", page)})
 
     ids = [i for _ in culverts for i in inspection_ids()]
+    for c in culverts:  # every page viewed once, as thirty reviewers soon have
+        client.get(f"/culverts/{c}")
+    for i in set(ids):
+        client.get(f"/inspections/{i}/review")
 
     def review_form() -> Any:
         return client.get(f"/inspections/{rng.choice(ids)}/review")

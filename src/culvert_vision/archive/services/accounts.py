@@ -165,11 +165,15 @@ def session_of_cookie(
     sid, sig = cookie.rsplit(".", 1)
     if not hmac.compare_digest(sig, _sign(secret, sid)):
         return None
-    row = s.get(AuthSession, sha256_hex(sid))
-    if row is None or row.expires_at <= datetime.now(UTC):
+    got = s.execute(  # one query on every request: the session with its user
+        select(AuthSession, User)
+        .join(User, User.id == AuthSession.user_id)
+        .where(AuthSession.id == sha256_hex(sid))
+    ).one_or_none()
+    if got is None:
         return None
-    user = s.get(User, row.user_id)
-    if user is None or user.disabled:
+    row, user = got
+    if row.expires_at <= datetime.now(UTC) or user.disabled:
         return None
     return user, row
 

@@ -33,6 +33,13 @@ from culvert_vision.report.wallmap import MapItem, wall_map_svg
 TREND_STATUSES = ("new", "grown", "persisting", "reappeared", "shrunk", "resolved")
 
 
+#: Loader options for inspections that only :func:`inspection_summary` reads: the runs' JSON
+#: documents (mission with its rig, summary, notes, offset) are left unread.
+SUMMARY_ONLY = tuple(
+    defer(c) for c in (Inspection.mission, Inspection.summary, Inspection.notes, Inspection.offset)
+)
+
+
 def _iso(t: datetime | None) -> str | None:
     return t.isoformat() if t else None
 
@@ -142,7 +149,9 @@ def culverts_page(
     latest = {
         i.culvert_id: i
         for i in s.scalars(
-            select(Inspection).join(
+            select(Inspection)
+            .options(*SUMMARY_ONLY)
+            .join(
                 latest_seq,
                 (Inspection.culvert_id == latest_seq.c.culvert_id)
                 & (Inspection.seq == latest_seq.c.seq),
@@ -214,14 +223,12 @@ def get_culvert(s: Session, culvert_id: str) -> Culvert:
 def culvert_page(s: Session, culvert_id: str) -> dict[str, Any]:
     """A culvert, its inspections (oldest first) and its defect tracks with every entry."""
     c = get_culvert(s, culvert_id)
-    # The page shows none of the runs' JSON documents (mission, summary, notes, offset, the
-    # entries' data): leave them unread.
+    # The page shows none of the runs' JSON documents nor the entries' data: left unread.
     insps = s.scalars(
         select(Inspection)
         .where(Inspection.culvert_id == c.id)
         .order_by(Inspection.seq)
-        .options(*(defer(getattr(Inspection, k)) for k in ("mission", "summary", "notes")))
-        .options(defer(Inspection.offset))
+        .options(*SUMMARY_ONLY)
     ).all()
     labels = label_counts(s, [i.id for i in insps])
     tracks = s.scalars(
