@@ -17,7 +17,9 @@ route and the errors (every 5xx, unexpected 4xx, transport errors). After the ru
 database and verifies every acknowledged write: each push answered with an inspection is that
 inspection with all its files, each review answered 303 is in the database as the reviewer's
 last acknowledged answer (verdict and comment), and ``archive check`` finds the archive
-consistent. The machine's load average (before, after) is part of the figures.
+consistent. The machine's load average (before, after) is part of the figures, and the CPU
+the server's processes and PostgreSQL's used per request (Linux /proc), which a machine shared
+with other work inflates far less than the latencies.
 
 Run: nice -n 15 .venv/bin/python benchmarks/archive_load.py [--backend sqlite|postgresql|both]
 [--workers 2] [--duration 60] [--robots 5] [--reviewers 30] [--work DIR]. PostgreSQL:
@@ -302,6 +304,45 @@ def verify(db: str, acked: Acked) -> dict[str, Any]:
     return {"lost": lost, "check_ok": rep.ok, "check_problems": rep.problems}
 
 
+def tree_cpu_s(pid: int) -> float | None:
+    """CPU seconds a process and its descendants have used (Linux /proc: its own and its
+    reaped children's, and every live descendant's the same way); None where unreadable."""
+    tick = os.sysconf("SC_CLK_TCK")
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        total = sum(int(v) for v in fields[11:15]) / tick  # utime stime cutime cstime
+        for task in Path(f"/proc/{pid}/task").iterdir():
+            for child in (task / "children").read_text().split():
+                total += tree_cpu_s(int(child)) or 0.0
+    except (OSError, ValueError, IndexError):
+        return None
+    return total
+
+
+def postgres_pid(db: str) -> int | None:
+    """The local PostgreSQL server's postmaster (the parent of a backend), else None."""
+    if not db.startswith("postgresql"):
+        return None
+    from sqlalchemy import create_engine, text
+
+    eng = create_engine(db)
+    try:
+        with eng.connect() as c:
+            backend = int(c.execute(text("SELECT pg_backend_pid()")).scalar_one())
+        status = Path(f"/proc/{backend}/status").read_text()
+    except OSError:
+        return None
+    finally:
+        eng.dispose()
+    return next((int(ln.split()[1]) for ln in status.splitlines() if ln.startswith("PPid:")), None)
+
+
+def cpu_ms_per_request(before: float | None, after: float | None, n: int) -> float | None:
+    if before is None or after is None or not n:
+        return None
+    return round(1e3 * (after - before) / n, 1)
+
+
 def percentiles(xs: list[float]) -> dict[str, float]:
     qs = statistics.quantiles(xs, n=100, method="inclusive") if len(xs) > 1 else xs * 99
     return {"p50_ms": 1e3 * qs[49], "p95_ms": 1e3 * qs[94], "p99_ms": 1e3 * qs[98]}
@@ -326,7 +367,9 @@ def run_load(
     base = f"http://127.0.0.1:{port}"
     serve = ("--workers", str(workers), "--insecure-cookie")  # plain http on 127.0.0.1
     load_before = os.getloadavg()
-    with archive_server(db, port, *serve, log=log, start_s=300.0):
+    pg = postgres_pid(db)
+    with archive_server(db, port, *serve, log=log, start_s=300.0) as proc:
+        cpu0 = (tree_cpu_s(proc.pid), tree_cpu_s(pg) if pg else None)
         deadline = time.monotonic() + duration_s
         threads = [
             threading.Thread(
@@ -347,6 +390,7 @@ def run_load(
         for t in threads:
             t.join()
         elapsed = time.monotonic() - t0
+        cpu1 = (tree_cpu_s(proc.pid), tree_cpu_s(pg) if pg else None)
     load_after = os.getloadavg()
     n_requests = sum(len(v) for k, v in rec.latencies.items() if k != "push (whole)")
     checked = verify(db, acked)
@@ -370,6 +414,10 @@ def run_load(
         "lost_writes": checked["lost"],
         "check_ok": checked["check_ok"],
         "check_problems": {k: v for k, v in checked["check_problems"].items() if v},
+        # CPU the server's processes (and PostgreSQL's) used per request: unlike latency, a
+        # figure a machine shared with other work does not inflate much
+        "server_cpu_ms_per_request": cpu_ms_per_request(cpu0[0], cpu1[0], n_requests),
+        "postgres_cpu_ms_per_request": cpu_ms_per_request(cpu0[1], cpu1[1], n_requests),
         "loadavg_before": [round(x, 2) for x in load_before],
         "loadavg_after": [round(x, 2) for x in load_after],
     }
@@ -401,6 +449,10 @@ def print_figures(fig: dict[str, Any]) -> None:
         f"{fig['reviewers']} reviewers, {fig['duration_s']} s: {fig['requests']} requests, "
         f"{fig['requests_per_s']} /s; load average {fig['loadavg_before']} -> "
         f"{fig['loadavg_after']}"
+    )
+    print(
+        f"  CPU per request: server {fig['server_cpu_ms_per_request']} ms, PostgreSQL "
+        f"{fig['postgres_cpu_ms_per_request']} ms"
     )
     print(f"  {'route':40s} {'n':>6s} {'p50 ms':>8s} {'p95 ms':>8s} {'p99 ms':>8s}")
     for route, r in fig["routes"].items():
