@@ -221,3 +221,17 @@ def test_our_errors_map_by_type_and_a_bug_is_a_500(app: Any) -> None:
         assert raw.get("/api/test-mistyped-key").status_code == 500
     finally:
         app.router.routes.pop()
+
+
+def test_every_response_carries_the_security_headers_and_keeps_its_own_policy(app: Any) -> None:
+    """The headers middleware (plain ASGI): fixed ones on every response, pages and errors
+    included; a route's own content policy (the API docs) kept."""
+    c = client_for(app, "rev1")
+    docs, page, missing = c.get("/api/docs"), c.get("/"), c.get("/culverts/nonesuch")
+    for r in (docs, page, missing, client_for(app).get("/login")):
+        assert r.headers["X-Content-Type-Options"] == "nosniff"
+        assert r.headers["X-Frame-Options"] == "DENY"
+        assert r.headers["Referrer-Policy"] == "same-origin"
+        assert len(r.headers.get_list("Content-Security-Policy")) == 1
+    assert page.headers["Cache-Control"] == "no-store" and missing.status_code == 404
+    assert "'sha256-" in docs.headers["Content-Security-Policy"]  # the docs' own, not ours

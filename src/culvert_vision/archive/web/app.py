@@ -120,16 +120,41 @@ def add_error_handlers(app: FastAPI, ctx: WebContext) -> None:
     app.add_exception_handler(OperationalError, database_gone)
 
 
+class SecurityHeaders:
+    """The security headers on every response (a content policy unless the route set one,
+    ``no-store`` unless it set its own caching). Plain ASGI: Starlette's ``@app.middleware``
+    (BaseHTTPMiddleware) runs every request through an extra task and stream, a cost each
+    request paid."""
+
+    FIXED = (
+        (b"x-content-type-options", b"nosniff"),
+        (b"referrer-policy", b"same-origin"),
+        (b"x-frame-options", b"DENY"),
+    )
+    DEFAULTS = ((b"content-security-policy", CSP.encode()), (b"cache-control", b"no-store"))
+
+    def __init__(self, app: Any) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Any, receive: Any, send: Any) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+
+        async def with_headers(message: Any) -> None:
+            if message["type"] == "http.response.start":
+                fixed = {k for k, _ in self.FIXED}
+                headers = [(k, v) for k, v in message.get("headers", []) if k.lower() not in fixed]
+                have = {k.lower() for k, _ in headers}
+                headers += [(k, v) for k, v in self.DEFAULTS if k not in have]
+                message = {**message, "headers": headers + list(self.FIXED)}
+            await send(message)
+
+        await self.app(scope, receive, with_headers)
+
+
 def add_security_headers(app: FastAPI) -> None:
-    @app.middleware("http")
-    async def _headers(request: Request, call_next: Any) -> Any:
-        response = await call_next(request)
-        response.headers.setdefault("Content-Security-Policy", CSP)
-        response.headers["X-Content-Type-Options"] = "nosniff"
-        response.headers["Referrer-Policy"] = "same-origin"
-        response.headers["X-Frame-Options"] = "DENY"
-        response.headers.setdefault("Cache-Control", "no-store")
-        return response
+    app.add_middleware(SecurityHeaders)
 
 
 def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
