@@ -38,7 +38,7 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from sqlalchemy import create_engine, select
 
-from archive_load import CSRF, PASSWORD, VERDICTS, Setup, build_archive, database, write_runs
+from archive_load import CSRF, VERDICTS, Setup, build_archive, database, sign_in, write_runs
 from culvert_vision.archive.db import open_archive
 from culvert_vision.archive.importer import import_run
 
@@ -81,15 +81,7 @@ def signed_in(app: Any, name: str) -> Any:
 
     # The session cookie is Secure (__Host-): the client must speak https to get it back.
     client = TestClient(app, base_url="https://testserver")
-    token = CSRF.search(client.get("/login").text)
-    assert token is not None
-    r = client.post(
-        "/login",
-        data={"username": name, "password": PASSWORD, "csrf_token": token.group(1), "next": "/"},
-        follow_redirects=False,
-    )
-    if r.status_code != 303:
-        raise RuntimeError(f"{name} could not sign in: HTTP {r.status_code}")
+    sign_in(client, name)  # the load's own sign-in (TestClient is an httpx.Client)
     return client
 
 

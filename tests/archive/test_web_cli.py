@@ -133,15 +133,21 @@ def test_serve_refuses_a_missing_archive(tmp_path: Path) -> None:
     assert res.exit_code == 2 and "archive init" in res.output
 
 
-def test_serve_with_workers_gives_a_busy_worker_a_minute_before_replacing_it(
+def test_serve_gives_a_busy_worker_a_minute_and_idle_connections_longer_than_clients_keep_them(
     db: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """uvicorn's supervisor kills a worker that misses its 5 s ping; on a saturated machine a
     busy worker missed it (the load benchmark: three killed in 60 s, their requests cut)."""
+    import httpx
     import uvicorn
 
     from culvert_vision.archive.db import DB_ENV
-    from culvert_vision.archive.web.app import CONFIG_ENV, WORKER_HEALTHCHECK_S, serve
+    from culvert_vision.archive.web.app import (
+        CONFIG_ENV,
+        KEEP_ALIVE_S,
+        WORKER_HEALTHCHECK_S,
+        serve,
+    )
 
     got: dict[str, object] = {}
     monkeypatch.setattr(uvicorn, "run", lambda app, **kw: got.update(kw, app=app))
@@ -150,3 +156,5 @@ def test_serve_with_workers_gives_a_busy_worker_a_minute_before_replacing_it(
     serve(open_archive(db), "127.0.0.1", 1, workers=2)
     assert got["workers"] == 2 and got["factory"] is True
     assert got["timeout_worker_healthcheck"] == WORKER_HEALTHCHECK_S >= 30
+    # idle connections outlive the clients' own expiry (httpx: 5 s), so they close them first
+    assert got["timeout_keep_alive"] == KEEP_ALIVE_S > httpx.Limits().keepalive_expiry

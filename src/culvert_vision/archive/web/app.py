@@ -216,6 +216,12 @@ def app_from_env() -> FastAPI:
     return create_app(open_archive(os.environ[DB_ENV]), config)
 
 
+#: How long an idle keep-alive connection stays open. Longer than the clients' own idle expiry
+#: (httpx, which ``archive push`` uses: 5 s; browsers about 10 s and more): with uvicorn's 5 s
+#: both ends closed at once, and a request sent on a connection the server was just closing
+#: was reset (the load benchmark: 10 reviewers' requests in one run on a loaded machine).
+KEEP_ALIVE_S = 20
+
 #: How long ``serve(workers=N)``'s supervisor waits for a busy worker's answer before it
 #: replaces the worker (uvicorn's default is 5 s).
 WORKER_HEALTHCHECK_S = 60
@@ -239,6 +245,7 @@ def serve(
         "log_level": "info",
         "proxy_headers": False,
         "server_header": False,
+        "timeout_keep_alive": KEEP_ALIVE_S,
     }
     if workers <= 1:
         uvicorn.run(create_app(archive, config), **common)
