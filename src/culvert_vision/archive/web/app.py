@@ -120,16 +120,41 @@ def add_error_handlers(app: FastAPI, ctx: WebContext) -> None:
     app.add_exception_handler(OperationalError, database_gone)
 
 
+class SecurityHeaders:
+    """The security headers on every response (a content policy unless the route set one,
+    ``no-store`` unless it set its own caching). Plain ASGI: Starlette's ``@app.middleware``
+    (BaseHTTPMiddleware) runs every request through an extra task and stream, a cost each
+    request paid."""
+
+    FIXED = (
+        (b"x-content-type-options", b"nosniff"),
+        (b"referrer-policy", b"same-origin"),
+        (b"x-frame-options", b"DENY"),
+    )
+    DEFAULTS = ((b"content-security-policy", CSP.encode()), (b"cache-control", b"no-store"))
+
+    def __init__(self, app: Any) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Any, receive: Any, send: Any) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+
+        async def with_headers(message: Any) -> None:
+            if message["type"] == "http.response.start":
+                fixed = {k for k, _ in self.FIXED}
+                headers = [(k, v) for k, v in message.get("headers", []) if k.lower() not in fixed]
+                have = {k.lower() for k, _ in headers}
+                headers += [(k, v) for k, v in self.DEFAULTS if k not in have]
+                message = {**message, "headers": headers + list(self.FIXED)}
+            await send(message)
+
+        await self.app(scope, receive, with_headers)
+
+
 def add_security_headers(app: FastAPI) -> None:
-    @app.middleware("http")
-    async def _headers(request: Request, call_next: Any) -> Any:
-        response = await call_next(request)
-        response.headers.setdefault("Content-Security-Policy", CSP)
-        response.headers["X-Content-Type-Options"] = "nosniff"
-        response.headers["Referrer-Policy"] = "same-origin"
-        response.headers["X-Frame-Options"] = "DENY"
-        response.headers.setdefault("Cache-Control", "no-store")
-        return response
+    app.add_middleware(SecurityHeaders)
 
 
 def create_app(archive: Archive, config: WebConfig | None = None) -> FastAPI:
@@ -191,6 +216,17 @@ def app_from_env() -> FastAPI:
     return create_app(open_archive(os.environ[DB_ENV]), config)
 
 
+#: How long an idle keep-alive connection stays open. Longer than the clients' own idle expiry
+#: (httpx, which ``archive push`` uses: 5 s; browsers about 10 s and more): with uvicorn's 5 s
+#: both ends closed at once, and a request sent on a connection the server was just closing
+#: was reset (the load benchmark: 10 reviewers' requests in one run on a loaded machine).
+KEEP_ALIVE_S = 20
+
+#: How long ``serve(workers=N)``'s supervisor waits for a busy worker's answer before it
+#: replaces the worker (uvicorn's default is 5 s).
+WORKER_HEALTHCHECK_S = 60
+
+
 def serve(
     archive: Archive,
     host: str,
@@ -209,6 +245,7 @@ def serve(
         "log_level": "info",
         "proxy_headers": False,
         "server_header": False,
+        "timeout_keep_alive": KEEP_ALIVE_S,
     }
     if workers <= 1:
         uvicorn.run(create_app(archive, config), **common)
@@ -222,6 +259,15 @@ def serve(
     os.environ[DB_ENV] = archive.engine.url.render_as_string(hide_password=False)
     os.environ[CONFIG_ENV] = json.dumps(dataclasses.asdict(config or WebConfig()))
     archive.dispose()  # the workers open their own
+    import inspect
+
+    if "timeout_worker_healthcheck" in inspect.signature(uvicorn.Config).parameters:
+        # uvicorn's supervisor kills a worker that does not answer its ping within 5 s (the
+        # default), and a worker busy on a saturated machine (an import's image encoding
+        # holding the GIL, a CPU shared with other work) misses it: the load benchmark saw
+        # three workers killed in 60 s, every request in flight on them cut. A minute still
+        # replaces a worker that is truly hung.
+        common["timeout_worker_healthcheck"] = WORKER_HEALTHCHECK_S
     uvicorn.run(
         "culvert_vision.archive.web.app:app_from_env", factory=True, workers=workers, **common
     )
