@@ -3,12 +3,14 @@ sim-oracle, offline proposer and planner, and SIGKILL at random points with a re
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -32,11 +34,22 @@ def finish(runner) -> dict:  # type: ignore[no-untyped-def,type-arg]
     return json.loads((runner.run_dir / "findings.json").read_text())
 
 
+@contextlib.contextmanager
+def tiles_on_the_scaled_cameras() -> Iterator[None]:
+    """The tiling rule judged on the quarter-scale cameras themselves (not at the rig's own
+    resolution, as ``--camera-scale`` runs do), so that the smoke scene has tiles a few mm
+    apart taken from one pose for the resume case."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(launch, "scaled_plan_fn", lambda _scale: None)
+        yield
+
+
 @pytest.fixture(scope="module")
 def oracle_run(tmp_path_factory: pytest.TempPathFactory) -> MissionRunner:
     """The smoke mission with the sim-oracle, flown to the end (shared: do not write into it)."""
-    runner = launch.start(oracle_opts(), tmp_path_factory.mktemp("oracle"))
-    finish(runner)
+    with tiles_on_the_scaled_cameras():
+        runner = launch.start(oracle_opts(), tmp_path_factory.mktemp("oracle"))
+        finish(runner)
     return runner
 
 
@@ -81,7 +94,8 @@ def test_a_crash_between_two_closeups_from_one_pose_resumes_to_the_same_findings
     want = json.loads((oracle_run.run_dir / "findings.json").read_text())["findings"]
     run_dir = tmp_path / "crash"
     stop_id, x_m = crash_between_closeups_from_one_pose(oracle_run.run_dir, run_dir)
-    doc = finish(launch.resume(run_dir))
+    with tiles_on_the_scaled_cameras():
+        doc = finish(launch.resume(run_dir))
     assert doc["summary"]["status"] == "completed"
     caps = captures(run_dir)
     assert caps[stop_id]["x_m"] == x_m, "the next close-up is taken from the same pose"

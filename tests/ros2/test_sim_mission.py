@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +28,18 @@ def _findings(run_dir: Path) -> dict[str, Any]:
 
 def _types(run_dir: Path) -> list[str]:
     return [json.loads(line)["type"] for line in (run_dir / "journal.jsonl").open()]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def tiles_at_a_quarter_scale() -> Iterator[None]:
+    """This module's missions fly the tiling rule on the quarter-scale cameras themselves (not
+    at the rig's own resolution, as ``--camera-scale`` runs do), so that the smoke scene has
+    tiles a few mm apart taken from one pose for the resume cases."""
+    from culvert_vision.app import launch
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(launch, "scaled_plan_fn", lambda _scale: None)
+        yield
 
 
 @pytest.fixture(scope="module")

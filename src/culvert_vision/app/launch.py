@@ -266,6 +266,28 @@ def mission_length_m(opts: LaunchOptions, scene: Any) -> float:
 RobotMaker = Callable[[BuildContext], Robot]
 
 
+def scaled_plan_fn(camera_scale: float) -> Any:
+    """The shipped planner for cameras scaled by ``camera_scale`` (None at 1: the runner's
+    default). ``--camera-scale`` makes the simulated cameras coarser so that tests and
+    benchmarks run fast; it does not make the rig another one, so the tiling rule's resolution
+    (``tiling.fine_mm_per_px``) is judged at the rig's own resolution and a scaled run plans
+    the tiles of the full-resolution mission. (Judged on the scaled cameras, a quarter-scale
+    run read every view 4x coarser and tiled 131 close-ups where the mission takes 62.)"""
+    cfg = PlannerConfig()
+    fine = cfg.tiling.fine_mm_per_px
+    if camera_scale == 1.0 or fine is None:
+        return None
+    from culvert_vision.planning import plan_viewpoints
+
+    tiling = cfg.tiling.model_copy(update={"fine_mm_per_px": fine / camera_scale})
+    scaled = cfg.model_copy(update={"tiling": tiling})
+
+    def plan(rois: Any, circle: Any, robot_x_m: float, rig: Rig) -> Any:
+        return plan_viewpoints(rois, circle, robot_x_m, rig, scaled)
+
+    return plan
+
+
 def build_mission(
     opts: LaunchOptions,
     run_dir: Path,
@@ -315,7 +337,7 @@ def build_mission(
         assessor=assessor,
         fallback_proposer=make_proposer("offline"),
         fallback_assessor=make_assessor("offline"),
-        plan_fn=plan_fn,
+        plan_fn=plan_fn if plan_fn is not None else scaled_plan_fn(opts.robot.camera_scale),
         options=RunnerOptions(
             sim_time=profile.clock == "sim" if sim_time is None else sim_time,
             merge_stops=opts.mission.merge_stops,
