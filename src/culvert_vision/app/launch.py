@@ -15,6 +15,7 @@ proposer and assessor.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import re
 import shutil
 import time
@@ -280,12 +281,7 @@ def scaled_plan_fn(camera_scale: float) -> Any:
     from culvert_vision.planning import plan_viewpoints
 
     tiling = cfg.tiling.model_copy(update={"fine_mm_per_px": fine / camera_scale})
-    scaled = cfg.model_copy(update={"tiling": tiling})
-
-    def plan(rois: Any, circle: Any, robot_x_m: float, rig: Rig) -> Any:
-        return plan_viewpoints(rois, circle, robot_x_m, rig, scaled)
-
-    return plan
+    return functools.partial(plan_viewpoints, config=cfg.model_copy(update={"tiling": tiling}))
 
 
 def build_mission(

@@ -20,6 +20,7 @@ Parameters (declared on the node): ``rig``, ``proposer``, ``model``, ``base_url`
 
 from __future__ import annotations
 
+import functools
 import json
 import threading
 import time
@@ -78,12 +79,7 @@ def planner_plan_fn(path: str) -> Any:
         return None
     from culvert_vision.planning import load_planner_config, plan_viewpoints
 
-    cfg = load_planner_config(path)
-
-    def plan(rois: Any, circle: Any, robot_x_m: float, rig: Any) -> Any:
-        return plan_viewpoints(rois, circle, robot_x_m, rig, cfg)
-
-    return plan
+    return functools.partial(plan_viewpoints, config=load_planner_config(path))
 
 
 def waypoint_done(state: Any, k: int) -> bool:
